@@ -1,0 +1,94 @@
+//! Records: the only place that knows file formats. Readers and writers for `.npy`, `.csv`,
+//! `.wav`, headerless `.txt`/`.dat` columns (any of them `.gz`), the sidecar `.toml`, unit
+//! conversion to SI, validation of the samples and the tachometer channel.
+//!
+//! (Interface fixed here; the implementation lands in this module's files.)
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+use serde::{Deserialize, Serialize};
+
+/// Unit of a record's samples. Pressure units are converted to Pa on load; the others are
+/// kept as they are and carried to the outputs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Unit {
+    Pa,
+    KPa,
+    MPa,
+    Bar,
+    Psi,
+    Raw,
+    V,
+    G,
+    MPerS2,
+}
+
+/// The true parameters a synthetic or simulated record was made with (sidecar `[truth]`).
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+pub struct Truth {
+    /// Effects of the generating model, in MODEL.md spelling.
+    #[serde(default)]
+    pub model: Vec<String>,
+    #[serde(default)]
+    pub nl: Option<usize>,
+    #[serde(default)]
+    pub m: Option<usize>,
+    /// Noise standard deviation, Pa.
+    #[serde(default)]
+    pub noise_pa: Option<f64>,
+    #[serde(default)]
+    pub seed: Option<u64>,
+    /// Parameter values by MODEL.md name (SI).
+    #[serde(default)]
+    pub params: BTreeMap<String, f64>,
+    /// Anything else the generator wants to keep (physical truth of the simulator, …).
+    #[serde(default)]
+    pub extra: BTreeMap<String, toml::Value>,
+}
+
+/// Sidecar metadata (`run1.npy` → `run1.toml`). Flags win over the sidecar.
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+pub struct Sidecar {
+    pub fs: Option<f64>,
+    pub rpm: Option<f64>,
+    pub teeth: Option<u32>,
+    pub unit: Option<String>,
+    pub column: Option<usize>,
+    pub tach_column: Option<usize>,
+    pub tach_ppr: Option<u32>,
+    pub scale: Option<f64>,
+    /// Sensor range (in the record's unit), for the clipping check.
+    pub range_min: Option<f64>,
+    pub range_max: Option<f64>,
+    pub truth: Option<Truth>,
+}
+
+/// Shaft speed measured from a tachometer channel.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TachSpeed {
+    /// Mean shaft frequency over the record, Hz.
+    pub f_r: f64,
+    /// Linear drift of the shaft frequency, Hz/s (least squares over per-revolution speeds).
+    pub drift_hz_per_s: f64,
+    /// Times (s) of the revolution starts (every `ppr`-th rising edge).
+    pub rev_times: Vec<f64>,
+    /// Per-revolution speeds, Hz.
+    pub rev_speeds: Vec<f64>,
+}
+
+/// A loaded record: samples in SI (Pa) for pressure units, else in `unit`.
+#[derive(Debug, Clone)]
+pub struct Record {
+    pub path: PathBuf,
+    pub samples: Vec<f64>,
+    pub fs: f64,
+    pub unit: Unit,
+    /// Nominal speed, rev/min (a hint: the engine refines it).
+    pub rpm: Option<f64>,
+    pub teeth: Option<u32>,
+    pub tach: Option<TachSpeed>,
+    pub truth: Option<Truth>,
+    /// Non-fatal findings (clipping, …), also printed on stderr by the CLI.
+    pub warnings: Vec<String>,
+}
