@@ -1,0 +1,125 @@
+//! `breakage_pulse`: the once-per-revolution breakage disturbance k_km,m p_Km(t) in the mesh
+//! envelope of Eq. 12, p_Km = K_m (d_gap/d_ref) b(θ − θ_b) (Eq. 8), with the pulse
+//! b(x) = exp(κ_b (cos x − 1)) − e^{−κ_b} I₀(κ_b) of angular width ~1/√κ_b, mean removed
+//! (MODEL.md §2). d_gap/d_ref is degenerate with k_km,m and held at 1 here.
+
+use std::f64::consts::TAU;
+
+use super::{
+    k_m_spec, phi_spec, Block, BlockState, Effect, JacBlock, ModelConfig, ParamSpec, ParamTable,
+    SignatureFamily,
+};
+
+pub struct BreakagePulse {
+    m: usize,
+    idx: Vec<usize>,
+    i_s: usize,
+    i_tb: usize,
+    i_kb: usize,
+}
+
+impl BreakagePulse {
+    pub fn new(m: usize) -> Self {
+        BreakagePulse {
+            m,
+            idx: Vec::new(),
+            i_s: 0,
+            i_tb: 0,
+            i_kb: 0,
+        }
+    }
+}
+
+/// e^{−κ} I₀(κ) = mean over x of exp(κ (cos x − 1)), and its derivative in κ, by the
+/// trapezoid rule on the circle (exponentially convergent for this periodic integrand).
+pub fn pulse_mean(kappa: f64) -> (f64, f64) {
+    const N: usize = 512;
+    let (mut s, mut ds) = (0.0, 0.0);
+    for j in 0..N {
+        let c = (TAU * j as f64 / N as f64).cos() - 1.0;
+        let e = (kappa * c).exp();
+        s += e;
+        ds += c * e;
+    }
+    (s / N as f64, ds / N as f64)
+}
+
+impl Effect for BreakagePulse {
+    fn name(&self) -> &str {
+        "breakage_pulse"
+    }
+    fn describe(&self) -> String {
+        "once-per-revolution breakage pulse k_km,m K_m b(θ − θ_b) on the mesh envelopes".into()
+    }
+    fn stage(&self) -> u8 {
+        2
+    }
+    fn needs_mesh(&self) -> bool {
+        true
+    }
+    fn params(&self, _cfg: &ModelConfig) -> Vec<ParamSpec> {
+        let mut k_m = k_m_spec();
+        k_m.default = 1.0; // 1 Hz² when held (pulse without shift): k_km,m then in Pa
+        let mut v = vec![
+            phi_spec(),
+            k_m,
+            ParamSpec::angle("theta_b"),
+            ParamSpec::new("kappa_b", "1", 1.0, 400.0, 8.0),
+        ];
+        for m in 1..=self.m {
+            v.push(ParamSpec::new(
+                &format!("k_km{m}"),
+                "Pa/Hz^2",
+                -1e15,
+                1e15,
+                0.0,
+            ));
+        }
+        v
+    }
+    fn bind(&mut self, p: &ParamTable) {
+        self.idx = (1..=self.m).map(|m| p.idx(&format!("k_km{m}"))).collect();
+        self.i_s = p.idx("k_m");
+        self.i_tb = p.idx("theta_b");
+        self.i_kb = p.idx("kappa_b");
+    }
+    fn add_terms(&self, b: &Block, x: &[f64], st: &mut BlockState) {
+        let (k_m, tb, kb) = (x[self.i_s] * x[self.i_s], x[self.i_tb], x[self.i_kb]);
+        let (mean, _) = pulse_mean(kb);
+        for i in 0..b.len {
+            let pulse = k_m * ((kb * ((b.theta[i] - tb).cos() - 1.0)).exp() - mean);
+            for (o, &ik) in self.idx.iter().enumerate() {
+                st.env[o][i] += x[ik] * pulse;
+            }
+        }
+    }
+    fn add_jacobian(&self, b: &Block, x: &[f64], st: &BlockState, jac: &mut JacBlock) {
+        let s = x[self.i_s];
+        let (k_m, tb, kb) = (s * s, x[self.i_tb], x[self.i_kb]);
+        let (mean, dmean) = pulse_mean(kb);
+        for i in 0..b.len {
+            let (sx, cx) = (b.theta[i] - tb).sin_cos();
+            let e = (kb * (cx - 1.0)).exp();
+            let bval = e - mean;
+            // Σ_m k_km,m cos Φ_m: the pulse's weight in p
+            let mut w = 0.0;
+            for (o, &ik) in self.idx.iter().enumerate() {
+                let c = st.cos_ph[o][i];
+                jac.cols[ik][i] += k_m * bval * c;
+                w += x[ik] * c;
+            }
+            jac.cols[self.i_s][i] += w * 2.0 * s * bval;
+            let db_dx = -kb * sx * e;
+            jac.cols[self.i_tb][i] -= w * k_m * db_dx;
+            jac.cols[self.i_kb][i] += w * k_m * ((cx - 1.0) * e - dmean);
+            jac.dtheta[i] += w * k_m * db_dx;
+        }
+    }
+    fn signature(&self, _cfg: &ModelConfig) -> Vec<SignatureFamily> {
+        vec![SignatureFamily::lines(
+            (1, self.m as i32),
+            (-40, 40),
+            "dense comb m f_z ± k f_r, slowly decaying in k",
+        )]
+    }
+}

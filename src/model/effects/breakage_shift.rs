@@ -1,0 +1,68 @@
+//! `breakage_shift`: the order-dependent frequency shift of tooth breakage, 2π m √K_m t in
+//! the carrier phase of Eq. 12 (Eq. 4): harmonic m moves to m (f_z + √K_m). Fitted as
+//! s = √K_m ≥ 0.
+
+use std::f64::consts::TAU;
+
+use super::{
+    k_m_spec, Block, BlockState, Effect, JacBlock, ModelConfig, ParamSpec, ParamTable,
+    SignatureFamily, SignatureKind,
+};
+
+#[derive(Default)]
+pub struct BreakageShift {
+    i_s: usize,
+}
+
+impl Effect for BreakageShift {
+    fn name(&self) -> &str {
+        "breakage_shift"
+    }
+    fn describe(&self) -> String {
+        "breakage frequency shift: mesh harmonic m at m (f_z + √K_m)".into()
+    }
+    fn stage(&self) -> u8 {
+        2
+    }
+    fn needs_mesh(&self) -> bool {
+        true
+    }
+    fn params(&self, _cfg: &ModelConfig) -> Vec<ParamSpec> {
+        vec![k_m_spec()]
+    }
+    fn bind(&mut self, p: &ParamTable) {
+        self.i_s = p.idx("k_m");
+    }
+    fn add_terms(&self, b: &Block, x: &[f64], st: &mut BlockState) {
+        let s = x[self.i_s];
+        for o in 0..st.env.len() {
+            if !st.active[o] {
+                continue;
+            }
+            let m = (o + 1) as f64;
+            for i in 0..b.len {
+                // m s k / fs reduced in cycles (exact phase over long records).
+                let c = (m * s * (b.k0 + i) as f64 / b.fs).fract();
+                st.phase[o][i] += TAU * c;
+            }
+        }
+    }
+    fn add_jacobian(&self, b: &Block, _x: &[f64], st: &BlockState, jac: &mut JacBlock) {
+        for o in 0..st.env.len() {
+            if !st.active[o] {
+                continue;
+            }
+            let m = (o + 1) as f64;
+            for i in 0..b.len {
+                jac.cols[self.i_s][i] -= st.env[o][i] * st.sin_ph[o][i] * TAU * m * b.t[i];
+            }
+        }
+    }
+    fn signature(&self, cfg: &ModelConfig) -> Vec<SignatureFamily> {
+        vec![SignatureFamily::other(
+            SignatureKind::ShiftedMesh,
+            (1, cfg.m as i32),
+            "mesh lines displaced to m (f_z + √K_m), offset growing with m",
+        )]
+    }
+}

@@ -1,0 +1,57 @@
+//! `clearance_gain`: the side-clearance amplitude gain g_d of the mesh harmonics (Eq. 7,
+//! Eq. 12: g_d A_mH). No new lines; only g_d·A_mH is observable, so g_d needs the healthy
+//! A_mH held from a reference fit.
+
+use super::{
+    Block, BlockState, Effect, JacBlock, ModelConfig, ParamSpec, ParamTable, SignatureFamily,
+    SignatureKind,
+};
+
+#[derive(Default)]
+pub struct ClearanceGain {
+    i_g: usize,
+    /// (order index o = m−1, a_h index) of every carrier in the model.
+    a_h: Vec<(usize, usize)>,
+}
+
+impl Effect for ClearanceGain {
+    fn name(&self) -> &str {
+        "clearance_gain"
+    }
+    fn describe(&self) -> String {
+        "side-clearance gain g_d scaling all mesh amplitudes (needs --reference)".into()
+    }
+    fn stage(&self) -> u8 {
+        0
+    }
+    fn needs_mesh(&self) -> bool {
+        true
+    }
+    fn params(&self, _cfg: &ModelConfig) -> Vec<ParamSpec> {
+        vec![ParamSpec::new("g_d", "1", 0.0, 100.0, 1.0)]
+    }
+    fn bind(&mut self, p: &ParamTable) {
+        self.i_g = p.idx("g_d");
+        self.a_h = (1..=64)
+            .filter_map(|m| p.index(&format!("a_h{m}")).map(|i| (m - 1, i)))
+            .collect();
+    }
+    fn add_terms(&self, _b: &Block, x: &[f64], st: &mut BlockState) {
+        st.gain = x[self.i_g];
+    }
+    fn add_jacobian(&self, b: &Block, x: &[f64], st: &BlockState, jac: &mut JacBlock) {
+        for &(o, ia) in &self.a_h {
+            let a = x[ia];
+            for i in 0..b.len {
+                jac.cols[self.i_g][i] += a * st.cos_ph[o][i];
+            }
+        }
+    }
+    fn signature(&self, cfg: &ModelConfig) -> Vec<SignatureFamily> {
+        vec![SignatureFamily::other(
+            SignatureKind::Gain,
+            (1, cfg.m as i32),
+            "mesh amplitudes scaled together vs. a healthy reference",
+        )]
+    }
+}

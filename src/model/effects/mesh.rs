@@ -1,0 +1,121 @@
+//! `mesh` (orders 1..M) and `mesh_high` (orders M+1..m_high): the tooth-mesh carriers
+//! g_d A_mH cos(2π m f_z t + ζ_m) of Eq. 11/12. This effect creates carrier m; the
+//! modulating effects (mesh_am, mesh_fm, breakage_*) add to its envelope and phase.
+
+use std::f64::consts::{PI, TAU};
+
+use super::{
+    Block, BlockState, Effect, JacBlock, ModelConfig, ParamSpec, ParamTable, SignatureFamily,
+};
+
+pub struct Mesh {
+    name: &'static str,
+    lo: usize,
+    hi: usize,
+    teeth: f64,
+    /// (order m, a_h index, zeta index)
+    idx: Vec<(usize, usize, usize)>,
+    /// Indices of the same order's am{m}, k_km{m} (flipped with A_mH's sign).
+    partners: Vec<Vec<usize>>,
+}
+
+impl Mesh {
+    pub fn new(name: &'static str, lo: usize, hi: usize, teeth: u32) -> Self {
+        Mesh {
+            name,
+            lo,
+            hi,
+            teeth: teeth as f64,
+            idx: Vec::new(),
+            partners: Vec::new(),
+        }
+    }
+}
+
+impl Effect for Mesh {
+    fn name(&self) -> &str {
+        self.name
+    }
+    fn describe(&self) -> String {
+        format!(
+            "tooth-mesh harmonics A_mH cos(2π m f_z t + ζ_m), m = {}..{}",
+            self.lo, self.hi
+        )
+    }
+    fn stage(&self) -> u8 {
+        1
+    }
+    fn params(&self, _cfg: &ModelConfig) -> Vec<ParamSpec> {
+        let mut v = Vec::new();
+        for m in self.lo..=self.hi {
+            v.push(ParamSpec::new(
+                &format!("a_h{m}"),
+                "Pa",
+                -1e12,
+                1e12,
+                20000.0 / (m * m) as f64,
+            ));
+            v.push(ParamSpec::angle(&format!("zeta{m}")));
+        }
+        v
+    }
+    fn bind(&mut self, p: &ParamTable) {
+        self.idx = (self.lo..=self.hi)
+            .map(|m| (m, p.idx(&format!("a_h{m}")), p.idx(&format!("zeta{m}"))))
+            .collect();
+        self.partners = (self.lo..=self.hi)
+            .map(|m| {
+                ["am", "k_km"]
+                    .iter()
+                    .filter_map(|pre| p.index(&format!("{pre}{m}")))
+                    .collect()
+            })
+            .collect();
+    }
+    fn add_terms(&self, b: &Block, x: &[f64], st: &mut BlockState) {
+        let z = self.teeth;
+        for &(m, ia, iz) in &self.idx {
+            let o = m - 1;
+            st.active[o] = true;
+            let amp = st.gain * x[ia];
+            let mz = (m as f64) * z;
+            for i in 0..b.len {
+                // Carrier cycles m z θ_rot/2π: integer multiple of the reduced shaft cycles.
+                let c = (mz * b.rot_cyc[i]).fract();
+                st.env[o][i] += amp;
+                st.phase[o][i] += TAU * c + x[iz];
+            }
+        }
+    }
+    fn add_jacobian(&self, b: &Block, _x: &[f64], st: &BlockState, jac: &mut JacBlock) {
+        let z = self.teeth;
+        for &(m, ia, iz) in &self.idx {
+            let o = m - 1;
+            let mz = m as f64 * z;
+            for i in 0..b.len {
+                let es = st.env[o][i] * st.sin_ph[o][i];
+                jac.cols[ia][i] += st.gain * st.cos_ph[o][i];
+                jac.cols[iz][i] -= es;
+                jac.drot[i] -= es * mz;
+            }
+        }
+    }
+    fn signature(&self, _cfg: &ModelConfig) -> Vec<SignatureFamily> {
+        vec![SignatureFamily::lines(
+            (self.lo as i32, self.hi as i32),
+            (0, 0),
+            "mesh harmonics m f_z",
+        )]
+    }
+    fn canonicalize_orders(&self, _p: &ParamTable, x: &mut [f64]) {
+        for (j, &(_, ia, iz)) in self.idx.iter().enumerate() {
+            if x[ia] < 0.0 {
+                x[ia] = -x[ia];
+                x[iz] += PI;
+                for &q in &self.partners[j] {
+                    x[q] = -x[q];
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,68 @@
+//! `mesh_am`: amplitude modulation of the mesh carriers by shaft rotation, a_m cos θ(t)
+//! in the envelope of Eq. 12 (a_m = k_am A', pressure units).
+
+use super::{
+    phi_spec, Block, BlockState, Effect, JacBlock, ModelConfig, ParamSpec, ParamTable,
+    SignatureFamily,
+};
+
+pub struct MeshAm {
+    m: usize,
+    idx: Vec<usize>,
+}
+
+impl MeshAm {
+    pub fn new(m: usize) -> Self {
+        MeshAm { m, idx: Vec::new() }
+    }
+}
+
+impl Effect for MeshAm {
+    fn name(&self) -> &str {
+        "mesh_am"
+    }
+    fn describe(&self) -> String {
+        "amplitude modulation a_m cos θ of the mesh harmonics (first sidebands m f_z ± f_r)".into()
+    }
+    fn stage(&self) -> u8 {
+        2
+    }
+    fn needs_mesh(&self) -> bool {
+        true
+    }
+    fn params(&self, _cfg: &ModelConfig) -> Vec<ParamSpec> {
+        let mut v = vec![phi_spec()];
+        for m in 1..=self.m {
+            v.push(ParamSpec::new(&format!("am{m}"), "Pa", -1e12, 1e12, 0.0));
+        }
+        v
+    }
+    fn bind(&mut self, p: &ParamTable) {
+        self.idx = (1..=self.m).map(|m| p.idx(&format!("am{m}"))).collect();
+    }
+    fn add_terms(&self, b: &Block, x: &[f64], st: &mut BlockState) {
+        for (o, &ia) in self.idx.iter().enumerate() {
+            let a = x[ia];
+            for i in 0..b.len {
+                st.env[o][i] += a * b.cos_th[i];
+            }
+        }
+    }
+    fn add_jacobian(&self, b: &Block, x: &[f64], st: &BlockState, jac: &mut JacBlock) {
+        for (o, &ia) in self.idx.iter().enumerate() {
+            let a = x[ia];
+            for i in 0..b.len {
+                let c = st.cos_ph[o][i];
+                jac.cols[ia][i] += b.cos_th[i] * c;
+                jac.dtheta[i] -= a * b.sin_th[i] * c;
+            }
+        }
+    }
+    fn signature(&self, _cfg: &ModelConfig) -> Vec<SignatureFamily> {
+        vec![SignatureFamily::lines(
+            (1, self.m as i32),
+            (-1, 1),
+            "first sidebands m f_z ± f_r, symmetric",
+        )]
+    }
+}

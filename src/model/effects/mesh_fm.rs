@@ -1,0 +1,80 @@
+//! `mesh_fm`: frequency modulation of the mesh carriers by shaft rotation,
+//! β_m (cos φ − cos θ(t)) in the phase of Eq. 12 (closed form of k_fm ∫ A'' sin(ω_L τ + φ) dτ).
+
+use super::{
+    phi_spec, Block, BlockState, Effect, JacBlock, ModelConfig, ParamSpec, ParamTable,
+    SignatureFamily,
+};
+
+pub struct MeshFm {
+    m: usize,
+    idx: Vec<usize>,
+    i_phi: usize,
+}
+
+impl MeshFm {
+    pub fn new(m: usize) -> Self {
+        MeshFm {
+            m,
+            idx: Vec::new(),
+            i_phi: 0,
+        }
+    }
+}
+
+impl Effect for MeshFm {
+    fn name(&self) -> &str {
+        "mesh_fm"
+    }
+    fn describe(&self) -> String {
+        "frequency modulation β_m (cos φ − cos θ) of the mesh harmonics (Bessel sidebands m f_z ± k f_r)".into()
+    }
+    fn stage(&self) -> u8 {
+        2
+    }
+    fn needs_mesh(&self) -> bool {
+        true
+    }
+    fn params(&self, _cfg: &ModelConfig) -> Vec<ParamSpec> {
+        let mut v = vec![phi_spec()];
+        for m in 1..=self.m {
+            v.push(ParamSpec::new(&format!("beta{m}"), "rad", -50.0, 50.0, 0.0));
+        }
+        v.iter_mut().skip(1).for_each(|p| p.wrap = false);
+        v
+    }
+    fn bind(&mut self, p: &ParamTable) {
+        self.idx = (1..=self.m).map(|m| p.idx(&format!("beta{m}"))).collect();
+        self.i_phi = p.idx("phi");
+    }
+    fn add_terms(&self, b: &Block, x: &[f64], st: &mut BlockState) {
+        let cphi = x[self.i_phi].cos();
+        for (o, &ib) in self.idx.iter().enumerate() {
+            let beta = x[ib];
+            for i in 0..b.len {
+                st.phase[o][i] += beta * (cphi - b.cos_th[i]);
+            }
+        }
+    }
+    fn add_jacobian(&self, b: &Block, x: &[f64], st: &BlockState, jac: &mut JacBlock) {
+        let (sphi, cphi) = x[self.i_phi].sin_cos();
+        for (o, &ib) in self.idx.iter().enumerate() {
+            let beta = x[ib];
+            for i in 0..b.len {
+                let w = -st.env[o][i] * st.sin_ph[o][i];
+                jac.cols[ib][i] += w * (cphi - b.cos_th[i]);
+                // explicit φ in cos φ (the θ-dependence goes through dtheta)
+                jac.cols[self.i_phi][i] -= w * beta * sphi;
+                jac.dtheta[i] += w * beta * b.sin_th[i];
+            }
+        }
+    }
+    fn signature(&self, cfg: &ModelConfig) -> Vec<SignatureFamily> {
+        let _ = cfg;
+        vec![SignatureFamily::lines(
+            (1, self.m as i32),
+            (-3, 3),
+            "Bessel sidebands m f_z ± k f_r, phase-asymmetric",
+        )]
+    }
+}

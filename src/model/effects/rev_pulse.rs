@@ -1,0 +1,65 @@
+//! `rev_pulse` (beyond Eq. 12): an additive once-per-revolution pressure pulse
+//! a_rp b(θ_rot − θ_rp), b the mean-free von Mises pulse of `breakage_pulse` with width
+//! κ_rp. Its lines are a comb at n f_r reaching far above NL.
+
+use super::{
+    pulse_mean, Block, BlockState, Effect, JacBlock, ModelConfig, ParamSpec, ParamTable,
+    SignatureFamily,
+};
+use std::f64::consts::TAU;
+
+#[derive(Default)]
+pub struct RevPulse {
+    i_a: usize,
+    i_t: usize,
+    i_k: usize,
+}
+
+impl Effect for RevPulse {
+    fn name(&self) -> &str {
+        "rev_pulse"
+    }
+    fn describe(&self) -> String {
+        "additive once-per-revolution pressure pulse a_rp b(θ − θ_rp) (comb at n f_r)".into()
+    }
+    fn params(&self, _cfg: &ModelConfig) -> Vec<ParamSpec> {
+        vec![
+            ParamSpec::new("a_rp", "Pa", -1e12, 1e12, 0.0),
+            ParamSpec::angle("theta_rp"),
+            ParamSpec::new("kappa_rp", "1", 1.0, 400.0, 20.0),
+        ]
+    }
+    fn bind(&mut self, p: &ParamTable) {
+        self.i_a = p.idx("a_rp");
+        self.i_t = p.idx("theta_rp");
+        self.i_k = p.idx("kappa_rp");
+    }
+    fn add_terms(&self, b: &Block, x: &[f64], st: &mut BlockState) {
+        let (a, t0, k) = (x[self.i_a], x[self.i_t], x[self.i_k]);
+        let (mean, _) = pulse_mean(k);
+        for i in 0..b.len {
+            let arg = TAU * b.rot_cyc[i] - t0;
+            st.y[i] += a * ((k * (arg.cos() - 1.0)).exp() - mean);
+        }
+    }
+    fn add_jacobian(&self, b: &Block, x: &[f64], _st: &BlockState, jac: &mut JacBlock) {
+        let (a, t0, k) = (x[self.i_a], x[self.i_t], x[self.i_k]);
+        let (mean, dmean) = pulse_mean(k);
+        for i in 0..b.len {
+            let (s, c) = (TAU * b.rot_cyc[i] - t0).sin_cos();
+            let e = (k * (c - 1.0)).exp();
+            let db_dx = -k * s * e;
+            jac.cols[self.i_a][i] += e - mean;
+            jac.cols[self.i_t][i] -= a * db_dx;
+            jac.cols[self.i_k][i] += a * ((c - 1.0) * e - dmean);
+            jac.drot[i] += a * db_dx;
+        }
+    }
+    fn signature(&self, _cfg: &ModelConfig) -> Vec<SignatureFamily> {
+        vec![SignatureFamily::lines(
+            (0, 0),
+            (1, 200),
+            "comb of rotational orders n f_r far above NL",
+        )]
+    }
+}

@@ -1,0 +1,91 @@
+//! `rotation`: rotational harmonics Σ_n A_nL cos(n ω_L t + ψ_n), n = 1..NL (Eq. 9, Eq. 12).
+
+use std::f64::consts::{PI, TAU};
+
+use super::{
+    Block, BlockState, Effect, JacBlock, ModelConfig, ParamSpec, ParamTable, SignatureFamily,
+};
+
+pub struct Rotation {
+    nl: usize,
+    idx: Vec<(usize, usize)>,
+}
+
+impl Rotation {
+    pub fn new(nl: usize) -> Self {
+        Rotation {
+            nl,
+            idx: Vec::new(),
+        }
+    }
+}
+
+impl Effect for Rotation {
+    fn name(&self) -> &str {
+        "rotation"
+    }
+    fn describe(&self) -> String {
+        format!(
+            "rotational harmonics A_nL cos(n ω_L t + ψ_n), n = 1..{}",
+            self.nl
+        )
+    }
+    fn params(&self, _cfg: &ModelConfig) -> Vec<ParamSpec> {
+        let mut v = Vec::new();
+        for n in 1..=self.nl {
+            v.push(ParamSpec::new(
+                &format!("a_l{n}"),
+                "Pa",
+                -1e12,
+                1e12,
+                1000.0 / n as f64,
+            ));
+            v.push(ParamSpec::angle(&format!("psi{n}")));
+        }
+        v
+    }
+    fn bind(&mut self, p: &ParamTable) {
+        self.idx = (1..=self.nl)
+            .map(|n| (p.idx(&format!("a_l{n}")), p.idx(&format!("psi{n}"))))
+            .collect();
+    }
+    fn add_terms(&self, b: &Block, x: &[f64], st: &mut BlockState) {
+        for (n, &(ia, ip)) in self.idx.iter().enumerate() {
+            let order = (n + 1) as f64;
+            let (a, psi) = (x[ia], x[ip]);
+            for i in 0..b.len {
+                // n θ_rot reduced in cycles: n is an integer, so frac(n·frac(f_r t)) is exact.
+                let c = (order * b.rot_cyc[i]).fract();
+                st.y[i] += a * (TAU * c + psi).cos();
+            }
+        }
+    }
+    fn add_jacobian(&self, b: &Block, x: &[f64], _st: &BlockState, jac: &mut JacBlock) {
+        for (n, &(ia, ip)) in self.idx.iter().enumerate() {
+            let order = (n + 1) as f64;
+            let (a, psi) = (x[ia], x[ip]);
+            for i in 0..b.len {
+                let c = (order * b.rot_cyc[i]).fract();
+                let (s, co) = (TAU * c + psi).sin_cos();
+                jac.cols[ia][i] += co;
+                jac.cols[ip][i] -= a * s;
+                jac.drot[i] -= a * s * order;
+            }
+        }
+    }
+    fn signature(&self, _cfg: &ModelConfig) -> Vec<SignatureFamily> {
+        vec![SignatureFamily::lines(
+            (0, 0),
+            (1, self.nl as i32),
+            "rotational harmonics n f_r",
+        )]
+    }
+    fn canonicalize_orders(&self, _p: &ParamTable, x: &mut [f64]) {
+        for &(ia, ip) in &self.idx {
+            if x[ia] < 0.0 {
+                x[ia] = -x[ia];
+                x[ip] += PI;
+            }
+        }
+    }
+}

@@ -1,0 +1,41 @@
+//! `speed_drift` (beyond Eq. 12): a slow linear speed drift f_r(t) = f_r + drift·t, which
+//! adds drift·t²/2 shaft revolutions to θ and to every harmonic (smears high orders most).
+
+use super::{
+    Block, BlockState, Effect, JacBlock, ModelConfig, ParamSpec, ParamTable, SignatureFamily,
+    SignatureKind,
+};
+
+#[derive(Default)]
+pub struct SpeedDrift {
+    i_d: usize,
+}
+
+impl Effect for SpeedDrift {
+    fn name(&self) -> &str {
+        "speed_drift"
+    }
+    fn describe(&self) -> String {
+        "linear shaft-speed drift f_r(t) = f_r + drift·t (smears high orders)".into()
+    }
+    fn params(&self, _cfg: &ModelConfig) -> Vec<ParamSpec> {
+        vec![ParamSpec::new("drift", "Hz/s", -10.0, 10.0, 0.0)]
+    }
+    fn bind(&mut self, p: &ParamTable) {
+        self.i_d = p.idx("drift");
+    }
+    fn warp(&self, x: &[f64], t: &[f64]) -> Option<(usize, Vec<f64>, Vec<f64>)> {
+        let d = x[self.i_d];
+        let g: Vec<f64> = t.iter().map(|t| 0.5 * t * t).collect();
+        Some((self.i_d, g.iter().map(|g| d * g).collect(), g))
+    }
+    fn add_terms(&self, _b: &Block, _x: &[f64], _st: &mut BlockState) {}
+    fn add_jacobian(&self, _b: &Block, _x: &[f64], _st: &BlockState, _jac: &mut JacBlock) {}
+    fn signature(&self, cfg: &ModelConfig) -> Vec<SignatureFamily> {
+        vec![SignatureFamily::other(
+            SignatureKind::Smear,
+            (1, cfg.m as i32),
+            "line skirts widening with order",
+        )]
+    }
+}
