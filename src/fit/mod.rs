@@ -1,0 +1,3 @@
+//! Fitting: generic nonlinear least-squares solvers, kept apart from any model.
+
+pub mod lm;
