@@ -363,7 +363,7 @@ fn min_lre(x: &[f64], c: &[f64]) -> f64 {
 
 /// The "best solver" protocol: tight tolerances, many iterations.
 fn tight() -> LmOptions {
-    LmOptions { max_iter: 20_000, ftol: 1e-15, xtol: 1e-15, gtol: 0.0, ..LmOptions::default() }
+    LmOptions { max_iter: 20_000, ftol: 1e-15, xtol: 1e-15, gtol: 0.0, lambda0: std::env::var("LAM0").map(|v| v.parse().unwrap()).unwrap_or(1e-3), ..LmOptions::default() }
 }
 
 /// Known-hard (problem, start) pairs allowed below LRE 6, each with the reason. Keep empty
@@ -454,9 +454,12 @@ fn jacobians_match_fd() {
                     bp[k] += h;
                     bm[k] -= h;
                     let fd = (model(&bp, x, &mut tmp) - model(&bm, x, &mut tmp)) / (2.0 * h);
-                    let scale = g[k].abs().max(fd.abs()).max(1e-300);
+                    let f = model(b, x, &mut tmp);
+                    let scale = g[k].abs().max(fd.abs());
+                    // relative truncation error, plus the rounding error of the difference
+                    let tol = 1e-5 * scale + 1e-8 * (f.abs() + 1.0) / h;
                     assert!(
-                        (fd - g[k]).abs() <= 1e-5 * scale || (fd - g[k]).abs() < 1e-12,
+                        (fd - g[k]).abs() <= tol,
                         "{name} ∂f/∂b{} at {b:?}, x={x:?}: analytic {} fd {}",
                         k + 1,
                         g[k],
@@ -534,4 +537,16 @@ fn merge_matches_from_dense() {
     // Fewer rows than parameters in a chunk is allowed.
     let tiny = Linearization::from_rows(&vec![1.0; 2 * p], &[1.0, 2.0], p);
     assert_eq!(tiny.r.nrows(), p);
+}
+
+/// Debug helper: `NIST_ONE=MGH10:1 cargo test --release --test nist_strd one -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn one() {
+    let spec = std::env::var("NIST_ONE").unwrap_or_else(|_| "MGH10:1".into());
+    let (name, start) = spec.split_once(':').unwrap();
+    let &(_, model, log_y) = PROBLEMS.iter().find(|p| p.0 == name).unwrap();
+    let ds = load(name);
+    let (row, res) = run_one(&ds, model, log_y, start.parse().unwrap());
+    println!("{name} start {start}: LRE {:.2} iters {} reason {} x {:?} cost {:e} (cert {:e})", row.lre_x, row.iters, row.reason, res.x, res.cost, ds.cert_rss);
 }

@@ -206,8 +206,8 @@ pub struct LmResult {
     pub stderr: Vec<f64>,
 }
 
-const LAMBDA_MIN: f64 = 1e-30;
-const LAMBDA_MAX: f64 = 1e32;
+/// MINPACK's initial step bound factor.
+const TR_FACTOR: f64 = 100.0;
 
 /// Minimize `Σ r(x)²` from `x0` with Levenberg–Marquardt. See the module docs.
 ///
@@ -265,13 +265,20 @@ pub fn levenberg_marquardt<P: LeastSquaresProblem>(
 
     let mut diag = vec![0.0; p];
     update_diag(&lin, &mut diag);
-    let mut lambda = opts.lambda0.clamp(LAMBDA_MIN, LAMBDA_MAX);
-    let mut nu = 2.0f64;
-    let mut iter = 0usize;
     let ftol = opts.ftol.max(f64::EPSILON);
     let xtol = opts.xtol.max(f64::EPSILON);
+    let scaled_norm = |v: &[f64], diag: &[f64]| -> f64 {
+        free.iter().map(|&j| (dsc(diag[j]) * v[j]).powi(2)).sum::<f64>().sqrt()
+    };
+    let mut xnorm = scaled_norm(&x, &diag);
+    // Trust-region radius in the scaled norm ‖D·‖ (MINPACK: factor·‖Dx₀‖) and the matching
+    // damping λ. `lambda0` seeds λ; the radius is the primary control.
+    let mut delta = if xnorm > 0.0 { TR_FACTOR * xnorm } else { TR_FACTOR };
+    let mut par = opts.lambda0.max(0.0);
+    let mut first = true;
+    let mut iter = 0usize;
 
-    let (converged, reason): (bool, String) = loop {
+    let (converged, reason): (bool, String) = 'outer: loop {
         if lin.cost == 0.0 {
             break (true, "zero residual".into());
         }
@@ -305,74 +312,101 @@ pub fn levenberg_marquardt<P: LeastSquaresProblem>(
         if gnorm <= opts.gtol {
             break (true, format!("gradient test: scaled gradient {gnorm:.3e} <= gtol"));
         }
-        if iter >= opts.max_iter {
-            break (false, "maximum number of iterations reached".into());
+        if gnorm <= f64::EPSILON {
+            break (true, "gradient orthogonal to the residual to machine precision".into());
         }
-        iter += 1;
 
-        let da = solve_damped(&lin.r, &lin.qtr, &active, &diag, lambda);
-        let mut xt = x.clone();
-        let mut projected = false;
-        for (k, &j) in active.iter().enumerate() {
-            let v = x[j] + da[k];
-            let c = v.max(lo[j]).min(hi[j]);
-            if c != v {
-                projected = true;
+        // Inner loop: shrink the trust region until a step reduces the cost.
+        loop {
+            if iter >= opts.max_iter {
+                break 'outer (false, "maximum number of iterations reached".into());
             }
-            xt[j] = c;
-        }
-        let step: Vec<f64> = (0..p).map(|j| xt[j] - x[j]).collect();
-        if step.iter().any(|v| !v.is_finite()) {
-            break (false, "non-finite step (singular or non-finite system)".into());
-        }
-        let sv = DVector::from_column_slice(&step);
-        let rd = &lin.r * &sv;
-        let rd2 = rd.norm_squared();
-        let ds2: f64 = (0..p).map(|j| (dsc(diag[j]) * step[j]).powi(2)).sum();
-        let pred = if projected {
-            -2.0 * g.dot(&sv) - rd2
-        } else {
-            rd2 + 2.0 * lambda * ds2
-        };
-        let dxnorm = ds2.sqrt();
-        let xnorm = free
-            .iter()
-            .map(|&j| (dsc(diag[j]) * x[j]).powi(2))
-            .sum::<f64>()
-            .sqrt();
-
-        let cost_old = lin.cost;
-        let ct = problem.cost(&xt);
-        evals += 1;
-        let actred = if ct.is_finite() { cost_old - ct } else { f64::NEG_INFINITY };
-        let rho = if pred > 0.0 { actred / pred } else { f64::NEG_INFINITY };
-
-        if ct.is_finite() && rho > 1e-4 && actred > 0.0 {
-            let new_lin = problem.linearize(&xt);
+            iter += 1;
+            let (par_new, da) = lmpar(&lin.r, &lin.qtr, &active, &diag, delta, par);
+            par = par_new;
+            let mut xt = x.clone();
+            let mut projected = false;
+            for (k, &j) in active.iter().enumerate() {
+                let v = x[j] + da[k];
+                let c = v.max(lo[j]).min(hi[j]);
+                if c != v {
+                    projected = true;
+                }
+                xt[j] = c;
+            }
+            let step: Vec<f64> = (0..p).map(|j| xt[j] - x[j]).collect();
+            if step.iter().any(|v| !v.is_finite()) {
+                break 'outer (false, "non-finite step (singular or non-finite system)".into());
+            }
+            let pnorm = scaled_norm(&step, &diag);
+            if first {
+                delta = delta.min(pnorm);
+            }
+            let cost_old = lin.cost;
+            let ct = problem.cost(&xt);
             evals += 1;
-            if !new_lin.cost.is_finite() {
-                break (false, "linearize returned a non-finite cost at an accepted point".into());
+            if std::env::var_os("LM_TRACE").is_some() {
+                eprintln!("it {iter} cost {cost_old:.6e} par {par:.3e} delta {delta:.3e} x {x:?} ct {ct:.6e}");
             }
-            x = xt;
-            lin = new_lin;
-            update_diag(&lin, &mut diag);
-            let f = 1.0 - (2.0 * rho - 1.0).powi(3);
-            lambda = (lambda * f.max(1.0 / 3.0)).max(LAMBDA_MIN);
-            nu = 2.0;
-        } else {
-            lambda *= nu;
-            nu = (nu * 2.0).min(1e10);
-        }
+            // Relative reductions (of Σr²), as in MINPACK.
+            let fnorm = cost_old.sqrt();
+            let fnorm1 = if ct.is_finite() { ct.sqrt() } else { f64::INFINITY };
+            let actred = if 0.1 * fnorm1 < fnorm { 1.0 - (fnorm1 / fnorm).powi(2) } else { -1.0 };
+            let sv = DVector::from_column_slice(&step);
+            let rp2 = (&lin.r * &sv).norm_squared();
+            let (prered, dirder) = if projected {
+                let gp = g.dot(&sv);
+                ((-2.0 * gp - rp2) / cost_old, gp / cost_old)
+            } else {
+                let t1 = rp2 / cost_old;
+                let t2 = par * pnorm * pnorm / cost_old;
+                (t1 + 2.0 * t2, -(t1 + t2))
+            };
+            let ratio = if prered != 0.0 { actred / prered } else { 0.0 };
 
-        if ct.is_finite() && actred.abs() <= ftol * cost_old && pred <= ftol * cost_old && rho <= 2.0
-        {
-            break (true, "ftol test: relative cost reduction below ftol".into());
-        }
-        if dxnorm <= xtol * xnorm {
-            break (true, "xtol test: relative step below xtol".into());
-        }
-        if lambda > LAMBDA_MAX {
-            break (false, "damping grew without bound: no reducing step found".into());
+            // Update the trust region.
+            if ratio <= 0.25 {
+                let mut temp = if actred >= 0.0 {
+                    0.5
+                } else {
+                    0.5 * dirder / (dirder + 0.5 * actred)
+                };
+                if 0.1 * fnorm1 >= fnorm || !(temp >= 0.1) {
+                    temp = 0.1;
+                }
+                delta = temp * delta.min(pnorm / 0.1);
+                par /= temp;
+            } else if par == 0.0 || ratio >= 0.75 {
+                delta = pnorm / 0.5;
+                par *= 0.5;
+            }
+
+            let accepted = ratio >= 1e-4 && ct.is_finite();
+            if accepted {
+                let new_lin = problem.linearize(&xt);
+                evals += 1;
+                if !new_lin.cost.is_finite() {
+                    break 'outer (false, "linearize gave a non-finite cost at an accepted point".into());
+                }
+                x = xt;
+                lin = new_lin;
+                update_diag(&lin, &mut diag);
+                xnorm = scaled_norm(&x, &diag);
+                first = false;
+            }
+
+            if ct.is_finite() && actred.abs() <= ftol && prered <= ftol && 0.5 * ratio <= 1.0 {
+                break 'outer (true, "ftol test: relative cost reduction below ftol".into());
+            }
+            if delta <= xtol * xnorm {
+                break 'outer (true, "xtol test: trust region below xtol relative to x".into());
+            }
+            if !(delta > 0.0) || delta < f64::MIN_POSITIVE * 1e10 {
+                break 'outer (false, "trust region collapsed: no reducing step found".into());
+            }
+            if accepted {
+                break;
+            }
         }
     };
     finish(x, &lin, iter, evals, converged, &reason)
@@ -399,14 +433,26 @@ fn update_diag(lin: &Linearization, diag: &mut [f64]) {
 
 /// Least-squares solution over the `active` columns of `[R; √λ D] δ = [−qtr; 0]`.
 fn solve_damped(r: &DMatrix<f64>, qtr: &DVector<f64>, active: &[usize], d: &[f64], lambda: f64) -> Vec<f64> {
+    solve_damped_s(r, qtr, active, d, lambda).0
+}
+
+/// As [`solve_damped`], also returning the triangularized stack (its top na×na block `S`
+/// satisfies `SᵀS = R_AᵀR_A + λ D_A²`).
+fn solve_damped_s(
+    r: &DMatrix<f64>,
+    qtr: &DVector<f64>,
+    active: &[usize],
+    d: &[f64],
+    lambda: f64,
+) -> (Vec<f64>, DMatrix<f64>) {
     let p = r.nrows();
     let na = active.len();
-    if na == 0 {
-        return vec![];
-    }
     let sl = lambda.sqrt();
     let m = p + na;
-    let mut a = DMatrix::<f64>::zeros(m, na + 1);
+    let mut a = DMatrix::<f64>::zeros(m.max(1), na + 1);
+    if na == 0 {
+        return (vec![], a);
+    }
     for (k, &j) in active.iter().enumerate() {
         for i in 0..p {
             a[(i, k)] = r[(i, j)];
@@ -417,7 +463,100 @@ fn solve_damped(r: &DMatrix<f64>, qtr: &DVector<f64>, active: &[usize], d: &[f64
         a[(i, na)] = -qtr[i];
     }
     householder_triangularize(&mut a, na);
-    back_substitute(&a, na)
+    (back_substitute(&a, na), a)
+}
+
+/// Solve `Sᵀ y = b` with `S` the upper-triangular na×na block at the top of `a`.
+fn forward_substitute_t(a: &DMatrix<f64>, b: &[f64]) -> Vec<f64> {
+    let na = b.len();
+    let mut y = vec![0.0; na];
+    for i in 0..na {
+        let mut s = b[i];
+        for k in 0..i {
+            s -= a[(k, i)] * y[k];
+        }
+        y[i] = s / a[(i, i)];
+    }
+    y
+}
+
+/// MINPACK `lmpar`: the damping `λ ≥ 0` for which the step `δ(λ)` of
+/// `[R; √λ D] δ = [−qtr; 0]` has `‖Dδ‖ ≈ Δ` (within 10 %), or `λ = 0` if the Gauss–Newton step
+/// already lies inside the region. Returns `(λ, δ over the active columns)`.
+fn lmpar(
+    r: &DMatrix<f64>,
+    qtr: &DVector<f64>,
+    active: &[usize],
+    d: &[f64],
+    delta: f64,
+    par0: f64,
+) -> (f64, Vec<f64>) {
+    let dwarf = f64::MIN_POSITIVE;
+    let dn = |v: &[f64]| -> f64 {
+        v.iter().zip(active).map(|(x, &j)| (dsc(d[j]) * x).powi(2)).sum::<f64>().sqrt()
+    };
+    let newton_denominator = |s: &DMatrix<f64>, v: &[f64], dxnorm: f64| -> f64 {
+        let wa: Vec<f64> = v.iter().zip(active).map(|(x, &j)| dsc(d[j]) * dsc(d[j]) * x / dxnorm).collect();
+        let y = forward_substitute_t(s, &wa);
+        y.iter().map(|v| v * v).sum::<f64>()
+    };
+    let (x0, s0) = solve_damped_s(r, qtr, active, d, 0.0);
+    let mut dxnorm = dn(&x0);
+    let mut fp = dxnorm - delta;
+    if !(fp > 0.1 * delta) {
+        return (0.0, x0);
+    }
+    let na = active.len();
+    let full_rank = (0..na).all(|i| s0[(i, i)] != 0.0);
+    let mut parl = 0.0;
+    if full_rank {
+        let den = newton_denominator(&s0, &x0, dxnorm);
+        if den.is_finite() && den > 0.0 {
+            parl = fp / delta / den;
+        }
+    }
+    let gnorm = active
+        .iter()
+        .map(|&j| {
+            let gj: f64 = (0..=j.min(r.nrows() - 1)).map(|i| r[(i, j)] * qtr[i]).sum();
+            (gj / dsc(d[j])).powi(2)
+        })
+        .sum::<f64>()
+        .sqrt();
+    let mut paru = gnorm / delta;
+    if paru == 0.0 {
+        paru = dwarf / delta.min(0.1);
+    }
+    let mut par = par0.max(parl).min(paru);
+    if par == 0.0 {
+        par = gnorm / dxnorm;
+    }
+    let mut best = x0;
+    for it in 1..=10 {
+        if par == 0.0 {
+            par = dwarf.max(0.001 * paru);
+        }
+        let (xs, s) = solve_damped_s(r, qtr, active, d, par);
+        dxnorm = dn(&xs);
+        let temp = fp;
+        fp = dxnorm - delta;
+        best = xs;
+        if fp.abs() <= 0.1 * delta || (parl == 0.0 && fp <= temp && temp < 0.0) || it == 10 {
+            break;
+        }
+        let parc = fp / delta / newton_denominator(&s, &best, dxnorm);
+        if fp > 0.0 {
+            parl = parl.max(par);
+        }
+        if fp < 0.0 {
+            paru = paru.min(par);
+        }
+        par = parl.max(par + parc);
+        if !par.is_finite() {
+            par = paru;
+        }
+    }
+    (par, best)
 }
 
 /// Solve the upper-triangular na×na system stored at the top of `a` with right-hand side in
