@@ -1,0 +1,674 @@
+//! Levenberg–Marquardt on the reduced linear system.
+//!
+//! The solver never sees a Jacobian. A problem hands it, at a point `x`, the triangular factor
+//! `R` (P×P) and `Qᵀr` of its Jacobian `J = QR`, plus the cost `Σ r²` ([`Linearization`]). That
+//! is all LM needs: `‖r + Jδ‖² = ‖Qᵀr + Rδ‖² + const`. A problem too big to hold `J`
+//! (600k × 40) builds the factor chunk by chunk and merges the pieces (TSQR,
+//! [`Linearization::merge`], [`Linearization::par_from_chunks`]).
+//!
+//! # Sign convention
+//! Residuals are `r = model − data` and the Jacobian is `J = ∂r/∂x = ∂model/∂x`. The cost is
+//! `Σ r²` (no factor ½).
+//!
+//! # Algorithm
+//! MINPACK-style LM with Marquardt column scaling `D = max-so-far column norms of J` (= of
+//! `R`) and Nielsen's adaptive damping: on a successful step (gain ratio ρ > 1e-4)
+//! `λ *= max(1/3, 1 − (2ρ − 1)³)`, `ν = 2`; on a failed one `λ *= ν, ν *= 2`. Each step solves
+//! `[R; √λ D] δ = [−Qᵀr; 0]` by Householder QR (never the normal equations). Bounds: the trial
+//! point is projected onto the box, and a parameter sitting on a bound with the gradient
+//! pushing outward is held fixed for that step. A non-finite trial cost is a failed step.
+
+use nalgebra::{DMatrix, DVector};
+use rayon::prelude::*;
+
+/// The reduced linear system of a least-squares problem at a point: `J = QR`.
+#[derive(Clone, Debug)]
+pub struct Linearization {
+    /// Upper-triangular P×P factor of the Jacobian `J = ∂model/∂x` (zeros below the diagonal).
+    pub r: DMatrix<f64>,
+    /// `Qᵀ r`, the first P components of the rotated residual vector (`r = model − data`).
+    pub qtr: DVector<f64>,
+    /// `Σ r²` over all observations.
+    pub cost: f64,
+    /// Number of observations (rows of `J`).
+    pub n_obs: usize,
+}
+
+impl Linearization {
+    /// Number of parameters P.
+    pub fn n_params(&self) -> usize {
+        self.r.ncols()
+    }
+
+    /// From a dense Jacobian (n×p, `J = ∂model/∂x`) and residuals (`r = model − data`), by
+    /// Householder QR of `[J | r]`. Works for n < p too (R is then padded with zero rows).
+    pub fn from_dense(j: &DMatrix<f64>, resid: &DVector<f64>) -> Self {
+        let n = j.nrows();
+        let p = j.ncols();
+        assert_eq!(resid.len(), n, "from_dense: residual length must equal J rows");
+        let m = n.max(p);
+        let mut a = DMatrix::<f64>::zeros(m, p + 1);
+        a.view_mut((0, 0), (n, p)).copy_from(j);
+        a.view_mut((0, p), (n, 1)).copy_from(resid);
+        let cost = sum_sq(resid.as_slice());
+        Self::from_augmented(a, p, cost, n)
+    }
+
+    /// From a row-major chunk of the Jacobian (`j_rows[i*p + k] = ∂model_i/∂x_k`, n×p) and its
+    /// residuals (length n), by Householder QR.
+    pub fn from_rows(j_rows: &[f64], resid: &[f64], p: usize) -> Self {
+        let n = resid.len();
+        assert_eq!(j_rows.len(), n * p, "from_rows: j_rows must hold n*p values");
+        let m = n.max(p);
+        let mut a = DMatrix::<f64>::zeros(m, p + 1);
+        {
+            let data = a.as_mut_slice();
+            for (i, row) in j_rows.chunks_exact(p.max(1)).enumerate().take(n) {
+                for (k, &v) in row.iter().enumerate().take(p) {
+                    data[k * m + i] = v;
+                }
+            }
+            data[p * m..p * m + n].copy_from_slice(resid);
+        }
+        let cost = sum_sq(resid);
+        Self::from_augmented(a, p, cost, n)
+    }
+
+    /// TSQR merge: stack the parts' `[R | Qᵀr]` and triangularize again. Costs and observation
+    /// counts add. Panics on an empty list or on parts with different P.
+    pub fn merge(parts: Vec<Linearization>) -> Self {
+        assert!(!parts.is_empty(), "merge: need at least one part");
+        let p = parts[0].n_params();
+        assert!(
+            parts.iter().all(|l| l.n_params() == p && l.qtr.len() == p),
+            "merge: all parts must have the same number of parameters"
+        );
+        if parts.len() == 1 {
+            return parts.into_iter().next().unwrap();
+        }
+        let m = (parts.len() * p).max(p);
+        let mut a = DMatrix::<f64>::zeros(m, p + 1);
+        let mut cost = 0.0;
+        let mut n_obs = 0;
+        for (b, part) in parts.iter().enumerate() {
+            a.view_mut((b * p, 0), (p, p)).copy_from(&part.r);
+            a.view_mut((b * p, p), (p, 1)).copy_from(&part.qtr);
+            cost += part.cost;
+            n_obs += part.n_obs;
+        }
+        Self::from_augmented(a, p, cost, n_obs)
+    }
+
+    /// Build `n_chunks` parts in parallel (rayon) with `f(chunk_index)` and merge them.
+    pub fn par_from_chunks<F>(n_chunks: usize, f: F) -> Self
+    where
+        F: Fn(usize) -> Linearization + Sync + Send,
+    {
+        let parts: Vec<Linearization> = (0..n_chunks).into_par_iter().map(&f).collect();
+        Self::merge(parts)
+    }
+
+    /// `Jᵀr = Rᵀ(Qᵀr)`, half the gradient of the cost.
+    pub fn gradient(&self) -> DVector<f64> {
+        self.r.tr_mul(&self.qtr)
+    }
+
+    /// The damped Gauss–Newton step over all parameters: the least-squares solution of
+    /// `[R; √λ diag(d)] δ = [−Qᵀr; 0]`, by QR.
+    pub fn damped_step(&self, lambda: f64, d: &[f64]) -> DVector<f64> {
+        let p = self.n_params();
+        let all: Vec<usize> = (0..p).collect();
+        let da = solve_damped(&self.r, &self.qtr, &all, d, lambda);
+        DVector::from_vec(da)
+    }
+
+    fn from_augmented(mut a: DMatrix<f64>, p: usize, cost: f64, n_obs: usize) -> Self {
+        householder_triangularize(&mut a, p);
+        let mut r = DMatrix::<f64>::zeros(p, p);
+        for j in 0..p {
+            for i in 0..=j {
+                r[(i, j)] = a[(i, j)];
+            }
+        }
+        let qtr = DVector::from_iterator(p, (0..p).map(|i| a[(i, p)]));
+        Linearization { r, qtr, cost, n_obs }
+    }
+}
+
+/// A least-squares problem: residuals `r(x) = model(x) − data`, cost `Σ r²`.
+pub trait LeastSquaresProblem: Sync {
+    /// Number of parameters P.
+    fn n_params(&self) -> usize;
+    /// `Σ r²` only (cheap path for trial steps). May return NaN/∞ where the model is undefined.
+    fn cost(&self, x: &[f64]) -> f64;
+    /// Residuals and Jacobian `J = ∂r/∂x = ∂model/∂x`, reduced to `R`, `Qᵀr` (see
+    /// [`Linearization::from_dense`], [`Linearization::from_rows`], [`Linearization::merge`]).
+    /// Its `cost` must agree with [`LeastSquaresProblem::cost`].
+    fn linearize(&self, x: &[f64]) -> Linearization;
+}
+
+/// Solver options.
+#[derive(Clone, Debug)]
+pub struct LmOptions {
+    /// Maximum number of LM iterations; one iteration = one damped solve + one trial cost.
+    pub max_iter: usize,
+    /// Stop when both the actual and the predicted relative cost reduction are ≤ ftol.
+    pub ftol: f64,
+    /// Stop when the scaled step `‖Dδ‖ ≤ xtol·‖Dx‖`.
+    pub xtol: f64,
+    /// Stop when `max_j |(Jᵀr)_j| / (‖J_j‖ ‖r‖) ≤ gtol` (cosine of residual and columns).
+    pub gtol: f64,
+    /// Initial damping, relative to `D²` (dimensionless).
+    pub lambda0: f64,
+    /// Lower bounds (length P); `-∞` for none.
+    pub lower: Option<Vec<f64>>,
+    /// Upper bounds (length P); `+∞` for none.
+    pub upper: Option<Vec<f64>>,
+    /// `true` = parameter held at its start value.
+    pub fixed: Option<Vec<bool>>,
+}
+
+impl Default for LmOptions {
+    /// MINPACK-like: ftol = xtol = √ε ≈ 1.49e-8, gtol = 0, λ₀ = 1e-3, 1000 iterations.
+    fn default() -> Self {
+        LmOptions {
+            max_iter: 1000,
+            ftol: 1.490_116_119_384_765_6e-8,
+            xtol: 1.490_116_119_384_765_6e-8,
+            gtol: 0.0,
+            lambda0: 1e-3,
+            lower: None,
+            upper: None,
+            fixed: None,
+        }
+    }
+}
+
+/// Solver outcome.
+#[derive(Clone, Debug)]
+pub struct LmResult {
+    /// Final parameters (the best point found).
+    pub x: Vec<f64>,
+    /// `Σ r²` at `x`.
+    pub cost: f64,
+    /// LM iterations (damped solves / trial points), accepted or not.
+    pub iterations: usize,
+    /// Problem evaluations: calls to `cost` plus calls to `linearize`.
+    pub evaluations: usize,
+    /// A convergence test was met (as opposed to an iteration limit or a failure).
+    pub converged: bool,
+    /// Why the solver stopped.
+    pub reason: String,
+    /// `s² (RᵀR)⁻¹` over the free parameters, `s² = cost/(n_obs − p_free)`, zero rows and
+    /// columns for fixed ones. `None` if `n_obs ≤ p_free` or `R` is numerically singular.
+    pub covariance: Option<DMatrix<f64>>,
+    /// `√diag(covariance)`; 0 for fixed parameters, NaN for all when `covariance` is `None`.
+    pub stderr: Vec<f64>,
+}
+
+/// MINPACK's initial step bound factor.
+const TR_FACTOR: f64 = 100.0;
+
+/// Minimize `Σ r(x)²` from `x0` with Levenberg–Marquardt. See the module docs.
+///
+/// Panics if `x0`, `lower`, `upper` or `fixed` do not have length `problem.n_params()`, or if
+/// some `lower > upper`.
+pub fn levenberg_marquardt<P: LeastSquaresProblem>(
+    problem: &P,
+    x0: &[f64],
+    opts: &LmOptions,
+) -> LmResult {
+    let p = problem.n_params();
+    assert_eq!(x0.len(), p, "x0 must have n_params entries");
+    let fixed = opts.fixed.clone().unwrap_or_else(|| vec![false; p]);
+    let lo = opts.lower.clone().unwrap_or_else(|| vec![f64::NEG_INFINITY; p]);
+    let hi = opts.upper.clone().unwrap_or_else(|| vec![f64::INFINITY; p]);
+    assert_eq!(fixed.len(), p, "fixed must have n_params entries");
+    assert_eq!(lo.len(), p, "lower must have n_params entries");
+    assert_eq!(hi.len(), p, "upper must have n_params entries");
+    assert!(
+        lo.iter().zip(&hi).all(|(l, h)| !(l > h)),
+        "lower bound above upper bound"
+    );
+    let free: Vec<usize> = (0..p).filter(|&j| !fixed[j]).collect();
+
+    let mut x: Vec<f64> = x0.to_vec();
+    for &j in &free {
+        x[j] = x[j].max(lo[j]).min(hi[j]);
+    }
+
+    let mut evals = 0usize;
+    let mut lin = problem.linearize(&x);
+    evals += 1;
+    assert_eq!(lin.n_params(), p, "linearize returned a system of the wrong size");
+
+    let finish = |x: Vec<f64>, lin: &Linearization, iters, evals, conv: bool, reason: &str| {
+        let (covariance, stderr) = covariance(lin, &free);
+        LmResult {
+            x,
+            cost: lin.cost,
+            iterations: iters,
+            evaluations: evals,
+            converged: conv,
+            reason: reason.to_string(),
+            covariance,
+            stderr,
+        }
+    };
+
+    if free.is_empty() {
+        return finish(x, &lin, 0, evals, true, "no free parameters");
+    }
+    if !lin.cost.is_finite() {
+        return finish(x, &lin, 0, evals, false, "non-finite cost at the starting point");
+    }
+
+    let mut diag = vec![0.0; p];
+    update_diag(&lin, &mut diag);
+    let ftol = opts.ftol.max(f64::EPSILON);
+    let xtol = opts.xtol.max(f64::EPSILON);
+    let scaled_norm = |v: &[f64], diag: &[f64]| -> f64 {
+        free.iter().map(|&j| (dsc(diag[j]) * v[j]).powi(2)).sum::<f64>().sqrt()
+    };
+    let mut xnorm = scaled_norm(&x, &diag);
+    // Trust-region radius in the scaled norm ‖D·‖ (MINPACK: factor·‖Dx₀‖) and the matching
+    // damping λ. `lambda0` seeds λ; the radius is the primary control.
+    let mut delta = if xnorm > 0.0 { TR_FACTOR * xnorm } else { TR_FACTOR };
+    let mut par = opts.lambda0.max(0.0);
+    let mut first = true;
+    let mut iter = 0usize;
+
+    let (converged, reason): (bool, String) = 'outer: loop {
+        if lin.cost == 0.0 {
+            break (true, "zero residual".into());
+        }
+        let g = lin.gradient();
+        if g.iter().any(|v| !v.is_finite()) {
+            break (false, "non-finite Jacobian".into());
+        }
+        let active: Vec<usize> = free
+            .iter()
+            .copied()
+            .filter(|&j| !((x[j] <= lo[j] && g[j] > 0.0) || (x[j] >= hi[j] && g[j] < 0.0)))
+            .collect();
+        if active.is_empty() {
+            break (
+                true,
+                "every free parameter is on a bound with the gradient pointing outward".into(),
+            );
+        }
+        let rnorm = lin.cost.sqrt();
+        let gnorm = active
+            .iter()
+            .map(|&j| {
+                let cn = lin.r.column(j).norm();
+                if cn > 0.0 {
+                    g[j].abs() / (cn * rnorm)
+                } else {
+                    0.0
+                }
+            })
+            .fold(0.0f64, f64::max);
+        if gnorm <= opts.gtol {
+            break (true, format!("gradient test: scaled gradient {gnorm:.3e} <= gtol"));
+        }
+        if gnorm <= f64::EPSILON {
+            break (true, "gradient orthogonal to the residual to machine precision".into());
+        }
+
+        // Inner loop: shrink the trust region until a step reduces the cost.
+        loop {
+            if iter >= opts.max_iter {
+                break 'outer (false, "maximum number of iterations reached".into());
+            }
+            iter += 1;
+            let (par_new, da) = lmpar(&lin.r, &lin.qtr, &active, &diag, delta, par);
+            par = par_new;
+            let mut xt = x.clone();
+            let mut projected = false;
+            for (k, &j) in active.iter().enumerate() {
+                let v = x[j] + da[k];
+                let c = v.max(lo[j]).min(hi[j]);
+                if c != v {
+                    projected = true;
+                }
+                xt[j] = c;
+            }
+            let step: Vec<f64> = (0..p).map(|j| xt[j] - x[j]).collect();
+            if step.iter().any(|v| !v.is_finite()) {
+                break 'outer (false, "non-finite step (singular or non-finite system)".into());
+            }
+            let pnorm = scaled_norm(&step, &diag);
+            if first {
+                delta = delta.min(pnorm);
+            }
+            let cost_old = lin.cost;
+            let ct = problem.cost(&xt);
+            evals += 1;
+            if std::env::var_os("LM_TRACE").is_some() {
+                eprintln!("it {iter} cost {cost_old:.6e} par {par:.3e} delta {delta:.3e} x {x:?} ct {ct:.6e}");
+            }
+            // Relative reductions (of Σr²), as in MINPACK.
+            let fnorm = cost_old.sqrt();
+            let fnorm1 = if ct.is_finite() { ct.sqrt() } else { f64::INFINITY };
+            let actred = if 0.1 * fnorm1 < fnorm { 1.0 - (fnorm1 / fnorm).powi(2) } else { -1.0 };
+            let sv = DVector::from_column_slice(&step);
+            let rp2 = (&lin.r * &sv).norm_squared();
+            let (prered, dirder) = if projected {
+                let gp = g.dot(&sv);
+                ((-2.0 * gp - rp2) / cost_old, gp / cost_old)
+            } else {
+                let t1 = rp2 / cost_old;
+                let t2 = par * pnorm * pnorm / cost_old;
+                (t1 + 2.0 * t2, -(t1 + t2))
+            };
+            let ratio = if prered != 0.0 { actred / prered } else { 0.0 };
+
+            // Update the trust region.
+            if ratio <= 0.25 {
+                let mut temp = if actred >= 0.0 {
+                    0.5
+                } else {
+                    0.5 * dirder / (dirder + 0.5 * actred)
+                };
+                if 0.1 * fnorm1 >= fnorm || !(temp >= 0.1) {
+                    temp = 0.1;
+                }
+                delta = temp * delta.min(pnorm / 0.1);
+                par /= temp;
+            } else if par == 0.0 || ratio >= 0.75 {
+                delta = pnorm / 0.5;
+                par *= 0.5;
+            }
+
+            let accepted = ratio >= 1e-4 && ct.is_finite();
+            if accepted {
+                let new_lin = problem.linearize(&xt);
+                evals += 1;
+                if !new_lin.cost.is_finite() {
+                    break 'outer (false, "linearize gave a non-finite cost at an accepted point".into());
+                }
+                x = xt;
+                lin = new_lin;
+                update_diag(&lin, &mut diag);
+                xnorm = scaled_norm(&x, &diag);
+                first = false;
+            }
+
+            if ct.is_finite() && actred.abs() <= ftol && prered <= ftol && 0.5 * ratio <= 1.0 {
+                break 'outer (true, "ftol test: relative cost reduction below ftol".into());
+            }
+            if delta <= xtol * xnorm {
+                break 'outer (true, "xtol test: trust region below xtol relative to x".into());
+            }
+            if !(delta > 0.0) || delta < f64::MIN_POSITIVE * 1e10 {
+                break 'outer (false, "trust region collapsed: no reducing step found".into());
+            }
+            if accepted {
+                break;
+            }
+        }
+    };
+    finish(x, &lin, iter, evals, converged, &reason)
+}
+
+/// Damping scale: a zero column norm counts as 1 (MINPACK).
+#[inline]
+fn dsc(d: f64) -> f64 {
+    if d > 0.0 {
+        d
+    } else {
+        1.0
+    }
+}
+
+fn update_diag(lin: &Linearization, diag: &mut [f64]) {
+    for (j, d) in diag.iter_mut().enumerate() {
+        let cn = lin.r.column(j).norm();
+        if cn.is_finite() && cn > *d {
+            *d = cn;
+        }
+    }
+}
+
+/// Least-squares solution over the `active` columns of `[R; √λ D] δ = [−qtr; 0]`.
+fn solve_damped(r: &DMatrix<f64>, qtr: &DVector<f64>, active: &[usize], d: &[f64], lambda: f64) -> Vec<f64> {
+    solve_damped_s(r, qtr, active, d, lambda).0
+}
+
+/// As [`solve_damped`], also returning the triangularized stack (its top na×na block `S`
+/// satisfies `SᵀS = R_AᵀR_A + λ D_A²`).
+fn solve_damped_s(
+    r: &DMatrix<f64>,
+    qtr: &DVector<f64>,
+    active: &[usize],
+    d: &[f64],
+    lambda: f64,
+) -> (Vec<f64>, DMatrix<f64>) {
+    let p = r.nrows();
+    let na = active.len();
+    let sl = lambda.sqrt();
+    let m = p + na;
+    let mut a = DMatrix::<f64>::zeros(m.max(1), na + 1);
+    if na == 0 {
+        return (vec![], a);
+    }
+    for (k, &j) in active.iter().enumerate() {
+        for i in 0..p {
+            a[(i, k)] = r[(i, j)];
+        }
+        a[(p + k, k)] = sl * dsc(d[j]);
+    }
+    for i in 0..p {
+        a[(i, na)] = -qtr[i];
+    }
+    householder_triangularize(&mut a, na);
+    (back_substitute(&a, na), a)
+}
+
+/// Solve `Sᵀ y = b` with `S` the upper-triangular na×na block at the top of `a`.
+fn forward_substitute_t(a: &DMatrix<f64>, b: &[f64]) -> Vec<f64> {
+    let na = b.len();
+    let mut y = vec![0.0; na];
+    for i in 0..na {
+        let mut s = b[i];
+        for k in 0..i {
+            s -= a[(k, i)] * y[k];
+        }
+        y[i] = s / a[(i, i)];
+    }
+    y
+}
+
+/// MINPACK `lmpar`: the damping `λ ≥ 0` for which the step `δ(λ)` of
+/// `[R; √λ D] δ = [−qtr; 0]` has `‖Dδ‖ ≈ Δ` (within 10 %), or `λ = 0` if the Gauss–Newton step
+/// already lies inside the region. Returns `(λ, δ over the active columns)`.
+fn lmpar(
+    r: &DMatrix<f64>,
+    qtr: &DVector<f64>,
+    active: &[usize],
+    d: &[f64],
+    delta: f64,
+    par0: f64,
+) -> (f64, Vec<f64>) {
+    let dwarf = f64::MIN_POSITIVE;
+    let dn = |v: &[f64]| -> f64 {
+        v.iter().zip(active).map(|(x, &j)| (dsc(d[j]) * x).powi(2)).sum::<f64>().sqrt()
+    };
+    let newton_denominator = |s: &DMatrix<f64>, v: &[f64], dxnorm: f64| -> f64 {
+        let wa: Vec<f64> = v.iter().zip(active).map(|(x, &j)| dsc(d[j]) * dsc(d[j]) * x / dxnorm).collect();
+        let y = forward_substitute_t(s, &wa);
+        y.iter().map(|v| v * v).sum::<f64>()
+    };
+    let (x0, s0) = solve_damped_s(r, qtr, active, d, 0.0);
+    let mut dxnorm = dn(&x0);
+    let mut fp = dxnorm - delta;
+    if !(fp > 0.1 * delta) {
+        return (0.0, x0);
+    }
+    let na = active.len();
+    let full_rank = (0..na).all(|i| s0[(i, i)] != 0.0);
+    let mut parl = 0.0;
+    if full_rank {
+        let den = newton_denominator(&s0, &x0, dxnorm);
+        if den.is_finite() && den > 0.0 {
+            parl = fp / delta / den;
+        }
+    }
+    let gnorm = active
+        .iter()
+        .map(|&j| {
+            let gj: f64 = (0..=j.min(r.nrows() - 1)).map(|i| r[(i, j)] * qtr[i]).sum();
+            (gj / dsc(d[j])).powi(2)
+        })
+        .sum::<f64>()
+        .sqrt();
+    let mut paru = gnorm / delta;
+    if paru == 0.0 {
+        paru = dwarf / delta.min(0.1);
+    }
+    let mut par = par0.max(parl).min(paru);
+    if par == 0.0 {
+        par = gnorm / dxnorm;
+    }
+    let mut best = x0;
+    for it in 1..=10 {
+        if par == 0.0 {
+            par = dwarf.max(0.001 * paru);
+        }
+        let (xs, s) = solve_damped_s(r, qtr, active, d, par);
+        dxnorm = dn(&xs);
+        let temp = fp;
+        fp = dxnorm - delta;
+        best = xs;
+        if fp.abs() <= 0.1 * delta || (parl == 0.0 && fp <= temp && temp < 0.0) || it == 10 {
+            break;
+        }
+        let parc = fp / delta / newton_denominator(&s, &best, dxnorm);
+        if fp > 0.0 {
+            parl = parl.max(par);
+        }
+        if fp < 0.0 {
+            paru = paru.min(par);
+        }
+        par = parl.max(par + parc);
+        if !par.is_finite() {
+            par = paru;
+        }
+    }
+    (par, best)
+}
+
+/// Solve the upper-triangular na×na system stored at the top of `a` with right-hand side in
+/// column `na`. A zero pivot gives a zero component.
+fn back_substitute(a: &DMatrix<f64>, na: usize) -> Vec<f64> {
+    let mut x = vec![0.0; na];
+    for i in (0..na).rev() {
+        let mut s = a[(i, na)];
+        for k in i + 1..na {
+            s -= a[(i, k)] * x[k];
+        }
+        let piv = a[(i, i)];
+        x[i] = if piv != 0.0 { s / piv } else { 0.0 };
+    }
+    x
+}
+
+fn sum_sq(v: &[f64]) -> f64 {
+    v.iter().map(|x| x * x).sum()
+}
+
+fn col_norm(v: &[f64]) -> f64 {
+    let s = sum_sq(v);
+    if s.is_finite() && s > 1e-280 {
+        return s.sqrt();
+    }
+    let amax = v.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+    if amax == 0.0 || !amax.is_finite() {
+        return amax;
+    }
+    amax * v.iter().map(|x| (x / amax).powi(2)).sum::<f64>().sqrt()
+}
+
+/// In-place Householder triangularization of the first `ncols` columns of `a` (column-major);
+/// the reflections are applied to every later column too. Below-diagonal entries of the
+/// reduced columns are left as zeros.
+fn householder_triangularize(a: &mut DMatrix<f64>, ncols: usize) {
+    let m = a.nrows();
+    let n = a.ncols();
+    let data = a.as_mut_slice();
+    for k in 0..ncols.min(m) {
+        let (left, right) = data.split_at_mut((k + 1) * m);
+        let v = &mut left[k * m + k..k * m + m];
+        let norm = col_norm(v);
+        if norm == 0.0 || !norm.is_finite() {
+            continue;
+        }
+        let akk = v[0];
+        let alpha = if akk >= 0.0 { -norm } else { norm };
+        v[0] = akk - alpha;
+        // vᵀv = 2‖x‖(‖x‖ + |akk|)
+        let vtv = 2.0 * norm * (norm + akk.abs());
+        let scale = 2.0 / vtv;
+        for jj in 0..(n - k - 1) {
+            let c = &mut right[jj * m + k..jj * m + m];
+            let s: f64 = v.iter().zip(c.iter()).map(|(a, b)| a * b).sum();
+            let f = s * scale;
+            if f != 0.0 {
+                for (ci, vi) in c.iter_mut().zip(v.iter()) {
+                    *ci -= f * vi;
+                }
+            }
+        }
+        v[0] = alpha;
+        for vi in v[1..].iter_mut() {
+            *vi = 0.0;
+        }
+    }
+}
+
+/// `s² (R_FᵀR_F)⁻¹` over the free columns, embedded in P×P.
+fn covariance(lin: &Linearization, free: &[usize]) -> (Option<DMatrix<f64>>, Vec<f64>) {
+    let p = lin.n_params();
+    let nf = free.len();
+    let nan = vec![f64::NAN; p];
+    if nf == 0 {
+        return (Some(DMatrix::zeros(p, p)), vec![0.0; p]);
+    }
+    if lin.n_obs <= nf || !lin.cost.is_finite() {
+        return (None, nan);
+    }
+    // Triangularize R[:, free].
+    let mut a = DMatrix::<f64>::zeros(p.max(nf), nf);
+    for (k, &j) in free.iter().enumerate() {
+        for i in 0..p {
+            a[(i, k)] = lin.r[(i, j)];
+        }
+    }
+    householder_triangularize(&mut a, nf);
+    let dmax = (0..nf).map(|i| a[(i, i)].abs()).fold(0.0f64, f64::max);
+    if !(dmax > 0.0) || (0..nf).any(|i| a[(i, i)].abs() <= dmax * (nf as f64) * f64::EPSILON) {
+        return (None, nan);
+    }
+    // T⁻¹ (upper triangular) column by column.
+    let mut tinv = DMatrix::<f64>::zeros(nf, nf);
+    for c in 0..nf {
+        for i in (0..=c).rev() {
+            let mut s = if i == c { 1.0 } else { 0.0 };
+            for k in i + 1..=c {
+                s -= a[(i, k)] * tinv[(k, c)];
+            }
+            tinv[(i, c)] = s / a[(i, i)];
+        }
+    }
+    let s2 = lin.cost / (lin.n_obs - nf) as f64;
+    let cf = (&tinv * tinv.transpose()) * s2;
+    let mut cov = DMatrix::<f64>::zeros(p, p);
+    for (a_, &i) in free.iter().enumerate() {
+        for (b_, &j) in free.iter().enumerate() {
+            cov[(i, j)] = cf[(a_, b_)];
+        }
+    }
+    let stderr = (0..p).map(|j| cov[(j, j)].max(0.0).sqrt()).collect();
+    (Some(cov), stderr)
+}
