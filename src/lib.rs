@@ -2,3 +2,4 @@
 //! model of Li, Li, Li & Mba (2026). A library crate; the `pulsefit` binary is a thin CLI.
 
 pub mod records;
+pub mod spectrum;
