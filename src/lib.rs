@@ -4,4 +4,5 @@
 pub mod fit;
 pub mod model;
 pub mod records;
+pub mod spectrum;
 pub mod synth;
