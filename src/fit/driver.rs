@@ -1,0 +1,241 @@
+//! The fit of one record: start from the spectrum, Levenberg–Marquardt over growing windows
+//! (0.1 s → 0.4 → 1.6 → 6.4 → all: the error surface in f_r narrows as 1/T, so each window's
+//! optimum is inside the next one's basin), multi-start over the breakage-pulse angle,
+//! standard errors from the final Jacobian, canonical form.
+
+use std::collections::BTreeMap;
+use std::f64::consts::PI;
+use std::time::Instant;
+
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use super::lm::{levenberg_marquardt, LeastSquaresProblem, LmOptions};
+use super::problem::RecordProblem;
+use super::start::start_values;
+use crate::model::Model;
+
+/// Options of a fit.
+#[derive(Debug, Clone)]
+pub struct FitOptions {
+    /// Nominal shaft speed, Hz (a hint refined from the data).
+    pub f_r_hint: f64,
+    /// The hint is a tachometer measurement.
+    pub tach: bool,
+    /// Healthy reference: its mesh amplitudes a_h{m} are held (identifies g_d).
+    pub reference: Option<BTreeMap<String, f64>>,
+    /// Parameters held at given public values.
+    pub hold: BTreeMap<String, f64>,
+    /// Start from these public values instead of the spectrum (a previous fit).
+    pub from: Option<BTreeMap<String, f64>>,
+    /// Window lengths in seconds before the full record.
+    pub windows: Vec<f64>,
+    pub max_iter: usize,
+    /// Report progress on stderr.
+    pub progress: bool,
+}
+
+impl Default for FitOptions {
+    fn default() -> Self {
+        FitOptions {
+            f_r_hint: 17.5,
+            tach: false,
+            reference: None,
+            hold: BTreeMap::new(),
+            from: None,
+            windows: vec![0.1, 0.4, 1.6, 6.4],
+            max_iter: 200,
+            progress: false,
+        }
+    }
+}
+
+/// A fit's result, also the `fit` JSON object of INTERFACE.md.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct FitResult {
+    pub record: String,
+    pub model: Vec<String>,
+    pub backend: String,
+    pub n_samples: usize,
+    pub fs: f64,
+    /// Eq. 14, unit².
+    pub j: f64,
+    pub rel_error: f64,
+    pub params: BTreeMap<String, f64>,
+    pub stderr: BTreeMap<String, f64>,
+    #[serde(default)]
+    pub unit: String,
+    #[serde(default)]
+    pub teeth: u32,
+    #[serde(default)]
+    pub nl: usize,
+    #[serde(default)]
+    pub m: usize,
+    #[serde(default)]
+    pub n_free_params: usize,
+    #[serde(default)]
+    pub bic: f64,
+    #[serde(default)]
+    pub iterations: usize,
+    #[serde(default)]
+    pub converged: bool,
+    #[serde(default)]
+    pub seconds: f64,
+    #[serde(default)]
+    pub start: String,
+    #[serde(default)]
+    pub fixed: Vec<String>,
+    #[serde(default)]
+    pub warnings: Vec<String>,
+}
+
+/// Outcome with the internal parameter vector (for chaining fits).
+pub struct FitOutcome {
+    pub result: FitResult,
+    pub x: Vec<f64>,
+}
+
+/// BIC of a Gaussian least-squares fit: n ln(J/n) + k ln n.
+pub fn bic(j: f64, n: usize, k: usize) -> f64 {
+    let n = n as f64;
+    n * (j / n).ln() + k as f64 * n.ln()
+}
+
+/// Fit `model` to the samples `y` (f_s `fs`).
+pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> FitOutcome {
+    let t0 = Instant::now();
+    let p = model.n_params();
+    let mut x = model.defaults();
+    // Hold what the user or the reference fixes.
+    let mut hold = opts.hold.clone();
+    if let Some(r) = &opts.reference {
+        for (k, v) in r {
+            if k.starts_with("a_h") && model.params.index(k).is_some() {
+                hold.insert(k.clone(), *v);
+            }
+        }
+    }
+    for (k, v) in &hold {
+        if let Some(i) = model.params.index(k) {
+            model.params.specs[i].fixed = true;
+            x[i] = model.params.specs[i].to_internal(*v);
+        }
+    }
+    let start = match &opts.from {
+        Some(prev) => {
+            // Previous fit: its values where the model has them, the spectrum for the rest.
+            let info = start_values(model, y, fs, prev.get("f_r").copied().unwrap_or(opts.f_r_hint), true, &mut x);
+            let mut from = prev.clone();
+            from.retain(|k, _| !hold.contains_key(k));
+            model.params.set_from_public(&mut x, &from);
+            format!("previous fit (new parameters: {})", info.method)
+        }
+        None => start_values(model, y, fs, opts.f_r_hint, opts.tach, &mut x).method,
+    };
+    if let (Some(r), Some(ig)) = (&opts.reference, model.params.index("g_d")) {
+        // g_d start: measured mesh amplitudes against the reference ones (least squares).
+        let (mut num, mut den) = (0.0, 0.0);
+        let mut xx = x.clone();
+        let mut m2 = Model::new(&["rotation", "mesh"], model.config.clone()).expect("nominal model");
+        let _ = start_values(&m2, y, fs, x[model.i_fr], true, &mut xx);
+        let _ = &mut m2;
+        for (k, v) in r {
+            if let (true, Some(i)) = (k.starts_with("a_h"), m2.params.index(k)) {
+                num += xx[i] * v;
+                den += v * v;
+            }
+        }
+        if den > 0.0 {
+            x[ig] = num / den;
+        }
+    }
+    let lower = model.params.lower();
+    let upper = model.params.upper();
+    let fixed = model.params.fixed();
+    let lm = LmOptions { max_iter: opts.max_iter, lower: Some(lower), upper: Some(upper), fixed: Some(fixed), ftol: 1e-10, xtol: 1e-10, ..Default::default() };
+    let mut iterations = 0;
+    let mut windows: Vec<usize> = opts.windows.iter().map(|w| (w * fs) as usize).filter(|&n| n < y.len()).collect();
+    windows.push(y.len());
+    let pulse = model.params.index("theta_b").filter(|_| opts.from.is_none());
+    for (wi, &n) in windows.iter().enumerate() {
+        let prob = RecordProblem::new(model, &y[..n], fs);
+        if opts.progress {
+            eprint!("\rfit: window {}/{} ({:.1} s) ", wi + 1, windows.len(), n as f64 / fs);
+        }
+        if wi == 0 && pulse.is_some() {
+            // The pulse angle is not in the spectrum's start: multi-start over θ_b, κ_b.
+            let it = pulse.unwrap();
+            let ik = model.params.idx("kappa_b");
+            let starts: Vec<(f64, f64)> = (0..8).flat_map(|j| [(j as f64 * PI / 4.0, 4.0), (j as f64 * PI / 4.0, 16.0)]).collect();
+            let best = starts
+                .par_iter()
+                .map(|&(tb, kb)| {
+                    let mut xs = x.clone();
+                    xs[it] = tb;
+                    xs[ik] = kb;
+                    let r = levenberg_marquardt(&prob, &xs, &lm);
+                    (r.cost, r.x, r.iterations)
+                })
+                .min_by(|a, b| a.0.total_cmp(&b.0))
+                .unwrap();
+            x = best.1;
+            iterations += best.2;
+            continue;
+        }
+        let r = levenberg_marquardt(&prob, &x, &lm);
+        iterations += r.iterations;
+        x = r.x;
+    }
+    let prob = RecordProblem::new(model, y, fs);
+    let lin = prob.linearize(&x);
+    let j = lin.cost;
+    // Standard errors: s² (RᵀR)⁻¹ over the free parameters.
+    let free: Vec<usize> = (0..p).filter(|&i| !model.params.specs[i].fixed).collect();
+    let mut se = vec![0.0; p];
+    {
+        let rf = nalgebra::DMatrix::from_fn(free.len(), free.len(), |a, b| lin.r[(free[a], free[b])]);
+        let qr = rf.clone().qr();
+        let r2 = qr.r();
+        if let Some(rinv) = r2.clone().try_inverse() {
+            let s2 = j / (y.len() - free.len()).max(1) as f64;
+            let cov = &rinv * rinv.transpose() * s2;
+            for (a, &i) in free.iter().enumerate() {
+                se[i] = cov[(a, a)].max(0.0).sqrt();
+            }
+        } else {
+            free.iter().for_each(|&i| se[i] = f64::NAN);
+        }
+    }
+    model.canonicalize(&mut x);
+    let mean = y.iter().sum::<f64>() / y.len() as f64;
+    let var: f64 = y.iter().map(|v| (v - mean) * (v - mean)).sum();
+    let params = model.params.to_public_map(&x);
+    let stderr = model.params.specs.iter().zip(&x).zip(&se).map(|((s, &v), &e)| (s.name.clone(), s.stderr_public(v, e))).collect();
+    if opts.progress {
+        eprintln!("\rfit: done in {:.1} s, {} LM iterations          ", t0.elapsed().as_secs_f64(), iterations);
+    }
+    let result = FitResult {
+        record: String::new(),
+        model: model.effect_names(),
+        backend: "cpu".into(),
+        n_samples: y.len(),
+        fs,
+        j,
+        rel_error: j / var,
+        params,
+        stderr,
+        unit: "Pa".into(),
+        teeth: model.config.teeth,
+        nl: model.config.nl,
+        m: model.config.m,
+        n_free_params: free.len(),
+        bic: bic(j, y.len(), free.len()),
+        iterations,
+        converged: true,
+        seconds: t0.elapsed().as_secs_f64(),
+        start,
+        fixed: model.params.specs.iter().filter(|s| s.fixed).map(|s| s.name.clone()).collect(),
+        warnings: Vec::new(),
+    };
+    FitOutcome { result, x }
+}

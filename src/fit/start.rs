@@ -1,0 +1,120 @@
+//! Start values from the spectrum. The error surface in frequency is ~1/T wide, so a fit
+//! works only from a start this close: shaft speed refined from the data (or the
+//! tachometer), then every line's amplitude and phase by a joint least-squares projection,
+//! and the AM/FM indices from the first sidebands.
+
+
+use crate::model::Model;
+use crate::spectrum::{estimate_speed, lines_at};
+
+/// What the start was made from (reported in the fit output).
+#[derive(Debug, Clone)]
+pub struct StartInfo {
+    pub f_r: f64,
+    pub f_mesh: Option<f64>,
+    pub method: String,
+}
+
+#[derive(Clone, Copy)]
+struct C {
+    re: f64,
+    im: f64,
+}
+impl C {
+    fn polar(a: f64, p: f64) -> C {
+        C { re: a * p.cos(), im: a * p.sin() }
+    }
+    fn mul(self, o: C) -> C {
+        C { re: self.re * o.re - self.im * o.im, im: self.re * o.im + self.im * o.re }
+    }
+    fn conj(self) -> C {
+        C { re: self.re, im: -self.im }
+    }
+    fn arg(self) -> f64 {
+        self.im.atan2(self.re)
+    }
+}
+
+/// Fill `x` (internal values; already holding defaults) with start values for `y`.
+/// `f_r_hint`: nominal speed (Hz) or the tachometer's; `tach` says the hint is a measurement.
+pub fn start_values(model: &Model, y: &[f64], fs: f64, f_r_hint: f64, tach: bool, x: &mut [f64]) -> StartInfo {
+    let cfg = &model.config;
+    let z = cfg.teeth as f64;
+    let p = &model.params;
+    let set = |x: &mut [f64], name: &str, v: f64| {
+        if let Some(i) = p.index(name) {
+            if !p.specs[i].fixed {
+                x[i] = p.specs[i].to_internal(v);
+            }
+        }
+    };
+    let est = estimate_speed(y, fs, f_r_hint, Some(cfg.teeth), cfg.nl);
+    let (f_r, method) = if tach {
+        // The tachometer gives the mean speed; the spectrum refines it (the fit needs ~1e-4 Hz).
+        if (est.f_r - f_r_hint).abs() < 0.01 * f_r_hint {
+            (est.f_r, format!("tachometer {f_r_hint:.5} Hz refined by spectrum: {}", est.method))
+        } else {
+            (f_r_hint, "tachometer".to_string())
+        }
+    } else {
+        (est.f_r, est.method.clone())
+    };
+    x[model.i_fr] = f_r;
+    let mean = y.iter().sum::<f64>() / y.len().max(1) as f64;
+    x[model.i_c0] = mean;
+    let mut s = 0.0;
+    if model.has("breakage_shift") {
+        if let Some(fm) = est.f_mesh {
+            s = (fm - z * f_r).max(0.0);
+        }
+        set(x, "k_m", s * s);
+    }
+    let f_mesh = z * f_r + s;
+    // Joint projection on every line the model has (close lines do not leak into each other).
+    let mut freqs = Vec::new();
+    let nl = if model.has("rotation") { cfg.nl } else { 0 };
+    for n in 1..=nl {
+        freqs.push(n as f64 * f_r);
+    }
+    let orders: Vec<usize> = (1..=cfg.m_total()).filter(|m| p.index(&format!("a_h{m}")).is_some()).collect();
+    let nyq = 0.5 * fs * 0.98;
+    let orders: Vec<usize> = orders.into_iter().filter(|&m| m as f64 * f_mesh + f_r < nyq).collect();
+    for &m in &orders {
+        let fm = m as f64 * f_mesh;
+        freqs.extend([fm, fm + f_r, fm - f_r]);
+    }
+    let lines = lines_at(y, fs, &freqs);
+    for n in 1..=nl {
+        let l = lines[n - 1];
+        set(x, &format!("a_l{n}"), l.amplitude);
+        set(x, &format!("psi{n}"), l.phase);
+    }
+    let gain = p.index("g_d").map(|i| x[i]).unwrap_or(1.0);
+    let mut us = Vec::new();
+    let mut acc = C { re: 0.0, im: 0.0 };
+    for (j, &m) in orders.iter().enumerate() {
+        let (c, up, lo) = (lines[nl + 3 * j], lines[nl + 3 * j + 1], lines[nl + 3 * j + 2]);
+        set(x, &format!("a_h{m}"), c.amplitude / gain);
+        set(x, &format!("zeta{m}"), c.phase);
+        let rot = C::polar(1.0, -c.phase);
+        let u = C::polar(up.amplitude, up.phase).mul(rot);
+        let l = C::polar(lo.amplitude, lo.phase).mul(rot);
+        acc = C { re: acc.re + u.mul(l.conj()).re, im: acc.im + u.mul(l.conj()).im };
+        us.push((m, c.amplitude, u));
+    }
+    // u_m = e^{iφ} (a_m − i A_m β_m)/2, l_m = e^{−iφ}(…): φ = arg Σ u conj(l) / 2.
+    let phi = 0.5 * acc.arg();
+    if p.index("phi").is_some() && (model.has("mesh_am") || model.has("mesh_fm")) {
+        set(x, "phi", phi);
+        for (m, a, u) in us {
+            let w = u.mul(C::polar(1.0, -phi));
+            if model.has("mesh_am") {
+                set(x, &format!("am{m}"), 2.0 * w.re);
+            }
+            if model.has("mesh_fm") && a > 0.0 {
+                set(x, &format!("beta{m}"), -2.0 * w.im / a);
+            }
+        }
+    }
+    StartInfo { f_r, f_mesh: est.f_mesh, method }
+}
