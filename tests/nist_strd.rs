@@ -363,7 +363,9 @@ fn min_lre(x: &[f64], c: &[f64]) -> f64 {
 
 /// The "best solver" protocol: tight tolerances, many iterations.
 fn tight() -> LmOptions {
-    LmOptions { max_iter: 20_000, ftol: 1e-15, xtol: 1e-15, gtol: 0.0, lambda0: std::env::var("LAM0").map(|v| v.parse().unwrap()).unwrap_or(1e-3), ..LmOptions::default() }
+    // ftol = 0 means "at machine precision" (the solver clamps it to ε); with ftol = 1e-15 all
+    // 54 pairs still pass, but ENSO start 1 stops at 6.6 digits instead of 8.
+    LmOptions { max_iter: 20_000, ftol: 0.0, xtol: 1e-15, gtol: 0.0, ..LmOptions::default() }
 }
 
 /// Known-hard (problem, start) pairs allowed below LRE 6, each with the reason. Keep empty
@@ -448,7 +450,7 @@ fn jacobians_match_fd() {
                 let mut tmp = vec![0.0; p];
                 model(b, x, &mut g);
                 for k in 0..p {
-                    let h = 1e-6 * b[k].abs().max(1e-3);
+                    let h = if b[k] != 0.0 { 1e-6 * b[k].abs() } else { 1e-8 };
                     let mut bp = b.clone();
                     let mut bm = b.clone();
                     bp[k] += h;

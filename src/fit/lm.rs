@@ -11,12 +11,21 @@
 //! `Σ r²` (no factor ½).
 //!
 //! # Algorithm
-//! MINPACK-style LM with Marquardt column scaling `D = max-so-far column norms of J` (= of
-//! `R`) and Nielsen's adaptive damping: on a successful step (gain ratio ρ > 1e-4)
-//! `λ *= max(1/3, 1 − (2ρ − 1)³)`, `ν = 2`; on a failed one `λ *= ν, ν *= 2`. Each step solves
-//! `[R; √λ D] δ = [−Qᵀr; 0]` by Householder QR (never the normal equations). Bounds: the trial
-//! point is projected onto the box, and a parameter sitting on a bound with the gradient
-//! pushing outward is held fixed for that step. A non-finite trial cost is a failed step.
+//! MINPACK `lmder`-style LM: Marquardt column scaling `D = max-so-far column norms of J`
+//! (= of `R`), a trust region `‖Dδ‖ ≤ Δ` (initial `Δ = 10·‖Dx₀‖`) and, inside it, the damping
+//! `λ` found by MINPACK's `lmpar` (Newton iteration on `‖Dδ(λ)‖ = Δ`; `λ = 0`, Gauss–Newton,
+//! when that step fits). Each step solves `[R; √λ D] δ = [−Qᵀr; 0]` by Householder QR (never
+//! the normal equations). Gain ratio ρ = actual / predicted reduction: ρ < 0.25 shrinks `Δ`
+//! (down to ×0.1, cubic-interpolated), ρ > 0.75 sets `Δ = 2‖Dδ‖`; ρ ≥ 1e-4 accepts. A step whose
+//! predicted and actual relative reductions are both below rounding (64ε) is also accepted, so
+//! the last Gauss–Newton steps are not lost to cost noise. A non-finite trial cost is a failed
+//! step (Δ ×0.1). Bounds: the trial point is projected onto the box, and a parameter sitting on
+//! a bound with the gradient pushing outward is held fixed for that step.
+//!
+//! # Convergence (MINPACK)
+//! - ftol: actual and predicted relative reductions of Σr² both ≤ ftol (ftol < ε counts as ε);
+//! - xtol: `Δ ≤ xtol·‖Dx‖` (xtol < ε counts as ε);
+//! - gtol: `max_j |(Jᵀr)_j| / (‖J_j‖‖r‖) ≤ gtol` (always stops at ≤ ε), or a zero residual.
 
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
@@ -150,15 +159,17 @@ pub trait LeastSquaresProblem: Sync {
 /// Solver options.
 #[derive(Clone, Debug)]
 pub struct LmOptions {
-    /// Maximum number of LM iterations; one iteration = one damped solve + one trial cost.
+    /// Maximum number of LM iterations; one iteration = one damped solve + one trial cost
+    /// (accepted or not).
     pub max_iter: usize,
     /// Stop when both the actual and the predicted relative cost reduction are ≤ ftol.
     pub ftol: f64,
-    /// Stop when the scaled step `‖Dδ‖ ≤ xtol·‖Dx‖`.
+    /// Stop when the trust radius (≥ the scaled step) `Δ ≤ xtol·‖Dx‖`.
     pub xtol: f64,
     /// Stop when `max_j |(Jᵀr)_j| / (‖J_j‖ ‖r‖) ≤ gtol` (cosine of residual and columns).
     pub gtol: f64,
-    /// Initial damping, relative to `D²` (dimensionless).
+    /// Initial guess for the damping `λ` (relative to `D²`) handed to the first trust-region
+    /// solve; only used when the Gauss–Newton step does not fit the initial region.
     pub lambda0: f64,
     /// Lower bounds (length P); `-∞` for none.
     pub lower: Option<Vec<f64>>,
@@ -206,8 +217,12 @@ pub struct LmResult {
     pub stderr: Vec<f64>,
 }
 
-/// MINPACK's initial step bound factor.
-const TR_FACTOR: f64 = 100.0;
+/// Initial trust radius `Δ₀ = TR_FACTOR·‖D x₀‖`. MINPACK recommends 100; 10 keeps the first
+/// step from jumping onto a flat plateau (BoxBOD start 1 at 100 lands on b2 ≈ 111, where
+/// `∂r/∂b2 = 0` to machine precision, and never leaves) and cost nothing elsewhere on NIST StRD.
+const TR_FACTOR: f64 = 10.0;
+/// Relative cost change below which two costs cannot be ranked (rounding of Σr²).
+const COST_NOISE: f64 = 64.0 * f64::EPSILON;
 
 /// Minimize `Σ r(x)²` from `x0` with Levenberg–Marquardt. See the module docs.
 ///
@@ -345,9 +360,6 @@ pub fn levenberg_marquardt<P: LeastSquaresProblem>(
             let cost_old = lin.cost;
             let ct = problem.cost(&xt);
             evals += 1;
-            if std::env::var_os("LM_TRACE").is_some() {
-                eprintln!("it {iter} cost {cost_old:.6e} par {par:.3e} delta {delta:.3e} x {x:?} ct {ct:.6e}");
-            }
             // Relative reductions (of Σr²), as in MINPACK.
             let fnorm = cost_old.sqrt();
             let fnorm1 = if ct.is_finite() { ct.sqrt() } else { f64::INFINITY };
@@ -381,7 +393,11 @@ pub fn levenberg_marquardt<P: LeastSquaresProblem>(
                 par *= 0.5;
             }
 
-            let accepted = ratio >= 1e-4 && ct.is_finite();
+            // A step whose predicted and actual reductions are both at the rounding level of
+            // the cost cannot be ranked by cost; near a minimum it is a Gauss–Newton polish step,
+            // so take it (the cost cannot rise by more than rounding).
+            let at_noise = ct.is_finite() && prered <= COST_NOISE && actred.abs() <= COST_NOISE;
+            let accepted = ct.is_finite() && (ratio >= 1e-4 || at_noise);
             if accepted {
                 let new_lin = problem.linearize(&xt);
                 evals += 1;
