@@ -552,3 +552,38 @@ fn one() {
     let (row, res) = run_one(&ds, model, log_y, start.parse().unwrap());
     println!("{name} start {start}: LRE {:.2} iters {} reason {} x {:?} cost {:e} (cert {:e})", row.lre_x, row.iters, row.reason, res.x, res.cost, ds.cert_rss);
 }
+
+/// Masks, bounds, no free parameters, NaN regions.
+#[test]
+fn fixed_bounds_and_edge_cases() {
+    let &(_, model, _) = PROBLEMS.iter().find(|p| p.0 == "Misra1a").unwrap();
+    let ds = load("Misra1a");
+    let prob = Nist::new(&ds, model, false);
+    // b1 fixed at its certified value: b2 goes to the certified one, b1 does not move.
+    let o = LmOptions { fixed: Some(vec![true, false]), ..tight() };
+    let res = levenberg_marquardt(&prob, &[ds.cert[0], ds.start1[1]], &o);
+    assert_eq!(res.x[0], ds.cert[0]);
+    assert!(lre(res.x[1], ds.cert[1]) > 6.0, "{res:?}");
+    assert_eq!(res.stderr[0], 0.0);
+    assert!(res.stderr[1] > 0.0);
+    // Lower bound on b2 above its optimum: ends on the bound, b1 at its profile optimum.
+    let lb = 1.1 * ds.cert[1];
+    let o = LmOptions { lower: Some(vec![f64::NEG_INFINITY, lb]), ..tight() };
+    let res = levenberg_marquardt(&prob, &ds.start1, &o);
+    assert!(res.converged, "{res:?}");
+    assert_eq!(res.x[1], lb);
+    let o = LmOptions { fixed: Some(vec![false, true]), ..tight() };
+    let prof = levenberg_marquardt(&prob, &[ds.start1[0], lb], &o);
+    assert!(lre(res.x[0], prof.x[0]) > 8.0, "{res:?} vs {prof:?}");
+    // Nothing free.
+    let o = LmOptions { fixed: Some(vec![true, true]), ..tight() };
+    let res = levenberg_marquardt(&prob, &ds.start1, &o);
+    assert!(res.converged && res.x == ds.start1 && res.iterations == 0);
+    // Bennett5 is NaN for b2 + x < 0 … start where big steps hit NaN: must still converge.
+    let &(_, model, _) = PROBLEMS.iter().find(|p| p.0 == "Bennett5").unwrap();
+    let ds = load("Bennett5");
+    let prob = Nist::new(&ds, model, false);
+    assert!(prob.cost(&[ds.start1[0], -100.0, ds.start1[2]]).is_nan());
+    let res = levenberg_marquardt(&prob, &ds.start1, &tight());
+    assert!(res.converged && res.cost.is_finite());
+}

@@ -27,6 +27,9 @@
 //! - xtol: `Δ ≤ xtol·‖Dx‖` (xtol < ε counts as ε);
 //! - gtol: `max_j |(Jᵀr)_j| / (‖J_j‖‖r‖) ≤ gtol` (always stops at ≤ ε), or a zero residual.
 
+// `!(a > b)` is used on purpose: it is true for NaN.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
 
