@@ -363,7 +363,9 @@ fn min_lre(x: &[f64], c: &[f64]) -> f64 {
 
 /// The "best solver" protocol: tight tolerances, many iterations.
 fn tight() -> LmOptions {
-    LmOptions { max_iter: 20_000, ftol: 1e-15, xtol: 1e-15, gtol: 0.0, lambda0: std::env::var("LAM0").map(|v| v.parse().unwrap()).unwrap_or(1e-3), ..LmOptions::default() }
+    // ftol = 0 means "at machine precision" (the solver clamps it to ε); with ftol = 1e-15 all
+    // 54 pairs still pass, but ENSO start 1 stops at 6.6 digits instead of 8.
+    LmOptions { max_iter: 20_000, ftol: 0.0, xtol: 1e-15, gtol: 0.0, ..LmOptions::default() }
 }
 
 /// Known-hard (problem, start) pairs allowed below LRE 6, each with the reason. Keep empty
@@ -448,7 +450,7 @@ fn jacobians_match_fd() {
                 let mut tmp = vec![0.0; p];
                 model(b, x, &mut g);
                 for k in 0..p {
-                    let h = 1e-6 * b[k].abs().max(1e-3);
+                    let h = if b[k] != 0.0 { 1e-6 * b[k].abs() } else { 1e-8 };
                     let mut bp = b.clone();
                     let mut bm = b.clone();
                     bp[k] += h;
@@ -549,4 +551,39 @@ fn one() {
     let ds = load(name);
     let (row, res) = run_one(&ds, model, log_y, start.parse().unwrap());
     println!("{name} start {start}: LRE {:.2} iters {} reason {} x {:?} cost {:e} (cert {:e})", row.lre_x, row.iters, row.reason, res.x, res.cost, ds.cert_rss);
+}
+
+/// Masks, bounds, no free parameters, NaN regions.
+#[test]
+fn fixed_bounds_and_edge_cases() {
+    let &(_, model, _) = PROBLEMS.iter().find(|p| p.0 == "Misra1a").unwrap();
+    let ds = load("Misra1a");
+    let prob = Nist::new(&ds, model, false);
+    // b1 fixed at its certified value: b2 goes to the certified one, b1 does not move.
+    let o = LmOptions { fixed: Some(vec![true, false]), ..tight() };
+    let res = levenberg_marquardt(&prob, &[ds.cert[0], ds.start1[1]], &o);
+    assert_eq!(res.x[0], ds.cert[0]);
+    assert!(lre(res.x[1], ds.cert[1]) > 6.0, "{res:?}");
+    assert_eq!(res.stderr[0], 0.0);
+    assert!(res.stderr[1] > 0.0);
+    // Lower bound on b2 above its optimum: ends on the bound, b1 at its profile optimum.
+    let lb = 1.1 * ds.cert[1];
+    let o = LmOptions { lower: Some(vec![f64::NEG_INFINITY, lb]), ..tight() };
+    let res = levenberg_marquardt(&prob, &ds.start1, &o);
+    assert!(res.converged, "{res:?}");
+    assert_eq!(res.x[1], lb);
+    let o = LmOptions { fixed: Some(vec![false, true]), ..tight() };
+    let prof = levenberg_marquardt(&prob, &[ds.start1[0], lb], &o);
+    assert!(lre(res.x[0], prof.x[0]) > 8.0, "{res:?} vs {prof:?}");
+    // Nothing free.
+    let o = LmOptions { fixed: Some(vec![true, true]), ..tight() };
+    let res = levenberg_marquardt(&prob, &ds.start1, &o);
+    assert!(res.converged && res.x == ds.start1 && res.iterations == 0);
+    // Bennett5 is NaN for b2 + x < 0 … start where big steps hit NaN: must still converge.
+    let &(_, model, _) = PROBLEMS.iter().find(|p| p.0 == "Bennett5").unwrap();
+    let ds = load("Bennett5");
+    let prob = Nist::new(&ds, model, false);
+    assert!(prob.cost(&[ds.start1[0], -100.0, ds.start1[2]]).is_nan());
+    let res = levenberg_marquardt(&prob, &ds.start1, &tight());
+    assert!(res.converged && res.cost.is_finite());
 }
