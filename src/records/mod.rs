@@ -2,7 +2,40 @@
 //! `.wav`, headerless `.txt`/`.dat` columns (any of them `.gz`), the sidecar `.toml`, unit
 //! conversion to SI, validation of the samples and the tachometer channel.
 //!
-//! (Interface fixed here; the implementation lands in this module's files.)
+//! Loading rules (`load`):
+//! - flags (`LoadOptions`) win over the sidecar (`run1.npy` → `run1.toml`); unknown sidecar
+//!   keys are warnings in `Record.warnings`, not errors;
+//! - unit: flag, else sidecar, else the csv header (`pressure_pa` → Pa; `pressure` needs a
+//!   unit, else error), else Pa. Pressure units are converted to Pa, others are kept;
+//! - f_s: flag, else what the file gives (`time_s` column, wav header), else the sidecar;
+//!   none → error naming the missing value;
+//! - wav: float samples are taken as they are; integer samples are normalised to full
+//!   scale 1.0 and multiplied by `scale` (in the record's unit), which is required when the
+//!   unit is a pressure unit (error otherwise); for other units it defaults to 1;
+//! - every failure is a `RecordError` whose `Display` is one line starting with the file.
+//!
+//! Files: `error.rs` (errors), `units.rs` (`Unit`), `format.rs` (extension, gzip),
+//! `npy.rs`, `text.rs`, `wav.rs` (formats), `sidecar.rs`, `validate.rs`, `tach.rs`,
+//! `load.rs` (`load`, writers).
+
+mod error;
+mod format;
+mod load;
+mod npy;
+mod sidecar;
+mod tach;
+mod text;
+mod units;
+mod validate;
+mod wav;
+
+pub use error::RecordError;
+pub use format::{detect as detect_format, Format};
+pub use load::{load, write_npy_f64, write_record, LoadOptions};
+pub use sidecar::{parse_sidecar, read_sidecar, read_sidecar_with_warnings, sidecar_path, write_sidecar};
+pub use tach::{rising_edges, tach_levels, tach_speed};
+pub use units::PA_PER_PSI;
+pub use validate::{check_finite, check_len, clipping_warnings, fs_from_time, CLIP_FRACTION, CLIP_RUN, TIME_TOL};
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;

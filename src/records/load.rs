@@ -1,0 +1,279 @@
+//! `load`: one record from any supported file, with its sidecar merged under the flags;
+//! unit resolution and conversion to SI, f_s resolution, validation, clipping warnings and the
+//! tachometer speed. Also the writers `write_record` and `write_npy_f64`.
+
+use std::path::Path;
+
+use super::format::{self, Format};
+use super::sidecar::{read_sidecar_with_warnings, sidecar_path};
+use super::{npy, tach, text, validate, wav};
+use super::{Record, RecordError, Sidecar, Unit};
+
+/// Flags given for a record; each wins over the sidecar's value. `Default` is all unset.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct LoadOptions {
+    /// Sampling rate, Hz.
+    pub fs: Option<f64>,
+    /// Nominal shaft speed, rev/min.
+    pub rpm: Option<f64>,
+    pub teeth: Option<u32>,
+    /// Unit name (see `Unit::parse`).
+    pub unit: Option<String>,
+    /// 0-based signal column (text formats) or channel (wav).
+    pub column: Option<usize>,
+    /// 0-based tachometer column (text) or channel (wav).
+    pub tach_column: Option<usize>,
+    pub tach_ppr: Option<u32>,
+    /// wav: the record's unit per wav unit (integer formats: full scale = 1.0). Required for
+    /// integer wav in a pressure unit; 1 otherwise.
+    pub scale: Option<f64>,
+}
+
+fn sc_name(path: &Path) -> String {
+    sidecar_path(path).file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default()
+}
+
+fn missing(path: &Path, what: &'static str, flag: &str, key: &str) -> RecordError {
+    RecordError::Missing {
+        path: path.to_path_buf(),
+        what,
+        hint: format!("pass {flag} or add {key} to {}", sc_name(path)),
+    }
+}
+
+/// Load a record. See the module docs of `records` for the rules.
+pub fn load(path: &Path, opts: &LoadOptions) -> Result<Record, RecordError> {
+    if !path.exists() {
+        return Err(RecordError::NotFound { path: path.to_path_buf() });
+    }
+    let (fmt, gz) = format::detect(path)?;
+    let mut warnings = Vec::new();
+    let sc: Sidecar = match read_sidecar_with_warnings(path)? {
+        Some((s, w)) => {
+            warnings.extend(w);
+            s
+        }
+        None => Sidecar::default(),
+    };
+
+    // Flags over sidecar.
+    let column = opts.column.or(sc.column);
+    let tach_column = opts.tach_column.or(sc.tach_column);
+    let tach_ppr = opts.tach_ppr.or(sc.tach_ppr);
+    let scale = opts.scale.or(sc.scale);
+    let fs_given = opts.fs.or(sc.fs);
+    let unit_given: Option<Unit> = match (&opts.unit, &sc.unit) {
+        (Some(u), _) => Some(Unit::parse(u).map_err(|e| e.with_path(path))?),
+        (None, Some(u)) => Some(Unit::parse(u).map_err(|e| e.with_path(&sidecar_path(path)))?),
+        (None, None) => None,
+    };
+    if tach_column.is_some() && tach_ppr.is_none() {
+        return Err(missing(path, "tach pulses per revolution", "--tach-ppr", "tach_ppr"));
+    }
+
+    let bytes = format::read_bytes(path, gz)?;
+
+    // Per format: the signal, the tach channel, an f_s the file itself gives, a default unit.
+    let mut signal: Vec<f64>;
+    let mut tach_sig: Option<Vec<f64>> = None;
+    let mut fs_file: Option<(f64, &'static str)> = None;
+    let unit: Unit;
+    match fmt {
+        Format::Npy => {
+            if let Some(c) = column.filter(|&c| c != 0) {
+                return Err(RecordError::Column {
+                    path: path.to_path_buf(),
+                    msg: format!("column {c} requested but an npy record holds one column"),
+                });
+            }
+            if let Some(c) = tach_column {
+                return Err(RecordError::Column {
+                    path: path.to_path_buf(),
+                    msg: format!("tach column {c} requested but an npy record holds one column"),
+                });
+            }
+            signal = npy::parse(path, &bytes, &mut warnings)?;
+            unit = unit_given.unwrap_or(Unit::Pa);
+        }
+        Format::Csv | Format::Text => {
+            let d = text::parse(path, &bytes, &text::TextSpec { column, tach_column })?;
+            signal = d.signal;
+            tach_sig = d.tach;
+            if let Some(t) = &d.time {
+                fs_file = Some((validate::fs_from_time(path, t)?, "the time_s column"));
+            }
+            unit = match (d.signal_name.as_deref(), unit_given) {
+                (Some("pressure"), None) => {
+                    return Err(RecordError::Missing {
+                        path: path.to_path_buf(),
+                        what: "unit",
+                        hint: format!(
+                            "column \"pressure\" has no unit: pass --unit (Pa, kPa, MPa, bar, psi, …) or add unit to {}",
+                            sc_name(path)
+                        ),
+                    })
+                }
+                (Some("pressure_pa"), Some(u)) if u != Unit::Pa => {
+                    warnings.push(format!(
+                        "{}: column is pressure_pa but the unit given is {u}: using {u}",
+                        path.display()
+                    ));
+                    u
+                }
+                (_, Some(u)) => u,
+                (_, None) => Unit::Pa,
+            };
+        }
+        Format::Wav => {
+            let w = wav::parse(path, &bytes, column, tach_column)?;
+            signal = w.signal;
+            tach_sig = w.tach;
+            fs_file = Some((w.fs, "the wav header"));
+            unit = unit_given.unwrap_or(Unit::Pa);
+            let s = match scale {
+                Some(s) => s,
+                None if w.is_float => 1.0,
+                None if unit.is_pressure() => {
+                    return Err(RecordError::Missing {
+                        path: path.to_path_buf(),
+                        what: "scale",
+                        hint: format!(
+                            "{}-bit integer wav in {unit}: pass --scale ({unit} at full scale) or add scale to {}",
+                            w.bits,
+                            sc_name(path)
+                        ),
+                    })
+                }
+                None => {
+                    if unit != Unit::Raw {
+                        warnings.push(format!(
+                            "{}: integer wav without --scale: full scale taken as 1 {unit}",
+                            path.display()
+                        ));
+                    }
+                    1.0
+                }
+            };
+            if !(s.is_finite() && s != 0.0) {
+                return Err(RecordError::Invalid {
+                    path: path.to_path_buf(),
+                    what: "scale",
+                    msg: format!("{s} (must be finite and non-zero)"),
+                });
+            }
+            if s != 1.0 {
+                signal.iter_mut().for_each(|x| *x *= s);
+            }
+        }
+    }
+
+    validate::check_len(path, signal.len())?;
+    validate::check_finite(path, &signal, None)?;
+    if let Some(t) = &tach_sig {
+        validate::check_finite(path, t, Some("tach column"))?;
+    }
+
+    // f_s: flag > file > sidecar, with warnings where they disagree.
+    let fs = match (opts.fs, fs_file, sc.fs) {
+        (Some(f), Some((ff, src)), _) => {
+            if (f - ff).abs() > 1e-6 * ff {
+                warnings.push(format!("{}: --fs {f} overrides {ff} Hz from {src}", path.display()));
+            }
+            f
+        }
+        (Some(f), None, _) => f,
+        (None, Some((ff, src)), Some(s)) => {
+            if (s - ff).abs() > 1e-6 * ff {
+                warnings.push(format!(
+                    "{}: fs {s} in {} ignored: {src} gives {ff} Hz",
+                    path.display(),
+                    sc_name(path)
+                ));
+            }
+            ff
+        }
+        (None, Some((ff, _)), None) => ff,
+        (None, None, _) => fs_given.ok_or_else(|| missing(path, "sampling rate", "--fs", "fs"))?,
+    };
+    if !(fs.is_finite() && fs > 0.0) {
+        return Err(RecordError::Invalid {
+            path: path.to_path_buf(),
+            what: "sampling rate",
+            msg: format!("{fs} Hz (must be positive)"),
+        });
+    }
+
+    warnings.extend(validate::clipping_warnings(path, &signal, unit, sc.range_min, sc.range_max));
+
+    let k = unit.to_si_factor();
+    if k != 1.0 {
+        signal.iter_mut().for_each(|x| *x *= k);
+    }
+
+    let tach = match (tach_sig, tach_ppr) {
+        (Some(t), Some(ppr)) => Some(tach::tach_speed(&t, fs, ppr).map_err(|e| e.with_path(path))?),
+        _ => None,
+    };
+
+    Ok(Record {
+        path: path.to_path_buf(),
+        samples: signal,
+        fs,
+        unit: unit.si(),
+        rpm: opts.rpm.or(sc.rpm),
+        teeth: opts.teeth.or(sc.teeth),
+        tach,
+        truth: sc.truth,
+        warnings,
+    })
+}
+
+fn check_write(path: &Path, samples: &[f64], fs: f64) -> Result<(), RecordError> {
+    validate::check_finite(path, samples, None)?;
+    if !(fs.is_finite() && fs > 0.0) {
+        return Err(RecordError::Invalid {
+            path: path.to_path_buf(),
+            what: "sampling rate",
+            msg: format!("{fs} Hz (must be positive)"),
+        });
+    }
+    Ok(())
+}
+
+/// Write a record, format by extension (a trailing `.gz` compresses it):
+/// `.npy` float32; `.csv` `time_s,pressure_pa` (unit Pa) or `time_s,pressure` (other units);
+/// `.wav` mono 32-bit float, values in `unit` (fs must be a whole number of Hz);
+/// `.txt`/`.dat` one value per line (fs and unit then belong in the sidecar).
+/// `samples` are in `unit`; nothing is converted. No sidecar is written.
+pub fn write_record(path: &Path, samples: &[f64], fs: f64, unit: Unit) -> Result<(), RecordError> {
+    let (fmt, gz) = format::detect(path)?;
+    check_write(path, samples, fs)?;
+    let bytes = match fmt {
+        Format::Npy => npy::encode_f32(samples),
+        Format::Csv => text::encode_csv(samples, fs, unit == Unit::Pa),
+        Format::Wav => wav::encode_f32(path, samples, fs)?,
+        Format::Text => {
+            let mut s = String::with_capacity(samples.len() * 24);
+            for x in samples {
+                s.push_str(&x.to_string());
+                s.push('\n');
+            }
+            s.into_bytes()
+        }
+    };
+    format::write_bytes(path, bytes, gz)
+}
+
+/// Write a float64 `.npy` (`.npy.gz` compresses it).
+pub fn write_npy_f64(path: &Path, samples: &[f64]) -> Result<(), RecordError> {
+    let (fmt, gz) = format::detect(path)?;
+    if fmt != Format::Npy {
+        return Err(RecordError::Invalid {
+            path: path.to_path_buf(),
+            what: "file name",
+            msg: "write_npy_f64 writes .npy or .npy.gz".into(),
+        });
+    }
+    validate::check_finite(path, samples, None)?;
+    format::write_bytes(path, npy::encode_f64(samples), gz)
+}

@@ -1,0 +1,211 @@
+//! Delimited text: `.csv` (with or without a header row), `.txt` and `.dat` columns. Fields are
+//! split by `,`, `;` or whitespace (tabs and runs of spaces), detected from the first data
+//! line; CRLF endings, a UTF-8 BOM, blank lines and `#`/`%` comment lines are tolerated.
+//! Only the columns that are needed are parsed (no per-cell allocation); every row's width is
+//! still checked. Also the `.csv` writer.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use super::RecordError;
+
+/// Which columns to take.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct TextSpec {
+    pub column: Option<usize>,
+    pub tach_column: Option<usize>,
+}
+
+/// What a text record holds.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct TextData {
+    pub signal: Vec<f64>,
+    pub tach: Option<Vec<f64>>,
+    pub time: Option<Vec<f64>>,
+    /// Header name of the signal column, lower-cased (None without a header).
+    pub signal_name: Option<String>,
+}
+
+#[derive(Clone, Copy, PartialEq, Debug)]
+enum Delim {
+    Whitespace,
+    Char(char),
+}
+
+fn col_err(path: &Path, msg: impl Into<String>) -> RecordError {
+    RecordError::Column { path: path.to_path_buf(), msg: msg.into() }
+}
+
+/// Call `f(index, cell)` for each field of `line`; returns the number of fields.
+#[inline]
+fn for_each_field<'a>(
+    line: &'a str,
+    delim: Delim,
+    mut f: impl FnMut(usize, &'a str) -> Result<(), RecordError>,
+) -> Result<usize, RecordError> {
+    let mut n = 0;
+    match delim {
+        Delim::Whitespace => {
+            for c in line.split_ascii_whitespace() {
+                f(n, c)?;
+                n += 1;
+            }
+        }
+        Delim::Char(d) => {
+            for c in line.split(d) {
+                f(n, c.trim())?;
+                n += 1;
+            }
+        }
+    }
+    Ok(n)
+}
+
+fn is_skipped(line: &str) -> bool {
+    line.is_empty() || line.starts_with('#') || line.starts_with('%')
+}
+
+/// Parse delimited text already in memory.
+pub(crate) fn parse(path: &Path, bytes: &[u8], spec: &TextSpec) -> Result<TextData, RecordError> {
+    let text = std::str::from_utf8(bytes).map_err(|e| RecordError::Invalid {
+        path: path.to_path_buf(),
+        what: "text",
+        msg: format!("not UTF-8 text (byte {})", e.valid_up_to()),
+    })?;
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
+
+    let mut lines = text.split('\n').enumerate().map(|(i, l)| (i + 1, l.trim()));
+
+    // First content line: delimiter, width, header or data.
+    let (first_no, first) = loop {
+        match lines.next() {
+            None => return Err(RecordError::TooShort { path: path.to_path_buf(), n: 0 }),
+            Some((_, l)) if is_skipped(l) => continue,
+            Some(x) => break x,
+        }
+    };
+    let delim = if first.contains(',') {
+        Delim::Char(',')
+    } else if first.contains(';') {
+        Delim::Char(';')
+    } else {
+        Delim::Whitespace
+    };
+    let mut first_cells: Vec<&str> = Vec::new();
+    for_each_field(first, delim, |_, c| {
+        first_cells.push(c);
+        Ok(())
+    })?;
+    let ncols = first_cells.len();
+    let is_header = first_cells.iter().all(|c| c.parse::<f64>().is_err());
+    let names: Option<Vec<String>> = is_header.then(|| {
+        first_cells
+            .iter()
+            .map(|c| c.trim_matches(|ch| ch == '"' || ch == '\'').trim().to_ascii_lowercase())
+            .collect()
+    });
+
+    let find = |name: &str| names.as_ref().and_then(|n| n.iter().position(|x| x == name));
+    let time_idx = find("time_s");
+    let signal = match spec.column {
+        Some(c) => c,
+        None => {
+            if let Some(i) = find("pressure_pa").or_else(|| find("pressure")) {
+                i
+            } else if ncols == 1 {
+                0
+            } else if ncols == 2 && time_idx.is_some() {
+                1 - time_idx.unwrap()
+            } else if let Some(n) = &names {
+                return Err(col_err(
+                    path,
+                    format!(
+                        "no pressure_pa or pressure column (header: {}): pass --column N (0-based)",
+                        n.join(", ")
+                    ),
+                ));
+            } else {
+                return Err(col_err(
+                    path,
+                    format!("{ncols} columns and no header: pass --column N (0-based) to choose the signal"),
+                ));
+            }
+        }
+    };
+    for (what, idx) in [("signal", Some(signal)), ("tach", spec.tach_column)] {
+        if let Some(i) = idx {
+            if i >= ncols {
+                return Err(col_err(
+                    path,
+                    format!("{what} column {i} requested but line {first_no} has only {ncols} column(s) (0-based)"),
+                ));
+            }
+        }
+    }
+    let time_idx = time_idx.filter(|&t| t != signal);
+    let tach_idx = spec.tach_column;
+
+    let est = text.len() / first.len().max(1) + 1;
+    let mut sig = Vec::with_capacity(est);
+    let mut tach = tach_idx.map(|_| Vec::with_capacity(est));
+    let mut time = time_idx.map(|_| Vec::with_capacity(est));
+
+    let mut row = |no: usize, line: &str| -> Result<(), RecordError> {
+        let n = for_each_field(line, delim, |i, c| {
+            let want_sig = i == signal;
+            let want_tach = Some(i) == tach_idx;
+            let want_time = Some(i) == time_idx;
+            if want_sig || want_tach || want_time {
+                let v: f64 = c.parse().map_err(|_| RecordError::NonNumeric {
+                    path: path.to_path_buf(),
+                    line: no,
+                    column: i,
+                    cell: c.chars().take(40).collect(),
+                })?;
+                if want_sig {
+                    sig.push(v);
+                }
+                if want_tach {
+                    tach.as_mut().unwrap().push(v);
+                }
+                if want_time {
+                    time.as_mut().unwrap().push(v);
+                }
+            }
+            Ok(())
+        })?;
+        if n != ncols {
+            return Err(col_err(
+                path,
+                format!("ragged rows: line {no} has {n} column(s), line {first_no} has {ncols}"),
+            ));
+        }
+        Ok(())
+    };
+    if !is_header {
+        row(first_no, first)?;
+    }
+    for (no, line) in lines {
+        if is_skipped(line) {
+            continue;
+        }
+        row(no, line)?;
+    }
+    Ok(TextData {
+        signal: sig,
+        tach,
+        time,
+        signal_name: names.map(|n| n[signal].clone()),
+    })
+}
+
+/// `.csv` text: header `time_s,pressure_pa` (unit Pa) or `time_s,pressure` (any other unit),
+/// values printed with the shortest representation that reads back exactly.
+pub(crate) fn encode_csv(samples: &[f64], fs: f64, pa: bool) -> Vec<u8> {
+    let mut s = String::with_capacity(samples.len() * 28 + 32);
+    s.push_str(if pa { "time_s,pressure_pa\n" } else { "time_s,pressure\n" });
+    for (i, &x) in samples.iter().enumerate() {
+        let _ = writeln!(s, "{},{}", i as f64 / fs, x);
+    }
+    s.into_bytes()
+}

@@ -1,0 +1,133 @@
+//! `.wav` (through hound): PCM 8/16/24/32-bit integer or 32-bit float, any channel count
+//! (`column` picks the signal channel, `tach_column` the tachometer channel). Integer samples
+//! are normalised so that full scale is 1.0 (divided by 2^(bits−1)); float samples are taken
+//! as they are. The caller applies `--scale`. Also the 32-bit float writer.
+
+use std::io::Cursor;
+use std::path::Path;
+
+use super::RecordError;
+
+fn err(path: &Path, msg: impl Into<String>) -> RecordError {
+    RecordError::Wav { path: path.to_path_buf(), msg: msg.into() }
+}
+
+pub(crate) struct WavData {
+    pub signal: Vec<f64>,
+    pub tach: Option<Vec<f64>>,
+    pub fs: f64,
+    pub is_float: bool,
+    pub bits: u16,
+}
+
+/// Decode an in-memory wav. hound is wrapped in `catch_unwind`, so a malformed file gives
+/// an error even if the decoder were to panic.
+pub(crate) fn parse(
+    path: &Path,
+    bytes: &[u8],
+    column: Option<usize>,
+    tach_column: Option<usize>,
+) -> Result<WavData, RecordError> {
+    let r = std::panic::catch_unwind(|| parse_inner(path, bytes, column, tach_column));
+    match r {
+        Ok(r) => r,
+        Err(_) => Err(err(path, "decoder failed on a malformed file")),
+    }
+}
+
+fn parse_inner(
+    path: &Path,
+    bytes: &[u8],
+    column: Option<usize>,
+    tach_column: Option<usize>,
+) -> Result<WavData, RecordError> {
+    let reader = hound::WavReader::new(Cursor::new(bytes))
+        .map_err(|e| err(path, format!("header unreadable: {}", super::error::one_line(e))))?;
+    let spec = reader.spec();
+    let nch = spec.channels as usize;
+    if nch == 0 {
+        return Err(err(path, "has zero channels"));
+    }
+    let ch = column.unwrap_or(0);
+    for (what, c) in [("signal", Some(ch)), ("tach", tach_column)] {
+        if let Some(c) = c {
+            if c >= nch {
+                return Err(RecordError::Column {
+                    path: path.to_path_buf(),
+                    msg: format!("{what} channel {c} requested but the wav has {nch} channel(s) (0-based)"),
+                });
+            }
+        }
+    }
+    if spec.sample_rate == 0 {
+        return Err(err(path, "header gives a sampling rate of 0"));
+    }
+    let frames = reader.duration() as usize;
+    let mut signal = Vec::with_capacity(frames);
+    let mut tach = tach_column.map(|_| Vec::with_capacity(frames));
+    let mut push = |i: usize, v: f64| {
+        let c = i % nch;
+        if c == ch {
+            signal.push(v);
+        }
+        if Some(c) == tach_column {
+            tach.as_mut().unwrap().push(v);
+        }
+    };
+    let is_float = match spec.sample_format {
+        hound::SampleFormat::Float => {
+            if spec.bits_per_sample != 32 {
+                return Err(err(path, format!("{}-bit float is not supported (32-bit only)", spec.bits_per_sample)));
+            }
+            let mut reader = reader;
+            for (i, s) in reader.samples::<f32>().enumerate() {
+                let s = s.map_err(|e| err(path, format!("sample {i} unreadable: {}", super::error::one_line(e))))?;
+                push(i, s as f64);
+            }
+            true
+        }
+        hound::SampleFormat::Int => {
+            let bits = spec.bits_per_sample;
+            if !matches!(bits, 8 | 16 | 24 | 32) {
+                return Err(err(path, format!("{bits}-bit integer samples are not supported")));
+            }
+            let full = 2f64.powi(bits as i32 - 1);
+            let mut reader = reader;
+            for (i, s) in reader.samples::<i32>().enumerate() {
+                let s = s.map_err(|e| err(path, format!("sample {i} unreadable: {}", super::error::one_line(e))))?;
+                push(i, s as f64 / full);
+            }
+            false
+        }
+    };
+    Ok(WavData { signal, tach, fs: spec.sample_rate as f64, is_float, bits: spec.bits_per_sample })
+}
+
+/// Encode mono 32-bit float wav; `fs` must be a whole number of Hz (the header holds a u32).
+pub(crate) fn encode_f32(path: &Path, samples: &[f64], fs: f64) -> Result<Vec<u8>, RecordError> {
+    let rate = fs.round();
+    if !(rate >= 1.0 && rate <= u32::MAX as f64) || (fs - rate).abs() > 1e-9 * fs {
+        return Err(RecordError::Invalid {
+            path: path.to_path_buf(),
+            what: "sampling rate",
+            msg: format!("{fs} Hz: a wav header holds a whole number of Hz; write .npy or .csv instead"),
+        });
+    }
+    let spec = hound::WavSpec {
+        channels: 1,
+        sample_rate: rate as u32,
+        bits_per_sample: 32,
+        sample_format: hound::SampleFormat::Float,
+    };
+    let mut cur = Cursor::new(Vec::with_capacity(samples.len() * 4 + 64));
+    {
+        let mut w = hound::WavWriter::new(&mut cur, spec)
+            .map_err(|e| err(path, format!("writer: {}", super::error::one_line(e))))?;
+        for &x in samples {
+            w.write_sample(x as f32)
+                .map_err(|e| err(path, format!("writer: {}", super::error::one_line(e))))?;
+        }
+        w.finalize().map_err(|e| err(path, format!("writer: {}", super::error::one_line(e))))?;
+    }
+    Ok(cur.into_inner())
+}
