@@ -11,6 +11,9 @@ pub const TIME_TOL: f64 = 1e-6;
 pub const CLIP_FRACTION: f64 = 0.001;
 /// Run of consecutive samples at one extreme from which a record is flagged as clipped.
 pub const CLIP_RUN: usize = 10;
+/// The fraction rule needs more than this many samples at the limit (so that a short record's
+/// one maximum sample is not "clipping").
+pub const CLIP_MIN_COUNT: usize = 4;
 
 /// At least two samples.
 pub fn check_len(path: &Path, n: usize) -> Result<(), RecordError> {
@@ -73,8 +76,9 @@ pub fn fs_from_time(path: &Path, t: &[f64]) -> Result<f64, RecordError> {
 }
 
 /// Clipping warnings: a limit (the record's own max and min, and the sidecar's `range_max`
-/// and `range_min`) is flagged when more than `CLIP_FRACTION` of the samples, or a run of
-/// `CLIP_RUN` consecutive ones, sit at it (at or beyond it for the sidecar's range).
+/// and `range_min`) is flagged when more than `CLIP_FRACTION` of the samples (and more than
+/// `CLIP_MIN_COUNT`), or a run of `CLIP_RUN` consecutive ones, sit at it (at or beyond it for
+/// the sidecar's range).
 /// `x` and the limits are in the record's own unit `unit`.
 pub fn clipping_warnings(
     path: &Path,
@@ -115,7 +119,7 @@ pub fn clipping_warnings(
                 run = 0;
             }
         }
-        if count as f64 > CLIP_FRACTION * x.len() as f64 || longest >= CLIP_RUN {
+        if (count > CLIP_MIN_COUNT && count as f64 > CLIP_FRACTION * x.len() as f64) || longest >= CLIP_RUN {
             let pct = 100.0 * count as f64 / x.len() as f64;
             let which = if sidecar { "the sensor range limit" } else { "the range limit" };
             out.push(format!(
