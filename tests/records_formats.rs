@@ -469,3 +469,20 @@ fn clipping_warnings_at_record_extremes_and_sidecar_range() {
     assert!(r.warnings[0].contains("sensor range limit 0.115 MPa"), "{}", r.warnings[0]);
     assert!((r.samples.iter().copied().fold(0.0, f64::max) - 1.15e5).abs() < 1e-6);
 }
+
+#[test]
+fn fs_flag_overrides_file_with_warning_sidecar_fs_ignored_with_warning() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("w.wav");
+    write_record(&p, &[1.0, 2.0, 3.0], 66667.0, Unit::Pa).unwrap();
+    let r = load(&p, &opts_fs(66666.67)).unwrap();
+    assert_eq!(r.fs, 66666.67);
+    assert_eq!(r.warnings.len(), 1);
+    assert!(r.warnings[0].contains("--fs 66666.67 overrides 66667"), "{}", r.warnings[0]);
+    // equal within 1e-6: no warning
+    assert!(load(&p, &opts_fs(66667.0)).unwrap().warnings.is_empty());
+    write_sidecar(&p, &Sidecar { fs: Some(50000.0), ..Default::default() }).unwrap();
+    let r = load(&p, &LoadOptions::default()).unwrap();
+    assert_eq!(r.fs, 66667.0);
+    assert!(r.warnings[0].contains("w.toml ignored"), "{:?}", r.warnings);
+}

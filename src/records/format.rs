@@ -68,3 +68,22 @@ pub fn write_bytes(path: &Path, bytes: Vec<u8>, gz: bool) -> Result<(), RecordEr
     };
     std::fs::write(path, data).map_err(|e| RecordError::io(path, "write", e))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn detect_by_extension() {
+        let d = |s: &str| detect(Path::new(s)).ok();
+        assert_eq!(d("a/run1.npy"), Some((Format::Npy, false)));
+        assert_eq!(d("run1.NPY.GZ"), Some((Format::Npy, true)));
+        assert_eq!(d("x.csv.gz"), Some((Format::Csv, true)));
+        assert_eq!(d("x.wav"), Some((Format::Wav, false)));
+        assert_eq!(d("x.dat.gz"), Some((Format::Text, true)));
+        assert_eq!(d("phm09_spur1_30hz_High_1.txt.gz"), Some((Format::Text, true)));
+        assert_eq!(d("x.gz"), None);
+        assert_eq!(d(".npy"), None);
+        assert_eq!(d("x.json"), None);
+    }
+}

@@ -171,3 +171,55 @@ pub(crate) fn encode_f64(samples: &[f64]) -> Vec<u8> {
     }
     b
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn with_header(major: u8, dict: &str, data: &[u8]) -> Vec<u8> {
+        let mut b = MAGIC.to_vec();
+        b.extend_from_slice(&[major, 0]);
+        if major == 1 {
+            b.extend_from_slice(&(dict.len() as u16).to_le_bytes());
+        } else {
+            b.extend_from_slice(&(dict.len() as u32).to_le_bytes());
+        }
+        b.extend_from_slice(dict.as_bytes());
+        b.extend_from_slice(data);
+        b
+    }
+
+    #[test]
+    fn header_variants() {
+        let data: Vec<u8> = [1.0f32, 2.0].iter().flat_map(|v| v.to_le_bytes()).collect();
+        let p = Path::new("x.npy");
+        let mut w = Vec::new();
+        for (major, dict) in [
+            (1, "{'descr': '<f4', 'fortran_order': False, 'shape': (2,), }\n"),
+            (2, "{\"descr\": \"<f4\", \"fortran_order\": True, \"shape\": (2L,)}\n"),
+            (3, "{'shape': (2, 1), 'descr': '=f4', 'fortran_order': False}\n"),
+        ] {
+            let b = with_header(major, dict, &data);
+            assert_eq!(parse(p, &b, &mut w).unwrap(), vec![1.0, 2.0], "{dict}");
+        }
+        assert!(w.is_empty());
+        let mut extra = data.clone();
+        extra.extend_from_slice(&[0, 0]);
+        let b = with_header(1, "{'descr': '<f4', 'fortran_order': False, 'shape': (2,), }\n", &extra);
+        assert_eq!(parse(p, &b, &mut w).unwrap().len(), 2);
+        assert_eq!(w.len(), 1);
+        let b = with_header(4, "{}", &data);
+        assert!(parse(p, &b, &mut w).unwrap_err().to_string().contains("version 4"));
+    }
+
+    #[test]
+    fn encoded_header_is_aligned() {
+        for n in [0usize, 7, 123456789] {
+            let h = header_bytes("<f8", n);
+            assert_eq!(h.len() % 64, 0);
+            assert_eq!(*h.last().unwrap(), b'\n');
+        }
+        let b = encode_f64(&[3.5, -1.0]);
+        assert_eq!(parse(Path::new("y.npy"), &b, &mut Vec::new()).unwrap(), vec![3.5, -1.0]);
+    }
+}

@@ -209,3 +209,38 @@ pub(crate) fn encode_csv(samples: &[f64], fs: f64, pa: bool) -> Vec<u8> {
     }
     s.into_bytes()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn p(s: &str, spec: TextSpec) -> Result<TextData, RecordError> {
+        parse(Path::new("t.txt"), s.as_bytes(), &spec)
+    }
+
+    #[test]
+    fn delimiters_and_columns() {
+        let spec = TextSpec { column: Some(1), tach_column: Some(2) };
+        for s in ["1,2,3\n4,5,6\n", "1;2;3\r\n4;5;6\r\n", "1\t2\t3\n4\t5\t6", "  1  2   3\r\n 4 5 6 \r\n\r\n"] {
+            let d = p(s, spec.clone()).unwrap();
+            assert_eq!(d.signal, vec![2.0, 5.0], "{s:?}");
+            assert_eq!(d.tach, Some(vec![3.0, 6.0]));
+            assert!(d.time.is_none() && d.signal_name.is_none());
+        }
+        let d = p("\u{feff}time_s,Pressure_Pa\n0,1\n1,2\n", TextSpec::default()).unwrap();
+        assert_eq!(d.signal, vec![1.0, 2.0]);
+        assert_eq!(d.time, Some(vec![0.0, 1.0]));
+        assert_eq!(d.signal_name.as_deref(), Some("pressure_pa"));
+        // time_s and one other column: that one is the signal
+        let d = p("time_s,p_bar\n0,1\n1,2\n", TextSpec::default()).unwrap();
+        assert_eq!(d.signal, vec![1.0, 2.0]);
+    }
+
+    #[test]
+    fn csv_encoding_reads_back() {
+        let b = encode_csv(&[1.0, 0.1, -3e-9], 3.0, true);
+        let d = parse(Path::new("c.csv"), &b, &TextSpec::default()).unwrap();
+        assert_eq!(d.signal, vec![1.0, 0.1, -3e-9]);
+        assert_eq!(d.time.unwrap()[1], 1.0 / 3.0);
+    }
+}
