@@ -233,7 +233,7 @@ fn check_speed(c: Case, hint_rel: f64, teeth: Option<u32>, tol: f64) -> SpeedEst
         c.f_r, teeth, c.shift, c.n, est.f_r_stderr, est.f_mesh, c.z as f64 * c.f_r + c.shift, dt, est.method
     );
     assert!(err.abs() < tol, "f_r error {err:.3e} Hz");
-    assert!(est.f_r_stderr > 0.0 && est.f_r_stderr < tol, "stderr {}", est.f_r_stderr);
+    assert!(est.f_r_stderr > 0.0 && est.f_r_stderr < 1e-4, "stderr {}", est.f_r_stderr);
     assert!(err.abs() < 6.0 * est.f_r_stderr, "error {err:.2e} vs stderr {:.2e}", est.f_r_stderr);
     if teeth.is_some() {
         let fm = est.f_mesh.expect("f_mesh");
@@ -258,8 +258,10 @@ fn estimate_speed_30s_records() {
 
 #[test]
 fn estimate_speed_4s_66khz() {
-    check_speed(case_c(0.0), 0.02, Some(32), 1e-4);
-    check_speed(case_c(0.3), -0.02, Some(32), 1e-4);
+    // 4 s: the CRLB for these amplitudes is ≈ 3.4e-5 Hz and the Hann-weighted estimator's
+    // standard error ≈ 5e-5 Hz, so 1e-4 Hz is only ~2σ here: bound 2e-4 Hz (and < 6σ).
+    check_speed(case_c(0.0), 0.02, Some(32), 2e-4);
+    check_speed(case_c(0.3), -0.02, Some(32), 2e-4);
 }
 
 #[test]
@@ -362,4 +364,19 @@ fn timing_line_at_and_estimate_speed() {
     // generous bounds: the machine's cores are shared
     assert!(per < 0.05, "line_at {per} s");
     assert!(es < 3.0, "estimate_speed {es} s");
+}
+
+#[test]
+fn estimate_speed_stderr_is_calibrated() {
+    // 24 noise realisations of a 5-s, 10-kHz record: RMS of err/stderr should be ≈ 1.
+    let mut z2 = Vec::new();
+    for seed in 0..24u64 {
+        let c = Case { fs: 10_000.0, n: 50_000, f_r: 23.1, z: 9, shift: 0.2, noise: 1000.0, seed: 100 + seed };
+        let (x, _) = synth(c);
+        let est = estimate_speed(&x, c.fs, c.f_r * 1.015, Some(9), 6);
+        z2.push(((est.f_r - c.f_r) / est.f_r_stderr).powi(2));
+    }
+    let rms = (z2.iter().sum::<f64>() / z2.len() as f64).sqrt();
+    eprintln!("RMS(err/stderr) over 24 records = {rms:.3}");
+    assert!(rms > 0.6 && rms < 1.5, "{rms}");
 }

@@ -95,6 +95,153 @@ pub(crate) fn dtft_many(x: &[f64], fs: f64, freqs: &[f64]) -> Vec<Complex64> {
         })
 }
 
+/// Number of Taylor moments per block of [`Zoom`].
+const NP: usize = 6;
+/// Largest |π δ T_block| for which [`Zoom`] is used (truncation ≈ 0.03⁶/720 ≈ 1e-12 relative).
+const ZOOM_MAX_PHASE: f64 = 0.03;
+
+/// Fast DTFT near a fixed set of base frequencies: per block b and base frequency f_q the
+/// moments M_p = Σ_j x_{k0+j} e^{−i2πν_q(j−c)} u_jᵖ, u_j = (j−c)/BLOCK, c = BLOCK/2, so that
+/// X(f_q + δ) = Σ_b e^{−i2π (f_q+δ)(k0+c)/fs} Σ_p (−i2πδ T_b)ᵖ/p! M_p(b), T_b = BLOCK/fs.
+/// One pass over the data, then each evaluation costs O(blocks). Shifts beyond the validity
+/// range fall back to the exact DTFT.
+pub(crate) struct Zoom<'a> {
+    x: &'a [f64],
+    fs: f64,
+    base: Vec<f64>,
+    tb: f64,
+    /// mom[b][q][p]
+    mom: Vec<Vec<[Complex64; NP]>>,
+}
+
+impl<'a> Zoom<'a> {
+    pub(crate) fn new(x: &'a [f64], fs: f64, base: &[f64]) -> Self {
+        let c = (BLOCK / 2) as f64;
+        let u: Vec<f64> = (0..BLOCK).map(|j| (j as f64 - c) / BLOCK as f64).collect();
+        let tabs: Vec<(Vec<f64>, Vec<f64>)> = base
+            .iter()
+            .map(|&f| {
+                let nu = f / fs;
+                (0..BLOCK)
+                    .map(|j| {
+                        let (sn, cs) = (TAU * frac(nu * (j as f64 - c))).sin_cos();
+                        (cs, -sn)
+                    })
+                    .unzip()
+            })
+            .collect();
+        let mom = x
+            .par_chunks(BLOCK)
+            .map(|blk| {
+                tabs.iter()
+                    .map(|(er, ei)| block_moments(blk, er, ei, &u))
+                    .collect::<Vec<_>>()
+            })
+            .collect();
+        Zoom { x, fs, base: base.to_vec(), tb: BLOCK as f64 / fs, mom }
+    }
+
+    /// X(f) for f near base frequency q.
+    pub(crate) fn eval(&self, q: usize, f: f64) -> Complex64 {
+        let d = f - self.base[q];
+        let ph = TAU * d * self.tb;
+        if (0.5 * ph).abs() > ZOOM_MAX_PHASE {
+            return dtft_many(self.x, self.fs, &[f])[0];
+        }
+        let mut coef = [Complex64::new(0.0, 0.0); NP];
+        let mut cp = Complex64::new(1.0, 0.0);
+        let step = Complex64::new(0.0, -ph);
+        for (p, slot) in coef.iter_mut().enumerate() {
+            *slot = cp;
+            cp = cp * step / (p + 1) as f64;
+        }
+        let nu = f / self.fs;
+        let c = (BLOCK / 2) as f64;
+        let mut acc = Complex64::new(0.0, 0.0);
+        for (b, mb) in self.mom.iter().enumerate() {
+            let m = &mb[q];
+            let mut s = Complex64::new(0.0, 0.0);
+            for p in 0..NP {
+                s += coef[p] * m[p];
+            }
+            let (sa, ca) = (TAU * frac(nu * ((b * BLOCK) as f64 + c))).sin_cos();
+            acc += s * Complex64::new(ca, -sa);
+        }
+        acc
+    }
+
+    pub(crate) fn eval_many(&self, freqs: &[f64]) -> Vec<Complex64> {
+        freqs.iter().enumerate().map(|(q, &f)| self.eval(q, f)).collect()
+    }
+}
+
+fn block_moments(x: &[f64], er: &[f64], ei: &[f64], u: &[f64]) -> [Complex64; NP] {
+    const L: usize = 4;
+    let n = x.len();
+    let mut ar = [[0.0f64; L]; NP];
+    let mut ai = [[0.0f64; L]; NP];
+    let full = n / L * L;
+    let mut j = 0;
+    while j < full {
+        for l in 0..L {
+            let uu = u[j + l];
+            let mut yr = x[j + l] * er[j + l];
+            let mut yi = x[j + l] * ei[j + l];
+            for p in 0..NP {
+                ar[p][l] += yr;
+                ai[p][l] += yi;
+                yr *= uu;
+                yi *= uu;
+            }
+        }
+        j += L;
+    }
+    let mut out = [Complex64::new(0.0, 0.0); NP];
+    for p in 0..NP {
+        out[p] = Complex64::new(ar[p].iter().sum(), ai[p].iter().sum());
+    }
+    for j in full..n {
+        let uu = u[j];
+        let mut yr = x[j] * er[j];
+        let mut yi = x[j] * ei[j];
+        for o in out.iter_mut() {
+            *o += Complex64::new(yr, yi);
+            yr *= uu;
+            yi *= uu;
+        }
+    }
+    out
+}
+
+/// Weighting of the least-squares problem.
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+pub(crate) enum Weight {
+    /// Ordinary least squares.
+    None,
+    /// Periodic Hann weights w_k = ½ − ½ cos(2πk/N): leakage of unmodelled lines ∝ 1/D³.
+    Hann,
+}
+
+/// Σ_k w_k e^{+i2πνk} for the weighting.
+pub(crate) fn geom_w(nu: f64, n: usize, w: Weight) -> Complex64 {
+    match w {
+        Weight::None => geom(nu, n),
+        Weight::Hann => {
+            let d = 1.0 / n as f64;
+            geom(nu, n) * 0.5 - (geom(nu + d, n) + geom(nu - d, n)) * 0.25
+        }
+    }
+}
+
+/// Hann weights (periodic) applied to x.
+pub(crate) fn hann_weighted(x: &[f64]) -> Vec<f64> {
+    let n = x.len();
+    x.iter()
+        .enumerate()
+        .map(|(k, v)| v * (0.5 - 0.5 * (TAU * k as f64 / n as f64).cos()))
+        .collect()
+}
+
 /// G(ν) = Σ_{k=0}^{n−1} e^{+i 2π ν k} in closed form (ν in cycles per sample, any value).
 pub(crate) fn geom(nu: f64, n: usize) -> Complex64 {
     let r = nu - nu.round();
@@ -117,12 +264,14 @@ pub(crate) fn normal_equations(
     n: usize,
     xf: &[Complex64],
     sum_x: f64,
+    wt: Weight,
 ) -> (Vec<f64>, Vec<f64>) {
+    let geom = |nu: f64, n: usize| geom_w(nu, n, wt);
     let p = nus.len();
     let d = 2 * p + 1;
     let mut g = vec![0.0; d * d];
     let mut b = vec![0.0; d];
-    g[0] = n as f64;
+    g[0] = geom(0.0, n).re;
     b[0] = sum_x;
     for i in 0..p {
         let gi = geom(nus[i], n);
@@ -176,7 +325,7 @@ pub(crate) fn solve_sym(g: Vec<f64>, b: Vec<f64>) -> Vec<f64> {
 /// coefficient vector [c, a_1, b_1, …] and the explained energy bᵀθ.
 pub(crate) fn ls_fit(x: &[f64], fs: f64, freqs: &[f64], sum_x: f64) -> (Vec<f64>, f64) {
     let xf = dtft_many(x, fs, freqs);
-    ls_fit_from(x.len(), fs, freqs, &xf, sum_x)
+    ls_fit_from(x.len(), fs, freqs, &xf, sum_x, Weight::None)
 }
 
 pub(crate) fn ls_fit_from(
@@ -185,9 +334,10 @@ pub(crate) fn ls_fit_from(
     freqs: &[f64],
     xf: &[Complex64],
     sum_x: f64,
+    wt: Weight,
 ) -> (Vec<f64>, f64) {
     let nus: Vec<f64> = freqs.iter().map(|f| f / fs).collect();
-    let (g, b) = normal_equations(&nus, n, xf, sum_x);
+    let (g, b) = normal_equations(&nus, n, xf, sum_x, wt);
     let th = solve_sym(g, b.clone());
     let e = th.iter().zip(&b).map(|(t, v)| t * v).sum();
     (th, e)
@@ -216,6 +366,38 @@ mod tests {
             let a = dtft_many(&x, fs, &[f])[0];
             let b = naive(&x, fs, f);
             assert!((a - b).norm() < 1e-9 * b.norm().max(1.0), "{f}: {a} vs {b}");
+        }
+    }
+
+    #[test]
+    fn zoom_matches_exact() {
+        let fs = 20480.0;
+        let x: Vec<f64> = (0..100_001)
+            .map(|k| ((k as f64) * 0.0537).sin() + 0.3 * ((k * k % 97) as f64))
+            .collect();
+        let base = [17.5, 210.0, 5000.3];
+        let z = Zoom::new(&x, fs, &base);
+        let scale: f64 = x.iter().map(|v| v.abs()).sum();
+        for (q, &f0) in base.iter().enumerate() {
+            for d in [0.0, 1e-4, -0.013, 0.05, 3.0] {
+                let a = z.eval(q, f0 + d);
+                let b = naive(&x, fs, f0 + d);
+                assert!((a - b).norm() < 1e-13 * scale, "{f0}+{d}: {a} vs {b}");
+            }
+        }
+    }
+
+    #[test]
+    fn hann_gram_matches_naive() {
+        let n = 3001;
+        for &nu in &[0.0, 0.0123, 0.4999, 1e-5] {
+            let mut s = Complex64::new(0.0, 0.0);
+            for k in 0..n {
+                let w = 0.5 - 0.5 * (TAU * k as f64 / n as f64).cos();
+                let a = TAU * frac(nu * k as f64);
+                s += Complex64::new(a.cos(), a.sin()) * w;
+            }
+            assert!((geom_w(nu, n, Weight::Hann) - s).norm() < 1e-9 * n as f64, "{nu}");
         }
     }
 

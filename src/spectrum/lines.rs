@@ -36,8 +36,9 @@ pub fn lines_at(x: &[f64], fs: f64, freqs: &[f64]) -> Vec<Line> {
     if x.is_empty() {
         return freqs.iter().map(|&f| Line { freq: f, amplitude: 0.0, phase: 0.0 }).collect();
     }
-    let xc = centred(x);
-    let (th, _) = ls_fit(&xc, fs, freqs, 0.0);
+    // The constant column removes the mean exactly; no centred copy is needed.
+    let sum_x: f64 = x.iter().sum();
+    let (th, _) = ls_fit(x, fs, freqs, sum_x);
     coeffs_to_lines(freqs, &th)
 }
 

@@ -4,13 +4,11 @@
 //! m·f_mesh ± f_r (the sideband spacing carries f_r independently of a breakage shift), and
 //! a separate refinement of the first mesh line near z·f_r (±2 Hz).
 
-use rustfft::num_complex::Complex64;
-
 use super::brent::brent_max;
-use super::dtft::{dtft_many, ls_fit_from};
-use super::fft::padded_power;
+use super::dtft::{hann_weighted, ls_fit_from, Weight, Zoom};
+use super::fft::{padded_power, window_sums};
 use super::lines::refine_centred;
-use super::{centred, SpeedEstimate};
+use super::{centred, SpeedEstimate, Window};
 
 /// Relative half-width of the search around the nominal speed.
 const SEARCH_REL: f64 = 0.03;
@@ -120,77 +118,100 @@ pub fn estimate_speed(x: &[f64], fs: f64, nominal_fr: f64, teeth: Option<u32>, n
         Some(refine_centred(&xc, fs, (c - MESH_SEARCH_HZ).max(0.0), c + MESH_SEARCH_HZ, Some((&pw, dfp)), t))
     });
     let lay = layout(f_r, f_mesh, nh, fs, t);
-    let sum_xx: f64 = xc.iter().map(|v| v * v).sum();
-
-    // Explained energy of the joint fit; `moving` lines are recomputed, the rest cached.
     let rot_n = lay.rot.len();
     let mesh_n = lay.mesh.len();
-    let energy = |f_r: f64, f_mesh: f64, cache: &[Complex64], which: Which| -> f64 {
-        let freqs = lay.freqs(f_r, f_mesh);
-        let xf: Vec<Complex64> = match which {
-            Which::All => dtft_many(&xc, fs, &freqs),
-            Which::Rot => {
-                // rotation and sidebands move, mesh lines cached
-                let mut idx: Vec<usize> = (0..rot_n).collect();
-                idx.extend(rot_n + mesh_n..freqs.len());
-                merge(&xc, fs, &freqs, &idx, cache)
-            }
-            Which::Mesh => {
-                let idx: Vec<usize> = (rot_n..freqs.len()).collect();
-                merge(&xc, fs, &freqs, &idx, cache)
-            }
-        };
-        ls_fit_from(n, fs, &freqs, &xf, 0.0).1
-    };
+    let fm0 = f_mesh.unwrap_or(0.0);
 
-    // 3. Joint refinement: f_r, then f_mesh, then f_r again.
-    let fr_half = 1.5 * step.max(0.02 / (nh as f64 * t));
-    let refine_fr = |f_r0: f64, f_mesh: f64, half: f64| -> f64 {
-        let cache = dtft_many(&xc, fs, &lay.freqs(f_r0, f_mesh));
-        brent_max(|f| energy(f, f_mesh, &cache, Which::Rot), f_r0 - half, f_r0 + half, 1e-7 / (nh as f64 * t)).0
+    // 3. Joint Hann-weighted least squares over the exact DTFT (zoomed around the starting
+    // frequencies): unmodelled lines leak ∝ 1/D³ instead of 1/D into the fitted ones.
+    let xw = hann_weighted(&xc);
+    let sum_wx: f64 = xw.iter().sum();
+    let zoom = Zoom::new(&xw, fs, &lay.freqs(f_r, fm0));
+    let energy = |f_r: f64, f_mesh: f64| -> f64 {
+        let freqs = lay.freqs(f_r, f_mesh);
+        let xf = zoom.eval_many(&freqs);
+        ls_fit_from(n, fs, &freqs, &xf, sum_wx, Weight::Hann).1
     };
-    let mut method = format!("harmonic-sum(n=1..{nh}) + joint-LS[{} rotation", rot_n);
-    if let Some(fm0) = f_mesh {
-        method += &format!(", {} mesh, {} sideband lines]", mesh_n, lay.side.len());
-        f_r = refine_fr(f_r, fm0, fr_half);
-        let cache = dtft_many(&xc, fs, &lay.freqs(f_r, fm0));
+    let tol_r = 1e-6 / (nh as f64 * t);
+    let refine_fr = |f0: f64, f_mesh: f64, half: f64| -> f64 {
+        let mut c = f0;
+        for _ in 0..4 {
+            let x = brent_max(|f| energy(f, f_mesh), c - half, c + half, tol_r).0;
+            let at_edge = (x - c).abs() > 0.9 * half;
+            c = x;
+            if !at_edge {
+                break;
+            }
+        }
+        c
+    };
+    let fr_half = 0.5 / (nh as f64 * t);
+    let mut method = format!("harmonic-sum(n=1..{nh}) + Hann-weighted joint-LS[{rot_n} rotation");
+    if f_mesh.is_some() {
+        method += &format!(", {mesh_n} mesh, {} sideband lines; f_r and f_mesh alternated]", lay.side.len());
+        let mut fm = fm0;
         let mh = 0.3 / t;
-        let fm = brent_max(|f| energy(f_r, f, &cache, Which::Mesh), fm0 - mh, fm0 + mh, 1e-7 / t).0;
+        let mut half = fr_half;
+        for _ in 0..3 {
+            f_r = refine_fr(f_r, fm, half);
+            fm = brent_max(|f| energy(f_r, f), fm - mh, fm + mh, 1e-6 / t).0;
+            half = 0.2 * fr_half;
+        }
+        f_r = refine_fr(f_r, fm, half);
         f_mesh = Some(fm);
-        f_r = refine_fr(f_r, fm, 0.1 / (nh as f64 * t));
     } else {
         method += " lines]";
         f_r = refine_fr(f_r, 0.0, fr_half);
     }
 
-    // 4. Standard error from the curvature of the residual J(f_r) = Σx² − E(f_r).
-    let fm = f_mesh.unwrap_or(0.0);
-    let h = 0.05 / (nh as f64 * t);
-    let e0 = energy(f_r, fm, &[], Which::All);
-    let ep = energy(f_r + h, fm, &[], Which::All);
-    let em = energy(f_r - h, fm, &[], Which::All);
-    let curv = -(ep - 2.0 * e0 + em) / (h * h);
-    let ncols = 2 * lay.freqs(f_r, fm).len() + 1;
-    let sigma2 = (sum_xx - e0).max(0.0) / (n.saturating_sub(ncols + 1).max(1)) as f64;
-    let f_r_stderr = if curv > 0.0 { (2.0 * sigma2 / curv).sqrt() } else { f64::INFINITY };
+    // 4. Standard error: Hessian of the weighted residual J_w = Σwx² − E_w at the optimum
+    // (2-D with f_mesh when present), white-noise σ² from the median noise floor, and the
+    // weighted-LS sandwich factor κ = Σw²d²/Σwd² (d = k − N/2).
+    let (_, s2) = window_sums(Window::Hann, n);
+    let sigma2 = median_noise_power(&pw, dfp, fs) / std::f64::consts::LN_2 / s2;
+    let kappa = {
+        let (mut a, mut b) = (0.0, 0.0);
+        for k in 0..n {
+            let w = 0.5 - 0.5 * (std::f64::consts::TAU * k as f64 / n as f64).cos();
+            let d = k as f64 - n as f64 / 2.0;
+            a += w * w * d * d;
+            b += w * d * d;
+        }
+        a / b
+    };
+    let hr = 0.05 / (nh as f64 * t);
+    let jr = |a: f64, b: f64| -energy(a, b);
+    let j0 = jr(f_r, fm0_or(f_mesh));
+    let hrr = (jr(f_r + hr, fm0_or(f_mesh)) - 2.0 * j0 + jr(f_r - hr, fm0_or(f_mesh))) / (hr * hr);
+    let var_r = match f_mesh {
+        None => 2.0 / hrr,
+        Some(fm) => {
+            let hm = 0.05 / (MAX_MESH_ORDERS as f64 * t);
+            let hmm = (jr(f_r, fm + hm) - 2.0 * j0 + jr(f_r, fm - hm)) / (hm * hm);
+            let hrm = (jr(f_r + hr, fm + hm) - jr(f_r + hr, fm - hm) - jr(f_r - hr, fm + hm)
+                + jr(f_r - hr, fm - hm))
+                / (4.0 * hr * hm);
+            let det = hrr * hmm - hrm * hrm;
+            if det > 0.0 { 2.0 * hmm / det } else { 2.0 / hrr }
+        }
+    };
+    let f_r_stderr = if var_r > 0.0 && sigma2.is_finite() { (sigma2 * kappa * var_r).sqrt() } else { f64::INFINITY };
 
     SpeedEstimate { f_r, f_r_stderr, f_mesh, method }
 }
 
-#[derive(Clone, Copy)]
-enum Which {
-    All,
-    Rot,
-    Mesh,
+fn fm0_or(f: Option<f64>) -> f64 {
+    f.unwrap_or(0.0)
 }
 
-/// DTFT values: recompute the indices in `idx`, take the others from `cache`.
-fn merge(xc: &[f64], fs: f64, freqs: &[f64], idx: &[usize], cache: &[Complex64]) -> Vec<Complex64> {
-    let sub: Vec<f64> = idx.iter().map(|&i| freqs[i]).collect();
-    let vals = dtft_many(xc, fs, &sub);
-    let mut out = cache.to_vec();
-    for (&i, v) in idx.iter().zip(vals) {
-        out[i] = v;
+/// Median of the padded Hann power spectrum above 1 Hz (lines occupy few bins).
+fn median_noise_power(pw: &[f64], df: f64, fs: f64) -> f64 {
+    let i0 = ((1.0 / df).ceil() as usize).min(pw.len());
+    let i1 = (((0.98 * fs / 2.0) / df) as usize).min(pw.len());
+    let mut v: Vec<f64> = pw[i0..i1.max(i0)].to_vec();
+    if v.is_empty() {
+        return f64::NAN;
     }
-    out
+    let mid = v.len() / 2;
+    *v.select_nth_unstable_by(mid, |a, b| a.total_cmp(b)).1
 }
