@@ -38,7 +38,7 @@ pub(crate) fn fast_len(n: usize) -> usize {
     loop {
         let mut r = m;
         for p in [2, 3, 5] {
-            while r % p == 0 {
+            while r.is_multiple_of(p) {
                 r /= p;
             }
         }
@@ -76,7 +76,7 @@ pub fn amplitude_spectrum(x: &[f64], fs: f64, w: Window) -> Spectrum {
         .iter()
         .enumerate()
         .map(|(i, c)| {
-            let one_sided = if i == 0 || (nfft % 2 == 0 && i == nfft / 2) { 1.0 } else { 2.0 };
+            let one_sided = if i == 0 || (nfft.is_multiple_of(2) && i == nfft / 2) { 1.0 } else { 2.0 };
             one_sided * c.norm() / s1
         })
         .collect();

@@ -62,7 +62,7 @@ impl Spectrum {
 
     /// Amplitude at frequency `f`: the maximum over the nearest bin ± 1 bin (0 outside).
     pub fn amp_at(&self, f: f64) -> f64 {
-        if !(f.is_finite()) || self.amp.is_empty() || self.df <= 0.0 {
+        if !f.is_finite() || self.amp.is_empty() || self.df <= 0.0 {
             return 0.0;
         }
         let c = (f / self.df).round();

@@ -74,7 +74,7 @@ pub fn estimate_speed(x: &[f64], fs: f64, nominal_fr: f64, teeth: Option<u32>, n
     let n = x.len();
     let nl = nl.max(1);
     let fail = |m: &str| SpeedEstimate { f_r: nominal_fr, f_r_stderr: f64::INFINITY, f_mesh: None, method: m.into() };
-    if n < 16 || !(nominal_fr > 0.0) || !(fs > 0.0) {
+    if n < 16 || nominal_fr.is_nan() || nominal_fr <= 0.0 || fs.is_nan() || fs <= 0.0 {
         return fail("none: record too short or bad hint");
     }
     let t = n as f64 / fs;
