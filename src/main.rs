@@ -1,1 +1,498 @@
-fn main() {}
+//! The `pulsefit` command line: argument parsing and printing over the library (`app`).
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::{anyhow, bail, Result};
+use clap::{Args, Parser, Subcommand};
+use rayon::prelude::*;
+
+use pulsefit::app::{self, FitRequest, Orders, SynthRequest};
+use pulsefit::records::LoadOptions;
+use pulsefit::synth::{self, Preset};
+
+#[derive(Parser)]
+#[command(
+    name = "pulsefit",
+    version,
+    about = "Identify gear-pump parameters (Eq. 12 of Li et al.) from outlet-pressure records"
+)]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+/// Metadata flags of a record (win over its sidecar TOML).
+#[derive(Args, Clone, Debug, Default)]
+struct RecordFlags {
+    /// Sampling rate, Hz
+    #[arg(long)]
+    fs: Option<f64>,
+    /// Nominal shaft speed, rev/min (a hint: refined from the data)
+    #[arg(long)]
+    rpm: Option<f64>,
+    /// Tooth count z (f_z = z f_r)
+    #[arg(long)]
+    teeth: Option<u32>,
+    /// Unit of the samples: Pa, kPa, MPa, bar, psi, raw, V, g, m/s2
+    #[arg(long)]
+    unit: Option<String>,
+    /// Signal column (0-based) of text records
+    #[arg(long)]
+    column: Option<usize>,
+    /// Tachometer column (0-based)
+    #[arg(long)]
+    tach_column: Option<usize>,
+    /// Tachometer pulses per revolution
+    #[arg(long)]
+    tach_ppr: Option<u32>,
+    /// wav: record unit per wav unit (full scale = 1 for integer formats)
+    #[arg(long)]
+    scale: Option<f64>,
+}
+
+impl RecordFlags {
+    fn opts(&self) -> LoadOptions {
+        LoadOptions {
+            fs: self.fs,
+            rpm: self.rpm,
+            teeth: self.teeth,
+            unit: self.unit.clone(),
+            column: self.column,
+            tach_column: self.tach_column,
+            tach_ppr: self.tach_ppr,
+            scale: self.scale,
+        }
+    }
+}
+
+#[derive(Args, Clone, Copy, Debug)]
+struct OrderFlags {
+    /// Rotational harmonics NL
+    #[arg(long, default_value_t = 6)]
+    nl: usize,
+    /// Mesh harmonics M
+    #[arg(long, default_value_t = 6)]
+    m: usize,
+    /// Highest mesh order of the `mesh_high` effect
+    #[arg(long, default_value_t = 10)]
+    m_high: usize,
+}
+
+impl OrderFlags {
+    fn orders(&self) -> Orders {
+        Orders {
+            nl: self.nl,
+            m: self.m,
+            m_high: self.m_high,
+        }
+    }
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Write a record drawn from Eq. 12 with noise, and its sidecar holding the true parameters
+    Synth {
+        #[arg(long)]
+        preset: String,
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Seconds
+        #[arg(long, default_value_t = synth::RIG_DURATION)]
+        duration: f64,
+        #[arg(long, default_value_t = synth::RIG_FS)]
+        fs: f64,
+        #[arg(long, default_value_t = synth::RIG_RPM)]
+        rpm: f64,
+        #[arg(long, default_value_t = synth::RIG_TEETH)]
+        teeth: u32,
+        /// Noise standard deviation, Pa
+        #[arg(long, default_value_t = synth::RIG_NOISE_PA)]
+        noise: f64,
+        #[command(flatten)]
+        orders: OrderFlags,
+    },
+    /// Speed estimate, harmonic and sideband table, spectrum plot
+    Spectrum {
+        file: PathBuf,
+        #[arg(long)]
+        json: Option<PathBuf>,
+        /// Plot file (.svg or .png); default FILE's name with .spectrum.svg
+        #[arg(long)]
+        plot: Option<PathBuf>,
+        /// Upper plot frequency, Hz (default: above the highest mesh order)
+        #[arg(long)]
+        fmax: Option<f64>,
+        #[command(flatten)]
+        rec: RecordFlags,
+        #[command(flatten)]
+        orders: OrderFlags,
+    },
+    /// Fit the model; several files fit in parallel, one row per file
+    Fit {
+        #[arg(required = true)]
+        files: Vec<PathBuf>,
+        /// Comma list of effects, or a model file (TOML)
+        #[arg(long, default_value = "rotation,mesh,mesh_am,mesh_fm")]
+        model: String,
+        /// Append effects to the model
+        #[arg(long)]
+        add: Vec<String>,
+        #[arg(long)]
+        json: Option<PathBuf>,
+        /// Healthy fit of the same pump: its mesh amplitudes are held, g_d is identified
+        #[arg(long)]
+        reference: Option<PathBuf>,
+        /// Start from a previous fit
+        #[arg(long)]
+        from: Option<PathBuf>,
+        /// Summary table of a multi-record fit (CSV)
+        #[arg(long)]
+        summary: Option<PathBuf>,
+        #[arg(long, default_value = "cpu")]
+        backend: String,
+        #[command(flatten)]
+        rec: RecordFlags,
+        #[command(flatten)]
+        orders: OrderFlags,
+    },
+}
+
+fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(c) => c,
+        Err(e) => {
+            let code = if e.use_stderr() { 2 } else { 0 };
+            let _ = e.print();
+            return ExitCode::from(code);
+        }
+    };
+    match run(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {}", one_line(&e));
+            ExitCode::from(1)
+        }
+    }
+}
+
+fn one_line(e: &anyhow::Error) -> String {
+    let mut s = e.to_string();
+    if let Some(c) = e.chain().nth(1) {
+        if !s.contains(&c.to_string()) {
+            s = format!("{s}: {c}");
+        }
+    }
+    s.replace('\n', " ")
+}
+
+fn run(cli: Cli) -> Result<()> {
+    match cli.cmd {
+        Cmd::Synth {
+            preset,
+            out,
+            seed,
+            duration,
+            fs,
+            rpm,
+            teeth,
+            noise,
+            orders,
+        } => {
+            let preset = Preset::parse(&preset)
+                .ok_or_else(|| anyhow!("unknown preset '{preset}' (healthy, wear, breakage)"))?;
+            let n = app::synth_record(&SynthRequest {
+                preset,
+                out: out.clone(),
+                seed,
+                duration,
+                fs,
+                rpm,
+                teeth,
+                noise,
+                orders: orders.orders(),
+            })?;
+            println!(
+                "wrote {} ({n} samples, {:.1} s at {fs} Hz, preset {}) and its sidecar",
+                out.display(),
+                n as f64 / fs,
+                preset.name()
+            );
+            Ok(())
+        }
+        Cmd::Spectrum {
+            file,
+            json,
+            plot,
+            fmax,
+            rec,
+            orders,
+        } => cmd_spectrum(file, json, plot, fmax, rec, orders),
+        Cmd::Fit {
+            files,
+            model,
+            add,
+            json,
+            reference,
+            from,
+            summary,
+            backend,
+            rec,
+            orders,
+        } => {
+            if backend != "cpu" && backend != "auto" && backend != "gpu" {
+                bail!("unknown backend '{backend}' (auto, gpu, cpu)");
+            }
+            let mut spec = model;
+            for a in add {
+                spec = format!("{spec},{a}");
+            }
+            let req = FitRequest {
+                spec,
+                orders: orders.orders(),
+                reference: reference.as_deref().map(app::read_fit_json).transpose()?,
+                from: from.as_deref().map(app::read_fit_json).transpose()?,
+                hold: Default::default(),
+                progress: files.len() == 1,
+            };
+            cmd_fit(files, req, json, summary, rec)
+        }
+    }
+}
+
+fn cmd_spectrum(
+    file: PathBuf,
+    json: Option<PathBuf>,
+    plot: Option<PathBuf>,
+    fmax: Option<f64>,
+    rec: RecordFlags,
+    orders: OrderFlags,
+) -> Result<()> {
+    use pulsefit::spectrum::{
+        amplitude_spectrum, estimate_speed, line_table, plot_spectrum, Window,
+    };
+    let r = app::load_record(&file, &rec.opts())?;
+    for w in &r.warnings {
+        eprintln!("warning: {w}");
+    }
+    let z = app::teeth_of(&r)?;
+    let (hint, tach) = app::speed_hint(&r)?;
+    let est = estimate_speed(&r.samples, r.fs, hint, Some(z), orders.nl);
+    let f_r = if tach && (est.f_r - hint).abs() > 0.01 * hint {
+        hint
+    } else {
+        est.f_r
+    };
+    let f_mesh = est.f_mesh.unwrap_or(z as f64 * f_r);
+    let rows = line_table(&r.samples, r.fs, f_r, f_mesh, orders.nl, orders.m);
+    let unit = r.unit.label();
+    println!(
+        "{}: {} samples, {:.3} s at {} Hz",
+        file.display(),
+        r.samples.len(),
+        r.samples.len() as f64 / r.fs,
+        r.fs
+    );
+    println!("shaft speed f_r = {:.6} Hz ± {:.1e} ({:.3} rpm; {}), mesh line {:.5} Hz (z f_r = {:.5} Hz)", f_r, est.f_r_stderr, f_r * 60.0, est.method, f_mesh, z as f64 * f_r);
+    println!(
+        "{:<9} {:>4} {:>4} {:>4} {:>11} {:>10} {:>14} {:>9}",
+        "kind", "n", "m", "k", "freq Hz", "order f_r", "amplitude", "phase"
+    );
+    for row in &rows {
+        println!(
+            "{:<9} {:>4} {:>4} {:>4} {:>11.4} {:>10.4} {:>14} {:>9.4}",
+            row.kind,
+            row.n,
+            row.m,
+            row.k,
+            row.freq,
+            row.order_fr,
+            fmt_amp(row.amplitude, unit),
+            row.phase
+        );
+    }
+    let spec = amplitude_spectrum(&r.samples, r.fs, Window::Hann);
+    let fmax = fmax.unwrap_or(((orders.m as f64 + 0.5) * f_mesh).min(r.fs / 2.0));
+    let plot = plot.unwrap_or_else(|| file.with_extension("spectrum.svg"));
+    plot_spectrum(
+        &spec,
+        &rows,
+        fmax,
+        &format!("{} — amplitude spectrum", file.display()),
+        unit,
+        &plot,
+    )?;
+    eprintln!("plot: {}", plot.display());
+    if let Some(j) = json {
+        let v = serde_json::json!({ "record": file.display().to_string(), "fs": r.fs, "n_samples": r.samples.len(), "unit": unit,
+            "f_r": f_r, "f_r_stderr": est.f_r_stderr, "f_mesh": f_mesh, "method": est.method, "lines": rows });
+        std::fs::write(&j, serde_json::to_string_pretty(&v)?)?;
+    }
+    Ok(())
+}
+
+fn fmt_amp(v: f64, unit: &str) -> String {
+    if unit == "Pa" {
+        format!("{:.4} kPa", v / 1e3)
+    } else {
+        format!("{v:.4e} {unit}")
+    }
+}
+
+fn cmd_fit(
+    files: Vec<PathBuf>,
+    req: FitRequest,
+    json: Option<PathBuf>,
+    summary: Option<PathBuf>,
+    rec: RecordFlags,
+) -> Result<()> {
+    let opts = rec.opts();
+    let many = files.len() > 1;
+    let bar = if many {
+        Some(indicatif::ProgressBar::new(files.len() as u64))
+    } else {
+        None
+    };
+    // Records fit in parallel; a bad record is reported, not fatal.
+    let results: Vec<(PathBuf, Result<pulsefit::fit::driver::FitResult>)> = files
+        .par_iter()
+        .map(|f| {
+            let r = app::load_record(f, &opts).and_then(|rec| {
+                for w in &rec.warnings {
+                    eprintln!("warning: {w}");
+                }
+                app::fit_record(&rec, &req).map(|(_, o)| o.result)
+            });
+            if let Some(b) = &bar {
+                b.inc(1);
+            }
+            (f.clone(), r)
+        })
+        .collect();
+    if let Some(b) = bar {
+        b.finish_and_clear();
+    }
+    let mut ok = Vec::new();
+    let mut failed = 0;
+    for (f, r) in &results {
+        match r {
+            Ok(res) => ok.push(res.clone()),
+            Err(e) => {
+                failed += 1;
+                let msg = one_line(e);
+                let name = f.display().to_string();
+                if msg.contains(&name) {
+                    eprintln!("error: {msg}")
+                } else {
+                    eprintln!("error: {name}: {msg}")
+                }
+            }
+        }
+    }
+    if !many {
+        if let Some(res) = ok.first() {
+            print_fit(res);
+        }
+    } else {
+        println!(
+            "{:<32} {:>12} {:>11} {:>12} {:>10} {:>10}",
+            "record", "f_r Hz", "rel_error", "a_h1", "g_d", "k_m Hz²"
+        );
+        for res in &ok {
+            let g = |k: &str| {
+                res.params
+                    .get(k)
+                    .map(|v| format!("{v:.5}"))
+                    .unwrap_or_else(|| "-".into())
+            };
+            println!(
+                "{:<32} {:>12.6} {:>11.4e} {:>12} {:>10} {:>10}",
+                res.record,
+                res.params["f_r"],
+                res.rel_error,
+                fmt_amp(*res.params.get("a_h1").unwrap_or(&0.0), &res.unit),
+                g("g_d"),
+                g("k_m")
+            );
+        }
+    }
+    if let Some(j) = json {
+        let text = if many {
+            serde_json::to_string_pretty(&ok)?
+        } else {
+            serde_json::to_string_pretty(
+                ok.first()
+                    .ok_or_else(|| anyhow!("no record could be fitted"))?,
+            )?
+        };
+        std::fs::write(&j, text).map_err(|e| anyhow!("{}: {e}", j.display()))?;
+    }
+    if let Some(s) = summary {
+        app::write_summary_csv(&s, &ok)?;
+    }
+    if ok.is_empty() {
+        bail!("no record could be fitted ({failed} failed)");
+    }
+    if failed > 0 {
+        eprintln!("{failed} of {} records failed (see above)", results.len());
+    }
+    Ok(())
+}
+
+fn print_fit(res: &pulsefit::fit::driver::FitResult) {
+    println!(
+        "{}: model {} ({} free parameters), {} samples at {} Hz",
+        res.record,
+        res.model.join(","),
+        res.n_free_params,
+        res.n_samples,
+        res.fs
+    );
+    println!(
+        "J = {:.6e} {}², rel error = {:.4} %, BIC = {:.1}, {} LM iterations in {:.1} s",
+        res.j,
+        res.unit,
+        res.rel_error * 100.0,
+        res.bic,
+        res.iterations,
+        res.seconds
+    );
+    println!("{:<10} {:>22} {:>16}", "parameter", "value", "std. error");
+    let unit_of = |k: &str| -> &str {
+        if k == "f_r" {
+            "Hz"
+        } else if k == "k_m" {
+            "Hz^2"
+        } else if k.starts_with("psi")
+            || k.starts_with("zeta")
+            || k.starts_with("theta")
+            || k == "phi"
+            || k.starts_with("beta")
+        {
+            "rad"
+        } else if k.starts_with("k_km") {
+            "Pa/Hz^2"
+        } else if k == "g_d" || k.starts_with("kappa") {
+            "1"
+        } else {
+            "Pa"
+        }
+    };
+    for (k, v) in &res.params {
+        let u = unit_of(k);
+        let u = if u == "Pa" && res.unit != "Pa" {
+            res.unit.as_str()
+        } else {
+            u
+        };
+        let fixed = if res.fixed.contains(k) { " (held)" } else { "" };
+        println!(
+            "{:<10} {:>22} {:>16}{fixed}",
+            k,
+            app::fmt_value(k, u, *v),
+            format!("{:.3e}", res.stderr.get(k).copied().unwrap_or(f64::NAN))
+        );
+    }
+}

@@ -12,13 +12,29 @@ struct Case {
     fit: FitOutcome,
 }
 
-fn run(preset: Preset, f_r: f64, teeth: u32, fs: f64, secs: f64, seed: u64, hint_off: f64, reference: Option<BTreeMap<String, f64>>) -> Case {
-    let cfg = ModelConfig { teeth, ..Default::default() };
+fn run(
+    preset: Preset,
+    f_r: f64,
+    teeth: u32,
+    fs: f64,
+    secs: f64,
+    seed: u64,
+    hint_off: f64,
+    reference: Option<BTreeMap<String, f64>>,
+) -> Case {
+    let cfg = ModelConfig {
+        teeth,
+        ..Default::default()
+    };
     let (model, x) = preset_model(preset, f_r, cfg.clone()).unwrap();
     let n = (secs * fs) as usize;
     let y = synthesize(&model, &x, fs, n, RIG_NOISE_PA, seed);
     let mut fm = Model::new(&preset.effects(), cfg).unwrap();
-    let opts = FitOptions { f_r_hint: f_r * (1.0 + hint_off), reference, ..Default::default() };
+    let opts = FitOptions {
+        f_r_hint: f_r * (1.0 + hint_off),
+        reference,
+        ..Default::default()
+    };
     let fit = fit_samples(&mut fm, &y, fs, &opts);
     let mut truth = model.params.to_public_map(&x);
     let mut xc = x.clone();
@@ -29,13 +45,21 @@ fn run(preset: Preset, f_r: f64, teeth: u32, fs: f64, secs: f64, seed: u64, hint
 
 fn assert_recovered(c: &Case, what: &str) {
     let p = &c.fit.result.params;
-    eprintln!("{what}: rel_error {:.4e}, iterations {}, {:.1} s", c.fit.result.rel_error, c.fit.result.iterations, c.fit.result.seconds);
+    eprintln!(
+        "{what}: rel_error {:.4e}, iterations {}, {:.1} s",
+        c.fit.result.rel_error, c.fit.result.iterations, c.fit.result.seconds
+    );
     let fr = (p["f_r"] - c.truth["f_r"]).abs();
     assert!(fr < 1e-4, "{what}: f_r off by {fr:e} Hz");
     for (k, &t) in &c.truth {
         if k.starts_with("a_h") && !c.fit.result.fixed.contains(k) {
             let rel = (p[k] - t).abs() / t.abs();
-            assert!(rel < 0.01, "{what}: {k} = {} vs truth {t} ({:.3} %)", p[k], rel * 100.0);
+            assert!(
+                rel < 0.01,
+                "{what}: {k} = {} vs truth {t} ({:.3} %)",
+                p[k],
+                rel * 100.0
+            );
         }
     }
     if let Some(&t) = c.truth.get("k_m") {
@@ -61,7 +85,16 @@ fn breakage_preset_recovered() {
 #[test]
 fn wear_against_healthy_reference() {
     let h = run(Preset::Healthy, 17.5, 12, 20480.0, 30.0, 3, 0.0, None);
-    let w = run(Preset::Wear, 17.5, 12, 20480.0, 30.0, 4, 0.0, Some(h.fit.result.params.clone()));
+    let w = run(
+        Preset::Wear,
+        17.5,
+        12,
+        20480.0,
+        30.0,
+        4,
+        0.0,
+        Some(h.fit.result.params.clone()),
+    );
     assert_recovered(&w, "wear");
     let g = w.fit.result.params["g_d"];
     assert!((g - 1.35).abs() / 1.35 < 0.01, "g_d = {g}");

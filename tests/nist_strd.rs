@@ -42,21 +42,38 @@ fn load(name: &str) -> Dataset {
         if !t.starts_with('b') || !t.contains('=') {
             break;
         }
-        let nums: Vec<f64> = t.split('=').nth(1).unwrap().split_whitespace().map(|v| v.parse().unwrap()).collect();
+        let nums: Vec<f64> = t
+            .split('=')
+            .nth(1)
+            .unwrap()
+            .split_whitespace()
+            .map(|v| v.parse().unwrap())
+            .collect();
         assert_eq!(nums.len(), 4, "{name}: bad parameter row {line:?}");
         s1.push(nums[0]);
         s2.push(nums[1]);
         c.push(nums[2]);
         sd.push(nums[3]);
     }
-    let rss_line = lines.iter().find(|l| l.contains("Residual Sum of Squares:")).unwrap();
+    let rss_line = lines
+        .iter()
+        .find(|l| l.contains("Residual Sum of Squares:"))
+        .unwrap();
     let cert_rss: f64 = rss_line.split(':').nth(1).unwrap().trim().parse().unwrap();
     let rows: Vec<Vec<f64>> = lines[60..]
         .iter()
         .filter(|l| !l.trim().is_empty())
         .map(|l| l.split_whitespace().map(|v| v.parse().unwrap()).collect())
         .collect();
-    Dataset { name: name.into(), start1: s1, start2: s2, cert: c, cert_sd: sd, cert_rss, rows }
+    Dataset {
+        name: name.into(),
+        start1: s1,
+        start2: s2,
+        cert: c,
+        cert_sd: sd,
+        cert_rss,
+        rows,
+    }
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -315,7 +332,11 @@ impl Nist {
             .iter()
             .map(|r| (if log_y { r[0].ln() } else { r[0] }, r[1..].to_vec()))
             .collect();
-        Nist { p: ds.cert.len(), model, obs }
+        Nist {
+            p: ds.cert.len(),
+            model,
+            obs,
+        }
     }
 }
 
@@ -325,7 +346,10 @@ impl LeastSquaresProblem for Nist {
     }
     fn cost(&self, b: &[f64]) -> f64 {
         let mut g = vec![0.0; self.p];
-        self.obs.iter().map(|(t, x)| ((self.model)(b, x, &mut g) - t).powi(2)).sum()
+        self.obs
+            .iter()
+            .map(|(t, x)| ((self.model)(b, x, &mut g) - t).powi(2))
+            .sum()
     }
     fn linearize(&self, b: &[f64]) -> Linearization {
         let n = self.obs.len();
@@ -349,7 +373,11 @@ fn lre(x: f64, c: f64) -> f64 {
     if !x.is_finite() {
         return 0.0;
     }
-    let rel = if c != 0.0 { ((x - c) / c).abs() } else { x.abs() };
+    let rel = if c != 0.0 {
+        ((x - c) / c).abs()
+    } else {
+        x.abs()
+    };
     if rel == 0.0 {
         11.0
     } else {
@@ -358,14 +386,23 @@ fn lre(x: f64, c: f64) -> f64 {
 }
 
 fn min_lre(x: &[f64], c: &[f64]) -> f64 {
-    x.iter().zip(c).map(|(a, b)| lre(*a, *b)).fold(11.0, f64::min)
+    x.iter()
+        .zip(c)
+        .map(|(a, b)| lre(*a, *b))
+        .fold(11.0, f64::min)
 }
 
 /// The "best solver" protocol: tight tolerances, many iterations.
 fn tight() -> LmOptions {
     // ftol = 0 means "at machine precision" (the solver clamps it to ε); with ftol = 1e-15 all
     // 54 pairs still pass, but ENSO start 1 stops at 6.6 digits instead of 8.
-    LmOptions { max_iter: 20_000, ftol: 0.0, xtol: 1e-15, gtol: 0.0, ..LmOptions::default() }
+    LmOptions {
+        max_iter: 20_000,
+        ftol: 0.0,
+        xtol: 1e-15,
+        gtol: 0.0,
+        ..LmOptions::default()
+    }
 }
 
 /// Known-hard (problem, start) pairs allowed below LRE 6, each with the reason. Keep empty
@@ -382,7 +419,12 @@ struct Row {
     reason: String,
 }
 
-fn run_one(ds: &Dataset, model: ModelFn, log_y: bool, start: usize) -> (Row, pulsefit::fit::lm::LmResult) {
+fn run_one(
+    ds: &Dataset,
+    model: ModelFn,
+    log_y: bool,
+    start: usize,
+) -> (Row, pulsefit::fit::lm::LmResult) {
     let prob = Nist::new(ds, model, log_y);
     let x0 = if start == 1 { &ds.start1 } else { &ds.start2 };
     let res = levenberg_marquardt(&prob, x0, &tight());
@@ -413,27 +455,47 @@ fn nist_strd_all_problems_both_starts() {
             rows.push(row);
         }
     }
-    println!("\n{:<10} {:>5} {:>8} {:>8} {:>7} {:>7}  reason", "problem", "start", "LRE(x)", "LRE(RSS)", "iters", "evals");
+    println!(
+        "\n{:<10} {:>5} {:>8} {:>8} {:>7} {:>7}  reason",
+        "problem", "start", "LRE(x)", "LRE(RSS)", "iters", "evals"
+    );
     for r in &rows {
-        let rss = if r.name == "Lanczos1" { "  (n/a)".to_string() } else { format!("{:8.2}", r.lre_rss) };
-        println!("{:<10} {:>5} {:>8.2} {:>8} {:>7} {:>7}  {}", r.name, r.start, r.lre_x, rss, r.iters, r.evals, r.reason);
+        let rss = if r.name == "Lanczos1" {
+            "  (n/a)".to_string()
+        } else {
+            format!("{:8.2}", r.lre_rss)
+        };
+        println!(
+            "{:<10} {:>5} {:>8.2} {:>8} {:>7} {:>7}  {}",
+            r.name, r.start, r.lre_x, rss, r.iters, r.evals, r.reason
+        );
     }
     let passed = rows.iter().filter(|r| r.lre_x >= 6.0).count();
-    println!("{passed}/{} (problem, start) pairs reach LRE >= 6", rows.len());
+    println!(
+        "{passed}/{} (problem, start) pairs reach LRE >= 6",
+        rows.len()
+    );
     assert!(failures.is_empty(), "below LRE 6: {failures:?}");
 }
 
 /// The covariance: certified standard deviations reproduced to ≥ 3 digits.
 #[test]
 fn nist_strd_standard_deviations() {
-    for name in ["Misra1a", "Chwirut2", "DanWood", "Kirby2", "ENSO", "Thurber", "Rat43", "Eckerle4"] {
+    for name in [
+        "Misra1a", "Chwirut2", "DanWood", "Kirby2", "ENSO", "Thurber", "Rat43", "Eckerle4",
+    ] {
         let &(_, model, log_y) = PROBLEMS.iter().find(|p| p.0 == name).unwrap();
         let ds = load(name);
         let (_, res) = run_one(&ds, model, log_y, 2);
         assert!(res.covariance.is_some(), "{name}: no covariance");
         let l = min_lre(&res.stderr, &ds.cert_sd);
         println!("{name:<10} LRE(stderr) = {l:.2}");
-        assert!(l >= 3.0, "{name}: stderr {:?} vs certified {:?}", res.stderr, ds.cert_sd);
+        assert!(
+            l >= 3.0,
+            "{name}: stderr {:?} vs certified {:?}",
+            res.stderr,
+            ds.cert_sd
+        );
     }
 }
 
@@ -494,7 +556,10 @@ fn merge_matches_from_dense() {
     let parts: Vec<Linearization> = bounds
         .windows(2)
         .map(|w| {
-            let rows: Vec<f64> = (w[0]..w[1]).flat_map(|i| (0..p).map(move |k| (i, k))).map(|(i, k)| j[(i, k)]).collect();
+            let rows: Vec<f64> = (w[0]..w[1])
+                .flat_map(|i| (0..p).map(move |k| (i, k)))
+                .map(|(i, k)| j[(i, k)])
+                .collect();
             let res: Vec<f64> = (w[0]..w[1]).map(|i| r[i]).collect();
             Linearization::from_rows(&rows, &res, p)
         })
@@ -526,14 +591,23 @@ fn merge_matches_from_dense() {
             a[(k, k)] += lambda * d[k] * d[k];
         }
         let reference = a.lu().solve(&(-j.tr_mul(&r))).unwrap();
-        assert!((&sd - &reference).norm() < 1e-10 * reference.norm(), "dense step λ={lambda}");
-        assert!((&sm - &sd).norm() < 1e-10 * sd.norm(), "merged step λ={lambda}");
+        assert!(
+            (&sd - &reference).norm() < 1e-10 * reference.norm(),
+            "dense step λ={lambda}"
+        );
+        assert!(
+            (&sm - &sd).norm() < 1e-10 * sd.norm(),
+            "merged step λ={lambda}"
+        );
     }
 
     // Parallel helper gives the same system.
     let par = Linearization::par_from_chunks(5, |c| {
         let (a, b) = (bounds[c], bounds[c + 1]);
-        Linearization::from_dense(&j.rows(a, b - a).into_owned(), &r.rows(a, b - a).into_owned())
+        Linearization::from_dense(
+            &j.rows(a, b - a).into_owned(),
+            &r.rows(a, b - a).into_owned(),
+        )
     });
     assert!(rel_err(&par.r.tr_mul(&par.r), &rtr_d) < 1e-10);
     // Fewer rows than parameters in a chunk is allowed.
@@ -550,7 +624,10 @@ fn one() {
     let &(_, model, log_y) = PROBLEMS.iter().find(|p| p.0 == name).unwrap();
     let ds = load(name);
     let (row, res) = run_one(&ds, model, log_y, start.parse().unwrap());
-    println!("{name} start {start}: LRE {:.2} iters {} reason {} x {:?} cost {:e} (cert {:e})", row.lre_x, row.iters, row.reason, res.x, res.cost, ds.cert_rss);
+    println!(
+        "{name} start {start}: LRE {:.2} iters {} reason {} x {:?} cost {:e} (cert {:e})",
+        row.lre_x, row.iters, row.reason, res.x, res.cost, ds.cert_rss
+    );
 }
 
 /// Masks, bounds, no free parameters, NaN regions.
@@ -560,7 +637,10 @@ fn fixed_bounds_and_edge_cases() {
     let ds = load("Misra1a");
     let prob = Nist::new(&ds, model, false);
     // b1 fixed at its certified value: b2 goes to the certified one, b1 does not move.
-    let o = LmOptions { fixed: Some(vec![true, false]), ..tight() };
+    let o = LmOptions {
+        fixed: Some(vec![true, false]),
+        ..tight()
+    };
     let res = levenberg_marquardt(&prob, &[ds.cert[0], ds.start1[1]], &o);
     assert_eq!(res.x[0], ds.cert[0]);
     assert!(lre(res.x[1], ds.cert[1]) > 6.0, "{res:?}");
@@ -568,15 +648,24 @@ fn fixed_bounds_and_edge_cases() {
     assert!(res.stderr[1] > 0.0);
     // Lower bound on b2 above its optimum: ends on the bound, b1 at its profile optimum.
     let lb = 1.1 * ds.cert[1];
-    let o = LmOptions { lower: Some(vec![f64::NEG_INFINITY, lb]), ..tight() };
+    let o = LmOptions {
+        lower: Some(vec![f64::NEG_INFINITY, lb]),
+        ..tight()
+    };
     let res = levenberg_marquardt(&prob, &ds.start1, &o);
     assert!(res.converged, "{res:?}");
     assert_eq!(res.x[1], lb);
-    let o = LmOptions { fixed: Some(vec![false, true]), ..tight() };
+    let o = LmOptions {
+        fixed: Some(vec![false, true]),
+        ..tight()
+    };
     let prof = levenberg_marquardt(&prob, &[ds.start1[0], lb], &o);
     assert!(lre(res.x[0], prof.x[0]) > 8.0, "{res:?} vs {prof:?}");
     // Nothing free.
-    let o = LmOptions { fixed: Some(vec![true, true]), ..tight() };
+    let o = LmOptions {
+        fixed: Some(vec![true, true]),
+        ..tight()
+    };
     let res = levenberg_marquardt(&prob, &ds.start1, &o);
     assert!(res.converged && res.x == ds.start1 && res.iterations == 0);
     // Bennett5 is NaN for b2 + x < 0 … start where big steps hit NaN: must still converge.

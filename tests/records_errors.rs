@@ -8,7 +8,11 @@ use pulsefit::records::*;
 
 fn fail(p: &Path, o: &LoadOptions) -> String {
     let e = match load(p, o) {
-        Ok(r) => panic!("{} loaded ({} samples) but should fail", p.display(), r.samples.len()),
+        Ok(r) => panic!(
+            "{} loaded ({} samples) but should fail",
+            p.display(),
+            r.samples.len()
+        ),
         Err(e) => e.to_string(),
     };
     assert!(!e.contains('\n'), "message is not one line: {e:?}");
@@ -24,7 +28,10 @@ fn has(e: &str, words: &[&str]) {
 }
 
 fn fs(f: f64) -> LoadOptions {
-    LoadOptions { fs: Some(f), ..Default::default() }
+    LoadOptions {
+        fs: Some(f),
+        ..Default::default()
+    }
 }
 
 fn write(dir: &Path, name: &str, data: impl AsRef<[u8]>) -> PathBuf {
@@ -67,9 +74,25 @@ fn unknown_extension() {
 fn column_beyond_width() {
     let d = tempfile::tempdir().unwrap();
     let p = write(d.path(), "c.txt", "1 2 3\n4 5 6\n");
-    let e = fail(&p, &LoadOptions { fs: Some(1.0), column: Some(3), ..Default::default() });
+    let e = fail(
+        &p,
+        &LoadOptions {
+            fs: Some(1.0),
+            column: Some(3),
+            ..Default::default()
+        },
+    );
     has(&e, &["column 3", "3 column"]);
-    let e = fail(&p, &LoadOptions { fs: Some(1.0), column: Some(0), tach_column: Some(7), tach_ppr: Some(1), ..Default::default() });
+    let e = fail(
+        &p,
+        &LoadOptions {
+            fs: Some(1.0),
+            column: Some(0),
+            tach_column: Some(7),
+            tach_ppr: Some(1),
+            ..Default::default()
+        },
+    );
     has(&e, &["tach column 7"]);
 }
 
@@ -79,14 +102,24 @@ fn several_columns_without_column_choice() {
     let p = write(d.path(), "c.dat", "1 2 3\n4 5 6\n");
     has(&fail(&p, &fs(1.0)), &["--column"]);
     let p = write(d.path(), "named.csv", "a,b\n1,2\n");
-    has(&fail(&p, &fs(1.0)), &["no pressure_pa or pressure column", "a, b"]);
+    has(
+        &fail(&p, &fs(1.0)),
+        &["no pressure_pa or pressure column", "a, b"],
+    );
 }
 
 #[test]
 fn ragged_rows() {
     let d = tempfile::tempdir().unwrap();
     let p = write(d.path(), "r.csv", "1,2,3\n4,5,6\n7,8\n");
-    let e = fail(&p, &LoadOptions { fs: Some(1.0), column: Some(0), ..Default::default() });
+    let e = fail(
+        &p,
+        &LoadOptions {
+            fs: Some(1.0),
+            column: Some(0),
+            ..Default::default()
+        },
+    );
     has(&e, &["ragged", "line 3"]);
 }
 
@@ -94,26 +127,55 @@ fn ragged_rows() {
 fn non_numeric_cell_with_line_number() {
     let d = tempfile::tempdir().unwrap();
     let p = write(d.path(), "n.txt", "1.0 2.0\r\n3.0 4.0\r\n5.0 abc\r\n");
-    let e = fail(&p, &LoadOptions { fs: Some(1.0), column: Some(1), ..Default::default() });
+    let e = fail(
+        &p,
+        &LoadOptions {
+            fs: Some(1.0),
+            column: Some(1),
+            ..Default::default()
+        },
+    );
     has(&e, &["line 3", "non-numeric", "abc", "column 1"]);
     // an unused column is not parsed, but the row width still is
-    let r = load(&p, &LoadOptions { fs: Some(1.0), column: Some(0), ..Default::default() }).unwrap();
+    let r = load(
+        &p,
+        &LoadOptions {
+            fs: Some(1.0),
+            column: Some(0),
+            ..Default::default()
+        },
+    )
+    .unwrap();
     assert_eq!(r.samples, vec![1.0, 3.0, 5.0]);
     let p = write(d.path(), "e.csv", "time_s,pressure_pa\n0,1\n1,\n");
-    has(&fail(&p, &LoadOptions::default()), &["line 3", "non-numeric"]);
+    has(
+        &fail(&p, &LoadOptions::default()),
+        &["line 3", "non-numeric"],
+    );
 }
 
 #[test]
 fn non_monotonic_time() {
     let d = tempfile::tempdir().unwrap();
-    let p = write(d.path(), "t.csv", "time_s,pressure_pa\n0.0,1\n0.1,2\n0.1,3\n0.3,4\n");
-    has(&fail(&p, &LoadOptions::default()), &["time", "not strictly increasing", "t[2]"]);
+    let p = write(
+        d.path(),
+        "t.csv",
+        "time_s,pressure_pa\n0.0,1\n0.1,2\n0.1,3\n0.3,4\n",
+    );
+    has(
+        &fail(&p, &LoadOptions::default()),
+        &["time", "not strictly increasing", "t[2]"],
+    );
 }
 
 #[test]
 fn non_uniform_time() {
     let d = tempfile::tempdir().unwrap();
-    let p = write(d.path(), "u.csv", "time_s,pressure_pa\n0.0,1\n0.1,2\n0.2,3\n0.35,4\n");
+    let p = write(
+        d.path(),
+        "u.csv",
+        "time_s,pressure_pa\n0.0,1\n0.1,2\n0.2,3\n0.35,4\n",
+    );
     has(&fail(&p, &LoadOptions::default()), &["time", "not uniform"]);
     // a step off by 2e-6 relative is refused, 5e-7 is accepted
     let mk = |eps: f64| {
@@ -141,11 +203,25 @@ fn nan_and_inf_samples_name_the_index() {
     std::fs::write(&p, npy_bytes("<f8", "(20,)", &bytes)).unwrap();
     has(&fail(&p, &fs(1.0)), &["non-finite", "NaN", "index 7"]);
     let p = write(d.path(), "inf.csv", "time_s,pressure_pa\n0,1\n1,2\n2,inf\n");
-    has(&fail(&p, &LoadOptions::default()), &["non-finite", "inf", "index 2"]);
+    has(
+        &fail(&p, &LoadOptions::default()),
+        &["non-finite", "inf", "index 2"],
+    );
     let p = write(d.path(), "tach.txt", "1 0\n2 nan\n3 1\n");
-    let e = fail(&p, &LoadOptions { fs: Some(1.0), column: Some(0), tach_column: Some(1), tach_ppr: Some(1), ..Default::default() });
+    let e = fail(
+        &p,
+        &LoadOptions {
+            fs: Some(1.0),
+            column: Some(0),
+            tach_column: Some(1),
+            tach_ppr: Some(1),
+            ..Default::default()
+        },
+    );
     has(&e, &["index 1", "tach"]);
-    let e = write_npy_f64(&d.path().join("w.npy"), &x).unwrap_err().to_string();
+    let e = write_npy_f64(&d.path().join("w.npy"), &x)
+        .unwrap_err()
+        .to_string();
     has(&e, &["w.npy", "index 7"]);
 }
 
@@ -163,7 +239,10 @@ fn empty_and_one_sample_records() {
     let p = write(d.path(), "hdr.csv", "time_s,pressure_pa\n");
     has(&fail(&p, &LoadOptions::default()), &["too short"]);
     let p = write(d.path(), "one.csv", "time_s,pressure_pa\n0,5\n");
-    has(&fail(&p, &LoadOptions::default()), &["too short", "1 sample"]);
+    has(
+        &fail(&p, &LoadOptions::default()),
+        &["too short", "1 sample"],
+    );
 }
 
 #[test]
@@ -173,7 +252,10 @@ fn truncated_npy() {
     let bytes: Vec<u8> = (0..10).flat_map(|i| (i as f64).to_le_bytes()).collect();
     let p = d.path().join("trunc.npy");
     std::fs::write(&p, npy_bytes("<f8", "(1000,)", &bytes)).unwrap();
-    has(&fail(&p, &fs(1.0)), &["truncated", "1000 elements", "80 data bytes"]);
+    has(
+        &fail(&p, &fs(1.0)),
+        &["truncated", "1000 elements", "80 data bytes"],
+    );
     // an absurd count must not overflow or allocate
     let p = d.path().join("huge.npy");
     std::fs::write(&p, npy_bytes("<f8", "(18446744073709551615,)", &bytes)).unwrap();
@@ -227,12 +309,33 @@ fn wrong_unit_names() {
     let d = tempfile::tempdir().unwrap();
     let p = d.path().join("u.npy");
     write_npy_f64(&p, &[1.0, 2.0]).unwrap();
-    let e = fail(&p, &LoadOptions { fs: Some(1.0), unit: Some("psig".into()), ..Default::default() });
+    let e = fail(
+        &p,
+        &LoadOptions {
+            fs: Some(1.0),
+            unit: Some("psig".into()),
+            ..Default::default()
+        },
+    );
     has(&e, &["unknown unit", "psig"]);
-    let e = fail(&p, &LoadOptions { fs: Some(1.0), unit: Some("mpa".into()), ..Default::default() });
+    let e = fail(
+        &p,
+        &LoadOptions {
+            fs: Some(1.0),
+            unit: Some("mpa".into()),
+            ..Default::default()
+        },
+    );
     has(&e, &["unknown unit", "megapascal"]);
     // from the sidecar: the sidecar is named
-    write_sidecar(&p, &Sidecar { unit: Some("atm".into()), ..Default::default() }).unwrap();
+    write_sidecar(
+        &p,
+        &Sidecar {
+            unit: Some("atm".into()),
+            ..Default::default()
+        },
+    )
+    .unwrap();
     let e = load(&p, &fs(1.0)).unwrap_err().to_string();
     has(&e, &["u.toml", "unknown unit", "atm"]);
 }
@@ -243,15 +346,45 @@ fn missing_sampling_rate_and_other_values() {
     let p = d.path().join("run1.npy");
     write_record(&p, &[1.0, 2.0, 3.0], 10.0, Unit::Pa).unwrap();
     let e = fail(&p, &LoadOptions::default());
-    assert!(e.ends_with("run1.npy: sampling rate unknown: pass --fs or add fs to run1.toml"), "{e}");
+    assert!(
+        e.ends_with("run1.npy: sampling rate unknown: pass --fs or add fs to run1.toml"),
+        "{e}"
+    );
     let p = write(d.path(), "run2.txt.gz", b"");
     let _ = p; // (gzip checked elsewhere)
     let p = write(d.path(), "t.txt", "1 0\n2 1\n");
-    let e = fail(&p, &LoadOptions { fs: Some(1.0), column: Some(0), tach_column: Some(1), ..Default::default() });
-    has(&e, &["tach pulses per revolution unknown", "--tach-ppr", "t.toml"]);
-    let e = fail(&p, &LoadOptions { fs: Some(-5.0), column: Some(0), ..Default::default() });
+    let e = fail(
+        &p,
+        &LoadOptions {
+            fs: Some(1.0),
+            column: Some(0),
+            tach_column: Some(1),
+            ..Default::default()
+        },
+    );
+    has(
+        &e,
+        &["tach pulses per revolution unknown", "--tach-ppr", "t.toml"],
+    );
+    let e = fail(
+        &p,
+        &LoadOptions {
+            fs: Some(-5.0),
+            column: Some(0),
+            ..Default::default()
+        },
+    );
     has(&e, &["invalid sampling rate"]);
-    let e = fail(&p, &LoadOptions { fs: Some(1.0), column: Some(0), tach_column: Some(1), tach_ppr: Some(5), ..Default::default() });
+    let e = fail(
+        &p,
+        &LoadOptions {
+            fs: Some(1.0),
+            column: Some(0),
+            tach_column: Some(1),
+            tach_ppr: Some(5),
+            ..Default::default()
+        },
+    );
     has(&e, &["invalid tach channel", "rising edge"]);
 }
 
@@ -259,24 +392,68 @@ fn missing_sampling_rate_and_other_values() {
 fn wav_integer_without_scale() {
     let d = tempfile::tempdir().unwrap();
     let p = d.path().join("i16.wav");
-    let spec = hound::WavSpec { channels: 1, sample_rate: 8000, bits_per_sample: 16, sample_format: hound::SampleFormat::Int };
+    let spec = hound::WavSpec {
+        channels: 1,
+        sample_rate: 8000,
+        bits_per_sample: 16,
+        sample_format: hound::SampleFormat::Int,
+    };
     let mut w = hound::WavWriter::create(&p, spec).unwrap();
     for i in 0..100i16 {
         w.write_sample(i * 100).unwrap();
     }
     w.finalize().unwrap();
-    has(&fail(&p, &LoadOptions::default()), &["scale unknown", "--scale", "16-bit integer"]);
-    has(&fail(&p, &LoadOptions { unit: Some("bar".into()), ..Default::default() }), &["scale unknown"]);
+    has(
+        &fail(&p, &LoadOptions::default()),
+        &["scale unknown", "--scale", "16-bit integer"],
+    );
+    has(
+        &fail(
+            &p,
+            &LoadOptions {
+                unit: Some("bar".into()),
+                ..Default::default()
+            },
+        ),
+        &["scale unknown"],
+    );
     // non-pressure unit: full scale 1, with a warning for V (none for raw)
-    let r = load(&p, &LoadOptions { unit: Some("V".into()), ..Default::default() }).unwrap();
+    let r = load(
+        &p,
+        &LoadOptions {
+            unit: Some("V".into()),
+            ..Default::default()
+        },
+    )
+    .unwrap();
     assert_eq!(r.samples[3], 300.0 / 32768.0);
     assert_eq!(r.warnings.len(), 1);
     assert!(r.warnings[0].contains("--scale"));
-    assert!(load(&p, &LoadOptions { unit: Some("raw".into()), ..Default::default() }).unwrap().warnings.is_empty());
-    has(&fail(&p, &LoadOptions { scale: Some(f64::NAN), ..Default::default() }), &["invalid scale"]);
+    assert!(load(
+        &p,
+        &LoadOptions {
+            unit: Some("raw".into()),
+            ..Default::default()
+        }
+    )
+    .unwrap()
+    .warnings
+    .is_empty());
+    has(
+        &fail(
+            &p,
+            &LoadOptions {
+                scale: Some(f64::NAN),
+                ..Default::default()
+            },
+        ),
+        &["invalid scale"],
+    );
     let p = write(d.path(), "junk.wav", "RIFF....WAVEfmt nonsense");
     has(&fail(&p, &LoadOptions::default()), &["wav"]);
-    let e = write_record(&d.path().join("frac.wav"), &[1.0, 2.0], 66666.67, Unit::Pa).unwrap_err().to_string();
+    let e = write_record(&d.path().join("frac.wav"), &[1.0, 2.0], 66666.67, Unit::Pa)
+        .unwrap_err()
+        .to_string();
     has(&e, &["frac.wav", "whole number of Hz"]);
 }
 
@@ -284,7 +461,10 @@ fn wav_integer_without_scale() {
 fn csv_pressure_column_without_unit() {
     let d = tempfile::tempdir().unwrap();
     let p = write(d.path(), "p.csv", "time_s,pressure\n0,1\n1,2\n");
-    has(&fail(&p, &LoadOptions::default()), &["unit unknown", "--unit", "p.toml"]);
+    has(
+        &fail(&p, &LoadOptions::default()),
+        &["unit unknown", "--unit", "p.toml"],
+    );
 }
 
 #[test]

@@ -10,7 +10,9 @@ fn sine(n: usize, fs: f64) -> Vec<f64> {
     (0..n)
         .map(|i| {
             let t = i as f64 / fs;
-            1.0e5 + 2.0e4 * (2.0 * std::f64::consts::PI * 17.5 * t).sin() + 3.1e3 * (2.0 * std::f64::consts::PI * 402.5 * t).cos()
+            1.0e5
+                + 2.0e4 * (2.0 * std::f64::consts::PI * 17.5 * t).sin()
+                + 3.1e3 * (2.0 * std::f64::consts::PI * 402.5 * t).cos()
         })
         .collect()
 }
@@ -25,7 +27,10 @@ fn gzip_file(src: &Path) -> PathBuf {
 }
 
 fn opts_fs(fs: f64) -> LoadOptions {
-    LoadOptions { fs: Some(fs), ..Default::default() }
+    LoadOptions {
+        fs: Some(fs),
+        ..Default::default()
+    }
 }
 
 #[test]
@@ -45,7 +50,9 @@ fn npy_f32_round_trip_plain_and_gz() {
         assert!(r.warnings.is_empty(), "{:?}", r.warnings);
     }
     // f32 is really what is stored: 4 bytes a sample plus a 64-byte-aligned header.
-    let len = std::fs::metadata(dir.path().join("run1.npy")).unwrap().len();
+    let len = std::fs::metadata(dir.path().join("run1.npy"))
+        .unwrap()
+        .len();
     assert_eq!(len, 128 + 4 * 5000);
 }
 
@@ -83,7 +90,12 @@ fn npyz_write<T: npyz::AutoSerialize + Copy>(p: &Path, data: &[T], shape: &[u64]
     use npyz::WriterBuilder;
     let mut buf = Vec::new();
     {
-        let mut w = npyz::WriteOptions::new().default_dtype().shape(shape).writer(&mut buf).begin_nd().unwrap();
+        let mut w = npyz::WriteOptions::new()
+            .default_dtype()
+            .shape(shape)
+            .writer(&mut buf)
+            .begin_nd()
+            .unwrap();
         w.extend(data.iter().copied()).unwrap();
         w.finish().unwrap();
     }
@@ -121,7 +133,10 @@ fn big_endian_f8_npy_reads() {
     }
     let p = dir.path().join("be.npy");
     std::fs::write(&p, h).unwrap();
-    assert_eq!(load(&p, &opts_fs(1.0)).unwrap().samples, vec![1.5, -2.0, 1e6]);
+    assert_eq!(
+        load(&p, &opts_fs(1.0)).unwrap().samples,
+        vec![1.5, -2.0, 1e6]
+    );
 }
 
 #[test]
@@ -149,21 +164,44 @@ fn csv_in_kpa_needs_unit_and_converts_by_1000_exactly() {
     let x: Vec<f64> = (0..50).map(|i| 101.325 + 0.37 * i as f64).collect();
     let p = dir.path().join("k.csv");
     write_record(&p, &x, 1000.0, Unit::KPa).unwrap();
-    assert!(std::fs::read_to_string(&p).unwrap().starts_with("time_s,pressure\n"));
+    assert!(std::fs::read_to_string(&p)
+        .unwrap()
+        .starts_with("time_s,pressure\n"));
     let e = load(&p, &LoadOptions::default()).unwrap_err().to_string();
     assert!(e.contains("k.csv") && e.contains("unit unknown"), "{e}");
-    let r = load(&p, &LoadOptions { unit: Some("kPa".into()), ..Default::default() }).unwrap();
+    let r = load(
+        &p,
+        &LoadOptions {
+            unit: Some("kPa".into()),
+            ..Default::default()
+        },
+    )
+    .unwrap();
     assert_eq!(r.unit, Unit::Pa);
     for (a, b) in r.samples.iter().zip(&x) {
         assert_eq!(*a, *b * 1000.0);
     }
     assert!((r.fs - 1000.0).abs() < 1e-9);
     // the unit may also come from the sidecar
-    write_sidecar(&p, &Sidecar { unit: Some("bar".into()), ..Default::default() }).unwrap();
+    write_sidecar(
+        &p,
+        &Sidecar {
+            unit: Some("bar".into()),
+            ..Default::default()
+        },
+    )
+    .unwrap();
     let r = load(&p, &LoadOptions::default()).unwrap();
     assert_eq!(r.samples[1], x[1] * 1e5);
     // and the flag wins over it
-    let r = load(&p, &LoadOptions { unit: Some("kpa".into()), ..Default::default() }).unwrap();
+    let r = load(
+        &p,
+        &LoadOptions {
+            unit: Some("kpa".into()),
+            ..Default::default()
+        },
+    )
+    .unwrap();
     assert_eq!(r.samples[1], x[1] * 1e3);
 }
 
@@ -173,12 +211,33 @@ fn non_pressure_units_are_kept() {
     let x = vec![0.5, -0.25, 0.125, 0.0];
     let p = dir.path().join("v.npy");
     write_npy_f64(&p, &x).unwrap();
-    for (u, unit) in [("V", Unit::V), ("g", Unit::G), ("m/s2", Unit::MPerS2), ("raw", Unit::Raw)] {
-        let r = load(&p, &LoadOptions { fs: Some(10.0), unit: Some(u.into()), ..Default::default() }).unwrap();
+    for (u, unit) in [
+        ("V", Unit::V),
+        ("g", Unit::G),
+        ("m/s2", Unit::MPerS2),
+        ("raw", Unit::Raw),
+    ] {
+        let r = load(
+            &p,
+            &LoadOptions {
+                fs: Some(10.0),
+                unit: Some(u.into()),
+                ..Default::default()
+            },
+        )
+        .unwrap();
         assert_eq!(r.unit, unit);
         assert_eq!(r.samples, x);
     }
-    let r = load(&p, &LoadOptions { fs: Some(10.0), unit: Some("MPa".into()), ..Default::default() }).unwrap();
+    let r = load(
+        &p,
+        &LoadOptions {
+            fs: Some(10.0),
+            unit: Some("MPa".into()),
+            ..Default::default()
+        },
+    )
+    .unwrap();
     assert_eq!(r.samples, vec![0.5e6, -0.25e6, 0.125e6, 0.0]);
 }
 
@@ -203,11 +262,19 @@ fn unit_parse_and_factors() {
     let e = Unit::parse("mpa").unwrap_err().to_string();
     assert!(e.contains("unknown unit") && e.contains("MPa"), "{e}");
     assert!(Unit::parse("mPa").is_err());
-    assert!(Unit::parse("furlong").unwrap_err().to_string().starts_with("unknown unit \"furlong\""));
+    assert!(Unit::parse("furlong")
+        .unwrap_err()
+        .to_string()
+        .starts_with("unknown unit \"furlong\""));
 }
 
 fn write_wav_int(p: &Path, bits: u16, channels: u16, frames: &[Vec<i32>], rate: u32) {
-    let spec = hound::WavSpec { channels, sample_rate: rate, bits_per_sample: bits, sample_format: hound::SampleFormat::Int };
+    let spec = hound::WavSpec {
+        channels,
+        sample_rate: rate,
+        bits_per_sample: bits,
+        sample_format: hound::SampleFormat::Int,
+    };
     let mut w = hound::WavWriter::create(p, spec).unwrap();
     for f in frames {
         for &s in f {
@@ -237,7 +304,14 @@ fn wav_float_round_trip_plain_and_gz() {
     // values are in the unit given: kPa float wav → Pa after load with --unit kPa
     let p = dir.path().join("k.wav");
     write_record(&p, &[1.5, -2.0, 0.25], 8000.0, Unit::KPa).unwrap();
-    let r = load(&p, &LoadOptions { unit: Some("kPa".into()), ..Default::default() }).unwrap();
+    let r = load(
+        &p,
+        &LoadOptions {
+            unit: Some("kPa".into()),
+            ..Default::default()
+        },
+    )
+    .unwrap();
     assert_eq!(r.samples, vec![1500.0, -2000.0, 250.0]);
 }
 
@@ -246,13 +320,22 @@ fn wav_int16_and_int24_with_scale_plain_and_gz() {
     let dir = tempfile::tempdir().unwrap();
     for bits in [16u16, 24] {
         let full = (1i64 << (bits - 1)) as f64;
-        let ints: Vec<i32> = (0..2000).map(|i| ((i as f64 * 0.01).sin() * (full - 1.0)).round() as i32).collect();
+        let ints: Vec<i32> = (0..2000)
+            .map(|i| ((i as f64 * 0.01).sin() * (full - 1.0)).round() as i32)
+            .collect();
         let frames: Vec<Vec<i32>> = ints.iter().map(|&s| vec![s]).collect();
         let p = dir.path().join(format!("i{bits}.wav"));
         write_wav_int(&p, bits, 1, &frames, 25600);
         let pg = gzip_file(&p);
         for path in [&p, &pg] {
-            let r = load(path, &LoadOptions { scale: Some(2.0e5), ..Default::default() }).unwrap();
+            let r = load(
+                path,
+                &LoadOptions {
+                    scale: Some(2.0e5),
+                    ..Default::default()
+                },
+            )
+            .unwrap();
             assert_eq!(r.fs, 25600.0);
             assert_eq!(r.samples.len(), 2000);
             for (a, &s) in r.samples.iter().zip(&ints) {
@@ -260,7 +343,15 @@ fn wav_int16_and_int24_with_scale_plain_and_gz() {
             }
         }
         // scale from the sidecar, in bar: full scale 4 bar
-        write_sidecar(&p, &Sidecar { scale: Some(4.0), unit: Some("bar".into()), ..Default::default() }).unwrap();
+        write_sidecar(
+            &p,
+            &Sidecar {
+                scale: Some(4.0),
+                unit: Some("bar".into()),
+                ..Default::default()
+            },
+        )
+        .unwrap();
         let r = load(&p, &LoadOptions::default()).unwrap();
         assert_eq!(r.samples[500], ints[500] as f64 / full * 4.0 * 1e5);
     }
@@ -284,7 +375,13 @@ fn wav_stereo_channel_and_tach_channel() {
     write_wav_int(&p, 16, 2, &frames, fs);
     let r = load(
         &p,
-        &LoadOptions { column: Some(1), tach_column: Some(0), tach_ppr: Some(ppr), unit: Some("raw".into()), ..Default::default() },
+        &LoadOptions {
+            column: Some(1),
+            tach_column: Some(0),
+            tach_ppr: Some(ppr),
+            unit: Some("raw".into()),
+            ..Default::default()
+        },
     )
     .unwrap();
     assert_eq!(r.samples[37], 37.0 / 32768.0);
@@ -321,7 +418,16 @@ fn txt_phm_style_round_trip_plain_and_gz() {
     std::fs::write(&pd, &s).unwrap();
     let pdg = gzip_file(&pd);
     for path in [&p, &pg, &pd, &pdg] {
-        let r = load(path, &LoadOptions { fs: Some(fs), column: Some(1), unit: Some("V".into()), ..Default::default() }).unwrap();
+        let r = load(
+            path,
+            &LoadOptions {
+                fs: Some(fs),
+                column: Some(1),
+                unit: Some("V".into()),
+                ..Default::default()
+            },
+        )
+        .unwrap();
         assert_eq!(r.samples, want);
         assert_eq!(r.fs, fs);
         assert_eq!(r.unit, Unit::V);
@@ -344,20 +450,44 @@ fn headerless_csv_semicolon_tab_and_header_columns() {
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("h.csv");
     std::fs::write(&p, "0.0,1.5,9\n0.1,2.5,9\n0.2,-3.5,9\n").unwrap();
-    let r = load(&p, &LoadOptions { fs: Some(10.0), column: Some(1), ..Default::default() }).unwrap();
+    let r = load(
+        &p,
+        &LoadOptions {
+            fs: Some(10.0),
+            column: Some(1),
+            ..Default::default()
+        },
+    )
+    .unwrap();
     assert_eq!(r.samples, vec![1.5, 2.5, -3.5]);
     let p = dir.path().join("s.csv");
-    std::fs::write(&p, "# comment\r\n\"time_s\";\"pressure_pa\"\r\n0;10\r\n0.5;20\r\n1.0;30\r\n\r\n").unwrap();
+    std::fs::write(
+        &p,
+        "# comment\r\n\"time_s\";\"pressure_pa\"\r\n0;10\r\n0.5;20\r\n1.0;30\r\n\r\n",
+    )
+    .unwrap();
     let r = load(&p, &LoadOptions::default()).unwrap();
     assert_eq!(r.samples, vec![10.0, 20.0, 30.0]);
     assert_eq!(r.fs, 2.0);
     let p = dir.path().join("t.txt");
     std::fs::write(&p, "1\t2\t3\n4\t5\t6\n").unwrap();
-    let r = load(&p, &LoadOptions { fs: Some(1.0), column: Some(2), ..Default::default() }).unwrap();
+    let r = load(
+        &p,
+        &LoadOptions {
+            fs: Some(1.0),
+            column: Some(2),
+            ..Default::default()
+        },
+    )
+    .unwrap();
     assert_eq!(r.samples, vec![3.0, 6.0]);
     // header csv with extra columns; pressure_pa found by name, column order arbitrary
     let p = dir.path().join("m.csv");
-    std::fs::write(&p, "flow,pressure_pa,time_s\n1,100,0.000\n2,200,0.001\n3,300,0.002\n").unwrap();
+    std::fs::write(
+        &p,
+        "flow,pressure_pa,time_s\n1,100,0.000\n2,200,0.001\n3,300,0.002\n",
+    )
+    .unwrap();
     let r = load(&p, &LoadOptions::default()).unwrap();
     assert_eq!(r.samples, vec![100.0, 200.0, 300.0]);
     assert!((r.fs - 1000.0).abs() < 1e-9);
@@ -372,8 +502,14 @@ fn sidecar_round_trip_with_truth() {
     let dir = tempfile::tempdir().unwrap();
     let rec = dir.path().join("run1.npy");
     assert_eq!(sidecar_path(&rec), dir.path().join("run1.toml"));
-    assert_eq!(sidecar_path(&dir.path().join("run1.txt.gz")), dir.path().join("run1.toml"));
-    assert_eq!(sidecar_path(Path::new("a/b.c.wav")), Path::new("a/b.c.toml"));
+    assert_eq!(
+        sidecar_path(&dir.path().join("run1.txt.gz")),
+        dir.path().join("run1.toml")
+    );
+    assert_eq!(
+        sidecar_path(Path::new("a/b.c.wav")),
+        Path::new("a/b.c.toml")
+    );
     assert!(read_sidecar(&rec).unwrap().is_none());
     let mut truth = Truth {
         model: vec!["rotation".into(), "mesh".into()],
@@ -385,7 +521,9 @@ fn sidecar_round_trip_with_truth() {
     };
     truth.params.insert("f_r".into(), 17.5012);
     truth.params.insert("a_h1".into(), 20012.0);
-    truth.extra.insert("note".into(), toml::Value::String("sim".into()));
+    truth
+        .extra
+        .insert("note".into(), toml::Value::String("sim".into()));
     let s = Sidecar {
         fs: Some(20480.0),
         rpm: Some(1050.0),
@@ -407,7 +545,15 @@ fn sidecar_round_trip_with_truth() {
     assert_eq!(r.teeth, Some(9));
     assert_eq!(r.truth.as_ref().unwrap().params["f_r"], 17.5012);
     assert_eq!(r.truth, Some(truth));
-    let r = load(&rec, &LoadOptions { fs: Some(10000.0), teeth: Some(11), ..Default::default() }).unwrap();
+    let r = load(
+        &rec,
+        &LoadOptions {
+            fs: Some(10000.0),
+            teeth: Some(11),
+            ..Default::default()
+        },
+    )
+    .unwrap();
     assert_eq!(r.fs, 10000.0);
     assert_eq!(r.teeth, Some(11));
     assert_eq!(r.rpm, Some(1050.0));
@@ -418,7 +564,11 @@ fn sidecar_integer_fs_and_unknown_keys_warn() {
     let dir = tempfile::tempdir().unwrap();
     let rec = dir.path().join("r.npy");
     write_record(&rec, &[1.0, 2.0, 3.0], 100.0, Unit::Pa).unwrap();
-    std::fs::write(dir.path().join("r.toml"), "fs = 4096\nlocation = \"bench 3\"\n[truth.params]\nf_r = 12\n").unwrap();
+    std::fs::write(
+        dir.path().join("r.toml"),
+        "fs = 4096\nlocation = \"bench 3\"\n[truth.params]\nf_r = 12\n",
+    )
+    .unwrap();
     let r = load(&rec, &LoadOptions::default()).unwrap();
     assert_eq!(r.fs, 4096.0);
     assert_eq!(r.truth.unwrap().params["f_r"], 12.0);
@@ -442,7 +592,11 @@ fn clipping_warnings_at_record_extremes_and_sidecar_range() {
     write_npy_f64(&p, &c).unwrap();
     let w = load(&p, &opts_fs(20480.0)).unwrap().warnings;
     assert_eq!(w.len(), 1, "{w:?}");
-    assert!(w[0].contains("clip.npy") && w[0].contains("clipped?") && w[0].contains("115000 Pa"), "{}", w[0]);
+    assert!(
+        w[0].contains("clip.npy") && w[0].contains("clipped?") && w[0].contains("115000 Pa"),
+        "{}",
+        w[0]
+    );
     assert!(w[0].contains(&format!("{:.2} %", 100.0 * frac)), "{}", w[0]);
     // 10 consecutive at the min (well under 0.1 % of 20000 = 20 samples) also warns
     let mut d = x.clone();
@@ -463,10 +617,23 @@ fn clipping_warnings_at_record_extremes_and_sidecar_range() {
     let cm: Vec<f64> = c.iter().map(|v| v / 1e6).collect();
     let p = dir.path().join("mpa.npy");
     write_npy_f64(&p, &cm).unwrap();
-    write_sidecar(&p, &Sidecar { fs: Some(20480.0), unit: Some("MPa".into()), range_max: Some(0.115), ..Default::default() }).unwrap();
+    write_sidecar(
+        &p,
+        &Sidecar {
+            fs: Some(20480.0),
+            unit: Some("MPa".into()),
+            range_max: Some(0.115),
+            ..Default::default()
+        },
+    )
+    .unwrap();
     let r = load(&p, &LoadOptions::default()).unwrap();
     assert_eq!(r.warnings.len(), 1, "{:?}", r.warnings);
-    assert!(r.warnings[0].contains("sensor range limit 0.115 MPa"), "{}", r.warnings[0]);
+    assert!(
+        r.warnings[0].contains("sensor range limit 0.115 MPa"),
+        "{}",
+        r.warnings[0]
+    );
     assert!((r.samples.iter().copied().fold(0.0, f64::max) - 1.15e5).abs() < 1e-6);
 }
 
@@ -478,10 +645,21 @@ fn fs_flag_overrides_file_with_warning_sidecar_fs_ignored_with_warning() {
     let r = load(&p, &opts_fs(66666.67)).unwrap();
     assert_eq!(r.fs, 66666.67);
     assert_eq!(r.warnings.len(), 1);
-    assert!(r.warnings[0].contains("--fs 66666.67 overrides 66667"), "{}", r.warnings[0]);
+    assert!(
+        r.warnings[0].contains("--fs 66666.67 overrides 66667"),
+        "{}",
+        r.warnings[0]
+    );
     // equal within 1e-6: no warning
     assert!(load(&p, &opts_fs(66667.0)).unwrap().warnings.is_empty());
-    write_sidecar(&p, &Sidecar { fs: Some(50000.0), ..Default::default() }).unwrap();
+    write_sidecar(
+        &p,
+        &Sidecar {
+            fs: Some(50000.0),
+            ..Default::default()
+        },
+    )
+    .unwrap();
     let r = load(&p, &LoadOptions::default()).unwrap();
     assert_eq!(r.fs, 66667.0);
     assert!(r.warnings[0].contains("w.toml ignored"), "{:?}", r.warnings);

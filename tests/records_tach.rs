@@ -9,7 +9,15 @@ use pulsefit::records::*;
 /// Trapezoid pulse train, `ppr` pulses per revolution, shaft frequency f0 + a·t, levels
 /// −0.6 / 4.96 V, linear ramps `w` of a pulse period wide. Returns the signal and the exact
 /// times of the rising-ramp midpoints (where the threshold sits).
-fn trapezoid(fs: f64, n: usize, ppr: u32, f0: f64, a: f64, phi0: f64, w: f64) -> (Vec<f64>, Vec<f64>) {
+fn trapezoid(
+    fs: f64,
+    n: usize,
+    ppr: u32,
+    f0: f64,
+    a: f64,
+    phi0: f64,
+    w: f64,
+) -> (Vec<f64>, Vec<f64>) {
     let (lo, hi) = (-0.6, 4.96);
     let x = (0..n)
         .map(|i| {
@@ -33,7 +41,11 @@ fn trapezoid(fs: f64, n: usize, ppr: u32, f0: f64, a: f64, phi0: f64, w: f64) ->
     let first = (ppr as f64 * phi0).ceil() as i64;
     for j in first.. {
         let c = (j as f64 + w / 2.0) / ppr as f64 - phi0; // f0 t + a t²/2 = c
-        let t = if a == 0.0 { c / f0 } else { (-f0 + (f0 * f0 + 2.0 * a * c).sqrt()) / a };
+        let t = if a == 0.0 {
+            c / f0
+        } else {
+            (-f0 + (f0 * f0 + 2.0 * a * c).sqrt()) / a
+        };
         if t < 0.0 {
             continue;
         }
@@ -63,11 +75,20 @@ fn synthetic_speed_and_drift() {
         // for a linear speed the mean speed over the span is the speed at its middle
         let mid = 0.5 * (want_times[0] + want_times[revs]);
         assert!((want_fr - (f0 + a * mid)).abs() < 1e-9);
-        assert!(((t.f_r - want_fr) / want_fr).abs() < 1e-6, "f_r {} vs {}", t.f_r, want_fr);
+        assert!(
+            ((t.f_r - want_fr) / want_fr).abs() < 1e-6,
+            "f_r {} vs {}",
+            t.f_r,
+            want_fr
+        );
         if a == 0.0 {
             assert!(t.drift_hz_per_s.abs() < 1e-6, "drift {}", t.drift_hz_per_s);
         } else {
-            assert!(((t.drift_hz_per_s - a) / a).abs() < 1e-6, "drift {} vs {a}", t.drift_hz_per_s);
+            assert!(
+                ((t.drift_hz_per_s - a) / a).abs() < 1e-6,
+                "drift {} vs {a}",
+                t.drift_hz_per_s
+            );
         }
         assert_eq!(t.rev_speeds.len(), revs);
         for (k, s) in t.rev_speeds.iter().enumerate() {
@@ -85,7 +106,9 @@ fn noisy_square_wave_no_double_edges() {
     let f = 12.5;
     let mut state: u64 = 12345;
     let mut rnd = || {
-        state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         ((state >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
     };
     let mut x: Vec<f64> = (0..80_000)
@@ -106,7 +129,9 @@ fn noisy_square_wave_no_double_edges() {
 fn tach_errors() {
     let e = tach_speed(&[0.0; 100], 1000.0, 10).unwrap_err().to_string();
     assert!(e.contains("tach") && e.contains("flat"), "{e}");
-    let x: Vec<f64> = (0..1000).map(|i| if (i / 50) % 2 == 0 { 0.0 } else { 1.0 }).collect();
+    let x: Vec<f64> = (0..1000)
+        .map(|i| if (i / 50) % 2 == 0 { 0.0 } else { 1.0 })
+        .collect();
     let e = tach_speed(&x, 1000.0, 10).unwrap_err().to_string();
     assert!(e.contains("rising edge") && e.contains("11"), "{e}");
     assert!(tach_speed(&x, 0.0, 1).is_err());
@@ -118,11 +143,17 @@ fn tach_errors() {
 }
 
 fn phm_dir() -> Option<PathBuf> {
-    let d = PathBuf::from(std::env::var("PULSEFIT_PHM_DIR").unwrap_or_else(|_| "/work/shared/data/gear-vibration".into()));
+    let d = PathBuf::from(
+        std::env::var("PULSEFIT_PHM_DIR")
+            .unwrap_or_else(|_| "/work/shared/data/gear-vibration".into()),
+    );
     if d.join("phm09_spur1_30hz_High_1.txt.gz").exists() {
         Some(d)
     } else {
-        eprintln!("SKIPPED: PHM records not found in {} (set PULSEFIT_PHM_DIR)", d.display());
+        eprintln!(
+            "SKIPPED: PHM records not found in {} (set PULSEFIT_PHM_DIR)",
+            d.display()
+        );
         None
     }
 }
@@ -152,13 +183,33 @@ fn phm_spur1_loads_with_readme_speed() {
     assert_eq!(r.samples[0], 1.8463e-2);
     assert!(r.warnings.is_empty(), "{:?}", r.warnings);
     let t = r.tach.unwrap();
-    eprintln!("spur1: f_r {:.5} Hz, drift {:.5} Hz/s, {} revolutions", t.f_r, t.drift_hz_per_s, t.rev_speeds.len());
+    eprintln!(
+        "spur1: f_r {:.5} Hz, drift {:.5} Hz/s, {} revolutions",
+        t.f_r,
+        t.drift_hz_per_s,
+        t.rev_speeds.len()
+    );
     assert!((t.f_r - 29.905).abs() < 0.005, "f_r {}", t.f_r);
-    assert!((118..=120).contains(&t.rev_speeds.len()), "{}", t.rev_speeds.len());
-    let spread = t.rev_speeds.iter().map(|s| (s - t.f_r).abs()).fold(0.0, f64::max);
+    assert!(
+        (118..=120).contains(&t.rev_speeds.len()),
+        "{}",
+        t.rev_speeds.len()
+    );
+    let spread = t
+        .rev_speeds
+        .iter()
+        .map(|s| (s - t.f_r).abs())
+        .fold(0.0, f64::max);
     assert!(spread < 0.2, "per-revolution spread {spread}");
     // the second accelerometer column
-    let r2 = load(&p, &LoadOptions { column: Some(1), ..phm_opts() }).unwrap();
+    let r2 = load(
+        &p,
+        &LoadOptions {
+            column: Some(1),
+            ..phm_opts()
+        },
+    )
+    .unwrap();
     assert_eq!(r2.samples[0], -2.1362e-3);
 }
 
@@ -179,7 +230,10 @@ fn phm_all_records_match_readme_table() {
         let r = load(&p, &phm_opts()).unwrap();
         assert_eq!(r.samples.len(), n, "{case}");
         let t = r.tach.unwrap();
-        eprintln!("{case}: f_r {:.4} (README {f_r}), drift {:.4} Hz/s", t.f_r, t.drift_hz_per_s);
+        eprintln!(
+            "{case}: f_r {:.4} (README {f_r}), drift {:.4} Hz/s",
+            t.f_r, t.drift_hz_per_s
+        );
         assert!((t.f_r - f_r).abs() < 0.005, "{case}: {} vs {f_r}", t.f_r);
     }
 }

@@ -124,7 +124,14 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
     let start = match &opts.from {
         Some(prev) => {
             // Previous fit: its values where the model has them, the spectrum for the rest.
-            let info = start_values(model, y, fs, prev.get("f_r").copied().unwrap_or(opts.f_r_hint), true, &mut x);
+            let info = start_values(
+                model,
+                y,
+                fs,
+                prev.get("f_r").copied().unwrap_or(opts.f_r_hint),
+                true,
+                &mut x,
+            );
             let mut from = prev.clone();
             from.retain(|k, _| !hold.contains_key(k));
             model.params.set_from_public(&mut x, &from);
@@ -136,7 +143,8 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
         // g_d start: measured mesh amplitudes against the reference ones (least squares).
         let (mut num, mut den) = (0.0, 0.0);
         let mut xx = x.clone();
-        let mut m2 = Model::new(&["rotation", "mesh"], model.config.clone()).expect("nominal model");
+        let mut m2 =
+            Model::new(&["rotation", "mesh"], model.config.clone()).expect("nominal model");
         let _ = start_values(&m2, y, fs, x[model.i_fr], true, &mut xx);
         let _ = &mut m2;
         for (k, v) in r {
@@ -152,21 +160,44 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
     let lower = model.params.lower();
     let upper = model.params.upper();
     let fixed = model.params.fixed();
-    let lm = LmOptions { max_iter: opts.max_iter, lower: Some(lower), upper: Some(upper), fixed: Some(fixed), ftol: 1e-10, xtol: 1e-10, ..Default::default() };
+    let lm = LmOptions {
+        max_iter: opts.max_iter,
+        lower: Some(lower),
+        upper: Some(upper),
+        fixed: Some(fixed),
+        ftol: 1e-10,
+        xtol: 1e-10,
+        ..Default::default()
+    };
     let mut iterations = 0;
-    let mut windows: Vec<usize> = opts.windows.iter().map(|w| (w * fs) as usize).filter(|&n| n < y.len()).collect();
+    let mut windows: Vec<usize> = opts
+        .windows
+        .iter()
+        .map(|w| (w * fs) as usize)
+        .filter(|&n| n < y.len())
+        .collect();
     windows.push(y.len());
-    let pulse = model.params.index("theta_b").filter(|_| opts.from.is_none());
+    let pulse = model
+        .params
+        .index("theta_b")
+        .filter(|_| opts.from.is_none());
     for (wi, &n) in windows.iter().enumerate() {
         let prob = RecordProblem::new(model, &y[..n], fs);
         if opts.progress {
-            eprint!("\rfit: window {}/{} ({:.1} s) ", wi + 1, windows.len(), n as f64 / fs);
+            eprint!(
+                "\rfit: window {}/{} ({:.1} s) ",
+                wi + 1,
+                windows.len(),
+                n as f64 / fs
+            );
         }
         if wi == 0 && pulse.is_some() {
             // The pulse angle is not in the spectrum's start: multi-start over θ_b, κ_b.
             let it = pulse.unwrap();
             let ik = model.params.idx("kappa_b");
-            let starts: Vec<(f64, f64)> = (0..8).flat_map(|j| [(j as f64 * PI / 4.0, 4.0), (j as f64 * PI / 4.0, 16.0)]).collect();
+            let starts: Vec<(f64, f64)> = (0..8)
+                .flat_map(|j| [(j as f64 * PI / 4.0, 4.0), (j as f64 * PI / 4.0, 16.0)])
+                .collect();
             let best = starts
                 .par_iter()
                 .map(|&(tb, kb)| {
@@ -193,7 +224,8 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
     let free: Vec<usize> = (0..p).filter(|&i| !model.params.specs[i].fixed).collect();
     let mut se = vec![0.0; p];
     {
-        let rf = nalgebra::DMatrix::from_fn(free.len(), free.len(), |a, b| lin.r[(free[a], free[b])]);
+        let rf =
+            nalgebra::DMatrix::from_fn(free.len(), free.len(), |a, b| lin.r[(free[a], free[b])]);
         let qr = rf.clone().qr();
         let r2 = qr.r();
         if let Some(rinv) = r2.clone().try_inverse() {
@@ -210,9 +242,20 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
     let mean = y.iter().sum::<f64>() / y.len() as f64;
     let var: f64 = y.iter().map(|v| (v - mean) * (v - mean)).sum();
     let params = model.params.to_public_map(&x);
-    let stderr = model.params.specs.iter().zip(&x).zip(&se).map(|((s, &v), &e)| (s.name.clone(), s.stderr_public(v, e))).collect();
+    let stderr = model
+        .params
+        .specs
+        .iter()
+        .zip(&x)
+        .zip(&se)
+        .map(|((s, &v), &e)| (s.name.clone(), s.stderr_public(v, e)))
+        .collect();
     if opts.progress {
-        eprintln!("\rfit: done in {:.1} s, {} LM iterations          ", t0.elapsed().as_secs_f64(), iterations);
+        eprintln!(
+            "\rfit: done in {:.1} s, {} LM iterations          ",
+            t0.elapsed().as_secs_f64(),
+            iterations
+        );
     }
     let result = FitResult {
         record: String::new(),
@@ -234,7 +277,13 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
         converged: true,
         seconds: t0.elapsed().as_secs_f64(),
         start,
-        fixed: model.params.specs.iter().filter(|s| s.fixed).map(|s| s.name.clone()).collect(),
+        fixed: model
+            .params
+            .specs
+            .iter()
+            .filter(|s| s.fixed)
+            .map(|s| s.name.clone())
+            .collect(),
         warnings: Vec::new(),
     };
     FitOutcome { result, x }

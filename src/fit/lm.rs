@@ -57,7 +57,11 @@ impl Linearization {
     pub fn from_dense(j: &DMatrix<f64>, resid: &DVector<f64>) -> Self {
         let n = j.nrows();
         let p = j.ncols();
-        assert_eq!(resid.len(), n, "from_dense: residual length must equal J rows");
+        assert_eq!(
+            resid.len(),
+            n,
+            "from_dense: residual length must equal J rows"
+        );
         let m = n.max(p);
         let mut a = DMatrix::<f64>::zeros(m, p + 1);
         a.view_mut((0, 0), (n, p)).copy_from(j);
@@ -70,7 +74,11 @@ impl Linearization {
     /// residuals (length n), by Householder QR.
     pub fn from_rows(j_rows: &[f64], resid: &[f64], p: usize) -> Self {
         let n = resid.len();
-        assert_eq!(j_rows.len(), n * p, "from_rows: j_rows must hold n*p values");
+        assert_eq!(
+            j_rows.len(),
+            n * p,
+            "from_rows: j_rows must hold n*p values"
+        );
         let m = n.max(p);
         let mut a = DMatrix::<f64>::zeros(m, p + 1);
         {
@@ -143,7 +151,12 @@ impl Linearization {
             }
         }
         let qtr = DVector::from_iterator(p, (0..p).map(|i| a[(i, p)]));
-        Linearization { r, qtr, cost, n_obs }
+        Linearization {
+            r,
+            qtr,
+            cost,
+            n_obs,
+        }
     }
 }
 
@@ -239,7 +252,10 @@ pub fn levenberg_marquardt<P: LeastSquaresProblem>(
     let p = problem.n_params();
     assert_eq!(x0.len(), p, "x0 must have n_params entries");
     let fixed = opts.fixed.clone().unwrap_or_else(|| vec![false; p]);
-    let lo = opts.lower.clone().unwrap_or_else(|| vec![f64::NEG_INFINITY; p]);
+    let lo = opts
+        .lower
+        .clone()
+        .unwrap_or_else(|| vec![f64::NEG_INFINITY; p]);
     let hi = opts.upper.clone().unwrap_or_else(|| vec![f64::INFINITY; p]);
     assert_eq!(fixed.len(), p, "fixed must have n_params entries");
     assert_eq!(lo.len(), p, "lower must have n_params entries");
@@ -258,7 +274,11 @@ pub fn levenberg_marquardt<P: LeastSquaresProblem>(
     let mut evals = 0usize;
     let mut lin = problem.linearize(&x);
     evals += 1;
-    assert_eq!(lin.n_params(), p, "linearize returned a system of the wrong size");
+    assert_eq!(
+        lin.n_params(),
+        p,
+        "linearize returned a system of the wrong size"
+    );
 
     let finish = |x: Vec<f64>, lin: &Linearization, iters, evals, conv: bool, reason: &str| {
         let (covariance, stderr) = covariance(lin, &free);
@@ -278,7 +298,14 @@ pub fn levenberg_marquardt<P: LeastSquaresProblem>(
         return finish(x, &lin, 0, evals, true, "no free parameters");
     }
     if !lin.cost.is_finite() {
-        return finish(x, &lin, 0, evals, false, "non-finite cost at the starting point");
+        return finish(
+            x,
+            &lin,
+            0,
+            evals,
+            false,
+            "non-finite cost at the starting point",
+        );
     }
 
     let mut diag = vec![0.0; p];
@@ -286,12 +313,19 @@ pub fn levenberg_marquardt<P: LeastSquaresProblem>(
     let ftol = opts.ftol.max(f64::EPSILON);
     let xtol = opts.xtol.max(f64::EPSILON);
     let scaled_norm = |v: &[f64], diag: &[f64]| -> f64 {
-        free.iter().map(|&j| (dsc(diag[j]) * v[j]).powi(2)).sum::<f64>().sqrt()
+        free.iter()
+            .map(|&j| (dsc(diag[j]) * v[j]).powi(2))
+            .sum::<f64>()
+            .sqrt()
     };
     let mut xnorm = scaled_norm(&x, &diag);
     // Trust-region radius in the scaled norm ‖D·‖ (MINPACK: factor·‖Dx₀‖) and the matching
     // damping λ. `lambda0` seeds λ; the radius is the primary control.
-    let mut delta = if xnorm > 0.0 { TR_FACTOR * xnorm } else { TR_FACTOR };
+    let mut delta = if xnorm > 0.0 {
+        TR_FACTOR * xnorm
+    } else {
+        TR_FACTOR
+    };
     let mut par = opts.lambda0.max(0.0);
     let mut first = true;
     let mut iter = 0usize;
@@ -328,10 +362,16 @@ pub fn levenberg_marquardt<P: LeastSquaresProblem>(
             })
             .fold(0.0f64, f64::max);
         if gnorm <= opts.gtol {
-            break (true, format!("gradient test: scaled gradient {gnorm:.3e} <= gtol"));
+            break (
+                true,
+                format!("gradient test: scaled gradient {gnorm:.3e} <= gtol"),
+            );
         }
         if gnorm <= f64::EPSILON {
-            break (true, "gradient orthogonal to the residual to machine precision".into());
+            break (
+                true,
+                "gradient orthogonal to the residual to machine precision".into(),
+            );
         }
 
         // Inner loop: shrink the trust region until a step reduces the cost.
@@ -354,7 +394,10 @@ pub fn levenberg_marquardt<P: LeastSquaresProblem>(
             }
             let step: Vec<f64> = (0..p).map(|j| xt[j] - x[j]).collect();
             if step.iter().any(|v| !v.is_finite()) {
-                break 'outer (false, "non-finite step (singular or non-finite system)".into());
+                break 'outer (
+                    false,
+                    "non-finite step (singular or non-finite system)".into(),
+                );
             }
             let pnorm = scaled_norm(&step, &diag);
             if first {
@@ -365,8 +408,16 @@ pub fn levenberg_marquardt<P: LeastSquaresProblem>(
             evals += 1;
             // Relative reductions (of Σr²), as in MINPACK.
             let fnorm = cost_old.sqrt();
-            let fnorm1 = if ct.is_finite() { ct.sqrt() } else { f64::INFINITY };
-            let actred = if 0.1 * fnorm1 < fnorm { 1.0 - (fnorm1 / fnorm).powi(2) } else { -1.0 };
+            let fnorm1 = if ct.is_finite() {
+                ct.sqrt()
+            } else {
+                f64::INFINITY
+            };
+            let actred = if 0.1 * fnorm1 < fnorm {
+                1.0 - (fnorm1 / fnorm).powi(2)
+            } else {
+                -1.0
+            };
             let sv = DVector::from_column_slice(&step);
             let rp2 = (&lin.r * &sv).norm_squared();
             let (prered, dirder) = if projected {
@@ -405,7 +456,10 @@ pub fn levenberg_marquardt<P: LeastSquaresProblem>(
                 let new_lin = problem.linearize(&xt);
                 evals += 1;
                 if !new_lin.cost.is_finite() {
-                    break 'outer (false, "linearize gave a non-finite cost at an accepted point".into());
+                    break 'outer (
+                        false,
+                        "linearize gave a non-finite cost at an accepted point".into(),
+                    );
                 }
                 x = xt;
                 lin = new_lin;
@@ -418,10 +472,16 @@ pub fn levenberg_marquardt<P: LeastSquaresProblem>(
                 break 'outer (true, "ftol test: relative cost reduction below ftol".into());
             }
             if delta <= xtol * xnorm {
-                break 'outer (true, "xtol test: trust region below xtol relative to x".into());
+                break 'outer (
+                    true,
+                    "xtol test: trust region below xtol relative to x".into(),
+                );
             }
             if !(delta > 0.0) || delta < f64::MIN_POSITIVE * 1e10 {
-                break 'outer (false, "trust region collapsed: no reducing step found".into());
+                break 'outer (
+                    false,
+                    "trust region collapsed: no reducing step found".into(),
+                );
             }
             if accepted {
                 break;
@@ -451,7 +511,13 @@ fn update_diag(lin: &Linearization, diag: &mut [f64]) {
 }
 
 /// Least-squares solution over the `active` columns of `[R; √λ D] δ = [−qtr; 0]`.
-fn solve_damped(r: &DMatrix<f64>, qtr: &DVector<f64>, active: &[usize], d: &[f64], lambda: f64) -> Vec<f64> {
+fn solve_damped(
+    r: &DMatrix<f64>,
+    qtr: &DVector<f64>,
+    active: &[usize],
+    d: &[f64],
+    lambda: f64,
+) -> Vec<f64> {
     solve_damped_s(r, qtr, active, d, lambda).0
 }
 
@@ -512,10 +578,18 @@ fn lmpar(
 ) -> (f64, Vec<f64>) {
     let dwarf = f64::MIN_POSITIVE;
     let dn = |v: &[f64]| -> f64 {
-        v.iter().zip(active).map(|(x, &j)| (dsc(d[j]) * x).powi(2)).sum::<f64>().sqrt()
+        v.iter()
+            .zip(active)
+            .map(|(x, &j)| (dsc(d[j]) * x).powi(2))
+            .sum::<f64>()
+            .sqrt()
     };
     let newton_denominator = |s: &DMatrix<f64>, v: &[f64], dxnorm: f64| -> f64 {
-        let wa: Vec<f64> = v.iter().zip(active).map(|(x, &j)| dsc(d[j]) * dsc(d[j]) * x / dxnorm).collect();
+        let wa: Vec<f64> = v
+            .iter()
+            .zip(active)
+            .map(|(x, &j)| dsc(d[j]) * dsc(d[j]) * x / dxnorm)
+            .collect();
         let y = forward_substitute_t(s, &wa);
         y.iter().map(|v| v * v).sum::<f64>()
     };

@@ -1,6 +1,6 @@
 //! Fitting: generic nonlinear least-squares solvers, kept apart from any model.
 
+pub mod driver;
 pub mod lm;
 pub mod problem;
 pub mod start;
-pub mod driver;

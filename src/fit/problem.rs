@@ -20,7 +20,12 @@ pub struct RecordProblem<'a> {
 
 impl<'a> RecordProblem<'a> {
     pub fn new(model: &'a Model, y: &'a [f64], fs: f64) -> Self {
-        RecordProblem { model, y, fs, k0: 0 }
+        RecordProblem {
+            model,
+            y,
+            fs,
+            k0: 0,
+        }
     }
 
     fn chunks(&self) -> usize {
@@ -54,7 +59,10 @@ impl LeastSquaresProblem for RecordProblem<'_> {
                 let e = (s + CHUNK).min(self.y.len());
                 let mut o = vec![0.0; e - s];
                 self.model.eval_range(x, self.fs, self.k0 + s, &mut o);
-                o.iter().zip(&self.y[s..e]).map(|(m, y)| (m - y) * (m - y)).sum::<f64>()
+                o.iter()
+                    .zip(&self.y[s..e])
+                    .map(|(m, y)| (m - y) * (m - y))
+                    .sum::<f64>()
             })
             .sum()
     }

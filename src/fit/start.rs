@@ -3,7 +3,6 @@
 //! tachometer), then every line's amplitude and phase by a joint least-squares projection,
 //! and the AM/FM indices from the first sidebands.
 
-
 use crate::model::Model;
 use crate::spectrum::{estimate_speed, lines_at};
 
@@ -22,13 +21,22 @@ struct C {
 }
 impl C {
     fn polar(a: f64, p: f64) -> C {
-        C { re: a * p.cos(), im: a * p.sin() }
+        C {
+            re: a * p.cos(),
+            im: a * p.sin(),
+        }
     }
     fn mul(self, o: C) -> C {
-        C { re: self.re * o.re - self.im * o.im, im: self.re * o.im + self.im * o.re }
+        C {
+            re: self.re * o.re - self.im * o.im,
+            im: self.re * o.im + self.im * o.re,
+        }
     }
     fn conj(self) -> C {
-        C { re: self.re, im: -self.im }
+        C {
+            re: self.re,
+            im: -self.im,
+        }
     }
     fn arg(self) -> f64 {
         self.im.atan2(self.re)
@@ -37,7 +45,14 @@ impl C {
 
 /// Fill `x` (internal values; already holding defaults) with start values for `y`.
 /// `f_r_hint`: nominal speed (Hz) or the tachometer's; `tach` says the hint is a measurement.
-pub fn start_values(model: &Model, y: &[f64], fs: f64, f_r_hint: f64, tach: bool, x: &mut [f64]) -> StartInfo {
+pub fn start_values(
+    model: &Model,
+    y: &[f64],
+    fs: f64,
+    f_r_hint: f64,
+    tach: bool,
+    x: &mut [f64],
+) -> StartInfo {
     let cfg = &model.config;
     let z = cfg.teeth as f64;
     let p = &model.params;
@@ -52,7 +67,13 @@ pub fn start_values(model: &Model, y: &[f64], fs: f64, f_r_hint: f64, tach: bool
     let (f_r, method) = if tach {
         // The tachometer gives the mean speed; the spectrum refines it (the fit needs ~1e-4 Hz).
         if (est.f_r - f_r_hint).abs() < 0.01 * f_r_hint {
-            (est.f_r, format!("tachometer {f_r_hint:.5} Hz refined by spectrum: {}", est.method))
+            (
+                est.f_r,
+                format!(
+                    "tachometer {f_r_hint:.5} Hz refined by spectrum: {}",
+                    est.method
+                ),
+            )
         } else {
             (f_r_hint, "tachometer".to_string())
         }
@@ -76,9 +97,14 @@ pub fn start_values(model: &Model, y: &[f64], fs: f64, f_r_hint: f64, tach: bool
     for n in 1..=nl {
         freqs.push(n as f64 * f_r);
     }
-    let orders: Vec<usize> = (1..=cfg.m_total()).filter(|m| p.index(&format!("a_h{m}")).is_some()).collect();
+    let orders: Vec<usize> = (1..=cfg.m_total())
+        .filter(|m| p.index(&format!("a_h{m}")).is_some())
+        .collect();
     let nyq = 0.5 * fs * 0.98;
-    let orders: Vec<usize> = orders.into_iter().filter(|&m| m as f64 * f_mesh + f_r < nyq).collect();
+    let orders: Vec<usize> = orders
+        .into_iter()
+        .filter(|&m| m as f64 * f_mesh + f_r < nyq)
+        .collect();
     for &m in &orders {
         let fm = m as f64 * f_mesh;
         freqs.extend([fm, fm + f_r, fm - f_r]);
@@ -93,13 +119,20 @@ pub fn start_values(model: &Model, y: &[f64], fs: f64, f_r_hint: f64, tach: bool
     let mut us = Vec::new();
     let mut acc = C { re: 0.0, im: 0.0 };
     for (j, &m) in orders.iter().enumerate() {
-        let (c, up, lo) = (lines[nl + 3 * j], lines[nl + 3 * j + 1], lines[nl + 3 * j + 2]);
+        let (c, up, lo) = (
+            lines[nl + 3 * j],
+            lines[nl + 3 * j + 1],
+            lines[nl + 3 * j + 2],
+        );
         set(x, &format!("a_h{m}"), c.amplitude / gain);
         set(x, &format!("zeta{m}"), c.phase);
         let rot = C::polar(1.0, -c.phase);
         let u = C::polar(up.amplitude, up.phase).mul(rot);
         let l = C::polar(lo.amplitude, lo.phase).mul(rot);
-        acc = C { re: acc.re + u.mul(l.conj()).re, im: acc.im + u.mul(l.conj()).im };
+        acc = C {
+            re: acc.re + u.mul(l.conj()).re,
+            im: acc.im + u.mul(l.conj()).im,
+        };
         us.push((m, c.amplitude, u));
     }
     // u_m = e^{iφ} (a_m − i A_m β_m)/2, l_m = e^{−iφ}(…): φ = arg Σ u conj(l) / 2.
@@ -116,5 +149,9 @@ pub fn start_values(model: &Model, y: &[f64], fs: f64, f_r_hint: f64, tach: bool
             }
         }
     }
-    StartInfo { f_r, f_mesh: est.f_mesh, method }
+    StartInfo {
+        f_r,
+        f_mesh: est.f_mesh,
+        method,
+    }
 }

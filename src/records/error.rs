@@ -13,7 +13,11 @@ pub enum RecordError {
 
     /// Reading or writing failed at the operating-system level.
     #[error("{}: cannot {op}: {msg}", .path.display())]
-    Io { path: PathBuf, op: &'static str, msg: String },
+    Io {
+        path: PathBuf,
+        op: &'static str,
+        msg: String,
+    },
 
     /// The extension names no known format.
     #[error("{}: unknown extension {ext:?}: expected .npy, .csv, .wav, .txt or .dat (optionally .gz)", .path.display())]
@@ -29,7 +33,12 @@ pub enum RecordError {
 
     /// A cell that is not a number.
     #[error("{}: line {line}: non-numeric cell {cell:?} in column {column}", .path.display())]
-    NonNumeric { path: PathBuf, line: usize, column: usize, cell: String },
+    NonNumeric {
+        path: PathBuf,
+        line: usize,
+        column: usize,
+        cell: String,
+    },
 
     /// The `time_s` column is not strictly increasing or not uniform.
     #[error("{}: time column {msg}", .path.display())]
@@ -37,7 +46,12 @@ pub enum RecordError {
 
     /// A NaN or infinite sample.
     #[error("{}: non-finite sample {value} at index {index}{}", .path.display(), channel_suffix(.channel))]
-    NonFinite { path: PathBuf, index: usize, value: f64, channel: Option<&'static str> },
+    NonFinite {
+        path: PathBuf,
+        index: usize,
+        value: f64,
+        channel: Option<&'static str>,
+    },
 
     /// Fewer than two samples.
     #[error("{}: record too short: {n} sample(s), need at least 2", .path.display())]
@@ -53,16 +67,28 @@ pub enum RecordError {
 
     /// A unit name that is not known (path empty when not tied to a file).
     #[error("{}unknown unit {name:?}: expected one of Pa, kPa, MPa, bar, psi, raw, V, g, m/s2{hint}", prefix(.path))]
-    UnknownUnit { path: PathBuf, name: String, hint: String },
+    UnknownUnit {
+        path: PathBuf,
+        name: String,
+        hint: String,
+    },
 
     /// A value the record needs that neither a flag nor the sidecar gives.
     #[error("{}: {what} unknown: {hint}", .path.display())]
-    Missing { path: PathBuf, what: &'static str, hint: String },
+    Missing {
+        path: PathBuf,
+        what: &'static str,
+        hint: String,
+    },
 
     /// A value that is given but unusable (fs ≤ 0, scale NaN, tach without pulses, …); path
     /// empty when not tied to a file (`tach_speed` on a bare slice).
     #[error("{}invalid {what}: {msg}", prefix(.path))]
-    Invalid { path: PathBuf, what: &'static str, msg: String },
+    Invalid {
+        path: PathBuf,
+        what: &'static str,
+        msg: String,
+    },
 
     /// The sidecar TOML does not parse or has wrongly typed values.
     #[error("{}: invalid sidecar: {msg}", .path.display())]
@@ -97,20 +123,36 @@ pub(crate) fn one_line(s: impl std::fmt::Display) -> String {
 impl RecordError {
     pub(crate) fn io(path: &Path, op: &'static str, e: std::io::Error) -> Self {
         if e.kind() == std::io::ErrorKind::NotFound && op == "read" {
-            RecordError::NotFound { path: path.to_path_buf() }
+            RecordError::NotFound {
+                path: path.to_path_buf(),
+            }
         } else {
-            RecordError::Io { path: path.to_path_buf(), op, msg: one_line(e) }
+            RecordError::Io {
+                path: path.to_path_buf(),
+                op,
+                msg: one_line(e),
+            }
         }
     }
 
     /// Attach a file to an error raised without one (`UnknownUnit`, `Invalid` can lack it).
     pub fn with_path(self, path: &Path) -> Self {
         match self {
-            RecordError::UnknownUnit { path: p, name, hint } if p.as_os_str().is_empty() => {
-                RecordError::UnknownUnit { path: path.to_path_buf(), name, hint }
-            }
+            RecordError::UnknownUnit {
+                path: p,
+                name,
+                hint,
+            } if p.as_os_str().is_empty() => RecordError::UnknownUnit {
+                path: path.to_path_buf(),
+                name,
+                hint,
+            },
             RecordError::Invalid { path: p, what, msg } if p.as_os_str().is_empty() => {
-                RecordError::Invalid { path: path.to_path_buf(), what, msg }
+                RecordError::Invalid {
+                    path: path.to_path_buf(),
+                    what,
+                    msg,
+                }
             }
             other => other,
         }

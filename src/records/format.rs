@@ -19,7 +19,10 @@ pub enum Format {
 
 /// Format and gzip flag from the file name (case-insensitive).
 pub fn detect(path: &Path) -> Result<(Format, bool), RecordError> {
-    let name = path.file_name().map(|n| n.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().to_ascii_lowercase())
+        .unwrap_or_default();
     let (base, gz) = match name.strip_suffix(".gz") {
         Some(b) => (b, true),
         None => (name.as_str(), false),
@@ -34,8 +37,15 @@ pub fn detect(path: &Path) -> Result<(Format, bool), RecordError> {
         "wav" => Format::Wav,
         "txt" | "dat" => Format::Text,
         _ => {
-            let shown = if ext.is_empty() { String::new() } else { format!(".{ext}{}", if gz { ".gz" } else { "" }) };
-            return Err(RecordError::UnknownFormat { path: path.to_path_buf(), ext: shown });
+            let shown = if ext.is_empty() {
+                String::new()
+            } else {
+                format!(".{ext}{}", if gz { ".gz" } else { "" })
+            };
+            return Err(RecordError::UnknownFormat {
+                path: path.to_path_buf(),
+                ext: shown,
+            });
         }
     };
     Ok((f, gz))
@@ -48,12 +58,18 @@ pub fn read_bytes(path: &Path, gz: bool) -> Result<Vec<u8>, RecordError> {
         return Ok(raw);
     }
     if raw.len() < 2 || raw[0] != 0x1f || raw[1] != 0x8b {
-        return Err(RecordError::Gzip { path: path.to_path_buf(), msg: "not a gzip file (bad magic)".into() });
+        return Err(RecordError::Gzip {
+            path: path.to_path_buf(),
+            msg: "not a gzip file (bad magic)".into(),
+        });
     }
     let mut out = Vec::with_capacity(raw.len() * 4);
     flate2::read::MultiGzDecoder::new(&raw[..])
         .read_to_end(&mut out)
-        .map_err(|e| RecordError::Gzip { path: path.to_path_buf(), msg: one_line(e) })?;
+        .map_err(|e| RecordError::Gzip {
+            path: path.to_path_buf(),
+            msg: one_line(e),
+        })?;
     Ok(out)
 }
 
@@ -61,8 +77,10 @@ pub fn read_bytes(path: &Path, gz: bool) -> Result<Vec<u8>, RecordError> {
 pub fn write_bytes(path: &Path, bytes: Vec<u8>, gz: bool) -> Result<(), RecordError> {
     let data = if gz {
         let mut enc = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::default());
-        enc.write_all(&bytes).map_err(|e| RecordError::io(path, "compress", e))?;
-        enc.finish().map_err(|e| RecordError::io(path, "compress", e))?
+        enc.write_all(&bytes)
+            .map_err(|e| RecordError::io(path, "compress", e))?;
+        enc.finish()
+            .map_err(|e| RecordError::io(path, "compress", e))?
     } else {
         bytes
     };
@@ -81,7 +99,10 @@ mod tests {
         assert_eq!(d("x.csv.gz"), Some((Format::Csv, true)));
         assert_eq!(d("x.wav"), Some((Format::Wav, false)));
         assert_eq!(d("x.dat.gz"), Some((Format::Text, true)));
-        assert_eq!(d("phm09_spur1_30hz_High_1.txt.gz"), Some((Format::Text, true)));
+        assert_eq!(
+            d("phm09_spur1_30hz_High_1.txt.gz"),
+            Some((Format::Text, true))
+        );
         assert_eq!(d("x.gz"), None);
         assert_eq!(d(".npy"), None);
         assert_eq!(d("x.json"), None);

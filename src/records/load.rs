@@ -30,7 +30,10 @@ pub struct LoadOptions {
 }
 
 fn sc_name(path: &Path) -> String {
-    sidecar_path(path).file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default()
+    sidecar_path(path)
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default()
 }
 
 fn missing(path: &Path, what: &'static str, flag: &str, key: &str) -> RecordError {
@@ -44,7 +47,9 @@ fn missing(path: &Path, what: &'static str, flag: &str, key: &str) -> RecordErro
 /// Load a record. See the module docs of `records` for the rules.
 pub fn load(path: &Path, opts: &LoadOptions) -> Result<Record, RecordError> {
     if !path.exists() {
-        return Err(RecordError::NotFound { path: path.to_path_buf() });
+        return Err(RecordError::NotFound {
+            path: path.to_path_buf(),
+        });
     }
     let (fmt, gz) = format::detect(path)?;
     let mut warnings = Vec::new();
@@ -68,7 +73,12 @@ pub fn load(path: &Path, opts: &LoadOptions) -> Result<Record, RecordError> {
         (None, None) => None,
     };
     if tach_column.is_some() && tach_ppr.is_none() {
-        return Err(missing(path, "tach pulses per revolution", "--tach-ppr", "tach_ppr"));
+        return Err(missing(
+            path,
+            "tach pulses per revolution",
+            "--tach-ppr",
+            "tach_ppr",
+        ));
     }
 
     let bytes = format::read_bytes(path, gz)?;
@@ -96,7 +106,14 @@ pub fn load(path: &Path, opts: &LoadOptions) -> Result<Record, RecordError> {
             unit = unit_given.unwrap_or(Unit::Pa);
         }
         Format::Csv | Format::Text => {
-            let d = text::parse(path, &bytes, &text::TextSpec { column, tach_column })?;
+            let d = text::parse(
+                path,
+                &bytes,
+                &text::TextSpec {
+                    column,
+                    tach_column,
+                },
+            )?;
             signal = d.signal;
             tach_sig = d.tach;
             if let Some(t) = &d.time {
@@ -177,7 +194,10 @@ pub fn load(path: &Path, opts: &LoadOptions) -> Result<Record, RecordError> {
     let fs = match (opts.fs, fs_file, sc.fs) {
         (Some(f), Some((ff, src)), _) => {
             if (f - ff).abs() > 1e-6 * ff {
-                warnings.push(format!("{}: --fs {f} overrides {ff} Hz from {src}", path.display()));
+                warnings.push(format!(
+                    "{}: --fs {f} overrides {ff} Hz from {src}",
+                    path.display()
+                ));
             }
             f
         }
@@ -203,7 +223,13 @@ pub fn load(path: &Path, opts: &LoadOptions) -> Result<Record, RecordError> {
         });
     }
 
-    warnings.extend(validate::clipping_warnings(path, &signal, unit, sc.range_min, sc.range_max));
+    warnings.extend(validate::clipping_warnings(
+        path,
+        &signal,
+        unit,
+        sc.range_min,
+        sc.range_max,
+    ));
 
     let k = unit.to_si_factor();
     if k != 1.0 {

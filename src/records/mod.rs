@@ -32,10 +32,15 @@ mod wav;
 pub use error::RecordError;
 pub use format::{detect as detect_format, Format};
 pub use load::{load, write_npy_f64, write_record, LoadOptions};
-pub use sidecar::{parse_sidecar, read_sidecar, read_sidecar_with_warnings, sidecar_path, write_sidecar};
+pub use sidecar::{
+    parse_sidecar, read_sidecar, read_sidecar_with_warnings, sidecar_path, write_sidecar,
+};
 pub use tach::{rising_edges, tach_levels, tach_speed};
 pub use units::PA_PER_PSI;
-pub use validate::{check_finite, check_len, clipping_warnings, fs_from_time, CLIP_FRACTION, CLIP_MIN_COUNT, CLIP_RUN, TIME_TOL};
+pub use validate::{
+    check_finite, check_len, clipping_warnings, fs_from_time, CLIP_FRACTION, CLIP_MIN_COUNT,
+    CLIP_RUN, TIME_TOL,
+};
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;

@@ -10,11 +10,18 @@ use super::RecordError;
 const MAGIC: &[u8] = b"\x93NUMPY";
 
 fn err(path: &Path, msg: impl Into<String>) -> RecordError {
-    RecordError::Npy { path: path.to_path_buf(), msg: msg.into() }
+    RecordError::Npy {
+        path: path.to_path_buf(),
+        msg: msg.into(),
+    }
 }
 
 /// Decode an in-memory `.npy` into f64 samples. Extra bytes after the data give a warning.
-pub(crate) fn parse(path: &Path, bytes: &[u8], warnings: &mut Vec<String>) -> Result<Vec<f64>, RecordError> {
+pub(crate) fn parse(
+    path: &Path,
+    bytes: &[u8],
+    warnings: &mut Vec<String>,
+) -> Result<Vec<f64>, RecordError> {
     if bytes.len() < 10 || &bytes[..6] != MAGIC {
         return Err(err(path, "bad magic: not an .npy file"));
     }
@@ -25,33 +32,53 @@ pub(crate) fn parse(path: &Path, bytes: &[u8], warnings: &mut Vec<String>) -> Re
             if bytes.len() < 12 {
                 return Err(err(path, "truncated header"));
             }
-            (u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize, 12usize)
+            (
+                u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize,
+                12usize,
+            )
         }
         v => return Err(err(path, format!("unsupported format version {v}"))),
     };
     let data_start = hstart
         .checked_add(hlen)
         .filter(|&e| e <= bytes.len())
-        .ok_or_else(|| err(path, format!("truncated header: declares {hlen} header bytes, file has {}", bytes.len())))?;
+        .ok_or_else(|| {
+            err(
+                path,
+                format!(
+                    "truncated header: declares {hlen} header bytes, file has {}",
+                    bytes.len()
+                ),
+            )
+        })?;
     let header = std::str::from_utf8(&bytes[hstart..data_start])
         .map_err(|_| err(path, "header is not text"))?;
 
-    let descr = dict_str(header, "descr").ok_or_else(|| err(path, format!("header has no 'descr': {}", header.trim())))?;
-    let fortran = dict_raw(header, "fortran_order").map(|v| v.starts_with("True")).unwrap_or(false);
-    let shape = dict_shape(header).ok_or_else(|| err(path, format!("header has no readable 'shape': {}", header.trim())))?;
+    let descr = dict_str(header, "descr")
+        .ok_or_else(|| err(path, format!("header has no 'descr': {}", header.trim())))?;
+    let fortran = dict_raw(header, "fortran_order")
+        .map(|v| v.starts_with("True"))
+        .unwrap_or(false);
+    let shape = dict_shape(header).ok_or_else(|| {
+        err(
+            path,
+            format!("header has no readable 'shape': {}", header.trim()),
+        )
+    })?;
 
-    let (little, size) = match descr.as_str() {
-        "<f4" | "=f4" => (true, 4usize),
-        "<f8" | "=f8" => (true, 8),
-        ">f4" => (false, 4),
-        ">f8" => (false, 8),
-        d => {
-            return Err(err(
+    let (little, size) =
+        match descr.as_str() {
+            "<f4" | "=f4" => (true, 4usize),
+            "<f8" | "=f8" => (true, 8),
+            ">f4" => (false, 4),
+            ">f8" => (false, 8),
+            d => return Err(err(
                 path,
-                format!("dtype {d:?} not supported: expected float32 or float64 (e.g. '<f4', '<f8')"),
-            ))
-        }
-    };
+                format!(
+                    "dtype {d:?} not supported: expected float32 or float64 (e.g. '<f4', '<f8')"
+                ),
+            )),
+        };
     let n = match shape.as_slice() {
         [n] => *n,
         [n, 1] | [1, n] => *n,
@@ -88,14 +115,22 @@ pub(crate) fn parse(path: &Path, bytes: &[u8], warnings: &mut Vec<String>) -> Re
         data.chunks_exact(4)
             .map(|c| {
                 let a = [c[0], c[1], c[2], c[3]];
-                (if little { f32::from_le_bytes(a) } else { f32::from_be_bytes(a) }) as f64
+                (if little {
+                    f32::from_le_bytes(a)
+                } else {
+                    f32::from_be_bytes(a)
+                }) as f64
             })
             .collect()
     } else {
         data.chunks_exact(8)
             .map(|c| {
                 let a = [c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]];
-                if little { f64::from_le_bytes(a) } else { f64::from_be_bytes(a) }
+                if little {
+                    f64::from_le_bytes(a)
+                } else {
+                    f64::from_be_bytes(a)
+                }
             })
             .collect()
     };
@@ -195,9 +230,18 @@ mod tests {
         let p = Path::new("x.npy");
         let mut w = Vec::new();
         for (major, dict) in [
-            (1, "{'descr': '<f4', 'fortran_order': False, 'shape': (2,), }\n"),
-            (2, "{\"descr\": \"<f4\", \"fortran_order\": True, \"shape\": (2L,)}\n"),
-            (3, "{'shape': (2, 1), 'descr': '=f4', 'fortran_order': False}\n"),
+            (
+                1,
+                "{'descr': '<f4', 'fortran_order': False, 'shape': (2,), }\n",
+            ),
+            (
+                2,
+                "{\"descr\": \"<f4\", \"fortran_order\": True, \"shape\": (2L,)}\n",
+            ),
+            (
+                3,
+                "{'shape': (2, 1), 'descr': '=f4', 'fortran_order': False}\n",
+            ),
         ] {
             let b = with_header(major, dict, &data);
             assert_eq!(parse(p, &b, &mut w).unwrap(), vec![1.0, 2.0], "{dict}");
@@ -205,11 +249,18 @@ mod tests {
         assert!(w.is_empty());
         let mut extra = data.clone();
         extra.extend_from_slice(&[0, 0]);
-        let b = with_header(1, "{'descr': '<f4', 'fortran_order': False, 'shape': (2,), }\n", &extra);
+        let b = with_header(
+            1,
+            "{'descr': '<f4', 'fortran_order': False, 'shape': (2,), }\n",
+            &extra,
+        );
         assert_eq!(parse(p, &b, &mut w).unwrap().len(), 2);
         assert_eq!(w.len(), 1);
         let b = with_header(4, "{}", &data);
-        assert!(parse(p, &b, &mut w).unwrap_err().to_string().contains("version 4"));
+        assert!(parse(p, &b, &mut w)
+            .unwrap_err()
+            .to_string()
+            .contains("version 4"));
     }
 
     #[test]
@@ -220,6 +271,9 @@ mod tests {
             assert_eq!(*h.last().unwrap(), b'\n');
         }
         let b = encode_f64(&[3.5, -1.0]);
-        assert_eq!(parse(Path::new("y.npy"), &b, &mut Vec::new()).unwrap(), vec![3.5, -1.0]);
+        assert_eq!(
+            parse(Path::new("y.npy"), &b, &mut Vec::new()).unwrap(),
+            vec![3.5, -1.0]
+        );
     }
 }

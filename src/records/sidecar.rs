@@ -8,17 +8,33 @@ use super::error::one_line;
 use super::{RecordError, Sidecar};
 
 const KEYS: &[&str] = &[
-    "fs", "rpm", "teeth", "unit", "column", "tach_column", "tach_ppr", "scale", "range_min",
-    "range_max", "truth",
+    "fs",
+    "rpm",
+    "teeth",
+    "unit",
+    "column",
+    "tach_column",
+    "tach_ppr",
+    "scale",
+    "range_min",
+    "range_max",
+    "truth",
 ];
 const TRUTH_KEYS: &[&str] = &["model", "nl", "m", "noise_pa", "seed", "params", "extra"];
 
 /// The sidecar's path: the record's name with `.toml` in place of its extension (a trailing
 /// `.gz` is dropped first), in the same directory.
 pub fn sidecar_path(record_path: &Path) -> PathBuf {
-    let name = record_path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let name = record_path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
     let lower = name.to_ascii_lowercase();
-    let base = if lower.ends_with(".gz") { &name[..name.len() - 3] } else { &name[..] };
+    let base = if lower.ends_with(".gz") {
+        &name[..name.len() - 3]
+    } else {
+        &name[..]
+    };
     let stem = match base.rfind('.') {
         Some(i) if i > 0 => &base[..i],
         _ => base,
@@ -32,21 +48,28 @@ pub fn read_sidecar(record_path: &Path) -> Result<Option<Sidecar>, RecordError> 
 }
 
 /// As `read_sidecar`, also returning the warnings (unknown keys).
-pub fn read_sidecar_with_warnings(record_path: &Path) -> Result<Option<(Sidecar, Vec<String>)>, RecordError> {
+pub fn read_sidecar_with_warnings(
+    record_path: &Path,
+) -> Result<Option<(Sidecar, Vec<String>)>, RecordError> {
     let sp = sidecar_path(record_path);
     let text = match std::fs::read(&sp) {
         Ok(b) => b,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
         Err(e) => return Err(RecordError::io(&sp, "read sidecar", e)),
     };
-    let text = String::from_utf8(text)
-        .map_err(|_| RecordError::Sidecar { path: sp.clone(), msg: "not UTF-8 text".into() })?;
+    let text = String::from_utf8(text).map_err(|_| RecordError::Sidecar {
+        path: sp.clone(),
+        msg: "not UTF-8 text".into(),
+    })?;
     parse_sidecar(&sp, &text).map(Some)
 }
 
 fn line_of(text: &str, span: Option<std::ops::Range<usize>>) -> String {
     match span {
-        Some(r) => format!("line {}: ", text[..r.start.min(text.len())].matches('\n').count() + 1),
+        Some(r) => format!(
+            "line {}: ",
+            text[..r.start.min(text.len())].matches('\n').count() + 1
+        ),
         None => String::new(),
     }
 }
@@ -66,7 +89,10 @@ pub fn parse_sidecar(sp: &Path, text: &str) -> Result<(Sidecar, Vec<String>), Re
     if let Some(toml::Value::Table(t)) = table.get("truth") {
         for k in t.keys() {
             if !TRUTH_KEYS.contains(&k.as_str()) {
-                warnings.push(format!("{}: unknown key \"truth.{k}\" ignored (put it under [truth.extra])", sp.display()));
+                warnings.push(format!(
+                    "{}: unknown key \"truth.{k}\" ignored (put it under [truth.extra])",
+                    sp.display()
+                ));
             }
         }
     }

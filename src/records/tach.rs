@@ -7,7 +7,11 @@ use std::path::PathBuf;
 use super::{RecordError, TachSpeed};
 
 fn invalid(msg: impl Into<String>) -> RecordError {
-    RecordError::Invalid { path: PathBuf::new(), what: "tach channel", msg: msg.into() }
+    RecordError::Invalid {
+        path: PathBuf::new(),
+        what: "tach channel",
+        msg: msg.into(),
+    }
 }
 
 fn median(v: &mut [f64]) -> f64 {
@@ -76,7 +80,10 @@ pub fn tach_speed(signal: &[f64], fs: f64, ppr: u32) -> Result<TachSpeed, Record
         return Err(invalid("pulses per revolution is 0"));
     }
     if let Some(i) = signal.iter().position(|x| !x.is_finite()) {
-        return Err(invalid(format!("non-finite sample {} at index {i}", signal[i])));
+        return Err(invalid(format!(
+            "non-finite sample {} at index {i}",
+            signal[i]
+        )));
     }
     let (lo, hi) = tach_levels(signal)
         .ok_or_else(|| invalid(format!("flat: no two levels in {} samples", signal.len())))?;
@@ -109,5 +116,10 @@ pub fn tach_speed(signal: &[f64], fs: f64, ppr: u32) -> Result<TachSpeed, Record
     } else {
         0.0
     };
-    Ok(TachSpeed { f_r, drift_hz_per_s, rev_times, rev_speeds })
+    Ok(TachSpeed {
+        f_r,
+        drift_hz_per_s,
+        rev_times,
+        rev_speeds,
+    })
 }

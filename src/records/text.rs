@@ -33,7 +33,10 @@ enum Delim {
 }
 
 fn col_err(path: &Path, msg: impl Into<String>) -> RecordError {
-    RecordError::Column { path: path.to_path_buf(), msg: msg.into() }
+    RecordError::Column {
+        path: path.to_path_buf(),
+        msg: msg.into(),
+    }
 }
 
 /// Call `f(index, cell)` for each field of `line`; returns the number of fields.
@@ -79,7 +82,12 @@ pub(crate) fn parse(path: &Path, bytes: &[u8], spec: &TextSpec) -> Result<TextDa
     // First content line: delimiter, width, header or data.
     let (first_no, first) = loop {
         match lines.next() {
-            None => return Err(RecordError::TooShort { path: path.to_path_buf(), n: 0 }),
+            None => {
+                return Err(RecordError::TooShort {
+                    path: path.to_path_buf(),
+                    n: 0,
+                })
+            }
             Some((_, l)) if is_skipped(l) => continue,
             Some(x) => break x,
         }
@@ -101,11 +109,19 @@ pub(crate) fn parse(path: &Path, bytes: &[u8], spec: &TextSpec) -> Result<TextDa
     let names: Option<Vec<String>> = is_header.then(|| {
         first_cells
             .iter()
-            .map(|c| c.trim_matches(|ch| ch == '"' || ch == '\'').trim().to_ascii_lowercase())
+            .map(|c| {
+                c.trim_matches(|ch| ch == '"' || ch == '\'')
+                    .trim()
+                    .to_ascii_lowercase()
+            })
             .collect()
     });
 
-    let find = |name: &str| names.as_ref().and_then(|n| n.iter().position(|x| x == name));
+    let find = |name: &str| {
+        names
+            .as_ref()
+            .and_then(|n| n.iter().position(|x| x == name))
+    };
     let time_idx = find("time_s");
     let signal = match spec.column {
         Some(c) => c,
@@ -203,7 +219,11 @@ pub(crate) fn parse(path: &Path, bytes: &[u8], spec: &TextSpec) -> Result<TextDa
 /// values printed with the shortest representation that reads back exactly.
 pub(crate) fn encode_csv(samples: &[f64], fs: f64, pa: bool) -> Vec<u8> {
     let mut s = String::with_capacity(samples.len() * 28 + 32);
-    s.push_str(if pa { "time_s,pressure_pa\n" } else { "time_s,pressure\n" });
+    s.push_str(if pa {
+        "time_s,pressure_pa\n"
+    } else {
+        "time_s,pressure\n"
+    });
     for (i, &x) in samples.iter().enumerate() {
         let _ = writeln!(s, "{},{}", i as f64 / fs, x);
     }
@@ -220,14 +240,26 @@ mod tests {
 
     #[test]
     fn delimiters_and_columns() {
-        let spec = TextSpec { column: Some(1), tach_column: Some(2) };
-        for s in ["1,2,3\n4,5,6\n", "1;2;3\r\n4;5;6\r\n", "1\t2\t3\n4\t5\t6", "  1  2   3\r\n 4 5 6 \r\n\r\n"] {
+        let spec = TextSpec {
+            column: Some(1),
+            tach_column: Some(2),
+        };
+        for s in [
+            "1,2,3\n4,5,6\n",
+            "1;2;3\r\n4;5;6\r\n",
+            "1\t2\t3\n4\t5\t6",
+            "  1  2   3\r\n 4 5 6 \r\n\r\n",
+        ] {
             let d = p(s, spec.clone()).unwrap();
             assert_eq!(d.signal, vec![2.0, 5.0], "{s:?}");
             assert_eq!(d.tach, Some(vec![3.0, 6.0]));
             assert!(d.time.is_none() && d.signal_name.is_none());
         }
-        let d = p("\u{feff}time_s,Pressure_Pa\n0,1\n1,2\n", TextSpec::default()).unwrap();
+        let d = p(
+            "\u{feff}time_s,Pressure_Pa\n0,1\n1,2\n",
+            TextSpec::default(),
+        )
+        .unwrap();
         assert_eq!(d.signal, vec![1.0, 2.0]);
         assert_eq!(d.time, Some(vec![0.0, 1.0]));
         assert_eq!(d.signal_name.as_deref(), Some("pressure_pa"));

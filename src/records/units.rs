@@ -56,7 +56,11 @@ impl Unit {
         } else {
             String::new()
         };
-        Err(RecordError::UnknownUnit { path: PathBuf::new(), name: t.to_string(), hint })
+        Err(RecordError::UnknownUnit {
+            path: PathBuf::new(),
+            name: t.to_string(),
+            hint,
+        })
     }
 
     /// Factor that takes a value in this unit to SI: Pa for pressure units, 1 otherwise.
@@ -88,7 +92,10 @@ impl Unit {
 
     /// Whether this is a pressure unit (converted to Pa on load).
     pub fn is_pressure(&self) -> bool {
-        matches!(self, Unit::Pa | Unit::KPa | Unit::MPa | Unit::Bar | Unit::Psi)
+        matches!(
+            self,
+            Unit::Pa | Unit::KPa | Unit::MPa | Unit::Bar | Unit::Psi
+        )
     }
 
     /// The unit samples carry after loading: Pa for pressure units, else itself.

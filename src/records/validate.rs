@@ -18,16 +18,28 @@ pub const CLIP_MIN_COUNT: usize = 4;
 /// At least two samples.
 pub fn check_len(path: &Path, n: usize) -> Result<(), RecordError> {
     if n < 2 {
-        Err(RecordError::TooShort { path: path.to_path_buf(), n })
+        Err(RecordError::TooShort {
+            path: path.to_path_buf(),
+            n,
+        })
     } else {
         Ok(())
     }
 }
 
 /// Every sample finite (the first offender is named by index).
-pub fn check_finite(path: &Path, x: &[f64], channel: Option<&'static str>) -> Result<(), RecordError> {
+pub fn check_finite(
+    path: &Path,
+    x: &[f64],
+    channel: Option<&'static str>,
+) -> Result<(), RecordError> {
     match x.iter().position(|v| !v.is_finite()) {
-        Some(index) => Err(RecordError::NonFinite { path: path.to_path_buf(), index, value: x[index], channel }),
+        Some(index) => Err(RecordError::NonFinite {
+            path: path.to_path_buf(),
+            index,
+            value: x[index],
+            channel,
+        }),
         None => Ok(()),
     }
 }
@@ -108,7 +120,17 @@ pub fn clipping_warnings(
         limits.push((min, false, false));
     }
     for (lim, upper, sidecar) in limits {
-        let hit = |v: f64| if sidecar { if upper { v >= lim } else { v <= lim } } else { v == lim };
+        let hit = |v: f64| {
+            if sidecar {
+                if upper {
+                    v >= lim
+                } else {
+                    v <= lim
+                }
+            } else {
+                v == lim
+            }
+        };
         let (mut count, mut run, mut longest) = (0usize, 0usize, 0usize);
         for &v in x {
             if hit(v) {
@@ -119,9 +141,15 @@ pub fn clipping_warnings(
                 run = 0;
             }
         }
-        if (count > CLIP_MIN_COUNT && count as f64 > CLIP_FRACTION * x.len() as f64) || longest >= CLIP_RUN {
+        if (count > CLIP_MIN_COUNT && count as f64 > CLIP_FRACTION * x.len() as f64)
+            || longest >= CLIP_RUN
+        {
             let pct = 100.0 * count as f64 / x.len() as f64;
-            let which = if sidecar { "the sensor range limit" } else { "the range limit" };
+            let which = if sidecar {
+                "the sensor range limit"
+            } else {
+                "the range limit"
+            };
             out.push(format!(
                 "{}: {pct:.2} % of samples at {which} {lim} {} (longest run {longest}): clipped?",
                 path.display(),

@@ -9,7 +9,10 @@ use std::path::Path;
 use super::RecordError;
 
 fn err(path: &Path, msg: impl Into<String>) -> RecordError {
-    RecordError::Wav { path: path.to_path_buf(), msg: msg.into() }
+    RecordError::Wav {
+        path: path.to_path_buf(),
+        msg: msg.into(),
+    }
 }
 
 pub(crate) struct WavData {
@@ -41,8 +44,12 @@ fn parse_inner(
     column: Option<usize>,
     tach_column: Option<usize>,
 ) -> Result<WavData, RecordError> {
-    let reader = hound::WavReader::new(Cursor::new(bytes))
-        .map_err(|e| err(path, format!("header unreadable: {}", super::error::one_line(e))))?;
+    let reader = hound::WavReader::new(Cursor::new(bytes)).map_err(|e| {
+        err(
+            path,
+            format!("header unreadable: {}", super::error::one_line(e)),
+        )
+    })?;
     let spec = reader.spec();
     let nch = spec.channels as usize;
     if nch == 0 {
@@ -54,7 +61,9 @@ fn parse_inner(
             if c >= nch {
                 return Err(RecordError::Column {
                     path: path.to_path_buf(),
-                    msg: format!("{what} channel {c} requested but the wav has {nch} channel(s) (0-based)"),
+                    msg: format!(
+                        "{what} channel {c} requested but the wav has {nch} channel(s) (0-based)"
+                    ),
                 });
             }
         }
@@ -77,11 +86,22 @@ fn parse_inner(
     let is_float = match spec.sample_format {
         hound::SampleFormat::Float => {
             if spec.bits_per_sample != 32 {
-                return Err(err(path, format!("{}-bit float is not supported (32-bit only)", spec.bits_per_sample)));
+                return Err(err(
+                    path,
+                    format!(
+                        "{}-bit float is not supported (32-bit only)",
+                        spec.bits_per_sample
+                    ),
+                ));
             }
             let mut reader = reader;
             for (i, s) in reader.samples::<f32>().enumerate() {
-                let s = s.map_err(|e| err(path, format!("sample {i} unreadable: {}", super::error::one_line(e))))?;
+                let s = s.map_err(|e| {
+                    err(
+                        path,
+                        format!("sample {i} unreadable: {}", super::error::one_line(e)),
+                    )
+                })?;
                 push(i, s as f64);
             }
             true
@@ -89,18 +109,32 @@ fn parse_inner(
         hound::SampleFormat::Int => {
             let bits = spec.bits_per_sample;
             if !matches!(bits, 8 | 16 | 24 | 32) {
-                return Err(err(path, format!("{bits}-bit integer samples are not supported")));
+                return Err(err(
+                    path,
+                    format!("{bits}-bit integer samples are not supported"),
+                ));
             }
             let full = 2f64.powi(bits as i32 - 1);
             let mut reader = reader;
             for (i, s) in reader.samples::<i32>().enumerate() {
-                let s = s.map_err(|e| err(path, format!("sample {i} unreadable: {}", super::error::one_line(e))))?;
+                let s = s.map_err(|e| {
+                    err(
+                        path,
+                        format!("sample {i} unreadable: {}", super::error::one_line(e)),
+                    )
+                })?;
                 push(i, s as f64 / full);
             }
             false
         }
     };
-    Ok(WavData { signal, tach, fs: spec.sample_rate as f64, is_float, bits: spec.bits_per_sample })
+    Ok(WavData {
+        signal,
+        tach,
+        fs: spec.sample_rate as f64,
+        is_float,
+        bits: spec.bits_per_sample,
+    })
 }
 
 /// Encode mono 32-bit float wav; `fs` must be a whole number of Hz (the header holds a u32).
@@ -110,7 +144,9 @@ pub(crate) fn encode_f32(path: &Path, samples: &[f64], fs: f64) -> Result<Vec<u8
         return Err(RecordError::Invalid {
             path: path.to_path_buf(),
             what: "sampling rate",
-            msg: format!("{fs} Hz: a wav header holds a whole number of Hz; write .npy or .csv instead"),
+            msg: format!(
+                "{fs} Hz: a wav header holds a whole number of Hz; write .npy or .csv instead"
+            ),
         });
     }
     let spec = hound::WavSpec {
@@ -127,7 +163,8 @@ pub(crate) fn encode_f32(path: &Path, samples: &[f64], fs: f64) -> Result<Vec<u8
             w.write_sample(x as f32)
                 .map_err(|e| err(path, format!("writer: {}", super::error::one_line(e))))?;
         }
-        w.finalize().map_err(|e| err(path, format!("writer: {}", super::error::one_line(e))))?;
+        w.finalize()
+            .map_err(|e| err(path, format!("writer: {}", super::error::one_line(e))))?;
     }
     Ok(cur.into_inner())
 }

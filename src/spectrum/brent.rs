@@ -44,7 +44,11 @@ pub(crate) fn brent_max<F: FnMut(f64) -> f64>(mut f: F, a: f64, b: f64, tol: f64
             e = if x >= xm { a - x } else { b - x };
             d = CG * e;
         }
-        let u = if d.abs() >= tol1 { x + d } else { x + if d >= 0.0 { tol1 } else { -tol1 } };
+        let u = if d.abs() >= tol1 {
+            x + d
+        } else {
+            x + if d >= 0.0 { tol1 } else { -tol1 }
+        };
         let fu = g(u);
         if fu <= fx {
             if u >= x {

@@ -138,7 +138,13 @@ impl<'a> Zoom<'a> {
                     .collect::<Vec<_>>()
             })
             .collect();
-        Zoom { x, fs, base: base.to_vec(), tb: BLOCK as f64 / fs, mom }
+        Zoom {
+            x,
+            fs,
+            base: base.to_vec(),
+            tb: BLOCK as f64 / fs,
+            mom,
+        }
     }
 
     /// X(f) for f near base frequency q.
@@ -171,7 +177,11 @@ impl<'a> Zoom<'a> {
     }
 
     pub(crate) fn eval_many(&self, freqs: &[f64]) -> Vec<Complex64> {
-        freqs.iter().enumerate().map(|(q, &f)| self.eval(q, f)).collect()
+        freqs
+            .iter()
+            .enumerate()
+            .map(|(q, &f)| self.eval(q, f))
+            .collect()
     }
 }
 
@@ -397,13 +407,22 @@ mod tests {
                 let a = TAU * frac(nu * k as f64);
                 s += Complex64::new(a.cos(), a.sin()) * w;
             }
-            assert!((geom_w(nu, n, Weight::Hann) - s).norm() < 1e-9 * n as f64, "{nu}");
+            assert!(
+                (geom_w(nu, n, Weight::Hann) - s).norm() < 1e-9 * n as f64,
+                "{nu}"
+            );
         }
     }
 
     #[test]
     fn geom_matches_naive() {
-        for &(nu, n) in &[(0.0123, 1000usize), (0.5, 77), (1e-9, 5000), (0.9999, 333), (-0.25, 10)] {
+        for &(nu, n) in &[
+            (0.0123, 1000usize),
+            (0.5, 77),
+            (1e-9, 5000),
+            (0.9999, 333),
+            (-0.25, 10),
+        ] {
             let mut s = Complex64::new(0.0, 0.0);
             for k in 0..n {
                 let a = TAU * frac(nu * k as f64);

@@ -14,7 +14,11 @@ pub(crate) fn coeffs_to_lines(freqs: &[f64], th: &[f64]) -> Vec<Line> {
         .map(|(q, &f)| {
             let a = th[1 + 2 * q];
             let b = th[2 + 2 * q];
-            Line { freq: f, amplitude: a.hypot(b), phase: wrap_pi((-b).atan2(a)) }
+            Line {
+                freq: f,
+                amplitude: a.hypot(b),
+                phase: wrap_pi((-b).atan2(a)),
+            }
         })
         .collect()
 }
@@ -34,7 +38,14 @@ pub fn lines_at(x: &[f64], fs: f64, freqs: &[f64]) -> Vec<Line> {
         return Vec::new();
     }
     if x.is_empty() {
-        return freqs.iter().map(|&f| Line { freq: f, amplitude: 0.0, phase: 0.0 }).collect();
+        return freqs
+            .iter()
+            .map(|&f| Line {
+                freq: f,
+                amplitude: 0.0,
+                phase: 0.0,
+            })
+            .collect();
     }
     // The constant column removes the mean exactly; no centred copy is needed.
     let sum_x: f64 = x.iter().sum();
@@ -55,7 +66,11 @@ pub(crate) fn line_energy(xc: &[f64], fs: f64, f: f64) -> f64 {
 pub fn refine_line(x: &[f64], fs: f64, f0: f64, half_width: f64) -> Line {
     let n = x.len();
     if n < 4 {
-        return Line { freq: f0, amplitude: 0.0, phase: 0.0 };
+        return Line {
+            freq: f0,
+            amplitude: 0.0,
+            phase: 0.0,
+        };
     }
     let xc = centred(x);
     let t = n as f64 / fs;
@@ -87,7 +102,9 @@ pub(crate) fn refine_centred(
             .map(|i| (lo + i as f64 * step_exact).min(hi))
             .collect();
         let xf = dtft_many(xc, fs, &grid);
-        let best = (0..n_grid).max_by(|&a, &b| xf[a].norm_sqr().total_cmp(&xf[b].norm_sqr())).unwrap();
+        let best = (0..n_grid)
+            .max_by(|&a, &b| xf[a].norm_sqr().total_cmp(&xf[b].norm_sqr()))
+            .unwrap();
         (grid[best], step_exact)
     } else {
         let owned;

@@ -39,12 +39,30 @@ pub fn plot_spectrum(
     path: &Path,
 ) -> Result<(), SpectrumError> {
     register_font();
-    let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .unwrap_or("")
+        .to_ascii_lowercase();
     const W: u32 = 1200;
     const H: u32 = 700;
     match ext.as_str() {
-        "svg" => draw(SVGBackend::new(path, (W, H)).into_drawing_area(), spec, rows, fmax, title, unit),
-        "png" => draw(BitMapBackend::new(path, (W, H)).into_drawing_area(), spec, rows, fmax, title, unit),
+        "svg" => draw(
+            SVGBackend::new(path, (W, H)).into_drawing_area(),
+            spec,
+            rows,
+            fmax,
+            title,
+            unit,
+        ),
+        "png" => draw(
+            BitMapBackend::new(path, (W, H)).into_drawing_area(),
+            spec,
+            rows,
+            fmax,
+            title,
+            unit,
+        ),
         other => Err(SpectrumError::Extension(other.to_string())),
     }
 }
@@ -60,8 +78,14 @@ fn draw<DB: DrawingBackend>(
 where
     DB::ErrorType: 'static,
 {
-    let fmax = if fmax > 0.0 && fmax.is_finite() { fmax.min(spec.fs / 2.0) } else { spec.fs / 2.0 };
-    let nb = ((fmax / spec.df).floor() as usize + 1).min(spec.amp.len()).max(1);
+    let fmax = if fmax > 0.0 && fmax.is_finite() {
+        fmax.min(spec.fs / 2.0)
+    } else {
+        spec.fs / 2.0
+    };
+    let nb = ((fmax / spec.df).floor() as usize + 1)
+        .min(spec.amp.len())
+        .max(1);
     // per-pixel-column maxima
     let cols = 2400usize.min(nb);
     let per = nb.div_ceil(cols);
@@ -80,7 +104,11 @@ where
         pts.push((spec.freq(bi), bv));
         i = j;
     }
-    let mut sorted: Vec<f64> = spec.amp[..nb.min(spec.amp.len())].iter().copied().filter(|v| *v > 0.0).collect();
+    let mut sorted: Vec<f64> = spec.amp[..nb.min(spec.amp.len())]
+        .iter()
+        .copied()
+        .filter(|v| *v > 0.0)
+        .collect();
     sorted.sort_by(|a, b| a.total_cmp(b));
     let peak = rows
         .iter()
@@ -89,7 +117,10 @@ where
         .chain(sorted.last().copied())
         .fold(0.0, f64::max);
     let ymax = if peak > 0.0 { peak * 3.0 } else { 1.0 };
-    let floor = sorted.get(sorted.len() / 10).copied().unwrap_or(ymax * 1e-6);
+    let floor = sorted
+        .get(sorted.len() / 10)
+        .copied()
+        .unwrap_or(ymax * 1e-6);
     let ymin = (floor / 3.0).max(ymax * 1e-9).min(ymax * 1e-2);
     let clamp = |v: f64| v.max(ymin);
 
@@ -110,25 +141,38 @@ where
         .draw()
         .map_err(perr)?;
     chart
-        .draw_series(LineSeries::new(pts.into_iter().map(|(f, a)| (f, clamp(a))), RGBColor(80, 80, 80).stroke_width(1)))
+        .draw_series(LineSeries::new(
+            pts.into_iter().map(|(f, a)| (f, clamp(a))),
+            RGBColor(80, 80, 80).stroke_width(1),
+        ))
         .map_err(perr)?
         .label("spectrum")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], RGBColor(80, 80, 80)));
 
-    let sel = |kind: &'static str| rows.iter().filter(move |r| r.kind == kind && r.freq <= fmax);
+    let sel = |kind: &'static str| {
+        rows.iter()
+            .filter(move |r| r.kind == kind && r.freq <= fmax)
+    };
     chart
-        .draw_series(sel("rotation").map(|r| Circle::new((r.freq, clamp(r.amplitude)), 5, BLUE.filled())))
+        .draw_series(
+            sel("rotation").map(|r| Circle::new((r.freq, clamp(r.amplitude)), 5, BLUE.filled())),
+        )
         .map_err(perr)?
         .label("rotation n·f_r")
         .legend(|(x, y)| Circle::new((x + 9, y), 5, BLUE.filled()));
     chart
-        .draw_series(sel("mesh").map(|r| TriangleMarker::new((r.freq, clamp(r.amplitude)), 7, RED.filled())))
+        .draw_series(
+            sel("mesh").map(|r| TriangleMarker::new((r.freq, clamp(r.amplitude)), 7, RED.filled())),
+        )
         .map_err(perr)?
         .label("mesh m·f_mesh")
         .legend(|(x, y)| TriangleMarker::new((x + 9, y), 7, RED.filled()));
     let green = RGBColor(0, 150, 0);
     chart
-        .draw_series(sel("sideband").map(|r| Cross::new((r.freq, clamp(r.amplitude)), 5, green.stroke_width(2))))
+        .draw_series(
+            sel("sideband")
+                .map(|r| Cross::new((r.freq, clamp(r.amplitude)), 5, green.stroke_width(2))),
+        )
         .map_err(perr)?
         .label("sideband m·f_mesh ± f_r")
         .legend(move |(x, y)| Cross::new((x + 9, y), 5, green.stroke_width(2)));

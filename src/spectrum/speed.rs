@@ -28,7 +28,11 @@ impl Layout {
     fn freqs(&self, f_r: f64, f_mesh: f64) -> Vec<f64> {
         let mut v: Vec<f64> = self.rot.iter().map(|&n| n as f64 * f_r).collect();
         v.extend(self.mesh.iter().map(|&m| m as f64 * f_mesh));
-        v.extend(self.side.iter().map(|&(m, k)| m as f64 * f_mesh + k as f64 * f_r));
+        v.extend(
+            self.side
+                .iter()
+                .map(|&(m, k)| m as f64 * f_mesh + k as f64 * f_r),
+        );
         v
     }
 }
@@ -47,7 +51,9 @@ fn layout(f_r: f64, f_mesh: Option<f64>, nl: usize, fs: f64, t: f64) -> Layout {
             true
         }
     };
-    let rot: Vec<u32> = (1..=nl as u32).filter(|&n| ok(n as f64 * f_r, &mut taken)).collect();
+    let rot: Vec<u32> = (1..=nl as u32)
+        .filter(|&n| ok(n as f64 * f_r, &mut taken))
+        .collect();
     let mut mesh = Vec::new();
     let mut side = Vec::new();
     if let Some(fm) = f_mesh {
@@ -70,10 +76,21 @@ fn layout(f_r: f64, f_mesh: Option<f64>, nl: usize, fs: f64, t: f64) -> Layout {
 /// Shaft speed from the data. `nominal_fr` is a hint (the search covers ±3 %), `teeth` the
 /// tooth count z (enables the mesh line and sideband information), `nl` the number of
 /// rotational harmonics used.
-pub fn estimate_speed(x: &[f64], fs: f64, nominal_fr: f64, teeth: Option<u32>, nl: usize) -> SpeedEstimate {
+pub fn estimate_speed(
+    x: &[f64],
+    fs: f64,
+    nominal_fr: f64,
+    teeth: Option<u32>,
+    nl: usize,
+) -> SpeedEstimate {
     let n = x.len();
     let nl = nl.max(1);
-    let fail = |m: &str| SpeedEstimate { f_r: nominal_fr, f_r_stderr: f64::INFINITY, f_mesh: None, method: m.into() };
+    let fail = |m: &str| SpeedEstimate {
+        f_r: nominal_fr,
+        f_r_stderr: f64::INFINITY,
+        f_mesh: None,
+        method: m.into(),
+    };
     if n < 16 || nominal_fr.is_nan() || nominal_fr <= 0.0 || fs.is_nan() || fs <= 0.0 {
         return fail("none: record too short or bad hint");
     }
@@ -115,7 +132,14 @@ pub fn estimate_speed(x: &[f64], fs: f64, nominal_fr: f64, teeth: Option<u32>, n
         if c + MESH_SEARCH_HZ >= nyq {
             return None;
         }
-        Some(refine_centred(&xc, fs, (c - MESH_SEARCH_HZ).max(0.0), c + MESH_SEARCH_HZ, Some((&pw, dfp)), t))
+        Some(refine_centred(
+            &xc,
+            fs,
+            (c - MESH_SEARCH_HZ).max(0.0),
+            c + MESH_SEARCH_HZ,
+            Some((&pw, dfp)),
+            t,
+        ))
     });
     let lay = layout(f_r, f_mesh, nh, fs, t);
     let rot_n = lay.rot.len();
@@ -148,7 +172,10 @@ pub fn estimate_speed(x: &[f64], fs: f64, nominal_fr: f64, teeth: Option<u32>, n
     let fr_half = 0.5 / (nh as f64 * t);
     let mut method = format!("harmonic-sum(n=1..{nh}) + Hann-weighted joint-LS[{rot_n} rotation");
     if f_mesh.is_some() {
-        method += &format!(", {mesh_n} mesh, {} sideband lines; f_r and f_mesh alternated]", lay.side.len());
+        method += &format!(
+            ", {mesh_n} mesh, {} sideband lines; f_r and f_mesh alternated]",
+            lay.side.len()
+        );
         let mut fm = fm0;
         let mh = 0.3 / t;
         let mut half = fr_half;
@@ -192,12 +219,25 @@ pub fn estimate_speed(x: &[f64], fs: f64, nominal_fr: f64, teeth: Option<u32>, n
                 + jr(f_r - hr, fm - hm))
                 / (4.0 * hr * hm);
             let det = hrr * hmm - hrm * hrm;
-            if det > 0.0 { 2.0 * hmm / det } else { 2.0 / hrr }
+            if det > 0.0 {
+                2.0 * hmm / det
+            } else {
+                2.0 / hrr
+            }
         }
     };
-    let f_r_stderr = if var_r > 0.0 && sigma2.is_finite() { (sigma2 * kappa * var_r).sqrt() } else { f64::INFINITY };
+    let f_r_stderr = if var_r > 0.0 && sigma2.is_finite() {
+        (sigma2 * kappa * var_r).sqrt()
+    } else {
+        f64::INFINITY
+    };
 
-    SpeedEstimate { f_r, f_r_stderr, f_mesh, method }
+    SpeedEstimate {
+        f_r,
+        f_r_stderr,
+        f_mesh,
+        method,
+    }
 }
 
 fn fm0_or(f: Option<f64>) -> f64 {

@@ -38,7 +38,13 @@ pub fn line_table(x: &[f64], fs: f64, f_r: f64, f_mesh: f64, nl: usize, mm: usiz
     }
     for m in 1..=mm {
         for k in [-1, 1] {
-            rows.push(mk("sideband", 0, m as i32, k, m as f64 * f_mesh + k as f64 * f_r));
+            rows.push(mk(
+                "sideband",
+                0,
+                m as i32,
+                k,
+                m as f64 * f_mesh + k as f64 * f_r,
+            ));
         }
     }
     rows.retain(|r| r.freq > 0.0 && r.freq < nyq && r.freq.is_finite());
@@ -69,10 +75,17 @@ pub fn line_table(x: &[f64], fs: f64, f_r: f64, f_mesh: f64, nl: usize, mm: usiz
 /// ± `exclude_half_width_hz`, plus DC and Nyquist by the same width), converted with the
 /// χ²₂ median factor ln 2 and the window's noise bandwidth to a single-sided PSD and the
 /// white-noise sample variance σ² = psd·fs/2.
-pub fn noise_floor(spec: &Spectrum, exclude_freqs: &[f64], exclude_half_width_hz: f64) -> NoiseFloor {
+pub fn noise_floor(
+    spec: &Spectrum,
+    exclude_freqs: &[f64],
+    exclude_half_width_hz: f64,
+) -> NoiseFloor {
     let nb = spec.amp.len();
     if nb == 0 || spec.n == 0 {
-        return NoiseFloor { psd: f64::NAN, variance: f64::NAN };
+        return NoiseFloor {
+            psd: f64::NAN,
+            variance: f64::NAN,
+        };
     }
     let mut keep = vec![true; nb];
     let w = (exclude_half_width_hz.abs() / spec.df).ceil() as i64;
@@ -90,9 +103,18 @@ pub fn noise_floor(spec: &Spectrum, exclude_freqs: &[f64], exclude_half_width_hz
             excl(f, w);
         }
     }
-    let mut p: Vec<f64> = spec.amp.iter().zip(&keep).filter(|(_, &k)| k).map(|(a, _)| a * a).collect();
+    let mut p: Vec<f64> = spec
+        .amp
+        .iter()
+        .zip(&keep)
+        .filter(|(_, &k)| k)
+        .map(|(a, _)| a * a)
+        .collect();
     if p.is_empty() {
-        return NoiseFloor { psd: f64::NAN, variance: f64::NAN };
+        return NoiseFloor {
+            psd: f64::NAN,
+            variance: f64::NAN,
+        };
     }
     let mid = p.len() / 2;
     let (_, med, _) = p.select_nth_unstable_by(mid, |a, b| a.total_cmp(b));
@@ -101,5 +123,8 @@ pub fn noise_floor(spec: &Spectrum, exclude_freqs: &[f64], exclude_half_width_hz
     let (s1, s2) = window_sums(spec.window, spec.n);
     let mean_x2 = med_amp2 * s1 * s1 / 4.0 / std::f64::consts::LN_2;
     let variance = mean_x2 / s2;
-    NoiseFloor { psd: 2.0 * variance / spec.fs, variance }
+    NoiseFloor {
+        psd: 2.0 * variance / spec.fs,
+        variance,
+    }
 }

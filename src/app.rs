@@ -1,0 +1,254 @@
+//! App: the workflows the CLI runs (load → model → fit → outputs), kept in the library so
+//! that the binary is only argument parsing and printing, and tests can drive them.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use anyhow::{anyhow, bail, Context, Result};
+
+use crate::fit::driver::{fit_samples, FitOptions, FitOutcome, FitResult};
+use crate::model::{Model, ModelConfig};
+use crate::records::{self, LoadOptions, Record, Sidecar, Truth, Unit};
+use crate::synth::{self, Preset};
+
+/// Model orders chosen on the command line.
+#[derive(Debug, Clone, Copy)]
+pub struct Orders {
+    pub nl: usize,
+    pub m: usize,
+    pub m_high: usize,
+}
+
+impl Default for Orders {
+    fn default() -> Self {
+        Orders {
+            nl: 6,
+            m: 6,
+            m_high: 10,
+        }
+    }
+}
+
+/// The record's tooth count, or an error naming the missing value.
+pub fn teeth_of(rec: &Record) -> Result<u32> {
+    rec.teeth.ok_or_else(|| {
+        anyhow!(
+            "{}: tooth count unknown: pass --teeth or add teeth to {}",
+            rec.path.display(),
+            sidecar_name(&rec.path)
+        )
+    })
+}
+
+fn sidecar_name(p: &Path) -> String {
+    records::sidecar_path(p)
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default()
+}
+
+/// Speed hint (Hz) and whether it is a measurement (tachometer).
+pub fn speed_hint(rec: &Record) -> Result<(f64, bool)> {
+    if let Some(t) = &rec.tach {
+        return Ok((t.f_r, true));
+    }
+    match rec.rpm {
+        Some(r) if r > 0.0 => Ok((r / 60.0, false)),
+        _ => bail!("{}: shaft speed unknown: pass --rpm or add rpm to {} (or give a tachometer with --tach-column)", rec.path.display(), sidecar_name(&rec.path)),
+    }
+}
+
+/// Build a model from a spec (comma list of effects; a model file when the spec is a path).
+pub fn build_model(spec: &str, cfg: ModelConfig) -> Result<Model> {
+    crate::model::spec::parse_spec(spec, &cfg).map_err(|e| anyhow!("model '{spec}': {e}"))
+}
+
+pub fn config_for(rec: &Record, o: Orders) -> Result<ModelConfig> {
+    Ok(ModelConfig {
+        nl: o.nl,
+        m: o.m,
+        teeth: teeth_of(rec)?,
+        m_high: o.m_high.max(o.m),
+    })
+}
+
+/// Read a fit JSON (one object, or the first of an array).
+pub fn read_fit_json(path: &Path) -> Result<FitResult> {
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("{}: cannot read", path.display()))?;
+    let v: serde_json::Value = serde_json::from_str(&text)
+        .map_err(|e| anyhow!("{}: not a fit JSON: {e}", path.display()))?;
+    let v = match v {
+        serde_json::Value::Array(mut a) if !a.is_empty() => a.remove(0),
+        v => v,
+    };
+    serde_json::from_value(v).map_err(|e| anyhow!("{}: not a fit JSON: {e}", path.display()))
+}
+
+/// Everything a fit of one record needs besides the record.
+#[derive(Debug, Clone, Default)]
+pub struct FitRequest {
+    pub spec: String,
+    pub orders: Orders,
+    pub reference: Option<FitResult>,
+    pub from: Option<FitResult>,
+    pub hold: BTreeMap<String, f64>,
+    pub progress: bool,
+}
+
+/// Fit one record.
+pub fn fit_record(rec: &Record, req: &FitRequest) -> Result<(Model, FitOutcome)> {
+    let cfg = config_for(rec, req.orders)?;
+    let mut model = build_model(&req.spec, cfg)?;
+    if model.has("clearance_gain")
+        && req.reference.is_none()
+        && !req.hold.keys().any(|k| k.starts_with("a_h"))
+    {
+        bail!(
+            "{}: clearance_gain needs --reference HEALTHY_FIT.json (only g_d·A_mH is observable)",
+            rec.path.display()
+        );
+    }
+    let (hint, tach) = speed_hint(rec)?;
+    let opts = FitOptions {
+        f_r_hint: hint,
+        tach,
+        reference: req.reference.as_ref().map(|r| r.params.clone()),
+        hold: req.hold.clone(),
+        from: req.from.as_ref().map(|r| r.params.clone()),
+        progress: req.progress,
+        ..Default::default()
+    };
+    let mut out = fit_samples(&mut model, &rec.samples, rec.fs, &opts);
+    out.result.record = rec
+        .path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    out.result.unit = rec.unit.label().to_string();
+    out.result.warnings.extend(rec.warnings.iter().cloned());
+    Ok((model, out))
+}
+
+/// Options of `synth`.
+#[derive(Debug, Clone)]
+pub struct SynthRequest {
+    pub preset: Preset,
+    pub out: PathBuf,
+    pub seed: u64,
+    pub duration: f64,
+    pub fs: f64,
+    pub rpm: f64,
+    pub teeth: u32,
+    pub noise: f64,
+    pub orders: Orders,
+}
+
+/// Draw a record from Eq. 12 and write it with its sidecar (true parameters in `[truth]`).
+pub fn synth_record(r: &SynthRequest) -> Result<usize> {
+    if !(r.fs > 0.0 && r.duration > 0.0 && r.rpm > 0.0 && r.noise >= 0.0) {
+        bail!("synth: --fs, --duration and --rpm must be positive and --noise ≥ 0");
+    }
+    let f_r = r.rpm / 60.0;
+    let cfg = ModelConfig {
+        nl: r.orders.nl,
+        m: r.orders.m,
+        teeth: r.teeth,
+        m_high: r.orders.m_high.max(r.orders.m),
+    };
+    let (model, mut x) = synth::preset_model(r.preset, f_r, cfg.clone())?;
+    let top = cfg.m as f64 * cfg.teeth as f64 * f_r;
+    if top + 3.0 * f_r >= r.fs / 2.0 {
+        bail!("synth: mesh order {} at {top:.0} Hz is above Nyquist ({:.0} Hz): raise --fs or lower --m", cfg.m, r.fs / 2.0);
+    }
+    let n = (r.duration * r.fs).round() as usize;
+    let y = synth::synthesize(&model, &x, r.fs, n, r.noise, r.seed);
+    records::write_record(&r.out, &y, r.fs, Unit::Pa)?;
+    model.canonicalize(&mut x);
+    let truth = Truth {
+        model: model.effect_names(),
+        nl: Some(cfg.nl),
+        m: Some(cfg.m),
+        noise_pa: Some(r.noise),
+        seed: Some(r.seed),
+        params: model.params.to_public_map(&x),
+        extra: BTreeMap::from([(
+            "preset".to_string(),
+            toml::Value::String(r.preset.name().into()),
+        )]),
+    };
+    let sc = Sidecar {
+        fs: Some(r.fs),
+        rpm: Some(r.rpm),
+        teeth: Some(r.teeth),
+        unit: Some("Pa".into()),
+        truth: Some(truth),
+        ..Default::default()
+    };
+    records::write_sidecar(&r.out, &sc)?;
+    Ok(n)
+}
+
+/// Load a record (thin wrapper so the CLI has one entry point).
+pub fn load_record(path: &Path, opts: &LoadOptions) -> Result<Record> {
+    Ok(records::load(path, opts)?)
+}
+
+/// Format a value in the unit users expect: pressures in kPa, others as they are.
+pub fn fmt_value(name: &str, unit: &str, v: f64) -> String {
+    match unit {
+        "Pa" if v.abs() >= 1e5 => format!("{:.4} MPa", v / 1e6),
+        "Pa" => format!("{:.4} kPa", v / 1e3),
+        "Pa/Hz^2" => format!("{:.4} kPa/Hz²", v / 1e3),
+        "rad" => format!("{v:.5} rad"),
+        "Hz" => format!("{v:.6} Hz"),
+        "Hz^2" => format!("{v:.6} Hz²"),
+        _ => {
+            let _ = name;
+            format!("{v:.6} {unit}")
+        }
+    }
+}
+
+/// One row per record: the summary table of a multi-record fit.
+pub fn write_summary_csv(path: &Path, fits: &[FitResult]) -> Result<()> {
+    let mut names: Vec<String> = Vec::new();
+    for f in fits {
+        for k in f.params.keys() {
+            if !names.contains(k) {
+                names.push(k.clone());
+            }
+        }
+    }
+    let mut w = csv::Writer::from_path(path).map_err(|e| anyhow!("{}: {e}", path.display()))?;
+    let mut head = vec![
+        "record".to_string(),
+        "model".into(),
+        "n_samples".into(),
+        "fs".into(),
+        "j".into(),
+        "rel_error".into(),
+        "bic".into(),
+    ];
+    head.extend(names.iter().cloned());
+    w.write_record(&head)?;
+    for f in fits {
+        let mut row = vec![
+            f.record.clone(),
+            f.model.join("+"),
+            f.n_samples.to_string(),
+            f.fs.to_string(),
+            f.j.to_string(),
+            f.rel_error.to_string(),
+            f.bic.to_string(),
+        ];
+        row.extend(
+            names
+                .iter()
+                .map(|k| f.params.get(k).map(|v| v.to_string()).unwrap_or_default()),
+        );
+        w.write_record(&row)?;
+    }
+    w.flush()?;
+    Ok(())
+}
