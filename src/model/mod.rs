@@ -67,6 +67,8 @@ pub struct Model {
     /// Global parameter indices of the always-present base parameters.
     pub i_c0: usize,
     pub i_fr: usize,
+    /// Effect names in the order the user gave them (evaluation runs by stage).
+    pub spec_order: Vec<String>,
 }
 
 impl std::fmt::Debug for Model {
@@ -112,6 +114,7 @@ impl Model {
         if config.teeth == 0 {
             return Err(ModelError::Bad("tooth count z must be ≥ 1".into()));
         }
+        let spec_order = effects.iter().map(|e| e.name().to_string()).collect();
         // Effects that modulate the mesh carriers run after `mesh`; order otherwise kept.
         effects.sort_by_key(|e| e.stage());
         let mut params = ParamTable::default();
@@ -141,11 +144,13 @@ impl Model {
             params,
             i_c0,
             i_fr,
+            spec_order,
         })
     }
 
+    /// Effect names in the user's order.
     pub fn effect_names(&self) -> Vec<String> {
-        self.effects.iter().map(|e| e.name().to_string()).collect()
+        self.spec_order.clone()
     }
 
     pub fn has(&self, name: &str) -> bool {
