@@ -10,7 +10,7 @@ use std::time::Instant;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::lm::{levenberg_marquardt, LeastSquaresProblem, LmOptions};
+use super::lm::{levenberg_marquardt, LmOptions};
 use super::problem::RecordProblem;
 use super::start::start_values;
 use crate::model::Model;
@@ -170,6 +170,7 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
         ..Default::default()
     };
     let mut iterations = 0;
+    let mut last = None;
     let mut windows: Vec<usize> = opts
         .windows
         .iter()
@@ -211,33 +212,46 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
                 .unwrap();
             x = best.1;
             iterations += best.2;
+            if std::env::var_os("PULSEFIT_TRACE").is_some() {
+                eprintln!(
+                    "\n  window {:.1} s multi-start: best {} iterations, {:.2} s since start",
+                    n as f64 / fs,
+                    best.2,
+                    t0.elapsed().as_secs_f64()
+                );
+            }
             continue;
         }
+        let tw = Instant::now();
         let r = levenberg_marquardt(&prob, &x, &lm);
         iterations += r.iterations;
-        x = r.x;
-    }
-    let prob = RecordProblem::new(model, y, fs);
-    let lin = prob.linearize(&x);
-    let j = lin.cost;
-    // Standard errors: s² (RᵀR)⁻¹ over the free parameters.
-    let free: Vec<usize> = (0..p).filter(|&i| !model.params.specs[i].fixed).collect();
-    let mut se = vec![0.0; p];
-    {
-        let rf =
-            nalgebra::DMatrix::from_fn(free.len(), free.len(), |a, b| lin.r[(free[a], free[b])]);
-        let qr = rf.clone().qr();
-        let r2 = qr.r();
-        if let Some(rinv) = r2.clone().try_inverse() {
-            let s2 = j / (y.len() - free.len()).max(1) as f64;
-            let cov = &rinv * rinv.transpose() * s2;
-            for (a, &i) in free.iter().enumerate() {
-                se[i] = cov[(a, a)].max(0.0).sqrt();
-            }
-        } else {
-            free.iter().for_each(|&i| se[i] = f64::NAN);
+        x = r.x.clone();
+        if std::env::var_os("PULSEFIT_TRACE").is_some() {
+            eprintln!(
+                "\n  window {:.1} s: {} iterations, {:.2} s, rel cost {:.4e} ({})",
+                n as f64 / fs,
+                r.iterations,
+                tw.elapsed().as_secs_f64(),
+                r.cost,
+                r.reason
+            );
         }
+        last = Some(r);
     }
+    // Standard errors: s² (R_Fᵀ R_F)⁻¹ over the free parameters, from the solver's last
+    // linearization on the whole record (no extra Jacobian pass).
+    let last = last.expect("the full-record window always runs");
+    let j = last.cost;
+    let free: Vec<usize> = (0..p).filter(|&i| !model.params.specs[i].fixed).collect();
+    let se: Vec<f64> = (0..p)
+        .map(|i| {
+            if model.params.specs[i].fixed {
+                0.0
+            } else {
+                last.stderr[i]
+            }
+        })
+        .collect();
     model.canonicalize(&mut x);
     let mean = y.iter().sum::<f64>() / y.len() as f64;
     let var: f64 = y.iter().map(|v| (v - mean) * (v - mean)).sum();

@@ -705,7 +705,7 @@ fn householder_triangularize(a: &mut DMatrix<f64>, ncols: usize) {
         let scale = 2.0 / vtv;
         for jj in 0..(n - k - 1) {
             let c = &mut right[jj * m + k..jj * m + m];
-            let s: f64 = v.iter().zip(c.iter()).map(|(a, b)| a * b).sum();
+            let s = dot(v, c);
             let f = s * scale;
             if f != 0.0 {
                 for (ci, vi) in c.iter_mut().zip(v.iter()) {
@@ -718,6 +718,28 @@ fn householder_triangularize(a: &mut DMatrix<f64>, ncols: usize) {
             *vi = 0.0;
         }
     }
+}
+
+/// Dot product with four independent accumulators, so that the compiler vectorises it
+/// (a plain `.sum()` fixes the order of the additions and stays scalar).
+#[inline]
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let n = a.len().min(b.len());
+    let (a, b) = (&a[..n], &b[..n]);
+    let mut acc = [0.0f64; 8];
+    let ca = a.chunks_exact(8);
+    let cb = b.chunks_exact(8);
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        for i in 0..8 {
+            acc[i] += x[i] * y[i];
+        }
+    }
+    let mut s: f64 = acc.iter().sum();
+    for (x, y) in ra.iter().zip(rb) {
+        s += x * y;
+    }
+    s
 }
 
 /// `s² (R_FᵀR_F)⁻¹` over the free columns, embedded in P×P.

@@ -66,19 +66,20 @@ pub(crate) fn parse(
         )
     })?;
 
-    let (little, size) =
-        match descr.as_str() {
-            "<f4" | "=f4" => (true, 4usize),
-            "<f8" | "=f8" => (true, 8),
-            ">f4" => (false, 4),
-            ">f8" => (false, 8),
-            d => return Err(err(
+    let (little, size) = match descr.as_str() {
+        "<f4" | "=f4" => (true, 4usize),
+        "<f8" | "=f8" => (true, 8),
+        ">f4" => (false, 4),
+        ">f8" => (false, 8),
+        d => {
+            return Err(err(
                 path,
                 format!(
                     "dtype {d:?} not supported: expected float32 or float64 (e.g. '<f4', '<f8')"
                 ),
-            )),
-        };
+            ))
+        }
+    };
     let n = match shape.as_slice() {
         [n] => *n,
         [n, 1] | [1, n] => *n,
