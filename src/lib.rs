@@ -1,6 +1,8 @@
 //! pulsefit: identify gear-pump parameters from outlet-pressure records with the Eq. 12
 //! model of Li, Li, Li & Mba (2026). A library crate; the `pulsefit` binary is a thin CLI.
 
+pub mod batch;
+pub mod gpu;
 pub mod model;
 pub mod records;
 pub mod synth;

@@ -122,4 +122,53 @@ impl Effect for BreakagePulse {
             "dense comb m f_z ± k f_r, slowly decaying in k",
         )]
     }
+    fn batch_part(&self, _cfg: &ModelConfig) -> Option<crate::batch::BatchPart<'_>> {
+        use crate::batch::part::*;
+        let mut p = BatchPart::new(
+            4 + self.idx.len(),
+            Box::new(|x, _c, w| {
+                let (k_m, tb, kb) = (x[self.i_s] * x[self.i_s], x[self.i_tb], x[self.i_kb]);
+                w[0] = f32w(kb);
+                w[1] = f32w(tb.cos());
+                w[2] = f32w(tb.sin());
+                w[3] = f32w(pulse_mean(kb).0);
+                for (o, &ik) in self.idx.iter().enumerate() {
+                    w[4 + o] = f32w(x[ik] * k_m);
+                }
+            }),
+        );
+        p.orders = Some((1, self.m));
+        p.wgsl_sample = Some(Box::new(|c| {
+            format!(
+                "let bp = exp({} * (cth * {} + sth * {} - 1.0)) - {};",
+                c.f(0),
+                c.f(1),
+                c.f(2),
+                c.f(3)
+            )
+        }));
+        p.wgsl_order = Some(Box::new(|c| format!("env += {} * bp;", c.f(4 + c.j))));
+        p.cpu_sample = Some(breakage_pulse_tile);
+        p.cpu_order = Some(breakage_pulse_order);
+        Some(p)
+    }
+}
+
+crate::cpu_kernel! {
+fn breakage_pulse_tile(w: &[u32], t: &mut crate::batch::cpu::Tile) {
+    let f = |i: usize| f32::from_bits(w[i]);
+    let (kb, cb, sb, mean) = (f(0), f(1), f(2), f(3));
+    for i in 0..crate::batch::cpu::T {
+        t.pulse[i] = crate::batch::cpu::exp_neg(kb * (t.cth[i] * cb + t.sth[i] * sb - 1.0)) - mean;
+    }
+}
+}
+
+crate::cpu_kernel! {
+fn breakage_pulse_order(_m: usize, j: usize, w: &[u32], t: &crate::batch::cpu::Tile, acc: &mut crate::batch::cpu::OrderAcc) {
+    let a = f32::from_bits(w[4 + j]);
+    for i in 0..crate::batch::cpu::T {
+        acc.env[i] += a * t.pulse[i];
+    }
+}
 }

@@ -65,4 +65,41 @@ impl Effect for BreakageShift {
             "mesh lines displaced to m (f_z + √K_m), offset growing with m",
         )]
     }
+    fn batch_part(&self, cfg: &ModelConfig) -> Option<crate::batch::BatchPart<'_>> {
+        use crate::batch::part::*;
+        let mut p = BatchPart::new(
+            2,
+            Box::new(|x, c, w| {
+                // m s k / fs in 64-bit fixed point (exact phase over long records)
+                let (hi, lo) = inc64(x[self.i_s] / c.fs);
+                w[0] = hi;
+                w[1] = lo;
+            }),
+        );
+        p.orders = Some((1, cfg.m_total()));
+        p.wgsl_sample = Some(Box::new(|c| {
+            format!("let bs_u = phase64({}, {}, k);", c.u(0), c.u(1))
+        }));
+        p.wgsl_order = Some(Box::new(|c| format!("phu += {}u * bs_u;", c.m)));
+        p.cpu_sample = Some(breakage_shift_tile);
+        p.cpu_order = Some(breakage_shift_order);
+        Some(p)
+    }
+}
+
+crate::cpu_kernel! {
+fn breakage_shift_tile(w: &[u32], t: &mut crate::batch::cpu::Tile) {
+    for i in 0..crate::batch::cpu::T {
+        t.shift[i] = crate::batch::part::phase64(w[0], w[1], t.k[i]);
+    }
+}
+}
+
+crate::cpu_kernel! {
+fn breakage_shift_order(m: usize, _j: usize, _w: &[u32], t: &crate::batch::cpu::Tile, acc: &mut crate::batch::cpu::OrderAcc) {
+    let m = m as u32;
+    for i in 0..crate::batch::cpu::T {
+        acc.phu[i] = acc.phu[i].wrapping_add(m.wrapping_mul(t.shift[i]));
+    }
+}
 }

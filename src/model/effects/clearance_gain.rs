@@ -54,4 +54,11 @@ impl Effect for ClearanceGain {
             "mesh amplitudes scaled together vs. a healthy reference",
         )]
     }
+    fn batch_part(&self, _cfg: &ModelConfig) -> Option<crate::batch::BatchPart<'_>> {
+        use crate::batch::part::*;
+        let mut p = BatchPart::new(1, Box::new(|x, _c, w| w[0] = f32w(x[self.i_g])));
+        p.wgsl_sample = Some(Box::new(|c| format!("gain = {};", c.f(0))));
+        p.cpu_sample = Some(|w, t| t.gain = f32::from_bits(w[0]));
+        Some(p)
+    }
 }

@@ -118,4 +118,42 @@ impl Effect for Mesh {
             }
         }
     }
+    fn batch_part(&self, _cfg: &ModelConfig) -> Option<crate::batch::BatchPart<'_>> {
+        use crate::batch::part::*;
+        let z = self.teeth;
+        let mut p = BatchPart::new(
+            3 * self.idx.len(),
+            Box::new(move |x, _c, w| {
+                for (j, &(m, ia, iz)) in self.idx.iter().enumerate() {
+                    w[3 * j] = f32w(x[ia]);
+                    w[3 * j + 1] = f32w(x[iz]);
+                    w[3 * j + 2] = (m as f64 * z) as u32;
+                }
+            }),
+        );
+        p.orders = Some((self.lo, self.hi));
+        p.creates = true;
+        p.wgsl_order = Some(Box::new(|c| {
+            format!(
+                "env += gain * {}; phu += {} * rot; phf += {};",
+                c.f(3 * c.j),
+                c.u(3 * c.j + 2),
+                c.f(3 * c.j + 1)
+            )
+        }));
+        p.cpu_order = Some(mesh_order);
+        Some(p)
+    }
+}
+
+crate::cpu_kernel! {
+fn mesh_order(_m: usize, j: usize, w: &[u32], t: &crate::batch::cpu::Tile, acc: &mut crate::batch::cpu::OrderAcc) {
+    let (a, zeta, mz) = (f32::from_bits(w[3 * j]), f32::from_bits(w[3 * j + 1]), w[3 * j + 2]);
+    let a = a * t.gain;
+    for i in 0..crate::batch::cpu::T {
+        acc.env[i] += a;
+        acc.phu[i] = acc.phu[i].wrapping_add(mz.wrapping_mul(t.rot[i]));
+        acc.phf[i] += zeta;
+    }
+}
 }

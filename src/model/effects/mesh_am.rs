@@ -65,4 +65,28 @@ impl Effect for MeshAm {
             "first sidebands m f_z ± f_r, symmetric",
         )]
     }
+    fn batch_part(&self, _cfg: &ModelConfig) -> Option<crate::batch::BatchPart<'_>> {
+        use crate::batch::part::*;
+        let mut p = BatchPart::new(
+            self.idx.len(),
+            Box::new(|x, _c, w| {
+                for (j, &ia) in self.idx.iter().enumerate() {
+                    w[j] = f32w(x[ia]);
+                }
+            }),
+        );
+        p.orders = Some((1, self.m));
+        p.wgsl_order = Some(Box::new(|c| format!("env += {} * cth;", c.f(c.j))));
+        p.cpu_order = Some(mesh_am_order);
+        Some(p)
+    }
+}
+
+crate::cpu_kernel! {
+fn mesh_am_order(_m: usize, j: usize, w: &[u32], t: &crate::batch::cpu::Tile, acc: &mut crate::batch::cpu::OrderAcc) {
+    let a = f32::from_bits(w[j]);
+    for i in 0..crate::batch::cpu::T {
+        acc.env[i] += a * t.cth[i];
+    }
+}
 }

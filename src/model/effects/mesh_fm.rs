@@ -77,4 +77,29 @@ impl Effect for MeshFm {
             "Bessel sidebands m f_z ± k f_r, phase-asymmetric",
         )]
     }
+    fn batch_part(&self, _cfg: &ModelConfig) -> Option<crate::batch::BatchPart<'_>> {
+        use crate::batch::part::*;
+        let mut p = BatchPart::new(
+            self.idx.len(),
+            Box::new(|x, _c, w| {
+                for (j, &ib) in self.idx.iter().enumerate() {
+                    w[j] = f32w(x[ib]);
+                }
+            }),
+        );
+        p.orders = Some((1, self.m));
+        p.wgsl_order = Some(Box::new(|c| format!("phf += {} * (cphi - cth);", c.f(c.j))));
+        p.cpu_order = Some(mesh_fm_order);
+        Some(p)
+    }
+}
+
+crate::cpu_kernel! {
+fn mesh_fm_order(_m: usize, j: usize, w: &[u32], t: &crate::batch::cpu::Tile, acc: &mut crate::batch::cpu::OrderAcc) {
+    let b = f32::from_bits(w[j]);
+    let cphi = t.cphi;
+    for i in 0..crate::batch::cpu::T {
+        acc.phf[i] += b * (cphi - t.cth[i]);
+    }
+}
 }

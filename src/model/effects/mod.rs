@@ -117,6 +117,11 @@ pub trait Effect: Send + Sync {
     fn signature(&self, cfg: &ModelConfig) -> Vec<SignatureFamily>;
     /// Per-order sign canonicalisation (amplitude ≥ 0 with its phase + π).
     fn canonicalize_orders(&self, _p: &ParamTable, _x: &mut [f64]) {}
+    /// Its part of the batch evaluator: host packing of one candidate's parameters, WGSL
+    /// snippets and CPU tile kernels (`crate::batch::part`); None: not batch-evaluable.
+    fn batch_part(&self, _cfg: &ModelConfig) -> Option<crate::batch::BatchPart<'_>> {
+        None
+    }
 }
 
 /// Construct a coded effect by its public name.

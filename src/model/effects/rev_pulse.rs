@@ -62,4 +62,40 @@ impl Effect for RevPulse {
             "comb of rotational orders n f_r far above NL",
         )]
     }
+    fn batch_part(&self, _cfg: &ModelConfig) -> Option<crate::batch::BatchPart<'_>> {
+        use crate::batch::part::*;
+        let mut p = BatchPart::new(
+            5,
+            Box::new(|x, _c, w| {
+                let (a, t0, k) = (x[self.i_a], x[self.i_t], x[self.i_k]);
+                w[0] = f32w(a);
+                w[1] = f32w(k);
+                w[2] = f32w(t0.cos());
+                w[3] = f32w(t0.sin());
+                w[4] = f32w(pulse_mean(k).0);
+            }),
+        );
+        p.wgsl_sample = Some(Box::new(|c| {
+            format!(
+                "add += {} * (exp({} * (c1 * {} + s1 * {} - 1.0)) - {});",
+                c.f(0),
+                c.f(1),
+                c.f(2),
+                c.f(3),
+                c.f(4)
+            )
+        }));
+        p.cpu_sample = Some(rev_pulse_tile);
+        Some(p)
+    }
+}
+
+crate::cpu_kernel! {
+fn rev_pulse_tile(w: &[u32], t: &mut crate::batch::cpu::Tile) {
+    let f = |i: usize| f32::from_bits(w[i]);
+    let (a, k, ct, st, mean) = (f(0), f(1), f(2), f(3), f(4));
+    for i in 0..crate::batch::cpu::T {
+        t.add[i] += a * (crate::batch::cpu::exp_neg(k * (t.c1[i] * ct + t.s1[i] * st - 1.0)) - mean);
+    }
+}
 }

@@ -88,4 +88,50 @@ impl Effect for Rotation {
             }
         }
     }
+    fn batch_part(&self, _cfg: &ModelConfig) -> Option<crate::batch::BatchPart<'_>> {
+        use crate::batch::part::*;
+        let mut p = BatchPart::new(
+            2 * self.idx.len(),
+            Box::new(|x, _c, w| {
+                for (n, &(ia, ip)) in self.idx.iter().enumerate() {
+                    // A cos(nθ + ψ) = (A cos ψ) cos nθ − (A sin ψ) sin nθ
+                    w[2 * n] = f32w(x[ia] * x[ip].cos());
+                    w[2 * n + 1] = f32w(x[ia] * x[ip].sin());
+                }
+            }),
+        );
+        let nl = self.idx.len();
+        p.wgsl_sample = Some(Box::new(move |c| {
+            let mut s = String::from("{ var cn = c1; var sn = s1;\n");
+            for n in 0..nl {
+                if n > 0 {
+                    s += "{ let t = cn * c1 - sn * s1; sn = sn * c1 + cn * s1; cn = t; }\n";
+                }
+                s += &format!("add += {} * cn - {} * sn;\n", c.f(2 * n), c.f(2 * n + 1));
+            }
+            s + "}"
+        }));
+        p.cpu_sample = Some(rotation_tile);
+        Some(p)
+    }
+}
+
+crate::cpu_kernel! {
+fn rotation_tile(w: &[u32], t: &mut crate::batch::cpu::Tile) {
+    use crate::batch::cpu::T;
+    let (mut cn, mut sn) = (t.c1, t.s1);
+    for n in 0..w.len() / 2 {
+        let (a, b) = (f32::from_bits(w[2 * n]), f32::from_bits(w[2 * n + 1]));
+        if n > 0 {
+            for i in 0..T {
+                let c = cn[i] * t.c1[i] - sn[i] * t.s1[i];
+                sn[i] = sn[i] * t.c1[i] + cn[i] * t.s1[i];
+                cn[i] = c;
+            }
+        }
+        for i in 0..T {
+            t.add[i] += a * cn[i] - b * sn[i];
+        }
+    }
+}
 }

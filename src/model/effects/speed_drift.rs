@@ -38,4 +38,31 @@ impl Effect for SpeedDrift {
             "line skirts widening with order",
         )]
     }
+    fn batch_part(&self, _cfg: &ModelConfig) -> Option<crate::batch::BatchPart<'_>> {
+        use crate::batch::part::*;
+        let mut p = BatchPart::new(
+            3,
+            Box::new(|x, c, w| {
+                // drift·t²/2 revolutions = D k², D = drift / (2 fs²), 96-bit fixed point
+                let (d2, d1, d0) = quad96(x[self.i_d] / (2.0 * c.fs * c.fs));
+                w[0] = d2;
+                w[1] = d1;
+                w[2] = d0;
+            }),
+        );
+        p.wgsl_warp = Some(Box::new(|c| {
+            format!("rot += quad96({}, {}, {}, k);", c.u(0), c.u(1), c.u(2))
+        }));
+        p.cpu_warp = Some(speed_drift_tile);
+        Some(p)
+    }
+}
+
+crate::cpu_kernel! {
+fn speed_drift_tile(w: &[u32], t: &mut crate::batch::cpu::Tile) {
+    let d = (w[0], w[1], w[2]);
+    for i in 0..crate::batch::cpu::T {
+        t.rot[i] = t.rot[i].wrapping_add(crate::batch::part::quad_phase(d, t.k[i]));
+    }
+}
 }

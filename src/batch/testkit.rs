@@ -1,0 +1,89 @@
+//! Helpers for the batch tests and bench: models with every parameter active, records,
+//! and random candidates near and far from the truth.
+
+use rand::{Rng, SeedableRng};
+
+use crate::model::{Model, ModelConfig};
+use crate::synth::{preset_params, synthesize, Preset, RIG_FS, RIG_NOISE_PA};
+
+/// The full model of the bench: rotation+mesh+mesh_am+mesh_fm+breakage_shift+breakage_pulse.
+pub const FULL: &[&str] = &["rotation", "mesh", "mesh_am", "mesh_fm", "breakage_shift", "breakage_pulse"];
+
+/// Model of `effects` with the breakage preset's values and every extra parameter nonzero.
+pub fn model_with_truth(effects: &[&str], cfg: ModelConfig) -> (Model, Vec<f64>) {
+    let model = Model::new(effects, cfg.clone()).unwrap();
+    let mut x = model.defaults();
+    model
+        .params
+        .set_from_public(&mut x, &preset_params(Preset::Breakage, 17.5, cfg.nl, cfg.m_total()));
+    for (i, p) in model.params.specs.iter().enumerate() {
+        match p.name.as_str() {
+            "g_d" => x[i] = 1.2,
+            "drift" => x[i] = 0.004,
+            "a_rp" => x[i] = 800.0,
+            "theta_rp" => x[i] = 0.4,
+            _ => {}
+        }
+    }
+    (model, x)
+}
+
+/// Record of n samples at the rig's rate (1 kPa noise).
+pub fn record(model: &Model, x: &[f64], n: usize, seed: u64) -> Vec<f64> {
+    synthesize(model, x, RIG_FS, n, RIG_NOISE_PA, seed)
+}
+
+/// `n` candidates (row-major): the first is the truth, then alternately near (relative
+/// 1e-3 perturbations, f_r by 1e-6 Hz) and far (amplitudes ×0.5..1.5, angles anywhere,
+/// f_r ± 0.02 Hz).
+pub fn candidates(model: &Model, truth: &[f64], n: usize, seed: u64) -> Vec<f64> {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+    let mut out = Vec::with_capacity(n * truth.len());
+    for c in 0..n {
+        let near = c % 2 == 1;
+        for (i, p) in model.params.specs.iter().enumerate() {
+            let v = truth[i];
+            let nv = if c == 0 || p.fixed {
+                v
+            } else if p.name == "f_r" {
+                v + if near { 1e-6 } else { 0.02 } * rng.gen_range(-1.0..1.0)
+            } else if p.name == "drift" {
+                v * rng.gen_range(if near { 0.999..1.001 } else { 0.0..2.0 })
+            } else if p.unit == "rad" && p.wrap {
+                if near {
+                    v + 1e-3 * rng.gen_range(-1.0..1.0)
+                } else {
+                    rng.gen_range(-3.14..3.14)
+                }
+            } else if p.name == "kappa_b" || p.name == "kappa_rp" {
+                v * rng.gen_range(if near { 0.999..1.001 } else { 0.5..2.0 })
+            } else {
+                v * rng.gen_range(if near { 0.999..1.001 } else { 0.5..1.5 })
+                    + if near { 0.0 } else { rng.gen_range(-1.0..1.0) * (0.01 * v.abs()).max(0.01) }
+            };
+            out.push(nv);
+        }
+    }
+    out
+}
+
+/// Largest relative difference between two J vectors.
+pub fn max_rel(a: &[f64], b: &[f64]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs() / y.abs().max(1e-300))
+        .fold(0.0, f64::max)
+}
+
+/// All valid effect combinations of the catalog (effects needing `mesh` only with it).
+pub fn all_combinations() -> Vec<Vec<&'static str>> {
+    let cat = crate::model::CATALOG;
+    let mut v = Vec::new();
+    for mask in 1u32..(1 << cat.len()) {
+        let names: Vec<&'static str> = (0..cat.len()).filter(|i| mask >> i & 1 == 1).map(|i| cat[i]).collect();
+        if Model::new(&names, ModelConfig::default()).is_ok() {
+            v.push(names);
+        }
+    }
+    v
+}
