@@ -114,12 +114,31 @@ pub fn sincos_u32(u: u32) -> (f32, f32) {
     )
 }
 
+/// cos(2π u/2^32) alone: fold to sin(π/2 − |θ|) on [−π/2, π/2], Taylor to x¹¹
+/// (|error| < 6e-8 + f32 rounding).
+#[inline(always)]
+pub fn cos_u32(u: u32) -> f32 {
+    let a = (u as i32).unsigned_abs() as i32; // [0, 2^31] ↔ [0, π] (i32::MIN → 2^31 wraps below)
+    let z = 0x4000_0000i32.wrapping_sub(a);
+    let x = z as f32 * 1.462_918_1e-9_f32;
+    let x2 = x * x;
+    let p = -2.505_210_8e-8_f32;
+    let p = p.mul_add(x2, 2.755_731_9e-6);
+    let p = p.mul_add(x2, -1.984_127e-4);
+    let p = p.mul_add(x2, 8.333_333e-3);
+    let p = p.mul_add(x2, -1.666_666_7e-1);
+    let p = p.mul_add(x2, 1.0);
+    p * x
+}
+
 /// Radians → 2^-32 cycles (wrapped), for the f32 extra phase.
 #[inline(always)]
 pub fn rad_to_u32(p: f32) -> u32 {
     let c = p * 0.159_154_94_f32;
-    let c = c - ((c + MAGIC) - MAGIC);
-    (c * 4294967296.0) as i32 as u32
+    let c = (c - ((c + MAGIC) - MAGIC)).clamp(-0.5, 0.499_999_97);
+    // SAFETY: |c·2^32| < 2^31 after the clamp (NaN clamps to NaN: guarded below).
+    let c = if c.is_nan() { 0.0 } else { c };
+    unsafe { (c * 4294967296.0).to_int_unchecked::<i32>() as u32 }
 }
 
 /// exp(x) for x ≤ ~0 (pulse shapes): 2^n·2^f, degree-6 polynomial (rel. error < 2e-7).
@@ -172,31 +191,33 @@ fn order_reset(acc: &mut OrderAcc) {
 cpu_kernel! {
 fn order_finish(acc: &OrderAcc, add: &mut [f32; T]) {
     for i in 0..T {
-        let (_, c) = sincos_u32(acc.phu[i].wrapping_add(rad_to_u32(acc.phf[i])));
-        add[i] += acc.env[i] * c;
+        let c = cos_u32(acc.phu[i].wrapping_add(rad_to_u32(acc.phf[i])));
+        add[i] = acc.env[i].mul_add(c, add[i]);
     }
 }
 }
 
 cpu_kernel! {
 fn residual_sum(y: &[f32], add: &[f32; T], out: &mut f64) {
+    // 16 f32 lanes of ≤ 32 terms each (T = 512), then f64: relative error ≲ 32·2^-24.
     let n = y.len().min(T);
-    let mut lanes = [0f64; 8];
+    let mut lanes = [0f32; 16];
     let (yc, ac) = (&y[..n], &add[..n]);
     let mut i = 0;
-    while i + 8 <= n {
-        for l in 0..8 {
+    while i + 16 <= n {
+        for l in 0..16 {
             let r = yc[i + l] - ac[i + l];
-            lanes[l] += (r * r) as f64;
+            lanes[l] = r.mul_add(r, lanes[l]);
         }
-        i += 8;
+        i += 16;
     }
+    let mut tail = 0f64;
     while i < n {
-        let r = yc[i] - ac[i];
-        lanes[0] += (r * r) as f64;
+        let r = (yc[i] - ac[i]) as f64;
+        tail += r * r;
         i += 1;
     }
-    *out += lanes.iter().sum::<f64>();
+    *out += lanes.iter().map(|&v| v as f64).sum::<f64>() + tail;
 }
 }
 

@@ -130,7 +130,7 @@ fn rotation_tile(w: &[u32], t: &mut crate::batch::cpu::Tile) {
             }
         }
         for i in 0..T {
-            t.add[i] += a * cn[i] - b * sn[i];
+            t.add[i] = a.mul_add(cn[i], (-b).mul_add(sn[i], t.add[i]));
         }
     }
 }
