@@ -1,0 +1,178 @@
+//! Batch-evaluator bench: candidate-samples per second of the GPU path, the CPU path and a
+//! plain single-threaded scalar loop (the f64 reference), full model, N = 614,400.
+//!
+//!   cargo bench --bench batch              C ∈ {256, 1024, 4096, 16384}
+//!   cargo bench --bench batch -- --quick   fewer C (and fewer on a software adapter)
+//!   PULSEFIT_BENCH_C=256,1024              explicit C list
+//!   PULSEFIT_BENCH_GPU_C=256               explicit C list for the GPU path
+
+use std::time::Instant;
+
+use pulsefit::batch::testkit::{candidates, model_with_truth, record, FULL};
+use pulsefit::batch::{reference_j, BatchEvaluator, CpuBatch};
+use pulsefit::gpu::{is_software, GpuBatch};
+use pulsefit::model::{Model, ModelConfig};
+use pulsefit::synth::RIG_FS;
+
+const N: usize = 614_400;
+
+/// CPU seconds (user + system) of this process, from /proc/self/stat (clock ticks of 1/100 s).
+fn cpu_seconds() -> f64 {
+    let s = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    let after = s.rsplit(')').next().unwrap_or("");
+    let f: Vec<&str> = after.split_whitespace().collect();
+    let t = |i: usize| f.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.0);
+    (t(11) + t(12)) / 100.0
+}
+
+fn c_list(var: &str, default: &[usize]) -> Vec<usize> {
+    match std::env::var(var) {
+        Ok(s) => s.split(',').filter_map(|v| v.trim().parse().ok()).collect(),
+        Err(_) => default.to_vec(),
+    }
+}
+
+/// Operations per sample of the batch kernel (f32/int ops, an FMA counted as 2), and
+/// transcendental calls per sample on the GPU (the CPU path calls none: polynomials),
+/// counted from the kernels in src/batch/cpu.rs and the effects' parts.
+fn ops_per_sample(model: &Model) -> (usize, usize) {
+    let cfg = &model.config;
+    let carriers = if model.has("mesh") { cfg.m } else { 0 } + if model.has("mesh_high") { cfg.m_high - cfg.m } else { 0 };
+    let mut ops = 4 + 25 + 6 + 3; // phase64, sincos θ_rot, rotation by φ, residual²
+    let mut tr = 2; // sin, cos of θ_rot
+    ops += carriers * 32; // carrier: rad→u32 (9), u32 add, cos polynomial (16), env fma (2), mesh (4)
+    tr += carriers;
+    for e in model.effect_names() {
+        match e.as_str() {
+            "rotation" => ops += 10 * cfg.nl - 6,
+            "mesh_am" => ops += 2 * cfg.m,
+            "mesh_fm" => ops += 3 * cfg.m,
+            "breakage_shift" => ops += 4 + 2 * carriers,
+            "breakage_pulse" => {
+                ops += 22 + 2 * cfg.m;
+                tr += 1
+            }
+            "rev_pulse" => {
+                ops += 24;
+                tr += 1
+            }
+            "speed_drift" => ops += 12,
+            _ => {}
+        }
+    }
+    (ops, tr)
+}
+
+/// (cores, SIMD f32 lanes of the CPU kernel, lanes of the widest ISA, clock GHz, how).
+fn machine() -> (usize, usize, usize, f64, String) {
+    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    let info = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
+    let mhz = info
+        .lines()
+        .find(|l| l.starts_with("cpu MHz"))
+        .and_then(|l| l.split(':').nth(1))
+        .and_then(|v| v.trim().parse::<f64>().ok())
+        .unwrap_or(0.0);
+    let flags = info.lines().find(|l| l.starts_with("flags")).unwrap_or("");
+    let kernel = if pulsefit::batch::cpu::has_avx2() { 8 } else { 4 };
+    let widest = if flags.contains(" avx512f") { 16 } else { kernel };
+    let model = info
+        .lines()
+        .find(|l| l.starts_with("model name"))
+        .and_then(|l| l.split(':').nth(1))
+        .unwrap_or("?")
+        .trim()
+        .to_string();
+    (cores, kernel, widest, mhz / 1000.0, model)
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    let quick = args.iter().any(|a| a == "--quick") || std::env::var("PULSEFIT_BENCH_QUICK").is_ok();
+    let (model, truth) = model_with_truth(FULL, ModelConfig::default());
+    let y = record(&model, &truth, N, 7);
+    let np = model.n_params();
+
+    let full: &[usize] = &[256, 1024, 4096, 16384];
+    let cpu_c = c_list("PULSEFIT_BENCH_C", if quick { &full[..3] } else { full });
+    let mut gpu = GpuBatch::new(true).ok();
+    let soft = gpu.as_ref().is_some_and(|g| is_software(g.adapter_info()));
+    let gpu_default: &[usize] = if soft && quick { &full[..2] } else if quick { &full[..3] } else { full };
+    let gpu_c = c_list("PULSEFIT_BENCH_GPU_C", gpu_default);
+    let adapter = match &gpu {
+        Some(g) => format!("{} ({:?}, {:?})", g.adapter_info().name, g.adapter_info().device_type, g.adapter_info().backend),
+        None => "none".into(),
+    };
+
+    let (ops, tr) = ops_per_sample(&model);
+    let (cores, lanes, widest, ghz, cpu_name) = machine();
+    // peak: 2 FMA ports × 2 flops per FMA per lane per cycle
+    let peak_kernel = cores as f64 * lanes as f64 * 4.0 * ghz * 1e9;
+    let peak_widest = cores as f64 * widest as f64 * 4.0 * ghz * 1e9;
+    println!("pulsefit batch bench: model {} (NL={}, M={}), N = {N}, {np} parameters", FULL.join("+"), model.config.nl, model.config.m);
+    println!("CPU: {cpu_name}, {cores} cores @ {ghz:.2} GHz (/proc/cpuinfo 'cpu MHz'), kernel SIMD {lanes} f32 lanes (widest ISA {widest})");
+    println!("GPU adapter: {adapter}");
+    println!("ops/sample (kernel count, FMA = 2): {ops}; GPU transcendental calls/sample: {tr} (CPU: 0, polynomials)");
+    println!(
+        "arithmetic limit: cores × lanes × 2 FMA ports × 2 flops × clock = {:.2e} op/s (kernel ISA) → {:.2e} cand-samples/s; {:.2e} op/s with the widest ISA → {:.2e}",
+        peak_kernel,
+        peak_kernel / ops as f64,
+        peak_widest,
+        peak_widest / ops as f64
+    );
+    let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
+    println!("load average at start: {}", load.trim());
+
+    // scalar: the f64 reference on one thread, 2 candidates
+    let c2 = candidates(&model, &truth, 2, 11);
+    let t = Instant::now();
+    let _ = reference_j(&model, &y, RIG_FS, &c2, false);
+    let scalar = 2.0 * N as f64 / t.elapsed().as_secs_f64();
+
+    let mut cpu = CpuBatch::new();
+    let _ = cpu.evaluate(&model, &y, RIG_FS, &c2[..np]);
+    if let Some(g) = gpu.as_mut() {
+        let _ = g.evaluate(&model, &y, RIG_FS, &c2[..np]); // compile + upload
+    }
+    println!();
+    println!("| C | GPU cand-samples/s | CPU cand-samples/s (wall) | CPU per core-second | scalar f64 (1 thread) | GPU/scalar | CPU/scalar | GPU/CPU |");
+    println!("|---:|---:|---:|---:|---:|---:|---:|---:|");
+    let all: Vec<usize> = {
+        let mut v: Vec<usize> = cpu_c.iter().chain(gpu_c.iter()).copied().collect();
+        v.sort_unstable();
+        v.dedup();
+        v
+    };
+    for &c in &all {
+        let cands = candidates(&model, &truth, c, 100 + c as u64);
+        let work = c as f64 * N as f64;
+        let (mut cpu_rate, mut cpu_core) = (f64::NAN, f64::NAN);
+        if cpu_c.contains(&c) {
+            let (t0, u0) = (Instant::now(), cpu_seconds());
+            let _ = cpu.evaluate(&model, &y, RIG_FS, &cands).unwrap();
+            let (dt, du) = (t0.elapsed().as_secs_f64(), cpu_seconds() - u0);
+            cpu_rate = work / dt;
+            cpu_core = work / du.max(0.01);
+        }
+        let mut gpu_rate = f64::NAN;
+        if let (Some(g), true) = (gpu.as_mut(), gpu_c.contains(&c)) {
+            let t0 = Instant::now();
+            let _ = g.evaluate(&model, &y, RIG_FS, &cands).unwrap();
+            gpu_rate = work / t0.elapsed().as_secs_f64();
+        }
+        let f = |v: f64| if v.is_nan() { "–".to_string() } else { format!("{v:.3e}") };
+        let r = |a: f64, b: f64| if a.is_nan() || b.is_nan() { "–".to_string() } else { format!("{:.1}", a / b) };
+        println!(
+            "| {c} | {} | {} | {} | {} | {} | {} | {} |",
+            f(gpu_rate),
+            f(cpu_rate),
+            f(cpu_core),
+            f(scalar),
+            r(gpu_rate, scalar),
+            r(cpu_rate, scalar),
+            r(gpu_rate, cpu_rate)
+        );
+    }
+    let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
+    println!("\nload average at end: {} (other jobs share these cores: the per-core-second column is the load-independent one)", load.trim());
+}
