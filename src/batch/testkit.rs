@@ -87,3 +87,33 @@ pub fn all_combinations() -> Vec<Vec<&'static str>> {
     }
     v
 }
+
+/// The relative tolerance of the agreement tests (issue: below 1e-5).
+pub const TOL: f64 = 1e-5;
+
+/// Effect sets checked on full-length records: the nominal model, each effect added to it,
+/// the bench's full model, and everything.
+pub fn key_combinations() -> Vec<Vec<&'static str>> {
+    let mut v: Vec<Vec<&'static str>> = vec![vec!["rotation", "mesh"]];
+    for e in crate::model::CATALOG.iter().skip(2) {
+        v.push(vec!["rotation", "mesh", e]);
+    }
+    v.push(FULL.to_vec());
+    v.push(crate::model::CATALOG.to_vec());
+    v
+}
+
+/// The GPU backend for tests: None (skip) without an adapter, unless
+/// `PULSEFIT_REQUIRE_GPU=1`, which turns a missing adapter into a failure.
+pub fn test_gpu() -> Option<crate::gpu::GpuBatch> {
+    match crate::gpu::GpuBatch::new(true) {
+        Ok(g) => Some(g),
+        Err(e) => {
+            if std::env::var("PULSEFIT_REQUIRE_GPU").is_ok_and(|v| v == "1") {
+                panic!("PULSEFIT_REQUIRE_GPU=1 but no GPU adapter: {e}");
+            }
+            eprintln!("skipping GPU test: {e}");
+            None
+        }
+    }
+}
