@@ -75,3 +75,21 @@ fn gpu_every_combination_full_30s() {
     }
     eprintln!("{} combinations on 614,400 samples: worst relative difference {worst:e}", combos.len());
 }
+
+/// A large batch (tiles longer than the smallest, fewer partials) agrees with the CPU path
+/// for every candidate and with the reference for the first few.
+#[test]
+fn gpu_large_batch_large_tiles() {
+    let Some(mut g) = test_gpu() else { return };
+    assert!(pulsefit::gpu::tile_for(1024, 614_400) > pulsefit::gpu::GPU_TILE);
+    let (model, x) = model_with_truth(FULL, ModelConfig::default());
+    let y = record(&model, &x, 614_400, 31);
+    let cands = candidates(&model, &x, 1024, 32);
+    let gv = g.evaluate(&model, &y, RIG_FS, &cands).unwrap();
+    let c = CpuBatch::new().evaluate(&model, &y, RIG_FS, &cands).unwrap();
+    let np = model.n_params();
+    let r = reference_j(&model, &y, RIG_FS, &cands[..3 * np], true);
+    let (egc, eg) = (max_rel(&gv, &c), max_rel(&gv[..3], &r));
+    eprintln!("1024 candidates: gpu vs cpu {egc:e}, gpu vs reference (3) {eg:e}");
+    assert!(egc < TOL && eg < TOL, "{egc:e} {eg:e}");
+}

@@ -18,8 +18,19 @@ use wgpu::util::DeviceExt;
 use crate::batch::{check_input, cpu, BatchError, BatchEvaluator, Layout, PreparedRecord};
 use crate::model::Model;
 
-/// Samples per GPU invocation.
+/// Samples per GPU invocation (smallest tile; larger batches use up to [`GPU_TILE_MAX`]
+/// so that partials stay few while ≥ ~1M invocations keep a large GPU busy).
 pub const GPU_TILE: u32 = 256;
+pub const GPU_TILE_MAX: u32 = 2048;
+
+/// Tile length for a sub-batch of `nc` candidates over `n` samples.
+pub fn tile_for(nc: usize, n: usize) -> u32 {
+    let mut t = GPU_TILE;
+    while t < GPU_TILE_MAX && (nc as u64) * (n as u64 / (2 * t as u64) as u64) >= (1 << 20) {
+        t *= 2;
+    }
+    t
+}
 /// Default candidates per sub-batch.
 pub const DEFAULT_SUB_BATCH: usize = 4096;
 
@@ -198,7 +209,7 @@ impl GpuBatch {
         self.segments.clear();
         let max_bind = self.limits.max_storage_buffer_binding_size.min(self.limits.max_buffer_size);
         // segment length: a multiple of the tile, within one binding
-        let seg = (((max_bind / 4) as usize / GPU_TILE as usize) * GPU_TILE as usize).max(GPU_TILE as usize);
+        let seg = (((max_bind / 4) as usize / GPU_TILE_MAX as usize) * GPU_TILE_MAX as usize).max(GPU_TILE_MAX as usize);
         let mut k0 = 0;
         while k0 < rec.y.len() || (k0 == 0 && rec.y.is_empty()) {
             let n = (rec.y.len() - k0).min(seg);
@@ -229,6 +240,8 @@ impl GpuBatch {
         let scope_v = dev.push_error_scope(wgpu::ErrorFilter::Validation);
         let scope_m = dev.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
         let scope_i = dev.push_error_scope(wgpu::ErrorFilter::Internal);
+        let total: usize = self.segments.iter().map(|s| s.n).sum();
+        let tile = tile_for(nc, total);
         let cand = dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some("candidates"),
             contents: bytemuck::cast_slice(&words[c_lo * stride..c_hi * stride]),
@@ -239,7 +252,7 @@ impl GpuBatch {
             if seg.n == 0 {
                 continue;
             }
-            let n_tiles = seg.n.div_ceil(GPU_TILE as usize);
+            let n_tiles = seg.n.div_ceil(tile as usize);
             let size = (nc * n_tiles * 4) as u64;
             let partial = dev.create_buffer(&wgpu::BufferDescriptor {
                 label: Some("partials"),
@@ -256,7 +269,7 @@ impl GpuBatch {
             let d = Dispatch {
                 k0: seg.k0 as u32,
                 n: seg.n as u32,
-                tile: GPU_TILE,
+                tile,
                 n_tiles: n_tiles as u32,
                 stride: stride as u32,
                 cand0: 0,
