@@ -37,7 +37,12 @@ fn c_list(var: &str, default: &[usize]) -> Vec<usize> {
 /// counted from the kernels in src/batch/cpu.rs and the effects' parts.
 fn ops_per_sample(model: &Model) -> (usize, usize) {
     let cfg = &model.config;
-    let carriers = if model.has("mesh") { cfg.m } else { 0 } + if model.has("mesh_high") { cfg.m_high - cfg.m } else { 0 };
+    let carriers = if model.has("mesh") { cfg.m } else { 0 }
+        + if model.has("mesh_high") {
+            cfg.m_high - cfg.m
+        } else {
+            0
+        };
     let mut ops = 4 + 25 + 6 + 3; // phase64, sincos θ_rot, rotation by φ, residual²
     let mut tr = 2; // sin, cos of θ_rot
     ops += carriers * 32; // carrier: rad→u32 (9), u32 add, cos polynomial (16), env fma (2), mesh (4)
@@ -65,7 +70,9 @@ fn ops_per_sample(model: &Model) -> (usize, usize) {
 
 /// (cores, SIMD f32 lanes of the CPU kernel, lanes of the widest ISA, clock GHz, how).
 fn machine() -> (usize, usize, usize, f64, String) {
-    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    let cores = std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1);
     let info = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
     let mhz = info
         .lines()
@@ -74,8 +81,16 @@ fn machine() -> (usize, usize, usize, f64, String) {
         .and_then(|v| v.trim().parse::<f64>().ok())
         .unwrap_or(0.0);
     let flags = info.lines().find(|l| l.starts_with("flags")).unwrap_or("");
-    let kernel = if pulsefit::batch::cpu::has_avx2() { 8 } else { 4 };
-    let widest = if flags.contains(" avx512f") { 16 } else { kernel };
+    let kernel = if pulsefit::batch::cpu::has_avx2() {
+        8
+    } else {
+        4
+    };
+    let widest = if flags.contains(" avx512f") {
+        16
+    } else {
+        kernel
+    };
     let model = info
         .lines()
         .find(|l| l.starts_with("model name"))
@@ -88,7 +103,8 @@ fn machine() -> (usize, usize, usize, f64, String) {
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
-    let quick = args.iter().any(|a| a == "--quick") || std::env::var("PULSEFIT_BENCH_QUICK").is_ok();
+    let quick =
+        args.iter().any(|a| a == "--quick") || std::env::var("PULSEFIT_BENCH_QUICK").is_ok();
     let (model, truth) = model_with_truth(FULL, ModelConfig::default());
     let y = record(&model, &truth, N, 7);
     let np = model.n_params();
@@ -97,10 +113,21 @@ fn main() {
     let cpu_c = c_list("PULSEFIT_BENCH_C", if quick { &full[..3] } else { full });
     let mut gpu = GpuBatch::new(true).ok();
     let soft = gpu.as_ref().is_some_and(|g| is_software(g.adapter_info()));
-    let gpu_default: &[usize] = if soft && quick { &full[..2] } else if quick { &full[..3] } else { full };
+    let gpu_default: &[usize] = if soft && quick {
+        &full[..2]
+    } else if quick {
+        &full[..3]
+    } else {
+        full
+    };
     let gpu_c = c_list("PULSEFIT_BENCH_GPU_C", gpu_default);
     let adapter = match &gpu {
-        Some(g) => format!("{} ({:?}, {:?})", g.adapter_info().name, g.adapter_info().device_type, g.adapter_info().backend),
+        Some(g) => format!(
+            "{} ({:?}, {:?})",
+            g.adapter_info().name,
+            g.adapter_info().device_type,
+            g.adapter_info().backend
+        ),
         None => "none".into(),
     };
 
@@ -109,7 +136,12 @@ fn main() {
     // peak: 2 FMA ports × 2 flops per FMA per lane per cycle
     let peak_kernel = cores as f64 * lanes as f64 * 4.0 * ghz * 1e9;
     let peak_widest = cores as f64 * widest as f64 * 4.0 * ghz * 1e9;
-    println!("pulsefit batch bench: model {} (NL={}, M={}), N = {N}, {np} parameters", FULL.join("+"), model.config.nl, model.config.m);
+    println!(
+        "pulsefit batch bench: model {} (NL={}, M={}), N = {N}, {np} parameters",
+        FULL.join("+"),
+        model.config.nl,
+        model.config.m
+    );
     println!("CPU: {cpu_name}, {cores} cores @ {ghz:.2} GHz (/proc/cpuinfo 'cpu MHz'), kernel SIMD {lanes} f32 lanes (widest ISA {widest})");
     println!("GPU adapter: {adapter}");
     println!("ops/sample (kernel count, FMA = 2): {ops}; GPU transcendental calls/sample: {tr} (CPU: 0, polynomials)");
@@ -160,8 +192,20 @@ fn main() {
             let _ = g.evaluate(&model, &y, RIG_FS, &cands).unwrap();
             gpu_rate = work / t0.elapsed().as_secs_f64();
         }
-        let f = |v: f64| if v.is_nan() { "–".to_string() } else { format!("{v:.3e}") };
-        let r = |a: f64, b: f64| if a.is_nan() || b.is_nan() { "–".to_string() } else { format!("{:.1}", a / b) };
+        let f = |v: f64| {
+            if v.is_nan() {
+                "–".to_string()
+            } else {
+                format!("{v:.3e}")
+            }
+        };
+        let r = |a: f64, b: f64| {
+            if a.is_nan() || b.is_nan() {
+                "–".to_string()
+            } else {
+                format!("{:.1}", a / b)
+            }
+        };
         println!(
             "| {c} | {} | {} | {} | {} | {} | {} | {} |",
             f(gpu_rate),

@@ -11,10 +11,15 @@ fn check(effects: &[&str], n: usize, n_cand: usize, seed: u64) -> f64 {
     let y = record(&model, &x, n, seed);
     let cands = candidates(&model, &x, n_cand, seed + 1);
     let r = reference_j(&model, &y, RIG_FS, &cands, true);
-    let c = CpuBatch::new().evaluate(&model, &y, RIG_FS, &cands).unwrap();
+    let c = CpuBatch::new()
+        .evaluate(&model, &y, RIG_FS, &cands)
+        .unwrap();
     assert_eq!(c.len(), n_cand);
     let e = max_rel(&c, &r);
-    assert!(e < TOL, "{effects:?} n={n}: cpu vs reference {e:e}\n cpu {c:?}\n ref {r:?}");
+    assert!(
+        e < TOL,
+        "{effects:?} n={n}: cpu vs reference {e:e}\n cpu {c:?}\n ref {r:?}"
+    );
     e
 }
 
@@ -24,9 +29,17 @@ fn every_combination_short_odd_records() {
     assert!(combos.len() > 500, "{}", combos.len());
     let mut worst: f64 = 0.0;
     for (i, eff) in combos.iter().enumerate() {
-        worst = worst.max(check(eff, if i % 2 == 0 { 1_001 } else { 4_097 }, 5, i as u64));
+        worst = worst.max(check(
+            eff,
+            if i % 2 == 0 { 1_001 } else { 4_097 },
+            5,
+            i as u64,
+        ));
     }
-    eprintln!("{} combinations: worst relative difference {worst:e}", combos.len());
+    eprintln!(
+        "{} combinations: worst relative difference {worst:e}",
+        combos.len()
+    );
 }
 
 #[test]
@@ -48,7 +61,13 @@ fn bad_input_is_an_error() {
     let model = Model::new(FULL, ModelConfig::default()).unwrap();
     let y = vec![0.0; 100];
     let x = vec![0.0; model.n_params() + 1];
-    assert!(matches!(CpuBatch::new().evaluate(&model, &y, RIG_FS, &x), Err(BatchError::Input(_))));
+    assert!(matches!(
+        CpuBatch::new().evaluate(&model, &y, RIG_FS, &x),
+        Err(BatchError::Input(_))
+    ));
     // no candidates: an empty answer
-    assert!(CpuBatch::new().evaluate(&model, &y, RIG_FS, &[]).unwrap().is_empty());
+    assert!(CpuBatch::new()
+        .evaluate(&model, &y, RIG_FS, &[])
+        .unwrap()
+        .is_empty());
 }

@@ -4,7 +4,12 @@ use pulsefit::batch::part::{inc64, phase64, quad96, quad_phase};
 
 #[test]
 fn phase64_is_exact_top_word() {
-    for &(f, fs) in &[(17.5, 20480.0), (17.5 * 12.0 * 6.0, 20480.0), (0.2, 20480.0), (1234.567, 44100.0)] {
+    for &(f, fs) in &[
+        (17.5, 20480.0),
+        (17.5 * 12.0 * 6.0, 20480.0),
+        (0.2, 20480.0),
+        (1234.567, 44100.0),
+    ] {
         let (hi, lo) = inc64(f / fs);
         let inc = ((hi as u128) << 32) | lo as u128;
         for k in [0u32, 1, 999, 614_399, 12_287_999, u32::MAX] {
@@ -14,7 +19,10 @@ fn phase64_is_exact_top_word() {
             let want = (f / fs * k as f64).rem_euclid(1.0);
             let got = phase64(hi, lo, k) as f64 / 4294967296.0;
             let d = (got - want).abs().min(1.0 - (got - want).abs());
-            assert!(d < 1e-9 * (1.0 + (f / fs * k as f64) * 1e-7), "f={f} k={k}: {got} vs {want}");
+            assert!(
+                d < 1e-9 * (1.0 + (f / fs * k as f64) * 1e-7),
+                "f={f} k={k}: {got} vs {want}"
+            );
         }
     }
 }
@@ -33,7 +41,10 @@ fn quadratic_phase_accurate_over_10_min() {
             let mut e = (got - want).abs();
             e = e.min(1.0 - e);
             // f64 reference error ~ |D k²|·1e-16; fixed point ≤ 3·2^-32
-            assert!(e < 2e-9 + (d * kk * kk).abs() * 4e-16, "drift {drift} k {k}: {got} vs {want} ({e:e})");
+            assert!(
+                e < 2e-9 + (d * kk * kk).abs() * 4e-16,
+                "drift {drift} k {k}: {got} vs {want} ({e:e})"
+            );
         }
     }
 }

@@ -13,12 +13,21 @@ fn check(g: &mut GpuBatch, effects: &[&str], n: usize, n_cand: usize, seed: u64)
     let y = record(&model, &x, n, seed);
     let cands = candidates(&model, &x, n_cand, seed + 1);
     let r = reference_j(&model, &y, RIG_FS, &cands, true);
-    let c = CpuBatch::new().evaluate(&model, &y, RIG_FS, &cands).unwrap();
+    let c = CpuBatch::new()
+        .evaluate(&model, &y, RIG_FS, &cands)
+        .unwrap();
     let gv = g.evaluate(&model, &y, RIG_FS, &cands).unwrap();
     assert_eq!(gv.len(), n_cand);
-    assert!(g.fallen_back().is_none(), "GPU fell back: {:?}", g.warnings());
+    assert!(
+        g.fallen_back().is_none(),
+        "GPU fell back: {:?}",
+        g.warnings()
+    );
     let (eg, ec, egc) = (max_rel(&gv, &r), max_rel(&c, &r), max_rel(&gv, &c));
-    assert!(eg < TOL, "{effects:?} n={n}: gpu vs reference {eg:e}\n gpu {gv:?}\n ref {r:?}");
+    assert!(
+        eg < TOL,
+        "{effects:?} n={n}: gpu vs reference {eg:e}\n gpu {gv:?}\n ref {r:?}"
+    );
     assert!(ec < TOL, "{effects:?} n={n}: cpu vs reference {ec:e}");
     assert!(egc < TOL, "{effects:?} n={n}: gpu vs cpu {egc:e}");
     (eg, ec)
@@ -40,10 +49,19 @@ fn gpu_every_combination_short_odd_records() {
     let combos = all_combinations();
     let mut worst: f64 = 0.0;
     for (i, eff) in combos.iter().enumerate() {
-        let (eg, _) = check(&mut g, eff, if i % 2 == 0 { 1_001 } else { 4_097 }, 4, 300 + i as u64);
+        let (eg, _) = check(
+            &mut g,
+            eff,
+            if i % 2 == 0 { 1_001 } else { 4_097 },
+            4,
+            300 + i as u64,
+        );
         worst = worst.max(eg);
     }
-    eprintln!("{} combinations: worst gpu relative difference {worst:e}", combos.len());
+    eprintln!(
+        "{} combinations: worst gpu relative difference {worst:e}",
+        combos.len()
+    );
 }
 
 #[test]
@@ -51,7 +69,13 @@ fn gpu_odd_lengths() {
     let Some(mut g) = test_gpu() else { return };
     check(&mut g, FULL, 614_399, 6, 11);
     check(&mut g, FULL, 1_001, 6, 12);
-    check(&mut g, &["rotation", "mesh", "mesh_high", "speed_drift", "rev_pulse"], 257, 3, 13);
+    check(
+        &mut g,
+        &["rotation", "mesh", "mesh_high", "speed_drift", "rev_pulse"],
+        257,
+        3,
+        13,
+    );
 }
 
 #[test]
@@ -73,7 +97,10 @@ fn gpu_every_combination_full_30s() {
         let (eg, ec) = check(&mut g, eff, 614_400, 3, 400 + i as u64);
         worst = worst.max(eg.max(ec));
     }
-    eprintln!("{} combinations on 614,400 samples: worst relative difference {worst:e}", combos.len());
+    eprintln!(
+        "{} combinations on 614,400 samples: worst relative difference {worst:e}",
+        combos.len()
+    );
 }
 
 /// A large batch (tiles longer than the smallest, fewer partials) agrees with the CPU path
@@ -86,7 +113,9 @@ fn gpu_large_batch_large_tiles() {
     let y = record(&model, &x, 614_400, 31);
     let cands = candidates(&model, &x, 1024, 32);
     let gv = g.evaluate(&model, &y, RIG_FS, &cands).unwrap();
-    let c = CpuBatch::new().evaluate(&model, &y, RIG_FS, &cands).unwrap();
+    let c = CpuBatch::new()
+        .evaluate(&model, &y, RIG_FS, &cands)
+        .unwrap();
     let np = model.n_params();
     let r = reference_j(&model, &y, RIG_FS, &cands[..3 * np], true);
     let (egc, eg) = (max_rel(&gv, &c), max_rel(&gv[..3], &r));

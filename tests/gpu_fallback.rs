@@ -18,10 +18,16 @@ fn failure_after_first_sub_batch_finishes_on_cpu() {
     assert_eq!(j.len(), 11, "no candidate lost");
     assert!(g.fallen_back().is_some());
     assert_eq!(g.warnings().len(), 1);
-    assert!(g.warnings()[0].contains("finishing candidates 4..11 on the CPU"), "{}", g.warnings()[0]);
+    assert!(
+        g.warnings()[0].contains("finishing candidates 4..11 on the CPU"),
+        "{}",
+        g.warnings()[0]
+    );
     assert!(g.name().contains("fell back to cpu"));
     let r = reference_j(&model, &y, RIG_FS, &cands, true);
-    let c = CpuBatch::new().evaluate(&model, &y, RIG_FS, &cands).unwrap();
+    let c = CpuBatch::new()
+        .evaluate(&model, &y, RIG_FS, &cands)
+        .unwrap();
     assert!(max_rel(&j, &r) < TOL);
     // candidates 4.. came from the CPU path: identical to it
     assert_eq!(&j[4..], &c[4..]);

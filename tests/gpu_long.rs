@@ -15,7 +15,9 @@ fn ten_minute_record() {
     let y = record(&model, &x, n, 21);
     let cands = candidates(&model, &x, 3, 22);
     let r = reference_j(&model, &y, RIG_FS, &cands, true);
-    let c = CpuBatch::new().evaluate(&model, &y, RIG_FS, &cands).unwrap();
+    let c = CpuBatch::new()
+        .evaluate(&model, &y, RIG_FS, &cands)
+        .unwrap();
     let ec = max_rel(&c, &r);
     eprintln!("10 min: cpu vs reference {ec:e}\n ref {r:?}\n cpu {c:?}");
     assert!(ec < TOL, "cpu vs reference {ec:e}");

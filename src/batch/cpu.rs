@@ -1,3 +1,4 @@
+#![allow(clippy::needless_range_loop)] // SoA tile kernels index several arrays by sample
 //! CPU backend of the batch evaluator: rayon over (candidate, sample chunk), tiles of
 //! [`T`] samples in structure-of-arrays form, f32 arithmetic with the fixed-point phases of
 //! [`super::part`] and polynomial sincos/exp (no libm, no per-sample dyn dispatch: the
@@ -102,8 +103,8 @@ pub fn sincos_u32(u: u32) -> (f32, f32) {
     let x = r as f32 * 1.462_918_1e-9_f32; // 2π/2^32
     let x2 = x * x;
     let sp = x + x * x2 * (-1.666_665_5e-1 + x2 * (8.332_161e-3 + x2 * -1.951_529_6e-4));
-    let cp = 1.0 - 0.5 * x2
-        + x2 * x2 * (4.166_664_6e-2 + x2 * (-1.388_731_6e-3 + x2 * 2.443_315_7e-5));
+    let cp =
+        1.0 - 0.5 * x2 + x2 * x2 * (4.166_664_6e-2 + x2 * (-1.388_731_6e-3 + x2 * 2.443_315_7e-5));
     let swap = q & 1 == 1;
     let (s, c) = if swap { (cp, sp) } else { (sp, cp) };
     let ns = (q >> 1) & 1;
@@ -149,8 +150,9 @@ pub fn exp_neg(x: f32) -> f32 {
     let n = m.to_bits() as i32 - 0x4B40_0000;
     let f = t - (m - MAGIC);
     let p = 1.0
-        + f * (0.693_147_2
-            + f * (0.240_226_5 + f * (0.055_504_11 + f * (0.009_618_13 + f * (0.001_333_36 + f * 1.540_35e-4)))));
+        + f * (std::f32::consts::LN_2
+            + f * (0.240_226_5
+                + f * (0.055_504_11 + f * (0.009_618_13 + f * (0.001_333_36 + f * 1.540_35e-4)))));
     p * f32::from_bits(((n + 127) as u32) << 23)
 }
 
@@ -330,7 +332,11 @@ impl BatchEvaluator for CpuBatch {
         format!(
             "cpu (rayon, {} threads, {})",
             rayon::current_num_threads(),
-            if has_avx2() { "avx2+fma" } else { "baseline simd" }
+            if has_avx2() {
+                "avx2+fma"
+            } else {
+                "baseline simd"
+            }
         )
     }
     fn evaluate(

@@ -63,9 +63,7 @@ impl BackendKind {
 }
 
 /// Build a backend; the string says which one was taken and why (the CLI prints it).
-pub fn select_backend(
-    kind: BackendKind,
-) -> Result<(Box<dyn BatchEvaluator>, String), BatchError> {
+pub fn select_backend(kind: BackendKind) -> Result<(Box<dyn BatchEvaluator>, String), BatchError> {
     match kind {
         BackendKind::Cpu => {
             let c = CpuBatch::new();
@@ -79,7 +77,10 @@ pub fn select_backend(
         }
         BackendKind::Auto => match crate::gpu::GpuBatch::new(false) {
             Ok(g) => {
-                let why = format!("backend {}: auto, a hardware GPU adapter was found", g.name());
+                let why = format!(
+                    "backend {}: auto, a hardware GPU adapter was found",
+                    g.name()
+                );
                 Ok((Box::new(g), why))
             }
             Err(e) => {
@@ -91,16 +92,22 @@ pub fn select_backend(
     }
 }
 
-pub(crate) fn check_input(model: &Model, record: &[f64], candidates: &[f64]) -> Result<(), BatchError> {
+pub(crate) fn check_input(
+    model: &Model,
+    record: &[f64],
+    candidates: &[f64],
+) -> Result<(), BatchError> {
     let np = model.n_params();
-    if candidates.len() % np != 0 {
+    if np == 0 || !candidates.len().is_multiple_of(np) {
         return Err(BatchError::Input(format!(
             "{} candidate values are not a multiple of n_params = {np}",
             candidates.len()
         )));
     }
     if record.len() >= u32::MAX as usize {
-        return Err(BatchError::Input("record longer than 2^32 − 1 samples".into()));
+        return Err(BatchError::Input(
+            "record longer than 2^32 − 1 samples".into(),
+        ));
     }
     Ok(())
 }
@@ -141,7 +148,13 @@ impl PreparedRecord {
 
 /// The f64 reference: J of each candidate via `Model::eval_range` (single thread per
 /// candidate, rayon over candidates when `parallel`).
-pub fn reference_j(model: &Model, record: &[f64], fs: f64, candidates: &[f64], parallel: bool) -> Vec<f64> {
+pub fn reference_j(
+    model: &Model,
+    record: &[f64],
+    fs: f64,
+    candidates: &[f64],
+    parallel: bool,
+) -> Vec<f64> {
     use rayon::prelude::*;
     let np = model.n_params();
     let one = |x: &[f64]| -> f64 {

@@ -181,7 +181,10 @@ impl<'m> Layout<'m> {
             cfg: &self.model.config,
         };
         let phi_i = self.model.params.index("phi");
-        for (x, w) in candidates.chunks_exact(np).zip(out.chunks_exact_mut(self.stride)) {
+        for (x, w) in candidates
+            .chunks_exact(np)
+            .zip(out.chunks_exact_mut(self.stride))
+        {
             let (hi, lo) = inc64(x[self.model.i_fr] / fs);
             let phi = phi_i.map(|i| x[i]).unwrap_or(0.0);
             w[0] = f32w(x[self.model.i_c0] - y_mean);

@@ -7,15 +7,23 @@ use crate::model::{Model, ModelConfig};
 use crate::synth::{preset_params, synthesize, Preset, RIG_FS, RIG_NOISE_PA};
 
 /// The full model of the bench: rotation+mesh+mesh_am+mesh_fm+breakage_shift+breakage_pulse.
-pub const FULL: &[&str] = &["rotation", "mesh", "mesh_am", "mesh_fm", "breakage_shift", "breakage_pulse"];
+pub const FULL: &[&str] = &[
+    "rotation",
+    "mesh",
+    "mesh_am",
+    "mesh_fm",
+    "breakage_shift",
+    "breakage_pulse",
+];
 
 /// Model of `effects` with the breakage preset's values and every extra parameter nonzero.
 pub fn model_with_truth(effects: &[&str], cfg: ModelConfig) -> (Model, Vec<f64>) {
     let model = Model::new(effects, cfg.clone()).unwrap();
     let mut x = model.defaults();
-    model
-        .params
-        .set_from_public(&mut x, &preset_params(Preset::Breakage, 17.5, cfg.nl, cfg.m_total()));
+    model.params.set_from_public(
+        &mut x,
+        &preset_params(Preset::Breakage, 17.5, cfg.nl, cfg.m_total()),
+    );
     for (i, p) in model.params.specs.iter().enumerate() {
         match p.name.as_str() {
             "g_d" => x[i] = 1.2,
@@ -53,13 +61,17 @@ pub fn candidates(model: &Model, truth: &[f64], n: usize, seed: u64) -> Vec<f64>
                 if near {
                     v + 1e-3 * rng.gen_range(-1.0..1.0)
                 } else {
-                    rng.gen_range(-3.14..3.14)
+                    rng.gen_range(-std::f64::consts::PI..std::f64::consts::PI)
                 }
             } else if p.name == "kappa_b" || p.name == "kappa_rp" {
                 v * rng.gen_range(if near { 0.999..1.001 } else { 0.5..2.0 })
             } else {
                 v * rng.gen_range(if near { 0.999..1.001 } else { 0.5..1.5 })
-                    + if near { 0.0 } else { rng.gen_range(-1.0..1.0) * (0.01 * v.abs()).max(0.01) }
+                    + if near {
+                        0.0
+                    } else {
+                        rng.gen_range(-1.0..1.0) * (0.01 * v.abs()).max(0.01)
+                    }
             };
             out.push(nv);
         }
@@ -80,7 +92,10 @@ pub fn all_combinations() -> Vec<Vec<&'static str>> {
     let cat = crate::model::CATALOG;
     let mut v = Vec::new();
     for mask in 1u32..(1 << cat.len()) {
-        let names: Vec<&'static str> = (0..cat.len()).filter(|i| mask >> i & 1 == 1).map(|i| cat[i]).collect();
+        let names: Vec<&'static str> = (0..cat.len())
+            .filter(|i| mask >> i & 1 == 1)
+            .map(|i| cat[i])
+            .collect();
         if Model::new(&names, ModelConfig::default()).is_ok() {
             v.push(names);
         }

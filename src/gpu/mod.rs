@@ -26,7 +26,7 @@ pub const GPU_TILE_MAX: u32 = 2048;
 /// Tile length for a sub-batch of `nc` candidates over `n` samples.
 pub fn tile_for(nc: usize, n: usize) -> u32 {
     let mut t = GPU_TILE;
-    while t < GPU_TILE_MAX && (nc as u64) * (n as u64 / (2 * t as u64) as u64) >= (1 << 20) {
+    while t < GPU_TILE_MAX && (nc as u64) * (n as u64 / (2 * t as u64)) >= (1 << 20) {
         t *= 2;
     }
     t
@@ -61,18 +61,23 @@ pub struct AdapterChoice {
 
 /// All adapters wgpu finds (Vulkan/Metal/DX12/GL as built), best first.
 pub fn find_adapters() -> Vec<AdapterChoice> {
-    let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
-    let mut v: Vec<AdapterChoice> = pollster::block_on(instance.enumerate_adapters(wgpu::Backends::all()))
-        .into_iter()
-        .map(|a| {
-            let info = a.get_info();
-            AdapterChoice { adapter: a, info }
-        })
-        .filter(|a| {
-            // compute needs storage buffers in compute shaders
-            a.adapter.get_downlevel_capabilities().flags.contains(wgpu::DownlevelFlags::COMPUTE_SHADERS)
-        })
-        .collect();
+    let instance =
+        wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
+    let mut v: Vec<AdapterChoice> =
+        pollster::block_on(instance.enumerate_adapters(wgpu::Backends::all()))
+            .into_iter()
+            .map(|a| {
+                let info = a.get_info();
+                AdapterChoice { adapter: a, info }
+            })
+            .filter(|a| {
+                // compute needs storage buffers in compute shaders
+                a.adapter
+                    .get_downlevel_capabilities()
+                    .flags
+                    .contains(wgpu::DownlevelFlags::COMPUTE_SHADERS)
+            })
+            .collect();
     let rank = |t: wgpu::DeviceType| match t {
         wgpu::DeviceType::DiscreteGpu => 0,
         wgpu::DeviceType::IntegratedGpu => 1,
@@ -80,7 +85,12 @@ pub fn find_adapters() -> Vec<AdapterChoice> {
         wgpu::DeviceType::Other => 3,
         wgpu::DeviceType::Cpu => 4,
     };
-    v.sort_by_key(|a| (rank(a.info.device_type), a.info.backend != wgpu::Backend::Vulkan));
+    v.sort_by_key(|a| {
+        (
+            rank(a.info.device_type),
+            a.info.backend != wgpu::Backend::Vulkan,
+        )
+    });
     v
 }
 
@@ -112,25 +122,36 @@ impl GpuBatch {
     /// lavapipe, else only hardware GPUs.
     pub fn new(allow_software: bool) -> Result<GpuBatch, BatchError> {
         let all = find_adapters();
-        let names: Vec<String> = all.iter().map(|a| format!("{} ({:?})", a.info.name, a.info.device_type)).collect();
-        let choice = all.into_iter().find(|a| allow_software || !is_software(&a.info));
+        let names: Vec<String> = all
+            .iter()
+            .map(|a| format!("{} ({:?})", a.info.name, a.info.device_type))
+            .collect();
+        let choice = all
+            .into_iter()
+            .find(|a| allow_software || !is_software(&a.info));
         let Some(choice) = choice else {
             return Err(BatchError::NoAdapter(if names.is_empty() {
                 "wgpu found no adapter with compute shaders".into()
             } else {
-                format!("only software adapters found ({}); the CPU path is faster", names.join(", "))
+                format!(
+                    "only software adapters found ({}); the CPU path is faster",
+                    names.join(", ")
+                )
             }));
         };
         let limits = choice.adapter.limits();
-        let (device, queue) = pollster::block_on(choice.adapter.request_device(&wgpu::DeviceDescriptor {
-            label: Some("pulsefit batch"),
-            required_features: wgpu::Features::empty(),
-            required_limits: limits.clone(),
-            experimental_features: wgpu::ExperimentalFeatures::default(),
-            memory_hints: wgpu::MemoryHints::Performance,
-            trace: wgpu::Trace::Off,
-        }))
-        .map_err(|e| BatchError::NoAdapter(format!("{}: request_device failed: {e}", choice.info.name)))?;
+        let (device, queue) =
+            pollster::block_on(choice.adapter.request_device(&wgpu::DeviceDescriptor {
+                label: Some("pulsefit batch"),
+                required_features: wgpu::Features::empty(),
+                required_limits: limits.clone(),
+                experimental_features: wgpu::ExperimentalFeatures::default(),
+                memory_hints: wgpu::MemoryHints::Performance,
+                trace: wgpu::Trace::Off,
+            }))
+            .map_err(|e| {
+                BatchError::NoAdapter(format!("{}: request_device failed: {e}", choice.info.name))
+            })?;
         let lost = Arc::new(AtomicBool::new(false));
         let l2 = lost.clone();
         device.set_device_lost_callback(move |_r, _m| l2.store(true, Ordering::SeqCst));
@@ -139,7 +160,9 @@ impl GpuBatch {
         device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
             *u2.lock().unwrap() = Some(e.to_string());
         }));
-        let fail_after = std::env::var("PULSEFIT_GPU_FAIL_AFTER").ok().and_then(|s| s.parse().ok());
+        let fail_after = std::env::var("PULSEFIT_GPU_FAIL_AFTER")
+            .ok()
+            .and_then(|s| s.parse().ok());
         Ok(GpuBatch {
             info: choice.info,
             device,
@@ -183,20 +206,26 @@ impl GpuBatch {
             return Ok(p.clone());
         }
         let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
-        let module = self.device.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some("batch.wgsl"),
-            source: wgpu::ShaderSource::Wgsl(src.into()),
-        });
-        let pipe = self.device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-            label: Some("batch"),
-            layout: None,
-            module: &module,
-            entry_point: Some("main"),
-            compilation_options: Default::default(),
-            cache: None,
-        });
+        let module = self
+            .device
+            .create_shader_module(wgpu::ShaderModuleDescriptor {
+                label: Some("batch.wgsl"),
+                source: wgpu::ShaderSource::Wgsl(src.into()),
+            });
+        let pipe = self
+            .device
+            .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                label: Some("batch"),
+                layout: None,
+                module: &module,
+                entry_point: Some("main"),
+                compilation_options: Default::default(),
+                cache: None,
+            });
         if let Some(e) = pollster::block_on(scope.pop()) {
-            return Err(BatchError::Gpu(format!("shader/pipeline creation failed: {e}\n--- generated WGSL ---\n{src}")));
+            return Err(BatchError::Gpu(format!(
+                "shader/pipeline creation failed: {e}\n--- generated WGSL ---\n{src}"
+            )));
         }
         self.pipelines.insert(src.to_string(), pipe.clone());
         Ok(pipe)
@@ -207,18 +236,24 @@ impl GpuBatch {
             return;
         }
         self.segments.clear();
-        let max_bind = self.limits.max_storage_buffer_binding_size.min(self.limits.max_buffer_size);
+        let max_bind = self
+            .limits
+            .max_storage_buffer_binding_size
+            .min(self.limits.max_buffer_size);
         // segment length: a multiple of the tile, within one binding
-        let seg = (((max_bind / 4) as usize / GPU_TILE_MAX as usize) * GPU_TILE_MAX as usize).max(GPU_TILE_MAX as usize);
+        let seg = (((max_bind / 4) as usize / GPU_TILE_MAX as usize) * GPU_TILE_MAX as usize)
+            .max(GPU_TILE_MAX as usize);
         let mut k0 = 0;
         while k0 < rec.y.len() || (k0 == 0 && rec.y.is_empty()) {
             let n = (rec.y.len() - k0).min(seg);
             let data: &[f32] = if n == 0 { &[0.0] } else { &rec.y[k0..k0 + n] };
-            let buf = self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                label: Some("record"),
-                contents: bytemuck::cast_slice(data),
-                usage: wgpu::BufferUsages::STORAGE,
-            });
+            let buf = self
+                .device
+                .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                    label: Some("record"),
+                    contents: bytemuck::cast_slice(data),
+                    usage: wgpu::BufferUsages::STORAGE,
+                });
             self.segments.push(Segment { k0, n, buf });
             k0 += n.max(1);
         }
@@ -285,15 +320,31 @@ impl GpuBatch {
                 label: Some("batch"),
                 layout: &pipe.get_bind_group_layout(0),
                 entries: &[
-                    wgpu::BindGroupEntry { binding: 0, resource: seg.buf.as_entire_binding() },
-                    wgpu::BindGroupEntry { binding: 1, resource: cand.as_entire_binding() },
-                    wgpu::BindGroupEntry { binding: 2, resource: partial.as_entire_binding() },
-                    wgpu::BindGroupEntry { binding: 3, resource: ubuf.as_entire_binding() },
+                    wgpu::BindGroupEntry {
+                        binding: 0,
+                        resource: seg.buf.as_entire_binding(),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: 1,
+                        resource: cand.as_entire_binding(),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: 2,
+                        resource: partial.as_entire_binding(),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: 3,
+                        resource: ubuf.as_entire_binding(),
+                    },
                 ],
             });
-            let mut enc = dev.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
+            let mut enc =
+                dev.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
             {
-                let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: None, timestamp_writes: None });
+                let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                    label: None,
+                    timestamp_writes: None,
+                });
                 pass.set_pipeline(pipe);
                 pass.set_bind_group(0, &bg, &[]);
                 pass.dispatch_workgroups((n_tiles as u32).div_ceil(64), nc as u32, 1);
@@ -302,7 +353,9 @@ impl GpuBatch {
             self.queue.submit([enc.finish()]);
             let slot = Arc::new(Mutex::new(None));
             let s2 = slot.clone();
-            staging.slice(..).map_async(wgpu::MapMode::Read, move |r| *s2.lock().unwrap() = Some(r));
+            staging
+                .slice(..)
+                .map_async(wgpu::MapMode::Read, move |r| *s2.lock().unwrap() = Some(r));
             if let Err(e) = dev.poll(wgpu::PollType::wait_indefinitely()) {
                 result = Err(BatchError::Gpu(format!("poll: {e}")));
                 break;
@@ -324,7 +377,10 @@ impl GpuBatch {
                 };
                 let p: &[f32] = bytemuck::cast_slice(&view);
                 for (c, jc) in j.iter_mut().enumerate() {
-                    *jc += p[c * n_tiles..(c + 1) * n_tiles].iter().map(|&v| v as f64).sum::<f64>();
+                    *jc += p[c * n_tiles..(c + 1) * n_tiles]
+                        .iter()
+                        .map(|&v| v as f64)
+                        .sum::<f64>();
                 }
             }
             staging.unmap();
@@ -350,7 +406,10 @@ impl GpuBatch {
 
 impl BatchEvaluator for GpuBatch {
     fn name(&self) -> String {
-        let base = format!("gpu ({}, {:?}, {:?})", self.info.name, self.info.device_type, self.info.backend);
+        let base = format!(
+            "gpu ({}, {:?}, {:?})",
+            self.info.name, self.info.device_type, self.info.backend
+        );
         match &self.fallen_back {
             Some(why) => format!("{base}, fell back to cpu after: {why}"),
             None => base,
@@ -397,8 +456,18 @@ impl GpuBatch {
         self.upload_record(rec);
         let words = layout.pack(candidates, fs, rec.mean);
         // sub-batch: dispatch y ≤ max workgroups; partials within one binding
-        let max_tiles = self.segments.iter().map(|s| s.n.div_ceil(GPU_TILE as usize)).max().unwrap_or(1).max(1);
-        let bind = self.limits.max_storage_buffer_binding_size.min(self.limits.max_buffer_size).min(256 << 20);
+        let max_tiles = self
+            .segments
+            .iter()
+            .map(|s| s.n.div_ceil(GPU_TILE as usize))
+            .max()
+            .unwrap_or(1)
+            .max(1);
+        let bind = self
+            .limits
+            .max_storage_buffer_binding_size
+            .min(self.limits.max_buffer_size)
+            .min(256 << 20);
         let by_partials = ((bind / 4) as usize / max_tiles).max(1);
         let sb = self
             .sub_batch
@@ -411,7 +480,9 @@ impl GpuBatch {
         while c < nc {
             let hi = (c + sb).min(nc);
             let r = if self.fail_after.is_some_and(|n| done_batches >= n) {
-                Err(BatchError::Gpu(format!("injected failure after {done_batches} sub-batch(es)")))
+                Err(BatchError::Gpu(format!(
+                    "injected failure after {done_batches} sub-batch(es)"
+                )))
             } else {
                 self.run_sub_batch(&pipe, &words, layout.stride, c, hi)
             };

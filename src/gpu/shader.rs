@@ -14,12 +14,17 @@ fn indent(s: &str, n: usize) -> String {
 pub fn assemble(layout: &Layout) -> String {
     let mut load = String::new();
     for i in 0..layout.stride {
-        load += &format!("    let pu{i} = cand[cb + {i}u];\n    let pf{i} = bitcast<f32>(pu{i});\n");
+        load +=
+            &format!("    let pu{i} = cand[cb + {i}u];\n    let pf{i} = bitcast<f32>(pu{i});\n");
     }
     let _ = GLOBAL_WORDS;
     let (mut warp, mut sample, mut orders) = (String::new(), String::new(), String::new());
     for (off, p) in &layout.parts {
-        let ctx = WgslCtx { base: *off, m: 0, j: 0 };
+        let ctx = WgslCtx {
+            base: *off,
+            m: 0,
+            j: 0,
+        };
         if let Some(f) = &p.wgsl_warp {
             warp += &indent(&f(&ctx), 8);
         }
@@ -32,7 +37,11 @@ pub fn assemble(layout: &Layout) -> String {
         for (off, p) in &layout.parts {
             if let (Some(f), Some((lo, hi))) = (&p.wgsl_order, p.orders) {
                 if m >= lo && m <= hi {
-                    let ctx = WgslCtx { base: *off, m, j: m - lo };
+                    let ctx = WgslCtx {
+                        base: *off,
+                        m,
+                        j: m - lo,
+                    };
                     orders += &indent(&f(&ctx), 12);
                 }
             }
