@@ -2,7 +2,9 @@
 //! model of Li, Li, Li & Mba (2026). A library crate; the `pulsefit` binary is a thin CLI.
 
 pub mod app;
+pub mod batch;
 pub mod fit;
+pub mod gpu;
 pub mod model;
 pub mod records;
 pub mod spectrum;
