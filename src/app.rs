@@ -252,3 +252,212 @@ pub fn write_summary_csv(path: &Path, fits: &[FitResult]) -> Result<()> {
     w.flush()?;
     Ok(())
 }
+
+/// Options of `grid`.
+pub struct GridRequest {
+    pub fit: FitRequest,
+    pub axes: Vec<crate::grid::Axis>,
+    pub refine: usize,
+    pub backend: crate::batch::BackendKind,
+    pub csv: PathBuf,
+    pub plot: PathBuf,
+}
+
+/// Outcome of `grid`: the INTERFACE.md JSON and a human summary.
+pub struct GridOutcome {
+    pub json: serde_json::Value,
+    pub summary: Vec<String>,
+}
+
+/// Grid search on one record: start fit (or --from), batch evaluation of the grid, LM
+/// refinement of the best cells, CSV + picture of the error surface.
+pub fn grid_record(rec: &Record, req: &GridRequest) -> Result<GridOutcome> {
+    use crate::batch::select_backend;
+    let t0 = std::time::Instant::now();
+    let cfg = config_for(rec, req.fit.orders)?;
+    // Starting point: a previous fit, or a fit now.
+    let (model, base) = match &req.fit.from {
+        Some(prev) => {
+            let mut model = build_model(&req.fit.spec, cfg)?;
+            let mut x = model.defaults();
+            let (hint, _) =
+                speed_hint(rec).unwrap_or((prev.params.get("f_r").copied().unwrap_or(17.5), true));
+            crate::fit::start::start_values(&model, &rec.samples, rec.fs, hint, true, &mut x);
+            model.params.set_from_public(&mut x, &prev.params);
+            if let Some(r) = &req.fit.reference {
+                for (k, v) in &r.params {
+                    if let (true, Some(i)) = (k.starts_with("a_h"), model.params.index(k)) {
+                        model.params.specs[i].fixed = true;
+                        x[i] = *v;
+                    }
+                }
+            }
+            (model, x)
+        }
+        None => {
+            eprintln!(
+                "grid: no --from given: fitting {} first",
+                rec.path.display()
+            );
+            let (model, out) = fit_record(rec, &req.fit)?;
+            (model, out.x)
+        }
+    };
+    let (mut backend, why) = select_backend(req.backend).map_err(|e| anyhow!("{e}"))?;
+    eprintln!("grid: backend {} ({why})", backend.name());
+    let total: usize = req.axes.iter().map(|a| a.count).product();
+    let bar = indicatif::ProgressBar::new(total as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "grid: {bar:40} {pos}/{len} candidates, {per_sec}, eta {eta}",
+        )
+        .unwrap(),
+    );
+    let g = crate::grid::evaluate_grid(
+        &model,
+        &rec.samples,
+        rec.fs,
+        &base,
+        &req.axes,
+        backend.as_mut(),
+        req.refine.max(1),
+        &|d, _| bar.set_position(d as u64),
+    )?;
+    bar.finish_and_clear();
+    crate::grid::write_csv(&req.csv, &g)?;
+    let truth: Option<Vec<f64>> = rec.truth.as_ref().and_then(|t| {
+        req.axes
+            .iter()
+            .map(|a| t.params.get(&a.name).copied())
+            .collect()
+    });
+    crate::grid::plot(&req.plot, &g, truth.as_deref())?;
+    // Refinement of the K best cells (multi-start LM, rayon).
+    let (mut xr, jr, se, all) = crate::grid::refine(&model, &rec.samples, rec.fs, &g.best_x);
+    model.canonicalize(&mut xr);
+    let mean = rec.samples.iter().sum::<f64>() / rec.samples.len() as f64;
+    let var: f64 = rec.samples.iter().map(|v| (v - mean) * (v - mean)).sum();
+    let n_free = model.params.n_free();
+    let refined = FitResult {
+        record: rec
+            .path
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default(),
+        model: model.effect_names(),
+        backend: backend.name(),
+        n_samples: rec.samples.len(),
+        fs: rec.fs,
+        j: jr,
+        rel_error: jr / var,
+        params: model.params.to_public_map(&xr),
+        stderr: model
+            .params
+            .specs
+            .iter()
+            .zip(&xr)
+            .zip(&se)
+            .map(|((s, &v), &e)| (s.name.clone(), s.stderr_public(v, e)))
+            .collect(),
+        unit: rec.unit.label().into(),
+        teeth: model.config.teeth,
+        nl: model.config.nl,
+        m: model.config.m,
+        n_free_params: n_free,
+        bic: crate::fit::driver::bic(jr, rec.samples.len(), n_free),
+        iterations: 0,
+        converged: true,
+        seconds: t0.elapsed().as_secs_f64(),
+        start: format!("best {} grid cells", g.best_x.len()),
+        fixed: model
+            .params
+            .specs
+            .iter()
+            .filter(|s| s.fixed)
+            .map(|s| s.name.clone())
+            .collect(),
+        warnings: rec.warnings.clone(),
+    };
+    let best_vals = &g.values[g.best_index];
+    let mut best_params = model.params.to_public_map(&g.best_x[0]);
+    best_params.retain(|k, _| req.axes.iter().any(|a| &a.name == k));
+    let rate = total as f64 * rec.samples.len() as f64 / g.seconds_eval;
+    let mut summary = vec![format!(
+        "grid: {total} candidates × {} samples in {:.2} s on {} ({:.3e} candidate-samples/s)",
+        rec.samples.len(),
+        g.seconds_eval,
+        g.adapter,
+        rate
+    )];
+    let cell: Vec<String> = req
+        .axes
+        .iter()
+        .zip(best_vals)
+        .map(|(a, v)| format!("{} = {v:.6}", a.name))
+        .collect();
+    summary.push(format!(
+        "best cell: {} (rel error {:.4e})",
+        cell.join(", "),
+        g.rel_error[g.best_index]
+    ));
+    let mut line = Vec::new();
+    for a in &req.axes {
+        let v = refined.params[&a.name];
+        let e = refined.stderr.get(&a.name).copied().unwrap_or(f64::NAN);
+        let t = truth
+            .as_ref()
+            .map(|t| {
+                format!(
+                    " (truth {:.6})",
+                    t[req.axes.iter().position(|b| b.name == a.name).unwrap()]
+                )
+            })
+            .unwrap_or_default();
+        line.push(format!("{} = {v:.6} ± {e:.2e}{t}", a.name));
+    }
+    summary.push(format!(
+        "refined ({} starts, best rel error {:.4e}): {}",
+        all.len(),
+        refined.rel_error,
+        line.join(", ")
+    ));
+    summary.push(format!(
+        "surface: {} and {}",
+        req.csv.display(),
+        req.plot.display()
+    ));
+    let mut json = serde_json::to_value(&refined)?;
+    json["candidates"] = serde_json::json!(total);
+    json["best"] = serde_json::json!({ "params": best_params, "j": g.j[g.best_index], "rel_error": g.rel_error[g.best_index] });
+    json["refined"] = serde_json::to_value(&refined)?;
+    json["seconds"] = serde_json::json!(t0.elapsed().as_secs_f64());
+    json["seconds_eval"] = serde_json::json!(g.seconds_eval);
+    json["adapter"] = serde_json::json!(g.adapter);
+    json["axes"] = serde_json::to_value(&g.axes)?;
+    json["surface_csv"] = serde_json::json!(req.csv.display().to_string());
+    Ok(GridOutcome { json, summary })
+}
+
+/// Expand directories into the record files they hold (sorted); files pass through.
+pub fn expand_inputs(inputs: &[PathBuf]) -> Result<Vec<PathBuf>> {
+    let mut out = Vec::new();
+    for p in inputs {
+        if p.is_dir() {
+            let mut v: Vec<PathBuf> = std::fs::read_dir(p)
+                .map_err(|e| anyhow!("{}: {e}", p.display()))?
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|f| {
+                    records::detect_format(f).is_ok() && !f.to_string_lossy().ends_with(".toml")
+                })
+                .collect();
+            v.sort();
+            if v.is_empty() {
+                bail!("{}: no records in this directory", p.display());
+            }
+            out.extend(v);
+        } else {
+            out.push(p.clone());
+        }
+    }
+    Ok(out)
+}

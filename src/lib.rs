@@ -5,6 +5,7 @@ pub mod app;
 pub mod batch;
 pub mod fit;
 pub mod gpu;
+pub mod grid;
 pub mod model;
 pub mod records;
 pub mod spectrum;

@@ -158,6 +158,42 @@ enum Cmd {
         #[command(flatten)]
         orders: OrderFlags,
     },
+    /// Evaluate every grid candidate (GPU or CPU batch), refine the K best, write the error surface
+    Grid {
+        file: PathBuf,
+        #[arg(
+            long,
+            default_value = "rotation,mesh,mesh_am,mesh_fm,breakage_shift,breakage_pulse"
+        )]
+        model: String,
+        #[arg(long)]
+        add: Vec<String>,
+        /// Grid axis NAME=LO:HI:COUNT (public units), repeatable
+        #[arg(long, required = true)]
+        vary: Vec<String>,
+        /// Refine the K best candidates with Levenberg–Marquardt
+        #[arg(long, default_value_t = 4)]
+        refine: usize,
+        #[arg(long)]
+        json: Option<PathBuf>,
+        /// Error surface CSV (default FILE.grid.csv)
+        #[arg(long)]
+        csv: Option<PathBuf>,
+        /// Error surface picture, .svg or .png (default FILE.grid.svg)
+        #[arg(long)]
+        plot: Option<PathBuf>,
+        /// Start from this fit instead of fitting first
+        #[arg(long)]
+        from: Option<PathBuf>,
+        #[arg(long)]
+        reference: Option<PathBuf>,
+        #[arg(long, default_value = "auto")]
+        backend: String,
+        #[command(flatten)]
+        rec: RecordFlags,
+        #[command(flatten)]
+        orders: OrderFlags,
+    },
 }
 
 fn main() -> ExitCode {
@@ -230,6 +266,56 @@ fn run(cli: Cli) -> Result<()> {
             rec,
             orders,
         } => cmd_spectrum(file, json, plot, fmax, rec, orders),
+        Cmd::Grid {
+            file,
+            model,
+            add,
+            vary,
+            refine,
+            json,
+            csv,
+            plot,
+            from,
+            reference,
+            backend,
+            rec,
+            orders,
+        } => {
+            let backend = pulsefit::batch::BackendKind::parse(&backend)
+                .ok_or_else(|| anyhow!("unknown backend '{backend}' (auto, gpu, cpu)"))?;
+            let axes = vary
+                .iter()
+                .map(|v| pulsefit::grid::Axis::parse(v))
+                .collect::<Result<Vec<_>>>()?;
+            let r = app::load_record(&file, &rec.opts())?;
+            for w in &r.warnings {
+                eprintln!("warning: {w}");
+            }
+            let req = app::GridRequest {
+                fit: FitRequest {
+                    spec: add.iter().fold(model, |s, a| format!("{s},{a}")),
+                    orders: orders.orders(),
+                    reference: reference.as_deref().map(app::read_fit_json).transpose()?,
+                    from: from.as_deref().map(app::read_fit_json).transpose()?,
+                    hold: Default::default(),
+                    progress: true,
+                },
+                axes,
+                refine,
+                backend,
+                csv: csv.unwrap_or_else(|| file.with_extension("grid.csv")),
+                plot: plot.unwrap_or_else(|| file.with_extension("grid.svg")),
+            };
+            let out = app::grid_record(&r, &req)?;
+            for l in &out.summary {
+                println!("{l}");
+            }
+            if let Some(j) = json {
+                std::fs::write(&j, serde_json::to_string_pretty(&out.json)?)
+                    .map_err(|e| anyhow!("{}: {e}", j.display()))?;
+            }
+            Ok(())
+        }
         Cmd::Fit {
             files,
             model,
@@ -242,6 +328,7 @@ fn run(cli: Cli) -> Result<()> {
             rec,
             orders,
         } => {
+            let files = app::expand_inputs(&files)?;
             if backend != "cpu" && backend != "auto" && backend != "gpu" {
                 bail!("unknown backend '{backend}' (auto, gpu, cpu)");
             }

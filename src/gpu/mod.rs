@@ -61,23 +61,28 @@ pub struct AdapterChoice {
 
 /// All adapters wgpu finds (Vulkan/Metal/DX12/GL as built), best first.
 pub fn find_adapters() -> Vec<AdapterChoice> {
-    let instance =
-        wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
-    let mut v: Vec<AdapterChoice> =
-        pollster::block_on(instance.enumerate_adapters(wgpu::Backends::all()))
-            .into_iter()
-            .map(|a| {
-                let info = a.get_info();
-                AdapterChoice { adapter: a, info }
-            })
-            .filter(|a| {
-                // compute needs storage buffers in compute shaders
-                a.adapter
-                    .get_downlevel_capabilities()
-                    .flags
-                    .contains(wgpu::DownlevelFlags::COMPUTE_SHADERS)
-            })
-            .collect();
+    // Vulkan/Metal/DX12 unless WGPU_BACKEND asks otherwise: the GL backend finds the same
+    // llvmpipe through EGL and prints XDG_RUNTIME_DIR errors on headless machines.
+    let mut desc = wgpu::InstanceDescriptor::new_without_display_handle_from_env();
+    if std::env::var_os("WGPU_BACKEND").is_none() {
+        desc.backends = wgpu::Backends::PRIMARY;
+    }
+    let backends = desc.backends;
+    let instance = wgpu::Instance::new(desc);
+    let mut v: Vec<AdapterChoice> = pollster::block_on(instance.enumerate_adapters(backends))
+        .into_iter()
+        .map(|a| {
+            let info = a.get_info();
+            AdapterChoice { adapter: a, info }
+        })
+        .filter(|a| {
+            // compute needs storage buffers in compute shaders
+            a.adapter
+                .get_downlevel_capabilities()
+                .flags
+                .contains(wgpu::DownlevelFlags::COMPUTE_SHADERS)
+        })
+        .collect();
     let rank = |t: wgpu::DeviceType| match t {
         wgpu::DeviceType::DiscreteGpu => 0,
         wgpu::DeviceType::IntegratedGpu => 1,

@@ -12,7 +12,8 @@ use super::{LineRow, Spectrum, SpectrumError};
 
 static FONT: Once = Once::new();
 
-fn register_font() {
+/// Register the bundled font for PNG text (idempotent); every plot of the crate calls it.
+pub fn register_font() {
     FONT.call_once(|| {
         let _ = plotters::style::register_font(
             "sans-serif",
