@@ -304,7 +304,7 @@ pub fn grid_record(rec: &Record, req: &GridRequest) -> Result<GridOutcome> {
         }
     };
     let (mut backend, why) = select_backend(req.backend).map_err(|e| anyhow!("{e}"))?;
-    eprintln!("grid: backend {} ({why})", backend.name());
+    eprintln!("grid: {why}");
     let total: usize = req.axes.iter().map(|a| a.count).product();
     let bar = indicatif::ProgressBar::new(total as u64);
     bar.set_style(
@@ -460,4 +460,136 @@ pub fn expand_inputs(inputs: &[PathBuf]) -> Result<Vec<PathBuf>> {
         }
     }
     Ok(out)
+}
+
+/// Sensitivity study of one record around its fit (`--from`, or a fit now); writes
+/// `sensitivity.json`, `profiles.csv`, `profiles.svg`, `correlation.svg` into `out`.
+pub fn sensitivity_record(
+    rec: &Record,
+    fit: &FitRequest,
+    params: Option<Vec<String>>,
+    span: f64,
+    points: usize,
+    backend: crate::batch::BackendKind,
+    out: &Path,
+) -> Result<Vec<String>> {
+    let cfg = config_for(rec, fit.orders)?;
+    let (model, x) = match &fit.from {
+        Some(prev) => {
+            let spec = if fit.spec.is_empty() {
+                prev.model.join(",")
+            } else {
+                fit.spec.clone()
+            };
+            let mut model = build_model(&spec, cfg)?;
+            let mut x = model.defaults();
+            model.params.set_from_public(&mut x, &prev.params);
+            for k in &prev.fixed {
+                if let Some(i) = model.params.index(k) {
+                    model.params.specs[i].fixed = true;
+                }
+            }
+            (model, x)
+        }
+        None => {
+            let (m, o) = fit_record(rec, fit)?;
+            (m, o.x)
+        }
+    };
+    let params: Vec<String> = params.unwrap_or_else(|| {
+        crate::sensitivity::FAULT_PARAMS
+            .iter()
+            .filter(|n| {
+                model
+                    .params
+                    .index(n)
+                    .is_some_and(|i| !model.params.specs[i].fixed)
+            })
+            .map(|s| s.to_string())
+            .collect()
+    });
+    if params.is_empty() {
+        bail!("sensitivity: the model has no free fault parameter (give --params)");
+    }
+    let (mut be, why) = crate::batch::select_backend(backend).map_err(|e| anyhow!("{e}"))?;
+    eprintln!("sensitivity: {why}");
+    let s = crate::sensitivity::sensitivity(
+        &model,
+        &rec.samples,
+        rec.fs,
+        &x,
+        &params,
+        span,
+        points,
+        be.as_mut(),
+    )?;
+    std::fs::create_dir_all(out).map_err(|e| anyhow!("{}: {e}", out.display()))?;
+    std::fs::write(
+        out.join("sensitivity.json"),
+        serde_json::to_string_pretty(&s)?,
+    )?;
+    let mut w = csv::Writer::from_path(out.join("profiles.csv"))?;
+    w.write_record(["param", "value", "rel_dJ", "mesh_amplitudes"])?;
+    for p in &s.profiles {
+        for (k, v) in p.values.iter().enumerate() {
+            let amps: Vec<String> = p.mesh_amp[k].iter().map(|a| format!("{a:.6}")).collect();
+            w.write_record([
+                p.name.clone(),
+                v.to_string(),
+                p.rel_dj[k].to_string(),
+                amps.join(" "),
+            ])?;
+        }
+    }
+    w.flush()?;
+    crate::sensitivity::plot(&s, &out.join("profiles.svg"), &out.join("correlation.svg"))?;
+    let mut lines = vec![format!(
+        "{:<10} {:>14} {:>12} {:>16} {:>22}",
+        "param", "value", "std. error", "ΔJ/J at ±span", "ΔA_1/A_1 at ±span"
+    )];
+    for p in &s.profiles {
+        let mid = p.values.len() / 2;
+        let last = p.values.len() - 1;
+        let se = s
+            .names
+            .iter()
+            .position(|n| n == &p.name)
+            .map(|i| s.stderr[i])
+            .unwrap_or(f64::NAN);
+        let a = |k: usize| {
+            p.mesh_amp[k].first().copied().unwrap_or(0.0)
+                / p.mesh_amp[mid].first().copied().unwrap_or(1.0).max(1e-300)
+                - 1.0
+        };
+        lines.push(format!(
+            "{:<10} {:>14.6} {:>12.3e} {:>7.3e}/{:<8.3e} {:>+10.3e}/{:<+10.3e}",
+            p.name,
+            p.values[mid],
+            se,
+            p.rel_dj[0],
+            p.rel_dj[last],
+            a(0),
+            a(last)
+        ));
+    }
+    // strongest correlations
+    let mut pairs = Vec::new();
+    for i in 0..s.names.len() {
+        for j in i + 1..s.names.len() {
+            pairs.push((s.correlation[i][j].abs(), i, j));
+        }
+    }
+    pairs.sort_by(|a, b| b.0.total_cmp(&a.0));
+    lines.push("strongest correlations:".into());
+    for (_, i, j) in pairs.iter().take(5) {
+        lines.push(format!(
+            "  {:<10} {:<10} {:+.4}",
+            s.names[*i], s.names[*j], s.correlation[*i][*j]
+        ));
+    }
+    lines.push(format!(
+        "written: {}/{{sensitivity.json, profiles.csv, profiles.svg, correlation.svg}}",
+        out.display()
+    ));
+    Ok(lines)
 }

@@ -8,5 +8,6 @@ pub mod gpu;
 pub mod grid;
 pub mod model;
 pub mod records;
+pub mod sensitivity;
 pub mod spectrum;
 pub mod synth;

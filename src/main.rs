@@ -158,6 +158,34 @@ enum Cmd {
         #[command(flatten)]
         orders: OrderFlags,
     },
+    /// How J and each mesh harmonic respond to each fault parameter around the fit; correlations
+    Sensitivity {
+        file: PathBuf,
+        /// Fit to study (default: fit now with --model)
+        #[arg(long)]
+        from: Option<PathBuf>,
+        #[arg(long, default_value = "")]
+        model: String,
+        #[arg(long)]
+        reference: Option<PathBuf>,
+        /// Comma list of parameters to profile (default: the fault parameters of the model)
+        #[arg(long)]
+        params: Option<String>,
+        /// Half-width of each profile, relative to the value
+        #[arg(long, default_value_t = 0.25)]
+        span: f64,
+        #[arg(long, default_value_t = 21)]
+        points: usize,
+        /// Output directory
+        #[arg(long, default_value = "sensitivity")]
+        out: PathBuf,
+        #[arg(long, default_value = "auto")]
+        backend: String,
+        #[command(flatten)]
+        rec: RecordFlags,
+        #[command(flatten)]
+        orders: OrderFlags,
+    },
     /// Evaluate every grid candidate (GPU or CPU batch), refine the K best, write the error surface
     Grid {
         file: PathBuf,
@@ -197,6 +225,14 @@ enum Cmd {
 }
 
 fn main() -> ExitCode {
+    // Mesa's Vulkan WSI probes Wayland and prints an error when XDG_RUNTIME_DIR is unset
+    // (headless machines); give it a private directory so stderr stays clean.
+    if std::env::var_os("XDG_RUNTIME_DIR").is_none() {
+        let d = std::env::temp_dir().join("pulsefit-xdg");
+        if std::fs::create_dir_all(&d).is_ok() {
+            std::env::set_var("XDG_RUNTIME_DIR", &d);
+        }
+    }
     let cli = match Cli::try_parse() {
         Ok(c) => c,
         Err(e) => {
@@ -266,6 +302,45 @@ fn run(cli: Cli) -> Result<()> {
             rec,
             orders,
         } => cmd_spectrum(file, json, plot, fmax, rec, orders),
+        Cmd::Sensitivity {
+            file,
+            from,
+            model,
+            reference,
+            params,
+            span,
+            points,
+            out,
+            backend,
+            rec,
+            orders,
+        } => {
+            let backend = pulsefit::batch::BackendKind::parse(&backend)
+                .ok_or_else(|| anyhow!("unknown backend '{backend}' (auto, gpu, cpu)"))?;
+            let r = app::load_record(&file, &rec.opts())?;
+            let from = from.as_deref().map(app::read_fit_json).transpose()?;
+            if from.is_none() && model.is_empty() {
+                bail!("sensitivity: give --from FIT.json or --model SPEC");
+            }
+            let req = FitRequest {
+                spec: model,
+                orders: orders.orders(),
+                reference: reference.as_deref().map(app::read_fit_json).transpose()?,
+                from,
+                hold: Default::default(),
+                progress: true,
+            };
+            let params = params.map(|p| {
+                p.split(',')
+                    .map(|s| s.trim().to_string())
+                    .filter(|s| !s.is_empty())
+                    .collect()
+            });
+            for l in app::sensitivity_record(&r, &req, params, span, points, backend, &out)? {
+                println!("{l}");
+            }
+            Ok(())
+        }
         Cmd::Grid {
             file,
             model,

@@ -743,7 +743,8 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
 }
 
 /// `s² (R_FᵀR_F)⁻¹` over the free columns, embedded in P×P.
-fn covariance(lin: &Linearization, free: &[usize]) -> (Option<DMatrix<f64>>, Vec<f64>) {
+/// `s² (R_FᵀR_F)⁻¹` over the free columns `free`, embedded in P×P, and the standard errors.
+pub fn covariance(lin: &Linearization, free: &[usize]) -> (Option<DMatrix<f64>>, Vec<f64>) {
     let p = lin.n_params();
     let nf = free.len();
     let nan = vec![f64::NAN; p];
