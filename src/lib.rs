@@ -1,8 +1,10 @@
 //! pulsefit: identify gear-pump parameters from outlet-pressure records with the Eq. 12
 //! model of Li, Li, Li & Mba (2026). A library crate; the `pulsefit` binary is a thin CLI.
 
+pub mod diagnose;
 pub mod fit;
 pub mod model;
 pub mod records;
+pub mod report;
 pub mod spectrum;
 pub mod synth;

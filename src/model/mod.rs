@@ -11,6 +11,7 @@
 pub mod block;
 pub mod effects;
 pub mod params;
+pub mod spec;
 
 pub use block::{Block, BlockState, JacBlock};
 pub use effects::{effect_by_name, Effect, SignatureFamily, CATALOG};

@@ -5,6 +5,7 @@
 mod breakage_pulse;
 mod breakage_shift;
 mod clearance_gain;
+mod line_family;
 mod mesh;
 mod mesh_am;
 mod mesh_fm;
@@ -15,6 +16,7 @@ mod speed_drift;
 pub use breakage_pulse::{pulse_mean, BreakagePulse};
 pub use breakage_shift::BreakageShift;
 pub use clearance_gain::ClearanceGain;
+pub use line_family::{FamilyMember, LineFamily};
 pub use mesh::Mesh;
 pub use mesh_am::MeshAm;
 pub use mesh_fm::MeshFm;

@@ -1,0 +1,519 @@
+//! Model specs (INTERFACE.md `--model SPEC`): a comma list of effect names
+//! (`rotation,mesh,mesh_am`), a path to a model file (TOML) that lists effects and may define
+//! custom line families, or a mix (`pump.toml,mesh_am`: the file's model plus effects, which
+//! is what `--add` produces for a model file).
+//!
+//! Model file:
+//! ```toml
+//! effects = ["rotation", "mesh"]
+//! [[family]]
+//! name = "mesh2"
+//! freq = "m*16*f_r + k*f_r/3"   # linear in f_r, f_z; integer indices with ranges below
+//! m = [1, 3]
+//! k = [-2, 2]
+//! ```
+//! A family is the `line_family` effect: members at every combination of its index values
+//! (inclusive ranges), frequency c·f_r with c from the formula (f_z = z f_r); members at
+//! zero frequency are dropped, a negative frequency is the same line as its opposite, and
+//! coinciding members are kept once.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use super::effects::{effect_by_name, FamilyMember, LineFamily};
+use super::{Effect, Model, ModelConfig, ModelError};
+
+/// A custom line family as written in a model file.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FamilyDef {
+    pub name: String,
+    pub freq: String,
+    /// Index name → inclusive range.
+    pub ranges: Vec<(String, i64, i64)>,
+}
+
+/// A parsed spec: catalog effect names and custom families, in order.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct SpecParts {
+    pub effects: Vec<String>,
+    pub families: Vec<FamilyDef>,
+}
+
+/// Is this comma-list item a model file (rather than an effect name)?
+fn is_path(item: &str) -> bool {
+    item.contains('.') || item.contains('/') || item.contains('\\') || Path::new(item).is_file()
+}
+
+/// Split a spec into its effects and families (reads model files).
+pub fn spec_parts(spec: &str) -> Result<SpecParts, ModelError> {
+    let mut out = SpecParts::default();
+    let items: Vec<&str> = spec.split(',').map(|s| s.trim()).filter(|s| !s.is_empty()).collect();
+    if items.is_empty() {
+        return Err(ModelError::Bad("empty model spec".into()));
+    }
+    for item in items {
+        if is_path(item) {
+            let text = std::fs::read_to_string(item)
+                .map_err(|e| ModelError::Bad(format!("model file {item}: {e}")))?;
+            let p = parse_model_file(&text).map_err(|e| ModelError::Bad(format!("model file {item}: {e}")))?;
+            out.effects.extend(p.effects);
+            out.families.extend(p.families);
+        } else {
+            out.effects.push(item.to_string());
+        }
+    }
+    Ok(out)
+}
+
+/// Parse the text of a model file.
+pub fn parse_model_file(text: &str) -> Result<SpecParts, String> {
+    let v: toml::Value = toml::from_str(text).map_err(|e| format!("TOML: {}", e.message()))?;
+    let t = v.as_table().ok_or("not a TOML table")?;
+    let mut out = SpecParts::default();
+    for (k, _) in t {
+        if k != "effects" && k != "family" {
+            return Err(format!("unknown key '{k}' (expected 'effects' and [[family]] tables)"));
+        }
+    }
+    if let Some(e) = t.get("effects") {
+        let arr = e.as_array().ok_or("'effects' must be an array of effect names")?;
+        for x in arr {
+            out.effects.push(x.as_str().ok_or("'effects' must be an array of effect names")?.to_string());
+        }
+    }
+    if let Some(f) = t.get("family") {
+        let arr = f.as_array().ok_or("'family' must be an array of tables ([[family]])")?;
+        for (i, fam) in arr.iter().enumerate() {
+            let ft = fam.as_table().ok_or("'family' must be an array of tables ([[family]])")?;
+            let name = ft
+                .get("name")
+                .and_then(|v| v.as_str())
+                .ok_or(format!("family #{}: missing 'name'", i + 1))?
+                .to_string();
+            let freq = ft
+                .get("freq")
+                .and_then(|v| v.as_str())
+                .ok_or(format!("family '{name}': missing 'freq' (a formula in f_r, f_z and indices)"))?
+                .to_string();
+            let mut ranges = Vec::new();
+            for (k, v) in ft {
+                if k == "name" || k == "freq" {
+                    continue;
+                }
+                let bad = || format!("family '{name}': index '{k}' must be [lo, hi] (integers) or one integer");
+                let (lo, hi) = match v {
+                    toml::Value::Integer(n) => (*n, *n),
+                    toml::Value::Array(a) if a.len() == 2 => {
+                        (a[0].as_integer().ok_or_else(bad)?, a[1].as_integer().ok_or_else(bad)?)
+                    }
+                    _ => return Err(bad()),
+                };
+                if hi < lo {
+                    return Err(format!("family '{name}': index '{k}' range [{lo}, {hi}] is empty"));
+                }
+                if hi - lo > 10_000 {
+                    return Err(format!("family '{name}': index '{k}' range too large"));
+                }
+                ranges.push((k.clone(), lo, hi));
+            }
+            out.families.push(FamilyDef { name, freq, ranges });
+        }
+    }
+    Ok(out)
+}
+
+/// Build the model a spec describes.
+pub fn parse_spec(spec: &str, cfg: &ModelConfig) -> Result<Model, ModelError> {
+    let parts = spec_parts(spec)?;
+    build_model(&parts, cfg)
+}
+
+/// Build a model from parsed spec parts.
+pub fn build_model(parts: &SpecParts, cfg: &ModelConfig) -> Result<Model, ModelError> {
+    let mut effects: Vec<Box<dyn Effect>> = Vec::new();
+    let mut seen: Vec<String> = Vec::new();
+    for n in &parts.effects {
+        if seen.contains(n) {
+            return Err(ModelError::Duplicate(n.clone()));
+        }
+        effects.push(effect_by_name(n, cfg).ok_or_else(|| ModelError::UnknownEffect(n.clone()))?);
+        seen.push(n.clone());
+    }
+    for f in &parts.families {
+        if seen.contains(&f.name) {
+            return Err(ModelError::Duplicate(f.name.clone()));
+        }
+        effects.push(Box::new(build_family(f, cfg)?));
+        seen.push(f.name.clone());
+    }
+    Model::from_effects(effects, cfg.clone())
+}
+
+/// Build the `line_family` effect of a family definition.
+pub fn build_family(f: &FamilyDef, cfg: &ModelConfig) -> Result<LineFamily, ModelError> {
+    let bad = |m: String| ModelError::Bad(format!("family '{}': {m}", f.name));
+    let ok_name = !f.name.is_empty()
+        && f.name.chars().next().is_some_and(|c| c.is_ascii_alphabetic())
+        && f.name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_');
+    if !ok_name {
+        return Err(bad("name must be letters, digits and '_', starting with a letter".into()));
+    }
+    if super::CATALOG.contains(&f.name.as_str()) {
+        return Err(bad("name is a catalog effect".into()));
+    }
+    let index_names: Vec<String> = f.ranges.iter().map(|r| r.0.clone()).collect();
+    let formula = parse_formula(&f.freq, &index_names).map_err(|e| bad(format!("freq \"{}\": {e}", f.freq)))?;
+    let z = cfg.teeth as f64;
+    let mut members: Vec<FamilyMember> = Vec::new();
+    let total: i64 = f.ranges.iter().map(|r| r.2 - r.1 + 1).product();
+    if total > 2000 {
+        return Err(bad(format!("{total} members (at most 2000)")));
+    }
+    for q in 0..total {
+        // mixed-radix enumeration, last index fastest
+        let mut rem = q;
+        let mut vals = vec![0i64; f.ranges.len()];
+        for (i, r) in f.ranges.iter().enumerate().rev() {
+            let w = r.2 - r.1 + 1;
+            vals[i] = r.1 + rem % w;
+            rem /= w;
+        }
+        let c = formula.eval(z, &index_names, &vals).abs();
+        if c > 1e-9 && !members.iter().any(|m| (m.order - c).abs() < 1e-9 * c.max(1.0)) {
+            members.push(FamilyMember { indices: vals, order: c });
+        }
+    }
+    if members.is_empty() {
+        return Err(bad("no member at a non-zero frequency".into()));
+    }
+    Ok(LineFamily::new(&f.name, &f.freq, members))
+}
+
+/// `--add EFFECT`: the spec with one more effect (unchanged when already present).
+pub fn add_effect(spec: &str, effect: &str) -> String {
+    let effect = effect.trim();
+    let spec = spec.trim().trim_end_matches(',');
+    if effect.is_empty() {
+        return spec.to_string();
+    }
+    if spec.is_empty() {
+        return effect.to_string();
+    }
+    let present = match spec_parts(spec) {
+        Ok(p) => p.effects.iter().any(|e| e == effect) || p.families.iter().any(|f| f.name == effect),
+        Err(_) => spec.split(',').any(|s| s.trim() == effect),
+    };
+    if present {
+        spec.to_string()
+    } else {
+        format!("{spec},{effect}")
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// Formula: sums/differences of products of numbers, f_r, f_z and index names, with
+// division by numbers and parentheses; every term must be exactly one frequency (f_r or
+// f_z) times a polynomial in the indices.
+
+/// Monomial key: (power of f_r, power of f_z, index powers by index position).
+type Key = (u32, u32, Vec<u32>);
+
+/// A parsed frequency formula: Σ coef · f^1 · Π index^pow.
+#[derive(Debug, Clone)]
+pub struct Formula {
+    terms: BTreeMap<Key, f64>,
+}
+
+impl Formula {
+    /// Frequency in units of f_r for the given index values (f_z = z f_r).
+    pub fn eval(&self, z: f64, _names: &[String], vals: &[i64]) -> f64 {
+        self.terms
+            .iter()
+            .map(|((_, pz, pows), c)| {
+                let mut v = *c * if *pz == 1 { z } else { 1.0 };
+                for (p, x) in pows.iter().zip(vals) {
+                    v *= (*x as f64).powi(*p as i32);
+                }
+                v
+            })
+            .sum()
+    }
+}
+
+#[derive(Debug, Clone, PartialEq)]
+enum Tok {
+    Num(f64),
+    Id(String),
+    Op(char),
+}
+
+fn tokenize(s: &str) -> Result<Vec<(Tok, usize)>, String> {
+    let b: Vec<char> = s.chars().collect();
+    let mut i = 0;
+    let mut out = Vec::new();
+    while i < b.len() {
+        let c = b[i];
+        if c.is_whitespace() {
+            i += 1;
+        } else if c.is_ascii_digit() || c == '.' {
+            let st = i;
+            while i < b.len() && (b[i].is_ascii_digit() || b[i] == '.') {
+                i += 1;
+            }
+            if i < b.len() && (b[i] == 'e' || b[i] == 'E') {
+                let save = i;
+                i += 1;
+                if i < b.len() && (b[i] == '+' || b[i] == '-') {
+                    i += 1;
+                }
+                if i < b.len() && b[i].is_ascii_digit() {
+                    while i < b.len() && b[i].is_ascii_digit() {
+                        i += 1;
+                    }
+                } else {
+                    i = save;
+                }
+            }
+            let t: String = b[st..i].iter().collect();
+            let v: f64 = t.parse().map_err(|_| format!("bad number '{t}' at column {}", st + 1))?;
+            out.push((Tok::Num(v), st));
+        } else if c.is_ascii_alphabetic() || c == '_' {
+            let st = i;
+            while i < b.len() && (b[i].is_ascii_alphanumeric() || b[i] == '_') {
+                i += 1;
+            }
+            out.push((Tok::Id(b[st..i].iter().collect()), st));
+        } else if "+-*/()".contains(c) {
+            out.push((Tok::Op(c), i));
+            i += 1;
+        } else {
+            return Err(format!("unexpected character '{c}' at column {}", i + 1));
+        }
+    }
+    Ok(out)
+}
+
+type Poly = BTreeMap<Key, f64>;
+
+struct Parser<'a> {
+    toks: Vec<(Tok, usize)>,
+    pos: usize,
+    names: &'a [String],
+    len: usize,
+}
+
+impl Parser<'_> {
+    fn peek(&self) -> Option<&Tok> {
+        self.toks.get(self.pos).map(|t| &t.0)
+    }
+    fn col(&self) -> usize {
+        self.toks.get(self.pos).map(|t| t.1 + 1).unwrap_or(self.len + 1)
+    }
+    fn expr(&mut self) -> Result<Poly, String> {
+        let mut acc = self.term()?;
+        while let Some(Tok::Op(c)) = self.peek() {
+            let c = *c;
+            if c != '+' && c != '-' {
+                break;
+            }
+            self.pos += 1;
+            let t = self.term()?;
+            let s = if c == '+' { 1.0 } else { -1.0 };
+            for (k, v) in t {
+                *acc.entry(k).or_insert(0.0) += s * v;
+            }
+        }
+        Ok(acc)
+    }
+    fn term(&mut self) -> Result<Poly, String> {
+        let mut acc = self.unary()?;
+        while let Some(Tok::Op(c)) = self.peek() {
+            let c = *c;
+            if c != '*' && c != '/' {
+                break;
+            }
+            self.pos += 1;
+            let col = self.col();
+            let f = self.unary()?;
+            if c == '*' {
+                acc = mul(&acc, &f);
+            } else {
+                let d = constant(&f).ok_or(format!("division by a non-number at column {col} (only '/ number' is allowed)"))?;
+                if d == 0.0 {
+                    return Err(format!("division by zero at column {col}"));
+                }
+                acc.values_mut().for_each(|v| *v /= d);
+            }
+        }
+        Ok(acc)
+    }
+    fn unary(&mut self) -> Result<Poly, String> {
+        match self.peek() {
+            Some(Tok::Op('-')) => {
+                self.pos += 1;
+                let mut p = self.unary()?;
+                p.values_mut().for_each(|v| *v = -*v);
+                Ok(p)
+            }
+            Some(Tok::Op('+')) => {
+                self.pos += 1;
+                self.unary()
+            }
+            _ => self.atom(),
+        }
+    }
+    fn atom(&mut self) -> Result<Poly, String> {
+        let col = self.col();
+        let n = self.names.len();
+        let tok = self.peek().cloned();
+        match tok {
+            Some(Tok::Num(v)) => {
+                self.pos += 1;
+                Ok(BTreeMap::from([((0, 0, vec![0; n]), v)]))
+            }
+            Some(Tok::Id(id)) => {
+                self.pos += 1;
+                let key = match id.as_str() {
+                    "f_r" => (1, 0, vec![0; n]),
+                    "f_z" => (0, 1, vec![0; n]),
+                    _ => match self.names.iter().position(|x| *x == id) {
+                        Some(i) => {
+                            let mut p = vec![0; n];
+                            p[i] = 1;
+                            (0, 0, p)
+                        }
+                        None => {
+                            return Err(format!(
+                                "unknown symbol '{id}' at column {col} (use f_r, f_z{})",
+                                if n == 0 {
+                                    ", or define an index range such as k = [-2, 2]".to_string()
+                                } else {
+                                    format!(" or the indices {}", self.names.join(", "))
+                                }
+                            ))
+                        }
+                    },
+                };
+                Ok(BTreeMap::from([(key, 1.0)]))
+            }
+            Some(Tok::Op('(')) => {
+                self.pos += 1;
+                let p = self.expr()?;
+                match self.peek() {
+                    Some(Tok::Op(')')) => {
+                        self.pos += 1;
+                        Ok(p)
+                    }
+                    _ => Err(format!("missing ')' at column {}", self.col())),
+                }
+            }
+            Some(Tok::Op(c)) => Err(format!("unexpected '{c}' at column {col}")),
+            None => Err(format!("formula ends early at column {col}")),
+        }
+    }
+}
+
+fn constant(p: &Poly) -> Option<f64> {
+    let mut v = 0.0;
+    for ((a, b, pw), c) in p {
+        if *c == 0.0 {
+            continue;
+        }
+        if *a != 0 || *b != 0 || pw.iter().any(|x| *x != 0) {
+            return None;
+        }
+        v += c;
+    }
+    Some(v)
+}
+
+fn mul(a: &Poly, b: &Poly) -> Poly {
+    let mut out = Poly::new();
+    for ((ar, az, ap), ac) in a {
+        for ((br, bz, bp), bc) in b {
+            let k = (ar + br, az + bz, ap.iter().zip(bp).map(|(x, y)| x + y).collect());
+            *out.entry(k).or_insert(0.0) += ac * bc;
+        }
+    }
+    out
+}
+
+/// Parse a family frequency formula over the given index names.
+pub fn parse_formula(s: &str, index_names: &[String]) -> Result<Formula, String> {
+    for n in index_names {
+        if n == "f_r" || n == "f_z" {
+            return Err(format!("'{n}' cannot be an index name"));
+        }
+    }
+    let toks = tokenize(s)?;
+    if toks.is_empty() {
+        return Err("empty formula".into());
+    }
+    let mut p = Parser { toks, pos: 0, names: index_names, len: s.chars().count() };
+    let poly = p.expr()?;
+    if p.pos < p.toks.len() {
+        return Err(format!("unexpected '{}' at column {}", tok_str(&p.toks[p.pos].0), p.col()));
+    }
+    let mut terms = BTreeMap::new();
+    for (k, c) in poly {
+        if c == 0.0 {
+            continue;
+        }
+        if k.0 + k.1 != 1 {
+            return Err(if k.0 + k.1 == 0 {
+                "a term without f_r or f_z (every term must be a frequency: number·index·f_r or ·f_z)".into()
+            } else {
+                "a term with a product of frequencies (the formula must be linear in f_r and f_z)".into()
+            });
+        }
+        terms.insert(k, c);
+    }
+    if terms.is_empty() {
+        return Err("formula is identically zero".into());
+    }
+    Ok(Formula { terms })
+}
+
+fn tok_str(t: &Tok) -> String {
+    match t {
+        Tok::Num(v) => v.to_string(),
+        Tok::Id(s) => s.clone(),
+        Tok::Op(c) => c.to_string(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn orders(freq: &str, ranges: &[(&str, i64, i64)]) -> Result<Vec<f64>, ModelError> {
+        let f = FamilyDef {
+            name: "fam".into(),
+            freq: freq.into(),
+            ranges: ranges.iter().map(|(n, a, b)| (n.to_string(), *a, *b)).collect(),
+        };
+        let cfg = ModelConfig { teeth: 12, ..Default::default() };
+        Ok(build_family(&f, &cfg)?.members().iter().map(|m| m.order).collect())
+    }
+
+    #[test]
+    fn formulas() {
+        assert_eq!(orders("m*16*f_r + k*f_r/3", &[("m", 1, 1), ("k", -1, 1)]).unwrap(), vec![16.0 - 1.0 / 3.0, 16.0, 16.0 + 1.0 / 3.0]);
+        assert_eq!(orders("m*f_z - k*f_r", &[("m", 2, 2), ("k", 1, 2)]).unwrap(), vec![23.0, 22.0]);
+        assert_eq!(orders("2.5*f_r", &[]).unwrap(), vec![2.5]);
+        assert_eq!(orders("(7.5 + k)*f_r", &[("k", -1, 1)]).unwrap(), vec![6.5, 7.5, 8.5]);
+        assert_eq!(orders("-f_r + 2*f_r*k", &[("k", 0, 1)]).unwrap(), vec![1.0]);
+        for bad in ["m*f_r", "2*k", "f_r*f_z", "k*f_r/", "k*f_r/m", "3 f_r", "(k*f_r", "k*f_r)", "k*f_r $", "", "k*f_r/0"] {
+            let e = orders(bad, &[("k", 1, 2)]);
+            assert!(e.is_err(), "{bad} accepted");
+            eprintln!("{bad:>10}: {}", e.unwrap_err());
+        }
+    }
+
+    #[test]
+    fn add_effect_specs() {
+        assert_eq!(add_effect("rotation,mesh", "mesh_am"), "rotation,mesh,mesh_am");
+        assert_eq!(add_effect("rotation,mesh", "mesh"), "rotation,mesh");
+        assert_eq!(add_effect("", "mesh"), "mesh");
+    }
+}
