@@ -89,8 +89,8 @@ fn run(hidden: Option<&str>, secs: f64, seed: u64) -> Case {
     );
     for s in &diag.tried {
         eprintln!(
-            "  tried {:<15} rel {:.4e}  ΔBIC {:>12.1}  {}  ({:.1} s)",
-            s.effect, s.rel_error_after, s.delta_bic, s.evidence, s.seconds
+            "  tried {:<15} rel {:.4e}  ΔBIC {:>12.1}  {}  ({:.1} s, {} it)",
+            s.effect, s.rel_error_after, s.delta_bic, s.evidence, s.seconds, s.iterations
         );
     }
     let est = diag.noise_floor_rel / noise_rel;

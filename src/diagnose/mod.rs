@@ -61,7 +61,8 @@ impl Default for DiagnoseOptions {
         DiagnoseOptions {
             threshold: 6.0,
             max_candidates: 4,
-            fit: FitOptions::default(),
+            // refits start at the current fit: short windows, fewer iterations
+            fit: FitOptions { windows: vec![0.4, 1.6], max_iter: 60, ..FitOptions::default() },
             fmax: None,
             max_lines: 1500,
             max_unexplained: 50,
@@ -93,6 +94,8 @@ pub struct Suggestion {
     pub j_after: f64,
     #[serde(default)]
     pub seconds: f64,
+    #[serde(default)]
+    pub iterations: usize,
 }
 
 /// A residual line no suggested effect explains (INTERFACE.md).
@@ -370,6 +373,7 @@ pub fn diagnose(
             params_added: out.result.n_free_params.saturating_sub(k0),
             j_after: out.result.j,
             seconds: out.result.seconds,
+            iterations: out.result.iterations,
         };
         tried.push((s, out.result, expl));
     }
