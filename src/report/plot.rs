@@ -1,0 +1,240 @@
+//! Small SVG chart helpers for the report (plotters; text in the bundled DejaVu Sans).
+
+use std::path::Path;
+use std::sync::Once;
+
+use plotters::prelude::*;
+use plotters::style::FontStyle;
+
+use super::ReportError;
+
+static FONT: Once = Once::new();
+
+pub(crate) fn register_font() {
+    FONT.call_once(|| {
+        let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, include_bytes!("../../assets/DejaVuSans.ttf"));
+    });
+}
+
+fn perr<E: std::fmt::Display>(e: E) -> ReportError {
+    ReportError::Plot(e.to_string())
+}
+
+pub(crate) struct Series {
+    pub label: String,
+    pub color: RGBColor,
+    pub pts: Vec<(f64, f64)>,
+    pub width: u32,
+    pub points: bool,
+}
+
+impl Series {
+    pub fn line(label: &str, color: RGBColor, pts: Vec<(f64, f64)>) -> Self {
+        Series { label: label.into(), color, pts, width: 1, points: false }
+    }
+}
+
+pub(crate) struct Panel {
+    pub title: String,
+    pub xlabel: String,
+    pub ylabel: String,
+    pub series: Vec<Series>,
+    pub log_y: bool,
+    /// Vertical markers (x, colour, label for the legend of the first of each colour).
+    pub vlines: Vec<(f64, RGBColor)>,
+    pub vline_labels: Vec<(String, RGBColor)>,
+    /// Text annotations at data coordinates.
+    pub notes: Vec<(f64, f64, String)>,
+}
+
+impl Panel {
+    pub fn new(title: &str, xlabel: &str, ylabel: &str) -> Self {
+        Panel {
+            title: title.into(),
+            xlabel: xlabel.into(),
+            ylabel: ylabel.into(),
+            series: Vec::new(),
+            log_y: false,
+            vlines: Vec::new(),
+            vline_labels: Vec::new(),
+            notes: Vec::new(),
+        }
+    }
+}
+
+/// Per-column maxima of (x, y) points sorted by x, for at most `cols` columns.
+pub(crate) fn decimate_max(pts: &[(f64, f64)], cols: usize) -> Vec<(f64, f64)> {
+    if pts.len() <= 2 * cols {
+        return pts.to_vec();
+    }
+    let per = pts.len().div_ceil(cols);
+    pts.chunks(per)
+        .map(|c| *c.iter().max_by(|a, b| a.1.total_cmp(&b.1)).unwrap())
+        .collect()
+}
+
+/// Draw panels stacked vertically into an SVG file.
+pub(crate) fn draw_panels(path: &Path, size: (u32, u32), panels: &[Panel]) -> Result<(), ReportError> {
+    register_font();
+    let root = SVGBackend::new(path, size).into_drawing_area();
+    root.fill(&WHITE).map_err(perr)?;
+    let areas = root.split_evenly((panels.len().max(1), 1));
+    for (p, area) in panels.iter().zip(areas) {
+        let all = p.series.iter().flat_map(|s| s.pts.iter()).filter(|v| v.0.is_finite() && v.1.is_finite());
+        let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+        for &(x, y) in all {
+            if p.log_y && y <= 0.0 {
+                continue;
+            }
+            x0 = x0.min(x);
+            x1 = x1.max(x);
+            y0 = y0.min(y);
+            y1 = y1.max(y);
+        }
+        if !x0.is_finite() {
+            (x0, x1, y0, y1) = (0.0, 1.0, 1.0, 10.0);
+        }
+        if x1 <= x0 {
+            x1 = x0 + 1.0;
+        }
+        let mut cb = ChartBuilder::on(&area);
+        cb.caption(&p.title, ("sans-serif", 18)).margin(10).x_label_area_size(40).y_label_area_size(75);
+        if p.log_y {
+            let ymax = y1 * 3.0;
+            let ymin = y0.max(ymax * 1e-8) / 2.0;
+            let mut chart = cb.build_cartesian_2d(x0..x1, (ymin..ymax).log_scale()).map_err(perr)?;
+            chart
+                .configure_mesh()
+                .x_desc(p.xlabel.as_str())
+                .y_desc(p.ylabel.as_str())
+                .label_style(("sans-serif", 12))
+                .draw()
+                .map_err(perr)?;
+            for &(x, c) in &p.vlines {
+                chart
+                    .draw_series(std::iter::once(PathElement::new(vec![(x, ymin), (x, ymax)], c.mix(0.35).stroke_width(1))))
+                    .map_err(perr)?;
+            }
+            for (l, c) in &p.vline_labels {
+                let c = *c;
+                chart
+                    .draw_series(std::iter::empty::<PathElement<(f64, f64)>>())
+                    .map_err(perr)?
+                    .label(l.as_str())
+                    .legend(move |(x, y)| PathElement::new(vec![(x + 9, y - 6), (x + 9, y + 6)], c.stroke_width(2)));
+            }
+            for s in &p.series {
+                let c = s.color;
+                let pts: Vec<(f64, f64)> = s.pts.iter().map(|&(x, y)| (x, y.max(ymin))).collect();
+                chart
+                    .draw_series(LineSeries::new(pts.clone(), c.stroke_width(s.width)))
+                    .map_err(perr)?
+                    .label(s.label.as_str())
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2)));
+                if s.points {
+                    chart.draw_series(pts.iter().map(|&p| Circle::new(p, 4, c.filled()))).map_err(perr)?;
+                }
+            }
+            for (x, y, t) in &p.notes {
+                chart
+                    .draw_series(std::iter::once(Text::new(t.clone(), (*x, y.max(ymin)), ("sans-serif", 12))))
+                    .map_err(perr)?;
+            }
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::UpperRight)
+                .label_font(("sans-serif", 12))
+                .background_style(WHITE.mix(0.85))
+                .border_style(BLACK)
+                .draw()
+                .map_err(perr)?;
+        } else {
+            let pad = 0.05 * (y1 - y0).abs().max(1e-12);
+            let (ymin, ymax) = (y0 - pad, y1 + pad);
+            let mut chart = cb.build_cartesian_2d(x0..x1, ymin..ymax).map_err(perr)?;
+            chart
+                .configure_mesh()
+                .x_desc(p.xlabel.as_str())
+                .y_desc(p.ylabel.as_str())
+                .label_style(("sans-serif", 12))
+                .draw()
+                .map_err(perr)?;
+            for &(x, c) in &p.vlines {
+                chart
+                    .draw_series(std::iter::once(PathElement::new(vec![(x, ymin), (x, ymax)], c.mix(0.5).stroke_width(1))))
+                    .map_err(perr)?;
+            }
+            for s in &p.series {
+                let c = s.color;
+                chart
+                    .draw_series(LineSeries::new(s.pts.clone(), c.stroke_width(s.width)))
+                    .map_err(perr)?
+                    .label(s.label.as_str())
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2)));
+                if s.points {
+                    chart.draw_series(s.pts.iter().map(|&p| Circle::new(p, 4, c.filled()))).map_err(perr)?;
+                }
+            }
+            for (x, y, t) in &p.notes {
+                chart.draw_series(std::iter::once(Text::new(t.clone(), (*x, *y), ("sans-serif", 12)))).map_err(perr)?;
+            }
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::UpperRight)
+                .label_font(("sans-serif", 12))
+                .background_style(WHITE.mix(0.85))
+                .border_style(BLACK)
+                .draw()
+                .map_err(perr)?;
+        }
+    }
+    root.present().map_err(perr)?;
+    Ok(())
+}
+
+/// Horizontal bars (label, value) on a log axis (values > 0), e.g. the error budget.
+pub(crate) fn draw_bars(path: &Path, title: &str, xlabel: &str, bars: &[(String, f64)], marker: Option<f64>) -> Result<(), ReportError> {
+    register_font();
+    let h = (80 + 24 * bars.len()).max(200) as u32;
+    let root = SVGBackend::new(path, (1000, h)).into_drawing_area();
+    root.fill(&WHITE).map_err(perr)?;
+    let vmax = bars.iter().map(|b| b.1).chain(marker).fold(1e-12, f64::max) * 2.0;
+    let vmin = bars.iter().map(|b| b.1).filter(|v| *v > 0.0).chain(marker).fold(vmax, f64::min).max(vmax * 1e-9) / 2.0;
+    let nb = bars.len().max(1);
+    let labels: Vec<String> = bars.iter().map(|b| b.0.clone()).collect();
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 18))
+        .margin(10)
+        .x_label_area_size(40)
+        .y_label_area_size(170)
+        .build_cartesian_2d((vmin..vmax).log_scale(), 0f64..nb as f64)
+        .map_err(perr)?;
+    chart
+        .configure_mesh()
+        .x_desc(xlabel)
+        .y_labels(nb)
+        .y_label_formatter(&|y| {
+            let i = (nb as f64 - y - 0.5).round();
+            if i >= 0.0 && (i as usize) < labels.len() && ((nb as f64 - y - 0.5) - i).abs() < 0.26 {
+                labels[i as usize].clone()
+            } else {
+                String::new()
+            }
+        })
+        .label_style(("sans-serif", 12))
+        .draw()
+        .map_err(perr)?;
+    chart
+        .draw_series(bars.iter().enumerate().map(|(i, (_, v))| {
+            let y = (nb - 1 - i) as f64;
+            Rectangle::new([(vmin, y + 0.15), (v.max(vmin), y + 0.85)], RGBColor(70, 110, 180).filled())
+        }))
+        .map_err(perr)?;
+    if let Some(m) = marker {
+        chart
+            .draw_series(std::iter::once(PathElement::new(vec![(m, 0.0), (m, nb as f64)], RED.stroke_width(2))))
+            .map_err(perr)?;
+    }
+    root.present().map_err(perr)?;
+    Ok(())
+}
