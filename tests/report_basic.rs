@@ -30,6 +30,9 @@ fn report_breakage_pulse_record() {
     let f0 = fit_samples(&mut m0, &y, fs, &FitOptions::default());
     append_ledger(&d, LedgerEntry::from_fit("run.npy", spec, &f0.result)).unwrap();
     let diag = diagnose(&y, fs, spec, &cfg, &f0, &DiagnoseOptions::default()).unwrap();
+    for t in &diag.tried {
+        eprintln!("  tried {:<15} rel {:.4e} ΔBIC {:>10.1} {} ({} it)", t.effect, t.rel_error_after, t.delta_bic, t.evidence, t.iterations);
+    }
     let inp = ReportInput { record: "run.npy", y: &y, fs, spec, cfg: &cfg, fit: &f0, unit: "Pa", time_range: None, fmax: None, diagnosis: Some(&diag) };
     let s = write_report(&d, &inp).unwrap();
     for f in ["index.html", "time.svg", "spectrum.svg", "fold.svg", "budget.svg", "ledger.svg", "report.json", "ledger.csv", "ledger.json"] {

@@ -62,7 +62,7 @@ impl Default for DiagnoseOptions {
             threshold: 6.0,
             max_candidates: 4,
             // refits start at the current fit: short windows, fewer iterations
-            fit: FitOptions { windows: vec![0.4, 1.6], max_iter: 60, ..FitOptions::default() },
+            fit: FitOptions { windows: vec![], max_iter: 60, ..FitOptions::default() },
             fmax: None,
             max_lines: 1500,
             max_unexplained: 50,
@@ -347,7 +347,16 @@ pub fn diagnose(
         let mut m2 = parse_spec(&spec2, cfg)?;
         let mut from = fit.result.params.clone();
         start_hints(e, &model, &x, &res, y, fs, f_mesh, &mut from);
-        let o2 = FitOptions { from: Some(from), progress: false, ..opts.fit.clone() };
+        if std::env::var_os("PULSEFIT_DEBUG").is_some() {
+            let keys = ["theta_b", "kappa_b", "k_km1", "k_km2", "theta_rp", "kappa_rp", "a_rp", "drift"];
+            let h: Vec<String> = keys.iter().filter_map(|k| from.get(*k).map(|v| format!("{k}={v:.4}"))).collect();
+            eprintln!("diagnose: {e} start {}", h.join(" "));
+        }
+        let mut o2 = FitOptions { from: Some(from), progress: false, ..opts.fit.clone() };
+        if m2.params.index("phi").is_some() && model.params.index("phi").is_none() && !m2.has("mesh_am") && !m2.has("mesh_fm") {
+            // φ only enters through θ − θ_b: exactly degenerate with θ_b, held at 0
+            o2.hold.insert("phi".into(), 0.0);
+        }
         let out = fit_samples(&mut m2, y, fs, &o2);
         let r2 = residual(&m2, &out.x, y, fs);
         let sp2 = amplitude_spectrum(&r2, fs, Window::Hann);
