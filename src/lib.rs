@@ -3,11 +3,13 @@
 
 pub mod app;
 pub mod batch;
+pub mod diagnose;
 pub mod fit;
 pub mod gpu;
 pub mod grid;
 pub mod model;
 pub mod records;
+pub mod report;
 pub mod sensitivity;
 pub mod spectrum;
 pub mod synth;
