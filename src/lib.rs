@@ -1,4 +1,5 @@
 //! pulsefit: identify gear-pump parameters from outlet-pressure records with the Eq. 12
 //! model of Li, Li, Li & Mba (2026). A library crate; the `pulsefit` binary is a thin CLI.
 
+pub mod physics;
 pub mod records;
