@@ -147,3 +147,26 @@ pub fn mean_leakage(spec: &PumpSpec, dp: f64, d_gap: f64) -> f64 {
     let pitch = 2.0 * PI / spec.gear.teeth as f64;
     (0..n).map(|i| m.eval((i as f64 + 0.5) / n as f64 * pitch).total(dp)).sum::<f64>() / n as f64
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    #[test]
+    fn affine_in_dp_and_periodic_in_pitch() {
+        let s = PumpSpec::load(concat!(env!("CARGO_MANIFEST_DIR"), "/data/pumps/cbw10.toml")).unwrap();
+        let m = LeakageModel::new(&s, 25e-6, 0.0, 0);
+        let pitch = 2.0 * PI / s.gear.teeth as f64;
+        for i in 0..50 {
+            let th = 0.37 + i as f64 * 0.011;
+            let c = m.eval(th);
+            let q = |dp: f64| c.total(dp);
+            assert!(((q(2e5) + q(6e5)) / 2.0 - q(4e5)).abs() < 1e-18);
+            let c2 = m.eval(th + 3.0 * pitch);
+            assert!((c2.total(5e5) - c.total(5e5)).abs() < 1e-15);
+        }
+        // a broken tooth adds leakage somewhere in the revolution
+        let mb = LeakageModel::new(&s, 25e-6, 0.3, 2);
+        let mx = (0..1000).map(|i| mb.eval(i as f64 * 2.0 * PI / 1000.0).total(5e5) - m.eval(i as f64 * 2.0 * PI / 1000.0).total(5e5)).fold(0.0, f64::max);
+        assert!(mx > 0.0);
+    }
+}

@@ -9,17 +9,26 @@
 //! * Mesh harmonics A_mH: yes — the kinematic ripple (∝ 1/m² in flow) filtered by the outlet
 //!   volume (first-order, corner f_c = B G /(2π V)), so pressure harmonics fall faster.
 //! * g_d (side clearance): only weakly, and with the opposite sign to a "leakage adds
-//!   ripple" reading. Larger d_gap adds d³ leakage conductance, which lowers the mean
-//!   pressure at a fixed orifice and raises the damping conductance of the outlet volume, so
-//!   the mesh harmonics *decrease*: κ < 0 and small (see `calibrate`, tests `physics_sim`).
-//!   No new lines appear. The d³ law holds for the leakage itself (slope 3 over a decade).
+//!   ripple" reading. Larger d_gap adds leakage conductance, which lowers the mean pressure
+//!   at a fixed orifice and raises the damping conductance of the outlet volume, so the mesh
+//!   harmonics *decrease*; no new lines appear. Measured on `cbw10.toml` (test
+//!   `mesh_harmonics_versus_side_clearance`): A(f_z) = 75.57 / 75.38 / 74.78 / 73.17 /
+//!   70.36 kPa at d = 15 / 25 / 40 / 60 / 80 µm (g_1 = 1.0026 / 1 / 0.9921 / 0.9708 / 0.9335),
+//!   mean p 503 / 501 / 497 / 487 / 471 kPa; least-squares κ = −2.1e-3 (order 1), −1.6e-3,
+//!   −1.2e-3 (orders 2, 3); pointwise κ drifts from −3.4e-3 (15 µm) to −2.1e-3 (80 µm), so
+//!   the cubic form is approximate. The pressure-driven leakage is exactly cubic in d_gap
+//!   (slope 3.000), but Eq. 5's Couette term (∝ d) is 96 % of the clearance leakage at 10 µm
+//!   and 19 % at 100 µm at 0.5 MPa, so the total clearance leakage has slope 1.69.
 //! * K_m frequency shift (Eq. 4, 2π m √K_m t): not supported. A broken tooth cannot change
 //!   the mesh frequency of a rigid constant-speed pump; everything it does repeats once per
-//!   revolution, so all energy stays on the lines k f_r. It adds the f_r harmonics and the
-//!   sidebands m f_z ± k f_r (the `breakage_pulse` signature: AM/PM by a once-per-turn
-//!   pattern), through (1) the enlarged tip gap while the tooth is in the sealing arc (a
-//!   ~half-revolution leakage step) and (2), above a threshold breakage, the early end of
-//!   its contact in the mesh (a flow jump of one tooth passage).
+//!   revolution, so all energy stays on the lines k f_r (off-grid DFT at f_z + f_r/2: 1e-14 of
+//!   A(f_z); peak search: offset 0.000 Hz at orders 1-3). It adds the f_r harmonics and the
+//!   sidebands m f_z ± k f_r (the `breakage_pulse` signature) through (1) the enlarged tip
+//!   gap while the tooth is in the sealing arc (a ~200° leakage step: A(f_r) ≈ 1.6 kPa,
+//!   saturated from 5 % of the addendum lost, sidebands ~50 Pa), and (2) above breakage 0.323
+//!   the early end of its contact in the mesh (a flow jump during one tooth passage; contact
+//!   loss above 0.610): A(f_r) 0.22 / 7.3 / 21 kPa, A(f_z − f_r) 1.7 / 8.0 / 18.5 kPa at
+//!   breakage 0.5 / 0.7 / 0.9. The two contributions partly cancel at f_r near 0.5.
 //! * a_m, β_m (rotational AM/FM): with identical teeth and constant speed there is no
 //!   rotational modulation in the healthy pump (its lines are m f_z only); the simulator
 //!   does not model eccentricity, speed ripple or tooth-to-tooth errors.
