@@ -237,7 +237,7 @@ pub fn simulate(spec: &PumpSpec, opts: &SimOptions) -> Result<SimResult, Physics
     let mut contact_loss = false;
     for i in 0..total_sub {
         let rec = i >= n_warm_sub;
-        if rec && (i - n_warm_sub) % opts.substeps == 0 {
+        if rec && (i - n_warm_sub).is_multiple_of(opts.substeps) {
             if i == n_warm_sub {
                 p_start = p;
             }

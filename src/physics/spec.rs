@@ -261,7 +261,7 @@ impl PumpSpec {
                 geo.r_w * geo.alpha_w.sin()
             )));
         }
-        if !(geo.tip_land > 0.0) {
+        if geo.tip_land.is_nan() || geo.tip_land <= 0.0 {
             return Err(err(format!("tip land thickness {:.3e} m <= 0: pointed teeth", geo.tip_land)));
         }
         let cs = &self.casing;
