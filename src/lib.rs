@@ -8,6 +8,7 @@ pub mod fit;
 pub mod gpu;
 pub mod grid;
 pub mod model;
+pub mod physics;
 pub mod records;
 pub mod report;
 pub mod sensitivity;
