@@ -105,3 +105,50 @@ fn other_speed_teeth_rate() {
     let c = run(Preset::Breakage, 23.1, 9, 10000.0, 20.0, 5, 0.02, None);
     assert_recovered(&c, "23.1 Hz, z 9, 10 kHz");
 }
+
+/// Random parameter draws: speeds, tooth counts and sampling rates other than the presets',
+/// amplitudes, phases, modulation and breakage drawn at random (seeded), hint 1.5 % off.
+#[test]
+fn random_parameter_draws_recovered() {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand::rngs::StdRng::seed_from_u64(2026);
+    for draw in 0..3 {
+        let f_r: f64 = rng.gen_range(12.0..30.0);
+        let teeth: u32 = rng.gen_range(7..=15);
+        // the 6th mesh order plus sidebands below 0.8 Nyquist
+        let fs = (6.0 * teeth as f64 * f_r * 1.25 * 2.0 / 1000.0).ceil() * 1000.0;
+        let cfg = ModelConfig { teeth, ..Default::default() };
+        let effects = ["rotation", "mesh", "mesh_am", "mesh_fm", "breakage_shift", "breakage_pulse"];
+        let model = Model::new(&effects, cfg.clone()).unwrap();
+        let mut x = model.defaults();
+        let mut truth = BTreeMap::new();
+        truth.insert("c0".to_string(), rng.gen_range(2e5..8e5));
+        truth.insert("f_r".to_string(), f_r);
+        truth.insert("phi".to_string(), rng.gen_range(-3.0..3.0));
+        truth.insert("k_m".to_string(), rng.gen_range(0.01..0.09));
+        truth.insert("theta_b".to_string(), rng.gen_range(-3.0..3.0));
+        truth.insert("kappa_b".to_string(), rng.gen_range(3.0..20.0));
+        for n in 1..=6 {
+            truth.insert(format!("a_l{n}"), rng.gen_range(500.0..4000.0));
+            truth.insert(format!("psi{n}"), rng.gen_range(-3.0..3.0));
+        }
+        for m in 1..=6 {
+            let a: f64 = 25000.0 * rng.gen_range(0.5..1.0) / (m as f64).powf(1.2);
+            truth.insert(format!("a_h{m}"), a);
+            truth.insert(format!("zeta{m}"), rng.gen_range(-3.0..3.0));
+            truth.insert(format!("am{m}"), a * rng.gen_range(0.02..0.12));
+            truth.insert(format!("beta{m}"), rng.gen_range(0.0..0.08));
+            truth.insert(format!("k_km{m}"), a * rng.gen_range(0.05..0.15) / truth["k_m"]);
+        }
+        model.params.set_from_public(&mut x, &truth);
+        let secs = 20.0;
+        let y = synthesize(&model, &x, fs, (secs * fs) as usize, RIG_NOISE_PA, 100 + draw);
+        let mut fm = Model::new(&effects, cfg).unwrap();
+        let hint = if draw % 2 == 0 { 1.015 } else { 0.985 };
+        let fit = fit_samples(&mut fm, &y, fs, &FitOptions { f_r_hint: f_r * hint, ..Default::default() });
+        let mut xc = x.clone();
+        model.canonicalize(&mut xc);
+        let c = Case { truth: model.params.to_public_map(&xc), fit };
+        assert_recovered(&c, &format!("draw {draw}: f_r {f_r:.3} Hz, z {teeth}, fs {fs} Hz"));
+    }
+}

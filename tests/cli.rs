@@ -1,0 +1,126 @@
+//! Whole-command behaviour of the `pulsefit` binary: exit codes (0 success, 2 usage, 1 other
+//! failure with a one-line cause and no panic), the JSON contract of INTERFACE.md, and the
+//! synth → fit → reference workflow on short records.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_pulsefit"))
+}
+
+fn run(args: &[&str]) -> (i32, String, String) {
+    let o = bin().args(args).output().expect("run pulsefit");
+    (o.status.code().unwrap_or(-1), String::from_utf8_lossy(&o.stdout).into_owned(), String::from_utf8_lossy(&o.stderr).into_owned())
+}
+
+fn tmp() -> tempfile::TempDir {
+    tempfile::tempdir().unwrap()
+}
+
+fn p(d: &Path, name: &str) -> String {
+    let pb: PathBuf = d.join(name);
+    pb.to_string_lossy().into_owned()
+}
+
+#[test]
+fn usage_errors_exit_2() {
+    for args in [vec!["fit"], vec!["nosuchcommand"], vec!["synth", "--preset", "healthy"], vec!["grid", "x.npy"]] {
+        let (code, _, err) = run(&args);
+        assert_eq!(code, 2, "{args:?}: {err}");
+    }
+    let (code, out, _) = run(&["--help"]);
+    assert_eq!(code, 0);
+    assert!(out.contains("synth") && out.contains("fit") && out.contains("grid"));
+}
+
+#[test]
+fn failures_exit_1_with_one_line() {
+    let d = tmp();
+    let bad = p(d.path(), "bad.npy");
+    std::fs::write(&bad, b"not an npy file at all").unwrap();
+    for args in [
+        vec!["fit", "/nonexistent/run1.npy"],
+        vec!["fit", bad.as_str()],
+        vec!["synth", "--preset", "nosuch", "--out", "/tmp/x.npy"],
+        vec!["spectrum", "/nonexistent/run1.npy"],
+    ] {
+        let (code, _, err) = run(&args);
+        assert_eq!(code, 1, "{args:?}: {err}");
+        let lines: Vec<&str> = err.lines().filter(|l| l.starts_with("error")).collect();
+        assert_eq!(lines.len(), 1, "{args:?}: want one error line, got {err}");
+        assert!(!err.contains("panicked") && !err.contains("backtrace"), "{err}");
+    }
+}
+
+#[test]
+fn synth_fit_reference_json_contract() {
+    let d = tmp();
+    let (h, w) = (p(d.path(), "h.npy"), p(d.path(), "w.npy"));
+    for (preset, f, seed) in [("healthy", &h, "1"), ("wear", &w, "2")] {
+        let (code, _, err) = run(&["synth", "--preset", preset, "--out", f, "--duration", "4", "--seed", seed]);
+        assert_eq!(code, 0, "{err}");
+    }
+    let sidecar = std::fs::read_to_string(p(d.path(), "w.toml")).unwrap();
+    assert!(sidecar.contains("g_d = 1.35"), "{sidecar}");
+    let hj = p(d.path(), "h.json");
+    let (code, out, err) = run(&["fit", &h, "--json", &hj]);
+    assert_eq!(code, 0, "{err}");
+    assert!(out.contains("f_r") && out.contains("rel error"), "{out}");
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&hj).unwrap()).unwrap();
+    for key in ["record", "model", "backend", "n_samples", "fs", "j", "rel_error", "params", "stderr"] {
+        assert!(v.get(key).is_some(), "fit JSON lacks {key}");
+    }
+    assert_eq!(v["n_samples"], 81920);
+    assert!((v["params"]["f_r"].as_f64().unwrap() - 17.5).abs() < 2e-4);
+    // g_d against the healthy reference (4-s records: 2 % here, 1 % on 30 s in fit_recovery)
+    let wj = p(d.path(), "w.json");
+    let (code, _, err) = run(&["fit", &w, "--model", "rotation,mesh,mesh_am,mesh_fm", "--add", "clearance_gain", "--reference", &hj, "--json", &wj]);
+    assert_eq!(code, 0, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&wj).unwrap()).unwrap();
+    let g = v["params"]["g_d"].as_f64().unwrap();
+    assert!((g - 1.35).abs() < 0.02 * 1.35, "g_d {g}");
+    // clearance_gain without a reference is refused with a reason
+    let (code, _, err) = run(&["fit", &w, "--model", "rotation,mesh,clearance_gain"]);
+    assert_eq!(code, 1);
+    assert!(err.contains("--reference"), "{err}");
+}
+
+#[test]
+fn many_records_keep_going_past_a_bad_one() {
+    let d = tmp();
+    let a = p(d.path(), "a.npy");
+    let (code, _, _) = run(&["synth", "--preset", "healthy", "--out", &a, "--duration", "2"]);
+    assert_eq!(code, 0);
+    let bad = p(d.path(), "b.npy");
+    std::fs::write(&bad, b"garbage").unwrap();
+    let sum = p(d.path(), "summary.csv");
+    let js = p(d.path(), "all.json");
+    let (code, out, err) = run(&["fit", d.path().to_str().unwrap(), "--summary", &sum, "--json", &js]);
+    assert_eq!(code, 0, "{err}");
+    assert!(err.contains("b.npy"), "the bad record is reported: {err}");
+    assert!(out.contains("a.npy"), "{out}");
+    let csv = std::fs::read_to_string(&sum).unwrap();
+    assert_eq!(csv.lines().count(), 2, "header + one row: {csv}");
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&js).unwrap()).unwrap();
+    assert_eq!(v.as_array().map(|a| a.len()), Some(1));
+}
+
+#[test]
+fn spectrum_reports_speed_and_table() {
+    let d = tmp();
+    let a = p(d.path(), "a.npy");
+    assert_eq!(run(&["synth", "--preset", "breakage", "--out", &a, "--duration", "4", "--rpm", "1234", "--teeth", "9", "--fs", "12000"]).0, 0);
+    let j = p(d.path(), "s.json");
+    let plot = p(d.path(), "s.png");
+    let (code, out, err) = run(&["spectrum", &a, "--json", &j, "--plot", &plot]);
+    assert_eq!(code, 0, "{err}");
+    assert!(out.contains("mesh"), "{out}");
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&j).unwrap()).unwrap();
+    let f_r = v["f_r"].as_f64().unwrap();
+    assert!((f_r - 1234.0 / 60.0).abs() < 5e-4, "f_r {f_r}");
+    // breakage shifts the mesh line by √K_m = 0.2 Hz
+    let fm = v["f_mesh"].as_f64().unwrap();
+    assert!((fm - 9.0 * f_r - 0.2).abs() < 2e-3, "f_mesh {fm}");
+    assert!(std::fs::metadata(&plot).unwrap().len() > 1000);
+}
