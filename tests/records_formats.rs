@@ -277,7 +277,7 @@ fn wav_stereo_channel_and_tach_channel() {
         .map(|i| {
             let u = (i as f64 / fs as f64 * f_r * ppr as f64 + 0.7).fract();
             let tach = if u < 0.5 { 20000 } else { -20000 };
-            vec![tach, (i % 100) as i32]
+            vec![tach, i % 100]
         })
         .collect();
     let p = dir.path().join("st.wav");
