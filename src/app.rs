@@ -593,3 +593,227 @@ pub fn sensitivity_record(
     ));
     Ok(lines)
 }
+
+/// A fit outcome from a fit JSON (public parameters onto the model's defaults).
+pub fn outcome_from_result(model: &Model, res: &FitResult) -> crate::fit::driver::FitOutcome {
+    let mut x = model.defaults();
+    model.params.set_from_public(&mut x, &res.params);
+    crate::fit::driver::FitOutcome {
+        result: res.clone(),
+        x,
+    }
+}
+
+/// Fit now, or take `--from`; returns the model, the outcome and whether it was fitted now.
+pub fn fit_or_from(
+    rec: &Record,
+    req: &FitRequest,
+) -> Result<(Model, crate::fit::driver::FitOutcome, bool)> {
+    match &req.from {
+        Some(prev) => {
+            let spec = if req.spec.is_empty() {
+                prev.model.join(",")
+            } else {
+                req.spec.clone()
+            };
+            let model = build_model(&spec, config_for(rec, req.orders)?)?;
+            let o = outcome_from_result(&model, prev);
+            Ok((model, o, false))
+        }
+        None => {
+            let (m, o) = fit_record(rec, req)?;
+            Ok((m, o, true))
+        }
+    }
+}
+
+fn record_name(rec: &Record) -> String {
+    rec.path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default()
+}
+
+/// Append a fit to the error ledger of `dir` and write the report (figures + index.html).
+pub fn report_fit(
+    rec: &Record,
+    spec: &str,
+    model: &Model,
+    fit: &crate::fit::driver::FitOutcome,
+    dir: &Path,
+    append: bool,
+    diagnosis: Option<&crate::diagnose::Diagnosis>,
+    time_range: Option<(f64, f64)>,
+) -> Result<crate::report::ReportSummary> {
+    std::fs::create_dir_all(dir).map_err(|e| anyhow!("{}: {e}", dir.display()))?;
+    let name = record_name(rec);
+    if append {
+        crate::report::append_ledger(
+            dir,
+            crate::report::LedgerEntry::from_fit(&name, spec, &fit.result),
+        )?;
+    }
+    let inp = crate::report::ReportInput {
+        record: &name,
+        y: &rec.samples,
+        fs: rec.fs,
+        spec,
+        cfg: &model.config,
+        fit,
+        unit: rec.unit.label(),
+        time_range,
+        fmax: None,
+        diagnosis,
+    };
+    Ok(crate::report::write_report(dir, &inp)?)
+}
+
+/// Diagnose a fitted record.
+pub fn diagnose_fit(
+    rec: &Record,
+    spec: &str,
+    model: &Model,
+    fit: &crate::fit::driver::FitOutcome,
+    reference: Option<&FitResult>,
+) -> Result<crate::diagnose::Diagnosis> {
+    let mut opts = crate::diagnose::DiagnoseOptions {
+        record: record_name(rec),
+        ..Default::default()
+    };
+    opts.fit.reference = reference.map(|r| r.params.clone());
+    let (hint, tach) =
+        speed_hint(rec).unwrap_or((fit.result.params.get("f_r").copied().unwrap_or(17.5), true));
+    opts.fit.f_r_hint = hint;
+    opts.fit.tach = tach;
+    Ok(crate::diagnose::diagnose(
+        &rec.samples,
+        rec.fs,
+        spec,
+        &model.config,
+        fit,
+        &opts,
+    )?)
+}
+
+/// The main job on a data directory: fit the healthy record, fit the breakage record with
+/// the nominal model, diagnose, add what it names, refit (until nothing more pays for its
+/// parameters), and the wear record against the healthy reference. Prints as it goes.
+pub fn walk(data: &Path, out: &Path, say: &dyn Fn(&str)) -> Result<()> {
+    let nominal = "rotation,mesh,mesh_am,mesh_fm";
+    let opts = LoadOptions::default();
+    let healthy = records::load(&data.join("healthy.npy"), &opts)?;
+    let req = FitRequest {
+        spec: nominal.into(),
+        progress: false,
+        ..Default::default()
+    };
+    std::fs::create_dir_all(out).map_err(|e| anyhow!("{}: {e}", out.display()))?;
+    say(&format!(
+        "1. fit the healthy record {} with the nominal model {nominal}",
+        healthy.path.display()
+    ));
+    let (_, h) = fit_record(&healthy, &req)?;
+    let hjson = out.join("healthy.fit.json");
+    std::fs::write(&hjson, serde_json::to_string_pretty(&h.result)?)?;
+    say(&format!(
+        "   rel error {:.3} %, f_r {:.6} Hz, a_h1 {:.3} kPa -> {}",
+        100.0 * h.result.rel_error,
+        h.result.params["f_r"],
+        h.result.params["a_h1"] / 1e3,
+        hjson.display()
+    ));
+    let wear = records::load(&data.join("wear.npy"), &opts)?;
+    let wreq = FitRequest {
+        spec: format!("{nominal},clearance_gain"),
+        reference: Some(h.result.clone()),
+        ..Default::default()
+    };
+    let (_, w) = fit_record(&wear, &wreq)?;
+    say(&format!("2. the worn record against the healthy reference: g_d = {:.4} ± {:.1e} (rel error {:.3} %)", w.result.params["g_d"], w.result.stderr["g_d"], 100.0 * w.result.rel_error));
+    let brk = records::load(&data.join("breakage.npy"), &opts)?;
+    let rdir = out.join("breakage-report");
+    let _ = std::fs::remove_file(rdir.join("ledger.json"));
+    let _ = std::fs::remove_file(rdir.join("ledger.csv"));
+    let mut spec = nominal.to_string();
+    say(&format!(
+        "3. fit the breakage record {} with the nominal model",
+        brk.path.display()
+    ));
+    let (mut model, mut fit) = fit_record(
+        &brk,
+        &FitRequest {
+            spec: spec.clone(),
+            ..Default::default()
+        },
+    )?;
+    for step in 0..4 {
+        crate::report::append_ledger(
+            &rdir,
+            crate::report::LedgerEntry::from_fit(&record_name(&brk), &spec, &fit.result),
+        )?;
+        say(&format!(
+            "   model {spec}: rel error {:.3} %",
+            100.0 * fit.result.rel_error
+        ));
+        let d = diagnose_fit(&brk, &spec, &model, &fit, None)?;
+        say(&format!("   diagnose: {}", d.summary));
+        let Some(best) = d.suggestions.first() else {
+            report_fit(&brk, &spec, &model, &fit, &rdir, false, Some(&d), None)?;
+            break;
+        };
+        say(&format!(
+            "{}. add {} and refit from the current fit",
+            4 + step,
+            best.effect
+        ));
+        spec = crate::model::spec::add_effect(&spec, &best.effect);
+        let (m2, f2) = fit_record(
+            &brk,
+            &FitRequest {
+                spec: spec.clone(),
+                from: Some(fit.result.clone()),
+                ..Default::default()
+            },
+        )?;
+        model = m2;
+        fit = f2;
+        if step == 3 {
+            crate::report::append_ledger(
+                &rdir,
+                crate::report::LedgerEntry::from_fit(&record_name(&brk), &spec, &fit.result),
+            )?;
+            report_fit(&brk, &spec, &model, &fit, &rdir, false, None, None)?;
+        }
+    }
+    std::fs::write(
+        out.join("breakage.fit.json"),
+        serde_json::to_string_pretty(&fit.result)?,
+    )?;
+    let ledger = crate::report::read_ledger(&rdir)?;
+    say("error ledger (breakage record):");
+    say(&format!(
+        "   {:>4} {:<64} {:>7} {:>11} {:>16}",
+        "step", "model", "params", "rel error", "BIC"
+    ));
+    for e in &ledger {
+        say(&format!(
+            "   {:>4} {:<64} {:>7} {:>10.4}% {:>16.1}",
+            e.step,
+            e.model,
+            e.n_params,
+            100.0 * e.rel_error,
+            e.bic
+        ));
+    }
+    let p = &fit.result.params;
+    let get = |k: &str| p.get(k).copied().unwrap_or(f64::NAN);
+    say(&format!(
+        "identified: k_m = {:.5} Hz², θ_b = {:.3} rad, κ_b = {:.2}, k_km1·K_m = {:.3} kPa",
+        get("k_m"),
+        get("theta_b"),
+        get("kappa_b"),
+        get("k_km1") * get("k_m") / 1e3
+    ));
+    say(&format!("report: {}", rdir.join("index.html").display()));
+    Ok(())
+}

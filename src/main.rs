@@ -158,6 +158,57 @@ enum Cmd {
         #[command(flatten)]
         orders: OrderFlags,
     },
+    /// Where the model fails: overlays, spectra, residual folded on angle, error budget, ledger
+    Compare {
+        file: PathBuf,
+        #[arg(long, default_value = "rotation,mesh,mesh_am,mesh_fm")]
+        model: String,
+        #[arg(long)]
+        add: Vec<String>,
+        /// Take this fit instead of fitting now
+        #[arg(long)]
+        from: Option<PathBuf>,
+        #[arg(long)]
+        reference: Option<PathBuf>,
+        /// Report directory (index.html, figures, ledger)
+        #[arg(long)]
+        report: PathBuf,
+        /// Overlay time range START:END in seconds (default: the first 4 revolutions)
+        #[arg(long)]
+        time_range: Option<String>,
+        #[command(flatten)]
+        rec: RecordFlags,
+        #[command(flatten)]
+        orders: OrderFlags,
+    },
+    /// Which effect is missing, ranked by how far adding it lowers the error (ΔBIC)
+    Diagnose {
+        file: PathBuf,
+        #[arg(long, default_value = "rotation,mesh,mesh_am,mesh_fm")]
+        model: String,
+        #[arg(long)]
+        add: Vec<String>,
+        #[arg(long)]
+        from: Option<PathBuf>,
+        #[arg(long)]
+        reference: Option<PathBuf>,
+        #[arg(long)]
+        json: Option<PathBuf>,
+        /// Also write the report (with the diagnosis) here
+        #[arg(long)]
+        report: Option<PathBuf>,
+        #[command(flatten)]
+        rec: RecordFlags,
+        #[command(flatten)]
+        orders: OrderFlags,
+    },
+    /// The main job on a data directory: fit, diagnose, add the missing effect, refit, ledger
+    Walk {
+        #[arg(default_value = "data")]
+        data: PathBuf,
+        #[arg(long, default_value = "out")]
+        out: PathBuf,
+    },
     /// How J and each mesh harmonic respond to each fault parameter around the fit; correlations
     Sensitivity {
         file: PathBuf,
@@ -341,6 +392,145 @@ fn run(cli: Cli) -> Result<()> {
             }
             Ok(())
         }
+        Cmd::Walk { data, out } => app::walk(&data, &out, &|l| println!("{l}")),
+        Cmd::Compare {
+            file,
+            model,
+            add,
+            from,
+            reference,
+            report,
+            time_range,
+            rec,
+            orders,
+        } => {
+            let r = app::load_record(&file, &rec.opts())?;
+            warn(&r);
+            let spec = add
+                .iter()
+                .fold(model, |s, a| pulsefit::model::spec::add_effect(&s, a));
+            let req = FitRequest {
+                spec: spec.clone(),
+                orders: orders.orders(),
+                reference: reference.as_deref().map(app::read_fit_json).transpose()?,
+                from: from.as_deref().map(app::read_fit_json).transpose()?,
+                hold: Default::default(),
+                progress: true,
+            };
+            let tr = time_range.as_deref().map(parse_range).transpose()?;
+            let (m, fit, fresh) = app::fit_or_from(&r, &req)?;
+            let spec = if req.from.is_some() {
+                fit.result.model.join(",")
+            } else {
+                spec
+            };
+            let s = app::report_fit(&r, &spec, &m, &fit, &report, fresh, None, tr)?;
+            println!(
+                "{}: model {spec}: rel error {:.4} % (residual {:.2}× the noise floor)",
+                file.display(),
+                100.0 * fit.result.rel_error,
+                s.budget.over_noise
+            );
+            let mut bands = s.budget.bands.clone();
+            bands.sort_by(|a, b| b.share.total_cmp(&a.share));
+            println!(
+                "  {:<24} {:>8} {:>10}",
+                "band (largest shares)", "share", "× noise"
+            );
+            for b in bands.iter().take(8) {
+                println!(
+                    "  {:<24} {:>7.2}% {:>10.2}",
+                    b.band,
+                    100.0 * b.share,
+                    b.over_noise
+                );
+            }
+            println!("report: {}", s.index.display());
+            Ok(())
+        }
+        Cmd::Diagnose {
+            file,
+            model,
+            add,
+            from,
+            reference,
+            json,
+            report,
+            rec,
+            orders,
+        } => {
+            let r = app::load_record(&file, &rec.opts())?;
+            warn(&r);
+            let spec = add
+                .iter()
+                .fold(model, |s, a| pulsefit::model::spec::add_effect(&s, a));
+            let reference = reference.as_deref().map(app::read_fit_json).transpose()?;
+            let req = FitRequest {
+                spec: spec.clone(),
+                orders: orders.orders(),
+                reference: reference.clone(),
+                from: from.as_deref().map(app::read_fit_json).transpose()?,
+                hold: Default::default(),
+                progress: true,
+            };
+            let (m, fit, fresh) = app::fit_or_from(&r, &req)?;
+            let spec = if req.from.is_some() {
+                fit.result.model.join(",")
+            } else {
+                spec
+            };
+            eprintln!("diagnose: residual lines, signatures, candidate refits …");
+            let d = app::diagnose_fit(&r, &spec, &m, &fit, reference.as_ref())?;
+            println!("{}", d.summary);
+            println!(
+                "model {spec}: rel error {:.4} %, noise floor {:.4} %",
+                100.0 * d.rel_error,
+                100.0 * d.noise_floor_rel
+            );
+            if !d.suggestions.is_empty() {
+                println!(
+                    "{:<16} {:>14} {:>14}  evidence",
+                    "effect", "error after", "ΔBIC"
+                );
+                for sg in &d.suggestions {
+                    println!(
+                        "{:<16} {:>13.4}% {:>14.1}  {}",
+                        sg.effect,
+                        100.0 * sg.rel_error_after,
+                        sg.delta_bic,
+                        sg.evidence
+                    );
+                }
+                println!(
+                    "next: pulsefit fit {} --model {} --add {}",
+                    file.display(),
+                    spec,
+                    d.suggestions[0].effect
+                );
+            }
+            if !d.unexplained.is_empty() {
+                println!("unexplained lines ({}):", d.unexplained.len());
+                println!(
+                    "{:>11} {:>10} {:>10} {:>14}  name",
+                    "freq Hz", "order f_r", "order f_z", "amplitude"
+                );
+                for u in d.unexplained.iter().take(20) {
+                    println!(
+                        "{:>11.4} {:>10.4} {:>10.4} {:>14.4e}  {}",
+                        u.freq_hz, u.order_fr, u.order_fz, u.amplitude_pa, u.name
+                    );
+                }
+            }
+            if let Some(j) = json {
+                std::fs::write(&j, serde_json::to_string_pretty(&d)?)
+                    .map_err(|e| anyhow!("{}: {e}", j.display()))?;
+            }
+            if let Some(dir) = report {
+                let s = app::report_fit(&r, &spec, &m, &fit, &dir, fresh, Some(&d), None)?;
+                println!("report: {}", s.index.display());
+            }
+            Ok(())
+        }
         Cmd::Grid {
             file,
             model,
@@ -493,6 +683,25 @@ fn cmd_spectrum(
         std::fs::write(&j, serde_json::to_string_pretty(&v)?)?;
     }
     Ok(())
+}
+
+fn warn(r: &pulsefit::records::Record) {
+    for w in &r.warnings {
+        eprintln!("warning: {w}");
+    }
+}
+
+fn parse_range(s: &str) -> Result<(f64, f64)> {
+    let bad = || anyhow!("--time-range '{s}': expected START:END in seconds");
+    let (a, b) = s.split_once(':').ok_or_else(bad)?;
+    let (a, b): (f64, f64) = (
+        a.trim().parse().map_err(|_| bad())?,
+        b.trim().parse().map_err(|_| bad())?,
+    );
+    if !(b > a && a >= 0.0) {
+        return Err(bad());
+    }
+    Ok((a, b))
 }
 
 fn fmt_amp(v: f64, unit: &str) -> String {

@@ -11,7 +11,11 @@ fn bin() -> Command {
 
 fn run(args: &[&str]) -> (i32, String, String) {
     let o = bin().args(args).output().expect("run pulsefit");
-    (o.status.code().unwrap_or(-1), String::from_utf8_lossy(&o.stdout).into_owned(), String::from_utf8_lossy(&o.stderr).into_owned())
+    (
+        o.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&o.stdout).into_owned(),
+        String::from_utf8_lossy(&o.stderr).into_owned(),
+    )
 }
 
 fn tmp() -> tempfile::TempDir {
@@ -25,7 +29,12 @@ fn p(d: &Path, name: &str) -> String {
 
 #[test]
 fn usage_errors_exit_2() {
-    for args in [vec!["fit"], vec!["nosuchcommand"], vec!["synth", "--preset", "healthy"], vec!["grid", "x.npy"]] {
+    for args in [
+        vec!["fit"],
+        vec!["nosuchcommand"],
+        vec!["synth", "--preset", "healthy"],
+        vec!["grid", "x.npy"],
+    ] {
         let (code, _, err) = run(&args);
         assert_eq!(code, 2, "{args:?}: {err}");
     }
@@ -49,7 +58,10 @@ fn failures_exit_1_with_one_line() {
         assert_eq!(code, 1, "{args:?}: {err}");
         let lines: Vec<&str> = err.lines().filter(|l| l.starts_with("error")).collect();
         assert_eq!(lines.len(), 1, "{args:?}: want one error line, got {err}");
-        assert!(!err.contains("panicked") && !err.contains("backtrace"), "{err}");
+        assert!(
+            !err.contains("panicked") && !err.contains("backtrace"),
+            "{err}"
+        );
     }
 }
 
@@ -58,7 +70,17 @@ fn synth_fit_reference_json_contract() {
     let d = tmp();
     let (h, w) = (p(d.path(), "h.npy"), p(d.path(), "w.npy"));
     for (preset, f, seed) in [("healthy", &h, "1"), ("wear", &w, "2")] {
-        let (code, _, err) = run(&["synth", "--preset", preset, "--out", f, "--duration", "4", "--seed", seed]);
+        let (code, _, err) = run(&[
+            "synth",
+            "--preset",
+            preset,
+            "--out",
+            f,
+            "--duration",
+            "4",
+            "--seed",
+            seed,
+        ]);
         assert_eq!(code, 0, "{err}");
     }
     let sidecar = std::fs::read_to_string(p(d.path(), "w.toml")).unwrap();
@@ -67,17 +89,40 @@ fn synth_fit_reference_json_contract() {
     let (code, out, err) = run(&["fit", &h, "--json", &hj]);
     assert_eq!(code, 0, "{err}");
     assert!(out.contains("f_r") && out.contains("rel error"), "{out}");
-    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&hj).unwrap()).unwrap();
-    for key in ["record", "model", "backend", "n_samples", "fs", "j", "rel_error", "params", "stderr"] {
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&hj).unwrap()).unwrap();
+    for key in [
+        "record",
+        "model",
+        "backend",
+        "n_samples",
+        "fs",
+        "j",
+        "rel_error",
+        "params",
+        "stderr",
+    ] {
         assert!(v.get(key).is_some(), "fit JSON lacks {key}");
     }
     assert_eq!(v["n_samples"], 81920);
     assert!((v["params"]["f_r"].as_f64().unwrap() - 17.5).abs() < 2e-4);
     // g_d against the healthy reference (4-s records: 2 % here, 1 % on 30 s in fit_recovery)
     let wj = p(d.path(), "w.json");
-    let (code, _, err) = run(&["fit", &w, "--model", "rotation,mesh,mesh_am,mesh_fm", "--add", "clearance_gain", "--reference", &hj, "--json", &wj]);
+    let (code, _, err) = run(&[
+        "fit",
+        &w,
+        "--model",
+        "rotation,mesh,mesh_am,mesh_fm",
+        "--add",
+        "clearance_gain",
+        "--reference",
+        &hj,
+        "--json",
+        &wj,
+    ]);
     assert_eq!(code, 0, "{err}");
-    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&wj).unwrap()).unwrap();
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&wj).unwrap()).unwrap();
     let g = v["params"]["g_d"].as_f64().unwrap();
     assert!((g - 1.35).abs() < 0.02 * 1.35, "g_d {g}");
     // clearance_gain without a reference is refused with a reason
@@ -90,19 +135,35 @@ fn synth_fit_reference_json_contract() {
 fn many_records_keep_going_past_a_bad_one() {
     let d = tmp();
     let a = p(d.path(), "a.npy");
-    let (code, _, _) = run(&["synth", "--preset", "healthy", "--out", &a, "--duration", "2"]);
+    let (code, _, _) = run(&[
+        "synth",
+        "--preset",
+        "healthy",
+        "--out",
+        &a,
+        "--duration",
+        "2",
+    ]);
     assert_eq!(code, 0);
     let bad = p(d.path(), "b.npy");
     std::fs::write(&bad, b"garbage").unwrap();
     let sum = p(d.path(), "summary.csv");
     let js = p(d.path(), "all.json");
-    let (code, out, err) = run(&["fit", d.path().to_str().unwrap(), "--summary", &sum, "--json", &js]);
+    let (code, out, err) = run(&[
+        "fit",
+        d.path().to_str().unwrap(),
+        "--summary",
+        &sum,
+        "--json",
+        &js,
+    ]);
     assert_eq!(code, 0, "{err}");
     assert!(err.contains("b.npy"), "the bad record is reported: {err}");
     assert!(out.contains("a.npy"), "{out}");
     let csv = std::fs::read_to_string(&sum).unwrap();
     assert_eq!(csv.lines().count(), 2, "header + one row: {csv}");
-    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&js).unwrap()).unwrap();
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&js).unwrap()).unwrap();
     assert_eq!(v.as_array().map(|a| a.len()), Some(1));
 }
 
@@ -110,7 +171,25 @@ fn many_records_keep_going_past_a_bad_one() {
 fn spectrum_reports_speed_and_table() {
     let d = tmp();
     let a = p(d.path(), "a.npy");
-    assert_eq!(run(&["synth", "--preset", "breakage", "--out", &a, "--duration", "4", "--rpm", "1234", "--teeth", "9", "--fs", "12000"]).0, 0);
+    assert_eq!(
+        run(&[
+            "synth",
+            "--preset",
+            "breakage",
+            "--out",
+            &a,
+            "--duration",
+            "4",
+            "--rpm",
+            "1234",
+            "--teeth",
+            "9",
+            "--fs",
+            "12000"
+        ])
+        .0,
+        0
+    );
     let j = p(d.path(), "s.json");
     let plot = p(d.path(), "s.png");
     let (code, out, err) = run(&["spectrum", &a, "--json", &j, "--plot", &plot]);

@@ -66,7 +66,8 @@ fn run(hidden: Option<&str>, secs: f64, seed: u64) -> Case {
     };
     let gen = parse_spec(&gen_spec, &cfg).unwrap();
     let mut x = gen.defaults();
-    gen.params.set_from_public(&mut x, &params_for(hidden.unwrap_or(""), &cfg));
+    gen.params
+        .set_from_public(&mut x, &params_for(hidden.unwrap_or(""), &cfg));
     let n = (secs * FS) as usize;
     let y = synthesize(&gen, &x, FS, n, NOISE, seed);
     let mean = y.iter().sum::<f64>() / n as f64;
@@ -94,14 +95,30 @@ fn run(hidden: Option<&str>, secs: f64, seed: u64) -> Case {
         );
     }
     let est = diag.noise_floor_rel / noise_rel;
-    assert!((0.85..1.15).contains(&est), "noise floor estimate off: {est}");
+    assert!(
+        (0.85..1.15).contains(&est),
+        "noise floor estimate off: {est}"
+    );
     Case { diag, noise_rel }
 }
 
 fn check_hidden(e: &str, secs: f64, seed: u64) {
     let c = run(Some(e), secs, seed);
-    let best = c.diag.suggestions.first().unwrap_or_else(|| panic!("{e}: no suggestion"));
-    assert_eq!(best.effect, e, "{e}: ranked {:?}", c.diag.suggestions.iter().map(|s| &s.effect).collect::<Vec<_>>());
+    let best = c
+        .diag
+        .suggestions
+        .first()
+        .unwrap_or_else(|| panic!("{e}: no suggestion"));
+    assert_eq!(
+        best.effect,
+        e,
+        "{e}: ranked {:?}",
+        c.diag
+            .suggestions
+            .iter()
+            .map(|s| &s.effect)
+            .collect::<Vec<_>>()
+    );
     assert!(best.delta_bic < 0.0);
     assert!(
         best.rel_error_after <= 1.5 * c.noise_rel,
@@ -109,13 +126,27 @@ fn check_hidden(e: &str, secs: f64, seed: u64) {
         best.rel_error_after,
         c.noise_rel
     );
-    assert!(c.diag.summary.starts_with(&format!("missing: {e}")), "{}", c.diag.summary);
+    assert!(
+        c.diag.summary.starts_with(&format!("missing: {e}")),
+        "{}",
+        c.diag.summary
+    );
     let js = serde_json::to_value(&c.diag).unwrap();
-    for k in ["record", "model", "rel_error", "noise_floor_rel", "suggestions", "unexplained"] {
+    for k in [
+        "record",
+        "model",
+        "rel_error",
+        "noise_floor_rel",
+        "suggestions",
+        "unexplained",
+    ] {
         assert!(js.get(k).is_some(), "JSON lacks {k}");
     }
     for k in ["effect", "rel_error_after", "delta_bic", "evidence"] {
-        assert!(js["suggestions"][0].get(k).is_some(), "suggestion JSON lacks {k}");
+        assert!(
+            js["suggestions"][0].get(k).is_some(),
+            "suggestion JSON lacks {k}"
+        );
     }
 }
 
@@ -152,7 +183,15 @@ fn hidden_speed_drift() {
 #[test]
 fn nothing_hidden_no_suggestion() {
     let c = run(None, 10.0, 17);
-    assert!(c.diag.suggestions.is_empty(), "suggested {:?}", c.diag.suggestions);
+    assert!(
+        c.diag.suggestions.is_empty(),
+        "suggested {:?}",
+        c.diag.suggestions
+    );
     assert!(c.diag.rel_error <= 1.1 * c.noise_rel);
-    assert!(c.diag.summary.starts_with("no missing effect") || c.diag.summary.starts_with("no catalog"), "{}", c.diag.summary);
+    assert!(
+        c.diag.summary.starts_with("no missing effect") || c.diag.summary.starts_with("no catalog"),
+        "{}",
+        c.diag.summary
+    );
 }

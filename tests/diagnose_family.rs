@@ -37,12 +37,19 @@ fn custom_family_unexplained_then_fitted() {
     let d = diagnose(&y, fs, spec, &cfg, &f0, &DiagnoseOptions::default()).unwrap();
     eprintln!("{}", d.summary);
     for u in &d.unexplained {
-        eprintln!("  {:<12} {:>9.3} Hz order {:.4} amp {:.1}", u.name, u.freq_hz, u.order_fr, u.amplitude_pa);
+        eprintln!(
+            "  {:<12} {:>9.3} Hz order {:.4} amp {:.1}",
+            u.name, u.freq_hz, u.order_fr, u.amplitude_pa
+        );
     }
     for h in &d.family_hints {
         eprintln!("{h}");
     }
-    assert!(d.suggestions.is_empty(), "suggested {:?}", d.suggestions.iter().map(|s| &s.effect).collect::<Vec<_>>());
+    assert!(
+        d.suggestions.is_empty(),
+        "suggested {:?}",
+        d.suggestions.iter().map(|s| &s.effect).collect::<Vec<_>>()
+    );
     for (j, o) in [5.5, 6.5, 7.5, 8.5, 9.5].iter().enumerate() {
         let u = d
             .unexplained
@@ -50,18 +57,43 @@ fn custom_family_unexplained_then_fitted() {
             .find(|u| (u.order_fr - o).abs() < 0.01)
             .unwrap_or_else(|| panic!("order {o} not reported"));
         let a = 300.0 + 100.0 * (j + 1) as f64;
-        assert!((u.amplitude_pa - a).abs() < 0.1 * a, "order {o}: amplitude {} vs {a}", u.amplitude_pa);
+        assert!(
+            (u.amplitude_pa - a).abs() < 0.1 * a,
+            "order {o}: amplitude {} vs {a}",
+            u.amplitude_pa
+        );
         assert!((u.order_fz - o / 12.0).abs() < 1e-3);
     }
     assert_eq!(d.unexplained.len(), 5, "{:?}", d.unexplained);
-    assert!(d.family_hints.iter().any(|h| h.contains("freq = \"7.5*f_r + k*f_r\"") && h.contains("k = [-2, 2]")), "{:?}", d.family_hints);
+    assert!(
+        d.family_hints
+            .iter()
+            .any(|h| h.contains("freq = \"7.5*f_r + k*f_r\"") && h.contains("k = [-2, 2]")),
+        "{:?}",
+        d.family_hints
+    );
 
     // the model file with the family (as --model FILE), started from the nominal fit
     let mut m1 = parse_spec(&fspec, &cfg).unwrap();
-    let f1 = fit_samples(&mut m1, &y, fs, &FitOptions { from: Some(f0.result.params.clone()), ..Default::default() });
-    eprintln!("with family: rel {:.4e} (noise {:.4e}), before {:.4e}", f1.result.rel_error, noise_rel, f0.result.rel_error);
+    let f1 = fit_samples(
+        &mut m1,
+        &y,
+        fs,
+        &FitOptions {
+            from: Some(f0.result.params.clone()),
+            ..Default::default()
+        },
+    );
+    eprintln!(
+        "with family: rel {:.4e} (noise {:.4e}), before {:.4e}",
+        f1.result.rel_error, noise_rel, f0.result.rel_error
+    );
     assert!(f1.result.rel_error <= 1.5 * noise_rel);
-    assert!((f1.result.params["extra_a3"] - 600.0).abs() < 30.0, "{}", f1.result.params["extra_a3"]);
+    assert!(
+        (f1.result.params["extra_a3"] - 600.0).abs() < 30.0,
+        "{}",
+        f1.result.params["extra_a3"]
+    );
     // `--add` onto a model file
     let s2 = add_effect(&fspec, "mesh_am");
     assert!(parse_spec(&s2, &cfg).unwrap().has("mesh_am"));
@@ -70,7 +102,12 @@ fn custom_family_unexplained_then_fitted() {
 
 #[test]
 fn line_family_jacobian() {
-    let cfg = ModelConfig { nl: 2, m: 2, teeth: 9, m_high: 3 };
+    let cfg = ModelConfig {
+        nl: 2,
+        m: 2,
+        teeth: 9,
+        m_high: 3,
+    };
     let dir = tempfile::tempdir().unwrap();
     let file = dir.path().join("m.toml");
     std::fs::write(&file, "effects = [\"rotation\", \"speed_drift\"]\n[[family]]\nname = \"f\"\nfreq = \"m*f_z + k*f_r/3\"\nm = [1, 2]\nk = [-1, 1]\n").unwrap();
@@ -93,7 +130,11 @@ fn line_family_jacobian() {
     let mut jac = JacBlock::new(model.n_params(), len);
     model.jacobian_block(&x, &b, &st, &mut jac);
     for (j, p) in model.params.specs.iter().enumerate() {
-        let rel = if p.name == "f_r" || p.name == "drift" { 1e-8 } else { 1e-4 };
+        let rel = if p.name == "f_r" || p.name == "drift" {
+            1e-8
+        } else {
+            1e-4
+        };
         let h = rel * x[j].abs().max(0.1);
         let eval = |v: f64| {
             let mut xx = x.clone();
@@ -104,10 +145,18 @@ fn line_family_jacobian() {
             s.y[..len].to_vec()
         };
         let (a, bm) = (eval(x[j] + h), eval(x[j] - h));
-        let scale = jac.cols[j][..len].iter().map(|v| v.abs()).fold(1e-9, f64::max);
+        let scale = jac.cols[j][..len]
+            .iter()
+            .map(|v| v.abs())
+            .fold(1e-9, f64::max);
         for i in 0..len {
             let fd = (a[i] - bm[i]) / (2.0 * h);
-            assert!((fd - jac.cols[j][i]).abs() <= 1e-4 * scale + 1e-6, "{}: sample {i}: fd {fd} vs {}", p.name, jac.cols[j][i]);
+            assert!(
+                (fd - jac.cols[j][i]).abs() <= 1e-4 * scale + 1e-6,
+                "{}: sample {i}: fd {fd} vs {}",
+                p.name,
+                jac.cols[j][i]
+            );
         }
     }
 }

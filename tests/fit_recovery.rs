@@ -117,8 +117,18 @@ fn random_parameter_draws_recovered() {
         let teeth: u32 = rng.gen_range(7..=15);
         // the 6th mesh order plus sidebands below 0.8 Nyquist
         let fs = (6.0 * teeth as f64 * f_r * 1.25 * 2.0 / 1000.0).ceil() * 1000.0;
-        let cfg = ModelConfig { teeth, ..Default::default() };
-        let effects = ["rotation", "mesh", "mesh_am", "mesh_fm", "breakage_shift", "breakage_pulse"];
+        let cfg = ModelConfig {
+            teeth,
+            ..Default::default()
+        };
+        let effects = [
+            "rotation",
+            "mesh",
+            "mesh_am",
+            "mesh_fm",
+            "breakage_shift",
+            "breakage_pulse",
+        ];
         let model = Model::new(&effects, cfg.clone()).unwrap();
         let mut x = model.defaults();
         let mut truth = BTreeMap::new();
@@ -138,17 +148,41 @@ fn random_parameter_draws_recovered() {
             truth.insert(format!("zeta{m}"), rng.gen_range(-3.0..3.0));
             truth.insert(format!("am{m}"), a * rng.gen_range(0.02..0.12));
             truth.insert(format!("beta{m}"), rng.gen_range(0.0..0.08));
-            truth.insert(format!("k_km{m}"), a * rng.gen_range(0.05..0.15) / truth["k_m"]);
+            truth.insert(
+                format!("k_km{m}"),
+                a * rng.gen_range(0.05..0.15) / truth["k_m"],
+            );
         }
         model.params.set_from_public(&mut x, &truth);
         let secs = 20.0;
-        let y = synthesize(&model, &x, fs, (secs * fs) as usize, RIG_NOISE_PA, 100 + draw);
+        let y = synthesize(
+            &model,
+            &x,
+            fs,
+            (secs * fs) as usize,
+            RIG_NOISE_PA,
+            100 + draw,
+        );
         let mut fm = Model::new(&effects, cfg).unwrap();
         let hint = if draw % 2 == 0 { 1.015 } else { 0.985 };
-        let fit = fit_samples(&mut fm, &y, fs, &FitOptions { f_r_hint: f_r * hint, ..Default::default() });
+        let fit = fit_samples(
+            &mut fm,
+            &y,
+            fs,
+            &FitOptions {
+                f_r_hint: f_r * hint,
+                ..Default::default()
+            },
+        );
         let mut xc = x.clone();
         model.canonicalize(&mut xc);
-        let c = Case { truth: model.params.to_public_map(&xc), fit };
-        assert_recovered(&c, &format!("draw {draw}: f_r {f_r:.3} Hz, z {teeth}, fs {fs} Hz"));
+        let c = Case {
+            truth: model.params.to_public_map(&xc),
+            fit,
+        };
+        assert_recovered(
+            &c,
+            &format!("draw {draw}: f_r {f_r:.3} Hz, z {teeth}, fs {fs} Hz"),
+        );
     }
 }

@@ -3,11 +3,18 @@ use pulsefit::physics::*;
 use std::f64::consts::PI;
 
 fn spec() -> PumpSpec {
-    PumpSpec::load(concat!(env!("CARGO_MANIFEST_DIR"), "/data/pumps/cbw10.toml")).unwrap()
+    PumpSpec::load(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/data/pumps/cbw10.toml"
+    ))
+    .unwrap()
 }
 
 fn opts(duration: f64) -> SimOptions {
-    SimOptions { duration, ..SimOptions::default() }
+    SimOptions {
+        duration,
+        ..SimOptions::default()
+    }
 }
 
 #[test]
@@ -16,7 +23,11 @@ fn mass_balance_and_mean_pressure() {
     let r = simulate(&s, &opts(2.0)).unwrap();
     // delivered flow computed independently from the pressure samples through the orifice law
     let k = r.orifice_k;
-    let q_samples = r.pressure_clean.iter().map(|p| k * (p - s.circuit.tank_pressure).sqrt()).sum::<f64>()
+    let q_samples = r
+        .pressure_clean
+        .iter()
+        .map(|p| k * (p - s.circuit.tank_pressure).sqrt())
+        .sum::<f64>()
         / r.pressure_clean.len() as f64;
     let expect = displacement(&s) * s.f_r() - r.leakage_mean;
     let rel = (q_samples / expect - 1.0).abs();
@@ -28,9 +39,15 @@ fn mass_balance_and_mean_pressure() {
     );
     assert!(rel < 1e-3);
     assert!((r.q_kinematic_mean / r.ideal_flow - 1.0).abs() < 1e-6);
-    assert!(((r.mean_flow + r.leakage_mean + r.storage_flow) / r.q_kinematic_mean - 1.0).abs() < 1e-9);
+    assert!(
+        ((r.mean_flow + r.leakage_mean + r.storage_flow) / r.q_kinematic_mean - 1.0).abs() < 1e-9
+    );
     // (d) mean pressure at the operating point
-    assert!((r.mean_pressure / 0.5e6 - 1.0).abs() < 0.02, "mean pressure {}", r.mean_pressure);
+    assert!(
+        (r.mean_pressure / 0.5e6 - 1.0).abs() < 0.02,
+        "mean pressure {}",
+        r.mean_pressure
+    );
     assert!(r.max_lambda_h < 0.5);
 }
 
@@ -53,7 +70,10 @@ fn leakage_grows_as_d_cubed() {
     // depends on the clearance is (a(d) - a(0)) dp; the Couette part c(d) - c(0) is the dp = 0
     // leakage (Eq. 5's b_f w r_m d/2 term, linear in d).
     let q = |dp: f64, d: f64| mean_leakage(&s, dp, d);
-    let pois: Vec<f64> = ds.iter().map(|&d| (q(dp, d) - q(0.0, d)) - (q(dp, 1e-9) - q(0.0, 1e-9))).collect();
+    let pois: Vec<f64> = ds
+        .iter()
+        .map(|&d| (q(dp, d) - q(0.0, d)) - (q(dp, 1e-9) - q(0.0, 1e-9)))
+        .collect();
     let couette: Vec<f64> = ds.iter().map(|&d| q(0.0, d) - q(0.0, 1e-9)).collect();
     let total: Vec<f64> = pois.iter().zip(&couette).map(|(a, b)| a + b).collect();
     for ((d, p), c) in ds.iter().zip(&pois).zip(&couette) {
@@ -66,8 +86,23 @@ fn leakage_grows_as_d_cubed() {
     // documented: with Eq. 5's Couette term the clearance leakage at 0.5 MPa is far from cubic
     assert!(sl_total < 2.5);
     // the simulator's Eq. 3 radial part, normalised by its mean dp, is exactly cubic
-    let rs: Vec<SimResult> = [10e-6, 31.6e-6, 100e-6].iter().map(|&d| simulate(&s, &SimOptions { d_gap: Some(d), ..opts(0.4) }).unwrap()).collect();
-    let g: Vec<f64> = rs.iter().map(|r| r.leakage_radial_mean / (r.mean_pressure - s.circuit.inlet_pressure)).collect();
+    let rs: Vec<SimResult> = [10e-6, 31.6e-6, 100e-6]
+        .iter()
+        .map(|&d| {
+            simulate(
+                &s,
+                &SimOptions {
+                    d_gap: Some(d),
+                    ..opts(0.4)
+                },
+            )
+            .unwrap()
+        })
+        .collect();
+    let g: Vec<f64> = rs
+        .iter()
+        .map(|r| r.leakage_radial_mean / (r.mean_pressure - s.circuit.inlet_pressure))
+        .collect();
     let sl2 = slope(&[10e-6, 31.6e-6, 100e-6], &g);
     println!("simulated radial conductance slope {sl2:.5}; mean p at 10/31.6/100 um: {:.0} {:.0} {:.0} Pa",
         rs[0].mean_pressure, rs[1].mean_pressure, rs[2].mean_pressure);
@@ -79,7 +114,15 @@ fn convergence_of_the_first_mesh_harmonic() {
     let s = spec();
     for br in [0.0, 0.5] {
         let amp = |sub: usize| {
-            let r = simulate(&s, &SimOptions { substeps: sub, breakage: br, ..opts(1.0) }).unwrap();
+            let r = simulate(
+                &s,
+                &SimOptions {
+                    substeps: sub,
+                    breakage: br,
+                    ..opts(1.0)
+                },
+            )
+            .unwrap();
             tone_amplitude(&r.pressure_clean, r.fs, r.f_z)
         };
         let (a4, a8, a16) = (amp(4), amp(8), amp(16));
@@ -97,10 +140,22 @@ fn breakage_adds_once_per_revolution_lines() {
     let sev = [0.0, 0.5, 0.7, 0.9];
     let mut prev: Option<[f64; 3]> = None;
     for &b in &sev {
-        let r = simulate(&s, &SimOptions { breakage: b, broken_tooth: 3, ..opts(2.0) }).unwrap();
+        let r = simulate(
+            &s,
+            &SimOptions {
+                breakage: b,
+                broken_tooth: 3,
+                ..opts(2.0)
+            },
+        )
+        .unwrap();
         let (fr, fz) = (r.f_r, r.f_z);
         let x = &r.pressure_clean;
-        let a = [tone_amplitude(x, r.fs, fr), tone_amplitude(x, r.fs, fz - fr), tone_amplitude(x, r.fs, fz + fr)];
+        let a = [
+            tone_amplitude(x, r.fs, fr),
+            tone_amplitude(x, r.fs, fz - fr),
+            tone_amplitude(x, r.fs, fz + fr),
+        ];
         let a1 = tone_amplitude(x, r.fs, fz);
         let a2fr = tone_amplitude(x, r.fs, 2.0 * fr);
         println!(
@@ -109,7 +164,12 @@ fn breakage_adds_once_per_revolution_lines() {
         );
         if let Some(p) = prev {
             for i in 0..3 {
-                assert!(a[i] > p[i], "line {i} not growing at breakage {b}: {} <= {}", a[i], p[i]);
+                assert!(
+                    a[i] > p[i],
+                    "line {i} not growing at breakage {b}: {} <= {}",
+                    a[i],
+                    p[i]
+                );
             }
         }
         prev = Some(a);
@@ -132,14 +192,24 @@ fn hann_amp(x: &[f64], fs: f64, f: f64) -> f64 {
 #[test]
 fn broken_tooth_does_not_shift_the_mesh_frequency() {
     let s = spec();
-    let r = simulate(&s, &SimOptions { breakage: 0.7, broken_tooth: 3, ..opts(4.0) }).unwrap();
+    let r = simulate(
+        &s,
+        &SimOptions {
+            breakage: 0.7,
+            broken_tooth: 3,
+            ..opts(4.0)
+        },
+    )
+    .unwrap();
     let (fr, fz) = (r.f_r, r.f_z);
     let x = &r.pressure_clean;
     // over 70 revolutions (k + 1/2) f_r is orthogonal to every k f_r line
     let on = tone_amplitude(x, r.fs, fz);
     let off = tone_amplitude(x, r.fs, fz + 0.5 * fr);
     let off2 = tone_amplitude(x, r.fs, 2.0 * fz - 0.5 * fr);
-    println!("A(f_z) = {on:.2} Pa, A(f_z + f_r/2) = {off:.3e} Pa, A(2 f_z - f_r/2) = {off2:.3e} Pa");
+    println!(
+        "A(f_z) = {on:.2} Pa, A(f_z + f_r/2) = {off:.3e} Pa, A(2 f_z - f_r/2) = {off2:.3e} Pa"
+    );
     assert!(off / on < 1e-4 && off2 / on < 1e-4);
     // peak search around m f_z (Hann window, 0.005 Hz grid): the apparent sqrt(K_m) is 0
     for m in 1..=3 {
@@ -153,7 +223,11 @@ fn broken_tooth_does_not_shift_the_mesh_frequency() {
             }
             f += 0.005;
         }
-        println!("order {m}: peak at {:.4} Hz, m f_z = {f0:.4} Hz, offset {:+.4} Hz", best.1, best.1 - f0);
+        println!(
+            "order {m}: peak at {:.4} Hz, m f_z = {f0:.4} Hz, offset {:+.4} Hz",
+            best.1,
+            best.1 - f0
+        );
         assert!((best.1 - f0).abs() < 0.006);
     }
 }
@@ -163,9 +237,22 @@ fn mesh_harmonics_versus_side_clearance() {
     let s = spec();
     let d_ref = s.clearance.d_gap;
     let ds = [15e-6, 40e-6, 60e-6, 80e-6];
-    let pts = clearance_gain_curve(&s, &SimOptions { duration: 2.0, ..SimOptions::default() }, &ds, 3).unwrap();
+    let pts = clearance_gain_curve(
+        &s,
+        &SimOptions {
+            duration: 2.0,
+            ..SimOptions::default()
+        },
+        &ds,
+        3,
+    )
+    .unwrap();
     let r0 = simulate(&s, &opts(2.0)).unwrap();
-    println!("d_ref = 25 um: mean p {:.0} Pa, A(f_z) {:.2} Pa", r0.mean_pressure, tone_amplitude(&r0.pressure_clean, r0.fs, r0.f_z));
+    println!(
+        "d_ref = 25 um: mean p {:.0} Pa, A(f_z) {:.2} Pa",
+        r0.mean_pressure,
+        tone_amplitude(&r0.pressure_clean, r0.fs, r0.f_z)
+    );
     for p in &pts {
         let x = (p.d_gap / d_ref).powi(3) - 1.0;
         println!(
@@ -175,7 +262,10 @@ fn mesh_harmonics_versus_side_clearance() {
         );
     }
     for m in 1..=3 {
-        println!("least-squares kappa, order {m}: {:+.4e}", fit_kappa(&pts, d_ref, m));
+        println!(
+            "least-squares kappa, order {m}: {:+.4e}",
+            fit_kappa(&pts, d_ref, m)
+        );
     }
     // more clearance: lower mean pressure and smaller first mesh harmonic
     for w in pts.windows(2) {
@@ -207,12 +297,18 @@ fn breakage_severity_table() {
         })
         .collect();
     let leak_regime: Vec<f64> = rows.iter().filter(|r| r.0 <= 0.3).map(|r| r.1[0]).collect();
-    let (mx, mn) = leak_regime.iter().fold((f64::MIN, f64::MAX), |(a, b), &v| (a.max(v), b.min(v)));
+    let (mx, mn) = leak_regime
+        .iter()
+        .fold((f64::MIN, f64::MAX), |(a, b), &v| (a.max(v), b.min(v)));
     assert!(mx / mn < 1.06, "leakage regime not saturated: {mn}..{mx}");
     let kin: Vec<&(f64, [f64; 4])> = rows.iter().filter(|r| r.0 >= 0.5).collect();
     for w in kin.windows(2) {
         for i in [0, 1, 3] {
-            assert!(w[1].1[i] > w[0].1[i], "kinematic regime line {i} not growing at {}", w[1].0);
+            assert!(
+                w[1].1[i] > w[0].1[i],
+                "kinematic regime line {i} not growing at {}",
+                w[1].0
+            );
         }
     }
 }

@@ -1,7 +1,11 @@
 use pulsefit::physics::*;
 
 fn spec() -> PumpSpec {
-    PumpSpec::load(concat!(env!("CARGO_MANIFEST_DIR"), "/data/pumps/cbw10.toml")).expect("shipped pump loads")
+    PumpSpec::load(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/data/pumps/cbw10.toml"
+    ))
+    .expect("shipped pump loads")
 }
 
 #[test]
@@ -26,19 +30,34 @@ fn shipped_pump_geometry_and_orifice() {
     );
     assert!((d * 1e6 - 9.88).abs() < 0.02);
     assert!(g.contact_ratio > 1.2 && g.contact_ratio < 1.5);
-    assert!((s.circuit.orifice_area / a - 1.0).abs() < 0.01, "orifice_area in the file is stale");
+    assert!(
+        (s.circuit.orifice_area / a - 1.0).abs() < 0.01,
+        "orifice_area in the file is stale"
+    );
 }
 
 #[test]
 fn validation_errors_are_one_line() {
-    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/data/pumps/cbw10.toml")).unwrap();
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/data/pumps/cbw10.toml"
+    ))
+    .unwrap();
     let cases = [
         ("teeth = 10", "teeth = 3", "gear.teeth"),
         ("d_gap = 25.0e-6", "d_gap = -1.0", "clearance.d_gap"),
         ("seal_end_deg = 300.0", "seal_end_deg = 90.0", "casing"),
         ("dedendum_coeff = 1.25", "dedendum_coeff = 0.9", "dedendum"),
-        ("centre_distance = 30.0e-3", "centre_distance = 40.0e-3", "centre_distance"),
-        ("bulk_modulus = 1.5e9", "bulk_modulus = 1.5e12", "oil.bulk_modulus"),
+        (
+            "centre_distance = 30.0e-3",
+            "centre_distance = 40.0e-3",
+            "centre_distance",
+        ),
+        (
+            "bulk_modulus = 1.5e9",
+            "bulk_modulus = 1.5e12",
+            "oil.bulk_modulus",
+        ),
         ("speed_rpm = 1050.0", "speed_rpm = 1050.0\nfoo = 1", "foo"),
     ];
     for (from, to, needle) in cases {

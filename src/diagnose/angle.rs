@@ -39,7 +39,11 @@ pub fn shaft_angle(model: &Model, x: &[f64], fs: f64, n: usize) -> ShaftAngle {
         }
         k += len;
     }
-    ShaftAngle { rot_cyc, theta, carrier_phase }
+    ShaftAngle {
+        rot_cyc,
+        theta,
+        carrier_phase,
+    }
 }
 
 /// Mean of `v` in `nbins` equal bins of the angle `cycles` (in revolutions, [0, 1)).
@@ -52,13 +56,18 @@ pub fn fold(v: &[f64], cycles: &[f64], nbins: usize) -> Vec<f64> {
         s[b] += x;
         c[b] += 1;
     }
-    s.iter().zip(&c).map(|(s, &c)| if c > 0 { s / c as f64 } else { f64::NAN }).collect()
+    s.iter()
+        .zip(&c)
+        .map(|(s, &c)| if c > 0 { s / c as f64 } else { f64::NAN })
+        .collect()
 }
 
 /// Full complex FFT of a real signal (length n, no padding: Parseval holds exactly).
 pub fn fft_real(r: &[f64]) -> Vec<Complex64> {
     let mut buf: Vec<Complex64> = r.iter().map(|&v| Complex64::new(v, 0.0)).collect();
-    FftPlanner::<f64>::new().plan_fft_forward(buf.len()).process(&mut buf);
+    FftPlanner::<f64>::new()
+        .plan_fft_forward(buf.len())
+        .process(&mut buf);
     buf
 }
 
@@ -66,7 +75,13 @@ pub fn fft_real(r: &[f64]) -> Vec<Complex64> {
 /// (length n), demodulated by the carrier phase `phase` (rad, one per sample):
 /// d(t) = 2 band⁺(t) e^{−iΦ(t)}. For r = E cos Φ + …, Re d ≈ E (in-phase envelope) and
 /// Im d ≈ E δΦ (phase modulation).
-pub fn demodulate(spec: &[Complex64], fs: f64, fc: f64, half: f64, phase: &[f64]) -> Vec<Complex64> {
+pub fn demodulate(
+    spec: &[Complex64],
+    fs: f64,
+    fc: f64,
+    half: f64,
+    phase: &[f64],
+) -> Vec<Complex64> {
     let n = spec.len();
     let df = fs / n as f64;
     let lo = ((fc - half) / df).ceil().max(1.0) as usize;
@@ -75,7 +90,9 @@ pub fn demodulate(spec: &[Complex64], fs: f64, fc: f64, half: f64, phase: &[f64]
     if lo <= hi {
         buf[lo..=hi].copy_from_slice(&spec[lo..=hi]);
     }
-    FftPlanner::<f64>::new().plan_fft_inverse(n).process(&mut buf);
+    FftPlanner::<f64>::new()
+        .plan_fft_inverse(n)
+        .process(&mut buf);
     let sc = 2.0 / n as f64;
     buf.iter()
         .zip(phase)

@@ -65,9 +65,17 @@ pub fn find_peaks(
         // log-parabolic interpolation of the Hann peak
         let (a, b, c) = (p[i - 1].max(1e-300).ln(), v.ln(), p[i + 1].max(1e-300).ln());
         let den = a - 2.0 * b + c;
-        let d = if den.abs() > 0.0 { (0.5 * (a - c) / den).clamp(-0.5, 0.5) } else { 0.0 };
+        let d = if den.abs() > 0.0 {
+            (0.5 * (a - c) / den).clamp(-0.5, 0.5)
+        } else {
+            0.0
+        };
         let amp = spec.amp[i] / hann_response(d);
-        peaks.push(Peak { freq: (i as f64 + d) * spec.df, amplitude: amp, power_ratio: v / noise });
+        peaks.push(Peak {
+            freq: (i as f64 + d) * spec.df,
+            amplitude: amp,
+            power_ratio: v / noise,
+        });
     }
     peaks.sort_by(|a, b| b.power_ratio.total_cmp(&a.power_ratio));
     peaks.truncate(max_lines);
@@ -109,19 +117,47 @@ pub fn name_line(f: f64, f_r: f64, f_mesh: f64, z: u32, tol: f64) -> LineName {
                 k if k > 0 => format!("{m} f_z + {k} f_r"),
                 k => format!("{m} f_z - {} f_r", -k),
             };
-            return LineName { name, kind: "mesh".into(), n: None, m: Some(m), k: Some(k) };
+            return LineName {
+                name,
+                kind: "mesh".into(),
+                n: None,
+                m: Some(m),
+                k: Some(k),
+            };
         }
     }
     let n = (f / f_r).round() as i64;
     if n >= 1 && (f - n as f64 * f_r).abs() <= tol {
-        return LineName { name: format!("{n} f_r"), kind: "rotational".into(), n: Some(n), m: None, k: None };
+        return LineName {
+            name: format!("{n} f_r"),
+            kind: "rotational".into(),
+            n: Some(n),
+            m: None,
+            k: None,
+        };
     }
     if m >= 1 && (f - m as f64 * f_mesh).abs() < 0.5 * f_r {
         let d = f - m as f64 * f_mesh;
-        let name = if d >= 0.0 { format!("{m} f_z + {d:.3} Hz") } else { format!("{m} f_z - {:.3} Hz", -d) };
-        return LineName { name, kind: "shifted_mesh".into(), n: None, m: Some(m), k: None };
+        let name = if d >= 0.0 {
+            format!("{m} f_z + {d:.3} Hz")
+        } else {
+            format!("{m} f_z - {:.3} Hz", -d)
+        };
+        return LineName {
+            name,
+            kind: "shifted_mesh".into(),
+            n: None,
+            m: Some(m),
+            k: None,
+        };
     }
-    LineName { name: format!("{} f_r", fmt_order(f / f_r, tol / f_r)), kind: "fractional".into(), n: None, m: None, k: None }
+    LineName {
+        name: format!("{} f_r", fmt_order(f / f_r, tol / f_r)),
+        kind: "fractional".into(),
+        n: None,
+        m: None,
+        k: None,
+    }
 }
 
 /// An order of f_r as a short decimal: simple fractions p/q (q ≤ 6) within `tol` exactly.

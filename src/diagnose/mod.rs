@@ -28,8 +28,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::fit::driver::{fit_samples, FitOptions, FitOutcome, FitResult};
 use crate::fit::problem::RecordProblem;
-use crate::model::spec::{add_effect, parse_spec};
 use crate::model::effects::SignatureKind;
+use crate::model::spec::{add_effect, parse_spec};
 use crate::model::{effect_by_name, Model, ModelConfig, ModelError, SignatureFamily, CATALOG};
 use crate::spectrum::{amplitude_spectrum, refine_line, Window};
 
@@ -62,7 +62,11 @@ impl Default for DiagnoseOptions {
             threshold: 6.0,
             max_candidates: 4,
             // refits start at the current fit: short windows, fewer iterations
-            fit: FitOptions { windows: vec![], max_iter: 60, ..FitOptions::default() },
+            fit: FitOptions {
+                windows: vec![],
+                max_iter: 60,
+                ..FitOptions::default()
+            },
             fmax: None,
             max_lines: 1500,
             max_unexplained: 50,
@@ -209,7 +213,10 @@ pub fn signature_freqs(sigs: &[SignatureFamily], f_r: f64, f_mesh: f64, fmax: f6
 fn matches_lines(s: &SignatureFamily, f: f64, f_r: f64, f_mesh: f64, tol: f64) -> bool {
     for m in s.m_lo.max(0)..=s.m_hi {
         let k = ((f - m as f64 * f_mesh) / f_r).round();
-        if k >= s.k_lo as f64 && k <= s.k_hi as f64 && (f - m as f64 * f_mesh - k * f_r).abs() <= tol {
+        if k >= s.k_lo as f64
+            && k <= s.k_hi as f64
+            && (f - m as f64 * f_mesh - k * f_r).abs() <= tol
+        {
             return true;
         }
     }
@@ -217,7 +224,9 @@ fn matches_lines(s: &SignatureFamily, f: f64, f_r: f64, f_mesh: f64, tol: f64) -
 }
 
 fn sig_phrase(s: &[SignatureFamily]) -> String {
-    let Some(s) = s.first() else { return "lines".into() };
+    let Some(s) = s.first() else {
+        return "lines".into();
+    };
     match s.kind {
         SignatureKind::Lines if s.m_hi == 0 => "n f_r".into(),
         SignatureKind::Lines if s.k_lo == 0 && s.k_hi == 0 => "m f_z".into(),
@@ -273,7 +282,15 @@ pub fn diagnose(
     let model_lines = signature_freqs(&model_sigs, f_r, f_mesh, fmax);
     let tol = (2.0 / t_rec).max(1e-6 * f_r);
     let excl_hw = (4.0 / t_rec).min(0.25 * f_r);
-    let (_spec, floor, thr, peaks) = find_peaks(&res, fs, opts.threshold, &model_lines, excl_hw, fmax, opts.max_lines);
+    let (_spec, floor, thr, peaks) = find_peaks(
+        &res,
+        fs,
+        opts.threshold,
+        &model_lines,
+        excl_hw,
+        fmax,
+        opts.max_lines,
+    );
     let noise_rel = floor.variance * n as f64 / var_y;
 
     // 2. names and signature matches
@@ -281,7 +298,9 @@ pub fn diagnose(
         .iter()
         .filter(|e| !model.has(e))
         .filter(|e| {
-            let Some(eff) = effect_by_name(e, cfg) else { return false };
+            let Some(eff) = effect_by_name(e, cfg) else {
+                return false;
+            };
             if eff.needs_mesh() && !has_mesh {
                 return false;
             }
@@ -293,13 +312,22 @@ pub fn diagnose(
         })
         .map(|e| e.to_string())
         .collect();
-    let cand_sigs: Vec<Vec<SignatureFamily>> =
-        cands.iter().map(|e| effect_by_name(e, cfg).map(|x| x.signature(cfg)).unwrap_or_default()).collect();
+    let cand_sigs: Vec<Vec<SignatureFamily>> = cands
+        .iter()
+        .map(|e| {
+            effect_by_name(e, cfg)
+                .map(|x| x.signature(cfg))
+                .unwrap_or_default()
+        })
+        .collect();
     let mut rlines = Vec::new();
     for p in &peaks {
         let nm = name_line(p.freq, f_r, f_mesh, z, tol);
         let at_model = model_lines.iter().any(|&f| (f - p.freq).abs() <= tol);
-        let near_model = !at_model && model_lines.iter().any(|&f| (f - p.freq).abs() < 0.3 * f_r && (f - p.freq).abs() > tol);
+        let near_model = !at_model
+            && model_lines
+                .iter()
+                .any(|&f| (f - p.freq).abs() < 0.3 * f_r && (f - p.freq).abs() > tol);
         let mut matches = Vec::new();
         for (e, sigs) in cands.iter().zip(&cand_sigs) {
             let hit = sigs.iter().any(|s| match s.kind {
@@ -339,7 +367,10 @@ pub fn diagnose(
         .filter(|(e, _, c)| opts.try_all || *c > 0 || (e == "clearance_gain"))
         .collect();
     scored.sort_by(|a, b| b.1.total_cmp(&a.1));
-    scored.truncate(opts.max_candidates.max(if opts.try_all { cands.len() } else { 0 }));
+    scored.truncate(
+        opts.max_candidates
+            .max(if opts.try_all { cands.len() } else { 0 }),
+    );
 
     let mut tried: Vec<(Suggestion, FitResult, Vec<f64>)> = Vec::new();
     for (e, _, cnt) in &scored {
@@ -348,12 +379,25 @@ pub fn diagnose(
         let mut from = fit.result.params.clone();
         start_hints(e, &model, &x, &res, y, fs, f_mesh, &mut from);
         if std::env::var_os("PULSEFIT_DEBUG").is_some() {
-            let keys = ["theta_b", "kappa_b", "k_km1", "k_km2", "theta_rp", "kappa_rp", "a_rp", "drift"];
-            let h: Vec<String> = keys.iter().filter_map(|k| from.get(*k).map(|v| format!("{k}={v:.4}"))).collect();
+            let keys = [
+                "theta_b", "kappa_b", "k_km1", "k_km2", "theta_rp", "kappa_rp", "a_rp", "drift",
+            ];
+            let h: Vec<String> = keys
+                .iter()
+                .filter_map(|k| from.get(*k).map(|v| format!("{k}={v:.4}")))
+                .collect();
             eprintln!("diagnose: {e} start {}", h.join(" "));
         }
-        let mut o2 = FitOptions { from: Some(from), progress: false, ..opts.fit.clone() };
-        if m2.params.index("phi").is_some() && model.params.index("phi").is_none() && !m2.has("mesh_am") && !m2.has("mesh_fm") {
+        let mut o2 = FitOptions {
+            from: Some(from),
+            progress: false,
+            ..opts.fit.clone()
+        };
+        if m2.params.index("phi").is_some()
+            && model.params.index("phi").is_none()
+            && !m2.has("mesh_am")
+            && !m2.has("mesh_fm")
+        {
             // φ only enters through θ − θ_b: exactly degenerate with θ_b, held at 0
             o2.hold.insert("phi".into(), 0.0);
         }
@@ -365,7 +409,11 @@ pub fn diagnose(
         for l in &rlines {
             let before = (l.amplitude_pa * l.amplitude_pa).max(l.snr * noise);
             let after = sp2.amp_at(l.freq_hz).powi(2);
-            expl.push(if after < thr || after <= 0.1 * before { 1.0 } else { 0.0 });
+            expl.push(if after < thr || after <= 0.1 * before {
+                1.0
+            } else {
+                0.0
+            });
         }
         let n_expl = expl.iter().filter(|v| **v > 0.0).count();
         let dbic = out.result.bic - bic0;
@@ -411,13 +459,21 @@ pub fn diagnose(
     let family_hints = family_hints(&rlines, tol / f_r);
     unexplained.truncate(opts.max_unexplained);
 
-    let suggestions: Vec<Suggestion> = tried.iter().filter(|t| t.0.delta_bic < 0.0).map(|t| t.0.clone()).collect();
+    let suggestions: Vec<Suggestion> = tried
+        .iter()
+        .filter(|t| t.0.delta_bic < 0.0)
+        .map(|t| t.0.clone())
+        .collect();
     let summary = if let Some(b) = suggestions.first() {
         format!(
             "missing: {} — explains {} lines at {}; error {} → {}",
             b.effect,
             b.lines_explained,
-            sig_phrase(&effect_by_name(&b.effect, cfg).map(|e| e.signature(cfg)).unwrap_or_default()),
+            sig_phrase(
+                &effect_by_name(&b.effect, cfg)
+                    .map(|e| e.signature(cfg))
+                    .unwrap_or_default()
+            ),
             pct(rel0),
             pct(b.rel_error_after)
         )
@@ -432,9 +488,14 @@ pub fn diagnose(
             pct(noise_rel)
         )
     } else {
-        format!("no missing effect: no residual line above the noise floor; error {} (noise floor {})", pct(rel0), pct(noise_rel))
+        format!(
+            "no missing effect: no residual line above the noise floor; error {} (noise floor {})",
+            pct(rel0),
+            pct(noise_rel)
+        )
     };
-    let (tried_s, refits): (Vec<Suggestion>, Vec<FitResult>) = tried.into_iter().map(|t| (t.0, t.1)).unzip();
+    let (tried_s, refits): (Vec<Suggestion>, Vec<FitResult>) =
+        tried.into_iter().map(|t| (t.0, t.1)).unzip();
     Ok(Diagnosis {
         record: opts.record.clone(),
         model: model.effect_names(),
@@ -486,7 +547,13 @@ fn start_hints(
                 if ph.is_empty() || m as f64 * f_mesh + 0.5 * model.f_z(x) > 0.5 * fs {
                     continue;
                 }
-                let d = angle::demodulate(&spec, fs, m as f64 * f_mesh, 0.45 * model.f_z(x).max(f_r), ph);
+                let d = angle::demodulate(
+                    &spec,
+                    fs,
+                    m as f64 * f_mesh,
+                    0.45 * model.f_z(x).max(f_r),
+                    ph,
+                );
                 let re: Vec<f64> = d.iter().map(|c| c.re).collect();
                 // fold on θ = 2π rot_cyc + φ (the angle θ_b is defined on)
                 let cyc: Vec<f64> = sa.theta.iter().map(|t| (t / TAU).rem_euclid(1.0)).collect();
@@ -502,7 +569,10 @@ fn start_hints(
                     from.insert("kappa_b".into(), kappa);
                     let (mean, _) = crate::model::effects::pulse_mean(kappa);
                     let shape: Vec<f64> = (0..NB)
-                        .map(|i| (kappa * ((TAU * (i as f64 + 0.5) / NB as f64 - ang).cos() - 1.0)).exp() - mean)
+                        .map(|i| {
+                            (kappa * ((TAU * (i as f64 + 0.5) / NB as f64 - ang).cos() - 1.0)).exp()
+                                - mean
+                        })
                         .collect();
                     let ss: f64 = shape.iter().map(|v| v * v).sum();
                     let k_m = model
@@ -512,7 +582,12 @@ fn start_hints(
                         .filter(|v| *v > 0.0)
                         .unwrap_or(1.0);
                     for (m, f) in &folds {
-                        let proj: f64 = f.iter().zip(&shape).map(|(a, b)| if a.is_finite() { a * b } else { 0.0 }).sum::<f64>() / ss;
+                        let proj: f64 = f
+                            .iter()
+                            .zip(&shape)
+                            .map(|(a, b)| if a.is_finite() { a * b } else { 0.0 })
+                            .sum::<f64>()
+                            / ss;
                         from.insert(format!("k_km{m}"), proj / k_m);
                     }
                 }
@@ -558,21 +633,33 @@ fn start_hints(
 
 fn energy(v: &[f64]) -> f64 {
     let m = v.iter().filter(|x| x.is_finite()).sum::<f64>() / v.len().max(1) as f64;
-    v.iter().filter(|x| x.is_finite()).map(|x| (x - m) * (x - m)).sum()
+    v.iter()
+        .filter(|x| x.is_finite())
+        .map(|x| (x - m) * (x - m))
+        .sum()
 }
 
 /// From a folded curve (NB bins over one revolution): the angle of its largest deviation
 /// (rad, bin centre), the signed deviation, and a von Mises width κ from its half width.
 fn pulse_from_fold(f: &[f64]) -> Option<(f64, f64, f64)> {
     let nb = f.len();
-    let vals: Vec<f64> = f.iter().map(|v| if v.is_finite() { *v } else { 0.0 }).collect();
+    let vals: Vec<f64> = f
+        .iter()
+        .map(|v| if v.is_finite() { *v } else { 0.0 })
+        .collect();
     let mean = vals.iter().sum::<f64>() / nb as f64;
     let d: Vec<f64> = vals.iter().map(|v| v - mean).collect();
-    let (imax, &vmax) = d.iter().enumerate().max_by(|a, b| a.1.abs().total_cmp(&b.1.abs()))?;
+    let (imax, &vmax) = d
+        .iter()
+        .enumerate()
+        .max_by(|a, b| a.1.abs().total_cmp(&b.1.abs()))?;
     if vmax == 0.0 {
         return None;
     }
-    let base = d.iter().map(|v| v * vmax.signum()).fold(f64::INFINITY, f64::min);
+    let base = d
+        .iter()
+        .map(|v| v * vmax.signum())
+        .fold(f64::INFINITY, f64::min);
     let half = 0.5 * (vmax.abs() + base);
     let mut w = 0usize;
     while w < nb / 2 && d[(imax + w) % nb] * vmax.signum() > half {
@@ -592,9 +679,15 @@ fn pulse_from_fold(f: &[f64]) -> Option<(f64, f64, f64)> {
 /// orders of f_r.
 fn family_hints(lines: &[ResidualLine], tol_order: f64) -> Vec<String> {
     let mut groups: Vec<(f64, Vec<f64>)> = Vec::new();
-    for l in lines.iter().filter(|l| l.explained_by.is_none() && l.kind == "fractional") {
+    for l in lines
+        .iter()
+        .filter(|l| l.explained_by.is_none() && l.kind == "fractional")
+    {
         let fr = l.order_fr - l.order_fr.floor();
-        match groups.iter_mut().find(|g| ((g.0 - fr + 0.5).rem_euclid(1.0) - 0.5).abs() < 0.02_f64.max(tol_order)) {
+        match groups
+            .iter_mut()
+            .find(|g| ((g.0 - fr + 0.5).rem_euclid(1.0) - 0.5).abs() < 0.02_f64.max(tol_order))
+        {
             Some(g) => g.1.push(l.order_fr),
             None => groups.push((fr, vec![l.order_fr])),
         }

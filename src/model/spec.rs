@@ -47,7 +47,11 @@ fn is_path(item: &str) -> bool {
 /// Split a spec into its effects and families (reads model files).
 pub fn spec_parts(spec: &str) -> Result<SpecParts, ModelError> {
     let mut out = SpecParts::default();
-    let items: Vec<&str> = spec.split(',').map(|s| s.trim()).filter(|s| !s.is_empty()).collect();
+    let items: Vec<&str> = spec
+        .split(',')
+        .map(|s| s.trim())
+        .filter(|s| !s.is_empty())
+        .collect();
     if items.is_empty() {
         return Err(ModelError::Bad("empty model spec".into()));
     }
@@ -55,7 +59,8 @@ pub fn spec_parts(spec: &str) -> Result<SpecParts, ModelError> {
         if is_path(item) {
             let text = std::fs::read_to_string(item)
                 .map_err(|e| ModelError::Bad(format!("model file {item}: {e}")))?;
-            let p = parse_model_file(&text).map_err(|e| ModelError::Bad(format!("model file {item}: {e}")))?;
+            let p = parse_model_file(&text)
+                .map_err(|e| ModelError::Bad(format!("model file {item}: {e}")))?;
             out.effects.extend(p.effects);
             out.families.extend(p.families);
         } else {
@@ -72,19 +77,31 @@ pub fn parse_model_file(text: &str) -> Result<SpecParts, String> {
     let mut out = SpecParts::default();
     for (k, _) in t {
         if k != "effects" && k != "family" {
-            return Err(format!("unknown key '{k}' (expected 'effects' and [[family]] tables)"));
+            return Err(format!(
+                "unknown key '{k}' (expected 'effects' and [[family]] tables)"
+            ));
         }
     }
     if let Some(e) = t.get("effects") {
-        let arr = e.as_array().ok_or("'effects' must be an array of effect names")?;
+        let arr = e
+            .as_array()
+            .ok_or("'effects' must be an array of effect names")?;
         for x in arr {
-            out.effects.push(x.as_str().ok_or("'effects' must be an array of effect names")?.to_string());
+            out.effects.push(
+                x.as_str()
+                    .ok_or("'effects' must be an array of effect names")?
+                    .to_string(),
+            );
         }
     }
     if let Some(f) = t.get("family") {
-        let arr = f.as_array().ok_or("'family' must be an array of tables ([[family]])")?;
+        let arr = f
+            .as_array()
+            .ok_or("'family' must be an array of tables ([[family]])")?;
         for (i, fam) in arr.iter().enumerate() {
-            let ft = fam.as_table().ok_or("'family' must be an array of tables ([[family]])")?;
+            let ft = fam
+                .as_table()
+                .ok_or("'family' must be an array of tables ([[family]])")?;
             let name = ft
                 .get("name")
                 .and_then(|v| v.as_str())
@@ -93,23 +110,32 @@ pub fn parse_model_file(text: &str) -> Result<SpecParts, String> {
             let freq = ft
                 .get("freq")
                 .and_then(|v| v.as_str())
-                .ok_or(format!("family '{name}': missing 'freq' (a formula in f_r, f_z and indices)"))?
+                .ok_or(format!(
+                    "family '{name}': missing 'freq' (a formula in f_r, f_z and indices)"
+                ))?
                 .to_string();
             let mut ranges = Vec::new();
             for (k, v) in ft {
                 if k == "name" || k == "freq" {
                     continue;
                 }
-                let bad = || format!("family '{name}': index '{k}' must be [lo, hi] (integers) or one integer");
+                let bad = || {
+                    format!(
+                        "family '{name}': index '{k}' must be [lo, hi] (integers) or one integer"
+                    )
+                };
                 let (lo, hi) = match v {
                     toml::Value::Integer(n) => (*n, *n),
-                    toml::Value::Array(a) if a.len() == 2 => {
-                        (a[0].as_integer().ok_or_else(bad)?, a[1].as_integer().ok_or_else(bad)?)
-                    }
+                    toml::Value::Array(a) if a.len() == 2 => (
+                        a[0].as_integer().ok_or_else(bad)?,
+                        a[1].as_integer().ok_or_else(bad)?,
+                    ),
                     _ => return Err(bad()),
                 };
                 if hi < lo {
-                    return Err(format!("family '{name}': index '{k}' range [{lo}, {hi}] is empty"));
+                    return Err(format!(
+                        "family '{name}': index '{k}' range [{lo}, {hi}] is empty"
+                    ));
                 }
                 if hi - lo > 10_000 {
                     return Err(format!("family '{name}': index '{k}' range too large"));
@@ -153,16 +179,24 @@ pub fn build_model(parts: &SpecParts, cfg: &ModelConfig) -> Result<Model, ModelE
 pub fn build_family(f: &FamilyDef, cfg: &ModelConfig) -> Result<LineFamily, ModelError> {
     let bad = |m: String| ModelError::Bad(format!("family '{}': {m}", f.name));
     let ok_name = !f.name.is_empty()
-        && f.name.chars().next().is_some_and(|c| c.is_ascii_alphabetic())
-        && f.name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_');
+        && f.name
+            .chars()
+            .next()
+            .is_some_and(|c| c.is_ascii_alphabetic())
+        && f.name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '_');
     if !ok_name {
-        return Err(bad("name must be letters, digits and '_', starting with a letter".into()));
+        return Err(bad(
+            "name must be letters, digits and '_', starting with a letter".into(),
+        ));
     }
     if super::CATALOG.contains(&f.name.as_str()) {
         return Err(bad("name is a catalog effect".into()));
     }
     let index_names: Vec<String> = f.ranges.iter().map(|r| r.0.clone()).collect();
-    let formula = parse_formula(&f.freq, &index_names).map_err(|e| bad(format!("freq \"{}\": {e}", f.freq)))?;
+    let formula = parse_formula(&f.freq, &index_names)
+        .map_err(|e| bad(format!("freq \"{}\": {e}", f.freq)))?;
     let z = cfg.teeth as f64;
     let mut members: Vec<FamilyMember> = Vec::new();
     let total: i64 = f.ranges.iter().map(|r| r.2 - r.1 + 1).product();
@@ -179,8 +213,15 @@ pub fn build_family(f: &FamilyDef, cfg: &ModelConfig) -> Result<LineFamily, Mode
             rem /= w;
         }
         let c = formula.eval(z, &index_names, &vals).abs();
-        if c > 1e-9 && !members.iter().any(|m| (m.order - c).abs() < 1e-9 * c.max(1.0)) {
-            members.push(FamilyMember { indices: vals, order: c });
+        if c > 1e-9
+            && !members
+                .iter()
+                .any(|m| (m.order - c).abs() < 1e-9 * c.max(1.0))
+        {
+            members.push(FamilyMember {
+                indices: vals,
+                order: c,
+            });
         }
     }
     if members.is_empty() {
@@ -200,7 +241,9 @@ pub fn add_effect(spec: &str, effect: &str) -> String {
         return effect.to_string();
     }
     let present = match spec_parts(spec) {
-        Ok(p) => p.effects.iter().any(|e| e == effect) || p.families.iter().any(|f| f.name == effect),
+        Ok(p) => {
+            p.effects.iter().any(|e| e == effect) || p.families.iter().any(|f| f.name == effect)
+        }
         Err(_) => spec.split(',').any(|s| s.trim() == effect),
     };
     if present {
@@ -275,7 +318,9 @@ fn tokenize(s: &str) -> Result<Vec<(Tok, usize)>, String> {
                 }
             }
             let t: String = b[st..i].iter().collect();
-            let v: f64 = t.parse().map_err(|_| format!("bad number '{t}' at column {}", st + 1))?;
+            let v: f64 = t
+                .parse()
+                .map_err(|_| format!("bad number '{t}' at column {}", st + 1))?;
             out.push((Tok::Num(v), st));
         } else if c.is_ascii_alphabetic() || c == '_' {
             let st = i;
@@ -307,7 +352,10 @@ impl Parser<'_> {
         self.toks.get(self.pos).map(|t| &t.0)
     }
     fn col(&self) -> usize {
-        self.toks.get(self.pos).map(|t| t.1 + 1).unwrap_or(self.len + 1)
+        self.toks
+            .get(self.pos)
+            .map(|t| t.1 + 1)
+            .unwrap_or(self.len + 1)
     }
     fn expr(&mut self) -> Result<Poly, String> {
         let mut acc = self.term()?;
@@ -338,7 +386,9 @@ impl Parser<'_> {
             if c == '*' {
                 acc = mul(&acc, &f);
             } else {
-                let d = constant(&f).ok_or(format!("division by a non-number at column {col} (only '/ number' is allowed)"))?;
+                let d = constant(&f).ok_or(format!(
+                    "division by a non-number at column {col} (only '/ number' is allowed)"
+                ))?;
                 if d == 0.0 {
                     return Err(format!("division by zero at column {col}"));
                 }
@@ -431,7 +481,11 @@ fn mul(a: &Poly, b: &Poly) -> Poly {
     let mut out = Poly::new();
     for ((ar, az, ap), ac) in a {
         for ((br, bz, bp), bc) in b {
-            let k = (ar + br, az + bz, ap.iter().zip(bp).map(|(x, y)| x + y).collect());
+            let k = (
+                ar + br,
+                az + bz,
+                ap.iter().zip(bp).map(|(x, y)| x + y).collect(),
+            );
             *out.entry(k).or_insert(0.0) += ac * bc;
         }
     }
@@ -449,10 +503,19 @@ pub fn parse_formula(s: &str, index_names: &[String]) -> Result<Formula, String>
     if toks.is_empty() {
         return Err("empty formula".into());
     }
-    let mut p = Parser { toks, pos: 0, names: index_names, len: s.chars().count() };
+    let mut p = Parser {
+        toks,
+        pos: 0,
+        names: index_names,
+        len: s.chars().count(),
+    };
     let poly = p.expr()?;
     if p.pos < p.toks.len() {
-        return Err(format!("unexpected '{}' at column {}", tok_str(&p.toks[p.pos].0), p.col()));
+        return Err(format!(
+            "unexpected '{}' at column {}",
+            tok_str(&p.toks[p.pos].0),
+            p.col()
+        ));
     }
     let mut terms = BTreeMap::new();
     for (k, c) in poly {
@@ -463,7 +526,8 @@ pub fn parse_formula(s: &str, index_names: &[String]) -> Result<Formula, String>
             return Err(if k.0 + k.1 == 0 {
                 "a term without f_r or f_z (every term must be a frequency: number·index·f_r or ·f_z)".into()
             } else {
-                "a term with a product of frequencies (the formula must be linear in f_r and f_z)".into()
+                "a term with a product of frequencies (the formula must be linear in f_r and f_z)"
+                    .into()
             });
         }
         terms.insert(k, c);
@@ -490,20 +554,42 @@ mod tests {
         let f = FamilyDef {
             name: "fam".into(),
             freq: freq.into(),
-            ranges: ranges.iter().map(|(n, a, b)| (n.to_string(), *a, *b)).collect(),
+            ranges: ranges
+                .iter()
+                .map(|(n, a, b)| (n.to_string(), *a, *b))
+                .collect(),
         };
-        let cfg = ModelConfig { teeth: 12, ..Default::default() };
-        Ok(build_family(&f, &cfg)?.members().iter().map(|m| m.order).collect())
+        let cfg = ModelConfig {
+            teeth: 12,
+            ..Default::default()
+        };
+        Ok(build_family(&f, &cfg)?
+            .members()
+            .iter()
+            .map(|m| m.order)
+            .collect())
     }
 
     #[test]
     fn formulas() {
-        assert_eq!(orders("m*16*f_r + k*f_r/3", &[("m", 1, 1), ("k", -1, 1)]).unwrap(), vec![16.0 - 1.0 / 3.0, 16.0, 16.0 + 1.0 / 3.0]);
-        assert_eq!(orders("m*f_z - k*f_r", &[("m", 2, 2), ("k", 1, 2)]).unwrap(), vec![23.0, 22.0]);
+        assert_eq!(
+            orders("m*16*f_r + k*f_r/3", &[("m", 1, 1), ("k", -1, 1)]).unwrap(),
+            vec![16.0 - 1.0 / 3.0, 16.0, 16.0 + 1.0 / 3.0]
+        );
+        assert_eq!(
+            orders("m*f_z - k*f_r", &[("m", 2, 2), ("k", 1, 2)]).unwrap(),
+            vec![23.0, 22.0]
+        );
         assert_eq!(orders("2.5*f_r", &[]).unwrap(), vec![2.5]);
-        assert_eq!(orders("(7.5 + k)*f_r", &[("k", -1, 1)]).unwrap(), vec![6.5, 7.5, 8.5]);
+        assert_eq!(
+            orders("(7.5 + k)*f_r", &[("k", -1, 1)]).unwrap(),
+            vec![6.5, 7.5, 8.5]
+        );
         assert_eq!(orders("-f_r + 2*f_r*k", &[("k", 0, 1)]).unwrap(), vec![1.0]);
-        for bad in ["m*f_r", "2*k", "f_r*f_z", "k*f_r/", "k*f_r/m", "3 f_r", "(k*f_r", "k*f_r)", "k*f_r $", "", "k*f_r/0"] {
+        for bad in [
+            "m*f_r", "2*k", "f_r*f_z", "k*f_r/", "k*f_r/m", "3 f_r", "(k*f_r", "k*f_r)", "k*f_r $",
+            "", "k*f_r/0",
+        ] {
             let e = orders(bad, &[("k", 1, 2)]);
             assert!(e.is_err(), "{bad} accepted");
             eprintln!("{bad:>10}: {}", e.unwrap_err());
@@ -512,7 +598,10 @@ mod tests {
 
     #[test]
     fn add_effect_specs() {
-        assert_eq!(add_effect("rotation,mesh", "mesh_am"), "rotation,mesh,mesh_am");
+        assert_eq!(
+            add_effect("rotation,mesh", "mesh_am"),
+            "rotation,mesh,mesh_am"
+        );
         assert_eq!(add_effect("rotation,mesh", "mesh"), "rotation,mesh");
         assert_eq!(add_effect("", "mesh"), "mesh");
     }

@@ -43,13 +43,18 @@ pub fn clearance_gain_curve(
         duration: revs / fr,
         ..base.clone()
     };
-    let runs: Vec<_> = all.par_iter().map(|&d| simulate(spec, &opts_for(d))).collect();
+    let runs: Vec<_> = all
+        .par_iter()
+        .map(|&d| simulate(spec, &opts_for(d)))
+        .collect();
     let mut pts = Vec::new();
     for (d, r) in all.iter().zip(runs) {
         let r = r?;
         let n = ((revs / fr) * r.fs).floor() as usize;
         let x = &r.pressure_clean[..n.min(r.pressure_clean.len())];
-        let harmonics: Vec<f64> = (1..=orders).map(|m| tone_amplitude(x, r.fs, m as f64 * r.f_z)).collect();
+        let harmonics: Vec<f64> = (1..=orders)
+            .map(|m| tone_amplitude(x, r.fs, m as f64 * r.f_z))
+            .collect();
         pts.push(GainPoint {
             d_gap: *d,
             mean_pressure: r.mean_pressure,

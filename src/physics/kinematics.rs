@@ -41,7 +41,12 @@ impl Kinematics {
         } else {
             None
         };
-        Kinematics { geo, omega: spec.omega(), pitch: 2.0 * PI / geo.z as f64, broken }
+        Kinematics {
+            geo,
+            omega: spec.omega(),
+            pitch: 2.0 * PI / geo.z as f64,
+            broken,
+        }
     }
 
     /// Effective sealing-contact position s (m) at shaft angle θ, and whether the broken
@@ -110,7 +115,12 @@ pub fn kinematic_flow(spec: &PumpSpec, theta: f64) -> f64 {
 }
 
 /// Kinematic flow with one broken driving tooth (`breakage` ∈ [0, 1] of its addendum lost).
-pub fn kinematic_flow_broken(spec: &PumpSpec, theta: f64, breakage: f64, broken_tooth: usize) -> f64 {
+pub fn kinematic_flow_broken(
+    spec: &PumpSpec,
+    theta: f64,
+    breakage: f64,
+    broken_tooth: usize,
+) -> f64 {
     Kinematics::new(spec, breakage, broken_tooth).flow(theta)
 }
 

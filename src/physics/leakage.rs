@@ -65,9 +65,14 @@ pub struct LeakageModel {
 fn tooth(geo: &GearGeometry, mu: f64, omega: f64, d: f64, h: f64, r_tip: f64) -> Tooth {
     let l_t = geo.tooth_thickness_at(r_tip).max(1e-6);
     let b_f = (r_tip - geo.r_f).max(0.0);
-    let g = geo.b * h.powi(3) / (12.0 * mu * l_t) + 2.0 * b_f * d.powi(3) / (12.0 * mu * geo.flank_land);
+    let g = geo.b * h.powi(3) / (12.0 * mu * l_t)
+        + 2.0 * b_f * d.powi(3) / (12.0 * mu * geo.flank_land);
     let c = geo.b * omega * r_tip * h / 2.0 + 2.0 * b_f * omega * geo.r_m * d / 2.0;
-    Tooth { r: 1.0 / g, c, half: l_t / (2.0 * r_tip) }
+    Tooth {
+        r: 1.0 / g,
+        c,
+        half: l_t / (2.0 * r_tip),
+    }
 }
 
 impl LeakageModel {
@@ -79,7 +84,10 @@ impl LeakageModel {
         let healthy = tooth(&geo, mu, omega, d_gap, h, geo.r_a);
         let broken = if breakage > 0.0 {
             let dh = breakage * spec.gear.addendum_coeff * spec.gear.module;
-            Some((broken_tooth % geo.z, tooth(&geo, mu, omega, d_gap, h + dh, geo.r_a - dh)))
+            Some((
+                broken_tooth % geo.z,
+                tooth(&geo, mu, omega, d_gap, h + dh, geo.r_a - dh),
+            ))
         } else {
             None
         };
@@ -131,7 +139,11 @@ impl LeakageModel {
     pub fn eval(&self, theta: f64) -> LeakCoeffs {
         let (a1, c1) = self.chain(theta, 0.0, true);
         let (a2, c2) = self.chain(theta, 0.5 * self.pitch, false);
-        LeakCoeffs { a_series: a1 + a2, c_series: c1 + c2 - 2.0 * self.carry, a_radial: self.a_radial }
+        LeakCoeffs {
+            a_series: a1 + a2,
+            c_series: c1 + c2 - 2.0 * self.carry,
+            a_radial: self.a_radial,
+        }
     }
 }
 
@@ -145,7 +157,10 @@ pub fn mean_leakage(spec: &PumpSpec, dp: f64, d_gap: f64) -> f64 {
     let m = LeakageModel::new(spec, d_gap, 0.0, 0);
     let n = 2000;
     let pitch = 2.0 * PI / spec.gear.teeth as f64;
-    (0..n).map(|i| m.eval((i as f64 + 0.5) / n as f64 * pitch).total(dp)).sum::<f64>() / n as f64
+    (0..n)
+        .map(|i| m.eval((i as f64 + 0.5) / n as f64 * pitch).total(dp))
+        .sum::<f64>()
+        / n as f64
 }
 
 #[cfg(test)]
@@ -153,7 +168,11 @@ mod tests {
     use super::*;
     #[test]
     fn affine_in_dp_and_periodic_in_pitch() {
-        let s = PumpSpec::load(concat!(env!("CARGO_MANIFEST_DIR"), "/data/pumps/cbw10.toml")).unwrap();
+        let s = PumpSpec::load(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/data/pumps/cbw10.toml"
+        ))
+        .unwrap();
         let m = LeakageModel::new(&s, 25e-6, 0.0, 0);
         let pitch = 2.0 * PI / s.gear.teeth as f64;
         for i in 0..50 {
@@ -166,7 +185,12 @@ mod tests {
         }
         // a broken tooth adds leakage somewhere in the revolution
         let mb = LeakageModel::new(&s, 25e-6, 0.3, 2);
-        let mx = (0..1000).map(|i| mb.eval(i as f64 * 2.0 * PI / 1000.0).total(5e5) - m.eval(i as f64 * 2.0 * PI / 1000.0).total(5e5)).fold(0.0, f64::max);
+        let mx = (0..1000)
+            .map(|i| {
+                mb.eval(i as f64 * 2.0 * PI / 1000.0).total(5e5)
+                    - m.eval(i as f64 * 2.0 * PI / 1000.0).total(5e5)
+            })
+            .fold(0.0, f64::max);
         assert!(mx > 0.0);
     }
 }

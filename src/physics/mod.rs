@@ -46,8 +46,8 @@ pub mod spectral;
 
 pub use calibrate::{clearance_gain_curve, fit_kappa, GainPoint};
 pub use kinematics::{
-    breakage_thresholds, displacement, kinematic_flow, kinematic_flow_broken, mean_flow, ripple_harmonic,
-    ripple_peak_to_peak,
+    breakage_thresholds, displacement, kinematic_flow, kinematic_flow_broken, mean_flow,
+    ripple_harmonic, ripple_peak_to_peak,
 };
 pub use leakage::{leakage_at, mean_leakage, LeakCoeffs, LeakageModel};
 pub use sim::{simulate, SimOptions, SimResult};

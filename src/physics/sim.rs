@@ -127,7 +127,10 @@ struct At {
 impl Rhs<'_> {
     #[inline]
     fn at(&self, theta: f64) -> At {
-        At { qk: self.kin.flow(theta), lc: self.leak.eval(theta) }
+        At {
+            qk: self.kin.flow(theta),
+            lc: self.leak.eval(theta),
+        }
     }
     #[inline]
     fn load(&self, p: f64) -> f64 {
@@ -171,11 +174,17 @@ pub fn simulate(spec: &PumpSpec, opts: &SimOptions) -> Result<SimResult, Physics
         return Err(bad("substeps must be >= 1".into()));
     }
     if !(0.0..=1.0).contains(&opts.breakage) {
-        return Err(bad(format!("breakage = {} must lie in [0, 1]", opts.breakage)));
+        return Err(bad(format!(
+            "breakage = {} must lie in [0, 1]",
+            opts.breakage
+        )));
     }
     let z = spec.gear.teeth;
     if opts.broken_tooth >= z {
-        return Err(bad(format!("broken_tooth = {} must be < z = {z}", opts.broken_tooth)));
+        return Err(bad(format!(
+            "broken_tooth = {} must be < z = {z}",
+            opts.broken_tooth
+        )));
     }
     let d_gap = opts.d_gap.unwrap_or(spec.clearance.d_gap);
     if !(d_gap.is_finite() && d_gap > 0.0 && d_gap < 1e-3) {

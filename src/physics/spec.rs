@@ -159,7 +159,9 @@ fn err(msg: String) -> PhysicsError {
 
 fn check_range(name: &str, v: f64, lo: f64, hi: f64, unit: &str) -> Result<(), PhysicsError> {
     if !v.is_finite() || v < lo || v > hi {
-        return Err(err(format!("{name} = {v} {unit} is out of range [{lo}, {hi}] {unit}")));
+        return Err(err(format!(
+            "{name} = {v} {unit} is out of range [{lo}, {hi}] {unit}"
+        )));
     }
     Ok(())
 }
@@ -173,7 +175,10 @@ impl PumpSpec {
             msg: e.to_string(),
         })?;
         let spec = Self::from_toml_str(&text).map_err(|e| match e {
-            PhysicsError::Parse { msg, .. } => PhysicsError::Parse { path: path.display().to_string(), msg },
+            PhysicsError::Parse { msg, .. } => PhysicsError::Parse {
+                path: path.display().to_string(),
+                msg,
+            },
             PhysicsError::Invalid(m) => PhysicsError::Invalid(format!("{}: {m}", path.display())),
             other => other,
         })?;
@@ -194,10 +199,19 @@ impl PumpSpec {
     pub fn validate(&self) -> Result<(), PhysicsError> {
         let g = &self.gear;
         if !(6..=40).contains(&g.teeth) {
-            return Err(err(format!("gear.teeth = {} is out of range [6, 40]", g.teeth)));
+            return Err(err(format!(
+                "gear.teeth = {} is out of range [6, 40]",
+                g.teeth
+            )));
         }
         check_range("gear.module", g.module, 0.2e-3, 20e-3, "m")?;
-        check_range("gear.pressure_angle_deg", g.pressure_angle_deg, 10.0, 35.0, "deg")?;
+        check_range(
+            "gear.pressure_angle_deg",
+            g.pressure_angle_deg,
+            10.0,
+            35.0,
+            "deg",
+        )?;
         check_range("gear.face_width", g.face_width, 1e-3, 0.3, "m")?;
         check_range("gear.addendum_coeff", g.addendum_coeff, 0.5, 1.5, "")?;
         check_range("gear.dedendum_coeff", g.dedendum_coeff, 0.6, 2.0, "")?;
@@ -217,10 +231,25 @@ impl PumpSpec {
         let c = &self.clearance;
         check_range("clearance.d_gap", c.d_gap, 0.1e-6, 1e-3, "m")?;
         check_range("clearance.tip", c.tip, 1e-6, 1e-3, "m")?;
-        check_range("clearance.side_path_width", c.side_path_width, 1e-4, 1.0, "m")?;
-        check_range("clearance.side_path_length", c.side_path_length, 1e-4, 1.0, "m")?;
+        check_range(
+            "clearance.side_path_width",
+            c.side_path_width,
+            1e-4,
+            1.0,
+            "m",
+        )?;
+        check_range(
+            "clearance.side_path_length",
+            c.side_path_length,
+            1e-4,
+            1.0,
+            "m",
+        )?;
         if c.side_faces > 8 {
-            return Err(err(format!("clearance.side_faces = {} is out of range [0, 8]", c.side_faces)));
+            return Err(err(format!(
+                "clearance.side_faces = {} is out of range [0, 8]",
+                c.side_faces
+            )));
         }
         let o = &self.oil;
         check_range("oil.bulk_modulus", o.bulk_modulus, 1e8, 5e9, "Pa")?;
@@ -233,7 +262,13 @@ impl PumpSpec {
         check_range("circuit.outlet_volume", k.outlet_volume, 1e-7, 1.0, "m3")?;
         check_range("circuit.orifice_cd", k.orifice_cd, 0.05, 1.0, "")?;
         check_range("circuit.orifice_area", k.orifice_area, 1e-10, 1e-2, "m2")?;
-        check_range("circuit.target_mean_pressure", k.target_mean_pressure, 1e3, 50e6, "Pa")?;
+        check_range(
+            "circuit.target_mean_pressure",
+            k.target_mean_pressure,
+            1e3,
+            50e6,
+            "Pa",
+        )?;
         if k.target_mean_pressure <= k.inlet_pressure.max(k.tank_pressure) {
             return Err(err(format!(
                 "circuit.target_mean_pressure = {} Pa must exceed the inlet and tank pressures",
@@ -262,10 +297,16 @@ impl PumpSpec {
             )));
         }
         if geo.tip_land.is_nan() || geo.tip_land <= 0.0 {
-            return Err(err(format!("tip land thickness {:.3e} m <= 0: pointed teeth", geo.tip_land)));
+            return Err(err(format!(
+                "tip land thickness {:.3e} m <= 0: pointed teeth",
+                geo.tip_land
+            )));
         }
         let cs = &self.casing;
-        if !(cs.seal_start_deg > 0.0 && cs.seal_start_deg < cs.seal_end_deg && cs.seal_end_deg < 360.0) {
+        if !(cs.seal_start_deg > 0.0
+            && cs.seal_start_deg < cs.seal_end_deg
+            && cs.seal_end_deg < 360.0)
+        {
             return Err(err(format!(
                 "casing: need 0 < seal_start_deg ({}) < seal_end_deg ({}) < 360",
                 cs.seal_start_deg, cs.seal_end_deg
@@ -357,7 +398,11 @@ impl PumpSpec {
     /// Q̄_leak the leakage averaged over one tooth pitch at Δp = p − p_in.
     pub fn orifice_area_for_pressure(&self, p_mean: f64) -> f64 {
         let q = super::kinematics::mean_flow(self)
-            - super::leakage::mean_leakage(self, p_mean - self.circuit.inlet_pressure, self.clearance.d_gap);
+            - super::leakage::mean_leakage(
+                self,
+                p_mean - self.circuit.inlet_pressure,
+                self.clearance.d_gap,
+            );
         let dp = (p_mean - self.circuit.tank_pressure).max(1.0);
         q / (self.circuit.orifice_cd * (2.0 * dp / self.oil.density).sqrt())
     }

@@ -42,9 +42,14 @@ mod tests {
     #[test]
     fn tone_is_exact_on_whole_periods() {
         let fs = 20480.0;
-        let x: Vec<f64> = (0..40960).map(|k| 3.0 * (2.0 * PI * 175.0 * k as f64 / fs + 0.7).cos() + 1.0).collect();
+        let x: Vec<f64> = (0..40960)
+            .map(|k| 3.0 * (2.0 * PI * 175.0 * k as f64 / fs + 0.7).cos() + 1.0)
+            .collect();
         let (a, ph) = tone(&x, fs, 175.0);
-        assert!((a - 3.0).abs() < 1e-9 && (ph - 0.7).abs() < 1e-9, "{a} {ph}");
+        assert!(
+            (a - 3.0).abs() < 1e-9 && (ph - 0.7).abs() < 1e-9,
+            "{a} {ph}"
+        );
         assert!(tone_amplitude(&x, fs, 17.5) < 1e-9);
     }
 }

@@ -55,27 +55,40 @@ pub fn error_budget(
     let mut names: Vec<String> = Vec::new();
     let mut e: Vec<f64> = Vec::new();
     let mut bins: Vec<usize> = Vec::new();
-    let idx = |name: String, names: &mut Vec<String>, e: &mut Vec<f64>, bins: &mut Vec<usize>| -> usize {
-        match names.iter().position(|x| *x == name) {
-            Some(i) => i,
-            None => {
-                names.push(name);
-                e.push(0.0);
-                bins.push(0);
-                names.len() - 1
+    let idx =
+        |name: String, names: &mut Vec<String>, e: &mut Vec<f64>, bins: &mut Vec<usize>| -> usize {
+            match names.iter().position(|x| *x == name) {
+                Some(i) => i,
+                None => {
+                    names.push(name);
+                    e.push(0.0);
+                    bins.push(0);
+                    names.len() - 1
+                }
             }
-        }
-    };
+        };
     let bb = idx("broadband".into(), &mut names, &mut e, &mut bins);
     let jtot: f64 = res.iter().map(|v| v * v).sum();
     for (i, c) in spec.iter().enumerate().take(n / 2 + 1) {
-        let w = if i == 0 || (n % 2 == 0 && i == n / 2) { 1.0 } else { 2.0 };
+        let w = if i == 0 || (n % 2 == 0 && i == n / 2) {
+            1.0
+        } else {
+            2.0
+        };
         let en = w * c.norm_sqr() / n as f64;
         let f = i as f64 * df;
         let mut band = bb;
         let m = (f / f_mesh).round() as i64;
-        let k = if m >= 1 { ((f - m as f64 * f_mesh) / f_r).round() as i64 } else { 0 };
-        if i > 0 && m >= 1 && k.abs() <= half && (f - m as f64 * f_mesh - k as f64 * f_r).abs() <= hw {
+        let k = if m >= 1 {
+            ((f - m as f64 * f_mesh) / f_r).round() as i64
+        } else {
+            0
+        };
+        if i > 0
+            && m >= 1
+            && k.abs() <= half
+            && (f - m as f64 * f_mesh - k as f64 * f_r).abs() <= hw
+        {
             let name = if m as usize > m_show {
                 format!("mesh > {m_show}")
             } else if k == 0 {
@@ -87,7 +100,11 @@ pub fn error_budget(
         } else {
             let r = (f / f_r).round() as i64;
             if i > 0 && r >= 1 && (f - r as f64 * f_r).abs() <= hw {
-                let name = if r <= n_rot_show { format!("rotational {r}") } else { format!("rotational > {n_rot_show}") };
+                let name = if r <= n_rot_show {
+                    format!("rotational {r}")
+                } else {
+                    format!("rotational > {n_rot_show}")
+                };
                 band = idx(name, &mut names, &mut e, &mut bins);
             }
         }
@@ -108,7 +125,11 @@ pub fn error_budget(
         .collect();
     // lines in frequency order, broadband last
     let key = |s: &str| -> (i64, i64, i64) {
-        let num = |s: &str| s.split_whitespace().find_map(|w| w.parse::<i64>().ok()).unwrap_or(0);
+        let num = |s: &str| {
+            s.split_whitespace()
+                .find_map(|w| w.parse::<i64>().ok())
+                .unwrap_or(0)
+        };
         if s.starts_with("rotational >") {
             (1, 0, 0)
         } else if s.starts_with("rotational") {

@@ -62,11 +62,14 @@ pub fn append_ledger(dir: &Path, mut entry: LedgerEntry) -> Result<Vec<LedgerEnt
         entry.time = now_rfc3339();
     }
     all.push(entry);
-    let json = serde_json::to_string_pretty(&all).map_err(|e| ReportError::Ledger(e.to_string()))?;
+    let json =
+        serde_json::to_string_pretty(&all).map_err(|e| ReportError::Ledger(e.to_string()))?;
     std::fs::write(dir.join("ledger.json"), json)?;
-    let mut w = csv::Writer::from_path(dir.join("ledger.csv")).map_err(|e| ReportError::Ledger(e.to_string()))?;
+    let mut w = csv::Writer::from_path(dir.join("ledger.csv"))
+        .map_err(|e| ReportError::Ledger(e.to_string()))?;
     for e in &all {
-        w.serialize(e).map_err(|e| ReportError::Ledger(e.to_string()))?;
+        w.serialize(e)
+            .map_err(|e| ReportError::Ledger(e.to_string()))?;
     }
     w.flush()?;
     Ok(all)
@@ -91,5 +94,10 @@ pub fn now_rfc3339() -> String {
     let d = doy - (153 * mp + 2) / 5 + 1;
     let m = if mp < 10 { mp + 3 } else { mp - 9 };
     let y = if m <= 2 { y + 1 } else { y };
-    format!("{y:04}-{m:02}-{d:02}T{:02}:{:02}:{:02}Z", rem / 3600, rem % 3600 / 60, rem % 60)
+    format!(
+        "{y:04}-{m:02}-{d:02}T{:02}:{:02}:{:02}Z",
+        rem / 3600,
+        rem % 3600 / 60,
+        rem % 60
+    )
 }

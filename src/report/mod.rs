@@ -78,7 +78,9 @@ const RED: RGBColor = RGBColor(210, 40, 40);
 const GREEN: RGBColor = RGBColor(0, 140, 60);
 
 fn esc(s: &str) -> String {
-    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;")
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
 }
 
 /// Write the report into `dir` (created if needed). The ledger shown is the one already in
@@ -102,19 +104,37 @@ pub fn write_report(dir: &Path, inp: &ReportInput) -> Result<ReportSummary, Repo
 
     // time overlay
     let (t0, t1) = inp.time_range.unwrap_or((0.0, (4.0 / f_r).min(t_rec)));
-    let (i0, i1) = (((t0 * fs) as usize).min(n), ((t1 * fs).ceil() as usize).min(n));
-    let (i0, i1) = if i1 > i0 + 1 { (i0, i1) } else { (0, n.min(4096)) };
+    let (i0, i1) = (
+        ((t0 * fs) as usize).min(n),
+        ((t1 * fs).ceil() as usize).min(n),
+    );
+    let (i0, i1) = if i1 > i0 + 1 {
+        (i0, i1)
+    } else {
+        (0, n.min(4096))
+    };
     let tpts = |v: &[f64]| -> Vec<(f64, f64)> { (i0..i1).map(|k| (k as f64 / fs, v[k])).collect() };
-    let mut p1 = Panel::new(&format!("{}: measured and model", inp.record), "time [s]", &format!("pressure [{unit}]"));
+    let mut p1 = Panel::new(
+        &format!("{}: measured and model", inp.record),
+        "time [s]",
+        &format!("pressure [{unit}]"),
+    );
     p1.series.push(Series::line("measured", GREY, tpts(y)));
-    p1.series.push(Series { width: 2, ..Series::line("model", RED, tpts(&yhat)) });
+    p1.series.push(Series {
+        width: 2,
+        ..Series::line("model", RED, tpts(&yhat))
+    });
     // revolution marks
     let mut k = (t0 * f_r).ceil();
     while k / f_r <= t1 && p1.vlines.len() < 200 {
         p1.vlines.push((k / f_r, BLUE));
         k += 1.0;
     }
-    let mut p2 = Panel::new("residual (measured − model)", "time [s]", &format!("[{unit}]"));
+    let mut p2 = Panel::new(
+        "residual (measured − model)",
+        "time [s]",
+        &format!("[{unit}]"),
+    );
     p2.series.push(Series::line("residual", GREEN, tpts(&res)));
     let f = dir.join("time.svg");
     draw_panels(&f, (1200, 800), &[p1, p2])?;
@@ -127,13 +147,30 @@ pub fn write_report(dir: &Path, inp: &ReportInput) -> Result<ReportSummary, Repo
         .min(fs / 2.0);
     let sp = |v: &[f64]| amplitude_spectrum(v, fs, Window::Hann);
     let (sy, sm, sr) = (sp(y), sp(&yhat), sp(&res));
-    let floor = noise_floor(&sr, &crate::diagnose::signature_freqs(&model.signatures().into_iter().map(|s| s.1).collect::<Vec<_>>(), f_r, f_mesh, fs / 2.0), (4.0 / t_rec).min(0.25 * f_r));
+    let floor = noise_floor(
+        &sr,
+        &crate::diagnose::signature_freqs(
+            &model
+                .signatures()
+                .into_iter()
+                .map(|s| s.1)
+                .collect::<Vec<_>>(),
+            f_r,
+            f_mesh,
+            fs / 2.0,
+        ),
+        (4.0 / t_rec).min(0.25 * f_r),
+    );
     let spts = |s: &crate::spectrum::Spectrum| -> Vec<(f64, f64)> {
         let nb = ((fmax / s.df) as usize).min(s.amp.len());
         let v: Vec<(f64, f64)> = (1..nb).map(|i| (s.freq(i), s.amp[i])).collect();
         decimate_max(&v, 2500)
     };
-    let mut ps = Panel::new(&format!("{}: spectra (Hann)", inp.record), "frequency [Hz]", &format!("amplitude [{unit}]"));
+    let mut ps = Panel::new(
+        &format!("{}: spectra (Hann)", inp.record),
+        "frequency [Hz]",
+        &format!("amplitude [{unit}]"),
+    );
     ps.log_y = true;
     ps.series.push(Series::line("measured", GREY, spts(&sy)));
     ps.series.push(Series::line("model", RED, spts(&sm)));
@@ -147,7 +184,11 @@ pub fn write_report(dir: &Path, inp: &ReportInput) -> Result<ReportSummary, Repo
     let mut m = 1;
     while m as f64 * f_mesh <= fmax {
         ps.vlines.push((m as f64 * f_mesh, RED));
-        ps.notes.push((m as f64 * f_mesh, sy.amp_at(m as f64 * f_mesh) * 1.5, format!("{m}f_z")));
+        ps.notes.push((
+            m as f64 * f_mesh,
+            sy.amp_at(m as f64 * f_mesh) * 1.5,
+            format!("{m}f_z"),
+        ));
         m += 1;
     }
     ps.vline_labels.push(("orders n f_r".into(), BLUE));
@@ -161,24 +202,67 @@ pub fn write_report(dir: &Path, inp: &ReportInput) -> Result<ReportSummary, Repo
     let sa = angle::shaft_angle(&model, &x, fs, n);
     let fr_fold = angle::fold(&res, &sa.rot_cyc, NB);
     let deg = |i: usize| (i as f64 + 0.5) * 360.0 / NB as f64;
-    let mut pf = Panel::new("residual folded on shaft angle θ_rot = 2π·(shaft revolutions)", "shaft angle [deg]", &format!("mean residual [{unit}]"));
-    pf.series.push(Series { width: 2, ..Series::line("residual", GREEN, fr_fold.iter().enumerate().map(|(i, v)| (deg(i), *v)).collect()) });
+    let mut pf = Panel::new(
+        "residual folded on shaft angle θ_rot = 2π·(shaft revolutions)",
+        "shaft angle [deg]",
+        &format!("mean residual [{unit}]"),
+    );
+    pf.series.push(Series {
+        width: 2,
+        ..Series::line(
+            "residual",
+            GREEN,
+            fr_fold
+                .iter()
+                .enumerate()
+                .map(|(i, v)| (deg(i), *v))
+                .collect(),
+        )
+    });
     let spec_r = angle::fft_real(&res);
     let peak_deg = |v: &[f64]| -> Option<(f64, f64)> {
         let m = v.iter().filter(|x| x.is_finite()).sum::<f64>() / v.len().max(1) as f64;
-        let e: f64 = v.iter().filter(|x| x.is_finite()).map(|x| (x - m) * (x - m)).sum();
-        v.iter().enumerate().filter(|p| p.1.is_finite()).max_by(|a, b| (a.1 - m).abs().total_cmp(&(b.1 - m).abs())).map(|(i, _)| (deg(i), e))
+        let e: f64 = v
+            .iter()
+            .filter(|x| x.is_finite())
+            .map(|x| (x - m) * (x - m))
+            .sum();
+        v.iter()
+            .enumerate()
+            .filter(|p| p.1.is_finite())
+            .max_by(|a, b| (a.1 - m).abs().total_cmp(&(b.1 - m).abs()))
+            .map(|(i, _)| (deg(i), e))
     };
     let residual_peak_deg = peak_deg(&fr_fold).map(|p| p.0);
     let mut envelope_peak: Option<(f64, f64)> = None;
-    let mut pe = Panel::new("mesh-demodulated residual envelope (in phase with carrier m) folded on shaft angle", "shaft angle [deg]", &format!("envelope [{unit}]"));
-    let palette = [RED, BLUE, GREEN, RGBColor(160, 90, 0), RGBColor(130, 0, 160), RGBColor(0, 140, 160)];
+    let mut pe = Panel::new(
+        "mesh-demodulated residual envelope (in phase with carrier m) folded on shaft angle",
+        "shaft angle [deg]",
+        &format!("envelope [{unit}]"),
+    );
+    let palette = [
+        RED,
+        BLUE,
+        GREEN,
+        RGBColor(160, 90, 0),
+        RGBColor(130, 0, 160),
+        RGBColor(0, 140, 160),
+    ];
     for mo in 1..=model.config.m_total() {
         let ph = &sa.carrier_phase[mo - 1];
-        if ph.is_empty() || mo as f64 * f_mesh + 0.5 * model.f_z(&x) > 0.5 * fs || pe.series.len() >= palette.len() {
+        if ph.is_empty()
+            || mo as f64 * f_mesh + 0.5 * model.f_z(&x) > 0.5 * fs
+            || pe.series.len() >= palette.len()
+        {
             continue;
         }
-        let d = angle::demodulate(&spec_r, fs, mo as f64 * f_mesh, 0.45 * model.f_z(&x).max(f_r), ph);
+        let d = angle::demodulate(
+            &spec_r,
+            fs,
+            mo as f64 * f_mesh,
+            0.45 * model.f_z(&x).max(f_r),
+            ph,
+        );
         let re: Vec<f64> = d.iter().map(|c| c.re).collect();
         let fo = angle::fold(&re, &sa.rot_cyc, NB);
         if let Some(p) = peak_deg(&fo) {
@@ -186,7 +270,11 @@ pub fn write_report(dir: &Path, inp: &ReportInput) -> Result<ReportSummary, Repo
                 envelope_peak = Some(p);
             }
         }
-        pe.series.push(Series::line(&format!("m = {mo}"), palette[pe.series.len()], fo.iter().enumerate().map(|(i, v)| (deg(i), *v)).collect()));
+        pe.series.push(Series::line(
+            &format!("m = {mo}"),
+            palette[pe.series.len()],
+            fo.iter().enumerate().map(|(i, v)| (deg(i), *v)).collect(),
+        ));
     }
     let f = dir.join("fold.svg");
     let mut panels = vec![pf];
@@ -197,21 +285,63 @@ pub fn write_report(dir: &Path, inp: &ReportInput) -> Result<ReportSummary, Repo
     files.push(f);
 
     // error budget
-    let budget = error_budget(&res, fs, f_r, f_mesh, model.config.teeth, model.config.m_total(), floor.variance, var_y);
-    let bars: Vec<(String, f64)> = budget.bands.iter().filter(|b| b.share > 1e-5).map(|b| (b.band.clone(), b.share)).collect();
+    let budget = error_budget(
+        &res,
+        fs,
+        f_r,
+        f_mesh,
+        model.config.teeth,
+        model.config.m_total(),
+        floor.variance,
+        var_y,
+    );
+    let bars: Vec<(String, f64)> = budget
+        .bands
+        .iter()
+        .filter(|b| b.share > 1e-5)
+        .map(|b| (b.band.clone(), b.share))
+        .collect();
     let f = dir.join("budget.svg");
-    draw_bars(&f, &format!("error budget: share of J (total {} of the signal; noise floor {})", pct(budget.rel_error), pct(budget.noise_floor_rel)), "share of J", &bars, None)?;
+    draw_bars(
+        &f,
+        &format!(
+            "error budget: share of J (total {} of the signal; noise floor {})",
+            pct(budget.rel_error),
+            pct(budget.noise_floor_rel)
+        ),
+        "share of J",
+        &bars,
+        None,
+    )?;
     files.push(f);
 
     // ledger
     let led = read_ledger(dir)?;
     let mut ledger_img = false;
     if !led.is_empty() {
-        let mut pl = Panel::new("error ledger: relative error by model step", "step", "relative error");
+        let mut pl = Panel::new(
+            "error ledger: relative error by model step",
+            "step",
+            "relative error",
+        );
         pl.log_y = true;
-        let pts: Vec<(f64, f64)> = led.iter().map(|e| (e.step as f64, e.rel_error.max(1e-12))).collect();
-        pl.series.push(Series { width: 2, points: true, ..Series::line("rel error", BLUE, pts.clone()) });
-        pl.series.push(Series::line("noise floor", RED, vec![(1.0, budget.noise_floor_rel), ((led.len() as f64).max(1.5), budget.noise_floor_rel)]));
+        let pts: Vec<(f64, f64)> = led
+            .iter()
+            .map(|e| (e.step as f64, e.rel_error.max(1e-12)))
+            .collect();
+        pl.series.push(Series {
+            width: 2,
+            points: true,
+            ..Series::line("rel error", BLUE, pts.clone())
+        });
+        pl.series.push(Series::line(
+            "noise floor",
+            RED,
+            vec![
+                (1.0, budget.noise_floor_rel),
+                ((led.len() as f64).max(1.5), budget.noise_floor_rel),
+            ],
+        ));
         for (e, p) in led.iter().zip(&pts) {
             let short = e.model.rsplit(',').next().unwrap_or(&e.model).to_string();
             pl.notes.push((p.0, p.1 * 1.25, short));
@@ -232,7 +362,14 @@ pub fn write_report(dir: &Path, inp: &ReportInput) -> Result<ReportSummary, Repo
         budget: &'a ErrorBudget,
         diagnosis: Option<&'a Diagnosis>,
     }
-    let js = Json { record: inp.record, model: model.effect_names(), rel_error: budget.rel_error, noise_floor_rel: budget.noise_floor_rel, budget: &budget, diagnosis: inp.diagnosis };
+    let js = Json {
+        record: inp.record,
+        model: model.effect_names(),
+        rel_error: budget.rel_error,
+        noise_floor_rel: budget.noise_floor_rel,
+        budget: &budget,
+        diagnosis: inp.diagnosis,
+    };
     let f = dir.join("report.json");
     std::fs::write(&f, serde_json::to_string_pretty(&js).unwrap_or_default())?;
     files.push(f);
@@ -260,7 +397,10 @@ pub fn write_report(dir: &Path, inp: &ReportInput) -> Result<ReportSummary, Repo
         inp.fit.result.bic
     ));
     if let Some(d) = inp.diagnosis {
-        h.push_str(&format!("<h2>Diagnosis</h2>\n<p><b>{}</b></p>\n", esc(&d.summary)));
+        h.push_str(&format!(
+            "<h2>Diagnosis</h2>\n<p><b>{}</b></p>\n",
+            esc(&d.summary)
+        ));
         if !d.tried.is_empty() {
             h.push_str("<table><tr><th class=l>effect</th><th>rel error after</th><th>ΔBIC</th><th class=l>evidence</th></tr>\n");
             for s in &d.tried {
@@ -289,12 +429,19 @@ pub fn write_report(dir: &Path, inp: &ReportInput) -> Result<ReportSummary, Repo
             h.push_str("</table>\n");
         }
         for hint in &d.family_hints {
-            h.push_str(&format!("<p>model-file family for unexplained lines:</p><pre>{}</pre>\n", esc(hint)));
+            h.push_str(&format!(
+                "<p>model-file family for unexplained lines:</p><pre>{}</pre>\n",
+                esc(hint)
+            ));
         }
     }
-    h.push_str("<h2>Measured and model in time</h2>\n<img src=\"time.svg\" alt=\"time overlay\">\n");
+    h.push_str(
+        "<h2>Measured and model in time</h2>\n<img src=\"time.svg\" alt=\"time overlay\">\n",
+    );
     h.push_str("<h2>Spectra</h2>\n<img src=\"spectrum.svg\" alt=\"spectra\">\n");
-    h.push_str("<h2>Residual on shaft angle</h2>\n<img src=\"fold.svg\" alt=\"folded residual\">\n");
+    h.push_str(
+        "<h2>Residual on shaft angle</h2>\n<img src=\"fold.svg\" alt=\"folded residual\">\n",
+    );
     h.push_str(&format!(
         "<h2>Error budget</h2>\n<p>Line bands are ±{:.3} Hz around each order; “× noise” is the band's residual energy over the white-noise energy expected in its bins.</p>\n<table><tr><th class=l>band</th><th>share of J</th><th>J</th><th>× noise</th></tr>\n",
         budget.line_half_width_hz
@@ -303,7 +450,13 @@ pub fn write_report(dir: &Path, inp: &ReportInput) -> Result<ReportSummary, Repo
         if b.share < 1e-5 && b.band != "broadband" {
             continue;
         }
-        h.push_str(&format!("<tr><td class=l>{}</td><td>{}</td><td>{:.3e}</td><td>{:.2}</td></tr>\n", esc(&b.band), pct(b.share), b.j, b.over_noise));
+        h.push_str(&format!(
+            "<tr><td class=l>{}</td><td>{}</td><td>{:.3e}</td><td>{:.2}</td></tr>\n",
+            esc(&b.band),
+            pct(b.share),
+            b.j,
+            b.over_noise
+        ));
     }
     h.push_str("</table>\n<img src=\"budget.svg\" alt=\"error budget\">\n");
     h.push_str("<h2>Error ledger</h2>\n");
@@ -331,10 +484,21 @@ pub fn write_report(dir: &Path, inp: &ReportInput) -> Result<ReportSummary, Repo
     h.push_str("<h2>Parameters</h2>\n<table><tr><th class=l>name</th><th>value</th><th>std. error</th></tr>\n");
     for (k, v) in &inp.fit.result.params {
         let se = inp.fit.result.stderr.get(k).copied().unwrap_or(f64::NAN);
-        h.push_str(&format!("<tr><td class=l>{}</td><td>{:.6e}</td><td>{:.2e}</td></tr>\n", esc(k), v, se));
+        h.push_str(&format!(
+            "<tr><td class=l>{}</td><td>{:.6e}</td><td>{:.2e}</td></tr>\n",
+            esc(k),
+            v,
+            se
+        ));
     }
     h.push_str("</table>\n</body></html>\n");
     let index = dir.join("index.html");
     std::fs::write(&index, h)?;
-    Ok(ReportSummary { index, files, budget, envelope_peak_deg: envelope_peak.map(|p| p.0), residual_peak_deg })
+    Ok(ReportSummary {
+        index,
+        files,
+        budget,
+        envelope_peak_deg: envelope_peak.map(|p| p.0),
+        residual_peak_deg,
+    })
 }

@@ -12,7 +12,11 @@ static FONT: Once = Once::new();
 
 pub(crate) fn register_font() {
     FONT.call_once(|| {
-        let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, include_bytes!("../../assets/DejaVuSans.ttf"));
+        let _ = plotters::style::register_font(
+            "sans-serif",
+            FontStyle::Normal,
+            include_bytes!("../../assets/DejaVuSans.ttf"),
+        );
     });
 }
 
@@ -30,7 +34,13 @@ pub(crate) struct Series {
 
 impl Series {
     pub fn line(label: &str, color: RGBColor, pts: Vec<(f64, f64)>) -> Self {
-        Series { label: label.into(), color, pts, width: 1, points: false }
+        Series {
+            label: label.into(),
+            color,
+            pts,
+            width: 1,
+            points: false,
+        }
     }
 }
 
@@ -74,14 +84,27 @@ pub(crate) fn decimate_max(pts: &[(f64, f64)], cols: usize) -> Vec<(f64, f64)> {
 }
 
 /// Draw panels stacked vertically into an SVG file.
-pub(crate) fn draw_panels(path: &Path, size: (u32, u32), panels: &[Panel]) -> Result<(), ReportError> {
+pub(crate) fn draw_panels(
+    path: &Path,
+    size: (u32, u32),
+    panels: &[Panel],
+) -> Result<(), ReportError> {
     register_font();
     let root = SVGBackend::new(path, size).into_drawing_area();
     root.fill(&WHITE).map_err(perr)?;
     let areas = root.split_evenly((panels.len().max(1), 1));
     for (p, area) in panels.iter().zip(areas) {
-        let all = p.series.iter().flat_map(|s| s.pts.iter()).filter(|v| v.0.is_finite() && v.1.is_finite());
-        let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+        let all = p
+            .series
+            .iter()
+            .flat_map(|s| s.pts.iter())
+            .filter(|v| v.0.is_finite() && v.1.is_finite());
+        let (mut x0, mut x1, mut y0, mut y1) = (
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+        );
         for &(x, y) in all {
             if p.log_y && y <= 0.0 {
                 continue;
@@ -98,11 +121,16 @@ pub(crate) fn draw_panels(path: &Path, size: (u32, u32), panels: &[Panel]) -> Re
             x1 = x0 + 1.0;
         }
         let mut cb = ChartBuilder::on(&area);
-        cb.caption(&p.title, ("sans-serif", 18)).margin(10).x_label_area_size(40).y_label_area_size(75);
+        cb.caption(&p.title, ("sans-serif", 18))
+            .margin(10)
+            .x_label_area_size(40)
+            .y_label_area_size(75);
         if p.log_y {
             let ymax = y1 * 3.0;
             let ymin = y0.max(ymax * 1e-8) / 2.0;
-            let mut chart = cb.build_cartesian_2d(x0..x1, (ymin..ymax).log_scale()).map_err(perr)?;
+            let mut chart = cb
+                .build_cartesian_2d(x0..x1, (ymin..ymax).log_scale())
+                .map_err(perr)?;
             chart
                 .configure_mesh()
                 .x_desc(p.xlabel.as_str())
@@ -112,7 +140,10 @@ pub(crate) fn draw_panels(path: &Path, size: (u32, u32), panels: &[Panel]) -> Re
                 .map_err(perr)?;
             for &(x, c) in &p.vlines {
                 chart
-                    .draw_series(std::iter::once(PathElement::new(vec![(x, ymin), (x, ymax)], c.mix(0.35).stroke_width(1))))
+                    .draw_series(std::iter::once(PathElement::new(
+                        vec![(x, ymin), (x, ymax)],
+                        c.mix(0.35).stroke_width(1),
+                    )))
                     .map_err(perr)?;
             }
             for (l, c) in &p.vline_labels {
@@ -121,7 +152,9 @@ pub(crate) fn draw_panels(path: &Path, size: (u32, u32), panels: &[Panel]) -> Re
                     .draw_series(std::iter::empty::<PathElement<(f64, f64)>>())
                     .map_err(perr)?
                     .label(l.as_str())
-                    .legend(move |(x, y)| PathElement::new(vec![(x + 9, y - 6), (x + 9, y + 6)], c.stroke_width(2)));
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x + 9, y - 6), (x + 9, y + 6)], c.stroke_width(2))
+                    });
             }
             for s in &p.series {
                 let c = s.color;
@@ -130,14 +163,22 @@ pub(crate) fn draw_panels(path: &Path, size: (u32, u32), panels: &[Panel]) -> Re
                     .draw_series(LineSeries::new(pts.clone(), c.stroke_width(s.width)))
                     .map_err(perr)?
                     .label(s.label.as_str())
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2)));
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2))
+                    });
                 if s.points {
-                    chart.draw_series(pts.iter().map(|&p| Circle::new(p, 4, c.filled()))).map_err(perr)?;
+                    chart
+                        .draw_series(pts.iter().map(|&p| Circle::new(p, 4, c.filled())))
+                        .map_err(perr)?;
                 }
             }
             for (x, y, t) in &p.notes {
                 chart
-                    .draw_series(std::iter::once(Text::new(t.clone(), (*x, y.max(ymin)), ("sans-serif", 12))))
+                    .draw_series(std::iter::once(Text::new(
+                        t.clone(),
+                        (*x, y.max(ymin)),
+                        ("sans-serif", 12),
+                    )))
                     .map_err(perr)?;
             }
             chart
@@ -161,7 +202,10 @@ pub(crate) fn draw_panels(path: &Path, size: (u32, u32), panels: &[Panel]) -> Re
                 .map_err(perr)?;
             for &(x, c) in &p.vlines {
                 chart
-                    .draw_series(std::iter::once(PathElement::new(vec![(x, ymin), (x, ymax)], c.mix(0.5).stroke_width(1))))
+                    .draw_series(std::iter::once(PathElement::new(
+                        vec![(x, ymin), (x, ymax)],
+                        c.mix(0.5).stroke_width(1),
+                    )))
                     .map_err(perr)?;
             }
             for s in &p.series {
@@ -170,13 +214,23 @@ pub(crate) fn draw_panels(path: &Path, size: (u32, u32), panels: &[Panel]) -> Re
                     .draw_series(LineSeries::new(s.pts.clone(), c.stroke_width(s.width)))
                     .map_err(perr)?
                     .label(s.label.as_str())
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2)));
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2))
+                    });
                 if s.points {
-                    chart.draw_series(s.pts.iter().map(|&p| Circle::new(p, 4, c.filled()))).map_err(perr)?;
+                    chart
+                        .draw_series(s.pts.iter().map(|&p| Circle::new(p, 4, c.filled())))
+                        .map_err(perr)?;
                 }
             }
             for (x, y, t) in &p.notes {
-                chart.draw_series(std::iter::once(Text::new(t.clone(), (*x, *y), ("sans-serif", 12)))).map_err(perr)?;
+                chart
+                    .draw_series(std::iter::once(Text::new(
+                        t.clone(),
+                        (*x, *y),
+                        ("sans-serif", 12),
+                    )))
+                    .map_err(perr)?;
             }
             chart
                 .configure_series_labels()
@@ -193,13 +247,26 @@ pub(crate) fn draw_panels(path: &Path, size: (u32, u32), panels: &[Panel]) -> Re
 }
 
 /// Horizontal bars (label, value) on a log axis (values > 0), e.g. the error budget.
-pub(crate) fn draw_bars(path: &Path, title: &str, xlabel: &str, bars: &[(String, f64)], marker: Option<f64>) -> Result<(), ReportError> {
+pub(crate) fn draw_bars(
+    path: &Path,
+    title: &str,
+    xlabel: &str,
+    bars: &[(String, f64)],
+    marker: Option<f64>,
+) -> Result<(), ReportError> {
     register_font();
     let h = (80 + 24 * bars.len()).max(200) as u32;
     let root = SVGBackend::new(path, (1000, h)).into_drawing_area();
     root.fill(&WHITE).map_err(perr)?;
     let vmax = bars.iter().map(|b| b.1).chain(marker).fold(1e-12, f64::max) * 2.0;
-    let vmin = bars.iter().map(|b| b.1).filter(|v| *v > 0.0).chain(marker).fold(vmax, f64::min).max(vmax * 1e-9) / 2.0;
+    let vmin = bars
+        .iter()
+        .map(|b| b.1)
+        .filter(|v| *v > 0.0)
+        .chain(marker)
+        .fold(vmax, f64::min)
+        .max(vmax * 1e-9)
+        / 2.0;
     let nb = bars.len().max(1);
     let labels: Vec<String> = bars.iter().map(|b| b.0.clone()).collect();
     let mut chart = ChartBuilder::on(&root)
@@ -227,12 +294,18 @@ pub(crate) fn draw_bars(path: &Path, title: &str, xlabel: &str, bars: &[(String,
     chart
         .draw_series(bars.iter().enumerate().map(|(i, (_, v))| {
             let y = (nb - 1 - i) as f64;
-            Rectangle::new([(vmin, y + 0.15), (v.max(vmin), y + 0.85)], RGBColor(70, 110, 180).filled())
+            Rectangle::new(
+                [(vmin, y + 0.15), (v.max(vmin), y + 0.85)],
+                RGBColor(70, 110, 180).filled(),
+            )
         }))
         .map_err(perr)?;
     if let Some(m) = marker {
         chart
-            .draw_series(std::iter::once(PathElement::new(vec![(m, 0.0), (m, nb as f64)], RED.stroke_width(2))))
+            .draw_series(std::iter::once(PathElement::new(
+                vec![(m, 0.0), (m, nb as f64)],
+                RED.stroke_width(2),
+            )))
             .map_err(perr)?;
     }
     root.present().map_err(perr)?;

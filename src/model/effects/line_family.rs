@@ -52,7 +52,11 @@ impl Effect for LineFamily {
         &self.name
     }
     fn describe(&self) -> String {
-        let orders: Vec<String> = self.members.iter().map(|m| format!("{:.4}", m.order)).collect();
+        let orders: Vec<String> = self
+            .members
+            .iter()
+            .map(|m| format!("{:.4}", m.order))
+            .collect();
         format!(
             "custom line family {} at {} (orders of f_r: {})",
             self.name,
@@ -63,14 +67,25 @@ impl Effect for LineFamily {
     fn params(&self, _cfg: &ModelConfig) -> Vec<ParamSpec> {
         let mut v = Vec::new();
         for j in 1..=self.members.len() {
-            v.push(ParamSpec::new(&format!("{}_a{j}", self.name), "Pa", -1e12, 1e12, 0.0));
+            v.push(ParamSpec::new(
+                &format!("{}_a{j}", self.name),
+                "Pa",
+                -1e12,
+                1e12,
+                0.0,
+            ));
             v.push(ParamSpec::angle(&format!("{}_p{j}", self.name)));
         }
         v
     }
     fn bind(&mut self, p: &ParamTable) {
         self.idx = (1..=self.members.len())
-            .map(|j| (p.idx(&format!("{}_a{j}", self.name)), p.idx(&format!("{}_p{j}", self.name))))
+            .map(|j| {
+                (
+                    p.idx(&format!("{}_a{j}", self.name)),
+                    p.idx(&format!("{}_p{j}", self.name)),
+                )
+            })
             .collect();
     }
     fn add_terms(&self, b: &Block, x: &[f64], st: &mut BlockState) {
@@ -99,13 +114,26 @@ impl Effect for LineFamily {
     fn signature(&self, _cfg: &ModelConfig) -> Vec<SignatureFamily> {
         // SignatureFamily only spans integer orders: the family is described by the range
         // of its orders of f_r (m = 0); the exact orders are in the note.
-        let lo = self.members.iter().map(|m| m.order).fold(f64::INFINITY, f64::min);
+        let lo = self
+            .members
+            .iter()
+            .map(|m| m.order)
+            .fold(f64::INFINITY, f64::min);
         let hi = self.members.iter().map(|m| m.order).fold(0.0, f64::max);
-        let orders: Vec<String> = self.members.iter().map(|m| format!("{:.4}", m.order)).collect();
+        let orders: Vec<String> = self
+            .members
+            .iter()
+            .map(|m| format!("{:.4}", m.order))
+            .collect();
         vec![SignatureFamily::lines(
             (0, 0),
             (lo.floor().max(0.0) as i32, hi.ceil() as i32),
-            &format!("custom family {} = {}: orders of f_r {}", self.name, self.formula, orders.join(", ")),
+            &format!(
+                "custom family {} = {}: orders of f_r {}",
+                self.name,
+                self.formula,
+                orders.join(", ")
+            ),
         )]
     }
     fn canonicalize_orders(&self, _p: &ParamTable, x: &mut [f64]) {
