@@ -4,6 +4,7 @@
 pub mod app;
 pub mod fit;
 pub mod model;
+pub mod physics;
 pub mod records;
 pub mod spectrum;
 pub mod synth;
