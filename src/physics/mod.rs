@@ -40,6 +40,7 @@
 pub mod calibrate;
 pub mod kinematics;
 pub mod leakage;
+pub mod maps;
 pub mod sim;
 pub mod spec;
 pub mod spectral;
@@ -48,6 +49,10 @@ pub use calibrate::{clearance_gain_curve, fit_kappa, GainPoint};
 pub use kinematics::{
     breakage_thresholds, displacement, kinematic_flow, kinematic_flow_broken, mean_flow, ripple_harmonic,
     ripple_peak_to_peak,
+};
+pub use maps::{
+    breakage_map, clearance_map, d_gap_from_fit, invert_d_gap, load_map, simulate_record, BreakageMap, ClearanceMap,
+    MapOptions, PumpMap,
 };
 pub use leakage::{leakage_at, mean_leakage, LeakCoeffs, LeakageModel};
 pub use sim::{simulate, SimOptions, SimResult};
