@@ -542,6 +542,10 @@ pub struct BreakagePoint {
     pub pulse_rev1_norm: f64,
     pub theta_b: f64,
     pub kappa_b: f64,
+    /// The fit's rotation phase φ and the pulse angle in the simulator's shaft angle,
+    /// θ_b − φ + theta_start (wrapped; compare with `broken_tooth_mesh_angle`).
+    pub phi: f64,
+    pub pulse_shaft_angle: f64,
     /// a_1 and β_1 of that fit.
     pub am1: f64,
     pub beta1: f64,
@@ -600,14 +604,19 @@ pub fn breakage_map(spec: &PumpSpec, severities: &[f64], opts: &MapOptions) -> R
             // Pulse fit: the driver's multi-start over θ_b from the spectrum's start; where
             // the spectrum's speed is wrong (no rotational lines: the healthy record), a
             // multi-start over θ_b from the exact start instead.
+            let f0 = fit(&BREAKAGE_MODEL[..4], Some(exact.clone()))?;
             let mut fp = fit(BREAKAGE_MODEL, None)?;
-            if !speed_ok(spec, &fp) {
+            // ... and also where it ended worse than the nested model without the pulse.
+            if !speed_ok(spec, &fp) || fp.j > f0.j {
                 let tries: Vec<Result<FitResult>> = (0..4)
                     .into_par_iter()
                     .map(|j| {
                         let mut st = exact.clone();
                         st.insert("theta_b".into(), -std::f64::consts::PI + j as f64 * std::f64::consts::FRAC_PI_2);
                         st.insert("kappa_b".into(), 16.0);
+                        for m in 1..=opts.m {
+                            st.insert(format!("k_km{m}"), 100.0);
+                        }
                         fit(BREAKAGE_MODEL, Some(st))
                     })
                     .collect();
@@ -618,11 +627,10 @@ pub fn breakage_map(spec: &PumpSpec, severities: &[f64], opts: &MapOptions) -> R
                     }
                 }
             }
-            let f0 = fit(&BREAKAGE_MODEL[..4], Some(exact.clone()))?;
-            // Shift fit from the pulse fit, K_m started at 0.01 Hz² (√K_m = 0.1 Hz) with
+            // Shift fit from the pulse fit, K_m started at 1e-6 Hz² (√K_m = 1 mHz) with
             // k_km,m scaled so that the pulse k_km,m K_m is unchanged.
             let mut st = fp.params.clone();
-            let k0 = 0.01;
+            let k0 = 1e-6;
             for m in 1..=opts.m {
                 if let Some(v) = st.get_mut(&format!("k_km{m}")) {
                     *v /= k0;
@@ -644,6 +652,8 @@ pub fn breakage_map(spec: &PumpSpec, severities: &[f64], opts: &MapOptions) -> R
                 pulse,
                 pulse_stderr,
                 theta_b: fp.params["theta_b"],
+                phi: fp.params["phi"],
+                pulse_shaft_angle: crate::model::wrap_angle(fp.params["theta_b"] - fp.params["phi"] + r.theta_start),
                 kappa_b: fp.params["kappa_b"],
                 am1: fp.params.get("am1").copied().unwrap_or(0.0),
                 beta1: fp.params.get("beta1").copied().unwrap_or(0.0),
@@ -729,7 +739,7 @@ pub fn write_breakage_csv(path: &Path, map: &BreakageMap) -> Result<()> {
     head.push("pulse_rev1_norm_pa".into());
     head.extend((1..=m).map(|i| format!("pulse_rev1_{i}_pa")));
     head.extend(
-        ["theta_b", "kappa_b", "am1_pa", "beta1", "a_l1_pa", "rel_error", "rel_error_no_pulse", "k_m_hz2", "k_m_stderr_hz2", "rel_error_shift", "contact_loss"]
+        ["theta_b", "kappa_b", "phi", "pulse_shaft_angle", "broken_tooth_mesh_angle", "am1_pa", "beta1", "a_l1_pa", "rel_error", "rel_error_no_pulse", "k_m_hz2", "k_m_stderr_hz2", "rel_error_shift", "contact_loss"]
             .iter()
             .map(|s| s.to_string()),
     );
@@ -743,6 +753,9 @@ pub fn write_breakage_csv(path: &Path, map: &BreakageMap) -> Result<()> {
         row.extend([
             format!("{:.4}", p.theta_b),
             format!("{:.3}", p.kappa_b),
+            format!("{:.4}", p.phi),
+            format!("{:.4}", p.pulse_shaft_angle),
+            format!("{:.4}", p.broken_tooth_mesh_angle),
             format!("{:.2}", p.am1),
             format!("{:.5}", p.beta1),
             format!("{:.2}", p.a_l1),
@@ -917,12 +930,13 @@ pub fn build_and_write_maps(
     spec_path: &Path,
     d_values: &[f64],
     severities: &[f64],
-    opts: &MapOptions,
+    clearance_opts: &MapOptions,
+    breakage_opts: &MapOptions,
     out_stem: &Path,
 ) -> Result<PumpMap> {
     let spec = PumpSpec::load(spec_path)?;
-    let clearance = clearance_map(&spec, d_values, opts)?;
-    let breakage = if severities.is_empty() { None } else { Some(breakage_map(&spec, severities, opts)?) };
+    let clearance = clearance_map(&spec, d_values, clearance_opts)?;
+    let breakage = if severities.is_empty() { None } else { Some(breakage_map(&spec, severities, breakage_opts)?) };
     let map = PumpMap {
         format: MAP_FORMAT,
         pump_file: spec_path.display().to_string(),
