@@ -29,6 +29,32 @@ use crate::fit::driver::{fit_samples, FitOptions, FitResult};
 use crate::model::{Model, ModelConfig};
 use crate::records::{self, Sidecar, Truth, Unit};
 
+/// JSON has no NaN: written as `null`, read back as NaN.
+mod nan_null {
+    use serde::{Deserialize, Deserializer, Serializer};
+    pub fn serialize<S: Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
+        if v.is_finite() {
+            s.serialize_f64(*v)
+        } else {
+            s.serialize_none()
+        }
+    }
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+        Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+    }
+}
+
+mod nan_null_vec {
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+    pub fn serialize<S: Serializer>(v: &[f64], s: S) -> Result<S::Ok, S::Error> {
+        let o: Vec<Option<f64>> = v.iter().map(|x| x.is_finite().then_some(*x)).collect();
+        o.serialize(s)
+    }
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::Error> {
+        Ok(Vec::<Option<f64>>::deserialize(d)?.into_iter().map(|x| x.unwrap_or(f64::NAN)).collect())
+    }
+}
+
 /// Version of the map JSON layout.
 pub const MAP_FORMAT: u32 = 1;
 
@@ -213,6 +239,7 @@ pub struct ClearancePoint {
     pub d_gap: f64,
     /// Identified g_d and its standard error (fit of `nominal + clearance_gain`).
     pub g_d: f64,
+    #[serde(with = "nan_null")]
     pub g_d_stderr: f64,
     /// rel. error J / Σ(y − ȳ)² of that fit.
     pub rel_error: f64,
@@ -532,6 +559,7 @@ pub struct BreakagePoint {
     /// Fit of `rotation,mesh,mesh_am,mesh_fm,breakage_pulse` (K_m held at 1 Hz², so
     /// k_km{m} is the pulse amplitude k_km,m·K_m in Pa).
     pub pulse: Vec<f64>,
+    #[serde(with = "nan_null_vec")]
     pub pulse_stderr: Vec<f64>,
     /// ‖(k_km,m K_m)_m‖₂ over the orders, Pa.
     pub pulse_norm: f64,
@@ -554,8 +582,10 @@ pub struct BreakagePoint {
     pub rel_error: f64,
     /// rel. error of the nominal-only fit (`rotation,mesh,mesh_am,mesh_fm`) for comparison.
     pub rel_error_no_pulse: f64,
-    /// K_m (Hz²) ± stderr from the fit with `breakage_shift` added, and its rel. error.
+    /// K_m (Hz²) ± stderr from the fit with `breakage_shift` added, and its rel. error
+    /// (stderr NaN, `null` in JSON, where K_m sits on its bound 0).
     pub k_m: f64,
+    #[serde(with = "nan_null")]
     pub k_m_stderr: f64,
     pub rel_error_shift: f64,
     /// Simulated truth: mesh angle of the broken tooth and contact loss.
@@ -637,7 +667,21 @@ pub fn breakage_map(spec: &PumpSpec, severities: &[f64], opts: &MapOptions) -> R
                 }
             }
             st.insert("k_m".into(), k0);
-            let fs = fit(BREAKAGE_SHIFT_MODEL, Some(st))?;
+            let mut fs = fit(BREAKAGE_SHIFT_MODEL, Some(st.clone()))?;
+            if fs.j > 1.01 * fp.j {
+                // a superset model ending worse is a local minimum: retry from √K_m = 10 µHz
+                let k1 = 1e-10;
+                for m in 1..=opts.m {
+                    if let Some(v) = st.get_mut(&format!("k_km{m}")) {
+                        *v *= k0 / k1;
+                    }
+                }
+                st.insert("k_m".into(), k1);
+                let f2 = fit(BREAKAGE_SHIFT_MODEL, Some(st))?;
+                if f2.j < fs.j {
+                    fs = f2;
+                }
+            }
             let k_m_p = fp.params.get("k_m").copied().unwrap_or(1.0);
             let (_, c1) = pulse_harmonics(fp.params["kappa_b"]);
             let pulse: Vec<f64> = (1..=opts.m).map(|m| fp.params[&format!("k_km{m}")] * k_m_p).collect();
