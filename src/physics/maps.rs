@@ -177,6 +177,7 @@ impl MapOptions {
 
 /// Fit the effects `names` to samples `y` of `spec`'s pump (speed hint from the spec),
 /// starting from `from` (public values; the spectrum for the rest) when given.
+#[allow(clippy::too_many_arguments)]
 pub fn fit_effects(
     spec: &PumpSpec,
     names: &[&str],
