@@ -34,17 +34,43 @@ fn main() -> anyhow::Result<()> {
             };
             let out = format!("data/sim/{name}.npy");
             let r = simulate_record(Path::new(PUMP), &opts, Path::new(&out))?;
-            println!("{out}: {} samples, mean p {:.0} Pa, d_gap {:.0} um, breakage {}", r.pressure.len(), r.mean_pressure, r.d_gap * 1e6, r.breakage);
+            println!(
+                "{out}: {} samples, mean p {:.0} Pa, d_gap {:.0} um, breakage {}",
+                r.pressure.len(),
+                r.mean_pressure,
+                r.d_gap * 1e6,
+                r.breakage
+            );
         }
     }
     if what == "all" || what == "maps" {
-        let d: Vec<f64> = [15.0, 20.0, 30.0, 35.0, 40.0, 50.0, 60.0, 70.0, 80.0, 90.0, 100.0].iter().map(|v| v * 1e-6).collect();
+        let d: Vec<f64> = [
+            15.0, 20.0, 30.0, 35.0, 40.0, 50.0, 60.0, 70.0, 80.0, 90.0, 100.0,
+        ]
+        .iter()
+        .map(|v| v * 1e-6)
+        .collect();
         let sev = [0.0, 0.2, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9];
         // clearance map: clean 2-s records; breakage map: 1-s records with 500 Pa noise.
-        let copts = MapOptions { duration: 2.0, noise_pa: 0.0, ..MapOptions::default() };
-        let bopts = MapOptions { duration: 1.0, noise_pa: 500.0, ..MapOptions::default() };
+        let copts = MapOptions {
+            duration: 2.0,
+            noise_pa: 0.0,
+            ..MapOptions::default()
+        };
+        let bopts = MapOptions {
+            duration: 1.0,
+            noise_pa: 500.0,
+            ..MapOptions::default()
+        };
         let t = std::time::Instant::now();
-        let map = build_and_write_maps(Path::new(PUMP), &d, &sev, &copts, &bopts, Path::new("data/pumps/cbw10"))?;
+        let map = build_and_write_maps(
+            Path::new(PUMP),
+            &d,
+            &sev,
+            &copts,
+            &bopts,
+            Path::new("data/pumps/cbw10"),
+        )?;
         let c = &map.clearance;
         println!(
             "maps in {:.0} s: kappa(d_ref held) = {:.3e}, kappa = {:.3e}, d_ref = {:.2} um, cubic rms {:.2e}",

@@ -151,12 +151,41 @@ enum Cmd {
         /// Summary table of a multi-record fit (CSV)
         #[arg(long)]
         summary: Option<PathBuf>,
+        /// Report directory: figures, index.html and the error ledger (single record)
+        #[arg(long)]
+        report: Option<PathBuf>,
+        /// Pump map (JSON, from the simulator): report d_gap in µm from g_d
+        #[arg(long)]
+        map: Option<PathBuf>,
         #[arg(long, default_value = "cpu")]
         backend: String,
         #[command(flatten)]
         rec: RecordFlags,
         #[command(flatten)]
         orders: OrderFlags,
+    },
+    /// Simulate the lumped-parameter pump (not Eq. 12): a record and its physical truth
+    Simulate {
+        /// Pump description (TOML), e.g. data/pumps/cbw10.toml
+        #[arg(long)]
+        pump: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+        /// Side clearance, m (default: the pump file's healthy value)
+        #[arg(long)]
+        d_gap: Option<f64>,
+        /// Broken-tooth severity: fraction of the tooth's tip height lost, 0..1
+        #[arg(long, default_value_t = 0.0)]
+        breakage: f64,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        #[arg(long, default_value_t = 30.0)]
+        duration: f64,
+        /// Sensor noise std, Pa
+        #[arg(long, default_value_t = 1000.0)]
+        noise: f64,
+        #[arg(long, default_value_t = 20480.0)]
+        fs: f64,
     },
     /// Where the model fails: overlays, spectra, residual folded on angle, error budget, ledger
     Compare {
@@ -392,6 +421,39 @@ fn run(cli: Cli) -> Result<()> {
             }
             Ok(())
         }
+        Cmd::Simulate {
+            pump,
+            out,
+            d_gap,
+            breakage,
+            seed,
+            duration,
+            noise,
+            fs,
+        } => {
+            let opts = pulsefit::physics::SimOptions {
+                d_gap,
+                breakage,
+                seed,
+                duration,
+                noise_pa: noise,
+                fs,
+                ..Default::default()
+            };
+            let r = pulsefit::physics::maps::simulate_record(&pump, &opts, &out)?;
+            println!(
+                "wrote {} ({} samples at {} Hz): d_gap {:.1} µm, breakage {:.2}, mean pressure {:.4} MPa, f_r {:.4} Hz, z {}",
+                out.display(),
+                r.pressure.len(),
+                r.fs,
+                r.d_gap * 1e6,
+                r.breakage,
+                r.mean_pressure / 1e6,
+                r.f_r,
+                r.teeth
+            );
+            Ok(())
+        }
         Cmd::Walk { data, out } => app::walk(&data, &out, &|l| println!("{l}")),
         Cmd::Compare {
             file,
@@ -589,11 +651,17 @@ fn run(cli: Cli) -> Result<()> {
             reference,
             from,
             summary,
+            report,
+            map,
             backend,
             rec,
             orders,
         } => {
             let files = app::expand_inputs(&files)?;
+            let map = map
+                .as_deref()
+                .map(pulsefit::physics::maps::load_map)
+                .transpose()?;
             if backend != "cpu" && backend != "auto" && backend != "gpu" {
                 bail!("unknown backend '{backend}' (auto, gpu, cpu)");
             }
@@ -609,7 +677,28 @@ fn run(cli: Cli) -> Result<()> {
                 hold: Default::default(),
                 progress: files.len() == 1,
             };
-            cmd_fit(files, req, json, summary, rec)
+            if let Some(dir) = report {
+                if files.len() != 1 {
+                    bail!("--report takes one record (got {})", files.len());
+                }
+                let r = app::load_record(&files[0], &rec.opts())?;
+                warn(&r);
+                let (m, mut o) = app::fit_record(&r, &req)?;
+                add_d_gap(&mut o.result, map.as_ref());
+                print_fit(&o.result);
+                let s = app::report_fit(&r, &req.spec, &m, &o, &dir, true, None, None)?;
+                if let Some(j) = json {
+                    std::fs::write(&j, serde_json::to_string_pretty(&o.result)?)
+                        .map_err(|e| anyhow!("{}: {e}", j.display()))?;
+                }
+                println!(
+                    "report: {} (ledger: {} steps)",
+                    s.index.display(),
+                    pulsefit::report::read_ledger(&dir)?.len()
+                );
+                return Ok(());
+            }
+            cmd_fit(files, req, json, summary, rec, map.as_ref())
         }
     }
 }
@@ -712,12 +801,34 @@ fn fmt_amp(v: f64, unit: &str) -> String {
     }
 }
 
+/// With a pump map, add the side clearance d_gap (m) inverted from g_d to the fit's
+/// parameters (and its standard error).
+fn add_d_gap(
+    res: &mut pulsefit::fit::driver::FitResult,
+    map: Option<&pulsefit::physics::maps::PumpMap>,
+) {
+    if let Some(m) = map {
+        match pulsefit::physics::maps::d_gap_from_fit(&m.clearance, res) {
+            Some((d, se)) => {
+                res.params.insert("d_gap".into(), d);
+                res.stderr.insert("d_gap".into(), se);
+            }
+            None if res.params.contains_key("g_d") => res.warnings.push(format!(
+                "g_d = {:.5} is outside the pump map of {}: no d_gap",
+                res.params["g_d"], m.pump_name
+            )),
+            None => {}
+        }
+    }
+}
+
 fn cmd_fit(
     files: Vec<PathBuf>,
     req: FitRequest,
     json: Option<PathBuf>,
     summary: Option<PathBuf>,
     rec: RecordFlags,
+    map: Option<&pulsefit::physics::maps::PumpMap>,
 ) -> Result<()> {
     let opts = rec.opts();
     let many = files.len() > 1;
@@ -734,7 +845,11 @@ fn cmd_fit(
                 for w in &rec.warnings {
                     eprintln!("warning: {w}");
                 }
-                app::fit_record(&rec, &req).map(|(_, o)| o.result)
+                app::fit_record(&rec, &req).map(|(_, o)| {
+                    let mut r = o.result;
+                    add_d_gap(&mut r, map);
+                    r
+                })
             });
             if let Some(b) = &bar {
                 b.inc(1);
@@ -744,6 +859,11 @@ fn cmd_fit(
         .collect();
     if let Some(b) = bar {
         b.finish_and_clear();
+    }
+    if !many {
+        if let Some((_, Err(e))) = results.first() {
+            return Err(anyhow!("{}", one_line(e)));
+        }
     }
     let mut ok = Vec::new();
     let mut failed = 0;
@@ -852,6 +972,18 @@ fn print_fit(res: &pulsefit::fit::driver::FitResult) {
         }
     };
     for (k, v) in &res.params {
+        if k == "d_gap" {
+            println!(
+                "{:<10} {:>22} {:>16}  (from g_d through the pump map)",
+                k,
+                format!("{:.3} µm", v * 1e6),
+                format!(
+                    "{:.3e} µm",
+                    res.stderr.get(k).copied().unwrap_or(f64::NAN) * 1e6
+                )
+            );
+            continue;
+        }
         let u = unit_of(k);
         let u = if u == "Pa" && res.unit != "Pa" {
             res.unit.as_str()

@@ -197,7 +197,7 @@ fn spectrum_reports_speed_and_table() {
     assert!(out.contains("mesh"), "{out}");
     let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&j).unwrap()).unwrap();
     let f_r = v["f_r"].as_f64().unwrap();
-    assert!((f_r - 1234.0 / 60.0).abs() < 5e-4, "f_r {f_r}");
+    assert!((f_r - 1234.0 / 60.0).abs() < 2e-4, "f_r {f_r}");
     // breakage shifts the mesh line by √K_m = 0.2 Hz
     let fm = v["f_mesh"].as_f64().unwrap();
     assert!((fm - 9.0 * f_r - 0.2).abs() < 2e-3, "f_mesh {fm}");

@@ -62,6 +62,8 @@ pub struct FitResult {
     pub j: f64,
     pub rel_error: f64,
     pub params: BTreeMap<String, f64>,
+    /// NaN (written as null) where the Jacobian is singular.
+    #[serde(deserialize_with = "nan_map")]
     pub stderr: BTreeMap<String, f64>,
     #[serde(default)]
     pub unit: String,
@@ -87,6 +89,14 @@ pub struct FitResult {
     pub fixed: Vec<String>,
     #[serde(default)]
     pub warnings: Vec<String>,
+}
+
+/// Read a map whose values may be null (serde_json writes NaN as null) as NaN.
+fn nan_map<'de, D: serde::Deserializer<'de>>(d: D) -> Result<BTreeMap<String, f64>, D::Error> {
+    let m: BTreeMap<String, Option<f64>> = Deserialize::deserialize(d)?;
+    Ok(m.into_iter()
+        .map(|(k, v)| (k, v.unwrap_or(f64::NAN)))
+        .collect())
 }
 
 /// Outcome with the internal parameter vector (for chaining fits).

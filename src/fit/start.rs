@@ -80,9 +80,14 @@ pub fn start_values(
     } else {
         (est.f_r, est.method.clone())
     };
+    let f_r = if p.specs[model.i_fr].fixed {
+        x[model.i_fr]
+    } else {
+        f_r
+    };
     x[model.i_fr] = f_r;
     let mean = y.iter().sum::<f64>() / y.len().max(1) as f64;
-    x[model.i_c0] = mean;
+    set(x, "c0", mean);
     let mut s = 0.0;
     if model.has("breakage_shift") {
         if let Some(fm) = est.f_mesh {

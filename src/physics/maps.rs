@@ -51,7 +51,10 @@ mod nan_null_vec {
         o.serialize(s)
     }
     pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::Error> {
-        Ok(Vec::<Option<f64>>::deserialize(d)?.into_iter().map(|x| x.unwrap_or(f64::NAN)).collect())
+        Ok(Vec::<Option<f64>>::deserialize(d)?
+            .into_iter()
+            .map(|x| x.unwrap_or(f64::NAN))
+            .collect())
     }
 }
 
@@ -82,7 +85,10 @@ pub fn sim_sidecar(spec: &PumpSpec, spec_path: &Path, opts: &SimOptions, r: &Sim
     let mut put = |k: &str, v: V| {
         extra.insert(k.to_string(), v);
     };
-    put("generator", V::String("pulsefit physics simulator (lumped outlet volume, RK4)".into()));
+    put(
+        "generator",
+        V::String("pulsefit physics simulator (lumped outlet volume, RK4)".into()),
+    );
     put("pump_file", V::String(spec_path.display().to_string()));
     put("pump_name", V::String(spec.name.clone()));
     put("d_ref", V::Float(spec.clearance.d_gap));
@@ -90,8 +96,17 @@ pub fn sim_sidecar(spec: &PumpSpec, spec_path: &Path, opts: &SimOptions, r: &Sim
     put("d_gap_um", V::Float(r.d_gap * 1e6));
     put("breakage", V::Float(r.breakage));
     put("broken_tooth", V::Integer(opts.broken_tooth as i64));
-    put("broken_tooth_mesh_angle", V::Float(r.broken_tooth_mesh_angle));
-    put("broken_tooth_seal_arc", V::Array(vec![V::Float(r.broken_tooth_seal_arc.0), V::Float(r.broken_tooth_seal_arc.1)]));
+    put(
+        "broken_tooth_mesh_angle",
+        V::Float(r.broken_tooth_mesh_angle),
+    );
+    put(
+        "broken_tooth_seal_arc",
+        V::Array(vec![
+            V::Float(r.broken_tooth_seal_arc.0),
+            V::Float(r.broken_tooth_seal_arc.1),
+        ]),
+    );
     put("theta_start", V::Float(r.theta_start));
     put("duration", V::Float(opts.duration));
     put("substeps", V::Integer(opts.substeps as i64));
@@ -188,7 +203,12 @@ pub fn fit_effects(
     reference: Option<&FitResult>,
     from: Option<BTreeMap<String, f64>>,
 ) -> Result<FitResult> {
-    let cfg = ModelConfig { nl, m, teeth: spec.gear.teeth as u32, m_high: m.max(10) };
+    let cfg = ModelConfig {
+        nl,
+        m,
+        teeth: spec.gear.teeth as u32,
+        m_high: m.max(10),
+    };
     let mut model = Model::new(names, cfg).map_err(|e| anyhow!("model {names:?}: {e}"))?;
     let opts = FitOptions {
         f_r_hint: spec.f_r(),
@@ -203,7 +223,13 @@ pub fn fit_effects(
 /// known): c0, and every rotational and mesh line by the exact single-line DFT over whole
 /// revolutions. Used where the spectrum's speed estimate fails on records without
 /// rotational lines (healthy and worn simulated pumps: see the report of issue 5).
-pub fn exact_start(spec: &PumpSpec, nl: usize, m: usize, y: &[f64], fs: f64) -> BTreeMap<String, f64> {
+pub fn exact_start(
+    spec: &PumpSpec,
+    nl: usize,
+    m: usize,
+    y: &[f64],
+    fs: f64,
+) -> BTreeMap<String, f64> {
     let f_r = spec.f_r();
     let f_z = spec.f_z();
     let n = (((y.len() as f64 / fs) * f_r).floor() / f_r * fs).round() as usize;
@@ -291,13 +317,34 @@ pub fn clearance_map(spec: &PumpSpec, d_values: &[f64], opts: &MapOptions) -> Re
     let mut full = nominal.clone();
     full.push("clearance_gain");
     let href = simulate(spec, &opts.sim(None, 0.0, opts.seed))?;
-    let mut reference = fit_effects(spec, &nominal, opts.nl, opts.m, &href.pressure, href.fs, None, None)?;
+    let mut reference = fit_effects(
+        spec,
+        &nominal,
+        opts.nl,
+        opts.m,
+        &href.pressure,
+        href.fs,
+        None,
+        None,
+    )?;
     if !speed_ok(spec, &reference) {
         let st = exact_start(spec, opts.nl, opts.m, &href.pressure, href.fs);
-        reference = fit_effects(spec, &nominal, opts.nl, opts.m, &href.pressure, href.fs, None, Some(st))?;
+        reference = fit_effects(
+            spec,
+            &nominal,
+            opts.nl,
+            opts.m,
+            &href.pressure,
+            href.fs,
+            None,
+            Some(st),
+        )?;
     }
     if !speed_ok(spec, &reference) {
-        bail!("clearance map: the healthy reference fit failed (f_r = {} Hz)", reference.params["f_r"]);
+        bail!(
+            "clearance map: the healthy reference fit failed (f_r = {} Hz)",
+            reference.params["f_r"]
+        );
     }
     let mut ds: Vec<f64> = d_values.to_vec();
     if !ds.iter().any(|d| ((d - d_ref) / d_ref).abs() < 1e-9) {
@@ -312,9 +359,22 @@ pub fn clearance_map(spec: &PumpSpec, d_values: &[f64], opts: &MapOptions) -> Re
             // Start from the healthy fit (its speed; phases refined): the spectrum's speed
             // estimate is unreliable without rotational lines.
             let st = exact_start(spec, opts.nl, opts.m, &r.pressure, r.fs);
-            let f = fit_effects(spec, &full, opts.nl, opts.m, &r.pressure, r.fs, Some(&reference), Some(st))?;
+            let f = fit_effects(
+                spec,
+                &full,
+                opts.nl,
+                opts.m,
+                &r.pressure,
+                r.fs,
+                Some(&reference),
+                Some(st),
+            )?;
             if !speed_ok(spec, &f) {
-                bail!("clearance map: fit at d_gap = {:.1} um failed (f_r = {} Hz)", d * 1e6, f.params["f_r"]);
+                bail!(
+                    "clearance map: fit at d_gap = {:.1} um failed (f_r = {} Hz)",
+                    d * 1e6,
+                    f.params["f_r"]
+                );
             }
             Ok(ClearancePoint {
                 d_gap: d,
@@ -327,7 +387,13 @@ pub fn clearance_map(spec: &PumpSpec, d_values: &[f64], opts: &MapOptions) -> Re
         })
         .collect();
     let points = points.into_iter().collect::<Result<Vec<_>>>()?;
-    Ok(finish_clearance_map(d_ref, full.iter().map(|s| s.to_string()).collect(), opts.clone(), reference, points))
+    Ok(finish_clearance_map(
+        d_ref,
+        full.iter().map(|s| s.to_string()).collect(),
+        opts.clone(),
+        reference,
+        points,
+    ))
 }
 
 /// Cubic-form fits, monotonicity and the inversion choice of a tabulated map.
@@ -350,7 +416,10 @@ pub fn finish_clearance_map(
     // Two-parameter form: g = a + b d³ (a = 1 − κ, b = κ / d_ref³), linear least squares.
     let n = points.len() as f64;
     let u: Vec<f64> = points.iter().map(|p| (p.d_gap / d_ref).powi(3)).collect();
-    let (su, sg) = (u.iter().sum::<f64>(), points.iter().map(|p| p.g_d).sum::<f64>());
+    let (su, sg) = (
+        u.iter().sum::<f64>(),
+        points.iter().map(|p| p.g_d).sum::<f64>(),
+    );
     let (mu, mg) = (su / n, sg / n);
     let (mut suu, mut sug) = (0.0, 0.0);
     for (ui, p) in u.iter().zip(&points) {
@@ -361,8 +430,16 @@ pub fn finish_clearance_map(
     let a = mg - bu * mu;
     let kappa = 1.0 - a;
     // b in units of 1/d_ref³: bu = κ (d_ref/d_ref*)³  →  d_ref* = d_ref (κ / bu)^(1/3)
-    let kappa_d_ref = if bu != 0.0 && kappa / bu > 0.0 { d_ref * (kappa / bu).cbrt() } else { f64::NAN };
-    let res: Vec<f64> = u.iter().zip(&points).map(|(ui, p)| p.g_d - (a + bu * ui)).collect();
+    let kappa_d_ref = if bu != 0.0 && kappa / bu > 0.0 {
+        d_ref * (kappa / bu).cbrt()
+    } else {
+        f64::NAN
+    };
+    let res: Vec<f64> = u
+        .iter()
+        .zip(&points)
+        .map(|(ui, p)| p.g_d - (a + bu * ui))
+        .collect();
     let cubic_rms = (res.iter().map(|r| r * r).sum::<f64>() / n).sqrt();
     let cubic_max_abs = res.iter().fold(0.0f64, |m, r| m.max(r.abs()));
     // d error the cubic form would make at each table point: invert the cubic at the
@@ -380,10 +457,18 @@ pub fn finish_clearance_map(
     let cubic_max_rel_d_error = (cubic_no_preimage == 0).then_some(worst);
     let inc = points.windows(2).all(|w| w[1].g_d > w[0].g_d);
     let dec = points.windows(2).all(|w| w[1].g_d < w[0].g_d);
-    let monotonic = if inc { 1 } else if dec { -1 } else { 0 };
+    let monotonic = if inc {
+        1
+    } else if dec {
+        -1
+    } else {
+        0
+    };
     let d_err = match cubic_max_rel_d_error {
         Some(e) => format!("up to {:.0} % in d_gap", 100.0 * e),
-        None => format!("{cubic_no_preimage} tabulated g_d values have no preimage under it at all"),
+        None => {
+            format!("{cubic_no_preimage} tabulated g_d values have no preimage under it at all")
+        }
     };
     let inversion = format!(
         "monotone cubic Hermite (Fritsch-Carlson) through the tabulated g_d inside [{:.1}, {:.1}] um, \
@@ -433,7 +518,9 @@ impl ClearanceMap {
             return vec![0.0; n];
         }
         let h: Vec<f64> = (0..n - 1).map(|i| p[i + 1].d_gap - p[i].d_gap).collect();
-        let del: Vec<f64> = (0..n - 1).map(|i| (p[i + 1].g_d - p[i].g_d) / h[i]).collect();
+        let del: Vec<f64> = (0..n - 1)
+            .map(|i| (p[i + 1].g_d - p[i].g_d) / h[i])
+            .collect();
         let mut s = vec![0.0; n];
         s[0] = del[0];
         s[n - 1] = del[n - 2];
@@ -464,8 +551,15 @@ impl ClearanceMap {
         let t = (d - p[i].d_gap) / h;
         let (y0, y1, m0, m1) = (p[i].g_d, p[i + 1].g_d, s[i] * h, s[i + 1] * h);
         let (t2, t3) = (t * t, t * t * t);
-        let g = (2.0 * t3 - 3.0 * t2 + 1.0) * y0 + (t3 - 2.0 * t2 + t) * m0 + (-2.0 * t3 + 3.0 * t2) * y1 + (t3 - t2) * m1;
-        let dg = ((6.0 * t2 - 6.0 * t) * y0 + (3.0 * t2 - 4.0 * t + 1.0) * m0 + (-6.0 * t2 + 6.0 * t) * y1 + (3.0 * t2 - 2.0 * t) * m1) / h;
+        let g = (2.0 * t3 - 3.0 * t2 + 1.0) * y0
+            + (t3 - 2.0 * t2 + t) * m0
+            + (-2.0 * t3 + 3.0 * t2) * y1
+            + (t3 - t2) * m1;
+        let dg = ((6.0 * t2 - 6.0 * t) * y0
+            + (3.0 * t2 - 4.0 * t + 1.0) * m0
+            + (-6.0 * t2 + 6.0 * t) * y1
+            + (3.0 * t2 - 2.0 * t) * m1)
+            / h;
         (g, dg)
     }
 
@@ -536,15 +630,28 @@ pub fn invert_d_gap_detailed(map: &ClearanceMap, g_d: f64, g_d_stderr: f64) -> O
     }
     let slope = map.g_of_d(d).1;
     let se_g = (g_d_stderr.powi(2) + map.g_stderr_at(d).powi(2)).sqrt();
-    let se = if slope != 0.0 { se_g / slope.abs() } else { f64::INFINITY };
-    Some(Inversion { d_gap: d, d_gap_stderr: se, method })
+    let se = if slope != 0.0 {
+        se_g / slope.abs()
+    } else {
+        f64::INFINITY
+    };
+    Some(Inversion {
+        d_gap: d,
+        d_gap_stderr: se,
+        method,
+    })
 }
 
 /// d_gap (± stderr), m, from a fit that has `g_d` (a `clearance_gain` fit with the healthy
 /// reference); `None` when the fit has no g_d or the map cannot invert it.
 pub fn d_gap_from_fit(map: &ClearanceMap, fit: &FitResult) -> Option<(f64, f64)> {
     let g = *fit.params.get("g_d")?;
-    let se = fit.stderr.get("g_d").copied().filter(|v| v.is_finite()).unwrap_or(0.0);
+    let se = fit
+        .stderr
+        .get("g_d")
+        .copied()
+        .filter(|v| v.is_finite())
+        .unwrap_or(0.0);
     invert_d_gap_detailed(map, g, se).map(|i| (i.d_gap, i.d_gap_stderr))
 }
 
@@ -618,8 +725,14 @@ pub fn pulse_harmonics(kappa: f64) -> (f64, f64) {
 
 /// Effects of the breakage fits.
 pub const BREAKAGE_MODEL: &[&str] = &["rotation", "mesh", "mesh_am", "mesh_fm", "breakage_pulse"];
-pub const BREAKAGE_SHIFT_MODEL: &[&str] =
-    &["rotation", "mesh", "mesh_am", "mesh_fm", "breakage_pulse", "breakage_shift"];
+pub const BREAKAGE_SHIFT_MODEL: &[&str] = &[
+    "rotation",
+    "mesh",
+    "mesh_am",
+    "mesh_fm",
+    "breakage_pulse",
+    "breakage_shift",
+];
 
 /// Simulate the pump (d_gap = d_ref) at each breakage severity and fit the breakage models.
 pub fn breakage_map(spec: &PumpSpec, severities: &[f64], opts: &MapOptions) -> Result<BreakageMap> {
@@ -630,7 +743,9 @@ pub fn breakage_map(spec: &PumpSpec, severities: &[f64], opts: &MapOptions) -> R
         .enumerate()
         .map(|(i, &s)| {
             let r = simulate(spec, &opts.sim(None, s, opts.seed + 100 + i as u64))?;
-            let fit = |names: &[&str], from| fit_effects(spec, names, opts.nl, opts.m, &r.pressure, r.fs, None, from);
+            let fit = |names: &[&str], from| {
+                fit_effects(spec, names, opts.nl, opts.m, &r.pressure, r.fs, None, from)
+            };
             let exact = exact_start(spec, opts.nl, opts.m, &r.pressure, r.fs);
             // Pulse fit: the driver's multi-start over θ_b from the spectrum's start; where
             // the spectrum's speed is wrong (no rotational lines: the healthy record), a
@@ -643,7 +758,10 @@ pub fn breakage_map(spec: &PumpSpec, severities: &[f64], opts: &MapOptions) -> R
                     .into_par_iter()
                     .map(|j| {
                         let mut st = exact.clone();
-                        st.insert("theta_b".into(), -std::f64::consts::PI + j as f64 * std::f64::consts::FRAC_PI_2);
+                        st.insert(
+                            "theta_b".into(),
+                            -std::f64::consts::PI + j as f64 * std::f64::consts::FRAC_PI_2,
+                        );
                         st.insert("kappa_b".into(), 16.0);
                         for m in 1..=opts.m {
                             st.insert(format!("k_km{m}"), 100.0);
@@ -685,9 +803,18 @@ pub fn breakage_map(spec: &PumpSpec, severities: &[f64], opts: &MapOptions) -> R
             }
             let k_m_p = fp.params.get("k_m").copied().unwrap_or(1.0);
             let (_, c1) = pulse_harmonics(fp.params["kappa_b"]);
-            let pulse: Vec<f64> = (1..=opts.m).map(|m| fp.params[&format!("k_km{m}")] * k_m_p).collect();
-            let pulse_stderr: Vec<f64> =
-                (1..=opts.m).map(|m| fp.stderr.get(&format!("k_km{m}")).copied().unwrap_or(f64::NAN) * k_m_p).collect();
+            let pulse: Vec<f64> = (1..=opts.m)
+                .map(|m| fp.params[&format!("k_km{m}")] * k_m_p)
+                .collect();
+            let pulse_stderr: Vec<f64> = (1..=opts.m)
+                .map(|m| {
+                    fp.stderr
+                        .get(&format!("k_km{m}"))
+                        .copied()
+                        .unwrap_or(f64::NAN)
+                        * k_m_p
+                })
+                .collect();
             let rev1: Vec<f64> = pulse.iter().map(|v| v * c1).collect();
             Ok(BreakagePoint {
                 severity: s,
@@ -698,7 +825,9 @@ pub fn breakage_map(spec: &PumpSpec, severities: &[f64], opts: &MapOptions) -> R
                 pulse_stderr,
                 theta_b: fp.params["theta_b"],
                 phi: fp.params["phi"],
-                pulse_shaft_angle: crate::model::wrap_angle(fp.params["theta_b"] - fp.params["phi"] + r.theta_start),
+                pulse_shaft_angle: crate::model::wrap_angle(
+                    fp.params["theta_b"] - fp.params["phi"] + r.theta_start,
+                ),
                 kappa_b: fp.params["kappa_b"],
                 am1: fp.params.get("am1").copied().unwrap_or(0.0),
                 beta1: fp.params.get("beta1").copied().unwrap_or(0.0),
@@ -746,18 +875,33 @@ pub fn save_map(path: &Path, map: &PumpMap) -> Result<()> {
 
 /// Read a map file written by [`save_map`].
 pub fn load_map(path: &Path) -> Result<PumpMap> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("{}: cannot read", path.display()))?;
-    let m: PumpMap = serde_json::from_str(&text).map_err(|e| anyhow!("{}: not a pump map: {e}", path.display()))?;
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("{}: cannot read", path.display()))?;
+    let m: PumpMap = serde_json::from_str(&text)
+        .map_err(|e| anyhow!("{}: not a pump map: {e}", path.display()))?;
     if m.format != MAP_FORMAT {
-        bail!("{}: map format {} (this build reads {MAP_FORMAT})", path.display(), m.format);
+        bail!(
+            "{}: map format {} (this build reads {MAP_FORMAT})",
+            path.display(),
+            m.format
+        );
     }
     Ok(m)
 }
 
 /// CSV of the clearance map: d_gap_um, g_d, g_d_stderr, cubic-form g_d, rel_error, c0, mean p.
 pub fn write_clearance_csv(path: &Path, map: &ClearanceMap) -> Result<()> {
-    let mut w = csv::Writer::from_path(path).with_context(|| format!("{}: cannot write", path.display()))?;
-    w.write_record(["d_gap_um", "g_d", "g_d_stderr", "g_d_cubic_form", "rel_error", "c0_pa", "mean_pressure_pa"])?;
+    let mut w = csv::Writer::from_path(path)
+        .with_context(|| format!("{}: cannot write", path.display()))?;
+    w.write_record([
+        "d_gap_um",
+        "g_d",
+        "g_d_stderr",
+        "g_d_cubic_form",
+        "rel_error",
+        "c0_pa",
+        "mean_pressure_pa",
+    ])?;
     for p in &map.points {
         let gc = 1.0 + map.kappa * ((p.d_gap / map.kappa_d_ref).powi(3) - 1.0);
         w.write_record([
@@ -776,7 +920,8 @@ pub fn write_clearance_csv(path: &Path, map: &ClearanceMap) -> Result<()> {
 
 /// CSV of the breakage map.
 pub fn write_breakage_csv(path: &Path, map: &BreakageMap) -> Result<()> {
-    let mut w = csv::Writer::from_path(path).with_context(|| format!("{}: cannot write", path.display()))?;
+    let mut w = csv::Writer::from_path(path)
+        .with_context(|| format!("{}: cannot write", path.display()))?;
     let m = map.options.m;
     let mut head: Vec<String> = vec!["severity".into(), "pulse_norm_pa".into()];
     head.extend((1..=m).map(|i| format!("k_km{i}_K_m_pa")));
@@ -784,9 +929,24 @@ pub fn write_breakage_csv(path: &Path, map: &BreakageMap) -> Result<()> {
     head.push("pulse_rev1_norm_pa".into());
     head.extend((1..=m).map(|i| format!("pulse_rev1_{i}_pa")));
     head.extend(
-        ["theta_b", "kappa_b", "phi", "pulse_shaft_angle", "broken_tooth_mesh_angle", "am1_pa", "beta1", "a_l1_pa", "rel_error", "rel_error_no_pulse", "k_m_hz2", "k_m_stderr_hz2", "rel_error_shift", "contact_loss"]
-            .iter()
-            .map(|s| s.to_string()),
+        [
+            "theta_b",
+            "kappa_b",
+            "phi",
+            "pulse_shaft_angle",
+            "broken_tooth_mesh_angle",
+            "am1_pa",
+            "beta1",
+            "a_l1_pa",
+            "rel_error",
+            "rel_error_no_pulse",
+            "k_m_hz2",
+            "k_m_stderr_hz2",
+            "rel_error_shift",
+            "contact_loss",
+        ]
+        .iter()
+        .map(|s| s.to_string()),
     );
     w.write_record(&head)?;
     for p in &map.points {
@@ -838,15 +998,31 @@ fn perr<E: std::fmt::Display>(e: E) -> anyhow::Error {
 /// or PNG by extension.
 pub fn plot_clearance_map(path: &Path, map: &ClearanceMap, title: &str) -> Result<()> {
     register_font();
-    let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .unwrap_or("")
+        .to_ascii_lowercase();
     match ext.as_str() {
-        "svg" => draw_clearance(SVGBackend::new(path, (1000, 650)).into_drawing_area(), map, title),
-        "png" => draw_clearance(BitMapBackend::new(path, (1000, 650)).into_drawing_area(), map, title),
+        "svg" => draw_clearance(
+            SVGBackend::new(path, (1000, 650)).into_drawing_area(),
+            map,
+            title,
+        ),
+        "png" => draw_clearance(
+            BitMapBackend::new(path, (1000, 650)).into_drawing_area(),
+            map,
+            title,
+        ),
         _ => bail!("{}: plot format by extension: .svg or .png", path.display()),
     }
 }
 
-fn draw_clearance<DB: DrawingBackend>(area: DrawingArea<DB, plotters::coord::Shift>, map: &ClearanceMap, title: &str) -> Result<()>
+fn draw_clearance<DB: DrawingBackend>(
+    area: DrawingArea<DB, plotters::coord::Shift>,
+    map: &ClearanceMap,
+    title: &str,
+) -> Result<()>
 where
     DB::ErrorType: 'static,
 {
@@ -873,15 +1049,22 @@ where
         .draw()
         .map_err(perr)?;
     let n = 300;
-    let curve: Vec<(f64, f64)> =
-        (0..=n).map(|i| d0 + (d1 - d0) * i as f64 / n as f64).map(|d| (d, map.g_of_d(d * 1e-6).0)).collect();
+    let curve: Vec<(f64, f64)> = (0..=n)
+        .map(|i| d0 + (d1 - d0) * i as f64 / n as f64)
+        .map(|d| (d, map.g_of_d(d * 1e-6).0))
+        .collect();
     ch.draw_series(LineSeries::new(curve, BLUE.stroke_width(2)))
         .map_err(perr)?
         .label("table (monotone Hermite)")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE.stroke_width(2)));
     let cubic: Vec<(f64, f64)> = (0..=n)
         .map(|i| d0 + (d1 - d0) * i as f64 / n as f64)
-        .map(|d| (d, 1.0 + map.kappa * ((d * 1e-6 / map.kappa_d_ref).powi(3) - 1.0)))
+        .map(|d| {
+            (
+                d,
+                1.0 + map.kappa * ((d * 1e-6 / map.kappa_d_ref).powi(3) - 1.0),
+            )
+        })
         .collect();
     ch.draw_series(LineSeries::new(cubic, RED.stroke_width(1)))
         .map_err(perr)?
@@ -892,13 +1075,22 @@ where
         ))
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED));
     ch.draw_series(p.iter().map(|q| {
-        PathElement::new(vec![(q.d_gap * 1e6, q.g_d - q.g_d_stderr), (q.d_gap * 1e6, q.g_d + q.g_d_stderr)], BLACK)
+        PathElement::new(
+            vec![
+                (q.d_gap * 1e6, q.g_d - q.g_d_stderr),
+                (q.d_gap * 1e6, q.g_d + q.g_d_stderr),
+            ],
+            BLACK,
+        )
     }))
     .map_err(perr)?;
-    ch.draw_series(p.iter().map(|q| Circle::new((q.d_gap * 1e6, q.g_d), 4, BLACK.filled())))
-        .map_err(perr)?
-        .label("fitted g_d (Eq. 12 + clearance_gain)")
-        .legend(|(x, y)| Circle::new((x + 10, y), 4, BLACK.filled()));
+    ch.draw_series(
+        p.iter()
+            .map(|q| Circle::new((q.d_gap * 1e6, q.g_d), 4, BLACK.filled())),
+    )
+    .map_err(perr)?
+    .label("fitted g_d (Eq. 12 + clearance_gain)")
+    .legend(|(x, y)| Circle::new((x + 10, y), 4, BLACK.filled()));
     ch.configure_series_labels()
         .background_style(WHITE.mix(0.85))
         .border_style(BLACK)
@@ -913,15 +1105,31 @@ where
 /// Plot the breakage map (pulse amplitude per order and its norm versus severity).
 pub fn plot_breakage_map(path: &Path, map: &BreakageMap, title: &str) -> Result<()> {
     register_font();
-    let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .unwrap_or("")
+        .to_ascii_lowercase();
     match ext.as_str() {
-        "svg" => draw_breakage(SVGBackend::new(path, (1000, 650)).into_drawing_area(), map, title),
-        "png" => draw_breakage(BitMapBackend::new(path, (1000, 650)).into_drawing_area(), map, title),
+        "svg" => draw_breakage(
+            SVGBackend::new(path, (1000, 650)).into_drawing_area(),
+            map,
+            title,
+        ),
+        "png" => draw_breakage(
+            BitMapBackend::new(path, (1000, 650)).into_drawing_area(),
+            map,
+            title,
+        ),
         _ => bail!("{}: plot format by extension: .svg or .png", path.display()),
     }
 }
 
-fn draw_breakage<DB: DrawingBackend>(area: DrawingArea<DB, plotters::coord::Shift>, map: &BreakageMap, title: &str) -> Result<()>
+fn draw_breakage<DB: DrawingBackend>(
+    area: DrawingArea<DB, plotters::coord::Shift>,
+    map: &BreakageMap,
+    title: &str,
+) -> Result<()>
 where
     DB::ErrorType: 'static,
 {
@@ -943,15 +1151,25 @@ where
         .label_style(("sans-serif", 14))
         .draw()
         .map_err(perr)?;
-    let norm: Vec<(f64, f64)> = p.iter().map(|q| (q.severity, (q.pulse_norm / 1e3).max(1e-3))).collect();
+    let norm: Vec<(f64, f64)> = p
+        .iter()
+        .map(|q| (q.severity, (q.pulse_norm / 1e3).max(1e-3)))
+        .collect();
     ch.draw_series(LineSeries::new(norm.clone(), BLACK.stroke_width(2)))
         .map_err(perr)?
         .label("peak |k_km K_m|, norm over orders")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(2)));
-    ch.draw_series(norm.iter().map(|&(x, y)| Circle::new((x, y), 4, BLACK.filled()))).map_err(perr)?;
+    ch.draw_series(
+        norm.iter()
+            .map(|&(x, y)| Circle::new((x, y), 4, BLACK.filled())),
+    )
+    .map_err(perr)?;
     for m in 0..map.options.m.min(6) {
         let c = Palette99::pick(m).to_rgba();
-        let pts: Vec<(f64, f64)> = p.iter().map(|q| (q.severity, (q.pulse_rev1[m].abs() / 1e3).max(1e-3))).collect();
+        let pts: Vec<(f64, f64)> = p
+            .iter()
+            .map(|q| (q.severity, (q.pulse_rev1[m].abs() / 1e3).max(1e-3)))
+            .collect();
         ch.draw_series(LineSeries::new(pts, c.stroke_width(1)))
             .map_err(perr)?
             .label(format!("once-per-rev content, order {}", m + 1))
@@ -981,7 +1199,11 @@ pub fn build_and_write_maps(
 ) -> Result<PumpMap> {
     let spec = PumpSpec::load(spec_path)?;
     let clearance = clearance_map(&spec, d_values, clearance_opts)?;
-    let breakage = if severities.is_empty() { None } else { Some(breakage_map(&spec, severities, breakage_opts)?) };
+    let breakage = if severities.is_empty() {
+        None
+    } else {
+        Some(breakage_map(&spec, severities, breakage_opts)?)
+    };
     let map = PumpMap {
         format: MAP_FORMAT,
         pump_file: spec_path.display().to_string(),
@@ -997,12 +1219,23 @@ pub fn build_and_write_maps(
         PathBuf::from(s)
     };
     save_map(&with(".map.json"), &map)?;
-    std::fs::write(with(".reference.json"), serde_json::to_string_pretty(&map.clearance.reference)?)?;
+    std::fs::write(
+        with(".reference.json"),
+        serde_json::to_string_pretty(&map.clearance.reference)?,
+    )?;
     write_clearance_csv(&with(".clearance.csv"), &map.clearance)?;
-    plot_clearance_map(&with(".clearance.svg"), &map.clearance, &format!("{}: g_d vs side clearance", spec.name))?;
+    plot_clearance_map(
+        &with(".clearance.svg"),
+        &map.clearance,
+        &format!("{}: g_d vs side clearance", spec.name),
+    )?;
     if let Some(b) = &map.breakage {
         write_breakage_csv(&with(".breakage.csv"), b)?;
-        plot_breakage_map(&with(".breakage.svg"), b, &format!("{}: breakage pulse vs severity", spec.name))?;
+        plot_breakage_map(
+            &with(".breakage.svg"),
+            b,
+            &format!("{}: breakage pulse vs severity", spec.name),
+        )?;
     }
     Ok(map)
 }

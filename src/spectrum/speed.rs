@@ -117,14 +117,39 @@ pub fn estimate_speed(
     let step = dfp / (2.0 * nh as f64);
     let ngrid = ((hi - lo) / step).ceil() as usize + 1;
     let mut best = (lo, f64::NEG_INFINITY);
+    let mut scores = Vec::with_capacity(ngrid);
     for i in 0..ngrid {
         let f = lo + i as f64 * step;
         let s: f64 = (1..=nh).map(|h| interp(h as f64 * f)).sum();
+        scores.push(s);
         if s > best.1 {
             best = (f, s);
         }
     }
     let mut f_r = best.0;
+    // Records without rotational lines (a pump with perfect shafts, the simulator): the
+    // rotational comb finds only noise. Then the mesh comb m·z·f locates the speed.
+    scores.sort_by(|a, b| a.total_cmp(b));
+    let median = scores[scores.len() / 2];
+    let mut comb = "harmonic-sum";
+    if let Some(z) = teeth.filter(|&z| z > 0 && !(best.1 > 10.0 * median)) {
+        let zf = z as f64;
+        let nm = (1..=6).take_while(|&m| m as f64 * zf * hi < nyq).count();
+        if nm > 0 {
+            let mstep = dfp / (2.0 * nm as f64 * zf);
+            let mgrid = ((hi - lo) / mstep).ceil() as usize + 1;
+            let mut mbest = (f_r, f64::NEG_INFINITY);
+            for i in 0..mgrid {
+                let f = lo + i as f64 * mstep;
+                let s: f64 = (1..=nm).map(|m| interp(m as f64 * zf * f)).sum();
+                if s > mbest.1 {
+                    mbest = (f, s);
+                }
+            }
+            f_r = mbest.0;
+            comb = "mesh-comb (rotational lines below the noise)";
+        }
+    }
 
     // 2. Mesh line: refined separately near z·f_r (±2 Hz).
     let mut f_mesh = teeth.filter(|&z| z > 0).and_then(|z| {
@@ -170,8 +195,23 @@ pub fn estimate_speed(
         c
     };
     let fr_half = 0.5 / (nh as f64 * t);
-    let mut method = format!("harmonic-sum(n=1..{nh}) + Hann-weighted joint-LS[{rot_n} rotation");
-    if f_mesh.is_some() {
+    let mut method = format!("{comb}(n=1..{nh}) + Hann-weighted joint-LS[{rot_n} rotation");
+    let mesh_only = comb.starts_with("mesh");
+    if let (true, Some(fm), Some(z)) = (mesh_only, f_mesh, teeth) {
+        // No rotational lines to separate f_r from a shift: f_r = f_mesh / z.
+        let fm = brent_max(
+            |f| energy(fm / z as f64, f),
+            fm - 0.3 / t,
+            fm + 0.3 / t,
+            1e-6 / t,
+        )
+        .0;
+        f_r = fm / z as f64;
+        f_mesh = Some(fm);
+        method = format!(
+            "{comb}: f_r = f_mesh / z from the mesh line refined by exact-DTFT least squares"
+        );
+    } else if f_mesh.is_some() {
         method += &format!(
             ", {mesh_n} mesh, {} sideband lines; f_r and f_mesh alternated]",
             lay.side.len()
@@ -226,11 +266,22 @@ pub fn estimate_speed(
             }
         }
     };
-    let f_r_stderr = if var_r > 0.0 && sigma2.is_finite() {
+    let mut f_r_stderr = if var_r > 0.0 && sigma2.is_finite() {
         (sigma2 * kappa * var_r).sqrt()
     } else {
         f64::INFINITY
     };
+    if let (true, Some(fm), Some(z)) = (mesh_only, f_mesh, teeth) {
+        // the mesh line's own curvature: f_r = f_mesh / z
+        let hm = 0.05 / t;
+        let e = |f: f64| -energy(f_r, f);
+        let hmm = (e(fm + hm) - 2.0 * e(fm) + e(fm - hm)) / (hm * hm);
+        f_r_stderr = if hmm > 0.0 && sigma2.is_finite() {
+            (sigma2 * kappa * 2.0 / hmm).sqrt() / z as f64
+        } else {
+            f64::INFINITY
+        };
+    }
 
     SpeedEstimate {
         f_r,
