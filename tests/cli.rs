@@ -179,7 +179,7 @@ fn spectrum_reports_speed_and_table() {
             "--out",
             &a,
             "--duration",
-            "4",
+            "10",
             "--rpm",
             "1234",
             "--teeth",

@@ -117,11 +117,9 @@ pub fn estimate_speed(
     let step = dfp / (2.0 * nh as f64);
     let ngrid = ((hi - lo) / step).ceil() as usize + 1;
     let mut best = (lo, f64::NEG_INFINITY);
-    let mut scores = Vec::with_capacity(ngrid);
     for i in 0..ngrid {
         let f = lo + i as f64 * step;
         let s: f64 = (1..=nh).map(|h| interp(h as f64 * f)).sum();
-        scores.push(s);
         if s > best.1 {
             best = (f, s);
         }
@@ -129,10 +127,12 @@ pub fn estimate_speed(
     let mut f_r = best.0;
     // Records without rotational lines (a pump with perfect shafts, the simulator): the
     // rotational comb finds only noise. Then the mesh comb m·z·f locates the speed.
-    scores.sort_by(|a, b| a.total_cmp(b));
-    let median = scores[scores.len() / 2];
+    // A rotational line is "present" when one of the comb's bins stands 30× above the
+    // spectrum's median power (noise); otherwise the comb's maximum is noise.
+    let floor = median_noise_power(&pw, dfp, fs);
+    let strongest = (1..=nh).map(|h| interp(h as f64 * f_r)).fold(0.0, f64::max);
     let mut comb = "harmonic-sum";
-    if let Some(z) = teeth.filter(|&z| z > 0 && !(best.1 > 10.0 * median)) {
+    if let Some(z) = teeth.filter(|&z| z > 0 && !(strongest > 30.0 * floor)) {
         let zf = z as f64;
         let nm = (1..=6).take_while(|&m| m as f64 * zf * hi < nyq).count();
         if nm > 0 {
