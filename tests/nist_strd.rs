@@ -28,7 +28,15 @@ struct Dataset {
 fn data_dir() -> PathBuf {
     std::env::var_os("NIST_STRD_DIR")
         .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from("/work/shared/data/nist-strd"))
+        .unwrap_or_else(|| {
+            // ../shared beside the checkout (CI and here), else the workplace's copy
+            let rel = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data/nist-strd");
+            if rel.exists() {
+                rel
+            } else {
+                PathBuf::from("/work/shared/data/nist-strd")
+            }
+        })
 }
 
 fn load(name: &str) -> Dataset {

@@ -143,10 +143,12 @@ fn tach_errors() {
 }
 
 fn phm_dir() -> Option<PathBuf> {
-    let d = PathBuf::from(
-        std::env::var("PULSEFIT_PHM_DIR")
-            .unwrap_or_else(|_| "/work/shared/data/gear-vibration".into()),
-    );
+    let rel = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data/gear-vibration");
+    let d = match std::env::var("PULSEFIT_PHM_DIR") {
+        Ok(v) => PathBuf::from(v),
+        Err(_) if rel.exists() => rel,
+        Err(_) => PathBuf::from("/work/shared/data/gear-vibration"),
+    };
     if d.join("phm09_spur1_30hz_High_1.txt.gz").exists() {
         Some(d)
     } else {
