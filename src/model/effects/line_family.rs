@@ -26,6 +26,9 @@ pub struct LineFamily {
     members: Vec<FamilyMember>,
     /// (amplitude index, phase index) per member.
     idx: Vec<(usize, usize)>,
+    /// f_r, and speed_drift's `drift` when the model has it (batch packing).
+    i_fr: usize,
+    i_drift: Option<usize>,
 }
 
 impl LineFamily {
@@ -37,6 +40,8 @@ impl LineFamily {
             formula: formula.to_string(),
             members,
             idx: Vec::new(),
+            i_fr: 0,
+            i_drift: None,
         }
     }
     pub fn members(&self) -> &[FamilyMember] {
@@ -87,6 +92,9 @@ impl Effect for LineFamily {
                 )
             })
             .collect();
+        self.i_fr = p.idx("f_r");
+        // Only `speed_drift` declares `drift`; its warp drift·t²/2 is the only one there is.
+        self.i_drift = p.index("drift");
     }
     fn add_terms(&self, b: &Block, x: &[f64], st: &mut BlockState) {
         for (mem, &(ia, ip)) in self.members.iter().zip(&self.idx) {
@@ -144,4 +152,96 @@ impl Effect for LineFamily {
             }
         }
     }
+    /// Per member its own 64-bit phase increment inc64(c_j f_r / fs) (host f64), so that
+    /// c_j·rev stays exact for non-integer c_j over long records (a reduced u32 shaft phase
+    /// cannot be multiplied by 16/3); with speed_drift also its own 96-bit quadratic
+    /// coefficient c_j·drift/(2 fs²), which applies the warp exactly to any order. ψ_j is
+    /// folded into the phase as 2^-32 cycles. Words per member: hi, lo, ψ, A [, d2, d1, d0].
+    fn batch_part(&self, _cfg: &ModelConfig) -> Option<crate::batch::BatchPart<'_>> {
+        use crate::batch::part::*;
+        let wpm = if self.i_drift.is_some() { 7 } else { 4 };
+        let n = self.members.len();
+        let mut p = BatchPart::new(
+            wpm * n,
+            Box::new(move |x, c, w| {
+                let f_r = x[self.i_fr];
+                let d = self.i_drift.map(|i| x[i] / (2.0 * c.fs * c.fs));
+                for (j, (mem, &(ia, ip))) in self.members.iter().zip(&self.idx).enumerate() {
+                    let w = &mut w[wpm * j..wpm * (j + 1)];
+                    let (hi, lo) = inc64(mem.order * f_r / c.fs);
+                    w[0] = hi;
+                    w[1] = lo;
+                    w[2] = cycles_u32(x[ip] / TAU);
+                    w[3] = f32w(x[ia]);
+                    if let Some(d) = d {
+                        let (d2, d1, d0) = quad96(mem.order * d);
+                        w[4] = d2;
+                        w[5] = d1;
+                        w[6] = d0;
+                    }
+                }
+            }),
+        );
+        p.wgsl_sample = Some(Box::new(move |c| {
+            let mut s = String::new();
+            for j in 0..n {
+                let u = |i: usize| c.u(wpm * j + i);
+                let quad = if wpm == 7 {
+                    format!(" + quad96({}, {}, {}, k)", u(4), u(5), u(6))
+                } else {
+                    String::new()
+                };
+                s += &format!(
+                    "add += {} * cos(u2rad(phase64({}, {}, k){quad} + {}));\n",
+                    c.f(wpm * j + 3),
+                    u(0),
+                    u(1),
+                    u(2)
+                );
+            }
+            s
+        }));
+        p.cpu_sample = Some(if wpm == 7 {
+            family_drift_tile
+        } else {
+            family_tile
+        });
+        Some(p)
+    }
+}
+
+/// frac(c)·2^32 (wrapped, rounded).
+fn cycles_u32(c: f64) -> u32 {
+    (c.rem_euclid(1.0) * 4294967296.0).round() as u64 as u32
+}
+
+/// Σ_j A_j cos(2π (phase64_j(k) [+ quad_j(k)] + ψ_j)) into `add`, W words per member.
+#[inline(always)]
+fn family_members<const W: usize>(w: &[u32], t: &mut crate::batch::cpu::Tile) {
+    use crate::batch::cpu::{cos_u32, T};
+    use crate::batch::part::{phase64, quad_phase};
+    for m in w.chunks_exact(W) {
+        let (hi, lo, psi) = (m[0], m[1], m[2]);
+        let a = f32::from_bits(m[3]);
+        for i in 0..T {
+            let k = t.k[i];
+            let mut ph = phase64(hi, lo, k).wrapping_add(psi);
+            if W == 7 {
+                ph = ph.wrapping_add(quad_phase((m[4], m[5], m[6]), k));
+            }
+            t.add[i] = a.mul_add(cos_u32(ph), t.add[i]);
+        }
+    }
+}
+
+crate::cpu_kernel! {
+fn family_tile(w: &[u32], t: &mut crate::batch::cpu::Tile) {
+    family_members::<4>(w, t)
+}
+}
+
+crate::cpu_kernel! {
+fn family_drift_tile(w: &[u32], t: &mut crate::batch::cpu::Tile) {
+    family_members::<7>(w, t)
+}
 }
