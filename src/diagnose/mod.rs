@@ -24,6 +24,7 @@ pub mod lines;
 use std::collections::BTreeMap;
 use std::f64::consts::TAU;
 
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::fit::driver::{fit_samples, FitOptions, FitOutcome, FitResult};
@@ -54,6 +55,8 @@ pub struct DiagnoseOptions {
     pub try_all: bool,
     /// Record name for the JSON.
     pub record: String,
+    /// Candidates are ranked on the first this many seconds (the winner is refitted on all).
+    pub rank_seconds: f64,
 }
 
 impl Default for DiagnoseOptions {
@@ -72,6 +75,7 @@ impl Default for DiagnoseOptions {
             max_unexplained: 50,
             try_all: false,
             record: String::new(),
+            rank_seconds: 6.4,
         }
     }
 }
@@ -100,6 +104,17 @@ pub struct Suggestion {
     pub seconds: f64,
     #[serde(default)]
     pub iterations: usize,
+    /// ΔBIC on the ranking stretch (the first `rank_samples` samples; every candidate and
+    /// the current model refitted there).
+    #[serde(default)]
+    pub delta_bic_rank: f64,
+    #[serde(default)]
+    pub rank_samples: usize,
+    /// Refitted on the whole record (the winner; `delta_bic`, `rel_error_after` are then
+    /// whole-record values; otherwise `delta_bic` is the ranking ΔBIC and the error is the
+    /// short fit's residual over the whole record).
+    #[serde(default)]
+    pub full_refit: bool,
 }
 
 /// A residual line no suggested effect explains (INTERFACE.md).
@@ -372,39 +387,133 @@ pub fn diagnose(
             .max(if opts.try_all { cands.len() } else { 0 }),
     );
 
-    let mut tried: Vec<(Suggestion, FitResult, Vec<f64>)> = Vec::new();
-    for (e, _, cnt) in &scored {
-        let spec2 = add_effect(spec, e);
-        let mut m2 = parse_spec(&spec2, cfg)?;
-        let mut from = fit.result.params.clone();
-        start_hints(e, &model, &x, &res, y, fs, f_mesh, &mut from);
-        if std::env::var_os("PULSEFIT_DEBUG").is_some() {
-            let keys = [
-                "theta_b", "kappa_b", "k_km1", "k_km2", "theta_rp", "kappa_rp", "a_rp", "drift",
-            ];
-            let h: Vec<String> = keys
-                .iter()
-                .filter_map(|k| from.get(*k).map(|v| format!("{k}={v:.4}")))
-                .collect();
-            eprintln!("diagnose: {e} start {}", h.join(" "));
+    // 3a. displaced mesh lines: the mesh line against z × the speed of the rotational lines
+    let shift = if model.has("mesh") && !model.has("breakage_shift") && model.params.index("f_z").is_none() {
+        shift_evidence(&model, y, fs, f_r, cfg.teeth)
+    } else {
+        None
+    };
+    if let Some(sh) = &shift {
+        if cands.iter().any(|c| c == "breakage_shift") {
+            match scored.iter().position(|s| s.0 == "breakage_shift") {
+                Some(i) => {
+                    let e = scored.remove(i);
+                    scored.insert(0, e);
+                }
+                None => scored.insert(0, ("breakage_shift".into(), 0.0, 0)),
+            }
+            scored.truncate(opts.max_candidates.max(1).max(if opts.try_all { cands.len() } else { 0 }));
         }
-        let mut o2 = FitOptions {
-            from: Some(from),
+        dbg_log(&format!(
+            "diagnose: shift evidence s0 = {:.5} Hz (f_r {:.6} → {:.6}, ±{:.1e})",
+            sh.s0, f_r, sh.f_r, sh.sigma
+        ));
+    }
+
+    // 3b. rank the candidates on the first `rank_seconds` (every BIC on the same samples:
+    // the current model is refitted there too), then refit the winner on the whole record.
+    let n_rank = ((opts.rank_seconds * fs) as usize).clamp(1, n);
+    let short = n_rank < n;
+    let yr = &y[..n_rank];
+    let base_rank_bic = if short {
+        let mut m0 = parse_spec(spec, cfg)?;
+        let o0 = FitOptions {
+            from: Some(fit.result.params.clone()),
             progress: false,
+            windows: vec![],
             ..opts.fit.clone()
         };
-        if m2.params.index("phi").is_some()
-            && model.params.index("phi").is_none()
-            && !m2.has("mesh_am")
-            && !m2.has("mesh_fm")
-        {
-            // φ only enters through θ − θ_b: exactly degenerate with θ_b, held at 0
-            o2.hold.insert("phi".into(), 0.0);
-        }
-        let out = fit_samples(&mut m2, y, fs, &o2);
+        fit_samples(&mut m0, yr, fs, &o0).result.bic
+    } else {
+        bic0
+    };
+    let ranked: Vec<Result<(String, usize, FitOutcome, Model), ModelError>> = scored
+        .par_iter()
+        .map(|(e, _, cnt)| {
+            let spec2 = add_effect(spec, e);
+            let mut m2 = parse_spec(&spec2, cfg)?;
+            let mut from = fit.result.params.clone();
+            let mut windows = vec![];
+            if e == "breakage_shift" {
+                // f_r and √K_m correlate at −0.9998: restart the lines from the spectrum
+                // at the speed of the rotational lines, K_m from the mesh-line offset
+                if let Some(sh) = &shift {
+                    let mut xs = m2.defaults();
+                    let _ = crate::fit::start::start_values(&m2, y, fs, sh.f_r, true, &mut xs);
+                    for (k, v) in m2.params.to_public_map(&xs) {
+                        if fresh_line_param(&k) {
+                            from.insert(k, v);
+                        }
+                    }
+                    from.insert("f_r".into(), sh.f_r);
+                    from.insert("k_m".into(), sh.s0 * sh.s0);
+                    windows = vec![0.1, 0.4, 1.6];
+                }
+            }
+            start_hints(e, &model, &x, &res, y, fs, f_mesh, &mut from);
+            let mut o2 = FitOptions {
+                from: Some(from),
+                progress: false,
+                windows,
+                ..opts.fit.clone()
+            };
+            if m2.params.index("phi").is_some()
+                && model.params.index("phi").is_none()
+                && !m2.has("mesh_am")
+                && !m2.has("mesh_fm")
+            {
+                // φ only enters through θ − θ_b: exactly degenerate with θ_b, held at 0
+                o2.hold.insert("phi".into(), 0.0);
+            }
+            let out = fit_samples(&mut m2, yr, fs, &o2);
+            dbg_log(&format!(
+                "diagnose: {e} on {:.1} s: rel {:.4e}, ΔBIC {:.1}, {} it, {:.1} s",
+                n_rank as f64 / fs,
+                out.result.rel_error,
+                out.result.bic - base_rank_bic,
+                out.result.iterations,
+                out.result.seconds
+            ));
+            Ok((e.clone(), *cnt, out, m2))
+        })
+        .collect();
+    let mut ranked = ranked.into_iter().collect::<Result<Vec<_>, _>>()?;
+    ranked.sort_by(|a, b| a.2.result.bic.total_cmp(&b.2.result.bic));
+
+    let noise = lines::hann_noise_amp2(floor.variance, n);
+    let mut tried: Vec<(Suggestion, FitResult, Vec<f64>)> = Vec::new();
+    let mut have_winner = false;
+    for (e, cnt, out_r, mut m2) in ranked {
+        let dbic_rank = out_r.result.bic - base_rank_bic;
+        let (out, full) = if !short {
+            (out_r, true)
+        } else if !have_winner && dbic_rank < 0.0 {
+            // the winner: refit on the whole record from its short-stretch fit
+            let o2 = FitOptions {
+                from: Some(out_r.result.params.clone()),
+                progress: false,
+                windows: vec![],
+                hold: m2
+                    .params
+                    .specs
+                    .iter()
+                    .zip(&out_r.x)
+                    .filter(|(s, _)| s.fixed)
+                    .map(|(s, &v)| (s.name.clone(), s.to_public(v)))
+                    .collect(),
+                ..opts.fit.clone()
+            };
+            let mut o = fit_samples(&mut m2, y, fs, &o2);
+            o.result.seconds += out_r.result.seconds;
+            o.result.iterations += out_r.result.iterations;
+            (o, true)
+        } else {
+            (out_r, false)
+        };
+        // residual of this fit over the whole record (the short fits extrapolated)
         let r2 = residual(&m2, &out.x, y, fs);
+        let j_full: f64 = r2.iter().map(|v| v * v).sum();
         let sp2 = amplitude_spectrum(&r2, fs, Window::Hann);
-        let noise = lines::hann_noise_amp2(floor.variance, n);
         let mut expl = Vec::with_capacity(rlines.len());
         for l in &rlines {
             let before = (l.amplitude_pa * l.amplitude_pa).max(l.snr * noise);
@@ -416,25 +525,47 @@ pub fn diagnose(
             });
         }
         let n_expl = expl.iter().filter(|v| **v > 0.0).count();
-        let dbic = out.result.bic - bic0;
-        let phrase = sig_phrase(&cand_sigs[cands.iter().position(|c| c == e).unwrap()]);
-        let evidence = format!("{cnt} residual lines at {phrase}; refit removes {n_expl}");
+        let dbic = if full { out.result.bic - bic0 } else { dbic_rank };
+        if full && dbic < 0.0 {
+            have_winner = true;
+        }
+        let phrase = sig_phrase(&cand_sigs[cands.iter().position(|c| c == &e).unwrap()]);
+        let mut evidence = format!("{cnt} residual lines at {phrase}; refit removes {n_expl}");
+        if e == "breakage_shift" {
+            if let Some(sh) = &shift {
+                evidence += &format!(
+                    "; mesh line {:.4} Hz vs z·f_r {:.4} Hz (rotational lines): offset {:.4} Hz",
+                    sh.f_mesh,
+                    sh.f_mesh - sh.s0,
+                    sh.s0
+                );
+            }
+        }
         let s = Suggestion {
             effect: e.clone(),
-            rel_error_after: out.result.rel_error,
+            rel_error_after: if full { out.result.rel_error } else { j_full / var_y },
             delta_bic: dbic,
             evidence,
-            spec: spec2,
-            lines_matched: *cnt,
+            spec: add_effect(spec, &e),
+            lines_matched: cnt,
             lines_explained: n_expl,
             params_added: out.result.n_free_params.saturating_sub(k0),
-            j_after: out.result.j,
+            j_after: if full { out.result.j } else { j_full },
             seconds: out.result.seconds,
             iterations: out.result.iterations,
+            delta_bic_rank: dbic_rank,
+            rank_samples: n_rank,
+            full_refit: full,
         };
         tried.push((s, out.result, expl));
     }
-    tried.sort_by(|a, b| a.0.delta_bic.total_cmp(&b.0.delta_bic));
+    // the full-record refits first (their ΔBIC is on the whole record), then by ranking ΔBIC
+    tried.sort_by(|a, b| {
+        b.0.full_refit
+            .cmp(&a.0.full_refit)
+            .then(a.0.delta_bic_rank.total_cmp(&b.0.delta_bic_rank))
+    });
+
 
     // 4. attribution and unexplained lines
     for (s, _, expl) in tried.iter().filter(|t| t.0.delta_bic < 0.0) {
@@ -706,4 +837,106 @@ fn family_hints(lines: &[ResidualLine], tol_order: f64) -> Vec<String> {
         ));
     }
     out
+}
+
+fn dbg_log(s: &str) {
+    if std::env::var_os("PULSEFIT_DEBUG").is_some() {
+        eprintln!("{s}");
+    }
+}
+
+/// Parameters the spectral start gives (restarted for `breakage_shift`).
+fn fresh_line_param(k: &str) -> bool {
+    ["a_l", "psi", "a_h", "zeta", "am", "beta"]
+        .iter()
+        .any(|p| k.strip_prefix(p).is_some_and(|r| !r.is_empty() && r.bytes().all(|b| b.is_ascii_digit())))
+        || k == "phi"
+        || k == "c0"
+}
+
+/// Evidence of displaced mesh lines (MODEL.md §3 `breakage_shift`).
+#[derive(Debug, Clone, Copy)]
+pub struct ShiftEvidence {
+    /// Shaft speed from the rotational lines, Hz.
+    pub f_r: f64,
+    /// Refined first mesh line, Hz.
+    pub f_mesh: f64,
+    /// s0 = f_mesh − z f_r, Hz (√K_m start).
+    pub s0: f64,
+    /// Its standard error (line-frequency Cramér–Rao bound), Hz.
+    pub sigma: f64,
+}
+
+/// Speed from the rotational lines (refined one by one, weighted by n² A²) and the first
+/// mesh line refined: the mesh line displaced from z f_r by more than the resolution and
+/// the noise ⇒ `Some` (only a positive offset: s = √K_m ≥ 0).
+pub fn shift_evidence(model: &Model, y: &[f64], fs: f64, f_r: f64, z: u32) -> Option<ShiftEvidence> {
+    let n = y.len();
+    let t = n as f64 / fs;
+    let zf = z as f64;
+    if n < 64 || zf <= 0.0 {
+        return None;
+    }
+    let mean = y.iter().sum::<f64>() / n as f64;
+    // noise from the residual-free part is unknown here: σ² from a robust spectrum floor
+    let sp = amplitude_spectrum(y, fs, Window::Hann);
+    let mut a2: Vec<f64> = sp.amp.iter().map(|a| a * a).collect();
+    a2.sort_by(|a, b| a.total_cmp(b));
+    let med = a2[a2.len() / 2] / std::f64::consts::LN_2;
+    let sigma2 = med * n as f64 / 6.0;
+    let crb = |amp: f64| -> f64 {
+        // σ_f of a sinusoid's frequency (Cramér–Rao), Hz
+        fs / TAU * (24.0 * sigma2 / (amp * amp * (n as f64).powi(3))).sqrt()
+    };
+    let nl = if model.has("rotation") { model.config.nl } else { 0 };
+    let hw = (0.45 * f_r / zf).max(2.0 / t).min(0.3 * f_r);
+    let (mut wsum, mut fsum, mut vsum) = (0.0, 0.0, 0.0);
+    let mut fr_est = f_r;
+    for k in 1..=nl {
+        let kf = k as f64;
+        if kf * f_r > 0.45 * fs {
+            break;
+        }
+        // search around k × the current estimate (tightening as orders accumulate)
+        let l = refine_line(y, fs, kf * fr_est, hw.min(0.3 * f_r));
+        let _ = mean;
+        if !(l.amplitude > 0.0) {
+            continue;
+        }
+        let sf = crb(l.amplitude) / kf;
+        if !sf.is_finite() || sf <= 0.0 {
+            continue;
+        }
+        let snr = l.amplitude * l.amplitude / (6.0 * sigma2 / n as f64);
+        if snr < 30.0 {
+            continue;
+        }
+        let w = 1.0 / (sf * sf);
+        wsum += w;
+        fsum += w * l.freq / kf;
+        vsum += 1.0;
+        fr_est = fsum / wsum;
+    }
+    if vsum < 1.0 {
+        return None;
+    }
+    let f_rot = fsum / wsum;
+    let s_fr = (1.0 / wsum).sqrt();
+    let fm0 = zf * f_rot;
+    let lm = refine_line(y, fs, fm0, (0.45 * f_r).min(2.0_f64.max(4.0 / t)));
+    if !(lm.amplitude > 0.0) {
+        return None;
+    }
+    let s0 = lm.freq - fm0;
+    let sigma = (crb(lm.amplitude).powi(2) + (zf * s_fr).powi(2)).sqrt();
+    dbg_log(&format!(
+        "diagnose: rotational lines f_r {f_rot:.6} ± {s_fr:.1e} Hz, mesh line {:.5} Hz, offset {s0:.5} ± {sigma:.1e}",
+        lm.freq
+    ));
+    (s0 > (0.5 / t).max(10.0 * sigma)).then_some(ShiftEvidence {
+        f_r: f_rot,
+        f_mesh: lm.freq,
+        s0,
+        sigma,
+    })
 }
