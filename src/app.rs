@@ -767,11 +767,19 @@ pub fn walk(data: &Path, out: &Path, say: &dyn Fn(&str)) -> Result<()> {
             best.effect
         ));
         spec = crate::model::spec::add_effect(&spec, &best.effect);
+        // start from the diagnosis's own whole-record refit of model + effect (its f_r is
+        // the one that separates speed from the shift), else from the current fit
+        let start = d
+            .tried
+            .iter()
+            .position(|t| t.effect == best.effect && t.full_refit)
+            .and_then(|i| d.refits.get(i).cloned())
+            .unwrap_or_else(|| fit.result.clone());
         let (m2, f2) = fit_record(
             &brk,
             &FitRequest {
                 spec: spec.clone(),
-                from: Some(fit.result.clone()),
+                from: Some(start),
                 ..Default::default()
             },
         )?;

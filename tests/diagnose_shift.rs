@@ -65,7 +65,10 @@ fn step(y: &[f64], spec: &str, fit: &FitOutcome, name: &str) -> (Diagnosis, f64)
 
 fn next_fit(d: &Diagnosis) -> (String, FitOutcome) {
     let best = &d.suggestions[0];
-    assert!(best.full_refit, "the winner is refitted on the whole record");
+    assert!(
+        best.full_refit,
+        "the winner is refitted on the whole record"
+    );
     let i = d
         .tried
         .iter()
@@ -144,6 +147,10 @@ fn hidden_breakage_shift_and_pulse_walk() {
     );
     let p = &f3.result.params;
     assert!((p["k_m"] - K_M).abs() < 0.02 * K_M, "k_m {}", p["k_m"]);
-    assert!((p["theta_b"] - 1.1).abs() < 0.05, "theta_b {}", p["theta_b"]);
+    assert!(
+        (p["theta_b"] - 1.1).abs() < 0.05,
+        "theta_b {}",
+        p["theta_b"]
+    );
     eprintln!("diagnoses: {t1:.1} s, {t2:.1} s, {t3:.1} s");
 }

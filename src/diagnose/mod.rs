@@ -388,11 +388,13 @@ pub fn diagnose(
     );
 
     // 3a. displaced mesh lines: the mesh line against z × the speed of the rotational lines
-    let shift = if model.has("mesh") && !model.has("breakage_shift") && model.params.index("f_z").is_none() {
-        shift_evidence(&model, y, fs, f_r, cfg.teeth)
-    } else {
-        None
-    };
+    let shift =
+        if model.has("mesh") && !model.has("breakage_shift") && model.params.index("f_z").is_none()
+        {
+            shift_evidence(&model, y, fs, f_r, cfg.teeth)
+        } else {
+            None
+        };
     if let Some(sh) = &shift {
         if cands.iter().any(|c| c == "breakage_shift") {
             match scored.iter().position(|s| s.0 == "breakage_shift") {
@@ -402,7 +404,11 @@ pub fn diagnose(
                 }
                 None => scored.insert(0, ("breakage_shift".into(), 0.0, 0)),
             }
-            scored.truncate(opts.max_candidates.max(1).max(if opts.try_all { cands.len() } else { 0 }));
+            scored.truncate(opts.max_candidates.max(1).max(if opts.try_all {
+                cands.len()
+            } else {
+                0
+            }));
         }
         dbg_log(&format!(
             "diagnose: shift evidence s0 = {:.5} Hz (f_r {:.6} → {:.6}, ±{:.1e})",
@@ -525,7 +531,11 @@ pub fn diagnose(
             });
         }
         let n_expl = expl.iter().filter(|v| **v > 0.0).count();
-        let dbic = if full { out.result.bic - bic0 } else { dbic_rank };
+        let dbic = if full {
+            out.result.bic - bic0
+        } else {
+            dbic_rank
+        };
         if full && dbic < 0.0 {
             have_winner = true;
         }
@@ -543,7 +553,11 @@ pub fn diagnose(
         }
         let s = Suggestion {
             effect: e.clone(),
-            rel_error_after: if full { out.result.rel_error } else { j_full / var_y },
+            rel_error_after: if full {
+                out.result.rel_error
+            } else {
+                j_full / var_y
+            },
             delta_bic: dbic,
             evidence,
             spec: add_effect(spec, &e),
@@ -565,7 +579,6 @@ pub fn diagnose(
             .cmp(&a.0.full_refit)
             .then(a.0.delta_bic_rank.total_cmp(&b.0.delta_bic_rank))
     });
-
 
     // 4. attribution and unexplained lines
     for (s, _, expl) in tried.iter().filter(|t| t.0.delta_bic < 0.0) {
@@ -847,10 +860,10 @@ fn dbg_log(s: &str) {
 
 /// Parameters the spectral start gives (restarted for `breakage_shift`).
 fn fresh_line_param(k: &str) -> bool {
-    ["a_l", "psi", "a_h", "zeta", "am", "beta"]
-        .iter()
-        .any(|p| k.strip_prefix(p).is_some_and(|r| !r.is_empty() && r.bytes().all(|b| b.is_ascii_digit())))
-        || k == "phi"
+    ["a_l", "psi", "a_h", "zeta", "am", "beta"].iter().any(|p| {
+        k.strip_prefix(p)
+            .is_some_and(|r| !r.is_empty() && r.bytes().all(|b| b.is_ascii_digit()))
+    }) || k == "phi"
         || k == "c0"
 }
 
@@ -870,7 +883,13 @@ pub struct ShiftEvidence {
 /// Speed from the rotational lines (refined one by one, weighted by n² A²) and the first
 /// mesh line refined: the mesh line displaced from z f_r by more than the resolution and
 /// the noise ⇒ `Some` (only a positive offset: s = √K_m ≥ 0).
-pub fn shift_evidence(model: &Model, y: &[f64], fs: f64, f_r: f64, z: u32) -> Option<ShiftEvidence> {
+pub fn shift_evidence(
+    model: &Model,
+    y: &[f64],
+    fs: f64,
+    f_r: f64,
+    z: u32,
+) -> Option<ShiftEvidence> {
     let n = y.len();
     let t = n as f64 / fs;
     let zf = z as f64;
@@ -888,7 +907,11 @@ pub fn shift_evidence(model: &Model, y: &[f64], fs: f64, f_r: f64, z: u32) -> Op
         // σ_f of a sinusoid's frequency (Cramér–Rao), Hz
         fs / TAU * (24.0 * sigma2 / (amp * amp * (n as f64).powi(3))).sqrt()
     };
-    let nl = if model.has("rotation") { model.config.nl } else { 0 };
+    let nl = if model.has("rotation") {
+        model.config.nl
+    } else {
+        0
+    };
     let hw = (0.45 * f_r / zf).max(2.0 / t).min(0.3 * f_r);
     let (mut wsum, mut fsum, mut vsum) = (0.0, 0.0, 0.0);
     let mut fr_est = f_r;

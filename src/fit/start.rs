@@ -66,7 +66,9 @@ pub fn start_values(
     let est = estimate_speed(y, fs, f_r_hint, Some(cfg.teeth), cfg.nl);
     let (f_r, method) = if tach {
         // The tachometer gives the mean speed; the spectrum refines it (the fit needs ~1e-4 Hz).
-        if (est.f_r - f_r_hint).abs() < 0.01 * f_r_hint {
+        // accept the refinement only close to the measurement (tach speeds spread
+        // 0.01–0.1 Hz per revolution; a wrong spectral peak is further off)
+        if (est.f_r - f_r_hint).abs() < 1e-3 * f_r_hint {
             (
                 est.f_r,
                 format!(
