@@ -14,6 +14,7 @@
 pub mod budget;
 pub mod ledger;
 mod plot;
+pub mod turn;
 
 use std::path::{Path, PathBuf};
 
@@ -22,6 +23,7 @@ use serde::Serialize;
 
 pub use budget::{error_budget, BudgetBand, ErrorBudget};
 pub use ledger::{append_ledger, read_ledger, LedgerEntry};
+pub use turn::{once_per_turn, OncePerTurn, TurnIndex, TURN_BAND_HZ};
 
 use crate::diagnose::{angle, mesh_freq, pct, residual, x_from_fit, Diagnosis};
 use crate::fit::driver::FitOutcome;
@@ -70,6 +72,9 @@ pub struct ReportSummary {
     pub envelope_peak_deg: Option<f64>,
     /// Shaft angle (deg) of the largest deviation of the folded residual.
     pub residual_peak_deg: Option<f64>,
+    /// Once-per-turn modulation index of the input mesh (envelope of the 2–12 kHz band at
+    /// 1·f_r over its median floor; see [`turn`]).
+    pub once_per_turn: OncePerTurn,
 }
 
 const GREY: RGBColor = RGBColor(90, 90, 90);
@@ -352,6 +357,9 @@ pub fn write_report(dir: &Path, inp: &ReportInput) -> Result<ReportSummary, Repo
         ledger_img = true;
     }
 
+    // once-per-turn modulation of the input mesh
+    let opt = once_per_turn(y, &res, fs, f_r, model.config.teeth, TURN_BAND_HZ);
+
     // report.json and index.html
     #[derive(Serialize)]
     struct Json<'a> {
@@ -360,6 +368,7 @@ pub fn write_report(dir: &Path, inp: &ReportInput) -> Result<ReportSummary, Repo
         rel_error: f64,
         noise_floor_rel: f64,
         budget: &'a ErrorBudget,
+        once_per_turn: &'a OncePerTurn,
         diagnosis: Option<&'a Diagnosis>,
     }
     let js = Json {
@@ -368,6 +377,7 @@ pub fn write_report(dir: &Path, inp: &ReportInput) -> Result<ReportSummary, Repo
         rel_error: budget.rel_error,
         noise_floor_rel: budget.noise_floor_rel,
         budget: &budget,
+        once_per_turn: &opt,
         diagnosis: inp.diagnosis,
     };
     let f = dir.join("report.json");
@@ -395,6 +405,17 @@ pub fn write_report(dir: &Path, inp: &ReportInput) -> Result<ReportSummary, Repo
         budget.over_noise,
         budget.j,
         inp.fit.result.bic
+    ));
+    h.push_str(&format!(
+        "<p>once-per-turn modulation index of the input mesh <b>{:.1}</b> (envelope of the {:.0}–{:.0} Hz band, mesh orders {:.1}–{:.1} of z·f_r: its line at 1·f_r = {:.4e} {unit} over the median floor {:.4e} {unit}; on the residual {:.1}).</p>\n",
+        opt.record.index,
+        opt.band_lo_hz,
+        opt.band_hi_hz,
+        opt.mesh_order_lo,
+        opt.mesh_order_hi,
+        opt.record.line,
+        opt.record.floor,
+        opt.residual.index
     ));
     if let Some(d) = inp.diagnosis {
         h.push_str(&format!(
@@ -500,5 +521,6 @@ pub fn write_report(dir: &Path, inp: &ReportInput) -> Result<ReportSummary, Repo
         budget,
         envelope_peak_deg: envelope_peak.map(|p| p.0),
         residual_peak_deg,
+        once_per_turn: opt,
     })
 }
