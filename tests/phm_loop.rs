@@ -63,11 +63,12 @@ fn fit(rec: &Record, spec: &str) -> (pulsefit::model::Model, FitOutcome) {
     let t = std::time::Instant::now();
     let out = app::fit_record(rec, &req).unwrap_or_else(|e| panic!("fit {spec}: {e:#}"));
     eprintln!(
-        "{} [{spec}]: rel error {:.4}, BIC {:.1}, f_r {:.4} Hz ({:.1} s)",
+        "{} [{spec}]: rel error {:.4}, BIC {:.1}, f_r {:.4} Hz (tach {:.4} Hz) ({:.1} s)",
         rec.path.file_name().unwrap().to_string_lossy(),
         out.1.result.rel_error,
         out.1.result.bic,
         out.1.result.params["f_r"],
+        rec.tach.as_ref().map_or(f64::NAN, |t| t.f_r),
         t.elapsed().as_secs_f64()
     );
     out
@@ -89,14 +90,14 @@ fn nominal_fit_leaves_mesh2_lines_at_their_orders() {
         return;
     }
     let (rec, fit) = spur1_nominal();
-    let model = app::build_model(NOMINAL, app::config_for(rec, Default::default()).unwrap())
-        .unwrap();
+    let model =
+        app::build_model(NOMINAL, app::config_for(rec, Default::default()).unwrap()).unwrap();
     let d = app::diagnose_fit(rec, NOMINAL, &model, fit, None).unwrap();
     eprintln!("unexplained lines (first 20 of {}):", d.unexplained.len());
     for u in d.unexplained.iter().take(20) {
         eprintln!(
-            "  {:>10.3} Hz  order f_r {:>9.4}  amp {:.3e}  {}",
-            u.freq_hz, u.order_fr, u.order_fz, u.name
+            "  {:>10.3} Hz  order f_r {:>9.4}  amp {:.3e} V  {}",
+            u.freq_hz, u.order_fr, u.amplitude_pa, u.name
         );
     }
     let has = |o: f64| {
@@ -149,7 +150,10 @@ fn mesh2_family_lowers_the_error() {
         nom.result.bic,
         m2.result.bic
     );
-    assert!(b < a - 0.04, "mesh2 family: rel error {a:.4} → {b:.4}, less than 4 points lower");
+    assert!(
+        b < a - 0.04,
+        "mesh2 family: rel error {a:.4} → {b:.4}, less than 4 points lower"
+    );
     assert!(
         m2.result.bic < nom.result.bic - 1000.0,
         "mesh2 family does not pay for its parameters: BIC {} → {}",
@@ -165,6 +169,7 @@ fn chipped_pinion_shows_more_once_per_turn_modulation() {
     }
     let base = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("phm_loop");
     let mut idx = Vec::new();
+    let mut idx_tach = Vec::new();
     for case in ["spur2", "spur3"] {
         let rec = load(case);
         let (model, o) = fit(&rec, NOMINAL);
@@ -191,15 +196,42 @@ fn chipped_pinion_shows_more_once_per_turn_modulation() {
         let ji = js["once_per_turn"]["record"]["index"].as_f64().unwrap();
         assert!((ji - t.record.index).abs() <= 1e-9 * ji.abs().max(1.0));
         let html = std::fs::read_to_string(dir.join("index.html")).unwrap();
-        let shown = format!("once-per-turn modulation index of the input mesh <b>{:.1}</b>", t.record.index);
+        let shown = format!(
+            "once-per-turn modulation index of the input mesh <b>{:.1}</b>",
+            t.record.index
+        );
         assert!(html.contains(&shown), "index.html lacks '{shown}'");
         assert!(t.record.index.is_finite() && t.record.index > 0.0);
         idx.push(t.record.index);
+        // the same index read at the tachometer's rate (independent of the fitted f_r)
+        let ft = rec.tach.as_ref().expect("tachometer").f_r;
+        let tt = pulsefit::report::once_per_turn(
+            &rec.samples,
+            &rec.samples,
+            rec.fs,
+            ft,
+            32,
+            pulsefit::report::TURN_BAND_HZ,
+        );
+        eprintln!(
+            "{case}: at the tach rate {ft:.4} Hz the index is {:.2}",
+            tt.record.index
+        );
+        idx_tach.push(tt.record.index);
     }
     let (s2, s3) = (idx[0], idx[1]);
     eprintln!("once-per-turn index: spur 2 (chipped pinion) {s2:.2}, spur 3 (control) {s3:.2}, ratio {:.2}", s2 / s3);
     assert!(
         s2 > 1.5 * s3,
         "chipped pinion (spur 2) index {s2:.2} not above 1.5 × the control's (spur 3) {s3:.2}"
+    );
+    let (t2, t3) = (idx_tach[0], idx_tach[1]);
+    eprintln!(
+        "at the tach rate: spur 2 {t2:.2}, spur 3 {t3:.2}, ratio {:.2}",
+        t2 / t3
+    );
+    assert!(
+        t2 > 1.5 * t3,
+        "at the tach rate: spur 2 index {t2:.2} not above 1.5 × spur 3's {t3:.2}"
     );
 }
