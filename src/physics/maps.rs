@@ -15,11 +15,9 @@
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::sync::Once;
 
 use anyhow::{anyhow, bail, Context, Result};
 use plotters::prelude::*;
-use plotters::style::FontStyle;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -977,18 +975,8 @@ pub fn write_breakage_csv(path: &Path, map: &BreakageMap) -> Result<()> {
     Ok(())
 }
 
-static FONT: Once = Once::new();
-
-/// The bundled DejaVu Sans for plot text (the same registration as `spectrum::plot`).
-fn register_font() {
-    FONT.call_once(|| {
-        let _ = plotters::style::register_font(
-            "sans-serif",
-            FontStyle::Normal,
-            include_bytes!("../../assets/DejaVuSans.ttf"),
-        );
-    });
-}
+/// The bundled font is registered once for the whole crate (`spectrum::register_font`).
+use crate::spectrum::register_font;
 
 fn perr<E: std::fmt::Display>(e: E) -> anyhow::Error {
     anyhow!("plot: {e}")

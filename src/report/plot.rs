@@ -1,24 +1,13 @@
 //! Small SVG chart helpers for the report (plotters; text in the bundled DejaVu Sans).
 
 use std::path::Path;
-use std::sync::Once;
 
 use plotters::prelude::*;
-use plotters::style::FontStyle;
 
 use super::ReportError;
 
-static FONT: Once = Once::new();
-
-pub(crate) fn register_font() {
-    FONT.call_once(|| {
-        let _ = plotters::style::register_font(
-            "sans-serif",
-            FontStyle::Normal,
-            include_bytes!("../../assets/DejaVuSans.ttf"),
-        );
-    });
-}
+/// The bundled font is registered once for the whole crate (`spectrum::register_font`).
+use crate::spectrum::register_font;
 
 fn perr<E: std::fmt::Display>(e: E) -> ReportError {
     ReportError::Plot(e.to_string())
