@@ -682,9 +682,11 @@ fn run(cli: Cli) -> Result<()> {
                     bail!("--report takes one record (got {})", files.len());
                 }
                 let r = app::load_record(&files[0], &rec.opts())?;
-                warn(&r);
                 let (m, mut o) = app::fit_record(&r, &req)?;
                 add_d_gap(&mut o.result, map.as_ref());
+                for w in &o.result.warnings {
+                    eprintln!("warning: {w}");
+                }
                 print_fit(&o.result);
                 let s = app::report_fit(&r, &req.spec, &m, &o, &dir, true, None, None)?;
                 if let Some(j) = json {
@@ -842,12 +844,13 @@ fn cmd_fit(
         .par_iter()
         .map(|f| {
             let r = app::load_record(f, &opts).and_then(|rec| {
-                for w in &rec.warnings {
-                    eprintln!("warning: {w}");
-                }
                 app::fit_record(&rec, &req).map(|(_, o)| {
                     let mut r = o.result;
                     add_d_gap(&mut r, map);
+                    // the record's warnings and the fit's own, once
+                    for w in &r.warnings {
+                        eprintln!("warning: {}: {w}", r.record);
+                    }
                     r
                 })
             });

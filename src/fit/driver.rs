@@ -298,7 +298,7 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
         n_free_params: free.len(),
         bic: bic(j, y.len(), free.len()),
         iterations,
-        converged: true,
+        converged: last.converged,
         seconds: t0.elapsed().as_secs_f64(),
         start,
         fixed: model
@@ -308,7 +308,14 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
             .filter(|s| s.fixed)
             .map(|s| s.name.clone())
             .collect(),
-        warnings: Vec::new(),
+        warnings: if last.converged {
+            Vec::new()
+        } else {
+            vec![format!(
+                "Levenberg–Marquardt did not converge on the whole record: {}",
+                last.reason
+            )]
+        },
     };
     FitOutcome { result, x }
 }
