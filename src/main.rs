@@ -665,6 +665,10 @@ fn run(cli: Cli) -> Result<()> {
             if backend != "cpu" && backend != "auto" && backend != "gpu" {
                 bail!("unknown backend '{backend}' (auto, gpu, cpu)");
             }
+            if backend != "cpu" {
+                // said, not silently ignored: the fit's residuals and Jacobian are the f64 reference
+                eprintln!("fit: Levenberg–Marquardt runs on the CPU in f64 (backend \"cpu\" in the JSON); --backend {backend} applies to grid and sensitivity");
+            }
             let mut spec = model;
             for a in add {
                 spec = format!("{spec},{a}");
