@@ -203,3 +203,65 @@ fn spectrum_reports_speed_and_table() {
     assert!((fm - 9.0 * f_r - 0.2).abs() < 2e-3, "f_mesh {fm}");
     assert!(std::fs::metadata(&plot).unwrap().len() > 1000);
 }
+
+/// Hidden `clearance_gain`: with the healthy reference holding A_mH, diagnose of a worn
+/// record names clearance_gain first and adding it brings the error to the noise floor.
+#[test]
+fn diagnose_names_clearance_gain_against_reference() {
+    let d = tmp();
+    let (h, w) = (p(d.path(), "h.npy"), p(d.path(), "w.npy"));
+    assert_eq!(
+        run(&[
+            "synth",
+            "--preset",
+            "healthy",
+            "--out",
+            &h,
+            "--duration",
+            "4",
+            "--seed",
+            "7"
+        ])
+        .0,
+        0
+    );
+    assert_eq!(
+        run(&[
+            "synth",
+            "--preset",
+            "wear",
+            "--out",
+            &w,
+            "--duration",
+            "4",
+            "--seed",
+            "8"
+        ])
+        .0,
+        0
+    );
+    let hj = p(d.path(), "h.json");
+    assert_eq!(run(&["fit", &h, "--json", &hj]).0, 0);
+    let dj = p(d.path(), "d.json");
+    let (code, out, err) = run(&[
+        "diagnose",
+        &w,
+        "--model",
+        "rotation,mesh,mesh_am,mesh_fm",
+        "--reference",
+        &hj,
+        "--json",
+        &dj,
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&dj).unwrap()).unwrap();
+    let first = &v["suggestions"][0];
+    assert_eq!(first["effect"], "clearance_gain", "{out}");
+    let after = first["rel_error_after"].as_f64().unwrap();
+    let floor = v["noise_floor_rel"].as_f64().unwrap();
+    assert!(
+        after <= 1.5 * floor,
+        "error after {after} vs noise floor {floor}"
+    );
+}
