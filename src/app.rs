@@ -195,7 +195,7 @@ pub fn load_record(path: &Path, opts: &LoadOptions) -> Result<Record> {
 }
 
 /// Format a value in the unit users expect: pressures in kPa, others as they are.
-pub fn fmt_value(name: &str, unit: &str, v: f64) -> String {
+pub fn fmt_value(unit: &str, v: f64) -> String {
     match unit {
         "Pa" if v.abs() >= 1e5 => format!("{:.4} MPa", v / 1e6),
         "Pa" => format!("{:.4} kPa", v / 1e3),
@@ -203,10 +203,7 @@ pub fn fmt_value(name: &str, unit: &str, v: f64) -> String {
         "rad" => format!("{v:.5} rad"),
         "Hz" => format!("{v:.6} Hz"),
         "Hz^2" => format!("{v:.6} Hz²"),
-        _ => {
-            let _ = name;
-            format!("{v:.6} {unit}")
-        }
+        _ => format!("{v:.6} {unit}"),
     }
 }
 
@@ -335,48 +332,14 @@ pub fn grid_record(rec: &Record, req: &GridRequest) -> Result<GridOutcome> {
     // Refinement of the K best cells (multi-start LM, rayon).
     let (mut xr, jr, se, all) = crate::grid::refine(&model, &rec.samples, rec.fs, &g.best_x);
     model.canonicalize(&mut xr);
-    let mean = rec.samples.iter().sum::<f64>() / rec.samples.len() as f64;
-    let var: f64 = rec.samples.iter().map(|v| (v - mean) * (v - mean)).sum();
-    let n_free = model.params.n_free();
     let refined = FitResult {
-        record: rec
-            .path
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_default(),
-        model: model.effect_names(),
+        record: record_name(rec),
         backend: backend.name(),
-        n_samples: rec.samples.len(),
-        fs: rec.fs,
-        j: jr,
-        rel_error: jr / var,
-        params: model.params.to_public_map(&xr),
-        stderr: model
-            .params
-            .specs
-            .iter()
-            .zip(&xr)
-            .zip(&se)
-            .map(|((s, &v), &e)| (s.name.clone(), s.stderr_public(v, e)))
-            .collect(),
         unit: rec.unit.label().into(),
-        teeth: model.config.teeth,
-        nl: model.config.nl,
-        m: model.config.m,
-        n_free_params: n_free,
-        bic: crate::fit::driver::bic(jr, rec.samples.len(), n_free),
-        iterations: 0,
-        converged: true,
         seconds: t0.elapsed().as_secs_f64(),
         start: format!("best {} grid cells", g.best_x.len()),
-        fixed: model
-            .params
-            .specs
-            .iter()
-            .filter(|s| s.fixed)
-            .map(|s| s.name.clone())
-            .collect(),
         warnings: rec.warnings.clone(),
+        ..FitResult::from_model(&model, &xr, &se, &rec.samples, rec.fs, jr)
     };
     let best_vals = &g.values[g.best_index];
     let mut best_params = model.params.to_public_map(&g.best_x[0]);

@@ -395,8 +395,7 @@ fn run(cli: Cli) -> Result<()> {
             rec,
             orders,
         } => {
-            let backend = pulsefit::batch::BackendKind::parse(&backend)
-                .ok_or_else(|| anyhow!("unknown backend '{backend}' (auto, gpu, cpu)"))?;
+            let backend = parse_backend(&backend)?;
             let r = app::load_record(&file, &rec.opts())?;
             let from = from.as_deref().map(app::read_fit_json).transpose()?;
             if from.is_none() && model.is_empty() {
@@ -608,8 +607,7 @@ fn run(cli: Cli) -> Result<()> {
             rec,
             orders,
         } => {
-            let backend = pulsefit::batch::BackendKind::parse(&backend)
-                .ok_or_else(|| anyhow!("unknown backend '{backend}' (auto, gpu, cpu)"))?;
+            let backend = parse_backend(&backend)?;
             let axes = vary
                 .iter()
                 .map(|v| pulsefit::grid::Axis::parse(v))
@@ -662,9 +660,7 @@ fn run(cli: Cli) -> Result<()> {
                 .as_deref()
                 .map(pulsefit::physics::maps::load_map)
                 .transpose()?;
-            if backend != "cpu" && backend != "auto" && backend != "gpu" {
-                bail!("unknown backend '{backend}' (auto, gpu, cpu)");
-            }
+            parse_backend(&backend)?;
             if backend != "cpu" {
                 // said, not silently ignored: the fit's residuals and Jacobian are the f64 reference
                 eprintln!("fit: Levenberg–Marquardt runs on the CPU in f64 (backend \"cpu\" in the JSON); --backend {backend} applies to grid and sensitivity");
@@ -784,6 +780,11 @@ fn warn(r: &pulsefit::records::Record) {
     for w in &r.warnings {
         eprintln!("warning: {w}");
     }
+}
+
+fn parse_backend(s: &str) -> Result<pulsefit::batch::BackendKind> {
+    pulsefit::batch::BackendKind::parse(s)
+        .ok_or_else(|| anyhow!("unknown backend '{s}' (auto, gpu, cpu)"))
 }
 
 fn parse_range(s: &str) -> Result<(f64, f64)> {
@@ -1001,7 +1002,7 @@ fn print_fit(res: &pulsefit::fit::driver::FitResult) {
         println!(
             "{:<10} {:>22} {:>16}{fixed}",
             k,
-            app::fmt_value(k, u, *v),
+            app::fmt_value(u, *v),
             format!("{:.3e}", res.stderr.get(k).copied().unwrap_or(f64::NAN))
         );
     }

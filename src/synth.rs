@@ -123,8 +123,9 @@ pub fn preset_model(
     let unknown = model
         .params
         .set_from_public(&mut x, &preset_params(p, f_r, cfg.nl, cfg.m));
-    debug_assert!(unknown
-        .iter()
-        .all(|u| u == "phi" || u.starts_with("g_d") || u.starts_with("k_")));
+    debug_assert!(
+        unknown.is_empty(),
+        "preset parameters the model lacks: {unknown:?}"
+    );
     Ok((model, x))
 }

@@ -99,6 +99,61 @@ fn nan_map<'de, D: serde::Deserializer<'de>>(d: D) -> Result<BTreeMap<String, f6
         .collect())
 }
 
+impl FitResult {
+    /// The parts of a fit's result that follow from the model, the (canonical) internal
+    /// parameters `x`, their standard errors `se` (internal) and the samples: parameters and
+    /// errors in public units, J, rel error, BIC, held parameters. Run details (iterations,
+    /// time, start, record name, warnings) are left at their defaults for the caller.
+    pub fn from_model(
+        model: &Model,
+        x: &[f64],
+        se: &[f64],
+        y: &[f64],
+        fs: f64,
+        j: f64,
+    ) -> FitResult {
+        let mean = y.iter().sum::<f64>() / y.len() as f64;
+        let var: f64 = y.iter().map(|v| (v - mean) * (v - mean)).sum();
+        let n_free = model.params.n_free();
+        FitResult {
+            record: String::new(),
+            model: model.effect_names(),
+            backend: "cpu".into(),
+            n_samples: y.len(),
+            fs,
+            j,
+            rel_error: j / var,
+            params: model.params.to_public_map(x),
+            stderr: model
+                .params
+                .specs
+                .iter()
+                .zip(x)
+                .zip(se)
+                .map(|((s, &v), &e)| (s.name.clone(), s.stderr_public(v, e)))
+                .collect(),
+            unit: "Pa".into(),
+            teeth: model.config.teeth,
+            nl: model.config.nl,
+            m: model.config.m,
+            n_free_params: n_free,
+            bic: bic(j, y.len(), n_free),
+            iterations: 0,
+            converged: true,
+            seconds: 0.0,
+            start: String::new(),
+            fixed: model
+                .params
+                .specs
+                .iter()
+                .filter(|s| s.fixed)
+                .map(|s| s.name.clone())
+                .collect(),
+            warnings: Vec::new(),
+        }
+    }
+}
+
 /// Outcome with the internal parameter vector (for chaining fits).
 pub struct FitOutcome {
     pub result: FitResult,
@@ -131,35 +186,30 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
             x[i] = model.params.specs[i].to_internal(*v);
         }
     }
-    let start = match &opts.from {
+    let (start, info) = match &opts.from {
         Some(prev) => {
             // Previous fit: its values where the model has them, the spectrum for the rest.
-            let info = start_values(
-                model,
-                y,
-                fs,
-                prev.get("f_r").copied().unwrap_or(opts.f_r_hint),
-                true,
-                &mut x,
-            );
+            let hint = prev.get("f_r").copied().unwrap_or(opts.f_r_hint);
+            let info = start_values(model, y, fs, hint, true, &mut x);
             let mut from = prev.clone();
             from.retain(|k, _| !hold.contains_key(k));
             model.params.set_from_public(&mut x, &from);
-            format!("previous fit (new parameters: {})", info.method)
+            (
+                format!("previous fit (new parameters: {})", info.method),
+                info,
+            )
         }
-        None => start_values(model, y, fs, opts.f_r_hint, opts.tach, &mut x).method,
+        None => {
+            let info = start_values(model, y, fs, opts.f_r_hint, opts.tach, &mut x);
+            (info.method.clone(), info)
+        }
     };
     if let (Some(r), Some(ig)) = (&opts.reference, model.params.index("g_d")) {
-        // g_d start: measured mesh amplitudes against the reference ones (least squares).
+        // g_d start: the measured mesh lines (g_d·A_mH) against the reference A_mH, least squares.
         let (mut num, mut den) = (0.0, 0.0);
-        let mut xx = x.clone();
-        let mut m2 =
-            Model::new(&["rotation", "mesh"], model.config.clone()).expect("nominal model");
-        let _ = start_values(&m2, y, fs, x[model.i_fr], true, &mut xx);
-        let _ = &mut m2;
-        for (k, v) in r {
-            if let (true, Some(i)) = (k.starts_with("a_h"), m2.params.index(k)) {
-                num += xx[i] * v;
+        for &(m, a) in &info.mesh_amplitudes {
+            if let Some(v) = r.get(&format!("a_h{m}")) {
+                num += a * v;
                 den += v * v;
             }
         }
@@ -252,7 +302,6 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
     // linearization on the whole record (no extra Jacobian pass).
     let last = last.expect("the full-record window always runs");
     let j = last.cost;
-    let free: Vec<usize> = (0..p).filter(|&i| !model.params.specs[i].fixed).collect();
     let se: Vec<f64> = (0..p)
         .map(|i| {
             if model.params.specs[i].fixed {
@@ -263,17 +312,6 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
         })
         .collect();
     model.canonicalize(&mut x);
-    let mean = y.iter().sum::<f64>() / y.len() as f64;
-    let var: f64 = y.iter().map(|v| (v - mean) * (v - mean)).sum();
-    let params = model.params.to_public_map(&x);
-    let stderr = model
-        .params
-        .specs
-        .iter()
-        .zip(&x)
-        .zip(&se)
-        .map(|((s, &v), &e)| (s.name.clone(), s.stderr_public(v, e)))
-        .collect();
     if opts.progress {
         eprintln!(
             "\rfit: done in {:.1} s, {} LM iterations          ",
@@ -281,41 +319,21 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
             iterations
         );
     }
+    let warnings = if last.converged {
+        Vec::new()
+    } else {
+        vec![format!(
+            "Levenberg–Marquardt did not converge on the whole record: {}",
+            last.reason
+        )]
+    };
     let result = FitResult {
-        record: String::new(),
-        model: model.effect_names(),
-        backend: "cpu".into(),
-        n_samples: y.len(),
-        fs,
-        j,
-        rel_error: j / var,
-        params,
-        stderr,
-        unit: "Pa".into(),
-        teeth: model.config.teeth,
-        nl: model.config.nl,
-        m: model.config.m,
-        n_free_params: free.len(),
-        bic: bic(j, y.len(), free.len()),
         iterations,
         converged: last.converged,
         seconds: t0.elapsed().as_secs_f64(),
         start,
-        fixed: model
-            .params
-            .specs
-            .iter()
-            .filter(|s| s.fixed)
-            .map(|s| s.name.clone())
-            .collect(),
-        warnings: if last.converged {
-            Vec::new()
-        } else {
-            vec![format!(
-                "Levenberg–Marquardt did not converge on the whole record: {}",
-                last.reason
-            )]
-        },
+        warnings,
+        ..FitResult::from_model(model, &x, &se, y, fs, j)
     };
     FitOutcome { result, x }
 }

@@ -12,6 +12,8 @@ pub struct StartInfo {
     pub f_r: f64,
     pub f_mesh: Option<f64>,
     pub method: String,
+    /// Measured amplitude of the mesh line of each order m (g_d·A_mH), as (m, amplitude).
+    pub mesh_amplitudes: Vec<(usize, f64)>,
 }
 
 #[derive(Clone, Copy)]
@@ -124,6 +126,7 @@ pub fn start_values(
     }
     let gain = p.index("g_d").map(|i| x[i]).unwrap_or(1.0);
     let mut us = Vec::new();
+    let mut mesh_amplitudes = Vec::new();
     let mut acc = C { re: 0.0, im: 0.0 };
     for (j, &m) in orders.iter().enumerate() {
         let (c, up, lo) = (
@@ -141,6 +144,7 @@ pub fn start_values(
             im: acc.im + u.mul(l.conj()).im,
         };
         us.push((m, c.amplitude, u));
+        mesh_amplitudes.push((m, c.amplitude));
     }
     // u_m = e^{iφ} (a_m − i A_m β_m)/2, l_m = e^{−iφ}(…): φ = arg Σ u conj(l) / 2.
     let phi = 0.5 * acc.arg();
@@ -160,5 +164,6 @@ pub fn start_values(
         f_r,
         f_mesh: est.f_mesh,
         method,
+        mesh_amplitudes,
     }
 }

@@ -155,7 +155,6 @@ pub(crate) fn k_m_spec() -> ParamSpec {
 
 /// Cycles of `order` times the shaft revolutions, reduced to [0, 1) (exact for integers).
 #[inline]
-#[allow(dead_code)]
 pub(crate) fn order_cycles(order: f64, rot_int: f64, rot_cyc: f64) -> f64 {
     let a = (order * rot_int).rem_euclid(1.0) + order * rot_cyc;
     a - a.floor()
