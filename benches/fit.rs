@@ -19,10 +19,12 @@ fn main() {
         n as f64 / fs
     );
     println!(
-        "{:<10} {:>6} {:>10} {:>8} {:>12} {:>14} {:>16}",
+        "{:<10} {:>6} {:>10} {:>14} {:>18} {:>8} {:>12} {:>14} {:>16}",
         "preset",
         "params",
         "fit [s]",
+        "+screen [s]",
+        "screen cands [s]",
         "LM iter",
         "rel_error",
         "cost [Msamp/s]",
@@ -46,6 +48,19 @@ fn main() {
         let t = Instant::now();
         let out = fit_samples(&mut fm, &y, fs, &opts);
         let fit_s = t.elapsed().as_secs_f64();
+        // the same fit with the batch screen before each window (the CLI's default)
+        let mut fs_model = Model::new(&preset.effects(), ModelConfig::default()).unwrap();
+        let t = Instant::now();
+        let screened = fit_samples(
+            &mut fs_model,
+            &y,
+            fs,
+            &FitOptions {
+                screen: Some(pulsefit::batch::SharedBatch::Cpu),
+                ..opts.clone()
+            },
+        );
+        let screen_s = t.elapsed().as_secs_f64();
         let prob = RecordProblem::new(&fm, &y, fs);
         let reps = 5;
         let t = Instant::now();
@@ -57,10 +72,15 @@ fn main() {
         std::hint::black_box(prob.linearize(&out.x));
         let jac_rate = n as f64 / t.elapsed().as_secs_f64();
         println!(
-            "{:<10} {:>6} {:>10.2} {:>8} {:>12.4e} {:>14.2} {:>16.2}",
+            "{:<10} {:>6} {:>10.2} {:>14.2} {:>18} {:>8} {:>12.4e} {:>14.2} {:>16.2}",
             preset.name(),
             out.result.n_free_params,
             fit_s,
+            screen_s,
+            format!(
+                "{} in {:.2}",
+                screened.result.screened, screened.result.screen_seconds
+            ),
             out.result.iterations,
             out.result.rel_error,
             cost_rate / 1e6,

@@ -94,6 +94,8 @@ pub struct FitRequest {
     pub from: Option<FitResult>,
     pub hold: BTreeMap<String, f64>,
     pub progress: bool,
+    /// Backend of the fit's batch screen (`fit --backend`); None: no screen.
+    pub screen: Option<crate::batch::SharedBatch>,
 }
 
 /// Fit one record.
@@ -117,6 +119,7 @@ pub fn fit_record(rec: &Record, req: &FitRequest) -> Result<(Model, FitOutcome)>
         hold: req.hold.clone(),
         from: req.from.as_ref().map(|r| r.params.clone()),
         progress: req.progress,
+        screen: req.screen.clone(),
         ..Default::default()
     };
     let mut out = fit_samples(&mut model, &rec.samples, rec.fs, &opts);
@@ -226,6 +229,9 @@ pub fn write_summary_csv(path: &Path, fits: &[FitResult]) -> Result<()> {
         "j".into(),
         "rel_error".into(),
         "bic".into(),
+        "converged".into(),
+        "screened".into(),
+        "backend".into(),
     ];
     head.extend(names.iter().cloned());
     w.write_record(&head)?;
@@ -238,6 +244,9 @@ pub fn write_summary_csv(path: &Path, fits: &[FitResult]) -> Result<()> {
             f.j.to_string(),
             f.rel_error.to_string(),
             f.bic.to_string(),
+            f.converged.to_string(),
+            f.screened.to_string(),
+            f.backend.clone(),
         ];
         row.extend(
             names

@@ -157,7 +157,8 @@ enum Cmd {
         /// Pump map (JSON, from the simulator): report d_gap in µm from g_d
         #[arg(long)]
         map: Option<PathBuf>,
-        #[arg(long, default_value = "cpu")]
+        /// Backend of the batch screen before each LM window (LM itself is CPU f64)
+        #[arg(long, default_value = "auto")]
         backend: String,
         #[command(flatten)]
         rec: RecordFlags,
@@ -408,6 +409,7 @@ fn run(cli: Cli) -> Result<()> {
                 from,
                 hold: Default::default(),
                 progress: true,
+                screen: None,
             };
             let params = params.map(|p| {
                 p.split(',')
@@ -477,6 +479,7 @@ fn run(cli: Cli) -> Result<()> {
                 from: from.as_deref().map(app::read_fit_json).transpose()?,
                 hold: Default::default(),
                 progress: true,
+                screen: None,
             };
             let tr = time_range.as_deref().map(parse_range).transpose()?;
             let (m, fit, fresh) = app::fit_or_from(&r, &req)?;
@@ -533,6 +536,7 @@ fn run(cli: Cli) -> Result<()> {
                 from: from.as_deref().map(app::read_fit_json).transpose()?,
                 hold: Default::default(),
                 progress: true,
+                screen: None,
             };
             let (m, fit, fresh) = app::fit_or_from(&r, &req)?;
             let spec = if req.from.is_some() {
@@ -624,6 +628,7 @@ fn run(cli: Cli) -> Result<()> {
                     from: from.as_deref().map(app::read_fit_json).transpose()?,
                     hold: Default::default(),
                     progress: true,
+                    screen: None,
                 },
                 axes,
                 refine,
@@ -660,11 +665,9 @@ fn run(cli: Cli) -> Result<()> {
                 .as_deref()
                 .map(pulsefit::physics::maps::load_map)
                 .transpose()?;
-            parse_backend(&backend)?;
-            if backend != "cpu" {
-                // said, not silently ignored: the fit's residuals and Jacobian are the f64 reference
-                eprintln!("fit: Levenberg–Marquardt runs on the CPU in f64 (backend \"cpu\" in the JSON); --backend {backend} applies to grid and sensitivity");
-            }
+            let (screen, why) = pulsefit::batch::SharedBatch::select(parse_backend(&backend)?)
+                .map_err(|e| anyhow!("fit: {e}"))?;
+            eprintln!("fit: batch screen on {why}; Levenberg–Marquardt on the CPU in f64");
             let mut spec = model;
             for a in add {
                 spec = format!("{spec},{a}");
@@ -676,6 +679,7 @@ fn run(cli: Cli) -> Result<()> {
                 from: from.as_deref().map(app::read_fit_json).transpose()?,
                 hold: Default::default(),
                 progress: files.len() == 1,
+                screen: Some(screen),
             };
             if let Some(dir) = report {
                 if files.len() != 1 {
@@ -958,6 +962,12 @@ fn print_fit(res: &pulsefit::fit::driver::FitResult) {
         res.iterations,
         res.seconds
     );
+    if res.screened > 0 {
+        println!(
+            "batch screen: {} candidates in {:.2} s on {}; it changed the fit in {} window(s)",
+            res.screened, res.screen_seconds, res.backend, res.screen_moves
+        );
+    }
     println!("{:<10} {:>22} {:>16}", "parameter", "value", "std. error");
     let unit_of = |k: &str| -> &str {
         if k == "f_r" {

@@ -71,3 +71,24 @@ fn bad_input_is_an_error() {
         .unwrap()
         .is_empty());
 }
+
+/// Several records at once (different lengths): J summed per candidate,
+/// equal to the f64 reference's sum.
+#[test]
+fn several_records_sum() {
+    let (model, x) = model_with_truth(FULL, ModelConfig::default());
+    let y1 = record(&model, &x, 30_001, 41);
+    let y2 = record(&model, &x, 12_345, 42);
+    let cands = candidates(&model, &x, 4, 43);
+    let j = CpuBatch::new()
+        .evaluate_records(&model, &[(&y1, RIG_FS), (&y2, RIG_FS)], &cands)
+        .unwrap();
+    let r1 = reference_j(&model, &y1, RIG_FS, &cands, true);
+    let r2 = reference_j(&model, &y2, RIG_FS, &cands, true);
+    let r: Vec<f64> = r1.iter().zip(&r2).map(|(a, b)| a + b).collect();
+    assert!(max_rel(&j, &r) < TOL, "{j:?} vs {r:?}");
+    assert!(matches!(
+        CpuBatch::new().evaluate_records(&model, &[], &cands),
+        Err(BatchError::Input(_))
+    ));
+}

@@ -131,40 +131,88 @@ fn synth_fit_reference_json_contract() {
     assert!(err.contains("--reference"), "{err}");
 }
 
+/// Many records: a directory expands, the fits run in parallel with the batch screen on
+/// the chosen backend, one row per record, and a bad record is reported, not fatal. The
+/// GPU backend (lavapipe in CI) gives the same fits as the CPU one.
 #[test]
 fn many_records_keep_going_past_a_bad_one() {
     let d = tmp();
-    let a = p(d.path(), "a.npy");
-    let (code, _, _) = run(&[
-        "synth",
-        "--preset",
-        "healthy",
-        "--out",
-        &a,
-        "--duration",
-        "2",
-    ]);
-    assert_eq!(code, 0);
+    for (name, rpm, seed) in [("a.npy", "1050", "1"), ("c.npy", "1062", "2")] {
+        let path = p(d.path(), name);
+        let (code, _, err) = run(&[
+            "synth",
+            "--preset",
+            "healthy",
+            "--out",
+            &path,
+            "--duration",
+            "2",
+            "--rpm",
+            rpm,
+            "--seed",
+            seed,
+        ]);
+        assert_eq!(code, 0, "{err}");
+    }
     let bad = p(d.path(), "b.npy");
     std::fs::write(&bad, b"garbage").unwrap();
-    let sum = p(d.path(), "summary.csv");
-    let js = p(d.path(), "all.json");
-    let (code, out, err) = run(&[
-        "fit",
-        d.path().to_str().unwrap(),
-        "--summary",
-        &sum,
-        "--json",
-        &js,
-    ]);
-    assert_eq!(code, 0, "{err}");
-    assert!(err.contains("b.npy"), "the bad record is reported: {err}");
-    assert!(out.contains("a.npy"), "{out}");
-    let csv = std::fs::read_to_string(&sum).unwrap();
-    assert_eq!(csv.lines().count(), 2, "header + one row: {csv}");
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&js).unwrap()).unwrap();
-    assert_eq!(v.as_array().map(|a| a.len()), Some(1));
+    let fit_all = |backend: &str| -> Option<(serde_json::Value, String)> {
+        let sum = p(d.path(), &format!("summary-{backend}.csv"));
+        let js = p(d.path(), &format!("all-{backend}.json"));
+        let (code, out, err) = run(&[
+            "fit",
+            d.path().to_str().unwrap(),
+            "--summary",
+            &sum,
+            "--json",
+            &js,
+            "--backend",
+            backend,
+        ]);
+        if backend == "gpu" && code == 1 && err.contains("no GPU adapter") {
+            assert!(
+                std::env::var("PULSEFIT_REQUIRE_GPU").map_or(true, |v| v != "1"),
+                "PULSEFIT_REQUIRE_GPU=1 but: {err}"
+            );
+            return None;
+        }
+        assert_eq!(code, 0, "{err}");
+        assert!(err.contains("b.npy"), "the bad record is reported: {err}");
+        assert!(err.contains("fit: batch screen on backend"), "{err}");
+        assert!(out.contains("a.npy") && out.contains("c.npy"), "{out}");
+        let csv = std::fs::read_to_string(&sum).unwrap();
+        assert_eq!(csv.lines().count(), 3, "header + two rows: {csv}");
+        assert!(csv.lines().next().unwrap().contains("screened"), "{csv}");
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&js).unwrap()).unwrap();
+        Some((v, csv))
+    };
+    let (cpu, _) = fit_all("cpu").unwrap();
+    let fits = cpu.as_array().unwrap();
+    assert_eq!(fits.len(), 2);
+    for (f, rpm) in fits.iter().zip([1050.0, 1062.0]) {
+        assert!(f["backend"].as_str().unwrap().starts_with("cpu"), "{f}");
+        assert!(f["screened"].as_u64().unwrap() > 100, "{}", f["screened"]);
+        let fr = f["params"]["f_r"].as_f64().unwrap();
+        assert!((fr - rpm / 60.0).abs() < 1e-3, "{}: f_r {fr}", f["record"]);
+    }
+    if let Some((gpu, _)) = fit_all("gpu") {
+        for (g, c) in gpu.as_array().unwrap().iter().zip(fits) {
+            assert!(g["backend"].as_str().unwrap().starts_with("gpu"), "{g}");
+            assert_eq!(g["record"], c["record"]);
+            assert_eq!(g["screened"], c["screened"]);
+            let (fg, fc) = (
+                g["params"]["f_r"].as_f64().unwrap(),
+                c["params"]["f_r"].as_f64().unwrap(),
+            );
+            assert!((fg - fc).abs() < 1e-7, "f_r gpu {fg} cpu {fc}");
+            let (rg, rc) = (
+                g["rel_error"].as_f64().unwrap(),
+                c["rel_error"].as_f64().unwrap(),
+            );
+            assert!((rg - rc).abs() < 1e-6 * rc, "rel error gpu {rg} cpu {rc}");
+        }
+    }
 }
 
 #[test]

@@ -1,8 +1,10 @@
 //! The fit recovers the truth of synthetic records (issue 2 tolerances): f_r within 1e-4 Hz,
 //! k_m within 2 %, mesh amplitudes within 1 %, g_d within 1 % against the healthy reference.
+//! The fits run as the CLI runs them: with the batch screen (CPU backend) before each window.
 
 use std::collections::BTreeMap;
 
+use pulsefit::batch::SharedBatch;
 use pulsefit::fit::driver::{fit_samples, FitOptions, FitOutcome};
 use pulsefit::model::{Model, ModelConfig};
 use pulsefit::synth::{preset_model, synthesize, Preset, RIG_NOISE_PA};
@@ -33,6 +35,7 @@ fn run(
     let opts = FitOptions {
         f_r_hint: f_r * (1.0 + hint_off),
         reference,
+        screen: Some(SharedBatch::Cpu),
         ..Default::default()
     };
     let fit = fit_samples(&mut fm, &y, fs, &opts);
@@ -171,6 +174,7 @@ fn random_parameter_draws_recovered() {
             fs,
             &FitOptions {
                 f_r_hint: f_r * hint,
+                screen: Some(SharedBatch::Cpu),
                 ..Default::default()
             },
         );

@@ -86,19 +86,40 @@ fn gpu_many_candidates_split_in_sub_batches() {
     eprintln!("23 candidates in sub-batches of 7: {eg:e}");
 }
 
-/// Every combination on full 30-s records (slow: ~500 models × the f64 reference).
+/// Every combination on full 30-s records: GPU against the CPU batch path for three random
+/// candidates each, and against the f64 reference for the first (the reference is the slow
+/// part; the CPU path is checked against it for every candidate elsewhere).
 #[test]
-#[ignore]
 fn gpu_every_combination_full_30s() {
     let Some(mut g) = test_gpu() else { return };
     let combos = all_combinations();
-    let mut worst: f64 = 0.0;
+    let (mut worst_c, mut worst_r): (f64, f64) = (0.0, 0.0);
     for (i, eff) in combos.iter().enumerate() {
-        let (eg, ec) = check(&mut g, eff, 614_400, 3, 400 + i as u64);
-        worst = worst.max(eg.max(ec));
+        let seed = 400 + i as u64;
+        let (model, x) = model_with_truth(eff, ModelConfig::default());
+        let y = record(&model, &x, 614_400, seed);
+        let cands = candidates(&model, &x, 3, seed + 1);
+        let gv = g.evaluate(&model, &y, RIG_FS, &cands).unwrap();
+        let c = CpuBatch::new()
+            .evaluate(&model, &y, RIG_FS, &cands)
+            .unwrap();
+        let r = reference_j(&model, &y, RIG_FS, &cands[..model.n_params()], true);
+        assert!(
+            g.fallen_back().is_none(),
+            "GPU fell back: {:?}",
+            g.warnings()
+        );
+        let (egc, eg) = (max_rel(&gv, &c), max_rel(&gv[..1], &r));
+        assert!(
+            egc < TOL,
+            "{eff:?}: gpu vs cpu {egc:e}\n gpu {gv:?}\n cpu {c:?}"
+        );
+        assert!(eg < TOL, "{eff:?}: gpu vs reference {eg:e}");
+        worst_c = worst_c.max(egc);
+        worst_r = worst_r.max(eg);
     }
     eprintln!(
-        "{} combinations on 614,400 samples: worst relative difference {worst:e}",
+        "{} combinations on 614,400 samples: worst gpu/cpu {worst_c:e}, gpu/reference {worst_r:e}",
         combos.len()
     );
 }

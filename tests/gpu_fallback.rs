@@ -6,6 +6,40 @@ use pulsefit::batch::{reference_j, select_backend, BackendKind, BatchEvaluator, 
 use pulsefit::model::ModelConfig;
 use pulsefit::synth::RIG_FS;
 
+/// The shared backend of parallel fits: the device's part under the lock, the rest on the
+/// CPU after it; fits on several threads at once, one of them losing the device.
+#[test]
+fn shared_backend_loses_no_candidate_across_threads() {
+    use pulsefit::batch::SharedBatch;
+    use std::sync::{Arc, Mutex};
+    let Some(mut g) = test_gpu() else { return };
+    let (model, x) = model_with_truth(FULL, ModelConfig::default());
+    let y = record(&model, &x, 20_001, 5);
+    let cands = candidates(&model, &x, 9, 6);
+    g.set_sub_batch(4);
+    g.inject_failure_after(Some(2));
+    let shared = SharedBatch::Gpu(Arc::new(Mutex::new(g)));
+    let c = CpuBatch::new()
+        .evaluate(&model, &y, RIG_FS, &cands)
+        .unwrap();
+    let results: Vec<Vec<f64>> = std::thread::scope(|s| {
+        let hs: Vec<_> = (0..4)
+            .map(|_| s.spawn(|| shared.evaluate(&model, &y, RIG_FS, &cands).unwrap()))
+            .collect();
+        hs.into_iter().map(|h| h.join().unwrap()).collect()
+    });
+    for j in &results {
+        assert_eq!(j.len(), 9, "no candidate lost");
+        assert!(max_rel(j, &c) < TOL, "{j:?} vs {c:?}");
+    }
+    // the first call to reach the device loses it at its third sub-batch; the rest go to the CPU
+    assert!(
+        shared.name().contains("fell back to cpu"),
+        "{}",
+        shared.name()
+    );
+}
+
 #[test]
 fn failure_after_first_sub_batch_finishes_on_cpu() {
     let Some(mut g) = test_gpu() else { return };

@@ -39,6 +39,26 @@ pub trait BatchEvaluator: Send {
         fs: f64,
         candidates: &[f64],
     ) -> Result<Vec<f64>, BatchError>;
+
+    /// J summed over several records (each with its sampling rate) for each candidate: one
+    /// parameter set against segments or repeated runs of one operating point. The records
+    /// are evaluated one after the other, each in one batch.
+    fn evaluate_records(
+        &mut self,
+        model: &Model,
+        records: &[(&[f64], f64)],
+        candidates: &[f64],
+    ) -> Result<Vec<f64>, BatchError> {
+        let mut total: Option<Vec<f64>> = None;
+        for &(y, fs) in records {
+            let j = self.evaluate(model, y, fs, candidates)?;
+            match &mut total {
+                Some(t) => t.iter_mut().zip(&j).for_each(|(t, j)| *t += j),
+                None => total = Some(j),
+            }
+        }
+        total.ok_or_else(|| BatchError::Input("no record given".into()))
+    }
 }
 
 /// Which backend [`select_backend`] builds.
@@ -62,18 +82,20 @@ impl BackendKind {
     }
 }
 
-/// Build a backend; the string says which one was taken and why (the CLI prints it).
-pub fn select_backend(kind: BackendKind) -> Result<(Box<dyn BatchEvaluator>, String), BatchError> {
-    match kind {
-        BackendKind::Cpu => {
-            let c = CpuBatch::new();
-            let why = format!("backend {}: requested", c.name());
-            Ok((Box::new(c), why))
-        }
+/// The backend a [`BackendKind`] resolves to, and why.
+enum Chosen {
+    Cpu,
+    Gpu(crate::gpu::GpuBatch),
+}
+
+fn choose(kind: BackendKind) -> Result<(Chosen, String), BatchError> {
+    let cpu_name = || CpuBatch::new().name();
+    Ok(match kind {
+        BackendKind::Cpu => (Chosen::Cpu, format!("backend {}: requested", cpu_name())),
         BackendKind::Gpu => {
             let g = crate::gpu::GpuBatch::new(true)?;
             let why = format!("backend {}: requested", g.name());
-            Ok((Box::new(g), why))
+            (Chosen::Gpu(g), why)
         }
         BackendKind::Auto => match crate::gpu::GpuBatch::new(false) {
             Ok(g) => {
@@ -81,14 +103,93 @@ pub fn select_backend(kind: BackendKind) -> Result<(Box<dyn BatchEvaluator>, Str
                     "backend {}: auto, a hardware GPU adapter was found",
                     g.name()
                 );
-                Ok((Box::new(g), why))
+                (Chosen::Gpu(g), why)
             }
-            Err(e) => {
-                let c = CpuBatch::new();
-                let why = format!("backend {}: auto, {e}", c.name());
-                Ok((Box::new(c), why))
-            }
+            Err(e) => (Chosen::Cpu, format!("backend {}: auto, {e}", cpu_name())),
         },
+    })
+}
+
+/// Build a backend; the string says which one was taken and why (the CLI prints it).
+pub fn select_backend(kind: BackendKind) -> Result<(Box<dyn BatchEvaluator>, String), BatchError> {
+    let (c, why) = choose(kind)?;
+    let b: Box<dyn BatchEvaluator> = match c {
+        Chosen::Cpu => Box::new(CpuBatch::new()),
+        Chosen::Gpu(g) => Box::new(g),
+    };
+    Ok((b, why))
+}
+
+/// A backend shared by fits running in parallel (cloning shares it). The CPU backend
+/// needs no lock (each call runs on the rayon pool); the GPU one is one device queue
+/// behind a mutex, held only for GPU work: a lost device's remaining candidates are
+/// finished on the CPU after the lock is released (rayon work under a lock could steal a
+/// task that waits for the same lock).
+#[derive(Clone)]
+pub enum SharedBatch {
+    Cpu,
+    Gpu(std::sync::Arc<std::sync::Mutex<crate::gpu::GpuBatch>>),
+}
+
+impl std::fmt::Debug for SharedBatch {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "SharedBatch({})", self.name())
+    }
+}
+
+impl SharedBatch {
+    /// Resolve `kind` to a shared backend; the string says which and why.
+    pub fn select(kind: BackendKind) -> Result<(SharedBatch, String), BatchError> {
+        let (c, why) = choose(kind)?;
+        Ok((
+            match c {
+                Chosen::Cpu => SharedBatch::Cpu,
+                Chosen::Gpu(g) => SharedBatch::Gpu(std::sync::Arc::new(std::sync::Mutex::new(g))),
+            },
+            why,
+        ))
+    }
+
+    pub fn name(&self) -> String {
+        match self {
+            SharedBatch::Cpu => CpuBatch::new().name(),
+            SharedBatch::Gpu(g) => g
+                .lock()
+                .map(|g| g.name())
+                .unwrap_or_else(|_| "gpu (poisoned)".into()),
+        }
+    }
+
+    /// J of each candidate, as [`BatchEvaluator::evaluate`].
+    pub fn evaluate(
+        &self,
+        model: &Model,
+        record: &[f64],
+        fs: f64,
+        candidates: &[f64],
+    ) -> Result<Vec<f64>, BatchError> {
+        match self {
+            SharedBatch::Cpu => CpuBatch::new().evaluate(model, record, fs, candidates),
+            SharedBatch::Gpu(g) => {
+                let (mut done, lost) = {
+                    let mut g = g
+                        .lock()
+                        .map_err(|_| BatchError::Gpu("GPU backend poisoned".into()))?;
+                    g.evaluate_on_device(model, record, fs, candidates)?
+                };
+                if lost.is_some() {
+                    let np = model.n_params();
+                    let rest = CpuBatch::new().evaluate(
+                        model,
+                        record,
+                        fs,
+                        &candidates[done.len() * np..],
+                    )?;
+                    done.extend(rest);
+                }
+                Ok(done)
+            }
+        }
     }
 }
 

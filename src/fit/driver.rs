@@ -12,6 +12,7 @@ use serde::{Deserialize, Serialize};
 
 use super::lm::{levenberg_marquardt, LmOptions};
 use super::problem::RecordProblem;
+use super::screen::{screen, ScreenStats};
 use super::start::start_values;
 use crate::model::Model;
 
@@ -33,6 +34,8 @@ pub struct FitOptions {
     pub max_iter: usize,
     /// Report progress on stderr.
     pub progress: bool,
+    /// Batch screen before each window ([`super::screen`]) on this backend; None: no screen.
+    pub screen: Option<crate::batch::SharedBatch>,
 }
 
 impl Default for FitOptions {
@@ -46,6 +49,7 @@ impl Default for FitOptions {
             windows: vec![0.1, 0.4, 1.6, 6.4],
             max_iter: 200,
             progress: false,
+            screen: None,
         }
     }
 }
@@ -89,6 +93,15 @@ pub struct FitResult {
     pub fixed: Vec<String>,
     #[serde(default)]
     pub warnings: Vec<String>,
+    /// Candidates the batch screen evaluated (0: no screen) and the windows where it moved
+    /// the start of LM.
+    #[serde(default)]
+    pub screened: usize,
+    #[serde(default)]
+    pub screen_moves: usize,
+    /// Seconds the screen's batch evaluations took.
+    #[serde(default)]
+    pub screen_seconds: f64,
 }
 
 /// Read a map whose values may be null (serde_json writes NaN as null) as NaN.
@@ -150,6 +163,9 @@ impl FitResult {
                 .map(|s| s.name.clone())
                 .collect(),
             warnings: Vec::new(),
+            screened: 0,
+            screen_moves: 0,
+            screen_seconds: 0.0,
         }
     }
 }
@@ -217,6 +233,22 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
             x[ig] = num / den;
         }
     }
+    // Other starts the batch screen weighs against the first on the first window: the
+    // spectrum's own speed when a tachometer or a previous fit gave it.
+    let (mut start, mut alt_starts, mut alt_labels) = (start, Vec::new(), Vec::new());
+    if opts.screen.is_some() && (opts.tach || opts.from.is_some()) {
+        let mut xs = x.clone();
+        for (k, v) in &hold {
+            if let Some(i) = model.params.index(k) {
+                xs[i] = model.params.specs[i].to_internal(*v);
+            }
+        }
+        let info = start_values(model, y, fs, opts.f_r_hint, false, &mut xs);
+        if (xs[model.i_fr] - x[model.i_fr]).abs() > 1e-9 * x[model.i_fr] {
+            alt_starts.push(xs);
+            alt_labels.push(format!("spectrum: {}", info.method));
+        }
+    }
     let lower = model.params.lower();
     let upper = model.params.upper();
     let fixed = model.params.fixed();
@@ -242,7 +274,32 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
         .params
         .index("theta_b")
         .filter(|_| opts.from.is_none());
+    let mut stats = ScreenStats::default();
+    let trace = std::env::var_os("PULSEFIT_TRACE").is_some();
     for (wi, &n) in windows.iter().enumerate() {
+        // Starts of this window's LM: the current point, and the screen's pick when it
+        // found a lower J (LM runs from both and the lower cost after LM wins: J before
+        // LM ranks basins only roughly).
+        let mut starts = vec![(x.clone(), None)];
+        if let Some(b) = &opts.screen {
+            let others = if wi == 0 { &alt_starts[..] } else { &[] };
+            let mut xs = x.clone();
+            if let Some(k) = screen(model, &mut xs, others, &y[..n], fs, b, &mut stats) {
+                starts.push((xs, Some(k)));
+            }
+            if trace {
+                eprintln!(
+                    "\n  window {:.1} s screen: {} candidates so far, {}",
+                    n as f64 / fs,
+                    stats.candidates,
+                    if starts.len() > 1 {
+                        "a candidate beat the current point"
+                    } else {
+                        "kept the current point"
+                    }
+                );
+            }
+        }
         let prob = RecordProblem::new(model, &y[..n], fs);
         if opts.progress {
             eprint!(
@@ -256,44 +313,48 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
             // The pulse angle is not in the spectrum's start: multi-start over θ_b, κ_b.
             let it = pulse.unwrap();
             let ik = model.params.idx("kappa_b");
-            let starts: Vec<(f64, f64)> = (0..8)
+            let angles: Vec<(f64, f64)> = (0..8)
                 .flat_map(|j| [(j as f64 * PI / 4.0, 4.0), (j as f64 * PI / 4.0, 16.0)])
                 .collect();
-            let best = starts
-                .par_iter()
-                .map(|&(tb, kb)| {
-                    let mut xs = x.clone();
-                    xs[it] = tb;
-                    xs[ik] = kb;
-                    let r = levenberg_marquardt(&prob, &xs, &lm);
-                    (r.cost, r.x, r.iterations)
+            starts = starts
+                .iter()
+                .flat_map(|(xs, k)| {
+                    angles.iter().map(move |&(tb, kb)| {
+                        let mut xs = xs.clone();
+                        xs[it] = tb;
+                        xs[ik] = kb;
+                        (xs, *k)
+                    })
                 })
-                .min_by(|a, b| a.0.total_cmp(&b.0))
-                .unwrap();
-            x = best.1;
-            iterations += best.2;
-            if std::env::var_os("PULSEFIT_TRACE").is_some() {
-                eprintln!(
-                    "\n  window {:.1} s multi-start: best {} iterations, {:.2} s since start",
-                    n as f64 / fs,
-                    best.2,
-                    t0.elapsed().as_secs_f64()
-                );
-            }
-            continue;
+                .collect();
         }
         let tw = Instant::now();
-        let r = levenberg_marquardt(&prob, &x, &lm);
+        let (r, k) = starts
+            .par_iter()
+            .map(|(xs, k)| (levenberg_marquardt(&prob, xs, &lm), *k))
+            .min_by(|a, b| a.0.cost.total_cmp(&b.0.cost))
+            .unwrap();
+        if let Some(k) = k {
+            stats.moves += 1;
+            if k > 0 {
+                start = format!(
+                    "{} (the batch screen preferred it to: {start})",
+                    alt_labels[k - 1]
+                );
+            }
+        }
         iterations += r.iterations;
         x = r.x.clone();
-        if std::env::var_os("PULSEFIT_TRACE").is_some() {
+        if trace {
             eprintln!(
-                "\n  window {:.1} s: {} iterations, {:.2} s, rel cost {:.4e} ({})",
+                "\n  window {:.1} s: {} start(s), best {} iterations, {:.2} s, rel cost {:.4e} ({}){}",
                 n as f64 / fs,
+                starts.len(),
                 r.iterations,
                 tw.elapsed().as_secs_f64(),
                 r.cost,
-                r.reason
+                r.reason,
+                if k.is_some() { ", from the screen's candidate" } else { "" }
             );
         }
         last = Some(r);
@@ -319,7 +380,7 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
             iterations
         );
     }
-    let warnings = if last.converged {
+    let mut warnings = if last.converged {
         Vec::new()
     } else {
         vec![format!(
@@ -327,12 +388,20 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
             last.reason
         )]
     };
+    warnings.extend(stats.skipped.clone());
     let result = FitResult {
         iterations,
         converged: last.converged,
         seconds: t0.elapsed().as_secs_f64(),
         start,
         warnings,
+        backend: match &opts.screen {
+            Some(b) => b.name(),
+            None => "cpu".into(),
+        },
+        screened: stats.candidates,
+        screen_moves: stats.moves,
+        screen_seconds: stats.seconds,
         ..FitResult::from_model(model, &x, &se, y, fs, j)
     };
     FitOutcome { result, x }

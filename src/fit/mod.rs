@@ -3,4 +3,5 @@
 pub mod driver;
 pub mod lm;
 pub mod problem;
+pub mod screen;
 pub mod start;

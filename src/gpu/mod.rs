@@ -428,6 +428,35 @@ impl BatchEvaluator for GpuBatch {
         fs: f64,
         candidates: &[f64],
     ) -> Result<Vec<f64>, BatchError> {
+        let (mut j, lost) = self.evaluate_on_device(model, record, fs, candidates)?;
+        if lost.is_some() {
+            let np = model.n_params();
+            let rec = self
+                .prepared
+                .as_ref()
+                .expect("prepared by evaluate_on_device");
+            j.extend(cpu::evaluate_prepared(
+                model,
+                rec,
+                fs,
+                &candidates[j.len() * np..],
+            )?);
+        }
+        Ok(j)
+    }
+}
+
+impl GpuBatch {
+    /// J of the candidates the device evaluated, in order, and why it stopped when it
+    /// could not do them all (the device was lost: the warning is printed and kept, later
+    /// calls return nothing from the device). The caller finishes the rest on the CPU.
+    pub fn evaluate_on_device(
+        &mut self,
+        model: &Model,
+        record: &[f64],
+        fs: f64,
+        candidates: &[f64],
+    ) -> Result<(Vec<f64>, Option<String>), BatchError> {
         check_input(model, record, candidates)?;
         let np = model.n_params();
         let nc = candidates.len() / np;
@@ -436,7 +465,7 @@ impl BatchEvaluator for GpuBatch {
             self.prepared = Some(PreparedRecord::new(record));
         }
         let rec = self.prepared.take().unwrap();
-        let out = self.evaluate_gpu(model, &rec, fs, candidates, nc, np);
+        let out = self.evaluate_gpu(model, &rec, fs, candidates, nc);
         self.prepared = Some(rec);
         out
     }
@@ -450,10 +479,9 @@ impl GpuBatch {
         fs: f64,
         candidates: &[f64],
         nc: usize,
-        np: usize,
-    ) -> Result<Vec<f64>, BatchError> {
-        if self.fallen_back.is_some() {
-            return cpu::evaluate_prepared(model, rec, fs, candidates);
+    ) -> Result<(Vec<f64>, Option<String>), BatchError> {
+        if let Some(why) = &self.fallen_back {
+            return Ok((Vec::new(), Some(why.clone())));
         }
         let layout = Layout::new(model)?;
         let src = shader::assemble(&layout);
@@ -500,14 +528,12 @@ impl GpuBatch {
                     eprintln!("{msg}");
                     self.warnings.push(msg);
                     self.fallen_back = Some(e.to_string());
-                    let rest = cpu::evaluate_prepared(model, rec, fs, &candidates[c * np..])?;
-                    j.extend(rest);
-                    return Ok(j);
+                    return Ok((j, Some(e.to_string())));
                 }
             }
             done_batches += 1;
             c = hi;
         }
-        Ok(j)
+        Ok((j, None))
     }
 }

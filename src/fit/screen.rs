@@ -1,0 +1,204 @@
+//! The batch screen of a fit: before Levenberg–Marquardt enters each window, the batch
+//! evaluator ([`crate::batch`], GPU or CPU) scores candidates around the current point on
+//! that window, and LM starts from the best. LM only finds the minimum of the basin it
+//! starts in; the screen checks the basin in the directions where the error surface has
+//! many of them:
+//! - the line frequencies: J in f_r (and in the mesh frequency f_z + √K_m with
+//!   `breakage_shift`) has minima ~1/(2 K T) apart for a window of T seconds and a highest
+//!   line order K (Eq. 12's phases 2π K f_r t); the previous window fixed them to 1/(K T/4),
+//!   so the grid spans that with half-basin steps;
+//! - the breakage pulse's angle θ_b and width κ_b (Eq. 8's b(θ − θ_b)), which no spectrum
+//!   gives, on a full circle of angles, with the pulse amplitudes k_km,m and their negatives.
+//!
+//! Amplitudes and phases are the current point's (the previous window's fit): the screen
+//! chooses a basin, LM then refits everything in it.
+
+use std::f64::consts::TAU;
+
+use crate::batch::SharedBatch;
+use crate::model::Model;
+
+/// What one screen did (summed over the windows of a fit).
+#[derive(Debug, Clone, Default)]
+pub struct ScreenStats {
+    /// Candidates evaluated.
+    pub candidates: usize,
+    /// Windows where LM from the screen's candidate beat LM from the current point.
+    pub moves: usize,
+    /// Candidate-samples evaluated and the seconds the evaluations took.
+    pub cand_samples: f64,
+    pub seconds: f64,
+    /// Why a screen did not run (e.g. the backend does not support an effect).
+    pub skipped: Option<String>,
+}
+
+/// Points of the frequency grid on each side of the current value.
+const FREQ_SIDE: usize = 8;
+/// Pulse angles on the circle.
+const PULSE_ANGLES: usize = 32;
+/// Pulse widths κ_b tried besides the current one.
+const PULSE_KAPPAS: [f64; 3] = [4.0, 16.0, 64.0];
+
+/// Highest line order K relative to f_r: the fastest phase of the model.
+fn top_order(model: &Model) -> f64 {
+    let c = &model.config;
+    let m = if model.has("mesh_high") {
+        c.m_total()
+    } else {
+        c.m
+    };
+    if model.has("mesh") {
+        (m as f64 * c.teeth as f64 + 1.0).max(c.nl as f64)
+    } else {
+        c.nl.max(1) as f64
+    }
+}
+
+/// Candidates (C × n_params, internal values) around `x` for a window of `t_window`
+/// seconds. The first candidate is `x` itself.
+pub fn candidates(model: &Model, x: &[f64], t_window: f64) -> Vec<Vec<f64>> {
+    let p = &model.params;
+    let free = |name: &str| p.index(name).filter(|&i| !p.specs[i].fixed);
+    let k = top_order(model);
+    let step = 1.0 / (2.0 * k * t_window);
+    let mut out = vec![x.to_vec()];
+    let clamp = |i: usize, v: f64| v.clamp(p.specs[i].lower, p.specs[i].upper);
+    // Line frequencies: f_r, and f_z = z f_r + s (s = √K_m, the internal k_m) when shifted.
+    let i_fr = Some(model.i_fr).filter(|&i| !p.specs[i].fixed);
+    let i_s = free("k_m").filter(|_| model.has("breakage_shift"));
+    let z = model.config.teeth as f64;
+    let side = FREQ_SIDE as i64;
+    match (i_fr, i_s) {
+        (Some(ifr), Some(is)) => {
+            // On (f_r, f_z), f_z = z f_r + s: the rotational lines (orders ≤ nl) fix f_r,
+            // the mesh lines (orders ≤ M) fix f_z, each with its own basin width.
+            let c = &model.config;
+            let m = if model.has("mesh_high") {
+                c.m_total()
+            } else {
+                c.m
+            };
+            let step_r = 1.0 / (2.0 * c.nl.max(1) as f64 * t_window);
+            let step_z = 1.0 / (2.0 * m.max(1) as f64 * t_window);
+            let f_z = z * x[ifr] + x[is];
+            for a in -side..=side {
+                for b in -side..=side {
+                    if a == 0 && b == 0 {
+                        continue;
+                    }
+                    let mut c = x.to_vec();
+                    c[ifr] = clamp(ifr, x[ifr] + a as f64 * step_r);
+                    c[is] = clamp(is, f_z + b as f64 * step_z - z * c[ifr]);
+                    out.push(c);
+                }
+            }
+        }
+        (Some(ifr), None) => {
+            for a in (-side..=side).filter(|&a| a != 0) {
+                let mut c = x.to_vec();
+                c[ifr] = clamp(ifr, x[ifr] + a as f64 * step);
+                out.push(c);
+            }
+        }
+        (None, Some(is)) => {
+            let step_z = 1.0 / (2.0 * model.config.m.max(1) as f64 * t_window);
+            for b in (-side..=side).filter(|&b| b != 0) {
+                let mut c = x.to_vec();
+                c[is] = clamp(is, x[is] + b as f64 * step_z);
+                out.push(c);
+            }
+        }
+        (None, None) => {}
+    }
+    // The modulation phase φ (Eq. 12's θ-modulation of the mesh envelopes), on a circle.
+    if let (true, Some(ip)) = (model.has("mesh_am") || model.has("mesh_fm"), free("phi")) {
+        for j in 1..PULSE_ANGLES {
+            let mut c = x.to_vec();
+            c[ip] = crate::model::wrap_angle(x[ip] + TAU * j as f64 / PULSE_ANGLES as f64);
+            out.push(c);
+        }
+    }
+    // Breakage pulse: angle × width × sign of the pulse amplitudes.
+    if let (true, Some(it), Some(ik)) = (
+        model.has("breakage_pulse"),
+        free("theta_b"),
+        free("kappa_b"),
+    ) {
+        let amps: Vec<usize> = (1..=model.config.m)
+            .filter_map(|m| free(&format!("k_km{m}")))
+            .collect();
+        let mut kappas = vec![x[ik]];
+        kappas.extend(PULSE_KAPPAS.iter().filter(|&&kb| (kb - x[ik]).abs() > 1e-9));
+        for j in 0..PULSE_ANGLES {
+            let tb = x[it] + TAU * j as f64 / PULSE_ANGLES as f64;
+            for &kb in &kappas {
+                for sign in [1.0, -1.0] {
+                    if j == 0 && kb == x[ik] && sign > 0.0 {
+                        continue;
+                    }
+                    let mut c = x.to_vec();
+                    c[it] = crate::model::wrap_angle(tb);
+                    c[ik] = clamp(ik, kb);
+                    for &i in &amps {
+                        c[i] = sign * x[i];
+                    }
+                    out.push(c);
+                }
+            }
+        }
+    }
+    out
+}
+
+/// Screen the candidates around each start on the window `y` (the first start is the
+/// current point) and set `x` to the best when it beats the current point. Returns the
+/// index of the start whose neighbourhood won when `x` moved; a backend error leaves `x`
+/// and says why in `stats`.
+pub fn screen(
+    model: &Model,
+    x: &mut Vec<f64>,
+    others: &[Vec<f64>],
+    y: &[f64],
+    fs: f64,
+    batch: &SharedBatch,
+    stats: &mut ScreenStats,
+) -> Option<usize> {
+    let t_window = y.len() as f64 / fs;
+    let mut cands = candidates(model, x, t_window);
+    let mut owner = vec![0; cands.len()];
+    for (i, s) in others.iter().enumerate() {
+        let c = candidates(model, s, t_window);
+        owner.extend(std::iter::repeat_n(i + 1, c.len()));
+        cands.extend(c);
+    }
+    if cands.len() < 2 {
+        return None;
+    }
+    let flat: Vec<f64> = cands.iter().flatten().copied().collect();
+    let t0 = std::time::Instant::now();
+    let js = match batch.evaluate(model, y, fs, &flat) {
+        Ok(j) => j,
+        Err(e) => {
+            stats
+                .skipped
+                .get_or_insert_with(|| format!("batch screen skipped: {e}"));
+            return None;
+        }
+    };
+    stats.seconds += t0.elapsed().as_secs_f64();
+    stats.cand_samples += (cands.len() * y.len()) as f64;
+    stats.candidates += cands.len();
+    let (best, jb) = js
+        .iter()
+        .enumerate()
+        .filter(|(_, j)| j.is_finite())
+        .min_by(|a, b| a.1.total_cmp(b.1))
+        .map(|(i, &j)| (i, j))?;
+    // a move needs a real gain over the current point (f32 sums agree to ~1e-6)
+    if best != 0 && !(jb >= js[0] * (1.0 - 1e-5)) {
+        *x = cands[best].clone();
+        Some(owner[best])
+    } else {
+        None
+    }
+}

@@ -1,0 +1,165 @@
+//! The batch screen of the fit (src/fit/screen.rs): it settles a start the spectrum and a
+//! tachometer disagree on by J instead of a fixed rule, it gives the same fit on the GPU
+//! as on the CPU, and it does not worsen a fit whose start is already in the basin.
+
+use std::collections::BTreeMap;
+use std::sync::{Arc, Mutex};
+
+use pulsefit::batch::testkit::test_gpu;
+use pulsefit::batch::SharedBatch;
+use pulsefit::fit::driver::{fit_samples, FitOptions, FitOutcome};
+use pulsefit::model::{Model, ModelConfig};
+use pulsefit::synth::{preset_model, synthesize, Preset, RIG_FS, RIG_NOISE_PA};
+
+const F_R: f64 = 17.5;
+
+fn record(preset: Preset, secs: f64, seed: u64) -> (Vec<f64>, BTreeMap<String, f64>) {
+    let (model, mut x) = preset_model(preset, F_R, ModelConfig::default()).unwrap();
+    let y = synthesize(
+        &model,
+        &x,
+        RIG_FS,
+        (secs * RIG_FS) as usize,
+        RIG_NOISE_PA,
+        seed,
+    );
+    model.canonicalize(&mut x);
+    (y, model.params.to_public_map(&x))
+}
+
+fn fit(
+    preset: Preset,
+    y: &[f64],
+    hint: f64,
+    tach: bool,
+    screen: Option<SharedBatch>,
+) -> FitOutcome {
+    let mut m = Model::new(&preset.effects(), ModelConfig::default()).unwrap();
+    let opts = FitOptions {
+        f_r_hint: hint,
+        tach,
+        screen,
+        ..Default::default()
+    };
+    fit_samples(&mut m, y, RIG_FS, &opts)
+}
+
+fn show(what: &str, o: &FitOutcome, truth: &BTreeMap<String, f64>) {
+    eprintln!(
+        "{what}: f_r error {:.2e} Hz, rel error {:.4e}, {} candidates screened, {} moves, {:.1} s, start: {}",
+        o.result.params["f_r"] - truth["f_r"],
+        o.result.rel_error,
+        o.result.screened,
+        o.result.screen_moves,
+        o.result.seconds,
+        o.result.start
+    );
+}
+
+/// A tachometer 0.3 Hz off (1.7 %: beyond the 1e-3 the start accepts a spectral
+/// refinement within). Without the screen the fit starts at the tachometer's speed and ends
+/// far from the truth; with it, J on the first window prefers the spectrum's start and the
+/// fit reaches the noise floor of a fit started right.
+#[test]
+fn screen_settles_tachometer_against_spectrum() {
+    let (y, truth) = record(Preset::Healthy, 4.0, 1);
+    let right = fit(Preset::Healthy, &y, F_R, true, None);
+    show("tachometer right, no screen", &right, &truth);
+    let off = F_R + 0.3;
+    let plain = fit(Preset::Healthy, &y, off, true, None);
+    show("tachometer 0.3 Hz off, no screen", &plain, &truth);
+    let screened = fit(Preset::Healthy, &y, off, true, Some(SharedBatch::Cpu));
+    show("tachometer 0.3 Hz off, screen", &screened, &truth);
+    let floor = right.result.rel_error;
+    assert!(
+        plain.result.rel_error > 5.0 * floor,
+        "the bad start should fail without the screen (else this test shows nothing): {:e}",
+        plain.result.rel_error
+    );
+    assert!((screened.result.params["f_r"] - truth["f_r"]).abs() < 1e-4);
+    assert!(
+        screened.result.rel_error < floor * (1.0 + 1e-6),
+        "screened {:e} vs floor {floor:e}",
+        screened.result.rel_error
+    );
+    assert!(screened.result.screen_moves >= 1);
+    assert!(
+        screened.result.start.starts_with("spectrum"),
+        "{}",
+        screened.result.start
+    );
+}
+
+/// Where the start is right the screen keeps the fit (it may only lower J).
+#[test]
+fn screen_keeps_a_good_fit() {
+    let (y, truth) = record(Preset::Breakage, 4.0, 2);
+    let plain = fit(Preset::Breakage, &y, F_R, false, None);
+    show("breakage, no screen", &plain, &truth);
+    let screened = fit(Preset::Breakage, &y, F_R, false, Some(SharedBatch::Cpu));
+    show("breakage, screen", &screened, &truth);
+    assert!(
+        screened.result.screened > 500,
+        "{}",
+        screened.result.screened
+    );
+    assert!(screened.result.rel_error <= plain.result.rel_error * (1.0 + 1e-6));
+    // 4 s of record: the 30-s tolerance 1e-4 Hz scaled by T^-3/2 would be 2e-3
+    assert!((screened.result.params["f_r"] - truth["f_r"]).abs() < 3e-4);
+    let km = screened.result.params["k_m"];
+    assert!(
+        (km - truth["k_m"]).abs() < 0.02 * truth["k_m"],
+        "k_m {km} vs {}",
+        truth["k_m"]
+    );
+    assert!(
+        screened.result.backend.starts_with("cpu"),
+        "{}",
+        screened.result.backend
+    );
+}
+
+/// The same fit with the screen on the GPU (lavapipe in CI) and on the CPU: the screens
+/// rank the same candidates (J agree to 1e-5), so the fits agree.
+#[test]
+fn screen_on_gpu_matches_cpu() {
+    let Some(g) = test_gpu() else { return };
+    let (y, truth) = record(Preset::Breakage, 4.0, 3);
+    let gpu = SharedBatch::Gpu(Arc::new(Mutex::new(g)));
+    let c = fit(
+        Preset::Breakage,
+        &y,
+        F_R + 0.3,
+        true,
+        Some(SharedBatch::Cpu),
+    );
+    show("cpu screen", &c, &truth);
+    let g = fit(Preset::Breakage, &y, F_R + 0.3, true, Some(gpu));
+    show("gpu screen", &g, &truth);
+    assert!(g.result.backend.starts_with("gpu"), "{}", g.result.backend);
+    assert!(
+        !g.result.backend.contains("fell back"),
+        "{}",
+        g.result.backend
+    );
+    assert_eq!(g.result.screened, c.result.screened);
+    assert_eq!(g.result.screen_moves, c.result.screen_moves);
+    assert_eq!(g.result.start, c.result.start);
+    let rel = (g.result.rel_error - c.result.rel_error).abs() / c.result.rel_error;
+    assert!(
+        rel < 1e-6,
+        "rel error gpu {} cpu {}",
+        g.result.rel_error,
+        c.result.rel_error
+    );
+    for (k, &v) in &c.result.params {
+        let d = (g.result.params[k] - v).abs();
+        let se = c.result.stderr[k];
+        assert!(
+            d <= 1e-3 * se.max(1e-12) + 1e-9 * v.abs(),
+            "{k}: gpu {} cpu {v} (se {se:e})",
+            g.result.params[k]
+        );
+    }
+    assert!((c.result.params["f_r"] - truth["f_r"]).abs() < 3e-4);
+}
