@@ -19,7 +19,7 @@ fn main() {
         n as f64 / fs
     );
     println!(
-        "{:<10} {:>6} {:>10} {:>14} {:>18} {:>8} {:>12} {:>14} {:>16}",
+        "{:<10} {:>6} {:>10} {:>14} {:>18} {:>8} {:>12} {:>14} {:>14} {:>16}",
         "preset",
         "params",
         "fit [s]",
@@ -27,6 +27,7 @@ fn main() {
         "screen cands [s]",
         "LM iter",
         "rel_error",
+        "rel (screen)",
         "cost [Msamp/s]",
         "Jacobian [Msamp/s]"
     );
@@ -72,7 +73,7 @@ fn main() {
         std::hint::black_box(prob.linearize(&out.x));
         let jac_rate = n as f64 / t.elapsed().as_secs_f64();
         println!(
-            "{:<10} {:>6} {:>10.2} {:>14.2} {:>18} {:>8} {:>12.4e} {:>14.2} {:>16.2}",
+            "{:<10} {:>6} {:>10.2} {:>14.2} {:>18} {:>8} {:>12.4e} {:>14.4e} {:>14.2} {:>16.2}",
             preset.name(),
             out.result.n_free_params,
             fit_s,
@@ -83,6 +84,7 @@ fn main() {
             ),
             out.result.iterations,
             out.result.rel_error,
+            screened.result.rel_error,
             cost_rate / 1e6,
             jac_rate / 1e6
         );

@@ -192,7 +192,7 @@ fn many_records_keep_going_past_a_bad_one() {
     assert_eq!(fits.len(), 2);
     for (f, rpm) in fits.iter().zip([1050.0, 1062.0]) {
         assert!(f["backend"].as_str().unwrap().starts_with("cpu"), "{f}");
-        assert!(f["screened"].as_u64().unwrap() > 100, "{}", f["screened"]);
+        assert!(f["screened"].as_u64().unwrap() > 50, "{}", f["screened"]);
         let fr = f["params"]["f_r"].as_f64().unwrap();
         assert!((fr - rpm / 60.0).abs() < 1e-3, "{}: f_r {fr}", f["record"]);
     }

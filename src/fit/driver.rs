@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 
 use super::lm::{levenberg_marquardt, LmOptions};
 use super::problem::RecordProblem;
-use super::screen::{screen, ScreenStats};
+use super::screen::{screen, Near, ScreenStats};
 use super::start::start_values;
 use crate::model::Model;
 
@@ -284,7 +284,12 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
         if let Some(b) = &opts.screen {
             let others = if wi == 0 { &alt_starts[..] } else { &[] };
             let mut xs = x.clone();
-            if let Some(k) = screen(model, &mut xs, others, &y[..n], fs, b, &mut stats) {
+            // the angles on the two windows after the start, the frequencies on every one
+            let near = (wi > 0).then(|| Near {
+                t_prev: windows[wi - 1] as f64 / fs,
+                angles: wi <= 2,
+            });
+            if let Some(k) = screen(model, &mut xs, near, others, &y[..n], fs, b, &mut stats) {
                 starts.push((xs, Some(k)));
             }
             if trace {

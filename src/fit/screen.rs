@@ -1,14 +1,16 @@
 //! The batch screen of a fit: before Levenberg–Marquardt enters each window, the batch
 //! evaluator ([`crate::batch`], GPU or CPU) scores candidates around the current point on
-//! that window, and LM starts from the best. LM only finds the minimum of the basin it
-//! starts in; the screen checks the basin in the directions where the error surface has
-//! many of them:
-//! - the line frequencies: J in f_r (and in the mesh frequency f_z + √K_m with
-//!   `breakage_shift`) has minima ~1/(2 K T) apart for a window of T seconds and a highest
-//!   line order K (Eq. 12's phases 2π K f_r t); the previous window fixed them to 1/(K T/4),
-//!   so the grid spans that with half-basin steps;
-//! - the breakage pulse's angle θ_b and width κ_b (Eq. 8's b(θ − θ_b)), which no spectrum
-//!   gives, on a full circle of angles, with the pulse amplitudes k_km,m and their negatives.
+//! that window (on the first window: the other starts, a tachometer's or a previous fit's
+//! against the spectrum's), and LM runs from the best candidate as well as from the current
+//! point. LM only finds the minimum of the basin it starts in; the screen looks in the
+//! directions where the error surface has many basins:
+//! - the line frequencies: for a window of T seconds and a highest line order K (Eq. 12's
+//!   phases 2π K f_r t) J in f_r has a main lobe ~1/(K T) wide and side lobes beside it, so
+//!   the grid steps by 1/(2 K T) over the previous window's lobe; with `breakage_shift` on
+//!   (f_r, f_z = z f_r + √K_m), the rotational lines fixing f_r, the mesh lines f_z;
+//! - the angles whose basins do not narrow with T, once LM has fitted the amplitudes: the
+//!   modulation phase φ, and the breakage pulse's angle θ_b and width κ_b (Eq. 8's
+//!   b(θ − θ_b)), which no spectrum gives, with the pulse amplitudes k_km,m and their negatives.
 //!
 //! Amplitudes and phases are the current point's (the previous window's fit): the screen
 //! chooses a basin, LM then refits everything in it.
@@ -32,8 +34,8 @@ pub struct ScreenStats {
     pub skipped: Option<String>,
 }
 
-/// Points of the frequency grid on each side of the current value.
-const FREQ_SIDE: usize = 8;
+/// Most points of the frequency grid on each side of the current value.
+const FREQ_SIDE_MAX: usize = 8;
 /// Pulse angles on the circle.
 const PULSE_ANGLES: usize = 32;
 /// Pulse widths κ_b tried besides the current one.
@@ -54,9 +56,21 @@ fn top_order(model: &Model) -> f64 {
     }
 }
 
+/// Which neighbourhood of an LM-fitted point to screen.
+#[derive(Debug, Clone, Copy)]
+pub struct Near {
+    /// Length of the window the point was fitted on, s: the frequency grid spans twice
+    /// that window's basin half width 1/(4 K T_prev) on each side, in half-basin steps
+    /// 1/(2 K T) of the new window: T/T_prev steps per side.
+    pub t_prev: f64,
+    /// Also the angles (φ; θ_b, κ_b and the pulse sign), whose basins do not narrow with
+    /// the window: once, on the first windows after the start.
+    pub angles: bool,
+}
+
 /// Candidates (C × n_params, internal values) around `x` for a window of `t_window`
 /// seconds. The first candidate is `x` itself.
-pub fn candidates(model: &Model, x: &[f64], t_window: f64) -> Vec<Vec<f64>> {
+pub fn candidates(model: &Model, x: &[f64], t_window: f64, near: Near) -> Vec<Vec<f64>> {
     let p = &model.params;
     let free = |name: &str| p.index(name).filter(|&i| !p.specs[i].fixed);
     let k = top_order(model);
@@ -67,7 +81,9 @@ pub fn candidates(model: &Model, x: &[f64], t_window: f64) -> Vec<Vec<f64>> {
     let i_fr = Some(model.i_fr).filter(|&i| !p.specs[i].fixed);
     let i_s = free("k_m").filter(|_| model.has("breakage_shift"));
     let z = model.config.teeth as f64;
-    let side = FREQ_SIDE as i64;
+    let side = (t_window / near.t_prev.max(1e-9))
+        .ceil()
+        .clamp(1.0, FREQ_SIDE_MAX as f64) as i64;
     match (i_fr, i_s) {
         (Some(ifr), Some(is)) => {
             // On (f_r, f_z), f_z = z f_r + s: the rotational lines (orders ≤ nl) fix f_r,
@@ -111,6 +127,9 @@ pub fn candidates(model: &Model, x: &[f64], t_window: f64) -> Vec<Vec<f64>> {
         (None, None) => {}
     }
     // The modulation phase φ (Eq. 12's θ-modulation of the mesh envelopes), on a circle.
+    if !near.angles {
+        return out;
+    }
     if let (true, Some(ip)) = (model.has("mesh_am") || model.has("mesh_fm"), free("phi")) {
         for j in 1..PULSE_ANGLES {
             let mut c = x.to_vec();
@@ -150,13 +169,19 @@ pub fn candidates(model: &Model, x: &[f64], t_window: f64) -> Vec<Vec<f64>> {
     out
 }
 
-/// Screen the candidates around each start on the window `y` (the first start is the
-/// current point) and set `x` to the best when it beats the current point. Returns the
-/// index of the start whose neighbourhood won when `x` moved; a backend error leaves `x`
-/// and says why in `stats`.
+/// Screen the current point `x`, its neighbourhood ([`candidates`], when `near` is given)
+/// and the `others` starts on the window `y`, and set `x` to the best when it beats the
+/// current point. Returns which won when `x` moved: 0 the neighbourhood, i + 1 `others[i]`.
+/// A backend error leaves `x` and says why in `stats`.
+///
+/// The neighbourhood is for a point LM has fitted on a shorter window; a spectral start
+/// (first window) is only weighed against the other starts: its amplitudes come from the
+/// spectrum, so J before LM ranks its neighbours poorly, and the first window's basin is
+/// wide (1/(2 K · 0.1 s) ≈ 0.07 Hz in f_r for K = 73) against the start's accuracy.
 pub fn screen(
     model: &Model,
     x: &mut Vec<f64>,
+    near: Option<Near>,
     others: &[Vec<f64>],
     y: &[f64],
     fs: f64,
@@ -164,12 +189,15 @@ pub fn screen(
     stats: &mut ScreenStats,
 ) -> Option<usize> {
     let t_window = y.len() as f64 / fs;
-    let mut cands = candidates(model, x, t_window);
+    let mut cands = if let Some(near) = near {
+        candidates(model, x, t_window, near)
+    } else {
+        vec![x.clone()]
+    };
     let mut owner = vec![0; cands.len()];
     for (i, s) in others.iter().enumerate() {
-        let c = candidates(model, s, t_window);
-        owner.extend(std::iter::repeat_n(i + 1, c.len()));
-        cands.extend(c);
+        owner.push(i + 1);
+        cands.push(s.clone());
     }
     if cands.len() < 2 {
         return None;
