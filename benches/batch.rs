@@ -167,8 +167,9 @@ fn main() {
         let _ = g.evaluate(&model, &y, RIG_FS, &c2[..np]); // compile + upload
     }
     println!();
-    println!("| C | GPU cand-samples/s | CPU cand-samples/s (wall) | CPU per core-second | scalar f64 (1 thread) | GPU/scalar | CPU/scalar | GPU/CPU |");
-    println!("|---:|---:|---:|---:|---:|---:|---:|---:|");
+    println!("| C | GPU cand-samples/s | CPU cand-samples/s (wall) | CPU per core-second | CPU per core / limit per core | scalar f64 (1 thread) | GPU/scalar | CPU/scalar | GPU/CPU |");
+    println!("|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
+    let limit_per_core = peak_kernel / ops as f64 / cores as f64;
     let all: Vec<usize> = {
         let mut v: Vec<usize> = cpu_c.iter().chain(gpu_c.iter()).copied().collect();
         v.sort_unstable();
@@ -207,10 +208,15 @@ fn main() {
             }
         };
         println!(
-            "| {c} | {} | {} | {} | {} | {} | {} | {} |",
+            "| {c} | {} | {} | {} | {} | {} | {} | {} | {} |",
             f(gpu_rate),
             f(cpu_rate),
             f(cpu_core),
+            if cpu_core.is_nan() {
+                "–".to_string()
+            } else {
+                format!("{:.0} %", 100.0 * cpu_core / limit_per_core)
+            },
             f(scalar),
             r(gpu_rate, scalar),
             r(cpu_rate, scalar),
