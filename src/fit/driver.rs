@@ -93,8 +93,8 @@ pub struct FitResult {
     pub fixed: Vec<String>,
     #[serde(default)]
     pub warnings: Vec<String>,
-    /// Candidates the batch screen evaluated (0: no screen) and the windows where it moved
-    /// the start of LM.
+    /// Candidates the batch screen evaluated (0: no screen) and the windows where LM from
+    /// the screen's candidate beat LM from the current point.
     #[serde(default)]
     pub screened: usize,
     #[serde(default)]
