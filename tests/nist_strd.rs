@@ -623,21 +623,6 @@ fn merge_matches_from_dense() {
     assert_eq!(tiny.r.nrows(), p);
 }
 
-/// Debug helper: `NIST_ONE=MGH10:1 cargo test --release --test nist_strd one -- --ignored --nocapture`.
-#[test]
-#[ignore]
-fn one() {
-    let spec = std::env::var("NIST_ONE").unwrap_or_else(|_| "MGH10:1".into());
-    let (name, start) = spec.split_once(':').unwrap();
-    let &(_, model, log_y) = PROBLEMS.iter().find(|p| p.0 == name).unwrap();
-    let ds = load(name);
-    let (row, res) = run_one(&ds, model, log_y, start.parse().unwrap());
-    println!(
-        "{name} start {start}: LRE {:.2} iters {} reason {} x {:?} cost {:e} (cert {:e})",
-        row.lre_x, row.iters, row.reason, res.x, res.cost, ds.cert_rss
-    );
-}
-
 /// Masks, bounds, no free parameters, NaN regions.
 #[test]
 fn fixed_bounds_and_edge_cases() {
