@@ -1,5 +1,6 @@
 //! Bench: one full fit of a 30-s record (614,400 samples, 20.48 kHz) per preset, and the
-//! residual / Jacobian evaluation rates of the f64 reference. Prints a table.
+//! residual / Jacobian evaluation rates of the f64 reference, then refitting many runs.
+//! Prints tables.
 //! Run: `cargo bench --bench fit`.
 
 use std::time::Instant;
@@ -89,4 +90,69 @@ fn main() {
             jac_rate / 1e6
         );
     }
+    many_runs(fs, n);
+}
+
+/// Refitting many runs: R healthy 30-s records at speeds 1020–1080 rpm fitted as
+/// `pulsefit fit DIR` does (records in parallel, one shared batch screen), against the same
+/// fits one after the other.
+fn many_runs(fs: f64, n: usize) {
+    use pulsefit::batch::SharedBatch;
+    use rayon::prelude::*;
+    let r = 6;
+    let cfg = ModelConfig::default();
+    let records: Vec<(f64, Vec<f64>)> = (0..r)
+        .into_par_iter()
+        .map(|i| {
+            let f_r = (1020.0 + 60.0 * i as f64 / (r - 1) as f64) / 60.0;
+            let (model, x) = preset_model(Preset::Healthy, f_r, cfg.clone()).unwrap();
+            (
+                f_r,
+                synthesize(&model, &x, fs, n, RIG_NOISE_PA, 50 + i as u64),
+            )
+        })
+        .collect();
+    let fit_one = |(f_r, y): &(f64, Vec<f64>)| {
+        let mut m = Model::new(&Preset::Healthy.effects(), cfg.clone()).unwrap();
+        let o = fit_samples(
+            &mut m,
+            y,
+            fs,
+            &FitOptions {
+                f_r_hint: f_r * 1.01,
+                screen: Some(SharedBatch::Cpu),
+                ..Default::default()
+            },
+        );
+        (o.result.params["f_r"] - f_r).abs()
+    };
+    let t = Instant::now();
+    let worst_seq = records.iter().map(fit_one).fold(0.0, f64::max);
+    let seq = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let worst_par = records.par_iter().map(fit_one).reduce(|| 0.0, f64::max);
+    let par = t.elapsed().as_secs_f64();
+    println!();
+    println!(
+        "many runs: {r} healthy records of {:.0} s (1020–1080 rpm), screen on the CPU path",
+        n as f64 / fs
+    );
+    println!(
+        "{:<24} {:>10} {:>14} {:>16}",
+        "", "wall [s]", "records/min", "worst f_r error"
+    );
+    println!(
+        "{:<24} {:>10.2} {:>14.1} {:>16.2e}",
+        "one after the other",
+        seq,
+        60.0 * r as f64 / seq,
+        worst_seq
+    );
+    println!(
+        "{:<24} {:>10.2} {:>14.1} {:>16.2e}",
+        "in parallel (CLI)",
+        par,
+        60.0 * r as f64 / par,
+        worst_par
+    );
 }
