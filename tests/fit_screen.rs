@@ -90,7 +90,9 @@ fn screen_settles_tachometer_against_spectrum() {
     );
 }
 
-/// Where the start is right the screen keeps the fit (it may only lower J).
+/// Where the start is right the screen keeps the fit. (Per window LM from the current point
+/// always runs, so the screen cannot raise that window's J; over the windows the choices are
+/// greedy, so a lower final J is expected here, not guaranteed in general.)
 #[test]
 fn screen_keeps_a_good_fit() {
     let (y, truth) = record(Preset::Breakage, 4.0, 2);
@@ -162,4 +164,87 @@ fn screen_on_gpu_matches_cpu() {
         );
     }
     assert!((c.result.params["f_r"] - truth["f_r"]).abs() < 3e-4);
+}
+
+/// The screen's candidates stay inside the bounds, leave held parameters alone and are
+/// distinct (no grid point clamped onto another), with and without the angles.
+#[test]
+fn candidates_respect_bounds_and_held_parameters() {
+    use pulsefit::fit::screen::{candidates, Near};
+    let (_, x) = preset_model(Preset::Breakage, F_R, ModelConfig::default()).unwrap();
+    let mut m = Model::new(&Preset::Breakage.effects(), ModelConfig::default()).unwrap();
+    let held = m.params.idx("phi");
+    m.params.specs[held].fixed = true;
+    for (t, near, min) in [
+        (
+            0.4,
+            Near {
+                t_prev: 0.1,
+                angles: true,
+            },
+            200,
+        ),
+        (
+            30.0,
+            Near {
+                t_prev: 6.4,
+                angles: false,
+            },
+            30,
+        ),
+    ] {
+        let cands = candidates(&m, &x, t, near);
+        assert!(cands.len() >= min, "{} candidates", cands.len());
+        assert_eq!(cands[0], x, "the first candidate is the current point");
+        for c in &cands {
+            for (i, s) in m.params.specs.iter().enumerate() {
+                assert!(
+                    c[i] >= s.lower && c[i] <= s.upper,
+                    "{} = {} outside bounds",
+                    s.name,
+                    c[i]
+                );
+                if s.fixed {
+                    assert_eq!(c[i], x[i], "held {} changed", s.name);
+                }
+            }
+        }
+        let mut keys: Vec<Vec<u64>> = cands
+            .iter()
+            .map(|c| c.iter().map(|v| v.to_bits()).collect())
+            .collect();
+        keys.sort();
+        keys.dedup();
+        assert_eq!(keys.len(), cands.len(), "duplicate candidates");
+    }
+}
+
+/// With a healthy reference (A_mH held, g_d fitted), the spectrum's start that the screen
+/// prefers to a wrong tachometer gets its own g_d start: g_d recovered.
+#[test]
+fn screen_with_reference_recovers_g_d() {
+    let (y, truth) = record(Preset::Wear, 4.0, 4);
+    let (hm, hx) = preset_model(Preset::Healthy, F_R, ModelConfig::default()).unwrap();
+    let reference = hm.params.to_public_map(&hx);
+    let mut m = Model::new(&Preset::Wear.effects(), ModelConfig::default()).unwrap();
+    let o = fit_samples(
+        &mut m,
+        &y,
+        RIG_FS,
+        &FitOptions {
+            f_r_hint: F_R + 0.3,
+            tach: true,
+            reference: Some(reference),
+            screen: Some(SharedBatch::Cpu),
+            ..Default::default()
+        },
+    );
+    show("wear, tachometer 0.3 Hz off, reference, screen", &o, &truth);
+    assert!(o.result.start.starts_with("spectrum"), "{}", o.result.start);
+    let g = o.result.params["g_d"];
+    assert!(
+        (g - truth["g_d"]).abs() < 0.01 * truth["g_d"],
+        "g_d {g} vs {}",
+        truth["g_d"]
+    );
 }

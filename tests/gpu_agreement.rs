@@ -109,6 +109,11 @@ fn gpu_every_combination_full_30s() {
             "GPU fell back: {:?}",
             g.warnings()
         );
+        assert_eq!(
+            (gv.len(), c.len()),
+            (3, 3),
+            "{eff:?}: every candidate evaluated"
+        );
         let (egc, eg) = (max_rel(&gv, &c), max_rel(&gv[..1], &r));
         assert!(
             egc < TOL,

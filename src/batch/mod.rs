@@ -171,11 +171,16 @@ impl SharedBatch {
         match self {
             SharedBatch::Cpu => CpuBatch::new().evaluate(model, record, fs, candidates),
             SharedBatch::Gpu(g) => {
-                let (mut done, lost) = {
-                    let mut g = g
-                        .lock()
-                        .map_err(|_| BatchError::Gpu("GPU backend poisoned".into()))?;
-                    g.evaluate_on_device(model, record, fs, candidates)?
+                // A device error or a lock poisoned by a panicking holder: this call's
+                // candidates go to the CPU (the device's own loss is kept in its state).
+                let device = match g.lock() {
+                    Ok(mut g) => g.evaluate_on_device(model, record, fs, candidates),
+                    Err(_) => Err(BatchError::Gpu("GPU backend lock poisoned".into())),
+                };
+                let (mut done, lost) = match device {
+                    Ok(r) => r,
+                    Err(BatchError::Gpu(e)) => (Vec::new(), Some(e)),
+                    Err(e) => return Err(e),
                 };
                 if lost.is_some() {
                     let np = model.n_params();

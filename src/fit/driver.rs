@@ -220,8 +220,14 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
             (info.method.clone(), info)
         }
     };
-    if let (Some(r), Some(ig)) = (&opts.reference, model.params.index("g_d")) {
-        // g_d start: the measured mesh lines (g_d·A_mH) against the reference A_mH, least squares.
+    // g_d start: the measured mesh lines (g_d·A_mH) against the reference A_mH, least squares.
+    let g_d_start = |info: &super::start::StartInfo, x: &mut [f64]| {
+        let (Some(r), Some(ig)) = (&opts.reference, model.params.index("g_d")) else {
+            return;
+        };
+        if model.params.specs[ig].fixed {
+            return;
+        }
         let (mut num, mut den) = (0.0, 0.0);
         for &(m, a) in &info.mesh_amplitudes {
             if let Some(v) = r.get(&format!("a_h{m}")) {
@@ -232,7 +238,8 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
         if den > 0.0 {
             x[ig] = num / den;
         }
-    }
+    };
+    g_d_start(&info, &mut x);
     // Other starts the batch screen weighs against the first on the first window: the
     // spectrum's own speed when a tachometer or a previous fit gave it.
     let (mut start, mut alt_starts, mut alt_labels) = (start, Vec::new(), Vec::new());
@@ -244,6 +251,7 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
             }
         }
         let info = start_values(model, y, fs, opts.f_r_hint, false, &mut xs);
+        g_d_start(&info, &mut xs);
         if (xs[model.i_fr] - x[model.i_fr]).abs() > 1e-9 * x[model.i_fr] {
             alt_starts.push(xs);
             alt_labels.push(format!("spectrum: {}", info.method));
@@ -273,7 +281,7 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
     let pulse = model
         .params
         .index("theta_b")
-        .filter(|_| opts.from.is_none());
+        .filter(|&i| opts.from.is_none() && !model.params.specs[i].fixed);
     let mut stats = ScreenStats::default();
     let trace = std::env::var_os("PULSEFIT_TRACE").is_some();
     for (wi, &n) in windows.iter().enumerate() {
@@ -318,6 +326,7 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
             // The pulse angle is not in the spectrum's start: multi-start over θ_b, κ_b.
             let it = pulse.unwrap();
             let ik = model.params.idx("kappa_b");
+            let kb_free = !model.params.specs[ik].fixed;
             let angles: Vec<(f64, f64)> = (0..8)
                 .flat_map(|j| [(j as f64 * PI / 4.0, 4.0), (j as f64 * PI / 4.0, 16.0)])
                 .collect();
@@ -327,7 +336,9 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
                     angles.iter().map(move |&(tb, kb)| {
                         let mut xs = xs.clone();
                         xs[it] = tb;
-                        xs[ik] = kb;
+                        if kb_free {
+                            xs[ik] = kb;
+                        }
                         (xs, *k)
                     })
                 })
@@ -400,9 +411,11 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
         seconds: t0.elapsed().as_secs_f64(),
         start,
         warnings,
-        backend: match &opts.screen {
-            Some(b) => b.name(),
-            None => "cpu".into(),
+        // what ran the screen (LM is always the CPU's)
+        backend: match (&opts.screen, &stats.backend) {
+            (_, Some(name)) => name.clone(),
+            (Some(_), None) => "cpu (batch screen did not run)".into(),
+            (None, None) => "cpu".into(),
         },
         screened: stats.candidates,
         screen_moves: stats.moves,

@@ -27,9 +27,13 @@ pub struct ScreenStats {
     pub candidates: usize,
     /// Windows where LM from the screen's candidate beat LM from the current point.
     pub moves: usize,
-    /// Candidate-samples evaluated and the seconds the evaluations took.
+    /// Candidate-samples evaluated and the seconds the evaluations took (with a shared GPU,
+    /// waits for the device included).
     pub cand_samples: f64,
     pub seconds: f64,
+    /// The backend of the last evaluation, as it named itself after it (a GPU that fell
+    /// back says so).
+    pub backend: Option<String>,
     /// Why a screen did not run (e.g. the backend does not support an effect).
     pub skipped: Option<String>,
 }
@@ -59,9 +63,9 @@ fn top_order(model: &Model) -> f64 {
 /// Which neighbourhood of an LM-fitted point to screen.
 #[derive(Debug, Clone, Copy)]
 pub struct Near {
-    /// Length of the window the point was fitted on, s: the frequency grid spans twice
-    /// that window's basin half width 1/(4 K T_prev) on each side, in half-basin steps
-    /// 1/(2 K T) of the new window: T/T_prev steps per side.
+    /// Length of the window the point was fitted on, s: the frequency grid steps by
+    /// 1/(2 K T) (half the new window's main lobe 1/(K T)) and spans T/T_prev steps per side,
+    /// ±1/(2 K T_prev): half the previous window's main lobe, where its fit left the point.
     pub t_prev: f64,
     /// Also the angles (φ; θ_b, κ_b and the pulse sign), whose basins do not narrow with
     /// the window: once, on the first windows after the start.
@@ -84,44 +88,57 @@ pub fn candidates(model: &Model, x: &[f64], t_window: f64, near: Near) -> Vec<Ve
     let side = (t_window / near.t_prev.max(1e-9))
         .ceil()
         .clamp(1.0, FREQ_SIDE_MAX as f64) as i64;
+    let inside = |i: usize, v: f64| v >= p.specs[i].lower && v <= p.specs[i].upper;
+    // the mesh lines (orders ≤ M, or m_high with mesh_high) fix f_z = z f_r + s
+    let c = &model.config;
+    let m_top = if model.has("mesh_high") {
+        c.m_total()
+    } else {
+        c.m
+    };
+    let step_z = 1.0 / (2.0 * m_top.max(1) as f64 * t_window);
     match (i_fr, i_s) {
         (Some(ifr), Some(is)) => {
             // On (f_r, f_z), f_z = z f_r + s: the rotational lines (orders ≤ nl) fix f_r,
             // the mesh lines (orders ≤ M) fix f_z, each with its own basin width.
-            let c = &model.config;
-            let m = if model.has("mesh_high") {
-                c.m_total()
-            } else {
-                c.m
-            };
-            let step_r = 1.0 / (2.0 * c.nl.max(1) as f64 * t_window);
-            let step_z = 1.0 / (2.0 * m.max(1) as f64 * t_window);
+            // Points outside the bounds are left out, not clamped (clamping s = √K_m at 0
+            // would stack many points on one off-line frequency).
+            let step_r = 1.0 / (2.0 * model.config.nl.max(1) as f64 * t_window);
             let f_z = z * x[ifr] + x[is];
             for a in -side..=side {
                 for b in -side..=side {
-                    if a == 0 && b == 0 {
+                    let (fr, s) = (
+                        x[ifr] + a as f64 * step_r,
+                        f_z + b as f64 * step_z - z * (x[ifr] + a as f64 * step_r),
+                    );
+                    if (a, b) == (0, 0) || !inside(ifr, fr) || !inside(is, s) {
                         continue;
                     }
                     let mut c = x.to_vec();
-                    c[ifr] = clamp(ifr, x[ifr] + a as f64 * step_r);
-                    c[is] = clamp(is, f_z + b as f64 * step_z - z * c[ifr]);
+                    c[ifr] = fr;
+                    c[is] = s;
                     out.push(c);
                 }
             }
         }
         (Some(ifr), None) => {
             for a in (-side..=side).filter(|&a| a != 0) {
-                let mut c = x.to_vec();
-                c[ifr] = clamp(ifr, x[ifr] + a as f64 * step);
-                out.push(c);
+                let fr = x[ifr] + a as f64 * step;
+                if inside(ifr, fr) {
+                    let mut c = x.to_vec();
+                    c[ifr] = fr;
+                    out.push(c);
+                }
             }
         }
         (None, Some(is)) => {
-            let step_z = 1.0 / (2.0 * model.config.m.max(1) as f64 * t_window);
             for b in (-side..=side).filter(|&b| b != 0) {
-                let mut c = x.to_vec();
-                c[is] = clamp(is, x[is] + b as f64 * step_z);
-                out.push(c);
+                let s = x[is] + b as f64 * step_z;
+                if inside(is, s) {
+                    let mut c = x.to_vec();
+                    c[is] = s;
+                    out.push(c);
+                }
             }
         }
         (None, None) => {}
@@ -207,12 +224,15 @@ pub fn screen(
     let js = match batch.evaluate(model, y, fs, &flat) {
         Ok(j) => j,
         Err(e) => {
+            let e = e.to_string();
+            let first = e.lines().next().unwrap_or_default();
             stats
                 .skipped
-                .get_or_insert_with(|| format!("batch screen skipped: {e}"));
+                .get_or_insert_with(|| format!("batch screen skipped: {first}"));
             return None;
         }
     };
+    stats.backend = Some(batch.name());
     stats.seconds += t0.elapsed().as_secs_f64();
     stats.cand_samples += (cands.len() * y.len()) as f64;
     stats.candidates += cands.len();
