@@ -35,16 +35,9 @@ pub fn teeth_of(rec: &Record) -> Result<u32> {
         anyhow!(
             "{}: tooth count unknown: pass --teeth or add teeth to {}",
             rec.path.display(),
-            sidecar_name(&rec.path)
+            records::sidecar_name(&rec.path)
         )
     })
-}
-
-fn sidecar_name(p: &Path) -> String {
-    records::sidecar_path(p)
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default()
 }
 
 /// Speed hint (Hz) and whether it is a measurement (tachometer).
@@ -54,7 +47,7 @@ pub fn speed_hint(rec: &Record) -> Result<(f64, bool)> {
     }
     match rec.rpm {
         Some(r) if r > 0.0 => Ok((r / 60.0, false)),
-        _ => bail!("{}: shaft speed unknown: pass --rpm or add rpm to {} (or give a tachometer with --tach-column)", rec.path.display(), sidecar_name(&rec.path)),
+        _ => bail!("{}: shaft speed unknown: pass --rpm or add rpm to {} (or give a tachometer with --tach-column)", rec.path.display(), records::sidecar_name(&rec.path)),
     }
 }
 
@@ -758,11 +751,7 @@ pub fn walk(data: &Path, out: &Path, say: &dyn Fn(&str)) -> Result<()> {
         model = m2;
         fit = f2;
         if step == 3 {
-            crate::report::append_ledger(
-                &rdir,
-                crate::report::LedgerEntry::from_fit(&record_name(&brk), &spec, &fit.result),
-            )?;
-            report_fit(&brk, &spec, &model, &fit, &rdir, false, None, None)?;
+            report_fit(&brk, &spec, &model, &fit, &rdir, true, None, None)?;
         }
     }
     std::fs::write(

@@ -12,7 +12,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::batch::BatchEvaluator;
-use crate::fit::lm::{levenberg_marquardt, LmOptions};
+use crate::fit::lm::levenberg_marquardt;
 use crate::fit::problem::RecordProblem;
 use crate::model::Model;
 
@@ -116,6 +116,14 @@ pub fn evaluate_grid(
         }
         v
     };
+    // the candidate of one grid point: the base with the axes' values (public → internal)
+    let cand_x = |v: &[f64]| {
+        let mut x = base.to_vec();
+        for (d, &i) in idx.iter().enumerate() {
+            x[i] = model.params.specs[i].to_internal(v[d]);
+        }
+        x
+    };
     let t0 = Instant::now();
     let sub = 4096usize;
     let mut j = Vec::with_capacity(total);
@@ -126,11 +134,7 @@ pub fn evaluate_grid(
         let mut cands = Vec::with_capacity((end - start) * p);
         for c in start..end {
             let v = grid_point(c);
-            let mut x = base.to_vec();
-            for (d, &i) in idx.iter().enumerate() {
-                x[i] = model.params.specs[i].to_internal(v[d]);
-            }
-            cands.extend_from_slice(&x);
+            cands.extend_from_slice(&cand_x(&v));
             values.push(v);
         }
         let js = backend
@@ -146,13 +150,7 @@ pub fn evaluate_grid(
     let best_x = order
         .iter()
         .take(keep.max(1))
-        .map(|&c| {
-            let mut x = base.to_vec();
-            for (d, &i) in idx.iter().enumerate() {
-                x[i] = model.params.specs[i].to_internal(values[c][d]);
-            }
-            x
-        })
+        .map(|&c| cand_x(&values[c]))
         .collect();
     let rel_error = j.iter().map(|v| v / var).collect();
     Ok(GridResult {
@@ -176,15 +174,7 @@ pub fn refine(
     starts: &[Vec<f64>],
 ) -> (Vec<f64>, f64, Vec<f64>, Vec<f64>) {
     let prob = RecordProblem::new(model, y, fs);
-    let lm = LmOptions {
-        max_iter: 100,
-        ftol: 1e-10,
-        xtol: 1e-10,
-        lower: Some(model.params.lower()),
-        upper: Some(model.params.upper()),
-        fixed: Some(model.params.fixed()),
-        ..Default::default()
-    };
+    let lm = crate::fit::problem::lm_options(model, 100);
     let res: Vec<_> = starts
         .par_iter()
         .map(|x0| levenberg_marquardt(&prob, x0, &lm))
@@ -216,25 +206,8 @@ pub fn write_csv(path: &Path, g: &GridResult) -> Result<()> {
 /// Picture of the error surface: a 1-D profile of rel error (log axis) or a 2-D heatmap of
 /// log10 rel error over the first two axes (others at their best value). SVG or PNG.
 pub fn plot(path: &Path, g: &GridResult, truth: Option<&[f64]>) -> Result<()> {
-    crate::spectrum::register_font();
-    let ext = path
-        .extension()
-        .and_then(|e| e.to_str())
-        .unwrap_or("")
-        .to_ascii_lowercase();
-    match ext.as_str() {
-        "svg" => draw(
-            SVGBackend::new(path, (900, 640)).into_drawing_area(),
-            g,
-            truth,
-        ),
-        "png" => draw(
-            BitMapBackend::new(path, (900, 640)).into_drawing_area(),
-            g,
-            truth,
-        ),
-        _ => bail!("{}: plot must be .svg or .png", path.display()),
-    }
+    crate::plotting::draw_by_extension!(path, (900, 640), |root| draw(root, g, truth))
+        .unwrap_or_else(|| bail!("{}: plot must be .svg or .png", path.display()))
 }
 
 fn draw<DB: DrawingBackend>(

@@ -9,6 +9,7 @@ pub mod gpu;
 pub mod grid;
 pub mod model;
 pub mod physics;
+pub mod plotting;
 pub mod records;
 pub mod report;
 pub mod sensitivity;

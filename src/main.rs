@@ -617,9 +617,7 @@ fn run(cli: Cli) -> Result<()> {
                 .map(|v| pulsefit::grid::Axis::parse(v))
                 .collect::<Result<Vec<_>>>()?;
             let r = app::load_record(&file, &rec.opts())?;
-            for w in &r.warnings {
-                eprintln!("warning: {w}");
-            }
+            warn(&r);
             let req = app::GridRequest {
                 fit: FitRequest {
                     spec: add.iter().fold(model, |s, a| format!("{s},{a}")),
@@ -700,7 +698,7 @@ fn run(cli: Cli) -> Result<()> {
                 println!(
                     "report: {} (ledger: {} steps)",
                     s.index.display(),
-                    pulsefit::report::read_ledger(&dir)?.len()
+                    s.ledger_steps
                 );
                 return Ok(());
             }
@@ -721,9 +719,7 @@ fn cmd_spectrum(
         amplitude_spectrum, estimate_speed, line_table, plot_spectrum, Window,
     };
     let r = app::load_record(&file, &rec.opts())?;
-    for w in &r.warnings {
-        eprintln!("warning: {w}");
-    }
+    warn(&r);
     let z = app::teeth_of(&r)?;
     let (hint, tach) = app::speed_hint(&r)?;
     let est = estimate_speed(&r.samples, r.fs, hint, Some(z), orders.nl);

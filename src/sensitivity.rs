@@ -172,37 +172,12 @@ pub fn sensitivity(
 /// Profiles (ΔJ/J and mesh amplitudes relative to the optimum) as one SVG/PNG, one row per
 /// parameter; the correlation matrix as a heatmap in `corr_path`.
 pub fn plot(s: &Sensitivity, path: &Path, corr_path: &Path) -> Result<()> {
-    crate::spectrum::register_font();
     let rows = s.profiles.len().max(1) as u32;
-    let draw_p =
-        |root: DrawingArea<_, plotters::coord::Shift>| -> Result<()> { draw_profiles(root, s) };
-    match ext(path).as_str() {
-        "svg" => draw_p(SVGBackend::new(path, (1000, 260 * rows)).into_drawing_area())?,
-        "png" => draw_profiles(
-            BitMapBackend::new(path, (1000, 260 * rows)).into_drawing_area(),
-            s,
-        )?,
-        _ => bail!("{}: plot must be .svg or .png", path.display()),
-    }
-    match ext(corr_path).as_str() {
-        "svg" => draw_corr(
-            SVGBackend::new(corr_path, (900, 900)).into_drawing_area(),
-            s,
-        )?,
-        "png" => draw_corr(
-            BitMapBackend::new(corr_path, (900, 900)).into_drawing_area(),
-            s,
-        )?,
-        _ => bail!("{}: plot must be .svg or .png", corr_path.display()),
-    }
+    crate::plotting::draw_by_extension!(path, (1000, 260 * rows), |root| draw_profiles(root, s))
+        .unwrap_or_else(|| bail!("{}: plot must be .svg or .png", path.display()))?;
+    crate::plotting::draw_by_extension!(corr_path, (900, 900), |root| draw_corr(root, s))
+        .unwrap_or_else(|| bail!("{}: plot must be .svg or .png", corr_path.display()))?;
     Ok(())
-}
-
-fn ext(p: &Path) -> String {
-    p.extension()
-        .and_then(|e| e.to_str())
-        .unwrap_or("")
-        .to_ascii_lowercase()
 }
 
 fn perr<E: std::fmt::Display>(e: E) -> anyhow::Error {

@@ -350,8 +350,6 @@ fn missing_sampling_rate_and_other_values() {
         e.ends_with("run1.npy: sampling rate unknown: pass --fs or add fs to run1.toml"),
         "{e}"
     );
-    let p = write(d.path(), "run2.txt.gz", b"");
-    let _ = p; // (gzip checked elsewhere)
     let p = write(d.path(), "t.txt", "1 0\n2 1\n");
     let e = fail(
         &p,

@@ -266,6 +266,7 @@ fn lines_at_joint_exact_off_bin_and_close_lines() {
     let (x, lines) = synth(c);
     let freqs: Vec<f64> = lines.iter().map(|l| l.freq).collect();
     let got = lines_at(&x, c.fs, &freqs);
+    assert_eq!(got.len(), lines.len());
     for (g, l) in got.iter().zip(&lines) {
         assert!(
             (g.amplitude - l.amp).abs() / l.amp < 1e-8,

@@ -282,6 +282,20 @@ impl CpuBatch {
     }
 }
 
+/// Finish on the CPU the candidates a lost device left: those after the `done.len()` it
+/// evaluated, appended to `done` in order.
+pub(crate) fn finish_on_cpu(
+    model: &Model,
+    rec: &PreparedRecord,
+    fs: f64,
+    candidates: &[f64],
+    done: &mut Vec<f64>,
+) -> Result<(), BatchError> {
+    let rest = &candidates[done.len() * model.n_params()..];
+    done.extend(evaluate_prepared(model, rec, fs, rest)?);
+    Ok(())
+}
+
 /// Evaluate candidates on the CPU against a prepared record.
 pub(crate) fn evaluate_prepared(
     model: &Model,

@@ -183,14 +183,8 @@ impl SharedBatch {
                     Err(e) => return Err(e),
                 };
                 if lost.is_some() {
-                    let np = model.n_params();
-                    let rest = CpuBatch::new().evaluate(
-                        model,
-                        record,
-                        fs,
-                        &candidates[done.len() * np..],
-                    )?;
-                    done.extend(rest);
+                    let rec = PreparedRecord::new(record);
+                    cpu::finish_on_cpu(model, &rec, fs, candidates, &mut done)?;
                 }
                 Ok(done)
             }

@@ -896,7 +896,6 @@ pub fn shift_evidence(
     if n < 64 || zf <= 0.0 {
         return None;
     }
-    let mean = y.iter().sum::<f64>() / n as f64;
     // noise from the residual-free part is unknown here: σ² from a robust spectrum floor
     let sp = amplitude_spectrum(y, fs, Window::Hann);
     let mut a2: Vec<f64> = sp.amp.iter().map(|a| a * a).collect();
@@ -921,8 +920,7 @@ pub fn shift_evidence(
             break;
         }
         // search around k × the current estimate (tightening as orders accumulate)
-        let l = refine_line(y, fs, kf * fr_est, hw.min(0.3 * f_r));
-        let _ = mean;
+        let l = refine_line(y, fs, kf * fr_est, hw);
         if !(l.amplitude > 0.0) {
             continue;
         }

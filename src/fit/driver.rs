@@ -10,10 +10,10 @@ use std::time::Instant;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::lm::{levenberg_marquardt, LmOptions};
+use super::lm::levenberg_marquardt;
 use super::problem::RecordProblem;
 use super::screen::{screen, Near, ScreenStats};
-use super::start::start_values;
+use super::start::{speed_estimate, start_values, start_values_from};
 use crate::model::Model;
 
 /// Options of a fit.
@@ -202,6 +202,9 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
             x[i] = model.params.specs[i].to_internal(*v);
         }
     }
+    // the spectrum's speed estimate at the caller's hint (made once: the screen's
+    // alternative start below uses it too)
+    let mut est_at_hint = None;
     let (start, info) = match &opts.from {
         Some(prev) => {
             // Previous fit: its values where the model has them, the spectrum for the rest.
@@ -216,7 +219,9 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
             )
         }
         None => {
-            let info = start_values(model, y, fs, opts.f_r_hint, opts.tach, &mut x);
+            let est = speed_estimate(model, y, fs, opts.f_r_hint);
+            let info = start_values_from(model, y, fs, &est, opts.f_r_hint, opts.tach, &mut x);
+            est_at_hint = Some(est);
             (info.method.clone(), info)
         }
     };
@@ -242,33 +247,19 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
     g_d_start(&info, &mut x);
     // Other starts the batch screen weighs against the first on the first window: the
     // spectrum's own speed when a tachometer or a previous fit gave it.
-    let (mut start, mut alt_starts, mut alt_labels) = (start, Vec::new(), Vec::new());
+    // (Held parameters are already in x, and start_values leaves fixed ones alone.)
+    let mut start = start;
+    let mut alt: Option<(Vec<f64>, String)> = None;
     if opts.screen.is_some() && (opts.tach || opts.from.is_some()) {
         let mut xs = x.clone();
-        for (k, v) in &hold {
-            if let Some(i) = model.params.index(k) {
-                xs[i] = model.params.specs[i].to_internal(*v);
-            }
-        }
-        let info = start_values(model, y, fs, opts.f_r_hint, false, &mut xs);
+        let est = est_at_hint.unwrap_or_else(|| speed_estimate(model, y, fs, opts.f_r_hint));
+        let info = start_values_from(model, y, fs, &est, opts.f_r_hint, false, &mut xs);
         g_d_start(&info, &mut xs);
         if (xs[model.i_fr] - x[model.i_fr]).abs() > 1e-9 * x[model.i_fr] {
-            alt_starts.push(xs);
-            alt_labels.push(format!("spectrum: {}", info.method));
+            alt = Some((xs, format!("spectrum: {}", info.method)));
         }
     }
-    let lower = model.params.lower();
-    let upper = model.params.upper();
-    let fixed = model.params.fixed();
-    let lm = LmOptions {
-        max_iter: opts.max_iter,
-        lower: Some(lower),
-        upper: Some(upper),
-        fixed: Some(fixed),
-        ftol: 1e-10,
-        xtol: 1e-10,
-        ..Default::default()
-    };
+    let lm = super::problem::lm_options(model, opts.max_iter);
     let mut iterations = 0;
     let mut last = None;
     let mut windows: Vec<usize> = opts
@@ -290,7 +281,10 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
         // LM ranks basins only roughly).
         let mut starts = vec![(x.clone(), None)];
         if let Some(b) = &opts.screen {
-            let others = if wi == 0 { &alt_starts[..] } else { &[] };
+            let others = match &alt {
+                Some((xs, _)) if wi == 0 => std::slice::from_ref(xs),
+                _ => &[],
+            };
             let mut xs = x.clone();
             // the angles on the two windows after the start, the frequencies on every one
             let near = (wi > 0).then(|| Near {
@@ -353,10 +347,8 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
         if let Some(k) = k {
             stats.moves += 1;
             if k > 0 {
-                start = format!(
-                    "{} (the batch screen preferred it to: {start})",
-                    alt_labels[k - 1]
-                );
+                let label = alt.as_ref().map_or("", |a| a.1.as_str());
+                start = format!("{label} (the batch screen preferred it to: {start})");
             }
         }
         iterations += r.iterations;

@@ -10,6 +10,20 @@ use crate::model::{Block, BlockState, JacBlock, Model};
 /// Samples per parallel chunk of the Jacobian (each reduced to its own R by QR).
 const CHUNK: usize = 8192;
 
+/// The solver options every fit of a record uses: the model's bounds and held parameters,
+/// tight tolerances (1e-10: the fits are compared to the noise floor), `max_iter`.
+pub fn lm_options(model: &Model, max_iter: usize) -> super::lm::LmOptions {
+    super::lm::LmOptions {
+        max_iter,
+        ftol: 1e-10,
+        xtol: 1e-10,
+        lower: Some(model.params.lower()),
+        upper: Some(model.params.upper()),
+        fixed: Some(model.params.fixed()),
+        ..Default::default()
+    }
+}
+
 pub struct RecordProblem<'a> {
     pub model: &'a Model,
     pub y: &'a [f64],

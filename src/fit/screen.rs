@@ -27,9 +27,7 @@ pub struct ScreenStats {
     pub candidates: usize,
     /// Windows where LM from the screen's candidate beat LM from the current point.
     pub moves: usize,
-    /// Candidate-samples evaluated and the seconds the evaluations took (with a shared GPU,
-    /// waits for the device included).
-    pub cand_samples: f64,
+    /// Seconds the evaluations took (with a shared GPU, waits for the device included).
     pub seconds: f64,
     /// The backend of the last evaluation, as it named itself after it (a GPU that fell
     /// back says so).
@@ -45,16 +43,20 @@ const PULSE_ANGLES: usize = 32;
 /// Pulse widths κ_b tried besides the current one.
 const PULSE_KAPPAS: [f64; 3] = [4.0, 16.0, 64.0];
 
+/// Highest mesh order of the model (M, or m_high with `mesh_high`).
+fn top_mesh_order(model: &Model) -> usize {
+    if model.has("mesh_high") {
+        model.config.m_total()
+    } else {
+        model.config.m
+    }
+}
+
 /// Highest line order K relative to f_r: the fastest phase of the model.
 fn top_order(model: &Model) -> f64 {
     let c = &model.config;
-    let m = if model.has("mesh_high") {
-        c.m_total()
-    } else {
-        c.m
-    };
     if model.has("mesh") {
-        (m as f64 * c.teeth as f64 + 1.0).max(c.nl as f64)
+        (top_mesh_order(model) as f64 * c.teeth as f64 + 1.0).max(c.nl as f64)
     } else {
         c.nl.max(1) as f64
     }
@@ -90,13 +92,7 @@ pub fn candidates(model: &Model, x: &[f64], t_window: f64, near: Near) -> Vec<Ve
         .clamp(1.0, FREQ_SIDE_MAX as f64) as i64;
     let inside = |i: usize, v: f64| v >= p.specs[i].lower && v <= p.specs[i].upper;
     // the mesh lines (orders ≤ M, or m_high with mesh_high) fix f_z = z f_r + s
-    let c = &model.config;
-    let m_top = if model.has("mesh_high") {
-        c.m_total()
-    } else {
-        c.m
-    };
-    let step_z = 1.0 / (2.0 * m_top.max(1) as f64 * t_window);
+    let step_z = 1.0 / (2.0 * top_mesh_order(model).max(1) as f64 * t_window);
     match (i_fr, i_s) {
         (Some(ifr), Some(is)) => {
             // On (f_r, f_z), f_z = z f_r + s: the rotational lines (orders ≤ nl) fix f_r,
@@ -234,7 +230,6 @@ pub fn screen(
     };
     stats.backend = Some(batch.name());
     stats.seconds += t0.elapsed().as_secs_f64();
-    stats.cand_samples += (cands.len() * y.len()) as f64;
     stats.candidates += cands.len();
     let (best, jb) = js
         .iter()

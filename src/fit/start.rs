@@ -4,7 +4,7 @@
 //! and the AM/FM indices from the first sidebands.
 
 use crate::model::Model;
-use crate::spectrum::{estimate_speed, lines_at};
+use crate::spectrum::{estimate_speed, lines_at, SpeedEstimate};
 
 /// What the start was made from (reported in the fit output).
 #[derive(Debug, Clone)]
@@ -55,6 +55,25 @@ pub fn start_values(
     tach: bool,
     x: &mut [f64],
 ) -> StartInfo {
+    let est = speed_estimate(model, y, fs, f_r_hint);
+    start_values_from(model, y, fs, &est, f_r_hint, tach, x)
+}
+
+/// The spectrum's speed estimate a start is made from (near `f_r_hint`).
+pub fn speed_estimate(model: &Model, y: &[f64], fs: f64, f_r_hint: f64) -> SpeedEstimate {
+    estimate_speed(y, fs, f_r_hint, Some(model.config.teeth), model.config.nl)
+}
+
+/// [`start_values`] from a speed estimate already made with the same hint.
+pub fn start_values_from(
+    model: &Model,
+    y: &[f64],
+    fs: f64,
+    est: &SpeedEstimate,
+    f_r_hint: f64,
+    tach: bool,
+    x: &mut [f64],
+) -> StartInfo {
     let cfg = &model.config;
     let z = cfg.teeth as f64;
     let p = &model.params;
@@ -65,7 +84,6 @@ pub fn start_values(
             }
         }
     };
-    let est = estimate_speed(y, fs, f_r_hint, Some(cfg.teeth), cfg.nl);
     let (f_r, method) = if tach {
         // The tachometer gives the mean speed; the spectrum refines it (the fit needs ~1e-4 Hz).
         // accept the refinement only close to the measurement (tach speeds spread

@@ -430,17 +430,11 @@ impl BatchEvaluator for GpuBatch {
     ) -> Result<Vec<f64>, BatchError> {
         let (mut j, lost) = self.evaluate_on_device(model, record, fs, candidates)?;
         if lost.is_some() {
-            let np = model.n_params();
             let rec = self
                 .prepared
                 .as_ref()
                 .expect("prepared by evaluate_on_device");
-            j.extend(cpu::evaluate_prepared(
-                model,
-                rec,
-                fs,
-                &candidates[j.len() * np..],
-            )?);
+            cpu::finish_on_cpu(model, rec, fs, candidates, &mut j)?;
         }
         Ok(j)
     }
@@ -460,11 +454,8 @@ impl GpuBatch {
         check_input(model, record, candidates)?;
         let np = model.n_params();
         let nc = candidates.len() / np;
-        let key = PreparedRecord::key_of(record);
-        if self.prepared.as_ref().map(|p| p.key) != Some(key) {
-            self.prepared = Some(PreparedRecord::new(record));
-        }
-        let rec = self.prepared.take().unwrap();
+        PreparedRecord::cached(&mut self.prepared, record);
+        let rec = self.prepared.take().expect("prepared just now");
         let out = self.evaluate_gpu(model, &rec, fs, candidates, nc);
         self.prepared = Some(rec);
         out

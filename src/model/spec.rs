@@ -212,7 +212,7 @@ pub fn build_family(f: &FamilyDef, cfg: &ModelConfig) -> Result<LineFamily, Mode
             vals[i] = r.1 + rem % w;
             rem /= w;
         }
-        let c = formula.eval(z, &index_names, &vals).abs();
+        let c = formula.eval(z, &vals).abs();
         if c > 1e-9
             && !members
                 .iter()
@@ -269,7 +269,7 @@ pub struct Formula {
 
 impl Formula {
     /// Frequency in units of f_r for the given index values (f_z = z f_r).
-    pub fn eval(&self, z: f64, _names: &[String], vals: &[i64]) -> f64 {
+    pub fn eval(&self, z: f64, vals: &[i64]) -> f64 {
         self.terms
             .iter()
             .map(|((_, pz, pows), c)| {

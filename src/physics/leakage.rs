@@ -147,11 +147,6 @@ impl LeakageModel {
     }
 }
 
-/// Healthy leakage (m³/s) at shaft angle θ and pressure difference Δp with side clearance d.
-pub fn leakage_at(spec: &PumpSpec, theta: f64, dp: f64, d_gap: f64) -> f64 {
-    LeakageModel::new(spec, d_gap, 0.0, 0).eval(theta).total(dp)
-}
-
 /// Healthy leakage averaged over one tooth pitch (2000 points, midpoint rule), m³/s.
 pub fn mean_leakage(spec: &PumpSpec, dp: f64, d_gap: f64) -> f64 {
     let m = LeakageModel::new(spec, d_gap, 0.0, 0);

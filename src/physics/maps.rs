@@ -975,9 +975,6 @@ pub fn write_breakage_csv(path: &Path, map: &BreakageMap) -> Result<()> {
     Ok(())
 }
 
-/// The bundled font is registered once for the whole crate (`spectrum::register_font`).
-use crate::spectrum::register_font;
-
 fn perr<E: std::fmt::Display>(e: E) -> anyhow::Error {
     anyhow!("plot: {e}")
 }
@@ -985,25 +982,8 @@ fn perr<E: std::fmt::Display>(e: E) -> anyhow::Error {
 /// Plot the clearance map (g_d ± stderr, the tabulated interpolant, the cubic form) to SVG
 /// or PNG by extension.
 pub fn plot_clearance_map(path: &Path, map: &ClearanceMap, title: &str) -> Result<()> {
-    register_font();
-    let ext = path
-        .extension()
-        .and_then(|e| e.to_str())
-        .unwrap_or("")
-        .to_ascii_lowercase();
-    match ext.as_str() {
-        "svg" => draw_clearance(
-            SVGBackend::new(path, (1000, 650)).into_drawing_area(),
-            map,
-            title,
-        ),
-        "png" => draw_clearance(
-            BitMapBackend::new(path, (1000, 650)).into_drawing_area(),
-            map,
-            title,
-        ),
-        _ => bail!("{}: plot format by extension: .svg or .png", path.display()),
-    }
+    crate::plotting::draw_by_extension!(path, (1000, 650), |area| draw_clearance(area, map, title))
+        .unwrap_or_else(|| bail!("{}: plot format by extension: .svg or .png", path.display()))
 }
 
 fn draw_clearance<DB: DrawingBackend>(
@@ -1092,25 +1072,8 @@ where
 
 /// Plot the breakage map (pulse amplitude per order and its norm versus severity).
 pub fn plot_breakage_map(path: &Path, map: &BreakageMap, title: &str) -> Result<()> {
-    register_font();
-    let ext = path
-        .extension()
-        .and_then(|e| e.to_str())
-        .unwrap_or("")
-        .to_ascii_lowercase();
-    match ext.as_str() {
-        "svg" => draw_breakage(
-            SVGBackend::new(path, (1000, 650)).into_drawing_area(),
-            map,
-            title,
-        ),
-        "png" => draw_breakage(
-            BitMapBackend::new(path, (1000, 650)).into_drawing_area(),
-            map,
-            title,
-        ),
-        _ => bail!("{}: plot format by extension: .svg or .png", path.display()),
-    }
+    crate::plotting::draw_by_extension!(path, (1000, 650), |area| draw_breakage(area, map, title))
+        .unwrap_or_else(|| bail!("{}: plot format by extension: .svg or .png", path.display()))
 }
 
 fn draw_breakage<DB: DrawingBackend>(

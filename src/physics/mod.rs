@@ -50,7 +50,7 @@ pub use kinematics::{
     breakage_thresholds, displacement, kinematic_flow, kinematic_flow_broken, mean_flow,
     ripple_harmonic, ripple_peak_to_peak,
 };
-pub use leakage::{leakage_at, mean_leakage, LeakCoeffs, LeakageModel};
+pub use leakage::{mean_leakage, LeakCoeffs, LeakageModel};
 pub use maps::{
     breakage_map, clearance_map, d_gap_from_fit, invert_d_gap, load_map, simulate_record,
     BreakageMap, ClearanceMap, MapOptions, PumpMap,

@@ -5,7 +5,7 @@
 use std::path::Path;
 
 use super::format::{self, Format};
-use super::sidecar::{read_sidecar_with_warnings, sidecar_path};
+use super::sidecar::{read_sidecar_with_warnings, sidecar_name, sidecar_path};
 use super::{npy, tach, text, validate, wav};
 use super::{Record, RecordError, Sidecar, Unit};
 
@@ -29,18 +29,11 @@ pub struct LoadOptions {
     pub scale: Option<f64>,
 }
 
-fn sc_name(path: &Path) -> String {
-    sidecar_path(path)
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default()
-}
-
 fn missing(path: &Path, what: &'static str, flag: &str, key: &str) -> RecordError {
     RecordError::Missing {
         path: path.to_path_buf(),
         what,
-        hint: format!("pass {flag} or add {key} to {}", sc_name(path)),
+        hint: format!("pass {flag} or add {key} to {}", sidecar_name(path)),
     }
 }
 
@@ -126,7 +119,7 @@ pub fn load(path: &Path, opts: &LoadOptions) -> Result<Record, RecordError> {
                         what: "unit",
                         hint: format!(
                             "column \"pressure\" has no unit: pass --unit (Pa, kPa, MPa, bar, psi, …) or add unit to {}",
-                            sc_name(path)
+                            sidecar_name(path)
                         ),
                     })
                 }
@@ -157,7 +150,7 @@ pub fn load(path: &Path, opts: &LoadOptions) -> Result<Record, RecordError> {
                         hint: format!(
                             "{}-bit integer wav in {unit}: pass --scale ({unit} at full scale) or add scale to {}",
                             w.bits,
-                            sc_name(path)
+                            sidecar_name(path)
                         ),
                     })
                 }
@@ -207,7 +200,7 @@ pub fn load(path: &Path, opts: &LoadOptions) -> Result<Record, RecordError> {
                 warnings.push(format!(
                     "{}: fs {s} in {} ignored: {src} gives {ff} Hz",
                     path.display(),
-                    sc_name(path)
+                    sidecar_name(path)
                 ));
             }
             ff

@@ -33,7 +33,8 @@ pub use error::RecordError;
 pub use format::{detect as detect_format, Format};
 pub use load::{load, write_npy_f64, write_record, LoadOptions};
 pub use sidecar::{
-    parse_sidecar, read_sidecar, read_sidecar_with_warnings, sidecar_path, write_sidecar,
+    parse_sidecar, read_sidecar, read_sidecar_with_warnings, sidecar_name, sidecar_path,
+    write_sidecar,
 };
 pub use tach::{rising_edges, tach_levels, tach_speed};
 pub use units::PA_PER_PSI;

@@ -22,6 +22,14 @@ const KEYS: &[&str] = &[
 ];
 const TRUTH_KEYS: &[&str] = &["model", "nl", "m", "noise_pa", "seed", "params", "extra"];
 
+/// The sidecar's file name (for messages that tell the user where to add a key).
+pub fn sidecar_name(record_path: &Path) -> String {
+    sidecar_path(record_path)
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default()
+}
+
 /// The sidecar's path: the record's name with `.toml` in place of its extension (a trailing
 /// `.gz` is dropped first), in the same directory.
 pub fn sidecar_path(record_path: &Path) -> PathBuf {

@@ -75,6 +75,8 @@ pub struct ReportSummary {
     /// Once-per-turn modulation index of the input mesh (envelope of the 2–12 kHz band at
     /// 1·f_r over its median floor; see [`turn`]).
     pub once_per_turn: OncePerTurn,
+    /// Steps in the record's error ledger (the report's ledger table and curve).
+    pub ledger_steps: usize,
 }
 
 const GREY: RGBColor = RGBColor(90, 90, 90);
@@ -522,5 +524,6 @@ pub fn write_report(dir: &Path, inp: &ReportInput) -> Result<ReportSummary, Repo
         envelope_peak_deg: envelope_peak.map(|p| p.0),
         residual_peak_deg,
         once_per_turn: opt,
+        ledger_steps: led.len(),
     })
 }

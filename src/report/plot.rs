@@ -6,8 +6,7 @@ use plotters::prelude::*;
 
 use super::ReportError;
 
-/// The bundled font is registered once for the whole crate (`spectrum::register_font`).
-use crate::spectrum::register_font;
+use crate::plotting::register_font;
 
 fn perr<E: std::fmt::Display>(e: E) -> ReportError {
     ReportError::Plot(e.to_string())

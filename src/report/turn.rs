@@ -47,13 +47,6 @@ pub struct OncePerTurn {
     pub residual: TurnIndex,
 }
 
-impl OncePerTurn {
-    /// The index the report quotes (the record's).
-    pub fn index(&self) -> f64 {
-        self.record.index
-    }
-}
-
 /// Envelope of the band [lo, hi] Hz of `y` (magnitude of the analytic band signal).
 pub fn band_envelope(y: &[f64], fs: f64, lo: f64, hi: f64) -> Vec<f64> {
     let n = y.len();

@@ -248,7 +248,7 @@ pub(crate) fn hann_weighted(x: &[f64]) -> Vec<f64> {
     let n = x.len();
     x.iter()
         .enumerate()
-        .map(|(k, v)| v * (0.5 - 0.5 * (TAU * k as f64 / n as f64).cos()))
+        .map(|(k, v)| v * super::fft::window_value(super::Window::Hann, k, n))
         .collect()
 }
 

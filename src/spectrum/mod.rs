@@ -23,7 +23,7 @@ use serde::{Deserialize, Serialize};
 
 pub use fft::amplitude_spectrum;
 pub use lines::{line_at, lines_at, refine_line};
-pub use plot::{plot_spectrum, register_font};
+pub use plot::plot_spectrum;
 pub use speed::estimate_speed;
 pub use table::{line_table, noise_floor};
 

@@ -1,27 +1,12 @@
 //! Spectrum plots (`plot_spectrum`): log-amplitude spectrum with line-table markers, to SVG
-//! or PNG by file extension. Text uses the bundled DejaVu Sans (no system fonts).
+//! or PNG by file extension ([`crate::plotting`]).
 
 use std::path::Path;
-use std::sync::Once;
 
 use plotters::coord::Shift;
 use plotters::prelude::*;
-use plotters::style::FontStyle;
 
 use super::{LineRow, Spectrum, SpectrumError};
-
-static FONT: Once = Once::new();
-
-/// Register the bundled font for PNG text (idempotent); every plot of the crate calls it.
-pub fn register_font() {
-    FONT.call_once(|| {
-        let _ = plotters::style::register_font(
-            "sans-serif",
-            FontStyle::Normal,
-            include_bytes!("../../assets/DejaVuSans.ttf"),
-        );
-    });
-}
 
 fn perr<E: std::fmt::Display>(e: E) -> SpectrumError {
     SpectrumError::Plot(e.to_string())
@@ -39,33 +24,12 @@ pub fn plot_spectrum(
     unit: &str,
     path: &Path,
 ) -> Result<(), SpectrumError> {
-    register_font();
-    let ext = path
-        .extension()
-        .and_then(|e| e.to_str())
-        .unwrap_or("")
-        .to_ascii_lowercase();
     const W: u32 = 1200;
     const H: u32 = 700;
-    match ext.as_str() {
-        "svg" => draw(
-            SVGBackend::new(path, (W, H)).into_drawing_area(),
-            spec,
-            rows,
-            fmax,
-            title,
-            unit,
-        ),
-        "png" => draw(
-            BitMapBackend::new(path, (W, H)).into_drawing_area(),
-            spec,
-            rows,
-            fmax,
-            title,
-            unit,
-        ),
-        other => Err(SpectrumError::Extension(other.to_string())),
-    }
+    crate::plotting::draw_by_extension!(path, (W, H), |root| draw(
+        root, spec, rows, fmax, title, unit
+    ))
+    .unwrap_or_else(|| Err(SpectrumError::Extension(crate::plotting::extension(path))))
 }
 
 fn draw<DB: DrawingBackend>(

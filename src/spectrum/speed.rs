@@ -6,7 +6,7 @@
 
 use super::brent::brent_max;
 use super::dtft::{hann_weighted, ls_fit_from, Weight, Zoom};
-use super::fft::{padded_power, window_sums};
+use super::fft::{padded_power, window_sums, window_value};
 use super::lines::refine_centred;
 use super::{centred, SpeedEstimate, Window};
 
@@ -235,11 +235,11 @@ pub fn estimate_speed(
     // (2-D with f_mesh when present), white-noise σ² from the median noise floor, and the
     // weighted-LS sandwich factor κ = Σw²d²/Σwd² (d = k − N/2).
     let (_, s2) = window_sums(Window::Hann, n);
-    let sigma2 = median_noise_power(&pw, dfp, fs) / std::f64::consts::LN_2 / s2;
+    let sigma2 = floor / std::f64::consts::LN_2 / s2;
     let kappa = {
         let (mut a, mut b) = (0.0, 0.0);
         for k in 0..n {
-            let w = 0.5 - 0.5 * (std::f64::consts::TAU * k as f64 / n as f64).cos();
+            let w = window_value(Window::Hann, k, n);
             let d = k as f64 - n as f64 / 2.0;
             a += w * w * d * d;
             b += w * d * d;
@@ -248,8 +248,10 @@ pub fn estimate_speed(
     };
     let hr = 0.05 / (nh as f64 * t);
     let jr = |a: f64, b: f64| -energy(a, b);
-    let j0 = jr(f_r, fm0_or(f_mesh));
-    let hrr = (jr(f_r + hr, fm0_or(f_mesh)) - 2.0 * j0 + jr(f_r - hr, fm0_or(f_mesh))) / (hr * hr);
+    let j0 = jr(f_r, f_mesh.unwrap_or(0.0));
+    let hrr = (jr(f_r + hr, f_mesh.unwrap_or(0.0)) - 2.0 * j0
+        + jr(f_r - hr, f_mesh.unwrap_or(0.0)))
+        / (hr * hr);
     let var_r = match f_mesh {
         None => 2.0 / hrr,
         Some(fm) => {
@@ -289,10 +291,6 @@ pub fn estimate_speed(
         f_mesh,
         method,
     }
-}
-
-fn fm0_or(f: Option<f64>) -> f64 {
-    f.unwrap_or(0.0)
 }
 
 /// Median of the padded Hann power spectrum above 1 Hz (lines occupy few bins).
