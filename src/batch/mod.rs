@@ -5,6 +5,7 @@
 
 pub mod cpu;
 pub mod part;
+pub mod profile;
 pub mod testkit;
 
 use thiserror::Error;

@@ -11,7 +11,9 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::lm::levenberg_marquardt;
+use super::lm::LeastSquaresProblem;
 use super::problem::RecordProblem;
+use super::global::{global_search, profiled_j, SearchOptions, SearchReport};
 use super::screen::{screen, Near, ScreenStats};
 use super::start::{speed_estimate, start_values, start_values_from};
 use crate::model::Model;
@@ -36,6 +38,10 @@ pub struct FitOptions {
     pub progress: bool,
     /// Batch screen before each window ([`super::screen`]) on this backend; None: no screen.
     pub screen: Option<crate::batch::SharedBatch>,
+    /// Global search over the nonlinear parameters before LM ([`super::global`]).
+    pub global: bool,
+    /// Shaft-speed range the global search covers, Hz; default the hint ± 10 %.
+    pub f_r_range: Option<(f64, f64)>,
 }
 
 impl Default for FitOptions {
@@ -50,6 +56,8 @@ impl Default for FitOptions {
             max_iter: 200,
             progress: false,
             screen: None,
+            global: true,
+            f_r_range: None,
         }
     }
 }
@@ -102,6 +110,29 @@ pub struct FitResult {
     /// Seconds the screen's batch evaluations took.
     #[serde(default)]
     pub screen_seconds: f64,
+    /// Free parameters that ended at a bound (their stderr is 0 and means "at bound").
+    #[serde(default)]
+    pub at_bound: Vec<String>,
+    /// What the global search did (absent when the fit started from a previous fit).
+    #[serde(default)]
+    pub global_search: Option<GlobalInfo>,
+}
+
+/// The global search's part of a fit result.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct GlobalInfo {
+    /// Profiled candidates evaluated.
+    pub candidates: usize,
+    pub stages: usize,
+    /// Longest window the search ran on, s.
+    pub window_s: f64,
+    pub seconds: f64,
+    /// Basins handed to LM.
+    pub basins: usize,
+    /// LM from a basin of the search beat LM from the spectral start.
+    pub better_basin: bool,
+    /// Speed range searched, Hz.
+    pub f_r_range: (f64, f64),
 }
 
 /// Read a map whose values may be null (serde_json writes NaN as null) as NaN.
@@ -166,6 +197,8 @@ impl FitResult {
             screened: 0,
             screen_moves: 0,
             screen_seconds: 0.0,
+            at_bound: Vec::new(),
+            global_search: None,
         }
     }
 }
@@ -248,7 +281,7 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
     // Other starts the batch screen weighs against the first on the first window: the
     // spectrum's own speed when a tachometer or a previous fit gave it.
     // (Held parameters are already in x, and start_values leaves fixed ones alone.)
-    let mut start = start;
+    let start = start;
     let mut alt: Option<(Vec<f64>, String)> = None;
     if opts.screen.is_some() && (opts.tach || opts.from.is_some()) {
         let mut xs = x.clone();
@@ -259,9 +292,6 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
             alt = Some((xs, format!("spectrum: {}", info.method)));
         }
     }
-    let lm = super::problem::lm_options(model, opts.max_iter);
-    let mut iterations = 0;
-    let mut last = None;
     let mut windows: Vec<usize> = opts
         .windows
         .iter()
@@ -273,6 +303,356 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
         .params
         .index("theta_b")
         .filter(|&i| opts.from.is_none() && !model.params.specs[i].fixed);
+    let plain = Path {
+        x: x.clone(),
+        windows: windows.clone(),
+        multi_start: pulse,
+        alt: alt.clone(),
+        label: start.clone(),
+    };
+    // Global search (profiled J over the nonlinear parameters) unless a previous fit
+    // gives the start; LM from its best basins and from the spectral start, best cost wins.
+    let mut search: Option<SearchReport> = None;
+    let x_plain_fr = x[model.i_fr];
+    let mut j_plain_ratio = 1.0;
+    let mut paths = vec![plain];
+    // whether paths[0] is LM from the spectral start
+    let mut plain_kept = true;
+    if opts.global && opts.from.is_none() && !model.params.specs[model.i_fr].fixed {
+        let (lo, hi) = opts.f_r_range.unwrap_or((
+            opts.f_r_hint * (1.0 - HINT_RANGE),
+            opts.f_r_hint * (1.0 + HINT_RANGE),
+        ));
+        let so = SearchOptions {
+            f_r_lo: lo,
+            f_r_hi: hi,
+            ..SearchOptions::around(opts.f_r_hint, HINT_RANGE)
+        };
+        let rep = global_search(model, y, fs, &x, &so);
+        let n_s = (rep.window_s * fs) as usize;
+        let w_after: Vec<usize> = windows.iter().copied().filter(|&n| n > n_s).collect();
+        let mut w_global = vec![n_s.min(y.len())];
+        w_global.extend(w_after.iter().filter(|&&n| n > n_s));
+        w_global.dedup();
+        // basins (and the spectral start) whose profiled J is far above the best's are
+        // not worth an LM: the relaxed J is a lower bound of the tied model's
+        let j_best = rep.basins.first().map_or(f64::INFINITY, |b| b.j);
+        let j_plain = profiled_j(model, y, fs, &x, rep.window_s, hi);
+        j_plain_ratio = j_plain / j_best;
+        if j_plain > j_best * PRUNE {
+            paths.clear();
+            plain_kept = false;
+        }
+        for (i, b) in rep.basins.iter().enumerate() {
+            if b.j > j_best * PRUNE {
+                continue;
+            }
+            paths.push(Path {
+                x: b.x.clone(),
+                windows: w_global.clone(),
+                multi_start: None,
+                alt: None,
+                label: format!(
+                    "global search: basin {} of {} (profiled J over f_r {:.4}–{:.4} Hz, {} candidates)",
+                    i + 1,
+                    rep.basins.len(),
+                    lo,
+                    hi,
+                    rep.candidates
+                ),
+            });
+        }
+        search = Some(rep);
+    }
+    // Every path up to a common window (the first of the plain path's at or past the
+    // search's window); only those whose cost there is within PRUNE of the best go on to the
+    // longer windows (a wrong basin costs far more and LM in it is slow on long windows).
+    let cut = search
+        .as_ref()
+        .and_then(|r| {
+            let n_s = (r.window_s * fs) as usize;
+            windows.iter().copied().find(|&n| n >= n_s)
+        })
+        .unwrap_or(y.len());
+    let split = |p: &Path, lo: bool| Path {
+        windows: p
+            .windows
+            .iter()
+            .copied()
+            .filter(|&n| if lo { n <= cut } else { n > cut })
+            .collect(),
+        x: p.x.clone(),
+        multi_start: if lo { p.multi_start } else { None },
+        alt: if lo { p.alt.clone() } else { None },
+        label: p.label.clone(),
+    };
+    let first: Vec<PathOut> = paths
+        .par_iter()
+        .map(|p| lm_path(model, y, fs, &split(p, true), opts))
+        .collect();
+    let at_cut: Vec<f64> = first
+        .iter()
+        .map(|o| RecordProblem::new(model, &y[..cut], fs).cost(&o.x))
+        .collect();
+    let j_cut = at_cut.iter().copied().fold(f64::INFINITY, f64::min);
+    let first_x: Vec<Vec<f64>> = first.iter().map(|o| o.x.clone()).collect();
+    let outs: Vec<PathOut> = first
+        .into_par_iter()
+        .enumerate()
+        .map(|(i, o)| {
+            let rest = split(&paths[i], false);
+            if rest.windows.is_empty() {
+                return o;
+            }
+            // the same basin reached by an earlier path: one LM is enough
+            let dup = (0..i).any(|k| {
+                (at_cut[k] - at_cut[i]).abs() <= 1e-6 * at_cut[i]
+                    && (first_x[k][model.i_fr] - o.x[model.i_fr]).abs()
+                        <= 1e-7 * o.x[model.i_fr]
+            });
+            if !(at_cut[i] <= j_cut * PRUNE) || dup {
+                // left behind at the common window: kept as it is (its cost is on a
+                // shorter window, so it cannot win below)
+                return PathOut {
+                    last: super::lm::LmResult {
+                        cost: f64::INFINITY,
+                        ..o.last
+                    },
+                    ..o
+                };
+            }
+            let mut r = lm_path(
+                model,
+                y,
+                fs,
+                &Path {
+                    x: o.x.clone(),
+                    label: o.label.clone(),
+                    ..rest
+                },
+                opts,
+            );
+            r.iterations += o.iterations;
+            r.stats.candidates += o.stats.candidates;
+            r.stats.seconds += o.stats.seconds;
+            r.stats.moves += o.stats.moves;
+            r
+        })
+        .collect();
+    let best = (0..outs.len())
+        .min_by(|&a, &b| outs[a].last.cost.total_cmp(&outs[b].last.cost))
+        .unwrap();
+    let mut stats = ScreenStats::default();
+    let mut iterations = 0;
+    for o in &outs {
+        stats.candidates += o.stats.candidates;
+        stats.seconds += o.stats.seconds;
+        iterations += o.iterations;
+        if stats.backend.is_none() {
+            stats.backend = o.stats.backend.clone();
+        }
+        if stats.skipped.is_none() {
+            stats.skipped = o.stats.skipped.clone();
+        }
+    }
+    stats.moves = outs[best].stats.moves;
+    let mut x = outs[best].x.clone();
+    let start = outs[best].label.clone();
+    let mut notes = Vec::new();
+    if let Some(rep) = &search {
+        if plain_kept && best > 0 {
+            notes.push(format!(
+                "the global search found a better basin than LM from the spectral start (J {:.4e} vs {:.4e}, f_r {:.6} vs {:.6} Hz)",
+                outs[best].last.cost,
+                outs[0].last.cost,
+                outs[best].x[model.i_fr],
+                outs[0].x[model.i_fr]
+            ));
+        } else if !plain_kept {
+            notes.push(format!(
+                "the global search found a better basin than the spectral start (f_r {:.6} Hz there, {:.6} Hz here; profiled J {:.1}x the best)",
+                x_plain_fr,
+                outs[best].x[model.i_fr],
+                j_plain_ratio
+            ));
+        }
+        if opts.tach && (x[model.i_fr] - opts.f_r_hint).abs() > TACH_AGREE * opts.f_r_hint {
+            notes.push(format!(
+                "tachometer overruled: it says f_r = {:.5} Hz, the record's lines say {:.5} Hz ({:+.2} %)",
+                opts.f_r_hint,
+                x[model.i_fr],
+                100.0 * (x[model.i_fr] / opts.f_r_hint - 1.0)
+            ));
+        } else if !opts.tach
+            && (x[model.i_fr] - opts.f_r_hint).abs() > HINT_NOTE * opts.f_r_hint
+        {
+            notes.push(format!(
+                "the speed hint {:.4} Hz is {:+.1} % off the record's f_r = {:.5} Hz",
+                opts.f_r_hint,
+                100.0 * (opts.f_r_hint / x[model.i_fr] - 1.0),
+                x[model.i_fr]
+            ));
+        }
+        let _ = rep;
+    }
+    let last = outs[best].last.clone();
+    let _ = &mut x;
+    // Standard errors: s² (R_Fᵀ R_F)⁻¹ over the free parameters, from the solver's last
+    // linearization on the whole record (no extra Jacobian pass).
+    let j = last.cost;
+    // A parameter that ended at a bound is not free there: its error is "at bound" and
+    // the others' come from the covariance over the remaining free parameters.
+    let at_bound: Vec<usize> = (0..p)
+        .filter(|&i| {
+            let s = &model.params.specs[i];
+            let tol = 1e-9 * (s.upper - s.lower).abs().min(1e6).max(1e-9);
+            !s.fixed && (x[i] <= s.lower + tol || x[i] >= s.upper - tol)
+        })
+        .collect();
+    let mut se_free = last.stderr.clone();
+    if !at_bound.is_empty() {
+        if let Some(lin) = &last.linearization {
+            let free: Vec<usize> = (0..p)
+                .filter(|i| !model.params.specs[*i].fixed && !at_bound.contains(i))
+                .collect();
+            se_free = super::lm::covariance(lin, &free).1;
+        }
+    }
+    let se: Vec<f64> = (0..p)
+        .map(|i| {
+            if model.params.specs[i].fixed || at_bound.contains(&i) {
+                0.0
+            } else {
+                se_free[i]
+            }
+        })
+        .collect();
+    if !at_bound.is_empty() {
+        notes.push(format!(
+            "parameter(s) at a bound (standard error 'at bound', the others' from the free parameters): {}",
+            at_bound
+                .iter()
+                .map(|&i| model.params.specs[i].name.clone())
+                .collect::<Vec<_>>()
+                .join(", ")
+        ));
+    }
+    // A record the model cannot explain is said loudly: rel error above 100 % or above the
+    // start's.
+    let var: f64 = {
+        let mean = y.iter().sum::<f64>() / y.len() as f64;
+        y.iter().map(|v| (v - mean) * (v - mean)).sum()
+    };
+    let j_start = super::problem::RecordProblem::new(model, y, fs)
+        .cost(&paths[best].x);
+    if j > var {
+        notes.push(format!(
+            "the model does not explain this record: rel error {:.1} % (above 100 %)",
+            100.0 * j / var
+        ));
+    } else if j > j_start * (1.0 + 1e-9) {
+        notes.push(format!(
+            "the fit ended above its start: rel error {:.3} % vs {:.3} % at the start",
+            100.0 * j / var,
+            100.0 * j_start / var
+        ));
+    }
+    model.canonicalize(&mut x);
+    if opts.progress {
+        eprintln!(
+            "\rfit: done in {:.1} s, {} LM iterations          ",
+            t0.elapsed().as_secs_f64(),
+            iterations
+        );
+    }
+    let mut warnings = if last.converged {
+        Vec::new()
+    } else {
+        vec![format!(
+            "Levenberg–Marquardt did not converge on the whole record: {}",
+            last.reason
+        )]
+    };
+    warnings.extend(stats.skipped.clone());
+    warnings.extend(notes);
+    let result = FitResult {
+        iterations,
+        // converged: LM stopped on a convergence test and the global basin was searched for
+        // (or the start came from a previous fit), and the fit explains the record
+        converged: last.converged
+            && (search.is_some() || opts.from.is_some() || !opts.global)
+            && j <= var,
+        at_bound: at_bound
+            .iter()
+            .map(|&i| model.params.specs[i].name.clone())
+            .collect(),
+        global_search: search.as_ref().map(|r| GlobalInfo {
+            candidates: r.candidates,
+            stages: r.stages,
+            window_s: r.window_s,
+            seconds: r.seconds,
+            basins: r.basins.len(),
+            better_basin: best > 0 || !plain_kept,
+            f_r_range: (
+                opts.f_r_range.map_or(opts.f_r_hint * (1.0 - HINT_RANGE), |r| r.0),
+                opts.f_r_range.map_or(opts.f_r_hint * (1.0 + HINT_RANGE), |r| r.1),
+            ),
+        }),
+        seconds: t0.elapsed().as_secs_f64(),
+        start,
+        warnings,
+        // what ran the screen (LM is always the CPU's)
+        backend: match (&opts.screen, &stats.backend) {
+            (_, Some(name)) => name.clone(),
+            (Some(_), None) => "cpu (batch screen did not run)".into(),
+            (None, None) => "cpu".into(),
+        },
+        screened: stats.candidates,
+        screen_moves: stats.moves,
+        screen_seconds: stats.seconds,
+        ..FitResult::from_model(model, &x, &se, y, fs, j)
+    };
+    FitOutcome { result, x }
+}
+
+/// Relative half-width of the speed range searched around a hint.
+pub const HINT_RANGE: f64 = 0.10;
+/// Paths whose cost at the common window is above the best's times this stop there.
+const PRUNE: f64 = 1.5;
+/// A tachometer within this fraction of the fitted f_r agrees with it.
+const TACH_AGREE: f64 = 0.005;
+/// A hint further off than this is mentioned.
+const HINT_NOTE: f64 = 0.02;
+
+/// One LM path: a start, the windows (sample counts) it runs on, the θ_b multi-start on its
+/// first window, and the screen's alternative start.
+struct Path {
+    x: Vec<f64>,
+    windows: Vec<usize>,
+    multi_start: Option<usize>,
+    alt: Option<(Vec<f64>, String)>,
+    label: String,
+}
+
+struct PathOut {
+    x: Vec<f64>,
+    last: super::lm::LmResult,
+    iterations: usize,
+    stats: ScreenStats,
+    label: String,
+}
+
+/// LM over growing windows from one start (the batch screen before each window when the
+/// options carry a backend).
+fn lm_path(model: &Model, y: &[f64], fs: f64, path: &Path, opts: &FitOptions) -> PathOut {
+    let lm = super::problem::lm_options(model, opts.max_iter);
+    let mut x = path.x.clone();
+    let windows = &path.windows;
+    let alt = &path.alt;
+    let pulse = path.multi_start;
+    let mut start = path.label.clone();
+    let mut iterations = 0;
+    let mut last = None;
     let mut stats = ScreenStats::default();
     let trace = std::env::var_os("PULSEFIT_TRACE").is_some();
     for (wi, &n) in windows.iter().enumerate() {
@@ -367,52 +747,11 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
         }
         last = Some(r);
     }
-    // Standard errors: s² (R_Fᵀ R_F)⁻¹ over the free parameters, from the solver's last
-    // linearization on the whole record (no extra Jacobian pass).
-    let last = last.expect("the full-record window always runs");
-    let j = last.cost;
-    let se: Vec<f64> = (0..p)
-        .map(|i| {
-            if model.params.specs[i].fixed {
-                0.0
-            } else {
-                last.stderr[i]
-            }
-        })
-        .collect();
-    model.canonicalize(&mut x);
-    if opts.progress {
-        eprintln!(
-            "\rfit: done in {:.1} s, {} LM iterations          ",
-            t0.elapsed().as_secs_f64(),
-            iterations
-        );
-    }
-    let mut warnings = if last.converged {
-        Vec::new()
-    } else {
-        vec![format!(
-            "Levenberg–Marquardt did not converge on the whole record: {}",
-            last.reason
-        )]
-    };
-    warnings.extend(stats.skipped.clone());
-    let result = FitResult {
+    PathOut {
+        x,
+        last: last.expect("every path runs at least one window"),
         iterations,
-        converged: last.converged,
-        seconds: t0.elapsed().as_secs_f64(),
-        start,
-        warnings,
-        // what ran the screen (LM is always the CPU's)
-        backend: match (&opts.screen, &stats.backend) {
-            (_, Some(name)) => name.clone(),
-            (Some(_), None) => "cpu (batch screen did not run)".into(),
-            (None, None) => "cpu".into(),
-        },
-        screened: stats.candidates,
-        screen_moves: stats.moves,
-        screen_seconds: stats.seconds,
-        ..FitResult::from_model(model, &x, &se, y, fs, j)
-    };
-    FitOutcome { result, x }
+        stats,
+        label: start,
+    }
 }

@@ -231,6 +231,9 @@ pub struct LmResult {
     pub covariance: Option<DMatrix<f64>>,
     /// `√diag(covariance)`; 0 for fixed parameters, NaN for all when `covariance` is `None`.
     pub stderr: Vec<f64>,
+    /// The last linearization (for standard errors over another set of free parameters,
+    /// e.g. without those that ended at a bound).
+    pub linearization: Option<Linearization>,
 }
 
 /// Initial trust radius `Δ₀ = TR_FACTOR·‖D x₀‖`. MINPACK recommends 100; 10 keeps the first
@@ -291,6 +294,7 @@ pub fn levenberg_marquardt<P: LeastSquaresProblem>(
             reason: reason.to_string(),
             covariance,
             stderr,
+            linearization: Some(lin.clone()),
         }
     };
 

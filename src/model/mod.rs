@@ -8,6 +8,7 @@
 //! angle, then each effect adds its terms to the additive sum, or to the envelope E_m and
 //! phase Φ_m of mesh order m; finally p = c0 + additive + Σ_m E_m cos Φ_m (Eq. 12).
 
+pub mod basis;
 pub mod block;
 pub mod effects;
 pub mod params;

@@ -6,6 +6,7 @@
 use std::f64::consts::TAU;
 
 use super::{
+    set_if_free, Relaxed, Term,
     k_m_spec, phi_spec, Block, BlockState, Effect, JacBlock, ModelConfig, ParamSpec, ParamTable,
     SignatureFamily,
 };
@@ -121,6 +122,36 @@ impl Effect for BreakagePulse {
             (-40, 40),
             "dense comb m f_z ± k f_r, slowly decaying in k",
         )]
+    }
+    fn relaxed_terms(&self, _cfg: &ModelConfig, _p: &ParamTable) -> Vec<Term> {
+        (1..=self.m as u32)
+            .map(|m| Term::PulseLine {
+                m,
+                i_theta: self.i_tb,
+                i_kappa: self.i_kb,
+            })
+            .collect()
+    }
+    fn from_relaxed(&self, r: &Relaxed, x: &mut [f64], fixed: &[bool]) {
+        // k_km,m K_m b cos(Φ + ζ_m) = b (c cos Φ + d sin Φ): k_km,m K_m = c cos ζ − d sin ζ
+        let k_m = x[self.i_s] * x[self.i_s];
+        if k_m <= 0.0 {
+            return;
+        }
+        for (o, &ik) in self.idx.iter().enumerate() {
+            let m = o as u32 + 1;
+            let (Some((c, d)), Some((_, zeta))) = (
+                r.pair(&Term::PulseLine {
+                    m,
+                    i_theta: self.i_tb,
+                    i_kappa: self.i_kb,
+                }),
+                r.line(&Term::Line { m, n: 0 }),
+            ) else {
+                continue;
+            };
+            set_if_free(x, fixed, Some(ik), (c * zeta.cos() - d * zeta.sin()) / k_m);
+        }
     }
     fn batch_part(&self, _cfg: &ModelConfig) -> Option<crate::batch::BatchPart<'_>> {
         use crate::batch::part::*;

@@ -3,6 +3,7 @@
 //! A_mH held from a reference fit.
 
 use super::{
+    set_if_free, Relaxed, Term,
     Block, BlockState, Effect, JacBlock, ModelConfig, ParamSpec, ParamTable, SignatureFamily,
     SignatureKind,
 };
@@ -53,6 +54,23 @@ impl Effect for ClearanceGain {
             (1, cfg.m as i32),
             "mesh amplitudes scaled together vs. a healthy reference",
         )]
+    }
+    fn from_relaxed(&self, r: &Relaxed, x: &mut [f64], fixed: &[bool]) {
+        // g_d·A_mH is what the carriers measure; with the reference's A_mH held, g_d is the
+        // least-squares ratio (without a reference g_d and A_mH are one product: g_d kept).
+        let (mut num, mut den) = (0.0, 0.0);
+        for &(o, ia) in &self.a_h {
+            if !fixed[ia] {
+                return;
+            }
+            if let Some((a, _)) = r.line(&Term::Line { m: o as u32 + 1, n: 0 }) {
+                num += a * x[ia];
+                den += x[ia] * x[ia];
+            }
+        }
+        if den > 0.0 {
+            set_if_free(x, fixed, Some(self.i_g), num / den);
+        }
     }
     fn batch_part(&self, _cfg: &ModelConfig) -> Option<crate::batch::BatchPart<'_>> {
         use crate::batch::part::*;

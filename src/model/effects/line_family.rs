@@ -8,6 +8,7 @@
 use std::f64::consts::{PI, TAU};
 
 use super::{
+    set_pair, Relaxed, Term,
     order_cycles, Block, BlockState, Effect, JacBlock, ModelConfig, ParamSpec, ParamTable,
     SignatureFamily,
 };
@@ -157,6 +158,19 @@ impl Effect for LineFamily {
     /// cannot be multiplied by 16/3); with speed_drift also its own 96-bit quadratic
     /// coefficient c_j·drift/(2 fs²), which applies the warp exactly to any order. ψ_j is
     /// folded into the phase as 2^-32 cycles. Words per member: hi, lo, ψ, A [, d2, d1, d0].
+    fn relaxed_terms(&self, _cfg: &ModelConfig, _p: &ParamTable) -> Vec<Term> {
+        self.members
+            .iter()
+            .map(|mem| Term::Order { c: mem.order })
+            .collect()
+    }
+    fn from_relaxed(&self, r: &Relaxed, x: &mut [f64], fixed: &[bool]) {
+        for (mem, &(ia, ip)) in self.members.iter().zip(&self.idx) {
+            if let Some((a, psi)) = r.line(&Term::Order { c: mem.order }) {
+                set_pair(x, fixed, (ia, a), (ip, psi));
+            }
+        }
+    }
     fn batch_part(&self, _cfg: &ModelConfig) -> Option<crate::batch::BatchPart<'_>> {
         use crate::batch::part::*;
         let wpm = if self.i_drift.is_some() { 7 } else { 4 };

@@ -5,6 +5,7 @@
 use std::f64::consts::{PI, TAU};
 
 use super::{
+    set_pair, Relaxed, Term,
     Block, BlockState, Effect, JacBlock, ModelConfig, ParamSpec, ParamTable, SignatureFamily,
 };
 
@@ -115,6 +116,21 @@ impl Effect for Mesh {
                 for &q in &self.partners[j] {
                     x[q] = -x[q];
                 }
+            }
+        }
+    }
+    fn relaxed_terms(&self, _cfg: &ModelConfig, _p: &ParamTable) -> Vec<Term> {
+        self.idx
+            .iter()
+            .map(|&(m, _, _)| Term::Line { m: m as u32, n: 0 })
+            .collect()
+    }
+    fn from_relaxed(&self, r: &Relaxed, x: &mut [f64], fixed: &[bool]) {
+        // the carrier's amplitude is g_d·A_mH (g_d already read back: stage 0 runs first)
+        let gain = r.gain(x);
+        for &(m, ia, iz) in &self.idx {
+            if let Some((a, zeta)) = r.line(&Term::Line { m: m as u32, n: 0 }) {
+                set_pair(x, fixed, (ia, a / gain), (iz, zeta));
             }
         }
     }

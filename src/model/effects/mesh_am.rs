@@ -2,6 +2,7 @@
 //! in the envelope of Eq. 12 (a_m = k_am A', pressure units).
 
 use super::{
+    set_if_free, Relaxed, Term,
     phi_spec, Block, BlockState, Effect, JacBlock, ModelConfig, ParamSpec, ParamTable,
     SignatureFamily,
 };
@@ -64,6 +65,21 @@ impl Effect for MeshAm {
             (-1, 1),
             "first sidebands m f_z ± f_r, symmetric",
         )]
+    }
+    fn relaxed_terms(&self, _cfg: &ModelConfig, _p: &ParamTable) -> Vec<Term> {
+        // a free pair per first sideband m f_z ± f_r (φ and the tie to ζ_m relaxed)
+        (1..=self.m as u32)
+            .flat_map(|m| [Term::Line { m, n: -1 }, Term::Line { m, n: 1 }])
+            .collect()
+    }
+    fn from_relaxed(&self, r: &Relaxed, x: &mut [f64], fixed: &[bool]) {
+        let (phi, orders) = r.sidebands(self.m);
+        set_if_free(x, fixed, r.basis.i_phi, phi);
+        for (o, &ia) in self.idx.iter().enumerate() {
+            if let Some(s) = orders.iter().find(|s| s.m == o + 1) {
+                set_if_free(x, fixed, Some(ia), s.am);
+            }
+        }
     }
     fn batch_part(&self, _cfg: &ModelConfig) -> Option<crate::batch::BatchPart<'_>> {
         use crate::batch::part::*;

@@ -2,6 +2,7 @@
 //! β_m (cos φ − cos θ(t)) in the phase of Eq. 12 (closed form of k_fm ∫ A'' sin(ω_L τ + φ) dτ).
 
 use super::{
+    set_if_free, Relaxed, Term,
     phi_spec, Block, BlockState, Effect, JacBlock, ModelConfig, ParamSpec, ParamTable,
     SignatureFamily,
 };
@@ -76,6 +77,21 @@ impl Effect for MeshFm {
             (-3, 3),
             "Bessel sidebands m f_z ± k f_r, phase-asymmetric",
         )]
+    }
+    fn relaxed_terms(&self, _cfg: &ModelConfig, _p: &ParamTable) -> Vec<Term> {
+        // sidebands ±1 and ±2 (J₂(β)/J₀(β) reaches 10 % at β = 0.8): β_m and φ relaxed
+        (1..=self.m as u32)
+            .flat_map(|m| (-2..=2).filter(|&n| n != 0).map(move |n| Term::Line { m, n }))
+            .collect()
+    }
+    fn from_relaxed(&self, r: &Relaxed, x: &mut [f64], fixed: &[bool]) {
+        let (phi, orders) = r.sidebands(self.m);
+        set_if_free(x, fixed, Some(self.i_phi), phi);
+        for (o, &ib) in self.idx.iter().enumerate() {
+            if let Some(s) = orders.iter().find(|s| s.m == o + 1) {
+                set_if_free(x, fixed, Some(ib), s.beta);
+            }
+        }
     }
     fn batch_part(&self, _cfg: &ModelConfig) -> Option<crate::batch::BatchPart<'_>> {
         use crate::batch::part::*;

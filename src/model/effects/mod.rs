@@ -24,6 +24,7 @@ pub use rev_pulse::RevPulse;
 pub use rotation::Rotation;
 pub use speed_drift::SpeedDrift;
 
+use super::basis::{Relaxed, Term};
 use super::block::{Block, BlockState, JacBlock};
 use super::params::{ParamSpec, ParamTable};
 use super::ModelConfig;
@@ -124,6 +125,13 @@ pub trait Effect: Send + Sync {
     fn batch_part(&self, _cfg: &ModelConfig) -> Option<crate::batch::BatchPart<'_>> {
         None
     }
+    /// Its terms of the relaxed linear basis (MODEL.md §5, [`super::basis`]): the columns
+    /// its linear parameters multiply once its nonlinear ones are given.
+    fn relaxed_terms(&self, _cfg: &ModelConfig, _p: &ParamTable) -> Vec<Term> {
+        Vec::new()
+    }
+    /// Read its parameters back from solved basis coefficients (only those not `fixed`).
+    fn from_relaxed(&self, _r: &Relaxed, _x: &mut [f64], _fixed: &[bool]) {}
 }
 
 /// Construct a coded effect by its public name.
@@ -158,4 +166,19 @@ pub(crate) fn k_m_spec() -> ParamSpec {
 pub(crate) fn order_cycles(order: f64, rot_int: f64, rot_cyc: f64) -> f64 {
     let a = (order * rot_int).rem_euclid(1.0) + order * rot_cyc;
     a - a.floor()
+}
+
+/// Set x[i] to v unless the parameter is held (read-back of relaxed coefficients).
+pub(crate) fn set_if_free(x: &mut [f64], fixed: &[bool], i: Option<usize>, v: f64) {
+    if let Some(i) = i {
+        if !fixed[i] && v.is_finite() {
+            x[i] = v;
+        }
+    }
+}
+
+/// Set an (amplitude, phase) pair unless held.
+pub(crate) fn set_pair(x: &mut [f64], fixed: &[bool], a: (usize, f64), p: (usize, f64)) {
+    set_if_free(x, fixed, Some(a.0), a.1);
+    set_if_free(x, fixed, Some(p.0), p.1);
 }

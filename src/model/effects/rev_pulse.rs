@@ -3,6 +3,7 @@
 //! κ_rp. Its lines are a comb at n f_r reaching far above NL.
 
 use super::{
+    set_if_free, Relaxed, Term,
     pulse_mean, Block, BlockState, Effect, JacBlock, ModelConfig, ParamSpec, ParamTable,
     SignatureFamily,
 };
@@ -61,6 +62,21 @@ impl Effect for RevPulse {
             (1, 200),
             "comb of rotational orders n f_r far above NL",
         )]
+    }
+    fn relaxed_terms(&self, _cfg: &ModelConfig, _p: &ParamTable) -> Vec<Term> {
+        vec![Term::Pulse {
+            i_theta: self.i_t,
+            i_kappa: self.i_k,
+        }]
+    }
+    fn from_relaxed(&self, r: &Relaxed, x: &mut [f64], fixed: &[bool]) {
+        let t = Term::Pulse {
+            i_theta: self.i_t,
+            i_kappa: self.i_k,
+        };
+        if let Some(a) = r.single(&t) {
+            set_if_free(x, fixed, Some(self.i_a), a);
+        }
     }
     fn batch_part(&self, _cfg: &ModelConfig) -> Option<crate::batch::BatchPart<'_>> {
         use crate::batch::part::*;

@@ -3,6 +3,7 @@
 use std::f64::consts::{PI, TAU};
 
 use super::{
+    set_pair, Relaxed, Term,
     Block, BlockState, Effect, JacBlock, ModelConfig, ParamSpec, ParamTable, SignatureFamily,
 };
 
@@ -85,6 +86,16 @@ impl Effect for Rotation {
             if x[ia] < 0.0 {
                 x[ia] = -x[ia];
                 x[ip] += PI;
+            }
+        }
+    }
+    fn relaxed_terms(&self, _cfg: &ModelConfig, _p: &ParamTable) -> Vec<Term> {
+        (1..=self.idx.len() as i32).map(|n| Term::Line { m: 0, n }).collect()
+    }
+    fn from_relaxed(&self, r: &Relaxed, x: &mut [f64], fixed: &[bool]) {
+        for (n, &(ia, ip)) in self.idx.iter().enumerate() {
+            if let Some((a, psi)) = r.line(&Term::Line { m: 0, n: n as i32 + 1 }) {
+                set_pair(x, fixed, (ia, a), (ip, psi));
             }
         }
     }

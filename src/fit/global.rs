@@ -1,0 +1,331 @@
+//! Global identification: a coarse-to-fine search over the parameters that enter
+//! nonlinearly, each candidate scored by its profiled J (linear parameters solved per
+//! candidate, [`crate::batch::profile`]), so that a candidate in the right basin scores well
+//! whatever the amplitudes were at the start.
+//!
+//! Coordinates: f_r and, with `breakage_shift`, the carrier frequency f_mesh = z f_r + √K_m
+//! (nearly orthogonal in J: f_mesh moves the strong carriers, f_r the rotational lines and
+//! sidebands; f_r and √K_m themselves correlate at −0.9998). Stage 0 grids the whole speed
+//! range on a short window (a few revolutions) in steps of a third of a basin (1/(3 H T), H
+//! the highest line order the grid coordinate moves); the pulse angle and width are then
+//! gridded at the best basins; each further stage doubles the window and grids ±1 previous
+//! step around each kept basin. The kept basins' coefficients are read back into model
+//! parameters (the relaxed ties restored by LM afterwards, [`super::driver`]).
+
+use std::f64::consts::PI;
+use std::time::Instant;
+
+use crate::batch::profile::{profile_cpu_at, profile_one, subset, Profiled};
+use crate::model::basis::{Basis, Relaxed};
+use crate::model::Model;
+
+/// What the search is given.
+#[derive(Debug, Clone)]
+pub struct SearchOptions {
+    /// Shaft-speed range searched, Hz.
+    pub f_r_lo: f64,
+    pub f_r_hi: f64,
+    /// Basins kept from stage to stage (and handed to LM).
+    pub keep: usize,
+    /// Longest window the search runs on, s (LM takes over on longer windows).
+    pub t_max: f64,
+}
+
+impl SearchOptions {
+    /// ±`rel` around a nominal speed.
+    pub fn around(f_r: f64, rel: f64) -> Self {
+        SearchOptions {
+            f_r_lo: f_r * (1.0 - rel),
+            f_r_hi: f_r * (1.0 + rel),
+            keep: 3,
+            t_max: 1.0,
+        }
+    }
+}
+
+/// One basin found: internal parameters (linear ones read back from the profile), its
+/// profiled J on the search's last window.
+#[derive(Debug, Clone)]
+pub struct Basin {
+    pub x: Vec<f64>,
+    pub j: f64,
+}
+
+/// The search's outcome.
+#[derive(Debug, Clone, Default)]
+pub struct SearchReport {
+    /// Best first.
+    pub basins: Vec<Basin>,
+    /// Profiled candidates evaluated.
+    pub candidates: usize,
+    pub stages: usize,
+    /// Length of the last window, s.
+    pub window_s: f64,
+    pub seconds: f64,
+    /// Lines of the model left out of the basis (above Nyquist at the top of the range).
+    pub dropped_terms: usize,
+}
+
+/// Nonlinear coordinates of a candidate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Point {
+    f_r: f64,
+    /// f_mesh − z f_r = √K_m (0 without breakage_shift).
+    s: f64,
+}
+
+/// Search `y` (f_s `fs`) for the global basin. `x0` holds held parameters and the values of
+/// nonlinear parameters the search does not grid (φ, drift); it is not otherwise trusted.
+pub fn global_search(
+    model: &Model,
+    y: &[f64],
+    fs: f64,
+    x0: &[f64],
+    opts: &SearchOptions,
+) -> SearchReport {
+    let t_start = Instant::now();
+    let np = model.n_params();
+    let basis = Basis::new(model, fs, opts.f_r_hi);
+    let fixed = model.params.fixed();
+    let z = model.config.teeth as f64;
+    let mean = y.iter().sum::<f64>() / y.len().max(1) as f64;
+    let yc: Vec<f64> = y.iter().map(|v| v - mean).collect();
+    let t_rec = y.len() as f64 / fs;
+    let h_rot = basis.max_order();
+    let m_max = basis.max_mesh_order().max(1) as f64;
+    // sideband/rotational order reach (what f_r moves when f_mesh is held)
+    let n_side = basis
+        .terms
+        .iter()
+        .filter_map(|t| match t {
+            crate::model::basis::Term::Line { n, .. } => Some(n.unsigned_abs() as f64),
+            crate::model::basis::Term::Order { c } => Some(c.abs()),
+            _ => None,
+        })
+        .fold(1.0, f64::max);
+    let shift = basis.i_s.filter(|&i| !fixed[i]);
+    let s_hi = shift
+        .map(|i| model.params.specs[i].upper)
+        .unwrap_or(0.0)
+        .min(0.5 * opts.f_r_lo);
+    let fr_free = !fixed[model.i_fr];
+
+    // first window: a few revolutions at the slowest speed, enough samples for the basis
+    let n_min = (8 * basis.n_cols).max(64);
+    let mut t = (4.0 / opts.f_r_lo).max(n_min as f64 / fs).min(t_rec);
+    let mut report = SearchReport {
+        dropped_terms: basis.dropped.len(),
+        ..Default::default()
+    };
+
+    let make = |p: &Point, base: &[f64]| -> Vec<f64> {
+        let mut x = base.to_vec();
+        if fr_free {
+            x[model.i_fr] = p.f_r;
+        }
+        if let Some(i) = shift {
+            x[i] = p.s.max(0.0);
+        }
+        x
+    };
+    // samples per evaluation: enough for the basis many times over (the window sets the
+    // resolution, the sample count the noise of J)
+    let max_samples = (48 * basis.n_cols).max(2048);
+    let eval = |pts: &[Vec<f64>], n: usize, count: &mut usize| -> Vec<Profiled> {
+        *count += pts.len();
+        let flat: Vec<f64> = pts.concat();
+        profile_cpu_at(&basis, &flat, np, &yc, fs, &subset(n, max_samples))
+    };
+
+    // Stage 0: the whole range. Without a shift the carriers move with f_r (step from H);
+    // with one, f_r moves only rotational lines and sidebands, f_mesh the carriers.
+    let n0 = ((t * fs) as usize).min(y.len());
+    let (step_r, step_s) = if shift.is_some() {
+        (1.0 / (3.0 * n_side * t), 1.0 / (3.0 * m_max * t))
+    } else {
+        (1.0 / (3.0 * h_rot * t), 0.0)
+    };
+    let mut pts: Vec<Point> = Vec::new();
+    if fr_free {
+        let nr = (((opts.f_r_hi - opts.f_r_lo) / step_r).ceil() as usize).max(1);
+        for i in 0..=nr {
+            let f_r = opts.f_r_lo + (opts.f_r_hi - opts.f_r_lo) * i as f64 / nr as f64;
+            if shift.is_some() {
+                let ns = ((s_hi / step_s).ceil() as usize).max(1);
+                for j in 0..=ns {
+                    pts.push(Point {
+                        f_r,
+                        s: s_hi * j as f64 / ns as f64,
+                    });
+                }
+            } else {
+                pts.push(Point { f_r, s: 0.0 });
+            }
+        }
+    } else {
+        pts.push(Point {
+            f_r: x0[model.i_fr],
+            s: shift.map(|i| x0[i]).unwrap_or(0.0),
+        });
+    }
+    // the pulse terms need their angle: grid them after the frequencies (their columns
+    // are left in at the start's angle: a wrong angle only weakens them)
+    let xs: Vec<Vec<f64>> = pts.iter().map(|p| make(p, x0)).collect();
+    let prof = eval(&xs, n0, &mut report.candidates);
+    let mut kept = pick(&pts, &prof, opts.keep, step_r, step_s);
+    let mut bases: Vec<Vec<f64>> = kept.iter().map(|_| x0.to_vec()).collect();
+    report.stages = 1;
+
+    // Pulse angle and width, at each kept basin.
+    let pulses: Vec<(usize, usize)> = [("theta_b", "kappa_b"), ("theta_rp", "kappa_rp")]
+        .iter()
+        .filter_map(|(a, k)| Some((model.params.index(a)?, model.params.index(k)?)))
+        .filter(|&(a, _)| !fixed[a])
+        .collect();
+    for &(ia, ik) in &pulses {
+        let kappas: Vec<f64> = if fixed[ik] {
+            vec![f64::NAN]
+        } else {
+            vec![1.5, 4.0, 10.0, 25.0, 60.0]
+        };
+        let n_ang = 16;
+        // on the best basin (the others take its pick): a coarse grid, then a finer one
+        // around the best point (pulse width 1/√κ can be narrower than the coarse step)
+        let p = kept[0].0;
+        let mut grid: Vec<(f64, f64)> = (0..n_ang)
+            .flat_map(|a| {
+                let th = -PI + 2.0 * PI * a as f64 / n_ang as f64;
+                kappas.iter().map(move |&kb| (th, kb))
+            })
+            .collect();
+        let mut step_a = 2.0 * PI / n_ang as f64;
+        for _round in 0..3 {
+            let cands: Vec<Vec<f64>> = grid
+                .iter()
+                .map(|&(th, kb)| {
+                    let mut x = make(&p, &bases[0]);
+                    x[ia] = th;
+                    if kb.is_finite() {
+                        x[ik] = kb;
+                    }
+                    x
+                })
+                .collect();
+            let pr = eval(&cands, n0, &mut report.candidates);
+            let best = (0..pr.len()).min_by(|&a, &b| pr[a].j.total_cmp(&pr[b].j)).unwrap();
+            let (th, kb) = grid[best];
+            for b in bases.iter_mut() {
+                b[ia] = th;
+                if kb.is_finite() {
+                    b[ik] = kb;
+                }
+            }
+            kept[0].1 = pr[best].j;
+            step_a /= 3.0;
+            grid = (-2..=2)
+                .flat_map(|i| {
+                    let k: Vec<f64> = if kb.is_finite() {
+                        [0.7, 1.0, 1.4].iter().map(|f| (kb * f).clamp(1.0, 400.0)).collect()
+                    } else {
+                        vec![kb]
+                    };
+                    k.into_iter().map(move |kk| (th + i as f64 * step_a, kk))
+                })
+                .collect();
+        }
+    }
+
+    // Refinement: double the window, grid ±1 previous step at half of it.
+    let (mut sr, mut ss) = (step_r, step_s);
+    while t < opts.t_max.min(t_rec) * 0.999 && fr_free {
+        t = (2.0 * t).min(t_rec).min(opts.t_max.max(t));
+        let n = ((t * fs) as usize).min(y.len());
+        let (nr, ns) = (sr, ss);
+        sr *= 0.5;
+        ss *= 0.5;
+        let mut next = Vec::new();
+        for (bi, (p, _)) in kept.iter().enumerate() {
+            let mut cands = Vec::new();
+            let mut cpts = Vec::new();
+            for i in -2i32..=2 {
+                let s_range: Vec<i32> = if shift.is_some() { (-2..=2).collect() } else { vec![0] };
+                for &j in &s_range {
+                    // move along f_mesh = z f_r + s: f_r step i, carrier step j
+                    let f_r = p.f_r + i as f64 * 0.5 * nr;
+                    let s = if shift.is_some() {
+                        (p.s - z * i as f64 * 0.5 * nr + j as f64 * 0.5 * ns).clamp(0.0, s_hi)
+                    } else {
+                        0.0
+                    };
+                    let q = Point { f_r, s };
+                    cpts.push(q);
+                    cands.push(make(&q, &bases[bi]));
+                }
+            }
+            let pr = eval(&cands, n, &mut report.candidates);
+            let best = (0..pr.len()).min_by(|&a, &b| pr[a].j.total_cmp(&pr[b].j)).unwrap();
+            next.push((cpts[best], pr[best].j));
+        }
+        kept = next;
+        report.stages += 1;
+    }
+    report.window_s = t;
+
+    // Read each basin back into model parameters (profile on the last window).
+    let n = ((t * fs) as usize).min(y.len());
+    let mut basins: Vec<Basin> = kept
+        .iter()
+        .zip(&bases)
+        .map(|((p, _), base)| {
+            let mut x = make(p, base);
+            let pr = profile_one(&basis, &x, &yc[..n], fs, 0);
+            let r = Relaxed {
+                basis: &basis,
+                coef: pr.coef.clone(),
+            };
+            model.apply_relaxed(&r, &mut x);
+            x[model.i_c0] += mean;
+            Basin { x, j: pr.j }
+        })
+        .collect();
+    basins.sort_by(|a, b| a.j.total_cmp(&b.j));
+    report.basins = basins;
+    report.seconds = t_start.elapsed().as_secs_f64();
+    report
+}
+
+/// The `keep` best candidates that are distinct basins (more than two steps apart).
+fn pick(
+    pts: &[Point],
+    prof: &[Profiled],
+    keep: usize,
+    step_r: f64,
+    step_s: f64,
+) -> Vec<(Point, f64)> {
+    let mut order: Vec<usize> = (0..pts.len()).collect();
+    order.sort_by(|&a, &b| prof[a].j.total_cmp(&prof[b].j));
+    let mut out: Vec<(Point, f64)> = Vec::new();
+    for i in order {
+        let p = pts[i];
+        let near = out.iter().any(|(q, _)| {
+            (q.f_r - p.f_r).abs() <= 2.0 * step_r && (q.s - p.s).abs() <= 2.0 * step_s.max(1e-300)
+        });
+        if !near {
+            out.push((p, prof[i].j));
+        }
+        if out.len() >= keep {
+            break;
+        }
+    }
+    out
+}
+
+/// Profiled J of one parameter point on the first `t` seconds of `y` (the relaxed basis of
+/// `model`, f64): how a start outside the search compares with the search's basins.
+pub fn profiled_j(model: &Model, y: &[f64], fs: f64, x: &[f64], t: f64, f_r_max: f64) -> f64 {
+    let basis = Basis::new(model, fs, f_r_max);
+    let n = ((t * fs) as usize).min(y.len());
+    let mean = y[..n].iter().sum::<f64>() / n.max(1) as f64;
+    let yc: Vec<f64> = y[..n].iter().map(|v| v - mean).collect();
+    profile_one(&basis, x, &yc, fs, 0).j
+}

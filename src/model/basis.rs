@@ -1,0 +1,326 @@
+//! The relaxed linear basis of a model (MODEL.md §5, variable projection): given the
+//! parameters that enter nonlinearly (f_r, √K_m, drift, pulse angles and widths), p(t) is
+//! linear in a set of coefficients that least squares solves exactly per candidate.
+//!
+//! Each effect declares its terms ([`Term`], via [`super::Effect::relaxed_terms`]); the
+//! basis is their union (duplicates merged: `mesh_am` and `mesh_fm` share the sidebands).
+//! Every line A cos(x + ψ) is written c cos x + d sin x, so (c, d) enter linearly.
+//! Relaxations (their profiled J is a lower bound of the tied model's):
+//! - `mesh_am`/`mesh_fm`: a free (c, d) pair per sideband m f_z ± k f_r (k = 1 with AM,
+//!   1..2 with FM): φ, a_m and β_m leave the search; they are read back from the sideband
+//!   phasors and LM on the tied model restores the ties (a_m and β_m share ζ_m and φ).
+//! - `breakage_pulse`: the m-th envelope's pulse coefficient as a (c, d) pair on
+//!   b(θ − θ_b)·(cos, sin) of carrier m, untied from ζ_m; k_km,m = its projection on ζ_m.
+//! - `clearance_gain`: the carriers are free; g_d is the least-squares ratio of the fitted
+//!   carrier amplitudes to the reference's.
+
+use std::f64::consts::TAU;
+
+use super::Model;
+
+/// One term of the relaxed basis. Line phases are, in cycles,
+/// n·rev + m·(z·rev + √K_m·t), rev the shaft revolutions (with any drift warp).
+#[derive(Debug, Clone, PartialEq)]
+pub enum Term {
+    /// The constant c0 (one column).
+    Const,
+    /// A line pair cos/sin at n·f_r + m·(f_z + √K_m): rotational harmonic (m = 0),
+    /// carrier (n = 0) or sideband.
+    Line { m: u32, n: i32 },
+    /// A line pair at a non-integer order c of the shaft revolutions (line families).
+    Order { c: f64 },
+    /// The pulse b(θ − θ_b; κ_b) (parameter indices of θ_b, κ_b) times the pair of carrier
+    /// m: the breakage pulse's m-th envelope term (Eq. 8, 12).
+    PulseLine { m: u32, i_theta: usize, i_kappa: usize },
+    /// An additive pulse b(θ − θ_0; κ) (one column).
+    Pulse { i_theta: usize, i_kappa: usize },
+}
+
+impl Term {
+    /// Columns the term adds.
+    pub fn width(&self) -> usize {
+        match self {
+            Term::Const | Term::Pulse { .. } => 1,
+            _ => 2,
+        }
+    }
+}
+
+/// The relaxed basis of a model at a sampling rate: terms, column offsets, and the indices
+/// of the nonlinear parameters the columns read.
+#[derive(Debug, Clone)]
+pub struct Basis {
+    pub terms: Vec<Term>,
+    /// First column of each term.
+    pub offset: Vec<usize>,
+    pub n_cols: usize,
+    pub teeth: f64,
+    pub i_fr: usize,
+    /// √K_m (internal value of k_m) when the model shifts the carriers (`breakage_shift`).
+    pub i_s: Option<usize>,
+    pub i_drift: Option<usize>,
+    pub i_phi: Option<usize>,
+    /// g_d (carrier amplitudes are g_d·A_mH).
+    pub i_gain: Option<usize>,
+    /// Terms left out because their highest frequency is above 0.98 × Nyquist.
+    pub dropped: Vec<Term>,
+}
+
+impl Basis {
+    /// The basis of `model` for records at `fs` whose shaft speed is at most `f_r_max`
+    /// (lines above Nyquist there are dropped: they alias).
+    pub fn new(model: &Model, fs: f64, f_r_max: f64) -> Basis {
+        let z = model.config.teeth as f64;
+        let s_max = model
+            .params
+            .index("k_m")
+            .map(|i| model.params.specs[i].upper)
+            .unwrap_or(0.0);
+        let nyq = 0.98 * fs / 2.0;
+        let mut terms = vec![Term::Const];
+        let mut dropped = Vec::new();
+        for e in &model.effects {
+            for t in e.relaxed_terms(&model.config, &model.params) {
+                if terms.contains(&t) || dropped.contains(&t) {
+                    continue;
+                }
+                let f_hi = match &t {
+                    Term::Const | Term::Pulse { .. } => 0.0,
+                    Term::Line { m, n } => {
+                        (*m as f64 * z + *n as f64).abs() * f_r_max + *m as f64 * s_max
+                    }
+                    Term::Order { c } => c.abs() * f_r_max,
+                    Term::PulseLine { m, .. } => *m as f64 * (z * f_r_max + s_max),
+                };
+                if f_hi < nyq {
+                    terms.push(t);
+                } else {
+                    dropped.push(t);
+                }
+            }
+        }
+        let mut offset = Vec::with_capacity(terms.len());
+        let mut n_cols = 0;
+        for t in &terms {
+            offset.push(n_cols);
+            n_cols += t.width();
+        }
+        Basis {
+            terms,
+            offset,
+            n_cols,
+            teeth: z,
+            i_fr: model.i_fr,
+            i_s: model
+                .has("breakage_shift")
+                .then(|| model.params.index("k_m"))
+                .flatten(),
+            i_drift: model.params.index("drift"),
+            i_phi: model.params.index("phi"),
+            i_gain: model.params.index("g_d"),
+            dropped,
+        }
+    }
+
+    /// Highest line order in units of f_r (sets the grid step of a frequency search).
+    pub fn max_order(&self) -> f64 {
+        self.terms
+            .iter()
+            .map(|t| match t {
+                Term::Line { m, n } => (*m as f64 * self.teeth + *n as f64).abs(),
+                Term::PulseLine { m, .. } => *m as f64 * self.teeth + 1.0,
+                Term::Order { c } => c.abs(),
+                _ => 0.0,
+            })
+            .fold(1.0, f64::max)
+    }
+
+    /// Highest carrier order m (sets the grid step in √K_m).
+    pub fn max_mesh_order(&self) -> u32 {
+        self.terms
+            .iter()
+            .map(|t| match t {
+                Term::Line { m, .. } | Term::PulseLine { m, .. } => *m,
+                _ => 0,
+            })
+            .max()
+            .unwrap_or(0)
+    }
+
+    /// Index of a term.
+    pub fn find(&self, t: &Term) -> Option<usize> {
+        self.terms.iter().position(|u| u == t)
+    }
+
+    /// Columns of samples k0..k0+len for the nonlinear values in `x`, row-major
+    /// (`out[i * n_cols + j]`). f64 with exact phase reduction in cycles.
+    pub fn columns(&self, x: &[f64], fs: f64, k0: usize, len: usize, out: &mut [f64]) {
+        let ks: Vec<usize> = (k0..k0 + len).collect();
+        self.columns_at(x, fs, &ks, out)
+    }
+
+    /// Columns at the sample indices `ks` (row i for sample ks[i]).
+    pub fn columns_at(&self, x: &[f64], fs: f64, ks: &[usize], out: &mut [f64]) {
+        let p = self.n_cols;
+        let f_r = x[self.i_fr];
+        let s = self.i_s.map(|i| x[i]).unwrap_or(0.0);
+        let drift = self.i_drift.map(|i| x[i]).unwrap_or(0.0);
+        let phi = self.i_phi.map(|i| x[i]).unwrap_or(0.0);
+        // per-term pulse constants (κ, mean of the pulse, θ_0)
+        let pulses: Vec<Option<(f64, f64, f64)>> = self
+            .terms
+            .iter()
+            .map(|t| match t {
+                Term::PulseLine {
+                    i_theta, i_kappa, ..
+                }
+                | Term::Pulse { i_theta, i_kappa } => {
+                    let kb = x[*i_kappa];
+                    Some((kb, super::effects::pulse_mean(kb).0, x[*i_theta]))
+                }
+                _ => None,
+            })
+            .collect();
+        for (i, &k) in ks.iter().enumerate() {
+            let k = k as f64;
+            let t = k / fs;
+            // Shaft revolutions: whole and fractional parts kept apart (integer orders of the
+            // whole part vanish in cycles), as `Block::new` does.
+            let rev = f_r * k / fs;
+            let mut ri = rev.floor();
+            let mut rc = rev - ri;
+            if drift != 0.0 {
+                let w = 0.5 * drift * t * t;
+                let v = rc + w;
+                ri += v.floor();
+                rc = v - v.floor();
+            }
+            let shift_c = |m: u32| (m as f64 * s * t).fract();
+            let theta = TAU * rc + phi;
+            let row = &mut out[i * p..(i + 1) * p];
+            for (j, term) in self.terms.iter().enumerate() {
+                let o = self.offset[j];
+                match term {
+                    Term::Const => row[o] = 1.0,
+                    Term::Line { m, n } => {
+                        let ord = *m as f64 * self.teeth + *n as f64;
+                        let c = ord * rc + shift_c(*m);
+                        let (sn, cs) = (TAU * c).sin_cos();
+                        row[o] = cs;
+                        row[o + 1] = sn;
+                    }
+                    Term::Order { c } => {
+                        let cyc = super::effects::order_cycles(*c, ri, rc);
+                        let (sn, cs) = (TAU * cyc).sin_cos();
+                        row[o] = cs;
+                        row[o + 1] = sn;
+                    }
+                    Term::PulseLine { m, .. } => {
+                        let (kb, mean, tb) = pulses[j].unwrap();
+                        let b = (kb * ((theta - tb).cos() - 1.0)).exp() - mean;
+                        let c = *m as f64 * self.teeth * rc + shift_c(*m);
+                        let (sn, cs) = (TAU * c).sin_cos();
+                        row[o] = b * cs;
+                        row[o + 1] = b * sn;
+                    }
+                    Term::Pulse { .. } => {
+                        let (kb, mean, t0) = pulses[j].unwrap();
+                        row[o] = (kb * ((theta - t0).cos() - 1.0)).exp() - mean;
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// The solved coefficients of a basis, read back by the effects into model parameters.
+#[derive(Debug, Clone)]
+pub struct Relaxed<'b> {
+    pub basis: &'b Basis,
+    pub coef: Vec<f64>,
+}
+
+impl Relaxed<'_> {
+    /// (c, d) of a pair term: the term is c cos x + d sin x.
+    pub fn pair(&self, t: &Term) -> Option<(f64, f64)> {
+        let j = self.basis.find(t)?;
+        let o = self.basis.offset[j];
+        (self.basis.terms[j].width() == 2).then(|| (self.coef[o], self.coef[o + 1]))
+    }
+    /// A pair as amplitude and phase of A cos(x + ψ): A = |(c, d)|, ψ = atan2(−d, c).
+    pub fn line(&self, t: &Term) -> Option<(f64, f64)> {
+        self.pair(t).map(|(c, d)| (c.hypot(d), (-d).atan2(c)))
+    }
+    /// The coefficient of a one-column term.
+    pub fn single(&self, t: &Term) -> Option<f64> {
+        let j = self.basis.find(t)?;
+        (self.basis.terms[j].width() == 1).then(|| self.coef[self.basis.offset[j]])
+    }
+}
+
+/// AM depth and FM index of carrier m read from its first sidebands.
+#[derive(Debug, Clone, Copy)]
+pub struct SidebandOrder {
+    pub m: usize,
+    pub am: f64,
+    pub beta: f64,
+}
+
+impl Relaxed<'_> {
+    /// The mesh gain g_d at `x` (1 without `clearance_gain`).
+    pub fn gain(&self, x: &[f64]) -> f64 {
+        self.basis.i_gain.map(|i| x[i]).unwrap_or(1.0)
+    }
+
+    /// φ and, per carrier m = 1..=m_max with both first sidebands, a_m and β_m, from the
+    /// sideband phasors relative to the carrier's phase ζ_m: u_m = e^{iφ}(a_m − i A_m β_m)/2,
+    /// l_m = e^{−iφ}(a_m − i A_m β_m)/2 to first order in β, so φ = ½ arg Σ u_m l̄_m.
+    pub fn sidebands(&self, m_max: usize) -> (f64, Vec<SidebandOrder>) {
+        let polar = |a: f64, p: f64| (a * p.cos(), a * p.sin());
+        let mul = |a: (f64, f64), b: (f64, f64)| (a.0 * b.0 - a.1 * b.1, a.0 * b.1 + a.1 * b.0);
+        let mut acc = (0.0, 0.0);
+        let mut per = Vec::new();
+        for m in 1..=m_max as u32 {
+            let (Some((a, zeta)), Some(u), Some(l)) = (
+                self.line(&Term::Line { m, n: 0 }),
+                self.line(&Term::Line { m, n: 1 }),
+                self.line(&Term::Line { m, n: -1 }),
+            ) else {
+                continue;
+            };
+            let rot = polar(1.0, -zeta);
+            let u = mul(polar(u.0, u.1), rot);
+            let l = mul(polar(l.0, l.1), rot);
+            let p = mul(u, (l.0, -l.1));
+            acc = (acc.0 + p.0, acc.1 + p.1);
+            per.push((m as usize, a, u));
+        }
+        let phi = 0.5 * acc.1.atan2(acc.0);
+        let orders = per
+            .into_iter()
+            .map(|(m, a, u)| {
+                let w = mul(u, polar(1.0, -phi));
+                SidebandOrder {
+                    m,
+                    am: 2.0 * w.0,
+                    beta: if a > 0.0 { -2.0 * w.1 / a } else { 0.0 },
+                }
+            })
+            .collect();
+        (phi, orders)
+    }
+}
+
+impl Model {
+    /// Internal parameters from solved basis coefficients: `x` holds the nonlinear values
+    /// (and held ones); each effect reads its linear parameters back, in stage order.
+    pub fn apply_relaxed(&self, r: &Relaxed, x: &mut [f64]) {
+        let fixed = self.params.fixed();
+        if let Some(c0) = r.single(&Term::Const) {
+            super::effects::set_if_free(x, &fixed, Some(self.i_c0), c0);
+        }
+        for e in &self.effects {
+            e.from_relaxed(r, x, &fixed);
+        }
+    }
+}
