@@ -35,10 +35,13 @@ fn fit(
     screen: Option<SharedBatch>,
 ) -> FitOutcome {
     let mut m = Model::new(&preset.effects(), ModelConfig::default()).unwrap();
+    // the screen on its own: the global search (tests/global_search.rs) would find the
+    // basin before it
     let opts = FitOptions {
         f_r_hint: hint,
         tach,
         screen,
+        global: false,
         ..Default::default()
     };
     fit_samples(&mut m, y, RIG_FS, &opts)
@@ -236,6 +239,7 @@ fn screen_with_reference_recovers_g_d() {
             tach: true,
             reference: Some(reference),
             screen: Some(SharedBatch::Cpu),
+            global: false,
             ..Default::default()
         },
     );

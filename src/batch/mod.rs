@@ -193,6 +193,38 @@ impl SharedBatch {
     }
 }
 
+impl SharedBatch {
+    /// Profiled J of each candidate over the samples `ks` of `y` ([`profile`]); a GPU error
+    /// finishes the call on the CPU and is returned as the second value (a warning).
+    pub fn profile(
+        &self,
+        basis: &crate::model::basis::Basis,
+        candidates: &[f64],
+        n_params: usize,
+        y: &[f64],
+        fs: f64,
+        ks: &[usize],
+    ) -> (Vec<profile::Profiled>, Option<String>) {
+        let cpu = || profile::profile_cpu_at(basis, candidates, n_params, y, fs, ks);
+        match self {
+            SharedBatch::Cpu => (cpu(), None),
+            SharedBatch::Gpu(g) => {
+                let r = match g.lock() {
+                    Ok(mut g) => g.profile(basis, candidates, n_params, y, fs, ks),
+                    Err(_) => Err(BatchError::Gpu("GPU backend lock poisoned".into())),
+                };
+                match r {
+                    Ok(v) => (v, None),
+                    Err(e) => (
+                        cpu(),
+                        Some(format!("profiled evaluation on the CPU: GPU failed ({e})")),
+                    ),
+                }
+            }
+        }
+    }
+}
+
 pub(crate) fn check_input(
     model: &Model,
     record: &[f64],

@@ -31,7 +31,13 @@ pub fn gram(basis: &Basis, x: &[f64], y: &[f64], fs: f64, k0: usize) -> (Vec<f64
 }
 
 /// [`gram`] over the samples `ks` (`y[i]` the sample at index `ks[i]`).
-pub fn gram_at(basis: &Basis, x: &[f64], y: &[f64], fs: f64, ks: &[usize]) -> (Vec<f64>, Vec<f64>, f64) {
+pub fn gram_at(
+    basis: &Basis,
+    x: &[f64],
+    y: &[f64],
+    fs: f64,
+    ks: &[usize],
+) -> (Vec<f64>, Vec<f64>, f64) {
     let p = basis.n_cols;
     let mut g = vec![0.0; p * p];
     let mut b = vec![0.0; p];
@@ -177,14 +183,15 @@ pub fn profile_cpu(
         .collect()
 }
 
-/// A subset of at most `max` of the samples 0..n: one per stride d = ⌈n/max⌉ at a
-/// hashed offset inside its stride (irregular, so that lines above the subset's mean rate
-/// do not alias onto each other). All of 0..n when n ≤ max.
-pub fn subset(n: usize, max: usize) -> Vec<usize> {
-    if n <= max {
+/// A subset of about `max` of the samples 0..n: one per stride d at a hashed offset inside
+/// its stride, d = ⌈n/max⌉ but at most `d_max` (so that the subset's mean rate stays above
+/// twice the highest line: below it, lines fold onto each other and the Gram matrix
+/// becomes ill-conditioned). All of 0..n when d = 1.
+pub fn subset(n: usize, max: usize, d_max: usize) -> Vec<usize> {
+    let d = n.div_ceil(max.max(1)).min(d_max.max(1));
+    if d <= 1 {
         return (0..n).collect();
     }
-    let d = n.div_ceil(max);
     (0..n / d)
         .map(|i| {
             let h = (i as u64 ^ 0x9e37_79b9_7f4a_7c15).wrapping_mul(0xbf58_476d_1ce4_e5b9);

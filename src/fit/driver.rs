@@ -10,10 +10,10 @@ use std::time::Instant;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use super::global::{global_search, profiled_j, SearchOptions, SearchReport};
 use super::lm::levenberg_marquardt;
 use super::lm::LeastSquaresProblem;
 use super::problem::RecordProblem;
-use super::global::{global_search, profiled_j, SearchOptions, SearchReport};
 use super::screen::{screen, Near, ScreenStats};
 use super::start::{speed_estimate, start_values, start_values_from};
 use crate::model::Model;
@@ -326,6 +326,7 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
         let so = SearchOptions {
             f_r_lo: lo,
             f_r_hi: hi,
+            backend: opts.screen.clone(),
             ..SearchOptions::around(opts.f_r_hint, HINT_RANGE)
         };
         let rep = global_search(model, y, fs, &x, &so);
@@ -407,8 +408,7 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
             // the same basin reached by an earlier path: one LM is enough
             let dup = (0..i).any(|k| {
                 (at_cut[k] - at_cut[i]).abs() <= 1e-6 * at_cut[i]
-                    && (first_x[k][model.i_fr] - o.x[model.i_fr]).abs()
-                        <= 1e-7 * o.x[model.i_fr]
+                    && (first_x[k][model.i_fr] - o.x[model.i_fr]).abs() <= 1e-7 * o.x[model.i_fr]
             });
             if !(at_cut[i] <= j_cut * PRUNE) || dup {
                 // left behind at the common window: kept as it is (its cost is on a
@@ -483,9 +483,7 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
                 x[model.i_fr],
                 100.0 * (x[model.i_fr] / opts.f_r_hint - 1.0)
             ));
-        } else if !opts.tach
-            && (x[model.i_fr] - opts.f_r_hint).abs() > HINT_NOTE * opts.f_r_hint
-        {
+        } else if !opts.tach && (x[model.i_fr] - opts.f_r_hint).abs() > HINT_NOTE * opts.f_r_hint {
             notes.push(format!(
                 "the speed hint {:.4} Hz is {:+.1} % off the record's f_r = {:.5} Hz",
                 opts.f_r_hint,
@@ -543,8 +541,7 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
         let mean = y.iter().sum::<f64>() / y.len() as f64;
         y.iter().map(|v| (v - mean) * (v - mean)).sum()
     };
-    let j_start = super::problem::RecordProblem::new(model, y, fs)
-        .cost(&paths[best].x);
+    let j_start = super::problem::RecordProblem::new(model, y, fs).cost(&paths[best].x);
     if j > var {
         notes.push(format!(
             "the model does not explain this record: rel error {:.1} % (above 100 %)",
@@ -575,6 +572,9 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
     };
     warnings.extend(stats.skipped.clone());
     warnings.extend(notes);
+    if let Some(r) = &search {
+        warnings.extend(r.warnings.iter().cloned());
+    }
     let result = FitResult {
         iterations,
         // converged: LM stopped on a convergence test and the global basin was searched for
@@ -594,8 +594,10 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
             basins: r.basins.len(),
             better_basin: best > 0 || !plain_kept,
             f_r_range: (
-                opts.f_r_range.map_or(opts.f_r_hint * (1.0 - HINT_RANGE), |r| r.0),
-                opts.f_r_range.map_or(opts.f_r_hint * (1.0 + HINT_RANGE), |r| r.1),
+                opts.f_r_range
+                    .map_or(opts.f_r_hint * (1.0 - HINT_RANGE), |r| r.0),
+                opts.f_r_range
+                    .map_or(opts.f_r_hint * (1.0 + HINT_RANGE), |r| r.1),
             ),
         }),
         seconds: t0.elapsed().as_secs_f64(),

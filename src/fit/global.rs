@@ -29,6 +29,8 @@ pub struct SearchOptions {
     pub keep: usize,
     /// Longest window the search runs on, s (LM takes over on longer windows).
     pub t_max: f64,
+    /// Batch backend of the profiled evaluations (None: the CPU path).
+    pub backend: Option<crate::batch::SharedBatch>,
 }
 
 impl SearchOptions {
@@ -39,6 +41,7 @@ impl SearchOptions {
             f_r_hi: f_r * (1.0 + rel),
             keep: 3,
             t_max: 1.0,
+            backend: None,
         }
     }
 }
@@ -64,6 +67,8 @@ pub struct SearchReport {
     pub seconds: f64,
     /// Lines of the model left out of the basis (above Nyquist at the top of the range).
     pub dropped_terms: usize,
+    /// Backend fallbacks.
+    pub warnings: Vec<String>,
 }
 
 /// Nonlinear coordinates of a candidate.
@@ -131,10 +136,27 @@ pub fn global_search(
     // samples per evaluation: enough for the basis many times over (the window sets the
     // resolution, the sample count the noise of J)
     let max_samples = (48 * basis.n_cols).max(2048);
+    let d_max = (fs / (2.2 * basis.max_freq(opts.f_r_hi, s_hi)))
+        .floor()
+        .max(1.0) as usize;
+    let warnings = std::sync::Mutex::new(Vec::<String>::new());
     let eval = |pts: &[Vec<f64>], n: usize, count: &mut usize| -> Vec<Profiled> {
         *count += pts.len();
         let flat: Vec<f64> = pts.concat();
-        profile_cpu_at(&basis, &flat, np, &yc, fs, &subset(n, max_samples))
+        let ks = subset(n, max_samples, d_max);
+        match &opts.backend {
+            Some(b) => {
+                let (v, w) = b.profile(&basis, &flat, np, &yc, fs, &ks);
+                if let Some(w) = w {
+                    let mut ws = warnings.lock().unwrap();
+                    if !ws.contains(&w) {
+                        ws.push(w);
+                    }
+                }
+                v
+            }
+            None => profile_cpu_at(&basis, &flat, np, &yc, fs, &ks),
+        }
     };
 
     // Stage 0: the whole range. Without a shift the carriers move with f_r (step from H);
@@ -212,7 +234,9 @@ pub fn global_search(
                 })
                 .collect();
             let pr = eval(&cands, n0, &mut report.candidates);
-            let best = (0..pr.len()).min_by(|&a, &b| pr[a].j.total_cmp(&pr[b].j)).unwrap();
+            let best = (0..pr.len())
+                .min_by(|&a, &b| pr[a].j.total_cmp(&pr[b].j))
+                .unwrap();
             let (th, kb) = grid[best];
             for b in bases.iter_mut() {
                 b[ia] = th;
@@ -225,7 +249,10 @@ pub fn global_search(
             grid = (-2..=2)
                 .flat_map(|i| {
                     let k: Vec<f64> = if kb.is_finite() {
-                        [0.7, 1.0, 1.4].iter().map(|f| (kb * f).clamp(1.0, 400.0)).collect()
+                        [0.7, 1.0, 1.4]
+                            .iter()
+                            .map(|f| (kb * f).clamp(1.0, 400.0))
+                            .collect()
                     } else {
                         vec![kb]
                     };
@@ -248,7 +275,11 @@ pub fn global_search(
             let mut cands = Vec::new();
             let mut cpts = Vec::new();
             for i in -2i32..=2 {
-                let s_range: Vec<i32> = if shift.is_some() { (-2..=2).collect() } else { vec![0] };
+                let s_range: Vec<i32> = if shift.is_some() {
+                    (-2..=2).collect()
+                } else {
+                    vec![0]
+                };
                 for &j in &s_range {
                     // move along f_mesh = z f_r + s: f_r step i, carrier step j
                     let f_r = p.f_r + i as f64 * 0.5 * nr;
@@ -263,7 +294,9 @@ pub fn global_search(
                 }
             }
             let pr = eval(&cands, n, &mut report.candidates);
-            let best = (0..pr.len()).min_by(|&a, &b| pr[a].j.total_cmp(&pr[b].j)).unwrap();
+            let best = (0..pr.len())
+                .min_by(|&a, &b| pr[a].j.total_cmp(&pr[b].j))
+                .unwrap();
             next.push((cpts[best], pr[best].j));
         }
         kept = next;
@@ -290,6 +323,7 @@ pub fn global_search(
         .collect();
     basins.sort_by(|a, b| a.j.total_cmp(&b.j));
     report.basins = basins;
+    report.warnings = warnings.into_inner().unwrap();
     report.seconds = t_start.elapsed().as_secs_f64();
     report
 }

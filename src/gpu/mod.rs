@@ -7,6 +7,7 @@
 //! with a warning (no candidate is lost). `PULSEFIT_GPU_FAIL_AFTER=n` (or
 //! [`GpuBatch::inject_failure_after`]) makes the GPU path fail after n sub-batches (tests).
 
+pub mod profile;
 pub mod shader;
 
 use std::collections::HashMap;

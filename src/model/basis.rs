@@ -31,7 +31,11 @@ pub enum Term {
     Order { c: f64 },
     /// The pulse b(θ − θ_b; κ_b) (parameter indices of θ_b, κ_b) times the pair of carrier
     /// m: the breakage pulse's m-th envelope term (Eq. 8, 12).
-    PulseLine { m: u32, i_theta: usize, i_kappa: usize },
+    PulseLine {
+        m: u32,
+        i_theta: usize,
+        i_kappa: usize,
+    },
     /// An additive pulse b(θ − θ_0; κ) (one column).
     Pulse { i_theta: usize, i_kappa: usize },
 }
@@ -133,6 +137,23 @@ impl Basis {
                 _ => 0.0,
             })
             .fold(1.0, f64::max)
+    }
+
+    /// Highest frequency of any term at shaft speed `f_r` and shift `s`, Hz (pulse terms
+    /// counted to the sidebands their width reaches, ±3 √κ orders at κ ≤ 400 → ±60).
+    pub fn max_freq(&self, f_r: f64, s: f64) -> f64 {
+        self.terms
+            .iter()
+            .map(|t| match t {
+                Term::Line { m, n } => {
+                    (*m as f64 * self.teeth + *n as f64).abs() * f_r + *m as f64 * s
+                }
+                Term::PulseLine { m, .. } => *m as f64 * (self.teeth * f_r + s) + 8.0 * f_r,
+                Term::Order { c } => c.abs() * f_r,
+                Term::Pulse { .. } => 8.0 * f_r,
+                Term::Const => 0.0,
+            })
+            .fold(0.0, f64::max)
     }
 
     /// Highest carrier order m (sets the grid step in √K_m).

@@ -6,9 +6,8 @@
 use std::f64::consts::TAU;
 
 use super::{
-    set_if_free, Relaxed, Term,
-    k_m_spec, phi_spec, Block, BlockState, Effect, JacBlock, ModelConfig, ParamSpec, ParamTable,
-    SignatureFamily,
+    k_m_spec, phi_spec, set_if_free, Block, BlockState, Effect, JacBlock, ModelConfig, ParamSpec,
+    ParamTable, Relaxed, SignatureFamily, Term,
 };
 
 pub struct BreakagePulse {

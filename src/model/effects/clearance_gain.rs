@@ -3,9 +3,8 @@
 //! A_mH held from a reference fit.
 
 use super::{
-    set_if_free, Relaxed, Term,
-    Block, BlockState, Effect, JacBlock, ModelConfig, ParamSpec, ParamTable, SignatureFamily,
-    SignatureKind,
+    set_if_free, Block, BlockState, Effect, JacBlock, ModelConfig, ParamSpec, ParamTable, Relaxed,
+    SignatureFamily, SignatureKind, Term,
 };
 
 #[derive(Default)]
@@ -63,7 +62,10 @@ impl Effect for ClearanceGain {
             if !fixed[ia] {
                 return;
             }
-            if let Some((a, _)) = r.line(&Term::Line { m: o as u32 + 1, n: 0 }) {
+            if let Some((a, _)) = r.line(&Term::Line {
+                m: o as u32 + 1,
+                n: 0,
+            }) {
                 num += a * x[ia];
                 den += x[ia] * x[ia];
             }

@@ -8,9 +8,8 @@
 use std::f64::consts::{PI, TAU};
 
 use super::{
-    set_pair, Relaxed, Term,
-    order_cycles, Block, BlockState, Effect, JacBlock, ModelConfig, ParamSpec, ParamTable,
-    SignatureFamily,
+    order_cycles, set_pair, Block, BlockState, Effect, JacBlock, ModelConfig, ParamSpec,
+    ParamTable, Relaxed, SignatureFamily, Term,
 };
 
 /// One member of a family: its index values (in the order of the family's index names) and

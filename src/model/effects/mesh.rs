@@ -5,8 +5,8 @@
 use std::f64::consts::{PI, TAU};
 
 use super::{
-    set_pair, Relaxed, Term,
-    Block, BlockState, Effect, JacBlock, ModelConfig, ParamSpec, ParamTable, SignatureFamily,
+    set_pair, Block, BlockState, Effect, JacBlock, ModelConfig, ParamSpec, ParamTable, Relaxed,
+    SignatureFamily, Term,
 };
 
 pub struct Mesh {

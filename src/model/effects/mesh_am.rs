@@ -2,9 +2,8 @@
 //! in the envelope of Eq. 12 (a_m = k_am A', pressure units).
 
 use super::{
-    set_if_free, Relaxed, Term,
-    phi_spec, Block, BlockState, Effect, JacBlock, ModelConfig, ParamSpec, ParamTable,
-    SignatureFamily,
+    phi_spec, set_if_free, Block, BlockState, Effect, JacBlock, ModelConfig, ParamSpec, ParamTable,
+    Relaxed, SignatureFamily, Term,
 };
 
 pub struct MeshAm {

@@ -2,9 +2,8 @@
 //! β_m (cos φ − cos θ(t)) in the phase of Eq. 12 (closed form of k_fm ∫ A'' sin(ω_L τ + φ) dτ).
 
 use super::{
-    set_if_free, Relaxed, Term,
-    phi_spec, Block, BlockState, Effect, JacBlock, ModelConfig, ParamSpec, ParamTable,
-    SignatureFamily,
+    phi_spec, set_if_free, Block, BlockState, Effect, JacBlock, ModelConfig, ParamSpec, ParamTable,
+    Relaxed, SignatureFamily, Term,
 };
 
 pub struct MeshFm {
@@ -81,7 +80,11 @@ impl Effect for MeshFm {
     fn relaxed_terms(&self, _cfg: &ModelConfig, _p: &ParamTable) -> Vec<Term> {
         // sidebands ±1 and ±2 (J₂(β)/J₀(β) reaches 10 % at β = 0.8): β_m and φ relaxed
         (1..=self.m as u32)
-            .flat_map(|m| (-2..=2).filter(|&n| n != 0).map(move |n| Term::Line { m, n }))
+            .flat_map(|m| {
+                (-2..=2)
+                    .filter(|&n| n != 0)
+                    .map(move |n| Term::Line { m, n })
+            })
             .collect()
     }
     fn from_relaxed(&self, r: &Relaxed, x: &mut [f64], fixed: &[bool]) {

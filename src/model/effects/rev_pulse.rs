@@ -3,9 +3,8 @@
 //! κ_rp. Its lines are a comb at n f_r reaching far above NL.
 
 use super::{
-    set_if_free, Relaxed, Term,
-    pulse_mean, Block, BlockState, Effect, JacBlock, ModelConfig, ParamSpec, ParamTable,
-    SignatureFamily,
+    pulse_mean, set_if_free, Block, BlockState, Effect, JacBlock, ModelConfig, ParamSpec,
+    ParamTable, Relaxed, SignatureFamily, Term,
 };
 use std::f64::consts::TAU;
 

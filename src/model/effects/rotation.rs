@@ -3,8 +3,8 @@
 use std::f64::consts::{PI, TAU};
 
 use super::{
-    set_pair, Relaxed, Term,
-    Block, BlockState, Effect, JacBlock, ModelConfig, ParamSpec, ParamTable, SignatureFamily,
+    set_pair, Block, BlockState, Effect, JacBlock, ModelConfig, ParamSpec, ParamTable, Relaxed,
+    SignatureFamily, Term,
 };
 
 pub struct Rotation {
@@ -90,11 +90,16 @@ impl Effect for Rotation {
         }
     }
     fn relaxed_terms(&self, _cfg: &ModelConfig, _p: &ParamTable) -> Vec<Term> {
-        (1..=self.idx.len() as i32).map(|n| Term::Line { m: 0, n }).collect()
+        (1..=self.idx.len() as i32)
+            .map(|n| Term::Line { m: 0, n })
+            .collect()
     }
     fn from_relaxed(&self, r: &Relaxed, x: &mut [f64], fixed: &[bool]) {
         for (n, &(ia, ip)) in self.idx.iter().enumerate() {
-            if let Some((a, psi)) = r.line(&Term::Line { m: 0, n: n as i32 + 1 }) {
+            if let Some((a, psi)) = r.line(&Term::Line {
+                m: 0,
+                n: n as i32 + 1,
+            }) {
                 set_pair(x, fixed, (ia, a), (ip, psi));
             }
         }

@@ -1,0 +1,201 @@
+// Profiled evaluation (variable projection) of the relaxed linear basis, see
+// src/gpu/profile.rs and src/model/basis.rs. Two entry points over the same columns:
+//  - `gram`: one workgroup per (sample group, candidate) accumulates the upper triangle of
+//    [Φ y]ᵀ[Φ y] over tiles of 32 samples (columns in workgroup memory), f32 partials per
+//    group summed by the host in f64;
+//  - `resid`: with the host's f64 solution (as f32), Σ (y − Φ c)² per group, Kahan, so the
+//    profiled J is not the cancellation-prone yᵀy − bᵀc in f32.
+// Phases are u32 fixed-point cycles (exact reduction): shaft revolutions from a 64-bit
+// increment plus the 96-bit drift term, carriers as integer multiples.
+
+struct Params {
+    n_samples: u32,
+    per_group: u32,
+    n_terms: u32,
+    n_cols: u32,
+    stride: u32,
+    n_entries: u32,
+    n_groups: u32,
+    pad: u32,
+};
+
+// per selected sample: (k, y as f32 bits)
+@group(0) @binding(0) var<storage, read> samples: array<vec2<u32>>;
+// per term: (kind, order as i32 bits, carrier multiplier m, slot | col << 16)
+@group(0) @binding(1) var<storage, read> terms: array<vec4<u32>>;
+@group(0) @binding(2) var<storage, read> cand: array<u32>;
+@group(0) @binding(3) var<storage, read_write> out: array<f32>;
+@group(0) @binding(4) var<uniform> prm: Params;
+@group(0) @binding(5) var<storage, read> coef: array<f32>;
+
+const TILE: u32 = 32u;
+const MAXC: u32 = 127u;
+const U2RAD: f32 = 1.4629180792671596e-9; // 2π / 2^32
+
+var<workgroup> cols: array<f32, 4096>; // TILE × (MAXC + 1)
+
+fn mulhi(a: u32, b: u32) -> u32 {
+    let a0 = a & 0xffffu;
+    let a1 = a >> 16u;
+    let b0 = b & 0xffffu;
+    let b1 = b >> 16u;
+    let p00 = a0 * b0;
+    let p01 = a0 * b1;
+    let p10 = a1 * b0;
+    let mid = (p00 >> 16u) + (p01 & 0xffffu) + (p10 & 0xffffu);
+    return a1 * b1 + (p01 >> 16u) + (p10 >> 16u) + (mid >> 16u);
+}
+fn phase64(hi: u32, lo: u32, k: u32) -> u32 {
+    return hi * k + mulhi(lo, k);
+}
+fn quad96(d2: u32, d1: u32, d0: u32, k: u32) -> u32 {
+    let k0 = k * k;
+    let k1 = mulhi(k, k);
+    return d2 * k0 + d1 * k1 + mulhi(d1, k0) + mulhi(d0, k1);
+}
+fn u2rad(u: u32) -> f32 {
+    return f32(bitcast<i32>(u)) * U2RAD;
+}
+
+// Writes the columns of sample k of candidate c: `put(col, value)` into `vals`.
+// Candidate words: 0,1 f_r increment; 2,3 √K_m increment; 4..6 drift; then 3 per pulse
+// slot (offset cycles of θ0 − φ, κ, pulse mean) from word 8; orders at word `order_base`.
+var<private> pv: array<f32, 128>;
+
+// Fills `pv` with the columns of sample k of candidate c.
+fn columns(c: u32, k: u32) {
+    let b = c * prm.stride;
+    let rot = phase64(cand[b], cand[b + 1u], k) + quad96(cand[b + 4u], cand[b + 5u], cand[b + 6u], k);
+    let sh = phase64(cand[b + 2u], cand[b + 3u], k);
+    for (var j = 0u; j < prm.n_terms; j = j + 1u) {
+        let t = terms[j];
+        let col = t.w >> 16u;
+        let slot = t.w & 0xffffu;
+        switch t.x {
+            case 0u: {
+                pv[col] = 1.0;
+            }
+            case 1u: {
+                let ph = t.y * rot + t.z * sh;
+                let a = u2rad(ph);
+                pv[col] = cos(a);
+                pv[col + 1u] = sin(a);
+            }
+            case 2u: {
+                let o = b + slot;
+                let ph = phase64(cand[o], cand[o + 1u], k) + quad96(cand[o + 2u], cand[o + 3u], cand[o + 4u], k);
+                let a = u2rad(ph);
+                pv[col] = cos(a);
+                pv[col + 1u] = sin(a);
+            }
+            case 3u, 4u: {
+                let o = b + 8u + 3u * slot;
+                let x = u2rad(rot - cand[o]);
+                let kb = bitcast<f32>(cand[o + 1u]);
+                let pulse = exp(kb * (cos(x) - 1.0)) - bitcast<f32>(cand[o + 2u]);
+                if (t.x == 4u) {
+                    pv[col] = pulse;
+                } else {
+                    let ph = t.y * rot + t.z * sh;
+                    let a = u2rad(ph);
+                    pv[col] = pulse * cos(a);
+                    pv[col + 1u] = pulse * sin(a);
+                }
+            }
+            default: {}
+        }
+    }
+}
+
+@compute @workgroup_size(64, 1, 1)
+fn gram(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid: vec3<u32>) {
+    let g = wid.x;
+    let c = wid.y;
+    let p1 = prm.n_cols + 1u; // augmented with y
+    let s0 = g * prm.per_group;
+    let s1 = min(s0 + prm.per_group, prm.n_samples);
+    let obase = (c * prm.n_groups + g) * prm.n_entries;
+    for (var e = lid.x; e < prm.n_entries; e = e + 64u) {
+        out[obase + e] = 0.0;
+    }
+    var s = s0;
+    loop {
+        if (s >= s1) {
+            break;
+        }
+        let nt = min(TILE, s1 - s);
+        if (lid.x < nt) {
+            let smp = samples[s + lid.x];
+            columns(c, smp.x);
+            for (var j = 0u; j < prm.n_cols; j = j + 1u) {
+                cols[lid.x * p1 + j] = pv[j];
+            }
+            cols[lid.x * p1 + prm.n_cols] = bitcast<f32>(smp.y);
+        }
+        workgroupBarrier();
+        // entry e ↔ (i, j), i ≤ j, row-major over the upper triangle of p1 × p1
+        for (var e = lid.x; e < prm.n_entries; e = e + 64u) {
+            // invert e = i p1 − i(i−1)/2 + (j − i)
+            var i = 0u;
+            var rem = e;
+            loop {
+                let row = p1 - i;
+                if (rem < row) {
+                    break;
+                }
+                rem = rem - row;
+                i = i + 1u;
+            }
+            let j = i + rem;
+            var acc = 0.0;
+            for (var q = 0u; q < nt; q = q + 1u) {
+                acc = acc + cols[q * p1 + i] * cols[q * p1 + j];
+            }
+            out[obase + e] = out[obase + e] + acc;
+        }
+        workgroupBarrier();
+        s = s + TILE;
+    }
+}
+
+var<workgroup> red: array<f32, 64>;
+
+@compute @workgroup_size(64, 1, 1)
+fn resid(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid: vec3<u32>) {
+    let g = wid.x;
+    let c = wid.y;
+    let s0 = g * prm.per_group;
+    let s1 = min(s0 + prm.per_group, prm.n_samples);
+    var sum = 0.0;
+    var comp = 0.0;
+    for (var s = s0 + lid.x; s < s1; s = s + 64u) {
+        let smp = samples[s];
+        columns(c, smp.x);
+        var m = 0.0;
+        for (var j = 0u; j < prm.n_cols; j = j + 1u) {
+            m = m + coef[c * prm.n_cols + j] * pv[j];
+        }
+        let d = bitcast<f32>(smp.y) - m;
+        // Kahan
+        let yk = d * d - comp;
+        let tk = sum + yk;
+        comp = (tk - sum) - yk;
+        sum = tk;
+    }
+    red[lid.x] = sum;
+    workgroupBarrier();
+    var w = 32u;
+    loop {
+        if (w == 0u) {
+            break;
+        }
+        if (lid.x < w) {
+            red[lid.x] = red[lid.x] + red[lid.x + w];
+        }
+        workgroupBarrier();
+        w = w / 2u;
+    }
+    if (lid.x == 0u) {
+        out[c * prm.n_groups + g] = red[0];
+    }
+}

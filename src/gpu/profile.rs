@@ -1,0 +1,431 @@
+//! Profiled evaluation on the GPU (`shaders/profile.wgsl`): the Gram matrix of the relaxed
+//! basis per candidate in f32 partials over sample groups (summed in f64 here), the solve in
+//! f64 on the host ([`crate::batch::profile::solve_psd`]), then the residual Σ (y − Φc)² on
+//! the GPU with the solved coefficients. J is stationary in c at the solution, so the f32
+//! Gram's error enters J only to second order: GPU and CPU profiled J agree to ~1e-6.
+
+use std::sync::atomic::Ordering;
+use std::sync::{Arc, Mutex};
+
+use wgpu::util::DeviceExt;
+
+use super::GpuBatch;
+use crate::batch::part::{f32w, inc64, quad96};
+use crate::batch::profile::{solve_psd, Profiled};
+use crate::batch::BatchError;
+use crate::model::basis::{Basis, Term};
+use crate::model::effects::pulse_mean;
+
+pub const PROFILE_WGSL: &str = include_str!("../../shaders/profile.wgsl");
+
+/// Columns the shader holds per sample (workgroup memory: 32 samples × 128 f32).
+pub const MAX_COLS: usize = 127;
+/// Samples per workgroup (one f32 partial of each Gram entry). Small on purpose: on
+/// lavapipe a workgroup that looped over 2048 samples with ~50+ columns silently skipped
+/// tiles (measured: the constant column's Gram entry short by 20–60 %), 256 is exact.
+const PER_GROUP: usize = 256;
+/// Bytes of Gram partials per sub-batch.
+const PARTIAL_BYTES: usize = 64 << 20;
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct Params {
+    n_samples: u32,
+    per_group: u32,
+    n_terms: u32,
+    n_cols: u32,
+    stride: u32,
+    n_entries: u32,
+    n_groups: u32,
+    pad: u32,
+}
+
+/// The term table and per-candidate packing of a basis.
+struct Packing {
+    terms: Vec<[u32; 4]>,
+    /// (term index, pulse slot) and (term index, word offset) of pulses and orders
+    pulses: Vec<usize>,
+    orders: Vec<(usize, usize)>,
+    stride: usize,
+}
+
+fn packing(basis: &Basis) -> Packing {
+    let mut terms = Vec::new();
+    let mut pulses = Vec::new();
+    let mut orders = Vec::new();
+    let n_pulse = basis
+        .terms
+        .iter()
+        .filter(|t| matches!(t, Term::PulseLine { .. } | Term::Pulse { .. }))
+        .count();
+    let order_base = 8 + 3 * n_pulse;
+    for (j, t) in basis.terms.iter().enumerate() {
+        let col = (basis.offset[j] as u32) << 16;
+        let z = basis.teeth as i64;
+        let row = match t {
+            Term::Const => [0, 0, 0, col],
+            Term::Line { m, n } => [1, (*m as i64 * z + *n as i64) as i32 as u32, *m, col],
+            Term::Order { .. } => {
+                let off = order_base + 5 * orders.len();
+                orders.push((j, off));
+                [2, 0, 0, col | off as u32]
+            }
+            Term::PulseLine { m, .. } => {
+                pulses.push(j);
+                [
+                    3,
+                    (*m as i64 * z) as u32,
+                    *m,
+                    col | (pulses.len() - 1) as u32,
+                ]
+            }
+            Term::Pulse { .. } => {
+                pulses.push(j);
+                [4, 0, 0, col | (pulses.len() - 1) as u32]
+            }
+        };
+        terms.push(row);
+    }
+    Packing {
+        terms,
+        pulses,
+        orders,
+        stride: order_base
+            + 5 * basis
+                .terms
+                .iter()
+                .filter(|t| matches!(t, Term::Order { .. }))
+                .count(),
+    }
+}
+
+fn pack(basis: &Basis, pk: &Packing, x: &[f64], fs: f64, out: &mut [u32]) {
+    let f_r = x[basis.i_fr];
+    let s = basis.i_s.map(|i| x[i]).unwrap_or(0.0);
+    let drift = basis.i_drift.map(|i| x[i]).unwrap_or(0.0);
+    let phi = basis.i_phi.map(|i| x[i]).unwrap_or(0.0);
+    let (h, l) = inc64(f_r / fs);
+    out[0] = h;
+    out[1] = l;
+    let (h, l) = inc64(s / fs);
+    out[2] = h;
+    out[3] = l;
+    // drift·t²/2 revolutions = D k², D = drift / (2 fs²)
+    let (d2, d1, d0) = quad96(drift / (2.0 * fs * fs));
+    out[4] = d2;
+    out[5] = d1;
+    out[6] = d0;
+    for (slot, &j) in pk.pulses.iter().enumerate() {
+        let (it, ik) = match basis.terms[j] {
+            Term::PulseLine {
+                i_theta, i_kappa, ..
+            }
+            | Term::Pulse { i_theta, i_kappa } => (i_theta, i_kappa),
+            _ => unreachable!(),
+        };
+        let kb = x[ik];
+        let cyc = ((x[it] - phi) / std::f64::consts::TAU).rem_euclid(1.0);
+        let o = 8 + 3 * slot;
+        out[o] = (cyc * 4294967296.0) as u64 as u32;
+        out[o + 1] = f32w(kb);
+        out[o + 2] = f32w(pulse_mean(kb).0);
+    }
+    for &(j, off) in &pk.orders {
+        let Term::Order { c } = basis.terms[j] else {
+            unreachable!()
+        };
+        let (h, l) = inc64(c * f_r / fs);
+        let (d2, d1, d0) = quad96(c * drift / (2.0 * fs * fs));
+        out[off..off + 5].copy_from_slice(&[h, l, d2, d1, d0]);
+    }
+}
+
+impl GpuBatch {
+    fn profile_pipeline(&mut self, entry: &str) -> Result<wgpu::ComputePipeline, BatchError> {
+        let key = format!("profile.wgsl:{entry}");
+        if let Some(p) = self.pipelines.get(&key) {
+            return Ok(p.clone());
+        }
+        let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let module = self
+            .device
+            .create_shader_module(wgpu::ShaderModuleDescriptor {
+                label: Some("profile.wgsl"),
+                source: wgpu::ShaderSource::Wgsl(PROFILE_WGSL.into()),
+            });
+        let pipe = self
+            .device
+            .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                label: Some("profile"),
+                layout: None,
+                module: &module,
+                entry_point: Some(entry),
+                compilation_options: Default::default(),
+                cache: None,
+            });
+        if let Some(e) = pollster::block_on(scope.pop()) {
+            return Err(BatchError::Gpu(format!("profile shader: {e}")));
+        }
+        self.pipelines.insert(key, pipe.clone());
+        Ok(pipe)
+    }
+
+    fn read_back(&self, buf: &wgpu::Buffer, size: u64) -> Result<Vec<f32>, BatchError> {
+        let staging = self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("profile staging"),
+            size,
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let mut enc = self
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
+        enc.copy_buffer_to_buffer(buf, 0, &staging, 0, size);
+        self.queue.submit([enc.finish()]);
+        let slot = Arc::new(Mutex::new(None));
+        let s2 = slot.clone();
+        staging
+            .slice(..)
+            .map_async(wgpu::MapMode::Read, move |r| *s2.lock().unwrap() = Some(r));
+        self.device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .map_err(|e| BatchError::Gpu(format!("poll: {e}")))?;
+        match slot.lock().unwrap().take() {
+            Some(Ok(())) => {}
+            other => return Err(BatchError::Gpu(format!("readback failed: {other:?}"))),
+        }
+        let v = {
+            let view = staging
+                .slice(..)
+                .get_mapped_range()
+                .map_err(|e| BatchError::Gpu(format!("mapped range: {e:?}")))?;
+            bytemuck::cast_slice::<u8, f32>(&view).to_vec()
+        };
+        staging.unmap();
+        if self.lost.load(Ordering::SeqCst) {
+            return Err(BatchError::Gpu("device lost".into()));
+        }
+        if let Some(e) = self.uncaptured.lock().unwrap().take() {
+            return Err(BatchError::Gpu(e));
+        }
+        Ok(v)
+    }
+
+    /// Profiled J (and coefficients) of C candidates (row-major C × `n_params`) over the
+    /// samples `ks` of `y` (as [`crate::batch::profile::profile_cpu_at`]).
+    pub fn profile(
+        &mut self,
+        basis: &Basis,
+        candidates: &[f64],
+        n_params: usize,
+        y: &[f64],
+        fs: f64,
+        ks: &[usize],
+    ) -> Result<Vec<Profiled>, BatchError> {
+        let p = basis.n_cols;
+        if p > MAX_COLS {
+            return Err(BatchError::Unsupported(format!(
+                "profiled evaluation of {p} basis columns on the GPU (at most {MAX_COLS})"
+            )));
+        }
+        if ks.iter().any(|&k| k >= u32::MAX as usize) || ks.is_empty() {
+            return Err(BatchError::Input(
+                "sample index beyond 2^32 − 1 or no sample".into(),
+            ));
+        }
+        let pk = packing(basis);
+        let gram_pipe = self.profile_pipeline("gram")?;
+        let resid_pipe = self.profile_pipeline("resid")?;
+        let dev = self.device.clone();
+        let scope = dev.push_error_scope(wgpu::ErrorFilter::Validation);
+        let samples: Vec<[u32; 2]> = ks.iter().map(|&k| [k as u32, f32w(y[k])]).collect();
+        let sbuf = dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("profile samples"),
+            contents: bytemuck::cast_slice(&samples),
+            usage: wgpu::BufferUsages::STORAGE,
+        });
+        let tbuf = dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("profile terms"),
+            contents: bytemuck::cast_slice(&pk.terms),
+            usage: wgpu::BufferUsages::STORAGE,
+        });
+        let n = ks.len();
+        let groups = n.div_ceil(PER_GROUP);
+        let p1 = p + 1;
+        let entries = p1 * (p1 + 1) / 2;
+        let c_all = candidates.len() / n_params;
+        let sub = (PARTIAL_BYTES / (groups * entries * 4)).clamp(1, 65535);
+        let mut out = Vec::with_capacity(c_all);
+        let mut c0 = 0;
+        while c0 < c_all {
+            let nc = (c_all - c0).min(sub);
+            let mut words = vec![0u32; nc * pk.stride];
+            for (i, w) in words.chunks_exact_mut(pk.stride).enumerate() {
+                let x = &candidates[(c0 + i) * n_params..(c0 + i + 1) * n_params];
+                pack(basis, &pk, x, fs, w);
+            }
+            let cbuf = dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some("profile candidates"),
+                contents: bytemuck::cast_slice(&words),
+                usage: wgpu::BufferUsages::STORAGE,
+            });
+            let prm = Params {
+                n_samples: n as u32,
+                per_group: PER_GROUP as u32,
+                n_terms: basis.terms.len() as u32,
+                n_cols: p as u32,
+                stride: pk.stride as u32,
+                n_entries: entries as u32,
+                n_groups: groups as u32,
+                pad: 0,
+            };
+            let ubuf = dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some("profile params"),
+                contents: bytemuck::bytes_of(&prm),
+                usage: wgpu::BufferUsages::UNIFORM,
+            });
+            let gsize = (nc * groups * entries * 4) as u64;
+            let gbuf = dev.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("gram partials"),
+                size: gsize,
+                usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
+                mapped_at_creation: false,
+            });
+            let bg = dev.create_bind_group(&wgpu::BindGroupDescriptor {
+                label: Some("profile gram"),
+                layout: &gram_pipe.get_bind_group_layout(0),
+                entries: &[
+                    wgpu::BindGroupEntry {
+                        binding: 0,
+                        resource: sbuf.as_entire_binding(),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: 1,
+                        resource: tbuf.as_entire_binding(),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: 2,
+                        resource: cbuf.as_entire_binding(),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: 3,
+                        resource: gbuf.as_entire_binding(),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: 4,
+                        resource: ubuf.as_entire_binding(),
+                    },
+                ],
+            });
+            let mut enc =
+                dev.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
+            {
+                let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                    label: None,
+                    timestamp_writes: None,
+                });
+                pass.set_pipeline(&gram_pipe);
+                pass.set_bind_group(0, &bg, &[]);
+                pass.dispatch_workgroups(groups as u32, nc as u32, 1);
+            }
+            self.queue.submit([enc.finish()]);
+            let part = self.read_back(&gbuf, gsize)?;
+            // f64 sums over groups, the solve on the host
+            let mut coefs = Vec::with_capacity(nc * p);
+            let mut sols = Vec::with_capacity(nc);
+            for c in 0..nc {
+                let mut tri = vec![0.0f64; entries];
+                for g in 0..groups {
+                    let o = (c * groups + g) * entries;
+                    for (t, &v) in tri.iter_mut().zip(&part[o..o + entries]) {
+                        *t += v as f64;
+                    }
+                }
+                let mut gm = vec![0.0; p * p];
+                let mut b = vec![0.0; p];
+                let mut e = 0;
+                for i in 0..p1 {
+                    for j in i..p1 {
+                        if j < p {
+                            gm[i * p + j] = tri[e];
+                            gm[j * p + i] = tri[e];
+                        } else if i < p {
+                            b[i] = tri[e];
+                        }
+                        e += 1;
+                    }
+                }
+                let coef = solve_psd(&gm, &b, p);
+                coefs.extend(coef.iter().map(|&v| v as f32));
+                sols.push(coef);
+            }
+            let kbuf = dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some("profile coefficients"),
+                contents: bytemuck::cast_slice(&coefs),
+                usage: wgpu::BufferUsages::STORAGE,
+            });
+            let rsize = (nc * groups * 4) as u64;
+            let rbuf = dev.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("residual partials"),
+                size: rsize,
+                usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
+                mapped_at_creation: false,
+            });
+            let bg = dev.create_bind_group(&wgpu::BindGroupDescriptor {
+                label: Some("profile resid"),
+                layout: &resid_pipe.get_bind_group_layout(0),
+                entries: &[
+                    wgpu::BindGroupEntry {
+                        binding: 0,
+                        resource: sbuf.as_entire_binding(),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: 1,
+                        resource: tbuf.as_entire_binding(),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: 2,
+                        resource: cbuf.as_entire_binding(),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: 3,
+                        resource: rbuf.as_entire_binding(),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: 4,
+                        resource: ubuf.as_entire_binding(),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: 5,
+                        resource: kbuf.as_entire_binding(),
+                    },
+                ],
+            });
+            let mut enc =
+                dev.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
+            {
+                let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                    label: None,
+                    timestamp_writes: None,
+                });
+                pass.set_pipeline(&resid_pipe);
+                pass.set_bind_group(0, &bg, &[]);
+                pass.dispatch_workgroups(groups as u32, nc as u32, 1);
+            }
+            self.queue.submit([enc.finish()]);
+            let r = self.read_back(&rbuf, rsize)?;
+            for (c, coef) in sols.into_iter().enumerate() {
+                let j: f64 = r[c * groups..(c + 1) * groups]
+                    .iter()
+                    .map(|&v| v as f64)
+                    .sum();
+                out.push(Profiled { j, coef });
+            }
+            c0 += nc;
+        }
+        if let Some(e) = pollster::block_on(scope.pop()) {
+            return Err(BatchError::Gpu(e.to_string()));
+        }
+        Ok(out)
+    }
+}

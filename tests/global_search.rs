@@ -1,0 +1,439 @@
+//! Global identification (issue 9): fits find the global basin from nameplate values.
+//! Random truths over wide ranges, hints off by up to ±10 %, the failures the issue listed
+//! (hint 4 % and 10 % off, a wrong tachometer, breakage seeds, κ_b = 15 on another rig), and
+//! profiled evaluation checked against a direct least-squares solve.
+
+use std::collections::BTreeMap;
+use std::f64::consts::PI;
+
+use rand::{Rng, SeedableRng};
+
+use pulsefit::batch::profile::{profile_one, solve_psd};
+use pulsefit::fit::driver::{fit_samples, FitOptions, FitOutcome};
+use pulsefit::model::basis::Basis;
+use pulsefit::model::{wrap_angle, Model, ModelConfig};
+use pulsefit::synth::{preset_model, synthesize, Preset};
+
+/// A drawn truth: the generating model, its internal parameters, the record.
+struct Truth {
+    model: Model,
+    x: Vec<f64>,
+    y: Vec<f64>,
+    fs: f64,
+    effects: Vec<&'static str>,
+    cfg: ModelConfig,
+    label: String,
+}
+
+/// Draw a random truth (issue 9 ranges): z 7–23, f_r 5–60 Hz, fs 5–50 kHz, κ_b 1.5–60,
+/// θ_b anywhere, k_m 1e-4–0.1 Hz², AM depth 0–0.5, β 0–0.8 rad; mesh orders kept below
+/// Nyquist; noise at 2–10 % of the signal rms.
+fn draw(seed: u64, secs: f64) -> Truth {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+    let teeth: u32 = rng.gen_range(7..=23);
+    let f_r: f64 = rng.gen_range(5.0..60.0);
+    let fs: f64 = rng.gen_range(5000.0..50000.0);
+    let broken = rng.gen_bool(0.5);
+    // orders whose lines (and the pulse's sidebands, ±3 f_r) stay below 0.45 fs
+    let m = (((0.45 * fs) / (teeth as f64 * f_r + 3.0 * f_r + 0.4)).floor() as usize).clamp(1, 6);
+    let cfg = ModelConfig {
+        teeth,
+        m,
+        nl: 6,
+        m_high: m.max(10),
+    };
+    let mut effects = vec!["rotation", "mesh", "mesh_am", "mesh_fm"];
+    if broken {
+        effects.extend(["breakage_shift", "breakage_pulse"]);
+    }
+    let model = Model::new(&effects, cfg.clone()).unwrap();
+    let mut v = BTreeMap::new();
+    v.insert("c0".to_string(), rng.gen_range(1e5..1e6));
+    v.insert("f_r".to_string(), f_r);
+    v.insert("phi".to_string(), rng.gen_range(-PI..PI));
+    for n in 1..=cfg.nl {
+        v.insert(format!("a_l{n}"), rng.gen_range(300.0..3000.0) / n as f64);
+        v.insert(format!("psi{n}"), rng.gen_range(-PI..PI));
+    }
+    let depth: f64 = rng.gen_range(0.0..0.5);
+    let beta: f64 = rng.gen_range(0.0..0.8);
+    for k in 1..=m {
+        let a = rng.gen_range(5000.0..20000.0) / k as f64;
+        v.insert(format!("a_h{k}"), a);
+        v.insert(format!("zeta{k}"), rng.gen_range(-PI..PI));
+        v.insert(format!("am{k}"), depth * a * rng.gen_range(0.5..1.0));
+        v.insert(format!("beta{k}"), beta * rng.gen_range(0.5..1.0));
+    }
+    if broken {
+        let k_m = 10f64.powf(rng.gen_range(-4.0..-1.0));
+        v.insert("k_m".into(), k_m);
+        v.insert("theta_b".into(), rng.gen_range(-PI..PI));
+        v.insert(
+            "kappa_b".into(),
+            10f64.powf(rng.gen_range(1.5f64.log10()..60f64.log10())),
+        );
+        for k in 1..=m {
+            let a = v[&format!("a_h{k}")];
+            v.insert(format!("k_km{k}"), rng.gen_range(0.05..0.2) * a / k_m);
+        }
+    }
+    let mut x = model.defaults();
+    let unknown = model.params.set_from_public(&mut x, &v);
+    assert!(unknown.is_empty(), "{unknown:?}");
+    // noise relative to the signal rms
+    let clean = synthesize(&model, &x, fs, (secs * fs) as usize, 0.0, 0);
+    let mean = clean.iter().sum::<f64>() / clean.len() as f64;
+    let rms = (clean.iter().map(|c| (c - mean).powi(2)).sum::<f64>() / clean.len() as f64).sqrt();
+    let sigma = rms * rng.gen_range(0.02..0.10);
+    let y = synthesize(&model, &x, fs, clean.len(), sigma, seed ^ 0xabcdef);
+    Truth {
+        label: format!(
+            "seed {seed}: z {teeth}, f_r {f_r:.3} Hz, fs {fs:.0} Hz, M {m}, {}, σ {sigma:.0} Pa",
+            if broken { "broken" } else { "healthy" }
+        ),
+        model,
+        x,
+        y,
+        fs,
+        effects,
+        cfg,
+    }
+}
+
+fn fit(t: &Truth, hint: f64, tach: bool) -> (Model, FitOutcome) {
+    let mut fm = Model::new(&t.effects, t.cfg.clone()).unwrap();
+    let opts = FitOptions {
+        f_r_hint: hint,
+        tach,
+        ..Default::default()
+    };
+    let out = fit_samples(&mut fm, &t.y, t.fs, &opts);
+    (fm, out)
+}
+
+/// J at the truth (its own noise).
+fn j_truth(t: &Truth) -> f64 {
+    let clean = synthesize(&t.model, &t.x, t.fs, t.y.len(), 0.0, 0);
+    clean.iter().zip(&t.y).map(|(c, y)| (c - y).powi(2)).sum()
+}
+
+/// The fit reaches the truth's J (within LM's tolerance) and every free parameter is
+/// within `nsig` standard errors of the canonical truth. Returns a failure description.
+fn check(t: &Truth, fm: &Model, out: &FitOutcome, nsig: f64) -> Result<(), String> {
+    let jt = j_truth(t);
+    let r = &out.result;
+    if r.j > jt * (1.0 + 1e-6) {
+        return Err(format!(
+            "{}: J {:.6e} above J(truth) {:.6e} ({:.3}x), f_r {:.6} (truth {:.6})",
+            t.label,
+            r.j,
+            jt,
+            r.j / jt,
+            r.params["f_r"],
+            t.x[t.model.i_fr]
+        ));
+    }
+    if !r.converged {
+        return Err(format!("{}: not converged: {:?}", t.label, r.warnings));
+    }
+    let mut xt = t.x.clone();
+    t.model.canonicalize(&mut xt);
+    for (i, spec) in fm.params.specs.iter().enumerate() {
+        if spec.fixed {
+            continue;
+        }
+        let truth_i = t.model.params.index(&spec.name).unwrap();
+        let (tv, fv) = (xt[truth_i], out.x[i]);
+        // the internal value (√K_m for k_m) and its standard error
+        let se = if spec.name == "k_m" {
+            r.stderr[&spec.name] / (2.0 * fv.abs()).max(1e-12)
+        } else {
+            r.stderr[&spec.name]
+        };
+        let d = if spec.wrap {
+            wrap_angle(fv - tv)
+        } else {
+            fv - tv
+        };
+        if !(d.abs() <= nsig * se) && r.at_bound.iter().all(|b| b != &spec.name) {
+            return Err(format!(
+                "{}: {} = {fv:.6e} vs truth {tv:.6e}: {:.1} standard errors ({se:.3e})",
+                t.label,
+                spec.name,
+                d.abs() / se
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Random truths fitted from hints off by up to ±10 %: J ≤ J(truth) and every parameter
+/// within 4 standard errors. `PULSEFIT_RANDOM_TRUTHS` sets the count (default 40, 2-s
+/// records); the 500-record run is `random_truths_long`.
+fn random_truths(count: usize, secs: f64, seed0: u64) -> (usize, Vec<String>) {
+    let mut failures = Vec::new();
+    for i in 0..count {
+        let seed = seed0 + i as u64;
+        let t = draw(seed, secs);
+        let mut rng = rand::rngs::StdRng::seed_from_u64(seed ^ 0x5eed);
+        let hint = t.x[t.model.i_fr] * (1.0 + rng.gen_range(-0.1..0.1));
+        let (fm, out) = fit(&t, hint, false);
+        if let Err(e) = check(&t, &fm, &out, 4.0) {
+            eprintln!("FAIL {e}");
+            failures.push(e);
+        } else {
+            eprintln!(
+                "ok   {}: rel error {:.4} %, {:.1} s",
+                t.label,
+                100.0 * out.result.rel_error,
+                out.result.seconds
+            );
+        }
+    }
+    (count, failures)
+}
+
+#[test]
+fn random_truths_from_hints_10_percent_off() {
+    let count = std::env::var("PULSEFIT_RANDOM_TRUTHS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(40);
+    let (n, failures) = random_truths(count, 2.0, 1000);
+    let pass = (n - failures.len()) as f64 / n as f64;
+    assert!(
+        pass >= 0.99,
+        "{} of {n} random truths failed:\n{}",
+        failures.len(),
+        failures.join("\n")
+    );
+}
+
+/// The long run (BENCHMARKS.md): `cargo test --release --test global_search -- --ignored`.
+#[test]
+#[ignore]
+fn random_truths_long() {
+    let (n, failures) = random_truths(500, 2.0, 100_000);
+    let pass = (n - failures.len()) as f64 / n as f64;
+    eprintln!(
+        "{} of {n} passed ({:.1} %)",
+        n - failures.len(),
+        100.0 * pass
+    );
+    assert!(pass >= 0.99, "{}", failures.join("\n"));
+}
+
+fn preset(p: Preset, f_r: f64, cfg: ModelConfig, fs: f64, secs: f64, seed: u64) -> Truth {
+    let (model, x) = preset_model(p, f_r, cfg.clone()).unwrap();
+    let y = synthesize(&model, &x, fs, (secs * fs) as usize, 1000.0, seed);
+    Truth {
+        label: format!("{} seed {seed}", p.name()),
+        model,
+        x,
+        y,
+        fs,
+        effects: p.effects(),
+        cfg,
+    }
+}
+
+#[test]
+fn hint_4_and_10_percent_off() {
+    let t = preset(
+        Preset::Healthy,
+        17.5,
+        ModelConfig::default(),
+        20480.0,
+        2.0,
+        7,
+    );
+    for off in [-0.04, 0.04, -0.10, 0.10] {
+        let (fm, out) = fit(&t, 17.5 * (1.0 + off), false);
+        check(&t, &fm, &out, 4.0).unwrap_or_else(|e| panic!("hint {off:+}: {e}"));
+        assert!(
+            (out.result.params["f_r"] - 17.5).abs() < 1e-3,
+            "hint {off:+}: f_r {}",
+            out.result.params["f_r"]
+        );
+    }
+}
+
+#[test]
+fn wrong_tachometer_is_overruled_with_a_warning() {
+    let t = preset(
+        Preset::Healthy,
+        17.5,
+        ModelConfig::default(),
+        20480.0,
+        2.0,
+        8,
+    );
+    // a tachometer reading 6 % high (a noisy pulse train counted extra edges)
+    let (fm, out) = fit(&t, 17.5 * 1.06, true);
+    check(&t, &fm, &out, 4.0).unwrap();
+    assert!(
+        out.result
+            .warnings
+            .iter()
+            .any(|w| w.contains("tachometer overruled")),
+        "{:?}",
+        out.result.warnings
+    );
+    // a right tachometer is not overruled
+    let (_, ok) = fit(&t, 17.5 * 1.0003, true);
+    assert!(
+        !ok.result.warnings.iter().any(|w| w.contains("overruled")),
+        "{:?}",
+        ok.result.warnings
+    );
+}
+
+#[test]
+fn breakage_seeds_find_the_pulse() {
+    // the issue's breakage seeds landed at κ_b on its bound, θ_b ≈ −0.34, k_km1 < 0
+    for seed in 0..6u64 {
+        let t = preset(
+            Preset::Breakage,
+            17.5,
+            ModelConfig::default(),
+            20480.0,
+            2.0,
+            100 + seed,
+        );
+        let (fm, out) = fit(&t, 17.5 * 1.02, false);
+        check(&t, &fm, &out, 4.0).unwrap();
+        assert!(out.result.at_bound.is_empty(), "{:?}", out.result.at_bound);
+    }
+}
+
+#[test]
+fn narrow_pulse_on_another_rig() {
+    // 11 teeth, 1200 r/min, 20 kHz, κ_b = 15
+    let cfg = ModelConfig {
+        teeth: 11,
+        ..Default::default()
+    };
+    let (model, mut x) = preset_model(Preset::Breakage, 20.0, cfg.clone()).unwrap();
+    x[model.params.idx("kappa_b")] = 15.0;
+    x[model.params.idx("theta_b")] = -2.3;
+    let y = synthesize(&model, &x, 20000.0, 40000, 1000.0, 5);
+    let t = Truth {
+        label: "11 teeth, κ_b 15".into(),
+        model,
+        x,
+        y,
+        fs: 20000.0,
+        effects: Preset::Breakage.effects(),
+        cfg,
+    };
+    let (fm, out) = fit(&t, 20.0 * 0.97, false);
+    check(&t, &fm, &out, 4.0).unwrap();
+    let kb = out.result.params["kappa_b"];
+    assert!((kb - 15.0).abs() < 3.0, "κ_b = {kb}");
+    assert!(out.result.stderr.values().all(|s| s.is_finite()));
+}
+
+#[test]
+fn profiled_j_equals_direct_least_squares() {
+    // the profile's J against a dense QR solve of the same basis (f64), breakage model
+    let t = preset(
+        Preset::Breakage,
+        17.5,
+        ModelConfig::default(),
+        20480.0,
+        0.3,
+        9,
+    );
+    let basis = Basis::new(&t.model, t.fs, 18.0);
+    let n = t.y.len();
+    let p = basis.n_cols;
+    let mut cols = vec![0.0; n * p];
+    basis.columns(&t.x, t.fs, 0, n, &mut cols);
+    let a = nalgebra::DMatrix::from_row_slice(n, p, &cols);
+    let b = nalgebra::DVector::from_column_slice(&t.y);
+    let sol = a.clone().svd(true, true).solve(&b, 1e-12).unwrap();
+    let j_direct = (&a * &sol - &b).norm_squared();
+    let pr = profile_one(&basis, &t.x, &t.y, t.fs, 0);
+    let rel = (pr.j - j_direct).abs() / j_direct;
+    assert!(
+        rel < 1e-8,
+        "profiled J {} vs direct {j_direct}: {rel:e}",
+        pr.j
+    );
+    // and the profile at the truth is at most J(truth): the relaxed basis spans the model
+    let jt = j_truth(&t);
+    assert!(pr.j <= jt * (1.0 + 1e-9), "{} > {jt}", pr.j);
+    // a collinear pair of columns is solved (pivot dropped), not a blow-up
+    let g = vec![1.0, 1.0, 1.0, 1.0];
+    let c = solve_psd(&g, &[2.0, 2.0], 2);
+    assert!((c[0] + c[1] - 2.0).abs() < 1e-12, "{c:?}");
+}
+
+/// GPU (WGSL) and CPU profiled J within 1e-5 relative, candidates near and far from the
+/// truth, on the full breakage model with drift and an additive pulse, over a sample
+/// subset and over a contiguous 3-s stretch. Without an adapter this skips, unless
+/// PULSEFIT_REQUIRE_GPU=1 (CI, lavapipe): then it fails.
+#[test]
+fn gpu_profile_matches_cpu() {
+    use pulsefit::batch::profile::{profile_cpu_at, subset};
+    let Some(mut g) = pulsefit::batch::testkit::test_gpu() else {
+        return;
+    };
+    let effects = [
+        "rotation",
+        "mesh",
+        "mesh_am",
+        "mesh_fm",
+        "breakage_shift",
+        "breakage_pulse",
+        "speed_drift",
+        "rev_pulse",
+    ];
+    let cfg = ModelConfig::default();
+    let model = Model::new(&effects, cfg.clone()).unwrap();
+    let (pm, px) = preset_model(Preset::Breakage, 17.5, cfg).unwrap();
+    let mut x = model.defaults();
+    model
+        .params
+        .set_from_public(&mut x, &pm.params.to_public_map(&px));
+    x[model.params.idx("drift")] = 0.004;
+    x[model.params.idx("a_rp")] = 3000.0;
+    x[model.params.idx("theta_rp")] = -0.4;
+    x[model.params.idx("kappa_rp")] = 30.0;
+    let fs = 20480.0;
+    let y = synthesize(&model, &x, fs, (3.0 * fs) as usize, 1000.0, 3);
+    let mean = y.iter().sum::<f64>() / y.len() as f64;
+    let yc: Vec<f64> = y.iter().map(|v| v - mean).collect();
+    let basis = Basis::new(&model, fs, 18.0);
+    let np = model.n_params();
+    let mut rng = rand::rngs::StdRng::seed_from_u64(4);
+    let mut cands = Vec::new();
+    for i in 0..12 {
+        let mut c = x.clone();
+        let far = i % 3 == 2;
+        c[model.i_fr] *= 1.0 + rng.gen_range(-1.0..1.0) * if far { 0.05 } else { 1e-5 };
+        c[model.params.idx("theta_b")] += rng.gen_range(-0.5..0.5);
+        c[model.params.idx("kappa_b")] *= rng.gen_range(0.5..2.0);
+        c[model.params.idx("k_m")] *= rng.gen_range(0.9..1.1);
+        cands.extend(c);
+    }
+    for ks in [
+        subset(
+            yc.len(),
+            4096,
+            (fs / (2.2 * basis.max_freq(18.0, 0.3))) as usize,
+        ),
+        (0..yc.len()).collect::<Vec<_>>(),
+    ] {
+        let c = profile_cpu_at(&basis, &cands, np, &yc, fs, &ks);
+        let gv = g.profile(&basis, &cands, np, &yc, fs, &ks).unwrap();
+        for (i, (a, b)) in c.iter().zip(&gv).enumerate() {
+            let rel = (a.j - b.j).abs() / a.j;
+            eprintln!(
+                "candidate {i}: J cpu {:.9e} gpu {:.9e} rel {rel:.2e}",
+                a.j, b.j
+            );
+            assert!(rel < 1e-5, "candidate {i} ({} samples): {rel:e}", ks.len());
+        }
+    }
+}
