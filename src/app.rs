@@ -4,12 +4,47 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use anyhow::{anyhow, bail, Context, Result};
+use anyhow::{anyhow, bail, Result};
 
 use crate::fit::driver::{fit_samples, FitOptions, FitOutcome, FitResult};
 use crate::model::{Model, ModelConfig};
-use crate::records::{self, LoadOptions, Record, Sidecar, Truth, Unit};
+use crate::records::{self, LoadOptions, Record, RecordError, Sidecar, Truth, Unit};
 use crate::synth::{self, Preset};
+
+/// A refusal of what the user gave (a value, a file, a combination of flags): the CLI exits
+/// with 2 and prints the message; any other error is an internal failure (exit 1).
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct InputError(pub String);
+
+/// An `InputError` as an `anyhow::Error`.
+pub fn bad_input(msg: impl Into<String>) -> anyhow::Error {
+    InputError(msg.into()).into()
+}
+
+/// Whether an error is a refusal of the input (exit 2) rather than an internal failure:
+/// an `InputError` or a `RecordError` anywhere in its chain, except a failed write.
+pub fn is_input_error(e: &anyhow::Error) -> bool {
+    e.chain().any(|c| {
+        c.is::<InputError>()
+            || c.downcast_ref::<RecordError>().is_some_and(|r| {
+                !matches!(r, RecordError::Io { op, .. } if *op != "read" && *op != "read sidecar")
+            })
+    })
+}
+
+/// Highest order accepted for `--nl`, `--m` and `--m-high` (each order adds parameters).
+pub const MAX_ORDER: usize = 64;
+/// A fit needs at least this many samples per free parameter.
+pub const MIN_SAMPLES_PER_PARAM: usize = 4;
+/// A record must cover at least this many shaft revolutions at the nominal speed.
+pub const MIN_REVOLUTIONS: f64 = 2.0;
+/// Most grid cells (`--vary` counts multiplied).
+pub const MAX_GRID_CELLS: usize = 10_000_000;
+/// Most points of a sensitivity profile.
+pub const MAX_PROFILE_POINTS: usize = 1001;
+/// Most grid axes.
+pub const MAX_GRID_AXES: usize = 8;
 
 /// Model orders chosen on the command line.
 #[derive(Debug, Clone, Copy)]
@@ -29,14 +64,128 @@ impl Default for Orders {
     }
 }
 
+/// The orders a record can carry: each of `--nl`, `--m`, `--m-high` in 1..=`MAX_ORDER`
+/// (refused otherwise); then, with the nominal speed f_r and the tooth count z known,
+/// rotation harmonics n f_r and mesh orders m z f_r (with their first sidebands, + f_r) at or
+/// above Nyquist (f_s/2) are dropped with a warning. A shaft line or mesh fundamental at or
+/// above Nyquist is refused: the record cannot show it.
+pub fn effective_orders(rec: &Record, o: Orders) -> Result<(Orders, Vec<String>)> {
+    let name = rec.path.display();
+    for (flag, v) in [("--nl", o.nl), ("--m", o.m), ("--m-high", o.m_high)] {
+        if v == 0 || v > MAX_ORDER {
+            return Err(bad_input(format!(
+                "{flag} {v}: orders must be 1 to {MAX_ORDER}"
+            )));
+        }
+    }
+    let mut warnings = Vec::new();
+    let Ok((f_r, _)) = speed_hint(rec) else {
+        return Ok((o, warnings));
+    };
+    let nyq = rec.fs / 2.0;
+    if !(f_r.is_finite() && f_r > 0.0) || f_r >= nyq {
+        return Err(bad_input(format!(
+            "{name}: shaft frequency f_r = {f_r} Hz is not below Nyquist (f_s/2 = {nyq} Hz)"
+        )));
+    }
+    let below = |step: f64, margin: f64| (((nyq - margin) / step).ceil() as usize).saturating_sub(1);
+    let mut out = o;
+    let nl_max = below(f_r, 0.0).max(1);
+    if o.nl > nl_max {
+        warnings.push(format!(
+            "{name}: rotation harmonics above Nyquist ({nyq} Hz) dropped: NL {} -> {nl_max}",
+            o.nl
+        ));
+        out.nl = nl_max;
+    }
+    if let Some(z) = rec.teeth {
+        let f_z = z as f64 * f_r;
+        if f_z + f_r >= nyq {
+            return Err(bad_input(format!(
+                "{name}: mesh line z f_r = {z} x {f_r:.4} Hz = {f_z:.2} Hz (and its sideband at +f_r) is not below Nyquist (f_s/2 = {nyq} Hz): check --fs, --rpm and --teeth"
+            )));
+        }
+        let m_max = below(f_z, f_r).max(1);
+        if o.m > m_max {
+            warnings.push(format!(
+                "{name}: mesh orders above Nyquist ({nyq} Hz) dropped: M {} -> {m_max}",
+                o.m
+            ));
+            out.m = m_max;
+        }
+        // mesh_high is reported only when that effect is in the model: no warning here
+        out.m_high = o.m_high.min(m_max);
+    }
+    Ok((out, warnings))
+}
+
+/// The checks every command makes on a loaded record before any work: not constant, long
+/// enough for a few revolutions at the nominal speed, orders within Nyquist (see
+/// [`effective_orders`]; its warnings are added to `rec.warnings`). Returns the orders used.
+pub fn check_record(rec: &mut Record, o: Orders) -> Result<Orders> {
+    let (eff, w) = validate_record(rec, o)?;
+    for w in w {
+        if !rec.warnings.contains(&w) {
+            rec.warnings.push(w);
+        }
+    }
+    Ok(eff)
+}
+
+/// [`check_record`] without touching the record: the orders and the warnings.
+pub fn validate_record(rec: &Record, o: Orders) -> Result<(Orders, Vec<String>)> {
+    let name = rec.path.display().to_string();
+    let (lo, hi) = rec
+        .samples
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
+    if lo == hi {
+        return Err(bad_input(format!(
+            "{name}: all {} samples equal {lo} {}: a constant record has nothing to fit",
+            rec.samples.len(),
+            rec.unit.label()
+        )));
+    }
+    if let Ok((f_r, _)) = speed_hint(rec) {
+        let revs = rec.samples.len() as f64 / rec.fs * f_r;
+        if revs < MIN_REVOLUTIONS {
+            return Err(bad_input(format!(
+                "{name}: {} samples at {} Hz cover {revs:.3} revolutions at f_r = {f_r:.4} Hz: need at least {MIN_REVOLUTIONS}",
+                rec.samples.len(),
+                rec.fs
+            )));
+        }
+    }
+    effective_orders(rec, o)
+}
+
+/// Enough samples for the model's free parameters (`MIN_SAMPLES_PER_PARAM` each).
+pub fn check_samples_for(rec: &Record, model: &Model, held: &[&str]) -> Result<()> {
+    let free = model
+        .params
+        .specs
+        .iter()
+        .filter(|s| !s.fixed && !held.contains(&s.name.as_str()))
+        .count();
+    let need = free.saturating_mul(MIN_SAMPLES_PER_PARAM);
+    if rec.samples.len() < need {
+        return Err(bad_input(format!(
+            "{}: {} samples for {free} free parameters: need at least {need} ({MIN_SAMPLES_PER_PARAM} per parameter); use a longer record or a smaller model",
+            rec.path.display(),
+            rec.samples.len()
+        )));
+    }
+    Ok(())
+}
+
 /// The record's tooth count, or an error naming the missing value.
 pub fn teeth_of(rec: &Record) -> Result<u32> {
     rec.teeth.ok_or_else(|| {
-        anyhow!(
+        bad_input(format!(
             "{}: tooth count unknown: pass --teeth or add teeth to {}",
             rec.path.display(),
             records::sidecar_name(&rec.path)
-        )
+        ))
     })
 }
 
@@ -47,16 +196,19 @@ pub fn speed_hint(rec: &Record) -> Result<(f64, bool)> {
     }
     match rec.rpm {
         Some(r) if r > 0.0 => Ok((r / 60.0, false)),
-        _ => bail!("{}: shaft speed unknown: pass --rpm or add rpm to {} (or give a tachometer with --tach-column)", rec.path.display(), records::sidecar_name(&rec.path)),
+        _ => Err(bad_input(format!("{}: shaft speed unknown: pass --rpm or add rpm to {} (or give a tachometer with --tach-column)", rec.path.display(), records::sidecar_name(&rec.path)))),
     }
 }
 
 /// Build a model from a spec (comma list of effects; a model file when the spec is a path).
 pub fn build_model(spec: &str, cfg: ModelConfig) -> Result<Model> {
-    crate::model::spec::parse_spec(spec, &cfg).map_err(|e| anyhow!("model '{spec}': {e}"))
+    crate::model::spec::parse_spec(spec, &cfg).map_err(|e| bad_input(format!("model '{spec}': {e}")))
 }
 
+/// The model configuration for a record: its tooth count and the orders of
+/// [`effective_orders`] (those above Nyquist dropped).
 pub fn config_for(rec: &Record, o: Orders) -> Result<ModelConfig> {
+    let (o, _) = effective_orders(rec, o)?;
     Ok(ModelConfig {
         nl: o.nl,
         m: o.m,
@@ -66,16 +218,37 @@ pub fn config_for(rec: &Record, o: Orders) -> Result<ModelConfig> {
 }
 
 /// Read a fit JSON (one object, or the first of an array).
+/// Largest fit JSON read (`--from`, `--reference`), bytes.
+pub const MAX_FIT_JSON_BYTES: u64 = 64 << 20;
+
+/// Read a fit JSON (one object, or the first fitted one of an array: entries of records that
+/// failed carry an `error` and are skipped). Refused: not a fit, or a non-finite rel_error.
 pub fn read_fit_json(path: &Path) -> Result<FitResult> {
+    let name = path.display();
+    let meta = std::fs::metadata(path).map_err(|e| bad_input(format!("{name}: cannot read: {e}")))?;
+    if meta.len() > MAX_FIT_JSON_BYTES {
+        return Err(bad_input(format!(
+            "{name}: fit JSON of {} bytes, above the limit of {MAX_FIT_JSON_BYTES} bytes",
+            meta.len()
+        )));
+    }
     let text = std::fs::read_to_string(path)
-        .with_context(|| format!("{}: cannot read", path.display()))?;
+        .map_err(|e| bad_input(format!("{name}: cannot read: {e}")))?;
     let v: serde_json::Value = serde_json::from_str(&text)
-        .map_err(|e| anyhow!("{}: not a fit JSON: {e}", path.display()))?;
+        .map_err(|e| bad_input(format!("{name}: not a fit JSON: {e}")))?;
     let v = match v {
-        serde_json::Value::Array(mut a) if !a.is_empty() => a.remove(0),
+        serde_json::Value::Array(a) => a
+            .into_iter()
+            .find(|e| e.get("error").is_none())
+            .ok_or_else(|| bad_input(format!("{name}: no fitted record in this JSON array")))?,
         v => v,
     };
-    serde_json::from_value(v).map_err(|e| anyhow!("{}: not a fit JSON: {e}", path.display()))
+    let r: FitResult = serde_json::from_value(v)
+        .map_err(|e| bad_input(format!("{name}: not a fit JSON: {e}")))?;
+    if let Some((k, v)) = r.params.iter().find(|(_, v)| !v.is_finite()) {
+        return Err(bad_input(format!("{name}: parameter {k} = {v} is not finite")));
+    }
+    Ok(r)
 }
 
 /// Everything a fit of one record needs besides the record.
@@ -93,6 +266,7 @@ pub struct FitRequest {
 
 /// Fit one record.
 pub fn fit_record(rec: &Record, req: &FitRequest) -> Result<(Model, FitOutcome)> {
+    validate_record(rec, req.orders)?;
     let cfg = config_for(rec, req.orders)?;
     let mut model = build_model(&req.spec, cfg)?;
     if model.has("clearance_gain")
@@ -104,6 +278,9 @@ pub fn fit_record(rec: &Record, req: &FitRequest) -> Result<(Model, FitOutcome)>
             rec.path.display()
         );
     }
+    // held parameters do not count against the samples
+    let held: Vec<&str> = req.hold.keys().map(String::as_str).collect();
+    check_samples_for(rec, &model, &held)?;
     let (hint, tach) = speed_hint(rec)?;
     let opts = FitOptions {
         f_r_hint: hint,
@@ -123,7 +300,18 @@ pub fn fit_record(rec: &Record, req: &FitRequest) -> Result<(Model, FitOutcome)>
         .unwrap_or_default();
     out.result.unit = rec.unit.label().to_string();
     out.result.warnings.extend(rec.warnings.iter().cloned());
+    if let Some(w) = fallback_warning(&out.result.backend) {
+        out.result.warnings.push(w);
+    }
     Ok((model, out))
+}
+
+/// The warning a batch backend's name carries after a GPU failure finished on the CPU (the
+/// name then reads "…, fell back to cpu after: WHY"), for the JSON `warnings`.
+pub fn fallback_warning(backend: &str) -> Option<String> {
+    backend
+        .split_once("fell back to cpu after: ")
+        .map(|(_, why)| format!("GPU path failed ({why}); the batch evaluation finished on the CPU"))
 }
 
 /// Options of `synth`.
@@ -142,8 +330,16 @@ pub struct SynthRequest {
 
 /// Draw a record from Eq. 12 and write it with its sidecar (true parameters in `[truth]`).
 pub fn synth_record(r: &SynthRequest) -> Result<usize> {
-    if !(r.fs > 0.0 && r.duration > 0.0 && r.rpm > 0.0 && r.noise >= 0.0) {
-        bail!("synth: --fs, --duration and --rpm must be positive and --noise ≥ 0");
+    let n = check_synth_size("synth", r.duration, r.fs)?;
+    if !(r.noise.is_finite() && r.noise >= 0.0) {
+        return Err(bad_input(format!("synth: --noise {} Pa must be finite and ≥ 0", r.noise)));
+    }
+    records::check_metadata(Path::new(""), Some(r.rpm), Some(r.teeth), None)
+        .map_err(|e| bad_input(format!("synth: {}", e.to_string().trim_start_matches(": "))))?;
+    for (flag, v) in [("--nl", r.orders.nl), ("--m", r.orders.m), ("--m-high", r.orders.m_high)] {
+        if v == 0 || v > MAX_ORDER {
+            return Err(bad_input(format!("synth: {flag} {v}: orders must be 1 to {MAX_ORDER}")));
+        }
     }
     let f_r = r.rpm / 60.0;
     let cfg = ModelConfig {
@@ -155,9 +351,11 @@ pub fn synth_record(r: &SynthRequest) -> Result<usize> {
     let (model, mut x) = synth::preset_model(r.preset, f_r, cfg.clone())?;
     let top = cfg.m as f64 * cfg.teeth as f64 * f_r;
     if top + 3.0 * f_r >= r.fs / 2.0 {
-        bail!("synth: mesh order {} at {top:.0} Hz is above Nyquist ({:.0} Hz): raise --fs or lower --m", cfg.m, r.fs / 2.0);
+        return Err(bad_input(format!("synth: mesh order {} at {top:.0} Hz is above Nyquist ({:.0} Hz): raise --fs or lower --m", cfg.m, r.fs / 2.0)));
     }
-    let n = (r.duration * r.fs).round() as usize;
+    if cfg.nl as f64 * f_r >= r.fs / 2.0 {
+        return Err(bad_input(format!("synth: rotation harmonic {} at {:.0} Hz is above Nyquist ({:.0} Hz): raise --fs or lower --nl", cfg.nl, cfg.nl as f64 * f_r, r.fs / 2.0)));
+    }
     let y = synth::synthesize(&model, &x, r.fs, n, r.noise, r.seed);
     records::write_record(&r.out, &y, r.fs, Unit::Pa)?;
     model.canonicalize(&mut x);
@@ -185,6 +383,179 @@ pub fn synth_record(r: &SynthRequest) -> Result<usize> {
     Ok(n)
 }
 
+/// Samples of a generated record of `duration` s at `fs` Hz: both finite and positive, fs
+/// at most `MAX_FS_HZ`, the count at most `records::MAX_SAMPLES` (checked before anything
+/// is allocated).
+pub fn check_synth_size(cmd: &str, duration: f64, fs: f64) -> Result<usize> {
+    if !(duration.is_finite() && duration > 0.0) {
+        return Err(bad_input(format!("{cmd}: --duration {duration} s must be positive and finite")));
+    }
+    if !(fs.is_finite() && fs > 0.0 && fs <= records::MAX_FS_HZ) {
+        return Err(bad_input(format!(
+            "{cmd}: --fs {fs} Hz must be positive and at most {:e} Hz",
+            records::MAX_FS_HZ
+        )));
+    }
+    let n = (duration * fs).round();
+    if n > records::MAX_SAMPLES as f64 {
+        return Err(bad_input(format!(
+            "{cmd}: --duration {duration} s at {fs} Hz is {n:e} samples, above the limit of {} samples ({:.0} s at this rate)",
+            records::MAX_SAMPLES,
+            records::MAX_SAMPLES as f64 / fs
+        )));
+    }
+    if n < 2.0 {
+        return Err(bad_input(format!("{cmd}: --duration {duration} s at {fs} Hz gives {n} samples: need at least 2")));
+    }
+    Ok(n as usize)
+}
+
+/// Write a whole file through a temporary file and a rename (nothing partial is ever seen
+/// under `path`; on failure the old file stays).
+pub fn write_file(path: &Path, data: &[u8]) -> Result<()> {
+    records::write_atomic(path, data).map_err(|e| anyhow!("{}: cannot write: {e}", path.display()))
+}
+
+/// The canonical form of a path that may not exist yet (its directory canonicalized, the
+/// name kept), for comparing outputs with inputs.
+fn canonical(p: &Path) -> PathBuf {
+    if let Ok(c) = p.canonicalize() {
+        return c;
+    }
+    let abs = if p.is_absolute() {
+        p.to_path_buf()
+    } else {
+        std::env::current_dir().map(|d| d.join(p)).unwrap_or_else(|_| p.to_path_buf())
+    };
+    match (abs.parent(), abs.file_name()) {
+        (Some(d), Some(n)) => d.canonicalize().map(|d| d.join(n)).unwrap_or(abs.clone()),
+        _ => abs,
+    }
+}
+
+/// Refuse an output that is one of the inputs (or another output): `inputs` and `outputs`
+/// are (what, path) pairs, e.g. ("the record", r.npy), ("--json", out.json). Paths are
+/// compared canonicalized (links, `..`, relative and absolute spellings). A record's sidecar
+/// is an input too: pass it (see [`record_inputs`]).
+pub fn check_outputs(inputs: &[(String, PathBuf)], outputs: &[(String, PathBuf)]) -> Result<()> {
+    let ins: Vec<(&String, PathBuf)> = inputs.iter().map(|(w, p)| (w, canonical(p))).collect();
+    let mut seen: Vec<(&String, PathBuf)> = Vec::new();
+    for (flag, p) in outputs {
+        let c = canonical(p);
+        if c.is_dir() {
+            return Err(bad_input(format!("{flag} {}: is a directory, expected a file", p.display())));
+        }
+        if let Some((what, _)) = ins.iter().find(|(_, q)| *q == c) {
+            return Err(bad_input(format!(
+                "{flag} {}: is also an input ({what}): refusing to overwrite it",
+                p.display()
+            )));
+        }
+        if let Some((other, _)) = seen.iter().find(|(_, q)| *q == c) {
+            return Err(bad_input(format!(
+                "{flag} {}: is also the output of {other}",
+                p.display()
+            )));
+        }
+        seen.push((flag, c));
+    }
+    Ok(())
+}
+
+/// A record and its sidecar as inputs for [`check_outputs`].
+pub fn record_inputs(rec: &Path) -> Vec<(String, PathBuf)> {
+    vec![
+        (format!("the record {}", rec.display()), rec.to_path_buf()),
+        (
+            format!("the sidecar of {}", rec.display()),
+            records::sidecar_path(rec),
+        ),
+    ]
+}
+
+/// A record's name without its extensions (`run1.npy.gz` → `run1`), for default outputs.
+pub fn record_stem(rec: &Path) -> String {
+    let side = records::sidecar_path(rec);
+    side.file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "record".into())
+}
+
+/// Where a default output goes: next to `--json` when given, else in the current directory
+/// (never silently into the data directory), named `STEM.SUFFIX`.
+pub fn default_output(rec: &Path, json: Option<&Path>, suffix: &str) -> PathBuf {
+    let name = format!("{}.{suffix}", record_stem(rec));
+    match json.and_then(|j| j.parent()) {
+        Some(d) if !d.as_os_str().is_empty() => d.join(name),
+        _ => PathBuf::from(name),
+    }
+}
+
+/// Parse `--time-range START:END` (seconds, 0 ≤ START < END, finite).
+pub fn parse_time_range(s: &str) -> Result<(f64, f64)> {
+    let bad = || bad_input(format!("--time-range '{s}': expected START:END in seconds (0 ≤ START < END)"));
+    let (a, b) = s.split_once(':').ok_or_else(bad)?;
+    let (a, b): (f64, f64) = (
+        a.trim().parse().map_err(|_| bad())?,
+        b.trim().parse().map_err(|_| bad())?,
+    );
+    if !(a.is_finite() && b.is_finite() && b > a && a >= 0.0) {
+        return Err(bad());
+    }
+    Ok((a, b))
+}
+
+/// Check `--vary` axes against a model before any work: known, free, each once, at most
+/// `MAX_GRID_AXES`, and the cell count (checked product) at most `MAX_GRID_CELLS`.
+pub fn check_axes(axes: &[crate::grid::Axis], model: Option<&Model>) -> Result<usize> {
+    if axes.is_empty() {
+        return Err(bad_input("grid: give at least one --vary NAME=LO:HI:COUNT"));
+    }
+    if axes.len() > MAX_GRID_AXES {
+        return Err(bad_input(format!("grid: {} axes, at most {MAX_GRID_AXES}", axes.len())));
+    }
+    let mut total: usize = 1;
+    for (i, a) in axes.iter().enumerate() {
+        if axes[..i].iter().any(|b| b.name == a.name) {
+            return Err(bad_input(format!("--vary {}: the same parameter is given twice", a.name)));
+        }
+        if let Some(m) = model {
+            match m.params.index(&a.name) {
+                None => {
+                    return Err(bad_input(format!(
+                        "--vary {}: not a parameter of this model ({})",
+                        a.name,
+                        m.params.specs.iter().map(|s| s.name.as_str()).collect::<Vec<_>>().join(", ")
+                    )))
+                }
+                Some(k) if m.params.specs[k].fixed => {
+                    return Err(bad_input(format!("--vary {}: this parameter is held in this model", a.name)))
+                }
+                _ => {}
+            }
+        }
+        total = total.checked_mul(a.count).filter(|&t| t <= MAX_GRID_CELLS).ok_or_else(|| {
+            bad_input(format!(
+                "grid: {} cells, above the limit of {MAX_GRID_CELLS}: lower the --vary counts",
+                axes.iter().map(|a| a.count.to_string()).collect::<Vec<_>>().join(" x ")
+            ))
+        })?;
+    }
+    Ok(total)
+}
+
+/// Check `sensitivity --span` (relative half-width, in (0, 1]) and `--points` (3 to
+/// `MAX_PROFILE_POINTS`).
+pub fn check_profile(span: f64, points: usize) -> Result<()> {
+    if !(span.is_finite() && span > 0.0 && span <= 1.0) {
+        return Err(bad_input(format!("--span {span}: the relative half-width must be in (0, 1]")));
+    }
+    if !(3..=MAX_PROFILE_POINTS).contains(&points) {
+        return Err(bad_input(format!("--points {points}: must be 3 to {MAX_PROFILE_POINTS}")));
+    }
+    Ok(())
+}
+
 /// Load a record (thin wrapper so the CLI has one entry point).
 pub fn load_record(path: &Path, opts: &LoadOptions) -> Result<Record> {
     Ok(records::load(path, opts)?)
@@ -203,8 +574,9 @@ pub fn fmt_value(unit: &str, v: f64) -> String {
     }
 }
 
-/// One row per record: the summary table of a multi-record fit.
-pub fn write_summary_csv(path: &Path, fits: &[FitResult]) -> Result<()> {
+/// One row per record: the summary table of a multi-record fit. Records that failed get a
+/// row with their name and the cause in the last column, `error` (empty for fitted ones).
+pub fn write_summary_csv(path: &Path, fits: &[FitResult], failed: &[(String, String)]) -> Result<()> {
     let mut names: Vec<String> = Vec::new();
     for f in fits {
         for k in f.params.keys() {
@@ -213,7 +585,7 @@ pub fn write_summary_csv(path: &Path, fits: &[FitResult]) -> Result<()> {
             }
         }
     }
-    let mut w = csv::Writer::from_path(path).map_err(|e| anyhow!("{}: {e}", path.display()))?;
+    let mut w = csv::Writer::from_writer(Vec::new());
     let mut head = vec![
         "record".to_string(),
         "model".into(),
@@ -227,6 +599,8 @@ pub fn write_summary_csv(path: &Path, fits: &[FitResult]) -> Result<()> {
         "backend".into(),
     ];
     head.extend(names.iter().cloned());
+    head.push("error".into());
+    let width = head.len();
     w.write_record(&head)?;
     for f in fits {
         let mut row = vec![
@@ -246,10 +620,17 @@ pub fn write_summary_csv(path: &Path, fits: &[FitResult]) -> Result<()> {
                 .iter()
                 .map(|k| f.params.get(k).map(|v| v.to_string()).unwrap_or_default()),
         );
+        row.push(String::new());
         w.write_record(&row)?;
     }
-    w.flush()?;
-    Ok(())
+    for (record, err) in failed {
+        let mut row = vec![String::new(); width];
+        row[0] = record.clone();
+        row[width - 1] = err.clone();
+        w.write_record(&row)?;
+    }
+    let bytes = w.into_inner().map_err(|e| anyhow!("{}: {e}", path.display()))?;
+    write_file(path, &bytes)
 }
 
 /// Options of `grid`.
@@ -273,6 +654,8 @@ pub struct GridOutcome {
 pub fn grid_record(rec: &Record, req: &GridRequest) -> Result<GridOutcome> {
     use crate::batch::select_backend;
     let t0 = std::time::Instant::now();
+    validate_record(rec, req.fit.orders)?;
+    check_axes(&req.axes, None)?;
     let cfg = config_for(rec, req.fit.orders)?;
     // Starting point: a previous fit, or a fit now.
     let (model, base) = match &req.fit.from {
@@ -302,9 +685,9 @@ pub fn grid_record(rec: &Record, req: &GridRequest) -> Result<GridOutcome> {
             (model, out.x)
         }
     };
+    let total = check_axes(&req.axes, Some(&model))?;
     let (mut backend, why) = select_backend(req.backend).map_err(|e| anyhow!("{e}"))?;
     eprintln!("grid: {why}");
-    let total: usize = req.axes.iter().map(|a| a.count).product();
     let bar = indicatif::ProgressBar::new(total as u64);
     bar.set_style(
         indicatif::ProgressStyle::with_template(
@@ -323,24 +706,44 @@ pub fn grid_record(rec: &Record, req: &GridRequest) -> Result<GridOutcome> {
         &|d, _| bar.set_position(d as u64),
     )?;
     bar.finish_and_clear();
-    crate::grid::write_csv(&req.csv, &g)?;
+    // both files whole or not at all: written to temporary names, renamed at the end
+    let (csv_tmp, plot_tmp) = (records::temp_path(&req.csv), records::temp_path(&req.plot));
+    let files = (|| -> Result<()> {
+        crate::grid::write_csv(&csv_tmp, &g)?;
+        let truth: Option<Vec<f64>> = rec.truth.as_ref().and_then(|t| {
+            req.axes
+                .iter()
+                .map(|a| t.params.get(&a.name).copied())
+                .collect()
+        });
+        crate::grid::plot(&plot_tmp, &g, truth.as_deref())?;
+        std::fs::rename(&csv_tmp, &req.csv).map_err(|e| anyhow!("{}: cannot write: {e}", req.csv.display()))?;
+        std::fs::rename(&plot_tmp, &req.plot).map_err(|e| anyhow!("{}: cannot write: {e}", req.plot.display()))?;
+        Ok(())
+    })();
+    if files.is_err() {
+        let _ = std::fs::remove_file(&csv_tmp);
+        let _ = std::fs::remove_file(&plot_tmp);
+    }
+    files?;
     let truth: Option<Vec<f64>> = rec.truth.as_ref().and_then(|t| {
         req.axes
             .iter()
             .map(|a| t.params.get(&a.name).copied())
             .collect()
     });
-    crate::grid::plot(&req.plot, &g, truth.as_deref())?;
     // Refinement of the K best cells (multi-start LM, rayon).
     let (mut xr, jr, se, all) = crate::grid::refine(&model, &rec.samples, rec.fs, &g.best_x);
     model.canonicalize(&mut xr);
+    let mut warnings = rec.warnings.clone();
+    warnings.extend(fallback_warning(&backend.name()));
     let refined = FitResult {
         record: record_name(rec),
         backend: backend.name(),
         unit: rec.unit.label().into(),
         seconds: t0.elapsed().as_secs_f64(),
         start: format!("best {} grid cells", g.best_x.len()),
-        warnings: rec.warnings.clone(),
+        warnings,
         ..FitResult::from_model(&model, &xr, &se, &rec.samples, rec.fs, jr)
     };
     let best_vals = &g.values[g.best_index];
@@ -438,6 +841,8 @@ pub fn sensitivity_record(
     backend: crate::batch::BackendKind,
     out: &Path,
 ) -> Result<Vec<String>> {
+    check_profile(span, points)?;
+    validate_record(rec, fit.orders)?;
     let cfg = config_for(rec, fit.orders)?;
     let (model, x) = match &fit.from {
         Some(prev) => {
@@ -489,11 +894,11 @@ pub fn sensitivity_record(
         be.as_mut(),
     )?;
     std::fs::create_dir_all(out).map_err(|e| anyhow!("{}: {e}", out.display()))?;
-    std::fs::write(
-        out.join("sensitivity.json"),
-        serde_json::to_string_pretty(&s)?,
+    write_file(
+        &out.join("sensitivity.json"),
+        serde_json::to_string_pretty(&s)?.as_bytes(),
     )?;
-    let mut w = csv::Writer::from_path(out.join("profiles.csv"))?;
+    let mut w = csv::Writer::from_writer(Vec::new());
     w.write_record(["param", "value", "rel_dJ", "mesh_amplitudes"])?;
     for p in &s.profiles {
         for (k, v) in p.values.iter().enumerate() {
@@ -506,7 +911,8 @@ pub fn sensitivity_record(
             ])?;
         }
     }
-    w.flush()?;
+    let bytes = w.into_inner().map_err(|e| anyhow!("profiles.csv: {e}"))?;
+    write_file(&out.join("profiles.csv"), &bytes)?;
     crate::sensitivity::plot(&s, &out.join("profiles.svg"), &out.join("correlation.svg"))?;
     let mut lines = vec![format!(
         "{:<10} {:>14} {:>12} {:>16} {:>22}",
@@ -576,6 +982,7 @@ pub fn fit_or_from(
 ) -> Result<(Model, crate::fit::driver::FitOutcome, bool)> {
     match &req.from {
         Some(prev) => {
+            validate_record(rec, req.orders)?;
             let spec = if req.spec.is_empty() {
                 prev.model.join(",")
             } else {
@@ -663,23 +1070,98 @@ pub fn diagnose_fit(
 /// The main job on a data directory: fit the healthy record, fit the breakage record with
 /// the nominal model, diagnose, add what it names, refit (until nothing more pays for its
 /// parameters), and the wear record against the healthy reference. Prints as it goes.
+/// Each record's step goes on when another fails (the wear step needs the healthy fit);
+/// other record files in the directory are named as not used; any failure makes the
+/// walk an error at the end that lists the failed steps.
 pub fn walk(data: &Path, out: &Path, say: &dyn Fn(&str)) -> Result<()> {
+    if !data.is_dir() {
+        return Err(bad_input(format!("{}: not a directory", data.display())));
+    }
+    const USED: [&str; 3] = ["healthy.npy", "wear.npy", "breakage.npy"];
+    let mut others: Vec<String> = std::fs::read_dir(data)
+        .map_err(|e| anyhow!("{}: {e}", data.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|f| f.is_file() && records::detect_format(f).is_ok())
+        .filter_map(|f| f.file_name().map(|n| n.to_string_lossy().into_owned()))
+        .filter(|n| !USED.contains(&n.as_str()))
+        .collect();
+    others.sort();
+    if !others.is_empty() {
+        say(&format!(
+            "note: walk uses {} only; not used: {}",
+            USED.join(", "),
+            others.join(", ")
+        ));
+    }
+    std::fs::create_dir_all(out).map_err(|e| anyhow!("{}: {e}", out.display()))?;
+    let mut failed: Vec<(String, anyhow::Error)> = Vec::new();
+    let healthy = walk_healthy(data, out, say);
+    let healthy = match healthy {
+        Ok(h) => Some(h),
+        Err(e) => {
+            say(&format!("   error: {}", flat(&e)));
+            failed.push(("healthy.npy".into(), e));
+            None
+        }
+    };
+    match &healthy {
+        Some(h) => {
+            if let Err(e) = walk_wear(data, h, say) {
+                say(&format!("   error: {}", flat(&e)));
+                failed.push(("wear.npy".into(), e));
+            }
+        }
+        None => say("2. the worn record: skipped (it needs the healthy fit as its reference)"),
+    }
+    if let Err(e) = walk_breakage(data, out, say) {
+        say(&format!("   error: {}", flat(&e)));
+        failed.push(("breakage.npy".into(), e));
+    }
+    if failed.is_empty() {
+        return Ok(());
+    }
+    let names: Vec<&str> = failed.iter().map(|f| f.0.as_str()).collect();
+    let msg = format!("walk: {} of 3 steps failed ({})", failed.len(), names.join(", "));
+    if failed.iter().all(|f| is_input_error(&f.1)) {
+        Err(bad_input(msg))
+    } else {
+        Err(anyhow!(msg))
+    }
+}
+
+/// An error's message and first cause on one line.
+pub fn flat(e: &anyhow::Error) -> String {
+    let mut s = e.to_string();
+    if let Some(c) = e.chain().nth(1) {
+        let c = c.to_string();
+        if !s.contains(&c) {
+            s = format!("{s}: {c}");
+        }
+    }
+    s.replace(['\n', '\r'], " ")
+}
+
+fn walk_load(path: &Path) -> Result<Record> {
+    let mut r = records::load(path, &LoadOptions::default())?;
+    check_record(&mut r, Orders::default())?;
+    Ok(r)
+}
+
+fn walk_healthy(data: &Path, out: &Path, say: &dyn Fn(&str)) -> Result<FitResult> {
     let nominal = "rotation,mesh,mesh_am,mesh_fm";
-    let opts = LoadOptions::default();
-    let healthy = records::load(&data.join("healthy.npy"), &opts)?;
+    let healthy = walk_load(&data.join("healthy.npy"))?;
     let req = FitRequest {
         spec: nominal.into(),
         progress: false,
         ..Default::default()
     };
-    std::fs::create_dir_all(out).map_err(|e| anyhow!("{}: {e}", out.display()))?;
     say(&format!(
         "1. fit the healthy record {} with the nominal model {nominal}",
         healthy.path.display()
     ));
     let (_, h) = fit_record(&healthy, &req)?;
     let hjson = out.join("healthy.fit.json");
-    std::fs::write(&hjson, serde_json::to_string_pretty(&h.result)?)?;
+    write_file(&hjson, serde_json::to_string_pretty(&h.result)?.as_bytes())?;
     say(&format!(
         "   rel error {:.3} %, f_r {:.6} Hz, a_h1 {:.3} kPa -> {}",
         100.0 * h.result.rel_error,
@@ -687,15 +1169,25 @@ pub fn walk(data: &Path, out: &Path, say: &dyn Fn(&str)) -> Result<()> {
         h.result.params["a_h1"] / 1e3,
         hjson.display()
     ));
-    let wear = records::load(&data.join("wear.npy"), &opts)?;
+    Ok(h.result)
+}
+
+fn walk_wear(data: &Path, h: &FitResult, say: &dyn Fn(&str)) -> Result<()> {
+    let nominal = "rotation,mesh,mesh_am,mesh_fm";
+    let wear = walk_load(&data.join("wear.npy"))?;
     let wreq = FitRequest {
         spec: format!("{nominal},clearance_gain"),
-        reference: Some(h.result.clone()),
+        reference: Some(h.clone()),
         ..Default::default()
     };
     let (_, w) = fit_record(&wear, &wreq)?;
     say(&format!("2. the worn record against the healthy reference: g_d = {:.4} ± {:.1e} (rel error {:.3} %)", w.result.params["g_d"], w.result.stderr["g_d"], 100.0 * w.result.rel_error));
-    let brk = records::load(&data.join("breakage.npy"), &opts)?;
+    Ok(())
+}
+
+fn walk_breakage(data: &Path, out: &Path, say: &dyn Fn(&str)) -> Result<()> {
+    let nominal = "rotation,mesh,mesh_am,mesh_fm";
+    let brk = walk_load(&data.join("breakage.npy"))?;
     let rdir = out.join("breakage-report");
     let _ = std::fs::remove_file(rdir.join("ledger.json"));
     let _ = std::fs::remove_file(rdir.join("ledger.csv"));
@@ -754,9 +1246,9 @@ pub fn walk(data: &Path, out: &Path, say: &dyn Fn(&str)) -> Result<()> {
             report_fit(&brk, &spec, &model, &fit, &rdir, true, None, None)?;
         }
     }
-    std::fs::write(
-        out.join("breakage.fit.json"),
-        serde_json::to_string_pretty(&fit.result)?,
+    write_file(
+        &out.join("breakage.fit.json"),
+        serde_json::to_string_pretty(&fit.result)?.as_bytes(),
     )?;
     let ledger = crate::report::read_ledger(&rdir)?;
     say("error ledger (breakage record):");

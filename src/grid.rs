@@ -189,7 +189,7 @@ pub fn refine(
 
 /// Write the error surface as CSV: one column per axis, then j and rel_error.
 pub fn write_csv(path: &Path, g: &GridResult) -> Result<()> {
-    let mut w = csv::Writer::from_path(path).map_err(|e| anyhow!("{}: {e}", path.display()))?;
+    let mut w = csv::Writer::from_writer(Vec::new());
     let mut head: Vec<String> = g.axes.iter().map(|a| a.name.clone()).collect();
     head.extend(["j".to_string(), "rel_error".to_string()]);
     w.write_record(&head)?;
@@ -199,8 +199,10 @@ pub fn write_csv(path: &Path, g: &GridResult) -> Result<()> {
         row.push(format!("{r}"));
         w.write_record(&row)?;
     }
-    w.flush()?;
-    Ok(())
+    // whole or not at all (temporary file and rename)
+    let bytes = w.into_inner().map_err(|e| anyhow!("{}: {e}", path.display()))?;
+    crate::records::write_atomic(path, &bytes).map_err(|e| anyhow!("{}: {e}", path.display()))
+
 }
 
 /// Picture of the error surface: a 1-D profile of rel error (log axis) or a 2-D heatmap of

@@ -3,13 +3,32 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use anyhow::{anyhow, bail, Result};
+use anyhow::{anyhow, Result};
 use clap::{Args, Parser, Subcommand};
 use rayon::prelude::*;
 
-use pulsefit::app::{self, FitRequest, Orders, SynthRequest};
+use pulsefit::app::{self, bad_input, FitRequest, Orders, SynthRequest};
 use pulsefit::records::LoadOptions;
 use pulsefit::synth::{self, Preset};
+
+/// `println!` that ends the program quietly when stdout is closed (`pulsefit spectrum F |
+/// head`): a reader that has seen enough is not an error, and `println!` would panic.
+macro_rules! outln {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        if let Err(e) = writeln!(std::io::stdout(), $($t)*) {
+            quiet_exit(e);
+        }
+    }};
+}
+
+fn quiet_exit(e: std::io::Error) -> ! {
+    if e.kind() == std::io::ErrorKind::BrokenPipe {
+        std::process::exit(0);
+    }
+    eprintln!("error: cannot write to stdout: {e}");
+    std::process::exit(1);
+}
 
 #[derive(Parser)]
 #[command(
@@ -49,6 +68,10 @@ struct RecordFlags {
     /// wav: record unit per wav unit (full scale = 1 for integer formats)
     #[arg(long)]
     scale: Option<f64>,
+    /// Cap on a record's file size and on what a .gz expands to, MiB (default 1024, or
+    /// PULSEFIT_MAX_INPUT_MIB)
+    #[arg(long)]
+    max_input_mib: Option<u64>,
 }
 
 impl RecordFlags {
@@ -62,6 +85,7 @@ impl RecordFlags {
             tach_column: self.tach_column,
             tach_ppr: self.tach_ppr,
             scale: self.scale,
+            max_bytes: self.max_input_mib.map(|m| m.saturating_mul(1 << 20)),
         }
     }
 }
@@ -322,12 +346,27 @@ fn main() -> ExitCode {
             return ExitCode::from(code);
         }
     };
-    match run(cli) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
+    // A panic is a bug: one line on stderr and exit 1, never a backtrace dump.
+    std::panic::set_hook(Box::new(|info| {
+        let msg = info
+            .payload()
+            .downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| info.payload().downcast_ref::<String>().cloned())
+            .unwrap_or_default();
+        let at = info
+            .location()
+            .map(|l| format!(" at {}:{}", l.file(), l.line()))
+            .unwrap_or_default();
+        eprintln!("error: internal error: {}{at}", msg.replace('\n', " "));
+    }));
+    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run(cli))) {
+        Ok(Ok(())) => ExitCode::SUCCESS,
+        Ok(Err(e)) => {
             eprintln!("error: {}", one_line(&e));
-            ExitCode::from(1)
+            ExitCode::from(if app::is_input_error(&e) { 2 } else { 1 })
         }
+        Err(_) => ExitCode::from(1),
     }
 }
 
@@ -355,7 +394,14 @@ fn run(cli: Cli) -> Result<()> {
             orders,
         } => {
             let preset = Preset::parse(&preset)
-                .ok_or_else(|| anyhow!("unknown preset '{preset}' (healthy, wear, breakage)"))?;
+                .ok_or_else(|| bad_input(format!("unknown preset '{preset}' (healthy, wear, breakage)")))?;
+            app::check_outputs(
+                &[],
+                &[
+                    ("--out".into(), out.clone()),
+                    ("the sidecar of --out".into(), pulsefit::records::sidecar_path(&out)),
+                ],
+            )?;
             let n = app::synth_record(&SynthRequest {
                 preset,
                 out: out.clone(),
@@ -367,7 +413,7 @@ fn run(cli: Cli) -> Result<()> {
                 noise,
                 orders: orders.orders(),
             })?;
-            println!(
+            outln!(
                 "wrote {} ({n} samples, {:.1} s at {fs} Hz, preset {}) and its sidecar",
                 out.display(),
                 n as f64 / fs,
@@ -397,14 +443,23 @@ fn run(cli: Cli) -> Result<()> {
             orders,
         } => {
             let backend = parse_backend(&backend)?;
-            let r = app::load_record(&file, &rec.opts())?;
+            app::check_profile(span, points)?;
+            let mut ins = app::record_inputs(&file);
+            ins.extend(named("--from", &from));
+            ins.extend(named("--reference", &reference));
+            let outs: Vec<(String, PathBuf)> = ["sensitivity.json", "profiles.csv", "profiles.svg", "correlation.svg"]
+                .iter()
+                .map(|n| (format!("--out {}", out.display()), out.join(n)))
+                .collect();
+            app::check_outputs(&ins, &outs)?;
+            let (r, ord) = open(&file, &rec, &orders)?;
             let from = from.as_deref().map(app::read_fit_json).transpose()?;
             if from.is_none() && model.is_empty() {
-                bail!("sensitivity: give --from FIT.json or --model SPEC");
+                return Err(bad_input("sensitivity: give --from FIT.json or --model SPEC"));
             }
             let req = FitRequest {
                 spec: model,
-                orders: orders.orders(),
+                orders: ord,
                 reference: reference.as_deref().map(app::read_fit_json).transpose()?,
                 from,
                 hold: Default::default(),
@@ -418,7 +473,7 @@ fn run(cli: Cli) -> Result<()> {
                     .collect()
             });
             for l in app::sensitivity_record(&r, &req, params, span, points, backend, &out)? {
-                println!("{l}");
+                outln!("{l}");
             }
             Ok(())
         }
@@ -432,6 +487,25 @@ fn run(cli: Cli) -> Result<()> {
             noise,
             fs,
         } => {
+            app::check_synth_size("simulate", duration, fs)?;
+            if !(noise.is_finite() && noise >= 0.0) {
+                return Err(bad_input(format!("simulate: --noise {noise} Pa must be finite and ≥ 0")));
+            }
+            if !(0.0..=1.0).contains(&breakage) {
+                return Err(bad_input(format!("simulate: --breakage {breakage} must be in [0, 1]")));
+            }
+            if let Some(d) = d_gap {
+                if !(d.is_finite() && d > 0.0 && d < 1e-3) {
+                    return Err(bad_input(format!("simulate: --d-gap {d} m must be positive and below 1 mm")));
+                }
+            }
+            app::check_outputs(
+                &[("--pump".into(), pump.clone())],
+                &[
+                    ("--out".into(), out.clone()),
+                    ("the sidecar of --out".into(), pulsefit::records::sidecar_path(&out)),
+                ],
+            )?;
             let opts = pulsefit::physics::SimOptions {
                 d_gap,
                 breakage,
@@ -442,7 +516,7 @@ fn run(cli: Cli) -> Result<()> {
                 ..Default::default()
             };
             let r = pulsefit::physics::maps::simulate_record(&pump, &opts, &out)?;
-            println!(
+            outln!(
                 "wrote {} ({} samples at {} Hz): d_gap {:.1} µm, breakage {:.2}, mean pressure {:.4} MPa, f_r {:.4} Hz, z {}",
                 out.display(),
                 r.pressure.len(),
@@ -455,7 +529,7 @@ fn run(cli: Cli) -> Result<()> {
             );
             Ok(())
         }
-        Cmd::Walk { data, out } => app::walk(&data, &out, &|l| println!("{l}")),
+        Cmd::Walk { data, out } => app::walk(&data, &out, &|l| outln!("{l}")),
         Cmd::Compare {
             file,
             model,
@@ -467,21 +541,20 @@ fn run(cli: Cli) -> Result<()> {
             rec,
             orders,
         } => {
-            let r = app::load_record(&file, &rec.opts())?;
-            warn(&r);
+            let tr = time_range.as_deref().map(app::parse_time_range).transpose()?;
+            let (r, ord) = open(&file, &rec, &orders)?;
             let spec = add
                 .iter()
                 .fold(model, |s, a| pulsefit::model::spec::add_effect(&s, a));
             let req = FitRequest {
                 spec: spec.clone(),
-                orders: orders.orders(),
+                orders: ord,
                 reference: reference.as_deref().map(app::read_fit_json).transpose()?,
                 from: from.as_deref().map(app::read_fit_json).transpose()?,
                 hold: Default::default(),
                 progress: true,
                 screen: None,
             };
-            let tr = time_range.as_deref().map(parse_range).transpose()?;
             let (m, fit, fresh) = app::fit_or_from(&r, &req)?;
             let spec = if req.from.is_some() {
                 fit.result.model.join(",")
@@ -489,7 +562,7 @@ fn run(cli: Cli) -> Result<()> {
                 spec
             };
             let s = app::report_fit(&r, &spec, &m, &fit, &report, fresh, None, tr)?;
-            println!(
+            outln!(
                 "{}: model {spec}: rel error {:.4} % (residual {:.2}× the noise floor)",
                 file.display(),
                 100.0 * fit.result.rel_error,
@@ -497,19 +570,19 @@ fn run(cli: Cli) -> Result<()> {
             );
             let mut bands = s.budget.bands.clone();
             bands.sort_by(|a, b| b.share.total_cmp(&a.share));
-            println!(
+            outln!(
                 "  {:<24} {:>8} {:>10}",
                 "band (largest shares)", "share", "× noise"
             );
             for b in bands.iter().take(8) {
-                println!(
+                outln!(
                     "  {:<24} {:>7.2}% {:>10.2}",
                     b.band,
                     100.0 * b.share,
                     b.over_noise
                 );
             }
-            println!("report: {}", s.index.display());
+            outln!("report: {}", s.index.display());
             Ok(())
         }
         Cmd::Diagnose {
@@ -523,15 +596,18 @@ fn run(cli: Cli) -> Result<()> {
             rec,
             orders,
         } => {
-            let r = app::load_record(&file, &rec.opts())?;
-            warn(&r);
+            let mut ins = app::record_inputs(&file);
+            ins.extend(named("--from", &from));
+            ins.extend(named("--reference", &reference));
+            app::check_outputs(&ins, &named("--json", &json))?;
+            let (r, ord) = open(&file, &rec, &orders)?;
             let spec = add
                 .iter()
                 .fold(model, |s, a| pulsefit::model::spec::add_effect(&s, a));
             let reference = reference.as_deref().map(app::read_fit_json).transpose()?;
             let req = FitRequest {
                 spec: spec.clone(),
-                orders: orders.orders(),
+                orders: ord,
                 reference: reference.clone(),
                 from: from.as_deref().map(app::read_fit_json).transpose()?,
                 hold: Default::default(),
@@ -546,19 +622,19 @@ fn run(cli: Cli) -> Result<()> {
             };
             eprintln!("diagnose: residual lines, signatures, candidate refits …");
             let d = app::diagnose_fit(&r, &spec, &m, &fit, reference.as_ref())?;
-            println!("{}", d.summary);
-            println!(
+            outln!("{}", d.summary);
+            outln!(
                 "model {spec}: rel error {:.4} %, noise floor {:.4} %",
                 100.0 * d.rel_error,
                 100.0 * d.noise_floor_rel
             );
             if !d.suggestions.is_empty() {
-                println!(
+                outln!(
                     "{:<16} {:>14} {:>14}  evidence",
                     "effect", "error after", "ΔBIC"
                 );
                 for sg in &d.suggestions {
-                    println!(
+                    outln!(
                         "{:<16} {:>13.4}% {:>14.1}  {}",
                         sg.effect,
                         100.0 * sg.rel_error_after,
@@ -566,7 +642,7 @@ fn run(cli: Cli) -> Result<()> {
                         sg.evidence
                     );
                 }
-                println!(
+                outln!(
                     "next: pulsefit fit {} --model {} --add {}",
                     file.display(),
                     spec,
@@ -574,25 +650,24 @@ fn run(cli: Cli) -> Result<()> {
                 );
             }
             if !d.unexplained.is_empty() {
-                println!("unexplained lines ({}):", d.unexplained.len());
-                println!(
+                outln!("unexplained lines ({}):", d.unexplained.len());
+                outln!(
                     "{:>11} {:>10} {:>10} {:>14}  name",
                     "freq Hz", "order f_r", "order f_z", "amplitude"
                 );
                 for u in d.unexplained.iter().take(20) {
-                    println!(
+                    outln!(
                         "{:>11.4} {:>10.4} {:>10.4} {:>14.4e}  {}",
                         u.freq_hz, u.order_fr, u.order_fz, u.amplitude_pa, u.name
                     );
                 }
             }
             if let Some(j) = json {
-                std::fs::write(&j, serde_json::to_string_pretty(&d)?)
-                    .map_err(|e| anyhow!("{}: {e}", j.display()))?;
+                write_json(&j, &d)?;
             }
             if let Some(dir) = report {
                 let s = app::report_fit(&r, &spec, &m, &fit, &dir, fresh, Some(&d), None)?;
-                println!("report: {}", s.index.display());
+                outln!("report: {}", s.index.display());
             }
             Ok(())
         }
@@ -614,14 +689,23 @@ fn run(cli: Cli) -> Result<()> {
             let backend = parse_backend(&backend)?;
             let axes = vary
                 .iter()
-                .map(|v| pulsefit::grid::Axis::parse(v))
+                .map(|v| pulsefit::grid::Axis::parse(v).map_err(|e| bad_input(e.to_string())))
                 .collect::<Result<Vec<_>>>()?;
-            let r = app::load_record(&file, &rec.opts())?;
-            warn(&r);
+            app::check_axes(&axes, None)?;
+            let csv = csv.unwrap_or_else(|| app::default_output(&file, json.as_deref(), "grid.csv"));
+            let plot = plot.unwrap_or_else(|| app::default_output(&file, json.as_deref(), "grid.svg"));
+            let mut ins = app::record_inputs(&file);
+            ins.extend(named("--from", &from));
+            ins.extend(named("--reference", &reference));
+            let mut outs = named("--json", &json);
+            outs.push(("--csv".into(), csv.clone()));
+            outs.push(("--plot".into(), plot.clone()));
+            app::check_outputs(&ins, &outs)?;
+            let (r, ord) = open(&file, &rec, &orders)?;
             let req = app::GridRequest {
                 fit: FitRequest {
                     spec: add.iter().fold(model, |s, a| format!("{s},{a}")),
-                    orders: orders.orders(),
+                    orders: ord,
                     reference: reference.as_deref().map(app::read_fit_json).transpose()?,
                     from: from.as_deref().map(app::read_fit_json).transpose()?,
                     hold: Default::default(),
@@ -631,16 +715,15 @@ fn run(cli: Cli) -> Result<()> {
                 axes,
                 refine,
                 backend,
-                csv: csv.unwrap_or_else(|| file.with_extension("grid.csv")),
-                plot: plot.unwrap_or_else(|| file.with_extension("grid.svg")),
+                csv,
+                plot,
             };
             let out = app::grid_record(&r, &req)?;
             for l in &out.summary {
-                println!("{l}");
+                outln!("{l}");
             }
             if let Some(j) = json {
-                std::fs::write(&j, serde_json::to_string_pretty(&out.json)?)
-                    .map_err(|e| anyhow!("{}: {e}", j.display()))?;
+                write_json(&j, &out.json)?;
             }
             Ok(())
         }
@@ -659,6 +742,17 @@ fn run(cli: Cli) -> Result<()> {
             orders,
         } => {
             let files = app::expand_inputs(&files)?;
+            let mut ins: Vec<(String, PathBuf)> =
+                files.iter().flat_map(|f| app::record_inputs(f)).collect();
+            ins.extend(named("--from", &from));
+            ins.extend(named("--reference", &reference));
+            ins.extend(named("--map", &map));
+            let mut outs = named("--json", &json);
+            outs.extend(named("--summary", &summary));
+            app::check_outputs(&ins, &outs)?;
+            if report.is_some() && files.len() != 1 {
+                return Err(bad_input(format!("--report takes one record (got {})", files.len())));
+            }
             let map = map
                 .as_deref()
                 .map(pulsefit::physics::maps::load_map)
@@ -680,22 +774,18 @@ fn run(cli: Cli) -> Result<()> {
                 screen: Some(screen),
             };
             if let Some(dir) = report {
-                if files.len() != 1 {
-                    bail!("--report takes one record (got {})", files.len());
-                }
-                let r = app::load_record(&files[0], &rec.opts())?;
+                let (r, _) = open(&files[0], &rec, &orders)?;
                 let (m, mut o) = app::fit_record(&r, &req)?;
                 add_d_gap(&mut o.result, map.as_ref());
-                for w in &o.result.warnings {
+                for w in o.result.warnings.iter().filter(|w| !r.warnings.contains(w)) {
                     eprintln!("warning: {w}");
                 }
                 print_fit(&o.result);
                 let s = app::report_fit(&r, &req.spec, &m, &o, &dir, true, None, None)?;
                 if let Some(j) = json {
-                    std::fs::write(&j, serde_json::to_string_pretty(&o.result)?)
-                        .map_err(|e| anyhow!("{}: {e}", j.display()))?;
+                    write_json(&j, &o.result)?;
                 }
-                println!(
+                outln!(
                     "report: {} (ledger: {} steps)",
                     s.index.display(),
                     s.ledger_steps
@@ -718,33 +808,44 @@ fn cmd_spectrum(
     use pulsefit::spectrum::{
         amplitude_spectrum, estimate_speed, line_table, plot_spectrum, Window,
     };
-    let r = app::load_record(&file, &rec.opts())?;
-    warn(&r);
+    if let Some(f) = fmax {
+        if !(f.is_finite() && f > 0.0) {
+            return Err(bad_input(format!("--fmax {f} Hz must be positive and finite")));
+        }
+    }
+    let plot = plot.unwrap_or_else(|| app::default_output(&file, json.as_deref(), "spectrum.svg"));
+    let mut outs = named("--json", &json);
+    outs.push(("--plot".into(), plot.clone()));
+    app::check_outputs(&app::record_inputs(&file), &outs)?;
+    let (r, ord) = open(&file, &rec, &orders)?;
     let z = app::teeth_of(&r)?;
     let (hint, tach) = app::speed_hint(&r)?;
-    let est = estimate_speed(&r.samples, r.fs, hint, Some(z), orders.nl);
+    let est = estimate_speed(&r.samples, r.fs, hint, Some(z), ord.nl);
     let f_r = if tach && (est.f_r - hint).abs() > 0.01 * hint {
         hint
     } else {
         est.f_r
     };
     let f_mesh = est.f_mesh.unwrap_or(z as f64 * f_r);
-    let rows = line_table(&r.samples, r.fs, f_r, f_mesh, orders.nl, orders.m);
+    if !(f_r.is_finite() && f_r > 0.0 && f_mesh.is_finite()) {
+        return Err(anyhow!("{}: speed estimate failed (f_r = {f_r} Hz)", file.display()));
+    }
+    let rows = line_table(&r.samples, r.fs, f_r, f_mesh, ord.nl, ord.m);
     let unit = r.unit.label();
-    println!(
+    outln!(
         "{}: {} samples, {:.3} s at {} Hz",
         file.display(),
         r.samples.len(),
         r.samples.len() as f64 / r.fs,
         r.fs
     );
-    println!("shaft speed f_r = {:.6} Hz ± {:.1e} ({:.3} rpm; {}), mesh line {:.5} Hz (z f_r = {:.5} Hz)", f_r, est.f_r_stderr, f_r * 60.0, est.method, f_mesh, z as f64 * f_r);
-    println!(
+    outln!("shaft speed f_r = {:.6} Hz ± {:.1e} ({:.3} rpm; {}), mesh line {:.5} Hz (z f_r = {:.5} Hz)", f_r, est.f_r_stderr, f_r * 60.0, est.method, f_mesh, z as f64 * f_r);
+    outln!(
         "{:<9} {:>4} {:>4} {:>4} {:>11} {:>10} {:>14} {:>9}",
         "kind", "n", "m", "k", "freq Hz", "order f_r", "amplitude", "phase"
     );
     for row in &rows {
-        println!(
+        outln!(
             "{:<9} {:>4} {:>4} {:>4} {:>11.4} {:>10.4} {:>14} {:>9.4}",
             row.kind,
             row.n,
@@ -757,8 +858,7 @@ fn cmd_spectrum(
         );
     }
     let spec = amplitude_spectrum(&r.samples, r.fs, Window::Hann);
-    let fmax = fmax.unwrap_or(((orders.m as f64 + 0.5) * f_mesh).min(r.fs / 2.0));
-    let plot = plot.unwrap_or_else(|| file.with_extension("spectrum.svg"));
+    let fmax = fmax.unwrap_or(((ord.m as f64 + 0.5) * f_mesh).min(r.fs / 2.0));
     plot_spectrum(
         &spec,
         &rows,
@@ -771,9 +871,31 @@ fn cmd_spectrum(
     if let Some(j) = json {
         let v = serde_json::json!({ "record": file.display().to_string(), "fs": r.fs, "n_samples": r.samples.len(), "unit": unit,
             "f_r": f_r, "f_r_stderr": est.f_r_stderr, "f_mesh": f_mesh, "method": est.method, "lines": rows });
-        std::fs::write(&j, serde_json::to_string_pretty(&v)?)?;
+        write_json(&j, &v)?;
     }
     Ok(())
+}
+
+/// Load a record and run the checks every command makes before work (see
+/// `app::check_record`); prints the record's warnings. Returns the orders to use.
+fn open(
+    file: &std::path::Path,
+    rec: &RecordFlags,
+    orders: &OrderFlags,
+) -> Result<(pulsefit::records::Record, Orders)> {
+    let mut r = app::load_record(file, &rec.opts())?;
+    let o = app::check_record(&mut r, orders.orders())?;
+    warn(&r);
+    Ok((r, o))
+}
+
+/// (what, path) for `app::check_outputs`.
+fn named(what: &str, p: &Option<PathBuf>) -> Vec<(String, PathBuf)> {
+    p.iter().map(|p| (what.to_string(), p.clone())).collect()
+}
+
+fn write_json(path: &std::path::Path, v: &impl serde::Serialize) -> Result<()> {
+    app::write_file(path, serde_json::to_string_pretty(v)?.as_bytes())
 }
 
 fn warn(r: &pulsefit::records::Record) {
@@ -784,20 +906,7 @@ fn warn(r: &pulsefit::records::Record) {
 
 fn parse_backend(s: &str) -> Result<pulsefit::batch::BackendKind> {
     pulsefit::batch::BackendKind::parse(s)
-        .ok_or_else(|| anyhow!("unknown backend '{s}' (auto, gpu, cpu)"))
-}
-
-fn parse_range(s: &str) -> Result<(f64, f64)> {
-    let bad = || anyhow!("--time-range '{s}': expected START:END in seconds");
-    let (a, b) = s.split_once(':').ok_or_else(bad)?;
-    let (a, b): (f64, f64) = (
-        a.trim().parse().map_err(|_| bad())?,
-        b.trim().parse().map_err(|_| bad())?,
-    );
-    if !(b > a && a >= 0.0) {
-        return Err(bad());
-    }
-    Ok((a, b))
+        .ok_or_else(|| bad_input(format!("unknown backend '{s}' (auto, gpu, cpu)")))
 }
 
 fn fmt_amp(v: f64, unit: &str) -> String {
@@ -844,11 +953,12 @@ fn cmd_fit(
     } else {
         None
     };
-    // Records fit in parallel; a bad record is reported, not fatal.
+    // Records fit in parallel; a bad record is reported and listed, and the run fails.
     let results: Vec<(PathBuf, Result<pulsefit::fit::driver::FitResult>)> = files
         .par_iter()
         .map(|f| {
-            let r = app::load_record(f, &opts).and_then(|rec| {
+            let r = app::load_record(f, &opts).and_then(|mut rec| {
+                app::check_record(&mut rec, req.orders)?;
                 app::fit_record(&rec, &req).map(|(_, o)| {
                     let mut r = o.result;
                     add_d_gap(&mut r, map);
@@ -869,17 +979,20 @@ fn cmd_fit(
         b.finish_and_clear();
     }
     if !many {
-        if let Some((_, Err(e))) = results.first() {
-            return Err(anyhow!("{}", one_line(e)));
+        if let Some((_, Err(_))) = results.first() {
+            // keep the error's kind (input or internal) for the exit code
+            let (_, r) = results.into_iter().next().unwrap();
+            return Err(r.unwrap_err());
         }
     }
     let mut ok = Vec::new();
-    let mut failed = 0;
+    let mut failed: Vec<(String, String)> = Vec::new();
+    let mut all_input = true;
     for (f, r) in &results {
         match r {
             Ok(res) => ok.push(res.clone()),
             Err(e) => {
-                failed += 1;
+                all_input &= app::is_input_error(e);
                 let msg = one_line(e);
                 let name = f.display().to_string();
                 if msg.contains(&name) {
@@ -887,6 +1000,7 @@ fn cmd_fit(
                 } else {
                     eprintln!("error: {name}: {msg}")
                 }
+                failed.push((name, msg));
             }
         }
     }
@@ -895,7 +1009,7 @@ fn cmd_fit(
             print_fit(res);
         }
     } else {
-        println!(
+        outln!(
             "{:<32} {:>12} {:>11} {:>12} {:>10} {:>10}",
             "record", "f_r Hz", "rel_error", "a_h1", "g_d", "k_m Hz²"
         );
@@ -906,7 +1020,7 @@ fn cmd_fit(
                     .map(|v| format!("{v:.5}"))
                     .unwrap_or_else(|| "-".into())
             };
-            println!(
+            outln!(
                 "{:<32} {:>12.6} {:>11.4e} {:>12} {:>10} {:>10}",
                 res.record,
                 res.params["f_r"],
@@ -916,32 +1030,56 @@ fn cmd_fit(
                 g("k_m")
             );
         }
+        for (name, _) in &failed {
+            outln!("{name:<32} failed (see stderr)");
+        }
+    }
+    // nothing is written when no record could be fitted (earlier results stay)
+    if ok.is_empty() {
+        let msg = format!("no record could be fitted ({} failed)", failed.len());
+        return Err(if all_input { bad_input(msg) } else { anyhow!(msg) });
     }
     if let Some(j) = json {
-        let text = if many {
-            serde_json::to_string_pretty(&ok)?
+        if many {
+            // input order; a failed record is {"record", "error"} in its place
+            let mut arr = Vec::new();
+            let mut k = 0;
+            for (f, r) in &results {
+                match r {
+                    Ok(_) => {
+                        arr.push(serde_json::to_value(&ok[k])?);
+                        k += 1;
+                    }
+                    Err(e) => arr.push(serde_json::json!({
+                        "record": f.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default(),
+                        "path": f.display().to_string(),
+                        "error": one_line(e),
+                    })),
+                }
+            }
+            write_json(&j, &arr)?;
         } else {
-            serde_json::to_string_pretty(
-                ok.first()
-                    .ok_or_else(|| anyhow!("no record could be fitted"))?,
-            )?
-        };
-        std::fs::write(&j, text).map_err(|e| anyhow!("{}: {e}", j.display()))?;
+            write_json(&j, &ok[0])?;
+        }
     }
     if let Some(s) = summary {
-        app::write_summary_csv(&s, &ok)?;
+        app::write_summary_csv(&s, &ok, &failed)?;
     }
-    if ok.is_empty() {
-        bail!("no record could be fitted ({failed} failed)");
-    }
-    if failed > 0 {
-        eprintln!("{failed} of {} records failed (see above)", results.len());
+    if !failed.is_empty() {
+        let names: Vec<&str> = failed.iter().map(|f| f.0.as_str()).collect();
+        let msg = format!(
+            "{} of {} records failed: {}",
+            failed.len(),
+            results.len(),
+            names.join(", ")
+        );
+        return Err(if all_input { bad_input(msg) } else { anyhow!(msg) });
     }
     Ok(())
 }
 
 fn print_fit(res: &pulsefit::fit::driver::FitResult) {
-    println!(
+    outln!(
         "{}: model {} ({} free parameters), {} samples at {} Hz",
         res.record,
         res.model.join(","),
@@ -949,7 +1087,7 @@ fn print_fit(res: &pulsefit::fit::driver::FitResult) {
         res.n_samples,
         res.fs
     );
-    println!(
+    outln!(
         "J = {:.6e} {}², rel error = {:.4} %, BIC = {:.1}, {} LM iterations in {:.1} s",
         res.j,
         res.unit,
@@ -959,12 +1097,12 @@ fn print_fit(res: &pulsefit::fit::driver::FitResult) {
         res.seconds
     );
     if res.screened > 0 {
-        println!(
+        outln!(
             "batch screen: {} candidates in {:.2} s on {}; it changed the fit in {} window(s)",
             res.screened, res.screen_seconds, res.backend, res.screen_moves
         );
     }
-    println!("{:<10} {:>22} {:>16}", "parameter", "value", "std. error");
+    outln!("{:<10} {:>22} {:>16}", "parameter", "value", "std. error");
     let unit_of = |k: &str| -> &str {
         if k == "f_r" {
             "Hz"
@@ -987,7 +1125,7 @@ fn print_fit(res: &pulsefit::fit::driver::FitResult) {
     };
     for (k, v) in &res.params {
         if k == "d_gap" {
-            println!(
+            outln!(
                 "{:<10} {:>22} {:>16}  (from g_d through the pump map)",
                 k,
                 format!("{:.3} µm", v * 1e6),
@@ -1005,7 +1143,7 @@ fn print_fit(res: &pulsefit::fit::driver::FitResult) {
             u
         };
         let fixed = if res.fixed.contains(k) { " (held)" } else { "" };
-        println!(
+        outln!(
             "{:<10} {:>22} {:>16}{fixed}",
             k,
             app::fmt_value(u, *v),

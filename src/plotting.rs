@@ -28,27 +28,39 @@ pub fn extension(path: &Path) -> String {
 }
 
 /// Draw into `$path` as SVG or PNG by its extension: `$draw` runs with `$area` bound to the
-/// drawing area of that backend and its value is returned in `Some`; `None` for any other
-/// extension (the caller says which error). Registers the font first.
+/// drawing area of that backend and its value (a `Result`) is returned in `Some`; `None` for
+/// any other extension (the caller says which error). Registers the font first. The figure
+/// is drawn into a temporary file next to `$path` and renamed onto it only when `$draw`
+/// succeeded: a failed or interrupted plot leaves the old file, never a partial one.
 macro_rules! draw_by_extension {
     ($path:expr, $size:expr, |$area:ident| $draw:expr) => {{
         let path: &std::path::Path = $path;
         $crate::plotting::register_font();
-        match $crate::plotting::extension(path).as_str() {
+        let tmp = $crate::records::temp_path(path);
+        let out = match $crate::plotting::extension(path).as_str() {
             "svg" => {
                 let $area = plotters::prelude::IntoDrawingArea::into_drawing_area(
-                    plotters::prelude::SVGBackend::new(path, $size),
+                    plotters::prelude::SVGBackend::new(&tmp, $size),
                 );
                 Some($draw)
             }
             "png" => {
                 let $area = plotters::prelude::IntoDrawingArea::into_drawing_area(
-                    plotters::prelude::BitMapBackend::new(path, $size),
+                    plotters::prelude::BitMapBackend::new(&tmp, $size),
                 );
                 Some($draw)
             }
             _ => None,
+        };
+        // the backend has written the file when its area was dropped above
+        if out.as_ref().is_some_and(|r| r.is_ok()) {
+            if std::fs::rename(&tmp, path).is_err() {
+                let _ = std::fs::remove_file(&tmp);
+            }
+        } else {
+            let _ = std::fs::remove_file(&tmp);
         }
+        out
     }};
 }
 pub(crate) use draw_by_extension;

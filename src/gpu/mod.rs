@@ -5,7 +5,8 @@
 //! and writes a partial; the host sums partials in f64. Candidates are processed in
 //! sub-batches; a GPU error or a lost device finishes the remaining candidates on the CPU
 //! with a warning (no candidate is lost). `PULSEFIT_GPU_FAIL_AFTER=n` (or
-//! [`GpuBatch::inject_failure_after`]) makes the GPU path fail after n sub-batches (tests).
+//! [`GpuBatch::inject_failure_after`]) makes the GPU path fail after n sub-batches (tests),
+//! counted over all the evaluator's calls.
 
 pub mod shader;
 
@@ -117,6 +118,8 @@ pub struct GpuBatch {
     prepared: Option<PreparedRecord>,
     sub_batch: usize,
     fail_after: Option<usize>,
+    /// Sub-batches run so far (for `fail_after`).
+    sub_batches_done: usize,
     /// Set after a GPU failure: every later call runs on the CPU.
     fallen_back: Option<String>,
     warnings: Vec<String>,
@@ -181,6 +184,7 @@ impl GpuBatch {
             prepared: None,
             sub_batch: DEFAULT_SUB_BATCH,
             fail_after,
+            sub_batches_done: 0,
             fallen_back: None,
             warnings: Vec::new(),
         })
@@ -196,6 +200,7 @@ impl GpuBatch {
     /// Test hook: the GPU path errors after `n` sub-batches (None: never).
     pub fn inject_failure_after(&mut self, n: Option<usize>) {
         self.fail_after = n;
+        self.sub_batches_done = 0;
     }
     /// Warnings of fallbacks so far.
     pub fn warnings(&self) -> &[String] {
@@ -499,7 +504,9 @@ impl GpuBatch {
             .min(by_partials)
             .max(1);
         let mut j = Vec::with_capacity(nc);
-        let mut done_batches = 0usize;
+        // counted over the evaluator's life, so that an injected failure can land in the
+        // middle of a run of many batches (a grid), not only in the first one
+        let mut done_batches = self.sub_batches_done;
         let mut c = 0;
         while c < nc {
             let hi = (c + sb).min(nc);
@@ -523,6 +530,7 @@ impl GpuBatch {
                 }
             }
             done_batches += 1;
+            self.sub_batches_done = done_batches;
             c = hi;
         }
         Ok((j, None))

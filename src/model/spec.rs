@@ -137,7 +137,8 @@ pub fn parse_model_file(text: &str) -> Result<SpecParts, String> {
                         "family '{name}': index '{k}' range [{lo}, {hi}] is empty"
                     ));
                 }
-                if hi - lo > 10_000 {
+                // i128: lo = i64::MIN, hi = i64::MAX must not overflow
+                if hi as i128 - lo as i128 > 10_000 {
                     return Err(format!("family '{name}': index '{k}' range too large"));
                 }
                 ranges.push((k.clone(), lo, hi));
@@ -199,7 +200,17 @@ pub fn build_family(f: &FamilyDef, cfg: &ModelConfig) -> Result<LineFamily, Mode
         .map_err(|e| bad(format!("freq \"{}\": {e}", f.freq)))?;
     let z = cfg.teeth as f64;
     let mut members: Vec<FamilyMember> = Vec::new();
-    let total: i64 = f.ranges.iter().map(|r| r.2 - r.1 + 1).product();
+    // checked: ranges are each ≤ 10 001 wide, but their product can overflow
+    let total: i64 = f
+        .ranges
+        .iter()
+        .try_fold(1i64, |t, r| {
+            r.2.checked_sub(r.1)
+                .and_then(|w| w.checked_add(1))
+                .and_then(|w| t.checked_mul(w))
+                .filter(|&t| t <= 2000)
+        })
+        .unwrap_or(i64::MAX);
     if total > 2000 {
         return Err(bad(format!("{total} members (at most 2000)")));
     }

@@ -90,6 +90,11 @@ pub enum RecordError {
         msg: String,
     },
 
+    /// Input beyond a stated limit (file or expanded size, sample count); `msg` names the
+    /// size, the limit and how to raise it.
+    #[error("{}: too large: {msg}", .path.display())]
+    TooLarge { path: PathBuf, msg: String },
+
     /// The sidecar TOML does not parse or has wrongly typed values.
     #[error("{}: invalid sidecar: {msg}", .path.display())]
     Sidecar { path: PathBuf, msg: String },

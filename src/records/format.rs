@@ -51,29 +51,77 @@ pub fn detect(path: &Path) -> Result<(Format, bool), RecordError> {
     Ok((f, gz))
 }
 
-/// The file's bytes, decompressed when `gz`.
-pub fn read_bytes(path: &Path, gz: bool) -> Result<Vec<u8>, RecordError> {
+/// Default cap on the bytes of one input: the file itself, or what a `.gz` expands to.
+/// Records are tens of MB; this only stops a hostile or mistaken file before it exhausts
+/// memory. Raised or lowered with `LoadOptions::max_bytes` (`--max-input-mib`) or the
+/// environment variable [`MAX_INPUT_ENV`] (MiB).
+pub const DEFAULT_MAX_INPUT_BYTES: u64 = 1 << 30;
+/// Environment variable with the input cap in MiB (the flag wins).
+pub const MAX_INPUT_ENV: &str = "PULSEFIT_MAX_INPUT_MIB";
+
+/// The input cap in bytes: the given one, else the environment's, else the default.
+pub fn max_input_bytes(given: Option<u64>) -> u64 {
+    given
+        .or_else(|| {
+            std::env::var(MAX_INPUT_ENV)
+                .ok()
+                .and_then(|s| s.trim().parse::<u64>().ok())
+                .map(|mib| mib.saturating_mul(1 << 20))
+        })
+        .unwrap_or(DEFAULT_MAX_INPUT_BYTES)
+        .max(1)
+}
+
+fn too_large(path: &Path, what: &str, cap: u64) -> RecordError {
+    RecordError::TooLarge {
+        path: path.to_path_buf(),
+        msg: format!(
+            "{what} exceeds the input limit of {} MiB ({cap} bytes): raise it with --max-input-mib or {MAX_INPUT_ENV}",
+            cap as f64 / (1u64 << 20) as f64
+        ),
+    }
+}
+
+/// The file's bytes, decompressed when `gz`; at most `cap` bytes (file and expanded size;
+/// the size on disk is checked before anything is read).
+pub fn read_bytes(path: &Path, gz: bool, cap: u64) -> Result<Vec<u8>, RecordError> {
+    let meta = std::fs::metadata(path).map_err(|e| RecordError::io(path, "read", e))?;
+    if meta.len() > cap {
+        return Err(too_large(path, &format!("file of {} bytes", meta.len()), cap));
+    }
     let raw = std::fs::read(path).map_err(|e| RecordError::io(path, "read", e))?;
     if !gz {
         return Ok(raw);
     }
+    decompress(path, &raw, cap)
+}
+
+/// Decompress a gzip stream (several members allowed) without trusting any declared size:
+/// streamed, and stopped with an error once the output passes `cap` bytes.
+pub fn decompress(path: &Path, raw: &[u8], cap: u64) -> Result<Vec<u8>, RecordError> {
     if raw.len() < 2 || raw[0] != 0x1f || raw[1] != 0x8b {
         return Err(RecordError::Gzip {
             path: path.to_path_buf(),
             msg: "not a gzip file (bad magic)".into(),
         });
     }
-    let mut out = Vec::with_capacity(raw.len() * 4);
-    flate2::read::MultiGzDecoder::new(&raw[..])
+    // the reservation is a guess from the compressed size, never above the cap
+    let guess = (raw.len() as u64).saturating_mul(4).min(cap).min(1 << 28);
+    let mut out = Vec::with_capacity(guess as usize);
+    flate2::read::MultiGzDecoder::new(raw)
+        .take(cap.saturating_add(1))
         .read_to_end(&mut out)
         .map_err(|e| RecordError::Gzip {
             path: path.to_path_buf(),
             msg: one_line(e),
         })?;
+    if out.len() as u64 > cap {
+        return Err(too_large(path, "gzip stream expanded", cap));
+    }
     Ok(out)
 }
 
-/// Write bytes, gzip-compressed when `gz`.
+/// Write bytes, gzip-compressed when `gz`, through a temporary file and a rename.
 pub fn write_bytes(path: &Path, bytes: Vec<u8>, gz: bool) -> Result<(), RecordError> {
     let data = if gz {
         let mut enc = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::default());
@@ -84,7 +132,41 @@ pub fn write_bytes(path: &Path, bytes: Vec<u8>, gz: bool) -> Result<(), RecordEr
     } else {
         bytes
     };
-    std::fs::write(path, data).map_err(|e| RecordError::io(path, "write", e))
+    write_atomic(path, &data).map_err(|e| RecordError::io(path, "write", e))
+}
+
+/// A temporary name next to `path` (same directory, so that the rename is atomic) that keeps
+/// its extension (plot backends choose the format by it).
+pub fn temp_path(path: &Path) -> std::path::PathBuf {
+    use std::sync::atomic::{AtomicU64, Ordering};
+    static N: AtomicU64 = AtomicU64::new(0);
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "out".into());
+    let ext = path
+        .extension()
+        .map(|e| format!(".{}", e.to_string_lossy()))
+        .unwrap_or_default();
+    let k = N.fetch_add(1, Ordering::Relaxed);
+    path.with_file_name(format!(".{name}.{}-{k}.tmp{ext}", std::process::id()))
+}
+
+/// Write a whole file through a temporary file in the same directory and a rename: readers
+/// (and an interrupted run) see the old file or the new one, never a partial one.
+pub fn write_atomic(path: &Path, data: &[u8]) -> std::io::Result<()> {
+    let tmp = temp_path(path);
+    let r = (|| {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(data)?;
+        f.sync_all()?;
+        drop(f);
+        std::fs::rename(&tmp, path)
+    })();
+    if r.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    r
 }
 
 #[cfg(test)]

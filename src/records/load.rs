@@ -27,6 +27,9 @@ pub struct LoadOptions {
     /// wav: the record's unit per wav unit (integer formats: full scale = 1.0). Required for
     /// integer wav in a pressure unit; 1 otherwise.
     pub scale: Option<f64>,
+    /// Cap on the bytes of the file and on what a `.gz` expands to (None: the
+    /// `PULSEFIT_MAX_INPUT_MIB` environment variable, else 1 GiB).
+    pub max_bytes: Option<u64>,
 }
 
 fn missing(path: &Path, what: &'static str, flag: &str, key: &str) -> RecordError {
@@ -44,7 +47,7 @@ pub fn load(path: &Path, opts: &LoadOptions) -> Result<Record, RecordError> {
             path: path.to_path_buf(),
         });
     }
-    let (fmt, gz) = format::detect(path)?;
+    format::detect(path)?;
     let mut warnings = Vec::new();
     let sc: Sidecar = match read_sidecar_with_warnings(path)? {
         Some((s, w)) => {
@@ -53,7 +56,50 @@ pub fn load(path: &Path, opts: &LoadOptions) -> Result<Record, RecordError> {
         }
         None => Sidecar::default(),
     };
+    let cap = format::max_input_bytes(opts.max_bytes);
+    if path.is_dir() {
+        return Err(RecordError::Invalid {
+            path: path.to_path_buf(),
+            what: "record",
+            msg: "is a directory".into(),
+        });
+    }
+    // the compressed bytes as they are: `decode` decompresses under the same cap
+    let raw = format::read_bytes(path, false, cap)?;
+    decode(path, &raw, opts, sc, warnings)
+}
 
+/// Decode a record from the bytes of its file as they are on disk (compressed when the name
+/// ends in `.gz`), with `sidecar` in place of the file next to it. `path` only names the
+/// format and the messages. This is all of `load` but the file reads (tests, fuzzing).
+pub fn load_bytes(
+    path: &Path,
+    raw: &[u8],
+    opts: &LoadOptions,
+    sidecar: Option<Sidecar>,
+) -> Result<Record, RecordError> {
+    decode(path, raw, opts, sidecar.unwrap_or_default(), Vec::new())
+}
+
+fn decode(
+    path: &Path,
+    raw: &[u8],
+    opts: &LoadOptions,
+    sc: Sidecar,
+    mut warnings: Vec<String>,
+) -> Result<Record, RecordError> {
+    let (fmt, gz) = format::detect(path)?;
+    let cap = format::max_input_bytes(opts.max_bytes);
+    if raw.len() as u64 > cap {
+        return Err(RecordError::TooLarge {
+            path: path.to_path_buf(),
+            msg: format!(
+                "file of {} bytes exceeds the input limit of {cap} bytes: raise it with --max-input-mib or {}",
+                raw.len(),
+                format::MAX_INPUT_ENV
+            ),
+        });
+    }
     // Flags over sidecar.
     let column = opts.column.or(sc.column);
     let tach_column = opts.tach_column.or(sc.tach_column);
@@ -74,7 +120,13 @@ pub fn load(path: &Path, opts: &LoadOptions) -> Result<Record, RecordError> {
         ));
     }
 
-    let bytes = format::read_bytes(path, gz)?;
+    let unzipped;
+    let bytes: &[u8] = if gz {
+        unzipped = format::decompress(path, raw, cap)?;
+        &unzipped
+    } else {
+        raw
+    };
 
     // Per format: the signal, the tach channel, an f_s the file itself gives, a default unit.
     let mut signal: Vec<f64>;
@@ -95,13 +147,13 @@ pub fn load(path: &Path, opts: &LoadOptions) -> Result<Record, RecordError> {
                     msg: format!("tach column {c} requested but an npy record holds one column"),
                 });
             }
-            signal = npy::parse(path, &bytes, &mut warnings)?;
+            signal = npy::parse(path, bytes, &mut warnings)?;
             unit = unit_given.unwrap_or(Unit::Pa);
         }
         Format::Csv | Format::Text => {
             let d = text::parse(
                 path,
-                &bytes,
+                bytes,
                 &text::TextSpec {
                     column,
                     tach_column,
@@ -110,7 +162,10 @@ pub fn load(path: &Path, opts: &LoadOptions) -> Result<Record, RecordError> {
             signal = d.signal;
             tach_sig = d.tach;
             if let Some(t) = &d.time {
-                fs_file = Some((validate::fs_from_time(path, t)?, "the time_s column"));
+                fs_file = Some((
+                    validate::fs_from_time_rounded(path, t, d.time_quantum)?,
+                    "the time_s column",
+                ));
             }
             unit = match (d.signal_name.as_deref(), unit_given) {
                 (Some("pressure"), None) => {
@@ -135,7 +190,8 @@ pub fn load(path: &Path, opts: &LoadOptions) -> Result<Record, RecordError> {
             };
         }
         Format::Wav => {
-            let w = wav::parse(path, &bytes, column, tach_column)?;
+            let w = wav::parse(path, bytes, column, tach_column)?;
+            warnings.extend(w.warnings.iter().cloned());
             signal = w.signal;
             tach_sig = w.tach;
             fs_file = Some((w.fs, "the wav header"));
@@ -208,12 +264,18 @@ pub fn load(path: &Path, opts: &LoadOptions) -> Result<Record, RecordError> {
         (None, Some((ff, _)), None) => ff,
         (None, None, _) => fs_given.ok_or_else(|| missing(path, "sampling rate", "--fs", "fs"))?,
     };
-    if !(fs.is_finite() && fs > 0.0) {
-        return Err(RecordError::Invalid {
-            path: path.to_path_buf(),
-            what: "sampling rate",
-            msg: format!("{fs} Hz (must be positive)"),
-        });
+    validate::check_fs(path, fs)?;
+    let rpm = opts.rpm.or(sc.rpm);
+    let teeth = opts.teeth.or(sc.teeth);
+    validate::check_metadata(path, rpm, teeth, tach_ppr)?;
+    for (what, v) in [("range_min", sc.range_min), ("range_max", sc.range_max)] {
+        if v.is_some_and(|v| !v.is_finite()) {
+            return Err(RecordError::Invalid {
+                path: sidecar_path(path),
+                what,
+                msg: format!("{} (must be finite)", v.unwrap()),
+            });
+        }
     }
 
     warnings.extend(validate::clipping_warnings(
@@ -239,8 +301,8 @@ pub fn load(path: &Path, opts: &LoadOptions) -> Result<Record, RecordError> {
         samples: signal,
         fs,
         unit: unit.si(),
-        rpm: opts.rpm.or(sc.rpm),
-        teeth: opts.teeth.or(sc.teeth),
+        rpm,
+        teeth,
         tach,
         truth: sc.truth,
         warnings,

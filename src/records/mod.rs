@@ -30,8 +30,11 @@ mod validate;
 mod wav;
 
 pub use error::RecordError;
-pub use format::{detect as detect_format, Format};
-pub use load::{load, write_npy_f64, write_record, LoadOptions};
+pub use format::{
+    decompress, detect as detect_format, max_input_bytes, temp_path, write_atomic, Format,
+    DEFAULT_MAX_INPUT_BYTES, MAX_INPUT_ENV,
+};
+pub use load::{load, load_bytes, write_npy_f64, write_record, LoadOptions};
 pub use sidecar::{
     parse_sidecar, read_sidecar, read_sidecar_with_warnings, sidecar_name, sidecar_path,
     write_sidecar,
@@ -39,8 +42,9 @@ pub use sidecar::{
 pub use tach::{rising_edges, tach_levels, tach_speed};
 pub use units::PA_PER_PSI;
 pub use validate::{
-    check_finite, check_len, clipping_warnings, fs_from_time, CLIP_FRACTION, CLIP_MIN_COUNT,
-    CLIP_RUN, TIME_TOL,
+    check_finite, check_fs, check_len, check_metadata, clipping_warnings, fs_from_time,
+    fs_from_time_rounded, CLIP_FRACTION, CLIP_MIN_COUNT, CLIP_RUN, MAX_FS_HZ, MAX_RPM,
+    MAX_SAMPLES, MAX_TACH_PPR, MAX_TEETH, MIN_TEETH, TIME_TOL,
 };
 
 use std::collections::BTreeMap;

@@ -92,6 +92,15 @@ pub(crate) fn parse(
         }
     };
     let _ = fortran; // with one column the C and Fortran layouts are the same bytes
+    if n > super::validate::MAX_SAMPLES {
+        return Err(RecordError::TooLarge {
+            path: path.to_path_buf(),
+            msg: format!(
+                "npy header declares {n} elements, above the limit of {} samples per record",
+                super::validate::MAX_SAMPLES
+            ),
+        });
+    }
     let need = n
         .checked_mul(size)
         .ok_or_else(|| err(path, format!("header declares an impossible {n} elements")))?;

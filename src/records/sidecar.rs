@@ -22,6 +22,9 @@ const KEYS: &[&str] = &[
 ];
 const TRUTH_KEYS: &[&str] = &["model", "nl", "m", "noise_pa", "seed", "params", "extra"];
 
+/// Largest sidecar read, bytes.
+pub const MAX_SIDECAR_BYTES: u64 = 1 << 20;
+
 /// The sidecar's file name (for messages that tell the user where to add a key).
 pub fn sidecar_name(record_path: &Path) -> String {
     sidecar_path(record_path)
@@ -60,6 +63,18 @@ pub fn read_sidecar_with_warnings(
     record_path: &Path,
 ) -> Result<Option<(Sidecar, Vec<String>)>, RecordError> {
     let sp = sidecar_path(record_path);
+    // metadata is a few lines; a larger file is a mistake, not something to parse
+    if let Ok(m) = std::fs::metadata(&sp) {
+        if m.len() > MAX_SIDECAR_BYTES {
+            return Err(RecordError::TooLarge {
+                path: sp,
+                msg: format!(
+                    "sidecar of {} bytes, above the limit of {MAX_SIDECAR_BYTES} bytes",
+                    m.len()
+                ),
+            });
+        }
+    }
     let text = match std::fs::read(&sp) {
         Ok(b) => b,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
@@ -111,12 +126,12 @@ pub fn parse_sidecar(sp: &Path, text: &str) -> Result<(Sidecar, Vec<String>), Re
     Ok((s, warnings))
 }
 
-/// Write the record's sidecar (overwriting it).
+/// Write the record's sidecar (replacing it through a temporary file and a rename).
 pub fn write_sidecar(record_path: &Path, s: &Sidecar) -> Result<(), RecordError> {
     let sp = sidecar_path(record_path);
     let text = toml::to_string(s).map_err(|e| RecordError::Sidecar {
         path: sp.clone(),
         msg: format!("cannot serialise: {}", one_line(e)),
     })?;
-    std::fs::write(&sp, text).map_err(|e| RecordError::io(&sp, "write", e))
+    super::format::write_atomic(&sp, text.as_bytes()).map_err(|e| RecordError::io(&sp, "write", e))
 }

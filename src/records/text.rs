@@ -24,6 +24,31 @@ pub(crate) struct TextData {
     pub time: Option<Vec<f64>>,
     /// Header name of the signal column, lower-cased (None without a header).
     pub signal_name: Option<String>,
+    /// Largest rounding step of the time cells as written (`0.000049` → 1e-6): the
+    /// uniformity check allows steps to differ by this much.
+    pub time_quantum: f64,
+}
+
+/// A cell without the quotes a spreadsheet may put around it (`"1.5"` → `1.5`).
+#[inline]
+fn unquote(c: &str) -> &str {
+    let b = c.as_bytes();
+    if b.len() >= 2 && (b[0] == b'"' || b[0] == b'\'') && b[b.len() - 1] == b[0] {
+        c[1..c.len() - 1].trim()
+    } else {
+        c
+    }
+}
+
+/// The unit in the last place of a decimal cell: 10^(exponent − digits after the point)
+/// (`0.000049` → 1e-6, `4.8828125e-05` → 1e-12, `12` → 1).
+fn last_place(c: &str) -> f64 {
+    let (mant, exp) = match c.find(['e', 'E']) {
+        Some(i) => (&c[..i], c[i + 1..].parse::<i32>().unwrap_or(0)),
+        None => (c, 0),
+    };
+    let decimals = mant.find('.').map(|i| mant.len() - i - 1).unwrap_or(0) as i32;
+    10f64.powi(exp.saturating_sub(decimals).clamp(-300, 300))
 }
 
 #[derive(Clone, Copy, PartialEq, Debug)]
@@ -105,7 +130,9 @@ pub(crate) fn parse(path: &Path, bytes: &[u8], spec: &TextSpec) -> Result<TextDa
         Ok(())
     })?;
     let ncols = first_cells.len();
-    let is_header = first_cells.iter().all(|c| c.parse::<f64>().is_err());
+    let is_header = first_cells
+        .iter()
+        .all(|c| unquote(c).parse::<f64>().is_err());
     let names: Option<Vec<String>> = is_header.then(|| {
         first_cells
             .iter()
@@ -161,7 +188,10 @@ pub(crate) fn parse(path: &Path, bytes: &[u8], spec: &TextSpec) -> Result<TextDa
     let time_idx = time_idx.filter(|&t| t != signal);
     let tach_idx = spec.tach_column;
 
-    let est = text.len() / first.len().max(1) + 1;
+    // a guess from the first line's length, capped: a file of short rows grows the vectors
+    let est = (text.len() / first.len().max(1) + 1).min(1 << 20);
+    let mut rows = 0usize;
+    let mut quantum = 0.0f64;
     let mut sig = Vec::with_capacity(est);
     let mut tach = tach_idx.map(|_| Vec::with_capacity(est));
     let mut time = time_idx.map(|_| Vec::with_capacity(est));
@@ -172,6 +202,7 @@ pub(crate) fn parse(path: &Path, bytes: &[u8], spec: &TextSpec) -> Result<TextDa
             let want_tach = Some(i) == tach_idx;
             let want_time = Some(i) == time_idx;
             if want_sig || want_tach || want_time {
+                let c = unquote(c);
                 let v: f64 = c.parse().map_err(|_| RecordError::NonNumeric {
                     path: path.to_path_buf(),
                     line: no,
@@ -186,6 +217,7 @@ pub(crate) fn parse(path: &Path, bytes: &[u8], spec: &TextSpec) -> Result<TextDa
                 }
                 if want_time {
                     time.as_mut().unwrap().push(v);
+                    quantum = quantum.max(last_place(c));
                 }
             }
             Ok(())
@@ -195,6 +227,16 @@ pub(crate) fn parse(path: &Path, bytes: &[u8], spec: &TextSpec) -> Result<TextDa
                 path,
                 format!("ragged rows: line {no} has {n} column(s), line {first_no} has {ncols}"),
             ));
+        }
+        rows += 1;
+        if rows > super::validate::MAX_SAMPLES {
+            return Err(RecordError::TooLarge {
+                path: path.to_path_buf(),
+                msg: format!(
+                    "more than {} rows (the limit of samples per record)",
+                    super::validate::MAX_SAMPLES
+                ),
+            });
         }
         Ok(())
     };
@@ -212,6 +254,7 @@ pub(crate) fn parse(path: &Path, bytes: &[u8], spec: &TextSpec) -> Result<TextDa
         tach,
         time,
         signal_name: names.map(|n| n[signal].clone()),
+        time_quantum: quantum,
     })
 }
 

@@ -15,6 +15,92 @@ pub const CLIP_RUN: usize = 10;
 /// one maximum sample is not "clipping").
 pub const CLIP_MIN_COUNT: usize = 4;
 
+/// Most samples one record may hold (2^28: 2 GiB as f64, 3.6 h at 20.48 kHz); also the
+/// limit of `synth` and `simulate`.
+pub const MAX_SAMPLES: usize = 1 << 28;
+/// Highest sampling rate accepted, Hz.
+pub const MAX_FS_HZ: f64 = 1e7;
+/// Highest nominal shaft speed accepted, rev/min.
+pub const MAX_RPM: f64 = 200_000.0;
+/// Tooth counts accepted (a gear pump's z).
+pub const MIN_TEETH: u32 = 3;
+pub const MAX_TEETH: u32 = 200;
+/// Most tachometer pulses per revolution.
+pub const MAX_TACH_PPR: u32 = 100_000;
+
+fn invalid(path: &Path, what: &'static str, msg: String) -> RecordError {
+    RecordError::Invalid {
+        path: path.to_path_buf(),
+        what,
+        msg,
+    }
+}
+
+/// Sampling rate finite, positive and at most `MAX_FS_HZ`.
+pub fn check_fs(path: &Path, fs: f64) -> Result<(), RecordError> {
+    if !(fs.is_finite() && fs > 0.0) {
+        return Err(invalid(
+            path,
+            "sampling rate",
+            format!("{fs} Hz (must be positive and finite)"),
+        ));
+    }
+    if fs > MAX_FS_HZ {
+        return Err(invalid(
+            path,
+            "sampling rate",
+            format!("{fs} Hz is above the limit of {MAX_FS_HZ:e} Hz"),
+        ));
+    }
+    Ok(())
+}
+
+/// The metadata a record carries (flag or sidecar): nominal speed finite, positive and at
+/// most `MAX_RPM`; tooth count in `MIN_TEETH..=MAX_TEETH`; pulses per revolution in
+/// `1..=MAX_TACH_PPR`.
+pub fn check_metadata(
+    path: &Path,
+    rpm: Option<f64>,
+    teeth: Option<u32>,
+    tach_ppr: Option<u32>,
+) -> Result<(), RecordError> {
+    if let Some(r) = rpm {
+        if !(r.is_finite() && r > 0.0) {
+            return Err(invalid(
+                path,
+                "shaft speed",
+                format!("{r} rpm (must be positive and finite)"),
+            ));
+        }
+        if r > MAX_RPM {
+            return Err(invalid(
+                path,
+                "shaft speed",
+                format!("{r} rpm is above the limit of {MAX_RPM} rpm"),
+            ));
+        }
+    }
+    if let Some(z) = teeth {
+        if !(MIN_TEETH..=MAX_TEETH).contains(&z) {
+            return Err(invalid(
+                path,
+                "tooth count",
+                format!("{z} (a gear pump has {MIN_TEETH} to {MAX_TEETH} teeth)"),
+            ));
+        }
+    }
+    if let Some(p) = tach_ppr {
+        if !(1..=MAX_TACH_PPR).contains(&p) {
+            return Err(invalid(
+                path,
+                "tach pulses per revolution",
+                format!("{p} (must be 1 to {MAX_TACH_PPR})"),
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// At least two samples.
 pub fn check_len(path: &Path, n: usize) -> Result<(), RecordError> {
     if n < 2 {
@@ -46,6 +132,15 @@ pub fn check_finite(
 
 /// f_s from a `time_s` column: strictly increasing, steps equal within `TIME_TOL` relative.
 pub fn fs_from_time(path: &Path, t: &[f64]) -> Result<f64, RecordError> {
+    fs_from_time_rounded(path, t, 0.0)
+}
+
+/// As [`fs_from_time`] for times written with a finite resolution `quantum` (s, the unit in
+/// the last place of the cells, e.g. 1e-6 for 6 decimals): 1/20480 s written as `0.000049`,
+/// `0.000098`, `0.000146` is uniform. Each time must then lie within `quantum` of the line
+/// through the first and last (each rounded by at most half of it), and the resolution must
+/// be finer than half a step.
+pub fn fs_from_time_rounded(path: &Path, t: &[f64], quantum: f64) -> Result<f64, RecordError> {
     check_len(path, t.len())?;
     check_finite(path, t, Some("time column"))?;
     for i in 1..t.len() {
@@ -71,20 +166,29 @@ pub fn fs_from_time(path: &Path, t: &[f64]) -> Result<f64, RecordError> {
             at = i;
         }
     }
-    if worst > TIME_TOL {
+    if worst > TIME_TOL && !(quantum > 0.0 && quantum < 0.5 * mean && on_rounded_line(t, mean, quantum)) {
         return Err(RecordError::Time {
             path: path.to_path_buf(),
             msg: format!(
-                "not uniform: step t[{at}] - t[{}] = {} s against the mean step {} s (relative deviation {:.3e} > {:.0e})",
+                "not uniform: step t[{at}] - t[{}] = {} s against the mean step {} s (relative deviation {:.3e} > {:.0e}, cells rounded to {:e} s)",
                 at - 1,
                 t[at] - t[at - 1],
                 mean,
                 worst,
-                TIME_TOL
+                TIME_TOL,
+                quantum
             ),
         });
     }
     Ok(1.0 / mean)
+}
+
+/// Every time within `quantum` (plus float noise) of `t[0] + i·mean`.
+fn on_rounded_line(t: &[f64], mean: f64, quantum: f64) -> bool {
+    t.iter().enumerate().all(|(i, &ti)| {
+        let line = t[0] + i as f64 * mean;
+        (ti - line).abs() <= quantum * (1.0 + 1e-9) + 8.0 * f64::EPSILON * ti.abs().max(line.abs())
+    })
 }
 
 /// Clipping warnings: a limit (the record's own max and min, and the sidecar's `range_max`

@@ -21,6 +21,8 @@ pub(crate) struct WavData {
     pub fs: f64,
     pub is_float: bool,
     pub bits: u16,
+    /// Findings such as a data chunk shorter than its header declares.
+    pub warnings: Vec<String>,
 }
 
 /// Decode an in-memory wav. hound is wrapped in `catch_unwind`, so a malformed file gives
@@ -71,9 +73,23 @@ fn parse_inner(
     if spec.sample_rate == 0 {
         return Err(err(path, "header gives a sampling rate of 0"));
     }
-    let frames = reader.duration() as usize;
+    // The header's frame count is a claim (streaming writers put 0xFFFFFFFF there): reserve
+    // no more than the bytes present can hold, and read until the data ends.
+    let declared = reader.duration() as usize;
+    let bytes_per_frame = (spec.bits_per_sample as usize).div_ceil(8).max(1) * nch;
+    let frames = declared.min(bytes.len() / bytes_per_frame);
+    if frames > super::validate::MAX_SAMPLES {
+        return Err(RecordError::TooLarge {
+            path: path.to_path_buf(),
+            msg: format!(
+                "{frames} frames exceed the limit of {} samples per record",
+                super::validate::MAX_SAMPLES
+            ),
+        });
+    }
     let mut signal = Vec::with_capacity(frames);
     let mut tach = tach_column.map(|_| Vec::with_capacity(frames));
+    let mut short_at: Option<usize> = None;
     let mut push = |i: usize, v: f64| {
         let c = i % nch;
         if c == ch {
@@ -96,12 +112,21 @@ fn parse_inner(
             }
             let mut reader = reader;
             for (i, s) in reader.samples::<f32>().enumerate() {
-                let s = s.map_err(|e| {
-                    err(
-                        path,
-                        format!("sample {i} unreadable: {}", super::error::one_line(e)),
-                    )
-                })?;
+                let s = match s {
+                    Ok(s) => s,
+                    Err(hound::Error::IoError(e))
+                        if e.kind() == std::io::ErrorKind::UnexpectedEof =>
+                    {
+                        short_at = Some(i);
+                        break;
+                    }
+                    Err(e) => {
+                        return Err(err(
+                            path,
+                            format!("sample {i} unreadable: {}", super::error::one_line(e)),
+                        ))
+                    }
+                };
                 push(i, s as f64);
             }
             true
@@ -117,23 +142,46 @@ fn parse_inner(
             let full = 2f64.powi(bits as i32 - 1);
             let mut reader = reader;
             for (i, s) in reader.samples::<i32>().enumerate() {
-                let s = s.map_err(|e| {
-                    err(
-                        path,
-                        format!("sample {i} unreadable: {}", super::error::one_line(e)),
-                    )
-                })?;
+                let s = match s {
+                    Ok(s) => s,
+                    Err(hound::Error::IoError(e))
+                        if e.kind() == std::io::ErrorKind::UnexpectedEof =>
+                    {
+                        short_at = Some(i);
+                        break;
+                    }
+                    Err(e) => {
+                        return Err(err(
+                            path,
+                            format!("sample {i} unreadable: {}", super::error::one_line(e)),
+                        ))
+                    }
+                };
                 push(i, s as f64 / full);
             }
             false
         }
     };
+    let mut warnings = Vec::new();
+    if let Some(at) = short_at {
+        // keep whole frames only: every channel the same length
+        let whole = at / nch;
+        signal.truncate(whole);
+        if let Some(t) = tach.as_mut() {
+            t.truncate(whole);
+        }
+        warnings.push(format!(
+            "{}: wav data chunk declares {declared} frames but the file holds {whole}: read {whole}",
+            path.display()
+        ));
+    }
     Ok(WavData {
         signal,
         tach,
         fs: spec.sample_rate as f64,
         is_float,
         bits: spec.bits_per_sample,
+        warnings,
     })
 }
 
