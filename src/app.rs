@@ -4,7 +4,7 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use anyhow::{anyhow, bail, Result};
+use anyhow::{anyhow, Result};
 
 use crate::fit::driver::{fit_samples, FitOptions, FitOutcome, FitResult};
 use crate::model::{Model, ModelConfig};
@@ -85,7 +85,9 @@ pub fn effective_orders(rec: &Record, o: Orders) -> Result<(Orders, Vec<String>)
     let nyq = rec.fs / 2.0;
     if !(f_r.is_finite() && f_r > 0.0) || f_r >= nyq {
         return Err(bad_input(format!(
-            "{name}: shaft frequency f_r = {f_r} Hz is not below Nyquist (f_s/2 = {nyq} Hz)"
+            "{name}: shaft frequency f_r = {} Hz is not below Nyquist (f_s/2 = {} Hz)",
+            num(f_r),
+            num(nyq)
         )));
     }
     let below = |step: f64, margin: f64| (((nyq - margin) / step).ceil() as usize).saturating_sub(1);
@@ -102,7 +104,8 @@ pub fn effective_orders(rec: &Record, o: Orders) -> Result<(Orders, Vec<String>)
         let f_z = z as f64 * f_r;
         if f_z + f_r >= nyq {
             return Err(bad_input(format!(
-                "{name}: mesh line z f_r = {z} x {f_r:.4} Hz = {f_z:.2} Hz (and its sideband at +f_r) is not below Nyquist (f_s/2 = {nyq} Hz): check --fs, --rpm and --teeth"
+                "{name}: mesh line z f_r = {z} x {f_r:.4} Hz = {f_z:.2} Hz (and its sideband at +f_r) is not below Nyquist (f_s/2 = {} Hz): check --fs, --rpm and --teeth",
+                num(nyq)
             )));
         }
         let m_max = below(f_z, f_r).max(1);
@@ -117,6 +120,16 @@ pub fn effective_orders(rec: &Record, o: Orders) -> Result<(Orders, Vec<String>)
         out.m_high = o.m_high.min(m_max);
     }
     Ok((out, warnings))
+}
+
+/// A number for a message: plain in the usual range, else in exponent form (1e-300, not 300
+/// zeros).
+fn num(v: f64) -> String {
+    if v == 0.0 || (1e-4..1e9).contains(&v.abs()) {
+        format!("{v}")
+    } else {
+        format!("{v:e}")
+    }
 }
 
 /// The checks every command makes on a loaded record before any work: not constant, long
@@ -273,10 +286,10 @@ pub fn fit_record(rec: &Record, req: &FitRequest) -> Result<(Model, FitOutcome)>
         && req.reference.is_none()
         && !req.hold.keys().any(|k| k.starts_with("a_h"))
     {
-        bail!(
+        return Err(bad_input(format!(
             "{}: clearance_gain needs --reference HEALTHY_FIT.json (only g_d·A_mH is observable)",
             rec.path.display()
-        );
+        )));
     }
     // held parameters do not count against the samples
     let held: Vec<&str> = req.hold.keys().map(String::as_str).collect();
@@ -453,7 +466,7 @@ pub fn check_outputs(inputs: &[(String, PathBuf)], outputs: &[(String, PathBuf)]
         }
         if let Some((other, _)) = seen.iter().find(|(_, q)| *q == c) {
             return Err(bad_input(format!(
-                "{flag} {}: is also the output of {other}",
+                "{flag} {}: is also the output of {other}: refusing to write it twice",
                 p.display()
             )));
         }
@@ -488,6 +501,14 @@ pub fn default_output(rec: &Path, json: Option<&Path>, suffix: &str) -> PathBuf 
     match json.and_then(|j| j.parent()) {
         Some(d) if !d.as_os_str().is_empty() => d.join(name),
         _ => PathBuf::from(name),
+    }
+}
+
+/// A plot path must end in .svg or .png (checked before the work that draws it).
+pub fn check_plot_path(flag: &str, p: &Path) -> Result<()> {
+    match crate::plotting::extension(p).as_str() {
+        "svg" | "png" => Ok(()),
+        _ => Err(bad_input(format!("{flag} {}: a plot must be .svg or .png", p.display()))),
     }
 }
 
@@ -820,7 +841,7 @@ pub fn expand_inputs(inputs: &[PathBuf]) -> Result<Vec<PathBuf>> {
                 .collect();
             v.sort();
             if v.is_empty() {
-                bail!("{}: no records in this directory", p.display());
+                return Err(bad_input(format!("{}: no records in this directory", p.display())));
             }
             out.extend(v);
         } else {
@@ -879,7 +900,16 @@ pub fn sensitivity_record(
             .collect()
     });
     if params.is_empty() {
-        bail!("sensitivity: the model has no free fault parameter (give --params)");
+        return Err(bad_input("sensitivity: the model has no free fault parameter (give --params)"));
+    }
+    for name in &params {
+        match model.params.index(name) {
+            None => return Err(bad_input(format!("sensitivity: the model has no parameter '{name}'"))),
+            Some(i) if model.params.specs[i].fixed => {
+                return Err(bad_input(format!("sensitivity: '{name}' is held in this fit")))
+            }
+            _ => {}
+        }
     }
     let (mut be, why) = crate::batch::select_backend(backend).map_err(|e| anyhow!("{e}"))?;
     eprintln!("sensitivity: {why}");

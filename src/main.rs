@@ -701,6 +701,7 @@ fn run(cli: Cli) -> Result<()> {
             outs.push(("--csv".into(), csv.clone()));
             outs.push(("--plot".into(), plot.clone()));
             app::check_outputs(&ins, &outs)?;
+            app::check_plot_path("--plot", &plot)?;
             let (r, ord) = open(&file, &rec, &orders)?;
             let req = app::GridRequest {
                 fit: FitRequest {
@@ -817,6 +818,7 @@ fn cmd_spectrum(
     let mut outs = named("--json", &json);
     outs.push(("--plot".into(), plot.clone()));
     app::check_outputs(&app::record_inputs(&file), &outs)?;
+    app::check_plot_path("--plot", &plot)?;
     let (r, ord) = open(&file, &rec, &orders)?;
     let z = app::teeth_of(&r)?;
     let (hint, tach) = app::speed_hint(&r)?;

@@ -1,5 +1,5 @@
-//! Whole-command behaviour of the `pulsefit` binary: exit codes (0 success, 2 usage, 1 other
-//! failure with a one-line cause and no panic), the JSON contract of INTERFACE.md, and the
+//! Whole-command behaviour of the `pulsefit` binary: exit codes (0 success, 2 usage or bad
+//! input, 1 internal failure, with a one-line cause and no panic), the JSON contract of INTERFACE.md, and the
 //! synth → fit → reference workflow on short records.
 
 use std::path::{Path, PathBuf};
@@ -43,8 +43,10 @@ fn usage_errors_exit_2() {
     assert!(out.contains("synth") && out.contains("fit") && out.contains("grid"));
 }
 
+/// Bad input (a missing or malformed record, an unknown preset) is a refusal: exit 2 with
+/// one `error:` line (INTERFACE.md; internal failures exit 1, see tests/input_refusals.rs).
 #[test]
-fn failures_exit_1_with_one_line() {
+fn bad_input_exits_2_with_one_line() {
     let d = tmp();
     let bad = p(d.path(), "bad.npy");
     std::fs::write(&bad, b"not an npy file at all").unwrap();
@@ -55,7 +57,7 @@ fn failures_exit_1_with_one_line() {
         vec!["spectrum", "/nonexistent/run1.npy"],
     ] {
         let (code, _, err) = run(&args);
-        assert_eq!(code, 1, "{args:?}: {err}");
+        assert_eq!(code, 2, "{args:?}: {err}");
         let lines: Vec<&str> = err.lines().filter(|l| l.starts_with("error")).collect();
         assert_eq!(lines.len(), 1, "{args:?}: want one error line, got {err}");
         assert!(
@@ -127,12 +129,13 @@ fn synth_fit_reference_json_contract() {
     assert!((g - 1.35).abs() < 0.02 * 1.35, "g_d {g}");
     // clearance_gain without a reference is refused with a reason
     let (code, _, err) = run(&["fit", &w, "--model", "rotation,mesh,clearance_gain"]);
-    assert_eq!(code, 1);
+    assert_eq!(code, 2, "{err}");
     assert!(err.contains("--reference"), "{err}");
 }
 
 /// Many records: a directory expands, the fits run in parallel with the batch screen on
-/// the chosen backend, one row per record, and a bad record is reported, not fatal. The
+/// the chosen backend, one row per record, and a bad record is reported and listed (the
+/// others are still fitted; the run exits 2). The
 /// GPU backend (lavapipe in CI) gives the same fits as the CPU one.
 #[test]
 fn many_records_keep_going_past_a_bad_one() {
@@ -176,16 +179,27 @@ fn many_records_keep_going_past_a_bad_one() {
             );
             return None;
         }
-        assert_eq!(code, 0, "{err}");
+        assert_eq!(code, 2, "a bad record fails the run: {err}");
         assert!(err.contains("b.npy"), "the bad record is reported: {err}");
+        assert!(err.contains("1 of 3 records failed"), "{err}");
         assert!(err.contains("fit: batch screen on backend"), "{err}");
         assert!(out.contains("a.npy") && out.contains("c.npy"), "{out}");
         let csv = std::fs::read_to_string(&sum).unwrap();
-        assert_eq!(csv.lines().count(), 3, "header + two rows: {csv}");
+        assert_eq!(csv.lines().count(), 4, "header + two rows + the failed one: {csv}");
         assert!(csv.lines().next().unwrap().contains("screened"), "{csv}");
+        assert!(csv.lines().next().unwrap().ends_with(",error"), "{csv}");
+        let bad_row = csv.lines().last().unwrap();
+        assert!(bad_row.contains("b.npy") && bad_row.contains("bad magic"), "{csv}");
         let v: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(&js).unwrap()).unwrap();
-        Some((v, csv))
+        // input order, the failed record in its place with its error
+        let all = v.as_array().unwrap();
+        assert_eq!(all.len(), 3);
+        assert_eq!(all[1]["record"], "b.npy");
+        assert!(all[1]["error"].as_str().unwrap().contains("bad magic"), "{}", all[1]);
+        let fitted: Vec<serde_json::Value> =
+            all.iter().filter(|f| f.get("error").is_none()).cloned().collect();
+        Some((serde_json::Value::Array(fitted), csv))
     };
     let (cpu, _) = fit_all("cpu").unwrap();
     let fits = cpu.as_array().unwrap();

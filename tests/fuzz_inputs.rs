@@ -152,8 +152,8 @@ fn mutated(seed: Vec<u8>) -> impl Strategy<Value = Vec<u8>> {
                 }
                 _ => {
                     // a text-like mutation: a digit, a separator, a quote or a newline
-                    let c = b"0123456789.,;\t \n\"-eE+naNinf"[byte as usize % 28];
-                    b[i] = c;
+                    const TEXT: &[u8] = b"0123456789.,;\t \n\"-eE+naNinf";
+                    b[i] = TEXT[byte as usize % TEXT.len()];
                 }
             }
         }
@@ -242,11 +242,15 @@ fn fuzz_format(name: &'static str, seeds: Vec<Vec<u8>>, magic: &'static [u8]) {
         strategies.push(mutated(s).boxed());
     }
     let input = prop::strategy::Union::new(strategies);
+    let ran = std::sync::atomic::AtomicU32::new(0);
     runner()
         .run(&(input, options()), |(bytes, opts)| {
+            ran.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
             check_load(name, &bytes, &opts, bound_for(bytes.len()))
         })
         .unwrap();
+    // the promised number of cases really ran
+    assert!(ran.into_inner() >= CASES, "{name}");
 }
 
 // ---------------------------------------------------------------- parsers

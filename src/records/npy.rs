@@ -54,15 +54,24 @@ pub(crate) fn parse(
     let header = std::str::from_utf8(&bytes[hstart..data_start])
         .map_err(|_| err(path, "header is not text"))?;
 
+    // the header as shown in a message: one line, not too long (it comes from the file)
+    let shown = {
+        let h = super::error::one_line(header.trim());
+        if h.chars().count() > 160 {
+            format!("{}…", h.chars().take(160).collect::<String>())
+        } else {
+            h
+        }
+    };
     let descr = dict_str(header, "descr")
-        .ok_or_else(|| err(path, format!("header has no 'descr': {}", header.trim())))?;
+        .ok_or_else(|| err(path, format!("header has no 'descr': {shown}")))?;
     let fortran = dict_raw(header, "fortran_order")
         .map(|v| v.starts_with("True"))
         .unwrap_or(false);
     let shape = dict_shape(header).ok_or_else(|| {
         err(
             path,
-            format!("header has no readable 'shape': {}", header.trim()),
+            format!("header has no readable 'shape': {shown}"),
         )
     })?;
 
@@ -92,15 +101,6 @@ pub(crate) fn parse(
         }
     };
     let _ = fortran; // with one column the C and Fortran layouts are the same bytes
-    if n > super::validate::MAX_SAMPLES {
-        return Err(RecordError::TooLarge {
-            path: path.to_path_buf(),
-            msg: format!(
-                "npy header declares {n} elements, above the limit of {} samples per record",
-                super::validate::MAX_SAMPLES
-            ),
-        });
-    }
     let need = n
         .checked_mul(size)
         .ok_or_else(|| err(path, format!("header declares an impossible {n} elements")))?;
@@ -112,6 +112,15 @@ pub(crate) fn parse(
                 "truncated: header declares {n} elements ({need} bytes) but the file holds {have} data bytes"
             ),
         ));
+    }
+    if n > super::validate::MAX_SAMPLES {
+        return Err(RecordError::TooLarge {
+            path: path.to_path_buf(),
+            msg: format!(
+                "npy header declares {n} elements, above the limit of {} samples per record",
+                super::validate::MAX_SAMPLES
+            ),
+        });
     }
     if have > need {
         warnings.push(format!(

@@ -166,7 +166,8 @@ pub fn fs_from_time_rounded(path: &Path, t: &[f64], quantum: f64) -> Result<f64,
             at = i;
         }
     }
-    if worst > TIME_TOL && !(quantum > 0.0 && quantum < 0.5 * mean && on_rounded_line(t, mean, quantum)) {
+    let rounded = worst > TIME_TOL;
+    if rounded && !(quantum > 0.0 && quantum < 0.5 * mean && on_rounded_line(t, mean, quantum)) {
         return Err(RecordError::Time {
             path: path.to_path_buf(),
             msg: format!(
@@ -179,6 +180,19 @@ pub fn fs_from_time_rounded(path: &Path, t: &[f64], quantum: f64) -> Result<f64,
                 quantum
             ),
         });
+    }
+    if rounded {
+        // rounded cells: the least-squares step over all of them, not the two end cells
+        // (error ~ quantum / n^1.5 instead of quantum / n)
+        let ib = (n - 1) as f64 / 2.0;
+        let tb = t.iter().sum::<f64>() / n as f64;
+        let (mut sxy, mut sxx) = (0.0, 0.0);
+        for (i, &ti) in t.iter().enumerate() {
+            let di = i as f64 - ib;
+            sxy += di * (ti - tb);
+            sxx += di * di;
+        }
+        return Ok(sxx / sxy);
     }
     Ok(1.0 / mean)
 }

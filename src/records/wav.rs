@@ -114,9 +114,9 @@ fn parse_inner(
             for (i, s) in reader.samples::<f32>().enumerate() {
                 let s = match s {
                     Ok(s) => s,
-                    Err(hound::Error::IoError(e))
-                        if e.kind() == std::io::ErrorKind::UnexpectedEof =>
-                    {
+                    // reading from memory, an I/O error can only be the end of the bytes
+                    // (hound reports it as "Failed to read enough bytes.")
+                    Err(hound::Error::IoError(_)) => {
                         short_at = Some(i);
                         break;
                     }
@@ -144,9 +144,9 @@ fn parse_inner(
             for (i, s) in reader.samples::<i32>().enumerate() {
                 let s = match s {
                     Ok(s) => s,
-                    Err(hound::Error::IoError(e))
-                        if e.kind() == std::io::ErrorKind::UnexpectedEof =>
-                    {
+                    // reading from memory, an I/O error can only be the end of the bytes
+                    // (hound reports it as "Failed to read enough bytes.")
+                    Err(hound::Error::IoError(_)) => {
                         short_at = Some(i);
                         break;
                     }
