@@ -159,9 +159,11 @@ fn many_records_keep_going_past_a_bad_one() {
     }
     let bad = p(d.path(), "b.npy");
     std::fs::write(&bad, b"garbage").unwrap();
+    // outputs outside the data directory (it is an input: every record file in it is fitted)
+    let o = tmp();
     let fit_all = |backend: &str| -> Option<(serde_json::Value, String)> {
-        let sum = p(d.path(), &format!("summary-{backend}.csv"));
-        let js = p(d.path(), &format!("all-{backend}.json"));
+        let sum = p(o.path(), &format!("summary-{backend}.csv"));
+        let js = p(o.path(), &format!("all-{backend}.json"));
         let (code, out, err) = run(&[
             "fit",
             d.path().to_str().unwrap(),
