@@ -90,7 +90,8 @@ pub fn effective_orders(rec: &Record, o: Orders) -> Result<(Orders, Vec<String>)
             num(nyq)
         )));
     }
-    let below = |step: f64, margin: f64| (((nyq - margin) / step).ceil() as usize).saturating_sub(1);
+    let below =
+        |step: f64, margin: f64| (((nyq - margin) / step).ceil() as usize).saturating_sub(1);
     let mut out = o;
     let nl_max = below(f_r, 0.0).max(1);
     if o.nl > nl_max {
@@ -151,7 +152,9 @@ pub fn validate_record(rec: &Record, o: Orders) -> Result<(Orders, Vec<String>)>
     let (lo, hi) = rec
         .samples
         .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+            (a.min(v), b.max(v))
+        });
     if lo == hi {
         return Err(bad_input(format!(
             "{name}: all {} samples equal {lo} {}: a constant record has nothing to fit",
@@ -215,7 +218,8 @@ pub fn speed_hint(rec: &Record) -> Result<(f64, bool)> {
 
 /// Build a model from a spec (comma list of effects; a model file when the spec is a path).
 pub fn build_model(spec: &str, cfg: ModelConfig) -> Result<Model> {
-    crate::model::spec::parse_spec(spec, &cfg).map_err(|e| bad_input(format!("model '{spec}': {e}")))
+    crate::model::spec::parse_spec(spec, &cfg)
+        .map_err(|e| bad_input(format!("model '{spec}': {e}")))
 }
 
 /// The model configuration for a record: its tooth count and the orders of
@@ -238,7 +242,8 @@ pub const MAX_FIT_JSON_BYTES: u64 = 64 << 20;
 /// failed carry an `error` and are skipped). Refused: not a fit, or a non-finite rel_error.
 pub fn read_fit_json(path: &Path) -> Result<FitResult> {
     let name = path.display();
-    let meta = std::fs::metadata(path).map_err(|e| bad_input(format!("{name}: cannot read: {e}")))?;
+    let meta =
+        std::fs::metadata(path).map_err(|e| bad_input(format!("{name}: cannot read: {e}")))?;
     if meta.len() > MAX_FIT_JSON_BYTES {
         return Err(bad_input(format!(
             "{name}: fit JSON of {} bytes, above the limit of {MAX_FIT_JSON_BYTES} bytes",
@@ -256,10 +261,12 @@ pub fn read_fit_json(path: &Path) -> Result<FitResult> {
             .ok_or_else(|| bad_input(format!("{name}: no fitted record in this JSON array")))?,
         v => v,
     };
-    let r: FitResult = serde_json::from_value(v)
-        .map_err(|e| bad_input(format!("{name}: not a fit JSON: {e}")))?;
+    let r: FitResult =
+        serde_json::from_value(v).map_err(|e| bad_input(format!("{name}: not a fit JSON: {e}")))?;
     if let Some((k, v)) = r.params.iter().find(|(_, v)| !v.is_finite()) {
-        return Err(bad_input(format!("{name}: parameter {k} = {v} is not finite")));
+        return Err(bad_input(format!(
+            "{name}: parameter {k} = {v} is not finite"
+        )));
     }
     Ok(r)
 }
@@ -324,7 +331,9 @@ pub fn fit_record(rec: &Record, req: &FitRequest) -> Result<(Model, FitOutcome)>
 pub fn fallback_warning(backend: &str) -> Option<String> {
     backend
         .split_once("fell back to cpu after: ")
-        .map(|(_, why)| format!("GPU path failed ({why}); the batch evaluation finished on the CPU"))
+        .map(|(_, why)| {
+            format!("GPU path failed ({why}); the batch evaluation finished on the CPU")
+        })
 }
 
 /// Options of `synth`.
@@ -345,13 +354,22 @@ pub struct SynthRequest {
 pub fn synth_record(r: &SynthRequest) -> Result<usize> {
     let n = check_synth_size("synth", r.duration, r.fs)?;
     if !(r.noise.is_finite() && r.noise >= 0.0) {
-        return Err(bad_input(format!("synth: --noise {} Pa must be finite and ≥ 0", r.noise)));
+        return Err(bad_input(format!(
+            "synth: --noise {} Pa must be finite and ≥ 0",
+            r.noise
+        )));
     }
     records::check_metadata(Path::new(""), Some(r.rpm), Some(r.teeth), None)
         .map_err(|e| bad_input(format!("synth: {}", e.to_string().trim_start_matches(": "))))?;
-    for (flag, v) in [("--nl", r.orders.nl), ("--m", r.orders.m), ("--m-high", r.orders.m_high)] {
+    for (flag, v) in [
+        ("--nl", r.orders.nl),
+        ("--m", r.orders.m),
+        ("--m-high", r.orders.m_high),
+    ] {
         if v == 0 || v > MAX_ORDER {
-            return Err(bad_input(format!("synth: {flag} {v}: orders must be 1 to {MAX_ORDER}")));
+            return Err(bad_input(format!(
+                "synth: {flag} {v}: orders must be 1 to {MAX_ORDER}"
+            )));
         }
     }
     let f_r = r.rpm / 60.0;
@@ -401,7 +419,9 @@ pub fn synth_record(r: &SynthRequest) -> Result<usize> {
 /// is allocated).
 pub fn check_synth_size(cmd: &str, duration: f64, fs: f64) -> Result<usize> {
     if !(duration.is_finite() && duration > 0.0) {
-        return Err(bad_input(format!("{cmd}: --duration {duration} s must be positive and finite")));
+        return Err(bad_input(format!(
+            "{cmd}: --duration {duration} s must be positive and finite"
+        )));
     }
     if !(fs.is_finite() && fs > 0.0 && fs <= records::MAX_FS_HZ) {
         return Err(bad_input(format!(
@@ -418,7 +438,9 @@ pub fn check_synth_size(cmd: &str, duration: f64, fs: f64) -> Result<usize> {
         )));
     }
     if n < 2.0 {
-        return Err(bad_input(format!("{cmd}: --duration {duration} s at {fs} Hz gives {n} samples: need at least 2")));
+        return Err(bad_input(format!(
+            "{cmd}: --duration {duration} s at {fs} Hz gives {n} samples: need at least 2"
+        )));
     }
     Ok(n as usize)
 }
@@ -438,7 +460,9 @@ fn canonical(p: &Path) -> PathBuf {
     let abs = if p.is_absolute() {
         p.to_path_buf()
     } else {
-        std::env::current_dir().map(|d| d.join(p)).unwrap_or_else(|_| p.to_path_buf())
+        std::env::current_dir()
+            .map(|d| d.join(p))
+            .unwrap_or_else(|_| p.to_path_buf())
     };
     match (abs.parent(), abs.file_name()) {
         (Some(d), Some(n)) => d.canonicalize().map(|d| d.join(n)).unwrap_or(abs.clone()),
@@ -456,7 +480,10 @@ pub fn check_outputs(inputs: &[(String, PathBuf)], outputs: &[(String, PathBuf)]
     for (flag, p) in outputs {
         let c = canonical(p);
         if c.is_dir() {
-            return Err(bad_input(format!("{flag} {}: is a directory, expected a file", p.display())));
+            return Err(bad_input(format!(
+                "{flag} {}: is a directory, expected a file",
+                p.display()
+            )));
         }
         if let Some((what, _)) = ins.iter().find(|(_, q)| *q == c) {
             return Err(bad_input(format!(
@@ -508,13 +535,20 @@ pub fn default_output(rec: &Path, json: Option<&Path>, suffix: &str) -> PathBuf 
 pub fn check_plot_path(flag: &str, p: &Path) -> Result<()> {
     match crate::plotting::extension(p).as_str() {
         "svg" | "png" => Ok(()),
-        _ => Err(bad_input(format!("{flag} {}: a plot must be .svg or .png", p.display()))),
+        _ => Err(bad_input(format!(
+            "{flag} {}: a plot must be .svg or .png",
+            p.display()
+        ))),
     }
 }
 
 /// Parse `--time-range START:END` (seconds, 0 ≤ START < END, finite).
 pub fn parse_time_range(s: &str) -> Result<(f64, f64)> {
-    let bad = || bad_input(format!("--time-range '{s}': expected START:END in seconds (0 ≤ START < END)"));
+    let bad = || {
+        bad_input(format!(
+            "--time-range '{s}': expected START:END in seconds (0 ≤ START < END)"
+        ))
+    };
     let (a, b) = s.split_once(':').ok_or_else(bad)?;
     let (a, b): (f64, f64) = (
         a.trim().parse().map_err(|_| bad())?,
@@ -533,12 +567,18 @@ pub fn check_axes(axes: &[crate::grid::Axis], model: Option<&Model>) -> Result<u
         return Err(bad_input("grid: give at least one --vary NAME=LO:HI:COUNT"));
     }
     if axes.len() > MAX_GRID_AXES {
-        return Err(bad_input(format!("grid: {} axes, at most {MAX_GRID_AXES}", axes.len())));
+        return Err(bad_input(format!(
+            "grid: {} axes, at most {MAX_GRID_AXES}",
+            axes.len()
+        )));
     }
     let mut total: usize = 1;
     for (i, a) in axes.iter().enumerate() {
         if axes[..i].iter().any(|b| b.name == a.name) {
-            return Err(bad_input(format!("--vary {}: the same parameter is given twice", a.name)));
+            return Err(bad_input(format!(
+                "--vary {}: the same parameter is given twice",
+                a.name
+            )));
         }
         if let Some(m) = model {
             match m.params.index(&a.name) {
@@ -546,21 +586,33 @@ pub fn check_axes(axes: &[crate::grid::Axis], model: Option<&Model>) -> Result<u
                     return Err(bad_input(format!(
                         "--vary {}: not a parameter of this model ({})",
                         a.name,
-                        m.params.specs.iter().map(|s| s.name.as_str()).collect::<Vec<_>>().join(", ")
+                        m.params
+                            .specs
+                            .iter()
+                            .map(|s| s.name.as_str())
+                            .collect::<Vec<_>>()
+                            .join(", ")
                     )))
                 }
                 Some(k) if m.params.specs[k].fixed => {
-                    return Err(bad_input(format!("--vary {}: this parameter is held in this model", a.name)))
+                    return Err(bad_input(format!(
+                        "--vary {}: this parameter is held in this model",
+                        a.name
+                    )))
                 }
                 _ => {}
             }
         }
-        total = total.checked_mul(a.count).filter(|&t| t <= MAX_GRID_CELLS).ok_or_else(|| {
-            bad_input(format!(
+        total =
+            total
+                .checked_mul(a.count)
+                .filter(|&t| t <= MAX_GRID_CELLS)
+                .ok_or_else(|| {
+                    bad_input(format!(
                 "grid: {} cells, above the limit of {MAX_GRID_CELLS}: lower the --vary counts",
                 axes.iter().map(|a| a.count.to_string()).collect::<Vec<_>>().join(" x ")
             ))
-        })?;
+                })?;
     }
     Ok(total)
 }
@@ -569,10 +621,14 @@ pub fn check_axes(axes: &[crate::grid::Axis], model: Option<&Model>) -> Result<u
 /// `MAX_PROFILE_POINTS`).
 pub fn check_profile(span: f64, points: usize) -> Result<()> {
     if !(span.is_finite() && span > 0.0 && span <= 1.0) {
-        return Err(bad_input(format!("--span {span}: the relative half-width must be in (0, 1]")));
+        return Err(bad_input(format!(
+            "--span {span}: the relative half-width must be in (0, 1]"
+        )));
     }
     if !(3..=MAX_PROFILE_POINTS).contains(&points) {
-        return Err(bad_input(format!("--points {points}: must be 3 to {MAX_PROFILE_POINTS}")));
+        return Err(bad_input(format!(
+            "--points {points}: must be 3 to {MAX_PROFILE_POINTS}"
+        )));
     }
     Ok(())
 }
@@ -597,7 +653,11 @@ pub fn fmt_value(unit: &str, v: f64) -> String {
 
 /// One row per record: the summary table of a multi-record fit. Records that failed get a
 /// row with their name and the cause in the last column, `error` (empty for fitted ones).
-pub fn write_summary_csv(path: &Path, fits: &[FitResult], failed: &[(String, String)]) -> Result<()> {
+pub fn write_summary_csv(
+    path: &Path,
+    fits: &[FitResult],
+    failed: &[(String, String)],
+) -> Result<()> {
     let mut names: Vec<String> = Vec::new();
     for f in fits {
         for k in f.params.keys() {
@@ -650,7 +710,9 @@ pub fn write_summary_csv(path: &Path, fits: &[FitResult], failed: &[(String, Str
         row[width - 1] = err.clone();
         w.write_record(&row)?;
     }
-    let bytes = w.into_inner().map_err(|e| anyhow!("{}: {e}", path.display()))?;
+    let bytes = w
+        .into_inner()
+        .map_err(|e| anyhow!("{}: {e}", path.display()))?;
     write_file(path, &bytes)
 }
 
@@ -738,8 +800,10 @@ pub fn grid_record(rec: &Record, req: &GridRequest) -> Result<GridOutcome> {
                 .collect()
         });
         crate::grid::plot(&plot_tmp, &g, truth.as_deref())?;
-        std::fs::rename(&csv_tmp, &req.csv).map_err(|e| anyhow!("{}: cannot write: {e}", req.csv.display()))?;
-        std::fs::rename(&plot_tmp, &req.plot).map_err(|e| anyhow!("{}: cannot write: {e}", req.plot.display()))?;
+        std::fs::rename(&csv_tmp, &req.csv)
+            .map_err(|e| anyhow!("{}: cannot write: {e}", req.csv.display()))?;
+        std::fs::rename(&plot_tmp, &req.plot)
+            .map_err(|e| anyhow!("{}: cannot write: {e}", req.plot.display()))?;
         Ok(())
     })();
     if files.is_err() {
@@ -841,7 +905,10 @@ pub fn expand_inputs(inputs: &[PathBuf]) -> Result<Vec<PathBuf>> {
                 .collect();
             v.sort();
             if v.is_empty() {
-                return Err(bad_input(format!("{}: no records in this directory", p.display())));
+                return Err(bad_input(format!(
+                    "{}: no records in this directory",
+                    p.display()
+                )));
             }
             out.extend(v);
         } else {
@@ -900,13 +967,21 @@ pub fn sensitivity_record(
             .collect()
     });
     if params.is_empty() {
-        return Err(bad_input("sensitivity: the model has no free fault parameter (give --params)"));
+        return Err(bad_input(
+            "sensitivity: the model has no free fault parameter (give --params)",
+        ));
     }
     for name in &params {
         match model.params.index(name) {
-            None => return Err(bad_input(format!("sensitivity: the model has no parameter '{name}'"))),
+            None => {
+                return Err(bad_input(format!(
+                    "sensitivity: the model has no parameter '{name}'"
+                )))
+            }
             Some(i) if model.params.specs[i].fixed => {
-                return Err(bad_input(format!("sensitivity: '{name}' is held in this fit")))
+                return Err(bad_input(format!(
+                    "sensitivity: '{name}' is held in this fit"
+                )))
             }
             _ => {}
         }
@@ -1151,7 +1226,11 @@ pub fn walk(data: &Path, out: &Path, say: &dyn Fn(&str)) -> Result<()> {
         return Ok(());
     }
     let names: Vec<&str> = failed.iter().map(|f| f.0.as_str()).collect();
-    let msg = format!("walk: {} of 3 steps failed ({})", failed.len(), names.join(", "));
+    let msg = format!(
+        "walk: {} of 3 steps failed ({})",
+        failed.len(),
+        names.join(", ")
+    );
     if failed.iter().all(|f| is_input_error(&f.1)) {
         Err(bad_input(msg))
     } else {

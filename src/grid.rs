@@ -200,9 +200,10 @@ pub fn write_csv(path: &Path, g: &GridResult) -> Result<()> {
         w.write_record(&row)?;
     }
     // whole or not at all (temporary file and rename)
-    let bytes = w.into_inner().map_err(|e| anyhow!("{}: {e}", path.display()))?;
+    let bytes = w
+        .into_inner()
+        .map_err(|e| anyhow!("{}: {e}", path.display()))?;
     crate::records::write_atomic(path, &bytes).map_err(|e| anyhow!("{}: {e}", path.display()))
-
 }
 
 /// Picture of the error surface: a 1-D profile of rel error (log axis) or a 2-D heatmap of

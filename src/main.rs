@@ -393,13 +393,19 @@ fn run(cli: Cli) -> Result<()> {
             noise,
             orders,
         } => {
-            let preset = Preset::parse(&preset)
-                .ok_or_else(|| bad_input(format!("unknown preset '{preset}' (healthy, wear, breakage)")))?;
+            let preset = Preset::parse(&preset).ok_or_else(|| {
+                bad_input(format!(
+                    "unknown preset '{preset}' (healthy, wear, breakage)"
+                ))
+            })?;
             app::check_outputs(
                 &[],
                 &[
                     ("--out".into(), out.clone()),
-                    ("the sidecar of --out".into(), pulsefit::records::sidecar_path(&out)),
+                    (
+                        "the sidecar of --out".into(),
+                        pulsefit::records::sidecar_path(&out),
+                    ),
                 ],
             )?;
             let n = app::synth_record(&SynthRequest {
@@ -447,15 +453,22 @@ fn run(cli: Cli) -> Result<()> {
             let mut ins = app::record_inputs(&file);
             ins.extend(named("--from", &from));
             ins.extend(named("--reference", &reference));
-            let outs: Vec<(String, PathBuf)> = ["sensitivity.json", "profiles.csv", "profiles.svg", "correlation.svg"]
-                .iter()
-                .map(|n| (format!("--out {}", out.display()), out.join(n)))
-                .collect();
+            let outs: Vec<(String, PathBuf)> = [
+                "sensitivity.json",
+                "profiles.csv",
+                "profiles.svg",
+                "correlation.svg",
+            ]
+            .iter()
+            .map(|n| (format!("--out {}", out.display()), out.join(n)))
+            .collect();
             app::check_outputs(&ins, &outs)?;
             let (r, ord) = open(&file, &rec, &orders)?;
             let from = from.as_deref().map(app::read_fit_json).transpose()?;
             if from.is_none() && model.is_empty() {
-                return Err(bad_input("sensitivity: give --from FIT.json or --model SPEC"));
+                return Err(bad_input(
+                    "sensitivity: give --from FIT.json or --model SPEC",
+                ));
             }
             let req = FitRequest {
                 spec: model,
@@ -489,21 +502,30 @@ fn run(cli: Cli) -> Result<()> {
         } => {
             app::check_synth_size("simulate", duration, fs)?;
             if !(noise.is_finite() && noise >= 0.0) {
-                return Err(bad_input(format!("simulate: --noise {noise} Pa must be finite and ≥ 0")));
+                return Err(bad_input(format!(
+                    "simulate: --noise {noise} Pa must be finite and ≥ 0"
+                )));
             }
             if !(0.0..=1.0).contains(&breakage) {
-                return Err(bad_input(format!("simulate: --breakage {breakage} must be in [0, 1]")));
+                return Err(bad_input(format!(
+                    "simulate: --breakage {breakage} must be in [0, 1]"
+                )));
             }
             if let Some(d) = d_gap {
                 if !(d.is_finite() && d > 0.0 && d < 1e-3) {
-                    return Err(bad_input(format!("simulate: --d-gap {d} m must be positive and below 1 mm")));
+                    return Err(bad_input(format!(
+                        "simulate: --d-gap {d} m must be positive and below 1 mm"
+                    )));
                 }
             }
             app::check_outputs(
                 &[("--pump".into(), pump.clone())],
                 &[
                     ("--out".into(), out.clone()),
-                    ("the sidecar of --out".into(), pulsefit::records::sidecar_path(&out)),
+                    (
+                        "the sidecar of --out".into(),
+                        pulsefit::records::sidecar_path(&out),
+                    ),
                 ],
             )?;
             let opts = pulsefit::physics::SimOptions {
@@ -541,7 +563,10 @@ fn run(cli: Cli) -> Result<()> {
             rec,
             orders,
         } => {
-            let tr = time_range.as_deref().map(app::parse_time_range).transpose()?;
+            let tr = time_range
+                .as_deref()
+                .map(app::parse_time_range)
+                .transpose()?;
             let (r, ord) = open(&file, &rec, &orders)?;
             let spec = add
                 .iter()
@@ -572,7 +597,9 @@ fn run(cli: Cli) -> Result<()> {
             bands.sort_by(|a, b| b.share.total_cmp(&a.share));
             outln!(
                 "  {:<24} {:>8} {:>10}",
-                "band (largest shares)", "share", "× noise"
+                "band (largest shares)",
+                "share",
+                "× noise"
             );
             for b in bands.iter().take(8) {
                 outln!(
@@ -631,7 +658,9 @@ fn run(cli: Cli) -> Result<()> {
             if !d.suggestions.is_empty() {
                 outln!(
                     "{:<16} {:>14} {:>14}  evidence",
-                    "effect", "error after", "ΔBIC"
+                    "effect",
+                    "error after",
+                    "ΔBIC"
                 );
                 for sg in &d.suggestions {
                     outln!(
@@ -653,12 +682,19 @@ fn run(cli: Cli) -> Result<()> {
                 outln!("unexplained lines ({}):", d.unexplained.len());
                 outln!(
                     "{:>11} {:>10} {:>10} {:>14}  name",
-                    "freq Hz", "order f_r", "order f_z", "amplitude"
+                    "freq Hz",
+                    "order f_r",
+                    "order f_z",
+                    "amplitude"
                 );
                 for u in d.unexplained.iter().take(20) {
                     outln!(
                         "{:>11.4} {:>10.4} {:>10.4} {:>14.4e}  {}",
-                        u.freq_hz, u.order_fr, u.order_fz, u.amplitude_pa, u.name
+                        u.freq_hz,
+                        u.order_fr,
+                        u.order_fz,
+                        u.amplitude_pa,
+                        u.name
                     );
                 }
             }
@@ -692,8 +728,10 @@ fn run(cli: Cli) -> Result<()> {
                 .map(|v| pulsefit::grid::Axis::parse(v).map_err(|e| bad_input(e.to_string())))
                 .collect::<Result<Vec<_>>>()?;
             app::check_axes(&axes, None)?;
-            let csv = csv.unwrap_or_else(|| app::default_output(&file, json.as_deref(), "grid.csv"));
-            let plot = plot.unwrap_or_else(|| app::default_output(&file, json.as_deref(), "grid.svg"));
+            let csv =
+                csv.unwrap_or_else(|| app::default_output(&file, json.as_deref(), "grid.csv"));
+            let plot =
+                plot.unwrap_or_else(|| app::default_output(&file, json.as_deref(), "grid.svg"));
             let mut ins = app::record_inputs(&file);
             ins.extend(named("--from", &from));
             ins.extend(named("--reference", &reference));
@@ -703,9 +741,13 @@ fn run(cli: Cli) -> Result<()> {
             app::check_outputs(&ins, &outs)?;
             app::check_plot_path("--plot", &plot)?;
             let (r, ord) = open(&file, &rec, &orders)?;
+            let spec = add.iter().fold(model, |s, a| format!("{s},{a}"));
+            // the axes against the model before the start fit (unknown or held names)
+            let m = app::build_model(&spec, app::config_for(&r, ord)?)?;
+            app::check_axes(&axes, Some(&m))?;
             let req = app::GridRequest {
                 fit: FitRequest {
-                    spec: add.iter().fold(model, |s, a| format!("{s},{a}")),
+                    spec,
                     orders: ord,
                     reference: reference.as_deref().map(app::read_fit_json).transpose()?,
                     from: from.as_deref().map(app::read_fit_json).transpose()?,
@@ -752,7 +794,10 @@ fn run(cli: Cli) -> Result<()> {
             outs.extend(named("--summary", &summary));
             app::check_outputs(&ins, &outs)?;
             if report.is_some() && files.len() != 1 {
-                return Err(bad_input(format!("--report takes one record (got {})", files.len())));
+                return Err(bad_input(format!(
+                    "--report takes one record (got {})",
+                    files.len()
+                )));
             }
             let map = map
                 .as_deref()
@@ -811,7 +856,9 @@ fn cmd_spectrum(
     };
     if let Some(f) = fmax {
         if !(f.is_finite() && f > 0.0) {
-            return Err(bad_input(format!("--fmax {f} Hz must be positive and finite")));
+            return Err(bad_input(format!(
+                "--fmax {f} Hz must be positive and finite"
+            )));
         }
     }
     let plot = plot.unwrap_or_else(|| app::default_output(&file, json.as_deref(), "spectrum.svg"));
@@ -830,7 +877,10 @@ fn cmd_spectrum(
     };
     let f_mesh = est.f_mesh.unwrap_or(z as f64 * f_r);
     if !(f_r.is_finite() && f_r > 0.0 && f_mesh.is_finite()) {
-        return Err(anyhow!("{}: speed estimate failed (f_r = {f_r} Hz)", file.display()));
+        return Err(anyhow!(
+            "{}: speed estimate failed (f_r = {f_r} Hz)",
+            file.display()
+        ));
     }
     let rows = line_table(&r.samples, r.fs, f_r, f_mesh, ord.nl, ord.m);
     let unit = r.unit.label();
@@ -844,7 +894,14 @@ fn cmd_spectrum(
     outln!("shaft speed f_r = {:.6} Hz ± {:.1e} ({:.3} rpm; {}), mesh line {:.5} Hz (z f_r = {:.5} Hz)", f_r, est.f_r_stderr, f_r * 60.0, est.method, f_mesh, z as f64 * f_r);
     outln!(
         "{:<9} {:>4} {:>4} {:>4} {:>11} {:>10} {:>14} {:>9}",
-        "kind", "n", "m", "k", "freq Hz", "order f_r", "amplitude", "phase"
+        "kind",
+        "n",
+        "m",
+        "k",
+        "freq Hz",
+        "order f_r",
+        "amplitude",
+        "phase"
     );
     for row in &rows {
         outln!(
@@ -1013,7 +1070,12 @@ fn cmd_fit(
     } else {
         outln!(
             "{:<32} {:>12} {:>11} {:>12} {:>10} {:>10}",
-            "record", "f_r Hz", "rel_error", "a_h1", "g_d", "k_m Hz²"
+            "record",
+            "f_r Hz",
+            "rel_error",
+            "a_h1",
+            "g_d",
+            "k_m Hz²"
         );
         for res in &ok {
             let g = |k: &str| {
@@ -1039,7 +1101,11 @@ fn cmd_fit(
     // nothing is written when no record could be fitted (earlier results stay)
     if ok.is_empty() {
         let msg = format!("no record could be fitted ({} failed)", failed.len());
-        return Err(if all_input { bad_input(msg) } else { anyhow!(msg) });
+        return Err(if all_input {
+            bad_input(msg)
+        } else {
+            anyhow!(msg)
+        });
     }
     if let Some(j) = json {
         if many {
@@ -1075,7 +1141,11 @@ fn cmd_fit(
             results.len(),
             names.join(", ")
         );
-        return Err(if all_input { bad_input(msg) } else { anyhow!(msg) });
+        return Err(if all_input {
+            bad_input(msg)
+        } else {
+            anyhow!(msg)
+        });
     }
     Ok(())
 }
@@ -1101,7 +1171,10 @@ fn print_fit(res: &pulsefit::fit::driver::FitResult) {
     if res.screened > 0 {
         outln!(
             "batch screen: {} candidates in {:.2} s on {}; it changed the fit in {} window(s)",
-            res.screened, res.screen_seconds, res.backend, res.screen_moves
+            res.screened,
+            res.screen_seconds,
+            res.backend,
+            res.screen_moves
         );
     }
     outln!("{:<10} {:>22} {:>16}", "parameter", "value", "std. error");

@@ -187,20 +187,34 @@ fn many_records_keep_going_past_a_bad_one() {
         assert!(err.contains("fit: batch screen on backend"), "{err}");
         assert!(out.contains("a.npy") && out.contains("c.npy"), "{out}");
         let csv = std::fs::read_to_string(&sum).unwrap();
-        assert_eq!(csv.lines().count(), 4, "header + two rows + the failed one: {csv}");
+        assert_eq!(
+            csv.lines().count(),
+            4,
+            "header + two rows + the failed one: {csv}"
+        );
         assert!(csv.lines().next().unwrap().contains("screened"), "{csv}");
         assert!(csv.lines().next().unwrap().ends_with(",error"), "{csv}");
         let bad_row = csv.lines().last().unwrap();
-        assert!(bad_row.contains("b.npy") && bad_row.contains("bad magic"), "{csv}");
+        assert!(
+            bad_row.contains("b.npy") && bad_row.contains("bad magic"),
+            "{csv}"
+        );
         let v: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(&js).unwrap()).unwrap();
         // input order, the failed record in its place with its error
         let all = v.as_array().unwrap();
         assert_eq!(all.len(), 3);
         assert_eq!(all[1]["record"], "b.npy");
-        assert!(all[1]["error"].as_str().unwrap().contains("bad magic"), "{}", all[1]);
-        let fitted: Vec<serde_json::Value> =
-            all.iter().filter(|f| f.get("error").is_none()).cloned().collect();
+        assert!(
+            all[1]["error"].as_str().unwrap().contains("bad magic"),
+            "{}",
+            all[1]
+        );
+        let fitted: Vec<serde_json::Value> = all
+            .iter()
+            .filter(|f| f.get("error").is_none())
+            .cloned()
+            .collect();
         Some((serde_json::Value::Array(fitted), csv))
     };
     let (cpu, _) = fit_all("cpu").unwrap();

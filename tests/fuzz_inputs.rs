@@ -114,7 +114,8 @@ fn pcm16_wav(frames: usize, ch: u16) -> Vec<u8> {
     {
         let mut w = hound::WavWriter::new(&mut cur, spec).unwrap();
         for i in 0..frames * ch as usize {
-            w.write_sample(((i as f64 * 0.3).sin() * 20000.0) as i16).unwrap();
+            w.write_sample(((i as f64 * 0.3).sin() * 20000.0) as i16)
+                .unwrap();
         }
         w.finalize().unwrap();
     }
@@ -179,7 +180,13 @@ fn options() -> impl Strategy<Value = LoadOptions> {
         prop::option::of(0usize..4),
         prop::option::of(0usize..4),
         1u32..4,
-        prop::sample::select(vec![None, Some(1000.0), Some(1e-300), Some(f64::NAN), Some(-5.0)]),
+        prop::sample::select(vec![
+            None,
+            Some(1000.0),
+            Some(1e-300),
+            Some(f64::NAN),
+            Some(-5.0),
+        ]),
         prop::sample::select(vec![None, Some(1.0), Some(0.0), Some(f64::INFINITY)]),
     )
         .prop_map(|(column, tach_column, ppr, fs, scale)| LoadOptions {
@@ -216,7 +223,12 @@ fn assert_clean(e: &RecordError, name: &str) {
 
 /// Load `bytes` as file `name` under `opts`; a valid record or a clean error, within
 /// `bound` bytes of peak allocation.
-fn check_load(name: &str, bytes: &[u8], opts: &LoadOptions, bound: usize) -> Result<(), TestCaseError> {
+fn check_load(
+    name: &str,
+    bytes: &[u8],
+    opts: &LoadOptions,
+    bound: usize,
+) -> Result<(), TestCaseError> {
     let (r, peak) = peak_of(|| records::load_bytes(Path::new(name), bytes, opts, None));
     match &r {
         Ok(rec) => assert_valid(rec),
@@ -264,7 +276,11 @@ fn npy_never_panics_and_stays_bounded() {
         records::write_npy_f64(&p, &sine(40)).unwrap();
         f64seed = std::fs::read(&p).unwrap_or(f64seed);
     }
-    fuzz_format("r.npy", vec![seed("s.npy", 50), f64seed], b"\x93NUMPY\x01\x00");
+    fuzz_format(
+        "r.npy",
+        vec![seed("s.npy", 50), f64seed],
+        b"\x93NUMPY\x01\x00",
+    );
 }
 
 #[test]
@@ -280,7 +296,11 @@ fn wav_never_panics_and_stays_bounded() {
 fn text_and_csv_never_panic_and_stay_bounded() {
     let three = b"# comment\n0.0 1.5 0\n0.001 2.5 1\n0.002 -1.5 0\n0.003 4 1\n0.004 3 0\n".to_vec();
     let quoted = b"\"time_s\",\"pressure_pa\"\n\"0.000000\",\"1.5\"\n\"0.000049\",\"2.5\"\n\"0.000098\",\"0.5\"\n".to_vec();
-    fuzz_format("r.csv", vec![seed("s.csv", 40), quoted.clone()], b"time_s,pressure_pa\n");
+    fuzz_format(
+        "r.csv",
+        vec![seed("s.csv", 40), quoted.clone()],
+        b"time_s,pressure_pa\n",
+    );
     fuzz_format("r.txt", vec![seed("s.txt", 40), three], b"0\n");
 }
 
@@ -288,7 +308,8 @@ fn text_and_csv_never_panic_and_stay_bounded() {
 fn gzip_never_panics_and_respects_the_cap() {
     let cap: u64 = 256 << 10;
     let seeds = vec![gz(&seed("s.npy", 60)), gz(&seed("s.csv", 40))];
-    let mut strategies: Vec<BoxedStrategy<Vec<u8>>> = vec![random_with(b"\x1f\x8b\x08\x00").boxed()];
+    let mut strategies: Vec<BoxedStrategy<Vec<u8>>> =
+        vec![random_with(b"\x1f\x8b\x08\x00").boxed()];
     for s in seeds {
         strategies.push(mutated(s).boxed());
     }
@@ -298,7 +319,12 @@ fn gzip_never_panics_and_respects_the_cap() {
         .run(&(input, names, options()), |(bytes, name, mut opts)| {
             opts.max_bytes = Some(cap);
             // what a stream may expand to is the cap, whatever the input size
-            check_load(name, &bytes, &opts, bound_for(cap as usize) + bound_for(bytes.len()))
+            check_load(
+                name,
+                &bytes,
+                &opts,
+                bound_for(cap as usize) + bound_for(bytes.len()),
+            )
         })
         .unwrap();
 }
@@ -311,8 +337,28 @@ fn sidecar_never_panics_and_a_parsed_one_loads_cleanly() {
         mutated(valid.into_bytes()).prop_map(|b| String::from_utf8_lossy(&b).into_owned()),
         "[a-z_ =\\[\\]\".0-9\n+-]{0,200}",
         (
-            prop::sample::select(vec!["fs", "rpm", "teeth", "tach_ppr", "scale", "range_min", "column"]),
-            prop::sample::select(vec!["1e-300", "inf", "-inf", "nan", "0", "-1", "4294967295", "1e12", "9223372036854775807", "\"x\"", "8"]),
+            prop::sample::select(vec![
+                "fs",
+                "rpm",
+                "teeth",
+                "tach_ppr",
+                "scale",
+                "range_min",
+                "column"
+            ]),
+            prop::sample::select(vec![
+                "1e-300",
+                "inf",
+                "-inf",
+                "nan",
+                "0",
+                "-1",
+                "4294967295",
+                "1e12",
+                "9223372036854775807",
+                "\"x\"",
+                "8"
+            ]),
         )
             .prop_map(|(k, v)| format!("{k} = {v}\n")),
     ];
@@ -350,8 +396,20 @@ fn sidecar_never_panics_and_a_parsed_one_loads_cleanly() {
 fn vary_axes_parse_cleanly_and_sizes_are_checked() {
     use pulsefit::grid::Axis;
     let num = prop::sample::select(vec![
-        "0", "1", "-1", "0.5", "1e308", "inf", "NaN", "-0", "", "x", "6148914691236517206",
-        "18446744073709551615", "18446744073709551616", "3",
+        "0",
+        "1",
+        "-1",
+        "0.5",
+        "1e308",
+        "inf",
+        "NaN",
+        "-0",
+        "",
+        "x",
+        "6148914691236517206",
+        "18446744073709551615",
+        "18446744073709551616",
+        "3",
     ]);
     let spec = prop_oneof![
         "[a-z_=:0-9.,eE+-]{0,40}",
@@ -391,14 +449,36 @@ fn model_specs_and_files_never_panic() {
     use pulsefit::model::ModelConfig;
     let cfg = ModelConfig::default();
     let names = prop::sample::select(vec![
-        "rotation", "mesh", "mesh_am", "mesh_fm", "mesh_high", "clearance_gain",
-        "breakage_shift", "breakage_pulse", "line_family", "", " ", "nosuch", "ROTATION",
+        "rotation",
+        "mesh",
+        "mesh_am",
+        "mesh_fm",
+        "mesh_high",
+        "clearance_gain",
+        "breakage_shift",
+        "breakage_pulse",
+        "line_family",
+        "",
+        " ",
+        "nosuch",
+        "ROTATION",
     ]);
     // comma lists of effect names (no '.' or '/': those would name files)
-    let list = prop::collection::vec(prop_oneof![names.prop_map(String::from), "[a-z_]{0,10}"], 0..7)
-        .prop_map(|v| v.join(","));
+    let list = prop::collection::vec(
+        prop_oneof![names.prop_map(String::from), "[a-z_]{0,10}"],
+        0..7,
+    )
+    .prop_map(|v| v.join(","));
     let bound = prop::sample::select(vec![
-        i64::MIN, i64::MAX, -1, 0, 1, 2, 10_000, -10_000, 3_000_000_000,
+        i64::MIN,
+        i64::MAX,
+        -1,
+        0,
+        1,
+        2,
+        10_000,
+        -10_000,
+        3_000_000_000,
     ]);
     let file = (
         bound.clone(),
@@ -415,18 +495,25 @@ fn model_specs_and_files_never_panic() {
     )
     .prop_map(|b| String::from_utf8_lossy(&b).into_owned());
     runner()
-        .run(&(list, prop_oneof![file, any_text], "[mkf_rz*+/() 0-9.e-]{0,30}"), |(spec, text, formula)| {
-            if let Err(e) = parse_spec(&spec, &cfg) {
-                prop_assert!(!e.to_string().is_empty());
-            }
-            if let Ok(parts) = parse_model_file(&text) {
-                if let Ok(m) = build_model(&parts, &cfg) {
-                    prop_assert!(m.n_params() > 0);
+        .run(
+            &(
+                list,
+                prop_oneof![file, any_text],
+                "[mkf_rz*+/() 0-9.e-]{0,30}",
+            ),
+            |(spec, text, formula)| {
+                if let Err(e) = parse_spec(&spec, &cfg) {
+                    prop_assert!(!e.to_string().is_empty());
                 }
-            }
-            let _ = parse_formula(&formula, &["k".to_string(), "m".to_string()]);
-            Ok(())
-        })
+                if let Ok(parts) = parse_model_file(&text) {
+                    if let Ok(m) = build_model(&parts, &cfg) {
+                        prop_assert!(m.n_params() > 0);
+                    }
+                }
+                let _ = parse_formula(&formula, &["k".to_string(), "m".to_string()]);
+                Ok(())
+            },
+        )
         .unwrap();
 }
 
@@ -435,8 +522,10 @@ fn time_range_and_other_flag_values_parse_cleanly() {
     let s = prop_oneof![
         "[0-9.:eE+-]{0,20}",
         "[ -~]{0,20}",
-        (prop::sample::select(vec!["0", "1", "inf", "NaN", "-1", "1e400", ""]),
-         prop::sample::select(vec!["0", "2", "inf", "NaN", "-1", "1e400", ""]))
+        (
+            prop::sample::select(vec!["0", "1", "inf", "NaN", "-1", "1e400", ""]),
+            prop::sample::select(vec!["0", "2", "inf", "NaN", "-1", "1e400", ""])
+        )
             .prop_map(|(a, b)| format!("{a}:{b}")),
     ];
     runner()
@@ -470,7 +559,8 @@ fn int_wav(frames: usize, bits: u16) -> Vec<u8> {
         let mut w = hound::WavWriter::new(&mut cur, spec).unwrap();
         let full = (1i32 << (bits - 1)) - 1;
         for i in 0..frames {
-            w.write_sample(((i as f64 * 0.3).sin() * full as f64 * 0.9) as i32).unwrap();
+            w.write_sample(((i as f64 * 0.3).sin() * full as f64 * 0.9) as i32)
+                .unwrap();
         }
         w.finalize().unwrap();
     }
@@ -495,11 +585,17 @@ fn wav_with_data_size_ffffffff_reads_what_is_there() {
         let r = r.unwrap();
         assert_eq!(r.samples.len(), 300, "{bits}-bit");
         assert!(
-            r.warnings.iter().any(|w| w.contains("declares") && w.contains("holds 300")),
+            r.warnings
+                .iter()
+                .any(|w| w.contains("declares") && w.contains("holds 300")),
             "{:?}",
             r.warnings
         );
-        assert!(peak < 1 << 20, "{bits}-bit: peak {peak} bytes for a {}-byte file", w.len());
+        assert!(
+            peak < 1 << 20,
+            "{bits}-bit: peak {peak} bytes for a {}-byte file",
+            w.len()
+        );
     }
 }
 
@@ -522,7 +618,10 @@ fn gzip_bomb_is_refused_at_the_cap() {
     };
     let (r, peak) = peak_of(|| records::load_bytes(Path::new("zeros.txt.gz"), &bomb, &opts, None));
     let e = r.unwrap_err().to_string();
-    assert!(e.contains("zeros.txt.gz") && e.contains("1 MiB") && e.contains("--max-input-mib"), "{e}");
+    assert!(
+        e.contains("zeros.txt.gz") && e.contains("1 MiB") && e.contains("--max-input-mib"),
+        "{e}"
+    );
     assert!(peak < 4 << 20, "peak {peak} bytes under a 1 MiB cap");
 }
 
@@ -536,9 +635,13 @@ fn short_rows_do_not_reserve_from_a_length_guess() {
         fs: Some(1000.0),
         ..Default::default()
     };
-    let (r, peak) = peak_of(|| records::load_bytes(Path::new("rows.txt"), text.as_bytes(), &opts, None));
+    let (r, peak) =
+        peak_of(|| records::load_bytes(Path::new("rows.txt"), text.as_bytes(), &opts, None));
     let r = r.unwrap();
     assert_eq!(r.samples.len(), n);
     let decoded = n * 8;
-    assert!(peak <= 3 * decoded, "peak {peak} bytes for a {decoded}-byte record");
+    assert!(
+        peak <= 3 * decoded,
+        "peak {peak} bytes for a {decoded}-byte record"
+    );
 }

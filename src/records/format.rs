@@ -87,7 +87,11 @@ fn too_large(path: &Path, what: &str, cap: u64) -> RecordError {
 pub fn read_bytes(path: &Path, gz: bool, cap: u64) -> Result<Vec<u8>, RecordError> {
     let meta = std::fs::metadata(path).map_err(|e| RecordError::io(path, "read", e))?;
     if meta.len() > cap {
-        return Err(too_large(path, &format!("file of {} bytes", meta.len()), cap));
+        return Err(too_large(
+            path,
+            &format!("file of {} bytes", meta.len()),
+            cap,
+        ));
     }
     let raw = std::fs::read(path).map_err(|e| RecordError::io(path, "read", e))?;
     if !gz {

@@ -43,8 +43,8 @@ pub use tach::{rising_edges, tach_levels, tach_speed};
 pub use units::PA_PER_PSI;
 pub use validate::{
     check_finite, check_fs, check_len, check_metadata, clipping_warnings, fs_from_time,
-    fs_from_time_rounded, CLIP_FRACTION, CLIP_MIN_COUNT, CLIP_RUN, MAX_FS_HZ, MAX_RPM,
-    MAX_SAMPLES, MAX_TACH_PPR, MAX_TEETH, MIN_TEETH, TIME_TOL,
+    fs_from_time_rounded, CLIP_FRACTION, CLIP_MIN_COUNT, CLIP_RUN, MAX_FS_HZ, MAX_RPM, MAX_SAMPLES,
+    MAX_TACH_PPR, MAX_TEETH, MIN_TEETH, TIME_TOL,
 };
 
 use std::collections::BTreeMap;

@@ -68,12 +68,8 @@ pub(crate) fn parse(
     let fortran = dict_raw(header, "fortran_order")
         .map(|v| v.starts_with("True"))
         .unwrap_or(false);
-    let shape = dict_shape(header).ok_or_else(|| {
-        err(
-            path,
-            format!("header has no readable 'shape': {shown}"),
-        )
-    })?;
+    let shape = dict_shape(header)
+        .ok_or_else(|| err(path, format!("header has no readable 'shape': {shown}")))?;
 
     let (little, size) = match descr.as_str() {
         "<f4" | "=f4" => (true, 4usize),
