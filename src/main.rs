@@ -346,7 +346,9 @@ fn main() -> ExitCode {
             return ExitCode::from(code);
         }
     };
-    // A panic is a bug: one line on stderr and exit 1, never a backtrace dump.
+    // A panic is a bug: one line on stderr and exit 1, never a backtrace dump. The hook only
+    // keeps the message: a panic caught on purpose (the wav decoder's guard) prints nothing.
+    static PANIC: std::sync::Mutex<Option<String>> = std::sync::Mutex::new(None);
     std::panic::set_hook(Box::new(|info| {
         let msg = info
             .payload()
@@ -358,7 +360,9 @@ fn main() -> ExitCode {
             .location()
             .map(|l| format!(" at {}:{}", l.file(), l.line()))
             .unwrap_or_default();
-        eprintln!("error: internal error: {}{at}", msg.replace('\n', " "));
+        if let Ok(mut p) = PANIC.lock() {
+            *p = Some(format!("{}{at}", msg.replace('\n', " ")));
+        }
     }));
     match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run(cli))) {
         Ok(Ok(())) => ExitCode::SUCCESS,
@@ -366,7 +370,15 @@ fn main() -> ExitCode {
             eprintln!("error: {}", one_line(&e));
             ExitCode::from(if app::is_input_error(&e) { 2 } else { 1 })
         }
-        Err(_) => ExitCode::from(1),
+        Err(_) => {
+            let what = PANIC
+                .lock()
+                .ok()
+                .and_then(|p| p.clone())
+                .unwrap_or_default();
+            eprintln!("error: internal error: {what}");
+            ExitCode::from(1)
+        }
     }
 }
 
