@@ -93,6 +93,16 @@ pub struct FitRequest {
 
 /// Fit one record.
 pub fn fit_record(rec: &Record, req: &FitRequest) -> Result<(Model, FitOutcome)> {
+    fit_record_samples(rec, &rec.samples, req)
+}
+
+/// Fit the samples `y` with `rec`'s metadata (fs, speed hint, teeth, unit, name, warnings;
+/// `rec.samples` is not read): the Python binding passes numpy's buffer without a copy.
+pub fn fit_record_samples(
+    rec: &Record,
+    y: &[f64],
+    req: &FitRequest,
+) -> Result<(Model, FitOutcome)> {
     let cfg = config_for(rec, req.orders)?;
     let mut model = build_model(&req.spec, cfg)?;
     if model.has("clearance_gain")
@@ -115,7 +125,7 @@ pub fn fit_record(rec: &Record, req: &FitRequest) -> Result<(Model, FitOutcome)>
         screen: req.screen.clone(),
         ..Default::default()
     };
-    let mut out = fit_samples(&mut model, &rec.samples, rec.fs, &opts);
+    let mut out = fit_samples(&mut model, y, rec.fs, &opts);
     out.result.record = rec
         .path
         .file_name()

@@ -1,0 +1,217 @@
+"""The Python binding against the CLI: same numbers, zero-copy input, clear errors, GIL released."""
+
+import json
+import threading
+import time
+
+import numpy as np
+import pytest
+
+import pulsefit
+
+# run details, not results: they differ between any two runs
+TIMING = ("seconds", "screen_seconds")
+
+
+def same_as_cli(py: dict, cli_json: dict):
+    a = {k: v for k, v in py.items() if k not in TIMING}
+    b = {k: v for k, v in cli_json.items() if k not in TIMING}
+    assert a.keys() == b.keys()
+    for k in a:
+        assert a[k] == b[k], f"{k}: python {a[k]!r} != cli {b[k]!r}"
+
+
+def cli_fit(cli, tmp_path, *args):
+    out = tmp_path / f"cli{len(list(tmp_path.iterdir()))}.json"
+    cli("fit", *args, "--json", out)
+    return json.loads(out.read_text())
+
+
+def test_fit_equals_cli_on_shipped_healthy_and_wear(cli, data, tmp_path):
+    healthy = cli_fit(cli, tmp_path, data / "healthy.npy")
+    # from the path (the CLI's loader) and from the array (numpy buffer, the sidecar's metadata)
+    by_path = pulsefit.fit(data / "healthy.npy")
+    rec = pulsefit.load(data / "healthy.npy")
+    by_array = pulsefit.fit(rec.samples, **rec.options())
+    same_as_cli(by_path.to_dict(), healthy)
+    same_as_cli(by_array.to_dict(), healthy)
+    assert 0.0037 < by_array.rel_error < 0.0039  # the record's noise floor, README: 0.378 %
+    assert abs(by_array.params["f_r"] - 17.5) < 1e-4
+
+    # the worn record against the healthy reference: CLI file vs Python FitResult
+    ref = tmp_path / "healthy.json"
+    ref.write_text(json.dumps(healthy))
+    model = "rotation,mesh,mesh_am,mesh_fm"
+    wear = cli_fit(cli, tmp_path, data / "wear.npy", "--model", model, "--add", "clearance_gain", "--reference", ref)
+    w = pulsefit.fit(data / "wear.npy", model=model, add="clearance_gain", reference=by_array)
+    same_as_cli(w.to_dict(), wear)
+    assert abs(w.params["g_d"] - 1.35) < 1e-3  # truth 1.35
+
+
+def test_fit_equals_cli_on_short_breakage(cli, short_records, tmp_path):
+    spec = "rotation,mesh,mesh_am,mesh_fm,breakage_shift,breakage_pulse"
+    p = short_records["breakage"]
+    c = cli_fit(cli, tmp_path, p, "--model", spec)
+    y, meta = pulsefit.load(p)
+    r = pulsefit.fit(y, meta["fs"], rpm=meta["rpm"], teeth=meta["teeth"], name=p.name, model=spec)
+    same_as_cli(r.to_dict(), c)
+    truth = meta["truth"]["params"]
+    assert abs(r.params["k_m"] - truth["k_m"]) < 5 * r.stderr["k_m"] + 1e-3
+
+
+def test_float64_is_read_in_place_float32_converted(short_records):
+    rec = pulsefit.load(short_records["healthy"])
+    y = rec.samples
+    assert y.dtype == np.float64 and y.flags.c_contiguous
+    r64 = pulsefit.fit(y, **rec.options())
+    # the engine read numpy's own buffer
+    assert r64._input_address == y.ctypes.data
+    assert pulsefit._native._input_address(y) == y.ctypes.data
+
+    y32 = y.astype(np.float32)
+    r32 = pulsefit.fit(y32, **rec.options())
+    assert r32._input_address != y32.ctypes.data  # a float64 copy
+    # float32 rounds the samples by ~1e-7 relative: the same fit within far less than the noise
+    assert abs(r32.rel_error - r64.rel_error) < 1e-4 * r64.rel_error
+    assert abs(r32.params["f_r"] - r64.params["f_r"]) < 1e-3 * r64.stderr["f_r"] + 1e-9
+
+    # a strided view is copied (the engine needs contiguous samples), not refused
+    v = np.repeat(y, 2)[::2]
+    assert not v.flags.c_contiguous
+    rv = pulsefit.fit(v, **rec.options())
+    assert rv._input_address != v.ctypes.data
+    assert rv.to_dict()["params"] == r64.to_dict()["params"]
+
+
+def test_bad_arrays_raise_clear_errors(short_records):
+    rec = pulsefit.load(short_records["healthy"])
+    opts = rec.options()
+    y = rec.samples.copy()
+    y[5] = np.nan
+    with pytest.raises(pulsefit.PulsefitError, match=r"healthy.npy: non-finite sample NaN at index 5"):
+        pulsefit.fit(y, **opts)
+    with pytest.raises(TypeError, match=r"dtype int64"):
+        pulsefit.fit(np.arange(1000, dtype=np.int64), **opts)
+    with pytest.raises(TypeError, match=r"dtype complex128"):
+        pulsefit.fit(rec.samples.astype(np.complex128), **opts)
+    with pytest.raises(ValueError, match=r"1-D array .*2 dimensions, shape \[2, 20480\]"):
+        pulsefit.fit(rec.samples[: 2 * 20480].reshape(2, -1), **opts)
+    with pytest.raises(TypeError, match=r"numpy array"):
+        pulsefit.fit({"y": 1}, **opts)
+    with pytest.raises(pulsefit.PulsefitError, match=r"record too short: 1 sample"):
+        pulsefit.fit(np.zeros(1), **opts)
+    with pytest.raises(pulsefit.PulsefitError, match=r"sampling rate unknown"):
+        pulsefit.fit(rec.samples, rpm=1050, teeth=12)
+    with pytest.raises(pulsefit.PulsefitError, match=r"shaft speed unknown"):
+        pulsefit.fit(rec.samples, 20480.0, teeth=12)
+    with pytest.raises(pulsefit.PulsefitError, match=r"unknown backend 'tpu'"):
+        pulsefit.fit(rec.samples, backend="tpu", **opts)
+
+
+def test_errors_carry_the_cli_message(cli, tmp_path):
+    import subprocess
+
+    from conftest import cli_binary
+
+    missing = tmp_path / "nope.npy"
+    p = subprocess.run([str(cli_binary()), "fit", str(missing)], capture_output=True, text=True)
+    assert p.returncode == 1
+    line = [l for l in p.stderr.splitlines() if l.startswith("error: ")][-1]
+    with pytest.raises(pulsefit.PulsefitError) as e:
+        pulsefit.fit(missing)
+    assert "error: " + str(e.value) == line
+    with pytest.raises(pulsefit.PulsefitError) as e:
+        pulsefit.load(missing)
+    assert "error: " + str(e.value) == line
+
+
+def test_gil_is_released_during_a_fit(short_records):
+    """Proof by interleaving, not by timing: a Python thread that stamps the clock in a loop
+    gets stamps strictly inside the engine's work span. With the GIL held during the span no
+    Python code could run there. And two fits in two threads overlap in time."""
+    rec = pulsefit.load(short_records["healthy"])
+    stamps = []
+    stop = threading.Event()
+
+    def count():
+        while not stop.is_set():
+            stamps.append(time.time())
+            time.sleep(0.001)
+
+    t = threading.Thread(target=count)
+    t.start()
+    try:
+        r = pulsefit.fit(rec.samples, **rec.options())
+    finally:
+        stop.set()
+        t.join()
+    t0, t1 = r._span
+    inside = [s for s in stamps if t0 < s < t1]
+    assert t1 > t0
+    assert len(inside) >= 2, f"{len(inside)} Python stamps inside the fit's {t1 - t0:.3f} s"
+
+    barrier = threading.Barrier(2)
+    res = {}
+
+    def one(k, p):
+        barrier.wait()
+        res[k] = pulsefit.fit(p)
+
+    th = [threading.Thread(target=one, args=(k, short_records[k])) for k in ("healthy", "wear")]
+    for x in th:
+        x.start()
+    for x in th:
+        x.join()
+    (a0, a1), (b0, b1) = res["healthy"]._span, res["wear"]._span
+    assert a0 < b1 and b0 < a1, "the two fits' engine spans do not overlap"
+    # and threads do not change the numbers
+    assert res["healthy"].to_dict()["params"] == pulsefit.fit(short_records["healthy"]).to_dict()["params"]
+
+
+def test_diagnose_and_grid_equal_cli(cli, short_records, tmp_path):
+    p = short_records["breakage"]
+    d_cli = tmp_path / "d.json"
+    cli("diagnose", p, "--json", d_cli)
+    d = pulsefit.diagnose(p)
+    c = json.loads(d_cli.read_text())
+    assert d["suggestions"][0]["effect"] == c["suggestions"][0]["effect"]
+    assert [s["delta_bic"] for s in d["suggestions"]] == [s["delta_bic"] for s in c["suggestions"]]
+    assert d["rel_error"] == c["rel_error"] and d["rel_error"] > 0.05  # the nominal model misses the breakage
+
+    spec = "rotation,mesh,mesh_am,mesh_fm,breakage_shift,breakage_pulse"
+    start = pulsefit.fit(p, model=spec)
+    start.save(tmp_path / "b.json")
+    g_cli = tmp_path / "g.json"
+    vary = "k_m=0.02:0.06:5"
+    cli("grid", p, "--model", spec, "--from", tmp_path / "b.json", "--vary", vary, "--backend", "cpu",
+        "--json", g_cli, "--csv", tmp_path / "g.csv", "--plot", tmp_path / "g.svg")
+    g = pulsefit.grid(p, model=spec, start=start, vary=vary, backend="cpu",
+                      csv=tmp_path / "g2.csv", plot=tmp_path / "g2.svg")
+    gc = json.loads(g_cli.read_text())
+    assert g["candidates"] == gc["candidates"] == 5
+    assert g["best"] == gc["best"]
+    assert g["refined"]["params"] == gc["refined"]["params"]
+    assert (tmp_path / "g2.csv").read_text() == (tmp_path / "g.csv").read_text()
+
+
+def test_compare_writes_the_report(short_records, tmp_path):
+    out = pulsefit.compare(short_records["breakage"], report=tmp_path / "rep")
+    assert (tmp_path / "rep" / "index.html").exists()
+    assert out["report"]["index"].endswith("index.html")
+    assert out["fit"]["rel_error"] > 0.05
+    assert out["report"]["ledger_steps"] == 1
+
+
+def test_synth_and_simulate_write_records(data, tmp_path):
+    n = pulsefit.synth("wear", tmp_path / "w.npy", seed=3, duration=0.5, fs=10240.0)
+    assert n == 5120
+    y, meta = pulsefit.load(tmp_path / "w.npy")
+    assert y.shape == (5120,) and meta["fs"] == 10240.0 and meta["teeth"] == 12
+    assert meta["truth"]["params"]["g_d"] == pytest.approx(1.35)
+    s = pulsefit.simulate(data / "pumps" / "cbw10.toml", tmp_path / "s.npy", duration=0.2, d_gap=50e-6)
+    assert s["n_samples"] == round(0.2 * 20480)
+    assert s["d_gap"] == pytest.approx(50e-6)
+    ys, ms = pulsefit.load(tmp_path / "s.npy")
+    assert ys.size == s["n_samples"] and np.isfinite(ys).all()
+    with pytest.raises(pulsefit.PulsefitError, match="unknown preset 'worn'"):
+        pulsefit.synth("worn", tmp_path / "x.npy")
