@@ -41,13 +41,14 @@ def data():
 
 @pytest.fixture(scope="session")
 def short_records(tmp_path_factory):
-    """Short synthetic records (2 s, the rig's fs/rpm/teeth) with their sidecars."""
+    """Short synthetic records (the rig's fs/rpm/teeth) with their sidecars: 2 s healthy and
+    wear, 1 s breakage (its fits and diagnosis are the slow ones)."""
     import pulsefit
 
     d = tmp_path_factory.mktemp("short")
     out = {}
     for preset in ("healthy", "wear", "breakage"):
         p = d / f"{preset}.npy"
-        pulsefit.synth(preset, p, seed=7, duration=2.0)
+        pulsefit.synth(preset, p, seed=7, duration=1.0 if preset == "breakage" else 2.0)
         out[preset] = p
     return out

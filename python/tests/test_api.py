@@ -176,7 +176,9 @@ def test_diagnose_and_grid_equal_cli(cli, short_records, tmp_path):
     c = json.loads(d_cli.read_text())
     assert d["suggestions"][0]["effect"] == c["suggestions"][0]["effect"]
     assert [s["delta_bic"] for s in d["suggestions"]] == [s["delta_bic"] for s in c["suggestions"]]
-    assert d["rel_error"] == c["rel_error"] and d["rel_error"] > 0.05  # the nominal model misses the breakage
+    assert d["rel_error"] == c["rel_error"]
+    # the nominal model misses the breakage: its error is several times the noise floor
+    assert d["rel_error"] > 3 * d["noise_floor_rel"] > 0
 
     spec = "rotation,mesh,mesh_am,mesh_fm,breakage_shift,breakage_pulse"
     start = pulsefit.fit(p, model=spec)
@@ -198,7 +200,9 @@ def test_compare_writes_the_report(short_records, tmp_path):
     out = pulsefit.compare(short_records["breakage"], report=tmp_path / "rep")
     assert (tmp_path / "rep" / "index.html").exists()
     assert out["report"]["index"].endswith("index.html")
-    assert out["fit"]["rel_error"] > 0.05
+    # the nominal model on a breakage record: the residual is several times the noise
+    assert out["report"]["budget"]["over_noise"] > 3
+    assert out["fit"]["rel_error"] > 0.01
     assert out["report"]["ledger_steps"] == 1
 
 

@@ -21,8 +21,9 @@ def records(tmp_path_factory):
     paths = []
     for i in range(N_GOOD):
         p = d / f"run{i:03d}.npy"
-        # 0.75 s records of the three presets, every seed different
-        pulsefit.synth(("healthy", "wear", "breakage")[i % 3], p, seed=100 + i, duration=0.75)
+        # 0.75 s healthy and worn records, every seed different (breakage records take 10x
+        # longer to fit with the nominal model; the API tests cover them)
+        pulsefit.synth(("healthy", "wear")[i % 2], p, seed=100 + i, duration=0.75)
         paths.append(str(p))
     bad = d / "run_corrupt.npy"
     bad.write_bytes(b"\x93NUMPY\x01\x00garbage, not an npy header")
@@ -33,6 +34,21 @@ def records(tmp_path_factory):
 
 def comparable(df: pd.DataFrame) -> pd.DataFrame:
     return df.drop(columns=list(fleet.RUN_COLUMNS)).reset_index(drop=True)
+
+
+def assert_same_rows(a: pd.DataFrame, b: pd.DataFrame):
+    """Cell by cell, exactly (floats bit for bit; missing equals missing)."""
+    a, b = comparable(a), comparable(b)
+    assert list(a.columns) == list(b.columns)
+    assert len(a) == len(b)
+    for ra, rb in zip(a.to_dict("records"), b.to_dict("records")):
+        for c in a.columns:
+            x, y = ra[c], rb[c]
+            if isinstance(x, float) and isinstance(y, float) and x != x and y != y:
+                continue
+            if x is None and isinstance(y, float) and y != y or y is None and isinstance(x, float) and x != x:
+                continue
+            assert x == y, f"{ra['path']} {c}: {x!r} != {y!r}"
 
 
 def test_fleet_on_local_cluster_survives_a_killed_worker(records, tmp_path):
@@ -55,8 +71,13 @@ def test_fleet_on_local_cluster_survives_a_killed_worker(records, tmp_path):
                 os.kill(pid, signal.SIGKILL)
 
         table = fleet.refit(records, client=client, out=out, backend="cpu", retries=2, progress=progress)
+        # tasks the scheduler took back from a worker before they finished (the lost worker's)
+        rerun = {t[0] for t in cluster.scheduler.transition_log
+                 if t[1] == "processing" and t[2] in ("released", "waiting", "no-worker")}
 
     assert killed, "the worker was not killed"
+    assert rerun, "no task of the killed worker was taken back and rerun"
+    print(f"killed worker pid {killed['pid']}; tasks rerun elsewhere: {len(rerun)}")
     assert len(table) == len(records) == 52
     back = fleet.read_parquet(out)
     assert list(back["path"]) == records
@@ -70,13 +91,10 @@ def test_fleet_on_local_cluster_survives_a_killed_worker(records, tmp_path):
     assert len(good) == N_GOOD
 
     # every good row identical to the serial run (run details aside)
-    a = comparable(back[back["error"].isna()])
-    b = comparable(serial[serial["error"].isna()])
-    assert list(a.columns) == list(b.columns)
-    pd.testing.assert_frame_equal(a, b, check_exact=True, check_dtype=False)
+    assert_same_rows(back[back["error"].isna()], serial[serial["error"].isna()])
     assert (good["rel_error"] > 0).all() and (good["rel_error"] < 0.5).all()
     # the parameters and their standard errors are columns
-    assert {"f_r", "f_r_stderr", "a_h1", "a_h1_stderr", "g_d", "k_m"} <= set(back.columns)
+    assert {"f_r", "f_r_stderr", "a_h1", "a_h1_stderr", "a_l1", "a_l1_stderr", "phi"} <= set(back.columns)
     assert abs(good["f_r"] - 17.5).max() < 1e-2
 
     # the killed worker did work before it died, and the rows after came from the others
@@ -90,7 +108,7 @@ def test_fleet_reference_is_broadcast(records, tmp_path):
     serial run gives it."""
     from dask.distributed import Client, LocalCluster
 
-    wear = [p for p in records if not p.endswith("corrupt.npy")][1:12:3]  # i % 3 == 1: wear
+    wear = [p for p in records if not p.endswith("corrupt.npy")][1:12:2]  # odd i: wear
     ref = pulsefit.fit(records[0])
     opts = dict(model="rotation,mesh,mesh_am,mesh_fm", add="clearance_gain", backend="cpu")
     serial = fleet.refit(wear, reference=ref, **opts)
@@ -98,5 +116,5 @@ def test_fleet_reference_is_broadcast(records, tmp_path):
             Client(cluster) as client:
         table = fleet.refit(wear, client=client, reference=ref, **opts)
     assert table["error"].isna().all()
-    pd.testing.assert_frame_equal(comparable(table), comparable(serial), check_exact=True, check_dtype=False)
+    assert_same_rows(table, serial)
     assert (abs(table["g_d"] - 1.35) < 0.05).all()

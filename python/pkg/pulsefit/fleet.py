@@ -200,6 +200,12 @@ def _missing(v: Any) -> bool:
 
 def read_parquet(path: PathLike):
     """The table written by :func:`refit` (pandas DataFrame)."""
+    import pandas as pd
     import pyarrow.parquet as pq
 
-    return pq.read_table(path).to_pandas()
+    df = pq.read_table(path).to_pandas()
+    # list<string> comes back as numpy arrays: lists, as refit returns them
+    # (a Series of objects: a plain list of empty lists would become a 2-D array)
+    w = [list(w) if w is not None else [] for w in df["warnings"]]
+    df["warnings"] = pd.Series(w, index=df.index, dtype=object)
+    return df
