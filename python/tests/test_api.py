@@ -219,3 +219,23 @@ def test_synth_and_simulate_write_records(data, tmp_path):
     assert ys.size == s["n_samples"] and np.isfinite(ys).all()
     with pytest.raises(pulsefit.PulsefitError, match="unknown preset 'worn'"):
         pulsefit.synth("worn", tmp_path / "x.npy")
+
+
+def test_readme_example_runs():
+    """The README's five-line example, as written, from the repository root."""
+    import os
+    import re
+    import subprocess
+    import sys
+
+    from conftest import ROOT
+
+    text = (ROOT / "README.md").read_text()
+    code = re.search(r"## Python.*?```python\n(.*?)```", text, re.S).group(1)
+    assert len(code.strip().splitlines()) == 5
+    p = subprocess.run([sys.executable, "-c", code + "\nprint('g_d', w.params['g_d'])"], cwd=ROOT,
+                       capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    first, second = p.stdout.splitlines()
+    assert first.startswith("0.378 %  f_r = 17.500")
+    assert abs(float(second.split()[1]) - 1.35) < 1e-3

@@ -73,7 +73,7 @@ def fit_row(path: str, reference: Optional[Mapping[str, Any]] = None, options: O
     t0 = time.perf_counter()
     try:
         res = fit(path, reference=reference, **dict(options or {}))
-    except (PulsefitError, TypeError) as e:
+    except PulsefitError as e:
         return _row(path, None, f"{type(e).__name__}: {e}", time.perf_counter() - t0)
     return _row(path, res, None, time.perf_counter() - t0)
 
