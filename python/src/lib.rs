@@ -6,12 +6,9 @@
 use std::path::PathBuf;
 use std::sync::Mutex;
 
-use numpy::{
-    IntoPyArray, PyArray1, PyArrayMethods, PyUntypedArray,
-    PyUntypedArrayMethods,
-};
-use pyo3::exceptions::{PyTypeError, PyValueError};
+use numpy::{IntoPyArray, PyArray1, PyArrayMethods, PyUntypedArray, PyUntypedArrayMethods};
 use pyo3::conversion::FromPyObjectOwned;
+use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
@@ -63,13 +60,10 @@ struct RecOpts {
 
 fn item<'py, T: FromPyObjectOwned<'py>>(d: &Bound<'py, PyDict>, k: &str) -> PyResult<Option<T>> {
     match d.get_item(k)? {
-        Some(v) if !v.is_none() => v
-            .extract::<T>()
-            .map(Some)
-            .map_err(|e| {
-                let e: PyErr = e.into();
-                PyTypeError::new_err(format!("{k}: {e}"))
-            }),
+        Some(v) if !v.is_none() => v.extract::<T>().map(Some).map_err(|e| {
+            let e: PyErr = e.into();
+            PyTypeError::new_err(format!("{k}: {e}"))
+        }),
         _ => Ok(None),
     }
 }
@@ -232,7 +226,9 @@ fn samples<'py>(y: &Bound<'py, PyAny>) -> PyResult<Samples<'py>> {
         )));
     }
     if let Ok(a) = y.cast::<PyArray1<f64>>() {
-        let ro = a.try_readonly().map_err(|e| PyValueError::new_err(format!("y: {e}")))?;
+        let ro = a
+            .try_readonly()
+            .map_err(|e| PyValueError::new_err(format!("y: {e}")))?;
         return Ok(if ro.as_slice().is_ok() {
             Samples::Borrowed(ro)
         } else {
@@ -240,8 +236,12 @@ fn samples<'py>(y: &Bound<'py, PyAny>) -> PyResult<Samples<'py>> {
         });
     }
     if let Ok(a) = y.cast::<PyArray1<f32>>() {
-        let ro = a.try_readonly().map_err(|e| PyValueError::new_err(format!("y: {e}")))?;
-        return Ok(Samples::Owned(ro.as_array().iter().map(|&v| v as f64).collect()));
+        let ro = a
+            .try_readonly()
+            .map_err(|e| PyValueError::new_err(format!("y: {e}")))?;
+        return Ok(Samples::Owned(
+            ro.as_array().iter().map(|&v| v as f64).collect(),
+        ));
     }
     Err(PyTypeError::new_err(format!(
         "y must be float64 or float32 samples (got dtype {}); convert with y.astype(numpy.float64)",
@@ -255,11 +255,16 @@ fn samples<'py>(y: &Bound<'py, PyAny>) -> PyResult<Samples<'py>> {
 fn array_record(y: &mut Samples<'_>, o: &RecOpts, full: bool) -> PyResult<Record> {
     let path = PathBuf::from(o.name.clone().unwrap_or_else(|| "<array>".into()));
     let unit = match &o.unit {
-        Some(u) => Unit::parse(u).map_err(|e| PulsefitError::new_err(e.with_path(&path).to_string()))?,
+        Some(u) => {
+            Unit::parse(u).map_err(|e| PulsefitError::new_err(e.with_path(&path).to_string()))?
+        }
         None => Unit::Pa,
     };
     let fs = o.fs.ok_or_else(|| {
-        PulsefitError::new_err(format!("{}: sampling rate unknown: pass fs=", path.display()))
+        PulsefitError::new_err(format!(
+            "{}: sampling rate unknown: pass fs=",
+            path.display()
+        ))
     })?;
     if !(fs.is_finite() && fs > 0.0) {
         return Err(PulsefitError::new_err(format!(
@@ -295,7 +300,12 @@ enum Source<'py> {
     Array(Record, Samples<'py>),
 }
 
-fn source<'py>(py: Python<'py>, src: &Bound<'py, PyAny>, o: &RecOpts, full: bool) -> PyResult<Source<'py>> {
+fn source<'py>(
+    py: Python<'py>,
+    src: &Bound<'py, PyAny>,
+    o: &RecOpts,
+    full: bool,
+) -> PyResult<Source<'py>> {
     if let Ok(p) = src.extract::<PathBuf>() {
         let opts = o.load_options();
         let r = py.detach(|| app::load_record(&p, &opts)).map_err(err)?;
@@ -323,7 +333,11 @@ impl Source<'_> {
 /// Load a record file as the CLI does; returns (samples, metadata JSON).
 #[pyfunction]
 #[pyo3(signature = (path, opts))]
-fn load<'py>(py: Python<'py>, path: PathBuf, opts: RecOpts) -> PyResult<(Bound<'py, PyArray1<f64>>, String)> {
+fn load<'py>(
+    py: Python<'py>,
+    path: PathBuf,
+    opts: RecOpts,
+) -> PyResult<(Bound<'py, PyArray1<f64>>, String)> {
     let lo = opts.load_options();
     let r = py.detach(|| app::load_record(&path, &lo)).map_err(err)?;
     let meta = serde_json::json!({
@@ -349,7 +363,12 @@ fn load<'py>(py: Python<'py>, path: PathBuf, opts: RecOpts) -> PyResult<(Bound<'
 /// seconds since the Unix epoch — the clock of Python's `time.time()`).
 #[pyfunction]
 #[pyo3(signature = (src, rec, req))]
-fn fit<'py>(py: Python<'py>, src: &Bound<'py, PyAny>, rec: RecOpts, req: ReqOpts) -> PyResult<(String, usize, String, (f64, f64))> {
+fn fit<'py>(
+    py: Python<'py>,
+    src: &Bound<'py, PyAny>,
+    rec: RecOpts,
+    req: ReqOpts,
+) -> PyResult<(String, usize, String, (f64, f64))> {
     let (screen, why) = screen_for(req.backend.as_deref().unwrap_or("auto"))?;
     let request = request(&req, Some(screen))?;
     let s = source(py, src, &rec, false)?;
@@ -552,7 +571,9 @@ fn synth(
     m_high: usize,
 ) -> PyResult<usize> {
     let preset = pulsefit::synth::Preset::parse(preset).ok_or_else(|| {
-        PulsefitError::new_err(format!("unknown preset '{preset}' (healthy, wear, breakage)"))
+        PulsefitError::new_err(format!(
+            "unknown preset '{preset}' (healthy, wear, breakage)"
+        ))
     })?;
     let req = SynthRequest {
         preset,
