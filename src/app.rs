@@ -148,9 +148,13 @@ pub fn check_record(rec: &mut Record, o: Orders) -> Result<Orders> {
 
 /// [`check_record`] without touching the record: the orders and the warnings.
 pub fn validate_record(rec: &Record, o: Orders) -> Result<(Orders, Vec<String>)> {
+    validate_samples(rec, &rec.samples, o)
+}
+
+/// [`validate_record`] of the samples `y` with `rec`'s metadata.
+pub fn validate_samples(rec: &Record, y: &[f64], o: Orders) -> Result<(Orders, Vec<String>)> {
     let name = rec.path.display().to_string();
-    let (lo, hi) = rec
-        .samples
+    let (lo, hi) = y
         .iter()
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
             (a.min(v), b.max(v))
@@ -158,16 +162,16 @@ pub fn validate_record(rec: &Record, o: Orders) -> Result<(Orders, Vec<String>)>
     if lo == hi {
         return Err(bad_input(format!(
             "{name}: all {} samples equal {lo} {}: a constant record has nothing to fit",
-            rec.samples.len(),
+            y.len(),
             rec.unit.label()
         )));
     }
     if let Ok((f_r, _)) = speed_hint(rec) {
-        let revs = rec.samples.len() as f64 / rec.fs * f_r;
+        let revs = y.len() as f64 / rec.fs * f_r;
         if revs < MIN_REVOLUTIONS {
             return Err(bad_input(format!(
                 "{name}: {} samples at {} Hz cover {revs:.3} revolutions at f_r = {f_r:.4} Hz: need at least {MIN_REVOLUTIONS}",
-                rec.samples.len(),
+                y.len(),
                 rec.fs
             )));
         }
@@ -177,6 +181,11 @@ pub fn validate_record(rec: &Record, o: Orders) -> Result<(Orders, Vec<String>)>
 
 /// Enough samples for the model's free parameters (`MIN_SAMPLES_PER_PARAM` each).
 pub fn check_samples_for(rec: &Record, model: &Model, held: &[&str]) -> Result<()> {
+    check_n_samples(rec, rec.samples.len(), model, held)
+}
+
+/// [`check_samples_for`] with the sample count given (samples passed apart from `rec`).
+pub fn check_n_samples(rec: &Record, n: usize, model: &Model, held: &[&str]) -> Result<()> {
     let free = model
         .params
         .specs
@@ -184,11 +193,11 @@ pub fn check_samples_for(rec: &Record, model: &Model, held: &[&str]) -> Result<(
         .filter(|s| !s.fixed && !held.contains(&s.name.as_str()))
         .count();
     let need = free.saturating_mul(MIN_SAMPLES_PER_PARAM);
-    if rec.samples.len() < need {
+    if n < need {
         return Err(bad_input(format!(
             "{}: {} samples for {free} free parameters: need at least {need} ({MIN_SAMPLES_PER_PARAM} per parameter); use a longer record or a smaller model",
             rec.path.display(),
-            rec.samples.len()
+            n
         )));
     }
     Ok(())
@@ -286,7 +295,17 @@ pub struct FitRequest {
 
 /// Fit one record.
 pub fn fit_record(rec: &Record, req: &FitRequest) -> Result<(Model, FitOutcome)> {
-    validate_record(rec, req.orders)?;
+    fit_record_samples(rec, &rec.samples, req)
+}
+
+/// Fit the samples `y` with `rec`'s metadata (fs, speed hint, teeth, unit, name, warnings;
+/// `rec.samples` is not read): the Python binding passes numpy's buffer without a copy.
+pub fn fit_record_samples(
+    rec: &Record,
+    y: &[f64],
+    req: &FitRequest,
+) -> Result<(Model, FitOutcome)> {
+    validate_samples(rec, y, req.orders)?;
     let cfg = config_for(rec, req.orders)?;
     let mut model = build_model(&req.spec, cfg)?;
     if model.has("clearance_gain")
@@ -300,7 +319,7 @@ pub fn fit_record(rec: &Record, req: &FitRequest) -> Result<(Model, FitOutcome)>
     }
     // held parameters do not count against the samples
     let held: Vec<&str> = req.hold.keys().map(String::as_str).collect();
-    check_samples_for(rec, &model, &held)?;
+    check_n_samples(rec, y.len(), &model, &held)?;
     let (hint, tach) = speed_hint(rec)?;
     let opts = FitOptions {
         f_r_hint: hint,
@@ -312,7 +331,7 @@ pub fn fit_record(rec: &Record, req: &FitRequest) -> Result<(Model, FitOutcome)>
         screen: req.screen.clone(),
         ..Default::default()
     };
-    let mut out = fit_samples(&mut model, &rec.samples, rec.fs, &opts);
+    let mut out = fit_samples(&mut model, y, rec.fs, &opts);
     out.result.record = rec
         .path
         .file_name()
