@@ -319,10 +319,7 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
     // whether paths[0] is LM from the spectral start
     let mut plain_kept = true;
     if opts.global && opts.from.is_none() && !model.params.specs[model.i_fr].fixed {
-        let (lo, hi) = opts.f_r_range.unwrap_or((
-            opts.f_r_hint * (1.0 - HINT_RANGE),
-            opts.f_r_hint * (1.0 + HINT_RANGE),
-        ));
+        let (lo, hi) = opts.f_r_range.unwrap_or_else(|| hint_range(opts.f_r_hint));
         let so = SearchOptions {
             f_r_lo: lo,
             f_r_hi: hi,
@@ -593,12 +590,7 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
             seconds: r.seconds,
             basins: r.basins.len(),
             better_basin: best > 0 || !plain_kept,
-            f_r_range: (
-                opts.f_r_range
-                    .map_or(opts.f_r_hint * (1.0 - HINT_RANGE), |r| r.0),
-                opts.f_r_range
-                    .map_or(opts.f_r_hint * (1.0 + HINT_RANGE), |r| r.1),
-            ),
+            f_r_range: opts.f_r_range.unwrap_or_else(|| hint_range(opts.f_r_hint)),
         }),
         seconds: t0.elapsed().as_secs_f64(),
         start,
@@ -619,6 +611,15 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
 
 /// Relative half-width of the speed range searched around a hint.
 pub const HINT_RANGE: f64 = 0.10;
+/// The speed range searched around a hint: every f_r of which the hint is within
+/// ±HINT_RANGE (plus 1 % margin), i.e. hint/(1 + r) … hint/(1 − r).
+pub fn hint_range(hint: f64) -> (f64, f64) {
+    (
+        hint / (1.0 + HINT_RANGE + 0.01),
+        hint / (1.0 - HINT_RANGE - 0.01),
+    )
+}
+
 /// Paths whose cost at the common window is above the best's times this stop there.
 const PRUNE: f64 = 1.5;
 /// A tachometer within this fraction of the fitted f_r agrees with it.
