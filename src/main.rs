@@ -1189,6 +1189,23 @@ fn print_fit(res: &pulsefit::fit::driver::FitResult) {
             res.screen_moves
         );
     }
+    if let Some(g) = &res.global_search {
+        outln!(
+            "global search: {} profiled candidates over f_r {:.4}–{:.4} Hz in {:.2} s ({} stages, last window {:.2} s, {} basin(s) to LM){}",
+            g.candidates,
+            g.f_r_range.0,
+            g.f_r_range.1,
+            g.seconds,
+            g.stages,
+            g.window_s,
+            g.basins,
+            if g.better_basin {
+                "; it found a better basin than the spectral start"
+            } else {
+                ""
+            }
+        );
+    }
     outln!("{:<10} {:>22} {:>16}", "parameter", "value", "std. error");
     let unit_of = |k: &str| -> &str {
         if k == "f_r" {
@@ -1230,11 +1247,16 @@ fn print_fit(res: &pulsefit::fit::driver::FitResult) {
             u
         };
         let fixed = if res.fixed.contains(k) { " (held)" } else { "" };
+        let se = if res.at_bound.contains(k) {
+            "at bound".to_string()
+        } else {
+            format!("{:.3e}", res.stderr.get(k).copied().unwrap_or(f64::NAN))
+        };
         outln!(
             "{:<10} {:>22} {:>16}{fixed}",
             k,
             app::fmt_value(u, *v),
-            format!("{:.3e}", res.stderr.get(k).copied().unwrap_or(f64::NAN))
+            se
         );
     }
 }

@@ -448,3 +448,51 @@ fn gpu_profile_matches_cpu() {
         }
     }
 }
+
+/// A record whose speed rises 0.4 % over 8 s: the nominal fit says its lines are smeared
+/// (the drift measured from segment speeds), and a fit with `speed_drift` starts from that
+/// measurement and reaches the truth's J with the drift within 4 standard errors.
+#[test]
+fn drifting_speed_measured_before_the_fit() {
+    let secs = 8.0;
+    let fs = 20480.0;
+    let mut effects = Preset::Healthy.effects();
+    effects.push("speed_drift");
+    let cfg = ModelConfig::default();
+    let model = Model::new(&effects, cfg.clone()).unwrap();
+    let (pm, px) = preset_model(Preset::Healthy, 17.5, cfg.clone()).unwrap();
+    let mut x = model.defaults();
+    model.params.set_from_public(&mut x, &pm.params.to_public_map(&px));
+    let drift = 0.004 * 17.5 / secs;
+    x[model.params.idx("drift")] = drift;
+    let y = synthesize(&model, &x, fs, (secs * fs) as usize, 1000.0, 11);
+    let t = Truth {
+        label: "drift 0.4 % over 8 s".into(),
+        model,
+        x,
+        y,
+        fs,
+        effects: effects.clone(),
+        cfg: cfg.clone(),
+    };
+    // nominal model: a loud note that the lines are smeared
+    let mut nominal = Model::new(&Preset::Healthy.effects(), cfg).unwrap();
+    let out = fit_samples(
+        &mut nominal,
+        &t.y,
+        fs,
+        &FitOptions {
+            f_r_hint: 17.5 * 1.03,
+            ..Default::default()
+        },
+    );
+    assert!(
+        out.result.warnings.iter().any(|w| w.contains("smeared")),
+        "{:?}",
+        out.result.warnings
+    );
+    let (fm, out) = fit(&t, 17.5 * 1.03, false);
+    check(&t, &fm, &out, 4.0).unwrap();
+    let d = out.result.params["drift"];
+    assert!((d - drift).abs() < 0.05 * drift, "drift {d} vs {drift}");
+}

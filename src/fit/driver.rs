@@ -15,7 +15,7 @@ use super::lm::levenberg_marquardt;
 use super::lm::LeastSquaresProblem;
 use super::problem::RecordProblem;
 use super::screen::{screen, Near, ScreenStats};
-use super::start::{speed_estimate, start_values, start_values_from};
+use super::start::{measure_drift, speed_estimate, start_values, start_values_from};
 use crate::model::Model;
 
 /// Options of a fit.
@@ -278,6 +278,34 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
         }
     };
     g_d_start(&info, &mut x);
+    // Speed drift measured before the fit (segment speeds): the start of `speed_drift`, or a
+    // warning that a model without it sees smeared lines.
+    let mut drift_note = None;
+    // (also when a previous fit gives the start but has no drift: the effect was just added)
+    if opts.from.as_ref().is_none_or(|p| !p.contains_key("drift")) {
+        if let Some((drift, se, f0)) = measure_drift(model, y, fs, x[model.i_fr]) {
+            let t_rec = y.len() as f64 / fs;
+            let h = (model.config.m_total() as f64 * model.config.teeth as f64).max(1.0);
+            // phase error of the highest line over the record without the drift term, cycles
+            let smear = 0.125 * h * drift.abs() * t_rec * t_rec;
+            let significant = drift.abs() > 4.0 * se;
+            match model.params.index("drift") {
+                Some(i) if !model.params.specs[i].fixed && significant => {
+                    x[i] = drift;
+                    if opts.from.is_none() {
+                        x[model.i_fr] = f0;
+                    }
+                }
+                None if significant && smear > 0.25 => {
+                    drift_note = Some(format!(
+                        "the record's lines are smeared: the shaft speed drifts by {drift:+.3e} Hz/s ({:+.3} % over {t_rec:.1} s, ±{se:.1e} Hz/s from 4 segments); add speed_drift",
+                        100.0 * drift * t_rec / f0
+                    ));
+                }
+                _ => {}
+            }
+        }
+    }
     // Other starts the batch screen weighs against the first on the first window: the
     // spectrum's own speed when a tachometer or a previous fit gave it.
     // (Held parameters are already in x, and start_values leaves fixed ones alone.)
@@ -455,7 +483,7 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
     stats.moves = outs[best].stats.moves;
     let mut x = outs[best].x.clone();
     let start = outs[best].label.clone();
-    let mut notes = Vec::new();
+    let mut notes: Vec<String> = drift_note.into_iter().collect();
     if let Some(rep) = &search {
         if plain_kept && best > 0 {
             notes.push(format!(

@@ -46,6 +46,9 @@ impl SearchOptions {
     }
 }
 
+/// Next-best pulse angles handed to LM besides the best.
+const ALT_PULSES: usize = 2;
+
 /// One basin found: internal parameters (linear ones read back from the profile), its
 /// profiled J on the search's last window.
 #[derive(Debug, Clone)]
@@ -204,6 +207,7 @@ pub fn global_search(
         .filter_map(|(a, k)| Some((model.params.index(a)?, model.params.index(k)?)))
         .filter(|&(a, _)| !fixed[a])
         .collect();
+    let mut alt_pulses: Vec<(usize, usize, f64, f64)> = Vec::new();
     for &(ia, ik) in &pulses {
         let kappas: Vec<f64> = if fixed[ik] {
             vec![f64::NAN]
@@ -221,7 +225,7 @@ pub fn global_search(
             })
             .collect();
         let mut step_a = 2.0 * PI / n_ang as f64;
-        for _round in 0..3 {
+        for round in 0..3 {
             let cands: Vec<Vec<f64>> = grid
                 .iter()
                 .map(|&(th, kb)| {
@@ -238,6 +242,26 @@ pub fn global_search(
                 .min_by(|&a, &b| pr[a].j.total_cmp(&pr[b].j))
                 .unwrap();
             let (th, kb) = grid[best];
+            if round == 0 {
+                // the next-best distinct angles: LM also starts there (a pulse's J in θ_b
+                // has side minima where the comb's phases nearly line up again)
+                let mut order: Vec<usize> = (0..pr.len()).collect();
+                order.sort_by(|&a, &b| pr[a].j.total_cmp(&pr[b].j));
+                let mut taken = vec![th];
+                for i in order {
+                    let (t2, k2) = grid[i];
+                    if taken
+                        .iter()
+                        .all(|&u| crate::model::wrap_angle(u - t2).abs() > 1.5 * step_a)
+                    {
+                        taken.push(t2);
+                        alt_pulses.push((ia, ik, t2, k2));
+                    }
+                    if taken.len() > ALT_PULSES {
+                        break;
+                    }
+                }
+            }
             for b in bases.iter_mut() {
                 b[ia] = th;
                 if kb.is_finite() {
@@ -321,6 +345,24 @@ pub fn global_search(
             Basin { x, j: pr.j }
         })
         .collect();
+    // the best basin with its pulse at the next-best angles (refined by LM, pruned by J)
+    if let (Some((p, _)), Some(base)) = (kept.first(), bases.first()) {
+        for &(ia, ik, th, kb) in &alt_pulses {
+            let mut x = make(p, base);
+            x[ia] = th;
+            if kb.is_finite() {
+                x[ik] = kb;
+            }
+            let pr = profile_one(&basis, &x, &yc[..n], fs, 0);
+            let r = Relaxed {
+                basis: &basis,
+                coef: pr.coef.clone(),
+            };
+            model.apply_relaxed(&r, &mut x);
+            x[model.i_c0] += mean;
+            basins.push(Basin { x, j: pr.j });
+        }
+    }
     basins.sort_by(|a, b| a.j.total_cmp(&b.j));
     report.basins = basins;
     report.warnings = warnings.into_inner().unwrap();

@@ -185,3 +185,42 @@ pub fn start_values_from(
         mesh_amplitudes,
     }
 }
+
+/// A linear speed drift measured from the record before any fit: the shaft speed estimated
+/// on `SEGMENTS` consecutive segments (each refined near `f_r`), fitted by weighted least
+/// squares as f_r(t) = f_0 + drift·t. Returns (drift Hz/s, its standard error, f_0 Hz), or
+/// None when the segments are too short to estimate the speed (< 1 s or < 20 revolutions).
+pub fn measure_drift(model: &Model, y: &[f64], fs: f64, f_r: f64) -> Option<(f64, f64, f64)> {
+    const SEGMENTS: usize = 4;
+    let n = y.len() / SEGMENTS;
+    let t_seg = n as f64 / fs;
+    if t_seg < 1.0 || t_seg * f_r < 20.0 {
+        return None;
+    }
+    let mut pts = Vec::with_capacity(SEGMENTS);
+    for s in 0..SEGMENTS {
+        let seg = &y[s * n..(s + 1) * n];
+        let e = estimate_speed(seg, fs, f_r, Some(model.config.teeth), model.config.nl);
+        if !(e.f_r_stderr.is_finite() && e.f_r_stderr > 0.0) || (e.f_r - f_r).abs() > 0.02 * f_r {
+            return None;
+        }
+        // a segment's speed is the mean over it: at its centre time
+        pts.push(((s as f64 + 0.5) * t_seg, e.f_r, e.f_r_stderr));
+    }
+    let (mut sw, mut st, mut sf, mut stt, mut stf) = (0.0, 0.0, 0.0, 0.0, 0.0);
+    for &(t, f, se) in &pts {
+        let w = 1.0 / (se * se);
+        sw += w;
+        st += w * t;
+        sf += w * f;
+        stt += w * t * t;
+        stf += w * t * f;
+    }
+    let det = sw * stt - st * st;
+    if !(det > 0.0) {
+        return None;
+    }
+    let drift = (sw * stf - st * sf) / det;
+    let f0 = (sf - drift * st) / sw;
+    Some((drift, (sw / det).sqrt(), f0))
+}
