@@ -123,14 +123,25 @@ fn check(t: &Truth, fm: &Model, out: &FitOutcome, nsig: f64) -> Result<(), Strin
     let jt = j_truth(t);
     let r = &out.result;
     if r.j > jt * (1.0 + 1e-6) {
+        let truth = t.model.params.to_public_map(&t.x);
+        let show = |k: &str| {
+            format!(
+                "{k} {:.5} (truth {:.5})",
+                r.params.get(k).copied().unwrap_or(f64::NAN),
+                truth.get(k).copied().unwrap_or(f64::NAN)
+            )
+        };
         return Err(format!(
-            "{}: J {:.6e} above J(truth) {:.6e} ({:.3}x), f_r {:.6} (truth {:.6})",
+            "{}: J {:.6e} above J(truth) {:.6e} ({:.3}x), {}, {}, {}, {}, start: {}",
             t.label,
             r.j,
             jt,
             r.j / jt,
-            r.params["f_r"],
-            t.x[t.model.i_fr]
+            show("f_r"),
+            show("k_m"),
+            show("theta_b"),
+            show("kappa_b"),
+            r.start
         ));
     }
     if !r.converged {
@@ -199,7 +210,11 @@ fn random_truths_from_hints_10_percent_off() {
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(40);
-    let (n, failures) = random_truths(count, 2.0, 1000);
+    let seed0 = std::env::var("PULSEFIT_RANDOM_SEED0")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(1000);
+    let (n, failures) = random_truths(count, 2.0, seed0);
     let pass = (n - failures.len()) as f64 / n as f64;
     eprintln!(
         "{} of {n} random truths passed ({:.1} %)",

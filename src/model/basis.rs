@@ -337,11 +337,27 @@ impl Model {
     /// (and held ones); each effect reads its linear parameters back, in stage order.
     pub fn apply_relaxed(&self, r: &Relaxed, x: &mut [f64]) {
         let fixed = self.params.fixed();
+        let phi_before = r.basis.i_phi.map(|i| x[i]);
         if let Some(c0) = r.single(&Term::Const) {
             super::effects::set_if_free(x, &fixed, Some(self.i_c0), c0);
         }
         for e in &self.effects {
             e.from_relaxed(r, x, &fixed);
+        }
+        // The pulse columns saw θ = 2π rev + φ at the φ they were evaluated with; φ read back
+        // from the sidebands moves θ, so each pulse angle moves with it (the pulse stays at
+        // its shaft angle).
+        if let (Some(i), Some(before)) = (r.basis.i_phi, phi_before) {
+            let d = x[i] - before;
+            let mut seen = Vec::new();
+            for t in &r.basis.terms {
+                if let Term::PulseLine { i_theta, .. } | Term::Pulse { i_theta, .. } = t {
+                    if !seen.contains(i_theta) && !fixed[*i_theta] {
+                        seen.push(*i_theta);
+                        x[*i_theta] += d;
+                    }
+                }
+            }
         }
     }
 }
