@@ -1252,11 +1252,6 @@ fn print_fit(res: &pulsefit::fit::driver::FitResult) {
         } else {
             format!("{:.3e}", res.stderr.get(k).copied().unwrap_or(f64::NAN))
         };
-        outln!(
-            "{:<10} {:>22} {:>16}{fixed}",
-            k,
-            app::fmt_value(u, *v),
-            se
-        );
+        outln!("{:<10} {:>22} {:>16}{fixed}", k, app::fmt_value(u, *v), se);
     }
 }

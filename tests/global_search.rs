@@ -477,7 +477,9 @@ fn drifting_speed_measured_before_the_fit() {
     let model = Model::new(&effects, cfg.clone()).unwrap();
     let (pm, px) = preset_model(Preset::Healthy, 17.5, cfg.clone()).unwrap();
     let mut x = model.defaults();
-    model.params.set_from_public(&mut x, &pm.params.to_public_map(&px));
+    model
+        .params
+        .set_from_public(&mut x, &pm.params.to_public_map(&px));
     let drift = 0.004 * 17.5 / secs;
     x[model.params.idx("drift")] = drift;
     let y = synthesize(&model, &x, fs, (secs * fs) as usize, 1000.0, 11);

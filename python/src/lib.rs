@@ -98,6 +98,8 @@ impl RecOpts {
             tach_column: self.tach_column,
             tach_ppr: self.tach_ppr,
             scale: self.scale,
+            // the expanded-input cap: the CLI's default (PULSEFIT_MAX_INPUT_MIB or 1 GiB)
+            ..Default::default()
         }
     }
 }
