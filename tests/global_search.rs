@@ -221,9 +221,10 @@ fn random_truths_from_hints_10_percent_off() {
         n - failures.len(),
         100.0 * pass
     );
-    // The target is 99 %; measured here 10 of the first 12 (the failures: broken
-    // pumps near 60 Hz ending 6–16 % above J(truth), a pulse/shift local minimum). This
-    // guards the rate reached so far, not the target.
+    // The target is 99 %; measured here 36 of these 40 before the √K_m floor of the
+    // pulse read-back, 37 after (the failures: broken pumps ending 6–13 % above J(truth) in
+    // a pulse local minimum, one k_km1 5 σ off). This guards the rate reached so far, not
+    // the target.
     assert!(
         pass >= MEASURED_RATE_FLOOR,
         "{} of {n} random truths failed:\n{}",
@@ -233,7 +234,7 @@ fn random_truths_from_hints_10_percent_off() {
 }
 
 /// Floor of the CI pass rate (see `random_truths_from_hints_10_percent_off`).
-const MEASURED_RATE_FLOOR: f64 = 0.6;
+const MEASURED_RATE_FLOOR: f64 = 0.85;
 
 /// The long run (BENCHMARKS.md): `cargo test --release --test global_search -- --ignored`.
 #[test]

@@ -10,6 +10,9 @@ use super::{
     ParamTable, Relaxed, SignatureFamily, Term,
 };
 
+/// Smallest √K_m a relaxed read-back leaves, Hz.
+const S_FLOOR: f64 = 1e-3;
+
 pub struct BreakagePulse {
     m: usize,
     idx: Vec<usize>,
@@ -133,6 +136,12 @@ impl Effect for BreakagePulse {
     }
     fn from_relaxed(&self, r: &Relaxed, x: &mut [f64], fixed: &[bool]) {
         // k_km,m K_m b cos(Φ + ζ_m) = b (c cos Φ + d sin Φ): k_km,m K_m = c cos ζ − d sin ζ
+        // K_m read back as 0 (the shift unresolved on the search's window) would leave
+        // k_km,m = 0, where the pulse angle and width have no gradient for LM: the shift
+        // starts at a floor instead (1e-3 Hz moves a line 0.006 cycles per second per order).
+        if x[self.i_s] < S_FLOOR && !fixed[self.i_s] {
+            x[self.i_s] = S_FLOOR;
+        }
         let k_m = x[self.i_s] * x[self.i_s];
         if k_m <= 0.0 {
             return;
