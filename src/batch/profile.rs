@@ -156,15 +156,20 @@ pub fn solve_psd(g: &[f64], b: &[f64], p: usize) -> Vec<f64> {
     c
 }
 
-/// Profiled J of one candidate (f64).
-pub fn profile_one(basis: &Basis, x: &[f64], y: &[f64], fs: f64, k0: usize) -> Profiled {
-    let (g, b, yy) = gram(basis, x, y, fs, k0);
-    let coef = solve_psd(&g, &b, basis.n_cols);
-    let explained: f64 = coef.iter().zip(&b).map(|(c, b)| c * b).sum();
+/// The least-squares solution of a Gram system and its J = yᵀy − bᵀc (f64).
+fn solved(g: &[f64], b: &[f64], yy: f64, p: usize) -> Profiled {
+    let coef = solve_psd(g, b, p);
+    let explained: f64 = coef.iter().zip(b).map(|(c, b)| c * b).sum();
     Profiled {
         j: (yy - explained).max(0.0),
         coef,
     }
+}
+
+/// Profiled J of one candidate (f64).
+pub fn profile_one(basis: &Basis, x: &[f64], y: &[f64], fs: f64, k0: usize) -> Profiled {
+    let (g, b, yy) = gram(basis, x, y, fs, k0);
+    solved(&g, &b, yy, basis.n_cols)
 }
 
 /// Profiled J of C candidates (row-major C × n_params, internal values) on the CPU, rayon
@@ -215,12 +220,7 @@ pub fn profile_cpu_at(
         .par_chunks_exact(n_params)
         .map(|x| {
             let (g, b, yy) = gram_at(basis, x, &ys, fs, ks);
-            let coef = solve_psd(&g, &b, basis.n_cols);
-            let explained: f64 = coef.iter().zip(&b).map(|(c, b)| c * b).sum();
-            Profiled {
-                j: (yy - explained).max(0.0),
-                coef,
-            }
+            solved(&g, &b, yy, basis.n_cols)
         })
         .collect()
 }

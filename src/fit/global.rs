@@ -330,20 +330,20 @@ pub fn global_search(
 
     // Read each basin back into model parameters (profile on the last window).
     let n = ((t * fs) as usize).min(y.len());
+    let read_back = |mut x: Vec<f64>| -> Basin {
+        let pr = profile_one(&basis, &x, &yc[..n], fs, 0);
+        let r = Relaxed {
+            basis: &basis,
+            coef: pr.coef.clone(),
+        };
+        model.apply_relaxed(&r, &mut x);
+        x[model.i_c0] += mean;
+        Basin { x, j: pr.j }
+    };
     let mut basins: Vec<Basin> = kept
         .iter()
         .zip(&bases)
-        .map(|((p, _), base)| {
-            let mut x = make(p, base);
-            let pr = profile_one(&basis, &x, &yc[..n], fs, 0);
-            let r = Relaxed {
-                basis: &basis,
-                coef: pr.coef.clone(),
-            };
-            model.apply_relaxed(&r, &mut x);
-            x[model.i_c0] += mean;
-            Basin { x, j: pr.j }
-        })
+        .map(|((p, _), base)| read_back(make(p, base)))
         .collect();
     // the best basin with its pulse at the next-best angles (refined by LM, pruned by J)
     if let (Some((p, _)), Some(base)) = (kept.first(), bases.first()) {
@@ -353,14 +353,7 @@ pub fn global_search(
             if kb.is_finite() {
                 x[ik] = kb;
             }
-            let pr = profile_one(&basis, &x, &yc[..n], fs, 0);
-            let r = Relaxed {
-                basis: &basis,
-                coef: pr.coef.clone(),
-            };
-            model.apply_relaxed(&r, &mut x);
-            x[model.i_c0] += mean;
-            basins.push(Basin { x, j: pr.j });
+            basins.push(read_back(x));
         }
     }
     basins.sort_by(|a, b| a.j.total_cmp(&b.j));

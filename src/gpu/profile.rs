@@ -170,6 +170,42 @@ impl GpuBatch {
         Ok(pipe)
     }
 
+    /// One dispatch of `pipe` over (groups, candidates) with `buffers` at bindings 0, 1, ….
+    fn run_pass(
+        &self,
+        pipe: &wgpu::ComputePipeline,
+        buffers: &[&wgpu::Buffer],
+        groups: usize,
+        nc: usize,
+    ) {
+        let entries: Vec<wgpu::BindGroupEntry> = buffers
+            .iter()
+            .enumerate()
+            .map(|(i, b)| wgpu::BindGroupEntry {
+                binding: i as u32,
+                resource: b.as_entire_binding(),
+            })
+            .collect();
+        let bg = self.device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("profile"),
+            layout: &pipe.get_bind_group_layout(0),
+            entries: &entries,
+        });
+        let mut enc = self
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
+        {
+            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: None,
+                timestamp_writes: None,
+            });
+            pass.set_pipeline(pipe);
+            pass.set_bind_group(0, &bg, &[]);
+            pass.dispatch_workgroups(groups as u32, nc as u32, 1);
+        }
+        self.queue.submit([enc.finish()]);
+    }
+
     fn read_back(&self, buf: &wgpu::Buffer, size: u64) -> Result<Vec<f32>, BatchError> {
         let staging = self.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("profile staging"),
@@ -291,44 +327,7 @@ impl GpuBatch {
                 usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
                 mapped_at_creation: false,
             });
-            let bg = dev.create_bind_group(&wgpu::BindGroupDescriptor {
-                label: Some("profile gram"),
-                layout: &gram_pipe.get_bind_group_layout(0),
-                entries: &[
-                    wgpu::BindGroupEntry {
-                        binding: 0,
-                        resource: sbuf.as_entire_binding(),
-                    },
-                    wgpu::BindGroupEntry {
-                        binding: 1,
-                        resource: tbuf.as_entire_binding(),
-                    },
-                    wgpu::BindGroupEntry {
-                        binding: 2,
-                        resource: cbuf.as_entire_binding(),
-                    },
-                    wgpu::BindGroupEntry {
-                        binding: 3,
-                        resource: gbuf.as_entire_binding(),
-                    },
-                    wgpu::BindGroupEntry {
-                        binding: 4,
-                        resource: ubuf.as_entire_binding(),
-                    },
-                ],
-            });
-            let mut enc =
-                dev.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
-            {
-                let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                    label: None,
-                    timestamp_writes: None,
-                });
-                pass.set_pipeline(&gram_pipe);
-                pass.set_bind_group(0, &bg, &[]);
-                pass.dispatch_workgroups(groups as u32, nc as u32, 1);
-            }
-            self.queue.submit([enc.finish()]);
+            self.run_pass(&gram_pipe, &[&sbuf, &tbuf, &cbuf, &gbuf, &ubuf], groups, nc);
             let part = self.read_back(&gbuf, gsize)?;
             // f64 sums over groups, the solve on the host
             let mut coefs = Vec::with_capacity(nc * p);
@@ -371,48 +370,12 @@ impl GpuBatch {
                 usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
                 mapped_at_creation: false,
             });
-            let bg = dev.create_bind_group(&wgpu::BindGroupDescriptor {
-                label: Some("profile resid"),
-                layout: &resid_pipe.get_bind_group_layout(0),
-                entries: &[
-                    wgpu::BindGroupEntry {
-                        binding: 0,
-                        resource: sbuf.as_entire_binding(),
-                    },
-                    wgpu::BindGroupEntry {
-                        binding: 1,
-                        resource: tbuf.as_entire_binding(),
-                    },
-                    wgpu::BindGroupEntry {
-                        binding: 2,
-                        resource: cbuf.as_entire_binding(),
-                    },
-                    wgpu::BindGroupEntry {
-                        binding: 3,
-                        resource: rbuf.as_entire_binding(),
-                    },
-                    wgpu::BindGroupEntry {
-                        binding: 4,
-                        resource: ubuf.as_entire_binding(),
-                    },
-                    wgpu::BindGroupEntry {
-                        binding: 5,
-                        resource: kbuf.as_entire_binding(),
-                    },
-                ],
-            });
-            let mut enc =
-                dev.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
-            {
-                let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                    label: None,
-                    timestamp_writes: None,
-                });
-                pass.set_pipeline(&resid_pipe);
-                pass.set_bind_group(0, &bg, &[]);
-                pass.dispatch_workgroups(groups as u32, nc as u32, 1);
-            }
-            self.queue.submit([enc.finish()]);
+            self.run_pass(
+                &resid_pipe,
+                &[&sbuf, &tbuf, &cbuf, &rbuf, &ubuf, &kbuf],
+                groups,
+                nc,
+            );
             let r = self.read_back(&rbuf, rsize)?;
             for (c, coef) in sols.into_iter().enumerate() {
                 let j: f64 = r[c * groups..(c + 1) * groups]
