@@ -30,36 +30,11 @@ struct Params {
 
 const TILE: u32 = 32u;
 const MAXC: u32 = 127u;
-const U2RAD: f32 = 1.4629180792671596e-9; // 2π / 2^32
 
 var<workgroup> cols: array<f32, 4096>; // TILE × (MAXC + 1)
 
-fn mulhi(a: u32, b: u32) -> u32 {
-    let a0 = a & 0xffffu;
-    let a1 = a >> 16u;
-    let b0 = b & 0xffffu;
-    let b1 = b >> 16u;
-    let p00 = a0 * b0;
-    let p01 = a0 * b1;
-    let p10 = a1 * b0;
-    let mid = (p00 >> 16u) + (p01 & 0xffffu) + (p10 & 0xffffu);
-    return a1 * b1 + (p01 >> 16u) + (p10 >> 16u) + (mid >> 16u);
-}
-fn phase64(hi: u32, lo: u32, k: u32) -> u32 {
-    return hi * k + mulhi(lo, k);
-}
-fn quad96(d2: u32, d1: u32, d0: u32, k: u32) -> u32 {
-    let k0 = k * k;
-    let k1 = mulhi(k, k);
-    return d2 * k0 + d1 * k1 + mulhi(d1, k0) + mulhi(d0, k1);
-}
-fn u2rad(u: u32) -> f32 {
-    return f32(bitcast<i32>(u)) * U2RAD;
-}
+// mulhi, phase64, quad96, u2rad, U2RAD: shaders/phase.wgsl (prepended by src/gpu/profile.rs).
 
-// Writes the columns of sample k of candidate c: `put(col, value)` into `vals`.
-// Candidate words: 0,1 f_r increment; 2,3 √K_m increment; 4..6 drift; then 3 per pulse
-// slot (offset cycles of θ0 − φ, κ, pulse mean) from word 8; orders at word `order_base`.
 var<private> pv: array<f32, 128>;
 
 // Fills `pv` with the columns of sample k of candidate c.

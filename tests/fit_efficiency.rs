@@ -113,10 +113,9 @@ fn wear_g_d_at_the_bound() {
     let n = (secs * RIG_FS) as usize;
     // the CRLB with A_mH held, as the fit holds them
     let mut held = Model::new(&Preset::Wear.effects(), ModelConfig::default()).unwrap();
-    for (i, spec) in held.params.specs.iter_mut().enumerate() {
+    for spec in held.params.specs.iter_mut() {
         if spec.name.starts_with("a_h") {
             spec.fixed = true;
-            let _ = i;
         }
     }
     let y0 = synthesize(&model, &x, RIG_FS, n, RIG_NOISE_PA, 0);

@@ -10,7 +10,7 @@ use std::time::Instant;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::global::{global_search, profiled_j, SearchOptions, SearchReport};
+use super::global::{global_search, SearchOptions, SearchReport};
 use super::lm::levenberg_marquardt;
 use super::lm::LeastSquaresProblem;
 use super::problem::RecordProblem;
@@ -363,7 +363,7 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
         // basins (and the spectral start) whose profiled J is far above the best's are
         // not worth an LM: the relaxed J is a lower bound of the tied model's
         let j_best = rep.basins.first().map_or(f64::INFINITY, |b| b.j);
-        let j_plain = profiled_j(model, y, fs, &x, rep.window_s, hi);
+        let j_plain = rep.start_j;
         j_plain_ratio = j_plain / j_best;
         if j_plain > j_best * PRUNE {
             paths.clear();
@@ -416,10 +416,8 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
         .par_iter()
         .map(|p| lm_path(model, y, fs, &split(p, true), opts))
         .collect();
-    let at_cut: Vec<f64> = first
-        .iter()
-        .map(|o| RecordProblem::new(model, &y[..cut], fs).cost(&o.x))
-        .collect();
+    // every path's first part ends on the cut window: its LM cost is the cost there
+    let at_cut: Vec<f64> = first.iter().map(|o| o.last.cost).collect();
     let j_cut = at_cut.iter().copied().fold(f64::INFINITY, f64::min);
     let first_x: Vec<Vec<f64>> = first.iter().map(|o| o.x.clone()).collect();
     let outs: Vec<PathOut> = first
@@ -484,7 +482,7 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
     let mut x = outs[best].x.clone();
     let start = outs[best].label.clone();
     let mut notes: Vec<String> = drift_note.into_iter().collect();
-    if let Some(rep) = &search {
+    if search.is_some() {
         if plain_kept && best > 0 {
             notes.push(format!(
                 "the global search found a better basin than LM from the spectral start (J {:.4e} vs {:.4e}, f_r {:.6} vs {:.6} Hz)",
@@ -516,10 +514,8 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
                 x[model.i_fr]
             ));
         }
-        let _ = rep;
     }
     let last = outs[best].last.clone();
-    let _ = &mut x;
     // Standard errors: s² (R_Fᵀ R_F)⁻¹ over the free parameters, from the solver's last
     // linearization on the whole record (no extra Jacobian pass).
     let j = last.cost;

@@ -72,6 +72,9 @@ pub struct SearchReport {
     pub dropped_terms: usize,
     /// Backend fallbacks.
     pub warnings: Vec<String>,
+    /// Profiled J of the start `x0` itself on the last window (how the spectral start
+    /// compares with the basins).
+    pub start_j: f64,
 }
 
 /// Nonlinear coordinates of a candidate.
@@ -356,6 +359,7 @@ pub fn global_search(
             basins.push(read_back(x));
         }
     }
+    report.start_j = profile_one(&basis, x0, &yc[..n], fs, 0).j;
     basins.sort_by(|a, b| a.j.total_cmp(&b.j));
     report.basins = basins;
     report.warnings = warnings.into_inner().unwrap();
@@ -387,14 +391,4 @@ fn pick(
         }
     }
     out
-}
-
-/// Profiled J of one parameter point on the first `t` seconds of `y` (the relaxed basis of
-/// `model`, f64): how a start outside the search compares with the search's basins.
-pub fn profiled_j(model: &Model, y: &[f64], fs: f64, x: &[f64], t: f64, f_r_max: f64) -> f64 {
-    let basis = Basis::new(model, fs, f_r_max);
-    let n = ((t * fs) as usize).min(y.len());
-    let mean = y[..n].iter().sum::<f64>() / n.max(1) as f64;
-    let yc: Vec<f64> = y[..n].iter().map(|v| v - mean).collect();
-    profile_one(&basis, x, &yc, fs, 0).j
 }

@@ -213,23 +213,33 @@ impl GpuBatch {
     }
 
     fn pipeline(&mut self, src: &str) -> Result<wgpu::ComputePipeline, BatchError> {
-        if let Some(p) = self.pipelines.get(src) {
+        self.pipeline_entry(src, "main")
+    }
+
+    /// The compute pipeline of `entry` in the WGSL `src` (created once, then cached).
+    fn pipeline_entry(
+        &mut self,
+        src: &str,
+        entry: &str,
+    ) -> Result<wgpu::ComputePipeline, BatchError> {
+        let key = format!("{entry}\n{src}");
+        if let Some(p) = self.pipelines.get(&key) {
             return Ok(p.clone());
         }
         let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
         let module = self
             .device
             .create_shader_module(wgpu::ShaderModuleDescriptor {
-                label: Some("batch.wgsl"),
+                label: Some(entry),
                 source: wgpu::ShaderSource::Wgsl(src.into()),
             });
         let pipe = self
             .device
             .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-                label: Some("batch"),
+                label: Some(entry),
                 layout: None,
                 module: &module,
-                entry_point: Some("main"),
+                entry_point: Some(entry),
                 compilation_options: Default::default(),
                 cache: None,
             });
@@ -238,7 +248,7 @@ impl GpuBatch {
                 "shader/pipeline creation failed: {e}\n--- generated WGSL ---\n{src}"
             )));
         }
-        self.pipelines.insert(src.to_string(), pipe.clone());
+        self.pipelines.insert(key, pipe.clone());
         Ok(pipe)
     }
 

@@ -16,7 +16,10 @@ use crate::batch::BatchError;
 use crate::model::basis::{Basis, Term};
 use crate::model::effects::pulse_mean;
 
-pub const PROFILE_WGSL: &str = include_str!("../../shaders/profile.wgsl");
+pub const PROFILE_WGSL: &str = concat!(
+    include_str!("../../shaders/phase.wgsl"),
+    include_str!("../../shaders/profile.wgsl")
+);
 
 /// Columns the shader holds per sample (workgroup memory: 32 samples × 128 f32).
 pub const MAX_COLS: usize = 127;
@@ -141,35 +144,6 @@ fn pack(basis: &Basis, pk: &Packing, x: &[f64], fs: f64, out: &mut [u32]) {
 }
 
 impl GpuBatch {
-    fn profile_pipeline(&mut self, entry: &str) -> Result<wgpu::ComputePipeline, BatchError> {
-        let key = format!("profile.wgsl:{entry}");
-        if let Some(p) = self.pipelines.get(&key) {
-            return Ok(p.clone());
-        }
-        let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
-        let module = self
-            .device
-            .create_shader_module(wgpu::ShaderModuleDescriptor {
-                label: Some("profile.wgsl"),
-                source: wgpu::ShaderSource::Wgsl(PROFILE_WGSL.into()),
-            });
-        let pipe = self
-            .device
-            .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-                label: Some("profile"),
-                layout: None,
-                module: &module,
-                entry_point: Some(entry),
-                compilation_options: Default::default(),
-                cache: None,
-            });
-        if let Some(e) = pollster::block_on(scope.pop()) {
-            return Err(BatchError::Gpu(format!("profile shader: {e}")));
-        }
-        self.pipelines.insert(key, pipe.clone());
-        Ok(pipe)
-    }
-
     /// One dispatch of `pipe` over (groups, candidates) with `buffers` at bindings 0, 1, ….
     fn run_pass(
         &self,
@@ -270,8 +244,8 @@ impl GpuBatch {
             ));
         }
         let pk = packing(basis);
-        let gram_pipe = self.profile_pipeline("gram")?;
-        let resid_pipe = self.profile_pipeline("resid")?;
+        let gram_pipe = self.pipeline_entry(PROFILE_WGSL, "gram")?;
+        let resid_pipe = self.pipeline_entry(PROFILE_WGSL, "resid")?;
         let dev = self.device.clone();
         let scope = dev.push_error_scope(wgpu::ErrorFilter::Validation);
         let samples: Vec<[u32; 2]> = ks.iter().map(|&k| [k as u32, f32w(y[k])]).collect();

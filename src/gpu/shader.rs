@@ -3,7 +3,10 @@
 
 use crate::batch::part::{Layout, WgslCtx, GLOBAL_WORDS};
 
-pub const TEMPLATE: &str = include_str!("../../shaders/batch.wgsl");
+pub const TEMPLATE: &str = concat!(
+    include_str!("../../shaders/phase.wgsl"),
+    include_str!("../../shaders/batch.wgsl")
+);
 
 fn indent(s: &str, n: usize) -> String {
     let pad = " ".repeat(n);
