@@ -32,6 +32,7 @@ fn main() {
         "cost [Msamp/s]",
         "Jacobian [Msamp/s]"
     );
+    let mut lin_rows = Vec::new();
     for preset in [Preset::Healthy, Preset::Wear, Preset::Breakage] {
         let cfg = ModelConfig::default();
         let (model, x) = preset_model(preset, 17.5, cfg.clone()).unwrap();
@@ -71,8 +72,12 @@ fn main() {
         }
         let cost_rate = (reps * n) as f64 / t.elapsed().as_secs_f64();
         let t = Instant::now();
-        std::hint::black_box(prob.linearize(&out.x));
+        let lin = prob.linearize(&out.x);
         let jac_rate = n as f64 / t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        let lin_h = prob.linearize_householder(&out.x);
+        let jac_h_rate = n as f64 / t.elapsed().as_secs_f64();
+        lin_rows.push((preset.name(), jac_rate, jac_h_rate, r_gap(&lin, &lin_h)));
         println!(
             "{:<10} {:>6} {:>10.2} {:>14.2} {:>18} {:>8} {:>12.4e} {:>14.4e} {:>14.2} {:>16.2}",
             preset.name(),
@@ -90,9 +95,41 @@ fn main() {
             jac_rate / 1e6
         );
     }
+    println!();
+    println!("linearization of the whole record at the fit (J, R and Qᵀr; Cholesky QR with its guard vs Householder)");
+    println!(
+        "{:<10} {:>22} {:>22} {:>8} {:>26}",
+        "preset",
+        "Cholesky QR [Msamp/s]",
+        "Householder [Msamp/s]",
+        "speedup",
+        "max rel Δ std. error"
+    );
+    for (name, g, h, gap) in lin_rows {
+        println!(
+            "{name:<10} {:>22.2} {:>22.2} {:>8.2} {:>26.2e}",
+            g / 1e6,
+            h / 1e6,
+            g / h,
+            gap
+        );
+    }
     many_runs(fs, n);
 }
 
+/// Largest relative difference of the standard errors the two factors give (all parameters
+/// free), the figure a user reads.
+fn r_gap(a: &pulsefit::fit::lm::Linearization, b: &pulsefit::fit::lm::Linearization) -> f64 {
+    use pulsefit::fit::lm::covariance;
+    // the columns of held parameters are zero: leave them out
+    let free: Vec<usize> = (0..a.n_params()).filter(|&j| b.r[(j, j)] != 0.0).collect();
+    let (_, sa) = covariance(a, &free);
+    let (_, sb) = covariance(b, &free);
+    sa.iter()
+        .zip(&sb)
+        .map(|(x, y)| ((x - y) / y).abs())
+        .fold(0.0f64, |w, v| if v.is_nan() { f64::NAN } else { w.max(v) })
+}
 /// Refitting many runs: R healthy 30-s records at speeds 1020–1080 rpm fitted as
 /// `pulsefit fit DIR` does (records in parallel, one shared batch screen), against the same
 /// fits one after the other.

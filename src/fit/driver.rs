@@ -391,8 +391,8 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
         search = Some(rep);
     }
     // Every path up to a common window (the first of the plain path's at or past the
-    // search's window); only those whose cost there is within PRUNE of the best go on to the
-    // longer windows (a wrong basin costs far more and LM in it is slow on long windows).
+    // search's window); only those whose cost there is within PRUNE_CHI2 σ̂² of the best go on
+    // to the longer windows (a wrong basin costs far more and LM in it is slow on long windows).
     let cut = search
         .as_ref()
         .and_then(|r| {
@@ -419,6 +419,7 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
     // every path's first part ends on the cut window: its LM cost is the cost there
     let at_cut: Vec<f64> = first.iter().map(|o| o.last.cost).collect();
     let j_cut = at_cut.iter().copied().fold(f64::INFINITY, f64::min);
+    let cut_n = cut.min(y.len()).max(1) as f64;
     let first_x: Vec<Vec<f64>> = first.iter().map(|o| o.x.clone()).collect();
     let outs: Vec<PathOut> = first
         .into_par_iter()
@@ -433,7 +434,7 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
                 (at_cut[k] - at_cut[i]).abs() <= 1e-6 * at_cut[i]
                     && (first_x[k][model.i_fr] - o.x[model.i_fr]).abs() <= 1e-7 * o.x[model.i_fr]
             });
-            if !(at_cut[i] <= j_cut * PRUNE) || dup {
+            if !(at_cut[i] <= j_cut + PRUNE_CHI2 * j_cut / cut_n) || dup {
                 // left behind at the common window: kept as it is (its cost is on a
                 // shorter window, so it cannot win below)
                 return PathOut {
@@ -644,8 +645,17 @@ pub fn hint_range(hint: f64) -> (f64, f64) {
     )
 }
 
-/// Paths whose cost at the common window is above the best's times this stop there.
+/// Basins whose profiled J is above the best's times this get no LM (the relaxed J is a lower
+/// bound of the tied model's, so a basin this far up cannot win).
 const PRUNE: f64 = 1.5;
+/// Paths whose cost at the common window exceeds the best's by more than this many σ̂²
+/// (σ̂² = best cost / samples there) stop there. Both paths are converged LM minima of the
+/// same model on the same samples, so the excess is a log-likelihood ratio: 100 σ̂² is
+/// e^-50 against the worse one, far outside what noise moves, while a ratio of costs (the
+/// earlier rule, 1.5×) let a basin 30 % worse — 10⁴ σ̂² on a 1.6-s window — run LM on the
+/// whole record. On a record the model does not explain, σ̂² holds the misfit too, so the
+/// rule widens with it.
+const PRUNE_CHI2: f64 = 100.0;
 /// A tachometer within this fraction of the fitted f_r agrees with it.
 const TACH_AGREE: f64 = 0.005;
 /// A hint further off than this is mentioned.

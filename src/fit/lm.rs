@@ -33,6 +33,10 @@
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
 
+/// Smallest scaled pivot² the Cholesky QR of a chunk accepts (see
+/// [`Linearization::from_rows_gram`]).
+pub const GRAM_PIVOT_MIN: f64 = 1e-8;
+
 /// The reduced linear system of a least-squares problem at a point: `J = QR`.
 #[derive(Clone, Debug)]
 pub struct Linearization {
@@ -71,8 +75,115 @@ impl Linearization {
     }
 
     /// From a row-major chunk of the Jacobian (`j_rows[i*p + k] = ∂model_i/∂x_k`, n×p) and its
-    /// residuals (length n), by Householder QR.
+    /// residuals (length n): by Cholesky QR ([`Linearization::from_rows_gram`]) when the chunk
+    /// is well conditioned, else by Householder QR ([`Linearization::from_rows_householder`]).
     pub fn from_rows(j_rows: &[f64], resid: &[f64], p: usize) -> Self {
+        Self::from_rows_gram(j_rows, resid, p)
+            .unwrap_or_else(|| Self::from_rows_householder(j_rows, resid, p))
+    }
+
+    /// Cholesky QR of one chunk: the Gram matrix of `[J | r]` by a dgemm (matrixmultiply, SIMD,
+    /// ~20× the rate of the column-by-column Householder sweep), its Cholesky factor after
+    /// scaling the columns to unit norm. The normal equations square the condition number, so
+    /// the guard refuses the chunk (`None`, Householder then) when a scaled pivot² falls below
+    /// [`GRAM_PIVOT_MIN`]: a column whose part outside the span of the earlier ones is below
+    /// 10⁻⁴·‖column‖ (the f_r column late in a long record is the worst, ~4e-3 at 30 s). Above
+    /// it the relative error of R's smallest direction is ≲ ε/pivot² ≈ 1e-7.
+    pub fn from_rows_gram(j_rows: &[f64], resid: &[f64], p: usize) -> Option<Self> {
+        let n = resid.len();
+        assert_eq!(
+            j_rows.len(),
+            n * p,
+            "from_rows: j_rows must hold n*p values"
+        );
+        if p == 0 || n < 2 * p {
+            return None;
+        }
+        let q = p + 1;
+        let mut a = vec![0.0; n * q];
+        for (i, (row, &r)) in j_rows.chunks_exact(p).zip(resid).enumerate() {
+            a[i * q..i * q + p].copy_from_slice(row);
+            a[i * q + p] = r;
+        }
+        if !a.iter().all(|v| v.is_finite()) {
+            return None;
+        }
+        // G = AᵀA (q×q row-major): A is n×q row-major, Aᵀ read with swapped strides.
+        let mut g = vec![0.0; q * q];
+        // SAFETY: the pointers and strides describe `a` (n×q) and `g` (q×q) exactly.
+        unsafe {
+            matrixmultiply::dgemm(
+                q,
+                n,
+                q,
+                1.0,
+                a.as_ptr(),
+                1,
+                q as isize,
+                a.as_ptr(),
+                q as isize,
+                1,
+                0.0,
+                g.as_mut_ptr(),
+                q as isize,
+                1,
+            );
+        }
+        // scale the J columns to unit norm (a zero column stays zero: its R column is zero)
+        let d: Vec<f64> = (0..p)
+            .map(|i| {
+                let v = g[i * q + i];
+                if v > 0.0 {
+                    1.0 / v.sqrt()
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        // upper Cholesky factor U of the scaled augmented Gram, row by row (U[i][j], j ≥ i)
+        let mut u = vec![0.0; q * q];
+        for i in 0..p {
+            if d[i] == 0.0 {
+                continue;
+            }
+            let mut piv = g[i * q + i] * d[i] * d[i];
+            for k in 0..i {
+                piv -= u[k * q + i] * u[k * q + i];
+            }
+            if !(piv >= GRAM_PIVOT_MIN) {
+                return None;
+            }
+            let uii = piv.sqrt();
+            u[i * q + i] = uii;
+            for j in i + 1..q {
+                let dj = if j < p { d[j] } else { 1.0 };
+                let mut s = g[i * q + j] * d[i] * dj;
+                for k in 0..i {
+                    s -= u[k * q + i] * u[k * q + j];
+                }
+                u[i * q + j] = s / uii;
+            }
+        }
+        // undo the scaling: R = U D⁻¹ (column j of U over d_j); Qᵀr is U's last column
+        let mut r = DMatrix::<f64>::zeros(p, p);
+        for i in 0..p {
+            for j in i..p {
+                if d[j] > 0.0 {
+                    r[(i, j)] = u[i * q + j] / d[j];
+                }
+            }
+        }
+        let qtr = DVector::from_iterator(p, (0..p).map(|i| u[i * q + p]));
+        Some(Linearization {
+            r,
+            qtr,
+            cost: sum_sq(resid),
+            n_obs: n,
+        })
+    }
+
+    /// [`Linearization::from_rows`] by Householder QR, whatever the conditioning.
+    pub fn from_rows_householder(j_rows: &[f64], resid: &[f64], p: usize) -> Self {
         let n = resid.len();
         assert_eq!(
             j_rows.len(),

@@ -82,6 +82,22 @@ impl LeastSquaresProblem for RecordProblem<'_> {
     }
 
     fn linearize(&self, x: &[f64]) -> Linearization {
+        self.linearize_by(x, Linearization::from_rows)
+    }
+}
+
+impl RecordProblem<'_> {
+    /// [`LeastSquaresProblem::linearize`] with every chunk factored by Householder QR (the
+    /// reference the Cholesky QR of [`Linearization::from_rows`] is benched and tested against).
+    pub fn linearize_householder(&self, x: &[f64]) -> Linearization {
+        self.linearize_by(x, Linearization::from_rows_householder)
+    }
+
+    fn linearize_by(
+        &self,
+        x: &[f64],
+        factor: fn(&[f64], &[f64], usize) -> Linearization,
+    ) -> Linearization {
         let p = self.model.n_params();
         let m_total = self.model.config.m_total();
         Linearization::par_from_chunks(self.chunks(), |c| {
@@ -107,7 +123,7 @@ impl LeastSquaresProblem for RecordProblem<'_> {
                 }
                 i0 += len;
             }
-            Linearization::from_rows(&rows, &resid, p)
+            factor(&rows, &resid, p)
         })
     }
 }
