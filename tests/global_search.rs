@@ -26,7 +26,8 @@ struct Truth {
 }
 
 /// Draw a random truth (issue 9 ranges): z 7–23, f_r 5–60 Hz, fs 5–50 kHz, κ_b 1.5–60,
-/// θ_b anywhere, k_m 1e-4–0.1 Hz², AM depth 0–0.5, β 0–0.8 rad; mesh orders kept below
+/// θ_b anywhere, k_m 1e-4–0.1 Hz², AM depth 0–0.5, β 0–0.8 rad, half of them with a speed
+/// drift within ±1 % over the record (fitted with `speed_drift`); mesh orders kept below
 /// Nyquist; noise at 2–10 % of the signal rms.
 fn draw(seed: u64, secs: f64) -> Truth {
     let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
@@ -45,6 +46,15 @@ fn draw(seed: u64, secs: f64) -> Truth {
     let mut effects = vec!["rotation", "mesh", "mesh_am", "mesh_fm"];
     if broken {
         effects.extend(["breakage_shift", "breakage_pulse"]);
+    }
+    // half the records drift (speed change within ±1 % over the record), drawn from a stream
+    // of their own so that the other draws of a seed stay what they were
+    let mut drift_rng = rand::rngs::StdRng::seed_from_u64(seed ^ 0xd21f7);
+    let drift = drift_rng
+        .gen_bool(0.5)
+        .then(|| drift_rng.gen_range(-0.01..0.01) * f_r / secs);
+    if drift.is_some() {
+        effects.push("speed_drift");
     }
     let model = Model::new(&effects, cfg.clone()).unwrap();
     let mut v = BTreeMap::new();
@@ -77,6 +87,9 @@ fn draw(seed: u64, secs: f64) -> Truth {
             v.insert(format!("k_km{k}"), rng.gen_range(0.05..0.2) * a / k_m);
         }
     }
+    if let Some(d) = drift {
+        v.insert("drift".into(), d);
+    }
     let mut x = model.defaults();
     let unknown = model.params.set_from_public(&mut x, &v);
     assert!(unknown.is_empty(), "{unknown:?}");
@@ -88,8 +101,9 @@ fn draw(seed: u64, secs: f64) -> Truth {
     let y = synthesize(&model, &x, fs, clean.len(), sigma, seed ^ 0xabcdef);
     Truth {
         label: format!(
-            "seed {seed}: z {teeth}, f_r {f_r:.3} Hz, fs {fs:.0} Hz, M {m}, {}, σ {sigma:.0} Pa",
-            if broken { "broken" } else { "healthy" }
+            "seed {seed}: z {teeth}, f_r {f_r:.3} Hz, fs {fs:.0} Hz, M {m}, {}, drift {:+.2} %, σ {sigma:.0} Pa",
+            if broken { "broken" } else { "healthy" },
+            100.0 * drift.unwrap_or(0.0) * secs / f_r
         ),
         model,
         x,

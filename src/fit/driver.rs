@@ -283,7 +283,7 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
     let mut drift_note = None;
     // (also when a previous fit gives the start but has no drift: the effect was just added)
     if opts.from.as_ref().is_none_or(|p| !p.contains_key("drift")) {
-        if let Some((drift, se, f0)) = measure_drift(model, y, fs, x[model.i_fr]) {
+        if let Some((drift, se, f0, segments)) = measure_drift(model, y, fs, x[model.i_fr]) {
             let t_rec = y.len() as f64 / fs;
             let h = (model.config.m_total() as f64 * model.config.teeth as f64).max(1.0);
             // phase error of the highest line over the record without the drift term, cycles
@@ -298,7 +298,7 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
                 }
                 None if significant && smear > 0.25 => {
                     drift_note = Some(format!(
-                        "the record's lines are smeared: the shaft speed drifts by {drift:+.3e} Hz/s ({:+.3} % over {t_rec:.1} s, ±{se:.1e} Hz/s from 4 segments); add speed_drift",
+                        "the record's lines are smeared: the shaft speed drifts by {drift:+.3e} Hz/s ({:+.3} % over {t_rec:.1} s, ±{se:.1e} Hz/s from {segments} segments); add speed_drift",
                         100.0 * drift * t_rec / f0
                     ));
                 }

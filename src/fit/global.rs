@@ -204,88 +204,104 @@ pub fn global_search(
     let mut bases: Vec<Vec<f64>> = kept.iter().map(|_| x0.to_vec()).collect();
     report.stages = 1;
 
-    // Pulse angle and width, at each kept basin.
+    // Pulse angle and width: a coarse θ × κ grid, then two finer ones around the best point
+    // (the pulse width 1/√κ can be narrower than the coarse step). Sets the pulse of `base`
+    // and returns the best J with the next-best distinct angles of the coarse grid (a pulse's
+    // J in θ_b has side minima where the comb's phases nearly line up again: LM starts there
+    // too).
     let pulses: Vec<(usize, usize)> = [("theta_b", "kappa_b"), ("theta_rp", "kappa_rp")]
         .iter()
         .filter_map(|(a, k)| Some((model.params.index(a)?, model.params.index(k)?)))
         .filter(|&(a, _)| !fixed[a])
         .collect();
-    let mut alt_pulses: Vec<(usize, usize, f64, f64)> = Vec::new();
-    for &(ia, ik) in &pulses {
-        let kappas: Vec<f64> = if fixed[ik] {
-            vec![f64::NAN]
-        } else {
-            vec![1.5, 4.0, 10.0, 25.0, 60.0]
-        };
-        let n_ang = 16;
-        // on the best basin (the others take its pick): a coarse grid, then a finer one
-        // around the best point (pulse width 1/√κ can be narrower than the coarse step)
-        let p = kept[0].0;
-        let mut grid: Vec<(f64, f64)> = (0..n_ang)
-            .flat_map(|a| {
-                let th = -PI + 2.0 * PI * a as f64 / n_ang as f64;
-                kappas.iter().map(move |&kb| (th, kb))
-            })
-            .collect();
-        let mut step_a = 2.0 * PI / n_ang as f64;
-        for round in 0..3 {
-            let cands: Vec<Vec<f64>> = grid
-                .iter()
-                .map(|&(th, kb)| {
-                    let mut x = make(&p, &bases[0]);
-                    x[ia] = th;
-                    if kb.is_finite() {
-                        x[ik] = kb;
-                    }
-                    x
+    type Alt = (usize, usize, f64, f64);
+    let pulse_grid = |p: &Point, base: &mut Vec<f64>, n: usize, count: &mut usize| {
+        let mut j_best = f64::INFINITY;
+        let mut alts: Vec<Alt> = Vec::new();
+        for &(ia, ik) in &pulses {
+            let kappas: Vec<f64> = if fixed[ik] {
+                vec![f64::NAN]
+            } else {
+                vec![1.5, 4.0, 10.0, 25.0, 60.0]
+            };
+            let n_ang = 16;
+            let mut grid: Vec<(f64, f64)> = (0..n_ang)
+                .flat_map(|a| {
+                    let th = -PI + 2.0 * PI * a as f64 / n_ang as f64;
+                    kappas.iter().map(move |&kb| (th, kb))
                 })
                 .collect();
-            let pr = eval(&cands, n0, &mut report.candidates);
-            let best = (0..pr.len())
-                .min_by(|&a, &b| pr[a].j.total_cmp(&pr[b].j))
-                .unwrap();
-            let (th, kb) = grid[best];
-            if round == 0 {
-                // the next-best distinct angles: LM also starts there (a pulse's J in θ_b
-                // has side minima where the comb's phases nearly line up again)
-                let mut order: Vec<usize> = (0..pr.len()).collect();
-                order.sort_by(|&a, &b| pr[a].j.total_cmp(&pr[b].j));
-                let mut taken = vec![th];
-                for i in order {
-                    let (t2, k2) = grid[i];
-                    if taken
-                        .iter()
-                        .all(|&u| crate::model::wrap_angle(u - t2).abs() > 1.5 * step_a)
-                    {
-                        taken.push(t2);
-                        alt_pulses.push((ia, ik, t2, k2));
-                    }
-                    if taken.len() > ALT_PULSES {
-                        break;
-                    }
-                }
-            }
-            for b in bases.iter_mut() {
-                b[ia] = th;
-                if kb.is_finite() {
-                    b[ik] = kb;
-                }
-            }
-            kept[0].1 = pr[best].j;
-            step_a /= 3.0;
-            grid = (-2..=2)
-                .flat_map(|i| {
-                    let k: Vec<f64> = if kb.is_finite() {
-                        [0.7, 1.0, 1.4]
+            let mut step_a = 2.0 * PI / n_ang as f64;
+            for round in 0..3 {
+                let cands: Vec<Vec<f64>> = grid
+                    .iter()
+                    .map(|&(th, kb)| {
+                        let mut x = make(p, base);
+                        x[ia] = th;
+                        if kb.is_finite() {
+                            x[ik] = kb;
+                        }
+                        x
+                    })
+                    .collect();
+                let pr = eval(&cands, n, count);
+                let best = (0..pr.len())
+                    .min_by(|&a, &b| pr[a].j.total_cmp(&pr[b].j))
+                    .unwrap();
+                let (th, kb) = grid[best];
+                if round == 0 {
+                    let mut order: Vec<usize> = (0..pr.len()).collect();
+                    order.sort_by(|&a, &b| pr[a].j.total_cmp(&pr[b].j));
+                    let mut taken = vec![th];
+                    for i in order {
+                        let (t2, k2) = grid[i];
+                        if taken
                             .iter()
-                            .map(|f| (kb * f).clamp(1.0, 400.0))
-                            .collect()
-                    } else {
-                        vec![kb]
-                    };
-                    k.into_iter().map(move |kk| (th + i as f64 * step_a, kk))
-                })
-                .collect();
+                            .all(|&u| crate::model::wrap_angle(u - t2).abs() > 1.5 * step_a)
+                        {
+                            taken.push(t2);
+                            alts.push((ia, ik, t2, k2));
+                        }
+                        if taken.len() > ALT_PULSES {
+                            break;
+                        }
+                    }
+                }
+                base[ia] = th;
+                if kb.is_finite() {
+                    base[ik] = kb;
+                }
+                j_best = pr[best].j;
+                step_a /= 3.0;
+                grid = (-2..=2)
+                    .flat_map(|i| {
+                        let k: Vec<f64> = if kb.is_finite() {
+                            [0.7, 1.0, 1.4]
+                                .iter()
+                                .map(|f| (kb * f).clamp(1.0, 400.0))
+                                .collect()
+                        } else {
+                            vec![kb]
+                        };
+                        k.into_iter().map(move |kk| (th + i as f64 * step_a, kk))
+                    })
+                    .collect();
+            }
+        }
+        (j_best, alts)
+    };
+    // on the best basin of the first window (the others take its pick): the frequency
+    // refinement below then sees the pulse's lines
+    if !pulses.is_empty() {
+        let p = kept[0].0;
+        let (j, _) = pulse_grid(&p, &mut bases[0], n0, &mut report.candidates);
+        kept[0].1 = j;
+        let b0 = bases[0].clone();
+        for b in bases.iter_mut().skip(1) {
+            for &(ia, ik) in &pulses {
+                b[ia] = b0[ia];
+                b[ik] = b0[ik];
+            }
         }
     }
 
@@ -330,9 +346,28 @@ pub fn global_search(
         report.stages += 1;
     }
     report.window_s = t;
+    let n = ((t * fs) as usize).min(y.len());
+
+    // The pulse again, at every kept basin on the last window: the first window spans a few
+    // revolutions, too few to rank pulse angles reliably (a wrong pick there ended fits in a
+    // pulse local minimum, κ_b at its bound); the next-best angles come from the best basin.
+    let mut alt_pulses: Vec<Alt> = Vec::new();
+    let mut alt_of = usize::MAX;
+    if !pulses.is_empty() {
+        let mut j_min = f64::INFINITY;
+        for bi in 0..kept.len() {
+            let p = kept[bi].0;
+            let (j, alts) = pulse_grid(&p, &mut bases[bi], n, &mut report.candidates);
+            kept[bi].1 = j;
+            if j < j_min {
+                j_min = j;
+                alt_pulses = alts;
+                alt_of = bi;
+            }
+        }
+    }
 
     // Read each basin back into model parameters (profile on the last window).
-    let n = ((t * fs) as usize).min(y.len());
     let read_back = |mut x: Vec<f64>| -> Basin {
         let pr = profile_one(&basis, &x, &yc[..n], fs, 0);
         let r = Relaxed {
@@ -349,7 +384,7 @@ pub fn global_search(
         .map(|((p, _), base)| read_back(make(p, base)))
         .collect();
     // the best basin with its pulse at the next-best angles (refined by LM, pruned by J)
-    if let (Some((p, _)), Some(base)) = (kept.first(), bases.first()) {
+    if let (Some((p, _)), Some(base)) = (kept.get(alt_of), bases.get(alt_of)) {
         for &(ia, ik, th, kb) in &alt_pulses {
             let mut x = make(p, base);
             x[ia] = th;

@@ -187,18 +187,33 @@ pub fn start_values_from(
 }
 
 /// A linear speed drift measured from the record before any fit: the shaft speed estimated
-/// on `SEGMENTS` consecutive segments (each refined near `f_r`), fitted by weighted least
-/// squares as f_r(t) = f_0 + drift·t. Returns (drift Hz/s, its standard error, f_0 Hz), or
-/// None when the segments are too short to estimate the speed (< 1 s or < 20 revolutions).
-pub fn measure_drift(model: &Model, y: &[f64], fs: f64, f_r: f64) -> Option<(f64, f64, f64)> {
-    const SEGMENTS: usize = 4;
-    let n = y.len() / SEGMENTS;
-    let t_seg = n as f64 / fs;
-    if t_seg < 1.0 || t_seg * f_r < 20.0 {
+/// on consecutive segments (each refined near `f_r`), fitted by weighted least squares as
+/// f_r(t) = f_0 + drift·t. Four segments where the record allows (each ≥ 0.5 s and ≥ 20
+/// revolutions), down to two on short records: a 2-s record with a 1 % drift already smears
+/// its high mesh orders by several cycles, so LM from drift = 0 cannot reach it. Returns
+/// (drift Hz/s, its standard error, f_0 Hz, segments), or None when not even two segments
+/// are long enough to estimate the speed.
+pub fn measure_drift(
+    model: &Model,
+    y: &[f64],
+    fs: f64,
+    f_r: f64,
+) -> Option<(f64, f64, f64, usize)> {
+    const MAX_SEGMENTS: usize = 4;
+    const MIN_SECONDS: f64 = 0.5;
+    const MIN_REVOLUTIONS: f64 = 20.0;
+    let t_rec = y.len() as f64 / fs;
+    let fit_in = (t_rec / MIN_SECONDS)
+        .min(t_rec * f_r / MIN_REVOLUTIONS)
+        .floor();
+    if !(fit_in >= 2.0) {
         return None;
     }
-    let mut pts = Vec::with_capacity(SEGMENTS);
-    for s in 0..SEGMENTS {
+    let segments = (fit_in as usize).min(MAX_SEGMENTS);
+    let n = y.len() / segments;
+    let t_seg = n as f64 / fs;
+    let mut pts = Vec::with_capacity(segments);
+    for s in 0..segments {
         let seg = &y[s * n..(s + 1) * n];
         let e = estimate_speed(seg, fs, f_r, Some(model.config.teeth), model.config.nl);
         if !(e.f_r_stderr.is_finite() && e.f_r_stderr > 0.0) || (e.f_r - f_r).abs() > 0.02 * f_r {
@@ -222,5 +237,5 @@ pub fn measure_drift(model: &Model, y: &[f64], fs: f64, f_r: f64) -> Option<(f64
     }
     let drift = (sw * stf - st * sf) / det;
     let f0 = (sf - drift * st) / sw;
-    Some((drift, (sw / det).sqrt(), f0))
+    Some((drift, (sw / det).sqrt(), f0, segments))
 }
