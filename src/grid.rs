@@ -6,7 +6,9 @@
 use std::path::Path;
 use std::time::Instant;
 
-use anyhow::{anyhow, bail, Result};
+// the library's error macros under the names this file's bodies were written with
+use crate::error::Result;
+use crate::{bail, fail as anyhow};
 use plotters::prelude::*;
 use rayon::prelude::*;
 use serde::Serialize;

@@ -4,10 +4,12 @@
 pub mod app;
 pub mod batch;
 pub mod diagnose;
+pub mod error;
 pub mod fit;
 pub mod gpu;
 pub mod grid;
 pub mod model;
+pub mod observe;
 pub mod physics;
 pub mod plotting;
 pub mod records;
@@ -15,3 +17,5 @@ pub mod report;
 pub mod sensitivity;
 pub mod spectrum;
 pub mod synth;
+
+pub use error::{Error, Result};

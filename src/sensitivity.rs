@@ -4,7 +4,8 @@
 
 use std::path::Path;
 
-use anyhow::{anyhow, bail, Result};
+use crate::error::{Error, Result};
+use crate::{bail, fail};
 use plotters::prelude::*;
 use serde::Serialize;
 
@@ -58,7 +59,7 @@ pub fn sensitivity(
     let free: Vec<usize> = (0..p).filter(|&i| !model.params.specs[i].fixed).collect();
     let (cov, se) = covariance(&lin, &free);
     let cov = cov
-        .ok_or_else(|| anyhow!("the Jacobian at the optimum is singular: no correlation matrix"))?;
+        .ok_or_else(|| fail!("the Jacobian at the optimum is singular: no correlation matrix"))?;
     let names: Vec<String> = free
         .iter()
         .map(|&i| model.params.specs[i].name.clone())
@@ -77,7 +78,7 @@ pub fn sensitivity(
         let i = model
             .params
             .index(name)
-            .ok_or_else(|| anyhow!("sensitivity: the model has no parameter '{name}'"))?;
+            .ok_or_else(|| fail!("sensitivity: the model has no parameter '{name}'"))?;
         if model.params.specs[i].fixed {
             bail!("sensitivity: '{name}' is held in this fit");
         }
@@ -112,7 +113,7 @@ pub fn sensitivity(
     all.extend_from_slice(x);
     let js = backend
         .evaluate(model, y, fs, &all)
-        .map_err(|e| anyhow!("batch evaluation: {e}"))?;
+        .map_err(|e| fail!("batch evaluation: {e}"))?;
     let j0 = *js.last().unwrap();
     // mesh-line response: project a 4-s stretch of the model signal on its mesh lines
     let nseg = y.len().min((4.0 * fs) as usize);
@@ -180,8 +181,8 @@ pub fn plot(s: &Sensitivity, path: &Path, corr_path: &Path) -> Result<()> {
     Ok(())
 }
 
-fn perr<E: std::fmt::Display>(e: E) -> anyhow::Error {
-    anyhow!("plot: {e}")
+fn perr<E: std::fmt::Display>(e: E) -> Error {
+    fail!("plot: {e}")
 }
 
 fn draw_profiles<DB: DrawingBackend>(

@@ -343,3 +343,58 @@ fn diagnose_names_clearance_gain_against_reference() {
         "error after {after} vs noise floor {floor}"
     );
 }
+
+/// Completion scripts and the man page come from the parser's own definitions: every
+/// subcommand is in them.
+#[test]
+fn completions_and_man_generate() {
+    for shell in ["bash", "zsh", "fish"] {
+        let (code, out, err) = run(&["completions", shell]);
+        assert_eq!(code, 0, "{shell}: {err}");
+        for sub in ["synth", "fit", "diagnose", "grid", "sensitivity", "walk"] {
+            assert!(out.contains(sub), "{shell} completions lack {sub}");
+        }
+    }
+    let (code, out, err) = run(&["man"]);
+    assert_eq!(code, 0, "{err}");
+    assert!(out.starts_with(".ie") || out.contains(".TH pulsefit"), "{out}");
+    let (code, _, _) = run(&["completions", "nosuchshell"]);
+    assert_eq!(code, 2);
+}
+
+/// `--help` lists the allowed values of the named flags, and describes every flag.
+#[test]
+fn help_lists_values_and_describes_flags() {
+    let (_, out, _) = run(&["fit", "--help"]);
+    assert!(out.contains("[possible values: auto, gpu, cpu]"), "{out}");
+    let (_, out, _) = run(&["synth", "--help"]);
+    assert!(out.contains("[possible values: healthy, wear, breakage]"), "{out}");
+    for cmd in ["synth", "spectrum", "fit", "simulate", "compare", "diagnose", "walk", "sensitivity", "grid"] {
+        let (_, out, _) = run(&[cmd, "--help"]);
+        for l in out.lines().filter(|l| l.trim_start().starts_with("--")) {
+            // "  --flag <VALUE>   description": a flag line with nothing after its name
+            let words: Vec<&str> = l.split_whitespace().collect();
+            let described = words.len() > 2 || (words.len() == 2 && !words[1].starts_with('<'));
+            assert!(described, "{cmd}: flag without a description: {l:?}");
+        }
+    }
+}
+
+/// Progress bars are drawn only on a terminal: with stderr captured (not a terminal) a
+/// fit's stderr holds its notes but no bar (no carriage return, no bar glyphs); `--quiet`
+/// drops the notes too.
+#[test]
+fn progress_off_when_not_a_terminal() {
+    let d = tmp();
+    let r = p(d.path(), "h.npy");
+    let (code, _, err) = run(&["synth", "--preset", "healthy", "--out", &r, "--duration", "2"]);
+    assert_eq!(code, 0, "{err}");
+    let (code, out, err) = run(&["fit", &r, "--backend", "cpu"]);
+    assert_eq!(code, 0, "{err}");
+    assert!(out.contains("rel error"), "{out}");
+    assert!(err.contains("fit: batch screen on"), "{err}");
+    assert!(!err.contains('\r') && !err.contains('█') && !err.contains("eta"), "{err:?}");
+    let (code, _, err) = run(&["--quiet", "fit", &r, "--backend", "cpu"]);
+    assert_eq!(code, 0, "{err}");
+    assert!(!err.contains("fit: batch screen on") && !err.contains('\r'), "{err:?}");
+}

@@ -192,7 +192,7 @@ fn request(r: &ReqOpts, screen: Option<SharedBatch>) -> PyResult<FitRequest> {
         reference: fit_from(&r.reference_path, &r.reference_json)?,
         from: fit_from(&r.from_path, &r.from_json)?,
         hold: r.hold.clone(),
-        progress: false,
+        obs: Default::default(),
         screen,
     })
 }

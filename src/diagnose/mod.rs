@@ -57,6 +57,8 @@ pub struct DiagnoseOptions {
     pub record: String,
     /// Candidates are ranked on the first this many seconds (the winner is refitted on all).
     pub rank_seconds: f64,
+    /// Where the candidate refits report their progress (default: nowhere).
+    pub obs: crate::observe::Obs,
 }
 
 impl Default for DiagnoseOptions {
@@ -76,6 +78,7 @@ impl Default for DiagnoseOptions {
             try_all: false,
             record: String::new(),
             rank_seconds: 6.4,
+            obs: Default::default(),
         }
     }
 }
@@ -425,7 +428,7 @@ pub fn diagnose(
         let mut m0 = parse_spec(spec, cfg)?;
         let o0 = FitOptions {
             from: Some(fit.result.params.clone()),
-            progress: false,
+            obs: Default::default(),
             windows: vec![],
             ..opts.fit.clone()
         };
@@ -433,6 +436,8 @@ pub fn diagnose(
     } else {
         bic0
     };
+    let refits_done = std::sync::atomic::AtomicU64::new(0);
+    opts.obs.begin("diagnose: candidate refits", scored.len() as u64);
     let ranked: Vec<Result<(String, usize, FitOutcome, Model), ModelError>> = scored
         .par_iter()
         .map(|(e, _, cnt)| {
@@ -459,7 +464,7 @@ pub fn diagnose(
             start_hints(e, &model, &x, &res, y, fs, f_mesh, &mut from);
             let mut o2 = FitOptions {
                 from: Some(from),
-                progress: false,
+                obs: Default::default(),
                 windows,
                 ..opts.fit.clone()
             };
@@ -480,9 +485,12 @@ pub fn diagnose(
                 out.result.iterations,
                 out.result.seconds
             ));
+            let done = refits_done.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            opts.obs.progress(done + 1);
             Ok((e.clone(), *cnt, out, m2))
         })
         .collect();
+    opts.obs.end();
     let mut ranked = ranked.into_iter().collect::<Result<Vec<_>, _>>()?;
     ranked.sort_by(|a, b| a.2.result.bic.total_cmp(&b.2.result.bic));
 
@@ -497,7 +505,7 @@ pub fn diagnose(
             // the winner: refit on the whole record from its short-stretch fit
             let o2 = FitOptions {
                 from: Some(out_r.result.params.clone()),
-                progress: false,
+                obs: Default::default(),
                 windows: vec![],
                 hold: m2
                     .params

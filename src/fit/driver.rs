@@ -34,8 +34,8 @@ pub struct FitOptions {
     /// Window lengths in seconds before the full record.
     pub windows: Vec<f64>,
     pub max_iter: usize,
-    /// Report progress on stderr.
-    pub progress: bool,
+    /// Where the fit reports its windows and its end (default: nowhere).
+    pub obs: crate::observe::Obs,
     /// Batch screen before each window ([`super::screen`]) on this backend; None: no screen.
     pub screen: Option<crate::batch::SharedBatch>,
     /// Global search over the nonlinear parameters before LM ([`super::global`]).
@@ -54,7 +54,7 @@ impl Default for FitOptions {
             from: None,
             windows: vec![0.1, 0.4, 1.6, 6.4],
             max_iter: 200,
-            progress: false,
+            obs: Default::default(),
             screen: None,
             global: true,
             f_r_range: None,
@@ -576,13 +576,12 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
         ));
     }
     model.canonicalize(&mut x);
-    if opts.progress {
-        eprintln!(
-            "\rfit: done in {:.1} s, {} LM iterations          ",
-            t0.elapsed().as_secs_f64(),
-            iterations
-        );
-    }
+    opts.obs.end();
+    opts.obs.message(&format!(
+        "fit: done in {:.1} s, {} LM iterations",
+        t0.elapsed().as_secs_f64(),
+        iterations
+    ));
     let mut warnings = if last.converged {
         Vec::new()
     } else {
@@ -715,14 +714,10 @@ fn lm_path(model: &Model, y: &[f64], fs: f64, path: &Path, opts: &FitOptions) ->
             }
         }
         let prob = RecordProblem::new(model, &y[..n], fs);
-        if opts.progress {
-            eprint!(
-                "\rfit: window {}/{} ({:.1} s) ",
-                wi + 1,
-                windows.len(),
-                n as f64 / fs
-            );
+        if wi == 0 {
+            opts.obs.begin("fit: LM windows", windows.len() as u64);
         }
+        opts.obs.progress(wi as u64);
         if wi == 0 && pulse.is_some() {
             // The pulse angle is not in the spectrum's start: multi-start over θ_b, κ_b.
             let it = pulse.unwrap();

@@ -16,7 +16,8 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use anyhow::{anyhow, bail, Context, Result};
+use crate::error::{Error, Result};
+use crate::{bail, fail};
 use plotters::prelude::*;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -207,7 +208,7 @@ pub fn fit_effects(
         teeth: spec.gear.teeth as u32,
         m_high: m.max(10),
     };
-    let mut model = Model::new(names, cfg).map_err(|e| anyhow!("model {names:?}: {e}"))?;
+    let mut model = Model::new(names, cfg).map_err(|e| fail!("model {names:?}: {e}"))?;
     let opts = FitOptions {
         f_r_hint: spec.f_r(),
         reference: reference.map(|r| r.params.clone()),
@@ -868,15 +869,15 @@ pub struct PumpMap {
 
 pub fn save_map(path: &Path, map: &PumpMap) -> Result<()> {
     let text = serde_json::to_string_pretty(map)?;
-    std::fs::write(path, text).with_context(|| format!("{}: cannot write", path.display()))
+    std::fs::write(path, text).map_err(|e| fail!("{}: cannot write: {e}", path.display()))
 }
 
 /// Read a map file written by [`save_map`].
 pub fn load_map(path: &Path) -> Result<PumpMap> {
     let text = std::fs::read_to_string(path)
-        .with_context(|| format!("{}: cannot read", path.display()))?;
+        .map_err(|e| fail!("{}: cannot read: {e}", path.display()))?;
     let m: PumpMap = serde_json::from_str(&text)
-        .map_err(|e| anyhow!("{}: not a pump map: {e}", path.display()))?;
+        .map_err(|e| fail!("{}: not a pump map: {e}", path.display()))?;
     if m.format != MAP_FORMAT {
         bail!(
             "{}: map format {} (this build reads {MAP_FORMAT})",
@@ -890,7 +891,7 @@ pub fn load_map(path: &Path) -> Result<PumpMap> {
 /// CSV of the clearance map: d_gap_um, g_d, g_d_stderr, cubic-form g_d, rel_error, c0, mean p.
 pub fn write_clearance_csv(path: &Path, map: &ClearanceMap) -> Result<()> {
     let mut w = csv::Writer::from_path(path)
-        .with_context(|| format!("{}: cannot write", path.display()))?;
+        .map_err(|e| fail!("{}: cannot write: {e}", path.display()))?;
     w.write_record([
         "d_gap_um",
         "g_d",
@@ -919,7 +920,7 @@ pub fn write_clearance_csv(path: &Path, map: &ClearanceMap) -> Result<()> {
 /// CSV of the breakage map.
 pub fn write_breakage_csv(path: &Path, map: &BreakageMap) -> Result<()> {
     let mut w = csv::Writer::from_path(path)
-        .with_context(|| format!("{}: cannot write", path.display()))?;
+        .map_err(|e| fail!("{}: cannot write: {e}", path.display()))?;
     let m = map.options.m;
     let mut head: Vec<String> = vec!["severity".into(), "pulse_norm_pa".into()];
     head.extend((1..=m).map(|i| format!("k_km{i}_K_m_pa")));
@@ -975,8 +976,8 @@ pub fn write_breakage_csv(path: &Path, map: &BreakageMap) -> Result<()> {
     Ok(())
 }
 
-fn perr<E: std::fmt::Display>(e: E) -> anyhow::Error {
-    anyhow!("plot: {e}")
+fn perr<E: std::fmt::Display>(e: E) -> Error {
+    fail!("plot: {e}")
 }
 
 /// Plot the clearance map (g_d ± stderr, the tabulated interpolant, the cubic form) to SVG

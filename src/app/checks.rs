@@ -1,0 +1,405 @@
+//! The checks every command makes before work: record length and orders against Nyquist,
+//! tooth count and speed, output paths against inputs, grid axes and profile sizes.
+
+use std::path::{Path, PathBuf};
+
+use crate::error::{bad_input, Result};
+use crate::fail;
+use crate::model::{Model, ModelConfig};
+use crate::records::{self, LoadOptions, Record};
+
+use super::*;
+
+/// Model orders chosen on the command line.
+#[derive(Debug, Clone, Copy)]
+pub struct Orders {
+    pub nl: usize,
+    pub m: usize,
+    pub m_high: usize,
+}
+
+impl Default for Orders {
+    fn default() -> Self {
+        Orders {
+            nl: 6,
+            m: 6,
+            m_high: 10,
+        }
+    }
+}
+
+/// The orders a record can carry: each of `--nl`, `--m`, `--m-high` in 1..=`MAX_ORDER`
+/// (refused otherwise); then, with the nominal speed f_r and the tooth count z known,
+/// rotation harmonics n f_r and mesh orders m z f_r (with their first sidebands, + f_r) at or
+/// above Nyquist (f_s/2) are dropped with a warning. A shaft line or mesh fundamental at or
+/// above Nyquist is refused: the record cannot show it.
+pub fn effective_orders(rec: &Record, o: Orders) -> Result<(Orders, Vec<String>)> {
+    let name = rec.path.display();
+    for (flag, v) in [("--nl", o.nl), ("--m", o.m), ("--m-high", o.m_high)] {
+        if v == 0 || v > MAX_ORDER {
+            return Err(bad_input(format!(
+                "{flag} {v}: orders must be 1 to {MAX_ORDER}"
+            )));
+        }
+    }
+    let mut warnings = Vec::new();
+    let Ok((f_r, _)) = speed_hint(rec) else {
+        return Ok((o, warnings));
+    };
+    let nyq = rec.fs / 2.0;
+    if !(f_r.is_finite() && f_r > 0.0) || f_r >= nyq {
+        return Err(bad_input(format!(
+            "{name}: shaft frequency f_r = {} Hz is not below Nyquist (f_s/2 = {} Hz)",
+            num(f_r),
+            num(nyq)
+        )));
+    }
+    let below =
+        |step: f64, margin: f64| (((nyq - margin) / step).ceil() as usize).saturating_sub(1);
+    let mut out = o;
+    let nl_max = below(f_r, 0.0).max(1);
+    if o.nl > nl_max {
+        warnings.push(format!(
+            "{name}: rotation harmonics above Nyquist ({nyq} Hz) dropped: NL {} -> {nl_max}",
+            o.nl
+        ));
+        out.nl = nl_max;
+    }
+    if let Some(z) = rec.teeth {
+        let f_z = z as f64 * f_r;
+        if f_z + f_r >= nyq {
+            return Err(bad_input(format!(
+                "{name}: mesh line z f_r = {z} x {f_r:.4} Hz = {f_z:.2} Hz (and its sideband at +f_r) is not below Nyquist (f_s/2 = {} Hz): check --fs, --rpm and --teeth",
+                num(nyq)
+            )));
+        }
+        let m_max = below(f_z, f_r).max(1);
+        if o.m > m_max {
+            warnings.push(format!(
+                "{name}: mesh orders above Nyquist ({nyq} Hz) dropped: M {} -> {m_max}",
+                o.m
+            ));
+            out.m = m_max;
+        }
+        // mesh_high is reported only when that effect is in the model: no warning here
+        out.m_high = o.m_high.min(m_max);
+    }
+    Ok((out, warnings))
+}
+
+/// A number for a message: plain in the usual range, else in exponent form (1e-300, not 300
+/// zeros).
+fn num(v: f64) -> String {
+    if v == 0.0 || (1e-4..1e9).contains(&v.abs()) {
+        format!("{v}")
+    } else {
+        format!("{v:e}")
+    }
+}
+
+/// The checks every command makes on a loaded record before any work: not constant, long
+/// enough for a few revolutions at the nominal speed, orders within Nyquist (see
+/// [`effective_orders`]; its warnings are added to `rec.warnings`). Returns the orders used.
+pub fn check_record(rec: &mut Record, o: Orders) -> Result<Orders> {
+    let (eff, w) = validate_record(rec, o)?;
+    for w in w {
+        if !rec.warnings.contains(&w) {
+            rec.warnings.push(w);
+        }
+    }
+    Ok(eff)
+}
+
+/// [`check_record`] without touching the record: the orders and the warnings.
+pub fn validate_record(rec: &Record, o: Orders) -> Result<(Orders, Vec<String>)> {
+    validate_samples(rec, &rec.samples, o)
+}
+
+/// [`validate_record`] of the samples `y` with `rec`'s metadata.
+pub fn validate_samples(rec: &Record, y: &[f64], o: Orders) -> Result<(Orders, Vec<String>)> {
+    let name = rec.path.display().to_string();
+    let (lo, hi) = y
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+            (a.min(v), b.max(v))
+        });
+    if lo == hi {
+        return Err(bad_input(format!(
+            "{name}: all {} samples equal {lo} {}: a constant record has nothing to fit",
+            y.len(),
+            rec.unit.label()
+        )));
+    }
+    if let Ok((f_r, _)) = speed_hint(rec) {
+        let revs = y.len() as f64 / rec.fs * f_r;
+        if revs < MIN_REVOLUTIONS {
+            return Err(bad_input(format!(
+                "{name}: {} samples at {} Hz cover {revs:.3} revolutions at f_r = {f_r:.4} Hz: need at least {MIN_REVOLUTIONS}",
+                y.len(),
+                rec.fs
+            )));
+        }
+    }
+    effective_orders(rec, o)
+}
+
+/// Enough samples for the model's free parameters (`MIN_SAMPLES_PER_PARAM` each).
+pub fn check_samples_for(rec: &Record, model: &Model, held: &[&str]) -> Result<()> {
+    check_n_samples(rec, rec.samples.len(), model, held)
+}
+
+/// [`check_samples_for`] with the sample count given (samples passed apart from `rec`).
+pub fn check_n_samples(rec: &Record, n: usize, model: &Model, held: &[&str]) -> Result<()> {
+    let free = model
+        .params
+        .specs
+        .iter()
+        .filter(|s| !s.fixed && !held.contains(&s.name.as_str()))
+        .count();
+    let need = free.saturating_mul(MIN_SAMPLES_PER_PARAM);
+    if n < need {
+        return Err(bad_input(format!(
+            "{}: {} samples for {free} free parameters: need at least {need} ({MIN_SAMPLES_PER_PARAM} per parameter); use a longer record or a smaller model",
+            rec.path.display(),
+            n
+        )));
+    }
+    Ok(())
+}
+
+/// The record's tooth count, or an error naming the missing value.
+pub fn teeth_of(rec: &Record) -> Result<u32> {
+    rec.teeth.ok_or_else(|| {
+        bad_input(format!(
+            "{}: tooth count unknown: pass --teeth or add teeth to {}",
+            rec.path.display(),
+            records::sidecar_name(&rec.path)
+        ))
+    })
+}
+
+/// Speed hint (Hz) and whether it is a measurement (tachometer).
+pub fn speed_hint(rec: &Record) -> Result<(f64, bool)> {
+    if let Some(t) = &rec.tach {
+        return Ok((t.f_r, true));
+    }
+    match rec.rpm {
+        Some(r) if r > 0.0 => Ok((r / 60.0, false)),
+        _ => Err(bad_input(format!("{}: shaft speed unknown: pass --rpm or add rpm to {} (or give a tachometer with --tach-column)", rec.path.display(), records::sidecar_name(&rec.path)))),
+    }
+}
+
+/// Build a model from a spec (comma list of effects; a model file when the spec is a path).
+pub fn build_model(spec: &str, cfg: ModelConfig) -> Result<Model> {
+    crate::model::spec::parse_spec(spec, &cfg)
+        .map_err(|e| bad_input(format!("model '{spec}': {e}")))
+}
+
+/// The model configuration for a record: its tooth count and the orders of
+/// [`effective_orders`] (those above Nyquist dropped).
+pub fn config_for(rec: &Record, o: Orders) -> Result<ModelConfig> {
+    let (o, _) = effective_orders(rec, o)?;
+    Ok(ModelConfig {
+        nl: o.nl,
+        m: o.m,
+        teeth: teeth_of(rec)?,
+        m_high: o.m_high.max(o.m),
+    })
+}
+
+/// Read a fit JSON (one object, or the first of an array).
+
+
+/// Write a whole file through a temporary file and a rename (nothing partial is ever seen
+/// under `path`; on failure the old file stays).
+pub fn write_file(path: &Path, data: &[u8]) -> Result<()> {
+    records::write_atomic(path, data).map_err(|e| fail!("{}: cannot write: {e}", path.display()))
+}
+
+/// The canonical form of a path that may not exist yet (its directory canonicalized, the
+/// name kept), for comparing outputs with inputs.
+fn canonical(p: &Path) -> PathBuf {
+    if let Ok(c) = p.canonicalize() {
+        return c;
+    }
+    let abs = if p.is_absolute() {
+        p.to_path_buf()
+    } else {
+        std::env::current_dir()
+            .map(|d| d.join(p))
+            .unwrap_or_else(|_| p.to_path_buf())
+    };
+    match (abs.parent(), abs.file_name()) {
+        (Some(d), Some(n)) => d.canonicalize().map(|d| d.join(n)).unwrap_or(abs.clone()),
+        _ => abs,
+    }
+}
+
+/// Refuse an output that is one of the inputs (or another output): `inputs` and `outputs`
+/// are (what, path) pairs, e.g. ("the record", r.npy), ("--json", out.json). Paths are
+/// compared canonicalized (links, `..`, relative and absolute spellings). A record's sidecar
+/// is an input too: pass it (see [`record_inputs`]).
+pub fn check_outputs(inputs: &[(String, PathBuf)], outputs: &[(String, PathBuf)]) -> Result<()> {
+    let ins: Vec<(&String, PathBuf)> = inputs.iter().map(|(w, p)| (w, canonical(p))).collect();
+    let mut seen: Vec<(&String, PathBuf)> = Vec::new();
+    for (flag, p) in outputs {
+        let c = canonical(p);
+        if c.is_dir() {
+            return Err(bad_input(format!(
+                "{flag} {}: is a directory, expected a file",
+                p.display()
+            )));
+        }
+        if let Some((what, _)) = ins.iter().find(|(_, q)| *q == c) {
+            return Err(bad_input(format!(
+                "{flag} {}: is also an input ({what}): refusing to overwrite it",
+                p.display()
+            )));
+        }
+        if let Some((other, _)) = seen.iter().find(|(_, q)| *q == c) {
+            return Err(bad_input(format!(
+                "{flag} {}: is also the output of {other}: refusing to write it twice",
+                p.display()
+            )));
+        }
+        seen.push((flag, c));
+    }
+    Ok(())
+}
+
+/// A record and its sidecar as inputs for [`check_outputs`].
+pub fn record_inputs(rec: &Path) -> Vec<(String, PathBuf)> {
+    vec![
+        (format!("the record {}", rec.display()), rec.to_path_buf()),
+        (
+            format!("the sidecar of {}", rec.display()),
+            records::sidecar_path(rec),
+        ),
+    ]
+}
+
+/// A record's name without its extensions (`run1.npy.gz` → `run1`), for default outputs.
+pub fn record_stem(rec: &Path) -> String {
+    let side = records::sidecar_path(rec);
+    side.file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "record".into())
+}
+
+/// Where a default output goes: next to `--json` when given, else in the current directory
+/// (never silently into the data directory), named `STEM.SUFFIX`.
+pub fn default_output(rec: &Path, json: Option<&Path>, suffix: &str) -> PathBuf {
+    let name = format!("{}.{suffix}", record_stem(rec));
+    match json.and_then(|j| j.parent()) {
+        Some(d) if !d.as_os_str().is_empty() => d.join(name),
+        _ => PathBuf::from(name),
+    }
+}
+
+/// A plot path must end in .svg or .png (checked before the work that draws it).
+pub fn check_plot_path(flag: &str, p: &Path) -> Result<()> {
+    match crate::plotting::extension(p).as_str() {
+        "svg" | "png" => Ok(()),
+        _ => Err(bad_input(format!(
+            "{flag} {}: a plot must be .svg or .png",
+            p.display()
+        ))),
+    }
+}
+
+/// Parse `--time-range START:END` (seconds, 0 ≤ START < END, finite).
+pub fn parse_time_range(s: &str) -> Result<(f64, f64)> {
+    let bad = || {
+        bad_input(format!(
+            "--time-range '{s}': expected START:END in seconds (0 ≤ START < END)"
+        ))
+    };
+    let (a, b) = s.split_once(':').ok_or_else(bad)?;
+    let (a, b): (f64, f64) = (
+        a.trim().parse().map_err(|_| bad())?,
+        b.trim().parse().map_err(|_| bad())?,
+    );
+    if !(a.is_finite() && b.is_finite() && b > a && a >= 0.0) {
+        return Err(bad());
+    }
+    Ok((a, b))
+}
+
+/// Check `--vary` axes against a model before any work: known, free, each once, at most
+/// `MAX_GRID_AXES`, and the cell count (checked product) at most `MAX_GRID_CELLS`.
+pub fn check_axes(axes: &[crate::grid::Axis], model: Option<&Model>) -> Result<usize> {
+    if axes.is_empty() {
+        return Err(bad_input("grid: give at least one --vary NAME=LO:HI:COUNT"));
+    }
+    if axes.len() > MAX_GRID_AXES {
+        return Err(bad_input(format!(
+            "grid: {} axes, at most {MAX_GRID_AXES}",
+            axes.len()
+        )));
+    }
+    let mut total: usize = 1;
+    for (i, a) in axes.iter().enumerate() {
+        if axes[..i].iter().any(|b| b.name == a.name) {
+            return Err(bad_input(format!(
+                "--vary {}: the same parameter is given twice",
+                a.name
+            )));
+        }
+        if let Some(m) = model {
+            match m.params.index(&a.name) {
+                None => {
+                    return Err(bad_input(format!(
+                        "--vary {}: not a parameter of this model ({})",
+                        a.name,
+                        m.params
+                            .specs
+                            .iter()
+                            .map(|s| s.name.as_str())
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    )))
+                }
+                Some(k) if m.params.specs[k].fixed => {
+                    return Err(bad_input(format!(
+                        "--vary {}: this parameter is held in this model",
+                        a.name
+                    )))
+                }
+                _ => {}
+            }
+        }
+        total =
+            total
+                .checked_mul(a.count)
+                .filter(|&t| t <= MAX_GRID_CELLS)
+                .ok_or_else(|| {
+                    bad_input(format!(
+                "grid: {} cells, above the limit of {MAX_GRID_CELLS}: lower the --vary counts",
+                axes.iter().map(|a| a.count.to_string()).collect::<Vec<_>>().join(" x ")
+            ))
+                })?;
+    }
+    Ok(total)
+}
+
+/// Check `sensitivity --span` (relative half-width, in (0, 1]) and `--points` (3 to
+/// `MAX_PROFILE_POINTS`).
+pub fn check_profile(span: f64, points: usize) -> Result<()> {
+    if !(span.is_finite() && span > 0.0 && span <= 1.0) {
+        return Err(bad_input(format!(
+            "--span {span}: the relative half-width must be in (0, 1]"
+        )));
+    }
+    if !(3..=MAX_PROFILE_POINTS).contains(&points) {
+        return Err(bad_input(format!(
+            "--points {points}: must be 3 to {MAX_PROFILE_POINTS}"
+        )));
+    }
+    Ok(())
+}
+
+/// Load a record (thin wrapper so the CLI has one entry point).
+pub fn load_record(path: &Path, opts: &LoadOptions) -> Result<Record> {
+    Ok(records::load(path, opts)?)
+}
+

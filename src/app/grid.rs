@@ -1,0 +1,184 @@
+//! `grid`: the start fit (or `--from`), batch evaluation of every grid cell, LM refinement
+//! of the best cells, the error surface as CSV and picture.
+
+use std::path::PathBuf;
+
+use crate::error::Result;
+use crate::fail;
+use crate::fit::driver::FitResult;
+use crate::records::{self, Record};
+
+use super::*;
+
+/// Options of `grid`.
+pub struct GridRequest {
+    pub fit: FitRequest,
+    pub axes: Vec<crate::grid::Axis>,
+    pub refine: usize,
+    pub backend: crate::batch::BackendKind,
+    pub csv: PathBuf,
+    pub plot: PathBuf,
+}
+
+/// Outcome of `grid`: the INTERFACE.md JSON and a human summary.
+pub struct GridOutcome {
+    pub json: serde_json::Value,
+    pub summary: Vec<String>,
+}
+
+/// Grid search on one record: start fit (or --from), batch evaluation of the grid, LM
+/// refinement of the best cells, CSV + picture of the error surface.
+pub fn grid_record(rec: &Record, req: &GridRequest) -> Result<GridOutcome> {
+    use crate::batch::select_backend;
+    let t0 = std::time::Instant::now();
+    validate_record(rec, req.fit.orders)?;
+    check_axes(&req.axes, None)?;
+    let cfg = config_for(rec, req.fit.orders)?;
+    // Starting point: a previous fit, or a fit now.
+    let (model, base) = match &req.fit.from {
+        Some(prev) => {
+            let mut model = build_model(&req.fit.spec, cfg)?;
+            let mut x = model.defaults();
+            let (hint, _) =
+                speed_hint(rec).unwrap_or((prev.params.get("f_r").copied().unwrap_or(17.5), true));
+            crate::fit::start::start_values(&model, &rec.samples, rec.fs, hint, true, &mut x);
+            model.params.set_from_public(&mut x, &prev.params);
+            if let Some(r) = &req.fit.reference {
+                for (k, v) in &r.params {
+                    if let (true, Some(i)) = (k.starts_with("a_h"), model.params.index(k)) {
+                        model.params.specs[i].fixed = true;
+                        x[i] = *v;
+                    }
+                }
+            }
+            (model, x)
+        }
+        None => {
+            req.fit.obs.message(&format!(
+                "grid: no --from given: fitting {} first",
+                rec.path.display()
+            ));
+            let (model, out) = fit_record(rec, &req.fit)?;
+            (model, out.x)
+        }
+    };
+    let total = check_axes(&req.axes, Some(&model))?;
+    let (mut backend, why) = select_backend(req.backend).map_err(|e| fail!("{e}"))?;
+    let obs = &req.fit.obs;
+    obs.message(&format!("grid: {why}"));
+    obs.begin("grid: candidates", total as u64);
+    let g = crate::grid::evaluate_grid(
+        &model,
+        &rec.samples,
+        rec.fs,
+        &base,
+        &req.axes,
+        backend.as_mut(),
+        req.refine.max(1),
+        &|d, _| obs.progress(d as u64),
+    )?;
+    obs.end();
+    // both files whole or not at all: written to temporary names, renamed at the end
+    let (csv_tmp, plot_tmp) = (records::temp_path(&req.csv), records::temp_path(&req.plot));
+    let files = (|| -> Result<()> {
+        crate::grid::write_csv(&csv_tmp, &g)?;
+        let truth: Option<Vec<f64>> = rec.truth.as_ref().and_then(|t| {
+            req.axes
+                .iter()
+                .map(|a| t.params.get(&a.name).copied())
+                .collect()
+        });
+        crate::grid::plot(&plot_tmp, &g, truth.as_deref())?;
+        std::fs::rename(&csv_tmp, &req.csv)
+            .map_err(|e| fail!("{}: cannot write: {e}", req.csv.display()))?;
+        std::fs::rename(&plot_tmp, &req.plot)
+            .map_err(|e| fail!("{}: cannot write: {e}", req.plot.display()))?;
+        Ok(())
+    })();
+    if files.is_err() {
+        let _ = std::fs::remove_file(&csv_tmp);
+        let _ = std::fs::remove_file(&plot_tmp);
+    }
+    files?;
+    let truth: Option<Vec<f64>> = rec.truth.as_ref().and_then(|t| {
+        req.axes
+            .iter()
+            .map(|a| t.params.get(&a.name).copied())
+            .collect()
+    });
+    // Refinement of the K best cells (multi-start LM, rayon).
+    obs.begin(&format!("grid: LM refinement of the {} best cells", g.best_x.len()), 0);
+    let (mut xr, jr, se, all) = crate::grid::refine(&model, &rec.samples, rec.fs, &g.best_x);
+    obs.end();
+    model.canonicalize(&mut xr);
+    let mut warnings = rec.warnings.clone();
+    warnings.extend(fallback_warning(&backend.name()));
+    let refined = FitResult {
+        record: record_name(rec),
+        backend: backend.name(),
+        unit: rec.unit.label().into(),
+        seconds: t0.elapsed().as_secs_f64(),
+        start: format!("best {} grid cells", g.best_x.len()),
+        warnings,
+        ..FitResult::from_model(&model, &xr, &se, &rec.samples, rec.fs, jr)
+    };
+    let best_vals = &g.values[g.best_index];
+    let mut best_params = model.params.to_public_map(&g.best_x[0]);
+    best_params.retain(|k, _| req.axes.iter().any(|a| &a.name == k));
+    let rate = total as f64 * rec.samples.len() as f64 / g.seconds_eval;
+    let mut summary = vec![format!(
+        "grid: {total} candidates × {} samples in {:.2} s on {} ({:.3e} candidate-samples/s)",
+        rec.samples.len(),
+        g.seconds_eval,
+        g.adapter,
+        rate
+    )];
+    let cell: Vec<String> = req
+        .axes
+        .iter()
+        .zip(best_vals)
+        .map(|(a, v)| format!("{} = {v:.6}", a.name))
+        .collect();
+    summary.push(format!(
+        "best cell: {} (rel error {:.4e})",
+        cell.join(", "),
+        g.rel_error[g.best_index]
+    ));
+    let mut line = Vec::new();
+    for a in &req.axes {
+        let v = refined.params[&a.name];
+        let e = refined.stderr.get(&a.name).copied().unwrap_or(f64::NAN);
+        let t = truth
+            .as_ref()
+            .map(|t| {
+                format!(
+                    " (truth {:.6})",
+                    t[req.axes.iter().position(|b| b.name == a.name).unwrap()]
+                )
+            })
+            .unwrap_or_default();
+        line.push(format!("{} = {v:.6} ± {e:.2e}{t}", a.name));
+    }
+    summary.push(format!(
+        "refined ({} starts, best rel error {:.4e}): {}",
+        all.len(),
+        refined.rel_error,
+        line.join(", ")
+    ));
+    summary.push(format!(
+        "surface: {} and {}",
+        req.csv.display(),
+        req.plot.display()
+    ));
+    let mut json = serde_json::to_value(&refined)?;
+    json["candidates"] = serde_json::json!(total);
+    json["best"] = serde_json::json!({ "params": best_params, "j": g.j[g.best_index], "rel_error": g.rel_error[g.best_index] });
+    json["refined"] = serde_json::to_value(&refined)?;
+    json["seconds"] = serde_json::json!(t0.elapsed().as_secs_f64());
+    json["seconds_eval"] = serde_json::json!(g.seconds_eval);
+    json["adapter"] = serde_json::json!(g.adapter);
+    json["axes"] = serde_json::to_value(&g.axes)?;
+    json["surface_csv"] = serde_json::json!(req.csv.display().to_string());
+    Ok(GridOutcome { json, summary })
+}
+

@@ -1,0 +1,114 @@
+//! `sensitivity`: profiles of J and of the mesh harmonics around a fit, and the parameter
+//! correlations; written as JSON, CSV and figures.
+
+use std::path::Path;
+
+use crate::error::{bad_input, Result};
+use crate::fail;
+use crate::records::Record;
+
+use super::*;
+
+/// Sensitivity study of one record around its fit (`--from`, or a fit now); writes
+/// `sensitivity.json`, `profiles.csv`, `profiles.svg`, `correlation.svg` into `out`.
+pub fn sensitivity_record(
+    rec: &Record,
+    fit: &FitRequest,
+    params: Option<Vec<String>>,
+    span: f64,
+    points: usize,
+    backend: crate::batch::BackendKind,
+    out: &Path,
+) -> Result<crate::sensitivity::Sensitivity> {
+    check_profile(span, points)?;
+    validate_record(rec, fit.orders)?;
+    let cfg = config_for(rec, fit.orders)?;
+    let (model, x) = match &fit.from {
+        Some(prev) => {
+            let spec = if fit.spec.is_empty() {
+                prev.model.join(",")
+            } else {
+                fit.spec.clone()
+            };
+            let mut model = build_model(&spec, cfg)?;
+            let mut x = model.defaults();
+            model.params.set_from_public(&mut x, &prev.params);
+            for k in &prev.fixed {
+                if let Some(i) = model.params.index(k) {
+                    model.params.specs[i].fixed = true;
+                }
+            }
+            (model, x)
+        }
+        None => {
+            let (m, o) = fit_record(rec, fit)?;
+            (m, o.x)
+        }
+    };
+    let params: Vec<String> = params.unwrap_or_else(|| {
+        crate::sensitivity::FAULT_PARAMS
+            .iter()
+            .filter(|n| {
+                model
+                    .params
+                    .index(n)
+                    .is_some_and(|i| !model.params.specs[i].fixed)
+            })
+            .map(|s| s.to_string())
+            .collect()
+    });
+    if params.is_empty() {
+        return Err(bad_input(
+            "sensitivity: the model has no free fault parameter (give --params)",
+        ));
+    }
+    for name in &params {
+        match model.params.index(name) {
+            None => {
+                return Err(bad_input(format!(
+                    "sensitivity: the model has no parameter '{name}'"
+                )))
+            }
+            Some(i) if model.params.specs[i].fixed => {
+                return Err(bad_input(format!(
+                    "sensitivity: '{name}' is held in this fit"
+                )))
+            }
+            _ => {}
+        }
+    }
+    let (mut be, why) = crate::batch::select_backend(backend).map_err(|e| fail!("{e}"))?;
+    fit.obs.message(&format!("sensitivity: {why}"));
+    let s = crate::sensitivity::sensitivity(
+        &model,
+        &rec.samples,
+        rec.fs,
+        &x,
+        &params,
+        span,
+        points,
+        be.as_mut(),
+    )?;
+    std::fs::create_dir_all(out).map_err(|e| fail!("{}: {e}", out.display()))?;
+    write_file(
+        &out.join("sensitivity.json"),
+        serde_json::to_string_pretty(&s)?.as_bytes(),
+    )?;
+    let mut w = csv::Writer::from_writer(Vec::new());
+    w.write_record(["param", "value", "rel_dJ", "mesh_amplitudes"])?;
+    for p in &s.profiles {
+        for (k, v) in p.values.iter().enumerate() {
+            let amps: Vec<String> = p.mesh_amp[k].iter().map(|a| format!("{a:.6}")).collect();
+            w.write_record([
+                p.name.clone(),
+                v.to_string(),
+                p.rel_dj[k].to_string(),
+                amps.join(" "),
+            ])?;
+        }
+    }
+    let bytes = w.into_inner().map_err(|e| fail!("profiles.csv: {e}"))?;
+    write_file(&out.join("profiles.csv"), &bytes)?;
+    crate::sensitivity::plot(&s, &out.join("profiles.svg"), &out.join("correlation.svg"))?;
+    Ok(s)
+}

@@ -1,0 +1,118 @@
+//! `pulsefit diagnose`: which effect the model lacks, ranked by ΔBIC, and the residual
+//! lines nothing explains.
+
+use std::path::PathBuf;
+
+use anyhow::Result;
+
+use super::compare::fitted;
+use super::flags::{ModelFlags, RecordFlags};
+use super::open;
+use super::out::{fmt_amp, named, outln, write_json};
+use pulsefit::app;
+use pulsefit::observe::Obs;
+
+/// Which effect is missing, ranked by how far adding it lowers the error (ΔBIC)
+#[derive(clap::Args)]
+pub struct Args {
+    /// Record
+    file: PathBuf,
+    /// Diagnosis JSON to write
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// Also write the report (with the diagnosis) here
+    #[arg(long)]
+    report: Option<PathBuf>,
+    #[command(flatten)]
+    model: ModelFlags,
+    #[command(flatten)]
+    rec: RecordFlags,
+}
+
+pub fn run(a: Args, obs: &Obs) -> Result<()> {
+    let file = &a.file;
+    let mut ins = app::record_inputs(file);
+    ins.extend(named("--from", &a.model.from));
+    ins.extend(named("--reference", &a.model.reference));
+    app::check_outputs(&ins, &named("--json", &a.json))?;
+    let (r, _) = open(file, &a.rec, &a.model.orders)?;
+    let (req, m, fit, fresh, spec) = fitted(&r, &a.model, "diagnose", obs)?;
+    obs.message("diagnose: residual lines, signatures, candidate refits …");
+    let d = app::diagnose_observed(&r, &spec, &m, &fit, req.reference.as_ref(), obs)?;
+    outln!("{}", d.summary);
+    outln!(
+        "model {spec}: rel error {:.4} %, noise floor {:.4} %",
+        100.0 * d.rel_error,
+        100.0 * d.noise_floor_rel
+    );
+    if !d.suggestions.is_empty() {
+        outln!(
+            "{:<16} {:>12} {:>14} {:>14}  evidence",
+            "effect",
+            "error after",
+            "ΔBIC",
+            "refit on"
+        );
+        let mut short = None;
+        for sg in &d.suggestions {
+            let on = if sg.full_refit {
+                "whole record".to_string()
+            } else {
+                let s = sg.rank_samples as f64 / r.fs;
+                short = Some(s);
+                format!("first {s:.1} s")
+            };
+            outln!(
+                "{:<16} {:>11.4}% {:>14.1} {:>14}  {}",
+                sg.effect,
+                100.0 * sg.rel_error_after,
+                sg.delta_bic,
+                on,
+                sg.evidence
+            );
+        }
+        if let Some(s) = short {
+            // the ranking stretch is why a lower ΔBIC can come with a higher "error after"
+            outln!(
+                "(rows refitted on the first {s:.1} s only: their ΔBIC is on that stretch, and \
+                 their error after is that short fit extrapolated over the whole record; the \
+                 rows refitted on the whole record rank first)"
+            );
+        }
+        outln!(
+            "next: pulsefit fit {} --model {} --add {}",
+            file.display(),
+            spec,
+            d.suggestions[0].effect
+        );
+    }
+    if !d.unexplained.is_empty() {
+        let unit = r.unit.label();
+        outln!("unexplained lines ({}):", d.unexplained.len());
+        outln!(
+            "{:>11} {:>10} {:>10} {:>14}  name",
+            "freq Hz",
+            "order f_r",
+            "order f_z",
+            "amplitude"
+        );
+        for u in d.unexplained.iter().take(20) {
+            outln!(
+                "{:>11.4} {:>10.4} {:>10.4} {:>14}  {}",
+                u.freq_hz,
+                u.order_fr,
+                u.order_fz,
+                fmt_amp(u.amplitude_pa, unit),
+                u.name
+            );
+        }
+    }
+    if let Some(j) = a.json {
+        write_json(&j, &d)?;
+    }
+    if let Some(dir) = a.report {
+        let s = app::report_fit(&r, &spec, &m, &fit, &dir, fresh, Some(&d), None)?;
+        outln!("report: {}", s.index.display());
+    }
+    Ok(())
+}

@@ -1,0 +1,90 @@
+//! `pulsefit grid`: every grid cell evaluated in one batch (GPU or CPU), the K best refined
+//! with LM, the error surface written.
+
+use std::path::PathBuf;
+
+use anyhow::Result;
+
+use super::flags::{ModelFlags, RecordFlags, NOMINAL};
+use super::open;
+use super::out::{named, outln, write_json};
+use pulsefit::app::{self, bad_input};
+use pulsefit::observe::Obs;
+
+/// Evaluate every grid candidate (GPU or CPU batch), refine the K best, write the error surface
+#[derive(clap::Args)]
+pub struct Args {
+    /// Record
+    file: PathBuf,
+    /// Grid axis NAME=LO:HI:COUNT (public units), repeatable
+    #[arg(long, required = true)]
+    vary: Vec<String>,
+    /// Refine the K best candidates with Levenberg–Marquardt
+    #[arg(long, default_value_t = 4)]
+    refine: usize,
+    /// Grid JSON (best cell, refined fit) to write
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// Error surface CSV (default FILE.grid.csv)
+    #[arg(long)]
+    csv: Option<PathBuf>,
+    /// Error surface picture, .svg or .png (default FILE.grid.svg)
+    #[arg(long)]
+    plot: Option<PathBuf>,
+    #[command(flatten)]
+    model: ModelFlags,
+    #[command(flatten)]
+    rec: RecordFlags,
+}
+
+pub fn run(a: Args, obs: &Obs) -> Result<()> {
+    let file = &a.file;
+    let axes = a
+        .vary
+        .iter()
+        .map(|v| pulsefit::grid::Axis::parse(v).map_err(|e| bad_input(e.to_string())))
+        .collect::<Result<Vec<_>, _>>()?;
+    app::check_axes(&axes, None)?;
+    let csv = a
+        .csv
+        .unwrap_or_else(|| app::default_output(file, a.json.as_deref(), "grid.csv"));
+    let plot = a
+        .plot
+        .unwrap_or_else(|| app::default_output(file, a.json.as_deref(), "grid.svg"));
+    let mut ins = app::record_inputs(file);
+    ins.extend(named("--from", &a.model.from));
+    ins.extend(named("--reference", &a.model.reference));
+    let mut outs = named("--json", &a.json);
+    outs.push(("--csv".into(), csv.clone()));
+    outs.push(("--plot".into(), plot.clone()));
+    app::check_outputs(&ins, &outs)?;
+    app::check_plot_path("--plot", &plot)?;
+    let (r, ord) = open(file, &a.rec, &a.model.orders)?;
+    let default_model = format!("{NOMINAL},breakage_shift,breakage_pulse");
+    let spec = pulsefit::app::FitRequest::new(
+        a.model.model.as_deref().unwrap_or(&default_model),
+        &a.model.add,
+        ord,
+    )
+    .spec;
+    // the axes against the model before the start fit (unknown or held names)
+    let m = app::build_model(&spec, app::config_for(&r, ord)?)?;
+    app::check_axes(&axes, Some(&m))?;
+    let fit = a.model.request("grid", &default_model, obs)?;
+    let req = app::GridRequest {
+        fit,
+        axes,
+        refine: a.refine,
+        backend: a.model.backend,
+        csv,
+        plot,
+    };
+    let out = app::grid_record(&r, &req)?;
+    for l in &out.summary {
+        outln!("{l}");
+    }
+    if let Some(j) = a.json {
+        write_json(&j, &out.json)?;
+    }
+    Ok(())
+}

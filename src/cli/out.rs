@@ -1,0 +1,116 @@
+//! Printing: stdout lines that end quietly on a closed pipe, JSON files, warnings, and the
+//! units every printed number carries (SI inside; kPa/MPa/µm where users expect them).
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Result;
+
+/// `println!` that ends the program quietly when stdout is closed (`pulsefit spectrum F |
+/// head`): a reader that has seen enough is not an error, and `println!` would panic.
+macro_rules! outln {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        if let Err(e) = writeln!(std::io::stdout(), $($t)*) {
+            $crate::cli::out::quiet_exit(e);
+        }
+    }};
+}
+pub(crate) use outln;
+
+pub fn quiet_exit(e: std::io::Error) -> ! {
+    if e.kind() == std::io::ErrorKind::BrokenPipe {
+        std::process::exit(0);
+    }
+    eprintln!("error: cannot write to stdout: {e}");
+    std::process::exit(1);
+}
+
+/// (what, path) for `app::check_outputs`.
+pub fn named(what: &str, p: &Option<PathBuf>) -> Vec<(String, PathBuf)> {
+    p.iter().map(|p| (what.to_string(), p.clone())).collect()
+}
+
+pub fn write_json(path: &Path, v: &impl serde::Serialize) -> Result<()> {
+    Ok(pulsefit::app::write_file(
+        path,
+        serde_json::to_string_pretty(v)?.as_bytes(),
+    )?)
+}
+
+pub fn warn(r: &pulsefit::records::Record) {
+    for w in &r.warnings {
+        eprintln!("warning: {w}");
+    }
+}
+
+/// An amplitude in the record's unit: kPa for pressure records.
+pub fn fmt_amp(v: f64, unit: &str) -> String {
+    if unit == "Pa" {
+        format!("{:.4} kPa", v / 1e3)
+    } else {
+        format!("{v:.4e} {unit}")
+    }
+}
+
+/// The SI unit of a public parameter (`Pa` stands for the record's unit).
+pub fn param_unit(k: &str) -> &'static str {
+    if k == "f_r" {
+        "Hz"
+    } else if k == "k_m" {
+        "Hz^2"
+    } else if k.starts_with("psi")
+        || k.starts_with("zeta")
+        || k.starts_with("theta")
+        || k == "phi"
+        || k.starts_with("beta")
+    {
+        "rad"
+    } else if k.starts_with("k_km") {
+        "Pa/Hz^2"
+    } else if k == "g_d" || k.starts_with("kappa") {
+        "1"
+    } else if k == "d_gap" {
+        "m"
+    } else {
+        "Pa"
+    }
+}
+
+/// A parameter's unit for a record in `record_unit` (pressures in the record's unit).
+pub fn unit_for(k: &str, record_unit: &str) -> String {
+    match param_unit(k) {
+        "Pa" => record_unit.to_string(),
+        "Pa/Hz^2" if record_unit != "Pa" => format!("{record_unit}/Hz^2"),
+        u => u.to_string(),
+    }
+}
+
+/// The display scale of a unit: (factor, label), e.g. Pa → (1e-3, "kPa").
+fn scale_of(unit: &str, typical: f64) -> (f64, String) {
+    match unit {
+        "Pa" if typical.abs() >= 1e5 => (1e-6, "MPa".into()),
+        "Pa" => (1e-3, "kPa".into()),
+        "Pa/Hz^2" => (1e-3, "kPa/Hz²".into()),
+        "Hz^2" => (1.0, "Hz²".into()),
+        "m" => (1e6, "µm".into()),
+        u => (1.0, u.into()),
+    }
+}
+
+/// A value in the unit users expect (kPa, MPa, µm …), always with the unit.
+pub fn fmt_value(unit: &str, v: f64) -> String {
+    let (f, u) = scale_of(unit, v);
+    match unit {
+        "rad" => format!("{v:.5} rad"),
+        "Hz" => format!("{v:.6} Hz"),
+        "Hz^2" => format!("{v:.6} Hz²"),
+        "Pa" | "Pa/Hz^2" | "m" => format!("{:.4} {u}", v * f),
+        _ => format!("{v:.6} {u}"),
+    }
+}
+
+/// A standard error in the scale of its value (`a_h1 20.0017 kPa ± 1.805e-3 kPa`).
+pub fn fmt_se(unit: &str, value: f64, se: f64) -> String {
+    let (f, u) = scale_of(unit, value);
+    format!("{:.3e} {u}", se * f)
+}

@@ -1,0 +1,73 @@
+//! `pulsefit synth`: a record drawn from Eq. 12 with noise, and its sidecar.
+
+use std::path::PathBuf;
+
+use anyhow::Result;
+
+use super::flags::{Named, OrderFlags};
+use super::out::outln;
+use pulsefit::app::{self, SynthRequest};
+use pulsefit::synth::{self, Preset};
+
+/// Write a record drawn from Eq. 12 with noise, and its sidecar holding the true parameters
+#[derive(clap::Args)]
+pub struct Args {
+    /// Parameter set of the record
+    #[arg(long, value_parser = Named::<Preset>::new())]
+    preset: Preset,
+    /// Record to write (.npy, .csv, .wav …); its sidecar TOML goes beside it
+    #[arg(long)]
+    out: PathBuf,
+    /// Seed of the noise
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Seconds
+    #[arg(long, default_value_t = synth::RIG_DURATION)]
+    duration: f64,
+    /// Sampling rate, Hz
+    #[arg(long, default_value_t = synth::RIG_FS)]
+    fs: f64,
+    /// Shaft speed, rev/min
+    #[arg(long, default_value_t = synth::RIG_RPM)]
+    rpm: f64,
+    /// Tooth count z
+    #[arg(long, default_value_t = synth::RIG_TEETH)]
+    teeth: u32,
+    /// Noise standard deviation, Pa
+    #[arg(long, default_value_t = synth::RIG_NOISE_PA)]
+    noise: f64,
+    #[command(flatten)]
+    orders: OrderFlags,
+}
+
+pub fn run(a: Args) -> Result<()> {
+    app::check_outputs(
+        &[],
+        &[
+            ("--out".into(), a.out.clone()),
+            (
+                "the sidecar of --out".into(),
+                pulsefit::records::sidecar_path(&a.out),
+            ),
+        ],
+    )?;
+    let n = app::synth_record(&SynthRequest {
+        preset: a.preset,
+        out: a.out.clone(),
+        seed: a.seed,
+        duration: a.duration,
+        fs: a.fs,
+        rpm: a.rpm,
+        teeth: a.teeth,
+        noise: a.noise,
+        orders: a.orders.orders(),
+    })?;
+    outln!(
+        "wrote {} ({n} samples, {:.1} s at {} Hz, preset {}) and its sidecar",
+        a.out.display(),
+        n as f64 / a.fs,
+        a.fs,
+        a.preset.name()
+    );
+    Ok(())
+}
