@@ -7,7 +7,8 @@
 //! Deterministic (fixed seeds). See data/sim/README.md.
 use std::path::Path;
 
-use pulsefit::physics::maps::{build_and_write_maps, simulate_record, MapOptions};
+use pulsefit::app::build_and_write_maps;
+use pulsefit::physics::maps::{simulate_record, MapOptions};
 use pulsefit::physics::SimOptions;
 
 const PUMP: &str = "data/pumps/cbw10.toml";

@@ -6,11 +6,13 @@
 //! - [`checks`]: the refusals every command makes before work (orders, length, paths, axes);
 //! - [`fitting`]: the [`FitRequest`], one record's fit, many records in parallel, fit JSON;
 //! - [`synthesize`], [`grid`], [`sensitivity`], [`walk`]: one workflow each;
+//! - [`maps`]: a pump's clearance and breakage maps built and written;
 //! - [`report`]: a fit's report and diagnosis.
 
 pub mod checks;
 pub mod fitting;
 pub mod grid;
+pub mod maps;
 pub mod report;
 pub mod sensitivity;
 pub mod synthesize;
@@ -20,6 +22,7 @@ pub use crate::error::{bad_input, Error, Result};
 pub use checks::*;
 pub use fitting::*;
 pub use grid::*;
+pub use maps::*;
 pub use report::*;
 pub use sensitivity::*;
 pub use synthesize::*;

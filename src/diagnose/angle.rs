@@ -1,8 +1,9 @@
-//! Shaft-angle tools shared by the diagnosis and the report: the model's shaft angle of
-//! every sample, folding a signal on that angle, and the complex envelopes of the residual
-//! around each mesh order (demodulated against the model's own carrier phase).
+//! The model's shaft angle of every sample and the carrier phase of each mesh order, shared
+//! by the diagnosis and the report. The signal tools that use them (folding on an angle,
+//! the full FFT, demodulation) live in [`crate::spectrum::signal`]; they are re-exported
+//! here for the report's callers.
 
-use rustfft::{num_complex::Complex64, FftPlanner};
+pub use crate::spectrum::signal::{demodulate, fft_real, fold};
 
 use crate::model::{Block, BlockState, Model};
 
@@ -44,58 +45,4 @@ pub fn shaft_angle(model: &Model, x: &[f64], fs: f64, n: usize) -> ShaftAngle {
         theta,
         carrier_phase,
     }
-}
-
-/// Mean of `v` in `nbins` equal bins of the angle `cycles` (in revolutions, [0, 1)).
-pub fn fold(v: &[f64], cycles: &[f64], nbins: usize) -> Vec<f64> {
-    let mut s = vec![0.0; nbins];
-    let mut c = vec![0usize; nbins];
-    for (x, r) in v.iter().zip(cycles) {
-        let b = ((r.rem_euclid(1.0)) * nbins as f64) as usize;
-        let b = b.min(nbins - 1);
-        s[b] += x;
-        c[b] += 1;
-    }
-    s.iter()
-        .zip(&c)
-        .map(|(s, &c)| if c > 0 { s / c as f64 } else { f64::NAN })
-        .collect()
-}
-
-/// Full complex FFT of a real signal (length n, no padding: Parseval holds exactly).
-pub fn fft_real(r: &[f64]) -> Vec<Complex64> {
-    let mut buf: Vec<Complex64> = r.iter().map(|&v| Complex64::new(v, 0.0)).collect();
-    FftPlanner::<f64>::new()
-        .plan_fft_forward(buf.len())
-        .process(&mut buf);
-    buf
-}
-
-/// Complex envelope of the band [fc − half, fc + half] of the signal with FFT `spec`
-/// (length n), demodulated by the carrier phase `phase` (rad, one per sample):
-/// d(t) = 2 band⁺(t) e^{−iΦ(t)}. For r = E cos Φ + …, Re d ≈ E (in-phase envelope) and
-/// Im d ≈ E δΦ (phase modulation).
-pub fn demodulate(
-    spec: &[Complex64],
-    fs: f64,
-    fc: f64,
-    half: f64,
-    phase: &[f64],
-) -> Vec<Complex64> {
-    let n = spec.len();
-    let df = fs / n as f64;
-    let lo = ((fc - half) / df).ceil().max(1.0) as usize;
-    let hi = (((fc + half) / df).floor() as usize).min(n / 2);
-    let mut buf = vec![Complex64::new(0.0, 0.0); n];
-    if lo <= hi {
-        buf[lo..=hi].copy_from_slice(&spec[lo..=hi]);
-    }
-    FftPlanner::<f64>::new()
-        .plan_fft_inverse(n)
-        .process(&mut buf);
-    let sc = 2.0 / n as f64;
-    buf.iter()
-        .zip(phase)
-        .map(|(c, &p)| c * sc * Complex64::from_polar(1.0, -p))
-        .collect()
 }

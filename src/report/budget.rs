@@ -4,7 +4,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::diagnose::angle::fft_real;
+use crate::spectrum::fft_real;
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct BudgetBand {

@@ -5,7 +5,8 @@
 //! This file owns the public types and re-exports; the algorithms live in the submodules:
 //! `dtft` (exact DTFT kernel and closed-form Gram sums), `fft` (windows, FFT spectra),
 //! `lines` (line_at / lines_at / refine_line), `speed` (estimate_speed), `table`
-//! (line_table, noise_floor), `plot` (plot_spectrum), `brent` (1-D maximiser).
+//! (line_table, noise_floor), `plot` (plot_spectrum), `signal` (fold, fft_real,
+//! demodulate), `brent` (1-D maximiser).
 //!
 //! Conventions: signals are `&[f64]` sampled at `fs` Hz, sample times t_k = k / fs, lines are
 //! x ≈ A cos(2π f t + phase) with A ≥ 0 and phase in (−π, π]. Phases are carried as cycles
@@ -16,6 +17,7 @@ mod dtft;
 mod fft;
 mod lines;
 mod plot;
+pub mod signal;
 mod speed;
 mod table;
 
@@ -24,6 +26,7 @@ use serde::{Deserialize, Serialize};
 pub use fft::amplitude_spectrum;
 pub use lines::{line_at, lines_at, refine_line};
 pub use plot::plot_spectrum;
+pub use signal::{demodulate, fft_real, fold};
 pub use speed::estimate_speed;
 pub use table::{line_table, noise_floor};
 

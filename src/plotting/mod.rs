@@ -1,6 +1,8 @@
 //! Plot plumbing shared by every figure of the crate: the bundled font (no system fonts),
 //! and the output format chosen by a path's extension (`.svg` or `.png`).
 
+pub mod maps;
+
 use std::path::Path;
 use std::sync::Once;
 
@@ -14,7 +16,7 @@ pub fn register_font() {
         let _ = plotters::style::register_font(
             "sans-serif",
             FontStyle::Normal,
-            include_bytes!("../assets/DejaVuSans.ttf"),
+            include_bytes!("../../assets/DejaVuSans.ttf"),
         );
     });
 }
