@@ -50,7 +50,11 @@ fn main() -> ExitCode {
             ExitCode::from(if cli::is_input_error(&e) { 2 } else { 1 })
         }
         Err(_) => {
-            let what = PANIC.lock().ok().and_then(|p| p.clone()).unwrap_or_default();
+            let what = PANIC
+                .lock()
+                .ok()
+                .and_then(|p| p.clone())
+                .unwrap_or_default();
             eprintln!("error: internal error: {what}");
             ExitCode::from(1)
         }

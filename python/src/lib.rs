@@ -25,9 +25,9 @@ pyo3::create_exception!(
 );
 
 /// One line, as the CLI's `error:` line (main.rs `one_line`): the error and its first cause.
-fn one_line(e: &anyhow::Error) -> String {
+fn one_line(e: &pulsefit::Error) -> String {
     let mut s = e.to_string();
-    if let Some(c) = e.chain().nth(1) {
+    if let Some(c) = std::error::Error::source(e) {
         if !s.contains(&c.to_string()) {
             s = format!("{s}: {c}");
         }
@@ -35,7 +35,7 @@ fn one_line(e: &anyhow::Error) -> String {
     s.replace('\n', " ")
 }
 
-fn err(e: anyhow::Error) -> PyErr {
+fn err(e: pulsefit::Error) -> PyErr {
     PulsefitError::new_err(one_line(&e))
 }
 
@@ -177,23 +177,18 @@ fn screen_for(kind: &str) -> PyResult<(SharedBatch, String)> {
 }
 
 fn request(r: &ReqOpts, screen: Option<SharedBatch>) -> PyResult<FitRequest> {
-    // `--add` appends as the CLI's fit does
-    let spec = r
-        .add
-        .iter()
-        .fold(r.model.clone(), |s, a| format!("{s},{a}"));
+    // the CLI's builder: `add` appended as the CLI's `--add` (an effect already there once)
+    let orders = Orders {
+        nl: r.nl,
+        m: r.m,
+        m_high: r.m_high,
+    };
     Ok(FitRequest {
-        spec,
-        orders: Orders {
-            nl: r.nl,
-            m: r.m,
-            m_high: r.m_high,
-        },
         reference: fit_from(&r.reference_path, &r.reference_json)?,
         from: fit_from(&r.from_path, &r.from_json)?,
         hold: r.hold.clone(),
-        obs: Default::default(),
         screen,
+        ..FitRequest::new(&r.model, &r.add, orders)
     })
 }
 
@@ -410,15 +405,10 @@ fn diagnose<'py>(
     req: ReqOpts,
     report: Option<PathBuf>,
 ) -> PyResult<String> {
-    let request = FitRequest {
-        spec: req.add.iter().fold(req.model.clone(), |s, a| {
-            pulsefit::model::spec::add_effect(&s, a)
-        }),
-        ..request(&req, None)?
-    };
+    let request = request(&req, None)?;
     let s = source(py, src, &rec, true)?;
     let r = s.record();
-    py.detach(|| -> anyhow::Result<String> {
+    py.detach(|| -> pulsefit::Result<String> {
         let (m, fit, fresh) = app::fit_or_from(r, &request)?;
         let spec = if request.from.is_some() {
             fit.result.model.join(",")
@@ -448,12 +438,7 @@ fn compare<'py>(
     report: PathBuf,
     time_range: Option<(f64, f64)>,
 ) -> PyResult<String> {
-    let request = FitRequest {
-        spec: req.add.iter().fold(req.model.clone(), |s, a| {
-            pulsefit::model::spec::add_effect(&s, a)
-        }),
-        ..request(&req, None)?
-    };
+    let request = request(&req, None)?;
     if let Some((a, b)) = time_range {
         if !(b > a && a >= 0.0) {
             return Err(PulsefitError::new_err(format!(
@@ -463,7 +448,7 @@ fn compare<'py>(
     }
     let s = source(py, src, &rec, true)?;
     let r = s.record();
-    py.detach(|| -> anyhow::Result<String> {
+    py.detach(|| -> pulsefit::Result<String> {
         let (m, fit, fresh) = app::fit_or_from(r, &request)?;
         let spec = if request.from.is_some() {
             fit.result.model.join(",")
@@ -495,7 +480,7 @@ fn grid<'py>(
     let axes = vary
         .iter()
         .map(|v| pulsefit::grid::Axis::parse(v))
-        .collect::<anyhow::Result<Vec<_>>>()
+        .collect::<pulsefit::Result<Vec<_>>>()
         .map_err(err)?;
     let fit = request(&req, None)?;
     let s = source(py, src, &rec, true)?;

@@ -8,7 +8,18 @@ use crate::fail;
 use crate::model::{Model, ModelConfig};
 use crate::records::{self, LoadOptions, Record};
 
-use super::*;
+/// Highest order accepted for `--nl`, `--m` and `--m-high` (each order adds parameters).
+pub const MAX_ORDER: usize = 64;
+/// A fit needs at least this many samples per free parameter.
+pub const MIN_SAMPLES_PER_PARAM: usize = 4;
+/// A record must cover at least this many shaft revolutions at the nominal speed.
+pub const MIN_REVOLUTIONS: f64 = 2.0;
+/// Most grid cells (`--vary` counts multiplied).
+pub const MAX_GRID_CELLS: usize = 10_000_000;
+/// Most points of a sensitivity profile.
+pub const MAX_PROFILE_POINTS: usize = 1001;
+/// Most grid axes.
+pub const MAX_GRID_AXES: usize = 8;
 
 /// Model orders chosen on the command line.
 #[derive(Debug, Clone, Copy)]
@@ -209,7 +220,6 @@ pub fn config_for(rec: &Record, o: Orders) -> Result<ModelConfig> {
 
 /// Read a fit JSON (one object, or the first of an array).
 
-
 /// Write a whole file through a temporary file and a rename (nothing partial is ever seen
 /// under `path`; on failure the old file stays).
 pub fn write_file(path: &Path, data: &[u8]) -> Result<()> {
@@ -402,4 +412,3 @@ pub fn check_profile(span: f64, points: usize) -> Result<()> {
 pub fn load_record(path: &Path, opts: &LoadOptions) -> Result<Record> {
     Ok(records::load(path, opts)?)
 }
-

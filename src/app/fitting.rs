@@ -11,7 +11,10 @@ use crate::fit::driver::{fit_samples, FitOptions, FitOutcome, FitResult};
 use crate::model::Model;
 use crate::records::{self, LoadOptions, Record};
 
-use super::*;
+use super::checks::{
+    build_model, check_n_samples, check_record, config_for, load_record, speed_hint,
+    validate_record, validate_samples, write_file, Orders,
+};
 use crate::observe::Obs;
 
 /// Largest fit JSON read (`--from`, `--reference`), bytes.
@@ -74,9 +77,9 @@ impl FitRequest {
     /// each `--add` appended ([`add_effect`](crate::model::spec::add_effect): an effect
     /// already there is not added twice) and the orders; no reference, start, hold or screen.
     pub fn new(model: &str, add: &[String], orders: Orders) -> FitRequest {
-        let spec = add
-            .iter()
-            .fold(model.to_string(), |s, a| crate::model::spec::add_effect(&s, a));
+        let spec = add.iter().fold(model.to_string(), |s, a| {
+            crate::model::spec::add_effect(&s, a)
+        });
         FitRequest {
             spec,
             orders,
@@ -105,8 +108,8 @@ impl FitRequest {
         let Some(kind) = backend else {
             return Ok((self, None));
         };
-        let (screen, why) = crate::batch::SharedBatch::select(kind)
-            .map_err(|e| fail!("batch screen: {e}"))?;
+        let (screen, why) =
+            crate::batch::SharedBatch::select(kind).map_err(|e| fail!("batch screen: {e}"))?;
         self.screen = Some(screen);
         Ok((self, Some(why)))
     }
@@ -246,7 +249,6 @@ pub fn write_summary_csv(
     write_file(path, &bytes)
 }
 
-
 /// Expand directories into the record files they hold (sorted); files pass through.
 pub fn expand_inputs(inputs: &[PathBuf]) -> Result<Vec<PathBuf>> {
     let mut out = Vec::new();
@@ -273,7 +275,6 @@ pub fn expand_inputs(inputs: &[PathBuf]) -> Result<Vec<PathBuf>> {
     }
     Ok(out)
 }
-
 
 /// A fit outcome from a fit JSON (public parameters onto the model's defaults).
 pub fn outcome_from_result(model: &Model, res: &FitResult) -> crate::fit::driver::FitOutcome {
@@ -315,7 +316,6 @@ pub(crate) fn record_name(rec: &Record) -> String {
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default()
 }
-
 
 /// One record's outcome in [`fit_many`].
 pub type RecordFit = (PathBuf, Result<FitResult>);

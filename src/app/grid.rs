@@ -8,7 +8,10 @@ use crate::fail;
 use crate::fit::driver::FitResult;
 use crate::records::{self, Record};
 
-use super::*;
+use super::{
+    checks::{build_model, check_axes, config_for, speed_hint, validate_record},
+    fitting::{fallback_warning, fit_record, record_name, FitRequest},
+};
 
 /// Options of `grid`.
 pub struct GridRequest {
@@ -107,7 +110,10 @@ pub fn grid_record(rec: &Record, req: &GridRequest) -> Result<GridOutcome> {
             .collect()
     });
     // Refinement of the K best cells (multi-start LM, rayon).
-    obs.begin(&format!("grid: LM refinement of the {} best cells", g.best_x.len()), 0);
+    obs.begin(
+        &format!("grid: LM refinement of the {} best cells", g.best_x.len()),
+        0,
+    );
     let (mut xr, jr, se, all) = crate::grid::refine(&model, &rec.samples, rec.fs, &g.best_x);
     obs.end();
     model.canonicalize(&mut xr);
@@ -181,4 +187,3 @@ pub fn grid_record(rec: &Record, req: &GridRequest) -> Result<GridOutcome> {
     json["surface_csv"] = serde_json::json!(req.csv.display().to_string());
     Ok(GridOutcome { json, summary })
 }
-

@@ -27,16 +27,3 @@ pub use report::*;
 pub use sensitivity::*;
 pub use synthesize::*;
 pub use walk::*;
-
-/// Highest order accepted for `--nl`, `--m` and `--m-high` (each order adds parameters).
-pub const MAX_ORDER: usize = 64;
-/// A fit needs at least this many samples per free parameter.
-pub const MIN_SAMPLES_PER_PARAM: usize = 4;
-/// A record must cover at least this many shaft revolutions at the nominal speed.
-pub const MIN_REVOLUTIONS: f64 = 2.0;
-/// Most grid cells (`--vary` counts multiplied).
-pub const MAX_GRID_CELLS: usize = 10_000_000;
-/// Most points of a sensitivity profile.
-pub const MAX_PROFILE_POINTS: usize = 1001;
-/// Most grid axes.
-pub const MAX_GRID_AXES: usize = 8;

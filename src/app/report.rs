@@ -8,7 +8,7 @@ use crate::fit::driver::FitResult;
 use crate::model::Model;
 use crate::records::Record;
 
-use super::*;
+use super::{checks::speed_hint, fitting::record_name};
 use crate::observe::Obs;
 
 /// Append a fit to the error ledger of `dir` and write the report (figures + index.html).
@@ -67,6 +67,7 @@ pub fn diagnose_observed(
 ) -> Result<crate::diagnose::Diagnosis> {
     let mut opts = crate::diagnose::DiagnoseOptions {
         record: record_name(rec),
+        unit: rec.unit.label().to_string(),
         obs: obs.clone(),
         ..Default::default()
     };

@@ -7,7 +7,10 @@ use crate::error::{bad_input, Result};
 use crate::fail;
 use crate::records::Record;
 
-use super::*;
+use super::{
+    checks::{build_model, check_profile, config_for, validate_record, write_file},
+    fitting::{fit_record, FitRequest},
+};
 
 /// Sensitivity study of one record around its fit (`--from`, or a fit now); writes
 /// `sensitivity.json`, `profiles.csv`, `profiles.svg`, `correlation.svg` into `out`.

@@ -7,7 +7,7 @@ use crate::error::{bad_input, Result};
 use crate::model::ModelConfig;
 use crate::records::{self, Sidecar, Truth, Unit};
 
-use super::*;
+use super::checks::{Orders, MAX_ORDER};
 
 use crate::synth::{self, Preset};
 

@@ -8,7 +8,11 @@ use crate::fail;
 use crate::fit::driver::FitResult;
 use crate::records::{self, LoadOptions, Record};
 
-use super::*;
+use super::{
+    checks::{check_record, write_file, Orders},
+    fitting::{fit_record, record_name, FitRequest},
+    report::{diagnose_observed, report_fit},
+};
 
 /// The main job on a data directory: fit the healthy record, fit the breakage record with
 /// the nominal model, diagnose, add what it names, refit (until nothing more pays for its
@@ -95,7 +99,12 @@ fn walk_load(path: &Path) -> Result<Record> {
     Ok(r)
 }
 
-fn walk_healthy(data: &Path, out: &Path, base: &FitRequest, say: &dyn Fn(&str)) -> Result<FitResult> {
+fn walk_healthy(
+    data: &Path,
+    out: &Path,
+    base: &FitRequest,
+    say: &dyn Fn(&str),
+) -> Result<FitResult> {
     let nominal = "rotation,mesh,mesh_am,mesh_fm";
     let healthy = walk_load(&data.join("healthy.npy"))?;
     let req = FitRequest {
@@ -225,4 +234,3 @@ fn walk_breakage(data: &Path, out: &Path, base: &FitRequest, say: &dyn Fn(&str))
     say(&format!("report: {}", rdir.join("index.html").display()));
     Ok(())
 }
-

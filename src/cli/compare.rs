@@ -46,9 +46,19 @@ pub fn run(a: Args, obs: &Obs) -> Result<()> {
     );
     let mut bands = s.budget.bands.clone();
     bands.sort_by(|a, b| b.share.total_cmp(&a.share));
-    outln!("  {:<24} {:>8} {:>10}", "band (largest shares)", "share", "× noise");
+    outln!(
+        "  {:<24} {:>8} {:>10}",
+        "band (largest shares)",
+        "share",
+        "× noise"
+    );
     for b in bands.iter().take(8) {
-        outln!("  {:<24} {:>7.2}% {:>10.2}", b.band, 100.0 * b.share, b.over_noise);
+        outln!(
+            "  {:<24} {:>7.2}% {:>10.2}",
+            b.band,
+            100.0 * b.share,
+            b.over_noise
+        );
     }
     outln!("report: {}", s.index.display());
     Ok(())

@@ -6,8 +6,8 @@ use std::path::PathBuf;
 use anyhow::{anyhow, Result};
 
 use super::flags::{ModelFlags, RecordFlags, NOMINAL};
-use super::out::{fmt_amp, fmt_se, fmt_value, named, outln, unit_for, write_json};
 use super::open;
+use super::out::{fmt_amp, fmt_se, fmt_value, named, outln, unit_for, write_json};
 use pulsefit::app::{self, bad_input};
 use pulsefit::fit::driver::FitResult;
 use pulsefit::observe::Obs;
@@ -68,7 +68,11 @@ pub fn run(a: Args, obs: &Obs) -> Result<()> {
         if let Some(j) = &a.json {
             write_json(j, &o.result)?;
         }
-        outln!("report: {} (ledger: {} steps)", s.index.display(), s.ledger_steps);
+        outln!(
+            "report: {} (ledger: {} steps)",
+            s.index.display(),
+            s.ledger_steps
+        );
         return Ok(());
     }
     let many = files.len() > 1;
@@ -139,7 +143,10 @@ fn report_many(
     };
     // nothing is written when no record could be fitted (earlier results stay)
     if ok.is_empty() {
-        return Err(fail(format!("no record could be fitted ({} failed)", failed.len())));
+        return Err(fail(format!(
+            "no record could be fitted ({} failed)",
+            failed.len()
+        )));
     }
     if let Some(j) = json {
         if many {

@@ -180,11 +180,7 @@ impl<T: NamedValue> TypedValueParser for Named<T> {
         T::parse(&s).ok_or_else(|| {
             clap::Error::raw(
                 clap::error::ErrorKind::InvalidValue,
-                format!(
-                    "unknown {} '{s}' ({})\n",
-                    T::WHAT,
-                    T::NAMES.join(", ")
-                ),
+                format!("unknown {} '{s}' ({})\n", T::WHAT, T::NAMES.join(", ")),
             )
             .with_cmd(cmd)
         })

@@ -97,7 +97,10 @@ pub fn run(a: Args, obs: &Obs) -> Result<()> {
             amp(last)
         );
     }
-    outln!("(ΔJ/J and ΔA_1/A_1 are relative changes, dimensionless; span ±{} of the value)", a.span);
+    outln!(
+        "(ΔJ/J and ΔA_1/A_1 are relative changes, dimensionless; span ±{} of the value)",
+        a.span
+    );
     let mut pairs = Vec::new();
     for i in 0..s.names.len() {
         for j in i + 1..s.names.len() {

@@ -41,14 +41,22 @@ pub fn run(a: Args, obs: &Obs) -> Result<()> {
     app::check_synth_size("simulate", a.duration, a.fs)?;
     let refuse = |m: String| -> Result<()> { Err(bad_input(m).into()) };
     if !(a.noise.is_finite() && a.noise >= 0.0) {
-        return refuse(format!("simulate: --noise {} Pa must be finite and ≥ 0", a.noise));
+        return refuse(format!(
+            "simulate: --noise {} Pa must be finite and ≥ 0",
+            a.noise
+        ));
     }
     if !(0.0..=1.0).contains(&a.breakage) {
-        return refuse(format!("simulate: --breakage {} must be in [0, 1]", a.breakage));
+        return refuse(format!(
+            "simulate: --breakage {} must be in [0, 1]",
+            a.breakage
+        ));
     }
     if let Some(d) = a.d_gap {
         if !(d.is_finite() && d > 0.0 && d < 1e-3) {
-            return refuse(format!("simulate: --d-gap {d} m must be positive and below 1 mm"));
+            return refuse(format!(
+                "simulate: --d-gap {d} m must be positive and below 1 mm"
+            ));
         }
     }
     app::check_outputs(

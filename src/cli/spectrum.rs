@@ -56,7 +56,10 @@ pub fn run(a: Args, obs: &Obs) -> Result<()> {
     };
     let f_mesh = est.f_mesh.unwrap_or(z as f64 * f_r);
     if !(f_r.is_finite() && f_r > 0.0 && f_mesh.is_finite()) {
-        return Err(anyhow!("{}: speed estimate failed (f_r = {f_r} Hz)", file.display()));
+        return Err(anyhow!(
+            "{}: speed estimate failed (f_r = {f_r} Hz)",
+            file.display()
+        ));
     }
     let rows = line_table(&r.samples, r.fs, f_r, f_mesh, ord.nl, ord.m);
     let unit = r.unit.label();

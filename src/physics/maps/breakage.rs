@@ -1,7 +1,6 @@
 //! The breakage map: the breakage-pulse parameters (k_km,m·K_m, θ_b, κ_b) and the K_m of
 //! `breakage_shift` against breakage severity.
 
-
 use crate::error::Result;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};

@@ -1,9 +1,8 @@
 //! The clearance map: identified g_d (± stderr) against d_gap, and the least-squares cubic
 //! form g_d(d) = 1 + κ((d/d_ref)³ − 1) (Eq. 7, MODEL.md §2).
 
-
-use crate::error::Result;
 use crate::bail;
+use crate::error::Result;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -249,4 +248,3 @@ pub fn finish_clearance_map(
         inversion,
     }
 }
-

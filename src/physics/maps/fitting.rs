@@ -12,7 +12,6 @@ use super::super::spec::PumpSpec;
 use crate::fit::driver::{fit_samples, FitOptions, FitResult};
 use crate::model::{Model, ModelConfig};
 
-
 /// How the maps simulate and fit each point.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct MapOptions {

@@ -1,8 +1,6 @@
 //! Inverting the clearance map: g_d → d_gap by monotone cubic Hermite interpolation
 //! (Fritsch–Carlson) inside the table, the fitted cubic form only outside it.
 
-
-
 use crate::fit::driver::FitResult;
 
 use super::*;

@@ -6,7 +6,6 @@ use crate::error::Result;
 use crate::{bail, fail};
 use serde::{Deserialize, Serialize};
 
-
 use super::*;
 
 /// The map file of one pump (`data/pumps/<pump>.map.json`).
@@ -30,8 +29,8 @@ pub fn save_map(path: &Path, map: &PumpMap) -> Result<()> {
 
 /// Read a map file written by [`save_map`].
 pub fn load_map(path: &Path) -> Result<PumpMap> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| fail!("{}: cannot read: {e}", path.display()))?;
+    let text =
+        std::fs::read_to_string(path).map_err(|e| fail!("{}: cannot read: {e}", path.display()))?;
     let m: PumpMap = serde_json::from_str(&text)
         .map_err(|e| fail!("{}: not a pump map: {e}", path.display()))?;
     if m.format != MAP_FORMAT {
@@ -46,8 +45,8 @@ pub fn load_map(path: &Path) -> Result<PumpMap> {
 
 /// CSV of the clearance map: d_gap_um, g_d, g_d_stderr, cubic-form g_d, rel_error, c0, mean p.
 pub fn write_clearance_csv(path: &Path, map: &ClearanceMap) -> Result<()> {
-    let mut w = csv::Writer::from_path(path)
-        .map_err(|e| fail!("{}: cannot write: {e}", path.display()))?;
+    let mut w =
+        csv::Writer::from_path(path).map_err(|e| fail!("{}: cannot write: {e}", path.display()))?;
     w.write_record([
         "d_gap_um",
         "g_d",
@@ -75,8 +74,8 @@ pub fn write_clearance_csv(path: &Path, map: &ClearanceMap) -> Result<()> {
 
 /// CSV of the breakage map.
 pub fn write_breakage_csv(path: &Path, map: &BreakageMap) -> Result<()> {
-    let mut w = csv::Writer::from_path(path)
-        .map_err(|e| fail!("{}: cannot write: {e}", path.display()))?;
+    let mut w =
+        csv::Writer::from_path(path).map_err(|e| fail!("{}: cannot write: {e}", path.display()))?;
     let m = map.options.m;
     let mut head: Vec<String> = vec!["severity".into(), "pulse_norm_pa".into()];
     head.extend((1..=m).map(|i| format!("k_km{i}_K_m_pa")));

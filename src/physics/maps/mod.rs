@@ -13,9 +13,6 @@
 //!   `breakage_shift` versus breakage severity.
 //! * [`PumpMap`] JSON ([`save_map`], [`load_map`]) and [`d_gap_from_fit`] for `fit`.
 
-
-
-
 /// JSON has no NaN: written as `null`, read back as NaN.
 pub(crate) mod nan_null {
     use serde::{Deserialize, Deserializer, Serializer};

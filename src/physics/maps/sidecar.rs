@@ -10,7 +10,6 @@ use super::super::sim::{simulate, SimOptions, SimResult};
 use super::super::spec::PumpSpec;
 use crate::records::{self, Sidecar, Truth, Unit};
 
-
 /// Simulate the pump of `spec_path` with `opts` and write the record (format by extension,
 /// samples in Pa) and its sidecar: fs, rpm, teeth, unit, and `[truth]` with `f_r`, `f_z`,
 /// `d_gap` (m) as parameters and the physical truth under `[truth.extra]` (pump file and

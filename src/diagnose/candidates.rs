@@ -1,0 +1,347 @@
+//! Stage 3 of the diagnosis: the candidate effects by the residual power their signatures
+//! match (the shift evidence of displaced mesh lines first), and the start values of an
+//! added effect that the spectrum cannot give.
+
+use std::collections::BTreeMap;
+
+use crate::model::Model;
+use crate::spectrum::{amplitude_spectrum, Window};
+
+use super::peaks::Lines;
+use super::*;
+
+/// A candidate: (effect, matched residual power, matched lines).
+pub(crate) type Scored = Vec<(String, f64, usize)>;
+
+/// Stage 3: the candidates to refit, and the evidence of displaced mesh lines.
+pub(crate) fn candidates(b: &Base, l: &Lines) -> (Scored, Option<ShiftEvidence>) {
+    let y = b.y;
+    let fs = b.fs;
+    let cfg = b.cfg;
+    let opts = b.opts;
+    let model = &b.model;
+    let f_r = b.f_r;
+    let (cands, rlines) = (&l.cands, &l.rlines);
+    // 3. candidates by matched residual power
+    let mut scored: Vec<(String, f64, usize)> = cands
+        .iter()
+        .map(|e| {
+            let (mut pw, mut cnt) = (0.0, 0);
+            for l in rlines.iter().filter(|l| l.matches.contains(e)) {
+                pw += l.amplitude_pa * l.amplitude_pa;
+                cnt += 1;
+            }
+            (e.clone(), pw, cnt)
+        })
+        .filter(|(e, _, c)| opts.try_all || *c > 0 || (e == "clearance_gain"))
+        .collect();
+    scored.sort_by(|a, b| b.1.total_cmp(&a.1));
+    scored.truncate(
+        opts.max_candidates
+            .max(if opts.try_all { cands.len() } else { 0 }),
+    );
+
+    // 3a. displaced mesh lines: the mesh line against z × the speed of the rotational lines
+    let shift =
+        if model.has("mesh") && !model.has("breakage_shift") && model.params.index("f_z").is_none()
+        {
+            shift_evidence(&model, y, fs, f_r, cfg.teeth)
+        } else {
+            None
+        };
+    if let Some(sh) = &shift {
+        if cands.iter().any(|c| c == "breakage_shift") {
+            match scored.iter().position(|s| s.0 == "breakage_shift") {
+                Some(i) => {
+                    let e = scored.remove(i);
+                    scored.insert(0, e);
+                }
+                None => scored.insert(0, ("breakage_shift".into(), 0.0, 0)),
+            }
+            scored.truncate(opts.max_candidates.max(1).max(if opts.try_all {
+                cands.len()
+            } else {
+                0
+            }));
+        }
+        dbg_log(&format!(
+            "diagnose: shift evidence s0 = {:.5} Hz (f_r {:.6} → {:.6}, ±{:.1e})",
+            sh.s0, f_r, sh.f_r, sh.sigma
+        ));
+    }
+
+    (scored, shift)
+}
+
+/// Start values for an added effect that the spectrum cannot give (written into `from`).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn start_hints(
+    effect: &str,
+    model: &Model,
+    x: &[f64],
+    res: &[f64],
+    y: &[f64],
+    fs: f64,
+    f_mesh: f64,
+    from: &mut BTreeMap<String, f64>,
+) {
+    let n = res.len();
+    const NB: usize = 256;
+    match effect {
+        "rev_pulse" => {
+            let sa = angle::shaft_angle(model, x, fs, n);
+            let f = angle::fold(res, &sa.rot_cyc, NB);
+            if let Some((ang, peak, kappa)) = pulse_from_fold(&f) {
+                let (mean, _) = crate::model::effects::pulse_mean(kappa);
+                from.insert("theta_rp".into(), ang);
+                from.insert("kappa_rp".into(), kappa);
+                from.insert("a_rp".into(), peak / (1.0 - mean).max(0.05));
+            }
+        }
+        "breakage_pulse" => {
+            let sa = angle::shaft_angle(model, x, fs, n);
+            let spec = angle::fft_real(res);
+            let f_r = x[model.i_fr];
+            let mut folds = Vec::new();
+            for m in 1..=model.config.m {
+                let ph = &sa.carrier_phase[m - 1];
+                if ph.is_empty() || m as f64 * f_mesh + 0.5 * model.f_z(x) > 0.5 * fs {
+                    continue;
+                }
+                let d = angle::demodulate(
+                    &spec,
+                    fs,
+                    m as f64 * f_mesh,
+                    0.45 * model.f_z(x).max(f_r),
+                    ph,
+                );
+                let re: Vec<f64> = d.iter().map(|c| c.re).collect();
+                // fold on θ = 2π rot_cyc + φ (the angle θ_b is defined on)
+                let cyc: Vec<f64> = sa.theta.iter().map(|t| (t / TAU).rem_euclid(1.0)).collect();
+                folds.push((m, angle::fold(&re, &cyc, NB)));
+            }
+            // the order with the strongest folded envelope gives the pulse angle and width
+            let best = folds
+                .iter()
+                .max_by(|a, b| energy(&a.1).total_cmp(&energy(&b.1)));
+            if let Some((_, fb)) = best {
+                if let Some((ang, _, kappa)) = pulse_from_fold(fb) {
+                    from.insert("theta_b".into(), crate::model::wrap_angle(ang));
+                    from.insert("kappa_b".into(), kappa);
+                    let (mean, _) = crate::model::effects::pulse_mean(kappa);
+                    let shape: Vec<f64> = (0..NB)
+                        .map(|i| {
+                            (kappa * ((TAU * (i as f64 + 0.5) / NB as f64 - ang).cos() - 1.0)).exp()
+                                - mean
+                        })
+                        .collect();
+                    let ss: f64 = shape.iter().map(|v| v * v).sum();
+                    let k_m = model
+                        .params
+                        .index("k_m")
+                        .map(|i| model.params.specs[i].to_public(x[i]))
+                        .filter(|v| *v > 0.0)
+                        .unwrap_or(1.0);
+                    for (m, f) in &folds {
+                        let proj: f64 = f
+                            .iter()
+                            .zip(&shape)
+                            .map(|(a, b)| if a.is_finite() { a * b } else { 0.0 })
+                            .sum::<f64>()
+                            / ss;
+                        from.insert(format!("k_km{m}"), proj / k_m);
+                    }
+                }
+            }
+        }
+        "speed_drift" => {
+            // drift from the strongest mesh line's frequency in the two halves of the record
+            let f_r = x[model.i_fr];
+            let half = n / 2;
+            if half > 16 {
+                let t_half = half as f64 / fs;
+                let mut best: Option<(f64, f64)> = None;
+                for m in 1..=model.config.m {
+                    let fc = m as f64 * f_mesh;
+                    if fc > 0.45 * fs {
+                        continue;
+                    }
+                    if let Some(i) = model.params.index(&format!("a_h{m}")) {
+                        let a = x[i].abs();
+                        if best.is_none_or(|b| a > b.1) {
+                            best = Some((m as f64, a));
+                        }
+                    }
+                }
+                if let Some((m, _)) = best {
+                    let fc = m * f_mesh;
+                    let w = (4.0 / t_half).max(0.02 * f_r).min(0.4 * f_r);
+                    let a = refine_line(&y[..half], fs, fc, w).freq;
+                    let b = refine_line(&y[half..2 * half], fs, fc, w).freq;
+                    let order = fc / f_r;
+                    let drift = (b - a) / t_half / order;
+                    if drift.is_finite() {
+                        from.insert("drift".into(), drift);
+                        // f_r at t = 0 for f_r(t) = f_r + drift t, matching the mean speed
+                        from.insert("f_r".into(), f_r - drift * (n as f64 / fs) / 2.0);
+                    }
+                }
+            }
+        }
+        _ => {}
+    }
+}
+
+fn energy(v: &[f64]) -> f64 {
+    let m = v.iter().filter(|x| x.is_finite()).sum::<f64>() / v.len().max(1) as f64;
+    v.iter()
+        .filter(|x| x.is_finite())
+        .map(|x| (x - m) * (x - m))
+        .sum()
+}
+
+/// From a folded curve (NB bins over one revolution): the angle of its largest deviation
+/// (rad, bin centre), the signed deviation, and a von Mises width κ from its half width.
+fn pulse_from_fold(f: &[f64]) -> Option<(f64, f64, f64)> {
+    let nb = f.len();
+    let vals: Vec<f64> = f
+        .iter()
+        .map(|v| if v.is_finite() { *v } else { 0.0 })
+        .collect();
+    let mean = vals.iter().sum::<f64>() / nb as f64;
+    let d: Vec<f64> = vals.iter().map(|v| v - mean).collect();
+    let (imax, &vmax) = d
+        .iter()
+        .enumerate()
+        .max_by(|a, b| a.1.abs().total_cmp(&b.1.abs()))?;
+    if vmax == 0.0 {
+        return None;
+    }
+    let base = d
+        .iter()
+        .map(|v| v * vmax.signum())
+        .fold(f64::INFINITY, f64::min);
+    let half = 0.5 * (vmax.abs() + base);
+    let mut w = 0usize;
+    while w < nb / 2 && d[(imax + w) % nb] * vmax.signum() > half {
+        w += 1;
+    }
+    let mut wl = 0usize;
+    while wl < nb / 2 && d[(imax + nb - wl) % nb] * vmax.signum() > half {
+        wl += 1;
+    }
+    let hw = (0.5 * (w + wl) as f64).max(0.5) * TAU / nb as f64;
+    // exp(κ(cos x − 1)) falls to half at 1 − cos x = ln 2 / κ
+    let kappa = (std::f64::consts::LN_2 / (1.0 - hw.cos()).max(1e-9)).clamp(1.0, 400.0);
+    Some((TAU * (imax as f64 + 0.5) / nb as f64, vmax, kappa))
+}
+
+pub(crate) fn dbg_log(s: &str) {
+    if std::env::var_os("PULSEFIT_DEBUG").is_some() {
+        eprintln!("{s}");
+    }
+}
+
+/// Parameters the spectral start gives (restarted for `breakage_shift`).
+pub(crate) fn fresh_line_param(k: &str) -> bool {
+    ["a_l", "psi", "a_h", "zeta", "am", "beta"].iter().any(|p| {
+        k.strip_prefix(p)
+            .is_some_and(|r| !r.is_empty() && r.bytes().all(|b| b.is_ascii_digit()))
+    }) || k == "phi"
+        || k == "c0"
+}
+
+/// Evidence of displaced mesh lines (MODEL.md §3 `breakage_shift`).
+#[derive(Debug, Clone, Copy)]
+pub struct ShiftEvidence {
+    /// Shaft speed from the rotational lines, Hz.
+    pub f_r: f64,
+    /// Refined first mesh line, Hz.
+    pub f_mesh: f64,
+    /// s0 = f_mesh − z f_r, Hz (√K_m start).
+    pub s0: f64,
+    /// Its standard error (line-frequency Cramér–Rao bound), Hz.
+    pub sigma: f64,
+}
+
+/// Speed from the rotational lines (refined one by one, weighted by n² A²) and the first
+/// mesh line refined: the mesh line displaced from z f_r by more than the resolution and
+/// the noise ⇒ `Some` (only a positive offset: s = √K_m ≥ 0).
+pub fn shift_evidence(
+    model: &Model,
+    y: &[f64],
+    fs: f64,
+    f_r: f64,
+    z: u32,
+) -> Option<ShiftEvidence> {
+    let n = y.len();
+    let t = n as f64 / fs;
+    let zf = z as f64;
+    if n < 64 || zf <= 0.0 {
+        return None;
+    }
+    // noise from the residual-free part is unknown here: σ² from a robust spectrum floor
+    let sp = amplitude_spectrum(y, fs, Window::Hann);
+    let mut a2: Vec<f64> = sp.amp.iter().map(|a| a * a).collect();
+    a2.sort_by(|a, b| a.total_cmp(b));
+    let med = a2[a2.len() / 2] / std::f64::consts::LN_2;
+    let sigma2 = med * n as f64 / 6.0;
+    let crb = |amp: f64| -> f64 {
+        // σ_f of a sinusoid's frequency (Cramér–Rao), Hz
+        fs / TAU * (24.0 * sigma2 / (amp * amp * (n as f64).powi(3))).sqrt()
+    };
+    let nl = if model.has("rotation") {
+        model.config.nl
+    } else {
+        0
+    };
+    let hw = (0.45 * f_r / zf).max(2.0 / t).min(0.3 * f_r);
+    let (mut wsum, mut fsum, mut vsum) = (0.0, 0.0, 0.0);
+    let mut fr_est = f_r;
+    for k in 1..=nl {
+        let kf = k as f64;
+        if kf * f_r > 0.45 * fs {
+            break;
+        }
+        // search around k × the current estimate (tightening as orders accumulate)
+        let l = refine_line(y, fs, kf * fr_est, hw);
+        if !(l.amplitude > 0.0) {
+            continue;
+        }
+        let sf = crb(l.amplitude) / kf;
+        if !sf.is_finite() || sf <= 0.0 {
+            continue;
+        }
+        let snr = l.amplitude * l.amplitude / (6.0 * sigma2 / n as f64);
+        if snr < 30.0 {
+            continue;
+        }
+        let w = 1.0 / (sf * sf);
+        wsum += w;
+        fsum += w * l.freq / kf;
+        vsum += 1.0;
+        fr_est = fsum / wsum;
+    }
+    if vsum < 1.0 {
+        return None;
+    }
+    let f_rot = fsum / wsum;
+    let s_fr = (1.0 / wsum).sqrt();
+    let fm0 = zf * f_rot;
+    let lm = refine_line(y, fs, fm0, (0.45 * f_r).min(2.0_f64.max(4.0 / t)));
+    if !(lm.amplitude > 0.0) {
+        return None;
+    }
+    let s0 = lm.freq - fm0;
+    let sigma = (crb(lm.amplitude).powi(2) + (zf * s_fr).powi(2)).sqrt();
+    dbg_log(&format!(
+        "diagnose: rotational lines f_r {f_rot:.6} ± {s_fr:.1e} Hz, mesh line {:.5} Hz, offset {s0:.5} ± {sigma:.1e}",
+        lm.freq
+    ));
+    (s0 > (0.5 / t).max(10.0 * sigma)).then_some(ShiftEvidence {
+        f_r: f_rot,
+        f_mesh: lm.freq,
+        s0,
+        sigma,
+    })
+}

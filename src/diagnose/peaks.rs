@@ -1,0 +1,125 @@
+//! Stages 1–2 of the diagnosis: the residual's significant lines over its noise floor,
+//! each named by its orders and matched against the signatures of the catalog effects the
+//! model lacks.
+
+use crate::model::effects::SignatureKind;
+use crate::model::{effect_by_name, SignatureFamily, CATALOG};
+use crate::spectrum::NoiseFloor;
+
+use super::*;
+
+/// The residual lines of stage 2 and what later stages need of stage 1.
+pub(crate) struct Lines {
+    pub floor: NoiseFloor,
+    /// Significance level of a line's power (the peaks' threshold).
+    pub thr: f64,
+    pub noise_rel: f64,
+    /// Frequency tolerance of a match, Hz.
+    pub tol: f64,
+    /// Catalog effects the model lacks, and their signatures.
+    pub cands: Vec<String>,
+    pub cand_sigs: Vec<Vec<SignatureFamily>>,
+    pub rlines: Vec<ResidualLine>,
+}
+
+/// Stages 1 (residual lines) and 2 (names and signature matches).
+pub(crate) fn residual_lines(b: &Base) -> Lines {
+    let fs = b.fs;
+    let cfg = b.cfg;
+    let opts = b.opts;
+    let model = &b.model;
+    let res = &b.res[..];
+    let n = b.n;
+    let t_rec = b.t_rec;
+    let f_r = b.f_r;
+    let has_mesh = b.has_mesh;
+    let f_mesh = b.f_mesh;
+    let z = b.z;
+    let fmax = b.fmax;
+    let var_y = b.var_y;
+    // 1. residual lines
+    let model_sigs: Vec<SignatureFamily> = model.signatures().into_iter().map(|s| s.1).collect();
+    let model_lines = signature_freqs(&model_sigs, f_r, f_mesh, fmax);
+    let tol = (2.0 / t_rec).max(1e-6 * f_r);
+    let excl_hw = (4.0 / t_rec).min(0.25 * f_r);
+    let (_spec, floor, thr, peaks) = find_peaks(
+        &res,
+        fs,
+        opts.threshold,
+        &model_lines,
+        excl_hw,
+        fmax,
+        opts.max_lines,
+    );
+    let noise_rel = floor.variance * n as f64 / var_y;
+
+    // 2. names and signature matches
+    let cands: Vec<String> = CATALOG
+        .iter()
+        .filter(|e| !model.has(e))
+        .filter(|e| {
+            let Some(eff) = effect_by_name(e, cfg) else {
+                return false;
+            };
+            if eff.needs_mesh() && !has_mesh {
+                return false;
+            }
+            match **e {
+                "clearance_gain" => opts.fit.reference.is_some(),
+                "mesh_high" => has_mesh && cfg.m_high > cfg.m,
+                _ => true,
+            }
+        })
+        .map(|e| e.to_string())
+        .collect();
+    let cand_sigs: Vec<Vec<SignatureFamily>> = cands
+        .iter()
+        .map(|e| {
+            effect_by_name(e, cfg)
+                .map(|x| x.signature(cfg))
+                .unwrap_or_default()
+        })
+        .collect();
+    let mut rlines = Vec::new();
+    for p in &peaks {
+        let nm = name_line(p.freq, f_r, f_mesh, z, tol);
+        let at_model = model_lines.iter().any(|&f| (f - p.freq).abs() <= tol);
+        let near_model = !at_model
+            && model_lines
+                .iter()
+                .any(|&f| (f - p.freq).abs() < 0.3 * f_r && (f - p.freq).abs() > tol);
+        let mut matches = Vec::new();
+        for (e, sigs) in cands.iter().zip(&cand_sigs) {
+            let hit = sigs.iter().any(|s| match s.kind {
+                SignatureKind::Lines => !at_model && matches_lines(s, p.freq, f_r, f_mesh, tol),
+                SignatureKind::Smear | SignatureKind::ShiftedMesh => at_model || near_model,
+                SignatureKind::Gain => false,
+            });
+            if hit {
+                matches.push(e.clone());
+            }
+        }
+        rlines.push(ResidualLine {
+            freq_hz: p.freq,
+            order_fr: p.freq / f_r,
+            order_fz: p.freq / f_mesh,
+            amplitude_pa: p.amplitude,
+            snr: p.power_ratio,
+            name: nm.name,
+            kind: nm.kind,
+            at_model_line: at_model,
+            matches,
+            explained_by: None,
+        });
+    }
+
+    Lines {
+        floor,
+        thr,
+        noise_rel,
+        tol,
+        cands,
+        cand_sigs,
+        rlines,
+    }
+}

@@ -1,0 +1,213 @@
+//! Stage 3b of the diagnosis: every candidate refitted (model + effect, from the current
+//! fit) on the ranking stretch, the winner on the whole record; each scored by ΔBIC and by
+//! the residual lines its refit removes.
+
+use rayon::prelude::*;
+
+use crate::fit::driver::{fit_samples, FitOptions, FitOutcome, FitResult};
+use crate::model::spec::{add_effect, parse_spec};
+use crate::model::{Model, ModelError};
+use crate::spectrum::{amplitude_spectrum, Window};
+
+use super::candidates::{dbg_log, fresh_line_param, start_hints, Scored, ShiftEvidence};
+use super::peaks::Lines;
+use super::*;
+
+/// A tried candidate: its suggestion, its refit, and per residual line whether it explains it.
+pub(crate) type Tried = Vec<(Suggestion, FitResult, Vec<f64>)>;
+
+/// Stage 3b: rank the candidates by their refits.
+pub(crate) fn rank(
+    b: &Base,
+    l: &Lines,
+    scored: Scored,
+    shift: Option<ShiftEvidence>,
+) -> Result<Tried, ModelError> {
+    let y = b.y;
+    let fs = b.fs;
+    let spec = b.spec;
+    let cfg = b.cfg;
+    let fit = b.fit;
+    let opts = b.opts;
+    let model = &b.model;
+    let x = &b.x[..];
+    let res = &b.res[..];
+    let n = b.n;
+    let f_mesh = b.f_mesh;
+    let var_y = b.var_y;
+    let k0 = b.k0;
+    let bic0 = b.bic0;
+    let (floor, thr, cands, cand_sigs, rlines) =
+        (&l.floor, l.thr, &l.cands, &l.cand_sigs, &l.rlines);
+    // 3b. rank the candidates on the first `rank_seconds` (every BIC on the same samples:
+    // the current model is refitted there too), then refit the winner on the whole record.
+    let n_rank = ((opts.rank_seconds * fs) as usize).clamp(1, n);
+    let short = n_rank < n;
+    let yr = &y[..n_rank];
+    let base_rank_bic = if short {
+        let mut m0 = parse_spec(spec, cfg)?;
+        let o0 = FitOptions {
+            from: Some(fit.result.params.clone()),
+            obs: Default::default(),
+            windows: vec![],
+            ..opts.fit.clone()
+        };
+        fit_samples(&mut m0, yr, fs, &o0).result.bic
+    } else {
+        bic0
+    };
+    let refits_done = std::sync::atomic::AtomicU64::new(0);
+    opts.obs
+        .begin("diagnose: candidate refits", scored.len() as u64);
+    let ranked: Vec<Result<(String, usize, FitOutcome, Model), ModelError>> = scored
+        .par_iter()
+        .map(|(e, _, cnt)| {
+            let spec2 = add_effect(spec, e);
+            let mut m2 = parse_spec(&spec2, cfg)?;
+            let mut from = fit.result.params.clone();
+            let mut windows = vec![];
+            if e == "breakage_shift" {
+                // f_r and √K_m correlate at −0.9998: restart the lines from the spectrum
+                // at the speed of the rotational lines, K_m from the mesh-line offset
+                if let Some(sh) = &shift {
+                    let mut xs = m2.defaults();
+                    let _ = crate::fit::start::start_values(&m2, y, fs, sh.f_r, true, &mut xs);
+                    for (k, v) in m2.params.to_public_map(&xs) {
+                        if fresh_line_param(&k) {
+                            from.insert(k, v);
+                        }
+                    }
+                    from.insert("f_r".into(), sh.f_r);
+                    from.insert("k_m".into(), sh.s0 * sh.s0);
+                    windows = vec![0.1, 0.4, 1.6];
+                }
+            }
+            start_hints(e, &model, &x, &res, y, fs, f_mesh, &mut from);
+            let mut o2 = FitOptions {
+                from: Some(from),
+                obs: Default::default(),
+                windows,
+                ..opts.fit.clone()
+            };
+            if m2.params.index("phi").is_some()
+                && model.params.index("phi").is_none()
+                && !m2.has("mesh_am")
+                && !m2.has("mesh_fm")
+            {
+                // φ only enters through θ − θ_b: exactly degenerate with θ_b, held at 0
+                o2.hold.insert("phi".into(), 0.0);
+            }
+            let out = fit_samples(&mut m2, yr, fs, &o2);
+            dbg_log(&format!(
+                "diagnose: {e} on {:.1} s: rel {:.4e}, ΔBIC {:.1}, {} it, {:.1} s",
+                n_rank as f64 / fs,
+                out.result.rel_error,
+                out.result.bic - base_rank_bic,
+                out.result.iterations,
+                out.result.seconds
+            ));
+            let done = refits_done.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            opts.obs.progress(done + 1);
+            Ok((e.clone(), *cnt, out, m2))
+        })
+        .collect();
+    opts.obs.end();
+    let mut ranked = ranked.into_iter().collect::<Result<Vec<_>, _>>()?;
+    ranked.sort_by(|a, b| a.2.result.bic.total_cmp(&b.2.result.bic));
+
+    let noise = lines::hann_noise_amp2(floor.variance, n);
+    let mut tried: Vec<(Suggestion, FitResult, Vec<f64>)> = Vec::new();
+    let mut have_winner = false;
+    for (e, cnt, out_r, mut m2) in ranked {
+        let dbic_rank = out_r.result.bic - base_rank_bic;
+        let (out, full) = if !short {
+            (out_r, true)
+        } else if !have_winner && dbic_rank < 0.0 {
+            // the winner: refit on the whole record from its short-stretch fit
+            let o2 = FitOptions {
+                from: Some(out_r.result.params.clone()),
+                obs: Default::default(),
+                windows: vec![],
+                hold: m2
+                    .params
+                    .specs
+                    .iter()
+                    .zip(&out_r.x)
+                    .filter(|(s, _)| s.fixed)
+                    .map(|(s, &v)| (s.name.clone(), s.to_public(v)))
+                    .collect(),
+                ..opts.fit.clone()
+            };
+            let mut o = fit_samples(&mut m2, y, fs, &o2);
+            o.result.seconds += out_r.result.seconds;
+            o.result.iterations += out_r.result.iterations;
+            (o, true)
+        } else {
+            (out_r, false)
+        };
+        // residual of this fit over the whole record (the short fits extrapolated)
+        let r2 = residual(&m2, &out.x, y, fs);
+        let j_full: f64 = r2.iter().map(|v| v * v).sum();
+        let sp2 = amplitude_spectrum(&r2, fs, Window::Hann);
+        let mut expl = Vec::with_capacity(rlines.len());
+        for l in rlines.iter() {
+            let before = (l.amplitude_pa * l.amplitude_pa).max(l.snr * noise);
+            let after = sp2.amp_at(l.freq_hz).powi(2);
+            expl.push(if after < thr || after <= 0.1 * before {
+                1.0
+            } else {
+                0.0
+            });
+        }
+        let n_expl = expl.iter().filter(|v| **v > 0.0).count();
+        let dbic = if full {
+            out.result.bic - bic0
+        } else {
+            dbic_rank
+        };
+        if full && dbic < 0.0 {
+            have_winner = true;
+        }
+        let phrase = sig_phrase(&cand_sigs[cands.iter().position(|c| c == &e).unwrap()]);
+        let mut evidence = format!("{cnt} residual lines at {phrase}; refit removes {n_expl}");
+        if e == "breakage_shift" {
+            if let Some(sh) = &shift {
+                evidence += &format!(
+                    "; mesh line {:.4} Hz vs z·f_r {:.4} Hz (rotational lines): offset {:.4} Hz",
+                    sh.f_mesh,
+                    sh.f_mesh - sh.s0,
+                    sh.s0
+                );
+            }
+        }
+        let s = Suggestion {
+            effect: e.clone(),
+            rel_error_after: if full {
+                out.result.rel_error
+            } else {
+                j_full / var_y
+            },
+            delta_bic: dbic,
+            evidence,
+            spec: add_effect(spec, &e),
+            lines_matched: cnt,
+            lines_explained: n_expl,
+            params_added: out.result.n_free_params.saturating_sub(k0),
+            j_after: if full { out.result.j } else { j_full },
+            seconds: out.result.seconds,
+            iterations: out.result.iterations,
+            delta_bic_rank: dbic_rank,
+            rank_samples: n_rank,
+            full_refit: full,
+        };
+        tried.push((s, out.result, expl));
+    }
+    // the full-record refits first (their ΔBIC is on the whole record), then by ranking ΔBIC
+    tried.sort_by(|a, b| {
+        b.0.full_refit
+            .cmp(&a.0.full_refit)
+            .then(a.0.delta_bic_rank.total_cmp(&b.0.delta_bic_rank))
+    });
+
+    Ok(tried)
+}
