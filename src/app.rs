@@ -818,7 +818,7 @@ pub fn grid_record(rec: &Record, req: &GridRequest) -> Result<GridOutcome> {
                 .map(|a| t.params.get(&a.name).copied())
                 .collect()
         });
-        crate::grid::plot(&plot_tmp, &g, truth.as_deref())?;
+        crate::report::grid::plot(&plot_tmp, &g, truth.as_deref(), &model)?;
         std::fs::rename(&csv_tmp, &req.csv)
             .map_err(|e| anyhow!("{}: cannot write: {e}", req.csv.display()))?;
         std::fs::rename(&plot_tmp, &req.plot)

@@ -1,13 +1,12 @@
 //! Grid search over fault severity (and any free parameter): build the candidate grid around
 //! a starting fit, evaluate Eq. 14 for every candidate on a batch backend (GPU or CPU), refine
 //! the K best with Levenberg–Marquardt in parallel (multi-start), write the error surface
-//! (CSV) and its picture (1-D profile or 2-D heatmap).
+//! (CSV); its picture is drawn by [`crate::report::grid`].
 
 use std::path::Path;
 use std::time::Instant;
 
 use anyhow::{anyhow, bail, Result};
-use plotters::prelude::*;
 use rayon::prelude::*;
 use serde::Serialize;
 
@@ -204,153 +203,4 @@ pub fn write_csv(path: &Path, g: &GridResult) -> Result<()> {
         .into_inner()
         .map_err(|e| anyhow!("{}: {e}", path.display()))?;
     crate::records::write_atomic(path, &bytes).map_err(|e| anyhow!("{}: {e}", path.display()))
-}
-
-/// Picture of the error surface: a 1-D profile of rel error (log axis) or a 2-D heatmap of
-/// log10 rel error over the first two axes (others at their best value). SVG or PNG.
-pub fn plot(path: &Path, g: &GridResult, truth: Option<&[f64]>) -> Result<()> {
-    crate::plotting::draw_by_extension!(path, (900, 640), |root| draw(root, g, truth))
-        .unwrap_or_else(|| bail!("{}: plot must be .svg or .png", path.display()))
-}
-
-fn draw<DB: DrawingBackend>(
-    root: DrawingArea<DB, plotters::coord::Shift>,
-    g: &GridResult,
-    truth: Option<&[f64]>,
-) -> Result<()>
-where
-    DB::ErrorType: 'static,
-{
-    let e = |x: &dyn std::fmt::Display| anyhow!("plot: {x}");
-    root.fill(&WHITE).map_err(|x| e(&x))?;
-    let best = &g.values[g.best_index];
-    if g.axes.len() == 1 || g.axes.iter().skip(1).all(|a| a.count == 1) {
-        let a = &g.axes[0];
-        let pts: Vec<(f64, f64)> = g
-            .values
-            .iter()
-            .zip(&g.rel_error)
-            .map(|(v, r)| (v[0], r.max(1e-300)))
-            .collect();
-        let (ymin, ymax) = pts.iter().fold((f64::MAX, f64::MIN), |(lo, hi), p| {
-            (lo.min(p.1), hi.max(p.1))
-        });
-        let xr = if a.hi > a.lo {
-            a.lo..a.hi
-        } else {
-            a.lo - 0.5..a.lo + 0.5
-        };
-        let mut ch = ChartBuilder::on(&root)
-            .caption(format!("error profile over {}", a.name), ("sans-serif", 24))
-            .margin(15)
-            .x_label_area_size(45)
-            .y_label_area_size(80)
-            .build_cartesian_2d(xr, (ymin * 0.8..ymax * 1.25).log_scale())
-            .map_err(|x| e(&x))?;
-        ch.configure_mesh()
-            .x_desc(a.name.as_str())
-            .y_desc("rel error J/Σ(y−ȳ)²")
-            .draw()
-            .map_err(|x| e(&x))?;
-        ch.draw_series(LineSeries::new(pts.clone(), &BLUE))
-            .map_err(|x| e(&x))?;
-        ch.draw_series(pts.iter().map(|p| Circle::new(*p, 3, BLUE.filled())))
-            .map_err(|x| e(&x))?;
-        ch.draw_series(std::iter::once(Circle::new(
-            (best[0], g.rel_error[g.best_index].max(1e-300)),
-            7,
-            RED.stroke_width(2),
-        )))
-        .map_err(|x| e(&x))?;
-        if let Some(t) = truth {
-            ch.draw_series(std::iter::once(PathElement::new(
-                vec![(t[0], ymin * 0.8), (t[0], ymax * 1.25)],
-                GREEN.stroke_width(2),
-            )))
-            .map_err(|x| e(&x))?;
-        }
-    } else {
-        let (a, b) = (&g.axes[0], &g.axes[1]);
-        // cells of the (a, b) plane with the other axes at the best candidate's values
-        let cells: Vec<(f64, f64, f64)> = g
-            .values
-            .iter()
-            .zip(&g.rel_error)
-            .filter(|(v, _)| {
-                v.iter()
-                    .skip(2)
-                    .zip(best.iter().skip(2))
-                    .all(|(x, y)| x == y)
-            })
-            .map(|(v, r)| (v[0], v[1], r.max(1e-300).log10()))
-            .collect();
-        let (lo, hi) = cells
-            .iter()
-            .fold((f64::MAX, f64::MIN), |(l, h), c| (l.min(c.2), h.max(c.2)));
-        let da = if a.count > 1 {
-            (a.hi - a.lo) / (a.count - 1) as f64
-        } else {
-            1.0
-        };
-        let db = if b.count > 1 {
-            (b.hi - b.lo) / (b.count - 1) as f64
-        } else {
-            1.0
-        };
-        let mut ch = ChartBuilder::on(&root)
-            .caption(format!("log10 rel error over {} × {} (yellow = lowest, red ring = best, white cross = truth)", a.name, b.name), ("sans-serif", 24))
-            .margin(15)
-            .x_label_area_size(45)
-            .y_label_area_size(80)
-            .build_cartesian_2d(a.lo - da / 2.0..a.hi + da / 2.0, b.lo - db / 2.0..b.hi + db / 2.0)
-            .map_err(|x| e(&x))?;
-        ch.configure_mesh()
-            .x_desc(a.name.as_str())
-            .y_desc(b.name.as_str())
-            .disable_mesh()
-            .draw()
-            .map_err(|x| e(&x))?;
-        ch.draw_series(cells.iter().map(|&(x, y, v)| {
-            let t = if hi > lo { (v - lo) / (hi - lo) } else { 0.0 };
-            let col = heat(1.0 - t);
-            Rectangle::new(
-                [(x - da / 2.0, y - db / 2.0), (x + da / 2.0, y + db / 2.0)],
-                col.filled(),
-            )
-        }))
-        .map_err(|x| e(&x))?;
-        ch.draw_series(std::iter::once(Circle::new(
-            (best[0], best[1]),
-            8,
-            RED.stroke_width(3),
-        )))
-        .map_err(|x| e(&x))?;
-        if let Some(t) = truth {
-            ch.draw_series(std::iter::once(Cross::new(
-                (t[0], t[1]),
-                8,
-                WHITE.stroke_width(3),
-            )))
-            .map_err(|x| e(&x))?;
-        }
-    }
-    root.present().map_err(|x| e(&x))?;
-    Ok(())
-}
-
-/// A viridis-like ramp: dark blue (0) → teal → yellow (1).
-fn heat(t: f64) -> RGBColor {
-    let stops = [
-        (68.0, 1.0, 84.0),
-        (59.0, 82.0, 139.0),
-        (33.0, 145.0, 140.0),
-        (94.0, 201.0, 98.0),
-        (253.0, 231.0, 37.0),
-    ];
-    let t = t.clamp(0.0, 1.0) * (stops.len() - 1) as f64;
-    let i = (t.floor() as usize).min(stops.len() - 2);
-    let f = t - i as f64;
-    let (a, b) = (stops[i], stops[i + 1]);
-    let mix = |x: f64, y: f64| (x + (y - x) * f).round() as u8;
-    RGBColor(mix(a.0, b.0), mix(a.1, b.1), mix(a.2, b.2))
 }

@@ -1,10 +1,19 @@
 //! The error budget: where J = Σ r² sits in frequency (exact Parseval split of the residual's
 //! unpadded periodogram) — each low rotational order, each mesh order and its sidebands,
-//! and the broadband rest — and how far each band is above the noise floor.
+//! and the broadband rest — and how far each band is above the noise floor; and its report
+//! section: `budget.svg` (each bar labelled by its band) and the table with the catalogue
+//! effects whose lines fall in each band.
 
 use serde::{Deserialize, Serialize};
 
+use std::path::Path;
+
+use super::context::Ctx;
+use super::plot::{draw_bars, Bar};
+use super::{Out, ReportError};
 use crate::diagnose::angle::fft_real;
+use crate::diagnose::pct;
+use crate::model::effects::{effect_by_name, SignatureFamily, SignatureKind, CATALOG};
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct BudgetBand {
@@ -151,4 +160,135 @@ pub fn error_budget(
         line_half_width_hz: hw,
         bands,
     }
+}
+
+/// The band's lines in the paper's symbols: "rotational 3" → "3 f_r", "mesh 2" → "2 f_z",
+/// "mesh 2 sidebands" → "2 f_z ± k f_r", "mesh > 10" → "m f_z (m > 10)".
+pub(crate) fn band_symbol(band: &str) -> String {
+    let num = |s: &str| s.split_whitespace().find_map(|w| w.parse::<i64>().ok());
+    if band == "broadband" {
+        "between the lines".into()
+    } else if let Some(r) = band.strip_prefix("rotational > ") {
+        format!("n f_r (n > {r})")
+    } else if band.starts_with("rotational") {
+        format!("{} f_r", num(band).unwrap_or(0))
+    } else if let Some(m) = band.strip_prefix("mesh > ") {
+        format!("m f_z ± k f_r (m > {m})")
+    } else if band.contains("sidebands") {
+        format!("{} f_z ± k f_r", num(band).unwrap_or(0))
+    } else {
+        format!("{} f_z", num(band).unwrap_or(0))
+    }
+}
+
+/// Catalogue effects whose signature (MODEL.md table 2) puts lines or line changes in the
+/// band; effects already in the model are left out.
+fn explaining(c: &Ctx, band: &str) -> Vec<String> {
+    let num = |s: &str| {
+        s.split_whitespace()
+            .find_map(|w| w.parse::<i32>().ok())
+            .unwrap_or(0)
+    };
+    let cfg = &c.model.config;
+    let mt = cfg.m_total() as i32;
+    let hits = |f: &SignatureFamily| -> bool {
+        let lines = f.kind == SignatureKind::Lines;
+        if band == "broadband" {
+            false
+        } else if band.starts_with("rotational >") {
+            lines && f.m_lo <= 0 && f.k_hi > 12
+        } else if band.starts_with("rotational") {
+            let r = num(band);
+            lines && f.m_lo <= 0 && f.k_lo <= r && r <= f.k_hi
+        } else if band.starts_with("mesh >") {
+            f.m_hi > mt.min(num(band))
+        } else if band.contains("sidebands") {
+            let m = num(band);
+            f.m_lo <= m
+                && m <= f.m_hi
+                && (f.kind == SignatureKind::Smear || (lines && (f.k_lo != 0 || f.k_hi != 0)))
+        } else {
+            let m = num(band);
+            f.m_lo <= m && m <= f.m_hi && m >= 1 && (!lines || (f.k_lo <= 0 && 0 <= f.k_hi))
+        }
+    };
+    CATALOG
+        .iter()
+        .filter(|e| !c.model.has(e))
+        .filter_map(|e| effect_by_name(e, cfg).map(|x| (e, x)))
+        .filter(|(_, x)| x.signature(cfg).iter().any(hits))
+        .map(|(e, _)| e.to_string())
+        .collect()
+}
+
+pub(crate) fn section(c: &Ctx, dir: &Path, out: &mut Out) -> Result<String, ReportError> {
+    let budget = &c.budget;
+    let unit = c.inp.unit;
+    let shown: Vec<&BudgetBand> = budget
+        .bands
+        .iter()
+        .filter(|b| b.share > 1e-5 || b.band == "broadband")
+        .collect();
+    let expl: Vec<Vec<String>> = shown.iter().map(|b| explaining(c, &b.band)).collect();
+    let bars: Vec<Bar> = shown
+        .iter()
+        .zip(&expl)
+        .filter(|(b, _)| b.share > 0.0)
+        .map(|(b, e)| Bar {
+            label: format!("{}  ({})", band_symbol(&b.band), b.band),
+            value: 100.0 * b.share,
+            note: format!(
+                "{} · {:.1}× noise{}",
+                pct(b.share),
+                b.over_noise,
+                if e.is_empty() {
+                    String::new()
+                } else {
+                    format!(" · {}", e.join(", "))
+                }
+            ),
+        })
+        .collect();
+    let f = dir.join("budget.svg");
+    draw_bars(
+        &f,
+        &format!(
+            "error budget: share of J by band (total {} of the signal; noise floor {})",
+            pct(budget.rel_error),
+            pct(budget.noise_floor_rel)
+        ),
+        "share of J [%] (log)",
+        &bars,
+        None,
+    )?;
+    out.files.push(f);
+
+    let mut h = format!(
+        "<h2>Error budget</h2>\n<p class=note>Each band's share of J = Σ residual² (Parseval); line bands are ±{:.3} Hz around each order; “× noise” is the band's residual energy over the white-noise energy expected in its bins (≈ 1: nothing left to explain). “Would be explained by”: catalogue effects not in the model whose lines fall in the band (MODEL.md table 2; the diagnosis refits them).</p>\n<table id=budget-table><tr><th class=l>band</th><th class=l>lines</th><th>share of J [%]</th><th class=l>share (bar, linear)</th><th>J [{}²]</th><th>× noise [1]</th><th class=l>would be explained by</th></tr>\n",
+        budget.line_half_width_hz,
+        super::summary::esc(unit)
+    );
+    let smax = shown.iter().map(|b| b.share).fold(1e-12, f64::max);
+    for (b, e) in shown.iter().zip(&expl) {
+        let w = (400.0 * b.share / smax).max(1.0);
+        let cls = if b.over_noise < 1.5 {
+            "bar noise"
+        } else {
+            "bar"
+        };
+        h.push_str(&format!(
+            "<tr class=budget-bar><td class=\"l band\">{}</td><td class=l>{}</td><td>{}</td><td class=barcell><span class=\"{cls}\" style=\"width:{w:.0}px\"></span></td><td>{:.3e}</td><td>{:.2}</td><td class=l>{}</td></tr>\n",
+            super::summary::esc(&b.band),
+            super::summary::esc(&band_symbol(&b.band)),
+            pct(b.share),
+            b.j,
+            b.over_noise,
+            if e.is_empty() { "–".to_string() } else { e.join(", ") }
+        ));
+    }
+    h.push_str(&format!(
+        "</table>\n<p class=note>Grey bars: within 1.5× the noise. Static figure (log share, for papers):</p>\n<img src=\"budget.svg\" alt=\"error budget\" data-bars=\"{}\">\n",
+        bars.len()
+    ));
+    Ok(h)
 }

@@ -1,11 +1,19 @@
 //! The error ledger of a record: one row per fit (model, parameter count, rel error, BIC,
-//! time), kept beside the report as `ledger.json` (the source) and `ledger.csv`.
+//! time), kept beside the report as `ledger.json` (the source) and `ledger.csv`; and its
+//! report section: `ledger.svg` (error against step, each point labelled by the effect that
+//! step added) and the table.
 
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use super::ReportError;
+use plotters::prelude::*;
+
+use super::context::Ctx;
+use super::plot::{BLUE as PBLUE, RED as PRED};
+use super::summary::esc;
+use super::{Out, ReportError};
+use crate::diagnose::pct;
 use crate::fit::driver::FitResult;
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -100,4 +108,146 @@ pub fn now_rfc3339() -> String {
         rem % 3600 / 60,
         rem % 60
     )
+}
+
+/// What each step changed: the effects of its model not in the previous step's
+/// ("+breakage_pulse"), the first step's model itself, or "refit" when nothing was added.
+pub(crate) fn step_labels(led: &[LedgerEntry]) -> Vec<String> {
+    let parts = |m: &str| -> Vec<String> { m.split(',').map(|s| s.trim().to_string()).collect() };
+    led.iter()
+        .enumerate()
+        .map(|(i, e)| {
+            if i == 0 {
+                return e.model.clone();
+            }
+            let prev = parts(&led[i - 1].model);
+            let now = parts(&e.model);
+            let added: Vec<String> = now.iter().filter(|p| !prev.contains(p)).cloned().collect();
+            let removed: Vec<String> = prev.iter().filter(|p| !now.contains(p)).cloned().collect();
+            let mut l: Vec<String> = added.iter().map(|a| format!("+{a}")).collect();
+            l.extend(removed.iter().map(|r| format!("−{r}")));
+            if l.is_empty() {
+                "refit".into()
+            } else {
+                l.join(" ")
+            }
+        })
+        .collect()
+}
+
+fn draw(
+    path: &Path,
+    led: &[LedgerEntry],
+    labels: &[String],
+    noise: f64,
+) -> Result<(), ReportError> {
+    let perr = |e: &dyn std::fmt::Display| ReportError::Plot(e.to_string());
+    crate::plotting::register_font();
+    let root = SVGBackend::new(path, (1100, 520)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| perr(&e))?;
+    let ys: Vec<f64> = led.iter().map(|e| 100.0 * e.rel_error.max(1e-12)).collect();
+    let lo = ys
+        .iter()
+        .copied()
+        .chain([100.0 * noise])
+        .filter(|v| *v > 0.0)
+        .fold(f64::MAX, f64::min);
+    let hi = ys
+        .iter()
+        .copied()
+        .chain([100.0 * noise])
+        .fold(1e-12, f64::max);
+    let n = led.len() as i32;
+    let mut ch = ChartBuilder::on(&root)
+        .caption(
+            "error ledger: relative error by model step",
+            ("sans-serif", 18),
+        )
+        .margin(15)
+        .margin_right(40)
+        .x_label_area_size(45)
+        .y_label_area_size(80)
+        .build_cartesian_2d(0i32..n + 1, (lo / 2.5..hi * 2.5).log_scale())
+        .map_err(|e| perr(&e))?;
+    ch.configure_mesh()
+        .x_desc("model step [no.]")
+        .y_desc("relative error J/Σ(y−ȳ)² [%]")
+        .x_labels((n + 2) as usize)
+        .x_label_formatter(&|v| {
+            if *v >= 1 && *v <= n {
+                v.to_string()
+            } else {
+                String::new()
+            }
+        })
+        .label_style(("sans-serif", 12))
+        .draw()
+        .map_err(|e| perr(&e))?;
+    let pts: Vec<(i32, f64)> = ys
+        .iter()
+        .enumerate()
+        .map(|(i, y)| (i as i32 + 1, *y))
+        .collect();
+    ch.draw_series(LineSeries::new(pts.clone(), PBLUE.stroke_width(2)))
+        .map_err(|e| perr(&e))?
+        .label("relative error")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], PBLUE.stroke_width(2)));
+    ch.draw_series(pts.iter().map(|p| Circle::new(*p, 5, PBLUE.filled())))
+        .map_err(|e| perr(&e))?;
+    ch.draw_series(std::iter::once(PathElement::new(
+        vec![(0, 100.0 * noise), (n + 1, 100.0 * noise)],
+        PRED.stroke_width(2),
+    )))
+    .map_err(|e| perr(&e))?
+    .label("noise floor (this report's record)")
+    .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], PRED.stroke_width(2)));
+    let style = ("sans-serif", 13).into_font().into_text_style(&root).pos(
+        plotters::style::text_anchor::Pos::new(
+            plotters::style::text_anchor::HPos::Center,
+            plotters::style::text_anchor::VPos::Bottom,
+        ),
+    );
+    for (p, l) in pts.iter().zip(labels) {
+        let (px, py) = ch.backend_coord(p);
+        root.draw(&Text::new(l.clone(), (px, py - 9), style.clone()))
+            .map_err(|e| perr(&e))?;
+    }
+    ch.configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .label_font(("sans-serif", 12))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|e| perr(&e))?;
+    root.present().map_err(|e| perr(&e))?;
+    Ok(())
+}
+
+pub(crate) fn section(c: &Ctx, dir: &Path, out: &mut Out) -> Result<String, ReportError> {
+    let led = &c.ledger;
+    let mut h = String::from("<h2>Error ledger</h2>\n");
+    if led.is_empty() {
+        h.push_str("<p>(no ledger yet)</p>\n");
+        return Ok(h);
+    }
+    let labels = step_labels(led);
+    let f = dir.join("ledger.svg");
+    draw(&f, led, &labels, c.budget.noise_floor_rel)?;
+    out.files.push(f);
+    h.push_str("<p><a href=\"ledger.csv\">ledger.csv</a> · <a href=\"ledger.json\">ledger.json</a></p>\n<table id=ledger-table><tr><th>step</th><th class=l>added</th><th class=l>model</th><th>free parameters</th><th>rel error [%]</th><th>BIC [1]</th><th>fit time [s]</th><th class=l>time (UTC)</th></tr>\n");
+    for (e, l) in led.iter().zip(&labels) {
+        h.push_str(&format!(
+            "<tr><td>{}</td><td class=l>{}</td><td class=l>{}</td><td>{}</td><td>{}</td><td>{:.1}</td><td>{:.2}</td><td class=l>{}</td></tr>\n",
+            e.step,
+            esc(l),
+            esc(&e.model),
+            e.n_params,
+            pct(e.rel_error),
+            e.bic,
+            e.seconds,
+            esc(&e.time)
+        ));
+    }
+    h.push_str("</table>\n<img src=\"ledger.svg\" alt=\"error ledger\">\n");
+    Ok(h)
 }

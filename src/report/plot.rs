@@ -3,8 +3,14 @@
 use std::path::Path;
 
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use super::ReportError;
+
+pub(crate) const GREY: RGBColor = RGBColor(90, 90, 90);
+pub(crate) const BLUE: RGBColor = RGBColor(30, 90, 200);
+pub(crate) const RED: RGBColor = RGBColor(210, 40, 40);
+pub(crate) const GREEN: RGBColor = RGBColor(0, 140, 60);
 
 use crate::plotting::register_font;
 
@@ -43,6 +49,11 @@ pub(crate) struct Panel {
     pub vline_labels: Vec<(String, RGBColor)>,
     /// Text annotations at data coordinates.
     pub notes: Vec<(f64, f64, String)>,
+    /// Lowest value of a log axis (below it the series are clipped): keeps a noise-free
+    /// model's comb from filling the plot.
+    pub y_floor: Option<f64>,
+    /// Labelled vertical marks (x, colour, label in the legend), e.g. θ_b on a fold.
+    pub marks: Vec<(f64, RGBColor, String)>,
 }
 
 impl Panel {
@@ -56,6 +67,8 @@ impl Panel {
             vlines: Vec::new(),
             vline_labels: Vec::new(),
             notes: Vec::new(),
+            y_floor: None,
+            marks: Vec::new(),
         }
     }
 }
@@ -115,7 +128,10 @@ pub(crate) fn draw_panels(
             .y_label_area_size(75);
         if p.log_y {
             let ymax = y1 * 3.0;
-            let ymin = y0.max(ymax * 1e-8) / 2.0;
+            let ymin = match p.y_floor {
+                Some(f) if f > 0.0 && f < ymax => f,
+                _ => y0.max(ymax * 1e-8) / 2.0,
+            };
             let mut chart = cb
                 .build_cartesian_2d(x0..x1, (ymin..ymax).log_scale())
                 .map_err(perr)?;
@@ -196,6 +212,36 @@ pub(crate) fn draw_panels(
                     )))
                     .map_err(perr)?;
             }
+            for (l, c) in &p.vline_labels {
+                let c = *c;
+                chart
+                    .draw_series(std::iter::empty::<PathElement<(f64, f64)>>())
+                    .map_err(perr)?
+                    .label(l.as_str())
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x + 9, y - 6), (x + 9, y + 6)], c.stroke_width(2))
+                    });
+            }
+            for (x, c, l) in &p.marks {
+                let c = *c;
+                chart
+                    .draw_series(std::iter::once(PathElement::new(
+                        vec![(*x, ymin), (*x, ymax)],
+                        c.stroke_width(2),
+                    )))
+                    .map_err(perr)?
+                    .label(l.as_str())
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x + 9, y - 6), (x + 9, y + 6)], c.stroke_width(3))
+                    });
+                chart
+                    .draw_series(std::iter::once(Text::new(
+                        l.split(':').next().unwrap_or("").to_string(),
+                        (*x, ymax - 0.06 * (ymax - ymin)),
+                        ("sans-serif", 14).into_font().color(&c),
+                    )))
+                    .map_err(perr)?;
+            }
             for s in &p.series {
                 let c = s.color;
                 chart
@@ -234,66 +280,99 @@ pub(crate) fn draw_panels(
     Ok(())
 }
 
-/// Horizontal bars (label, value) on a log axis (values > 0), e.g. the error budget.
+/// One bar of [`draw_bars`]: its label (left of the axis), value (> 0) and a note drawn
+/// right of the bar.
+pub(crate) struct Bar {
+    pub label: String,
+    pub value: f64,
+    pub note: String,
+}
+
+/// Horizontal bars on a log axis, each labelled by its own text element (not by axis ticks,
+/// which plotters thins out), e.g. the error budget.
 pub(crate) fn draw_bars(
     path: &Path,
     title: &str,
     xlabel: &str,
-    bars: &[(String, f64)],
-    marker: Option<f64>,
+    bars: &[Bar],
+    marker: Option<(f64, String)>,
 ) -> Result<(), ReportError> {
     register_font();
-    let h = (80 + 24 * bars.len()).max(200) as u32;
-    let root = SVGBackend::new(path, (1000, h)).into_drawing_area();
+    let h = (110 + 26 * bars.len()).max(220) as u32;
+    let root = SVGBackend::new(path, (1200, h)).into_drawing_area();
     root.fill(&WHITE).map_err(perr)?;
-    let vmax = bars.iter().map(|b| b.1).chain(marker).fold(1e-12, f64::max) * 2.0;
+    let mk = marker.as_ref().map(|m| m.0);
+    let vmax = bars.iter().map(|b| b.value).chain(mk).fold(1e-12, f64::max) * 3.0;
     let vmin = bars
         .iter()
-        .map(|b| b.1)
+        .map(|b| b.value)
         .filter(|v| *v > 0.0)
-        .chain(marker)
+        .chain(mk)
         .fold(vmax, f64::min)
         .max(vmax * 1e-9)
         / 2.0;
     let nb = bars.len().max(1);
-    let labels: Vec<String> = bars.iter().map(|b| b.0.clone()).collect();
     let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 18))
+        .caption(title, ("sans-serif", 17))
         .margin(10)
-        .x_label_area_size(40)
-        .y_label_area_size(170)
+        .margin_right(20)
+        .x_label_area_size(45)
+        .y_label_area_size(190)
         .build_cartesian_2d((vmin..vmax).log_scale(), 0f64..nb as f64)
         .map_err(perr)?;
     chart
         .configure_mesh()
         .x_desc(xlabel)
-        .y_labels(nb)
-        .y_label_formatter(&|y| {
-            let i = (nb as f64 - y - 0.5).round();
-            if i >= 0.0 && (i as usize) < labels.len() && ((nb as f64 - y - 0.5) - i).abs() < 0.26 {
-                labels[i as usize].clone()
-            } else {
-                String::new()
-            }
-        })
+        .disable_y_mesh()
+        .y_labels(0)
         .label_style(("sans-serif", 12))
         .draw()
         .map_err(perr)?;
     chart
-        .draw_series(bars.iter().enumerate().map(|(i, (_, v))| {
+        .draw_series(bars.iter().enumerate().map(|(i, b)| {
             let y = (nb - 1 - i) as f64;
             Rectangle::new(
-                [(vmin, y + 0.15), (v.max(vmin), y + 0.85)],
+                [(vmin, y + 0.15), (b.value.max(vmin), y + 0.85)],
                 RGBColor(70, 110, 180).filled(),
             )
         }))
         .map_err(perr)?;
-    if let Some(m) = marker {
+    let left = ("sans-serif", 13)
+        .into_font()
+        .into_text_style(&root)
+        .pos(Pos::new(HPos::Right, VPos::Center));
+    let right = ("sans-serif", 12)
+        .into_font()
+        .color(&GREY)
+        .into_text_style(&root)
+        .pos(Pos::new(HPos::Left, VPos::Center));
+    for (i, b) in bars.iter().enumerate() {
+        let y = (nb - 1 - i) as f64 + 0.5;
+        let (px0, py) = chart.backend_coord(&(vmin, y));
+        let (px1, _) = chart.backend_coord(&(b.value.max(vmin), y));
+        root.draw(&Text::new(b.label.clone(), (px0 - 8, py), left.clone()))
+            .map_err(perr)?;
+        if !b.note.is_empty() {
+            root.draw(&Text::new(b.note.clone(), (px1 + 6, py), right.clone()))
+                .map_err(perr)?;
+        }
+    }
+    if let Some((m, l)) = marker {
         chart
             .draw_series(std::iter::once(PathElement::new(
                 vec![(m, 0.0), (m, nb as f64)],
                 RED.stroke_width(2),
             )))
+            .map_err(perr)?
+            .label(l)
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], RED.stroke_width(2)));
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::LowerRight)
+            .label_font(("sans-serif", 12))
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .draw()
             .map_err(perr)?;
     }
     root.present().map_err(perr)?;
