@@ -167,7 +167,7 @@ fn draw(
         .margin_right(40)
         .x_label_area_size(45)
         .y_label_area_size(80)
-        .build_cartesian_2d(0i32..n + 1, (lo / 2.5..hi * 2.5).log_scale())
+        .build_cartesian_2d(0i32..n + 1, (lo / 4.0..hi * 2.5).log_scale())
         .map_err(|e| perr(&e))?;
     ch.configure_mesh()
         .x_desc("model step [no.]")

@@ -234,11 +234,18 @@ pub(crate) fn draw_panels(
                     .legend(move |(x, y)| {
                         PathElement::new(vec![(x + 9, y - 6), (x + 9, y + 6)], c.stroke_width(3))
                     });
+                // label beside the mark, on the side with room
+                let right = *x > 0.5 * (x0 + x1);
+                let h = if right { HPos::Right } else { HPos::Left };
+                let style = TextStyle::from(("sans-serif", 14).into_font())
+                    .color(&c)
+                    .pos(Pos::new(h, VPos::Top));
+                let dx = if right { -0.01 } else { 0.01 } * (x1 - x0);
                 chart
                     .draw_series(std::iter::once(Text::new(
                         l.split(':').next().unwrap_or("").to_string(),
-                        (*x, ymax - 0.06 * (ymax - ymin)),
-                        ("sans-serif", 14).into_font().color(&c),
+                        (*x + dx, ymax - 0.03 * (ymax - ymin)),
+                        style,
                     )))
                     .map_err(perr)?;
             }
@@ -302,7 +309,8 @@ pub(crate) fn draw_bars(
     let root = SVGBackend::new(path, (1200, h)).into_drawing_area();
     root.fill(&WHITE).map_err(perr)?;
     let mk = marker.as_ref().map(|m| m.0);
-    let vmax = bars.iter().map(|b| b.value).chain(mk).fold(1e-12, f64::max) * 3.0;
+    // two decades of room right of the longest bar for its note
+    let vmax = bars.iter().map(|b| b.value).chain(mk).fold(1e-12, f64::max) * 100.0;
     let vmin = bars
         .iter()
         .map(|b| b.value)

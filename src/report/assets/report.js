@@ -150,7 +150,8 @@
   check(budgetBand.length > 0 && empty === 0, "budget table: " + budgetBand.length + " bars, each with a band label (" + budgetBand.join(", ") + ")");
   check(document.querySelectorAll("#params th").length >= 4 && document.querySelector("#params").textContent.indexOf("unit") >= 0, "parameter table has a unit column");
   var finish = function () {
-    lines.push("selftest: " + (lines.length - fails) + " ok, " + fails + " failed");
+    lines.push("page height: " + document.documentElement.scrollHeight + " px");
+    lines.push("selftest: " + (lines.length - 1 - fails) + " ok, " + fails + " failed");
     var pre = document.createElement("pre");
     pre.id = "selftest"; pre.textContent = lines.join("\n");
     document.body.insertBefore(pre, document.body.firstChild);
