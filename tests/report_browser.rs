@@ -32,7 +32,12 @@ fn report_in_chromium() {
         if std::env::var("PULSEFIT_REQUIRE_CHROMIUM").is_ok_and(|v| v == "1") {
             panic!("PULSEFIT_REQUIRE_CHROMIUM=1 but chromium is not installed (scripts/setup installs it)");
         }
-        eprintln!("SKIPPED report_in_chromium: chromium not installed (apt-get install -y chromium, or scripts/setup)");
+        // straight to stderr: the harness captures eprintln! of passing tests
+        use std::io::Write;
+        let _ = writeln!(
+            std::io::stderr(),
+            "SKIPPED report_in_chromium: chromium not installed (apt-get install -y chromium, or scripts/setup)"
+        );
         return;
     }
     // a broken tooth at θ_b = 1.1 rad: rotation + mesh + breakage pulse, 3 s

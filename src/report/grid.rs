@@ -122,7 +122,7 @@ where
             }
         };
         let (da, db) = (step(a), step(b));
-        let (main, bar) = root.split_horizontally(880);
+        let (main, bar) = root.split_horizontally(850);
         let mut ch = ChartBuilder::on(&main)
             .caption(
                 format!("relative error over {} × {}", a.name, b.name),
@@ -142,6 +142,8 @@ where
                 labels[0]
             ))
             .y_desc(labels[1].as_str())
+            .label_style(("sans-serif", 14))
+            .axis_desc_style(("sans-serif", 15))
             .disable_mesh()
             .draw()
             .map_err(|x| e(&x))?;
@@ -173,7 +175,7 @@ where
             .margin_top(60)
             .margin_bottom(75)
             .margin_right(10)
-            .y_label_area_size(60)
+            .y_label_area_size(95)
             .build_cartesian_2d(0f64..1.0, (l10..h10).log_scale())
             .map_err(|x| e(&x))?;
         cb.configure_mesh()
@@ -181,6 +183,8 @@ where
             .disable_y_mesh()
             .x_labels(0)
             .y_desc("relative error [%]")
+            .label_style(("sans-serif", 14))
+            .axis_desc_style(("sans-serif", 15))
             .draw()
             .map_err(|x| e(&x))?;
         let nstep = 64;
