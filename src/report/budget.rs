@@ -181,7 +181,7 @@ pub(crate) fn band_symbol(band: &str) -> String {
     }
 }
 
-/// Catalogue effects whose signature (MODEL.md table 2) puts lines or line changes in the
+/// Catalogue effects whose signature (MODEL.md §3) puts lines or line changes in the
 /// band; effects already in the model are left out.
 fn explaining(c: &Ctx, band: &str) -> Vec<String> {
     let num = |s: &str| {
@@ -264,7 +264,7 @@ pub(crate) fn section(c: &Ctx, dir: &Path, out: &mut Out) -> Result<String, Repo
     out.files.push(f);
 
     let mut h = format!(
-        "<h2>Error budget</h2>\n<p class=note>Each band's share of J = Σ residual² (Parseval); line bands are ±{:.3} Hz around each order; “× noise” is the band's residual energy over the white-noise energy expected in its bins (≈ 1: nothing left to explain). “Would be explained by”: catalogue effects not in the model whose lines fall in the band (MODEL.md table 2; the diagnosis refits them).</p>\n<table id=budget-table><tr><th class=l>band</th><th class=l>lines</th><th>share of J [%]</th><th class=l>share (bar, linear)</th><th>J [{}²]</th><th>× noise [1]</th><th class=l>would be explained by</th></tr>\n",
+        "<h2>Error budget</h2>\n<p class=note>Each band's share of J = Σ residual² (Parseval); line bands are ±{:.3} Hz around each order; “× noise” is the band's residual energy over the white-noise energy expected in its bins (≈ 1: nothing left to explain). “Would be explained by”: catalogue effects not in the model whose lines fall in the band (MODEL.md §3; `diagnose` refits such candidates).</p>\n<table id=budget-table><tr><th class=l>band</th><th class=l>lines</th><th>share of J [%]</th><th class=l>share (bar, linear)</th><th>J [{}²]</th><th>× noise [1]</th><th class=l>would be explained by</th></tr>\n",
         budget.line_half_width_hz,
         super::summary::esc(unit)
     );

@@ -6,7 +6,7 @@
 //! max-hold per pixel column (peaks kept), so zooming to a 1-Hz span shows every bin. The
 //! model's noise-free comb is cut at the residual's median bin level − 20 dB (it would fill
 //! the plot with its numerical floor otherwise). Line markers: the lines of each effect of
-//! the model (its signature families, MODEL.md table 2), labelled by their orders, and the
+//! the model (its signature families, MODEL.md §3), labelled by their orders, and the
 //! diagnosis's unexplained lines.
 
 use std::path::Path;
