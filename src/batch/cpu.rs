@@ -252,6 +252,9 @@ pub(crate) fn eval_span(
             if let Some(f) = p.cpu_sample {
                 f(&w[*off..*off + p.words], tile);
             }
+            if let Some(f) = &p.cpu_sample_dyn {
+                f(&w[*off..*off + p.words], tile);
+            }
         }
         for &m in &layout.carriers {
             order_reset(acc);

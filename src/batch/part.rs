@@ -39,6 +39,8 @@ pub type WgslFn<'a> = Box<dyn Fn(&WgslCtx) -> String + Send + Sync + 'a>;
 pub type PackFn<'a> = Box<dyn Fn(&[f64], &PackCtx, &mut [u32]) + Send + Sync + 'a>;
 /// CPU kernel for a tile: the effect's record words, the tile.
 pub type CpuTileFn = fn(&[u32], &mut Tile);
+/// CPU tile kernel with its own data (a formula's tile program).
+pub type CpuTileDyn<'a> = Box<dyn Fn(&[u32], &mut Tile) + Send + Sync + 'a>;
 /// CPU kernel for mesh order m (j its index in the effect's range).
 pub type CpuOrderFn = fn(usize, usize, &[u32], &Tile, &mut OrderAcc);
 
@@ -66,6 +68,8 @@ pub struct BatchPart<'a> {
     pub cpu_warp: Option<CpuTileFn>,
     pub cpu_sample: Option<CpuTileFn>,
     pub cpu_order: Option<CpuOrderFn>,
+    /// A per-sample kernel that carries its own program (formula effects), after `cpu_sample`.
+    pub cpu_sample_dyn: Option<CpuTileDyn<'a>>,
 }
 
 impl<'a> BatchPart<'a> {
@@ -81,6 +85,7 @@ impl<'a> BatchPart<'a> {
             cpu_warp: None,
             cpu_sample: None,
             cpu_order: None,
+            cpu_sample_dyn: None,
         }
     }
 }

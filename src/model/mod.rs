@@ -11,6 +11,7 @@
 pub mod basis;
 pub mod block;
 pub mod effects;
+pub mod expr;
 pub mod params;
 pub mod spec;
 

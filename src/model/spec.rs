@@ -12,6 +12,19 @@
 //! m = [1, 3]
 //! k = [-2, 2]
 //! ```
+//! ```toml
+//! [[effect]]                    # a user effect: one additive term as a formula
+//! name = "burst2"
+//! term = "a_b * pulse(theta_rot - theta_0, kappa_b) * cos(mesh_phase(2) + psi_b)"
+//! params = [
+//!   { name = "a_b", unit = "Pa", lower = -1e9, upper = 1e9, default = 0.0 },
+//!   { name = "theta_0", unit = "rad", default = 0.0 },
+//!   { name = "kappa_b", unit = "1", lower = 1.0, upper = 400.0, default = 20.0 },
+//!   { name = "psi_b", unit = "rad", default = 0.0, linear = false },
+//! ]
+//! ```
+//! An `[[effect]]` is a [`FormulaEffect`] (formula language: [`crate::model::expr`]);
+//! `linear` (optional) overrides the detection of linear parameters, and may only remove.
 //! A family is the `line_family` effect: members at every combination of its index values
 //! (inclusive ranges), frequency c·f_r with c from the formula (f_z = z f_r); members at
 //! zero frequency are dropped, a negative frequency is the same line as its opposite, and
@@ -20,8 +33,17 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use super::effects::{effect_by_name, FamilyMember, LineFamily};
-use super::{Effect, Model, ModelConfig, ModelError};
+use super::effects::{effect_by_name, FamilyMember, FormulaEffect, LineFamily};
+use super::{Effect, Model, ModelConfig, ModelError, ParamSpec};
+
+/// A user effect as written in a model file (`[[effect]]`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct EffectDef {
+    pub name: String,
+    pub term: String,
+    /// Parameters in declaration order, with an optional `linear` override.
+    pub params: Vec<(ParamSpec, Option<bool>)>,
+}
 
 /// A custom line family as written in a model file.
 #[derive(Debug, Clone, PartialEq)]
@@ -37,6 +59,7 @@ pub struct FamilyDef {
 pub struct SpecParts {
     pub effects: Vec<String>,
     pub families: Vec<FamilyDef>,
+    pub user_effects: Vec<EffectDef>,
 }
 
 /// Is this comma-list item a model file (rather than an effect name)?
@@ -63,6 +86,7 @@ pub fn spec_parts(spec: &str) -> Result<SpecParts, ModelError> {
                 .map_err(|e| ModelError::Bad(format!("model file {item}: {e}")))?;
             out.effects.extend(p.effects);
             out.families.extend(p.families);
+            out.user_effects.extend(p.user_effects);
         } else {
             out.effects.push(item.to_string());
         }
@@ -76,9 +100,9 @@ pub fn parse_model_file(text: &str) -> Result<SpecParts, String> {
     let t = v.as_table().ok_or("not a TOML table")?;
     let mut out = SpecParts::default();
     for (k, _) in t {
-        if k != "effects" && k != "family" {
+        if k != "effects" && k != "family" && k != "effect" {
             return Err(format!(
-                "unknown key '{k}' (expected 'effects' and [[family]] tables)"
+                "unknown key '{k}' (expected 'effects', [[family]] and [[effect]] tables)"
             ));
         }
     }
@@ -146,7 +170,131 @@ pub fn parse_model_file(text: &str) -> Result<SpecParts, String> {
             out.families.push(FamilyDef { name, freq, ranges });
         }
     }
+    if let Some(f) = t.get("effect") {
+        let arr = f
+            .as_array()
+            .ok_or("'effect' must be an array of tables ([[effect]])")?;
+        for (i, e) in arr.iter().enumerate() {
+            out.user_effects.push(parse_effect_def(e, i)?);
+        }
+    }
     Ok(out)
+}
+
+/// Units of user parameters as `&'static str` (the catalog's; others are leaked once per
+/// model file, which is read once per run).
+fn static_unit(u: &str) -> &'static str {
+    match u {
+        "Pa" => "Pa",
+        "rad" => "rad",
+        "1" | "" => "1",
+        "Hz" => "Hz",
+        "s" => "s",
+        "Hz^2" => "Hz^2",
+        other => Box::leak(other.to_string().into_boxed_str()),
+    }
+}
+
+fn parse_effect_def(e: &toml::Value, i: usize) -> Result<EffectDef, String> {
+    let et = e
+        .as_table()
+        .ok_or("'effect' must be an array of tables ([[effect]])")?;
+    let name = et
+        .get("name")
+        .and_then(|v| v.as_str())
+        .ok_or(format!("effect #{}: missing 'name'", i + 1))?
+        .to_string();
+    for k in et.keys() {
+        if !["name", "term", "params", "about"].contains(&k.as_str()) {
+            return Err(format!(
+                "effect '{name}': unknown key '{k}' (expected name, term, params)"
+            ));
+        }
+    }
+    let term = et
+        .get("term")
+        .and_then(|v| v.as_str())
+        .ok_or(format!("effect '{name}': missing 'term' (a formula)"))?
+        .to_string();
+    let arr = et
+        .get("params")
+        .and_then(|v| v.as_array())
+        .ok_or(format!(
+            "effect '{name}': missing 'params' (an array of {{ name, unit, lower, upper, default }})"
+        ))?;
+    let mut params = Vec::new();
+    for p in arr {
+        let pt = p
+            .as_table()
+            .ok_or(format!("effect '{name}': each of 'params' must be a table"))?;
+        let pname = pt
+            .get("name")
+            .and_then(|v| v.as_str())
+            .ok_or(format!("effect '{name}': a parameter without 'name'"))?;
+        let num = |k: &str| -> Result<Option<f64>, String> {
+            match pt.get(k) {
+                None => Ok(None),
+                Some(toml::Value::Float(v)) => Ok(Some(*v)),
+                Some(toml::Value::Integer(v)) => Ok(Some(*v as f64)),
+                Some(_) => Err(format!(
+                    "effect '{name}': parameter '{pname}': '{k}' must be a number"
+                )),
+            }
+        };
+        for k in pt.keys() {
+            if !["name", "unit", "lower", "upper", "default", "linear"].contains(&k.as_str()) {
+                return Err(format!(
+                    "effect '{name}': parameter '{pname}': unknown key '{k}'"
+                ));
+            }
+        }
+        let unit = static_unit(pt.get("unit").and_then(|v| v.as_str()).unwrap_or("1"));
+        let (dl, du) = if unit == "rad" { (-1e3, 1e3) } else { (-1e12, 1e12) };
+        let lower = num("lower")?.unwrap_or(dl);
+        let upper = num("upper")?.unwrap_or(du);
+        let default = num("default")?.unwrap_or(0.0_f64.clamp(lower, upper));
+        if !(lower <= default && default <= upper) || !lower.is_finite() || !upper.is_finite() {
+            return Err(format!(
+                "effect '{name}': parameter '{pname}': need finite lower ≤ default ≤ upper"
+            ));
+        }
+        let linear = match pt.get("linear") {
+            None => None,
+            Some(v) => Some(v.as_bool().ok_or(format!(
+                "effect '{name}': parameter '{pname}': 'linear' must be true or false"
+            ))?),
+        };
+        params.push((ParamSpec::new(pname, unit, lower, upper, default), linear));
+    }
+    Ok(EffectDef { name, term, params })
+}
+
+/// Build the formula effect of a user effect definition.
+pub fn build_user_effect(d: &EffectDef, cfg: &ModelConfig) -> Result<FormulaEffect, ModelError> {
+    if !valid_name(&d.name) {
+        return Err(ModelError::Bad(format!(
+            "effect '{}': name must be letters, digits and '_', starting with a letter",
+            d.name
+        )));
+    }
+    if super::CATALOG.contains(&d.name.as_str()) {
+        return Err(ModelError::Bad(format!(
+            "effect '{}': name is a catalog effect",
+            d.name
+        )));
+    }
+    let specs: Vec<ParamSpec> = d.params.iter().map(|p| p.0.clone()).collect();
+    let lin: Vec<(String, bool)> = d
+        .params
+        .iter()
+        .filter_map(|(p, l)| l.map(|l| (p.name.clone(), l)))
+        .collect();
+    FormulaEffect::new(&d.name, &d.term, specs, &lin, cfg).map_err(ModelError::Bad)
+}
+
+fn valid_name(n: &str) -> bool {
+    n.chars().next().is_some_and(|c| c.is_ascii_alphabetic())
+        && n.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')
 }
 
 /// Build the model a spec describes.
@@ -172,6 +320,13 @@ pub fn build_model(parts: &SpecParts, cfg: &ModelConfig) -> Result<Model, ModelE
         }
         effects.push(Box::new(build_family(f, cfg)?));
         seen.push(f.name.clone());
+    }
+    for d in &parts.user_effects {
+        if seen.contains(&d.name) {
+            return Err(ModelError::Duplicate(d.name.clone()));
+        }
+        effects.push(Box::new(build_user_effect(d, cfg)?));
+        seen.push(d.name.clone());
     }
     Model::from_effects(effects, cfg.clone())
 }
@@ -253,7 +408,9 @@ pub fn add_effect(spec: &str, effect: &str) -> String {
     }
     let present = match spec_parts(spec) {
         Ok(p) => {
-            p.effects.iter().any(|e| e == effect) || p.families.iter().any(|f| f.name == effect)
+            p.effects.iter().any(|e| e == effect)
+                || p.families.iter().any(|f| f.name == effect)
+                || p.user_effects.iter().any(|d| d.name == effect)
         }
         Err(_) => spec.split(',').any(|s| s.trim() == effect),
     };

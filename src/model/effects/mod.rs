@@ -5,6 +5,7 @@
 mod breakage_pulse;
 mod breakage_shift;
 mod clearance_gain;
+mod formula;
 mod line_family;
 mod mesh;
 mod mesh_am;
@@ -16,6 +17,7 @@ mod speed_drift;
 pub use breakage_pulse::{pulse_mean, BreakagePulse};
 pub use breakage_shift::BreakageShift;
 pub use clearance_gain::ClearanceGain;
+pub use formula::FormulaEffect;
 pub use line_family::{FamilyMember, LineFamily};
 pub use mesh::Mesh;
 pub use mesh_am::MeshAm;

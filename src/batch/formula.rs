@@ -1,0 +1,187 @@
+#![allow(clippy::needless_range_loop)] // SoA tile kernels index several arrays by sample
+//! Batch part of a formula effect ([`crate::model::expr`]): its record (the hoisted
+//! parameter-only values, packed in f64 on the host), its WGSL term, and a CPU tile
+//! interpreter of the same lowered expression (one loop over the tile per operation, f32
+//! like the GPU, phases in u32 fixed point, compiled for AVX2+FMA where present).
+
+use super::cpu::{cos_u32, exp_neg, rad_to_u32, Tile, T};
+use super::part::{BatchPart, PackCtx};
+use crate::model::expr::{wgsl, Lowered, L};
+
+/// One operation of the tile program; operands are earlier registers.
+#[derive(Debug, Clone, Copy)]
+pub enum TOp {
+    Num(f32),
+    Word(usize),
+    T,
+    Neg(usize),
+    Add(usize, usize),
+    Sub(usize, usize),
+    Mul(usize, usize),
+    Div(usize, usize),
+    Powi(usize, i32),
+    Exp(usize),
+    Sqrt(usize),
+    Cos(u32, usize),
+    Sin(u32, usize),
+}
+
+/// A lowered formula as tile operations (register k = result of op k; the last is the term).
+#[derive(Debug, Clone)]
+pub struct TileProg {
+    pub ops: Vec<TOp>,
+    pub inv_fs: usize,
+}
+
+impl TileProg {
+    pub fn new(l: &Lowered) -> TileProg {
+        let mut p = TileProg {
+            ops: Vec::new(),
+            inv_fs: l.inv_fs_word(),
+        };
+        p.push(&l.body);
+        p
+    }
+    fn push(&mut self, l: &L) -> usize {
+        let op = match l {
+            L::Num(v) => TOp::Num(*v),
+            L::Word(i) => TOp::Word(*i),
+            L::T => TOp::T,
+            L::Neg(a) => TOp::Neg(self.push(a)),
+            L::Add(a, b) => TOp::Add(self.push(a), self.push(b)),
+            L::Sub(a, b) => TOp::Sub(self.push(a), self.push(b)),
+            L::Mul(a, b) => TOp::Mul(self.push(a), self.push(b)),
+            L::Div(a, b) => TOp::Div(self.push(a), self.push(b)),
+            L::Powi(a, n) => TOp::Powi(self.push(a), *n),
+            L::Exp(a) => TOp::Exp(self.push(a)),
+            L::Sqrt(a) => TOp::Sqrt(self.push(a)),
+            L::Cos(m, a) => TOp::Cos(*m, self.push(a)),
+            L::Sin(m, a) => TOp::Sin(*m, self.push(a)),
+        };
+        self.ops.push(op);
+        self.ops.len() - 1
+    }
+    /// add += term over one tile (record words `w`, scratch of ops.len()·T floats).
+    pub fn run(&self, w: &[u32], tile: &mut Tile, scratch: &mut Vec<f32>) {
+        scratch.resize(self.ops.len() * T, 0.0);
+        run_tile(&self.ops, self.inv_fs, w, tile, scratch);
+    }
+}
+
+crate::cpu_kernel! {
+fn run_tile(ops: &[TOp], inv_fs: usize, w: &[u32], tile: &mut Tile, reg: &mut [f32]) {
+    let word = |i: usize| f32::from_bits(w[i]);
+    for (k, op) in ops.iter().enumerate() {
+        let (done, rest) = reg.split_at_mut(k * T);
+        let out = &mut rest[..T];
+        let r = |a: usize| &done[a * T..(a + 1) * T];
+        match *op {
+            TOp::Num(v) => out.iter_mut().for_each(|o| *o = v),
+            TOp::Word(i) => {
+                let v = word(i);
+                out.iter_mut().for_each(|o| *o = v)
+            }
+            TOp::T => {
+                let s = word(inv_fs);
+                for i in 0..T {
+                    out[i] = tile.k[i] as f32 * s;
+                }
+            }
+            TOp::Neg(a) => {
+                let a = r(a);
+                for i in 0..T {
+                    out[i] = -a[i];
+                }
+            }
+            TOp::Add(a, b) => {
+                let (a, b) = (r(a), r(b));
+                for i in 0..T {
+                    out[i] = a[i] + b[i];
+                }
+            }
+            TOp::Sub(a, b) => {
+                let (a, b) = (r(a), r(b));
+                for i in 0..T {
+                    out[i] = a[i] - b[i];
+                }
+            }
+            TOp::Mul(a, b) => {
+                let (a, b) = (r(a), r(b));
+                for i in 0..T {
+                    out[i] = a[i] * b[i];
+                }
+            }
+            TOp::Div(a, b) => {
+                let (a, b) = (r(a), r(b));
+                for i in 0..T {
+                    out[i] = a[i] / b[i];
+                }
+            }
+            TOp::Powi(a, n) => {
+                let a = r(a);
+                for i in 0..T {
+                    out[i] = a[i].powi(n);
+                }
+            }
+            TOp::Exp(a) => {
+                let a = r(a);
+                for i in 0..T {
+                    out[i] = exp_neg(a[i]);
+                }
+            }
+            TOp::Sqrt(a) => {
+                let a = r(a);
+                for i in 0..T {
+                    out[i] = a[i].sqrt();
+                }
+            }
+            TOp::Cos(m, a) => {
+                let a = r(a);
+                for i in 0..T {
+                    out[i] = cos_u32(tile.rot[i].wrapping_mul(m).wrapping_add(rad_to_u32(a[i])));
+                }
+            }
+            TOp::Sin(m, a) => {
+                let a = r(a);
+                for i in 0..T {
+                    // sin x = cos(x − π/2); π/2 is 2^30 in 2^-32 cycles
+                    let u = tile.rot[i].wrapping_mul(m).wrapping_add(rad_to_u32(a[i]));
+                    out[i] = cos_u32(u.wrapping_sub(0x4000_0000));
+                }
+            }
+        }
+    }
+    let last = &reg[(ops.len() - 1) * T..ops.len() * T];
+    for i in 0..T {
+        tile.add[i] += last[i];
+    }
+}
+}
+
+thread_local! {
+    static SCRATCH: std::cell::RefCell<Vec<f32>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// The batch part of an additive formula term; `idx[j]` is the model index of local
+/// parameter j.
+pub fn part<'a>(l: &'a Lowered, idx: &'a [usize]) -> BatchPart<'a> {
+    let prog = TileProg::new(l);
+    let mut p = BatchPart::new(
+        l.n_words(),
+        Box::new(move |x: &[f64], c: &PackCtx, w: &mut [u32]| {
+            let local: Vec<f64> = idx.iter().map(|&i| x[i]).collect();
+            l.pack(&local, c.fs, w);
+        }),
+    );
+    p.wgsl_sample = Some(Box::new(move |c| {
+        let word = |i: usize| c.f(i);
+        format!(
+            "add += {};",
+            wgsl::expr(&l.body, &word, &c.f(l.inv_fs_word()))
+        )
+    }));
+    p.cpu_sample_dyn = Some(Box::new(move |w: &[u32], t: &mut Tile| {
+        SCRATCH.with(|s| prog.run(w, t, &mut s.borrow_mut()));
+    }));
+    p
+}

@@ -1,0 +1,258 @@
+//! f64 evaluation of a formula with forward-mode derivatives (dual numbers over the local
+//! parameters and θ_rot): the CPU reference value and the Jacobian columns of LM. Phases
+//! are reduced exactly (cycles of q·rev from the integer and fractional revolutions).
+
+use std::f64::consts::TAU;
+
+use super::check::{P, S};
+use crate::model::effects::{order_cycles, pulse_mean};
+
+#[derive(Debug, Clone, Copy)]
+enum Op {
+    Num(f64),
+    Param(usize),
+    T,
+    /// mult·θ_rot reduced to [0, 2π).
+    Phase(i64),
+    Neg(usize),
+    Add(usize, usize),
+    Sub(usize, usize),
+    Mul(usize, usize),
+    Div(usize, usize),
+    Powi(usize, i32),
+    Exp(usize),
+    Sqrt(usize),
+    Cos(usize),
+    Sin(usize),
+    PulseMean(usize),
+}
+
+/// A formula flattened into operations (children first), with the ones that depend only
+/// on the parameters evaluated once per call.
+#[derive(Debug, Clone)]
+pub struct Tape {
+    ops: Vec<Op>,
+    uniform: Vec<bool>,
+    /// Local parameters; derivative slot `np` is ∂/∂θ_rot.
+    pub np: usize,
+}
+
+/// The sample quantities a formula reads: t (s) and the shaft revolutions (whole and
+/// fractional, after any warp).
+pub struct Samples<'a> {
+    pub t: &'a [f64],
+    pub rot_int: &'a [f64],
+    pub rot_cyc: &'a [f64],
+}
+
+impl Tape {
+    pub fn new(body: &S, np: usize) -> Tape {
+        let mut t = Tape {
+            ops: Vec::new(),
+            uniform: Vec::new(),
+            np,
+        };
+        t.push_s(body);
+        t
+    }
+    fn push(&mut self, op: Op, uniform: bool) -> usize {
+        self.ops.push(op);
+        self.uniform.push(uniform);
+        self.ops.len() - 1
+    }
+    fn un(&self, a: usize) -> bool {
+        self.uniform[a]
+    }
+    fn push_p(&mut self, p: &P) -> usize {
+        let off = self.push_s(&p.off);
+        if p.mult == 0 {
+            return off;
+        }
+        let ph = self.push(Op::Phase(p.mult), false);
+        self.push(Op::Add(ph, off), false)
+    }
+    fn push_s(&mut self, s: &S) -> usize {
+        match s {
+            S::Num(v) => self.push(Op::Num(*v), true),
+            S::Param(i) => self.push(Op::Param(*i), true),
+            S::T => self.push(Op::T, false),
+            S::Neg(a) => {
+                let a = self.push_s(a);
+                self.push(Op::Neg(a), self.un(a))
+            }
+            S::Add(a, b) | S::Sub(a, b) | S::Mul(a, b) | S::Div(a, b) => {
+                let (a, b2) = (self.push_s(a), self.push_s(b));
+                let u = self.un(a) && self.un(b2);
+                let op = match s {
+                    S::Add(..) => Op::Add(a, b2),
+                    S::Sub(..) => Op::Sub(a, b2),
+                    S::Mul(..) => Op::Mul(a, b2),
+                    _ => Op::Div(a, b2),
+                };
+                self.push(op, u)
+            }
+            S::Powi(a, n) => {
+                let a = self.push_s(a);
+                self.push(Op::Powi(a, *n), self.un(a))
+            }
+            S::Exp(a) | S::Sqrt(a) | S::PulseMean(a) => {
+                let a = self.push_s(a);
+                let op = match s {
+                    S::Exp(_) => Op::Exp(a),
+                    S::Sqrt(_) => Op::Sqrt(a),
+                    _ => Op::PulseMean(a),
+                };
+                self.push(op, self.un(a))
+            }
+            S::Cos(p) | S::Sin(p) => {
+                let a = self.push_p(p);
+                let op = if matches!(s, S::Cos(_)) {
+                    Op::Cos(a)
+                } else {
+                    Op::Sin(a)
+                };
+                self.push(op, self.un(a))
+            }
+        }
+    }
+
+    /// Evaluate every sample; `sink(i, value, d)` gets ∂/∂(local parameter j) in d[j] and
+    /// ∂/∂θ_rot in d[np] (all zero unless `with_der`).
+    pub fn eval(
+        &self,
+        x: &[f64],
+        s: &Samples,
+        with_der: bool,
+        mut sink: impl FnMut(usize, f64, &[f64]),
+    ) {
+        let nv = self.np + 1;
+        let n = self.ops.len();
+        let mut val = vec![0.0; n];
+        let mut der = vec![0.0; if with_der { n * nv } else { 0 }];
+        let mut cur = Cur {
+            x,
+            t: 0.0,
+            ri: 0.0,
+            rc: 0.0,
+        };
+        for k in 0..n {
+            if self.uniform[k] {
+                self.step(k, &cur, &mut val, &mut der, nv, with_der);
+            }
+        }
+        for i in 0..s.t.len() {
+            cur.t = s.t[i];
+            cur.ri = s.rot_int[i];
+            cur.rc = s.rot_cyc[i];
+            for k in 0..n {
+                if !self.uniform[k] {
+                    self.step(k, &cur, &mut val, &mut der, nv, with_der);
+                }
+            }
+            let d = if with_der { &der[(n - 1) * nv..] } else { &[][..] };
+            sink(i, val[n - 1], d);
+        }
+    }
+
+    #[inline]
+    fn step(&self, k: usize, c: &Cur, val: &mut [f64], der: &mut [f64], nv: usize, wd: bool) {
+        // value and the factors of the chain rule: d_k = fa·d_a + fb·d_b
+        let (v, a, fa, b, fb) = match self.ops[k] {
+            Op::Num(v) => (v, None, 0.0, None, 0.0),
+            Op::Param(i) => {
+                if wd {
+                    der[k * nv..(k + 1) * nv].iter_mut().for_each(|d| *d = 0.0);
+                    der[k * nv + i] = 1.0;
+                }
+                val[k] = c.x[i];
+                return;
+            }
+            Op::T => (c.t, None, 0.0, None, 0.0),
+            Op::Phase(m) => {
+                if wd {
+                    der[k * nv..(k + 1) * nv].iter_mut().for_each(|d| *d = 0.0);
+                    der[k * nv + self.np] = m as f64;
+                }
+                val[k] = TAU * order_cycles(m as f64, c.ri, c.rc);
+                return;
+            }
+            Op::Neg(a) => (-val[a], Some(a), -1.0, None, 0.0),
+            Op::Add(a, b) => (val[a] + val[b], Some(a), 1.0, Some(b), 1.0),
+            Op::Sub(a, b) => (val[a] - val[b], Some(a), 1.0, Some(b), -1.0),
+            Op::Mul(a, b) => (val[a] * val[b], Some(a), val[b], Some(b), val[a]),
+            Op::Div(a, b) => {
+                let q = val[a] / val[b];
+                (q, Some(a), 1.0 / val[b], Some(b), -q / val[b])
+            }
+            Op::Powi(a, n) => (
+                val[a].powi(n),
+                Some(a),
+                n as f64 * val[a].powi(n - 1),
+                None,
+                0.0,
+            ),
+            Op::Exp(a) => {
+                let e = val[a].exp();
+                (e, Some(a), e, None, 0.0)
+            }
+            Op::Sqrt(a) => {
+                let r = val[a].sqrt();
+                (r, Some(a), 0.5 / r, None, 0.0)
+            }
+            Op::Cos(a) => {
+                let (s, co) = val[a].sin_cos();
+                (co, Some(a), -s, None, 0.0)
+            }
+            Op::Sin(a) => {
+                let (s, co) = val[a].sin_cos();
+                (s, Some(a), co, None, 0.0)
+            }
+            Op::PulseMean(a) => {
+                let (m, dm) = pulse_mean(val[a]);
+                (m, Some(a), dm, None, 0.0)
+            }
+        };
+        val[k] = v;
+        if wd {
+            for j in 0..nv {
+                let mut d = 0.0;
+                if let Some(a) = a {
+                    d += fa * der[a * nv + j];
+                }
+                if let Some(b) = b {
+                    d += fb * der[b * nv + j];
+                }
+                der[k * nv + j] = d;
+            }
+        }
+    }
+}
+
+struct Cur<'a> {
+    x: &'a [f64],
+    t: f64,
+    ri: f64,
+    rc: f64,
+}
+
+/// Value of a parameter-only expression (hoisted record words).
+pub fn eval_uniform(s: &S, x: &[f64]) -> f64 {
+    let e = |a: &S| eval_uniform(a, x);
+    match s {
+        S::Num(v) => *v,
+        S::Param(i) => x[*i],
+        S::T => f64::NAN,
+        S::Neg(a) => -e(a),
+        S::Add(a, b) => e(a) + e(b),
+        S::Sub(a, b) => e(a) - e(b),
+        S::Mul(a, b) => e(a) * e(b),
+        S::Div(a, b) => e(a) / e(b),
+        S::Powi(a, n) => e(a).powi(*n),
+        S::Exp(a) => e(a).exp(),
+        S::Sqrt(a) => e(a).sqrt(),
+        S::PulseMean(a) => pulse_mean(e(a)).0,
+        S::Cos(p) if p.mult == 0 => e(&p.off).cos(),
+        S::Sin(p) if p.mult == 0 => e(&p.off).sin(),
+        S::Cos(_) | S::Sin(_) => f64::NAN,
+    }
+}

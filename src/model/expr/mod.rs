@@ -1,0 +1,214 @@
+//! Effect formulas: one description of a term from which every evaluation comes.
+//!
+//! A formula (e.g. `a_b * pulse(theta_rot - theta_0, kappa_b) * cos(mesh_phase(2) + psi)`)
+//! is parsed ([`parse`]), type-checked into scalars and exact phases ([`check`]), and then
+//! - evaluated in f64 with forward-mode derivatives in every parameter and in θ_rot
+//!   ([`eval::Tape`], no finite differences), for the CPU reference and LM;
+//! - lowered for the batch backends ([`Lowered`]): sub-expressions of the parameters alone
+//!   are hoisted into the candidate record (computed on the host in f64), the per-sample
+//!   rest becomes WGSL ([`wgsl`]) or the CPU tile interpreter (`crate::batch::formula`);
+//! - asked which parameters enter linearly ([`Expr::linear`]).
+//!
+//! Shared quantities: `t` (s), `theta_rot` (shaft angle after any drift warp), `theta`
+//! (θ_rot + φ, Eq. 12), `order(q)` = q·θ_rot, `mesh_phase(m)` = m·z·θ_rot (the phase of
+//! m f_z), `line(m, n)` (m f_z + n f_r), `pi`; functions cos, sin, exp, sqrt, `pulse(x, κ)`
+//! (the mean-free von Mises pulse of Eq. 8), and `+ − * / ^` (integer exponents).
+
+pub mod check;
+pub mod eval;
+pub mod parse;
+pub mod wgsl;
+
+pub use check::{P, S};
+
+use std::fmt;
+
+/// A formula error: message and position (1-based line and column in the formula text).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ExprError {
+    pub msg: String,
+    pub line: usize,
+    pub col: usize,
+}
+
+impl ExprError {
+    pub fn at(src: &str, pos: usize, msg: String) -> Self {
+        let pos = pos.min(src.len());
+        let before = &src[..pos];
+        let line = before.matches('\n').count() + 1;
+        let col = before.rsplit('\n').next().unwrap_or("").chars().count() + 1;
+        ExprError { msg, line, col }
+    }
+}
+
+impl fmt::Display for ExprError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        if self.line > 1 {
+            write!(f, "line {}, column {}: {}", self.line, self.col, self.msg)
+        } else {
+            write!(f, "column {}: {}", self.col, self.msg)
+        }
+    }
+}
+
+impl std::error::Error for ExprError {}
+
+/// A checked formula over its local parameters (the effect's, then φ if `theta` is used).
+#[derive(Debug, Clone)]
+pub struct Expr {
+    pub src: String,
+    pub params: Vec<String>,
+    pub body: S,
+    /// Local index of φ when the formula uses `theta`.
+    pub phi: Option<usize>,
+}
+
+impl Expr {
+    /// Parse and check `src` over the parameter names; `teeth` is z (f_z = z f_r).
+    pub fn new(src: &str, params: &[String], teeth: u32) -> Result<Expr, ExprError> {
+        let ast = parse::parse(src)?;
+        let mut names = params.to_vec();
+        let phi = if uses_name(&ast, "theta") && !names.iter().any(|n| n == "phi") {
+            names.push("phi".into());
+            Some(names.len() - 1)
+        } else {
+            names.iter().position(|n| n == "phi")
+        };
+        let mut ctx = check::Ctx {
+            src,
+            params: &names,
+            teeth,
+            phi,
+        };
+        let body = check::check(&mut ctx, &ast)?;
+        Ok(Expr {
+            src: src.to_string(),
+            params: names,
+            body,
+            phi,
+        })
+    }
+
+    /// The parameters that enter linearly: a set L such that the term is
+    /// C + Σ_{p∈L} p·B_p with C and every B_p free of all of L (jointly affine). Chosen
+    /// greedily in declaration order, so `a*b*cos(..)` makes `a` linear and `b` not.
+    pub fn linear(&self) -> Vec<bool> {
+        let mut set = vec![false; self.params.len()];
+        for i in 0..set.len() {
+            set[i] = true;
+            let single = {
+                let mut one = vec![false; set.len()];
+                one[i] = true;
+                self.body.degree(&one)
+            };
+            if single != 1 || self.body.degree(&set) > 1 {
+                set[i] = false;
+            }
+        }
+        set
+    }
+
+    /// Lower for the batch backends (hoisting parameter-only sub-expressions).
+    pub fn lower(&self) -> Lowered {
+        let mut l = Lowered {
+            words: Vec::new(),
+            uses_t: self.body.uses_t(),
+            body: L::Num(0.0),
+        };
+        l.body = l.lower(&self.body);
+        l
+    }
+}
+
+fn uses_name(n: &parse::Node, name: &str) -> bool {
+    use parse::Ast;
+    match &n.ast {
+        Ast::Name(s) => s == name,
+        Ast::Num(_) => false,
+        Ast::Neg(a) => uses_name(a, name),
+        Ast::Bin(_, a, b) => uses_name(a, name) || uses_name(b, name),
+        Ast::Call(_, args) => args.iter().any(|a| uses_name(a, name)),
+    }
+}
+
+/// The per-sample part of a formula for the batch backends (f32): `Word(i)` reads the
+/// i-th hoisted value of the candidate record.
+#[derive(Debug, Clone, PartialEq)]
+pub enum L {
+    Num(f32),
+    Word(usize),
+    T,
+    Neg(Box<L>),
+    Add(Box<L>, Box<L>),
+    Sub(Box<L>, Box<L>),
+    Mul(Box<L>, Box<L>),
+    Div(Box<L>, Box<L>),
+    Powi(Box<L>, i32),
+    Exp(Box<L>),
+    Sqrt(Box<L>),
+    /// cos/sin of mult·θ_rot (u32, exact) + off (rad).
+    Cos(u32, Box<L>),
+    Sin(u32, Box<L>),
+}
+
+/// A lowered formula: hoisted parameter-only values (record words, in order; then 1/fs
+/// when `uses_t`) and the per-sample expression.
+#[derive(Debug, Clone)]
+pub struct Lowered {
+    pub words: Vec<S>,
+    pub uses_t: bool,
+    pub body: L,
+}
+
+impl Lowered {
+    /// Words this formula packs per candidate.
+    pub fn n_words(&self) -> usize {
+        self.words.len() + self.uses_t as usize
+    }
+    /// Index of the 1/fs word.
+    pub fn inv_fs_word(&self) -> usize {
+        self.words.len()
+    }
+    fn word(&mut self, s: &S) -> L {
+        if let S::Num(v) = s {
+            return L::Num(*v as f32);
+        }
+        let i = match self.words.iter().position(|w| w == s) {
+            Some(i) => i,
+            None => {
+                self.words.push(s.clone());
+                self.words.len() - 1
+            }
+        };
+        L::Word(i)
+    }
+    fn lower(&mut self, s: &S) -> L {
+        if !s.depends_on_sample() {
+            return self.word(s);
+        }
+        let bx = |l: L| Box::new(l);
+        match s {
+            S::T => L::T,
+            S::Num(_) | S::Param(_) | S::PulseMean(_) => self.word(s),
+            S::Neg(a) => L::Neg(bx(self.lower(a))),
+            S::Add(a, c) => L::Add(bx(self.lower(a)), bx(self.lower(c))),
+            S::Sub(a, c) => L::Sub(bx(self.lower(a)), bx(self.lower(c))),
+            S::Mul(a, c) => L::Mul(bx(self.lower(a)), bx(self.lower(c))),
+            S::Div(a, c) => L::Div(bx(self.lower(a)), bx(self.lower(c))),
+            S::Powi(a, n) => L::Powi(bx(self.lower(a)), *n),
+            S::Exp(a) => L::Exp(bx(self.lower(a))),
+            S::Sqrt(a) => L::Sqrt(bx(self.lower(a))),
+            S::Cos(p) => L::Cos(p.mult as u32, bx(self.lower(&p.off))),
+            S::Sin(p) => L::Sin(p.mult as u32, bx(self.lower(&p.off))),
+        }
+    }
+    /// Pack the record words of one candidate from the local parameter values.
+    pub fn pack(&self, x: &[f64], fs: f64, out: &mut [u32]) {
+        for (w, s) in out.iter_mut().zip(&self.words) {
+            *w = (eval::eval_uniform(s, x) as f32).to_bits();
+        }
+        if self.uses_t {
+            out[self.inv_fs_word()] = ((1.0 / fs) as f32).to_bits();
+        }
+    }
+}
