@@ -191,7 +191,8 @@ fn user_term_derivatives_vs_finite_differences() {
         if p.fixed {
             continue;
         }
-        let h = 1e-6 * x[i].abs().max(if p.name == "f_r" { 1e-3 } else { 1.0 });
+        // f_r: the phase derivative is large late in the record (curvature of the FD)
+        let h = if p.name == "f_r" { 1e-8 } else { 1e-6 * x[i].abs().max(1.0) };
         let (mut yp, mut ym) = (vec![0.0; len], vec![0.0; len]);
         let mut xp = x.clone();
         xp[i] += h;
@@ -242,8 +243,7 @@ fn reference_j(m: &Model, y: &[f64], cands: &[f64]) -> Vec<f64> {
 }
 
 const BURST_FILE: &str = r#"
-# a once-per-revolution burst on the second mesh harmonic, in quadrature with nothing
-effects = ["rotation", "mesh"]
+# a once-per-revolution burst on the second mesh harmonic (an add-on file: no 'effects')
 [[effect]]
 name = "burst2"
 term = "a_b * pulse(theta_rot - theta_0, kappa_b) * cos(mesh_phase(2) + psi_b)"
@@ -251,15 +251,17 @@ params = [
   { name = "a_b", unit = "Pa", lower = -1e9, upper = 1e9, default = 0.0 },
   { name = "theta_0", unit = "rad", default = 0.8 },
   { name = "kappa_b", unit = "1", lower = 1.0, upper = 400.0, default = 8.0 },
-  { name = "psi_b", unit = "rad", default = 0.9 },
+  { name = "psi_b", unit = "rad", default = 1.5 },
 ]
 "#;
 
 const TRUTH: [(&str, f64); 4] = [
-    ("a_b", 4000.0),
+    ("a_b", 12000.0),
     ("theta_0", 1.1),
-    ("kappa_b", 12.0),
-    ("psi_b", 1.4),
+    ("kappa_b", 6.0),
+    // ζ_2 of the healthy preset + π/2: in quadrature with the carrier, which the catalog's
+    // envelope pulse (breakage_pulse) cannot produce
+    ("psi_b", 1.77),
 ];
 
 /// The user effect hidden in a record: diagnose leaves its comb around 2 f_z unexplained;
@@ -272,7 +274,7 @@ fn user_effect_from_model_file_is_recovered() {
     let file = dir.path().join("burst.toml");
     std::fs::write(&file, BURST_FILE).unwrap();
     let spec = file.to_str().unwrap().to_string();
-    let gen = parse_spec(&spec, &cfg).unwrap();
+    let gen = parse_spec(&format!("rotation,mesh,{spec}"), &cfg).unwrap();
     assert!(gen.has("burst2"));
     let mut truth = preset_params(Preset::Healthy, 17.5, cfg.nl, cfg.m);
     truth.retain(|k, _| !k.starts_with("am") && !k.starts_with("beta"));
@@ -309,7 +311,7 @@ fn user_effect_from_model_file_is_recovered() {
     // 2. the model file's effect added to the nominal fit (as `--add burst.toml`)
     let spec2 = pulsefit::model::spec::add_effect(base, &spec);
     let mut from = fit0.result.params.clone();
-    for (k, v) in [("theta_0", 0.8), ("kappa_b", 8.0), ("psi_b", 0.9), ("a_b", 0.0)] {
+    for (k, v) in [("theta_0", 0.8), ("kappa_b", 8.0), ("psi_b", 1.5), ("a_b", 0.0)] {
         from.insert(k.to_string(), v);
     }
     let mut backends: Vec<(&str, Option<pulsefit::batch::SharedBatch>)> = vec![("cpu", Some(pulsefit::batch::SharedBatch::Cpu))];
