@@ -223,6 +223,45 @@ fn main() {
             r(gpu_rate, cpu_rate)
         );
     }
+    kernel_vs_description(&mut cpu, &y);
     let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
     println!("\nload average at end: {} (other jobs share these cores: the per-core-second column is the load-independent one)", load.trim());
+}
+
+/// rev_pulse's hand-tuned tile kernel against its description's generated tile program
+/// (rotation+mesh+rev_pulse, C = 256): does the hand kernel pay?
+fn kernel_vs_description(cpu: &mut CpuBatch, y: &[f64]) {
+    use pulsefit::model::effects::{effect_by_name, FormulaEffect, RevPulse};
+    use pulsefit::model::Effect;
+    let cfg = ModelConfig::default();
+    let (hand, truth) = model_with_truth(&["rotation", "mesh", "rev_pulse"], cfg.clone());
+    let specs = RevPulse::new(&cfg).params(&cfg);
+    let desc = FormulaEffect::new("rev_pulse_f", RevPulse::TERM, specs, &[], &cfg).unwrap();
+    let effects: Vec<Box<dyn Effect>> = vec![
+        effect_by_name("rotation", &cfg).unwrap(),
+        effect_by_name("mesh", &cfg).unwrap(),
+        Box::new(desc),
+    ];
+    let gen = Model::from_effects(effects, cfg).unwrap();
+    let c = 256;
+    let ch = candidates(&hand, &truth, c, 5);
+    // the same candidates by parameter name
+    let cg: Vec<f64> = ch
+        .chunks(hand.n_params())
+        .flat_map(|x| {
+            gen.params
+                .specs
+                .iter()
+                .map(|p| x[hand.params.idx(&p.name)])
+                .collect::<Vec<_>>()
+        })
+        .collect();
+    println!("\n| rotation+mesh+rev_pulse, C = {c} | CPU cand-samples per core-second |\n|---|---:|");
+    for (name, m, cands) in [("hand-tuned kernel", &hand, &ch), ("description (tile program)", &gen, &cg)] {
+        let _ = cpu.evaluate(m, y, RIG_FS, &cands[..m.n_params()]);
+        let u0 = cpu_seconds();
+        let _ = cpu.evaluate(m, y, RIG_FS, cands).unwrap();
+        let du = cpu_seconds() - u0;
+        println!("| {name} | {:.3e} |", c as f64 * y.len() as f64 / du.max(0.01));
+    }
 }

@@ -9,10 +9,12 @@ use pulsefit::batch::testkit::{self, max_rel, TOL};
 use pulsefit::batch::{BatchEvaluator, CpuBatch};
 use pulsefit::diagnose::{diagnose, DiagnoseOptions};
 use pulsefit::fit::driver::{fit_samples, FitOptions};
-use pulsefit::model::effects::{effect_by_name, FormulaEffect};
+use pulsefit::model::effects::{effect_by_name, pulse_mean, FormulaEffect, SignatureFamily};
 use pulsefit::model::expr::{Expr, L};
 use pulsefit::model::spec::parse_spec;
-use pulsefit::model::{Block, BlockState, Effect, JacBlock, Model, ModelConfig, ParamSpec};
+use pulsefit::model::{
+    Block, BlockState, Effect, JacBlock, Model, ModelConfig, ParamSpec, ParamTable,
+};
 use pulsefit::synth::{preset_params, synthesize, Preset};
 
 const FS: f64 = 20480.0;
@@ -36,6 +38,60 @@ fn rev_pulse_description(cfg: &ModelConfig) -> FormulaEffect {
         cfg,
     )
     .unwrap()
+}
+
+/// The hand-written f64 terms and Jacobian of `rev_pulse` before it became a description
+/// (src/model/effects/rev_pulse.rs at fbc7b82), kept here as the reference.
+#[derive(Default)]
+struct HandRevPulse {
+    i_a: usize,
+    i_t: usize,
+    i_k: usize,
+}
+
+impl Effect for HandRevPulse {
+    fn name(&self) -> &str {
+        "rev_pulse_hand"
+    }
+    fn describe(&self) -> String {
+        String::new()
+    }
+    fn params(&self, _cfg: &ModelConfig) -> Vec<ParamSpec> {
+        vec![
+            ParamSpec::new("a_rp", "Pa", -1e12, 1e12, 0.0),
+            ParamSpec::angle("theta_rp"),
+            ParamSpec::new("kappa_rp", "1", 1.0, 400.0, 20.0),
+        ]
+    }
+    fn bind(&mut self, p: &ParamTable) {
+        self.i_a = p.idx("a_rp");
+        self.i_t = p.idx("theta_rp");
+        self.i_k = p.idx("kappa_rp");
+    }
+    fn add_terms(&self, b: &Block, x: &[f64], st: &mut BlockState) {
+        let (a, t0, k) = (x[self.i_a], x[self.i_t], x[self.i_k]);
+        let (mean, _) = pulse_mean(k);
+        for i in 0..b.len {
+            let arg = std::f64::consts::TAU * b.rot_cyc[i] - t0;
+            st.y[i] += a * ((k * (arg.cos() - 1.0)).exp() - mean);
+        }
+    }
+    fn add_jacobian(&self, b: &Block, x: &[f64], _st: &BlockState, jac: &mut JacBlock) {
+        let (a, t0, k) = (x[self.i_a], x[self.i_t], x[self.i_k]);
+        let (mean, dmean) = pulse_mean(k);
+        for i in 0..b.len {
+            let (s, c) = (std::f64::consts::TAU * b.rot_cyc[i] - t0).sin_cos();
+            let e = (k * (c - 1.0)).exp();
+            let db_dx = -k * s * e;
+            jac.cols[self.i_a][i] += e - mean;
+            jac.cols[self.i_t][i] -= a * db_dx;
+            jac.cols[self.i_k][i] += a * ((c - 1.0) * e - dmean);
+            jac.drot[i] += a * db_dx;
+        }
+    }
+    fn signature(&self, _cfg: &ModelConfig) -> Vec<SignatureFamily> {
+        Vec::new()
+    }
 }
 
 fn model_of(base: &[&str], extra: Box<dyn Effect>, cfg: &ModelConfig) -> Model {
@@ -135,21 +191,25 @@ fn linearity_and_exact_phases() {
 fn rev_pulse_description_matches_hand_written() {
     let cfg = ModelConfig::default();
     let base = ["rotation", "mesh", "speed_drift"];
-    let ma = model_of(&base, effect_by_name("rev_pulse", &cfg).unwrap(), &cfg);
-    let mb = model_of(&base, Box::new(rev_pulse_description(&cfg)), &cfg);
+    let ma = model_of(&base, Box::new(HandRevPulse::default()), &cfg);
+    // the catalog's rev_pulse (now its description) and the description as a user effect
+    let mb = Model::new(&["rotation", "mesh", "speed_drift", "rev_pulse"], cfg.clone()).unwrap();
+    let mc = model_of(&base, Box::new(rev_pulse_description(&cfg)), &cfg);
     let (_, mut xa) = testkit::model_with_truth(&["rotation", "mesh", "speed_drift", "rev_pulse"], cfg.clone());
     // model_with_truth orders by its own model: remap to ma by name
     let mt = Model::new(&["rotation", "mesh", "speed_drift", "rev_pulse"], cfg.clone()).unwrap();
     xa = map_x(&mt, &xa, &ma);
     xa[ma.params.idx("kappa_rp")] = 17.0;
-    let xb = map_x(&ma, &xa, &mb);
-    for k0 in [0usize, (29.5 * FS) as usize] {
-        let (ya, ja) = block_jac(&ma, &xa, k0, 1024);
-        let (yb, jb) = block_jac(&mb, &xb, k0, 1024);
-        assert!(col_rel(&yb, &ya) < 1e-12, "value {}", col_rel(&yb, &ya));
-        for (i, p) in ma.params.specs.iter().enumerate() {
-            let r = col_rel(&jb.cols[mb.params.idx(&p.name)], &ja.cols[i]);
-            assert!(r < 1e-9, "∂p/∂{} differs: {r:e}", p.name);
+    for mb in [&mb, &mc] {
+        let xb = map_x(&ma, &xa, mb);
+        for k0 in [0usize, (29.5 * FS) as usize] {
+            let (ya, ja) = block_jac(&ma, &xa, k0, 1024);
+            let (yb, jb) = block_jac(mb, &xb, k0, 1024);
+            assert!(col_rel(&yb, &ya) < 1e-12, "value {}", col_rel(&yb, &ya));
+            for (i, p) in ma.params.specs.iter().enumerate() {
+                let r = col_rel(&jb.cols[mb.params.idx(&p.name)], &ja.cols[i]);
+                assert!(r < 1e-9, "∂p/∂{} differs: {r:e}", p.name);
+            }
         }
     }
 }

@@ -24,15 +24,14 @@ pub fn model_with_truth(effects: &[&str], cfg: ModelConfig) -> (Model, Vec<f64>)
         &mut x,
         &preset_params(Preset::Breakage, 17.5, cfg.nl, cfg.m_total()),
     );
-    for (i, p) in model.params.specs.iter().enumerate() {
-        match p.name.as_str() {
-            "g_d" => x[i] = 1.2,
-            "drift" => x[i] = 0.004,
-            "a_rp" => x[i] = 800.0,
-            "theta_rp" => x[i] = 0.4,
-            _ => {}
-        }
-    }
+    // every effect names the values that make its parameters active (Effect::test_values)
+    let extra: std::collections::BTreeMap<String, f64> = model
+        .effects
+        .iter()
+        .flat_map(|e| e.test_values())
+        .map(|(k, v)| (k.to_string(), v))
+        .collect();
+    model.params.set_from_public(&mut x, &extra);
     (model, x)
 }
 

@@ -15,6 +15,9 @@ pub struct ClearanceGain {
 }
 
 impl Effect for ClearanceGain {
+    fn test_values(&self) -> Vec<(&'static str, f64)> {
+        vec![("g_d", 1.2)]
+    }
     fn name(&self) -> &str {
         "clearance_gain"
     }

@@ -134,6 +134,11 @@ pub trait Effect: Send + Sync {
     }
     /// Read its parameters back from solved basis coefficients (only those not `fixed`).
     fn from_relaxed(&self, _r: &Relaxed, _x: &mut [f64], _fixed: &[bool]) {}
+    /// Values (public) its parameters take in the batch tests and benches where the preset
+    /// and the defaults leave them inactive (`crate::batch::testkit`).
+    fn test_values(&self) -> Vec<(&'static str, f64)> {
+        Vec::new()
+    }
 }
 
 /// Construct a coded effect by its public name.
@@ -148,7 +153,7 @@ pub fn effect_by_name(name: &str, cfg: &ModelConfig) -> Option<Box<dyn Effect>> 
         "breakage_shift" => Box::new(BreakageShift::default()),
         "breakage_pulse" => Box::new(BreakagePulse::new(cfg.m)),
         "speed_drift" => Box::new(SpeedDrift::default()),
-        "rev_pulse" => Box::new(RevPulse::default()),
+        "rev_pulse" => Box::new(RevPulse::new(cfg)),
         _ => return None,
     })
 }

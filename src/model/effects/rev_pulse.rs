@@ -2,58 +2,73 @@
 //! a_rp b(θ_rot − θ_rp), b the mean-free von Mises pulse of `breakage_pulse` with width
 //! κ_rp. Its lines are a comb at n f_r reaching far above NL.
 
-use super::{
-    pulse_mean, set_if_free, Block, BlockState, Effect, JacBlock, ModelConfig, ParamSpec,
-    ParamTable, Relaxed, SignatureFamily, Term,
-};
-use std::f64::consts::TAU;
+//!
+//! Written once as a description ([`RevPulse::TERM`], a [`FormulaEffect`]): its f64 value
+//! and derivatives and its linear parameter come from the formula. The batch part keeps a
+//! hand-tuned tile kernel (θ_rp rotated on the host, no u32 phase per sample), which
+//! tests/formula_effect.rs checks against the description's tile program.
 
-#[derive(Default)]
+use super::{
+    pulse_mean, set_if_free, Block, BlockState, Effect, FormulaEffect, JacBlock, ModelConfig,
+    ParamSpec, ParamTable, Relaxed, SignatureFamily, Term,
+};
+
 pub struct RevPulse {
+    f: FormulaEffect,
     i_a: usize,
     i_t: usize,
     i_k: usize,
 }
 
+impl RevPulse {
+    /// The term, in the formula language of [`crate::model::expr`].
+    pub const TERM: &'static str = "a_rp * pulse(theta_rot - theta_rp, kappa_rp)";
+
+    pub fn new(cfg: &ModelConfig) -> Self {
+        let params = vec![
+            ParamSpec::new("a_rp", "Pa", -1e12, 1e12, 0.0),
+            ParamSpec::angle("theta_rp"),
+            ParamSpec::new("kappa_rp", "1", 1.0, 400.0, 20.0),
+        ];
+        let f = FormulaEffect::new("rev_pulse", Self::TERM, params, &[], cfg)
+            .expect("rev_pulse description");
+        RevPulse {
+            f,
+            i_a: 0,
+            i_t: 0,
+            i_k: 0,
+        }
+    }
+    /// The description as an effect of its own (tests, benches).
+    pub fn description(&self) -> &FormulaEffect {
+        &self.f
+    }
+}
+
 impl Effect for RevPulse {
+    fn test_values(&self) -> Vec<(&'static str, f64)> {
+        vec![("a_rp", 800.0), ("theta_rp", 0.4)]
+    }
     fn name(&self) -> &str {
         "rev_pulse"
     }
     fn describe(&self) -> String {
         "additive once-per-revolution pressure pulse a_rp b(θ − θ_rp) (comb at n f_r)".into()
     }
-    fn params(&self, _cfg: &ModelConfig) -> Vec<ParamSpec> {
-        vec![
-            ParamSpec::new("a_rp", "Pa", -1e12, 1e12, 0.0),
-            ParamSpec::angle("theta_rp"),
-            ParamSpec::new("kappa_rp", "1", 1.0, 400.0, 20.0),
-        ]
+    fn params(&self, cfg: &ModelConfig) -> Vec<ParamSpec> {
+        self.f.params(cfg)
     }
     fn bind(&mut self, p: &ParamTable) {
+        self.f.bind(p);
         self.i_a = p.idx("a_rp");
         self.i_t = p.idx("theta_rp");
         self.i_k = p.idx("kappa_rp");
     }
     fn add_terms(&self, b: &Block, x: &[f64], st: &mut BlockState) {
-        let (a, t0, k) = (x[self.i_a], x[self.i_t], x[self.i_k]);
-        let (mean, _) = pulse_mean(k);
-        for i in 0..b.len {
-            let arg = TAU * b.rot_cyc[i] - t0;
-            st.y[i] += a * ((k * (arg.cos() - 1.0)).exp() - mean);
-        }
+        self.f.add_terms(b, x, st)
     }
-    fn add_jacobian(&self, b: &Block, x: &[f64], _st: &BlockState, jac: &mut JacBlock) {
-        let (a, t0, k) = (x[self.i_a], x[self.i_t], x[self.i_k]);
-        let (mean, dmean) = pulse_mean(k);
-        for i in 0..b.len {
-            let (s, c) = (TAU * b.rot_cyc[i] - t0).sin_cos();
-            let e = (k * (c - 1.0)).exp();
-            let db_dx = -k * s * e;
-            jac.cols[self.i_a][i] += e - mean;
-            jac.cols[self.i_t][i] -= a * db_dx;
-            jac.cols[self.i_k][i] += a * ((c - 1.0) * e - dmean);
-            jac.drot[i] += a * db_dx;
-        }
+    fn add_jacobian(&self, b: &Block, x: &[f64], st: &BlockState, jac: &mut JacBlock) {
+        self.f.add_jacobian(b, x, st, jac)
     }
     fn signature(&self, _cfg: &ModelConfig) -> Vec<SignatureFamily> {
         vec![SignatureFamily::lines(

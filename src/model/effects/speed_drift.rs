@@ -12,6 +12,9 @@ pub struct SpeedDrift {
 }
 
 impl Effect for SpeedDrift {
+    fn test_values(&self) -> Vec<(&'static str, f64)> {
+        vec![("drift", 0.004)]
+    }
     fn name(&self) -> &str {
         "speed_drift"
     }
