@@ -256,12 +256,20 @@ fn kernel_vs_description(cpu: &mut CpuBatch, y: &[f64]) {
                 .collect::<Vec<_>>()
         })
         .collect();
-    println!("\n| rotation+mesh+rev_pulse, C = {c} | CPU cand-samples per core-second |\n|---|---:|");
-    for (name, m, cands) in [("hand-tuned kernel", &hand, &ch), ("description (tile program)", &gen, &cg)] {
+    println!(
+        "\n| rotation+mesh+rev_pulse, C = {c} | CPU cand-samples per core-second |\n|---|---:|"
+    );
+    for (name, m, cands) in [
+        ("hand-tuned kernel", &hand, &ch),
+        ("description (tile program)", &gen, &cg),
+    ] {
         let _ = cpu.evaluate(m, y, RIG_FS, &cands[..m.n_params()]);
         let u0 = cpu_seconds();
         let _ = cpu.evaluate(m, y, RIG_FS, cands).unwrap();
         let du = cpu_seconds() - u0;
-        println!("| {name} | {:.3e} |", c as f64 * y.len() as f64 / du.max(0.01));
+        println!(
+            "| {name} | {:.3e} |",
+            c as f64 * y.len() as f64 / du.max(0.01)
+        );
     }
 }

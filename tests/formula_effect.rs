@@ -143,7 +143,11 @@ fn formula_errors_have_positions() {
     assert_eq!((e.line, e.col), (1, 4), "{e}");
     let e = Expr::new("a *\n  bogus", &p, 12).unwrap_err();
     assert_eq!((e.line, e.col), (2, 3), "{e}");
-    assert!(e.to_string().starts_with("line 2, column 3: unknown name 'bogus'"), "{e}");
+    assert!(
+        e.to_string()
+            .starts_with("line 2, column 3: unknown name 'bogus'"),
+        "{e}"
+    );
     let e = Expr::new("exp(theta_rot)", &p, 12).unwrap_err();
     assert!(e.msg.contains("phase"), "{e}");
     assert!(Expr::new("theta_rot", &p, 12).is_err());
@@ -177,9 +181,17 @@ fn linearity_and_exact_phases() {
     assert_eq!(e.linear(), vec![false, true, false, false]);
     let p = names(&["psi"]);
     let e = Expr::new("cos(2*mesh_phase(2) - order(3) + psi)", &p, 12).unwrap();
-    assert!(matches!(e.lower().body, L::Cos(45, _)), "{:?}", e.lower().body);
+    assert!(
+        matches!(e.lower().body, L::Cos(45, _)),
+        "{:?}",
+        e.lower().body
+    );
     let e = Expr::new("cos(line(1, -2) - theta_rot)", &p, 12).unwrap();
-    assert!(matches!(e.lower().body, L::Cos(9, _)), "{:?}", e.lower().body);
+    assert!(
+        matches!(e.lower().body, L::Cos(9, _)),
+        "{:?}",
+        e.lower().body
+    );
     let cfg = ModelConfig::default();
     let rp = rev_pulse_description(&cfg);
     assert_eq!(rp.linear(), &[true, false, false]);
@@ -193,11 +205,22 @@ fn rev_pulse_description_matches_hand_written() {
     let base = ["rotation", "mesh", "speed_drift"];
     let ma = model_of(&base, Box::new(HandRevPulse::default()), &cfg);
     // the catalog's rev_pulse (now its description) and the description as a user effect
-    let mb = Model::new(&["rotation", "mesh", "speed_drift", "rev_pulse"], cfg.clone()).unwrap();
+    let mb = Model::new(
+        &["rotation", "mesh", "speed_drift", "rev_pulse"],
+        cfg.clone(),
+    )
+    .unwrap();
     let mc = model_of(&base, Box::new(rev_pulse_description(&cfg)), &cfg);
-    let (_, mut xa) = testkit::model_with_truth(&["rotation", "mesh", "speed_drift", "rev_pulse"], cfg.clone());
+    let (_, mut xa) = testkit::model_with_truth(
+        &["rotation", "mesh", "speed_drift", "rev_pulse"],
+        cfg.clone(),
+    );
     // model_with_truth orders by its own model: remap to ma by name
-    let mt = Model::new(&["rotation", "mesh", "speed_drift", "rev_pulse"], cfg.clone()).unwrap();
+    let mt = Model::new(
+        &["rotation", "mesh", "speed_drift", "rev_pulse"],
+        cfg.clone(),
+    )
+    .unwrap();
     xa = map_x(&mt, &xa, &ma);
     xa[ma.params.idx("kappa_rp")] = 17.0;
     for mb in [&mb, &mc] {
@@ -242,7 +265,15 @@ fn user_term_derivatives_vs_finite_differences() {
             x[i] = xt[j];
         }
     }
-    for (n, v) in [("a_b", 2500.0), ("theta_0", 0.9), ("kappa_b", 9.0), ("psi_b", 0.4), ("c_t", 1500.0), ("tau", 3.0), ("phi", 0.3)] {
+    for (n, v) in [
+        ("a_b", 2500.0),
+        ("theta_0", 0.9),
+        ("kappa_b", 9.0),
+        ("psi_b", 0.4),
+        ("c_t", 1500.0),
+        ("tau", 3.0),
+        ("phi", 0.3),
+    ] {
         x[m.params.idx(n)] = v;
     }
     let (k0, len) = ((12.0 * FS) as usize, 512);
@@ -252,16 +283,28 @@ fn user_term_derivatives_vs_finite_differences() {
             continue;
         }
         // f_r: the phase derivative is large late in the record (curvature of the FD)
-        let h = if p.name == "f_r" { 1e-8 } else { 1e-6 * x[i].abs().max(1.0) };
+        let h = if p.name == "f_r" {
+            1e-8
+        } else {
+            1e-6 * x[i].abs().max(1.0)
+        };
         let (mut yp, mut ym) = (vec![0.0; len], vec![0.0; len]);
         let mut xp = x.clone();
         xp[i] += h;
         m.eval_range(&xp, FS, k0, &mut yp);
         xp[i] = x[i] - h;
         m.eval_range(&xp, FS, k0, &mut ym);
-        let fd: Vec<f64> = yp.iter().zip(&ym).map(|(a, b)| (a - b) / (2.0 * h)).collect();
+        let fd: Vec<f64> = yp
+            .iter()
+            .zip(&ym)
+            .map(|(a, b)| (a - b) / (2.0 * h))
+            .collect();
         let r = col_rel(&jac.cols[i], &fd);
-        assert!(r < 2e-4, "∂p/∂{}: rel {r:e} against finite differences", p.name);
+        assert!(
+            r < 2e-4,
+            "∂p/∂{}: rel {r:e} against finite differences",
+            p.name
+        );
     }
 }
 
@@ -272,7 +315,11 @@ fn rev_pulse_description_batch_agrees() {
     let cfg = ModelConfig::default();
     let ma = Model::new(&["rotation", "mesh", "rev_pulse"], cfg.clone()).unwrap();
     let (_, xt) = testkit::model_with_truth(&["rotation", "mesh", "rev_pulse"], cfg.clone());
-    let mb = model_of(&["rotation", "mesh"], Box::new(rev_pulse_description(&cfg)), &cfg);
+    let mb = model_of(
+        &["rotation", "mesh"],
+        Box::new(rev_pulse_description(&cfg)),
+        &cfg,
+    );
     let n = (30.0 * FS) as usize;
     let y = testkit::record(&ma, &xt, n, 7);
     let ca = testkit::candidates(&ma, &xt, 8, 3);
@@ -283,11 +330,23 @@ fn rev_pulse_description_batch_agrees() {
     let ja = CpuBatch::new().evaluate(&ma, &y, FS, &ca).unwrap();
     let jb = CpuBatch::new().evaluate(&mb, &y, FS, &cb).unwrap();
     let jr = reference_j(&mb, &y, &cb);
-    assert!(max_rel(&jb, &jr) < TOL, "description vs f64: {:e}", max_rel(&jb, &jr));
-    assert!(max_rel(&jb, &ja) < TOL, "description vs hand kernel: {:e}", max_rel(&jb, &ja));
+    assert!(
+        max_rel(&jb, &jr) < TOL,
+        "description vs f64: {:e}",
+        max_rel(&jb, &jr)
+    );
+    assert!(
+        max_rel(&jb, &ja) < TOL,
+        "description vs hand kernel: {:e}",
+        max_rel(&jb, &ja)
+    );
     if let Some(mut g) = testkit::test_gpu() {
         let jg = g.evaluate(&mb, &y, FS, &cb).unwrap();
-        assert!(max_rel(&jg, &jr) < TOL, "GPU description vs f64: {:e}", max_rel(&jg, &jr));
+        assert!(
+            max_rel(&jg, &jr) < TOL,
+            "GPU description vs f64: {:e}",
+            max_rel(&jg, &jr)
+        );
     }
 }
 
@@ -343,7 +402,12 @@ fn user_effect_from_model_file_is_recovered() {
     }
     let mut x = gen.defaults();
     let unknown = gen.params.set_from_public(&mut x, &truth);
-    assert!(unknown.iter().all(|u| u == "phi" || u.starts_with("a_") || u.starts_with("k")), "{unknown:?}");
+    assert!(
+        unknown
+            .iter()
+            .all(|u| u == "phi" || u.starts_with("a_") || u.starts_with("k")),
+        "{unknown:?}"
+    );
     let n = (4.0 * FS) as usize;
     let y = synthesize(&gen, &x, FS, n, NOISE, 21);
     let mean = y.iter().sum::<f64>() / n as f64;
@@ -364,19 +428,35 @@ fn user_effect_from_model_file_is_recovered() {
         .count();
     assert!(near_burst >= 3, "unexplained: {:?}", diag.unexplained);
     for s in &diag.suggestions {
-        assert!(s.rel_error_after > 1.5 * noise_rel, "{} explains it: {}", s.effect, s.rel_error_after);
+        assert!(
+            s.rel_error_after > 1.5 * noise_rel,
+            "{} explains it: {}",
+            s.effect,
+            s.rel_error_after
+        );
     }
     assert!(fit0.result.rel_error > 1.5 * noise_rel);
 
     // 2. the model file's effect added to the nominal fit (as `--add burst.toml`)
     let spec2 = pulsefit::model::spec::add_effect(base, &spec);
     let mut from = fit0.result.params.clone();
-    for (k, v) in [("theta_0", 0.8), ("kappa_b", 8.0), ("psi_b", 1.5), ("a_b", 0.0)] {
+    for (k, v) in [
+        ("theta_0", 0.8),
+        ("kappa_b", 8.0),
+        ("psi_b", 1.5),
+        ("a_b", 0.0),
+    ] {
         from.insert(k.to_string(), v);
     }
-    let mut backends: Vec<(&str, Option<pulsefit::batch::SharedBatch>)> = vec![("cpu", Some(pulsefit::batch::SharedBatch::Cpu))];
+    let mut backends: Vec<(&str, Option<pulsefit::batch::SharedBatch>)> =
+        vec![("cpu", Some(pulsefit::batch::SharedBatch::Cpu))];
     if let Some(g) = testkit::test_gpu() {
-        backends.push(("gpu", Some(pulsefit::batch::SharedBatch::Gpu(std::sync::Arc::new(std::sync::Mutex::new(g))))));
+        backends.push((
+            "gpu",
+            Some(pulsefit::batch::SharedBatch::Gpu(std::sync::Arc::new(
+                std::sync::Mutex::new(g),
+            ))),
+        ));
     }
     for (name, screen) in backends {
         let mut m1 = parse_spec(&spec2, &cfg).unwrap();
@@ -387,8 +467,16 @@ fn user_effect_from_model_file_is_recovered() {
         };
         let fit1 = fit_samples(&mut m1, &y, FS, &opts);
         let r = &fit1.result;
-        eprintln!("{name}: rel {:.4e} (noise {:.4e}) {:?}", r.rel_error, noise_rel, r.params);
-        assert!(r.rel_error <= 1.5 * noise_rel, "{name}: error {:.4e} vs noise {:.4e}", r.rel_error, noise_rel);
+        eprintln!(
+            "{name}: rel {:.4e} (noise {:.4e}) {:?}",
+            r.rel_error, noise_rel, r.params
+        );
+        assert!(
+            r.rel_error <= 1.5 * noise_rel,
+            "{name}: error {:.4e} vs noise {:.4e}",
+            r.rel_error,
+            noise_rel
+        );
         let mut est: BTreeMap<&str, (f64, f64)> = BTreeMap::new();
         for (k, v) in TRUTH {
             let (e, se) = (r.params[k], r.stderr[k]);

@@ -239,7 +239,9 @@ impl Model {
             }
             best.filter(|v| *v != 0.0)
         };
-        let lead = pick("am").or_else(|| pick("beta"));
+        // a formula in θ = θ_rot + φ is not invariant under the flip: keep φ as fitted
+        let flip_ok = !self.effects.iter().any(|e| e.breaks_phi_symmetry());
+        let lead = pick("am").or_else(|| pick("beta")).filter(|_| flip_ok);
         if let (Some(v), Some(iphi)) = (lead, self.params.index("phi")) {
             if v < 0.0 && !self.params.specs[iphi].fixed {
                 x[iphi] += PI;

@@ -216,12 +216,9 @@ fn parse_effect_def(e: &toml::Value, i: usize) -> Result<EffectDef, String> {
         .and_then(|v| v.as_str())
         .ok_or(format!("effect '{name}': missing 'term' (a formula)"))?
         .to_string();
-    let arr = et
-        .get("params")
-        .and_then(|v| v.as_array())
-        .ok_or(format!(
-            "effect '{name}': missing 'params' (an array of {{ name, unit, lower, upper, default }})"
-        ))?;
+    let arr = et.get("params").and_then(|v| v.as_array()).ok_or(format!(
+        "effect '{name}': missing 'params' (an array of {{ name, unit, lower, upper, default }})"
+    ))?;
     let mut params = Vec::new();
     for p in arr {
         let pt = p
@@ -249,7 +246,11 @@ fn parse_effect_def(e: &toml::Value, i: usize) -> Result<EffectDef, String> {
             }
         }
         let unit = static_unit(pt.get("unit").and_then(|v| v.as_str()).unwrap_or("1"));
-        let (dl, du) = if unit == "rad" { (-1e3, 1e3) } else { (-1e12, 1e12) };
+        let (dl, du) = if unit == "rad" {
+            (-1e3, 1e3)
+        } else {
+            (-1e12, 1e12)
+        };
         let lower = num("lower")?.unwrap_or(dl);
         let upper = num("upper")?.unwrap_or(du);
         let default = num("default")?.unwrap_or(0.0_f64.clamp(lower, upper));

@@ -47,11 +47,9 @@ impl FormulaEffect {
         }
         let mut lin = expr.linear();
         for (p, want) in linear {
-            let i = expr
-                .params
-                .iter()
-                .position(|n| n == p)
-                .ok_or(format!("effect '{name}': 'linear' names unknown parameter '{p}'"))?;
+            let i = expr.params.iter().position(|n| n == p).ok_or(format!(
+                "effect '{name}': 'linear' names unknown parameter '{p}'"
+            ))?;
             if *want && !lin[i] {
                 return Err(format!(
                     "effect '{name}': parameter '{p}' is declared linear but the term is not affine in it (or it multiplies another linear parameter)"
@@ -123,6 +121,9 @@ impl Effect for FormulaEffect {
             // θ_rot = 2π·rev: JacBlock::finish spreads it to f_r and the warps
             jac.drot[i] += d[np];
         });
+    }
+    fn breaks_phi_symmetry(&self) -> bool {
+        self.expr.phi.is_some()
     }
     fn signature(&self, cfg: &ModelConfig) -> Vec<SignatureFamily> {
         signature_of(&self.expr.body, cfg)
@@ -197,7 +198,11 @@ fn signature_of(s: &S, cfg: &ModelConfig) -> Vec<SignatureFamily> {
         } else {
             format!("line at {q} f_r")
         };
-        out.push(SignatureFamily::lines((m as i32, m as i32), (lo, hi), &note));
+        out.push(SignatureFamily::lines(
+            (m as i32, m as i32),
+            (lo, hi),
+            &note,
+        ));
     }
     out
 }

@@ -134,6 +134,11 @@ pub trait Effect: Send + Sync {
     }
     /// Read its parameters back from solved basis coefficients (only those not `fixed`).
     fn from_relaxed(&self, _r: &Relaxed, _x: &mut [f64], _fixed: &[bool]) {}
+    /// Whether its terms change under the φ → φ + π symmetry of [`crate::model::Model::canonicalize`]
+    /// (a formula in `theta`): then the model is not flipped.
+    fn breaks_phi_symmetry(&self) -> bool {
+        false
+    }
     /// Values (public) its parameters take in the batch tests and benches where the preset
     /// and the defaults leave them inactive (`crate::batch::testkit`).
     fn test_values(&self) -> Vec<(&'static str, f64)> {

@@ -296,6 +296,9 @@ impl Ctx<'_> {
 pub(super) fn check(ctx: &mut Ctx, n: &Node) -> Result<S, ExprError> {
     match ctx.value(n)? {
         V::S(s) => Ok(s),
-        V::P(_) => Err(ctx.err(n.pos, "the term is a phase, not a pressure: take its cos() or sin()")),
+        V::P(_) => Err(ctx.err(
+            n.pos,
+            "the term is a phase, not a pressure: take its cos() or sin()",
+        )),
     }
 }

@@ -149,7 +149,11 @@ impl Tape {
                     self.step(k, &cur, &mut val, &mut der, nv, with_der);
                 }
             }
-            let d = if with_der { &der[(n - 1) * nv..] } else { &[][..] };
+            let d = if with_der {
+                &der[(n - 1) * nv..]
+            } else {
+                &[][..]
+            };
             sink(i, val[n - 1], d);
         }
     }

@@ -35,8 +35,7 @@ fn lex(src: &str) -> Result<Vec<(Tok, usize)>, ExprError> {
         let c = b[i] as char;
         if c.is_ascii_whitespace() {
             i += 1;
-        } else if c.is_ascii_digit() || (c == '.' && i + 1 < b.len() && b[i + 1].is_ascii_digit())
-        {
+        } else if c.is_ascii_digit() || (c == '.' && i + 1 < b.len() && b[i + 1].is_ascii_digit()) {
             let s = i;
             while i < b.len() && (b[i].is_ascii_digit() || b[i] == b'.') {
                 i += 1;
@@ -68,7 +67,11 @@ fn lex(src: &str) -> Result<Vec<(Tok, usize)>, ExprError> {
             i += 1;
         } else {
             let ch = src[i..].chars().next().unwrap_or('?');
-            return Err(ExprError::at(src, i, format!("unexpected character '{ch}'")));
+            return Err(ExprError::at(
+                src,
+                i,
+                format!("unexpected character '{ch}'"),
+            ));
         }
     }
     Ok(out)
