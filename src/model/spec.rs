@@ -205,7 +205,7 @@ fn parse_effect_def(e: &toml::Value, i: usize) -> Result<EffectDef, String> {
         .ok_or(format!("effect #{}: missing 'name'", i + 1))?
         .to_string();
     for k in et.keys() {
-        if !["name", "term", "params", "about"].contains(&k.as_str()) {
+        if !["name", "term", "params"].contains(&k.as_str()) {
             return Err(format!(
                 "effect '{name}': unknown key '{k}' (expected name, term, params)"
             ));
