@@ -5,6 +5,7 @@
 mod breakage_pulse;
 mod breakage_shift;
 mod clearance_gain;
+mod formula;
 mod line_family;
 mod mesh;
 mod mesh_am;
@@ -16,6 +17,7 @@ mod speed_drift;
 pub use breakage_pulse::{pulse_mean, BreakagePulse};
 pub use breakage_shift::BreakageShift;
 pub use clearance_gain::ClearanceGain;
+pub use formula::FormulaEffect;
 pub use line_family::{FamilyMember, LineFamily};
 pub use mesh::Mesh;
 pub use mesh_am::MeshAm;
@@ -132,6 +134,16 @@ pub trait Effect: Send + Sync {
     }
     /// Read its parameters back from solved basis coefficients (only those not `fixed`).
     fn from_relaxed(&self, _r: &Relaxed, _x: &mut [f64], _fixed: &[bool]) {}
+    /// Whether its terms change under the φ → φ + π symmetry of [`crate::model::Model::canonicalize`]
+    /// (a formula in `theta`): then the model is not flipped.
+    fn breaks_phi_symmetry(&self) -> bool {
+        false
+    }
+    /// Values (public) its parameters take in the batch tests and benches where the preset
+    /// and the defaults leave them inactive (`crate::batch::testkit`).
+    fn test_values(&self) -> Vec<(&'static str, f64)> {
+        Vec::new()
+    }
 }
 
 /// Construct a coded effect by its public name.
@@ -146,7 +158,7 @@ pub fn effect_by_name(name: &str, cfg: &ModelConfig) -> Option<Box<dyn Effect>> 
         "breakage_shift" => Box::new(BreakageShift::default()),
         "breakage_pulse" => Box::new(BreakagePulse::new(cfg.m)),
         "speed_drift" => Box::new(SpeedDrift::default()),
-        "rev_pulse" => Box::new(RevPulse::default()),
+        "rev_pulse" => Box::new(RevPulse::new(cfg)),
         _ => return None,
     })
 }
