@@ -117,10 +117,11 @@ fn screen_keeps_a_good_fit() {
         "k_m {km} vs {}",
         truth["k_m"]
     );
+    assert_eq!(screened.result.backend, "cpu", "{}", screened.result.backend_detail);
     assert!(
-        screened.result.backend.starts_with("cpu"),
+        screened.result.backend_detail.starts_with("cpu ("),
         "{}",
-        screened.result.backend
+        screened.result.backend_detail
     );
 }
 
@@ -141,11 +142,12 @@ fn screen_on_gpu_matches_cpu() {
     show("cpu screen", &c, &truth);
     let g = fit(Preset::Breakage, &y, F_R + 0.3, true, Some(gpu));
     show("gpu screen", &g, &truth);
-    assert!(g.result.backend.starts_with("gpu"), "{}", g.result.backend);
+    // the short kind says the GPU ran the screen to the end (a fallback reads `cpu`)
+    assert_eq!(g.result.backend, "gpu", "{}", g.result.backend_detail);
     assert!(
-        !g.result.backend.contains("fell back"),
+        g.result.backend_detail.starts_with("gpu") && !g.result.backend_detail.contains("fell back"),
         "{}",
-        g.result.backend
+        g.result.backend_detail
     );
     assert_eq!(g.result.screened, c.result.screened);
     assert_eq!(g.result.screen_moves, c.result.screen_moves);

@@ -167,7 +167,7 @@ pub fn fit_record_samples(
         .unwrap_or_default();
     out.result.unit = rec.unit.label().to_string();
     out.result.warnings.extend(rec.warnings.iter().cloned());
-    if let Some(w) = fallback_warning(&out.result.backend) {
+    if let Some(w) = fallback_warning(&out.result.backend_detail) {
         out.result.warnings.push(w);
     }
     Ok((model, out))

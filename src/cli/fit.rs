@@ -258,7 +258,7 @@ pub fn print_fit(res: &FitResult) {
             "batch screen: {} candidates in {:.2} s on {}; it changed the fit in {} window(s)",
             res.screened,
             res.screen_seconds,
-            res.backend,
+            res.backend_detail,
             res.screen_moves
         );
     }

@@ -62,12 +62,23 @@ impl Default for FitOptions {
     }
 }
 
+/// The `schema_version` the fit JSON is written with.
+pub const FIT_SCHEMA_VERSION: u32 = 2;
+
 /// A fit's result, also the `fit` JSON object of INTERFACE.md.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct FitResult {
+    /// Version of this JSON layout (2: `backend` the short kind, `backend_detail` the adapter).
+    #[serde(default)]
+    pub schema_version: u32,
     pub record: String,
     pub model: Vec<String>,
+    /// What ran the batch screen: `cpu` or `gpu` (a GPU that failed and finished on the CPU
+    /// counts as `cpu`); LM itself always runs on the CPU in f64.
     pub backend: String,
+    /// The backend's own description: threads and SIMD, or the adapter and why it was chosen.
+    #[serde(default)]
+    pub backend_detail: String,
     pub n_samples: usize,
     pub fs: f64,
     /// Eq. 14, unit².
@@ -162,7 +173,9 @@ impl FitResult {
         FitResult {
             record: String::new(),
             model: model.effect_names(),
+            schema_version: FIT_SCHEMA_VERSION,
             backend: "cpu".into(),
+            backend_detail: String::new(),
             n_samples: y.len(),
             fs,
             j,
@@ -620,10 +633,14 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
         start,
         warnings,
         // what ran the screen (LM is always the CPU's)
-        backend: match (&opts.screen, &stats.backend) {
+        backend: match &stats.backend {
+            Some(name) if name.starts_with("gpu") && !name.contains("fell back") => "gpu".into(),
+            _ => "cpu".into(),
+        },
+        backend_detail: match (&opts.screen, &stats.backend) {
             (_, Some(name)) => name.clone(),
             (Some(_), None) => "cpu (batch screen did not run)".into(),
-            (None, None) => "cpu".into(),
+            (None, None) => "cpu (no batch screen)".into(),
         },
         screened: stats.candidates,
         screen_moves: stats.moves,

@@ -292,10 +292,12 @@ pub fn global_search(
     };
     // on the best basin of the first window (the others take its pick): the frequency
     // refinement below then sees the pulse's lines
+    let mut alt_first: Vec<Alt> = Vec::new();
     if !pulses.is_empty() {
         let p = kept[0].0;
-        let (j, _) = pulse_grid(&p, &mut bases[0], n0, &mut report.candidates);
+        let (j, alts) = pulse_grid(&p, &mut bases[0], n0, &mut report.candidates);
         kept[0].1 = j;
+        alt_first = alts;
         let b0 = bases[0].clone();
         for b in bases.iter_mut().skip(1) {
             for &(ia, ik) in &pulses {
@@ -364,6 +366,16 @@ pub fn global_search(
                 alt_pulses = alts;
                 alt_of = bi;
             }
+        }
+    }
+
+    // the first window's next-best angles too, where they are not already taken (each grid
+    // misranks some records' angles; LM and the prune by J settle it)
+    for a in alt_first {
+        let best_th = bases.get(alt_of).map(|b| b[a.0]);
+        let far = |th: f64| crate::model::wrap_angle(th - a.2).abs() > 0.6;
+        if best_th.is_some_and(far) && alt_pulses.iter().all(|b| b.0 != a.0 || far(b.2)) {
+            alt_pulses.push(a);
         }
     }
 

@@ -133,7 +133,13 @@ class FitResult:
 
     @property
     def backend(self) -> str:
+        """What ran the batch screen: ``"cpu"`` or ``"gpu"`` (fit JSON schema 2)."""
         return self._d["backend"]
+
+    @property
+    def backend_detail(self) -> str:
+        """The backend's own description: threads and SIMD, or the adapter and why."""
+        return self._d.get("backend_detail", self._d["backend"])
 
     def to_dict(self) -> Dict[str, Any]:
         """The CLI's fit JSON object (a deep copy)."""
