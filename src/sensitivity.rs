@@ -58,8 +58,8 @@ pub fn sensitivity(
     let lin = prob.linearize(x);
     let free: Vec<usize> = (0..p).filter(|&i| !model.params.specs[i].fixed).collect();
     let (cov, se) = covariance(&lin, &free);
-    let cov = cov
-        .ok_or_else(|| fail!("the Jacobian at the optimum is singular: no correlation matrix"))?;
+    let cov =
+        cov.ok_or_else(|| fail!("the Jacobian at the optimum is singular: no correlation matrix"))?;
     let names: Vec<String> = free
         .iter()
         .map(|&i| model.params.specs[i].name.clone())

@@ -108,6 +108,34 @@ fn synth_fit_reference_json_contract() {
     }
     assert_eq!(v["n_samples"], 81920);
     assert!((v["params"]["f_r"].as_f64().unwrap() - 17.5).abs() < 2e-4);
+    // schema 2: the backend as a short kind, its description apart
+    assert_eq!(v["schema_version"], 2);
+    let kind = v["backend"].as_str().unwrap();
+    assert!(kind == "cpu" || kind == "gpu", "{kind}");
+    assert!(
+        v["backend_detail"].as_str().unwrap().starts_with(kind),
+        "{v}"
+    );
+    // the printed table: value and std. error in the same scaled unit, the std. error equal
+    // to the JSON's (SI) one: `a_h1  20.0017 kPa  1.805e-3 kPa`
+    let row: Vec<&str> = out
+        .lines()
+        .find(|l| l.starts_with("a_h1 "))
+        .unwrap_or_else(|| panic!("no a_h1 row: {out}"))
+        .split_whitespace()
+        .collect();
+    assert_eq!((row[2], row[4]), ("kPa", "kPa"), "{row:?}");
+    let se_pa: f64 = row[3].parse::<f64>().unwrap() * 1e3;
+    let se_json = v["stderr"]["a_h1"].as_f64().unwrap();
+    assert!(
+        (se_pa - se_json).abs() <= 1e-3 * se_json,
+        "{se_pa} vs {se_json}"
+    );
+    let a_kpa: f64 = row[1].parse().unwrap();
+    assert!(
+        (a_kpa * 1e3 - v["params"]["a_h1"].as_f64().unwrap()).abs() <= 0.1,
+        "{row:?}"
+    );
     // g_d against the healthy reference (4-s records: 2 % here, 1 % on 30 s in fit_recovery)
     let wj = p(d.path(), "w.json");
     let (code, _, err) = run(&[
@@ -357,7 +385,10 @@ fn completions_and_man_generate() {
     }
     let (code, out, err) = run(&["man"]);
     assert_eq!(code, 0, "{err}");
-    assert!(out.starts_with(".ie") || out.contains(".TH pulsefit"), "{out}");
+    assert!(
+        out.starts_with(".ie") || out.contains(".TH pulsefit"),
+        "{out}"
+    );
     let (code, _, _) = run(&["completions", "nosuchshell"]);
     assert_eq!(code, 2);
 }
@@ -368,8 +399,21 @@ fn help_lists_values_and_describes_flags() {
     let (_, out, _) = run(&["fit", "--help"]);
     assert!(out.contains("[possible values: auto, gpu, cpu]"), "{out}");
     let (_, out, _) = run(&["synth", "--help"]);
-    assert!(out.contains("[possible values: healthy, wear, breakage]"), "{out}");
-    for cmd in ["synth", "spectrum", "fit", "simulate", "compare", "diagnose", "walk", "sensitivity", "grid"] {
+    assert!(
+        out.contains("[possible values: healthy, wear, breakage]"),
+        "{out}"
+    );
+    for cmd in [
+        "synth",
+        "spectrum",
+        "fit",
+        "simulate",
+        "compare",
+        "diagnose",
+        "walk",
+        "sensitivity",
+        "grid",
+    ] {
         let (_, out, _) = run(&[cmd, "--help"]);
         for l in out.lines().filter(|l| l.trim_start().starts_with("--")) {
             // "  --flag <VALUE>   description": a flag line with nothing after its name
@@ -387,14 +431,28 @@ fn help_lists_values_and_describes_flags() {
 fn progress_off_when_not_a_terminal() {
     let d = tmp();
     let r = p(d.path(), "h.npy");
-    let (code, _, err) = run(&["synth", "--preset", "healthy", "--out", &r, "--duration", "2"]);
+    let (code, _, err) = run(&[
+        "synth",
+        "--preset",
+        "healthy",
+        "--out",
+        &r,
+        "--duration",
+        "2",
+    ]);
     assert_eq!(code, 0, "{err}");
     let (code, out, err) = run(&["fit", &r, "--backend", "cpu"]);
     assert_eq!(code, 0, "{err}");
     assert!(out.contains("rel error"), "{out}");
     assert!(err.contains("fit: batch screen on"), "{err}");
-    assert!(!err.contains('\r') && !err.contains('█') && !err.contains("eta"), "{err:?}");
+    assert!(
+        !err.contains('\r') && !err.contains('█') && !err.contains("eta"),
+        "{err:?}"
+    );
     let (code, _, err) = run(&["--quiet", "fit", &r, "--backend", "cpu"]);
     assert_eq!(code, 0, "{err}");
-    assert!(!err.contains("fit: batch screen on") && !err.contains('\r'), "{err:?}");
+    assert!(
+        !err.contains("fit: batch screen on") && !err.contains('\r'),
+        "{err:?}"
+    );
 }

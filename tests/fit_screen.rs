@@ -117,7 +117,11 @@ fn screen_keeps_a_good_fit() {
         "k_m {km} vs {}",
         truth["k_m"]
     );
-    assert_eq!(screened.result.backend, "cpu", "{}", screened.result.backend_detail);
+    assert_eq!(
+        screened.result.backend, "cpu",
+        "{}",
+        screened.result.backend_detail
+    );
     assert!(
         screened.result.backend_detail.starts_with("cpu ("),
         "{}",
@@ -145,7 +149,8 @@ fn screen_on_gpu_matches_cpu() {
     // the short kind says the GPU ran the screen to the end (a fallback reads `cpu`)
     assert_eq!(g.result.backend, "gpu", "{}", g.result.backend_detail);
     assert!(
-        g.result.backend_detail.starts_with("gpu") && !g.result.backend_detail.contains("fell back"),
+        g.result.backend_detail.starts_with("gpu")
+            && !g.result.backend_detail.contains("fell back"),
         "{}",
         g.result.backend_detail
     );

@@ -139,11 +139,24 @@ pub fn grid_record(rec: &Record, req: &GridRequest) -> Result<GridOutcome> {
         g.adapter,
         rate
     )];
+    // each axis value with its parameter's unit (SI, as the axes are given)
+    let unit = |name: &str| -> String {
+        match model
+            .params
+            .specs
+            .iter()
+            .find(|s| s.name == name)
+            .map(|s| s.unit)
+        {
+            Some(u) if !u.is_empty() && u != "1" => format!(" {u}"),
+            _ => String::new(),
+        }
+    };
     let cell: Vec<String> = req
         .axes
         .iter()
         .zip(best_vals)
-        .map(|(a, v)| format!("{} = {v:.6}", a.name))
+        .map(|(a, v)| format!("{} = {v:.6}{}", a.name, unit(&a.name)))
         .collect();
     summary.push(format!(
         "best cell: {} (rel error {:.4e})",
@@ -163,7 +176,8 @@ pub fn grid_record(rec: &Record, req: &GridRequest) -> Result<GridOutcome> {
                 )
             })
             .unwrap_or_default();
-        line.push(format!("{} = {v:.6} ± {e:.2e}{t}", a.name));
+        let u = unit(&a.name);
+        line.push(format!("{} = {v:.6}{u} ± {e:.2e}{u}{t}", a.name));
     }
     summary.push(format!(
         "refined ({} starts, best rel error {:.4e}): {}",

@@ -11,9 +11,9 @@ use std::path::Path;
 use super::context::Ctx;
 use super::plot::{draw_bars, Bar};
 use super::{Out, ReportError};
-use crate::spectrum::fft_real;
 use crate::diagnose::pct;
 use crate::model::effects::{effect_by_name, SignatureFamily, SignatureKind, CATALOG};
+use crate::spectrum::fft_real;
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct BudgetBand {
