@@ -59,7 +59,7 @@ fn main() {
             &y,
             fs,
             &FitOptions {
-                screen: Some(pulsefit::batch::SharedBatch::Cpu),
+                screen: Some(pulsefit::backend::SharedBatch::Cpu),
                 ..opts.clone()
             },
         );
@@ -134,7 +134,7 @@ fn r_gap(a: &pulsefit::fit::lm::Linearization, b: &pulsefit::fit::lm::Linearizat
 /// `pulsefit fit DIR` does (records in parallel, one shared batch screen), against the same
 /// fits one after the other.
 fn many_runs(fs: f64, n: usize) {
-    use pulsefit::batch::SharedBatch;
+    use pulsefit::backend::SharedBatch;
     use rayon::prelude::*;
     let r = 6;
     let cfg = ModelConfig::default();

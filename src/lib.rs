@@ -2,6 +2,7 @@
 //! model of Li, Li, Li & Mba (2026). A library crate; the `pulsefit` binary is a thin CLI.
 
 pub mod app;
+pub mod backend;
 pub mod batch;
 pub mod diagnose;
 pub mod error;

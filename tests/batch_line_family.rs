@@ -7,6 +7,7 @@
 
 use pulsefit::batch::testkit::*;
 use pulsefit::batch::{reference_j, BatchEvaluator, CpuBatch, Layout};
+use pulsefit::gpu::test_gpu;
 use pulsefit::model::spec::{build_model, parse_model_file};
 use pulsefit::model::{Model, ModelConfig};
 use pulsefit::synth::{preset_params, Preset, RIG_FS};

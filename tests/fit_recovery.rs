@@ -4,7 +4,7 @@
 
 use std::collections::BTreeMap;
 
-use pulsefit::batch::SharedBatch;
+use pulsefit::backend::SharedBatch;
 use pulsefit::fit::driver::{fit_samples, FitOptions, FitOutcome};
 use pulsefit::model::{Model, ModelConfig};
 use pulsefit::synth::{preset_model, synthesize, Preset, RIG_NOISE_PA};

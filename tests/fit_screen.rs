@@ -5,9 +5,9 @@
 use std::collections::BTreeMap;
 use std::sync::{Arc, Mutex};
 
-use pulsefit::batch::testkit::test_gpu;
-use pulsefit::batch::SharedBatch;
+use pulsefit::backend::SharedBatch;
 use pulsefit::fit::driver::{fit_samples, FitOptions, FitOutcome};
+use pulsefit::gpu::test_gpu;
 use pulsefit::model::{Model, ModelConfig};
 use pulsefit::synth::{preset_model, synthesize, Preset, RIG_FS, RIG_NOISE_PA};
 

@@ -340,7 +340,7 @@ fn rev_pulse_description_batch_agrees() {
         "description vs hand kernel: {:e}",
         max_rel(&jb, &ja)
     );
-    if let Some(mut g) = testkit::test_gpu() {
+    if let Some(mut g) = pulsefit::gpu::test_gpu() {
         let jg = g.evaluate(&mb, &y, FS, &cb).unwrap();
         assert!(
             max_rel(&jg, &jr) < TOL,
@@ -448,12 +448,12 @@ fn user_effect_from_model_file_is_recovered() {
     ] {
         from.insert(k.to_string(), v);
     }
-    let mut backends: Vec<(&str, Option<pulsefit::batch::SharedBatch>)> =
-        vec![("cpu", Some(pulsefit::batch::SharedBatch::Cpu))];
-    if let Some(g) = testkit::test_gpu() {
+    let mut backends: Vec<(&str, Option<pulsefit::backend::SharedBatch>)> =
+        vec![("cpu", Some(pulsefit::backend::SharedBatch::Cpu))];
+    if let Some(g) = pulsefit::gpu::test_gpu() {
         backends.push((
             "gpu",
-            Some(pulsefit::batch::SharedBatch::Gpu(std::sync::Arc::new(
+            Some(pulsefit::backend::SharedBatch::Gpu(std::sync::Arc::new(
                 std::sync::Mutex::new(g),
             ))),
         ));
@@ -490,7 +490,7 @@ fn user_effect_from_model_file_is_recovered() {
         }
         // the batch backend's J at the fit against the f64 reference (the term on the GPU
         // when the screen is the GPU)
-        if let Some(pulsefit::batch::SharedBatch::Gpu(g)) = &screen {
+        if let Some(pulsefit::backend::SharedBatch::Gpu(g)) = &screen {
             let j = g.lock().unwrap().evaluate(&m1, &y, FS, &fit1.x).unwrap();
             let jr = reference_j(&m1, &y, &fit1.x);
             assert!(max_rel(&j, &jr) < TOL, "GPU J {j:?} vs f64 {jr:?}");

@@ -418,7 +418,7 @@ fn profiled_j_equals_direct_least_squares() {
 #[test]
 fn gpu_profile_matches_cpu() {
     use pulsefit::batch::profile::{profile_cpu_at, subset};
-    let Some(mut g) = pulsefit::batch::testkit::test_gpu() else {
+    let Some(mut g) = pulsefit::gpu::test_gpu() else {
         return;
     };
     let effects = [

@@ -4,6 +4,7 @@
 
 use pulsefit::batch::testkit::*;
 use pulsefit::batch::{reference_j, BatchEvaluator, CpuBatch};
+use pulsefit::gpu::test_gpu;
 use pulsefit::gpu::GpuBatch;
 use pulsefit::model::ModelConfig;
 use pulsefit::synth::RIG_FS;

@@ -1,8 +1,10 @@
 //! A GPU failure mid-run finishes on the CPU with a warning, losing no candidate
 //! (injected after the first sub-batch), and the backend selection says what it took.
 
+use pulsefit::backend::select_backend;
 use pulsefit::batch::testkit::*;
-use pulsefit::batch::{reference_j, select_backend, BackendKind, BatchEvaluator, CpuBatch};
+use pulsefit::batch::{reference_j, BackendKind, BatchEvaluator, CpuBatch};
+use pulsefit::gpu::test_gpu;
 use pulsefit::model::ModelConfig;
 use pulsefit::synth::RIG_FS;
 
@@ -10,7 +12,7 @@ use pulsefit::synth::RIG_FS;
 /// CPU after it; fits on several threads at once, one of them losing the device.
 #[test]
 fn shared_backend_loses_no_candidate_across_threads() {
-    use pulsefit::batch::SharedBatch;
+    use pulsefit::backend::SharedBatch;
     use std::sync::{Arc, Mutex};
     let Some(mut g) = test_gpu() else { return };
     let (model, x) = model_with_truth(FULL, ModelConfig::default());

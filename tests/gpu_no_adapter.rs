@@ -1,7 +1,8 @@
 //! `gpu` fails clearly without an adapter; `auto` then takes the CPU and says why.
 //! (No adapter is simulated by restricting wgpu to a backend this platform lacks.)
 
-use pulsefit::batch::{select_backend, BackendKind, BatchError};
+use pulsefit::backend::select_backend;
+use pulsefit::batch::{BackendKind, BatchError};
 
 #[test]
 fn gpu_without_adapter_fails_clearly_auto_falls_back() {

@@ -600,6 +600,7 @@ fn walk_names_unused_files_and_goes_on_past_a_bad_record() {
 fn injected_gpu_failure_counts_across_calls() {
     use pulsefit::batch::testkit::*;
     use pulsefit::batch::{BatchEvaluator, CpuBatch};
+    use pulsefit::gpu::test_gpu;
     use pulsefit::model::ModelConfig;
     let Some(mut g) = test_gpu() else { return };
     let (model, x) = model_with_truth(FULL, ModelConfig::default());

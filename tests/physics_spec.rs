@@ -13,7 +13,10 @@ fn shipped_pump_geometry_and_orifice() {
     let s = spec();
     let g = s.geometry();
     let d = displacement(&s);
-    let a = s.orifice_area_for_pressure(s.circuit.target_mean_pressure);
+    let a = pulsefit::physics::kinematics::orifice_area_for_pressure(
+        &s,
+        s.circuit.target_mean_pressure,
+    );
     println!(
         "D = {:.4} cm3/rev, Q = {:.3} mL/s, eps = {:.4}, tip land = {:.3} mm, flank land = {:.3} mm, \
          p_b = {:.4} mm, orifice area for 0.5 MPa = {:.5e} m2 (file {:.5e}), leak@0.5MPa = {:.4} mL/s, thresholds = {:?}",

@@ -13,7 +13,8 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use pulsefit::app::{self, FitRequest, Orders, SynthRequest};
-use pulsefit::batch::{BackendKind, SharedBatch};
+use pulsefit::backend::SharedBatch;
+use pulsefit::batch::BackendKind;
 use pulsefit::fit::driver::FitResult;
 use pulsefit::records::{self, LoadOptions, Record, Unit};
 

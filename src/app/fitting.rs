@@ -69,7 +69,7 @@ pub struct FitRequest {
     /// Where the fit reports its windows and notes (default: nowhere).
     pub obs: Obs,
     /// Backend of the fit's batch screen (`fit --backend`); None: no screen.
-    pub screen: Option<crate::batch::SharedBatch>,
+    pub screen: Option<crate::backend::SharedBatch>,
 }
 
 impl FitRequest {
@@ -109,7 +109,7 @@ impl FitRequest {
             return Ok((self, None));
         };
         let (screen, why) =
-            crate::batch::SharedBatch::select(kind).map_err(|e| fail!("batch screen: {e}"))?;
+            crate::backend::SharedBatch::select(kind).map_err(|e| fail!("batch screen: {e}"))?;
         self.screen = Some(screen);
         Ok((self, Some(why)))
     }

@@ -32,7 +32,7 @@ pub struct GridOutcome {
 /// Grid search on one record: start fit (or --from), batch evaluation of the grid, LM
 /// refinement of the best cells, CSV + picture of the error surface.
 pub fn grid_record(rec: &Record, req: &GridRequest) -> Result<GridOutcome> {
-    use crate::batch::select_backend;
+    use crate::backend::select_backend;
     let t0 = std::time::Instant::now();
     validate_record(rec, req.fit.orders)?;
     check_axes(&req.axes, None)?;

@@ -80,7 +80,7 @@ pub fn sensitivity_record(
             _ => {}
         }
     }
-    let (mut be, why) = crate::batch::select_backend(backend).map_err(|e| fail!("{e}"))?;
+    let (mut be, why) = crate::backend::select_backend(backend).map_err(|e| fail!("{e}"))?;
     fit.obs.message(&format!("sensitivity: {why}"));
     let s = crate::sensitivity::sensitivity(
         &model,

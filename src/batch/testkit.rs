@@ -116,18 +116,3 @@ pub fn key_combinations() -> Vec<Vec<&'static str>> {
     v.push(crate::model::CATALOG.to_vec());
     v
 }
-
-/// The GPU backend for tests: None (skip) without an adapter, unless
-/// `PULSEFIT_REQUIRE_GPU=1`, which turns a missing adapter into a failure.
-pub fn test_gpu() -> Option<crate::gpu::GpuBatch> {
-    match crate::gpu::GpuBatch::new(true) {
-        Ok(g) => Some(g),
-        Err(e) => {
-            if std::env::var("PULSEFIT_REQUIRE_GPU").is_ok_and(|v| v == "1") {
-                panic!("PULSEFIT_REQUIRE_GPU=1 but no GPU adapter: {e}");
-            }
-            eprintln!("skipping GPU test: {e}");
-            None
-        }
-    }
-}

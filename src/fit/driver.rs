@@ -8,7 +8,6 @@ use std::f64::consts::PI;
 use std::time::Instant;
 
 use rayon::prelude::*;
-use serde::{Deserialize, Serialize};
 
 use super::global::{global_search, SearchOptions, SearchReport};
 use super::lm::levenberg_marquardt;
@@ -37,7 +36,7 @@ pub struct FitOptions {
     /// Where the fit reports its windows and its end (default: nowhere).
     pub obs: crate::observe::Obs,
     /// Batch screen before each window ([`super::screen`]) on this backend; None: no screen.
-    pub screen: Option<crate::batch::SharedBatch>,
+    pub screen: Option<crate::backend::SharedBatch>,
     /// Global search over the nonlinear parameters before LM ([`super::global`]).
     pub global: bool,
     /// Shaft-speed range the global search covers, Hz; default the hint ± 10 %.
@@ -62,171 +61,7 @@ impl Default for FitOptions {
     }
 }
 
-/// The `schema_version` the fit JSON is written with.
-pub const FIT_SCHEMA_VERSION: u32 = 2;
-
-/// A fit's result, also the `fit` JSON object of INTERFACE.md.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct FitResult {
-    /// Version of this JSON layout (2: `backend` the short kind, `backend_detail` the adapter).
-    #[serde(default)]
-    pub schema_version: u32,
-    pub record: String,
-    pub model: Vec<String>,
-    /// What ran the batch screen: `cpu` or `gpu` (a GPU that failed and finished on the CPU
-    /// counts as `cpu`); LM itself always runs on the CPU in f64.
-    pub backend: String,
-    /// The backend's own description: threads and SIMD, or the adapter and why it was chosen.
-    #[serde(default)]
-    pub backend_detail: String,
-    pub n_samples: usize,
-    pub fs: f64,
-    /// Eq. 14, unit².
-    pub j: f64,
-    pub rel_error: f64,
-    pub params: BTreeMap<String, f64>,
-    /// NaN (written as null) where the Jacobian is singular.
-    #[serde(deserialize_with = "nan_map")]
-    pub stderr: BTreeMap<String, f64>,
-    #[serde(default)]
-    pub unit: String,
-    #[serde(default)]
-    pub teeth: u32,
-    #[serde(default)]
-    pub nl: usize,
-    #[serde(default)]
-    pub m: usize,
-    #[serde(default)]
-    pub n_free_params: usize,
-    #[serde(default)]
-    pub bic: f64,
-    #[serde(default)]
-    pub iterations: usize,
-    #[serde(default)]
-    pub converged: bool,
-    #[serde(default)]
-    pub seconds: f64,
-    #[serde(default)]
-    pub start: String,
-    #[serde(default)]
-    pub fixed: Vec<String>,
-    #[serde(default)]
-    pub warnings: Vec<String>,
-    /// Candidates the batch screen evaluated (0: no screen) and the windows where LM from
-    /// the screen's candidate beat LM from the current point.
-    #[serde(default)]
-    pub screened: usize,
-    #[serde(default)]
-    pub screen_moves: usize,
-    /// Seconds the screen's batch evaluations took.
-    #[serde(default)]
-    pub screen_seconds: f64,
-    /// Free parameters that ended at a bound (their stderr is 0 and means "at bound").
-    #[serde(default)]
-    pub at_bound: Vec<String>,
-    /// What the global search did (absent when the fit started from a previous fit).
-    #[serde(default)]
-    pub global_search: Option<GlobalInfo>,
-}
-
-/// The global search's part of a fit result.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct GlobalInfo {
-    /// Profiled candidates evaluated.
-    pub candidates: usize,
-    pub stages: usize,
-    /// Longest window the search ran on, s.
-    pub window_s: f64,
-    pub seconds: f64,
-    /// Basins handed to LM.
-    pub basins: usize,
-    /// LM from a basin of the search beat LM from the spectral start.
-    pub better_basin: bool,
-    /// Speed range searched, Hz.
-    pub f_r_range: (f64, f64),
-}
-
-/// Read a map whose values may be null (serde_json writes NaN as null) as NaN.
-fn nan_map<'de, D: serde::Deserializer<'de>>(d: D) -> Result<BTreeMap<String, f64>, D::Error> {
-    let m: BTreeMap<String, Option<f64>> = Deserialize::deserialize(d)?;
-    Ok(m.into_iter()
-        .map(|(k, v)| (k, v.unwrap_or(f64::NAN)))
-        .collect())
-}
-
-impl FitResult {
-    /// The parts of a fit's result that follow from the model, the (canonical) internal
-    /// parameters `x`, their standard errors `se` (internal) and the samples: parameters and
-    /// errors in public units, J, rel error, BIC, held parameters. Run details (iterations,
-    /// time, start, record name, warnings) are left at their defaults for the caller.
-    pub fn from_model(
-        model: &Model,
-        x: &[f64],
-        se: &[f64],
-        y: &[f64],
-        fs: f64,
-        j: f64,
-    ) -> FitResult {
-        let mean = y.iter().sum::<f64>() / y.len() as f64;
-        let var: f64 = y.iter().map(|v| (v - mean) * (v - mean)).sum();
-        let n_free = model.params.n_free();
-        FitResult {
-            record: String::new(),
-            model: model.effect_names(),
-            schema_version: FIT_SCHEMA_VERSION,
-            backend: "cpu".into(),
-            backend_detail: String::new(),
-            n_samples: y.len(),
-            fs,
-            j,
-            rel_error: j / var,
-            params: model.params.to_public_map(x),
-            stderr: model
-                .params
-                .specs
-                .iter()
-                .zip(x)
-                .zip(se)
-                .map(|((s, &v), &e)| (s.name.clone(), s.stderr_public(v, e)))
-                .collect(),
-            unit: "Pa".into(),
-            teeth: model.config.teeth,
-            nl: model.config.nl,
-            m: model.config.m,
-            n_free_params: n_free,
-            bic: bic(j, y.len(), n_free),
-            iterations: 0,
-            converged: true,
-            seconds: 0.0,
-            start: String::new(),
-            fixed: model
-                .params
-                .specs
-                .iter()
-                .filter(|s| s.fixed)
-                .map(|s| s.name.clone())
-                .collect(),
-            warnings: Vec::new(),
-            screened: 0,
-            screen_moves: 0,
-            screen_seconds: 0.0,
-            at_bound: Vec::new(),
-            global_search: None,
-        }
-    }
-}
-
-/// Outcome with the internal parameter vector (for chaining fits).
-pub struct FitOutcome {
-    pub result: FitResult,
-    pub x: Vec<f64>,
-}
-
-/// BIC of a Gaussian least-squares fit: n ln(J/n) + k ln n.
-pub fn bic(j: f64, n: usize, k: usize) -> f64 {
-    let n = n as f64;
-    n * (j / n).ln() + k as f64 * n.ln()
-}
+pub use super::result::{bic, FitOutcome, FitResult, GlobalInfo, FIT_SCHEMA_VERSION};
 
 /// Fit `model` to the samples `y` (f_s `fs`).
 pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> FitOutcome {

@@ -30,7 +30,7 @@ pub struct SearchOptions {
     /// Longest window the search runs on, s (LM takes over on longer windows).
     pub t_max: f64,
     /// Batch backend of the profiled evaluations (None: the CPU path).
-    pub backend: Option<crate::batch::SharedBatch>,
+    pub backend: Option<crate::backend::SharedBatch>,
 }
 
 impl SearchOptions {

@@ -1,4 +1,6 @@
-//! Levenberg–Marquardt on the reduced linear system.
+//! Levenberg–Marquardt on the reduced linear system: one cohesive algorithm (MINPACK's
+//! lmder/lmpar with its QR and Cholesky-QR reductions and the covariance they give), kept in one
+//! file on purpose.
 //!
 //! The solver never sees a Jacobian. A problem hands it, at a point `x`, the triangular factor
 //! `R` (P×P) and `Qᵀr` of its Jacobian `J = QR`, plus the cost `Σ r²` ([`Linearization`]). That

@@ -4,5 +4,6 @@ pub mod driver;
 pub mod global;
 pub mod lm;
 pub mod problem;
+pub mod result;
 pub mod screen;
 pub mod start;

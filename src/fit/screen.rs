@@ -17,7 +17,7 @@
 
 use std::f64::consts::TAU;
 
-use crate::batch::SharedBatch;
+use crate::backend::SharedBatch;
 use crate::model::Model;
 
 /// What one screen did (summed over the windows of a fit).

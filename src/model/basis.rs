@@ -197,7 +197,7 @@ impl Basis {
                 }
                 | Term::Pulse { i_theta, i_kappa } => {
                     let kb = x[*i_kappa];
-                    Some((kb, super::effects::pulse_mean(kb).0, x[*i_theta]))
+                    Some((kb, super::shared::pulse_mean(kb).0, x[*i_theta]))
                 }
                 _ => None,
             })
@@ -231,7 +231,7 @@ impl Basis {
                         row[o + 1] = sn;
                     }
                     Term::Order { c } => {
-                        let cyc = super::effects::order_cycles(*c, ri, rc);
+                        let cyc = super::shared::order_cycles(*c, ri, rc);
                         let (sn, cs) = (TAU * cyc).sin_cos();
                         row[o] = cs;
                         row[o + 1] = sn;
@@ -339,7 +339,7 @@ impl Model {
         let fixed = self.params.fixed();
         let phi_before = r.basis.i_phi.map(|i| x[i]);
         if let Some(c0) = r.single(&Term::Const) {
-            super::effects::set_if_free(x, &fixed, Some(self.i_c0), c0);
+            super::shared::set_if_free(x, &fixed, Some(self.i_c0), c0);
         }
         for e in &self.effects {
             e.from_relaxed(r, x, &fixed);

@@ -12,7 +12,10 @@ pub mod basis;
 pub mod block;
 pub mod effects;
 pub mod expr;
+pub mod family_formula;
+pub mod kernel;
 pub mod params;
+pub mod shared;
 pub mod spec;
 
 pub use block::{Block, BlockState, JacBlock};

@@ -148,3 +148,17 @@ pub fn ripple_harmonic(spec: &PumpSpec, k: usize) -> f64 {
     let kf = k as f64;
     g.b * spec.omega() * g.p_b * g.p_b / (PI * PI * kf * kf)
 }
+
+/// The orifice area that puts the (quasi-static) mean outlet pressure at `p_mean` for the
+/// healthy pump at `d_gap` = spec value: A = (D n − Q̄_leak(p)) / (C_d sqrt(2 (p − p_t)/ρ)),
+/// Q̄_leak the leakage averaged over one tooth pitch at Δp = p − p_in.
+pub fn orifice_area_for_pressure(spec: &PumpSpec, p_mean: f64) -> f64 {
+    let q = mean_flow(spec)
+        - super::leakage::mean_leakage(
+            spec,
+            p_mean - spec.circuit.inlet_pressure,
+            spec.clearance.d_gap,
+        );
+    let dp = (p_mean - spec.circuit.tank_pressure).max(1.0);
+    q / (spec.circuit.orifice_cd * (2.0 * dp / spec.oil.density).sqrt())
+}

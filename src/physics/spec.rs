@@ -82,7 +82,7 @@ pub struct CircuitSpec {
     pub outlet_volume: f64,
     /// Load orifice discharge coefficient C_d.
     pub orifice_cd: f64,
-    /// Load orifice area A, m² (see [`PumpSpec::orifice_area_for_pressure`]).
+    /// Load orifice area A, m² (see [`super::kinematics::orifice_area_for_pressure`]).
     pub orifice_area: f64,
     /// The mean outlet pressure the orifice was sized for, Pa gauge (documentation + check).
     pub target_mean_pressure: f64,
@@ -391,19 +391,5 @@ impl PumpSpec {
     /// Load-orifice coefficient K with Q_load = K sqrt(p − p_tank): K = C_d A sqrt(2/ρ).
     pub fn orifice_k(&self) -> f64 {
         self.circuit.orifice_cd * self.circuit.orifice_area * (2.0 / self.oil.density).sqrt()
-    }
-
-    /// The orifice area that puts the (quasi-static) mean outlet pressure at `p_mean` for the
-    /// healthy pump at `d_gap` = spec value: A = (D n − Q̄_leak(p)) / (C_d sqrt(2 (p − p_t)/ρ)),
-    /// Q̄_leak the leakage averaged over one tooth pitch at Δp = p − p_in.
-    pub fn orifice_area_for_pressure(&self, p_mean: f64) -> f64 {
-        let q = super::kinematics::mean_flow(self)
-            - super::leakage::mean_leakage(
-                self,
-                p_mean - self.circuit.inlet_pressure,
-                self.clearance.d_gap,
-            );
-        let dp = (p_mean - self.circuit.tank_pressure).max(1.0);
-        q / (self.circuit.orifice_cd * (2.0 * dp / self.oil.density).sqrt())
     }
 }

@@ -3,7 +3,7 @@
 //! b(x) = exp(κ_b (cos x − 1)) − e^{−κ_b} I₀(κ_b) of angular width ~1/√κ_b, mean removed
 //! (MODEL.md §2). d_gap/d_ref is degenerate with k_km,m and held at 1 here.
 
-use std::f64::consts::TAU;
+use crate::model::shared::pulse_mean;
 
 use super::{
     k_m_spec, phi_spec, set_if_free, Block, BlockState, Effect, JacBlock, ModelConfig, ParamSpec,
@@ -31,20 +31,6 @@ impl BreakagePulse {
             i_kb: 0,
         }
     }
-}
-
-/// e^{−κ} I₀(κ) = mean over x of exp(κ (cos x − 1)), and its derivative in κ, by the
-/// trapezoid rule on the circle (exponentially convergent for this periodic integrand).
-pub fn pulse_mean(kappa: f64) -> (f64, f64) {
-    const N: usize = 512;
-    let (mut s, mut ds) = (0.0, 0.0);
-    for j in 0..N {
-        let c = (TAU * j as f64 / N as f64).cos() - 1.0;
-        let e = (kappa * c).exp();
-        s += e;
-        ds += c * e;
-    }
-    (s / N as f64, ds / N as f64)
 }
 
 impl Effect for BreakagePulse {
@@ -161,8 +147,8 @@ impl Effect for BreakagePulse {
             set_if_free(x, fixed, Some(ik), (c * zeta.cos() - d * zeta.sin()) / k_m);
         }
     }
-    fn batch_part(&self, _cfg: &ModelConfig) -> Option<crate::batch::BatchPart<'_>> {
-        use crate::batch::part::*;
+    fn batch_part(&self, _cfg: &ModelConfig) -> Option<crate::model::kernel::part::BatchPart<'_>> {
+        use crate::model::kernel::part::*;
         let mut p = BatchPart::new(
             4 + self.idx.len(),
             Box::new(|x, _c, w| {
@@ -194,19 +180,19 @@ impl Effect for BreakagePulse {
 }
 
 crate::cpu_kernel! {
-fn breakage_pulse_tile(w: &[u32], t: &mut crate::batch::cpu::Tile) {
+fn breakage_pulse_tile(w: &[u32], t: &mut crate::model::kernel::tile::Tile) {
     let f = |i: usize| f32::from_bits(w[i]);
     let (kb, cb, sb, mean) = (f(0), f(1), f(2), f(3));
-    for i in 0..crate::batch::cpu::T {
-        t.pulse[i] = crate::batch::cpu::exp_neg(kb * (t.cth[i] * cb + t.sth[i] * sb - 1.0)) - mean;
+    for i in 0..crate::model::kernel::tile::T {
+        t.pulse[i] = crate::model::kernel::tile::exp_neg(kb * (t.cth[i] * cb + t.sth[i] * sb - 1.0)) - mean;
     }
 }
 }
 
 crate::cpu_kernel! {
-fn breakage_pulse_order(_m: usize, j: usize, w: &[u32], t: &crate::batch::cpu::Tile, acc: &mut crate::batch::cpu::OrderAcc) {
+fn breakage_pulse_order(_m: usize, j: usize, w: &[u32], t: &crate::model::kernel::tile::Tile, acc: &mut crate::model::kernel::tile::OrderAcc) {
     let a = f32::from_bits(w[4 + j]);
-    for i in 0..crate::batch::cpu::T {
+    for i in 0..crate::model::kernel::tile::T {
         acc.env[i] += a * t.pulse[i];
     }
 }

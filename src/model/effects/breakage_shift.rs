@@ -65,8 +65,8 @@ impl Effect for BreakageShift {
             "mesh lines displaced to m (f_z + √K_m), offset growing with m",
         )]
     }
-    fn batch_part(&self, cfg: &ModelConfig) -> Option<crate::batch::BatchPart<'_>> {
-        use crate::batch::part::*;
+    fn batch_part(&self, cfg: &ModelConfig) -> Option<crate::model::kernel::part::BatchPart<'_>> {
+        use crate::model::kernel::part::*;
         let mut p = BatchPart::new(
             2,
             Box::new(|x, c, w| {
@@ -88,17 +88,17 @@ impl Effect for BreakageShift {
 }
 
 crate::cpu_kernel! {
-fn breakage_shift_tile(w: &[u32], t: &mut crate::batch::cpu::Tile) {
-    for i in 0..crate::batch::cpu::T {
-        t.shift[i] = crate::batch::part::phase64(w[0], w[1], t.k[i]);
+fn breakage_shift_tile(w: &[u32], t: &mut crate::model::kernel::tile::Tile) {
+    for i in 0..crate::model::kernel::tile::T {
+        t.shift[i] = crate::model::kernel::part::phase64(w[0], w[1], t.k[i]);
     }
 }
 }
 
 crate::cpu_kernel! {
-fn breakage_shift_order(m: usize, _j: usize, _w: &[u32], t: &crate::batch::cpu::Tile, acc: &mut crate::batch::cpu::OrderAcc) {
+fn breakage_shift_order(m: usize, _j: usize, _w: &[u32], t: &crate::model::kernel::tile::Tile, acc: &mut crate::model::kernel::tile::OrderAcc) {
     let m = m as u32;
-    for i in 0..crate::batch::cpu::T {
+    for i in 0..crate::model::kernel::tile::T {
         acc.phu[i] = acc.phu[i].wrapping_add(m.wrapping_mul(t.shift[i]));
     }
 }

@@ -77,8 +77,8 @@ impl Effect for ClearanceGain {
             set_if_free(x, fixed, Some(self.i_g), num / den);
         }
     }
-    fn batch_part(&self, _cfg: &ModelConfig) -> Option<crate::batch::BatchPart<'_>> {
-        use crate::batch::part::*;
+    fn batch_part(&self, _cfg: &ModelConfig) -> Option<crate::model::kernel::part::BatchPart<'_>> {
+        use crate::model::kernel::part::*;
         let mut p = BatchPart::new(1, Box::new(|x, _c, w| w[0] = f32w(x[self.i_g])));
         p.wgsl_sample = Some(Box::new(|c| format!("gain = {};", c.f(0))));
         p.cpu_sample = Some(|w, t| t.gain = f32::from_bits(w[0]));

@@ -128,8 +128,11 @@ impl Effect for FormulaEffect {
     fn signature(&self, cfg: &ModelConfig) -> Vec<SignatureFamily> {
         signature_of(&self.expr.body, cfg)
     }
-    fn batch_part(&self, _cfg: &ModelConfig) -> Option<crate::batch::BatchPart<'_>> {
-        Some(crate::batch::formula::part(&self.lowered, &self.idx))
+    fn batch_part(&self, _cfg: &ModelConfig) -> Option<crate::model::kernel::part::BatchPart<'_>> {
+        Some(crate::model::kernel::formula::part(
+            &self.lowered,
+            &self.idx,
+        ))
     }
 }
 

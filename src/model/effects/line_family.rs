@@ -170,8 +170,8 @@ impl Effect for LineFamily {
             }
         }
     }
-    fn batch_part(&self, _cfg: &ModelConfig) -> Option<crate::batch::BatchPart<'_>> {
-        use crate::batch::part::*;
+    fn batch_part(&self, _cfg: &ModelConfig) -> Option<crate::model::kernel::part::BatchPart<'_>> {
+        use crate::model::kernel::part::*;
         let wpm = if self.i_drift.is_some() { 7 } else { 4 };
         let n = self.members.len();
         let mut p = BatchPart::new(
@@ -230,9 +230,9 @@ fn cycles_u32(c: f64) -> u32 {
 
 /// Σ_j A_j cos(2π (phase64_j(k) [+ quad_j(k)] + ψ_j)) into `add`, W words per member.
 #[inline(always)]
-fn family_members<const W: usize>(w: &[u32], t: &mut crate::batch::cpu::Tile) {
-    use crate::batch::cpu::{cos_u32, T};
-    use crate::batch::part::{phase64, quad_phase};
+fn family_members<const W: usize>(w: &[u32], t: &mut crate::model::kernel::tile::Tile) {
+    use crate::model::kernel::part::{phase64, quad_phase};
+    use crate::model::kernel::tile::{cos_u32, T};
     for m in w.chunks_exact(W) {
         let (hi, lo, psi) = (m[0], m[1], m[2]);
         let a = f32::from_bits(m[3]);
@@ -248,13 +248,13 @@ fn family_members<const W: usize>(w: &[u32], t: &mut crate::batch::cpu::Tile) {
 }
 
 crate::cpu_kernel! {
-fn family_tile(w: &[u32], t: &mut crate::batch::cpu::Tile) {
+fn family_tile(w: &[u32], t: &mut crate::model::kernel::tile::Tile) {
     family_members::<4>(w, t)
 }
 }
 
 crate::cpu_kernel! {
-fn family_drift_tile(w: &[u32], t: &mut crate::batch::cpu::Tile) {
+fn family_drift_tile(w: &[u32], t: &mut crate::model::kernel::tile::Tile) {
     family_members::<7>(w, t)
 }
 }

@@ -134,8 +134,8 @@ impl Effect for Mesh {
             }
         }
     }
-    fn batch_part(&self, _cfg: &ModelConfig) -> Option<crate::batch::BatchPart<'_>> {
-        use crate::batch::part::*;
+    fn batch_part(&self, _cfg: &ModelConfig) -> Option<crate::model::kernel::part::BatchPart<'_>> {
+        use crate::model::kernel::part::*;
         let z = self.teeth;
         let mut p = BatchPart::new(
             3 * self.idx.len(),
@@ -163,10 +163,10 @@ impl Effect for Mesh {
 }
 
 crate::cpu_kernel! {
-fn mesh_order(_m: usize, j: usize, w: &[u32], t: &crate::batch::cpu::Tile, acc: &mut crate::batch::cpu::OrderAcc) {
+fn mesh_order(_m: usize, j: usize, w: &[u32], t: &crate::model::kernel::tile::Tile, acc: &mut crate::model::kernel::tile::OrderAcc) {
     let (a, zeta, mz) = (f32::from_bits(w[3 * j]), f32::from_bits(w[3 * j + 1]), w[3 * j + 2]);
     let a = a * t.gain;
-    for i in 0..crate::batch::cpu::T {
+    for i in 0..crate::model::kernel::tile::T {
         acc.env[i] += a;
         acc.phu[i] = acc.phu[i].wrapping_add(mz.wrapping_mul(t.rot[i]));
         acc.phf[i] += zeta;

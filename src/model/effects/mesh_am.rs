@@ -80,8 +80,8 @@ impl Effect for MeshAm {
             }
         }
     }
-    fn batch_part(&self, _cfg: &ModelConfig) -> Option<crate::batch::BatchPart<'_>> {
-        use crate::batch::part::*;
+    fn batch_part(&self, _cfg: &ModelConfig) -> Option<crate::model::kernel::part::BatchPart<'_>> {
+        use crate::model::kernel::part::*;
         let mut p = BatchPart::new(
             self.idx.len(),
             Box::new(|x, _c, w| {
@@ -98,9 +98,9 @@ impl Effect for MeshAm {
 }
 
 crate::cpu_kernel! {
-fn mesh_am_order(_m: usize, j: usize, w: &[u32], t: &crate::batch::cpu::Tile, acc: &mut crate::batch::cpu::OrderAcc) {
+fn mesh_am_order(_m: usize, j: usize, w: &[u32], t: &crate::model::kernel::tile::Tile, acc: &mut crate::model::kernel::tile::OrderAcc) {
     let a = f32::from_bits(w[j]);
-    for i in 0..crate::batch::cpu::T {
+    for i in 0..crate::model::kernel::tile::T {
         acc.env[i] += a * t.cth[i];
     }
 }

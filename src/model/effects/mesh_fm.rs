@@ -96,8 +96,8 @@ impl Effect for MeshFm {
             }
         }
     }
-    fn batch_part(&self, _cfg: &ModelConfig) -> Option<crate::batch::BatchPart<'_>> {
-        use crate::batch::part::*;
+    fn batch_part(&self, _cfg: &ModelConfig) -> Option<crate::model::kernel::part::BatchPart<'_>> {
+        use crate::model::kernel::part::*;
         let mut p = BatchPart::new(
             self.idx.len(),
             Box::new(|x, _c, w| {
@@ -114,10 +114,10 @@ impl Effect for MeshFm {
 }
 
 crate::cpu_kernel! {
-fn mesh_fm_order(_m: usize, j: usize, w: &[u32], t: &crate::batch::cpu::Tile, acc: &mut crate::batch::cpu::OrderAcc) {
+fn mesh_fm_order(_m: usize, j: usize, w: &[u32], t: &crate::model::kernel::tile::Tile, acc: &mut crate::model::kernel::tile::OrderAcc) {
     let b = f32::from_bits(w[j]);
     let cphi = t.cphi;
-    for i in 0..crate::batch::cpu::T {
+    for i in 0..crate::model::kernel::tile::T {
         acc.phf[i] += b * (cphi - t.cth[i]);
     }
 }

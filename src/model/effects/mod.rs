@@ -14,7 +14,9 @@ mod rev_pulse;
 mod rotation;
 mod speed_drift;
 
-pub use breakage_pulse::{pulse_mean, BreakagePulse};
+pub use super::shared::{order_cycles, pulse_mean};
+pub(crate) use super::shared::{set_if_free, set_pair};
+pub use breakage_pulse::BreakagePulse;
 pub use breakage_shift::BreakageShift;
 pub use clearance_gain::ClearanceGain;
 pub use formula::FormulaEffect;
@@ -123,8 +125,8 @@ pub trait Effect: Send + Sync {
     /// Per-order sign canonicalisation (amplitude ≥ 0 with its phase + π).
     fn canonicalize_orders(&self, _p: &ParamTable, _x: &mut [f64]) {}
     /// Its part of the batch evaluator: host packing of one candidate's parameters, WGSL
-    /// snippets and CPU tile kernels (`crate::batch::part`); None: not batch-evaluable.
-    fn batch_part(&self, _cfg: &ModelConfig) -> Option<crate::batch::BatchPart<'_>> {
+    /// snippets and CPU tile kernels (`crate::model::kernel::part`); None: not batch-evaluable.
+    fn batch_part(&self, _cfg: &ModelConfig) -> Option<crate::model::kernel::part::BatchPart<'_>> {
         None
     }
     /// Its terms of the relaxed linear basis (MODEL.md §5, [`super::basis`]): the columns
@@ -140,7 +142,7 @@ pub trait Effect: Send + Sync {
         false
     }
     /// Values (public) its parameters take in the batch tests and benches where the preset
-    /// and the defaults leave them inactive (`crate::batch::testkit`).
+    /// and the defaults leave them inactive (the testkit in `batch/testkit.rs`).
     fn test_values(&self) -> Vec<(&'static str, f64)> {
         Vec::new()
     }
@@ -171,26 +173,4 @@ pub(crate) fn phi_spec() -> ParamSpec {
 /// The shared breakage intensity K_m (Hz²), fitted as s = √K_m.
 pub(crate) fn k_m_spec() -> ParamSpec {
     ParamSpec::new("k_m", "Hz^2", 0.0, 10.0, 0.0).squared()
-}
-
-/// Cycles of `order` times the shaft revolutions, reduced to [0, 1) (exact for integers).
-#[inline]
-pub(crate) fn order_cycles(order: f64, rot_int: f64, rot_cyc: f64) -> f64 {
-    let a = (order * rot_int).rem_euclid(1.0) + order * rot_cyc;
-    a - a.floor()
-}
-
-/// Set x[i] to v unless the parameter is held (read-back of relaxed coefficients).
-pub(crate) fn set_if_free(x: &mut [f64], fixed: &[bool], i: Option<usize>, v: f64) {
-    if let Some(i) = i {
-        if !fixed[i] && v.is_finite() {
-            x[i] = v;
-        }
-    }
-}
-
-/// Set an (amplitude, phase) pair unless held.
-pub(crate) fn set_pair(x: &mut [f64], fixed: &[bool], a: (usize, f64), p: (usize, f64)) {
-    set_if_free(x, fixed, Some(a.0), a.1);
-    set_if_free(x, fixed, Some(p.0), p.1);
 }

@@ -92,8 +92,8 @@ impl Effect for RevPulse {
             set_if_free(x, fixed, Some(self.i_a), a);
         }
     }
-    fn batch_part(&self, _cfg: &ModelConfig) -> Option<crate::batch::BatchPart<'_>> {
-        use crate::batch::part::*;
+    fn batch_part(&self, _cfg: &ModelConfig) -> Option<crate::model::kernel::part::BatchPart<'_>> {
+        use crate::model::kernel::part::*;
         let mut p = BatchPart::new(
             5,
             Box::new(|x, _c, w| {
@@ -121,11 +121,11 @@ impl Effect for RevPulse {
 }
 
 crate::cpu_kernel! {
-fn rev_pulse_tile(w: &[u32], t: &mut crate::batch::cpu::Tile) {
+fn rev_pulse_tile(w: &[u32], t: &mut crate::model::kernel::tile::Tile) {
     let f = |i: usize| f32::from_bits(w[i]);
     let (a, k, ct, st, mean) = (f(0), f(1), f(2), f(3), f(4));
-    for i in 0..crate::batch::cpu::T {
-        t.add[i] += a * (crate::batch::cpu::exp_neg(k * (t.c1[i] * ct + t.s1[i] * st - 1.0)) - mean);
+    for i in 0..crate::model::kernel::tile::T {
+        t.add[i] += a * (crate::model::kernel::tile::exp_neg(k * (t.c1[i] * ct + t.s1[i] * st - 1.0)) - mean);
     }
 }
 }

@@ -104,8 +104,8 @@ impl Effect for Rotation {
             }
         }
     }
-    fn batch_part(&self, _cfg: &ModelConfig) -> Option<crate::batch::BatchPart<'_>> {
-        use crate::batch::part::*;
+    fn batch_part(&self, _cfg: &ModelConfig) -> Option<crate::model::kernel::part::BatchPart<'_>> {
+        use crate::model::kernel::part::*;
         let mut p = BatchPart::new(
             2 * self.idx.len(),
             Box::new(|x, _c, w| {
@@ -133,8 +133,8 @@ impl Effect for Rotation {
 }
 
 crate::cpu_kernel! {
-fn rotation_tile(w: &[u32], t: &mut crate::batch::cpu::Tile) {
-    use crate::batch::cpu::T;
+fn rotation_tile(w: &[u32], t: &mut crate::model::kernel::tile::Tile) {
+    use crate::model::kernel::tile::T;
     let (mut cn, mut sn) = (t.c1, t.s1);
     for n in 0..w.len() / 2 {
         let (a, b) = (f32::from_bits(w[2 * n]), f32::from_bits(w[2 * n + 1]));

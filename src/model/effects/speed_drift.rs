@@ -41,8 +41,8 @@ impl Effect for SpeedDrift {
             "line skirts widening with order",
         )]
     }
-    fn batch_part(&self, _cfg: &ModelConfig) -> Option<crate::batch::BatchPart<'_>> {
-        use crate::batch::part::*;
+    fn batch_part(&self, _cfg: &ModelConfig) -> Option<crate::model::kernel::part::BatchPart<'_>> {
+        use crate::model::kernel::part::*;
         let mut p = BatchPart::new(
             3,
             Box::new(|x, c, w| {
@@ -62,10 +62,10 @@ impl Effect for SpeedDrift {
 }
 
 crate::cpu_kernel! {
-fn speed_drift_tile(w: &[u32], t: &mut crate::batch::cpu::Tile) {
+fn speed_drift_tile(w: &[u32], t: &mut crate::model::kernel::tile::Tile) {
     let d = (w[0], w[1], w[2]);
-    for i in 0..crate::batch::cpu::T {
-        t.rot[i] = t.rot[i].wrapping_add(crate::batch::part::quad_phase(d, t.k[i]));
+    for i in 0..crate::model::kernel::tile::T {
+        t.rot[i] = t.rot[i].wrapping_add(crate::model::kernel::part::quad_phase(d, t.k[i]));
     }
 }
 }

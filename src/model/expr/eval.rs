@@ -5,7 +5,7 @@
 use std::f64::consts::TAU;
 
 use super::check::{P, S};
-use crate::model::effects::{order_cycles, pulse_mean};
+use crate::model::shared::{order_cycles, pulse_mean};
 
 #[derive(Debug, Clone, Copy)]
 enum Op {

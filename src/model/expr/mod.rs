@@ -6,7 +6,7 @@
 //!   ([`eval::Tape`], no finite differences), for the CPU reference and LM;
 //! - lowered for the batch backends ([`Lowered`]): sub-expressions of the parameters alone
 //!   are hoisted into the candidate record (computed on the host in f64), the per-sample
-//!   rest becomes WGSL ([`wgsl`]) or the CPU tile interpreter (`crate::batch::formula`);
+//!   rest becomes WGSL ([`wgsl`]) or the CPU tile interpreter (`crate::model::kernel::formula`);
 //! - asked which parameters enter linearly ([`Expr::linear`]).
 //!
 //! Shared quantities: `t` (s), `theta_rot` (shaft angle after any drift warp), `theta`

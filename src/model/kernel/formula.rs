@@ -4,8 +4,8 @@
 //! interpreter of the same lowered expression (one loop over the tile per operation, f32
 //! like the GPU, phases in u32 fixed point, compiled for AVX2+FMA where present).
 
-use super::cpu::{cos_u32, exp_neg, rad_to_u32, Tile, T};
 use super::part::{BatchPart, PackCtx};
+use super::tile::{cos_u32, exp_neg, rad_to_u32, Tile, T};
 use crate::model::expr::{wgsl, Lowered, L};
 
 /// One operation of the tile program; operands are earlier registers.

@@ -1,0 +1,8 @@
+//! What an effect hands the batch evaluators, as a description they run: its per-candidate
+//! record and WGSL snippets ([`part`]), its CPU tile kernels written in the tile vocabulary
+//! ([`tile`]), and the tile program of a formula effect ([`formula`]). The evaluators
+//! (`batch/`, `gpu/`) import this; nothing here imports them.
+
+pub mod formula;
+pub mod part;
+pub mod tile;
