@@ -663,9 +663,11 @@ fn gpu_fallback_warning_is_in_the_json() {
             .any(|w| w.contains("GPU path failed") && w.contains("finished on the CPU")),
         "{w:?}"
     );
+    // the short kind says what finished the work; the detail says why
+    assert_eq!(v["backend"], "cpu", "{v}");
     assert!(
-        v["backend"].as_str().unwrap().contains("fell back to cpu"),
+        v["backend_detail"].as_str().unwrap().contains("fell back to cpu"),
         "{}",
-        v["backend"]
+        v["backend_detail"]
     );
 }
