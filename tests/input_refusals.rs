@@ -666,7 +666,10 @@ fn gpu_fallback_warning_is_in_the_json() {
     // the short kind says what finished the work; the detail says why
     assert_eq!(v["backend"], "cpu", "{v}");
     assert!(
-        v["backend_detail"].as_str().unwrap().contains("fell back to cpu"),
+        v["backend_detail"]
+            .as_str()
+            .unwrap()
+            .contains("fell back to cpu"),
         "{}",
         v["backend_detail"]
     );

@@ -1,8 +1,8 @@
-//! The Cholesky QR of a record's Jacobian chunks (`Linearization::from_rows`) against
+//! The Cholesky QR of a record's Jacobian chunks (`Linearization::from_rows_cholesky_qr`) against
 //! Householder QR: the same Gauss–Newton step and standard errors on a real record problem,
 //! and the guard that hands an ill-conditioned chunk to Householder.
 
-use pulsefit::fit::lm::{covariance, LeastSquaresProblem, Linearization};
+use pulsefit::fit::lm::{covariance, Linearization};
 use pulsefit::fit::problem::RecordProblem;
 use pulsefit::model::{Model, ModelConfig};
 use pulsefit::synth::{preset_model, synthesize, Preset, RIG_FS, RIG_NOISE_PA};
@@ -17,7 +17,10 @@ fn cholesky_qr_matches_householder_on_a_record() {
     x[model.i_fr] *= 1.0 + 1e-4;
     let fm = Model::new(&Preset::Breakage.effects(), ModelConfig::default()).unwrap();
     let prob = RecordProblem::new(&fm, &y, RIG_FS);
-    let (g, h) = (prob.linearize(&x), prob.linearize_householder(&x));
+    let (g, h) = (
+        prob.linearize_cholesky_qr(&x),
+        prob.linearize_householder(&x),
+    );
     assert_eq!(g.n_obs, h.n_obs);
     // bit-identical factors would mean the Gram guard refused every chunk
     assert!(g.r != h.r, "the Cholesky-QR path was not taken");
@@ -56,7 +59,7 @@ fn ill_conditioned_chunk_goes_to_householder() {
         resid[i] = 0.3 - 2.0 * t + 1e-3 * (13.0 * t).cos();
     }
     assert!(Linearization::from_rows_gram(&rows, &resid, p).is_none());
-    let a = Linearization::from_rows(&rows, &resid, p);
+    let a = Linearization::from_rows_cholesky_qr(&rows, &resid, p);
     let b = Linearization::from_rows_householder(&rows, &resid, p);
     assert_eq!(a.r, b.r);
     assert_eq!(a.qtr, b.qtr);

@@ -77,9 +77,16 @@ impl Linearization {
     }
 
     /// From a row-major chunk of the Jacobian (`j_rows[i*p + k] = ∂model_i/∂x_k`, n×p) and its
-    /// residuals (length n): by Cholesky QR ([`Linearization::from_rows_gram`]) when the chunk
-    /// is well conditioned, else by Householder QR ([`Linearization::from_rows_householder`]).
+    /// residuals (length n), by Householder QR. (The Cholesky QR of
+    /// [`Linearization::from_rows_cholesky_qr`] is 1.5–2× faster on whole records with the same
+    /// standard errors, but not the default: its round-off moved one refit's LM path into
+    /// another local minimum, `tests/report_basic.rs`, 1.058× the noise floor instead of 1.0.)
     pub fn from_rows(j_rows: &[f64], resid: &[f64], p: usize) -> Self {
+        Self::from_rows_householder(j_rows, resid, p)
+    }
+
+    /// Cholesky QR with the Householder fallback of its guard.
+    pub fn from_rows_cholesky_qr(j_rows: &[f64], resid: &[f64], p: usize) -> Self {
         Self::from_rows_gram(j_rows, resid, p)
             .unwrap_or_else(|| Self::from_rows_householder(j_rows, resid, p))
     }

@@ -87,10 +87,16 @@ impl LeastSquaresProblem for RecordProblem<'_> {
 }
 
 impl RecordProblem<'_> {
-    /// [`LeastSquaresProblem::linearize`] with every chunk factored by Householder QR (the
-    /// reference the Cholesky QR of [`Linearization::from_rows`] is benched and tested against).
+    /// [`LeastSquaresProblem::linearize`] with every chunk factored by Householder QR (what
+    /// `linearize` does).
     pub fn linearize_householder(&self, x: &[f64]) -> Linearization {
         self.linearize_by(x, Linearization::from_rows_householder)
+    }
+
+    /// The same with each chunk by Cholesky QR where its guard allows (benched and tested
+    /// against Householder; not the fits' default, see [`Linearization::from_rows`]).
+    pub fn linearize_cholesky_qr(&self, x: &[f64]) -> Linearization {
+        self.linearize_by(x, Linearization::from_rows_cholesky_qr)
     }
 
     fn linearize_by(
