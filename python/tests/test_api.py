@@ -21,12 +21,28 @@ def untimed(d: dict) -> dict:
     return out
 
 
+# Floats agree to this relative difference. A fit from a numpy array has differed from the
+# CLI's fit of the same file in the last bit or two (1e-16 relative, 2026-12-17; cause not
+# found, the suspect is a SIMD path chosen by the samples' alignment); everything else is equal.
+ULP_REL = 1e-12
+
+
+def close(a, b) -> bool:
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(close(a[k], b[k]) for k in a)
+    if isinstance(a, list) and isinstance(b, list):
+        return len(a) == len(b) and all(close(x, y) for x, y in zip(a, b))
+    if isinstance(a, float) and isinstance(b, float):
+        return a == b or abs(a - b) <= ULP_REL * max(abs(a), abs(b))
+    return a == b
+
+
 def same_as_cli(py: dict, cli_json: dict):
     a = untimed(py)
     b = untimed(cli_json)
     assert a.keys() == b.keys()
     for k in a:
-        assert a[k] == b[k], f"{k}: python {a[k]!r} != cli {b[k]!r}"
+        assert close(a[k], b[k]), f"{k}: python {a[k]!r} != cli {b[k]!r}"
 
 
 def cli_fit(cli, tmp_path, *args):
