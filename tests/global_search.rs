@@ -238,8 +238,9 @@ fn random_truths_from_hints_10_percent_off() {
     // The target is 99 %. Measured on these 40 seeds (2026-12-17), half of them now
     // with a speed drift: 34 before the drift measurement on short records and the pulse grid
     // on the last window; 38 after (seeds 1011 and 1030 failed); 1011 passes since the first
-    // window's next-best pulse angles are kept too. Left: seed 1030, k_km1 5.0 σ off at
-    // J ≤ J(truth). This guards the rate reached so far, not the target.
+    // window's next-best pulse angles are kept too: 39 of 40 on the final tree (2026-12-17).
+    // Left: seed 1030, k_km1 5.0 σ off at J ≤ J(truth). This guards the rate reached so far,
+    // not the target.
     assert!(
         pass >= MEASURED_RATE_FLOOR,
         "{} of {n} random truths failed:\n{}",
