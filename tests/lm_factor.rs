@@ -2,7 +2,7 @@
 //! Householder QR: the same Gauss–Newton step and standard errors on a real record problem,
 //! and the guard that hands an ill-conditioned chunk to Householder.
 
-use pulsefit::fit::lm::{covariance, Linearization};
+use pulsefit::fit::lm::{covariance, LeastSquaresProblem, Linearization};
 use pulsefit::fit::problem::RecordProblem;
 use pulsefit::model::{Model, ModelConfig};
 use pulsefit::synth::{preset_model, synthesize, Preset, RIG_FS, RIG_NOISE_PA};
@@ -17,10 +17,7 @@ fn cholesky_qr_matches_householder_on_a_record() {
     x[model.i_fr] *= 1.0 + 1e-4;
     let fm = Model::new(&Preset::Breakage.effects(), ModelConfig::default()).unwrap();
     let prob = RecordProblem::new(&fm, &y, RIG_FS);
-    let (g, h) = (
-        prob.linearize_cholesky_qr(&x),
-        prob.linearize_householder(&x),
-    );
+    let (g, h) = (prob.linearize_cholesky_qr(&x), prob.linearize(&x));
     assert_eq!(g.n_obs, h.n_obs);
     // bit-identical factors would mean the Gram guard refused every chunk
     assert!(g.r != h.r, "the Cholesky-QR path was not taken");

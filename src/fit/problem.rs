@@ -87,14 +87,8 @@ impl LeastSquaresProblem for RecordProblem<'_> {
 }
 
 impl RecordProblem<'_> {
-    /// [`LeastSquaresProblem::linearize`] with every chunk factored by Householder QR (what
-    /// `linearize` does).
-    pub fn linearize_householder(&self, x: &[f64]) -> Linearization {
-        self.linearize_by(x, Linearization::from_rows_householder)
-    }
-
-    /// The same with each chunk by Cholesky QR where its guard allows (benched and tested
-    /// against Householder; not the fits' default, see [`Linearization::from_rows`]).
+    /// [`LeastSquaresProblem::linearize`] with each chunk by Cholesky QR where its guard allows
+    /// (benched and tested against `linearize`, which is Householder; not the fits' default, see [`Linearization::from_rows`]).
     pub fn linearize_cholesky_qr(&self, x: &[f64]) -> Linearization {
         self.linearize_by(x, Linearization::from_rows_cholesky_qr)
     }
