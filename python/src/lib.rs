@@ -465,7 +465,7 @@ fn compare<'py>(
 /// Grid search: evaluate every cell on the batch backend, refine the best with LM; returns
 /// the CLI's `grid --json` object.
 #[pyfunction]
-#[pyo3(signature = (src, rec, req, vary, refine, csv, plot))]
+#[pyo3(signature = (src, rec, req, vary, refine, surface, csv, plot))]
 #[allow(clippy::too_many_arguments)]
 fn grid<'py>(
     py: Python<'py>,
@@ -474,6 +474,7 @@ fn grid<'py>(
     req: ReqOpts,
     vary: Vec<String>,
     refine: usize,
+    surface: String,
     csv: Option<PathBuf>,
     plot: Option<PathBuf>,
 ) -> PyResult<String> {
@@ -483,6 +484,11 @@ fn grid<'py>(
         .map(|v| pulsefit::grid::Axis::parse(v))
         .collect::<pulsefit::Result<Vec<_>>>()
         .map_err(err)?;
+    let surface = pulsefit::grid::Surface::parse(&surface).ok_or_else(|| {
+        PyValueError::new_err(format!(
+            "unknown surface '{surface}' (profile, slice)"
+        ))
+    })?;
     let fit = request(&req, None)?;
     let s = source(py, src, &rec, true)?;
     let r = s.record();
@@ -496,6 +502,7 @@ fn grid<'py>(
         fit,
         axes,
         refine,
+        surface,
         backend,
         csv: csv.unwrap_or_else(|| stem().with_extension("grid.csv")),
         plot: plot.unwrap_or_else(|| stem().with_extension("grid.svg")),

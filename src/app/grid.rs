@@ -18,6 +18,8 @@ pub struct GridRequest {
     pub fit: FitRequest,
     pub axes: Vec<crate::grid::Axis>,
     pub refine: usize,
+    /// Profile (linear parameters re-solved per cell) or slice.
+    pub surface: crate::grid::Surface,
     pub backend: crate::batch::BackendKind,
     pub csv: PathBuf,
     pub plot: PathBuf,
@@ -68,18 +70,34 @@ pub fn grid_record(rec: &Record, req: &GridRequest) -> Result<GridOutcome> {
     let total = check_axes(&req.axes, Some(&model))?;
     let (mut backend, why) = select_backend(req.backend).map_err(|e| fail!("{e}"))?;
     let obs = &req.fit.obs;
-    obs.message(&format!("grid: {why}"));
-    obs.begin("grid: candidates", total as u64);
-    let g = crate::grid::evaluate_grid(
-        &model,
-        &rec.samples,
-        rec.fs,
-        &base,
-        &req.axes,
-        backend.as_mut(),
-        req.refine.max(1),
-        &|d, _| obs.progress(d as u64),
-    )?;
+    let g = match req.surface {
+        crate::grid::Surface::Profile => {
+            obs.begin("grid: profiled cells (linear parameters re-solved, f64)", total as u64);
+            crate::grid::profile_grid(
+                &model,
+                &rec.samples,
+                rec.fs,
+                &base,
+                &req.axes,
+                req.refine.max(1),
+                &|d, _| obs.progress(d as u64),
+            )?
+        }
+        crate::grid::Surface::Slice => {
+            obs.message(&format!("grid: {why}"));
+            obs.begin("grid: candidates", total as u64);
+            crate::grid::evaluate_grid(
+                &model,
+                &rec.samples,
+                rec.fs,
+                &base,
+                &req.axes,
+                backend.as_mut(),
+                req.refine.max(1),
+                &|d, _| obs.progress(d as u64),
+            )?
+        }
+    };
     obs.end();
     // both files whole or not at all: written to temporary names, renamed at the end
     let (csv_tmp, plot_tmp) = (records::temp_path(&req.csv), records::temp_path(&req.plot));
@@ -118,10 +136,20 @@ pub fn grid_record(rec: &Record, req: &GridRequest) -> Result<GridOutcome> {
     obs.end();
     model.canonicalize(&mut xr);
     let mut warnings = rec.warnings.clone();
-    warnings.extend(fallback_warning(&backend.name()));
+    // what scored the cells (the profile and LM are the CPU's, in f64)
+    let detail = match req.surface {
+        crate::grid::Surface::Profile => g.adapter.clone(),
+        crate::grid::Surface::Slice => backend.name(),
+    };
+    warnings.extend(fallback_warning(&detail));
     let refined = FitResult {
         record: record_name(rec),
-        backend: backend.name(),
+        backend: if detail.starts_with("gpu") && !detail.contains("fell back") {
+            "gpu".into()
+        } else {
+            "cpu".into()
+        },
+        backend_detail: detail,
         unit: rec.unit.label().into(),
         seconds: t0.elapsed().as_secs_f64(),
         start: format!("best {} grid cells", g.best_x.len()),
@@ -152,6 +180,20 @@ pub fn grid_record(rec: &Record, req: &GridRequest) -> Result<GridOutcome> {
             _ => String::new(),
         }
     };
+    if g.surface == crate::grid::Surface::Profile {
+        summary.push(format!(
+            "surface: profile, {} linear parameters re-solved per cell ({}){}",
+            g.resolved.len(),
+            g.resolved.join(", "),
+            if g.held_products.is_empty() {
+                String::new()
+            } else {
+                format!("; held as products: {}", g.held_products.join(", "))
+            }
+        ));
+    } else {
+        summary.push("surface: slice (every other parameter at the start's value)".into());
+    }
     let cell: Vec<String> = req
         .axes
         .iter()
@@ -198,6 +240,9 @@ pub fn grid_record(rec: &Record, req: &GridRequest) -> Result<GridOutcome> {
     json["seconds_eval"] = serde_json::json!(g.seconds_eval);
     json["adapter"] = serde_json::json!(g.adapter);
     json["axes"] = serde_json::to_value(&g.axes)?;
+    json["surface"] = serde_json::json!(g.surface.name());
+    json["resolved"] = serde_json::json!(g.resolved);
+    json["held_products"] = serde_json::json!(g.held_products);
     json["surface_csv"] = serde_json::json!(req.csv.display().to_string());
     Ok(GridOutcome { json, summary })
 }

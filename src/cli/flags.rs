@@ -150,6 +150,14 @@ impl NamedValue for BackendKind {
     }
 }
 
+impl NamedValue for pulsefit::grid::Surface {
+    const WHAT: &'static str = "surface";
+    const NAMES: &'static [&'static str] = &["profile", "slice"];
+    fn parse(s: &str) -> Option<Self> {
+        pulsefit::grid::Surface::parse(s)
+    }
+}
+
 impl NamedValue for pulsefit::synth::Preset {
     const WHAT: &'static str = "preset";
     const NAMES: &'static [&'static str] = &["healthy", "wear", "breakage"];

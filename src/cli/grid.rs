@@ -22,6 +22,10 @@ pub struct Args {
     /// Refine the K best candidates with Levenberg–Marquardt
     #[arg(long, default_value_t = 4)]
     refine: usize,
+    /// What a cell's J is: `profile` re-solves the parameters that enter linearly per cell
+    /// (f64, CPU); `slice` holds them at the start's values (batch backend, GPU or CPU)
+    #[arg(long, default_value = "profile", value_parser = super::flags::Named::<pulsefit::grid::Surface>::new())]
+    surface: pulsefit::grid::Surface,
     /// Grid JSON (best cell, refined fit) to write
     #[arg(long)]
     json: Option<PathBuf>,
@@ -75,6 +79,7 @@ pub fn run(a: Args, obs: &Obs) -> Result<()> {
         fit,
         axes,
         refine: a.refine,
+        surface: a.surface,
         backend: a.model.backend,
         csv,
         plot,

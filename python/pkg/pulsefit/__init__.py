@@ -314,6 +314,7 @@ def grid(
     start: Optional[FitLike] = None,
     refine: int = 4,
     backend: str = "auto",
+    surface: str = "profile",
     csv: Optional[PathLike] = None,
     plot: Optional[PathLike] = None,
     nl: int = 6,
@@ -322,14 +323,15 @@ def grid(
     **record_options: Any,
 ) -> Dict[str, Any]:
     """Grid search (``pulsefit grid``): every cell of ``vary`` (``"NAME=LO:HI:COUNT"`` in SI,
-    one or several) evaluated on the batch backend, the ``refine`` best refined by LM. Writes
+    one or several) scored as a ``surface`` (``"profile"``: the linear parameters re-solved per
+    cell; ``"slice"``: held, on the batch backend), the ``refine`` best refined by LM. Writes
     the error surface CSV and picture (default next to the record, or in the temp directory
     for an array) and returns the CLI's ``grid --json`` dict."""
     if isinstance(vary, str):
         vary = [vary]
     rec = _rec(dict(record_options, fs=fs, rpm=rpm, teeth=teeth))
     req = _req(model, add, reference, start, None, backend, nl, m, m_high)
-    return json.loads(_native.grid(_src(y), rec, req, list(vary), refine,
+    return json.loads(_native.grid(_src(y), rec, req, list(vary), refine, surface,
                                    None if csv is None else os.fspath(csv),
                                    None if plot is None else os.fspath(plot)))
 
