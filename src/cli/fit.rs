@@ -286,6 +286,8 @@ pub fn print_fit(res: &FitResult) {
             "  (from g_d through the pump map)"
         } else if res.fixed.contains(k) {
             " (held)"
+        } else if res.nonlinear_se.contains_key(k) {
+            "  (≈: the model curves over ±2 SE, see warnings)"
         } else {
             ""
         };

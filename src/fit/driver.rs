@@ -378,13 +378,29 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
         })
         .collect();
     let mut se_free = last.stderr.clone();
+    let mut cov = last.covariance.clone();
     if !at_bound.is_empty() {
         if let Some(lin) = &last.linearization {
             let free: Vec<usize> = (0..p)
                 .filter(|i| !model.params.specs[*i].fixed && !at_bound.contains(i))
                 .collect();
-            se_free = super::lm::covariance(lin, &free).1;
+            (cov, se_free) = super::lm::covariance(lin, &free);
         }
+    }
+    // standard errors the model's curvature over ±2 SE makes unreliable
+    let nonlinear = cov
+        .as_ref()
+        .map(|c| super::curvature::nonlinear_errors(model, &x, fs, y.len(), c))
+        .unwrap_or_default();
+    if !nonlinear.is_empty() {
+        notes.push(format!(
+            "standard error(s) only approximate, the model is not linear over ±2 SE of: {} (curvature ratio; the record's interval is wider or lopsided)",
+            nonlinear
+                .iter()
+                .map(|&(i, r)| format!("{} ({r:.2})", model.params.specs[i].name))
+                .collect::<Vec<_>>()
+                .join(", ")
+        ));
     }
     let se: Vec<f64> = (0..p)
         .map(|i| {
@@ -454,6 +470,10 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
         at_bound: at_bound
             .iter()
             .map(|&i| model.params.specs[i].name.clone())
+            .collect(),
+        nonlinear_se: nonlinear
+            .iter()
+            .map(|&(i, r)| (model.params.specs[i].name.clone(), r))
             .collect(),
         global_search: search.as_ref().map(|r| GlobalInfo {
             candidates: r.candidates,

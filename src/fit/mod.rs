@@ -1,5 +1,6 @@
 //! Fitting: generic nonlinear least-squares solvers, kept apart from any model.
 
+pub mod curvature;
 pub mod driver;
 pub mod global;
 pub mod lm;

@@ -70,6 +70,11 @@ pub struct FitResult {
     /// Free parameters that ended at a bound (their stderr is 0 and means "at bound").
     #[serde(default)]
     pub at_bound: Vec<String>,
+    /// Free parameters whose standard error is only approximate: the model's unabsorbed
+    /// second-order change over ±2 SE along its profile direction, relative to the
+    /// first-order one (above 0.1, [`super::curvature`]).
+    #[serde(default)]
+    pub nonlinear_se: BTreeMap<String, f64>,
     /// What the global search did (absent when the fit started from a previous fit).
     #[serde(default)]
     pub global_search: Option<GlobalInfo>,
@@ -157,6 +162,7 @@ impl FitResult {
             screen_moves: 0,
             screen_seconds: 0.0,
             at_bound: Vec::new(),
+            nonlinear_se: BTreeMap::new(),
             global_search: None,
         }
     }

@@ -40,19 +40,7 @@ pub struct LinearSet {
 
 /// Jacobian columns (one per parameter) over the samples of `starts` blocks.
 fn columns(model: &Model, x: &[f64], fs: f64, starts: &[usize], len: usize) -> Vec<Vec<f64>> {
-    let p = model.n_params();
-    let mut cols = vec![Vec::with_capacity(starts.len() * len); p];
-    let mut st = BlockState::new(model.config.m_total(), len);
-    let mut jac = JacBlock::new(p, len);
-    for &k0 in starts {
-        let b = Block::new(model, x, fs, k0, len);
-        model.eval_block(x, &b, &mut st);
-        model.jacobian_block(x, &b, &st, &mut jac);
-        for (c, j) in cols.iter_mut().zip(&jac.cols) {
-            c.extend_from_slice(&j[..len]);
-        }
-    }
-    cols
+    model.jacobian_at(x, fs, starts, len).1
 }
 
 fn norm(v: &[f64]) -> f64 {

@@ -212,6 +212,27 @@ impl Model {
         }
     }
 
+    /// Model values and Jacobian columns (one per parameter, held ones zero) over blocks of
+    /// `len` samples starting at each of `starts`: the small samples of the record that
+    /// tests of the model's local shape read (linearity, curvature).
+    pub fn jacobian_at(&self, x: &[f64], fs: f64, starts: &[usize], len: usize) -> (Vec<f64>, Vec<Vec<f64>>) {
+        let p = self.n_params();
+        let mut vals = Vec::with_capacity(starts.len() * len);
+        let mut cols = vec![Vec::with_capacity(starts.len() * len); p];
+        let mut st = BlockState::new(self.config.m_total(), len);
+        let mut jac = JacBlock::new(p, len);
+        for &k0 in starts {
+            let b = Block::new(self, x, fs, k0, len);
+            self.eval_block(x, &b, &mut st);
+            self.jacobian_block(x, &b, &st, &mut jac);
+            vals.extend_from_slice(&st.y[..len]);
+            for (c, j) in cols.iter_mut().zip(&jac.cols) {
+                c.extend_from_slice(&j[..len]);
+            }
+        }
+        (vals, cols)
+    }
+
     /// All spectral signatures of the model's effects (for diagnosis).
     pub fn signatures(&self) -> Vec<(String, SignatureFamily)> {
         let mut v = Vec::new();
