@@ -12,13 +12,34 @@ use serde::Serialize;
 use crate::batch::BatchEvaluator;
 use crate::fit::lm::{covariance, LeastSquaresProblem};
 use crate::fit::problem::RecordProblem;
-use crate::model::Model;
+use crate::model::effects::mesh_shift_param;
+use crate::model::{Model, CATALOG};
 use crate::spectrum::lines_at;
 
-/// Fault parameters profiled by default, where the model has them.
-pub const FAULT_PARAMS: &[&str] = &[
-    "g_d", "k_m", "k_km1", "theta_b", "kappa_b", "am1", "beta1", "drift", "a_rp",
-];
+/// Fault parameters profiled by default: each effect's (`Effect::fault_params`), its
+/// effects in catalog order (then any not in the catalog), each once, where the model has
+/// them free.
+pub fn fault_params(model: &Model) -> Vec<String> {
+    let rank = |e: &&Box<dyn crate::model::Effect>| {
+        CATALOG
+            .iter()
+            .position(|c| *c == e.name())
+            .unwrap_or(CATALOG.len())
+    };
+    let mut effects: Vec<_> = model.effects.iter().collect();
+    effects.sort_by_key(rank);
+    let mut out: Vec<String> = Vec::new();
+    for name in effects.iter().flat_map(|e| e.fault_params()) {
+        let free = model
+            .params
+            .index(&name)
+            .is_some_and(|i| !model.params.specs[i].fixed);
+        if free && !out.contains(&name) {
+            out.push(name);
+        }
+    }
+    out
+}
 
 #[derive(Debug, Clone, Serialize)]
 pub struct Profile {
@@ -128,10 +149,7 @@ pub fn sensitivity(
             let xc = &cands[(pi * points + k) * p..(pi * points + k + 1) * p];
             let mut sig = vec![0.0; nseg];
             model.eval_range(xc, fs, 0, &mut sig);
-            let s = model
-                .params
-                .index("k_m")
-                .filter(|_| model.has("breakage_shift"))
+            let s = mesh_shift_param(&model.effects)
                 .map(|j| xc[j])
                 .unwrap_or(0.0);
             let fm = z * xc[model.i_fr] + s;
@@ -312,4 +330,40 @@ where
     .map_err(perr)?;
     root.present().map_err(perr)?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::model::{Model, ModelConfig};
+
+    /// The default profiles are the effects' fault parameters in catalog order, free ones
+    /// only: the spec's order does not change them.
+    #[test]
+    fn fault_params_come_from_the_effects() {
+        let names =
+            |e: &[&str]| super::fault_params(&Model::new(e, ModelConfig::default()).unwrap());
+        let breakage = [
+            "rotation",
+            "mesh",
+            "breakage_pulse",
+            "breakage_shift",
+            "mesh_fm",
+            "mesh_am",
+        ];
+        assert_eq!(
+            names(&breakage),
+            ["am1", "beta1", "k_m", "k_km1", "theta_b", "kappa_b"]
+        );
+        assert_eq!(
+            names(&[
+                "rotation",
+                "mesh",
+                "rev_pulse",
+                "speed_drift",
+                "clearance_gain"
+            ]),
+            ["g_d", "drift", "a_rp"]
+        );
+        assert!(names(&["rotation", "mesh"]).is_empty());
+    }
 }

@@ -136,12 +136,15 @@ pub fn fit_record_samples(
     validate_samples(rec, y, req.orders)?;
     let cfg = config_for(rec, req.orders)?;
     let mut model = build_model(&req.spec, cfg)?;
-    if model.has("clearance_gain")
-        && req.reference.is_none()
-        && !req.hold.keys().any(|k| k.starts_with("a_h"))
+    // an effect identifiable only against a reference (held A_mH stand in for one)
+    if let Some((e, why)) = model
+        .effects
+        .iter()
+        .find_map(|e| e.needs_reference().map(|why| (e.name(), why)))
+        .filter(|_| req.reference.is_none() && !req.hold.keys().any(|k| k.starts_with("a_h")))
     {
         return Err(bad_input(format!(
-            "{}: clearance_gain needs --reference HEALTHY_FIT.json (only g_d·A_mH is observable)",
+            "{}: {e} needs --reference HEALTHY_FIT.json ({why})",
             rec.path.display()
         )));
     }

@@ -48,18 +48,7 @@ pub fn sensitivity_record(
             (m, o.x)
         }
     };
-    let params: Vec<String> = params.unwrap_or_else(|| {
-        crate::sensitivity::FAULT_PARAMS
-            .iter()
-            .filter(|n| {
-                model
-                    .params
-                    .index(n)
-                    .is_some_and(|i| !model.params.specs[i].fixed)
-            })
-            .map(|s| s.to_string())
-            .collect()
-    });
+    let params: Vec<String> = params.unwrap_or_else(|| crate::sensitivity::fault_params(&model));
     if params.is_empty() {
         return Err(bad_input(
             "sensitivity: the model has no free fault parameter (give --params)",

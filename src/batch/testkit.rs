@@ -6,7 +6,9 @@ use rand::{Rng, SeedableRng};
 use crate::model::{Model, ModelConfig};
 use crate::synth::{preset_params, synthesize, Preset, RIG_FS, RIG_NOISE_PA};
 
-/// The full model of the bench: rotation+mesh+mesh_am+mesh_fm+breakage_shift+breakage_pulse.
+/// The full model of the bench: rotation+mesh+mesh_am+mesh_fm+breakage_shift+breakage_pulse,
+/// the breakage preset's model (a composition like the presets, checked against it below;
+/// the values come from the preset and each effect's `Effect::test_values`).
 pub const FULL: &[&str] = &[
     "rotation",
     "mesh",
@@ -115,4 +117,21 @@ pub fn key_combinations() -> Vec<Vec<&'static str>> {
     v.push(FULL.to_vec());
     v.push(crate::model::CATALOG.to_vec());
     v
+}
+
+#[cfg(test)]
+mod tests {
+    /// FULL is the breakage preset's model, and every catalog effect builds a model with
+    /// the nominal one (its test values then make its parameters active).
+    #[test]
+    fn full_is_the_breakage_preset_and_the_catalog_builds() {
+        assert_eq!(
+            super::FULL.to_vec(),
+            crate::synth::Preset::Breakage.effects()
+        );
+        for v in super::key_combinations() {
+            let (m, x) = super::model_with_truth(&v, crate::model::ModelConfig::default());
+            assert_eq!(x.len(), m.n_params(), "{v:?}");
+        }
+    }
 }

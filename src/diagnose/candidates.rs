@@ -1,9 +1,10 @@
 //! Stage 3 of the diagnosis: the candidate effects by the residual power their signatures
-//! match (the shift evidence of displaced mesh lines first), and the start values of an
-//! added effect that the spectrum cannot give.
+//! match (the shift evidence of displaced mesh lines first), and the record's estimates an
+//! added effect's trial start reads (`Effect::trial_start`: the effect names its values).
 
 use std::collections::BTreeMap;
 
+use crate::model::effects::{effect_by_name, mesh_shift_param, SignatureKind, TrialRecord};
 use crate::model::Model;
 use crate::spectrum::{amplitude_spectrum, Window};
 
@@ -22,18 +23,22 @@ pub(crate) fn candidates(b: &Base, l: &Lines) -> (Scored, Option<ShiftEvidence>)
     let model = &b.model;
     let f_r = b.f_r;
     let (cands, rlines) = (&l.cands, &l.rlines);
-    // 3. candidates by matched residual power
+    // 3. candidates by matched residual power; a gain adds no lines, so no residual line
+    // can match it: it is tried on its own (its evidence is the refit)
     let mut scored: Vec<(String, f64, usize)> = cands
         .iter()
-        .map(|e| {
+        .zip(&l.cand_sigs)
+        .map(|(e, sigs)| {
             let (mut pw, mut cnt) = (0.0, 0);
             for l in rlines.iter().filter(|l| l.matches.contains(e)) {
                 pw += l.amplitude_pa * l.amplitude_pa;
                 cnt += 1;
             }
-            (e.clone(), pw, cnt)
+            let gain = sigs.iter().any(|s| s.kind == SignatureKind::Gain);
+            (e.clone(), pw, cnt, gain)
         })
-        .filter(|(e, _, c)| opts.try_all || *c > 0 || (e == "clearance_gain"))
+        .filter(|(_, _, c, gain)| opts.try_all || *c > 0 || *gain)
+        .map(|(e, pw, cnt, _)| (e, pw, cnt))
         .collect();
     scored.sort_by(|a, b| b.1.total_cmp(&a.1));
     scored.truncate(
@@ -42,21 +47,24 @@ pub(crate) fn candidates(b: &Base, l: &Lines) -> (Scored, Option<ShiftEvidence>)
     );
 
     // 3a. displaced mesh lines: the mesh line against z × the speed of the rotational lines
-    let shift =
-        if model.has("mesh") && !model.has("breakage_shift") && model.params.index("f_z").is_none()
-        {
-            shift_evidence(&model, y, fs, f_r, cfg.teeth)
-        } else {
-            None
-        };
+    // (unless the model already moves its mesh lines); the candidate whose signature is
+    // displaced mesh lines goes first
+    let shift = if model.has("mesh")
+        && mesh_shift_param(&model.effects).is_none()
+        && model.params.index("f_z").is_none()
+    {
+        shift_evidence(&model, y, fs, f_r, cfg.teeth)
+    } else {
+        None
+    };
     if let Some(sh) = &shift {
-        if cands.iter().any(|c| c == "breakage_shift") {
-            match scored.iter().position(|s| s.0 == "breakage_shift") {
+        if let Some(se) = shift_candidate(l) {
+            match scored.iter().position(|s| &s.0 == se) {
                 Some(i) => {
                     let e = scored.remove(i);
                     scored.insert(0, e);
                 }
-                None => scored.insert(0, ("breakage_shift".into(), 0.0, 0)),
+                None => scored.insert(0, (se.clone(), 0.0, 0)),
             }
             scored.truncate(opts.max_candidates.max(1).max(if opts.try_all {
                 cands.len()
@@ -73,7 +81,17 @@ pub(crate) fn candidates(b: &Base, l: &Lines) -> (Scored, Option<ShiftEvidence>)
     (scored, shift)
 }
 
-/// Start values for an added effect that the spectrum cannot give (written into `from`).
+/// The candidate whose signature is displaced mesh lines (`breakage_shift`), if any.
+pub(crate) fn shift_candidate(l: &Lines) -> Option<&String> {
+    l.cands
+        .iter()
+        .zip(&l.cand_sigs)
+        .find(|(_, sigs)| sigs.iter().any(|s| s.kind == SignatureKind::ShiftedMesh))
+        .map(|(e, _)| e)
+}
+
+/// Start values for an added effect that the spectrum cannot give (written into `from`):
+/// the effect's [`crate::model::Effect::trial_start`] from the record's estimates.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn start_hints(
     effect: &str,
@@ -83,112 +101,140 @@ pub(crate) fn start_hints(
     y: &[f64],
     fs: f64,
     f_mesh: f64,
+    shift: Option<&ShiftEvidence>,
     from: &mut BTreeMap<String, f64>,
 ) {
-    let n = res.len();
-    const NB: usize = 256;
-    match effect {
-        "rev_pulse" => {
-            let sa = angle::shaft_angle(model, x, fs, n);
-            let f = angle::fold(res, &sa.rot_cyc, NB);
-            if let Some((ang, peak, kappa)) = pulse_from_fold(&f) {
-                let (mean, _) = crate::model::effects::pulse_mean(kappa);
-                from.insert("theta_rp".into(), ang);
-                from.insert("kappa_rp".into(), kappa);
-                from.insert("a_rp".into(), peak / (1.0 - mean).max(0.05));
+    let Some(eff) = effect_by_name(effect, &model.config) else {
+        return;
+    };
+    let rec = Trial {
+        model,
+        x,
+        res,
+        y,
+        fs,
+        f_mesh,
+        shift,
+    };
+    eff.trial_start(&rec, &mut |k, v| {
+        from.insert(k.to_string(), v);
+    });
+}
+
+/// Bins of a fold over one revolution.
+const NB: usize = 256;
+
+/// The record and the current fit, as a trial start reads them.
+struct Trial<'a> {
+    model: &'a Model,
+    x: &'a [f64],
+    res: &'a [f64],
+    y: &'a [f64],
+    fs: f64,
+    f_mesh: f64,
+    shift: Option<&'a ShiftEvidence>,
+}
+
+impl TrialRecord for Trial<'_> {
+    fn revolution_pulse(&self) -> Option<(f64, f64, f64)> {
+        let sa = angle::shaft_angle(self.model, self.x, self.fs, self.res.len());
+        let f = angle::fold(self.res, &sa.rot_cyc, NB);
+        pulse_from_fold(&f)
+    }
+
+    fn carrier_pulse(&self) -> Option<(f64, f64, Vec<(usize, f64)>)> {
+        let (model, x, res, fs, f_mesh) = (self.model, self.x, self.res, self.fs, self.f_mesh);
+        let sa = angle::shaft_angle(model, x, fs, res.len());
+        let spec = angle::fft_real(res);
+        let f_r = x[model.i_fr];
+        let mut folds = Vec::new();
+        for m in 1..=model.config.m {
+            let ph = &sa.carrier_phase[m - 1];
+            if ph.is_empty() || m as f64 * f_mesh + 0.5 * model.f_z(x) > 0.5 * fs {
+                continue;
+            }
+            let d = angle::demodulate(
+                &spec,
+                fs,
+                m as f64 * f_mesh,
+                0.45 * model.f_z(x).max(f_r),
+                ph,
+            );
+            let re: Vec<f64> = d.iter().map(|c| c.re).collect();
+            // fold on θ = 2π rot_cyc + φ (the angle θ_b is defined on)
+            let cyc: Vec<f64> = sa.theta.iter().map(|t| (t / TAU).rem_euclid(1.0)).collect();
+            folds.push((m, angle::fold(&re, &cyc, NB)));
+        }
+        // the order with the strongest folded envelope gives the pulse angle and width
+        let (_, fb) = folds
+            .iter()
+            .max_by(|a, b| energy(&a.1).total_cmp(&energy(&b.1)))?;
+        let (ang, _, kappa) = pulse_from_fold(fb)?;
+        let (mean, _) = crate::model::effects::pulse_mean(kappa);
+        let shape: Vec<f64> = (0..NB)
+            .map(|i| {
+                (kappa * ((TAU * (i as f64 + 0.5) / NB as f64 - ang).cos() - 1.0)).exp() - mean
+            })
+            .collect();
+        let ss: f64 = shape.iter().map(|v| v * v).sum();
+        let proj = folds
+            .iter()
+            .map(|(m, f)| {
+                let p = f
+                    .iter()
+                    .zip(&shape)
+                    .map(|(a, b)| if a.is_finite() { a * b } else { 0.0 })
+                    .sum::<f64>()
+                    / ss;
+                (*m, p)
+            })
+            .collect();
+        Some((crate::model::wrap_angle(ang), kappa, proj))
+    }
+
+    fn mesh_line_drift(&self) -> Option<(f64, f64)> {
+        // drift from the strongest mesh line's frequency in the two halves of the record
+        let (model, x, y, fs, f_mesh) = (self.model, self.x, self.y, self.fs, self.f_mesh);
+        let n = self.res.len();
+        let f_r = x[model.i_fr];
+        let half = n / 2;
+        if half <= 16 {
+            return None;
+        }
+        let t_half = half as f64 / fs;
+        let mut best: Option<(f64, f64)> = None;
+        for m in 1..=model.config.m {
+            let fc = m as f64 * f_mesh;
+            if fc > 0.45 * fs {
+                continue;
+            }
+            if let Some(i) = model.params.index(&format!("a_h{m}")) {
+                let a = x[i].abs();
+                if best.is_none_or(|b| a > b.1) {
+                    best = Some((m as f64, a));
+                }
             }
         }
-        "breakage_pulse" => {
-            let sa = angle::shaft_angle(model, x, fs, n);
-            let spec = angle::fft_real(res);
-            let f_r = x[model.i_fr];
-            let mut folds = Vec::new();
-            for m in 1..=model.config.m {
-                let ph = &sa.carrier_phase[m - 1];
-                if ph.is_empty() || m as f64 * f_mesh + 0.5 * model.f_z(x) > 0.5 * fs {
-                    continue;
-                }
-                let d = angle::demodulate(
-                    &spec,
-                    fs,
-                    m as f64 * f_mesh,
-                    0.45 * model.f_z(x).max(f_r),
-                    ph,
-                );
-                let re: Vec<f64> = d.iter().map(|c| c.re).collect();
-                // fold on θ = 2π rot_cyc + φ (the angle θ_b is defined on)
-                let cyc: Vec<f64> = sa.theta.iter().map(|t| (t / TAU).rem_euclid(1.0)).collect();
-                folds.push((m, angle::fold(&re, &cyc, NB)));
-            }
-            // the order with the strongest folded envelope gives the pulse angle and width
-            let best = folds
-                .iter()
-                .max_by(|a, b| energy(&a.1).total_cmp(&energy(&b.1)));
-            if let Some((_, fb)) = best {
-                if let Some((ang, _, kappa)) = pulse_from_fold(fb) {
-                    from.insert("theta_b".into(), crate::model::wrap_angle(ang));
-                    from.insert("kappa_b".into(), kappa);
-                    let (mean, _) = crate::model::effects::pulse_mean(kappa);
-                    let shape: Vec<f64> = (0..NB)
-                        .map(|i| {
-                            (kappa * ((TAU * (i as f64 + 0.5) / NB as f64 - ang).cos() - 1.0)).exp()
-                                - mean
-                        })
-                        .collect();
-                    let ss: f64 = shape.iter().map(|v| v * v).sum();
-                    let k_m = model
-                        .params
-                        .index("k_m")
-                        .map(|i| model.params.specs[i].to_public(x[i]))
-                        .filter(|v| *v > 0.0)
-                        .unwrap_or(1.0);
-                    for (m, f) in &folds {
-                        let proj: f64 = f
-                            .iter()
-                            .zip(&shape)
-                            .map(|(a, b)| if a.is_finite() { a * b } else { 0.0 })
-                            .sum::<f64>()
-                            / ss;
-                        from.insert(format!("k_km{m}"), proj / k_m);
-                    }
-                }
-            }
-        }
-        "speed_drift" => {
-            // drift from the strongest mesh line's frequency in the two halves of the record
-            let f_r = x[model.i_fr];
-            let half = n / 2;
-            if half > 16 {
-                let t_half = half as f64 / fs;
-                let mut best: Option<(f64, f64)> = None;
-                for m in 1..=model.config.m {
-                    let fc = m as f64 * f_mesh;
-                    if fc > 0.45 * fs {
-                        continue;
-                    }
-                    if let Some(i) = model.params.index(&format!("a_h{m}")) {
-                        let a = x[i].abs();
-                        if best.is_none_or(|b| a > b.1) {
-                            best = Some((m as f64, a));
-                        }
-                    }
-                }
-                if let Some((m, _)) = best {
-                    let fc = m * f_mesh;
-                    let w = (4.0 / t_half).max(0.02 * f_r).min(0.4 * f_r);
-                    let a = refine_line(&y[..half], fs, fc, w).freq;
-                    let b = refine_line(&y[half..2 * half], fs, fc, w).freq;
-                    let order = fc / f_r;
-                    let drift = (b - a) / t_half / order;
-                    if drift.is_finite() {
-                        from.insert("drift".into(), drift);
-                        // f_r at t = 0 for f_r(t) = f_r + drift t, matching the mean speed
-                        from.insert("f_r".into(), f_r - drift * (n as f64 / fs) / 2.0);
-                    }
-                }
-            }
-        }
-        _ => {}
+        let (m, _) = best?;
+        let fc = m * f_mesh;
+        let w = (4.0 / t_half).max(0.02 * f_r).min(0.4 * f_r);
+        let a = refine_line(&y[..half], fs, fc, w).freq;
+        let b = refine_line(&y[half..2 * half], fs, fc, w).freq;
+        let order = fc / f_r;
+        let drift = (b - a) / t_half / order;
+        // f_r at t = 0 for f_r(t) = f_r + drift t, matching the mean speed
+        drift
+            .is_finite()
+            .then(|| (drift, f_r - drift * (n as f64 / fs) / 2.0))
+    }
+
+    fn mesh_shift(&self) -> Option<f64> {
+        self.shift.map(|sh| sh.s0)
+    }
+
+    fn current(&self, name: &str) -> Option<f64> {
+        let p = &self.model.params;
+        p.index(name).map(|i| p.specs[i].to_public(self.x[i]))
     }
 }
 

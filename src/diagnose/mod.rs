@@ -219,13 +219,12 @@ pub fn x_from_fit(model: &Model, fit: &FitOutcome) -> Vec<f64> {
     x
 }
 
-/// Mesh-line frequency of a fitted model: z f_r (+ √K_m with `breakage_shift`).
+/// Mesh-line frequency of a fitted model: z f_r (+ s of an effect that moves the mesh
+/// lines, `Effect::mesh_shift_param`: √K_m with `breakage_shift`).
 pub fn mesh_freq(model: &Model, x: &[f64]) -> f64 {
     let mut f = model.f_z(x);
-    if model.has("breakage_shift") {
-        if let Some(i) = model.params.index("k_m") {
-            f += x[i].abs();
-        }
+    if let Some(i) = crate::model::effects::mesh_shift_param(&model.effects) {
+        f += x[i].abs();
     }
     f
 }

@@ -1,8 +1,9 @@
 //! Stages 1–2 of the diagnosis: the residual's significant lines over its noise floor,
 //! each named by its orders and matched against the signatures of the catalog effects the
-//! model lacks.
+//! model lacks (those the effects say may be tried: `needs_mesh`, `needs_reference`,
+//! `diagnose_eligible`).
 
-use crate::model::effects::SignatureKind;
+use crate::model::effects::{DiagnoseContext, SignatureKind};
 use crate::model::{effect_by_name, SignatureFamily, CATALOG};
 use crate::spectrum::NoiseFloor;
 
@@ -64,11 +65,12 @@ pub(crate) fn residual_lines(b: &Base) -> Lines {
             if eff.needs_mesh() && !has_mesh {
                 return false;
             }
-            match **e {
-                "clearance_gain" => opts.fit.reference.is_some(),
-                "mesh_high" => has_mesh && cfg.m_high > cfg.m,
-                _ => true,
-            }
+            let has_reference = opts.fit.reference.is_some();
+            (eff.needs_reference().is_none() || has_reference)
+                && eff.diagnose_eligible(&DiagnoseContext {
+                    has_mesh,
+                    has_reference,
+                })
         })
         .map(|e| e.to_string())
         .collect();

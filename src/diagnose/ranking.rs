@@ -5,11 +5,14 @@
 use rayon::prelude::*;
 
 use crate::fit::driver::{fit_samples, FitOptions, FitOutcome, FitResult};
+use crate::model::effects::determines_phi;
 use crate::model::spec::{add_effect, parse_spec};
 use crate::model::{Model, ModelError};
 use crate::spectrum::{amplitude_spectrum, Window};
 
-use super::candidates::{dbg_log, fresh_line_param, start_hints, Scored, ShiftEvidence};
+use super::candidates::{
+    dbg_log, fresh_line_param, shift_candidate, start_hints, Scored, ShiftEvidence,
+};
 use super::peaks::Lines;
 use super::*;
 
@@ -56,6 +59,7 @@ pub(crate) fn rank(
     } else {
         bic0
     };
+    let shift_cand = shift_candidate(l);
     let refits_done = std::sync::atomic::AtomicU64::new(0);
     opts.obs
         .begin("diagnose: candidate refits", scored.len() as u64);
@@ -66,9 +70,10 @@ pub(crate) fn rank(
             let mut m2 = parse_spec(&spec2, cfg)?;
             let mut from = fit.result.params.clone();
             let mut windows = vec![];
-            if e == "breakage_shift" {
+            if Some(e) == shift_cand {
                 // f_r and √K_m correlate at −0.9998: restart the lines from the spectrum
-                // at the speed of the rotational lines, K_m from the mesh-line offset
+                // at the speed of the rotational lines, K_m from the mesh-line offset (the
+                // effect's trial start)
                 if let Some(sh) = &shift {
                     let mut xs = m2.defaults();
                     let _ = crate::fit::start::start_values(&m2, y, fs, sh.f_r, true, &mut xs);
@@ -78,11 +83,11 @@ pub(crate) fn rank(
                         }
                     }
                     from.insert("f_r".into(), sh.f_r);
-                    from.insert("k_m".into(), sh.s0 * sh.s0);
                     windows = vec![0.1, 0.4, 1.6];
                 }
             }
-            start_hints(e, &model, &x, &res, y, fs, f_mesh, &mut from);
+            let sh = shift.as_ref().filter(|_| Some(e) == shift_cand);
+            start_hints(e, &model, &x, &res, y, fs, f_mesh, sh, &mut from);
             let mut o2 = FitOptions {
                 from: Some(from),
                 obs: Default::default(),
@@ -91,8 +96,7 @@ pub(crate) fn rank(
             };
             if m2.params.index("phi").is_some()
                 && model.params.index("phi").is_none()
-                && !m2.has("mesh_am")
-                && !m2.has("mesh_fm")
+                && !determines_phi(&m2.effects)
             {
                 // φ only enters through θ − θ_b: exactly degenerate with θ_b, held at 0
                 o2.hold.insert("phi".into(), 0.0);
@@ -170,7 +174,7 @@ pub(crate) fn rank(
         }
         let phrase = sig_phrase(&cand_sigs[cands.iter().position(|c| c == &e).unwrap()]);
         let mut evidence = format!("{cnt} residual lines at {phrase}; refit removes {n_expl}");
-        if e == "breakage_shift" {
+        if Some(&e) == shift_cand {
             if let Some(sh) = &shift {
                 evidence += &format!(
                     "; mesh line {:.4} Hz vs z·f_r {:.4} Hz (rotational lines): offset {:.4} Hz",

@@ -12,12 +12,16 @@
 //!   modulation phase φ, and the breakage pulse's angle θ_b and width κ_b (Eq. 8's
 //!   b(θ − θ_b)), which no spectrum gives, with the pulse amplitudes k_km,m and their negatives.
 //!
+//! Which angles a model has is its effects' word (`Effect::screen_axes`), and which
+//! parameter moves the mesh lines (`Effect::mesh_shift_param`); the grids are the screen's.
+//!
 //! Amplitudes and phases are the current point's (the previous window's fit): the screen
 //! chooses a basin, LM then refits everything in it.
 
 use std::f64::consts::TAU;
 
 use crate::backend::SharedBatch;
+use crate::model::effects::{mesh_shift_param, ScreenAxis};
 use crate::model::Model;
 
 /// What one screen did (summed over the windows of a fit).
@@ -43,13 +47,14 @@ const PULSE_ANGLES: usize = 32;
 /// Pulse widths κ_b tried besides the current one.
 const PULSE_KAPPAS: [f64; 3] = [4.0, 16.0, 64.0];
 
-/// Highest mesh order of the model (M, or m_high with `mesh_high`).
+/// Highest mesh order of the model (M, or the top of every effect's carriers:
+/// `Effect::carrier_orders`, m_high with `mesh_high`).
 fn top_mesh_order(model: &Model) -> usize {
-    if model.has("mesh_high") {
-        model.config.m_total()
-    } else {
-        model.config.m
-    }
+    model
+        .effects
+        .iter()
+        .filter_map(|e| e.carrier_orders())
+        .fold(model.config.m, |top, (_, hi)| top.max(hi))
 }
 
 /// Highest line order K relative to f_r: the fastest phase of the model.
@@ -85,7 +90,7 @@ pub fn candidates(model: &Model, x: &[f64], t_window: f64, near: Near) -> Vec<Ve
     let clamp = |i: usize, v: f64| v.clamp(p.specs[i].lower, p.specs[i].upper);
     // Line frequencies: f_r, and f_z = z f_r + s (s = √K_m, the internal k_m) when shifted.
     let i_fr = Some(model.i_fr).filter(|&i| !p.specs[i].fixed);
-    let i_s = free("k_m").filter(|_| model.has("breakage_shift"));
+    let i_s = mesh_shift_param(&model.effects).filter(|&i| !p.specs[i].fixed);
     let z = model.config.teeth as f64;
     let side = (t_window / near.t_prev.max(1e-9))
         .ceil()
@@ -143,22 +148,32 @@ pub fn candidates(model: &Model, x: &[f64], t_window: f64, near: Near) -> Vec<Ve
     if !near.angles {
         return out;
     }
-    if let (true, Some(ip)) = (model.has("mesh_am") || model.has("mesh_fm"), free("phi")) {
+    // The axes the effects name (Effect::screen_axes): the circles (φ) first, then the
+    // pulses, each once.
+    let mut circles: Vec<String> = Vec::new();
+    let mut pulses: Vec<(String, String, Vec<String>)> = Vec::new();
+    for a in model.effects.iter().flat_map(|e| e.screen_axes()) {
+        match a {
+            ScreenAxis::Circle(n) if !circles.contains(&n) => circles.push(n),
+            ScreenAxis::Pulse { theta, kappa, amps } if !pulses.iter().any(|q| q.0 == theta) => {
+                pulses.push((theta, kappa, amps))
+            }
+            _ => {}
+        }
+    }
+    for ip in circles.iter().filter_map(|n| free(n)) {
         for j in 1..PULSE_ANGLES {
             let mut c = x.to_vec();
             c[ip] = crate::model::wrap_angle(x[ip] + TAU * j as f64 / PULSE_ANGLES as f64);
             out.push(c);
         }
     }
-    // Breakage pulse: angle × width × sign of the pulse amplitudes.
-    if let (true, Some(it), Some(ik)) = (
-        model.has("breakage_pulse"),
-        free("theta_b"),
-        free("kappa_b"),
-    ) {
-        let amps: Vec<usize> = (1..=model.config.m)
-            .filter_map(|m| free(&format!("k_km{m}")))
-            .collect();
+    // A pulse: angle × width × sign of the pulse amplitudes.
+    for (theta, kappa, amps) in &pulses {
+        let (Some(it), Some(ik)) = (free(theta), free(kappa)) else {
+            continue;
+        };
+        let amps: Vec<usize> = amps.iter().filter_map(|n| free(n)).collect();
         let mut kappas = vec![x[ik]];
         kappas.extend(PULSE_KAPPAS.iter().filter(|&&kb| (kb - x[ik]).abs() > 1e-9));
         for j in 0..PULSE_ANGLES {

@@ -1,8 +1,10 @@
 //! Start values from the spectrum. The error surface in frequency is ~1/T wide, so a fit
 //! works only from a start this close: shaft speed refined from the data (or the
 //! tachometer), then every line's amplitude and phase by a joint least-squares projection,
-//! and the AM/FM indices from the first sidebands.
+//! and the AM/FM indices from the first sidebands. What an effect starts from the
+//! spectrum is its own (`Effect::start_mesh`, `Effect::start_sidebands`).
 
+use crate::model::effects::{Sideband, SidebandStart};
 use crate::model::Model;
 use crate::spectrum::{estimate_speed, lines_at, SpeedEstimate};
 
@@ -110,12 +112,13 @@ pub fn start_values_from(
     x[model.i_fr] = f_r;
     let mean = y.iter().sum::<f64>() / y.len().max(1) as f64;
     set(x, "c0", mean);
+    // an effect that moves the mesh lines (breakage_shift's √K_m) starts from the
+    // spectrum's mesh line; the lines are projected at the moved frequencies
     let mut s = 0.0;
-    if model.has("breakage_shift") {
-        if let Some(fm) = est.f_mesh {
-            s = (fm - z * f_r).max(0.0);
+    for e in &model.effects {
+        if let Some(v) = e.start_mesh(f_r, cfg.teeth, est.f_mesh, &mut |k, v| set(x, k, v)) {
+            s = v;
         }
-        set(x, "k_m", s * s);
     }
     let f_mesh = z * f_r + s;
     // Joint projection on every line the model has (close lines do not leak into each other).
@@ -165,18 +168,25 @@ pub fn start_values_from(
         mesh_amplitudes.push((m, c.amplitude));
     }
     // u_m = e^{iφ} (a_m − i A_m β_m)/2, l_m = e^{−iφ}(…): φ = arg Σ u conj(l) / 2.
+    // The modulation effects read their indices from these (Effect::start_sidebands).
     let phi = 0.5 * acc.arg();
-    if p.index("phi").is_some() && (model.has("mesh_am") || model.has("mesh_fm")) {
-        set(x, "phi", phi);
-        for (m, a, u) in us {
-            let w = u.mul(C::polar(1.0, -phi));
-            if model.has("mesh_am") {
-                set(x, &format!("am{m}"), 2.0 * w.re);
-            }
-            if model.has("mesh_fm") && a > 0.0 {
-                set(x, &format!("beta{m}"), -2.0 * w.im / a);
-            }
-        }
+    let sb = SidebandStart {
+        phi,
+        orders: us
+            .into_iter()
+            .map(|(m, a, u)| {
+                let w = u.mul(C::polar(1.0, -phi));
+                Sideband {
+                    m,
+                    carrier: a,
+                    re: w.re,
+                    im: w.im,
+                }
+            })
+            .collect(),
+    };
+    for e in &model.effects {
+        e.start_sidebands(&sb, &mut |k, v| set(x, k, v));
     }
     StartInfo {
         f_r,

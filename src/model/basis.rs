@@ -115,10 +115,8 @@ impl Basis {
             n_cols,
             teeth: z,
             i_fr: model.i_fr,
-            i_s: model
-                .has("breakage_shift")
-                .then(|| model.params.index("k_m"))
-                .flatten(),
+            // the effect that moves the mesh lines (breakage_shift's √K_m)
+            i_s: model.effects.iter().find_map(|e| e.mesh_shift_param()),
             i_drift: model.params.index("drift"),
             i_phi: model.params.index("phi"),
             i_gain: model.params.index("g_d"),

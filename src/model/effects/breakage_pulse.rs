@@ -40,6 +40,29 @@ impl Effect for BreakagePulse {
     fn describe(&self) -> String {
         "once-per-revolution breakage pulse k_km,m K_m b(θ − θ_b) on the mesh envelopes".into()
     }
+    fn screen_axes(&self) -> Vec<super::ScreenAxis> {
+        // Eq. 8's b(θ − θ_b): no spectrum gives θ_b, κ_b or the sign of k_km,m
+        vec![super::ScreenAxis::Pulse {
+            theta: "theta_b".into(),
+            kappa: "kappa_b".into(),
+            amps: (1..=self.m).map(|m| format!("k_km{m}")).collect(),
+        }]
+    }
+    fn trial_start(&self, r: &dyn super::TrialRecord, set: &mut super::SetPublic<'_>) {
+        // the pulse in the carriers' envelopes: k_km,m K_m b(θ − θ_b), so k_km,m is the
+        // projection over the current K_m (1 without one)
+        if let Some((ang, kappa, proj)) = r.carrier_pulse() {
+            set("theta_b", ang);
+            set("kappa_b", kappa);
+            let k_m = r.current("k_m").filter(|v| *v > 0.0).unwrap_or(1.0);
+            for (m, p) in proj {
+                set(&format!("k_km{m}"), p / k_m);
+            }
+        }
+    }
+    fn fault_params(&self) -> Vec<String> {
+        vec!["k_km1".into(), "theta_b".into(), "kappa_b".into()]
+    }
     fn stage(&self) -> u8 {
         2
     }

@@ -21,6 +21,32 @@ impl Effect for BreakageShift {
     fn describe(&self) -> String {
         "breakage frequency shift: mesh harmonic m at m (f_z + √K_m)".into()
     }
+    fn mesh_shift_param(&self) -> Option<usize> {
+        Some(self.i_s)
+    }
+    fn start_mesh(
+        &self,
+        f_r: f64,
+        teeth: u32,
+        f_mesh: Option<f64>,
+        set: &mut super::SetPublic<'_>,
+    ) -> Option<f64> {
+        // s = √K_m ≥ 0 from the mesh line's offset against z f_r
+        let mut s = 0.0;
+        if let Some(fm) = f_mesh {
+            s = (fm - teeth as f64 * f_r).max(0.0);
+        }
+        set("k_m", s * s);
+        Some(s)
+    }
+    fn trial_start(&self, r: &dyn super::TrialRecord, set: &mut super::SetPublic<'_>) {
+        if let Some(s0) = r.mesh_shift() {
+            set("k_m", s0 * s0);
+        }
+    }
+    fn fault_params(&self) -> Vec<String> {
+        vec!["k_m".into()]
+    }
     fn stage(&self) -> u8 {
         2
     }

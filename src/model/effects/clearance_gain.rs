@@ -24,6 +24,12 @@ impl Effect for ClearanceGain {
     fn describe(&self) -> String {
         "side-clearance gain g_d scaling all mesh amplitudes (needs --reference)".into()
     }
+    fn needs_reference(&self) -> Option<&'static str> {
+        Some("only g_d·A_mH is observable")
+    }
+    fn fault_params(&self) -> Vec<String> {
+        vec!["g_d".into()]
+    }
     fn stage(&self) -> u8 {
         0
     }

@@ -43,6 +43,13 @@ impl Effect for Mesh {
             self.lo, self.hi
         )
     }
+    fn carrier_orders(&self) -> Option<(usize, usize)> {
+        Some((self.lo, self.hi))
+    }
+    fn diagnose_eligible(&self, ctx: &super::DiagnoseContext) -> bool {
+        // orders above M (`mesh_high`) extend the mesh below them, when there are any
+        self.lo == 1 || (ctx.has_mesh && self.hi >= self.lo)
+    }
     fn stage(&self) -> u8 {
         1
     }

@@ -24,6 +24,22 @@ impl Effect for MeshAm {
     fn describe(&self) -> String {
         "amplitude modulation a_m cos θ of the mesh harmonics (first sidebands m f_z ± f_r)".into()
     }
+    fn determines_phi(&self) -> bool {
+        true
+    }
+    fn start_sidebands(&self, sb: &super::SidebandStart, set: &mut super::SetPublic<'_>) {
+        // a_m = 2 Re(u_m e^{−iφ}) (Eq. 12's first sidebands)
+        set("phi", sb.phi);
+        for o in &sb.orders {
+            set(&format!("am{}", o.m), 2.0 * o.re);
+        }
+    }
+    fn screen_axes(&self) -> Vec<super::ScreenAxis> {
+        vec![super::ScreenAxis::Circle("phi".into())]
+    }
+    fn fault_params(&self) -> Vec<String> {
+        vec!["am1".into()]
+    }
     fn stage(&self) -> u8 {
         2
     }

@@ -29,6 +29,24 @@ impl Effect for MeshFm {
     fn describe(&self) -> String {
         "frequency modulation β_m (cos φ − cos θ) of the mesh harmonics (Bessel sidebands m f_z ± k f_r)".into()
     }
+    fn determines_phi(&self) -> bool {
+        true
+    }
+    fn start_sidebands(&self, sb: &super::SidebandStart, set: &mut super::SetPublic<'_>) {
+        // β_m = −2 Im(u_m e^{−iφ}) / A_m (Eq. 12's first sidebands)
+        set("phi", sb.phi);
+        for o in &sb.orders {
+            if o.carrier > 0.0 {
+                set(&format!("beta{}", o.m), -2.0 * o.im / o.carrier);
+            }
+        }
+    }
+    fn screen_axes(&self) -> Vec<super::ScreenAxis> {
+        vec![super::ScreenAxis::Circle("phi".into())]
+    }
+    fn fault_params(&self) -> Vec<String> {
+        vec!["beta1".into()]
+    }
     fn stage(&self) -> u8 {
         2
     }

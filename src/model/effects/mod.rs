@@ -6,6 +6,7 @@ mod breakage_pulse;
 mod breakage_shift;
 mod clearance_gain;
 mod formula;
+pub mod hints;
 mod line_family;
 mod mesh;
 mod mesh_am;
@@ -28,24 +29,48 @@ pub use rev_pulse::RevPulse;
 pub use rotation::Rotation;
 pub use speed_drift::SpeedDrift;
 
+pub use hints::{DiagnoseContext, ScreenAxis, SetPublic, Sideband, SidebandStart, TrialRecord};
+
 use super::basis::{Relaxed, Term};
 use super::block::{Block, BlockState, JacBlock};
 use super::params::{ParamSpec, ParamTable};
 use super::ModelConfig;
 
-/// Every coded effect, in MODEL.md §3 order, then the catalog beyond Eq. 12.
-pub const CATALOG: &[&str] = &[
-    "rotation",
-    "mesh",
-    "mesh_am",
-    "mesh_fm",
-    "clearance_gain",
-    "breakage_shift",
-    "breakage_pulse",
-    "mesh_high",
-    "speed_drift",
-    "rev_pulse",
+/// How a catalog effect is built for a configuration.
+pub type NewEffect = fn(&ModelConfig) -> Box<dyn Effect>;
+
+/// Every coded effect, in MODEL.md §3 order, then the catalog beyond Eq. 12: its public
+/// name and its constructor. Adding an effect is its file (with its `mod` line above) and
+/// one line here; everything else reads the effect through [`Effect`].
+const ENTRIES: &[(&str, NewEffect)] = &[
+    ("rotation", |c| Box::new(Rotation::new(c.nl))),
+    ("mesh", |c| Box::new(Mesh::new("mesh", 1, c.m, c.teeth))),
+    ("mesh_am", |c| Box::new(MeshAm::new(c.m))),
+    ("mesh_fm", |c| Box::new(MeshFm::new(c.m))),
+    ("clearance_gain", |_| Box::new(ClearanceGain::default())),
+    ("breakage_shift", |_| Box::new(BreakageShift::default())),
+    ("breakage_pulse", |c| Box::new(BreakagePulse::new(c.m))),
+    ("mesh_high", |c| {
+        Box::new(Mesh::new("mesh_high", c.m + 1, c.m_high, c.teeth))
+    }),
+    ("speed_drift", |_| Box::new(SpeedDrift::default())),
+    ("rev_pulse", |c| Box::new(RevPulse::new(c))),
 ];
+
+const N_ENTRIES: usize = ENTRIES.len();
+
+const fn entry_names() -> [&'static str; N_ENTRIES] {
+    let mut out = [""; N_ENTRIES];
+    let mut i = 0;
+    while i < N_ENTRIES {
+        out[i] = ENTRIES[i].0;
+        i += 1;
+    }
+    out
+}
+
+/// Every coded effect's public name, in catalog order.
+pub const CATALOG: &[&str] = &entry_names();
 
 /// Where an effect's lines fall: frequencies m·f_z + k·f_r for m in m_lo..=m_hi and
 /// k in k_lo..=k_hi (m = 0: rotational orders), or a non-line signature.
@@ -146,23 +171,77 @@ pub trait Effect: Send + Sync {
     fn test_values(&self) -> Vec<(&'static str, f64)> {
         Vec::new()
     }
+
+    // Hints: what the searches above the model ask of an effect instead of matching its
+    // name (contexts in [`hints`]). The defaults say "nothing to add".
+
+    /// The mesh orders (lo, hi) whose carriers it creates (`mesh`, `mesh_high`).
+    fn carrier_orders(&self) -> Option<(usize, usize)> {
+        None
+    }
+    /// The parameter (index, once bound) whose internal value s moves mesh line m to
+    /// m (f_z + s) (Eq. 4, `breakage_shift`): the mesh lines' frequency for the start, the
+    /// screen's (f_r, f_z) grid, diagnose's line names and sensitivity's mesh response.
+    fn mesh_shift_param(&self) -> Option<usize> {
+        None
+    }
+    /// Whether its terms make the modulation phase φ identifiable (Eq. 12's θ-modulation of
+    /// the envelopes); terms that see φ only through θ − θ_x leave it degenerate with θ_x.
+    fn determines_phi(&self) -> bool {
+        false
+    }
+    /// Spectral start (fit/start.rs), before the lines are projected: its parameters from
+    /// the shaft speed f_r, the tooth count and the spectrum's mesh line (Hz, when found).
+    /// Returns the offset s (Hz) it puts on the mesh lines (f_z = z f_r + s), if any.
+    fn start_mesh(
+        &self,
+        _f_r: f64,
+        _teeth: u32,
+        _f_mesh: Option<f64>,
+        _set: &mut SetPublic<'_>,
+    ) -> Option<f64> {
+        None
+    }
+    /// Spectral start (fit/start.rs), after the lines: its parameters from the mesh lines'
+    /// first sidebands.
+    fn start_sidebands(&self, _sb: &SidebandStart, _set: &mut SetPublic<'_>) {}
+    /// Directions the batch screen scans once after the start (angles whose basins do not
+    /// narrow with the window).
+    fn screen_axes(&self) -> Vec<ScreenAxis> {
+        Vec::new()
+    }
+    /// Why it is only identifiable against a reference fit (None: it is on its own).
+    fn needs_reference(&self) -> Option<&'static str> {
+        None
+    }
+    /// Whether diagnose may try adding it to a model (besides `needs_mesh` and
+    /// [`Effect::needs_reference`]).
+    fn diagnose_eligible(&self, _ctx: &DiagnoseContext) -> bool {
+        true
+    }
+    /// Diagnose's trial refit adding it: start values (public) the spectral start cannot
+    /// give, from the record's estimates.
+    fn trial_start(&self, _r: &dyn TrialRecord, _set: &mut SetPublic<'_>) {}
+    /// Its fault parameters, which `sensitivity` profiles by default.
+    fn fault_params(&self) -> Vec<String> {
+        Vec::new()
+    }
 }
 
 /// Construct a coded effect by its public name.
 pub fn effect_by_name(name: &str, cfg: &ModelConfig) -> Option<Box<dyn Effect>> {
-    Some(match name {
-        "rotation" => Box::new(Rotation::new(cfg.nl)),
-        "mesh" => Box::new(Mesh::new("mesh", 1, cfg.m, cfg.teeth)),
-        "mesh_high" => Box::new(Mesh::new("mesh_high", cfg.m + 1, cfg.m_high, cfg.teeth)),
-        "mesh_am" => Box::new(MeshAm::new(cfg.m)),
-        "mesh_fm" => Box::new(MeshFm::new(cfg.m)),
-        "clearance_gain" => Box::new(ClearanceGain::default()),
-        "breakage_shift" => Box::new(BreakageShift::default()),
-        "breakage_pulse" => Box::new(BreakagePulse::new(cfg.m)),
-        "speed_drift" => Box::new(SpeedDrift::default()),
-        "rev_pulse" => Box::new(RevPulse::new(cfg)),
-        _ => return None,
-    })
+    ENTRIES.iter().find(|e| e.0 == name).map(|e| (e.1)(cfg))
+}
+
+/// The parameter whose internal value s moves every mesh line to m (f_z + s), when an
+/// effect of `effects` has one ([`Effect::mesh_shift_param`]).
+pub fn mesh_shift_param(effects: &[Box<dyn Effect>]) -> Option<usize> {
+    effects.iter().find_map(|e| e.mesh_shift_param())
+}
+
+/// Whether an effect of `effects` makes φ identifiable ([`Effect::determines_phi`]).
+pub fn determines_phi(effects: &[Box<dyn Effect>]) -> bool {
+    effects.iter().any(|e| e.determines_phi())
 }
 
 /// The shared rotation-phase parameter φ (rad).
@@ -173,4 +252,146 @@ pub(crate) fn phi_spec() -> ParamSpec {
 /// The shared breakage intensity K_m (Hz²), fitted as s = √K_m.
 pub(crate) fn k_m_spec() -> ParamSpec {
     ParamSpec::new("k_m", "Hz^2", 0.0, 10.0, 0.0).squared()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// "One file plus one line": every catalog name builds by `effect_by_name` into an
+    /// effect of that name, each name once, and nothing else builds.
+    #[test]
+    fn every_catalog_entry_builds_under_its_name() {
+        let cfg = ModelConfig::default();
+        for n in CATALOG {
+            let e = effect_by_name(n, &cfg).unwrap_or_else(|| panic!("{n} does not build"));
+            assert_eq!(e.name(), *n);
+            assert!(!e.describe().is_empty(), "{n}");
+        }
+        let mut names = CATALOG.to_vec();
+        names.sort_unstable();
+        names.dedup();
+        assert_eq!(names.len(), CATALOG.len(), "a catalog name twice");
+        assert_eq!(CATALOG.len(), ENTRIES.len());
+        assert!(effect_by_name("no_such_effect", &cfg).is_none());
+        assert!(effect_by_name("", &cfg).is_none());
+    }
+
+    /// The hints say what the searches' name matches said before (issue 11 part 3): the
+    /// mesh shift only `breakage_shift`, φ from `mesh_am`/`mesh_fm`, a reference for
+    /// `clearance_gain`, the φ circle and the pulse axis, the carriers of `mesh`/`mesh_high`.
+    #[test]
+    fn hints_name_the_effects_the_name_matches_named() {
+        let cfg = ModelConfig {
+            m_high: 8,
+            ..ModelConfig::default()
+        };
+        let with = |f: &dyn Fn(&dyn Effect) -> bool| -> Vec<&str> {
+            CATALOG
+                .iter()
+                .copied()
+                .filter(|n| f(effect_by_name(n, &cfg).unwrap().as_ref()))
+                .collect()
+        };
+        assert_eq!(
+            with(&|e| e.mesh_shift_param().is_some()),
+            ["breakage_shift"]
+        );
+        assert_eq!(with(&|e| e.determines_phi()), ["mesh_am", "mesh_fm"]);
+        assert_eq!(with(&|e| e.needs_reference().is_some()), ["clearance_gain"]);
+        assert_eq!(
+            with(&|e| !e.screen_axes().is_empty()),
+            ["mesh_am", "mesh_fm", "breakage_pulse"]
+        );
+        assert_eq!(
+            with(&|e| e.carrier_orders().is_some()),
+            ["mesh", "mesh_high"]
+        );
+        let orders = |n: &str| effect_by_name(n, &cfg).unwrap().carrier_orders();
+        assert_eq!(orders("mesh"), Some((1, cfg.m)));
+        assert_eq!(orders("mesh_high"), Some((cfg.m + 1, 8)));
+        let pulse = effect_by_name("breakage_pulse", &cfg)
+            .unwrap()
+            .screen_axes();
+        let ScreenAxis::Pulse { theta, kappa, amps } = &pulse[0] else {
+            panic!("{pulse:?}")
+        };
+        assert_eq!((theta.as_str(), kappa.as_str()), ("theta_b", "kappa_b"));
+        assert_eq!(amps.len(), cfg.m);
+        assert_eq!(amps[0], "k_km1");
+        // mesh_high is a candidate only above M and on a mesh
+        let ctx = |has_mesh| DiagnoseContext {
+            has_mesh,
+            has_reference: false,
+        };
+        let high = |m_high| {
+            let c = ModelConfig {
+                m_high,
+                ..ModelConfig::default()
+            };
+            effect_by_name("mesh_high", &c).unwrap()
+        };
+        assert!(high(cfg.m + 1).diagnose_eligible(&ctx(true)));
+        assert!(!high(cfg.m + 1).diagnose_eligible(&ctx(false)));
+        assert!(!high(cfg.m).diagnose_eligible(&ctx(true)));
+        assert!(effect_by_name("mesh", &cfg)
+            .unwrap()
+            .diagnose_eligible(&ctx(false)));
+    }
+
+    /// The start hints write what fit/start.rs wrote: k_m = s², s = (f_mesh − z f_r)⁺;
+    /// a_m = 2 Re w, β_m = −2 Im w / A_m (none for A_m = 0), φ.
+    #[test]
+    fn start_hints_write_the_sideband_and_shift_values() {
+        let cfg = ModelConfig::default();
+        let mut got: Vec<(String, f64)> = Vec::new();
+        let s = effect_by_name("breakage_shift", &cfg).unwrap().start_mesh(
+            17.5,
+            cfg.teeth,
+            Some(17.5 * cfg.teeth as f64 + 0.25),
+            &mut |k, v| got.push((k.into(), v)),
+        );
+        assert_eq!(s, Some(0.25));
+        assert_eq!(got, [("k_m".to_string(), 0.0625)]);
+        got.clear();
+        let below = effect_by_name("breakage_shift", &cfg).unwrap().start_mesh(
+            17.5,
+            cfg.teeth,
+            Some(17.5 * cfg.teeth as f64 - 0.25),
+            &mut |k, v| got.push((k.into(), v)),
+        );
+        assert_eq!((below, got[0].1), (Some(0.0), 0.0));
+        let sb = SidebandStart {
+            phi: 0.3,
+            orders: vec![
+                Sideband {
+                    m: 1,
+                    carrier: 2.0,
+                    re: 0.5,
+                    im: -0.25,
+                },
+                Sideband {
+                    m: 2,
+                    carrier: 0.0,
+                    re: 1.0,
+                    im: 1.0,
+                },
+            ],
+        };
+        let mut got: Vec<(String, f64)> = Vec::new();
+        for n in ["mesh_am", "mesh_fm"] {
+            effect_by_name(n, &cfg)
+                .unwrap()
+                .start_sidebands(&sb, &mut |k, v| got.push((k.into(), v)));
+        }
+        let want = [
+            ("phi", 0.3),
+            ("am1", 1.0),
+            ("am2", 2.0),
+            ("phi", 0.3),
+            ("beta1", 0.25),
+        ];
+        let want: Vec<(String, f64)> = want.iter().map(|(k, v)| (k.to_string(), *v)).collect();
+        assert_eq!(got, want);
+    }
 }

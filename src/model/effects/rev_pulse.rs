@@ -55,6 +55,18 @@ impl Effect for RevPulse {
     fn describe(&self) -> String {
         "additive once-per-revolution pressure pulse a_rp b(θ − θ_rp) (comb at n f_r)".into()
     }
+    fn trial_start(&self, r: &dyn super::TrialRecord, set: &mut super::SetPublic<'_>) {
+        // a_rp from the folded residual's peak: b(0) = 1 − mean of the mean-free pulse
+        if let Some((ang, peak, kappa)) = r.revolution_pulse() {
+            let (mean, _) = pulse_mean(kappa);
+            set("theta_rp", ang);
+            set("kappa_rp", kappa);
+            set("a_rp", peak / (1.0 - mean).max(0.05));
+        }
+    }
+    fn fault_params(&self) -> Vec<String> {
+        vec!["a_rp".into()]
+    }
     fn params(&self, cfg: &ModelConfig) -> Vec<ParamSpec> {
         self.f.params(cfg)
     }

@@ -21,6 +21,16 @@ impl Effect for SpeedDrift {
     fn describe(&self) -> String {
         "linear shaft-speed drift f_r(t) = f_r + drift·t (smears high orders)".into()
     }
+    fn trial_start(&self, r: &dyn super::TrialRecord, set: &mut super::SetPublic<'_>) {
+        if let Some((drift, f_r0)) = r.mesh_line_drift() {
+            set("drift", drift);
+            // f_r at t = 0 for f_r(t) = f_r + drift t, matching the mean speed
+            set("f_r", f_r0);
+        }
+    }
+    fn fault_params(&self) -> Vec<String> {
+        vec!["drift".into()]
+    }
     fn params(&self, _cfg: &ModelConfig) -> Vec<ParamSpec> {
         vec![ParamSpec::new("drift", "Hz/s", -10.0, 10.0, 0.0)]
     }
