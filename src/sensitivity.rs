@@ -354,15 +354,10 @@ mod tests {
             names(&breakage),
             ["am1", "beta1", "k_m", "k_km1", "theta_b", "kappa_b"]
         );
+        // the whole catalog: every effect's, in catalog order
         assert_eq!(
-            names(&[
-                "rotation",
-                "mesh",
-                "rev_pulse",
-                "speed_drift",
-                "clearance_gain"
-            ]),
-            ["g_d", "drift", "a_rp"]
+            names(crate::model::CATALOG),
+            ["am1", "beta1", "g_d", "k_m", "k_km1", "theta_b", "kappa_b", "drift", "a_rp"]
         );
         assert!(names(&["rotation", "mesh"]).is_empty());
     }

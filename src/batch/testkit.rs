@@ -48,6 +48,13 @@ pub fn record(model: &Model, x: &[f64], n: usize, seed: u64) -> Vec<f64> {
 pub fn candidates(model: &Model, truth: &[f64], n: usize, seed: u64) -> Vec<f64> {
     let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
     let mut out = Vec::with_capacity(n * truth.len());
+    // pulse widths κ (Effect::pulse) are scaled, never shifted
+    let widths: Vec<&str> = model
+        .effects
+        .iter()
+        .filter_map(|e| e.pulse())
+        .map(|p| p.1)
+        .collect();
     for c in 0..n {
         let near = c % 2 == 1;
         for (i, p) in model.params.specs.iter().enumerate() {
@@ -64,7 +71,7 @@ pub fn candidates(model: &Model, truth: &[f64], n: usize, seed: u64) -> Vec<f64>
                 } else {
                     rng.gen_range(-std::f64::consts::PI..std::f64::consts::PI)
                 }
-            } else if p.name == "kappa_b" || p.name == "kappa_rp" {
+            } else if widths.contains(&p.name.as_str()) {
                 v * rng.gen_range(if near { 0.999..1.001 } else { 0.5..2.0 })
             } else {
                 v * rng.gen_range(if near { 0.999..1.001 } else { 0.5..1.5 })

@@ -63,6 +63,9 @@ impl Effect for BreakagePulse {
     fn fault_params(&self) -> Vec<String> {
         vec!["k_km1".into(), "theta_b".into(), "kappa_b".into()]
     }
+    fn pulse(&self) -> Option<(&'static str, &'static str)> {
+        Some(("theta_b", "kappa_b"))
+    }
     fn stage(&self) -> u8 {
         2
     }

@@ -222,6 +222,11 @@ pub trait Effect: Send + Sync {
     /// Diagnose's trial refit adding it: start values (public) the spectral start cannot
     /// give, from the record's estimates.
     fn trial_start(&self, _r: &dyn TrialRecord, _set: &mut SetPublic<'_>) {}
+    /// Its once-per-revolution pulse b(θ − θ_x) of width κ_x (Eq. 8): the (angle, width)
+    /// parameter names, whose basins no spectrum gives.
+    fn pulse(&self) -> Option<(&'static str, &'static str)> {
+        None
+    }
     /// Its fault parameters, which `sensitivity` profiles by default.
     fn fault_params(&self) -> Vec<String> {
         Vec::new()
@@ -306,6 +311,10 @@ mod tests {
         assert_eq!(
             with(&|e| e.carrier_orders().is_some()),
             ["mesh", "mesh_high"]
+        );
+        assert_eq!(
+            with(&|e| e.pulse().is_some()),
+            ["breakage_pulse", "rev_pulse"]
         );
         let orders = |n: &str| effect_by_name(n, &cfg).unwrap().carrier_orders();
         assert_eq!(orders("mesh"), Some((1, cfg.m)));

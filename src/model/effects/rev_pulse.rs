@@ -67,6 +67,9 @@ impl Effect for RevPulse {
     fn fault_params(&self) -> Vec<String> {
         vec!["a_rp".into()]
     }
+    fn pulse(&self) -> Option<(&'static str, &'static str)> {
+        Some(("theta_rp", "kappa_rp"))
+    }
     fn params(&self, cfg: &ModelConfig) -> Vec<ParamSpec> {
         self.f.params(cfg)
     }
