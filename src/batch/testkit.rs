@@ -6,7 +6,9 @@ use rand::{Rng, SeedableRng};
 use crate::model::{Model, ModelConfig};
 use crate::synth::{preset_params, synthesize, Preset, RIG_FS, RIG_NOISE_PA};
 
-/// The full model of the bench: rotation+mesh+mesh_am+mesh_fm+breakage_shift+breakage_pulse.
+/// The full model of the bench: rotation+mesh+mesh_am+mesh_fm+breakage_shift+breakage_pulse,
+/// the breakage preset's model (a composition like the presets, checked against it below;
+/// the values come from the preset and each effect's `Effect::test_values`).
 pub const FULL: &[&str] = &[
     "rotation",
     "mesh",
@@ -46,6 +48,13 @@ pub fn record(model: &Model, x: &[f64], n: usize, seed: u64) -> Vec<f64> {
 pub fn candidates(model: &Model, truth: &[f64], n: usize, seed: u64) -> Vec<f64> {
     let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
     let mut out = Vec::with_capacity(n * truth.len());
+    // pulse widths κ (Effect::pulse) are scaled, never shifted
+    let widths: Vec<&str> = model
+        .effects
+        .iter()
+        .filter_map(|e| e.pulse())
+        .map(|p| p.1)
+        .collect();
     for c in 0..n {
         let near = c % 2 == 1;
         for (i, p) in model.params.specs.iter().enumerate() {
@@ -62,7 +71,7 @@ pub fn candidates(model: &Model, truth: &[f64], n: usize, seed: u64) -> Vec<f64>
                 } else {
                     rng.gen_range(-std::f64::consts::PI..std::f64::consts::PI)
                 }
-            } else if p.name == "kappa_b" || p.name == "kappa_rp" {
+            } else if widths.contains(&p.name.as_str()) {
                 v * rng.gen_range(if near { 0.999..1.001 } else { 0.5..2.0 })
             } else {
                 v * rng.gen_range(if near { 0.999..1.001 } else { 0.5..1.5 })
@@ -115,4 +124,21 @@ pub fn key_combinations() -> Vec<Vec<&'static str>> {
     v.push(FULL.to_vec());
     v.push(crate::model::CATALOG.to_vec());
     v
+}
+
+#[cfg(test)]
+mod tests {
+    /// FULL is the breakage preset's model, and every catalog effect builds a model with
+    /// the nominal one (its test values then make its parameters active).
+    #[test]
+    fn full_is_the_breakage_preset_and_the_catalog_builds() {
+        assert_eq!(
+            super::FULL.to_vec(),
+            crate::synth::Preset::Breakage.effects()
+        );
+        for v in super::key_combinations() {
+            let (m, x) = super::model_with_truth(&v, crate::model::ModelConfig::default());
+            assert_eq!(x.len(), m.n_params(), "{v:?}");
+        }
+    }
 }
