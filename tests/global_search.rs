@@ -132,7 +132,8 @@ fn j_truth(t: &Truth) -> f64 {
 }
 
 /// The fit reaches the truth's J (within LM's tolerance) and every free parameter is
-/// within `nsig` standard errors of the canonical truth. Returns a failure description.
+/// within `nsig` standard errors of the canonical truth (an error the fit flags as
+/// approximate: `nsig (1 + q nsig)`, q its curvature ratio). Returns a failure description.
 fn check(t: &Truth, fm: &Model, out: &FitOutcome, nsig: f64) -> Result<(), String> {
     let jt = j_truth(t);
     let r = &out.result;
@@ -180,10 +181,11 @@ fn check(t: &Truth, fm: &Model, out: &FitOutcome, nsig: f64) -> Result<(), Strin
         } else {
             fv - tv
         };
-        // an error the fit itself flags as approximate (the model curves over ±2 SE, see
-        // pulsefit::fit::curvature) is not a Wald interval to hold the fit to
-        let flagged = r.nonlinear_se.contains_key(&spec.name);
-        if !(d.abs() <= nsig * se) && !flagged && r.at_bound.iter().all(|b| b != &spec.name) {
+        // an error the fit itself flags as approximate (the model curves over ±2 SE by the
+        // ratio q, see pulsefit::fit::curvature) gives a lopsided interval: it is widened by
+        // the quadratic term's share at nsig SE, 1 + q·nsig (q = 0.19: ±7 SE at nsig = 4)
+        let widen = 1.0 + r.nonlinear_se.get(&spec.name).copied().unwrap_or(0.0) * nsig;
+        if !(d.abs() <= nsig * widen * se) && r.at_bound.iter().all(|b| b != &spec.name) {
             return Err(format!(
                 "{}: {} = {fv:.6e} vs truth {tv:.6e}: {:.1} standard errors ({se:.3e})",
                 t.label,
@@ -354,7 +356,42 @@ fn breakage_seeds_find_the_pulse() {
         let (fm, out) = fit(&t, 17.5 * 1.02, false);
         check(&t, &fm, &out, 4.0).unwrap();
         assert!(out.result.at_bound.is_empty(), "{:?}", out.result.at_bound);
+        // K_m = 0.04 Hz² is well determined on 2 s: no error is flagged as approximate
+        assert!(
+            out.result.nonlinear_se.is_empty(),
+            "seed {seed}: flagged {:?}",
+            out.result.nonlinear_se
+        );
     }
+}
+
+/// A record where K_m is poorly determined (k_m 0.0015 Hz², 2 s at 5.3 kHz; seed 1030 of
+/// the random truths): the fit reaches J ≤ J(truth) but k_km,1 lies 5 of its Wald standard
+/// errors from the truth, because the record fixes k_km,m K_m and k_km,m ∝ 1/K_m along it.
+/// The fit says so: the k_km errors are flagged approximate (with a warning), f_r's and the
+/// pulse angle's are not.
+#[test]
+fn poorly_determined_k_m_flags_the_k_km_errors() {
+    let seed = 1030;
+    let t = draw(seed, 2.0);
+    let mut rng = rand::rngs::StdRng::seed_from_u64(seed ^ 0x5eed);
+    let hint = t.x[t.model.i_fr] * (1.0 + rng.gen_range(-0.1..0.1));
+    let (fm, out) = fit(&t, hint, false);
+    let r = &out.result;
+    assert!(r.j <= j_truth(&t) * (1.0 + 1e-6), "J {:e} above J(truth)", r.j);
+    for k in ["k_km1", "k_km2", "k_km3"] {
+        assert!(r.nonlinear_se.contains_key(k), "{k} not flagged: {:?}", r.nonlinear_se);
+    }
+    for k in ["f_r", "theta_b", "kappa_b", "a_h1", "zeta1"] {
+        assert!(!r.nonlinear_se.contains_key(k), "{k} flagged: {:?}", r.nonlinear_se);
+    }
+    assert!(
+        r.warnings.iter().any(|w| w.contains("only approximate") && w.contains("k_km1")),
+        "{:?}",
+        r.warnings
+    );
+    // every error holds its 4-SE interval, the flagged ones widened by their curvature
+    check(&t, &fm, &out, 4.0).unwrap();
 }
 
 #[test]

@@ -209,8 +209,11 @@ pub fn global_search(
     // and returns the best J with the next-best distinct angles of the coarse grid (a pulse's
     // J in θ_b has side minima where the comb's phases nearly line up again: LM starts there
     // too).
-    let pulses: Vec<(usize, usize)> = [("theta_b", "kappa_b"), ("theta_rp", "kappa_rp")]
+    // each effect with a pulse names its angle and width (Effect::pulse)
+    let pulses: Vec<(usize, usize)> = model
+        .effects
         .iter()
+        .filter_map(|e| e.pulse())
         .filter_map(|(a, k)| Some((model.params.index(a)?, model.params.index(k)?)))
         .filter(|&(a, _)| !fixed[a])
         .collect();
