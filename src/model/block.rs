@@ -136,6 +136,11 @@ pub struct JacBlock {
     pub cols: Vec<Vec<f64>>,
     pub dtheta: Vec<f64>,
     pub drot: Vec<f64>,
+    /// ∂p/∂g (g the mesh gain of [`BlockState::gain`]), filled by the carriers once a
+    /// described gain effect asked for it by pushing its `gain_grads`.
+    pub dgain: Vec<f64>,
+    /// (parameter, ∂g/∂parameter) of a described gain (constant over the block).
+    pub gain_grads: Vec<(usize, f64)>,
 }
 
 impl JacBlock {
@@ -145,6 +150,8 @@ impl JacBlock {
             cols: vec![vec![0.0; len]; p],
             dtheta: vec![0.0; len],
             drot: vec![0.0; len],
+            dgain: vec![0.0; len],
+            gain_grads: Vec::new(),
         }
     }
     pub fn reset(&mut self, len: usize, p: usize) {
@@ -157,6 +164,15 @@ impl JacBlock {
         }
         self.dtheta[..len].iter_mut().for_each(|v| *v = 0.0);
         self.drot[..len].iter_mut().for_each(|v| *v = 0.0);
+        if !self.gain_grads.is_empty() {
+            self.dgain[..len].iter_mut().for_each(|v| *v = 0.0);
+            self.gain_grads.clear();
+        }
+    }
+    /// Whether a described gain effect wants ∂p/∂g in `dgain` (the carriers then fill it).
+    #[inline]
+    pub fn wants_dgain(&self) -> bool {
+        !self.gain_grads.is_empty()
     }
     pub fn col_mut(&mut self, i: usize) -> &mut [f64] {
         let len = self.len;
@@ -183,6 +199,12 @@ impl JacBlock {
         if let Some(ip) = i_phi {
             for i in 0..len {
                 self.cols[ip][i] += self.dtheta[i];
+            }
+        }
+        // ∂p/∂param = ∂p/∂g · ∂g/∂param (a described gain, Eq. 12's g_d)
+        for &(idx, dg) in &self.gain_grads {
+            for i in 0..len {
+                self.cols[idx][i] += dg * self.dgain[i];
             }
         }
         for (idx, g) in &b.warp_grads {

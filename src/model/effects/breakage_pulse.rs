@@ -6,8 +6,8 @@
 use crate::model::shared::pulse_mean;
 
 use super::{
-    k_m_spec, phi_spec, set_if_free, Block, BlockState, Effect, JacBlock, ModelConfig, ParamSpec,
-    ParamTable, Relaxed, SignatureFamily, Term,
+    k_m_spec, phi_spec, set_if_free, Block, BlockState, Description, Effect, JacBlock, ModelConfig,
+    ParamSpec, ParamTable, Relaxed, SignatureFamily, Target, Term,
 };
 
 /// Smallest √K_m a relaxed read-back leaves, Hz.
@@ -22,6 +22,9 @@ pub struct BreakagePulse {
 }
 
 impl BreakagePulse {
+    /// Envelope term of carrier m, k_km,m K_m b(θ − θ_b) (Eq. 8); `k_m` is read in its
+    /// internal representation s = √K_m, so K_m = k_m^2.
+    pub const ENVELOPE: &'static str = "k_km{m} * k_m^2 * pulse(theta - theta_b, kappa_b)";
     pub fn new(m: usize) -> Self {
         BreakagePulse {
             m,
@@ -176,6 +179,13 @@ impl Effect for BreakagePulse {
         p.cpu_sample = Some(breakage_pulse_tile);
         p.cpu_order = Some(breakage_pulse_order);
         Some(p)
+    }
+    fn description(&self, cfg: &ModelConfig) -> Option<Description> {
+        Some(Description::new(self.params(cfg)).term(
+            Target::Envelope,
+            Some((1, self.m)),
+            Self::ENVELOPE,
+        ))
     }
 }
 

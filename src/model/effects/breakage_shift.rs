@@ -5,13 +5,19 @@
 use std::f64::consts::TAU;
 
 use super::{
-    k_m_spec, Block, BlockState, Effect, JacBlock, ModelConfig, ParamSpec, ParamTable,
-    SignatureFamily, SignatureKind,
+    k_m_spec, Block, BlockState, Description, Effect, JacBlock, ModelConfig, ParamSpec, ParamTable,
+    SignatureFamily, SignatureKind, Target,
 };
 
 #[derive(Default)]
 pub struct BreakageShift {
     i_s: usize,
+}
+
+impl BreakageShift {
+    /// Phase term of carrier m, 2π m √K_m t (Eq. 4); `k_m` is read in its internal
+    /// representation s = √K_m. f64 only: the batch kernel keeps its 64-bit fixed point.
+    pub const PHASE: &'static str = "2 * pi * {m} * k_m * t";
 }
 
 impl Effect for BreakageShift {
@@ -84,6 +90,13 @@ impl Effect for BreakageShift {
         p.cpu_sample = Some(breakage_shift_tile);
         p.cpu_order = Some(breakage_shift_order);
         Some(p)
+    }
+    fn description(&self, cfg: &ModelConfig) -> Option<Description> {
+        Some(Description::new(self.params(cfg)).term(
+            Target::Phase,
+            Some((1, cfg.m_total())),
+            Self::PHASE,
+        ))
     }
 }
 

@@ -3,8 +3,8 @@
 //! A_mH held from a reference fit.
 
 use super::{
-    set_if_free, Block, BlockState, Effect, JacBlock, ModelConfig, ParamSpec, ParamTable, Relaxed,
-    SignatureFamily, SignatureKind, Term,
+    set_if_free, Block, BlockState, Description, Effect, JacBlock, ModelConfig, ParamSpec,
+    ParamTable, Relaxed, SignatureFamily, SignatureKind, Target, Term,
 };
 
 #[derive(Default)]
@@ -12,6 +12,11 @@ pub struct ClearanceGain {
     i_g: usize,
     /// (order index o = m−1, a_h index) of every carrier in the model.
     a_h: Vec<(usize, usize)>,
+}
+
+impl ClearanceGain {
+    /// The mesh gain g = g_d (Eq. 7).
+    pub const GAIN: &'static str = "g_d";
 }
 
 impl Effect for ClearanceGain {
@@ -83,5 +88,8 @@ impl Effect for ClearanceGain {
         p.wgsl_sample = Some(Box::new(|c| format!("gain = {};", c.f(0))));
         p.cpu_sample = Some(|w, t| t.gain = f32::from_bits(w[0]));
         Some(p)
+    }
+    fn description(&self, cfg: &ModelConfig) -> Option<Description> {
+        Some(Description::new(self.params(cfg)).term(Target::Gain, None, Self::GAIN))
     }
 }

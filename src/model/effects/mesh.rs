@@ -5,8 +5,8 @@
 use std::f64::consts::{PI, TAU};
 
 use super::{
-    set_pair, Block, BlockState, Effect, JacBlock, ModelConfig, ParamSpec, ParamTable, Relaxed,
-    SignatureFamily, Term,
+    set_pair, Block, BlockState, Description, Effect, JacBlock, ModelConfig, ParamSpec, ParamTable,
+    Relaxed, SignatureFamily, Target, Term,
 };
 
 pub struct Mesh {
@@ -21,6 +21,10 @@ pub struct Mesh {
 }
 
 impl Mesh {
+    /// Carrier m's envelope g A_mH (the gain g of clearance_gain, 1 without it; Eq. 12).
+    pub const ENVELOPE: &'static str = "gain * a_h{m}";
+    /// Carrier m's phase m z θ_rot + ζ_m (Eq. 11), reduced exactly.
+    pub const PHASE: &'static str = "mesh_phase({m}) + zeta{m}";
     pub fn new(name: &'static str, lo: usize, hi: usize, teeth: u32) -> Self {
         Mesh {
             name,
@@ -88,8 +92,9 @@ impl Effect for Mesh {
             }
         }
     }
-    fn add_jacobian(&self, b: &Block, _x: &[f64], st: &BlockState, jac: &mut JacBlock) {
+    fn add_jacobian(&self, b: &Block, x: &[f64], st: &BlockState, jac: &mut JacBlock) {
         let z = self.teeth;
+        let dgain = jac.wants_dgain();
         for &(m, ia, iz) in &self.idx {
             let o = m - 1;
             let mz = m as f64 * z;
@@ -98,6 +103,12 @@ impl Effect for Mesh {
                 jac.cols[ia][i] += st.gain * st.cos_ph[o][i];
                 jac.cols[iz][i] -= es;
                 jac.drot[i] -= es * mz;
+            }
+            if dgain {
+                // ∂(g A_mH cos Φ_m)/∂g for a described gain (the hand clearance_gain does its own)
+                for i in 0..b.len {
+                    jac.dgain[i] += x[ia] * st.cos_ph[o][i];
+                }
             }
         }
     }
@@ -159,6 +170,14 @@ impl Effect for Mesh {
         }));
         p.cpu_order = Some(mesh_order);
         Some(p)
+    }
+    fn description(&self, cfg: &ModelConfig) -> Option<Description> {
+        Some(
+            Description::new(self.params(cfg))
+                .term(Target::Envelope, Some((self.lo, self.hi)), Self::ENVELOPE)
+                .term(Target::Phase, Some((self.lo, self.hi)), Self::PHASE)
+                .carrier(),
+        )
     }
 }
 

@@ -2,8 +2,8 @@
 //! in the envelope of Eq. 12 (a_m = k_am A', pressure units).
 
 use super::{
-    phi_spec, set_if_free, Block, BlockState, Effect, JacBlock, ModelConfig, ParamSpec, ParamTable,
-    Relaxed, SignatureFamily, Term,
+    phi_spec, set_if_free, Block, BlockState, Description, Effect, JacBlock, ModelConfig,
+    ParamSpec, ParamTable, Relaxed, SignatureFamily, Target, Term,
 };
 
 pub struct MeshAm {
@@ -12,6 +12,8 @@ pub struct MeshAm {
 }
 
 impl MeshAm {
+    /// Envelope term of carrier m, a_m cos θ (Eq. 12).
+    pub const ENVELOPE: &'static str = "am{m} * cos(theta)";
     pub fn new(m: usize) -> Self {
         MeshAm { m, idx: Vec::new() }
     }
@@ -94,6 +96,13 @@ impl Effect for MeshAm {
         p.wgsl_order = Some(Box::new(|c| format!("env += {} * cth;", c.f(c.j))));
         p.cpu_order = Some(mesh_am_order);
         Some(p)
+    }
+    fn description(&self, cfg: &ModelConfig) -> Option<Description> {
+        Some(Description::new(self.params(cfg)).term(
+            Target::Envelope,
+            Some((1, self.m)),
+            Self::ENVELOPE,
+        ))
     }
 }
 

@@ -2,8 +2,8 @@
 //! β_m (cos φ − cos θ(t)) in the phase of Eq. 12 (closed form of k_fm ∫ A'' sin(ω_L τ + φ) dτ).
 
 use super::{
-    phi_spec, set_if_free, Block, BlockState, Effect, JacBlock, ModelConfig, ParamSpec, ParamTable,
-    Relaxed, SignatureFamily, Term,
+    phi_spec, set_if_free, Block, BlockState, Description, Effect, JacBlock, ModelConfig,
+    ParamSpec, ParamTable, Relaxed, SignatureFamily, Target, Term,
 };
 
 pub struct MeshFm {
@@ -13,6 +13,8 @@ pub struct MeshFm {
 }
 
 impl MeshFm {
+    /// Phase term of carrier m, β_m (cos φ − cos θ) (Eq. 12).
+    pub const PHASE: &'static str = "beta{m} * (cos(phi) - cos(theta))";
     pub fn new(m: usize) -> Self {
         MeshFm {
             m,
@@ -110,6 +112,9 @@ impl Effect for MeshFm {
         p.wgsl_order = Some(Box::new(|c| format!("phf += {} * (cphi - cth);", c.f(c.j))));
         p.cpu_order = Some(mesh_fm_order);
         Some(p)
+    }
+    fn description(&self, cfg: &ModelConfig) -> Option<Description> {
+        Some(Description::new(self.params(cfg)).term(Target::Phase, Some((1, self.m)), Self::PHASE))
     }
 }
 

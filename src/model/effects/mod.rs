@@ -19,7 +19,7 @@ pub(crate) use super::shared::{set_if_free, set_pair};
 pub use breakage_pulse::BreakagePulse;
 pub use breakage_shift::BreakageShift;
 pub use clearance_gain::ClearanceGain;
-pub use formula::FormulaEffect;
+pub use formula::{Contribution, DescribedEffect, Description, FormulaEffect, Linearity, Target};
 pub use line_family::{FamilyMember, LineFamily};
 pub use mesh::Mesh;
 pub use mesh_am::MeshAm;
@@ -145,6 +145,13 @@ pub trait Effect: Send + Sync {
     /// and the defaults leave them inactive (the testkit in `batch/testkit.rs`).
     fn test_values(&self) -> Vec<(&'static str, f64)> {
         Vec::new()
+    }
+    /// Its description (parameters and contributions with targets,
+    /// [`formula::Description`]): the one statement of its terms that its f64 value and
+    /// derivatives, linear parameters and derivable signature are checked against (or come
+    /// from). None: not written as one (line_family has family_formula.rs).
+    fn description(&self, _cfg: &ModelConfig) -> Option<Description> {
+        None
     }
 }
 

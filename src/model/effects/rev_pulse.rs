@@ -9,8 +9,8 @@
 //! tests/formula_effect.rs checks against the description's tile program.
 
 use super::{
-    pulse_mean, set_if_free, Block, BlockState, Effect, FormulaEffect, JacBlock, ModelConfig,
-    ParamSpec, ParamTable, Relaxed, SignatureFamily, Term,
+    pulse_mean, set_if_free, Block, BlockState, Description, Effect, FormulaEffect, JacBlock,
+    ModelConfig, ParamSpec, ParamTable, Relaxed, SignatureFamily, Target, Term,
 };
 
 pub struct RevPulse {
@@ -117,6 +117,9 @@ impl Effect for RevPulse {
         }));
         p.cpu_sample = Some(rev_pulse_tile);
         Some(p)
+    }
+    fn description(&self, cfg: &ModelConfig) -> Option<Description> {
+        Some(Description::new(self.params(cfg)).term(Target::Additive, None, Self::TERM))
     }
 }
 

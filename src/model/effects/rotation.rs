@@ -3,8 +3,8 @@
 use std::f64::consts::{PI, TAU};
 
 use super::{
-    set_pair, Block, BlockState, Effect, JacBlock, ModelConfig, ParamSpec, ParamTable, Relaxed,
-    SignatureFamily, Term,
+    set_pair, Block, BlockState, Description, Effect, JacBlock, ModelConfig, ParamSpec, ParamTable,
+    Relaxed, SignatureFamily, Target, Term,
 };
 
 pub struct Rotation {
@@ -13,6 +13,8 @@ pub struct Rotation {
 }
 
 impl Rotation {
+    /// Eq. 9's harmonic n (written with the order index m = n), additive.
+    pub const TERM: &'static str = "a_l{m} * cos(order({m}) + psi{m})";
     pub fn new(nl: usize) -> Self {
         Rotation {
             nl,
@@ -129,6 +131,13 @@ impl Effect for Rotation {
         }));
         p.cpu_sample = Some(rotation_tile);
         Some(p)
+    }
+    fn description(&self, cfg: &ModelConfig) -> Option<Description> {
+        Some(Description::new(self.params(cfg)).term(
+            Target::Additive,
+            Some((1, self.nl)),
+            Self::TERM,
+        ))
     }
 }
 

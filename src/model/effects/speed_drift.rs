@@ -2,13 +2,18 @@
 //! adds drift·t²/2 shaft revolutions to θ and to every harmonic (smears high orders most).
 
 use super::{
-    Block, BlockState, Effect, JacBlock, ModelConfig, ParamSpec, ParamTable, SignatureFamily,
-    SignatureKind,
+    Block, BlockState, Description, Effect, JacBlock, ModelConfig, ParamSpec, ParamTable,
+    SignatureFamily, SignatureKind, Target,
 };
 
 #[derive(Default)]
 pub struct SpeedDrift {
     i_d: usize,
+}
+
+impl SpeedDrift {
+    /// Extra shaft revolutions drift·t²/2.
+    pub const WARP: &'static str = "drift * t^2 / 2";
 }
 
 impl Effect for SpeedDrift {
@@ -58,6 +63,9 @@ impl Effect for SpeedDrift {
         }));
         p.cpu_warp = Some(speed_drift_tile);
         Some(p)
+    }
+    fn description(&self, cfg: &ModelConfig) -> Option<Description> {
+        Some(Description::new(self.params(cfg)).term(Target::Warp, None, Self::WARP))
     }
 }
 

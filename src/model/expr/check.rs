@@ -302,3 +302,13 @@ pub(super) fn check(ctx: &mut Ctx, n: &Node) -> Result<S, ExprError> {
         )),
     }
 }
+
+/// Type-check a contribution to a carrier phase Φ_m: a phase (its θ_rot multiple reduced
+/// exactly) or a scalar offset in rad. A scalar offset may read raw t (f64 only: the batch
+/// backends of such a contribution keep their fixed-point kernels).
+pub(super) fn check_phase(ctx: &mut Ctx, n: &Node) -> Result<P, ExprError> {
+    match ctx.value(n)? {
+        V::P(p) => Ok(p),
+        V::S(s) => Ok(P { mult: 0, off: s }),
+    }
+}

@@ -55,6 +55,20 @@ impl Tape {
         t.push_s(body);
         t
     }
+    /// The tape of a checked formula: its scalar body, plus mult·θ_rot for a phase-valued
+    /// one ([`super::Expr::new_phase`]).
+    pub fn of(e: &super::Expr) -> Tape {
+        let mut t = Tape {
+            ops: Vec::new(),
+            uniform: Vec::new(),
+            np: e.params.len(),
+        };
+        t.push_p(&P {
+            mult: e.mult,
+            off: e.body.clone(),
+        });
+        t
+    }
     fn push(&mut self, op: Op, uniform: bool) -> usize {
         self.ops.push(op);
         self.uniform.push(uniform);

@@ -61,11 +61,24 @@ pub struct Expr {
     pub body: S,
     /// Local index of φ when the formula uses `theta`.
     pub phi: Option<usize>,
+    /// Multiple of θ_rot of a phase-valued formula ([`Expr::new_phase`]): the value is
+    /// mult·θ_rot + body; 0 for a scalar term.
+    pub mult: i64,
 }
 
 impl Expr {
     /// Parse and check `src` over the parameter names; `teeth` is z (f_z = z f_r).
     pub fn new(src: &str, params: &[String], teeth: u32) -> Result<Expr, ExprError> {
+        Self::build(src, params, teeth, false)
+    }
+
+    /// A phase-valued formula (a contribution to a carrier phase Φ_m): `body` is its scalar
+    /// offset and `mult` its exact multiple of θ_rot.
+    pub fn new_phase(src: &str, params: &[String], teeth: u32) -> Result<Expr, ExprError> {
+        Self::build(src, params, teeth, true)
+    }
+
+    fn build(src: &str, params: &[String], teeth: u32, phase: bool) -> Result<Expr, ExprError> {
         let ast = parse::parse(src)?;
         let mut names = params.to_vec();
         let phi = if uses_name(&ast, "theta") && !names.iter().any(|n| n == "phi") {
@@ -80,12 +93,18 @@ impl Expr {
             teeth,
             phi,
         };
-        let body = check::check(&mut ctx, &ast)?;
+        let (body, mult) = if phase {
+            let p = check::check_phase(&mut ctx, &ast)?;
+            (p.off, p.mult)
+        } else {
+            (check::check(&mut ctx, &ast)?, 0)
+        };
         Ok(Expr {
             src: src.to_string(),
             params: names,
             body,
             phi,
+            mult,
         })
     }
 
