@@ -1,7 +1,8 @@
 //! Bench: one full fit of a 30-s record (614,400 samples, 20.48 kHz) per preset, and the
 //! residual / Jacobian evaluation rates of the f64 reference, then refitting many runs.
-//! Prints tables.
-//! Run: `cargo bench --bench fit`.
+//! Prints tables. First: one model value + Jacobian evaluation of a 30-s record with each
+//! effect's f64 path hand-written against the same effect from its description.
+//! Run: `cargo bench --bench fit` (`PULSEFIT_BENCH_ONLY=descriptions` for that table alone).
 
 use std::time::Instant;
 
@@ -14,6 +15,10 @@ use pulsefit::synth::{preset_model, synthesize, Preset, RIG_FS, RIG_NOISE_PA};
 fn main() {
     let fs = RIG_FS;
     let n = 614_400;
+    descriptions(fs, n);
+    if std::env::var("PULSEFIT_BENCH_ONLY").as_deref() == Ok("descriptions") {
+        return;
+    }
     let threads = rayon::current_num_threads();
     println!(
         "pulsefit fit bench: N = {n} samples ({:.0} s at {fs} Hz), {threads} rayon threads",
@@ -195,4 +200,97 @@ fn many_runs(fs: f64, n: usize) {
         60.0 * r as f64 / par,
         worst_par
     );
+}
+
+/// Seconds for one value + Jacobian evaluation of the whole record, block by block on one
+/// thread (what `RecordProblem::linearize` does per block before the TSQR); best of `reps`.
+fn jac_seconds(model: &Model, x: &[f64], fs: f64, n: usize, reps: usize) -> f64 {
+    use pulsefit::model::block::BLOCK;
+    use pulsefit::model::{Block, BlockState, JacBlock};
+    let mut st = BlockState::new(model.config.m_total(), BLOCK);
+    let mut jac = JacBlock::new(model.n_params(), BLOCK);
+    let mut best = f64::INFINITY;
+    for _ in 0..reps {
+        let t = Instant::now();
+        let mut k = 0;
+        let mut sink = 0.0;
+        while k < n {
+            let len = BLOCK.min(n - k);
+            let b = Block::new(model, x, fs, k, len);
+            model.eval_block(x, &b, &mut st);
+            model.jacobian_block(x, &b, &st, &mut jac);
+            sink += jac.cols[0][0] + st.y[0];
+            k += len;
+        }
+        std::hint::black_box(sink);
+        best = best.min(t.elapsed().as_secs_f64());
+    }
+    best
+}
+
+/// The breakage fit's model (48 parameters; rotation, mesh, mesh_am, mesh_fm, breakage_shift,
+/// breakage_pulse) and, for the other effects, rotation + mesh + the effect: the whole
+/// record's value + Jacobian with the catalog's f64 code (hand-written, or the description
+/// where it did not cost: clearance_gain, speed_drift, rev_pulse) against the one effect
+/// (and then all) evaluated through `DescribedEffect`.
+fn descriptions(fs: f64, n: usize) {
+    use pulsefit::batch::testkit::model_with_truth;
+    use pulsefit::model::effects::{effect_by_name, DescribedEffect};
+    use pulsefit::model::Effect;
+    let cfg = ModelConfig::default();
+    let build = |names: &[&str], described: &[&str]| -> Model {
+        let effects: Vec<Box<dyn Effect>> = names
+            .iter()
+            .map(|e| {
+                let hand = effect_by_name(e, &cfg).unwrap();
+                if described.contains(e) {
+                    let d = hand.description(&cfg).unwrap();
+                    Box::new(DescribedEffect::new(e, d, &cfg).unwrap()) as Box<dyn Effect>
+                } else {
+                    hand
+                }
+            })
+            .collect();
+        Model::from_effects(effects, cfg.clone()).unwrap()
+    };
+    let map = |a: &Model, xa: &[f64], b: &Model| -> Vec<f64> {
+        b.params
+            .specs
+            .iter()
+            .map(|p| xa[a.params.idx(&p.name)])
+            .collect()
+    };
+    println!("one value + Jacobian evaluation of the {n}-sample record, 1 thread (best of 3)");
+    println!(
+        "{:<16} {:<34} {:>10} {:>14} {:>8}",
+        "effect", "model", "catalog [s]", "described [s]", "ratio"
+    );
+    let breakage = Preset::Breakage.effects();
+    let mut rows: Vec<(String, Vec<&str>, Vec<&str>)> = Vec::new();
+    for e in pulsefit::model::CATALOG {
+        let names: Vec<&str> = if breakage.contains(e) {
+            breakage.clone()
+        } else {
+            vec!["rotation", "mesh", e]
+        };
+        rows.push((e.to_string(), names, vec![e]));
+    }
+    rows.push(("(all)".into(), breakage.clone(), breakage.clone()));
+    for (label, names, described) in rows {
+        let (truth, xt) = model_with_truth(&names, cfg.clone());
+        let hand = build(&names, &[]);
+        let desc = build(&names, &described);
+        let th = jac_seconds(&hand, &map(&truth, &xt, &hand), fs, n, 3);
+        let td = jac_seconds(&desc, &map(&truth, &xt, &desc), fs, n, 3);
+        let model = if names == breakage {
+            format!("breakage ({} params)", hand.n_params())
+        } else {
+            format!("rotation+mesh+{label} ({})", hand.n_params())
+        };
+        println!(
+            "{label:<16} {model:<34} {th:>10.3} {td:>14.3} {:>8.2}",
+            td / th
+        );
+    }
+    println!();
 }

@@ -12,7 +12,10 @@ use std::collections::BTreeSet;
 use pulsefit::batch::testkit::model_with_truth;
 use pulsefit::model::basis::{Basis, Relaxed, Term};
 use pulsefit::model::effects::{effect_by_name, DescribedEffect, Linearity, SignatureKind};
-use pulsefit::model::{Block, BlockState, Effect, JacBlock, Model, ModelConfig, CATALOG};
+use pulsefit::model::{
+    Block, BlockState, Effect, JacBlock, Model, ModelConfig, ParamSpec, ParamTable,
+    SignatureFamily, CATALOG,
+};
 
 const FS: f64 = 20480.0;
 /// Samples of a 30-s record.
