@@ -260,7 +260,7 @@ fn descriptions(fs: f64, n: usize) {
             .map(|p| xa[a.params.idx(&p.name)])
             .collect()
     };
-    println!("one value + Jacobian evaluation of the {n}-sample record, 1 thread (best of 3)");
+    println!("one value + Jacobian evaluation of the {n}-sample record, 1 thread (alternated, best of 5)");
     println!(
         "{:<16} {:<34} {:>10} {:>14} {:>8}",
         "effect", "model", "catalog [s]", "described [s]", "ratio"
@@ -280,8 +280,13 @@ fn descriptions(fs: f64, n: usize) {
         let (truth, xt) = model_with_truth(&names, cfg.clone());
         let hand = build(&names, &[]);
         let desc = build(&names, &described);
-        let th = jac_seconds(&hand, &map(&truth, &xt, &hand), fs, n, 3);
-        let td = jac_seconds(&desc, &map(&truth, &xt, &desc), fs, n, 3);
+        // alternated, best of 5 each: the two see the same load
+        let (xh, xd) = (map(&truth, &xt, &hand), map(&truth, &xt, &desc));
+        let (mut th, mut td) = (f64::INFINITY, f64::INFINITY);
+        for _ in 0..5 {
+            th = th.min(jac_seconds(&hand, &xh, fs, n, 1));
+            td = td.min(jac_seconds(&desc, &xd, fs, n, 1));
+        }
         let model = if names == breakage {
             format!("breakage ({} params)", hand.n_params())
         } else {

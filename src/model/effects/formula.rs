@@ -114,12 +114,16 @@ impl Effect for FormulaEffect {
     fn add_jacobian(&self, b: &Block, x: &[f64], _st: &BlockState, jac: &mut JacBlock) {
         let xl = self.local(x);
         let np = self.idx.len();
+        let deps = self.tape.out_deps();
         self.tape.eval(&xl, &Self::samples(b), true, |i, _, d| {
-            for j in 0..np {
-                jac.cols[self.idx[j]][i] += d[j];
+            for &j in deps {
+                if j < np {
+                    jac.cols[self.idx[j]][i] += d[j];
+                } else {
+                    // θ_rot = 2π·rev: JacBlock::finish spreads it to f_r and the warps
+                    jac.drot[i] += d[np];
+                }
             }
-            // θ_rot = 2π·rev: JacBlock::finish spreads it to f_r and the warps
-            jac.drot[i] += d[np];
         });
     }
     fn breaks_phi_symmetry(&self) -> bool {
@@ -732,16 +736,21 @@ impl Effect for DescribedEffect {
                 _ => continue,
             };
             let dgain = jac.wants_dgain();
+            let deps = u.tape.out_deps();
             u.tape.eval(&xl, &s, true, |i, _, d| {
                 let wi = w(i);
-                for j in 0..np {
-                    jac.cols[self.idx[j]][i] += d[j] * wi;
+                for &j in deps {
+                    if j < np {
+                        jac.cols[self.idx[j]][i] += d[j] * wi;
+                    } else if j == np {
+                        if dgain {
+                            jac.dgain[i] += d[np] * wi;
+                        }
+                    } else {
+                        // θ_rot: JacBlock::finish spreads it to f_r and the warps
+                        jac.drot[i] += d[np + 1] * wi;
+                    }
                 }
-                if dgain {
-                    jac.dgain[i] += d[np] * wi;
-                }
-                // θ_rot: JacBlock::finish spreads it to f_r and the warps
-                jac.drot[i] += d[np + 1] * wi;
             });
         }
     }

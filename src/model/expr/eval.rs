@@ -33,6 +33,9 @@ enum Op {
 pub struct Tape {
     ops: Vec<Op>,
     uniform: Vec<bool>,
+    /// Per operation, the derivative slots that can be nonzero (sorted): the forward sweep
+    /// only carries those (a term of a 50-parameter effect reads a few).
+    deps: Vec<Vec<usize>>,
     /// Local parameters; derivative slot `np` is ∂/∂θ_rot.
     pub np: usize,
 }
@@ -50,6 +53,7 @@ impl Tape {
         let mut t = Tape {
             ops: Vec::new(),
             uniform: Vec::new(),
+            deps: Vec::new(),
             np,
         };
         t.push_s(body);
@@ -61,6 +65,7 @@ impl Tape {
         let mut t = Tape {
             ops: Vec::new(),
             uniform: Vec::new(),
+            deps: Vec::new(),
             np: e.params.len(),
         };
         t.push_p(&P {
@@ -69,7 +74,31 @@ impl Tape {
         });
         t
     }
+    /// The derivative slots the final value can depend on (local parameters; `np` is θ_rot).
+    pub fn out_deps(&self) -> &[usize] {
+        self.deps.last().map(|d| d.as_slice()).unwrap_or(&[])
+    }
     fn push(&mut self, op: Op, uniform: bool) -> usize {
+        let d = match op {
+            Op::Num(_) | Op::T => Vec::new(),
+            Op::Param(i) => vec![i],
+            Op::Phase(_) => vec![self.np],
+            Op::Neg(a)
+            | Op::Powi(a, _)
+            | Op::Exp(a)
+            | Op::Sqrt(a)
+            | Op::Cos(a)
+            | Op::Sin(a)
+            | Op::PulseMean(a) => self.deps[a].clone(),
+            Op::Add(a, b) | Op::Sub(a, b) | Op::Mul(a, b) | Op::Div(a, b) => {
+                let mut d = self.deps[a].clone();
+                d.extend_from_slice(&self.deps[b]);
+                d.sort_unstable();
+                d.dedup();
+                d
+            }
+        };
+        self.deps.push(d);
         self.ops.push(op);
         self.uniform.push(uniform);
         self.ops.len() - 1
@@ -131,7 +160,7 @@ impl Tape {
     }
 
     /// Evaluate every sample; `sink(i, value, d)` gets ∂/∂(local parameter j) in d[j] and
-    /// ∂/∂θ_rot in d[np] (all zero unless `with_der`).
+    /// ∂/∂θ_rot in d[np] (all zero unless `with_der`; nonzero only in [`Tape::out_deps`]).
     pub fn eval(
         &self,
         x: &[f64],
@@ -178,8 +207,8 @@ impl Tape {
         let (v, a, fa, b, fb) = match self.ops[k] {
             Op::Num(v) => (v, None, 0.0, None, 0.0),
             Op::Param(i) => {
+                // the row's other slots are never written (zero from the start)
                 if wd {
-                    der[k * nv..(k + 1) * nv].iter_mut().for_each(|d| *d = 0.0);
                     der[k * nv + i] = 1.0;
                 }
                 val[k] = c.x[i];
@@ -188,7 +217,6 @@ impl Tape {
             Op::T => (c.t, None, 0.0, None, 0.0),
             Op::Phase(m) => {
                 if wd {
-                    der[k * nv..(k + 1) * nv].iter_mut().for_each(|d| *d = 0.0);
                     der[k * nv + self.np] = m as f64;
                 }
                 val[k] = TAU * order_cycles(m as f64, c.ri, c.rc);
@@ -232,7 +260,7 @@ impl Tape {
         };
         val[k] = v;
         if wd {
-            for j in 0..nv {
+            for &j in &self.deps[k] {
                 let mut d = 0.0;
                 if let Some(a) = a {
                     d += fa * der[a * nv + j];
