@@ -9,9 +9,7 @@ use std::time::Instant;
 use pulsefit::fit::driver::{fit_samples, FitOptions};
 use pulsefit::fit::lm::LeastSquaresProblem;
 use pulsefit::fit::problem::RecordProblem;
-use pulsefit::model::{
-    Block, BlockState, Effect, JacBlock, Model, ModelConfig, ParamSpec, ParamTable, SignatureFamily,
-};
+use pulsefit::model::{Model, ModelConfig};
 use pulsefit::synth::{preset_model, synthesize, Preset, RIG_FS, RIG_NOISE_PA};
 
 fn main() {
@@ -232,28 +230,18 @@ fn jac_seconds(model: &Model, x: &[f64], fs: f64, n: usize, reps: usize) -> f64 
 
 /// The breakage fit's model (48 parameters; rotation, mesh, mesh_am, mesh_fm, breakage_shift,
 /// breakage_pulse) and, for the other effects, rotation + mesh + the effect: the whole
-/// record's value + Jacobian with the catalog's f64 code (hand-written, or the description
-/// where it did not cost: clearance_gain, speed_drift, rev_pulse) against the one effect
-/// (and then all) evaluated through `DescribedEffect`.
+/// record's value + Jacobian with the catalog's f64 code (hand-written; rev_pulse's is its
+/// description) against the one effect (and then all) evaluated through `DescribedEffect`.
 fn descriptions(fs: f64, n: usize) {
     use pulsefit::batch::testkit::model_with_truth;
     use pulsefit::model::effects::{effect_by_name, DescribedEffect};
+    use pulsefit::model::Effect;
     let cfg = ModelConfig::default();
     let build = |names: &[&str], described: &[&str]| -> Model {
         let effects: Vec<Box<dyn Effect>> = names
             .iter()
             .map(|e| {
                 let hand = effect_by_name(e, &cfg).unwrap();
-                // `described` empty: the hand references instead of the catalog's code
-                if described.is_empty() {
-                    return match *e {
-                        "clearance_gain" => {
-                            Box::new(HandClearanceGain::default()) as Box<dyn Effect>
-                        }
-                        "speed_drift" => Box::new(HandSpeedDrift::default()),
-                        _ => hand,
-                    };
-                }
                 if described.contains(e) {
                     let d = hand.description(&cfg).unwrap();
                     Box::new(DescribedEffect::new(e, d, &cfg).unwrap()) as Box<dyn Effect>
@@ -273,7 +261,7 @@ fn descriptions(fs: f64, n: usize) {
     };
     println!("one value + Jacobian evaluation of the {n}-sample record, 1 thread (alternated, best of 5)");
     println!(
-        "{:<26} {:<34} {:>10} {:>14} {:>8}",
+        "{:<16} {:<34} {:>10} {:>14} {:>8}",
         "effect", "model", "catalog [s]", "described [s]", "ratio"
     );
     let breakage = Preset::Breakage.effects();
@@ -287,22 +275,10 @@ fn descriptions(fs: f64, n: usize) {
         rows.push((e.to_string(), names, vec![e]));
     }
     rows.push(("(all)".into(), breakage.clone(), breakage.clone()));
-    // the effects whose f64 path is their description, against their former hand code
-    for e in ["clearance_gain", "speed_drift"] {
-        rows.push((
-            format!("{e} (vs hand)"),
-            vec!["rotation", "mesh", e],
-            vec![],
-        ));
-    }
     for (label, names, described) in rows {
         let (truth, xt) = model_with_truth(&names, cfg.clone());
-        // "(vs hand)": the hand references against the catalog (its description path)
-        let (hand, desc) = if described.is_empty() {
-            (build(&names, &[]), Model::new(&names, cfg.clone()).unwrap())
-        } else {
-            (build(&names, &["-"]), build(&names, &described))
-        };
+        let hand = build(&names, &[]);
+        let desc = build(&names, &described);
         // alternated, best of 5 each: the two see the same load
         let (xh, xd) = (map(&truth, &xt, &hand), map(&truth, &xt, &desc));
         let (mut th, mut td) = (f64::INFINITY, f64::INFINITY);
@@ -313,90 +289,12 @@ fn descriptions(fs: f64, n: usize) {
         let model = if names == breakage {
             format!("breakage ({} params)", hand.n_params())
         } else {
-            format!("rotation+mesh+{} ({})", names[2], hand.n_params())
+            format!("rotation+mesh+{label} ({})", hand.n_params())
         };
         println!(
-            "{label:<26} {model:<34} {th:>10.3} {td:>14.3} {:>8.2}",
+            "{label:<16} {model:<34} {th:>10.3} {td:>14.3} {:>8.2}",
             td / th
         );
     }
     println!();
-}
-
-/// The hand-written f64 code of `clearance_gain` before its f64 path became its
-/// description (src/model/effects/clearance_gain.rs at b228043, as in tests/effect_descriptions.rs):
-/// the bench rows that show what the description costs.
-#[derive(Default)]
-struct HandClearanceGain {
-    i_g: usize,
-    a_h: Vec<(usize, usize)>,
-}
-
-impl Effect for HandClearanceGain {
-    fn name(&self) -> &str {
-        "clearance_gain"
-    }
-    fn describe(&self) -> String {
-        String::new()
-    }
-    fn stage(&self) -> u8 {
-        0
-    }
-    fn needs_mesh(&self) -> bool {
-        true
-    }
-    fn params(&self, _cfg: &ModelConfig) -> Vec<ParamSpec> {
-        vec![ParamSpec::new("g_d", "1", 0.0, 100.0, 1.0)]
-    }
-    fn bind(&mut self, p: &ParamTable) {
-        self.i_g = p.idx("g_d");
-        self.a_h = (1..=64)
-            .filter_map(|m| p.index(&format!("a_h{m}")).map(|i| (m - 1, i)))
-            .collect();
-    }
-    fn add_terms(&self, _b: &Block, x: &[f64], st: &mut BlockState) {
-        st.gain = x[self.i_g];
-    }
-    fn add_jacobian(&self, b: &Block, x: &[f64], st: &BlockState, jac: &mut JacBlock) {
-        for &(o, ia) in &self.a_h {
-            let a = x[ia];
-            for i in 0..b.len {
-                jac.cols[self.i_g][i] += a * st.cos_ph[o][i];
-            }
-        }
-    }
-    fn signature(&self, _cfg: &ModelConfig) -> Vec<SignatureFamily> {
-        Vec::new()
-    }
-}
-
-/// The hand-written warp of `speed_drift` (src/model/effects/speed_drift.rs at b228043).
-#[derive(Default)]
-struct HandSpeedDrift {
-    i_d: usize,
-}
-
-impl Effect for HandSpeedDrift {
-    fn name(&self) -> &str {
-        "speed_drift"
-    }
-    fn describe(&self) -> String {
-        String::new()
-    }
-    fn params(&self, _cfg: &ModelConfig) -> Vec<ParamSpec> {
-        vec![ParamSpec::new("drift", "Hz/s", -10.0, 10.0, 0.0)]
-    }
-    fn bind(&mut self, p: &ParamTable) {
-        self.i_d = p.idx("drift");
-    }
-    fn warp(&self, x: &[f64], t: &[f64]) -> Option<(usize, Vec<f64>, Vec<f64>)> {
-        let d = x[self.i_d];
-        let g: Vec<f64> = t.iter().map(|t| 0.5 * t * t).collect();
-        Some((self.i_d, g.iter().map(|g| d * g).collect(), g))
-    }
-    fn add_terms(&self, _b: &Block, _x: &[f64], _st: &mut BlockState) {}
-    fn add_jacobian(&self, _b: &Block, _x: &[f64], _st: &BlockState, _jac: &mut JacBlock) {}
-    fn signature(&self, _cfg: &ModelConfig) -> Vec<SignatureFamily> {
-        Vec::new()
-    }
 }

@@ -12,10 +12,7 @@ use std::collections::BTreeSet;
 use pulsefit::batch::testkit::model_with_truth;
 use pulsefit::model::basis::{Basis, Relaxed, Term};
 use pulsefit::model::effects::{effect_by_name, DescribedEffect, Linearity, SignatureKind};
-use pulsefit::model::{
-    Block, BlockState, Effect, JacBlock, Model, ModelConfig, ParamSpec, ParamTable,
-    SignatureFamily, CATALOG,
-};
+use pulsefit::model::{Block, BlockState, Effect, JacBlock, Model, ModelConfig, CATALOG};
 
 const FS: f64 = 20480.0;
 /// Samples of a 30-s record.
@@ -36,108 +33,19 @@ fn all_effects() -> Vec<&'static str> {
     CATALOG.to_vec()
 }
 
-/// The hand-written f64 code of `clearance_gain` before its f64 path became its
-/// description (src/model/effects/clearance_gain.rs at b228043), kept as the reference.
-#[derive(Default)]
-pub struct HandClearanceGain {
-    i_g: usize,
-    a_h: Vec<(usize, usize)>,
-}
-
-impl Effect for HandClearanceGain {
-    fn name(&self) -> &str {
-        "clearance_gain"
-    }
-    fn describe(&self) -> String {
-        String::new()
-    }
-    fn stage(&self) -> u8 {
-        0
-    }
-    fn needs_mesh(&self) -> bool {
-        true
-    }
-    fn params(&self, _cfg: &ModelConfig) -> Vec<ParamSpec> {
-        vec![ParamSpec::new("g_d", "1", 0.0, 100.0, 1.0)]
-    }
-    fn bind(&mut self, p: &ParamTable) {
-        self.i_g = p.idx("g_d");
-        self.a_h = (1..=64)
-            .filter_map(|m| p.index(&format!("a_h{m}")).map(|i| (m - 1, i)))
-            .collect();
-    }
-    fn add_terms(&self, _b: &Block, x: &[f64], st: &mut BlockState) {
-        st.gain = x[self.i_g];
-    }
-    fn add_jacobian(&self, b: &Block, x: &[f64], st: &BlockState, jac: &mut JacBlock) {
-        for &(o, ia) in &self.a_h {
-            let a = x[ia];
-            for i in 0..b.len {
-                jac.cols[self.i_g][i] += a * st.cos_ph[o][i];
-            }
-        }
-    }
-    fn signature(&self, _cfg: &ModelConfig) -> Vec<SignatureFamily> {
-        Vec::new()
-    }
-}
-
-/// The hand-written warp of `speed_drift` (src/model/effects/speed_drift.rs at b228043).
-#[derive(Default)]
-pub struct HandSpeedDrift {
-    i_d: usize,
-}
-
-impl Effect for HandSpeedDrift {
-    fn name(&self) -> &str {
-        "speed_drift"
-    }
-    fn describe(&self) -> String {
-        String::new()
-    }
-    fn params(&self, _cfg: &ModelConfig) -> Vec<ParamSpec> {
-        vec![ParamSpec::new("drift", "Hz/s", -10.0, 10.0, 0.0)]
-    }
-    fn bind(&mut self, p: &ParamTable) {
-        self.i_d = p.idx("drift");
-    }
-    fn warp(&self, x: &[f64], t: &[f64]) -> Option<(usize, Vec<f64>, Vec<f64>)> {
-        let d = x[self.i_d];
-        let g: Vec<f64> = t.iter().map(|t| 0.5 * t * t).collect();
-        Some((self.i_d, g.iter().map(|g| d * g).collect(), g))
-    }
-    fn add_terms(&self, _b: &Block, _x: &[f64], _st: &mut BlockState) {}
-    fn add_jacobian(&self, _b: &Block, _x: &[f64], _st: &BlockState, _jac: &mut JacBlock) {}
-    fn signature(&self, _cfg: &ModelConfig) -> Vec<SignatureFamily> {
-        Vec::new()
-    }
-}
-
-/// The hand-written f64 code of an effect: the catalog's, or the reference kept above for
-/// the effects whose f64 path is now their description (rev_pulse's hand code is
-/// tests/formula_effect.rs's HandRevPulse).
-fn hand_effect(name: &str, cfg: &ModelConfig) -> Box<dyn Effect> {
-    match name {
-        "clearance_gain" => Box::new(HandClearanceGain::default()),
-        "speed_drift" => Box::new(HandSpeedDrift::default()),
-        _ => effect_by_name(name, cfg).unwrap(),
-    }
-}
-
-/// The model of `names`, the effects in `described` built from their descriptions, the
-/// others hand-written ([`hand_effect`]).
+/// The model of `names`, the effects in `described` built from their descriptions.
 fn build(names: &[&str], described: &[&str], cfg: &ModelConfig) -> Model {
     let effects: Vec<Box<dyn Effect>> = names
         .iter()
         .map(|n| {
+            let hand = effect_by_name(n, cfg).unwrap();
             if described.contains(n) {
-                let d = effect_by_name(n, cfg)
-                    .unwrap()
+                let d = hand
                     .description(cfg)
                     .expect("catalog effect has a description");
                 Box::new(DescribedEffect::new(n, d, cfg).unwrap()) as Box<dyn Effect>
             } else {
-                hand_effect(n, cfg)
+                hand
             }
         })
         .collect();

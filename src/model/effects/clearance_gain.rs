@@ -1,47 +1,22 @@
 //! `clearance_gain`: the side-clearance amplitude gain g_d of the mesh harmonics (Eq. 7,
 //! Eq. 12: g_d A_mH). No new lines; only g_d·A_mH is observable, so g_d needs the healthy
 //! A_mH held from a reference fit.
-//!
-//! Its f64 value and derivative come from its description ([`ClearanceGain::GAIN`], a
-//! [`DescribedEffect`]: ∂p/∂g_d through the carriers' [`JacBlock::dgain`]); the batch part
-//! is one record word.
 
 use super::{
-    set_if_free, Block, BlockState, DescribedEffect, Description, Effect, JacBlock, ModelConfig,
-    ParamSpec, ParamTable, Relaxed, SignatureFamily, SignatureKind, Target, Term,
+    set_if_free, Block, BlockState, Description, Effect, JacBlock, ModelConfig, ParamSpec,
+    ParamTable, Relaxed, SignatureFamily, SignatureKind, Target, Term,
 };
 
+#[derive(Default)]
 pub struct ClearanceGain {
     i_g: usize,
     /// (order index o = m−1, a_h index) of every carrier in the model.
     a_h: Vec<(usize, usize)>,
-    f: DescribedEffect,
 }
 
 impl ClearanceGain {
     /// The mesh gain g = g_d (Eq. 7).
     pub const GAIN: &'static str = "g_d";
-
-    fn desc() -> Description {
-        Description::new(vec![ParamSpec::new("g_d", "1", 0.0, 100.0, 1.0)]).term(
-            Target::Gain,
-            None,
-            Self::GAIN,
-        )
-    }
-}
-
-impl Default for ClearanceGain {
-    fn default() -> Self {
-        // the gain reads no phase: the tooth count of the config is irrelevant
-        let f = DescribedEffect::new("clearance_gain", Self::desc(), &ModelConfig::default())
-            .expect("clearance_gain description");
-        ClearanceGain {
-            i_g: 0,
-            a_h: Vec::new(),
-            f,
-        }
-    }
 }
 
 impl Effect for ClearanceGain {
@@ -61,20 +36,24 @@ impl Effect for ClearanceGain {
         true
     }
     fn params(&self, _cfg: &ModelConfig) -> Vec<ParamSpec> {
-        Self::desc().params
+        vec![ParamSpec::new("g_d", "1", 0.0, 100.0, 1.0)]
     }
     fn bind(&mut self, p: &ParamTable) {
-        self.f.bind(p);
         self.i_g = p.idx("g_d");
         self.a_h = (1..=64)
             .filter_map(|m| p.index(&format!("a_h{m}")).map(|i| (m - 1, i)))
             .collect();
     }
-    fn add_terms(&self, b: &Block, x: &[f64], st: &mut BlockState) {
-        self.f.add_terms(b, x, st)
+    fn add_terms(&self, _b: &Block, x: &[f64], st: &mut BlockState) {
+        st.gain = x[self.i_g];
     }
     fn add_jacobian(&self, b: &Block, x: &[f64], st: &BlockState, jac: &mut JacBlock) {
-        self.f.add_jacobian(b, x, st, jac)
+        for &(o, ia) in &self.a_h {
+            let a = x[ia];
+            for i in 0..b.len {
+                jac.cols[self.i_g][i] += a * st.cos_ph[o][i];
+            }
+        }
     }
     fn signature(&self, cfg: &ModelConfig) -> Vec<SignatureFamily> {
         vec![SignatureFamily::other(
@@ -111,7 +90,6 @@ impl Effect for ClearanceGain {
         Some(p)
     }
     fn description(&self, cfg: &ModelConfig) -> Option<Description> {
-        let _ = cfg;
-        Some(Self::desc())
+        Some(Description::new(self.params(cfg)).term(Target::Gain, None, Self::GAIN))
     }
 }

@@ -1,39 +1,19 @@
 //! `speed_drift` (beyond Eq. 12): a slow linear speed drift f_r(t) = f_r + drift·t, which
 //! adds drift·t²/2 shaft revolutions to θ and to every harmonic (smears high orders most).
-//!
-//! Its f64 warp and ∂warp/∂drift come from its description ([`SpeedDrift::WARP`], a
-//! [`DescribedEffect`]); the batch part keeps its 96-bit fixed-point warp kernel.
 
 use super::{
-    Block, BlockState, DescribedEffect, Description, Effect, JacBlock, ModelConfig, ParamSpec,
-    ParamTable, SignatureFamily, SignatureKind, Target,
+    Block, BlockState, Description, Effect, JacBlock, ModelConfig, ParamSpec, ParamTable,
+    SignatureFamily, SignatureKind, Target,
 };
 
+#[derive(Default)]
 pub struct SpeedDrift {
     i_d: usize,
-    f: DescribedEffect,
-}
-
-impl Default for SpeedDrift {
-    fn default() -> Self {
-        // a warp reads t only: the config's orders and tooth count are irrelevant
-        let f = DescribedEffect::new("speed_drift", Self::desc(), &ModelConfig::default())
-            .expect("speed_drift description");
-        SpeedDrift { i_d: 0, f }
-    }
 }
 
 impl SpeedDrift {
     /// Extra shaft revolutions drift·t²/2.
     pub const WARP: &'static str = "drift * t^2 / 2";
-
-    fn desc() -> Description {
-        Description::new(vec![ParamSpec::new("drift", "Hz/s", -10.0, 10.0, 0.0)]).term(
-            Target::Warp,
-            None,
-            Self::WARP,
-        )
-    }
 }
 
 impl Effect for SpeedDrift {
@@ -47,14 +27,15 @@ impl Effect for SpeedDrift {
         "linear shaft-speed drift f_r(t) = f_r + drift·t (smears high orders)".into()
     }
     fn params(&self, _cfg: &ModelConfig) -> Vec<ParamSpec> {
-        Self::desc().params
+        vec![ParamSpec::new("drift", "Hz/s", -10.0, 10.0, 0.0)]
     }
     fn bind(&mut self, p: &ParamTable) {
-        self.f.bind(p);
         self.i_d = p.idx("drift");
     }
     fn warp(&self, x: &[f64], t: &[f64]) -> Option<(usize, Vec<f64>, Vec<f64>)> {
-        self.f.warp(x, t)
+        let d = x[self.i_d];
+        let g: Vec<f64> = t.iter().map(|t| 0.5 * t * t).collect();
+        Some((self.i_d, g.iter().map(|g| d * g).collect(), g))
     }
     fn add_terms(&self, _b: &Block, _x: &[f64], _st: &mut BlockState) {}
     fn add_jacobian(&self, _b: &Block, _x: &[f64], _st: &BlockState, _jac: &mut JacBlock) {}
@@ -84,8 +65,7 @@ impl Effect for SpeedDrift {
         Some(p)
     }
     fn description(&self, cfg: &ModelConfig) -> Option<Description> {
-        let _ = cfg;
-        Some(Self::desc())
+        Some(Description::new(self.params(cfg)).term(Target::Warp, None, Self::WARP))
     }
 }
 
