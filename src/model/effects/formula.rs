@@ -2,6 +2,13 @@
 //! its parameters — the catalog's descriptions and the `[[effect]]` tables of model files.
 //! Value and derivatives (f64, forward mode), batch record, WGSL and CPU tile program,
 //! linear parameters and spectral signature all come from the one formula.
+//!
+//! Also the descriptions of staged effects ([`Description`]: parameters + contributions
+//! with a [`Target`] — additive, envelope or phase of carrier m, mesh gain, revolution warp —
+//! over order ranges): [`DescribedEffect`] evaluates one in f64 (value and derivatives),
+//! [`Description::linearity`] says how each parameter enters, [`Description::signature`]
+//! derives the lines where it can. Every catalog effect states its description
+//! (`Effect::description`); tests/effect_descriptions.rs checks its code against it.
 
 use std::collections::BTreeSet;
 
