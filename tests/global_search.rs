@@ -248,9 +248,11 @@ fn random_truths_from_hints_10_percent_off() {
     // The target is 99 %. Measured on these 40 seeds (2026-12-17), half of them now
     // with a speed drift: 34 before the drift measurement on short records and the pulse grid
     // on the last window; 38 after (seeds 1011 and 1030 failed); 1011 passes since the first
-    // window's next-best pulse angles are kept too: 39 of 40 on the final tree (2026-12-17).
-    // Left: seed 1030, k_km1 5.0 σ off at J ≤ J(truth). This guards the rate reached so far,
-    // not the target.
+    // window's next-best pulse angles are kept too: 39 of 40. Seed 1030 (k_km1 5.0 Wald σ
+    // off at J ≤ J(truth), K_m poorly determined) passes since the fit flags its k_km errors
+    // as approximate (pulsefit::fit::curvature) and `check` widens a flagged interval by its
+    // curvature: 40 of 40 (935 s on the loaded machine, flagged errors then skipped; widened
+    // since). The floor leaves two records of slack for other platforms' round-off.
     assert!(
         pass >= MEASURED_RATE_FLOOR,
         "{} of {n} random truths failed:\n{}",
@@ -260,7 +262,7 @@ fn random_truths_from_hints_10_percent_off() {
 }
 
 /// Floor of the CI pass rate (see `random_truths_from_hints_10_percent_off`).
-const MEASURED_RATE_FLOOR: f64 = 0.85;
+const MEASURED_RATE_FLOOR: f64 = 0.95;
 
 /// The long run (BENCHMARKS.md): `cargo test --release --test global_search -- --ignored`.
 #[test]
@@ -378,15 +380,29 @@ fn poorly_determined_k_m_flags_the_k_km_errors() {
     let hint = t.x[t.model.i_fr] * (1.0 + rng.gen_range(-0.1..0.1));
     let (fm, out) = fit(&t, hint, false);
     let r = &out.result;
-    assert!(r.j <= j_truth(&t) * (1.0 + 1e-6), "J {:e} above J(truth)", r.j);
+    assert!(
+        r.j <= j_truth(&t) * (1.0 + 1e-6),
+        "J {:e} above J(truth)",
+        r.j
+    );
     for k in ["k_km1", "k_km2", "k_km3"] {
-        assert!(r.nonlinear_se.contains_key(k), "{k} not flagged: {:?}", r.nonlinear_se);
+        assert!(
+            r.nonlinear_se.contains_key(k),
+            "{k} not flagged: {:?}",
+            r.nonlinear_se
+        );
     }
     for k in ["f_r", "theta_b", "kappa_b", "a_h1", "zeta1"] {
-        assert!(!r.nonlinear_se.contains_key(k), "{k} flagged: {:?}", r.nonlinear_se);
+        assert!(
+            !r.nonlinear_se.contains_key(k),
+            "{k} flagged: {:?}",
+            r.nonlinear_se
+        );
     }
     assert!(
-        r.warnings.iter().any(|w| w.contains("only approximate") && w.contains("k_km1")),
+        r.warnings
+            .iter()
+            .any(|w| w.contains("only approximate") && w.contains("k_km1")),
         "{:?}",
         r.warnings
     );

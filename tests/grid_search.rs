@@ -138,13 +138,21 @@ fn profile_surface_is_exact_and_below_the_slice() {
 
     // free carriers and a free gain: g_d × A_mH is a product, g_d (more partners) is held
     let free = linear_set(&model, &xt, fs, n, &[]);
-    let names: Vec<&str> = free.idx.iter().map(|&i| model.params.specs[i].name.as_str()).collect();
+    let names: Vec<&str> = free
+        .idx
+        .iter()
+        .map(|&i| model.params.specs[i].name.as_str())
+        .collect();
     let held: Vec<&str> = free
         .products
         .iter()
         .map(|&(i, _)| model.params.specs[i].name.as_str())
         .collect();
-    assert_eq!(held, ["g_d"], "held as products: {held:?} (re-solved {names:?})");
+    assert_eq!(
+        held,
+        ["g_d"],
+        "held as products: {held:?} (re-solved {names:?})"
+    );
     for want in ["c0", "a_h1", "a_h6", "am1", "am6", "k_km1", "k_km6"] {
         assert!(names.contains(&want), "{want} not re-solved: {names:?}");
     }
@@ -187,9 +195,22 @@ fn profile_surface_is_exact_and_below_the_slice() {
     );
     // and at the noise floor there (the linear parameters recovered from 0.3× their truth)
     let floor = n as f64 * RIG_NOISE_PA * RIG_NOISE_PA;
-    assert!(j_prof < 1.05 * floor, "best profiled J {j_prof:e}, floor {floor:e}");
+    assert!(
+        j_prof < 1.05 * floor,
+        "best profiled J {j_prof:e}, floor {floor:e}"
+    );
     // below the slice at every cell (the slice's f32 batch J within 1e-4 of f64)
-    let s = evaluate_grid(&fm, &y, fs, &base, &axes, &mut CpuBatch::new(), 1, &|_, _| {}).unwrap();
+    let s = evaluate_grid(
+        &fm,
+        &y,
+        fs,
+        &base,
+        &axes,
+        &mut CpuBatch::new(),
+        1,
+        &|_, _| {},
+    )
+    .unwrap();
     for c in 0..g.j.len() {
         assert!(
             g.j[c] <= s.j[c] * (1.0 + 1e-4),

@@ -485,9 +485,7 @@ fn grid<'py>(
         .collect::<pulsefit::Result<Vec<_>>>()
         .map_err(err)?;
     let surface = pulsefit::grid::Surface::parse(&surface).ok_or_else(|| {
-        PyValueError::new_err(format!(
-            "unknown surface '{surface}' (profile, slice)"
-        ))
+        PyValueError::new_err(format!("unknown surface '{surface}' (profile, slice)"))
     })?;
     let fit = request(&req, None)?;
     let s = source(py, src, &rec, true)?;

@@ -72,7 +72,10 @@ pub fn grid_record(rec: &Record, req: &GridRequest) -> Result<GridOutcome> {
     let obs = &req.fit.obs;
     let g = match req.surface {
         crate::grid::Surface::Profile => {
-            obs.begin("grid: profiled cells (linear parameters re-solved, f64)", total as u64);
+            obs.begin(
+                "grid: profiled cells (linear parameters re-solved, f64)",
+                total as u64,
+            );
             crate::grid::profile_grid(
                 &model,
                 &rec.samples,

@@ -215,7 +215,13 @@ impl Model {
     /// Model values and Jacobian columns (one per parameter, held ones zero) over blocks of
     /// `len` samples starting at each of `starts`: the small samples of the record that
     /// tests of the model's local shape read (linearity, curvature).
-    pub fn jacobian_at(&self, x: &[f64], fs: f64, starts: &[usize], len: usize) -> (Vec<f64>, Vec<Vec<f64>>) {
+    pub fn jacobian_at(
+        &self,
+        x: &[f64],
+        fs: f64,
+        starts: &[usize],
+        len: usize,
+    ) -> (Vec<f64>, Vec<Vec<f64>>) {
         let p = self.n_params();
         let mut vals = Vec::with_capacity(starts.len() * len);
         let mut cols = vec![Vec::with_capacity(starts.len() * len); p];

@@ -60,7 +60,11 @@ where
         };
         let mut ch = ChartBuilder::on(&root)
             .caption(
-                format!("error {} over {} (red ring: best)", g.surface.name(), a.name),
+                format!(
+                    "error {} over {} (red ring: best)",
+                    g.surface.name(),
+                    a.name
+                ),
                 ("sans-serif", 22),
             )
             .margin(15)
@@ -126,7 +130,12 @@ where
         let (main, bar) = root.split_horizontally(850);
         let mut ch = ChartBuilder::on(&main)
             .caption(
-                format!("relative error ({}) over {} × {}", g.surface.name(), a.name, b.name),
+                format!(
+                    "relative error ({}) over {} × {}",
+                    g.surface.name(),
+                    a.name,
+                    b.name
+                ),
                 ("sans-serif", 22),
             )
             .margin(15)
