@@ -25,33 +25,46 @@ fn backends() -> Vec<Box<dyn BatchEvaluator>> {
     v
 }
 
+const EFFECTS: [&str; 7] = [
+    "rotation",
+    "mesh",
+    "mesh_am",
+    "mesh_fm",
+    "clearance_gain",
+    "breakage_shift",
+    "breakage_pulse",
+];
+
+/// The breakage preset with wear (g_d 1.3) on `n` samples at `fs`, rig noise: the model,
+/// the public truth, its internal vector and the record.
+fn breakage_and_wear(
+    cfg: &ModelConfig,
+    fs: f64,
+    n: usize,
+    seed: u64,
+) -> (Model, BTreeMap<String, f64>, Vec<f64>, Vec<f64>) {
+    let model = Model::new(&EFFECTS, cfg.clone()).unwrap();
+    let mut truth = preset_params(Preset::Breakage, 17.5, cfg.nl, cfg.m);
+    truth.insert("g_d".into(), 1.3);
+    let mut xt = model.defaults();
+    model.params.set_from_public(&mut xt, &truth);
+    let y = synthesize(&model, &xt, fs, n, RIG_NOISE_PA, seed);
+    (model, truth, xt, y)
+}
+
 #[test]
 fn grid_finds_true_cell_and_refines() {
     let fs = 20480.0;
     let n = (10.0 * fs) as usize;
     let cfg = ModelConfig::default();
-    let effects = [
-        "rotation",
-        "mesh",
-        "mesh_am",
-        "mesh_fm",
-        "clearance_gain",
-        "breakage_shift",
-        "breakage_pulse",
-    ];
-    let model = Model::new(&effects, cfg.clone()).unwrap();
-    let mut truth = preset_params(Preset::Breakage, 17.5, cfg.nl, cfg.m);
-    truth.insert("g_d".into(), 1.3);
-    let mut xt = model.defaults();
-    model.params.set_from_public(&mut xt, &truth);
-    let y = synthesize(&model, &xt, fs, n, RIG_NOISE_PA, 21);
+    let (_, truth, _, y) = breakage_and_wear(&cfg, fs, n, 21);
     // the healthy reference holds A_mH (identifies g_d)
     let reference: BTreeMap<String, f64> = truth
         .iter()
         .filter(|(k, _)| k.starts_with("a_h"))
         .map(|(k, v)| (k.clone(), *v))
         .collect();
-    let mut fm = Model::new(&effects, cfg).unwrap();
+    let mut fm = Model::new(&EFFECTS, cfg.clone()).unwrap();
     let start = fit_samples(
         &mut fm,
         &y,
@@ -120,21 +133,7 @@ fn profile_surface_is_exact_and_below_the_slice() {
     let fs = 20480.0;
     let n = (4.0 * fs) as usize;
     let cfg = ModelConfig::default();
-    let effects = [
-        "rotation",
-        "mesh",
-        "mesh_am",
-        "mesh_fm",
-        "clearance_gain",
-        "breakage_shift",
-        "breakage_pulse",
-    ];
-    let model = Model::new(&effects, cfg.clone()).unwrap();
-    let mut truth = preset_params(Preset::Breakage, 17.5, cfg.nl, cfg.m);
-    truth.insert("g_d".into(), 1.3);
-    let mut xt = model.defaults();
-    model.params.set_from_public(&mut xt, &truth);
-    let y = synthesize(&model, &xt, fs, n, RIG_NOISE_PA, 5);
+    let (model, _, xt, y) = breakage_and_wear(&cfg, fs, n, 5);
 
     // free carriers and a free gain: g_d × A_mH is a product, g_d (more partners) is held
     let free = linear_set(&model, &xt, fs, n, &[]);
@@ -161,7 +160,7 @@ fn profile_surface_is_exact_and_below_the_slice() {
     }
 
     // the amplitudes away from the truth: a slice sees them wrong, the profile solves them
-    let mut fm = Model::new(&effects, cfg).unwrap();
+    let mut fm = Model::new(&EFFECTS, cfg.clone()).unwrap();
     for s in fm.params.specs.iter_mut() {
         if s.name.starts_with("a_h") {
             s.fixed = true; // the healthy reference holds A_mH (identifies g_d)
