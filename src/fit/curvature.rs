@@ -14,6 +14,7 @@
 //! its interval.
 
 use nalgebra::DMatrix;
+use rayon::prelude::*;
 
 use crate::batch::profile::solve_psd;
 use crate::model::Model;
@@ -65,11 +66,10 @@ pub fn nonlinear_errors(
         }
     }
     let (lower, upper) = (model.params.lower(), model.params.upper());
-    let mut flagged = Vec::new();
-    for (fi, &i) in free.iter().enumerate() {
+    let ratio_of = |fi: usize, i: usize| -> Option<f64> {
         let cii = cov[(i, i)];
         if !cii.is_finite() {
-            continue;
+            return None;
         }
         let mut v: Vec<f64> = (0..p).map(|k| C_STEP * cov[(k, i)] / cii.sqrt()).collect();
         // both steps inside the bounds (√K_m ≥ 0, κ_b ≥ 1): the step shrinks symmetrically
@@ -82,7 +82,7 @@ pub fn nonlinear_errors(
             }
         }
         if !(t > 1e-6) {
-            continue;
+            return None;
         }
         v.iter_mut().for_each(|a| *a *= t);
         let step = |sign: f64| -> Vec<f64> { (0..p).map(|k| x[k] + sign * v[k]).collect() };
@@ -112,12 +112,11 @@ pub fn nonlinear_errors(
         }
         let f2: f64 = first.iter().map(|a| a * a).sum();
         let s2: f64 = second.iter().map(|a| a * a).sum();
-        if f2 > 0.0 {
-            let ratio = (s2 / f2).sqrt() / t;
-            if ratio > NONLINEAR_TOL {
-                flagged.push((i, ratio));
-            }
-        }
-    }
-    flagged
+        (f2 > 0.0).then(|| (s2 / f2).sqrt() / t)
+    };
+    free.par_iter()
+        .enumerate()
+        .filter_map(|(fi, &i)| ratio_of(fi, i).map(|r| (i, r)))
+        .filter(|&(_, r)| r > NONLINEAR_TOL)
+        .collect()
 }
