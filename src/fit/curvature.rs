@@ -43,9 +43,7 @@ pub fn nonlinear_errors(
 ) -> Vec<(usize, f64)> {
     let p = model.n_params();
     let len = BLOCK.min(n.max(1));
-    let last = n.saturating_sub(len);
-    let mut starts: Vec<usize> = (0..BLOCKS).map(|q| last * q / (BLOCKS - 1)).collect();
-    starts.dedup();
+    let starts = Model::spread_blocks(n, len, BLOCKS);
     let eval = |xv: &[f64]| -> Vec<f64> {
         let mut out = vec![0.0; starts.len() * len];
         for (o, &k0) in out.chunks_mut(len).zip(&starts) {

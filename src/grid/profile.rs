@@ -38,11 +38,6 @@ pub struct LinearSet {
     pub linear_axes: Vec<bool>,
 }
 
-/// Jacobian columns (one per parameter) over the samples of `starts` blocks.
-fn columns(model: &Model, x: &[f64], fs: f64, starts: &[usize], len: usize) -> Vec<Vec<f64>> {
-    model.jacobian_at(x, fs, starts, len).1
-}
-
 fn norm(v: &[f64]) -> f64 {
     v.iter().map(|a| a * a).sum::<f64>().sqrt()
 }
@@ -63,12 +58,10 @@ fn test_step(model: &Model, x: &[f64], i: usize) -> f64 {
 pub fn linear_set(model: &Model, x: &[f64], fs: f64, n: usize, axes: &[usize]) -> LinearSet {
     let p = model.n_params();
     let len = TEST_BLOCK.min(n.max(1));
-    let last = n.saturating_sub(len);
-    let mut starts: Vec<usize> = (0..4).map(|q| last * q / 3).collect();
-    starts.dedup();
+    let starts = Model::spread_blocks(n, len, 4);
     let fixed = model.params.fixed();
     let cand: Vec<usize> = (0..p).filter(|&i| !fixed[i]).collect();
-    let c0 = columns(model, x, fs, &starts, len);
+    let c0 = model.jacobian_at(x, fs, &starts, len).1;
     let norms: Vec<f64> = c0.iter().map(|c| norm(c)).collect();
     // change[i][k]: relative change of column k when parameter i takes its test step
     let change: Vec<Vec<f64>> = cand
@@ -76,7 +69,7 @@ pub fn linear_set(model: &Model, x: &[f64], fs: f64, n: usize, axes: &[usize]) -
         .map(|&i| {
             let mut xi = x.to_vec();
             xi[i] += test_step(model, x, i);
-            let ci = columns(model, &xi, fs, &starts, len);
+            let ci = model.jacobian_at(&xi, fs, &starts, len).1;
             (0..p)
                 .map(|k| {
                     let d: f64 = ci[k]

@@ -212,6 +212,15 @@ impl Model {
         }
     }
 
+    /// First samples of `count` blocks of `len` samples spread evenly over a record of `n`
+    /// (first and last block at its ends), for [`Model::jacobian_at`].
+    pub fn spread_blocks(n: usize, len: usize, count: usize) -> Vec<usize> {
+        let last = n.saturating_sub(len);
+        let mut starts: Vec<usize> = (0..count).map(|q| last * q / (count.max(2) - 1)).collect();
+        starts.dedup();
+        starts
+    }
+
     /// Model values and Jacobian columns (one per parameter, held ones zero) over blocks of
     /// `len` samples starting at each of `starts`: the small samples of the record that
     /// tests of the model's local shape read (linearity, curvature).
