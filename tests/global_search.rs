@@ -437,6 +437,69 @@ fn narrow_pulse_on_another_rig() {
     assert!(out.result.stderr.values().all(|s| s.is_finite()));
 }
 
+/// The pulse added to a previous fit (what `diagnose`'s trial refit and `fit --from` do):
+/// 11 teeth, 1200 r/min, 20 kHz. LM from the nominal fit with the effect's own start alone
+/// ended at κ_b 1.14, θ_b −0.34 rad, k_km1 −84 kPa/Hz² (J 5 % above the truth's, warnings
+/// only about curvature); the search over the new parameters finds the pulse's basin.
+#[test]
+fn pulse_added_to_a_previous_fit_finds_its_basin() {
+    let cfg = ModelConfig {
+        teeth: 11,
+        ..Default::default()
+    };
+    let t = preset(Preset::Breakage, 20.0, cfg.clone(), 20000.0, 2.0, 3);
+    let nominal: Vec<&str> = t
+        .effects
+        .iter()
+        .copied()
+        .filter(|e| *e != "breakage_pulse")
+        .collect();
+    let mut m0 = Model::new(&nominal, cfg.clone()).unwrap();
+    let o0 = FitOptions {
+        f_r_hint: 20.0,
+        ..Default::default()
+    };
+    let prev = fit_samples(&mut m0, &t.y, t.fs, &o0);
+    let mut fm = Model::new(&t.effects, cfg).unwrap();
+    let opts = FitOptions {
+        f_r_hint: 20.0,
+        from: Some(prev.result.params.clone()),
+        windows: vec![],
+        ..Default::default()
+    };
+    let out = fit_samples(&mut fm, &t.y, t.fs, &opts);
+    eprintln!(
+        "from the nominal fit: θ_b {:.4} rad, κ_b {:.3}, k_km1 {:.1} Pa/Hz², rel error {:.4} %, {:.1} s",
+        out.result.params["theta_b"],
+        out.result.params["kappa_b"],
+        out.result.params["k_km1"],
+        100.0 * out.result.rel_error,
+        out.result.seconds
+    );
+    check(&t, &fm, &out, 4.0).unwrap();
+    let g = out.result.global_search.as_ref().expect("searched");
+    assert!(
+        g.new_params.iter().any(|p| p == "theta_b"),
+        "{:?}",
+        g.new_params
+    );
+    assert!(
+        (g.f_r_range.1 - g.f_r_range.0) < 0.011 * 20.0,
+        "{:?}",
+        g.f_r_range
+    );
+    // without new parameters there is nothing to search: a refit of the same model does not
+    let mut again = Model::new(&t.effects, t.cfg.clone()).unwrap();
+    let o2 = FitOptions {
+        from: Some(out.result.params.clone()),
+        windows: vec![],
+        ..opts
+    };
+    let r2 = fit_samples(&mut again, &t.y, t.fs, &o2);
+    assert!(r2.result.global_search.is_none());
+    assert!(r2.result.j <= out.result.j * (1.0 + 1e-9));
+}
+
 #[test]
 fn profiled_j_equals_direct_least_squares() {
     // the profile's J against a dense QR solve of the same basis (f64), breakage model

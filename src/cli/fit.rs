@@ -272,10 +272,10 @@ pub fn print_fit(res: &FitResult) {
             g.stages,
             g.window_s,
             g.basins,
-            if g.better_basin {
-                "; it found a better basin than the spectral start"
-            } else {
-                ""
+            match (g.better_basin, g.new_params.is_empty()) {
+                (true, true) => "; it found a better basin than the spectral start",
+                (true, false) => "; it found a better basin than the previous fit",
+                _ => "",
             }
         );
     }

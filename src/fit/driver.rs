@@ -186,22 +186,51 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
         alt: alt.clone(),
         label: start.clone(),
     };
-    // Global search (profiled J over the nonlinear parameters) unless a previous fit
-    // gives the start; LM from its best basins and from the spectral start, best cost wins.
+    // Global search (profiled J over the nonlinear parameters); LM from its best basins and
+    // from the spectral start (or the previous fit), best cost wins.
     let mut search: Option<SearchReport> = None;
     let x_plain_fr = x[model.i_fr];
     let mut j_plain_ratio = 1.0;
     let mut paths = vec![plain];
     // whether paths[0] is LM from the spectral start
     let mut plain_kept = true;
-    if opts.global && opts.from.is_none() && !model.params.specs[model.i_fr].fixed {
-        let (lo, hi) = opts.f_r_range.unwrap_or_else(|| hint_range(opts.f_r_hint));
-        let so = SearchOptions {
+    // From a previous fit the search runs when the model has free parameters that fit does
+    // not give (an effect just added: diagnose's trial refits, `--add`): their basins are
+    // searched, over a narrow speed range around the previous f_r (the lines already fix
+    // it; an added effect only moves it by its correlations, e.g. f_r with √K_m).
+    let new_params: Vec<String> = match &opts.from {
+        Some(prev) => model
+            .params
+            .specs
+            .iter()
+            .filter(|s| !s.fixed && !prev.contains_key(&s.name))
+            .map(|s| s.name.clone())
+            .collect(),
+        None => Vec::new(),
+    };
+    let search_range = match &opts.from {
+        None if !model.params.specs[model.i_fr].fixed => {
+            Some(opts.f_r_range.unwrap_or_else(|| hint_range(opts.f_r_hint)))
+        }
+        Some(_) if !new_params.is_empty() => Some(opts.f_r_range.unwrap_or((
+            x[model.i_fr] * (1.0 - FROM_RANGE),
+            x[model.i_fr] * (1.0 + FROM_RANGE),
+        ))),
+        _ => None,
+    };
+    if let (true, Some((lo, hi))) = (opts.global, search_range) {
+        let mut so = SearchOptions {
             f_r_lo: lo,
             f_r_hi: hi,
             backend: opts.screen.clone(),
             ..SearchOptions::around(opts.f_r_hint, HINT_RANGE)
         };
+        if opts.from.is_some() {
+            // around a previous fit the range holds one speed basin (the alternatives are
+            // the pulse's angles); an even grid has the previous f_r on it
+            so.keep = 1;
+            so.min_steps = FROM_STEPS;
+        }
         let rep = global_search(model, y, fs, &x, &so);
         let n_s = (rep.window_s * fs) as usize;
         let w_after: Vec<usize> = windows.iter().copied().filter(|&n| n > n_s).collect();
@@ -331,7 +360,24 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
     let mut x = outs[best].x.clone();
     let start = outs[best].label.clone();
     let mut notes: Vec<String> = drift_note.into_iter().collect();
-    if search.is_some() {
+    if search.is_some() && opts.from.is_some() {
+        if best > 0 || !plain_kept {
+            notes.push(format!(
+                "the global search over the new parameters ({}) found a better basin than LM from the previous fit ({})",
+                new_params.join(", "),
+                if plain_kept {
+                    format!(
+                        "J on the first {:.2} s: {:.4e} vs {:.4e}",
+                        cut_n / fs,
+                        at_cut[best],
+                        at_cut[0]
+                    )
+                } else {
+                    format!("profiled J at the start {j_plain_ratio:.1}x the best basin's")
+                }
+            ));
+        }
+    } else if search.is_some() {
         if plain_kept && best > 0 {
             notes.push(format!(
                 "the global search found a better basin than LM from the spectral start (J {:.4e} vs {:.4e}, f_r {:.6} vs {:.6} Hz)",
@@ -482,7 +528,8 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
             seconds: r.seconds,
             basins: r.basins.len(),
             better_basin: best > 0 || !plain_kept,
-            f_r_range: opts.f_r_range.unwrap_or_else(|| hint_range(opts.f_r_hint)),
+            f_r_range: search_range.unwrap_or_else(|| hint_range(opts.f_r_hint)),
+            new_params: new_params.clone(),
         }),
         seconds: t0.elapsed().as_secs_f64(),
         start,
@@ -516,6 +563,12 @@ pub fn hint_range(hint: f64) -> (f64, f64) {
     )
 }
 
+/// Relative half-width of the speed range searched around a previous fit's f_r when an
+/// effect was added (its lines fix f_r far better; the margin covers what the new effect's
+/// correlations move).
+const FROM_RANGE: f64 = 0.005;
+/// First-stage steps across that range (even: the previous f_r itself is a grid point).
+const FROM_STEPS: usize = 8;
 /// Basins whose profiled J is above the best's times this get no LM (the relaxed J is a lower
 /// bound of the tied model's, so a basin this far up cannot win).
 const PRUNE: f64 = 1.5;
@@ -527,6 +580,9 @@ const PRUNE: f64 = 1.5;
 /// whole record. On a record the model does not explain, σ̂² holds the misfit too, so the
 /// rule widens with it.
 const PRUNE_CHI2: f64 = 100.0;
+/// LM iterations every start of a multi-start window runs before the clearly worse
+/// unconverged ones stop ([`race`]).
+const RACE_ITER: usize = 40;
 /// A tachometer within this fraction of the fitted f_r agrees with it.
 const TACH_AGREE: f64 = 0.005;
 /// A hint further off than this is mentioned.
@@ -552,6 +608,56 @@ struct PathOut {
 
 /// LM over growing windows from one start (the batch screen before each window when the
 /// options carry a backend).
+/// LM from each start, in parallel. With several starts, each first runs RACE_ITER
+/// iterations; a start that has not converged by then and whose cost is PRUNE_CHI2 σ̂² above
+/// a converged one's (σ̂² = that cost / samples) stops there: it is in a worse basin or far
+/// from any, and LM in it would run to its iteration limit while the winner is known (a
+/// screen's candidate that won in 7 iterations waited on 200 of the other start's).
+/// The others go on to the full limit from where they stopped.
+fn race(
+    prob: &RecordProblem,
+    starts: &[(Vec<f64>, Option<usize>)],
+    lm: &super::lm::LmOptions,
+    n: usize,
+) -> Vec<(super::lm::LmResult, Option<usize>)> {
+    if starts.len() < 2 || lm.max_iter <= RACE_ITER {
+        return starts
+            .par_iter()
+            .map(|(xs, k)| (levenberg_marquardt(prob, xs, lm), *k))
+            .collect();
+    }
+    let short = super::lm::LmOptions {
+        max_iter: RACE_ITER,
+        ..lm.clone()
+    };
+    let first: Vec<_> = starts
+        .par_iter()
+        .map(|(xs, k)| (levenberg_marquardt(prob, xs, &short), *k))
+        .collect();
+    let c_best = first
+        .iter()
+        .filter(|(r, _)| r.converged)
+        .map(|(r, _)| r.cost)
+        .fold(f64::INFINITY, f64::min);
+    let margin = PRUNE_CHI2 * c_best / n.max(1) as f64;
+    let rest = super::lm::LmOptions {
+        max_iter: lm.max_iter - RACE_ITER,
+        ..lm.clone()
+    };
+    first
+        .into_par_iter()
+        .map(|(r, k)| {
+            if r.converged || r.cost > c_best + margin {
+                return (r, k);
+            }
+            let mut r2 = levenberg_marquardt(prob, &r.x, &rest);
+            r2.iterations += r.iterations;
+            r2.evaluations += r.evaluations;
+            (r2, k)
+        })
+        .collect()
+}
+
 fn lm_path(model: &Model, y: &[f64], fs: f64, path: &Path, opts: &FitOptions) -> PathOut {
     let lm = super::problem::lm_options(model, opts.max_iter);
     let mut x = path.x.clone();
@@ -623,9 +729,10 @@ fn lm_path(model: &Model, y: &[f64], fs: f64, path: &Path, opts: &FitOptions) ->
                 .collect();
         }
         let tw = Instant::now();
-        let (r, k) = starts
-            .par_iter()
-            .map(|(xs, k)| (levenberg_marquardt(&prob, xs, &lm), *k))
+        let all = race(&prob, &starts, &lm, n);
+        let each: Vec<usize> = all.iter().map(|(r, _)| r.iterations).collect();
+        let (r, k) = all
+            .into_iter()
             .min_by(|a, b| a.0.cost.total_cmp(&b.0.cost))
             .unwrap();
         if let Some(k) = k {
@@ -639,10 +746,11 @@ fn lm_path(model: &Model, y: &[f64], fs: f64, path: &Path, opts: &FitOptions) ->
         x = r.x.clone();
         if trace {
             eprintln!(
-                "\n  window {:.1} s: {} start(s), best {} iterations, {:.2} s, rel cost {:.4e} ({}){}",
+                "\n  window {:.1} s: {} start(s), best {} iterations (each: {:?}), {:.2} s, rel cost {:.4e} ({}){}",
                 n as f64 / fs,
                 starts.len(),
                 r.iterations,
+                each,
                 tw.elapsed().as_secs_f64(),
                 r.cost,
                 r.reason,

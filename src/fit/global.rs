@@ -31,6 +31,10 @@ pub struct SearchOptions {
     pub t_max: f64,
     /// Batch backend of the profiled evaluations (None: the CPU path).
     pub backend: Option<crate::backend::SharedBatch>,
+    /// At least this many steps across the speed range in the first stage (0: the basin
+    /// width decides alone). An even count puts a point on the range's centre, which a
+    /// narrow range around a previous fit's f_r needs.
+    pub min_steps: usize,
 }
 
 impl SearchOptions {
@@ -42,6 +46,7 @@ impl SearchOptions {
             keep: 3,
             t_max: 1.0,
             backend: None,
+            min_steps: 0,
         }
     }
 }
@@ -175,7 +180,9 @@ pub fn global_search(
     };
     let mut pts: Vec<Point> = Vec::new();
     if fr_free {
-        let nr = (((opts.f_r_hi - opts.f_r_lo) / step_r).ceil() as usize).max(1);
+        let nr = (((opts.f_r_hi - opts.f_r_lo) / step_r).ceil() as usize)
+            .max(1)
+            .max(opts.min_steps);
         for i in 0..=nr {
             let f_r = opts.f_r_lo + (opts.f_r_hi - opts.f_r_lo) * i as f64 / nr as f64;
             if shift.is_some() {

@@ -75,7 +75,8 @@ pub struct FitResult {
     /// first-order one (above 0.1, [`super::curvature`]).
     #[serde(default)]
     pub nonlinear_se: BTreeMap<String, f64>,
-    /// What the global search did (absent when the fit started from a previous fit).
+    /// What the global search did (absent when the fit started from a previous fit that
+    /// gives every free parameter).
     #[serde(default)]
     pub global_search: Option<GlobalInfo>,
 }
@@ -91,10 +92,14 @@ pub struct GlobalInfo {
     pub seconds: f64,
     /// Basins handed to LM.
     pub basins: usize,
-    /// LM from a basin of the search beat LM from the spectral start.
+    /// LM from a basin of the search beat LM from the spectral start (or the previous fit).
     pub better_basin: bool,
     /// Speed range searched, Hz.
     pub f_r_range: (f64, f64),
+    /// Free parameters the previous fit did not give (the search was for their basins);
+    /// empty for a fit from the spectrum.
+    #[serde(default)]
+    pub new_params: Vec<String>,
 }
 
 /// Read a map whose values may be null (serde_json writes NaN as null) as NaN.
