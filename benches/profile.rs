@@ -1,0 +1,146 @@
+//! Bench: throughput of the profiled evaluation (variable projection, MODEL.md §5; what the
+//! global search scores candidates by) beside the plain batch J, on the CPU path and on the
+//! GPU (lavapipe here: a software adapter), and what one global search of a 30-s record
+//! evaluates per second.
+//!
+//! Profiled J costs P² per sample (the Gram matrix of the P relaxed columns), plain J a few
+//! operations per line: candidate-samples per second are not comparable between the two,
+//! the table gives both so that the price of profiling is visible.
+//!
+//! Run: `cargo bench --bench profile` (`PULSEFIT_BENCH_NO_GPU=1` skips the GPU rows).
+
+use std::time::Instant;
+
+use pulsefit::backend::SharedBatch;
+use pulsefit::batch::profile::subset;
+use pulsefit::batch::BackendKind;
+use pulsefit::fit::driver::hint_range;
+use pulsefit::fit::global::{global_search, SearchOptions};
+use pulsefit::model::basis::Basis;
+use pulsefit::model::{Model, ModelConfig};
+use pulsefit::synth::{preset_model, synthesize, Preset, RIG_FS, RIG_NOISE_PA};
+
+/// Candidates per timed call (profiled; the plain J gets many more, it is cheap).
+const C_PROFILE: usize = 96;
+const C_PLAIN: usize = 4096;
+
+fn main() {
+    let fs = RIG_FS;
+    let n = 614_400;
+    let f_r = 17.5;
+    let mut backends = vec![("cpu", SharedBatch::Cpu)];
+    if std::env::var_os("PULSEFIT_BENCH_NO_GPU").is_none() {
+        match SharedBatch::select(BackendKind::Gpu) {
+            Ok((g, why)) => {
+                println!("GPU: {why}");
+                backends.push(("gpu", g));
+            }
+            Err(e) => println!("GPU: none ({e}); GPU rows left out"),
+        }
+    }
+    println!(
+        "pulsefit profile bench: 30-s records at {fs} Hz, {} rayon threads; candidate-samples per second (best of 3)",
+        rayon::current_num_threads()
+    );
+    println!(
+        "{:<10} {:>7} {:>9} {:>8} {:>10} {:>22} {:>22}",
+        "preset", "backend", "columns", "samples", "cands", "profiled [cand-samp/s]", "plain J [cand-samp/s]"
+    );
+    let mut searches = Vec::new();
+    for preset in [Preset::Healthy, Preset::Breakage] {
+        let cfg = ModelConfig::default();
+        let (model, x) = preset_model(preset, f_r, cfg.clone()).unwrap();
+        let y = synthesize(&model, &x, fs, n, RIG_NOISE_PA, 7);
+        let mean = y.iter().sum::<f64>() / n as f64;
+        let yc: Vec<f64> = y.iter().map(|v| v - mean).collect();
+        let np = model.n_params();
+        let (lo, hi) = hint_range(f_r);
+        let basis = Basis::new(&model, fs, hi);
+        // the search's sample subset on its last (1-s) window
+        let max_samples = (48 * basis.n_cols).max(2048);
+        let d_max = (fs / (2.2 * basis.max_freq(hi, 0.5 * lo)))
+            .floor()
+            .max(1.0) as usize;
+        let ks = subset(fs as usize, max_samples, d_max);
+        let cands = |c: usize| -> Vec<f64> {
+            let mut v = Vec::with_capacity(c * np);
+            for i in 0..c {
+                let mut xi = x.clone();
+                xi[model.i_fr] = lo + (hi - lo) * i as f64 / c as f64;
+                v.extend(xi);
+            }
+            v
+        };
+        let cp = cands(C_PROFILE);
+        let cj = cands(C_PLAIN);
+        // plain J over as many contiguous samples as the profile's subset
+        let rec = &y[..ks.len()];
+        for (name, b) in &backends {
+            let mut t_prof = f64::INFINITY;
+            let mut t_plain = f64::INFINITY;
+            for _ in 0..3 {
+                let t = Instant::now();
+                let (v, w) = b.profile(&basis, &cp, np, &yc, fs, &ks);
+                t_prof = t_prof.min(t.elapsed().as_secs_f64());
+                assert_eq!(v.len(), C_PROFILE);
+                if let Some(w) = w {
+                    println!("  warning: {w}");
+                }
+                let t = Instant::now();
+                let j = b.evaluate(&model, rec, fs, &cj).unwrap();
+                t_plain = t_plain.min(t.elapsed().as_secs_f64());
+                assert_eq!(j.len(), C_PLAIN);
+            }
+            println!(
+                "{:<10} {:>7} {:>9} {:>8} {:>10} {:>22.3e} {:>22.3e}",
+                preset.name(),
+                name,
+                basis.n_cols,
+                ks.len(),
+                C_PROFILE,
+                (C_PROFILE * ks.len()) as f64 / t_prof,
+                (C_PLAIN * ks.len()) as f64 / t_plain
+            );
+        }
+        // one global search of the 30-s record from a hint 1 % off, as a fit runs it
+        let fm = Model::new(&preset.effects(), cfg).unwrap();
+        let mut x0 = fm.defaults();
+        let _ = pulsefit::fit::start::start_values(&fm, &y, fs, f_r * 1.01, true, &mut x0);
+        for (name, b) in &backends {
+            let (lo, hi) = hint_range(f_r * 1.01);
+            let so = SearchOptions {
+                f_r_lo: lo,
+                f_r_hi: hi,
+                backend: Some(b.clone()),
+                ..SearchOptions::around(f_r * 1.01, 0.1)
+            };
+            let rep = global_search(&fm, &y, fs, &x0, &so);
+            searches.push((
+                preset.name(),
+                *name,
+                rep.candidates,
+                rep.seconds,
+                rep.stages,
+                rep.basins.first().map(|b| b.x[fm.i_fr]).unwrap_or(f64::NAN),
+            ));
+        }
+    }
+    println!();
+    println!("one global search of the 30-s record (hint 1 % high, f_r range ±10 %):");
+    println!(
+        "{:<10} {:>7} {:>11} {:>9} {:>7} {:>14} {:>16}",
+        "preset", "backend", "candidates", "time [s]", "stages", "cands/s", "best f_r [Hz]"
+    );
+    for (p, b, c, s, st, fr) in searches {
+        println!(
+            "{:<10} {:>7} {:>11} {:>9.2} {:>7} {:>14.0} {:>16.6}",
+            p,
+            b,
+            c,
+            s,
+            st,
+            c as f64 / s,
+            fr
+        );
+    }
+}
