@@ -44,7 +44,13 @@ fn main() {
     );
     println!(
         "{:<10} {:>7} {:>9} {:>8} {:>10} {:>22} {:>22}",
-        "preset", "backend", "columns", "samples", "cands", "profiled [cand-samp/s]", "plain J [cand-samp/s]"
+        "preset",
+        "backend",
+        "columns",
+        "samples",
+        "cands",
+        "profiled [cand-samp/s]",
+        "plain J [cand-samp/s]"
     );
     let mut searches = Vec::new();
     for preset in [Preset::Healthy, Preset::Breakage] {
@@ -58,9 +64,7 @@ fn main() {
         let basis = Basis::new(&model, fs, hi);
         // the search's sample subset on its last (1-s) window
         let max_samples = (48 * basis.n_cols).max(2048);
-        let d_max = (fs / (2.2 * basis.max_freq(hi, 0.5 * lo)))
-            .floor()
-            .max(1.0) as usize;
+        let d_max = (fs / (2.2 * basis.max_freq(hi, 0.5 * lo))).floor().max(1.0) as usize;
         let ks = subset(fs as usize, max_samples, d_max);
         let cands = |c: usize| -> Vec<f64> {
             let mut v = Vec::with_capacity(c * np);

@@ -2,6 +2,7 @@
 
 use std::path::Path;
 
+use plotters::coord::ranged1d::ValueFormatter;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
@@ -135,155 +136,118 @@ pub(crate) fn draw_panels(
             let mut chart = cb
                 .build_cartesian_2d(x0..x1, (ymin..ymax).log_scale())
                 .map_err(perr)?;
-            chart
-                .configure_mesh()
-                .x_desc(p.xlabel.as_str())
-                .y_desc(p.ylabel.as_str())
-                .label_style(("sans-serif", 12))
-                .draw()
-                .map_err(perr)?;
-            for &(x, c) in &p.vlines {
-                chart
-                    .draw_series(std::iter::once(PathElement::new(
-                        vec![(x, ymin), (x, ymax)],
-                        c.mix(0.35).stroke_width(1),
-                    )))
-                    .map_err(perr)?;
-            }
-            for (l, c) in &p.vline_labels {
-                let c = *c;
-                chart
-                    .draw_series(std::iter::empty::<PathElement<(f64, f64)>>())
-                    .map_err(perr)?
-                    .label(l.as_str())
-                    .legend(move |(x, y)| {
-                        PathElement::new(vec![(x + 9, y - 6), (x + 9, y + 6)], c.stroke_width(2))
-                    });
-            }
-            for s in &p.series {
-                let c = s.color;
-                let pts: Vec<(f64, f64)> = s.pts.iter().map(|&(x, y)| (x, y.max(ymin))).collect();
-                chart
-                    .draw_series(LineSeries::new(pts.clone(), c.stroke_width(s.width)))
-                    .map_err(perr)?
-                    .label(s.label.as_str())
-                    .legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2))
-                    });
-                if s.points {
-                    chart
-                        .draw_series(pts.iter().map(|&p| Circle::new(p, 4, c.filled())))
-                        .map_err(perr)?;
-                }
-            }
-            for (x, y, t) in &p.notes {
-                chart
-                    .draw_series(std::iter::once(Text::new(
-                        t.clone(),
-                        (*x, y.max(ymin)),
-                        ("sans-serif", 12),
-                    )))
-                    .map_err(perr)?;
-            }
-            chart
-                .configure_series_labels()
-                .position(SeriesLabelPosition::UpperRight)
-                .label_font(("sans-serif", 12))
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK)
-                .draw()
-                .map_err(perr)?;
+            // on a log axis values below its floor are drawn at the floor
+            draw_body(&mut chart, p, (x0, x1), (ymin, ymax), Some(ymin), 0.35)?;
         } else {
             let pad = 0.05 * (y1 - y0).abs().max(1e-12);
             let (ymin, ymax) = (y0 - pad, y1 + pad);
             let mut chart = cb.build_cartesian_2d(x0..x1, ymin..ymax).map_err(perr)?;
-            chart
-                .configure_mesh()
-                .x_desc(p.xlabel.as_str())
-                .y_desc(p.ylabel.as_str())
-                .label_style(("sans-serif", 12))
-                .draw()
-                .map_err(perr)?;
-            for &(x, c) in &p.vlines {
-                chart
-                    .draw_series(std::iter::once(PathElement::new(
-                        vec![(x, ymin), (x, ymax)],
-                        c.mix(0.5).stroke_width(1),
-                    )))
-                    .map_err(perr)?;
-            }
-            for (l, c) in &p.vline_labels {
-                let c = *c;
-                chart
-                    .draw_series(std::iter::empty::<PathElement<(f64, f64)>>())
-                    .map_err(perr)?
-                    .label(l.as_str())
-                    .legend(move |(x, y)| {
-                        PathElement::new(vec![(x + 9, y - 6), (x + 9, y + 6)], c.stroke_width(2))
-                    });
-            }
-            for (x, c, l) in &p.marks {
-                let c = *c;
-                chart
-                    .draw_series(std::iter::once(PathElement::new(
-                        vec![(*x, ymin), (*x, ymax)],
-                        c.stroke_width(2),
-                    )))
-                    .map_err(perr)?
-                    .label(l.as_str())
-                    .legend(move |(x, y)| {
-                        PathElement::new(vec![(x + 9, y - 6), (x + 9, y + 6)], c.stroke_width(3))
-                    });
-                // label beside the mark, on the side with room
-                let right = *x > 0.5 * (x0 + x1);
-                let h = if right { HPos::Right } else { HPos::Left };
-                let style = TextStyle::from(("sans-serif", 14).into_font())
-                    .color(&c)
-                    .pos(Pos::new(h, VPos::Top));
-                let dx = if right { -0.01 } else { 0.01 } * (x1 - x0);
-                chart
-                    .draw_series(std::iter::once(Text::new(
-                        l.split(':').next().unwrap_or("").to_string(),
-                        (*x + dx, ymax - 0.03 * (ymax - ymin)),
-                        style,
-                    )))
-                    .map_err(perr)?;
-            }
-            for s in &p.series {
-                let c = s.color;
-                chart
-                    .draw_series(LineSeries::new(s.pts.clone(), c.stroke_width(s.width)))
-                    .map_err(perr)?
-                    .label(s.label.as_str())
-                    .legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2))
-                    });
-                if s.points {
-                    chart
-                        .draw_series(s.pts.iter().map(|&p| Circle::new(p, 4, c.filled())))
-                        .map_err(perr)?;
-                }
-            }
-            for (x, y, t) in &p.notes {
-                chart
-                    .draw_series(std::iter::once(Text::new(
-                        t.clone(),
-                        (*x, *y),
-                        ("sans-serif", 12),
-                    )))
-                    .map_err(perr)?;
-            }
-            chart
-                .configure_series_labels()
-                .position(SeriesLabelPosition::UpperRight)
-                .label_font(("sans-serif", 12))
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK)
-                .draw()
-                .map_err(perr)?;
+            draw_body(&mut chart, p, (x0, x1), (ymin, ymax), None, 0.5)?;
         }
     }
     root.present().map_err(perr)?;
+    Ok(())
+}
+
+/// What a panel draws inside its axes, for either kind of y axis: grid and labels, vertical
+/// lines (`vline_alpha`), labelled marks, series (values below `clip` drawn at `clip`),
+/// notes and the legend.
+fn draw_body<'a, X, Y>(
+    chart: &mut ChartContext<'a, SVGBackend<'a>, Cartesian2d<X, Y>>,
+    p: &Panel,
+    (x0, x1): (f64, f64),
+    (ymin, ymax): (f64, f64),
+    clip: Option<f64>,
+    vline_alpha: f64,
+) -> Result<(), ReportError>
+where
+    X: Ranged<ValueType = f64> + ValueFormatter<f64>,
+    Y: Ranged<ValueType = f64> + ValueFormatter<f64>,
+{
+    let floor = |y: f64| clip.map_or(y, |c| y.max(c));
+    chart
+        .configure_mesh()
+        .x_desc(p.xlabel.as_str())
+        .y_desc(p.ylabel.as_str())
+        .label_style(("sans-serif", 12))
+        .draw()
+        .map_err(perr)?;
+    for &(x, c) in &p.vlines {
+        chart
+            .draw_series(std::iter::once(PathElement::new(
+                vec![(x, ymin), (x, ymax)],
+                c.mix(vline_alpha).stroke_width(1),
+            )))
+            .map_err(perr)?;
+    }
+    for (l, c) in &p.vline_labels {
+        let c = *c;
+        chart
+            .draw_series(std::iter::empty::<PathElement<(f64, f64)>>())
+            .map_err(perr)?
+            .label(l.as_str())
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x + 9, y - 6), (x + 9, y + 6)], c.stroke_width(2))
+            });
+    }
+    for (x, c, l) in &p.marks {
+        let c = *c;
+        chart
+            .draw_series(std::iter::once(PathElement::new(
+                vec![(*x, ymin), (*x, ymax)],
+                c.stroke_width(2),
+            )))
+            .map_err(perr)?
+            .label(l.as_str())
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x + 9, y - 6), (x + 9, y + 6)], c.stroke_width(3))
+            });
+        // label beside the mark, on the side with room
+        let right = *x > 0.5 * (x0 + x1);
+        let h = if right { HPos::Right } else { HPos::Left };
+        let style = TextStyle::from(("sans-serif", 14).into_font())
+            .color(&c)
+            .pos(Pos::new(h, VPos::Top));
+        let dx = if right { -0.01 } else { 0.01 } * (x1 - x0);
+        chart
+            .draw_series(std::iter::once(Text::new(
+                l.split(':').next().unwrap_or("").to_string(),
+                (*x + dx, ymax - 0.03 * (ymax - ymin)),
+                style,
+            )))
+            .map_err(perr)?;
+    }
+    for s in &p.series {
+        let c = s.color;
+        let pts: Vec<(f64, f64)> = s.pts.iter().map(|&(x, y)| (x, floor(y))).collect();
+        chart
+            .draw_series(LineSeries::new(pts.clone(), c.stroke_width(s.width)))
+            .map_err(perr)?
+            .label(s.label.as_str())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2)));
+        if s.points {
+            chart
+                .draw_series(pts.iter().map(|&p| Circle::new(p, 4, c.filled())))
+                .map_err(perr)?;
+        }
+    }
+    for (x, y, t) in &p.notes {
+        chart
+            .draw_series(std::iter::once(Text::new(
+                t.clone(),
+                (*x, floor(*y)),
+                ("sans-serif", 12),
+            )))
+            .map_err(perr)?;
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .label_font(("sans-serif", 12))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(perr)?;
     Ok(())
 }
 
