@@ -179,7 +179,122 @@ impl Basis {
     }
 
     /// Columns at the sample indices `ks` (row i for sample ks[i]).
+    ///
+    /// Per sample one sin_cos for the shaft phasor e^{i2π rev} and one per carrier order m
+    /// (e^{i2π(m z rev + m √K_m t)}, cycles reduced as in `Block::new`); each line (m, n) is
+    /// the product of carrier m with the n-th power of the shaft phasor (|n| ≤ a few: the
+    /// products' rounding stays ~1e-15), and each pulse b(θ − θ_b) is evaluated once per
+    /// sample, not once per carrier it multiplies.
     pub fn columns_at(&self, x: &[f64], fs: f64, ks: &[usize], out: &mut [f64]) {
+        let p = self.n_cols;
+        let f_r = x[self.i_fr];
+        let s = self.i_s.map(|i| x[i]).unwrap_or(0.0);
+        let drift = self.i_drift.map(|i| x[i]).unwrap_or(0.0);
+        let phi = self.i_phi.map(|i| x[i]).unwrap_or(0.0);
+        // the distinct pulses (κ, mean of the pulse, θ_0) and which one each term uses
+        let mut pulses: Vec<(usize, usize, f64, f64, f64)> = Vec::new();
+        let mut pulse_of = vec![usize::MAX; self.terms.len()];
+        let (mut m_max, mut n_max) = (0usize, 0usize);
+        for (j, t) in self.terms.iter().enumerate() {
+            match t {
+                Term::Line { m, n } => {
+                    m_max = m_max.max(*m as usize);
+                    n_max = n_max.max(n.unsigned_abs() as usize);
+                }
+                Term::PulseLine {
+                    i_theta, i_kappa, ..
+                }
+                | Term::Pulse { i_theta, i_kappa } => {
+                    if let Term::PulseLine { m, .. } = t {
+                        m_max = m_max.max(*m as usize);
+                    }
+                    let q = pulses
+                        .iter()
+                        .position(|u| u.0 == *i_theta && u.1 == *i_kappa)
+                        .unwrap_or_else(|| {
+                            let kb = x[*i_kappa];
+                            pulses.push((
+                                *i_theta,
+                                *i_kappa,
+                                kb,
+                                super::shared::pulse_mean(kb).0,
+                                x[*i_theta],
+                            ));
+                            pulses.len() - 1
+                        });
+                    pulse_of[j] = q;
+                }
+                _ => {}
+            }
+        }
+        let mut carrier = vec![(1.0f64, 0.0f64); m_max + 1];
+        let mut rot = vec![(1.0f64, 0.0f64); n_max + 1];
+        let mut b = vec![0.0f64; pulses.len()];
+        for (i, &k) in ks.iter().enumerate() {
+            let k = k as f64;
+            let t = k / fs;
+            // Shaft revolutions: whole and fractional parts kept apart (integer orders of the
+            // whole part vanish in cycles), as `Block::new` does.
+            let rev = f_r * k / fs;
+            let mut ri = rev.floor();
+            let mut rc = rev - ri;
+            if drift != 0.0 {
+                let w = 0.5 * drift * t * t;
+                let v = rc + w;
+                ri += v.floor();
+                rc = v - v.floor();
+            }
+            let theta = TAU * rc + phi;
+            if n_max > 0 {
+                let (sn, cs) = (TAU * rc).sin_cos();
+                rot[1] = (cs, sn);
+                for n in 2..=n_max {
+                    let (a, c) = (rot[n - 1], rot[1]);
+                    rot[n] = (a.0 * c.0 - a.1 * c.1, a.0 * c.1 + a.1 * c.0);
+                }
+            }
+            for (m, cm) in carrier.iter_mut().enumerate().skip(1) {
+                let c = m as f64 * self.teeth * rc + (m as f64 * s * t).fract();
+                let (sn, cs) = (TAU * c).sin_cos();
+                *cm = (cs, sn);
+            }
+            for (q, &(_, _, kb, mean, tb)) in pulses.iter().enumerate() {
+                b[q] = (kb * ((theta - tb).cos() - 1.0)).exp() - mean;
+            }
+            let row = &mut out[i * p..(i + 1) * p];
+            for (j, term) in self.terms.iter().enumerate() {
+                let o = self.offset[j];
+                match term {
+                    Term::Const => row[o] = 1.0,
+                    Term::Line { m, n } => {
+                        let c = carrier[*m as usize];
+                        let r = rot[n.unsigned_abs() as usize];
+                        // e^{-i x} = conj(e^{i x}) for negative orders
+                        let rs = if *n < 0 { -r.1 } else { r.1 };
+                        row[o] = c.0 * r.0 - c.1 * rs;
+                        row[o + 1] = c.0 * rs + c.1 * r.0;
+                    }
+                    Term::Order { c } => {
+                        let cyc = super::shared::order_cycles(*c, ri, rc);
+                        let (sn, cs) = (TAU * cyc).sin_cos();
+                        row[o] = cs;
+                        row[o + 1] = sn;
+                    }
+                    Term::PulseLine { m, .. } => {
+                        let bq = b[pulse_of[j]];
+                        let c = carrier[*m as usize];
+                        row[o] = bq * c.0;
+                        row[o + 1] = bq * c.1;
+                    }
+                    Term::Pulse { .. } => row[o] = b[pulse_of[j]],
+                }
+            }
+        }
+    }
+    /// [`Basis::columns_at`] term by term: one sin_cos per line (the reference the phasor
+    /// products are tested against).
+    #[cfg(test)]
+    fn columns_at_direct(&self, x: &[f64], fs: f64, ks: &[usize], out: &mut [f64]) {
         let p = self.n_cols;
         let f_r = x[self.i_fr];
         let s = self.i_s.map(|i| x[i]).unwrap_or(0.0);
@@ -357,5 +472,63 @@ impl Model {
                 }
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::ModelConfig;
+
+    /// The phasor products equal one sin_cos per line, for every term kind: lines with
+    /// negative and positive sideband orders, shifted carriers, a drift warp, pulse lines
+    /// and an additive pulse.
+    #[test]
+    fn phasor_columns_equal_direct_ones() {
+        let names = [
+            "rotation",
+            "mesh",
+            "mesh_am",
+            "mesh_fm",
+            "breakage_shift",
+            "breakage_pulse",
+            "speed_drift",
+            "rev_pulse",
+        ];
+        let cfg = ModelConfig {
+            teeth: 13,
+            ..Default::default()
+        };
+        let model = Model::new(&names, cfg).unwrap();
+        let fs = 25_000.0;
+        let basis = Basis::new(&model, fs, 40.0);
+        assert!(basis
+            .terms
+            .iter()
+            .any(|t| matches!(t, Term::Line { n, .. } if *n < 0)));
+        assert!(basis.terms.iter().any(|t| matches!(t, Term::Pulse { .. })));
+        let mut x = model.defaults();
+        x[model.i_fr] = 23.456789;
+        for (name, v) in [
+            ("k_m", 0.17),
+            ("drift", 0.031),
+            ("phi", 0.7),
+            ("theta_b", -2.1),
+        ] {
+            x[model.params.idx(name)] = v;
+        }
+        let ks: Vec<usize> = (0..400).map(|i| i * 3001 + (i % 7)).collect();
+        let p = basis.n_cols;
+        let (mut a, mut b) = (vec![0.0; ks.len() * p], vec![0.0; ks.len() * p]);
+        basis.columns_at(&x, fs, &ks, &mut a);
+        basis.columns_at_direct(&x, fs, &ks, &mut b);
+        let worst = a
+            .iter()
+            .zip(&b)
+            .map(|(u, v)| (u - v).abs())
+            .fold(0.0, f64::max);
+        // the columns are O(1) (pulses up to e^0 − mean); products of unit phasors round
+        // at ~1e-16 per factor, sin_cos of the carrier cycles at ~1e-13
+        assert!(worst < 1e-11, "worst {worst:e}");
     }
 }
