@@ -119,9 +119,15 @@ pub(crate) fn eval_span(
         for &m in &layout.carriers {
             order_reset(acc);
             for (off, p) in &layout.parts {
-                if let (Some(f), Some((lo, hi))) = (p.cpu_order, p.orders) {
+                if let Some((lo, hi)) = p.orders {
                     if m >= lo && m <= hi {
-                        f(m, m - lo, &w[*off..*off + p.words], tile, acc);
+                        let pw = &w[*off..*off + p.words];
+                        if let Some(f) = p.cpu_order {
+                            f(m, m - lo, pw, tile, acc);
+                        }
+                        if let Some(f) = &p.cpu_order_dyn {
+                            f(m, m - lo, pw, tile, acc);
+                        }
                     }
                 }
             }

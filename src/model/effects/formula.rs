@@ -18,6 +18,7 @@ use super::{
 };
 use crate::model::expr::eval::{Samples, Tape};
 use crate::model::expr::{Expr, ExprError, Lowered, P, S};
+use crate::model::kernel::described::{Generated, Site};
 
 /// Half width (in f_r) of the comb a pulse-shaped envelope spreads around its centre line.
 const COMB_HALF_WIDTH: i32 = 12;
@@ -573,6 +574,8 @@ pub struct DescribedEffect {
     warp_param: Option<usize>,
     desc: Description,
     idx: Vec<usize>,
+    /// The batch kernels generated from the description, or why they cannot be.
+    kernels: Result<Generated, String>,
 }
 
 impl DescribedEffect {
@@ -582,6 +585,21 @@ impl DescribedEffect {
             .map_err(|e| format!("effect '{name}': {e}"))?;
         let mut warp_param = None;
         let mut units = Vec::new();
+        let sites: Vec<(Site, &Expr)> = exprs
+            .iter()
+            .map(|(t, m, e)| {
+                let site = match t {
+                    Target::Additive => Site::Additive,
+                    Target::Envelope => Site::Envelope(*m),
+                    Target::Phase => Site::Phase(*m),
+                    Target::Gain => Site::Gain,
+                    Target::Warp => Site::Warp,
+                };
+                (site, e)
+            })
+            .collect();
+        let kernels = Generated::new(&sites, desc.params.len(), desc.carrier)
+            .map_err(|e| format!("effect '{name}': batch kernels: {e}"));
         for (target, m, e) in &exprs {
             if *target == Target::Warp {
                 let used: Vec<usize> = (0..desc.params.len())
@@ -644,10 +662,16 @@ impl DescribedEffect {
             warp_param,
             idx: vec![0; desc.params.len()],
             desc,
+            kernels,
         })
     }
     pub fn description(&self) -> &Description {
         &self.desc
+    }
+    /// The batch kernels generated from the description, or why they cannot be (the term
+    /// f32 cannot evaluate accurately).
+    pub fn kernels(&self) -> Result<&Generated, &str> {
+        self.kernels.as_ref().map_err(|e| e.as_str())
     }
     /// Local values: the parameters, then the gain g.
     fn local(&self, x: &[f64], gain: f64) -> Vec<f64> {
@@ -780,5 +804,10 @@ impl Effect for DescribedEffect {
     }
     fn signature(&self, cfg: &ModelConfig) -> Vec<SignatureFamily> {
         self.desc.signature(cfg).unwrap_or_default()
+    }
+    /// Generated from the description ([`Generated`]); None (the batch evaluators then
+    /// refuse the model, naming the effect) where a term cannot be evaluated in f32.
+    fn batch_part(&self, _cfg: &ModelConfig) -> Option<crate::model::kernel::part::BatchPart<'_>> {
+        self.kernels.as_ref().ok().map(|g| g.part(&self.idx))
     }
 }

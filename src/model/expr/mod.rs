@@ -129,10 +129,17 @@ impl Expr {
 
     /// Lower for the batch backends (hoisting parameter-only sub-expressions).
     pub fn lower(&self) -> Lowered {
+        self.lower_with_gain(None)
+    }
+
+    /// Lower with local parameter `gain` read per record from the shader's `gain` (the
+    /// mesh gain another effect sets, [`L::Gain`]) instead of hoisted into the record.
+    pub fn lower_with_gain(&self, gain: Option<usize>) -> Lowered {
         let mut l = Lowered {
             words: Vec::new(),
             uses_t: self.body.uses_t(),
             body: L::Num(0.0),
+            gain,
         };
         l.body = l.lower(&self.body);
         l
@@ -168,6 +175,8 @@ pub enum L {
     /// cos/sin of mult·θ_rot (u32, exact) + off (rad).
     Cos(u32, Box<L>),
     Sin(u32, Box<L>),
+    /// The mesh gain g of the record (`gain`, set by a gain effect; 1 without one).
+    Gain,
 }
 
 /// A lowered formula: hoisted parameter-only values (record words, in order; then 1/fs
@@ -177,6 +186,8 @@ pub struct Lowered {
     pub words: Vec<S>,
     pub uses_t: bool,
     pub body: L,
+    /// Local parameter read as [`L::Gain`] (not hoisted), if any.
+    pub gain: Option<usize>,
 }
 
 impl Lowered {
@@ -201,13 +212,29 @@ impl Lowered {
         };
         L::Word(i)
     }
+    /// Whether `s` reads the gain parameter.
+    fn reads_gain(&self, s: &S) -> bool {
+        match (self.gain, s) {
+            (None, _) => false,
+            (Some(g), S::Param(i)) => *i == g,
+            (_, S::Num(_) | S::T) => false,
+            (_, S::Cos(p) | S::Sin(p)) => self.reads_gain(&p.off),
+            (_, S::Neg(a) | S::Powi(a, _) | S::Exp(a) | S::Sqrt(a) | S::PulseMean(a)) => {
+                self.reads_gain(a)
+            }
+            (_, S::Add(a, b) | S::Sub(a, b) | S::Mul(a, b) | S::Div(a, b)) => {
+                self.reads_gain(a) || self.reads_gain(b)
+            }
+        }
+    }
     fn lower(&mut self, s: &S) -> L {
-        if !s.depends_on_sample() {
+        if !s.depends_on_sample() && !self.reads_gain(s) {
             return self.word(s);
         }
         let bx = |l: L| Box::new(l);
         match s {
             S::T => L::T,
+            S::Param(i) if Some(*i) == self.gain => L::Gain,
             S::Num(_) | S::Param(_) | S::PulseMean(_) => self.word(s),
             S::Neg(a) => L::Neg(bx(self.lower(a))),
             S::Add(a, c) => L::Add(bx(self.lower(a)), bx(self.lower(c))),

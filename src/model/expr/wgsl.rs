@@ -30,6 +30,7 @@ pub fn expr(l: &L, word: &dyn Fn(usize) -> String, inv_fs: &str) -> String {
         L::Sqrt(a) => format!("sqrt({})", e(a)),
         L::Cos(m, off) => format!("cos({} + {})", phase(*m), e(off)),
         L::Sin(m, off) => format!("sin({} + {})", phase(*m), e(off)),
+        L::Gain => "gain".into(),
     }
 }
 

@@ -24,6 +24,7 @@ pub enum TOp {
     Sqrt(usize),
     Cos(u32, usize),
     Sin(u32, usize),
+    Gain,
 }
 
 /// A lowered formula as tile operations (register k = result of op k; the last is the term).
@@ -57,19 +58,26 @@ impl TileProg {
             L::Sqrt(a) => TOp::Sqrt(self.push(a)),
             L::Cos(m, a) => TOp::Cos(*m, self.push(a)),
             L::Sin(m, a) => TOp::Sin(*m, self.push(a)),
+            L::Gain => TOp::Gain,
         };
         self.ops.push(op);
         self.ops.len() - 1
     }
     /// add += term over one tile (record words `w`, scratch of ops.len()·T floats).
     pub fn run(&self, w: &[u32], tile: &mut Tile, scratch: &mut Vec<f32>) {
+        let mut add = tile.add;
+        self.run_into(w, tile, scratch, &mut add);
+        tile.add = add;
+    }
+    /// out += term over one tile (an envelope or phase accumulator of a mesh order).
+    pub fn run_into(&self, w: &[u32], tile: &Tile, scratch: &mut Vec<f32>, out: &mut [f32; T]) {
         scratch.resize(self.ops.len() * T, 0.0);
-        run_tile(&self.ops, self.inv_fs, w, tile, scratch);
+        run_tile(&self.ops, self.inv_fs, w, tile, scratch, out);
     }
 }
 
 crate::cpu_kernel! {
-fn run_tile(ops: &[TOp], inv_fs: usize, w: &[u32], tile: &mut Tile, reg: &mut [f32]) {
+fn run_tile(ops: &[TOp], inv_fs: usize, w: &[u32], tile: &Tile, reg: &mut [f32], sum: &mut [f32; T]) {
     let word = |i: usize| f32::from_bits(w[i]);
     for (k, op) in ops.iter().enumerate() {
         let (done, rest) = reg.split_at_mut(k * T);
@@ -77,6 +85,10 @@ fn run_tile(ops: &[TOp], inv_fs: usize, w: &[u32], tile: &mut Tile, reg: &mut [f
         let r = |a: usize| &done[a * T..(a + 1) * T];
         match *op {
             TOp::Num(v) => out.iter_mut().for_each(|o| *o = v),
+            TOp::Gain => {
+                let g = tile.gain;
+                out.iter_mut().for_each(|o| *o = g)
+            }
             TOp::Word(i) => {
                 let v = word(i);
                 out.iter_mut().for_each(|o| *o = v)
@@ -153,7 +165,7 @@ fn run_tile(ops: &[TOp], inv_fs: usize, w: &[u32], tile: &mut Tile, reg: &mut [f
     }
     let last = &reg[(ops.len() - 1) * T..ops.len() * T];
     for i in 0..T {
-        tile.add[i] += last[i];
+        sum[i] += last[i];
     }
 }
 }

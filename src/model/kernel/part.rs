@@ -42,6 +42,9 @@ pub type CpuTileFn = fn(&[u32], &mut Tile);
 pub type CpuTileDyn<'a> = Box<dyn Fn(&[u32], &mut Tile) + Send + Sync + 'a>;
 /// CPU kernel for mesh order m (j its index in the effect's range).
 pub type CpuOrderFn = fn(usize, usize, &[u32], &Tile, &mut OrderAcc);
+/// CPU order kernel with its own data (a description's generated order program).
+pub type CpuOrderDyn<'a> =
+    Box<dyn Fn(usize, usize, &[u32], &Tile, &mut OrderAcc) + Send + Sync + 'a>;
 
 /// Host-side context of packing.
 pub struct PackCtx<'c> {
@@ -69,6 +72,8 @@ pub struct BatchPart<'a> {
     pub cpu_order: Option<CpuOrderFn>,
     /// A per-sample kernel that carries its own program (formula effects), after `cpu_sample`.
     pub cpu_sample_dyn: Option<CpuTileDyn<'a>>,
+    /// An order kernel that carries its own program (generated descriptions), after `cpu_order`.
+    pub cpu_order_dyn: Option<CpuOrderDyn<'a>>,
 }
 
 impl<'a> BatchPart<'a> {
@@ -85,6 +90,7 @@ impl<'a> BatchPart<'a> {
             cpu_sample: None,
             cpu_order: None,
             cpu_sample_dyn: None,
+            cpu_order_dyn: None,
         }
     }
 }

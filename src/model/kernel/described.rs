@@ -1,0 +1,482 @@
+#![allow(clippy::needless_range_loop)] // SoA tile kernels index several arrays by sample
+//! The batch part generated from an effect's description (`DescribedEffect`): each
+//! contribution's record words, WGSL snippet and CPU tile program, from the same checked
+//! formula the f64 value and derivatives come from.
+//!
+//! Precision (part.rs): the θ_rot multiple of a phase goes to the u32 carrier cycles `phu`
+//! exactly (`rot·q`, wrapping); the part of a phase or a warp that grows with raw t must be
+//! a polynomial c1·t + c2·t² with coefficients free of the sample, which is reduced in
+//! 64-bit (`phase64`) and 96-bit (`quad96`) fixed point from host-side f64 coefficients
+//! (Eq. 4's 2π m √K_m t, the drift warp drift·t²/2); the rest of a phase is an f32 offset
+//! `phf` of a few rad. Any other use of t in a phase or warp is refused, naming the term:
+//! in f32 it would lose the phase at the end of a 30-s record.
+
+use std::f64::consts::TAU;
+
+use super::formula::TileProg;
+use super::part::{inc64, phase64, quad96, quad_phase, BatchPart, PackCtx, WgslCtx};
+use super::tile::{OrderAcc, Tile, T};
+use crate::model::expr::eval::eval_uniform;
+use crate::model::expr::{wgsl, Expr, Lowered, S};
+
+/// Where one generated contribution goes (the targets of a description, per order m).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Site {
+    Additive,
+    Envelope(usize),
+    Phase(usize),
+    Gain,
+    Warp,
+}
+
+impl Site {
+    fn order(self) -> Option<usize> {
+        match self {
+            Site::Envelope(m) | Site::Phase(m) => Some(m),
+            _ => None,
+        }
+    }
+}
+
+/// One contribution: its f32 part (lowered formula), its exact θ_rot multiple and the
+/// fixed-point coefficients of t and t² (in cycles, or revolutions for a warp).
+struct Unit {
+    site: Site,
+    /// First word of the unit in the effect's record.
+    base: usize,
+    /// The f32 part (absent where it is zero) and its tile program.
+    f32_part: Option<(Lowered, TileProg)>,
+    /// Exact multiple of θ_rot (a phase).
+    mult: i64,
+    /// A warp's constant revolutions (local-parameter expression).
+    c0: Option<S>,
+    /// Cycles per second and per second² (local-parameter expressions).
+    c1: Option<S>,
+    c2: Option<S>,
+    src: String,
+}
+
+impl Unit {
+    fn n_f32_words(&self) -> usize {
+        self.f32_part.as_ref().map_or(0, |(l, _)| l.n_words())
+    }
+    /// Offsets (within the unit) of the t and t² fixed-point words.
+    fn w_c1(&self) -> usize {
+        self.n_f32_words()
+    }
+    fn w_c2(&self) -> usize {
+        self.w_c1() + 2 * self.c1.is_some() as usize
+    }
+    fn words(&self) -> usize {
+        self.w_c2() + 3 * self.c2.is_some() as usize
+    }
+}
+
+/// A description's generated batch kernels (built once per effect, see [`Generated::part`]).
+pub struct Generated {
+    units: Vec<Unit>,
+    words: usize,
+    orders: Option<(usize, usize)>,
+    creates: bool,
+    /// Local parameters (the gain g is local index `np`).
+    np: usize,
+}
+
+/// Words of the warp record (always first): constant u32 cycles, t increment (2), t² (3).
+const WARP_WORDS: usize = 6;
+
+fn is_zero(s: &S) -> bool {
+    matches!(s, S::Num(v) if *v == 0.0)
+}
+fn add(a: Option<S>, b: Option<S>) -> Option<S> {
+    match (a, b) {
+        (None, x) | (x, None) => x,
+        (Some(a), Some(b)) => Some(S::Add(Box::new(a), Box::new(b))),
+    }
+}
+fn mul(a: &Option<S>, b: &Option<S>) -> Option<S> {
+    match (a, b) {
+        (Some(a), Some(b)) => Some(S::Mul(Box::new(a.clone()), Box::new(b.clone()))),
+        _ => None,
+    }
+}
+
+/// s = c0 + c1 t + c2 t² with c0 free of t (None: zero); None where t enters otherwise
+/// (inside exp/sqrt/a division by t, or to a power above 2).
+fn split_t(s: &S) -> Option<[Option<S>; 3]> {
+    if !s.uses_t() {
+        return Some([(!is_zero(s)).then(|| s.clone()), None, None]);
+    }
+    let prod = |a: [Option<S>; 3], b: [Option<S>; 3]| -> Option<[Option<S>; 3]> {
+        let mut r: [Option<S>; 5] = Default::default();
+        for i in 0..3 {
+            for j in 0..3 {
+                r[i + j] = add(r[i + j].take(), mul(&a[i], &b[j]));
+            }
+        }
+        if r[3].is_some() || r[4].is_some() {
+            return None;
+        }
+        let [a, b, c, _, _] = r;
+        Some([a, b, c])
+    };
+    match s {
+        S::T => Some([None, Some(S::Num(1.0)), None]),
+        S::Neg(a) => Some(split_t(a)?.map(|c| c.map(|c| S::Neg(Box::new(c))))),
+        S::Add(a, b) | S::Sub(a, b) => {
+            let (pa, pb) = (split_t(a)?, split_t(b)?);
+            let neg = matches!(s, S::Sub(..));
+            let [a0, a1, a2] = pa;
+            let [b0, b1, b2] = pb;
+            let f = |x: Option<S>, y: Option<S>| {
+                let y = if neg {
+                    y.map(|y| S::Neg(Box::new(y)))
+                } else {
+                    y
+                };
+                add(x, y)
+            };
+            Some([f(a0, b0), f(a1, b1), f(a2, b2)])
+        }
+        S::Mul(a, b) => prod(split_t(a)?, split_t(b)?),
+        S::Div(a, b) if !b.uses_t() => {
+            Some(split_t(a)?.map(|c| c.map(|c| S::Div(Box::new(c), b.clone()))))
+        }
+        S::Powi(a, n) if (0..=2).contains(n) => {
+            let pa = split_t(a)?;
+            let mut r = [Some(S::Num(1.0)), None, None];
+            for _ in 0..*n {
+                r = prod(r, pa.clone())?;
+            }
+            Some(r)
+        }
+        _ => None,
+    }
+}
+
+/// Whether `s` reads local parameter `p`.
+fn reads(s: &S, p: usize) -> bool {
+    match s {
+        S::Num(_) | S::T => false,
+        S::Param(i) => *i == p,
+        S::Cos(q) | S::Sin(q) => reads(&q.off, p),
+        S::Neg(a) | S::Powi(a, _) | S::Exp(a) | S::Sqrt(a) | S::PulseMean(a) => reads(a, p),
+        S::Add(a, b) | S::Sub(a, b) | S::Mul(a, b) | S::Div(a, b) => reads(a, p) || reads(b, p),
+    }
+}
+
+const T_RULE: &str = "raw t in a phase or warp is reduced exactly only as c1·t + c2·t² with coefficients free of the sample (64/96-bit fixed point); evaluated in f32 it would lose the phase at the end of a long record";
+
+impl Generated {
+    /// Generate the kernels of the contributions (their site and checked formula; `np`
+    /// local parameters, the gain g after them); `carrier`: the envelope/phase
+    /// contributions create the carriers. Refuses, naming the term, what f32 cannot
+    /// evaluate accurately.
+    pub fn new(terms: &[(Site, &Expr)], np: usize, carrier: bool) -> Result<Generated, String> {
+        let mut units = Vec::new();
+        let mut base = 0;
+        // the warp's words first, at fixed offsets (its CPU kernel is a plain fn)
+        let mut sorted: Vec<&(Site, &Expr)> = terms.iter().filter(|t| t.0 == Site::Warp).collect();
+        if sorted.len() > 1 {
+            return Err("one warp per effect".into());
+        }
+        sorted.extend(terms.iter().filter(|t| t.0 != Site::Warp));
+        for (site, e) in sorted {
+            let src = e.src.clone();
+            let refuse = |why: &str| Err(format!("{site:?} term \"{src}\": {why}"));
+            let body = &e.body;
+            let mut warp_c0 = None;
+            let (f32_s, c1, c2) = match site {
+                Site::Phase(_) | Site::Warp => match split_t(body) {
+                    Some([c0, c1, c2]) => (c0, c1, c2),
+                    None => return refuse(T_RULE),
+                },
+                _ => (Some(body.clone()), None, None),
+            };
+            for c in [&c1, &c2].into_iter().flatten() {
+                if c.depends_on_sample() {
+                    return refuse(&format!(
+                        "a coefficient of t depends on the sample; {T_RULE}"
+                    ));
+                }
+                if reads(c, np) {
+                    return refuse("the mesh gain inside a coefficient of t");
+                }
+            }
+            // a warp is in revolutions, a phase in rad: the fixed point holds cycles
+            let scale = if *site == Site::Warp { 1.0 } else { 1.0 / TAU };
+            let cyc = |c: Option<S>| c.map(|c| S::Mul(Box::new(S::Num(scale)), Box::new(c)));
+            let (c1, c2) = (cyc(c1), cyc(c2));
+            let mult = if matches!(site, Site::Phase(_)) {
+                e.mult
+            } else {
+                0
+            };
+            let f32_part = match (site, f32_s) {
+                (Site::Warp, c0) => {
+                    if c0.as_ref().is_some_and(|c| c.depends_on_sample()) {
+                        return refuse("a warp is a function of t only");
+                    }
+                    // constant revolutions: one u32 word of cycles
+                    warp_c0 = c0;
+                    None
+                }
+                (Site::Gain, Some(g)) => {
+                    if g.depends_on_sample() || reads(&g, np) {
+                        return refuse("a gain is one value per record, free of the gain");
+                    }
+                    Some(
+                        Expr {
+                            body: g,
+                            ..(*e).clone()
+                        }
+                        .lower(),
+                    )
+                }
+                (_, Some(b)) => Some(
+                    Expr {
+                        body: b,
+                        ..(*e).clone()
+                    }
+                    .lower_with_gain(Some(np)),
+                ),
+                (_, None) => None,
+            };
+            let f32_part = f32_part.map(|l| {
+                let p = TileProg::new(&l);
+                (l, p)
+            });
+            let mut u = Unit {
+                site: *site,
+                base,
+                f32_part,
+                mult,
+                c0: warp_c0,
+                c1,
+                c2,
+                src,
+            };
+            if u.site == Site::Warp {
+                // fixed layout: [cycles of c0, inc64 of c1 (2), quad96 of c2 (3)]
+                u.base = 0;
+                base = WARP_WORDS;
+                units.push(u);
+                continue;
+            }
+            base += u.words();
+            units.push(u);
+        }
+        let ms: Vec<usize> = units.iter().filter_map(|u| u.site.order()).collect();
+        let orders = ms.iter().min().map(|&lo| (lo, *ms.iter().max().unwrap()));
+        Ok(Generated {
+            units,
+            words: base,
+            orders,
+            creates: carrier,
+            np,
+        })
+    }
+
+    /// The batch part; `idx[j]` is the model index of local parameter j.
+    pub fn part<'a>(&'a self, idx: &'a [usize]) -> BatchPart<'a> {
+        let np = self.np;
+        let mut p = BatchPart::new(
+            self.words,
+            Box::new(move |x: &[f64], c: &PackCtx, w: &mut [u32]| {
+                let mut local: Vec<f64> = idx.iter().map(|&i| x[i]).collect();
+                local.push(1.0); // the gain is read per record, never packed
+                debug_assert_eq!(local.len(), np + 1);
+                for u in &self.units {
+                    let w = &mut w[u.base..];
+                    if u.site == Site::Warp {
+                        let c0 = u.c0.as_ref().map_or(0.0, |s| eval_uniform(s, &local));
+                        w[0] = (c0.rem_euclid(1.0) * 4294967296.0).round() as u64 as u32;
+                        let (hi, lo) =
+                            u.c1.as_ref()
+                                .map_or((0, 0), |s| inc64(eval_uniform(s, &local) / c.fs));
+                        let (d2, d1, d0) = u.c2.as_ref().map_or((0, 0, 0), |s| {
+                            quad96(eval_uniform(s, &local) / (c.fs * c.fs))
+                        });
+                        w[1..6].copy_from_slice(&[hi, lo, d2, d1, d0]);
+                        continue;
+                    }
+                    if let Some((l, _)) = &u.f32_part {
+                        l.pack(&local, c.fs, &mut w[..l.n_words()]);
+                    }
+                    if let Some(s) = &u.c1 {
+                        let (hi, lo) = inc64(eval_uniform(s, &local) / c.fs);
+                        w[u.w_c1()] = hi;
+                        w[u.w_c1() + 1] = lo;
+                    }
+                    if let Some(s) = &u.c2 {
+                        let (d2, d1, d0) = quad96(eval_uniform(s, &local) / (c.fs * c.fs));
+                        w[u.w_c2()..u.w_c2() + 3].copy_from_slice(&[d2, d1, d0]);
+                    }
+                }
+            }),
+        );
+        p.orders = self.orders;
+        p.creates = self.creates;
+        let f32_expr = |u: &Unit, c: &WgslCtx| -> Option<String> {
+            u.f32_part.as_ref().map(|(l, _)| {
+                let word = |i: usize| c.f(u.base + i);
+                wgsl::expr(&l.body, &word, &c.f(u.base + l.inv_fs_word()))
+            })
+        };
+        if self.units.iter().any(|u| u.site == Site::Warp) {
+            p.wgsl_warp = Some(Box::new(|c| {
+                format!(
+                    "rot += {} + phase64({}, {}, k) + quad96({}, {}, {}, k);",
+                    c.u(0),
+                    c.u(1),
+                    c.u(2),
+                    c.u(3),
+                    c.u(4),
+                    c.u(5)
+                )
+            }));
+            p.cpu_warp = Some(warp_tile);
+        }
+        if self
+            .units
+            .iter()
+            .any(|u| matches!(u.site, Site::Additive | Site::Gain))
+        {
+            p.wgsl_sample = Some(Box::new(move |c| {
+                let mut s = String::new();
+                for u in &self.units {
+                    match (u.site, f32_expr(u, c)) {
+                        (Site::Additive, Some(e)) => s += &format!("add += {e};\n"),
+                        (Site::Gain, Some(e)) => s += &format!("gain = {e};\n"),
+                        _ => {}
+                    }
+                }
+                s
+            }));
+            p.cpu_sample_dyn = Some(Box::new(move |w: &[u32], t: &mut Tile| {
+                SCRATCH.with(|sc| {
+                    let sc = &mut sc.borrow_mut();
+                    for u in &self.units {
+                        let (Some((_, prog)), true) =
+                            (&u.f32_part, matches!(u.site, Site::Additive | Site::Gain))
+                        else {
+                            continue;
+                        };
+                        if u.site == Site::Gain {
+                            let mut g = [0f32; T];
+                            prog.run_into(&w[u.base..], t, sc, &mut g);
+                            t.gain = g[0];
+                        } else {
+                            prog.run(&w[u.base..], t, sc);
+                        }
+                    }
+                });
+            }));
+        }
+        if self.orders.is_some() {
+            p.wgsl_order = Some(Box::new(move |c| {
+                let mut s = String::new();
+                for u in self.units.iter().filter(|u| u.site.order() == Some(c.m)) {
+                    let e = f32_expr(u, c);
+                    if let Site::Envelope(_) = u.site {
+                        if let Some(e) = e {
+                            s += &format!("env += {e};\n");
+                        }
+                        continue;
+                    }
+                    if u.mult != 0 {
+                        s += &format!("phu += rot * {}u;\n", u.mult as u32);
+                    }
+                    if u.c1.is_some() {
+                        let b = u.base + u.w_c1();
+                        s += &format!("phu += phase64({}, {}, k);\n", c.u(b), c.u(b + 1));
+                    }
+                    if u.c2.is_some() {
+                        let b = u.base + u.w_c2();
+                        s += &format!(
+                            "phu += quad96({}, {}, {}, k);\n",
+                            c.u(b),
+                            c.u(b + 1),
+                            c.u(b + 2)
+                        );
+                    }
+                    if let Some(e) = e {
+                        s += &format!("phf += {e};\n");
+                    }
+                }
+                s
+            }));
+            p.cpu_order_dyn = Some(Box::new(
+                move |m: usize, _j: usize, w: &[u32], t: &Tile, acc: &mut OrderAcc| {
+                    SCRATCH.with(|sc| {
+                        let sc = &mut sc.borrow_mut();
+                        for u in self.units.iter().filter(|u| u.site.order() == Some(m)) {
+                            let wu = &w[u.base..];
+                            if let Site::Envelope(_) = u.site {
+                                if let Some((_, prog)) = &u.f32_part {
+                                    prog.run_into(wu, t, sc, &mut acc.env);
+                                }
+                                continue;
+                            }
+                            let inc = u.c1.as_ref().map(|_| (wu[u.w_c1()], wu[u.w_c1() + 1]));
+                            let quad =
+                                u.c2.as_ref()
+                                    .map(|_| (wu[u.w_c2()], wu[u.w_c2() + 1], wu[u.w_c2() + 2]));
+                            if u.mult != 0 || inc.is_some() || quad.is_some() {
+                                exact_phase_tile(u.mult as u32, inc, quad, t, &mut acc.phu);
+                            }
+                            if let Some((_, prog)) = &u.f32_part {
+                                prog.run_into(wu, t, sc, &mut acc.phf);
+                            }
+                        }
+                    });
+                },
+            ));
+        }
+        p
+    }
+
+    /// The terms generated (site and formula), for messages and tests.
+    pub fn terms(&self) -> Vec<(Site, &str)> {
+        self.units
+            .iter()
+            .map(|u| (u.site, u.src.as_str()))
+            .collect()
+    }
+}
+
+thread_local! {
+    static SCRATCH: std::cell::RefCell<Vec<f32>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+crate::cpu_kernel! {
+fn exact_phase_tile(mult: u32, inc: Option<(u32, u32)>, quad: Option<(u32, u32, u32)>, t: &Tile, phu: &mut [u32; T]) {
+    // q·θ_rot, c1 t and c2 t² in u32 cycles, all wrapping (exact reduction, part.rs)
+    for i in 0..T {
+        phu[i] = phu[i].wrapping_add(t.rot[i].wrapping_mul(mult));
+    }
+    if let Some((hi, lo)) = inc {
+        for i in 0..T {
+            phu[i] = phu[i].wrapping_add(phase64(hi, lo, t.k[i]));
+        }
+    }
+    if let Some(d) = quad {
+        for i in 0..T {
+            phu[i] = phu[i].wrapping_add(quad_phase(d, t.k[i]));
+        }
+    }
+}
+}
+
+crate::cpu_kernel! {
+fn warp_tile(w: &[u32], t: &mut Tile) {
+    let (c0, hi, lo, d) = (w[0], w[1], w[2], (w[3], w[4], w[5]));
+    for i in 0..T {
+        let k = t.k[i];
+        t.rot[i] = t.rot[i]
+            .wrapping_add(c0)
+            .wrapping_add(phase64(hi, lo, k))
+            .wrapping_add(quad_phase(d, k));
+    }
+}
+}
