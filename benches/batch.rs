@@ -5,6 +5,8 @@
 //!   cargo bench --bench batch -- --quick   fewer C (and fewer on a software adapter)
 //!   PULSEFIT_BENCH_C=256,1024              explicit C list
 //!   PULSEFIT_BENCH_GPU_C=256               explicit C list for the GPU path
+//!   PULSEFIT_BENCH_ONLY=described          hand vs description-generated kernels only
+//!                                          (C = 256, or the first of PULSEFIT_BENCH_C)
 
 use std::time::Instant;
 
@@ -102,6 +104,10 @@ fn machine() -> (usize, usize, usize, f64, String) {
 }
 
 fn main() {
+    if std::env::var("PULSEFIT_BENCH_ONLY").is_ok_and(|v| v == "described") {
+        described_vs_hand();
+        return;
+    }
     let args: Vec<String> = std::env::args().collect();
     let quick =
         args.iter().any(|a| a == "--quick") || std::env::var("PULSEFIT_BENCH_QUICK").is_ok();
@@ -272,4 +278,107 @@ fn kernel_vs_description(cpu: &mut CpuBatch, y: &[f64]) {
             c as f64 * y.len() as f64 / du.max(0.01)
         );
     }
+}
+
+/// The full model with `described` built from their descriptions (generated batch kernels).
+fn full_described(described: &[&str], cfg: &ModelConfig) -> Model {
+    use pulsefit::model::effects::{effect_by_name, DescribedEffect};
+    use pulsefit::model::Effect;
+    let effects: Vec<Box<dyn Effect>> = FULL
+        .iter()
+        .map(|n| {
+            let hand = effect_by_name(n, cfg).unwrap();
+            if described.contains(n) {
+                let d = hand.description(cfg).unwrap();
+                Box::new(DescribedEffect::new(n, d, cfg).unwrap()) as Box<dyn Effect>
+            } else {
+                hand
+            }
+        })
+        .collect();
+    Model::from_effects(effects, cfg.clone()).unwrap()
+}
+
+/// Hand-written kernels against the kernels generated from the descriptions, full model,
+/// N = 614,400: all hand, one effect generated at a time, all generated; CPU (wall and per
+/// core-second) and the GPU adapter (wall). Which hand kernels pay.
+fn described_vs_hand() {
+    let cfg = ModelConfig::default();
+    let (truth, xt) = model_with_truth(FULL, cfg.clone());
+    let y = record(&truth, &xt, N, 7);
+    let c = c_list("PULSEFIT_BENCH_C", &[256])[0];
+    let ct = candidates(&truth, &xt, c, 21);
+    let mut gpu = GpuBatch::new(true).ok();
+    let adapter = gpu.as_ref().map_or("none".to_string(), |g| {
+        format!("{} ({:?})", g.adapter_info().name, g.adapter_info().backend)
+    });
+    let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
+    println!(
+        "described vs hand kernels: model {}, N = {N}, C = {c}; GPU adapter: {adapter}; load average at start: {}",
+        FULL.join("+"),
+        load.trim()
+    );
+    let mut rows: Vec<(String, Vec<&str>)> = vec![("all hand-written".into(), vec![])];
+    for &e in FULL {
+        rows.push((format!("{e} generated"), vec![e]));
+    }
+    rows.push(("all generated".into(), FULL.to_vec()));
+    println!("\n| kernels | CPU cand-samples/s (wall) | CPU per core-second | GPU cand-samples/s | CPU vs hand | GPU vs hand |");
+    println!("|---|---:|---:|---:|---:|---:|");
+    let mut cpu = CpuBatch::new();
+    let (mut base_cpu, mut base_gpu) = (f64::NAN, f64::NAN);
+    let work = c as f64 * N as f64;
+    for (label, described) in &rows {
+        let m = full_described(described, &cfg);
+        let cands: Vec<f64> = ct
+            .chunks(truth.n_params())
+            .flat_map(|x| {
+                m.params
+                    .specs
+                    .iter()
+                    .map(|p| x[truth.params.idx(&p.name)])
+                    .collect::<Vec<_>>()
+            })
+            .collect();
+        let np = m.n_params();
+        let _ = cpu.evaluate(&m, &y, RIG_FS, &cands[..np]).unwrap();
+        let (t0, u0) = (Instant::now(), cpu_seconds());
+        let _ = cpu.evaluate(&m, &y, RIG_FS, &cands).unwrap();
+        let (dt, du) = (t0.elapsed().as_secs_f64(), cpu_seconds() - u0);
+        let (cw, cc) = (work / dt, work / du.max(0.01));
+        let mut gw = f64::NAN;
+        if let Some(g) = gpu.as_mut() {
+            let _ = g.evaluate(&m, &y, RIG_FS, &cands[..np]).unwrap(); // compile + upload
+            let t0 = Instant::now();
+            let _ = g.evaluate(&m, &y, RIG_FS, &cands).unwrap();
+            gw = work / t0.elapsed().as_secs_f64();
+        }
+        if described.is_empty() {
+            (base_cpu, base_gpu) = (cc, gw);
+        }
+        let f = |v: f64| {
+            if v.is_nan() {
+                "–".to_string()
+            } else {
+                format!("{v:.3e}")
+            }
+        };
+        let r = |a: f64, b: f64| {
+            if a.is_nan() || b.is_nan() {
+                "–".to_string()
+            } else {
+                format!("{:.2}", a / b)
+            }
+        };
+        println!(
+            "| {label} | {} | {} | {} | {} | {} |",
+            f(cw),
+            f(cc),
+            f(gw),
+            r(cc, base_cpu),
+            r(gw, base_gpu)
+        );
+    }
+    let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
+    println!("\nload average at end: {}", load.trim());
 }

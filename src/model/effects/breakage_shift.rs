@@ -16,7 +16,8 @@ pub struct BreakageShift {
 
 impl BreakageShift {
     /// Phase term of carrier m, 2π m √K_m t (Eq. 4); `k_m` is read in its internal
-    /// representation s = √K_m. f64 only: the batch kernel keeps its 64-bit fixed point.
+    /// representation s = √K_m. Linear in t: the generated batch kernel reduces it in 64-bit
+    /// fixed point (m s / fs cycles per sample), as the hand one.
     pub const PHASE: &'static str = "2 * pi * {m} * k_m * t";
 }
 

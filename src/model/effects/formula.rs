@@ -7,8 +7,10 @@
 //! with a [`Target`] — additive, envelope or phase of carrier m, mesh gain, revolution warp —
 //! over order ranges): [`DescribedEffect`] evaluates one in f64 (value and derivatives),
 //! [`Description::linearity`] says how each parameter enters, [`Description::signature`]
-//! derives the lines where it can. Every catalog effect states its description
-//! (`Effect::description`); tests/effect_descriptions.rs checks its code against it.
+//! derives the lines where it can, and its batch part is generated from it
+//! ([`crate::model::kernel::described`]). Every catalog effect states its description
+//! (`Effect::description`); tests/effect_descriptions.rs checks its f64 code against it,
+//! tests/described_kernels.rs its hand batch kernels against the generated ones.
 
 use std::collections::BTreeSet;
 
@@ -755,9 +757,9 @@ impl Effect for DescribedEffect {
                 Target::Gain => {
                     let mut grads = Vec::new();
                     u.tape.eval(&xl, &Self::samples(b, 1), true, |_, _, d| {
-                        for j in 0..np {
-                            if d[j] != 0.0 {
-                                grads.push((self.idx[j], d[j]));
+                        for (j, &dj) in d.iter().enumerate().take(np) {
+                            if dj != 0.0 {
+                                grads.push((self.idx[j], dj));
                             }
                         }
                     });

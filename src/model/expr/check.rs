@@ -304,8 +304,9 @@ pub(super) fn check(ctx: &mut Ctx, n: &Node) -> Result<S, ExprError> {
 }
 
 /// Type-check a contribution to a carrier phase Φ_m: a phase (its θ_rot multiple reduced
-/// exactly) or a scalar offset in rad. A scalar offset may read raw t (f64 only: the batch
-/// backends of such a contribution keep their fixed-point kernels).
+/// exactly) or a scalar offset in rad. A scalar offset may read raw t: the generated batch
+/// kernels (`crate::model::kernel::described`) reduce c1·t + c2·t² in fixed point and refuse
+/// any other use of t there.
 pub(super) fn check_phase(ctx: &mut Ctx, n: &Node) -> Result<P, ExprError> {
     match ctx.value(n)? {
         V::P(p) => Ok(p),
