@@ -54,6 +54,26 @@ struct Unit {
     c1: Option<S>,
     c2: Option<S>,
     src: String,
+    /// An order term coef × shape: the shared per-sample shape (index into
+    /// [`Generated::shapes`]) and the coefficient (`f32_part` is then the coefficient's).
+    shaped: Option<(usize, Coef)>,
+}
+
+/// The record-only coefficient of a shaped term.
+#[derive(Debug, Clone, Copy)]
+enum Coef {
+    Num(f32),
+    /// Word of the unit.
+    Word(usize),
+}
+
+/// A per-sample factor shared by the order terms of an effect (cos θ of mesh_am and
+/// mesh_fm, the pulse of breakage_pulse): evaluated once per sample, not once per order.
+struct Shape {
+    s: S,
+    base: usize,
+    lowered: Lowered,
+    prog: TileProg,
 }
 
 impl Unit {
@@ -75,6 +95,7 @@ impl Unit {
 /// A description's generated batch kernels (built once per effect, see [`Generated::part`]).
 pub struct Generated {
     units: Vec<Unit>,
+    shapes: Vec<Shape>,
     words: usize,
     orders: Option<(usize, usize)>,
     creates: bool,
@@ -154,6 +175,39 @@ fn split_t(s: &S) -> Option<[Option<S>; 3]> {
     }
 }
 
+/// s = coef × shape with coef free of the sample and of the gain (local `gain`); None:
+/// one (coef 1 or shape 1). The shape is what order terms of an effect share.
+fn factor(s: &S, gain: usize) -> (Option<S>, Option<S>) {
+    let free = |s: &S| !s.depends_on_sample() && !reads(s, gain);
+    let bx = Box::new;
+    let times = |a: Option<S>, b: Option<S>| match (a, b) {
+        (None, x) | (x, None) => x,
+        (Some(a), Some(b)) => Some(S::Mul(bx(a), bx(b))),
+    };
+    if free(s) {
+        return (Some(s.clone()), None);
+    }
+    match s {
+        S::Mul(a, b) => {
+            let ((ca, sa), (cb, sb)) = (factor(a, gain), factor(b, gain));
+            (times(ca, cb), times(sa, sb))
+        }
+        S::Div(a, b) if free(b) => {
+            let (ca, sa) = factor(a, gain);
+            let c = match ca {
+                Some(c) => S::Div(bx(c), b.clone()),
+                None => S::Div(bx(S::Num(1.0)), b.clone()),
+            };
+            (Some(c), sa)
+        }
+        S::Neg(a) => {
+            let (ca, sa) = factor(a, gain);
+            (Some(S::Neg(bx(ca.unwrap_or(S::Num(1.0))))), sa)
+        }
+        _ => (None, Some(s.clone())),
+    }
+}
+
 /// Whether `s` reads local parameter `p`.
 fn reads(s: &S, p: usize) -> bool {
     match s {
@@ -174,6 +228,7 @@ impl Generated {
     /// evaluate accurately.
     pub fn new(terms: &[(Site, &Expr)], np: usize, carrier: bool) -> Result<Generated, String> {
         let mut units = Vec::new();
+        let mut shapes: Vec<Shape> = Vec::new();
         let mut base = 0;
         // the warp's words first, at fixed offsets (its CPU kernel is a plain fn)
         let mut sorted: Vec<&(Site, &Expr)> = terms.iter().filter(|t| t.0 == Site::Warp).collect();
@@ -186,6 +241,7 @@ impl Generated {
             let refuse = |why: &str| Err(format!("{site:?} term \"{src}\": {why}"));
             let body = &e.body;
             let mut warp_c0 = None;
+            let mut shaped = None;
             let (f32_s, c1, c2) = match site {
                 Site::Phase(_) | Site::Warp => match split_t(body) {
                     Some([c0, c1, c2]) => (c0, c1, c2),
@@ -233,6 +289,47 @@ impl Generated {
                         .lower(),
                     )
                 }
+                (Site::Envelope(_) | Site::Phase(_), Some(b)) => {
+                    let lower = |body: S| {
+                        Expr {
+                            body,
+                            ..(*e).clone()
+                        }
+                        .lower_with_gain(Some(np))
+                    };
+                    match factor(&b, np) {
+                        (Some(coef), Some(sh)) if sh.depends_on_sample() => {
+                            let si = match shapes.iter().position(|x| x.s == sh) {
+                                Some(i) => i,
+                                None => {
+                                    let l = lower(sh.clone());
+                                    let prog = TileProg::new(&l);
+                                    let n = l.n_words();
+                                    shapes.push(Shape {
+                                        s: sh,
+                                        base,
+                                        lowered: l,
+                                        prog,
+                                    });
+                                    base += n;
+                                    shapes.len() - 1
+                                }
+                            };
+                            let l = lower(coef);
+                            shaped = match l.body {
+                                crate::model::expr::L::Num(v) => Some((si, Coef::Num(v))),
+                                crate::model::expr::L::Word(k) => Some((si, Coef::Word(k))),
+                                _ => None,
+                            };
+                            if shaped.is_some() {
+                                Some(l)
+                            } else {
+                                Some(lower(b))
+                            }
+                        }
+                        _ => Some(lower(b)),
+                    }
+                }
                 (_, Some(b)) => Some(
                     Expr {
                         body: b,
@@ -255,6 +352,7 @@ impl Generated {
                 c1,
                 c2,
                 src,
+                shaped,
             };
             if u.site == Site::Warp {
                 // fixed layout: [cycles of c0, inc64 of c1 (2), quad96 of c2 (3)]
@@ -270,6 +368,7 @@ impl Generated {
         let orders = ms.iter().min().map(|&lo| (lo, *ms.iter().max().unwrap()));
         Ok(Generated {
             units,
+            shapes,
             words: base,
             orders,
             creates: carrier,
@@ -286,6 +385,10 @@ impl Generated {
                 let mut local: Vec<f64> = idx.iter().map(|&i| x[i]).collect();
                 local.push(1.0); // the gain is read per record, never packed
                 debug_assert_eq!(local.len(), np + 1);
+                for sh in &self.shapes {
+                    let n = sh.lowered.n_words();
+                    sh.lowered.pack(&local, c.fs, &mut w[sh.base..sh.base + n]);
+                }
                 for u in &self.units {
                     let w = &mut w[u.base..];
                     if u.site == Site::Warp {
@@ -318,6 +421,13 @@ impl Generated {
         p.orders = self.orders;
         p.creates = self.creates;
         let f32_expr = |u: &Unit, c: &WgslCtx| -> Option<String> {
+            if let Some((si, coef)) = u.shaped {
+                let k = match coef {
+                    Coef::Num(v) => format!("{v:?}"),
+                    Coef::Word(i) => c.f(u.base + i),
+                };
+                return Some(format!("{k} * ds{}_{si}", c.base));
+            }
             u.f32_part.as_ref().map(|(l, _)| {
                 let word = |i: usize| c.f(u.base + i);
                 wgsl::expr(&l.body, &word, &c.f(u.base + l.inv_fs_word()))
@@ -337,13 +447,23 @@ impl Generated {
             }));
             p.cpu_warp = Some(warp_tile);
         }
-        if self
-            .units
-            .iter()
-            .any(|u| matches!(u.site, Site::Additive | Site::Gain))
+        if !self.shapes.is_empty()
+            || self
+                .units
+                .iter()
+                .any(|u| matches!(u.site, Site::Additive | Site::Gain))
         {
             p.wgsl_sample = Some(Box::new(move |c| {
                 let mut s = String::new();
+                for (i, sh) in self.shapes.iter().enumerate() {
+                    let word = |k: usize| c.f(sh.base + k);
+                    let e = wgsl::expr(
+                        &sh.lowered.body,
+                        &word,
+                        &c.f(sh.base + sh.lowered.inv_fs_word()),
+                    );
+                    s += &format!("let ds{}_{i} = {e};\n", c.base);
+                }
                 for u in &self.units {
                     match (u.site, f32_expr(u, c)) {
                         (Site::Additive, Some(e)) => s += &format!("add += {e};\n"),
@@ -356,6 +476,17 @@ impl Generated {
             p.cpu_sample_dyn = Some(Box::new(move |w: &[u32], t: &mut Tile| {
                 SCRATCH.with(|sc| {
                     let sc = &mut sc.borrow_mut();
+                    if !self.shapes.is_empty() {
+                        SHAPES.with(|b| {
+                            let mut b = b.borrow_mut();
+                            let bufs = b.entry(self.key()).or_default();
+                            bufs.resize(self.shapes.len(), [0.0; T]);
+                            for (sh, buf) in self.shapes.iter().zip(bufs.iter_mut()) {
+                                *buf = [0.0; T];
+                                sh.prog.run_into(&w[sh.base..], t, sc, buf);
+                            }
+                        });
+                    }
                     for u in &self.units {
                         let (Some((_, prog)), true) =
                             (&u.f32_part, matches!(u.site, Site::Additive | Site::Gain))
@@ -412,6 +543,20 @@ impl Generated {
                         let sc = &mut sc.borrow_mut();
                         for u in self.units.iter().filter(|u| u.site.order() == Some(m)) {
                             let wu = &w[u.base..];
+                            let out = match u.site {
+                                Site::Envelope(_) => &mut acc.env,
+                                _ => &mut acc.phf,
+                            };
+                            if let Some((si, coef)) = u.shaped {
+                                let k = match coef {
+                                    Coef::Num(v) => v,
+                                    Coef::Word(i) => f32::from_bits(wu[i]),
+                                };
+                                SHAPES.with(|b| shaped_tile(k, &b.borrow()[&self.key()][si], out));
+                                if matches!(u.site, Site::Envelope(_)) {
+                                    continue;
+                                }
+                            }
                             if let Site::Envelope(_) = u.site {
                                 if let Some((_, prog)) = &u.f32_part {
                                     prog.run_into(wu, t, sc, &mut acc.env);
@@ -425,7 +570,7 @@ impl Generated {
                             if u.mult != 0 || inc.is_some() || quad.is_some() {
                                 exact_phase_tile(u.mult as u32, inc, quad, t, &mut acc.phu);
                             }
-                            if let Some((_, prog)) = &u.f32_part {
+                            if let (Some((_, prog)), None) = (&u.f32_part, u.shaped) {
                                 prog.run_into(wu, t, sc, &mut acc.phf);
                             }
                         }
@@ -434,6 +579,12 @@ impl Generated {
             ));
         }
         p
+    }
+
+    /// Key of this effect's shape buffers (per thread, between the sample and order stages
+    /// of one tile).
+    fn key(&self) -> usize {
+        self as *const Generated as usize
     }
 
     /// The terms generated (site and formula), for messages and tests.
@@ -445,8 +596,20 @@ impl Generated {
     }
 }
 
+type ShapeBufs = std::collections::HashMap<usize, Vec<[f32; T]>>;
+
 thread_local! {
     static SCRATCH: std::cell::RefCell<Vec<f32>> = const { std::cell::RefCell::new(Vec::new()) };
+    /// The shapes of the current tile, per generated effect ([`Generated::key`]).
+    static SHAPES: std::cell::RefCell<ShapeBufs> = std::cell::RefCell::new(ShapeBufs::new());
+}
+
+crate::cpu_kernel! {
+fn shaped_tile(k: f32, shape: &[f32; T], out: &mut [f32; T]) {
+    for i in 0..T {
+        out[i] = k.mul_add(shape[i], out[i]);
+    }
+}
 }
 
 crate::cpu_kernel! {
