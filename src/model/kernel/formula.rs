@@ -32,6 +32,66 @@ pub enum TOp {
 pub struct TileProg {
     pub ops: Vec<TOp>,
     pub inv_fs: usize,
+    fast: Fast,
+}
+
+/// A record value: a constant or a record word.
+#[derive(Debug, Clone, Copy)]
+enum Operand {
+    Num(f32),
+    Word(usize),
+}
+
+impl Operand {
+    fn of(l: &L) -> Option<Operand> {
+        match l {
+            L::Num(v) => Some(Operand::Num(*v)),
+            L::Word(i) => Some(Operand::Word(*i)),
+            _ => None,
+        }
+    }
+    fn get(self, w: &[u32]) -> f32 {
+        match self {
+            Operand::Num(v) => v,
+            Operand::Word(i) => f32::from_bits(w[i]),
+        }
+    }
+}
+
+/// Programs run without the per-operation passes: one value per record (evaluated once
+/// per tile), or a line a·cos(qθ_rot + ψ) (one fused loop; sin: ψ − π/2).
+#[derive(Debug, Clone, Copy)]
+enum Fast {
+    No,
+    Uniform,
+    Line {
+        a: Operand,
+        q: u32,
+        psi: Operand,
+        sin: bool,
+    },
+}
+
+fn fast_of(l: &L, ops: &[TOp]) -> Fast {
+    if !ops
+        .iter()
+        .any(|o| matches!(o, TOp::T | TOp::Cos(..) | TOp::Sin(..)))
+    {
+        return Fast::Uniform;
+    }
+    let line = |a: &L, c: &L| match (Operand::of(a), c) {
+        (Some(a), L::Cos(q, psi) | L::Sin(q, psi)) => Operand::of(psi).map(|psi| Fast::Line {
+            a,
+            q: *q,
+            psi,
+            sin: matches!(c, L::Sin(..)),
+        }),
+        _ => None,
+    };
+    match l {
+        L::Mul(a, c) => line(a, c).or_else(|| line(c, a)).unwrap_or(Fast::No),
+        _ => Fast::No,
+    }
 }
 
 impl TileProg {
@@ -39,8 +99,10 @@ impl TileProg {
         let mut p = TileProg {
             ops: Vec::new(),
             inv_fs: l.inv_fs_word(),
+            fast: Fast::No,
         };
         p.push(&l.body);
+        p.fast = fast_of(&l.body, &p.ops);
         p
     }
     fn push(&mut self, l: &L) -> usize {
@@ -71,9 +133,57 @@ impl TileProg {
     }
     /// out += term over one tile (an envelope or phase accumulator of a mesh order).
     pub fn run_into(&self, w: &[u32], tile: &Tile, scratch: &mut Vec<f32>, out: &mut [f32; T]) {
-        scratch.resize(self.ops.len() * T, 0.0);
-        run_tile(&self.ops, self.inv_fs, w, tile, scratch, out);
+        match self.fast {
+            Fast::Uniform => add_uniform(self.scalar(w, tile.gain), out),
+            Fast::Line { a, q, psi, sin } => {
+                // sin x = cos(x − π/2); π/2 is 2^30 in 2^-32 cycles
+                let off = rad_to_u32(psi.get(w)).wrapping_sub(if sin { 0x4000_0000 } else { 0 });
+                add_line(a.get(w), q, off, tile, out)
+            }
+            Fast::No => {
+                scratch.resize(self.ops.len() * T, 0.0);
+                run_tile(&self.ops, self.inv_fs, w, tile, scratch, out);
+            }
+        }
     }
+    /// The value of a program without per-sample operations (f32, as the tile loop).
+    fn scalar(&self, w: &[u32], gain: f32) -> f32 {
+        let mut r: Vec<f32> = Vec::with_capacity(self.ops.len());
+        for op in &self.ops {
+            let v = match *op {
+                TOp::Num(v) => v,
+                TOp::Word(i) => f32::from_bits(w[i]),
+                TOp::Gain => gain,
+                TOp::Neg(a) => -r[a],
+                TOp::Add(a, b) => r[a] + r[b],
+                TOp::Sub(a, b) => r[a] - r[b],
+                TOp::Mul(a, b) => r[a] * r[b],
+                TOp::Div(a, b) => r[a] / r[b],
+                TOp::Powi(a, n) => r[a].powi(n),
+                TOp::Exp(a) => exp_neg(r[a]),
+                TOp::Sqrt(a) => r[a].sqrt(),
+                TOp::T | TOp::Cos(..) | TOp::Sin(..) => f32::NAN, // not Fast::Uniform
+            };
+            r.push(v);
+        }
+        r.last().copied().unwrap_or(0.0)
+    }
+}
+
+crate::cpu_kernel! {
+fn add_uniform(v: f32, out: &mut [f32; T]) {
+    for o in out.iter_mut() {
+        *o += v;
+    }
+}
+}
+
+crate::cpu_kernel! {
+fn add_line(a: f32, q: u32, off: u32, tile: &Tile, out: &mut [f32; T]) {
+    for i in 0..T {
+        out[i] = a.mul_add(cos_u32(tile.rot[i].wrapping_mul(q).wrapping_add(off)), out[i]);
+    }
+}
 }
 
 crate::cpu_kernel! {
