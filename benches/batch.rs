@@ -280,11 +280,11 @@ fn kernel_vs_description(cpu: &mut CpuBatch, y: &[f64]) {
     }
 }
 
-/// The full model with `described` built from their descriptions (generated batch kernels).
-fn full_described(described: &[&str], cfg: &ModelConfig) -> Model {
+/// The model of `names` with `described` built from their descriptions (generated kernels).
+fn with_described(names: &[&str], described: &[&str], cfg: &ModelConfig) -> Model {
     use pulsefit::model::effects::{effect_by_name, DescribedEffect};
     use pulsefit::model::Effect;
-    let effects: Vec<Box<dyn Effect>> = FULL
+    let effects: Vec<Box<dyn Effect>> = names
         .iter()
         .map(|n| {
             let hand = effect_by_name(n, cfg).unwrap();
@@ -299,37 +299,59 @@ fn full_described(described: &[&str], cfg: &ModelConfig) -> Model {
     Model::from_effects(effects, cfg.clone()).unwrap()
 }
 
-/// Hand-written kernels against the kernels generated from the descriptions, full model,
-/// N = 614,400: all hand, one effect generated at a time, all generated; CPU (wall and per
-/// core-second) and the GPU adapter (wall). Which hand kernels pay.
+/// Hand-written kernels against the kernels generated from the descriptions, N = 614,400:
+/// the full model (all hand, one effect generated at a time, all generated), then the whole
+/// catalog for the effects the full model lacks; CPU (wall and per core-second) and the GPU
+/// adapter (wall). Which hand kernels pay.
 fn described_vs_hand() {
-    let cfg = ModelConfig::default();
-    let (truth, xt) = model_with_truth(FULL, cfg.clone());
-    let y = record(&truth, &xt, N, 7);
     let c = c_list("PULSEFIT_BENCH_C", &[256])[0];
-    let ct = candidates(&truth, &xt, c, 21);
     let mut gpu = GpuBatch::new(true).ok();
     let adapter = gpu.as_ref().map_or("none".to_string(), |g| {
         format!("{} ({:?})", g.adapter_info().name, g.adapter_info().backend)
     });
     let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
     println!(
-        "described vs hand kernels: model {}, N = {N}, C = {c}; GPU adapter: {adapter}; load average at start: {}",
-        FULL.join("+"),
+        "described vs hand kernels: N = {N}, C = {c}; GPU adapter: {adapter}; load average at start: {}",
         load.trim()
     );
-    let mut rows: Vec<(String, Vec<&str>)> = vec![("all hand-written".into(), vec![])];
-    for &e in FULL {
+    let catalog = pulsefit::model::CATALOG;
+    let others: Vec<&str> = catalog
+        .iter()
+        .copied()
+        .filter(|e| !FULL.contains(e))
+        .collect();
+    described_rows(&mut gpu, FULL, FULL, c);
+    described_rows(&mut gpu, catalog, &others, c);
+    let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
+    println!("\nload average at end: {}", load.trim());
+}
+
+/// Timed runs per row and backend (the best is reported).
+const REPS: usize = 3;
+
+/// One table: model `names` all hand, each of `each` generated alone, all generated.
+fn described_rows(gpu: &mut Option<GpuBatch>, names: &[&str], each: &[&str], c: usize) {
+    let cfg = ModelConfig::default();
+    let (truth, xt) = model_with_truth(names, cfg.clone());
+    let y = record(&truth, &xt, N, 7);
+    let ct = candidates(&truth, &xt, c, 21);
+    println!("\nmodel {}:", names.join("+"));
+    // all hand again last: how far the shared machine drifted during the table
+    let mut rows: Vec<(String, Vec<&str>)> = vec![
+        ("all hand-written".into(), vec![]),
+        ("all generated".into(), names.to_vec()),
+    ];
+    for &e in each {
         rows.push((format!("{e} generated"), vec![e]));
     }
-    rows.push(("all generated".into(), FULL.to_vec()));
+    rows.push(("all hand-written (again)".into(), vec![]));
     println!("\n| kernels | CPU cand-samples/s (wall) | CPU per core-second | GPU cand-samples/s | CPU vs hand | GPU vs hand |");
     println!("|---|---:|---:|---:|---:|---:|");
     let mut cpu = CpuBatch::new();
     let (mut base_cpu, mut base_gpu) = (f64::NAN, f64::NAN);
     let work = c as f64 * N as f64;
     for (label, described) in &rows {
-        let m = full_described(described, &cfg);
+        let m = with_described(names, described, &cfg);
         let cands: Vec<f64> = ct
             .chunks(truth.n_params())
             .flat_map(|x| {
@@ -342,18 +364,24 @@ fn described_vs_hand() {
             .collect();
         let np = m.n_params();
         let _ = cpu.evaluate(&m, &y, RIG_FS, &cands[..np]).unwrap();
-        let (t0, u0) = (Instant::now(), cpu_seconds());
-        let _ = cpu.evaluate(&m, &y, RIG_FS, &cands).unwrap();
-        let (dt, du) = (t0.elapsed().as_secs_f64(), cpu_seconds() - u0);
-        let (cw, cc) = (work / dt, work / du.max(0.01));
-        let mut gw = f64::NAN;
+        // best of REPS: the machine is shared, the fastest run is the least disturbed
+        let (mut cw, mut cc, mut gw) = (0.0f64, 0.0f64, f64::NAN);
+        for _ in 0..REPS {
+            let (t0, u0) = (Instant::now(), cpu_seconds());
+            let _ = cpu.evaluate(&m, &y, RIG_FS, &cands).unwrap();
+            let (dt, du) = (t0.elapsed().as_secs_f64(), cpu_seconds() - u0);
+            cw = cw.max(work / dt);
+            cc = cc.max(work / du.max(0.01));
+        }
         if let Some(g) = gpu.as_mut() {
             let _ = g.evaluate(&m, &y, RIG_FS, &cands[..np]).unwrap(); // compile + upload
-            let t0 = Instant::now();
-            let _ = g.evaluate(&m, &y, RIG_FS, &cands).unwrap();
-            gw = work / t0.elapsed().as_secs_f64();
+            for _ in 0..REPS {
+                let t0 = Instant::now();
+                let _ = g.evaluate(&m, &y, RIG_FS, &cands).unwrap();
+                gw = (work / t0.elapsed().as_secs_f64()).max(if gw.is_nan() { 0.0 } else { gw });
+            }
         }
-        if described.is_empty() {
+        if described.is_empty() && base_cpu.is_nan() {
             (base_cpu, base_gpu) = (cc, gw);
         }
         let f = |v: f64| {
@@ -379,6 +407,4 @@ fn described_vs_hand() {
             r(gw, base_gpu)
         );
     }
-    let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
-    println!("\nload average at end: {}", load.trim());
 }
