@@ -35,63 +35,166 @@ pub struct TileProg {
     fast: Fast,
 }
 
-/// A record value: a constant or a record word.
-#[derive(Debug, Clone, Copy)]
-enum Operand {
-    Num(f32),
-    Word(usize),
+/// Whether a lowered expression is one value per record (no t, no phase).
+fn uniform(l: &L) -> bool {
+    match l {
+        L::Num(_) | L::Word(_) | L::Gain => true,
+        // cos/sin of a record value (no θ_rot multiple), e.g. cos φ
+        L::Cos(0, a) | L::Sin(0, a) => uniform(a),
+        L::T | L::Cos(..) | L::Sin(..) => false,
+        L::Neg(a) | L::Powi(a, _) | L::Exp(a) | L::Sqrt(a) => uniform(a),
+        L::Add(a, b) | L::Sub(a, b) | L::Mul(a, b) | L::Div(a, b) => uniform(a) && uniform(b),
+    }
 }
 
-impl Operand {
-    fn of(l: &L) -> Option<Operand> {
-        match l {
-            L::Num(v) => Some(Operand::Num(*v)),
-            L::Word(i) => Some(Operand::Word(*i)),
-            _ => None,
-        }
+/// The value of a uniform expression (f32, as the tile loop).
+fn eval_uniform_l(l: &L, w: &[u32], gain: f32) -> f32 {
+    let e = |a: &L| eval_uniform_l(a, w, gain);
+    match l {
+        L::Num(v) => *v,
+        L::Word(i) => f32::from_bits(w[*i]),
+        L::Gain => gain,
+        L::Neg(a) => -e(a),
+        L::Add(a, b) => e(a) + e(b),
+        L::Sub(a, b) => e(a) - e(b),
+        L::Mul(a, b) => e(a) * e(b),
+        L::Div(a, b) => e(a) / e(b),
+        L::Powi(a, n) => e(a).powi(*n),
+        L::Exp(a) => exp_neg(e(a)),
+        L::Sqrt(a) => e(a).sqrt(),
+        // as the tile loop: the phase in u32 cycles, the cos polynomial
+        L::Cos(0, a) => cos_u32(rad_to_u32(e(a))),
+        L::Sin(0, a) => cos_u32(rad_to_u32(e(a)).wrapping_sub(0x4000_0000)),
+        L::T | L::Cos(..) | L::Sin(..) => f32::NAN, // not uniform
     }
-    fn get(self, w: &[u32]) -> f32 {
-        match self {
-            Operand::Num(v) => v,
-            Operand::Word(i) => f32::from_bits(w[i]),
-        }
+}
+
+/// c + a·f with c, a uniform (f the rest), as lowered expressions.
+#[derive(Debug, Clone)]
+struct Affine {
+    c: L,
+    a: L,
+}
+
+/// The forms run as one fused loop instead of a pass per operation:
+/// c + a·cos(qθ_rot + ψ) (a line, cos θ, cos φ − cos θ), optionally inside
+/// c2 + a2·exp(·) (the von Mises pulses), ψ, c, a, c2, a2 one value per record.
+#[derive(Debug, Clone)]
+struct Fused {
+    q: u32,
+    psi: L,
+    sin: bool,
+    inner: Affine,
+    outer: Option<Affine>,
+}
+
+fn bx(l: L) -> Box<L> {
+    Box::new(l)
+}
+
+/// l = c + a·g(x) with g matched by `core` (returns the core's data and its own affine).
+fn affine<R>(l: &L, core: &dyn Fn(&L) -> Option<R>) -> Option<(R, Affine)> {
+    if let Some(r) = core(l) {
+        return Some((
+            r,
+            Affine {
+                c: L::Num(0.0),
+                a: L::Num(1.0),
+            },
+        ));
     }
+    let (r, f, u, op) = match l {
+        L::Neg(x) => {
+            let (r, f) = affine(x, core)?;
+            return Some((
+                r,
+                Affine {
+                    c: L::Neg(bx(f.c)),
+                    a: L::Neg(bx(f.a)),
+                },
+            ));
+        }
+        L::Mul(x, u) | L::Add(x, u) | L::Sub(x, u) if uniform(u) => {
+            let (r, f) = affine(x, core)?;
+            (r, f, (**u).clone(), l)
+        }
+        L::Mul(u, x) | L::Add(u, x) if uniform(u) => {
+            let (r, f) = affine(x, core)?;
+            (r, f, (**u).clone(), l)
+        }
+        L::Sub(u, x) if uniform(u) => {
+            let (r, f) = affine(x, core)?;
+            return Some((
+                r,
+                Affine {
+                    c: L::Sub(bx((**u).clone()), bx(f.c)),
+                    a: L::Neg(bx(f.a)),
+                },
+            ));
+        }
+        _ => return None,
+    };
+    let f = match op {
+        L::Mul(..) => Affine {
+            c: L::Mul(bx(f.c), bx(u.clone())),
+            a: L::Mul(bx(f.a), bx(u)),
+        },
+        L::Add(..) => Affine {
+            c: L::Add(bx(f.c), bx(u)),
+            a: f.a,
+        },
+        _ => Affine {
+            c: L::Sub(bx(f.c), bx(u)),
+            a: f.a,
+        },
+    };
+    Some((r, f))
+}
+
+fn fused_of(l: &L) -> Option<Fused> {
+    let trig = |l: &L| match l {
+        L::Cos(q, psi) | L::Sin(q, psi) if uniform(psi) => {
+            Some((*q, (**psi).clone(), matches!(l, L::Sin(..))))
+        }
+        _ => None,
+    };
+    if let Some(((q, psi, sin), inner)) = affine(l, &trig) {
+        return Some(Fused {
+            q,
+            psi,
+            sin,
+            inner,
+            outer: None,
+        });
+    }
+    let ex = |l: &L| match l {
+        L::Exp(x) => affine(x, &trig),
+        _ => None,
+    };
+    let (((q, psi, sin), inner), outer) = affine(l, &ex)?;
+    Some(Fused {
+        q,
+        psi,
+        sin,
+        inner,
+        outer: Some(outer),
+    })
 }
 
 /// Programs run without the per-operation passes: one value per record (evaluated once
-/// per tile), or a line a·cos(qθ_rot + ψ) (one fused loop; sin: ψ − π/2).
-#[derive(Debug, Clone, Copy)]
+/// per tile), or a [`Fused`] form.
+#[derive(Debug, Clone)]
 enum Fast {
     No,
-    Uniform,
-    Line {
-        a: Operand,
-        q: u32,
-        psi: Operand,
-        sin: bool,
-    },
+    Uniform(L),
+    Fused(Fused),
 }
 
-fn fast_of(l: &L, ops: &[TOp]) -> Fast {
-    if !ops
-        .iter()
-        .any(|o| matches!(o, TOp::T | TOp::Cos(..) | TOp::Sin(..)))
-    {
-        return Fast::Uniform;
+fn fast_of(l: &L) -> Fast {
+    if uniform(l) {
+        return Fast::Uniform(l.clone());
     }
-    let line = |a: &L, c: &L| match (Operand::of(a), c) {
-        (Some(a), L::Cos(q, psi) | L::Sin(q, psi)) => Operand::of(psi).map(|psi| Fast::Line {
-            a,
-            q: *q,
-            psi,
-            sin: matches!(c, L::Sin(..)),
-        }),
-        _ => None,
-    };
-    match l {
-        L::Mul(a, c) => line(a, c).or_else(|| line(c, a)).unwrap_or(Fast::No),
-        _ => Fast::No,
-    }
+    fused_of(l).map_or(Fast::No, Fast::Fused)
 }
 
 impl TileProg {
@@ -102,7 +205,7 @@ impl TileProg {
             fast: Fast::No,
         };
         p.push(&l.body);
-        p.fast = fast_of(&l.body, &p.ops);
+        p.fast = fast_of(&l.body);
         p
     }
     fn push(&mut self, l: &L) -> usize {
@@ -133,40 +236,24 @@ impl TileProg {
     }
     /// out += term over one tile (an envelope or phase accumulator of a mesh order).
     pub fn run_into(&self, w: &[u32], tile: &Tile, scratch: &mut Vec<f32>, out: &mut [f32; T]) {
-        match self.fast {
-            Fast::Uniform => add_uniform(self.scalar(w, tile.gain), out),
-            Fast::Line { a, q, psi, sin } => {
+        match &self.fast {
+            Fast::Uniform(l) => add_uniform(eval_uniform_l(l, w, tile.gain), out),
+            Fast::Fused(f) => {
+                let g = tile.gain;
+                let v = |l: &L| eval_uniform_l(l, w, g);
                 // sin x = cos(x − π/2); π/2 is 2^30 in 2^-32 cycles
-                let off = rad_to_u32(psi.get(w)).wrapping_sub(if sin { 0x4000_0000 } else { 0 });
-                add_line(a.get(w), q, off, tile, out)
+                let off = rad_to_u32(v(&f.psi)).wrapping_sub(if f.sin { 0x4000_0000 } else { 0 });
+                let (c, a) = (v(&f.inner.c), v(&f.inner.a));
+                match &f.outer {
+                    None => add_line(c, a, f.q, off, tile, out),
+                    Some(o) => add_pulse(c, a, v(&o.c), v(&o.a), f.q, off, tile, out),
+                }
             }
             Fast::No => {
                 scratch.resize(self.ops.len() * T, 0.0);
                 run_tile(&self.ops, self.inv_fs, w, tile, scratch, out);
             }
         }
-    }
-    /// The value of a program without per-sample operations (f32, as the tile loop).
-    fn scalar(&self, w: &[u32], gain: f32) -> f32 {
-        let mut r: Vec<f32> = Vec::with_capacity(self.ops.len());
-        for op in &self.ops {
-            let v = match *op {
-                TOp::Num(v) => v,
-                TOp::Word(i) => f32::from_bits(w[i]),
-                TOp::Gain => gain,
-                TOp::Neg(a) => -r[a],
-                TOp::Add(a, b) => r[a] + r[b],
-                TOp::Sub(a, b) => r[a] - r[b],
-                TOp::Mul(a, b) => r[a] * r[b],
-                TOp::Div(a, b) => r[a] / r[b],
-                TOp::Powi(a, n) => r[a].powi(n),
-                TOp::Exp(a) => exp_neg(r[a]),
-                TOp::Sqrt(a) => r[a].sqrt(),
-                TOp::T | TOp::Cos(..) | TOp::Sin(..) => f32::NAN, // not Fast::Uniform
-            };
-            r.push(v);
-        }
-        r.last().copied().unwrap_or(0.0)
     }
 }
 
@@ -179,9 +266,18 @@ fn add_uniform(v: f32, out: &mut [f32; T]) {
 }
 
 crate::cpu_kernel! {
-fn add_line(a: f32, q: u32, off: u32, tile: &Tile, out: &mut [f32; T]) {
+fn add_line(c: f32, a: f32, q: u32, off: u32, tile: &Tile, out: &mut [f32; T]) {
     for i in 0..T {
-        out[i] = a.mul_add(cos_u32(tile.rot[i].wrapping_mul(q).wrapping_add(off)), out[i]);
+        out[i] += a.mul_add(cos_u32(tile.rot[i].wrapping_mul(q).wrapping_add(off)), c);
+    }
+}
+}
+
+crate::cpu_kernel! {
+fn add_pulse(c: f32, a: f32, c2: f32, a2: f32, q: u32, off: u32, tile: &Tile, out: &mut [f32; T]) {
+    for i in 0..T {
+        let x = a.mul_add(cos_u32(tile.rot[i].wrapping_mul(q).wrapping_add(off)), c);
+        out[i] += a2.mul_add(exp_neg(x), c2);
     }
 }
 }
@@ -306,4 +402,52 @@ pub fn part<'a>(l: &'a Lowered, idx: &'a [usize]) -> BatchPart<'a> {
         SCRATCH.with(|s| prog.run(w, t, &mut s.borrow_mut()));
     }));
     p
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::expr::Expr;
+
+    /// The fused forms (lines, cos θ, cos φ − cos θ, the pulses) and the uniform ones equal
+    /// the per-operation interpreter of the same program, and are the ones taken.
+    #[test]
+    fn fast_forms_equal_the_interpreter() {
+        let names: Vec<String> = ["a", "p", "k", "phi"].iter().map(|s| s.to_string()).collect();
+        let x = [1.7, 0.4, 3.5, -0.8];
+        let mut tile = Tile::boxed();
+        for i in 0..T {
+            tile.k[i] = i as u32;
+            tile.rot[i] = (i as u32).wrapping_mul(0x9E37_79B9);
+        }
+        tile.gain = 1.3;
+        for (src, fused) in [
+            ("a * cos(order(3) + p)", true),
+            ("sin(order(2) - p) * a", true),
+            ("cos(theta)", true),
+            ("a * (cos(phi) - cos(theta))", true),
+            ("a * pulse(theta_rot - p, k)", true),
+            ("k * a^2 * pulse(theta - p, k)", true),
+            ("a * k + p", true),
+            ("a * cos(theta) * cos(order(2))", false),
+        ] {
+            let e = Expr::new(src, &names, 9).unwrap();
+            let l = e.lower();
+            let mut w = vec![0u32; l.n_words()];
+            l.pack(&x, 20480.0, &mut w);
+            let fast = TileProg::new(&l);
+            assert_eq!(!matches!(fast.fast, Fast::No), fused, "{src}: {:?}", l.body);
+            let slow = TileProg {
+                fast: Fast::No,
+                ..fast.clone()
+            };
+            let (mut a, mut b) = ([0f32; T], [0f32; T]);
+            let mut sc = Vec::new();
+            fast.run_into(&w, &tile, &mut sc, &mut a);
+            slow.run_into(&w, &tile, &mut sc, &mut b);
+            let d = a.iter().zip(&b).map(|(p, q)| (p - q).abs()).fold(0f32, f32::max);
+            let s = b.iter().fold(0f32, |m, v| m.max(v.abs()));
+            assert!(s > 0.1 && d <= 2e-6 * s, "{src}: {d:e} of {s:e}");
+        }
+    }
 }
