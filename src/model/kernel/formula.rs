@@ -246,7 +246,7 @@ impl TileProg {
                 let (c, a) = (v(&f.inner.c), v(&f.inner.a));
                 match &f.outer {
                     None => add_line(c, a, f.q, off, tile, out),
-                    Some(o) => add_pulse(c, a, v(&o.c), v(&o.a), f.q, off, tile, out),
+                    Some(o) => add_pulse([c, a, v(&o.c), v(&o.a)], f.q, off, tile, out),
                 }
             }
             Fast::No => {
@@ -274,7 +274,8 @@ fn add_line(c: f32, a: f32, q: u32, off: u32, tile: &Tile, out: &mut [f32; T]) {
 }
 
 crate::cpu_kernel! {
-fn add_pulse(c: f32, a: f32, c2: f32, a2: f32, q: u32, off: u32, tile: &Tile, out: &mut [f32; T]) {
+fn add_pulse(k: [f32; 4], q: u32, off: u32, tile: &Tile, out: &mut [f32; T]) {
+    let [c, a, c2, a2] = k;
     for i in 0..T {
         let x = a.mul_add(cos_u32(tile.rot[i].wrapping_mul(q).wrapping_add(off)), c);
         out[i] += a2.mul_add(exp_neg(x), c2);
@@ -413,7 +414,10 @@ mod tests {
     /// the per-operation interpreter of the same program, and are the ones taken.
     #[test]
     fn fast_forms_equal_the_interpreter() {
-        let names: Vec<String> = ["a", "p", "k", "phi"].iter().map(|s| s.to_string()).collect();
+        let names: Vec<String> = ["a", "p", "k", "phi"]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
         let x = [1.7, 0.4, 3.5, -0.8];
         let mut tile = Tile::boxed();
         for i in 0..T {
@@ -445,7 +449,11 @@ mod tests {
             let mut sc = Vec::new();
             fast.run_into(&w, &tile, &mut sc, &mut a);
             slow.run_into(&w, &tile, &mut sc, &mut b);
-            let d = a.iter().zip(&b).map(|(p, q)| (p - q).abs()).fold(0f32, f32::max);
+            let d = a
+                .iter()
+                .zip(&b)
+                .map(|(p, q)| (p - q).abs())
+                .fold(0f32, f32::max);
             let s = b.iter().fold(0f32, |m, v| m.max(v.abs()));
             assert!(s > 0.1 && d <= 2e-6 * s, "{src}: {d:e} of {s:e}");
         }
