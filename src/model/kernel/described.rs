@@ -10,6 +10,12 @@
 //! (Eq. 4's 2π m √K_m t, the drift warp drift·t²/2); the rest of a phase is an f32 offset
 //! `phf` of a few rad. Any other use of t in a phase or warp is refused, naming the term:
 //! in f32 it would lose the phase at the end of a 30-s record.
+//!
+//! Speed: an order term is factored into a record coefficient times a per-sample shape
+//! (cos θ, cos φ − cos θ, a pulse) that the orders share: computed once per sample in the
+//! sample stage (a WGSL `let`; on the CPU a per-thread buffer kept until the order stage),
+//! as the hand kernels do; the CPU tile programs fuse lines and pulses
+//! ([`super::formula::TileProg`]).
 
 use std::f64::consts::TAU;
 
@@ -479,6 +485,11 @@ impl Generated {
                     if !self.shapes.is_empty() {
                         SHAPES.with(|b| {
                             let mut b = b.borrow_mut();
+                            if b.len() >= MAX_SHAPE_KEYS && !b.contains_key(&self.key()) {
+                                // effects of earlier models: the order stage recomputes a
+                                // shape it does not find
+                                b.clear();
+                            }
                             let bufs = b.entry(self.key()).or_default();
                             bufs.resize(self.shapes.len(), [0.0; T]);
                             for (sh, buf) in self.shapes.iter().zip(bufs.iter_mut()) {
@@ -552,7 +563,18 @@ impl Generated {
                                     Coef::Num(v) => v,
                                     Coef::Word(i) => f32::from_bits(wu[i]),
                                 };
-                                SHAPES.with(|b| shaped_tile(k, &b.borrow()[&self.key()][si], out));
+                                let found = SHAPES.with(|b| match b.borrow().get(&self.key()) {
+                                    Some(bufs) => {
+                                        shaped_tile(k, &bufs[si], out);
+                                        true
+                                    }
+                                    None => false,
+                                });
+                                if !found {
+                                    let (sh, mut buf) = (&self.shapes[si], [0.0; T]);
+                                    sh.prog.run_into(&w[sh.base..], t, sc, &mut buf);
+                                    shaped_tile(k, &buf, out);
+                                }
                                 if matches!(u.site, Site::Envelope(_)) {
                                     continue;
                                 }
@@ -598,6 +620,9 @@ impl Generated {
 
 type ShapeBufs = std::collections::HashMap<usize, Vec<[f32; T]>>;
 
+/// Generated effects whose shapes a thread keeps at most (the map is cleared beyond).
+const MAX_SHAPE_KEYS: usize = 64;
+
 thread_local! {
     static SCRATCH: std::cell::RefCell<Vec<f32>> = const { std::cell::RefCell::new(Vec::new()) };
     /// The shapes of the current tile, per generated effect ([`Generated::key`]).
@@ -642,4 +667,66 @@ fn warp_tile(w: &[u32], t: &mut Tile) {
             .wrapping_add(quad_phase(d, k));
     }
 }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::effects::{effect_by_name, DescribedEffect};
+    use crate::model::{Effect, Model, ModelConfig};
+
+    /// An order stage that does not find its shapes (the per-thread map cleared in between)
+    /// recomputes them: the same accumulators as after the sample stage.
+    #[test]
+    fn order_stage_without_its_shapes_recomputes_them() {
+        let cfg = ModelConfig::default();
+        let d = effect_by_name("breakage_pulse", &cfg)
+            .unwrap()
+            .description(&cfg)
+            .unwrap();
+        let e = DescribedEffect::new("breakage_pulse", d, &cfg).unwrap();
+        let effects: Vec<Box<dyn Effect>> = vec![
+            effect_by_name("rotation", &cfg).unwrap(),
+            effect_by_name("mesh", &cfg).unwrap(),
+            Box::new(e),
+        ];
+        let model = Model::from_effects(effects, cfg.clone()).unwrap();
+        let mut x = model.defaults();
+        for (i, v) in x.iter_mut().enumerate() {
+            *v += 0.3 + 0.01 * i as f64;
+        }
+        let eff = model
+            .effects
+            .iter()
+            .find(|e| e.name() == "breakage_pulse")
+            .unwrap();
+        let part = eff.batch_part(&model.config).unwrap();
+        let mut w = vec![0u32; part.words];
+        let ctx = PackCtx {
+            fs: 20480.0,
+            cfg: &model.config,
+        };
+        (part.pack)(&x, &ctx, &mut w);
+        let mut tile = Tile::boxed();
+        for i in 0..T {
+            tile.k[i] = i as u32;
+            tile.rot[i] = (i as u32).wrapping_mul(0x0123_4567);
+            let (s, c) = crate::model::kernel::tile::sincos_u32(tile.rot[i]);
+            (tile.c1[i], tile.s1[i], tile.cth[i], tile.sth[i]) = (c, s, c, s);
+        }
+        let acc = || OrderAcc {
+            env: [0.0; T],
+            phu: [0; T],
+            phf: [0.0; T],
+        };
+        let order = part.cpu_order_dyn.as_ref().unwrap();
+        let (mut a, mut b) = (acc(), acc());
+        (part.cpu_sample_dyn.as_ref().unwrap())(&w, &mut tile);
+        order(1, 0, &w, &tile, &mut a);
+        SHAPES.with(|s| s.borrow_mut().clear());
+        order(1, 0, &w, &tile, &mut b);
+        let top = a.env.iter().fold(0f32, |m, v| m.max(v.abs()));
+        assert!(top > 0.0, "the pulse envelope is not zero");
+        assert_eq!(a.env, b.env);
+    }
 }
