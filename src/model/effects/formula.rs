@@ -7,8 +7,10 @@
 //! with a [`Target`] — additive, envelope or phase of carrier m, mesh gain, revolution warp —
 //! over order ranges): [`DescribedEffect`] evaluates one in f64 (value and derivatives),
 //! [`Description::linearity`] says how each parameter enters, [`Description::signature`]
-//! derives the lines where it can. Every catalog effect states its description
-//! (`Effect::description`); tests/effect_descriptions.rs checks its code against it.
+//! derives the lines where it can, and its batch part is generated from it
+//! ([`crate::model::kernel::described`]). Every catalog effect states its description
+//! (`Effect::description`); tests/effect_descriptions.rs checks its f64 code against it,
+//! tests/described_kernels.rs its hand batch kernels against the generated ones.
 
 use std::collections::BTreeSet;
 
@@ -18,6 +20,7 @@ use super::{
 };
 use crate::model::expr::eval::{Samples, Tape};
 use crate::model::expr::{Expr, ExprError, Lowered, P, S};
+use crate::model::kernel::described::{Generated, Site};
 
 /// Half width (in f_r) of the comb a pulse-shaped envelope spreads around its centre line.
 const COMB_HALF_WIDTH: i32 = 12;
@@ -573,6 +576,8 @@ pub struct DescribedEffect {
     warp_param: Option<usize>,
     desc: Description,
     idx: Vec<usize>,
+    /// The batch kernels generated from the description, or why they cannot be.
+    kernels: Result<Generated, String>,
 }
 
 impl DescribedEffect {
@@ -582,6 +587,21 @@ impl DescribedEffect {
             .map_err(|e| format!("effect '{name}': {e}"))?;
         let mut warp_param = None;
         let mut units = Vec::new();
+        let sites: Vec<(Site, &Expr)> = exprs
+            .iter()
+            .map(|(t, m, e)| {
+                let site = match t {
+                    Target::Additive => Site::Additive,
+                    Target::Envelope => Site::Envelope(*m),
+                    Target::Phase => Site::Phase(*m),
+                    Target::Gain => Site::Gain,
+                    Target::Warp => Site::Warp,
+                };
+                (site, e)
+            })
+            .collect();
+        let kernels = Generated::new(&sites, desc.params.len(), desc.carrier)
+            .map_err(|e| format!("effect '{name}': batch kernels: {e}"));
         for (target, m, e) in &exprs {
             if *target == Target::Warp {
                 let used: Vec<usize> = (0..desc.params.len())
@@ -644,10 +664,16 @@ impl DescribedEffect {
             warp_param,
             idx: vec![0; desc.params.len()],
             desc,
+            kernels,
         })
     }
     pub fn description(&self) -> &Description {
         &self.desc
+    }
+    /// The batch kernels generated from the description, or why they cannot be (the term
+    /// f32 cannot evaluate accurately).
+    pub fn kernels(&self) -> Result<&Generated, &str> {
+        self.kernels.as_ref().map_err(|e| e.as_str())
     }
     /// Local values: the parameters, then the gain g.
     fn local(&self, x: &[f64], gain: f64) -> Vec<f64> {
@@ -731,9 +757,9 @@ impl Effect for DescribedEffect {
                 Target::Gain => {
                     let mut grads = Vec::new();
                     u.tape.eval(&xl, &Self::samples(b, 1), true, |_, _, d| {
-                        for j in 0..np {
-                            if d[j] != 0.0 {
-                                grads.push((self.idx[j], d[j]));
+                        for (j, &dj) in d.iter().enumerate().take(np) {
+                            if dj != 0.0 {
+                                grads.push((self.idx[j], dj));
                             }
                         }
                     });
@@ -780,5 +806,10 @@ impl Effect for DescribedEffect {
     }
     fn signature(&self, cfg: &ModelConfig) -> Vec<SignatureFamily> {
         self.desc.signature(cfg).unwrap_or_default()
+    }
+    /// Generated from the description ([`Generated`]); None (the batch evaluators then
+    /// refuse the model, naming the effect) where a term cannot be evaluated in f32.
+    fn batch_part(&self, _cfg: &ModelConfig) -> Option<crate::model::kernel::part::BatchPart<'_>> {
+        self.kernels.as_ref().ok().map(|g| g.part(&self.idx))
     }
 }
