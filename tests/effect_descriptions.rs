@@ -392,3 +392,21 @@ fn signatures_derived_from_descriptions() {
         }
     }
 }
+
+/// The carrier orders a described effect reports equal the hand effect's (the spectral
+/// start, the screen and diagnose read them), for every catalog effect.
+#[test]
+fn described_carrier_orders_equal_the_hand_ones() {
+    for cfg in configs() {
+        for name in all_effects() {
+            let hand = effect_by_name(name, &cfg).unwrap();
+            let d = DescribedEffect::new(name, hand.description(&cfg).unwrap(), &cfg).unwrap();
+            assert_eq!(
+                d.carrier_orders(),
+                hand.carrier_orders(),
+                "{name} z={}",
+                cfg.teeth
+            );
+        }
+    }
+}

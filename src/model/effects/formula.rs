@@ -707,6 +707,17 @@ impl Effect for DescribedEffect {
     fn needs_mesh(&self) -> bool {
         self.modulates
     }
+    fn carrier_orders(&self) -> Option<(usize, usize)> {
+        // a description that creates the carriers (mesh) covers its contributions' orders
+        if !self.carrier {
+            return None;
+        }
+        self.desc
+            .terms
+            .iter()
+            .filter_map(|c| c.orders)
+            .reduce(|a, b| (a.0.min(b.0), a.1.max(b.1)))
+    }
     fn params(&self, _cfg: &ModelConfig) -> Vec<ParamSpec> {
         self.specs.clone()
     }
