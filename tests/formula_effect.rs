@@ -500,3 +500,165 @@ fn user_effect_from_model_file_is_recovered() {
         assert!(max_rel(&j, &jr) < TOL, "CPU J {j:?} vs f64 {jr:?}");
     }
 }
+
+const TWICE_FILE: &str = r#"
+# twice per revolution, carriers 1 and 2 (an elliptic gear): their envelopes and phases
+[[effect]]
+name = "twice_mod"
+terms = [
+  { target = "envelope", orders = [1, 2], formula = "e{m} * cos(2*theta_rot + chi)" },
+  { target = "phase", orders = [1, 2], formula = "b{m} * sin(2*theta_rot + chi)" },
+]
+params = [
+  { name = "e{m}", orders = [1, 2], unit = "Pa", lower = -1e6, upper = 1e6, default = 0.0 },
+  { name = "b{m}", orders = [1, 2], unit = "rad", lower = -1.0, upper = 1.0, default = 0.0 },
+  { name = "chi", unit = "rad", default = 0.0 },
+]
+"#;
+
+const TWICE_TRUTH: [(&str, f64); 5] = [
+    ("e1", 2500.0),
+    ("e2", 900.0),
+    ("b1", 0.04),
+    ("b2", 0.08),
+    ("chi", 0.6),
+];
+
+/// A user effect that modulates the carriers (envelope and phase targets, several orders,
+/// parameters per order from `{m}`), written only in a model file: hidden in a record, the
+/// nominal fit stays above the noise floor; added to the nominal fit (as `--add`), the
+/// refit reaches the floor with its parameters within 4 standard errors, with the batch
+/// screen on the CPU and on the GPU, whose J at the fit equals the f64 reference.
+#[test]
+fn user_modulation_effect_from_model_file_is_recovered() {
+    let cfg = ModelConfig::default();
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("twice.toml");
+    std::fs::write(&file, TWICE_FILE).unwrap();
+    let spec = file.to_str().unwrap().to_string();
+    let gen = parse_spec(&format!("rotation,mesh,{spec}"), &cfg).unwrap();
+    assert!(gen.has("twice_mod"));
+    let mut truth = preset_params(Preset::Healthy, 17.5, cfg.nl, cfg.m);
+    truth.retain(|k, _| !k.starts_with("am") && !k.starts_with("beta"));
+    for (k, v) in TWICE_TRUTH {
+        truth.insert(k.into(), v);
+    }
+    let mut x = gen.defaults();
+    gen.params.set_from_public(&mut x, &truth);
+    let n = (4.0 * FS) as usize;
+    let y = synthesize(&gen, &x, FS, n, NOISE, 23);
+    let mean = y.iter().sum::<f64>() / n as f64;
+    let var = y.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / n as f64;
+    let noise_rel = NOISE * NOISE / var;
+
+    let base = "rotation,mesh";
+    let mut m0 = parse_spec(base, &cfg).unwrap();
+    let fit0 = fit_samples(&mut m0, &y, FS, &FitOptions::default());
+    assert!(
+        fit0.result.rel_error > 2.0 * noise_rel,
+        "nominal {:.4e} vs noise {noise_rel:.4e}",
+        fit0.result.rel_error
+    );
+    let spec2 = pulsefit::model::spec::add_effect(base, &spec);
+    let mut backends: Vec<(&str, Option<pulsefit::backend::SharedBatch>)> =
+        vec![("cpu", Some(pulsefit::backend::SharedBatch::Cpu))];
+    if let Some(g) = pulsefit::gpu::test_gpu() {
+        backends.push((
+            "gpu",
+            Some(pulsefit::backend::SharedBatch::Gpu(std::sync::Arc::new(
+                std::sync::Mutex::new(g),
+            ))),
+        ));
+    }
+    for (name, screen) in backends {
+        let mut m1 = parse_spec(&spec2, &cfg).unwrap();
+        let opts = FitOptions {
+            from: Some(fit0.result.params.clone()),
+            screen: screen.clone(),
+            ..FitOptions::default()
+        };
+        let fit1 = fit_samples(&mut m1, &y, FS, &opts);
+        let r = &fit1.result;
+        eprintln!(
+            "{name}: rel {:.4e} (noise {:.4e}, nominal {:.4e}), backend {}",
+            r.rel_error, noise_rel, fit0.result.rel_error, r.backend_detail
+        );
+        assert!(
+            r.rel_error <= 1.05 * noise_rel,
+            "{name}: error {:.4e} vs noise {noise_rel:.4e}",
+            r.rel_error
+        );
+        for (k, v) in TWICE_TRUTH {
+            let (e, se) = (r.params[k], r.stderr[k]);
+            let d = if k == "chi" {
+                pulsefit::model::wrap_angle(e - v)
+            } else {
+                e - v
+            };
+            assert!(d.abs() <= 4.0 * se, "{name}: {k} = {e} ± {se}, truth {v}");
+        }
+        let jr = reference_j(&m1, &y, &fit1.x);
+        if let Some(pulsefit::backend::SharedBatch::Gpu(g)) = &screen {
+            let j = g.lock().unwrap().evaluate(&m1, &y, FS, &fit1.x).unwrap();
+            assert!(max_rel(&j, &jr) < TOL, "GPU J {j:?} vs f64 {jr:?}");
+        }
+        let j = CpuBatch::new().evaluate(&m1, &y, FS, &fit1.x).unwrap();
+        assert!(max_rel(&j, &jr) < TOL, "CPU J {j:?} vs f64 {jr:?}");
+    }
+}
+
+/// Model-file mistakes in the `terms` form are one clear message each.
+#[test]
+fn user_terms_errors_are_clear() {
+    let cfg = ModelConfig::default();
+    let dir = tempfile::tempdir().unwrap();
+    let cases = [
+        (
+            r#"[[effect]]
+name = "u"
+terms = [ { target = "envelope", formula = "a * cos(theta)" } ]
+params = [ { name = "a" } ]"#,
+            "need 'orders'",
+        ),
+        (
+            r#"[[effect]]
+name = "u"
+terms = [ { target = "wobble", formula = "a" } ]
+params = [ { name = "a" } ]"#,
+            "'target' must be additive, envelope, phase, gain or warp (got 'wobble')",
+        ),
+        (
+            r#"[[effect]]
+name = "u"
+terms = [ { target = "envelope", orders = [1, 2], formula = "a{m} * cos(theta)" } ]
+params = [ { name = "a{m}" } ]"#,
+            "a name with {m} needs 'orders = [lo, hi]'",
+        ),
+        (
+            r#"[[effect]]
+name = "u"
+term = "a"
+terms = [ { target = "additive", formula = "a" } ]
+params = [ { name = "a" } ]"#,
+            "not both",
+        ),
+        (
+            r#"[[effect]]
+name = "u"
+terms = [ { target = "phase", orders = [1, 1], formula = "a * cos(2*pi*t)" } ]
+params = [ { name = "a", unit = "rad" } ]"#,
+            "effect 'u'",
+        ),
+    ];
+    for (i, (text, want)) in cases.iter().enumerate() {
+        let file = dir.path().join(format!("u{i}.toml"));
+        std::fs::write(&file, text).unwrap();
+        let err = parse_spec(&format!("rotation,mesh,{}", file.display()), &cfg)
+            .err()
+            .unwrap_or_else(|| panic!("case {i} accepted"))
+            .to_string();
+        eprintln!("case {i}: {err}");
+        assert!(err.contains(want), "case {i}: {err}");
+        assert!(!err.contains('\n'), "case {i}: one line: {err}");
+    }
+}

@@ -7,7 +7,7 @@ use anyhow::{anyhow, Result};
 
 use super::flags::{ModelFlags, RecordFlags, NOMINAL};
 use super::open;
-use super::out::{fmt_amp, fmt_se, fmt_value, named, outln, unit_for, write_json};
+use super::out::{declared_unit, fmt_amp, fmt_se, fmt_value, named, outln, unit_for, write_json};
 use pulsefit::app::{self, bad_input};
 use pulsefit::fit::driver::FitResult;
 use pulsefit::observe::Obs;
@@ -281,7 +281,11 @@ pub fn print_fit(res: &FitResult) {
     }
     outln!("{:<10} {:>22} {:>18}", "parameter", "value", "std. error");
     for (k, v) in &res.params {
-        let u = unit_for(k, &res.unit);
+        // the unit the effect declares (a user effect's from its model file), else by name
+        let u = match res.units.get(k) {
+            Some(d) => declared_unit(d, &res.unit),
+            None => unit_for(k, &res.unit),
+        };
         let note = if k == "d_gap" {
             "  (from g_d through the pump map)"
         } else if res.fixed.contains(k) {

@@ -78,7 +78,12 @@ pub fn param_unit(k: &str) -> &'static str {
 
 /// A parameter's unit for a record in `record_unit` (pressures in the record's unit).
 pub fn unit_for(k: &str, record_unit: &str) -> String {
-    match param_unit(k) {
+    declared_unit(param_unit(k), record_unit)
+}
+
+/// The display unit of a parameter whose declared (SI) unit is known: "Pa" is the record's.
+pub fn declared_unit(unit: &str, record_unit: &str) -> String {
+    match unit {
         "Pa" => record_unit.to_string(),
         "Pa/Hz^2" if record_unit != "Pa" => format!("{record_unit}/Hz^2"),
         u => u.to_string(),

@@ -36,6 +36,10 @@ pub struct FitResult {
     pub stderr: BTreeMap<String, f64>,
     #[serde(default)]
     pub unit: String,
+    /// Each parameter's unit as its effect declares it (SI; "Pa" stands for the record's
+    /// unit, see `unit`): user effects' units come from their model file.
+    #[serde(default)]
+    pub units: BTreeMap<String, String>,
     #[serde(default)]
     pub teeth: u32,
     #[serde(default)]
@@ -146,6 +150,12 @@ impl FitResult {
                 .map(|((s, &v), &e)| (s.name.clone(), s.stderr_public(v, e)))
                 .collect(),
             unit: "Pa".into(),
+            units: model
+                .params
+                .specs
+                .iter()
+                .map(|s| (s.name.clone(), s.unit.to_string()))
+                .collect(),
             teeth: model.config.teeth,
             nl: model.config.nl,
             m: model.config.m,

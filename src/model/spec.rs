@@ -23,8 +23,24 @@
 //!   { name = "psi_b", unit = "rad", default = 0.0, linear = false },
 //! ]
 //! ```
-//! An `[[effect]]` is a [`FormulaEffect`] (formula language: [`crate::model::expr`]);
-//! `linear` (optional) overrides the detection of linear parameters, and may only remove.
+//! ```toml
+//! [[effect]]                    # a user effect on the carriers: contributions with targets
+//! name = "twice_mod"
+//! terms = [
+//!   { target = "envelope", orders = [1, 2], formula = "e{m} * cos(2*theta_rot + chi)" },
+//!   { target = "phase", orders = [1, 2], formula = "b{m} * sin(2*theta_rot + chi)" },
+//! ]
+//! params = [
+//!   { name = "e{m}", orders = [1, 2], unit = "Pa" },
+//!   { name = "b{m}", orders = [1, 2], unit = "rad", lower = -1.0, upper = 1.0 },
+//!   { name = "chi", unit = "rad" },
+//! ]
+//! ```
+//! An `[[effect]]` with `term` is a [`FormulaEffect`] (formula language:
+//! [`crate::model::expr`]); `linear` (optional) overrides the detection of linear
+//! parameters, and may only remove. With `terms` it is a [`DescribedEffect`] (targets
+//! additive, envelope, phase, gain, warp; envelope and phase need the carrier `orders`).
+//! A parameter name with `{m}` is expanded over its own `orders`.
 //! A family is the `line_family` effect: members at every combination of its index values
 //! (inclusive ranges), frequency c·f_r with c from the formula (f_z = z f_r); members at
 //! zero frequency are dropped, a negative frequency is the same line as its opposite, and
@@ -32,7 +48,10 @@
 
 use std::path::Path;
 
-use super::effects::{effect_by_name, FamilyMember, FormulaEffect, LineFamily};
+use super::effects::{
+    effect_by_name, Contribution, DescribedEffect, Description, FamilyMember, FormulaEffect,
+    LineFamily, Target,
+};
 use super::{Effect, Model, ModelConfig, ModelError, ParamSpec};
 
 pub use super::family_formula::{parse_formula, Formula};
@@ -41,8 +60,13 @@ pub use super::family_formula::{parse_formula, Formula};
 #[derive(Debug, Clone, PartialEq)]
 pub struct EffectDef {
     pub name: String,
+    /// The one additive formula (`term = "..."`); empty when `terms` is given.
     pub term: String,
-    /// Parameters in declaration order, with an optional `linear` override.
+    /// Contributions with their targets (`terms = [{ target, orders, formula }]`): the effect
+    /// is then a [`DescribedEffect`] (envelopes and phases of the carriers, a gain, a warp).
+    pub terms: Vec<Contribution>,
+    /// Parameters in declaration order (a name with `{m}` expanded over its `orders`), with
+    /// an optional `linear` override (the `term` form only).
     pub params: Vec<(ParamSpec, Option<bool>)>,
 }
 
@@ -206,17 +230,31 @@ fn parse_effect_def(e: &toml::Value, i: usize) -> Result<EffectDef, String> {
         .ok_or(format!("effect #{}: missing 'name'", i + 1))?
         .to_string();
     for k in et.keys() {
-        if !["name", "term", "params"].contains(&k.as_str()) {
+        if !["name", "term", "terms", "params"].contains(&k.as_str()) {
             return Err(format!(
-                "effect '{name}': unknown key '{k}' (expected name, term, params)"
+                "effect '{name}': unknown key '{k}' (expected name, term or terms, params)"
             ));
         }
     }
-    let term = et
-        .get("term")
-        .and_then(|v| v.as_str())
-        .ok_or(format!("effect '{name}': missing 'term' (a formula)"))?
-        .to_string();
+    let (term, terms) = match (et.get("term"), et.get("terms")) {
+        (Some(v), None) => (
+            v.as_str()
+                .ok_or(format!("effect '{name}': 'term' must be a formula (a string)"))?
+                .to_string(),
+            Vec::new(),
+        ),
+        (None, Some(v)) => (String::new(), parse_terms(&name, v)?),
+        (Some(_), Some(_)) => {
+            return Err(format!(
+                "effect '{name}': give either 'term' (one additive formula) or 'terms', not both"
+            ))
+        }
+        (None, None) => {
+            return Err(format!(
+                "effect '{name}': missing 'term' (a formula) or 'terms' (a list of {{ target, orders, formula }})"
+            ))
+        }
+    };
     let arr = et.get("params").and_then(|v| v.as_array()).ok_or(format!(
         "effect '{name}': missing 'params' (an array of {{ name, unit, lower, upper, default }})"
     ))?;
@@ -240,7 +278,11 @@ fn parse_effect_def(e: &toml::Value, i: usize) -> Result<EffectDef, String> {
             }
         };
         for k in pt.keys() {
-            if !["name", "unit", "lower", "upper", "default", "linear"].contains(&k.as_str()) {
+            if ![
+                "name", "unit", "lower", "upper", "default", "linear", "orders",
+            ]
+            .contains(&k.as_str())
+            {
                 return Err(format!(
                     "effect '{name}': parameter '{pname}': unknown key '{k}'"
                 ));
@@ -266,13 +308,123 @@ fn parse_effect_def(e: &toml::Value, i: usize) -> Result<EffectDef, String> {
                 "effect '{name}': parameter '{pname}': 'linear' must be true or false"
             ))?),
         };
-        params.push((ParamSpec::new(pname, unit, lower, upper, default), linear));
+        if linear.is_some() && !terms.is_empty() {
+            return Err(format!(
+                "effect '{name}': parameter '{pname}': 'linear' is for the 'term' form (with 'terms' the linear parameters are derived from the contributions)"
+            ));
+        }
+        let orders = match pt.get("orders") {
+            None => None,
+            Some(v) => Some(order_range(v).ok_or(format!(
+                "effect '{name}': parameter '{pname}': 'orders' must be [lo, hi] with 1 ≤ lo ≤ hi ≤ 64"
+            ))?),
+        };
+        match (pname.contains("{m}"), orders) {
+            (true, Some((lo, hi))) => {
+                for m in lo..=hi {
+                    let n = pname.replace("{m}", &m.to_string());
+                    params.push((ParamSpec::new(&n, unit, lower, upper, default), linear));
+                }
+            }
+            (false, None) => {
+                params.push((ParamSpec::new(pname, unit, lower, upper, default), linear))
+            }
+            (true, None) => return Err(format!(
+                "effect '{name}': parameter '{pname}': a name with {{m}} needs 'orders = [lo, hi]'"
+            )),
+            (false, Some(_)) => {
+                return Err(format!(
+                    "effect '{name}': parameter '{pname}': 'orders' needs {{m}} in the name"
+                ))
+            }
+        }
     }
-    Ok(EffectDef { name, term, params })
+    Ok(EffectDef {
+        name,
+        term,
+        terms,
+        params,
+    })
 }
 
-/// Build the formula effect of a user effect definition.
-pub fn build_user_effect(d: &EffectDef, cfg: &ModelConfig) -> Result<FormulaEffect, ModelError> {
+/// An inclusive order range `[lo, hi]`, 1 ≤ lo ≤ hi ≤ 64.
+fn order_range(v: &toml::Value) -> Option<(usize, usize)> {
+    let a = v.as_array()?;
+    let (lo, hi) = match a.as_slice() {
+        [l, h] => (l.as_integer()?, h.as_integer()?),
+        _ => return None,
+    };
+    (1 <= lo && lo <= hi && hi <= 64).then_some((lo as usize, hi as usize))
+}
+
+/// The `terms` of a user effect: each `{ target, orders, formula }`.
+fn parse_terms(name: &str, v: &toml::Value) -> Result<Vec<Contribution>, String> {
+    let arr = v.as_array().ok_or(format!(
+        "effect '{name}': 'terms' must be a list of {{ target, orders, formula }}"
+    ))?;
+    if arr.is_empty() {
+        return Err(format!("effect '{name}': 'terms' is empty"));
+    }
+    let mut out = Vec::new();
+    for (i, t) in arr.iter().enumerate() {
+        let tt = t
+            .as_table()
+            .ok_or(format!("effect '{name}': term #{}: must be a table", i + 1))?;
+        for k in tt.keys() {
+            if !["target", "orders", "formula"].contains(&k.as_str()) {
+                return Err(format!(
+                    "effect '{name}': term #{}: unknown key '{k}' (expected target, orders, formula)",
+                    i + 1
+                ));
+            }
+        }
+        let target = match tt.get("target").and_then(|v| v.as_str()) {
+            Some("additive") => Target::Additive,
+            Some("envelope") => Target::Envelope,
+            Some("phase") => Target::Phase,
+            Some("gain") => Target::Gain,
+            Some("warp") => Target::Warp,
+            other => {
+                return Err(format!(
+                    "effect '{name}': term #{}: 'target' must be additive, envelope, phase, gain or warp (got {})",
+                    i + 1,
+                    other.map_or("nothing".to_string(), |o| format!("'{o}'"))
+                ))
+            }
+        };
+        let orders = match tt.get("orders") {
+            None => None,
+            Some(v) => Some(order_range(v).ok_or(format!(
+                "effect '{name}': term #{}: 'orders' must be [lo, hi] with 1 ≤ lo ≤ hi ≤ 64",
+                i + 1
+            ))?),
+        };
+        if matches!(target, Target::Envelope | Target::Phase) != orders.is_some() {
+            return Err(format!(
+                "effect '{name}': term #{}: envelope and phase terms need 'orders' (the carriers they modulate), the others take none",
+                i + 1
+            ));
+        }
+        let formula = tt
+            .get("formula")
+            .and_then(|v| v.as_str())
+            .ok_or(format!(
+                "effect '{name}': term #{}: missing 'formula' (a string)",
+                i + 1
+            ))?
+            .to_string();
+        out.push(Contribution {
+            target,
+            orders,
+            formula,
+        });
+    }
+    Ok(out)
+}
+
+/// Build the effect of a user effect definition: a [`FormulaEffect`] (one additive term) or,
+/// with `terms`, a [`DescribedEffect`].
+pub fn build_user_effect(d: &EffectDef, cfg: &ModelConfig) -> Result<Box<dyn Effect>, ModelError> {
     if !valid_name(&d.name) {
         return Err(ModelError::Bad(format!(
             "effect '{}': name must be letters, digits and '_', starting with a letter",
@@ -291,7 +443,19 @@ pub fn build_user_effect(d: &EffectDef, cfg: &ModelConfig) -> Result<FormulaEffe
         .iter()
         .filter_map(|(p, l)| l.map(|l| (p.name.clone(), l)))
         .collect();
-    FormulaEffect::new(&d.name, &d.term, specs, &lin, cfg).map_err(ModelError::Bad)
+    if !d.terms.is_empty() {
+        let desc = Description {
+            params: specs,
+            terms: d.terms.clone(),
+            carrier: false,
+        };
+        return Ok(Box::new(
+            DescribedEffect::new(&d.name, desc, cfg).map_err(ModelError::Bad)?,
+        ));
+    }
+    Ok(Box::new(
+        FormulaEffect::new(&d.name, &d.term, specs, &lin, cfg).map_err(ModelError::Bad)?,
+    ))
 }
 
 fn valid_name(n: &str) -> bool {
@@ -327,7 +491,7 @@ pub fn build_model(parts: &SpecParts, cfg: &ModelConfig) -> Result<Model, ModelE
         if seen.contains(&d.name) {
             return Err(ModelError::Duplicate(d.name.clone()));
         }
-        effects.push(Box::new(build_user_effect(d, cfg)?));
+        effects.push(build_user_effect(d, cfg)?);
         seen.push(d.name.clone());
     }
     Model::from_effects(effects, cfg.clone())
