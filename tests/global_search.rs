@@ -437,6 +437,20 @@ fn narrow_pulse_on_another_rig() {
     assert!(out.result.stderr.values().all(|s| s.is_finite()));
 }
 
+/// A broken record whose whole-record LM crawls along a flat, curved valley to the
+/// iteration limit (seed 100022 of the 500-record run: z 18, f_r 53.4 Hz, fs 7.4 kHz, M 2):
+/// J was already below J(truth) with every parameter within 4 σ, but the fit said "not
+/// converged". The Gauss–Newton model predicts 0.007 σ̂² more and the last 10 steps gave
+/// 0.011 σ̂²: the cost is flat, and the fit is converged.
+#[test]
+fn flat_valley_at_the_iteration_limit_is_converged() {
+    let t = draw(100_022, 2.0);
+    let mut rng = rand::rngs::StdRng::seed_from_u64(100_022 ^ 0x5eed);
+    let hint = t.x[t.model.i_fr] * (1.0 + rng.gen_range(-0.1..0.1));
+    let (fm, out) = fit(&t, hint, false);
+    check(&t, &fm, &out, 4.0).unwrap();
+}
+
 /// The pulse added to a previous fit (what `diagnose`'s trial refit and `fit --from` do):
 /// 11 teeth, 1200 r/min, 20 kHz. LM from the nominal fit with the effect's own start alone
 /// ended at κ_b 1.14, θ_b −0.34 rad, k_km1 −84 kPa/Hz² (J 5 % above the truth's, warnings

@@ -39,6 +39,12 @@ use rayon::prelude::*;
 /// [`Linearization::from_rows_gram`]).
 pub const GRAM_PIVOT_MIN: f64 = 1e-8;
 
+/// Accepted steps the flat-cost test looks back over at the iteration limit.
+const FLAT_STEPS: usize = 10;
+/// Bound, in σ̂² = J/(n − p), on both the Gauss–Newton predicted reduction and the drop of J
+/// over those steps below which the cost is flat.
+const FLAT_CHI2: f64 = 0.1;
+
 /// The reduced linear system of a least-squares problem at a point: `J = QR`.
 #[derive(Clone, Debug)]
 pub struct Linearization {
@@ -454,6 +460,8 @@ pub fn levenberg_marquardt<P: LeastSquaresProblem>(
     let mut first = true;
     let mut iter = 0usize;
 
+    // costs at the last accepted points (for the flat-cost test at the iteration limit)
+    let mut accepted_costs: std::collections::VecDeque<f64> = std::collections::VecDeque::new();
     let (converged, reason): (bool, String) = 'outer: loop {
         if lin.cost == 0.0 {
             break (true, "zero residual".into());
@@ -501,6 +509,28 @@ pub fn levenberg_marquardt<P: LeastSquaresProblem>(
         // Inner loop: shrink the trust region until a step reduces the cost.
         loop {
             if iter >= opts.max_iter {
+                // A crawl along a curved, flat valley (e.g. k_km,m ∝ 1/K_m when K_m is
+                // poorly determined) ends at the limit with J no longer moving on the
+                // noise's scale: the Gauss–Newton model predicts a further reduction of at
+                // most ‖Qᵀr‖² (fixed directions included: an upper bound), and the last
+                // FLAT_STEPS accepted steps lowered J by less than that too. Both below
+                // FLAT_CHI2 σ̂² (a likelihood ratio of e^(-FLAT_CHI2/2)): converged, and said.
+                let dof = lin.n_obs.saturating_sub(free.len()).max(1) as f64;
+                let s2 = lin.cost / dof;
+                let gn = lin.qtr.norm_squared();
+                if accepted_costs.len() == FLAT_STEPS {
+                    let drop = accepted_costs.front().unwrap() - lin.cost;
+                    if drop >= 0.0 && drop < FLAT_CHI2 * s2 && gn < FLAT_CHI2 * s2 {
+                        break 'outer (
+                            true,
+                            format!(
+                                "flat cost at the iteration limit: Gauss–Newton predicts {:.1e} σ̂² more, the last {FLAT_STEPS} steps gave {:.1e} σ̂²",
+                                gn / s2,
+                                drop / s2
+                            ),
+                        );
+                    }
+                }
                 break 'outer (false, "maximum number of iterations reached".into());
             }
             iter += 1;
@@ -587,6 +617,10 @@ pub fn levenberg_marquardt<P: LeastSquaresProblem>(
                 }
                 x = xt;
                 lin = new_lin;
+                accepted_costs.push_back(lin.cost);
+                if accepted_costs.len() > FLAT_STEPS {
+                    accepted_costs.pop_front();
+                }
                 update_diag(&lin, &mut diag);
                 xnorm = scaled_norm(&x, &diag);
                 first = false;

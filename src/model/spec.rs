@@ -329,9 +329,11 @@ fn parse_effect_def(e: &toml::Value, i: usize) -> Result<EffectDef, String> {
             (false, None) => {
                 params.push((ParamSpec::new(pname, unit, lower, upper, default), linear))
             }
-            (true, None) => return Err(format!(
+            (true, None) => {
+                return Err(format!(
                 "effect '{name}': parameter '{pname}': a name with {{m}} needs 'orders = [lo, hi]'"
-            )),
+            ))
+            }
             (false, Some(_)) => {
                 return Err(format!(
                     "effect '{name}': parameter '{pname}': 'orders' needs {{m}} in the name"
