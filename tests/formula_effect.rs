@@ -383,36 +383,61 @@ const TRUTH: [(&str, f64); 4] = [
     ("psi_b", 1.77),
 ];
 
+/// A 4-s record of rotation + mesh (the healthy preset's values) + the user effect of the
+/// model file `text` at `truth`, noise NOISE; the file stays while the value lives.
+struct Hidden {
+    _dir: tempfile::TempDir,
+    spec: String,
+    y: Vec<f64>,
+    /// Noise variance / record variance: the rel error of a perfect fit.
+    noise_rel: f64,
+    /// Truth names the model did not take (the preset's for absent effects).
+    unknown: Vec<String>,
+}
+
+fn hidden(text: &str, effect: &str, truth_of_effect: &[(&str, f64)], seed: u64) -> Hidden {
+    let cfg = ModelConfig::default();
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join(format!("{effect}.toml"));
+    std::fs::write(&file, text).unwrap();
+    let spec = file.to_str().unwrap().to_string();
+    let gen = parse_spec(&format!("rotation,mesh,{spec}"), &cfg).unwrap();
+    assert!(gen.has(effect));
+    let mut truth = preset_params(Preset::Healthy, 17.5, cfg.nl, cfg.m);
+    truth.retain(|k, _| !k.starts_with("am") && !k.starts_with("beta"));
+    for &(k, v) in truth_of_effect {
+        truth.insert(k.into(), v);
+    }
+    let mut x = gen.defaults();
+    let unknown = gen.params.set_from_public(&mut x, &truth);
+    let n = (4.0 * FS) as usize;
+    let y = synthesize(&gen, &x, FS, n, NOISE, seed);
+    let mean = y.iter().sum::<f64>() / n as f64;
+    let var = y.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / n as f64;
+    Hidden {
+        _dir: dir,
+        spec,
+        y,
+        noise_rel: NOISE * NOISE / var,
+        unknown,
+    }
+}
+
 /// The user effect hidden in a record: diagnose leaves its comb around 2 f_z unexplained;
 /// the model file's effect brings the refit to the noise floor on the CPU and the GPU, its
 /// parameters within 4 standard errors; GPU and CPU J of the user term agree.
 #[test]
 fn user_effect_from_model_file_is_recovered() {
     let cfg = ModelConfig::default();
-    let dir = tempfile::tempdir().unwrap();
-    let file = dir.path().join("burst.toml");
-    std::fs::write(&file, BURST_FILE).unwrap();
-    let spec = file.to_str().unwrap().to_string();
-    let gen = parse_spec(&format!("rotation,mesh,{spec}"), &cfg).unwrap();
-    assert!(gen.has("burst2"));
-    let mut truth = preset_params(Preset::Healthy, 17.5, cfg.nl, cfg.m);
-    truth.retain(|k, _| !k.starts_with("am") && !k.starts_with("beta"));
-    for (k, v) in TRUTH {
-        truth.insert(k.into(), v);
-    }
-    let mut x = gen.defaults();
-    let unknown = gen.params.set_from_public(&mut x, &truth);
+    let h = hidden(BURST_FILE, "burst2", &TRUTH, 21);
     assert!(
-        unknown
+        h.unknown
             .iter()
             .all(|u| u == "phi" || u.starts_with("a_") || u.starts_with("k")),
-        "{unknown:?}"
+        "{:?}",
+        h.unknown
     );
-    let n = (4.0 * FS) as usize;
-    let y = synthesize(&gen, &x, FS, n, NOISE, 21);
-    let mean = y.iter().sum::<f64>() / n as f64;
-    let var = y.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / n as f64;
-    let noise_rel = NOISE * NOISE / var;
+    let (spec, y, noise_rel) = (h.spec.clone(), h.y.clone(), h.noise_rel);
 
     // 1. the nominal fit and the diagnosis: the burst's lines stay unexplained
     let base = "rotation,mesh";
@@ -448,6 +473,30 @@ fn user_effect_from_model_file_is_recovered() {
     ] {
         from.insert(k.to_string(), v);
     }
+    refit_on_each_backend(
+        &spec2,
+        &cfg,
+        &y,
+        &from,
+        &TRUTH,
+        |k| k.starts_with("theta") || k.starts_with("psi"),
+        1.5 * noise_rel,
+    );
+}
+
+/// Refit `spec2` from `from` with the batch screen on the CPU and, when there is one, the
+/// GPU: the error reaches `max_rel_error`, every parameter of `truth` is within 4 standard
+/// errors (`is_angle` ones wrapped), and the batch J at the fit equals the f64 reference on
+/// both backends (the user term on the GPU when the screen is the GPU).
+fn refit_on_each_backend(
+    spec2: &str,
+    cfg: &ModelConfig,
+    y: &[f64],
+    from: &BTreeMap<String, f64>,
+    truth: &[(&str, f64)],
+    is_angle: fn(&str) -> bool,
+    max_rel_error: f64,
+) {
     let mut backends: Vec<(&str, Option<pulsefit::backend::SharedBatch>)> =
         vec![("cpu", Some(pulsefit::backend::SharedBatch::Cpu))];
     if let Some(g) = pulsefit::gpu::test_gpu() {
@@ -459,44 +508,38 @@ fn user_effect_from_model_file_is_recovered() {
         ));
     }
     for (name, screen) in backends {
-        let mut m1 = parse_spec(&spec2, &cfg).unwrap();
+        let mut m1 = parse_spec(spec2, cfg).unwrap();
         let opts = FitOptions {
             from: Some(from.clone()),
             screen: screen.clone(),
             ..FitOptions::default()
         };
-        let fit1 = fit_samples(&mut m1, &y, FS, &opts);
+        let fit1 = fit_samples(&mut m1, y, FS, &opts);
         let r = &fit1.result;
         eprintln!(
-            "{name}: rel {:.4e} (noise {:.4e}) {:?}",
-            r.rel_error, noise_rel, r.params
+            "{name}: rel {:.4e} (bound {max_rel_error:.4e}), backend {}",
+            r.rel_error, r.backend_detail
         );
         assert!(
-            r.rel_error <= 1.5 * noise_rel,
-            "{name}: error {:.4e} vs noise {:.4e}",
-            r.rel_error,
-            noise_rel
+            r.rel_error <= max_rel_error,
+            "{name}: error {:.4e} vs {max_rel_error:.4e}",
+            r.rel_error
         );
-        let mut est: BTreeMap<&str, (f64, f64)> = BTreeMap::new();
-        for (k, v) in TRUTH {
+        for &(k, v) in truth {
             let (e, se) = (r.params[k], r.stderr[k]);
-            let d = if k.starts_with("theta") || k.starts_with("psi") {
+            let d = if is_angle(k) {
                 pulsefit::model::wrap_angle(e - v)
             } else {
                 e - v
             };
             assert!(d.abs() <= 4.0 * se, "{name}: {k} = {e} ± {se}, truth {v}");
-            est.insert(k, (e, se));
         }
-        // the batch backend's J at the fit against the f64 reference (the term on the GPU
-        // when the screen is the GPU)
+        let jr = reference_j(&m1, y, &fit1.x);
         if let Some(pulsefit::backend::SharedBatch::Gpu(g)) = &screen {
-            let j = g.lock().unwrap().evaluate(&m1, &y, FS, &fit1.x).unwrap();
-            let jr = reference_j(&m1, &y, &fit1.x);
+            let j = g.lock().unwrap().evaluate(&m1, y, FS, &fit1.x).unwrap();
             assert!(max_rel(&j, &jr) < TOL, "GPU J {j:?} vs f64 {jr:?}");
         }
-        let j = CpuBatch::new().evaluate(&m1, &y, FS, &fit1.x).unwrap();
-        let jr = reference_j(&m1, &y, &fit1.x);
+        let j = CpuBatch::new().evaluate(&m1, y, FS, &fit1.x).unwrap();
         assert!(max_rel(&j, &jr) < TOL, "CPU J {j:?} vs f64 {jr:?}");
     }
 }
@@ -532,24 +575,8 @@ const TWICE_TRUTH: [(&str, f64); 5] = [
 #[test]
 fn user_modulation_effect_from_model_file_is_recovered() {
     let cfg = ModelConfig::default();
-    let dir = tempfile::tempdir().unwrap();
-    let file = dir.path().join("twice.toml");
-    std::fs::write(&file, TWICE_FILE).unwrap();
-    let spec = file.to_str().unwrap().to_string();
-    let gen = parse_spec(&format!("rotation,mesh,{spec}"), &cfg).unwrap();
-    assert!(gen.has("twice_mod"));
-    let mut truth = preset_params(Preset::Healthy, 17.5, cfg.nl, cfg.m);
-    truth.retain(|k, _| !k.starts_with("am") && !k.starts_with("beta"));
-    for (k, v) in TWICE_TRUTH {
-        truth.insert(k.into(), v);
-    }
-    let mut x = gen.defaults();
-    gen.params.set_from_public(&mut x, &truth);
-    let n = (4.0 * FS) as usize;
-    let y = synthesize(&gen, &x, FS, n, NOISE, 23);
-    let mean = y.iter().sum::<f64>() / n as f64;
-    let var = y.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / n as f64;
-    let noise_rel = NOISE * NOISE / var;
+    let h = hidden(TWICE_FILE, "twice_mod", &TWICE_TRUTH, 23);
+    let (spec, y, noise_rel) = (h.spec.clone(), h.y.clone(), h.noise_rel);
 
     let base = "rotation,mesh";
     let mut m0 = parse_spec(base, &cfg).unwrap();
@@ -560,51 +587,15 @@ fn user_modulation_effect_from_model_file_is_recovered() {
         fit0.result.rel_error
     );
     let spec2 = pulsefit::model::spec::add_effect(base, &spec);
-    let mut backends: Vec<(&str, Option<pulsefit::backend::SharedBatch>)> =
-        vec![("cpu", Some(pulsefit::backend::SharedBatch::Cpu))];
-    if let Some(g) = pulsefit::gpu::test_gpu() {
-        backends.push((
-            "gpu",
-            Some(pulsefit::backend::SharedBatch::Gpu(std::sync::Arc::new(
-                std::sync::Mutex::new(g),
-            ))),
-        ));
-    }
-    for (name, screen) in backends {
-        let mut m1 = parse_spec(&spec2, &cfg).unwrap();
-        let opts = FitOptions {
-            from: Some(fit0.result.params.clone()),
-            screen: screen.clone(),
-            ..FitOptions::default()
-        };
-        let fit1 = fit_samples(&mut m1, &y, FS, &opts);
-        let r = &fit1.result;
-        eprintln!(
-            "{name}: rel {:.4e} (noise {:.4e}, nominal {:.4e}), backend {}",
-            r.rel_error, noise_rel, fit0.result.rel_error, r.backend_detail
-        );
-        assert!(
-            r.rel_error <= 1.05 * noise_rel,
-            "{name}: error {:.4e} vs noise {noise_rel:.4e}",
-            r.rel_error
-        );
-        for (k, v) in TWICE_TRUTH {
-            let (e, se) = (r.params[k], r.stderr[k]);
-            let d = if k == "chi" {
-                pulsefit::model::wrap_angle(e - v)
-            } else {
-                e - v
-            };
-            assert!(d.abs() <= 4.0 * se, "{name}: {k} = {e} ± {se}, truth {v}");
-        }
-        let jr = reference_j(&m1, &y, &fit1.x);
-        if let Some(pulsefit::backend::SharedBatch::Gpu(g)) = &screen {
-            let j = g.lock().unwrap().evaluate(&m1, &y, FS, &fit1.x).unwrap();
-            assert!(max_rel(&j, &jr) < TOL, "GPU J {j:?} vs f64 {jr:?}");
-        }
-        let j = CpuBatch::new().evaluate(&m1, &y, FS, &fit1.x).unwrap();
-        assert!(max_rel(&j, &jr) < TOL, "CPU J {j:?} vs f64 {jr:?}");
-    }
+    refit_on_each_backend(
+        &spec2,
+        &cfg,
+        &y,
+        &fit0.result.params,
+        &TWICE_TRUTH,
+        |k| k == "chi",
+        1.05 * noise_rel,
+    );
 }
 
 /// Model-file mistakes in the `terms` form are one clear message each.
