@@ -228,17 +228,19 @@ fn random_truths(count: usize, secs: f64, seed0: u64) -> (usize, Vec<String>) {
     (count, failures)
 }
 
+/// A count or seed from the environment, `default` when unset.
+fn env_or(name: &str, default: u64) -> u64 {
+    std::env::var(name)
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(default)
+}
+
 #[test]
 fn random_truths_from_hints_10_percent_off() {
-    let count = std::env::var("PULSEFIT_RANDOM_TRUTHS")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(40);
-    let seed0 = std::env::var("PULSEFIT_RANDOM_SEED0")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(1000);
-    let (n, failures) = random_truths(count, 2.0, seed0);
+    let count = env_or("PULSEFIT_RANDOM_TRUTHS", 40);
+    let seed0 = env_or("PULSEFIT_RANDOM_SEED0", 1000);
+    let (n, failures) = random_truths(count as usize, 2.0, seed0);
     let pass = (n - failures.len()) as f64 / n as f64;
     eprintln!(
         "{} of {n} random truths passed ({:.1} %)",
@@ -265,10 +267,14 @@ fn random_truths_from_hints_10_percent_off() {
 const MEASURED_RATE_FLOOR: f64 = 0.95;
 
 /// The long run (BENCHMARKS.md): `cargo test --release --test global_search -- --ignored`.
+/// `PULSEFIT_RANDOM_TRUTHS` and `PULSEFIT_RANDOM_SEED0` pick a part of it (default: all 500,
+/// seeds 100000–100499), so that parts can run side by side.
 #[test]
 #[ignore]
 fn random_truths_long() {
-    let (n, failures) = random_truths(500, 2.0, 100_000);
+    let count = env_or("PULSEFIT_RANDOM_TRUTHS", 500);
+    let seed0 = env_or("PULSEFIT_RANDOM_SEED0", 100_000);
+    let (n, failures) = random_truths(count as usize, 2.0, seed0);
     let pass = (n - failures.len()) as f64 / n as f64;
     eprintln!(
         "{} of {n} passed ({:.1} %)",
