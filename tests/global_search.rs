@@ -457,6 +457,22 @@ fn flat_valley_at_the_iteration_limit_is_converged() {
     check(&t, &fm, &out, 4.0).unwrap();
 }
 
+/// A drifting, broken record whose hint (9.3 % low) puts the spectral start on an alias
+/// (seed 100263 of the 500-record run: z 17, f_r 54.67 Hz, drift +0.93 % over 2 s): the
+/// drift, measured at that start's speed, was not found, the search ran without it and its
+/// basins smeared (profiled J 3e12 against 1.5e10); the fit ended at κ_b on its bound with J
+/// 2.5× J(truth). The search measures the drift again at each basin it keeps.
+#[test]
+fn drift_is_measured_at_the_search_basins() {
+    let t = draw(100_263, 2.0);
+    let mut rng = rand::rngs::StdRng::seed_from_u64(100_263 ^ 0x5eed);
+    let hint = t.x[t.model.i_fr] * (1.0 + rng.gen_range(-0.1..0.1));
+    eprintln!("hint {:+.1} %", 100.0 * (hint / t.x[t.model.i_fr] - 1.0));
+    let (fm, out) = fit(&t, hint, false);
+    check(&t, &fm, &out, 4.0).unwrap();
+    assert!(out.result.at_bound.is_empty(), "{:?}", out.result.at_bound);
+}
+
 /// The pulse added to a previous fit (what `diagnose`'s trial refit and `fit --from` do):
 /// 11 teeth, 1200 r/min, 20 kHz. LM from the nominal fit with the effect's own start alone
 /// ended at κ_b 1.14, θ_b −0.34 rad, k_km1 −84 kPa/Hz² (J 5 % above the truth's, warnings

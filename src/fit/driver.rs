@@ -289,29 +289,48 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
         alt: if lo { p.alt.clone() } else { None },
         label: p.label.clone(),
     };
-    let first: Vec<PathOut> = paths
-        .par_iter()
-        .map(|p| lm_path(model, y, fs, &split(p, true), opts))
-        .collect();
+    let first: Vec<PathOut> = run_paths(
+        model,
+        y,
+        fs,
+        paths.iter().map(|p| split(p, true)).collect(),
+        opts,
+    );
     // every path's first part ends on the cut window: its LM cost is the cost there
     let at_cut: Vec<f64> = first.iter().map(|o| o.last.cost).collect();
     let j_cut = at_cut.iter().copied().fold(f64::INFINITY, f64::min);
     let cut_n = cut.min(y.len()).max(1) as f64;
-    let first_x: Vec<Vec<f64>> = first.iter().map(|o| o.x.clone()).collect();
-    let outs: Vec<PathOut> = first
-        .into_par_iter()
-        .enumerate()
-        .map(|(i, o)| {
-            let rest = split(&paths[i], false);
-            if rest.windows.is_empty() {
-                return o;
-            }
-            // the same basin reached by an earlier path: one LM is enough
+    // the paths that go on past the cut: within PRUNE_CHI2 σ̂² of the best there, and not
+    // the same basin reached by an earlier path (one LM is enough)
+    let go_on: Vec<usize> = (0..first.len())
+        .filter(|&i| {
             let dup = (0..i).any(|k| {
                 (at_cut[k] - at_cut[i]).abs() <= 1e-6 * at_cut[i]
-                    && (first_x[k][model.i_fr] - o.x[model.i_fr]).abs() <= 1e-7 * o.x[model.i_fr]
+                    && (first[k].x[model.i_fr] - first[i].x[model.i_fr]).abs()
+                        <= 1e-7 * first[i].x[model.i_fr]
             });
-            if !(at_cut[i] <= j_cut + PRUNE_CHI2 * j_cut / cut_n) || dup {
+            !split(&paths[i], false).windows.is_empty()
+                && at_cut[i] <= j_cut + PRUNE_CHI2 * j_cut / cut_n
+                && !dup
+        })
+        .collect();
+    let rest: Vec<Path> = go_on
+        .iter()
+        .map(|&i| Path {
+            x: first[i].x.clone(),
+            label: first[i].label.clone(),
+            ..split(&paths[i], false)
+        })
+        .collect();
+    let mut later = run_paths(model, y, fs, rest, opts).into_iter();
+    let outs: Vec<PathOut> = first
+        .into_iter()
+        .enumerate()
+        .map(|(i, o)| {
+            if split(&paths[i], false).windows.is_empty() {
+                return o;
+            }
+            if !go_on.contains(&i) {
                 // left behind at the common window: kept as it is (its cost is on a
                 // shorter window, so it cannot win below)
                 return PathOut {
@@ -322,17 +341,7 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
                     ..o
                 };
             }
-            let mut r = lm_path(
-                model,
-                y,
-                fs,
-                &Path {
-                    x: o.x.clone(),
-                    label: o.label.clone(),
-                    ..rest
-                },
-                opts,
-            );
+            let mut r = later.next().expect("one result per path that went on");
             r.iterations += o.iterations;
             r.stats.candidates += o.stats.candidates;
             r.stats.seconds += o.stats.seconds;
@@ -606,24 +615,24 @@ struct PathOut {
     label: String,
 }
 
-/// LM over growing windows from one start (the batch screen before each window when the
-/// options carry a backend).
 /// LM from each start, in parallel. With several starts, each first runs RACE_ITER
 /// iterations; a start that has not converged by then and whose cost is PRUNE_CHI2 σ̂² above
-/// a converged one's (σ̂² = that cost / samples) stops there: it is in a worse basin or far
-/// from any, and LM in it would run to its iteration limit while the winner is known (a
-/// screen's candidate that won in 7 iterations waited on 200 of the other start's).
-/// The others go on to the full limit from where they stopped.
+/// the lowest cost any start reached (σ̂² = that cost / samples) stops there: LM never raises
+/// a cost, so the start that reached it ends at or below it, while the worse one is in a
+/// worse basin or far from any and would run to its iteration limit (a screen's candidate
+/// that won in 7 iterations waited on 200 of the other start's; a wrong basin of the global
+/// search ran 200 iterations on each of two windows). The others go on to the full limit
+/// from where they stopped. Returns each start's result and whether it was stopped.
 fn race(
     prob: &RecordProblem,
     starts: &[(Vec<f64>, Option<usize>)],
     lm: &super::lm::LmOptions,
     n: usize,
-) -> Vec<(super::lm::LmResult, Option<usize>)> {
+) -> Vec<(super::lm::LmResult, Option<usize>, bool)> {
     if starts.len() < 2 || lm.max_iter <= RACE_ITER {
         return starts
             .par_iter()
-            .map(|(xs, k)| (levenberg_marquardt(prob, xs, lm), *k))
+            .map(|(xs, k)| (levenberg_marquardt(prob, xs, lm), *k, false))
             .collect();
     }
     let short = super::lm::LmOptions {
@@ -636,7 +645,6 @@ fn race(
         .collect();
     let c_best = first
         .iter()
-        .filter(|(r, _)| r.converged)
         .map(|(r, _)| r.cost)
         .fold(f64::INFINITY, f64::min);
     let margin = PRUNE_CHI2 * c_best / n.max(1) as f64;
@@ -647,52 +655,76 @@ fn race(
     first
         .into_par_iter()
         .map(|(r, k)| {
-            if r.converged || r.cost > c_best + margin {
-                return (r, k);
+            if r.converged {
+                return (r, k, false);
+            }
+            if !(r.cost <= c_best + margin) {
+                return (r, k, true);
             }
             let mut r2 = levenberg_marquardt(prob, &r.x, &rest);
             r2.iterations += r.iterations;
             r2.evaluations += r.evaluations;
-            (r2, k)
+            (r2, k, false)
         })
         .collect()
 }
 
-fn lm_path(model: &Model, y: &[f64], fs: f64, path: &Path, opts: &FitOptions) -> PathOut {
-    let lm = super::problem::lm_options(model, opts.max_iter);
-    let mut x = path.x.clone();
-    let windows = &path.windows;
-    let alt = &path.alt;
-    let pulse = path.multi_start;
-    let mut start = path.label.clone();
-    let mut iterations = 0;
-    let mut last = None;
-    let mut stats = ScreenStats::default();
-    let trace = std::env::var_os("PULSEFIT_TRACE").is_some();
-    for (wi, &n) in windows.iter().enumerate() {
-        // Starts of this window's LM: the current point, and the screen's pick when it
-        // found a lower J (LM runs from both and the lower cost after LM wins: J before
-        // LM ranks basins only roughly).
-        let mut starts = vec![(x.clone(), None)];
+/// Where one path stands while the paths run window by window ([`run_paths`]).
+struct PathRun {
+    path: Path,
+    x: Vec<f64>,
+    start: String,
+    iterations: usize,
+    last: Option<super::lm::LmResult>,
+    stats: ScreenStats,
+    /// Every start of a window stopped in the race: a worse basin than another path's on
+    /// the same samples. The path ends there.
+    dropped: bool,
+}
+
+impl PathRun {
+    /// This window's LM starts: the current point, the screen's pick when it found a lower
+    /// J (LM runs from both and the lower cost after LM wins: J before LM ranks basins only
+    /// roughly), and on a pulse path's first window the θ_b, κ_b multi-start.
+    fn starts(
+        &mut self,
+        model: &Model,
+        y: &[f64],
+        fs: f64,
+        wi: usize,
+        opts: &FitOptions,
+    ) -> Vec<(Vec<f64>, Option<usize>)> {
+        let windows = &self.path.windows;
+        let n = windows[wi];
+        let mut starts = vec![(self.x.clone(), None)];
         if let Some(b) = &opts.screen {
-            let others = match &alt {
+            let others = match &self.path.alt {
                 Some((xs, _)) if wi == 0 => std::slice::from_ref(xs),
                 _ => &[],
             };
-            let mut xs = x.clone();
+            let mut xs = self.x.clone();
             // the angles on the two windows after the start, the frequencies on every one
             let near = (wi > 0).then(|| Near {
                 t_prev: windows[wi - 1] as f64 / fs,
                 angles: wi <= 2,
             });
-            if let Some(k) = screen(model, &mut xs, near, others, &y[..n], fs, b, &mut stats) {
+            if let Some(k) = screen(
+                model,
+                &mut xs,
+                near,
+                others,
+                &y[..n],
+                fs,
+                b,
+                &mut self.stats,
+            ) {
                 starts.push((xs, Some(k)));
             }
-            if trace {
+            if std::env::var_os("PULSEFIT_TRACE").is_some() {
                 eprintln!(
                     "\n  window {:.1} s screen: {} candidates so far, {}",
                     n as f64 / fs,
-                    stats.candidates,
+                    self.stats.candidates,
                     if starts.len() > 1 {
                         "a candidate beat the current point"
                     } else {
@@ -701,14 +733,8 @@ fn lm_path(model: &Model, y: &[f64], fs: f64, path: &Path, opts: &FitOptions) ->
                 );
             }
         }
-        let prob = RecordProblem::new(model, &y[..n], fs);
-        if wi == 0 {
-            opts.obs.begin("fit: LM windows", windows.len() as u64);
-        }
-        opts.obs.progress(wi as u64);
-        if wi == 0 && pulse.is_some() {
+        if let (0, Some(it)) = (wi, self.path.multi_start) {
             // The pulse angle is not in the spectrum's start: multi-start over θ_b, κ_b.
-            let it = pulse.unwrap();
             let ik = model.params.idx("kappa_b");
             let kb_free = !model.params.specs[ik].fixed;
             let angles: Vec<(f64, f64)> = (0..8)
@@ -728,42 +754,133 @@ fn lm_path(model: &Model, y: &[f64], fs: f64, path: &Path, opts: &FitOptions) ->
                 })
                 .collect();
         }
-        let tw = Instant::now();
-        let all = race(&prob, &starts, &lm, n);
-        let each: Vec<usize> = all.iter().map(|(r, _)| r.iterations).collect();
-        let (r, k) = all
+        starts
+    }
+
+    /// Take the best of this window's LM results.
+    fn finish(
+        &mut self,
+        results: Vec<(super::lm::LmResult, Option<usize>, bool)>,
+        n: usize,
+        fs: f64,
+        seconds: f64,
+    ) {
+        let count = results.len();
+        let each: Vec<usize> = results.iter().map(|(r, _, _)| r.iterations).collect();
+        self.dropped = results.iter().all(|(_, _, stopped)| *stopped);
+        let (r, k, _) = results
             .into_iter()
             .min_by(|a, b| a.0.cost.total_cmp(&b.0.cost))
             .unwrap();
         if let Some(k) = k {
-            stats.moves += 1;
+            self.stats.moves += 1;
             if k > 0 {
-                let label = alt.as_ref().map_or("", |a| a.1.as_str());
-                start = format!("{label} (the batch screen preferred it to: {start})");
+                let label = self.path.alt.as_ref().map_or("", |a| a.1.as_str());
+                self.start = format!("{label} (the batch screen preferred it to: {})", self.start);
             }
         }
-        iterations += r.iterations;
-        x = r.x.clone();
-        if trace {
+        self.iterations += r.iterations;
+        self.x = r.x.clone();
+        if std::env::var_os("PULSEFIT_TRACE").is_some() {
             eprintln!(
-                "\n  window {:.1} s: {} start(s), best {} iterations (each: {:?}), {:.2} s, rel cost {:.4e} ({}){}",
+                "\n  [{}] window {:.1} s: {} start(s), best {} iterations (each: {:?}), {:.2} s, rel cost {:.4e} ({}){}{}",
+                self.start.chars().take(40).collect::<String>(),
                 n as f64 / fs,
-                starts.len(),
+                count,
                 r.iterations,
                 each,
-                tw.elapsed().as_secs_f64(),
+                seconds,
                 r.cost,
                 r.reason,
-                if k.is_some() { ", from the screen's candidate" } else { "" }
+                if k.is_some() { ", from the screen's candidate" } else { "" },
+                if self.dropped { "; stopped: another path's basin is better here" } else { "" }
             );
         }
-        last = Some(r);
+        self.last = Some(r);
     }
-    PathOut {
-        x,
-        last: last.expect("every path runs at least one window"),
-        iterations,
-        stats,
-        label: start,
+}
+
+/// LM over growing windows from each path's start (the batch screen before each window when
+/// the options carry a backend), the paths in lockstep: at each window length, every path
+/// that has it builds its starts, and all of them race together ([`race`]), so that a
+/// path in a clearly worse basin stops after RACE_ITER iterations instead of running to
+/// the limit on every window. A path whose starts all stopped ends there (its cost is
+/// then infinite). Deterministic: each window's race sees every path's starts at once.
+fn run_paths(
+    model: &Model,
+    y: &[f64],
+    fs: f64,
+    paths: Vec<Path>,
+    opts: &FitOptions,
+) -> Vec<PathOut> {
+    let lm = super::problem::lm_options(model, opts.max_iter);
+    let mut runs: Vec<PathRun> = paths
+        .into_iter()
+        .map(|p| PathRun {
+            x: p.x.clone(),
+            start: p.label.clone(),
+            path: p,
+            iterations: 0,
+            last: None,
+            stats: ScreenStats::default(),
+            dropped: false,
+        })
+        .collect();
+    let mut sizes: Vec<usize> = runs.iter().flat_map(|r| r.path.windows.clone()).collect();
+    sizes.sort_unstable();
+    sizes.dedup();
+    opts.obs.begin("fit: LM windows", sizes.len() as u64);
+    for (si, &n) in sizes.iter().enumerate() {
+        opts.obs.progress(si as u64);
+        // (path, its window index) of the paths on this window
+        let on: Vec<(usize, usize)> = runs
+            .iter()
+            .enumerate()
+            .filter(|(_, r)| !r.dropped)
+            .filter_map(|(i, r)| {
+                r.path
+                    .windows
+                    .iter()
+                    .position(|&w| w == n)
+                    .map(|wi| (i, wi))
+            })
+            .collect();
+        if on.is_empty() {
+            continue;
+        }
+        let mut starts: Vec<Vec<(Vec<f64>, Option<usize>)>> = Vec::new();
+        for &(i, wi) in &on {
+            starts.push(runs[i].starts(model, y, fs, wi, opts));
+        }
+        let owner: Vec<usize> = (0..on.len())
+            .flat_map(|a| std::iter::repeat_n(a, starts[a].len()))
+            .collect();
+        let flat: Vec<(Vec<f64>, Option<usize>)> = starts.into_iter().flatten().collect();
+        let prob = RecordProblem::new(model, &y[..n], fs);
+        let tw = Instant::now();
+        let mut results: Vec<Vec<_>> = on.iter().map(|_| Vec::new()).collect();
+        for (r, a) in race(&prob, &flat, &lm, n).into_iter().zip(owner) {
+            results[a].push(r);
+        }
+        let secs = tw.elapsed().as_secs_f64();
+        for (&(i, _), res) in on.iter().zip(results) {
+            runs[i].finish(res, n, fs, secs);
+        }
     }
+    opts.obs.end();
+    runs.into_iter()
+        .map(|r| {
+            let mut last = r.last.expect("every path runs at least one window");
+            if r.dropped {
+                last.cost = f64::INFINITY;
+            }
+            PathOut {
+                x: r.x,
+                last,
+                iterations: r.iterations,
+                stats: r.stats,
+                label: r.start,
+            }
+        })
+        .collect()
 }

@@ -15,6 +15,7 @@
 use std::f64::consts::PI;
 use std::time::Instant;
 
+use super::start::measure_drift;
 use crate::batch::profile::{profile_cpu_at, profile_one, subset, Profiled};
 use crate::model::basis::{Basis, Relaxed};
 use crate::model::Model;
@@ -210,6 +211,19 @@ pub fn global_search(
     let mut kept = pick(&pts, &prof, opts.keep, step_r, step_s);
     let mut bases: Vec<Vec<f64>> = kept.iter().map(|_| x0.to_vec()).collect();
     report.stages = 1;
+    // A drifting speed smears the longer windows' lines unless the drift is in the basis.
+    // The fit measured it at its start's speed, which misses when that speed is off (an
+    // alias of a hint 10 % off): measure it again at each kept basin's speed (the first
+    // window is too short for the drift to matter).
+    if let Some(id) = model.params.index("drift").filter(|&i| !fixed[i]) {
+        for (bi, (p, _)) in kept.iter().enumerate() {
+            if let Some((d, se, _, _)) = measure_drift(model, y, fs, p.f_r) {
+                if d.abs() > 4.0 * se {
+                    bases[bi][id] = d;
+                }
+            }
+        }
+    }
 
     // Pulse angle and width: a coarse θ × κ grid, then two finer ones around the best point
     // (the pulse width 1/√κ can be narrower than the coarse step). Sets the pulse of `base`
@@ -418,6 +432,26 @@ pub fn global_search(
     }
     report.start_j = profile_one(&basis, x0, &yc[..n], fs, 0).j;
     basins.sort_by(|a, b| a.j.total_cmp(&b.j));
+    if std::env::var_os("PULSEFIT_TRACE").is_some() {
+        let get = |x: &[f64], k: &str| model.params.index(k).map_or(f64::NAN, |i| x[i]);
+        eprintln!(
+            "  search start: f_r {:.5} Hz, drift {:.4e} Hz/s, window {:.2} s",
+            x0[model.i_fr],
+            get(x0, "drift"),
+            t
+        );
+        for (i, b) in basins.iter().enumerate() {
+            eprintln!(
+                "  search basin {}: profiled J {:.4e}, f_r {:.5} Hz, phi {:.3}, theta_b {:.3}, kappa_b {:.2}",
+                i + 1,
+                b.j,
+                b.x[model.i_fr],
+                get(&b.x, "phi"),
+                get(&b.x, "theta_b"),
+                get(&b.x, "kappa_b")
+            );
+        }
+    }
     report.basins = basins;
     report.warnings = warnings.into_inner().unwrap();
     report.seconds = t_start.elapsed().as_secs_f64();
