@@ -623,6 +623,8 @@ struct PathOut {
 /// that won in 7 iterations waited on 200 of the other start's; a wrong basin of the global
 /// search ran 200 iterations on each of two windows). The others go on to the full limit
 /// from where they stopped. Returns each start's result and whether it was stopped.
+// `!(a <= b)` on purpose: a NaN cost is stopped too.
+#[allow(clippy::neg_cmp_op_on_partial_ord)]
 fn race(
     prob: &RecordProblem,
     starts: &[(Vec<f64>, Option<usize>)],
