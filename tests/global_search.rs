@@ -457,20 +457,34 @@ fn flat_valley_at_the_iteration_limit_is_converged() {
     check(&t, &fm, &out, 4.0).unwrap();
 }
 
-/// A drifting, broken record whose hint (9.3 % low) puts the spectral start on an alias
-/// (seed 100263 of the 500-record run: z 17, f_r 54.67 Hz, drift +0.93 % over 2 s): the
-/// drift, measured at that start's speed, was not found, the search ran without it and its
-/// basins smeared (profiled J 3e12 against 1.5e10); the fit ended at κ_b on its bound with J
-/// 2.5× J(truth). The search measures the drift again at each basin it keeps.
+/// Records of the 500-record run that ended in a wrong basin (J above J(truth)), each with
+/// what mends it:
+/// - seed 100263 (z 17, f_r 54.67 Hz, drift +0.93 % over 2 s, broken, hint −9.3 %): the
+///   spectral start sat on an alias, so the drift measured at its speed was not found, the
+///   search ran without it and its basins smeared (profiled J 3e12 against 1.5e10); the fit
+///   ended at κ_b on its bound, J 2.5× J(truth). The search measures the drift again at
+///   each basin it keeps when the start measured none.
+/// - seed 100041 (z 20, f_r 9.9 Hz, drift +0.43 %, broken): 2 s hold 20 revolutions, too
+///   few for two segments of 20; the drift went unmeasured and the pulse was misplaced
+///   (J 1.054×). Segments of 8 revolutions suffice.
+/// - seed 100268 (z 22, f_r 51.3 Hz, κ_b 46, no drift): the narrow pulse's comb reaches
+///   ±17 f_r around each carrier, but the search's f_r steps were set by the ±3 f_r
+///   sidebands; its basin went to LM 0.031 Hz off along the f_r–√K_m valley, where LM
+///   crawled and lost to a wider pulse (J 1.31×). The search refines f_r to the comb.
 #[test]
-fn drift_is_measured_at_the_search_basins() {
-    let t = draw(100_263, 2.0);
-    let mut rng = rand::rngs::StdRng::seed_from_u64(100_263 ^ 0x5eed);
-    let hint = t.x[t.model.i_fr] * (1.0 + rng.gen_range(-0.1..0.1));
-    eprintln!("hint {:+.1} %", 100.0 * (hint / t.x[t.model.i_fr] - 1.0));
-    let (fm, out) = fit(&t, hint, false);
-    check(&t, &fm, &out, 4.0).unwrap();
-    assert!(out.result.at_bound.is_empty(), "{:?}", out.result.at_bound);
+fn wrong_basins_of_the_long_run_are_found() {
+    for seed in [100_263u64, 100_041, 100_268] {
+        let t = draw(seed, 2.0);
+        let mut rng = rand::rngs::StdRng::seed_from_u64(seed ^ 0x5eed);
+        let hint = t.x[t.model.i_fr] * (1.0 + rng.gen_range(-0.1..0.1));
+        let (fm, out) = fit(&t, hint, false);
+        check(&t, &fm, &out, 4.0).unwrap();
+        assert!(
+            out.result.at_bound.is_empty(),
+            "seed {seed}: {:?}",
+            out.result.at_bound
+        );
+    }
 }
 
 /// The pulse added to a previous fit (what `diagnose`'s trial refit and `fit --from` do):

@@ -213,11 +213,24 @@ pub fn global_search(
     report.stages = 1;
     // A drifting speed smears the longer windows' lines unless the drift is in the basis.
     // The fit measured it at its start's speed, which misses when that speed is off (an
-    // alias of a hint 10 % off): measure it again at each kept basin's speed (the first
-    // window is too short for the drift to matter).
-    if let Some(id) = model.params.index("drift").filter(|&i| !fixed[i]) {
+    // alias of a hint 10 % off): then it is measured again at each kept basin's speed (the
+    // first window is too short for the drift to matter). A drift the start did measure is
+    // kept: the segment speeds are refined near the speed given, and a basin's coarse speed
+    // can lock some segments onto a neighbouring peak (seed 1016: −0.19 Hz/s there against
+    // the true +0.13 measured at the start).
+    if let Some(id) = model
+        .params
+        .index("drift")
+        .filter(|&i| !fixed[i] && x0[i] == 0.0)
+    {
         for (bi, (p, _)) in kept.iter().enumerate() {
             if let Some((d, se, _, _)) = measure_drift(model, y, fs, p.f_r) {
+                if std::env::var_os("PULSEFIT_TRACE").is_some() {
+                    eprintln!(
+                        "  search: drift at f_r {:.5} Hz: {d:.4e} ± {se:.1e} Hz/s",
+                        p.f_r
+                    );
+                }
                 if d.abs() > 4.0 * se {
                     bases[bi][id] = d;
                 }
@@ -331,6 +344,36 @@ pub fn global_search(
         }
     }
 
+    // One refinement of a basin on n samples: ±1 previous step (nr in f_r, ns in the carrier
+    // shift) at half of it, moving f_r along f_mesh = z f_r + s; the best point and its J.
+    let refine = |p: &Point, base: &[f64], nr: f64, ns: f64, n: usize, count: &mut usize| {
+        let mut cands = Vec::new();
+        let mut cpts = Vec::new();
+        for i in -2i32..=2 {
+            let s_range: Vec<i32> = if shift.is_some() {
+                (-2..=2).collect()
+            } else {
+                vec![0]
+            };
+            for &j in &s_range {
+                // move along f_mesh = z f_r + s: f_r step i, carrier step j
+                let f_r = p.f_r + i as f64 * 0.5 * nr;
+                let s = if shift.is_some() {
+                    (p.s - z * i as f64 * 0.5 * nr + j as f64 * 0.5 * ns).clamp(0.0, s_hi)
+                } else {
+                    0.0
+                };
+                let q = Point { f_r, s };
+                cpts.push(q);
+                cands.push(make(&q, base));
+            }
+        }
+        let pr = eval(&cands, n, count);
+        let best = (0..pr.len())
+            .min_by(|&a, &b| pr[a].j.total_cmp(&pr[b].j))
+            .unwrap();
+        (cpts[best], pr[best].j)
+    };
     // Refinement: double the window, grid ±1 previous step at half of it.
     let (mut sr, mut ss) = (step_r, step_s);
     while t < opts.t_max.min(t_rec) * 0.999 && fr_free {
@@ -341,32 +384,7 @@ pub fn global_search(
         ss *= 0.5;
         let mut next = Vec::new();
         for (bi, (p, _)) in kept.iter().enumerate() {
-            let mut cands = Vec::new();
-            let mut cpts = Vec::new();
-            for i in -2i32..=2 {
-                let s_range: Vec<i32> = if shift.is_some() {
-                    (-2..=2).collect()
-                } else {
-                    vec![0]
-                };
-                for &j in &s_range {
-                    // move along f_mesh = z f_r + s: f_r step i, carrier step j
-                    let f_r = p.f_r + i as f64 * 0.5 * nr;
-                    let s = if shift.is_some() {
-                        (p.s - z * i as f64 * 0.5 * nr + j as f64 * 0.5 * ns).clamp(0.0, s_hi)
-                    } else {
-                        0.0
-                    };
-                    let q = Point { f_r, s };
-                    cpts.push(q);
-                    cands.push(make(&q, &bases[bi]));
-                }
-            }
-            let pr = eval(&cands, n, &mut report.candidates);
-            let best = (0..pr.len())
-                .min_by(|&a, &b| pr[a].j.total_cmp(&pr[b].j))
-                .unwrap();
-            next.push((cpts[best], pr[best].j));
+            next.push(refine(p, &bases[bi], nr, ns, n, &mut report.candidates));
         }
         kept = next;
         report.stages += 1;
@@ -389,6 +407,28 @@ pub fn global_search(
                 j_min = j;
                 alt_pulses = alts;
                 alt_of = bi;
+            }
+        }
+    }
+
+    // A narrow pulse puts lines out to ±2.5√κ f_r around each carrier (b's harmonics fall as
+    // e^(−k²/2κ)), further than the sidebands that set the f_r steps: they resolve f_r (at a
+    // fixed carrier frequency) far better. Each basin gets extra stages on the last window,
+    // halving the steps until the f_r step is a third of their basin; otherwise it is handed
+    // to LM half a basin off along the f_r–√K_m valley, where LM crawls (k_km,m ∝ 1/K_m).
+    if !pulses.is_empty() && shift.is_some() && fr_free {
+        for bi in 0..kept.len() {
+            let reach = pulses
+                .iter()
+                .map(|&(_, ik)| 2.5 * bases[bi][ik].max(1.0).sqrt())
+                .fold(n_side, f64::max);
+            let target = 1.0 / (3.0 * reach * t);
+            let (mut br, mut bs) = (sr, ss);
+            while br > target {
+                kept[bi] = refine(&kept[bi].0, &bases[bi], br, bs, n, &mut report.candidates);
+                br *= 0.5;
+                bs *= 0.5;
+                report.stages += 1;
             }
         }
     }

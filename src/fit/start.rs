@@ -198,8 +198,9 @@ pub fn start_values_from(
 
 /// A linear speed drift measured from the record before any fit: the shaft speed estimated
 /// on consecutive segments (each refined near `f_r`), fitted by weighted least squares as
-/// f_r(t) = f_0 + drift·t. Four segments where the record allows (each ≥ 0.5 s and ≥ 20
-/// revolutions), down to two on short records: a 2-s record with a 1 % drift already smears
+/// f_r(t) = f_0 + drift·t. Four segments where the record allows (each ≥ 0.5 s and ≥ 8
+/// revolutions: the shaft lines then lie 8 bins apart, and the mesh orders set the
+/// precision), down to two on short records: a 2-s record with a 1 % drift already smears
 /// its high mesh orders by several cycles, so LM from drift = 0 cannot reach it. Returns
 /// (drift Hz/s, its standard error, f_0 Hz, segments), or None when not even two segments
 /// are long enough to estimate the speed.
@@ -211,7 +212,7 @@ pub fn measure_drift(
 ) -> Option<(f64, f64, f64, usize)> {
     const MAX_SEGMENTS: usize = 4;
     const MIN_SECONDS: f64 = 0.5;
-    const MIN_REVOLUTIONS: f64 = 20.0;
+    const MIN_REVOLUTIONS: f64 = 8.0;
     let t_rec = y.len() as f64 / fs;
     let fit_in = (t_rec / MIN_SECONDS)
         .min(t_rec * f_r / MIN_REVOLUTIONS)
