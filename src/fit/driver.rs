@@ -868,6 +868,31 @@ fn run_paths(
         for (&(i, _), res) in on.iter().zip(results) {
             runs[i].finish(res, n, fs, secs);
         }
+        // a path that reached the point an earlier one reached on this window: one LM is
+        // enough from here (the earlier one goes on)
+        for a in 0..on.len() {
+            let ia = on[a].0;
+            let (ca, fa) = (
+                runs[ia].last.as_ref().map_or(f64::NAN, |r| r.cost),
+                runs[ia].x[model.i_fr],
+            );
+            let same = (0..a).any(|b| {
+                let ib = on[b].0;
+                let cb = runs[ib].last.as_ref().map_or(f64::NAN, |r| r.cost);
+                !runs[ib].dropped
+                    && (cb - ca).abs() <= 1e-6 * ca
+                    && (runs[ib].x[model.i_fr] - fa).abs() <= 1e-7 * fa
+            });
+            if same && !runs[ia].dropped {
+                runs[ia].dropped = true;
+                if std::env::var_os("PULSEFIT_TRACE").is_some() {
+                    eprintln!(
+                        "  [{}] the same point as an earlier path: stops",
+                        runs[ia].start.chars().take(40).collect::<String>()
+                    );
+                }
+            }
+        }
     }
     opts.obs.end();
     runs.into_iter()
