@@ -157,7 +157,6 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
     // Other starts the batch screen weighs against the first on the first window: the
     // spectrum's own speed when a tachometer or a previous fit gave it.
     // (Held parameters are already in x, and start_values leaves fixed ones alone.)
-    let start = start;
     let mut alt: Option<(Vec<f64>, String)> = None;
     if opts.screen.is_some() && (opts.tach || opts.from.is_some()) {
         let mut xs = x.clone();
@@ -428,7 +427,7 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
     let at_bound: Vec<usize> = (0..p)
         .filter(|&i| {
             let s = &model.params.specs[i];
-            let tol = 1e-9 * (s.upper - s.lower).abs().min(1e6).max(1e-9);
+            let tol = 1e-9 * (s.upper - s.lower).abs().clamp(1e-9, 1e6);
             !s.fixed && (x[i] <= s.lower + tol || x[i] >= s.upper - tol)
         })
         .collect();
