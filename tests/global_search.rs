@@ -471,9 +471,12 @@ fn flat_valley_at_the_iteration_limit_is_converged() {
 ///   ±17 f_r around each carrier, but the search's f_r steps were set by the ±3 f_r
 ///   sidebands; its basin went to LM 0.031 Hz off along the f_r–√K_m valley, where LM
 ///   crawled and lost to a wider pulse (J 1.31×). The search refines f_r to the comb.
+/// - seed 100296 (z 23, f_r 40.0 Hz, κ_b 48, drift +0.33 %): the pulse, 0.14 rad wide, fell
+///   between the coarse grid's angles (0.39 rad apart) and every basin held a wide pulse
+///   elsewhere (J 1.12×, κ_b 1.16). Each width now gets angles at most 0.8 widths apart.
 #[test]
 fn wrong_basins_of_the_long_run_are_found() {
-    for seed in [100_263u64, 100_041, 100_268] {
+    for seed in [100_263u64, 100_041, 100_268, 100_296] {
         let t = draw(seed, 2.0);
         let mut rng = rand::rngs::StdRng::seed_from_u64(seed ^ 0x5eed);
         let hint = t.x[t.model.i_fr] * (1.0 + rng.gen_range(-0.1..0.1));

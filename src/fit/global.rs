@@ -261,14 +261,26 @@ pub fn global_search(
             } else {
                 vec![1.5, 4.0, 10.0, 25.0, 60.0]
             };
-            let n_ang = 16;
-            let mut grid: Vec<(f64, f64)> = (0..n_ang)
-                .flat_map(|a| {
-                    let th = -PI + 2.0 * PI * a as f64 / n_ang as f64;
-                    kappas.iter().map(move |&kb| (th, kb))
+            // angles at most ~0.8 pulse widths (1/√κ) apart for each width, 16 at least: a
+            // narrow pulse between two angles of a coarser grid is not seen at all (seed
+            // 100296 of the long run, κ_b 48: every basin a wide pulse elsewhere)
+            let angles_for = |kb: f64| -> usize {
+                if kb.is_finite() {
+                    ((2.0 * PI * kb.sqrt() / 1.25).ceil() as usize).max(16)
+                } else {
+                    16
+                }
+            };
+            let mut grid: Vec<(f64, f64)> = kappas
+                .iter()
+                .flat_map(|&kb| {
+                    let n_ang = angles_for(kb);
+                    (0..n_ang).map(move |a| (-PI + 2.0 * PI * a as f64 / n_ang as f64, kb))
                 })
                 .collect();
-            let mut step_a = 2.0 * PI / n_ang as f64;
+            // (the distinct next-best angles are counted on the coarsest grid's step)
+            let step_coarse = 2.0 * PI / 16.0;
+            let mut step_a = step_coarse;
             for round in 0..3 {
                 let cands: Vec<Vec<f64>> = grid
                     .iter()
@@ -294,7 +306,7 @@ pub fn global_search(
                         let (t2, k2) = grid[i];
                         if taken
                             .iter()
-                            .all(|&u| crate::model::wrap_angle(u - t2).abs() > 1.5 * step_a)
+                            .all(|&u| crate::model::wrap_angle(u - t2).abs() > 1.5 * step_coarse)
                         {
                             taken.push(t2);
                             alts.push((ia, ik, t2, k2));
@@ -309,6 +321,9 @@ pub fn global_search(
                     base[ik] = kb;
                 }
                 j_best = pr[best].j;
+                if round == 0 {
+                    step_a = 2.0 * PI / angles_for(kb) as f64;
+                }
                 step_a /= 3.0;
                 grid = (-2..=2)
                     .flat_map(|i| {
