@@ -474,9 +474,12 @@ fn flat_valley_at_the_iteration_limit_is_converged() {
 /// - seed 100296 (z 23, f_r 40.0 Hz, κ_b 48, drift +0.33 %): the pulse, 0.14 rad wide, fell
 ///   between the coarse grid's angles (0.39 rad apart) and every basin held a wide pulse
 ///   elsewhere (J 1.12×, κ_b 1.16). Each width now gets angles at most 0.8 widths apart.
+/// - seed 100135 (z 12, f_r 54.5 Hz, healthy, drift −0.97 %, hint −9 %): the drift measured
+///   at the alias start was +0.49 Hz/s (truth −0.26); every basin smeared and the fit ended
+///   at 1127× J(truth). Each basin scores the start's drift and its own.
 #[test]
 fn wrong_basins_of_the_long_run_are_found() {
-    for seed in [100_263u64, 100_041, 100_268, 100_296] {
+    for seed in [100_263u64, 100_041, 100_268, 100_296, 100_135] {
         let t = draw(seed, 2.0);
         let mut rng = rand::rngs::StdRng::seed_from_u64(seed ^ 0x5eed);
         let hint = t.x[t.model.i_fr] * (1.0 + rng.gen_range(-0.1..0.1));

@@ -212,18 +212,21 @@ pub fn global_search(
     let mut bases: Vec<Vec<f64>> = kept.iter().map(|_| x0.to_vec()).collect();
     report.stages = 1;
     // A drifting speed smears the longer windows' lines unless the drift is in the basis.
-    // The fit measured it at its start's speed, which misses when that speed is off (an
-    // alias of a hint 10 % off): then it is measured again at each kept basin's speed (the
-    // first window is too short for the drift to matter). A drift the start did measure is
-    // kept: the segment speeds are refined near the speed given, and a basin's coarse speed
-    // can lock some segments onto a neighbouring peak (seed 1016: −0.19 Hz/s there against
-    // the true +0.13 measured at the start).
-    if let Some(id) = model
-        .params
-        .index("drift")
-        .filter(|&i| !fixed[i] && x0[i] == 0.0)
-    {
-        for (bi, (p, _)) in kept.iter().enumerate() {
+    // Each basin's drift options: the start's (measured before the fit at the start's speed,
+    // or none) and, where it differs, the one measured at the basin's own speed; each
+    // refinement stage scores both and keeps the better (the first window is too short for
+    // the drift to matter). The start's speed can be an alias of a hint 10 % off, whose
+    // segments give no drift (seed 100263) or a wrong one (seed 100135: +0.49 Hz/s against
+    // the true −0.26); a basin's coarse speed can lock some segments onto a neighbouring
+    // peak (seed 1016: −0.19 Hz/s there against the true +0.13 of the start).
+    let i_drift = model.params.index("drift").filter(|&i| !fixed[i]);
+    let drift_options: Vec<Vec<f64>> = kept
+        .iter()
+        .map(|(p, _)| {
+            let Some(id) = i_drift else {
+                return Vec::new();
+            };
+            let mut v = vec![x0[id]];
             if let Some((d, se, _, _)) = measure_drift(model, y, fs, p.f_r) {
                 if std::env::var_os("PULSEFIT_TRACE").is_some() {
                     eprintln!(
@@ -231,12 +234,13 @@ pub fn global_search(
                         p.f_r
                     );
                 }
-                if d.abs() > 4.0 * se {
-                    bases[bi][id] = d;
+                if d.abs() > 4.0 * se && (d - x0[id]).abs() > 4.0 * se {
+                    v.push(d);
                 }
             }
-        }
-    }
+            v
+        })
+        .collect();
 
     // Pulse angle and width: a coarse θ × κ grid, then two finer ones around the best point
     // (the pulse width 1/√κ can be narrower than the coarse step). Sets the pulse of `base`
@@ -399,7 +403,22 @@ pub fn global_search(
         ss *= 0.5;
         let mut next = Vec::new();
         for (bi, (p, _)) in kept.iter().enumerate() {
-            next.push(refine(p, &bases[bi], nr, ns, n, &mut report.candidates));
+            let (Some(id), true) = (i_drift, drift_options[bi].len() > 1) else {
+                next.push(refine(p, &bases[bi], nr, ns, n, &mut report.candidates));
+                continue;
+            };
+            let mut best: Option<((Point, f64), f64)> = None;
+            for &d in &drift_options[bi] {
+                let mut b = bases[bi].clone();
+                b[id] = d;
+                let r = refine(p, &b, nr, ns, n, &mut report.candidates);
+                if best.as_ref().is_none_or(|(q, _)| r.1 < q.1) {
+                    best = Some((r, d));
+                }
+            }
+            let (r, d) = best.expect("two drift options");
+            bases[bi][id] = d;
+            next.push(r);
         }
         kept = next;
         report.stages += 1;
