@@ -299,18 +299,12 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
     let at_cut: Vec<f64> = first.iter().map(|o| o.last.cost).collect();
     let j_cut = at_cut.iter().copied().fold(f64::INFINITY, f64::min);
     let cut_n = cut.min(y.len()).max(1) as f64;
-    // the paths that go on past the cut: within PRUNE_CHI2 σ̂² of the best there, and not
-    // the same basin reached by an earlier path (one LM is enough)
+    // the paths that go on past the cut: within PRUNE_CHI2 σ̂² of the best there (a path
+    // that reached an earlier one's point there already stopped in run_paths: infinite cost)
     let go_on: Vec<usize> = (0..first.len())
         .filter(|&i| {
-            let dup = (0..i).any(|k| {
-                (at_cut[k] - at_cut[i]).abs() <= 1e-6 * at_cut[i]
-                    && (first[k].x[model.i_fr] - first[i].x[model.i_fr]).abs()
-                        <= 1e-7 * first[i].x[model.i_fr]
-            });
             !split(&paths[i], false).windows.is_empty()
                 && at_cut[i] <= j_cut + PRUNE_CHI2 * j_cut / cut_n
-                && !dup
         })
         .collect();
     let rest: Vec<Path> = go_on
