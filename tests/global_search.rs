@@ -162,6 +162,17 @@ fn check(t: &Truth, fm: &Model, out: &FitOutcome, nsig: f64) -> Result<(), Strin
     if !r.converged {
         return Err(format!("{}: not converged: {:?}", t.label, r.warnings));
     }
+    if std::env::var_os("PULSEFIT_DEBUG_CHECK").is_some() {
+        let truth = t.model.params.to_public_map(&t.x);
+        for (k, v) in &r.params {
+            eprintln!(
+                "  {k}: {v:.6e} (truth {:.6e}) se {:.3e}",
+                truth.get(k).copied().unwrap_or(f64::NAN),
+                r.stderr.get(k).copied().unwrap_or(f64::NAN)
+            );
+        }
+        eprintln!("  at_bound {:?} warnings {:?}", r.at_bound, r.warnings);
+    }
     let mut xt = t.x.clone();
     t.model.canonicalize(&mut xt);
     for (i, spec) in fm.params.specs.iter().enumerate() {

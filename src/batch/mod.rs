@@ -7,6 +7,7 @@ pub mod cpu;
 pub mod part;
 pub mod profile;
 pub mod testkit;
+pub mod tied;
 
 use thiserror::Error;
 

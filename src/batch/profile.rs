@@ -82,83 +82,112 @@ pub fn gram_at(
 /// factorization of the diagonally scaled G; a column whose pivot falls below
 /// `PIVOT_TOL` of its diagonal is collinear with earlier ones and gets coefficient 0.
 pub fn solve_psd(g: &[f64], b: &[f64], p: usize) -> Vec<f64> {
-    let d: Vec<f64> = (0..p)
-        .map(|i| {
-            let v = g[i * p + i];
-            if v > 0.0 {
-                1.0 / v.sqrt()
-            } else {
-                0.0
-            }
-        })
-        .collect();
-    let mut l = vec![0.0; p * p];
-    let mut keep = vec![false; p];
-    for j in 0..p {
-        if d[j] == 0.0 {
-            continue;
-        }
-        let mut v = g[j * p + j] * d[j] * d[j];
-        for k in 0..j {
-            if keep[k] {
-                v -= l[j * p + k] * l[j * p + k];
-            }
-        }
-        if v <= PIVOT_TOL {
-            continue;
-        }
-        let ljj = v.sqrt();
-        l[j * p + j] = ljj;
-        keep[j] = true;
-        for i in j + 1..p {
-            if d[i] == 0.0 {
+    Psd::new(g, p).solve(b)
+}
+
+/// The solution of a Gram system of `basis` (its ties restored where it has them,
+/// [`crate::batch::tied`]).
+pub fn solve_basis(basis: &Basis, g: &[f64], b: &[f64]) -> Vec<f64> {
+    match &basis.ties {
+        Some(t) => super::tied::solve(t, g, b, basis.n_cols),
+        None => solve_psd(g, b, basis.n_cols),
+    }
+}
+
+/// The factor of [`solve_psd`], kept for several right-hand sides.
+pub struct Psd {
+    p: usize,
+    d: Vec<f64>,
+    l: Vec<f64>,
+    keep: Vec<bool>,
+}
+
+impl Psd {
+    pub fn new(g: &[f64], p: usize) -> Psd {
+        let d: Vec<f64> = (0..p)
+            .map(|i| {
+                let v = g[i * p + i];
+                if v > 0.0 {
+                    1.0 / v.sqrt()
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        let mut l = vec![0.0; p * p];
+        let mut keep = vec![false; p];
+        for j in 0..p {
+            if d[j] == 0.0 {
                 continue;
             }
-            let mut v = g[i * p + j] * d[i] * d[j];
+            let mut v = g[j * p + j] * d[j] * d[j];
             for k in 0..j {
                 if keep[k] {
-                    v -= l[i * p + k] * l[j * p + k];
+                    v -= l[j * p + k] * l[j * p + k];
                 }
             }
-            l[i * p + j] = v / ljj;
-        }
-    }
-    // L L^T (D c) = D b
-    let mut w = vec![0.0; p];
-    for i in 0..p {
-        if !keep[i] {
-            continue;
-        }
-        let mut v = b[i] * d[i];
-        for k in 0..i {
-            if keep[k] {
-                v -= l[i * p + k] * w[k];
+            if v <= PIVOT_TOL {
+                continue;
+            }
+            let ljj = v.sqrt();
+            l[j * p + j] = ljj;
+            keep[j] = true;
+            for i in j + 1..p {
+                if d[i] == 0.0 {
+                    continue;
+                }
+                let mut v = g[i * p + j] * d[i] * d[j];
+                for k in 0..j {
+                    if keep[k] {
+                        v -= l[i * p + k] * l[j * p + k];
+                    }
+                }
+                l[i * p + j] = v / ljj;
             }
         }
-        w[i] = v / l[i * p + i];
+        Psd { p, d, l, keep }
     }
-    let mut c = vec![0.0; p];
-    for i in (0..p).rev() {
-        if !keep[i] {
-            continue;
-        }
-        let mut v = w[i];
-        for k in i + 1..p {
-            if keep[k] {
-                v -= l[k * p + i] * c[k];
+
+    /// c with G c = b on the kept columns (0 on the collinear ones).
+    pub fn solve(&self, b: &[f64]) -> Vec<f64> {
+        let (p, d, l, keep) = (self.p, &self.d, &self.l, &self.keep);
+        // L L^T (D c) = D b
+        let mut w = vec![0.0; p];
+        for i in 0..p {
+            if !keep[i] {
+                continue;
             }
+            let mut v = b[i] * d[i];
+            for k in 0..i {
+                if keep[k] {
+                    v -= l[i * p + k] * w[k];
+                }
+            }
+            w[i] = v / l[i * p + i];
         }
-        c[i] = v / l[i * p + i];
+        let mut c = vec![0.0; p];
+        for i in (0..p).rev() {
+            if !keep[i] {
+                continue;
+            }
+            let mut v = w[i];
+            for k in i + 1..p {
+                if keep[k] {
+                    v -= l[k * p + i] * c[k];
+                }
+            }
+            c[i] = v / l[i * p + i];
+        }
+        for i in 0..p {
+            c[i] *= d[i];
+        }
+        c
     }
-    for i in 0..p {
-        c[i] *= d[i];
-    }
-    c
 }
 
 /// The least-squares solution of a Gram system and its J = yᵀy − bᵀc (f64).
-fn solved(g: &[f64], b: &[f64], yy: f64, p: usize) -> Profiled {
-    let coef = solve_psd(g, b, p);
+fn solved(basis: &Basis, g: &[f64], b: &[f64], yy: f64) -> Profiled {
+    let coef = solve_basis(basis, g, b);
     let explained: f64 = coef.iter().zip(b).map(|(c, b)| c * b).sum();
     Profiled {
         j: (yy - explained).max(0.0),
@@ -169,7 +198,7 @@ fn solved(g: &[f64], b: &[f64], yy: f64, p: usize) -> Profiled {
 /// Profiled J of one candidate (f64).
 pub fn profile_one(basis: &Basis, x: &[f64], y: &[f64], fs: f64, k0: usize) -> Profiled {
     let (g, b, yy) = gram(basis, x, y, fs, k0);
-    solved(&g, &b, yy, basis.n_cols)
+    solved(basis, &g, &b, yy)
 }
 
 /// Profiled J of C candidates (row-major C × n_params, internal values) on the CPU, rayon
@@ -220,7 +249,7 @@ pub fn profile_cpu_at(
         .par_chunks_exact(n_params)
         .map(|x| {
             let (g, b, yy) = gram_at(basis, x, &ys, fs, ks);
-            solved(&g, &b, yy, basis.n_cols)
+            solved(basis, &g, &b, yy)
         })
         .collect()
 }

@@ -152,13 +152,18 @@ pub fn global_search(
         .floor()
         .max(1.0) as usize;
     let warnings = std::sync::Mutex::new(Vec::<String>::new());
-    let eval = |pts: &[Vec<f64>], n: usize, count: &mut usize| -> Vec<Profiled> {
+    // The pulse stages and the read-back solve with the sideband and pulse ties restored:
+    // relaxed, a broad pulse's first harmonics are free sideband pairs and its angle barely
+    // moves J (seeds 100009, 100214 of the long run: pulses 0.9–2.3 rad off, κ_b at 1).
+    let phi_held = basis.i_phi.filter(|&i| fixed[i]).map(|i| x0[i]);
+    let tied = basis.with_ties(phi_held).unwrap_or_else(|| basis.clone());
+    let eval_in = |basis: &Basis, pts: &[Vec<f64>], n: usize, count: &mut usize| -> Vec<Profiled> {
         *count += pts.len();
         let flat: Vec<f64> = pts.concat();
         let ks = subset(n, max_samples, d_max);
         match &opts.backend {
             Some(b) => {
-                let (v, w) = b.profile(&basis, &flat, np, &yc, fs, &ks);
+                let (v, w) = b.profile(basis, &flat, np, &yc, fs, &ks);
                 if let Some(w) = w {
                     let mut ws = warnings.lock().unwrap();
                     if !ws.contains(&w) {
@@ -167,9 +172,10 @@ pub fn global_search(
                 }
                 v
             }
-            None => profile_cpu_at(&basis, &flat, np, &yc, fs, &ks),
+            None => profile_cpu_at(basis, &flat, np, &yc, fs, &ks),
         }
     };
+    let eval = |pts: &[Vec<f64>], n: usize, count: &mut usize| eval_in(&basis, pts, n, count);
 
     // Stage 0: the whole range. Without a shift the carriers move with f_r (step from H);
     // with one, f_r moves only rotational lines and sidebands, f_mesh the carriers.
@@ -297,7 +303,7 @@ pub fn global_search(
                         x
                     })
                     .collect();
-                let pr = eval(&cands, n, count);
+                let pr = eval_in(&tied, &cands, n, count);
                 let best = (0..pr.len())
                     .min_by(|&a, &b| pr[a].j.total_cmp(&pr[b].j))
                     .unwrap();
@@ -479,9 +485,9 @@ pub fn global_search(
 
     // Read each basin back into model parameters (profile on the last window).
     let read_back = |mut x: Vec<f64>| -> Basin {
-        let pr = profile_one(&basis, &x, &yc[..n], fs, 0);
+        let pr = profile_one(&tied, &x, &yc[..n], fs, 0);
         let r = Relaxed {
-            basis: &basis,
+            basis: &tied,
             coef: pr.coef.clone(),
         };
         model.apply_relaxed(&r, &mut x);
@@ -504,7 +510,7 @@ pub fn global_search(
             basins.push(read_back(x));
         }
     }
-    report.start_j = profile_one(&basis, x0, &yc[..n], fs, 0).j;
+    report.start_j = profile_one(&tied, x0, &yc[..n], fs, 0).j;
     basins.sort_by(|a, b| a.j.total_cmp(&b.j));
     if std::env::var_os("PULSEFIT_TRACE").is_some() {
         let get = |x: &[f64], k: &str| model.params.index(k).map_or(f64::NAN, |i| x[i]);

@@ -912,11 +912,18 @@ pub fn covariance(lin: &Linearization, free: &[usize]) -> (Option<DMatrix<f64>>,
     if lin.n_obs <= nf || !lin.cost.is_finite() {
         return (None, nan);
     }
-    // Triangularize R[:, free].
+    // Triangularize R[:, free] with unit columns: the rank test below is then blind to the
+    // parameters' scales (k_km,m ∝ 1/K_m grows by 50× along the breakage valley when K_m
+    // ends small: seed 100022, whose unscaled R failed the test with J below J(truth)).
     let mut a = DMatrix::<f64>::zeros(p.max(nf), nf);
+    let mut scale = vec![1.0; nf];
     for (k, &j) in free.iter().enumerate() {
+        let norm = (0..p).map(|i| lin.r[(i, j)].powi(2)).sum::<f64>().sqrt();
+        if norm > 0.0 && norm.is_finite() {
+            scale[k] = 1.0 / norm;
+        }
         for i in 0..p {
-            a[(i, k)] = lin.r[(i, j)];
+            a[(i, k)] = lin.r[(i, j)] * scale[k];
         }
     }
     householder_triangularize(&mut a, nf);
@@ -940,7 +947,7 @@ pub fn covariance(lin: &Linearization, free: &[usize]) -> (Option<DMatrix<f64>>,
     let mut cov = DMatrix::<f64>::zeros(p, p);
     for (a_, &i) in free.iter().enumerate() {
         for (b_, &j) in free.iter().enumerate() {
-            cov[(i, j)] = cf[(a_, b_)];
+            cov[(i, j)] = cf[(a_, b_)] * scale[a_] * scale[b_];
         }
     }
     let stderr = (0..p).map(|j| cov[(j, j)].max(0.0).sqrt()).collect();

@@ -1,6 +1,6 @@
 //! Profiled evaluation on the GPU (`shaders/profile.wgsl`): the Gram matrix of the relaxed
 //! basis per candidate in f32 partials over sample groups (summed in f64 here), the solve in
-//! f64 on the host ([`crate::batch::profile::solve_psd`]), then the residual Σ (y − Φc)² on
+//! f64 on the host ([`crate::batch::profile::solve_basis`]: relaxed or tied), then the residual Σ (y − Φc)² on
 //! the GPU with the solved coefficients. J is stationary in c at the solution, so the f32
 //! Gram's error enters J only to second order: GPU and CPU profiled J agree to ~1e-6.
 
@@ -11,7 +11,7 @@ use wgpu::util::DeviceExt;
 
 use super::GpuBatch;
 use crate::batch::part::{f32w, inc64, quad96};
-use crate::batch::profile::{solve_psd, Profiled};
+use crate::batch::profile::{solve_basis, Profiled};
 use crate::batch::BatchError;
 use crate::model::basis::{Basis, Term};
 use crate::model::effects::pulse_mean;
@@ -328,7 +328,7 @@ impl GpuBatch {
                         e += 1;
                     }
                 }
-                let coef = solve_psd(&gm, &b, p);
+                let coef = solve_basis(basis, &gm, &b);
                 coefs.extend(coef.iter().map(|&v| v as f32));
                 sols.push(coef);
             }

@@ -68,6 +68,33 @@ pub struct Basis {
     pub i_gain: Option<usize>,
     /// Terms left out because their highest frequency is above 0.98 × Nyquist.
     pub dropped: Vec<Term>,
+    /// The ties a solve restores ([`Basis::with_ties`]); None: the relaxed basis.
+    pub ties: Option<Ties>,
+}
+
+/// Ties of the model that the relaxed basis drops and a solve can restore per candidate
+/// (MODEL.md §5, "tied solve"). Carrier m's sidebands ±n share one complex amplitude w_{m,n}
+/// at the phases ζ_m ± nφ: exact for AM times FM to every order in β, since
+/// (1 + a cos θ)·e^{iβ cos θ} has the same coefficient at e^{inθ} and e^{−inθ}. Its pulse
+/// envelope pairs are real multiples of e^{iζ_m} (k_km,m K_m, Eq. 8). ζ_m comes from the
+/// relaxed solve's carrier (the strongest lines: the ties hardly move it), φ from a search
+/// over its period π per candidate. Without the sideband tie the pulse's first harmonics,
+/// cos(θ − θ_b) times the carrier, are free sideband pairs: a broad pulse's angle then
+/// barely changes the relaxed J.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Ties {
+    pub orders: Vec<TiedOrder>,
+    /// φ when it is held (the sidebands are then tied at that φ only).
+    pub phi_held: Option<f64>,
+}
+
+/// One carrier's ties: column offsets of its pair, of each tied sideband level n's (+n, −n)
+/// pairs, and of its pulse envelope pairs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TiedOrder {
+    pub carrier: usize,
+    pub sidebands: Vec<(u32, usize, usize)>,
+    pub pulses: Vec<usize>,
 }
 
 impl Basis {
@@ -121,7 +148,52 @@ impl Basis {
             i_phi: model.params.index("phi"),
             i_gain: model.params.index("g_d"),
             dropped,
+            ties: None,
         }
+    }
+
+    /// This basis with its ties restored in every solve ([`Ties`]); `phi_held` is φ when
+    /// it is not free. Sidebands are tied only where the model has φ (AM or FM). None when
+    /// nothing ties.
+    pub fn with_ties(&self, phi_held: Option<f64>) -> Option<Basis> {
+        let col = |t: &Term| self.find(t).map(|j| self.offset[j]);
+        let mut orders = Vec::new();
+        for m in 1..=self.max_mesh_order() {
+            let Some(carrier) = col(&Term::Line { m, n: 0 }) else {
+                continue;
+            };
+            let mut sidebands = Vec::new();
+            if self.i_phi.is_some() {
+                for n in 1..=8u32 {
+                    let up = col(&Term::Line { m, n: n as i32 });
+                    let lo = col(&Term::Line { m, n: -(n as i32) });
+                    if let (Some(u), Some(l)) = (up, lo) {
+                        sidebands.push((n, u, l));
+                    }
+                }
+            }
+            let pulses: Vec<usize> = self
+                .terms
+                .iter()
+                .zip(&self.offset)
+                .filter(|(t, _)| matches!(t, Term::PulseLine { m: q, .. } if *q == m))
+                .map(|(_, &o)| o)
+                .collect();
+            if !sidebands.is_empty() || !pulses.is_empty() {
+                orders.push(TiedOrder {
+                    carrier,
+                    sidebands,
+                    pulses,
+                });
+            }
+        }
+        (!orders.is_empty()).then(|| Basis {
+            ties: Some(Ties {
+                orders,
+                phi_held: phi_held.filter(|_| self.i_phi.is_some()),
+            }),
+            ..self.clone()
+        })
     }
 
     /// Highest line order in units of f_r (sets the grid step of a frequency search).

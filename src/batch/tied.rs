@@ -1,0 +1,413 @@
+//! The tied solve of a relaxed Gram system (MODEL.md §5, "tied solve"): the least-squares
+//! coefficients of a basis with its ties restored ([`crate::model::basis::Ties`]), written
+//! back as relaxed coefficients (so that every backend scores them as it scores a relaxed
+//! solution).
+//!
+//! The unknowns split into a part F that does not depend on φ (free columns, each pulse
+//! pair as a real multiple of e^{iζ_m}) and the sideband amplitudes W(φ) (w_{m,n} at
+//! ζ_m ± nφ). F is eliminated once per candidate (Schur complement of the sideband
+//! columns); each trial φ then costs a solve of W's 2 × (orders × levels) unknowns. φ is
+//! searched over its period π (w → −w absorbs φ + π): a grid from the relaxed read-back
+//! φ = ½ arg Σ u_m l̄_m (exact when nothing else shares the sidebands), then golden sections.
+
+use super::profile::Psd;
+use crate::model::basis::Ties;
+use std::f64::consts::PI;
+
+/// Steps of the φ grid over π, and golden-section rounds around its best step (28: φ to
+/// ~1e-6 rad, each round a solve of the sideband unknowns only).
+const PHI_STEPS: usize = 12;
+const PHI_ROUNDS: usize = 28;
+
+/// One tied sideband level: its order n and its carrier's phase ζ_m.
+struct Level {
+    n: f64,
+    zeta: f64,
+}
+
+/// Coefficients (relaxed layout, p of them) of the tied least-squares solution of G c = b.
+pub fn solve(ties: &Ties, g: &[f64], b: &[f64], p: usize) -> Vec<f64> {
+    let c0 = Psd::new(g, p).solve(b);
+    let mut levels: Vec<Level> = Vec::new();
+    // relaxed columns of the tied sideband pairs: (c, d) of +n, then of −n, per level
+    let mut rcol: Vec<usize> = Vec::new();
+    // the φ-free unknowns as (column, weight) lists
+    let mut fcol: Vec<Vec<(usize, f64)>> = Vec::new();
+    let mut tied = vec![false; p];
+    let mut uxl = (0.0f64, 0.0f64);
+    for o in &ties.orders {
+        let (c, d) = (c0[o.carrier], c0[o.carrier + 1]);
+        if c == 0.0 && d == 0.0 {
+            // the carrier was dropped (collinear): its lines stay free
+            continue;
+        }
+        let zeta = (-d).atan2(c);
+        let (sz, cz) = zeta.sin_cos();
+        for &(n, up, lo) in &o.sidebands {
+            levels.push(Level { n: n as f64, zeta });
+            rcol.extend([up, up + 1, lo, lo + 1]);
+            for k in [up, up + 1, lo, lo + 1] {
+                tied[k] = true;
+            }
+            if n == 1 {
+                // phasors c − i d relative to ζ: u l̄ = e^{2iφ}|w|² when tied
+                let u = rot((c0[up], -c0[up + 1]), -zeta);
+                let l = rot((c0[lo], -c0[lo + 1]), -zeta);
+                uxl.0 += u.0 * l.0 + u.1 * l.1;
+                uxl.1 += u.1 * l.0 - u.0 * l.1;
+            }
+        }
+        for &q in &o.pulses {
+            // k e^{iζ} = c − i d: c = k cos ζ, d = −k sin ζ
+            fcol.push(vec![(q, cz), (q + 1, -sz)]);
+            tied[q] = true;
+            tied[q + 1] = true;
+        }
+    }
+    for (k, _) in tied.iter().enumerate().filter(|(_, &t)| !t) {
+        fcol.push(vec![(k, 1.0)]);
+    }
+    let (f, r) = (fcol.len(), rcol.len());
+    // G_FF, b_F, G_RF (r × f), G_RR, b_R
+    let mut gff = vec![0.0; f * f];
+    let mut bf = vec![0.0; f];
+    for i in 0..f {
+        for &(a, wa) in &fcol[i] {
+            bf[i] += wa * b[a];
+            for j in i..f {
+                let v: f64 = fcol[j].iter().map(|&(c, wc)| wc * g[a * p + c]).sum();
+                gff[i * f + j] += wa * v;
+            }
+        }
+        for j in 0..i {
+            gff[i * f + j] = gff[j * f + i];
+        }
+    }
+    let grf: Vec<f64> = rcol
+        .iter()
+        .flat_map(|&s| {
+            fcol.iter()
+                .map(move |cols| cols.iter().map(|&(c, wc)| wc * g[s * p + c]).sum::<f64>())
+        })
+        .collect();
+    let fac = Psd::new(&gff, f);
+    let xb = fac.solve(&bf);
+    let e_f: f64 = bf.iter().zip(&xb).map(|(u, v)| u * v).sum();
+    if r == 0 {
+        return expand(&fcol, &xb, &[], &[], p);
+    }
+    // X[s] = G_FF⁻¹ G_F,s; Schur complement S_R = G_RR − G_RF X, r_R = b_R − G_RF x_b
+    let xs: Vec<Vec<f64>> = (0..r)
+        .map(|s| fac.solve(&grf[s * f..(s + 1) * f]))
+        .collect();
+    let mut sr = vec![0.0; r * r];
+    let mut rr = vec![0.0; r];
+    for s in 0..r {
+        let gs = &grf[s * f..(s + 1) * f];
+        rr[s] = b[rcol[s]] - dot(gs, &xb);
+        for t in s..r {
+            let v = g[rcol[s] * p + rcol[t]] - dot(gs, &xs[t]);
+            sr[s * r + t] = v;
+            sr[t * r + s] = v;
+        }
+    }
+    let nw = 2 * levels.len();
+    // explained part of yᵀy at φ, with W's solution
+    let at = |phi: f64| -> (f64, Vec<f64>, Vec<[f64; 8]>) {
+        // per level the two columns of T_W on its four relaxed columns
+        let tw: Vec<[f64; 8]> = levels
+            .iter()
+            .map(|l| {
+                let (sp, cp) = (l.zeta + l.n * phi).sin_cos();
+                let (sm, cm) = (l.zeta - l.n * phi).sin_cos();
+                [cp, -sp, cm, -sm, -sp, -cp, -sm, -cm]
+            })
+            .collect();
+        let col = |u: usize| -> (usize, &[f64]) {
+            let (lv, k) = (u / 2, u % 2);
+            (4 * lv, &tw[lv][4 * k..4 * k + 4])
+        };
+        let mut sw = vec![0.0; nw * nw];
+        let mut rw = vec![0.0; nw];
+        for u in 0..nw {
+            let (su, wu) = col(u);
+            rw[u] = (0..4).map(|a| wu[a] * rr[su + a]).sum();
+            for v in u..nw {
+                let (sv, wv) = col(v);
+                let mut acc = 0.0;
+                for a in 0..4 {
+                    let row = &sr[(su + a) * r + sv..(su + a) * r + sv + 4];
+                    acc += wu[a] * (0..4).map(|c| row[c] * wv[c]).sum::<f64>();
+                }
+                sw[u * nw + v] = acc;
+                sw[v * nw + u] = acc;
+            }
+        }
+        let v = Psd::new(&sw, nw).solve(&rw);
+        (e_f + dot(&rw, &v), v, tw)
+    };
+    let best_phi = match ties.phi_held {
+        Some(phi) => phi,
+        None => {
+            let phi0 = 0.5 * uxl.1.atan2(uxl.0);
+            let step = PI / PHI_STEPS as f64;
+            let (mut best, mut e_best) = (phi0, f64::NEG_INFINITY);
+            for k in 0..PHI_STEPS {
+                let phi = phi0 + k as f64 * step;
+                let e = at(phi).0;
+                if e > e_best {
+                    (best, e_best) = (phi, e);
+                }
+            }
+            golden(|phi| at(phi).0, best - step, best + step, PHI_ROUNDS)
+        }
+    };
+    let (_, v, tw) = at(best_phi);
+    // the sideband pairs' relaxed coefficients y_W = T_W v, then u_F = x_b − Σ_s y_W[s] X[s]
+    let mut yw = vec![0.0; r];
+    for (lv, t) in tw.iter().enumerate() {
+        for a in 0..4 {
+            yw[4 * lv + a] = t[a] * v[2 * lv] + t[4 + a] * v[2 * lv + 1];
+        }
+    }
+    let mut uf = xb;
+    for (s, x) in xs.iter().enumerate() {
+        for (u, xv) in uf.iter_mut().zip(x) {
+            *u -= yw[s] * xv;
+        }
+    }
+    expand(&fcol, &uf, &rcol, &yw, p)
+}
+
+/// The relaxed coefficient vector of F's unknowns `uf` and the sideband columns' values.
+fn expand(
+    fcol: &[Vec<(usize, f64)>],
+    uf: &[f64],
+    rcol: &[usize],
+    yw: &[f64],
+    p: usize,
+) -> Vec<f64> {
+    let mut c = vec![0.0; p];
+    for (cols, &u) in fcol.iter().zip(uf) {
+        for &(k, w) in cols {
+            c[k] += w * u;
+        }
+    }
+    for (&k, &y) in rcol.iter().zip(yw) {
+        c[k] = y;
+    }
+    c
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(u, v)| u * v).sum()
+}
+
+/// (re, im) times e^{ia}.
+fn rot(z: (f64, f64), a: f64) -> (f64, f64) {
+    let (s, c) = a.sin_cos();
+    (z.0 * c - z.1 * s, z.0 * s + z.1 * c)
+}
+
+/// The maximizer of `f` on [lo, hi] by golden sections (`rounds` of them).
+fn golden(f: impl Fn(f64) -> f64, mut lo: f64, mut hi: f64, rounds: usize) -> f64 {
+    let g = 0.5 * (5f64.sqrt() - 1.0);
+    let mut a = hi - g * (hi - lo);
+    let mut bb = lo + g * (hi - lo);
+    let (mut fa, mut fb) = (f(a), f(bb));
+    for _ in 0..rounds {
+        if fa > fb {
+            hi = bb;
+            bb = a;
+            fb = fa;
+            a = hi - g * (hi - lo);
+            fa = f(a);
+        } else {
+            lo = a;
+            a = bb;
+            fa = fb;
+            bb = lo + g * (hi - lo);
+            fb = f(bb);
+        }
+    }
+    if fa > fb {
+        a
+    } else {
+        bb
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::batch::profile::{gram, solve_psd};
+    use crate::model::basis::Basis;
+    use crate::model::{Model, ModelConfig};
+
+    /// A record of the full envelope model, its relaxed basis and its tied one.
+    fn setup(noise: f64, phi: f64) -> (Basis, Basis, Vec<f64>, Vec<f64>, Vec<f64>) {
+        let names = ["rotation", "mesh", "mesh_am", "mesh_fm", "breakage_pulse"];
+        let cfg = ModelConfig {
+            teeth: 13,
+            ..Default::default()
+        };
+        let model = Model::new(&names, cfg).unwrap();
+        let fs = 20_000.0;
+        let relaxed = Basis::new(&model, fs, 40.0);
+        let tied = relaxed.with_ties(None).unwrap();
+        let ties = tied.ties.as_ref().unwrap();
+        assert!(ties
+            .orders
+            .iter()
+            .all(|o| o.sidebands.len() == 2 && o.pulses.len() == 1));
+        let mut x = model.defaults();
+        x[model.i_fr] = 23.4567;
+        x[model.params.idx("theta_b")] = 2.2;
+        x[model.params.idx("kappa_b")] = 3.0;
+        // coefficients in the tied space: carriers, sidebands w_{m,n} at ζ_m ± nφ, pulses
+        // k e^{iζ_m}, the rest free (a fixed pseudo-random sequence)
+        let p = relaxed.n_cols;
+        let mut rnd = (1..=p * 8).map(|i| ((i as f64 * 12.9898).sin() * 43758.5453).fract());
+        let mut c = vec![0.0; p];
+        for v in c.iter_mut() {
+            *v = rnd.next().unwrap();
+        }
+        let pair = |c: &mut [f64], o: usize, a: f64, w: (f64, f64)| {
+            let z = rot(w, a);
+            c[o] = z.0;
+            c[o + 1] = -z.1;
+        };
+        for o in &ties.orders {
+            let zeta = (-c[o.carrier + 1]).atan2(c[o.carrier]);
+            for &(n, up, lo) in &o.sidebands {
+                let w = (rnd.next().unwrap() * 0.3, rnd.next().unwrap() * 0.3);
+                pair(&mut c, up, zeta + n as f64 * phi, w);
+                pair(&mut c, lo, zeta - n as f64 * phi, w);
+            }
+            for &q in &o.pulses {
+                pair(&mut c, q, zeta, (rnd.next().unwrap(), 0.0));
+            }
+        }
+        let n = 6000;
+        let mut cols = vec![0.0; n * p];
+        relaxed.columns(&x, fs, 0, n, &mut cols);
+        let y: Vec<f64> = (0..n)
+            .map(|i| {
+                let e = ((i as f64 * 78.233).sin() * 43758.5453).fract() - 0.5;
+                (0..p).map(|j| cols[i * p + j] * c[j]).sum::<f64>() + noise * e
+            })
+            .collect();
+        (relaxed, tied, x, y, c)
+    }
+
+    fn cost(basis: &Basis, x: &[f64], y: &[f64], c: &[f64]) -> f64 {
+        let (g, b, yy) = gram(basis, x, y, 20_000.0, 0);
+        let p = basis.n_cols;
+        let gc: f64 = (0..p)
+            .map(|i| c[i] * (0..p).map(|j| g[i * p + j] * c[j]).sum::<f64>())
+            .sum();
+        yy - 2.0 * dot(&b, c) + gc
+    }
+
+    /// Noise-free data in the tied space: the tied solve recovers its coefficients (φ
+    /// included), with J ≈ 0.
+    #[test]
+    fn tied_solve_recovers_tied_coefficients() {
+        for phi in [0.7, -1.3, 2.9] {
+            let (_, tied, x, y, c_true) = setup(0.0, phi);
+            let (g, b, yy) = gram(&tied, &x, &y, 20_000.0, 0);
+            let c = solve(tied.ties.as_ref().unwrap(), &g, &b, tied.n_cols);
+            let worst = c
+                .iter()
+                .zip(&c_true)
+                .map(|(u, v)| (u - v).abs())
+                .fold(0.0, f64::max);
+            let j = cost(&tied, &x, &y, &c);
+            assert!(worst < 1e-5, "phi {phi}: worst coefficient error {worst:e}");
+            assert!(j < 1e-12 * yy, "phi {phi}: J {j:e} of {yy:e}");
+        }
+    }
+
+    /// With noise, the tied J is the minimum over φ of dense tied solves (a 720-step φ
+    /// grid, ζ_m from the relaxed solve), above the relaxed J, and the pulse pairs are
+    /// real multiples of e^{iζ_m}.
+    #[test]
+    fn tied_solve_is_the_minimum_over_phi() {
+        let (relaxed, tied, x, y, _) = setup(0.5, 0.4);
+        let ties = tied.ties.as_ref().unwrap();
+        let p = tied.n_cols;
+        let (g, b, _) = gram(&tied, &x, &y, 20_000.0, 0);
+        let c0 = solve_psd(&g, &b, p);
+        let c = solve(ties, &g, &b, p);
+        let j_tied = cost(&tied, &x, &y, &c);
+        let j_relaxed = cost(&relaxed, &x, &y, &c0);
+        assert!(j_relaxed < j_tied, "relaxed {j_relaxed:e} tied {j_tied:e}");
+        // dense: T(φ) column by column (p × q), solve TᵀGT u = Tᵀb
+        let mut j_grid = f64::INFINITY;
+        for k in 0..720 {
+            let phi = PI * k as f64 / 720.0;
+            let mut t: Vec<Vec<f64>> = Vec::new();
+            let mut used = vec![false; p];
+            for o in &ties.orders {
+                let zeta = (-c0[o.carrier + 1]).atan2(c0[o.carrier]);
+                for &(n, up, lo) in &o.sidebands {
+                    for w in [(1.0, 0.0), (0.0, 1.0)] {
+                        let mut col = vec![0.0; p];
+                        for (off, a) in [(up, zeta + n as f64 * phi), (lo, zeta - n as f64 * phi)] {
+                            let z = rot(w, a);
+                            col[off] = z.0;
+                            col[off + 1] = -z.1;
+                        }
+                        t.push(col);
+                    }
+                    for k in [up, up + 1, lo, lo + 1] {
+                        used[k] = true;
+                    }
+                }
+                for &q in &o.pulses {
+                    let mut col = vec![0.0; p];
+                    col[q] = zeta.cos();
+                    col[q + 1] = -zeta.sin();
+                    used[q] = true;
+                    used[q + 1] = true;
+                    t.push(col);
+                }
+            }
+            for (k, _) in used.iter().enumerate().filter(|(_, &u)| !u) {
+                let mut col = vec![0.0; p];
+                col[k] = 1.0;
+                t.push(col);
+            }
+            let q = t.len();
+            let gt: Vec<f64> = (0..q * q)
+                .map(|e| {
+                    let (i, j) = (e / q, e % q);
+                    (0..p)
+                        .filter(|&a| t[i][a] != 0.0)
+                        .map(|a| t[i][a] * (0..p).map(|bb| g[a * p + bb] * t[j][bb]).sum::<f64>())
+                        .sum()
+                })
+                .collect();
+            let bt: Vec<f64> = t.iter().map(|col| dot(col, &b)).collect();
+            let u = solve_psd(&gt, &bt, q);
+            let cf: Vec<f64> = (0..p)
+                .map(|a| (0..q).map(|i| t[i][a] * u[i]).sum())
+                .collect();
+            j_grid = j_grid.min(cost(&tied, &x, &y, &cf));
+        }
+        assert!(
+            j_tied <= j_grid * (1.0 + 1e-9),
+            "tied {j_tied:e} above the grid's minimum {j_grid:e}"
+        );
+        for o in &ties.orders {
+            let zeta = (-c0[o.carrier + 1]).atan2(c0[o.carrier]);
+            for &q in &o.pulses {
+                let cross = c[q] * (-zeta.sin()) - c[q + 1] * zeta.cos();
+                assert!(
+                    cross.abs() < 1e-12 * c[q].hypot(c[q + 1]),
+                    "pulse pair off ζ"
+                );
+            }
+        }
+    }
+}
