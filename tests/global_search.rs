@@ -651,6 +651,9 @@ fn gpu_profile_matches_cpu() {
         c[model.params.idx("k_m")] *= rng.gen_range(0.9..1.1);
         cands.extend(c);
     }
+    // the relaxed basis and the tied one (the search's pulse stages: the ties are solved
+    // on the host from each backend's Gram, the GPU's J from its residual pass)
+    let tied = basis.with_ties(None).unwrap();
     for ks in [
         subset(
             yc.len(),
@@ -659,15 +662,24 @@ fn gpu_profile_matches_cpu() {
         ),
         (0..yc.len()).collect::<Vec<_>>(),
     ] {
-        let c = profile_cpu_at(&basis, &cands, np, &yc, fs, &ks);
-        let gv = g.profile(&basis, &cands, np, &yc, fs, &ks).unwrap();
-        for (i, (a, b)) in c.iter().zip(&gv).enumerate() {
-            let rel = (a.j - b.j).abs() / a.j;
-            eprintln!(
-                "candidate {i}: J cpu {:.9e} gpu {:.9e} rel {rel:.2e}",
-                a.j, b.j
-            );
-            assert!(rel < 1e-5, "candidate {i} ({} samples): {rel:e}", ks.len());
+        let relaxed = profile_cpu_at(&basis, &cands, np, &yc, fs, &ks);
+        for (name, b) in [("relaxed", &basis), ("tied", &tied)] {
+            let c = profile_cpu_at(b, &cands, np, &yc, fs, &ks);
+            let gv = g.profile(b, &cands, np, &yc, fs, &ks).unwrap();
+            for (i, (a, b)) in c.iter().zip(&gv).enumerate() {
+                let rel = (a.j - b.j).abs() / a.j;
+                eprintln!(
+                    "{name} candidate {i}: J cpu {:.9e} gpu {:.9e} rel {rel:.2e}",
+                    a.j, b.j
+                );
+                assert!(
+                    rel < 1e-5,
+                    "{name} candidate {i} ({} samples): {rel:e}",
+                    ks.len()
+                );
+                // the relaxed J is a lower bound of the tied one
+                assert!(relaxed[i].j <= a.j * (1.0 + 1e-12), "{name} candidate {i}");
+            }
         }
     }
 }
