@@ -609,8 +609,9 @@ struct PathOut {
 }
 
 /// LM from each start, in parallel. With several starts, each first runs RACE_ITER
-/// iterations; a start that has not converged by then and whose cost is PRUNE_CHI2 σ̂² above
-/// the lowest cost any start reached (σ̂² = that cost / samples) stops there: LM never raises
+/// iterations; a start that has not converged by then and whose cost, less the reduction
+/// its Gauss–Newton model still predicts, is PRUNE_CHI2 σ̂² above the lowest cost any start
+/// reached (σ̂² = that cost / samples) stops there: LM never raises
 /// a cost, so the start that reached it ends at or below it, while the worse one is in a
 /// worse basin or far from any and would run to its iteration limit (a screen's candidate
 /// that won in 7 iterations waited on 200 of the other start's; a wrong basin of the global
@@ -653,7 +654,15 @@ fn race(
             if r.converged {
                 return (r, k, false);
             }
-            if !(r.cost <= c_best + margin) {
+            // what the Gauss–Newton model at its last point still promises, ‖Qᵀr‖²: a start
+            // descending fast toward a better basin is not stopped for being behind (seed
+            // 100214: the pulse's own basin 1.8e10 after 40 iterations and falling, a wrong
+            // one converged at 1.6e10 stopped it)
+            let promise = r
+                .linearization
+                .as_ref()
+                .map_or(0.0, |l| l.qtr.norm_squared());
+            if !(r.cost - promise <= c_best + margin) {
                 return (r, k, true);
             }
             let mut r2 = levenberg_marquardt(prob, &r.x, &rest);

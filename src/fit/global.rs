@@ -462,7 +462,7 @@ pub fn global_search(
                 .iter()
                 .map(|&(_, ik)| 2.5 * bases[bi][ik].max(1.0).sqrt())
                 .fold(n_side, f64::max);
-            let target = 1.0 / (3.0 * reach * t);
+            let target = 1.0 / (12.0 * reach * t);
             let (mut br, mut bs) = (sr, ss);
             while br > target {
                 kept[bi] = refine(&kept[bi].0, &bases[bi], br, bs, n, &mut report.candidates);
@@ -522,10 +522,11 @@ pub fn global_search(
         );
         for (i, b) in basins.iter().enumerate() {
             eprintln!(
-                "  search basin {}: profiled J {:.4e}, f_r {:.5} Hz, phi {:.3}, theta_b {:.3}, kappa_b {:.2}",
+                "  search basin {}: profiled J {:.4e}, f_r {:.5} Hz, drift {:.4e} Hz/s, phi {:.3}, theta_b {:.3}, kappa_b {:.2}",
                 i + 1,
                 b.j,
                 b.x[model.i_fr],
+                get(&b.x, "drift"),
                 get(&b.x, "phi"),
                 get(&b.x, "theta_b"),
                 get(&b.x, "kappa_b")
