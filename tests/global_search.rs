@@ -458,7 +458,9 @@ fn narrow_pulse_on_another_rig() {
 /// iteration limit (seed 100022 of the 500-record run: z 18, f_r 53.4 Hz, fs 7.4 kHz, M 2):
 /// J was already below J(truth) with every parameter within 4 σ, but the fit said "not
 /// converged". The Gauss–Newton model predicts 0.007 σ̂² more and the last 10 steps gave
-/// 0.011 σ̂²: the cost is flat, and the fit is converged.
+/// 0.011 σ̂²: the cost is flat, and the fit is converged. Its end, k_m 3.2e-6 against the
+/// truth's 1.6e-4 and k_km,m 50× larger (their products hold), once gave NaN standard errors:
+/// the covariance's rank test now sees unit columns.
 #[test]
 fn flat_valley_at_the_iteration_limit_is_converged() {
     let t = draw(100_022, 2.0);
@@ -488,9 +490,22 @@ fn flat_valley_at_the_iteration_limit_is_converged() {
 /// - seed 100135 (z 12, f_r 54.5 Hz, healthy, drift −0.97 %, hint −9 %): the drift measured
 ///   at the alias start was +0.49 Hz/s (truth −0.26); every basin smeared and the fit ended
 ///   at 1127× J(truth). Each basin scores the start's drift and its own.
+/// - seed 100215 (z 17, f_r 57.3 Hz, κ_b 3.6, drift +0.82 %): relaxed, a broad pulse's first
+///   harmonics are free sideband pairs, so its angle barely moved the search's J and the
+///   pulse was misplaced. The pulse stages solve with the sideband and pulse ties restored.
+/// - seed 100455 (z 7, f_r 30.7 Hz, κ_b 2.4): every LM path ended with the pulse 2 rad off
+///   (J 1.007×). Mended by the comb stages going on to a twelfth of the comb's basin instead
+///   of a third (the basins' shifts change; the one at −1.85 rad, κ_b 1.5 then converges
+///   lowest on the first window, 1.777e10 against 1.792e10).
+/// - seed 100009 (z 12, f_r 42.2 Hz, κ_b 2.6, drift −0.56 %): the race stopped the basin that
+///   was descending fastest for being behind after 40 iterations; the winner ended at κ_b's
+///   bound (J 1.046×). A start is stopped only when its cost less what its Gauss–Newton model
+///   still promises is above the leader.
 #[test]
 fn wrong_basins_of_the_long_run_are_found() {
-    for seed in [100_263u64, 100_041, 100_268, 100_296, 100_135] {
+    for seed in [
+        100_263u64, 100_041, 100_268, 100_296, 100_135, 100_215, 100_455, 100_009,
+    ] {
         let t = draw(seed, 2.0);
         let mut rng = rand::rngs::StdRng::seed_from_u64(seed ^ 0x5eed);
         let hint = t.x[t.model.i_fr] * (1.0 + rng.gen_range(-0.1..0.1));

@@ -435,6 +435,37 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
             (cov, se_free) = super::lm::covariance(lin, &free);
         }
     }
+    // A Jacobian singular at the end (a parameter that no longer moves the record there, or
+    // two that move it alike): the parameters whose removal restores the rank are named,
+    // their standard errors stay undefined (NaN, null in JSON) and the others' come from the
+    // rest, instead of every one NaN without a word.
+    if cov.is_none() {
+        if let Some(lin) = &last.linearization {
+            let free: Vec<usize> = (0..p)
+                .filter(|i| !model.params.specs[*i].fixed && !at_bound.contains(i))
+                .collect();
+            if lin.n_obs > free.len() && lin.cost.is_finite() {
+                let unidentified = super::lm::dependent_columns(lin, &free);
+                let rest: Vec<usize> = free
+                    .iter()
+                    .copied()
+                    .filter(|i| !unidentified.contains(i))
+                    .collect();
+                (cov, se_free) = super::lm::covariance(lin, &rest);
+                for &i in &unidentified {
+                    se_free[i] = f64::NAN;
+                }
+                notes.push(format!(
+                    "the Jacobian is singular at the end: not identifiable there (standard error undefined, the others' without them): {}",
+                    unidentified
+                        .iter()
+                        .map(|&i| model.params.specs[i].name.clone())
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ));
+            }
+        }
+    }
     // standard errors the model's curvature over ±2 SE makes unreliable
     let nonlinear = cov
         .as_ref()

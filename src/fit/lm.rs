@@ -901,6 +901,46 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
 }
 
 /// `s² (R_FᵀR_F)⁻¹` over the free columns, embedded in P×P.
+/// The first position k of the triangularized unit columns whose pivot is at rounding level:
+/// column k lies in the span of columns 0..k (every one when no column is nonzero).
+fn singular_at(a: &DMatrix<f64>, nf: usize) -> Option<usize> {
+    let dmax = (0..nf).map(|i| a[(i, i)].abs()).fold(0.0f64, f64::max);
+    if !(dmax > 0.0) {
+        return Some(0);
+    }
+    (0..nf).find(|&i| !(a[(i, i)].abs() > dmax * (nf as f64) * f64::EPSILON))
+}
+
+/// Where R over `free` is numerically singular: the members of `free` that, removed one at
+/// a time in column order (each the first column in the span of those before it), leave a
+/// full-rank set; empty when it already has full rank.
+pub fn dependent_columns(lin: &Linearization, free: &[usize]) -> Vec<usize> {
+    let p = lin.n_params();
+    let mut keep = free.to_vec();
+    let mut dropped = Vec::new();
+    while !keep.is_empty() {
+        let nf = keep.len();
+        let mut a = DMatrix::<f64>::zeros(p.max(nf), nf);
+        for (k, &j) in keep.iter().enumerate() {
+            let norm = (0..p).map(|i| lin.r[(i, j)].powi(2)).sum::<f64>().sqrt();
+            let scale = if norm > 0.0 && norm.is_finite() {
+                1.0 / norm
+            } else {
+                1.0
+            };
+            for i in 0..p {
+                a[(i, k)] = lin.r[(i, j)] * scale;
+            }
+        }
+        householder_triangularize(&mut a, nf);
+        match singular_at(&a, nf) {
+            Some(k) => dropped.push(keep.remove(k)),
+            None => break,
+        }
+    }
+    dropped
+}
+
 /// `s² (R_FᵀR_F)⁻¹` over the free columns `free`, embedded in P×P, and the standard errors.
 pub fn covariance(lin: &Linearization, free: &[usize]) -> (Option<DMatrix<f64>>, Vec<f64>) {
     let p = lin.n_params();
@@ -927,8 +967,7 @@ pub fn covariance(lin: &Linearization, free: &[usize]) -> (Option<DMatrix<f64>>,
         }
     }
     householder_triangularize(&mut a, nf);
-    let dmax = (0..nf).map(|i| a[(i, i)].abs()).fold(0.0f64, f64::max);
-    if !(dmax > 0.0) || (0..nf).any(|i| a[(i, i)].abs() <= dmax * (nf as f64) * f64::EPSILON) {
+    if singular_at(&a, nf).is_some() {
         return (None, nan);
     }
     // T⁻¹ (upper triangular) column by column.
@@ -952,4 +991,46 @@ pub fn covariance(lin: &Linearization, free: &[usize]) -> (Option<DMatrix<f64>>,
     }
     let stderr = (0..p).map(|j| cov[(j, j)].max(0.0).sqrt()).collect();
     (Some(cov), stderr)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A Jacobian with a column that is another's multiple (and columns 1e9 apart in scale):
+    /// the dependent one is named, the rest get finite errors equal to those of the
+    /// problem without it.
+    #[test]
+    fn dependent_columns_are_named_and_the_rest_keep_errors() {
+        let n = 50;
+        let j = DMatrix::from_fn(n, 4, |i, k| {
+            let t = i as f64 / n as f64;
+            match k {
+                0 => 1.0,
+                1 => 1e9 * t,
+                2 => 2.0 * t, // 2e-9 × column 1
+                _ => (7.0 * t).sin(),
+            }
+        });
+        let r = DVector::from_fn(n, |i, _| ((i as f64) * 1.7).sin() * 0.1);
+        let lin = Linearization::from_dense(&j, &r);
+        let all = [0, 1, 2, 3];
+        assert!(covariance(&lin, &all).0.is_none());
+        assert_eq!(dependent_columns(&lin, &all), vec![2]);
+        let (cov, se) = covariance(&lin, &[0, 1, 3]);
+        assert!(cov.is_some());
+        // the same errors from the Jacobian without column 2 (its own n − p: equal p)
+        let j3 = DMatrix::from_fn(n, 3, |i, k| j[(i, [0, 1, 3][k])]);
+        let lin3 = Linearization::from_dense(&j3, &r);
+        let (_, se3) = covariance(&lin3, &[0, 1, 2]);
+        for (a, b) in [(0, 0), (1, 1), (3, 2)] {
+            assert!(
+                ((se[a] - se3[b]) / se3[b]).abs() < 1e-9,
+                "{a}: {} vs {}",
+                se[a],
+                se3[b]
+            );
+        }
+        assert_eq!(se[2], 0.0);
+    }
 }
