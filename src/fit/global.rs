@@ -9,8 +9,10 @@
 //! range on a short window (a few revolutions) in steps of a third of a basin (1/(3 H T), H
 //! the highest line order the grid coordinate moves); the pulse angle and width are then
 //! gridded at the best basins; each further stage doubles the window and grids ±1 previous
-//! step around each kept basin. The kept basins' coefficients are read back into model
-//! parameters (the relaxed ties restored by LM afterwards, [`super::driver`]).
+//! step around each kept basin. The pulse stages and the read-back solve with the sideband
+//! and pulse ties restored ([`crate::batch::tied`]); the frequency stages with the relaxed
+//! basis. The kept basins' coefficients are read back into model parameters (LM restores
+//! the rest of the model, [`super::driver`]).
 
 use std::f64::consts::PI;
 use std::time::Instant;
