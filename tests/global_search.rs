@@ -134,6 +134,7 @@ fn j_truth(t: &Truth) -> f64 {
 /// The fit reaches the truth's J (within LM's tolerance) and every free parameter is
 /// within `nsig` standard errors of the canonical truth (an error the fit flags as
 /// approximate: `nsig (1 + q nsig)`, q its curvature ratio). Returns a failure description.
+/// `PULSEFIT_DEBUG_CHECK=1` prints every parameter against the truth with its error.
 fn check(t: &Truth, fm: &Model, out: &FitOutcome, nsig: f64) -> Result<(), String> {
     let jt = j_truth(t);
     let r = &out.result;
@@ -668,7 +669,8 @@ fn gpu_profile_matches_cpu() {
     }
     // the relaxed basis and the tied one (the search's pulse stages: the ties are solved
     // on the host from each backend's Gram, the GPU's J from its residual pass)
-    let tied = basis.with_ties(None).unwrap();
+    let tied = basis.with_ties(None);
+    assert!(tied.ties.is_some(), "the full model has ties");
     for ks in [
         subset(
             yc.len(),
@@ -679,7 +681,14 @@ fn gpu_profile_matches_cpu() {
     ] {
         let relaxed = profile_cpu_at(&basis, &cands, np, &yc, fs, &ks);
         for (name, b) in [("relaxed", &basis), ("tied", &tied)] {
-            let c = profile_cpu_at(b, &cands, np, &yc, fs, &ks);
+            let b_is_tied = b.ties.is_some();
+            let tied_cpu;
+            let c = if b_is_tied {
+                tied_cpu = profile_cpu_at(b, &cands, np, &yc, fs, &ks);
+                &tied_cpu
+            } else {
+                &relaxed
+            };
             let gv = g.profile(b, &cands, np, &yc, fs, &ks).unwrap();
             for (i, (a, b)) in c.iter().zip(&gv).enumerate() {
                 let rel = (a.j - b.j).abs() / a.j;
@@ -693,7 +702,9 @@ fn gpu_profile_matches_cpu() {
                     ks.len()
                 );
                 // the relaxed J is a lower bound of the tied one
-                assert!(relaxed[i].j <= a.j * (1.0 + 1e-12), "{name} candidate {i}");
+                if b_is_tied {
+                    assert!(relaxed[i].j <= a.j * (1.0 + 1e-12), "{name} candidate {i}");
+                }
             }
         }
     }

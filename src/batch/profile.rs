@@ -89,7 +89,7 @@ pub fn solve_psd(g: &[f64], b: &[f64], p: usize) -> Vec<f64> {
 /// [`crate::batch::tied`]).
 pub fn solve_basis(basis: &Basis, g: &[f64], b: &[f64]) -> Vec<f64> {
     match &basis.ties {
-        Some(t) => super::tied::solve(t, g, b, basis.n_cols),
+        Some(t) => super::tied::solve(basis, t, g, b),
         None => solve_psd(g, b, basis.n_cols),
     }
 }

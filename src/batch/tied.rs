@@ -11,7 +11,7 @@
 //! φ = ½ arg Σ u_m l̄_m (exact when nothing else shares the sidebands), then golden sections.
 
 use super::profile::Psd;
-use crate::model::basis::Ties;
+use crate::model::basis::{Basis, Relaxed, Ties};
 use std::f64::consts::PI;
 
 /// Steps of the φ grid over π, and golden-section rounds around its best step (28: φ to
@@ -25,8 +25,10 @@ struct Level {
     zeta: f64,
 }
 
-/// Coefficients (relaxed layout, p of them) of the tied least-squares solution of G c = b.
-pub fn solve(ties: &Ties, g: &[f64], b: &[f64], p: usize) -> Vec<f64> {
+/// Coefficients (relaxed layout, one per column of `basis`) of the least-squares solution of
+/// G c = b with `ties` (the basis's own) restored.
+pub fn solve(basis: &Basis, ties: &Ties, g: &[f64], b: &[f64]) -> Vec<f64> {
+    let p = basis.n_cols;
     let c0 = Psd::new(g, p).solve(b);
     let mut levels: Vec<Level> = Vec::new();
     // relaxed columns of the tied sideband pairs: (c, d) of +n, then of −n, per level
@@ -34,7 +36,6 @@ pub fn solve(ties: &Ties, g: &[f64], b: &[f64], p: usize) -> Vec<f64> {
     // the φ-free unknowns as (column, weight) lists
     let mut fcol: Vec<Vec<(usize, f64)>> = Vec::new();
     let mut tied = vec![false; p];
-    let mut uxl = (0.0f64, 0.0f64);
     for o in &ties.orders {
         let (c, d) = (c0[o.carrier], c0[o.carrier + 1]);
         if c == 0.0 && d == 0.0 {
@@ -48,13 +49,6 @@ pub fn solve(ties: &Ties, g: &[f64], b: &[f64], p: usize) -> Vec<f64> {
             rcol.extend([up, up + 1, lo, lo + 1]);
             for k in [up, up + 1, lo, lo + 1] {
                 tied[k] = true;
-            }
-            if n == 1 {
-                // phasors c − i d relative to ζ: u l̄ = e^{2iφ}|w|² when tied
-                let u = rot((c0[up], -c0[up + 1]), -zeta);
-                let l = rot((c0[lo], -c0[lo + 1]), -zeta);
-                uxl.0 += u.0 * l.0 + u.1 * l.1;
-                uxl.1 += u.1 * l.0 - u.0 * l.1;
             }
         }
         for &q in &o.pulses {
@@ -149,7 +143,9 @@ pub fn solve(ties: &Ties, g: &[f64], b: &[f64], p: usize) -> Vec<f64> {
     let best_phi = match ties.phi_held {
         Some(phi) => phi,
         None => {
-            let phi0 = 0.5 * uxl.1.atan2(uxl.0);
+            // the relaxed read-back's φ (u l̄ = e^{2iφ}|w|² when tied)
+            let relaxed = Relaxed { basis, coef: c0 };
+            let phi0 = relaxed.sidebands(basis.max_mesh_order() as usize).0;
             let step = PI / PHI_STEPS as f64;
             let (mut best, mut e_best) = (phi0, f64::NEG_INFINITY);
             for k in 0..PHI_STEPS {
@@ -203,12 +199,6 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(u, v)| u * v).sum()
 }
 
-/// (re, im) times e^{ia}.
-fn rot(z: (f64, f64), a: f64) -> (f64, f64) {
-    let (s, c) = a.sin_cos();
-    (z.0 * c - z.1 * s, z.0 * s + z.1 * c)
-}
-
 /// The maximizer of `f` on [lo, hi] by golden sections (`rounds` of them).
 fn golden(f: impl Fn(f64) -> f64, mut lo: f64, mut hi: f64, rounds: usize) -> f64 {
     let g = 0.5 * (5f64.sqrt() - 1.0);
@@ -241,8 +231,13 @@ fn golden(f: impl Fn(f64) -> f64, mut lo: f64, mut hi: f64, rounds: usize) -> f6
 mod tests {
     use super::*;
     use crate::batch::profile::{gram, solve_psd};
-    use crate::model::basis::Basis;
     use crate::model::{Model, ModelConfig};
+
+    /// (re, im) times e^{ia}.
+    fn rot(z: (f64, f64), a: f64) -> (f64, f64) {
+        let (s, c) = a.sin_cos();
+        (z.0 * c - z.1 * s, z.0 * s + z.1 * c)
+    }
 
     /// A record of the full envelope model, its relaxed basis and its tied one.
     fn setup(noise: f64, phi: f64) -> (Basis, Basis, Vec<f64>, Vec<f64>, Vec<f64>) {
@@ -254,7 +249,7 @@ mod tests {
         let model = Model::new(&names, cfg).unwrap();
         let fs = 20_000.0;
         let relaxed = Basis::new(&model, fs, 40.0);
-        let tied = relaxed.with_ties(None).unwrap();
+        let tied = relaxed.with_ties(None);
         let ties = tied.ties.as_ref().unwrap();
         assert!(ties
             .orders
@@ -316,7 +311,7 @@ mod tests {
         for phi in [0.7, -1.3, 2.9] {
             let (_, tied, x, y, c_true) = setup(0.0, phi);
             let (g, b, yy) = gram(&tied, &x, &y, 20_000.0, 0);
-            let c = solve(tied.ties.as_ref().unwrap(), &g, &b, tied.n_cols);
+            let c = solve(&tied, tied.ties.as_ref().unwrap(), &g, &b);
             let worst = c
                 .iter()
                 .zip(&c_true)
@@ -338,7 +333,7 @@ mod tests {
         let p = tied.n_cols;
         let (g, b, _) = gram(&tied, &x, &y, 20_000.0, 0);
         let c0 = solve_psd(&g, &b, p);
-        let c = solve(ties, &g, &b, p);
+        let c = solve(&tied, ties, &g, &b);
         let j_tied = cost(&tied, &x, &y, &c);
         let j_relaxed = cost(&relaxed, &x, &y, &c0);
         assert!(j_relaxed < j_tied, "relaxed {j_relaxed:e} tied {j_tied:e}");

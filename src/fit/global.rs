@@ -156,9 +156,9 @@ pub fn global_search(
     let warnings = std::sync::Mutex::new(Vec::<String>::new());
     // The pulse stages and the read-back solve with the sideband and pulse ties restored:
     // relaxed, a broad pulse's first harmonics are free sideband pairs and its angle barely
-    // moves J (seeds 100009, 100214 of the long run: pulses 0.9–2.3 rad off, κ_b at 1).
+    // moves J (seed 100215 of the long run and 7 more: pulses 0.9–2.3 rad off, κ_b at 1).
     let phi_held = basis.i_phi.filter(|&i| fixed[i]).map(|i| x0[i]);
-    let tied = basis.with_ties(phi_held).unwrap_or_else(|| basis.clone());
+    let tied = basis.with_ties(phi_held);
     let eval_in = |basis: &Basis, pts: &[Vec<f64>], n: usize, count: &mut usize| -> Vec<Profiled> {
         *count += pts.len();
         let flat: Vec<f64> = pts.concat();

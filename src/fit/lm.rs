@@ -900,7 +900,6 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
     s
 }
 
-/// `s² (R_FᵀR_F)⁻¹` over the free columns, embedded in P×P.
 /// The first position k of the triangularized unit columns whose pivot is at rounding level:
 /// column k lies in the span of columns 0..k (every one when no column is nonzero).
 fn singular_at(a: &DMatrix<f64>, nf: usize) -> Option<usize> {
@@ -911,29 +910,37 @@ fn singular_at(a: &DMatrix<f64>, nf: usize) -> Option<usize> {
     (0..nf).find(|&i| !(a[(i, i)].abs() > dmax * (nf as f64) * f64::EPSILON))
 }
 
+/// R[:, cols] with each column scaled to unit norm, triangularized, and the scales. The rank
+/// test on it is blind to the parameters' scales (k_km,m ∝ 1/K_m grows by 50× along the
+/// breakage valley when K_m ends small: seed 100022, whose unscaled R failed the test with J
+/// below J(truth)).
+fn unit_triangular(lin: &Linearization, cols: &[usize]) -> (DMatrix<f64>, Vec<f64>) {
+    let p = lin.n_params();
+    let nf = cols.len();
+    let mut a = DMatrix::<f64>::zeros(p.max(nf), nf);
+    let mut scale = vec![1.0; nf];
+    for (k, &j) in cols.iter().enumerate() {
+        let norm = (0..p).map(|i| lin.r[(i, j)].powi(2)).sum::<f64>().sqrt();
+        if norm > 0.0 && norm.is_finite() {
+            scale[k] = 1.0 / norm;
+        }
+        for i in 0..p {
+            a[(i, k)] = lin.r[(i, j)] * scale[k];
+        }
+    }
+    householder_triangularize(&mut a, nf);
+    (a, scale)
+}
+
 /// Where R over `free` is numerically singular: the members of `free` that, removed one at
 /// a time in column order (each the first column in the span of those before it), leave a
 /// full-rank set; empty when it already has full rank.
 pub fn dependent_columns(lin: &Linearization, free: &[usize]) -> Vec<usize> {
-    let p = lin.n_params();
     let mut keep = free.to_vec();
     let mut dropped = Vec::new();
     while !keep.is_empty() {
-        let nf = keep.len();
-        let mut a = DMatrix::<f64>::zeros(p.max(nf), nf);
-        for (k, &j) in keep.iter().enumerate() {
-            let norm = (0..p).map(|i| lin.r[(i, j)].powi(2)).sum::<f64>().sqrt();
-            let scale = if norm > 0.0 && norm.is_finite() {
-                1.0 / norm
-            } else {
-                1.0
-            };
-            for i in 0..p {
-                a[(i, k)] = lin.r[(i, j)] * scale;
-            }
-        }
-        householder_triangularize(&mut a, nf);
-        match singular_at(&a, nf) {
+        let (a, _) = unit_triangular(lin, &keep);
+        match singular_at(&a, keep.len()) {
             Some(k) => dropped.push(keep.remove(k)),
             None => break,
         }
@@ -952,21 +959,7 @@ pub fn covariance(lin: &Linearization, free: &[usize]) -> (Option<DMatrix<f64>>,
     if lin.n_obs <= nf || !lin.cost.is_finite() {
         return (None, nan);
     }
-    // Triangularize R[:, free] with unit columns: the rank test below is then blind to the
-    // parameters' scales (k_km,m ∝ 1/K_m grows by 50× along the breakage valley when K_m
-    // ends small: seed 100022, whose unscaled R failed the test with J below J(truth)).
-    let mut a = DMatrix::<f64>::zeros(p.max(nf), nf);
-    let mut scale = vec![1.0; nf];
-    for (k, &j) in free.iter().enumerate() {
-        let norm = (0..p).map(|i| lin.r[(i, j)].powi(2)).sum::<f64>().sqrt();
-        if norm > 0.0 && norm.is_finite() {
-            scale[k] = 1.0 / norm;
-        }
-        for i in 0..p {
-            a[(i, k)] = lin.r[(i, j)] * scale[k];
-        }
-    }
-    householder_triangularize(&mut a, nf);
+    let (a, scale) = unit_triangular(lin, free);
     if singular_at(&a, nf).is_some() {
         return (None, nan);
     }
@@ -1019,7 +1012,7 @@ mod tests {
         assert_eq!(dependent_columns(&lin, &all), vec![2]);
         let (cov, se) = covariance(&lin, &[0, 1, 3]);
         assert!(cov.is_some());
-        // the same errors from the Jacobian without column 2 (its own n − p: equal p)
+        // the same errors from the Jacobian without column 2 (both with 3 free parameters)
         let j3 = DMatrix::from_fn(n, 3, |i, k| j[(i, [0, 1, 3][k])]);
         let lin3 = Linearization::from_dense(&j3, &r);
         let (_, se3) = covariance(&lin3, &[0, 1, 2]);

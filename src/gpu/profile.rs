@@ -1,7 +1,7 @@
 //! Profiled evaluation on the GPU (`shaders/profile.wgsl`): the Gram matrix of the relaxed
 //! basis per candidate in f32 partials over sample groups (summed in f64 here), the solve in
-//! f64 on the host ([`crate::batch::profile::solve_basis`]: relaxed or tied), then the residual Σ (y − Φc)² on
-//! the GPU with the solved coefficients. J is stationary in c at the solution, so the f32
+//! f64 on the host ([`crate::batch::profile::solve_basis`]: relaxed or tied), then the
+//! residual Σ (y − Φc)² on the GPU with the solved coefficients. J is stationary in c at the solution, so the f32
 //! Gram's error enters J only to second order: GPU and CPU profiled J agree to ~1e-6.
 
 use std::sync::atomic::Ordering;

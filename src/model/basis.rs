@@ -153,10 +153,20 @@ impl Basis {
     }
 
     /// This basis with its ties restored in every solve ([`Ties`]); `phi_held` is φ when
-    /// it is not free. Sidebands are tied only where the model has φ (AM or FM). None when
-    /// nothing ties.
-    pub fn with_ties(&self, phi_held: Option<f64>) -> Option<Basis> {
+    /// it is not free. Sidebands are tied only where the model has φ (AM or FM). The relaxed
+    /// basis itself (`ties` None) when nothing ties.
+    pub fn with_ties(&self, phi_held: Option<f64>) -> Basis {
         let col = |t: &Term| self.find(t).map(|j| self.offset[j]);
+        // the highest sideband order of any carrier
+        let n_max = self
+            .terms
+            .iter()
+            .filter_map(|t| match t {
+                Term::Line { m, n } if *m > 0 => Some(n.unsigned_abs()),
+                _ => None,
+            })
+            .max()
+            .unwrap_or(0);
         let mut orders = Vec::new();
         for m in 1..=self.max_mesh_order() {
             let Some(carrier) = col(&Term::Line { m, n: 0 }) else {
@@ -164,7 +174,7 @@ impl Basis {
             };
             let mut sidebands = Vec::new();
             if self.i_phi.is_some() {
-                for n in 1..=8u32 {
+                for n in 1..=n_max {
                     let up = col(&Term::Line { m, n: n as i32 });
                     let lo = col(&Term::Line { m, n: -(n as i32) });
                     if let (Some(u), Some(l)) = (up, lo) {
@@ -187,13 +197,13 @@ impl Basis {
                 });
             }
         }
-        (!orders.is_empty()).then(|| Basis {
-            ties: Some(Ties {
+        Basis {
+            ties: (!orders.is_empty()).then(|| Ties {
                 orders,
                 phi_held: phi_held.filter(|_| self.i_phi.is_some()),
             }),
             ..self.clone()
-        })
+        }
     }
 
     /// Highest line order in units of f_r (sets the grid step of a frequency search).
