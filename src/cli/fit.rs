@@ -245,13 +245,22 @@ pub fn print_fit(res: &FitResult) {
         res.fs
     );
     outln!(
-        "J = {:.6e} {}², rel error = {:.4} %, BIC = {:.1}, {} LM iterations in {:.1} s",
+        "J = {:.6e} {}², rel error = {:.4} %, BIC = {:.1}, {} LM iterations in {:.1} s{}",
         res.j,
         res.unit,
         res.rel_error * 100.0,
         res.bic,
         res.iterations,
-        res.seconds
+        res.seconds,
+        if res.decimation > 1 {
+            format!(
+                " (windows from {} s on at f_s/{})",
+                pulsefit::fit::decimate::MIN_WINDOW_S,
+                res.decimation
+            )
+        } else {
+            String::new()
+        }
     );
     if res.screened > 0 {
         outln!(

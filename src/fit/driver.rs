@@ -12,6 +12,7 @@ use rayon::prelude::*;
 use super::global::{global_search, SearchOptions, SearchReport};
 use super::lm::levenberg_marquardt;
 use super::lm::LeastSquaresProblem;
+use super::decimate::{self, Decimated};
 use super::problem::RecordProblem;
 use super::screen::{screen, Near, ScreenStats};
 use super::start::{measure_drift, speed_estimate, start_values, start_values_from};
@@ -41,6 +42,9 @@ pub struct FitOptions {
     pub global: bool,
     /// Shaft-speed range the global search covers, Hz; default the hint ± 10 %.
     pub f_r_range: Option<(f64, f64)>,
+    /// Run the long LM windows on the decimated record ([`super::decimate`]); false: every
+    /// window at the full rate.
+    pub decimate: bool,
 }
 
 impl Default for FitOptions {
@@ -57,6 +61,7 @@ impl Default for FitOptions {
             screen: None,
             global: true,
             f_r_range: None,
+            decimate: true,
         }
     }
 }
@@ -298,7 +303,13 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
     // every path's first part ends on the cut window: its LM cost is the cost there
     let at_cut: Vec<f64> = first.iter().map(|o| o.last.cost).collect();
     let j_cut = at_cut.iter().copied().fold(f64::INFINITY, f64::min);
-    let cut_n = cut.min(y.len()).max(1) as f64;
+    // samples of the cut window as LM saw them (fewer when it ran decimated)
+    let cut_s = cut.min(y.len()) as f64 / fs;
+    let cut_n = first
+        .iter()
+        .find_map(|o| o.last.linearization.as_ref().map(|l| l.n_obs))
+        .unwrap_or(cut.min(y.len()))
+        .max(1) as f64;
     // the paths that go on past the cut: within PRUNE_CHI2 σ̂² of the best there (a path
     // that reached an earlier one's point there already stopped in run_paths: infinite cost)
     let go_on: Vec<usize> = (0..first.len())
@@ -345,6 +356,14 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
     let best = (0..outs.len())
         .min_by(|&a, &b| outs[a].last.cost.total_cmp(&outs[b].last.cost))
         .unwrap();
+    // a path's J over the whole record at the full rate (its last window ran decimated)
+    let full_j = |o: &PathOut| {
+        if o.factor > 1 {
+            RecordProblem::new(model, y, fs).cost(&o.x)
+        } else {
+            o.last.cost
+        }
+    };
     let mut stats = ScreenStats::default();
     let mut iterations = 0;
     for o in &outs {
@@ -370,7 +389,7 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
                 if plain_kept {
                     format!(
                         "J on the first {:.2} s: {:.4e} vs {:.4e}",
-                        cut_n / fs,
+                        cut_s,
                         at_cut[best],
                         at_cut[0]
                     )
@@ -383,8 +402,8 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
         if plain_kept && best > 0 {
             notes.push(format!(
                 "the global search found a better basin than LM from the spectral start (J {:.4e} vs {:.4e}, f_r {:.6} vs {:.6} Hz)",
-                outs[best].last.cost,
-                outs[0].last.cost,
+                full_j(&outs[best]),
+                full_j(&outs[0]),
                 outs[best].x[model.i_fr],
                 outs[0].x[model.i_fr]
             ));
@@ -412,7 +431,19 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
             ));
         }
     }
-    let last = outs[best].last.clone();
+    let mut last = outs[best].last.clone();
+    // A decimated last window: J over the whole record at the full rate, and the covariance
+    // from the decimated R in full-rate terms (super::decimate).
+    if outs[best].factor > 1 {
+        let j_full = full_j(&outs[best]);
+        if let Some(lin) = &last.linearization {
+            let full = decimate::full_rate(lin, outs[best].factor, j_full, y.len());
+            let free: Vec<usize> = (0..p).filter(|&i| !model.params.specs[i].fixed).collect();
+            (last.covariance, last.stderr) = super::lm::covariance(&full, &free);
+            last.linearization = Some(full);
+        }
+        last.cost = j_full;
+    }
     // Standard errors: s² (R_Fᵀ R_F)⁻¹ over the free parameters, from the solver's last
     // linearization on the whole record (no extra Jacobian pass).
     let j = last.cost;
@@ -580,6 +611,7 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
         screened: stats.candidates,
         screen_moves: stats.moves,
         screen_seconds: stats.seconds,
+        decimation: outs[best].factor,
         ..FitResult::from_model(model, &x, &se, y, fs, j)
     };
     FitOutcome { result, x }
@@ -637,6 +669,8 @@ struct PathOut {
     iterations: usize,
     stats: ScreenStats,
     label: String,
+    /// Decimation factor of the last window (1: full rate).
+    factor: usize,
 }
 
 /// LM from each start, in parallel. With several starts, each first runs RACE_ITER
@@ -715,6 +749,8 @@ struct PathRun {
     /// Every start of a window stopped in the race: a worse basin than another path's on
     /// the same samples. The path ends there.
     dropped: bool,
+    /// Decimation factor of the last window run (1: full rate).
+    factor: usize,
 }
 
 impl PathRun {
@@ -724,7 +760,7 @@ impl PathRun {
     fn starts(
         &mut self,
         model: &Model,
-        y: &[f64],
+        win: (&[f64], f64),
         fs: f64,
         wi: usize,
         opts: &FitOptions,
@@ -748,8 +784,8 @@ impl PathRun {
                 &mut xs,
                 near,
                 others,
-                &y[..n],
-                fs,
+                win.0,
+                win.1,
                 b,
                 &mut self.stats,
             ) {
@@ -757,9 +793,10 @@ impl PathRun {
             }
             if std::env::var_os("PULSEFIT_TRACE").is_some() {
                 eprintln!(
-                    "\n  window {:.1} s screen: {} candidates so far, {}",
+                    "\n  window {:.1} s screen: {} candidates so far ({:.2} s), {}",
                     n as f64 / fs,
                     self.stats.candidates,
+                    self.stats.seconds,
                     if starts.len() > 1 {
                         "a candidate beat the current point"
                     } else {
@@ -799,6 +836,7 @@ impl PathRun {
         n: usize,
         fs: f64,
         seconds: f64,
+        factor: usize,
     ) {
         let count = results.len();
         let each: Vec<usize> = results.iter().map(|(r, _, _)| r.iterations).collect();
@@ -818,9 +856,10 @@ impl PathRun {
         self.x = r.x.clone();
         if std::env::var_os("PULSEFIT_TRACE").is_some() {
             eprintln!(
-                "\n  [{}] window {:.1} s: {} start(s), best {} iterations (each: {:?}), {:.2} s, rel cost {:.4e} ({}){}{}",
+                "\n  [{}] window {:.1} s{}: {} start(s), best {} iterations (each: {:?}), {:.2} s, rel cost {:.4e} ({}){}{}",
                 self.start.chars().take(40).collect::<String>(),
                 n as f64 / fs,
+                if factor > 1 { format!(" (decimated by {factor})") } else { String::new() },
                 count,
                 r.iterations,
                 each,
@@ -859,12 +898,16 @@ fn run_paths(
             last: None,
             stats: ScreenStats::default(),
             dropped: false,
+            factor: 1,
         })
         .collect();
     let mut sizes: Vec<usize> = runs.iter().flat_map(|r| r.path.windows.clone()).collect();
     sizes.sort_unstable();
     sizes.dedup();
     opts.obs.begin("fit: LM windows", sizes.len() as u64);
+    // the decimated record of the long windows, once decided; dec_off: decided against
+    let mut dec: Option<Decimated> = None;
+    let mut dec_off = false;
     for (si, &n) in sizes.iter().enumerate() {
         opts.obs.progress(si as u64);
         // (path, its window index) of the paths on this window
@@ -883,23 +926,66 @@ fn run_paths(
         if on.is_empty() {
             continue;
         }
-        let mut starts: Vec<Vec<(Vec<f64>, Option<usize>)>> = Vec::new();
-        for &(i, wi) in &on {
-            starts.push(runs[i].starts(model, y, fs, wi, opts));
+        // the long windows on the decimated record (super::decimate), decided on the first
+        // of them from every path's point (the widest band among them)
+        if opts.decimate && dec.is_none() && !dec_off && n as f64 / fs >= decimate::MIN_WINDOW_S
+        {
+            let band = on
+                .iter()
+                .map(|&(i, _)| decimate::model_band(model, &runs[i].x, fs, n))
+                .fold(0.0, f64::max);
+            let d = decimate::factor_for(band, fs);
+            if d >= 2 {
+                dec = Some(Decimated::new(model, &runs[on[0].0].x, y, fs, d));
+            } else {
+                dec_off = true;
+            }
         }
-        let owner: Vec<usize> = (0..on.len())
-            .flat_map(|a| std::iter::repeat_n(a, starts[a].len()))
-            .collect();
-        let flat: Vec<(Vec<f64>, Option<usize>)> = starts.into_iter().flatten().collect();
-        let prob = RecordProblem::new(model, &y[..n], fs);
-        let tw = Instant::now();
-        let mut results: Vec<Vec<_>> = on.iter().map(|_| Vec::new()).collect();
-        for (r, a) in race(&prob, &flat, &lm, n).into_iter().zip(owner) {
-            results[a].push(r);
-        }
-        let secs = tw.elapsed().as_secs_f64();
-        for (&(i, _), res) in on.iter().zip(results) {
-            runs[i].finish(res, n, fs, secs);
+        loop {
+            let (yw, fsw) = match &dec {
+                Some(d) => (&d.y[..d.len_of(n)], d.fs),
+                None => (&y[..n], fs),
+            };
+            let mut starts: Vec<Vec<(Vec<f64>, Option<usize>)>> = Vec::new();
+            for &(i, wi) in &on {
+                starts.push(runs[i].starts(model, (yw, fsw), fs, wi, opts));
+            }
+            let owner: Vec<usize> = (0..on.len())
+                .flat_map(|a| std::iter::repeat_n(a, starts[a].len()))
+                .collect();
+            let flat: Vec<(Vec<f64>, Option<usize>)> = starts.into_iter().flatten().collect();
+            let prob = RecordProblem::new(model, yw, fsw);
+            let tw = Instant::now();
+            let mut results: Vec<Vec<_>> = on.iter().map(|_| Vec::new()).collect();
+            for (r, a) in race(&prob, &flat, &lm, yw.len()).into_iter().zip(owner) {
+                results[a].push(r);
+            }
+            let secs = tw.elapsed().as_secs_f64();
+            // a fit that left the decimated band (a pulse grown narrower, lines moved up):
+            // this window again at the full rate, and every later one
+            if let Some(d) = &dec {
+                let left = results.iter().flatten().any(|(r, _, stopped)| {
+                    !stopped && !decimate::fits(decimate::model_band(model, &r.x, fs, n), fs, d.factor)
+                });
+                if left {
+                    if std::env::var_os("PULSEFIT_TRACE").is_some() {
+                        eprintln!(
+                            "\n  window {:.1} s: a fit left the band of decimation by {}: again at the full rate",
+                            n as f64 / fs,
+                            d.factor
+                        );
+                    }
+                    dec = None;
+                    dec_off = true;
+                    continue;
+                }
+            }
+            let factor = dec.as_ref().map_or(1, |d| d.factor);
+            for (&(i, _), res) in on.iter().zip(results) {
+                runs[i].finish(res, n, fs, secs, factor);
+                runs[i].factor = factor;
+            }
+            break;
         }
         // a path that reached the point an earlier one reached on this window: one LM is
         // enough from here (the earlier one goes on)
@@ -940,6 +1026,7 @@ fn run_paths(
                 iterations: r.iterations,
                 stats: r.stats,
                 label: r.start,
+                factor: r.factor,
             }
         })
         .collect()

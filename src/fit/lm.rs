@@ -197,7 +197,12 @@ impl Linearization {
         })
     }
 
-    /// [`Linearization::from_rows`] by Householder QR, whatever the conditioning.
+    /// [`Linearization::from_rows`] by Householder QR, whatever the conditioning. The rows
+    /// stream through in blocks of [`QR_ROWS`]: each block is stacked under the R so far and
+    /// triangularized again, so the working matrix stays in the core's L2 cache (one
+    /// triangularization of all rows at once streamed 48 columns' passes from L3: 28 % of a
+    /// breakage fit's time). The flops grow by (P + QR_ROWS)/QR_ROWS; R is the same up to
+    /// rounding and row signs.
     pub fn from_rows_householder(j_rows: &[f64], resid: &[f64], p: usize) -> Self {
         let n = resid.len();
         assert_eq!(
@@ -205,19 +210,40 @@ impl Linearization {
             n * p,
             "from_rows: j_rows must hold n*p values"
         );
-        let m = n.max(p);
+        let cost = sum_sq(resid);
+        if n <= QR_ROWS + p || p == 0 {
+            let m = n.max(p);
+            let mut a = DMatrix::<f64>::zeros(m, p + 1);
+            {
+                let data = a.as_mut_slice();
+                for (i, row) in j_rows.chunks_exact(p.max(1)).enumerate().take(n) {
+                    for (k, &v) in row.iter().enumerate().take(p) {
+                        data[k * m + i] = v;
+                    }
+                }
+                data[p * m..p * m + n].copy_from_slice(resid);
+            }
+            return Self::from_augmented(a, p, cost, n);
+        }
+        // rows 0..p: [R | Qᵀr] so far (zero at first: zero rows leave R as it is); rows
+        // p..p+QR_ROWS: the next block (zero-padded at the end)
+        let m = p + QR_ROWS;
         let mut a = DMatrix::<f64>::zeros(m, p + 1);
-        {
+        for s in (0..n).step_by(QR_ROWS) {
+            let e = (s + QR_ROWS).min(n);
             let data = a.as_mut_slice();
-            for (i, row) in j_rows.chunks_exact(p.max(1)).enumerate().take(n) {
-                for (k, &v) in row.iter().enumerate().take(p) {
-                    data[k * m + i] = v;
+            for k in 0..=p {
+                data[k * m + p..(k + 1) * m].fill(0.0);
+            }
+            for (i, row) in j_rows[s * p..e * p].chunks_exact(p).enumerate() {
+                for (k, &v) in row.iter().enumerate() {
+                    data[k * m + p + i] = v;
                 }
             }
-            data[p * m..p * m + n].copy_from_slice(resid);
+            data[p * m + p..p * m + p + (e - s)].copy_from_slice(&resid[s..e]);
+            householder_triangularize(&mut a, p);
         }
-        let cost = sum_sq(resid);
-        Self::from_augmented(a, p, cost, n)
+        Self::from_triangularized(&a, p, cost, n)
     }
 
     /// TSQR merge: stack the parts' `[R | Qᵀr]` and triangularize again. Costs and observation
@@ -270,6 +296,11 @@ impl Linearization {
 
     fn from_augmented(mut a: DMatrix<f64>, p: usize, cost: f64, n_obs: usize) -> Self {
         householder_triangularize(&mut a, p);
+        Self::from_triangularized(&a, p, cost, n_obs)
+    }
+
+    /// `[R | Qᵀr]` from the top rows of a triangularized augmented matrix.
+    fn from_triangularized(a: &DMatrix<f64>, p: usize, cost: f64, n_obs: usize) -> Self {
         let mut r = DMatrix::<f64>::zeros(p, p);
         for j in 0..p {
             for i in 0..=j {
@@ -844,6 +875,10 @@ fn col_norm(v: &[f64]) -> f64 {
 /// In-place Householder triangularization of the first `ncols` columns of `a` (column-major);
 /// the reflections are applied to every later column too. Below-diagonal entries of the
 /// reduced columns are left as zeros.
+/// Rows per block of [`Linearization::from_rows_householder`]: (P + 512) × (P + 1) f64 is
+/// 220 KB at P = 48, inside a 1–2 MB L2 with room for the next block's rows.
+pub const QR_ROWS: usize = 512;
+
 fn householder_triangularize(a: &mut DMatrix<f64>, ncols: usize) {
     let m = a.nrows();
     let n = a.ncols();

@@ -1,6 +1,7 @@
 //! Fitting: generic nonlinear least-squares solvers, kept apart from any model.
 
 pub mod curvature;
+pub mod decimate;
 pub mod driver;
 pub mod global;
 pub mod lm;

@@ -83,6 +83,15 @@ pub struct FitResult {
     /// gives every free parameter).
     #[serde(default)]
     pub global_search: Option<GlobalInfo>,
+    /// Decimation factor D of the long LM windows (≥ 4 s; `fit::decimate`): they ran on the
+    /// record low-passed and sampled at f_s/D. 1: every window at the full rate. J, the
+    /// rel error and the standard errors are full-rate either way.
+    #[serde(default = "one")]
+    pub decimation: usize,
+}
+
+fn one() -> usize {
+    1
 }
 
 /// The global search's part of a fit result.
@@ -179,6 +188,7 @@ impl FitResult {
             at_bound: Vec::new(),
             nonlinear_se: BTreeMap::new(),
             global_search: None,
+            decimation: 1,
         }
     }
 }
