@@ -75,7 +75,7 @@ pub fn model_band(model: &Model, x: &[f64], fs: f64, n: usize) -> f64 {
     let half = n / 2;
     let power: Vec<f64> = buf[..=half].iter().map(|c| c.norm_sqr()).collect();
     let total: f64 = power.iter().sum();
-    if !(total > 0.0) || !total.is_finite() {
+    if total <= 0.0 || !total.is_finite() {
         return if total == 0.0 { 0.0 } else { fs / 2.0 };
     }
     let mut above = 0.0;
@@ -94,7 +94,7 @@ pub fn model_band(model: &Model, x: &[f64], fs: f64, n: usize) -> f64 {
 /// The decimation factor for a model band `f_band` at `fs`: the largest D with f_band ≤
 /// PASS · f_s/(2D); 1 when none is (no decimation).
 pub fn factor_for(f_band: f64, fs: f64) -> usize {
-    if !(f_band > 0.0) {
+    if f_band.is_nan() || f_band <= 0.0 {
         return MAX_FACTOR;
     }
     ((PASS * fs / (2.0 * f_band)).floor() as usize).clamp(1, MAX_FACTOR)
@@ -159,6 +159,10 @@ pub struct Decimated {
     pub fs: f64,
     /// D.
     pub factor: usize,
+    /// Full-rate samples of the record (N).
+    pub n_full: usize,
+    /// Half the filter's length, full-rate samples.
+    pub half: usize,
 }
 
 impl Decimated {
@@ -200,12 +204,27 @@ impl Decimated {
             y: out,
             fs: fs_d,
             factor: d,
+            n_full: n,
+            half,
         }
     }
 
     /// Samples of the decimated record inside the first `n` full-rate samples.
     pub fn len_of(&self, n: usize) -> usize {
         n.div_ceil(self.factor).min(self.y.len())
+    }
+
+    /// The decimated samples of the first `n` full-rate ones whose filter lies inside the
+    /// record (j D − H ≥ 0 and j D + H < N): what LM fits. The few at the record's ends,
+    /// where the filter ran off it, are left out (26 or so; the batch screen, which ranks
+    /// candidates only, keeps them).
+    pub fn lm_range(&self, n: usize) -> std::ops::Range<usize> {
+        let (d, len) = (self.factor, self.len_of(n));
+        let lo = self.half.div_ceil(d).min(len);
+        let hi = (self.n_full.saturating_sub(1 + self.half) / d + 1)
+            .min(len)
+            .max(lo);
+        lo..hi
     }
 
 }
@@ -294,6 +313,16 @@ mod tests {
             .map(|(a, b)| (a - b).abs())
             .fold(0.0, f64::max);
         assert!(interior < 1e-6 * rms, "interior error {interior} against rms {rms}");
+        // LM's samples: the filter inside the record for each, and only the ends left out
+        let r = dec.lm_range(n);
+        assert!(r.start * d >= dec.half && (r.end - 1) * d + dec.half < n, "{r:?}");
+        assert!(r.start * d < dec.half + d && r.end * d + dec.half >= n, "{r:?}");
+        let lm_worst = dec.y[r.clone()]
+            .iter()
+            .zip(&want[r])
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(lm_worst < 1e-6 * rms, "LM's samples: error {lm_worst} against rms {rms}");
         assert!(worst < 0.05 * rms, "edge error {worst} against rms {rms}");
     }
 

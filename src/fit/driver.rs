@@ -805,6 +805,22 @@ impl PathRun {
                 );
             }
         }
+        // The path's own start again where it beats the point the shorter windows left: a
+        // short window sets the parameters it barely determines by its noise, and LM from a
+        // good start (a previous fit) can leave the basin there (a pulse's angle on the
+        // 0.1-s window ended 1.4 rad off and stayed there); the longer window decides.
+        if wi > 0 && self.path.x != self.x {
+            let prob = RecordProblem::new(model, win.0, win.1);
+            if prob.cost(&self.path.x) < prob.cost(&self.x) {
+                if std::env::var_os("PULSEFIT_TRACE").is_some() {
+                    eprintln!(
+                        "\n  window {:.1} s: the path's start beats the shorter windows' point: LM from both",
+                        n as f64 / fs
+                    );
+                }
+                starts.push((self.path.x.clone(), None));
+            }
+        }
         if let (0, Some(it)) = (wi, self.path.multi_start) {
             // The pulse angle is not in the spectrum's start: multi-start over θ_b, κ_b.
             let ik = model.params.idx("kappa_b");
@@ -942,9 +958,13 @@ fn run_paths(
             }
         }
         loop {
-            let (yw, fsw) = match &dec {
-                Some(d) => (&d.y[..d.len_of(n)], d.fs),
-                None => (&y[..n], fs),
+            // the screen's samples (from t = 0) and LM's (k0: its first sample's index)
+            let (yw, fsw, lm_k0, lm_y) = match &dec {
+                Some(d) => {
+                    let r = d.lm_range(n);
+                    (&d.y[..d.len_of(n)], d.fs, r.start, &d.y[r])
+                }
+                None => (&y[..n], fs, 0, &y[..n]),
             };
             let mut starts: Vec<Vec<(Vec<f64>, Option<usize>)>> = Vec::new();
             for &(i, wi) in &on {
@@ -954,10 +974,13 @@ fn run_paths(
                 .flat_map(|a| std::iter::repeat_n(a, starts[a].len()))
                 .collect();
             let flat: Vec<(Vec<f64>, Option<usize>)> = starts.into_iter().flatten().collect();
-            let prob = RecordProblem::new(model, yw, fsw);
+            let prob = RecordProblem {
+                k0: lm_k0,
+                ..RecordProblem::new(model, lm_y, fsw)
+            };
             let tw = Instant::now();
             let mut results: Vec<Vec<_>> = on.iter().map(|_| Vec::new()).collect();
-            for (r, a) in race(&prob, &flat, &lm, yw.len()).into_iter().zip(owner) {
+            for (r, a) in race(&prob, &flat, &lm, lm_y.len()).into_iter().zip(owner) {
                 results[a].push(r);
             }
             let secs = tw.elapsed().as_secs_f64();

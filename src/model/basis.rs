@@ -262,10 +262,10 @@ impl Basis {
 
     /// Columns at the sample indices `ks` (row i for sample ks[i]).
     ///
-    /// Per sample one sin_cos for the shaft phasor e^{i2π rev} and one per carrier order m
-    /// (e^{i2π(m z rev + m √K_m t)}, cycles reduced as in `Block::new`); each line (m, n) is
-    /// the product of carrier m with the n-th power of the shaft phasor (|n| ≤ a few: the
-    /// products' rounding stays ~1e-15), and each pulse b(θ − θ_b) is evaluated once per
+    /// Per sample one sin_cos for the shaft phasor e^{i2π rev} and one for the first carrier
+    /// (e^{i2π(z rev + √K_m t)}, cycles reduced as in `Block::new`), whose powers are the
+    /// carriers m; each line (m, n) is the product of carrier m with the n-th power of the
+    /// shaft phasor (|n|, m ≤ a few tens: the products' rounding stays ~1e-15), and each pulse b(θ − θ_b) is evaluated once per
     /// sample, not once per carrier it multiplies.
     pub fn columns_at(&self, x: &[f64], fs: f64, ks: &[usize], out: &mut [f64]) {
         let p = self.n_cols;
@@ -335,10 +335,16 @@ impl Basis {
                     rot[n] = (a.0 * c.0 - a.1 * c.1, a.0 * c.1 + a.1 * c.0);
                 }
             }
-            for (m, cm) in carrier.iter_mut().enumerate().skip(1) {
-                let c = m as f64 * self.teeth * rc + (m as f64 * s * t).fract();
+            // carrier m is the m-th power of carrier 1 (its cycles m (z rev + √K_m t)):
+            // one sin_cos per sample, the products' rounding ~m·1e-16
+            if m_max > 0 {
+                let c = self.teeth * rc + (s * t).fract();
                 let (sn, cs) = (TAU * c).sin_cos();
-                *cm = (cs, sn);
+                carrier[1] = (cs, sn);
+                for m in 2..=m_max {
+                    let (a, c1) = (carrier[m - 1], carrier[1]);
+                    carrier[m] = (a.0 * c1.0 - a.1 * c1.1, a.0 * c1.1 + a.1 * c1.0);
+                }
             }
             for (q, &(_, _, kb, mean, tb)) in pulses.iter().enumerate() {
                 b[q] = (kb * ((theta - tb).cos() - 1.0)).exp() - mean;

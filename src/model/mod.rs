@@ -138,6 +138,21 @@ impl Model {
                 params.specs[i].fixed = true;
             }
         }
+        // φ seen only through θ − θ_b (the pulse without AM or FM): exactly degenerate with
+        // θ_b, so it is held at its value and θ_b carries the angle (MODEL.md §2).
+        let declares_phi =
+            |e: &&Box<dyn Effect>| e.params(&config).iter().any(|p| p.name == "phi");
+        if effects.iter().any(|e| declares_phi(&e))
+            && !effects::determines_phi(&effects)
+            && effects
+                .iter()
+                .filter(declares_phi)
+                .all(|e| e.phi_only_relative())
+        {
+            if let Some(i) = params.index("phi") {
+                params.specs[i].fixed = true;
+            }
+        }
         for e in effects.iter_mut() {
             e.bind(&params);
         }
@@ -318,4 +333,25 @@ pub fn wrap_angle(a: f64) -> f64 {
         r -= 2.0 * PI;
     }
     r
+}
+
+#[cfg(test)]
+mod identifiability_tests {
+    use super::*;
+
+    /// The model's own identifiability rules (MODEL.md §2): without the shift K_m is held;
+    /// with the pulse as φ's only user φ is held (degenerate with θ_b); AM makes φ free.
+    #[test]
+    fn degenerate_parameters_are_held() {
+        let cfg = ModelConfig::default();
+        let fixed = |effects: &[&str], name: &str| {
+            let m = Model::new(effects, cfg.clone()).unwrap();
+            m.params.specs[m.params.idx(name)].fixed
+        };
+        assert!(fixed(&["rotation", "mesh", "breakage_pulse"], "phi"));
+        assert!(fixed(&["rotation", "mesh", "breakage_pulse"], "k_m"));
+        assert!(!fixed(&["rotation", "mesh", "mesh_am", "breakage_pulse"], "phi"));
+        assert!(!fixed(&["rotation", "mesh", "mesh_fm", "breakage_shift", "breakage_pulse"], "phi"));
+        assert!(!fixed(&["rotation", "mesh", "breakage_shift", "breakage_pulse"], "k_m"));
+    }
 }

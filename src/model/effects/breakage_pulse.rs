@@ -43,6 +43,9 @@ impl Effect for BreakagePulse {
     fn describe(&self) -> String {
         "once-per-revolution breakage pulse k_km,m K_m b(θ − θ_b) on the mesh envelopes".into()
     }
+    fn phi_only_relative(&self) -> bool {
+        true
+    }
     fn screen_axes(&self) -> Vec<super::ScreenAxis> {
         // Eq. 8's b(θ − θ_b): no spectrum gives θ_b, κ_b or the sign of k_km,m
         vec![super::ScreenAxis::Pulse {

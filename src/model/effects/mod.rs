@@ -190,6 +190,12 @@ pub trait Effect: Send + Sync {
     fn determines_phi(&self) -> bool {
         false
     }
+    /// Whether it sees φ only through θ − θ_x, θ_x an angle of its own (Eq. 8's b(θ − θ_b)):
+    /// without an effect that [`Effect::determines_phi`], φ is then exactly degenerate with
+    /// θ_x and `Model::new` holds it.
+    fn phi_only_relative(&self) -> bool {
+        false
+    }
     /// Spectral start (fit/start.rs), before the lines are projected: its parameters from
     /// the shaft speed f_r, the tooth count and the spectrum's mesh line (Hz, when found).
     /// Returns the offset s (Hz) it puts on the mesh lines (f_z = z f_r + s), if any.
@@ -310,6 +316,7 @@ mod tests {
             ["breakage_shift"]
         );
         assert_eq!(with(&|e| e.determines_phi()), ["mesh_am", "mesh_fm"]);
+        assert_eq!(with(&|e| e.phi_only_relative()), ["breakage_pulse"]);
         assert_eq!(with(&|e| e.needs_reference().is_some()), ["clearance_gain"]);
         assert_eq!(
             with(&|e| !e.screen_axes().is_empty()),
