@@ -41,6 +41,7 @@ fn decimated_long_windows_match_the_full_rate_fit() {
     assert!((dec.j - full.j).abs() <= 1e-6 * full.j, "J {} vs {}", dec.j, full.j);
     assert!(dec.j <= j_truth, "decimated fit above J(truth)");
     let truth = truth_model.params.to_public_map(&x);
+    let mut diffs: Vec<(f64, String)> = Vec::new();
     let mut worst = (0.0f64, String::new());
     for (name, v) in &full.params {
         let se = full.stderr[name];
@@ -48,6 +49,7 @@ fn decimated_long_windows_match_the_full_rate_fit() {
             continue;
         }
         let d = (dec.params[name] - v).abs() / se;
+        diffs.push((d, name.clone()));
         if d > worst.0 {
             worst = (d, name.clone());
         }
@@ -56,6 +58,7 @@ fn decimated_long_windows_match_the_full_rate_fit() {
         let z = (dec.params[name] - truth[name]).abs() / dec.stderr[name];
         assert!(z < 4.0, "{name}: {z:.2} standard errors from the truth");
     }
-    eprintln!("largest difference: {:.4} SE ({})", worst.0, worst.1);
+    diffs.sort_by(|a, b| b.0.total_cmp(&a.0));
+    eprintln!("largest differences (SE): {:?}", &diffs[..6]);
     assert!(worst.0 < 0.05, "{} differs by {:.3} SE", worst.1, worst.0);
 }

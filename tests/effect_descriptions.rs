@@ -49,7 +49,13 @@ fn build(names: &[&str], described: &[&str], cfg: &ModelConfig) -> Model {
             }
         })
         .collect();
-    Model::from_effects(effects, cfg.clone()).unwrap()
+    let mut model = Model::from_effects(effects, cfg.clone()).unwrap();
+    // the hand model holds φ where only the pulse sees it (degenerate with θ_b); the
+    // derivatives are compared all the same
+    if let Some(i) = model.params.index("phi") {
+        model.params.specs[i].fixed = false;
+    }
+    model
 }
 
 /// x of model `b` from x of model `a` by parameter name.

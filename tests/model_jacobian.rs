@@ -10,7 +10,12 @@ fn check(effects: &[&str]) {
         teeth: 9,
         m_high: 5,
     };
-    let model = Model::new(effects, cfg.clone()).unwrap();
+    let mut model = Model::new(effects, cfg.clone()).unwrap();
+    // φ is held where only the pulse sees it (degenerate with θ_b); its derivative is
+    // checked all the same
+    if let Some(i) = model.params.index("phi") {
+        model.params.specs[i].fixed = false;
+    }
     let mut x = model.defaults();
     model.params.set_from_public(
         &mut x,

@@ -159,10 +159,6 @@ pub struct Decimated {
     pub fs: f64,
     /// D.
     pub factor: usize,
-    /// Full-rate samples of the record (N).
-    pub n_full: usize,
-    /// Half the filter's length, full-rate samples.
-    pub half: usize,
 }
 
 impl Decimated {
@@ -204,27 +200,12 @@ impl Decimated {
             y: out,
             fs: fs_d,
             factor: d,
-            n_full: n,
-            half,
         }
     }
 
     /// Samples of the decimated record inside the first `n` full-rate samples.
     pub fn len_of(&self, n: usize) -> usize {
         n.div_ceil(self.factor).min(self.y.len())
-    }
-
-    /// The decimated samples of the first `n` full-rate ones whose filter lies inside the
-    /// record (j D − H ≥ 0 and j D + H < N): what LM fits. The few at the record's ends,
-    /// where the filter ran off it, are left out (26 or so; the batch screen, which ranks
-    /// candidates only, keeps them).
-    pub fn lm_range(&self, n: usize) -> std::ops::Range<usize> {
-        let (d, len) = (self.factor, self.len_of(n));
-        let lo = self.half.div_ceil(d).min(len);
-        let hi = (self.n_full.saturating_sub(1 + self.half) / d + 1)
-            .min(len)
-            .max(lo);
-        lo..hi
     }
 
 }
@@ -313,16 +294,6 @@ mod tests {
             .map(|(a, b)| (a - b).abs())
             .fold(0.0, f64::max);
         assert!(interior < 1e-6 * rms, "interior error {interior} against rms {rms}");
-        // LM's samples: the filter inside the record for each, and only the ends left out
-        let r = dec.lm_range(n);
-        assert!(r.start * d >= dec.half && (r.end - 1) * d + dec.half < n, "{r:?}");
-        assert!(r.start * d < dec.half + d && r.end * d + dec.half >= n, "{r:?}");
-        let lm_worst = dec.y[r.clone()]
-            .iter()
-            .zip(&want[r])
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0, f64::max);
-        assert!(lm_worst < 1e-6 * rms, "LM's samples: error {lm_worst} against rms {rms}");
         assert!(worst < 0.05 * rms, "edge error {worst} against rms {rms}");
     }
 

@@ -942,29 +942,41 @@ fn run_paths(
         if on.is_empty() {
             continue;
         }
-        // the long windows on the decimated record (super::decimate), decided on the first
-        // of them from every path's point (the widest band among them)
-        if opts.decimate && dec.is_none() && !dec_off && n as f64 / fs >= decimate::MIN_WINDOW_S
-        {
-            let band = on
-                .iter()
-                .map(|&(i, _)| decimate::model_band(model, &runs[i].x, fs, n))
-                .fold(0.0, f64::max);
-            let d = decimate::factor_for(band, fs);
+        // the long windows on the decimated record (super::decimate): the factor decided on
+        // the first of them from every path's point (the widest band among them), the
+        // record decimated anew for each window around the best path's point (the residual
+        // the filter sees is then near the noise, also where it runs off the record)
+        if opts.decimate && !dec_off && n as f64 / fs >= decimate::MIN_WINDOW_S {
+            let d = match &dec {
+                Some(d) => d.factor,
+                None => {
+                    let band = on
+                        .iter()
+                        .map(|&(i, _)| decimate::model_band(model, &runs[i].x, fs, n))
+                        .fold(0.0, f64::max);
+                    decimate::factor_for(band, fs)
+                }
+            };
             if d >= 2 {
-                dec = Some(Decimated::new(model, &runs[on[0].0].x, y, fs, d));
+                let lead = on
+                    .iter()
+                    .map(|&(i, _)| i)
+                    .min_by(|&a, &b| {
+                        let c = |i: usize| runs[i].last.as_ref().map_or(f64::INFINITY, |r| r.cost);
+                        c(a).total_cmp(&c(b))
+                    })
+                    .unwrap_or(on[0].0);
+                // the window and the filter's reach past it
+                let n_in = (n + decimate::taps(d).len()).min(y.len());
+                dec = Some(Decimated::new(model, &runs[lead].x, &y[..n_in], fs, d));
             } else {
                 dec_off = true;
             }
         }
         loop {
-            // the screen's samples (from t = 0) and LM's (k0: its first sample's index)
-            let (yw, fsw, lm_k0, lm_y) = match &dec {
-                Some(d) => {
-                    let r = d.lm_range(n);
-                    (&d.y[..d.len_of(n)], d.fs, r.start, &d.y[r])
-                }
-                None => (&y[..n], fs, 0, &y[..n]),
+            let (yw, fsw) = match &dec {
+                Some(d) => (&d.y[..d.len_of(n)], d.fs),
+                None => (&y[..n], fs),
             };
             let mut starts: Vec<Vec<(Vec<f64>, Option<usize>)>> = Vec::new();
             for &(i, wi) in &on {
@@ -974,13 +986,10 @@ fn run_paths(
                 .flat_map(|a| std::iter::repeat_n(a, starts[a].len()))
                 .collect();
             let flat: Vec<(Vec<f64>, Option<usize>)> = starts.into_iter().flatten().collect();
-            let prob = RecordProblem {
-                k0: lm_k0,
-                ..RecordProblem::new(model, lm_y, fsw)
-            };
+            let prob = RecordProblem::new(model, yw, fsw);
             let tw = Instant::now();
             let mut results: Vec<Vec<_>> = on.iter().map(|_| Vec::new()).collect();
-            for (r, a) in race(&prob, &flat, &lm, lm_y.len()).into_iter().zip(owner) {
+            for (r, a) in race(&prob, &flat, &lm, yw.len()).into_iter().zip(owner) {
                 results[a].push(r);
             }
             let secs = tw.elapsed().as_secs_f64();

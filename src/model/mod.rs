@@ -140,14 +140,15 @@ impl Model {
         }
         // φ seen only through θ − θ_b (the pulse without AM or FM): exactly degenerate with
         // θ_b, so it is held at its value and θ_b carries the angle (MODEL.md §2).
-        let declares_phi =
-            |e: &&Box<dyn Effect>| e.params(&config).iter().any(|p| p.name == "phi");
-        if effects.iter().any(|e| declares_phi(&e))
+        let declares_phi = |e: &dyn Effect| e.params(&config).iter().any(|p| p.name == "phi");
+        let phi_users: Vec<&dyn Effect> = effects
+            .iter()
+            .map(|e| e.as_ref())
+            .filter(|e| declares_phi(*e))
+            .collect();
+        if !phi_users.is_empty()
             && !effects::determines_phi(&effects)
-            && effects
-                .iter()
-                .filter(declares_phi)
-                .all(|e| e.phi_only_relative())
+            && phi_users.iter().all(|e| e.phi_only_relative())
         {
             if let Some(i) = params.index("phi") {
                 params.specs[i].fixed = true;
