@@ -10,12 +10,13 @@
 //! Jacobian, QR and batch screen on those windows.
 //!
 //! How: y_d[j] = p_ref(t_j) + (h ∗ r)(j D), r = y − p_ref at the full rate, p_ref the model at
-//! the point the first decimated window starts from (the previous window's fit), h a
+//! the best path's point as each decimated window starts (the driver decimates anew), h a
 //! Kaiser-windowed sinc (120 dB: passband flat and stopband down to 1e-6), zero outside the
 //! record. Low-passing the residual instead of y keeps the filter's passband ripple off the
 //! lines themselves (it acts on p − p_ref only) and lets the decimated record start at t = 0
 //! (the residual is near zero at the edges, where h runs off the record), so t_j = j D / f_s
-//! and the model, the LM problem and the batch engine take (y_d, f_s / D) as any record.
+//! and the model, the LM problem and the batch engine take (y_d, f_s / D) as any record;
+//! the few samples where h runs off the record see that near-noise residual truncated.
 //!
 //! Units of the decimated fit: its J sums N/D samples of noise of variance σ²/D (the
 //! band's share), J_d = J_band / D for the band's part of the full-rate J; J_d differences
@@ -46,9 +47,10 @@ pub const BAND_EPS: f64 = 1e-12;
 const ATTEN_DB: f64 = 120.0;
 /// Largest factor used (the filter grows with D).
 const MAX_FACTOR: usize = 64;
-/// Windows at least this long (s) run decimated: shorter ones are cheap, and the search's
-/// windows and the first LM windows keep the record as it is.
-pub const MIN_WINDOW_S: f64 = 4.0;
+/// Windows at least this long (s) run decimated: the first LM windows (0.1 s, 0.4 s: from
+/// the spectrum's start and its pulse multi-start, whose band is not yet known) keep the
+/// record as it is.
+pub const MIN_WINDOW_S: f64 = 1.0;
 /// Samples of the probe the band is measured on (at most; the window's length if shorter).
 const PROBE: usize = 1 << 15;
 

@@ -83,7 +83,7 @@ pub struct FitResult {
     /// gives every free parameter).
     #[serde(default)]
     pub global_search: Option<GlobalInfo>,
-    /// Decimation factor D of the long LM windows (≥ 4 s; `fit::decimate`): they ran on the
+    /// Decimation factor D of the long LM windows (≥ 1 s; `fit::decimate`): they ran on the
     /// record low-passed and sampled at f_s/D. 1: every window at the full rate. J, the
     /// rel error and the standard errors are full-rate either way.
     #[serde(default = "one")]
