@@ -20,9 +20,9 @@
 //!
 //! Units of the decimated fit: its J sums N/D samples of noise of variance σ²/D (the
 //! band's share), J_d = J_band / D for the band's part of the full-rate J; J_d differences
-//! and σ̂²_d = J_d / (N/D) shrink alike, so the race's σ̂² rules keep their meaning. What a fit reports is full-rate: the driver computes J on the
-//! whole record at the end and the covariance from the decimated R scaled by √D with
-//! σ̂² = J / (N − P) ([`Decimated::full_rate`]).
+//! and σ̂²_d = J_d / (N/D) shrink alike, so the race's σ̂² rules keep their meaning. What a
+//! fit reports is full-rate: the driver computes J on the whole record at the end and the
+//! covariance from the decimated R scaled by √D with σ̂² = J / (N − P) ([`full_rate`]).
 //!
 //! The band is measured, not declared: the model at the current point, evaluated over a
 //! probe of the record and Hann-windowed, has all but [`BAND_EPS`] of its AC energy below
@@ -40,8 +40,8 @@ use crate::model::Model;
 /// out-of-band part of the new band, never onto the lines).
 pub const PASS: f64 = 0.7;
 /// Share of the model's AC energy allowed above its band (the aliased remainder is then
-/// 1e-12 of the signal's power, far below any record's noise: at a 1 % noise floor and
-/// 10⁶ samples it moves no parameter by 1e-3 of its standard error).
+/// 1e-12 of the signal's power: at a 1 % noise floor over 10⁶ samples its energy is 1e-4 σ²,
+/// which moves no parameter by more than 0.01 of its standard error).
 pub const BAND_EPS: f64 = 1e-12;
 /// Stopband attenuation of the decimation filter, dB (passband ripple 1e-6).
 const ATTEN_DB: f64 = 120.0;
