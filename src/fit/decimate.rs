@@ -9,7 +9,7 @@
 //! where they were; only noise outside the band is gone) at 1/D of the samples, for every
 //! Jacobian, QR and batch screen on those windows.
 //!
-//! How: y_d[j] = p_ref(t_j) + (h ∗ r)(j D), r = y − p_ref at the full rate, p_ref the model at
+//! How: `y_d[j] = p_ref(t_j) + (h ∗ r)(j D)`, r = y − p_ref at the full rate, p_ref the model at
 //! the best path's point as each decimated window starts (the driver decimates anew), h a
 //! Kaiser-windowed sinc (120 dB: passband flat and stopband down to 1e-6), zero outside the
 //! record. Low-passing the residual instead of y keeps the filter's passband ripple off the
@@ -55,7 +55,7 @@ pub const MIN_WINDOW_S: f64 = 1.0;
 const PROBE: usize = 1 << 15;
 
 /// Upper edge of the model's content at `x`, Hz: all but [`BAND_EPS`] of the AC energy of
-/// the model over the first `n` samples (at most [`PROBE`]) lies below it. f_s/2 when the
+/// the model over the first `n` samples (at most 2¹⁵) lies below it. f_s/2 when the
 /// model reaches Nyquist (then no decimation is possible).
 pub fn model_band(model: &Model, x: &[f64], fs: f64, n: usize) -> f64 {
     let n = n.min(PROBE);
@@ -108,7 +108,7 @@ pub fn fits(f_band: f64, fs: f64, d: usize) -> bool {
 }
 
 /// Low-pass taps for factor `d`: Kaiser-windowed sinc, cutoff at the new Nyquist f_s/(2d),
-/// transition (1 − PASS)·f_s/d wide centred on it, [`ATTEN_DB`] down, DC gain exactly 1.
+/// transition (1 − PASS)·f_s/d wide centred on it, 120 dB down, DC gain exactly 1.
 /// Returns the taps h_{−H..=H} (odd length, symmetric).
 pub fn taps(d: usize) -> Vec<f64> {
     let d = d.max(1);
@@ -155,7 +155,7 @@ fn bessel_i0(x: f64) -> f64 {
 /// A record low-passed and sampled at f_s / D (module docs).
 #[derive(Debug, Clone)]
 pub struct Decimated {
-    /// y_d[j] at t_j = j D / f_s.
+    /// `y_d[j]` at t_j = j D / f_s.
     pub y: Vec<f64>,
     /// f_s / D.
     pub fs: f64,
