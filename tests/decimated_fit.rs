@@ -38,7 +38,12 @@ fn decimated_long_windows_match_the_full_rate_fit() {
         "J decimated (by {}) {:.9e}, full rate {:.9e}, truth {:.9e} Pa²",
         dec.decimation, dec.j, full.j, j_truth
     );
-    assert!((dec.j - full.j).abs() <= 1e-6 * full.j, "J {} vs {}", dec.j, full.j);
+    assert!(
+        (dec.j - full.j).abs() <= 1e-6 * full.j,
+        "J {} vs {}",
+        dec.j,
+        full.j
+    );
     assert!(dec.j <= j_truth, "decimated fit above J(truth)");
     let truth = truth_model.params.to_public_map(&x);
     let mut diffs: Vec<(f64, String)> = Vec::new();

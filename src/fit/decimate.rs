@@ -209,7 +209,6 @@ impl Decimated {
     pub fn len_of(&self, n: usize) -> usize {
         n.div_ceil(self.factor).min(self.y.len())
     }
-
 }
 
 /// A decimated fit's last linearization (factor `d`) in full-rate terms, for the
@@ -295,7 +294,10 @@ mod tests {
             .zip(&want[40..])
             .map(|(a, b)| (a - b).abs())
             .fold(0.0, f64::max);
-        assert!(interior < 1e-6 * rms, "interior error {interior} against rms {rms}");
+        assert!(
+            interior < 1e-6 * rms,
+            "interior error {interior} against rms {rms}"
+        );
         assert!(worst < 0.05 * rms, "edge error {worst} against rms {rms}");
     }
 
@@ -312,7 +314,10 @@ mod tests {
         x[ik] = 200.0;
         let b200 = model_band(&model, &x, fs, 1 << 15);
         // 6 f_z = 1260 Hz: the comb adds ~√κ_b f_r on each side
-        assert!(b4 > 1260.0 && b4 < b200, "band {b4} Hz at κ_b 4, {b200} Hz at 200");
+        assert!(
+            b4 > 1260.0 && b4 < b200,
+            "band {b4} Hz at κ_b 4, {b200} Hz at 200"
+        );
         assert!(factor_for(b200, fs) < factor_for(b4, fs));
     }
 

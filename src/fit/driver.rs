@@ -9,10 +9,10 @@ use std::time::Instant;
 
 use rayon::prelude::*;
 
+use super::decimate::{self, Decimated};
 use super::global::{global_search, SearchOptions, SearchReport};
 use super::lm::levenberg_marquardt;
 use super::lm::LeastSquaresProblem;
-use super::decimate::{self, Decimated};
 use super::problem::RecordProblem;
 use super::screen::{screen, Near, ScreenStats};
 use super::start::{measure_drift, speed_estimate, start_values, start_values_from};
@@ -997,7 +997,8 @@ fn run_paths(
             // this window again at the full rate, and every later one
             if let Some(d) = &dec {
                 let left = results.iter().flatten().any(|(r, _, stopped)| {
-                    !stopped && !decimate::fits(decimate::model_band(model, &r.x, fs, n), fs, d.factor)
+                    !stopped
+                        && !decimate::fits(decimate::model_band(model, &r.x, fs, n), fs, d.factor)
                 });
                 if left {
                     if std::env::var_os("PULSEFIT_TRACE").is_some() {

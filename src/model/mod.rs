@@ -351,8 +351,23 @@ mod identifiability_tests {
         };
         assert!(fixed(&["rotation", "mesh", "breakage_pulse"], "phi"));
         assert!(fixed(&["rotation", "mesh", "breakage_pulse"], "k_m"));
-        assert!(!fixed(&["rotation", "mesh", "mesh_am", "breakage_pulse"], "phi"));
-        assert!(!fixed(&["rotation", "mesh", "mesh_fm", "breakage_shift", "breakage_pulse"], "phi"));
-        assert!(!fixed(&["rotation", "mesh", "breakage_shift", "breakage_pulse"], "k_m"));
+        assert!(!fixed(
+            &["rotation", "mesh", "mesh_am", "breakage_pulse"],
+            "phi"
+        ));
+        assert!(!fixed(
+            &[
+                "rotation",
+                "mesh",
+                "mesh_fm",
+                "breakage_shift",
+                "breakage_pulse"
+            ],
+            "phi"
+        ));
+        assert!(!fixed(
+            &["rotation", "mesh", "breakage_shift", "breakage_pulse"],
+            "k_m"
+        ));
     }
 }
