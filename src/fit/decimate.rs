@@ -170,18 +170,15 @@ impl Decimated {
         let d = d.max(1);
         let fs_d = fs / d as f64;
         let n_d = n.div_ceil(d);
-        // residual against the reference at the full rate
-        const CH: usize = 8192;
-        let mut r = vec![0.0; n];
-        r.par_chunks_mut(CH).enumerate().for_each(|(c, o)| {
-            let s = c * CH;
-            model.eval_range(x_ref, fs, s, o);
-            for (v, yv) in o.iter_mut().zip(&y[s..]) {
-                *v = yv - *v;
-            }
-        });
+        // residual against the reference at the full rate (RecordProblem's is model − data)
+        let r: Vec<f64> = super::problem::RecordProblem::new(model, y, fs)
+            .residuals(x_ref)
+            .into_iter()
+            .map(|v| -v)
+            .collect();
         let h = taps(d);
         let half = h.len() / 2;
+        const CH: usize = 8192;
         let mut out = vec![0.0; n_d];
         out.par_chunks_mut(CH).enumerate().for_each(|(c, o)| {
             let j0 = c * CH;

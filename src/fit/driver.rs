@@ -364,6 +364,7 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
             o.last.cost
         }
     };
+    let j_best_full = full_j(&outs[best]);
     let mut stats = ScreenStats::default();
     let mut iterations = 0;
     for o in &outs {
@@ -402,7 +403,7 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
         if plain_kept && best > 0 {
             notes.push(format!(
                 "the global search found a better basin than LM from the spectral start (J {:.4e} vs {:.4e}, f_r {:.6} vs {:.6} Hz)",
-                full_j(&outs[best]),
+                j_best_full,
                 full_j(&outs[0]),
                 outs[best].x[model.i_fr],
                 outs[0].x[model.i_fr]
@@ -435,14 +436,13 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
     // A decimated last window: J over the whole record at the full rate, and the covariance
     // from the decimated R in full-rate terms (super::decimate).
     if outs[best].factor > 1 {
-        let j_full = full_j(&outs[best]);
         if let Some(lin) = &last.linearization {
-            let full = decimate::full_rate(lin, outs[best].factor, j_full, y.len());
+            let full = decimate::full_rate(lin, outs[best].factor, j_best_full, y.len());
             let free: Vec<usize> = (0..p).filter(|&i| !model.params.specs[i].fixed).collect();
             (last.covariance, last.stderr) = super::lm::covariance(&full, &free);
             last.linearization = Some(full);
         }
-        last.cost = j_full;
+        last.cost = j_best_full;
     }
     // Standard errors: s² (R_Fᵀ R_F)⁻¹ over the free parameters, from the solver's last
     // linearization on the whole record (no extra Jacobian pass).
