@@ -191,6 +191,7 @@ fn candidates_respect_bounds_and_held_parameters() {
             Near {
                 t_prev: 0.1,
                 angles: true,
+                se: None,
             },
             200,
         ),
@@ -199,6 +200,7 @@ fn candidates_respect_bounds_and_held_parameters() {
             Near {
                 t_prev: 6.4,
                 angles: false,
+                se: None,
             },
             30,
         ),

@@ -47,25 +47,9 @@ pub fn gram_at(
     while s < y.len() {
         let n = (y.len() - s).min(CHUNK);
         basis.columns_at(x, fs, &ks[s..s + n], &mut cols[..n * p]);
-        // G += Φᵀ Φ with Φ (n × p) row-major in `cols`
-        unsafe {
-            matrixmultiply::dgemm(
-                p,
-                n,
-                p,
-                1.0,
-                cols.as_ptr(),
-                1,
-                p as isize,
-                cols.as_ptr(),
-                p as isize,
-                1,
-                1.0,
-                g.as_mut_ptr(),
-                p as isize,
-                1,
-            );
-        }
+        // G += Φᵀ Φ with Φ (n × p) row-major in `cols`, upper triangle by row blocks
+        // (G[i.., i..] of block row i: (k + 1)/(2k) of the full product's work)
+        syrk_upper(&cols[..n * p], n, p, &mut g);
         for (i, &yv) in y[s..s + n].iter().enumerate() {
             let row = &cols[i * p..(i + 1) * p];
             for (bj, &c) in b.iter_mut().zip(row) {
@@ -75,7 +59,42 @@ pub fn gram_at(
         }
         s += n;
     }
+    for i in 0..p {
+        for j in 0..i {
+            g[i * p + j] = g[j * p + i];
+        }
+    }
     (g, b, yy)
+}
+
+/// Row blocks of the upper triangle of [`syrk_upper`].
+const SYRK_BLOCKS: usize = 1;
+
+/// G[i][j] += Σ_r a[r][i] a[r][j] for j ≥ i's block (a row-major n × p): each block row
+/// of G from its columns of `a` against every column from the block on.
+fn syrk_upper(a: &[f64], n: usize, p: usize, g: &mut [f64]) {
+    let bs = p.div_ceil(SYRK_BLOCKS).max(1);
+    for c0 in (0..p).step_by(bs) {
+        let w = bs.min(p - c0);
+        unsafe {
+            matrixmultiply::dgemm(
+                w,
+                n,
+                p - c0,
+                1.0,
+                a.as_ptr().add(c0),
+                1,
+                p as isize,
+                a.as_ptr().add(c0),
+                p as isize,
+                1,
+                1.0,
+                g.as_mut_ptr().add(c0 * p + c0),
+                p as isize,
+                1,
+            );
+        }
+    }
 }
 
 /// Solve G c = b (G symmetric positive semi-definite, row-major p×p) by a Cholesky
@@ -120,29 +139,23 @@ impl Psd {
             if d[j] == 0.0 {
                 continue;
             }
-            let mut v = g[j * p + j] * d[j] * d[j];
-            for k in 0..j {
-                if keep[k] {
-                    v -= l[j * p + k] * l[j * p + k];
-                }
-            }
+            // (a dropped column k has l[·][k] = 0: the sums need no test of keep[k])
+            let lj = &l[j * p..j * p + j];
+            let v = g[j * p + j] * d[j] * d[j] - dot(lj, lj);
             if v <= PIVOT_TOL {
                 continue;
             }
             let ljj = v.sqrt();
             l[j * p + j] = ljj;
             keep[j] = true;
-            for i in j + 1..p {
+            let (upper, lower) = l.split_at_mut((j + 1) * p);
+            let lj = &upper[j * p..j * p + j];
+            for (r, li) in lower.chunks_exact_mut(p).enumerate() {
+                let i = j + 1 + r;
                 if d[i] == 0.0 {
                     continue;
                 }
-                let mut v = g[i * p + j] * d[i] * d[j];
-                for k in 0..j {
-                    if keep[k] {
-                        v -= l[i * p + k] * l[j * p + k];
-                    }
-                }
-                l[i * p + j] = v / ljj;
+                li[j] = (g[i * p + j] * d[i] * d[j] - dot(&li[..j], lj)) / ljj;
             }
         }
         Psd { p, d, l, keep }
@@ -157,13 +170,7 @@ impl Psd {
             if !keep[i] {
                 continue;
             }
-            let mut v = b[i] * d[i];
-            for k in 0..i {
-                if keep[k] {
-                    v -= l[i * p + k] * w[k];
-                }
-            }
-            w[i] = v / l[i * p + i];
+            w[i] = (b[i] * d[i] - dot(&l[i * p..i * p + i], &w[..i])) / l[i * p + i];
         }
         let mut c = vec![0.0; p];
         for i in (0..p).rev() {
@@ -183,6 +190,27 @@ impl Psd {
         }
         c
     }
+}
+
+/// Dot product in four independent sums (vectorized; the order of additions differs from
+/// a plain loop's only in rounding).
+#[inline]
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let n = a.len().min(b.len());
+    let (a, b) = (&a[..n], &b[..n]);
+    let mut acc = [0.0f64; 4];
+    let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        for i in 0..4 {
+            acc[i] += x[i] * y[i];
+        }
+    }
+    let mut s = (acc[0] + acc[1]) + (acc[2] + acc[3]);
+    for (x, y) in ra.iter().zip(rb) {
+        s += x * y;
+    }
+    s
 }
 
 /// The least-squares solution of a Gram system and its J = yᵀy − bᵀc (f64).
@@ -235,7 +263,7 @@ pub fn subset(n: usize, max: usize, d_max: usize) -> Vec<usize> {
 }
 
 /// Profiled J of C candidates over the samples `ks` of `y` (the whole record), rayon over
-/// candidates.
+/// candidates; candidates that differ only in their pulses take [`profile_pulses`].
 pub fn profile_cpu_at(
     basis: &Basis,
     candidates: &[f64],
@@ -245,6 +273,9 @@ pub fn profile_cpu_at(
     ks: &[usize],
 ) -> Vec<Profiled> {
     let ys: Vec<f64> = ks.iter().map(|&k| y[k]).collect();
+    if let Some(v) = profile_pulses(basis, candidates, n_params, &ys, fs, ks) {
+        return v;
+    }
     candidates
         .par_chunks_exact(n_params)
         .map(|x| {
@@ -252,4 +283,175 @@ pub fn profile_cpu_at(
             solved(basis, &g, &b, yy)
         })
         .collect()
+}
+
+/// Candidates that differ only in their pulses (angle, width, φ: a pulse grid) share every
+/// other column: their Gram matrix is the first candidate's with the pulse rows and columns
+/// replaced, Pᵀ[Φ | y] per candidate (P its pulse columns, a few of P). The same J as
+/// [`gram_at`] per candidate (to rounding) at a fraction of the work. None where the
+/// candidates differ in f_r, √K_m or drift, where the basis has no pulse or pulses are
+/// most of it, or for fewer than 4 candidates.
+fn profile_pulses(
+    basis: &Basis,
+    candidates: &[f64],
+    n_params: usize,
+    ys: &[f64],
+    fs: f64,
+    ks: &[usize],
+) -> Option<Vec<Profiled>> {
+    let c = candidates.len() / n_params.max(1);
+    let (p, n) = (basis.n_cols, ks.len());
+    let cols = basis.pulse_columns();
+    let w = cols.len();
+    // (Φ of the first candidate is held whole: n·p f64)
+    if c < 4 || w == 0 || 2 * w > p || n * p > 1 << 24 {
+        return None;
+    }
+    let x0 = &candidates[..n_params];
+    let shared = [Some(basis.i_fr), basis.i_s, basis.i_drift];
+    let same = candidates
+        .chunks_exact(n_params)
+        .all(|x| shared.iter().flatten().all(|&i| x[i] == x0[i]));
+    if !same {
+        return None;
+    }
+    let mut phi0 = vec![0.0; n * p];
+    basis.columns_at(x0, fs, ks, &mut phi0);
+    let (g0, b0, yy) = gram_at(basis, x0, ys, fs, ks);
+    let factors = basis.pulse_factors(x0, fs, ks);
+    debug_assert_eq!(factors.width(), w);
+    Some(
+        candidates
+            .par_chunks_exact(n_params)
+            .map(|x| {
+                let mut pc = vec![0.0; n * w];
+                factors.columns(x, &mut pc);
+                // Pᵀ Φ0 (w × p): right in the other columns; Pᵀ P (w × w) for the pulse block
+                let mut gp = vec![0.0; w * p];
+                let mut gpp = vec![0.0; w * w];
+                unsafe {
+                    matrixmultiply::dgemm(
+                        w,
+                        n,
+                        p,
+                        1.0,
+                        pc.as_ptr(),
+                        1,
+                        w as isize,
+                        phi0.as_ptr(),
+                        p as isize,
+                        1,
+                        0.0,
+                        gp.as_mut_ptr(),
+                        p as isize,
+                        1,
+                    );
+                    matrixmultiply::dgemm(
+                        w,
+                        n,
+                        w,
+                        1.0,
+                        pc.as_ptr(),
+                        1,
+                        w as isize,
+                        pc.as_ptr(),
+                        w as isize,
+                        1,
+                        0.0,
+                        gpp.as_mut_ptr(),
+                        w as isize,
+                        1,
+                    );
+                }
+                let mut g = g0.clone();
+                let mut b = b0.clone();
+                for (a, &ca) in cols.iter().enumerate() {
+                    for j in 0..p {
+                        g[ca * p + j] = gp[a * p + j];
+                        g[j * p + ca] = gp[a * p + j];
+                    }
+                    b[ca] = pc
+                        .iter()
+                        .skip(a)
+                        .step_by(w)
+                        .zip(ys)
+                        .map(|(u, v)| u * v)
+                        .sum();
+                }
+                for (a, &ca) in cols.iter().enumerate() {
+                    for (bb, &cb) in cols.iter().enumerate() {
+                        g[ca * p + cb] = gpp[a * w + bb];
+                    }
+                }
+                solved(basis, &g, &b, yy)
+            })
+            .collect(),
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::batch::testkit::{model_with_truth, record};
+    use crate::model::ModelConfig;
+
+    /// A pulse grid (candidates differing in θ_b, κ_b, φ and an additive pulse's angle and
+    /// width, sharing f_r, √K_m and drift) takes the shared-column path, and its profiled J
+    /// and coefficients equal the per-candidate Gram's, relaxed and tied, over a subset and
+    /// a contiguous stretch.
+    #[test]
+    fn pulse_grid_shares_the_other_columns() {
+        let mut effects = crate::batch::testkit::FULL.to_vec();
+        effects.extend(["speed_drift", "rev_pulse"]);
+        let (model, mut x) = model_with_truth(&effects, ModelConfig::default());
+        x[model.params.idx("drift")] = 0.003;
+        let fs = 20480.0;
+        let y = record(&model, &x, 8192, 5);
+        let mean = y.iter().sum::<f64>() / y.len() as f64;
+        let yc: Vec<f64> = y.iter().map(|v| v - mean).collect();
+        let basis = Basis::new(&model, fs, 18.0);
+        let np = model.n_params();
+        let (it, ik) = (model.params.idx("theta_b"), model.params.idx("kappa_b"));
+        let (ir, ikr) = (model.params.idx("theta_rp"), model.params.idx("kappa_rp"));
+        let iphi = model.params.idx("phi");
+        let mut cands = Vec::new();
+        for i in 0..9 {
+            let mut c = x.clone();
+            c[it] = -3.0 + 0.7 * i as f64;
+            c[ik] = [1.5, 8.0, 60.0][i % 3];
+            c[ir] = 0.3 * i as f64;
+            c[ikr] = [4.0, 30.0][i % 2];
+            c[iphi] += 0.1 * i as f64;
+            cands.extend(c);
+        }
+        let tied = basis.with_ties(None);
+        for b in [&basis, &tied] {
+            for ks in [subset(yc.len(), 3000, 3), (1000..5000).collect::<Vec<_>>()] {
+                let ys: Vec<f64> = ks.iter().map(|&k| yc[k]).collect();
+                let shared = profile_pulses(b, &cands, np, &ys, fs, &ks)
+                    .expect("a pulse grid takes the shared path");
+                for (i, (s, x)) in shared.iter().zip(cands.chunks_exact(np)).enumerate() {
+                    let (g, bv, yy) = gram_at(b, x, &ys, fs, &ks);
+                    let direct = solved(b, &g, &bv, yy);
+                    let rel = (s.j - direct.j).abs() / direct.j;
+                    assert!(
+                        rel < 1e-9,
+                        "candidate {i}: J {} vs {} ({rel:e})",
+                        s.j,
+                        direct.j
+                    );
+                    let scale = direct.coef.iter().fold(0.0f64, |m, c| m.max(c.abs()));
+                    for (a, d) in s.coef.iter().zip(&direct.coef) {
+                        assert!((a - d).abs() <= 1e-6 * scale, "candidate {i}: {a} vs {d}");
+                    }
+                }
+            }
+        }
+        // a candidate at another speed: no shared path
+        let mut other = cands.clone();
+        other[np + model.i_fr] *= 1.001;
+        let ks: Vec<usize> = (0..4000).collect();
+        let ys: Vec<f64> = ks.iter().map(|&k| yc[k]).collect();
+        assert!(profile_pulses(&basis, &other, np, &ys, fs, &ks).is_none());
+    }
 }

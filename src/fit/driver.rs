@@ -187,6 +187,8 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
         x: x.clone(),
         windows: windows.clone(),
         multi_start: pulse,
+        pulse_starts: Vec::new(),
+        windows_before: 0,
         alt: alt.clone(),
         label: start.clone(),
     };
@@ -250,6 +252,22 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
             paths.clear();
             plain_kept = false;
         }
+        // LM from the spectral start takes the search's pulses (the basins' distinct angles
+        // and widths) instead of a fixed grid of 16: the search has gridded the pulse on
+        // every basin already, and the grid's 16 starts cost more than the search's pulse
+        // stages (0.74 s of the 30-s breakage fit's 4.8 s)
+        if let (Some(it), Some(plain)) = (pulse, paths.first_mut().filter(|_| plain_kept)) {
+            let ik = model.params.idx("kappa_b");
+            for b in rep.basins.iter().filter(|b| b.j <= j_best * PRUNE) {
+                let (tb, kb) = (b.x[it], b.x[ik]);
+                let seen = plain.pulse_starts.iter().any(|&(t, k): &(f64, f64)| {
+                    crate::model::wrap_angle(t - tb).abs() < 0.1 && (k / kb - 1.0).abs() < 0.5
+                });
+                if !seen {
+                    plain.pulse_starts.push((tb, kb));
+                }
+            }
+        }
         for (i, b) in rep.basins.iter().enumerate() {
             if b.j > j_best * PRUNE {
                 continue;
@@ -258,6 +276,8 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
                 x: b.x.clone(),
                 windows: w_global.clone(),
                 multi_start: None,
+                pulse_starts: Vec::new(),
+                windows_before: 0,
                 alt: None,
                 label: format!(
                     "global search: basin {} of {} (profiled J over f_r {:.4}–{:.4} Hz, {} candidates)",
@@ -271,16 +291,21 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
         }
         search = Some(rep);
     }
-    // Every path up to a common window (the first of the plain path's at or past the
-    // search's window); only those whose cost there is within PRUNE_CHI2 σ̂² of the best go on
-    // to the longer windows (a wrong basin costs far more and LM in it is slow on long windows).
+    // Every path up to a common window, the search's last one (LM from the spectral start
+    // runs on it too); only those whose cost there is within PRUNE_CHI2 σ̂² of the best go on
+    // to the longer windows (a wrong basin costs far more and LM in it is slow on long
+    // windows: with the plain path's next window, 1.6 s, as the common one, a wrong pulse
+    // basin of the 30-s breakage record ran 21 more iterations there).
     let cut = search
         .as_ref()
-        .and_then(|r| {
-            let n_s = (r.window_s * fs) as usize;
-            windows.iter().copied().find(|&n| n >= n_s)
-        })
+        .map(|r| ((r.window_s * fs) as usize).min(y.len()))
         .unwrap_or(y.len());
+    if let Some(plain) = paths.first_mut().filter(|_| plain_kept && search.is_some()) {
+        if !plain.windows.contains(&cut) {
+            let at = plain.windows.partition_point(|&n| n < cut);
+            plain.windows.insert(at, cut);
+        }
+    }
     let split = |p: &Path, lo: bool| Path {
         windows: p
             .windows
@@ -290,6 +315,12 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
             .collect(),
         x: p.x.clone(),
         multi_start: if lo { p.multi_start } else { None },
+        pulse_starts: p.pulse_starts.clone(),
+        windows_before: if lo {
+            0
+        } else {
+            p.windows.iter().filter(|&&n| n <= cut).count()
+        },
         alt: if lo { p.alt.clone() } else { None },
         label: p.label.clone(),
     };
@@ -350,6 +381,9 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
             r.stats.candidates += o.stats.candidates;
             r.stats.seconds += o.stats.seconds;
             r.stats.moves += o.stats.moves;
+            if r.stats.backend.is_none() {
+                r.stats.backend = o.stats.backend;
+            }
             r
         })
         .collect();
@@ -659,6 +693,11 @@ struct Path {
     x: Vec<f64>,
     windows: Vec<usize>,
     multi_start: Option<usize>,
+    /// The multi-start's (θ_b, κ_b) pairs (internal values); empty: a fixed grid of 16.
+    pulse_starts: Vec<(f64, f64)>,
+    /// Windows of the path run before these (its part up to the common window): the
+    /// screen's angles belong to the path's second and third windows, not each part's.
+    windows_before: usize,
     alt: Option<(Vec<f64>, String)>,
     label: String,
 }
@@ -777,7 +816,11 @@ impl PathRun {
             // the angles on the two windows after the start, the frequencies on every one
             let near = (wi > 0).then(|| Near {
                 t_prev: windows[wi - 1] as f64 / fs,
-                angles: wi <= 2,
+                angles: self.path.windows_before + wi <= 2,
+                se: self
+                    .last
+                    .as_ref()
+                    .and_then(|r| super::screen::frequency_errors(model, r)),
             });
             if let Some(k) = screen(
                 model,
@@ -825,9 +868,13 @@ impl PathRun {
             // The pulse angle is not in the spectrum's start: multi-start over θ_b, κ_b.
             let ik = model.params.idx("kappa_b");
             let kb_free = !model.params.specs[ik].fixed;
-            let angles: Vec<(f64, f64)> = (0..8)
-                .flat_map(|j| [(j as f64 * PI / 4.0, 4.0), (j as f64 * PI / 4.0, 16.0)])
-                .collect();
+            let angles: Vec<(f64, f64)> = if self.path.pulse_starts.is_empty() {
+                (0..8)
+                    .flat_map(|j| [(j as f64 * PI / 4.0, 4.0), (j as f64 * PI / 4.0, 16.0)])
+                    .collect()
+            } else {
+                self.path.pulse_starts.clone()
+            };
             starts = starts
                 .iter()
                 .flat_map(|(xs, k)| {

@@ -77,7 +77,17 @@ pub struct Near {
     /// Also the angles (φ; θ_b, κ_b and the pulse sign), whose basins do not narrow with
     /// the window: once, on the first windows after the start.
     pub angles: bool,
+    /// Standard errors of f_r and f_z = z f_r + √K_m at the point, Hz (from its fit on the
+    /// previous window; None: unknown). An axis is left out where FREQ_SE_MARGIN of them
+    /// fit in half the new window's lobe: the truth is then inside the basin LM starts
+    /// in, and the grid has nothing to find.
+    pub se: Option<(f64, f64)>,
 }
+
+/// Standard errors of the previous window's f_r (or f_z) that half the new window's lobe
+/// must hold for the screen to leave that axis out (the decimated windows' errors can
+/// read ~1.2× low: 4 × 1.25).
+pub const FREQ_SE_MARGIN: f64 = 5.0;
 
 /// Candidates (C × n_params, internal values) around `x` for a window of `t_window`
 /// seconds. The first candidate is `x` itself.
@@ -98,13 +108,24 @@ pub fn candidates(model: &Model, x: &[f64], t_window: f64, near: Near) -> Vec<Ve
     let inside = |i: usize, v: f64| v >= p.specs[i].lower && v <= p.specs[i].upper;
     // the mesh lines (orders ≤ M, or m_high with mesh_high) fix f_z = z f_r + s
     let step_z = 1.0 / (2.0 * top_mesh_order(model).max(1) as f64 * t_window);
+    // an axis the previous fit already pins inside the new lobe is not gridded
+    let step_r = 1.0 / (2.0 * model.config.nl.max(1) as f64 * t_window);
+    let pinned = |se: f64, half_lobe: f64| se.is_finite() && FREQ_SE_MARGIN * se < half_lobe;
+    let (i_fr, i_s) = match near.se {
+        Some((se_r, se_z)) => match (i_fr, i_s) {
+            (Some(_), Some(_)) if pinned(se_r, step_r) && pinned(se_z, step_z) => (None, None),
+            (Some(_), None) if pinned(se_r, step) => (None, None),
+            (None, Some(_)) if pinned(se_z, step_z) => (None, None),
+            other => other,
+        },
+        None => (i_fr, i_s),
+    };
     match (i_fr, i_s) {
         (Some(ifr), Some(is)) => {
             // On (f_r, f_z), f_z = z f_r + s: the rotational lines (orders ≤ nl) fix f_r,
             // the mesh lines (orders ≤ M) fix f_z, each with its own basin width.
             // Points outside the bounds are left out, not clamped (clamping s = √K_m at 0
             // would stack many points on one off-line frequency).
-            let step_r = 1.0 / (2.0 * model.config.nl.max(1) as f64 * t_window);
             let f_z = z * x[ifr] + x[is];
             for a in -side..=side {
                 for b in -side..=side {
@@ -259,4 +280,18 @@ pub fn screen(
     } else {
         None
     }
+}
+
+/// Standard errors of f_r and f_z = z f_r + √K_m (Hz) from an LM result's covariance
+/// (None without one; f_z's is f_r's times z without a mesh shift).
+pub fn frequency_errors(model: &Model, r: &crate::fit::lm::LmResult) -> Option<(f64, f64)> {
+    let c = r.covariance.as_ref()?;
+    let i = model.i_fr;
+    let z = model.config.teeth as f64;
+    let v_r = c[(i, i)];
+    let v_z = match mesh_shift_param(&model.effects) {
+        Some(s) => z * z * v_r + 2.0 * z * c[(i, s)] + c[(s, s)],
+        None => z * z * v_r,
+    };
+    (v_r >= 0.0 && v_z >= 0.0).then(|| (v_r.sqrt(), v_z.sqrt()))
 }

@@ -97,6 +97,51 @@ pub struct TiedOrder {
     pub pulses: Vec<usize>,
 }
 
+/// The parts of a basis's pulse columns that do not depend on the pulses
+/// ([`Basis::pulse_factors`]): a pulse column is b(θ − θ_b; κ) times this factor (carrier
+/// m's cos or sin, 1 for an additive pulse), θ = 2π·rev + φ.
+pub struct PulseFactors {
+    /// The distinct pulses (parameter indices of θ_b, κ_b).
+    pulses: Vec<(usize, usize)>,
+    /// Per pulse column, its pulse.
+    of: Vec<usize>,
+    phi: Option<usize>,
+    /// Per sample 2π·frac(rev).
+    theta0: Vec<f64>,
+    /// Row-major samples × pulse columns.
+    base: Vec<f64>,
+}
+
+impl PulseFactors {
+    /// Pulse columns.
+    pub fn width(&self) -> usize {
+        self.of.len()
+    }
+
+    /// The pulse columns for the pulses and φ of `x`, row-major samples × width, as
+    /// [`Basis::columns_at`] writes them.
+    pub fn columns(&self, x: &[f64], out: &mut [f64]) {
+        let w = self.of.len();
+        let phi = self.phi.map(|i| x[i]).unwrap_or(0.0);
+        let consts: Vec<(f64, f64, f64)> = self
+            .pulses
+            .iter()
+            .map(|&(ia, ik)| (x[ik], super::shared::pulse_mean(x[ik]).0, x[ia]))
+            .collect();
+        let mut b = vec![0.0; consts.len()];
+        for (i, &th0) in self.theta0.iter().enumerate() {
+            let theta = th0 + phi;
+            for (bq, &(kb, mean, tb)) in b.iter_mut().zip(&consts) {
+                *bq = (kb * ((theta - tb).cos() - 1.0)).exp() - mean;
+            }
+            let (row, base) = (&mut out[i * w..(i + 1) * w], &self.base[i * w..(i + 1) * w]);
+            for ((o, &f), &q) in row.iter_mut().zip(base).zip(&self.of) {
+                *o = b[q] * f;
+            }
+        }
+    }
+}
+
 impl Basis {
     /// The basis of `model` for records at `fs` whose shaft speed is at most `f_r_max`
     /// (lines above Nyquist there are dropped: they alias).
@@ -260,6 +305,100 @@ impl Basis {
         self.columns_at(x, fs, &ks, out)
     }
 
+    /// Sample k's shaft revolutions as whole and fractional parts (integer orders of the
+    /// whole part vanish in cycles, as in `Block::new`; with the drift warp) and the cycles
+    /// of carrier 1, z·rev + √K_m·t, reduced.
+    #[inline]
+    fn sample_phase(&self, f_r: f64, s: f64, drift: f64, k: usize, fs: f64) -> (f64, f64, f64) {
+        let k = k as f64;
+        let t = k / fs;
+        let rev = f_r * k / fs;
+        let mut ri = rev.floor();
+        let mut rc = rev - ri;
+        if drift != 0.0 {
+            let w = 0.5 * drift * t * t;
+            let v = rc + w;
+            ri += v.floor();
+            rc = v - v.floor();
+        }
+        (ri, rc, self.teeth * rc + (s * t).fract())
+    }
+
+    /// The basis columns of its pulse terms, in column order.
+    pub fn pulse_columns(&self) -> Vec<usize> {
+        let mut cols = Vec::new();
+        for (t, &o) in self.terms.iter().zip(&self.offset) {
+            match t {
+                Term::PulseLine { .. } => cols.extend([o, o + 1]),
+                Term::Pulse { .. } => cols.push(o),
+                _ => {}
+            }
+        }
+        cols
+    }
+
+    /// What the pulse columns ([`Basis::pulse_columns`]) of candidates that share `x`'s
+    /// f_r, √K_m and drift are made of at the samples `ks`: everything but the pulse itself,
+    /// which [`PulseFactors::columns`] evaluates per candidate (its angle, width and φ).
+    pub fn pulse_factors(&self, x: &[f64], fs: f64, ks: &[usize]) -> PulseFactors {
+        let f_r = x[self.i_fr];
+        let s = self.i_s.map(|i| x[i]).unwrap_or(0.0);
+        let drift = self.i_drift.map(|i| x[i]).unwrap_or(0.0);
+        let mut pulses: Vec<(usize, usize)> = Vec::new();
+        // per pulse column: its pulse and the carrier order it multiplies (with cos or sin)
+        let mut of: Vec<(usize, u32, bool)> = Vec::new();
+        for t in &self.terms {
+            let (ia, ik, m) = match t {
+                Term::PulseLine {
+                    m,
+                    i_theta,
+                    i_kappa,
+                } => (*i_theta, *i_kappa, Some(*m)),
+                Term::Pulse { i_theta, i_kappa } => (*i_theta, *i_kappa, None),
+                _ => continue,
+            };
+            let q = pulses
+                .iter()
+                .position(|&u| u == (ia, ik))
+                .unwrap_or_else(|| {
+                    pulses.push((ia, ik));
+                    pulses.len() - 1
+                });
+            match m {
+                Some(m) => of.extend([(q, m, false), (q, m, true)]),
+                None => of.push((q, 0, false)),
+            }
+        }
+        let w = of.len();
+        let m_max = of.iter().map(|o| o.1 as usize).max().unwrap_or(0);
+        let mut theta0 = Vec::with_capacity(ks.len());
+        let mut base = vec![0.0; ks.len() * w];
+        let mut carrier = vec![(1.0f64, 0.0f64); m_max + 1];
+        for (i, &k) in ks.iter().enumerate() {
+            let (_, rc, cyc1) = self.sample_phase(f_r, s, drift, k, fs);
+            theta0.push(TAU * rc);
+            if m_max > 0 {
+                let (sn, cs) = (TAU * cyc1).sin_cos();
+                carrier[1] = (cs, sn);
+                for m in 2..=m_max {
+                    let (a, c1) = (carrier[m - 1], carrier[1]);
+                    carrier[m] = (a.0 * c1.0 - a.1 * c1.1, a.0 * c1.1 + a.1 * c1.0);
+                }
+            }
+            for (c, &(_, m, sin)) in of.iter().enumerate() {
+                let cm = carrier[m as usize];
+                base[i * w + c] = if sin { cm.1 } else { cm.0 };
+            }
+        }
+        PulseFactors {
+            pulses,
+            of: of.iter().map(|o| o.0).collect(),
+            phi: self.i_phi,
+            theta0,
+            base,
+        }
+    }
+
     /// Columns at the sample indices `ks` (row i for sample ks[i]).
     ///
     /// Per sample one sin_cos for the shaft phasor e^{i2π rev} and one for the first carrier
@@ -313,19 +452,7 @@ impl Basis {
         let mut rot = vec![(1.0f64, 0.0f64); n_max + 1];
         let mut b = vec![0.0f64; pulses.len()];
         for (i, &k) in ks.iter().enumerate() {
-            let k = k as f64;
-            let t = k / fs;
-            // Shaft revolutions: whole and fractional parts kept apart (integer orders of the
-            // whole part vanish in cycles), as `Block::new` does.
-            let rev = f_r * k / fs;
-            let mut ri = rev.floor();
-            let mut rc = rev - ri;
-            if drift != 0.0 {
-                let w = 0.5 * drift * t * t;
-                let v = rc + w;
-                ri += v.floor();
-                rc = v - v.floor();
-            }
+            let (ri, rc, cyc1) = self.sample_phase(f_r, s, drift, k, fs);
             let theta = TAU * rc + phi;
             if n_max > 0 {
                 let (sn, cs) = (TAU * rc).sin_cos();
@@ -338,8 +465,7 @@ impl Basis {
             // carrier m is the m-th power of carrier 1 (its cycles m (z rev + √K_m t)):
             // one sin_cos per sample, the products' rounding ~m·1e-16
             if m_max > 0 {
-                let c = self.teeth * rc + (s * t).fract();
-                let (sn, cs) = (TAU * c).sin_cos();
+                let (sn, cs) = (TAU * cyc1).sin_cos();
                 carrier[1] = (cs, sn);
                 for m in 2..=m_max {
                     let (a, c1) = (carrier[m - 1], carrier[1]);
