@@ -17,6 +17,8 @@
 use std::f64::consts::PI;
 use std::time::Instant;
 
+use rayon::prelude::*;
+
 use super::start::measure_drift;
 use crate::batch::profile::{profile_cpu_at, profile_one, subset, Profiled};
 use crate::model::basis::{Basis, Relaxed};
@@ -496,10 +498,10 @@ pub fn global_search(
         x[model.i_c0] += mean;
         Basin { x, j: pr.j }
     };
-    let mut basins: Vec<Basin> = kept
+    let mut xs: Vec<Vec<f64>> = kept
         .iter()
         .zip(&bases)
-        .map(|((p, _), base)| read_back(make(p, base)))
+        .map(|((p, _), base)| make(p, base))
         .collect();
     // the best basin with its pulse at the next-best angles (refined by LM, pruned by J)
     if let (Some((p, _)), Some(base)) = (kept.get(alt_of), bases.get(alt_of)) {
@@ -509,10 +511,15 @@ pub fn global_search(
             if kb.is_finite() {
                 x[ik] = kb;
             }
-            basins.push(read_back(x));
+            xs.push(x);
         }
     }
-    report.start_j = profile_one(&tied, x0, &yc[..n], fs, 0).j;
+    // (each a whole-window Gram: in parallel, and the start's beside them)
+    let (mut basins, start_j) = rayon::join(
+        || xs.into_par_iter().map(read_back).collect::<Vec<Basin>>(),
+        || profile_one(&tied, x0, &yc[..n], fs, 0).j,
+    );
+    report.start_j = start_j;
     basins.sort_by(|a, b| a.j.total_cmp(&b.j));
     if std::env::var_os("PULSEFIT_TRACE").is_some() {
         let get = |x: &[f64], k: &str| model.params.index(k).map_or(f64::NAN, |i| x[i]);

@@ -4,6 +4,8 @@
 //! and the AM/FM indices from the first sidebands. What an effect starts from the
 //! spectrum is its own (`Effect::start_mesh`, `Effect::start_sidebands`).
 
+use rayon::prelude::*;
+
 use crate::model::effects::{Sideband, SidebandStart};
 use crate::model::Model;
 use crate::spectrum::{estimate_speed, lines_at, SpeedEstimate};
@@ -223,10 +225,16 @@ pub fn measure_drift(
     let segments = (fit_in as usize).min(MAX_SEGMENTS);
     let n = y.len() / segments;
     let t_seg = n as f64 / fs;
+    // the segments' estimates in parallel (each one FFT-bound and single-threaded)
+    let ests: Vec<_> = (0..segments)
+        .into_par_iter()
+        .map(|s| {
+            let seg = &y[s * n..(s + 1) * n];
+            estimate_speed(seg, fs, f_r, Some(model.config.teeth), model.config.nl)
+        })
+        .collect();
     let mut pts = Vec::with_capacity(segments);
-    for s in 0..segments {
-        let seg = &y[s * n..(s + 1) * n];
-        let e = estimate_speed(seg, fs, f_r, Some(model.config.teeth), model.config.nl);
+    for (s, e) in ests.iter().enumerate() {
         if !(e.f_r_stderr.is_finite() && e.f_r_stderr > 0.0) || (e.f_r - f_r).abs() > 0.02 * f_r {
             return None;
         }

@@ -97,6 +97,18 @@ pub struct TiedOrder {
     pub pulses: Vec<usize>,
 }
 
+/// The terms of a basis by kind for [`Basis::columns_at`]'s sample loop: column offsets with
+/// the carrier order m, |n| and the sign of n (lines), the order (line families), m and the
+/// pulse (pulse lines), the pulse (additive pulses).
+#[derive(Default)]
+struct ColumnPlan {
+    consts: Vec<usize>,
+    lines: Vec<(usize, usize, usize, bool)>,
+    orders: Vec<(usize, f64)>,
+    pulse_lines: Vec<(usize, usize, usize)>,
+    pulses: Vec<(usize, usize)>,
+}
+
 /// The parts of a basis's pulse columns that do not depend on the pulses
 /// ([`Basis::pulse_factors`]): a pulse column is b(θ − θ_b; κ) times this factor (carrier
 /// m's cos or sin, 1 for an additive pulse), θ = 2π·rev + φ.
@@ -448,6 +460,21 @@ impl Basis {
                 _ => {}
             }
         }
+        // the terms by kind, with what each reads (the sample loop then has no match)
+        let mut plan = ColumnPlan::default();
+        for (j, t) in self.terms.iter().enumerate() {
+            let o = self.offset[j];
+            match t {
+                Term::Const => plan.consts.push(o),
+                Term::Line { m, n } => {
+                    plan.lines
+                        .push((o, *m as usize, n.unsigned_abs() as usize, *n < 0))
+                }
+                Term::Order { c } => plan.orders.push((o, *c)),
+                Term::PulseLine { m, .. } => plan.pulse_lines.push((o, *m as usize, pulse_of[j])),
+                Term::Pulse { .. } => plan.pulses.push((o, pulse_of[j])),
+            }
+        }
         let mut carrier = vec![(1.0f64, 0.0f64); m_max + 1];
         let mut rot = vec![(1.0f64, 0.0f64); n_max + 1];
         let mut b = vec![0.0f64; pulses.len()];
@@ -476,32 +503,30 @@ impl Basis {
                 b[q] = (kb * ((theta - tb).cos() - 1.0)).exp() - mean;
             }
             let row = &mut out[i * p..(i + 1) * p];
-            for (j, term) in self.terms.iter().enumerate() {
-                let o = self.offset[j];
-                match term {
-                    Term::Const => row[o] = 1.0,
-                    Term::Line { m, n } => {
-                        let c = carrier[*m as usize];
-                        let r = rot[n.unsigned_abs() as usize];
-                        // e^{-i x} = conj(e^{i x}) for negative orders
-                        let rs = if *n < 0 { -r.1 } else { r.1 };
-                        row[o] = c.0 * r.0 - c.1 * rs;
-                        row[o + 1] = c.0 * rs + c.1 * r.0;
-                    }
-                    Term::Order { c } => {
-                        let cyc = super::shared::order_cycles(*c, ri, rc);
-                        let (sn, cs) = (TAU * cyc).sin_cos();
-                        row[o] = cs;
-                        row[o + 1] = sn;
-                    }
-                    Term::PulseLine { m, .. } => {
-                        let bq = b[pulse_of[j]];
-                        let c = carrier[*m as usize];
-                        row[o] = bq * c.0;
-                        row[o + 1] = bq * c.1;
-                    }
-                    Term::Pulse { .. } => row[o] = b[pulse_of[j]],
-                }
+            for &o in &plan.consts {
+                row[o] = 1.0;
+            }
+            for &(o, m, n, neg) in &plan.lines {
+                let c = carrier[m];
+                let r = rot[n];
+                // e^{-i x} = conj(e^{i x}) for negative orders
+                let rs = if neg { -r.1 } else { r.1 };
+                row[o] = c.0 * r.0 - c.1 * rs;
+                row[o + 1] = c.0 * rs + c.1 * r.0;
+            }
+            for &(o, c) in &plan.orders {
+                let cyc = super::shared::order_cycles(c, ri, rc);
+                let (sn, cs) = (TAU * cyc).sin_cos();
+                row[o] = cs;
+                row[o + 1] = sn;
+            }
+            for &(o, m, q) in &plan.pulse_lines {
+                let (bq, c) = (b[q], carrier[m]);
+                row[o] = bq * c.0;
+                row[o + 1] = bq * c.1;
+            }
+            for &(o, q) in &plan.pulses {
+                row[o] = b[q];
             }
         }
     }
