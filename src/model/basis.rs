@@ -97,6 +97,21 @@ pub struct TiedOrder {
     pub pulses: Vec<usize>,
 }
 
+/// e^{i2π n·cycles} for n = 1..out.len() into out[n] (out[0] stays 1): one sin_cos, the
+/// rest as products (rounding ~n·1e-16 for the few tens of orders a basis has).
+#[inline]
+fn powers(out: &mut [(f64, f64)], cycles: f64) {
+    if out.len() < 2 {
+        return;
+    }
+    let (sn, cs) = (TAU * cycles).sin_cos();
+    out[1] = (cs, sn);
+    for n in 2..out.len() {
+        let (a, c) = (out[n - 1], out[1]);
+        out[n] = (a.0 * c.0 - a.1 * c.1, a.0 * c.1 + a.1 * c.0);
+    }
+}
+
 /// The terms of a basis by kind for [`Basis::columns_at`]'s sample loop: column offsets with
 /// the carrier order m, |n| and the sign of n (lines), the order (line families), m and the
 /// pulse (pulse lines), the pulse (additive pulses).
@@ -389,14 +404,7 @@ impl Basis {
         for (i, &k) in ks.iter().enumerate() {
             let (_, rc, cyc1) = self.sample_phase(f_r, s, drift, k, fs);
             theta0.push(TAU * rc);
-            if m_max > 0 {
-                let (sn, cs) = (TAU * cyc1).sin_cos();
-                carrier[1] = (cs, sn);
-                for m in 2..=m_max {
-                    let (a, c1) = (carrier[m - 1], carrier[1]);
-                    carrier[m] = (a.0 * c1.0 - a.1 * c1.1, a.0 * c1.1 + a.1 * c1.0);
-                }
-            }
+            powers(&mut carrier, cyc1);
             for (c, &(_, m, sin)) in of.iter().enumerate() {
                 let cm = carrier[m as usize];
                 base[i * w + c] = if sin { cm.1 } else { cm.0 };
@@ -481,24 +489,10 @@ impl Basis {
         for (i, &k) in ks.iter().enumerate() {
             let (ri, rc, cyc1) = self.sample_phase(f_r, s, drift, k, fs);
             let theta = TAU * rc + phi;
-            if n_max > 0 {
-                let (sn, cs) = (TAU * rc).sin_cos();
-                rot[1] = (cs, sn);
-                for n in 2..=n_max {
-                    let (a, c) = (rot[n - 1], rot[1]);
-                    rot[n] = (a.0 * c.0 - a.1 * c.1, a.0 * c.1 + a.1 * c.0);
-                }
-            }
+            powers(&mut rot, rc);
             // carrier m is the m-th power of carrier 1 (its cycles m (z rev + √K_m t)):
             // one sin_cos per sample, the products' rounding ~m·1e-16
-            if m_max > 0 {
-                let (sn, cs) = (TAU * cyc1).sin_cos();
-                carrier[1] = (cs, sn);
-                for m in 2..=m_max {
-                    let (a, c1) = (carrier[m - 1], carrier[1]);
-                    carrier[m] = (a.0 * c1.0 - a.1 * c1.1, a.0 * c1.1 + a.1 * c1.0);
-                }
-            }
+            powers(&mut carrier, cyc1);
             for (q, &(_, _, kb, mean, tb)) in pulses.iter().enumerate() {
                 b[q] = (kb * ((theta - tb).cos() - 1.0)).exp() - mean;
             }
@@ -555,19 +549,9 @@ impl Basis {
             })
             .collect();
         for (i, &k) in ks.iter().enumerate() {
-            let k = k as f64;
-            let t = k / fs;
-            // Shaft revolutions: whole and fractional parts kept apart (integer orders of the
-            // whole part vanish in cycles), as `Block::new` does.
-            let rev = f_r * k / fs;
-            let mut ri = rev.floor();
-            let mut rc = rev - ri;
-            if drift != 0.0 {
-                let w = 0.5 * drift * t * t;
-                let v = rc + w;
-                ri += v.floor();
-                rc = v - v.floor();
-            }
+            let t = k as f64 / fs;
+            // (the same revolutions; each line's own sin_cos)
+            let (ri, rc, _) = self.sample_phase(f_r, s, drift, k, fs);
             let shift_c = |m: u32| (m as f64 * s * t).fract();
             let theta = TAU * rc + phi;
             let row = &mut out[i * p..(i + 1) * p];
