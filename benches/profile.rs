@@ -7,6 +7,10 @@
 //! operations per line: candidate-samples per second are not comparable between the two,
 //! the table gives both so that the price of profiling is visible.
 //!
+//! A pulse grid (candidates that differ only in θ_b, κ_b: the search's pulse stages) has its
+//! own column: the CPU path then recomputes only the pulse rows of the Gram
+//! (`profile_pulses`), the GPU the whole Gram as for any candidates.
+//!
 //! Run: `cargo bench --bench profile` (`PULSEFIT_BENCH_NO_GPU=1` skips the GPU rows).
 
 use std::time::Instant;
@@ -43,13 +47,14 @@ fn main() {
         rayon::current_num_threads()
     );
     println!(
-        "{:<10} {:>7} {:>9} {:>8} {:>10} {:>22} {:>22}",
+        "{:<10} {:>7} {:>9} {:>8} {:>10} {:>22} {:>22} {:>22}",
         "preset",
         "backend",
         "columns",
         "samples",
         "cands",
         "profiled [cand-samp/s]",
+        "pulse grid [cand-samp/s]",
         "plain J [cand-samp/s]"
     );
     let mut searches = Vec::new();
@@ -77,12 +82,34 @@ fn main() {
         };
         let cp = cands(C_PROFILE);
         let cj = cands(C_PLAIN);
+        // a pulse grid at one speed (θ_b × κ_b), where the model has a pulse
+        let pulse = model
+            .params
+            .index("theta_b")
+            .zip(model.params.index("kappa_b"));
+        let cg: Option<Vec<f64>> = pulse.map(|(it, ik)| {
+            let mut v = Vec::with_capacity(C_PROFILE * np);
+            for i in 0..C_PROFILE {
+                let mut xi = x.clone();
+                xi[it] = -3.1 + 6.2 * (i / 4) as f64 / (C_PROFILE / 4) as f64;
+                xi[ik] = [1.5, 4.0, 10.0, 25.0][i % 4];
+                v.extend(xi);
+            }
+            v
+        });
         // plain J over as many contiguous samples as the profile's subset
         let rec = &y[..ks.len()];
         for (name, b) in &backends {
             let mut t_prof = f64::INFINITY;
             let mut t_plain = f64::INFINITY;
+            let mut t_grid = f64::INFINITY;
             for _ in 0..3 {
+                if let Some(cg) = &cg {
+                    let t = Instant::now();
+                    let (v, _) = b.profile(&basis, cg, np, &yc, fs, &ks);
+                    t_grid = t_grid.min(t.elapsed().as_secs_f64());
+                    assert_eq!(v.len(), C_PROFILE);
+                }
                 let t = Instant::now();
                 let (v, w) = b.profile(&basis, &cp, np, &yc, fs, &ks);
                 t_prof = t_prof.min(t.elapsed().as_secs_f64());
@@ -95,14 +122,20 @@ fn main() {
                 t_plain = t_plain.min(t.elapsed().as_secs_f64());
                 assert_eq!(j.len(), C_PLAIN);
             }
+            let grid = if cg.is_some() {
+                format!("{:.3e}", (C_PROFILE * ks.len()) as f64 / t_grid)
+            } else {
+                "-".into()
+            };
             println!(
-                "{:<10} {:>7} {:>9} {:>8} {:>10} {:>22.3e} {:>22.3e}",
+                "{:<10} {:>7} {:>9} {:>8} {:>10} {:>22.3e} {:>22} {:>22.3e}",
                 preset.name(),
                 name,
                 basis.n_cols,
                 ks.len(),
                 C_PROFILE,
                 (C_PROFILE * ks.len()) as f64 / t_prof,
+                grid,
                 (C_PLAIN * ks.len()) as f64 / t_plain
             );
         }

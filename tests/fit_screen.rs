@@ -261,3 +261,32 @@ fn screen_with_reference_recovers_g_d() {
         truth["g_d"]
     );
 }
+
+/// A frequency axis the previous window's fit pins (5 of its standard errors inside half
+/// the new window's lobe) is left out of the screen; errors as wide as the lobe keep the
+/// grid, and the angles stay where they are asked for.
+#[test]
+fn pinned_frequency_axes_are_left_out() {
+    use pulsefit::fit::screen::{candidates, Near, FREQ_SE_MARGIN};
+    let (m, x) = preset_model(Preset::Breakage, F_R, ModelConfig::default()).unwrap();
+    let t = 30.0;
+    let near = |se: Option<(f64, f64)>, angles: bool| Near {
+        t_prev: 6.4,
+        angles,
+        se,
+    };
+    let open = candidates(&m, &x, t, near(None, false)).len();
+    assert!(open >= 30, "{open} candidates without errors");
+    // half the lobe of f_r (rotational orders ≤ nl) and of f_z (mesh orders ≤ M)
+    let half_r = 1.0 / (2.0 * m.config.nl as f64 * t);
+    let half_z = 1.0 / (2.0 * m.config.m as f64 * t);
+    let pinned = (0.9 * half_r / FREQ_SE_MARGIN, 0.9 * half_z / FREQ_SE_MARGIN);
+    assert_eq!(candidates(&m, &x, t, near(Some(pinned), false)).len(), 1);
+    // one axis loose: the grid stays
+    let loose = (1.1 * half_r / FREQ_SE_MARGIN, pinned.1);
+    assert_eq!(candidates(&m, &x, t, near(Some(loose), false)).len(), open);
+    // pinned frequencies, angles asked for: only the angles
+    let with_angles = candidates(&m, &x, t, near(Some(pinned), true)).len();
+    let all = candidates(&m, &x, t, near(None, true)).len();
+    assert_eq!(with_angles, all - (open - 1));
+}

@@ -47,31 +47,41 @@ pub fn gram_at(
     while s < y.len() {
         let n = (y.len() - s).min(CHUNK);
         basis.columns_at(x, fs, &ks[s..s + n], &mut cols[..n * p]);
-        // G += Φᵀ Φ with Φ (n × p) row-major in `cols`, upper triangle by row blocks
-        // (G[i.., i..] of block row i: (k + 1)/(2k) of the full product's work)
-        syrk_upper(&cols[..n * p], n, p, &mut g);
-        for (i, &yv) in y[s..s + n].iter().enumerate() {
-            let row = &cols[i * p..(i + 1) * p];
-            for (bj, &c) in b.iter_mut().zip(row) {
-                *bj += c * yv;
-            }
-            yy += yv * yv;
-        }
+        accumulate(&cols[..n * p], &y[s..s + n], p, &mut g, &mut b, &mut yy);
         s += n;
     }
+    mirror(&mut g, p);
+    (g, b, yy)
+}
+
+/// G's upper triangle += Φᵀ Φ, b += Φᵀ y, yy += yᵀy for the rows `cols` (n × p row-major,
+/// n = y.len()).
+fn accumulate(cols: &[f64], y: &[f64], p: usize, g: &mut [f64], b: &mut [f64], yy: &mut f64) {
+    syrk_upper(cols, y.len(), p, g);
+    for (row, &yv) in cols.chunks_exact(p).zip(y) {
+        for (bj, &c) in b.iter_mut().zip(row) {
+            *bj += c * yv;
+        }
+        *yy += yv * yv;
+    }
+}
+
+/// The lower triangle of a row-major p × p matrix from its upper one.
+fn mirror(g: &mut [f64], p: usize) {
     for i in 0..p {
         for j in 0..i {
             g[i * p + j] = g[j * p + i];
         }
     }
-    (g, b, yy)
 }
 
-/// Row blocks of the upper triangle of [`syrk_upper`].
+/// Row blocks of the upper triangle of [`syrk_upper`]: (k + 1)/(2k) of the full product's
+/// work (2: 3/4; more blocks measured no faster, their packing costs what they save).
 const SYRK_BLOCKS: usize = 1;
 
-/// G[i][j] += Σ_r a[r][i] a[r][j] for j ≥ i's block (a row-major n × p): each block row
-/// of G from its columns of `a` against every column from the block on.
+/// G[i][j] += Σ_r a[r][i] a[r][j] for j in or after i's block (a row-major n × p): each
+/// block row of G from its columns of `a` against every column from the block on (the
+/// lower triangle outside the diagonal blocks is left as it was).
 fn syrk_upper(a: &[f64], n: usize, p: usize, g: &mut [f64]) {
     let bs = p.div_ceil(SYRK_BLOCKS).max(1);
     for c0 in (0..p).step_by(bs) {
@@ -290,7 +300,8 @@ pub fn profile_cpu_at(
 /// replaced, Pᵀ[Φ | y] per candidate (P its pulse columns, a few of P). The same J as
 /// [`gram_at`] per candidate (to rounding) at a fraction of the work. None where the
 /// candidates differ in f_r, √K_m or drift, where the basis has no pulse or pulses are
-/// most of it, or for fewer than 4 candidates.
+/// most of it, for fewer than 4 candidates, or where the first candidate's columns
+/// (held whole) would pass 2²⁴ values.
 fn profile_pulses(
     basis: &Basis,
     candidates: &[f64],
@@ -317,7 +328,9 @@ fn profile_pulses(
     }
     let mut phi0 = vec![0.0; n * p];
     basis.columns_at(x0, fs, ks, &mut phi0);
-    let (g0, b0, yy) = gram_at(basis, x0, ys, fs, ks);
+    let (mut g0, mut b0, mut yy) = (vec![0.0; p * p], vec![0.0; p], 0.0);
+    accumulate(&phi0, ys, p, &mut g0, &mut b0, &mut yy);
+    mirror(&mut g0, p);
     let factors = basis.pulse_factors(x0, fs, ks);
     debug_assert_eq!(factors.width(), w);
     Some(

@@ -14,7 +14,7 @@ use super::global::{global_search, SearchOptions, SearchReport};
 use super::lm::levenberg_marquardt;
 use super::lm::LeastSquaresProblem;
 use super::problem::RecordProblem;
-use super::screen::{screen, Near, ScreenStats};
+use super::screen::{frequency_errors, screen, Near, ScreenStats};
 use super::start::{measure_drift, speed_estimate, start_values, start_values_from};
 use crate::model::Model;
 
@@ -189,6 +189,7 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
         multi_start: pulse,
         pulse_starts: Vec::new(),
         windows_before: 0,
+        prev: None,
         alt: alt.clone(),
         label: start.clone(),
     };
@@ -256,10 +257,16 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
         // and widths) instead of a fixed grid of 16: the search has gridded the pulse on
         // every basin already, and the grid's 16 starts cost more than the search's pulse
         // stages (0.74 s of the 30-s breakage fit's 4.8 s)
+        // (the pulse sits at the shaft angle θ_b − φ, and the sidebands fix φ only modulo π,
+        // the signs of a_m and β_m taking the rest: where the plain start's φ lies on the
+        // other branch than a basin's, that basin's angle moves by the π between them; a
+        // smaller difference LM settles in φ, the sidebands being the stronger lines)
         if let (Some(it), Some(plain)) = (pulse, paths.first_mut().filter(|_| plain_kept)) {
             let ik = model.params.idx("kappa_b");
+            let i_phi = model.params.index("phi");
             for b in rep.basins.iter().filter(|b| b.j <= j_best * PRUNE) {
-                let (tb, kb) = (b.x[it], b.x[ik]);
+                let dphi = i_phi.map_or(0.0, |i| PI * ((plain.x[i] - b.x[i]) / PI).round());
+                let (tb, kb) = (crate::model::wrap_angle(b.x[it] + dphi), b.x[ik]);
                 let seen = plain.pulse_starts.iter().any(|&(t, k): &(f64, f64)| {
                     crate::model::wrap_angle(t - tb).abs() < 0.1 && (k / kb - 1.0).abs() < 0.5
                 });
@@ -278,6 +285,7 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
                 multi_start: None,
                 pulse_starts: Vec::new(),
                 windows_before: 0,
+                prev: None,
                 alt: None,
                 label: format!(
                     "global search: basin {} of {} (profiled J over f_r {:.4}–{:.4} Hz, {} candidates)",
@@ -321,6 +329,7 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
         } else {
             p.windows.iter().filter(|&&n| n <= cut).count()
         },
+        prev: None,
         alt: if lo { p.alt.clone() } else { None },
         label: p.label.clone(),
     };
@@ -354,6 +363,7 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
         .map(|&i| Path {
             x: first[i].x.clone(),
             label: first[i].label.clone(),
+            prev: Some((cut, frequency_errors(model, &first[i].last))),
             ..split(&paths[i], false)
         })
         .collect();
@@ -383,6 +393,9 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
             r.stats.moves += o.stats.moves;
             if r.stats.backend.is_none() {
                 r.stats.backend = o.stats.backend;
+            }
+            if r.stats.skipped.is_none() {
+                r.stats.skipped = o.stats.skipped;
             }
             r
         })
@@ -698,6 +711,9 @@ struct Path {
     /// Windows of the path run before these (its part up to the common window): the
     /// screen's angles belong to the path's second and third windows, not each part's.
     windows_before: usize,
+    /// The window before the first of these (samples) and the frequency errors its fit
+    /// left ([`super::screen::frequency_errors`]): the screen of the first one.
+    prev: Option<(usize, Option<(f64, f64)>)>,
     alt: Option<(Vec<f64>, String)>,
     label: String,
 }
@@ -813,14 +829,20 @@ impl PathRun {
                 _ => &[],
             };
             let mut xs = self.x.clone();
-            // the angles on the two windows after the start, the frequencies on every one
-            let near = (wi > 0).then(|| Near {
-                t_prev: windows[wi - 1] as f64 / fs,
+            // the angles on the path's second and third windows, the frequencies on every one
+            // where the previous window's fit does not pin them
+            // (on a part's first window, the window before it and its fit's errors)
+            let prev = match wi {
+                0 => self.path.prev,
+                _ => Some((
+                    windows[wi - 1],
+                    self.last.as_ref().and_then(|r| frequency_errors(model, r)),
+                )),
+            };
+            let near = prev.map(|(n_prev, se)| Near {
+                t_prev: n_prev as f64 / fs,
                 angles: self.path.windows_before + wi <= 2,
-                se: self
-                    .last
-                    .as_ref()
-                    .and_then(|r| super::screen::frequency_errors(model, r)),
+                se,
             });
             if let Some(k) = screen(
                 model,

@@ -282,9 +282,13 @@ pub fn screen(
     }
 }
 
-/// Standard errors of f_r and f_z = z f_r + √K_m (Hz) from an LM result's covariance
-/// (None without one; f_z's is f_r's times z without a mesh shift).
+/// Standard errors of f_r and f_z = z f_r + √K_m (Hz) from a converged LM result's
+/// covariance (None without one; f_z's is f_r's times z without a mesh shift).
 pub fn frequency_errors(model: &Model, r: &crate::fit::lm::LmResult) -> Option<(f64, f64)> {
+    // (an LM that stopped on its iteration limit has errors that bound nothing)
+    if !r.converged {
+        return None;
+    }
     let c = r.covariance.as_ref()?;
     let i = model.i_fr;
     let z = model.config.teeth as f64;
