@@ -54,10 +54,29 @@ pub fn gram_at(
     (g, b, yy)
 }
 
-/// G's upper triangle += Φᵀ Φ, b += Φᵀ y, yy += yᵀy for the rows `cols` (n × p row-major,
-/// n = y.len()).
+/// G += Φᵀ Φ, b += Φᵀ y, yy += yᵀy for the rows `cols` (n × p row-major, n = y.len()).
 fn accumulate(cols: &[f64], y: &[f64], p: usize, g: &mut [f64], b: &mut [f64], yy: &mut f64) {
-    syrk_upper(cols, y.len(), p, g);
+    let n = y.len();
+    // (the whole product: the upper triangle alone by row blocks gained at most 4 %,
+    // within the noise, its blocks' packing costing most of what they save)
+    unsafe {
+        matrixmultiply::dgemm(
+            p,
+            n,
+            p,
+            1.0,
+            cols.as_ptr(),
+            1,
+            p as isize,
+            cols.as_ptr(),
+            p as isize,
+            1,
+            1.0,
+            g.as_mut_ptr(),
+            p as isize,
+            1,
+        );
+    }
     for (row, &yv) in cols.chunks_exact(p).zip(y) {
         for (bj, &c) in b.iter_mut().zip(row) {
             *bj += c * yv;
@@ -66,43 +85,12 @@ fn accumulate(cols: &[f64], y: &[f64], p: usize, g: &mut [f64], b: &mut [f64], y
     }
 }
 
-/// The lower triangle of a row-major p × p matrix from its upper one.
+/// The lower triangle of a row-major p × p matrix from its upper one (exactly symmetric for
+/// the solves, whichever triangle they read).
 fn mirror(g: &mut [f64], p: usize) {
     for i in 0..p {
         for j in 0..i {
             g[i * p + j] = g[j * p + i];
-        }
-    }
-}
-
-/// Row blocks of the upper triangle of [`syrk_upper`]: (k + 1)/(2k) of the full product's
-/// work (2: 3/4; more blocks measured no faster, their packing costs what they save).
-const SYRK_BLOCKS: usize = 1;
-
-/// G[i][j] += Σ_r a[r][i] a[r][j] for j in or after i's block (a row-major n × p): each
-/// block row of G from its columns of `a` against every column from the block on (the
-/// lower triangle outside the diagonal blocks is left as it was).
-fn syrk_upper(a: &[f64], n: usize, p: usize, g: &mut [f64]) {
-    let bs = p.div_ceil(SYRK_BLOCKS).max(1);
-    for c0 in (0..p).step_by(bs) {
-        let w = bs.min(p - c0);
-        unsafe {
-            matrixmultiply::dgemm(
-                w,
-                n,
-                p - c0,
-                1.0,
-                a.as_ptr().add(c0),
-                1,
-                p as isize,
-                a.as_ptr().add(c0),
-                p as isize,
-                1,
-                1.0,
-                g.as_mut_ptr().add(c0 * p + c0),
-                p as isize,
-                1,
-            );
         }
     }
 }
@@ -312,10 +300,8 @@ fn profile_pulses(
 ) -> Option<Vec<Profiled>> {
     let c = candidates.len() / n_params.max(1);
     let (p, n) = (basis.n_cols, ks.len());
-    let cols = basis.pulse_columns();
-    let w = cols.len();
     // (Φ of the first candidate is held whole: n·p f64)
-    if c < 4 || w == 0 || 2 * w > p || n * p > 1 << 24 {
+    if c < 4 || n * p > 1 << 24 {
         return None;
     }
     let x0 = &candidates[..n_params];
@@ -326,13 +312,16 @@ fn profile_pulses(
     if !same {
         return None;
     }
+    let factors = basis.pulse_factors(x0, fs, ks);
+    let (cols, w) = (&factors.cols, factors.cols.len());
+    if w == 0 || 2 * w > p {
+        return None;
+    }
     let mut phi0 = vec![0.0; n * p];
     basis.columns_at(x0, fs, ks, &mut phi0);
     let (mut g0, mut b0, mut yy) = (vec![0.0; p * p], vec![0.0; p], 0.0);
     accumulate(&phi0, ys, p, &mut g0, &mut b0, &mut yy);
     mirror(&mut g0, p);
-    let factors = basis.pulse_factors(x0, fs, ks);
-    debug_assert_eq!(factors.width(), w);
     Some(
         candidates
             .par_chunks_exact(n_params)

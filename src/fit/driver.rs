@@ -187,7 +187,10 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
         x: x.clone(),
         windows: windows.clone(),
         multi_start: pulse,
-        pulse_starts: Vec::new(),
+        // without a search, a fixed grid of 16 (8 angles × κ_b 4, 16)
+        pulse_starts: (0..8)
+            .flat_map(|j| [(j as f64 * PI / 4.0, 4.0), (j as f64 * PI / 4.0, 16.0)])
+            .collect(),
         windows_before: 0,
         prev: None,
         alt: alt.clone(),
@@ -264,15 +267,19 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
         if let (Some(it), Some(plain)) = (pulse, paths.first_mut().filter(|_| plain_kept)) {
             let ik = model.params.idx("kappa_b");
             let i_phi = model.params.index("phi");
+            let mut from_search: Vec<(f64, f64)> = Vec::new();
             for b in rep.basins.iter().filter(|b| b.j <= j_best * PRUNE) {
                 let dphi = i_phi.map_or(0.0, |i| PI * ((plain.x[i] - b.x[i]) / PI).round());
                 let (tb, kb) = (crate::model::wrap_angle(b.x[it] + dphi), b.x[ik]);
-                let seen = plain.pulse_starts.iter().any(|&(t, k): &(f64, f64)| {
+                let seen = from_search.iter().any(|&(t, k)| {
                     crate::model::wrap_angle(t - tb).abs() < 0.1 && (k / kb - 1.0).abs() < 0.5
                 });
                 if !seen {
-                    plain.pulse_starts.push((tb, kb));
+                    from_search.push((tb, kb));
                 }
+            }
+            if !from_search.is_empty() {
+                plain.pulse_starts = from_search;
             }
         }
         for (i, b) in rep.basins.iter().enumerate() {
@@ -706,7 +713,7 @@ struct Path {
     x: Vec<f64>,
     windows: Vec<usize>,
     multi_start: Option<usize>,
-    /// The multi-start's (θ_b, κ_b) pairs (internal values); empty: a fixed grid of 16.
+    /// The multi-start's (θ_b, κ_b) pairs (internal values).
     pulse_starts: Vec<(f64, f64)>,
     /// Windows of the path run before these (its part up to the common window): the
     /// screen's angles belong to the path's second and third windows, not each part's.
@@ -890,13 +897,7 @@ impl PathRun {
             // The pulse angle is not in the spectrum's start: multi-start over θ_b, κ_b.
             let ik = model.params.idx("kappa_b");
             let kb_free = !model.params.specs[ik].fixed;
-            let angles: Vec<(f64, f64)> = if self.path.pulse_starts.is_empty() {
-                (0..8)
-                    .flat_map(|j| [(j as f64 * PI / 4.0, 4.0), (j as f64 * PI / 4.0, 16.0)])
-                    .collect()
-            } else {
-                self.path.pulse_starts.clone()
-            };
+            let angles = &self.path.pulse_starts;
             starts = starts
                 .iter()
                 .flat_map(|(xs, k)| {

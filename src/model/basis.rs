@@ -112,6 +112,14 @@ fn powers(out: &mut [(f64, f64)], cycles: f64) {
     }
 }
 
+/// Per pulse (θ, κ parameter indices) its (κ, mean of b over a turn, θ) at `x`.
+fn pulse_constants(pulses: &[(usize, usize)], x: &[f64]) -> Vec<(f64, f64, f64)> {
+    pulses
+        .iter()
+        .map(|&(ia, ik)| (x[ik], super::shared::pulse_mean(x[ik]).0, x[ia]))
+        .collect()
+}
+
 /// The terms of a basis by kind for [`Basis::columns_at`]'s sample loop: column offsets with
 /// the carrier order m, |n| and the sign of n (lines), the order (line families), m and the
 /// pulse (pulse lines), the pulse (additive pulses).
@@ -130,6 +138,8 @@ struct ColumnPlan {
 pub struct PulseFactors {
     /// The distinct pulses (parameter indices of θ_b, κ_b).
     pulses: Vec<(usize, usize)>,
+    /// The basis columns of the pulse terms, in column order.
+    pub cols: Vec<usize>,
     /// Per pulse column, its pulse.
     of: Vec<usize>,
     phi: Option<usize>,
@@ -140,21 +150,12 @@ pub struct PulseFactors {
 }
 
 impl PulseFactors {
-    /// Pulse columns.
-    pub fn width(&self) -> usize {
-        self.of.len()
-    }
-
     /// The pulse columns for the pulses and φ of `x`, row-major samples × width, as
     /// [`Basis::columns_at`] writes them.
     pub fn columns(&self, x: &[f64], out: &mut [f64]) {
         let w = self.of.len();
         let phi = self.phi.map(|i| x[i]).unwrap_or(0.0);
-        let consts: Vec<(f64, f64, f64)> = self
-            .pulses
-            .iter()
-            .map(|&(ia, ik)| (x[ik], super::shared::pulse_mean(x[ik]).0, x[ia]))
-            .collect();
+        let consts = pulse_constants(&self.pulses, x);
         let mut b = vec![0.0; consts.len()];
         for (i, &th0) in self.theta0.iter().enumerate() {
             let theta = th0 + phi;
@@ -351,53 +352,48 @@ impl Basis {
         (ri, rc, self.teeth * rc + (s * t).fract())
     }
 
-    /// The basis columns of its pulse terms, in column order.
-    pub fn pulse_columns(&self) -> Vec<usize> {
-        let mut cols = Vec::new();
-        for (t, &o) in self.terms.iter().zip(&self.offset) {
-            match t {
-                Term::PulseLine { .. } => cols.extend([o, o + 1]),
-                Term::Pulse { .. } => cols.push(o),
-                _ => {}
+    /// The distinct pulses of the pulse terms (parameter indices of θ, κ) and, per term,
+    /// which of them it uses (usize::MAX for the other terms).
+    fn distinct_pulses(&self) -> (Vec<(usize, usize)>, Vec<usize>) {
+        let mut pulses: Vec<(usize, usize)> = Vec::new();
+        let mut pulse_of = vec![usize::MAX; self.terms.len()];
+        for (j, t) in self.terms.iter().enumerate() {
+            if let Term::PulseLine {
+                i_theta, i_kappa, ..
+            }
+            | Term::Pulse { i_theta, i_kappa } = t
+            {
+                let key = (*i_theta, *i_kappa);
+                pulse_of[j] = pulses.iter().position(|&u| u == key).unwrap_or_else(|| {
+                    pulses.push(key);
+                    pulses.len() - 1
+                });
             }
         }
-        cols
+        (pulses, pulse_of)
     }
 
-    /// What the pulse columns ([`Basis::pulse_columns`]) of candidates that share `x`'s
+    /// What the pulse columns of candidates that share `x`'s
     /// f_r, √K_m and drift are made of at the samples `ks`: everything but the pulse itself,
     /// which [`PulseFactors::columns`] evaluates per candidate (its angle, width and φ).
     pub fn pulse_factors(&self, x: &[f64], fs: f64, ks: &[usize]) -> PulseFactors {
         let f_r = x[self.i_fr];
         let s = self.i_s.map(|i| x[i]).unwrap_or(0.0);
         let drift = self.i_drift.map(|i| x[i]).unwrap_or(0.0);
-        let mut pulses: Vec<(usize, usize)> = Vec::new();
-        // per pulse column: its pulse and the carrier order it multiplies (with cos or sin)
-        let mut of: Vec<(usize, u32, bool)> = Vec::new();
-        for t in &self.terms {
-            let (ia, ik, m) = match t {
-                Term::PulseLine {
-                    m,
-                    i_theta,
-                    i_kappa,
-                } => (*i_theta, *i_kappa, Some(*m)),
-                Term::Pulse { i_theta, i_kappa } => (*i_theta, *i_kappa, None),
-                _ => continue,
-            };
-            let q = pulses
-                .iter()
-                .position(|&u| u == (ia, ik))
-                .unwrap_or_else(|| {
-                    pulses.push((ia, ik));
-                    pulses.len() - 1
-                });
-            match m {
-                Some(m) => of.extend([(q, m, false), (q, m, true)]),
-                None => of.push((q, 0, false)),
+        let (pulses, pulse_of) = self.distinct_pulses();
+        // per pulse column: its basis column, its pulse and the carrier order it multiplies
+        // (with cos or sin)
+        let mut of: Vec<(usize, usize, u32, bool)> = Vec::new();
+        for (j, t) in self.terms.iter().enumerate() {
+            let (o, q) = (self.offset[j], pulse_of[j]);
+            match t {
+                Term::PulseLine { m, .. } => of.extend([(o, q, *m, false), (o + 1, q, *m, true)]),
+                Term::Pulse { .. } => of.push((o, q, 0, false)),
+                _ => {}
             }
         }
         let w = of.len();
-        let m_max = of.iter().map(|o| o.1 as usize).max().unwrap_or(0);
+        let m_max = of.iter().map(|o| o.2 as usize).max().unwrap_or(0);
         let mut theta0 = Vec::with_capacity(ks.len());
         let mut base = vec![0.0; ks.len() * w];
         let mut carrier = vec![(1.0f64, 0.0f64); m_max + 1];
@@ -405,14 +401,15 @@ impl Basis {
             let (_, rc, cyc1) = self.sample_phase(f_r, s, drift, k, fs);
             theta0.push(TAU * rc);
             powers(&mut carrier, cyc1);
-            for (c, &(_, m, sin)) in of.iter().enumerate() {
+            for (c, &(_, _, m, sin)) in of.iter().enumerate() {
                 let cm = carrier[m as usize];
                 base[i * w + c] = if sin { cm.1 } else { cm.0 };
             }
         }
         PulseFactors {
             pulses,
-            of: of.iter().map(|o| o.0).collect(),
+            cols: of.iter().map(|o| o.0).collect(),
+            of: of.iter().map(|o| o.1).collect(),
             phi: self.i_phi,
             theta0,
             base,
@@ -433,38 +430,16 @@ impl Basis {
         let drift = self.i_drift.map(|i| x[i]).unwrap_or(0.0);
         let phi = self.i_phi.map(|i| x[i]).unwrap_or(0.0);
         // the distinct pulses (κ, mean of the pulse, θ_0) and which one each term uses
-        let mut pulses: Vec<(usize, usize, f64, f64, f64)> = Vec::new();
-        let mut pulse_of = vec![usize::MAX; self.terms.len()];
+        let (distinct, pulse_of) = self.distinct_pulses();
+        let pulses = pulse_constants(&distinct, x);
         let (mut m_max, mut n_max) = (0usize, 0usize);
-        for (j, t) in self.terms.iter().enumerate() {
+        for t in &self.terms {
             match t {
                 Term::Line { m, n } => {
                     m_max = m_max.max(*m as usize);
                     n_max = n_max.max(n.unsigned_abs() as usize);
                 }
-                Term::PulseLine {
-                    i_theta, i_kappa, ..
-                }
-                | Term::Pulse { i_theta, i_kappa } => {
-                    if let Term::PulseLine { m, .. } = t {
-                        m_max = m_max.max(*m as usize);
-                    }
-                    let q = pulses
-                        .iter()
-                        .position(|u| u.0 == *i_theta && u.1 == *i_kappa)
-                        .unwrap_or_else(|| {
-                            let kb = x[*i_kappa];
-                            pulses.push((
-                                *i_theta,
-                                *i_kappa,
-                                kb,
-                                super::shared::pulse_mean(kb).0,
-                                x[*i_theta],
-                            ));
-                            pulses.len() - 1
-                        });
-                    pulse_of[j] = q;
-                }
+                Term::PulseLine { m, .. } => m_max = m_max.max(*m as usize),
                 _ => {}
             }
         }
@@ -493,8 +468,8 @@ impl Basis {
             // carrier m is the m-th power of carrier 1 (its cycles m (z rev + √K_m t)):
             // one sin_cos per sample, the products' rounding ~m·1e-16
             powers(&mut carrier, cyc1);
-            for (q, &(_, _, kb, mean, tb)) in pulses.iter().enumerate() {
-                b[q] = (kb * ((theta - tb).cos() - 1.0)).exp() - mean;
+            for (bq, &(kb, mean, tb)) in b.iter_mut().zip(&pulses) {
+                *bq = (kb * ((theta - tb).cos() - 1.0)).exp() - mean;
             }
             let row = &mut out[i * p..(i + 1) * p];
             for &o in &plan.consts {
