@@ -80,10 +80,10 @@ fn main() {
         std::hint::black_box(prob.linearize(&out.x));
         let jac_rate = n as f64 / t.elapsed().as_secs_f64();
         let t = Instant::now();
-        let lin = prob.linearize_cholesky_qr(&out.x);
+        let lin = prob.linearize(&out.x);
         let jac_c_rate = n as f64 / t.elapsed().as_secs_f64();
         let t = Instant::now();
-        let lin_h = prob.linearize(&out.x);
+        let lin_h = prob.linearize_householder(&out.x);
         let jac_h_rate = n as f64 / t.elapsed().as_secs_f64();
         lin_rows.push((preset.name(), jac_c_rate, jac_h_rate, r_gap(&lin, &lin_h)));
         println!(

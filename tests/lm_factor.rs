@@ -17,7 +17,7 @@ fn cholesky_qr_matches_householder_on_a_record() {
     x[model.i_fr] *= 1.0 + 1e-4;
     let fm = Model::new(&Preset::Breakage.effects(), ModelConfig::default()).unwrap();
     let prob = RecordProblem::new(&fm, &y, RIG_FS);
-    let (g, h) = (prob.linearize_cholesky_qr(&x), prob.linearize(&x));
+    let (g, h) = (prob.linearize(&x), prob.linearize_householder(&x));
     assert_eq!(g.n_obs, h.n_obs);
     // bit-identical factors would mean the Gram guard refused every chunk
     assert!(g.r != h.r, "the Cholesky-QR path was not taken");

@@ -4,6 +4,7 @@
 //! the same per-candidate records packed by the effects ([`part::BatchPart`]).
 
 pub mod cpu;
+pub mod lattice;
 pub mod part;
 pub mod profile;
 pub mod testkit;

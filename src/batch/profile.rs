@@ -30,8 +30,24 @@ pub fn gram(basis: &Basis, x: &[f64], y: &[f64], fs: f64, k0: usize) -> (Vec<f64
     gram_at(basis, x, y, fs, &ks)
 }
 
-/// [`gram`] over the samples `ks` (`y[i]` the sample at index `ks[i]`).
+/// [`gram`] over the samples `ks` (`y[i]` the sample at index `ks[i]`): from the basis's
+/// lattice moments where it has them ([`super::lattice`], 2–3× fewer products), else from
+/// its columns ([`gram_direct_at`]).
 pub fn gram_at(
+    basis: &Basis,
+    x: &[f64],
+    y: &[f64],
+    fs: f64,
+    ks: &[usize],
+) -> (Vec<f64>, Vec<f64>, f64) {
+    match super::lattice::Lattice::new(basis) {
+        Some(l) => l.gram(basis, x, y, fs, ks),
+        None => gram_direct_at(basis, x, y, fs, ks),
+    }
+}
+
+/// [`gram_at`] from the columns themselves: Φ by chunks of samples, ΦᵀΦ by a dgemm.
+pub fn gram_direct_at(
     basis: &Basis,
     x: &[f64],
     y: &[f64],

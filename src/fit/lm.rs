@@ -83,12 +83,14 @@ impl Linearization {
     }
 
     /// From a row-major chunk of the Jacobian (`j_rows[i*p + k] = ∂model_i/∂x_k`, n×p) and its
-    /// residuals (length n), by Householder QR. (The Cholesky QR of
-    /// [`Linearization::from_rows_cholesky_qr`] is 1.5–2× faster on whole records with the same
-    /// standard errors, but not the default: its round-off moved one refit's LM path into
-    /// another local minimum, `tests/report_basic.rs`, 1.058× the noise floor instead of 1.0.)
+    /// residuals (length n), by the Cholesky QR of [`Linearization::from_rows_cholesky_qr`]
+    /// (Householder where its guard refuses the chunk): 1.5–2× faster on whole records than
+    /// Householder, the same steps and standard errors within 1e-7 (`tests/lm_factor.rs`).
+    /// (Twice measured and left out before the global search and the decimated windows:
+    /// its round-off then moved one diagnose refit of `tests/report_basic.rs` into a 200-
+    /// iteration crawl; that test passes with it since, BENCHMARKS.md, eighth session.)
     pub fn from_rows(j_rows: &[f64], resid: &[f64], p: usize) -> Self {
-        Self::from_rows_householder(j_rows, resid, p)
+        Self::from_rows_cholesky_qr(j_rows, resid, p)
     }
 
     /// Cholesky QR with the Householder fallback of its guard.

@@ -87,10 +87,11 @@ impl LeastSquaresProblem for RecordProblem<'_> {
 }
 
 impl RecordProblem<'_> {
-    /// [`LeastSquaresProblem::linearize`] with each chunk by Cholesky QR where its guard allows
-    /// (benched and tested against `linearize`, which is Householder; not the fits' default, see [`Linearization::from_rows`]).
-    pub fn linearize_cholesky_qr(&self, x: &[f64]) -> Linearization {
-        self.linearize_by(x, Linearization::from_rows_cholesky_qr)
+    /// [`LeastSquaresProblem::linearize`] with each chunk by Householder QR whatever its
+    /// conditioning: the reference `linearize`'s Cholesky QR ([`Linearization::from_rows`]) is
+    /// benched and tested against.
+    pub fn linearize_householder(&self, x: &[f64]) -> Linearization {
+        self.linearize_by(x, Linearization::from_rows_householder)
     }
 
     fn linearize_by(

@@ -104,7 +104,7 @@ fn powers(out: &mut [(f64, f64)], cycles: f64) {
     if out.len() < 2 {
         return;
     }
-    let (sn, cs) = (TAU * cycles).sin_cos();
+    let (sn, cs) = super::trig::sin_cos_turns(cycles);
     out[1] = (cs, sn);
     for n in 2..out.len() {
         let (a, c) = (out[n - 1], out[1]);
@@ -113,7 +113,7 @@ fn powers(out: &mut [(f64, f64)], cycles: f64) {
 }
 
 /// Per pulse (θ, κ parameter indices) its (κ, mean of b over a turn, θ) at `x`.
-fn pulse_constants(pulses: &[(usize, usize)], x: &[f64]) -> Vec<(f64, f64, f64)> {
+pub(crate) fn pulse_constants(pulses: &[(usize, usize)], x: &[f64]) -> Vec<(f64, f64, f64)> {
     pulses
         .iter()
         .map(|&(ia, ik)| (x[ik], super::shared::pulse_mean(x[ik]).0, x[ia]))
@@ -160,7 +160,7 @@ impl PulseFactors {
         for (i, &th0) in self.theta0.iter().enumerate() {
             let theta = th0 + phi;
             for (bq, &(kb, mean, tb)) in b.iter_mut().zip(&consts) {
-                *bq = (kb * ((theta - tb).cos() - 1.0)).exp() - mean;
+                *bq = (kb * (super::trig::cos(theta - tb) - 1.0)).exp() - mean;
             }
             let (row, base) = (&mut out[i * w..(i + 1) * w], &self.base[i * w..(i + 1) * w]);
             for ((o, &f), &q) in row.iter_mut().zip(base).zip(&self.of) {
@@ -337,24 +337,32 @@ impl Basis {
     /// whole part vanish in cycles, as in `Block::new`; with the drift warp) and the cycles
     /// of carrier 1, z·rev + √K_m·t, reduced.
     #[inline]
-    fn sample_phase(&self, f_r: f64, s: f64, drift: f64, k: usize, fs: f64) -> (f64, f64, f64) {
+    pub(crate) fn sample_phase(
+        &self,
+        f_r: f64,
+        s: f64,
+        drift: f64,
+        k: usize,
+        fs: f64,
+    ) -> (f64, f64, f64) {
         let k = k as f64;
         let t = k / fs;
         let rev = f_r * k / fs;
-        let mut ri = rev.floor();
+        let mut ri = super::trig::floor(rev);
         let mut rc = rev - ri;
         if drift != 0.0 {
             let w = 0.5 * drift * t * t;
             let v = rc + w;
-            ri += v.floor();
-            rc = v - v.floor();
+            let whole = super::trig::floor(v);
+            ri += whole;
+            rc = v - whole;
         }
-        (ri, rc, self.teeth * rc + (s * t).fract())
+        (ri, rc, self.teeth * rc + super::trig::fract(s * t))
     }
 
     /// The distinct pulses of the pulse terms (parameter indices of θ, κ) and, per term,
     /// which of them it uses (usize::MAX for the other terms).
-    fn distinct_pulses(&self) -> (Vec<(usize, usize)>, Vec<usize>) {
+    pub(crate) fn distinct_pulses(&self) -> (Vec<(usize, usize)>, Vec<usize>) {
         let mut pulses: Vec<(usize, usize)> = Vec::new();
         let mut pulse_of = vec![usize::MAX; self.terms.len()];
         for (j, t) in self.terms.iter().enumerate() {
@@ -469,7 +477,7 @@ impl Basis {
             // one sin_cos per sample, the products' rounding ~m·1e-16
             powers(&mut carrier, cyc1);
             for (bq, &(kb, mean, tb)) in b.iter_mut().zip(&pulses) {
-                *bq = (kb * ((theta - tb).cos() - 1.0)).exp() - mean;
+                *bq = (kb * (super::trig::cos(theta - tb) - 1.0)).exp() - mean;
             }
             let row = &mut out[i * p..(i + 1) * p];
             for &o in &plan.consts {
@@ -485,7 +493,7 @@ impl Basis {
             }
             for &(o, c) in &plan.orders {
                 let cyc = super::shared::order_cycles(c, ri, rc);
-                let (sn, cs) = (TAU * cyc).sin_cos();
+                let (sn, cs) = super::trig::sin_cos_turns(cyc);
                 row[o] = cs;
                 row[o + 1] = sn;
             }

@@ -3,7 +3,7 @@
 
 use std::f64::consts::TAU;
 
-use super::Model;
+use super::{trig, Model};
 
 /// Samples per evaluation block (fits the accumulators in L2 for M = 6).
 pub const BLOCK: usize = 1024;
@@ -40,22 +40,25 @@ impl Block {
             t.push(k / fs);
             // Phase as cycles in f64: f_r·k/fs reduced exactly (ARCHITECTURE.md convention).
             let rev = f_r * k / fs;
-            rot_int.push(rev.floor());
-            rot_cyc.push(rev - rev.floor());
+            let whole = trig::floor(rev);
+            rot_int.push(whole);
+            rot_cyc.push(rev - whole);
         }
         let mut warp_grads = Vec::new();
         for e in &model.effects {
             if let Some((idx, extra, grad)) = e.warp(x, &t) {
                 for ((c, n), w) in rot_cyc.iter_mut().zip(rot_int.iter_mut()).zip(&extra) {
                     let v = *c + w;
-                    *n += v.floor();
-                    *c = v - v.floor();
+                    let whole = trig::floor(v);
+                    *n += whole;
+                    *c = v - whole;
                 }
                 warp_grads.push((idx, grad));
             }
         }
         let theta: Vec<f64> = rot_cyc.iter().map(|c| TAU * c + phi).collect();
-        let (sin_th, cos_th): (Vec<f64>, Vec<f64>) = theta.iter().map(|a| a.sin_cos()).unzip();
+        let (sin_th, cos_th): (Vec<f64>, Vec<f64>) =
+            theta.iter().map(|&a| trig::sin_cos(a)).unzip();
         Block {
             k0,
             len,
@@ -118,11 +121,13 @@ impl BlockState {
             if !self.active[m] {
                 continue;
             }
+            trig::sin_cos_slice(
+                &self.phase[m][..len],
+                &mut self.sin_ph[m][..len],
+                &mut self.cos_ph[m][..len],
+            );
             for i in 0..len {
-                let (s, c) = self.phase[m][i].sin_cos();
-                self.cos_ph[m][i] = c;
-                self.sin_ph[m][i] = s;
-                self.y[i] += self.env[m][i] * c;
+                self.y[i] += self.env[m][i] * self.cos_ph[m][i];
             }
         }
     }

@@ -17,6 +17,7 @@ pub mod kernel;
 pub mod params;
 pub mod shared;
 pub mod spec;
+pub mod trig;
 
 pub use block::{Block, BlockState, JacBlock};
 pub use effects::{effect_by_name, Effect, SignatureFamily, CATALOG};

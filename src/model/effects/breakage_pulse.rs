@@ -9,6 +9,7 @@ use super::{
     k_m_spec, phi_spec, set_if_free, Block, BlockState, Description, Effect, JacBlock, ModelConfig,
     ParamSpec, ParamTable, Relaxed, SignatureFamily, Target, Term,
 };
+use crate::model::trig;
 
 /// Smallest √K_m a relaxed read-back leaves, Hz.
 const S_FLOOR: f64 = 1e-3;
@@ -108,7 +109,7 @@ impl Effect for BreakagePulse {
         let (k_m, tb, kb) = (x[self.i_s] * x[self.i_s], x[self.i_tb], x[self.i_kb]);
         let (mean, _) = pulse_mean(kb);
         for i in 0..b.len {
-            let pulse = k_m * ((kb * ((b.theta[i] - tb).cos() - 1.0)).exp() - mean);
+            let pulse = k_m * ((kb * (trig::cos(b.theta[i] - tb) - 1.0)).exp() - mean);
             for (o, &ik) in self.idx.iter().enumerate() {
                 st.env[o][i] += x[ik] * pulse;
             }
@@ -119,7 +120,7 @@ impl Effect for BreakagePulse {
         let (k_m, tb, kb) = (s * s, x[self.i_tb], x[self.i_kb]);
         let (mean, dmean) = pulse_mean(kb);
         for i in 0..b.len {
-            let (sx, cx) = (b.theta[i] - tb).sin_cos();
+            let (sx, cx) = trig::sin_cos(b.theta[i] - tb);
             let e = (kb * (cx - 1.0)).exp();
             let bval = e - mean;
             // Σ_m k_km,m cos Φ_m: the pulse's weight in p

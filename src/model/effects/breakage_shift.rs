@@ -8,6 +8,7 @@ use super::{
     k_m_spec, Block, BlockState, Description, Effect, JacBlock, ModelConfig, ParamSpec, ParamTable,
     SignatureFamily, SignatureKind, Target,
 };
+use crate::model::trig;
 
 #[derive(Default)]
 pub struct BreakageShift {
@@ -73,9 +74,10 @@ impl Effect for BreakageShift {
                 continue;
             }
             let m = (o + 1) as f64;
+            let ms = m * s;
             for i in 0..b.len {
-                // m s k / fs reduced in cycles (exact phase over long records).
-                let c = (m * s * (b.k0 + i) as f64 / b.fs).fract();
+                // m s t reduced in cycles (exact phase over long records; t = k/fs of Block).
+                let c = trig::fract(ms * b.t[i]);
                 st.phase[o][i] += TAU * c;
             }
         }

@@ -11,6 +11,7 @@ use super::{
     order_cycles, set_pair, Block, BlockState, Effect, JacBlock, ModelConfig, ParamSpec,
     ParamTable, Relaxed, SignatureFamily, Term,
 };
+use crate::model::trig;
 
 /// One member of a family: its index values (in the order of the family's index names) and
 /// its frequency in units of f_r.
@@ -103,7 +104,7 @@ impl Effect for LineFamily {
                 // c_j·rev reduced in cycles from the whole and fractional revolutions (exact
                 // for non-integer c_j over long records).
                 let c = order_cycles(mem.order, b.rot_int[i], b.rot_cyc[i]);
-                st.y[i] += a * (TAU * c + psi).cos();
+                st.y[i] += a * trig::cos(TAU * c + psi);
             }
         }
     }
@@ -112,7 +113,7 @@ impl Effect for LineFamily {
             let (a, psi) = (x[ia], x[ip]);
             for i in 0..b.len {
                 let c = order_cycles(mem.order, b.rot_int[i], b.rot_cyc[i]);
-                let (s, co) = (TAU * c + psi).sin_cos();
+                let (s, co) = trig::sin_cos(TAU * c + psi);
                 jac.cols[ia][i] += co;
                 jac.cols[ip][i] -= a * s;
                 jac.drot[i] -= a * s * mem.order;

@@ -8,6 +8,7 @@ use super::{
     set_pair, Block, BlockState, Description, Effect, JacBlock, ModelConfig, ParamSpec, ParamTable,
     Relaxed, SignatureFamily, Target, Term,
 };
+use crate::model::trig;
 
 pub struct Mesh {
     name: &'static str,
@@ -93,7 +94,7 @@ impl Effect for Mesh {
             let mz = (m as f64) * z;
             for i in 0..b.len {
                 // Carrier cycles m z θ_rot/2π: integer multiple of the reduced shaft cycles.
-                let c = (mz * b.rot_cyc[i]).fract();
+                let c = trig::fract(mz * b.rot_cyc[i]);
                 st.env[o][i] += amp;
                 st.phase[o][i] += TAU * c + x[iz];
             }

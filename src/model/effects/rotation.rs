@@ -1,11 +1,12 @@
 //! `rotation`: rotational harmonics Σ_n A_nL cos(n ω_L t + ψ_n), n = 1..NL (Eq. 9, Eq. 12).
 
-use std::f64::consts::{PI, TAU};
+use std::f64::consts::PI;
 
 use super::{
     set_pair, Block, BlockState, Description, Effect, JacBlock, ModelConfig, ParamSpec, ParamTable,
     Relaxed, SignatureFamily, Target, Term,
 };
+use crate::model::trig;
 
 pub struct Rotation {
     nl: usize,
@@ -53,28 +54,33 @@ impl Effect for Rotation {
             .collect();
     }
     fn add_terms(&self, b: &Block, x: &[f64], st: &mut BlockState) {
-        for (n, &(ia, ip)) in self.idx.iter().enumerate() {
-            let order = (n + 1) as f64;
-            let (a, psi) = (x[ia], x[ip]);
-            for i in 0..b.len {
-                // n θ_rot reduced in cycles: n is an integer, so frac(n·frac(f_r t)) is exact.
-                let c = (order * b.rot_cyc[i]).fract();
-                st.y[i] += a * (TAU * c + psi).cos();
+        let len = b.len;
+        harmonics(b, self.idx.len(), |n, cn, sn| {
+            let (ia, ip) = self.idx[n];
+            // A cos(nθ + ψ) = (A cos ψ) cos nθ − (A sin ψ) sin nθ
+            let (sp, cp) = trig::sin_cos(x[ip]);
+            let (ac, as_) = (x[ia] * cp, x[ia] * sp);
+            for i in 0..len {
+                st.y[i] += ac * cn[i] - as_ * sn[i];
             }
-        }
+        });
     }
     fn add_jacobian(&self, b: &Block, x: &[f64], _st: &BlockState, jac: &mut JacBlock) {
-        for (n, &(ia, ip)) in self.idx.iter().enumerate() {
+        let len = b.len;
+        harmonics(b, self.idx.len(), |n, cn, sn| {
+            let (ia, ip) = self.idx[n];
             let order = (n + 1) as f64;
-            let (a, psi) = (x[ia], x[ip]);
-            for i in 0..b.len {
-                let c = (order * b.rot_cyc[i]).fract();
-                let (s, co) = (TAU * c + psi).sin_cos();
+            let (sp, cp) = trig::sin_cos(x[ip]);
+            let a = x[ia];
+            for i in 0..len {
+                // cos(nθ + ψ) and sin(nθ + ψ) by the angle sum
+                let co = cp * cn[i] - sp * sn[i];
+                let s = sp * cn[i] + cp * sn[i];
                 jac.cols[ia][i] += co;
                 jac.cols[ip][i] -= a * s;
                 jac.drot[i] -= a * s * order;
             }
-        }
+        });
     }
     fn signature(&self, _cfg: &ModelConfig) -> Vec<SignatureFamily> {
         vec![SignatureFamily::lines(
@@ -138,6 +144,30 @@ impl Effect for Rotation {
             Some((1, self.nl)),
             Self::TERM,
         ))
+    }
+}
+
+/// Calls `f(n − 1, cos nθ, sin nθ)` for n = 1..=nl over the block's samples, θ the shaft angle
+/// without φ: one sin_cos per sample, the higher orders by the angle-sum recurrence (its
+/// rounding ~n·1e-16, as the basis's phasor powers).
+fn harmonics(b: &Block, nl: usize, mut f: impl FnMut(usize, &[f64], &[f64])) {
+    let len = b.len;
+    let (mut c1, mut s1) = (vec![0.0; len], vec![0.0; len]);
+    for i in 0..len {
+        let (s, c) = trig::sin_cos_turns(b.rot_cyc[i]);
+        c1[i] = c;
+        s1[i] = s;
+    }
+    let (mut cn, mut sn) = (c1.clone(), s1.clone());
+    for n in 0..nl {
+        if n > 0 {
+            for i in 0..len {
+                let c = cn[i] * c1[i] - sn[i] * s1[i];
+                sn[i] = sn[i] * c1[i] + cn[i] * s1[i];
+                cn[i] = c;
+            }
+        }
+        f(n, &cn, &sn);
     }
 }
 
