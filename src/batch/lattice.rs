@@ -365,14 +365,12 @@ mod tests {
     /// (rev_pulse's additive one), over jittered samples far into a record.
     #[test]
     fn lattice_gram_equals_the_direct_one() {
-        let mut names = crate::batch::testkit::FULL.to_vec();
-        names.extend(["speed_drift", "rev_pulse"]);
         let cfg = ModelConfig {
             teeth: 13,
             ..Default::default()
         };
         // every parameter active (each effect's test values): a drift, φ, two pulses
-        let (model, mut x) = crate::batch::testkit::model_with_truth(&names, cfg);
+        let (model, mut x) = crate::batch::testkit::every_term_model(cfg);
         let fs = 25_000.0;
         let basis = Basis::new(&model, fs, 40.0);
         let lat = Lattice::new(&basis).expect("lines and pulses only");

@@ -410,7 +410,7 @@ fn profile_pulses(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::batch::testkit::{model_with_truth, record};
+    use crate::batch::testkit::{every_term_model, record};
     use crate::model::ModelConfig;
 
     /// A pulse grid (candidates differing in θ_b, κ_b, φ and an additive pulse's angle and
@@ -419,9 +419,7 @@ mod tests {
     /// a contiguous stretch.
     #[test]
     fn pulse_grid_shares_the_other_columns() {
-        let mut effects = crate::batch::testkit::FULL.to_vec();
-        effects.extend(["speed_drift", "rev_pulse"]);
-        let (model, mut x) = model_with_truth(&effects, ModelConfig::default());
+        let (model, mut x) = every_term_model(ModelConfig::default());
         x[model.params.idx("drift")] = 0.003;
         let fs = 20480.0;
         let y = record(&model, &x, 8192, 5);

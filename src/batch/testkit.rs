@@ -37,6 +37,15 @@ pub fn model_with_truth(effects: &[&str], cfg: ModelConfig) -> (Model, Vec<f64>)
     (model, x)
 }
 
+/// [`FULL`] with `speed_drift` and `rev_pulse` (every relaxed term kind but a line family:
+/// lines of both sideband signs, shifted carriers, a drift warp, pulse lines and a second,
+/// additive pulse), by [`model_with_truth`].
+pub fn every_term_model(cfg: ModelConfig) -> (Model, Vec<f64>) {
+    let mut effects = FULL.to_vec();
+    effects.extend(["speed_drift", "rev_pulse"]);
+    model_with_truth(&effects, cfg)
+}
+
 /// Record of n samples at the rig's rate (1 kPa noise).
 pub fn record(model: &Model, x: &[f64], n: usize, seed: u64) -> Vec<f64> {
     synthesize(model, x, RIG_FS, n, RIG_NOISE_PA, seed)
