@@ -3,9 +3,11 @@
 //! GPU (lavapipe here: a software adapter), and what one global search of a 30-s record
 //! evaluates per second.
 //!
-//! Profiled J costs P² per sample (the Gram matrix of the P relaxed columns), plain J a few
-//! operations per line: candidate-samples per second are not comparable between the two,
-//! the table gives both so that the price of profiling is visible.
+//! Profiled J costs P² per sample on the GPU (the Gram matrix of the P relaxed columns) and
+//! on the CPU the product of the lattice moments' two tables (`batch/lattice.rs`; the
+//! "columns' Gram" column is the CPU's Gram from the columns themselves, as before it), plain
+//! J a few operations per line: candidate-samples per second are not comparable between the
+//! two, the table gives both so that the price of profiling is visible.
 //!
 //! A pulse grid (candidates that differ only in θ_b, κ_b: the search's pulse stages) has its
 //! own column: the CPU path then recomputes only the pulse rows of the Gram
@@ -16,7 +18,7 @@
 use std::time::Instant;
 
 use pulsefit::backend::SharedBatch;
-use pulsefit::batch::profile::subset;
+use pulsefit::batch::profile::{gram_direct_at, solve_psd, subset};
 use pulsefit::batch::BackendKind;
 use pulsefit::fit::driver::hint_range;
 use pulsefit::fit::global::{global_search, SearchOptions};
@@ -47,13 +49,14 @@ fn main() {
         rayon::current_num_threads()
     );
     println!(
-        "{:<10} {:>7} {:>9} {:>8} {:>10} {:>22} {:>22} {:>22}",
+        "{:<10} {:>7} {:>9} {:>8} {:>10} {:>22} {:>22} {:>22} {:>22}",
         "preset",
         "backend",
         "columns",
         "samples",
         "cands",
         "profiled [cand-samp/s]",
+        "columns' Gram [c-s/s]",
         "pulse grid [cand-samp/s]",
         "plain J [cand-samp/s]"
     );
@@ -122,19 +125,42 @@ fn main() {
                 t_plain = t_plain.min(t.elapsed().as_secs_f64());
                 assert_eq!(j.len(), C_PLAIN);
             }
+            // the CPU's Gram from the columns (what the lattice replaced), solved alike
+            let direct = if *name == "cpu" {
+                use rayon::prelude::*;
+                let ys: Vec<f64> = ks.iter().map(|&k| yc[k]).collect();
+                let mut t_dir = f64::INFINITY;
+                for _ in 0..3 {
+                    let t = Instant::now();
+                    let v: Vec<f64> = cp
+                        .par_chunks_exact(np)
+                        .map(|xc| {
+                            let (g, bv, yy) = gram_direct_at(&basis, xc, &ys, fs, &ks);
+                            let c = solve_psd(&g, &bv, basis.n_cols);
+                            yy - c.iter().zip(&bv).map(|(c, b)| c * b).sum::<f64>()
+                        })
+                        .collect();
+                    t_dir = t_dir.min(t.elapsed().as_secs_f64());
+                    assert_eq!(v.len(), C_PROFILE);
+                }
+                format!("{:.3e}", (C_PROFILE * ks.len()) as f64 / t_dir)
+            } else {
+                "-".into()
+            };
             let grid = if cg.is_some() {
                 format!("{:.3e}", (C_PROFILE * ks.len()) as f64 / t_grid)
             } else {
                 "-".into()
             };
             println!(
-                "{:<10} {:>7} {:>9} {:>8} {:>10} {:>22.3e} {:>22} {:>22.3e}",
+                "{:<10} {:>7} {:>9} {:>8} {:>10} {:>22.3e} {:>22} {:>22} {:>22.3e}",
                 preset.name(),
                 name,
                 basis.n_cols,
                 ks.len(),
                 C_PROFILE,
                 (C_PROFILE * ks.len()) as f64 / t_prof,
+                direct,
                 grid,
                 (C_PLAIN * ks.len()) as f64 / t_plain
             );

@@ -8,6 +8,9 @@
 //! [`REDUCE_MAX`] or not finite go to std. `fract` and `floor` likewise: std's call libm's
 //! trunc and floor on a target without SSE4.1.
 
+// (the fdlibm constants as fdlibm prints them, a digit or two past f64's)
+#![allow(clippy::excessive_precision)]
+
 /// Largest |x| (rad) reduced here: the quotient by π/2 stays below 2²⁰, so q·`PIO2_1` is exact.
 pub const REDUCE_MAX: f64 = 1.0e6;
 
@@ -64,7 +67,8 @@ fn quadrant(s: f64, c: f64, n: u64) -> (f64, f64) {
 /// (sin x, cos x), x in rad.
 #[inline(always)]
 pub fn sin_cos(x: f64) -> (f64, f64) {
-    if !(x.abs() <= REDUCE_MAX) {
+    // (NaN fails the test too: std then)
+    if x.abs() > REDUCE_MAX || x.is_nan() {
         return x.sin_cos();
     }
     let t = x * TWO_OVER_PI + SHIFT;
@@ -108,7 +112,7 @@ pub fn cos(x: f64) -> f64 {
 #[inline(always)]
 pub fn sin_cos_turns(u: f64) -> (f64, f64) {
     let v = 4.0 * u;
-    if !(v.abs() <= REDUCE_MAX) {
+    if v.abs() > REDUCE_MAX || v.is_nan() {
         return (std::f64::consts::TAU * u.fract()).sin_cos();
     }
     let t = v + SHIFT;
