@@ -13,6 +13,8 @@
 //! family (non-integer orders) have no lattice: [`Lattice::new`] is None.
 
 use crate::model::basis::{pulse_constants, Basis, Term};
+use crate::model::shared::pulse_value;
+use crate::model::trig;
 
 /// One basis column: the real (`im` false) or imaginary part of E_F^m E_r^n, times pulse
 /// `pulse` where it has one (n = 0 then).
@@ -29,13 +31,17 @@ pub struct Lattice {
     cols: Vec<Col>,
     /// The distinct pulses (θ, κ parameter indices).
     pulses: Vec<(usize, usize)>,
-    /// Highest power of E_F (twice the highest carrier order).
-    a_max: usize,
-    /// Highest carrier order of a column (the y-weighted rows).
-    m_max: usize,
-    /// Powers of E_r, b_lo..=b_hi.
+    /// Powers of E_F in the left table: 0..a1 (a1 − 1 twice the highest carrier order).
+    a1: usize,
+    /// Powers of E_F of the y-weighted rows: 0..m1 (m1 − 1 the highest carrier order).
+    m1: usize,
+    /// Powers of E_r in the right table, b_lo..=b_hi (nb of them).
     b_lo: i32,
     b_hi: i32,
+    nb: usize,
+    /// Widths of the left and right tables.
+    lw: usize,
+    rw: usize,
 }
 
 /// A complex moment.
@@ -45,44 +51,20 @@ impl Lattice {
     /// The lattice of `basis`'s Gram moments (None with a line family's non-integer orders).
     pub fn new(basis: &Basis) -> Option<Lattice> {
         let (pulses, pulse_of) = basis.distinct_pulses();
-        let mut cols = vec![
-            Col {
-                pulse: None,
-                m: 0,
-                n: 0,
-                im: false
-            };
-            basis.n_cols
-        ];
+        let col = |pulse, m, n, im| Col { pulse, m, n, im };
+        let mut cols = vec![col(None, 0, 0, false); basis.n_cols];
         for (j, t) in basis.terms.iter().enumerate() {
             let o = basis.offset[j];
-            let pair = |cols: &mut Vec<Col>, pulse, m: i32, n: i32| {
-                cols[o] = Col {
-                    pulse,
-                    m,
-                    n,
-                    im: false,
-                };
-                cols[o + 1] = Col {
-                    pulse,
-                    m,
-                    n,
-                    im: true,
-                };
-            };
-            match t {
-                Term::Const => {}
-                Term::Line { m, n } => pair(&mut cols, None, *m as i32, *n),
-                Term::PulseLine { m, .. } => pair(&mut cols, Some(pulse_of[j]), *m as i32, 0),
-                Term::Pulse { .. } => {
-                    cols[o] = Col {
-                        pulse: Some(pulse_of[j]),
-                        m: 0,
-                        n: 0,
-                        im: false,
-                    }
-                }
+            let (pulse, m, n) = match t {
+                Term::Const => continue,
+                Term::Line { m, n } => (None, *m as i32, *n),
+                Term::PulseLine { m, .. } => (Some(pulse_of[j]), *m as i32, 0),
+                Term::Pulse { .. } => (Some(pulse_of[j]), 0, 0),
                 Term::Order { .. } => return None,
+            };
+            cols[o] = col(pulse, m, n, false);
+            if t.width() == 2 {
+                cols[o + 1] = col(pulse, m, n, true);
             }
         }
         let m_max = cols.iter().map(|c| c.m).max().unwrap_or(0).max(0) as usize;
@@ -90,21 +72,39 @@ impl Lattice {
         let n_hi = cols.iter().map(|c| c.n).max().unwrap_or(0).max(0);
         // sums n₁ + n₂, and differences n₁ − n₂ of either sign (a negative difference of the
         // carrier orders is read as the conjugate of the opposite point)
+        let (b_lo, b_hi) = ((2 * n_lo).min(n_lo - n_hi), (2 * n_hi).max(n_hi - n_lo));
+        let (a1, m1, nb, q) = (
+            2 * m_max + 1,
+            m_max + 1,
+            (b_hi - b_lo + 1) as usize,
+            pulses.len(),
+        );
         Some(Lattice {
             cols,
             pulses,
-            a_max: 2 * m_max,
-            m_max,
-            b_lo: (2 * n_lo).min(n_lo - n_hi),
-            b_hi: (2 * n_hi).max(n_hi - n_lo),
+            a1,
+            m1,
+            b_lo,
+            b_hi,
+            nb,
+            lw: 2 * a1 + 2 * m1 + 2 * q * a1,
+            rw: 2 * nb + q + 1,
         })
     }
 
-    /// Widths of the two tables: (left, right).
-    fn widths(&self) -> (usize, usize) {
-        let (a1, m1, q) = (self.a_max + 1, self.m_max + 1, self.pulses.len());
-        let nb = (self.b_hi - self.b_lo + 1) as usize;
-        (2 * a1 + 2 * m1 + 2 * q * a1, 2 * nb + q + 1)
+    /// First left row of the y-weighted powers (real parts; imaginary ones m1 further).
+    fn y_rows(&self) -> usize {
+        2 * self.a1
+    }
+
+    /// First left row of pulse q's weighted powers (real parts; imaginary ones a1 further).
+    fn pulse_rows(&self, q: usize) -> usize {
+        2 * self.a1 + 2 * self.m1 + 2 * q * self.a1
+    }
+
+    /// Right column of pulse q (the record y is the one after the last pulse).
+    fn pulse_col(&self, q: usize) -> usize {
+        2 * self.nb + q
     }
 
     /// ΦᵀΦ (row-major, both triangles), Φᵀy and yᵀy over the samples `ks` (`y[i]` at `ks[i]`),
@@ -122,94 +122,89 @@ impl Lattice {
     }
 
     /// The product Lᵀ R of the two tables over the samples (left rows: U_a = E_F^a re/im,
-    /// y·U_a (a ≤ m_max), b_q·U_a; right columns: V_b = E_r^b re/im, b_q, y). Both tables are
+    /// y·U_a (a < m1), b_q·U_a; right columns: V_b = E_r^b re/im, b_q, y). Both tables are
     /// held transposed (a row per moment, a column per sample of the chunk), so the powers'
-    /// recurrences run across samples (independent: pipelined and vectorized, where one
-    /// sample's chain of 12 products would wait on each product in turn).
+    /// recurrences run across samples ([`trig::powers_across`]), where one sample's chain
+    /// of 12 products would wait on each product in turn.
     fn moments(&self, basis: &Basis, x: &[f64], y: &[f64], fs: f64, ks: &[usize]) -> Vec<f64> {
         const CHUNK: usize = 256;
-        let (lw, rw) = self.widths();
-        let (a1, m1) = (self.a_max + 1, self.m_max + 1);
-        let nb = (self.b_hi - self.b_lo + 1) as usize;
-        let q = self.pulses.len();
+        let (lw, rw, a1, m1, nb) = (self.lw, self.rw, self.a1, self.m1, self.nb);
         let f_r = x[basis.i_fr];
         let s = basis.i_s.map(|i| x[i]).unwrap_or(0.0);
         let drift = basis.i_drift.map(|i| x[i]).unwrap_or(0.0);
         let phi = basis.i_phi.map(|i| x[i]).unwrap_or(0.0);
         let consts = pulse_constants(&self.pulses, x);
         let b_abs = self.b_lo.unsigned_abs().max(self.b_hi.unsigned_abs()) as usize;
-        // E_r^b, b = 0..=b_abs (re rows, then im rows), a chunk's samples per row
-        let mut er = vec![0.0; 2 * (b_abs + 1) * CHUNK];
         let mut left = vec![0.0; lw * CHUNK];
         let mut right = vec![0.0; rw * CHUNK];
         let mut prod = vec![0.0; lw * rw];
-        let mut rc = vec![0.0; CHUNK];
+        // per sample: 2π rev's cycles, E_F and E_r
+        let (mut rc, mut cf, mut sf, mut cr, mut sr) = (
+            vec![0.0; CHUNK],
+            vec![0.0; CHUNK],
+            vec![0.0; CHUNK],
+            vec![0.0; CHUNK],
+            vec![0.0; CHUNK],
+        );
         let mut s0 = 0;
         while s0 < ks.len() {
             let n = (ks.len() - s0).min(CHUNK);
             let ys = &y[s0..s0 + n];
-            // E_F (left rows 0..a1 re, a1..2a1 im) and E_r
             for i in 0..n {
                 let (_, c, cyc1) = basis.sample_phase(f_r, s, drift, ks[s0 + i], fs);
                 rc[i] = c;
-                let (sf, cf) = crate::model::trig::sin_cos_turns(cyc1);
-                left[i] = 1.0;
-                left[a1 * n + i] = 0.0;
-                if a1 > 1 {
-                    left[n + i] = cf;
-                    left[(a1 + 1) * n + i] = sf;
-                }
-                let (sr, cr) = crate::model::trig::sin_cos_turns(c);
-                er[i] = 1.0;
-                er[(b_abs + 1) * n + i] = 0.0;
-                if b_abs > 0 {
-                    er[n + i] = cr;
-                    er[(b_abs + 2) * n + i] = sr;
-                }
+                (sf[i], cf[i]) = trig::sin_cos_turns(cyc1);
+                (sr[i], cr[i]) = trig::sin_cos_turns(c);
             }
-            powers_rows(&mut left, n, a1, 0, a1);
-            powers_rows(&mut er, n, b_abs + 1, 0, b_abs + 1);
-            // y·E_F^a
-            for a in 0..m1 {
-                for part in 0..2 {
-                    let (src, dst) = ((part * a1 + a) * n, (2 * a1 + part * m1 + a) * n);
-                    for i in 0..n {
-                        left[dst + i] = ys[i] * left[src + i];
+            // U_a = E_F^a: left rows a (re) and a1 + a (im)
+            left[..n].fill(1.0);
+            left[a1 * n..(a1 + 1) * n].fill(0.0);
+            trig::powers_across(&cf[..n], &sf[..n], a1 - 1, |a, re, im| {
+                left[a * n..(a + 1) * n].copy_from_slice(re);
+                left[(a1 + a) * n..(a1 + a + 1) * n].copy_from_slice(im);
+            });
+            // V_0 = 1
+            let j0 = (-self.b_lo) as usize;
+            right[j0 * n..(j0 + 1) * n].fill(1.0);
+            right[(nb + j0) * n..(nb + j0 + 1) * n].fill(0.0);
+            // V_b = E_r^b: right rows b − b_lo (re) and nb + b − b_lo (im), E_r^{−b} = conj(E_r^b)
+            let mut put_v = |b: i32, re: &[f64], im: &[f64], sign: f64| {
+                if (self.b_lo..=self.b_hi).contains(&b) {
+                    let j = (b - self.b_lo) as usize;
+                    right[j * n..(j + 1) * n].copy_from_slice(re);
+                    for (v, &u) in right[(nb + j) * n..(nb + j + 1) * n].iter_mut().zip(im) {
+                        *v = sign * u;
                     }
                 }
+            };
+            trig::powers_across(&cr[..n], &sr[..n], b_abs, |b, re, im| {
+                put_v(b as i32, re, im, 1.0);
+                put_v(-(b as i32), re, im, -1.0);
+            });
+            // y·U_a
+            let y_rows = self.y_rows();
+            for a in 0..m1 {
+                for part in 0..2 {
+                    let (src, dst) = ((part * a1 + a) * n, (y_rows + part * m1 + a) * n);
+                    scaled_row(&mut left, src, dst, n, ys);
+                }
             }
-            // pulses b_q (right rows 2nb + q) and b_q·E_F^a
-            for (p, &(kb, mean, tb)) in consts.iter().enumerate() {
-                let br = (2 * nb + p) * n;
+            // the pulses b_q (right rows) and b_q·U_a
+            for (q, &(kb, mean, tb)) in consts.iter().enumerate() {
+                let br = self.pulse_col(q) * n;
                 for i in 0..n {
                     let theta = std::f64::consts::TAU * rc[i] + phi;
-                    right[br + i] = (kb * (crate::model::trig::cos(theta - tb) - 1.0)).exp() - mean;
+                    right[br + i] = pulse_value(kb, mean, theta - tb);
                 }
-                let base = 2 * a1 + 2 * m1 + 2 * p * a1;
+                let base = self.pulse_rows(q);
                 for a in 0..a1 {
                     for part in 0..2 {
                         let (src, dst) = ((part * a1 + a) * n, (base + part * a1 + a) * n);
-                        for i in 0..n {
-                            left[dst + i] = right[br + i] * left[src + i];
-                        }
+                        scaled_row(&mut left, src, dst, n, &right[br..br + n]);
                     }
                 }
             }
-            // V_b = E_r^b, E_r^{−b} = conj(E_r^b)
-            for (j, bb) in (self.b_lo..=self.b_hi).enumerate() {
-                let ab = bb.unsigned_abs() as usize;
-                let (sre, sim) = (ab * n, (b_abs + 1 + ab) * n);
-                let (dre, dim) = (j * n, (nb + j) * n);
-                right[dre..dre + n].copy_from_slice(&er[sre..sre + n]);
-                if bb < 0 {
-                    for i in 0..n {
-                        right[dim + i] = -er[sim + i];
-                    }
-                } else {
-                    right[dim..dim + n].copy_from_slice(&er[sim..sim + n]);
-                }
-            }
-            right[(2 * nb + q) * n..(2 * nb + q + 1) * n].copy_from_slice(ys);
+            right[(rw - 1) * n..rw * n].copy_from_slice(ys);
             // prod (lw × rw) += left right^T (left lw × n, right rw × n, row-major)
             // SAFETY: the pointers and strides describe `left`, `right` (their first n
             // columns per row) and `prod` exactly.
@@ -244,11 +239,10 @@ impl Lattice {
             let (re, im) = self.moment_v(prod, l0, stride, -a, -b);
             return (re, -im);
         }
-        let (_, rw) = self.widths();
-        let nb = (self.b_hi - self.b_lo + 1) as usize;
+        let rw = self.rw;
         let (lr, li) = (l0 + a as usize, l0 + stride + a as usize);
         let j = (b - self.b_lo) as usize;
-        let (rr, ri) = (j, nb + j);
+        let (rr, ri) = (j, self.nb + j);
         (
             prod[lr * rw + rr] - prod[li * rw + ri],
             prod[lr * rw + ri] + prod[li * rw + rr],
@@ -257,7 +251,7 @@ impl Lattice {
 
     /// Σ w E_F^a times the real right column `r` (a pulse or y), a < 0 conjugated.
     fn moment_col(&self, prod: &[f64], l0: usize, stride: usize, a: i32, r: usize) -> Cx {
-        let (_, rw) = self.widths();
+        let rw = self.rw;
         let aa = a.unsigned_abs() as usize;
         let (re, im) = (prod[(l0 + aa) * rw + r], prod[(l0 + stride + aa) * rw + r]);
         if a < 0 {
@@ -276,23 +270,20 @@ impl Lattice {
         a: i32,
         b: i32,
     ) -> Cx {
-        let a1 = self.a_max + 1;
-        let m1 = self.m_max + 1;
-        let nb = (self.b_hi - self.b_lo + 1) as usize;
-        let pulse_rows = |q: usize| 2 * a1 + 2 * m1 + 2 * q * a1;
         match (p1, p2) {
-            (None, None) => self.moment_v(prod, 0, a1, a, b),
-            (Some(q), None) | (None, Some(q)) => self.moment_v(prod, pulse_rows(q), a1, a, b),
+            (None, None) => self.moment_v(prod, 0, self.a1, a, b),
+            (Some(q), None) | (None, Some(q)) => {
+                self.moment_v(prod, self.pulse_rows(q), self.a1, a, b)
+            }
             // pulse columns have no rotational order: b = 0
-            (Some(q1), Some(q2)) => self.moment_col(prod, pulse_rows(q1), a1, a, 2 * nb + q2),
+            (Some(q1), Some(q2)) => {
+                self.moment_col(prod, self.pulse_rows(q1), self.a1, a, self.pulse_col(q2))
+            }
         }
     }
 
     fn assemble(&self, prod: &[f64]) -> (Vec<f64>, Vec<f64>, f64) {
         let p = self.cols.len();
-        let (a1, m1) = (self.a_max + 1, self.m_max + 1);
-        let nb = (self.b_hi - self.b_lo + 1) as usize;
-        let q = self.pulses.len();
         let mut g = vec![0.0; p * p];
         for i in 0..p {
             let c1 = self.cols[i];
@@ -314,14 +305,14 @@ impl Lattice {
             }
         }
         // Φᵀy: the y-weighted rows against V (lines) or the pulse columns
-        let y_rows = 2 * a1;
+        let y_rows = self.y_rows();
         let b: Vec<f64> = self
             .cols
             .iter()
             .map(|c| {
                 let z = match c.pulse {
-                    None => self.moment_v(prod, y_rows, m1, c.m, c.n),
-                    Some(qi) => self.moment_col(prod, y_rows, m1, c.m, 2 * nb + qi),
+                    None => self.moment_v(prod, y_rows, self.m1, c.m, c.n),
+                    Some(q) => self.moment_col(prod, y_rows, self.m1, c.m, self.pulse_col(q)),
                 };
                 if c.im {
                     z.1
@@ -330,26 +321,18 @@ impl Lattice {
                 }
             })
             .collect();
-        let (_, rw) = self.widths();
-        let yy = prod[y_rows * rw + 2 * nb + q];
+        let yy = prod[y_rows * self.rw + self.rw - 1];
         (g, b, yy)
     }
 }
 
-/// Powers 2..len of a transposed complex table (rows r0..r0+len the real parts, then len
-/// rows of imaginary parts; n samples per row) from rows 0 and 1, the recurrence across
-/// samples: z^k = z^{k−1} z (rounding ~k·1e-16, as the basis's phasor powers).
-fn powers_rows(t: &mut [f64], n: usize, len: usize, r0: usize, stride: usize) {
-    for k in 2..len {
-        let (re_prev, im_prev) = ((r0 + k - 1) * n, (r0 + stride + k - 1) * n);
-        let (re1, im1) = ((r0 + 1) * n, (r0 + stride + 1) * n);
-        let (re_k, im_k) = ((r0 + k) * n, (r0 + stride + k) * n);
-        for i in 0..n {
-            let (a, b) = (t[re_prev + i], t[im_prev + i]);
-            let (c, d) = (t[re1 + i], t[im1 + i]);
-            t[re_k + i] = a * c - b * d;
-            t[im_k + i] = a * d + b * c;
-        }
+/// Row `dst` of a table (n values from offset `dst`) = row `src` times `w`, elementwise
+/// (dst after src: the two rows as disjoint slices, so the loop has no bounds checks).
+#[inline]
+fn scaled_row(t: &mut [f64], src: usize, dst: usize, n: usize, w: &[f64]) {
+    let (head, tail) = t.split_at_mut(dst);
+    for ((d, &s), &wv) in tail[..n].iter_mut().zip(&head[src..src + n]).zip(&w[..n]) {
+        *d = wv * s;
     }
 }
 

@@ -9,6 +9,7 @@
 
 use rayon::prelude::*;
 
+use super::lattice::Lattice;
 use crate::model::basis::Basis;
 
 /// Samples per chunk of the Gram accumulation.
@@ -40,7 +41,19 @@ pub fn gram_at(
     fs: f64,
     ks: &[usize],
 ) -> (Vec<f64>, Vec<f64>, f64) {
-    match super::lattice::Lattice::new(basis) {
+    gram_with(Lattice::new(basis).as_ref(), basis, x, y, fs, ks)
+}
+
+/// [`gram_at`] with the basis's lattice already made (once for many candidates).
+fn gram_with(
+    lattice: Option<&Lattice>,
+    basis: &Basis,
+    x: &[f64],
+    y: &[f64],
+    fs: f64,
+    ks: &[usize],
+) -> (Vec<f64>, Vec<f64>, f64) {
+    match lattice {
         Some(l) => l.gram(basis, x, y, fs, ks),
         None => gram_direct_at(basis, x, y, fs, ks),
     }
@@ -290,10 +303,11 @@ pub fn profile_cpu_at(
     if let Some(v) = profile_pulses(basis, candidates, n_params, &ys, fs, ks) {
         return v;
     }
+    let lattice = Lattice::new(basis);
     candidates
         .par_chunks_exact(n_params)
         .map(|x| {
-            let (g, b, yy) = gram_at(basis, x, &ys, fs, ks);
+            let (g, b, yy) = gram_with(lattice.as_ref(), basis, x, &ys, fs, ks);
             solved(basis, &g, &b, yy)
         })
         .collect()

@@ -160,7 +160,7 @@ impl PulseFactors {
         for (i, &th0) in self.theta0.iter().enumerate() {
             let theta = th0 + phi;
             for (bq, &(kb, mean, tb)) in b.iter_mut().zip(&consts) {
-                *bq = (kb * (super::trig::cos(theta - tb) - 1.0)).exp() - mean;
+                *bq = super::shared::pulse_value(kb, mean, theta - tb);
             }
             let (row, base) = (&mut out[i * w..(i + 1) * w], &self.base[i * w..(i + 1) * w]);
             for ((o, &f), &q) in row.iter_mut().zip(base).zip(&self.of) {
@@ -477,7 +477,7 @@ impl Basis {
             // one sin_cos per sample, the products' rounding ~m·1e-16
             powers(&mut carrier, cyc1);
             for (bq, &(kb, mean, tb)) in b.iter_mut().zip(&pulses) {
-                *bq = (kb * (super::trig::cos(theta - tb) - 1.0)).exp() - mean;
+                *bq = super::shared::pulse_value(kb, mean, theta - tb);
             }
             let row = &mut out[i * p..(i + 1) * p];
             for &o in &plan.consts {

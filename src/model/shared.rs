@@ -1,5 +1,5 @@
 //! Numerics shared by the effects and the relaxed basis (so that neither imports the
-//! other): the von Mises pulse's mean, exact order cycles of the shaft revolutions, and the
+//! other): the von Mises pulse and its mean, exact order cycles of the shaft revolutions, and the
 //! read-back setters of relaxed coefficients.
 
 use std::f64::consts::TAU;
@@ -16,6 +16,13 @@ pub fn pulse_mean(kappa: f64) -> (f64, f64) {
         ds += c * e;
     }
     (s / N as f64, ds / N as f64)
+}
+
+/// The mean-free von Mises pulse b = exp(κ (cos x − 1)) − mean at the angle x (Eq. 8;
+/// `mean` from [`pulse_mean`]).
+#[inline(always)]
+pub fn pulse_value(kappa: f64, mean: f64, x: f64) -> f64 {
+    (kappa * (super::trig::cos(x) - 1.0)).exp() - mean
 }
 
 /// Cycles of `order` times the shaft revolutions, reduced to [0, 1) (exact for integers).

@@ -64,6 +64,16 @@ fn quadrant(s: f64, c: f64, n: u64) -> (f64, f64) {
     )
 }
 
+/// (sin x, cos x) for |x| ≤ [`REDUCE_MAX`] (beyond it the reduction is not exact).
+#[inline(always)]
+fn sin_cos_reduced(x: f64) -> (f64, f64) {
+    let t = x * TWO_OVER_PI + SHIFT;
+    let q = t - SHIFT;
+    let r = (x - q * PIO2_1) - q * PIO2_1T;
+    let (s, c) = kernel(r);
+    quadrant(s, c, t.to_bits())
+}
+
 /// (sin x, cos x), x in rad.
 #[inline(always)]
 pub fn sin_cos(x: f64) -> (f64, f64) {
@@ -71,11 +81,7 @@ pub fn sin_cos(x: f64) -> (f64, f64) {
     if x.abs() > REDUCE_MAX || x.is_nan() {
         return x.sin_cos();
     }
-    let t = x * TWO_OVER_PI + SHIFT;
-    let q = t - SHIFT;
-    let r = (x - q * PIO2_1) - q * PIO2_1T;
-    let (s, c) = kernel(r);
-    quadrant(s, c, t.to_bits())
+    sin_cos_reduced(x)
 }
 
 /// [`sin_cos`] of each x (sin into `s`, cos into `c`): where every |x| is within
@@ -86,13 +92,7 @@ pub fn sin_cos_slice(x: &[f64], s: &mut [f64], c: &mut [f64]) {
     let (x, s, c) = (&x[..n], &mut s[..n], &mut c[..n]);
     if x.iter().all(|v| v.abs() <= REDUCE_MAX) {
         for i in 0..n {
-            let t = x[i] * TWO_OVER_PI + SHIFT;
-            let q = t - SHIFT;
-            let r = (x[i] - q * PIO2_1) - q * PIO2_1T;
-            let (sk, ck) = kernel(r);
-            let (sv, cv) = quadrant(sk, ck, t.to_bits());
-            s[i] = sv;
-            c[i] = cv;
+            (s[i], c[i]) = sin_cos_reduced(x[i]);
         }
     } else {
         for i in 0..n {
@@ -119,6 +119,29 @@ pub fn sin_cos_turns(u: f64) -> (f64, f64) {
     let q = t - SHIFT;
     let (s, c) = kernel((v - q) * std::f64::consts::FRAC_PI_2);
     quadrant(s, c, t.to_bits())
+}
+
+/// Calls `f(k, re, im)` with the powers z^k, k = 1..=count, of a phasor per sample
+/// (z = c1 + i s1), each from the one before by z^k = z^{k−1}·z across the samples
+/// (independent: pipelined and vectorized; rounding ~k·1e-16 for the few tens of orders a
+/// model has).
+pub fn powers_across(
+    c1: &[f64],
+    s1: &[f64],
+    count: usize,
+    mut f: impl FnMut(usize, &[f64], &[f64]),
+) {
+    let (mut re, mut im) = (c1.to_vec(), s1.to_vec());
+    for k in 1..=count {
+        if k > 1 {
+            for i in 0..re.len() {
+                let c = re[i] * c1[i] - im[i] * s1[i];
+                im[i] = im[i] * c1[i] + re[i] * s1[i];
+                re[i] = c;
+            }
+        }
+        f(k, &re, &im);
+    }
 }
 
 /// x − trunc(x) (as `f64::fract`, inlined: without SSE4.1 std's calls libm's trunc).

@@ -3,7 +3,7 @@
 //! b(x) = exp(κ_b (cos x − 1)) − e^{−κ_b} I₀(κ_b) of angular width ~1/√κ_b, mean removed
 //! (MODEL.md §2). d_gap/d_ref is degenerate with k_km,m and held at 1 here.
 
-use crate::model::shared::pulse_mean;
+use crate::model::shared::{pulse_mean, pulse_value};
 
 use super::{
     k_m_spec, phi_spec, set_if_free, Block, BlockState, Description, Effect, JacBlock, ModelConfig,
@@ -109,7 +109,7 @@ impl Effect for BreakagePulse {
         let (k_m, tb, kb) = (x[self.i_s] * x[self.i_s], x[self.i_tb], x[self.i_kb]);
         let (mean, _) = pulse_mean(kb);
         for i in 0..b.len {
-            let pulse = k_m * ((kb * (trig::cos(b.theta[i] - tb) - 1.0)).exp() - mean);
+            let pulse = k_m * pulse_value(kb, mean, b.theta[i] - tb);
             for (o, &ik) in self.idx.iter().enumerate() {
                 st.env[o][i] += x[ik] * pulse;
             }

@@ -148,27 +148,14 @@ impl Effect for Rotation {
 }
 
 /// Calls `f(n − 1, cos nθ, sin nθ)` for n = 1..=nl over the block's samples, θ the shaft angle
-/// without φ: one sin_cos per sample, the higher orders by the angle-sum recurrence (its
-/// rounding ~n·1e-16, as the basis's phasor powers).
+/// without φ: one sin_cos per sample, the higher orders by the angle-sum recurrence
+/// ([`trig::powers_across`]).
 fn harmonics(b: &Block, nl: usize, mut f: impl FnMut(usize, &[f64], &[f64])) {
-    let len = b.len;
-    let (mut c1, mut s1) = (vec![0.0; len], vec![0.0; len]);
-    for i in 0..len {
-        let (s, c) = trig::sin_cos_turns(b.rot_cyc[i]);
-        c1[i] = c;
-        s1[i] = s;
-    }
-    let (mut cn, mut sn) = (c1.clone(), s1.clone());
-    for n in 0..nl {
-        if n > 0 {
-            for i in 0..len {
-                let c = cn[i] * c1[i] - sn[i] * s1[i];
-                sn[i] = sn[i] * c1[i] + cn[i] * s1[i];
-                cn[i] = c;
-            }
-        }
-        f(n, &cn, &sn);
-    }
+    let (s1, c1): (Vec<f64>, Vec<f64>) = b.rot_cyc[..b.len]
+        .iter()
+        .map(|&u| trig::sin_cos_turns(u))
+        .unzip();
+    trig::powers_across(&c1, &s1, nl, |n, cn, sn| f(n - 1, cn, sn));
 }
 
 crate::cpu_kernel! {
