@@ -55,9 +55,10 @@ impl<'m> Layout<'m> {
         let np = self.model.n_params();
         let c = candidates.len() / np;
         let mut out = vec![0u32; c * self.stride];
-        let ctx = PackCtx {
+        let mut ctx = PackCtx {
             fs,
             cfg: &self.model.config,
+            rev: [0.0; 3],
         };
         let phi_i = self.model.params.index("phi");
         for (x, w) in candidates
@@ -71,6 +72,7 @@ impl<'m> Layout<'m> {
             w[2] = lo;
             w[3] = f32w(phi.cos());
             w[4] = f32w(phi.sin());
+            ctx.rev = self.model.rev_poly(x);
             for (off, p) in &self.parts {
                 (p.pack)(x, &ctx, &mut w[*off..*off + p.words]);
             }

@@ -13,6 +13,7 @@ pub mod block;
 pub mod effects;
 pub mod expr;
 pub mod family_formula;
+pub mod fixed;
 pub mod kernel;
 pub mod params;
 pub mod shared;
@@ -189,6 +190,21 @@ impl Model {
     }
 
     /// Default parameter vector (internal representation).
+    /// The shaft's revolutions as a polynomial r0 + r1 t + r2 t² (f_r and the warps, which
+    /// the batch path holds to degree 2): what a clock at a real ratio to the shaft follows.
+    pub fn rev_poly(&self, x: &[f64]) -> [f64; 3] {
+        let mut r = [0.0, x[self.i_fr], 0.0];
+        let t = [0.0, 1.0, 2.0];
+        for e in &self.effects {
+            if let Some((_, w, _)) = e.warp(x, &t) {
+                let c2 = 0.5 * (w[2] - 2.0 * w[1] + w[0]);
+                r[0] += w[0];
+                r[1] += w[1] - w[0] - c2;
+                r[2] += c2;
+            }
+        }
+        r
+    }
     pub fn defaults(&self) -> Vec<f64> {
         self.params.specs.iter().map(|p| p.default).collect()
     }

@@ -172,7 +172,8 @@ fn orders(s: &S) -> BTreeSet<(i64, bool)> {
         o
     };
     match s {
-        S::Num(_) | S::Param(_) | S::T | S::PulseMean(_) => zero(),
+        // a clock's lines are off the shaft's orders: callers check `has_clock` first
+        S::Num(_) | S::Param(_) | S::T | S::PulseMean(_) | S::Ratio(_) => zero(),
         S::Neg(a) | S::Div(a, _) | S::Sqrt(a) => orders(a),
         S::Add(a, b) | S::Sub(a, b) => orders(a).union(&orders(b)).cloned().collect(),
         S::Mul(a, b) => sumset(&orders(a), &orders(b)),
@@ -199,6 +200,10 @@ fn orders(s: &S) -> BTreeSet<(i64, bool)> {
 fn signature_of(s: &S, cfg: &ModelConfig) -> Vec<SignatureFamily> {
     let z = cfg.teeth as i64;
     let mut out = Vec::new();
+    if s.has_clock() {
+        // lines at a clock's frequency are no (m, k) family of the shaft
+        return out;
+    }
     for (q, comb) in orders(s) {
         if q < 0 || (q == 0 && !comb) {
             continue; // a negative order is its opposite line; order 0 is the mean
@@ -412,6 +417,9 @@ impl Description {
         let mut pts: BTreeSet<(i64, i64, bool)> = BTreeSet::new();
         for (target, m, e) in &exprs {
             let m = *m as i64;
+            if e.body.has_clock() || e.body.any(&|x| matches!(x, S::Ratio(_))) {
+                return None; // a clock's lines are off the shaft's orders
+            }
             match target {
                 Target::Gain | Target::Warp => return None,
                 Target::Additive => {
@@ -480,27 +488,18 @@ impl Description {
     }
 }
 
-/// Whether `s` reads the shaft angle (a phase with a θ_rot multiple).
+/// Whether `s` reads the shaft angle (a phase with a θ_rot multiple, or a ratio of it).
 fn uses_rot(s: &S) -> bool {
-    match s {
-        S::Num(_) | S::Param(_) | S::T => false,
-        S::Cos(p) | S::Sin(p) => p.mult != 0 || uses_rot(&p.off),
-        S::Neg(a) | S::Powi(a, _) | S::Exp(a) | S::Sqrt(a) | S::PulseMean(a) => uses_rot(a),
-        S::Add(a, b) | S::Sub(a, b) | S::Mul(a, b) | S::Div(a, b) => uses_rot(a) || uses_rot(b),
-    }
+    s.any(&|x| match x {
+        S::Cos(p) | S::Sin(p) => p.mult != 0,
+        S::Ratio(_) => true,
+        _ => false,
+    })
 }
 
 /// Whether `s` reads local parameter `p`.
 fn mentions(s: &S, p: usize) -> bool {
-    match s {
-        S::Num(_) | S::T => false,
-        S::Param(i) => *i == p,
-        S::Cos(q) | S::Sin(q) => mentions(&q.off, p),
-        S::Neg(a) | S::Powi(a, _) | S::Exp(a) | S::Sqrt(a) | S::PulseMean(a) => mentions(a, p),
-        S::Add(a, b) | S::Sub(a, b) | S::Mul(a, b) | S::Div(a, b) => {
-            mentions(a, p) || mentions(b, p)
-        }
-    }
+    s.reads_param(p)
 }
 
 /// k when `s` = k·p + (terms free of p) with k a numeric constant.

@@ -1,8 +1,14 @@
 //! Type check of a formula: every value is a scalar or a *phase* (an exact integer multiple
-//! q·θ_rot of the shaft angle plus a scalar offset in rad). Phases are what the batch
-//! backends reduce exactly in u32 fixed point (2^-32 cycles), so they may only be added,
-//! negated, multiplied by integer constants and passed to cos/sin/pulse; anything else
-//! (θ_rot·x with x not an integer, raw t inside cos/sin) is refused with its position.
+//! q·θ_rot of the shaft angle plus an offset in rad). Phases are what the batch backends
+//! reduce exactly in fixed point (2^-32 cycles), so they may only be added, negated,
+//! multiplied by constants or sample-free scalars and passed to cos/sin/pulse.
+//!
+//! Clocks: the offset of a phase may grow with time as c1·t + c2·t² (c1, c2 free of the
+//! sample: `clock(f)` = 2π f t is an independent clock at f Hz, mains hum or a second
+//! pump) and may hold a real multiple r·θ_rot of the shaft angle (`order(r)` with r not an
+//! integer constant, e.g. a fitted belt ratio). Both are reduced exactly: c1, c2 and r·(the
+//! shaft's revolution polynomial) in 64/96-bit fixed point in the batch kernels, in f64 on
+//! the CPU reference. Any other use of t in a phase is refused with its position.
 
 use super::parse::{Ast, Node};
 use super::ExprError;
@@ -26,6 +32,12 @@ pub enum S {
     Sin(Box<P>),
     /// Mean of the von Mises pulse exp(κ(cos x − 1)) over a revolution (Bessel I0 e^-κ).
     PulseMean(Box<S>),
+    /// q·θ_rot in rad for a real (non-integer or fitted) ratio q free of the sample: the
+    /// angle of a clock at q times the shaft speed (a belt, a coupling, another shaft of a
+    /// gear train). Only inside a phase; reduced exactly from the whole and fractional
+    /// revolutions in f64, from the shaft's revolution polynomial in fixed point in the
+    /// batch kernels (`Lowered`).
+    Ratio(Box<S>),
 }
 
 /// A phase: mult·θ_rot (exact) + off (rad).
@@ -48,13 +60,15 @@ pub(super) struct Ctx<'a> {
     pub phi: Option<usize>,
 }
 
-const PHASE_USE: &str = "a phase (theta_rot, theta, order(q), mesh_phase(m), line(m, n)) can only be added to, negated, multiplied by an integer constant, or passed to cos(), sin() or pulse()";
+const PHASE_USE: &str = "a phase (theta_rot, theta, order(q), clock(f), mesh_phase(m), line(m, n)) can only be added to, negated, multiplied by a constant or a parameter, or passed to cos(), sin() or pulse()";
+
+const T_RULE: &str = "t in a phase is reduced exactly only as c1·t + c2·t² with coefficients free of the sample (write an independent clock as clock(f) = 2·pi·f·t)";
 
 impl S {
     pub fn depends_on_sample(&self) -> bool {
         match self {
             S::Num(_) | S::Param(_) => false,
-            S::T | S::Cos(_) | S::Sin(_) => true,
+            S::T | S::Cos(_) | S::Sin(_) | S::Ratio(_) => true,
             S::Neg(a) | S::Powi(a, _) | S::Exp(a) | S::Sqrt(a) | S::PulseMean(a) => {
                 a.depends_on_sample()
             }
@@ -66,7 +80,7 @@ impl S {
     pub fn uses_t(&self) -> bool {
         match self {
             S::T => true,
-            S::Num(_) | S::Param(_) => false,
+            S::Num(_) | S::Param(_) | S::Ratio(_) => false,
             S::Cos(p) | S::Sin(p) => p.off.uses_t(),
             S::Neg(a) | S::Powi(a, _) | S::Exp(a) | S::Sqrt(a) | S::PulseMean(a) => a.uses_t(),
             S::Add(a, b) | S::Sub(a, b) | S::Mul(a, b) | S::Div(a, b) => a.uses_t() || b.uses_t(),
@@ -94,7 +108,165 @@ impl S {
             },
             S::Exp(a) | S::Sqrt(a) | S::PulseMean(a) => 2 * (a.degree(set) > 0) as u8,
             S::Cos(p) | S::Sin(p) => 2 * (p.off.degree(set) > 0) as u8,
+            S::Ratio(a) => a.degree(set),
         }
+    }
+    /// Whether `f` holds for `self` or any sub-expression (phase offsets included).
+    pub fn any(&self, f: &dyn Fn(&S) -> bool) -> bool {
+        if f(self) {
+            return true;
+        }
+        match self {
+            S::Num(_) | S::Param(_) | S::T => false,
+            S::Cos(p) | S::Sin(p) => p.off.any(f),
+            S::Neg(a) | S::Powi(a, _) | S::Exp(a) | S::Sqrt(a) | S::PulseMean(a) | S::Ratio(a) => {
+                a.any(f)
+            }
+            S::Add(a, b) | S::Sub(a, b) | S::Mul(a, b) | S::Div(a, b) => a.any(f) || b.any(f),
+        }
+    }
+    /// Whether t or a ratio of θ_rot appears outside every cos/sin (what a phase's exact
+    /// reduction takes over; inside cos/sin they are that phase's own).
+    pub fn timed(&self) -> bool {
+        match self {
+            S::T | S::Ratio(_) => true,
+            S::Num(_) | S::Param(_) | S::Cos(_) | S::Sin(_) => false,
+            S::Neg(a) | S::Powi(a, _) | S::Exp(a) | S::Sqrt(a) | S::PulseMean(a) => a.timed(),
+            S::Add(a, b) | S::Sub(a, b) | S::Mul(a, b) | S::Div(a, b) => a.timed() || b.timed(),
+        }
+    }
+    /// Whether local parameter `p` appears.
+    pub fn reads_param(&self, p: usize) -> bool {
+        self.any(&|s| matches!(s, S::Param(i) if *i == p))
+    }
+    /// Whether a clock appears: a real ratio of θ_rot or raw t inside a phase (lines off
+    /// the shaft's integer orders).
+    pub fn has_clock(&self) -> bool {
+        self.any(&|s| match s {
+            S::Ratio(_) => true,
+            S::Cos(p) | S::Sin(p) => p.off.uses_t(),
+            _ => false,
+        })
+    }
+}
+
+/// A phase offset split for exact reduction: `rest` (free of t and of real ratios, may
+/// depend on the sample through integer phases), `c1`·t + `c2`·t² (rad/s, rad/s²) and
+/// `ratio`·θ_rot, each coefficient free of the sample. None where t or a ratio enters
+/// otherwise (inside exp/sqrt/cos, times t, a power above 2).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct PhaseSplit {
+    pub rest: Option<S>,
+    pub c1: Option<S>,
+    pub c2: Option<S>,
+    pub ratio: Option<S>,
+}
+
+impl PhaseSplit {
+    /// Whether anything but `rest` is present (the phase needs the exact time words).
+    pub fn timed(&self) -> bool {
+        self.c1.is_some() || self.c2.is_some() || self.ratio.is_some()
+    }
+}
+
+fn opt_add(a: Option<S>, b: Option<S>) -> Option<S> {
+    match (a, b) {
+        (None, x) | (x, None) => x,
+        (Some(a), Some(b)) => Some(S::Add(Box::new(a), Box::new(b))),
+    }
+}
+
+fn opt_mul(a: &Option<S>, b: &Option<S>) -> Option<S> {
+    match (a, b) {
+        (Some(a), Some(b)) => Some(S::Mul(Box::new(a.clone()), Box::new(b.clone()))),
+        _ => None,
+    }
+}
+
+/// Split `s` as [`PhaseSplit`] (slots: 1, t, t², θ_rot·ratio).
+pub fn split_phase(s: &S) -> Option<PhaseSplit> {
+    let timed = |s: &S| s.timed();
+    let v = split4(s, &timed)?;
+    let [rest, c1, c2, ratio] = v;
+    for c in [&c1, &c2, &ratio].into_iter().flatten() {
+        if c.depends_on_sample() {
+            return None;
+        }
+    }
+    Some(PhaseSplit {
+        rest,
+        c1,
+        c2,
+        ratio,
+    })
+}
+
+fn split4(s: &S, timed: &dyn Fn(&S) -> bool) -> Option<[Option<S>; 4]> {
+    let is_zero = |s: &S| matches!(s, S::Num(v) if *v == 0.0);
+    if !timed(s) {
+        return Some([(!is_zero(s)).then(|| s.clone()), None, None, None]);
+    }
+    // slot of the product of slots i and j: t^a·t^b with a + b ≤ 2; a ratio times a constant
+    let slot = |i: usize, j: usize| -> Option<usize> {
+        match (i, j) {
+            (0, k) | (k, 0) => Some(k),
+            (1, 1) => Some(2),
+            _ => None,
+        }
+    };
+    let prod = |a: [Option<S>; 4], b: [Option<S>; 4]| -> Option<[Option<S>; 4]> {
+        let mut r: [Option<S>; 4] = Default::default();
+        for i in 0..4 {
+            for j in 0..4 {
+                let Some(p) = opt_mul(&a[i], &b[j]) else {
+                    continue;
+                };
+                let k = slot(i, j)?;
+                r[k] = opt_add(r[k].take(), Some(p));
+            }
+        }
+        Some(r)
+    };
+    let neg = |v: [Option<S>; 4]| v.map(|c| c.map(|c| S::Neg(Box::new(c))));
+    match s {
+        S::T => Some([None, Some(S::Num(1.0)), None, None]),
+        S::Ratio(q) if !q.depends_on_sample() => Some([None, None, None, Some((**q).clone())]),
+        S::Neg(a) => Some(neg(split4(a, timed)?)),
+        S::Add(a, b) | S::Sub(a, b) => {
+            let (pa, mut pb) = (split4(a, timed)?, split4(b, timed)?);
+            if matches!(s, S::Sub(..)) {
+                pb = neg(pb);
+            }
+            let [a0, a1, a2, a3] = pa;
+            let [b0, b1, b2, b3] = pb;
+            Some([
+                opt_add(a0, b0),
+                opt_add(a1, b1),
+                opt_add(a2, b2),
+                opt_add(a3, b3),
+            ])
+        }
+        S::Mul(a, b) => {
+            // a sample-dependent factor (an integer phase's cos) times t is not a polynomial
+            let (pa, pb) = (split4(a, timed)?, split4(b, timed)?);
+            let free = |v: &[Option<S>; 4]| v[0].as_ref().is_none_or(|c| !c.depends_on_sample());
+            if (timed(a) && !free(&pb)) || (timed(b) && !free(&pa)) {
+                return None;
+            }
+            prod(pa, pb)
+        }
+        S::Div(a, b) if !timed(b) && !b.depends_on_sample() => {
+            Some(split4(a, timed)?.map(|c| c.map(|c| S::Div(Box::new(c), b.clone()))))
+        }
+        S::Powi(a, n) if (0..=2).contains(n) => {
+            let pa = split4(a, timed)?;
+            let mut r = [Some(S::Num(1.0)), None, None, None];
+            for _ in 0..*n {
+                r = prod(r, pa.clone())?;
+            }
+            Some(r)
+        }
+        _ => None,
     }
 }
 
@@ -128,15 +300,23 @@ impl Ctx<'_> {
         match self.value(n)? {
             V::P(p) => Ok(p),
             V::S(s) => {
-                if s.uses_t() {
-                    return Err(self.err(
-                        n.pos,
-                        "raw t inside cos()/sin() loses phase precision in f32 (t reaches the record length): write the phase with order(q), mesh_phase(m) or line(m, n), which are reduced exactly",
-                    ));
-                }
+                self.no_t(&s, n.pos)?;
                 Ok(P { mult: 0, off: s })
             }
         }
+    }
+    /// A scalar argument free of the sample (a clock's frequency, a ratio).
+    fn uniform_arg(&mut self, n: &Node, what: &str) -> Result<S, ExprError> {
+        let s = self.scalar(n)?;
+        if s.depends_on_sample() {
+            return Err(self.err(
+                n.pos,
+                format!(
+                    "{what} must not depend on the sample (t, phases): a constant or parameters"
+                ),
+            ));
+        }
+        Ok(s)
     }
     fn value(&mut self, n: &Node) -> Result<V, ExprError> {
         Ok(match &n.ast {
@@ -222,7 +402,22 @@ impl Ctx<'_> {
                             mult: p.mult * k,
                             off: S::Mul(b(S::Num(k as f64)), b(p.off)),
                         }),
-                        None => return Err(self.err(n.pos, format!("{PHASE_USE}; a non-integer multiple of the shaft angle is not periodic in a revolution"))),
+                        // a real multiple: the integer part of θ_rot becomes a ratio
+                        None if !s.depends_on_sample() => {
+                            let off = S::Mul(b(s.clone()), b(p.off));
+                            V::P(P {
+                                mult: 0,
+                                off: if p.mult == 0 {
+                                    off
+                                } else {
+                                    S::Add(
+                                        b(S::Ratio(b(S::Mul(b(S::Num(p.mult as f64)), b(s))))),
+                                        b(off),
+                                    )
+                                },
+                            })
+                        }
+                        None => return Err(self.err(n.pos, format!("{PHASE_USE}; a multiple of a phase must be free of the sample"))),
                     },
                     _ => return Err(self.err(n.pos, PHASE_USE)),
                 }
@@ -263,9 +458,23 @@ impl Ctx<'_> {
                         ))
                     }
                     "order" => {
+                        // an integer q is a shaft order (exact in u32); any other q free of
+                        // the sample a clock at q times the shaft speed
                         want(1, self)?;
-                        let q = self.int_arg(&args[0], "order(q): q")?;
-                        V::P(P { mult: q, off: S::Num(0.0) })
+                        let q = self.uniform_arg(&args[0], "order(q): q")?;
+                        match int_const(&q) {
+                            Some(q) => V::P(P { mult: q, off: S::Num(0.0) }),
+                            None => V::P(P { mult: 0, off: S::Ratio(b(q)) }),
+                        }
+                    }
+                    "clock" => {
+                        // an independent clock at f Hz: the phase 2π f t, reduced exactly
+                        want(1, self)?;
+                        let f = self.uniform_arg(&args[0], "clock(f): f")?;
+                        V::P(P {
+                            mult: 0,
+                            off: S::Mul(b(S::Num(std::f64::consts::TAU)), b(S::Mul(b(f), b(S::T)))),
+                        })
                     }
                     "mesh_phase" => {
                         want(1, self)?;
@@ -278,14 +487,14 @@ impl Ctx<'_> {
                         let k = self.int_arg(&args[1], "line(m, n): n")?;
                         V::P(P { mult: m * self.teeth as i64 + k, off: S::Num(0.0) })
                     }
-                    _ => return Err(self.err(n.pos, format!("unknown function '{f}' (known: cos, sin, exp, sqrt, pulse, order, mesh_phase, line)"))),
+                    _ => return Err(self.err(n.pos, format!("unknown function '{f}' (known: cos, sin, exp, sqrt, pulse, order, clock, mesh_phase, line)"))),
                 }
             }
         })
     }
     fn no_t(&self, s: &S, pos: usize) -> Result<(), ExprError> {
-        if s.uses_t() {
-            Err(self.err(pos, "raw t added to a phase loses precision in f32: use order(q), mesh_phase(m) or line(m, n)"))
+        if s.uses_t() && split_phase(s).is_none() {
+            Err(self.err(pos, T_RULE))
         } else {
             Ok(())
         }

@@ -14,6 +14,8 @@ enum Op {
     T,
     /// mult·θ_rot reduced to [0, 2π).
     Phase(i64),
+    /// q·θ_rot for the real q of register a, reduced to [0, 2π) (a clock at a ratio).
+    Ratio(usize),
     Neg(usize),
     Add(usize, usize),
     Sub(usize, usize),
@@ -83,6 +85,13 @@ impl Tape {
             Op::Num(_) | Op::T => Vec::new(),
             Op::Param(i) => vec![i],
             Op::Phase(_) => vec![self.np],
+            Op::Ratio(a) => {
+                let mut d = self.deps[a].clone();
+                d.push(self.np);
+                d.sort_unstable();
+                d.dedup();
+                d
+            }
             Op::Neg(a)
             | Op::Powi(a, _)
             | Op::Exp(a)
@@ -146,6 +155,10 @@ impl Tape {
                     _ => Op::PulseMean(a),
                 };
                 self.push(op, self.un(a))
+            }
+            S::Ratio(q) => {
+                let a = self.push_s(q);
+                self.push(Op::Ratio(a), false)
             }
             S::Cos(p) | S::Sin(p) => {
                 let a = self.push_p(p);
@@ -222,6 +235,22 @@ impl Tape {
                 val[k] = TAU * order_cycles(m as f64, c.ri, c.rc);
                 return;
             }
+            Op::Ratio(a) => {
+                let q = val[a];
+                val[k] = TAU * order_cycles(q, c.ri, c.rc);
+                if wd {
+                    // ∂(q θ_rot)/∂q = θ_rot (unwrapped), ∂/∂θ_rot = q
+                    let th = TAU * (c.ri + c.rc);
+                    for &j in &self.deps[k] {
+                        der[k * nv + j] = if j == self.np {
+                            q
+                        } else {
+                            th * der[a * nv + j]
+                        };
+                    }
+                }
+                return;
+            }
             Op::Neg(a) => (-val[a], Some(a), -1.0, None, 0.0),
             Op::Add(a, b) => (val[a] + val[b], Some(a), 1.0, Some(b), 1.0),
             Op::Sub(a, b) => (val[a] - val[b], Some(a), 1.0, Some(b), -1.0),
@@ -287,7 +316,7 @@ pub fn eval_uniform(s: &S, x: &[f64]) -> f64 {
     match s {
         S::Num(v) => *v,
         S::Param(i) => x[*i],
-        S::T => f64::NAN,
+        S::T | S::Ratio(_) => f64::NAN,
         S::Neg(a) => -e(a),
         S::Add(a, b) => e(a) + e(b),
         S::Sub(a, b) => e(a) - e(b),

@@ -10,16 +10,18 @@
 //! - asked which parameters enter linearly ([`Expr::linear`]).
 //!
 //! Shared quantities: `t` (s), `theta_rot` (shaft angle after any drift warp), `theta`
-//! (θ_rot + φ, Eq. 12), `order(q)` = q·θ_rot, `mesh_phase(m)` = m·z·θ_rot (the phase of
-//! m f_z), `line(m, n)` (m f_z + n f_r), `pi`; functions cos, sin, exp, sqrt, `pulse(x, κ)`
-//! (the mean-free von Mises pulse of Eq. 8), and `+ − * / ^` (integer exponents).
+//! (θ_rot + φ, Eq. 12), `order(q)` = q·θ_rot (q an integer, or any real ratio or parameter:
+//! a clock locked to the shaft), `clock(f)` = 2π f t (an independent clock at f Hz),
+//! `mesh_phase(m)` = m·z·θ_rot (the phase of m f_z), `line(m, n)` (m f_z + n f_r), `pi`;
+//! functions cos, sin, exp, sqrt, `pulse(x, κ)` (the mean-free von Mises pulse of Eq. 8),
+//! and `+ − * / ^` (integer exponents).
 
 pub mod check;
 pub mod eval;
 pub mod parse;
 pub mod wgsl;
 
-pub use check::{P, S};
+pub use check::{split_phase, PhaseSplit, P, S};
 
 use std::fmt;
 
@@ -140,6 +142,7 @@ impl Expr {
             uses_t: self.body.uses_t(),
             body: L::Num(0.0),
             gain,
+            clocks: Vec::new(),
         };
         l.body = l.lower(&self.body);
         l
@@ -172,15 +175,37 @@ pub enum L {
     Powi(Box<L>, i32),
     Exp(Box<L>),
     Sqrt(Box<L>),
-    /// cos/sin of mult·θ_rot (u32, exact) + off (rad).
-    Cos(u32, Box<L>),
-    Sin(u32, Box<L>),
+    /// cos/sin of an exact phase (u32 cycles) + off (rad).
+    Cos(Ph, Box<L>),
+    Sin(Ph, Box<L>),
     /// The mesh gain g of the record (`gain`, set by a gain effect; 1 without one).
     Gain,
 }
 
+/// The exact part of a phase in u32 cycles: `mult`·rot (the shaft, wrapping) plus, for a
+/// clock, its record words ([`Lowered::clock_word`]: constant cycles, 64-bit increment,
+/// 96-bit quadratic coefficient).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Ph {
+    pub mult: u32,
+    pub clock: Option<usize>,
+}
+
+impl Ph {
+    pub fn shaft(mult: u32) -> Ph {
+        Ph { mult, clock: None }
+    }
+    /// No sample-dependent phase (the offset alone).
+    pub fn is_zero(&self) -> bool {
+        self.mult == 0 && self.clock.is_none()
+    }
+}
+
+/// Record words of one clock phase (see [`check::PhaseSplit`]).
+pub const CLOCK_WORDS: usize = 6;
+
 /// A lowered formula: hoisted parameter-only values (record words, in order; then 1/fs
-/// when `uses_t`) and the per-sample expression.
+/// when `uses_t`; then [`CLOCK_WORDS`] per clock phase) and the per-sample expression.
 #[derive(Debug, Clone)]
 pub struct Lowered {
     pub words: Vec<S>,
@@ -188,12 +213,19 @@ pub struct Lowered {
     pub body: L,
     /// Local parameter read as [`L::Gain`] (not hoisted), if any.
     pub gain: Option<usize>,
+    /// The clock phases: c1·t + c2·t² (rad/s, rad/s²) + ratio·θ_rot, coefficients over the
+    /// local parameters.
+    pub clocks: Vec<PhaseSplit>,
 }
 
 impl Lowered {
     /// Words this formula packs per candidate.
     pub fn n_words(&self) -> usize {
-        self.words.len() + self.uses_t as usize
+        self.words.len() + self.uses_t as usize + CLOCK_WORDS * self.clocks.len()
+    }
+    /// First word of clock phase `j`.
+    pub fn clock_word(&self, j: usize) -> usize {
+        self.words.len() + self.uses_t as usize + CLOCK_WORDS * j
     }
     /// Index of the 1/fs word.
     pub fn inv_fs_word(&self) -> usize {
@@ -219,9 +251,10 @@ impl Lowered {
             (Some(g), S::Param(i)) => *i == g,
             (_, S::Num(_) | S::T) => false,
             (_, S::Cos(p) | S::Sin(p)) => self.reads_gain(&p.off),
-            (_, S::Neg(a) | S::Powi(a, _) | S::Exp(a) | S::Sqrt(a) | S::PulseMean(a)) => {
-                self.reads_gain(a)
-            }
+            (
+                _,
+                S::Neg(a) | S::Powi(a, _) | S::Exp(a) | S::Sqrt(a) | S::PulseMean(a) | S::Ratio(a),
+            ) => self.reads_gain(a),
             (_, S::Add(a, b) | S::Sub(a, b) | S::Mul(a, b) | S::Div(a, b)) => {
                 self.reads_gain(a) || self.reads_gain(b)
             }
@@ -244,17 +277,76 @@ impl Lowered {
             S::Powi(a, n) => L::Powi(bx(self.lower(a)), *n),
             S::Exp(a) => L::Exp(bx(self.lower(a))),
             S::Sqrt(a) => L::Sqrt(bx(self.lower(a))),
-            S::Cos(p) => L::Cos(p.mult as u32, bx(self.lower(&p.off))),
-            S::Sin(p) => L::Sin(p.mult as u32, bx(self.lower(&p.off))),
+            S::Cos(p) | S::Sin(p) => {
+                let (ph, off) = self.phase(p);
+                if matches!(s, S::Cos(_)) {
+                    L::Cos(ph, bx(off))
+                } else {
+                    L::Sin(ph, bx(off))
+                }
+            }
+            // only inside a phase (the checker's rule)
+            S::Ratio(_) => L::Num(f32::NAN),
         }
     }
-    /// Pack the record words of one candidate from the local parameter values.
-    pub fn pack(&self, x: &[f64], fs: f64, out: &mut [u32]) {
+    /// The exact part and the f32 offset of a phase; a clock's time and ratio terms go to
+    /// its record words.
+    fn phase(&mut self, p: &P) -> (Ph, L) {
+        let split = if p.off.timed() {
+            split_phase(&p.off)
+        } else {
+            None
+        };
+        match split {
+            Some(sp) if sp.timed() => {
+                let off = match &sp.rest {
+                    Some(r) => self.lower(r),
+                    None => L::Num(0.0),
+                };
+                let j = match self
+                    .clocks
+                    .iter()
+                    .position(|c| c.c1 == sp.c1 && c.c2 == sp.c2 && c.ratio == sp.ratio)
+                {
+                    Some(j) => j,
+                    None => {
+                        self.clocks.push(PhaseSplit { rest: None, ..sp });
+                        self.clocks.len() - 1
+                    }
+                };
+                (
+                    Ph {
+                        mult: p.mult as u32,
+                        clock: Some(j),
+                    },
+                    off,
+                )
+            }
+            _ => (Ph::shaft(p.mult as u32), self.lower(&p.off)),
+        }
+    }
+    /// Pack the record words of one candidate from the local parameter values; `rev` is
+    /// the shaft's revolutions r0 + r1 t + r2 t² (f_r and the warps) the ratios follow.
+    pub fn pack(&self, x: &[f64], fs: f64, rev: &[f64; 3], out: &mut [u32]) {
         for (w, s) in out.iter_mut().zip(&self.words) {
             *w = (eval::eval_uniform(s, x) as f32).to_bits();
         }
         if self.uses_t {
             out[self.inv_fs_word()] = ((1.0 / fs) as f32).to_bits();
+        }
+        for (j, c) in self.clocks.iter().enumerate() {
+            let v = |s: &Option<S>| s.as_ref().map_or(0.0, |s| eval::eval_uniform(s, x));
+            let q = v(&c.ratio);
+            let tau = std::f64::consts::TAU;
+            // cycles(t) = q·rev(t) + (c1 t + c2 t²)/2π
+            let c0 = (q * rev[0]).rem_euclid(1.0);
+            let c1 = q * rev[1] + v(&c.c1) / tau;
+            let c2 = q * rev[2] + v(&c.c2) / tau;
+            let w = &mut out[self.clock_word(j)..self.clock_word(j) + CLOCK_WORDS];
+            w[0] = (c0 * 4294967296.0).round() as u64 as u32;
+            let (hi, lo) = crate::model::fixed::inc64(c1 / fs);
+            let (d2, d1, d0) = crate::model::fixed::quad96(c2 / (fs * fs));
+            w[1..].copy_from_slice(&[hi, lo, d2, d1, d0]);
         }
     }
 }

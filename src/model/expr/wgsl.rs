@@ -1,12 +1,30 @@
 //! WGSL of a lowered formula: one f32 expression per sample over the shader's variables
-//! (`k`, `rot`, the record words `pf{n}`); phases as `rot * q` in u32 (exact, wrapping)
-//! turned into radians by `u2rad` (shaders/phase.wgsl) before the f32 offset is added.
+//! (`k`, `rot`, the record words `pf{n}` / `pu{n}`); phases as `rot * q` in u32 (exact,
+//! wrapping), plus a clock's fixed-point words (`phase64`, `quad96`), turned into radians by
+//! `u2rad` (shaders/phase.wgsl) before the f32 offset is added.
 
-use super::L;
+use super::{Lowered, Ph, L};
 
-/// The WGSL expression of `l`; `word(i)` names the i-th record word as f32.
-pub fn expr(l: &L, word: &dyn Fn(usize) -> String, inv_fs: &str) -> String {
-    let e = |a: &L| expr(a, word, inv_fs);
+/// Names of a lowered formula's record words in WGSL.
+pub struct Words<'a> {
+    /// Word i as f32.
+    pub f: &'a dyn Fn(usize) -> String,
+    /// Word i as u32.
+    pub u: &'a dyn Fn(usize) -> String,
+    /// The lowered formula (where its 1/fs and clock words are).
+    pub l: &'a Lowered,
+}
+
+/// The WGSL expression of the lowered formula's body.
+pub fn body(w: &Words) -> String {
+    expr(&w.l.body, w)
+}
+
+/// The WGSL expression of `l` (a part of `w.l`'s body).
+pub fn expr(l: &L, w: &Words) -> String {
+    let e = |a: &L| expr(a, w);
+    let word = w.f;
+    let inv_fs = (w.f)(w.l.inv_fs_word());
     match l {
         L::Num(v) => lit(*v),
         L::Word(i) => word(*i),
@@ -28,17 +46,28 @@ pub fn expr(l: &L, word: &dyn Fn(usize) -> String, inv_fs: &str) -> String {
         }
         L::Exp(a) => format!("exp({})", e(a)),
         L::Sqrt(a) => format!("sqrt({})", e(a)),
-        L::Cos(m, off) => format!("cos({} + {})", phase(*m), e(off)),
-        L::Sin(m, off) => format!("sin({} + {})", phase(*m), e(off)),
+        L::Cos(m, off) => format!("cos({} + {})", phase(*m, w), e(off)),
+        L::Sin(m, off) => format!("sin({} + {})", phase(*m, w), e(off)),
         L::Gain => "gain".into(),
     }
 }
 
-fn phase(m: u32) -> String {
-    if m == 0 {
+fn phase(ph: Ph, w: &Words) -> String {
+    let mut u = Vec::new();
+    if ph.mult != 0 {
+        u.push(format!("rot * {}u", ph.mult));
+    }
+    if let Some(j) = ph.clock {
+        let b = w.l.clock_word(j);
+        let n = |i: usize| (w.u)(b + i);
+        u.push(n(0));
+        u.push(format!("phase64({}, {}, k)", n(1), n(2)));
+        u.push(format!("quad96({}, {}, {}, k)", n(3), n(4), n(5)));
+    }
+    if u.is_empty() {
         "0.0".into()
     } else {
-        format!("u2rad(rot * {m}u)")
+        format!("u2rad({})", u.join(" + "))
     }
 }
 

@@ -23,7 +23,7 @@ use super::formula::TileProg;
 use super::part::{inc64, phase64, quad96, quad_phase, BatchPart, PackCtx, WgslCtx};
 use super::tile::{OrderAcc, Tile, T};
 use crate::model::expr::eval::eval_uniform;
-use crate::model::expr::{wgsl, Expr, Lowered, S};
+use crate::model::expr::{split_phase, wgsl, Expr, Lowered, PhaseSplit, S};
 
 /// Where one generated contribution goes (the targets of a description, per order m).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -59,6 +59,10 @@ struct Unit {
     /// Cycles per second and per second² (local-parameter expressions).
     c1: Option<S>,
     c2: Option<S>,
+    /// A real multiple of θ_rot (a clock at a ratio to the shaft): its cycles follow the
+    /// shaft's revolution polynomial ([`PackCtx::rev`]) into the t and t² words and a
+    /// constant word.
+    ratio: Option<S>,
     src: String,
     /// An order term coef × shape: the shared per-sample shape (index into
     /// [`Generated::shapes`]) and the coefficient (`f32_part` is then the coefficient's).
@@ -86,15 +90,24 @@ impl Unit {
     fn n_f32_words(&self) -> usize {
         self.f32_part.as_ref().map_or(0, |(l, _)| l.n_words())
     }
-    /// Offsets (within the unit) of the t and t² fixed-point words.
+    fn has_c1(&self) -> bool {
+        self.c1.is_some() || self.ratio.is_some()
+    }
+    fn has_c2(&self) -> bool {
+        self.c2.is_some() || self.ratio.is_some()
+    }
+    /// Offsets (within the unit) of the t, t² and constant fixed-point words.
     fn w_c1(&self) -> usize {
         self.n_f32_words()
     }
     fn w_c2(&self) -> usize {
-        self.w_c1() + 2 * self.c1.is_some() as usize
+        self.w_c1() + 2 * self.has_c1() as usize
+    }
+    fn w_c0(&self) -> usize {
+        self.w_c2() + 3 * self.has_c2() as usize
     }
     fn words(&self) -> usize {
-        self.w_c2() + 3 * self.c2.is_some() as usize
+        self.w_c0() + self.ratio.is_some() as usize
     }
 }
 
@@ -111,75 +124,6 @@ pub struct Generated {
 
 /// Words of the warp record (always first): constant u32 cycles, t increment (2), t² (3).
 const WARP_WORDS: usize = 6;
-
-fn is_zero(s: &S) -> bool {
-    matches!(s, S::Num(v) if *v == 0.0)
-}
-fn add(a: Option<S>, b: Option<S>) -> Option<S> {
-    match (a, b) {
-        (None, x) | (x, None) => x,
-        (Some(a), Some(b)) => Some(S::Add(Box::new(a), Box::new(b))),
-    }
-}
-fn mul(a: &Option<S>, b: &Option<S>) -> Option<S> {
-    match (a, b) {
-        (Some(a), Some(b)) => Some(S::Mul(Box::new(a.clone()), Box::new(b.clone()))),
-        _ => None,
-    }
-}
-
-/// s = c0 + c1 t + c2 t² with c0 free of t (None: zero); None where t enters otherwise
-/// (inside exp/sqrt/a division by t, or to a power above 2).
-fn split_t(s: &S) -> Option<[Option<S>; 3]> {
-    if !s.uses_t() {
-        return Some([(!is_zero(s)).then(|| s.clone()), None, None]);
-    }
-    let prod = |a: [Option<S>; 3], b: [Option<S>; 3]| -> Option<[Option<S>; 3]> {
-        let mut r: [Option<S>; 5] = Default::default();
-        for i in 0..3 {
-            for j in 0..3 {
-                r[i + j] = add(r[i + j].take(), mul(&a[i], &b[j]));
-            }
-        }
-        if r[3].is_some() || r[4].is_some() {
-            return None;
-        }
-        let [a, b, c, _, _] = r;
-        Some([a, b, c])
-    };
-    match s {
-        S::T => Some([None, Some(S::Num(1.0)), None]),
-        S::Neg(a) => Some(split_t(a)?.map(|c| c.map(|c| S::Neg(Box::new(c))))),
-        S::Add(a, b) | S::Sub(a, b) => {
-            let (pa, pb) = (split_t(a)?, split_t(b)?);
-            let neg = matches!(s, S::Sub(..));
-            let [a0, a1, a2] = pa;
-            let [b0, b1, b2] = pb;
-            let f = |x: Option<S>, y: Option<S>| {
-                let y = if neg {
-                    y.map(|y| S::Neg(Box::new(y)))
-                } else {
-                    y
-                };
-                add(x, y)
-            };
-            Some([f(a0, b0), f(a1, b1), f(a2, b2)])
-        }
-        S::Mul(a, b) => prod(split_t(a)?, split_t(b)?),
-        S::Div(a, b) if !b.uses_t() => {
-            Some(split_t(a)?.map(|c| c.map(|c| S::Div(Box::new(c), b.clone()))))
-        }
-        S::Powi(a, n) if (0..=2).contains(n) => {
-            let pa = split_t(a)?;
-            let mut r = [Some(S::Num(1.0)), None, None];
-            for _ in 0..*n {
-                r = prod(r, pa.clone())?;
-            }
-            Some(r)
-        }
-        _ => None,
-    }
-}
 
 /// s = coef × shape with coef free of the sample and of the gain (local `gain`); None:
 /// one (coef 1 or shape 1). The shape is what order terms of an effect share.
@@ -219,9 +163,7 @@ fn reads(s: &S, p: usize) -> bool {
     match s {
         S::Num(_) | S::T => false,
         S::Param(i) => *i == p,
-        S::Cos(q) | S::Sin(q) => reads(&q.off, p),
-        S::Neg(a) | S::Powi(a, _) | S::Exp(a) | S::Sqrt(a) | S::PulseMean(a) => reads(a, p),
-        S::Add(a, b) | S::Sub(a, b) | S::Mul(a, b) | S::Div(a, b) => reads(a, p) || reads(b, p),
+        _ => s.reads_param(p),
     }
 }
 
@@ -248,14 +190,22 @@ impl Generated {
             let body = &e.body;
             let mut warp_c0 = None;
             let mut shaped = None;
-            let (f32_s, c1, c2) = match site {
-                Site::Phase(_) | Site::Warp => match split_t(body) {
-                    Some([c0, c1, c2]) => (c0, c1, c2),
+            let (f32_s, c1, c2, ratio) = match site {
+                Site::Phase(_) | Site::Warp => match split_phase(body) {
+                    Some(PhaseSplit { ratio: Some(_), .. }) if *site == Site::Warp => {
+                        return refuse("a warp is a function of t only")
+                    }
+                    Some(PhaseSplit {
+                        rest,
+                        c1,
+                        c2,
+                        ratio,
+                    }) => (rest, c1, c2, ratio),
                     None => return refuse(T_RULE),
                 },
-                _ => (Some(body.clone()), None, None),
+                _ => (Some(body.clone()), None, None, None),
             };
-            for c in [&c1, &c2].into_iter().flatten() {
+            for c in [&c1, &c2, &ratio].into_iter().flatten() {
                 if c.depends_on_sample() {
                     return refuse(&format!(
                         "a coefficient of t depends on the sample; {T_RULE}"
@@ -357,6 +307,7 @@ impl Generated {
                 c0: warp_c0,
                 c1,
                 c2,
+                ratio,
                 src,
                 shaped,
             };
@@ -393,7 +344,8 @@ impl Generated {
                 debug_assert_eq!(local.len(), np + 1);
                 for sh in &self.shapes {
                     let n = sh.lowered.n_words();
-                    sh.lowered.pack(&local, c.fs, &mut w[sh.base..sh.base + n]);
+                    sh.lowered
+                        .pack(&local, c.fs, &c.rev, &mut w[sh.base..sh.base + n]);
                 }
                 for u in &self.units {
                     let w = &mut w[u.base..];
@@ -410,16 +362,23 @@ impl Generated {
                         continue;
                     }
                     if let Some((l, _)) = &u.f32_part {
-                        l.pack(&local, c.fs, &mut w[..l.n_words()]);
+                        l.pack(&local, c.fs, &c.rev, &mut w[..l.n_words()]);
                     }
-                    if let Some(s) = &u.c1 {
-                        let (hi, lo) = inc64(eval_uniform(s, &local) / c.fs);
+                    let v = |s: &Option<S>| s.as_ref().map_or(0.0, |s| eval_uniform(s, &local));
+                    // a ratio's cycles q·(r0 + r1 t + r2 t²) join the t and t² words
+                    let q = v(&u.ratio);
+                    if u.has_c1() {
+                        let (hi, lo) = inc64((v(&u.c1) + q * c.rev[1]) / c.fs);
                         w[u.w_c1()] = hi;
                         w[u.w_c1() + 1] = lo;
                     }
-                    if let Some(s) = &u.c2 {
-                        let (d2, d1, d0) = quad96(eval_uniform(s, &local) / (c.fs * c.fs));
+                    if u.has_c2() {
+                        let (d2, d1, d0) = quad96((v(&u.c2) + q * c.rev[2]) / (c.fs * c.fs));
                         w[u.w_c2()..u.w_c2() + 3].copy_from_slice(&[d2, d1, d0]);
+                    }
+                    if u.ratio.is_some() {
+                        w[u.w_c0()] =
+                            ((q * c.rev[0]).rem_euclid(1.0) * 4294967296.0).round() as u64 as u32;
                     }
                 }
             }),
@@ -435,8 +394,8 @@ impl Generated {
                 return Some(format!("{k} * ds{}_{si}", c.base));
             }
             u.f32_part.as_ref().map(|(l, _)| {
-                let word = |i: usize| c.f(u.base + i);
-                wgsl::expr(&l.body, &word, &c.f(u.base + l.inv_fs_word()))
+                let (f, w) = (|i: usize| c.f(u.base + i), |i: usize| c.u(u.base + i));
+                wgsl::body(&wgsl::Words { f: &f, u: &w, l })
             })
         };
         if self.units.iter().any(|u| u.site == Site::Warp) {
@@ -462,12 +421,12 @@ impl Generated {
             p.wgsl_sample = Some(Box::new(move |c| {
                 let mut s = String::new();
                 for (i, sh) in self.shapes.iter().enumerate() {
-                    let word = |k: usize| c.f(sh.base + k);
-                    let e = wgsl::expr(
-                        &sh.lowered.body,
-                        &word,
-                        &c.f(sh.base + sh.lowered.inv_fs_word()),
-                    );
+                    let (f, u) = (|k: usize| c.f(sh.base + k), |k: usize| c.u(sh.base + k));
+                    let e = wgsl::body(&wgsl::Words {
+                        f: &f,
+                        u: &u,
+                        l: &sh.lowered,
+                    });
                     s += &format!("let ds{}_{i} = {e};\n", c.base);
                 }
                 for u in &self.units {
@@ -529,11 +488,14 @@ impl Generated {
                     if u.mult != 0 {
                         s += &format!("phu += rot * {}u;\n", u.mult as u32);
                     }
-                    if u.c1.is_some() {
+                    if u.has_c1() {
                         let b = u.base + u.w_c1();
                         s += &format!("phu += phase64({}, {}, k);\n", c.u(b), c.u(b + 1));
                     }
-                    if u.c2.is_some() {
+                    if u.ratio.is_some() {
+                        s += &format!("phu += {};\n", c.u(u.base + u.w_c0()));
+                    }
+                    if u.has_c2() {
                         let b = u.base + u.w_c2();
                         s += &format!(
                             "phu += quad96({}, {}, {}, k);\n",
@@ -585,12 +547,13 @@ impl Generated {
                                 }
                                 continue;
                             }
-                            let inc = u.c1.as_ref().map(|_| (wu[u.w_c1()], wu[u.w_c1() + 1]));
-                            let quad =
-                                u.c2.as_ref()
-                                    .map(|_| (wu[u.w_c2()], wu[u.w_c2() + 1], wu[u.w_c2() + 2]));
-                            if u.mult != 0 || inc.is_some() || quad.is_some() {
-                                exact_phase_tile(u.mult as u32, inc, quad, t, &mut acc.phu);
+                            let inc = u.has_c1().then(|| (wu[u.w_c1()], wu[u.w_c1() + 1]));
+                            let quad = u
+                                .has_c2()
+                                .then(|| (wu[u.w_c2()], wu[u.w_c2() + 1], wu[u.w_c2() + 2]));
+                            let c0 = if u.ratio.is_some() { wu[u.w_c0()] } else { 0 };
+                            if u.mult != 0 || inc.is_some() || quad.is_some() || c0 != 0 {
+                                exact_phase_tile(u.mult as u32, c0, inc, quad, t, &mut acc.phu);
                             }
                             if let (Some((_, prog)), None) = (&u.f32_part, u.shaped) {
                                 prog.run_into(wu, t, sc, &mut acc.phf);
@@ -638,10 +601,10 @@ fn shaped_tile(k: f32, shape: &[f32; T], out: &mut [f32; T]) {
 }
 
 crate::cpu_kernel! {
-fn exact_phase_tile(mult: u32, inc: Option<(u32, u32)>, quad: Option<(u32, u32, u32)>, t: &Tile, phu: &mut [u32; T]) {
-    // q·θ_rot, c1 t and c2 t² in u32 cycles, all wrapping (exact reduction, part.rs)
+fn exact_phase_tile(mult: u32, c0: u32, inc: Option<(u32, u32)>, quad: Option<(u32, u32, u32)>, t: &Tile, phu: &mut [u32; T]) {
+    // q·θ_rot, c0, c1 t and c2 t² in u32 cycles, all wrapping (exact reduction, fixed.rs)
     for i in 0..T {
-        phu[i] = phu[i].wrapping_add(t.rot[i].wrapping_mul(mult));
+        phu[i] = phu[i].wrapping_add(t.rot[i].wrapping_mul(mult)).wrapping_add(c0);
     }
     if let Some((hi, lo)) = inc {
         for i in 0..T {
@@ -705,6 +668,7 @@ mod tests {
         let ctx = PackCtx {
             fs: 20480.0,
             cfg: &model.config,
+            rev: model.rev_poly(&x),
         };
         (part.pack)(&x, &ctx, &mut w);
         let mut tile = Tile::boxed();

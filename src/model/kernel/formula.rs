@@ -4,9 +4,9 @@
 //! interpreter of the same lowered expression (one loop over the tile per operation, f32
 //! like the GPU, phases in u32 fixed point, compiled for AVX2+FMA where present).
 
-use super::part::{BatchPart, PackCtx};
+use super::part::{phase64, quad_phase, BatchPart, PackCtx};
 use super::tile::{cos_u32, exp_neg, rad_to_u32, Tile, T};
-use crate::model::expr::{wgsl, Lowered, L};
+use crate::model::expr::{wgsl, Lowered, Ph, L};
 
 /// One operation of the tile program; operands are earlier registers.
 #[derive(Debug, Clone, Copy)]
@@ -22,8 +22,9 @@ pub enum TOp {
     Powi(usize, i32),
     Exp(usize),
     Sqrt(usize),
-    Cos(u32, usize),
-    Sin(u32, usize),
+    /// cos/sin of shaft multiple, clock words (first word index) and register offset.
+    Cos(u32, Option<usize>, usize),
+    Sin(u32, Option<usize>, usize),
     Gain,
 }
 
@@ -39,8 +40,8 @@ pub struct TileProg {
 fn uniform(l: &L) -> bool {
     match l {
         L::Num(_) | L::Word(_) | L::Gain => true,
-        // cos/sin of a record value (no θ_rot multiple), e.g. cos φ
-        L::Cos(0, a) | L::Sin(0, a) => uniform(a),
+        // cos/sin of a record value (no θ_rot multiple, no clock), e.g. cos φ
+        L::Cos(ph, a) | L::Sin(ph, a) if ph.is_zero() => uniform(a),
         L::T | L::Cos(..) | L::Sin(..) => false,
         L::Neg(a) | L::Powi(a, _) | L::Exp(a) | L::Sqrt(a) => uniform(a),
         L::Add(a, b) | L::Sub(a, b) | L::Mul(a, b) | L::Div(a, b) => uniform(a) && uniform(b),
@@ -63,8 +64,8 @@ fn eval_uniform_l(l: &L, w: &[u32], gain: f32) -> f32 {
         L::Exp(a) => exp_neg(e(a)),
         L::Sqrt(a) => e(a).sqrt(),
         // as the tile loop: the phase in u32 cycles, the cos polynomial
-        L::Cos(0, a) => cos_u32(rad_to_u32(e(a))),
-        L::Sin(0, a) => cos_u32(rad_to_u32(e(a)).wrapping_sub(0x4000_0000)),
+        L::Cos(ph, a) if ph.is_zero() => cos_u32(rad_to_u32(e(a))),
+        L::Sin(ph, a) if ph.is_zero() => cos_u32(rad_to_u32(e(a)).wrapping_sub(0x4000_0000)),
         L::T | L::Cos(..) | L::Sin(..) => f32::NAN, // not uniform
     }
 }
@@ -153,8 +154,10 @@ fn affine<R>(l: &L, core: &dyn Fn(&L) -> Option<R>) -> Option<(R, Affine)> {
 
 fn fused_of(l: &L) -> Option<Fused> {
     let trig = |l: &L| match l {
-        L::Cos(q, psi) | L::Sin(q, psi) if uniform(psi) => {
-            Some((*q, (**psi).clone(), matches!(l, L::Sin(..))))
+        L::Cos(Ph { mult, clock: None }, psi) | L::Sin(Ph { mult, clock: None }, psi)
+            if uniform(psi) =>
+        {
+            Some((*mult, (**psi).clone(), matches!(l, L::Sin(..))))
         }
         _ => None,
     };
@@ -204,25 +207,26 @@ impl TileProg {
             inv_fs: l.inv_fs_word(),
             fast: Fast::No,
         };
-        p.push(&l.body);
+        p.push(&l.body, l);
         p.fast = fast_of(&l.body);
         p
     }
-    fn push(&mut self, l: &L) -> usize {
+    fn push(&mut self, l: &L, lw: &Lowered) -> usize {
+        let clock = |ph: &Ph| ph.clock.map(|j| lw.clock_word(j));
         let op = match l {
             L::Num(v) => TOp::Num(*v),
             L::Word(i) => TOp::Word(*i),
             L::T => TOp::T,
-            L::Neg(a) => TOp::Neg(self.push(a)),
-            L::Add(a, b) => TOp::Add(self.push(a), self.push(b)),
-            L::Sub(a, b) => TOp::Sub(self.push(a), self.push(b)),
-            L::Mul(a, b) => TOp::Mul(self.push(a), self.push(b)),
-            L::Div(a, b) => TOp::Div(self.push(a), self.push(b)),
-            L::Powi(a, n) => TOp::Powi(self.push(a), *n),
-            L::Exp(a) => TOp::Exp(self.push(a)),
-            L::Sqrt(a) => TOp::Sqrt(self.push(a)),
-            L::Cos(m, a) => TOp::Cos(*m, self.push(a)),
-            L::Sin(m, a) => TOp::Sin(*m, self.push(a)),
+            L::Neg(a) => TOp::Neg(self.push(a, lw)),
+            L::Add(a, b) => TOp::Add(self.push(a, lw), self.push(b, lw)),
+            L::Sub(a, b) => TOp::Sub(self.push(a, lw), self.push(b, lw)),
+            L::Mul(a, b) => TOp::Mul(self.push(a, lw), self.push(b, lw)),
+            L::Div(a, b) => TOp::Div(self.push(a, lw), self.push(b, lw)),
+            L::Powi(a, n) => TOp::Powi(self.push(a, lw), *n),
+            L::Exp(a) => TOp::Exp(self.push(a, lw)),
+            L::Sqrt(a) => TOp::Sqrt(self.push(a, lw)),
+            L::Cos(m, a) => TOp::Cos(m.mult, clock(m), self.push(a, lw)),
+            L::Sin(m, a) => TOp::Sin(m.mult, clock(m), self.push(a, lw)),
             L::Gain => TOp::Gain,
         };
         self.ops.push(op);
@@ -354,18 +358,32 @@ fn run_tile(ops: &[TOp], inv_fs: usize, w: &[u32], tile: &Tile, reg: &mut [f32],
                     out[i] = a[i].sqrt();
                 }
             }
-            TOp::Cos(m, a) => {
+            TOp::Cos(m, c, a) | TOp::Sin(m, c, a) => {
                 let a = r(a);
-                for i in 0..T {
-                    out[i] = cos_u32(tile.rot[i].wrapping_mul(m).wrapping_add(rad_to_u32(a[i])));
-                }
-            }
-            TOp::Sin(m, a) => {
-                let a = r(a);
-                for i in 0..T {
-                    // sin x = cos(x − π/2); π/2 is 2^30 in 2^-32 cycles
-                    let u = tile.rot[i].wrapping_mul(m).wrapping_add(rad_to_u32(a[i]));
-                    out[i] = cos_u32(u.wrapping_sub(0x4000_0000));
+                // sin x = cos(x − π/2); π/2 is 2^30 in 2^-32 cycles
+                let quarter = if matches!(*op, TOp::Sin(..)) { 0x4000_0000u32 } else { 0 };
+                match c {
+                    None => {
+                        for i in 0..T {
+                            let u = tile.rot[i].wrapping_mul(m).wrapping_add(rad_to_u32(a[i]));
+                            out[i] = cos_u32(u.wrapping_sub(quarter));
+                        }
+                    }
+                    Some(b) => {
+                        // a clock: its constant, t and t² cycles (exact, fixed.rs)
+                        let (c0, hi, lo) = (w[b], w[b + 1], w[b + 2]);
+                        let d = (w[b + 3], w[b + 4], w[b + 5]);
+                        for i in 0..T {
+                            let k = tile.k[i];
+                            let u = tile.rot[i]
+                                .wrapping_mul(m)
+                                .wrapping_add(c0)
+                                .wrapping_add(phase64(hi, lo, k))
+                                .wrapping_add(quad_phase(d, k))
+                                .wrapping_add(rad_to_u32(a[i]));
+                            out[i] = cos_u32(u.wrapping_sub(quarter));
+                        }
+                    }
                 }
             }
         }
@@ -389,15 +407,12 @@ pub fn part<'a>(l: &'a Lowered, idx: &'a [usize]) -> BatchPart<'a> {
         l.n_words(),
         Box::new(move |x: &[f64], c: &PackCtx, w: &mut [u32]| {
             let local: Vec<f64> = idx.iter().map(|&i| x[i]).collect();
-            l.pack(&local, c.fs, w);
+            l.pack(&local, c.fs, &c.rev, w);
         }),
     );
     p.wgsl_sample = Some(Box::new(move |c| {
-        let word = |i: usize| c.f(i);
-        format!(
-            "add += {};",
-            wgsl::expr(&l.body, &word, &c.f(l.inv_fs_word()))
-        )
+        let (f, u) = (|i: usize| c.f(i), |i: usize| c.u(i));
+        format!("add += {};", wgsl::body(&wgsl::Words { f: &f, u: &u, l }))
     }));
     p.cpu_sample_dyn = Some(Box::new(move |w: &[u32], t: &mut Tile| {
         SCRATCH.with(|s| prog.run(w, t, &mut s.borrow_mut()));
@@ -438,7 +453,7 @@ mod tests {
             let e = Expr::new(src, &names, 9).unwrap();
             let l = e.lower();
             let mut w = vec![0u32; l.n_words()];
-            l.pack(&x, 20480.0, &mut w);
+            l.pack(&x, 20480.0, &[0.0, 17.5, 0.0], &mut w);
             let fast = TileProg::new(&l);
             assert_eq!(!matches!(fast.fast, Fast::No), fused, "{src}: {:?}", l.body);
             let slow = TileProg {
