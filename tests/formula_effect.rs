@@ -10,7 +10,7 @@ use pulsefit::batch::{BatchEvaluator, CpuBatch};
 use pulsefit::diagnose::{diagnose, DiagnoseOptions};
 use pulsefit::fit::driver::{fit_samples, FitOptions};
 use pulsefit::model::effects::{effect_by_name, pulse_mean, FormulaEffect, SignatureFamily};
-use pulsefit::model::expr::{Expr, L};
+use pulsefit::model::expr::{Expr, Ph, L};
 use pulsefit::model::spec::parse_spec;
 use pulsefit::model::{
     Block, BlockState, Effect, JacBlock, Model, ModelConfig, ParamSpec, ParamTable,
@@ -133,12 +133,13 @@ fn col_rel(a: &[f64], b: &[f64]) -> f64 {
 #[test]
 fn formula_errors_have_positions() {
     let p = names(&["a", "f"]);
-    let e = Expr::new("a * cos(2*pi*f*t)", &p, 12).unwrap_err();
+    // t in a phase only as c1·t + c2·t² (a clock); a phase times the sample is no phase
+    let e = Expr::new("a * cos(2*pi*f*t*cos(order(1)))", &p, 12).unwrap_err();
     assert_eq!(e.col, 9, "{e}");
-    assert!(e.msg.contains("raw t"), "{e}");
-    let e = Expr::new("a * cos(1.5*theta_rot)", &p, 12).unwrap_err();
+    assert!(e.msg.contains("c1·t + c2·t²"), "{e}");
+    let e = Expr::new("a * cos(cos(order(1))*theta_rot)", &p, 12).unwrap_err();
     assert_eq!(e.col, 9, "{e}");
-    assert!(e.msg.contains("integer"), "{e}");
+    assert!(e.msg.contains("free of the sample"), "{e}");
     let e = Expr::new("a +* 2", &p, 12).unwrap_err();
     assert_eq!((e.line, e.col), (1, 4), "{e}");
     let e = Expr::new("a *\n  bogus", &p, 12).unwrap_err();
@@ -182,13 +183,13 @@ fn linearity_and_exact_phases() {
     let p = names(&["psi"]);
     let e = Expr::new("cos(2*mesh_phase(2) - order(3) + psi)", &p, 12).unwrap();
     assert!(
-        matches!(e.lower().body, L::Cos(45, _)),
+        matches!(e.lower().body, L::Cos(Ph { mult: 45, clock: None }, _)),
         "{:?}",
         e.lower().body
     );
     let e = Expr::new("cos(line(1, -2) - theta_rot)", &p, 12).unwrap();
     assert!(
-        matches!(e.lower().body, L::Cos(9, _)),
+        matches!(e.lower().body, L::Cos(Ph { mult: 9, clock: None }, _)),
         "{:?}",
         e.lower().body
     );
@@ -636,7 +637,7 @@ params = [ { name = "a" } ]"#,
         (
             r#"[[effect]]
 name = "u"
-terms = [ { target = "phase", orders = [1, 1], formula = "a * cos(2*pi*t)" } ]
+terms = [ { target = "phase", orders = [1, 1], formula = "a * cos(2*pi*t*cos(theta_rot))" } ]
 params = [ { name = "a", unit = "rad" } ]"#,
             "effect 'u'",
         ),

@@ -45,6 +45,11 @@ impl Default for Orders {
 /// above Nyquist (f_s/2) are dropped with a warning. A shaft line or mesh fundamental at or
 /// above Nyquist is refused: the record cannot show it.
 pub fn effective_orders(rec: &Record, o: Orders) -> Result<(Orders, Vec<String>)> {
+    effective_orders_z(rec, o, rec.teeth)
+}
+
+/// [`effective_orders`] with the tooth count `teeth` (a gear train's, or the record's).
+fn effective_orders_z(rec: &Record, o: Orders, teeth: Option<u32>) -> Result<(Orders, Vec<String>)> {
     let name = rec.path.display();
     for (flag, v) in [("--nl", o.nl), ("--m", o.m), ("--m-high", o.m_high)] {
         if v == 0 || v > MAX_ORDER {
@@ -76,7 +81,7 @@ pub fn effective_orders(rec: &Record, o: Orders) -> Result<(Orders, Vec<String>)
         ));
         out.nl = nl_max;
     }
-    if let Some(z) = rec.teeth {
+    if let Some(z) = teeth {
         let f_z = z as f64 * f_r;
         if f_z + f_r >= nyq {
             return Err(bad_input(format!(
@@ -208,6 +213,24 @@ pub fn build_model(spec: &str, cfg: ModelConfig) -> Result<Model> {
 
 /// The model configuration for a record: its tooth count and the orders of
 /// [`effective_orders`] (those above Nyquist dropped).
+/// [`config_for`] for the model `spec`: a model file with a gear train (`[[mesh]]`) gives
+/// the tooth count (its first mesh's gear on the reference shaft) and no `--teeth` is needed.
+pub fn config_for_spec(rec: &Record, o: Orders, spec: &str) -> Result<ModelConfig> {
+    let parts = crate::model::spec::spec_parts(spec)
+        .map_err(|e| bad_input(format!("model '{spec}': {e}")))?;
+    let Some(train) = parts.train else {
+        return config_for(rec, o);
+    };
+    let z = train.teeth();
+    let (o, _) = effective_orders_z(rec, o, Some(z))?;
+    Ok(ModelConfig {
+        nl: o.nl,
+        m: o.m,
+        teeth: z,
+        m_high: o.m_high.max(o.m),
+    })
+}
+
 pub fn config_for(rec: &Record, o: Orders) -> Result<ModelConfig> {
     let (o, _) = effective_orders(rec, o)?;
     Ok(ModelConfig {

@@ -12,7 +12,7 @@ use crate::model::Model;
 use crate::records::{self, LoadOptions, Record};
 
 use super::checks::{
-    build_model, check_n_samples, check_record, config_for, load_record, speed_hint,
+    build_model, check_n_samples, check_record, config_for_spec, load_record, speed_hint,
     validate_record, validate_samples, write_file, Orders,
 };
 use crate::observe::Obs;
@@ -134,7 +134,7 @@ pub fn fit_record_samples(
     req: &FitRequest,
 ) -> Result<(Model, FitOutcome)> {
     validate_samples(rec, y, req.orders)?;
-    let cfg = config_for(rec, req.orders)?;
+    let cfg = config_for_spec(rec, req.orders, &req.spec)?;
     let mut model = build_model(&req.spec, cfg)?;
     // an effect identifiable only against a reference (held A_mH stand in for one)
     if let Some((e, why)) = model
@@ -169,6 +169,11 @@ pub fn fit_record_samples(
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
     out.result.unit = rec.unit.label().to_string();
+    if let Some(t) = &model.train {
+        let shafts: Vec<(String, f64)> = t.shafts.iter().map(|s| (s.name.clone(), s.ratio())).collect();
+        let f_r = out.result.params["f_r"];
+        out.result.shafts = crate::report::shaft_indices(y, rec.fs, f_r, &shafts, crate::report::TURN_BAND_HZ);
+    }
     out.result.warnings.extend(rec.warnings.iter().cloned());
     if let Some(w) = fallback_warning(&out.result.backend_detail) {
         out.result.warnings.push(w);
@@ -302,7 +307,7 @@ pub fn fit_or_from(
             } else {
                 req.spec.clone()
             };
-            let model = build_model(&spec, config_for(rec, req.orders)?)?;
+            let model = build_model(&spec, config_for_spec(rec, req.orders, &spec)?)?;
             let o = outcome_from_result(&model, prev);
             Ok((model, o, false))
         }

@@ -635,6 +635,7 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
             .iter()
             .map(|&i| model.params.specs[i].name.clone())
             .collect(),
+        shafts: Vec::new(),
         nonlinear_se: nonlinear
             .iter()
             .map(|&(i, r)| (model.params.specs[i].name.clone(), r))

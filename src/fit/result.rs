@@ -11,6 +11,20 @@ use crate::model::Model;
 /// The `schema_version` the fit JSON is written with.
 pub const FIT_SCHEMA_VERSION: u32 = 2;
 
+/// One shaft of a gear train in a fit's result.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ShaftFit {
+    pub name: String,
+    /// Speed over the reference shaft's (exact, from the tooth counts).
+    pub ratio: f64,
+    /// Speed, Hz: ratio × the fitted f_r.
+    pub f_hz: f64,
+    /// Once-per-turn modulation index of the record's high mesh band at this shaft's speed
+    /// (as report.json's `once_per_turn` for the input shaft): a damaged tooth on this
+    /// shaft's gears raises it.
+    pub once_per_turn_index: f64,
+}
+
 /// A fit's result, also the `fit` JSON object of INTERFACE.md.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct FitResult {
@@ -74,6 +88,10 @@ pub struct FitResult {
     /// Free parameters that ended at a bound (their stderr is 0 and means "at bound").
     #[serde(default)]
     pub at_bound: Vec<String>,
+    /// A gear train's shafts (model files with `[[mesh]]` tables): each shaft's speed and
+    /// its once-per-turn modulation index; empty without a train.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub shafts: Vec<ShaftFit>,
     /// Free parameters whose standard error is only approximate: the model's unabsorbed
     /// second-order change over ±2 SE along its profile direction, relative to the
     /// first-order one (above 0.1, [`super::curvature`]).
@@ -186,6 +204,7 @@ impl FitResult {
             screen_moves: 0,
             screen_seconds: 0.0,
             at_bound: Vec::new(),
+            shafts: Vec::new(),
             nonlinear_se: BTreeMap::new(),
             global_search: None,
             decimation: 1,

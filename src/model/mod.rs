@@ -18,6 +18,7 @@ pub mod kernel;
 pub mod params;
 pub mod shared;
 pub mod spec;
+pub mod train;
 pub mod trig;
 
 pub use block::{Block, BlockState, JacBlock};
@@ -76,6 +77,8 @@ pub struct Model {
     pub i_fr: usize,
     /// Effect names in the order the user gave them (evaluation runs by stage).
     pub spec_order: Vec<String>,
+    /// The gear train the model was generated from (`[[mesh]]` tables), if any.
+    pub train: Option<train::Train>,
 }
 
 impl std::fmt::Debug for Model {
@@ -168,6 +171,7 @@ impl Model {
             i_c0,
             i_fr,
             spec_order,
+            train: None,
         })
     }
 

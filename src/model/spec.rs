@@ -85,6 +85,9 @@ pub struct SpecParts {
     pub effects: Vec<String>,
     pub families: Vec<FamilyDef>,
     pub user_effects: Vec<EffectDef>,
+    /// A gear train (`[[mesh]]` tables): its shafts' and meshes' effects are generated when
+    /// the model is built ([`super::train`]), and it sets the tooth count z.
+    pub train: Option<super::train::Train>,
 }
 
 /// Is this comma-list item a model file (rather than an effect name)?
@@ -112,6 +115,14 @@ pub fn spec_parts(spec: &str) -> Result<SpecParts, ModelError> {
             out.effects.extend(p.effects);
             out.families.extend(p.families);
             out.user_effects.extend(p.user_effects);
+            if p.train.is_some() {
+                if out.train.is_some() {
+                    return Err(ModelError::Bad(format!(
+                        "model file {item}: a second gear train ([[mesh]] tables in two files)"
+                    )));
+                }
+                out.train = p.train;
+            }
         } else {
             out.effects.push(item.to_string());
         }
@@ -125,11 +136,14 @@ pub fn parse_model_file(text: &str) -> Result<SpecParts, String> {
     let t = v.as_table().ok_or("not a TOML table")?;
     let mut out = SpecParts::default();
     for (k, _) in t {
-        if k != "effects" && k != "family" && k != "effect" {
+        if k != "effects" && k != "family" && k != "effect" && k != "mesh" {
             return Err(format!(
-                "unknown key '{k}' (expected 'effects', [[family]] and [[effect]] tables)"
+                "unknown key '{k}' (expected 'effects', [[family]], [[effect]] and [[mesh]] tables)"
             ));
         }
+    }
+    if let Some(m) = t.get("mesh") {
+        out.train = Some(super::train::Train::parse(m)?);
     }
     if let Some(e) = t.get("effects") {
         let arr = e
@@ -473,6 +487,22 @@ pub fn parse_spec(spec: &str, cfg: &ModelConfig) -> Result<Model, ModelError> {
 
 /// Build a model from parsed spec parts.
 pub fn build_model(parts: &SpecParts, cfg: &ModelConfig) -> Result<Model, ModelError> {
+    if let Some(train) = &parts.train {
+        // the train's catalog effects first, its generated ones after the file's own
+        let mut cfg = cfg.clone();
+        cfg.teeth = train.teeth();
+        let (catalog, generated) = train.parts(cfg.nl, cfg.m);
+        let mut p = parts.clone();
+        p.train = None;
+        let mut names = catalog;
+        names.retain(|n| !parts.effects.contains(n));
+        names.extend(parts.effects.iter().cloned());
+        p.effects = names;
+        p.user_effects.extend(generated);
+        let mut model = build_model(&p, &cfg)?;
+        model.train = Some(train.clone());
+        return Ok(model);
+    }
     let mut effects: Vec<Box<dyn Effect>> = Vec::new();
     let mut seen: Vec<String> = Vec::new();
     for n in &parts.effects {

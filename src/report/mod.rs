@@ -38,7 +38,7 @@ use serde::Serialize;
 
 pub use budget::{error_budget, BudgetBand, ErrorBudget};
 pub use ledger::{append_ledger, read_ledger, LedgerEntry};
-pub use turn::{once_per_turn, OncePerTurn, TurnIndex, TURN_BAND_HZ};
+pub use turn::{once_per_turn, shaft_indices, OncePerTurn, TurnIndex, TURN_BAND_HZ};
 
 use crate::diagnose::Diagnosis;
 use crate::fit::driver::FitOutcome;

@@ -120,3 +120,22 @@ pub fn once_per_turn(
         residual: on(res),
     }
 }
+
+/// Each shaft's once-per-turn index of the record `y`: the high mesh band's envelope (as
+/// [`once_per_turn`]) read at every shaft's speed `f_s` = ratio × `f_r`.
+pub fn shaft_indices(y: &[f64], fs: f64, f_r: f64, shafts: &[(String, f64)], band: (f64, f64)) -> Vec<crate::fit::result::ShaftFit> {
+    let (lo, hi) = (band.0.max(0.0), band.1.min(0.49 * fs));
+    let env = band_envelope(y, fs, lo, hi);
+    shafts
+        .iter()
+        .map(|(name, ratio)| {
+            let f = ratio * f_r;
+            crate::fit::result::ShaftFit {
+                name: name.clone(),
+                ratio: *ratio,
+                f_hz: f,
+                once_per_turn_index: envelope_line(&env, fs, f).index,
+            }
+        })
+        .collect()
+}
