@@ -183,13 +183,31 @@ fn linearity_and_exact_phases() {
     let p = names(&["psi"]);
     let e = Expr::new("cos(2*mesh_phase(2) - order(3) + psi)", &p, 12).unwrap();
     assert!(
-        matches!(e.lower().body, L::Cos(Ph { mult: 45, clock: None }, _)),
+        matches!(
+            e.lower().body,
+            L::Cos(
+                Ph {
+                    mult: 45,
+                    clock: None
+                },
+                _
+            )
+        ),
         "{:?}",
         e.lower().body
     );
     let e = Expr::new("cos(line(1, -2) - theta_rot)", &p, 12).unwrap();
     assert!(
-        matches!(e.lower().body, L::Cos(Ph { mult: 9, clock: None }, _)),
+        matches!(
+            e.lower().body,
+            L::Cos(
+                Ph {
+                    mult: 9,
+                    clock: None
+                },
+                _
+            )
+        ),
         "{:?}",
         e.lower().body
     );

@@ -49,7 +49,11 @@ pub fn effective_orders(rec: &Record, o: Orders) -> Result<(Orders, Vec<String>)
 }
 
 /// [`effective_orders`] with the tooth count `teeth` (a gear train's, or the record's).
-fn effective_orders_z(rec: &Record, o: Orders, teeth: Option<u32>) -> Result<(Orders, Vec<String>)> {
+fn effective_orders_z(
+    rec: &Record,
+    o: Orders,
+    teeth: Option<u32>,
+) -> Result<(Orders, Vec<String>)> {
     let name = rec.path.display();
     for (flag, v) in [("--nl", o.nl), ("--m", o.m), ("--m-high", o.m_high)] {
         if v == 0 || v > MAX_ORDER {

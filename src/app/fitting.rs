@@ -170,9 +170,7 @@ pub fn fit_record_samples(
         .unwrap_or_default();
     out.result.unit = rec.unit.label().to_string();
     if let Some(t) = &model.train {
-        let shafts: Vec<(String, f64)> = t.shafts.iter().map(|s| (s.name.clone(), s.ratio())).collect();
-        let f_r = out.result.params["f_r"];
-        out.result.shafts = crate::report::shaft_indices(y, rec.fs, f_r, &shafts, crate::report::TURN_BAND_HZ);
+        out.result.shafts = crate::report::shaft_indices(y, rec.fs, out.result.params["f_r"], t);
     }
     out.result.warnings.extend(rec.warnings.iter().cloned());
     if let Some(w) = fallback_warning(&out.result.backend_detail) {

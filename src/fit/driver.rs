@@ -359,12 +359,31 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
         .max(1) as f64;
     // the paths that go on past the cut: within PRUNE_CHI2 σ̂² of the best there (a path
     // that reached an earlier one's point there already stopped in run_paths: infinite cost)
-    let go_on: Vec<usize> = (0..first.len())
+    let mut go_on: Vec<usize> = (0..first.len())
         .filter(|&i| {
             !split(&paths[i], false).windows.is_empty()
                 && at_cut[i] <= j_cut + PRUNE_CHI2 * j_cut / cut_n
         })
         .collect();
+    // with a tachometer the best path inside its band goes on too: the choice between the
+    // measurement and lines beyond it is made on the whole record (below), not here
+    if opts.tach {
+        let in_band =
+            |i: usize| (first[i].x[model.i_fr] - opts.f_r_hint).abs() <= TACH_AGREE * opts.f_r_hint;
+        if !go_on.iter().any(|&i| in_band(i)) {
+            let keep = (0..first.len())
+                .filter(|&i| {
+                    in_band(i)
+                        && at_cut[i].is_finite()
+                        && !split(&paths[i], false).windows.is_empty()
+                })
+                .min_by(|&a, &b| at_cut[a].total_cmp(&at_cut[b]));
+            if let Some(k) = keep {
+                go_on.push(k);
+                go_on.sort_unstable();
+            }
+        }
+    }
     let rest: Vec<Path> = go_on
         .iter()
         .map(|&i| Path {
@@ -407,9 +426,28 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
             r
         })
         .collect();
-    let best = (0..outs.len())
-        .min_by(|&a, &b| outs[a].last.cost.total_cmp(&outs[b].last.cost))
-        .unwrap();
+    let by_cost = |a: &usize, b: &usize| outs[*a].last.cost.total_cmp(&outs[*b].last.cost);
+    let mut best = (0..outs.len()).min_by(by_cost).unwrap();
+    // A tachometer is a measurement: lines that pull f_r beyond its band win only where
+    // the model explains the record there; otherwise they belong to what the model lacks
+    // (another shaft's or clock's lines) and the speed stays the tachometer's.
+    let mut tach_kept: Option<(usize, f64)> = None;
+    let in_band =
+        |i: usize| (outs[i].x[model.i_fr] - opts.f_r_hint).abs() <= TACH_AGREE * opts.f_r_hint;
+    if opts.tach && !in_band(best) {
+        let yy: f64 = {
+            let mean = y.iter().sum::<f64>() / y.len() as f64;
+            y.iter().map(|v| (v - mean) * (v - mean)).sum()
+        };
+        let rel = RecordProblem::new(model, y, fs).cost(&outs[best].x) / yy;
+        let kept = (0..outs.len())
+            .filter(|&i| in_band(i) && outs[i].last.cost.is_finite())
+            .min_by(by_cost);
+        if let (Some(k), true) = (kept, rel > TACH_EXPLAINED) {
+            tach_kept = Some((best, rel));
+            best = k;
+        }
+    }
     // a path's J over the whole record at the full rate (its last window ran decimated)
     let full_j = |o: &PathOut| {
         if o.factor > 1 {
@@ -470,12 +508,22 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
                 j_plain_ratio
             ));
         }
-        if opts.tach && (x[model.i_fr] - opts.f_r_hint).abs() > TACH_AGREE * opts.f_r_hint {
+        if let Some((lines, rel)) = tach_kept {
+            let f = outs[lines].x[model.i_fr];
             notes.push(format!(
-                "tachometer overruled: it says f_r = {:.5} Hz, the record's lines say {:.5} Hz ({:+.2} %)",
+                "tachometer kept: the record's lines fit best at f_r = {f:.5} Hz ({:+.2} % off its {:.5} Hz), but the model explains only {:.1} % of the record there: lines of a shaft or clock the model lacks (another shaft of a gear train, a second pump) are the usual cause; the tachometer is a measurement, so f_r stays in its ±{:.1} % band",
+                100.0 * (f / opts.f_r_hint - 1.0),
+                opts.f_r_hint,
+                100.0 * (1.0 - rel).max(0.0),
+                100.0 * TACH_AGREE
+            ));
+        } else if opts.tach && (x[model.i_fr] - opts.f_r_hint).abs() > TACH_AGREE * opts.f_r_hint {
+            notes.push(format!(
+                "tachometer overruled: it says f_r = {:.5} Hz, the record's lines say {:.5} Hz ({:+.2} %) and the model explains the record there (no path within ±{:.1} % of the tachometer comes close): a miscounted pulse train is the usual cause",
                 opts.f_r_hint,
                 x[model.i_fr],
-                100.0 * (x[model.i_fr] / opts.f_r_hint - 1.0)
+                100.0 * (x[model.i_fr] / opts.f_r_hint - 1.0),
+                100.0 * TACH_AGREE
             ));
         } else if !opts.tach && (x[model.i_fr] - opts.f_r_hint).abs() > HINT_NOTE * opts.f_r_hint {
             notes.push(format!(
@@ -705,6 +753,9 @@ const PRUNE_CHI2: f64 = 100.0;
 const RACE_ITER: usize = 40;
 /// A tachometer within this fraction of the fitted f_r agrees with it.
 const TACH_AGREE: f64 = 0.005;
+/// Lines beyond the tachometer's band overrule it only where the model leaves less than
+/// this share of the record's energy unexplained (rel error on the path's last window).
+const TACH_EXPLAINED: f64 = 0.5;
 /// A hint further off than this is mentioned.
 const HINT_NOTE: f64 = 0.02;
 

@@ -93,7 +93,10 @@ impl Train {
             .as_array()
             .ok_or("'mesh' must be an array of tables ([[mesh]])")?;
         if arr.is_empty() || arr.len() > MAX_MESHES {
-            return Err(format!("a train has 1 to {MAX_MESHES} [[mesh]] tables, got {}", arr.len()));
+            return Err(format!(
+                "a train has 1 to {MAX_MESHES} [[mesh]] tables, got {}",
+                arr.len()
+            ));
         }
         let mut names: Vec<String> = Vec::new();
         let mut raw: Vec<[(usize, u32); 2]> = Vec::new();
@@ -115,7 +118,9 @@ impl Train {
                 let name = gear[0].as_str().ok_or_else(bad)?;
                 let teeth = gear[1].as_integer().ok_or_else(bad)?;
                 if !(1..=10_000).contains(&teeth) {
-                    return Err(at(&format!("gear on '{name}': teeth {teeth} outside 1..10000")));
+                    return Err(at(&format!(
+                        "gear on '{name}': teeth {teeth} outside 1..10000"
+                    )));
                 }
                 let valid = name.chars().next().is_some_and(|c| c.is_ascii_alphabetic())
                     && name.len() <= 32
@@ -291,7 +296,10 @@ fn shaft_lines(s: &Shaft, orders: &[usize]) -> Option<EffectDef> {
         name: format!("shaft_{n}"),
         term: String::new(),
         terms: terms(Target::Additive, orders, |o| {
-            format!("a_{n}{o} * cos({o} * order({r}) + psi_{n}{o})", r = s.formula())
+            format!(
+                "a_{n}{o} * cos({o} * order({r}) + psi_{n}{o})",
+                r = s.formula()
+            )
         }),
         params,
     })
@@ -386,7 +394,8 @@ gears = [["idler", 48], ["output", 80]]
         let names: Vec<&str> = user.iter().map(|e| e.name.as_str()).collect();
         assert_eq!(names, ["shaft_idler", "shaft_output", "mod_idler", "mesh2"]);
         // the idler's 3rd and 6th harmonics are f_r and 2 f_r; the output's 5th is f_r
-        let orders = |e: &EffectDef| -> Vec<usize> { e.terms.iter().map(|c| c.orders.unwrap().0).collect() };
+        let orders =
+            |e: &EffectDef| -> Vec<usize> { e.terms.iter().map(|c| c.orders.unwrap().0).collect() };
         assert_eq!(orders(&user[0]), [1, 2, 4, 5]);
         assert_eq!(orders(&user[1]), [1, 2, 3, 4, 6]);
         // mesh 2's even orders are mesh 1's carriers

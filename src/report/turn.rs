@@ -121,18 +121,61 @@ pub fn once_per_turn(
     }
 }
 
-/// Each shaft's once-per-turn index of the record `y`: the high mesh band's envelope (as
-/// [`once_per_turn`]) read at every shaft's speed `f_s` = ratio × `f_r`.
-pub fn shaft_indices(y: &[f64], fs: f64, f_r: f64, shafts: &[(String, f64)], band: (f64, f64)) -> Vec<crate::fit::result::ShaftFit> {
-    let (lo, hi) = (band.0.max(0.0), band.1.min(0.49 * fs));
-    let env = band_envelope(y, fs, lo, hi);
-    shafts
+/// Each shaft's once-per-turn index of the record `y` in a gear train: the envelopes of the
+/// harmonics of every mesh the shaft carries a gear in (each band ±0.45 of that mesh's
+/// frequency around its harmonic; a harmonic that is another mesh's lower harmonic left out,
+/// and those above 0.45 f_s), summed, read at the shaft's speed ratio × `f_r` over the median floor as in
+/// [`envelope_line`]. A damaged tooth modulates its own mesh once per turn of its shaft; the
+/// other mesh's lines would hide it in a common band.
+pub fn shaft_indices(
+    y: &[f64],
+    fs: f64,
+    f_r: f64,
+    train: &crate::model::train::Train,
+) -> Vec<crate::fit::result::ShaftFit> {
+    let spec = angle::fft_real(y);
+    let n = y.len();
+    let zero = vec![0.0; n];
+    let q: Vec<f64> = (0..train.meshes.len())
+        .map(|j| {
+            let (a, b) = train.mesh_order(j);
+            a as f64 / b as f64
+        })
+        .collect();
+    // harmonic k of mesh j is another mesh's lower (stronger) harmonic k' < k
+    let on_other = |j: usize, k: f64| {
+        (0..q.len()).any(|i| {
+            let r = k * q[j] / q[i];
+            i != j && (r - r.round()).abs() < 1e-9 && r.round() < k
+        })
+    };
+    train
+        .shafts
         .iter()
-        .map(|(name, ratio)| {
-            let f = ratio * f_r;
+        .enumerate()
+        .map(|(si, s)| {
+            let f = s.ratio() * f_r;
+            let mut env = vec![0.0; n];
+            for (j, m) in train.meshes.iter().enumerate() {
+                if !m.gears.iter().any(|g| g.0 == si) {
+                    continue;
+                }
+                let fm = q[j] * f_r;
+                let half = 0.45 * fm;
+                let mut k = 1.0;
+                while k * fm + half < 0.45 * fs {
+                    if !on_other(j, k) {
+                        let d = angle::demodulate(&spec, fs, k * fm, half, &zero);
+                        for (e, c) in env.iter_mut().zip(&d) {
+                            *e += c.norm();
+                        }
+                    }
+                    k += 1.0;
+                }
+            }
             crate::fit::result::ShaftFit {
-                name: name.clone(),
-                ratio: *ratio,
+                name: s.name.clone(),
+                ratio: s.ratio(),
                 f_hz: f,
                 once_per_turn_index: envelope_line(&env, fs, f).index,
             }
