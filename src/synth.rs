@@ -44,7 +44,7 @@ impl Preset {
     }
     /// Effects of the generating model.
     pub fn effects(&self) -> Vec<&'static str> {
-        let mut v = vec!["rotation", "mesh", "mesh_am", "mesh_fm"];
+        let mut v = crate::model::nominal_effects();
         match self {
             Preset::Healthy => {}
             Preset::Wear => v.push("clearance_gain"),

@@ -389,6 +389,32 @@ fn completions_and_man_generate() {
         out.starts_with(".ie") || out.contains(".TH pulsefit"),
         "{out}"
     );
+    // the one page covers every subcommand: its section, with its own flags
+    for (sub, flag) in [
+        ("synth", "preset"),
+        ("spectrum", "fmax"),
+        ("fit", "summary"),
+        ("simulate", "pump"),
+        ("compare", "time\\-range"),
+        ("diagnose", "report"),
+        ("walk", "out"),
+        ("sensitivity", "from"),
+        ("grid", "vary"),
+        ("completions", "SHELL"),
+    ] {
+        let head = format!(".SH \"PULSEFIT-{}\"", sub.to_uppercase());
+        let at = out.find(&head).unwrap_or_else(|| panic!("man lacks {head}"));
+        let section = &out[at + head.len()..];
+        let section = &section[..section.find("\n.SH ").unwrap_or(section.len())];
+        assert!(section.contains(flag), "man's {sub} section lacks {flag}");
+    }
+    // and --dir writes one page per command
+    let d = tmp();
+    let (code, _, err) = run(&["man", "--dir", &p(d.path(), "man")]);
+    assert_eq!(code, 0, "{err}");
+    for page in ["pulsefit.1", "pulsefit-fit.1", "pulsefit-grid.1", "pulsefit-walk.1"] {
+        assert!(d.path().join("man").join(page).is_file(), "no {page}");
+    }
     let (code, _, _) = run(&["completions", "nosuchshell"]);
     assert_eq!(code, 2);
 }
@@ -398,6 +424,13 @@ fn completions_and_man_generate() {
 fn help_lists_values_and_describes_flags() {
     let (_, out, _) = run(&["fit", "--help"]);
     assert!(out.contains("[possible values: auto, gpu, cpu]"), "{out}");
+    // the catalog's names, every one, from the catalog itself
+    let listed = format!("[effects: {}]", pulsefit::model::CATALOG.join(", "));
+    assert!(out.contains(&listed), "{out}");
+    assert!(
+        out.contains(&format!("[default: {}", pulsefit::model::NOMINAL)),
+        "{out}"
+    );
     let (_, out, _) = run(&["synth", "--help"]);
     assert!(
         out.contains("[possible values: healthy, wear, breakage]"),
@@ -455,4 +488,81 @@ fn progress_off_when_not_a_terminal() {
         !err.contains("fit: batch screen on") && !err.contains('\r'),
         "{err:?}"
     );
+}
+
+/// An earlier result is never replaced silently: an existing --json, the default plot, or a
+/// report folder of another record is refused (exit 2, one line naming it and --force);
+/// with --force it is replaced. The default plot goes under out/, not the working folder.
+#[test]
+fn outputs_refuse_to_replace_earlier_results() {
+    let d = tmp();
+    let (a, b) = (p(d.path(), "a.npy"), p(d.path(), "b.npy"));
+    for (f, seed) in [(&a, "1"), (&b, "2")] {
+        let args = ["synth", "--preset", "healthy", "--out", f, "--duration", "2", "--seed", seed];
+        assert_eq!(run(&args).0, 0);
+    }
+    let in_dir = |args: &[&str]| {
+        let o = bin().args(args).current_dir(d.path()).output().unwrap();
+        (o.status.code().unwrap_or(-1), String::from_utf8_lossy(&o.stderr).into_owned())
+    };
+    let (code, err) = in_dir(&["spectrum", "a.npy"]);
+    assert_eq!(code, 0, "{err}");
+    assert!(d.path().join("out/a.spectrum.svg").is_file());
+    assert!(!d.path().join("a.spectrum.svg").exists());
+    let (code, err) = in_dir(&["spectrum", "a.npy"]);
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains("out/a.spectrum.svg: exists") && err.contains("--force"),
+        "{err}"
+    );
+    assert_eq!(in_dir(&["spectrum", "a.npy", "--force"]).0, 0);
+
+    let j = p(d.path(), "a.json");
+    std::fs::write(&j, "earlier").unwrap();
+    let (code, _, err) = run(&["fit", &a, "--json", &j, "--backend", "cpu"]);
+    assert_eq!(code, 2, "{err}");
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(err.contains("a.json: exists") && err.contains("--force"), "{err}");
+    assert_eq!(std::fs::read_to_string(&j).unwrap(), "earlier");
+    let (code, _, err) = run(&["-q", "fit", &a, "--json", &j, "--backend", "cpu", "--force"]);
+    assert_eq!(code, 0, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&j).unwrap()).unwrap();
+    assert!(v["rel_error"].as_f64().unwrap() < 0.01);
+
+    // a report folder collects one record's fits; another record's is refused
+    let rep = p(d.path(), "rep");
+    let (code, out, err) = run(&["-q", "fit", &a, "--report", &rep, "--backend", "cpu"]);
+    assert_eq!(code, 0, "{err}");
+    assert!(out.contains("(ledger: 1 steps)"), "{out}");
+    let (code, out, err) = run(&["-q", "compare", &a, "--report", &rep, "--backend", "cpu"]);
+    assert_eq!(code, 0, "{err}");
+    assert!(out.contains("rel error"), "{out}");
+    let (code, _, err) = run(&["-q", "compare", &b, "--report", &rep, "--backend", "cpu"]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("another record (a.npy)"), "{err}");
+    let (code, out, err) = run(&["-q", "fit", &b, "--report", &rep, "--backend", "cpu", "--force"]);
+    assert_eq!(code, 0, "{err}");
+    assert!(out.contains("(ledger: 1 steps)"), "{out}");
+}
+
+/// A multi-record fit prints rel error as a percent, as the single fit does.
+#[test]
+fn multi_record_rows_print_rel_error_in_percent() {
+    let d = tmp();
+    for (n, seed) in [("a.npy", "1"), ("b.npy", "2")] {
+        let f = p(d.path(), n);
+        let args = ["synth", "--preset", "healthy", "--out", &f, "--duration", "2", "--seed", seed];
+        assert_eq!(run(&args).0, 0);
+    }
+    let (code, out, err) = run(&["-q", "fit", &d.path().to_string_lossy(), "--backend", "cpu"]);
+    assert_eq!(code, 0, "{err}");
+    assert!(out.lines().next().unwrap().contains("rel error"), "{out}");
+    let row = out.lines().find(|l| l.starts_with("a.npy")).expect("row of a.npy");
+    let pct: f64 = row
+        .split_whitespace()
+        .find(|w| w.ends_with('%'))
+        .and_then(|w| w.trim_end_matches('%').parse().ok())
+        .unwrap_or_else(|| panic!("no percent in {row:?}"));
+    // 1 kPa noise on ~16 kPa rms: the healthy record's floor is about 0.38 %
+    assert!((0.3..0.5).contains(&pct), "{row}");
 }

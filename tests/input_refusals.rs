@@ -451,6 +451,7 @@ fn a_multi_record_fit_where_all_fail_writes_nothing() {
         &s(&js),
         "--summary",
         &s(&csv),
+        "--force", // the earlier files may be replaced, yet a run that fits nothing keeps them
     ]);
     assert_eq!(code, 2, "{err}");
     assert!(
@@ -489,15 +490,16 @@ fn default_spectrum_and_grid_outputs_go_to_the_working_directory_not_the_data_di
     let h = synth(data.path(), "run1.npy", &[]);
     let (code, _, err) = run_in(Some(work.path()), &[], &["spectrum", &s(&h)]);
     assert_eq!(code, 0, "{err}");
-    assert!(work.path().join("run1.spectrum.svg").is_file(), "{err}");
+    // spectrum's default plot: in the default output folder out/ of the working directory
+    assert!(work.path().join("out/run1.spectrum.svg").is_file(), "{err}");
     assert!(!data.path().join("run1.spectrum.svg").exists());
-    // next to --json when one is given
-    let outdir = work.path().join("out");
-    std::fs::create_dir(&outdir).unwrap();
-    let j = s(&outdir.join("s.json"));
-    let (code, _, err) = run(&["spectrum", &s(&h), "--json", &j]);
+    // in --out when one is given
+    let plots = work.path().join("plots");
+    let (code, _, err) = run(&["spectrum", &s(&h), "--out", &s(&plots)]);
     assert_eq!(code, 0, "{err}");
-    assert!(outdir.join("run1.spectrum.svg").is_file(), "{err}");
+    assert!(plots.join("run1.spectrum.svg").is_file(), "{err}");
+    let outdir = work.path().join("out");
+    std::fs::create_dir_all(&outdir).unwrap();
     // grid: the surface CSV and picture likewise
     let grid = [
         "grid",

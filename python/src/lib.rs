@@ -608,5 +608,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(expand_inputs, m)?)?;
     m.add_function(wrap_pyfunction!(backend_info, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    // the library's one nominal list (pulsefit::model::NOMINAL), read by the package
+    m.add("NOMINAL", pulsefit::model::NOMINAL)?;
     Ok(())
 }

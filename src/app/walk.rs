@@ -105,7 +105,7 @@ fn walk_healthy(
     base: &FitRequest,
     say: &dyn Fn(&str),
 ) -> Result<FitResult> {
-    let nominal = "rotation,mesh,mesh_am,mesh_fm";
+    let nominal = crate::model::NOMINAL;
     let healthy = walk_load(&data.join("healthy.npy"))?;
     let req = FitRequest {
         spec: nominal.into(),
@@ -129,7 +129,7 @@ fn walk_healthy(
 }
 
 fn walk_wear(data: &Path, h: &FitResult, base: &FitRequest, say: &dyn Fn(&str)) -> Result<()> {
-    let nominal = "rotation,mesh,mesh_am,mesh_fm";
+    let nominal = crate::model::NOMINAL;
     let wear = walk_load(&data.join("wear.npy"))?;
     let wreq = FitRequest {
         spec: format!("{nominal},clearance_gain"),
@@ -142,7 +142,7 @@ fn walk_wear(data: &Path, h: &FitResult, base: &FitRequest, say: &dyn Fn(&str)) 
 }
 
 fn walk_breakage(data: &Path, out: &Path, base: &FitRequest, say: &dyn Fn(&str)) -> Result<()> {
-    let nominal = "rotation,mesh,mesh_am,mesh_fm";
+    let nominal = crate::model::NOMINAL;
     let brk = walk_load(&data.join("breakage.npy"))?;
     let rdir = out.join("breakage-report");
     let _ = std::fs::remove_file(rdir.join("ledger.json"));

@@ -22,6 +22,9 @@ pub struct Args {
     /// Overlay time range START:END in seconds (default: the first 4 revolutions)
     #[arg(long)]
     time_range: Option<String>,
+    /// Replace a --report folder that holds another record's report
+    #[arg(long)]
+    force: bool,
     #[command(flatten)]
     model: ModelFlags,
     #[command(flatten)]
@@ -34,6 +37,7 @@ pub fn run(a: Args, obs: &Obs) -> Result<()> {
         .as_deref()
         .map(app::parse_time_range)
         .transpose()?;
+    super::out::check_report_dir("--report", &a.report, &a.file, a.force)?;
     let (r, _) = open(&a.file, &a.rec, &a.model.orders)?;
     let (req, m, fit, fresh, spec) = fitted(&r, &a.model, "compare", obs)?;
     let s = app::report_fit(&r, &spec, &m, &fit, &a.report, fresh, None, tr)?;

@@ -23,6 +23,10 @@ pub struct Args {
     /// Also write the report (with the diagnosis) here
     #[arg(long)]
     report: Option<PathBuf>,
+    /// Replace outputs of an earlier run (otherwise an existing --json, or a --report
+    /// folder of another record, is refused)
+    #[arg(long)]
+    force: bool,
     #[command(flatten)]
     model: ModelFlags,
     #[command(flatten)]
@@ -34,7 +38,12 @@ pub fn run(a: Args, obs: &Obs) -> Result<()> {
     let mut ins = app::record_inputs(file);
     ins.extend(named("--from", &a.model.from));
     ins.extend(named("--reference", &a.model.reference));
-    app::check_outputs(&ins, &named("--json", &a.json))?;
+    let outs = named("--json", &a.json);
+    app::check_outputs(&ins, &outs)?;
+    super::out::no_overwrite(&outs, a.force)?;
+    if let Some(dir) = &a.report {
+        super::out::check_report_dir("--report", dir, file, a.force)?;
+    }
     let (r, _) = open(file, &a.rec, &a.model.orders)?;
     let (req, m, fit, fresh, spec) = fitted(&r, &a.model, "diagnose", obs)?;
     obs.message("diagnose: residual lines, signatures, candidate refits …");

@@ -7,7 +7,10 @@ use anyhow::{anyhow, Result};
 
 use super::flags::{ModelFlags, RecordFlags, NOMINAL};
 use super::open;
-use super::out::{declared_unit, fmt_amp, fmt_se, fmt_value, named, outln, unit_for, write_json};
+use super::out::{
+    check_report_dir, declared_unit, fmt_amp, fmt_se, fmt_value, named, no_overwrite, outln,
+    unit_for, write_json,
+};
 use pulsefit::app::{self, bad_input};
 use pulsefit::fit::driver::FitResult;
 use pulsefit::observe::Obs;
@@ -31,6 +34,10 @@ pub struct Args {
     /// Pump map (JSON, from the simulator): report d_gap in µm from g_d
     #[arg(long)]
     map: Option<PathBuf>,
+    /// Replace outputs of an earlier run (otherwise an existing --json or --summary, or a
+    /// --report folder of another record, is refused)
+    #[arg(long)]
+    force: bool,
     #[command(flatten)]
     model: ModelFlags,
     #[command(flatten)]
@@ -47,8 +54,14 @@ pub fn run(a: Args, obs: &Obs) -> Result<()> {
     let mut outs = named("--json", &a.json);
     outs.extend(named("--summary", &a.summary));
     app::check_outputs(&ins, &outs)?;
-    if a.report.is_some() && files.len() != 1 {
-        return Err(bad_input(format!("--report takes one record (got {})", files.len())).into());
+    no_overwrite(&outs, a.force)?;
+    if let Some(dir) = &a.report {
+        if files.len() != 1 {
+            return Err(
+                bad_input(format!("--report takes one record (got {})", files.len())).into(),
+            );
+        }
+        check_report_dir("--report", dir, &files[0], a.force)?;
     }
     let map = a
         .map
@@ -188,7 +201,7 @@ fn print_rows(ok: &[FitResult], failed: &[(String, String)]) {
         "{:<32} {:>12} {:>11} {:>12} {:>10} {:>10}",
         "record",
         "f_r Hz",
-        "rel_error",
+        "rel error",
         "a_h1",
         "g_d",
         "k_m Hz²"
@@ -201,10 +214,10 @@ fn print_rows(ok: &[FitResult], failed: &[(String, String)]) {
                 .unwrap_or_else(|| "-".into())
         };
         outln!(
-            "{:<32} {:>12.6} {:>11.4e} {:>12} {:>10} {:>10}",
+            "{:<32} {:>12.6} {:>10.4}% {:>12} {:>10} {:>10}",
             res.record,
             res.params["f_r"],
-            res.rel_error,
+            100.0 * res.rel_error,
             fmt_amp(*res.params.get("a_h1").unwrap_or(&0.0), &res.unit),
             g("g_d"),
             g("k_m")

@@ -14,8 +14,26 @@ use pulsefit::batch::BackendKind;
 use pulsefit::observe::Obs;
 use pulsefit::records::LoadOptions;
 
-/// The nominal model of the fitting commands.
-pub const NOMINAL: &str = "rotation,mesh,mesh_am,mesh_fm";
+/// The nominal model of the fitting commands (the library's one list).
+pub use pulsefit::model::NOMINAL;
+
+/// `--model`'s help: the default and the catalog's names, read from the catalog.
+fn model_help() -> String {
+    format!(
+        "Comma list of effects, or a model file (TOML) [default: {NOMINAL}; grid adds \
+         breakage_shift,breakage_pulse; sensitivity: the --from fit's model] [effects: {}]",
+        pulsefit::model::CATALOG.join(", ")
+    )
+}
+
+/// `--add`'s help, with the catalog's names.
+fn add_help() -> String {
+    format!(
+        "Append an effect (a catalog name or a model file) to the model (repeatable; one \
+         already there is not added twice) [effects: {}]",
+        pulsefit::model::CATALOG.join(", ")
+    )
+}
 
 /// Metadata flags of a record (win over its sidecar TOML).
 #[derive(Args, Clone, Debug, Default)]
@@ -93,12 +111,9 @@ impl OrderFlags {
 /// The model flags of every fitting command (fit, compare, diagnose, grid, sensitivity).
 #[derive(Args, Clone, Debug)]
 pub struct ModelFlags {
-    /// Comma list of effects, or a model file (TOML) [default: rotation,mesh,mesh_am,mesh_fm;
-    /// grid adds breakage_shift,breakage_pulse; sensitivity: the --from fit's model]
-    #[arg(long)]
+    #[arg(long, help = model_help())]
     pub model: Option<String>,
-    /// Append an effect to the model (repeatable; one already there is not added twice)
-    #[arg(long)]
+    #[arg(long, help = add_help())]
     pub add: Vec<String>,
     /// Start from a previous fit (its JSON) instead of the spectrum
     #[arg(long)]

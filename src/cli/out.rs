@@ -25,6 +25,62 @@ pub fn quiet_exit(e: std::io::Error) -> ! {
     std::process::exit(1);
 }
 
+/// The output folder of a command's default outputs when the user names none (the walk's
+/// `--out`, spectrum's plot): outputs never pile up in the working directory.
+pub const DEFAULT_OUT: &str = "out";
+
+/// Refuse to replace an earlier result: an output file that exists is an error naming it
+/// and `--force`, unless `force`. Checked before any work.
+pub fn no_overwrite(outs: &[(String, PathBuf)], force: bool) -> Result<()> {
+    if force {
+        return Ok(());
+    }
+    for (flag, p) in outs {
+        if p.exists() {
+            return Err(pulsefit::app::bad_input(format!(
+                "{flag} {}: exists (an earlier result); name another file, or pass --force \
+                 to replace it",
+                p.display()
+            ))
+            .into());
+        }
+    }
+    Ok(())
+}
+
+/// A report folder collects the fits of one record (each fit adds a step to its ledger and
+/// redraws the page); a folder holding another record's report is refused unless `force`,
+/// which starts its ledger afresh.
+pub fn check_report_dir(flag: &str, dir: &Path, record: &Path, force: bool) -> Result<()> {
+    if dir.exists() && !dir.is_dir() {
+        return Err(pulsefit::app::bad_input(format!(
+            "{flag} {}: is a file, expected a folder",
+            dir.display()
+        ))
+        .into());
+    }
+    let name = record
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let ledger = pulsefit::report::read_ledger(dir).unwrap_or_default();
+    if let Some(other) = ledger.iter().find(|e| e.record != name) {
+        if !force {
+            return Err(pulsefit::app::bad_input(format!(
+                "{flag} {}: holds the report of another record ({}); name another folder, \
+                 or pass --force to replace it",
+                dir.display(),
+                other.record
+            ))
+            .into());
+        }
+        for f in ["ledger.json", "ledger.csv"] {
+            let _ = std::fs::remove_file(dir.join(f));
+        }
+    }
+    Ok(())
+}
+
 /// (what, path) for `app::check_outputs`.
 pub fn named(what: &str, p: &Option<PathBuf>) -> Vec<(String, PathBuf)> {
     p.iter().map(|p| (what.to_string(), p.clone())).collect()

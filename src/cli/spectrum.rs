@@ -6,7 +6,7 @@ use anyhow::{anyhow, Result};
 
 use super::flags::{OrderFlags, RecordFlags};
 use super::open;
-use super::out::{fmt_amp, named, outln, write_json};
+use super::out::{fmt_amp, named, no_overwrite, outln, write_json};
 use pulsefit::app::{self, bad_input};
 use pulsefit::observe::Obs;
 use pulsefit::spectrum::{amplitude_spectrum, estimate_speed, line_table, plot_spectrum, Window};
@@ -19,9 +19,15 @@ pub struct Args {
     /// Table as JSON (speed, lines) to write
     #[arg(long)]
     json: Option<PathBuf>,
-    /// Plot file (.svg or .png); default FILE's name with .spectrum.svg
+    /// Plot file (.svg or .png) [default: OUT/NAME.spectrum.svg, NAME the record's]
     #[arg(long)]
     plot: Option<PathBuf>,
+    /// Folder of the default plot (created when missing)
+    #[arg(long, default_value = super::out::DEFAULT_OUT)]
+    out: PathBuf,
+    /// Replace outputs of an earlier run (otherwise an existing output is refused)
+    #[arg(long)]
+    force: bool,
     /// Upper plot frequency, Hz (default: above the highest mesh order)
     #[arg(long)]
     fmax: Option<f64>,
@@ -38,14 +44,20 @@ pub fn run(a: Args, obs: &Obs) -> Result<()> {
             return Err(bad_input(format!("--fmax {f} Hz must be positive and finite")).into());
         }
     }
+    let default_plot = a.plot.is_none();
     let plot = a
         .plot
-        .unwrap_or_else(|| app::default_output(file, a.json.as_deref(), "spectrum.svg"));
+        .unwrap_or_else(|| a.out.join(format!("{}.spectrum.svg", app::record_stem(file))));
     let mut outs = named("--json", &a.json);
     outs.push(("--plot".into(), plot.clone()));
     app::check_outputs(&app::record_inputs(file), &outs)?;
     app::check_plot_path("--plot", &plot)?;
+    no_overwrite(&outs, a.force)?;
     let (r, ord) = open(file, &a.rec, &a.orders)?;
+    if default_plot {
+        std::fs::create_dir_all(&a.out)
+            .map_err(|e| anyhow!("--out {}: cannot create: {e}", a.out.display()))?;
+    }
     let z = app::teeth_of(&r)?;
     let (hint, tach) = app::speed_hint(&r)?;
     let est = estimate_speed(&r.samples, r.fs, hint, Some(z), ord.nl);

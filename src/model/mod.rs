@@ -25,6 +25,17 @@ pub use params::{ParamSpec, ParamTable, Transform};
 
 use std::f64::consts::PI;
 
+/// The nominal model (Eq. 12 with K_m = 0 and d_gap = d_ref): the default model of every
+/// fitting command, the walk's first fits, the synthetic presets' base, and the Python
+/// package's `pulsefit.NOMINAL`. The one place the list is written; [`nominal_effects`]
+/// splits it.
+pub const NOMINAL: &str = "rotation,mesh,mesh_am,mesh_fm";
+
+/// The effects of [`NOMINAL`], in order.
+pub fn nominal_effects() -> Vec<&'static str> {
+    NOMINAL.split(',').collect()
+}
+
 use thiserror::Error;
 
 #[derive(Debug, Error)]

@@ -45,7 +45,7 @@ __all__ = [
 __version__: str = _native.__version__
 
 #: The nominal model of a healthy pump (the CLI's default ``--model``).
-NOMINAL = "rotation,mesh,mesh_am,mesh_fm"
+NOMINAL: str = _native.NOMINAL
 
 PathLike = Union[str, "os.PathLike[str]"]
 Samples = Union[np.ndarray, PathLike]
@@ -306,7 +306,7 @@ def grid(
     fs: Optional[float] = None,
     *,
     vary: Union[str, Sequence[str]],
-    model: str = "rotation,mesh,mesh_am,mesh_fm,breakage_shift,breakage_pulse",
+    model: str = NOMINAL + ",breakage_shift,breakage_pulse",
     add: Union[str, Sequence[str], None] = None,
     rpm: Optional[float] = None,
     teeth: Optional[int] = None,

@@ -6,6 +6,7 @@ import numpy as np
 import numpy.typing as npt
 
 __version__: str
+NOMINAL: str
 
 class PulsefitError(ValueError):
     """An engine error; the message is the CLI's one-line ``error:`` text."""

@@ -1,6 +1,6 @@
 //! The effect catalog (MODEL.md §3). Each effect is one unit: its parameters (name, unit,
 //! bounds, default), its terms in p(t) and their derivatives, its spectral signature, and
-//! its WGSL part. The nominal model is `rotation + mesh`.
+//! its WGSL part. The nominal model is [`super::NOMINAL`].
 
 mod breakage_pulse;
 mod breakage_shift;

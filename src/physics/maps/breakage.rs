@@ -16,7 +16,7 @@ use super::*;
 pub struct BreakagePoint {
     /// Fraction of the broken tooth's addendum lost.
     pub severity: f64,
-    /// Fit of `rotation,mesh,mesh_am,mesh_fm,breakage_pulse` (K_m held at 1 Hz², so
+    /// Fit of [`breakage_model`] (K_m held at 1 Hz², so
     /// k_km{m} is the pulse amplitude k_km,m·K_m in Pa).
     pub pulse: Vec<f64>,
     #[serde(with = "nan_null_vec")]
@@ -40,7 +40,7 @@ pub struct BreakagePoint {
     /// A_1L (first rotational line) of that fit, Pa.
     pub a_l1: f64,
     pub rel_error: f64,
-    /// rel. error of the nominal-only fit (`rotation,mesh,mesh_am,mesh_fm`) for comparison.
+    /// rel. error of the nominal-only fit ([`crate::model::NOMINAL`]) for comparison.
     pub rel_error_no_pulse: f64,
     /// K_m (Hz²) ± stderr from the fit with `breakage_shift` added, and its rel. error
     /// (stderr NaN, `null` in JSON, where K_m sits on its bound 0).
@@ -75,16 +75,19 @@ pub fn pulse_harmonics(kappa: f64) -> (f64, f64) {
     (s0 / N as f64, 2.0 * s1 / N as f64)
 }
 
-/// Effects of the breakage fits.
-pub const BREAKAGE_MODEL: &[&str] = &["rotation", "mesh", "mesh_am", "mesh_fm", "breakage_pulse"];
-pub const BREAKAGE_SHIFT_MODEL: &[&str] = &[
-    "rotation",
-    "mesh",
-    "mesh_am",
-    "mesh_fm",
-    "breakage_pulse",
-    "breakage_shift",
-];
+/// Effects of the breakage fits: the nominal model and the pulse.
+pub fn breakage_model() -> Vec<&'static str> {
+    let mut v = crate::model::nominal_effects();
+    v.push("breakage_pulse");
+    v
+}
+
+/// [`breakage_model`] and the mesh-line shift.
+pub fn breakage_shift_model() -> Vec<&'static str> {
+    let mut v = breakage_model();
+    v.push("breakage_shift");
+    v
+}
 
 /// Simulate the pump (d_gap = d_ref) at each breakage severity and fit the breakage models.
 pub fn breakage_map(spec: &PumpSpec, severities: &[f64], opts: &MapOptions) -> Result<BreakageMap> {
@@ -102,8 +105,8 @@ pub fn breakage_map(spec: &PumpSpec, severities: &[f64], opts: &MapOptions) -> R
             // Pulse fit: the driver's multi-start over θ_b from the spectrum's start; where
             // the spectrum's speed is wrong (no rotational lines: the healthy record), a
             // multi-start over θ_b from the exact start instead.
-            let f0 = fit(&BREAKAGE_MODEL[..4], Some(exact.clone()))?;
-            let mut fp = fit(BREAKAGE_MODEL, None)?;
+            let f0 = fit(&crate::model::nominal_effects(), Some(exact.clone()))?;
+            let mut fp = fit(&breakage_model(), None)?;
             // ... and also where it ended worse than the nested model without the pulse.
             if !speed_ok(spec, &fp) || fp.j > f0.j {
                 let tries: Vec<Result<FitResult>> = (0..4)
@@ -118,7 +121,7 @@ pub fn breakage_map(spec: &PumpSpec, severities: &[f64], opts: &MapOptions) -> R
                         for m in 1..=opts.m {
                             st.insert(format!("k_km{m}"), 100.0);
                         }
-                        fit(BREAKAGE_MODEL, Some(st))
+                        fit(&breakage_model(), Some(st))
                     })
                     .collect();
                 for t in tries {
@@ -138,7 +141,7 @@ pub fn breakage_map(spec: &PumpSpec, severities: &[f64], opts: &MapOptions) -> R
                 }
             }
             st.insert("k_m".into(), k0);
-            let mut fs = fit(BREAKAGE_SHIFT_MODEL, Some(st.clone()))?;
+            let mut fs = fit(&breakage_shift_model(), Some(st.clone()))?;
             if fs.j > 1.01 * fp.j {
                 // a superset model ending worse is a local minimum: retry from √K_m = 10 µHz
                 let k1 = 1e-10;
@@ -148,7 +151,7 @@ pub fn breakage_map(spec: &PumpSpec, severities: &[f64], opts: &MapOptions) -> R
                     }
                 }
                 st.insert("k_m".into(), k1);
-                let f2 = fit(BREAKAGE_SHIFT_MODEL, Some(st))?;
+                let f2 = fit(&breakage_shift_model(), Some(st))?;
                 if f2.j < fs.j {
                     fs = f2;
                 }
@@ -195,8 +198,8 @@ pub fn breakage_map(spec: &PumpSpec, severities: &[f64], opts: &MapOptions) -> R
         })
         .collect();
     Ok(BreakageMap {
-        model: BREAKAGE_MODEL.iter().map(|s| s.to_string()).collect(),
-        model_shift: BREAKAGE_SHIFT_MODEL.iter().map(|s| s.to_string()).collect(),
+        model: breakage_model().iter().map(|s| s.to_string()).collect(),
+        model_shift: breakage_shift_model().iter().map(|s| s.to_string()).collect(),
         options: opts.clone(),
         points: rows.into_iter().collect::<Result<Vec<_>>>()?,
     })
