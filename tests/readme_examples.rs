@@ -13,8 +13,8 @@
 //!   lacks); the doc says so beside the block. ```sh blocks are instructions, not run.
 //!
 //! Each doc's blocks run in order in one fresh folder holding a copy of `data/` and
-//! `examples/` (and `src/`, which the guide greps), with the built `pulsefit` first on PATH and HOME pointing into the folder
-//! (so a step such as the completions' `mkdir -p ~/...` is tried as on a fresh machine).
+//! `examples/` (and `src/`, which the guide greps), with the built `pulsefit` first on
+//! PATH and HOME pointing into the folder (so a step such as the completions' `mkdir -p ~/...` is tried as on a fresh machine).
 //!
 //! `PULSEFIT_DOC_BLESS=1 cargo test --release --test readme_examples` rewrites the docs'
 //! shown outputs with what the commands print now, keeping the `[..]` and `...` masks where
@@ -323,11 +323,14 @@ fn masks_match_only_what_they_stand_for() {
     assert!(align(&shown, &s(&["head", "x", "tall 3"])).0 > 0);
     // blessing keeps the masked lines that still match and takes the new ones
     let (cost, merged) = align(
-        &s(&["J = [..]", "value 1", "..."]),
-        &s(&["J = 5", "value 2", "z"]),
+        &s(&["J = [..]", "value 1", "end"]),
+        &s(&["J = 5", "value 2", "end"]),
     );
-    assert_eq!(cost, 1);
-    assert_eq!(merged, s(&["J = [..]", "value 2", "..."]));
+    assert_eq!(cost, 2);
+    assert_eq!(merged, s(&["J = [..]", "value 2", "end"]));
+    // a `...` absorbs what is new next to it
+    let (cost, merged) = align(&s(&["J = [..]", "..."]), &s(&["J = 5", "value 2", "z"]));
+    assert_eq!((cost, merged), (0, s(&["J = [..]", "..."])));
     // examples: commands, continuation, exit codes, ignored fences
     let doc = "```console\n$ a \\\n  b\nout1\n$ c\n? 2\nerr\n```\n```console,ignore\n$ d\n```\n";
     let lines: Vec<&str> = doc.lines().collect();
