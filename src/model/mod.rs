@@ -383,3 +383,21 @@ mod identifiability_tests {
         ));
     }
 }
+
+#[cfg(test)]
+mod nominal_tests {
+    use super::*;
+
+    /// The nominal list builds as a model of catalog effects, Eq. 12's healthy terms: the
+    /// rotational lines, the mesh carriers and their amplitude and phase modulation.
+    #[test]
+    fn nominal_is_the_healthy_part_of_eq12() {
+        let names = nominal_effects();
+        assert_eq!(names, ["rotation", "mesh", "mesh_am", "mesh_fm"]);
+        assert!(names.iter().all(|n| CATALOG.contains(n)));
+        let m = Model::new(&names, ModelConfig::default()).unwrap();
+        // NL = M = 6: a_l, psi (12) + a_h, zeta (12) + am (6) + beta (6) + c0, f_r, phi
+        assert_eq!(m.n_params(), 39);
+        assert!(m.params.index("k_m").is_none() && m.params.index("g_d").is_none());
+    }
+}
