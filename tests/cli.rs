@@ -403,7 +403,9 @@ fn completions_and_man_generate() {
         ("completions", "SHELL"),
     ] {
         let head = format!(".SH \"PULSEFIT-{}\"", sub.to_uppercase());
-        let at = out.find(&head).unwrap_or_else(|| panic!("man lacks {head}"));
+        let at = out
+            .find(&head)
+            .unwrap_or_else(|| panic!("man lacks {head}"));
         let section = &out[at + head.len()..];
         let section = &section[..section.find("\n.SH ").unwrap_or(section.len())];
         assert!(section.contains(flag), "man's {sub} section lacks {flag}");
@@ -412,7 +414,12 @@ fn completions_and_man_generate() {
     let d = tmp();
     let (code, _, err) = run(&["man", "--dir", &p(d.path(), "man")]);
     assert_eq!(code, 0, "{err}");
-    for page in ["pulsefit.1", "pulsefit-fit.1", "pulsefit-grid.1", "pulsefit-walk.1"] {
+    for page in [
+        "pulsefit.1",
+        "pulsefit-fit.1",
+        "pulsefit-grid.1",
+        "pulsefit-walk.1",
+    ] {
         assert!(d.path().join("man").join(page).is_file(), "no {page}");
     }
     let (code, _, _) = run(&["completions", "nosuchshell"]);
@@ -498,12 +505,25 @@ fn outputs_refuse_to_replace_earlier_results() {
     let d = tmp();
     let (a, b) = (p(d.path(), "a.npy"), p(d.path(), "b.npy"));
     for (f, seed) in [(&a, "1"), (&b, "2")] {
-        let args = ["synth", "--preset", "healthy", "--out", f, "--duration", "2", "--seed", seed];
+        let args = [
+            "synth",
+            "--preset",
+            "healthy",
+            "--out",
+            f,
+            "--duration",
+            "2",
+            "--seed",
+            seed,
+        ];
         assert_eq!(run(&args).0, 0);
     }
     let in_dir = |args: &[&str]| {
         let o = bin().args(args).current_dir(d.path()).output().unwrap();
-        (o.status.code().unwrap_or(-1), String::from_utf8_lossy(&o.stderr).into_owned())
+        (
+            o.status.code().unwrap_or(-1),
+            String::from_utf8_lossy(&o.stderr).into_owned(),
+        )
     };
     let (code, err) = in_dir(&["spectrum", "a.npy"]);
     assert_eq!(code, 0, "{err}");
@@ -522,7 +542,10 @@ fn outputs_refuse_to_replace_earlier_results() {
     let (code, _, err) = run(&["fit", &a, "--json", &j, "--backend", "cpu"]);
     assert_eq!(code, 2, "{err}");
     assert_eq!(err.lines().count(), 1, "{err}");
-    assert!(err.contains("a.json: exists") && err.contains("--force"), "{err}");
+    assert!(
+        err.contains("a.json: exists") && err.contains("--force"),
+        "{err}"
+    );
     assert_eq!(std::fs::read_to_string(&j).unwrap(), "earlier");
     let (code, _, err) = run(&["-q", "fit", &a, "--json", &j, "--backend", "cpu", "--force"]);
     assert_eq!(code, 0, "{err}");
@@ -540,7 +563,16 @@ fn outputs_refuse_to_replace_earlier_results() {
     let (code, _, err) = run(&["-q", "compare", &b, "--report", &rep, "--backend", "cpu"]);
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("another record (a.npy)"), "{err}");
-    let (code, out, err) = run(&["-q", "fit", &b, "--report", &rep, "--backend", "cpu", "--force"]);
+    let (code, out, err) = run(&[
+        "-q",
+        "fit",
+        &b,
+        "--report",
+        &rep,
+        "--backend",
+        "cpu",
+        "--force",
+    ]);
     assert_eq!(code, 0, "{err}");
     assert!(out.contains("(ledger: 1 steps)"), "{out}");
 }
@@ -551,13 +583,26 @@ fn multi_record_rows_print_rel_error_in_percent() {
     let d = tmp();
     for (n, seed) in [("a.npy", "1"), ("b.npy", "2")] {
         let f = p(d.path(), n);
-        let args = ["synth", "--preset", "healthy", "--out", &f, "--duration", "2", "--seed", seed];
+        let args = [
+            "synth",
+            "--preset",
+            "healthy",
+            "--out",
+            &f,
+            "--duration",
+            "2",
+            "--seed",
+            seed,
+        ];
         assert_eq!(run(&args).0, 0);
     }
     let (code, out, err) = run(&["-q", "fit", &d.path().to_string_lossy(), "--backend", "cpu"]);
     assert_eq!(code, 0, "{err}");
     assert!(out.lines().next().unwrap().contains("rel error"), "{out}");
-    let row = out.lines().find(|l| l.starts_with("a.npy")).expect("row of a.npy");
+    let row = out
+        .lines()
+        .find(|l| l.starts_with("a.npy"))
+        .expect("row of a.npy");
     let pct: f64 = row
         .split_whitespace()
         .find(|w| w.ends_with('%'))

@@ -153,7 +153,11 @@ fn align(shown: &[String], got: &[String]) -> (usize, Vec<String>) {
     let (mut i, mut j) = (0, 0);
     while i < n || j < m {
         let here = cost[i][j];
-        if i < n && j < m && !dots(i) && line_matches(&shown[i], &got[j]) && cost[i + 1][j + 1] == here
+        if i < n
+            && j < m
+            && !dots(i)
+            && line_matches(&shown[i], &got[j])
+            && cost[i + 1][j + 1] == here
         {
             out.push(shown[i].clone());
             i += 1;
@@ -199,10 +203,9 @@ fn workdir(root: &Path) -> tempfile::TempDir {
 
 fn run(cmd: &str, dir: &Path) -> (i32, String, String) {
     let bin = PathBuf::from(env!("CARGO_BIN_EXE_pulsefit"));
-    let path = std::env::join_paths(
-        std::iter::once(bin.parent().unwrap().to_path_buf())
-            .chain(std::env::split_paths(&std::env::var_os("PATH").unwrap_or_default())),
-    )
+    let path = std::env::join_paths(std::iter::once(bin.parent().unwrap().to_path_buf()).chain(
+        std::env::split_paths(&std::env::var_os("PATH").unwrap_or_default()),
+    ))
     .unwrap();
     let o = Command::new("sh")
         .arg("-c")
@@ -298,7 +301,10 @@ fn docs_examples_print_what_the_docs_show() {
             all.extend(failures);
         }
     }
-    assert!(total >= 10, "only {total} runnable examples found in {DOCS:?}");
+    assert!(
+        total >= 10,
+        "only {total} runnable examples found in {DOCS:?}"
+    );
     assert!(
         all.is_empty(),
         "{} doc example(s) drifted (PULSEFIT_DOC_BLESS=1 rewrites the docs):\n\n{}",

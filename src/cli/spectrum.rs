@@ -45,9 +45,10 @@ pub fn run(a: Args, obs: &Obs) -> Result<()> {
         }
     }
     let default_plot = a.plot.is_none();
-    let plot = a
-        .plot
-        .unwrap_or_else(|| a.out.join(format!("{}.spectrum.svg", app::record_stem(file))));
+    let plot = a.plot.unwrap_or_else(|| {
+        a.out
+            .join(format!("{}.spectrum.svg", app::record_stem(file)))
+    });
     let mut outs = named("--json", &a.json);
     outs.push(("--plot".into(), plot.clone()));
     app::check_outputs(&app::record_inputs(file), &outs)?;

@@ -199,7 +199,10 @@ pub fn breakage_map(spec: &PumpSpec, severities: &[f64], opts: &MapOptions) -> R
         .collect();
     Ok(BreakageMap {
         model: breakage_model().iter().map(|s| s.to_string()).collect(),
-        model_shift: breakage_shift_model().iter().map(|s| s.to_string()).collect(),
+        model_shift: breakage_shift_model()
+            .iter()
+            .map(|s| s.to_string())
+            .collect(),
         options: opts.clone(),
         points: rows.into_iter().collect::<Result<Vec<_>>>()?,
     })
