@@ -27,6 +27,17 @@ pub use params::{ParamSpec, ParamTable, Transform};
 
 use std::f64::consts::PI;
 
+/// The nominal model (Eq. 12 with K_m = 0 and d_gap = d_ref): the default model of every
+/// fitting command, the walk's first fits, the synthetic presets' base, and the Python
+/// package's `pulsefit.NOMINAL`. The one place the list is written; [`nominal_effects`]
+/// splits it.
+pub const NOMINAL: &str = "rotation,mesh,mesh_am,mesh_fm";
+
+/// The effects of [`NOMINAL`], in order.
+pub fn nominal_effects() -> Vec<&'static str> {
+    NOMINAL.split(',').collect()
+}
+
 use thiserror::Error;
 
 #[derive(Debug, Error)]
@@ -390,5 +401,23 @@ mod identifiability_tests {
             &["rotation", "mesh", "breakage_shift", "breakage_pulse"],
             "k_m"
         ));
+    }
+}
+
+#[cfg(test)]
+mod nominal_tests {
+    use super::*;
+
+    /// The nominal list builds as a model of catalog effects, Eq. 12's healthy terms: the
+    /// rotational lines, the mesh carriers and their amplitude and phase modulation.
+    #[test]
+    fn nominal_is_the_healthy_part_of_eq12() {
+        let names = nominal_effects();
+        assert_eq!(names, ["rotation", "mesh", "mesh_am", "mesh_fm"]);
+        assert!(names.iter().all(|n| CATALOG.contains(n)));
+        let m = Model::new(&names, ModelConfig::default()).unwrap();
+        // NL = M = 6: a_l, psi (12) + a_h, zeta (12) + am (6) + beta (6) + c0, f_r, phi
+        assert_eq!(m.n_params(), 39);
+        assert!(m.params.index("k_m").is_none() && m.params.index("g_d").is_none());
     }
 }
