@@ -40,10 +40,12 @@ pub type Result<T, E = Error> = std::result::Result<T, E>;
 
 impl Error {
     /// Whether this is a refusal of the input (exit 2) rather than a failure of the work:
-    /// `Input`, or a record error other than a failed write.
+    /// `Input`, a record error other than a failed write, or a model error (a model spec or
+    /// file is what the user wrote).
     pub fn is_input(&self) -> bool {
         match self {
-            Error::Input(_) => true,
+            Error::Input(_) | Error::Model(_) => true,
+            Error::Report(crate::report::ReportError::Model(_)) => true,
             Error::Record(r) => record_is_input(r),
             _ => false,
         }

@@ -9,14 +9,7 @@ use clap::Parser;
 mod cli;
 
 fn main() -> ExitCode {
-    // Mesa's Vulkan WSI probes Wayland and prints an error when XDG_RUNTIME_DIR is unset
-    // (headless machines); give it a private directory so stderr stays clean.
-    if std::env::var_os("XDG_RUNTIME_DIR").is_none() {
-        let d = std::env::temp_dir().join("pulsefit-xdg");
-        if std::fs::create_dir_all(&d).is_ok() {
-            std::env::set_var("XDG_RUNTIME_DIR", &d);
-        }
-    }
+    // (the GPU probe keeps the drivers quiet itself: gpu::with_runtime_dir)
     let args = match cli::Cli::try_parse() {
         Ok(c) => c,
         Err(e) => {

@@ -283,6 +283,29 @@ fn npy_never_panics_and_stays_bounded() {
     );
 }
 
+/// A fixture of tests/data (written by npTDMS / scipy.io.savemat).
+fn fixture(name: &str) -> Vec<u8> {
+    std::fs::read(Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data").join(name)).unwrap()
+}
+
+#[test]
+fn tdms_never_panics_and_stays_bounded() {
+    fuzz_format(
+        "r.tdms",
+        vec![fixture("rig.tdms"), fixture("rig_int16_nofs.tdms")],
+        b"TDSm",
+    );
+}
+
+#[test]
+fn mat_never_panics_and_stays_bounded() {
+    fuzz_format(
+        "r.mat",
+        vec![fixture("rig.mat"), fixture("rig_compressed.mat")],
+        b"MATLAB 5.0 MAT-file, Platform: posix",
+    );
+}
+
 #[test]
 fn wav_never_panics_and_stays_bounded() {
     fuzz_format(

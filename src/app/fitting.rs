@@ -163,6 +163,7 @@ pub fn fit_record_samples(
         ..Default::default()
     };
     let mut out = fit_samples(&mut model, y, rec.fs, &opts);
+    check_finite_fit(rec, &req.spec, &out.result)?;
     out.result.record = rec
         .path
         .file_name()
@@ -174,6 +175,32 @@ pub fn fit_record_samples(
         out.result.warnings.push(w);
     }
     Ok((model, out))
+}
+
+/// A fit whose cost J (or a parameter) is not finite is no fit: an error, so that no JSON,
+/// summary row or Python result reads as one. A refusal of the input (exit 2) when the model
+/// has user formulas or families (what the user wrote made it non-finite), else a failure.
+fn check_finite_fit(rec: &Record, spec: &str, r: &FitResult) -> Result<()> {
+    let bad_param = r.params.iter().find(|(_, v)| !v.is_finite());
+    if r.j.is_finite() && r.rel_error.is_finite() && bad_param.is_none() {
+        return Ok(());
+    }
+    let what = match bad_param {
+        Some((k, v)) if r.j.is_finite() => format!("parameter {k} = {v}"),
+        _ => format!("its cost J = {}", r.j),
+    };
+    let user = crate::model::spec::spec_parts(spec)
+        .is_ok_and(|p| !p.user_effects.is_empty() || !p.families.is_empty());
+    let msg = format!(
+        "{}: the fit is not finite ({what}): no result is reported{}",
+        rec.path.display(),
+        if user {
+            "; the model's user effects are not finite over the fit: check their formulas, bounds and defaults"
+        } else {
+            ""
+        }
+    );
+    Err(if user { bad_input(msg) } else { fail!("{msg}") })
 }
 
 /// The warning a batch backend's name carries after a GPU failure finished on the CPU (the

@@ -38,6 +38,13 @@ pub struct RecordFlags {
     /// Tachometer column (0-based)
     #[arg(long)]
     pub tach_column: Option<usize>,
+    /// TDMS/.mat: the signal channel (TDMS group/channel or channel name; a .mat variable),
+    /// by name or 0-based index
+    #[arg(long)]
+    pub channel: Option<String>,
+    /// TDMS/.mat: the tachometer channel, by name or 0-based index (needs --tach-ppr)
+    #[arg(long)]
+    pub tach_channel: Option<String>,
     /// Tachometer pulses per revolution
     #[arg(long)]
     pub tach_ppr: Option<u32>,
@@ -59,6 +66,8 @@ impl RecordFlags {
             unit: self.unit.clone(),
             column: self.column,
             tach_column: self.tach_column,
+            channel: self.channel.clone(),
+            tach_channel: self.tach_channel.clone(),
             tach_ppr: self.tach_ppr,
             scale: self.scale,
             max_bytes: self.max_input_mib.map(|m| m.saturating_mul(1 << 20)),

@@ -82,13 +82,14 @@ pub fn one_line(e: &anyhow::Error) -> String {
 }
 
 /// Whether an error is a refusal of the input (exit 2): a library [`pulsefit::Error`] that
-/// says so, or a record error, anywhere in the chain.
+/// says so, a record error or a model error (a spec or model file), anywhere in the chain.
 pub fn is_input_error(e: &anyhow::Error) -> bool {
     e.chain().any(|c| {
         c.downcast_ref::<pulsefit::Error>()
             .is_some_and(|e| e.is_input())
             || c.downcast_ref::<pulsefit::records::RecordError>()
                 .is_some_and(pulsefit::error::record_is_input)
+            || c.downcast_ref::<pulsefit::model::ModelError>().is_some()
     })
 }
 

@@ -61,8 +61,82 @@ pub struct AdapterChoice {
     pub info: wgpu::AdapterInfo,
 }
 
-/// All adapters wgpu finds (Vulkan/Metal/DX12/GL as built), best first.
+/// All adapters wgpu finds (Vulkan/Metal/DX12/GL as built), best first. Quiet: Mesa's
+/// Vulkan device-select layer (and EGL) call `wl_display_connect`, whose libwayland prints
+/// "error: XDG_RUNTIME_DIR is invalid or not set in the environment" when that variable is
+/// unset or names no directory (headless machines, a Python process); the probe then runs
+/// with it pointing at a private empty directory ([`with_runtime_dir`]).
 pub fn find_adapters() -> Vec<AdapterChoice> {
+    with_runtime_dir(probe_adapters)
+}
+
+/// Whether the user asked for the drivers' own diagnostics (`PULSEFIT_VERBOSE=1`, or
+/// `PULSEFIT_TRACE`): the probe then leaves `XDG_RUNTIME_DIR` alone.
+pub fn verbose_probe() -> bool {
+    std::env::var_os("PULSEFIT_TRACE").is_some()
+        || std::env::var("PULSEFIT_VERBOSE").is_ok_and(|v| v != "0" && !v.is_empty())
+}
+
+/// Run `f` (the adapter probe) with `XDG_RUNTIME_DIR` naming a private, empty, 0700
+/// directory when it is unset or names no directory, then restore it and remove the
+/// directory. A Wayland connection then fails quietly (no socket there) instead of
+/// printing. Chosen over redirecting fd 2 around the probe (dup2): that would also swallow
+/// whatever other threads print meanwhile (the CLI's progress, a Python host's output) and
+/// real driver errors; this touches one variable that only Wayland clients read, for the
+/// probe's duration, under a lock (no two probes race on it). Not done with
+/// `PULSEFIT_VERBOSE`/`PULSEFIT_TRACE` (the drivers' diagnostics wanted).
+pub fn with_runtime_dir<T>(f: impl FnOnce() -> T) -> T {
+    static LOCK: Mutex<()> = Mutex::new(());
+    const VAR: &str = "XDG_RUNTIME_DIR";
+    if cfg!(not(unix)) || verbose_probe() {
+        return f();
+    }
+    let _g = LOCK.lock().unwrap_or_else(|e| e.into_inner());
+    let before = std::env::var_os(VAR);
+    let usable = before
+        .as_ref()
+        .map(std::path::Path::new)
+        .is_some_and(|p| p.is_absolute() && p.is_dir());
+    if usable {
+        return f();
+    }
+    let Some(dir) = private_dir() else {
+        return f();
+    };
+    std::env::set_var(VAR, &dir);
+    let out = f();
+    match &before {
+        Some(v) => std::env::set_var(VAR, v),
+        None => std::env::remove_var(VAR),
+    }
+    let _ = std::fs::remove_dir(&dir);
+    out
+}
+
+/// A new empty directory only this user can enter, under the temp directory.
+fn private_dir() -> Option<std::path::PathBuf> {
+    use std::sync::atomic::AtomicU64;
+    static N: AtomicU64 = AtomicU64::new(0);
+    for _ in 0..8 {
+        let d = std::env::temp_dir().join(format!(
+            "pulsefit-probe-{}-{}",
+            std::process::id(),
+            N.fetch_add(1, Ordering::Relaxed)
+        ));
+        let mut b = std::fs::DirBuilder::new();
+        #[cfg(unix)]
+        {
+            use std::os::unix::fs::DirBuilderExt;
+            b.mode(0o700);
+        }
+        if b.create(&d).is_ok() {
+            return Some(d);
+        }
+    }
+    None
+}
+
+fn probe_adapters() -> Vec<AdapterChoice> {
     // Vulkan/Metal/DX12 unless WGPU_BACKEND asks otherwise: the GL backend finds the same
     // llvmpipe through EGL and prints XDG_RUNTIME_DIR errors on headless machines.
     let mut desc = wgpu::InstanceDescriptor::new_without_display_handle_from_env();
@@ -531,10 +605,11 @@ impl GpuBatch {
             match r {
                 Ok(v) => j.extend(v),
                 Err(e) => {
+                    // returned, not printed: the fit's and the grid's `warnings` carry it
+                    // (app::fallback_warning) and the CLI prints those
                     let msg = format!(
-                        "warning: GPU path failed ({e}); finishing candidates {c}..{nc} on the CPU"
+                        "GPU path failed ({e}); finishing candidates {c}..{nc} on the CPU"
                     );
-                    eprintln!("{msg}");
                     self.warnings.push(msg);
                     self.fallen_back = Some(e.to_string());
                     return Ok((j, Some(e.to_string())));

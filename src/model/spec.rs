@@ -48,13 +48,47 @@
 
 use std::path::Path;
 
+use std::collections::BTreeSet;
+
 use super::effects::{
     effect_by_name, Contribution, DescribedEffect, Description, FamilyMember, FormulaEffect,
     LineFamily, Target,
 };
+use super::expr::eval::{Samples, Tape};
+use super::expr::{Expr, S};
 use super::{Effect, Model, ModelConfig, ModelError, ParamSpec};
 
 pub use super::family_formula::{parse_formula, Formula};
+
+// Caps of model files (docs/INPUT_LIMITS.md, "Model files"): each checked before any work.
+
+/// Size of a model file on disk.
+pub const MAX_MODEL_FILE_BYTES: u64 = 1 << 20;
+/// `[[effect]]` tables, and `[[family]]` tables, per file.
+pub const MAX_USER_EFFECTS: usize = 64;
+/// Parameters of one user effect (after `{m}` expansion).
+pub const MAX_EFFECT_PARAMS: usize = 256;
+/// Contributions of one `terms` effect (after expansion over their orders).
+pub const MAX_CONTRIBUTIONS: usize = 256;
+/// Characters of an effect, parameter or unit name.
+pub const MAX_NAME_CHARS: usize = 64;
+/// Characters of one formula.
+pub const MAX_FORMULA_CHARS: usize = 100_000;
+/// Top-level additive terms of one formula.
+pub const MAX_ADDITIVE_TERMS: usize = 256;
+/// Operations of one checked formula.
+pub const MAX_FORMULA_NODES: usize = 4_096;
+/// Highest multiple of f_r of a phase (`order(q)`, `mesh_phase(m)`, `line(m, n)`), and of
+/// a family member's frequency.
+pub const MAX_PHASE_ORDER: u64 = 100_000;
+/// Estimated work per sample of the user effects of a model ([`Size::cost`]): a fit's
+/// Jacobian costs about this many operations per sample (the catalog's full model is a
+/// few hundred).
+pub const MAX_MODEL_COST: u64 = 50_000;
+/// Angles over one revolution at which every formula must be finite at its start values.
+pub const START_ANGLES: usize = 64;
+/// Names the formula language gives a meaning (a parameter so named would be shadowed).
+pub const RESERVED: &[&str] = &["t", "pi", "theta", "theta_rot", "gain"];
 
 /// A user effect as written in a model file (`[[effect]]`).
 #[derive(Debug, Clone, PartialEq)]
@@ -68,6 +102,8 @@ pub struct EffectDef {
     /// Parameters in declaration order (a name with `{m}` expanded over its `orders`), with
     /// an optional `linear` override (the `term` form only).
     pub params: Vec<(ParamSpec, Option<bool>)>,
+    /// The model file it came from (for messages; empty when built in code).
+    pub file: String,
 }
 
 /// A custom line family as written in a model file.
@@ -77,6 +113,8 @@ pub struct FamilyDef {
     pub freq: String,
     /// Index name → inclusive range.
     pub ranges: Vec<(String, i64, i64)>,
+    /// The model file it came from (for messages; empty when built in code).
+    pub file: String,
 }
 
 /// A parsed spec: catalog effect names and custom families, in order.
@@ -105,10 +143,22 @@ pub fn spec_parts(spec: &str) -> Result<SpecParts, ModelError> {
     }
     for item in items {
         if is_path(item) {
-            let text = std::fs::read_to_string(item)
-                .map_err(|e| ModelError::Bad(format!("model file {item}: {e}")))?;
-            let p = parse_model_file(&text)
-                .map_err(|e| ModelError::Bad(format!("model file {item}: {e}")))?;
+            let bad = |e: String| ModelError::Bad(format!("model file {item}: {e}"));
+            // a size cap before reading: a model file is a few lines
+            let len = std::fs::metadata(item).map_err(|e| bad(e.to_string()))?.len();
+            if len > MAX_MODEL_FILE_BYTES {
+                return Err(bad(format!(
+                    "{len} bytes, above the limit of {MAX_MODEL_FILE_BYTES} bytes for a model file"
+                )));
+            }
+            let text = std::fs::read_to_string(item).map_err(|e| bad(e.to_string()))?;
+            let mut p = parse_model_file(&text).map_err(bad)?;
+            for f in &mut p.families {
+                f.file = item.to_string();
+            }
+            for d in &mut p.user_effects {
+                d.file = item.to_string();
+            }
             out.effects.extend(p.effects);
             out.families.extend(p.families);
             out.user_effects.extend(p.user_effects);
@@ -121,7 +171,9 @@ pub fn spec_parts(spec: &str) -> Result<SpecParts, ModelError> {
 
 /// Parse the text of a model file.
 pub fn parse_model_file(text: &str) -> Result<SpecParts, String> {
-    let v: toml::Value = toml::from_str(text).map_err(|e| format!("TOML: {}", e.message()))?;
+    // toml's messages span lines ("invalid inline table\nexpected `}`"): one line here
+    let v: toml::Value = toml::from_str(text)
+        .map_err(|e| format!("TOML: {}", e.message().trim().replace(['\n', '\r'], "; ")))?;
     let t = v.as_table().ok_or("not a TOML table")?;
     let mut out = SpecParts::default();
     for (k, _) in t {
@@ -147,6 +199,12 @@ pub fn parse_model_file(text: &str) -> Result<SpecParts, String> {
         let arr = f
             .as_array()
             .ok_or("'family' must be an array of tables ([[family]])")?;
+        if arr.len() > MAX_USER_EFFECTS {
+            return Err(format!(
+                "{} [[family]] tables, above the limit of {MAX_USER_EFFECTS}",
+                arr.len()
+            ));
+        }
         for (i, fam) in arr.iter().enumerate() {
             let ft = fam
                 .as_table()
@@ -192,13 +250,24 @@ pub fn parse_model_file(text: &str) -> Result<SpecParts, String> {
                 }
                 ranges.push((k.clone(), lo, hi));
             }
-            out.families.push(FamilyDef { name, freq, ranges });
+            out.families.push(FamilyDef {
+                name,
+                freq,
+                ranges,
+                file: String::new(),
+            });
         }
     }
     if let Some(f) = t.get("effect") {
         let arr = f
             .as_array()
             .ok_or("'effect' must be an array of tables ([[effect]])")?;
+        if arr.len() > MAX_USER_EFFECTS {
+            return Err(format!(
+                "{} [[effect]] tables, above the limit of {MAX_USER_EFFECTS}",
+                arr.len()
+            ));
+        }
         for (i, e) in arr.iter().enumerate() {
             out.user_effects.push(parse_effect_def(e, i)?);
         }
@@ -229,6 +298,12 @@ fn parse_effect_def(e: &toml::Value, i: usize) -> Result<EffectDef, String> {
         .and_then(|v| v.as_str())
         .ok_or(format!("effect #{}: missing 'name'", i + 1))?
         .to_string();
+    if name.chars().count() > MAX_NAME_CHARS {
+        return Err(format!(
+            "effect '{}': 'name' is longer than {MAX_NAME_CHARS} characters",
+            clip(&name)
+        ));
+    }
     for k in et.keys() {
         if !["name", "term", "terms", "params"].contains(&k.as_str()) {
             return Err(format!(
@@ -255,6 +330,12 @@ fn parse_effect_def(e: &toml::Value, i: usize) -> Result<EffectDef, String> {
             ))
         }
     };
+    if term.chars().count() > MAX_FORMULA_CHARS {
+        return Err(format!(
+            "effect '{name}': 'term': {} characters, above the limit of {MAX_FORMULA_CHARS} for a formula",
+            term.chars().count()
+        ));
+    }
     let arr = et.get("params").and_then(|v| v.as_array()).ok_or(format!(
         "effect '{name}': missing 'params' (an array of {{ name, unit, lower, upper, default }})"
     ))?;
@@ -267,6 +348,12 @@ fn parse_effect_def(e: &toml::Value, i: usize) -> Result<EffectDef, String> {
             .get("name")
             .and_then(|v| v.as_str())
             .ok_or(format!("effect '{name}': a parameter without 'name'"))?;
+        if pname.chars().count() > MAX_NAME_CHARS {
+            return Err(format!(
+                "effect '{name}': parameter '{}': 'name' is longer than {MAX_NAME_CHARS} characters",
+                clip(pname)
+            ));
+        }
         let num = |k: &str| -> Result<Option<f64>, String> {
             match pt.get(k) {
                 None => Ok(None),
@@ -288,18 +375,44 @@ fn parse_effect_def(e: &toml::Value, i: usize) -> Result<EffectDef, String> {
                 ));
             }
         }
-        let unit = static_unit(pt.get("unit").and_then(|v| v.as_str()).unwrap_or("1"));
+        let unit_text = match pt.get("unit") {
+            None => "1",
+            Some(v) => v.as_str().ok_or(format!(
+                "effect '{name}': parameter '{pname}': 'unit' must be a string"
+            ))?,
+        };
+        if unit_text.chars().count() > MAX_NAME_CHARS || unit_text.chars().any(char::is_control) {
+            return Err(format!(
+                "effect '{name}': parameter '{pname}': 'unit' must be at most {MAX_NAME_CHARS} printable characters"
+            ));
+        }
+        let unit = static_unit(unit_text);
         let (dl, du) = if unit == "rad" {
             (-1e3, 1e3)
         } else {
             (-1e12, 1e12)
         };
-        let lower = num("lower")?.unwrap_or(dl);
-        let upper = num("upper")?.unwrap_or(du);
-        let default = num("default")?.unwrap_or(0.0_f64.clamp(lower, upper));
-        if !(lower <= default && default <= upper) || !lower.is_finite() || !upper.is_finite() {
+        let field = |k: &str, v: f64| -> Result<f64, String> {
+            if v.is_finite() {
+                Ok(v)
+            } else {
+                Err(format!(
+                    "effect '{name}': parameter '{pname}': '{k}' = {v} is not finite"
+                ))
+            }
+        };
+        let lower = field("lower", num("lower")?.unwrap_or(dl))?;
+        let upper = field("upper", num("upper")?.unwrap_or(du))?;
+        // ordered before any use (f64::clamp panics on lower > upper)
+        if lower >= upper {
             return Err(format!(
-                "effect '{name}': parameter '{pname}': need finite lower ≤ default ≤ upper"
+                "effect '{name}': parameter '{pname}': 'lower' = {lower} is not below 'upper' = {upper} (the bounds must be ordered, lower < upper)"
+            ));
+        }
+        let default = field("default", num("default")?.unwrap_or(0.0_f64.clamp(lower, upper)))?;
+        if !(lower <= default && default <= upper) {
+            return Err(format!(
+                "effect '{name}': parameter '{pname}': 'default' = {default} is outside [lower, upper] = [{lower}, {upper}]"
             ));
         }
         let linear = match pt.get("linear") {
@@ -341,11 +454,39 @@ fn parse_effect_def(e: &toml::Value, i: usize) -> Result<EffectDef, String> {
             }
         }
     }
+    if params.len() > MAX_EFFECT_PARAMS {
+        return Err(format!(
+            "effect '{name}': 'params': {} parameters, above the limit of {MAX_EFFECT_PARAMS} per effect",
+            params.len()
+        ));
+    }
+    for (i, (p, _)) in params.iter().enumerate() {
+        if !valid_name(&p.name) || p.name.len() > MAX_NAME_CHARS {
+            return Err(format!(
+                "effect '{name}': parameter '{}': a name must be letters, digits and '_', starting with a letter, at most {MAX_NAME_CHARS} characters",
+                clip(&p.name)
+            ));
+        }
+        if RESERVED.contains(&p.name.as_str()) {
+            return Err(format!(
+                "effect '{name}': parameter '{}': the name is reserved by the formula language ({})",
+                p.name,
+                RESERVED.join(", ")
+            ));
+        }
+        if params[..i].iter().any(|(q, _)| q.name == p.name) {
+            return Err(format!(
+                "effect '{name}': parameter '{}' is declared twice in 'params'",
+                p.name
+            ));
+        }
+    }
     Ok(EffectDef {
         name,
         term,
         terms,
         params,
+        file: String::new(),
     })
 }
 
@@ -366,6 +507,12 @@ fn parse_terms(name: &str, v: &toml::Value) -> Result<Vec<Contribution>, String>
     ))?;
     if arr.is_empty() {
         return Err(format!("effect '{name}': 'terms' is empty"));
+    }
+    if arr.len() > MAX_CONTRIBUTIONS {
+        return Err(format!(
+            "effect '{name}': 'terms': {} contributions, above the limit of {MAX_CONTRIBUTIONS}",
+            arr.len()
+        ));
     }
     let mut out = Vec::new();
     for (i, t) in arr.iter().enumerate() {
@@ -415,6 +562,13 @@ fn parse_terms(name: &str, v: &toml::Value) -> Result<Vec<Contribution>, String>
                 i + 1
             ))?
             .to_string();
+        if formula.chars().count() > MAX_FORMULA_CHARS {
+            return Err(format!(
+                "effect '{name}': term #{}: 'formula': {} characters, above the limit of {MAX_FORMULA_CHARS} for a formula",
+                i + 1,
+                formula.chars().count()
+            ));
+        }
         out.push(Contribution {
             target,
             orders,
@@ -425,19 +579,35 @@ fn parse_terms(name: &str, v: &toml::Value) -> Result<Vec<Contribution>, String>
 }
 
 /// Build the effect of a user effect definition: a [`FormulaEffect`] (one additive term) or,
-/// with `terms`, a [`DescribedEffect`].
+/// with `terms`, a [`DescribedEffect`]. Checked before it is built: the size of each
+/// formula ([`MAX_ADDITIVE_TERMS`], [`MAX_FORMULA_NODES`], [`MAX_PHASE_ORDER`]) and its
+/// estimated cost ([`MAX_MODEL_COST`]); after: every formula finite, with finite
+/// derivatives, at the start values over a revolution.
 pub fn build_user_effect(d: &EffectDef, cfg: &ModelConfig) -> Result<Box<dyn Effect>, ModelError> {
+    user_effect(d, cfg)
+        .map(|(e, _)| e)
+        .map_err(|m| ModelError::Bad(format!("{}{m}", from_file(&d.file))))
+}
+
+/// "model file F: " for a definition read from file F.
+fn from_file(file: &str) -> String {
+    if file.is_empty() {
+        String::new()
+    } else {
+        format!("model file {file}: ")
+    }
+}
+
+/// The effect and its estimated cost per sample ([`Size::cost`]).
+fn user_effect(d: &EffectDef, cfg: &ModelConfig) -> Result<(Box<dyn Effect>, u64), String> {
     if !valid_name(&d.name) {
-        return Err(ModelError::Bad(format!(
+        return Err(format!(
             "effect '{}': name must be letters, digits and '_', starting with a letter",
-            d.name
-        )));
+            clip(&d.name)
+        ));
     }
     if super::CATALOG.contains(&d.name.as_str()) {
-        return Err(ModelError::Bad(format!(
-            "effect '{}': name is a catalog effect",
-            d.name
-        )));
+        return Err(format!("effect '{}': name is a catalog effect", d.name));
     }
     let specs: Vec<ParamSpec> = d.params.iter().map(|p| p.0.clone()).collect();
     let lin: Vec<(String, bool)> = d
@@ -447,22 +617,254 @@ pub fn build_user_effect(d: &EffectDef, cfg: &ModelConfig) -> Result<Box<dyn Eff
         .collect();
     if !d.terms.is_empty() {
         let desc = Description {
-            params: specs,
+            params: specs.clone(),
             terms: d.terms.clone(),
             carrier: false,
         };
-        return Ok(Box::new(
-            DescribedEffect::new(&d.name, desc, cfg).map_err(ModelError::Bad)?,
+        let n_expanded: usize = desc
+            .terms
+            .iter()
+            .map(|c| c.orders.map_or(1, |(lo, hi)| hi + 1 - lo))
+            .sum();
+        if n_expanded > MAX_CONTRIBUTIONS {
+            return Err(format!(
+                "effect '{}': 'terms': {n_expanded} contributions over their orders, above the limit of {MAX_CONTRIBUTIONS}",
+                d.name
+            ));
+        }
+        // sizes first (a bad formula is reported by DescribedEffect::new below)
+        let mut cost = 0;
+        if let Ok(exprs) = desc.exprs(cfg) {
+            for (i, (t, m, e)) in exprs.iter().enumerate() {
+                let what = contribution_name(&desc, i, *t, *m);
+                cost += size_of(&d.name, &what, e)?.cost;
+            }
+            check_cost(&d.name, cost)?;
+        }
+        let eff = DescribedEffect::new(&d.name, desc.clone(), cfg)?;
+        let exprs = desc.exprs(cfg).map_err(|e| format!("effect '{}': {e}", d.name))?;
+        let mut x: Vec<f64> = specs.iter().map(|p| p.default).collect();
+        x.push(1.0); // the mesh gain g of the formulas' `gain`
+        let mut names: Vec<String> = specs.iter().map(|p| p.name.clone()).collect();
+        names.push("gain".into());
+        for (i, (t, m, e)) in exprs.iter().enumerate() {
+            let what = contribution_name(&desc, i, *t, *m);
+            check_finite(&d.name, &what, e, &names, &x)?;
+        }
+        return Ok((Box::new(eff), cost));
+    }
+    let names: Vec<String> = specs.iter().map(|p| p.name.clone()).collect();
+    let mut cost = 0;
+    if let Ok(e) = Expr::new(&d.term, &names, cfg.teeth) {
+        cost = size_of(&d.name, "'term'", &e)?.cost;
+        check_cost(&d.name, cost)?;
+    }
+    let eff = FormulaEffect::new(&d.name, &d.term, specs, &lin, cfg)?;
+    // the effect's local parameters: the declared ones, then φ when `theta` added it
+    let all = eff.params(cfg);
+    let x: Vec<f64> = all.iter().map(|p| p.default).collect();
+    let names: Vec<String> = all.iter().map(|p| p.name.clone()).collect();
+    check_finite(&d.name, "'term'", eff.expr(), &names, &x)?;
+    Ok((Box::new(eff), cost))
+}
+
+/// "term #2 (envelope, m = 1)": which contribution of a `terms` list.
+fn contribution_name(desc: &Description, i: usize, t: Target, m: usize) -> String {
+    // exprs() expands each contribution over its orders, in order
+    let mut k = 0;
+    for (j, c) in desc.terms.iter().enumerate() {
+        let n = c.orders.map_or(1, |(lo, hi)| hi + 1 - lo);
+        if i < k + n {
+            let target = format!("{t:?}").to_lowercase();
+            return if c.orders.is_some() {
+                format!("'terms' #{} ({target}, m = {m})", j + 1)
+            } else {
+                format!("'terms' #{} ({target})", j + 1)
+            };
+        }
+        k += n;
+    }
+    format!("'terms' #{}", i + 1)
+}
+
+/// What a checked formula costs to evaluate.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Size {
+    /// Top-level additive terms (a + b − c: 3).
+    pub additive_terms: usize,
+    /// Operations of the formula tree.
+    pub nodes: usize,
+    /// Estimated work per sample and per Jacobian evaluation: Σ over operations of
+    /// 1 + the derivative slots it carries (forward mode, as [`crate::model::expr::eval::Tape`]).
+    pub cost: u64,
+    /// Highest |multiple of θ_rot| of a phase.
+    pub max_order: u64,
+}
+
+/// Measure a checked formula ([`Size`]).
+pub fn measure(e: &Expr) -> Size {
+    fn additive(s: &S) -> usize {
+        match s {
+            S::Add(a, b) | S::Sub(a, b) => additive(a) + additive(b),
+            S::Neg(a) => additive(a),
+            _ => 1,
+        }
+    }
+    // returns the derivative slots of `s` (parameters; usize::MAX for θ_rot)
+    fn walk(s: &S, z: &mut Size) -> BTreeSet<usize> {
+        z.nodes += 1;
+        let d = match s {
+            S::Num(_) | S::T => BTreeSet::new(),
+            S::Param(i) => BTreeSet::from([*i]),
+            S::Neg(a) | S::Powi(a, _) | S::Exp(a) | S::Sqrt(a) | S::PulseMean(a) => walk(a, z),
+            S::Add(a, b) | S::Sub(a, b) | S::Mul(a, b) | S::Div(a, b) => {
+                let mut d = walk(a, z);
+                d.extend(walk(b, z));
+                d
+            }
+            S::Cos(p) | S::Sin(p) => {
+                z.max_order = z.max_order.max(p.mult.unsigned_abs());
+                let mut d = walk(&p.off, z);
+                if p.mult != 0 {
+                    d.insert(usize::MAX);
+                }
+                d
+            }
+        };
+        z.cost = z.cost.saturating_add(1 + d.len() as u64);
+        d
+    }
+    let mut z = Size {
+        additive_terms: additive(&e.body),
+        max_order: e.mult.unsigned_abs(),
+        ..Size::default()
+    };
+    walk(&e.body, &mut z);
+    z
+}
+
+/// The size caps of one formula.
+fn size_of(effect: &str, what: &str, e: &Expr) -> Result<Size, String> {
+    let z = measure(e);
+    if z.additive_terms > MAX_ADDITIVE_TERMS {
+        return Err(format!(
+            "effect '{effect}': {what}: {} additive terms, above the limit of {MAX_ADDITIVE_TERMS} per formula: split it into several effects or use a family",
+            z.additive_terms
         ));
     }
-    Ok(Box::new(
-        FormulaEffect::new(&d.name, &d.term, specs, &lin, cfg).map_err(ModelError::Bad)?,
+    if z.nodes > MAX_FORMULA_NODES {
+        return Err(format!(
+            "effect '{effect}': {what}: {} operations, above the limit of {MAX_FORMULA_NODES} per formula",
+            z.nodes
+        ));
+    }
+    if z.max_order > MAX_PHASE_ORDER {
+        return Err(format!(
+            "effect '{effect}': {what}: a phase at order {} of f_r, above the limit of {MAX_PHASE_ORDER}",
+            z.max_order
+        ));
+    }
+    Ok(z)
+}
+
+fn check_cost(effect: &str, cost: u64) -> Result<(), String> {
+    if cost > MAX_MODEL_COST {
+        return Err(format!(
+            "effect '{effect}': estimated cost {cost} operations per sample (each operation times the derivatives it carries), above the limit of {MAX_MODEL_COST}: the fit would not end in reasonable time; use fewer terms or parameters"
+        ));
+    }
+    Ok(())
+}
+
+/// Evaluate a formula (value and derivatives) at the start values `x` over one revolution
+/// ([`START_ANGLES`] angles at the default shaft speed); refuse a non-finite one, naming
+/// the formula and the parameters it reads.
+fn check_finite(
+    effect: &str,
+    what: &str,
+    e: &Expr,
+    names: &[String],
+    x: &[f64],
+) -> Result<(), String> {
+    let n = START_ANGLES;
+    let f_r = 17.5; // the model's default shaft speed (Hz): t spans one revolution
+    let rot_cyc: Vec<f64> = (0..n).map(|k| k as f64 / n as f64).collect();
+    let t: Vec<f64> = rot_cyc.iter().map(|c| c / f_r).collect();
+    let rot_int = vec![0.0; n];
+    let s = Samples {
+        t: &t,
+        rot_int: &rot_int,
+        rot_cyc: &rot_cyc,
+    };
+    let tape = Tape::of(e);
+    let np = e.params.len();
+    let deps: Vec<usize> = tape.out_deps().to_vec();
+    let mut bad: Option<(usize, String)> = None;
+    tape.eval(x, &s, true, |i, v, d| {
+        if bad.is_some() {
+            return;
+        }
+        if !v.is_finite() {
+            bad = Some((i, format!("its value is {v}")));
+            return;
+        }
+        for &j in &deps {
+            if !d[j].is_finite() {
+                let by = if j < np {
+                    format!("'{}'", e.params[j])
+                } else {
+                    "theta_rot".into()
+                };
+                bad = Some((i, format!("its derivative by {by} is {}", d[j])));
+                return;
+            }
+        }
+    });
+    let Some((i, why)) = bad else {
+        return Ok(());
+    };
+    let used: Vec<String> = (0..np.min(names.len()))
+        .filter(|&j| mentions(&e.body, j))
+        .take(8)
+        .map(|j| format!("{} = {}", names[j], x[j]))
+        .collect();
+    Err(format!(
+        "effect '{effect}': {what} is not finite at the start values: {why} at theta_rot = {:.3} rad (angle {} of {n} over a revolution) with {}: change the formula or the parameters' 'default'",
+        2.0 * std::f64::consts::PI * rot_cyc[i],
+        i + 1,
+        if used.is_empty() {
+            "no parameters".to_string()
+        } else {
+            used.join(", ")
+        }
     ))
+}
+
+/// Whether `s` reads local parameter `p`.
+fn mentions(s: &S, p: usize) -> bool {
+    match s {
+        S::Num(_) | S::T => false,
+        S::Param(i) => *i == p,
+        S::Cos(q) | S::Sin(q) => mentions(&q.off, p),
+        S::Neg(a) | S::Powi(a, _) | S::Exp(a) | S::Sqrt(a) | S::PulseMean(a) => mentions(a, p),
+        S::Add(a, b) | S::Sub(a, b) | S::Mul(a, b) | S::Div(a, b) => {
+            mentions(a, p) || mentions(b, p)
+        }
+    }
 }
 
 fn valid_name(n: &str) -> bool {
     n.chars().next().is_some_and(|c| c.is_ascii_alphabetic())
         && n.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')
+}
+
+/// A name for a message: at most 40 characters.
+fn clip(n: &str) -> String {
+    if n.chars().count() <= 40 {
+        n.to_string()
+    } else {
+        format!("{}…", n.chars().take(40).collect::<String>())
+    }
 }
 
 /// Build the model a spec describes.
@@ -471,7 +873,24 @@ pub fn parse_spec(spec: &str, cfg: &ModelConfig) -> Result<Model, ModelError> {
     build_model(&parts, cfg)
 }
 
-/// Build a model from parsed spec parts.
+/// The parameter names the model's catalog effects declare, with their effect: a user
+/// parameter may not take one (`phi`, the shared rotation angle, excepted).
+fn catalog_params(effects: &[Box<dyn Effect>], cfg: &ModelConfig) -> Vec<(String, String)> {
+    let mut v = vec![
+        ("c0".to_string(), "the model (mean pressure)".to_string()),
+        ("f_r".to_string(), "the model (shaft frequency)".to_string()),
+    ];
+    for e in effects {
+        for p in e.params(cfg) {
+            v.push((p.name, format!("catalog effect '{}'", e.name())));
+        }
+    }
+    v
+}
+
+/// Build a model from parsed spec parts. Names are unique across the whole model: effects
+/// (catalog, families, user effects) and the parameters of families and user effects
+/// (against those of the model's catalog effects, `c0`, `f_r`, and each other's).
 pub fn build_model(parts: &SpecParts, cfg: &ModelConfig) -> Result<Model, ModelError> {
     let mut effects: Vec<Box<dyn Effect>> = Vec::new();
     let mut seen: Vec<String> = Vec::new();
@@ -482,18 +901,54 @@ pub fn build_model(parts: &SpecParts, cfg: &ModelConfig) -> Result<Model, ModelE
         effects.push(effect_by_name(n, cfg).ok_or_else(|| ModelError::UnknownEffect(n.clone()))?);
         seen.push(n.clone());
     }
+    let mut taken = catalog_params(&effects, cfg);
+    let claim = |taken: &mut Vec<(String, String)>,
+                 file: &str,
+                 owner: &str,
+                 p: &str|
+     -> Result<(), ModelError> {
+        if p == "phi" {
+            return Ok(()); // the model's one rotation angle, shared by design
+        }
+        if let Some((_, by)) = taken.iter().find(|(n, _)| n == p) {
+            return Err(ModelError::Bad(format!(
+                "{}{owner}: parameter '{p}': the name is already a parameter of {by}: names must be unique across the model",
+                from_file(file)
+            )));
+        }
+        taken.push((p.to_string(), format!("{owner}{}", if file.is_empty() { String::new() } else { format!(" (in {file})") })));
+        Ok(())
+    };
     for f in &parts.families {
         if seen.contains(&f.name) {
             return Err(ModelError::Duplicate(f.name.clone()));
         }
-        effects.push(Box::new(build_family(f, cfg)?));
+        let fam = build_family(f, cfg)?;
+        for p in fam.params(cfg) {
+            claim(&mut taken, &f.file, &format!("family '{}'", f.name), &p.name)?;
+        }
+        effects.push(Box::new(fam));
         seen.push(f.name.clone());
     }
+    let mut cost = 0u64;
     for d in &parts.user_effects {
         if seen.contains(&d.name) {
             return Err(ModelError::Duplicate(d.name.clone()));
         }
-        effects.push(build_user_effect(d, cfg)?);
+        for (p, _) in &d.params {
+            claim(&mut taken, &d.file, &format!("effect '{}'", d.name), &p.name)?;
+        }
+        let (e, c) = user_effect(d, cfg)
+            .map_err(|m| ModelError::Bad(format!("{}{m}", from_file(&d.file))))?;
+        cost = cost.saturating_add(c);
+        if cost > MAX_MODEL_COST {
+            return Err(ModelError::Bad(format!(
+                "{}effect '{}': the user effects together cost an estimated {cost} operations per sample, above the limit of {MAX_MODEL_COST}: the fit would not end in reasonable time",
+                from_file(&d.file),
+                d.name
+            )));
+        }
+        effects.push(e);
         seen.push(d.name.clone());
     }
     Model::from_effects(effects, cfg.clone())
@@ -501,7 +956,9 @@ pub fn build_model(parts: &SpecParts, cfg: &ModelConfig) -> Result<Model, ModelE
 
 /// Build the `line_family` effect of a family definition.
 pub fn build_family(f: &FamilyDef, cfg: &ModelConfig) -> Result<LineFamily, ModelError> {
-    let bad = |m: String| ModelError::Bad(format!("family '{}': {m}", f.name));
+    let bad = |m: String| {
+        ModelError::Bad(format!("{}family '{}': {m}", from_file(&f.file), clip(&f.name)))
+    };
     let ok_name = !f.name.is_empty()
         && f.name
             .chars()
@@ -547,6 +1004,18 @@ pub fn build_family(f: &FamilyDef, cfg: &ModelConfig) -> Result<LineFamily, Mode
             rem /= w;
         }
         let c = formula.eval(z, &vals).abs();
+        if !c.is_finite() || c > MAX_PHASE_ORDER as f64 {
+            let at: Vec<String> = f
+                .ranges
+                .iter()
+                .zip(&vals)
+                .map(|(r, v)| format!("{} = {v}", r.0))
+                .collect();
+            return Err(bad(format!(
+                "'freq': the member at {} is at {c} f_r: member frequencies must be finite and at most {MAX_PHASE_ORDER} f_r",
+                if at.is_empty() { "its one value".to_string() } else { at.join(", ") }
+            )));
+        }
         if c > 1e-9
             && !members
                 .iter()
@@ -601,6 +1070,7 @@ mod tests {
                 .iter()
                 .map(|(n, a, b)| (n.to_string(), *a, *b))
                 .collect(),
+            file: String::new(),
         };
         let cfg = ModelConfig {
             teeth: 12,

@@ -15,6 +15,10 @@ pub enum Format {
     Wav,
     /// `.txt` or `.dat`
     Text,
+    /// NI TDMS (`.tdms`)
+    Tdms,
+    /// MATLAB level 5 (`.mat`)
+    Mat,
 }
 
 /// Format and gzip flag from the file name (case-insensitive).
@@ -36,6 +40,8 @@ pub fn detect(path: &Path) -> Result<(Format, bool), RecordError> {
         "csv" => Format::Csv,
         "wav" => Format::Wav,
         "txt" | "dat" => Format::Text,
+        "tdms" => Format::Tdms,
+        "mat" => Format::Mat,
         _ => {
             let shown = if ext.is_empty() {
                 String::new()

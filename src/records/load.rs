@@ -6,7 +6,7 @@ use std::path::Path;
 
 use super::format::{self, Format};
 use super::sidecar::{read_sidecar_with_warnings, sidecar_name, sidecar_path};
-use super::{npy, tach, text, validate, wav};
+use super::{mat, npy, tach, tdms, text, validate, wav};
 use super::{Record, RecordError, Sidecar, Unit};
 
 /// Flags given for a record; each wins over the sidecar's value. `Default` is all unset.
@@ -23,6 +23,12 @@ pub struct LoadOptions {
     pub column: Option<usize>,
     /// 0-based tachometer column (text) or channel (wav).
     pub tach_column: Option<usize>,
+    /// TDMS/mat: the signal channel (TDMS `group/channel` or `channel`; a mat variable)
+    /// by name, or a 0-based index among the channels holding data (the numeric vectors).
+    /// `column` is taken as the index when this is unset.
+    pub channel: Option<String>,
+    /// TDMS/mat: the tachometer channel, as `channel` (`tach_column` as its index).
+    pub tach_channel: Option<String>,
     pub tach_ppr: Option<u32>,
     /// wav: the record's unit per wav unit (integer formats: full scale = 1.0). Required for
     /// integer wav in a pressure unit; 1 otherwise.
@@ -103,6 +109,22 @@ fn decode(
     // Flags over sidecar.
     let column = opts.column.or(sc.column);
     let tach_column = opts.tach_column.or(sc.tach_column);
+    let channel = opts.channel.clone().or(sc.channel.clone());
+    let tach_channel = opts.tach_channel.clone().or(sc.tach_channel.clone());
+    if (channel.is_some() || tach_channel.is_some()) && !matches!(fmt, Format::Tdms | Format::Mat) {
+        return Err(RecordError::Column {
+            path: path.to_path_buf(),
+            msg: "--channel/--tach-channel (sidecar channel, tach_channel) are for .tdms and .mat records: use --column/--tach-column".into(),
+        });
+    }
+    // a channel by name or index; the column flags give an index
+    let pick = |name: &Option<String>, col: Option<usize>| {
+        name.as_deref()
+            .map(tdms::Pick::parse)
+            .or(col.map(tdms::Pick::Index))
+    };
+    let signal_pick = pick(&channel, column);
+    let tach_pick = pick(&tach_channel, tach_column);
     let tach_ppr = opts.tach_ppr.or(sc.tach_ppr);
     let scale = opts.scale.or(sc.scale);
     let fs_given = opts.fs.or(sc.fs);
@@ -111,7 +133,7 @@ fn decode(
         (None, Some(u)) => Some(Unit::parse(u).map_err(|e| e.with_path(&sidecar_path(path)))?),
         (None, None) => None,
     };
-    if tach_column.is_some() && tach_ppr.is_none() {
+    if (tach_column.is_some() || tach_channel.is_some()) && tach_ppr.is_none() {
         return Err(missing(
             path,
             "tach pulses per revolution",
@@ -188,6 +210,50 @@ fn decode(
                 (_, Some(u)) => u,
                 (_, None) => Unit::Pa,
             };
+        }
+        Format::Tdms => {
+            let d = tdms::parse(path, bytes, signal_pick.as_ref(), tach_pick.as_ref())?;
+            warnings.extend(d.warnings);
+            signal = d.signal;
+            tach_sig = d.tach;
+            if let Some(f) = d.fs {
+                fs_file = Some((f, "the channel's wf_increment"));
+            }
+            let from_file = d.unit.as_deref().filter(|u| !u.trim().is_empty());
+            unit = match (unit_given, from_file) {
+                (Some(u), _) => u,
+                (None, Some(u)) => match Unit::parse(u) {
+                    Ok(u) => u,
+                    Err(_) => {
+                        warnings.push(format!(
+                            "{}: channel {}: unit_string \"{u}\" is not a unit pulsefit knows: taken as Pa (pass --unit)",
+                            path.display(),
+                            d.name
+                        ));
+                        Unit::Pa
+                    }
+                },
+                (None, None) => Unit::Pa,
+            };
+        }
+        Format::Mat => {
+            let d = mat::parse(path, bytes, cap, signal_pick.as_ref(), tach_pick.as_ref())?;
+            signal = d.signal;
+            tach_sig = d.tach;
+            if let Some((f, name)) = d.fs {
+                fs_file = Some((
+                    f,
+                    match name.as_str() {
+                        "fs" => "the variable fs",
+                        "Fs" => "the variable Fs",
+                        "FS" => "the variable FS",
+                        "fs_hz" => "the variable fs_hz",
+                        "sample_rate" => "the variable sample_rate",
+                        _ => "the variable sampling_rate",
+                    },
+                ));
+            }
+            unit = unit_given.unwrap_or(Unit::Pa);
         }
         Format::Wav => {
             let w = wav::parse(path, bytes, column, tach_column)?;
@@ -340,6 +406,14 @@ pub fn write_record(path: &Path, samples: &[f64], fs: f64, unit: Unit) -> Result
                 s.push('\n');
             }
             s.into_bytes()
+        }
+        // read-only formats: written by their own tools (LabVIEW, MATLAB)
+        Format::Tdms | Format::Mat => {
+            return Err(RecordError::Invalid {
+                path: path.to_path_buf(),
+                what: "output format",
+                msg: "TDMS and .mat records are read, not written: write .npy, .csv, .wav or .txt".into(),
+            })
         }
     };
     format::write_bytes(path, bytes, gz)

@@ -1,6 +1,7 @@
 //! Records: the only place that knows file formats. Readers and writers for `.npy`, `.csv`,
-//! `.wav`, headerless `.txt`/`.dat` columns (any of them `.gz`), the sidecar `.toml`, unit
-//! conversion to SI, validation of the samples and the tachometer channel.
+//! `.wav`, headerless `.txt`/`.dat` columns, readers for NI `.tdms` and MATLAB `.mat`
+//! (any of them `.gz`), the sidecar `.toml`, unit conversion to SI, validation of the
+//! samples and the tachometer channel.
 //!
 //! Loading rules (`load`):
 //! - flags (`LoadOptions`) win over the sidecar (`run1.npy` → `run1.toml`); unknown sidecar
@@ -9,21 +10,27 @@
 //!   unit, else error), else Pa. Pressure units are converted to Pa, others are kept;
 //! - f_s: flag, else what the file gives (`time_s` column, wav header), else the sidecar;
 //!   none → error naming the missing value;
+//! - tdms, mat: the signal channel (variable) by name or index (`--channel`, sidecar
+//!   `channel`; the only one when there is one), the tachometer by `--tach-channel`; f_s
+//!   from the channel's `wf_increment` (TDMS) or a scalar variable `fs` (mat); TDMS's
+//!   `unit_string` gives the unit when none is given and it is one `Unit` knows;
 //! - wav: float samples are taken as they are; integer samples are normalised to full
 //!   scale 1.0 and multiplied by `scale` (in the record's unit), which is required when the
 //!   unit is a pressure unit (error otherwise); for other units it defaults to 1;
 //! - every failure is a `RecordError` whose `Display` is one line starting with the file.
 //!
 //! Files: `error.rs` (errors), `units.rs` (`Unit`), `format.rs` (extension, gzip),
-//! `npy.rs`, `text.rs`, `wav.rs` (formats), `sidecar.rs`, `validate.rs`, `tach.rs`,
+//! `npy.rs`, `text.rs`, `wav.rs`, `tdms.rs`, `mat.rs` (formats), `sidecar.rs`, `validate.rs`, `tach.rs`,
 //! `load.rs` (`load`, writers).
 
 mod error;
 mod format;
 mod load;
+mod mat;
 mod npy;
 mod sidecar;
 mod tach;
+mod tdms;
 mod text;
 mod units;
 mod validate;
@@ -99,6 +106,12 @@ pub struct Sidecar {
     pub unit: Option<String>,
     pub column: Option<usize>,
     pub tach_column: Option<usize>,
+    /// TDMS/mat: the signal channel (variable), by name or 0-based index.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub channel: Option<String>,
+    /// TDMS/mat: the tachometer channel (variable), by name or 0-based index.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tach_channel: Option<String>,
     pub tach_ppr: Option<u32>,
     pub scale: Option<f64>,
     /// Sensor range (in the record's unit), for the clipping check.

@@ -14,6 +14,8 @@ const KEYS: &[&str] = &[
     "unit",
     "column",
     "tach_column",
+    "channel",
+    "tach_channel",
     "tach_ppr",
     "scale",
     "range_min",
