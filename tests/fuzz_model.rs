@@ -35,9 +35,15 @@ fn cfg() -> ModelConfig {
     }
 }
 
+thread_local! {
+    /// Cases that built a model, on this test's thread (the runner runs here).
+    static ACCEPTED: std::cell::Cell<u32> = const { std::cell::Cell::new(0) };
+}
+
 /// Build a model file's text; the property: no panic, and either a model whose user
 /// effects are finite at the start values over a revolution (evaluated here through the
 /// model, independently of the checker) or a one-line refusal.
+
 fn check(text: &str) -> Result<(), TestCaseError> {
     let c = cfg();
     let r = std::panic::catch_unwind(|| {
@@ -60,6 +66,7 @@ fn check(text: &str) -> Result<(), TestCaseError> {
         y.iter().all(|v| v.is_finite()),
         "accepted but not finite at its start: {text:?}"
     );
+    ACCEPTED.with(|a| a.set(a.get() + 1));
     Ok(())
 }
 
@@ -104,9 +111,9 @@ fn tree() -> impl Strategy<Value = String> {
 
 fn bound() -> impl Strategy<Value = String> {
     prop::sample::select(vec![
-        "", "lower = -1.0, ", "lower = 5.0, upper = -5.0, ", "lower = nan, ", "upper = inf, ",
-        "lower = 0.0, upper = 0.0, ", "default = 1e308, ", "default = 2.0, ", "lower = 1.0, ",
-        "lower = -1e300, upper = 1e300, default = 1e299, ",
+        "", "", "", ", lower = -1.0", ", lower = 5.0, upper = -5.0", ", lower = nan",
+        ", upper = inf", ", lower = 0.0, upper = 0.0", ", default = 1e308", ", default = 2.0",
+        ", lower = 1.0", ", lower = -1e300, upper = 1e300, default = 1e299", ", default = 1.0",
     ])
     .prop_map(String::from)
 }
@@ -114,7 +121,7 @@ fn bound() -> impl Strategy<Value = String> {
 fn term_file(term: &str, ba: &str, bb: &str) -> String {
     let term = term.replace('\\', "").replace('"', "");
     format!(
-        "effects = [\"rotation\", \"mesh\"]\n[[effect]]\nname = \"u\"\nterm = \"{term}\"\nparams = [\n  {{ name = \"a\", unit = \"Pa\", {ba}}},\n  {{ name = \"b\", unit = \"rad\", {bb}}},\n]\n"
+        "effects = [\"rotation\", \"mesh\"]\n[[effect]]\nname = \"u\"\nterm = \"{term}\"\nparams = [\n  {{ name = \"a\", unit = \"Pa\"{ba} }},\n  {{ name = \"b\", unit = \"rad\"{bb} }},\n]\n"
     )
 }
 
@@ -126,7 +133,7 @@ fn terms_file(formula: &str, target: &str, ba: &str) -> String {
         ""
     };
     format!(
-        "effects = [\"rotation\", \"mesh\"]\n[[effect]]\nname = \"u\"\nterms = [ {{ target = \"{target}\", {orders}formula = \"{f}\" }} ]\nparams = [\n  {{ name = \"a\", unit = \"Pa\", {ba}}},\n  {{ name = \"b\", unit = \"rad\" }},\n  {{ name = \"phi\", unit = \"rad\" }},\n]\n"
+        "effects = [\"rotation\", \"mesh\"]\n[[effect]]\nname = \"u\"\nterms = [ {{ target = \"{target}\", {orders}formula = \"{f}\" }} ]\nparams = [\n  {{ name = \"a\", unit = \"Pa\"{ba} }},\n  {{ name = \"b\", unit = \"rad\" }},\n  {{ name = \"phi\", unit = \"rad\" }},\n]\n"
     )
 }
 
@@ -150,6 +157,10 @@ fn formula_property(cases: u32) {
         })
         .unwrap();
     assert!(ran.into_inner() >= cases);
+    let acc = ACCEPTED.with(|a| a.replace(0));
+    eprintln!("formulas: {cases} cases, {acc} built");
+    // not vacuous: the random trees reach the built models
+    assert!(acc >= cases / 20, "only {acc} of {cases} built");
 }
 
 #[test]
@@ -212,6 +223,9 @@ fn model_file_property(cases: u32) {
         })
         .unwrap();
     assert!(ran.into_inner() >= cases);
+    let acc = ACCEPTED.with(|a| a.replace(0));
+    eprintln!("model files: {cases} cases, {acc} built");
+    assert!(acc >= cases / 20, "only {acc} of {cases} built");
 }
 
 #[test]
@@ -242,6 +256,10 @@ fn seeds_build_and_a_large_model_within_the_caps_is_accepted() {
         let e = parse_model_file(bad).unwrap_err();
         assert!(!e.contains('\n') && e.starts_with("TOML"), "{e:?}");
     }
+    // each contribution finite, their sum on the carriers not (found by the formula fuzzing)
+    let text = "effects = [\"rotation\", \"mesh\"]\n[[effect]]\nname = \"u\"\nterms = [ { target = \"envelope\", orders = [1, 2], formula = \"1e308\" } ]\nparams = [ { name = \"a\", unit = \"Pa\" } ]\n";
+    let e = build_model(&parse_model_file(text).unwrap(), &cfg()).unwrap_err().to_string();
+    assert!(e.contains("effect 'u'") && e.contains("not finite") && e.contains("overflows"), "{e}");
     // 200 additive terms of one parameter each: within every cap
     let term: Vec<String> = (0..200).map(|i| format!("a{i}*cos(order({}))", i % 60 + 1)).collect();
     let params: Vec<String> = (0..200).map(|i| format!("{{ name = \"a{i}\", unit = \"Pa\" }}")).collect();

@@ -66,8 +66,9 @@ fn unknown_extension() {
     has(&fail(&p, &fs(1.0)), &["unknown extension", ".xyz"]);
     let p = write(d.path(), "noext", "1\n2\n");
     has(&fail(&p, &fs(1.0)), &["unknown extension"]);
-    let p = write(d.path(), "a.mat.gz", "x");
-    has(&fail(&p, &fs(1.0)), &["unknown extension", ".mat.gz"]);
+    // (.mat is read since issue 29; another extension stands for the compressed unknown)
+    let p = write(d.path(), "a.xls.gz", "x");
+    has(&fail(&p, &fs(1.0)), &["unknown extension", ".xls.gz"]);
 }
 
 #[test]

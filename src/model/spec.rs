@@ -951,7 +951,36 @@ pub fn build_model(parts: &SpecParts, cfg: &ModelConfig) -> Result<Model, ModelE
         effects.push(e);
         seen.push(d.name.clone());
     }
-    Model::from_effects(effects, cfg.clone())
+    let model = Model::from_effects(effects, cfg.clone())?;
+    if !parts.user_effects.is_empty() || !parts.families.is_empty() {
+        // each formula is finite alone; their sum on the carriers can still overflow
+        // (two envelopes of 1e308, found by tests/fuzz_model.rs)
+        let n = START_ANGLES;
+        let mut y = vec![0.0; n];
+        model.eval_range(&model.defaults(), n as f64 * 17.5, 0, &mut y);
+        if let Some(k) = y.iter().position(|v| !v.is_finite()) {
+            let names: Vec<String> = parts
+                .user_effects
+                .iter()
+                .map(|d| format!("effect '{}'", d.name))
+                .chain(parts.families.iter().map(|f| format!("family '{}'", f.name)))
+                .collect();
+            let file = parts
+                .user_effects
+                .first()
+                .map(|d| d.file.as_str())
+                .or(parts.families.first().map(|f| f.file.as_str()))
+                .unwrap_or("");
+            return Err(ModelError::Bad(format!(
+                "{}{}: the model is not finite at its start values ({} at angle {} of {n} over a revolution), though each formula is: their sum overflows; lower the parameters' 'default' or bounds",
+                from_file(file),
+                names.join(", "),
+                y[k],
+                k + 1
+            )));
+        }
+    }
+    Ok(model)
 }
 
 /// Build the `line_family` effect of a family definition.

@@ -10,7 +10,7 @@
 use std::io::Read;
 use std::path::Path;
 
-use super::tdms::Pick;
+use super::tdms::{clean, Pick};
 use super::validate::MAX_SAMPLES;
 use super::RecordError;
 
@@ -194,7 +194,7 @@ pub(crate) fn parse(
             .enumerate()
             .map(|(i, a)| {
                 let dims: Vec<String> = a.size().iter().map(|d| d.to_string()).collect();
-                format!("{i}: {} ({})", a.name(), dims.join("x"))
+                format!("{i}: {} ({})", clean(a.name()), dims.join("x"))
             })
             .collect::<Vec<_>>()
             .join(", ")
@@ -238,7 +238,7 @@ pub(crate) fn parse(
                 path: path.to_path_buf(),
                 msg: format!(
                     "variable '{}' is a {} matrix: a record is a vector (save one column or row)",
-                    a.name(),
+                    clean(a.name()),
                     d.join("x")
                 ),
             });
@@ -246,10 +246,10 @@ pub(crate) fn parse(
         if numel(a) > MAX_SAMPLES as u64 {
             return Err(err(
                 path,
-                format!("variable '{}': {} samples, above the limit of {MAX_SAMPLES} samples", a.name(), numel(a)),
+                format!("variable '{}': {} samples, above the limit of {MAX_SAMPLES} samples", clean(a.name()), numel(a)),
             ));
         }
-        values(a).ok_or_else(|| err(path, format!("variable '{}' is complex: a record is real", a.name())))
+        values(a).ok_or_else(|| err(path, format!("variable '{}' is complex: a record is real", clean(a.name()))))
     };
     let signal_v = take(sig)?;
     let tach_v = tach.map(|p| find(p, "tach").and_then(&take)).transpose()?;

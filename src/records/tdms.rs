@@ -63,7 +63,7 @@ impl std::fmt::Display for Pick {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             Pick::Index(i) => write!(f, "{i}"),
-            Pick::Name(n) => write!(f, "'{n}'"),
+            Pick::Name(n) => write!(f, "'{}'", clean(n)),
         }
     }
 }
@@ -353,7 +353,7 @@ pub(crate) fn parse(
                                 path,
                                 format!(
                                     "segment {seg}: object {} reuses a raw data index it never had",
-                                    objs[k].path
+                                    display_name(&objs[k].path)
                                 ),
                             ));
                         }
@@ -363,7 +363,7 @@ pub(crate) fn parse(
                             path,
                             format!(
                                 "channel {}: DAQmx raw data is not read: export the channels as scaled data",
-                                objs[k].path
+                                display_name(&objs[k].path)
                             ),
                         ))
                     }
@@ -374,7 +374,7 @@ pub(crate) fn parse(
                         if dim != 1 {
                             return Err(err(
                                 path,
-                                format!("channel {}: array dimension {dim} (TDMS allows 1)", objs[k].path),
+                                format!("channel {}: array dimension {dim} (TDMS allows 1)", display_name(&objs[k].path)),
                             ));
                         }
                         if ilen >= 28 {
@@ -398,8 +398,9 @@ pub(crate) fn parse(
                             err(
                                 path,
                                 format!(
-                                    "segment {seg}: property '{name}' of {} has unknown type 0x{code:x}",
-                                    objs[k].path
+                                    "segment {seg}: property '{}' of {} has unknown type 0x{code:x}",
+                                    clean(&name),
+                                    display_name(&objs[k].path)
                                 ),
                             )
                         })?;
@@ -430,7 +431,7 @@ pub(crate) fn parse(
                 let sz = ty.size().ok_or_else(|| {
                     err(
                         path,
-                        format!("channel {}: {} data cannot be read (only numeric channels)", objs[k].path, ty_name(ty)),
+                        format!("channel {}: {} data cannot be read (only numeric channels)", display_name(&objs[k].path), ty_name(ty)),
                     )
                 })?;
                 chunk = count
@@ -502,12 +503,13 @@ pub(crate) fn parse(
     if chans.is_empty() {
         return Err(err(path, "no channel holds data"));
     }
-    let names: Vec<String> = chans.iter().map(|&k| display_name(&objs[k].path)).collect();
+    // matched against the raw names, shown cleaned
+    let names: Vec<String> = chans.iter().map(|&k| raw_name(&objs[k].path)).collect();
     let list_names = || {
         names
             .iter()
             .enumerate()
-            .map(|(i, n)| format!("{i}: {n}"))
+            .map(|(i, n)| format!("{i}: {}", clean(n)))
             .collect::<Vec<_>>()
             .join(", ")
     };
@@ -602,7 +604,7 @@ pub(crate) fn parse(
         signal: signal_v,
         tach: tach_v,
         fs: objs[sig].wf_increment.map(|dt| 1.0 / dt),
-        unit: objs[sig].unit.clone(),
+        unit: objs[sig].unit.as_deref().map(clean),
         name: display_name(&objs[sig].path),
         warnings,
     })
@@ -620,8 +622,27 @@ fn ty_name(t: Ty) -> &'static str {
     }
 }
 
-/// `/'group'/'channel'` → `group/channel` (quotes doubled inside names undone).
+/// A name from a file for a one-line message: control characters replaced, at most 64
+/// characters (a hostile file's names must not break the message).
+pub(crate) fn clean(s: &str) -> String {
+    let mut out: String = s
+        .chars()
+        .take(64)
+        .map(|c| if c.is_control() { '\u{fffd}' } else { c })
+        .collect();
+    if s.chars().count() > 64 {
+        out.push('…');
+    }
+    out
+}
+
+/// `/'group'/'channel'` → `group/channel` (quotes doubled inside names undone), cleaned
+/// for messages ([`clean`]).
 fn display_name(p: &str) -> String {
+    clean(&raw_name(p))
+}
+
+fn raw_name(p: &str) -> String {
     let mut out = Vec::new();
     let mut cur = String::new();
     let mut inq = false;
@@ -651,5 +672,6 @@ mod tests {
     fn names() {
         assert_eq!(super::display_name("/'rig'/'pressure'"), "rig/pressure");
         assert_eq!(super::display_name("/'a''b'/'c'"), "a'b/c");
+        assert_eq!(super::display_name("/'a\nb'"), "a\u{fffd}b");
     }
 }
