@@ -285,7 +285,12 @@ fn npy_never_panics_and_stays_bounded() {
 
 /// A fixture of tests/data (written by npTDMS / scipy.io.savemat).
 fn fixture(name: &str) -> Vec<u8> {
-    std::fs::read(Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data").join(name)).unwrap()
+    std::fs::read(
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("tests/data")
+            .join(name),
+    )
+    .unwrap()
 }
 
 #[test]

@@ -74,10 +74,43 @@ fn check(text: &str) -> Result<(), TestCaseError> {
 
 fn token() -> impl Strategy<Value = String> {
     prop::sample::select(vec![
-        "a", "b", "phi", "t", "theta", "theta_rot", "pi", "gain", "nosuch", "cos(", "sin(",
-        "exp(", "sqrt(", "pulse(", "order(", "mesh_phase(", "line(", "(", ")", ",", "+", "-",
-        "*", "/", "^", "1", "2", "0", "-1", "0.5", "1e308", "1e-308", "1000", "3", "64",
-        "100000", "1e9",
+        "a",
+        "b",
+        "phi",
+        "t",
+        "theta",
+        "theta_rot",
+        "pi",
+        "gain",
+        "nosuch",
+        "cos(",
+        "sin(",
+        "exp(",
+        "sqrt(",
+        "pulse(",
+        "order(",
+        "mesh_phase(",
+        "line(",
+        "(",
+        ")",
+        ",",
+        "+",
+        "-",
+        "*",
+        "/",
+        "^",
+        "1",
+        "2",
+        "0",
+        "-1",
+        "0.5",
+        "1e308",
+        "1e-308",
+        "1000",
+        "3",
+        "64",
+        "100000",
+        "1e9",
     ])
     .prop_map(String::from)
 }
@@ -90,20 +123,38 @@ fn token_string() -> impl Strategy<Value = String> {
 /// evaluation more often than token soup.
 fn tree() -> impl Strategy<Value = String> {
     let leaf = prop::sample::select(vec![
-        "a", "b", "t", "pi", "1", "0", "2.5", "1e300", "-3", "cos(order(1))",
-        "sin(mesh_phase(2))", "cos(line(1, -1) + b)", "cos(theta_rot)", "cos(theta)",
+        "a",
+        "b",
+        "t",
+        "pi",
+        "1",
+        "0",
+        "2.5",
+        "1e300",
+        "-3",
+        "cos(order(1))",
+        "sin(mesh_phase(2))",
+        "cos(line(1, -1) + b)",
+        "cos(theta_rot)",
+        "cos(theta)",
     ])
     .prop_map(String::from);
     leaf.prop_recursive(5, 64, 4, |inner| {
         prop_oneof![
-            (inner.clone(), inner.clone(), prop::sample::select(vec!["+", "-", "*", "/"]))
+            (
+                inner.clone(),
+                inner.clone(),
+                prop::sample::select(vec!["+", "-", "*", "/"])
+            )
                 .prop_map(|(l, r, op)| format!("({l} {op} {r})")),
             (inner.clone(), prop::sample::select(vec![2, 3, -1, 0, 7]))
                 .prop_map(|(e, n)| format!("({e})^{n}")),
             inner.clone().prop_map(|e| format!("exp({e})")),
             inner.clone().prop_map(|e| format!("sqrt({e})")),
             inner.clone().prop_map(|e| format!("cos(order(2) + {e})")),
-            inner.clone().prop_map(|e| format!("pulse(theta_rot - a, 5 + {e})")),
+            inner
+                .clone()
+                .prop_map(|e| format!("pulse(theta_rot - a, 5 + {e})")),
             inner.prop_map(|e| format!("-{e}")),
         ]
     })
@@ -111,9 +162,19 @@ fn tree() -> impl Strategy<Value = String> {
 
 fn bound() -> impl Strategy<Value = String> {
     prop::sample::select(vec![
-        "", "", "", ", lower = -1.0", ", lower = 5.0, upper = -5.0", ", lower = nan",
-        ", upper = inf", ", lower = 0.0, upper = 0.0", ", default = 1e308", ", default = 2.0",
-        ", lower = 1.0", ", lower = -1e300, upper = 1e300, default = 1e299", ", default = 1.0",
+        "",
+        "",
+        "",
+        ", lower = -1.0",
+        ", lower = 5.0, upper = -5.0",
+        ", lower = nan",
+        ", upper = inf",
+        ", lower = 0.0, upper = 0.0",
+        ", default = 1e308",
+        ", default = 2.0",
+        ", lower = 1.0",
+        ", lower = -1e300, upper = 1e300, default = 1e299",
+        ", default = 1.0",
     ])
     .prop_map(String::from)
 }
@@ -142,7 +203,9 @@ fn formula_property(cases: u32) {
         prop_oneof![token_string(), tree()],
         bound(),
         bound(),
-        prop::sample::select(vec!["term", "additive", "envelope", "phase", "gain", "warp"]),
+        prop::sample::select(vec![
+            "term", "additive", "envelope", "phase", "gain", "warp",
+        ]),
     );
     let ran = std::sync::atomic::AtomicU32::new(0);
     runner(cases)
@@ -203,8 +266,14 @@ fn mutated_text() -> impl Strategy<Value = String> {
                     2 => b.insert(i, TEXT[byte as usize % TEXT.len()]),
                     _ => {
                         // a duplicated line: names and parameters declared twice
-                        let s = b[..i].iter().rposition(|&c| c == b'\n').map_or(0, |p| p + 1);
-                        let e = b[i..].iter().position(|&c| c == b'\n').map_or(b.len(), |p| i + p + 1);
+                        let s = b[..i]
+                            .iter()
+                            .rposition(|&c| c == b'\n')
+                            .map_or(0, |p| p + 1);
+                        let e = b[i..]
+                            .iter()
+                            .position(|&c| c == b'\n')
+                            .map_or(b.len(), |p| i + p + 1);
                         let line = b[s..e].to_vec();
                         b.splice(e..e, line);
                     }
@@ -252,17 +321,30 @@ fn seeds_build_and_a_large_model_within_the_caps_is_accepted() {
         build_model(&parts, &cfg()).unwrap_or_else(|e| panic!("{s}: {e}"));
     }
     // a TOML syntax error is one line (found by the fuzzing: toml's messages span lines)
-    for bad in ["[[effect]]\nname = {", "effects = [\"rotation\"\n", "x = 'a"] {
+    for bad in [
+        "[[effect]]\nname = {",
+        "effects = [\"rotation\"\n",
+        "x = 'a",
+    ] {
         let e = parse_model_file(bad).unwrap_err();
         assert!(!e.contains('\n') && e.starts_with("TOML"), "{e:?}");
     }
     // each contribution finite, their sum on the carriers not (found by the formula fuzzing)
     let text = "effects = [\"rotation\", \"mesh\"]\n[[effect]]\nname = \"u\"\nterms = [ { target = \"envelope\", orders = [1, 2], formula = \"1e308\" } ]\nparams = [ { name = \"a\", unit = \"Pa\" } ]\n";
-    let e = build_model(&parse_model_file(text).unwrap(), &cfg()).unwrap_err().to_string();
-    assert!(e.contains("effect 'u'") && e.contains("not finite") && e.contains("overflows"), "{e}");
+    let e = build_model(&parse_model_file(text).unwrap(), &cfg())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("effect 'u'") && e.contains("not finite") && e.contains("overflows"),
+        "{e}"
+    );
     // 200 additive terms of one parameter each: within every cap
-    let term: Vec<String> = (0..200).map(|i| format!("a{i}*cos(order({}))", i % 60 + 1)).collect();
-    let params: Vec<String> = (0..200).map(|i| format!("{{ name = \"a{i}\", unit = \"Pa\" }}")).collect();
+    let term: Vec<String> = (0..200)
+        .map(|i| format!("a{i}*cos(order({}))", i % 60 + 1))
+        .collect();
+    let params: Vec<String> = (0..200)
+        .map(|i| format!("{{ name = \"a{i}\", unit = \"Pa\" }}"))
+        .collect();
     let text = format!(
         "effects = [\"rotation\"]\n[[effect]]\nname = \"u\"\nterm = \"{}\"\nparams = [ {} ]\n",
         term.join(" + "),
@@ -270,5 +352,8 @@ fn seeds_build_and_a_large_model_within_the_caps_is_accepted() {
     );
     let m = build_model(&parse_model_file(&text).unwrap(), &cfg()).unwrap();
     let names = m.params.names();
-    assert!((0..200).all(|i| names.contains(&format!("a{i}"))), "{names:?}");
+    assert!(
+        (0..200).all(|i| names.contains(&format!("a{i}"))),
+        "{names:?}"
+    );
 }

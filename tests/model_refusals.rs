@@ -65,7 +65,15 @@ fn s(p: &Path) -> String {
 /// A 2-s healthy synthetic record in `d`.
 fn record(d: &Path) -> PathBuf {
     let p = d.join("r.npy");
-    let (code, err) = run(&["synth", "--preset", "healthy", "--out", &s(&p), "--duration", "2"]);
+    let (code, err) = run(&[
+        "synth",
+        "--preset",
+        "healthy",
+        "--out",
+        &s(&p),
+        "--duration",
+        "2",
+    ]);
     assert_eq!(code, 0, "{err}");
     p
 }
@@ -89,7 +97,16 @@ fn fit_refused(d: &Path, file: &Path, words: &[&str]) -> String {
     let mut all = vec![file.file_name().unwrap().to_str().unwrap(), "effect 'u'"];
     all.extend(words);
     let line = refused(
-        &["fit", &s(&r), "--model", &model, "--json", &s(&json), "--backend", "cpu"],
+        &[
+            "fit",
+            &s(&r),
+            "--model",
+            &model,
+            "--json",
+            &s(&json),
+            "--backend",
+            "cpu",
+        ],
         &all,
     );
     assert!(!json.exists(), "a refused fit wrote {json:?}");
@@ -106,7 +123,11 @@ fn bounds_upside_down_are_refused_not_a_panic() {
         "a * cos(order(1))",
         r#"{ name = "a", unit = "Pa", lower = 5.0, upper = -5.0 }"#,
     );
-    fit_refused(d.path(), &f, &["parameter 'a'", "'lower' = 5", "'upper' = -5"]);
+    fit_refused(
+        d.path(),
+        &f,
+        &["parameter 'a'", "'lower' = 5", "'upper' = -5"],
+    );
 }
 
 #[test]
@@ -118,7 +139,11 @@ fn non_finite_bounds_and_defaults_outside_are_refused() {
         "a * cos(order(1))",
         r#"{ name = "a", unit = "Pa", lower = nan, upper = 1.0 }"#,
     );
-    fit_refused(d.path(), &f, &["parameter 'a'", "'lower' = NaN", "not finite"]);
+    fit_refused(
+        d.path(),
+        &f,
+        &["parameter 'a'", "'lower' = NaN", "not finite"],
+    );
     let f = effect_file(
         d.path(),
         "outside.toml",
@@ -131,14 +156,22 @@ fn non_finite_bounds_and_defaults_outside_are_refused() {
 #[test]
 fn a_parameter_named_like_a_catalog_one_is_refused() {
     let d = tempfile::tempdir().unwrap();
-    for (name, by) in [("f_r", "shaft frequency"), ("zeta1", "catalog effect 'mesh'"), ("c0", "mean pressure")] {
+    for (name, by) in [
+        ("f_r", "shaft frequency"),
+        ("zeta1", "catalog effect 'mesh'"),
+        ("c0", "mean pressure"),
+    ] {
         let f = effect_file(
             d.path(),
             &format!("{name}.toml"),
             &format!("a * cos(order(1)) + {name} * cos(order(3))"),
             &format!(r#"{{ name = "a", unit = "Pa" }}, {{ name = "{name}", unit = "Pa" }}"#),
         );
-        fit_refused(d.path(), &f, &[&format!("parameter '{name}'"), by, "unique"]);
+        fit_refused(
+            d.path(),
+            &f,
+            &[&format!("parameter '{name}'"), by, "unique"],
+        );
     }
 }
 
@@ -162,7 +195,14 @@ fn a_parameter_declared_twice_is_refused() {
     .unwrap();
     let r = record(d.path());
     refused(
-        &["fit", &s(&r), "--model", &format!("rotation,mesh,{}", s(&p)), "--backend", "cpu"],
+        &[
+            "fit",
+            &s(&r),
+            "--model",
+            &format!("rotation,mesh,{}", s(&p)),
+            "--backend",
+            "cpu",
+        ],
         &["two.toml", "effect 'v'", "parameter 'a'", "effect 'u'"],
     );
 }
@@ -206,7 +246,11 @@ fn formulas_not_finite_at_their_start_are_refused_naming_term_and_parameters() {
          params = [ { name = \"e{m}\", orders = [1, 2], unit = \"Pa\", default = 1.0 } ]\n",
     )
     .unwrap();
-    fit_refused(d.path(), &p, &["'terms' #1 (envelope, m = 1)", "not finite", "e1 = 1"]);
+    fit_refused(
+        d.path(),
+        &p,
+        &["'terms' #1 (envelope, m = 1)", "not finite", "e1 = 1"],
+    );
 }
 
 #[test]
@@ -215,7 +259,12 @@ fn three_thousand_additive_terms_are_refused_before_the_fit() {
     let term: Vec<String> = (0..3000)
         .map(|i| format!("a*cos(order({}))", i % 60 + 1))
         .collect();
-    let f = effect_file(d.path(), "big.toml", &term.join(" + "), r#"{ name = "a", unit = "Pa" }"#);
+    let f = effect_file(
+        d.path(),
+        "big.toml",
+        &term.join(" + "),
+        r#"{ name = "a", unit = "Pa" }"#,
+    );
     fit_refused(d.path(), &f, &["'term'", "3000 additive terms", "256"]);
 }
 
@@ -242,8 +291,21 @@ fn the_estimated_cost_of_a_model_is_capped() {
     std::fs::write(&p, text).unwrap();
     let r = record(d.path());
     refused(
-        &["fit", &s(&r), "--model", &format!("rotation,mesh,{}", s(&p)), "--backend", "cpu"],
-        &["costly.toml", "effect 'v'", "estimated", "operations per sample", "50000"],
+        &[
+            "fit",
+            &s(&r),
+            "--model",
+            &format!("rotation,mesh,{}", s(&p)),
+            "--backend",
+            "cpu",
+        ],
+        &[
+            "costly.toml",
+            "effect 'v'",
+            "estimated",
+            "operations per sample",
+            "50000",
+        ],
     );
 }
 
@@ -258,8 +320,21 @@ fn a_family_member_at_a_non_finite_frequency_is_refused() {
     .unwrap();
     let r = record(d.path());
     refused(
-        &["fit", &s(&r), "--model", &format!("rotation,mesh,{}", s(&p)), "--backend", "cpu"],
-        &["fam.toml", "family 'huge'", "'freq'", "k = 1", "at most 100000 f_r"],
+        &[
+            "fit",
+            &s(&r),
+            "--model",
+            &format!("rotation,mesh,{}", s(&p)),
+            "--backend",
+            "cpu",
+        ],
+        &[
+            "fam.toml",
+            "family 'huge'",
+            "'freq'",
+            "k = 1",
+            "at most 100000 f_r",
+        ],
     );
 }
 
@@ -279,7 +354,16 @@ fn a_fit_with_a_non_finite_cost_is_not_reported_as_a_fit() {
     let summary = d.path().join("fit.csv");
     let model = format!("rotation,mesh,{}", s(&f));
     let line = refused(
-        &["fit", &s(&r), "--model", &model, "--json", &s(&json), "--backend", "cpu"],
+        &[
+            "fit",
+            &s(&r),
+            "--model",
+            &model,
+            "--json",
+            &s(&json),
+            "--backend",
+            "cpu",
+        ],
         &["r.npy", "not finite", "no result"],
     );
     assert!(!json.exists(), "a failed fit wrote {json:?}: {line}");
@@ -288,8 +372,17 @@ fn a_fit_with_a_non_finite_cost_is_not_reported_as_a_fit() {
     std::fs::copy(&r, &r2).unwrap();
     std::fs::copy(d.path().join("r.toml"), d.path().join("r2.toml")).unwrap();
     let (code, err) = run(&[
-        "fit", &s(&r), &s(&r2), "--model", &model, "--json", &s(&json), "--summary", &s(&summary),
-        "--backend", "cpu",
+        "fit",
+        &s(&r),
+        &s(&r2),
+        "--model",
+        &model,
+        "--json",
+        &s(&json),
+        "--summary",
+        &s(&summary),
+        "--backend",
+        "cpu",
     ]);
     assert_eq!(code, 2, "{err}");
     if json.exists() {

@@ -11,7 +11,11 @@ fn the_probe_gets_a_private_runtime_dir_and_restores_the_environment() {
     const VAR: &str = "XDG_RUNTIME_DIR";
     std::env::remove_var("PULSEFIT_VERBOSE");
     std::env::remove_var("PULSEFIT_TRACE");
-    for before in [None, Some("/nonexistent/pulsefit-test"), Some("relative/dir")] {
+    for before in [
+        None,
+        Some("/nonexistent/pulsefit-test"),
+        Some("relative/dir"),
+    ] {
         match before {
             Some(v) => std::env::set_var(VAR, v),
             None => std::env::remove_var(VAR),
@@ -29,7 +33,10 @@ fn the_probe_gets_a_private_runtime_dir_and_restores_the_environment() {
             #[cfg(unix)]
             {
                 use std::os::unix::fs::PermissionsExt;
-                assert_eq!(std::fs::metadata(&d).unwrap().permissions().mode() & 0o777, 0o700);
+                assert_eq!(
+                    std::fs::metadata(&d).unwrap().permissions().mode() & 0o777,
+                    0o700
+                );
             }
         });
     }
@@ -41,7 +48,10 @@ fn the_probe_gets_a_private_runtime_dir_and_restores_the_environment() {
     // asked for verbose output: the drivers may speak
     std::env::remove_var(VAR);
     std::env::set_var("PULSEFIT_VERBOSE", "1");
-    assert_eq!(pulsefit::gpu::with_runtime_dir(|| std::env::var(VAR).ok()), None);
+    assert_eq!(
+        pulsefit::gpu::with_runtime_dir(|| std::env::var(VAR).ok()),
+        None
+    );
     std::env::remove_var("PULSEFIT_VERBOSE");
 
     // through the binary: no driver diagnostics on stderr with an unusable runtime dir (on
@@ -50,14 +60,27 @@ fn the_probe_gets_a_private_runtime_dir_and_restores_the_environment() {
     let rec = out.path().join("r.npy");
     let json = out.path().join("f.json");
     let st = Command::new(env!("CARGO_BIN_EXE_pulsefit"))
-        .args(["synth", "--preset", "healthy", "--duration", "2", "--out", &rec.display().to_string()])
+        .args([
+            "synth",
+            "--preset",
+            "healthy",
+            "--duration",
+            "2",
+            "--out",
+            &rec.display().to_string(),
+        ])
         .status()
         .unwrap();
     assert!(st.success());
     for runtime in [None, Some("/nonexistent")] {
         // --backend auto: the probe runs
         let mut c = Command::new(env!("CARGO_BIN_EXE_pulsefit"));
-        c.args(["fit", &rec.display().to_string(), "--json", &json.display().to_string()]);
+        c.args([
+            "fit",
+            &rec.display().to_string(),
+            "--json",
+            &json.display().to_string(),
+        ]);
         c.args(["--model", "rotation,mesh", "--quiet"]);
         c.env_remove(VAR);
         if let Some(r) = runtime {

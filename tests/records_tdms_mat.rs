@@ -19,7 +19,9 @@ fn truth(k: usize) -> f64 {
 }
 
 fn data(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data").join(name)
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/data")
+        .join(name)
 }
 
 fn opts(channel: Option<&str>) -> LoadOptions {
@@ -64,9 +66,15 @@ fn tdms_channel_by_name_path_and_index_with_fs_from_wf_increment() {
     }
     // the other channel (f32) by index: a 0/5 V pulse train
     let r = ok("rig.tdms", &opts(Some("1")));
-    assert!(r.samples.iter().all(|&v| v == 0.0 || v == 5.0), "{:?}", &r.samples[..8]);
+    assert!(
+        r.samples.iter().all(|&v| v == 0.0 || v == 5.0),
+        "{:?}",
+        &r.samples[..8]
+    );
     // high where the shaft is in the first 5 % of a revolution (the script's tach)
-    let high = (0..N).filter(|&k| (k as f64 * 17.5 / FS) % 1.0 < 0.05).count();
+    let high = (0..N)
+        .filter(|&k| (k as f64 * 17.5 / FS) % 1.0 < 0.05)
+        .count();
     assert_eq!(r.samples.iter().filter(|&&v| v == 5.0).count(), high);
 }
 
@@ -85,7 +93,11 @@ fn tdms_tach_channel_gives_the_shaft_speed() {
 
 #[test]
 fn tdms_int16_over_two_segments_needs_fs_and_reads_both() {
-    refused("rig_int16_nofs.tdms", &opts(None), &["sampling rate", "--fs"]);
+    refused(
+        "rig_int16_nofs.tdms",
+        &opts(None),
+        &["sampling rate", "--fs"],
+    );
     let r = ok(
         "rig_int16_nofs.tdms",
         &LoadOptions {
@@ -103,11 +115,27 @@ fn tdms_int16_over_two_segments_needs_fs_and_reads_both() {
 #[test]
 fn tdms_refusals_name_the_file_and_the_cause() {
     // two channels and none chosen: both listed
-    refused("rig.tdms", &opts(None), &["2 channels", "rig/pressure", "rig/tach", "--channel"]);
-    refused("rig.tdms", &opts(Some("nosuch")), &["no signal channel 'nosuch'", "0: rig/pressure"]);
+    refused(
+        "rig.tdms",
+        &opts(None),
+        &["2 channels", "rig/pressure", "rig/tach", "--channel"],
+    );
+    refused(
+        "rig.tdms",
+        &opts(Some("nosuch")),
+        &["no signal channel 'nosuch'", "0: rig/pressure"],
+    );
     refused("rig.tdms", &opts(Some("7")), &["no signal channel 7"]);
-    refused("rig_truncated.tdms", &opts(Some("pressure")), &["truncated", "segment 1"]);
-    refused("rig_nan.tdms", &opts(None), &["non-finite", "NaN", "index 100"]);
+    refused(
+        "rig_truncated.tdms",
+        &opts(Some("pressure")),
+        &["truncated", "segment 1"],
+    );
+    refused(
+        "rig_nan.tdms",
+        &opts(None),
+        &["non-finite", "NaN", "index 100"],
+    );
     // the tach needs its pulses per revolution
     let o = LoadOptions {
         channel: Some("pressure".into()),
@@ -116,9 +144,14 @@ fn tdms_refusals_name_the_file_and_the_cause() {
     };
     refused("rig.tdms", &o, &["tach pulses per revolution"]);
     // not TDMS at all
-    let e = load_bytes(Path::new("x.tdms"), b"RIFF1234WAVE", &LoadOptions::default(), None)
-        .unwrap_err()
-        .to_string();
+    let e = load_bytes(
+        Path::new("x.tdms"),
+        b"RIFF1234WAVE",
+        &LoadOptions::default(),
+        None,
+    )
+    .unwrap_err()
+    .to_string();
     assert!(e.contains("not a TDMS file"), "{e}");
 }
 
@@ -154,15 +187,39 @@ fn mat_variables_by_name_and_index_with_fs_from_a_variable() {
     let r = ok("rig_compressed.mat", &opts(None));
     assert_eq!(r.fs, FS);
     let e = max_err(&r);
-    assert!(e > 0.0 && e <= 1.0e5 * f32::EPSILON as f64, "f32 rounding, got {e}");
+    assert!(
+        e > 0.0 && e <= 1.0e5 * f32::EPSILON as f64,
+        "f32 rounding, got {e}"
+    );
 }
 
 #[test]
 fn mat_refusals_name_the_file_and_the_cause() {
-    refused("rig.mat", &opts(None), &["2 numeric variables", "p (512x1)", "tach (1x512)", "--channel"]);
-    refused("rig.mat", &opts(Some("q")), &["no signal variable 'q'", "0: p"]);
-    refused("rig_truncated.mat", &opts(Some("p")), &["truncated", "declares"]);
-    refused("rig_nan.mat", &opts(None), &["non-finite", "NaN", "index 100"]);
+    refused(
+        "rig.mat",
+        &opts(None),
+        &[
+            "2 numeric variables",
+            "p (512x1)",
+            "tach (1x512)",
+            "--channel",
+        ],
+    );
+    refused(
+        "rig.mat",
+        &opts(Some("q")),
+        &["no signal variable 'q'", "0: p"],
+    );
+    refused(
+        "rig_truncated.mat",
+        &opts(Some("p")),
+        &["truncated", "declares"],
+    );
+    refused(
+        "rig_nan.mat",
+        &opts(None),
+        &["non-finite", "NaN", "index 100"],
+    );
     refused("rig_2d.mat", &opts(None), &["'p'", "4x3 matrix"]);
     // a v7.3 (HDF5) header
     let mut h = vec![b' '; 128];
@@ -207,7 +264,9 @@ fn a_compressed_mat_bomb_stops_at_the_cap() {
         max_bytes: Some(1 << 20),
         ..Default::default()
     };
-    let e = load_bytes(Path::new("bomb.mat"), &f, &o, None).unwrap_err().to_string();
+    let e = load_bytes(Path::new("bomb.mat"), &f, &o, None)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("input limit"), "{e}");
 }
 
@@ -216,16 +275,36 @@ fn cli_fits_a_tdms_record() {
     let d = tempfile::tempdir().unwrap();
     let json = d.path().join("fit.json");
     let o = std::process::Command::new(env!("CARGO_BIN_EXE_pulsefit"))
-        .args(["fit", &data("rig.tdms").display().to_string(), "--channel", "rig/pressure"])
-        .args(["--rpm", "1050", "--teeth", "12", "--model", "rotation,mesh", "--nl", "2", "--m", "2"])
+        .args([
+            "fit",
+            &data("rig.tdms").display().to_string(),
+            "--channel",
+            "rig/pressure",
+        ])
+        .args([
+            "--rpm",
+            "1050",
+            "--teeth",
+            "12",
+            "--model",
+            "rotation,mesh",
+            "--nl",
+            "2",
+            "--m",
+            "2",
+        ])
         .args(["--backend", "cpu", "--json", &json.display().to_string()])
         .output()
         .unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{err}");
-    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     let f_r = v["params"]["f_r"].as_f64().unwrap();
     assert!((f_r - 17.5).abs() < 1e-6, "f_r {f_r}");
-    assert!((v["params"]["c0"].as_f64().unwrap() - 1.0e5).abs() < 1e-3, "{v}");
+    assert!(
+        (v["params"]["c0"].as_f64().unwrap() - 1.0e5).abs() < 1e-3,
+        "{v}"
+    );
     assert_eq!(v["fs"].as_f64(), Some(FS));
 }

@@ -607,9 +607,8 @@ impl GpuBatch {
                 Err(e) => {
                     // returned, not printed: the fit's and the grid's `warnings` carry it
                     // (app::fallback_warning) and the CLI prints those
-                    let msg = format!(
-                        "GPU path failed ({e}); finishing candidates {c}..{nc} on the CPU"
-                    );
+                    let msg =
+                        format!("GPU path failed ({e}); finishing candidates {c}..{nc} on the CPU");
                     self.warnings.push(msg);
                     self.fallen_back = Some(e.to_string());
                     return Ok((j, Some(e.to_string())));

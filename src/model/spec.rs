@@ -145,7 +145,9 @@ pub fn spec_parts(spec: &str) -> Result<SpecParts, ModelError> {
         if is_path(item) {
             let bad = |e: String| ModelError::Bad(format!("model file {item}: {e}"));
             // a size cap before reading: a model file is a few lines
-            let len = std::fs::metadata(item).map_err(|e| bad(e.to_string()))?.len();
+            let len = std::fs::metadata(item)
+                .map_err(|e| bad(e.to_string()))?
+                .len();
             if len > MAX_MODEL_FILE_BYTES {
                 return Err(bad(format!(
                     "{len} bytes, above the limit of {MAX_MODEL_FILE_BYTES} bytes for a model file"
@@ -409,7 +411,10 @@ fn parse_effect_def(e: &toml::Value, i: usize) -> Result<EffectDef, String> {
                 "effect '{name}': parameter '{pname}': 'lower' = {lower} is not below 'upper' = {upper} (the bounds must be ordered, lower < upper)"
             ));
         }
-        let default = field("default", num("default")?.unwrap_or(0.0_f64.clamp(lower, upper)))?;
+        let default = field(
+            "default",
+            num("default")?.unwrap_or(0.0_f64.clamp(lower, upper)),
+        )?;
         if !(lower <= default && default <= upper) {
             return Err(format!(
                 "effect '{name}': parameter '{pname}': 'default' = {default} is outside [lower, upper] = [{lower}, {upper}]"
@@ -642,7 +647,9 @@ fn user_effect(d: &EffectDef, cfg: &ModelConfig) -> Result<(Box<dyn Effect>, u64
             check_cost(&d.name, cost)?;
         }
         let eff = DescribedEffect::new(&d.name, desc.clone(), cfg)?;
-        let exprs = desc.exprs(cfg).map_err(|e| format!("effect '{}': {e}", d.name))?;
+        let exprs = desc
+            .exprs(cfg)
+            .map_err(|e| format!("effect '{}': {e}", d.name))?;
         let mut x: Vec<f64> = specs.iter().map(|p| p.default).collect();
         x.push(1.0); // the mesh gain g of the formulas' `gain`
         let mut names: Vec<String> = specs.iter().map(|p| p.name.clone()).collect();
@@ -916,7 +923,17 @@ pub fn build_model(parts: &SpecParts, cfg: &ModelConfig) -> Result<Model, ModelE
                 from_file(file)
             )));
         }
-        taken.push((p.to_string(), format!("{owner}{}", if file.is_empty() { String::new() } else { format!(" (in {file})") })));
+        taken.push((
+            p.to_string(),
+            format!(
+                "{owner}{}",
+                if file.is_empty() {
+                    String::new()
+                } else {
+                    format!(" (in {file})")
+                }
+            ),
+        ));
         Ok(())
     };
     for f in &parts.families {
@@ -925,7 +942,12 @@ pub fn build_model(parts: &SpecParts, cfg: &ModelConfig) -> Result<Model, ModelE
         }
         let fam = build_family(f, cfg)?;
         for p in fam.params(cfg) {
-            claim(&mut taken, &f.file, &format!("family '{}'", f.name), &p.name)?;
+            claim(
+                &mut taken,
+                &f.file,
+                &format!("family '{}'", f.name),
+                &p.name,
+            )?;
         }
         effects.push(Box::new(fam));
         seen.push(f.name.clone());
@@ -936,7 +958,12 @@ pub fn build_model(parts: &SpecParts, cfg: &ModelConfig) -> Result<Model, ModelE
             return Err(ModelError::Duplicate(d.name.clone()));
         }
         for (p, _) in &d.params {
-            claim(&mut taken, &d.file, &format!("effect '{}'", d.name), &p.name)?;
+            claim(
+                &mut taken,
+                &d.file,
+                &format!("effect '{}'", d.name),
+                &p.name,
+            )?;
         }
         let (e, c) = user_effect(d, cfg)
             .map_err(|m| ModelError::Bad(format!("{}{m}", from_file(&d.file))))?;
@@ -963,7 +990,12 @@ pub fn build_model(parts: &SpecParts, cfg: &ModelConfig) -> Result<Model, ModelE
                 .user_effects
                 .iter()
                 .map(|d| format!("effect '{}'", d.name))
-                .chain(parts.families.iter().map(|f| format!("family '{}'", f.name)))
+                .chain(
+                    parts
+                        .families
+                        .iter()
+                        .map(|f| format!("family '{}'", f.name)),
+                )
                 .collect();
             let file = parts
                 .user_effects
@@ -986,7 +1018,11 @@ pub fn build_model(parts: &SpecParts, cfg: &ModelConfig) -> Result<Model, ModelE
 /// Build the `line_family` effect of a family definition.
 pub fn build_family(f: &FamilyDef, cfg: &ModelConfig) -> Result<LineFamily, ModelError> {
     let bad = |m: String| {
-        ModelError::Bad(format!("{}family '{}': {m}", from_file(&f.file), clip(&f.name)))
+        ModelError::Bad(format!(
+            "{}family '{}': {m}",
+            from_file(&f.file),
+            clip(&f.name)
+        ))
     };
     let ok_name = !f.name.is_empty()
         && f.name

@@ -395,27 +395,27 @@ fn check_write(path: &Path, samples: &[f64], fs: f64) -> Result<(), RecordError>
 pub fn write_record(path: &Path, samples: &[f64], fs: f64, unit: Unit) -> Result<(), RecordError> {
     let (fmt, gz) = format::detect(path)?;
     check_write(path, samples, fs)?;
-    let bytes = match fmt {
-        Format::Npy => npy::encode_f32(samples),
-        Format::Csv => text::encode_csv(samples, fs, unit == Unit::Pa),
-        Format::Wav => wav::encode_f32(path, samples, fs)?,
-        Format::Text => {
-            let mut s = String::with_capacity(samples.len() * 24);
-            for x in samples {
-                s.push_str(&x.to_string());
-                s.push('\n');
+    let bytes =
+        match fmt {
+            Format::Npy => npy::encode_f32(samples),
+            Format::Csv => text::encode_csv(samples, fs, unit == Unit::Pa),
+            Format::Wav => wav::encode_f32(path, samples, fs)?,
+            Format::Text => {
+                let mut s = String::with_capacity(samples.len() * 24);
+                for x in samples {
+                    s.push_str(&x.to_string());
+                    s.push('\n');
+                }
+                s.into_bytes()
             }
-            s.into_bytes()
-        }
-        // read-only formats: written by their own tools (LabVIEW, MATLAB)
-        Format::Tdms | Format::Mat => {
-            return Err(RecordError::Invalid {
+            // read-only formats: written by their own tools (LabVIEW, MATLAB)
+            Format::Tdms | Format::Mat => return Err(RecordError::Invalid {
                 path: path.to_path_buf(),
                 what: "output format",
-                msg: "TDMS and .mat records are read, not written: write .npy, .csv, .wav or .txt".into(),
-            })
-        }
-    };
+                msg: "TDMS and .mat records are read, not written: write .npy, .csv, .wav or .txt"
+                    .into(),
+            }),
+        };
     format::write_bytes(path, bytes, gz)
 }
 

@@ -39,12 +39,18 @@ fn level5(path: &Path, bytes: &[u8], cap: u64) -> Result<Vec<u8>, RecordError> {
     if bytes.len() < HEADER {
         return Err(err(
             path,
-            format!("truncated: {} bytes, less than the 128-byte header", bytes.len()),
+            format!(
+                "truncated: {} bytes, less than the 128-byte header",
+                bytes.len()
+            ),
         ));
     }
     let text = String::from_utf8_lossy(&bytes[..116]);
     if !text.starts_with("MATLAB") {
-        return Err(err(path, "not a MATLAB .mat file (no \"MATLAB\" header text)"));
+        return Err(err(
+            path,
+            "not a MATLAB .mat file (no \"MATLAB\" header text)",
+        ));
     }
     let big = match &bytes[126..128] {
         b"IM" => false,
@@ -78,7 +84,10 @@ fn level5(path: &Path, bytes: &[u8], cap: u64) -> Result<Vec<u8>, RecordError> {
         let tag = bytes.get(pos..pos + 8).ok_or_else(|| {
             err(
                 path,
-                format!("truncated: element {k} at byte {pos} has {} of its 8 tag bytes", bytes.len() - pos),
+                format!(
+                    "truncated: element {k} at byte {pos} has {} of its 8 tag bytes",
+                    bytes.len() - pos
+                ),
             )
         })?;
         let (ty, n) = (rd(&tag[..4]), rd(&tag[4..8]) as usize);
@@ -208,7 +217,11 @@ pub(crate) fn parse(
             path: path.to_path_buf(),
             msg: format!(
                 "no {what} variable {p} in this MATLAB file (numeric vectors: {})",
-                if vectors.is_empty() { "none".to_string() } else { listing() }
+                if vectors.is_empty() {
+                    "none".to_string()
+                } else {
+                    listing()
+                }
             ),
         })
     };
@@ -246,17 +259,33 @@ pub(crate) fn parse(
         if numel(a) > MAX_SAMPLES as u64 {
             return Err(err(
                 path,
-                format!("variable '{}': {} samples, above the limit of {MAX_SAMPLES} samples", clean(a.name()), numel(a)),
+                format!(
+                    "variable '{}': {} samples, above the limit of {MAX_SAMPLES} samples",
+                    clean(a.name()),
+                    numel(a)
+                ),
             ));
         }
-        values(a).ok_or_else(|| err(path, format!("variable '{}' is complex: a record is real", clean(a.name()))))
+        values(a).ok_or_else(|| {
+            err(
+                path,
+                format!(
+                    "variable '{}' is complex: a record is real",
+                    clean(a.name())
+                ),
+            )
+        })
     };
     let signal_v = take(sig)?;
     let tach_v = tach.map(|p| find(p, "tach").and_then(&take)).transpose()?;
     let fs = arrays
         .iter()
         .filter(|a| numel(a) == 1 && FS_NAMES.contains(&a.name()))
-        .find_map(|a| values(a).and_then(|v| v.first().copied()).map(|v| (v, a.name().to_string())));
+        .find_map(|a| {
+            values(a)
+                .and_then(|v| v.first().copied())
+                .map(|v| (v, a.name().to_string()))
+        });
     Ok(MatData {
         signal: signal_v,
         tach: tach_v,

@@ -256,7 +256,9 @@ pub(crate) fn parse(
         if &lead[..4] != b"TDSm" {
             return Err(err(
                 path,
-                format!("segment {seg} at byte {pos}: no \"TDSm\" tag (a corrupt or truncated file)"),
+                format!(
+                    "segment {seg} at byte {pos}: no \"TDSm\" tag (a corrupt or truncated file)"
+                ),
             ));
         }
         let toc = u32::from_le_bytes(lead[4..8].try_into().unwrap());
@@ -314,7 +316,12 @@ pub(crate) fn parse(
                 end: data_start,
                 big,
             };
-            let short = || err(path, format!("segment {seg}: metadata truncated or malformed"));
+            let short = || {
+                err(
+                    path,
+                    format!("segment {seg}: metadata truncated or malformed"),
+                )
+            };
             let n = c.u32().ok_or_else(short)? as usize;
             if n > MAX_OBJECTS {
                 return Err(err(
@@ -328,10 +335,7 @@ pub(crate) fn parse(
                     Some(k) => k,
                     None => {
                         if objs.len() >= MAX_OBJECTS {
-                            return Err(err(
-                                path,
-                                format!("more than {MAX_OBJECTS} objects"),
-                            ));
+                            return Err(err(path, format!("more than {MAX_OBJECTS} objects")));
                         }
                         objs.push(Obj {
                             path: opath,
@@ -431,7 +435,11 @@ pub(crate) fn parse(
                 let sz = ty.size().ok_or_else(|| {
                     err(
                         path,
-                        format!("channel {}: {} data cannot be read (only numeric channels)", display_name(&objs[k].path), ty_name(ty)),
+                        format!(
+                            "channel {}: {} data cannot be read (only numeric channels)",
+                            display_name(&objs[k].path),
+                            ty_name(ty)
+                        ),
                     )
                 })?;
                 chunk = count
@@ -563,7 +571,10 @@ pub(crate) fn parse(
             if let Ty::Other(_, n) = p.ty {
                 return Err(err(
                     path,
-                    format!("channel {}: {n} data, not a numeric channel", display_name(&objs[k].path)),
+                    format!(
+                        "channel {}: {n} data, not a numeric channel",
+                        display_name(&objs[k].path)
+                    ),
                 ));
             }
             total = p
