@@ -738,6 +738,12 @@ pub fn measure(e: &Expr) -> Size {
             S::Num(_) | S::T => BTreeSet::new(),
             S::Param(i) => BTreeSet::from([*i]),
             S::Neg(a) | S::Powi(a, _) | S::Exp(a) | S::Sqrt(a) | S::PulseMean(a) => walk(a, z),
+            S::Ratio(a) => {
+                // a clock at a ratio reads θ_rot
+                let mut d = walk(a, z);
+                d.insert(usize::MAX);
+                d
+            }
             S::Add(a, b) | S::Sub(a, b) | S::Mul(a, b) | S::Div(a, b) => {
                 let mut d = walk(a, z);
                 d.extend(walk(b, z));
@@ -863,15 +869,7 @@ fn check_finite(
 
 /// Whether `s` reads local parameter `p`.
 fn mentions(s: &S, p: usize) -> bool {
-    match s {
-        S::Num(_) | S::T => false,
-        S::Param(i) => *i == p,
-        S::Cos(q) | S::Sin(q) => mentions(&q.off, p),
-        S::Neg(a) | S::Powi(a, _) | S::Exp(a) | S::Sqrt(a) | S::PulseMean(a) => mentions(a, p),
-        S::Add(a, b) | S::Sub(a, b) | S::Mul(a, b) | S::Div(a, b) => {
-            mentions(a, p) || mentions(b, p)
-        }
-    }
+    s.reads_param(p)
 }
 
 fn valid_name(n: &str) -> bool {

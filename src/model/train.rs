@@ -302,6 +302,7 @@ fn shaft_lines(s: &Shaft, orders: &[usize]) -> Option<EffectDef> {
             )
         }),
         params,
+        file: String::new(),
     })
 }
 
@@ -321,6 +322,7 @@ fn carrier_modulation(s: &Shaft, m: usize) -> EffectDef {
             format!("am_{n}{o} * cos(order({r}) + chi_{n})", r = s.formula())
         }),
         params,
+        file: String::new(),
     }
 }
 
@@ -362,6 +364,7 @@ fn mesh_lines(j: usize, (qn, qd): Q, shafts: &[&Shaft], orders: &[usize]) -> Eff
             )
         }),
         params,
+        file: String::new(),
     }
 }
 
