@@ -502,6 +502,7 @@ fn grid<'py>(
         refine,
         surface,
         backend,
+        samples: pulsefit::grid::engine::Samples::Auto,
         csv: csv.unwrap_or_else(|| stem().with_extension("grid.csv")),
         plot: plot.unwrap_or_else(|| stem().with_extension("grid.svg")),
     };

@@ -21,6 +21,8 @@ pub struct GridRequest {
     /// Profile (linear parameters re-solved per cell) or slice.
     pub surface: crate::grid::Surface,
     pub backend: crate::batch::BackendKind,
+    /// Samples per profiled cell (the basis engine; `Auto`: a budget over the grid).
+    pub samples: crate::grid::engine::Samples,
     pub csv: PathBuf,
     pub plot: PathBuf,
 }
@@ -68,25 +70,56 @@ pub fn grid_record(rec: &Record, req: &GridRequest) -> Result<GridOutcome> {
         }
     };
     let total = check_axes(&req.axes, Some(&model))?;
-    let (mut backend, why) = select_backend(req.backend).map_err(|e| fail!("{e}"))?;
     let obs = &req.fit.obs;
+    let keep = req.refine.max(1);
+    let model_profile = |obs: &crate::observe::Obs| {
+        obs.begin(
+            "grid: profiled cells (the model's linear parameters re-solved, f64)",
+            total as u64,
+        );
+        crate::grid::profile_grid(
+            &model,
+            &rec.samples,
+            rec.fs,
+            &base,
+            &req.axes,
+            keep,
+            &|d, _| obs.progress(d as u64),
+        )
+    };
     let g = match req.surface {
         crate::grid::Surface::Profile => {
-            obs.begin(
-                "grid: profiled cells (linear parameters re-solved, f64)",
-                total as u64,
-            );
-            crate::grid::profile_grid(
+            let (shared, why) =
+                crate::backend::SharedBatch::select(req.backend).map_err(|e| fail!("{e}"))?;
+            obs.message(&format!("grid: {why}"));
+            obs.begin("grid: profiled cells (basis engine)", total as u64);
+            let g = crate::grid::engine::basis_grid(
                 &model,
                 &rec.samples,
                 rec.fs,
                 &base,
                 &req.axes,
-                req.refine.max(1),
+                &shared,
+                req.samples,
+                keep,
                 &|d, _| obs.progress(d as u64),
-            )?
+            )?;
+            match g {
+                Some(g) => g,
+                None => {
+                    obs.end();
+                    obs.message(
+                        "grid: an axis is neither a nonlinear parameter nor a coefficient of the \
+                         profiled basis (c0, a_l{n}, a_h{m}, k_km{m}, a_rp): the model's own \
+                         profile scores the cells (f64 on the CPU, phases held at the start's)",
+                    );
+                    model_profile(obs)?
+                }
+            }
         }
+        crate::grid::Surface::Model => model_profile(obs)?,
         crate::grid::Surface::Slice => {
+            let (mut backend, why) = select_backend(req.backend).map_err(|e| fail!("{e}"))?;
             obs.message(&format!("grid: {why}"));
             obs.begin("grid: candidates", total as u64);
             crate::grid::evaluate_grid(
@@ -96,7 +129,7 @@ pub fn grid_record(rec: &Record, req: &GridRequest) -> Result<GridOutcome> {
                 &base,
                 &req.axes,
                 backend.as_mut(),
-                req.refine.max(1),
+                keep,
                 &|d, _| obs.progress(d as u64),
             )?
         }
@@ -140,11 +173,9 @@ pub fn grid_record(rec: &Record, req: &GridRequest) -> Result<GridOutcome> {
     model.canonicalize(&mut xr);
     let mut warnings = rec.warnings.clone();
     // what scored the cells (the profile and LM are the CPU's, in f64)
-    let detail = match req.surface {
-        crate::grid::Surface::Profile => g.adapter.clone(),
-        crate::grid::Surface::Slice => backend.name(),
-    };
+    let detail = g.adapter.clone();
     warnings.extend(fallback_warning(&detail));
+    warnings.extend(g.warnings.iter().cloned());
     let refined = FitResult {
         record: record_name(rec),
         backend: if detail.starts_with("gpu") && !detail.contains("fell back") {
@@ -162,10 +193,10 @@ pub fn grid_record(rec: &Record, req: &GridRequest) -> Result<GridOutcome> {
     let best_vals = &g.values[g.best_index];
     let mut best_params = model.params.to_public_map(&g.best_x[0]);
     best_params.retain(|k, _| req.axes.iter().any(|a| &a.name == k));
-    let rate = total as f64 * rec.samples.len() as f64 / g.seconds_eval;
+    let rate = total as f64 * g.samples as f64 / g.seconds_eval;
     let mut summary = vec![format!(
         "grid: {total} candidates × {} samples in {:.2} s on {} ({:.3e} candidate-samples/s)",
-        rec.samples.len(),
+        g.samples,
         g.seconds_eval,
         g.adapter,
         rate
@@ -183,7 +214,16 @@ pub fn grid_record(rec: &Record, req: &GridRequest) -> Result<GridOutcome> {
             _ => String::new(),
         }
     };
-    if g.surface == crate::grid::Surface::Profile {
+    if g.engine == "basis" {
+        summary.push(format!(
+            "surface: profile on the profiled basis (its coefficients solved per cell, ties restored; re-solved: {}); J over {} of {} samples ({:.2} s window{}), j in the CSV scaled to the record",
+            g.resolved.join(", "),
+            g.samples,
+            rec.samples.len(),
+            g.window_s,
+            if g.samples < rec.samples.len() { ", --samples all for every sample" } else { "" }
+        ));
+    } else if g.surface == crate::grid::Surface::Profile {
         summary.push(format!(
             "surface: profile, {} linear parameters re-solved per cell ({}){}",
             g.resolved.len(),
@@ -244,6 +284,8 @@ pub fn grid_record(rec: &Record, req: &GridRequest) -> Result<GridOutcome> {
     json["adapter"] = serde_json::json!(g.adapter);
     json["axes"] = serde_json::to_value(&g.axes)?;
     json["surface"] = serde_json::json!(g.surface.name());
+    json["engine"] = serde_json::json!(g.engine);
+    json["samples_per_cell"] = serde_json::json!(g.samples);
     json["resolved"] = serde_json::json!(g.resolved);
     json["held_products"] = serde_json::json!(g.held_products);
     json["surface_csv"] = serde_json::json!(req.csv.display().to_string());

@@ -152,7 +152,7 @@ impl NamedValue for BackendKind {
 
 impl NamedValue for pulsefit::grid::Surface {
     const WHAT: &'static str = "surface";
-    const NAMES: &'static [&'static str] = &["profile", "slice"];
+    const NAMES: &'static [&'static str] = &["profile", "slice", "model"];
     fn parse(s: &str) -> Option<Self> {
         pulsefit::grid::Surface::parse(s)
     }

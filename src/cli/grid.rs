@@ -22,10 +22,17 @@ pub struct Args {
     /// Refine the K best candidates with Levenberg–Marquardt
     #[arg(long, default_value_t = 4)]
     refine: usize,
-    /// What a cell's J is: `profile` re-solves the parameters that enter linearly per cell
-    /// (f64, CPU); `slice` holds them at the start's values (batch backend, GPU or CPU)
+    /// What a cell's J is: `profile` solves the profiled basis's coefficients per cell (the
+    /// global search's evaluation, on --backend cpu or gpu); `model` re-solves the model's own
+    /// linear parameters with the phases held (f64, CPU, slower); `slice` holds them at the
+    /// start's values (batch backend, GPU or CPU)
     #[arg(long, default_value = "profile", value_parser = super::flags::Named::<pulsefit::grid::Surface>::new())]
     surface: pulsefit::grid::Surface,
+    /// Samples per profiled cell: `auto` (a budget of ~4e6 candidate-samples over the grid,
+    /// at least the global search's count), `all`, or a count (a stride below the basis's
+    /// alias limit over a centred window)
+    #[arg(long, default_value = "auto", value_parser = parse_samples)]
+    samples: pulsefit::grid::engine::Samples,
     /// Grid JSON (best cell, refined fit) to write
     #[arg(long)]
     json: Option<PathBuf>,
@@ -39,6 +46,11 @@ pub struct Args {
     model: ModelFlags,
     #[command(flatten)]
     rec: RecordFlags,
+}
+
+fn parse_samples(s: &str) -> Result<pulsefit::grid::engine::Samples, String> {
+    pulsefit::grid::engine::Samples::parse(s)
+        .ok_or_else(|| format!("'{s}': expected auto, all or a sample count"))
 }
 
 pub fn run(a: Args, obs: &Obs) -> Result<()> {
@@ -81,6 +93,7 @@ pub fn run(a: Args, obs: &Obs) -> Result<()> {
         refine: a.refine,
         surface: a.surface,
         backend: a.model.backend,
+        samples: a.samples,
         csv,
         plot,
     };

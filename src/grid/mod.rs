@@ -5,6 +5,7 @@
 //! Levenberg–Marquardt in parallel (multi-start), write the error surface (CSV); its picture
 //! is drawn by [`crate::report::grid`].
 
+pub mod engine;
 pub mod profile;
 
 use std::path::Path;
@@ -68,6 +69,10 @@ pub enum Surface {
     Profile,
     /// Every other parameter at the start's value.
     Slice,
+    /// The model's own linear parameters re-solved per cell, phases and everything else
+    /// held at the start's values ([`profile_grid`], f64: the slower surface before the
+    /// basis engine).
+    Model,
 }
 
 impl Surface {
@@ -75,12 +80,14 @@ impl Surface {
         match self {
             Surface::Profile => "profile",
             Surface::Slice => "slice",
+            Surface::Model => "model",
         }
     }
     pub fn parse(s: &str) -> Option<Surface> {
         match s {
             "profile" => Some(Surface::Profile),
             "slice" => Some(Surface::Slice),
+            "model" => Some(Surface::Model),
             _ => None,
         }
     }
@@ -104,6 +111,15 @@ pub struct GridResult {
     pub best_x: Vec<Vec<f64>>,
     pub seconds_eval: f64,
     pub adapter: String,
+    /// Samples each cell was scored on (the record's length unless the profiled engine took
+    /// a subset) and the window they span, s.
+    pub samples: usize,
+    pub window_s: f64,
+    /// Backend fallbacks (a GPU that failed and the CPU finished).
+    pub warnings: Vec<String>,
+    /// Which evaluation scored the cells: "basis" (the profiled batch engine,
+    /// [`engine`]), "model" (the model's own linear parameters, [`profile`]) or "slice".
+    pub engine: String,
 }
 
 /// Evaluate every grid candidate around `base` (internal values). `progress(done, total)` is
@@ -171,6 +187,10 @@ pub fn evaluate_grid(
         best_x,
         seconds_eval,
         adapter: backend.name(),
+        samples: y.len(),
+        window_s: y.len() as f64 / fs,
+        warnings: Vec::new(),
+        engine: "slice".into(),
     })
 }
 
@@ -319,6 +339,10 @@ pub fn profile_grid(
         best_x,
         seconds_eval,
         adapter: "cpu f64 (rayon)".into(),
+        samples: y.len(),
+        window_s: y.len() as f64 / fs,
+        warnings: Vec::new(),
+        engine: "model".into(),
     })
 }
 
