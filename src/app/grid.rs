@@ -201,18 +201,25 @@ pub fn grid_record(rec: &Record, req: &GridRequest) -> Result<GridOutcome> {
         g.adapter,
         rate
     )];
-    // each axis value with its parameter's unit (SI, as the axes are given)
-    let unit = |name: &str| -> String {
-        match model
+    // each axis value in the unit `fit` prints it in (and `--vary ...:UNIT` accepts)
+    let spec_unit = |name: &str| -> &str {
+        model
             .params
             .specs
             .iter()
             .find(|s| s.name == name)
             .map(|s| s.unit)
-        {
-            Some(u) if !u.is_empty() && u != "1" => format!(" {u}"),
-            _ => String::new(),
-        }
+            .unwrap_or("")
+    };
+    let show = |name: &str, v: f64, typical: f64| -> String {
+        let (f, u) = crate::grid::display_unit(spec_unit(name), typical);
+        let u = if u.is_empty() { String::new() } else { format!(" {u}") };
+        format!("{:.6}{u}", v / f)
+    };
+    let show_se = |name: &str, e: f64, typical: f64| -> String {
+        let (f, u) = crate::grid::display_unit(spec_unit(name), typical);
+        let u = if u.is_empty() { String::new() } else { format!(" {u}") };
+        format!("{:.2e}{u}", e / f)
     };
     if g.engine == "basis" {
         summary.push(format!(
@@ -241,12 +248,12 @@ pub fn grid_record(rec: &Record, req: &GridRequest) -> Result<GridOutcome> {
         .axes
         .iter()
         .zip(best_vals)
-        .map(|(a, v)| format!("{} = {v:.6}{}", a.name, unit(&a.name)))
+        .map(|(a, v)| format!("{} = {}", a.name, show(&a.name, *v, a.hi)))
         .collect();
     summary.push(format!(
-        "best cell: {} (rel error {:.4e})",
+        "best cell: {} (rel error {:.4} %)",
         cell.join(", "),
-        g.rel_error[g.best_index]
+        100.0 * g.rel_error[g.best_index]
     ));
     let mut line = Vec::new();
     for a in &req.axes {
@@ -256,18 +263,26 @@ pub fn grid_record(rec: &Record, req: &GridRequest) -> Result<GridOutcome> {
             .as_ref()
             .map(|t| {
                 format!(
-                    " (truth {:.6})",
-                    t[req.axes.iter().position(|b| b.name == a.name).unwrap()]
+                    " (truth {})",
+                    show(
+                        &a.name,
+                        t[req.axes.iter().position(|b| b.name == a.name).unwrap()],
+                        a.hi
+                    )
                 )
             })
             .unwrap_or_default();
-        let u = unit(&a.name);
-        line.push(format!("{} = {v:.6}{u} ± {e:.2e}{u}{t}", a.name));
+        line.push(format!(
+            "{} = {} ± {}{t}",
+            a.name,
+            show(&a.name, v, a.hi),
+            show_se(&a.name, e, a.hi)
+        ));
     }
     summary.push(format!(
-        "refined ({} starts, best rel error {:.4e}): {}",
+        "refined ({} starts, best rel error {:.4} %): {}",
         all.len(),
-        refined.rel_error,
+        100.0 * refined.rel_error,
         line.join(", ")
     ));
     summary.push(format!(

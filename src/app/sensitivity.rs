@@ -1,5 +1,6 @@
 //! `sensitivity`: profiles of J and of the mesh harmonics around a fit, and the parameter
-//! correlations; written as JSON, CSV and figures.
+//! correlations, the profile likelihood of each fault parameter; written as JSON, CSV and
+//! figures.
 
 use std::path::Path;
 
@@ -13,7 +14,8 @@ use super::{
 };
 
 /// Sensitivity study of one record around its fit (`--from`, or a fit now); writes
-/// `sensitivity.json`, `profiles.csv`, `profiles.svg`, `correlation.svg` into `out`.
+/// `sensitivity.json`, `profiles.csv`, `profiles.svg`, `correlation.svg` into `out`, and with
+/// `likelihood` the profile likelihoods (`likelihood.csv`, `likelihood.svg`).
 pub fn sensitivity_record(
     rec: &Record,
     fit: &FitRequest,
@@ -21,6 +23,7 @@ pub fn sensitivity_record(
     span: f64,
     points: usize,
     backend: crate::batch::BackendKind,
+    likelihood: bool,
     out: &Path,
 ) -> Result<crate::sensitivity::Sensitivity> {
     check_profile(span, points)?;
@@ -71,7 +74,7 @@ pub fn sensitivity_record(
     }
     let (mut be, why) = crate::backend::select_backend(backend).map_err(|e| fail!("{e}"))?;
     fit.obs.message(&format!("sensitivity: {why}"));
-    let s = crate::sensitivity::sensitivity(
+    let mut s = crate::sensitivity::sensitivity(
         &model,
         &rec.samples,
         rec.fs,
@@ -81,6 +84,18 @@ pub fn sensitivity_record(
         points,
         be.as_mut(),
     )?;
+    if likelihood {
+        fit.obs.begin(
+            &format!(
+                "sensitivity: profile likelihood of {} parameters (LM with each held)",
+                params.len()
+            ),
+            0,
+        );
+        s.likelihood =
+            crate::sensitivity::profile_likelihood(&model, &rec.samples, rec.fs, &x, &params)?;
+        fit.obs.end();
+    }
     std::fs::create_dir_all(out).map_err(|e| fail!("{}: {e}", out.display()))?;
     write_file(
         &out.join("sensitivity.json"),
@@ -102,5 +117,17 @@ pub fn sensitivity_record(
     let bytes = w.into_inner().map_err(|e| fail!("profiles.csv: {e}"))?;
     write_file(&out.join("profiles.csv"), &bytes)?;
     crate::sensitivity::plot(&s, &out.join("profiles.svg"), &out.join("correlation.svg"))?;
+    if likelihood {
+        let mut w = csv::Writer::from_writer(Vec::new());
+        w.write_record(["param", "value", "dj_sigma2"])?;
+        for p in &s.likelihood {
+            for (v, d) in p.values.iter().zip(&p.dj_sigma2) {
+                w.write_record([p.name.clone(), v.to_string(), d.to_string()])?;
+            }
+        }
+        let bytes = w.into_inner().map_err(|e| fail!("likelihood.csv: {e}"))?;
+        write_file(&out.join("likelihood.csv"), &bytes)?;
+        crate::sensitivity::plot_likelihood(&s.likelihood, &out.join("likelihood.svg"))?;
+    }
     Ok(s)
 }

@@ -16,7 +16,8 @@ use pulsefit::observe::Obs;
 pub struct Args {
     /// Record
     file: PathBuf,
-    /// Grid axis NAME=LO:HI:COUNT (public units), repeatable
+    /// Grid axis NAME=LO:HI:COUNT in the parameter's SI unit, or NAME=LO:HI:COUNT:UNIT in the
+    /// unit `fit` prints (k_km1=0:100:11:kPa/Hz^2, d_gap=40:60:5:µm), repeatable
     #[arg(long, required = true)]
     vary: Vec<String>,
     /// Refine the K best candidates with Levenberg–Marquardt
@@ -36,10 +37,15 @@ pub struct Args {
     /// Grid JSON (best cell, refined fit) to write
     #[arg(long)]
     json: Option<PathBuf>,
-    /// Error surface CSV (default FILE.grid.csv)
+    /// Directory of the default CSV and picture (created; default: next to --json, else the
+    /// current directory)
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Error surface CSV (default FILE.grid.csv; numbered FILE.grid-2.csv, … where an
+    /// earlier grid's is; a path given that exists is refused)
     #[arg(long)]
     csv: Option<PathBuf>,
-    /// Error surface picture, .svg or .png (default FILE.grid.svg)
+    /// Error surface picture, .svg or .png (default FILE.grid.svg, numbered as the CSV)
     #[arg(long)]
     plot: Option<PathBuf>,
     #[command(flatten)]
@@ -61,12 +67,55 @@ pub fn run(a: Args, obs: &Obs) -> Result<()> {
         .map(|v| pulsefit::grid::Axis::parse(v).map_err(|e| bad_input(e.to_string())))
         .collect::<Result<Vec<_>, _>>()?;
     app::check_axes(&axes, None)?;
-    let csv = a
-        .csv
-        .unwrap_or_else(|| app::default_output(file, a.json.as_deref(), "grid.csv"));
-    let plot = a
+    // Outputs never overwrite an earlier grid's: a default name that exists is numbered
+    // (NAME.grid-2.csv with NAME.grid-2.svg, …), a path given that exists is refused.
+    let dir = match &a.out {
+        Some(d) => {
+            std::fs::create_dir_all(d)
+                .map_err(|e| bad_input(format!("--out {}: {e}", d.display())))?;
+            Some(d.clone())
+        }
+        None => None,
+    };
+    let default_at = |suffix: &str| -> PathBuf {
+        let p = app::default_output(file, a.json.as_deref(), suffix);
+        match &dir {
+            Some(d) => d.join(p.file_name().unwrap_or_default()),
+            None => p,
+        }
+    };
+    let numbered = |k: usize, ext: &str| -> PathBuf {
+        if k == 1 {
+            default_at(&format!("grid.{ext}"))
+        } else {
+            default_at(&format!("grid-{k}.{ext}"))
+        }
+    };
+    let plot_ext = a
         .plot
-        .unwrap_or_else(|| app::default_output(file, a.json.as_deref(), "grid.svg"));
+        .as_ref()
+        .and_then(|p| p.extension())
+        .map(|e| e.to_string_lossy().to_string())
+        .unwrap_or_else(|| "svg".into());
+    let free = (1..10_000)
+        .find(|&k| {
+            (a.csv.is_some() || !numbered(k, "csv").exists())
+                && (a.plot.is_some() || !numbered(k, &plot_ext).exists())
+        })
+        .unwrap_or(10_000);
+    for (flag, p) in [("--csv", &a.csv), ("--plot", &a.plot), ("--json", &a.json)] {
+        if let Some(p) = p {
+            if p.exists() {
+                return Err(bad_input(format!(
+                    "{flag} {}: exists (an earlier result); give another path or remove it",
+                    p.display()
+                ))
+                .into());
+            }
+        }
+    }
+    let csv = a.csv.clone().unwrap_or_else(|| numbered(free, "csv"));
+    let plot = a.plot.clone().unwrap_or_else(|| numbered(free, "svg"));
     let mut ins = app::record_inputs(file);
     ins.extend(named("--from", &a.model.from));
     ins.extend(named("--reference", &a.model.reference));

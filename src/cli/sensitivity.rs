@@ -28,6 +28,10 @@ pub struct Args {
     /// Output directory
     #[arg(long, default_value = "sensitivity")]
     out: PathBuf,
+    /// Skip the profile likelihood (each fault parameter held on a walk out to its 95 %
+    /// likelihood-ratio interval, every other parameter re-fitted by LM: one LM per point)
+    #[arg(long)]
+    no_likelihood: bool,
     #[command(flatten)]
     model: ModelFlags,
     #[command(flatten)]
@@ -39,12 +43,16 @@ pub fn run(a: Args, obs: &Obs) -> Result<()> {
     let mut ins = app::record_inputs(&a.file);
     ins.extend(named("--from", &a.model.from));
     ins.extend(named("--reference", &a.model.reference));
-    let outs: Vec<(String, PathBuf)> = [
+    let mut names = vec![
         "sensitivity.json",
         "profiles.csv",
         "profiles.svg",
         "correlation.svg",
-    ]
+    ];
+    if !a.no_likelihood {
+        names.extend(["likelihood.csv", "likelihood.svg"]);
+    }
+    let outs: Vec<(String, PathBuf)> = names
     .iter()
     .map(|n| (format!("--out {}", a.out.display()), a.out.join(n)))
     .collect();
@@ -61,7 +69,16 @@ pub fn run(a: Args, obs: &Obs) -> Result<()> {
             .filter(|s| !s.is_empty())
             .collect()
     });
-    let s = app::sensitivity_record(&r, &req, params, a.span, a.points, a.model.backend, &a.out)?;
+    let s = app::sensitivity_record(
+        &r,
+        &req,
+        params,
+        a.span,
+        a.points,
+        a.model.backend,
+        !a.no_likelihood,
+        &a.out,
+    )?;
     let unit = r.unit.label();
     outln!(
         "{:<10} {:>18} {:>16} {:>20} {:>22}",
@@ -101,6 +118,40 @@ pub fn run(a: Args, obs: &Obs) -> Result<()> {
         "(ΔJ/J and ΔA_1/A_1 are relative changes, dimensionless; span ±{} of the value)",
         a.span
     );
+    if !s.likelihood.is_empty() {
+        outln!("profile likelihood (every other parameter re-fitted; ΔJ = σ̂²·χ²₁ quantile) beside the Jacobian's ±SE:");
+        outln!(
+            "{:<10} {:>38} {:>38} {:>38}  {}",
+            "param",
+            "LR 68 %",
+            "LR 95 %",
+            "±1.96 SE",
+            "agree?"
+        );
+        for p in &s.likelihood {
+            let u = unit_for(&p.name, unit);
+            let iv = |(a, b): (f64, f64), ends: (bool, bool)| {
+                format!(
+                    "{}{} … {}{}",
+                    if ends.0 { "[bound] " } else { "" },
+                    fmt_value(&u, a),
+                    fmt_value(&u, b),
+                    if ends.1 { " [bound]" } else { "" }
+                )
+            };
+            outln!(
+                "{:<10} {:>38} {:>38} {:>38}  {}",
+                p.name,
+                iv(p.lr68, (false, false)),
+                iv(p.lr95, p.at_bound),
+                iv(p.se95, (false, false)),
+                match &p.disagree {
+                    Some(w) => format!("DISAGREE ({w})"),
+                    None => "yes".into(),
+                }
+            );
+        }
+    }
     let mut pairs = Vec::new();
     for i in 0..s.names.len() {
         for j in i + 1..s.names.len() {
@@ -118,8 +169,9 @@ pub fn run(a: Args, obs: &Obs) -> Result<()> {
         );
     }
     outln!(
-        "written: {}/{{sensitivity.json, profiles.csv, profiles.svg, correlation.svg}}",
-        a.out.display()
+        "written: {}/{{{}}}",
+        a.out.display(),
+        names.join(", ")
     );
     Ok(())
 }

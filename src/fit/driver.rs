@@ -435,6 +435,7 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
     stats.moves = outs[best].stats.moves;
     let mut x = outs[best].x.clone();
     let start = outs[best].label.clone();
+    let mut iterations = iterations;
     let mut notes: Vec<String> = drift_note.into_iter().collect();
     if search.is_some() && opts.from.is_some() {
         if best > 0 || !plain_kept {
@@ -497,6 +498,11 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
             last.linearization = Some(full);
         }
         last.cost = j_best_full;
+    }
+    // A parameter at a bound: restarts from inside before the fit says it is done.
+    if let Some((note, its)) = look_inside_bounds(model, y, fs, &mut x, &mut last, opts.max_iter) {
+        notes.push(note);
+        iterations += its;
     }
     // Standard errors: s² (R_Fᵀ R_F)⁻¹ over the free parameters, from the solver's last
     // linearization on the whole record (no extra Jacobian pass).
@@ -733,6 +739,121 @@ struct PathOut {
     label: String,
     /// Decimation factor of the last window (1: full rate).
     factor: usize,
+}
+
+/// Fractions of a parameter's range where [`look_inside_bounds`] restarts.
+const INSIDE: [f64; 4] = [1e-3, 4e-3, 1.6e-2, 6.4e-2];
+
+/// A fit that ends with a free parameter at a bound (a squared one, √K_m, also within 1e-3
+/// of its range of it) looks
+/// into the interior before it is done (issue 27): s = √K_m = 0 is a stationary point of the
+/// parameterisation (K_m = s²: the pulse k_km,m s² has no gradient there), so LM stops at the
+/// bound with f_r absorbing a small carrier shift (z Δf_r = s). From a few interior values of
+/// the parameter ([`INSIDE`] of its range; for the mesh shift with f_r moved back along the
+/// valley, z f_r + s held), the linear parameters re-solved on the profiled basis as the
+/// global search reads its basins back, LM runs on the whole record; the lowest J wins.
+/// Returns a note and the LM iterations spent, None where nothing was at a bound.
+fn look_inside_bounds(
+    model: &Model,
+    y: &[f64],
+    fs: f64,
+    x: &mut Vec<f64>,
+    last: &mut super::lm::LmResult,
+    max_iter: usize,
+) -> Option<(String, usize)> {
+    use crate::batch::profile::profile_one;
+    use crate::model::basis::{Basis, Relaxed};
+    let specs = &model.params.specs;
+    let ends: Vec<(usize, bool)> = (0..x.len())
+        .filter(|&i| !specs[i].fixed && (specs[i].upper - specs[i].lower).is_finite())
+        .filter_map(|i| {
+            let s = &specs[i];
+            // at the bound as the fit reports it; a squared parameter (s = √K_m, whose
+            // stationary point is its bound 0) also within 1e-3 of its range of it
+            let tol = match s.transform {
+                crate::model::params::Transform::Square => 1e-3 * (s.upper - s.lower),
+                _ => 1e-9 * (s.upper - s.lower).abs().clamp(1e-9, 1e6),
+            };
+            if x[i] <= s.lower + tol {
+                Some((i, true))
+            } else if x[i] >= s.upper - tol {
+                Some((i, false))
+            } else {
+                None
+            }
+        })
+        .collect();
+    if ends.is_empty() {
+        return None;
+    }
+    let shift = model.effects.iter().find_map(|e| e.mesh_shift_param());
+    let z = model.config.teeth as f64;
+    let basis = Basis::new(model, fs, x[model.i_fr] * 1.01);
+    let phi_held = basis
+        .i_phi
+        .filter(|&i| specs[i].fixed)
+        .map(|i| x[i]);
+    let tied = basis.with_ties(phi_held);
+    let mean = y.iter().sum::<f64>() / y.len() as f64;
+    let yc: Vec<f64> = y.iter().map(|v| v - mean).collect();
+    let mut starts = Vec::new();
+    for &(i, low) in &ends {
+        for f in INSIDE {
+            let s = &specs[i];
+            let v = if low {
+                s.lower + f * (s.upper - s.lower)
+            } else {
+                s.upper - f * (s.upper - s.lower)
+            };
+            let mut x0 = x.clone();
+            if Some(i) == shift && !specs[model.i_fr].fixed {
+                x0[model.i_fr] -= (v - x[i]) / z;
+            }
+            x0[i] = v;
+            let pr = profile_one(&tied, &x0, &yc, fs, 0);
+            model.apply_relaxed(
+                &Relaxed {
+                    basis: &tied,
+                    coef: pr.coef,
+                },
+                &mut x0,
+            );
+            x0[model.i_c0] += mean;
+            x0[i] = v;
+            starts.push(x0);
+        }
+    }
+    let prob = RecordProblem::new(model, y, fs);
+    let lm = super::problem::lm_options(model, max_iter);
+    let res: Vec<super::lm::LmResult> = starts
+        .par_iter()
+        .map(|x0| levenberg_marquardt(&prob, x0, &lm))
+        .collect();
+    let its = res.iter().map(|r| r.iterations).sum();
+    let names: Vec<String> = ends.iter().map(|&(i, _)| specs[i].name.clone()).collect();
+    let best = res.into_iter().min_by(|a, b| a.cost.total_cmp(&b.cost))?;
+    let j0 = last.cost;
+    if best.cost < j0 {
+        let note = format!(
+            "{} ended at or next to a bound; a restart from inside found a lower J ({:.6e} against {:.6e}) and wins",
+            names.join(", "),
+            best.cost,
+            j0
+        );
+        *x = best.x.clone();
+        *last = best;
+        Some((note, its))
+    } else {
+        Some((
+            format!(
+                "{} ended at or next to a bound; restarts from inside found no lower J (best {:.6e} against {:.6e}): the bound stands",
+                names.join(", "),
+                best.cost,
+                j0
+            ),
+            its,
+        ))
+    }
 }
 
 /// LM from each start, in parallel. With several starts, each first runs RACE_ITER

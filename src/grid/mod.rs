@@ -22,21 +22,61 @@ use crate::fit::lm::levenberg_marquardt;
 use crate::fit::problem::RecordProblem;
 use crate::model::Model;
 
-/// One grid axis: `NAME=LO:HI:COUNT` (public units, inclusive ends).
+/// One grid axis: `NAME=LO:HI:COUNT[:UNIT]` (inclusive ends; without a unit the
+/// parameter's SI unit, with one the unit as `fit` prints it: kPa, MPa, kPa/Hz², µm, …).
+/// `lo` and `hi` are held in SI.
 #[derive(Debug, Clone, Serialize)]
 pub struct Axis {
     pub name: String,
     pub lo: f64,
     pub hi: f64,
     pub count: usize,
+    /// The unit the axis was given in (None: SI), checked against the parameter's.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub unit: Option<String>,
+}
+
+/// A display unit's SI factor and its SI unit: "kPa/Hz²" → (1e3, "Pa/Hz^2").
+pub fn unit_factor(unit: &str) -> Option<(f64, String)> {
+    let u = unit.trim().replace('²', "^2").replace("um", "µm");
+    for (pre, f, si) in [
+        ("MPa", 1e6, "Pa"),
+        ("kPa", 1e3, "Pa"),
+        ("Pa", 1.0, "Pa"),
+        ("µm", 1e-6, "m"),
+        ("mm", 1e-3, "m"),
+    ] {
+        if let Some(rest) = u.strip_prefix(pre) {
+            return Some((f, format!("{si}{rest}")));
+        }
+    }
+    (!u.is_empty()).then(|| (1.0, u.to_string()))
+}
+
+/// The unit `fit` prints a parameter of SI unit `unit` in, and its factor (shown = SI /
+/// factor): Pa → kPa (MPa from 1e5 up), Pa/Hz² → kPa/Hz², m → µm, Hz^2 → Hz².
+pub fn display_unit(unit: &str, typical: f64) -> (f64, String) {
+    match unit {
+        "Pa" if typical.abs() >= 1e5 => (1e6, "MPa".into()),
+        "Pa" => (1e3, "kPa".into()),
+        "Pa/Hz^2" => (1e3, "kPa/Hz²".into()),
+        "Hz^2" => (1.0, "Hz²".into()),
+        "m" => (1e-6, "µm".into()),
+        "" | "1" => (1.0, String::new()),
+        u => (1.0, u.into()),
+    }
 }
 
 impl Axis {
     pub fn parse(s: &str) -> Result<Axis> {
-        let bad = || anyhow!("--vary '{s}': expected NAME=LO:HI:COUNT (e.g. k_m=0:0.1:41)");
+        let bad = || {
+            anyhow!(
+                "--vary '{s}': expected NAME=LO:HI:COUNT or NAME=LO:HI:COUNT:UNIT (e.g. k_m=0:0.1:41, k_km1=0:100:11:kPa/Hz^2)"
+            )
+        };
         let (name, rest) = s.split_once('=').ok_or_else(bad)?;
-        let parts: Vec<&str> = rest.split(':').collect();
-        if parts.len() != 3 {
+        let parts: Vec<&str> = rest.splitn(4, ':').collect();
+        if parts.len() < 3 {
             return Err(bad());
         }
         let lo: f64 = parts[0].trim().parse().map_err(|_| bad())?;
@@ -45,11 +85,19 @@ impl Axis {
         if count == 0 || !lo.is_finite() || !hi.is_finite() || (count > 1 && hi < lo) {
             return Err(bad());
         }
+        let (unit, f) = match parts.get(3) {
+            Some(u) => {
+                let (f, _) = unit_factor(u).ok_or_else(bad)?;
+                (Some(u.trim().to_string()), f)
+            }
+            None => (None, 1.0),
+        };
         Ok(Axis {
             name: name.trim().to_string(),
-            lo,
-            hi,
+            lo: lo * f,
+            hi: hi * f,
             count,
+            unit,
         })
     }
     pub fn value(&self, i: usize) -> f64 {
@@ -208,6 +256,17 @@ fn axis_indices(model: &Model, axes: &[Axis]) -> Result<(Vec<usize>, usize)> {
         })?;
         if model.params.specs[i].fixed {
             bail!("--vary {}: this parameter is held in this model", a.name);
+        }
+        if let Some(u) = &a.unit {
+            let si = unit_factor(u).map(|(_, si)| si).unwrap_or_default();
+            let want = model.params.specs[i].unit;
+            if si != want && !(want.is_empty() && si == "1") {
+                bail!(
+                    "--vary {}: unit '{u}' is not one of this parameter's (its SI unit is '{}')",
+                    a.name,
+                    if want.is_empty() { "1" } else { want }
+                );
+            }
         }
         idx.push(i);
     }

@@ -1,0 +1,58 @@
+//! A fit that ends with a parameter at a bound looks into the interior before it is done
+//! (issue 27 item 4): s = √K_m = 0 is a stationary point of the parameterisation, so LM
+//! stops there with f_r absorbing a small carrier shift. On a 2.1-s record of another rig
+//! (17 teeth, 10 Hz, 12 dB, √K_m ≈ 0.017 Hz) the fit must recover k_m within 4 standard
+//! errors, not at its bound.
+
+use pulsefit::fit::driver::{fit_samples, FitOptions};
+use pulsefit::model::{Model, ModelConfig};
+use pulsefit::synth::{preset_params, synthesize, Preset};
+
+#[test]
+fn a_small_shift_is_not_left_at_its_bound() {
+    let fs = 20480.0;
+    let f_r = 10.0;
+    let cfg = ModelConfig {
+        teeth: 17,
+        ..Default::default()
+    };
+    let effects = Preset::Breakage.effects();
+    let mut model = Model::new(&effects, cfg.clone()).unwrap();
+    let mut truth = preset_params(Preset::Breakage, f_r, cfg.nl, cfg.m);
+    let s_true: f64 = 0.017;
+    let k_true = s_true * s_true;
+    truth.insert("k_m".into(), k_true);
+    // the same pulse amplitude as the preset's (k_km,m K_m fixed)
+    for m in 1..=cfg.m {
+        let k = format!("k_km{m}");
+        let v = truth[&k] * 0.04 / k_true;
+        truth.insert(k, v);
+    }
+    let mut xt = model.defaults();
+    model.params.set_from_public(&mut xt, &truth);
+    let n = (2.1 * fs) as usize;
+    let clean = synthesize(&model, &xt, fs, n, 0.0, 0);
+    let mean = clean.iter().sum::<f64>() / n as f64;
+    let power = clean.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / n as f64;
+    // 12 dB: noise power 10^-1.2 of the signal's
+    let sigma = (power / 10f64.powf(1.2)).sqrt();
+    let seed: u64 = std::env::var("SEED").ok().and_then(|s| s.parse().ok()).unwrap_or(4);
+    let y = synthesize(&model, &xt, fs, n, sigma, seed);
+    let opts = FitOptions {
+        f_r_hint: f_r,
+        ..Default::default()
+    };
+    let out = fit_samples(&mut model, &y, fs, &opts);
+    let r = &out.result;
+    let k = r.params["k_m"];
+    let se = r.stderr.get("k_m").copied().unwrap_or(f64::NAN);
+    eprintln!(
+        "k_m {k:e} ± {se:e} (truth {k_true:e}), f_r {} (truth {f_r}), at bound {:?}, notes {:?}",
+        r.params["f_r"], r.at_bound, r.warnings
+    );
+    assert!(!r.at_bound.iter().any(|p| p == "k_m"), "k_m at its bound");
+    assert!(
+        se.is_finite() && se > 0.0 && (k - k_true).abs() < 4.0 * se,
+        "k_m {k:e} ± {se:e}, truth {k_true:e}"
+    );
+}
