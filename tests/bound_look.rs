@@ -1,8 +1,9 @@
 //! A fit that ends with a parameter at a bound looks into the interior before it is done
 //! (issue 27 item 4): s = √K_m = 0 is a stationary point of the parameterisation, so LM
 //! stops there with f_r absorbing a small carrier shift. On a 2.1-s record of another rig
-//! (17 teeth, 10 Hz, 12 dB, √K_m ≈ 0.017 Hz) the fit must recover k_m within 4 standard
-//! errors, not at its bound.
+//! (17 teeth, 10 Hz, 12 dB, √K_m ≈ 0.017 Hz; seed 4 ends at k_m = 0 without the look) the
+//! fit must end off the bound, s = √K_m within 4 of its standard errors of the truth, J within
+//! 4 σ² of the truth's basin.
 
 use pulsefit::fit::driver::{fit_samples, FitOptions};
 use pulsefit::model::{Model, ModelConfig};
@@ -42,17 +43,40 @@ fn a_small_shift_is_not_left_at_its_bound() {
         f_r_hint: f_r,
         ..Default::default()
     };
+    // J at the truth's basin: LM from the truth
+    let prob = pulsefit::fit::problem::RecordProblem::new(&model, &y, fs);
+    let at_truth = pulsefit::fit::lm::levenberg_marquardt(
+        &prob,
+        &xt,
+        &pulsefit::fit::problem::lm_options(&model, 200),
+    );
     let out = fit_samples(&mut model, &y, fs, &opts);
     let r = &out.result;
     let k = r.params["k_m"];
     let se = r.stderr.get("k_m").copied().unwrap_or(f64::NAN);
+    // in the fitted coordinate s = √K_m (the delta method's SE of K_m = s² shrinks to 0
+    // with s, so "within 4 SE" is asked of s)
+    let s = k.sqrt();
+    let se_s = se / (2.0 * s);
+    let sigma2 = at_truth.cost / n as f64;
     eprintln!(
-        "k_m {k:e} ± {se:e} (truth {k_true:e}), f_r {} (truth {f_r}), at bound {:?}, notes {:?}",
-        r.params["f_r"], r.at_bound, r.warnings
+        "k_m {k:e} ± {se:e} (s {s:.5} ± {se_s:.5} Hz, truth {s_true}), f_r {} (truth {f_r}), J − J(LM from truth) = {:.2} σ², at bound {:?}, notes {:?}",
+        r.params["f_r"],
+        (r.j - at_truth.cost) / sigma2,
+        r.at_bound,
+        r.warnings
     );
     assert!(!r.at_bound.iter().any(|p| p == "k_m"), "k_m at its bound");
     assert!(
-        se.is_finite() && se > 0.0 && (k - k_true).abs() < 4.0 * se,
-        "k_m {k:e} ± {se:e}, truth {k_true:e}"
+        se_s.is_finite() && se_s > 0.0 && (s - s_true).abs() < 4.0 * se_s,
+        "s = √k_m {s} ± {se_s}, truth {s_true}"
+    );
+    // the fit's J is not far above the truth's basin (the issue's fit: 44 σ² above)
+    assert!(
+        r.j < at_truth.cost + 4.0 * sigma2,
+        "J {:e} against {:e} at the truth's basin ({:.1} σ²)",
+        r.j,
+        at_truth.cost,
+        (r.j - at_truth.cost) / sigma2
     );
 }

@@ -1,7 +1,7 @@
 //! Profile likelihood (src/sensitivity.rs `profile_likelihood`): the likelihood-ratio
 //! interval differs from the Jacobian's ±SE where it must (a small carrier shift, k_m a
-//! fraction of a standard error above its bound 0: the LR interval ends at the bound, ±SE
-//! runs below it) and agrees where it should (a well-determined line amplitude, a_h1).
+//! fraction of a standard error above its bound 0: ±SE runs below the bound, the LR interval
+//! stays above it and is lopsided) and agrees where it should (a well-determined line amplitude, a_h1).
 
 use pulsefit::fit::lm::levenberg_marquardt;
 use pulsefit::fit::problem::{lm_options, RecordProblem};
@@ -60,7 +60,16 @@ fn lr_interval_differs_at_a_bound_and_agrees_for_a_linear_amplitude() {
         k.value,
         k.stderr
     );
-    assert!(k.at_bound.0 && k.lr95.0 == 0.0, "k_m: LR 95 % {:?}", k.lr95);
+    // the LR interval stays inside the bound and is lopsided (the pulse k_km,m K_m needs
+    // k_km,m ∝ 1/K_m as K_m → 0: the profile rises steeply there), ±SE runs below 0
+    assert!(k.lr95.0 >= 0.0 && k.lr95.0 < k.value, "k_m: LR 95 % {:?}", k.lr95);
+    let z = 1.959964 * k.stderr;
+    assert!(
+        (k.lr95.0 - k.se95.0).abs() > 0.25 * z && (k.lr95.1 - k.se95.1).abs() > 0.25 * z,
+        "k_m: LR 95 % {:?} against ±SE {:?}",
+        k.lr95,
+        k.se95
+    );
     assert_eq!(k.disagree.as_deref(), Some("bound"));
     let a = &lr[1];
     assert_eq!(a.disagree, None, "a_h1: {a:?}");
