@@ -103,6 +103,16 @@ pub fn run(a: Args, obs: &Obs) -> Result<()> {
                 && (a.plot.is_some() || !numbered(k, &plot_ext).exists())
         })
         .unwrap_or(10_000);
+    let csv = a.csv.clone().unwrap_or_else(|| numbered(free, "csv"));
+    let plot = a.plot.clone().unwrap_or_else(|| numbered(free, "svg"));
+    let mut ins = app::record_inputs(file);
+    ins.extend(named("--from", &a.model.from));
+    ins.extend(named("--reference", &a.model.reference));
+    let mut outs = named("--json", &a.json);
+    outs.push(("--csv".into(), csv.clone()));
+    outs.push(("--plot".into(), plot.clone()));
+    app::check_outputs(&ins, &outs)?;
+    // (after the input check: an output that is an input is refused as such)
     for (flag, p) in [("--csv", &a.csv), ("--plot", &a.plot), ("--json", &a.json)] {
         if let Some(p) = p {
             if p.exists() {
@@ -114,15 +124,6 @@ pub fn run(a: Args, obs: &Obs) -> Result<()> {
             }
         }
     }
-    let csv = a.csv.clone().unwrap_or_else(|| numbered(free, "csv"));
-    let plot = a.plot.clone().unwrap_or_else(|| numbered(free, "svg"));
-    let mut ins = app::record_inputs(file);
-    ins.extend(named("--from", &a.model.from));
-    ins.extend(named("--reference", &a.model.reference));
-    let mut outs = named("--json", &a.json);
-    outs.push(("--csv".into(), csv.clone()));
-    outs.push(("--plot".into(), plot.clone()));
-    app::check_outputs(&ins, &outs)?;
     app::check_plot_path("--plot", &plot)?;
     let (r, ord) = open(file, &a.rec, &a.model.orders)?;
     let default_model = format!("{NOMINAL},breakage_shift,breakage_pulse");
