@@ -136,6 +136,7 @@ pub fn run(a: Args, obs: &Obs) -> Result<()> {
     // the axes against the model before the start fit (unknown or held names)
     let m = app::build_model(&spec, app::config_for(&r, ord)?)?;
     app::check_axes(&axes, Some(&m))?;
+    pulsefit::grid::check_units(&axes, &m).map_err(|e| bad_input(e.to_string()))?;
     let fit = a.model.request("grid", &default_model, obs)?;
     let req = app::GridRequest {
         fit,

@@ -242,6 +242,33 @@ pub fn evaluate_grid(
     })
 }
 
+/// An axis given with a unit (`NAME=LO:HI:COUNT:UNIT`) must be in its parameter's dimension.
+pub fn check_unit(a: &Axis, spec: &crate::model::params::ParamSpec) -> Result<()> {
+    if let Some(u) = &a.unit {
+        let si = unit_factor(u).map(|(_, si)| si).unwrap_or_default();
+        let want = spec.unit;
+        if si != want && !(want.is_empty() && si == "1") {
+            bail!(
+                "--vary {}: unit '{u}' is not one of this parameter's (its SI unit is '{}')",
+                a.name,
+                if want.is_empty() { "1" } else { want }
+            );
+        }
+    }
+    Ok(())
+}
+
+/// Every axis's unit against its parameter in `model` (unknown names are left to the
+/// caller's own check).
+pub fn check_units(axes: &[Axis], model: &Model) -> Result<()> {
+    for a in axes {
+        if let Some(i) = model.params.index(&a.name) {
+            check_unit(a, &model.params.specs[i])?;
+        }
+    }
+    Ok(())
+}
+
 /// Model index of each axis and the number of cells.
 fn axis_indices(model: &Model, axes: &[Axis]) -> Result<(Vec<usize>, usize)> {
     let mut idx = Vec::new();
@@ -257,17 +284,7 @@ fn axis_indices(model: &Model, axes: &[Axis]) -> Result<(Vec<usize>, usize)> {
         if model.params.specs[i].fixed {
             bail!("--vary {}: this parameter is held in this model", a.name);
         }
-        if let Some(u) = &a.unit {
-            let si = unit_factor(u).map(|(_, si)| si).unwrap_or_default();
-            let want = model.params.specs[i].unit;
-            if si != want && !(want.is_empty() && si == "1") {
-                bail!(
-                    "--vary {}: unit '{u}' is not one of this parameter's (its SI unit is '{}')",
-                    a.name,
-                    if want.is_empty() { "1" } else { want }
-                );
-            }
-        }
+        check_unit(a, &model.params.specs[i])?;
         idx.push(i);
     }
     let total: usize = axes.iter().map(|a| a.count).product();

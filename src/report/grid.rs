@@ -1,6 +1,7 @@
 //! `grid`'s picture of the error surface (`grid.png`/`.svg`): a 1-D profile of the relative
 //! error (log axis) or a 2-D heatmap of log10 relative error over the first two axes (the
-//! others at the best candidate's values) with its colour bar; axes in the parameters' units.
+//! others at the best candidate's values) with its colour bar; axes in the units `fit` prints
+//! the parameters in (kPa/Hz², µm, …).
 
 use std::path::Path;
 
@@ -14,18 +15,41 @@ use crate::model::Model;
 /// Draw the surface of `g` (SVG or PNG by extension); `truth` marks the true axis values
 /// (white cross / green line) when known; units are read from `model`'s parameters.
 pub fn plot(path: &Path, g: &GridResult, truth: Option<&[f64]>, model: &Model) -> Result<()> {
-    let label = |name: &str| -> String {
-        let u = model
-            .params
-            .specs
-            .iter()
-            .find(|s| s.name == name)
-            .map(|s| s.unit)
-            .unwrap_or("");
-        let u = if u.is_empty() { "1" } else { u };
-        format!("{name} [{}]", u.replace("^2", "²"))
-    };
-    let labels: Vec<String> = g.axes.iter().map(|a| label(&a.name)).collect();
+    // axes in the unit `fit` prints (kPa/Hz², µm, …: the one `--vary ...:UNIT` accepts)
+    let scale: Vec<(f64, String)> = g
+        .axes
+        .iter()
+        .map(|a| {
+            let u = model
+                .params
+                .specs
+                .iter()
+                .find(|s| s.name == a.name)
+                .map(|s| s.unit)
+                .unwrap_or("");
+            crate::grid::display_unit(u, a.hi)
+        })
+        .collect();
+    let labels: Vec<String> = g
+        .axes
+        .iter()
+        .zip(&scale)
+        .map(|(a, (_, u))| format!("{} [{}]", a.name, if u.is_empty() { "1" } else { u }))
+        .collect();
+    let mut gs = g.clone();
+    for (a, (f, _)) in gs.axes.iter_mut().zip(&scale) {
+        a.lo /= f;
+        a.hi /= f;
+    }
+    for v in gs.values.iter_mut() {
+        for (x, (f, _)) in v.iter_mut().zip(&scale) {
+            *x /= f;
+        }
+    }
+    let truth: Option<Vec<f64>> =
+        truth.map(|t| t.iter().zip(&scale).map(|(v, (f, _))| v / f).collect());
+    let g = &gs;
+    let truth = truth.as_deref();
     crate::plotting::draw_by_extension!(path, (1000, 680), |root| draw(root, g, truth, &labels))
         .unwrap_or_else(|| bail!("{}: plot must be .svg or .png", path.display()))
 }
