@@ -5,6 +5,7 @@
 //! Levenberg–Marquardt in parallel (multi-start), write the error surface (CSV); its picture
 //! is drawn by [`crate::report::grid`].
 
+pub mod engine;
 pub mod profile;
 
 use std::path::Path;
@@ -21,21 +22,61 @@ use crate::fit::lm::levenberg_marquardt;
 use crate::fit::problem::RecordProblem;
 use crate::model::Model;
 
-/// One grid axis: `NAME=LO:HI:COUNT` (public units, inclusive ends).
+/// One grid axis: `NAME=LO:HI:COUNT[:UNIT]` (inclusive ends; without a unit the
+/// parameter's SI unit, with one the unit as `fit` prints it: kPa, MPa, kPa/Hz², µm, …).
+/// `lo` and `hi` are held in SI.
 #[derive(Debug, Clone, Serialize)]
 pub struct Axis {
     pub name: String,
     pub lo: f64,
     pub hi: f64,
     pub count: usize,
+    /// The unit the axis was given in (None: SI), checked against the parameter's.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub unit: Option<String>,
+}
+
+/// A display unit's SI factor and its SI unit: "kPa/Hz²" → (1e3, "Pa/Hz^2").
+pub fn unit_factor(unit: &str) -> Option<(f64, String)> {
+    let u = unit.trim().replace('²', "^2").replace("um", "µm");
+    for (pre, f, si) in [
+        ("MPa", 1e6, "Pa"),
+        ("kPa", 1e3, "Pa"),
+        ("Pa", 1.0, "Pa"),
+        ("µm", 1e-6, "m"),
+        ("mm", 1e-3, "m"),
+    ] {
+        if let Some(rest) = u.strip_prefix(pre) {
+            return Some((f, format!("{si}{rest}")));
+        }
+    }
+    (!u.is_empty()).then(|| (1.0, u.to_string()))
+}
+
+/// The unit `fit` prints a parameter of SI unit `unit` in, and its factor (shown = SI /
+/// factor): Pa → kPa (MPa from 1e5 up), Pa/Hz² → kPa/Hz², m → µm, Hz^2 → Hz².
+pub fn display_unit(unit: &str, typical: f64) -> (f64, String) {
+    match unit {
+        "Pa" if typical.abs() >= 1e5 => (1e6, "MPa".into()),
+        "Pa" => (1e3, "kPa".into()),
+        "Pa/Hz^2" => (1e3, "kPa/Hz²".into()),
+        "Hz^2" => (1.0, "Hz²".into()),
+        "m" => (1e-6, "µm".into()),
+        "" | "1" => (1.0, String::new()),
+        u => (1.0, u.into()),
+    }
 }
 
 impl Axis {
     pub fn parse(s: &str) -> Result<Axis> {
-        let bad = || anyhow!("--vary '{s}': expected NAME=LO:HI:COUNT (e.g. k_m=0:0.1:41)");
+        let bad = || {
+            anyhow!(
+                "--vary '{s}': expected NAME=LO:HI:COUNT or NAME=LO:HI:COUNT:UNIT (e.g. k_m=0:0.1:41, k_km1=0:100:11:kPa/Hz^2)"
+            )
+        };
         let (name, rest) = s.split_once('=').ok_or_else(bad)?;
-        let parts: Vec<&str> = rest.split(':').collect();
-        if parts.len() != 3 {
+        let parts: Vec<&str> = rest.splitn(4, ':').collect();
+        if parts.len() < 3 {
             return Err(bad());
         }
         let lo: f64 = parts[0].trim().parse().map_err(|_| bad())?;
@@ -44,11 +85,19 @@ impl Axis {
         if count == 0 || !lo.is_finite() || !hi.is_finite() || (count > 1 && hi < lo) {
             return Err(bad());
         }
+        let (unit, f) = match parts.get(3) {
+            Some(u) => {
+                let (f, _) = unit_factor(u).ok_or_else(bad)?;
+                (Some(u.trim().to_string()), f)
+            }
+            None => (None, 1.0),
+        };
         Ok(Axis {
             name: name.trim().to_string(),
-            lo,
-            hi,
+            lo: lo * f,
+            hi: hi * f,
             count,
+            unit,
         })
     }
     pub fn value(&self, i: usize) -> f64 {
@@ -68,6 +117,10 @@ pub enum Surface {
     Profile,
     /// Every other parameter at the start's value.
     Slice,
+    /// The model's own linear parameters re-solved per cell, phases and everything else
+    /// held at the start's values ([`profile_grid`], f64: the slower surface before the
+    /// basis engine).
+    Model,
 }
 
 impl Surface {
@@ -75,12 +128,14 @@ impl Surface {
         match self {
             Surface::Profile => "profile",
             Surface::Slice => "slice",
+            Surface::Model => "model",
         }
     }
     pub fn parse(s: &str) -> Option<Surface> {
         match s {
             "profile" => Some(Surface::Profile),
             "slice" => Some(Surface::Slice),
+            "model" => Some(Surface::Model),
             _ => None,
         }
     }
@@ -104,6 +159,15 @@ pub struct GridResult {
     pub best_x: Vec<Vec<f64>>,
     pub seconds_eval: f64,
     pub adapter: String,
+    /// Samples each cell was scored on (the record's length unless the profiled engine took
+    /// a subset) and the window they span, s.
+    pub samples: usize,
+    pub window_s: f64,
+    /// Backend fallbacks (a GPU that failed and the CPU finished).
+    pub warnings: Vec<String>,
+    /// Which evaluation scored the cells: "basis" (the profiled batch engine,
+    /// [`engine`]), "model" (the model's own linear parameters, [`profile`]) or "slice".
+    pub engine: String,
 }
 
 /// Evaluate every grid candidate around `base` (internal values). `progress(done, total)` is
@@ -171,7 +235,38 @@ pub fn evaluate_grid(
         best_x,
         seconds_eval,
         adapter: backend.name(),
+        samples: y.len(),
+        window_s: y.len() as f64 / fs,
+        warnings: Vec::new(),
+        engine: "slice".into(),
     })
+}
+
+/// An axis given with a unit (`NAME=LO:HI:COUNT:UNIT`) must be in its parameter's dimension.
+pub fn check_unit(a: &Axis, spec: &crate::model::params::ParamSpec) -> Result<()> {
+    if let Some(u) = &a.unit {
+        let si = unit_factor(u).map(|(_, si)| si).unwrap_or_default();
+        let want = spec.unit;
+        if si != want && !(want.is_empty() && si == "1") {
+            bail!(
+                "--vary {}: unit '{u}' is not one of this parameter's (its SI unit is '{}')",
+                a.name,
+                if want.is_empty() { "1" } else { want }
+            );
+        }
+    }
+    Ok(())
+}
+
+/// Every axis's unit against its parameter in `model` (unknown names are left to the
+/// caller's own check).
+pub fn check_units(axes: &[Axis], model: &Model) -> Result<()> {
+    for a in axes {
+        if let Some(i) = model.params.index(&a.name) {
+            check_unit(a, &model.params.specs[i])?;
+        }
+    }
+    Ok(())
 }
 
 /// Model index of each axis and the number of cells.
@@ -189,6 +284,7 @@ fn axis_indices(model: &Model, axes: &[Axis]) -> Result<(Vec<usize>, usize)> {
         if model.params.specs[i].fixed {
             bail!("--vary {}: this parameter is held in this model", a.name);
         }
+        check_unit(a, &model.params.specs[i])?;
         idx.push(i);
     }
     let total: usize = axes.iter().map(|a| a.count).product();
@@ -319,6 +415,10 @@ pub fn profile_grid(
         best_x,
         seconds_eval,
         adapter: "cpu f64 (rayon)".into(),
+        samples: y.len(),
+        window_s: y.len() as f64 / fs,
+        warnings: Vec::new(),
+        engine: "model".into(),
     })
 }
 
