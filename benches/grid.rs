@@ -27,9 +27,10 @@ fn main() {
     ];
     let model = Model::new(&effects, cfg.clone()).unwrap();
     let mut x = model.defaults();
-    model
-        .params
-        .set_from_public(&mut x, &preset_params(Preset::Breakage, 17.5, cfg.nl, cfg.m));
+    model.params.set_from_public(
+        &mut x,
+        &preset_params(Preset::Breakage, 17.5, cfg.nl, cfg.m),
+    );
     let y = synthesize(&model, &x, fs, 614_400, RIG_NOISE_PA, 7);
     println!(
         "pulsefit grid bench: 30-s breakage record, {} rayon threads (best of 3)",
@@ -54,9 +55,19 @@ fn main() {
         (best, out.0, out.1)
     };
     let engine = |axes: &[Axis], s: Samples| {
-        let g = basis_grid(&model, &y, fs, &x, axes, &SharedBatch::Cpu, s, 1, &|_, _| {})
-            .unwrap()
-            .unwrap();
+        let g = basis_grid(
+            &model,
+            &y,
+            fs,
+            &x,
+            axes,
+            &SharedBatch::Cpu,
+            s,
+            1,
+            &|_, _| {},
+        )
+        .unwrap()
+        .unwrap();
         (g.j.len(), g.samples)
     };
     for (what, axes, s) in [

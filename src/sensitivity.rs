@@ -434,10 +434,7 @@ where
             BLUE.stroke_width(2),
         ))
         .map_err(perr)?;
-        for (level, (a, b), (c, d)) in [
-            (CHI2_68, pr.lr68, pr.se68),
-            (CHI2_95, pr.lr95, pr.se95),
-        ] {
+        for (level, (a, b), (c, d)) in [(CHI2_68, pr.lr68, pr.se68), (CHI2_95, pr.lr95, pr.se95)] {
             ch.draw_series(LineSeries::new(
                 [(lo, level), (hi, level)],
                 BLACK.mix(0.3).stroke_width(1),

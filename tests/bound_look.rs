@@ -37,7 +37,10 @@ fn a_small_shift_is_not_left_at_its_bound() {
     let power = clean.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / n as f64;
     // 12 dB: noise power 10^-1.2 of the signal's
     let sigma = (power / 10f64.powf(1.2)).sqrt();
-    let seed: u64 = std::env::var("SEED").ok().and_then(|s| s.parse().ok()).unwrap_or(4);
+    let seed: u64 = std::env::var("SEED")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(4);
     let y = synthesize(&model, &xt, fs, n, sigma, seed);
     let opts = FitOptions {
         f_r_hint: f_r,

@@ -44,9 +44,10 @@ fn record(secs: f64, seed: u64) -> (Model, Vec<f64>, Vec<f64>, f64) {
     let cfg = ModelConfig::default();
     let model = Model::new(&EFFECTS, cfg.clone()).unwrap();
     let mut xt = model.defaults();
-    model
-        .params
-        .set_from_public(&mut xt, &preset_params(Preset::Breakage, 17.5, cfg.nl, cfg.m));
+    model.params.set_from_public(
+        &mut xt,
+        &preset_params(Preset::Breakage, 17.5, cfg.nl, cfg.m),
+    );
     let y = synthesize(&model, &xt, fs, (secs * fs) as usize, RIG_NOISE_PA, seed);
     (model, xt, y, fs)
 }
@@ -242,9 +243,19 @@ fn profile_grid_finds_the_true_cell() {
         Axis::parse("k_km1=30000:70000:9").unwrap(),
     ];
     for samples in [Samples::All, Samples::Max(20000)] {
-        let g = basis_grid(&model, &y, fs, &xt, &axes, &SharedBatch::Cpu, samples, 2, &|_, _| {})
-            .unwrap()
-            .unwrap();
+        let g = basis_grid(
+            &model,
+            &y,
+            fs,
+            &xt,
+            &axes,
+            &SharedBatch::Cpu,
+            samples,
+            2,
+            &|_, _| {},
+        )
+        .unwrap()
+        .unwrap();
         let best = &g.values[g.best_index];
         assert!(
             (best[0] - 0.04).abs() < 1e-9 && (best[1] - 50000.0).abs() < 1e-6,
@@ -259,7 +270,17 @@ fn profile_grid_finds_the_true_cell() {
         );
     }
     let beta = [Axis::parse("beta1=0:0.1:3").unwrap()];
-    assert!(basis_grid(&model, &y, fs, &xt, &beta, &SharedBatch::Cpu, Samples::All, 1, &|_, _| {})
-        .unwrap()
-        .is_none());
+    assert!(basis_grid(
+        &model,
+        &y,
+        fs,
+        &xt,
+        &beta,
+        &SharedBatch::Cpu,
+        Samples::All,
+        1,
+        &|_, _| {}
+    )
+    .unwrap()
+    .is_none());
 }

@@ -50,8 +50,16 @@ fn lr_interval_differs_at_a_bound_and_agrees_for_a_linear_amplitude() {
             p.name, p.value, p.stderr, p.lr68, p.lr95, p.at_bound, p.se95, p.disagree
         );
         // the profile is 0 at the optimum and rises on both sides (or meets a bound)
-        assert!(p.lr68.0 <= p.value && p.value <= p.lr68.1, "{}: {p:?}", p.name);
-        assert!(p.lr95.0 <= p.lr68.0 && p.lr68.1 <= p.lr95.1, "{}: {p:?}", p.name);
+        assert!(
+            p.lr68.0 <= p.value && p.value <= p.lr68.1,
+            "{}: {p:?}",
+            p.name
+        );
+        assert!(
+            p.lr95.0 <= p.lr68.0 && p.lr68.1 <= p.lr95.1,
+            "{}: {p:?}",
+            p.name
+        );
     }
     let k = &lr[0];
     assert!(
@@ -62,7 +70,11 @@ fn lr_interval_differs_at_a_bound_and_agrees_for_a_linear_amplitude() {
     );
     // the LR interval stays inside the bound and is lopsided (the pulse k_km,m K_m needs
     // k_km,m ∝ 1/K_m as K_m → 0: the profile rises steeply there), ±SE runs below 0
-    assert!(k.lr95.0 >= 0.0 && k.lr95.0 < k.value, "k_m: LR 95 % {:?}", k.lr95);
+    assert!(
+        k.lr95.0 >= 0.0 && k.lr95.0 < k.value,
+        "k_m: LR 95 % {:?}",
+        k.lr95
+    );
     let z = 1.959964 * k.stderr;
     assert!(
         (k.lr95.0 - k.se95.0).abs() > 0.25 * z && (k.lr95.1 - k.se95.1).abs() > 0.25 * z,

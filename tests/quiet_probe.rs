@@ -81,7 +81,7 @@ fn the_probe_gets_a_private_runtime_dir_and_restores_the_environment() {
             "--json",
             &json.display().to_string(),
         ]);
-        c.args(["--model", "rotation,mesh", "--quiet"]);
+        c.args(["--model", "rotation,mesh", "--quiet", "--force"]);
         c.env_remove(VAR);
         if let Some(r) = runtime {
             c.env(VAR, r);

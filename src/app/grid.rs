@@ -196,10 +196,7 @@ pub fn grid_record(rec: &Record, req: &GridRequest) -> Result<GridOutcome> {
     let rate = total as f64 * g.samples as f64 / g.seconds_eval;
     let mut summary = vec![format!(
         "grid: {total} candidates × {} samples in {:.2} s on {} ({:.3e} candidate-samples/s)",
-        g.samples,
-        g.seconds_eval,
-        g.adapter,
-        rate
+        g.samples, g.seconds_eval, g.adapter, rate
     )];
     // each axis value in the unit `fit` prints it in (and `--vary ...:UNIT` accepts)
     let spec_unit = |name: &str| -> &str {
@@ -213,12 +210,20 @@ pub fn grid_record(rec: &Record, req: &GridRequest) -> Result<GridOutcome> {
     };
     let show = |name: &str, v: f64, typical: f64| -> String {
         let (f, u) = crate::grid::display_unit(spec_unit(name), typical);
-        let u = if u.is_empty() { String::new() } else { format!(" {u}") };
+        let u = if u.is_empty() {
+            String::new()
+        } else {
+            format!(" {u}")
+        };
         format!("{:.6}{u}", v / f)
     };
     let show_se = |name: &str, e: f64, typical: f64| -> String {
         let (f, u) = crate::grid::display_unit(spec_unit(name), typical);
-        let u = if u.is_empty() { String::new() } else { format!(" {u}") };
+        let u = if u.is_empty() {
+            String::new()
+        } else {
+            format!(" {u}")
+        };
         format!("{:.2e}{u}", e / f)
     };
     if g.engine == "basis" {

@@ -53,9 +53,9 @@ pub fn run(a: Args, obs: &Obs) -> Result<()> {
         names.extend(["likelihood.csv", "likelihood.svg"]);
     }
     let outs: Vec<(String, PathBuf)> = names
-    .iter()
-    .map(|n| (format!("--out {}", a.out.display()), a.out.join(n)))
-    .collect();
+        .iter()
+        .map(|n| (format!("--out {}", a.out.display()), a.out.join(n)))
+        .collect();
     app::check_outputs(&ins, &outs)?;
     let (r, _) = open(&a.file, &a.rec, &a.model.orders)?;
     if a.model.from.is_none() && a.model.model.is_none() {
@@ -168,10 +168,6 @@ pub fn run(a: Args, obs: &Obs) -> Result<()> {
             s.correlation[*i][*j]
         );
     }
-    outln!(
-        "written: {}/{{{}}}",
-        a.out.display(),
-        names.join(", ")
-    );
+    outln!("written: {}/{{{}}}", a.out.display(), names.join(", "));
     Ok(())
 }

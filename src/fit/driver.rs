@@ -841,10 +841,7 @@ fn look_inside_bounds(
     let shift = model.effects.iter().find_map(|e| e.mesh_shift_param());
     let z = model.config.teeth as f64;
     let basis = Basis::new(model, fs, x[model.i_fr] * 1.01);
-    let phi_held = basis
-        .i_phi
-        .filter(|&i| specs[i].fixed)
-        .map(|i| x[i]);
+    let phi_held = basis.i_phi.filter(|&i| specs[i].fixed).map(|i| x[i]);
     let tied = basis.with_ties(phi_held);
     let mean = y.iter().sum::<f64>() / y.len() as f64;
     let yc: Vec<f64> = y.iter().map(|v| v - mean).collect();
@@ -885,12 +882,15 @@ fn look_inside_bounds(
     let names: Vec<String> = ends.iter().map(|&(i, _)| specs[i].name.clone()).collect();
     let best = res.into_iter().min_by(|a, b| a.cost.total_cmp(&b.cost))?;
     let j0 = last.cost;
-    if best.cost < j0 {
+    // a gain below one noise variance σ̂² = J/N is no evidence against the bound
+    let sigma2 = j0 / y.len().max(1) as f64;
+    if best.cost < j0 - sigma2 {
         let note = format!(
-            "{} ended at or next to a bound; a restart from inside found a lower J ({:.6e} against {:.6e}) and wins",
+            "{} ended at or next to a bound; a restart from inside found a lower J ({:.6e} against {:.6e}, {:.1} σ² lower) and wins",
             names.join(", "),
             best.cost,
-            j0
+            j0,
+            (j0 - best.cost) / sigma2
         );
         *x = best.x.clone();
         *last = best;
@@ -898,7 +898,7 @@ fn look_inside_bounds(
     } else {
         Some((
             format!(
-                "{} ended at or next to a bound; restarts from inside found no lower J (best {:.6e} against {:.6e}): the bound stands",
+                "{} ended at or next to a bound; restarts from inside found no J lower by a noise variance (best {:.6e} against {:.6e}): the bound stands",
                 names.join(", "),
                 best.cost,
                 j0

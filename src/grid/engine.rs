@@ -211,11 +211,16 @@ pub fn basis_grid(
     let relaxed = Basis::new(model, fs, f_r_hi);
     let s_hi = relaxed.i_s.map(axis_max).unwrap_or(0.0);
     let (pulses, _) = relaxed.distinct_pulses();
-    let nonlinear: Vec<usize> = [Some(relaxed.i_fr), relaxed.i_s, relaxed.i_drift, relaxed.i_phi]
-        .into_iter()
-        .flatten()
-        .chain(pulses.iter().flat_map(|&(a, k)| [a, k]))
-        .collect();
+    let nonlinear: Vec<usize> = [
+        Some(relaxed.i_fr),
+        relaxed.i_s,
+        relaxed.i_drift,
+        relaxed.i_phi,
+    ]
+    .into_iter()
+    .flatten()
+    .chain(pulses.iter().flat_map(|&(a, k)| [a, k]))
+    .collect();
     let mut lin = Vec::new();
     for (d, a) in axes.iter().enumerate() {
         if nonlinear.contains(&idx[d]) {
@@ -235,9 +240,7 @@ pub fn basis_grid(
     }
     let t0 = Instant::now();
     let fixed = model.params.fixed();
-    let phi_axis = relaxed
-        .i_phi
-        .and_then(|i| idx.iter().position(|&k| k == i));
+    let phi_axis = relaxed.i_phi.and_then(|i| idx.iter().position(|&k| k == i));
     // φ held at the base's value where it is not free, at the cell's where it is an axis
     let phi_held = |x: &[f64]| {
         relaxed
@@ -327,11 +330,16 @@ pub fn basis_grid(
         // calls of candidates that share f_r, √K_m, drift and φ (a pulse grid takes the
         // shared-column path), the rest in mixed calls
         let key = |x: &[f64]| -> Vec<u64> {
-            [Some(relaxed.i_fr), relaxed.i_s, relaxed.i_drift, relaxed.i_phi]
-                .into_iter()
-                .flatten()
-                .map(|i| x[i].to_bits())
-                .collect()
+            [
+                Some(relaxed.i_fr),
+                relaxed.i_s,
+                relaxed.i_drift,
+                relaxed.i_phi,
+            ]
+            .into_iter()
+            .flatten()
+            .map(|i| x[i].to_bits())
+            .collect()
         };
         let mut by_key: BTreeMap<Vec<u64>, Vec<usize>> = BTreeMap::new();
         for (g, x) in xg.iter().enumerate() {
@@ -477,7 +485,10 @@ pub fn basis_grid(
         .iter()
         .take(keep.max(1))
         .map(|&c| {
-            let g = groups.iter().position(|cells| cells.contains(&c)).unwrap_or(0);
+            let g = groups
+                .iter()
+                .position(|cells| cells.contains(&c))
+                .unwrap_or(0);
             let mut x = xg[g].clone();
             let (which, coef) = &coef_of[c];
             let b = if *which == 0 {
@@ -508,7 +519,11 @@ pub fn basis_grid(
         .filter(|&i| !fixed[i] && !nonlinear.contains(&i) && !idx.contains(&i))
         .map(|i| specs[i].name.clone())
         .collect();
-    let adapter = format!("{} (profiled basis, {} columns)", backend.name(), relaxed.n_cols);
+    let adapter = format!(
+        "{} (profiled basis, {} columns)",
+        backend.name(),
+        relaxed.n_cols
+    );
     if j.iter().any(|v| !v.is_finite()) {
         return Err(fail!("profiled grid: a cell's J is not finite"));
     }
