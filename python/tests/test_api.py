@@ -258,11 +258,16 @@ def test_readme_example_runs():
     from conftest import ROOT
 
     text = (ROOT / "README.md").read_text()
-    code = re.search(r"## Python.*?```python\n(.*?)```", text, re.S).group(1)
-    assert len(code.strip().splitlines()) == 5
+    code = re.search(r"```python\n(.*?)```", text, re.S).group(1)
+    lines = code.strip().splitlines()
+    statements = [l for l in lines if not l.startswith("#")]
+    assert len(statements) == 5, statements
+    # the README shows what each print prints as the comment after it
+    shown = [l[2:] for l in lines if l.startswith("# ")]
     p = subprocess.run([sys.executable, "-c", code + "\nprint('g_d', w.params['g_d'])"], cwd=ROOT,
                        capture_output=True, text=True)
     assert p.returncode == 0, p.stderr
-    first, second = p.stdout.splitlines()
-    assert first.startswith("0.378 %  f_r = 17.500")
-    assert abs(float(second.split()[1]) - 1.35) < 1e-3
+    out = p.stdout.splitlines()
+    assert out[:len(shown)] == shown, (out, shown)
+    assert out[0].startswith("0.378 %  f_r = 17.500")
+    assert abs(float(out[-1].split()[1]) - 1.35) < 1e-3
