@@ -99,17 +99,7 @@ pub fn sensitivity(
         })
         .collect();
     let points = points.max(3) | 1;
-    let mut idx = Vec::new();
-    for name in params {
-        let i = model
-            .params
-            .index(name)
-            .ok_or_else(|| fail!("sensitivity: the model has no parameter '{name}'"))?;
-        if model.params.specs[i].fixed {
-            bail!("sensitivity: '{name}' is held in this fit");
-        }
-        idx.push(i);
-    }
+    let idx = free_indices(model, params)?;
     // all profile points as one batch of candidates
     let mut cands = Vec::new();
     let mut vals = Vec::new();
@@ -250,17 +240,7 @@ pub fn profile_likelihood(
     let j0 = prob.cost(x);
     let dof = y.len().saturating_sub(free.len()).max(1) as f64;
     let sigma2 = j0 / dof;
-    let mut idx = Vec::new();
-    for name in params {
-        let i = model
-            .params
-            .index(name)
-            .ok_or_else(|| fail!("sensitivity: the model has no parameter '{name}'"))?;
-        if fixed[i] {
-            bail!("sensitivity: '{name}' is held in this fit");
-        }
-        idx.push(i);
-    }
+    let idx = free_indices(model, params)?;
     let out = idx
         .par_iter()
         .map(|&i| {
@@ -629,4 +609,21 @@ mod tests {
         );
         assert!(names(&["rotation", "mesh"]).is_empty());
     }
+}
+
+/// Model indices of the named parameters, each free in this fit (else the error names it).
+fn free_indices(model: &Model, params: &[String]) -> Result<Vec<usize>> {
+    params
+        .iter()
+        .map(|name| {
+            let i = model
+                .params
+                .index(name)
+                .ok_or_else(|| fail!("sensitivity: the model has no parameter '{name}'"))?;
+            if model.params.specs[i].fixed {
+                bail!("sensitivity: '{name}' is held in this fit");
+            }
+            Ok(i)
+        })
+        .collect()
 }

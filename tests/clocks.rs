@@ -9,28 +9,17 @@
 
 use std::collections::BTreeMap;
 
-use pulsefit::batch::testkit::{max_rel, TOL};
+use pulsefit::batch::testkit::{max_rel, reference_j, TOL};
 use pulsefit::batch::{BatchEvaluator, CpuBatch};
 use pulsefit::fit::driver::{fit_samples, FitOptions};
 use pulsefit::model::spec::{add_effect, parse_spec};
-use pulsefit::model::{Model, ModelConfig};
+use pulsefit::model::ModelConfig;
 use pulsefit::synth::{preset_params, synthesize, Preset};
 
 const FS: f64 = 20480.0;
 const NOISE: f64 = 1000.0;
 /// The bound: rel error at most 1.10 × the noise floor.
 const FLOOR_FACTOR: f64 = 1.10;
-
-fn reference_j(m: &Model, y: &[f64], cands: &[f64]) -> Vec<f64> {
-    cands
-        .chunks(m.n_params())
-        .map(|x| {
-            let mut p = vec![0.0; y.len()];
-            m.eval_range(x, FS, 0, &mut p);
-            y.iter().zip(&p).map(|(a, b)| (a - b) * (a - b)).sum()
-        })
-        .collect()
-}
 
 /// A record of `base` (the healthy preset without AM/FM) plus the model file `text` at
 /// `truth`, `secs` long; the file stays while the value lives.
@@ -145,7 +134,7 @@ fn loop_closes(h: &Hidden, starts: &[(&str, f64)], truth: &[(&str, f64)], checke
                 "{name}: {k} = {e} ± {se}, truth {v}"
             );
         }
-        let jr = reference_j(&m1, &h.y, &fit1.x);
+        let jr = reference_j(&m1, &h.y, FS, &fit1.x);
         if let pulsefit::backend::SharedBatch::Gpu(g) = &screen {
             let j = g.lock().unwrap().evaluate(&m1, &h.y, FS, &fit1.x).unwrap();
             assert!(max_rel(&j, &jr) < TOL, "GPU J {j:?} vs f64 {jr:?}");
@@ -350,7 +339,7 @@ params = [
         cands.extend_from_slice(&x);
     }
     assert_eq!(cands.len(), 4 * np);
-    let jr = reference_j(&m, &y, &cands);
+    let jr = reference_j(&m, &y, FS, &cands);
     // the candidates differ: J grows away from the truth
     assert!(jr[3] > 1.5 * jr[0], "J {jr:?}");
     let jc = CpuBatch::new().evaluate(&m, &y, FS, &cands).unwrap();

@@ -5,7 +5,7 @@
 
 use std::collections::BTreeMap;
 
-use pulsefit::batch::testkit::{self, max_rel, TOL};
+use pulsefit::batch::testkit::{self, max_rel, reference_j, TOL};
 use pulsefit::batch::{BatchEvaluator, CpuBatch};
 use pulsefit::diagnose::{diagnose, DiagnoseOptions};
 use pulsefit::fit::driver::{fit_samples, FitOptions};
@@ -348,7 +348,7 @@ fn rev_pulse_description_batch_agrees() {
         .collect();
     let ja = CpuBatch::new().evaluate(&ma, &y, FS, &ca).unwrap();
     let jb = CpuBatch::new().evaluate(&mb, &y, FS, &cb).unwrap();
-    let jr = reference_j(&mb, &y, &cb);
+    let jr = reference_j(&mb, &y, FS, &cb);
     assert!(
         max_rel(&jb, &jr) < TOL,
         "description vs f64: {:e}",
@@ -367,17 +367,6 @@ fn rev_pulse_description_batch_agrees() {
             max_rel(&jg, &jr)
         );
     }
-}
-
-fn reference_j(m: &Model, y: &[f64], cands: &[f64]) -> Vec<f64> {
-    cands
-        .chunks(m.n_params())
-        .map(|x| {
-            let mut p = vec![0.0; y.len()];
-            m.eval_range(x, FS, 0, &mut p);
-            y.iter().zip(&p).map(|(a, b)| (a - b) * (a - b)).sum()
-        })
-        .collect()
 }
 
 const BURST_FILE: &str = r#"
@@ -553,7 +542,7 @@ fn refit_on_each_backend(
             };
             assert!(d.abs() <= 4.0 * se, "{name}: {k} = {e} ± {se}, truth {v}");
         }
-        let jr = reference_j(&m1, y, &fit1.x);
+        let jr = reference_j(&m1, y, FS, &fit1.x);
         if let Some(pulsefit::backend::SharedBatch::Gpu(g)) = &screen {
             let j = g.lock().unwrap().evaluate(&m1, y, FS, &fit1.x).unwrap();
             assert!(max_rel(&j, &jr) < TOL, "GPU J {j:?} vs f64 {jr:?}");

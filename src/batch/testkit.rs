@@ -151,3 +151,16 @@ mod tests {
         }
     }
 }
+
+/// J (Eq. 14) of each candidate (rows of `cands`) by the f64 reference `Model::eval_range`:
+/// what the batch paths are checked against.
+pub fn reference_j(m: &Model, y: &[f64], fs: f64, cands: &[f64]) -> Vec<f64> {
+    cands
+        .chunks(m.n_params())
+        .map(|x| {
+            let mut p = vec![0.0; y.len()];
+            m.eval_range(x, fs, 0, &mut p);
+            y.iter().zip(&p).map(|(a, b)| (a - b) * (a - b)).sum()
+        })
+        .collect()
+}

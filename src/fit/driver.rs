@@ -426,6 +426,11 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
             r
         })
         .collect();
+    // the record's energy about its mean: rel error = J / var
+    let var: f64 = {
+        let mean = y.iter().sum::<f64>() / y.len() as f64;
+        y.iter().map(|v| (v - mean) * (v - mean)).sum()
+    };
     let by_cost = |a: &usize, b: &usize| outs[*a].last.cost.total_cmp(&outs[*b].last.cost);
     let mut best = (0..outs.len()).min_by(by_cost).unwrap();
     // A tachometer is a measurement: lines that pull f_r beyond its band win only where
@@ -435,11 +440,7 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
     let in_band =
         |i: usize| (outs[i].x[model.i_fr] - opts.f_r_hint).abs() <= TACH_AGREE * opts.f_r_hint;
     if opts.tach && !in_band(best) {
-        let yy: f64 = {
-            let mean = y.iter().sum::<f64>() / y.len() as f64;
-            y.iter().map(|v| (v - mean) * (v - mean)).sum()
-        };
-        let rel = RecordProblem::new(model, y, fs).cost(&outs[best].x) / yy;
+        let rel = RecordProblem::new(model, y, fs).cost(&outs[best].x) / var;
         let kept = (0..outs.len())
             .filter(|&i| in_band(i) && outs[i].last.cost.is_finite())
             .min_by(by_cost);
@@ -641,10 +642,6 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
     }
     // A record the model cannot explain is said loudly: rel error above 100 % or above the
     // start's.
-    let var: f64 = {
-        let mean = y.iter().sum::<f64>() / y.len() as f64;
-        y.iter().map(|v| (v - mean) * (v - mean)).sum()
-    };
     let j_start = super::problem::RecordProblem::new(model, y, fs).cost(&paths[best].x);
     if j > var {
         notes.push(format!(

@@ -851,7 +851,7 @@ fn check_finite(
         return Ok(());
     };
     let used: Vec<String> = (0..np.min(names.len()))
-        .filter(|&j| mentions(&e.body, j))
+        .filter(|&j| e.body.reads_param(j))
         .take(8)
         .map(|j| format!("{} = {}", names[j], x[j]))
         .collect();
@@ -865,11 +865,6 @@ fn check_finite(
             used.join(", ")
         }
     ))
-}
-
-/// Whether `s` reads local parameter `p`.
-fn mentions(s: &S, p: usize) -> bool {
-    s.reads_param(p)
 }
 
 fn valid_name(n: &str) -> bool {

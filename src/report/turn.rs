@@ -149,6 +149,25 @@ pub fn shaft_indices(
             i != j && (r - r.round()).abs() < 1e-9 && r.round() < k
         })
     };
+    // each mesh's summed harmonic envelope once: a shaft on two meshes reads both
+    let mesh_env: Vec<Vec<f64>> = (0..train.meshes.len())
+        .map(|j| {
+            let fm = q[j] * f_r;
+            let half = 0.45 * fm;
+            let mut env = vec![0.0; n];
+            let mut k = 1.0;
+            while k * fm + half < 0.45 * fs {
+                if !on_other(j, k) {
+                    let d = angle::demodulate(&spec, fs, k * fm, half, &zero);
+                    for (e, c) in env.iter_mut().zip(&d) {
+                        *e += c.norm();
+                    }
+                }
+                k += 1.0;
+            }
+            env
+        })
+        .collect();
     train
         .shafts
         .iter()
@@ -156,21 +175,11 @@ pub fn shaft_indices(
         .map(|(si, s)| {
             let f = s.ratio() * f_r;
             let mut env = vec![0.0; n];
-            for (j, m) in train.meshes.iter().enumerate() {
-                if !m.gears.iter().any(|g| g.0 == si) {
-                    continue;
-                }
-                let fm = q[j] * f_r;
-                let half = 0.45 * fm;
-                let mut k = 1.0;
-                while k * fm + half < 0.45 * fs {
-                    if !on_other(j, k) {
-                        let d = angle::demodulate(&spec, fs, k * fm, half, &zero);
-                        for (e, c) in env.iter_mut().zip(&d) {
-                            *e += c.norm();
-                        }
+            for (m, me) in train.meshes.iter().zip(&mesh_env) {
+                if m.gears.iter().any(|g| g.0 == si) {
+                    for (e, v) in env.iter_mut().zip(me) {
+                        *e += v;
                     }
-                    k += 1.0;
                 }
             }
             crate::fit::result::ShaftFit {

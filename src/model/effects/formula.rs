@@ -366,7 +366,7 @@ impl Description {
         let mut class = vec![None::<Linearity>; np];
         for (target, _, e) in &exprs {
             for (p, c) in class.iter_mut().enumerate() {
-                if !mentions(&e.body, p) {
+                if !e.body.reads_param(p) {
                     continue;
                 }
                 let one: Vec<bool> = (0..=np).map(|i| i == p).collect();
@@ -497,14 +497,9 @@ fn uses_rot(s: &S) -> bool {
     })
 }
 
-/// Whether `s` reads local parameter `p`.
-fn mentions(s: &S, p: usize) -> bool {
-    s.reads_param(p)
-}
-
 /// k when `s` = k·p + (terms free of p) with k a numeric constant.
 fn coef(s: &S, p: usize) -> Option<f64> {
-    if !mentions(s, p) {
+    if !s.reads_param(p) {
         return Some(0.0);
     }
     match s {
@@ -530,7 +525,7 @@ enum Tri {
 }
 
 fn trig(s: &S, p: usize) -> Tri {
-    if !mentions(s, p) {
+    if !s.reads_param(p) {
         return Tri::Free;
     }
     match s {
@@ -543,7 +538,7 @@ fn trig(s: &S, p: usize) -> Tri {
             (Tri::Free, t) | (t, Tri::Free) => t,
             _ => Tri::Bad,
         },
-        S::Div(a, b) if !mentions(b, p) => trig(a, p),
+        S::Div(a, b) if !b.reads_param(p) => trig(a, p),
         S::Cos(q) | S::Sin(q) => match coef(&q.off, p) {
             Some(k) if k.abs() == 1.0 => Tri::Trig,
             _ => Tri::Bad,
@@ -604,7 +599,7 @@ impl DescribedEffect {
         for (target, m, e) in &exprs {
             if *target == Target::Warp {
                 let used: Vec<usize> = (0..desc.params.len())
-                    .filter(|&p| mentions(&e.body, p))
+                    .filter(|&p| e.body.reads_param(p))
                     .collect();
                 if used.len() != 1 || warp_param.is_some() {
                     return Err(format!(

@@ -128,7 +128,7 @@ const WARP_WORDS: usize = 6;
 /// s = coef × shape with coef free of the sample and of the gain (local `gain`); None:
 /// one (coef 1 or shape 1). The shape is what order terms of an effect share.
 fn factor(s: &S, gain: usize) -> (Option<S>, Option<S>) {
-    let free = |s: &S| !s.depends_on_sample() && !reads(s, gain);
+    let free = |s: &S| !s.depends_on_sample() && !s.reads_param(gain);
     let bx = Box::new;
     let times = |a: Option<S>, b: Option<S>| match (a, b) {
         (None, x) | (x, None) => x,
@@ -155,15 +155,6 @@ fn factor(s: &S, gain: usize) -> (Option<S>, Option<S>) {
             (Some(S::Neg(bx(ca.unwrap_or(S::Num(1.0))))), sa)
         }
         _ => (None, Some(s.clone())),
-    }
-}
-
-/// Whether `s` reads local parameter `p`.
-fn reads(s: &S, p: usize) -> bool {
-    match s {
-        S::Num(_) | S::T => false,
-        S::Param(i) => *i == p,
-        _ => s.reads_param(p),
     }
 }
 
@@ -211,7 +202,7 @@ impl Generated {
                         "a coefficient of t depends on the sample; {T_RULE}"
                     ));
                 }
-                if reads(c, np) {
+                if c.reads_param(np) {
                     return refuse("the mesh gain inside a coefficient of t");
                 }
             }
@@ -234,7 +225,7 @@ impl Generated {
                     None
                 }
                 (Site::Gain, Some(g)) => {
-                    if g.depends_on_sample() || reads(&g, np) {
+                    if g.depends_on_sample() || g.reads_param(np) {
                         return refuse("a gain is one value per record, free of the gain");
                     }
                     Some(
