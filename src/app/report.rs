@@ -65,10 +65,25 @@ pub fn diagnose_observed(
     reference: Option<&FitResult>,
     obs: &Obs,
 ) -> Result<crate::diagnose::Diagnosis> {
+    diagnose_into(rec, spec, model, fit, reference, obs, None)
+}
+
+/// [`diagnose_observed`], writing the proposals' model files into `proposal_dir` (default:
+/// a fresh temporary folder).
+pub fn diagnose_into(
+    rec: &Record,
+    spec: &str,
+    model: &Model,
+    fit: &crate::fit::driver::FitOutcome,
+    reference: Option<&FitResult>,
+    obs: &Obs,
+    proposal_dir: Option<&Path>,
+) -> Result<crate::diagnose::Diagnosis> {
     let mut opts = crate::diagnose::DiagnoseOptions {
         record: record_name(rec),
         unit: rec.unit.label().to_string(),
         obs: obs.clone(),
+        proposal_dir: proposal_dir.map(Path::to_path_buf),
         ..Default::default()
     };
     opts.fit.reference = reference.map(|r| r.params.clone());

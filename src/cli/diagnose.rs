@@ -23,6 +23,10 @@ pub struct Args {
     /// Also write the report (with the diagnosis) here
     #[arg(long)]
     report: Option<PathBuf>,
+    /// Folder for the proposals' model files, `<record>.<effect>.toml` (default: the
+    /// --json file's folder, else `out`); a file there of the same name is replaced
+    #[arg(long)]
+    proposals: Option<PathBuf>,
     /// Replace outputs of an earlier run (otherwise an existing --json, or a --report
     /// folder of another record, is refused)
     #[arg(long)]
@@ -47,7 +51,15 @@ pub fn run(a: Args, obs: &Obs) -> Result<()> {
     let (r, _) = open(file, &a.rec, &a.model.orders)?;
     let (req, m, fit, fresh, spec) = fitted(&r, &a.model, "diagnose", obs)?;
     obs.message("diagnose: residual lines, signatures, candidate refits …");
-    let d = app::diagnose_observed(&r, &spec, &m, &fit, req.reference.as_ref(), obs)?;
+    let pdir = a.proposals.clone().unwrap_or_else(|| {
+        a.json
+            .as_ref()
+            .and_then(|j| j.parent())
+            .filter(|p| !p.as_os_str().is_empty())
+            .map(PathBuf::from)
+            .unwrap_or_else(|| PathBuf::from(super::out::DEFAULT_OUT))
+    });
+    let d = app::diagnose_into(&r, &spec, &m, &fit, req.reference.as_ref(), obs, Some(&pdir))?;
     outln!("{}", d.summary);
     outln!(
         "model {spec}: rel error {:.4} %, noise floor {:.4} %",
@@ -92,8 +104,18 @@ pub fn run(a: Args, obs: &Obs) -> Result<()> {
             "next: pulsefit fit {} --model {} --add {}",
             file.display(),
             spec,
-            d.suggestions[0].effect
+            if d.suggestions[0].add.is_empty() {
+                &d.suggestions[0].effect
+            } else {
+                &d.suggestions[0].add
+            }
         );
+    }
+    // a proposal that does not pay for its parameters is not named
+    for sg in d.suggestions.iter().filter(|t| t.proposal.is_some()) {
+        let p = sg.proposal.as_ref().unwrap();
+        outln!("proposed {} (ΔBIC {:.1}): {}", sg.effect, sg.delta_bic, p.belief);
+        outln!("  model file: {}", p.file);
     }
     if !d.unexplained.is_empty() {
         let unit = r.unit.label();

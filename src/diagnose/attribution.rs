@@ -45,7 +45,18 @@ pub(crate) fn attribute(b: &Base, l: Lines, tried: Tried) -> Diagnosis {
         .filter(|t| t.0.delta_bic < 0.0)
         .map(|t| t.0.clone())
         .collect();
-    let summary = if let Some(b) = suggestions.first() {
+    let summary = if let Some(b) = suggestions.first().filter(|s| s.proposal.is_some()) {
+        let p = b.proposal.as_ref().unwrap();
+        format!(
+            "missing, not in the catalog: {} — {}; explains {} lines; error {} → {}; model file {}",
+            b.effect,
+            p.belief,
+            b.lines_explained,
+            pct(rel0),
+            pct(b.rel_error_after),
+            p.file
+        )
+    } else if let Some(b) = suggestions.first() {
         format!(
             "missing: {} — explains {} lines at {}; error {} → {}",
             b.effect,

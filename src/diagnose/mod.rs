@@ -23,9 +23,11 @@ mod attribution;
 mod candidates;
 pub mod lines;
 mod peaks;
+pub mod proposals;
 mod ranking;
 
 pub use candidates::{shift_evidence, ShiftEvidence};
+pub use proposals::Proposal;
 
 use std::f64::consts::TAU;
 
@@ -68,6 +70,12 @@ pub struct DiagnoseOptions {
     pub rank_seconds: f64,
     /// Where the candidate refits report their progress (default: nowhere).
     pub obs: crate::observe::Obs,
+    /// Where proposals' model files are written (`<record>.<effect>.toml`; default: a
+    /// fresh folder under the system's temporary directory). None of them is written
+    /// with `propose` off.
+    pub proposal_dir: Option<std::path::PathBuf>,
+    /// Propose effects the catalog lacks from the residual's structure (stage 2b).
+    pub propose: bool,
 }
 
 impl Default for DiagnoseOptions {
@@ -89,6 +97,8 @@ impl Default for DiagnoseOptions {
             unit: "Pa".into(),
             rank_seconds: 6.4,
             obs: Default::default(),
+            proposal_dir: None,
+            propose: true,
         }
     }
 }
@@ -96,7 +106,14 @@ impl Default for DiagnoseOptions {
 /// One candidate effect, fitted.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Suggestion {
+    /// The catalog effect's name, or the proposed effect's name in its model file.
     pub effect: String,
+    /// What `--add` takes: the catalog name, or the proposal's model file.
+    #[serde(default)]
+    pub add: String,
+    /// Set for an effect the catalog lacks, proposed from the residual's structure.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub proposal: Option<Proposal>,
     pub rel_error_after: f64,
     /// BIC(model + effect) − BIC(model); < 0: the effect pays for its parameters.
     pub delta_bic: f64,
@@ -366,6 +383,44 @@ pub fn diagnose(
     };
     let lines = peaks::residual_lines(&b);
     let (scored, shift) = candidates::candidates(&b, &lines);
-    let tried = ranking::rank(&b, &lines, scored, shift)?;
+    let mut props = if opts.propose {
+        proposals::proposals(&b, &lines)
+    } else {
+        vec![]
+    };
+    write_proposals(&mut props, opts)?;
+    let tried = ranking::rank(&b, &lines, scored, shift, &props)?;
     Ok(attribution::attribute(&b, lines, tried))
+}
+
+/// Write each proposal's model file into `opts.proposal_dir` (or a fresh temporary folder)
+/// as `<record>.<effect>.toml`, and note where.
+fn write_proposals(props: &mut [Proposal], opts: &DiagnoseOptions) -> Result<(), ModelError> {
+    if props.is_empty() {
+        return Ok(());
+    }
+    let dir = match &opts.proposal_dir {
+        Some(d) => d.clone(),
+        None => {
+            static N: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+            let n = N.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            std::env::temp_dir().join(format!("pulsefit-proposals-{}-{n}", std::process::id()))
+        }
+    };
+    let bad = |e: std::io::Error| ModelError::Bad(format!("{}: {e}", dir.display()));
+    std::fs::create_dir_all(&dir).map_err(bad)?;
+    let stem: String = std::path::Path::new(&opts.record)
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .filter(|s| !s.is_empty())
+        .unwrap_or_else(|| "record".into())
+        .chars()
+        .map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c } else { '_' })
+        .collect();
+    for p in props.iter_mut() {
+        let f = dir.join(format!("{stem}.{}.toml", p.name));
+        std::fs::write(&f, &p.text).map_err(bad)?;
+        p.file = f.to_string_lossy().into_owned();
+    }
+    Ok(())
 }

@@ -14,6 +14,7 @@ use super::candidates::{
     dbg_log, fresh_line_param, shift_candidate, start_hints, Scored, ShiftEvidence,
 };
 use super::peaks::Lines;
+use super::proposals::Proposal;
 use super::*;
 
 /// A tried candidate: its suggestion, its refit, and per residual line whether it explains it.
@@ -25,6 +26,7 @@ pub(crate) fn rank(
     l: &Lines,
     scored: Scored,
     shift: Option<ShiftEvidence>,
+    proposals: &[Proposal],
 ) -> Result<Tried, ModelError> {
     let y = b.y;
     let fs = b.fs;
@@ -63,9 +65,19 @@ pub(crate) fn rank(
     let refits_done = std::sync::atomic::AtomicU64::new(0);
     opts.obs
         .begin("diagnose: candidate refits", scored.len() as u64);
-    let ranked: Vec<Result<(String, usize, FitOutcome, Model), ModelError>> = scored
+    // the catalog's candidates by name, then the proposals by their model files
+    let all: Vec<(String, usize, Option<&Proposal>)> = scored
+        .iter()
+        .map(|(e, _, cnt)| (e.clone(), *cnt, None))
+        .chain(
+            proposals
+                .iter()
+                .map(|p| (p.file.clone(), p.lines_hz.len(), Some(p))),
+        )
+        .collect();
+    let ranked: Vec<Result<(String, usize, FitOutcome, Model, Option<&Proposal>), ModelError>> = all
         .par_iter()
-        .map(|(e, _, cnt)| {
+        .map(|(e, cnt, prop)| {
             let spec2 = add_effect(spec, e);
             let mut m2 = parse_spec(&spec2, cfg)?;
             let mut from = fit.result.params.clone();
@@ -86,8 +98,10 @@ pub(crate) fn rank(
                     windows = vec![0.1, 0.4, 1.6];
                 }
             }
-            let sh = shift.as_ref().filter(|_| Some(e) == shift_cand);
-            start_hints(e, &model, &x, &res, y, fs, f_mesh, sh, &mut from);
+            if prop.is_none() {
+                let sh = shift.as_ref().filter(|_| Some(e) == shift_cand);
+                start_hints(e, &model, &x, &res, y, fs, f_mesh, sh, &mut from);
+            }
             let mut o2 = FitOptions {
                 from: Some(from),
                 obs: Default::default(),
@@ -112,7 +126,7 @@ pub(crate) fn rank(
             ));
             let done = refits_done.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
             opts.obs.progress(done + 1);
-            Ok((e.clone(), *cnt, out, m2))
+            Ok((e.clone(), *cnt, out, m2, *prop))
         })
         .collect();
     opts.obs.end();
@@ -122,7 +136,7 @@ pub(crate) fn rank(
     let noise = lines::hann_noise_amp2(floor.variance, n);
     let mut tried: Vec<(Suggestion, FitResult, Vec<f64>)> = Vec::new();
     let mut have_winner = false;
-    for (e, cnt, out_r, mut m2) in ranked {
+    for (e, cnt, out_r, mut m2, prop) in ranked {
         let dbic_rank = out_r.result.bic - base_rank_bic;
         let (out, full) = if !short {
             (out_r, true)
@@ -172,8 +186,16 @@ pub(crate) fn rank(
         if full && dbic < 0.0 {
             have_winner = true;
         }
-        let phrase = sig_phrase(&cand_sigs[cands.iter().position(|c| c == &e).unwrap()]);
-        let mut evidence = format!("{cnt} residual lines at {phrase}; refit removes {n_expl}");
+        let mut evidence = match prop {
+            Some(p) => format!(
+                "proposed: {}; {cnt} residual lines; refit removes {n_expl}",
+                p.belief
+            ),
+            None => {
+                let phrase = sig_phrase(&cand_sigs[cands.iter().position(|c| c == &e).unwrap()]);
+                format!("{cnt} residual lines at {phrase}; refit removes {n_expl}")
+            }
+        };
         if Some(&e) == shift_cand {
             if let Some(sh) = &shift {
                 evidence += &format!(
@@ -185,7 +207,9 @@ pub(crate) fn rank(
             }
         }
         let s = Suggestion {
-            effect: e.clone(),
+            effect: prop.map_or_else(|| e.clone(), |p| p.name.clone()),
+            add: e.clone(),
+            proposal: prop.cloned(),
             rel_error_after: if full {
                 out.result.rel_error
             } else {

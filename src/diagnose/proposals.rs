@@ -1,0 +1,554 @@
+//! Stage 2b of the diagnosis: effects the catalog lacks, read from the residual's structure
+//! (SIGNATURES.md) and written as model-file effects with start values, which stage 3b
+//! trial-fits beside the catalog candidates and ranks by ΔBIC.
+//!
+//! - Sidebands at m f_mesh ± k s around several carriers with a common spacing s that is no
+//!   whole order of f_r: a member at the ratio ρ = s/f_r (a belt, a coupling, another
+//!   shaft) modulating the mesh. The pairs' mean phase against the carrier's tells amplitude
+//!   (0 mod π) from phase modulation (±π/2) (SIGNATURES.md §3); the index per order from the
+//!   pairs' amplitudes over the carrier's (∝ m: one index for every carrier).
+//! - A harmonic series h f_c (h = 1, 2, 3, 5 …) whose fundamental is no whole order of f_r:
+//!   a clock with its own frequency (mains at 50/60 Hz; another machine, whose mesh line is
+//!   its strongest high harmonic, giving its tooth count), or, where f_c is a small fraction
+//!   p/q of f_r within its uncertainty, a member locked to the shaft at that ratio.
+//!
+//! Each proposal uses the fewest parameters that explain its lines: one ratio or frequency
+//! (nonlinear, refined by LM from the lines' estimate) and the amplitudes as cos/sin pairs
+//! (linear, started from the residual's complex amplitudes).
+
+use std::f64::consts::{PI, TAU};
+use std::fmt::Write as _;
+
+use rustfft::num_complex::Complex64;
+use serde::{Deserialize, Serialize};
+
+use super::peaks::Lines;
+use super::{Base, ResidualLine};
+
+/// Most proposals of one diagnosis (each costs a trial fit).
+const MAX_PROPOSALS: usize = 3;
+/// Most harmonics of one clock written into its effect.
+const MAX_HARMONICS: usize = 12;
+/// Most sideband orders k searched around a carrier.
+const MAX_SIDEBAND_K: i64 = 4;
+/// Largest denominator q of a ratio p/q read as a member locked to the shaft.
+const MAX_RATIO_DEN: i64 = 8;
+
+/// A proposed effect: what it believes, its model file, the residual lines it claims.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Proposal {
+    /// Name of the effect in its model file (`clock_1`, `mod_1`).
+    pub name: String,
+    /// "clock", "machine", "member", "modulation".
+    pub kind: String,
+    /// What it believes, in words, with its numbers.
+    pub belief: String,
+    /// The model file's text (TOML, one `[[effect]]`).
+    pub text: String,
+    /// Where the model file was written (what `--add` takes).
+    #[serde(default)]
+    pub file: String,
+    /// Frequencies of the residual lines it claims, Hz.
+    pub lines_hz: Vec<f64>,
+}
+
+/// Stage 2b: proposals from the residual lines (at most [`MAX_PROPOSALS`]).
+pub(crate) fn proposals(b: &Base, l: &Lines) -> Vec<Proposal> {
+    let free: Vec<usize> = (0..l.rlines.len())
+        .filter(|&i| {
+            let r = &l.rlines[i];
+            !r.at_model_line && (r.kind == "fractional" || r.kind == "shifted_mesh")
+        })
+        .collect();
+    if free.is_empty() {
+        return vec![];
+    }
+    let ctx = Ctx::new(b, l);
+    let mut left = free;
+    let mut out = Vec::new();
+    // greedy: the structure that claims the most line power first, its lines then gone
+    while out.len() < MAX_PROPOSALS {
+        let n = out.len() + 1;
+        let m = if b.has_mesh { ctx.modulation(&left, n) } else { None };
+        let c = ctx.clock(&left, n);
+        let power = |p: &Option<(Proposal, Vec<usize>)>| {
+            p.as_ref()
+                .map_or(0.0, |p| p.1.iter().map(|&i| ctx.lines[i].snr).sum::<f64>())
+        };
+        let best = if power(&m) >= power(&c) { m } else { c };
+        let Some((p, claimed)) = best else {
+            break;
+        };
+        left.retain(|i| !claimed.contains(i));
+        out.push(p);
+    }
+    out
+}
+
+/// What the searches read: the lines, the record, the model's prediction.
+struct Ctx<'a> {
+    lines: &'a [ResidualLine],
+    b: &'a Base<'a>,
+    tol: f64,
+    /// Significance level of a line, as a power ratio over the mean noise bin.
+    thr_ratio: f64,
+    /// The model's prediction y − r (the carriers' phases are read from it).
+    pred: Vec<f64>,
+    /// The residual's noise variance per sample (the spectral floor).
+    noise_var: f64,
+}
+
+impl<'a> Ctx<'a> {
+    fn new(b: &'a Base<'a>, l: &'a Lines) -> Ctx<'a> {
+        let noise = super::lines::hann_noise_amp2(l.floor.variance, b.n).max(1e-300);
+        Ctx {
+            lines: &l.rlines,
+            b,
+            tol: l.tol,
+            thr_ratio: l.thr / noise,
+            pred: b.y.iter().zip(&b.res).map(|(y, r)| y - r).collect(),
+            noise_var: l.floor.variance,
+        }
+    }
+
+    /// Uncertainty (1 σ) of a line's frequency from its power ratio p over the mean noise
+    /// bin (Cramér–Rao for one sinusoid in white noise: 1 / (π T √(2p))).
+    fn sigma_f(&self, p: f64) -> f64 {
+        1.0 / (PI * self.b.t_rec * (2.0 * p.max(1.0)).sqrt())
+    }
+
+    /// The strongest modulation at a common non-order spacing around the carriers, and the
+    /// lines it claims.
+    fn modulation(&self, pool: &[usize], idx: usize) -> Option<(Proposal, Vec<usize>)> {
+        let b = self.b;
+        let f_mesh = b.f_mesh;
+        let m_max = b.cfg.m_total().max(1) as i64;
+        // each line near a carrier: (line, m, δ = f − m f_mesh)
+        let near: Vec<(usize, i64, f64)> = pool
+            .iter()
+            .filter_map(|&i| {
+                let f = self.lines[i].freq_hz;
+                let m = (f / f_mesh).round() as i64;
+                let d = f - m as f64 * f_mesh;
+                (m >= 1 && m <= m_max && d.abs() > self.tol && d.abs() < 0.5 * f_mesh)
+                    .then_some((i, m, d))
+            })
+            .collect();
+        if near.len() < 2 {
+            return None;
+        }
+        // candidate spacings |δ|/k, scored by the matched lines' power
+        let mut best: Option<(f64, f64, Vec<(usize, i64, i64)>)> = None;
+        for &(_, _, d) in &near {
+            for k in 1..=3 {
+                let s = d.abs() / k as f64;
+                if s <= 2.0 * self.tol || self.is_whole_order(s) {
+                    continue;
+                }
+                let hits = self.sideband_hits(&near, s);
+                let score: f64 = hits.iter().map(|h| self.lines[h.0].snr).sum();
+                // a modulation shows as pairs: ±k around one carrier (SIGNATURES.md §3)
+                let paired = hits
+                    .iter()
+                    .any(|h| h.2 > 0 && hits.iter().any(|o| o.1 == h.1 && o.2 == -h.2));
+                if hits.len() < 2 || !paired {
+                    continue;
+                }
+                if best.as_ref().map_or(true, |(_, sc, _)| score > *sc * 1.0001) {
+                    best = Some((s, score, hits));
+                }
+            }
+        }
+        let (s0, _, hits) = best?;
+        // least-squares spacing over the matched lines (weights: power ratios)
+        let (mut num, mut den) = (0.0, 0.0);
+        for &(i, m, k) in &hits {
+            let w = self.lines[i].snr;
+            let d = self.lines[i].freq_hz - m as f64 * f_mesh;
+            num += w * k as f64 * d;
+            den += w * (k * k) as f64;
+        }
+        let s = if den > 0.0 { num / den } else { s0 };
+        let rho = s / b.f_r;
+        // AM or PM from the first pairs' mean phase against their carrier's
+        let (mut c2, mut wsum) = (0.0, 0.0);
+        let mut index: Vec<(i64, f64)> = Vec::new();
+        let carriers: std::collections::BTreeSet<i64> = hits.iter().map(|h| h.1).collect();
+        for &m in &carriers {
+            let fc = m as f64 * f_mesh;
+            let c = dtft(&self.pred, b.fs, fc);
+            let u = dtft(&b.res, b.fs, fc + s);
+            let lo = dtft(&b.res, b.fs, fc - s);
+            if c.norm() <= 0.0 {
+                continue;
+            }
+            let d = 0.5 * (u.arg() + lo.arg()) - c.arg();
+            let w = u.norm().min(lo.norm());
+            c2 += w * (2.0 * d).cos();
+            wsum += w;
+            index.push((m, (u.norm() + lo.norm()) / c.norm()));
+        }
+        let am_like = if wsum > 0.0 { c2 / wsum } else { 0.0 };
+        let (am, pm) = if am_like > 0.5 {
+            (true, false)
+        } else if am_like < -0.5 {
+            (false, true)
+        } else {
+            (true, true)
+        };
+        let m_lo = *carriers.iter().next()?;
+        let m_hi = *carriers.iter().next_back()?;
+        // index ∝ m when the per-order indices over m agree (coefficient of variation < 0.5)
+        let per_m: Vec<f64> = index.iter().map(|(m, v)| v / *m as f64).collect();
+        let prop_m = per_m.len() >= 2 && cv(&per_m) < 0.5;
+        let name = format!("mod_{idx}");
+        let rp = format!("rho_{idx}");
+        let ratio_sd = self.sigma_f(hits.iter().map(|h| self.lines[h.0].snr).sum()) / b.f_r;
+        let mut terms = Vec::new();
+        let mut params = vec![param(
+            &rp,
+            "1",
+            rho - (6.0 * ratio_sd).max(2e-3 * rho),
+            rho + (6.0 * ratio_sd).max(2e-3 * rho),
+            rho,
+        )];
+        let all = format!("[1, {}]", b.cfg.m);
+        if pm {
+            if prop_m {
+                terms.push(format!(
+                    "  {{ target = \"phase\", orders = {all}, formula = \"{{m}} * (pc_{idx} * sin(order({rp})) + ps_{idx} * cos(order({rp})))\" }},"
+                ));
+                params.push(param(&format!("pc_{idx}"), "rad", -1.0, 1.0, 0.0));
+                params.push(param(&format!("ps_{idx}"), "rad", -1.0, 1.0, 0.0));
+            } else {
+                terms.push(format!(
+                    "  {{ target = \"phase\", orders = [{m_lo}, {m_hi}], formula = \"pc_{idx}_{{m}} * sin(order({rp})) + ps_{idx}_{{m}} * cos(order({rp}))\" }},"
+                ));
+                params.push(param_m(&format!("pc_{idx}_{{m}}"), m_lo, m_hi, "rad", -1.0, 1.0));
+                params.push(param_m(&format!("ps_{idx}_{{m}}"), m_lo, m_hi, "rad", -1.0, 1.0));
+            }
+        }
+        if am {
+            terms.push(format!(
+                "  {{ target = \"envelope\", orders = [{m_lo}, {m_hi}], formula = \"ac_{idx}_{{m}} * cos(order({rp})) + as_{idx}_{{m}} * sin(order({rp}))\" }},"
+            ));
+            let u = &b.opts.unit;
+            params.push(param_m(&format!("ac_{idx}_{{m}}"), m_lo, m_hi, u, -1e9, 1e9));
+            params.push(param_m(&format!("as_{idx}_{{m}}"), m_lo, m_hi, u, -1e9, 1e9));
+        }
+        let kind_words = match (am, pm) {
+            (false, true) => "phase modulation",
+            (true, false) => "amplitude modulation",
+            _ => "amplitude and phase modulation (unequal sidebands)",
+        };
+        let index_words = if pm && prop_m {
+            " (index ∝ m)".to_string()
+        } else if pm {
+            format!(" (index per order, m = {m_lo}..{m_hi})")
+        } else {
+            String::new()
+        };
+        let member = match small_fraction(rho, ratio_sd) {
+            Some((p, q)) => format!("a member at {p}/{q} of the shaft (another shaft of a gear train, an idler)"),
+            None => "a belt or coupling at that ratio".to_string(),
+        };
+        let belief = format!(
+            "{kind_words} of the mesh carriers {m_lo}..{m_hi} at {rho:.4} f_r ({}){index_words}: {member}",
+            pm_hz(s, ratio_sd * b.f_r)
+        );
+        let text = effect_file(&name, &belief, None, &terms, &params);
+        let lines_hz = hits.iter().map(|h| self.lines[h.0].freq_hz).collect();
+        Some((
+            Proposal {
+                name,
+                kind: "modulation".into(),
+                belief,
+                text,
+                file: String::new(),
+                lines_hz,
+            },
+            hits.iter().map(|h| h.0).collect(),
+        ))
+    }
+
+    /// Lines at m f_mesh + k s (1 ≤ |k| ≤ MAX_SIDEBAND_K): (line, m, k).
+    fn sideband_hits(&self, near: &[(usize, i64, f64)], s: f64) -> Vec<(usize, i64, i64)> {
+        near.iter()
+            .filter_map(|&(i, m, d)| {
+                let k = (d / s).round() as i64;
+                (k != 0 && k.abs() <= MAX_SIDEBAND_K && (d - k as f64 * s).abs() <= self.tol)
+                    .then_some((i, m, k))
+            })
+            .collect()
+    }
+
+    /// Is f within the tolerance of a whole order of f_r (a catalog effect's spacing)?
+    fn is_whole_order(&self, f: f64) -> bool {
+        let n = (f / self.b.f_r).round();
+        n >= 1.0 && (f - n * self.b.f_r).abs() <= self.tol
+    }
+
+    /// The strongest harmonic series h f_c whose fundamental is no whole order of f_r.
+    fn clock(&self, pool: &[usize], idx: usize) -> Option<(Proposal, Vec<usize>)> {
+        let b = self.b;
+        let mut strongest: Vec<usize> = pool.to_vec();
+        strongest.sort_by(|&a, &c| self.lines[c].snr.total_cmp(&self.lines[a].snr));
+        strongest.truncate(20);
+        let mut best: Option<(f64, f64, Vec<(usize, i64)>)> = None;
+        for &i in &strongest {
+            for h in 1..=6 {
+                let f_c = self.lines[i].freq_hz / h as f64;
+                if f_c < 2.0 * self.tol || self.is_whole_order(f_c) {
+                    continue;
+                }
+                let hits = self.harmonic_hits(pool, f_c);
+                if hits.is_empty() || gcd_all(hits.iter().map(|h| h.1)) != 1 {
+                    continue;
+                }
+                let score: f64 = hits.iter().map(|h| self.lines[h.0].snr).sum();
+                // the same lines with a higher fundamental win (f_c, not a subharmonic)
+                if best.as_ref().map_or(true, |(_, sc, _)| score > *sc * 1.0001) {
+                    best = Some((f_c, score, hits));
+                }
+            }
+        }
+        let (f0, score, mut hits) = best?;
+        // a lone line must stand well clear of the false-alarm level
+        if hits.len() == 1 && self.lines[hits[0].0].snr < 2.0 * self.thr_ratio {
+            return None;
+        }
+        // least-squares fundamental over the series: f_h / h weighted by h² p_h
+        let (mut num, mut den) = (0.0, 0.0);
+        for &(i, h) in &hits {
+            let w = self.lines[i].snr * (h * h) as f64;
+            num += w * self.lines[i].freq_hz / h as f64;
+            den += w;
+        }
+        let f_c = if den > 0.0 { num / den } else { f0 };
+        let sd = self.sigma_f(den.max(score));
+        hits.sort_by_key(|h| h.1);
+        hits.dedup_by_key(|h| h.1);
+        // members of the series no peak was found for (hidden beside a model line): every
+        // harmonic up to two beyond the highest whose residual power is significant there
+        let h_top = hits.iter().map(|h| h.1).max().unwrap_or(1);
+        let h_end = (h_top + 2).min((b.fmax / f_c).floor() as i64).min(64);
+        let noise = super::lines::hann_noise_amp2(self.noise_var, b.n);
+        let mut extra: Vec<i64> = Vec::new();
+        for h in 1..=h_end {
+            if hits.iter().any(|x| x.1 == h) {
+                continue;
+            }
+            let a = dtft(&b.res, b.fs, h as f64 * f_c).norm();
+            if a * a > self.thr_ratio * noise {
+                extra.push(h);
+            }
+        }
+        // the strongest harmonics, in order
+        let mut keep = hits.clone();
+        keep.sort_by(|a, c| self.lines[c.0].snr.total_cmp(&self.lines[a.0].snr));
+        keep.truncate(MAX_HARMONICS);
+        keep.sort_by_key(|h| h.1);
+        let mut harmonics: Vec<i64> = keep.iter().map(|h| h.1).collect();
+        harmonics.extend(extra.iter().take(MAX_HARMONICS.saturating_sub(harmonics.len())));
+        harmonics.sort_unstable();
+        let ratio = f_c / b.f_r;
+        let member = small_fraction(ratio, sd / b.f_r);
+        let name = format!("clock_{idx}");
+        let (fp, angle) = match member {
+            Some(_) => (format!("rho_c{idx}"), format!("order(rho_c{idx})")),
+            None => (format!("f_c{idx}"), format!("clock(f_c{idx})")),
+        };
+        let width = (6.0 * sd).max(1e-3 * f_c).max(0.5 / b.t_rec);
+        let mut params = vec![match member {
+            Some(_) => param(&fp, "1", (f_c - width) / b.f_r, (f_c + width) / b.f_r, ratio),
+            None => param(&fp, "Hz", f_c - width, f_c + width, f_c),
+        }];
+        let mut term = String::new();
+        let u = &b.opts.unit;
+        for &h in &harmonics {
+            // start amplitudes: the residual's complex amplitude at h f_c (a cos + b sin)
+            let x = dtft(&b.res, b.fs, h as f64 * f_c);
+            let (a, bb) = (x.re, -x.im);
+            let (an, bn) = (format!("a_c{idx}h{h}"), format!("b_c{idx}h{h}"));
+            let arg = if h == 1 { angle.clone() } else { format!("{h} * {angle}") };
+            if !term.is_empty() {
+                term += " + ";
+            }
+            let _ = write!(term, "{an} * cos({arg}) + {bn} * sin({arg})");
+            params.push(param(&an, u, -1e9, 1e9, a));
+            params.push(param(&bn, u, -1e9, 1e9, bb));
+        }
+        let list = harmonics.iter().map(|h| h.to_string()).collect::<Vec<_>>().join(", ");
+        // a strong high harmonic with neighbours: another machine's mesh line
+        let top = keep
+            .iter()
+            .copied()
+            .max_by(|a, c| self.lines[a.0].snr.total_cmp(&self.lines[c.0].snr))?;
+        let machine_z = (top.1 >= 5
+            && keep.iter().any(|h| (h.1 - top.1).abs() == 1 || h.1 == 2 * top.1))
+        .then_some(top.1);
+        let fq = pm_hz(f_c, sd);
+        let (kind, belief) = if let Some((p, q)) = member {
+            (
+                "member",
+                format!(
+                    "lines at {list} × {ratio:.4} f_r ({fq}, ≈ {p}/{q} f_r): a member locked to the shaft at that ratio (another shaft, an idler, a belt)"
+                ),
+            )
+        } else if [50.0, 60.0].iter().any(|m| (f_c - m).abs() < 0.005 * m) {
+            (
+                "clock",
+                format!(
+                    "a clock at {fq} with harmonics {list}: electrical (mains hum), no order of f_r ({ratio:.4} f_r)"
+                ),
+            )
+        } else if let Some(z2) = machine_z {
+            (
+                "machine",
+                format!(
+                    "a second machine at {fq} with {z2} teeth (its mesh line {:.2} Hz is its strongest line; harmonics {list}), no order of f_r ({ratio:.4} f_r)",
+                    z2 as f64 * f_c
+                ),
+            )
+        } else {
+            (
+                "clock",
+                format!(
+                    "a clock at {fq} with harmonics {list}, no order of f_r ({ratio:.4} f_r): another machine, a fan or an electrical source"
+                ),
+            )
+        };
+        let text = effect_file(&name, &belief, Some(&term), &[], &params);
+        let claimed: Vec<usize> = hits.iter().map(|h| h.0).collect();
+        Some((
+            Proposal {
+                name,
+                kind: kind.into(),
+                belief,
+                text,
+                file: String::new(),
+                lines_hz: claimed.iter().map(|&i| self.lines[i].freq_hz).collect(),
+            },
+            claimed,
+        ))
+    }
+
+    /// Lines at h f_c (h ≥ 1, within the tolerance widened by h's share of f_c's
+    /// uncertainty): (line, h).
+    fn harmonic_hits(&self, pool: &[usize], f_c: f64) -> Vec<(usize, i64)> {
+        pool.iter()
+            .filter_map(|&i| {
+                let f = self.lines[i].freq_hz;
+                let h = (f / f_c).round() as i64;
+                (h >= 1 && (f - h as f64 * f_c).abs() <= self.tol).then_some((i, h))
+            })
+            .collect()
+    }
+}
+
+/// "f ± σ Hz" with the digits σ calls for (two significant digits of σ).
+fn pm_hz(f: f64, sd: f64) -> String {
+    let d = if sd > 0.0 && sd.is_finite() {
+        (1.0 - sd.log10().floor()).clamp(0.0, 9.0) as usize
+    } else {
+        3
+    };
+    format!("{f:.d$} Hz ± {sd:.d$} Hz")
+}
+
+/// p/q (q ≤ MAX_RATIO_DEN) within 4 σ of a ratio (σ its uncertainty), if any.
+fn small_fraction(r: f64, sd: f64) -> Option<(i64, i64)> {
+    (1..=MAX_RATIO_DEN).find_map(|q| {
+        let p = (r * q as f64).round() as i64;
+        (p >= 1 && (r - p as f64 / q as f64).abs() <= 4.0 * sd && gcd(p, q) == 1).then_some((p, q))
+    })
+}
+
+fn gcd(a: i64, b: i64) -> i64 {
+    if b == 0 {
+        a.abs()
+    } else {
+        gcd(b, a % b)
+    }
+}
+
+fn gcd_all(v: impl Iterator<Item = i64>) -> i64 {
+    v.fold(0, gcd)
+}
+
+/// Coefficient of variation of positive values.
+fn cv(v: &[f64]) -> f64 {
+    let n = v.len() as f64;
+    let mean = v.iter().sum::<f64>() / n;
+    let var = v.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / n;
+    if mean > 0.0 {
+        var.sqrt() / mean
+    } else {
+        f64::INFINITY
+    }
+}
+
+/// Complex amplitude of the line at f (Hann-weighted DTFT, scaled so that A cos(2πft + ψ)
+/// reads A e^{iψ}).
+fn dtft(y: &[f64], fs: f64, f: f64) -> Complex64 {
+    let n = y.len();
+    let (mut re, mut im, mut wsum) = (0.0, 0.0, 0.0);
+    // the phasor advanced by rotation, renormalised every 1024 samples
+    let step = Complex64::from_polar(1.0, -TAU * f / fs);
+    let mut ph = Complex64::new(1.0, 0.0);
+    for (k, &v) in y.iter().enumerate() {
+        if k % 1024 == 0 {
+            ph = Complex64::from_polar(1.0, -TAU * ((f * k as f64 / fs).fract()));
+        }
+        let w = 0.5 - 0.5 * (TAU * k as f64 / n as f64).cos();
+        re += w * v * ph.re;
+        im += w * v * ph.im;
+        wsum += w;
+        ph *= step;
+    }
+    Complex64::new(2.0 * re / wsum, 2.0 * im / wsum)
+}
+
+fn param(name: &str, unit: &str, lo: f64, hi: f64, default: f64) -> String {
+    format!(
+        "  {{ name = \"{name}\", unit = \"{unit}\", lower = {lo:e}, upper = {hi:e}, default = {default:e} }},"
+    )
+}
+
+fn param_m(name: &str, lo: i64, hi: i64, unit: &str, lower: f64, upper: f64) -> String {
+    format!(
+        "  {{ name = \"{name}\", orders = [{lo}, {hi}], unit = \"{unit}\", lower = {lower:e}, upper = {upper:e}, default = 0.0 }},"
+    )
+}
+
+/// A model file of one effect: an additive `term`, or `terms` by target.
+fn effect_file(
+    name: &str,
+    belief: &str,
+    term: Option<&str>,
+    terms: &[String],
+    params: &[String],
+) -> String {
+    let mut t = String::new();
+    let _ = writeln!(t, "# Proposed by pulsefit diagnose: {belief}.");
+    let _ = writeln!(
+        t,
+        "# Start values from the residual's lines; edit freely, then `--add` this file."
+    );
+    let _ = writeln!(t, "[[effect]]\nname = \"{name}\"");
+    if let Some(term) = term {
+        let _ = writeln!(t, "term = \"{term}\"");
+    } else {
+        let _ = writeln!(t, "terms = [");
+        for l in terms {
+            let _ = writeln!(t, "{l}");
+        }
+        let _ = writeln!(t, "]");
+    }
+    let _ = writeln!(t, "params = [");
+    for p in params {
+        let _ = writeln!(t, "{p}");
+    }
+    let _ = writeln!(t, "]");
+    t
+}

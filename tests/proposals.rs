@@ -1,0 +1,274 @@
+//! Diagnose proposes the effect the catalog lacks (issue: proposals): records with a hidden
+//! effect no catalog entry holds (a belt's phase modulation of the mesh at a non-integer
+//! ratio, mains hum at 60 Hz, a second machine with its own speed and tooth count), fitted
+//! with the nominal model; diagnose's best suggestion is a proposal of the right kind, its
+//! model file parses and its refit reaches the noise floor (rel error ≤ 1.10 × floor), with
+//! the proposal's ratio or frequency within 4 standard errors of the truth; on the CPU and,
+//! where there is an adapter (PULSEFIT_REQUIRE_GPU=1 makes a missing one fail), on the GPU
+//! screen. A record with nothing missing gets no proposal; a record missing a catalog effect
+//! still gets the catalog's name.
+
+use pulsefit::diagnose::{diagnose, DiagnoseOptions, Diagnosis};
+use pulsefit::fit::driver::{fit_samples, FitOptions};
+use pulsefit::model::spec::parse_spec;
+use pulsefit::model::ModelConfig;
+use pulsefit::synth::{preset_params, synthesize, Preset};
+
+const FS: f64 = 20480.0;
+const NOISE: f64 = 1000.0;
+const FLOOR_FACTOR: f64 = 1.10;
+const BASE: &str = "rotation,mesh";
+
+struct Rig {
+    cfg: ModelConfig,
+    f_r: f64,
+}
+
+/// A record of the healthy preset at `rig` (no AM/FM) plus the user effect `text` at `truth`.
+fn record(rig: &Rig, text: &str, truth: &[(&str, f64)], secs: f64, seed: u64) -> (Vec<f64>, f64) {
+    let dir = tempfile::tempdir().unwrap();
+    let spec = if text.is_empty() {
+        BASE.to_string()
+    } else {
+        let f = dir.path().join("hidden.toml");
+        std::fs::write(&f, text).unwrap();
+        format!("{BASE},{}", f.display())
+    };
+    let gen = parse_spec(&spec, &rig.cfg).unwrap();
+    let mut v = preset_params(Preset::Healthy, rig.f_r, rig.cfg.nl, rig.cfg.m);
+    v.retain(|k, _| !k.starts_with("am") && !k.starts_with("beta"));
+    for &(k, x) in truth {
+        v.insert(k.into(), x);
+    }
+    let mut x = gen.defaults();
+    gen.params.set_from_public(&mut x, &v);
+    for &(k, want) in truth {
+        let i = gen.params.index(k).unwrap();
+        assert!((x[i] - want).abs() < 1e-12, "{k} not set");
+    }
+    let n = (secs * FS) as usize;
+    let y = synthesize(&gen, &x, FS, n, NOISE, seed);
+    let mean = y.iter().sum::<f64>() / n as f64;
+    let var = y.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / n as f64;
+    (y, NOISE * NOISE / var)
+}
+
+fn backends() -> Vec<(&'static str, pulsefit::backend::SharedBatch)> {
+    let mut b = vec![("cpu", pulsefit::backend::SharedBatch::Cpu)];
+    if let Some(g) = pulsefit::gpu::test_gpu() {
+        b.push((
+            "gpu",
+            pulsefit::backend::SharedBatch::Gpu(std::sync::Arc::new(std::sync::Mutex::new(g))),
+        ));
+    }
+    b
+}
+
+/// The nominal fit (from the nameplate) and its diagnosis on one backend's screen.
+fn diagnosed(
+    rig: &Rig,
+    y: &[f64],
+    screen: &pulsefit::backend::SharedBatch,
+    dir: &std::path::Path,
+) -> Diagnosis {
+    let mut m0 = parse_spec(BASE, &rig.cfg).unwrap();
+    let o = FitOptions {
+        f_r_hint: rig.f_r,
+        screen: Some(screen.clone()),
+        ..FitOptions::default()
+    };
+    let fit0 = fit_samples(&mut m0, y, FS, &o);
+    let mut opts = DiagnoseOptions {
+        record: "hidden.npy".into(),
+        proposal_dir: Some(dir.to_path_buf()),
+        ..Default::default()
+    };
+    opts.fit.f_r_hint = rig.f_r;
+    opts.fit.screen = Some(screen.clone());
+    diagnose(y, FS, BASE, &rig.cfg, &fit0, &opts).unwrap()
+}
+
+/// The best suggestion is a proposal of `kind`, refitted on the whole record to the floor,
+/// its nonlinear parameter (`param` in the proposal's file, public value) within 4 SE of
+/// `truth`; the model file it wrote reads back.
+fn proposal_closes(rig: &Rig, y: &[f64], noise_rel: f64, kind: &str, param: &str, truth: f64) {
+    for (name, screen) in backends() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = diagnosed(rig, y, &screen, dir.path());
+        eprintln!("{name}: {}", d.summary);
+        for t in &d.tried {
+            eprintln!(
+                "{name}:   {} ΔBIC {:.1} rel {:.4e} ({})",
+                t.effect, t.delta_bic, t.rel_error_after, t.evidence
+            );
+        }
+        assert!(
+            d.rel_error > 2.0 * noise_rel,
+            "{name}: nominal {:.4e} vs noise {noise_rel:.4e}: nothing hidden",
+            d.rel_error
+        );
+        let s = d.suggestions.first().unwrap_or_else(|| panic!("{name}: no suggestion"));
+        let p = s
+            .proposal
+            .as_ref()
+            .unwrap_or_else(|| panic!("{name}: best is catalog {}", s.effect));
+        assert_eq!(p.kind, kind, "{name}: {}", p.belief);
+        assert!(s.full_refit, "{name}: the winner is refitted on the whole record");
+        let bound = FLOOR_FACTOR * noise_rel;
+        assert!(
+            s.rel_error_after <= bound,
+            "{name}: error after {:.4e} vs {bound:.4e}",
+            s.rel_error_after
+        );
+        let text = std::fs::read_to_string(&p.file).unwrap();
+        assert_eq!(text, p.text);
+        assert!(s.spec.contains(&p.file), "{}", s.spec);
+        // the winner's refit is the first of `refits` (same order as `tried`)
+        let i = d.tried.iter().position(|t| t.effect == s.effect).unwrap();
+        let r = &d.refits[i];
+        let (v, se) = (r.params[param], r.stderr[param]);
+        eprintln!("{name}: {param} = {v} ± {se} (truth {truth})");
+        assert!(se > 0.0 && se.is_finite(), "{name}: {param} has no SE");
+        assert!((v - truth).abs() <= 4.0 * se, "{name}: {param} = {v} ± {se}, truth {truth}");
+    }
+}
+
+/// A belt at 0.4123 of the shaft phase-modulating every carrier (index ∝ m), on a 13-tooth
+/// pump at 23.4 Hz: proposed as a phase modulation at that ratio.
+#[test]
+fn belt_phase_modulation_is_proposed() {
+    let rig = Rig {
+        cfg: ModelConfig {
+            teeth: 13,
+            ..Default::default()
+        },
+        f_r: 23.4,
+    };
+    let text = r#"
+[[effect]]
+name = "belt"
+terms = [ { target = "phase", orders = [1, 6], formula = "{m} * beta_x * sin(order(r_x) + chi_x)" } ]
+params = [
+  { name = "beta_x", unit = "rad", lower = -2.0, upper = 2.0, default = 0.0 },
+  { name = "r_x", unit = "1", lower = 0.1, upper = 0.9, default = 0.4 },
+  { name = "chi_x", unit = "rad", default = 0.0 },
+]
+"#;
+    let (y, noise_rel) = record(&rig, text, &[("beta_x", 0.08), ("r_x", 0.4123), ("chi_x", -0.7)], 3.0, 5);
+    proposal_closes(&rig, &y, noise_rel, "modulation", "rho_1", 0.4123);
+}
+
+/// Mains hum at 59.97 Hz with harmonics 1, 2, 3, 5 beside a 14.2-Hz, 11-tooth pump:
+/// proposed as an electrical clock.
+#[test]
+fn mains_hum_is_proposed() {
+    let rig = Rig {
+        cfg: ModelConfig {
+            teeth: 11,
+            ..Default::default()
+        },
+        f_r: 14.2,
+    };
+    let text = r#"
+[[effect]]
+name = "hum"
+term = "g1 * cos(clock(f_h) + s1) + g2 * cos(2 * clock(f_h) + s2) + g3 * cos(3 * clock(f_h) + s3) + g5 * cos(5 * clock(f_h) + s5)"
+params = [
+  { name = "f_h", unit = "Hz", default = 60.0 },
+  { name = "g1", unit = "Pa", default = 0.0 }, { name = "s1", unit = "rad", default = 0.0 },
+  { name = "g2", unit = "Pa", default = 0.0 }, { name = "s2", unit = "rad", default = 0.0 },
+  { name = "g3", unit = "Pa", default = 0.0 }, { name = "s3", unit = "rad", default = 0.0 },
+  { name = "g5", unit = "Pa", default = 0.0 }, { name = "s5", unit = "rad", default = 0.0 },
+]
+"#;
+    let truth = [
+        ("f_h", 59.97),
+        ("g1", 900.0),
+        ("s1", 0.4),
+        ("g2", 500.0),
+        ("s2", -2.0),
+        ("g3", 1200.0),
+        ("s3", 1.1),
+        ("g5", 700.0),
+        ("s5", 2.5),
+    ];
+    let (y, noise_rel) = record(&rig, text, &truth, 3.0, 6);
+    proposal_closes(&rig, &y, noise_rel, "clock", "f_c1", 59.97);
+}
+
+/// A second machine at 26.13 Hz with 9 teeth (its rotational lines 1, 2 and its mesh line
+/// 9 f_2 with sidebands) on the line of a 12-tooth pump at 17.5 Hz.
+#[test]
+fn second_machine_is_proposed() {
+    let rig = Rig {
+        cfg: ModelConfig::default(),
+        f_r: 17.5,
+    };
+    let text = r#"
+[[effect]]
+name = "other"
+term = "c1 * cos(clock(f_o) + u1) + c2 * cos(2 * clock(f_o) + u2) + c9 * cos(9 * clock(f_o) + u9) + c8 * cos(8 * clock(f_o) + u8) + c10 * cos(10 * clock(f_o) + u10)"
+params = [
+  { name = "f_o", unit = "Hz", default = 26.0 },
+  { name = "c1", unit = "Pa", default = 0.0 }, { name = "u1", unit = "rad", default = 0.0 },
+  { name = "c2", unit = "Pa", default = 0.0 }, { name = "u2", unit = "rad", default = 0.0 },
+  { name = "c9", unit = "Pa", default = 0.0 }, { name = "u9", unit = "rad", default = 0.0 },
+  { name = "c8", unit = "Pa", default = 0.0 }, { name = "u8", unit = "rad", default = 0.0 },
+  { name = "c10", unit = "Pa", default = 0.0 }, { name = "u10", unit = "rad", default = 0.0 },
+]
+"#;
+    let truth = [
+        ("f_o", 26.13),
+        ("c1", 800.0),
+        ("u1", 0.1),
+        ("c2", 500.0),
+        ("u2", 1.3),
+        ("c9", 4000.0),
+        ("u9", -0.5),
+        ("c8", 900.0),
+        ("u8", 2.2),
+        ("c10", 800.0),
+        ("u10", -1.9),
+    ];
+    let (y, noise_rel) = record(&rig, text, &truth, 3.0, 7);
+    proposal_closes(&rig, &y, noise_rel, "machine", "f_c1", 26.13);
+}
+
+/// Nothing missing: no proposal (and no suggestion).
+#[test]
+fn nothing_missing_gets_no_proposal() {
+    let rig = Rig {
+        cfg: ModelConfig {
+            teeth: 15,
+            ..Default::default()
+        },
+        f_r: 21.0,
+    };
+    let (y, _) = record(&rig, "", &[], 3.0, 8);
+    let dir = tempfile::tempdir().unwrap();
+    let d = diagnosed(&rig, &y, &pulsefit::backend::SharedBatch::Cpu, dir.path());
+    eprintln!("{}", d.summary);
+    assert!(d.tried.iter().all(|t| t.proposal.is_none()), "{:?}", d.tried.iter().map(|t| &t.effect).collect::<Vec<_>>());
+    assert!(d.suggestions.is_empty());
+}
+
+/// A catalog effect missing (mesh_am): still the catalog's name, not a proposal.
+#[test]
+fn a_missing_catalog_effect_keeps_its_name() {
+    let rig = Rig {
+        cfg: ModelConfig::default(),
+        f_r: 17.5,
+    };
+    let cfg = &rig.cfg;
+    let gen = parse_spec("rotation,mesh,mesh_am", cfg).unwrap();
+    let v = preset_params(Preset::Healthy, rig.f_r, cfg.nl, cfg.m);
+    let mut x = gen.defaults();
+    gen.params.set_from_public(&mut x, &v);
+    let y = synthesize(&gen, &x, FS, (3.0 * FS) as usize, NOISE, 9);
+    let dir = tempfile::tempdir().unwrap();
+    let d = diagnosed(&rig, &y, &pulsefit::backend::SharedBatch::Cpu, dir.path());
+    eprintln!("{}", d.summary);
+    let s = d.suggestions.first().expect("a suggestion");
+    assert_eq!(s.effect, "mesh_am", "{}", d.summary);
+    assert!(s.proposal.is_none());
+}
