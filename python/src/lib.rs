@@ -579,6 +579,8 @@ fn synth(
         teeth,
         noise,
         orders: Orders { nl, m, m_high },
+        add: vec![],
+        set: vec![],
     };
     py.detach(|| app::synth_record(&req)).map_err(err)
 }

@@ -23,6 +23,10 @@ pub struct SynthRequest {
     pub teeth: u32,
     pub noise: f64,
     pub orders: Orders,
+    /// Model files (or catalog names) added to the preset's model: a hidden effect.
+    pub add: Vec<String>,
+    /// Values of parameters (public units), the added effects' above all.
+    pub set: Vec<(String, f64)>,
 }
 
 /// Draw a record from Eq. 12 and write it with its sidecar (true parameters in `[truth]`).
@@ -54,7 +58,27 @@ pub fn synth_record(r: &SynthRequest) -> Result<usize> {
         teeth: r.teeth,
         m_high: r.orders.m_high.max(r.orders.m),
     };
-    let (model, mut x) = synth::preset_model(r.preset, f_r, cfg.clone())?;
+    let (mut model, mut x) = synth::preset_model(r.preset, f_r, cfg.clone())?;
+    if !r.add.is_empty() || !r.set.is_empty() {
+        let mut spec = model.effect_names().join(",");
+        for a in &r.add {
+            spec = crate::model::spec::add_effect(&spec, a);
+        }
+        let m2 = super::checks::build_model(&spec, cfg.clone())?;
+        let mut v = model.params.to_public_map(&x);
+        for (k, val) in &r.set {
+            if m2.params.index(k).is_none() {
+                return Err(bad_input(format!(
+                    "synth: --set {k}: no such parameter in {spec}"
+                )));
+            }
+            v.insert(k.clone(), *val);
+        }
+        let mut x2 = m2.defaults();
+        m2.params.set_from_public(&mut x2, &v);
+        model = m2;
+        x = x2;
+    }
     let top = cfg.m as f64 * cfg.teeth as f64 * f_r;
     if top + 3.0 * f_r >= r.fs / 2.0 {
         return Err(bad_input(format!("synth: mesh order {} at {top:.0} Hz is above Nyquist ({:.0} Hz): raise --fs or lower --m", cfg.m, r.fs / 2.0)));

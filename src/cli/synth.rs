@@ -36,8 +36,28 @@ pub struct Args {
     /// Noise standard deviation, Pa
     #[arg(long, default_value_t = synth::RIG_NOISE_PA)]
     noise: f64,
+    /// Add an effect to the preset's model (a model file or a catalog name): a hidden effect
+    #[arg(long)]
+    add: Vec<String>,
+    /// Set a parameter (public units, e.g. rho_x=0.41), the added effects' above all
+    #[arg(long, value_name = "NAME=VALUE", value_parser = name_value)]
+    set: Vec<(String, f64)>,
     #[command(flatten)]
     orders: OrderFlags,
+}
+
+fn name_value(s: &str) -> std::result::Result<(String, f64), String> {
+    let (k, v) = s
+        .split_once('=')
+        .ok_or_else(|| format!("{s}: expected NAME=VALUE"))?;
+    let v: f64 = v
+        .trim()
+        .parse()
+        .map_err(|_| format!("{s}: {v} is not a number"))?;
+    if !v.is_finite() {
+        return Err(format!("{s}: the value must be finite"));
+    }
+    Ok((k.trim().to_string(), v))
 }
 
 pub fn run(a: Args) -> Result<()> {
@@ -61,6 +81,8 @@ pub fn run(a: Args) -> Result<()> {
         teeth: a.teeth,
         noise: a.noise,
         orders: a.orders.orders(),
+        add: a.add.clone(),
+        set: a.set.clone(),
     })?;
     outln!(
         "wrote {} ({n} samples, {:.1} s at {} Hz, preset {}) and its sidecar",

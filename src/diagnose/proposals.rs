@@ -50,6 +50,9 @@ pub struct Proposal {
     pub file: String,
     /// Frequencies of the residual lines it claims, Hz.
     pub lines_hz: Vec<f64>,
+    /// The sideband spacing (a modulation) or the fundamental (a clock), Hz.
+    #[serde(default)]
+    pub spacing_hz: f64,
 }
 
 /// Stage 2b: proposals from the residual lines (at most [`MAX_PROPOSALS`]).
@@ -79,7 +82,12 @@ pub(crate) fn proposals(b: &Base, l: &Lines) -> Vec<Proposal> {
         let Some((p, claimed)) = best else {
             break;
         };
-        left.retain(|i| !claimed.contains(i));
+        // its combination tones with the shaft's orders go with it (a modulation at s
+        // beside the catalog's ± n f_r sidebands puts lines at m f_mesh ± n f_r ± k s)
+        let spacing = p.spacing_hz;
+        left.retain(|&i| {
+            !claimed.contains(&i) && !ctx.combination(ctx.lines[i].freq_hz, spacing, &p.kind)
+        });
         out.push(p);
     }
     out
@@ -242,7 +250,8 @@ impl<'a> Ctx<'a> {
             _ => "amplitude and phase modulation (unequal sidebands)",
         };
         let index_words = if pm && prop_m {
-            " (index ∝ m)".to_string()
+            let beta = per_m.iter().sum::<f64>() / per_m.len() as f64;
+            format!(" (index ∝ m: ≈ {beta:.3} rad × m)")
         } else if pm {
             format!(" (index per order, m = {m_lo}..{m_hi})")
         } else {
@@ -266,6 +275,7 @@ impl<'a> Ctx<'a> {
                 text,
                 file: String::new(),
                 lines_hz,
+                spacing_hz: s,
             },
             hits.iter().map(|h| h.0).collect(),
         ))
@@ -280,6 +290,32 @@ impl<'a> Ctx<'a> {
                     .then_some((i, m, k))
             })
             .collect()
+    }
+
+    /// Is f a combination tone of a proposal's spacing (or fundamental) s with the shaft's
+    /// orders: m f_mesh + n f_r + k s (a modulation), h s + n f_r (a clock)?
+    fn combination(&self, f: f64, s: f64, kind: &str) -> bool {
+        let b = self.b;
+        let n_max = (b.z as i64 / 2).max(2);
+        let base = if kind == "modulation" {
+            let m = (f / b.f_mesh).round();
+            if m < 1.0 {
+                return false;
+            }
+            m * b.f_mesh
+        } else {
+            0.0
+        };
+        if kind != "modulation" {
+            // a clock adds to the record: its own harmonics only
+            let h = (f / s).round();
+            return h >= 1.0 && (f - h * s).abs() <= self.tol;
+        }
+        (-MAX_SIDEBAND_K..=MAX_SIDEBAND_K).filter(|&k| k != 0).any(|k| {
+            let d = f - base - k as f64 * s;
+            let n = (d / b.f_r).round();
+            n.abs() <= n_max as f64 && (d - n * b.f_r).abs() <= self.tol
+        })
     }
 
     /// Is f within the tolerance of a whole order of f_r (a catalog effect's spacing)?
@@ -428,6 +464,7 @@ impl<'a> Ctx<'a> {
                 text,
                 file: String::new(),
                 lines_hz: claimed.iter().map(|&i| self.lines[i].freq_hz).collect(),
+                spacing_hz: f_c,
             },
             claimed,
         ))
@@ -510,14 +547,37 @@ fn dtft(y: &[f64], fs: f64, f: f64) -> Complex64 {
 }
 
 fn param(name: &str, unit: &str, lo: f64, hi: f64, default: f64) -> String {
+    let (lo, hi, default) = (num(lo), num(hi), num(default));
     format!(
-        "  {{ name = \"{name}\", unit = \"{unit}\", lower = {lo:e}, upper = {hi:e}, default = {default:e} }},"
+        "  {{ name = \"{name}\", unit = \"{unit}\", lower = {lo}, upper = {hi}, default = {default} }},"
     )
+}
+
+/// A TOML float with 9 significant digits, in plain decimals where they read well.
+fn num(v: f64) -> String {
+    if v == 0.0 || !v.is_finite() {
+        return "0.0".into();
+    }
+    let a = v.abs();
+    if (1e-3..1e6).contains(&a) {
+        let d = (8 - a.log10().floor() as i64).clamp(1, 12) as usize;
+        let s = format!("{v:.d$}");
+        let s = s.trim_end_matches('0');
+        if s.ends_with('.') {
+            format!("{s}0")
+        } else {
+            s.to_string()
+        }
+    } else {
+        format!("{v:.8e}")
+    }
 }
 
 fn param_m(name: &str, lo: i64, hi: i64, unit: &str, lower: f64, upper: f64) -> String {
     format!(
-        "  {{ name = \"{name}\", orders = [{lo}, {hi}], unit = \"{unit}\", lower = {lower:e}, upper = {upper:e}, default = 0.0 }},"
+        "  {{ name = \"{name}\", orders = [{lo}, {hi}], unit = \"{unit}\", lower = {}, upper = {}, default = 0.0 }},",
+        num(lower),
+        num(upper)
     )
 }
 

@@ -148,6 +148,23 @@ fn groups(c: &Ctx) -> Vec<Group> {
                 lines,
             });
         }
+        // the lines each paying proposal claims, under its name
+        for s in d.suggestions.iter() {
+            let Some(p) = &s.proposal else { continue };
+            let lines: Vec<(f64, String)> = p
+                .lines_hz
+                .iter()
+                .filter(|&&f| f <= c.fmax)
+                .map(|&f| (f, format!("{f:.2} Hz")))
+                .collect();
+            if !lines.is_empty() {
+                out.push(Group {
+                    name: format!("proposed: {}", s.effect),
+                    color: PALETTE[out.len() % (PALETTE.len() - 1)],
+                    lines,
+                });
+            }
+        }
     }
     for g in &mut out {
         g.lines.sort_by(|a, b| a.0.total_cmp(&b.0));

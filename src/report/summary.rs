@@ -91,6 +91,17 @@ pub(crate) fn section(c: &Ctx, _dir: &Path, _out: &mut Out) -> Result<String, Re
         }
         h.push_str("</table>\n");
     }
+    for s in &d.suggestions {
+        let Some(p) = &s.proposal else { continue };
+        h.push_str(&format!(
+            "<p>proposed <b>{}</b> (not in the catalog; ΔBIC {:.1}, its lines marked on the spectrum): {}. Model file <code>{}</code> (pass it to <code>--add</code>):</p><pre>{}</pre>\n",
+            esc(&s.effect),
+            s.delta_bic,
+            esc(&p.belief),
+            esc(&p.file),
+            esc(&p.text)
+        ));
+    }
     for hint in &d.family_hints {
         h.push_str(&format!(
             "<p>model-file family for unexplained lines:</p><pre>{}</pre>\n",
