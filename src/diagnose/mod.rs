@@ -389,6 +389,7 @@ pub fn diagnose(
         vec![]
     };
     write_proposals(&mut props, opts)?;
+    let props = buildable(props, spec, cfg);
     let tried = ranking::rank(&b, &lines, scored, shift, &props)?;
     Ok(attribution::attribute(&b, lines, tried))
 }
@@ -423,4 +424,19 @@ fn write_proposals(props: &mut [Proposal], opts: &DiagnoseOptions) -> Result<(),
         p.file = f.to_string_lossy().into_owned();
     }
     Ok(())
+}
+
+/// Keep the proposals whose model (`spec` + the proposal) builds; a proposal this build
+/// cannot evaluate is dropped (and its file removed), never the diagnosis.
+fn buildable(props: Vec<Proposal>, spec: &str, cfg: &ModelConfig) -> Vec<Proposal> {
+    props
+        .into_iter()
+        .filter(|p| {
+            let ok = parse_spec(&crate::model::spec::add_effect(spec, &p.file), cfg).is_ok();
+            if !ok {
+                let _ = std::fs::remove_file(&p.file);
+            }
+            ok
+        })
+        .collect()
 }

@@ -209,6 +209,15 @@ impl<'a> Ctx<'a> {
         // index ∝ m when the per-order indices over m agree (coefficient of variation < 0.5)
         let per_m: Vec<f64> = index.iter().map(|(m, v)| v / *m as f64).collect();
         let prop_m = per_m.len() >= 2 && cv(&per_m) < 0.5;
+        // the same sidebands around the rotational lines: the shaft angle itself wobbles
+        // (SIGNATURES.md §4), a speed fluctuation rather than a modulation of the mesh
+        let rot_hits = self.rotational_sidebands(pool, s);
+        if pm && rot_hits.len() >= 2 {
+            let mut claimed: Vec<usize> = hits.iter().map(|h| h.0).collect();
+            claimed.extend(&rot_hits);
+            let beta = per_m.iter().sum::<f64>() / per_m.len().max(1) as f64;
+            return Some((self.fluctuation(idx, s, beta, &claimed), claimed));
+        }
         let name = format!("mod_{idx}");
         let rp = format!("rho_{idx}");
         let ratio_sd = self.sigma_f(hits.iter().map(|h| self.lines[h.0].snr).sum()) / b.f_r;
@@ -281,6 +290,59 @@ impl<'a> Ctx<'a> {
         ))
     }
 
+    /// Lines at n f_r ± k s around the rotational lines (n ≤ NL, 1 ≤ |k| ≤ MAX_SIDEBAND_K).
+    fn rotational_sidebands(&self, pool: &[usize], s: f64) -> Vec<usize> {
+        let b = self.b;
+        pool.iter()
+            .copied()
+            .filter(|&i| {
+                let f = self.lines[i].freq_hz;
+                (1..=b.cfg.nl as i64).any(|n| {
+                    let d = f - n as f64 * b.f_r;
+                    let k = (d / s).round() as i64;
+                    k != 0 && k.abs() <= MAX_SIDEBAND_K && (d - k as f64 * s).abs() <= self.tol
+                })
+            })
+            .collect()
+    }
+
+    /// A speed fluctuation at f_v = s: the shaft's revolutions wobble by w(t) =
+    /// wc cos 2π f_v t + ws sin 2π f_v t (a warp), every line's index ∝ its order; `beta`
+    /// the mesh carriers' index per mesh order.
+    fn fluctuation(&self, idx: usize, s: f64, beta: f64, claimed: &[usize]) -> Proposal {
+        let b = self.b;
+        let sd = self.sigma_f(claimed.iter().map(|&i| self.lines[i].snr).sum());
+        // a mesh order m is shaft order m z: its index 2π m z A_w
+        let a_w = beta / (TAU * b.z.max(1) as f64);
+        let eps = TAU * s * a_w / b.f_r;
+        let name = format!("speed_{idx}");
+        let fv = format!("f_v{idx}");
+        let width = (6.0 * sd).max(1e-3 * s).max(0.5 / b.t_rec);
+        let terms = vec![format!(
+            "  {{ target = \"warp\", formula = \"wc_{idx} * cos(clock({fv})) + ws_{idx} * sin(clock({fv}))\" }},"
+        )];
+        let params = vec![
+            param(&fv, "Hz", s - width, s + width, s),
+            param(&format!("wc_{idx}"), "rev", -1.0, 1.0, 0.0),
+            param(&format!("ws_{idx}"), "rev", -1.0, 1.0, 0.0),
+        ];
+        let belief = format!(
+            "the shaft speed fluctuates at {} by about ±{:.2} % of f_r (every line, rotational ones too, carries sidebands at ± k f_v with an index ∝ its order): a cyclic load or a drive's torque ripple",
+            pm_hz(s, sd),
+            100.0 * eps
+        );
+        let text = effect_file(&name, &belief, None, &terms, &params);
+        Proposal {
+            name,
+            kind: "speed".into(),
+            belief,
+            text,
+            file: String::new(),
+            lines_hz: claimed.iter().map(|&i| self.lines[i].freq_hz).collect(),
+            spacing_hz: s,
+        }
+    }
+
     /// Lines at m f_mesh + k s (1 ≤ |k| ≤ MAX_SIDEBAND_K): (line, m, k).
     fn sideband_hits(&self, near: &[(usize, i64, f64)], s: f64) -> Vec<(usize, i64, i64)> {
         near.iter()
@@ -306,6 +368,16 @@ impl<'a> Ctx<'a> {
         } else {
             0.0
         };
+        if kind == "speed" {
+            // sidebands of every line: around a mesh line or a rotational one
+            let n_top = self.b.cfg.nl as i64;
+            return self.combination(f, s, "modulation")
+                || (1..=n_top).any(|n| {
+                    let d = f - n as f64 * b.f_r;
+                    let k = (d / s).round();
+                    k != 0.0 && k.abs() <= MAX_SIDEBAND_K as f64 && (d - k * s).abs() <= self.tol
+                });
+        }
         if kind != "modulation" {
             // a clock adds to the record: its own harmonics only
             let h = (f / s).round();
