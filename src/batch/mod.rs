@@ -7,8 +7,10 @@ pub mod cpu;
 pub mod lattice;
 pub mod part;
 pub mod profile;
+pub mod psd;
 pub mod testkit;
 pub mod tied;
+mod tied_tests;
 
 use thiserror::Error;
 

@@ -17,6 +17,7 @@ pub mod fixed;
 pub mod kernel;
 pub mod params;
 pub mod shared;
+pub mod defs;
 pub mod spec;
 pub mod train;
 pub mod trig;

@@ -90,32 +90,7 @@ pub const START_ANGLES: usize = 64;
 /// Names the formula language gives a meaning (a parameter so named would be shadowed).
 pub const RESERVED: &[&str] = &["t", "pi", "theta", "theta_rot", "gain"];
 
-/// A user effect as written in a model file (`[[effect]]`).
-#[derive(Debug, Clone, PartialEq)]
-pub struct EffectDef {
-    pub name: String,
-    /// The one additive formula (`term = "..."`); empty when `terms` is given.
-    pub term: String,
-    /// Contributions with their targets (`terms = [{ target, orders, formula }]`): the effect
-    /// is then a [`DescribedEffect`] (envelopes and phases of the carriers, a gain, a warp).
-    pub terms: Vec<Contribution>,
-    /// Parameters in declaration order (a name with `{m}` expanded over its `orders`), with
-    /// an optional `linear` override (the `term` form only).
-    pub params: Vec<(ParamSpec, Option<bool>)>,
-    /// The model file it came from (for messages; empty when built in code).
-    pub file: String,
-}
-
-/// A custom line family as written in a model file.
-#[derive(Debug, Clone, PartialEq)]
-pub struct FamilyDef {
-    pub name: String,
-    pub freq: String,
-    /// Index name → inclusive range.
-    pub ranges: Vec<(String, i64, i64)>,
-    /// The model file it came from (for messages; empty when built in code).
-    pub file: String,
-}
+pub use super::defs::{EffectDef, FamilyDef};
 
 /// A parsed spec: catalog effect names and custom families, in order.
 #[derive(Debug, Clone, PartialEq, Default)]

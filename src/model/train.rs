@@ -29,7 +29,7 @@
 use std::collections::BTreeSet;
 
 use super::effects::{Contribution, Target};
-use super::spec::EffectDef;
+use super::defs::EffectDef;
 use super::ParamSpec;
 
 /// A shaft: its name and its speed as the exact ratio num/den of the reference shaft's.

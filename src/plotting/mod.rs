@@ -1,8 +1,6 @@
 //! Plot plumbing shared by every figure of the crate: the bundled font (no system fonts),
 //! and the output format chosen by a path's extension (`.svg` or `.png`).
 
-pub mod maps;
-
 use std::path::Path;
 use std::sync::Once;
 

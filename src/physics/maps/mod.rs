@@ -50,6 +50,7 @@ mod clearance;
 mod fitting;
 mod inversion;
 mod io;
+mod plot;
 mod sidecar;
 
 pub use breakage::*;
@@ -57,4 +58,5 @@ pub use clearance::*;
 pub use fitting::*;
 pub use inversion::*;
 pub use io::*;
+pub use plot::{plot_breakage_map, plot_clearance_map};
 pub use sidecar::*;

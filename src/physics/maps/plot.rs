@@ -6,7 +6,7 @@ use std::path::Path;
 use plotters::prelude::*;
 
 use crate::error::{Error, Result};
-use crate::physics::maps::{BreakageMap, ClearanceMap};
+use super::{BreakageMap, ClearanceMap};
 use crate::{bail, fail};
 
 fn perr<E: std::fmt::Display>(e: E) -> Error {
