@@ -6,6 +6,7 @@
 pub mod flags;
 pub mod out;
 pub mod progress;
+pub mod trace;
 
 mod compare;
 mod completions;

@@ -282,10 +282,9 @@ fn pulse_from_fold(f: &[f64]) -> Option<(f64, f64, f64)> {
     Some((TAU * (imax as f64 + 0.5) / nb as f64, vmax, kappa))
 }
 
+/// The diagnosis' trace (the CLI prints it under PULSEFIT_DEBUG or PULSEFIT_TRACE).
 pub(crate) fn dbg_log(s: &str) {
-    if std::env::var_os("PULSEFIT_DEBUG").is_some() {
-        eprintln!("{s}");
-    }
+    log::debug!("{s}");
 }
 
 /// Parameters the spectral start gives (restarted for `breakage_shift`).

@@ -238,12 +238,10 @@ pub fn global_search(
             };
             let mut v = vec![x0[id]];
             if let Some((d, se, _, _)) = measure_drift(model, y, fs, p.f_r) {
-                if std::env::var_os("PULSEFIT_TRACE").is_some() {
-                    eprintln!(
-                        "  search: drift at f_r {:.5} Hz: {d:.4e} ± {se:.1e} Hz/s",
-                        p.f_r
-                    );
-                }
+                log::trace!(
+                    "  search: drift at f_r {:.5} Hz: {d:.4e} ± {se:.1e} Hz/s",
+                    p.f_r
+                );
                 if d.abs() > 4.0 * se && (d - x0[id]).abs() > 4.0 * se {
                     v.push(d);
                 }
@@ -521,16 +519,16 @@ pub fn global_search(
     );
     report.start_j = start_j;
     basins.sort_by(|a, b| a.j.total_cmp(&b.j));
-    if std::env::var_os("PULSEFIT_TRACE").is_some() {
+    if log::log_enabled!(log::Level::Trace) {
         let get = |x: &[f64], k: &str| model.params.index(k).map_or(f64::NAN, |i| x[i]);
-        eprintln!(
+        log::trace!(
             "  search start: f_r {:.5} Hz, drift {:.4e} Hz/s, window {:.2} s",
             x0[model.i_fr],
             get(x0, "drift"),
             t
         );
         for (i, b) in basins.iter().enumerate() {
-            eprintln!(
+            log::trace!(
                 "  search basin {}: profiled J {:.4e}, f_r {:.5} Hz, drift {:.4e} Hz/s, phi {:.3}, theta_b {:.3}, kappa_b {:.2}",
                 i + 1,
                 b.j,
