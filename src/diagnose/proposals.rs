@@ -57,10 +57,18 @@ pub struct Proposal {
 
 /// Stage 2b: proposals from the residual lines (at most [`MAX_PROPOSALS`]).
 pub(crate) fn proposals(b: &Base, l: &Lines) -> Vec<Proposal> {
+    // lines within two tolerances of one of the model's own lines are its misfit (a biased
+    // f_r puts a model line's residual just beside it), not another structure's
+    let model_sigs: Vec<_> = b.model.signatures().into_iter().map(|s| s.1).collect();
+    let model_lines = super::signature_freqs(&model_sigs, b.f_r, b.f_mesh, b.fmax);
     let free: Vec<usize> = (0..l.rlines.len())
         .filter(|&i| {
             let r = &l.rlines[i];
-            !r.at_model_line && (r.kind == "fractional" || r.kind == "shifted_mesh")
+            !r.at_model_line
+                && (r.kind == "fractional" || r.kind == "shifted_mesh")
+                && !model_lines
+                    .iter()
+                    .any(|&f| (f - r.freq_hz).abs() <= 2.0 * l.tol)
         })
         .collect();
     if free.is_empty() {
@@ -390,10 +398,11 @@ impl<'a> Ctx<'a> {
         })
     }
 
-    /// Is f within the tolerance of a whole order of f_r (a catalog effect's spacing)?
+    /// Is f within two tolerances of a whole order of f_r (a catalog effect's spacing, read
+    /// on a possibly biased f_r)?
     fn is_whole_order(&self, f: f64) -> bool {
         let n = (f / self.b.f_r).round();
-        n >= 1.0 && (f - n * self.b.f_r).abs() <= self.tol
+        n >= 1.0 && (f - n * self.b.f_r).abs() <= 2.0 * self.tol
     }
 
     /// The strongest harmonic series h f_c whose fundamental is no whole order of f_r.
