@@ -9,7 +9,10 @@
 //!    fractional orders of f_r) and matched against the signatures (MODEL.md §3) of the
 //!    catalog effects the model lacks: line families m f_z + k f_r, or lines beside the
 //!    model's own lines (smear: `speed_drift`; displaced mesh lines: `breakage_shift`).
-//! 3. Each plausible effect (at most `max_candidates`, by matched residual power) is fitted:
+//! 2b. Effects the catalog lacks, proposed from the residual's structure ([`proposals`]): a
+//!    modulation at a common non-order sideband spacing, a clock's harmonic series, a speed
+//!    fluctuation; each written as a model file with start values.
+//! 3. Each plausible effect (and each proposal) (at most `max_candidates`, by matched residual power) is fitted:
 //!    model + effect, started from the current fit (new parameters from the spectrum, the
 //!    pulse angles from the residual folded on shaft angle). Ranked by ΔBIC; suggested only
 //!    when ΔBIC < 0 (the effect pays for its parameters). A line counts as explained by an
@@ -333,7 +336,8 @@ pub(crate) struct Base<'a> {
 }
 
 /// Diagnose the fit `fit` of model `spec` (config `cfg`) to the record `y` (f_s `fs`):
-/// stages 1–2 in [`peaks`], 3 in [`candidates`], 3b in [`ranking`], 4 in [`attribution`].
+/// stages 1–2 in [`peaks`], 2b in [`proposals`], 3 in [`candidates`], 3b in [`ranking`], 4 in
+/// [`attribution`].
 pub fn diagnose(
     y: &[f64],
     fs: f64,
