@@ -81,7 +81,20 @@ pub(crate) fn proposals(b: &Base, l: &Lines) -> Vec<Proposal> {
     while out.len() < MAX_PROPOSALS {
         let n = out.len() + 1;
         let m = if b.has_mesh { ctx.modulation(&left, n) } else { None };
-        let c = ctx.clock(&left, n);
+        // a line both could claim goes to the modulation (its pairs are stronger evidence
+        // than a harmonic number, which a chance line near a high harmonic also has)
+        let unpaired: Vec<usize> = match &m {
+            Some((p, claimed)) => left
+                .iter()
+                .copied()
+                .filter(|&i| {
+                    !claimed.contains(&i)
+                        && !ctx.combination(ctx.lines[i].freq_hz, p.spacing_hz, &p.kind)
+                })
+                .collect(),
+            None => left.clone(),
+        };
+        let c = ctx.clock(&unpaired, n);
         let power = |p: &Option<(Proposal, Vec<usize>)>| {
             p.as_ref()
                 .map_or(0.0, |p| p.1.iter().map(|&i| ctx.lines[i].snr).sum::<f64>())
@@ -418,7 +431,7 @@ impl<'a> Ctx<'a> {
                 if f_c < 2.0 * self.tol || self.is_whole_order(f_c) {
                     continue;
                 }
-                let hits = self.harmonic_hits(pool, f_c);
+                let hits = self.series_hits(pool, f_c);
                 if hits.is_empty() || gcd_all(hits.iter().map(|h| h.1)) != 1 {
                     continue;
                 }
@@ -551,8 +564,41 @@ impl<'a> Ctx<'a> {
         ))
     }
 
-    /// Lines at h f_c (h ≥ 1, within the tolerance widened by h's share of f_c's
-    /// uncertainty): (line, h).
+    /// The members of the series near h f_c0: the lines within the match tolerance, the
+    /// fundamental re-estimated from them (least squares, weights h² p), then only the lines
+    /// that agree with it within their own uncertainty and h times the fundamental's
+    /// (4 σ, at least a fifth of a bin): a chance line near a high harmonic of a low f_c is
+    /// no member.
+    fn series_hits(&self, pool: &[usize], f_c0: f64) -> Vec<(usize, i64)> {
+        let mut f_c = f_c0;
+        let mut hits = self.harmonic_hits(pool, f_c);
+        for _ in 0..2 {
+            let (mut num, mut den) = (0.0, 0.0);
+            for &(i, h) in &hits {
+                let w = self.lines[i].snr * (h * h) as f64;
+                num += w * self.lines[i].freq_hz / h as f64;
+                den += w;
+            }
+            if den <= 0.0 {
+                return vec![];
+            }
+            f_c = num / den;
+            let sd_c = self.sigma_f(den);
+            let floor = 0.2 / self.b.t_rec;
+            hits = self
+                .harmonic_hits(pool, f_c)
+                .into_iter()
+                .filter(|&(i, h)| {
+                    let sd_i = self.sigma_f(self.lines[i].snr);
+                    let sd = (sd_i * sd_i + (h as f64 * sd_c).powi(2)).sqrt();
+                    (self.lines[i].freq_hz - h as f64 * f_c).abs() <= (4.0 * sd).max(floor)
+                })
+                .collect();
+        }
+        hits
+    }
+
+    /// Lines at h f_c (h ≥ 1, within the match tolerance): (line, h).
     fn harmonic_hits(&self, pool: &[usize], f_c: f64) -> Vec<(usize, i64)> {
         pool.iter()
             .filter_map(|&i| {
