@@ -1,18 +1,371 @@
-//! `walk`: the main job on a data directory (fit, diagnose, add the missing effect, refit,
-//! ledger), step by step.
+//! `walk`: the loop the project exists for (fit, diagnose, add the missing effect, refit,
+//! ledger), step by step: on the shipped data directory ([`walk`]: healthy, wear,
+//! breakage), or on any record ([`walk_record`]: from a start model until nothing more pays).
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use crate::error::{bad_input, Error, Result};
 use crate::fail;
 use crate::fit::driver::FitResult;
 use crate::records::{self, LoadOptions, Record};
 
+use crate::report::LedgerEntry;
+
 use super::{
     checks::{check_record, write_file, Orders},
     fitting::{fit_record, record_name, FitRequest},
     report::{diagnose_observed, report_fit},
 };
+
+/// Effects a record's walk adds at most by default (`walk --max-steps`).
+pub const WALK_MAX_STEPS: usize = 8;
+
+/// Why a record's walk stopped.
+#[derive(Debug, Clone, PartialEq)]
+pub enum WalkStop {
+    /// The last diagnosis has no suggestion with ΔBIC < 0.
+    NothingPays,
+    /// Every suggestion that paid was refitted and none lowered the error (their names).
+    NoRefitLowered(Vec<String>),
+    /// The step cap: this many effects were added, the last fit was not diagnosed.
+    StepCap(usize),
+}
+
+impl std::fmt::Display for WalkStop {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            WalkStop::NothingPays => write!(
+                f,
+                "nothing more pays for its parameters (no suggestion with ΔBIC < 0)"
+            ),
+            WalkStop::NoRefitLowered(v) => write!(
+                f,
+                "no suggestion's refit lowered the error (not kept: {})",
+                v.join(", ")
+            ),
+            WalkStop::StepCap(n) => write!(
+                f,
+                "step cap reached: {n} effect(s) added (--max-steps); the last fit was not \
+                 diagnosed"
+            ),
+        }
+    }
+}
+
+/// A record's walk: its ledger (one entry per kept fit, as written to `ledger.json`), why it
+/// stopped, the last model and fit, the noise floor and the report.
+#[derive(Debug, Clone)]
+pub struct RecordWalk {
+    pub ledger: Vec<LedgerEntry>,
+    pub stop: WalkStop,
+    /// The last kept model (model files named in it are copies under the walk's folder).
+    pub spec: String,
+    pub fit: FitResult,
+    /// The last diagnosis' noise floor (noise variance over the record's variance; NaN
+    /// when no step was diagnosed).
+    pub noise_floor_rel: f64,
+    /// The report's index.html.
+    pub report: PathBuf,
+}
+
+/// The step JSON of a record's walk: `DIR/step-N.fit.json`.
+pub fn walk_step_json(out: &Path, step: usize) -> PathBuf {
+    out.join(format!("step-{step}.fit.json"))
+}
+
+/// The loop on one record: fit `base.spec` (from `base.from` when given), diagnose, add the
+/// best suggestion (its `spec`, taken as it is: a catalog effect or a model file the
+/// diagnosis wrote), refit from the diagnosis' whole-record refit of it (else from the
+/// current fit), until no suggestion has ΔBIC < 0 or `max_steps` effects were added. A refit
+/// that does not lower the error is not kept (the next suggestion is tried). Under `out`:
+/// `step-N.fit.json` per kept fit, `ledger.json`/`ledger.csv` (rewritten as each step is
+/// known; the last step holds the stop reason), copies of the model files the models name
+/// (the ledger's models name the copies) and the last step's report. Each line goes to `say`
+/// as it is known; the fits' progress to `base.obs`. An earlier walk's steps and ledger in
+/// `out` are replaced (the CLI refuses them unless `--force`).
+pub fn walk_record(
+    rec: &Record,
+    out: &Path,
+    base: &FitRequest,
+    max_steps: usize,
+    say: &dyn Fn(&str),
+) -> Result<RecordWalk> {
+    std::fs::create_dir_all(out).map_err(|e| fail!("{}: {e}", out.display()))?;
+    clear_earlier_walk(out)?;
+    let name = record_name(rec);
+    let mut spec = keep_model_files(&base.spec, out)?;
+    say(&format!(
+        "1. fit {} with {spec}{}",
+        rec.path.display(),
+        if base.from.is_some() {
+            " from the --from fit"
+        } else {
+            ""
+        }
+    ));
+    let (mut model, mut fit) = fit_record(
+        rec,
+        &FitRequest {
+            spec: spec.clone(),
+            ..base.clone()
+        },
+    )?;
+    let mut ledger: Vec<LedgerEntry> = Vec::new();
+    // what the current step added: (effect, evidence, ΔBIC)
+    let mut added: Option<(String, String, f64)> = None;
+    let mut floor = f64::NAN;
+    let mut n_added = 0;
+    let mut last_diag = None;
+    let stop = loop {
+        let step = ledger.len() + 1;
+        let json = walk_step_json(out, step);
+        write_file(&json, serde_json::to_string_pretty(&fit.result)?.as_bytes())?;
+        let mut entry = LedgerEntry::from_fit(&name, &spec, &fit.result);
+        entry.step = step;
+        if let Some((e, ev, db)) = added.take() {
+            entry.added = Some(e);
+            entry.evidence = Some(ev);
+            entry.delta_bic = Some(db);
+        }
+        if n_added >= max_steps {
+            say(&format!(
+                "   model {spec}: rel error {:.3} % -> {}",
+                100.0 * fit.result.rel_error,
+                json.display()
+            ));
+            entry.noise_floor_rel = floor.is_finite().then_some(floor);
+            ledger.push(entry);
+            break WalkStop::StepCap(n_added);
+        }
+        let d = diagnose_observed(rec, &spec, &model, &fit, base.reference.as_ref(), &base.obs)?;
+        floor = d.noise_floor_rel;
+        entry.noise_floor_rel = Some(floor);
+        ledger.push(entry);
+        crate::report::write_ledger(out, &mut ledger)?;
+        say(&format!(
+            "   model {spec}: rel error {:.3} %, noise floor {:.3} % -> {}",
+            100.0 * fit.result.rel_error,
+            100.0 * floor,
+            json.display()
+        ));
+        say(&format!("   diagnose: {}", d.summary));
+        let d = if d.suggestions.iter().all(|s| s.delta_bic >= 0.0) && !d.unexplained.is_empty()
+        {
+            // a second look: a residual line at one of the model's own lines matches no new
+            // line family (mesh_fm's sidebands sit on mesh_am's), so the evidence can miss
+            // an effect that pays; every eligible catalog effect is refitted
+            say(&format!(
+                "   {} residual line(s) unexplained and nothing the evidence names pays: \
+                 every catalog effect is tried",
+                d.unexplained.len()
+            ));
+            let d = diagnose_all(rec, &spec, &model, &fit, base)?;
+            say(&format!("   diagnose (every effect): {}", d.summary));
+            d
+        } else {
+            d
+        };
+        let pays: Vec<&crate::diagnose::Suggestion> =
+            d.suggestions.iter().filter(|s| s.delta_bic < 0.0).collect();
+        if pays.is_empty() {
+            last_diag = Some(d);
+            break WalkStop::NothingPays;
+        }
+        let mut kept = None;
+        let mut not_kept: Vec<String> = Vec::new();
+        for s in pays {
+            let next = if s.spec.trim().is_empty() {
+                crate::model::spec::add_effect(&spec, &s.effect)
+            } else {
+                s.spec.clone()
+            };
+            let next = keep_model_files(&next, out)?;
+            if next == spec {
+                say(&format!("   {}: already in the model, not added", s.effect));
+                not_kept.push(s.effect.clone());
+                continue;
+            }
+            say(&format!(
+                "{}. add {} (ΔBIC {:.1}; {}) and refit from the current fit",
+                step + 1,
+                s.effect,
+                s.delta_bic,
+                s.evidence
+            ));
+            // start from the diagnosis' own whole-record refit of model + effect (its f_r
+            // is the one that separates the speed from the effect), else the current fit
+            let start = d
+                .tried
+                .iter()
+                .position(|t| t.effect == s.effect && t.full_refit)
+                .and_then(|i| d.refits.get(i).cloned())
+                .unwrap_or_else(|| fit.result.clone());
+            let req = FitRequest {
+                spec: next.clone(),
+                from: Some(start),
+                ..base.clone()
+            };
+            match fit_record(rec, &req) {
+                Ok((m2, f2)) if f2.result.rel_error < fit.result.rel_error => {
+                    kept = Some((next, m2, f2, s));
+                    break;
+                }
+                Ok((_, f2)) => say(&format!(
+                    "   refit with {}: rel error {:.3} %, not below {:.3} %: not kept",
+                    s.effect,
+                    100.0 * f2.result.rel_error,
+                    100.0 * fit.result.rel_error
+                )),
+                Err(e) => say(&format!(
+                    "   refit with {} failed ({}): not kept",
+                    s.effect,
+                    flat(&e)
+                )),
+            }
+            not_kept.push(s.effect.clone());
+        }
+        match kept {
+            Some((next, m2, f2, s)) => {
+                added = Some((s.effect.clone(), s.evidence.clone(), s.delta_bic));
+                spec = next;
+                model = m2;
+                fit = f2;
+                n_added += 1;
+            }
+            None => {
+                last_diag = Some(d);
+                break WalkStop::NoRefitLowered(not_kept);
+            }
+        }
+    };
+    if let Some(last) = ledger.last_mut() {
+        last.stop = Some(stop.to_string());
+    }
+    crate::report::write_ledger(out, &mut ledger)?;
+    say(&format!("stop: {stop}"));
+    let rep = report_fit(rec, &spec, &model, &fit, out, false, last_diag.as_ref(), None)?;
+    say(&format!("error ledger ({name}):"));
+    say(&format!(
+        "   {:>4} {:<48} {:>7} {:>11} {:>11} {:>14}",
+        "step", "model", "params", "rel error", "floor", "ΔBIC"
+    ));
+    for e in &ledger {
+        let opt = |v: Option<f64>, f: &dyn Fn(f64) -> String| v.map(f).unwrap_or("-".into());
+        say(&format!(
+            "   {:>4} {:<48} {:>7} {:>10.4}% {:>11} {:>14}",
+            e.step,
+            e.model,
+            e.n_params,
+            100.0 * e.rel_error,
+            opt(e.noise_floor_rel, &|v| format!("{:.4}%", 100.0 * v)),
+            opt(e.delta_bic, &|v| format!("{v:.1}"))
+        ));
+    }
+    say(&format!("report: {}", rep.index.display()));
+    Ok(RecordWalk {
+        ledger,
+        stop,
+        spec,
+        fit: fit.result,
+        noise_floor_rel: floor,
+        report: rep.index,
+    })
+}
+
+/// [`diagnose_observed`] with every eligible catalog effect refitted, whatever the evidence
+/// (`DiagnoseOptions::try_all`).
+fn diagnose_all(
+    rec: &Record,
+    spec: &str,
+    model: &crate::model::Model,
+    fit: &crate::fit::driver::FitOutcome,
+    base: &FitRequest,
+) -> Result<crate::diagnose::Diagnosis> {
+    let mut opts = crate::diagnose::DiagnoseOptions {
+        record: record_name(rec),
+        unit: rec.unit.label().to_string(),
+        obs: base.obs.clone(),
+        try_all: true,
+        ..Default::default()
+    };
+    opts.fit.reference = base.reference.as_ref().map(|r| r.params.clone());
+    let (hint, tach) = super::checks::speed_hint(rec)
+        .unwrap_or((fit.result.params.get("f_r").copied().unwrap_or(17.5), true));
+    opts.fit.f_r_hint = hint;
+    opts.fit.tach = tach;
+    Ok(crate::diagnose::diagnose(
+        &rec.samples,
+        rec.fs,
+        spec,
+        &model.config,
+        fit,
+        &opts,
+    )?)
+}
+
+/// Remove an earlier record walk's step JSONs and ledger from `out` (a shorter walk would
+/// otherwise leave stale steps beside its own).
+fn clear_earlier_walk(out: &Path) -> Result<()> {
+    let rd = std::fs::read_dir(out).map_err(|e| fail!("{}: {e}", out.display()))?;
+    for e in rd.filter_map(|e| e.ok()) {
+        let n = e.file_name().to_string_lossy().into_owned();
+        let step = n
+            .strip_prefix("step-")
+            .and_then(|r| r.strip_suffix(".fit.json"))
+            .is_some_and(|k| k.parse::<usize>().is_ok());
+        if step || n == "ledger.json" || n == "ledger.csv" {
+            std::fs::remove_file(e.path()).map_err(|e| fail!("{n}: {e}"))?;
+        }
+    }
+    Ok(())
+}
+
+/// The spec with each model file it names copied into `dir` and named there (a file already
+/// in `dir` stays; a name taken by another text gets a number): a diagnosis may write its
+/// proposals anywhere, and the ledger's models must stay readable after the run.
+fn keep_model_files(spec: &str, dir: &Path) -> Result<String> {
+    let cdir = dir
+        .canonicalize()
+        .map_err(|e| fail!("{}: {e}", dir.display()))?;
+    let mut items = Vec::new();
+    for item in spec.split(',').map(str::trim).filter(|s| !s.is_empty()) {
+        let p = Path::new(item);
+        if !p.is_file() {
+            items.push(item.to_string());
+            continue;
+        }
+        let cp = p.canonicalize().map_err(|e| fail!("{item}: {e}"))?;
+        if cp.parent() == Some(cdir.as_path()) {
+            items.push(item.to_string());
+            continue;
+        }
+        let text = std::fs::read(p).map_err(|e| bad_input(format!("{item}: {e}")))?;
+        let stem = p.file_stem().unwrap_or_default().to_string_lossy();
+        let ext = p
+            .extension()
+            .map(|e| format!(".{}", e.to_string_lossy()))
+            .unwrap_or_default();
+        let mut k = 1;
+        let dst = loop {
+            let n = if k == 1 {
+                format!("{stem}{ext}")
+            } else {
+                format!("{stem}-{k}{ext}")
+            };
+            let dst = dir.join(n);
+            match std::fs::read(&dst) {
+                Ok(t) if t == text => break dst,
+                Ok(_) => k += 1,
+                Err(_) => {
+                    write_file(&dst, &text)?;
+                    break dst;
+                }
+            }
+        };
+        items.push(dst.display().to_string());
+    }
+    Ok(items.join(","))
+}
 
 /// The main job on a data directory: fit the healthy record, fit the breakage record with
 /// the nominal model, diagnose, add what it names, refit (until nothing more pays for its

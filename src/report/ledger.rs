@@ -1,6 +1,7 @@
 //! The error ledger of a record: one row per fit (model, parameter count, rel error, BIC,
-//! time), kept beside the report as `ledger.json` (the source) and `ledger.csv`; and its
-//! report section: `ledger.svg` (error against step, each point labelled by the effect that
+//! time; a walk's steps also what they added and why, the noise floor, and on the last one
+//! why the walk stopped), kept beside the report as `ledger.json` (the source) and
+//! `ledger.csv`; and its report section: `ledger.svg` (error against step, each point labelled by the effect that
 //! step added) and the table.
 
 use std::path::Path;
@@ -32,6 +33,23 @@ pub struct LedgerEntry {
     pub seconds: f64,
     /// When the entry was appended (UTC, RFC 3339).
     pub time: String,
+    /// A walk's step: what it added to the previous step's model (an effect or a model
+    /// file, as the diagnosis named it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub added: Option<String>,
+    /// A walk's step: the diagnosis' evidence for what it added.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub evidence: Option<String>,
+    /// A walk's step: the diagnosis' ΔBIC of what it added (< 0: it paid for itself).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub delta_bic: Option<f64>,
+    /// A walk's step: the noise floor of the record (noise variance over the record's
+    /// variance, the diagnosis' estimate): the best reachable rel error.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub noise_floor_rel: Option<f64>,
+    /// A walk's last step: why the walk stopped there.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stop: Option<String>,
 }
 
 impl LedgerEntry {
@@ -47,6 +65,11 @@ impl LedgerEntry {
             bic: fit.bic,
             seconds: fit.seconds,
             time: String::new(),
+            added: None,
+            evidence: None,
+            delta_bic: None,
+            noise_floor_rel: None,
+            stop: None,
         }
     }
 }
@@ -66,21 +89,64 @@ pub fn append_ledger(dir: &Path, mut entry: LedgerEntry) -> Result<Vec<LedgerEnt
     std::fs::create_dir_all(dir)?;
     let mut all = read_ledger(dir)?;
     entry.step = all.len() + 1;
-    if entry.time.is_empty() {
-        entry.time = now_rfc3339();
-    }
     all.push(entry);
+    write_ledger(dir, &mut all)?;
+    Ok(all)
+}
+
+/// Write the whole ledger (`dir/ledger.json` and `dir/ledger.csv`), replacing any there:
+/// a walk rewrites its ledger as each step is known (its last step's `stop` comes last).
+/// Entries without a time get the current one.
+pub fn write_ledger(dir: &Path, all: &mut [LedgerEntry]) -> Result<(), ReportError> {
+    std::fs::create_dir_all(dir)?;
+    for e in all.iter_mut().filter(|e| e.time.is_empty()) {
+        e.time = now_rfc3339();
+    }
     let json =
         serde_json::to_string_pretty(&all).map_err(|e| ReportError::Ledger(e.to_string()))?;
     std::fs::write(dir.join("ledger.json"), json)?;
+    // the CSV has the same columns on every row (a plain fit's walk columns are empty)
     let mut w = csv::Writer::from_path(dir.join("ledger.csv"))
         .map_err(|e| ReportError::Ledger(e.to_string()))?;
-    for e in &all {
-        w.serialize(e)
-            .map_err(|e| ReportError::Ledger(e.to_string()))?;
+    w.write_record([
+        "step",
+        "record",
+        "model",
+        "n_params",
+        "rel_error",
+        "j",
+        "bic",
+        "seconds",
+        "time",
+        "added",
+        "evidence",
+        "delta_bic",
+        "noise_floor_rel",
+        "stop",
+    ])
+    .map_err(|e| ReportError::Ledger(e.to_string()))?;
+    let opt = |v: Option<f64>| v.map(|v| v.to_string()).unwrap_or_default();
+    for e in all.iter() {
+        w.write_record([
+            e.step.to_string(),
+            e.record.clone(),
+            e.model.clone(),
+            e.n_params.to_string(),
+            e.rel_error.to_string(),
+            e.j.to_string(),
+            e.bic.to_string(),
+            e.seconds.to_string(),
+            e.time.clone(),
+            e.added.clone().unwrap_or_default(),
+            e.evidence.clone().unwrap_or_default(),
+            opt(e.delta_bic),
+            opt(e.noise_floor_rel),
+            e.stop.clone().unwrap_or_default(),
+        ])
+        .map_err(|e| ReportError::Ledger(e.to_string()))?;
     }
     w.flush()?;
-    Ok(all)
+    Ok(())
 }
 
 /// Current UTC time as RFC 3339 (seconds).
@@ -248,6 +314,10 @@ pub(crate) fn section(c: &Ctx, dir: &Path, out: &mut Out) -> Result<String, Repo
             esc(&e.time)
         ));
     }
-    h.push_str("</table>\n<img src=\"ledger.svg\" alt=\"error ledger\">\n");
+    h.push_str("</table>\n");
+    if let Some(stop) = led.last().and_then(|e| e.stop.as_deref()) {
+        h.push_str(&format!("<p id=walk-stop>walk stopped: {}</p>\n", esc(stop)));
+    }
+    h.push_str("<img src=\"ledger.svg\" alt=\"error ledger\">\n");
     Ok(h)
 }

@@ -37,7 +37,7 @@ use std::path::{Path, PathBuf};
 use serde::Serialize;
 
 pub use budget::{error_budget, BudgetBand, ErrorBudget};
-pub use ledger::{append_ledger, read_ledger, LedgerEntry};
+pub use ledger::{append_ledger, read_ledger, write_ledger, LedgerEntry};
 pub use turn::{once_per_turn, shaft_indices, OncePerTurn, TurnIndex, TURN_BAND_HZ};
 
 use crate::diagnose::Diagnosis;
