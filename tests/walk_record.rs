@@ -15,7 +15,7 @@ use pulsefit::report::read_ledger;
 use pulsefit::synth::{preset_params, synthesize, Preset, RIG_FS, RIG_NOISE_PA, RIG_RPM};
 
 /// A few seconds: enough for the sidebands of mesh_am/mesh_fm to stand out, cheap to walk.
-const SECS: f64 = 3.0;
+const SECS: f64 = 2.0;
 
 /// The healthy preset's record (nominal model: rotation, mesh, mesh_am, mesh_fm; rig noise)
 /// and its true noise floor (noise variance over the record's variance).
@@ -143,17 +143,26 @@ fn walk_adds_the_hidden_effects_down_to_the_floor() {
     }
 }
 
+/// Started from a model file (the nominal effects) outside the walk's folder: nothing is
+/// added, and the ledger's model names the file's copy in the folder.
 #[test]
 fn walk_of_a_complete_model_adds_nothing() {
     let d = tempfile::tempdir().unwrap();
     let (rec, floor) = record(d.path(), 11);
+    let start = d.path().join("start.toml");
+    let text = "effects = [\"rotation\", \"mesh\", \"mesh_am\", \"mesh_fm\"]\n";
+    std::fs::write(&start, text).unwrap();
     for (name, screen) in backends() {
         let out = d.path().join(format!("walk-{name}"));
-        let w = walk(&rec, &out, NOMINAL, screen);
+        let w = walk(&rec, &out, &start.to_string_lossy(), screen);
         check_outputs(&w, &out);
         assert_eq!(w.stop, WalkStop::NothingPays, "{name}");
         assert_eq!(w.ledger.len(), 1, "{name}: {:?}", w.ledger);
-        assert_eq!(w.spec, NOMINAL);
+        let copy = out.join("start.toml");
+        assert_eq!(w.spec, copy.display().to_string());
+        assert_eq!(w.ledger[0].model, w.spec);
+        assert_eq!(std::fs::read_to_string(&copy).unwrap(), text);
+        assert_eq!(w.fit.model, NOMINAL.split(',').collect::<Vec<_>>());
         assert!(w.fit.rel_error <= 1.10 * floor, "{name}: {:.4e} vs {floor:.4e}", w.fit.rel_error);
     }
 }

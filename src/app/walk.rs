@@ -20,6 +20,10 @@ use super::{
 /// Effects a record's walk adds at most by default (`walk --max-steps`).
 pub const WALK_MAX_STEPS: usize = 8;
 
+/// A record's walk looks again (every catalog effect refitted) when nothing the evidence
+/// names pays, lines stay unexplained and the error is above this × the noise floor.
+pub const SECOND_LOOK_OVER_FLOOR: f64 = 1.10;
+
 /// Why a record's walk stopped.
 #[derive(Debug, Clone, PartialEq)]
 pub enum WalkStop {
@@ -76,7 +80,9 @@ pub fn walk_step_json(out: &Path, step: usize) -> PathBuf {
 /// The loop on one record: fit `base.spec` (from `base.from` when given), diagnose, add the
 /// best suggestion (its `spec`, taken as it is: a catalog effect or a model file the
 /// diagnosis wrote), refit from the diagnosis' whole-record refit of it (else from the
-/// current fit), until no suggestion has ΔBIC < 0 or `max_steps` effects were added. A refit
+/// current fit), until no suggestion has ΔBIC < 0 or `max_steps` effects were added (when
+/// nothing the evidence names pays but lines stay unexplained above the floor, every
+/// catalog effect is refitted before it stops: [`SECOND_LOOK_OVER_FLOOR`]). A refit
 /// that does not lower the error is not kept (the next suggestion is tried). Under `out`:
 /// `step-N.fit.json` per kept fit, `ledger.json`/`ledger.csv` (rewritten as each step is
 /// known; the last step holds the stop reason), copies of the model files the models name
@@ -149,15 +155,18 @@ pub fn walk_record(
             json.display()
         ));
         say(&format!("   diagnose: {}", d.summary));
-        let d = if d.suggestions.iter().all(|s| s.delta_bic >= 0.0) && !d.unexplained.is_empty()
-        {
+        let stuck = d.suggestions.iter().all(|s| s.delta_bic >= 0.0)
+            && !d.unexplained.is_empty()
+            && fit.result.rel_error > SECOND_LOOK_OVER_FLOOR * floor;
+        let d = if stuck {
             // a second look: a residual line at one of the model's own lines matches no new
             // line family (mesh_fm's sidebands sit on mesh_am's), so the evidence can miss
             // an effect that pays; every eligible catalog effect is refitted
             say(&format!(
-                "   {} residual line(s) unexplained and nothing the evidence names pays: \
-                 every catalog effect is tried",
-                d.unexplained.len()
+                "   {} residual line(s) unexplained, the error {:.2} × the noise floor, and \
+                 nothing the evidence names pays: every catalog effect is tried",
+                d.unexplained.len(),
+                fit.result.rel_error / floor
             ));
             let d = diagnose_all(rec, &spec, &model, &fit, base)?;
             say(&format!("   diagnose (every effect): {}", d.summary));
