@@ -7,6 +7,11 @@
 //!   PULSEFIT_BENCH_GPU_C=256               explicit C list for the GPU path
 //!   PULSEFIT_BENCH_ONLY=described          hand vs description-generated kernels only
 //!                                          (C = 256, or the first of PULSEFIT_BENCH_C)
+//!   PULSEFIT_BENCH_ONLY=simd               the CPU path on each SIMD level the CPU has
+//!                                          (scalar, avx2, avx512; C = 1024 or the first
+//!                                          of PULSEFIT_BENCH_C), each against its limit
+//!   PULSEFIT_BENCH_NO_GPU=1                no GPU path (a software adapter is slow)
+//!   PULSEFIT_SIMD=scalar|avx2|avx512       the CPU path's level (default: the widest)
 
 use std::time::Instant;
 
@@ -83,11 +88,7 @@ fn machine() -> (usize, usize, usize, f64, String) {
         .and_then(|v| v.trim().parse::<f64>().ok())
         .unwrap_or(0.0);
     let flags = info.lines().find(|l| l.starts_with("flags")).unwrap_or("");
-    let kernel = if pulsefit::batch::cpu::has_avx2() {
-        8
-    } else {
-        4
-    };
+    let kernel = pulsefit::batch::cpu::simd_level().lanes();
     let widest = if flags.contains(" avx512f") {
         16
     } else {
@@ -108,6 +109,10 @@ fn main() {
         described_vs_hand();
         return;
     }
+    if std::env::var("PULSEFIT_BENCH_ONLY").is_ok_and(|v| v == "simd") {
+        simd_levels();
+        return;
+    }
     let args: Vec<String> = std::env::args().collect();
     let quick =
         args.iter().any(|a| a == "--quick") || std::env::var("PULSEFIT_BENCH_QUICK").is_ok();
@@ -117,7 +122,11 @@ fn main() {
 
     let full: &[usize] = &[256, 1024, 4096, 16384];
     let cpu_c = c_list("PULSEFIT_BENCH_C", if quick { &full[..3] } else { full });
-    let mut gpu = GpuBatch::new(true).ok();
+    let mut gpu = if no_gpu() {
+        None
+    } else {
+        GpuBatch::new(true).ok()
+    };
     let soft = gpu.as_ref().is_some_and(|g| is_software(g.adapter_info()));
     let gpu_default: &[usize] = if soft && quick {
         &full[..2]
@@ -407,4 +416,81 @@ fn described_rows(gpu: &mut Option<GpuBatch>, names: &[&str], each: &[&str], c: 
             r(gw, base_gpu)
         );
     }
+}
+
+fn no_gpu() -> bool {
+    std::env::var("PULSEFIT_BENCH_NO_GPU").is_ok_and(|v| v == "1")
+}
+
+/// The CPU path on each SIMD level this CPU has (forced in turn), the full model, one C:
+/// candidate-samples per core-second against that level's arithmetic limit per core
+/// (lanes × 2 FMA ports × 2 flops × clock / ops per sample), and against AVX2.
+fn simd_levels() {
+    use pulsefit::batch::cpu::{detected_simd, force_simd, SimdLevel};
+    let (model, truth) = model_with_truth(FULL, ModelConfig::default());
+    let y = record(&model, &truth, N, 7);
+    let c = c_list("PULSEFIT_BENCH_C", &[1024])[0];
+    let cands = candidates(&model, &truth, c, 100 + c as u64);
+    let (ops, _) = ops_per_sample(&model);
+    let (cores, _, _, ghz, cpu_name) = machine();
+    let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
+    println!(
+        "SIMD levels: model {}, N = {N}, C = {c}; CPU: {cpu_name}, {cores} cores @ {ghz:.2} GHz; \
+         {ops} ops/sample; widest level here: {}; load average at start: {}",
+        FULL.join("+"),
+        detected_simd().name(),
+        load.trim()
+    );
+    println!("\n| level | f32 lanes | CPU cand-samples/s (wall) | CPU per core-second | limit per core (this level) | per core / limit | per core vs avx2 |");
+    println!("|---|---:|---:|---:|---:|---:|---:|");
+    let mut cpu = CpuBatch::new();
+    let mut avx2_core = f64::NAN;
+    let mut j_first: Option<Vec<f64>> = None;
+    for want in [SimdLevel::Scalar, SimdLevel::Avx2, SimdLevel::Avx512] {
+        if want > detected_simd() {
+            println!("| {} | {} | – | – | – | – | (this CPU lacks it) |", want.name(), want.lanes());
+            continue;
+        }
+        let l = force_simd(Some(want));
+        let _ = cpu.evaluate(&model, &y, RIG_FS, &cands[..model.n_params()]);
+        // best of 3 by CPU time (other jobs share the cores)
+        let (mut best_wall, mut best_core) = (0.0f64, 0.0f64);
+        for _ in 0..3 {
+            let (t0, u0) = (Instant::now(), cpu_seconds());
+            let j = cpu.evaluate(&model, &y, RIG_FS, &cands).unwrap();
+            let (dt, du) = (t0.elapsed().as_secs_f64(), cpu_seconds() - u0);
+            let work = c as f64 * N as f64;
+            best_wall = best_wall.max(work / dt);
+            best_core = best_core.max(work / du.max(0.01));
+            match &j_first {
+                None => j_first = Some(j),
+                Some(j0) => assert!(
+                    j0.iter().zip(&j).all(|(a, b)| a.to_bits() == b.to_bits()),
+                    "{}: J differs from the first level's",
+                    l.name()
+                ),
+            }
+        }
+        if l == SimdLevel::Avx2 {
+            avx2_core = best_core;
+        }
+        let limit = l.lanes() as f64 * 4.0 * ghz * 1e9 / ops as f64;
+        println!(
+            "| {} | {} | {:.3e} | {:.3e} | {:.3e} | {:.0} % | {} |",
+            l.name(),
+            l.lanes(),
+            best_wall,
+            best_core,
+            limit,
+            100.0 * best_core / limit,
+            if avx2_core.is_nan() {
+                "–".to_string()
+            } else {
+                format!("{:.2}×", best_core / avx2_core)
+            }
+        );
+    }
+    force_simd(None);
+    let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
+    println!("\nJ equal to the bit on every level; load average at end: {}", load.trim());
 }

@@ -62,22 +62,22 @@ fn order_finish(acc: &OrderAcc, add: &mut [f32; T]) {
 cpu_kernel! {
 fn residual_sum(y: &[f32], add: &[f32; T], out: &mut f64) {
     // 16 f32 lanes of ≤ 32 terms each (T = 512), then f64: relative error ≲ 32·2^-24.
+    // Blocks of 16 as arrays (no bounds checks): one zmm, two ymm or four xmm a block.
     let n = y.len().min(T);
     let mut lanes = [0f32; 16];
-    let (yc, ac) = (&y[..n], &add[..n]);
-    let mut i = 0;
-    while i + 16 <= n {
+    let (yb, ab) = (y[..n].chunks_exact(16), add[..n].chunks_exact(16));
+    let (yr, ar) = (yb.remainder(), ab.remainder());
+    for (yc, ac) in yb.zip(ab) {
+        let (yc, ac): (&[f32; 16], &[f32; 16]) = (yc.try_into().unwrap(), ac.try_into().unwrap());
         for l in 0..16 {
-            let r = yc[i + l] - ac[i + l];
+            let r = yc[l] - ac[l];
             lanes[l] = r.mul_add(r, lanes[l]);
         }
-        i += 16;
     }
     let mut tail = 0f64;
-    while i < n {
-        let r = (yc[i] - ac[i]) as f64;
+    for (&yv, &av) in yr.iter().zip(ar) {
+        let r = (yv - av) as f64;
         tail += r * r;
-        i += 1;
     }
     *out += lanes.iter().map(|&v| v as f64).sum::<f64>() + tail;
 }
@@ -215,11 +215,7 @@ impl BatchEvaluator for CpuBatch {
         format!(
             "cpu (rayon, {} threads, {})",
             rayon::current_num_threads(),
-            if has_avx2() {
-                "avx2+fma"
-            } else {
-                "baseline simd"
-            }
+            simd_level().name()
         )
     }
     fn evaluate(

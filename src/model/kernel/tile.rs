@@ -1,8 +1,9 @@
 #![allow(clippy::needless_range_loop)] // SoA tile kernels index several arrays by sample
 //! The CPU tile vocabulary the effects' kernels are written in: a tile of [`T`] samples in
 //! structure-of-arrays form ([`Tile`], [`OrderAcc`]), the `cpu_kernel!` macro (AVX2 + FMA
-//! where present) and the f32 polynomial sincos/exp on fixed-point u32 phases. The CPU
-//! backend (`batch/cpu.rs`) runs kernels written in it.
+//! or AVX-512 where present, chosen at run time by [`simd_level`]; PULSEFIT_SIMD forces one)
+//! and the f32 polynomial sincos/exp on fixed-point u32 phases. The CPU backend
+//! (`batch/cpu.rs`) runs kernels written in it.
 
 /// Samples per tile.
 pub const T: usize = 512;
@@ -50,7 +51,8 @@ impl Tile {
     }
 }
 
-/// Define a tile kernel compiled twice (baseline and AVX2+FMA, chosen at run time).
+/// Define a tile kernel compiled three times (baseline, AVX2+FMA, AVX-512 F/BW/DQ/VL + FMA),
+/// the version run chosen by [`simd_level`] at each call.
 #[macro_export]
 macro_rules! cpu_kernel {
     (fn $name:ident($($a:ident : $t:ty),* $(,)?) $body:block) => {
@@ -60,10 +62,18 @@ macro_rules! cpu_kernel {
             #[cfg(target_arch = "x86_64")]
             {
                 #[target_feature(enable = "avx2,fma")]
-                unsafe fn fast($($a: $t),*) { inner($($a),*) }
-                if $crate::model::kernel::tile::has_avx2() {
-                    // SAFETY: the CPU supports avx2 and fma (checked at run time).
-                    return unsafe { fast($($a),*) };
+                unsafe fn avx2($($a: $t),*) { inner($($a),*) }
+                #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vl,avx2,fma")]
+                unsafe fn avx512($($a: $t),*) { inner($($a),*) }
+                match $crate::model::kernel::tile::simd_level() {
+                    // SAFETY: simd_level never exceeds what the CPU supports (run-time check).
+                    $crate::model::kernel::tile::SimdLevel::Avx512 => {
+                        return unsafe { avx512($($a),*) }
+                    }
+                    $crate::model::kernel::tile::SimdLevel::Avx2 => {
+                        return unsafe { avx2($($a),*) }
+                    }
+                    $crate::model::kernel::tile::SimdLevel::Scalar => {}
                 }
             }
             inner($($a),*)
@@ -71,16 +81,113 @@ macro_rules! cpu_kernel {
     };
 }
 
-#[inline]
-pub fn has_avx2() -> bool {
+/// The instruction set the tile kernels run on. Every level computes the same IEEE
+/// operations in the same order (FMA only where the kernels write `mul_add`, which the
+/// baseline computes with a correctly rounded fma), so the levels agree to the bit.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum SimdLevel {
+    /// Baseline x86-64 (SSE2), or any other architecture.
+    Scalar = 1,
+    /// AVX2 + FMA (8 f32 lanes).
+    Avx2 = 2,
+    /// AVX-512 F/BW/DQ/VL + FMA (16 f32 lanes).
+    Avx512 = 3,
+}
+
+impl SimdLevel {
+    pub fn name(self) -> &'static str {
+        match self {
+            SimdLevel::Scalar => "scalar",
+            SimdLevel::Avx2 => "avx2+fma",
+            SimdLevel::Avx512 => "avx512",
+        }
+    }
+    /// f32 lanes of one vector at this level.
+    pub fn lanes(self) -> usize {
+        match self {
+            SimdLevel::Scalar => 4,
+            SimdLevel::Avx2 => 8,
+            SimdLevel::Avx512 => 16,
+        }
+    }
+    /// `scalar`, `avx2`, `avx512` (PULSEFIT_SIMD's values).
+    pub fn parse(s: &str) -> Option<SimdLevel> {
+        match s.trim().to_ascii_lowercase().as_str() {
+            "scalar" | "baseline" => Some(SimdLevel::Scalar),
+            "avx2" => Some(SimdLevel::Avx2),
+            "avx512" => Some(SimdLevel::Avx512),
+            _ => None,
+        }
+    }
+    fn from_u8(v: u8) -> SimdLevel {
+        match v {
+            3 => SimdLevel::Avx512,
+            2 => SimdLevel::Avx2,
+            _ => SimdLevel::Scalar,
+        }
+    }
+}
+
+/// The highest level this CPU supports.
+pub fn detected_simd() -> SimdLevel {
     #[cfg(target_arch = "x86_64")]
     {
-        std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
+        use std::is_x86_feature_detected as has;
+        let avx2 = has!("avx2") && has!("fma");
+        if avx2 && has!("avx512f") && has!("avx512bw") && has!("avx512dq") && has!("avx512vl") {
+            return SimdLevel::Avx512;
+        }
+        if avx2 {
+            return SimdLevel::Avx2;
+        }
     }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
+    SimdLevel::Scalar
+}
+
+/// 0: not chosen yet; else a `SimdLevel as u8`.
+static LEVEL: std::sync::atomic::AtomicU8 = std::sync::atomic::AtomicU8::new(0);
+
+/// The level the kernels run on: the highest the CPU supports, or PULSEFIT_SIMD
+/// (`scalar`, `avx2`, `avx512`; one above the CPU's is lowered to the CPU's; another value
+/// is ignored), or [`force_simd`]'s. Chosen once per process (one relaxed load a call).
+#[inline]
+pub fn simd_level() -> SimdLevel {
+    use std::sync::atomic::Ordering;
+    match LEVEL.load(Ordering::Relaxed) {
+        0 => {
+            let want = std::env::var("PULSEFIT_SIMD")
+                .ok()
+                .and_then(|v| SimdLevel::parse(&v));
+            let l = want.map_or(detected_simd(), |w| w.min(detected_simd()));
+            LEVEL.store(l as u8, Ordering::Relaxed);
+            l
+        }
+        v => SimdLevel::from_u8(v),
     }
+}
+
+/// Run the kernels on `level` from now on (lowered to the CPU's; None: back to the
+/// default of [`simd_level`]); returns the level that runs. Process-wide: for tests and
+/// benches that compare levels, one at a time.
+pub fn force_simd(level: Option<SimdLevel>) -> SimdLevel {
+    use std::sync::atomic::Ordering;
+    match level {
+        Some(l) => {
+            let l = l.min(detected_simd());
+            LEVEL.store(l as u8, Ordering::Relaxed);
+            l
+        }
+        None => {
+            LEVEL.store(0, Ordering::Relaxed);
+            simd_level()
+        }
+    }
+}
+
+/// Whether the kernels run on AVX2 + FMA or wider.
+#[inline]
+pub fn has_avx2() -> bool {
+    simd_level() >= SimdLevel::Avx2
 }
 
 const MAGIC: f32 = 12582912.0; // 1.5·2^23: x + MAGIC − MAGIC rounds to nearest integer
