@@ -8,8 +8,10 @@
 //!   PULSEFIT_BENCH_ONLY=described          hand vs description-generated kernels only
 //!                                          (C = 256, or the first of PULSEFIT_BENCH_C)
 //!   PULSEFIT_BENCH_ONLY=simd               the CPU path on each SIMD level the CPU has
-//!                                          (scalar, avx2, avx512; C = 1024 or the first
+//!                                          (scalar, avx2, avx512; C = 256 or the first
 //!                                          of PULSEFIT_BENCH_C), each against its limit
+//!                                          (lanes × FMA ports × 2 × clock / ops; 512-bit
+//!                                          vectors count one port on AMD Zen 4)
 //!   PULSEFIT_BENCH_NO_GPU=1                no GPU path (a software adapter is slow)
 //!   PULSEFIT_SIMD=scalar|avx2|avx512       the CPU path's level (default: the widest)
 
@@ -149,8 +151,8 @@ fn main() {
     let (ops, tr) = ops_per_sample(&model);
     let (cores, lanes, widest, ghz, cpu_name) = machine();
     // peak: 2 FMA ports × 2 flops per FMA per lane per cycle
-    let peak_kernel = cores as f64 * lanes as f64 * 4.0 * ghz * 1e9;
-    let peak_widest = cores as f64 * widest as f64 * 4.0 * ghz * 1e9;
+    let peak_kernel = cores as f64 * lanes as f64 * 2.0 * fma_ports(lanes) * ghz * 1e9;
+    let peak_widest = cores as f64 * widest as f64 * 2.0 * fma_ports(widest) * ghz * 1e9;
     println!(
         "pulsefit batch bench: model {} (NL={}, M={}), N = {N}, {np} parameters",
         FULL.join("+"),
@@ -161,7 +163,8 @@ fn main() {
     println!("GPU adapter: {adapter}");
     println!("ops/sample (kernel count, FMA = 2): {ops}; GPU transcendental calls/sample: {tr} (CPU: 0, polynomials)");
     println!(
-        "arithmetic limit: cores × lanes × 2 FMA ports × 2 flops × clock = {:.2e} op/s (kernel ISA) → {:.2e} cand-samples/s; {:.2e} op/s with the widest ISA → {:.2e}",
+        "arithmetic limit: cores × lanes × FMA ports ({}) × 2 flops × clock = {:.2e} op/s (kernel ISA) → {:.2e} cand-samples/s; {:.2e} op/s with the widest ISA → {:.2e}",
+        fma_ports_why(),
         peak_kernel,
         peak_kernel / ops as f64,
         peak_widest,
@@ -418,6 +421,37 @@ fn described_rows(gpu: &mut Option<GpuBatch>, names: &[&str], each: &[&str], c: 
     }
 }
 
+/// FMA issue ports for vectors of `lanes` f32: 2, except 512-bit vectors on AMD Zen 4
+/// (family 25), which runs them on its two 256-bit pipes together (one a cycle).
+fn fma_ports(lanes: usize) -> f64 {
+    if lanes >= 16 && zen4() {
+        1.0
+    } else {
+        2.0
+    }
+}
+
+fn fma_ports_why() -> &'static str {
+    if zen4() {
+        "2; 1 for 512-bit vectors on this Zen 4, whose 256-bit pipes run them in pairs"
+    } else {
+        "2"
+    }
+}
+
+/// AMD family 25 (Zen 3/4; only Zen 4 has AVX-512).
+fn zen4() -> bool {
+    let info = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
+    let field = |k: &str| {
+        info.lines()
+            .find(|l| l.starts_with(k))
+            .and_then(|l| l.split(':').nth(1))
+            .map(|v| v.trim().to_string())
+            .unwrap_or_default()
+    };
+    field("vendor_id") == "AuthenticAMD" && field("cpu family") == "25"
+}
+
 fn no_gpu() -> bool {
     std::env::var("PULSEFIT_BENCH_NO_GPU").is_ok_and(|v| v == "1")
 }
@@ -429,16 +463,17 @@ fn simd_levels() {
     use pulsefit::batch::cpu::{detected_simd, force_simd, SimdLevel};
     let (model, truth) = model_with_truth(FULL, ModelConfig::default());
     let y = record(&model, &truth, N, 7);
-    let c = c_list("PULSEFIT_BENCH_C", &[1024])[0];
+    let c = c_list("PULSEFIT_BENCH_C", &[256])[0];
     let cands = candidates(&model, &truth, c, 100 + c as u64);
     let (ops, _) = ops_per_sample(&model);
     let (cores, _, _, ghz, cpu_name) = machine();
     let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
     println!(
         "SIMD levels: model {}, N = {N}, C = {c}; CPU: {cpu_name}, {cores} cores @ {ghz:.2} GHz; \
-         {ops} ops/sample; widest level here: {}; load average at start: {}",
+         {ops} ops/sample; widest level here: {}; FMA ports: {}; load average at start: {}",
         FULL.join("+"),
         detected_simd().name(),
+        fma_ports_why(),
         load.trim()
     );
     println!("\n| level | f32 lanes | CPU cand-samples/s (wall) | CPU per core-second | limit per core (this level) | per core / limit | per core vs avx2 |");
@@ -453,9 +488,10 @@ fn simd_levels() {
         }
         let l = force_simd(Some(want));
         let _ = cpu.evaluate(&model, &y, RIG_FS, &cands[..model.n_params()]);
-        // best of 3 by CPU time (other jobs share the cores)
+        // best of 3 by CPU time (other jobs share the cores); scalar once (its mul_add is a
+        // libm call per sample: minutes a run)
         let (mut best_wall, mut best_core) = (0.0f64, 0.0f64);
-        for _ in 0..3 {
+        for _ in 0..if l == SimdLevel::Scalar { 1 } else { 3 } {
             let (t0, u0) = (Instant::now(), cpu_seconds());
             let j = cpu.evaluate(&model, &y, RIG_FS, &cands).unwrap();
             let (dt, du) = (t0.elapsed().as_secs_f64(), cpu_seconds() - u0);
@@ -474,7 +510,7 @@ fn simd_levels() {
         if l == SimdLevel::Avx2 {
             avx2_core = best_core;
         }
-        let limit = l.lanes() as f64 * 4.0 * ghz * 1e9 / ops as f64;
+        let limit = l.lanes() as f64 * 2.0 * fma_ports(l.lanes()) * ghz * 1e9 / ops as f64;
         println!(
             "| {} | {} | {:.3e} | {:.3e} | {:.3e} | {:.0} % | {} |",
             l.name(),
