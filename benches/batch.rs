@@ -483,7 +483,11 @@ fn simd_levels() {
     let mut j_first: Option<Vec<f64>> = None;
     for want in [SimdLevel::Scalar, SimdLevel::Avx2, SimdLevel::Avx512] {
         if want > detected_simd() {
-            println!("| {} | {} | – | – | – | – | (this CPU lacks it) |", want.name(), want.lanes());
+            println!(
+                "| {} | {} | – | – | – | – | (this CPU lacks it) |",
+                want.name(),
+                want.lanes()
+            );
             continue;
         }
         let l = force_simd(Some(want));
@@ -528,5 +532,8 @@ fn simd_levels() {
     }
     force_simd(None);
     let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
-    println!("\nJ equal to the bit on every level; load average at end: {}", load.trim());
+    println!(
+        "\nJ equal to the bit on every level; load average at end: {}",
+        load.trim()
+    );
 }

@@ -622,12 +622,28 @@ fn walk_runs_the_loop_on_a_record() {
     let d = tmp();
     let rec = p(d.path(), "rec.npy");
     let args = [
-        "synth", "--preset", "healthy", "--out", &rec, "--duration", "2", "--seed", "3",
+        "synth",
+        "--preset",
+        "healthy",
+        "--out",
+        &rec,
+        "--duration",
+        "2",
+        "--seed",
+        "3",
     ];
     assert_eq!(run(&args).0, 0);
     let out = p(d.path(), "walk");
     let walk = |extra: &[&str]| {
-        let mut a = vec!["-q", "walk", &rec, "--model", "rotation,mesh", "--out", &out];
+        let mut a = vec![
+            "-q",
+            "walk",
+            &rec,
+            "--model",
+            "rotation,mesh",
+            "--out",
+            &out,
+        ];
         a.extend(["--backend", "cpu"]);
         a.extend(extra);
         run(&a)
@@ -635,7 +651,13 @@ fn walk_runs_the_loop_on_a_record() {
     let (code, stdout, err) = walk(&[]);
     assert_eq!(code, 0, "{err}");
     assert!(stdout.starts_with("1. fit "), "{stdout}");
-    for want in ["noise floor", "2. add mesh_", "3. add mesh_", "ΔBIC", "stop: nothing more pays"] {
+    for want in [
+        "noise floor",
+        "2. add mesh_",
+        "3. add mesh_",
+        "ΔBIC",
+        "stop: nothing more pays",
+    ] {
         assert!(stdout.contains(want), "no {want:?} in\n{stdout}");
     }
     let led: serde_json::Value =
@@ -645,25 +667,47 @@ fn walk_runs_the_loop_on_a_record() {
     assert_eq!(steps.len(), 3, "{led}");
     assert_eq!(steps[0]["model"], "rotation,mesh");
     let last = &steps[2];
-    assert!(last["stop"].as_str().unwrap().starts_with("nothing more pays"));
+    assert!(last["stop"]
+        .as_str()
+        .unwrap()
+        .starts_with("nothing more pays"));
     // 1 kPa noise on ~16 kPa rms: the floor is about 0.38 %; the walk ends there
     let floor = last["noise_floor_rel"].as_f64().unwrap();
     assert!((0.003..0.005).contains(&floor), "{floor}");
-    assert!(last["rel_error"].as_f64().unwrap() <= 1.10 * floor, "{last}");
-    for f in ["step-1.fit.json", "step-3.fit.json", "index.html", "ledger.csv"] {
+    assert!(
+        last["rel_error"].as_f64().unwrap() <= 1.10 * floor,
+        "{last}"
+    );
+    for f in [
+        "step-1.fit.json",
+        "step-3.fit.json",
+        "index.html",
+        "ledger.csv",
+    ] {
         assert!(d.path().join("walk").join(f).is_file(), "no {f}");
     }
 
     let (code, _, err) = walk(&[]);
     assert_eq!(code, 2, "{err}");
-    assert!(err.contains("earlier walk") && err.contains("--force"), "{err}");
+    assert!(
+        err.contains("earlier walk") && err.contains("--force"),
+        "{err}"
+    );
     let (code, stdout, err) = walk(&["--force", "--max-steps", "1"]);
     assert_eq!(code, 0, "{err}");
-    assert!(stdout.contains("stop: step cap reached: 1 effect(s) added"), "{stdout}");
+    assert!(
+        stdout.contains("stop: step cap reached: 1 effect(s) added"),
+        "{stdout}"
+    );
     assert!(d.path().join("walk/step-2.fit.json").is_file());
     assert!(!d.path().join("walk/step-3.fit.json").exists());
 
-    let (code, _, err) = run(&["walk", &d.path().to_string_lossy(), "--model", "rotation,mesh"]);
+    let (code, _, err) = run(&[
+        "walk",
+        &d.path().to_string_lossy(),
+        "--model",
+        "rotation,mesh",
+    ]);
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("--model apply to a record file"), "{err}");
 }

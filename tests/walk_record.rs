@@ -76,19 +76,26 @@ fn check_outputs(w: &pulsefit::app::RecordWalk, out: &Path) {
     assert_eq!(led, w.ledger);
     for (i, e) in led.iter().enumerate() {
         assert_eq!(e.step, i + 1);
-        let j: serde_json::Value = serde_json::from_str(
-            &std::fs::read_to_string(walk_step_json(out, e.step)).unwrap(),
-        )
-        .unwrap();
+        let j: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(walk_step_json(out, e.step)).unwrap())
+                .unwrap();
         assert_eq!(j["rel_error"].as_f64().unwrap(), e.rel_error);
-        let floor = e.noise_floor_rel.expect("noise floor on every diagnosed step");
+        let floor = e
+            .noise_floor_rel
+            .expect("noise floor on every diagnosed step");
         assert!(floor > 0.0 && floor < e.rel_error * 1.5, "{e:?}");
         assert_eq!(e.stop.is_some(), i + 1 == led.len(), "{e:?}");
     }
     assert!(!walk_step_json(out, led.len() + 1).exists());
-    assert_eq!(led.last().unwrap().stop.as_deref(), Some(w.stop.to_string().as_str()));
+    assert_eq!(
+        led.last().unwrap().stop.as_deref(),
+        Some(w.stop.to_string().as_str())
+    );
     let html = std::fs::read_to_string(&w.report).unwrap();
-    assert!(html.contains("walk stopped: "), "no stop reason in the report");
+    assert!(
+        html.contains("walk stopped: "),
+        "no stop reason in the report"
+    );
     assert!(out.join("ledger.csv").is_file() && out.join("ledger.svg").is_file());
 }
 
@@ -108,7 +115,10 @@ fn walk_adds_the_hidden_effects_down_to_the_floor() {
         // each step names what it added, and its model is the previous one plus that
         let mut added: Vec<&str> = Vec::new();
         for s in led.windows(2) {
-            let a = s[1].added.as_deref().expect("an added step names its effect");
+            let a = s[1]
+                .added
+                .as_deref()
+                .expect("an added step names its effect");
             assert_eq!(s[1].model, format!("{},{a}", s[0].model), "{name}");
             assert!(s[1].delta_bic.unwrap() < 0.0, "{name}: {:?}", s[1]);
             assert!(!s[1].evidence.as_deref().unwrap_or("").is_empty());
@@ -163,6 +173,10 @@ fn walk_of_a_complete_model_adds_nothing() {
         assert_eq!(w.ledger[0].model, w.spec);
         assert_eq!(std::fs::read_to_string(&copy).unwrap(), text);
         assert_eq!(w.fit.model, NOMINAL.split(',').collect::<Vec<_>>());
-        assert!(w.fit.rel_error <= 1.10 * floor, "{name}: {:.4e} vs {floor:.4e}", w.fit.rel_error);
+        assert!(
+            w.fit.rel_error <= 1.10 * floor,
+            "{name}: {:.4e} vs {floor:.4e}",
+            w.fit.rel_error
+        );
     }
 }

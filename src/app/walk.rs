@@ -252,7 +252,16 @@ pub fn walk_record(
     }
     crate::report::write_ledger(out, &mut ledger)?;
     say(&format!("stop: {stop}"));
-    let rep = report_fit(rec, &spec, &model, &fit, out, false, last_diag.as_ref(), None)?;
+    let rep = report_fit(
+        rec,
+        &spec,
+        &model,
+        &fit,
+        out,
+        false,
+        last_diag.as_ref(),
+        None,
+    )?;
     say(&format!("error ledger ({name}):"));
     say(&format!(
         "   {:>4} {:<48} {:>7} {:>11} {:>11} {:>14}",

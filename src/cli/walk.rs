@@ -103,7 +103,11 @@ fn walk_record(a: Args, obs: &Obs) -> Result<()> {
     let ledger = a.out.join("ledger.json");
     app::check_outputs(&ins, &[("--out".to_string(), ledger.clone())])?;
     if a.out.exists() && !a.out.is_dir() {
-        return Err(bad_input(format!("--out {}: is a file, expected a folder", a.out.display())).into());
+        return Err(bad_input(format!(
+            "--out {}: is a file, expected a folder",
+            a.out.display()
+        ))
+        .into());
     }
     let earlier = [
         ledger,

@@ -316,7 +316,10 @@ pub(crate) fn section(c: &Ctx, dir: &Path, out: &mut Out) -> Result<String, Repo
     }
     h.push_str("</table>\n");
     if let Some(stop) = led.last().and_then(|e| e.stop.as_deref()) {
-        h.push_str(&format!("<p id=walk-stop>walk stopped: {}</p>\n", esc(stop)));
+        h.push_str(&format!(
+            "<p id=walk-stop>walk stopped: {}</p>\n",
+            esc(stop)
+        ));
     }
     h.push_str("<img src=\"ledger.svg\" alt=\"error ledger\">\n");
     Ok(h)
