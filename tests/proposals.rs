@@ -272,3 +272,84 @@ fn a_missing_catalog_effect_keeps_its_name() {
     assert_eq!(s.effect, "mesh_am", "{}", d.summary);
     assert!(s.proposal.is_none());
 }
+
+/// Two hidden effects the catalog lacks (a belt's PM at 0.62 f_r and mains hum at 49.97 Hz,
+/// a 14-tooth pump at 18.33 Hz): `walk` from `rotation,mesh` adds both proposals, one a
+/// step, and ends at the noise floor, on the CPU and the GPU screen.
+#[test]
+fn walk_reaches_the_floor_by_proposals_alone() {
+    use pulsefit::app::{check_record, walk_record, FitRequest, Orders};
+    use pulsefit::records::{Record, Unit};
+    let rig = Rig {
+        cfg: ModelConfig {
+            teeth: 14,
+            ..Default::default()
+        },
+        f_r: 1100.0 / 60.0,
+    };
+    let text = r#"
+[[effect]]
+name = "belt"
+terms = [ { target = "phase", orders = [1, 6], formula = "{m} * beta_x * sin(order(r_x) + chi_x)" } ]
+params = [
+  { name = "beta_x", unit = "rad", default = 0.0 },
+  { name = "r_x", unit = "1", default = 0.6 },
+  { name = "chi_x", unit = "rad", default = 0.0 },
+]
+
+[[effect]]
+name = "hum"
+term = "g1 * cos(clock(f_h) + s1) + g3 * cos(3 * clock(f_h) + s3) + g5 * cos(5 * clock(f_h) + s5)"
+params = [
+  { name = "f_h", unit = "Hz", default = 50.0 },
+  { name = "g1", unit = "Pa", default = 0.0 }, { name = "s1", unit = "rad", default = 0.0 },
+  { name = "g3", unit = "Pa", default = 0.0 }, { name = "s3", unit = "rad", default = 0.0 },
+  { name = "g5", unit = "Pa", default = 0.0 }, { name = "s5", unit = "rad", default = 0.0 },
+]
+"#;
+    let truth = [
+        ("beta_x", 0.06),
+        ("r_x", 0.62),
+        ("chi_x", 0.3),
+        ("f_h", 49.97),
+        ("g1", 700.0),
+        ("g3", 1000.0),
+        ("s3", 1.0),
+        ("g5", 600.0),
+    ];
+    let (y, noise_rel) = record(&rig, text, &truth, 3.0, 10);
+    for (name, screen) in backends() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut rec = Record {
+            path: dir.path().join("two.npy"),
+            samples: y.clone(),
+            fs: FS,
+            unit: Unit::Pa,
+            rpm: Some(rig.f_r * 60.0),
+            teeth: Some(rig.cfg.teeth),
+            tach: None,
+            truth: None,
+            warnings: vec![],
+        };
+        check_record(&mut rec, Orders::default()).unwrap();
+        let req = FitRequest {
+            spec: BASE.into(),
+            screen: Some(screen),
+            ..Default::default()
+        };
+        let out = dir.path().join("walk");
+        let w = walk_record(&rec, &out, &req, 6, &|l| eprintln!("{name}: {l}")).unwrap();
+        let added: Vec<&str> = w.ledger.iter().filter_map(|e| e.added.as_deref()).collect();
+        eprintln!("{name}: added {added:?}, stop {}", w.stop);
+        assert!(
+            added.len() >= 2 && added.iter().any(|a| a.starts_with("mod_")) && added.iter().any(|a| a.starts_with("clock_")),
+            "{name}: added {added:?}"
+        );
+        let bound = FLOOR_FACTOR * noise_rel;
+        assert!(
+            w.fit.rel_error <= bound,
+            "{name}: walk ends at {:.4e} vs {bound:.4e}",
+            w.fit.rel_error
+        );
+    }
+}

@@ -77,9 +77,23 @@ pub(crate) fn proposals(b: &Base, l: &Lines) -> Vec<Proposal> {
     let ctx = Ctx::new(b, l);
     let mut left = free;
     let mut out = Vec::new();
+    // numbered after the proposals an earlier step added (a walk's second modulation is
+    // mod_2, its parameters rho_2 …): names stay unique in the model
+    let first = 1 + b
+        .model
+        .effect_names()
+        .iter()
+        .filter_map(|e| {
+            ["mod_", "clock_", "speed_"]
+                .iter()
+                .find_map(|p| e.strip_prefix(p))
+                .and_then(|n| n.parse::<usize>().ok())
+        })
+        .max()
+        .unwrap_or(0);
     // greedy: the structure that claims the most line power first, its lines then gone
     while out.len() < MAX_PROPOSALS {
-        let n = out.len() + 1;
+        let n = first + out.len();
         let m = if b.has_mesh { ctx.modulation(&left, n) } else { None };
         // a line both could claim goes to the modulation (its pairs are stronger evidence
         // than a harmonic number, which a chance line near a high harmonic also has)
