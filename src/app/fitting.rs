@@ -70,6 +70,9 @@ pub struct FitRequest {
     pub obs: Obs,
     /// Backend of the fit's batch screen (`fit --backend`); None: no screen.
     pub screen: Option<crate::backend::SharedBatch>,
+    /// Where [`fit_many`] searches a record without a nameplate for f_r and z
+    /// (`--speed-range`, `--teeth-range`); None: the defaults.
+    pub nameplate: Option<crate::spectrum::NameplateSearch>,
 }
 
 impl FitRequest {
@@ -376,6 +379,7 @@ pub fn fit_many(
         .par_iter()
         .map(|f| {
             let r = load_record(f, opts).and_then(|mut rec| {
+                super::checks::fill_nameplate_within(&mut rec, req.nameplate.as_ref())?;
                 check_record(&mut rec, req.orders)?;
                 let (_, o) = fit_record(&rec, &quiet)?;
                 let mut r = o.result;

@@ -68,7 +68,8 @@ pub fn run(a: Args, obs: &Obs) -> Result<()> {
         .as_deref()
         .map(pulsefit::physics::maps::load_map)
         .transpose()?;
-    let req = a.model.request("fit", NOMINAL, obs)?;
+    let mut req = a.model.request("fit", NOMINAL, obs)?;
+    req.nameplate = a.rec.nameplate_search()?;
     if let Some(dir) = &a.report {
         let (r, _) = open(&files[0], &a.rec, &a.model.orders)?;
         let (m, mut o) = app::fit_record(&r, &req)?;
@@ -94,6 +95,7 @@ pub fn run(a: Args, obs: &Obs) -> Result<()> {
     } else {
         // an error returns here: its kind (input or internal) sets the exit code
         let mut rec = app::load_record(&files[0], &a.rec.opts())?;
+        app::fill_nameplate_within(&mut rec, req.nameplate.as_ref())?;
         app::check_record(&mut rec, req.orders)?;
         let mut r = app::fit_record(&rec, &req)?.1.result;
         add_d_gap(&mut r, map.as_ref());

@@ -13,6 +13,7 @@ use pulsefit::app::{FitRequest, Orders};
 use pulsefit::batch::BackendKind;
 use pulsefit::observe::Obs;
 use pulsefit::records::LoadOptions;
+use pulsefit::spectrum::NameplateSearch;
 
 /// The nominal model of the fitting commands (the library's one list).
 pub use pulsefit::model::NOMINAL;
@@ -73,9 +74,34 @@ pub struct RecordFlags {
     /// PULSEFIT_MAX_INPUT_MIB)
     #[arg(long)]
     pub max_input_mib: Option<u64>,
+    /// Without --rpm (or sidecar rpm, tachometer): the shaft-speed range searched in the
+    /// record, Hz [default: 5:60]
+    #[arg(long, value_name = "LO:HI")]
+    pub speed_range: Option<String>,
+    /// Without --teeth (or sidecar teeth): the tooth-count range searched in the record
+    /// [default: 5:60]
+    #[arg(long, value_name = "LO:HI")]
+    pub teeth_range: Option<String>,
 }
 
 impl RecordFlags {
+    /// The nameplate search of `--speed-range` / `--teeth-range` (None: neither given, the
+    /// defaults). Checked here: a bad range is refused before any work.
+    pub fn nameplate_search(&self) -> Result<Option<NameplateSearch>> {
+        if self.speed_range.is_none() && self.teeth_range.is_none() {
+            return Ok(None);
+        }
+        let mut s = NameplateSearch::default();
+        if let Some(r) = &self.speed_range {
+            s.f_r_range = parse_range::<f64>("--speed-range", r)?;
+        }
+        if let Some(r) = &self.teeth_range {
+            s.z_range = parse_range::<u32>("--teeth-range", r)?;
+        }
+        pulsefit::app::check_nameplate_search(&s)?;
+        Ok(Some(s))
+    }
+
     pub fn opts(&self) -> LoadOptions {
         LoadOptions {
             fs: self.fs,
@@ -91,6 +117,16 @@ impl RecordFlags {
             max_bytes: self.max_input_mib.map(|m| m.saturating_mul(1 << 20)),
         }
     }
+}
+
+/// `LO:HI` of a range flag.
+fn parse_range<T: std::str::FromStr>(flag: &str, s: &str) -> Result<(T, T)> {
+    let bad = || pulsefit::app::bad_input(format!("{flag} '{s}': expected LO:HI"));
+    let (a, b) = s.split_once(':').ok_or_else(bad)?;
+    Ok((
+        a.trim().parse().map_err(|_| bad())?,
+        b.trim().parse().map_err(|_| bad())?,
+    ))
 }
 
 /// Model orders.

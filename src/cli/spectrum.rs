@@ -1,11 +1,11 @@
-//! `pulsefit spectrum`: speed estimate, harmonic and sideband table, spectrum plot.
+//! `pulsefit spectrum`: speed estimate, harmonic and sideband table, spectrum plot. Without
+//! a nameplate (no --rpm, --teeth or sidecar) f_r and z come from the record.
 
 use std::path::PathBuf;
 
 use anyhow::{anyhow, Result};
 
 use super::flags::{OrderFlags, RecordFlags};
-use super::open;
 use super::out::{fmt_amp, named, no_overwrite, outln, write_json};
 use pulsefit::app::{self, bad_input};
 use pulsefit::observe::Obs;
@@ -54,7 +54,11 @@ pub fn run(a: Args, obs: &Obs) -> Result<()> {
     app::check_outputs(&app::record_inputs(file), &outs)?;
     app::check_plot_path("--plot", &plot)?;
     no_overwrite(&outs, a.force)?;
-    let (r, ord) = open(file, &a.rec, &a.orders)?;
+    // as `open`, keeping the nameplate read from the record (no --rpm/--teeth) for the JSON
+    let mut r = app::load_record(file, &a.rec.opts())?;
+    let nameplate = app::fill_nameplate_within(&mut r, a.rec.nameplate_search()?.as_ref())?;
+    let ord = app::check_record(&mut r, a.orders.orders())?;
+    super::out::warn(&r);
     if default_plot {
         std::fs::create_dir_all(&a.out)
             .map_err(|e| anyhow!("--out {}: cannot create: {e}", a.out.display()))?;
@@ -123,8 +127,29 @@ pub fn run(a: Args, obs: &Obs) -> Result<()> {
     obs.message(&format!("plot: {}", plot.display()));
     if let Some(j) = a.json {
         let v = serde_json::json!({ "record": file.display().to_string(), "fs": r.fs, "n_samples": r.samples.len(), "unit": unit,
-            "f_r": f_r, "f_r_stderr": est.f_r_stderr, "f_mesh": f_mesh, "method": est.method, "lines": rows });
+            "f_r": f_r, "f_r_stderr": est.f_r_stderr, "f_mesh": f_mesh, "method": est.method, "lines": rows,
+            "teeth": z, "nameplate": nameplate_json(nameplate.as_ref()) });
         write_json(&j, &v)?;
     }
     Ok(())
+}
+
+/// The JSON's `nameplate`: where f_r and z came from ("given", or "record" with the
+/// detection: margin, runner-up and why it lost).
+fn nameplate_json(np: Option<&pulsefit::spectrum::Nameplate>) -> serde_json::Value {
+    match np {
+        None => serde_json::json!({ "source": "given" }),
+        Some(n) => serde_json::json!({
+            "source": "record",
+            "f_r": n.f_r,
+            "f_r_stderr": n.f_r_stderr,
+            "teeth": n.teeth,
+            "f_mesh": n.f_mesh,
+            "margin": n.margin,
+            "sure": n.sure,
+            "evidence": n.evidence,
+            "searched": n.searched,
+            "runner_up": n.runner_up,
+        }),
+    }
 }

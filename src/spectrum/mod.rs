@@ -4,7 +4,8 @@
 //!
 //! This file owns the public types and re-exports; the algorithms live in the submodules:
 //! `dtft` (exact DTFT kernel and closed-form Gram sums), `fft` (windows, FFT spectra),
-//! `lines` (line_at / lines_at / refine_line), `speed` (estimate_speed), `table`
+//! `lines` (line_at / lines_at / refine_line), `speed` (estimate_speed), `nameplate`
+//! (detect_nameplate: f_r and z from the record alone), `table`
 //! (line_table, noise_floor), `plot` (plot_spectrum), `signal` (fold, fft_real,
 //! demodulate), `brent` (1-D maximiser).
 //!
@@ -16,6 +17,7 @@ mod brent;
 mod dtft;
 mod fft;
 mod lines;
+pub mod nameplate;
 mod plot;
 pub mod signal;
 mod speed;
@@ -25,6 +27,7 @@ use serde::{Deserialize, Serialize};
 
 pub use fft::amplitude_spectrum;
 pub use lines::{line_at, lines_at, refine_line};
+pub use nameplate::{detect_nameplate, Nameplate, NameplateCandidate, NameplateSearch};
 pub use plot::plot_spectrum;
 pub use signal::{demodulate, fft_real, fold};
 pub use speed::estimate_speed;
