@@ -143,10 +143,10 @@ struct Draw {
     y: Vec<f64>,
 }
 
-fn draw(rng: &mut rand::rngs::StdRng, seed: u64, secs: (f64, f64)) -> Draw {
+fn draw(rng: &mut rand::rngs::StdRng, seed: u64, secs: (f64, f64), fs: (f64, f64)) -> Draw {
     let f_r: f64 = rng.gen_range(5.0..60.0);
     let z: u32 = rng.gen_range(7..=23);
-    let fs: f64 = (rng.gen_range(5000.0..12000.0f64) / 100.0).round() * 100.0;
+    let fs: f64 = (rng.gen_range(fs.0..fs.1) / 100.0).round() * 100.0;
     let secs: f64 = rng.gen_range(secs.0..secs.1);
     let snr_db: f64 = rng.gen_range(0.0..20.0);
     let (am, fm, brk) = (rng.gen_bool(0.5), rng.gen_bool(0.5), rng.gen_bool(0.3));
@@ -221,7 +221,7 @@ fn random_fits(count: usize, seed0: u64, secs: (f64, f64)) -> (usize, usize) {
     let mut rng = rand::rngs::StdRng::seed_from_u64(seed0);
     let mut right = 0;
     for i in 0..count {
-        let d = draw(&mut rng, seed0 + i as u64, secs);
+        let d = draw(&mut rng, seed0 + i as u64, secs, (5000.0, 12000.0));
         let mut rec = Record {
             path: PathBuf::from(format!("random{i}.npy")),
             samples: d.y.clone(),
@@ -296,14 +296,24 @@ fn random_records_fitted_without_nameplate_large() {
     );
 }
 
-/// Detection alone (no fit) on 200 random records: z right and f_r within 0.5 %.
+/// Detection alone (no fit) on 200 random records of 1–2 s: z right and f_r within 0.5 %.
 #[test]
 fn random_records_detected() {
-    let mut rng = rand::rngs::StdRng::seed_from_u64(77);
+    detected(200, 77, (1.0, 2.0), (5000.0, 12000.0));
+}
+
+/// Detection alone on 40 long records (10–30 s, f_s 5–50 kHz; `-- --ignored`).
+#[test]
+#[ignore]
+fn random_long_records_detected() {
+    detected(40, 78, (10.0, 30.0), (5000.0, 50000.0));
+}
+
+fn detected(count: usize, seed: u64, secs: (f64, f64), fs: (f64, f64)) {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
     let mut right = 0;
-    let count = 200;
     for i in 0..count {
-        let d = draw(&mut rng, 5000 + i as u64, (1.0, 2.0));
+        let d = draw(&mut rng, 5000 + i as u64, secs, fs);
         let np = detect_nameplate(&d.y, d.fs, &NameplateSearch::default());
         let ok = np.as_ref().is_some_and(|n| {
             n.sure && n.teeth == d.z && (n.f_r - d.f_r).abs() < 0.005 * d.f_r
@@ -361,9 +371,13 @@ fn cli_without_nameplate() {
     let json = dir.path().join("spec.json").to_string_lossy().into_owned();
     let (code, stdout, stderr) = run(&["spectrum", &rec_s, "--fs", "8000", "--m", "2", "--out", &out, "--json", &json]);
     assert_eq!(code, 0, "{stderr}");
-    assert!(stderr.contains("no nameplate: from the record f_r = 17.5"), "{stderr}");
+    let detected = |stderr: &str| -> f64 {
+        let i = stderr.find("no nameplate: from the record f_r = ").expect("the detection line") + 36;
+        stderr[i..].split_whitespace().next().unwrap().parse().unwrap()
+    };
+    assert!((detected(&stderr) - 17.5).abs() < 0.01, "{stderr}");
     assert!(stderr.contains("z = 12"), "{stderr}");
-    assert!(stdout.contains("shaft speed f_r = 17.5"), "{stdout}");
+    assert!(stdout.contains("shaft speed f_r = 17.49") || stdout.contains("shaft speed f_r = 17.50"), "{stdout}");
     let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     assert_eq!(v["nameplate"]["source"], "record");
     assert_eq!(v["teeth"], 12);
@@ -381,6 +395,16 @@ fn cli_without_nameplate() {
         v["warnings"].as_array().unwrap().iter().any(|w| w.as_str().unwrap().starts_with("no nameplate")),
         "{v}"
     );
+    // the search narrowed by the user: said in the line; a bad range is refused
+    let (code, _, stderr) = run(&[
+        "spectrum", &rec_s, "--fs", "8000", "--m", "2", "--out", &out, "--force",
+        "--speed-range", "15:20", "--teeth-range", "10:14",
+    ]);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(stderr.contains("z = 12") && stderr.contains("searched f_r 15.0000–20.0000 Hz, z 10–14"), "{stderr}");
+    let (code, _, stderr) = run(&["spectrum", &rec_s, "--fs", "8000", "--out", &out, "--force", "--speed-range", "20:15"]);
+    assert_eq!(code, 2, "{stderr}");
+    assert!(stderr.contains("--speed-range"), "{stderr}");
     // pure noise: refused (exit 2), the message says so and asks for the nameplate
     let noise: Vec<f64> = tone_sum(8000.0, 16000, &[], 1000.0, 12);
     let nrec = dir.path().join("noise.npy");

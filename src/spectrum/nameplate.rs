@@ -11,9 +11,12 @@
 //! m f_c ± k f_r (k = 1..K: the f_r spacing survives a breakage shift) and the rotational
 //! comb n f_r (n = 1..N). M, K and N are each chosen by H itself (the prefix that scores
 //! best). The score counts every predicted line once: a line with power gains its SNR
-//! (capped), a predicted line without power costs a penalty c, a line another family already
-//! took is free, and a carrier off z f_r (a breakage shift) costs c once (one more
-//! parameter). This is a line-count BIC, and it settles the classic ambiguities by evidence:
+//! (capped), a predicted line without power costs a penalty c (2c for a family's
+//! fundamental, the first carrier or the shaft line: the strongest line of its family), a
+//! line another family already took is free, and a carrier off z f_r (a breakage shift)
+//! costs c once (one more parameter). f_r of each hypothesis is refined by weighted least
+//! squares over its matched rotational orders (outside the carriers' sideband zones, where
+//! a shifted carrier's sidebands sit next to the orders) and sidebands. This is a line-count BIC, and it settles the classic ambiguities by evidence:
 //! - f_r/2 (z doubled) predicts the odd orders of f_r/2 and sidebands at ± f_r/2: each
 //!   without power costs c ("its odd orders carry no power");
 //! - 2 f_r (z halved) leaves the odd orders and the ± f_r sidebands unexplained;
@@ -50,6 +53,8 @@ const CARRIER_CANDIDATES: usize = 10;
 const MAX_SHIFT_REL: f64 = 0.2;
 /// Most peaks kept (strongest first).
 const MAX_PEAKS: usize = 400;
+/// Leading distinct answers rescored at their exact-DTFT speed.
+const RESCORED: usize = 4;
 
 /// Where the detector searches; what is known narrows it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -659,6 +664,29 @@ pub fn detect_nameplate(x: &[f64], fs: f64, search: &NameplateSearch) -> Option<
             break;
         }
     }
+    // the leading answers again at their exact-DTFT speed (joint least squares over all
+    // their lines, `estimate_speed`): a peak-based f_r can sit a few 1/T off at high orders,
+    // which would cost a hypothesis its high-order lines; each keeps its better score
+    for s in distinct.iter_mut().take(RESCORED) {
+        let est = estimate_speed(x, fs, s.f_r, Some(s.z), s.n_rot.clamp(1, 12));
+        if est.f_r.is_finite() && (est.f_r - s.f_r).abs() < 0.005 * s.f_r && in_range(est.f_r) {
+            let r = score(est.f_r, s.f_c, s.z, &pk, &sc);
+            if r.score > s.score {
+                *s = r;
+            }
+        }
+    }
+    distinct.sort_by(|a, b| b.score.total_cmp(&a.score));
+    let mut merged: Vec<Scored> = Vec::new();
+    for s in distinct {
+        if !merged
+            .iter()
+            .any(|d| d.z == s.z && (d.f_r - s.f_r).abs() < 0.01 * d.f_r)
+        {
+            merged.push(s);
+        }
+    }
+    let distinct = merged;
     let best = distinct[0].clone();
     let runner = distinct.get(1).cloned();
     let margin = runner
