@@ -283,8 +283,11 @@ pub fn fill_nameplate_within(
     }
     let search = nameplate_search_within(rec, within);
     let det = detect_nameplate(&rec.samples, rec.fs, &search);
+    // a tooth count whose mesh line and first sideband do not fit below Nyquist is no
+    // answer the model could use (effective_orders would refuse it)
+    let fits = |np: &Nameplate| (np.teeth as f64 + 1.0) * np.f_r < rec.fs / 2.0;
     match det {
-        Some(np) if np.sure => {
+        Some(np) if np.sure && fits(&np) => {
             if !speed_known {
                 rec.rpm = Some(np.f_r * 60.0);
             }
