@@ -35,7 +35,11 @@ fn tone_sum(fs: f64, n: usize, lines: &[(f64, f64)], noise: f64, seed: u64) -> V
                 .enumerate()
                 .map(|(i, &(f, a))| a * (std::f64::consts::TAU * f * t + i as f64).cos())
                 .sum::<f64>()
-                + if noise > 0.0 { nd.sample(&mut rng) } else { 0.0 }
+                + if noise > 0.0 {
+                    nd.sample(&mut rng)
+                } else {
+                    0.0
+                }
         })
         .collect()
 }
@@ -65,7 +69,10 @@ fn healthy_comb_found() {
 #[test]
 fn odd_orders_decide_the_speed() {
     let f_r = 8.75;
-    let mut lines: Vec<(f64, f64)> = [2, 4, 6, 8].iter().map(|&n| (n as f64 * f_r, 1.0)).collect();
+    let mut lines: Vec<(f64, f64)> = [2, 4, 6, 8]
+        .iter()
+        .map(|&n| (n as f64 * f_r, 1.0))
+        .collect();
     let fz = 24.0 * f_r;
     lines.push((fz, 5.0));
     lines.push((fz - 2.0 * f_r, 0.3));
@@ -107,7 +114,9 @@ fn odd_mesh_orders_decide_the_tooth_count() {
 /// Mesh lines alone: nothing gives f_r, the detection is not sure; with z given it is.
 #[test]
 fn mesh_without_rotation_is_not_sure() {
-    let lines: Vec<(f64, f64)> = (1..=3).map(|m| (m as f64 * 210.0, 5.0 / m as f64)).collect();
+    let lines: Vec<(f64, f64)> = (1..=3)
+        .map(|m| (m as f64 * 210.0, 5.0 / m as f64))
+        .collect();
     let x = tone_sum(8000.0, 16000, &lines, 0.3, 3);
     let np = detect_nameplate(&x, 8000.0, &NameplateSearch::default()).unwrap();
     eprintln!("{}", np.line());
@@ -315,9 +324,9 @@ fn detected(count: usize, seed: u64, secs: (f64, f64), fs: (f64, f64)) {
     for i in 0..count {
         let d = draw(&mut rng, 5000 + i as u64, secs, fs);
         let np = detect_nameplate(&d.y, d.fs, &NameplateSearch::default());
-        let ok = np.as_ref().is_some_and(|n| {
-            n.sure && n.teeth == d.z && (n.f_r - d.f_r).abs() < 0.005 * d.f_r
-        });
+        let ok = np
+            .as_ref()
+            .is_some_and(|n| n.sure && n.teeth == d.z && (n.f_r - d.f_r).abs() < 0.005 * d.f_r);
         right += ok as usize;
         if !ok {
             eprintln!(
@@ -362,47 +371,102 @@ fn cli_without_nameplate() {
         m: 2,
         m_high: 10,
     };
-    let (model, x) = pulsefit::synth::preset_model(pulsefit::synth::Preset::Healthy, 17.5, cfg).unwrap();
+    let (model, x) =
+        pulsefit::synth::preset_model(pulsefit::synth::Preset::Healthy, 17.5, cfg).unwrap();
     let y = synthesize(&model, &x, 8000.0, 16000, 1000.0, rng.gen());
     let rec = dir.path().join("plate.npy");
     pulsefit::records::write_npy_f64(&rec, &y).unwrap();
     let rec_s = rec.to_string_lossy().into_owned();
     let out = dir.path().join("out").to_string_lossy().into_owned();
     let json = dir.path().join("spec.json").to_string_lossy().into_owned();
-    let (code, stdout, stderr) = run(&["spectrum", &rec_s, "--fs", "8000", "--m", "2", "--out", &out, "--json", &json]);
+    let (code, stdout, stderr) = run(&[
+        "spectrum", &rec_s, "--fs", "8000", "--m", "2", "--out", &out, "--json", &json,
+    ]);
     assert_eq!(code, 0, "{stderr}");
     let detected = |stderr: &str| -> f64 {
-        let i = stderr.find("no nameplate: from the record f_r = ").expect("the detection line") + 36;
-        stderr[i..].split_whitespace().next().unwrap().parse().unwrap()
+        let i = stderr
+            .find("no nameplate: from the record f_r = ")
+            .expect("the detection line")
+            + 36;
+        stderr[i..]
+            .split_whitespace()
+            .next()
+            .unwrap()
+            .parse()
+            .unwrap()
     };
     assert!((detected(&stderr) - 17.5).abs() < 0.01, "{stderr}");
     assert!(stderr.contains("z = 12"), "{stderr}");
-    assert!(stdout.contains("shaft speed f_r = 17.49") || stdout.contains("shaft speed f_r = 17.50"), "{stdout}");
-    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert!(
+        stdout.contains("shaft speed f_r = 17.49") || stdout.contains("shaft speed f_r = 17.50"),
+        "{stdout}"
+    );
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     assert_eq!(v["nameplate"]["source"], "record");
     assert_eq!(v["teeth"], 12);
     assert!((v["f_r"].as_f64().unwrap() - 17.5).abs() < 1e-3, "{v}");
     let fit_json = dir.path().join("fit.json").to_string_lossy().into_owned();
-    let (code, stdout, stderr) = run(&["fit", &rec_s, "--fs", "8000", "--m", "2", "--backend", "cpu", "--json", &fit_json]);
+    let (code, stdout, stderr) = run(&[
+        "fit",
+        &rec_s,
+        "--fs",
+        "8000",
+        "--m",
+        "2",
+        "--backend",
+        "cpu",
+        "--json",
+        &fit_json,
+    ]);
     assert_eq!(code, 0, "{stderr}");
     assert!(stderr.contains("no nameplate: from the record"), "{stderr}");
     assert!(stdout.contains("f_r"), "{stdout}");
-    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&fit_json).unwrap()).unwrap();
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&fit_json).unwrap()).unwrap();
     let f = v["params"]["f_r"].as_f64().unwrap();
     let se = v["stderr"]["f_r"].as_f64().unwrap();
     assert!((f - 17.5).abs() < 4.0 * se, "f_r {f} ± {se}");
     assert!(
-        v["warnings"].as_array().unwrap().iter().any(|w| w.as_str().unwrap().starts_with("no nameplate")),
+        v["warnings"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|w| w.as_str().unwrap().starts_with("no nameplate")),
         "{v}"
     );
     // the search narrowed by the user: said in the line; a bad range is refused
     let (code, _, stderr) = run(&[
-        "spectrum", &rec_s, "--fs", "8000", "--m", "2", "--out", &out, "--force",
-        "--speed-range", "15:20", "--teeth-range", "10:14",
+        "spectrum",
+        &rec_s,
+        "--fs",
+        "8000",
+        "--m",
+        "2",
+        "--out",
+        &out,
+        "--force",
+        "--speed-range",
+        "15:20",
+        "--teeth-range",
+        "10:14",
     ]);
     assert_eq!(code, 0, "{stderr}");
-    assert!(stderr.contains("z = 12") && stderr.contains("searched f_r 15.0000–20.0000 Hz, z 10–14"), "{stderr}");
-    let (code, _, stderr) = run(&["spectrum", &rec_s, "--fs", "8000", "--out", &out, "--force", "--speed-range", "20:15"]);
+    assert!(
+        stderr.contains("z = 12") && stderr.contains("searched f_r 15.0000–20.0000 Hz, z 10–14"),
+        "{stderr}"
+    );
+    let (code, _, stderr) = run(&[
+        "spectrum",
+        &rec_s,
+        "--fs",
+        "8000",
+        "--out",
+        &out,
+        "--force",
+        "--speed-range",
+        "20:15",
+    ]);
     assert_eq!(code, 2, "{stderr}");
     assert!(stderr.contains("--speed-range"), "{stderr}");
     // pure noise: refused (exit 2), the message says so and asks for the nameplate
@@ -418,9 +482,14 @@ fn cli_without_nameplate() {
         let (code, _, stderr) = run(&args);
         assert_eq!(code, 2, "{cmd}: {stderr}");
         assert!(
-            stderr.contains("shaft speed and tooth count unknown") && stderr.contains("pass --teeth"),
+            stderr.contains("shaft speed and tooth count unknown")
+                && stderr.contains("pass --teeth"),
             "{cmd}: {stderr}"
         );
-        assert_eq!(stderr.lines().filter(|l| l.starts_with("error:")).count(), 1, "{stderr}");
+        assert_eq!(
+            stderr.lines().filter(|l| l.starts_with("error:")).count(),
+            1,
+            "{stderr}"
+        );
     }
 }

@@ -327,7 +327,9 @@ fn nameplate_refusal(rec: &Record, search: &NameplateSearch, det: Option<&Namepl
     };
     let ask = match (speed_hint(rec).is_ok(), rec.teeth.is_some()) {
         (false, false) => format!("pass --teeth and/or --rpm (or add teeth, rpm to {side})"),
-        (false, true) => format!("pass --rpm or add rpm to {side} (or give a tachometer with --tach-column)"),
+        (false, true) => {
+            format!("pass --rpm or add rpm to {side} (or give a tachometer with --tach-column)")
+        }
         _ => format!("pass --teeth or add teeth to {side}"),
     };
     match det {

@@ -265,10 +265,7 @@ fn bh_power(xc: &[f64], fs: f64) -> (Vec<f64>, f64) {
         .plan_fft_forward(nfft)
         .process(&mut buf);
     buf.truncate(nfft / 2 + 1);
-    (
-        buf.iter().map(|c| c.norm_sqr()).collect(),
-        fs / nfft as f64,
-    )
+    (buf.iter().map(|c| c.norm_sqr()).collect(), fs / nfft as f64)
 }
 
 /// The record's lines: local maxima above `thr` × the mean noise power (median / ln 2),
@@ -293,7 +290,11 @@ fn find_peaks(pw: &[f64], df: f64, res: f64, f_min: f64, f_max: f64, thr: f64) -
         if b >= a && b > c && b > thr * mean {
             let (la, lb, lc) = (a.max(1e-300).ln(), b.ln(), c.max(1e-300).ln());
             let den = la - 2.0 * lb + lc;
-            let d = if den < 0.0 { 0.5 * (la - lc) / den } else { 0.0 };
+            let d = if den < 0.0 {
+                0.5 * (la - lc) / den
+            } else {
+                0.0
+            };
             raw.push(Peak {
                 f: (i as f64 + d.clamp(-0.5, 0.5)) * df,
                 snr: b / mean,
@@ -334,8 +335,8 @@ fn refine_fr(f_r0: f64, f_c: f64, pk: &Peaks, sc: &Scale) -> f64 {
             break;
         }
         let mut obs: Vec<(f64, f64, f64)> = Vec::new(); // (q signed, y, w)
-        // a rotational order inside a carrier's sideband zone may be a sideband of a
-        // shifted carrier (breakage: m f_c ± k f_r sits √K_m·m off an order): not used
+                                                        // a rotational order inside a carrier's sideband zone may be a sideband of a
+                                                        // shifted carrier (breakage: m f_c ± k f_r sits √K_m·m off an order): not used
         let zone = (MAX_SIDEBANDS as f64 + 0.5) * f_r;
         let in_zone = (1..=MAX_CARRIERS).any(|m| (qf * f_r - m as f64 * f_c).abs() <= zone);
         if qf * f_r < sc.nyq && !in_zone {
@@ -379,22 +380,23 @@ fn score(f_r: f64, f_c: f64, z: u32, pk: &Peaks, sc: &Scale) -> Scored {
     let sigma = 0.1 * sc.res / 6.0; // f_r after refinement: a tenth of a bin at order 6
     let tol_at = |q: f64| sc.tol0 + q * sigma;
     // value of one predicted line; claims go into `cl`, predictions into `pr`
-    let value = |f: f64, tol: f64, cost: f64, cl: &mut Vec<bool>, pr: &mut Vec<f64>| -> (f64, bool, bool) {
-        if f <= 0.5 * sc.res || f >= sc.nyq {
-            return (0.0, false, false);
-        }
-        let dup = pr.iter().any(|&g| (g - f).abs() < tol);
-        pr.push(f);
-        match pk.near(f, tol) {
-            Some(i) if !cl[i] => {
-                cl[i] = true;
-                (pk.p[i].snr.min(sc.cap) - sc.c, true, false)
+    let value =
+        |f: f64, tol: f64, cost: f64, cl: &mut Vec<bool>, pr: &mut Vec<f64>| -> (f64, bool, bool) {
+            if f <= 0.5 * sc.res || f >= sc.nyq {
+                return (0.0, false, false);
             }
-            Some(_) => (0.0, false, false),
-            None if dup => (0.0, false, false),
-            None => (-cost * sc.c, false, true),
-        }
-    };
+            let dup = pr.iter().any(|&g| (g - f).abs() < tol);
+            pr.push(f);
+            match pk.near(f, tol) {
+                Some(i) if !cl[i] => {
+                    cl[i] = true;
+                    (pk.p[i].snr.min(sc.cap) - sc.c, true, false)
+                }
+                Some(_) => (0.0, false, false),
+                None if dup => (0.0, false, false),
+                None => (-cost * sc.c, false, true),
+            }
+        };
     // the fundamentals (the first carrier, the shaft line) are a family's strongest lines:
     // a hypothesis whose fundamental carries no power pays twice
     let first = |i: usize| if i == 1 { 2.0 } else { 1.0 };
@@ -411,7 +413,13 @@ fn score(f_r: f64, f_c: f64, z: u32, pk: &Peaks, sc: &Scale) -> Scored {
             if f >= sc.nyq {
                 break;
             }
-            let (v, hit, miss) = value(f, sc.tol0 + m as f64 * 0.05 * sc.res, first(m), &mut cl, &mut pr);
+            let (v, hit, miss) = value(
+                f,
+                sc.tol0 + m as f64 * 0.05 * sc.res,
+                first(m),
+                &mut cl,
+                &mut pr,
+            );
             run += v;
             e += hit as usize;
             x += miss as usize;
@@ -439,7 +447,8 @@ fn score(f_r: f64, f_c: f64, z: u32, pk: &Peaks, sc: &Scale) -> Scored {
             for m in 1..=n_car {
                 for s in [-1.0, 1.0] {
                     let f = m as f64 * f_c + s * k as f64 * f_r;
-                    let (v, hit, miss) = value(f, tol_at(k as f64) + sc.tol0 * 0.5, 1.0, &mut cl, &mut pr);
+                    let (v, hit, miss) =
+                        value(f, tol_at(k as f64) + sc.tol0 * 0.5, 1.0, &mut cl, &mut pr);
                     run += v;
                     e += hit as usize;
                     x += miss as usize;
@@ -531,7 +540,10 @@ fn why_lost(b: &Scored, r: &Scored) -> String {
     } else if near(ratio, 1.0) && 2 * r.z == b.z {
         format!("its odd carriers (at f_z/2, 3 f_z/2) carry no power; {tail}")
     } else if near(ratio, 1.0) {
-        format!("its carrier at {:.3} Hz is not the mesh line; {tail}", r.f_c)
+        format!(
+            "its carrier at {:.3} Hz is not the mesh line; {tail}",
+            r.f_c
+        )
     } else {
         tail
     }
@@ -641,7 +653,10 @@ pub fn detect_nameplate(x: &[f64], fs: f64, search: &NameplateSearch) -> Option<
                 continue;
             }
             let z = (fc / f_r).round();
-            if z < z_lo as f64 || z > z_hi as f64 || (fc - z * f_r).abs() > MAX_SHIFT_REL * f_r + sc.tol0 {
+            if z < z_lo as f64
+                || z > z_hi as f64
+                || (fc - z * f_r).abs() > MAX_SHIFT_REL * f_r + sc.tol0
+            {
                 continue;
             }
             all.push(score(f_r, fc, z as u32, &pk, &sc));
