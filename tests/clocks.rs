@@ -67,18 +67,7 @@ fn hidden(text: &str, name: &str, truth: &[(&str, f64)], secs: f64, seed: u64) -
     }
 }
 
-/// Every available backend as the batch screen: the CPU, and the GPU where there is one
-/// (a missing adapter fails under PULSEFIT_REQUIRE_GPU, as in every GPU test).
-fn backends() -> Vec<(&'static str, pulsefit::backend::SharedBatch)> {
-    let mut b = vec![("cpu", pulsefit::backend::SharedBatch::Cpu)];
-    if let Some(g) = pulsefit::gpu::test_gpu() {
-        b.push((
-            "gpu",
-            pulsefit::backend::SharedBatch::Gpu(std::sync::Arc::new(std::sync::Mutex::new(g))),
-        ));
-    }
-    b
-}
+use pulsefit::backend::test_backends as backends;
 
 /// The nominal fit stays above the floor; the file added and refitted from `starts`
 /// reaches it on each backend with `checked` within 4 SE, and the batch J at the fit equals

@@ -53,16 +53,7 @@ fn record(rig: &Rig, text: &str, truth: &[(&str, f64)], secs: f64, seed: u64) ->
     (y, NOISE * NOISE / var)
 }
 
-fn backends() -> Vec<(&'static str, pulsefit::backend::SharedBatch)> {
-    let mut b = vec![("cpu", pulsefit::backend::SharedBatch::Cpu)];
-    if let Some(g) = pulsefit::gpu::test_gpu() {
-        b.push((
-            "gpu",
-            pulsefit::backend::SharedBatch::Gpu(std::sync::Arc::new(std::sync::Mutex::new(g))),
-        ));
-    }
-    b
-}
+use pulsefit::backend::test_backends as backends;
 
 /// The nominal fit (from the nameplate) and its diagnosis on one backend's screen.
 fn diagnosed(

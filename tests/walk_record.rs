@@ -47,17 +47,7 @@ fn record(dir: &Path, seed: u64) -> (Record, f64) {
     (rec, RIG_NOISE_PA * RIG_NOISE_PA / var)
 }
 
-/// The CPU backend, and the GPU one where there is an adapter.
-fn backends() -> Vec<(&'static str, SharedBatch)> {
-    let mut b = vec![("cpu", SharedBatch::Cpu)];
-    if let Some(g) = pulsefit::gpu::test_gpu() {
-        b.push((
-            "gpu",
-            SharedBatch::Gpu(std::sync::Arc::new(std::sync::Mutex::new(g))),
-        ));
-    }
-    b
-}
+use pulsefit::backend::test_backends as backends;
 
 fn walk(rec: &Record, out: &Path, start: &str, screen: SharedBatch) -> pulsefit::app::RecordWalk {
     let req = FitRequest {

@@ -79,11 +79,23 @@ pub fn diagnose_into(
     obs: &Obs,
     proposal_dir: Option<&Path>,
 ) -> Result<crate::diagnose::Diagnosis> {
+    let mut opts = diagnose_options(rec, fit, reference, obs);
+    opts.proposal_dir = proposal_dir.map(Path::to_path_buf);
+    diagnose_with(rec, spec, model, fit, &opts)
+}
+
+/// The diagnosis options of a fitted record: its name and unit, the reference, and the
+/// speed hint (the record's tachometer or nameplate, else the fit's f_r) for the refits.
+pub fn diagnose_options(
+    rec: &Record,
+    fit: &crate::fit::driver::FitOutcome,
+    reference: Option<&FitResult>,
+    obs: &Obs,
+) -> crate::diagnose::DiagnoseOptions {
     let mut opts = crate::diagnose::DiagnoseOptions {
         record: record_name(rec),
         unit: rec.unit.label().to_string(),
         obs: obs.clone(),
-        proposal_dir: proposal_dir.map(Path::to_path_buf),
         ..Default::default()
     };
     opts.fit.reference = reference.map(|r| r.params.clone());
@@ -91,12 +103,23 @@ pub fn diagnose_into(
         speed_hint(rec).unwrap_or((fit.result.params.get("f_r").copied().unwrap_or(17.5), true));
     opts.fit.f_r_hint = hint;
     opts.fit.tach = tach;
+    opts
+}
+
+/// Diagnose a fitted record with the given options.
+pub fn diagnose_with(
+    rec: &Record,
+    spec: &str,
+    model: &Model,
+    fit: &crate::fit::driver::FitOutcome,
+    opts: &crate::diagnose::DiagnoseOptions,
+) -> Result<crate::diagnose::Diagnosis> {
     Ok(crate::diagnose::diagnose(
         &rec.samples,
         rec.fs,
         spec,
         &model.config,
         fit,
-        &opts,
+        opts,
     )?)
 }

@@ -299,26 +299,9 @@ fn diagnose_all(
     fit: &crate::fit::driver::FitOutcome,
     base: &FitRequest,
 ) -> Result<crate::diagnose::Diagnosis> {
-    let mut opts = crate::diagnose::DiagnoseOptions {
-        record: record_name(rec),
-        unit: rec.unit.label().to_string(),
-        obs: base.obs.clone(),
-        try_all: true,
-        ..Default::default()
-    };
-    opts.fit.reference = base.reference.as_ref().map(|r| r.params.clone());
-    let (hint, tach) = super::checks::speed_hint(rec)
-        .unwrap_or((fit.result.params.get("f_r").copied().unwrap_or(17.5), true));
-    opts.fit.f_r_hint = hint;
-    opts.fit.tach = tach;
-    Ok(crate::diagnose::diagnose(
-        &rec.samples,
-        rec.fs,
-        spec,
-        &model.config,
-        fit,
-        &opts,
-    )?)
+    let mut opts = super::report::diagnose_options(rec, fit, base.reference.as_ref(), &base.obs);
+    opts.try_all = true;
+    super::report::diagnose_with(rec, spec, model, fit, &opts)
 }
 
 /// Remove an earlier record walk's step JSONs and ledger from `out` (a shorter walk would
