@@ -60,7 +60,7 @@ fn map_cands(a: &Model, ca: &[f64], b: &Model) -> Vec<f64> {
 /// mesh for the carrier users), and in the whole catalog; then the whole catalog described.
 fn cases() -> Vec<(Vec<&'static str>, Vec<&'static str>)> {
     let mut v = Vec::new();
-    for &e in CATALOG {
+    for e in described() {
         let mut names = vec!["rotation", "mesh"];
         if !names.contains(&e) {
             names.push(e);
@@ -68,8 +68,19 @@ fn cases() -> Vec<(Vec<&'static str>, Vec<&'static str>)> {
         v.push((names, vec![e]));
         v.push((CATALOG.to_vec(), vec![e]));
     }
-    v.push((CATALOG.to_vec(), CATALOG.to_vec()));
+    v.push((CATALOG.to_vec(), described()));
     v
+}
+
+/// The catalog effects written as descriptions: all but speed_profile (piecewise in t, not
+/// one expression; its hand kernels run in the whole-catalog models here all the same).
+fn described() -> Vec<&'static str> {
+    let cfg = ModelConfig::default();
+    let (with, without): (Vec<&str>, Vec<&str>) = CATALOG
+        .iter()
+        .partition(|n| effect_by_name(n, &cfg).unwrap().description(&cfg).is_some());
+    assert_eq!(without, ["speed_profile"], "catalog effects without a description");
+    with
 }
 
 struct Case {
@@ -146,7 +157,7 @@ fn generated_kernels_equal_the_hand_kernels_on_the_cpu() {
         worst_r = worst_r.max(dr);
     }
     // the whole catalog described on a 30-s record: the exact phases at t = 30 s
-    let c = case(CATALOG, CATALOG, N_LONG, 8, 900);
+    let c = case(CATALOG, &described(), N_LONG, 8, 900);
     let (d, dr) = compare(&mut cpu, &c, "cpu catalog, 30 s", true);
     eprintln!("cpu whole catalog described, 30 s: gen/hand {d:.2e}, gen/ref {dr:.2e}");
     eprintln!(
@@ -180,7 +191,7 @@ fn generated_kernels_equal_the_hand_kernels_on_the_gpu() {
         );
         worst = worst.max(d);
     }
-    let c = case(CATALOG, CATALOG, N_LONG, 8, 1900);
+    let c = case(CATALOG, &described(), N_LONG, 8, 1900);
     let (d, dr) = compare(&mut g, &c, "gpu catalog, 30 s", true);
     assert!(
         g.fallen_back().is_none(),

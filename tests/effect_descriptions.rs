@@ -28,9 +28,16 @@ fn configs() -> Vec<ModelConfig> {
         .collect()
 }
 
-/// The catalog in its stage order (mesh first among the carrier users).
+/// The catalog in its stage order (mesh first among the carrier users), less the one
+/// effect that is not one expression (speed_profile: piecewise in t, checked in
+/// tests/speed_profile.rs and in the batch tests instead).
 fn all_effects() -> Vec<&'static str> {
-    CATALOG.to_vec()
+    let cfg = ModelConfig::default();
+    let (with, without): (Vec<&str>, Vec<&str>) = CATALOG
+        .iter()
+        .partition(|n| effect_by_name(n, &cfg).unwrap().description(&cfg).is_some());
+    assert_eq!(without, ["speed_profile"], "catalog effects without a description");
+    with
 }
 
 /// The model of `names`, the effects in `described` built from their descriptions.

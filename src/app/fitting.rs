@@ -160,6 +160,7 @@ pub fn fit_record_samples(
         from: req.from.as_ref().map(|r| r.params.clone()),
         obs: req.obs.clone(),
         screen: req.screen.clone(),
+        tach_revs: rec.tach.as_ref().map(|t| t.rev_times.clone()),
         ..Default::default()
     };
     let mut out = fit_samples(&mut model, y, rec.fs, &opts);

@@ -26,10 +26,20 @@ impl<'m> Layout<'m> {
         let mut parts = Vec::new();
         let mut off = GLOBAL_WORDS;
         let mut carriers = Vec::new();
+        let profile = model.effects.iter().find(|e| e.is_speed_profile());
         for e in &model.effects {
             let p = e
                 .batch_part(&model.config)
                 .ok_or_else(|| BatchError::Unsupported(e.name().to_string()))?;
+            if let (true, Some(sp)) = (p.reads_rev, profile) {
+                // its clock's cycles are packed as q·(r0 + r1 t + r2 t²): that would drop
+                // the profile's revolutions, a silently wrong phase
+                return Err(BatchError::Unsupported(format!(
+                    "{}: a clock at a real ratio to the shaft on the profiled shaft of '{}' (the batch path packs a ratio's cycles from a quadratic revolution count; the CPU f64 fit follows the profile)",
+                    e.name(),
+                    sp.name()
+                )));
+            }
             if p.creates {
                 if let Some((lo, hi)) = p.orders {
                     carriers.extend(lo..=hi);

@@ -15,7 +15,9 @@ use super::lm::levenberg_marquardt;
 use super::lm::LeastSquaresProblem;
 use super::problem::RecordProblem;
 use super::screen::{frequency_errors, screen, Near, ScreenStats};
-use super::start::{measure_drift, speed_estimate, start_values, start_values_from};
+use super::start::{
+    measure_drift, profile_start, speed_estimate, start_values, start_values_from,
+};
 use crate::model::Model;
 
 /// Options of a fit.
@@ -45,6 +47,9 @@ pub struct FitOptions {
     /// Run the long LM windows on the decimated record ([`super::decimate`]); false: every
     /// window at the full rate.
     pub decimate: bool,
+    /// A tachometer's revolution start times (s, records' `TachSpeed::rev_times`): a
+    /// speed profile starts from them ([`super::start::profile_start`]).
+    pub tach_revs: Option<Vec<f64>>,
 }
 
 impl Default for FitOptions {
@@ -62,6 +67,7 @@ impl Default for FitOptions {
             global: true,
             f_r_range: None,
             decimate: true,
+            tach_revs: None,
         }
     }
 }
@@ -111,6 +117,19 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
             (info.method.clone(), info)
         }
     };
+    // A speed profile starts from the whole record's speed track (a tachometer's revolutions
+    // or a strong order's ridge); the global search's relaxed basis holds no profile, so LM
+    // runs from that start alone (its windows hold the knots they do not reach yet).
+    let profiled = model.effects.iter().any(|e| e.is_speed_profile());
+    let mut profile_note = None;
+    if profiled && opts.from.as_ref().is_none_or(|p| !p.contains_key("sp_span")) {
+        let held: Vec<String> = hold.keys().cloned().collect();
+        let hint = if opts.from.is_some() { x[model.i_fr] } else { opts.f_r_hint };
+        profile_note = profile_start(model, y, fs, hint, opts.tach_revs.as_deref(), &held, &mut x);
+        if profile_note.is_none() {
+            profile_note = Some("speed profile: no speed track found (no strong line, or the record is shorter than four frames): the profile starts flat".into());
+        }
+    }
     // g_d start: the measured mesh lines (g_d·A_mH) against the reference A_mH, least squares.
     let g_d_start = |info: &super::start::StartInfo, x: &mut [f64]| {
         let (Some(r), Some(ig)) = (&opts.reference, model.params.index("g_d")) else {
@@ -135,7 +154,7 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
     // warning that a model without it sees smeared lines.
     let mut drift_note = None;
     // (also when a previous fit gives the start but has no drift: the effect was just added)
-    if opts.from.as_ref().is_none_or(|p| !p.contains_key("drift")) {
+    if !profiled && opts.from.as_ref().is_none_or(|p| !p.contains_key("drift")) {
         if let Some((drift, se, f0, segments)) = measure_drift(model, y, fs, x[model.i_fr]) {
             let t_rec = y.len() as f64 / fs;
             let h = (model.config.m_total() as f64 * model.config.teeth as f64).max(1.0);
@@ -228,7 +247,7 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
         ))),
         _ => None,
     };
-    if let (true, Some((lo, hi))) = (opts.global, search_range) {
+    if let (true, false, Some((lo, hi))) = (opts.global, profiled, search_range) {
         let mut so = SearchOptions {
             f_r_lo: lo,
             f_r_hi: hi,
@@ -475,7 +494,7 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
     let mut x = outs[best].x.clone();
     let start = outs[best].label.clone();
     let mut iterations = iterations;
-    let mut notes: Vec<String> = drift_note.into_iter().collect();
+    let mut notes: Vec<String> = drift_note.into_iter().chain(profile_note).collect();
     if search.is_some() && opts.from.is_some() {
         if best > 0 || !plain_kept {
             notes.push(format!(
@@ -1130,6 +1149,30 @@ impl PathRun {
     }
 }
 
+/// The solver options of a window of the record's first `t_window` seconds: `lm` with the
+/// parameters the effects cannot identify there held ([`crate::model::Effect::holds_on_window`]).
+fn window_lm(
+    model: &Model,
+    lm: &super::lm::LmOptions,
+    x: &[f64],
+    t_window: f64,
+) -> super::lm::LmOptions {
+    let held: Vec<usize> = model
+        .effects
+        .iter()
+        .flat_map(|e| e.holds_on_window(x, t_window))
+        .collect();
+    let mut o = lm.clone();
+    if !held.is_empty() {
+        let mut f = o.fixed.clone().unwrap_or_else(|| vec![false; x.len()]);
+        for i in held {
+            f[i] = true;
+        }
+        o.fixed = Some(f);
+    }
+    o
+}
+
 /// LM over growing windows from each path's start (the batch screen before each window when
 /// the options carry a backend), the paths in lockstep: at each window length, every path
 /// that has it builds its starts, and all of them race together ([`race`]), so that a
@@ -1229,7 +1272,9 @@ fn run_paths(
             let prob = RecordProblem::new(model, yw, fsw);
             let tw = Instant::now();
             let mut results: Vec<Vec<_>> = on.iter().map(|_| Vec::new()).collect();
-            for (r, a) in race(&prob, &flat, &lm, yw.len()).into_iter().zip(owner) {
+            // parameters this window cannot identify (a profile's knots past its end) held
+            let lm_w = window_lm(model, &lm, &runs[on[0].0].x, n as f64 / fs);
+            for (r, a) in race(&prob, &flat, &lm_w, yw.len()).into_iter().zip(owner) {
                 results[a].push(r);
             }
             let secs = tw.elapsed().as_secs_f64();

@@ -46,14 +46,14 @@ impl Block {
         }
         let mut warp_grads = Vec::new();
         for e in &model.effects {
-            if let Some((idx, extra, grad)) = e.warp(x, &t) {
-                for ((c, n), w) in rot_cyc.iter_mut().zip(rot_int.iter_mut()).zip(&extra) {
+            if let Some(w) = e.warp(x, &t) {
+                for ((c, n), w) in rot_cyc.iter_mut().zip(rot_int.iter_mut()).zip(&w.rev) {
                     let v = *c + w;
                     let whole = trig::floor(v);
                     *n += whole;
                     *c = v - whole;
                 }
-                warp_grads.push((idx, grad));
+                warp_grads.extend(w.grads);
             }
         }
         let theta: Vec<f64> = rot_cyc.iter().map(|c| TAU * c + phi).collect();

@@ -207,11 +207,14 @@ impl Model {
     /// Default parameter vector (internal representation).
     /// The shaft's revolutions as a polynomial r0 + r1 t + r2 t² (f_r and the warps, which
     /// the batch path holds to degree 2): what a clock at a real ratio to the shaft follows.
+    /// A speed profile is not such a polynomial: it is left out here, and the batch layout
+    /// refuses a clock at a real ratio beside it (`batch::part::Layout::new`).
     pub fn rev_poly(&self, x: &[f64]) -> [f64; 3] {
         let mut r = [0.0, x[self.i_fr], 0.0];
         let t = [0.0, 1.0, 2.0];
-        for e in &self.effects {
-            if let Some((_, w, _)) = e.warp(x, &t) {
+        for e in self.effects.iter().filter(|e| !e.is_speed_profile()) {
+            if let Some(w) = e.warp(x, &t) {
+                let w = w.rev;
                 let c2 = 0.5 * (w[2] - 2.0 * w[1] + w[0]);
                 r[0] += w[0];
                 r[1] += w[1] - w[0] - c2;

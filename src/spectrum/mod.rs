@@ -6,7 +6,8 @@
 //! `dtft` (exact DTFT kernel and closed-form Gram sums), `fft` (windows, FFT spectra),
 //! `lines` (line_at / lines_at / refine_line), `speed` (estimate_speed), `table`
 //! (line_table, noise_floor), `plot` (plot_spectrum), `signal` (fold, fft_real,
-//! demodulate), `brent` (1-D maximiser).
+//! demodulate), `brent` (1-D maximiser), `ridge` (a strong order's ridge in a short-time
+//! spectrum: the speed of a record whose speed varies).
 //!
 //! Conventions: signals are `&[f64]` sampled at `fs` Hz, sample times t_k = k / fs, lines are
 //! x ≈ A cos(2π f t + phase) with A ≥ 0 and phase in (−π, π]. Phases are carried as cycles
@@ -17,6 +18,7 @@ mod dtft;
 mod fft;
 mod lines;
 mod plot;
+pub mod ridge;
 pub mod signal;
 mod speed;
 mod table;

@@ -792,7 +792,7 @@ impl Effect for DescribedEffect {
             });
         }
     }
-    fn warp(&self, x: &[f64], t: &[f64]) -> Option<(usize, Vec<f64>, Vec<f64>)> {
+    fn warp(&self, x: &[f64], t: &[f64]) -> Option<super::Warp> {
         let j = self.warp_param?;
         let u = self.units.iter().find(|u| u.target == Target::Warp)?;
         let xl = self.local(x, 1.0);
@@ -807,7 +807,7 @@ impl Effect for DescribedEffect {
             w[i] = v;
             g[i] = d[j];
         });
-        Some((self.idx[j], w, g))
+        Some(super::Warp::one(self.idx[j], w, g))
     }
     fn signature(&self, cfg: &ModelConfig) -> Vec<SignatureFamily> {
         self.desc.signature(cfg).unwrap_or_default()

@@ -14,6 +14,7 @@ mod mesh_fm;
 mod rev_pulse;
 mod rotation;
 mod speed_drift;
+mod speed_profile;
 
 pub use super::shared::{order_cycles, pulse_mean};
 pub(crate) use super::shared::{set_if_free, set_pair};
@@ -28,6 +29,11 @@ pub use mesh_fm::MeshFm;
 pub use rev_pulse::RevPulse;
 pub use rotation::Rotation;
 pub use speed_drift::SpeedDrift;
+pub use speed_profile::{SpeedProfile, KNOTS_MAX};
+/// The profile's hats and their integrals (the start's least squares).
+pub mod speed_profile_fns {
+    pub use super::speed_profile::{hat, hat_integral, knots};
+}
 
 pub use hints::{DiagnoseContext, ScreenAxis, SetPublic, Sideband, SidebandStart, TrialRecord};
 
@@ -35,6 +41,23 @@ use super::basis::{Relaxed, Term};
 use super::block::{Block, BlockState, JacBlock};
 use super::params::{ParamSpec, ParamTable};
 use super::ModelConfig;
+
+/// Extra shaft revolutions of an effect at each time asked: w(t) and, per parameter it
+/// reads, ∂w/∂param (Block::warp_grads spreads ∂p/∂θ_rot onto them).
+pub struct Warp {
+    pub rev: Vec<f64>,
+    pub grads: Vec<(usize, Vec<f64>)>,
+}
+
+impl Warp {
+    /// A warp of one parameter.
+    pub fn one(idx: usize, rev: Vec<f64>, grad: Vec<f64>) -> Warp {
+        Warp {
+            rev,
+            grads: vec![(idx, grad)],
+        }
+    }
+}
 
 /// How a catalog effect is built for a configuration.
 pub type NewEffect = fn(&ModelConfig) -> Box<dyn Effect>;
@@ -55,6 +78,7 @@ const ENTRIES: &[(&str, NewEffect)] = &[
     }),
     ("speed_drift", |_| Box::new(SpeedDrift::default())),
     ("rev_pulse", |c| Box::new(RevPulse::new(c))),
+    ("speed_profile", |_| Box::new(SpeedProfile::default())),
 ];
 
 const N_ENTRIES: usize = ENTRIES.len();
@@ -141,9 +165,21 @@ pub trait Effect: Send + Sync {
     fn add_terms(&self, b: &Block, x: &[f64], st: &mut BlockState);
     /// Add ∂p/∂x for its parameters (and its ∂p/∂θ parts) after the block was evaluated.
     fn add_jacobian(&self, b: &Block, x: &[f64], st: &BlockState, jac: &mut JacBlock);
-    /// Extra shaft revolutions w(t) (speed drift): returns (param index, w, ∂w/∂param).
-    fn warp(&self, _x: &[f64], _t: &[f64]) -> Option<(usize, Vec<f64>, Vec<f64>)> {
+    /// Extra shaft revolutions w(t) (a speed drift, a speed profile): w and ∂w/∂param for
+    /// each parameter it reads ([`Warp`]).
+    fn warp(&self, _x: &[f64], _t: &[f64]) -> Option<Warp> {
         None
+    }
+    /// Whether its warp is a speed profile that the relaxed basis of the global search does
+    /// not hold (only a linear drift is there): the fit then starts the profile from the
+    /// record's ridge track (fit/start.rs `profile_start`) instead of searching.
+    fn is_speed_profile(&self) -> bool {
+        false
+    }
+    /// Parameters a fit window of the record's first `t_window` seconds cannot identify
+    /// (a speed profile's knots beyond it): held at their values on that window.
+    fn holds_on_window(&self, _x: &[f64], _t_window: f64) -> Vec<usize> {
+        Vec::new()
     }
     /// Where its lines fall.
     fn signature(&self, cfg: &ModelConfig) -> Vec<SignatureFamily>;

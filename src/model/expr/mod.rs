@@ -325,6 +325,10 @@ impl Lowered {
             _ => (Ph::shaft(p.mult as u32), self.lower(&p.off)),
         }
     }
+    /// Whether a clock of it follows the shaft at a real ratio (its packing reads `rev`).
+    pub fn follows_rev(&self) -> bool {
+        self.clocks.iter().any(|c| c.ratio.is_some())
+    }
     /// Pack the record words of one candidate from the local parameter values; `rev` is
     /// the shaft's revolutions r0 + r1 t + r2 t² (f_r and the warps) the ratios follow.
     pub fn pack(&self, x: &[f64], fs: f64, rev: &[f64; 3], out: &mut [u32]) {

@@ -376,6 +376,12 @@ impl Generated {
         );
         p.orders = self.orders;
         p.creates = self.creates;
+        p.reads_rev = self.units.iter().any(|u| u.ratio.is_some())
+            || self.shapes.iter().any(|sh| sh.lowered.follows_rev())
+            || self
+                .units
+                .iter()
+                .any(|u| u.f32_part.as_ref().is_some_and(|(l, _)| l.follows_rev()));
         let f32_expr = |u: &Unit, c: &WgslCtx| -> Option<String> {
             if let Some((si, coef)) = u.shaped {
                 let k = match coef {

@@ -410,6 +410,7 @@ pub fn part<'a>(l: &'a Lowered, idx: &'a [usize]) -> BatchPart<'a> {
             l.pack(&local, c.fs, &c.rev, w);
         }),
     );
+    p.reads_rev = l.follows_rev();
     p.wgsl_sample = Some(Box::new(move |c| {
         let (f, u) = (|i: usize| c.f(i), |i: usize| c.u(i));
         format!("add += {};", wgsl::body(&wgsl::Words { f: &f, u: &u, l }))

@@ -76,6 +76,10 @@ pub struct BatchPart<'a> {
     pub cpu_sample_dyn: Option<CpuTileDyn<'a>>,
     /// An order kernel that carries its own program (generated descriptions), after `cpu_order`.
     pub cpu_order_dyn: Option<CpuOrderDyn<'a>>,
+    /// Whether its packing reads the shaft's revolutions as the polynomial
+    /// [`PackCtx::rev`] (a clock at a real ratio to the shaft): a speed profile is no such
+    /// polynomial, and the layout refuses the pair.
+    pub reads_rev: bool,
 }
 
 impl<'a> BatchPart<'a> {
@@ -93,6 +97,7 @@ impl<'a> BatchPart<'a> {
             cpu_order: None,
             cpu_sample_dyn: None,
             cpu_order_dyn: None,
+            reads_rev: false,
         }
     }
 }

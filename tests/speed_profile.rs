@@ -1,0 +1,276 @@
+//! A speed that varies (issue 25 item 2): records synthesised with a TRUE shaft speed that is
+//! not in `speed_profile`'s basis (a tanh run-up of +20 %, a tanh slow-down of −15 %, a
+//! sinusoidal fluctuation of ±2 %; the revolutions in closed form, f64), on rigs of other
+//! tooth counts and speeds, fitted from the nameplate speed with
+//! `rotation,mesh,mesh_am,mesh_fm,speed_profile` to the noise floor (rel error ≤ 1.10 × the
+//! noise's share), on the CPU and the GPU batch screen; the nominal model without the profile
+//! stays above the floor. What is compared of the profile: the mean speed over each segment
+//! between knots, (rev(t_j) − rev(t_{j−1})) / h, fitted against the truth's, within 4
+//! standard errors (the covariance σ̂² (JᵀJ)⁻¹ of the free parameters at the fit, propagated
+//! to those means). The batch J at the fit (CPU tiles, GPU) equals the f64 reference.
+
+use std::f64::consts::TAU;
+
+use pulsefit::batch::testkit::{max_rel, reference_j, TOL};
+use pulsefit::batch::{BatchEvaluator, CpuBatch};
+use pulsefit::fit::driver::{fit_samples, FitOptions, FitOutcome};
+use pulsefit::model::effects::speed_profile_fns::hat_integral;
+use pulsefit::model::{Model, ModelConfig};
+use pulsefit::synth::{preset_params, Preset};
+use rand::SeedableRng;
+use rand_distr::{Distribution, Normal};
+
+const FLOOR_FACTOR: f64 = 1.10;
+const NOISE: f64 = 1000.0;
+const NOMINAL: &str = "rotation,mesh,mesh_am,mesh_fm";
+const PROFILED: &str = "rotation,mesh,mesh_am,mesh_fm,speed_profile";
+
+/// A true speed: its revolutions since t = 0 (closed form) and its speed, Hz.
+#[derive(Clone, Copy, Debug)]
+enum Truth {
+    /// f0 (1 + r (1 + tanh((t − T/2)/τ)) / 2): a change by r over the record, τ = T/6.
+    Tanh { f0: f64, r: f64, t_rec: f64 },
+    /// f0 (1 + ε sin 2π f_v t).
+    Sine { f0: f64, eps: f64, f_v: f64 },
+}
+
+impl Truth {
+    fn rev(&self, t: f64) -> f64 {
+        match *self {
+            Truth::Tanh { f0, r, t_rec } => {
+                let (c, tau) = (0.5 * t_rec, t_rec / 6.0);
+                // ∫ tanh((t − c)/τ) = τ ln cosh((t − c)/τ)
+                let lc = |u: f64| u.abs() + (-2.0 * u.abs()).exp().ln_1p() - std::f64::consts::LN_2;
+                f0 * t + 0.5 * r * f0 * (t + tau * (lc((t - c) / tau) - lc(-c / tau)))
+            }
+            Truth::Sine { f0, eps, f_v } => {
+                f0 * t + f0 * eps * (1.0 - (TAU * f_v * t).cos()) / (TAU * f_v)
+            }
+        }
+    }
+    fn speed(&self, t: f64) -> f64 {
+        match *self {
+            Truth::Tanh { f0, r, t_rec } => {
+                f0 * (1.0 + 0.5 * r * (1.0 + ((t - 0.5 * t_rec) / (t_rec / 6.0)).tanh()))
+            }
+            Truth::Sine { f0, eps, f_v } => f0 * (1.0 + eps * (TAU * f_v * t).sin()),
+        }
+    }
+}
+
+struct Case {
+    cfg: ModelConfig,
+    fs: f64,
+    secs: f64,
+    truth: Truth,
+    /// The nameplate speed the fit is given, Hz.
+    nameplate: f64,
+    seed: u64,
+}
+
+/// The healthy preset (AM and FM included) on the shaft angle of the true speed: Eq. 12's
+/// terms see the shaft only through θ_rot, so each sample is the model at that sample's
+/// revolutions (f_r set per sample so that f_r k / f_s is them), plus white noise.
+fn record(c: &Case) -> (Vec<f64>, f64) {
+    let model = Model::new(&NOMINAL.split(',').collect::<Vec<_>>(), c.cfg.clone()).unwrap();
+    let mut x = model.defaults();
+    model.params.set_from_public(
+        &mut x,
+        &preset_params(Preset::Healthy, c.nameplate, c.cfg.nl, c.cfg.m),
+    );
+    let n = (c.secs * c.fs) as usize;
+    let mut rng = rand::rngs::StdRng::seed_from_u64(c.seed);
+    let nd = Normal::new(0.0, NOISE).unwrap();
+    let mut y = vec![0.0; n];
+    let mut one = [0.0];
+    for (k, v) in y.iter_mut().enumerate() {
+        let t = k as f64 / c.fs;
+        x[model.i_fr] = if k == 0 {
+            c.truth.speed(0.0)
+        } else {
+            c.truth.rev(t) / t
+        };
+        model.eval_range(&x, c.fs, k, &mut one);
+        *v = one[0] + nd.sample(&mut rng);
+    }
+    let mean = y.iter().sum::<f64>() / n as f64;
+    let var = y.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / n as f64;
+    (y, NOISE * NOISE / var)
+}
+
+/// Every available backend as the batch screen: the CPU, and the GPU where there is one
+/// (a missing adapter fails under PULSEFIT_REQUIRE_GPU=1).
+fn backends() -> Vec<(&'static str, pulsefit::backend::SharedBatch)> {
+    let mut b = vec![("cpu", pulsefit::backend::SharedBatch::Cpu)];
+    if let Some(g) = pulsefit::gpu::test_gpu() {
+        b.push((
+            "gpu",
+            pulsefit::backend::SharedBatch::Gpu(std::sync::Arc::new(std::sync::Mutex::new(g))),
+        ));
+    }
+    b
+}
+
+/// The fitted and true mean speeds over each segment and the former's standard errors.
+fn segment_means(model: &Model, fit: &FitOutcome, y: &[f64], fs: f64, truth: Truth) -> Vec<(f64, f64, f64)> {
+    let x = &fit.x;
+    let p = &model.params;
+    let (span, kk) = (x[p.idx("sp_span")], x[p.idx("sp_knots")].round() as usize);
+    let h = span / kk as f64;
+    // the covariance of the free parameters at the fit: σ̂² (JᵀJ)⁻¹
+    let free: Vec<usize> = (0..model.n_params()).filter(|&i| !p.specs[i].fixed).collect();
+    let (vals, cols) = model.jacobian_at(x, fs, &[0], y.len());
+    let rss: f64 = vals.iter().zip(y).map(|(a, b)| (a - b) * (a - b)).sum();
+    let s2 = rss / (y.len() - free.len()) as f64;
+    let nf = free.len();
+    let jtj = nalgebra::DMatrix::from_fn(nf, nf, |a, b| {
+        cols[free[a]].iter().zip(&cols[free[b]]).map(|(u, v)| u * v).sum::<f64>()
+    });
+    let cov = jtj.try_inverse().expect("JᵀJ invertible") * s2;
+    let pos = |i: usize| free.iter().position(|&f| f == i);
+    let rev_fit = |t: f64| {
+        x[model.i_fr] * t
+            + (1..=kk)
+                .map(|j| x[p.idx(&format!("sp{j}"))] * hat_integral(j, kk, h, t))
+                .sum::<f64>()
+    };
+    (1..=kk)
+        .map(|s| {
+            let (t0, t1) = ((s - 1) as f64 * h, s as f64 * h);
+            let fitted = (rev_fit(t1) - rev_fit(t0)) / h;
+            let want = (truth.rev(t1) - truth.rev(t0)) / h;
+            // gradient of the segment mean in the free parameters
+            let mut g = nalgebra::DVector::zeros(nf);
+            if let Some(a) = pos(model.i_fr) {
+                g[a] = 1.0;
+            }
+            for j in 1..=kk {
+                if let Some(a) = pos(p.idx(&format!("sp{j}"))) {
+                    g[a] = (hat_integral(j, kk, h, t1) - hat_integral(j, kk, h, t0)) / h;
+                }
+            }
+            let se = (g.transpose() * &cov * &g)[(0, 0)].sqrt();
+            (fitted, want, se)
+        })
+        .collect()
+}
+
+fn check(c: &Case) {
+    let (y, noise_rel) = record(c);
+    let bound = FLOOR_FACTOR * noise_rel;
+    let names = |s: &str| s.split(',').map(String::from).collect::<Vec<_>>();
+    let build = |s: &str| {
+        let n = names(s);
+        Model::new(&n.iter().map(String::as_str).collect::<Vec<_>>(), c.cfg.clone()).unwrap()
+    };
+    let opts = FitOptions {
+        f_r_hint: c.nameplate,
+        ..FitOptions::default()
+    };
+    let mut m0 = build(NOMINAL);
+    let fit0 = fit_samples(&mut m0, &y, c.fs, &opts);
+    eprintln!(
+        "{:?}: nominal rel error {:.4e} (floor {noise_rel:.4e})",
+        c.truth, fit0.result.rel_error
+    );
+    assert!(
+        fit0.result.rel_error > 2.0 * noise_rel,
+        "nominal {:.4e} vs floor {noise_rel:.4e}: the speed change hides nothing",
+        fit0.result.rel_error
+    );
+    for (name, screen) in backends() {
+        let mut m1 = build(PROFILED);
+        let o = FitOptions {
+            screen: Some(screen.clone()),
+            ..opts.clone()
+        };
+        let fit = fit_samples(&mut m1, &y, c.fs, &o);
+        let r = &fit.result;
+        eprintln!(
+            "{name} {:?}: profiled rel error {:.4e} (bound {bound:.4e}), K {}, {} | {}",
+            c.truth,
+            r.rel_error,
+            r.params["sp_knots"],
+            r.backend_detail,
+            r.warnings.join(" | ")
+        );
+        assert!(
+            r.rel_error <= bound,
+            "{name}: rel error {:.4e} vs {bound:.4e}",
+            r.rel_error
+        );
+        let mut worst: f64 = 0.0;
+        for (s, (fit_v, want, se)) in segment_means(&m1, &fit, &y, c.fs, c.truth).into_iter().enumerate() {
+            eprintln!("  segment {}: {fit_v:.5} ± {se:.1e} Hz (truth {want:.5})", s + 1);
+            assert!(se > 0.0 && se.is_finite(), "segment {} has no standard error", s + 1);
+            worst = worst.max((fit_v - want).abs() / se);
+        }
+        eprintln!("  worst segment mean {worst:.2} σ");
+        assert!(worst <= 4.0, "{name}: a segment's mean speed {worst:.2} σ off the truth");
+        // the batch J at the fit equals the f64 reference (the profile's phase words exact)
+        let jr = reference_j(&m1, &y, c.fs, &fit.x);
+        let jc = CpuBatch::new().evaluate(&m1, &y, c.fs, &fit.x).unwrap();
+        assert!(max_rel(&jc, &jr) < TOL, "CPU tiles J {jc:?} vs f64 {jr:?}");
+        if let pulsefit::backend::SharedBatch::Gpu(g) = &screen {
+            let j = g.lock().unwrap().evaluate(&m1, &y, c.fs, &fit.x).unwrap();
+            assert!(max_rel(&j, &jr) < TOL, "GPU J {j:?} vs f64 {jr:?}");
+        }
+    }
+}
+
+fn cfg(teeth: u32, nl: usize, m: usize) -> ModelConfig {
+    ModelConfig {
+        teeth,
+        nl,
+        m,
+        m_high: m,
+    }
+}
+
+#[test]
+fn run_up_of_20_percent_fits_to_the_floor() {
+    check(&Case {
+        cfg: cfg(12, 4, 4),
+        fs: 8192.0,
+        secs: 3.0,
+        truth: Truth::Tanh {
+            f0: 20.0,
+            r: 0.2,
+            t_rec: 3.0,
+        },
+        nameplate: 20.0,
+        seed: 11,
+    });
+}
+
+#[test]
+fn slow_down_of_15_percent_fits_to_the_floor() {
+    check(&Case {
+        cfg: cfg(9, 4, 4),
+        fs: 8192.0,
+        secs: 2.0,
+        truth: Truth::Tanh {
+            f0: 35.0,
+            r: -0.15,
+            t_rec: 2.0,
+        },
+        nameplate: 35.0,
+        seed: 12,
+    });
+}
+
+#[test]
+fn fluctuating_speed_fits_to_the_floor() {
+    check(&Case {
+        cfg: cfg(17, 4, 3),
+        fs: 8192.0,
+        secs: 2.5,
+        truth: Truth::Sine {
+            f0: 12.0,
+            eps: 0.02,
+            f_v: 0.8,
+        },
+        nameplate: 12.0,
+        seed: 13,
+    });
+}
