@@ -898,6 +898,14 @@ fn householder_triangularize(a: &mut DMatrix<f64>, ncols: usize) {
         // vᵀv = 2‖x‖(‖x‖ + |akk|)
         let vtv = 2.0 * norm * (norm + akk.abs());
         let scale = 2.0 / vtv;
+        if !scale.is_finite() {
+            // a column already reduced to rounding below its earlier twins (many equal
+            // columns, e.g. a speed profile's knots long past on a chunk: each twin's
+            // remainder is ε times the previous one's) underflows vᵀv: it is zero there
+            v[0] = akk;
+            v[1..].fill(0.0);
+            continue;
+        }
         for jj in 0..(n - k - 1) {
             let c = &mut right[jj * m + k..jj * m + m];
             let s = dot(v, c);
