@@ -370,7 +370,8 @@ pub fn profile_start(
             let Some((tp, rp)) = demodulated_rev(y, fs, &rev0, q, f_r) else {
                 break;
             };
-            let min_h = 2.0 / f_r;
+            let min_h = 1.0 / f_r;
+            // segments of a revolution or more (the phase readings average over about one);
             // the points sit half a revolution apart: two per independent phase reading
             if let Some((k2, f2, a2)) = fit_track(&tp, &rp, true, span, min_h, 0.5) {
                 (kk, f_r, a) = (k2, f2, a2);
