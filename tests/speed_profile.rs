@@ -274,3 +274,139 @@ fn fluctuating_speed_fits_to_the_floor() {
         seed: 13,
     });
 }
+
+/// With a tachometer's revolution times the profile starts from them (the fit's notes say
+/// so) and the fit reaches the floor: the run-up of +20 % on a 15-tooth rig at 28 Hz.
+#[test]
+fn tachometer_revolutions_start_the_profile() {
+    let c = Case {
+        cfg: cfg(15, 4, 3),
+        fs: 8192.0,
+        secs: 2.0,
+        truth: Truth::Tanh {
+            f0: 28.0,
+            r: 0.2,
+            t_rec: 2.0,
+        },
+        nameplate: 28.0,
+        seed: 14,
+    };
+    let (y, noise_rel) = record(&c);
+    // the revolution start times: rev(t) = k by bisection
+    let t_end = c.secs;
+    let mut revs = Vec::new();
+    let mut k = 1.0;
+    while c.truth.rev(t_end) > k {
+        let (mut a, mut b) = (0.0, t_end);
+        for _ in 0..60 {
+            let m = 0.5 * (a + b);
+            if c.truth.rev(m) < k {
+                a = m;
+            } else {
+                b = m;
+            }
+        }
+        revs.push(0.5 * (a + b));
+        k += 1.0;
+    }
+    let mut m = Model::new(&PROFILED.split(',').collect::<Vec<_>>(), c.cfg.clone()).unwrap();
+    let opts = FitOptions {
+        f_r_hint: revs.len() as f64 / (revs[revs.len() - 1] - revs[0]) * (revs.len() - 1) as f64 / revs.len() as f64,
+        tach: true,
+        tach_revs: Some(revs.clone()),
+        ..FitOptions::default()
+    };
+    let fit = fit_samples(&mut m, &y, c.fs, &opts);
+    let r = &fit.result;
+    eprintln!("tach: rel error {:.4e} (floor {noise_rel:.4e}) | {}", r.rel_error, r.warnings.join(" | "));
+    assert!(
+        r.warnings.iter().any(|w| w.contains("speed profile started from the tachometer's")),
+        "no tachometer start in {:?}",
+        r.warnings
+    );
+    assert!(r.rel_error <= FLOOR_FACTOR * noise_rel, "rel error {:.4e}", r.rel_error);
+}
+
+/// The batch path against the f64 reference on a 20-s record with 24 segments (the phase
+/// words at large k, a slow-down and a run-up between knots, the segment past the span):
+/// random candidates near and far, on the CPU tiles and the GPU, relative J within TOL.
+#[test]
+fn batch_j_equals_the_f64_reference_on_a_long_profiled_record() {
+    use pulsefit::batch::testkit::{candidates, model_with_truth};
+    let c = cfg(12, 6, 6);
+    let (model, mut x) = model_with_truth(&["rotation", "mesh", "mesh_am", "mesh_fm", "speed_profile"], c);
+    let p = &model.params;
+    x[p.idx("sp_span")] = 18.0;
+    x[p.idx("sp_knots")] = 24.0;
+    for j in 1..=24 {
+        x[p.idx(&format!("sp{j}"))] = 2.0 * (0.7 * j as f64).sin() + 0.1 * j as f64;
+    }
+    let fs = pulsefit::synth::RIG_FS;
+    let y = pulsefit::synth::synthesize(&model, &x, fs, (20.0 * fs) as usize, NOISE, 5);
+    let cands = candidates(&model, &x, 16, 6);
+    let jr = reference_j(&model, &y, fs, &cands);
+    let jc = CpuBatch::new().evaluate(&model, &y, fs, &cands).unwrap();
+    let dc = max_rel(&jc, &jr);
+    eprintln!("cpu tiles vs f64: {dc:.2e}");
+    assert!(dc < TOL, "CPU tiles vs f64 {dc:e}");
+    if let Some(mut g) = pulsefit::gpu::test_gpu() {
+        let jg = g.evaluate(&model, &y, fs, &cands).unwrap();
+        let dg = max_rel(&jg, &jr);
+        eprintln!("gpu ({}) vs f64: {dg:.2e}", g.name());
+        assert!(dg < TOL, "GPU vs f64 {dg:e}");
+        assert!(g.fallen_back().is_none(), "GPU fell back: {:?}", g.warnings());
+    }
+}
+
+/// A clock at a real ratio to the shaft beside the profile (an additive formula term, a
+/// belt's phase modulation of the carriers): the batch layout refuses each, naming why (its
+/// cycles would be packed from a quadratic revolution count), and the f64 model evaluates.
+#[test]
+fn a_ratio_clock_on_a_profiled_shaft_is_refused_by_the_batch_layout() {
+    let files = [
+        r#"
+[[effect]]
+name = "out_shaft"
+term = "g1 * cos(order(r_o) + w1)"
+params = [
+  { name = "r_o", unit = "1", lower = 0.1, upper = 0.9, default = 0.4 },
+  { name = "g1", unit = "Pa", default = 100.0 },
+  { name = "w1", unit = "rad", default = 0.0 },
+]
+"#,
+        r#"
+[[effect]]
+name = "belt_pm"
+terms = [
+  { target = "phase", orders = [1, 6], formula = "{m} * beta_b * sin(order(r_b) + chi_b)" },
+]
+params = [
+  { name = "beta_b", unit = "rad", lower = -2.0, upper = 2.0, default = 0.01 },
+  { name = "r_b", unit = "1", lower = 0.2, upper = 0.6, default = 0.37 },
+  { name = "chi_b", unit = "rad", default = 0.0 },
+]
+"#,
+    ];
+    let dir = tempfile::tempdir().unwrap();
+    for (i, text) in files.iter().enumerate() {
+        let file = dir.path().join(format!("clock{i}.toml"));
+        std::fs::write(&file, text).unwrap();
+        let spec = format!("rotation,mesh,speed_profile,{}", file.display());
+        let model = pulsefit::model::spec::parse_spec(&spec, &ModelConfig::default())
+            .unwrap_or_else(|e| panic!("model file: {e}"));
+        let mut x = model.defaults();
+        x[model.params.idx("sp_span")] = 0.5;
+        x[model.params.idx("sp1")] = 0.2;
+        let y = vec![0.0; 4096];
+        let err = CpuBatch::new()
+            .evaluate(&model, &y, 8192.0, &x)
+            .unwrap_err()
+            .to_string();
+        eprintln!("{err}");
+        assert!(
+            err.contains("real ratio") && err.contains("speed_profile"),
+            "{err}"
+        );
+        assert!(reference_j(&model, &y, 8192.0, &x)[0].is_finite());
+    }
+}

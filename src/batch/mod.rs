@@ -25,6 +25,9 @@ pub enum BatchError {
     Gpu(String),
     #[error("effect '{0}' has no batch evaluator part")]
     Unsupported(String),
+    /// Effects that have parts, but whose combination the layout cannot represent exactly.
+    #[error("the batch layout cannot represent {0}")]
+    Unrepresentable(String),
     #[error("bad batch input: {0}")]
     Input(String),
 }

@@ -34,8 +34,8 @@ impl<'m> Layout<'m> {
             if let (true, Some(sp)) = (p.reads_rev, profile) {
                 // its clock's cycles are packed as q·(r0 + r1 t + r2 t²): that would drop
                 // the profile's revolutions, a silently wrong phase
-                return Err(BatchError::Unsupported(format!(
-                    "{}: a clock at a real ratio to the shaft on the profiled shaft of '{}' (the batch path packs a ratio's cycles from a quadratic revolution count; the CPU f64 fit follows the profile)",
+                return Err(BatchError::Unrepresentable(format!(
+                    "'{}': a clock at a real ratio to the shaft on the profiled shaft of '{}' (the batch path packs a ratio's cycles from a quadratic revolution count; the CPU f64 fit follows the profile)",
                     e.name(),
                     sp.name()
                 )));

@@ -321,7 +321,7 @@ pub fn profile_start(
             v,
             true,
             format!("the tachometer's {} revolution times", r.len()),
-            4.0 / mean_rate,
+            1.0 / mean_rate,
             1.0,
         )
     } else {
