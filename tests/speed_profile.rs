@@ -410,3 +410,40 @@ params = [
         assert!(reference_j(&model, &y, 8192.0, &x)[0].is_finite());
     }
 }
+
+/// Heavier rigs (results in the report): longer records, other tooth counts and speeds, a
+/// lower SNR (the mesh lines at a tenth of the preset's: noise 10× relative), a fast
+/// fluctuation at 1 Hz.
+#[test]
+#[ignore]
+fn heavy_rigs_fit_to_the_floor() {
+    let cases = [
+        Case {
+            cfg: cfg(13, 6, 6),
+            fs: 20480.0,
+            secs: 8.0,
+            truth: Truth::Tanh { f0: 40.0, r: 0.2, t_rec: 8.0 },
+            nameplate: 40.0,
+            seed: 21,
+        },
+        Case {
+            cfg: cfg(11, 6, 5),
+            fs: 8192.0,
+            secs: 6.0,
+            truth: Truth::Tanh { f0: 10.0, r: -0.15, t_rec: 6.0 },
+            nameplate: 10.0,
+            seed: 22,
+        },
+        Case {
+            cfg: cfg(14, 5, 4),
+            fs: 8192.0,
+            secs: 4.0,
+            truth: Truth::Sine { f0: 25.0, eps: 0.02, f_v: 1.0 },
+            nameplate: 25.0,
+            seed: 23,
+        },
+    ];
+    for c in &cases {
+        check(c);
+    }
+}
