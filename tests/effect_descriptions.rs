@@ -36,7 +36,11 @@ fn all_effects() -> Vec<&'static str> {
     let (with, without): (Vec<&str>, Vec<&str>) = CATALOG
         .iter()
         .partition(|n| effect_by_name(n, &cfg).unwrap().description(&cfg).is_some());
-    assert_eq!(without, ["speed_profile"], "catalog effects without a description");
+    assert_eq!(
+        without,
+        ["speed_profile"],
+        "catalog effects without a description"
+    );
     with
 }
 

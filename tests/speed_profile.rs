@@ -112,19 +112,31 @@ fn backends() -> Vec<(&'static str, pulsefit::backend::SharedBatch)> {
 }
 
 /// The fitted and true mean speeds over each segment and the former's standard errors.
-fn segment_means(model: &Model, fit: &FitOutcome, y: &[f64], fs: f64, truth: Truth) -> Vec<(f64, f64, f64)> {
+fn segment_means(
+    model: &Model,
+    fit: &FitOutcome,
+    y: &[f64],
+    fs: f64,
+    truth: Truth,
+) -> Vec<(f64, f64, f64)> {
     let x = &fit.x;
     let p = &model.params;
     let (span, kk) = (x[p.idx("sp_span")], x[p.idx("sp_knots")].round() as usize);
     let h = span / kk as f64;
     // the covariance of the free parameters at the fit: σ̂² (JᵀJ)⁻¹
-    let free: Vec<usize> = (0..model.n_params()).filter(|&i| !p.specs[i].fixed).collect();
+    let free: Vec<usize> = (0..model.n_params())
+        .filter(|&i| !p.specs[i].fixed)
+        .collect();
     let (vals, cols) = model.jacobian_at(x, fs, &[0], y.len());
     let rss: f64 = vals.iter().zip(y).map(|(a, b)| (a - b) * (a - b)).sum();
     let s2 = rss / (y.len() - free.len()) as f64;
     let nf = free.len();
     let jtj = nalgebra::DMatrix::from_fn(nf, nf, |a, b| {
-        cols[free[a]].iter().zip(&cols[free[b]]).map(|(u, v)| u * v).sum::<f64>()
+        cols[free[a]]
+            .iter()
+            .zip(&cols[free[b]])
+            .map(|(u, v)| u * v)
+            .sum::<f64>()
     });
     let cov = jtj.try_inverse().expect("JᵀJ invertible") * s2;
     let pos = |i: usize| free.iter().position(|&f| f == i);
@@ -161,7 +173,11 @@ fn check(c: &Case) {
     let names = |s: &str| s.split(',').map(String::from).collect::<Vec<_>>();
     let build = |s: &str| {
         let n = names(s);
-        Model::new(&n.iter().map(String::as_str).collect::<Vec<_>>(), c.cfg.clone()).unwrap()
+        Model::new(
+            &n.iter().map(String::as_str).collect::<Vec<_>>(),
+            c.cfg.clone(),
+        )
+        .unwrap()
     };
     let opts = FitOptions {
         f_r_hint: c.nameplate,
@@ -200,13 +216,26 @@ fn check(c: &Case) {
             r.rel_error
         );
         let mut worst: f64 = 0.0;
-        for (s, (fit_v, want, se)) in segment_means(&m1, &fit, &y, c.fs, c.truth).into_iter().enumerate() {
-            eprintln!("  segment {}: {fit_v:.5} ± {se:.1e} Hz (truth {want:.5})", s + 1);
-            assert!(se > 0.0 && se.is_finite(), "segment {} has no standard error", s + 1);
+        for (s, (fit_v, want, se)) in segment_means(&m1, &fit, &y, c.fs, c.truth)
+            .into_iter()
+            .enumerate()
+        {
+            eprintln!(
+                "  segment {}: {fit_v:.5} ± {se:.1e} Hz (truth {want:.5})",
+                s + 1
+            );
+            assert!(
+                se > 0.0 && se.is_finite(),
+                "segment {} has no standard error",
+                s + 1
+            );
             worst = worst.max((fit_v - want).abs() / se);
         }
         eprintln!("  worst segment mean {worst:.2} σ");
-        assert!(worst <= 4.0, "{name}: a segment's mean speed {worst:.2} σ off the truth");
+        assert!(
+            worst <= 4.0,
+            "{name}: a segment's mean speed {worst:.2} σ off the truth"
+        );
         // the batch J at the fit equals the f64 reference (the profile's phase words exact)
         let jr = reference_j(&m1, &y, c.fs, &fit.x);
         let jc = CpuBatch::new().evaluate(&m1, &y, c.fs, &fit.x).unwrap();
@@ -311,20 +340,31 @@ fn tachometer_revolutions_start_the_profile() {
     }
     let mut m = Model::new(&PROFILED.split(',').collect::<Vec<_>>(), c.cfg.clone()).unwrap();
     let opts = FitOptions {
-        f_r_hint: revs.len() as f64 / (revs[revs.len() - 1] - revs[0]) * (revs.len() - 1) as f64 / revs.len() as f64,
+        f_r_hint: revs.len() as f64 / (revs[revs.len() - 1] - revs[0]) * (revs.len() - 1) as f64
+            / revs.len() as f64,
         tach: true,
         tach_revs: Some(revs.clone()),
         ..FitOptions::default()
     };
     let fit = fit_samples(&mut m, &y, c.fs, &opts);
     let r = &fit.result;
-    eprintln!("tach: rel error {:.4e} (floor {noise_rel:.4e}) | {}", r.rel_error, r.warnings.join(" | "));
+    eprintln!(
+        "tach: rel error {:.4e} (floor {noise_rel:.4e}) | {}",
+        r.rel_error,
+        r.warnings.join(" | ")
+    );
     assert!(
-        r.warnings.iter().any(|w| w.contains("speed profile started from the tachometer's")),
+        r.warnings
+            .iter()
+            .any(|w| w.contains("speed profile started from the tachometer's")),
         "no tachometer start in {:?}",
         r.warnings
     );
-    assert!(r.rel_error <= FLOOR_FACTOR * noise_rel, "rel error {:.4e}", r.rel_error);
+    assert!(
+        r.rel_error <= FLOOR_FACTOR * noise_rel,
+        "rel error {:.4e}",
+        r.rel_error
+    );
 }
 
 /// The batch path against the f64 reference on a 20-s record with 24 segments (the phase
@@ -334,7 +374,10 @@ fn tachometer_revolutions_start_the_profile() {
 fn batch_j_equals_the_f64_reference_on_a_long_profiled_record() {
     use pulsefit::batch::testkit::{candidates, model_with_truth};
     let c = cfg(12, 6, 6);
-    let (model, mut x) = model_with_truth(&["rotation", "mesh", "mesh_am", "mesh_fm", "speed_profile"], c);
+    let (model, mut x) = model_with_truth(
+        &["rotation", "mesh", "mesh_am", "mesh_fm", "speed_profile"],
+        c,
+    );
     let p = &model.params;
     x[p.idx("sp_span")] = 18.0;
     x[p.idx("sp_knots")] = 24.0;
@@ -354,7 +397,11 @@ fn batch_j_equals_the_f64_reference_on_a_long_profiled_record() {
         let dg = max_rel(&jg, &jr);
         eprintln!("gpu ({}) vs f64: {dg:.2e}", g.name());
         assert!(dg < TOL, "GPU vs f64 {dg:e}");
-        assert!(g.fallen_back().is_none(), "GPU fell back: {:?}", g.warnings());
+        assert!(
+            g.fallen_back().is_none(),
+            "GPU fell back: {:?}",
+            g.warnings()
+        );
     }
 }
 
@@ -422,7 +469,11 @@ fn heavy_rigs_fit_to_the_floor() {
             cfg: cfg(13, 6, 6),
             fs: 20480.0,
             secs: 8.0,
-            truth: Truth::Tanh { f0: 40.0, r: 0.2, t_rec: 8.0 },
+            truth: Truth::Tanh {
+                f0: 40.0,
+                r: 0.2,
+                t_rec: 8.0,
+            },
             nameplate: 40.0,
             seed: 21,
         },
@@ -430,7 +481,11 @@ fn heavy_rigs_fit_to_the_floor() {
             cfg: cfg(11, 6, 5),
             fs: 8192.0,
             secs: 6.0,
-            truth: Truth::Tanh { f0: 10.0, r: -0.15, t_rec: 6.0 },
+            truth: Truth::Tanh {
+                f0: 10.0,
+                r: -0.15,
+                t_rec: 6.0,
+            },
             nameplate: 10.0,
             seed: 22,
         },
@@ -438,7 +493,11 @@ fn heavy_rigs_fit_to_the_floor() {
             cfg: cfg(14, 5, 4),
             fs: 8192.0,
             secs: 4.0,
-            truth: Truth::Sine { f0: 25.0, eps: 0.02, f_v: 1.0 },
+            truth: Truth::Sine {
+                f0: 25.0,
+                eps: 0.02,
+                f_v: 1.0,
+            },
             nameplate: 25.0,
             seed: 23,
         },

@@ -104,9 +104,16 @@ pub fn max_rel(a: &[f64], b: &[f64]) -> f64 {
         .fold(0.0, f64::max)
 }
 
-/// All valid effect combinations of the catalog (effects needing `mesh` only with it).
+/// All valid effect combinations of the catalog (effects needing `mesh` only with it),
+/// `speed_profile` left out: it doubles the 2^n subsets (with it the GPU test of 30-s records
+/// took 917 s on lavapipe); it runs in [`key_combinations`] (alone on the nominal model and
+/// in everything, beside `speed_drift`) and in tests/speed_profile.rs.
 pub fn all_combinations() -> Vec<Vec<&'static str>> {
-    let cat = crate::model::CATALOG;
+    let cat: Vec<&'static str> = crate::model::CATALOG
+        .iter()
+        .copied()
+        .filter(|&e| e != "speed_profile")
+        .collect();
     let mut v = Vec::new();
     for mask in 1u32..(1 << cat.len()) {
         let names: Vec<&'static str> = (0..cat.len())

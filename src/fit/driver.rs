@@ -15,9 +15,7 @@ use super::lm::levenberg_marquardt;
 use super::lm::LeastSquaresProblem;
 use super::problem::RecordProblem;
 use super::screen::{frequency_errors, screen, Near, ScreenStats};
-use super::start::{
-    measure_drift, profile_start, speed_estimate, start_values, start_values_from,
-};
+use super::start::{measure_drift, profile_start, speed_estimate, start_values, start_values_from};
 use crate::model::Model;
 
 /// Options of a fit.
@@ -122,9 +120,18 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
     // runs from that start alone (its windows hold the knots they do not reach yet).
     let profiled = model.effects.iter().any(|e| e.is_speed_profile());
     let mut profile_note = None;
-    if profiled && opts.from.as_ref().is_none_or(|p| !p.contains_key("sp_span")) {
+    if profiled
+        && opts
+            .from
+            .as_ref()
+            .is_none_or(|p| !p.contains_key("sp_span"))
+    {
         let held: Vec<String> = hold.keys().cloned().collect();
-        let hint = if opts.from.is_some() { x[model.i_fr] } else { opts.f_r_hint };
+        let hint = if opts.from.is_some() {
+            x[model.i_fr]
+        } else {
+            opts.f_r_hint
+        };
         profile_note = profile_start(model, y, fs, hint, opts.tach_revs.as_deref(), &held, &mut x);
         if profile_note.is_none() {
             profile_note = Some("speed profile: no speed track found (no strong line, or the record is shorter than four frames): the profile starts flat".into());

@@ -418,7 +418,8 @@ pub fn profile_start(
         let (ym, y0, y1, y2) = (s(-1), s(0), s(1), s(2));
         let v = y0
             + u * (0.5 * (y1 - ym)
-                + u * ((ym - 2.5 * y0 + 2.0 * y1 - 0.5 * y2) + u * 0.5 * (3.0 * (y0 - y1) + y2 - ym)));
+                + u * ((ym - 2.5 * y0 + 2.0 * y1 - 0.5 * y2)
+                    + u * 0.5 * (3.0 * (y0 - y1) + y2 - ym)));
         yr.push(v);
         i += 1;
     }
@@ -444,7 +445,10 @@ fn profile_rev(f_r: f64, a: &[f64], span: f64, kk: usize, n: usize, fs: f64) -> 
     (0..n)
         .map(|k| {
             let t = k as f64 / fs;
-            f_r * t + (1..=kk).map(|j| a[j - 1] * hat_integral(j, kk, h, t)).sum::<f64>()
+            f_r * t
+                + (1..=kk)
+                    .map(|j| a[j - 1] * hat_integral(j, kk, h, t))
+                    .sum::<f64>()
         })
         .collect()
 }

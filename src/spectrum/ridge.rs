@@ -78,7 +78,10 @@ pub fn track_speed(
 ) -> Option<Ridge> {
     let t_rec = y.len() as f64 / fs;
     // a few revolutions (sidebands ±f_r resolved) and at least 16 frames where possible
-    let frame_s = (4.0 / f_lo).max(t_rec / 16.0).min(8.0 / f_lo).min(t_rec / 4.0);
+    let frame_s = (4.0 / f_lo)
+        .max(t_rec / 16.0)
+        .min(8.0 / f_lo)
+        .min(t_rec / 4.0);
     let n = (frame_s * fs) as usize;
     if n < 16 {
         return None;
@@ -119,7 +122,11 @@ pub fn track_speed(
         .map(|i| {
             let a = i.saturating_sub(2);
             let b = (i + 3).min(vals.len());
-            let w: Vec<f64> = vals[a..b].iter().copied().filter(|v| v.is_finite()).collect();
+            let w: Vec<f64> = vals[a..b]
+                .iter()
+                .copied()
+                .filter(|v| v.is_finite())
+                .collect();
             median(&w)
         })
         .collect();
@@ -217,12 +224,11 @@ mod tests {
             .collect();
         let r = track_speed(&y, fs, 16.0, 28.0, z, &[1.0, z, 2.0 * z, 3.0 * z]).unwrap();
         assert_eq!(r.order, 3.0 * z);
-        let worst = r
-            .t
-            .iter()
-            .zip(&r.f_r)
-            .map(|(t, f)| (f - (f0 + rate * t)).abs())
-            .fold(0.0, f64::max);
+        let worst =
+            r.t.iter()
+                .zip(&r.f_r)
+                .map(|(t, f)| (f - (f0 + rate * t)).abs())
+                .fold(0.0, f64::max);
         assert!(worst < 0.02, "worst speed error {worst} Hz");
     }
 }

@@ -45,7 +45,11 @@ impl Effect for SpeedDrift {
     fn warp(&self, x: &[f64], t: &[f64]) -> Option<super::Warp> {
         let d = x[self.i_d];
         let g: Vec<f64> = t.iter().map(|t| 0.5 * t * t).collect();
-        Some(super::Warp::one(self.i_d, g.iter().map(|g| d * g).collect(), g))
+        Some(super::Warp::one(
+            self.i_d,
+            g.iter().map(|g| d * g).collect(),
+            g,
+        ))
     }
     fn add_terms(&self, _b: &Block, _x: &[f64], _st: &mut BlockState) {}
     fn add_jacobian(&self, _b: &Block, _x: &[f64], _st: &BlockState, _jac: &mut JacBlock) {}
