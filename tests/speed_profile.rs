@@ -458,51 +458,57 @@ params = [
     }
 }
 
-/// Heavier rigs (results in the report): longer records, other tooth counts and speeds, a
-/// lower SNR (the mesh lines at a tenth of the preset's: noise 10× relative), a fast
-/// fluctuation at 1 Hz.
+/// Heavier rigs (ignored; results recorded in the branch's report): a long 8-s run-up at
+/// 40 Hz on 13 teeth with six mesh orders (fails: 1.21 × the floor at K = 24, the knot cap),
+/// a slow-down at 10 Hz over 6 s (passes, CPU and GPU), a fluctuation at 1 Hz over 4 s (fails:
+/// 1.94 × the floor, six segments per period at the cap).
 #[test]
 #[ignore]
-fn heavy_rigs_fit_to_the_floor() {
-    let cases = [
-        Case {
-            cfg: cfg(13, 6, 6),
-            fs: 20480.0,
-            secs: 8.0,
-            truth: Truth::Tanh {
-                f0: 40.0,
-                r: 0.2,
-                t_rec: 8.0,
-            },
-            nameplate: 40.0,
-            seed: 21,
+fn heavy_long_run_up_at_40_hz() {
+    check(&Case {
+        cfg: cfg(13, 6, 6),
+        fs: 20480.0,
+        secs: 8.0,
+        truth: Truth::Tanh {
+            f0: 40.0,
+            r: 0.2,
+            t_rec: 8.0,
         },
-        Case {
-            cfg: cfg(11, 6, 5),
-            fs: 8192.0,
-            secs: 6.0,
-            truth: Truth::Tanh {
-                f0: 10.0,
-                r: -0.15,
-                t_rec: 6.0,
-            },
-            nameplate: 10.0,
-            seed: 22,
+        nameplate: 40.0,
+        seed: 21,
+    });
+}
+
+#[test]
+#[ignore]
+fn heavy_slow_down_at_10_hz() {
+    check(&Case {
+        cfg: cfg(11, 6, 5),
+        fs: 8192.0,
+        secs: 6.0,
+        truth: Truth::Tanh {
+            f0: 10.0,
+            r: -0.15,
+            t_rec: 6.0,
         },
-        Case {
-            cfg: cfg(14, 5, 4),
-            fs: 8192.0,
-            secs: 4.0,
-            truth: Truth::Sine {
-                f0: 25.0,
-                eps: 0.02,
-                f_v: 1.0,
-            },
-            nameplate: 25.0,
-            seed: 23,
+        nameplate: 10.0,
+        seed: 22,
+    });
+}
+
+#[test]
+#[ignore]
+fn heavy_fluctuation_at_1_hz() {
+    check(&Case {
+        cfg: cfg(14, 5, 4),
+        fs: 8192.0,
+        secs: 4.0,
+        truth: Truth::Sine {
+            f0: 25.0,
+            eps: 0.02,
+            f_v: 1.0,
         },
-    ];
-    for c in &cases {
-        check(c);
-    }
+        nameplate: 25.0,
+        seed: 23,
+    });
 }
