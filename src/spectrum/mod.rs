@@ -7,7 +7,8 @@
 //! `lines` (line_at / lines_at / refine_line), `speed` (estimate_speed), `nameplate`
 //! (detect_nameplate: f_r and z from the record alone), `table`
 //! (line_table, noise_floor), `plot` (plot_spectrum), `signal` (fold, fft_real,
-//! demodulate), `brent` (1-D maximiser).
+//! demodulate), `brent` (1-D maximiser), `ridge` (a strong order's ridge in a short-time
+//! spectrum: the speed of a record whose speed varies).
 //!
 //! Conventions: signals are `&[f64]` sampled at `fs` Hz, sample times t_k = k / fs, lines are
 //! x ≈ A cos(2π f t + phase) with A ≥ 0 and phase in (−π, π]. Phases are carried as cycles
@@ -19,6 +20,7 @@ mod fft;
 mod lines;
 pub mod nameplate;
 mod plot;
+pub mod ridge;
 pub mod signal;
 mod speed;
 mod table;
