@@ -1059,8 +1059,8 @@ impl PathRun {
             ) {
                 starts.push((xs, Some(k)));
             }
-            if std::env::var_os("PULSEFIT_TRACE").is_some() {
-                eprintln!(
+            if log::log_enabled!(log::Level::Trace) {
+                log::trace!(
                     "\n  window {:.1} s screen: {} candidates so far ({:.2} s), {}",
                     n as f64 / fs,
                     self.stats.candidates,
@@ -1080,8 +1080,8 @@ impl PathRun {
         if wi > 0 && self.path.x != self.x {
             let prob = RecordProblem::new(model, win.0, win.1);
             if prob.cost(&self.path.x) < prob.cost(&self.x) {
-                if std::env::var_os("PULSEFIT_TRACE").is_some() {
-                    eprintln!(
+                if log::log_enabled!(log::Level::Trace) {
+                    log::trace!(
                         "\n  window {:.1} s: the path's start beats the shorter windows' point: LM from both",
                         n as f64 / fs
                     );
@@ -1136,8 +1136,8 @@ impl PathRun {
         }
         self.iterations += r.iterations;
         self.x = r.x.clone();
-        if std::env::var_os("PULSEFIT_TRACE").is_some() {
-            eprintln!(
+        if log::log_enabled!(log::Level::Trace) {
+            log::trace!(
                 "\n  [{}] window {:.1} s{}: {} start(s), best {} iterations (each: {:?}), {:.2} s, rel cost {:.4e} ({}){}{}",
                 self.start.chars().take(40).collect::<String>(),
                 n as f64 / fs,
@@ -1293,8 +1293,8 @@ fn run_paths(
                         && !decimate::fits(decimate::model_band(model, &r.x, fs, n), fs, d.factor)
                 });
                 if left {
-                    if std::env::var_os("PULSEFIT_TRACE").is_some() {
-                        eprintln!(
+                    if log::log_enabled!(log::Level::Trace) {
+                        log::trace!(
                             "\n  window {:.1} s: a fit left the band of decimation by {}: again at the full rate",
                             n as f64 / fs,
                             d.factor
@@ -1329,8 +1329,8 @@ fn run_paths(
             });
             if same && !runs[ia].dropped {
                 runs[ia].dropped = true;
-                if std::env::var_os("PULSEFIT_TRACE").is_some() {
-                    eprintln!(
+                if log::log_enabled!(log::Level::Trace) {
+                    log::trace!(
                         "  [{}] the same point as an earlier path: stops",
                         runs[ia].start.chars().take(40).collect::<String>()
                     );

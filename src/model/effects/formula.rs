@@ -566,8 +566,8 @@ pub struct DescribedEffect {
     carrier: bool,
     stage: u8,
     modulates: bool,
-    /// Local index of the warp's one parameter.
-    warp_param: Option<usize>,
+    /// The parameters its warp reads (local indices; empty without a warp).
+    warp_params: Vec<usize>,
     desc: Description,
     idx: Vec<usize>,
     /// The batch kernels generated from the description, or why they cannot be.
@@ -579,7 +579,8 @@ impl DescribedEffect {
         let exprs = desc
             .exprs(cfg)
             .map_err(|e| format!("effect '{name}': {e}"))?;
-        let mut warp_param = None;
+        let mut warp_params: Vec<usize> = Vec::new();
+        let mut has_warp = false;
         let mut units = Vec::new();
         let sites: Vec<(Site, &Expr)> = exprs
             .iter()
@@ -601,12 +602,13 @@ impl DescribedEffect {
                 let used: Vec<usize> = (0..desc.params.len())
                     .filter(|&p| e.body.reads_param(p))
                     .collect();
-                if used.len() != 1 || warp_param.is_some() {
+                if used.is_empty() || has_warp {
                     return Err(format!(
-                        "effect '{name}': one warp with one parameter (Block::warp_grads)"
+                        "effect '{name}': one warp, reading at least one parameter"
                     ));
                 }
-                warp_param = Some(used[0]);
+                has_warp = true;
+                warp_params = used;
             }
             if matches!(target, Target::Envelope | Target::Phase) && (*m == 0 || *m > cfg.m_total())
             {
@@ -655,7 +657,7 @@ impl DescribedEffect {
             carrier: desc.carrier,
             stage,
             modulates,
-            warp_param,
+            warp_params,
             idx: vec![0; desc.params.len()],
             desc,
             kernels,
@@ -793,7 +795,9 @@ impl Effect for DescribedEffect {
         }
     }
     fn warp(&self, x: &[f64], t: &[f64]) -> Option<super::Warp> {
-        let j = self.warp_param?;
+        if self.warp_params.is_empty() {
+            return None;
+        }
         let u = self.units.iter().find(|u| u.target == Target::Warp)?;
         let xl = self.local(x, 1.0);
         let zeros = vec![0.0; t.len()];
@@ -802,12 +806,23 @@ impl Effect for DescribedEffect {
             rot_int: &zeros,
             rot_cyc: &zeros,
         };
-        let (mut w, mut g) = (vec![0.0; t.len()], vec![0.0; t.len()]);
+        let mut w = vec![0.0; t.len()];
+        let mut g = vec![vec![0.0; t.len()]; self.warp_params.len()];
         u.tape.eval(&xl, &s, true, |i, v, d| {
             w[i] = v;
-            g[i] = d[j];
+            for (gk, &j) in g.iter_mut().zip(&self.warp_params) {
+                gk[i] = d[j];
+            }
         });
-        Some(super::Warp::one(self.idx[j], w, g))
+        Some(super::Warp {
+            rev: w,
+            grads: self
+                .warp_params
+                .iter()
+                .zip(g)
+                .map(|(&j, gk)| (self.idx[j], gk))
+                .collect(),
+        })
     }
     fn signature(&self, cfg: &ModelConfig) -> Vec<SignatureFamily> {
         self.desc.signature(cfg).unwrap_or_default()
