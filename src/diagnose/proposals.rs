@@ -216,6 +216,9 @@ impl<'a> Ctx<'a> {
         // AM or PM from the first pairs' mean phase against their carrier's
         let (mut c2, mut wsum) = (0.0, 0.0);
         let mut index: Vec<(i64, f64)> = Vec::new();
+        // the lowest carrier's upper sideband phase against the carrier's: χ of a phase
+        // modulation β sin(2π s t + χ) (no mod-π ambiguity: one side, the carrier known)
+        let mut chi_low: Option<(i64, f64)> = None;
         let carriers: std::collections::BTreeSet<i64> = hits.iter().map(|h| h.1).collect();
         for &m in &carriers {
             let fc = m as f64 * f_mesh;
@@ -230,6 +233,9 @@ impl<'a> Ctx<'a> {
             c2 += w * (2.0 * d).cos();
             wsum += w;
             index.push((m, (u.norm() + lo.norm()) / c.norm()));
+            if chi_low.is_none() {
+                chi_low = Some((m, u.arg() - c.arg()));
+            }
         }
         let am_like = if wsum > 0.0 { c2 / wsum } else { 0.0 };
         let (am, pm) = if am_like > 0.5 {
@@ -250,8 +256,10 @@ impl<'a> Ctx<'a> {
         if pm && rot_hits.len() >= 2 {
             let mut claimed: Vec<usize> = hits.iter().map(|h| h.0).collect();
             claimed.extend(&rot_hits);
-            let beta = per_m.iter().sum::<f64>() / per_m.len().max(1) as f64;
-            return Some((self.fluctuation(idx, s, beta, &claimed), claimed));
+            // the lowest carrier's index: the small-index reading holds best there
+            let (m1, beta1) = index.first().copied().unwrap_or((1, 0.0));
+            let chi = chi_low.map_or(0.0, |c| c.1);
+            return Some((self.fluctuation(idx, s, beta1 / m1 as f64, chi, &claimed), claimed));
         }
         let name = format!("mod_{idx}");
         let rp = format!("rho_{idx}");
@@ -344,7 +352,7 @@ impl<'a> Ctx<'a> {
     /// A speed fluctuation at f_v = s: the shaft's revolutions wobble by w(t) =
     /// wc cos 2π f_v t + ws sin 2π f_v t (a warp), every line's index ∝ its order; `beta`
     /// the mesh carriers' index per mesh order.
-    fn fluctuation(&self, idx: usize, s: f64, beta: f64, claimed: &[usize]) -> Proposal {
+    fn fluctuation(&self, idx: usize, s: f64, beta: f64, chi: f64, claimed: &[usize]) -> Proposal {
         let b = self.b;
         let sd = self.sigma_f(claimed.iter().map(|&i| self.lines[i].snr).sum());
         // a mesh order m is shaft order m z: its index 2π m z A_w
@@ -358,8 +366,9 @@ impl<'a> Ctx<'a> {
         )];
         let params = vec![
             param(&fv, "Hz", s - width, s + width, s),
-            param(&format!("wc_{idx}"), "rev", -1.0, 1.0, 0.0),
-            param(&format!("ws_{idx}"), "rev", -1.0, 1.0, 0.0),
+            // w = A_w sin(2π f_v t + χ) = wc cos + ws sin: wc = A_w sin χ, ws = A_w cos χ
+            param(&format!("wc_{idx}"), "rev", -1.0, 1.0, a_w * chi.sin()),
+            param(&format!("ws_{idx}"), "rev", -1.0, 1.0, a_w * chi.cos()),
         ];
         let belief = format!(
             "the shaft speed fluctuates at {} by about ±{:.2} % of f_r (every line, rotational ones too, carries sidebands at ± k f_v with an index ∝ its order): a cyclic load or a drive's torque ripple",
