@@ -98,13 +98,19 @@ fn proposal_closes(rig: &Rig, y: &[f64], noise_rel: f64, kind: &str, param: &str
             "{name}: nominal {:.4e} vs noise {noise_rel:.4e}: nothing hidden",
             d.rel_error
         );
-        let s = d.suggestions.first().unwrap_or_else(|| panic!("{name}: no suggestion"));
+        let s = d
+            .suggestions
+            .first()
+            .unwrap_or_else(|| panic!("{name}: no suggestion"));
         let p = s
             .proposal
             .as_ref()
             .unwrap_or_else(|| panic!("{name}: best is catalog {}", s.effect));
         assert_eq!(p.kind, kind, "{name}: {}", p.belief);
-        assert!(s.full_refit, "{name}: the winner is refitted on the whole record");
+        assert!(
+            s.full_refit,
+            "{name}: the winner is refitted on the whole record"
+        );
         let bound = FLOOR_FACTOR * noise_rel;
         assert!(
             s.rel_error_after <= bound,
@@ -120,7 +126,10 @@ fn proposal_closes(rig: &Rig, y: &[f64], noise_rel: f64, kind: &str, param: &str
         let (v, se) = (r.params[param], r.stderr[param]);
         eprintln!("{name}: {param} = {v} ± {se} (truth {truth})");
         assert!(se > 0.0 && se.is_finite(), "{name}: {param} has no SE");
-        assert!((v - truth).abs() <= 4.0 * se, "{name}: {param} = {v} ± {se}, truth {truth}");
+        assert!(
+            (v - truth).abs() <= 4.0 * se,
+            "{name}: {param} = {v} ± {se}, truth {truth}"
+        );
     }
 }
 
@@ -145,7 +154,13 @@ params = [
   { name = "chi_x", unit = "rad", default = 0.0 },
 ]
 "#;
-    let (y, noise_rel) = record(&rig, text, &[("beta_x", 0.08), ("r_x", 0.4123), ("chi_x", -0.7)], 3.0, 5);
+    let (y, noise_rel) = record(
+        &rig,
+        text,
+        &[("beta_x", 0.08), ("r_x", 0.4123), ("chi_x", -0.7)],
+        3.0,
+        5,
+    );
     proposal_closes(&rig, &y, noise_rel, "modulation", "rho_1", 0.4123);
 }
 
@@ -239,7 +254,11 @@ fn nothing_missing_gets_no_proposal() {
     let dir = tempfile::tempdir().unwrap();
     let d = diagnosed(&rig, &y, &pulsefit::backend::SharedBatch::Cpu, dir.path());
     eprintln!("{}", d.summary);
-    assert!(d.tried.iter().all(|t| t.proposal.is_none()), "{:?}", d.tried.iter().map(|t| &t.effect).collect::<Vec<_>>());
+    assert!(
+        d.tried.iter().all(|t| t.proposal.is_none()),
+        "{:?}",
+        d.tried.iter().map(|t| &t.effect).collect::<Vec<_>>()
+    );
     assert!(d.suggestions.is_empty());
 }
 
@@ -333,7 +352,9 @@ params = [
         let added: Vec<&str> = w.ledger.iter().filter_map(|e| e.added.as_deref()).collect();
         eprintln!("{name}: added {added:?}, stop {}", w.stop);
         assert!(
-            added.len() >= 2 && added.iter().any(|a| a.starts_with("mod_")) && added.iter().any(|a| a.starts_with("clock_")),
+            added.len() >= 2
+                && added.iter().any(|a| a.starts_with("mod_"))
+                && added.iter().any(|a| a.starts_with("clock_")),
             "{name}: added {added:?}"
         );
         let bound = FLOOR_FACTOR * noise_rel;

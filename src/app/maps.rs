@@ -5,8 +5,8 @@ use std::path::{Path, PathBuf};
 
 use crate::error::Result;
 use crate::physics::maps::*;
-use crate::physics::PumpSpec;
 use crate::physics::maps::{plot_breakage_map, plot_clearance_map};
+use crate::physics::PumpSpec;
 
 /// Build both maps for the pump file `spec_path` and write `<out_stem>.map.json`,
 /// `<out_stem>.clearance.csv/.svg`, `<out_stem>.breakage.csv/.svg`, and the healthy

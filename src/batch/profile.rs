@@ -132,7 +132,6 @@ pub fn solve_basis(basis: &Basis, g: &[f64], b: &[f64]) -> Vec<f64> {
     }
 }
 
-
 /// The least-squares solution of a Gram system and its J = yᵀy − bᵀc (f64).
 fn solved(basis: &Basis, g: &[f64], b: &[f64], yy: f64) -> Profiled {
     let coef = solve_basis(basis, g, b);

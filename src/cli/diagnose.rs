@@ -59,7 +59,15 @@ pub fn run(a: Args, obs: &Obs) -> Result<()> {
             .map(PathBuf::from)
             .unwrap_or_else(|| PathBuf::from(super::out::DEFAULT_OUT))
     });
-    let d = app::diagnose_into(&r, &spec, &m, &fit, req.reference.as_ref(), obs, Some(&pdir))?;
+    let d = app::diagnose_into(
+        &r,
+        &spec,
+        &m,
+        &fit,
+        req.reference.as_ref(),
+        obs,
+        Some(&pdir),
+    )?;
     outln!("{}", d.summary);
     outln!(
         "model {spec}: rel error {:.4} %, noise floor {:.4} %",
@@ -114,7 +122,12 @@ pub fn run(a: Args, obs: &Obs) -> Result<()> {
     // a proposal that does not pay for its parameters is not named
     for sg in d.suggestions.iter().filter(|t| t.proposal.is_some()) {
         let p = sg.proposal.as_ref().unwrap();
-        outln!("proposed {} (ΔBIC {:.1}): {}", sg.effect, sg.delta_bic, p.belief);
+        outln!(
+            "proposed {} (ΔBIC {:.1}): {}",
+            sg.effect,
+            sg.delta_bic,
+            p.belief
+        );
         outln!("  model file: {}", p.file);
     }
     if !d.unexplained.is_empty() {

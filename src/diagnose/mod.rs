@@ -420,7 +420,13 @@ fn write_proposals(props: &mut [Proposal], opts: &DiagnoseOptions) -> Result<(),
         .filter(|s| !s.is_empty())
         .unwrap_or_else(|| "record".into())
         .chars()
-        .map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c } else { '_' })
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
+                c
+            } else {
+                '_'
+            }
+        })
         .collect();
     for p in props.iter_mut() {
         let f = dir.join(format!("{stem}.{}.toml", p.name));

@@ -94,7 +94,11 @@ pub(crate) fn proposals(b: &Base, l: &Lines) -> Vec<Proposal> {
     // greedy: the structure that claims the most line power first, its lines then gone
     while out.len() < MAX_PROPOSALS {
         let n = first + out.len();
-        let m = if b.has_mesh { ctx.modulation(&left, n) } else { None };
+        let m = if b.has_mesh {
+            ctx.modulation(&left, n)
+        } else {
+            None
+        };
         // a line both could claim goes to the modulation (its pairs are stronger evidence
         // than a harmonic number, which a chance line near a high harmonic also has)
         let unpaired: Vec<usize> = match &m {
@@ -197,7 +201,10 @@ impl<'a> Ctx<'a> {
                 if hits.len() < 2 || !paired {
                     continue;
                 }
-                if best.as_ref().map_or(true, |(_, sc, _)| score > *sc * 1.0001) {
+                if best
+                    .as_ref()
+                    .map_or(true, |(_, sc, _)| score > *sc * 1.0001)
+                {
                     best = Some((s, score, hits));
                 }
             }
@@ -259,7 +266,10 @@ impl<'a> Ctx<'a> {
             // the lowest carrier's index: the small-index reading holds best there
             let (m1, beta1) = index.first().copied().unwrap_or((1, 0.0));
             let chi = chi_low.map_or(0.0, |c| c.1);
-            return Some((self.fluctuation(idx, s, beta1 / m1 as f64, chi, &claimed), claimed));
+            return Some((
+                self.fluctuation(idx, s, beta1 / m1 as f64, chi, &claimed),
+                claimed,
+            ));
         }
         let name = format!("mod_{idx}");
         let rp = format!("rho_{idx}");
@@ -284,8 +294,22 @@ impl<'a> Ctx<'a> {
                 terms.push(format!(
                     "  {{ target = \"phase\", orders = [{m_lo}, {m_hi}], formula = \"pc_{idx}_{{m}} * sin(order({rp})) + ps_{idx}_{{m}} * cos(order({rp}))\" }},"
                 ));
-                params.push(param_m(&format!("pc_{idx}_{{m}}"), m_lo, m_hi, "rad", -1.0, 1.0));
-                params.push(param_m(&format!("ps_{idx}_{{m}}"), m_lo, m_hi, "rad", -1.0, 1.0));
+                params.push(param_m(
+                    &format!("pc_{idx}_{{m}}"),
+                    m_lo,
+                    m_hi,
+                    "rad",
+                    -1.0,
+                    1.0,
+                ));
+                params.push(param_m(
+                    &format!("ps_{idx}_{{m}}"),
+                    m_lo,
+                    m_hi,
+                    "rad",
+                    -1.0,
+                    1.0,
+                ));
             }
         }
         if am {
@@ -293,8 +317,22 @@ impl<'a> Ctx<'a> {
                 "  {{ target = \"envelope\", orders = [{m_lo}, {m_hi}], formula = \"ac_{idx}_{{m}} * cos(order({rp})) + as_{idx}_{{m}} * sin(order({rp}))\" }},"
             ));
             let u = &b.opts.unit;
-            params.push(param_m(&format!("ac_{idx}_{{m}}"), m_lo, m_hi, u, -1e9, 1e9));
-            params.push(param_m(&format!("as_{idx}_{{m}}"), m_lo, m_hi, u, -1e9, 1e9));
+            params.push(param_m(
+                &format!("ac_{idx}_{{m}}"),
+                m_lo,
+                m_hi,
+                u,
+                -1e9,
+                1e9,
+            ));
+            params.push(param_m(
+                &format!("as_{idx}_{{m}}"),
+                m_lo,
+                m_hi,
+                u,
+                -1e9,
+                1e9,
+            ));
         }
         let kind_words = match (am, pm) {
             (false, true) => "phase modulation",
@@ -310,7 +348,9 @@ impl<'a> Ctx<'a> {
             String::new()
         };
         let member = match small_fraction(rho, ratio_sd) {
-            Some((p, q)) => format!("a member at {p}/{q} of the shaft (another shaft of a gear train, an idler)"),
+            Some((p, q)) => format!(
+                "a member at {p}/{q} of the shaft (another shaft of a gear train, an idler)"
+            ),
             None => "a belt or coupling at that ratio".to_string(),
         };
         let belief = format!(
@@ -427,11 +467,13 @@ impl<'a> Ctx<'a> {
             let h = (f / s).round();
             return h >= 1.0 && (f - h * s).abs() <= self.tol;
         }
-        (-MAX_SIDEBAND_K..=MAX_SIDEBAND_K).filter(|&k| k != 0).any(|k| {
-            let d = f - base - k as f64 * s;
-            let n = (d / b.f_r).round();
-            n.abs() <= n_max as f64 && (d - n * b.f_r).abs() <= self.tol
-        })
+        (-MAX_SIDEBAND_K..=MAX_SIDEBAND_K)
+            .filter(|&k| k != 0)
+            .any(|k| {
+                let d = f - base - k as f64 * s;
+                let n = (d / b.f_r).round();
+                n.abs() <= n_max as f64 && (d - n * b.f_r).abs() <= self.tol
+            })
     }
 
     /// Is f within two tolerances of a whole order of f_r (a catalog effect's spacing, read
@@ -460,7 +502,10 @@ impl<'a> Ctx<'a> {
                 }
                 let score: f64 = hits.iter().map(|h| self.lines[h.0].snr).sum();
                 // the same lines with a higher fundamental win (f_c, not a subharmonic)
-                if best.as_ref().map_or(true, |(_, sc, _)| score > *sc * 1.0001) {
+                if best
+                    .as_ref()
+                    .map_or(true, |(_, sc, _)| score > *sc * 1.0001)
+                {
                     best = Some((f_c, score, hits));
                 }
             }
@@ -502,7 +547,11 @@ impl<'a> Ctx<'a> {
         keep.truncate(MAX_HARMONICS);
         keep.sort_by_key(|h| h.1);
         let mut harmonics: Vec<i64> = keep.iter().map(|h| h.1).collect();
-        harmonics.extend(extra.iter().take(MAX_HARMONICS.saturating_sub(harmonics.len())));
+        harmonics.extend(
+            extra
+                .iter()
+                .take(MAX_HARMONICS.saturating_sub(harmonics.len())),
+        );
         harmonics.sort_unstable();
         let ratio = f_c / b.f_r;
         let member = small_fraction(ratio, sd / b.f_r);
@@ -513,7 +562,13 @@ impl<'a> Ctx<'a> {
         };
         let width = (6.0 * sd).max(1e-3 * f_c).max(0.5 / b.t_rec);
         let mut params = vec![match member {
-            Some(_) => param(&fp, "1", (f_c - width) / b.f_r, (f_c + width) / b.f_r, ratio),
+            Some(_) => param(
+                &fp,
+                "1",
+                (f_c - width) / b.f_r,
+                (f_c + width) / b.f_r,
+                ratio,
+            ),
             None => param(&fp, "Hz", f_c - width, f_c + width, f_c),
         }];
         let mut term = String::new();
@@ -523,7 +578,11 @@ impl<'a> Ctx<'a> {
             let x = dtft(&b.res, b.fs, h as f64 * f_c);
             let (a, bb) = (x.re, -x.im);
             let (an, bn) = (format!("a_c{idx}h{h}"), format!("b_c{idx}h{h}"));
-            let arg = if h == 1 { angle.clone() } else { format!("{h} * {angle}") };
+            let arg = if h == 1 {
+                angle.clone()
+            } else {
+                format!("{h} * {angle}")
+            };
             if !term.is_empty() {
                 term += " + ";
             }
@@ -531,14 +590,20 @@ impl<'a> Ctx<'a> {
             params.push(param(&an, u, -1e9, 1e9, a));
             params.push(param(&bn, u, -1e9, 1e9, bb));
         }
-        let list = harmonics.iter().map(|h| h.to_string()).collect::<Vec<_>>().join(", ");
+        let list = harmonics
+            .iter()
+            .map(|h| h.to_string())
+            .collect::<Vec<_>>()
+            .join(", ");
         // a strong high harmonic with neighbours: another machine's mesh line
         let top = keep
             .iter()
             .copied()
             .max_by(|a, c| self.lines[a.0].snr.total_cmp(&self.lines[c.0].snr))?;
         let machine_z = (top.1 >= 5
-            && keep.iter().any(|h| (h.1 - top.1).abs() == 1 || h.1 == 2 * top.1))
+            && keep
+                .iter()
+                .any(|h| (h.1 - top.1).abs() == 1 || h.1 == 2 * top.1))
         .then_some(top.1);
         let fq = pm_hz(f_c, sd);
         let (kind, belief) = if let Some((p, q)) = member {

@@ -75,60 +75,60 @@ pub(crate) fn rank(
                 .map(|p| (p.file.clone(), p.lines_hz.len(), Some(p))),
         )
         .collect();
-    let ranked: Vec<Result<(String, usize, FitOutcome, Model, Option<&Proposal>), ModelError>> = all
-        .par_iter()
-        .map(|(e, cnt, prop)| {
-            let spec2 = add_effect(spec, e);
-            let mut m2 = parse_spec(&spec2, cfg)?;
-            let mut from = fit.result.params.clone();
-            let mut windows = vec![];
-            if Some(e) == shift_cand {
-                // f_r and √K_m correlate at −0.9998: restart the lines from the spectrum
-                // at the speed of the rotational lines, K_m from the mesh-line offset (the
-                // effect's trial start)
-                if let Some(sh) = &shift {
-                    let mut xs = m2.defaults();
-                    let _ = crate::fit::start::start_values(&m2, y, fs, sh.f_r, true, &mut xs);
-                    for (k, v) in m2.params.to_public_map(&xs) {
-                        if fresh_line_param(&k) {
-                            from.insert(k, v);
+    let ranked: Vec<Result<(String, usize, FitOutcome, Model, Option<&Proposal>), ModelError>> =
+        all.par_iter()
+            .map(|(e, cnt, prop)| {
+                let spec2 = add_effect(spec, e);
+                let mut m2 = parse_spec(&spec2, cfg)?;
+                let mut from = fit.result.params.clone();
+                let mut windows = vec![];
+                if Some(e) == shift_cand {
+                    // f_r and √K_m correlate at −0.9998: restart the lines from the spectrum
+                    // at the speed of the rotational lines, K_m from the mesh-line offset (the
+                    // effect's trial start)
+                    if let Some(sh) = &shift {
+                        let mut xs = m2.defaults();
+                        let _ = crate::fit::start::start_values(&m2, y, fs, sh.f_r, true, &mut xs);
+                        for (k, v) in m2.params.to_public_map(&xs) {
+                            if fresh_line_param(&k) {
+                                from.insert(k, v);
+                            }
                         }
+                        from.insert("f_r".into(), sh.f_r);
+                        windows = vec![0.1, 0.4, 1.6];
                     }
-                    from.insert("f_r".into(), sh.f_r);
-                    windows = vec![0.1, 0.4, 1.6];
                 }
-            }
-            if prop.is_none() {
-                let sh = shift.as_ref().filter(|_| Some(e) == shift_cand);
-                start_hints(e, &model, &x, &res, y, fs, f_mesh, sh, &mut from);
-            }
-            let mut o2 = FitOptions {
-                from: Some(from),
-                obs: Default::default(),
-                windows,
-                ..opts.fit.clone()
-            };
-            if m2.params.index("phi").is_some()
-                && model.params.index("phi").is_none()
-                && !determines_phi(&m2.effects)
-            {
-                // φ only enters through θ − θ_b: exactly degenerate with θ_b, held at 0
-                o2.hold.insert("phi".into(), 0.0);
-            }
-            let out = fit_samples(&mut m2, yr, fs, &o2);
-            dbg_log(&format!(
-                "diagnose: {e} on {:.1} s: rel {:.4e}, ΔBIC {:.1}, {} it, {:.1} s",
-                n_rank as f64 / fs,
-                out.result.rel_error,
-                out.result.bic - base_rank_bic,
-                out.result.iterations,
-                out.result.seconds
-            ));
-            let done = refits_done.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-            opts.obs.progress(done + 1);
-            Ok((e.clone(), *cnt, out, m2, *prop))
-        })
-        .collect();
+                if prop.is_none() {
+                    let sh = shift.as_ref().filter(|_| Some(e) == shift_cand);
+                    start_hints(e, &model, &x, &res, y, fs, f_mesh, sh, &mut from);
+                }
+                let mut o2 = FitOptions {
+                    from: Some(from),
+                    obs: Default::default(),
+                    windows,
+                    ..opts.fit.clone()
+                };
+                if m2.params.index("phi").is_some()
+                    && model.params.index("phi").is_none()
+                    && !determines_phi(&m2.effects)
+                {
+                    // φ only enters through θ − θ_b: exactly degenerate with θ_b, held at 0
+                    o2.hold.insert("phi".into(), 0.0);
+                }
+                let out = fit_samples(&mut m2, yr, fs, &o2);
+                dbg_log(&format!(
+                    "diagnose: {e} on {:.1} s: rel {:.4e}, ΔBIC {:.1}, {} it, {:.1} s",
+                    n_rank as f64 / fs,
+                    out.result.rel_error,
+                    out.result.bic - base_rank_bic,
+                    out.result.iterations,
+                    out.result.seconds
+                ));
+                let done = refits_done.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                opts.obs.progress(done + 1);
+                Ok((e.clone(), *cnt, out, m2, *prop))
+            })
+            .collect();
     opts.obs.end();
     let mut ranked = ranked.into_iter().collect::<Result<Vec<_>, _>>()?;
     ranked.sort_by(|a, b| a.2.result.bic.total_cmp(&b.2.result.bic));

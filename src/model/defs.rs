@@ -31,4 +31,3 @@ pub struct FamilyDef {
     /// The model file it came from (for messages; empty when built in code).
     pub file: String,
 }
-

@@ -10,6 +10,7 @@
 
 pub mod basis;
 pub mod block;
+pub mod defs;
 pub mod effects;
 pub mod expr;
 pub mod family_formula;
@@ -17,7 +18,6 @@ pub mod fixed;
 pub mod kernel;
 pub mod params;
 pub mod shared;
-pub mod defs;
 pub mod spec;
 pub mod train;
 pub mod trig;

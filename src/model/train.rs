@@ -28,8 +28,8 @@
 
 use std::collections::BTreeSet;
 
-use super::effects::{Contribution, Target};
 use super::defs::EffectDef;
+use super::effects::{Contribution, Target};
 use super::ParamSpec;
 
 /// A shaft: its name and its speed as the exact ratio num/den of the reference shaft's.

@@ -5,8 +5,8 @@ use std::path::Path;
 
 use plotters::prelude::*;
 
-use crate::error::{Error, Result};
 use super::{BreakageMap, ClearanceMap};
+use crate::error::{Error, Result};
 use crate::{bail, fail};
 
 fn perr<E: std::fmt::Display>(e: E) -> Error {
