@@ -353,6 +353,17 @@ impl<'a> Ctx<'a> {
             ),
             None => "a belt or coupling at that ratio".to_string(),
         };
+        // a phase modulation ∝ m is also what a speed fluctuation does to the mesh: its
+        // rotational lines' sidebands, z times weaker per order, may sit below the noise
+        let beta_bar = per_m.iter().sum::<f64>() / per_m.len().max(1) as f64;
+        let member = if pm && prop_m && rot_hits.len() < 2 && !self.rot_sidebands_visible(s, beta_bar) {
+            format!(
+                "{member}; or the shaft speed fluctuating at {s:.3} Hz, if the rotational lines' sidebands (z = {} times weaker per order) are below the noise",
+                b.z
+            )
+        } else {
+            member
+        };
         let belief = format!(
             "{kind_words} of the mesh carriers {m_lo}..{m_hi} at {rho:.4} f_r ({}){index_words}: {member}",
             pm_hz(s, ratio_sd * b.f_r)
@@ -371,6 +382,18 @@ impl<'a> Ctx<'a> {
             },
             hits.iter().map(|h| h.0).collect(),
         ))
+    }
+
+    /// Would a speed fluctuation at s with a mesh index `beta_bar` × m show sidebands
+    /// around the rotational lines (index β̄ n / z on order n) above the significance level?
+    fn rot_sidebands_visible(&self, s: f64, beta_bar: f64) -> bool {
+        let b = self.b;
+        let noise = super::lines::hann_noise_amp2(self.noise_var, b.n);
+        (1..=b.cfg.nl).any(|n| {
+            let a = dtft(&self.pred, b.fs, n as f64 * b.f_r).norm();
+            let side = 0.5 * a * beta_bar * n as f64 / b.z.max(1) as f64;
+            s < n as f64 * b.f_r && side * side > 2.0 * self.thr_ratio * noise
+        })
     }
 
     /// Lines at n f_r ± k s around the rotational lines (n ≤ NL, 1 ≤ |k| ≤ MAX_SIDEBAND_K).
