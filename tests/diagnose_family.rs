@@ -34,7 +34,45 @@ fn custom_family_unexplained_then_fitted() {
     let spec = "rotation,mesh";
     let mut m0 = parse_spec(spec, &cfg).unwrap();
     let f0 = fit_samples(&mut m0, &y, fs, &FitOptions::default());
-    let d = diagnose(&y, fs, spec, &cfg, &f0, &DiagnoseOptions::default()).unwrap();
+    // with proposals on, the family is one structure: harmonics of f_r/2, a member at 1/2
+    // of the shaft, whose refit explains the lines
+    let dir = tempfile::tempdir().unwrap();
+    let dp = diagnose(
+        &y,
+        fs,
+        spec,
+        &cfg,
+        &f0,
+        &DiagnoseOptions {
+            proposal_dir: Some(dir.path().to_path_buf()),
+            ..DiagnoseOptions::default()
+        },
+    )
+    .unwrap();
+    eprintln!("with proposals: {}", dp.summary);
+    let best = dp.suggestions.first().expect("a proposal");
+    let p = best.proposal.as_ref().expect("the best is a proposal");
+    assert_eq!(p.kind, "member", "{}", p.belief);
+    assert!((p.spacing_hz / 17.5 - 0.5).abs() < 1e-3, "{}", p.belief);
+    assert!(best.lines_explained >= 4, "{best:?}");
+    assert!(
+        best.rel_error_after <= 1.10 * noise_rel,
+        "{} vs {noise_rel}",
+        best.rel_error_after
+    );
+    // the catalog alone (proposals off): the lines unexplained, with a family hint
+    let d = diagnose(
+        &y,
+        fs,
+        spec,
+        &cfg,
+        &f0,
+        &DiagnoseOptions {
+            propose: false,
+            ..DiagnoseOptions::default()
+        },
+    )
+    .unwrap();
     eprintln!("{}", d.summary);
     for u in &d.unexplained {
         eprintln!(

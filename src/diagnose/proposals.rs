@@ -514,7 +514,9 @@ impl<'a> Ctx<'a> {
         strongest.truncate(20);
         let mut best: Option<(f64, f64, Vec<(usize, i64)>)> = None;
         for &i in &strongest {
-            for h in 1..=6 {
+            // up to the 24th: a member at p/q of the shaft shows only its high orders
+            // (half orders 11/2 … 19/2 f_r are harmonics 11 … 19 of f_r/2)
+            for h in 1..=24 {
                 let f_c = self.lines[i].freq_hz / h as f64;
                 if f_c < 2.0 * self.tol || self.is_whole_order(f_c) {
                     continue;
