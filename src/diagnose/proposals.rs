@@ -356,7 +356,11 @@ impl<'a> Ctx<'a> {
         // a phase modulation ∝ m is also what a speed fluctuation does to the mesh: its
         // rotational lines' sidebands, z times weaker per order, may sit below the noise
         let beta_bar = per_m.iter().sum::<f64>() / per_m.len().max(1) as f64;
-        let member = if pm && prop_m && rot_hits.len() < 2 && !self.rot_sidebands_visible(s, beta_bar) {
+        let member = if pm
+            && prop_m
+            && rot_hits.len() < 2
+            && !self.rot_sidebands_visible(s, beta_bar)
+        {
             format!(
                 "{member}; or the shaft speed fluctuating at {s:.3} Hz, if the rotational lines' sidebands (z = {} times weaker per order) are below the noise",
                 b.z
