@@ -20,6 +20,8 @@ use std::f64::consts::{PI, TAU};
 use std::fmt::Write as _;
 
 use rustfft::num_complex::Complex64;
+
+use crate::spectrum::{hann_amplitudes, hann_weighted};
 use serde::{Deserialize, Serialize};
 
 use super::peaks::Lines;
@@ -139,8 +141,10 @@ struct Ctx<'a> {
     tol: f64,
     /// Significance level of a line, as a power ratio over the mean noise bin.
     thr_ratio: f64,
-    /// The model's prediction y − r (the carriers' phases are read from it).
-    pred: Vec<f64>,
+    /// The model's prediction y − r (the carriers' phases are read from it), Hann-weighted.
+    pred_w: Vec<f64>,
+    /// The residual, Hann-weighted.
+    res_w: Vec<f64>,
     /// The residual's noise variance per sample (the spectral floor).
     noise_var: f64,
 }
@@ -153,9 +157,20 @@ impl<'a> Ctx<'a> {
             b,
             tol: l.tol,
             thr_ratio: l.thr / noise,
-            pred: b.y.iter().zip(&b.res).map(|(y, r)| y - r).collect(),
+            pred_w: hann_weighted(
+                &b.y.iter()
+                    .zip(&b.res)
+                    .map(|(y, r)| y - r)
+                    .collect::<Vec<_>>(),
+            ),
+            res_w: hann_weighted(&b.res),
             noise_var: l.floor.variance,
         }
+    }
+
+    /// Complex amplitude A e^{iψ} of the line A cos(2π f t + ψ) in a Hann-weighted signal.
+    fn line(&self, w: &[f64], f: f64) -> Complex64 {
+        hann_amplitudes(w, self.b.fs, &[f])[0]
     }
 
     /// Uncertainty (1 σ) of a line's frequency from its power ratio p over the mean noise
@@ -229,9 +244,9 @@ impl<'a> Ctx<'a> {
         let carriers: std::collections::BTreeSet<i64> = hits.iter().map(|h| h.1).collect();
         for &m in &carriers {
             let fc = m as f64 * f_mesh;
-            let c = dtft(&self.pred, b.fs, fc);
-            let u = dtft(&b.res, b.fs, fc + s);
-            let lo = dtft(&b.res, b.fs, fc - s);
+            let c = self.line(&self.pred_w, fc);
+            let u = self.line(&self.res_w, fc + s);
+            let lo = self.line(&self.res_w, fc - s);
             if c.norm() <= 0.0 {
                 continue;
             }
@@ -394,7 +409,7 @@ impl<'a> Ctx<'a> {
         let b = self.b;
         let noise = super::lines::hann_noise_amp2(self.noise_var, b.n);
         (1..=b.cfg.nl).any(|n| {
-            let a = dtft(&self.pred, b.fs, n as f64 * b.f_r).norm();
+            let a = self.line(&self.pred_w, n as f64 * b.f_r).norm();
             let side = 0.5 * a * beta_bar * n as f64 / b.z.max(1) as f64;
             s < n as f64 * b.f_r && side * side > 2.0 * self.thr_ratio * noise
         })
@@ -402,17 +417,9 @@ impl<'a> Ctx<'a> {
 
     /// Lines at n f_r ± k s around the rotational lines (n ≤ NL, 1 ≤ |k| ≤ MAX_SIDEBAND_K).
     fn rotational_sidebands(&self, pool: &[usize], s: f64) -> Vec<usize> {
-        let b = self.b;
         pool.iter()
             .copied()
-            .filter(|&i| {
-                let f = self.lines[i].freq_hz;
-                (1..=b.cfg.nl as i64).any(|n| {
-                    let d = f - n as f64 * b.f_r;
-                    let k = (d / s).round() as i64;
-                    k != 0 && k.abs() <= MAX_SIDEBAND_K && (d - k as f64 * s).abs() <= self.tol
-                })
-            })
+            .filter(|&i| self.rot_sideband(self.lines[i].freq_hz, s))
             .collect()
     }
 
@@ -465,42 +472,45 @@ impl<'a> Ctx<'a> {
             .collect()
     }
 
-    /// Is f a combination tone of a proposal's spacing (or fundamental) s with the shaft's
-    /// orders: m f_mesh + n f_r + k s (a modulation), h s + n f_r (a clock)?
+    /// Is f a combination tone of a proposal's spacing (or fundamental) s: m f_mesh + n f_r
+    /// + k s for a modulation, that or n f_r + k s for a speed fluctuation (every line has
+    /// its sidebands), h s for a clock (it adds to the record: its own harmonics only)?
     fn combination(&self, f: f64, s: f64, kind: &str) -> bool {
-        let b = self.b;
-        let n_max = (b.z as i64 / 2).max(2);
-        let base = if kind == "modulation" {
-            let m = (f / b.f_mesh).round();
-            if m < 1.0 {
-                return false;
+        match kind {
+            "modulation" => self.mesh_sideband(f, s),
+            "speed" => self.mesh_sideband(f, s) || self.rot_sideband(f, s),
+            _ => {
+                let h = (f / s).round();
+                h >= 1.0 && (f - h * s).abs() <= self.tol
             }
-            m * b.f_mesh
-        } else {
-            0.0
-        };
-        if kind == "speed" {
-            // sidebands of every line: around a mesh line or a rotational one
-            let n_top = self.b.cfg.nl as i64;
-            return self.combination(f, s, "modulation")
-                || (1..=n_top).any(|n| {
-                    let d = f - n as f64 * b.f_r;
-                    let k = (d / s).round();
-                    k != 0.0 && k.abs() <= MAX_SIDEBAND_K as f64 && (d - k * s).abs() <= self.tol
-                });
         }
-        if kind != "modulation" {
-            // a clock adds to the record: its own harmonics only
-            let h = (f / s).round();
-            return h >= 1.0 && (f - h * s).abs() <= self.tol;
+    }
+
+    /// f = m f_mesh + n f_r + k s (|n| ≤ z/2, 1 ≤ |k| ≤ MAX_SIDEBAND_K)?
+    fn mesh_sideband(&self, f: f64, s: f64) -> bool {
+        let b = self.b;
+        let m = (f / b.f_mesh).round();
+        if m < 1.0 {
+            return false;
         }
+        let n_max = (b.z as i64 / 2).max(2) as f64;
         (-MAX_SIDEBAND_K..=MAX_SIDEBAND_K)
             .filter(|&k| k != 0)
             .any(|k| {
-                let d = f - base - k as f64 * s;
+                let d = f - m * b.f_mesh - k as f64 * s;
                 let n = (d / b.f_r).round();
-                n.abs() <= n_max as f64 && (d - n * b.f_r).abs() <= self.tol
+                n.abs() <= n_max && (d - n * b.f_r).abs() <= self.tol
             })
+    }
+
+    /// f = n f_r + k s around a rotational line (n ≤ NL, 1 ≤ |k| ≤ MAX_SIDEBAND_K)?
+    fn rot_sideband(&self, f: f64, s: f64) -> bool {
+        let b = self.b;
+        (1..=b.cfg.nl as i64).any(|n| {
+            let d = f - n as f64 * b.f_r;
+            let k = (d / s).round() as i64;
+            k != 0 && k.abs() <= MAX_SIDEBAND_K && (d - k as f64 * s).abs() <= self.tol
+        })
     }
 
     /// Is f within two tolerances of a whole order of f_r (a catalog effect's spacing, read
@@ -565,7 +575,7 @@ impl<'a> Ctx<'a> {
             if hits.iter().any(|x| x.1 == h) {
                 continue;
             }
-            let a = dtft(&b.res, b.fs, h as f64 * f_c).norm();
+            let a = self.line(&self.res_w, h as f64 * f_c).norm();
             if a * a > self.thr_ratio * noise {
                 extra.push(h);
             }
@@ -604,7 +614,7 @@ impl<'a> Ctx<'a> {
         let u = &b.opts.unit;
         for &h in &harmonics {
             // start amplitudes: the residual's complex amplitude at h f_c (a cos + b sin)
-            let x = dtft(&b.res, b.fs, h as f64 * f_c);
+            let x = self.line(&self.res_w, h as f64 * f_c);
             let (a, bb) = (x.re, -x.im);
             let (an, bn) = (format!("a_c{idx}h{h}"), format!("b_c{idx}h{h}"));
             let arg = if h == 1 {
@@ -767,27 +777,6 @@ fn cv(v: &[f64]) -> f64 {
     } else {
         f64::INFINITY
     }
-}
-
-/// Complex amplitude of the line at f (Hann-weighted DTFT, scaled so that A cos(2πft + ψ)
-/// reads A e^{iψ}).
-fn dtft(y: &[f64], fs: f64, f: f64) -> Complex64 {
-    let n = y.len();
-    let (mut re, mut im, mut wsum) = (0.0, 0.0, 0.0);
-    // the phasor advanced by rotation, renormalised every 1024 samples
-    let step = Complex64::from_polar(1.0, -TAU * f / fs);
-    let mut ph = Complex64::new(1.0, 0.0);
-    for (k, &v) in y.iter().enumerate() {
-        if k % 1024 == 0 {
-            ph = Complex64::from_polar(1.0, -TAU * ((f * k as f64 / fs).fract()));
-        }
-        let w = 0.5 - 0.5 * (TAU * k as f64 / n as f64).cos();
-        re += w * v * ph.re;
-        im += w * v * ph.im;
-        wsum += w;
-        ph *= step;
-    }
-    Complex64::new(2.0 * re / wsum, 2.0 * im / wsum)
 }
 
 fn param(name: &str, unit: &str, lo: f64, hi: f64, default: f64) -> String {

@@ -252,6 +252,17 @@ pub(crate) fn hann_weighted(x: &[f64]) -> Vec<f64> {
         .collect()
 }
 
+/// Complex amplitudes A e^{iψ} of lines A cos(2π f t + ψ) at `freqs` under the periodic Hann
+/// window: 2 X(f) / Σw (Σw = n/2) of `xw` = [`hann_weighted`]`(x)`, whose sidelobes keep a
+/// strong neighbour out of a weak line.
+pub(crate) fn hann_amplitudes(xw: &[f64], fs: f64, freqs: &[f64]) -> Vec<Complex64> {
+    let scale = 4.0 / xw.len().max(1) as f64;
+    dtft_many(xw, fs, freqs)
+        .into_iter()
+        .map(|x| x * scale)
+        .collect()
+}
+
 /// G(ν) = Σ_{k=0}^{n−1} e^{+i 2π ν k} in closed form (ν in cycles per sample, any value).
 pub(crate) fn geom(nu: f64, n: usize) -> Complex64 {
     let r = nu - nu.round();

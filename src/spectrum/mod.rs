@@ -27,6 +27,7 @@ mod table;
 
 use serde::{Deserialize, Serialize};
 
+pub(crate) use dtft::{hann_amplitudes, hann_weighted};
 pub use fft::amplitude_spectrum;
 pub use lines::{line_at, lines_at, refine_line};
 pub use nameplate::{detect_nameplate, Nameplate, NameplateCandidate, NameplateSearch};
