@@ -90,8 +90,15 @@ fn run(hidden: Option<&str>, secs: f64, seed: u64) -> Case {
     );
     for s in &diag.tried {
         eprintln!(
-            "  tried {:<15} rel {:.4e}  ΔBIC {:>12.1}  {}  ({:.1} s, {} it)",
-            s.effect, s.rel_error_after, s.delta_bic, s.evidence, s.seconds, s.iterations
+            "  tried {:<15} rel {:.4e}  ΔBIC {:>12.1} (ranking {:.1}, +{} params)  {}  ({:.1} s, {} it)",
+            s.effect,
+            s.rel_error_after,
+            s.delta_bic,
+            s.delta_bic_rank,
+            s.params_added,
+            s.evidence,
+            s.seconds,
+            s.iterations
         );
     }
     let est = diag.noise_floor_rel / noise_rel;

@@ -512,3 +512,80 @@ fn heavy_fluctuation_at_1_hz() {
         seed: 23,
     });
 }
+
+/// Diagnose names the profile (issue 26 item 1: "lines smeared or split around every order"):
+/// the nominal fit of a run-up or a slow-down is far above the floor, and the best suggestion
+/// is `speed_profile`, whose whole-record refit reaches the floor.
+fn diagnose_names_the_profile(c: &Case) {
+    use pulsefit::diagnose::{diagnose, DiagnoseOptions};
+    let (y, noise_rel) = record(c);
+    let opts = FitOptions {
+        f_r_hint: c.nameplate,
+        ..FitOptions::default()
+    };
+    let mut m0 = Model::new(&NOMINAL.split(',').collect::<Vec<_>>(), c.cfg.clone()).unwrap();
+    let fit0 = fit_samples(&mut m0, &y, c.fs, &opts);
+    let d = diagnose(
+        &y,
+        c.fs,
+        NOMINAL,
+        &c.cfg,
+        &fit0,
+        &DiagnoseOptions {
+            fit: opts,
+            proposal_dir: Some(std::env::temp_dir().join(format!("pulsefit-sp-{}", c.seed))),
+            ..DiagnoseOptions::default()
+        },
+    )
+    .unwrap();
+    eprintln!(
+        "{:?}: nominal {:.4e} (floor {noise_rel:.4e}): {}",
+        c.truth, fit0.result.rel_error, d.summary
+    );
+    for s in &d.tried {
+        eprintln!(
+            "  tried {:<15} rel {:.4e} ΔBIC {:.1} full {} | {}",
+            s.effect, s.rel_error_after, s.delta_bic, s.full_refit, s.evidence
+        );
+    }
+    let best = d.suggestions.first().expect("a suggestion");
+    assert_eq!(best.effect, "speed_profile", "{}", d.summary);
+    assert!(best.full_refit && best.delta_bic < 0.0);
+    assert!(
+        best.rel_error_after <= FLOOR_FACTOR * noise_rel,
+        "after {:.4e} vs floor {noise_rel:.4e}",
+        best.rel_error_after
+    );
+}
+
+#[test]
+fn diagnose_names_a_run_up() {
+    diagnose_names_the_profile(&Case {
+        cfg: cfg(11, 4, 4),
+        fs: 8192.0,
+        secs: 3.0,
+        truth: Truth::Tanh {
+            f0: 24.0,
+            r: 0.2,
+            t_rec: 3.0,
+        },
+        nameplate: 24.0,
+        seed: 21,
+    });
+}
+
+#[test]
+fn diagnose_names_a_slow_down() {
+    diagnose_names_the_profile(&Case {
+        cfg: cfg(14, 4, 3),
+        fs: 8192.0,
+        secs: 2.5,
+        truth: Truth::Tanh {
+            f0: 31.0,
+            r: -0.15,
+            t_rec: 2.5,
+        },
+        nameplate: 31.0,
+        seed: 22,
+    });
+}

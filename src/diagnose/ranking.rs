@@ -5,7 +5,7 @@
 use rayon::prelude::*;
 
 use crate::fit::driver::{fit_samples, FitOptions, FitOutcome, FitResult};
-use crate::model::effects::determines_phi;
+use crate::model::effects::{determines_phi, SpeedProfile};
 use crate::model::spec::{add_effect, parse_spec};
 use crate::model::{Model, ModelError};
 use crate::spectrum::{amplitude_spectrum, Window};
@@ -16,6 +16,10 @@ use super::candidates::{
 use super::peaks::Lines;
 use super::proposals::Proposal;
 use super::*;
+
+/// BIC difference below which two candidates are equally supported (Kass & Raftery: under 2
+/// is "not worth more than a bare mention").
+const BIC_TIE: f64 = 2.0;
 
 /// A tried candidate: its suggestion, its refit, and per residual line whether it explains it.
 pub(crate) type Tried = Vec<(Suggestion, FitResult, Vec<f64>)>;
@@ -132,6 +136,19 @@ pub(crate) fn rank(
     opts.obs.end();
     let mut ranked = ranked.into_iter().collect::<Result<Vec<_>, _>>()?;
     ranked.sort_by(|a, b| a.2.result.bic.total_cmp(&b.2.result.bic));
+    // Candidates within BIC_TIE of the best are equally supported (a one-segment profile is a
+    // linear drift): the narrower one leads (fewer free, then fewer declared parameters).
+    if let Some(best) = ranked.first().map(|r| r.2.result.bic) {
+        let narrow = ranked
+            .iter()
+            .enumerate()
+            .take_while(|(_, r)| r.2.result.bic - best <= BIC_TIE)
+            .min_by_key(|(_, r)| (r.2.result.n_free_params, r.3.params.specs.len()))
+            .map(|(i, _)| i);
+        if let Some(i) = narrow {
+            ranked[..=i].rotate_right(1);
+        }
+    }
 
     let noise = lines::hann_noise_amp2(floor.variance, n);
     let mut tried: Vec<(Suggestion, FitResult, Vec<f64>)> = Vec::new();
@@ -151,7 +168,8 @@ pub(crate) fn rank(
                     .specs
                     .iter()
                     .zip(&out_r.x)
-                    .filter(|(s, _)| s.fixed)
+                    // a speed profile's knots are placed again on the whole record
+                    .filter(|(s, _)| s.fixed && !SpeedProfile::PLACED.contains(&s.name.as_str()))
                     .map(|(s, &v)| (s.name.clone(), s.to_public(v)))
                     .collect(),
                 ..opts.fit.clone()

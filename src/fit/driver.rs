@@ -120,12 +120,21 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
     // runs from that start alone (its windows hold the knots they do not reach yet).
     let profiled = model.effects.iter().any(|e| e.is_speed_profile());
     let mut profile_note = None;
-    if profiled
-        && opts
-            .from
-            .as_ref()
-            .is_none_or(|p| !p.contains_key("sp_span"))
-    {
+    // A previous profile placed on another span (a diagnose refit on a short stretch, now on
+    // the whole record) holds its last knot's speed past that span: placed again here.
+    let t_rec = y.len() as f64 / fs;
+    let placed_here = |p: &BTreeMap<String, f64>| {
+        p.get("sp_span")
+            .is_some_and(|&s| hold.contains_key("sp_span") || (s - t_rec).abs() <= 1e-6 * t_rec)
+    };
+    if profiled && opts.from.as_ref().is_none_or(|p| !placed_here(p)) {
+        if let Some(i) = model
+            .params
+            .index("sp_span")
+            .filter(|_| !hold.contains_key("sp_span"))
+        {
+            x[i] = 0.0;
+        }
         let held: Vec<String> = hold.keys().cloned().collect();
         let hint = if opts.from.is_some() {
             x[model.i_fr]

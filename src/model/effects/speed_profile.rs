@@ -71,6 +71,9 @@ pub fn hat(j: usize, kk: usize, h: f64, t: f64) -> f64 {
 }
 
 impl SpeedProfile {
+    /// The parameters the fit places from the record (the knots' span and count), not
+    /// fitted: a refit on another stretch places them again.
+    pub const PLACED: [&'static str; 2] = ["sp_span", "sp_knots"];
     fn knots_of(&self, x: &[f64]) -> Option<(f64, usize)> {
         knots(x[self.i_span], x[self.i_k])
     }
@@ -145,13 +148,6 @@ impl Effect for SpeedProfile {
     }
     fn add_terms(&self, _b: &Block, _x: &[f64], _st: &mut BlockState) {}
     fn add_jacobian(&self, _b: &Block, _x: &[f64], _st: &BlockState, _jac: &mut JacBlock) {}
-    /// Not a diagnose candidate yet: its trial refit's BIC on a linear drift came out below
-    /// speed_drift's with ten times its error (hidden_speed_drift in
-    /// tests/diagnose_effects.rs), so its whole-record J and BIC in a diagnose refit need a
-    /// look before it competes; `--add speed_profile` fits it.
-    fn diagnose_eligible(&self, _ctx: &super::DiagnoseContext) -> bool {
-        false
-    }
     fn signature(&self, cfg: &ModelConfig) -> Vec<SignatureFamily> {
         vec![SignatureFamily::other(
             SignatureKind::Smear,
