@@ -241,6 +241,34 @@ params = [
 }
 
 /// Nothing missing: no proposal (and no suggestion).
+/// A strong speed fluctuation (±0.5 % at 2.3 Hz on an 11-tooth pump at 20 Hz: the mesh
+/// carriers' index reaches 2.8 rad, the 5th carrier keeps 6 % of its amplitude, the 6th is
+/// turned round): proposed as a speed fluctuation whose refit, started from the lines read
+/// again on the warped shaft angle, reaches the floor.
+#[test]
+fn strong_speed_fluctuation_is_proposed() {
+    let rig = Rig {
+        cfg: ModelConfig {
+            teeth: 11,
+            ..ModelConfig::default()
+        },
+        f_r: 20.0,
+    };
+    let text = r#"
+[[effect]]
+name = "wobble"
+terms = [ { target = "warp", formula = "wa * cos(clock(f_w)) + wb * sin(clock(f_w))" } ]
+params = [
+  { name = "f_w", unit = "Hz", default = 2.0 },
+  { name = "wa", unit = "rev", default = 0.0 },
+  { name = "wb", unit = "rev", default = 0.0 },
+]
+"#;
+    let truth = [("f_w", 2.3), ("wa", 0.006), ("wb", 0.003)];
+    let (y, noise_rel) = record(&rig, text, &truth, 3.0, 35);
+    proposal_closes(&rig, &y, noise_rel, "speed", "f_v1", 2.3);
+}
+
 #[test]
 fn nothing_missing_gets_no_proposal() {
     let rig = Rig {

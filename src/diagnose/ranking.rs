@@ -102,7 +102,9 @@ pub(crate) fn rank(
                         windows = vec![0.1, 0.4, 1.6];
                     }
                 }
-                if prop.is_none() {
+                if let Some(p) = prop {
+                    from.extend(p.start.iter().map(|(k, v)| (k.clone(), *v)));
+                } else {
                     let sh = shift.as_ref().filter(|_| Some(e) == shift_cand);
                     start_hints(e, &model, &x, &res, y, fs, f_mesh, sh, &mut from);
                 }
