@@ -241,6 +241,7 @@ fn random_fits(count: usize, seed0: u64, secs: (f64, f64)) -> (usize, usize) {
             tach: None,
             truth: None,
             warnings: Vec::new(),
+            nameplate: None,
         };
         let what = format!(
             "#{i}: f_r {:.4} Hz, z {}, f_s {} Hz, {:.2} s, SNR {:.1} dB, M {}, {}",
@@ -435,6 +436,85 @@ fn cli_without_nameplate() {
             .any(|w| w.as_str().unwrap().starts_with("no nameplate")),
         "{v}"
     );
+    // the fit JSON's `nameplate`: what was detected, how sure, the runner-up, what was given
+    let np = &v["nameplate"];
+    eprintln!("fit JSON nameplate: {np}");
+    assert_eq!(np["source"], "record", "{np}");
+    assert_eq!(np["f_r_from"], "record", "{np}");
+    assert_eq!(np["teeth_from"], "record", "{np}");
+    assert_eq!(np["teeth"], 12, "{np}");
+    assert_eq!(v["teeth"], 12, "{v}");
+    let (nf, nse) = (
+        np["f_r"].as_f64().unwrap(),
+        np["f_r_stderr"].as_f64().unwrap(),
+    );
+    assert!(
+        nse > 0.0 && (nf - 17.5).abs() <= 4.0 * nse,
+        "detected f_r {nf} ± {nse}"
+    );
+    assert!(np["sure"].as_bool().unwrap(), "{np}");
+    let margin = np["margin"].as_f64().unwrap();
+    assert!(margin >= np["sure_margin"].as_f64().unwrap(), "{np}");
+    assert!(np["score"].as_f64().unwrap() > margin, "{np}");
+    let ru = &np["runner_up"];
+    assert!(
+        ru["teeth"].as_u64().is_some() && ru["f_r"].as_f64().is_some(),
+        "{np}"
+    );
+    assert!(
+        ru["teeth"] != 12 || (ru["f_r"].as_f64().unwrap() - 17.5).abs() > 0.01 * 17.5,
+        "the runner-up is another answer: {np}"
+    );
+    assert!(!ru["why"].as_str().unwrap().is_empty(), "{np}");
+    // the JSON reads back as a fit (`--from`, `--reference`); then z given, f_r detected
+    let fit2 = dir.path().join("fit2.json").to_string_lossy().into_owned();
+    let (code, _, stderr) = run(&[
+        "fit",
+        &rec_s,
+        "--fs",
+        "8000",
+        "--m",
+        "2",
+        "--teeth",
+        "12",
+        "--backend",
+        "cpu",
+        "--from",
+        &fit_json,
+        "--json",
+        &fit2,
+    ]);
+    assert_eq!(code, 0, "{stderr}");
+    let v2: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&fit2).unwrap()).unwrap();
+    assert_eq!(v2["nameplate"]["f_r_from"], "record", "{v2}");
+    assert_eq!(v2["nameplate"]["teeth_from"], "given", "{v2}");
+    assert_eq!(v2["nameplate"]["teeth"], 12, "{v2}");
+    // everything given: no detection, no `nameplate`
+    let (code, _, stderr) = run(&[
+        "fit",
+        &rec_s,
+        "--fs",
+        "8000",
+        "--m",
+        "2",
+        "--teeth",
+        "12",
+        "--rpm",
+        "1050",
+        "--backend",
+        "cpu",
+        "--from",
+        &fit_json,
+        "--json",
+        &fit2,
+        "--force",
+    ]);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(!stderr.contains("no nameplate"), "{stderr}");
+    let v2: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&fit2).unwrap()).unwrap();
+    assert!(v2.get("nameplate").is_none(), "{v2}");
     // the search narrowed by the user: said in the line; a bad range is refused
     let (code, _, stderr) = run(&[
         "spectrum",
@@ -492,4 +572,88 @@ fn cli_without_nameplate() {
             "{stderr}"
         );
     }
+}
+
+/// A gear train's model file gives z: a record of the spur train (`examples/spur_train.toml`,
+/// three shafts, z = 32 on the input shaft), fitted with no `--rpm` and no `--teeth`, is
+/// searched for the speed alone (the JSON says z came from the train) and f_r lands within
+/// 4 standard errors of the truth.
+#[test]
+fn train_gives_the_tooth_count() {
+    const FS: f64 = 20480.0;
+    const NOISE: f64 = 0.02;
+    let f_r = 29.9;
+    let train = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/spur_train.toml");
+    let m = pulsefit::model::spec::parse_spec(train, &ModelConfig::default()).unwrap();
+    assert_eq!(m.config.teeth, 32);
+    // as tests/gear_train.rs: every line of the model, amplitudes falling with order
+    let mut v = BTreeMap::new();
+    v.insert("c0".to_string(), 0.0);
+    v.insert("f_r".to_string(), f_r);
+    v.insert("phi".to_string(), 0.4);
+    for (i, s) in m.params.specs.iter().enumerate() {
+        let h = (i as f64 * 0.731).sin();
+        let n = &s.name;
+        let val = if s.unit == "rad" {
+            2.5 * h
+        } else if n.starts_with("a_h") || n.starts_with("a_m") {
+            0.5 / (1.0 + i as f64 * 0.02)
+        } else if n.starts_with("a_") {
+            0.08 * (1.0 + 0.5 * h)
+        } else if n.starts_with("am") {
+            0.03 * (1.0 + 0.5 * h)
+        } else {
+            continue;
+        };
+        v.entry(n.clone()).or_insert(val);
+    }
+    let mut x = m.defaults();
+    let unknown = m.params.set_from_public(&mut x, &v);
+    assert!(unknown.is_empty(), "{unknown:?}");
+    let y = synthesize(&m, &x, FS, (2.0 * FS) as usize, NOISE, 78);
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("train.npy");
+    pulsefit::records::write_npy_f64(&rec, &y).unwrap();
+    let json = dir.path().join("train.json");
+    let (rec_s, json_s) = (rec.to_string_lossy(), json.to_string_lossy());
+    let (code, _, stderr) = run(&[
+        "fit",
+        &rec_s,
+        "--fs",
+        "20480",
+        "--unit",
+        "V",
+        "--model",
+        train,
+        "--backend",
+        "cpu",
+        "--json",
+        &json_s,
+    ]);
+    assert_eq!(code, 0, "{stderr}");
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let np = &v["nameplate"];
+    eprintln!("train fit: rel error {}, nameplate {np}", v["rel_error"]);
+    assert_eq!(np["teeth_from"], "train", "{np}");
+    assert_eq!(np["f_r_from"], "record", "{np}");
+    assert_eq!(np["teeth"], 32, "{np}");
+    assert_eq!(v["teeth"], 32, "{v}");
+    assert!(stderr.contains("z = 32 (given)"), "{stderr}");
+    let (f, se) = (
+        v["params"]["f_r"].as_f64().unwrap(),
+        v["stderr"]["f_r"].as_f64().unwrap(),
+    );
+    assert!(
+        se > 0.0 && (f - f_r).abs() <= 4.0 * se,
+        "f_r {f} ± {se}, truth {f_r}"
+    );
+    let (nf, nse) = (
+        np["f_r"].as_f64().unwrap(),
+        np["f_r_stderr"].as_f64().unwrap(),
+    );
+    assert!(
+        nse > 0.0 && (nf - f_r).abs() <= 4.0 * nse,
+        "detected f_r {nf} ± {nse}, truth {f_r}"
+    );
 }

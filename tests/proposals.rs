@@ -340,6 +340,7 @@ params = [
             tach: None,
             truth: None,
             warnings: vec![],
+            nameplate: None,
         };
         check_record(&mut rec, Orders::default()).unwrap();
         let req = FitRequest {

@@ -42,6 +42,7 @@ fn record(dir: &Path, seed: u64) -> (Record, f64) {
         tach: None,
         truth: None,
         warnings: vec![],
+        nameplate: None,
     };
     check_record(&mut rec, Orders::default()).unwrap();
     (rec, RIG_NOISE_PA * RIG_NOISE_PA / var)

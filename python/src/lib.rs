@@ -289,6 +289,7 @@ fn array_record(y: &mut Samples<'_>, o: &RecOpts, full: bool) -> PyResult<Record
         tach: None,
         truth: None,
         warnings,
+        nameplate: None,
     })
 }
 
@@ -326,6 +327,23 @@ impl Source<'_> {
             Source::Array(_, s) => s.slice(),
         }
     }
+}
+
+/// The record with its nameplate completed from the samples `y` when the speed or the tooth
+/// count is missing, as every CLI command does (`app::fill_nameplate_samples`: a gear train
+/// in `spec` gives z, and only the speed is searched); a record that does not tell them
+/// surely is refused naming the candidates. Borrowed as it is when both are given.
+fn with_nameplate<'a>(
+    r: &'a Record,
+    y: &[f64],
+    spec: &str,
+) -> pulsefit::Result<std::borrow::Cow<'a, Record>> {
+    if r.teeth.is_some() && app::speed_hint(r).is_ok() {
+        return Ok(std::borrow::Cow::Borrowed(r));
+    }
+    let mut c = r.clone();
+    app::fill_nameplate_samples(&mut c, y, None, Some(spec))?;
+    Ok(std::borrow::Cow::Owned(c))
 }
 
 /// Load a record file as the CLI does; returns (samples, metadata JSON).
@@ -374,7 +392,8 @@ fn fit<'py>(
     let ptr = y.as_ptr() as usize;
     let (res, span) = py.detach(|| {
         let t0 = unix_s();
-        let res = app::fit_record_samples(r, y, &request);
+        let res = with_nameplate(r, y, &request.spec)
+            .and_then(|r| app::fit_record_samples(&r, y, &request));
         (res, (t0, unix_s()))
     });
     let res = res.map_err(err)?;
@@ -408,8 +427,10 @@ fn diagnose<'py>(
 ) -> PyResult<String> {
     let request = request(&req, None)?;
     let s = source(py, src, &rec, true)?;
-    let r = s.record();
+    let (r, y) = (s.record(), s.slice());
     py.detach(|| -> pulsefit::Result<String> {
+        let r = with_nameplate(r, y, &request.spec)?;
+        let r = &*r;
         let (m, fit, fresh) = app::fit_or_from(r, &request)?;
         let spec = if request.from.is_some() {
             fit.result.model.join(",")
@@ -448,8 +469,10 @@ fn compare<'py>(
         }
     }
     let s = source(py, src, &rec, true)?;
-    let r = s.record();
+    let (r, y) = (s.record(), s.slice());
     py.detach(|| -> pulsefit::Result<String> {
+        let r = with_nameplate(r, y, &request.spec)?;
+        let r = &*r;
         let (m, fit, fresh) = app::fit_or_from(r, &request)?;
         let spec = if request.from.is_some() {
             fit.result.model.join(",")
@@ -506,7 +529,8 @@ fn grid<'py>(
         csv: csv.unwrap_or_else(|| stem().with_extension("grid.csv")),
         plot: plot.unwrap_or_else(|| stem().with_extension("grid.svg")),
     };
-    py.detach(|| app::grid_record(r, &g))
+    let y = s.slice();
+    py.detach(|| with_nameplate(r, y, &g.fit.spec).and_then(|r| app::grid_record(&r, &g)))
         .map_err(err)
         .and_then(|o| serde_json::to_string(&o.json).map_err(json_err))
 }

@@ -8,6 +8,7 @@ use crate::error::{bad_input, Result};
 use crate::fail;
 use crate::model::{Model, ModelConfig};
 use crate::records::{self, LoadOptions, Record};
+use crate::spectrum::nameplate::{FROM_GIVEN, FROM_RECORD, FROM_TACHOMETER, FROM_TRAIN};
 use crate::spectrum::{detect_nameplate, Nameplate, NameplateSearch};
 
 /// Highest order accepted for `--nl`, `--m` and `--m-high` (each order adds parameters).
@@ -274,15 +275,67 @@ pub fn fill_nameplate_within(
     rec: &mut Record,
     within: Option<&NameplateSearch>,
 ) -> Result<Option<Nameplate>> {
+    fill_nameplate_for(rec, within, None)
+}
+
+/// [`fill_nameplate_within`] for a fit of the model `spec`: a model file with a gear train
+/// (`[[mesh]]`) gives the tooth count (its first mesh's gear on the reference shaft), so the
+/// record is searched for the speed alone, at that z (`rec.teeth` is set to it when none
+/// was given): no tooth count is detected and none is refused.
+pub fn fill_nameplate_for(
+    rec: &mut Record,
+    within: Option<&NameplateSearch>,
+    spec: Option<&str>,
+) -> Result<Option<Nameplate>> {
+    let samples = std::mem::take(&mut rec.samples);
+    let out = fill_nameplate_samples(rec, &samples, within, spec);
+    rec.samples = samples;
+    out
+}
+
+/// The tooth count a model spec's gear train sets (None: no train, or not a spec that
+/// parses: the fit reports that itself).
+pub fn train_teeth(spec: &str) -> Option<u32> {
+    crate::model::spec::spec_parts(spec)
+        .ok()
+        .and_then(|p| p.train)
+        .map(|t| t.teeth())
+}
+
+/// [`fill_nameplate_for`] of the samples `y` with `rec`'s metadata (`rec.samples` is not
+/// read: the Python binding passes numpy's buffer).
+pub fn fill_nameplate_samples(
+    rec: &mut Record,
+    y: &[f64],
+    within: Option<&NameplateSearch>,
+    spec: Option<&str>,
+) -> Result<Option<Nameplate>> {
+    let train_z = spec.and_then(train_teeth);
     let speed_known = speed_hint(rec).is_ok();
+    if train_z.is_some() && rec.teeth.is_none() {
+        rec.teeth = train_z;
+    }
     if speed_known && rec.teeth.is_some() {
         return Ok(None);
     }
     if let Some(w) = within {
         check_nameplate_search(w)?;
     }
-    let search = nameplate_search_within(rec, within);
-    let det = detect_nameplate(&rec.samples, rec.fs, &search);
+    let mut search = nameplate_search_within(rec, within);
+    if let Some(z) = train_z {
+        search.z_range = (z, z);
+    }
+    let teeth_from = match (train_z, rec.teeth) {
+        (Some(_), _) => FROM_TRAIN,
+        (None, Some(_)) => FROM_GIVEN,
+        (None, None) => FROM_RECORD,
+    };
+    let f_r_from = match (&rec.tach, speed_known) {
+        (Some(_), _) => FROM_TACHOMETER,
+        (None, true) => FROM_GIVEN,
+        (None, false) => FROM_RECORD,
+    };
+    let det = detect_nameplate(y, rec.fs, &search);
     // a tooth count whose mesh line and first sideband do not fit below Nyquist is no
     // answer the model could use (effective_orders would refuse it)
     let fits = |np: &Nameplate| (np.teeth as f64 + 1.0) * np.f_r < rec.fs / 2.0;
@@ -298,6 +351,7 @@ pub fn fill_nameplate_within(
             if !rec.warnings.contains(&line) {
                 rec.warnings.push(line);
             }
+            rec.nameplate = Some(np.report(f_r_from, teeth_from));
             Ok(Some(np))
         }
         _ if speed_known => Ok(None),

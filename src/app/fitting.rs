@@ -178,6 +178,7 @@ pub fn fit_record_samples(
         out.result.shafts = crate::report::shaft_indices(y, rec.fs, out.result.params["f_r"], t);
     }
     out.result.warnings.extend(rec.warnings.iter().cloned());
+    out.result.nameplate = rec.nameplate.clone();
     if let Some(w) = fallback_warning(&out.result.backend_detail) {
         out.result.warnings.push(w);
     }
@@ -380,7 +381,11 @@ pub fn fit_many(
         .par_iter()
         .map(|f| {
             let r = load_record(f, opts).and_then(|mut rec| {
-                super::checks::fill_nameplate_within(&mut rec, req.nameplate.as_ref())?;
+                super::checks::fill_nameplate_for(
+                    &mut rec,
+                    req.nameplate.as_ref(),
+                    Some(&req.spec),
+                )?;
                 check_record(&mut rec, req.orders)?;
                 let (_, o) = fit_record(&rec, &quiet)?;
                 let mut r = o.result;

@@ -114,12 +114,7 @@ pub fn diagnose_with(
     fit: &crate::fit::driver::FitOutcome,
     opts: &crate::diagnose::DiagnoseOptions,
 ) -> Result<crate::diagnose::Diagnosis> {
-    Ok(crate::diagnose::diagnose(
-        &rec.samples,
-        rec.fs,
-        spec,
-        &model.config,
-        fit,
-        opts,
-    )?)
+    let mut d = crate::diagnose::diagnose(&rec.samples, rec.fs, spec, &model.config, fit, opts)?;
+    d.nameplate = rec.nameplate.clone();
+    Ok(d)
 }

@@ -38,7 +38,7 @@ pub fn run(a: Args, obs: &Obs) -> Result<()> {
         .map(app::parse_time_range)
         .transpose()?;
     super::out::check_report_dir("--report", &a.report, &a.file, a.force)?;
-    let (r, _) = open(&a.file, &a.rec, &a.model.orders)?;
+    let (r, _) = open(&a.file, &a.rec, &a.model)?;
     let (req, m, fit, fresh, spec) = fitted(&r, &a.model, "compare", obs)?;
     let s = app::report_fit(&r, &spec, &m, &fit, &a.report, fresh, None, tr)?;
     let _ = req;

@@ -48,7 +48,7 @@ pub fn run(a: Args, obs: &Obs) -> Result<()> {
     if let Some(dir) = &a.report {
         super::out::check_report_dir("--report", dir, file, a.force)?;
     }
-    let (r, _) = open(file, &a.rec, &a.model.orders)?;
+    let (r, _) = open(file, &a.rec, &a.model)?;
     let (req, m, fit, fresh, spec) = fitted(&r, &a.model, "diagnose", obs)?;
     obs.message("diagnose: residual lines, signatures, candidate refits …");
     let pdir = a.proposals.clone().unwrap_or_else(|| {

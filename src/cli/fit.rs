@@ -71,7 +71,7 @@ pub fn run(a: Args, obs: &Obs) -> Result<()> {
     let mut req = a.model.request("fit", NOMINAL, obs)?;
     req.nameplate = a.rec.nameplate_search()?;
     if let Some(dir) = &a.report {
-        let (r, _) = open(&files[0], &a.rec, &a.model.orders)?;
+        let (r, _) = open(&files[0], &a.rec, &a.model)?;
         let (m, mut o) = app::fit_record(&r, &req)?;
         add_d_gap(&mut o.result, map.as_ref());
         for w in o.result.warnings.iter().filter(|w| !r.warnings.contains(w)) {
@@ -95,7 +95,7 @@ pub fn run(a: Args, obs: &Obs) -> Result<()> {
     } else {
         // an error returns here: its kind (input or internal) sets the exit code
         let mut rec = app::load_record(&files[0], &a.rec.opts())?;
-        app::fill_nameplate_within(&mut rec, req.nameplate.as_ref())?;
+        app::fill_nameplate_for(&mut rec, req.nameplate.as_ref(), Some(&req.spec))?;
         app::check_record(&mut rec, req.orders)?;
         let mut r = app::fit_record(&rec, &req)?.1.result;
         add_d_gap(&mut r, map.as_ref());

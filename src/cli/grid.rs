@@ -125,7 +125,7 @@ pub fn run(a: Args, obs: &Obs) -> Result<()> {
         }
     }
     app::check_plot_path("--plot", &plot)?;
-    let (r, ord) = open(file, &a.rec, &a.model.orders)?;
+    let (r, ord) = open(file, &a.rec, &a.model)?;
     let default_model = format!("{NOMINAL},breakage_shift,breakage_pulse");
     let spec = pulsefit::app::FitRequest::new(
         a.model.model.as_deref().unwrap_or(&default_model),

@@ -96,16 +96,21 @@ pub fn is_input_error(e: &anyhow::Error) -> bool {
 
 /// Load a record and run the checks every command makes before work (see
 /// `app::check_record`; a record without a nameplate is searched within `--speed-range` and
-/// `--teeth-range`); prints the record's warnings. Returns the orders to use.
+/// `--teeth-range`, for the speed alone when the model's gear train sets z); prints the
+/// record's warnings. Returns the orders to use.
 pub fn open(
     file: &std::path::Path,
     rec: &flags::RecordFlags,
-    orders: &flags::OrderFlags,
+    model: &flags::ModelFlags,
 ) -> Result<(pulsefit::records::Record, pulsefit::app::Orders)> {
     let mut r = pulsefit::app::load_record(file, &rec.opts())?;
     // no nameplate: f_r and z from the record, within --speed-range / --teeth-range
-    pulsefit::app::fill_nameplate_within(&mut r, rec.nameplate_search()?.as_ref())?;
-    let o = pulsefit::app::check_record(&mut r, orders.orders())?;
+    pulsefit::app::fill_nameplate_for(
+        &mut r,
+        rec.nameplate_search()?.as_ref(),
+        model.model.as_deref(),
+    )?;
+    let o = pulsefit::app::check_record(&mut r, model.orders.orders())?;
     out::warn(&r);
     Ok((r, o))
 }

@@ -57,7 +57,7 @@ pub fn run(a: Args, obs: &Obs) -> Result<()> {
         .map(|n| (format!("--out {}", a.out.display()), a.out.join(n)))
         .collect();
     app::check_outputs(&ins, &outs)?;
-    let (r, _) = open(&a.file, &a.rec, &a.model.orders)?;
+    let (r, _) = open(&a.file, &a.rec, &a.model)?;
     if a.model.from.is_none() && a.model.model.is_none() {
         return Err(bad_input("sensitivity: give --from FIT.json or --model SPEC").into());
     }

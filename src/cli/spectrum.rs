@@ -56,7 +56,7 @@ pub fn run(a: Args, obs: &Obs) -> Result<()> {
     no_overwrite(&outs, a.force)?;
     // as `open`, keeping the nameplate read from the record (no --rpm/--teeth) for the JSON
     let mut r = app::load_record(file, &a.rec.opts())?;
-    let nameplate = app::fill_nameplate_within(&mut r, a.rec.nameplate_search()?.as_ref())?;
+    app::fill_nameplate_within(&mut r, a.rec.nameplate_search()?.as_ref())?;
     let ord = app::check_record(&mut r, a.orders.orders())?;
     super::out::warn(&r);
     if default_plot {
@@ -128,28 +128,18 @@ pub fn run(a: Args, obs: &Obs) -> Result<()> {
     if let Some(j) = a.json {
         let v = serde_json::json!({ "record": file.display().to_string(), "fs": r.fs, "n_samples": r.samples.len(), "unit": unit,
             "f_r": f_r, "f_r_stderr": est.f_r_stderr, "f_mesh": f_mesh, "method": est.method, "lines": rows,
-            "teeth": z, "nameplate": nameplate_json(nameplate.as_ref()) });
+            "teeth": z, "nameplate": nameplate_json(r.nameplate.as_ref()) });
         write_json(&j, &v)?;
     }
     Ok(())
 }
 
-/// The JSON's `nameplate`: where f_r and z came from ("given", or "record" with the
-/// detection: margin, runner-up and why it lost).
-fn nameplate_json(np: Option<&pulsefit::spectrum::Nameplate>) -> serde_json::Value {
+/// The JSON's `nameplate`: where f_r and z came from ("given", or the fit JSON's
+/// `nameplate`: source "record" with the detection, its margin, the runner-up and why it
+/// lost, and which values were given).
+fn nameplate_json(np: Option<&pulsefit::spectrum::NameplateReport>) -> serde_json::Value {
     match np {
         None => serde_json::json!({ "source": "given" }),
-        Some(n) => serde_json::json!({
-            "source": "record",
-            "f_r": n.f_r,
-            "f_r_stderr": n.f_r_stderr,
-            "teeth": n.teeth,
-            "f_mesh": n.f_mesh,
-            "margin": n.margin,
-            "sure": n.sure,
-            "evidence": n.evidence,
-            "searched": n.searched,
-            "runner_up": n.runner_up,
-        }),
+        Some(n) => serde_json::to_value(n).unwrap_or(serde_json::Value::Null),
     }
 }

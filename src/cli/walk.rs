@@ -125,7 +125,7 @@ fn walk_record(a: Args, obs: &Obs) -> Result<()> {
         ))
         .into());
     }
-    let (r, _) = open(file, &a.rec, &a.model.orders)?;
+    let (r, _) = open(file, &a.rec, &a.model)?;
     let req = a.model.request("walk", NOMINAL, obs)?;
     app::walk_record(&r, &a.out, &req, a.max_steps, &|l| outln!("{l}"))?;
     Ok(())

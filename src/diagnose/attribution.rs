@@ -103,6 +103,7 @@ pub(crate) fn attribute(b: &Base, l: Lines, tried: Tried) -> Diagnosis {
         family_hints,
         bic: bic0,
         refits,
+        nameplate: None,
     }
 }
 

@@ -220,6 +220,10 @@ pub struct Diagnosis {
     /// The refits of the tried candidates (same order as `tried`).
     #[serde(skip)]
     pub refits: Vec<FitResult>,
+    /// The record's nameplate as read from it (the fit JSON's `nameplate`); absent when
+    /// the speed and the tooth count were given.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub nameplate: Option<crate::spectrum::NameplateReport>,
 }
 
 /// Residual data − model of a fitted model (internal parameter vector x).

@@ -106,6 +106,11 @@ pub struct FitResult {
     /// rel error and the standard errors are full-rate either way.
     #[serde(default = "one")]
     pub decimation: usize,
+    /// The nameplate read from the record when the speed and/or the tooth count were not
+    /// given (`app::fill_nameplate`): the detection, how sure, the runner-up, and which
+    /// values were given. Absent when everything was given.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub nameplate: Option<crate::spectrum::NameplateReport>,
 }
 
 fn one() -> usize {
@@ -208,6 +213,7 @@ impl FitResult {
             nonlinear_se: BTreeMap::new(),
             global_search: None,
             decimation: 1,
+            nameplate: None,
         }
     }
 }

@@ -372,6 +372,7 @@ fn decode(
         tach,
         truth: sc.truth,
         warnings,
+        nameplate: None,
     })
 }
 

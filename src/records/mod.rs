@@ -147,4 +147,8 @@ pub struct Record {
     pub truth: Option<Truth>,
     /// Non-fatal findings (clipping, …), also printed on stderr by the CLI.
     pub warnings: Vec<String>,
+    /// The nameplate read from the samples (`app::fill_nameplate`) when the speed or the
+    /// tooth count was not given; None when everything was given. Fit and diagnosis JSONs
+    /// carry it as `nameplate`.
+    pub nameplate: Option<crate::spectrum::NameplateReport>,
 }

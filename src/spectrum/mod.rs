@@ -30,7 +30,9 @@ use serde::{Deserialize, Serialize};
 pub(crate) use dtft::{hann_amplitudes, hann_weighted};
 pub use fft::amplitude_spectrum;
 pub use lines::{line_at, lines_at, refine_line};
-pub use nameplate::{detect_nameplate, Nameplate, NameplateCandidate, NameplateSearch};
+pub use nameplate::{
+    detect_nameplate, Nameplate, NameplateCandidate, NameplateReport, NameplateSearch,
+};
 pub use plot::plot_spectrum;
 pub use signal::{demodulate, fft_real, fold};
 pub use speed::estimate_speed;

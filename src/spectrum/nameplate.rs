@@ -148,6 +148,59 @@ pub struct Nameplate {
     pub doubt: String,
 }
 
+/// Where a value of the nameplate came from (`NameplateReport::f_r_from`, `teeth_from`).
+pub const FROM_RECORD: &str = "record";
+/// Given: `--rpm` / `--teeth`, the sidecar, or the Python call's `rpm=` / `teeth=`.
+pub const FROM_GIVEN: &str = "given";
+/// A tachometer channel (the speed).
+pub const FROM_TACHOMETER: &str = "tachometer";
+/// A gear-train model file's first mesh (the tooth count).
+pub const FROM_TRAIN: &str = "train";
+
+/// What a fit (or diagnosis, or spectrum) JSON carries as `nameplate` when the speed and/or
+/// the tooth count were read from the record: the detection (its f_r, the start the fit
+/// refines, with its standard error; z; how sure; the runner-up and why it lost) and which
+/// values were given. Absent when everything was given (no detection ran).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct NameplateReport {
+    /// Always "record": something came from the record.
+    pub source: String,
+    /// Where the speed came from: "record", "given" (searched ± 3 % around it) or
+    /// "tachometer".
+    pub f_r_from: String,
+    /// Where the tooth count came from: "record", "given" or "train".
+    pub teeth_from: String,
+    /// The detection's shaft speed, Hz (the fit's start; the fit's own is `params.f_r`).
+    pub f_r: f64,
+    /// Its standard error, Hz (null when unknown).
+    #[serde(deserialize_with = "nan_or")]
+    pub f_r_stderr: f64,
+    /// Tooth count z (detected, or the given / train value the search held).
+    pub teeth: u32,
+    /// First mesh line as measured, Hz.
+    pub f_mesh: f64,
+    /// The winner's score (lines of evidence).
+    #[serde(deserialize_with = "nan_or")]
+    pub score: f64,
+    /// Margin over the runner-up, lines of evidence (null: no runner-up).
+    pub margin: Option<f64>,
+    /// Margin needed to be sure ([`SURE_MARGIN`]).
+    pub sure_margin: f64,
+    /// Whether the detection was sure (a value is taken from the record only when it is).
+    pub sure: bool,
+    /// The winner's evidence in words.
+    pub evidence: String,
+    /// The runner-up and why it lost (`why`).
+    pub runner_up: Option<NameplateCandidate>,
+    /// The ranges searched, in words.
+    pub searched: String,
+}
+
+/// A number that JSON may carry as null (NaN).
+fn nan_or<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+}
+
 impl Nameplate {
     /// The one line a command prints.
     pub fn line(&self) -> String {
@@ -169,6 +222,27 @@ impl Nameplate {
             self.margin,
             self.searched
         )
+    }
+
+    /// The JSON report of this detection, saying where the speed (`f_r_from`) and the
+    /// tooth count (`teeth_from`) came from (see [`NameplateReport`]).
+    pub fn report(&self, f_r_from: &str, teeth_from: &str) -> NameplateReport {
+        NameplateReport {
+            source: FROM_RECORD.to_string(),
+            f_r_from: f_r_from.to_string(),
+            teeth_from: teeth_from.to_string(),
+            f_r: self.f_r,
+            f_r_stderr: self.f_r_stderr,
+            teeth: self.teeth,
+            f_mesh: self.f_mesh,
+            score: self.candidates.first().map(|c| c.score).unwrap_or(f64::NAN),
+            margin: Some(self.margin).filter(|m| m.is_finite()),
+            sure_margin: SURE_MARGIN,
+            sure: self.sure,
+            evidence: self.evidence.clone(),
+            runner_up: self.runner_up.clone(),
+            searched: self.searched.clone(),
+        }
     }
 
     /// The candidates in words (for a refusal).

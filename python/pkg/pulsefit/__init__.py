@@ -119,6 +119,16 @@ class FitResult:
         return list(self._d["model"])
 
     @property
+    def nameplate(self) -> Optional[Dict[str, Any]]:
+        """The nameplate read from the record when the speed and/or the tooth count were not
+        given (the fit JSON's ``nameplate``): ``f_r`` and ``f_r_stderr`` (Hz, the detection
+        the fit started from), ``teeth``, ``score``, ``margin`` and ``sure`` (lines of
+        evidence), ``runner_up`` (with ``why`` it lost), ``f_r_from`` / ``teeth_from``
+        (``"record"``, ``"given"``, ``"tachometer"``, ``"train"``). None when both were given."""
+        nameplate = self._d.get("nameplate")
+        return dict(nameplate) if nameplate is not None else None
+
+    @property
     def record(self) -> str:
         return self._d["record"]
 
@@ -244,6 +254,12 @@ def fit(
     CLI's ``--from``); ``hold``: parameters held at given SI values; ``backend``: the batch
     screen's backend, ``auto`` (a hardware GPU adapter if there is one, else the CPU), ``gpu``
     or ``cpu``. Levenberg–Marquardt itself runs on the CPU in float64.
+
+    Without ``rpm`` and/or ``teeth`` (and, for a path, none in its sidecar) the shaft speed
+    and the tooth count are read from the record, as the CLI does (a gear-train model file
+    gives z, and only the speed is read); what was found, how sure and the runner-up are
+    :attr:`FitResult.nameplate`. A record that does not tell them surely (e.g. pure noise)
+    raises :class:`PulsefitError` naming the candidates.
     """
     rec = _rec(dict(record_options, fs=fs, rpm=rpm, teeth=teeth))
     text, addr, why, span = _native.fit(_src(y), rec, _req(model, add, reference, start, hold, backend, nl, m, m_high))
