@@ -10,7 +10,11 @@
 //!   4 of the fit's own standard errors on ≥ 95 % of them (counted and asserted); a bigger
 //!   run is `#[ignore]`d (its result in docs/INTERFACE.md);
 //! - the CLI: `spectrum` and `fit` of a record without a nameplate succeed and print the
-//!   detection line; a record of pure noise is refused (exit 2) with a clear message.
+//!   detection line; the fit JSON's `nameplate` gives z (exact) and f_r (within 4 of its
+//!   standard errors), the margin, the runner-up and which values were given (absent when
+//!   all were); a record of pure noise is refused (exit 2) with a clear message;
+//! - a gear train's model file gives z: a spur-train record fitted with no `--rpm` and no
+//!   `--teeth` is searched for f_r alone and the fit's f_r is within 4 SE of the truth.
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;

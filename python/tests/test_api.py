@@ -126,10 +126,39 @@ def test_bad_arrays_raise_clear_errors(short_records):
         pulsefit.fit(np.zeros(1), **opts)
     with pytest.raises(pulsefit.PulsefitError, match=r"sampling rate unknown"):
         pulsefit.fit(rec.samples, rpm=1050, teeth=12)
-    with pytest.raises(pulsefit.PulsefitError, match=r"shaft speed unknown"):
-        pulsefit.fit(rec.samples, 20480.0, teeth=12)
     with pytest.raises(pulsefit.PulsefitError, match=r"unknown backend 'tpu'"):
         pulsefit.fit(rec.samples, backend="tpu", **opts)
+
+
+def test_no_nameplate_is_read_from_the_record(short_records):
+    """Without rpm/teeth the fit reads them from the record, as the CLI does; the detection
+    (what was found, how sure, the runner-up, what was given) is the result's ``nameplate``.
+    The record: the rig's healthy preset, 1050 rpm (f_r = 17.5 Hz), z = 12."""
+    rec = pulsefit.load(short_records["healthy"])
+    given = pulsefit.fit(rec.samples, **rec.options())
+    assert given.nameplate is None and "nameplate" not in given.to_dict()
+
+    r = pulsefit.fit(rec.samples, 20480.0)
+    np_ = r.nameplate
+    assert np_["teeth"] == 12 and r["teeth"] == 12
+    assert np_["f_r_from"] == "record" and np_["teeth_from"] == "record"
+    assert np_["sure"] and np_["margin"] >= np_["sure_margin"]
+    assert abs(np_["f_r"] - 17.5) <= 4 * np_["f_r_stderr"]
+    assert np_["runner_up"]["why"]
+    assert abs(r.params["f_r"] - 17.5) <= 4 * r.stderr["f_r"]
+    assert any(w.startswith("no nameplate: ") for w in r.warnings)
+
+    # z given, the speed read from the record
+    t = pulsefit.fit(rec.samples, 20480.0, teeth=12)
+    assert t.nameplate["teeth_from"] == "given" and t.nameplate["f_r_from"] == "record"
+    assert abs(t.params["f_r"] - 17.5) <= 4 * t.stderr["f_r"]
+
+    # pure noise tells nothing: refused with the CLI's message
+    noise = np.random.default_rng(5).normal(0.0, 1000.0, 40960)
+    with pytest.raises(pulsefit.PulsefitError, match=r"shaft speed and tooth count unknown, and the record does not (show|tell) it"):
+        pulsefit.fit(noise, 20480.0)
+    with pytest.raises(pulsefit.PulsefitError, match=r"shaft speed unknown"):
+        pulsefit.fit(noise, 20480.0, teeth=12)
 
 
 def test_errors_carry_the_cli_message(cli, tmp_path):
