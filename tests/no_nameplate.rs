@@ -470,6 +470,29 @@ fn cli_without_nameplate() {
         "the runner-up is another answer: {np}"
     );
     assert!(!ru["why"].as_str().unwrap().is_empty(), "{np}");
+    // the diagnosis JSON carries it too
+    let diag = dir.path().join("diag.json").to_string_lossy().into_owned();
+    let (code, _, stderr) = run(&[
+        "diagnose",
+        &rec_s,
+        "--fs",
+        "8000",
+        "--m",
+        "2",
+        "--backend",
+        "cpu",
+        "--from",
+        &fit_json,
+        "--json",
+        &diag,
+        "--proposals",
+        &out,
+    ]);
+    assert_eq!(code, 0, "{stderr}");
+    let d: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&diag).unwrap()).unwrap();
+    assert_eq!(d["nameplate"]["teeth"], 12, "{d}");
+    assert_eq!(d["nameplate"]["f_r"], np["f_r"], "{d}");
     // the JSON reads back as a fit (`--from`, `--reference`); then z given, f_r detected
     let fit2 = dir.path().join("fit2.json").to_string_lossy().into_owned();
     let (code, _, stderr) = run(&[
