@@ -4,7 +4,10 @@
 //!
 //! 1. A record drawn from the spur train's model is fitted from the nameplate speed to the
 //!    noise floor, f_r and the other shafts' lines within 4 standard errors.
-//! 2. The real PHM 2009 gearboxes (`shared/data/gear-vibration`, see its README): the
+//! 2. The error budget by shaft and mesh (the fit JSON's `train_budget`): on a short record
+//!    where one shaft alone modulates a mesh strongly and one mesh's carriers dominate, the
+//!    fit's shares match those of the true parameters and the parts add up.
+//! 3. The real PHM 2009 gearboxes (`shared/data/gear-vibration`, see its README): the
 //!    shafts' once-per-turn index (the fit JSON's `shafts`) puts spur 2's chipped input
 //!    pinion on the input shaft; the one-shaft model of spur 2 keeps the tachometer's speed
 //!    instead of locking onto another shaft's lines; the train's fits of all seven records
@@ -14,11 +17,12 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use pulsefit::app::{self, FitRequest};
+use pulsefit::app::{self, FitRequest, Orders};
 use pulsefit::fit::driver::{fit_samples, FitOptions};
 use pulsefit::model::spec::parse_spec;
 use pulsefit::model::ModelConfig;
-use pulsefit::records::{LoadOptions, Record};
+use pulsefit::records::{LoadOptions, Record, Unit};
+use pulsefit::report::{write_report, ReportInput};
 use pulsefit::synth::synthesize;
 
 const SPUR: &str = "examples/spur_train.toml";
@@ -104,6 +108,251 @@ fn spur_train_record_fitted_to_the_floor() {
             "{k} = {e} ± {se}, truth {want}"
         );
     }
+}
+
+/// The budget by shaft and mesh on a 2 s record of the spur train (NL = M = 3): the idler
+/// alone modulates mesh 1 strongly (am_idler 0.25 against 0.01 for the other shafts'
+/// modulation) and mesh 2's carriers are 3× mesh 1's. Fitted from the nameplate speed, the
+/// shares agree with the budget of the true parameters on the same record (3 % relative for
+/// parts above 0.1 % of the record, else 3e-5 absolute: a 0.01 Pa line's share moves by its
+/// amplitude's standard error), the strong parts are attributed to the idler and to mesh 2,
+/// and both views add up (model parts to the explained energy, residual bins to J, 1e-9).
+#[test]
+fn train_budget_by_shaft_and_mesh() {
+    const FS: f64 = 8192.0;
+    const NOISE: f64 = 0.02;
+    let orders = Orders {
+        nl: 3,
+        m: 3,
+        m_high: 10,
+    };
+    let cfg = ModelConfig {
+        nl: 3,
+        m: 3,
+        ..ModelConfig::default()
+    };
+    let m = parse_spec(&example(SPUR), &cfg).unwrap();
+    let f_r = 29.9;
+    let mut v = BTreeMap::new();
+    v.insert("c0".to_string(), 0.0);
+    v.insert("f_r".to_string(), f_r);
+    v.insert("phi".to_string(), 0.4);
+    for (i, s) in m.params.specs.iter().enumerate() {
+        let n = &s.name;
+        let h = 1.0 + 0.3 * (i as f64 * 0.731).sin();
+        let val = if s.unit == "rad" {
+            2.5 * (i as f64 * 0.731).sin()
+        } else if n.starts_with("a_l") {
+            0.05 * h
+        } else if n.starts_with("a_h") {
+            0.2 * h
+        } else if n.starts_with("a_m2h") {
+            0.6 * h
+        } else if n.starts_with("am_idler") {
+            0.25 * h
+        } else if n.starts_with("a_") {
+            0.03 * h
+        } else if n.starts_with("am") {
+            0.01 * h
+        } else {
+            continue;
+        };
+        v.entry(n.clone()).or_insert(val);
+    }
+    let mut x = m.defaults();
+    let unknown = m.params.set_from_public(&mut x, &v);
+    assert!(unknown.is_empty(), "{unknown:?}");
+    let y = synthesize(&m, &x, FS, (2.0 * FS) as usize, NOISE, 5);
+    let truth = pulsefit::report::train_budget(&m, &x, &y, FS).unwrap();
+
+    let rec = Record {
+        path: PathBuf::from("spur_budget.npy"),
+        samples: y.clone(),
+        fs: FS,
+        unit: Unit::Pa,
+        rpm: Some(60.0 * f_r * 1.003),
+        teeth: None,
+        tach: None,
+        truth: None,
+        warnings: Vec::new(),
+    };
+    let req = FitRequest::new(&example(SPUR), &[], orders);
+    let (model, out) = app::fit_record(&rec, &req).unwrap();
+    let r = &out.result;
+    let b = r
+        .train_budget
+        .as_ref()
+        .expect("a train's fit carries its budget");
+    eprintln!(
+        "fit rel {:.4e}, f_r {:.5} Hz; explained {:.5} (truth {:.5}), residual {:.4e}, other {:.1e}",
+        r.rel_error,
+        r.params["f_r"],
+        b.explained_share,
+        truth.explained_share,
+        b.residual_share,
+        b.other.share
+    );
+    // fit against truth, part by part
+    let close = |what: String, fit: f64, want: f64| {
+        let tol = if want.abs() >= 1e-3 {
+            0.03 * want.abs()
+        } else {
+            3e-5
+        };
+        eprintln!("  {what:<28} {fit:.6e} (truth {want:.6e})");
+        assert!(
+            (fit - want).abs() <= tol,
+            "{what}: {fit:.6e} vs truth {want:.6e}"
+        );
+    };
+    assert_eq!(b.shafts.len(), 3);
+    assert_eq!(b.meshes.len(), 2);
+    for (s, t) in b.shafts.iter().zip(&truth.shafts) {
+        assert_eq!(s.name, t.name);
+        close(
+            format!("{} harmonics", s.name),
+            s.harmonics.share,
+            t.harmonics.share,
+        );
+        close(
+            format!("{} modulation", s.name),
+            s.modulation.share,
+            t.modulation.share,
+        );
+    }
+    for (mb, t) in b.meshes.iter().zip(&truth.meshes) {
+        close(
+            format!("{} carriers", mb.name),
+            mb.carriers.share,
+            t.carriers.share,
+        );
+        close(
+            format!("{} sidebands", mb.name),
+            mb.sidebands.share,
+            t.sidebands.share,
+        );
+    }
+    close("explained".into(), b.explained_share, truth.explained_share);
+    // the strong parts where they were put
+    let modu: Vec<f64> = b.shafts.iter().map(|s| s.modulation.share).collect();
+    assert!(
+        modu[1] > 20.0 * modu[0].max(modu[2]),
+        "the idler's modulation should stand out: {modu:?}"
+    );
+    assert!(
+        b.meshes[1].carriers.share > 5.0 * b.meshes[0].carriers.share,
+        "mesh 2's carriers should dominate: {:?}",
+        b.meshes
+    );
+    // distinct lines: a part's projection on the model is its own energy (1 %)
+    let n = y.len() as f64;
+    let e_y = b.record_ms * n;
+    for (what, p) in [
+        ("idler modulation", b.shafts[1].modulation),
+        ("mesh 1 carriers", b.meshes[0].carriers),
+        ("mesh 2 carriers", b.meshes[1].carriers),
+        ("input harmonics", b.shafts[0].harmonics),
+    ] {
+        let own = p.ms * n / e_y;
+        assert!(
+            (p.share / own - 1.0).abs() < 0.01,
+            "{what}: share {} vs own {own}",
+            p.share
+        );
+    }
+    // the parts add up: the groups hold the whole model, each view sums to the explained
+    let rel = |a: f64, b: f64| (a - b).abs() / b.abs();
+    assert!(
+        b.other.share.abs() <= 1e-9 * b.explained_share,
+        "{:?}",
+        b.other
+    );
+    let by_shaft: f64 = b.shafts.iter().map(|s| s.explained_share).sum::<f64>()
+        + b.meshes.iter().map(|m| m.carriers.share).sum::<f64>()
+        + b.other.share;
+    let by_mesh: f64 = b.meshes.iter().map(|m| m.explained_share).sum::<f64>()
+        + b.shafts.iter().map(|s| s.harmonics.share).sum::<f64>()
+        + b.other.share;
+    assert!(
+        rel(by_shaft, b.explained_share) <= 1e-9,
+        "{by_shaft} vs {}",
+        b.explained_share
+    );
+    assert!(
+        rel(by_mesh, b.explained_share) <= 1e-9,
+        "{by_mesh} vs {}",
+        b.explained_share
+    );
+    let res: f64 = b
+        .shafts
+        .iter()
+        .map(|s| s.residual_orders.share + s.residual_sidebands.share)
+        .sum::<f64>()
+        + b.meshes
+            .iter()
+            .map(|m| m.residual_carriers.share)
+            .sum::<f64>()
+        + b.residual_elsewhere.share;
+    assert!(
+        rel(res, b.residual_share) <= 1e-9,
+        "{res} vs {}",
+        b.residual_share
+    );
+    assert!(
+        rel(b.residual_share, r.rel_error) <= 1e-6,
+        "{} vs {}",
+        b.residual_share,
+        r.rel_error
+    );
+    // converged: the residual is orthogonal to the model, explained + residual = the record
+    assert!(
+        (b.explained_share + b.residual_share - 1.0).abs() <= 1e-3,
+        "{} + {}",
+        b.explained_share,
+        b.residual_share
+    );
+    // the residual at the floor is white: each residual part its bins' share of the noise
+    let noise_share = NOISE * NOISE / b.record_ms;
+    assert!(
+        b.residual_share <= 1.10 * noise_share,
+        "{} vs floor {noise_share}",
+        b.residual_share
+    );
+
+    // the report: the two tables, the figure, report.json's `train_budget`
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path().join("rep");
+    let spec = example(SPUR);
+    let inp = ReportInput {
+        record: "spur_budget.npy",
+        y: &y,
+        fs: FS,
+        spec: &spec,
+        cfg: &model.config,
+        fit: &out,
+        unit: "Pa",
+        time_range: None,
+        fmax: None,
+        diagnosis: None,
+    };
+    let s = write_report(&d, &inp).unwrap();
+    let rb = s.train_budget.as_ref().unwrap();
+    assert!(rel(rb.explained_share, b.explained_share) <= 1e-9);
+    assert!(d.join("train_budget.svg").is_file());
+    let html = std::fs::read_to_string(d.join("index.html")).unwrap();
+    assert_eq!(html.matches("<tr class=train-shaft>").count(), 3);
+    assert_eq!(html.matches("<tr class=train-mesh>").count(), 2);
+    let js: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("report.json")).unwrap()).unwrap();
+    let names: Vec<&str> = js["train_budget"]["shafts"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["input", "idler", "output"]);
+    let fit_js = serde_json::to_value(r).unwrap();
+    assert_eq!(fit_js["train_budget"]["meshes"][1]["gears"][1][0], "output");
 }
 
 fn data_dir() -> Option<PathBuf> {
@@ -211,6 +460,76 @@ fn phm_train_fits_explain_more() {
             "{case}: f_r off the tachometer"
         );
         assert_eq!(r.shafts.len(), 3);
+    }
+}
+
+/// The budget by shaft and mesh of the train's fits of spur 1 (healthy) and spur 2 (chipped
+/// input pinion), ~5 min each on 2 cores: run by hand, figures in BENCHMARKS.md. Asserts the
+/// parts add up (model parts to the explained energy, residual bins to J).
+#[test]
+#[ignore]
+fn phm_train_budget_by_shaft() {
+    if data_dir().is_none() {
+        eprintln!("skipped: gear-vibration data directory not found");
+        return;
+    }
+    for case in ["spur1", "spur2"] {
+        let rec = load(case);
+        let req = FitRequest {
+            spec: example(SPUR),
+            ..Default::default()
+        };
+        let (_, out) = app::fit_record(&rec, &req).unwrap_or_else(|e| panic!("{case}: {e:#}"));
+        let r = out.result;
+        let b = r.train_budget.as_ref().unwrap();
+        let p = |v: f64| format!("{:.3} %", 100.0 * v);
+        eprintln!(
+            "{case}: explained {} (rel error {}), f_r {:.5} Hz, {} s; residual elsewhere {}, other {}",
+            p(b.explained_share),
+            p(r.rel_error),
+            r.params["f_r"],
+            r.seconds.round(),
+            p(b.residual_elsewhere.share),
+            p(b.other.share)
+        );
+        for s in &b.shafts {
+            eprintln!(
+                "  shaft {:<7} {:>9.4} Hz: harmonics {:>8}, modulation {:>8}; residual orders {:>8}, sidebands {:>8}",
+                s.name,
+                s.f_hz,
+                p(s.harmonics.share),
+                p(s.modulation.share),
+                p(s.residual_orders.share),
+                p(s.residual_sidebands.share)
+            );
+        }
+        for m in &b.meshes {
+            eprintln!(
+                "  {} {:>9.3} Hz: carriers {:>8}, sidebands {:>8}; residual carriers {:>8}, sidebands {:>8}",
+                m.name,
+                m.f_hz,
+                p(m.carriers.share),
+                p(m.sidebands.share),
+                p(m.residual_carriers.share),
+                p(m.residual_sidebands.share)
+            );
+        }
+        let by_shaft: f64 = b.shafts.iter().map(|s| s.explained_share).sum::<f64>()
+            + b.meshes.iter().map(|m| m.carriers.share).sum::<f64>()
+            + b.other.share;
+        let res: f64 = b
+            .shafts
+            .iter()
+            .map(|s| s.residual_orders.share + s.residual_sidebands.share)
+            .sum::<f64>()
+            + b.meshes
+                .iter()
+                .map(|m| m.residual_carriers.share)
+                .sum::<f64>()
+            + b.residual_elsewhere.share;
+        assert!(((by_shaft - b.explained_share) / b.explained_share).abs() <= 1e-9);
+        assert!(((res - b.residual_share) / b.residual_share).abs() <= 1e-9);
+        assert!(b.other.share.abs() <= 1e-9 * b.explained_share);
     }
 }
 

@@ -176,6 +176,7 @@ pub fn fit_record_samples(
     out.result.unit = rec.unit.label().to_string();
     if let Some(t) = &model.train {
         out.result.shafts = crate::report::shaft_indices(y, rec.fs, out.result.params["f_r"], t);
+        out.result.train_budget = crate::report::train_budget(&model, &out.x, y, rec.fs);
     }
     out.result.warnings.extend(rec.warnings.iter().cloned());
     if let Some(w) = fallback_warning(&out.result.backend_detail) {

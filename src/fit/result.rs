@@ -25,6 +25,78 @@ pub struct ShaftFit {
     pub once_per_turn_index: f64,
 }
 
+/// A part of a record's energy: its share of the record's Σ (y − ȳ)² and its own mean
+/// square (unit², the record's unit: Pa² for pressure).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct EnergyPart {
+    /// Of Σ (y − ȳ)²: for the model's parts ⟨part, model − c0⟩ / Σ (y − ȳ)² (the parts add
+    /// up exactly to the explained energy); for the residual's, its bins' periodogram energy.
+    pub share: f64,
+    /// Mean square of the part itself over the record, unit² (√ms: its rms).
+    pub ms: f64,
+}
+
+/// One shaft's part of the error budget of a gear train's fit.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ShaftBudget {
+    pub name: String,
+    pub f_hz: f64,
+    /// The model's rotational harmonics n f_s of this shaft.
+    pub harmonics: EnergyPart,
+    /// Its once-per-turn modulation of the carriers of every mesh it carries a gear in.
+    pub modulation: EnergyPart,
+    /// harmonics + modulation, share of the record's energy.
+    pub explained_share: f64,
+    /// Residual at its orders n f_s below the train's lowest mesh line.
+    pub residual_orders: EnergyPart,
+    /// Residual at its sidebands k f_mesh ± l f_s (l ≤ 3) of the meshes it carries a gear in.
+    pub residual_sidebands: EnergyPart,
+}
+
+/// One mesh's part of the error budget of a gear train's fit.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MeshBudget {
+    /// "mesh 1", … in the model file's order.
+    pub name: String,
+    /// Its two gears: (shaft, teeth).
+    pub gears: Vec<(String, u32)>,
+    /// Its fundamental, Hz.
+    pub f_hz: f64,
+    /// The model's carriers k f_mesh.
+    pub carriers: EnergyPart,
+    /// The model's sidebands: its shafts' once-per-turn modulation of its carriers.
+    pub sidebands: EnergyPart,
+    /// carriers + sidebands, share of the record's energy.
+    pub explained_share: f64,
+    /// Residual at its carriers k f_mesh (every k below Nyquist).
+    pub residual_carriers: EnergyPart,
+    /// Residual at its sidebands k f_mesh ± l f_s (its two shafts, l ≤ 3).
+    pub residual_sidebands: EnergyPart,
+}
+
+/// The error budget of a gear train's fit by shaft and by mesh (`report::train_budget`).
+/// Two views of one split: Σ shafts (harmonics + modulation) + Σ meshes' carriers + other
+/// = Σ meshes (carriers + sidebands) + Σ shafts' harmonics + other = explained; and on the
+/// residual Σ shafts (orders + sidebands) + Σ meshes' residual carriers + elsewhere = the
+/// residual (Parseval, each bin counted once).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainBudget {
+    /// The record's mean square Σ (y − ȳ)² / n, unit²: what every share is of.
+    pub record_ms: f64,
+    /// ‖model − c0‖² over the record's energy (≈ 1 − rel_error at a converged fit).
+    pub explained_share: f64,
+    /// The model's parts no shaft or mesh owns (effects added beside the train).
+    pub other: EnergyPart,
+    /// Σ r² over the record's energy (the fit's rel_error).
+    pub residual_share: f64,
+    /// Residual bins near none of the train's lines.
+    pub residual_elsewhere: EnergyPart,
+    /// Half width of the residual's line bands, Hz.
+    pub line_half_width_hz: f64,
+    pub shafts: Vec<ShaftBudget>,
+    pub meshes: Vec<MeshBudget>,
+}
+
 /// A fit's result, also the `fit` JSON object of INTERFACE.md.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct FitResult {
@@ -92,6 +164,9 @@ pub struct FitResult {
     /// its once-per-turn modulation index; empty without a train.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub shafts: Vec<ShaftFit>,
+    /// A gear train's error budget by shaft and by mesh; absent without a train.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub train_budget: Option<TrainBudget>,
     /// Free parameters whose standard error is only approximate: the model's unabsorbed
     /// second-order change over ±2 SE along its profile direction, relative to the
     /// first-order one (above 0.1, [`super::curvature`]).
@@ -205,6 +280,7 @@ impl FitResult {
             screen_seconds: 0.0,
             at_bound: Vec::new(),
             shafts: Vec::new(),
+            train_budget: None,
             nonlinear_se: BTreeMap::new(),
             global_search: None,
             decimation: 1,

@@ -25,6 +25,12 @@
 //! left out (the spur train's second mesh at 16 f_r has its even orders on the first mesh's
 //! carriers; the idler's third harmonic is f_r): two equal columns would make the Jacobian
 //! singular.
+//!
+//! [`Train::term_groups`] says which amplitudes belong to which shaft and mesh (the error
+//! budget by shaft and mesh, `report::train_budget`, reads it): the reference shaft's
+//! `a_l{n}` and every `a_<s>{n}` are a shaft's harmonics; `a_h{m}` and `a_m<j>h{m}` a mesh's
+//! carriers; `am{m}` (the reference shaft), `am_<s>{m}` and `am_m<j><s>{m}` a shaft's
+//! modulation of a mesh (its sidebands there).
 
 use std::collections::BTreeSet;
 
@@ -261,6 +267,104 @@ impl Train {
     }
 }
 
+/// What a group of the train's amplitudes makes: one shaft's harmonics, one mesh's
+/// carriers, or one shaft's once-per-turn modulation of one mesh's carriers (its sidebands
+/// there). Indices into [`Train::shafts`] and [`Train::meshes`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TermOwner {
+    Harmonics { shaft: usize },
+    Carriers { mesh: usize },
+    Modulation { shaft: usize, mesh: usize },
+}
+
+/// A group of linear amplitudes (public names): the model's part that belongs to `owner`
+/// is what goes when they are zero (each enters Eq. 12 linearly and additively).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct TermGroup {
+    pub owner: TermOwner,
+    pub params: Vec<String>,
+}
+
+// The amplitude names of the generated effects, one place for the generators and the groups.
+fn shaft_amp(s: &str, o: usize) -> String {
+    format!("a_{s}{o}")
+}
+fn shaft_mod_amp(s: &str, o: usize) -> String {
+    format!("am_{s}{o}")
+}
+fn carrier_amp(j: usize, o: usize) -> String {
+    format!("a_m{j}h{o}")
+}
+fn carrier_mod_amp(j: usize, s: &str, o: usize) -> String {
+    format!("am_m{j}{s}{o}")
+}
+
+impl Train {
+    /// The amplitudes of the model [`Train::parts`]`(nl, m)` generates, grouped by shaft and
+    /// mesh; the catalog's `a_l{n}` (n ≤ nl), `a_h{m}` and `am{m}` (m ≤ m_total: `mesh_high`
+    /// extends the first mesh) are listed for every order, the caller keeps those its model has.
+    pub fn term_groups(&self, nl: usize, m: usize, m_total: usize) -> Vec<TermGroup> {
+        let mut g = vec![
+            TermGroup {
+                owner: TermOwner::Harmonics { shaft: 0 },
+                params: (1..=nl).map(|n| format!("a_l{n}")).collect(),
+            },
+            TermGroup {
+                owner: TermOwner::Carriers { mesh: 0 },
+                params: (1..=m_total).map(|k| format!("a_h{k}")).collect(),
+            },
+            TermGroup {
+                owner: TermOwner::Modulation { shaft: 0, mesh: 0 },
+                params: (1..=m_total).map(|k| format!("am{k}")).collect(),
+            },
+        ];
+        let shaft = |name: &str| self.shafts.iter().position(|s| s.name == name);
+        let orders = |e: &EffectDef| -> Vec<usize> {
+            e.terms
+                .iter()
+                .filter_map(|c| c.orders.map(|o| o.0))
+                .collect()
+        };
+        let (_, defs) = self.parts(nl, m);
+        for e in &defs {
+            if let Some(s) = e.name.strip_prefix("shaft_").and_then(shaft) {
+                let n = &self.shafts[s].name;
+                g.push(TermGroup {
+                    owner: TermOwner::Harmonics { shaft: s },
+                    params: orders(e).into_iter().map(|o| shaft_amp(n, o)).collect(),
+                });
+            } else if let Some(s) = e.name.strip_prefix("mod_").and_then(shaft) {
+                let n = &self.shafts[s].name;
+                g.push(TermGroup {
+                    owner: TermOwner::Modulation { shaft: s, mesh: 0 },
+                    params: orders(e).into_iter().map(|o| shaft_mod_amp(n, o)).collect(),
+                });
+            } else if let Some(j) = e
+                .name
+                .strip_prefix("mesh")
+                .and_then(|j| j.parse::<usize>().ok())
+            {
+                let os = orders(e);
+                g.push(TermGroup {
+                    owner: TermOwner::Carriers { mesh: j - 1 },
+                    params: os.iter().map(|&o| carrier_amp(j, o)).collect(),
+                });
+                for (s, _) in self.meshes[j - 1].gears {
+                    let n = &self.shafts[s].name;
+                    g.push(TermGroup {
+                        owner: TermOwner::Modulation {
+                            shaft: s,
+                            mesh: j - 1,
+                        },
+                        params: os.iter().map(|&o| carrier_mod_amp(j, n, o)).collect(),
+                    });
+                }
+            }
+        }
+        g
+    }
+}
+
 fn param(name: String, unit: &'static str, lo: f64, hi: f64) -> (ParamSpec, Option<bool>) {
     if unit == "rad" {
         return (ParamSpec::angle(&name), None);
@@ -289,7 +393,7 @@ fn shaft_lines(s: &Shaft, orders: &[usize]) -> Option<EffectDef> {
     let n = &s.name;
     let mut params = Vec::new();
     for &o in orders {
-        params.push(param(format!("a_{n}{o}"), "Pa", -AMP, AMP));
+        params.push(param(shaft_amp(n, o), "Pa", -AMP, AMP));
         params.push(param(format!("psi_{n}{o}"), "rad", -1e3, 1e3));
     }
     Some(EffectDef {
@@ -297,7 +401,8 @@ fn shaft_lines(s: &Shaft, orders: &[usize]) -> Option<EffectDef> {
         term: String::new(),
         terms: terms(Target::Additive, orders, |o| {
             format!(
-                "a_{n}{o} * cos({o} * order({r}) + psi_{n}{o})",
+                "{} * cos({o} * order({r}) + psi_{n}{o})",
+                shaft_amp(n, o),
                 r = s.formula()
             )
         }),
@@ -312,14 +417,18 @@ fn carrier_modulation(s: &Shaft, m: usize) -> EffectDef {
     let orders: Vec<usize> = (1..=m).collect();
     let mut params: Vec<_> = orders
         .iter()
-        .map(|o| param(format!("am_{n}{o}"), "Pa", -AMP, AMP))
+        .map(|o| param(shaft_mod_amp(n, *o), "Pa", -AMP, AMP))
         .collect();
     params.push(param(format!("chi_{n}"), "rad", -1e3, 1e3));
     EffectDef {
         name: format!("mod_{n}"),
         term: String::new(),
         terms: terms(Target::Envelope, &orders, |o| {
-            format!("am_{n}{o} * cos(order({r}) + chi_{n})", r = s.formula())
+            format!(
+                "{} * cos(order({r}) + chi_{n})",
+                shaft_mod_amp(n, o),
+                r = s.formula()
+            )
         }),
         params,
         file: String::new(),
@@ -335,10 +444,10 @@ fn mesh_lines(j: usize, (qn, qd): Q, shafts: &[&Shaft], orders: &[usize]) -> Eff
     };
     let mut params = Vec::new();
     for &o in orders {
-        params.push(param(format!("a_m{j}h{o}"), "Pa", -AMP, AMP));
+        params.push(param(carrier_amp(j, o), "Pa", -AMP, AMP));
         params.push(param(format!("zeta_m{j}h{o}"), "rad", -1e3, 1e3));
         for s in shafts {
-            params.push(param(format!("am_m{j}{}{o}", s.name), "Pa", -AMP, AMP));
+            params.push(param(carrier_mod_amp(j, &s.name, o), "Pa", -AMP, AMP));
         }
     }
     for s in shafts {
@@ -352,14 +461,16 @@ fn mesh_lines(j: usize, (qn, qd): Q, shafts: &[&Shaft], orders: &[usize]) -> Eff
                 .iter()
                 .map(|s| {
                     format!(
-                        "am_m{j}{n}{o} * cos(order({r}) + chi_m{j}{n})",
+                        "{} * cos(order({r}) + chi_m{j}{n})",
+                        carrier_mod_amp(j, &s.name, o),
                         n = s.name,
                         r = s.formula()
                     )
                 })
                 .collect();
             format!(
-                "(a_m{j}h{o} + {}) * cos({o} * order({qf}) + zeta_m{j}h{o})",
+                "({} + {}) * cos({o} * order({qf}) + zeta_m{j}h{o})",
+                carrier_amp(j, o),
                 env.join(" + ")
             )
         }),
@@ -403,6 +514,41 @@ gears = [["idler", 48], ["output", 80]]
         assert_eq!(orders(&user[1]), [1, 2, 3, 4, 6]);
         // mesh 2's even orders are mesh 1's carriers
         assert_eq!(orders(&user[3]), [1, 3, 5]);
+        // every generated amplitude is in exactly one group; no phase is
+        let groups = t.term_groups(6, 6, 10);
+        let mut grouped: Vec<&String> = groups.iter().flat_map(|g| &g.params).collect();
+        grouped.sort();
+        let n = grouped.len();
+        grouped.dedup();
+        assert_eq!(grouped.len(), n, "an amplitude in two groups");
+        for e in &user {
+            for (p, _) in &e.params {
+                let amp = p.unit == "Pa";
+                assert_eq!(grouped.contains(&&p.name), amp, "{}", p.name);
+            }
+        }
+        let owner = |p: &str| {
+            groups
+                .iter()
+                .find(|g| g.params.iter().any(|q| q == p))
+                .unwrap()
+                .owner
+        };
+        assert_eq!(owner("a_idler2"), TermOwner::Harmonics { shaft: 1 });
+        assert_eq!(
+            owner("am_idler3"),
+            TermOwner::Modulation { shaft: 1, mesh: 0 }
+        );
+        assert_eq!(owner("a_m2h3"), TermOwner::Carriers { mesh: 1 });
+        assert_eq!(
+            owner("am_m2output5"),
+            TermOwner::Modulation { shaft: 2, mesh: 1 }
+        );
+        assert_eq!(
+            owner("am_m2idler1"),
+            TermOwner::Modulation { shaft: 1, mesh: 1 }
+        );
+        assert_eq!(owner("am4"), TermOwner::Modulation { shaft: 0, mesh: 0 });
     }
 
     #[test]

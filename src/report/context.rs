@@ -1,6 +1,6 @@
 //! What every section reads, computed once per report: the fitted model and its
 //! evaluation, the residual, the rates, the noise floor, the error budget, the
-//! once-per-turn index and the ledger.
+//! once-per-turn index, a gear train's budget by shaft and mesh, and the ledger.
 
 use std::path::Path;
 
@@ -24,6 +24,8 @@ pub(crate) struct Ctx<'a> {
     pub fmax: f64,
     pub budget: ErrorBudget,
     pub turn: OncePerTurn,
+    /// With a gear train: the budget by shaft and by mesh.
+    pub train_budget: Option<crate::fit::result::TrainBudget>,
     pub ledger: Vec<LedgerEntry>,
 }
 
@@ -63,6 +65,7 @@ impl<'a> Ctx<'a> {
             var_y,
         );
         let turn = once_per_turn(y, &res, fs, f_r, model.config.teeth, TURN_BAND_HZ);
+        let train_budget = super::train_budget(&model, &x, y, fs);
         let ledger = read_ledger(dir)?;
         Ok(Ctx {
             inp,
@@ -75,6 +78,7 @@ impl<'a> Ctx<'a> {
             fmax,
             budget,
             turn,
+            train_budget,
             ledger,
         })
     }

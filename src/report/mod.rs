@@ -12,6 +12,8 @@
 //!   angle (rad) with θ_b and the fitted model's envelope drawn over it;
 //! - [`budget`]: `budget.svg` + table, the error budget by band and the effects whose lines
 //!   fall in each band;
+//! - [`train_budget`]: with a gear train, `train_budget.svg` + the tables of the energy by
+//!   shaft and by mesh (model parts and residual);
 //! - [`ledger`]: `ledger.svg` + table, the error ledger (`ledger.json`/`ledger.csv`,
 //!   appended by [`append_ledger`] on every fit);
 //! - [`params`]: the fitted parameters with their units.
@@ -29,6 +31,7 @@ mod plot;
 mod spectrum;
 mod summary;
 mod time;
+pub mod train_budget;
 pub mod turn;
 mod units;
 
@@ -38,6 +41,7 @@ use serde::Serialize;
 
 pub use budget::{error_budget, BudgetBand, ErrorBudget};
 pub use ledger::{append_ledger, read_ledger, write_ledger, LedgerEntry};
+pub use train_budget::train_budget;
 pub use turn::{once_per_turn, shaft_indices, OncePerTurn, TurnIndex, TURN_BAND_HZ};
 
 use crate::diagnose::Diagnosis;
@@ -88,6 +92,8 @@ pub struct ReportSummary {
     /// Once-per-turn modulation index of the input mesh (envelope of the 2–12 kHz band at
     /// 1·f_r over its median floor; see [`turn`]).
     pub once_per_turn: OncePerTurn,
+    /// With a gear train: the error budget by shaft and by mesh.
+    pub train_budget: Option<crate::fit::result::TrainBudget>,
     /// Steps in the record's error ledger (the report's ledger table and curve).
     pub ledger_steps: usize,
 }
@@ -111,6 +117,7 @@ pub(crate) const SECTIONS: &[(&str, Section)] = &[
     ("spectrum", spectrum::section),
     ("fold", fold::section),
     ("budget", budget::section),
+    ("train_budget", train_budget::section),
     ("ledger", ledger::section),
     ("params", params::section),
 ];
@@ -135,6 +142,8 @@ pub fn write_report(dir: &Path, inp: &ReportInput) -> Result<ReportSummary, Repo
         noise_floor_rel: f64,
         budget: &'a ErrorBudget,
         once_per_turn: &'a OncePerTurn,
+        #[serde(skip_serializing_if = "Option::is_none")]
+        train_budget: Option<&'a crate::fit::result::TrainBudget>,
         diagnosis: Option<&'a Diagnosis>,
     }
     let js = Json {
@@ -144,6 +153,7 @@ pub fn write_report(dir: &Path, inp: &ReportInput) -> Result<ReportSummary, Repo
         noise_floor_rel: ctx.budget.noise_floor_rel,
         budget: &ctx.budget,
         once_per_turn: &ctx.turn,
+        train_budget: ctx.train_budget.as_ref(),
         diagnosis: inp.diagnosis,
     };
     let f = dir.join("report.json");
@@ -159,6 +169,7 @@ pub fn write_report(dir: &Path, inp: &ReportInput) -> Result<ReportSummary, Repo
         envelope_peak_deg: out.envelope_peak_deg,
         residual_peak_deg: out.residual_peak_deg,
         once_per_turn: ctx.turn,
+        train_budget: ctx.train_budget.clone(),
         ledger_steps: ctx.ledger.len(),
     })
 }

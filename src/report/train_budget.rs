@@ -1,0 +1,371 @@
+//! The error budget of a gear train by shaft and by mesh ([`train_budget`], the fit JSON's
+//! and report.json's `train_budget`) and its report section (`train_budget.svg` + two
+//! tables).
+//!
+//! The model's side: each group of the train's amplitudes ([`Train::term_groups`]: a shaft's
+//! harmonics, a mesh's carriers, a shaft's modulation of a mesh) is zeroed in turn; what goes
+//! is that group's part p_g of the model (Eq. 12 is linear and additive in them). A part's
+//! share is ⟨p_g, ŷ − c0⟩ / Σ (y − ȳ)², so that the shares add up exactly to the explained
+//! energy ‖ŷ − c0‖² / Σ (y − ȳ)² (what no group owns is `other`); its `ms` is its own mean
+//! square. The parts sit at distinct lines (train.rs leaves out a line another part holds),
+//! so a share is also ≈ the part's own energy.
+//!
+//! The residual's side: each bin of the residual's unpadded periodogram (Parseval, as the
+//! band budget) goes to the nearest of the train's lines within ±hw: every mesh's carriers
+//! k f_mesh, their sidebands k f_mesh ± l f_s (l ≤ [`SIDEBANDS`], the mesh's two shafts), and
+//! each shaft's orders n f_s below the lowest mesh line; a frequency two lines share goes to
+//! the first of carriers, sidebands (l ascending), orders. The rest is `residual_elsewhere`.
+
+use std::path::Path;
+
+use super::context::Ctx;
+use super::plot::{draw_bars, Bar};
+use super::summary::esc;
+use super::units::{sig, signal_scale};
+use super::{Out, ReportError};
+use crate::diagnose::pct;
+use crate::fit::result::{EnergyPart, MeshBudget, ShaftBudget, TrainBudget};
+use crate::model::train::TermOwner;
+use crate::model::Model;
+use crate::spectrum::fft_real;
+
+/// Sidebands each side of a carrier, per shaft, that the residual's split counts.
+pub const SIDEBANDS: usize = 3;
+
+fn add(a: EnergyPart, b: EnergyPart) -> EnergyPart {
+    EnergyPart {
+        share: a.share + b.share,
+        ms: a.ms + b.ms,
+    }
+}
+
+#[derive(Clone, Copy)]
+enum Line {
+    Carrier(usize),
+    Sideband(usize, usize),
+    Order(usize),
+}
+
+/// The budget of the model `model` at internal parameters `x` on the record `y` (rate
+/// `fs`) by shaft and by mesh; None without a gear train.
+pub fn train_budget(model: &Model, x: &[f64], y: &[f64], fs: f64) -> Option<TrainBudget> {
+    let train = model.train.as_ref()?;
+    let n = y.len();
+    if n < 2 || !(fs > 0.0) {
+        return None;
+    }
+    let nf = n as f64;
+    let eval = |x: &[f64]| {
+        let mut v = vec![0.0; n];
+        model.eval_range(x, fs, 0, &mut v);
+        v
+    };
+    let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(p, q)| p * q).sum::<f64>();
+    let yhat = eval(x);
+    let c0 = x[model.i_c0];
+    let base: Vec<f64> = yhat.iter().map(|v| v - c0).collect();
+    let mean = y.iter().sum::<f64>() / nf;
+    let e_y = y
+        .iter()
+        .map(|v| (v - mean) * (v - mean))
+        .sum::<f64>()
+        .max(1e-300);
+    let part = |p: &[f64]| EnergyPart {
+        share: dot(p, &base) / e_y,
+        ms: dot(p, p) / nf,
+    };
+
+    // the model's parts
+    let (ns, nm) = (train.shafts.len(), train.meshes.len());
+    let mut harm = vec![EnergyPart::default(); ns];
+    let mut modu = vec![EnergyPart::default(); ns];
+    let mut carr = vec![EnergyPart::default(); nm];
+    let mut side = vec![EnergyPart::default(); nm];
+    let mut rest = base.clone();
+    let cfg = &model.config;
+    for g in train.term_groups(cfg.nl, cfg.m, cfg.m_total()) {
+        let idx: Vec<usize> = g
+            .params
+            .iter()
+            .filter_map(|p| model.params.index(p))
+            .collect();
+        if idx.is_empty() {
+            continue;
+        }
+        let mut x0 = x.to_vec();
+        idx.iter().for_each(|&i| x0[i] = 0.0);
+        let piece: Vec<f64> = yhat.iter().zip(eval(&x0)).map(|(a, b)| a - b).collect();
+        rest.iter_mut().zip(&piece).for_each(|(r, p)| *r -= p);
+        let e = part(&piece);
+        match g.owner {
+            TermOwner::Harmonics { shaft } => harm[shaft] = add(harm[shaft], e),
+            TermOwner::Carriers { mesh } => carr[mesh] = add(carr[mesh], e),
+            TermOwner::Modulation { shaft, mesh } => {
+                modu[shaft] = add(modu[shaft], e);
+                side[mesh] = add(side[mesh], e);
+            }
+        }
+    }
+
+    // the residual's bins
+    let res: Vec<f64> = y.iter().zip(&yhat).map(|(a, b)| a - b).collect();
+    let jtot = dot(&res, &res);
+    let spec = fft_real(&res);
+    let df = fs / nf;
+    let f_r = x[model.i_fr];
+    let f_s: Vec<f64> = train.shafts.iter().map(|s| s.ratio() * f_r).collect();
+    let f_m: Vec<f64> = (0..nm)
+        .map(|j| {
+            let (a, b) = train.mesh_order(j);
+            a as f64 / b as f64 * f_r
+        })
+        .collect();
+    let slowest = f_s.iter().copied().fold(f64::INFINITY, f64::min);
+    let hw = (3.0 * fs / nf).max(df).min(0.25 * slowest);
+    let nyq = 0.5 * fs;
+    let mut lines: Vec<(f64, Line)> = Vec::new();
+    if f_r > 0.0 && hw > 0.0 {
+        for (j, &fm) in f_m.iter().enumerate() {
+            let mut k = 1.0;
+            while k * fm <= nyq {
+                lines.push((k * fm, Line::Carrier(j)));
+                k += 1.0;
+            }
+        }
+        for l in 1..=SIDEBANDS {
+            for (j, &fm) in f_m.iter().enumerate() {
+                for (s, _) in train.meshes[j].gears {
+                    let d = l as f64 * f_s[s];
+                    let mut k = 1.0;
+                    while k * fm - d <= nyq {
+                        for f in [k * fm - d, k * fm + d] {
+                            if f > 0.0 && f <= nyq {
+                                lines.push((f, Line::Sideband(j, s)));
+                            }
+                        }
+                        k += 1.0;
+                    }
+                }
+            }
+        }
+        let f_low = f_m.iter().copied().fold(f64::INFINITY, f64::min).min(nyq);
+        for (s, &f) in f_s.iter().enumerate() {
+            let mut k = 1.0;
+            while k * f < f_low - hw {
+                lines.push((k * f, Line::Order(s)));
+                k += 1.0;
+            }
+        }
+    }
+    let nb = n / 2 + 1;
+    let mut best = vec![f64::INFINITY; nb];
+    let mut owner: Vec<Option<Line>> = vec![None; nb];
+    for &(f, line) in &lines {
+        let lo = (((f - hw) / df).ceil().max(1.0)) as usize;
+        let hi = (((f + hw) / df).floor() as usize).min(nb - 1);
+        for i in lo..=hi {
+            let d = (i as f64 * df - f).abs();
+            // strictly nearer: on a tie the line listed first keeps the bin
+            if d <= hw * (1.0 + 1e-12) && d < best[i] {
+                best[i] = d;
+                owner[i] = Some(line);
+            }
+        }
+    }
+    let mut r_carr = vec![0.0; nm];
+    let mut r_side = vec![vec![0.0; ns]; nm];
+    let mut r_ord = vec![0.0; ns];
+    let mut r_else = 0.0;
+    for (i, c) in spec.iter().enumerate().take(nb) {
+        let w = if i == 0 || (n % 2 == 0 && i == n / 2) {
+            1.0
+        } else {
+            2.0
+        };
+        let e = w * c.norm_sqr() / nf;
+        match owner[i] {
+            Some(Line::Carrier(j)) => r_carr[j] += e,
+            Some(Line::Sideband(j, s)) => r_side[j][s] += e,
+            Some(Line::Order(s)) => r_ord[s] += e,
+            None => r_else += e,
+        }
+    }
+    let rpart = |e: f64| EnergyPart {
+        share: e / e_y,
+        ms: e / nf,
+    };
+
+    let shafts = train
+        .shafts
+        .iter()
+        .enumerate()
+        .map(|(s, sh)| ShaftBudget {
+            name: sh.name.clone(),
+            f_hz: f_s[s],
+            harmonics: harm[s],
+            modulation: modu[s],
+            explained_share: harm[s].share + modu[s].share,
+            residual_orders: rpart(r_ord[s]),
+            residual_sidebands: rpart(r_side.iter().map(|r| r[s]).sum()),
+        })
+        .collect();
+    let meshes = train
+        .meshes
+        .iter()
+        .enumerate()
+        .map(|(j, m)| MeshBudget {
+            name: format!("mesh {}", j + 1),
+            gears: m
+                .gears
+                .iter()
+                .map(|&(s, z)| (train.shafts[s].name.clone(), z))
+                .collect(),
+            f_hz: f_m[j],
+            carriers: carr[j],
+            sidebands: side[j],
+            explained_share: carr[j].share + side[j].share,
+            residual_carriers: rpart(r_carr[j]),
+            residual_sidebands: rpart(r_side[j].iter().sum()),
+        })
+        .collect();
+    Some(TrainBudget {
+        record_ms: e_y / nf,
+        explained_share: dot(&base, &base) / e_y,
+        other: part(&rest),
+        residual_share: jtot / e_y,
+        residual_elsewhere: rpart(r_else),
+        line_half_width_hz: hw,
+        shafts,
+        meshes,
+    })
+}
+
+pub(crate) fn section(c: &Ctx, dir: &Path, out: &mut Out) -> Result<String, ReportError> {
+    let Some(b) = &c.train_budget else {
+        return Ok(String::new());
+    };
+    let unit = c.inp.unit;
+    let rms_max = b
+        .shafts
+        .iter()
+        .flat_map(|s| [s.harmonics.ms, s.modulation.ms])
+        .chain(
+            b.meshes
+                .iter()
+                .flat_map(|m| [m.carriers.ms, m.sidebands.ms]),
+        )
+        .fold(0.0, f64::max)
+        .sqrt();
+    let sc = signal_scale(unit, rms_max);
+    let rms = |p: &EnergyPart| sig(sc.show(p.ms.max(0.0).sqrt()), 3);
+
+    let mut bars: Vec<Bar> = Vec::new();
+    let mut bar = |label: String, p: &EnergyPart, what: &str| {
+        if p.share > 0.0 {
+            bars.push(Bar {
+                label,
+                value: 100.0 * p.share,
+                note: format!("{} of the record{what}", pct(p.share)),
+            });
+        }
+    };
+    for s in &b.shafts {
+        bar(format!("{}: harmonics", s.name), &s.harmonics, " (model)");
+        bar(format!("{}: modulation", s.name), &s.modulation, " (model)");
+    }
+    for m in &b.meshes {
+        bar(format!("{}: carriers", m.name), &m.carriers, " (model)");
+    }
+    for s in &b.shafts {
+        bar(
+            format!("{}: orders (residual)", s.name),
+            &s.residual_orders,
+            " (residual)",
+        );
+        bar(
+            format!("{}: sidebands (residual)", s.name),
+            &s.residual_sidebands,
+            " (residual)",
+        );
+    }
+    for m in &b.meshes {
+        bar(
+            format!("{}: carriers (residual)", m.name),
+            &m.residual_carriers,
+            " (residual)",
+        );
+    }
+    bar(
+        "elsewhere (residual)".into(),
+        &b.residual_elsewhere,
+        " (residual)",
+    );
+    let f = dir.join("train_budget.svg");
+    draw_bars(
+        &f,
+        &format!(
+            "energy by shaft and mesh: model explains {}, residual {} of the record",
+            pct(b.explained_share),
+            pct(b.residual_share)
+        ),
+        "share of the record's energy [%] (log)",
+        &bars,
+        None,
+    )?;
+    out.files.push(f);
+
+    let u = esc(&sc.unit);
+    let mut h = format!(
+        "<h2>Error budget by shaft and mesh</h2>\n<p class=note>Shares of the record's energy Σ (y − ȳ)² (rms {} {u}). Model: each part's projection on the model (the parts add up to the {} explained; {} belongs to no shaft or mesh); rms: the part's own. A shaft's modulation is the sidebands it puts on the carriers of its meshes, so it is also in the mesh table. Residual: periodogram bins within ±{:.3} Hz of the nearest train line (carriers, sidebands ± l f_s up to l = {SIDEBANDS}, each shaft's orders below the lowest mesh line); {} of the record lies elsewhere.</p>\n",
+        sig(sc.show(b.record_ms.sqrt()), 3),
+        pct(b.explained_share),
+        pct(b.other.share),
+        b.line_half_width_hz,
+        pct(b.residual_elsewhere.share)
+    );
+    h.push_str(&format!(
+        "<table id=train-budget-shafts><tr><th class=l>shaft</th><th>speed [Hz]</th><th>harmonics [%]</th><th>harmonics rms [{u}]</th><th>modulation [%]</th><th>modulation rms [{u}]</th><th>explained [%]</th><th>residual at its orders [%]</th><th>residual at its sidebands [%]</th></tr>\n"
+    ));
+    for s in &b.shafts {
+        h.push_str(&format!(
+            "<tr class=train-shaft><td class=l>{}</td><td>{:.4}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>\n",
+            esc(&s.name),
+            s.f_hz,
+            pct(s.harmonics.share),
+            rms(&s.harmonics),
+            pct(s.modulation.share),
+            rms(&s.modulation),
+            pct(s.explained_share),
+            pct(s.residual_orders.share),
+            pct(s.residual_sidebands.share)
+        ));
+    }
+    h.push_str(&format!(
+        "</table>\n<table id=train-budget-meshes><tr><th class=l>mesh</th><th class=l>gears</th><th>f_mesh [Hz]</th><th>carriers [%]</th><th>carriers rms [{u}]</th><th>sidebands [%]</th><th>sidebands rms [{u}]</th><th>explained [%]</th><th>residual at its carriers [%]</th><th>residual at its sidebands [%]</th></tr>\n"
+    ));
+    for m in &b.meshes {
+        let gears: Vec<String> = m
+            .gears
+            .iter()
+            .map(|(s, z)| format!("{} {z}T", esc(s)))
+            .collect();
+        h.push_str(&format!(
+            "<tr class=train-mesh><td class=l>{}</td><td class=l>{}</td><td>{:.3}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>\n",
+            esc(&m.name),
+            gears.join(" / "),
+            m.f_hz,
+            pct(m.carriers.share),
+            rms(&m.carriers),
+            pct(m.sidebands.share),
+            rms(&m.sidebands),
+            pct(m.explained_share),
+            pct(m.residual_carriers.share),
+            pct(m.residual_sidebands.share)
+        ));
+    }
+    h.push_str(&format!(
+        "</table>\n<img src=\"train_budget.svg\" alt=\"error budget by shaft and mesh\" data-bars=\"{}\">\n",
+        bars.len()
+    ));
+    Ok(h)
+}
