@@ -468,7 +468,7 @@ fn phm_train_fits_explain_more() {
 /// parts add up (model parts to the explained energy, residual bins to J).
 #[test]
 #[ignore]
-fn phm_train_budget_by_shaft() {
+fn phm_budget_by_shaft() {
     if data_dir().is_none() {
         eprintln!("skipped: gear-vibration data directory not found");
         return;

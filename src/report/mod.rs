@@ -131,6 +131,9 @@ pub fn write_report(dir: &Path, inp: &ReportInput) -> Result<ReportSummary, Repo
     let mut body = String::new();
     for (name, section) in SECTIONS {
         let frag = section(&ctx, dir, &mut out)?;
+        if frag.is_empty() {
+            continue; // a section with nothing to show (the train's budget without a train)
+        }
         body.push_str(&format!("<section id=\"{name}\">\n{frag}</section>\n"));
     }
 
