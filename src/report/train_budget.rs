@@ -258,10 +258,13 @@ pub(crate) fn section(c: &Ctx, dir: &Path, out: &mut Out) -> Result<String, Repo
         .sqrt();
     let sc = signal_scale(unit, rms_max);
     let rms = |p: &EnergyPart| sig(sc.show(p.ms.max(0.0).sqrt()), 3);
+    // a percentage to 3 digits; a projection within rounding of 0 (|share| < 1e-9) is 0
+    let pc = |v: f64| sig(if v.abs() < 1e-9 { 0.0 } else { 100.0 * v }, 3);
 
     let mut bars: Vec<Bar> = Vec::new();
+    // as the band budget's figure: parts below 0.001 % of the record are left out
     let mut bar = |label: String, p: &EnergyPart, what: &str| {
-        if p.share > 0.0 {
+        if p.share > 1e-5 {
             bars.push(Bar {
                 label,
                 value: 100.0 * p.share,
@@ -319,7 +322,7 @@ pub(crate) fn section(c: &Ctx, dir: &Path, out: &mut Out) -> Result<String, Repo
         "<h2>Error budget by shaft and mesh</h2>\n<p class=note>Shares of the record's energy Σ (y − ȳ)² (rms {} {u}). Model: each part's projection on the model (the parts add up to the {} explained; {} belongs to no shaft or mesh); rms: the part's own. A shaft's modulation is the sidebands it puts on the carriers of its meshes, so it is also in the mesh table. Residual: periodogram bins within ±{:.3} Hz of the nearest train line (carriers, sidebands ± l f_s up to l = {SIDEBANDS}, each shaft's orders below the lowest mesh line); {} of the record lies elsewhere.</p>\n",
         sig(sc.show(b.record_ms.sqrt()), 3),
         pct(b.explained_share),
-        pct(b.other.share),
+        pct(if b.other.share.abs() < 1e-9 { 0.0 } else { b.other.share }),
         b.line_half_width_hz,
         pct(b.residual_elsewhere.share)
     );
@@ -331,13 +334,13 @@ pub(crate) fn section(c: &Ctx, dir: &Path, out: &mut Out) -> Result<String, Repo
             "<tr class=train-shaft><td class=l>{}</td><td>{:.4}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>\n",
             esc(&s.name),
             s.f_hz,
-            pct(s.harmonics.share),
+            pc(s.harmonics.share),
             rms(&s.harmonics),
-            pct(s.modulation.share),
+            pc(s.modulation.share),
             rms(&s.modulation),
-            pct(s.explained_share),
-            pct(s.residual_orders.share),
-            pct(s.residual_sidebands.share)
+            pc(s.explained_share),
+            pc(s.residual_orders.share),
+            pc(s.residual_sidebands.share)
         ));
     }
     h.push_str(&format!(
@@ -354,13 +357,13 @@ pub(crate) fn section(c: &Ctx, dir: &Path, out: &mut Out) -> Result<String, Repo
             esc(&m.name),
             gears.join(" / "),
             m.f_hz,
-            pct(m.carriers.share),
+            pc(m.carriers.share),
             rms(&m.carriers),
-            pct(m.sidebands.share),
+            pc(m.sidebands.share),
             rms(&m.sidebands),
-            pct(m.explained_share),
-            pct(m.residual_carriers.share),
-            pct(m.residual_sidebands.share)
+            pc(m.explained_share),
+            pc(m.residual_carriers.share),
+            pc(m.residual_sidebands.share)
         ));
     }
     h.push_str(&format!(
