@@ -51,7 +51,7 @@ enum Line {
 pub fn train_budget(model: &Model, x: &[f64], y: &[f64], fs: f64) -> Option<TrainBudget> {
     let train = model.train.as_ref()?;
     let n = y.len();
-    if n < 2 || !(fs > 0.0) {
+    if n < 2 || !fs.is_finite() || fs <= 0.0 {
         return None;
     }
     let nf = n as f64;
@@ -177,7 +177,7 @@ pub fn train_budget(model: &Model, x: &[f64], y: &[f64], fs: f64) -> Option<Trai
     let mut r_ord = vec![0.0; ns];
     let mut r_else = 0.0;
     for (i, c) in spec.iter().enumerate().take(nb) {
-        let w = if i == 0 || (n % 2 == 0 && i == n / 2) {
+        let w = if i == 0 || (n.is_multiple_of(2) && i == n / 2) {
             1.0
         } else {
             2.0
