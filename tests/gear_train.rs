@@ -175,6 +175,7 @@ fn train_budget_by_shaft_and_mesh() {
         tach: None,
         truth: None,
         warnings: Vec::new(),
+        nameplate: None,
     };
     let req = FitRequest::new(&example(SPUR), &[], orders);
     let (model, out) = app::fit_record(&rec, &req).unwrap();
