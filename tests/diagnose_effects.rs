@@ -202,3 +202,45 @@ fn nothing_hidden_no_suggestion() {
         c.diag.summary
     );
 }
+
+/// The FM behind the AM: with `mesh_am` in the model, mesh_fm's sidebands m f_z ± k f_r sit
+/// on the model's own lines (mesh_am's), which match no line family at first; the
+/// diagnosis' second look at those lines names `mesh_fm`, whose refit reaches the floor.
+#[test]
+fn hidden_mesh_fm_behind_mesh_am() {
+    let cfg = ModelConfig::default();
+    let gen = parse_spec("rotation,mesh,mesh_am,mesh_fm", &cfg).unwrap();
+    let mut x = gen.defaults();
+    gen.params
+        .set_from_public(&mut x, &preset_params(Preset::Healthy, 17.5, cfg.nl, cfg.m));
+    let n = (6.0 * FS) as usize;
+    let y = synthesize(&gen, &x, FS, n, NOISE, 18);
+    let mean = y.iter().sum::<f64>() / n as f64;
+    let var = y.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / n as f64;
+    let noise_rel = NOISE * NOISE / var;
+    let spec = "rotation,mesh,mesh_am";
+    let mut model = parse_spec(spec, &cfg).unwrap();
+    let fit = fit_samples(&mut model, &y, FS, &FitOptions::default());
+    let opts = DiagnoseOptions {
+        propose: false,
+        ..DiagnoseOptions::default()
+    };
+    let d = diagnose(&y, FS, spec, &cfg, &fit, &opts).unwrap();
+    for s in &d.tried {
+        eprintln!(
+            "  tried {:<15} rel {:.4e} ΔBIC {:.1} | {}",
+            s.effect, s.rel_error_after, s.delta_bic, s.evidence
+        );
+    }
+    assert!(
+        fit.result.rel_error > 1.2 * noise_rel,
+        "the FM hides nothing"
+    );
+    let best = d.suggestions.first().expect("a suggestion");
+    assert_eq!(best.effect, "mesh_fm", "{}", d.summary);
+    assert!(
+        best.rel_error_after <= 1.10 * noise_rel,
+        "after {:.4e} vs floor {noise_rel:.4e}",
+        best.rel_error_after
+    );
+}

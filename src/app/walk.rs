@@ -21,8 +21,9 @@ use super::{
 pub const WALK_MAX_STEPS: usize = 8;
 
 /// A record's walk looks again (every catalog effect refitted) when nothing the evidence
-/// names pays, lines stay unexplained and the error is above this × the noise floor.
-pub const SECOND_LOOK_OVER_FLOOR: f64 = 1.10;
+/// names pays, lines stay unexplained and the error is above this × the noise floor (the
+/// diagnosis' own second look at the lines on the model's lines uses the same level).
+pub use crate::diagnose::SECOND_LOOK_OVER_FLOOR;
 
 /// Why a record's walk stopped.
 #[derive(Debug, Clone, PartialEq)]

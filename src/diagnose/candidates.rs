@@ -14,6 +14,45 @@ use super::*;
 /// A candidate: (effect, matched residual power, matched lines).
 pub(crate) type Scored = Vec<(String, f64, usize)>;
 
+/// The error above the noise floor, × it, at which a diagnosis whose candidates all failed
+/// to pay looks again at the lines on the model's own lines ([`second_look`]).
+pub const SECOND_LOOK_OVER_FLOOR: f64 = 1.10;
+
+/// Stage 3c: when nothing the first candidates gave pays, the error is above
+/// [`SECOND_LOOK_OVER_FLOOR`] × the floor and residual lines sit on the model's own lines,
+/// the effects whose line families hold those lines (not tried yet) are the next candidates.
+/// A residual line on a model line matches no family at first (a biased f_r leaves one at
+/// every line, and every family would match it), so `mesh_fm`, whose sidebands m f_z ± k f_r
+/// sit on `mesh_am`'s, was never tried once `mesh_am` was in the model.
+pub(crate) fn second_look(b: &Base, l: &Lines, tried: &[String], pays: bool) -> Scored {
+    if pays || b.rel0 <= SECOND_LOOK_OVER_FLOOR * l.noise_rel {
+        return Vec::new();
+    }
+    let mut scored: Scored = l
+        .cands
+        .iter()
+        .zip(&l.cand_sigs)
+        .filter(|(e, _)| !tried.contains(e))
+        .filter_map(|(e, sigs)| {
+            let (mut pw, mut cnt) = (0.0, 0);
+            for r in l.rlines.iter().filter(|r| r.at_model_line) {
+                let on = sigs.iter().any(|s| {
+                    s.kind == SignatureKind::Lines
+                        && matches_lines(s, r.freq_hz, b.f_r, b.f_mesh, l.tol)
+                });
+                if on {
+                    pw += r.amplitude_pa * r.amplitude_pa;
+                    cnt += 1;
+                }
+            }
+            (cnt > 0).then(|| (e.clone(), pw, cnt))
+        })
+        .collect();
+    scored.sort_by(|a, b| b.1.total_cmp(&a.1));
+    scored.truncate(b.opts.max_candidates);
+    scored
+}
+
 /// Stage 3: the candidates to refit, and the evidence of displaced mesh lines.
 pub(crate) fn candidates(b: &Base, l: &Lines) -> (Scored, Option<ShiftEvidence>) {
     let y = b.y;

@@ -29,7 +29,7 @@ mod peaks;
 pub mod proposals;
 mod ranking;
 
-pub use candidates::{shift_evidence, ShiftEvidence};
+pub use candidates::{shift_evidence, ShiftEvidence, SECOND_LOOK_OVER_FLOOR};
 pub use proposals::Proposal;
 
 use std::f64::consts::TAU;
@@ -398,7 +398,14 @@ pub fn diagnose(
     };
     write_proposals(&mut props, opts)?;
     let props = buildable(props, spec, cfg);
-    let tried = ranking::rank(&b, &lines, scored, shift, &props)?;
+    let mut tried = ranking::rank(&b, &lines, scored, shift, &props)?;
+    let names: Vec<String> = tried.iter().map(|t| t.0.add.clone()).collect();
+    let pays = tried.iter().any(|t| t.0.delta_bic < 0.0);
+    let second = candidates::second_look(&b, &lines, &names, pays);
+    if !second.is_empty() {
+        tried.extend(ranking::rank(&b, &lines, second, None, &[])?);
+        ranking::order(&mut tried);
+    }
     Ok(attribution::attribute(&b, lines, tried))
 }
 

@@ -250,12 +250,15 @@ pub(crate) fn rank(
         };
         tried.push((s, out.result, expl));
     }
-    // the full-record refits first (their ΔBIC is on the whole record), then by ranking ΔBIC
+    order(&mut tried);
+    Ok(tried)
+}
+
+/// The full-record refits first (their ΔBIC is on the whole record), then by ranking ΔBIC.
+pub(crate) fn order(tried: &mut Tried) {
     tried.sort_by(|a, b| {
         b.0.full_refit
             .cmp(&a.0.full_refit)
             .then(a.0.delta_bic_rank.total_cmp(&b.0.delta_bic_rank))
     });
-
-    Ok(tried)
 }
