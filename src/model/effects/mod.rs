@@ -5,6 +5,8 @@
 mod breakage_pulse;
 mod breakage_shift;
 mod clearance_gain;
+mod described_effect;
+mod description;
 mod formula;
 pub mod hints;
 mod line_family;
@@ -15,13 +17,16 @@ mod rev_pulse;
 mod rotation;
 mod speed_drift;
 mod speed_profile;
+mod term_lines;
 
 pub use super::shared::{order_cycles, pulse_mean};
 pub(crate) use super::shared::{set_if_free, set_pair};
 pub use breakage_pulse::BreakagePulse;
 pub use breakage_shift::BreakageShift;
 pub use clearance_gain::ClearanceGain;
-pub use formula::{Contribution, DescribedEffect, Description, FormulaEffect, Linearity, Target};
+pub use described_effect::DescribedEffect;
+pub use description::{Contribution, Description, Linearity, Target};
+pub use formula::FormulaEffect;
 pub use line_family::{FamilyMember, LineFamily};
 pub use mesh::Mesh;
 pub use mesh_am::MeshAm;
@@ -274,7 +279,7 @@ pub trait Effect: Send + Sync {
         Vec::new()
     }
     /// Its description (parameters and contributions with targets,
-    /// [`formula::Description`]): the one statement of its terms that its f64 value and
+    /// [`Description`]): the one statement of its terms that its f64 value and
     /// derivatives, linear parameters and derivable signature are checked against (or come
     /// from). None: not written as one (line_family has family_formula.rs).
     fn description(&self, _cfg: &ModelConfig) -> Option<Description> {
