@@ -46,9 +46,9 @@
 //! zero frequency are dropped, a negative frequency is the same line as its opposite, and
 //! coinciding members are kept once.
 //!
-//! Files: [`limits`] (the caps of model files and the size, cost and finiteness checks of
-//! a formula), [`effect_def`] (an `[[effect]]` table read into an [`EffectDef`]), [`file`]
-//! (a spec or model file split into its [`SpecParts`]; `--add`), [`build`] (the model, its
+//! Files: `limits` (the caps of model files and the size, cost and finiteness checks of
+//! a formula), `effect_def` (an `[[effect]]` table read into an [`EffectDef`]), `file`
+//! (a spec or model file split into its [`SpecParts`]; `--add`), `build` (the model, its
 //! families and user effects built from the parts).
 
 mod build;
