@@ -1,0 +1,317 @@
+//! The units of a generated batch part ([`Generated::new`]): each contribution of a
+//! description split into its f32 part, its exact θ_rot multiple and the fixed-point
+//! coefficients of t and t², order terms factored into a record coefficient times a shared
+//! per-sample shape; their words in the effect's record.
+
+use std::f64::consts::TAU;
+
+use crate::model::expr::{split_phase, Expr, Lowered, PhaseSplit, S};
+use crate::model::kernel::formula::TileProg;
+
+/// Where one generated contribution goes (the targets of a description, per order m).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Site {
+    Additive,
+    Envelope(usize),
+    Phase(usize),
+    Gain,
+    Warp,
+}
+
+impl Site {
+    pub(super) fn order(self) -> Option<usize> {
+        match self {
+            Site::Envelope(m) | Site::Phase(m) => Some(m),
+            _ => None,
+        }
+    }
+}
+
+/// One contribution: its f32 part (lowered formula), its exact θ_rot multiple and the
+/// fixed-point coefficients of t and t² (in cycles, or revolutions for a warp).
+pub(super) struct Unit {
+    pub(super) site: Site,
+    /// First word of the unit in the effect's record.
+    pub(super) base: usize,
+    /// The f32 part (absent where it is zero) and its tile program.
+    pub(super) f32_part: Option<(Lowered, TileProg)>,
+    /// Exact multiple of θ_rot (a phase).
+    pub(super) mult: i64,
+    /// A warp's constant revolutions (local-parameter expression).
+    pub(super) c0: Option<S>,
+    /// Cycles per second and per second² (local-parameter expressions).
+    pub(super) c1: Option<S>,
+    pub(super) c2: Option<S>,
+    /// A real multiple of θ_rot (a clock at a ratio to the shaft): its cycles follow the
+    /// shaft's revolution polynomial ([`PackCtx::rev`]) into the t and t² words and a
+    /// constant word.
+    pub(super) ratio: Option<S>,
+    pub(super) src: String,
+    /// An order term coef × shape: the shared per-sample shape (index into
+    /// [`Generated::shapes`]) and the coefficient (`f32_part` is then the coefficient's).
+    pub(super) shaped: Option<(usize, Coef)>,
+}
+
+/// The record-only coefficient of a shaped term.
+#[derive(Debug, Clone, Copy)]
+pub(super) enum Coef {
+    Num(f32),
+    /// Word of the unit.
+    Word(usize),
+}
+
+/// A per-sample factor shared by the order terms of an effect (cos θ of mesh_am and
+/// mesh_fm, the pulse of breakage_pulse): evaluated once per sample, not once per order.
+pub(super) struct Shape {
+    pub(super) s: S,
+    pub(super) base: usize,
+    pub(super) lowered: Lowered,
+    pub(super) prog: TileProg,
+}
+
+impl Unit {
+    pub(super) fn n_f32_words(&self) -> usize {
+        self.f32_part.as_ref().map_or(0, |(l, _)| l.n_words())
+    }
+    pub(super) fn has_c1(&self) -> bool {
+        self.c1.is_some() || self.ratio.is_some()
+    }
+    pub(super) fn has_c2(&self) -> bool {
+        self.c2.is_some() || self.ratio.is_some()
+    }
+    /// Offsets (within the unit) of the t, t² and constant fixed-point words.
+    pub(super) fn w_c1(&self) -> usize {
+        self.n_f32_words()
+    }
+    pub(super) fn w_c2(&self) -> usize {
+        self.w_c1() + 2 * self.has_c1() as usize
+    }
+    pub(super) fn w_c0(&self) -> usize {
+        self.w_c2() + 3 * self.has_c2() as usize
+    }
+    pub(super) fn words(&self) -> usize {
+        self.w_c0() + self.ratio.is_some() as usize
+    }
+}
+
+/// A description's generated batch kernels (built once per effect, see [`Generated::part`]).
+pub struct Generated {
+    pub(super) units: Vec<Unit>,
+    pub(super) shapes: Vec<Shape>,
+    pub(super) words: usize,
+    pub(super) orders: Option<(usize, usize)>,
+    pub(super) creates: bool,
+    /// Local parameters (the gain g is local index `np`).
+    pub(super) np: usize,
+}
+
+/// Words of the warp record (always first): constant u32 cycles, t increment (2), t² (3).
+pub(super) const WARP_WORDS: usize = 6;
+
+/// s = coef × shape with coef free of the sample and of the gain (local `gain`); None:
+/// one (coef 1 or shape 1). The shape is what order terms of an effect share.
+fn factor(s: &S, gain: usize) -> (Option<S>, Option<S>) {
+    let free = |s: &S| !s.depends_on_sample() && !s.reads_param(gain);
+    let bx = Box::new;
+    let times = |a: Option<S>, b: Option<S>| match (a, b) {
+        (None, x) | (x, None) => x,
+        (Some(a), Some(b)) => Some(S::Mul(bx(a), bx(b))),
+    };
+    if free(s) {
+        return (Some(s.clone()), None);
+    }
+    match s {
+        S::Mul(a, b) => {
+            let ((ca, sa), (cb, sb)) = (factor(a, gain), factor(b, gain));
+            (times(ca, cb), times(sa, sb))
+        }
+        S::Div(a, b) if free(b) => {
+            let (ca, sa) = factor(a, gain);
+            let c = match ca {
+                Some(c) => S::Div(bx(c), b.clone()),
+                None => S::Div(bx(S::Num(1.0)), b.clone()),
+            };
+            (Some(c), sa)
+        }
+        S::Neg(a) => {
+            let (ca, sa) = factor(a, gain);
+            (Some(S::Neg(bx(ca.unwrap_or(S::Num(1.0))))), sa)
+        }
+        _ => (None, Some(s.clone())),
+    }
+}
+
+const T_RULE: &str = "raw t in a phase or warp is reduced exactly only as c1·t + c2·t² with coefficients free of the sample (64/96-bit fixed point); evaluated in f32 it would lose the phase at the end of a long record";
+
+impl Generated {
+    /// Generate the kernels of the contributions (their site and checked formula; `np`
+    /// local parameters, the gain g after them); `carrier`: the envelope/phase
+    /// contributions create the carriers. Refuses, naming the term, what f32 cannot
+    /// evaluate accurately.
+    pub fn new(terms: &[(Site, &Expr)], np: usize, carrier: bool) -> Result<Generated, String> {
+        let mut units = Vec::new();
+        let mut shapes: Vec<Shape> = Vec::new();
+        let mut base = 0;
+        // the warp's words first, at fixed offsets (its CPU kernel is a plain fn)
+        let mut sorted: Vec<&(Site, &Expr)> = terms.iter().filter(|t| t.0 == Site::Warp).collect();
+        if sorted.len() > 1 {
+            return Err("one warp per effect".into());
+        }
+        sorted.extend(terms.iter().filter(|t| t.0 != Site::Warp));
+        for (site, e) in sorted {
+            let src = e.src.clone();
+            let refuse = |why: &str| Err(format!("{site:?} term \"{src}\": {why}"));
+            let body = &e.body;
+            let mut warp_c0 = None;
+            let mut shaped = None;
+            let (f32_s, c1, c2, ratio) = match site {
+                Site::Phase(_) | Site::Warp => match split_phase(body) {
+                    Some(PhaseSplit { ratio: Some(_), .. }) if *site == Site::Warp => {
+                        return refuse("a warp is a function of t only")
+                    }
+                    Some(PhaseSplit {
+                        rest,
+                        c1,
+                        c2,
+                        ratio,
+                    }) => (rest, c1, c2, ratio),
+                    None => return refuse(T_RULE),
+                },
+                _ => (Some(body.clone()), None, None, None),
+            };
+            for c in [&c1, &c2, &ratio].into_iter().flatten() {
+                if c.depends_on_sample() {
+                    return refuse(&format!(
+                        "a coefficient of t depends on the sample; {T_RULE}"
+                    ));
+                }
+                if c.reads_param(np) {
+                    return refuse("the mesh gain inside a coefficient of t");
+                }
+            }
+            // a warp is in revolutions, a phase in rad: the fixed point holds cycles
+            let scale = if *site == Site::Warp { 1.0 } else { 1.0 / TAU };
+            let cyc = |c: Option<S>| c.map(|c| S::Mul(Box::new(S::Num(scale)), Box::new(c)));
+            let (c1, c2) = (cyc(c1), cyc(c2));
+            let mult = if matches!(site, Site::Phase(_)) {
+                e.mult
+            } else {
+                0
+            };
+            let f32_part = match (site, f32_s) {
+                (Site::Warp, c0) => {
+                    if c0.as_ref().is_some_and(|c| c.depends_on_sample()) {
+                        return refuse("a warp is a function of t only");
+                    }
+                    // constant revolutions: one u32 word of cycles
+                    warp_c0 = c0;
+                    None
+                }
+                (Site::Gain, Some(g)) => {
+                    if g.depends_on_sample() || g.reads_param(np) {
+                        return refuse("a gain is one value per record, free of the gain");
+                    }
+                    Some(
+                        Expr {
+                            body: g,
+                            ..(*e).clone()
+                        }
+                        .lower(),
+                    )
+                }
+                (Site::Envelope(_) | Site::Phase(_), Some(b)) => {
+                    let lower = |body: S| {
+                        Expr {
+                            body,
+                            ..(*e).clone()
+                        }
+                        .lower_with_gain(Some(np))
+                    };
+                    match factor(&b, np) {
+                        (Some(coef), Some(sh)) if sh.depends_on_sample() => {
+                            let si = match shapes.iter().position(|x| x.s == sh) {
+                                Some(i) => i,
+                                None => {
+                                    let l = lower(sh.clone());
+                                    let prog = TileProg::new(&l);
+                                    let n = l.n_words();
+                                    shapes.push(Shape {
+                                        s: sh,
+                                        base,
+                                        lowered: l,
+                                        prog,
+                                    });
+                                    base += n;
+                                    shapes.len() - 1
+                                }
+                            };
+                            let l = lower(coef);
+                            shaped = match l.body {
+                                crate::model::expr::L::Num(v) => Some((si, Coef::Num(v))),
+                                crate::model::expr::L::Word(k) => Some((si, Coef::Word(k))),
+                                _ => None,
+                            };
+                            if shaped.is_some() {
+                                Some(l)
+                            } else {
+                                Some(lower(b))
+                            }
+                        }
+                        _ => Some(lower(b)),
+                    }
+                }
+                (_, Some(b)) => Some(
+                    Expr {
+                        body: b,
+                        ..(*e).clone()
+                    }
+                    .lower_with_gain(Some(np)),
+                ),
+                (_, None) => None,
+            };
+            let f32_part = f32_part.map(|l| {
+                let p = TileProg::new(&l);
+                (l, p)
+            });
+            let mut u = Unit {
+                site: *site,
+                base,
+                f32_part,
+                mult,
+                c0: warp_c0,
+                c1,
+                c2,
+                ratio,
+                src,
+                shaped,
+            };
+            if u.site == Site::Warp {
+                // fixed layout: [cycles of c0, inc64 of c1 (2), quad96 of c2 (3)]
+                u.base = 0;
+                base = WARP_WORDS;
+                units.push(u);
+                continue;
+            }
+            base += u.words();
+            units.push(u);
+        }
+        let ms: Vec<usize> = units.iter().filter_map(|u| u.site.order()).collect();
+        let orders = ms.iter().min().map(|&lo| (lo, *ms.iter().max().unwrap()));
+        Ok(Generated {
+            units,
+            shapes,
+            words: base,
+            orders,
+            creates: carrier,
+            np,
+        })
+    }
+
+    /// The terms generated (site and formula), for messages and tests.
+    pub fn terms(&self) -> Vec<(Site, &str)> {
+        self.units
+            .iter()
+            .map(|u| (u.site, u.src.as_str()))
+            .collect()
+    }
+}
