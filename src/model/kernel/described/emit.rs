@@ -12,53 +12,9 @@ use crate::model::kernel::tile::{OrderAcc, Tile, T};
 impl Generated {
     /// The batch part; `idx[j]` is the model index of local parameter j.
     pub fn part<'a>(&'a self, idx: &'a [usize]) -> BatchPart<'a> {
-        let np = self.np;
         let mut p = BatchPart::new(
             self.words,
-            Box::new(move |x: &[f64], c: &PackCtx, w: &mut [u32]| {
-                let mut local: Vec<f64> = idx.iter().map(|&i| x[i]).collect();
-                local.push(1.0); // the gain is read per record, never packed
-                debug_assert_eq!(local.len(), np + 1);
-                for sh in &self.shapes {
-                    let n = sh.lowered.n_words();
-                    sh.lowered
-                        .pack(&local, c.fs, &c.rev, &mut w[sh.base..sh.base + n]);
-                }
-                for u in &self.units {
-                    let w = &mut w[u.base..];
-                    if u.site == Site::Warp {
-                        let c0 = u.c0.as_ref().map_or(0.0, |s| eval_uniform(s, &local));
-                        w[0] = (c0.rem_euclid(1.0) * 4294967296.0).round() as u64 as u32;
-                        let (hi, lo) =
-                            u.c1.as_ref()
-                                .map_or((0, 0), |s| inc64(eval_uniform(s, &local) / c.fs));
-                        let (d2, d1, d0) = u.c2.as_ref().map_or((0, 0, 0), |s| {
-                            quad96(eval_uniform(s, &local) / (c.fs * c.fs))
-                        });
-                        w[1..6].copy_from_slice(&[hi, lo, d2, d1, d0]);
-                        continue;
-                    }
-                    if let Some((l, _)) = &u.f32_part {
-                        l.pack(&local, c.fs, &c.rev, &mut w[..l.n_words()]);
-                    }
-                    let v = |s: &Option<S>| s.as_ref().map_or(0.0, |s| eval_uniform(s, &local));
-                    // a ratio's cycles q·(r0 + r1 t + r2 t²) join the t and t² words
-                    let q = v(&u.ratio);
-                    if u.has_c1() {
-                        let (hi, lo) = inc64((v(&u.c1) + q * c.rev[1]) / c.fs);
-                        w[u.w_c1()] = hi;
-                        w[u.w_c1() + 1] = lo;
-                    }
-                    if u.has_c2() {
-                        let (d2, d1, d0) = quad96((v(&u.c2) + q * c.rev[2]) / (c.fs * c.fs));
-                        w[u.w_c2()..u.w_c2() + 3].copy_from_slice(&[d2, d1, d0]);
-                    }
-                    if u.ratio.is_some() {
-                        w[u.w_c0()] =
-                            ((q * c.rev[0]).rem_euclid(1.0) * 4294967296.0).round() as u64 as u32;
-                    }
-                }
-            }),
+            Box::new(move |x: &[f64], c: &PackCtx, w: &mut [u32]| self.pack(idx, x, c, w)),
         );
         p.orders = self.orders;
         p.creates = self.creates;
@@ -68,19 +24,6 @@ impl Generated {
                 .units
                 .iter()
                 .any(|u| u.f32_part.as_ref().is_some_and(|(l, _)| l.follows_rev()));
-        let f32_expr = |u: &Unit, c: &WgslCtx| -> Option<String> {
-            if let Some((si, coef)) = u.shaped {
-                let k = match coef {
-                    Coef::Num(v) => format!("{v:?}"),
-                    Coef::Word(i) => c.f(u.base + i),
-                };
-                return Some(format!("{k} * ds{}_{si}", c.base));
-            }
-            u.f32_part.as_ref().map(|(l, _)| {
-                let (f, w) = (|i: usize| c.f(u.base + i), |i: usize| c.u(u.base + i));
-                wgsl::body(&wgsl::Words { f: &f, u: &w, l })
-            })
-        };
         if self.units.iter().any(|u| u.site == Site::Warp) {
             p.wgsl_warp = Some(Box::new(|c| {
                 format!(
@@ -101,152 +44,234 @@ impl Generated {
                 .iter()
                 .any(|u| matches!(u.site, Site::Additive | Site::Gain))
         {
-            p.wgsl_sample = Some(Box::new(move |c| {
-                let mut s = String::new();
-                for (i, sh) in self.shapes.iter().enumerate() {
-                    let (f, u) = (|k: usize| c.f(sh.base + k), |k: usize| c.u(sh.base + k));
-                    let e = wgsl::body(&wgsl::Words {
-                        f: &f,
-                        u: &u,
-                        l: &sh.lowered,
-                    });
-                    s += &format!("let ds{}_{i} = {e};\n", c.base);
-                }
-                for u in &self.units {
-                    match (u.site, f32_expr(u, c)) {
-                        (Site::Additive, Some(e)) => s += &format!("add += {e};\n"),
-                        (Site::Gain, Some(e)) => s += &format!("gain = {e};\n"),
-                        _ => {}
-                    }
-                }
-                s
-            }));
+            p.wgsl_sample = Some(Box::new(move |c| self.wgsl_sample(c)));
             p.cpu_sample_dyn = Some(Box::new(move |w: &[u32], t: &mut Tile| {
-                SCRATCH.with(|sc| {
-                    let sc = &mut sc.borrow_mut();
-                    if !self.shapes.is_empty() {
-                        SHAPES.with(|b| {
-                            let mut b = b.borrow_mut();
-                            if b.len() >= MAX_SHAPE_KEYS && !b.contains_key(&self.key()) {
-                                // effects of earlier models: the order stage recomputes a
-                                // shape it does not find
-                                b.clear();
-                            }
-                            let bufs = b.entry(self.key()).or_default();
-                            bufs.resize(self.shapes.len(), [0.0; T]);
-                            for (sh, buf) in self.shapes.iter().zip(bufs.iter_mut()) {
-                                *buf = [0.0; T];
-                                sh.prog.run_into(&w[sh.base..], t, sc, buf);
-                            }
-                        });
-                    }
-                    for u in &self.units {
-                        let (Some((_, prog)), true) =
-                            (&u.f32_part, matches!(u.site, Site::Additive | Site::Gain))
-                        else {
-                            continue;
-                        };
-                        if u.site == Site::Gain {
-                            let mut g = [0f32; T];
-                            prog.run_into(&w[u.base..], t, sc, &mut g);
-                            t.gain = g[0];
-                        } else {
-                            prog.run(&w[u.base..], t, sc);
-                        }
-                    }
-                });
+                self.cpu_sample(w, t)
             }));
         }
         if self.orders.is_some() {
-            p.wgsl_order = Some(Box::new(move |c| {
-                let mut s = String::new();
-                for u in self.units.iter().filter(|u| u.site.order() == Some(c.m)) {
-                    let e = f32_expr(u, c);
-                    if let Site::Envelope(_) = u.site {
-                        if let Some(e) = e {
-                            s += &format!("env += {e};\n");
-                        }
-                        continue;
-                    }
-                    if u.mult != 0 {
-                        s += &format!("phu += rot * {}u;\n", u.mult as u32);
-                    }
-                    if u.has_c1() {
-                        let b = u.base + u.w_c1();
-                        s += &format!("phu += phase64({}, {}, k);\n", c.u(b), c.u(b + 1));
-                    }
-                    if u.ratio.is_some() {
-                        s += &format!("phu += {};\n", c.u(u.base + u.w_c0()));
-                    }
-                    if u.has_c2() {
-                        let b = u.base + u.w_c2();
-                        s += &format!(
-                            "phu += quad96({}, {}, {}, k);\n",
-                            c.u(b),
-                            c.u(b + 1),
-                            c.u(b + 2)
-                        );
-                    }
-                    if let Some(e) = e {
-                        s += &format!("phf += {e};\n");
-                    }
-                }
-                s
-            }));
+            p.wgsl_order = Some(Box::new(move |c| self.wgsl_order(c)));
             p.cpu_order_dyn = Some(Box::new(
                 move |m: usize, _j: usize, w: &[u32], t: &Tile, acc: &mut OrderAcc| {
-                    SCRATCH.with(|sc| {
-                        let sc = &mut sc.borrow_mut();
-                        for u in self.units.iter().filter(|u| u.site.order() == Some(m)) {
-                            let wu = &w[u.base..];
-                            let out = match u.site {
-                                Site::Envelope(_) => &mut acc.env,
-                                _ => &mut acc.phf,
-                            };
-                            if let Some((si, coef)) = u.shaped {
-                                let k = match coef {
-                                    Coef::Num(v) => v,
-                                    Coef::Word(i) => f32::from_bits(wu[i]),
-                                };
-                                let found = SHAPES.with(|b| match b.borrow().get(&self.key()) {
-                                    Some(bufs) => {
-                                        shaped_tile(k, &bufs[si], out);
-                                        true
-                                    }
-                                    None => false,
-                                });
-                                if !found {
-                                    let (sh, mut buf) = (&self.shapes[si], [0.0; T]);
-                                    sh.prog.run_into(&w[sh.base..], t, sc, &mut buf);
-                                    shaped_tile(k, &buf, out);
-                                }
-                                if matches!(u.site, Site::Envelope(_)) {
-                                    continue;
-                                }
-                            }
-                            if let Site::Envelope(_) = u.site {
-                                if let Some((_, prog)) = &u.f32_part {
-                                    prog.run_into(wu, t, sc, &mut acc.env);
-                                }
-                                continue;
-                            }
-                            let inc = u.has_c1().then(|| (wu[u.w_c1()], wu[u.w_c1() + 1]));
-                            let quad = u
-                                .has_c2()
-                                .then(|| (wu[u.w_c2()], wu[u.w_c2() + 1], wu[u.w_c2() + 2]));
-                            let c0 = if u.ratio.is_some() { wu[u.w_c0()] } else { 0 };
-                            if u.mult != 0 || inc.is_some() || quad.is_some() || c0 != 0 {
-                                exact_phase_tile(u.mult as u32, c0, inc, quad, t, &mut acc.phu);
-                            }
-                            if let (Some((_, prog)), None) = (&u.f32_part, u.shaped) {
-                                prog.run_into(wu, t, sc, &mut acc.phf);
-                            }
-                        }
-                    });
+                    self.cpu_order(m, w, t, acc)
                 },
             ));
         }
         p
+    }
+
+    /// The record words from the parameters (`idx[j]`: model index of local parameter j):
+    /// the shapes' and units' f32 words, the warp's and the phases' fixed-point words.
+    fn pack(&self, idx: &[usize], x: &[f64], c: &PackCtx, w: &mut [u32]) {
+        let np = self.np;
+        let mut local: Vec<f64> = idx.iter().map(|&i| x[i]).collect();
+        local.push(1.0); // the gain is read per record, never packed
+        debug_assert_eq!(local.len(), np + 1);
+        for sh in &self.shapes {
+            let n = sh.lowered.n_words();
+            sh.lowered
+                .pack(&local, c.fs, &c.rev, &mut w[sh.base..sh.base + n]);
+        }
+        for u in &self.units {
+            let w = &mut w[u.base..];
+            if u.site == Site::Warp {
+                let c0 = u.c0.as_ref().map_or(0.0, |s| eval_uniform(s, &local));
+                w[0] = (c0.rem_euclid(1.0) * 4294967296.0).round() as u64 as u32;
+                let (hi, lo) =
+                    u.c1.as_ref()
+                        .map_or((0, 0), |s| inc64(eval_uniform(s, &local) / c.fs));
+                let (d2, d1, d0) = u.c2.as_ref().map_or((0, 0, 0), |s| {
+                    quad96(eval_uniform(s, &local) / (c.fs * c.fs))
+                });
+                w[1..6].copy_from_slice(&[hi, lo, d2, d1, d0]);
+                continue;
+            }
+            if let Some((l, _)) = &u.f32_part {
+                l.pack(&local, c.fs, &c.rev, &mut w[..l.n_words()]);
+            }
+            let v = |s: &Option<S>| s.as_ref().map_or(0.0, |s| eval_uniform(s, &local));
+            // a ratio's cycles q·(r0 + r1 t + r2 t²) join the t and t² words
+            let q = v(&u.ratio);
+            if u.has_c1() {
+                let (hi, lo) = inc64((v(&u.c1) + q * c.rev[1]) / c.fs);
+                w[u.w_c1()] = hi;
+                w[u.w_c1() + 1] = lo;
+            }
+            if u.has_c2() {
+                let (d2, d1, d0) = quad96((v(&u.c2) + q * c.rev[2]) / (c.fs * c.fs));
+                w[u.w_c2()..u.w_c2() + 3].copy_from_slice(&[d2, d1, d0]);
+            }
+            if u.ratio.is_some() {
+                w[u.w_c0()] = ((q * c.rev[0]).rem_euclid(1.0) * 4294967296.0).round() as u64 as u32;
+            }
+        }
+    }
+
+    /// The f32 part of a unit in WGSL: a shaped term's coefficient times its shape, or the
+    /// lowered formula.
+    fn wgsl_f32(&self, u: &Unit, c: &WgslCtx) -> Option<String> {
+        if let Some((si, coef)) = u.shaped {
+            let k = match coef {
+                Coef::Num(v) => format!("{v:?}"),
+                Coef::Word(i) => c.f(u.base + i),
+            };
+            return Some(format!("{k} * ds{}_{si}", c.base));
+        }
+        u.f32_part.as_ref().map(|(l, _)| {
+            let (f, w) = (|i: usize| c.f(u.base + i), |i: usize| c.u(u.base + i));
+            wgsl::body(&wgsl::Words { f: &f, u: &w, l })
+        })
+    }
+
+    /// The sample stage in WGSL: the shared shapes (`let`s), the additive terms and the gain.
+    fn wgsl_sample(&self, c: &WgslCtx) -> String {
+        let mut s = String::new();
+        for (i, sh) in self.shapes.iter().enumerate() {
+            let (f, u) = (|k: usize| c.f(sh.base + k), |k: usize| c.u(sh.base + k));
+            let e = wgsl::body(&wgsl::Words {
+                f: &f,
+                u: &u,
+                l: &sh.lowered,
+            });
+            s += &format!("let ds{}_{i} = {e};\n", c.base);
+        }
+        for u in &self.units {
+            match (u.site, self.wgsl_f32(u, c)) {
+                (Site::Additive, Some(e)) => s += &format!("add += {e};\n"),
+                (Site::Gain, Some(e)) => s += &format!("gain = {e};\n"),
+                _ => {}
+            }
+        }
+        s
+    }
+
+    /// The sample stage on a CPU tile: the shapes into this thread's buffers (kept for the
+    /// order stage), the additive terms and the gain.
+    fn cpu_sample(&self, w: &[u32], t: &mut Tile) {
+        SCRATCH.with(|sc| {
+            let sc = &mut sc.borrow_mut();
+            if !self.shapes.is_empty() {
+                SHAPES.with(|b| {
+                    let mut b = b.borrow_mut();
+                    if b.len() >= MAX_SHAPE_KEYS && !b.contains_key(&self.key()) {
+                        // effects of earlier models: the order stage recomputes a
+                        // shape it does not find
+                        b.clear();
+                    }
+                    let bufs = b.entry(self.key()).or_default();
+                    bufs.resize(self.shapes.len(), [0.0; T]);
+                    for (sh, buf) in self.shapes.iter().zip(bufs.iter_mut()) {
+                        *buf = [0.0; T];
+                        sh.prog.run_into(&w[sh.base..], t, sc, buf);
+                    }
+                });
+            }
+            for u in &self.units {
+                let (Some((_, prog)), true) =
+                    (&u.f32_part, matches!(u.site, Site::Additive | Site::Gain))
+                else {
+                    continue;
+                };
+                if u.site == Site::Gain {
+                    let mut g = [0f32; T];
+                    prog.run_into(&w[u.base..], t, sc, &mut g);
+                    t.gain = g[0];
+                } else {
+                    prog.run(&w[u.base..], t, sc);
+                }
+            }
+        });
+    }
+
+    /// The order stage of carrier `c.m` in WGSL: envelope terms into `env`, phases into the
+    /// exact u32 cycles `phu` and the f32 offset `phf`.
+    fn wgsl_order(&self, c: &WgslCtx) -> String {
+        let mut s = String::new();
+        for u in self.units.iter().filter(|u| u.site.order() == Some(c.m)) {
+            let e = self.wgsl_f32(u, c);
+            if let Site::Envelope(_) = u.site {
+                if let Some(e) = e {
+                    s += &format!("env += {e};\n");
+                }
+                continue;
+            }
+            if u.mult != 0 {
+                s += &format!("phu += rot * {}u;\n", u.mult as u32);
+            }
+            if u.has_c1() {
+                let b = u.base + u.w_c1();
+                s += &format!("phu += phase64({}, {}, k);\n", c.u(b), c.u(b + 1));
+            }
+            if u.ratio.is_some() {
+                s += &format!("phu += {};\n", c.u(u.base + u.w_c0()));
+            }
+            if u.has_c2() {
+                let b = u.base + u.w_c2();
+                s += &format!(
+                    "phu += quad96({}, {}, {}, k);\n",
+                    c.u(b),
+                    c.u(b + 1),
+                    c.u(b + 2)
+                );
+            }
+            if let Some(e) = e {
+                s += &format!("phf += {e};\n");
+            }
+        }
+        s
+    }
+
+    /// The order stage of carrier m on a CPU tile (a shape this thread's sample stage did
+    /// not leave is recomputed).
+    fn cpu_order(&self, m: usize, w: &[u32], t: &Tile, acc: &mut OrderAcc) {
+        SCRATCH.with(|sc| {
+            let sc = &mut sc.borrow_mut();
+            for u in self.units.iter().filter(|u| u.site.order() == Some(m)) {
+                let wu = &w[u.base..];
+                let out = match u.site {
+                    Site::Envelope(_) => &mut acc.env,
+                    _ => &mut acc.phf,
+                };
+                if let Some((si, coef)) = u.shaped {
+                    let k = match coef {
+                        Coef::Num(v) => v,
+                        Coef::Word(i) => f32::from_bits(wu[i]),
+                    };
+                    let found = SHAPES.with(|b| match b.borrow().get(&self.key()) {
+                        Some(bufs) => {
+                            shaped_tile(k, &bufs[si], out);
+                            true
+                        }
+                        None => false,
+                    });
+                    if !found {
+                        let (sh, mut buf) = (&self.shapes[si], [0.0; T]);
+                        sh.prog.run_into(&w[sh.base..], t, sc, &mut buf);
+                        shaped_tile(k, &buf, out);
+                    }
+                    if matches!(u.site, Site::Envelope(_)) {
+                        continue;
+                    }
+                }
+                if let Site::Envelope(_) = u.site {
+                    if let Some((_, prog)) = &u.f32_part {
+                        prog.run_into(wu, t, sc, &mut acc.env);
+                    }
+                    continue;
+                }
+                let inc = u.has_c1().then(|| (wu[u.w_c1()], wu[u.w_c1() + 1]));
+                let quad = u
+                    .has_c2()
+                    .then(|| (wu[u.w_c2()], wu[u.w_c2() + 1], wu[u.w_c2() + 2]));
+                let c0 = if u.ratio.is_some() { wu[u.w_c0()] } else { 0 };
+                if u.mult != 0 || inc.is_some() || quad.is_some() || c0 != 0 {
+                    exact_phase_tile(u.mult as u32, c0, inc, quad, t, &mut acc.phu);
+                }
+                if let (Some((_, prog)), None) = (&u.f32_part, u.shaped) {
+                    prog.run_into(wu, t, sc, &mut acc.phf);
+                }
+            }
+        });
     }
 
     /// Key of this effect's shape buffers (per thread, between the sample and order stages

@@ -106,7 +106,7 @@ pub struct Generated {
 }
 
 /// Words of the warp record (always first): constant u32 cycles, t increment (2), t² (3).
-pub(super) const WARP_WORDS: usize = 6;
+const WARP_WORDS: usize = 6;
 
 /// s = coef × shape with coef free of the sample and of the gain (local `gain`); None:
 /// one (coef 1 or shape 1). The shape is what order terms of an effect share.
