@@ -159,132 +159,7 @@ impl Generated {
         }
         sorted.extend(terms.iter().filter(|t| t.0 != Site::Warp));
         for (site, e) in sorted {
-            let src = e.src.clone();
-            let refuse = |why: &str| Err(format!("{site:?} term \"{src}\": {why}"));
-            let body = &e.body;
-            let mut warp_c0 = None;
-            let mut shaped = None;
-            let (f32_s, c1, c2, ratio) = match site {
-                Site::Phase(_) | Site::Warp => match split_phase(body) {
-                    Some(PhaseSplit { ratio: Some(_), .. }) if *site == Site::Warp => {
-                        return refuse("a warp is a function of t only")
-                    }
-                    Some(PhaseSplit {
-                        rest,
-                        c1,
-                        c2,
-                        ratio,
-                    }) => (rest, c1, c2, ratio),
-                    None => return refuse(T_RULE),
-                },
-                _ => (Some(body.clone()), None, None, None),
-            };
-            for c in [&c1, &c2, &ratio].into_iter().flatten() {
-                if c.depends_on_sample() {
-                    return refuse(&format!(
-                        "a coefficient of t depends on the sample; {T_RULE}"
-                    ));
-                }
-                if c.reads_param(np) {
-                    return refuse("the mesh gain inside a coefficient of t");
-                }
-            }
-            // a warp is in revolutions, a phase in rad: the fixed point holds cycles
-            let scale = if *site == Site::Warp { 1.0 } else { 1.0 / TAU };
-            let cyc = |c: Option<S>| c.map(|c| S::Mul(Box::new(S::Num(scale)), Box::new(c)));
-            let (c1, c2) = (cyc(c1), cyc(c2));
-            let mult = if matches!(site, Site::Phase(_)) {
-                e.mult
-            } else {
-                0
-            };
-            let f32_part = match (site, f32_s) {
-                (Site::Warp, c0) => {
-                    if c0.as_ref().is_some_and(|c| c.depends_on_sample()) {
-                        return refuse("a warp is a function of t only");
-                    }
-                    // constant revolutions: one u32 word of cycles
-                    warp_c0 = c0;
-                    None
-                }
-                (Site::Gain, Some(g)) => {
-                    if g.depends_on_sample() || g.reads_param(np) {
-                        return refuse("a gain is one value per record, free of the gain");
-                    }
-                    Some(
-                        Expr {
-                            body: g,
-                            ..(*e).clone()
-                        }
-                        .lower(),
-                    )
-                }
-                (Site::Envelope(_) | Site::Phase(_), Some(b)) => {
-                    let lower = |body: S| {
-                        Expr {
-                            body,
-                            ..(*e).clone()
-                        }
-                        .lower_with_gain(Some(np))
-                    };
-                    match factor(&b, np) {
-                        (Some(coef), Some(sh)) if sh.depends_on_sample() => {
-                            let si = match shapes.iter().position(|x| x.s == sh) {
-                                Some(i) => i,
-                                None => {
-                                    let l = lower(sh.clone());
-                                    let prog = TileProg::new(&l);
-                                    let n = l.n_words();
-                                    shapes.push(Shape {
-                                        s: sh,
-                                        base,
-                                        lowered: l,
-                                        prog,
-                                    });
-                                    base += n;
-                                    shapes.len() - 1
-                                }
-                            };
-                            let l = lower(coef);
-                            shaped = match l.body {
-                                crate::model::expr::L::Num(v) => Some((si, Coef::Num(v))),
-                                crate::model::expr::L::Word(k) => Some((si, Coef::Word(k))),
-                                _ => None,
-                            };
-                            if shaped.is_some() {
-                                Some(l)
-                            } else {
-                                Some(lower(b))
-                            }
-                        }
-                        _ => Some(lower(b)),
-                    }
-                }
-                (_, Some(b)) => Some(
-                    Expr {
-                        body: b,
-                        ..(*e).clone()
-                    }
-                    .lower_with_gain(Some(np)),
-                ),
-                (_, None) => None,
-            };
-            let f32_part = f32_part.map(|l| {
-                let p = TileProg::new(&l);
-                (l, p)
-            });
-            let mut u = Unit {
-                site: *site,
-                base,
-                f32_part,
-                mult,
-                c0: warp_c0,
-                c1,
-                c2,
-                ratio,
-                src,
-                shaped,
-            };
+            let mut u = unit(site, e, np, &mut shapes, &mut base)?;
             if u.site == Site::Warp {
                 // fixed layout: [cycles of c0, inc64 of c1 (2), quad96 of c2 (3)]
                 u.base = 0;
@@ -314,4 +189,159 @@ impl Generated {
             .map(|u| (u.site, u.src.as_str()))
             .collect()
     }
+}
+
+/// One contribution's unit: its phase or warp split into the f32 rest, the exact θ_rot
+/// multiple and the fixed-point coefficients of t and t² (cycles), and its f32 part
+/// lowered (shapes it shares pushed to `shapes`, their words from `base` on). Refused,
+/// naming the term, where f32 cannot evaluate it accurately.
+fn unit(
+    site: &Site,
+    e: &Expr,
+    np: usize,
+    shapes: &mut Vec<Shape>,
+    base: &mut usize,
+) -> Result<Unit, String> {
+    let src = e.src.clone();
+    let refuse = |why: &str| Err(format!("{site:?} term \"{src}\": {why}"));
+    let body = &e.body;
+    let (f32_s, c1, c2, ratio) = match site {
+        Site::Phase(_) | Site::Warp => match split_phase(body) {
+            Some(PhaseSplit { ratio: Some(_), .. }) if *site == Site::Warp => {
+                return refuse("a warp is a function of t only")
+            }
+            Some(PhaseSplit {
+                rest,
+                c1,
+                c2,
+                ratio,
+            }) => (rest, c1, c2, ratio),
+            None => return refuse(T_RULE),
+        },
+        _ => (Some(body.clone()), None, None, None),
+    };
+    for c in [&c1, &c2, &ratio].into_iter().flatten() {
+        if c.depends_on_sample() {
+            return refuse(&format!(
+                "a coefficient of t depends on the sample; {T_RULE}"
+            ));
+        }
+        if c.reads_param(np) {
+            return refuse("the mesh gain inside a coefficient of t");
+        }
+    }
+    // a warp is in revolutions, a phase in rad: the fixed point holds cycles
+    let scale = if *site == Site::Warp { 1.0 } else { 1.0 / TAU };
+    let cyc = |c: Option<S>| c.map(|c| S::Mul(Box::new(S::Num(scale)), Box::new(c)));
+    let (c1, c2) = (cyc(c1), cyc(c2));
+    let mult = if matches!(site, Site::Phase(_)) {
+        e.mult
+    } else {
+        0
+    };
+    let (f32_part, warp_c0, shaped) = f32_part(site, e, f32_s, np, shapes, base)
+        .map_err(|why| format!("{site:?} term \"{src}\": {why}"))?;
+    let f32_part = f32_part.map(|l| {
+        let p = TileProg::new(&l);
+        (l, p)
+    });
+    Ok(Unit {
+        site: *site,
+        base: *base,
+        f32_part,
+        mult,
+        c0: warp_c0,
+        c1,
+        c2,
+        ratio,
+        src,
+        shaped,
+    })
+}
+
+/// A unit's f32 part: lowered (an order term coef × shared shape, the shape pushed once),
+/// a warp's constant revolutions, or a gain; (f32 part, warp constant, shaped term).
+#[allow(clippy::type_complexity)]
+fn f32_part(
+    site: &Site,
+    e: &Expr,
+    f32_s: Option<S>,
+    np: usize,
+    shapes: &mut Vec<Shape>,
+    base: &mut usize,
+) -> Result<(Option<Lowered>, Option<S>, Option<(usize, Coef)>), String> {
+    let mut warp_c0 = None;
+    let mut shaped = None;
+    let f32_part = match (site, f32_s) {
+        (Site::Warp, c0) => {
+            if c0.as_ref().is_some_and(|c| c.depends_on_sample()) {
+                return Err("a warp is a function of t only".into());
+            }
+            // constant revolutions: one u32 word of cycles
+            warp_c0 = c0;
+            None
+        }
+        (Site::Gain, Some(g)) => {
+            if g.depends_on_sample() || g.reads_param(np) {
+                return Err("a gain is one value per record, free of the gain".into());
+            }
+            Some(
+                Expr {
+                    body: g,
+                    ..(*e).clone()
+                }
+                .lower(),
+            )
+        }
+        (Site::Envelope(_) | Site::Phase(_), Some(b)) => {
+            let lower = |body: S| {
+                Expr {
+                    body,
+                    ..(*e).clone()
+                }
+                .lower_with_gain(Some(np))
+            };
+            match factor(&b, np) {
+                (Some(coef), Some(sh)) if sh.depends_on_sample() => {
+                    let si = match shapes.iter().position(|x| x.s == sh) {
+                        Some(i) => i,
+                        None => {
+                            let l = lower(sh.clone());
+                            let prog = TileProg::new(&l);
+                            let n = l.n_words();
+                            shapes.push(Shape {
+                                s: sh,
+                                base: *base,
+                                lowered: l,
+                                prog,
+                            });
+                            *base += n;
+                            shapes.len() - 1
+                        }
+                    };
+                    let l = lower(coef);
+                    shaped = match l.body {
+                        crate::model::expr::L::Num(v) => Some((si, Coef::Num(v))),
+                        crate::model::expr::L::Word(k) => Some((si, Coef::Word(k))),
+                        _ => None,
+                    };
+                    if shaped.is_some() {
+                        Some(l)
+                    } else {
+                        Some(lower(b))
+                    }
+                }
+                _ => Some(lower(b)),
+            }
+        }
+        (_, Some(b)) => Some(
+            Expr {
+                body: b,
+                ..(*e).clone()
+            }
+            .lower_with_gain(Some(np)),
+        ),
+        (_, None) => None,
+    };
+    Ok((f32_part, warp_c0, shaped))
 }
