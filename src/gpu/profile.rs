@@ -9,7 +9,7 @@ use std::sync::{Arc, Mutex};
 
 use wgpu::util::DeviceExt;
 
-use super::GpuBatch;
+use super::batch::GpuBatch;
 use crate::batch::part::{f32w, inc64, quad96};
 use crate::batch::profile::{solve_basis, Profiled};
 use crate::batch::BatchError;
