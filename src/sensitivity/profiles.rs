@@ -72,31 +72,7 @@ pub fn sensitivity(
         .collect();
     let points = points.max(3) | 1;
     let idx = free_indices(model, params)?;
-    // all profile points as one batch of candidates
-    let mut cands = Vec::new();
-    let mut vals = Vec::new();
-    for &i in &idx {
-        let spec = &model.params.specs[i];
-        let v0 = spec.to_public(x[i]);
-        let half = if v0 != 0.0 {
-            span * v0.abs()
-        } else {
-            5.0 * spec.stderr_public(x[i], se[i]).max(1e-12)
-        };
-        let mut vs = Vec::new();
-        for k in 0..points {
-            let v = v0 - half + 2.0 * half * k as f64 / (points - 1) as f64;
-            let v = v.clamp(
-                spec.to_public(spec.lower.max(-1e300)),
-                spec.to_public(spec.upper.min(1e300)).max(v0),
-            );
-            let mut xc = x.to_vec();
-            xc[i] = spec.to_internal(v);
-            cands.extend_from_slice(&xc);
-            vs.push(v);
-        }
-        vals.push(vs);
-    }
+    let (cands, vals) = profile_points(model, x, &idx, &se, span, points);
     let mut all = cands.clone();
     all.extend_from_slice(x);
     let js = backend
@@ -105,7 +81,6 @@ pub fn sensitivity(
     let j0 = *js.last().unwrap();
     // mesh-line response: project a 4-s stretch of the model signal on its mesh lines
     let nseg = y.len().min((4.0 * fs) as usize);
-    let z = model.config.teeth as f64;
     let orders: Vec<usize> = (1..=model.config.m_total())
         .filter(|m| model.params.index(&format!("a_h{m}")).is_some())
         .collect();
@@ -114,23 +89,7 @@ pub fn sensitivity(
         let mut mesh_amp = Vec::new();
         for k in 0..points {
             let xc = &cands[(pi * points + k) * p..(pi * points + k + 1) * p];
-            let mut sig = vec![0.0; nseg];
-            model.eval_range(xc, fs, 0, &mut sig);
-            let s = mesh_shift_param(&model.effects)
-                .map(|j| xc[j])
-                .unwrap_or(0.0);
-            let fm = z * xc[model.i_fr] + s;
-            let freqs: Vec<f64> = orders
-                .iter()
-                .map(|&m| m as f64 * fm)
-                .filter(|f| *f < fs / 2.0)
-                .collect();
-            mesh_amp.push(
-                lines_at(&sig, fs, &freqs)
-                    .iter()
-                    .map(|l| l.amplitude)
-                    .collect(),
-            );
+            mesh_amp.push(mesh_amplitudes(model, fs, nseg, &orders, xc));
         }
         let rel_dj = (0..points)
             .map(|k| js[pi * points + k] / j0 - 1.0)
@@ -154,4 +113,63 @@ pub fn sensitivity(
         stderr,
         likelihood: Vec::new(),
     })
+}
+
+/// The profile points of each parameter `idx[q]`: `points` public values over ±`span`·|value|
+/// (±5 standard errors for a zero value), clamped to the bounds; (candidates, row-major
+/// over parameters then points; their public values).
+fn profile_points(
+    model: &Model,
+    x: &[f64],
+    idx: &[usize],
+    se: &[f64],
+    span: f64,
+    points: usize,
+) -> (Vec<f64>, Vec<Vec<f64>>) {
+    let mut cands = Vec::new();
+    let mut vals = Vec::new();
+    for &i in idx {
+        let spec = &model.params.specs[i];
+        let v0 = spec.to_public(x[i]);
+        let half = if v0 != 0.0 {
+            span * v0.abs()
+        } else {
+            5.0 * spec.stderr_public(x[i], se[i]).max(1e-12)
+        };
+        let mut vs = Vec::new();
+        for k in 0..points {
+            let v = v0 - half + 2.0 * half * k as f64 / (points - 1) as f64;
+            let v = v.clamp(
+                spec.to_public(spec.lower.max(-1e300)),
+                spec.to_public(spec.upper.min(1e300)).max(v0),
+            );
+            let mut xc = x.to_vec();
+            xc[i] = spec.to_internal(v);
+            cands.extend_from_slice(&xc);
+            vs.push(v);
+        }
+        vals.push(vs);
+    }
+    (cands, vals)
+}
+
+/// Amplitudes of the model's mesh lines `orders` (m f_mesh below Nyquist) in its first
+/// `nseg` samples at the candidate `xc`.
+fn mesh_amplitudes(model: &Model, fs: f64, nseg: usize, orders: &[usize], xc: &[f64]) -> Vec<f64> {
+    let mut sig = vec![0.0; nseg];
+    model.eval_range(xc, fs, 0, &mut sig);
+    let s = mesh_shift_param(&model.effects)
+        .map(|j| xc[j])
+        .unwrap_or(0.0);
+    let z = model.config.teeth as f64;
+    let fm = z * xc[model.i_fr] + s;
+    let freqs: Vec<f64> = orders
+        .iter()
+        .map(|&m| m as f64 * fm)
+        .filter(|f| *f < fs / 2.0)
+        .collect();
+    lines_at(&sig, fs, &freqs)
+        .iter()
+        .map(|l| l.amplitude)
+        .collect()
 }

@@ -261,13 +261,15 @@ impl Segments {
                     ));
                 }
             }
-            0x6912_0000 | 0x6913_0000 | 0x6912_0001 | 0x6913_0001 => return Err(err(
-                path,
-                format!(
+            0x6912_0000 | 0x6913_0000 | 0x6912_0001 | 0x6913_0001 => {
+                return Err(err(
+                    path,
+                    format!(
                     "channel {}: DAQmx raw data is not read: export the channels as scaled data",
                     display_name(&self.objs[k].path)
                 ),
-            )),
+                ))
+            }
             _ => {
                 let ty = Ty::of(c.u32().ok_or_else(|| short(path, seg))?);
                 let dim = c.u32().ok_or_else(|| short(path, seg))?;
