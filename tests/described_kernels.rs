@@ -1,5 +1,5 @@
 //! The batch kernels generated from each catalog effect's description
-//! (`DescribedEffect::batch_part`, src/model/kernel/described.rs) against the hand-written
+//! (`DescribedEffect::batch_part`, src/model/kernel/described/) against the hand-written
 //! kernels: the batch J of the same candidates (near and far from the truth) with the hand
 //! part and with the generated one, on the CPU tile path and on the GPU (wgpu; lavapipe in
 //! CI), relative difference below the agreement tests' 1e-5 (batch::testkit::TOL); the

@@ -1,5 +1,5 @@
 //! Every catalog effect written once as a description (`Effect::description`: parameters +
-//! contributions with targets, src/model/effects/formula.rs): its f64 value and Jacobian
+//! contributions with targets, src/model/effects/description.rs): its f64 value and Jacobian
 //! through the description (`DescribedEffect`, forward-mode Tape + the carrier chain rule)
 //! against the hand-written code and against central finite differences, on the breakage
 //! preset's parameters with every effect active, at two tooth counts and at both ends of a

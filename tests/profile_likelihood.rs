@@ -1,4 +1,4 @@
-//! Profile likelihood (src/sensitivity.rs `profile_likelihood`): the likelihood-ratio
+//! Profile likelihood (src/sensitivity/likelihood.rs `profile_likelihood`): the likelihood-ratio
 //! interval differs from the Jacobian's ±SE where it must (a small carrier shift, k_m a
 //! fraction of a standard error above its bound 0: ±SE runs below the bound, the LR interval
 //! stays above it and is lopsided) and agrees where it should (a well-determined line amplitude, a_h1).

@@ -20,7 +20,7 @@
 //! - every failure is a `RecordError` whose `Display` is one line starting with the file.
 //!
 //! Files: `error.rs` (errors), `units.rs` (`Unit`), `format.rs` (extension, gzip),
-//! `npy.rs`, `text.rs`, `wav.rs`, `tdms.rs`, `mat.rs` (formats), `sidecar.rs`, `validate.rs`, `tach.rs`,
+//! `npy.rs`, `text.rs`, `wav.rs`, `tdms/`, `mat.rs` (formats), `sidecar.rs`, `validate.rs`, `tach.rs`,
 //! `load.rs` (`load`, writers).
 
 mod error;
