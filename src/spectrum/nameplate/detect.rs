@@ -159,7 +159,7 @@ fn score_pairs(
             if (fc - z0 * f0).abs() > MAX_SHIFT_REL * f0 + sc.tol0 {
                 continue;
             }
-            let f_r = refine_fr(f0, fc, &pk, &sc);
+            let f_r = refine_fr(f0, fc, pk, sc);
             if !r.in_range(f_r) {
                 continue;
             }
@@ -170,7 +170,7 @@ fn score_pairs(
             {
                 continue;
             }
-            all.push(score(f_r, fc, z as u32, &pk, &sc));
+            all.push(score(f_r, fc, z as u32, pk, sc));
         }
     }
     all
