@@ -1,0 +1,396 @@
+//! The batch part of a [`Generated`] effect ([`Generated::part`]): the record packed from
+//! the parameters, the WGSL snippets and the CPU tile programs of the warp, sample and
+//! order stages, with the per-thread shape buffers the sample stage leaves to the order
+//! stage.
+
+use super::units::{Coef, Generated, Site, Unit};
+use crate::model::expr::eval::eval_uniform;
+use crate::model::expr::{wgsl, S};
+use crate::model::kernel::part::{inc64, phase64, quad96, quad_phase, BatchPart, PackCtx, WgslCtx};
+use crate::model::kernel::tile::{OrderAcc, Tile, T};
+
+impl Generated {
+    /// The batch part; `idx[j]` is the model index of local parameter j.
+    pub fn part<'a>(&'a self, idx: &'a [usize]) -> BatchPart<'a> {
+        let mut p = BatchPart::new(
+            self.words,
+            Box::new(move |x: &[f64], c: &PackCtx, w: &mut [u32]| self.pack(idx, x, c, w)),
+        );
+        p.orders = self.orders;
+        p.creates = self.creates;
+        p.reads_rev = self.units.iter().any(|u| u.ratio.is_some())
+            || self.shapes.iter().any(|sh| sh.lowered.follows_rev())
+            || self
+                .units
+                .iter()
+                .any(|u| u.f32_part.as_ref().is_some_and(|(l, _)| l.follows_rev()));
+        if self.units.iter().any(|u| u.site == Site::Warp) {
+            p.wgsl_warp = Some(Box::new(|c| {
+                format!(
+                    "rot += {} + phase64({}, {}, k) + quad96({}, {}, {}, k);",
+                    c.u(0),
+                    c.u(1),
+                    c.u(2),
+                    c.u(3),
+                    c.u(4),
+                    c.u(5)
+                )
+            }));
+            p.cpu_warp = Some(warp_tile);
+        }
+        if !self.shapes.is_empty()
+            || self
+                .units
+                .iter()
+                .any(|u| matches!(u.site, Site::Additive | Site::Gain))
+        {
+            p.wgsl_sample = Some(Box::new(move |c| self.wgsl_sample(c)));
+            p.cpu_sample_dyn = Some(Box::new(move |w: &[u32], t: &mut Tile| {
+                self.cpu_sample(w, t)
+            }));
+        }
+        if self.orders.is_some() {
+            p.wgsl_order = Some(Box::new(move |c| self.wgsl_order(c)));
+            p.cpu_order_dyn = Some(Box::new(
+                move |m: usize, _j: usize, w: &[u32], t: &Tile, acc: &mut OrderAcc| {
+                    self.cpu_order(m, w, t, acc)
+                },
+            ));
+        }
+        p
+    }
+
+    /// The record words from the parameters (`idx[j]`: model index of local parameter j):
+    /// the shapes' and units' f32 words, the warp's and the phases' fixed-point words.
+    fn pack(&self, idx: &[usize], x: &[f64], c: &PackCtx, w: &mut [u32]) {
+        let np = self.np;
+        let mut local: Vec<f64> = idx.iter().map(|&i| x[i]).collect();
+        local.push(1.0); // the gain is read per record, never packed
+        debug_assert_eq!(local.len(), np + 1);
+        for sh in &self.shapes {
+            let n = sh.lowered.n_words();
+            sh.lowered
+                .pack(&local, c.fs, &c.rev, &mut w[sh.base..sh.base + n]);
+        }
+        for u in &self.units {
+            let w = &mut w[u.base..];
+            if u.site == Site::Warp {
+                let c0 = u.c0.as_ref().map_or(0.0, |s| eval_uniform(s, &local));
+                w[0] = (c0.rem_euclid(1.0) * 4294967296.0).round() as u64 as u32;
+                let (hi, lo) =
+                    u.c1.as_ref()
+                        .map_or((0, 0), |s| inc64(eval_uniform(s, &local) / c.fs));
+                let (d2, d1, d0) = u.c2.as_ref().map_or((0, 0, 0), |s| {
+                    quad96(eval_uniform(s, &local) / (c.fs * c.fs))
+                });
+                w[1..6].copy_from_slice(&[hi, lo, d2, d1, d0]);
+                continue;
+            }
+            if let Some((l, _)) = &u.f32_part {
+                l.pack(&local, c.fs, &c.rev, &mut w[..l.n_words()]);
+            }
+            let v = |s: &Option<S>| s.as_ref().map_or(0.0, |s| eval_uniform(s, &local));
+            // a ratio's cycles q·(r0 + r1 t + r2 t²) join the t and t² words
+            let q = v(&u.ratio);
+            if u.has_c1() {
+                let (hi, lo) = inc64((v(&u.c1) + q * c.rev[1]) / c.fs);
+                w[u.w_c1()] = hi;
+                w[u.w_c1() + 1] = lo;
+            }
+            if u.has_c2() {
+                let (d2, d1, d0) = quad96((v(&u.c2) + q * c.rev[2]) / (c.fs * c.fs));
+                w[u.w_c2()..u.w_c2() + 3].copy_from_slice(&[d2, d1, d0]);
+            }
+            if u.ratio.is_some() {
+                w[u.w_c0()] = ((q * c.rev[0]).rem_euclid(1.0) * 4294967296.0).round() as u64 as u32;
+            }
+        }
+    }
+
+    /// The f32 part of a unit in WGSL: a shaped term's coefficient times its shape, or the
+    /// lowered formula.
+    fn wgsl_f32(&self, u: &Unit, c: &WgslCtx) -> Option<String> {
+        if let Some((si, coef)) = u.shaped {
+            let k = match coef {
+                Coef::Num(v) => format!("{v:?}"),
+                Coef::Word(i) => c.f(u.base + i),
+            };
+            return Some(format!("{k} * ds{}_{si}", c.base));
+        }
+        u.f32_part.as_ref().map(|(l, _)| {
+            let (f, w) = (|i: usize| c.f(u.base + i), |i: usize| c.u(u.base + i));
+            wgsl::body(&wgsl::Words { f: &f, u: &w, l })
+        })
+    }
+
+    /// The sample stage in WGSL: the shared shapes (`let`s), the additive terms and the gain.
+    fn wgsl_sample(&self, c: &WgslCtx) -> String {
+        let mut s = String::new();
+        for (i, sh) in self.shapes.iter().enumerate() {
+            let (f, u) = (|k: usize| c.f(sh.base + k), |k: usize| c.u(sh.base + k));
+            let e = wgsl::body(&wgsl::Words {
+                f: &f,
+                u: &u,
+                l: &sh.lowered,
+            });
+            s += &format!("let ds{}_{i} = {e};\n", c.base);
+        }
+        for u in &self.units {
+            match (u.site, self.wgsl_f32(u, c)) {
+                (Site::Additive, Some(e)) => s += &format!("add += {e};\n"),
+                (Site::Gain, Some(e)) => s += &format!("gain = {e};\n"),
+                _ => {}
+            }
+        }
+        s
+    }
+
+    /// The sample stage on a CPU tile: the shapes into this thread's buffers (kept for the
+    /// order stage), the additive terms and the gain.
+    fn cpu_sample(&self, w: &[u32], t: &mut Tile) {
+        SCRATCH.with(|sc| {
+            let sc = &mut sc.borrow_mut();
+            if !self.shapes.is_empty() {
+                SHAPES.with(|b| {
+                    let mut b = b.borrow_mut();
+                    if b.len() >= MAX_SHAPE_KEYS && !b.contains_key(&self.key()) {
+                        // effects of earlier models: the order stage recomputes a
+                        // shape it does not find
+                        b.clear();
+                    }
+                    let bufs = b.entry(self.key()).or_default();
+                    bufs.resize(self.shapes.len(), [0.0; T]);
+                    for (sh, buf) in self.shapes.iter().zip(bufs.iter_mut()) {
+                        *buf = [0.0; T];
+                        sh.prog.run_into(&w[sh.base..], t, sc, buf);
+                    }
+                });
+            }
+            for u in &self.units {
+                let (Some((_, prog)), true) =
+                    (&u.f32_part, matches!(u.site, Site::Additive | Site::Gain))
+                else {
+                    continue;
+                };
+                if u.site == Site::Gain {
+                    let mut g = [0f32; T];
+                    prog.run_into(&w[u.base..], t, sc, &mut g);
+                    t.gain = g[0];
+                } else {
+                    prog.run(&w[u.base..], t, sc);
+                }
+            }
+        });
+    }
+
+    /// The order stage of carrier `c.m` in WGSL: envelope terms into `env`, phases into the
+    /// exact u32 cycles `phu` and the f32 offset `phf`.
+    fn wgsl_order(&self, c: &WgslCtx) -> String {
+        let mut s = String::new();
+        for u in self.units.iter().filter(|u| u.site.order() == Some(c.m)) {
+            let e = self.wgsl_f32(u, c);
+            if let Site::Envelope(_) = u.site {
+                if let Some(e) = e {
+                    s += &format!("env += {e};\n");
+                }
+                continue;
+            }
+            if u.mult != 0 {
+                s += &format!("phu += rot * {}u;\n", u.mult as u32);
+            }
+            if u.has_c1() {
+                let b = u.base + u.w_c1();
+                s += &format!("phu += phase64({}, {}, k);\n", c.u(b), c.u(b + 1));
+            }
+            if u.ratio.is_some() {
+                s += &format!("phu += {};\n", c.u(u.base + u.w_c0()));
+            }
+            if u.has_c2() {
+                let b = u.base + u.w_c2();
+                s += &format!(
+                    "phu += quad96({}, {}, {}, k);\n",
+                    c.u(b),
+                    c.u(b + 1),
+                    c.u(b + 2)
+                );
+            }
+            if let Some(e) = e {
+                s += &format!("phf += {e};\n");
+            }
+        }
+        s
+    }
+
+    /// The order stage of carrier m on a CPU tile (a shape this thread's sample stage did
+    /// not leave is recomputed).
+    fn cpu_order(&self, m: usize, w: &[u32], t: &Tile, acc: &mut OrderAcc) {
+        SCRATCH.with(|sc| {
+            let sc = &mut sc.borrow_mut();
+            for u in self.units.iter().filter(|u| u.site.order() == Some(m)) {
+                let wu = &w[u.base..];
+                let out = match u.site {
+                    Site::Envelope(_) => &mut acc.env,
+                    _ => &mut acc.phf,
+                };
+                if let Some((si, coef)) = u.shaped {
+                    let k = match coef {
+                        Coef::Num(v) => v,
+                        Coef::Word(i) => f32::from_bits(wu[i]),
+                    };
+                    let found = SHAPES.with(|b| match b.borrow().get(&self.key()) {
+                        Some(bufs) => {
+                            shaped_tile(k, &bufs[si], out);
+                            true
+                        }
+                        None => false,
+                    });
+                    if !found {
+                        let (sh, mut buf) = (&self.shapes[si], [0.0; T]);
+                        sh.prog.run_into(&w[sh.base..], t, sc, &mut buf);
+                        shaped_tile(k, &buf, out);
+                    }
+                    if matches!(u.site, Site::Envelope(_)) {
+                        continue;
+                    }
+                }
+                if let Site::Envelope(_) = u.site {
+                    if let Some((_, prog)) = &u.f32_part {
+                        prog.run_into(wu, t, sc, &mut acc.env);
+                    }
+                    continue;
+                }
+                let inc = u.has_c1().then(|| (wu[u.w_c1()], wu[u.w_c1() + 1]));
+                let quad = u
+                    .has_c2()
+                    .then(|| (wu[u.w_c2()], wu[u.w_c2() + 1], wu[u.w_c2() + 2]));
+                let c0 = if u.ratio.is_some() { wu[u.w_c0()] } else { 0 };
+                if u.mult != 0 || inc.is_some() || quad.is_some() || c0 != 0 {
+                    exact_phase_tile(u.mult as u32, c0, inc, quad, t, &mut acc.phu);
+                }
+                if let (Some((_, prog)), None) = (&u.f32_part, u.shaped) {
+                    prog.run_into(wu, t, sc, &mut acc.phf);
+                }
+            }
+        });
+    }
+
+    /// Key of this effect's shape buffers (per thread, between the sample and order stages
+    /// of one tile).
+    fn key(&self) -> usize {
+        self as *const Generated as usize
+    }
+}
+
+type ShapeBufs = std::collections::HashMap<usize, Vec<[f32; T]>>;
+
+/// Generated effects whose shapes a thread keeps at most (the map is cleared beyond).
+const MAX_SHAPE_KEYS: usize = 64;
+
+thread_local! {
+    static SCRATCH: std::cell::RefCell<Vec<f32>> = const { std::cell::RefCell::new(Vec::new()) };
+    /// The shapes of the current tile, per generated effect ([`Generated::key`]).
+    static SHAPES: std::cell::RefCell<ShapeBufs> = std::cell::RefCell::new(ShapeBufs::new());
+}
+
+crate::cpu_kernel! {
+fn shaped_tile(k: f32, shape: &[f32; T], out: &mut [f32; T]) {
+    for i in 0..T {
+        out[i] = k.mul_add(shape[i], out[i]);
+    }
+}
+}
+
+crate::cpu_kernel! {
+fn exact_phase_tile(mult: u32, c0: u32, inc: Option<(u32, u32)>, quad: Option<(u32, u32, u32)>, t: &Tile, phu: &mut [u32; T]) {
+    // q·θ_rot, c0, c1 t and c2 t² in u32 cycles, all wrapping (exact reduction, fixed.rs)
+    for i in 0..T {
+        phu[i] = phu[i].wrapping_add(t.rot[i].wrapping_mul(mult)).wrapping_add(c0);
+    }
+    if let Some((hi, lo)) = inc {
+        for i in 0..T {
+            phu[i] = phu[i].wrapping_add(phase64(hi, lo, t.k[i]));
+        }
+    }
+    if let Some(d) = quad {
+        for i in 0..T {
+            phu[i] = phu[i].wrapping_add(quad_phase(d, t.k[i]));
+        }
+    }
+}
+}
+
+crate::cpu_kernel! {
+fn warp_tile(w: &[u32], t: &mut Tile) {
+    let (c0, hi, lo, d) = (w[0], w[1], w[2], (w[3], w[4], w[5]));
+    for i in 0..T {
+        let k = t.k[i];
+        t.rot[i] = t.rot[i]
+            .wrapping_add(c0)
+            .wrapping_add(phase64(hi, lo, k))
+            .wrapping_add(quad_phase(d, k));
+    }
+}
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::effects::{effect_by_name, DescribedEffect};
+    use crate::model::{Effect, Model, ModelConfig};
+
+    /// An order stage that does not find its shapes (the per-thread map cleared in between)
+    /// recomputes them: the same accumulators as after the sample stage.
+    #[test]
+    fn order_stage_without_its_shapes_recomputes_them() {
+        let cfg = ModelConfig::default();
+        let d = effect_by_name("breakage_pulse", &cfg)
+            .unwrap()
+            .description(&cfg)
+            .unwrap();
+        let e = DescribedEffect::new("breakage_pulse", d, &cfg).unwrap();
+        let effects: Vec<Box<dyn Effect>> = vec![
+            effect_by_name("rotation", &cfg).unwrap(),
+            effect_by_name("mesh", &cfg).unwrap(),
+            Box::new(e),
+        ];
+        let model = Model::from_effects(effects, cfg.clone()).unwrap();
+        let mut x = model.defaults();
+        for (i, v) in x.iter_mut().enumerate() {
+            *v += 0.3 + 0.01 * i as f64;
+        }
+        let eff = model
+            .effects
+            .iter()
+            .find(|e| e.name() == "breakage_pulse")
+            .unwrap();
+        let part = eff.batch_part(&model.config).unwrap();
+        let mut w = vec![0u32; part.words];
+        let ctx = PackCtx {
+            fs: 20480.0,
+            cfg: &model.config,
+            rev: model.rev_poly(&x),
+        };
+        (part.pack)(&x, &ctx, &mut w);
+        let mut tile = Tile::boxed();
+        for i in 0..T {
+            tile.k[i] = i as u32;
+            tile.rot[i] = (i as u32).wrapping_mul(0x0123_4567);
+            let (s, c) = crate::model::kernel::tile::sincos_u32(tile.rot[i]);
+            (tile.c1[i], tile.s1[i], tile.cth[i], tile.sth[i]) = (c, s, c, s);
+        }
+        let acc = || OrderAcc {
+            env: [0.0; T],
+            phu: [0; T],
+            phf: [0.0; T],
+        };
+        let order = part.cpu_order_dyn.as_ref().unwrap();
+        let (mut a, mut b) = (acc(), acc());
+        (part.cpu_sample_dyn.as_ref().unwrap())(&w, &mut tile);
+        order(1, 0, &w, &tile, &mut a);
+        SHAPES.with(|s| s.borrow_mut().clear());
+        order(1, 0, &w, &tile, &mut b);
+        let top = a.env.iter().fold(0f32, |m, v| m.max(v.abs()));
+        assert!(top > 0.0, "the pulse envelope is not zero");
+        assert_eq!(a.env, b.env);
+    }
+}
