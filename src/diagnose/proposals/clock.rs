@@ -1,0 +1,226 @@
+//! Clocks: a harmonic series h f_c whose fundamental is no whole order of f_r (mains, a
+//! second machine with its tooth count, a member locked at p/q of the shaft).
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+
+use super::{effect_file, gcd_all, param, pm_hz, small_fraction, Ctx, Proposal, MAX_HARMONICS};
+
+impl Ctx<'_> {
+    /// The strongest harmonic series h f_c whose fundamental is no whole order of f_r.
+    pub(super) fn clock(&self, pool: &[usize], idx: usize) -> Option<(Proposal, Vec<usize>)> {
+        let b = self.b;
+        let mut strongest: Vec<usize> = pool.to_vec();
+        strongest.sort_by(|&a, &c| self.lines[c].snr.total_cmp(&self.lines[a].snr));
+        strongest.truncate(20);
+        let mut best: Option<(f64, f64, Vec<(usize, i64)>)> = None;
+        for &i in &strongest {
+            // up to the 24th: a member at p/q of the shaft shows only its high orders
+            // (half orders 11/2 … 19/2 f_r are harmonics 11 … 19 of f_r/2)
+            for h in 1..=24 {
+                let f_c = self.lines[i].freq_hz / h as f64;
+                if f_c < 2.0 * self.tol || self.is_whole_order(f_c) {
+                    continue;
+                }
+                let hits = self.series_hits(pool, f_c);
+                if hits.is_empty() || gcd_all(hits.iter().map(|h| h.1)) != 1 {
+                    continue;
+                }
+                let score: f64 = hits.iter().map(|h| self.lines[h.0].snr).sum();
+                // the same lines with a higher fundamental win (f_c, not a subharmonic)
+                if best
+                    .as_ref()
+                    .map_or(true, |(_, sc, _)| score > *sc * 1.0001)
+                {
+                    best = Some((f_c, score, hits));
+                }
+            }
+        }
+        let (f0, score, mut hits) = best?;
+        // a lone line must stand well clear of the false-alarm level
+        if hits.len() == 1 && self.lines[hits[0].0].snr < 2.0 * self.thr_ratio {
+            return None;
+        }
+        // least-squares fundamental over the series: f_h / h weighted by h² p_h
+        let (mut num, mut den) = (0.0, 0.0);
+        for &(i, h) in &hits {
+            let w = self.lines[i].snr * (h * h) as f64;
+            num += w * self.lines[i].freq_hz / h as f64;
+            den += w;
+        }
+        let f_c = if den > 0.0 { num / den } else { f0 };
+        let sd = self.sigma_f(den.max(score));
+        hits.sort_by_key(|h| h.1);
+        hits.dedup_by_key(|h| h.1);
+        // members of the series no peak was found for (hidden beside a model line): every
+        // harmonic up to two beyond the highest whose residual power is significant there
+        let h_top = hits.iter().map(|h| h.1).max().unwrap_or(1);
+        let h_end = (h_top + 2).min((b.fmax / f_c).floor() as i64).min(64);
+        let noise = crate::diagnose::lines::hann_noise_amp2(self.noise_var, b.n);
+        let mut extra: Vec<i64> = Vec::new();
+        for h in 1..=h_end {
+            if hits.iter().any(|x| x.1 == h) {
+                continue;
+            }
+            let a = self.line(&self.res_w, h as f64 * f_c).norm();
+            if a * a > self.thr_ratio * noise {
+                extra.push(h);
+            }
+        }
+        // the strongest harmonics, in order
+        let mut keep = hits.clone();
+        keep.sort_by(|a, c| self.lines[c.0].snr.total_cmp(&self.lines[a.0].snr));
+        keep.truncate(MAX_HARMONICS);
+        keep.sort_by_key(|h| h.1);
+        let mut harmonics: Vec<i64> = keep.iter().map(|h| h.1).collect();
+        harmonics.extend(
+            extra
+                .iter()
+                .take(MAX_HARMONICS.saturating_sub(harmonics.len())),
+        );
+        harmonics.sort_unstable();
+        let ratio = f_c / b.f_r;
+        let member = small_fraction(ratio, sd / b.f_r);
+        let name = format!("clock_{idx}");
+        let (fp, angle) = match member {
+            Some(_) => (format!("rho_c{idx}"), format!("order(rho_c{idx})")),
+            None => (format!("f_c{idx}"), format!("clock(f_c{idx})")),
+        };
+        let width = (6.0 * sd).max(1e-3 * f_c).max(0.5 / b.t_rec);
+        let mut params = vec![match member {
+            Some(_) => param(
+                &fp,
+                "1",
+                (f_c - width) / b.f_r,
+                (f_c + width) / b.f_r,
+                ratio,
+            ),
+            None => param(&fp, "Hz", f_c - width, f_c + width, f_c),
+        }];
+        let mut term = String::new();
+        let u = &b.opts.unit;
+        for &h in &harmonics {
+            // start amplitudes: the residual's complex amplitude at h f_c (a cos + b sin)
+            let x = self.line(&self.res_w, h as f64 * f_c);
+            let (a, bb) = (x.re, -x.im);
+            let (an, bn) = (format!("a_c{idx}h{h}"), format!("b_c{idx}h{h}"));
+            let arg = if h == 1 {
+                angle.clone()
+            } else {
+                format!("{h} * {angle}")
+            };
+            if !term.is_empty() {
+                term += " + ";
+            }
+            let _ = write!(term, "{an} * cos({arg}) + {bn} * sin({arg})");
+            params.push(param(&an, u, -1e9, 1e9, a));
+            params.push(param(&bn, u, -1e9, 1e9, bb));
+        }
+        let list = harmonics
+            .iter()
+            .map(|h| h.to_string())
+            .collect::<Vec<_>>()
+            .join(", ");
+        // a strong high harmonic with neighbours: another machine's mesh line
+        let top = keep
+            .iter()
+            .copied()
+            .max_by(|a, c| self.lines[a.0].snr.total_cmp(&self.lines[c.0].snr))?;
+        let machine_z = (top.1 >= 5
+            && keep
+                .iter()
+                .any(|h| (h.1 - top.1).abs() == 1 || h.1 == 2 * top.1))
+        .then_some(top.1);
+        let fq = pm_hz(f_c, sd);
+        let (kind, belief) = if let Some((p, q)) = member {
+            (
+                "member",
+                format!(
+                    "lines at {list} × {ratio:.4} f_r ({fq}, ≈ {p}/{q} f_r): a member locked to the shaft at that ratio (another shaft, an idler, a belt)"
+                ),
+            )
+        } else if [50.0, 60.0].iter().any(|m| (f_c - m).abs() < 0.005 * m) {
+            (
+                "clock",
+                format!(
+                    "a clock at {fq} with harmonics {list}: electrical (mains hum), no order of f_r ({ratio:.4} f_r)"
+                ),
+            )
+        } else if let Some(z2) = machine_z {
+            (
+                "machine",
+                format!(
+                    "a second machine at {fq} with {z2} teeth (its mesh line {:.2} Hz is its strongest line; harmonics {list}), no order of f_r ({ratio:.4} f_r)",
+                    z2 as f64 * f_c
+                ),
+            )
+        } else {
+            (
+                "clock",
+                format!(
+                    "a clock at {fq} with harmonics {list}, no order of f_r ({ratio:.4} f_r): another machine, a fan or an electrical source"
+                ),
+            )
+        };
+        let text = effect_file(&name, &belief, Some(&term), &[], &params);
+        let claimed: Vec<usize> = hits.iter().map(|h| h.0).collect();
+        Some((
+            Proposal {
+                name,
+                kind: kind.into(),
+                belief,
+                text,
+                file: String::new(),
+                lines_hz: claimed.iter().map(|&i| self.lines[i].freq_hz).collect(),
+                spacing_hz: f_c,
+                start: BTreeMap::new(),
+            },
+            claimed,
+        ))
+    }
+
+    /// The members of the series near h f_c0: the lines within the match tolerance, the
+    /// fundamental re-estimated from them (least squares, weights h² p), then only the lines
+    /// that agree with it within their own uncertainty and h times the fundamental's
+    /// (4 σ, at least a fifth of a bin): a chance line near a high harmonic of a low f_c is
+    /// no member.
+    pub(super) fn series_hits(&self, pool: &[usize], f_c0: f64) -> Vec<(usize, i64)> {
+        let mut f_c = f_c0;
+        let mut hits = self.harmonic_hits(pool, f_c);
+        for _ in 0..2 {
+            let (mut num, mut den) = (0.0, 0.0);
+            for &(i, h) in &hits {
+                let w = self.lines[i].snr * (h * h) as f64;
+                num += w * self.lines[i].freq_hz / h as f64;
+                den += w;
+            }
+            if den <= 0.0 {
+                return vec![];
+            }
+            f_c = num / den;
+            let sd_c = self.sigma_f(den);
+            let floor = 0.2 / self.b.t_rec;
+            hits = self
+                .harmonic_hits(pool, f_c)
+                .into_iter()
+                .filter(|&(i, h)| {
+                    let sd_i = self.sigma_f(self.lines[i].snr);
+                    let sd = (sd_i * sd_i + (h as f64 * sd_c).powi(2)).sqrt();
+                    (self.lines[i].freq_hz - h as f64 * f_c).abs() <= (4.0 * sd).max(floor)
+                })
+                .collect();
+        }
+        hits
+    }
+
+    /// Lines at h f_c (h ≥ 1, within the match tolerance): (line, h).
+    pub(super) fn harmonic_hits(&self, pool: &[usize], f_c: f64) -> Vec<(usize, i64)> {
+        pool.iter()
+            .filter_map(|&i| {
+                let f = self.lines[i].freq_hz;
+                let h = (f / f_c).round() as i64;
+                (h >= 1 && (f - h as f64 * f_c).abs() <= self.tol).then_some((i, h))
+            })
+            .collect()
+    }
+}

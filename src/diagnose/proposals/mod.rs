@@ -1,0 +1,299 @@
+//! Stage 2b of the diagnosis: effects the catalog lacks, read from the residual's structure
+//! (SIGNATURES.md) and written as model-file effects with start values, which stage 3b
+//! trial-fits beside the catalog candidates and ranks by ΔBIC.
+//!
+//! - Sidebands at m f_mesh ± k s around several carriers with a common spacing s that is no
+//!   whole order of f_r: a member at the ratio ρ = s/f_r (a belt, a coupling, another
+//!   shaft) modulating the mesh. The pairs' mean phase against the carrier's tells amplitude
+//!   (0 mod π) from phase modulation (±π/2) (SIGNATURES.md §3); the index per order from the
+//!   pairs' amplitudes over the carrier's (∝ m: one index for every carrier).
+//! - A harmonic series h f_c (h = 1, 2, 3, 5 …) whose fundamental is no whole order of f_r:
+//!   a clock with its own frequency (mains at 50/60 Hz; another machine, whose mesh line is
+//!   its strongest high harmonic, giving its tooth count), or, where f_c is a small fraction
+//!   p/q of f_r within its uncertainty, a member locked to the shaft at that ratio.
+//!
+//! Each proposal uses the fewest parameters that explain its lines: one ratio or frequency
+//! (nonlinear, refined by LM from the lines' estimate) and the amplitudes as cos/sin pairs
+//! (linear, started from the residual's complex amplitudes).
+
+use std::collections::BTreeMap;
+use std::f64::consts::PI;
+use std::fmt::Write as _;
+
+use rustfft::num_complex::Complex64;
+
+use crate::spectrum::{hann_amplitudes, hann_weighted};
+use serde::{Deserialize, Serialize};
+
+use super::peaks::Lines;
+use super::{Base, ResidualLine};
+
+mod clock;
+mod fluctuation;
+mod modulation;
+
+/// Most proposals of one diagnosis (each costs a trial fit).
+const MAX_PROPOSALS: usize = 3;
+/// Most harmonics of one clock written into its effect.
+const MAX_HARMONICS: usize = 12;
+/// Most sideband orders k searched around a carrier.
+const MAX_SIDEBAND_K: i64 = 4;
+/// Largest denominator q of a ratio p/q read as a member locked to the shaft.
+const MAX_RATIO_DEN: i64 = 8;
+
+/// A proposed effect: what it believes, its model file, the residual lines it claims.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Proposal {
+    /// Name of the effect in its model file (`clock_1`, `mod_1`).
+    pub name: String,
+    /// "clock", "machine", "member", "modulation".
+    pub kind: String,
+    /// What it believes, in words, with its numbers.
+    pub belief: String,
+    /// The model file's text (TOML, one `[[effect]]`).
+    pub text: String,
+    /// Where the model file was written (what `--add` takes).
+    #[serde(default)]
+    pub file: String,
+    /// Frequencies of the residual lines it claims, Hz.
+    pub lines_hz: Vec<f64>,
+    /// The sideband spacing (a modulation) or the fundamental (a clock), Hz.
+    #[serde(default)]
+    pub spacing_hz: f64,
+    /// Start values the trial refit takes for the current model's parameters (public
+    /// units): a speed fluctuation's carriers under their Bessel share.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub start: BTreeMap<String, f64>,
+}
+
+/// Stage 2b: proposals from the residual lines (at most [`MAX_PROPOSALS`]).
+pub(crate) fn proposals(b: &Base, l: &Lines) -> Vec<Proposal> {
+    // lines within two tolerances of one of the model's own lines are its misfit (a biased
+    // f_r puts a model line's residual just beside it), not another structure's
+    let model_sigs: Vec<_> = b.model.signatures().into_iter().map(|s| s.1).collect();
+    let model_lines = super::signature_freqs(&model_sigs, b.f_r, b.f_mesh, b.fmax);
+    let free: Vec<usize> = (0..l.rlines.len())
+        .filter(|&i| {
+            let r = &l.rlines[i];
+            !r.at_model_line
+                && (r.kind == "fractional" || r.kind == "shifted_mesh")
+                && !model_lines
+                    .iter()
+                    .any(|&f| (f - r.freq_hz).abs() <= 2.0 * l.tol)
+        })
+        .collect();
+    if free.is_empty() {
+        return vec![];
+    }
+    let ctx = Ctx::new(b, l);
+    let mut left = free;
+    let mut out = Vec::new();
+    // numbered after the proposals an earlier step added (a walk's second modulation is
+    // mod_2, its parameters rho_2 …): names stay unique in the model
+    let first = 1 + b
+        .model
+        .effect_names()
+        .iter()
+        .filter_map(|e| {
+            ["mod_", "clock_", "speed_"]
+                .iter()
+                .find_map(|p| e.strip_prefix(p))
+                .and_then(|n| n.parse::<usize>().ok())
+        })
+        .max()
+        .unwrap_or(0);
+    // greedy: the structure that claims the most line power first, its lines then gone
+    while out.len() < MAX_PROPOSALS {
+        let n = first + out.len();
+        let m = if b.has_mesh {
+            ctx.modulation(&left, n)
+        } else {
+            None
+        };
+        // a line both could claim goes to the modulation (its pairs are stronger evidence
+        // than a harmonic number, which a chance line near a high harmonic also has)
+        let unpaired: Vec<usize> = match &m {
+            Some((p, claimed)) => left
+                .iter()
+                .copied()
+                .filter(|&i| {
+                    !claimed.contains(&i)
+                        && !ctx.combination(ctx.lines[i].freq_hz, p.spacing_hz, &p.kind)
+                })
+                .collect(),
+            None => left.clone(),
+        };
+        let c = ctx.clock(&unpaired, n);
+        let power = |p: &Option<(Proposal, Vec<usize>)>| {
+            p.as_ref()
+                .map_or(0.0, |p| p.1.iter().map(|&i| ctx.lines[i].snr).sum::<f64>())
+        };
+        let best = if power(&m) >= power(&c) { m } else { c };
+        let Some((p, claimed)) = best else {
+            break;
+        };
+        // its combination tones with the shaft's orders go with it (a modulation at s
+        // beside the catalog's ± n f_r sidebands puts lines at m f_mesh ± n f_r ± k s)
+        let spacing = p.spacing_hz;
+        left.retain(|&i| {
+            !claimed.contains(&i) && !ctx.combination(ctx.lines[i].freq_hz, spacing, &p.kind)
+        });
+        out.push(p);
+    }
+    out
+}
+
+/// What the searches read: the lines, the record, the model's prediction.
+struct Ctx<'a> {
+    lines: &'a [ResidualLine],
+    b: &'a Base<'a>,
+    tol: f64,
+    /// Significance level of a line, as a power ratio over the mean noise bin.
+    thr_ratio: f64,
+    /// The model's prediction y − r (the carriers' phases are read from it), Hann-weighted.
+    pred_w: Vec<f64>,
+    /// The residual, Hann-weighted.
+    res_w: Vec<f64>,
+    /// The residual's noise variance per sample (the spectral floor).
+    noise_var: f64,
+}
+
+impl<'a> Ctx<'a> {
+    fn new(b: &'a Base<'a>, l: &'a Lines) -> Ctx<'a> {
+        let noise = crate::diagnose::lines::hann_noise_amp2(l.floor.variance, b.n).max(1e-300);
+        Ctx {
+            lines: &l.rlines,
+            b,
+            tol: l.tol,
+            thr_ratio: l.thr / noise,
+            pred_w: hann_weighted(
+                &b.y.iter()
+                    .zip(&b.res)
+                    .map(|(y, r)| y - r)
+                    .collect::<Vec<_>>(),
+            ),
+            res_w: hann_weighted(&b.res),
+            noise_var: l.floor.variance,
+        }
+    }
+
+    /// Complex amplitude A e^{iψ} of the line A cos(2π f t + ψ) in a Hann-weighted signal.
+    fn line(&self, w: &[f64], f: f64) -> Complex64 {
+        hann_amplitudes(w, self.b.fs, &[f])[0]
+    }
+
+    /// Uncertainty (1 σ) of a line's frequency from its power ratio p over the mean noise
+    /// bin (Cramér–Rao for one sinusoid in white noise: 1 / (π T √(2p))).
+    fn sigma_f(&self, p: f64) -> f64 {
+        1.0 / (PI * self.b.t_rec * (2.0 * p.max(1.0)).sqrt())
+    }
+}
+
+/// "f ± σ Hz" with the digits σ calls for (two significant digits of σ).
+fn pm_hz(f: f64, sd: f64) -> String {
+    let d = if sd > 0.0 && sd.is_finite() {
+        (1.0 - sd.log10().floor()).clamp(0.0, 9.0) as usize
+    } else {
+        3
+    };
+    format!("{f:.d$} Hz ± {sd:.d$} Hz")
+}
+
+/// p/q (q ≤ MAX_RATIO_DEN) within 4 σ of a ratio (σ its uncertainty), if any.
+fn small_fraction(r: f64, sd: f64) -> Option<(i64, i64)> {
+    (1..=MAX_RATIO_DEN).find_map(|q| {
+        let p = (r * q as f64).round() as i64;
+        (p >= 1 && (r - p as f64 / q as f64).abs() <= 4.0 * sd && gcd(p, q) == 1).then_some((p, q))
+    })
+}
+
+fn gcd(a: i64, b: i64) -> i64 {
+    if b == 0 {
+        a.abs()
+    } else {
+        gcd(b, a % b)
+    }
+}
+
+fn gcd_all(v: impl Iterator<Item = i64>) -> i64 {
+    v.fold(0, gcd)
+}
+
+/// Coefficient of variation of positive values.
+fn cv(v: &[f64]) -> f64 {
+    let n = v.len() as f64;
+    let mean = v.iter().sum::<f64>() / n;
+    let var = v.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / n;
+    if mean > 0.0 {
+        var.sqrt() / mean
+    } else {
+        f64::INFINITY
+    }
+}
+
+fn param(name: &str, unit: &str, lo: f64, hi: f64, default: f64) -> String {
+    let (lo, hi, default) = (num(lo), num(hi), num(default));
+    format!(
+        "  {{ name = \"{name}\", unit = \"{unit}\", lower = {lo}, upper = {hi}, default = {default} }},"
+    )
+}
+
+/// A TOML float with 9 significant digits, in plain decimals where they read well.
+fn num(v: f64) -> String {
+    if v == 0.0 || !v.is_finite() {
+        return "0.0".into();
+    }
+    let a = v.abs();
+    if (1e-3..1e6).contains(&a) {
+        let d = (8 - a.log10().floor() as i64).clamp(1, 12) as usize;
+        let s = format!("{v:.d$}");
+        let s = s.trim_end_matches('0');
+        if s.ends_with('.') {
+            format!("{s}0")
+        } else {
+            s.to_string()
+        }
+    } else {
+        format!("{v:.8e}")
+    }
+}
+
+fn param_m(name: &str, lo: i64, hi: i64, unit: &str, lower: f64, upper: f64) -> String {
+    format!(
+        "  {{ name = \"{name}\", orders = [{lo}, {hi}], unit = \"{unit}\", lower = {}, upper = {}, default = 0.0 }},",
+        num(lower),
+        num(upper)
+    )
+}
+
+/// A model file of one effect: an additive `term`, or `terms` by target.
+fn effect_file(
+    name: &str,
+    belief: &str,
+    term: Option<&str>,
+    terms: &[String],
+    params: &[String],
+) -> String {
+    let mut t = String::new();
+    let _ = writeln!(t, "# Proposed by pulsefit diagnose: {belief}.");
+    let _ = writeln!(
+        t,
+        "# Start values from the residual's lines; edit freely, then `--add` this file."
+    );
+    let _ = writeln!(t, "[[effect]]\nname = \"{name}\"");
+    if let Some(term) = term {
+        let _ = writeln!(t, "term = \"{term}\"");
+    } else {
+        let _ = writeln!(t, "terms = [");
+        for l in terms {
+            let _ = writeln!(t, "{l}");
+        }
+        let _ = writeln!(t, "]");
+    }
+    let _ = writeln!(t, "params = [");
+    for p in params {
+        let _ = writeln!(t, "{p}");
+    }
+    let _ = writeln!(t, "]");
+    t
+}
