@@ -375,12 +375,16 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
         alt: if lo { p.alt.clone() } else { None },
         label: p.label.clone(),
     };
+    // the plain path's windows shorter than the search's are capped at EARLY_ITER: they
+    // only carry its start into the common window's basin
+    let early = if search.is_some() { cut } else { 0 };
     let first: Vec<PathOut> = run_paths(
         model,
         y,
         fs,
         paths.iter().map(|p| split(p, true)).collect(),
         opts,
+        early,
     );
     // every path's first part ends on the cut window: its LM cost is the cost there
     let at_cut: Vec<f64> = first.iter().map(|o| o.last.cost).collect();
@@ -428,7 +432,7 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
             ..split(&paths[i], false)
         })
         .collect();
-    let mut later = run_paths(model, y, fs, rest, opts).into_iter();
+    let mut later = run_paths(model, y, fs, rest, opts, 0).into_iter();
     let outs: Vec<PathOut> = first
         .into_iter()
         .enumerate()
@@ -786,9 +790,28 @@ const PRUNE: f64 = 1.5;
 /// whole record. On a record the model does not explain, σ̂² holds the misfit too, so the
 /// rule widens with it.
 const PRUNE_CHI2: f64 = 100.0;
-/// LM iterations every start of a multi-start window runs before the clearly worse
-/// unconverged ones stop ([`race`]).
-const RACE_ITER: usize = 40;
+/// LM iterations of each round of a multi-start window's race ([`race`]): after each, the
+/// clearly worse unconverged starts stop. (40 in one look before the noise-scale stop and
+/// the resumed rounds: the two wrong pulse basins of a 2-s breakage fit's common window ran
+/// 25–37 iterations each to converge 10³ σ̂² above the right one; stopped after 10 now.)
+const RACE_ITER: usize = 10;
+/// Iteration limit of the plain path's windows shorter than the global search's (0.1 and
+/// 0.4 s): they only carry the spectral start into the common window's basin, where LM
+/// goes on. On the 0.1-s window (1.75 revolutions) a start could crawl 200 iterations along
+/// a curved valley that the longer windows leave in 2–5.
+const EARLY_ITER: usize = 40;
+/// The LM noise-scale stop ([`super::lm::LmOptions::chi2_tol`]) on the windows before the
+/// whole record: within 0.1 σ of that window's minimum, which the next window moves anyway.
+const WINDOW_CHI2: f64 = 1e-2;
+/// The same on the whole record (and the bound look's restarts): within 0.01 σ, so that
+/// the reported values and J are the converged fit's to far below their standard errors.
+const RECORD_CHI2: f64 = 1e-4;
+/// Two paths on one window are at the same point when their J differ by at most this many
+/// σ̂² and their f_r by at most this many of its standard errors (or the old relative
+/// tolerances 1e-6 and 1e-7, whichever is wider): the noise-scale stop leaves two runs to
+/// one minimum up to √WINDOW_CHI2 = 0.1 SE apart each.
+const SAME_CHI2: f64 = 0.1;
+const SAME_SE: f64 = 0.3;
 /// A tachometer within this fraction of the fitted f_r agrees with it.
 const TACH_AGREE: f64 = 0.005;
 /// Lines beyond the tachometer's band overrule it only where the model leaves less than
@@ -905,7 +928,10 @@ fn look_inside_bounds(
         }
     }
     let prob = RecordProblem::new(model, y, fs);
-    let lm = super::problem::lm_options(model, max_iter);
+    let lm = super::lm::LmOptions {
+        chi2_tol: RECORD_CHI2,
+        ..super::problem::lm_options(model, max_iter)
+    };
     let res: Vec<super::lm::LmResult> = starts
         .par_iter()
         .map(|x0| levenberg_marquardt(&prob, x0, &lm))
@@ -940,15 +966,16 @@ fn look_inside_bounds(
     }
 }
 
-/// LM from each start, in parallel. With several starts, each first runs RACE_ITER
-/// iterations; a start that has not converged by then and whose cost, less the reduction
-/// its Gauss–Newton model still predicts, is PRUNE_CHI2 σ̂² above the lowest cost any start
-/// reached (σ̂² = that cost / samples) stops there: LM never raises
-/// a cost, so the start that reached it ends at or below it, while the worse one is in a
-/// worse basin or far from any and would run to its iteration limit (a screen's candidate
-/// that won in 7 iterations waited on 200 of the other start's; a wrong basin of the global
-/// search ran 200 iterations on each of two windows). The others go on to the full limit
-/// from where they stopped. Returns each start's result and whether it was stopped.
+/// LM from each start, in parallel. With several starts, the race runs in rounds of
+/// RACE_ITER iterations; after each, a start that has not converged and whose cost, less the
+/// reduction its Gauss–Newton model still promises, is PRUNE_CHI2 σ̂² above the lowest cost
+/// any start reached (σ̂² = that cost / samples) stops there: LM never raises a cost, so the
+/// start that reached it ends at or below it, while the worse one is in a worse basin or far
+/// from any and would run to its iteration limit (a screen's candidate that won in 7
+/// iterations waited on 200 of the other start's; a wrong basin of the global search ran 200
+/// iterations on each of two windows). The others resume where they stopped (their trust
+/// region and damping kept: a cold restart re-shrinks the region and takes another path),
+/// up to the full limit. Returns each start's result and whether it was stopped.
 // `!(a <= b)` on purpose: a NaN cost is stopped too.
 #[allow(clippy::neg_cmp_op_on_partial_ord)]
 fn race(
@@ -957,34 +984,30 @@ fn race(
     lm: &super::lm::LmOptions,
     n: usize,
 ) -> Vec<(super::lm::LmResult, Option<usize>, bool)> {
+    use super::lm::levenberg_marquardt_resume;
     if starts.len() < 2 || lm.max_iter <= RACE_ITER {
         return starts
             .par_iter()
             .map(|(xs, k)| (levenberg_marquardt(prob, xs, lm), *k, false))
             .collect();
     }
-    let short = super::lm::LmOptions {
-        max_iter: RACE_ITER,
+    let upto = |it: usize| super::lm::LmOptions {
+        max_iter: it,
         ..lm.clone()
     };
-    let first: Vec<_> = starts
+    let mut cur: Vec<(super::lm::LmResult, Option<usize>, bool)> = starts
         .par_iter()
-        .map(|(xs, k)| (levenberg_marquardt(prob, xs, &short), *k))
+        .map(|(xs, k)| (levenberg_marquardt(prob, xs, &upto(RACE_ITER)), *k, false))
         .collect();
-    let c_best = first
-        .iter()
-        .map(|(r, _)| r.cost)
-        .fold(f64::INFINITY, f64::min);
-    let margin = PRUNE_CHI2 * c_best / n.max(1) as f64;
-    let rest = super::lm::LmOptions {
-        max_iter: lm.max_iter - RACE_ITER,
-        ..lm.clone()
-    };
-    first
-        .into_par_iter()
-        .map(|(r, k)| {
-            if r.converged {
-                return (r, k, false);
+    loop {
+        let c_best = cur
+            .iter()
+            .map(|(r, _, _)| r.cost)
+            .fold(f64::INFINITY, f64::min);
+        let margin = PRUNE_CHI2 * c_best / n.max(1) as f64;
+        for (r, _, stopped) in cur.iter_mut() {
+            if *stopped || !r.at_iteration_limit() || r.iterations >= lm.max_iter {
+                continue;
             }
             // what the Gauss–Newton model at its last point still promises, ‖Qᵀr‖²: a start
             // descending fast toward a better basin is not stopped for being behind (seed
@@ -995,14 +1018,30 @@ fn race(
                 .as_ref()
                 .map_or(0.0, |l| l.qtr.norm_squared());
             if !(r.cost - promise <= c_best + margin) {
-                return (r, k, true);
+                *stopped = true;
             }
-            let mut r2 = levenberg_marquardt(prob, &r.x, &rest);
-            r2.iterations += r.iterations;
-            r2.evaluations += r.evaluations;
-            (r2, k, false)
-        })
-        .collect()
+        }
+        let going = |(r, _, stopped): &(super::lm::LmResult, Option<usize>, bool)| {
+            !*stopped && r.at_iteration_limit() && r.iterations < lm.max_iter
+        };
+        if !cur.iter().any(going) {
+            break;
+        }
+        // the others go on from where they stopped (trust region and damping kept)
+        cur.par_iter_mut()
+            .filter(|c| going(c))
+            .for_each(|(r, _, _)| {
+                let more = RACE_ITER.min(lm.max_iter - r.iterations);
+                *r = levenberg_marquardt_resume(prob, r, &upto(more));
+            });
+    }
+    // a start NaN from the beginning is stopped too
+    for (r, _, stopped) in cur.iter_mut() {
+        if !(r.cost.is_finite()) {
+            *stopped = true;
+        }
+    }
+    cur
 }
 
 /// Where one path stands while the paths run window by window ([`run_paths`]).
@@ -1172,6 +1211,7 @@ fn window_lm(
     lm: &super::lm::LmOptions,
     x: &[f64],
     t_window: f64,
+    whole: bool,
 ) -> super::lm::LmOptions {
     let held: Vec<usize> = model
         .effects
@@ -1179,6 +1219,7 @@ fn window_lm(
         .flat_map(|e| e.holds_on_window(x, t_window))
         .collect();
     let mut o = lm.clone();
+    o.chi2_tol = if whole { RECORD_CHI2 } else { WINDOW_CHI2 };
     if !held.is_empty() {
         let mut f = o.fixed.clone().unwrap_or_else(|| vec![false; x.len()]);
         for i in held {
@@ -1201,6 +1242,7 @@ fn run_paths(
     fs: f64,
     paths: Vec<Path>,
     opts: &FitOptions,
+    early: usize,
 ) -> Vec<PathOut> {
     let lm = super::problem::lm_options(model, opts.max_iter);
     let mut runs: Vec<PathRun> = paths
@@ -1289,7 +1331,10 @@ fn run_paths(
             let tw = Instant::now();
             let mut results: Vec<Vec<_>> = on.iter().map(|_| Vec::new()).collect();
             // parameters this window cannot identify (a profile's knots past its end) held
-            let lm_w = window_lm(model, &lm, &runs[on[0].0].x, n as f64 / fs);
+            let mut lm_w = window_lm(model, &lm, &runs[on[0].0].x, n as f64 / fs, n == y.len());
+            if n < early {
+                lm_w.max_iter = lm_w.max_iter.min(EARLY_ITER);
+            }
             for (r, a) in race(&prob, &flat, &lm_w, yw.len()).into_iter().zip(owner) {
                 results[a].push(r);
             }
@@ -1329,12 +1374,23 @@ fn run_paths(
                 runs[ia].last.as_ref().map_or(f64::NAN, |r| r.cost),
                 runs[ia].x[model.i_fr],
             );
+            // within what the noise-scale stop leaves between two runs to one minimum: J
+            // within SAME_CHI2 σ̂², f_r within SAME_SE of its standard error
+            let last_a = runs[ia].last.as_ref();
+            let n_obs = last_a
+                .and_then(|r| r.linearization.as_ref())
+                .map_or(1, |l| l.n_obs);
+            let s2 = ca / n_obs.max(1) as f64;
+            let se_fr = last_a
+                .map(|r| r.stderr[model.i_fr])
+                .filter(|v| v.is_finite())
+                .unwrap_or(0.0);
             let same = (0..a).any(|b| {
                 let ib = on[b].0;
                 let cb = runs[ib].last.as_ref().map_or(f64::NAN, |r| r.cost);
                 !runs[ib].dropped
-                    && (cb - ca).abs() <= 1e-6 * ca
-                    && (runs[ib].x[model.i_fr] - fa).abs() <= 1e-7 * fa
+                    && (cb - ca).abs() <= (1e-6 * ca).max(SAME_CHI2 * s2)
+                    && (runs[ib].x[model.i_fr] - fa).abs() <= (1e-7 * fa).max(SAME_SE * se_fr)
             });
             if same && !runs[ia].dropped {
                 runs[ia].dropped = true;

@@ -28,6 +28,16 @@
 //! - ftol: actual and predicted relative reductions of Σr² both ≤ ftol (ftol < ε counts as ε);
 //! - xtol: `Δ ≤ xtol·‖Dx‖` (xtol < ε counts as ε);
 //! - gtol: `max_j |(Jᵀr)_j| / (‖J_j‖‖r‖) ≤ gtol` (always stops at ≤ ε), or a zero residual.
+//!
+//! And one test on the noise's scale (off by default, [`LmOptions::chi2_tol`]): the
+//! Gauss–Newton step over the parameters free to move promises less than `chi2_tol·σ̂²`
+//! (σ̂² = Σr²/(n − p_free)), i.e. the point is within √chi2_tol standard errors of the
+//! linearized minimum. MINPACK's relative ftol does not see the noise: on a 0.1-s window
+//! (σ̂² ≈ J/2000) LM crawled 200 iterations with J moving by 1e-4 σ̂² per step.
+//!
+//! A run can be resumed where it stopped ([`levenberg_marquardt_resume`]: the same point,
+//! its linearization, trust radius, damping and scaling), so that a caller running several
+//! starts in rounds (the fit driver's race) pays no cold restart between rounds.
 
 // `!(a > b)` is used on purpose: it is true for NaN.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
@@ -352,6 +362,10 @@ pub struct LmOptions {
     pub upper: Option<Vec<f64>>,
     /// `true` = parameter held at its start value.
     pub fixed: Option<Vec<bool>>,
+    /// Stop when the Gauss–Newton step over the parameters free to move promises at most
+    /// `chi2_tol · σ̂²`, σ̂² = Σr²/(n_obs − p_free) (the noise variance of a fit that explains
+    /// its record); 0 = off.
+    pub chi2_tol: f64,
 }
 
 impl Default for LmOptions {
@@ -366,6 +380,7 @@ impl Default for LmOptions {
             lower: None,
             upper: None,
             fixed: None,
+            chi2_tol: 0.0,
         }
     }
 }
@@ -393,6 +408,29 @@ pub struct LmResult {
     /// The last linearization (for standard errors over another set of free parameters,
     /// e.g. without those that ended at a bound).
     pub linearization: Option<Linearization>,
+    /// The solver's state at `x`, to resume from ([`levenberg_marquardt_resume`]).
+    pub warm: Option<LmWarm>,
+}
+
+/// Where a run stopped, besides `x` and its linearization: the trust radius, the damping,
+/// the column scaling and the costs the flat-cost test looks back over.
+#[derive(Clone, Debug)]
+pub struct LmWarm {
+    delta: f64,
+    par: f64,
+    diag: Vec<f64>,
+    accepted_costs: std::collections::VecDeque<f64>,
+    /// No step accepted yet (the first one still sets the radius to its length).
+    first: bool,
+    /// The run stopped at its iteration limit (more iterations may go on).
+    at_limit: bool,
+}
+
+impl LmResult {
+    /// The run stopped at its iteration limit without converging: resuming it goes on.
+    pub fn at_iteration_limit(&self) -> bool {
+        !self.converged && self.warm.as_ref().is_some_and(|w| w.at_limit)
+    }
 }
 
 /// Initial trust radius `Δ₀ = TR_FACTOR·‖D x₀‖`. MINPACK recommends 100; 10 keeps the first
@@ -410,6 +448,35 @@ pub fn levenberg_marquardt<P: LeastSquaresProblem>(
     problem: &P,
     x0: &[f64],
     opts: &LmOptions,
+) -> LmResult {
+    lm_run(problem, x0, opts, None)
+}
+
+/// Go on from where `prev` stopped on the same `problem`: up to `opts.max_iter` more
+/// iterations from its point, linearization, trust radius and damping (no new linearization,
+/// no cold trust region). The result's iterations and evaluations include `prev`'s. A
+/// `prev` without its state (none of this solver's) starts afresh from its point.
+pub fn levenberg_marquardt_resume<P: LeastSquaresProblem>(
+    problem: &P,
+    prev: &LmResult,
+    opts: &LmOptions,
+) -> LmResult {
+    let mut r = match (&prev.warm, &prev.linearization) {
+        (Some(w), Some(l)) if l.n_params() == problem.n_params() => {
+            lm_run(problem, &prev.x, opts, Some((w, l)))
+        }
+        _ => lm_run(problem, &prev.x, opts, None),
+    };
+    r.iterations += prev.iterations;
+    r.evaluations += prev.evaluations;
+    r
+}
+
+fn lm_run<P: LeastSquaresProblem>(
+    problem: &P,
+    x0: &[f64],
+    opts: &LmOptions,
+    warm: Option<(&LmWarm, &Linearization)>,
 ) -> LmResult {
     let p = problem.n_params();
     assert_eq!(x0.len(), p, "x0 must have n_params entries");
@@ -434,15 +501,26 @@ pub fn levenberg_marquardt<P: LeastSquaresProblem>(
     }
 
     let mut evals = 0usize;
-    let mut lin = problem.linearize(&x);
-    evals += 1;
+    let mut lin = match warm {
+        Some((_, l)) => l.clone(),
+        None => {
+            evals += 1;
+            problem.linearize(&x)
+        }
+    };
     assert_eq!(
         lin.n_params(),
         p,
         "linearize returned a system of the wrong size"
     );
 
-    let finish = |x: Vec<f64>, lin: &Linearization, iters, evals, conv: bool, reason: &str| {
+    let finish = |x: Vec<f64>,
+                  lin: &Linearization,
+                  iters,
+                  evals,
+                  conv: bool,
+                  reason: &str,
+                  warm: Option<LmWarm>| {
         let (covariance, stderr) = covariance(lin, &free);
         LmResult {
             x,
@@ -454,11 +532,12 @@ pub fn levenberg_marquardt<P: LeastSquaresProblem>(
             covariance,
             stderr,
             linearization: Some(lin.clone()),
+            warm,
         }
     };
 
     if free.is_empty() {
-        return finish(x, &lin, 0, evals, true, "no free parameters");
+        return finish(x, &lin, 0, evals, true, "no free parameters", None);
     }
     if !lin.cost.is_finite() {
         return finish(
@@ -468,11 +547,17 @@ pub fn levenberg_marquardt<P: LeastSquaresProblem>(
             evals,
             false,
             "non-finite cost at the starting point",
+            None,
         );
     }
 
     let mut diag = vec![0.0; p];
     update_diag(&lin, &mut diag);
+    if let Some((w, _)) = warm {
+        for (d, &v) in diag.iter_mut().zip(&w.diag) {
+            *d = d.max(v);
+        }
+    }
     let ftol = opts.ftol.max(f64::EPSILON);
     let xtol = opts.xtol.max(f64::EPSILON);
     let scaled_norm = |v: &[f64], diag: &[f64]| -> f64 {
@@ -495,6 +580,13 @@ pub fn levenberg_marquardt<P: LeastSquaresProblem>(
 
     // costs at the last accepted points (for the flat-cost test at the iteration limit)
     let mut accepted_costs: std::collections::VecDeque<f64> = std::collections::VecDeque::new();
+    let mut at_limit = false;
+    if let Some((w, _)) = warm {
+        delta = w.delta;
+        par = w.par;
+        first = w.first;
+        accepted_costs = w.accepted_costs.clone();
+    }
     let (converged, reason): (bool, String) = 'outer: loop {
         if lin.cost == 0.0 {
             break (true, "zero residual".into());
@@ -538,6 +630,20 @@ pub fn levenberg_marquardt<P: LeastSquaresProblem>(
                 "gradient orthogonal to the residual to machine precision".into(),
             );
         }
+        if opts.chi2_tol > 0.0 {
+            let dof = lin.n_obs.saturating_sub(free.len()).max(1) as f64;
+            let s2 = lin.cost / dof;
+            let gn = gauss_newton_decrease(&lin.r, &lin.qtr, &active);
+            if gn <= opts.chi2_tol * s2 {
+                break (
+                    true,
+                    format!(
+                        "noise-scale test: Gauss–Newton promises {:.1e} σ̂² more",
+                        gn / s2
+                    ),
+                );
+            }
+        }
 
         // Inner loop: shrink the trust region until a step reduces the cost.
         loop {
@@ -564,6 +670,7 @@ pub fn levenberg_marquardt<P: LeastSquaresProblem>(
                         );
                     }
                 }
+                at_limit = true;
                 break 'outer (false, "maximum number of iterations reached".into());
             }
             iter += 1;
@@ -679,7 +786,37 @@ pub fn levenberg_marquardt<P: LeastSquaresProblem>(
             }
         }
     };
-    finish(x, &lin, iter, evals, converged, &reason)
+    let state = LmWarm {
+        delta,
+        par,
+        diag,
+        accepted_costs,
+        first,
+        at_limit,
+    };
+    finish(x, &lin, iter, evals, converged, &reason, Some(state))
+}
+
+/// What the Gauss–Newton step over the `active` columns lowers Σr² by on the linear model:
+/// ‖P_A Qᵀr‖², the part of Qᵀr in the span of R's active columns (by a Householder QR of
+/// `[R_A | Qᵀr]`; all of ‖Qᵀr‖² when every column is active and R has full rank).
+fn gauss_newton_decrease(r: &DMatrix<f64>, qtr: &DVector<f64>, active: &[usize]) -> f64 {
+    let p = r.nrows();
+    let na = active.len();
+    if na == 0 {
+        return 0.0;
+    }
+    let mut a = DMatrix::<f64>::zeros(p.max(na), na + 1);
+    for (k, &j) in active.iter().enumerate() {
+        for i in 0..p {
+            a[(i, k)] = r[(i, j)];
+        }
+    }
+    for i in 0..p {
+        a[(i, na)] = qtr[i];
+    }
+    householder_triangularize(&mut a, na);
+    (0..na.min(p)).map(|i| a[(i, na)] * a[(i, na)]).sum()
 }
 
 /// Damping scale: a zero column norm counts as 1 (MINPACK).
@@ -1070,5 +1207,144 @@ mod tests {
             );
         }
         assert_eq!(se[2], 0.0);
+    }
+
+    /// y = a·exp(−b t) + c·sin(ω t) with Gaussian-like noise of known σ.
+    struct Decay {
+        t: Vec<f64>,
+        y: Vec<f64>,
+    }
+
+    impl Decay {
+        fn new(n: usize, sigma: f64) -> Decay {
+            let t: Vec<f64> = (0..n).map(|i| i as f64 / n as f64 * 4.0).collect();
+            // a deterministic noise: sums of incommensurate sines, ~unit variance
+            let y = t
+                .iter()
+                .enumerate()
+                .map(|(i, &t)| {
+                    let k = i as f64;
+                    let e = (k * 12.9898).sin() * 43758.5453;
+                    let u = e - e.floor() - 0.5;
+                    3.0 * (-1.3 * t).exp() + 0.7 * (5.1 * t).sin() + sigma * u * 12f64.sqrt()
+                })
+                .collect();
+            Decay { t, y }
+        }
+        fn resid(&self, x: &[f64]) -> Vec<f64> {
+            self.t
+                .iter()
+                .zip(&self.y)
+                .map(|(&t, &y)| x[0] * (-x[1] * t).exp() + x[2] * (x[3] * t).sin() - y)
+                .collect()
+        }
+    }
+
+    impl LeastSquaresProblem for Decay {
+        fn n_params(&self) -> usize {
+            4
+        }
+        fn cost(&self, x: &[f64]) -> f64 {
+            sum_sq(&self.resid(x))
+        }
+        fn linearize(&self, x: &[f64]) -> Linearization {
+            let r = DVector::from_vec(self.resid(x));
+            let j = DMatrix::from_fn(self.t.len(), 4, |i, k| {
+                let t = self.t[i];
+                match k {
+                    0 => (-x[1] * t).exp(),
+                    1 => -x[0] * t * (-x[1] * t).exp(),
+                    2 => (x[3] * t).sin(),
+                    _ => x[2] * t * (x[3] * t).cos(),
+                }
+            });
+            Linearization::from_dense(&j, &r)
+        }
+    }
+
+    /// The noise-scale stop ends in fewer iterations than MINPACK's ftol of 1e-10 and within
+    /// √chi2_tol standard errors of the tight minimum (every parameter), J within chi2_tol σ̂².
+    #[test]
+    fn noise_scale_stop_is_within_its_bound_of_the_minimum() {
+        let prob = Decay::new(4000, 0.05);
+        let x0 = [2.0, 0.8, 1.0, 5.0];
+        let tight = LmOptions {
+            ftol: 1e-15,
+            xtol: 1e-15,
+            ..LmOptions::default()
+        };
+        let r_tight = levenberg_marquardt(&prob, &x0, &tight);
+        assert!(r_tight.converged, "{}", r_tight.reason);
+        let tau = 1e-2;
+        let noisy = LmOptions {
+            ftol: 1e-15,
+            xtol: 1e-15,
+            chi2_tol: tau,
+            ..LmOptions::default()
+        };
+        let r = levenberg_marquardt(&prob, &x0, &noisy);
+        assert!(
+            r.converged && r.reason.starts_with("noise-scale"),
+            "{}",
+            r.reason
+        );
+        assert!(
+            r.iterations < r_tight.iterations,
+            "{} vs {}",
+            r.iterations,
+            r_tight.iterations
+        );
+        let s2 = r_tight.cost / (4000.0 - 4.0);
+        assert!(
+            r.cost - r_tight.cost <= tau * s2,
+            "ΔJ {} σ̂²",
+            (r.cost - r_tight.cost) / s2
+        );
+        for k in 0..4 {
+            let z = (r.x[k] - r_tight.x[k]).abs() / r_tight.stderr[k];
+            assert!(
+                z <= tau.sqrt(),
+                "parameter {k}: {z} SE from the tight minimum"
+            );
+        }
+    }
+
+    /// A run resumed after k iterations follows the uninterrupted run step for step: the
+    /// same point, cost and iteration count, bit for bit.
+    #[test]
+    fn resumed_run_is_the_uninterrupted_run() {
+        let prob = Decay::new(2000, 0.05);
+        let x0 = [1.0, 0.3, 2.0, 4.6];
+        let all = LmOptions {
+            ftol: 1e-15,
+            xtol: 1e-15,
+            max_iter: 60,
+            ..LmOptions::default()
+        };
+        let whole = levenberg_marquardt(&prob, &x0, &all);
+        assert!(whole.iterations > 6, "{} iterations", whole.iterations);
+        for k in [1, 3, 6] {
+            let part = levenberg_marquardt(
+                &prob,
+                &x0,
+                &LmOptions {
+                    max_iter: k,
+                    ..all.clone()
+                },
+            );
+            assert!(part.at_iteration_limit());
+            let rest = levenberg_marquardt_resume(
+                &prob,
+                &part,
+                &LmOptions {
+                    max_iter: 60 - k,
+                    ..all.clone()
+                },
+            );
+            assert_eq!(rest.x, whole.x, "resumed after {k}");
+            assert_eq!(rest.cost, whole.cost);
+            assert_eq!(rest.iterations, whole.iterations);
+            assert_eq!(rest.converged, whole.converged);
+        }
     }
 }
