@@ -33,7 +33,8 @@
 //! Gauss–Newton step over the parameters free to move promises less than `chi2_tol·σ̂²`
 //! (σ̂² = Σr²/(n − p_free)), i.e. the point is within √chi2_tol standard errors of the
 //! linearized minimum. MINPACK's relative ftol does not see the noise: on a 0.1-s window
-//! (σ̂² ≈ J/2000) LM crawled 200 iterations with J moving by 1e-4 σ̂² per step.
+//! (σ̂² ≈ J/2000) LM crawled to its limit of 200 iterations, the last 10 lowering J by
+//! 8e-5 σ̂².
 //!
 //! A run can be resumed where it stopped ([`levenberg_marquardt_resume`]: the same point,
 //! its linearization, trust radius, damping and scaling), so that a caller running several
