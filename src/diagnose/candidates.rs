@@ -34,23 +34,29 @@ pub(crate) fn second_look(b: &Base, l: &Lines, tried: &[String], pays: bool) -> 
         .zip(&l.cand_sigs)
         .filter(|(e, _)| !tried.contains(e))
         .filter_map(|(e, sigs)| {
-            let (mut pw, mut cnt) = (0.0, 0);
-            for r in l.rlines.iter().filter(|r| r.at_model_line) {
-                let on = sigs.iter().any(|s| {
-                    s.kind == SignatureKind::Lines
-                        && matches_lines(s, r.freq_hz, b.f_r, b.f_mesh, l.tol)
-                });
-                if on {
-                    pw += r.amplitude_pa * r.amplitude_pa;
-                    cnt += 1;
-                }
-            }
+            let (pw, cnt) = matched(l, |r| {
+                r.at_model_line
+                    && sigs.iter().any(|s| {
+                        s.kind == SignatureKind::Lines
+                            && matches_lines(s, r.freq_hz, b.f_r, b.f_mesh, l.tol)
+                    })
+            });
             (cnt > 0).then(|| (e.clone(), pw, cnt))
         })
         .collect();
     scored.sort_by(|a, b| b.1.total_cmp(&a.1));
     scored.truncate(b.opts.max_candidates);
     scored
+}
+
+/// The residual power (Pa²) and count of the residual lines `on` accepts.
+fn matched(l: &Lines, on: impl Fn(&ResidualLine) -> bool) -> (f64, usize) {
+    l.rlines
+        .iter()
+        .filter(|r| on(r))
+        .fold((0.0, 0), |(pw, n), r| {
+            (pw + r.amplitude_pa * r.amplitude_pa, n + 1)
+        })
 }
 
 /// Stage 3: the candidates to refit, and the evidence of displaced mesh lines.
@@ -61,18 +67,14 @@ pub(crate) fn candidates(b: &Base, l: &Lines) -> (Scored, Option<ShiftEvidence>)
     let opts = b.opts;
     let model = &b.model;
     let f_r = b.f_r;
-    let (cands, rlines) = (&l.cands, &l.rlines);
+    let cands = &l.cands;
     // 3. candidates by matched residual power; a gain adds no lines, so no residual line
     // can match it: it is tried on its own (its evidence is the refit)
     let mut scored: Vec<(String, f64, usize)> = cands
         .iter()
         .zip(&l.cand_sigs)
         .map(|(e, sigs)| {
-            let (mut pw, mut cnt) = (0.0, 0);
-            for l in rlines.iter().filter(|l| l.matches.contains(e)) {
-                pw += l.amplitude_pa * l.amplitude_pa;
-                cnt += 1;
-            }
+            let (pw, cnt) = matched(l, |r| r.matches.contains(e));
             let gain = sigs.iter().any(|s| s.kind == SignatureKind::Gain);
             (e.clone(), pw, cnt, gain)
         })

@@ -107,21 +107,28 @@ impl Ctx<'_> {
         orders.sort_by(f64::total_cmp);
         orders.dedup();
         let n = b.y.len();
+        // per sample, once for every order: the Hann-weighted value, the shaft's
+        // revolutions and the wobble's
+        let samples: Vec<(f64, f64, f64)> =
+            b.y.iter()
+                .enumerate()
+                .map(|(k, &v)| {
+                    let t = k as f64 / b.fs;
+                    let hann = 0.5 - 0.5 * (TAU * k as f64 / n as f64).cos();
+                    let (sv, cv) = (TAU * f_v * t).sin_cos();
+                    (hann * v, f_r * t, wc * cv + ws * sv)
+                })
+                .collect();
         let factors: Vec<(Complex64, Complex64)> = orders
             .iter()
             .map(|&q| {
                 let (mut cw, mut cp) = (Complex64::new(0.0, 0.0), Complex64::new(0.0, 0.0));
-                for (k, &v) in b.y.iter().enumerate() {
-                    let t = k as f64 / b.fs;
-                    let hann = 0.5 - 0.5 * (TAU * k as f64 / n as f64).cos();
-                    let (sv, cv) = (TAU * f_v * t).sin_cos();
-                    let rev = f_r * t;
-                    let w = wc * cv + ws * sv;
+                for &(hv, rev, w) in &samples {
                     // the fractional revolutions keep the phase exact over long records
                     let a = TAU * (q * rev).rem_euclid(1.0);
                     let aw = TAU * (q * (rev + w)).rem_euclid(1.0);
-                    cp += hann * v * Complex64::from_polar(1.0, -a);
-                    cw += hann * v * Complex64::from_polar(1.0, -aw);
+                    cp += hv * Complex64::from_polar(1.0, -a);
+                    cw += hv * Complex64::from_polar(1.0, -aw);
                 }
                 (cw, cp)
             })
