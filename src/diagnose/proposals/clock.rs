@@ -6,6 +6,10 @@ use std::fmt::Write as _;
 
 use super::{effect_file, gcd_all, param, pm_hz, small_fraction, Ctx, Proposal, MAX_HARMONICS};
 
+/// Highest harmonic number a line is read as (a series member beyond it is more likely a
+/// chance line inside the comb's widening windows than a member).
+const MAX_HARMONIC: i64 = 64;
+
 impl Ctx<'_> {
     /// The strongest harmonic series h f_c whose fundamental is no whole order of f_r.
     pub(super) fn clock(&self, pool: &[usize], idx: usize) -> Option<(Proposal, Vec<usize>)> {
@@ -22,11 +26,19 @@ impl Ctx<'_> {
                 if f_c < 2.0 * self.tol || self.is_whole_order(f_c) {
                     continue;
                 }
-                let hits = self.series_hits(pool, f_c);
+                let series = self.series_hits(pool, f_c);
+                let hits: Vec<(usize, i64)> = series.iter().map(|h| (h.0, h.1)).collect();
                 if hits.is_empty() || gcd_all(hits.iter().map(|h| h.1)) != 1 {
                     continue;
                 }
-                let score: f64 = hits.iter().map(|h| self.lines[h.0].snr).sum();
+                // each member's power, less the chance that a line anywhere falls within its
+                // window of some harmonic (2 w / f_c): a low fundamental's wide comb catches
+                // other structures' lines (a 2.5-Hz "clock" took the 24th and 48th harmonics
+                // for mains at 59.93 Hz and a chance line as its 457th)
+                let score: f64 = series
+                    .iter()
+                    .map(|&(i, _, w)| self.lines[i].snr * (1.0 - (2.0 * w / f_c).min(1.0)))
+                    .sum();
                 // the same lines with a higher fundamental win (f_c, not a subharmonic)
                 if best
                     .as_ref()
@@ -55,7 +67,9 @@ impl Ctx<'_> {
         // members of the series no peak was found for (hidden beside a model line): every
         // harmonic up to two beyond the highest whose residual power is significant there
         let h_top = hits.iter().map(|h| h.1).max().unwrap_or(1);
-        let h_end = (h_top + 2).min((b.fmax / f_c).floor() as i64).min(64);
+        let h_end = (h_top + 2)
+            .min((b.fmax / f_c).floor() as i64)
+            .min(MAX_HARMONIC);
         let noise = crate::diagnose::lines::hann_noise_amp2(self.noise_var, b.n);
         let mut extra: Vec<i64> = Vec::new();
         for h in 1..=h_end {
@@ -184,12 +198,17 @@ impl Ctx<'_> {
     /// that agree with it within their own uncertainty and h times the fundamental's
     /// (4 σ, at least a fifth of a bin): a chance line near a high harmonic of a low f_c is
     /// no member.
-    pub(super) fn series_hits(&self, pool: &[usize], f_c0: f64) -> Vec<(usize, i64)> {
+    /// Each member with its acceptance window (Hz).
+    pub(super) fn series_hits(&self, pool: &[usize], f_c0: f64) -> Vec<(usize, i64, f64)> {
         let mut f_c = f_c0;
-        let mut hits = self.harmonic_hits(pool, f_c);
+        let mut hits: Vec<(usize, i64, f64)> = self
+            .harmonic_hits(pool, f_c)
+            .into_iter()
+            .map(|(i, h)| (i, h, self.tol))
+            .collect();
         for _ in 0..2 {
             let (mut num, mut den) = (0.0, 0.0);
-            for &(i, h) in &hits {
+            for &(i, h, _) in &hits {
                 let w = self.lines[i].snr * (h * h) as f64;
                 num += w * self.lines[i].freq_hz / h as f64;
                 den += w;
@@ -203,23 +222,25 @@ impl Ctx<'_> {
             hits = self
                 .harmonic_hits(pool, f_c)
                 .into_iter()
-                .filter(|&(i, h)| {
+                .filter_map(|(i, h)| {
                     let sd_i = self.sigma_f(self.lines[i].snr);
                     let sd = (sd_i * sd_i + (h as f64 * sd_c).powi(2)).sqrt();
-                    (self.lines[i].freq_hz - h as f64 * f_c).abs() <= (4.0 * sd).max(floor)
+                    let w = (4.0 * sd).max(floor);
+                    ((self.lines[i].freq_hz - h as f64 * f_c).abs() <= w).then_some((i, h, w))
                 })
                 .collect();
         }
         hits
     }
 
-    /// Lines at h f_c (h ≥ 1, within the match tolerance): (line, h).
+    /// Lines at h f_c (1 ≤ h ≤ [`MAX_HARMONIC`], within the match tolerance): (line, h).
     pub(super) fn harmonic_hits(&self, pool: &[usize], f_c: f64) -> Vec<(usize, i64)> {
         pool.iter()
             .filter_map(|&i| {
                 let f = self.lines[i].freq_hz;
                 let h = (f / f_c).round() as i64;
-                (h >= 1 && (f - h as f64 * f_c).abs() <= self.tol).then_some((i, h))
+                ((1..=MAX_HARMONIC).contains(&h) && (f - h as f64 * f_c).abs() <= self.tol)
+                    .then_some((i, h))
             })
             .collect()
     }

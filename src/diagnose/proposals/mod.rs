@@ -76,7 +76,7 @@ pub(crate) fn proposals(b: &Base, l: &Lines) -> Vec<Proposal> {
         .filter(|&i| {
             let r = &l.rlines[i];
             !r.at_model_line
-                && (r.kind == "fractional" || r.kind == "shifted_mesh")
+                && (r.kind == "fractional" || r.kind == "shifted_mesh" || misnamed(b, r))
                 && !model_lines
                     .iter()
                     .any(|&f| (f - r.freq_hz).abs() <= 2.0 * l.tol)
@@ -141,6 +141,25 @@ pub(crate) fn proposals(b: &Base, l: &Lines) -> Vec<Proposal> {
         out.push(p);
     }
     out
+}
+
+/// A line named an order of f_r or a mesh sideband m f_z ± k f_r (within the naming
+/// tolerance, two bins) that stands off that frequency by far more than its own frequency
+/// uncertainty (4 σ, Cramér–Rao, at least a quarter bin): another structure's line beside
+/// the name (mains' 4th harmonic at 239.72 Hz was named f_z + 2 f_r = 240.00 Hz, 0.8 bin
+/// and some 300 σ away).
+fn misnamed(b: &Base, r: &ResidualLine) -> bool {
+    let f = r.freq_hz;
+    let named = match r.kind.as_str() {
+        "mesh" if b.f_mesh > 0.0 => {
+            let m = (f / b.f_mesh).round();
+            m * b.f_mesh + ((f - m * b.f_mesh) / b.f_r).round() * b.f_r
+        }
+        "rotational" => (f / b.f_r).round() * b.f_r,
+        _ => return false,
+    };
+    let sd = 1.0 / (PI * b.t_rec * (2.0 * r.snr.max(1.0)).sqrt());
+    (f - named).abs() > (4.0 * sd).max(0.25 / b.t_rec)
 }
 
 /// What the searches read: the lines, the record, the model's prediction.
