@@ -37,8 +37,15 @@ impl Ctx<'_> {
                 if s <= 2.0 * self.tol || self.is_whole_order(s) {
                     continue;
                 }
-                let hits = self.sideband_hits(&near, s);
-                let score: f64 = hits.iter().map(|h| self.lines[h.0].snr).sum();
+                let series = self.sideband_series(&near, s);
+                let hits: Vec<(usize, i64, i64)> = series.iter().map(|h| (h.0, h.1, h.2)).collect();
+                // each line's power less the chance that a comb of spacing s catches a line
+                // anyway (2 w / s): a third of the spacing took a belt's ±0.58 f_r pairs as
+                // its ±3rd sidebands and the weak ±0.42 f_r combination tones as its ±2nd
+                let score: f64 = series
+                    .iter()
+                    .map(|&(i, _, _, w)| self.lines[i].snr * (1.0 - (2.0 * w / s).min(1.0)))
+                    .sum();
                 // a modulation shows as pairs: ±k around one carrier (SIGNATURES.md §3)
                 let paired = hits
                     .iter()
@@ -252,6 +259,48 @@ impl Ctx<'_> {
             .copied()
             .filter(|&i| self.rot_sideband(self.lines[i].freq_hz, s))
             .collect()
+    }
+
+    /// The sidebands of spacing near s0: the lines within the match tolerance, the spacing
+    /// re-estimated from them (least squares, weights k² p), then only the lines that agree
+    /// with it within their own uncertainty and k times the spacing's (4 σ, at least a fifth
+    /// of a bin), each with its acceptance window (Hz): (line, m, k, window).
+    pub(super) fn sideband_series(
+        &self,
+        near: &[(usize, i64, f64)],
+        s0: f64,
+    ) -> Vec<(usize, i64, i64, f64)> {
+        let mut hits: Vec<(usize, i64, i64, f64)> = self
+            .sideband_hits(near, s0)
+            .into_iter()
+            .map(|(i, m, k)| (i, m, k, self.tol))
+            .collect();
+        let floor = 0.2 / self.b.t_rec;
+        for _ in 0..2 {
+            let (mut num, mut den) = (0.0, 0.0);
+            for &(i, m, k, _) in &hits {
+                let w = self.lines[i].snr;
+                num += w * k as f64 * (self.lines[i].freq_hz - m as f64 * self.b.f_mesh);
+                den += w * (k * k) as f64;
+            }
+            if den <= 0.0 {
+                return vec![];
+            }
+            let s = num / den;
+            let sd_s = self.sigma_f(den);
+            hits = self
+                .sideband_hits(near, s)
+                .into_iter()
+                .filter_map(|(i, m, k)| {
+                    let sd_i = self.sigma_f(self.lines[i].snr);
+                    let sd = (sd_i * sd_i + (k as f64 * sd_s).powi(2)).sqrt();
+                    let w = (4.0 * sd).max(floor);
+                    let d = self.lines[i].freq_hz - m as f64 * self.b.f_mesh;
+                    ((d - k as f64 * s).abs() <= w).then_some((i, m, k, w))
+                })
+                .collect();
+        }
+        hits
     }
 
     /// Lines at m f_mesh + k s (1 ≤ |k| ≤ MAX_SIDEBAND_K): (line, m, k).
