@@ -277,6 +277,10 @@ pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> 
             so.min_steps = FROM_STEPS;
         }
         let rep = global_search(model, y, fs, &x, &so);
+        // what the clock axes searched (a fitted ratio or a clock's frequency)
+        for l in &rep.clock_notes {
+            opts.obs.message(l);
+        }
         let n_s = (rep.window_s * fs) as usize;
         let w_after: Vec<usize> = windows.iter().copied().filter(|&n| n > n_s).collect();
         let mut w_global = vec![n_s.min(y.len())];

@@ -20,7 +20,7 @@ use std::time::Instant;
 use rayon::prelude::*;
 
 use super::start::measure_drift;
-use crate::batch::profile::{profile_cpu_at, profile_one, subset, Profiled};
+use crate::batch::profile::{profile_cpu_at, profile_one, solve_psd, subset, Profiled};
 use crate::model::basis::{Basis, Relaxed};
 use crate::model::Model;
 
@@ -85,6 +85,9 @@ pub struct SearchReport {
     /// Profiled J of the start `x0` itself on the last window (how the spectral start
     /// compares with the basins).
     pub start_j: f64,
+    /// What the clock axes searched (one line per axis and basin) and why a parameter that
+    /// looked like a clock was not searched; for the fit trace.
+    pub clock_notes: Vec<String>,
 }
 
 /// Nonlinear coordinates of a candidate.
@@ -475,6 +478,50 @@ pub fn global_search(
         }
     }
 
+    // Clock axes (a fitted ratio to the shaft, a clock's own frequency): gridded at each
+    // kept basin after the shaft, on windows from the last one up to 4× it, each candidate
+    // scored with the whole model's amplitudes and phases solved ([`clock_profile`]).
+    let excl: Vec<usize> = [Some(model.i_fr), model.params.index("drift"), basis.i_s]
+        .into_iter()
+        .flatten()
+        .collect();
+    let (clocks, notes) = clock_axes(model, x0, y.len(), fs, &excl);
+    report.clock_notes = notes;
+    if !clocks.is_empty() {
+        let freq: Vec<usize> = excl
+            .iter()
+            .copied()
+            .chain(clocks.iter().map(|a| a.i))
+            .collect();
+        let t_last = (4.0 * t).min(t_rec).max(t);
+        let several = kept.len() > 1;
+        for bi in 0..kept.len() {
+            let mut xb = make(&kept[bi].0, &bases[bi]);
+            let lines = search_clocks(
+                model,
+                &clocks,
+                &mut xb,
+                y,
+                fs,
+                &freq,
+                t,
+                t_last,
+                &mut report.candidates,
+            );
+            for a in &clocks {
+                bases[bi][a.i] = xb[a.i];
+            }
+            report.stages += 1;
+            for l in lines {
+                report.clock_notes.push(if several {
+                    format!("{l} (basin {} of the shaft)", bi + 1)
+                } else {
+                    l
+                });
+            }
+        }
+    }
+
     // the first window's next-best angles too, where they are not already taken (each grid
     // misranks some records' angles; LM and the prune by J settle it)
     for a in alt_first {
@@ -570,4 +617,324 @@ fn pick(
         }
     }
     out
+}
+
+/// A fitted clock parameter gridded as an axis of the search: a ratio r to the shaft
+/// (`order(r)`) or an independent clock's frequency (`clock(f)`).
+#[derive(Debug, Clone)]
+struct ClockAxis {
+    i: usize,
+    /// Hz that the clock's highest line moves per unit of the parameter (H·s: H the highest
+    /// order of the clock the model carries, s = f_r for a ratio, 1 for a frequency).
+    rate: f64,
+    /// Range searched (internal values; the clock parameters have no transform).
+    lo: f64,
+    hi: f64,
+    /// Why the range is what it is (for the trace).
+    width: String,
+}
+
+/// Samples per block of the clock tests.
+const CLOCK_BLOCK: usize = crate::model::block::BLOCK;
+/// A clock's column over the record's last block is at least this many times its first
+/// block's (∂p/∂q ∝ t for a frequency or a ratio; ~1 for amplitudes, phases, widths).
+const CLOCK_GROWTH: f64 = 8.0;
+/// Share of ∂p/∂q / (2π t) that the other parameters' columns must explain for q to be a
+/// clock of their lines (exact, to the drift's warp, for a clock's phase 2π·rate·q·t + ψ).
+const CLOCK_EXPLAINED: f64 = 0.9;
+/// Relative half-width of a clock axis's range around its start (±2 % of the clock's
+/// frequency, whatever its order), at least [`CLOCK_BASINS`] basins of the whole record.
+const CLOCK_REL_RANGE: f64 = 0.02;
+const CLOCK_BASINS: f64 = 8.0;
+/// Most candidates of a clock axis's first stage (its window is shortened to stay below).
+const CLOCK_MAX_STEPS: f64 = 400.0;
+
+/// The free clock parameters of `model` at `x0` (all but `exclude`: f_r, drift, √K_m, which
+/// the search grids itself) and the notes on parameters that look like clocks but cannot be
+/// gridded. A parameter is a clock when its Jacobian column grows with t and equals
+/// 2π t Σ_j rate_j ∂p/∂ψ_j over the other columns (its lines' phases ψ_j move at
+/// rate_j Hz per unit of it); the rate of the axis is the largest rate_j of a phase
+/// parameter (an angle) that carries a visible part of it.
+fn clock_axes(
+    model: &Model,
+    x0: &[f64],
+    n: usize,
+    fs: f64,
+    exclude: &[usize],
+) -> (Vec<ClockAxis>, Vec<String>) {
+    let mut notes = Vec::new();
+    if n < 16 * CLOCK_BLOCK {
+        return (Vec::new(), notes);
+    }
+    let specs = &model.params.specs;
+    let fixed = model.params.fixed();
+    let starts = Model::spread_blocks(n, CLOCK_BLOCK, 8);
+    // (a clock's lines at zero amplitude have no column: the test sets every free zero of
+    // a non-angle to a small value; the tests are ratios, free of the amplitudes' scale)
+    let mut xt = x0.to_vec();
+    for (i, s) in specs.iter().enumerate() {
+        if !fixed[i] && !s.wrap && !exclude.contains(&i) && xt[i] == 0.0 {
+            let scale = if s.upper.is_finite() && s.upper > 0.0 {
+                s.upper.min(1e6)
+            } else {
+                1.0
+            };
+            xt[i] = 1e-3 * scale;
+        }
+    }
+    let (_, cols) = model.jacobian_at(&xt, fs, &starts, CLOCK_BLOCK);
+    let rms = |c: &[f64], b: usize| -> f64 {
+        let s = &c[b * CLOCK_BLOCK..(b + 1) * CLOCK_BLOCK];
+        (s.iter().map(|v| v * v).sum::<f64>() / s.len() as f64).sqrt()
+    };
+    let last = starts.len() - 1;
+    let grows = |i: usize| rms(&cols[i], last) > CLOCK_GROWTH * rms(&cols[i], 0).max(1e-300);
+    let free: Vec<usize> = (0..specs.len())
+        .filter(|&i| !fixed[i] && !exclude.contains(&i))
+        .collect();
+    let cands: Vec<usize> = free
+        .iter()
+        .copied()
+        .filter(|&i| {
+            matches!(specs[i].transform, crate::model::params::Transform::Identity)
+                && !specs[i].wrap
+                && grows(i)
+        })
+        .collect();
+    let t: Vec<f64> = starts
+        .iter()
+        .flat_map(|&k0| (k0..k0 + CLOCK_BLOCK).map(move |k| k as f64 / fs))
+        .collect();
+    let mut out = Vec::new();
+    for &q in &cands {
+        // u = ∂p/∂q / (2π t) against the columns of every other free parameter
+        let basis: Vec<usize> = free
+            .iter()
+            .copied()
+            .filter(|&j| !cands.contains(&j))
+            .collect();
+        let u: Vec<f64> = cols[q]
+            .iter()
+            .zip(&t)
+            .map(|(c, &tk)| if tk > 0.0 { c / (2.0 * PI * tk) } else { 0.0 })
+            .collect();
+        let p = basis.len();
+        let mut g = vec![0.0; p * p];
+        let mut b = vec![0.0; p];
+        for (a, &ja) in basis.iter().enumerate() {
+            b[a] = cols[ja].iter().zip(&u).map(|(x, y)| x * y).sum();
+            for (c, &jc) in basis.iter().enumerate().skip(a) {
+                let v: f64 = cols[ja].iter().zip(&cols[jc]).map(|(x, y)| x * y).sum();
+                g[a * p + c] = v;
+                g[c * p + a] = v;
+            }
+        }
+        let uu: f64 = u.iter().map(|v| v * v).sum();
+        let d = solve_psd(&g, &b, p);
+        let explained = d.iter().zip(&b).map(|(x, y)| x * y).sum::<f64>() / uu.max(1e-300);
+        let rate = basis
+            .iter()
+            .zip(&d)
+            .filter(|&(&j, &dj)| specs[j].wrap && dj * dj * g_diag(&g, p, &basis, j) > 0.01 * uu)
+            .map(|(_, &dj)| dj.abs())
+            .fold(0.0, f64::max);
+        let name = &specs[q].name;
+        if explained < CLOCK_EXPLAINED || rate <= 0.0 {
+            notes.push(format!(
+                "{name} grows with t but is no clock of the model's phases ({:.0} % of ∂p/∂{name} / 2πt explained): not searched",
+                100.0 * explained
+            ));
+            continue;
+        }
+        let q0 = x0[q];
+        let t_rec = n as f64 / fs;
+        let w_rel = CLOCK_REL_RANGE * q0.abs();
+        let w_basin = CLOCK_BASINS / (3.0 * rate * t_rec);
+        let w = w_rel.max(w_basin);
+        let (lo, hi) = ((q0 - w).max(specs[q].lower), (q0 + w).min(specs[q].upper));
+        let mut width = if w_rel >= w_basin {
+            format!("±{:.0} % of its start", 100.0 * CLOCK_REL_RANGE)
+        } else {
+            format!(
+                "±{CLOCK_BASINS:.0} basins of the record (1/(3·H·T) each, H·s = {rate:.4} Hz per unit)"
+            )
+        };
+        if lo > q0 - w || hi < q0 + w {
+            width.push_str(", within the file's bounds");
+        }
+        out.push(ClockAxis {
+            i: q,
+            rate,
+            lo,
+            hi,
+            width,
+        });
+    }
+    (out, notes)
+}
+
+/// Diagonal entry of parameter `j` in a Gram matrix over the parameters `basis`.
+fn g_diag(g: &[f64], p: usize, basis: &[usize], j: usize) -> f64 {
+    basis
+        .iter()
+        .position(|&k| k == j)
+        .map_or(0.0, |a| g[a * p + a])
+}
+
+/// Profiled J of clock candidates `xs` on the samples 0..y.len() of `y` (the record, not
+/// centred): min over δ of ‖y − p(x) − J δ‖², J the model's f64 Jacobian columns of every
+/// free parameter but the frequencies (`freq`: f_r, drift, √K_m and the clock axes), at x
+/// and again with every angle a quarter turn on (the second set makes each line's pair
+/// complete whatever its start amplitude and phase: A cos(x + ψ) and A cos(x + ψ + π/2)
+/// span cos x, sin x). Amplitudes, phases and modulation indices are solved per candidate,
+/// a Gauss–Newton step of the whole model (exact for the linear parameters and line pairs,
+/// first order in a phase modulation index).
+fn clock_profile(model: &Model, xs: &[Vec<f64>], y: &[f64], fs: f64, freq: &[usize]) -> Vec<f64> {
+    let specs = &model.params.specs;
+    let fixed = model.params.fixed();
+    let cols: Vec<usize> = (0..specs.len())
+        .filter(|&i| !fixed[i] && !freq.contains(&i))
+        .collect();
+    let shifted: Vec<usize> = cols.iter().copied().filter(|&i| !specs[i].wrap).collect();
+    let angles: Vec<usize> = cols.iter().copied().filter(|&i| specs[i].wrap).collect();
+    let nc = cols.len() + shifted.len();
+    let q = nc + 1;
+    let np = model.n_params();
+    let m_total = model.config.m_total();
+    xs.par_iter()
+        .map(|x| {
+            let mut x2 = x.clone();
+            for &i in &angles {
+                x2[i] += 0.5 * PI;
+            }
+            let mut g = vec![0.0; q * q];
+            let mut st = crate::model::BlockState::new(m_total, CLOCK_BLOCK);
+            let mut st2 = crate::model::BlockState::new(m_total, CLOCK_BLOCK);
+            let mut jac = crate::model::JacBlock::new(np, CLOCK_BLOCK);
+            let mut jac2 = crate::model::JacBlock::new(np, CLOCK_BLOCK);
+            let mut rows = vec![0.0; CLOCK_BLOCK * q];
+            let mut i0 = 0;
+            while i0 < y.len() {
+                let len = (y.len() - i0).min(CLOCK_BLOCK);
+                let b = crate::model::Block::new(model, x, fs, i0, len);
+                model.eval_block(x, &b, &mut st);
+                model.jacobian_block(x, &b, &st, &mut jac);
+                let b2 = crate::model::Block::new(model, &x2, fs, i0, len);
+                model.eval_block(&x2, &b2, &mut st2);
+                model.jacobian_block(&x2, &b2, &st2, &mut jac2);
+                for i in 0..len {
+                    let r = &mut rows[i * q..(i + 1) * q];
+                    for (o, &k) in cols.iter().enumerate() {
+                        r[o] = jac.cols[k][i];
+                    }
+                    for (o, &k) in shifted.iter().enumerate() {
+                        r[cols.len() + o] = jac2.cols[k][i];
+                    }
+                    r[q - 1] = y[i0 + i] - st.y[i];
+                }
+                // G += Rᵀ R (R: len × q, row-major)
+                unsafe {
+                    matrixmultiply::dgemm(
+                        q,
+                        len,
+                        q,
+                        1.0,
+                        rows.as_ptr(),
+                        1,
+                        q as isize,
+                        rows.as_ptr(),
+                        q as isize,
+                        1,
+                        1.0,
+                        g.as_mut_ptr(),
+                        q as isize,
+                        1,
+                    );
+                }
+                i0 += len;
+            }
+            let mut gcc = vec![0.0; nc * nc];
+            for a in 0..nc {
+                gcc[a * nc..(a + 1) * nc].copy_from_slice(&g[a * q..a * q + nc]);
+            }
+            let b: Vec<f64> = (0..nc).map(|a| g[a * q + nc]).collect();
+            let d = solve_psd(&gcc, &b, nc);
+            let explained: f64 = d.iter().zip(&b).map(|(u, v)| u * v).sum();
+            (g[q * q - 1] - explained).max(0.0)
+        })
+        .collect()
+}
+
+/// Grid the clock axes at one basin `x` (updated in place): each axis over its range on a
+/// window `t0` (shortened so that the grid has at most [`CLOCK_MAX_STEPS`] steps) in steps
+/// of a third of its basin, 1/(3·rate·T), then ±1 step at half of it on windows doubled up
+/// to `t_last`; one axis after the other. Returns one trace line per axis.
+#[allow(clippy::too_many_arguments)]
+fn search_clocks(
+    model: &Model,
+    axes: &[ClockAxis],
+    x: &mut [f64],
+    y: &[f64],
+    fs: f64,
+    freq: &[usize],
+    t0: f64,
+    t_last: f64,
+    count: &mut usize,
+) -> Vec<String> {
+    let mut lines = Vec::new();
+    for a in axes {
+        let start = x[a.i];
+        let span = a.hi - a.lo;
+        let mut t = t0.min(CLOCK_MAX_STEPS / (3.0 * a.rate * span.max(1e-300)));
+        let mut step = 1.0 / (3.0 * a.rate * t);
+        let k = ((span / step).ceil() as usize).max(2);
+        let grid: Vec<f64> = (0..=k).map(|j| a.lo + span * j as f64 / k as f64).collect();
+        let n = ((t * fs) as usize).min(y.len());
+        let with = |v: f64| {
+            let mut c = x.to_vec();
+            c[a.i] = v;
+            c
+        };
+        let xs: Vec<Vec<f64>> = grid.iter().map(|&v| with(v)).collect();
+        *count += xs.len();
+        let js = clock_profile(model, &xs, &y[..n], fs, freq);
+        let bi = (0..js.len()).min_by(|&p, &q| js[p].total_cmp(&js[q])).unwrap();
+        let mut best = grid[bi];
+        let first = (t, k + 1);
+        let mut j_best = js[bi];
+        let mut stages = 1;
+        while t < t_last * 0.999 {
+            t = (2.0 * t).min(t_last);
+            let n = ((t * fs) as usize).min(y.len());
+            let vs: Vec<f64> = (-2i32..=2)
+                .map(|i| (best + i as f64 * 0.5 * step).clamp(a.lo, a.hi))
+                .collect();
+            step *= 0.5;
+            let xs: Vec<Vec<f64>> = vs.iter().map(|&v| with(v)).collect();
+            *count += xs.len();
+            let js = clock_profile(model, &xs, &y[..n], fs, freq);
+            let bi = (0..js.len()).min_by(|&p, &q| js[p].total_cmp(&js[q])).unwrap();
+            best = vs[bi];
+            j_best = js[bi];
+            stages += 1;
+        }
+        x[a.i] = best;
+        let spec = &model.params.specs[a.i];
+        lines.push(format!(
+            "global search: clock axis {} searched {:.6}–{:.6} {} ({}) from its start {:.6}: {} candidates on {:.2} s, then {} refinements to {:.2} s; best {:.6} (profiled J {:.4e})",
+            spec.name,
+            spec.to_public(a.lo),
+            spec.to_public(a.hi),
+            spec.unit,
+            a.width,
+            spec.to_public(start),
+            first.1,
+            first.0,
+            stages - 1,
+            t,
+            spec.to_public(best),
+            j_best
+        ));
+    }
+    lines
 }
