@@ -125,10 +125,11 @@ fn refit(
 }
 
 /// The search finds the clock from the file's start `q0`, more than three basin widths
-/// (1/(3 H T) in frequency, `hz_per_unit` the clock's H·s) off `truth_q`; LM alone from it
-/// stays above the floor; with the search, each backend reaches the floor with the clock
-/// within 4 SE and the trace names the clock axis.
-fn search_finds(c: &Case, clock: &str, q0: f64, truth_q: f64, hz_per_unit: f64) {
+/// (1/(3 H T) in frequency, `hz_per_unit` the clock's H·s) off `truth_q`: with the search,
+/// each backend reaches the floor with the clock within 4 SE, and the trace says what the
+/// clock axis searched and that its best point lies within one basin of the truth. LM
+/// alone from the start (the search off) stays above the floor where `lm_fails`.
+fn search_finds(c: &Case, clock: &str, q0: f64, truth_q: f64, hz_per_unit: f64, lm_fails: bool) {
     let bound = FLOOR_FACTOR * c.noise_rel;
     let basin = 1.0 / (3.0 * hz_per_unit * SECS);
     assert!(
@@ -141,10 +142,12 @@ fn search_finds(c: &Case, clock: &str, q0: f64, truth_q: f64, hz_per_unit: f64) 
         "LM alone: rel error {e_lm:.4e} (floor {:.4e}, nominal {:.4e}), {clock} = {q_lm}",
         c.noise_rel, c.nominal_rel
     );
-    assert!(
-        e_lm > bound,
-        "LM alone from the start reached the floor ({e_lm:.4e} vs {bound:.4e}): the start is not off"
-    );
+    if lm_fails {
+        assert!(
+            e_lm > bound,
+            "LM alone from the start reached the floor ({e_lm:.4e} vs {bound:.4e}): the start is not off"
+        );
+    }
     let mut backends = vec![("cpu", SharedBatch::Cpu)];
     if let Some(g) = pulsefit::gpu::test_gpu() {
         backends.push(("gpu", SharedBatch::Gpu(std::sync::Arc::new(std::sync::Mutex::new(g)))));
@@ -155,11 +158,21 @@ fn search_finds(c: &Case, clock: &str, q0: f64, truth_q: f64, hz_per_unit: f64) 
             eprintln!("{name}: {l}");
         }
         eprintln!("{name}: rel error {e:.4e} (bound {bound:.4e}), {clock} = {q} ± {se} (truth {truth_q})");
+        let line = trace
+            .iter()
+            .find(|l| l.contains(&format!("clock axis {clock} searched")))
+            .unwrap_or_else(|| panic!("{name}: the trace does not say what was searched: {trace:?}"));
+        // the search's own pick ("best v (profiled J …)"), before LM
+        let picked: f64 = line
+            .split("; best ")
+            .nth(1)
+            .and_then(|r| r.split(' ').next())
+            .and_then(|v| v.parse().ok())
+            .unwrap_or_else(|| panic!("{name}: no best value in {line}"));
         assert!(
-            trace
-                .iter()
-                .any(|l| l.contains(&format!("clock axis {clock} searched"))),
-            "{name}: the trace does not say what was searched: {trace:?}"
+            (picked - truth_q).abs() <= basin,
+            "{name}: the search picked {clock} = {picked}, {:.2} basins off {truth_q}",
+            (picked - truth_q).abs() / basin
         );
         assert!(e <= bound, "{name}: rel error {e:.4e} vs {bound:.4e}");
         assert!(se > 0.0 && se.is_finite(), "{name}: {clock} has no SE");
@@ -179,17 +192,20 @@ terms = [
 ]
 params = [
   { name = "beta_b", unit = "rad", lower = -2.0, upper = 2.0, default = 0.01 },
-  { name = "r_b", unit = "1", lower = 0.2, upper = 0.6, default = 0.395 },
+  { name = "r_b", unit = "1", lower = 0.30, upper = 0.43, default = 0.35 },
   { name = "chi_b", unit = "rad", default = 0.0 },
 ]
 "#;
 
-/// The file's ratio 0.395 against the true 0.4213 (5.5 basins of the 3-s record off).
+/// The file's ratio 0.35 against the true 0.4213 (15 basins of the 3-s record off; its
+/// bounds 0.30–0.43 the range searched). LM alone reaches the floor from there too (its
+/// first window, 0.1 s, has a basin of several Hz in r_b f_r): the check is the search's
+/// own pick.
 #[test]
 fn belt_ratio_found_from_an_off_start() {
     let truth = [("beta_b", 0.07), ("r_b", 0.4213), ("chi_b", -0.6)];
     let c = case(BELT_FILE, "belt_pm", &truth, 61);
-    search_finds(&c, "r_b", 0.395, 0.4213, F_R);
+    search_finds(&c, "r_b", 0.35, 0.4213, F_R, false);
 }
 
 /// A second pump with 7 teeth: its rotational lines 1, 2 and mesh lines 7, 14 of f_2.
@@ -198,7 +214,7 @@ const PUMP2_FILE: &str = r#"
 name = "pump2"
 term = "b1 * cos(clock(f_2) + q1) + b2 * cos(2 * clock(f_2) + q2) + bz * cos(7 * clock(f_2) + qz) + bz2 * cos(14 * clock(f_2) + qz2)"
 params = [
-  { name = "f_2", unit = "Hz", lower = 5.0, upper = 60.0, default = 19.5 },
+  { name = "f_2", unit = "Hz", lower = 16.0, upper = 21.0, default = 17.6 },
   { name = "b1", unit = "Pa", lower = -1e6, upper = 1e6, default = 0.0 },
   { name = "q1", unit = "rad", default = 0.0 },
   { name = "b2", unit = "Pa", lower = -1e6, upper = 1e6, default = 0.0 },
@@ -210,8 +226,10 @@ params = [
 ]
 "#;
 
-/// The nameplate's 19.5 Hz against the true 19.71 Hz (1.1 % off, 26 basins of the highest
-/// line, 14 f_2, over 3 s); the amplitudes start at the file's zeros.
+/// The nameplate's 17.6 Hz against the true 19.71 Hz (11 % off, 266 basins of the highest
+/// line, 14 f_2, over 3 s; the file's bounds 16–21 Hz the range searched); the amplitudes
+/// start at the file's zeros. LM alone reaches the floor from there too: the check is the
+/// search's own pick.
 #[test]
 fn second_pump_speed_found_from_its_nameplate() {
     let truth = [
@@ -226,5 +244,6 @@ fn second_pump_speed_found_from_its_nameplate() {
         ("qz2", -0.3),
     ];
     let c = case(PUMP2_FILE, "pump2", &truth, 67);
-    search_finds(&c, "f_2", 19.5, 19.71, 14.0);
+    search_finds(&c, "f_2", 17.6, 19.71, 14.0, false);
 }
+

@@ -646,6 +646,10 @@ const CLOCK_EXPLAINED: f64 = 0.9;
 /// frequency, whatever its order), at least [`CLOCK_BASINS`] basins of the whole record.
 const CLOCK_REL_RANGE: f64 = 0.02;
 const CLOCK_BASINS: f64 = 8.0;
+/// Bounds of the file within this relative distance of the start are the range searched.
+const CLOCK_STATED: f64 = 0.25;
+/// Distinct minima of a clock axis's first stage refined on the longer windows.
+const CLOCK_KEEP: usize = 3;
 /// Most candidates of a clock axis's first stage (its window is shortened to stay below).
 const CLOCK_MAX_STEPS: f64 = 400.0;
 
@@ -748,20 +752,32 @@ fn clock_axes(
         }
         let q0 = x0[q];
         let t_rec = n as f64 / fs;
-        let w_rel = CLOCK_REL_RANGE * q0.abs();
-        let w_basin = CLOCK_BASINS / (3.0 * rate * t_rec);
-        let w = w_rel.max(w_basin);
-        let (lo, hi) = ((q0 - w).max(specs[q].lower), (q0 + w).min(specs[q].upper));
-        let mut width = if w_rel >= w_basin {
-            format!("±{:.0} % of its start", 100.0 * CLOCK_REL_RANGE)
+        let (lower, upper) = (specs[q].lower, specs[q].upper);
+        // bounds the file states around its start (within ±25 %) are the range; else ±2 %
+        // of the start, at least CLOCK_BASINS basins of the record, inside the bounds
+        let stated = q0 > 0.0
+            && lower >= (1.0 - CLOCK_STATED) * q0
+            && upper <= (1.0 + CLOCK_STATED) * q0
+            && lower < q0
+            && upper > q0;
+        let (lo, hi, width) = if stated {
+            (lower, upper, "the file's bounds".to_string())
         } else {
-            format!(
-                "±{CLOCK_BASINS:.0} basins of the record (1/(3·H·T) each, H·s = {rate:.4} Hz per unit)"
-            )
+            let w_rel = CLOCK_REL_RANGE * q0.abs();
+            let w_basin = CLOCK_BASINS / (3.0 * rate * t_rec);
+            let w = w_rel.max(w_basin);
+            let (lo, hi) = ((q0 - w).max(lower), (q0 + w).min(upper));
+            let mut width = if w_rel >= w_basin {
+                format!("±{:.0} % of its start", 100.0 * CLOCK_REL_RANGE)
+            } else {
+                format!("±{CLOCK_BASINS:.0} basins of the record")
+            };
+            if lo > q0 - w || hi < q0 + w {
+                width.push_str(", within the file's bounds");
+            }
+            (lo, hi, width)
         };
-        if lo > q0 - w || hi < q0 + w {
-            width.push_str(", within the file's bounds");
-        }
+        let width = format!("{width}; H·s = {rate:.4} Hz per unit");
         out.push(ClockAxis {
             i: q,
             rate,
@@ -898,30 +914,54 @@ fn search_clocks(
         let xs: Vec<Vec<f64>> = grid.iter().map(|&v| with(v)).collect();
         *count += xs.len();
         let js = clock_profile(model, &xs, &y[..n], fs, freq);
-        let bi = (0..js.len()).min_by(|&p, &q| js[p].total_cmp(&js[q])).unwrap();
-        let mut best = grid[bi];
+        // the CLOCK_KEEP best distinct minima (more than two steps apart), each refined
+        let mut order: Vec<usize> = (0..js.len()).collect();
+        order.sort_by(|&p, &q| js[p].total_cmp(&js[q]));
+        let mut kept: Vec<(f64, f64)> = Vec::new();
+        for i in order {
+            if kept.iter().all(|&(v, _)| (v - grid[i]).abs() > 2.0 * step) {
+                kept.push((grid[i], js[i]));
+            }
+            if kept.len() >= CLOCK_KEEP {
+                break;
+            }
+        }
         let first = (t, k + 1);
-        let mut j_best = js[bi];
         let mut stages = 1;
         while t < t_last * 0.999 {
             t = (2.0 * t).min(t_last);
             let n = ((t * fs) as usize).min(y.len());
-            let vs: Vec<f64> = (-2i32..=2)
-                .map(|i| (best + i as f64 * 0.5 * step).clamp(a.lo, a.hi))
-                .collect();
+            let mut xs = Vec::new();
+            let mut vs = Vec::new();
+            for &(b, _) in &kept {
+                for i in -2i32..=2 {
+                    let v = (b + i as f64 * 0.5 * step).clamp(a.lo, a.hi);
+                    vs.push(v);
+                    xs.push(with(v));
+                }
+            }
             step *= 0.5;
-            let xs: Vec<Vec<f64>> = vs.iter().map(|&v| with(v)).collect();
             *count += xs.len();
             let js = clock_profile(model, &xs, &y[..n], fs, freq);
-            let bi = (0..js.len()).min_by(|&p, &q| js[p].total_cmp(&js[q])).unwrap();
-            best = vs[bi];
-            j_best = js[bi];
+            kept = vs
+                .chunks(5)
+                .zip(js.chunks(5))
+                .map(|(v, j)| {
+                    let bi = (0..j.len()).min_by(|&p, &q| j[p].total_cmp(&j[q])).unwrap();
+                    (v[bi], j[bi])
+                })
+                .collect();
             stages += 1;
         }
+        let (best, j_best) = kept
+            .iter()
+            .copied()
+            .min_by(|p, q| p.1.total_cmp(&q.1))
+            .expect("a clock grid has points");
         x[a.i] = best;
         let spec = &model.params.specs[a.i];
         lines.push(format!(
-            "global search: clock axis {} searched {:.6}–{:.6} {} ({}) from its start {:.6}: {} candidates on {:.2} s, then {} refinements to {:.2} s; best {:.6} (profiled J {:.4e})",
+            "global search: clock axis {} searched {:.6}–{:.6} {} ({}) from its start {:.6}: {} candidates on {:.2} s, then {} refinements of {} minima to {:.2} s; best {:.6} (profiled J {:.4e})",
             spec.name,
             spec.to_public(a.lo),
             spec.to_public(a.hi),
@@ -931,6 +971,7 @@ fn search_clocks(
             first.1,
             first.0,
             stages - 1,
+            kept.len(),
             t,
             spec.to_public(best),
             j_best
