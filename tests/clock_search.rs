@@ -150,18 +150,25 @@ fn search_finds(c: &Case, clock: &str, q0: f64, truth_q: f64, hz_per_unit: f64, 
     }
     let mut backends = vec![("cpu", SharedBatch::Cpu)];
     if let Some(g) = pulsefit::gpu::test_gpu() {
-        backends.push(("gpu", SharedBatch::Gpu(std::sync::Arc::new(std::sync::Mutex::new(g)))));
+        backends.push((
+            "gpu",
+            SharedBatch::Gpu(std::sync::Arc::new(std::sync::Mutex::new(g))),
+        ));
     }
     for (name, screen) in backends {
         let (e, q, se, trace) = refit(c, clock, Some(screen), true);
         for l in &trace {
             eprintln!("{name}: {l}");
         }
-        eprintln!("{name}: rel error {e:.4e} (bound {bound:.4e}), {clock} = {q} ± {se} (truth {truth_q})");
+        eprintln!(
+            "{name}: rel error {e:.4e} (bound {bound:.4e}), {clock} = {q} ± {se} (truth {truth_q})"
+        );
         let line = trace
             .iter()
             .find(|l| l.contains(&format!("clock axis {clock} searched")))
-            .unwrap_or_else(|| panic!("{name}: the trace does not say what was searched: {trace:?}"));
+            .unwrap_or_else(|| {
+                panic!("{name}: the trace does not say what was searched: {trace:?}")
+            });
         // the search's own pick ("best v (profiled J …)"), before LM
         let picked: f64 = line
             .split("; best ")
@@ -246,4 +253,3 @@ fn second_pump_speed_found_from_its_nameplate() {
     let c = case(PUMP2_FILE, "pump2", &truth, 67);
     search_finds(&c, "f_2", 17.6, 19.71, 14.0, false);
 }
-

@@ -650,8 +650,10 @@ const CLOCK_BASINS: f64 = 8.0;
 const CLOCK_STATED: f64 = 0.25;
 /// Distinct minima of a clock axis's first stage refined on the longer windows.
 const CLOCK_KEEP: usize = 3;
+/// Samples a clock candidate is scored on (blocks spread over longer windows).
+const CLOCK_SAMPLES: usize = 8 * CLOCK_BLOCK;
 /// Most candidates of a clock axis's first stage (its window is shortened to stay below).
-const CLOCK_MAX_STEPS: f64 = 400.0;
+const CLOCK_MAX_STEPS: f64 = 120.0;
 
 /// The free clock parameters of `model` at `x0` (all but `exclude`: f_r, drift, √K_m, which
 /// the search grids itself) and the notes on parameters that look like clocks but cannot be
@@ -700,8 +702,10 @@ fn clock_axes(
         .iter()
         .copied()
         .filter(|&i| {
-            matches!(specs[i].transform, crate::model::params::Transform::Identity)
-                && !specs[i].wrap
+            matches!(
+                specs[i].transform,
+                crate::model::params::Transform::Identity
+            ) && !specs[i].wrap
                 && grows(i)
         })
         .collect();
@@ -797,12 +801,12 @@ fn g_diag(g: &[f64], p: usize, basis: &[usize], j: usize) -> f64 {
         .map_or(0.0, |a| g[a * p + a])
 }
 
-/// Profiled J of clock candidates `xs` on the samples 0..y.len() of `y` (the record, not
-/// centred): min over δ of ‖y − p(x) − J δ‖², J the model's f64 Jacobian columns of every
-/// free parameter but the frequencies (`freq`: f_r, drift, √K_m and the clock axes), at x
-/// and again with every angle a quarter turn on (the second set makes each line's pair
-/// complete whatever its start amplitude and phase: A cos(x + ψ) and A cos(x + ψ + π/2)
-/// span cos x, sin x). Amplitudes, phases and modulation indices are solved per candidate,
+/// Profiled J of clock candidates `xs` on the window `y` (the record from its start, not
+/// centred; at most [`CLOCK_SAMPLES`] of its samples, in blocks spread over it): min over
+/// δ of ‖y − p(x) − J δ‖², J the model's f64 Jacobian columns of every free parameter
+/// but the frequencies (`freq`: f_r, drift, √K_m and the clock axes), at x and again with
+/// every angle a quarter turn on (the second set makes each line's pair complete whatever
+/// its start amplitude and phase: A cos(x + ψ) and A cos(x + ψ + π/2) span cos x, sin x). Amplitudes, phases and modulation indices are solved per candidate,
 /// a Gauss–Newton step of the whole model (exact for the linear parameters and line pairs,
 /// first order in a phase modulation index).
 fn clock_profile(model: &Model, xs: &[Vec<f64>], y: &[f64], fs: f64, freq: &[usize]) -> Vec<f64> {
@@ -817,6 +821,14 @@ fn clock_profile(model: &Model, xs: &[Vec<f64>], y: &[f64], fs: f64, freq: &[usi
     let q = nc + 1;
     let np = model.n_params();
     let m_total = model.config.m_total();
+    // every block of the window up to CLOCK_SAMPLES samples, else that many in blocks
+    // spread over it (the window's span sets the resolution, the count the noise of J)
+    let n_blocks = y.len().div_ceil(CLOCK_BLOCK);
+    let starts: Vec<usize> = if n_blocks * CLOCK_BLOCK <= CLOCK_SAMPLES {
+        (0..n_blocks).map(|b| b * CLOCK_BLOCK).collect()
+    } else {
+        Model::spread_blocks(y.len(), CLOCK_BLOCK, CLOCK_SAMPLES / CLOCK_BLOCK)
+    };
     xs.par_iter()
         .map(|x| {
             let mut x2 = x.clone();
@@ -829,8 +841,7 @@ fn clock_profile(model: &Model, xs: &[Vec<f64>], y: &[f64], fs: f64, freq: &[usi
             let mut jac = crate::model::JacBlock::new(np, CLOCK_BLOCK);
             let mut jac2 = crate::model::JacBlock::new(np, CLOCK_BLOCK);
             let mut rows = vec![0.0; CLOCK_BLOCK * q];
-            let mut i0 = 0;
-            while i0 < y.len() {
+            for &i0 in &starts {
                 let len = (y.len() - i0).min(CLOCK_BLOCK);
                 let b = crate::model::Block::new(model, x, fs, i0, len);
                 model.eval_block(x, &b, &mut st);
@@ -867,7 +878,6 @@ fn clock_profile(model: &Model, xs: &[Vec<f64>], y: &[f64], fs: f64, freq: &[usi
                         1,
                     );
                 }
-                i0 += len;
             }
             let mut gcc = vec![0.0; nc * nc];
             for a in 0..nc {
@@ -884,7 +894,8 @@ fn clock_profile(model: &Model, xs: &[Vec<f64>], y: &[f64], fs: f64, freq: &[usi
 /// Grid the clock axes at one basin `x` (updated in place): each axis over its range on a
 /// window `t0` (shortened so that the grid has at most [`CLOCK_MAX_STEPS`] steps) in steps
 /// of a third of its basin, 1/(3·rate·T), then ±1 step at half of it on windows doubled up
-/// to `t_last`; one axis after the other. Returns one trace line per axis.
+/// to `t_last` around each of the first stage's [`CLOCK_KEEP`] best distinct minima, the
+/// best of them kept; one axis after the other. Returns one trace line per axis.
 #[allow(clippy::too_many_arguments)]
 fn search_clocks(
     model: &Model,
