@@ -253,3 +253,40 @@ fn second_pump_speed_found_from_its_nameplate() {
     let c = case(PUMP2_FILE, "pump2", &truth, 67);
     search_finds(&c, "f_2", 17.6, 19.71, 14.0, false);
 }
+
+/// Mains hum with harmonics 2, 3 and 5 of its own clock f_e, nothing to do with the shaft.
+const MAINS_FILE: &str = r#"
+[[effect]]
+name = "mains"
+term = "h1 * cos(clock(f_e) + p1) + h2 * cos(2 * clock(f_e) + p2) + h3 * cos(3 * clock(f_e) + p3) + h5 * cos(5 * clock(f_e) + p5)"
+params = [
+  { name = "f_e", unit = "Hz", lower = 45.0, upper = 65.0, default = 50.0 },
+  { name = "h1", unit = "Pa", lower = -1e6, upper = 1e6, default = 0.0 },
+  { name = "p1", unit = "rad", default = 0.0 },
+  { name = "h2", unit = "Pa", lower = -1e6, upper = 1e6, default = 0.0 },
+  { name = "p2", unit = "rad", default = 0.0 },
+  { name = "h3", unit = "Pa", lower = -1e6, upper = 1e6, default = 0.0 },
+  { name = "p3", unit = "rad", default = 0.0 },
+  { name = "h5", unit = "Pa", lower = -1e6, upper = 1e6, default = 0.0 },
+  { name = "p5", unit = "rad", default = 0.0 },
+]
+"#;
+
+/// The nominal 50 Hz against a grid at 50.31 Hz (14 basins of 5 f_e over 3 s): the file's
+/// bounds 45–65 Hz are no stated width, so ±2 % of the start (49–51 Hz) is searched.
+#[test]
+fn mains_frequency_found_from_the_nominal_50_hz() {
+    let truth = [
+        ("f_e", 50.31),
+        ("h1", 1400.0),
+        ("p1", -0.8),
+        ("h2", 700.0),
+        ("p2", 1.9),
+        ("h3", 1000.0),
+        ("p3", 0.5),
+        ("h5", 650.0),
+        ("p5", -2.6),
+    ];
+    let c = case(MAINS_FILE, "mains", &truth, 71);
+    search_finds(&c, "f_e", 50.0, 50.31, 5.0, false);
+}
