@@ -11,8 +11,13 @@
 //! gridded at the best basins; each further stage doubles the window and grids ±1 previous
 //! step around each kept basin. The pulse stages and the read-back solve with the sideband
 //! and pulse ties restored ([`crate::batch::tied`]); the frequency stages with the relaxed
-//! basis. The kept basins' coefficients are read back into model parameters (LM restores
-//! the rest of the model, [`super::driver`]).
+//! basis. Then every fitted clock parameter of a model file (a ratio in `order(r)`, a
+//! frequency in `clock(f)`; read off the model's Jacobian, [`clock_axes`]) is gridded at
+//! each kept basin over its stated bounds or ±2 % of its start, each candidate scored with
+//! the whole model's amplitudes and phases solved in f64 ([`clock_profile`]; the relaxed
+//! basis has no clock terms, so this stage runs on the CPU whatever the backend). The kept
+//! basins' coefficients are read back into model parameters (LM restores the rest of the
+//! model, [`super::driver`]).
 
 use std::f64::consts::PI;
 use std::time::Instant;
