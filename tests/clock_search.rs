@@ -120,7 +120,13 @@ fn refit(
         ..FitOptions::default()
     };
     let r = fit_samples(&mut m1, &c.y, FS, &opts).result;
-    let lines = trace.0.lock().unwrap().clone();
+    let mut lines = trace.0.lock().unwrap().clone();
+    if let Some(g) = &r.global_search {
+        lines.push(format!(
+            "search: {} candidates, {:.2} s; fit {:.2} s",
+            g.candidates, g.seconds, r.seconds
+        ));
+    }
     (r.rel_error, r.params[clock], r.stderr[clock], lines)
 }
 
