@@ -22,21 +22,29 @@ const BASE: &str = "rotation,mesh";
 struct Rig {
     cfg: ModelConfig,
     f_r: f64,
+    /// The model the record is drawn from and diagnosed with: `BASE` (no AM, FM) or
+    /// `NOMINAL` (the preset's AM and FM in the record and the model).
+    base: &'static str,
 }
+
+const NOMINAL: &str = "rotation,mesh,mesh_am,mesh_fm";
 
 /// A record of the healthy preset at `rig` (no AM/FM) plus the user effect `text` at `truth`.
 fn record(rig: &Rig, text: &str, truth: &[(&str, f64)], secs: f64, seed: u64) -> (Vec<f64>, f64) {
     let dir = tempfile::tempdir().unwrap();
+    let base = rig.base;
     let spec = if text.is_empty() {
-        BASE.to_string()
+        base.to_string()
     } else {
         let f = dir.path().join("hidden.toml");
         std::fs::write(&f, text).unwrap();
-        format!("{BASE},{}", f.display())
+        format!("{base},{}", f.display())
     };
     let gen = parse_spec(&spec, &rig.cfg).unwrap();
     let mut v = preset_params(Preset::Healthy, rig.f_r, rig.cfg.nl, rig.cfg.m);
-    v.retain(|k, _| !k.starts_with("am") && !k.starts_with("beta"));
+    if base == BASE {
+        v.retain(|k, _| !k.starts_with("am") && !k.starts_with("beta"));
+    }
     for &(k, x) in truth {
         v.insert(k.into(), x);
     }
@@ -62,7 +70,7 @@ fn diagnosed(
     screen: &pulsefit::backend::SharedBatch,
     dir: &std::path::Path,
 ) -> Diagnosis {
-    let mut m0 = parse_spec(BASE, &rig.cfg).unwrap();
+    let mut m0 = parse_spec(rig.base, &rig.cfg).unwrap();
     let o = FitOptions {
         f_r_hint: rig.f_r,
         screen: Some(screen.clone()),
@@ -76,7 +84,7 @@ fn diagnosed(
     };
     opts.fit.f_r_hint = rig.f_r;
     opts.fit.screen = Some(screen.clone());
-    diagnose(y, FS, BASE, &rig.cfg, &fit0, &opts).unwrap()
+    diagnose(y, FS, rig.base, &rig.cfg, &fit0, &opts).unwrap()
 }
 
 /// The best suggestion is a proposal of `kind`, refitted on the whole record to the floor,
@@ -143,6 +151,7 @@ fn belt_phase_modulation_is_proposed() {
             ..Default::default()
         },
         f_r: 23.4,
+        base: BASE,
     };
     let text = r#"
 [[effect]]
@@ -164,6 +173,73 @@ params = [
     proposal_closes(&rig, &y, noise_rel, "modulation", "rho_1", 0.4123);
 }
 
+/// A belt amplitude-modulating every carrier at 0.58 f_r (the same 1.5 kPa on each) on a
+/// 12-tooth pump at 18.33 Hz with the preset's AM and FM, diagnosed from the nominal model:
+/// proposed as an AM at 0.58 f_r, not at a third of it (the carriers' ±0.42 f_r combination
+/// tones with the catalog's ±1 f_r sidebands fit a comb of 0.1933 f_r in the naming
+/// tolerance).
+#[test]
+fn belt_amplitude_modulation_is_proposed() {
+    let rig = Rig {
+        cfg: ModelConfig {
+            teeth: 12,
+            ..Default::default()
+        },
+        f_r: 1100.0 / 60.0,
+        base: NOMINAL,
+    };
+    let text = r#"
+[[effect]]
+name = "beltam"
+terms = [ { target = "envelope", orders = [1, 6], formula = "mu_x * cos(order(r_x) + chi_x)" } ]
+params = [
+  { name = "mu_x", unit = "Pa", default = 0.0 },
+  { name = "r_x", unit = "1", default = 0.5 },
+  { name = "chi_x", unit = "rad", default = 0.0 },
+]
+"#;
+    let truth = [("mu_x", 1500.0), ("r_x", 0.58), ("chi_x", 1.0)];
+    let (y, noise_rel) = record(&rig, text, &truth, 3.0, 26);
+    proposal_closes(&rig, &y, noise_rel, "modulation", "rho_1", 0.58);
+}
+
+/// Mains at 59.93 Hz with harmonics 1, 2, 4 beside a slow 16-tooth pump (13.33 Hz, the
+/// preset's AM and FM): the 4th harmonic, 239.72 Hz, sits 0.28 Hz (0.8 bin) from
+/// f_z + 2 f_r and is named so, yet hundreds of σ off it; read as mains' (not a 2.5-Hz clock
+/// whose 24th and 48th harmonics the lines also are).
+#[test]
+fn mains_beside_a_mesh_sideband_is_proposed() {
+    let rig = Rig {
+        cfg: ModelConfig {
+            teeth: 16,
+            ..Default::default()
+        },
+        f_r: 800.0 / 60.0,
+        base: NOMINAL,
+    };
+    let text = r#"
+[[effect]]
+name = "hum"
+term = "g1 * cos(clock(f_h) + s1) + g2 * cos(2 * clock(f_h) + s2) + g4 * cos(4 * clock(f_h) + s4)"
+params = [
+  { name = "f_h", unit = "Hz", default = 60.0 },
+  { name = "g1", unit = "Pa", default = 0.0 }, { name = "s1", unit = "rad", default = 0.0 },
+  { name = "g2", unit = "Pa", default = 0.0 }, { name = "s2", unit = "rad", default = 0.0 },
+  { name = "g4", unit = "Pa", default = 0.0 }, { name = "s4", unit = "rad", default = 0.0 },
+]
+"#;
+    let truth = [
+        ("f_h", 59.93),
+        ("g1", 900.0),
+        ("g2", 600.0),
+        ("s2", 0.7),
+        ("g4", 700.0),
+        ("s4", -1.0),
+    ];
+    let (y, noise_rel) = record(&rig, text, &truth, 3.0, 22);
+    proposal_closes(&rig, &y, noise_rel, "clock", "f_c1", 59.93);
+}
+
 /// Mains hum at 59.97 Hz with harmonics 1, 2, 3, 5 beside a 14.2-Hz, 11-tooth pump:
 /// proposed as an electrical clock.
 #[test]
@@ -174,6 +250,7 @@ fn mains_hum_is_proposed() {
             ..Default::default()
         },
         f_r: 14.2,
+        base: BASE,
     };
     let text = r#"
 [[effect]]
@@ -209,6 +286,7 @@ fn second_machine_is_proposed() {
     let rig = Rig {
         cfg: ModelConfig::default(),
         f_r: 17.5,
+        base: BASE,
     };
     let text = r#"
 [[effect]]
@@ -253,6 +331,7 @@ fn strong_speed_fluctuation_is_proposed() {
             ..ModelConfig::default()
         },
         f_r: 20.0,
+        base: BASE,
     };
     let text = r#"
 [[effect]]
@@ -277,6 +356,7 @@ fn nothing_missing_gets_no_proposal() {
             ..Default::default()
         },
         f_r: 21.0,
+        base: BASE,
     };
     let (y, _) = record(&rig, "", &[], 3.0, 8);
     let dir = tempfile::tempdir().unwrap();
@@ -296,6 +376,7 @@ fn a_missing_catalog_effect_keeps_its_name() {
     let rig = Rig {
         cfg: ModelConfig::default(),
         f_r: 17.5,
+        base: BASE,
     };
     let cfg = &rig.cfg;
     let gen = parse_spec("rotation,mesh,mesh_am", cfg).unwrap();
@@ -324,6 +405,7 @@ fn walk_reaches_the_floor_by_proposals_alone() {
             ..Default::default()
         },
         f_r: 1100.0 / 60.0,
+        base: BASE,
     };
     let text = r#"
 [[effect]]
