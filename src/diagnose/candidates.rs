@@ -68,6 +68,9 @@ pub(crate) fn candidates(b: &Base, l: &Lines) -> (Scored, Option<ShiftEvidence>)
     let model = &b.model;
     let f_r = b.f_r;
     let cands = &l.cands;
+    // a speed that varies smears every line the model does not carry over more than the
+    // match tolerance: the names say nothing then, every candidate is tried
+    let try_all = opts.try_all || smeared_speed(b, l.tol);
     // 3. candidates by matched residual power; a gain adds no lines, so no residual line
     // can match it: it is tried on its own (its evidence is the refit)
     let mut scored: Vec<(String, f64, usize)> = cands
@@ -78,13 +81,13 @@ pub(crate) fn candidates(b: &Base, l: &Lines) -> (Scored, Option<ShiftEvidence>)
             let gain = sigs.iter().any(|s| s.kind == SignatureKind::Gain);
             (e.clone(), pw, cnt, gain)
         })
-        .filter(|(_, _, c, gain)| opts.try_all || *c > 0 || *gain)
+        .filter(|(_, _, c, gain)| try_all || *c > 0 || *gain)
         .map(|(e, pw, cnt, _)| (e, pw, cnt))
         .collect();
     scored.sort_by(|a, b| b.1.total_cmp(&a.1));
     scored.truncate(
         opts.max_candidates
-            .max(if opts.try_all { cands.len() } else { 0 }),
+            .max(if try_all { cands.len() } else { 0 }),
     );
 
     // 3a. displaced mesh lines: the mesh line against z × the speed of the rotational lines
@@ -107,11 +110,11 @@ pub(crate) fn candidates(b: &Base, l: &Lines) -> (Scored, Option<ShiftEvidence>)
                 }
                 None => scored.insert(0, (se.clone(), 0.0, 0)),
             }
-            scored.truncate(opts.max_candidates.max(1).max(if opts.try_all {
-                cands.len()
-            } else {
-                0
-            }));
+            scored.truncate(
+                opts.max_candidates
+                    .max(1)
+                    .max(if try_all { cands.len() } else { 0 }),
+            );
         }
         dbg_log(&format!(
             "diagnose: shift evidence s0 = {:.5} Hz (f_r {:.6} → {:.6}, ±{:.1e})",
@@ -120,6 +123,42 @@ pub(crate) fn candidates(b: &Base, l: &Lines) -> (Scored, Option<ShiftEvidence>)
     }
 
     (scored, shift)
+}
+
+/// Does the model's shaft speed move over the record by more than the match tolerance at
+/// its highest mesh carrier (a run-up, a slow-down, a strong fluctuation the model carries)?
+/// The residual's lines are then smeared, named at no fixed frequency: a run-up's mesh AM
+/// sidebands matched no signature, and only breakage_pulse and mesh_fm were tried.
+fn smeared_speed(b: &Base, tol: f64) -> bool {
+    const CHUNKS: usize = 16;
+    let n = b.y.len();
+    if n < 4 * CHUNKS {
+        return false;
+    }
+    let ang = super::angle::shaft_angle(&b.model, &b.x, b.fs, n);
+    // revolutions unwrapped (a sample moves the shaft by far less than half a turn)
+    let mut rev = Vec::with_capacity(n);
+    let mut acc = 0.0;
+    let mut prev = ang.rot_cyc[0];
+    for &c in &ang.rot_cyc {
+        let mut d = c - prev;
+        d -= d.round();
+        acc += d;
+        rev.push(acc);
+        prev = c;
+    }
+    let len = n / CHUNKS;
+    let speeds: Vec<f64> = (0..CHUNKS)
+        .map(|i| (rev[(i + 1) * len - 1] - rev[i * len]) * b.fs / (len - 1) as f64)
+        .collect();
+    let lo = speeds.iter().copied().fold(f64::INFINITY, f64::min);
+    let hi = speeds.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let top_order = if b.has_mesh {
+        (b.model.config.m_total().max(1) * b.z.max(1) as usize) as f64
+    } else {
+        b.model.config.nl.max(1) as f64
+    };
+    (hi - lo) * top_order > tol
 }
 
 /// The candidate whose signature is displaced mesh lines (`breakage_shift`), if any.
