@@ -180,6 +180,11 @@ pub enum L {
     Sin(Ph, Box<L>),
     /// The mesh gain g of the record (`gain`, set by a gain effect; 1 without one).
     Gain,
+    /// c1·a + s1·b with a, b record values and (c1, s1) = (cos, sin) θ_rot, which both
+    /// backends already hold per sample: cos(θ_rot + o) and sin(θ_rot + o) for an offset o
+    /// of the parameters alone (θ, the pulses), with cos o, sin o hoisted into the record
+    /// (two FMAs a sample instead of a cosine).
+    Rot1(Box<L>, Box<L>),
 }
 
 /// The exact part of a phase in u32 cycles: `mult`·rot (the shaft, wrapping) plus, for a
@@ -277,6 +282,30 @@ impl Lowered {
             S::Powi(a, n) => L::Powi(bx(self.lower(a)), *n),
             S::Exp(a) => L::Exp(bx(self.lower(a))),
             S::Sqrt(a) => L::Sqrt(bx(self.lower(a))),
+            S::Cos(p) | S::Sin(p) if p.mult == 1 && !p.off.depends_on_sample() && !p.off.timed() && !self.reads_gain(&p.off) => {
+                // cos(θ_rot + o) = c1 cos o − s1 sin o; sin(θ_rot + o) = s1 cos o + c1 sin o
+                let o = |cos: bool, neg: bool| {
+                    let v = match &p.off {
+                        S::Num(v) => Some(if cos { v.cos() } else { v.sin() }),
+                        _ => None,
+                    };
+                    let t = match v {
+                        Some(v) => S::Num(if neg { -v } else { v }),
+                        None => {
+                            let q = Box::new(P { mult: 0, off: p.off.clone() });
+                            let t = if cos { S::Cos(q) } else { S::Sin(q) };
+                            if neg { S::Neg(Box::new(t)) } else { t }
+                        }
+                    };
+                    t
+                };
+                let (a, b) = if matches!(s, S::Cos(_)) {
+                    (o(true, false), o(false, true))
+                } else {
+                    (o(false, false), o(true, false))
+                };
+                L::Rot1(bx(self.word(&a)), bx(self.word(&b)))
+            }
             S::Cos(p) | S::Sin(p) => {
                 let (ph, off) = self.phase(p);
                 if matches!(s, S::Cos(_)) {

@@ -49,6 +49,7 @@ pub fn expr(l: &L, w: &Words) -> String {
         L::Cos(m, off) => format!("cos({} + {})", phase(*m, w), e(off)),
         L::Sin(m, off) => format!("sin({} + {})", phase(*m, w), e(off)),
         L::Gain => "gain".into(),
+        L::Rot1(a, b) => format!("(c1 * {} + s1 * {})", e(a), e(b)),
     }
 }
 

@@ -26,6 +26,8 @@ pub enum TOp {
     Cos(u32, Option<usize>, usize),
     Sin(u32, Option<usize>, usize),
     Gain,
+    /// c1·a + s1·b ([`L::Rot1`]).
+    Rot1(usize, usize),
 }
 
 /// A lowered formula as tile operations (register k = result of op k; the last is the term).
@@ -42,7 +44,7 @@ fn uniform(l: &L) -> bool {
         L::Num(_) | L::Word(_) | L::Gain => true,
         // cos/sin of a record value (no θ_rot multiple, no clock), e.g. cos φ
         L::Cos(ph, a) | L::Sin(ph, a) if ph.is_zero() => uniform(a),
-        L::T | L::Cos(..) | L::Sin(..) => false,
+        L::T | L::Cos(..) | L::Sin(..) | L::Rot1(..) => false,
         L::Neg(a) | L::Powi(a, _) | L::Exp(a) | L::Sqrt(a) => uniform(a),
         L::Add(a, b) | L::Sub(a, b) | L::Mul(a, b) | L::Div(a, b) => uniform(a) && uniform(b),
     }
@@ -66,7 +68,7 @@ fn eval_uniform_l(l: &L, w: &[u32], gain: f32) -> f32 {
         // as the tile loop: the phase in u32 cycles, the cos polynomial
         L::Cos(ph, a) if ph.is_zero() => cos_u32(rad_to_u32(e(a))),
         L::Sin(ph, a) if ph.is_zero() => cos_u32(rad_to_u32(e(a)).wrapping_sub(0x4000_0000)),
-        L::T | L::Cos(..) | L::Sin(..) => f32::NAN, // not uniform
+        L::T | L::Cos(..) | L::Sin(..) | L::Rot1(..) => f32::NAN, // not uniform
     }
 }
 
@@ -82,11 +84,18 @@ struct Affine {
 /// c2 + a2·exp(·) (the von Mises pulses), ψ, c, a, c2, a2 one value per record.
 #[derive(Debug, Clone)]
 struct Fused {
-    q: u32,
-    psi: L,
-    sin: bool,
+    core: Core,
     inner: Affine,
     outer: Option<Affine>,
+}
+
+/// The per-sample core of a fused form.
+#[derive(Debug, Clone)]
+enum Core {
+    /// cos(qθ_rot + ψ) (sin: ψ − π/2), the cosine polynomial.
+    Poly { q: u32, psi: L, sin: bool },
+    /// c1·a + s1·b (θ_rot + ψ from the tile's cos/sin θ_rot, [`L::Rot1`]).
+    Rot1 { a: L, b: L },
 }
 
 fn bx(l: L) -> Box<L> {
@@ -157,15 +166,21 @@ fn fused_of(l: &L) -> Option<Fused> {
         L::Cos(Ph { mult, clock: None }, psi) | L::Sin(Ph { mult, clock: None }, psi)
             if uniform(psi) =>
         {
-            Some((*mult, (**psi).clone(), matches!(l, L::Sin(..))))
+            Some(Core::Poly {
+                q: *mult,
+                psi: (**psi).clone(),
+                sin: matches!(l, L::Sin(..)),
+            })
         }
+        L::Rot1(a, b) if uniform(a) && uniform(b) => Some(Core::Rot1 {
+            a: (**a).clone(),
+            b: (**b).clone(),
+        }),
         _ => None,
     };
-    if let Some(((q, psi, sin), inner)) = affine(l, &trig) {
+    if let Some((core, inner)) = affine(l, &trig) {
         return Some(Fused {
-            q,
-            psi,
-            sin,
+            core,
             inner,
             outer: None,
         });
@@ -174,11 +189,9 @@ fn fused_of(l: &L) -> Option<Fused> {
         L::Exp(x) => affine(x, &trig),
         _ => None,
     };
-    let (((q, psi, sin), inner), outer) = affine(l, &ex)?;
+    let ((core, inner), outer) = affine(l, &ex)?;
     Some(Fused {
-        q,
-        psi,
-        sin,
+        core,
         inner,
         outer: Some(outer),
     })
@@ -211,6 +224,65 @@ impl TileProg {
         p.fast = fast_of(&l.body);
         p
     }
+    /// Its value when it is one value per record (a uniform program), else None.
+    pub(crate) fn uniform_value(&self, w: &[u32], gain: f32) -> Option<f32> {
+        match &self.fast {
+            Fast::Uniform(l) => Some(eval_uniform_l(l, w, gain)),
+            _ => None,
+        }
+    }
+    /// q of a line c + a·cos(qθ_rot + ψ) (sin too), q ≥ 1, with c, a, ψ record values.
+    pub(crate) fn line_q(&self) -> Option<u32> {
+        match &self.fast {
+            Fast::Fused(Fused {
+                core: Core::Poly { q, .. },
+                outer: None,
+                ..
+            }) if *q >= 1 => Some(*q),
+            Fast::Fused(Fused {
+                core: Core::Rot1 { .. },
+                outer: None,
+                ..
+            }) => Some(1),
+            _ => None,
+        }
+    }
+    /// A line ([`Self::line_q`]) as C + A cos qθ_rot + B sin qθ_rot: (C, A, B).
+    pub(crate) fn line_coefs(&self, w: &[u32], gain: f32) -> (f32, f32, f32) {
+        let Fast::Fused(f) = &self.fast else {
+            return (f32::NAN, f32::NAN, f32::NAN);
+        };
+        let v = |l: &L| eval_uniform_l(l, w, gain);
+        let (c, a) = (v(&f.inner.c), v(&f.inner.a));
+        match &f.core {
+            Core::Poly { psi, sin, .. } => {
+                // cos(qθ + o) = cos qθ cos o − sin qθ sin o (o = ψ, or ψ − π/2 for sin)
+                let o = rad_to_u32(v(psi)).wrapping_sub(if *sin { 0x4000_0000 } else { 0 });
+                let (so, co) = super::tile::sincos_u32(o);
+                (c, a * co, -(a * so))
+            }
+            Core::Rot1 { a: ra, b: rb } => (c, a * v(ra), a * v(rb)),
+        }
+    }
+    /// A line's (C, A, B) in WGSL over its words `words` (see [`Self::line_coefs`]).
+    pub(crate) fn line_wgsl(&self, words: &wgsl::Words) -> Option<(String, String, String)> {
+        let Fast::Fused(f) = &self.fast else {
+            return None;
+        };
+        let e = |l: &L| wgsl::expr(l, words);
+        let (c, a) = (e(&f.inner.c), e(&f.inner.a));
+        Some(match &f.core {
+            Core::Poly { psi, sin: false, .. } => {
+                let p = e(psi);
+                (c, format!("{a} * cos({p})"), format!("-({a} * sin({p}))"))
+            }
+            Core::Poly { psi, sin: true, .. } => {
+                let p = e(psi);
+                (c, format!("{a} * sin({p})"), format!("{a} * cos({p})"))
+            }
+            Core::Rot1 { a: ra, b: rb } => (c, format!("{a} * {}", e(ra)), format!("{a} * {}", e(rb))),
+        })
+    }
     fn push(&mut self, l: &L, lw: &Lowered) -> usize {
         let clock = |ph: &Ph| ph.clock.map(|j| lw.clock_word(j));
         let op = match l {
@@ -228,6 +300,7 @@ impl TileProg {
             L::Cos(m, a) => TOp::Cos(m.mult, clock(m), self.push(a, lw)),
             L::Sin(m, a) => TOp::Sin(m.mult, clock(m), self.push(a, lw)),
             L::Gain => TOp::Gain,
+            L::Rot1(a, b) => TOp::Rot1(self.push(a, lw), self.push(b, lw)),
         };
         self.ops.push(op);
         self.ops.len() - 1
@@ -245,12 +318,23 @@ impl TileProg {
             Fast::Fused(f) => {
                 let g = tile.gain;
                 let v = |l: &L| eval_uniform_l(l, w, g);
-                // sin x = cos(x − π/2); π/2 is 2^30 in 2^-32 cycles
-                let off = rad_to_u32(v(&f.psi)).wrapping_sub(if f.sin { 0x4000_0000 } else { 0 });
                 let (c, a) = (v(&f.inner.c), v(&f.inner.a));
-                match &f.outer {
-                    None => add_line(c, a, f.q, off, tile, out),
-                    Some(o) => add_pulse([c, a, v(&o.c), v(&o.a)], f.q, off, tile, out),
+                match &f.core {
+                    Core::Poly { q, psi, sin } => {
+                        // sin x = cos(x − π/2); π/2 is 2^30 in 2^-32 cycles
+                        let off = rad_to_u32(v(psi)).wrapping_sub(if *sin { 0x4000_0000 } else { 0 });
+                        match &f.outer {
+                            None => add_line(c, a, *q, off, tile, out),
+                            Some(o) => add_pulse([c, a, v(&o.c), v(&o.a)], *q, off, tile, out),
+                        }
+                    }
+                    Core::Rot1 { a: ra, b: rb } => {
+                        let (ra, rb) = (v(ra), v(rb));
+                        match &f.outer {
+                            None => add_line1([c, a, ra, rb], tile, out),
+                            Some(o) => add_pulse1([c, a, ra, rb, v(&o.c), v(&o.a)], tile, out),
+                        }
+                    }
                 }
             }
             Fast::No => {
@@ -282,6 +366,26 @@ fn add_pulse(k: [f32; 4], q: u32, off: u32, tile: &Tile, out: &mut [f32; T]) {
     let [c, a, c2, a2] = k;
     for i in 0..T {
         let x = a.mul_add(cos_u32(tile.rot[i].wrapping_mul(q).wrapping_add(off)), c);
+        out[i] += a2.mul_add(exp_neg(x), c2);
+    }
+}
+}
+
+crate::cpu_kernel! {
+fn add_line1(k: [f32; 4], tile: &Tile, out: &mut [f32; T]) {
+    let [c, a, ra, rb] = k;
+    for i in 0..T {
+        let x = tile.c1[i].mul_add(ra, tile.s1[i] * rb);
+        out[i] += a.mul_add(x, c);
+    }
+}
+}
+
+crate::cpu_kernel! {
+fn add_pulse1(k: [f32; 6], tile: &Tile, out: &mut [f32; T]) {
+    let [c, a, ra, rb, c2, a2] = k;
+    for i in 0..T {
+        let x = a.mul_add(tile.c1[i].mul_add(ra, tile.s1[i] * rb), c);
         out[i] += a2.mul_add(exp_neg(x), c2);
     }
 }
@@ -356,6 +460,12 @@ fn run_tile(ops: &[TOp], inv_fs: usize, w: &[u32], tile: &Tile, reg: &mut [f32],
                 let a = r(a);
                 for i in 0..T {
                     out[i] = a[i].sqrt();
+                }
+            }
+            TOp::Rot1(a, b) => {
+                let (a, b) = (r(a), r(b));
+                for i in 0..T {
+                    out[i] = tile.c1[i].mul_add(a[i], tile.s1[i] * b[i]);
                 }
             }
             TOp::Cos(m, c, a) | TOp::Sin(m, c, a) => {
@@ -439,6 +549,9 @@ mod tests {
         for i in 0..T {
             tile.k[i] = i as u32;
             tile.rot[i] = (i as u32).wrapping_mul(0x9E37_79B9);
+            // cos/sin θ_rot as the backends hold them (the θ_rot + ψ forms read them)
+            let (s, c) = crate::model::kernel::tile::sincos_u32(tile.rot[i]);
+            (tile.c1[i], tile.s1[i]) = (c, s);
         }
         tile.gain = 1.3;
         for (src, fused) in [

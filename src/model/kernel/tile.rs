@@ -23,6 +23,18 @@ pub struct Tile {
     /// Scratch of `breakage_pulse` (the pulse b(θ − θ_b)) and `breakage_shift` (its phase).
     pub pulse: [f32; T],
     pub shift: [u32; T],
+    /// Per-sample buffers a generated effect's sample stage leaves to its order stage,
+    /// one entry per effect (`kernel::described`), found by a short linear scan.
+    pub gen: Vec<GenBufs>,
+}
+
+/// One generated effect's buffers of the current tile: its shared shapes (f32) and its
+/// shared phase rate (u32 cycles), keyed by the effect.
+#[derive(Default)]
+pub struct GenBufs {
+    pub key: usize,
+    pub f: Vec<[f32; T]>,
+    pub u: Vec<[u32; T]>,
 }
 
 /// Accumulators of one mesh order over a tile.
@@ -47,6 +59,7 @@ impl Tile {
             gain: 1.0,
             pulse: [0.0; T],
             shift: [0; T],
+            gen: Vec::new(),
         })
     }
 }

@@ -7,7 +7,9 @@ use super::units::{Coef, Generated, Site, Unit};
 use crate::model::expr::eval::eval_uniform;
 use crate::model::expr::{wgsl, S};
 use crate::model::kernel::part::{inc64, phase64, quad96, quad_phase, BatchPart, PackCtx, WgslCtx};
-use crate::model::kernel::tile::{OrderAcc, Tile, T};
+use crate::model::kernel::tile::{GenBufs, OrderAcc, Tile, T};
+
+use super::units::MAX_LINE_Q;
 
 impl Generated {
     /// The batch part; `idx[j]` is the model index of local parameter j.
@@ -39,6 +41,7 @@ impl Generated {
             p.cpu_warp = Some(warp_tile);
         }
         if !self.shapes.is_empty()
+            || self.shared.is_some()
             || self
                 .units
                 .iter()
@@ -105,6 +108,11 @@ impl Generated {
                 w[u.w_c0()] = ((q * c.rev[0]).rem_euclid(1.0) * 4294967296.0).round() as u64 as u32;
             }
         }
+        if let Some((r, b)) = &self.shared {
+            let (hi, lo) = inc64(eval_uniform(r, &local) / c.fs);
+            w[*b] = hi;
+            w[*b + 1] = lo;
+        }
     }
 
     /// The f32 part of a unit in WGSL: a shaped term's coefficient times its shape, or the
@@ -135,7 +143,37 @@ impl Generated {
             });
             s += &format!("let ds{}_{i} = {e};\n", c.base);
         }
-        for u in &self.units {
+        if let Some((_, b)) = &self.shared {
+            s += &format!(
+                "let ds{}_r = phase64({}, {}, k);\n",
+                c.base,
+                c.u(*b),
+                c.u(*b + 1)
+            );
+        }
+        if !self.lines.is_empty() {
+            // the lines by the angle-sum recurrence from cos/sin θ_rot (one cosine a sample)
+            s += "{ var cn = c1; var sn = s1;\n";
+            let mut n = 1;
+            for &ui in &self.lines {
+                let u = &self.units[ui];
+                let (l, p) = u.f32_part.as_ref().unwrap();
+                let (f, w) = (|i: usize| c.f(u.base + i), |i: usize| c.u(u.base + i));
+                let words = wgsl::Words { f: &f, u: &w, l };
+                let q = p.line_q().unwrap();
+                while n < q {
+                    s += "{ let t = cn * c1 - sn * s1; sn = sn * c1 + cn * s1; cn = t; }\n";
+                    n += 1;
+                }
+                let (k, a, b) = p.line_wgsl(&words).unwrap();
+                s += &format!("add += {k} + ({a}) * cn + ({b}) * sn;\n");
+            }
+            s += "}\n";
+        }
+        for (ui, u) in self.units.iter().enumerate() {
+            if self.lines.contains(&ui) {
+                continue;
+            }
             match (u.site, self.wgsl_f32(u, c)) {
                 (Site::Additive, Some(e)) => s += &format!("add += {e};\n"),
                 (Site::Gain, Some(e)) => s += &format!("gain = {e};\n"),
@@ -145,42 +183,82 @@ impl Generated {
         s
     }
 
-    /// The sample stage on a CPU tile: the shapes into this thread's buffers (kept for the
-    /// order stage), the additive terms and the gain.
+    /// The sample stage on a CPU tile: the shapes and the shared rate's phase into this
+    /// effect's buffers of the tile (kept for the order stage), the lines, the other
+    /// additive terms and the gain.
     fn cpu_sample(&self, w: &[u32], t: &mut Tile) {
-        SCRATCH.with(|sc| {
-            let sc = &mut sc.borrow_mut();
-            if !self.shapes.is_empty() {
-                SHAPES.with(|b| {
-                    let mut b = b.borrow_mut();
-                    if b.len() >= MAX_SHAPE_KEYS && !b.contains_key(&self.key()) {
-                        // effects of earlier models: the order stage recomputes a
-                        // shape it does not find
-                        b.clear();
+        if !self.shapes.is_empty() || self.shared.is_some() {
+            let key = self.key();
+            let pos = match t.gen.iter().position(|b| b.key == key) {
+                Some(p) => p,
+                None => {
+                    if t.gen.len() >= MAX_SHAPE_KEYS {
+                        // effects of earlier models: the order stage recomputes what it
+                        // does not find
+                        t.gen.clear();
                     }
-                    let bufs = b.entry(self.key()).or_default();
-                    bufs.resize(self.shapes.len(), [0.0; T]);
-                    for (sh, buf) in self.shapes.iter().zip(bufs.iter_mut()) {
-                        *buf = [0.0; T];
-                        sh.prog.run_into(&w[sh.base..], t, sc, buf);
-                    }
-                });
-            }
-            for u in &self.units {
-                let (Some((_, prog)), true) =
-                    (&u.f32_part, matches!(u.site, Site::Additive | Site::Gain))
-                else {
-                    continue;
-                };
-                if u.site == Site::Gain {
-                    let mut g = [0f32; T];
-                    prog.run_into(&w[u.base..], t, sc, &mut g);
-                    t.gain = g[0];
-                } else {
-                    prog.run(&w[u.base..], t, sc);
+                    t.gen.push(GenBufs::default());
+                    t.gen.len() - 1
                 }
+            };
+            let mut b = std::mem::take(&mut t.gen[pos]);
+            self.fill_bufs(w, t, &mut b);
+            t.gen[pos] = b;
+        }
+        if !self.lines.is_empty() {
+            let mut ls = [(0u32, 0f32, 0f32); MAX_LINE_Q as usize];
+            let mut c = 0f32;
+            let n = self.lines.len().min(ls.len());
+            for (l, &ui) in ls.iter_mut().zip(&self.lines) {
+                let u = &self.units[ui];
+                let p = &u.f32_part.as_ref().unwrap().1;
+                let (k, a, b) = p.line_coefs(&w[u.base..], t.gain);
+                *l = (p.line_q().unwrap(), a, b);
+                c += k;
             }
-        });
+            lines_tile(&ls[..n], c, t);
+        }
+        for (ui, u) in self.units.iter().enumerate() {
+            let (Some((_, prog)), true) =
+                (&u.f32_part, matches!(u.site, Site::Additive | Site::Gain))
+            else {
+                continue;
+            };
+            if self.lines.contains(&ui) {
+                continue;
+            }
+            if u.site == Site::Gain {
+                t.gain = match prog.uniform_value(&w[u.base..], t.gain) {
+                    Some(g) => g,
+                    None => {
+                        let mut g = [0f32; T];
+                        SCRATCH.with(|sc| prog.run_into(&w[u.base..], t, &mut sc.borrow_mut(), &mut g));
+                        g[0]
+                    }
+                };
+            } else {
+                SCRATCH.with(|sc| prog.run(&w[u.base..], t, &mut sc.borrow_mut()));
+            }
+        }
+    }
+
+    /// This effect's per-sample buffers of the tile: the shapes, the shared rate's phase.
+    fn fill_bufs(&self, w: &[u32], t: &Tile, b: &mut GenBufs) {
+        b.key = self.key();
+        b.f.resize(self.shapes.len(), [0.0; T]);
+        if !self.shapes.is_empty() {
+            SCRATCH.with(|sc| {
+                let sc = &mut sc.borrow_mut();
+                for (sh, buf) in self.shapes.iter().zip(b.f.iter_mut()) {
+                    *buf = [0.0; T];
+                    sh.prog.run_into(&w[sh.base..], t, sc, buf);
+                }
+            });
+        }
+        if let Some((_, r)) = &self.shared {
+            b.u.resize(1, [0; T]);
+            rate_tile(w[*r], w[*r + 1], t, &mut b.u[0]);
+        }
     }
 
     /// The order stage of carrier `c.m` in WGSL: envelope terms into `env`, phases into the
@@ -197,6 +275,9 @@ impl Generated {
             }
             if u.mult != 0 {
                 s += &format!("phu += rot * {}u;\n", u.mult as u32);
+            }
+            if u.shared {
+                s += &format!("phu += {}u * ds{}_r;\n", c.m, c.base);
             }
             if u.has_c1() {
                 let b = u.base + u.w_c1();
@@ -221,57 +302,73 @@ impl Generated {
         s
     }
 
-    /// The order stage of carrier m on a CPU tile (a shape this thread's sample stage did
-    /// not leave is recomputed).
+    /// The order stage of carrier m on a CPU tile: the record values of its terms summed
+    /// once, then one pass per accumulator (a buffer the sample stage did not leave is
+    /// recomputed).
     fn cpu_order(&self, m: usize, w: &[u32], t: &Tile, acc: &mut OrderAcc) {
-        SCRATCH.with(|sc| {
-            let sc = &mut sc.borrow_mut();
-            for u in self.units.iter().filter(|u| u.site.order() == Some(m)) {
-                let wu = &w[u.base..];
-                let out = match u.site {
-                    Site::Envelope(_) => &mut acc.env,
-                    _ => &mut acc.phf,
-                };
-                if let Some((si, coef)) = u.shaped {
-                    let k = match coef {
-                        Coef::Num(v) => v,
-                        Coef::Word(i) => f32::from_bits(wu[i]),
-                    };
-                    let found = SHAPES.with(|b| match b.borrow().get(&self.key()) {
-                        Some(bufs) => {
-                            shaped_tile(k, &bufs[si], out);
-                            true
-                        }
-                        None => false,
-                    });
-                    if !found {
-                        let (sh, mut buf) = (&self.shapes[si], [0.0; T]);
-                        sh.prog.run_into(&w[sh.base..], t, sc, &mut buf);
-                        shaped_tile(k, &buf, out);
-                    }
-                    if matches!(u.site, Site::Envelope(_)) {
-                        continue;
-                    }
-                }
-                if let Site::Envelope(_) = u.site {
-                    if let Some((_, prog)) = &u.f32_part {
-                        prog.run_into(wu, t, sc, &mut acc.env);
-                    }
-                    continue;
-                }
-                let inc = u.has_c1().then(|| (wu[u.w_c1()], wu[u.w_c1() + 1]));
-                let quad = u
-                    .has_c2()
-                    .then(|| (wu[u.w_c2()], wu[u.w_c2() + 1], wu[u.w_c2() + 2]));
-                let c0 = if u.ratio.is_some() { wu[u.w_c0()] } else { 0 };
-                if u.mult != 0 || inc.is_some() || quad.is_some() || c0 != 0 {
-                    exact_phase_tile(u.mult as u32, c0, inc, quad, t, &mut acc.phu);
-                }
-                if let (Some((_, prog)), None) = (&u.f32_part, u.shaped) {
-                    prog.run_into(wu, t, sc, &mut acc.phf);
+        let Some((lo, _)) = self.orders else { return };
+        let own;
+        let bufs = if self.shapes.is_empty() && self.shared.is_none() {
+            None
+        } else {
+            let key = self.key();
+            match t.gen.iter().find(|b| b.key == key) {
+                Some(b) => Some(b),
+                None => {
+                    let mut b = GenBufs::default();
+                    self.fill_bufs(w, t, &mut b);
+                    own = b;
+                    Some(&own)
                 }
             }
-        });
+        };
+        let g = t.gain;
+        let (mut env_c, mut phf_c, mut mult, mut c0, mut qm) = (0f32, 0f32, 0u32, 0u32, 0u32);
+        let mut env_sh: Option<(f32, &[f32; T])> = None;
+        for &ui in &self.by_order[m - lo] {
+            let u = &self.units[ui];
+            let wu = &w[u.base..];
+            let env = matches!(u.site, Site::Envelope(_));
+            if let (Some((si, coef)), Some(b)) = (u.shaped, bufs) {
+                let k = match coef {
+                    Coef::Num(v) => v,
+                    Coef::Word(i) => f32::from_bits(wu[i]),
+                };
+                match (env, env_sh) {
+                    (true, None) => env_sh = Some((k, &b.f[si])),
+                    (true, Some(_)) => shaped_tile(k, &b.f[si], &mut acc.env),
+                    (false, _) => shaped_tile(k, &b.f[si], &mut acc.phf),
+                }
+            } else if let Some((_, prog)) = &u.f32_part {
+                match prog.uniform_value(wu, g) {
+                    Some(v) if env => env_c += v,
+                    Some(v) => phf_c += v,
+                    None => SCRATCH.with(|sc| {
+                        let out = if env { &mut acc.env } else { &mut acc.phf };
+                        prog.run_into(wu, t, &mut sc.borrow_mut(), out)
+                    }),
+                }
+            }
+            if env {
+                continue;
+            }
+            mult = mult.wrapping_add(u.mult as u32);
+            if u.ratio.is_some() {
+                c0 = c0.wrapping_add(wu[u.w_c0()]);
+            }
+            if u.shared {
+                qm = qm.wrapping_add(m as u32);
+            }
+            let inc = u.has_c1().then(|| (wu[u.w_c1()], wu[u.w_c1() + 1]));
+            let quad = u
+                .has_c2()
+                .then(|| (wu[u.w_c2()], wu[u.w_c2() + 1], wu[u.w_c2() + 2]));
+            if inc.is_some() || quad.is_some() {
+                exact_phase_tile(0, 0, inc, quad, t, &mut acc.phu);
+            }
+        }
+        let rate = bufs.and_then(|b| b.u.first()).filter(|_| qm != 0);
+        order_tile([env_c, phf_c], env_sh, [mult, c0, qm], rate, t, acc);
     }
 
     /// Key of this effect's shape buffers (per thread, between the sample and order stages
@@ -281,15 +378,88 @@ impl Generated {
     }
 }
 
-type ShapeBufs = std::collections::HashMap<usize, Vec<[f32; T]>>;
-
-/// Generated effects whose shapes a thread keeps at most (the map is cleared beyond).
+/// Generated effects whose buffers a tile keeps at most (cleared beyond).
 const MAX_SHAPE_KEYS: usize = 64;
 
 thread_local! {
     static SCRATCH: std::cell::RefCell<Vec<f32>> = const { std::cell::RefCell::new(Vec::new()) };
-    /// The shapes of the current tile, per generated effect ([`Generated::key`]).
-    static SHAPES: std::cell::RefCell<ShapeBufs> = std::cell::RefCell::new(ShapeBufs::new());
+}
+
+crate::cpu_kernel! {
+fn order_tile(k: [f32; 2], sh: Option<(f32, &[f32; T])>, ph: [u32; 3], rate: Option<&[u32; T]>, t: &Tile, acc: &mut OrderAcc) {
+    // the order's record values summed once: env += E (+ k·shape), phu += q·rot + c0
+    // (+ m·rate phase), phf += F
+    let ([env_c, phf_c], [mult, c0, qm]) = (k, ph);
+    match sh {
+        Some((ks, s)) => {
+            for i in 0..T {
+                acc.env[i] = ks.mul_add(s[i], acc.env[i] + env_c);
+            }
+        }
+        None if env_c != 0.0 => {
+            for i in 0..T {
+                acc.env[i] += env_c;
+            }
+        }
+        None => {}
+    }
+    match rate {
+        Some(r) => {
+            for i in 0..T {
+                acc.phu[i] = acc.phu[i]
+                    .wrapping_add(t.rot[i].wrapping_mul(mult))
+                    .wrapping_add(c0)
+                    .wrapping_add(qm.wrapping_mul(r[i]));
+            }
+        }
+        None if mult != 0 || c0 != 0 => {
+            for i in 0..T {
+                acc.phu[i] = acc.phu[i].wrapping_add(t.rot[i].wrapping_mul(mult)).wrapping_add(c0);
+            }
+        }
+        None => {}
+    }
+    if phf_c != 0.0 {
+        for i in 0..T {
+            acc.phf[i] += phf_c;
+        }
+    }
+}
+}
+
+crate::cpu_kernel! {
+fn rate_tile(hi: u32, lo: u32, t: &Tile, out: &mut [u32; T]) {
+    for i in 0..T {
+        out[i] = phase64(hi, lo, t.k[i]);
+    }
+}
+}
+
+crate::cpu_kernel! {
+fn lines_tile(ls: &[(u32, f32, f32)], c: f32, t: &mut Tile) {
+    // add += A cos qθ_rot + B sin qθ_rot per line, cos/sin qθ_rot by the angle-sum
+    // recurrence from cos/sin θ_rot (lines sorted by q)
+    let (mut cn, mut sn) = (t.c1, t.s1);
+    let mut n = 1;
+    for &(q, a, b) in ls {
+        while n < q {
+            for i in 0..T {
+                let c = cn[i] * t.c1[i] - sn[i] * t.s1[i];
+                sn[i] = sn[i] * t.c1[i] + cn[i] * t.s1[i];
+                cn[i] = c;
+            }
+            n += 1;
+        }
+        for i in 0..T {
+            t.add[i] = a.mul_add(cn[i], b.mul_add(sn[i], t.add[i]));
+        }
+    }
+    if c != 0.0 {
+        for i in 0..T {
+            t.add[i] += c;
+        }
+    }
+}
 }
 
 crate::cpu_kernel! {
@@ -387,7 +557,7 @@ mod tests {
         let (mut a, mut b) = (acc(), acc());
         (part.cpu_sample_dyn.as_ref().unwrap())(&w, &mut tile);
         order(1, 0, &w, &tile, &mut a);
-        SHAPES.with(|s| s.borrow_mut().clear());
+        tile.gen.clear();
         order(1, 0, &w, &tile, &mut b);
         let top = a.env.iter().fold(0f32, |m, v| m.max(v.abs()));
         assert!(top > 0.0, "the pulse envelope is not zero");

@@ -5,6 +5,7 @@
 
 use std::f64::consts::TAU;
 
+use crate::model::expr::eval::eval_uniform;
 use crate::model::expr::{split_phase, Expr, Lowered, PhaseSplit, S};
 use crate::model::kernel::formula::TileProg;
 
@@ -50,6 +51,9 @@ pub(super) struct Unit {
     /// An order term coef × shape: the shared per-sample shape (index into
     /// [`Generated::shapes`]) and the coefficient (`f32_part` is then the coefficient's).
     pub(super) shaped: Option<(usize, Coef)>,
+    /// Its t rate is m × the effect's shared rate ([`Generated::shared`]): the order stage
+    /// adds m times the per-sample phase the sample stage reduced once.
+    pub(super) shared: bool,
 }
 
 /// The record-only coefficient of a shaped term.
@@ -103,6 +107,56 @@ pub struct Generated {
     pub(super) creates: bool,
     /// Local parameters (the gain g is local index `np`).
     pub(super) np: usize,
+    /// Units of each order lo..=hi (indices into `units`).
+    pub(super) by_order: Vec<Vec<usize>>,
+    /// Additive lines c + a·cos(qθ_rot + ψ) run together by the angle-sum recurrence
+    /// from cos/sin θ_rot (indices into `units`, by q), as the hand rotation kernel.
+    pub(super) lines: Vec<usize>,
+    /// A t rate (cycles/s, local-parameter expression) the orders' phases share as m × it
+    /// (Eq. 4's m √K_m), and its two fixed-point words: reduced once per sample.
+    pub(super) shared: Option<(S, usize)>,
+}
+
+/// Lines the recurrence runs at most (highest q).
+pub(super) const MAX_LINE_Q: u32 = 32;
+
+/// The t rate the phase terms share as m × it, in cycles/s: every phase term with a t
+/// coefficient (no ratio) has c1 = m·r for one r (checked on three parameter points), and
+/// there are at least two.
+fn shared_rate(terms: &[(Site, &Expr)], np: usize) -> Option<S> {
+    let mut rates = Vec::new();
+    for (site, e) in terms {
+        let Site::Phase(m) = site else { continue };
+        let sp = split_phase(&e.body)?;
+        match (&sp.c1, &sp.ratio) {
+            (Some(c1), None) if !c1.depends_on_sample() && !c1.reads_param(np) => {
+                rates.push((*m as f64, c1.clone()))
+            }
+            (None, _) => {}
+            _ => return None,
+        }
+    }
+    let (m0, r0) = rates.first()?.clone();
+    if rates.len() < 2 || m0 < 1.0 {
+        return None;
+    }
+    for k in 0..3 {
+        // points off any special value of the parameters (the gain 1 after them)
+        let x: Vec<f64> = (0..=np)
+            .map(|i| if i == np { 1.0 } else { 0.4 + (0.618_034 * (1 + i + 7 * k) as f64).fract() })
+            .collect();
+        let r = eval_uniform(&r0, &x) / m0;
+        if !r.is_finite() || r == 0.0 {
+            return None;
+        }
+        for (m, c) in &rates {
+            let v = eval_uniform(c, &x);
+            if (v - m * r).abs() > 1e-12 * (m * r).abs() {
+                return None;
+            }
+        }
+    }
+    Some(S::Mul(Box::new(S::Num(1.0 / (TAU * m0))), Box::new(r0)))
 }
 
 /// Words of the warp record (always first): constant u32 cycles, t increment (2), t² (3).
@@ -158,8 +212,13 @@ impl Generated {
             return Err("one warp per effect".into());
         }
         sorted.extend(terms.iter().filter(|t| t.0 != Site::Warp));
+        let rate = shared_rate(terms, np);
         for (site, e) in sorted {
             let mut u = unit(site, e, np, &mut shapes, &mut base)?;
+            if rate.is_some() && matches!(u.site, Site::Phase(_)) && u.c1.is_some() {
+                u.c1 = None;
+                u.shared = true;
+            }
             if u.site == Site::Warp {
                 // fixed layout: [cycles of c0, inc64 of c1 (2), quad96 of c2 (3)]
                 u.base = 0;
@@ -170,8 +229,30 @@ impl Generated {
             base += u.words();
             units.push(u);
         }
+        let shared = rate.map(|r| {
+            base += 2;
+            (r, base - 2)
+        });
         let ms: Vec<usize> = units.iter().filter_map(|u| u.site.order()).collect();
         let orders = ms.iter().min().map(|&lo| (lo, *ms.iter().max().unwrap()));
+        let by_order = orders.map_or(Vec::new(), |(lo, hi)| {
+            (lo..=hi)
+                .map(|m| {
+                    (0..units.len())
+                        .filter(|&i| units[i].site.order() == Some(m))
+                        .collect()
+                })
+                .collect()
+        });
+        let line_q = |u: &Unit| match (&u.site, &u.f32_part) {
+            (Site::Additive, Some((_, p))) => p.line_q().filter(|&q| q <= MAX_LINE_Q),
+            _ => None,
+        };
+        let mut lines: Vec<usize> = (0..units.len()).filter(|&i| line_q(&units[i]).is_some()).collect();
+        if lines.len() < 2 {
+            lines.clear();
+        }
+        lines.sort_by_key(|&i| line_q(&units[i]));
         Ok(Generated {
             units,
             shapes,
@@ -179,6 +260,9 @@ impl Generated {
             orders,
             creates: carrier,
             np,
+            by_order,
+            lines,
+            shared,
         })
     }
 
@@ -256,6 +340,7 @@ fn unit(
         ratio,
         src,
         shaped,
+        shared: false,
     })
 }
 
