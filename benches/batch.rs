@@ -338,34 +338,44 @@ fn described_vs_hand() {
     println!("\nload average at end: {}", load.trim());
 }
 
-/// Timed runs per row and backend (the best is reported).
+/// Timed runs per row, backend and side (hand, generated; the best is reported).
 const REPS: usize = 3;
 
-/// One table: model `names` all hand, each of `each` generated alone, all generated.
+/// Candidate-samples per second of `m` on `eval` (`cpu`: per CPU-second of this process,
+/// else wall), one timed run.
+fn rate(eval: &mut dyn BatchEvaluator, m: &Model, y: &[f64], cands: &[f64], cpu: bool) -> f64 {
+    let work = (cands.len() / m.n_params()) as f64 * y.len() as f64;
+    let (t0, u0) = (Instant::now(), cpu_seconds());
+    let _ = eval.evaluate(m, y, RIG_FS, cands).unwrap();
+    let (dt, du) = (t0.elapsed().as_secs_f64(), cpu_seconds() - u0);
+    if cpu {
+        work / du.max(0.01)
+    } else {
+        work / dt
+    }
+}
+
+/// One table: model `names` with each of `each` generated alone, then all generated;
+/// each row against the all-hand model in the same row, runs alternated hand, generated,
+/// hand, … (REPS each, best kept) so that a change of the shared machine's load between
+/// rows does not enter the ratio.
 fn described_rows(gpu: &mut Option<GpuBatch>, names: &[&str], each: &[&str], c: usize) {
     let cfg = ModelConfig::default();
     let (truth, xt) = model_with_truth(names, cfg.clone());
     let y = record(&truth, &xt, N, 7);
     let ct = candidates(&truth, &xt, c, 21);
     println!("\nmodel {}:", names.join("+"));
-    // all hand again last: how far the shared machine drifted during the table
-    let mut rows: Vec<(String, Vec<&str>)> = vec![
-        ("all hand-written".into(), vec![]),
-        ("all generated".into(), names.to_vec()),
-    ];
+    let mut rows: Vec<(String, Vec<&str>)> = Vec::new();
     for &e in each {
         rows.push((format!("{e} generated"), vec![e]));
     }
-    rows.push(("all hand-written (again)".into(), vec![]));
-    println!("\n| kernels | CPU cand-samples/s (wall) | CPU per core-second | GPU cand-samples/s | CPU vs hand | GPU vs hand |");
-    println!("|---|---:|---:|---:|---:|---:|");
+    rows.push(("all generated".into(), names.to_vec()));
+    println!("\n| kernels | CPU hand per core-second | CPU generated per core-second | GPU hand | GPU generated | CPU vs hand | GPU vs hand |");
+    println!("|---|---:|---:|---:|---:|---:|---:|");
+    let hand = with_described(names, &[], &cfg);
     let mut cpu = CpuBatch::new();
-    let (mut base_cpu, mut base_gpu) = (f64::NAN, f64::NAN);
-    let work = c as f64 * N as f64;
-    for (label, described) in &rows {
-        let m = with_described(names, described, &cfg);
-        let cands: Vec<f64> = ct
-            .chunks(truth.n_params())
+    let cands_of = |m: &Model| -> Vec<f64> {
+        ct.chunks(truth.n_params())
             .flat_map(|x| {
                 m.params
                     .specs
@@ -373,28 +383,30 @@ fn described_rows(gpu: &mut Option<GpuBatch>, names: &[&str], each: &[&str], c: 
                     .map(|p| x[truth.params.idx(&p.name)])
                     .collect::<Vec<_>>()
             })
-            .collect();
-        let np = m.n_params();
-        let _ = cpu.evaluate(&m, &y, RIG_FS, &cands[..np]).unwrap();
-        // best of REPS: the machine is shared, the fastest run is the least disturbed
-        let (mut cw, mut cc, mut gw) = (0.0f64, 0.0f64, f64::NAN);
+            .collect()
+    };
+    let ch = cands_of(&hand);
+    for (label, described) in &rows {
+        let m = with_described(names, described, &cfg);
+        let cg = cands_of(&m);
+        let (nh, ng) = (hand.n_params(), m.n_params());
+        let _ = cpu.evaluate(&hand, &y, RIG_FS, &ch[..nh]).unwrap();
+        let _ = cpu.evaluate(&m, &y, RIG_FS, &cg[..ng]).unwrap();
+        let (mut ch_best, mut cg_best) = (0.0f64, 0.0f64);
         for _ in 0..REPS {
-            let (t0, u0) = (Instant::now(), cpu_seconds());
-            let _ = cpu.evaluate(&m, &y, RIG_FS, &cands).unwrap();
-            let (dt, du) = (t0.elapsed().as_secs_f64(), cpu_seconds() - u0);
-            cw = cw.max(work / dt);
-            cc = cc.max(work / du.max(0.01));
+            ch_best = ch_best.max(rate(&mut cpu, &hand, &y, &ch, true));
+            cg_best = cg_best.max(rate(&mut cpu, &m, &y, &cg, true));
         }
+        let (mut gh_best, mut gg_best) = (f64::NAN, f64::NAN);
         if let Some(g) = gpu.as_mut() {
-            let _ = g.evaluate(&m, &y, RIG_FS, &cands[..np]).unwrap(); // compile + upload
+            // compile + upload
+            let _ = g.evaluate(&hand, &y, RIG_FS, &ch[..nh]).unwrap();
+            let _ = g.evaluate(&m, &y, RIG_FS, &cg[..ng]).unwrap();
+            (gh_best, gg_best) = (0.0, 0.0);
             for _ in 0..REPS {
-                let t0 = Instant::now();
-                let _ = g.evaluate(&m, &y, RIG_FS, &cands).unwrap();
-                gw = (work / t0.elapsed().as_secs_f64()).max(if gw.is_nan() { 0.0 } else { gw });
+                gh_best = gh_best.max(rate(g, &hand, &y, &ch, false));
+                gg_best = gg_best.max(rate(g, &m, &y, &cg, false));
             }
-        }
-        if described.is_empty() && base_cpu.is_nan() {
-            (base_cpu, base_gpu) = (cc, gw);
         }
         let f = |v: f64| {
             if v.is_nan() {
@@ -411,12 +423,13 @@ fn described_rows(gpu: &mut Option<GpuBatch>, names: &[&str], each: &[&str], c: 
             }
         };
         println!(
-            "| {label} | {} | {} | {} | {} | {} |",
-            f(cw),
-            f(cc),
-            f(gw),
-            r(cc, base_cpu),
-            r(gw, base_gpu)
+            "| {label} | {} | {} | {} | {} | {} | {} |",
+            f(ch_best),
+            f(cg_best),
+            f(gh_best),
+            f(gg_best),
+            r(cg_best, ch_best),
+            r(gg_best, gh_best)
         );
     }
 }

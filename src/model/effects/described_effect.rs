@@ -37,6 +37,73 @@ pub struct DescribedEffect {
     kernels: Result<Generated, String>,
 }
 
+/// The batch kernels of a description's checked contributions.
+fn generate(
+    name: &str,
+    exprs: &[(Target, usize, Expr)],
+    desc: &Description,
+) -> Result<Generated, String> {
+    let sites: Vec<(Site, &Expr)> = exprs
+        .iter()
+        .map(|(t, m, e)| {
+            let site = match t {
+                Target::Additive => Site::Additive,
+                Target::Envelope => Site::Envelope(*m),
+                Target::Phase => Site::Phase(*m),
+                Target::Gain => Site::Gain,
+                Target::Warp => Site::Warp,
+            };
+            (site, e)
+        })
+        .collect();
+    Generated::new(&sites, desc.params.len(), desc.carrier)
+        .map_err(|e| format!("effect '{name}': batch kernels: {e}"))
+}
+
+/// A catalog effect's batch kernels generated from its description (its only batch
+/// code): built on the first [`Self::part`] after [`Self::bind`], the description's
+/// parameters bound by name.
+#[derive(Default)]
+pub struct GeneratedKernels {
+    table: ParamTable,
+    gen: std::sync::OnceLock<Result<(Generated, Vec<usize>), String>>,
+}
+
+impl GeneratedKernels {
+    /// Bind to the model's parameter table (the kernels are generated again after).
+    pub fn bind(&mut self, p: &ParamTable) {
+        self.table = p.clone();
+        self.gen = std::sync::OnceLock::new();
+    }
+    /// The batch part of effect `name` from its description; None where the description
+    /// cannot be generated (the batch evaluators then refuse the model, naming it).
+    pub fn part(
+        &self,
+        name: &str,
+        desc: Option<Description>,
+        cfg: &ModelConfig,
+    ) -> Option<crate::model::kernel::part::BatchPart<'_>> {
+        let g = self.gen.get_or_init(|| {
+            let desc = desc.ok_or_else(|| format!("effect '{name}': no description"))?;
+            let exprs = desc
+                .exprs(cfg)
+                .map_err(|e| format!("effect '{name}': {e}"))?;
+            let g = generate(name, &exprs, &desc)?;
+            let idx = desc
+                .params
+                .iter()
+                .map(|s| {
+                    self.table
+                        .index(&s.name)
+                        .ok_or_else(|| format!("effect '{name}': '{}' not bound", s.name))
+                })
+                .collect::<Result<Vec<usize>, String>>()?;
+            Ok((g, idx))
+        });
+        g.as_ref().ok().map(|(g, idx)| g.part(idx))
+    }
+}
+
 impl DescribedEffect {
     pub fn new(name: &str, desc: Description, cfg: &ModelConfig) -> Result<Self, String> {
         let exprs = desc
@@ -45,21 +112,7 @@ impl DescribedEffect {
         let mut warp_params: Vec<usize> = Vec::new();
         let mut has_warp = false;
         let mut units = Vec::new();
-        let sites: Vec<(Site, &Expr)> = exprs
-            .iter()
-            .map(|(t, m, e)| {
-                let site = match t {
-                    Target::Additive => Site::Additive,
-                    Target::Envelope => Site::Envelope(*m),
-                    Target::Phase => Site::Phase(*m),
-                    Target::Gain => Site::Gain,
-                    Target::Warp => Site::Warp,
-                };
-                (site, e)
-            })
-            .collect();
-        let kernels = Generated::new(&sites, desc.params.len(), desc.carrier)
-            .map_err(|e| format!("effect '{name}': batch kernels: {e}"));
+        let kernels = generate(name, &exprs, &desc);
         for (target, m, e) in &exprs {
             if *target == Target::Warp {
                 let used: Vec<usize> = (0..desc.params.len())

@@ -24,7 +24,7 @@ pub(crate) use super::shared::{set_if_free, set_pair};
 pub use breakage_pulse::BreakagePulse;
 pub use breakage_shift::BreakageShift;
 pub use clearance_gain::ClearanceGain;
-pub use described_effect::DescribedEffect;
+pub use described_effect::{DescribedEffect, GeneratedKernels};
 pub use description::{Contribution, Description, Linearity, Target};
 pub use formula::FormulaEffect;
 pub use line_family::{FamilyMember, LineFamily};
