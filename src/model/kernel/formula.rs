@@ -6,7 +6,7 @@
 
 use super::part::{phase64, quad_phase, BatchPart, PackCtx};
 use super::tile::{cos_u32, exp_neg, rad_to_u32, Tile, T};
-use crate::model::expr::{wgsl, Lowered, Ph, L};
+use crate::model::expr::{wgsl, Lowered, Ph, L, P, S};
 
 /// One operation of the tile program; operands are earlier registers.
 #[derive(Debug, Clone, Copy)]
@@ -70,6 +70,36 @@ fn eval_uniform_l(l: &L, w: &[u32], gain: f32) -> f32 {
         L::Sin(ph, a) if ph.is_zero() => cos_u32(rad_to_u32(e(a)).wrapping_sub(0x4000_0000)),
         L::T | L::Cos(..) | L::Sin(..) | L::Rot1(..) => f32::NAN, // not uniform
     }
+}
+
+/// A uniform lowered expression over the local parameters (its words' expressions);
+/// None where it reads the gain.
+fn l_to_s(l: &L, words: &[S]) -> Option<S> {
+    let e = |a: &L| l_to_s(a, words).map(Box::new);
+    Some(match l {
+        L::Num(v) => S::Num(*v as f64),
+        L::Word(i) => words.get(*i)?.clone(),
+        L::Neg(a) => S::Neg(e(a)?),
+        L::Add(a, b) => S::Add(e(a)?, e(b)?),
+        L::Sub(a, b) => S::Sub(e(a)?, e(b)?),
+        L::Mul(a, b) => S::Mul(e(a)?, e(b)?),
+        L::Div(a, b) => S::Div(e(a)?, e(b)?),
+        L::Powi(a, n) => S::Powi(e(a)?, *n),
+        L::Exp(a) => S::Exp(e(a)?),
+        L::Sqrt(a) => S::Sqrt(e(a)?),
+        L::Cos(ph, a) | L::Sin(ph, a) if ph.is_zero() => {
+            let p = Box::new(P {
+                mult: 0,
+                off: l_to_s(a, words)?,
+            });
+            if matches!(l, L::Cos(..)) {
+                S::Cos(p)
+            } else {
+                S::Sin(p)
+            }
+        }
+        L::T | L::Gain | L::Cos(..) | L::Sin(..) | L::Rot1(..) => return None,
+    })
 }
 
 /// c + a·f with c, a uniform (f the rest), as lowered expressions.
@@ -247,40 +277,37 @@ impl TileProg {
             _ => None,
         }
     }
-    /// A line ([`Self::line_q`]) as C + A cos qθ_rot + B sin qθ_rot: (C, A, B).
-    pub(crate) fn line_coefs(&self, w: &[u32], gain: f32) -> (f32, f32, f32) {
-        let Fast::Fused(f) = &self.fast else {
-            return (f32::NAN, f32::NAN, f32::NAN);
-        };
-        let v = |l: &L| eval_uniform_l(l, w, gain);
-        let (c, a) = (v(&f.inner.c), v(&f.inner.a));
-        match &f.core {
-            Core::Poly { psi, sin, .. } => {
-                // cos(qθ + o) = cos qθ cos o − sin qθ sin o (o = ψ, or ψ − π/2 for sin)
-                let o = rad_to_u32(v(psi)).wrapping_sub(if *sin { 0x4000_0000 } else { 0 });
-                let (so, co) = super::tile::sincos_u32(o);
-                (c, a * co, -(a * so))
-            }
-            Core::Rot1 { a: ra, b: rb } => (c, a * v(ra), a * v(rb)),
-        }
-    }
-    /// A line's (C, A, B) in WGSL over its words `words` (see [`Self::line_coefs`]).
-    pub(crate) fn line_wgsl(&self, words: &wgsl::Words) -> Option<(String, String, String)> {
+    /// A line ([`Self::line_q`]) as (C, A, B) of C + A cos qθ_rot + B sin qθ_rot over the
+    /// local parameters, `words` the hoisted values of its lowered formula (None where it
+    /// reads the record's gain, which is known only per sample).
+    pub(crate) fn line_s(&self, words: &[S]) -> Option<(S, S, S)> {
         let Fast::Fused(f) = &self.fast else {
             return None;
         };
-        let e = |l: &L| wgsl::expr(l, words);
-        let (c, a) = (e(&f.inner.c), e(&f.inner.a));
+        let e = |l: &L| l_to_s(l, words);
+        let (c, a) = (e(&f.inner.c)?, e(&f.inner.a)?);
+        let trig = |cos: bool, psi: &S| {
+            let p = Box::new(P {
+                mult: 0,
+                off: psi.clone(),
+            });
+            if cos {
+                S::Cos(p)
+            } else {
+                S::Sin(p)
+            }
+        };
+        let mul = |x: &S, y: S| S::Mul(Box::new(x.clone()), Box::new(y));
         Some(match &f.core {
-            Core::Poly { psi, sin: false, .. } => {
-                let p = e(psi);
-                (c, format!("{a} * cos({p})"), format!("-({a} * sin({p}))"))
+            Core::Poly { psi, sin, .. } => {
+                let psi = e(psi)?;
+                if *sin {
+                    (c, mul(&a, trig(false, &psi)), mul(&a, trig(true, &psi)))
+                } else {
+                    (c, mul(&a, trig(true, &psi)), S::Neg(Box::new(mul(&a, trig(false, &psi)))))
+                }
             }
-            Core::Poly { psi, sin: true, .. } => {
-                let p = e(psi);
-                (c, format!("{a} * sin({p})"), format!("{a} * cos({p})"))
-            }
-            Core::Rot1 { a: ra, b: rb } => (c, format!("{a} * {}", e(ra)), format!("{a} * {}", e(rb))),
+            Core::Rot1 { a: ra, b: rb } => (c, mul(&a, e(ra)?), mul(&a, e(rb)?)),
         })
     }
     fn push(&mut self, l: &L, lw: &Lowered) -> usize {

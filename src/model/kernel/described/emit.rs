@@ -9,7 +9,7 @@ use crate::model::expr::{wgsl, S};
 use crate::model::kernel::part::{inc64, phase64, quad96, quad_phase, BatchPart, PackCtx, WgslCtx};
 use crate::model::kernel::tile::{GenBufs, OrderAcc, Tile, T};
 
-use super::units::MAX_LINE_Q;
+use super::units::MAX_LINES;
 
 impl Generated {
     /// The batch part; `idx[j]` is the model index of local parameter j.
@@ -26,19 +26,27 @@ impl Generated {
                 .units
                 .iter()
                 .any(|u| u.f32_part.as_ref().is_some_and(|(l, _)| l.follows_rev()));
-        if self.units.iter().any(|u| u.site == Site::Warp) {
-            p.wgsl_warp = Some(Box::new(|c| {
-                format!(
-                    "rot += {} + phase64({}, {}, k) + quad96({}, {}, {}, k);",
-                    c.u(0),
-                    c.u(1),
-                    c.u(2),
-                    c.u(3),
-                    c.u(4),
-                    c.u(5)
-                )
+        if let Some(u) = self.units.iter().find(|u| u.site == Site::Warp) {
+            // only the parts the warp has (drift·t²/2: the t² words alone)
+            let (c0, c1, c2) = (u.c0.is_some(), u.c1.is_some(), u.c2.is_some());
+            p.wgsl_warp = Some(Box::new(move |c| {
+                let mut v = Vec::new();
+                if c0 {
+                    v.push(c.u(0));
+                }
+                if c1 {
+                    v.push(format!("phase64({}, {}, k)", c.u(1), c.u(2)));
+                }
+                if c2 {
+                    v.push(format!("quad96({}, {}, {}, k)", c.u(3), c.u(4), c.u(5)));
+                }
+                if v.is_empty() {
+                    String::new()
+                } else {
+                    format!("rot += {};", v.join(" + "))
+                }
             }));
-            p.cpu_warp = Some(warp_tile);
+            p.cpu_warp = Some(if c2 && !c0 && !c1 { warp_quad_tile } else { warp_tile });
         }
         if !self.shapes.is_empty()
             || self.shared.is_some()
@@ -108,6 +116,11 @@ impl Generated {
                 w[u.w_c0()] = ((q * c.rev[0]).rem_euclid(1.0) * 4294967296.0).round() as u64 as u32;
             }
         }
+        for (j, l) in self.lines.iter().enumerate() {
+            for (k, e) in l.cab.iter().enumerate() {
+                w[self.lines_base + 3 * j + k] = (eval_uniform(e, &local) as f32).to_bits();
+            }
+        }
         if let Some((r, b)) = &self.shared {
             let (hi, lo) = inc64(eval_uniform(r, &local) / c.fs);
             w[*b] = hi;
@@ -155,23 +168,18 @@ impl Generated {
             // the lines by the angle-sum recurrence from cos/sin θ_rot (one cosine a sample)
             s += "{ var cn = c1; var sn = s1;\n";
             let mut n = 1;
-            for &ui in &self.lines {
-                let u = &self.units[ui];
-                let (l, p) = u.f32_part.as_ref().unwrap();
-                let (f, w) = (|i: usize| c.f(u.base + i), |i: usize| c.u(u.base + i));
-                let words = wgsl::Words { f: &f, u: &w, l };
-                let q = p.line_q().unwrap();
-                while n < q {
+            for (j, l) in self.lines.iter().enumerate() {
+                while n < l.q {
                     s += "{ let t = cn * c1 - sn * s1; sn = sn * c1 + cn * s1; cn = t; }\n";
                     n += 1;
                 }
-                let (k, a, b) = p.line_wgsl(&words).unwrap();
-                s += &format!("add += {k} + ({a}) * cn + ({b}) * sn;\n");
+                let f = |k: usize| c.f(self.lines_base + 3 * j + k);
+                s += &format!("add += {} + {} * cn + {} * sn;\n", f(0), f(1), f(2));
             }
             s += "}\n";
         }
         for (ui, u) in self.units.iter().enumerate() {
-            if self.lines.contains(&ui) {
+            if self.lines.iter().any(|l| l.unit == ui) {
                 continue;
             }
             match (u.site, self.wgsl_f32(u, c)) {
@@ -206,15 +214,13 @@ impl Generated {
             t.gen[pos] = b;
         }
         if !self.lines.is_empty() {
-            let mut ls = [(0u32, 0f32, 0f32); MAX_LINE_Q as usize];
+            let mut ls = [(0u32, 0f32, 0f32); MAX_LINES];
             let mut c = 0f32;
-            let n = self.lines.len().min(ls.len());
-            for (l, &ui) in ls.iter_mut().zip(&self.lines) {
-                let u = &self.units[ui];
-                let p = &u.f32_part.as_ref().unwrap().1;
-                let (k, a, b) = p.line_coefs(&w[u.base..], t.gain);
-                *l = (p.line_q().unwrap(), a, b);
-                c += k;
+            let n = self.lines.len().min(MAX_LINES);
+            for (j, (l, line)) in ls.iter_mut().zip(&self.lines).enumerate() {
+                let f = |k: usize| f32::from_bits(w[self.lines_base + 3 * j + k]);
+                *l = (line.q, f(1), f(2));
+                c += f(0);
             }
             lines_tile(&ls[..n], c, t);
         }
@@ -224,7 +230,7 @@ impl Generated {
             else {
                 continue;
             };
-            if self.lines.contains(&ui) {
+            if self.lines.iter().any(|l| l.unit == ui) {
                 continue;
             }
             if u.site == Site::Gain {
@@ -390,6 +396,15 @@ fn order_tile(k: [f32; 2], sh: Option<(f32, &[f32; T])>, ph: [u32; 3], rate: Opt
     // the order's record values summed once: env += E (+ k·shape), phu += q·rot + c0
     // (+ m·rate phase), phf += F
     let ([env_c, phf_c], [mult, c0, qm]) = (k, ph);
+    if sh.is_none() && rate.is_none() && env_c != 0.0 && phf_c != 0.0 && (mult != 0 || c0 != 0) {
+        // a carrier (mesh): the three accumulators in one pass
+        for i in 0..T {
+            acc.env[i] += env_c;
+            acc.phu[i] = acc.phu[i].wrapping_add(t.rot[i].wrapping_mul(mult)).wrapping_add(c0);
+            acc.phf[i] += phf_c;
+        }
+        return;
+    }
     match sh {
         Some((ks, s)) => {
             for i in 0..T {
@@ -485,6 +500,15 @@ fn exact_phase_tile(mult: u32, c0: u32, inc: Option<(u32, u32)>, quad: Option<(u
         for i in 0..T {
             phu[i] = phu[i].wrapping_add(quad_phase(d, t.k[i]));
         }
+    }
+}
+}
+
+crate::cpu_kernel! {
+fn warp_quad_tile(w: &[u32], t: &mut Tile) {
+    let d = (w[3], w[4], w[5]);
+    for i in 0..T {
+        t.rot[i] = t.rot[i].wrapping_add(quad_phase(d, t.k[i]));
     }
 }
 }

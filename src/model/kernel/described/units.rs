@@ -110,15 +110,26 @@ pub struct Generated {
     /// Units of each order lo..=hi (indices into `units`).
     pub(super) by_order: Vec<Vec<usize>>,
     /// Additive lines c + a·cos(qθ_rot + ψ) run together by the angle-sum recurrence
-    /// from cos/sin θ_rot (indices into `units`, by q), as the hand rotation kernel.
-    pub(super) lines: Vec<usize>,
+    /// from cos/sin θ_rot, as C + A cos qθ_rot + B sin qθ_rot with C, A, B computed on the
+    /// host (three record words from `lines_base` on, per line), sorted by q.
+    pub(super) lines: Vec<Line>,
+    pub(super) lines_base: usize,
     /// A t rate (cycles/s, local-parameter expression) the orders' phases share as m × it
     /// (Eq. 4's m √K_m), and its two fixed-point words: reduced once per sample.
     pub(super) shared: Option<(S, usize)>,
 }
 
-/// Lines the recurrence runs at most (highest q).
+/// One additive line of the recurrence: its unit, q and (C, A, B) over the local
+/// parameters.
+pub(super) struct Line {
+    pub(super) unit: usize,
+    pub(super) q: u32,
+    pub(super) cab: [S; 3],
+}
+
+/// Lines the recurrence runs at most (highest q), and how many per effect.
 pub(super) const MAX_LINE_Q: u32 = 32;
+pub(super) const MAX_LINES: usize = 64;
 
 /// The t rate the phase terms share as m × it, in cycles/s: every phase term with a t
 /// coefficient (no ratio) has c1 = m·r for one r (checked on three parameter points), and
@@ -244,15 +255,26 @@ impl Generated {
                 })
                 .collect()
         });
-        let line_q = |u: &Unit| match (&u.site, &u.f32_part) {
-            (Site::Additive, Some((_, p))) => p.line_q().filter(|&q| q <= MAX_LINE_Q),
+        let line = |(i, u): (usize, &Unit)| match (&u.site, &u.f32_part) {
+            (Site::Additive, Some((l, p))) => {
+                let q = p.line_q().filter(|&q| q <= MAX_LINE_Q)?;
+                let (c, a, b) = p.line_s(&l.words)?;
+                Some(Line {
+                    unit: i,
+                    q,
+                    cab: [c, a, b],
+                })
+            }
             _ => None,
         };
-        let mut lines: Vec<usize> = (0..units.len()).filter(|&i| line_q(&units[i]).is_some()).collect();
+        let mut lines: Vec<Line> = units.iter().enumerate().filter_map(line).collect();
         if lines.len() < 2 {
             lines.clear();
         }
-        lines.sort_by_key(|&i| line_q(&units[i]));
+        lines.sort_by_key(|l| l.q);
+        lines.truncate(MAX_LINES);
+        let lines_base = base;
+        base += 3 * lines.len();
         Ok(Generated {
             units,
             shapes,
@@ -262,6 +284,7 @@ impl Generated {
             np,
             by_order,
             lines,
+            lines_base,
             shared,
         })
     }
