@@ -12,6 +12,8 @@
 //!                                          of PULSEFIT_BENCH_C), each against its limit
 //!                                          (lanes × FMA ports × 2 × clock / ops; 512-bit
 //!                                          vectors count one port on AMD Zen 4)
+//!   PULSEFIT_BENCH_ROWS=mesh,all           (described) only these rows
+//!   PULSEFIT_BENCH_REPS=5                  (described) timed runs per side (3)
 //!   PULSEFIT_BENCH_NO_GPU=1                no GPU path (a software adapter is slow)
 //!   PULSEFIT_SIMD=scalar|avx2|avx512       the CPU path's level (default: the widest)
 
@@ -300,11 +302,10 @@ fn with_described(names: &[&str], described: &[&str], cfg: &ModelConfig) -> Mode
         .iter()
         .map(|n| {
             let hand = effect_by_name(n, cfg).unwrap();
-            if described.contains(n) {
-                let d = hand.description(cfg).unwrap();
-                Box::new(DescribedEffect::new(n, d, cfg).unwrap()) as Box<dyn Effect>
-            } else {
-                hand
+            // speed_profile (piecewise in t) has no description: its hand kernels stay
+            match hand.description(cfg).filter(|_| described.contains(n)) {
+                Some(d) => Box::new(DescribedEffect::new(n, d, cfg).unwrap()) as Box<dyn Effect>,
+                None => hand,
             }
         })
         .collect();
@@ -338,8 +339,23 @@ fn described_vs_hand() {
     println!("\nload average at end: {}", load.trim());
 }
 
-/// Timed runs per row, backend and side (hand, generated; the best is reported).
-const REPS: usize = 3;
+/// Timed runs per row, backend and side (hand, generated; the best is reported):
+/// PULSEFIT_BENCH_REPS, 3 by default.
+fn reps() -> usize {
+    c_list("PULSEFIT_BENCH_REPS", &[3])[0].max(1)
+}
+
+/// The rows asked for (PULSEFIT_BENCH_ROWS=rotation,mesh,all: those effects generated
+/// alone, `all` the row with every effect generated); every row without it.
+fn row_wanted(label: &str) -> bool {
+    match std::env::var("PULSEFIT_BENCH_ROWS") {
+        Ok(v) => v.split(',').any(|r| {
+            let r = r.trim();
+            label == format!("{r} generated") || (r == "all" && label == "all generated")
+        }),
+        Err(_) => true,
+    }
+}
 
 /// Candidate-samples per second of `m` on `eval` (`cpu`: per CPU-second of this process,
 /// else wall), one timed run.
@@ -387,13 +403,16 @@ fn described_rows(gpu: &mut Option<GpuBatch>, names: &[&str], each: &[&str], c: 
     };
     let ch = cands_of(&hand);
     for (label, described) in &rows {
+        if !row_wanted(label) {
+            continue;
+        }
         let m = with_described(names, described, &cfg);
         let cg = cands_of(&m);
         let (nh, ng) = (hand.n_params(), m.n_params());
         let _ = cpu.evaluate(&hand, &y, RIG_FS, &ch[..nh]).unwrap();
         let _ = cpu.evaluate(&m, &y, RIG_FS, &cg[..ng]).unwrap();
         let (mut ch_best, mut cg_best) = (0.0f64, 0.0f64);
-        for _ in 0..REPS {
+        for _ in 0..reps() {
             ch_best = ch_best.max(rate(&mut cpu, &hand, &y, &ch, true));
             cg_best = cg_best.max(rate(&mut cpu, &m, &y, &cg, true));
         }
@@ -403,7 +422,7 @@ fn described_rows(gpu: &mut Option<GpuBatch>, names: &[&str], each: &[&str], c: 
             let _ = g.evaluate(&hand, &y, RIG_FS, &ch[..nh]).unwrap();
             let _ = g.evaluate(&m, &y, RIG_FS, &cg[..ng]).unwrap();
             (gh_best, gg_best) = (0.0, 0.0);
-            for _ in 0..REPS {
+            for _ in 0..reps() {
                 gh_best = gh_best.max(rate(g, &hand, &y, &ch, false));
                 gg_best = gg_best.max(rate(g, &m, &y, &cg, false));
             }

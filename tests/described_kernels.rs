@@ -1,9 +1,13 @@
 //! The batch kernels generated from each catalog effect's description
-//! (`DescribedEffect::batch_part`, src/model/kernel/described/) against the hand-written
-//! kernels: the batch J of the same candidates (near and far from the truth) with the hand
-//! part and with the generated one, on the CPU tile path and on the GPU (wgpu; lavapipe in
-//! CI), relative difference below the agreement tests' 1e-5 (batch::testkit::TOL); the
-//! generated J also against the f64 reference for a few candidates. A term the f32
+//! (`DescribedEffect::batch_part`, src/model/kernel/described/) against the catalog's
+//! kernels: the batch J of the same candidates (near and far from the truth) with the
+//! catalog part and with the generated one, on the CPU tile path and on the GPU (wgpu;
+//! lavapipe in CI), relative difference below the agreement tests' 1e-5
+//! (batch::testkit::TOL); the generated J also against the f64 reference for a few
+//! candidates, on both paths. Where the catalog effect has no hand kernel any more (its
+//! batch part is generated from its description, `GeneratedKernels`), the first
+//! comparison is of the generated kernel with itself and the f64 reference is the check,
+//! as in tests/batch_agreement.rs and tests/gpu_agreement.rs. A term the f32
 //! kernels cannot evaluate accurately (raw t in a phase beyond c1 t + c2 t²) is refused,
 //! naming the term. Without an adapter the GPU test skips, unless PULSEFIT_REQUIRE_GPU=1
 //! (then it fails).
@@ -182,7 +186,7 @@ fn generated_kernels_equal_the_hand_kernels_on_the_gpu() {
             &mut g,
             &c,
             &format!("gpu {described:?} in {names:?}"),
-            false,
+            true,
         );
         assert!(
             g.fallen_back().is_none(),

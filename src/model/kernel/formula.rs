@@ -256,10 +256,22 @@ impl TileProg {
     }
     /// Its value when it is one value per record (a uniform program), else None.
     pub(crate) fn uniform_value(&self, w: &[u32], gain: f32) -> Option<f32> {
-        match &self.fast {
-            Fast::Uniform(l) => Some(eval_uniform_l(l, w, gain)),
-            _ => None,
-        }
+        let Fast::Uniform(l) = &self.fast else {
+            return None;
+        };
+        // the common forms without the tree walk (called per order and tile): a word, a
+        // number, the gain times a word (mesh's `gain * a_h{m}`); the same operations
+        let word = |i: &usize| f32::from_bits(w[*i]);
+        Some(match l {
+            L::Word(i) => word(i),
+            L::Num(v) => *v,
+            L::Mul(a, b) => match (&**a, &**b) {
+                (L::Gain, L::Word(i)) => gain * word(i),
+                (L::Word(i), L::Gain) => word(i) * gain,
+                _ => eval_uniform_l(l, w, gain),
+            },
+            _ => eval_uniform_l(l, w, gain),
+        })
     }
     /// q of a line c + a·cos(qθ_rot + ψ) (sin too), q ≥ 1, with c, a, ψ record values.
     pub(crate) fn line_q(&self) -> Option<u32> {

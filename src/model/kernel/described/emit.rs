@@ -148,6 +148,10 @@ impl Generated {
     fn wgsl_sample(&self, c: &WgslCtx) -> String {
         let mut s = String::new();
         for (i, sh) in self.shapes.iter().enumerate() {
+            if sh.is_cth {
+                s += &format!("let ds{}_{i} = cth;\n", c.base);
+                continue;
+            }
             let (f, u) = (|k: usize| c.f(sh.base + k), |k: usize| c.u(sh.base + k));
             let e = wgsl::body(&wgsl::Words {
                 f: &f,
@@ -195,7 +199,7 @@ impl Generated {
     /// effect's buffers of the tile (kept for the order stage), the lines, the other
     /// additive terms and the gain.
     fn cpu_sample(&self, w: &[u32], t: &mut Tile) {
-        if !self.shapes.is_empty() || self.shared.is_some() {
+        if self.shapes.iter().any(|sh| !sh.is_cth) || self.shared.is_some() {
             let key = self.key();
             let pos = match t.gen.iter().position(|b| b.key == key) {
                 Some(p) => p,
@@ -256,6 +260,9 @@ impl Generated {
             SCRATCH.with(|sc| {
                 let sc = &mut sc.borrow_mut();
                 for (sh, buf) in self.shapes.iter().zip(b.f.iter_mut()) {
+                    if sh.is_cth {
+                        continue; // read from the tile
+                    }
                     *buf = [0.0; T];
                     sh.prog.run_into(&w[sh.base..], t, sc, buf);
                 }
@@ -314,7 +321,7 @@ impl Generated {
     fn cpu_order(&self, m: usize, w: &[u32], t: &Tile, acc: &mut OrderAcc) {
         let Some((lo, _)) = self.orders else { return };
         let own;
-        let bufs = if self.shapes.is_empty() && self.shared.is_none() {
+        let bufs = if self.shapes.iter().all(|sh| sh.is_cth) && self.shared.is_none() {
             None
         } else {
             let key = self.key();
@@ -335,15 +342,20 @@ impl Generated {
             let u = &self.units[ui];
             let wu = &w[u.base..];
             let env = matches!(u.site, Site::Envelope(_));
-            if let (Some((si, coef)), Some(b)) = (u.shaped, bufs) {
+            if let Some((si, coef)) = u.shaped {
                 let k = match coef {
                     Coef::Num(v) => v,
                     Coef::Word(i) => f32::from_bits(wu[i]),
                 };
+                let shape: &[f32; T] = match (self.shapes[si].is_cth, bufs) {
+                    (true, _) => &t.cth,
+                    (false, Some(b)) => &b.f[si],
+                    (false, None) => continue, // not reached: such a shape has buffers
+                };
                 match (env, env_sh) {
-                    (true, None) => env_sh = Some((k, &b.f[si])),
-                    (true, Some(_)) => shaped_tile(k, &b.f[si], &mut acc.env),
-                    (false, _) => shaped_tile(k, &b.f[si], &mut acc.phf),
+                    (true, None) => env_sh = Some((k, shape)),
+                    (true, Some(_)) => shaped_tile(k, shape, &mut acc.env),
+                    (false, _) => shaped_tile(k, shape, &mut acc.phf),
                 }
             } else if let Some((_, prog)) = &u.f32_part {
                 match prog.uniform_value(wu, g) {

@@ -71,6 +71,9 @@ pub(super) struct Shape {
     pub(super) base: usize,
     pub(super) lowered: Lowered,
     pub(super) prog: TileProg,
+    /// The shape is cos θ itself, which the tile and the shader already hold (`cth`): no
+    /// buffer, no pass.
+    pub(super) is_cth: bool,
 }
 
 impl Unit {
@@ -417,11 +420,14 @@ fn f32_part(
                             let l = lower(sh.clone());
                             let prog = TileProg::new(&l);
                             let n = l.n_words();
+                            let is_cth = matches!((&sh, e.phi), (S::Cos(p), Some(phi))
+                                if p.mult == 1 && p.off == S::Param(phi));
                             shapes.push(Shape {
                                 s: sh,
                                 base: *base,
                                 lowered: l,
                                 prog,
+                                is_cth,
                             });
                             *base += n;
                             shapes.len() - 1
