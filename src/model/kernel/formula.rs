@@ -8,6 +8,34 @@ use super::part::{phase64, quad_phase, BatchPart, PackCtx};
 use super::tile::{cos_u32, exp_neg, rad_to_u32, Tile, T};
 use crate::model::expr::{wgsl, Lowered, Ph, L, P, S};
 
+/// A record value: a number, word i, the record's gain times word i.
+#[derive(Debug, Clone, Copy)]
+pub(crate) enum UVal {
+    Num(f32),
+    Word(usize),
+    GainWord(usize),
+}
+
+impl UVal {
+    /// The same word `off` further on (a unit's word in the effect's record).
+    pub(crate) fn shifted(self, off: usize) -> UVal {
+        match self {
+            UVal::Word(i) => UVal::Word(i + off),
+            UVal::GainWord(i) => UVal::GainWord(i + off),
+            n => n,
+        }
+    }
+    /// Its value from the record words and the gain.
+    #[inline(always)]
+    pub(crate) fn value(self, w: &[u32], gain: f32) -> f32 {
+        match self {
+            UVal::Num(v) => v,
+            UVal::Word(i) => f32::from_bits(w[i]),
+            UVal::GainWord(i) => gain * f32::from_bits(w[i]),
+        }
+    }
+}
+
 /// One operation of the tile program; operands are earlier registers.
 #[derive(Debug, Clone, Copy)]
 pub enum TOp {
@@ -272,6 +300,23 @@ impl TileProg {
             },
             _ => eval_uniform_l(l, w, gain),
         })
+    }
+    /// Its value as a plain record value (a number, a word, the gain times a word), the
+    /// forms an order stage reads without evaluating the formula; word indices are the
+    /// program's.
+    pub(crate) fn simple(&self) -> Option<UVal> {
+        let Fast::Uniform(l) = &self.fast else {
+            return None;
+        };
+        match l {
+            L::Word(i) => Some(UVal::Word(*i)),
+            L::Num(v) => Some(UVal::Num(*v)),
+            L::Mul(a, b) => match (&**a, &**b) {
+                (L::Gain, L::Word(i)) | (L::Word(i), L::Gain) => Some(UVal::GainWord(*i)),
+                _ => None,
+            },
+            _ => None,
+        }
     }
     /// q of a line c + a·cos(qθ_rot + ψ) (sin too), q ≥ 1, with c, a, ψ record values.
     pub(crate) fn line_q(&self) -> Option<u32> {

@@ -335,56 +335,54 @@ impl Generated {
                 }
             }
         };
-        let g = t.gain;
-        let (mut env_c, mut phf_c, mut mult, mut c0, mut qm) = (0f32, 0f32, 0u32, 0u32, 0u32);
+        let (g, plan) = (t.gain, &self.plans[m - lo]);
+        let (mut env_c, mut phf_c) = (0f32, 0f32);
+        for v in &plan.env {
+            env_c += v.value(w, g);
+        }
+        for v in &plan.phf {
+            phf_c += v.value(w, g);
+        }
         let mut env_sh: Option<(f32, &[f32; T])> = None;
-        for &ui in &self.by_order[m - lo] {
+        for &(si, k, env) in &plan.shaped {
+            let k = k.value(w, g);
+            let shape: &[f32; T] = match (self.shapes[si].is_cth, bufs) {
+                (true, _) => &t.cth,
+                (false, Some(b)) => &b.f[si],
+                (false, None) => continue, // not reached: such a shape has buffers
+            };
+            match (env, env_sh) {
+                (true, None) => env_sh = Some((k, shape)),
+                (true, Some(_)) => shaped_tile(k, shape, &mut acc.env),
+                (false, _) => shaped_tile(k, shape, &mut acc.phf),
+            }
+        }
+        for &ui in &plan.per_sample {
+            let u = &self.units[ui];
+            if let Some((_, prog)) = &u.f32_part {
+                SCRATCH.with(|sc| {
+                    let out = match u.site {
+                        Site::Envelope(_) => &mut acc.env,
+                        _ => &mut acc.phf,
+                    };
+                    prog.run_into(&w[u.base..], t, &mut sc.borrow_mut(), out)
+                });
+            }
+        }
+        for &ui in &plan.timed {
             let u = &self.units[ui];
             let wu = &w[u.base..];
-            let env = matches!(u.site, Site::Envelope(_));
-            if let Some((si, coef)) = u.shaped {
-                let k = match coef {
-                    Coef::Num(v) => v,
-                    Coef::Word(i) => f32::from_bits(wu[i]),
-                };
-                let shape: &[f32; T] = match (self.shapes[si].is_cth, bufs) {
-                    (true, _) => &t.cth,
-                    (false, Some(b)) => &b.f[si],
-                    (false, None) => continue, // not reached: such a shape has buffers
-                };
-                match (env, env_sh) {
-                    (true, None) => env_sh = Some((k, shape)),
-                    (true, Some(_)) => shaped_tile(k, shape, &mut acc.env),
-                    (false, _) => shaped_tile(k, shape, &mut acc.phf),
-                }
-            } else if let Some((_, prog)) = &u.f32_part {
-                match prog.uniform_value(wu, g) {
-                    Some(v) if env => env_c += v,
-                    Some(v) => phf_c += v,
-                    None => SCRATCH.with(|sc| {
-                        let out = if env { &mut acc.env } else { &mut acc.phf };
-                        prog.run_into(wu, t, &mut sc.borrow_mut(), out)
-                    }),
-                }
-            }
-            if env {
-                continue;
-            }
-            mult = mult.wrapping_add(u.mult as u32);
-            if u.ratio.is_some() {
-                c0 = c0.wrapping_add(wu[u.w_c0()]);
-            }
-            if u.shared {
-                qm = qm.wrapping_add(m as u32);
-            }
             let inc = u.has_c1().then(|| (wu[u.w_c1()], wu[u.w_c1() + 1]));
             let quad = u
                 .has_c2()
                 .then(|| (wu[u.w_c2()], wu[u.w_c2() + 1], wu[u.w_c2() + 2]));
-            if inc.is_some() || quad.is_some() {
-                exact_phase_tile(0, 0, inc, quad, t, &mut acc.phu);
-            }
+            exact_phase_tile(0, 0, inc, quad, t, &mut acc.phu);
         }
+        let mut c0 = 0u32;
+        for &i in &plan.c0 {
+            c0 = c0.wrapping_add(w[i]);
+        }
+        let (mult, qm) = (plan.mult, plan.qm);
         let rate = bufs.and_then(|b| b.u.first()).filter(|_| qm != 0);
         order_tile([env_c, phf_c], env_sh, [mult, c0, qm], rate, t, acc);
     }

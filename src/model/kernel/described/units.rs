@@ -7,7 +7,7 @@ use std::f64::consts::TAU;
 
 use crate::model::expr::eval::eval_uniform;
 use crate::model::expr::{split_phase, Expr, Lowered, PhaseSplit, S};
-use crate::model::kernel::formula::TileProg;
+use crate::model::kernel::formula::{TileProg, UVal};
 
 /// Where one generated contribution goes (the targets of a description, per order m).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -110,8 +110,8 @@ pub struct Generated {
     pub(super) creates: bool,
     /// Local parameters (the gain g is local index `np`).
     pub(super) np: usize,
-    /// Units of each order lo..=hi (indices into `units`).
-    pub(super) by_order: Vec<Vec<usize>>,
+    /// The order stage of each order lo..=hi, laid out once.
+    pub(super) plans: Vec<OrderPlan>,
     /// Additive lines c + a·cos(qθ_rot + ψ) run together by the angle-sum recurrence
     /// from cos/sin θ_rot, as C + A cos qθ_rot + B sin qθ_rot with C, A, B computed on the
     /// host (three record words from `lines_base` on, per line), sorted by q.
@@ -128,6 +128,60 @@ pub(super) struct Line {
     pub(super) unit: usize,
     pub(super) q: u32,
     pub(super) cab: [S; 3],
+}
+
+/// What the order stage of one carrier does, laid out when the kernels are generated (no
+/// walk over the units and their formulas per tile): the record values summed into the
+/// envelope and the phase offset, the shaped terms, the exact phase.
+#[derive(Default)]
+pub(super) struct OrderPlan {
+    pub(super) env: Vec<UVal>,
+    pub(super) phf: Vec<UVal>,
+    /// Shape index, coefficient, into the envelope (else the phase offset).
+    pub(super) shaped: Vec<(usize, UVal, bool)>,
+    /// Σ exact θ_rot multiples, the ratios' constant-cycle words, Σ m of the shared rate.
+    pub(super) mult: u32,
+    pub(super) c0: Vec<usize>,
+    pub(super) qm: u32,
+    /// Units whose f32 part varies per sample (run as tile programs), and those with t or
+    /// t² words of their own.
+    pub(super) per_sample: Vec<usize>,
+    pub(super) timed: Vec<usize>,
+}
+
+fn plan(units: &[Unit], of: &[usize], m: usize) -> OrderPlan {
+    let mut p = OrderPlan::default();
+    for &ui in of {
+        let u = &units[ui];
+        let env = matches!(u.site, Site::Envelope(_));
+        if let Some((si, coef)) = u.shaped {
+            let k = match coef {
+                Coef::Num(v) => UVal::Num(v),
+                Coef::Word(i) => UVal::Word(u.base + i),
+            };
+            p.shaped.push((si, k, env));
+        } else if let Some((_, prog)) = &u.f32_part {
+            match (prog.simple(), env) {
+                (Some(v), true) => p.env.push(v.shifted(u.base)),
+                (Some(v), false) => p.phf.push(v.shifted(u.base)),
+                (None, _) => p.per_sample.push(ui),
+            }
+        }
+        if env {
+            continue;
+        }
+        p.mult = p.mult.wrapping_add(u.mult as u32);
+        if u.ratio.is_some() {
+            p.c0.push(u.base + u.w_c0());
+        }
+        if u.shared {
+            p.qm = p.qm.wrapping_add(m as u32);
+        }
+        if u.has_c1() || u.has_c2() {
+            p.timed.push(ui);
+        }
+    }
+    p
 }
 
 /// Lines the recurrence runs at most (highest q), and how many per effect.
@@ -249,12 +303,13 @@ impl Generated {
         });
         let ms: Vec<usize> = units.iter().filter_map(|u| u.site.order()).collect();
         let orders = ms.iter().min().map(|&lo| (lo, *ms.iter().max().unwrap()));
-        let by_order = orders.map_or(Vec::new(), |(lo, hi)| {
+        let plans = orders.map_or(Vec::new(), |(lo, hi)| {
             (lo..=hi)
                 .map(|m| {
-                    (0..units.len())
+                    let of: Vec<usize> = (0..units.len())
                         .filter(|&i| units[i].site.order() == Some(m))
-                        .collect()
+                        .collect();
+                    plan(&units, &of, m)
                 })
                 .collect()
         });
@@ -285,7 +340,7 @@ impl Generated {
             orders,
             creates: carrier,
             np,
-            by_order,
+            plans,
             lines,
             lines_base,
             shared,
