@@ -12,6 +12,8 @@ pub struct ClearanceGain {
     i_g: usize,
     /// (order index o = m−1, a_h index) of every carrier in the model.
     a_h: Vec<(usize, usize)>,
+    /// Its batch kernels, generated from its description.
+    kernels: super::GeneratedKernels,
 }
 
 impl ClearanceGain {
@@ -45,6 +47,7 @@ impl Effect for ClearanceGain {
         vec![ParamSpec::new("g_d", "1", 0.0, 100.0, 1.0)]
     }
     fn bind(&mut self, p: &ParamTable) {
+        self.kernels.bind(p);
         self.i_g = p.idx("g_d");
         self.a_h = (1..=64)
             .filter_map(|m| p.index(&format!("a_h{m}")).map(|i| (m - 1, i)))
@@ -88,12 +91,8 @@ impl Effect for ClearanceGain {
             set_if_free(x, fixed, Some(self.i_g), num / den);
         }
     }
-    fn batch_part(&self, _cfg: &ModelConfig) -> Option<crate::model::kernel::part::BatchPart<'_>> {
-        use crate::model::kernel::part::*;
-        let mut p = BatchPart::new(1, Box::new(|x, _c, w| w[0] = f32w(x[self.i_g])));
-        p.wgsl_sample = Some(Box::new(|c| format!("gain = {};", c.f(0))));
-        p.cpu_sample = Some(|w, t| t.gain = f32::from_bits(w[0]));
-        Some(p)
+    fn batch_part(&self, cfg: &ModelConfig) -> Option<crate::model::kernel::part::BatchPart<'_>> {
+        self.kernels.part(self.name(), self.description(cfg), cfg)
     }
     fn description(&self, cfg: &ModelConfig) -> Option<Description> {
         Some(Description::new(self.params(cfg)).term(Target::Gain, None, Self::GAIN))

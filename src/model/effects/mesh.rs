@@ -19,6 +19,8 @@ pub struct Mesh {
     idx: Vec<(usize, usize, usize)>,
     /// Indices of the same order's am{m}, k_km{m} (flipped with A_mH's sign).
     partners: Vec<Vec<usize>>,
+    /// Its batch kernels, generated from its description.
+    kernels: super::GeneratedKernels,
 }
 
 impl Mesh {
@@ -34,6 +36,7 @@ impl Mesh {
             teeth: teeth as f64,
             idx: Vec::new(),
             partners: Vec::new(),
+            kernels: Default::default(),
         }
     }
 }
@@ -73,6 +76,7 @@ impl Effect for Mesh {
         v
     }
     fn bind(&mut self, p: &ParamTable) {
+        self.kernels.bind(p);
         self.idx = (self.lo..=self.hi)
             .map(|m| (m, p.idx(&format!("a_h{m}")), p.idx(&format!("zeta{m}"))))
             .collect();
@@ -153,31 +157,8 @@ impl Effect for Mesh {
             }
         }
     }
-    fn batch_part(&self, _cfg: &ModelConfig) -> Option<crate::model::kernel::part::BatchPart<'_>> {
-        use crate::model::kernel::part::*;
-        let z = self.teeth;
-        let mut p = BatchPart::new(
-            3 * self.idx.len(),
-            Box::new(move |x, _c, w| {
-                for (j, &(m, ia, iz)) in self.idx.iter().enumerate() {
-                    w[3 * j] = f32w(x[ia]);
-                    w[3 * j + 1] = f32w(x[iz]);
-                    w[3 * j + 2] = (m as f64 * z) as u32;
-                }
-            }),
-        );
-        p.orders = Some((self.lo, self.hi));
-        p.creates = true;
-        p.wgsl_order = Some(Box::new(|c| {
-            format!(
-                "env += gain * {}; phu += {} * rot; phf += {};",
-                c.f(3 * c.j),
-                c.u(3 * c.j + 2),
-                c.f(3 * c.j + 1)
-            )
-        }));
-        p.cpu_order = Some(mesh_order);
-        Some(p)
+    fn batch_part(&self, cfg: &ModelConfig) -> Option<crate::model::kernel::part::BatchPart<'_>> {
+        self.kernels.part(self.name(), self.description(cfg), cfg)
     }
     fn description(&self, cfg: &ModelConfig) -> Option<Description> {
         Some(
@@ -187,16 +168,4 @@ impl Effect for Mesh {
                 .carrier(),
         )
     }
-}
-
-crate::cpu_kernel! {
-fn mesh_order(_m: usize, j: usize, w: &[u32], t: &crate::model::kernel::tile::Tile, acc: &mut crate::model::kernel::tile::OrderAcc) {
-    let (a, zeta, mz) = (f32::from_bits(w[3 * j]), f32::from_bits(w[3 * j + 1]), w[3 * j + 2]);
-    let a = a * t.gain;
-    for i in 0..crate::model::kernel::tile::T {
-        acc.env[i] += a;
-        acc.phu[i] = acc.phu[i].wrapping_add(mz.wrapping_mul(t.rot[i]));
-        acc.phf[i] += zeta;
-    }
-}
 }

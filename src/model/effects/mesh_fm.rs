@@ -10,6 +10,8 @@ pub struct MeshFm {
     m: usize,
     idx: Vec<usize>,
     i_phi: usize,
+    /// Its batch kernels, generated from its description.
+    kernels: super::GeneratedKernels,
 }
 
 impl MeshFm {
@@ -20,6 +22,7 @@ impl MeshFm {
             m,
             idx: Vec::new(),
             i_phi: 0,
+            kernels: Default::default(),
         }
     }
 }
@@ -64,6 +67,7 @@ impl Effect for MeshFm {
         v
     }
     fn bind(&mut self, p: &ParamTable) {
+        self.kernels.bind(p);
         self.idx = (1..=self.m).map(|m| p.idx(&format!("beta{m}"))).collect();
         self.i_phi = p.idx("phi");
     }
@@ -116,32 +120,10 @@ impl Effect for MeshFm {
             }
         }
     }
-    fn batch_part(&self, _cfg: &ModelConfig) -> Option<crate::model::kernel::part::BatchPart<'_>> {
-        use crate::model::kernel::part::*;
-        let mut p = BatchPart::new(
-            self.idx.len(),
-            Box::new(|x, _c, w| {
-                for (j, &ib) in self.idx.iter().enumerate() {
-                    w[j] = f32w(x[ib]);
-                }
-            }),
-        );
-        p.orders = Some((1, self.m));
-        p.wgsl_order = Some(Box::new(|c| format!("phf += {} * (cphi - cth);", c.f(c.j))));
-        p.cpu_order = Some(mesh_fm_order);
-        Some(p)
+    fn batch_part(&self, cfg: &ModelConfig) -> Option<crate::model::kernel::part::BatchPart<'_>> {
+        self.kernels.part(self.name(), self.description(cfg), cfg)
     }
     fn description(&self, cfg: &ModelConfig) -> Option<Description> {
         Some(Description::new(self.params(cfg)).term(Target::Phase, Some((1, self.m)), Self::PHASE))
     }
-}
-
-crate::cpu_kernel! {
-fn mesh_fm_order(_m: usize, j: usize, w: &[u32], t: &crate::model::kernel::tile::Tile, acc: &mut crate::model::kernel::tile::OrderAcc) {
-    let b = f32::from_bits(w[j]);
-    let cphi = t.cphi;
-    for i in 0..crate::model::kernel::tile::T {
-        acc.phf[i] += b * (cphi - t.cth[i]);
-    }
-}
 }

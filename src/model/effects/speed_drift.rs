@@ -9,6 +9,8 @@ use super::{
 #[derive(Default)]
 pub struct SpeedDrift {
     i_d: usize,
+    /// Its batch kernels, generated from its description.
+    kernels: super::GeneratedKernels,
 }
 
 impl SpeedDrift {
@@ -40,6 +42,7 @@ impl Effect for SpeedDrift {
         vec![ParamSpec::new("drift", "Hz/s", -10.0, 10.0, 0.0)]
     }
     fn bind(&mut self, p: &ParamTable) {
+        self.kernels.bind(p);
         self.i_d = p.idx("drift");
     }
     fn warp(&self, x: &[f64], t: &[f64]) -> Option<super::Warp> {
@@ -60,34 +63,10 @@ impl Effect for SpeedDrift {
             "line skirts widening with order",
         )]
     }
-    fn batch_part(&self, _cfg: &ModelConfig) -> Option<crate::model::kernel::part::BatchPart<'_>> {
-        use crate::model::kernel::part::*;
-        let mut p = BatchPart::new(
-            3,
-            Box::new(|x, c, w| {
-                // drift·t²/2 revolutions = D k², D = drift / (2 fs²), 96-bit fixed point
-                let (d2, d1, d0) = quad96(x[self.i_d] / (2.0 * c.fs * c.fs));
-                w[0] = d2;
-                w[1] = d1;
-                w[2] = d0;
-            }),
-        );
-        p.wgsl_warp = Some(Box::new(|c| {
-            format!("rot += quad96({}, {}, {}, k);", c.u(0), c.u(1), c.u(2))
-        }));
-        p.cpu_warp = Some(speed_drift_tile);
-        Some(p)
+    fn batch_part(&self, cfg: &ModelConfig) -> Option<crate::model::kernel::part::BatchPart<'_>> {
+        self.kernels.part(self.name(), self.description(cfg), cfg)
     }
     fn description(&self, cfg: &ModelConfig) -> Option<Description> {
         Some(Description::new(self.params(cfg)).term(Target::Warp, None, Self::WARP))
     }
-}
-
-crate::cpu_kernel! {
-fn speed_drift_tile(w: &[u32], t: &mut crate::model::kernel::tile::Tile) {
-    let d = (w[0], w[1], w[2]);
-    for i in 0..crate::model::kernel::tile::T {
-        t.rot[i] = t.rot[i].wrapping_add(crate::model::kernel::part::quad_phase(d, t.k[i]));
-    }
-}
 }
