@@ -312,10 +312,11 @@ fn with_described(names: &[&str], described: &[&str], cfg: &ModelConfig) -> Mode
     Model::from_effects(effects, cfg.clone()).unwrap()
 }
 
-/// Hand-written kernels against the kernels generated from the descriptions, N = 614,400:
-/// the full model (all hand, one effect generated at a time, all generated), then the whole
-/// catalog for the effects the full model lacks; CPU (wall and per core-second) and the GPU
-/// adapter (wall). Which hand kernels pay.
+/// The catalog's kernels against the kernels generated from the descriptions, N = 614,400:
+/// the full model (one effect generated at a time, then all), then the whole catalog for
+/// the effects the full model lacks; CPU per core-second and the GPU adapter (wall). Which
+/// hand kernels still pay; an effect whose catalog kernel is already the generated one
+/// (`GeneratedKernels`) compares the generated kernel with itself.
 fn described_vs_hand() {
     let c = c_list("PULSEFIT_BENCH_C", &[256])[0];
     let mut gpu = GpuBatch::new(true).ok();
