@@ -182,12 +182,7 @@ fn generated_kernels_equal_the_hand_kernels_on_the_gpu() {
     let mut worst = 0.0f64;
     for (i, (names, described)) in cases().iter().enumerate() {
         let c = case(names, described, N_SHORT, N_CAND, 1700 + 2 * i as u64);
-        let (d, _) = compare(
-            &mut g,
-            &c,
-            &format!("gpu {described:?} in {names:?}"),
-            true,
-        );
+        let (d, _) = compare(&mut g, &c, &format!("gpu {described:?} in {names:?}"), true);
         assert!(
             g.fallen_back().is_none(),
             "GPU fell back: {:?}",

@@ -282,22 +282,33 @@ impl Lowered {
             S::Powi(a, n) => L::Powi(bx(self.lower(a)), *n),
             S::Exp(a) => L::Exp(bx(self.lower(a))),
             S::Sqrt(a) => L::Sqrt(bx(self.lower(a))),
-            S::Cos(p) | S::Sin(p) if p.mult == 1 && !p.off.depends_on_sample() && !p.off.timed() && !self.reads_gain(&p.off) => {
+            S::Cos(p) | S::Sin(p)
+                if p.mult == 1
+                    && !p.off.depends_on_sample()
+                    && !p.off.timed()
+                    && !self.reads_gain(&p.off) =>
+            {
                 // cos(θ_rot + o) = c1 cos o − s1 sin o; sin(θ_rot + o) = s1 cos o + c1 sin o
                 let o = |cos: bool, neg: bool| {
                     let v = match &p.off {
                         S::Num(v) => Some(if cos { v.cos() } else { v.sin() }),
                         _ => None,
                     };
-                    let t = match v {
+                    match v {
                         Some(v) => S::Num(if neg { -v } else { v }),
                         None => {
-                            let q = Box::new(P { mult: 0, off: p.off.clone() });
+                            let q = Box::new(P {
+                                mult: 0,
+                                off: p.off.clone(),
+                            });
                             let t = if cos { S::Cos(q) } else { S::Sin(q) };
-                            if neg { S::Neg(Box::new(t)) } else { t }
+                            if neg {
+                                S::Neg(Box::new(t))
+                            } else {
+                                t
+                            }
                         }
-                    };
-                    t
+                    }
                 };
                 let (a, b) = if matches!(s, S::Cos(_)) {
                     (o(true, false), o(false, true))

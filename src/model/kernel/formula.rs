@@ -361,7 +361,11 @@ impl TileProg {
                 if *sin {
                     (c, mul(&a, trig(false, &psi)), mul(&a, trig(true, &psi)))
                 } else {
-                    (c, mul(&a, trig(true, &psi)), S::Neg(Box::new(mul(&a, trig(false, &psi)))))
+                    (
+                        c,
+                        mul(&a, trig(true, &psi)),
+                        S::Neg(Box::new(mul(&a, trig(false, &psi)))),
+                    )
                 }
             }
             Core::Rot1 { a: ra, b: rb } => (c, mul(&a, e(ra)?), mul(&a, e(rb)?)),
@@ -406,7 +410,8 @@ impl TileProg {
                 match &f.core {
                     Core::Poly { q, psi, sin } => {
                         // sin x = cos(x − π/2); π/2 is 2^30 in 2^-32 cycles
-                        let off = rad_to_u32(v(psi)).wrapping_sub(if *sin { 0x4000_0000 } else { 0 });
+                        let off =
+                            rad_to_u32(v(psi)).wrapping_sub(if *sin { 0x4000_0000 } else { 0 });
                         match &f.outer {
                             None => add_line(c, a, *q, off, tile, out),
                             Some(o) => add_pulse([c, a, v(&o.c), v(&o.a)], *q, off, tile, out),

@@ -46,7 +46,11 @@ impl Generated {
                     format!("rot += {};", v.join(" + "))
                 }
             }));
-            p.cpu_warp = Some(if c2 && !c0 && !c1 { warp_quad_tile } else { warp_tile });
+            p.cpu_warp = Some(if c2 && !c0 && !c1 {
+                warp_quad_tile
+            } else {
+                warp_tile
+            });
         }
         if !self.shapes.is_empty()
             || self.shared.is_some()
@@ -242,7 +246,9 @@ impl Generated {
                     Some(g) => g,
                     None => {
                         let mut g = [0f32; T];
-                        SCRATCH.with(|sc| prog.run_into(&w[u.base..], t, &mut sc.borrow_mut(), &mut g));
+                        SCRATCH.with(|sc| {
+                            prog.run_into(&w[u.base..], t, &mut sc.borrow_mut(), &mut g)
+                        });
                         g[0]
                     }
                 };

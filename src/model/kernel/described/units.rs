@@ -211,7 +211,13 @@ fn shared_rate(terms: &[(Site, &Expr)], np: usize) -> Option<S> {
     for k in 0..3 {
         // points off any special value of the parameters (the gain 1 after them)
         let x: Vec<f64> = (0..=np)
-            .map(|i| if i == np { 1.0 } else { 0.4 + (0.618_034 * (1 + i + 7 * k) as f64).fract() })
+            .map(|i| {
+                if i == np {
+                    1.0
+                } else {
+                    0.4 + (0.618_034 * (1 + i + 7 * k) as f64).fract()
+                }
+            })
             .collect();
         let r = eval_uniform(&r0, &x) / m0;
         if !r.is_finite() || r == 0.0 {
