@@ -6,7 +6,35 @@
 
 use super::part::{phase64, quad_phase, BatchPart, PackCtx};
 use super::tile::{cos_u32, exp_neg, rad_to_u32, Tile, T};
-use crate::model::expr::{wgsl, Lowered, Ph, L};
+use crate::model::expr::{wgsl, Lowered, Ph, L, P, S};
+
+/// A record value: a number, word i, the record's gain times word i.
+#[derive(Debug, Clone, Copy)]
+pub(crate) enum UVal {
+    Num(f32),
+    Word(usize),
+    GainWord(usize),
+}
+
+impl UVal {
+    /// The same word `off` further on (a unit's word in the effect's record).
+    pub(crate) fn shifted(self, off: usize) -> UVal {
+        match self {
+            UVal::Word(i) => UVal::Word(i + off),
+            UVal::GainWord(i) => UVal::GainWord(i + off),
+            n => n,
+        }
+    }
+    /// Its value from the record words and the gain.
+    #[inline(always)]
+    pub(crate) fn value(self, w: &[u32], gain: f32) -> f32 {
+        match self {
+            UVal::Num(v) => v,
+            UVal::Word(i) => f32::from_bits(w[i]),
+            UVal::GainWord(i) => gain * f32::from_bits(w[i]),
+        }
+    }
+}
 
 /// One operation of the tile program; operands are earlier registers.
 #[derive(Debug, Clone, Copy)]
@@ -26,6 +54,8 @@ pub enum TOp {
     Cos(u32, Option<usize>, usize),
     Sin(u32, Option<usize>, usize),
     Gain,
+    /// c1·a + s1·b ([`L::Rot1`]).
+    Rot1(usize, usize),
 }
 
 /// A lowered formula as tile operations (register k = result of op k; the last is the term).
@@ -42,7 +72,7 @@ fn uniform(l: &L) -> bool {
         L::Num(_) | L::Word(_) | L::Gain => true,
         // cos/sin of a record value (no θ_rot multiple, no clock), e.g. cos φ
         L::Cos(ph, a) | L::Sin(ph, a) if ph.is_zero() => uniform(a),
-        L::T | L::Cos(..) | L::Sin(..) => false,
+        L::T | L::Cos(..) | L::Sin(..) | L::Rot1(..) => false,
         L::Neg(a) | L::Powi(a, _) | L::Exp(a) | L::Sqrt(a) => uniform(a),
         L::Add(a, b) | L::Sub(a, b) | L::Mul(a, b) | L::Div(a, b) => uniform(a) && uniform(b),
     }
@@ -66,8 +96,38 @@ fn eval_uniform_l(l: &L, w: &[u32], gain: f32) -> f32 {
         // as the tile loop: the phase in u32 cycles, the cos polynomial
         L::Cos(ph, a) if ph.is_zero() => cos_u32(rad_to_u32(e(a))),
         L::Sin(ph, a) if ph.is_zero() => cos_u32(rad_to_u32(e(a)).wrapping_sub(0x4000_0000)),
-        L::T | L::Cos(..) | L::Sin(..) => f32::NAN, // not uniform
+        L::T | L::Cos(..) | L::Sin(..) | L::Rot1(..) => f32::NAN, // not uniform
     }
+}
+
+/// A uniform lowered expression over the local parameters (its words' expressions);
+/// None where it reads the gain.
+fn l_to_s(l: &L, words: &[S]) -> Option<S> {
+    let e = |a: &L| l_to_s(a, words).map(Box::new);
+    Some(match l {
+        L::Num(v) => S::Num(*v as f64),
+        L::Word(i) => words.get(*i)?.clone(),
+        L::Neg(a) => S::Neg(e(a)?),
+        L::Add(a, b) => S::Add(e(a)?, e(b)?),
+        L::Sub(a, b) => S::Sub(e(a)?, e(b)?),
+        L::Mul(a, b) => S::Mul(e(a)?, e(b)?),
+        L::Div(a, b) => S::Div(e(a)?, e(b)?),
+        L::Powi(a, n) => S::Powi(e(a)?, *n),
+        L::Exp(a) => S::Exp(e(a)?),
+        L::Sqrt(a) => S::Sqrt(e(a)?),
+        L::Cos(ph, a) | L::Sin(ph, a) if ph.is_zero() => {
+            let p = Box::new(P {
+                mult: 0,
+                off: l_to_s(a, words)?,
+            });
+            if matches!(l, L::Cos(..)) {
+                S::Cos(p)
+            } else {
+                S::Sin(p)
+            }
+        }
+        L::T | L::Gain | L::Cos(..) | L::Sin(..) | L::Rot1(..) => return None,
+    })
 }
 
 /// c + a·f with c, a uniform (f the rest), as lowered expressions.
@@ -82,11 +142,18 @@ struct Affine {
 /// c2 + a2·exp(·) (the von Mises pulses), ψ, c, a, c2, a2 one value per record.
 #[derive(Debug, Clone)]
 struct Fused {
-    q: u32,
-    psi: L,
-    sin: bool,
+    core: Core,
     inner: Affine,
     outer: Option<Affine>,
+}
+
+/// The per-sample core of a fused form.
+#[derive(Debug, Clone)]
+enum Core {
+    /// cos(qθ_rot + ψ) (sin: ψ − π/2), the cosine polynomial.
+    Poly { q: u32, psi: L, sin: bool },
+    /// c1·a + s1·b (θ_rot + ψ from the tile's cos/sin θ_rot, [`L::Rot1`]).
+    Rot1 { a: L, b: L },
 }
 
 fn bx(l: L) -> Box<L> {
@@ -157,15 +224,21 @@ fn fused_of(l: &L) -> Option<Fused> {
         L::Cos(Ph { mult, clock: None }, psi) | L::Sin(Ph { mult, clock: None }, psi)
             if uniform(psi) =>
         {
-            Some((*mult, (**psi).clone(), matches!(l, L::Sin(..))))
+            Some(Core::Poly {
+                q: *mult,
+                psi: (**psi).clone(),
+                sin: matches!(l, L::Sin(..)),
+            })
         }
+        L::Rot1(a, b) if uniform(a) && uniform(b) => Some(Core::Rot1 {
+            a: (**a).clone(),
+            b: (**b).clone(),
+        }),
         _ => None,
     };
-    if let Some(((q, psi, sin), inner)) = affine(l, &trig) {
+    if let Some((core, inner)) = affine(l, &trig) {
         return Some(Fused {
-            q,
-            psi,
-            sin,
+            core,
             inner,
             outer: None,
         });
@@ -174,11 +247,9 @@ fn fused_of(l: &L) -> Option<Fused> {
         L::Exp(x) => affine(x, &trig),
         _ => None,
     };
-    let (((q, psi, sin), inner), outer) = affine(l, &ex)?;
+    let ((core, inner), outer) = affine(l, &ex)?;
     Some(Fused {
-        q,
-        psi,
-        sin,
+        core,
         inner,
         outer: Some(outer),
     })
@@ -211,6 +282,95 @@ impl TileProg {
         p.fast = fast_of(&l.body);
         p
     }
+    /// Its value when it is one value per record (a uniform program), else None.
+    pub(crate) fn uniform_value(&self, w: &[u32], gain: f32) -> Option<f32> {
+        let Fast::Uniform(l) = &self.fast else {
+            return None;
+        };
+        // the common forms without the tree walk (called per order and tile): a word, a
+        // number, the gain times a word (mesh's `gain * a_h{m}`); the same operations
+        let word = |i: &usize| f32::from_bits(w[*i]);
+        Some(match l {
+            L::Word(i) => word(i),
+            L::Num(v) => *v,
+            L::Mul(a, b) => match (&**a, &**b) {
+                (L::Gain, L::Word(i)) => gain * word(i),
+                (L::Word(i), L::Gain) => word(i) * gain,
+                _ => eval_uniform_l(l, w, gain),
+            },
+            _ => eval_uniform_l(l, w, gain),
+        })
+    }
+    /// Its value as a plain record value (a number, a word, the gain times a word), the
+    /// forms an order stage reads without evaluating the formula; word indices are the
+    /// program's.
+    pub(crate) fn simple(&self) -> Option<UVal> {
+        let Fast::Uniform(l) = &self.fast else {
+            return None;
+        };
+        match l {
+            L::Word(i) => Some(UVal::Word(*i)),
+            L::Num(v) => Some(UVal::Num(*v)),
+            L::Mul(a, b) => match (&**a, &**b) {
+                (L::Gain, L::Word(i)) | (L::Word(i), L::Gain) => Some(UVal::GainWord(*i)),
+                _ => None,
+            },
+            _ => None,
+        }
+    }
+    /// q of a line c + a·cos(qθ_rot + ψ) (sin too), q ≥ 1, with c, a, ψ record values.
+    pub(crate) fn line_q(&self) -> Option<u32> {
+        match &self.fast {
+            Fast::Fused(Fused {
+                core: Core::Poly { q, .. },
+                outer: None,
+                ..
+            }) if *q >= 1 => Some(*q),
+            Fast::Fused(Fused {
+                core: Core::Rot1 { .. },
+                outer: None,
+                ..
+            }) => Some(1),
+            _ => None,
+        }
+    }
+    /// A line ([`Self::line_q`]) as (C, A, B) of C + A cos qθ_rot + B sin qθ_rot over the
+    /// local parameters, `words` the hoisted values of its lowered formula (None where it
+    /// reads the record's gain, which is known only per sample).
+    pub(crate) fn line_s(&self, words: &[S]) -> Option<(S, S, S)> {
+        let Fast::Fused(f) = &self.fast else {
+            return None;
+        };
+        let e = |l: &L| l_to_s(l, words);
+        let (c, a) = (e(&f.inner.c)?, e(&f.inner.a)?);
+        let trig = |cos: bool, psi: &S| {
+            let p = Box::new(P {
+                mult: 0,
+                off: psi.clone(),
+            });
+            if cos {
+                S::Cos(p)
+            } else {
+                S::Sin(p)
+            }
+        };
+        let mul = |x: &S, y: S| S::Mul(Box::new(x.clone()), Box::new(y));
+        Some(match &f.core {
+            Core::Poly { psi, sin, .. } => {
+                let psi = e(psi)?;
+                if *sin {
+                    (c, mul(&a, trig(false, &psi)), mul(&a, trig(true, &psi)))
+                } else {
+                    (
+                        c,
+                        mul(&a, trig(true, &psi)),
+                        S::Neg(Box::new(mul(&a, trig(false, &psi)))),
+                    )
+                }
+            }
+            Core::Rot1 { a: ra, b: rb } => (c, mul(&a, e(ra)?), mul(&a, e(rb)?)),
+        })
+    }
     fn push(&mut self, l: &L, lw: &Lowered) -> usize {
         let clock = |ph: &Ph| ph.clock.map(|j| lw.clock_word(j));
         let op = match l {
@@ -228,6 +388,7 @@ impl TileProg {
             L::Cos(m, a) => TOp::Cos(m.mult, clock(m), self.push(a, lw)),
             L::Sin(m, a) => TOp::Sin(m.mult, clock(m), self.push(a, lw)),
             L::Gain => TOp::Gain,
+            L::Rot1(a, b) => TOp::Rot1(self.push(a, lw), self.push(b, lw)),
         };
         self.ops.push(op);
         self.ops.len() - 1
@@ -245,12 +406,24 @@ impl TileProg {
             Fast::Fused(f) => {
                 let g = tile.gain;
                 let v = |l: &L| eval_uniform_l(l, w, g);
-                // sin x = cos(x − π/2); π/2 is 2^30 in 2^-32 cycles
-                let off = rad_to_u32(v(&f.psi)).wrapping_sub(if f.sin { 0x4000_0000 } else { 0 });
                 let (c, a) = (v(&f.inner.c), v(&f.inner.a));
-                match &f.outer {
-                    None => add_line(c, a, f.q, off, tile, out),
-                    Some(o) => add_pulse([c, a, v(&o.c), v(&o.a)], f.q, off, tile, out),
+                match &f.core {
+                    Core::Poly { q, psi, sin } => {
+                        // sin x = cos(x − π/2); π/2 is 2^30 in 2^-32 cycles
+                        let off =
+                            rad_to_u32(v(psi)).wrapping_sub(if *sin { 0x4000_0000 } else { 0 });
+                        match &f.outer {
+                            None => add_line(c, a, *q, off, tile, out),
+                            Some(o) => add_pulse([c, a, v(&o.c), v(&o.a)], *q, off, tile, out),
+                        }
+                    }
+                    Core::Rot1 { a: ra, b: rb } => {
+                        let (ra, rb) = (v(ra), v(rb));
+                        match &f.outer {
+                            None => add_line1([c, a, ra, rb], tile, out),
+                            Some(o) => add_pulse1([c, a, ra, rb, v(&o.c), v(&o.a)], tile, out),
+                        }
+                    }
                 }
             }
             Fast::No => {
@@ -282,6 +455,26 @@ fn add_pulse(k: [f32; 4], q: u32, off: u32, tile: &Tile, out: &mut [f32; T]) {
     let [c, a, c2, a2] = k;
     for i in 0..T {
         let x = a.mul_add(cos_u32(tile.rot[i].wrapping_mul(q).wrapping_add(off)), c);
+        out[i] += a2.mul_add(exp_neg(x), c2);
+    }
+}
+}
+
+crate::cpu_kernel! {
+fn add_line1(k: [f32; 4], tile: &Tile, out: &mut [f32; T]) {
+    let [c, a, ra, rb] = k;
+    for i in 0..T {
+        let x = tile.c1[i].mul_add(ra, tile.s1[i] * rb);
+        out[i] += a.mul_add(x, c);
+    }
+}
+}
+
+crate::cpu_kernel! {
+fn add_pulse1(k: [f32; 6], tile: &Tile, out: &mut [f32; T]) {
+    let [c, a, ra, rb, c2, a2] = k;
+    for i in 0..T {
+        let x = a.mul_add(tile.c1[i].mul_add(ra, tile.s1[i] * rb), c);
         out[i] += a2.mul_add(exp_neg(x), c2);
     }
 }
@@ -356,6 +549,12 @@ fn run_tile(ops: &[TOp], inv_fs: usize, w: &[u32], tile: &Tile, reg: &mut [f32],
                 let a = r(a);
                 for i in 0..T {
                     out[i] = a[i].sqrt();
+                }
+            }
+            TOp::Rot1(a, b) => {
+                let (a, b) = (r(a), r(b));
+                for i in 0..T {
+                    out[i] = tile.c1[i].mul_add(a[i], tile.s1[i] * b[i]);
                 }
             }
             TOp::Cos(m, c, a) | TOp::Sin(m, c, a) => {
@@ -439,6 +638,9 @@ mod tests {
         for i in 0..T {
             tile.k[i] = i as u32;
             tile.rot[i] = (i as u32).wrapping_mul(0x9E37_79B9);
+            // cos/sin θ_rot as the backends hold them (the θ_rot + ψ forms read them)
+            let (s, c) = crate::model::kernel::tile::sincos_u32(tile.rot[i]);
+            (tile.c1[i], tile.s1[i]) = (c, s);
         }
         tile.gain = 1.3;
         for (src, fused) in [

@@ -5,8 +5,9 @@
 
 use std::f64::consts::TAU;
 
+use crate::model::expr::eval::eval_uniform;
 use crate::model::expr::{split_phase, Expr, Lowered, PhaseSplit, S};
-use crate::model::kernel::formula::TileProg;
+use crate::model::kernel::formula::{TileProg, UVal};
 
 /// Where one generated contribution goes (the targets of a description, per order m).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -50,6 +51,9 @@ pub(super) struct Unit {
     /// An order term coef × shape: the shared per-sample shape (index into
     /// [`Generated::shapes`]) and the coefficient (`f32_part` is then the coefficient's).
     pub(super) shaped: Option<(usize, Coef)>,
+    /// Its t rate is m × the effect's shared rate ([`Generated::shared`]): the order stage
+    /// adds m times the per-sample phase the sample stage reduced once.
+    pub(super) shared: bool,
 }
 
 /// The record-only coefficient of a shaped term.
@@ -67,6 +71,9 @@ pub(super) struct Shape {
     pub(super) base: usize,
     pub(super) lowered: Lowered,
     pub(super) prog: TileProg,
+    /// The shape is cos θ itself, which the tile and the shader already hold (`cth`): no
+    /// buffer, no pass.
+    pub(super) is_cth: bool,
 }
 
 impl Unit {
@@ -103,6 +110,127 @@ pub struct Generated {
     pub(super) creates: bool,
     /// Local parameters (the gain g is local index `np`).
     pub(super) np: usize,
+    /// The order stage of each order lo..=hi, laid out once.
+    pub(super) plans: Vec<OrderPlan>,
+    /// Additive lines c + a·cos(qθ_rot + ψ) run together by the angle-sum recurrence
+    /// from cos/sin θ_rot, as C + A cos qθ_rot + B sin qθ_rot with C, A, B computed on the
+    /// host (three record words from `lines_base` on, per line), sorted by q.
+    pub(super) lines: Vec<Line>,
+    pub(super) lines_base: usize,
+    /// A t rate (cycles/s, local-parameter expression) the orders' phases share as m × it
+    /// (Eq. 4's m √K_m), and its two fixed-point words: reduced once per sample.
+    pub(super) shared: Option<(S, usize)>,
+}
+
+/// One additive line of the recurrence: its unit, q and (C, A, B) over the local
+/// parameters.
+pub(super) struct Line {
+    pub(super) unit: usize,
+    pub(super) q: u32,
+    pub(super) cab: [S; 3],
+}
+
+/// What the order stage of one carrier does, laid out when the kernels are generated (no
+/// walk over the units and their formulas per tile): the record values summed into the
+/// envelope and the phase offset, the shaped terms, the exact phase.
+#[derive(Default)]
+pub(super) struct OrderPlan {
+    pub(super) env: Vec<UVal>,
+    pub(super) phf: Vec<UVal>,
+    /// Shape index, coefficient, into the envelope (else the phase offset).
+    pub(super) shaped: Vec<(usize, UVal, bool)>,
+    /// Σ exact θ_rot multiples, the ratios' constant-cycle words, Σ m of the shared rate.
+    pub(super) mult: u32,
+    pub(super) c0: Vec<usize>,
+    pub(super) qm: u32,
+    /// Units whose f32 part varies per sample (run as tile programs), and those with t or
+    /// t² words of their own.
+    pub(super) per_sample: Vec<usize>,
+    pub(super) timed: Vec<usize>,
+}
+
+fn plan(units: &[Unit], of: &[usize], m: usize) -> OrderPlan {
+    let mut p = OrderPlan::default();
+    for &ui in of {
+        let u = &units[ui];
+        let env = matches!(u.site, Site::Envelope(_));
+        if let Some((si, coef)) = u.shaped {
+            let k = match coef {
+                Coef::Num(v) => UVal::Num(v),
+                Coef::Word(i) => UVal::Word(u.base + i),
+            };
+            p.shaped.push((si, k, env));
+        } else if let Some((_, prog)) = &u.f32_part {
+            match (prog.simple(), env) {
+                (Some(v), true) => p.env.push(v.shifted(u.base)),
+                (Some(v), false) => p.phf.push(v.shifted(u.base)),
+                (None, _) => p.per_sample.push(ui),
+            }
+        }
+        if env {
+            continue;
+        }
+        p.mult = p.mult.wrapping_add(u.mult as u32);
+        if u.ratio.is_some() {
+            p.c0.push(u.base + u.w_c0());
+        }
+        if u.shared {
+            p.qm = p.qm.wrapping_add(m as u32);
+        }
+        if u.has_c1() || u.has_c2() {
+            p.timed.push(ui);
+        }
+    }
+    p
+}
+
+/// Lines the recurrence runs at most (highest q), and how many per effect.
+pub(super) const MAX_LINE_Q: u32 = 32;
+pub(super) const MAX_LINES: usize = 64;
+
+/// The t rate the phase terms share as m × it, in cycles/s: every phase term with a t
+/// coefficient (no ratio) has c1 = m·r for one r (checked on three parameter points), and
+/// there are at least two.
+fn shared_rate(terms: &[(Site, &Expr)], np: usize) -> Option<S> {
+    let mut rates = Vec::new();
+    for (site, e) in terms {
+        let Site::Phase(m) = site else { continue };
+        let sp = split_phase(&e.body)?;
+        match (&sp.c1, &sp.ratio) {
+            (Some(c1), None) if !c1.depends_on_sample() && !c1.reads_param(np) => {
+                rates.push((*m as f64, c1.clone()))
+            }
+            (None, _) => {}
+            _ => return None,
+        }
+    }
+    let (m0, r0) = rates.first()?.clone();
+    if rates.len() < 2 || m0 < 1.0 {
+        return None;
+    }
+    for k in 0..3 {
+        // points off any special value of the parameters (the gain 1 after them)
+        let x: Vec<f64> = (0..=np)
+            .map(|i| {
+                if i == np {
+                    1.0
+                } else {
+                    0.4 + (0.618_034 * (1 + i + 7 * k) as f64).fract()
+                }
+            })
+            .collect();
+        let r = eval_uniform(&r0, &x) / m0;
+        if !r.is_finite() || r == 0.0 {
+            return None;
+        }
+        for (m, c) in &rates {
+            let v = eval_uniform(c, &x);
+            if (v - m * r).abs() > 1e-12 * (m * r).abs() {
+                return None;
+            }
+        }
+    }
+    Some(S::Mul(Box::new(S::Num(1.0 / (TAU * m0))), Box::new(r0)))
 }
 
 /// Words of the warp record (always first): constant u32 cycles, t increment (2), t² (3).
@@ -158,8 +286,13 @@ impl Generated {
             return Err("one warp per effect".into());
         }
         sorted.extend(terms.iter().filter(|t| t.0 != Site::Warp));
+        let rate = shared_rate(terms, np);
         for (site, e) in sorted {
             let mut u = unit(site, e, np, &mut shapes, &mut base)?;
+            if rate.is_some() && matches!(u.site, Site::Phase(_)) && u.c1.is_some() {
+                u.c1 = None;
+                u.shared = true;
+            }
             if u.site == Site::Warp {
                 // fixed layout: [cycles of c0, inc64 of c1 (2), quad96 of c2 (3)]
                 u.base = 0;
@@ -170,8 +303,42 @@ impl Generated {
             base += u.words();
             units.push(u);
         }
+        let shared = rate.map(|r| {
+            base += 2;
+            (r, base - 2)
+        });
         let ms: Vec<usize> = units.iter().filter_map(|u| u.site.order()).collect();
         let orders = ms.iter().min().map(|&lo| (lo, *ms.iter().max().unwrap()));
+        let plans = orders.map_or(Vec::new(), |(lo, hi)| {
+            (lo..=hi)
+                .map(|m| {
+                    let of: Vec<usize> = (0..units.len())
+                        .filter(|&i| units[i].site.order() == Some(m))
+                        .collect();
+                    plan(&units, &of, m)
+                })
+                .collect()
+        });
+        let line = |(i, u): (usize, &Unit)| match (&u.site, &u.f32_part) {
+            (Site::Additive, Some((l, p))) => {
+                let q = p.line_q().filter(|&q| q <= MAX_LINE_Q)?;
+                let (c, a, b) = p.line_s(&l.words)?;
+                Some(Line {
+                    unit: i,
+                    q,
+                    cab: [c, a, b],
+                })
+            }
+            _ => None,
+        };
+        let mut lines: Vec<Line> = units.iter().enumerate().filter_map(line).collect();
+        if lines.len() < 2 {
+            lines.clear();
+        }
+        lines.sort_by_key(|l| l.q);
+        lines.truncate(MAX_LINES);
+        let lines_base = base;
+        base += 3 * lines.len();
         Ok(Generated {
             units,
             shapes,
@@ -179,6 +346,10 @@ impl Generated {
             orders,
             creates: carrier,
             np,
+            plans,
+            lines,
+            lines_base,
+            shared,
         })
     }
 
@@ -256,6 +427,7 @@ fn unit(
         ratio,
         src,
         shaped,
+        shared: false,
     })
 }
 
@@ -309,11 +481,14 @@ fn f32_part(
                             let l = lower(sh.clone());
                             let prog = TileProg::new(&l);
                             let n = l.n_words();
+                            let is_cth = matches!((&sh, e.phi), (S::Cos(p), Some(phi))
+                                if p.mult == 1 && p.off == S::Param(phi));
                             shapes.push(Shape {
                                 s: sh,
                                 base: *base,
                                 lowered: l,
                                 prog,
+                                is_cth,
                             });
                             *base += n;
                             shapes.len() - 1
