@@ -82,29 +82,37 @@ pub fn gram_direct_at(
     (g, b, yy)
 }
 
-/// G += Φᵀ Φ, b += Φᵀ y, yy += yᵀy for the rows `cols` (n × p row-major, n = y.len()).
-fn accumulate(cols: &[f64], y: &[f64], p: usize, g: &mut [f64], b: &mut [f64], yy: &mut f64) {
-    let n = y.len();
-    // (the whole product: the upper triangle alone by row blocks gained at most 4 %,
-    // within the noise, its blocks' packing costing most of what they save)
+/// G (p × p, row-major) = β G + Aᵀ A for A (n × p, row-major): the Gram of every solve
+/// (the fits' normal equations, the profiled searches' and grids' cell Grams).
+pub fn gram_into(a: &[f64], n: usize, p: usize, beta: f64, g: &mut [f64]) {
+    assert!(a.len() >= n * p && g.len() >= p * p);
+    // SAFETY: the pointers and strides describe `a` (n × p) and `g` (p × p), checked above.
     unsafe {
         matrixmultiply::dgemm(
             p,
             n,
             p,
             1.0,
-            cols.as_ptr(),
+            a.as_ptr(),
             1,
             p as isize,
-            cols.as_ptr(),
+            a.as_ptr(),
             p as isize,
             1,
-            1.0,
+            beta,
             g.as_mut_ptr(),
             p as isize,
             1,
         );
     }
+}
+
+/// G += Φᵀ Φ, b += Φᵀ y, yy += yᵀy for the rows `cols` (n × p row-major, n = y.len()).
+fn accumulate(cols: &[f64], y: &[f64], p: usize, g: &mut [f64], b: &mut [f64], yy: &mut f64) {
+    let n = y.len();
+    // (the whole product: the upper triangle alone by row blocks gained at most 4 %,
+    // within the noise, its blocks' packing costing most of what they save)
+    gram_into(cols, n, p, 1.0, g);
     for (row, &yv) in cols.chunks_exact(p).zip(y) {
         for (bj, &c) in b.iter_mut().zip(row) {
             *bj += c * yv;

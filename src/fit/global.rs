@@ -25,7 +25,7 @@ use std::time::Instant;
 use rayon::prelude::*;
 
 use super::start::measure_drift;
-use crate::batch::profile::{profile_cpu_at, profile_one, solve_psd, subset, Profiled};
+use crate::batch::profile::{gram_into, profile_cpu_at, profile_one, solve_psd, subset, Profiled};
 use crate::model::basis::{Basis, Relaxed};
 use crate::model::Model;
 
@@ -865,24 +865,7 @@ fn clock_profile(model: &Model, xs: &[Vec<f64>], y: &[f64], fs: f64, freq: &[usi
                     r[q - 1] = y[i0 + i] - st.y[i];
                 }
                 // G += Rᵀ R (R: len × q, row-major)
-                unsafe {
-                    matrixmultiply::dgemm(
-                        q,
-                        len,
-                        q,
-                        1.0,
-                        rows.as_ptr(),
-                        1,
-                        q as isize,
-                        rows.as_ptr(),
-                        q as isize,
-                        1,
-                        1.0,
-                        g.as_mut_ptr(),
-                        q as isize,
-                        1,
-                    );
-                }
+                gram_into(&rows, len, q, 1.0, &mut g);
             }
             let mut gcc = vec![0.0; nc * nc];
             for a in 0..nc {

@@ -138,25 +138,7 @@ impl Linearization {
         }
         // G = AᵀA (q×q row-major): A is n×q row-major, Aᵀ read with swapped strides.
         let mut g = vec![0.0; q * q];
-        // SAFETY: the pointers and strides describe `a` (n×q) and `g` (q×q) exactly.
-        unsafe {
-            matrixmultiply::dgemm(
-                q,
-                n,
-                q,
-                1.0,
-                a.as_ptr(),
-                1,
-                q as isize,
-                a.as_ptr(),
-                q as isize,
-                1,
-                0.0,
-                g.as_mut_ptr(),
-                q as isize,
-                1,
-            );
-        }
+        crate::batch::profile::gram_into(&a, n, q, 0.0, &mut g);
         // scale the J columns to unit norm (a zero column stays zero: its R column is zero)
         let d: Vec<f64> = (0..p)
             .map(|i| {

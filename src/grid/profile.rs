@@ -17,7 +17,7 @@
 
 use rayon::prelude::*;
 
-use crate::batch::profile::solve_psd;
+use crate::batch::profile::{gram_into, solve_psd};
 use crate::model::{Block, BlockState, JacBlock, Model};
 
 /// A column counts as changed when it moves by more than this, relative to its norm
@@ -164,24 +164,7 @@ fn gram(model: &Model, x: &[f64], y: &[f64], fs: f64, cols: &[usize]) -> Vec<f64
                     r[q - 1] = st.y[i] - yc[i0 + i];
                 }
                 // G += Rᵀ R (R: len × q, row-major)
-                unsafe {
-                    matrixmultiply::dgemm(
-                        q,
-                        len,
-                        q,
-                        1.0,
-                        rows.as_ptr(),
-                        1,
-                        q as isize,
-                        rows.as_ptr(),
-                        q as isize,
-                        1,
-                        1.0,
-                        g.as_mut_ptr(),
-                        q as isize,
-                        1,
-                    );
-                }
+                gram_into(&rows, len, q, 1.0, &mut g);
                 i0 += len;
             }
             g
