@@ -4,9 +4,8 @@
 
 //!
 //! Written once as a description ([`RevPulse::TERM`], a [`FormulaEffect`]): its f64 value
-//! and derivatives and its linear parameter come from the formula. The batch part keeps a
-//! hand-tuned tile kernel (θ_rp rotated on the host, no u32 phase per sample), which
-//! tests/formula_effect.rs checks against the description's tile program.
+//! and derivatives and its linear parameter come from the formula, its batch kernels are
+//! generated from it.
 
 use super::{
     pulse_mean, set_if_free, Block, BlockState, Description, Effect, FormulaEffect, JacBlock,
@@ -18,6 +17,8 @@ pub struct RevPulse {
     i_a: usize,
     i_t: usize,
     i_k: usize,
+    /// Its batch kernels, generated from its description.
+    kernels: super::GeneratedKernels,
 }
 
 impl RevPulse {
@@ -37,6 +38,7 @@ impl RevPulse {
             i_a: 0,
             i_t: 0,
             i_k: 0,
+            kernels: Default::default(),
         }
     }
     /// The description as an effect of its own (tests, benches).
@@ -78,6 +80,7 @@ impl Effect for RevPulse {
         self.i_a = p.idx("a_rp");
         self.i_t = p.idx("theta_rp");
         self.i_k = p.idx("kappa_rp");
+        self.kernels.bind(p);
     }
     fn add_terms(&self, b: &Block, x: &[f64], st: &mut BlockState) {
         self.f.add_terms(b, x, st)
@@ -107,43 +110,11 @@ impl Effect for RevPulse {
             set_if_free(x, fixed, Some(self.i_a), a);
         }
     }
-    fn batch_part(&self, _cfg: &ModelConfig) -> Option<crate::model::kernel::part::BatchPart<'_>> {
-        use crate::model::kernel::part::*;
-        let mut p = BatchPart::new(
-            5,
-            Box::new(|x, _c, w| {
-                let (a, t0, k) = (x[self.i_a], x[self.i_t], x[self.i_k]);
-                w[0] = f32w(a);
-                w[1] = f32w(k);
-                w[2] = f32w(t0.cos());
-                w[3] = f32w(t0.sin());
-                w[4] = f32w(pulse_mean(k).0);
-            }),
-        );
-        p.wgsl_sample = Some(Box::new(|c| {
-            format!(
-                "add += {} * (exp({} * (c1 * {} + s1 * {} - 1.0)) - {});",
-                c.f(0),
-                c.f(1),
-                c.f(2),
-                c.f(3),
-                c.f(4)
-            )
-        }));
-        p.cpu_sample = Some(rev_pulse_tile);
-        Some(p)
+    fn batch_part(&self, cfg: &ModelConfig) -> Option<crate::model::kernel::part::BatchPart<'_>> {
+        self.kernels
+            .part(self.name(), Effect::description(self, cfg), cfg)
     }
     fn description(&self, cfg: &ModelConfig) -> Option<Description> {
         Some(Description::new(self.params(cfg)).term(Target::Additive, None, Self::TERM))
     }
-}
-
-crate::cpu_kernel! {
-fn rev_pulse_tile(w: &[u32], t: &mut crate::model::kernel::tile::Tile) {
-    let f = |i: usize| f32::from_bits(w[i]);
-    let (a, k, ct, st, mean) = (f(0), f(1), f(2), f(3), f(4));
-    for i in 0..crate::model::kernel::tile::T {
-        t.add[i] += a * (crate::model::kernel::tile::exp_neg(k * (t.c1[i] * ct + t.s1[i] * st - 1.0)) - mean);
-    }
-}
 }

@@ -11,6 +11,8 @@ use crate::model::trig;
 pub struct Rotation {
     nl: usize,
     idx: Vec<(usize, usize)>,
+    /// Its batch kernels, generated from its description.
+    kernels: super::GeneratedKernels,
 }
 
 impl Rotation {
@@ -20,6 +22,7 @@ impl Rotation {
         Rotation {
             nl,
             idx: Vec::new(),
+            kernels: Default::default(),
         }
     }
 }
@@ -52,6 +55,7 @@ impl Effect for Rotation {
         self.idx = (1..=self.nl)
             .map(|n| (p.idx(&format!("a_l{n}")), p.idx(&format!("psi{n}"))))
             .collect();
+        self.kernels.bind(p);
     }
     fn add_terms(&self, b: &Block, x: &[f64], st: &mut BlockState) {
         let len = b.len;
@@ -112,31 +116,8 @@ impl Effect for Rotation {
             }
         }
     }
-    fn batch_part(&self, _cfg: &ModelConfig) -> Option<crate::model::kernel::part::BatchPart<'_>> {
-        use crate::model::kernel::part::*;
-        let mut p = BatchPart::new(
-            2 * self.idx.len(),
-            Box::new(|x, _c, w| {
-                for (n, &(ia, ip)) in self.idx.iter().enumerate() {
-                    // A cos(nθ + ψ) = (A cos ψ) cos nθ − (A sin ψ) sin nθ
-                    w[2 * n] = f32w(x[ia] * x[ip].cos());
-                    w[2 * n + 1] = f32w(x[ia] * x[ip].sin());
-                }
-            }),
-        );
-        let nl = self.idx.len();
-        p.wgsl_sample = Some(Box::new(move |c| {
-            let mut s = String::from("{ var cn = c1; var sn = s1;\n");
-            for n in 0..nl {
-                if n > 0 {
-                    s += "{ let t = cn * c1 - sn * s1; sn = sn * c1 + cn * s1; cn = t; }\n";
-                }
-                s += &format!("add += {} * cn - {} * sn;\n", c.f(2 * n), c.f(2 * n + 1));
-            }
-            s + "}"
-        }));
-        p.cpu_sample = Some(rotation_tile);
-        Some(p)
+    fn batch_part(&self, cfg: &ModelConfig) -> Option<crate::model::kernel::part::BatchPart<'_>> {
+        self.kernels.part(self.name(), self.description(cfg), cfg)
     }
     fn description(&self, cfg: &ModelConfig) -> Option<Description> {
         Some(Description::new(self.params(cfg)).term(
@@ -156,24 +137,4 @@ fn harmonics(b: &Block, nl: usize, mut f: impl FnMut(usize, &[f64], &[f64])) {
         .map(|&u| trig::sin_cos_turns(u))
         .unzip();
     trig::powers_across(&c1, &s1, nl, |n, cn, sn| f(n - 1, cn, sn));
-}
-
-crate::cpu_kernel! {
-fn rotation_tile(w: &[u32], t: &mut crate::model::kernel::tile::Tile) {
-    use crate::model::kernel::tile::T;
-    let (mut cn, mut sn) = (t.c1, t.s1);
-    for n in 0..w.len() / 2 {
-        let (a, b) = (f32::from_bits(w[2 * n]), f32::from_bits(w[2 * n + 1]));
-        if n > 0 {
-            for i in 0..T {
-                let c = cn[i] * t.c1[i] - sn[i] * t.s1[i];
-                sn[i] = sn[i] * t.c1[i] + cn[i] * t.s1[i];
-                cn[i] = c;
-            }
-        }
-        for i in 0..T {
-            t.add[i] = a.mul_add(cn[i], (-b).mul_add(sn[i], t.add[i]));
-        }
-    }
-}
 }
