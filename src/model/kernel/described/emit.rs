@@ -422,6 +422,12 @@ fn order_tile(k: [f32; 2], sh: Option<(f32, &[f32; T])>, ph: [u32; 3], rate: Opt
         return;
     }
     match sh {
+        // (no `+ 0.0` pass where the order has no constant part: mesh_am's k·cos θ)
+        Some((ks, s)) if env_c == 0.0 => {
+            for i in 0..T {
+                acc.env[i] = ks.mul_add(s[i], acc.env[i]);
+            }
+        }
         Some((ks, s)) => {
             for i in 0..T {
                 acc.env[i] = ks.mul_add(s[i], acc.env[i] + env_c);
