@@ -130,35 +130,41 @@ pub(crate) fn candidates(b: &Base, l: &Lines) -> (Scored, Option<ShiftEvidence>)
 /// The residual's lines are then smeared, named at no fixed frequency: a run-up's mesh AM
 /// sidebands matched no signature, and only breakage_pulse and mesh_fm were tried.
 fn smeared_speed(b: &Base, tol: f64) -> bool {
-    const CHUNKS: usize = 16;
-    let n = b.y.len();
-    if n < 4 * CHUNKS {
+    let Some(span) = speed_span(b) else {
         return false;
-    }
-    let ang = super::angle::shaft_angle(&b.model, &b.x, b.fs, n);
-    // revolutions unwrapped (a sample moves the shaft by far less than half a turn)
-    let mut rev = Vec::with_capacity(n);
-    let mut acc = 0.0;
-    let mut prev = ang.rot_cyc[0];
-    for &c in &ang.rot_cyc {
-        let mut d = c - prev;
-        d -= d.round();
-        acc += d;
-        rev.push(acc);
-        prev = c;
-    }
-    let len = n / CHUNKS;
-    let speeds: Vec<f64> = (0..CHUNKS)
-        .map(|i| (rev[(i + 1) * len - 1] - rev[i * len]) * b.fs / (len - 1) as f64)
-        .collect();
-    let lo = speeds.iter().copied().fold(f64::INFINITY, f64::min);
-    let hi = speeds.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    };
     let top_order = if b.has_mesh {
         (b.model.config.m_total().max(1) * b.z.max(1) as usize) as f64
     } else {
         b.model.config.nl.max(1) as f64
     };
-    (hi - lo) * top_order > tol
+    (span.hi - span.lo) * top_order > tol
+}
+
+/// The model's shaft speed over the record: its lowest and highest, Hz, and whether it only
+/// rises or only falls (a sweep: a run-up, a slow-down, a drift).
+pub(crate) struct SpeedSpan {
+    pub lo: f64,
+    pub hi: f64,
+    pub monotonic: bool,
+}
+
+/// The model's [`SpeedSpan`] from its unreduced revolutions (mean speeds over 16
+/// stretches); None when no effect warps the shaft angle.
+pub(crate) fn speed_span(b: &Base) -> Option<SpeedSpan> {
+    const CHUNKS: usize = 16;
+    let t: Vec<f64> = (0..=CHUNKS)
+        .map(|i| i as f64 * b.t_rec / CHUNKS as f64)
+        .collect();
+    let rev = b.model.revolutions(&b.x, &t)?;
+    let dt = b.t_rec / CHUNKS as f64;
+    let speeds: Vec<f64> = rev.windows(2).map(|w| (w[1] - w[0]) / dt).collect();
+    let steps = || speeds.windows(2).map(|w| w[1] - w[0]);
+    Some(SpeedSpan {
+        lo: speeds.iter().copied().fold(f64::INFINITY, f64::min),
+        hi: speeds.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+        monotonic: steps().all(|d| d >= 0.0) || steps().all(|d| d <= 0.0),
+    })
 }
 
 /// The candidate whose signature is displaced mesh lines (`breakage_shift`), if any.

@@ -224,6 +224,20 @@ impl Model {
         }
         r
     }
+    /// The shaft's revolutions at times `t` (s), unreduced: f_r t plus every warp (drift,
+    /// speed profile, a described warp), as [`Block::new`] forms them before reducing.
+    /// None when no effect warps the angle (the shaft turns at f_r throughout).
+    pub fn revolutions(&self, x: &[f64], t: &[f64]) -> Option<Vec<f64>> {
+        let mut rev: Vec<f64> = t.iter().map(|&t| x[self.i_fr] * t).collect();
+        let mut warped = false;
+        for e in &self.effects {
+            if let Some(w) = e.warp(x, t) {
+                rev.iter_mut().zip(&w.rev).for_each(|(r, w)| *r += w);
+                warped = true;
+            }
+        }
+        warped.then_some(rev)
+    }
     pub fn defaults(&self) -> Vec<f64> {
         self.params.specs.iter().map(|p| p.default).collect()
     }

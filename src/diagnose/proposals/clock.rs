@@ -200,37 +200,15 @@ impl Ctx<'_> {
     /// no member.
     /// Each member with its acceptance window (Hz).
     pub(super) fn series_hits(&self, pool: &[usize], f_c0: f64) -> Vec<(usize, i64, f64)> {
-        let mut f_c = f_c0;
-        let mut hits: Vec<(usize, i64, f64)> = self
-            .harmonic_hits(pool, f_c)
-            .into_iter()
-            .map(|(i, h)| (i, h, self.tol))
-            .collect();
-        for _ in 0..2 {
-            let (mut num, mut den) = (0.0, 0.0);
-            for &(i, h, _) in &hits {
-                let w = self.lines[i].snr * (h * h) as f64;
-                num += w * self.lines[i].freq_hz / h as f64;
-                den += w;
-            }
-            if den <= 0.0 {
-                return vec![];
-            }
-            f_c = num / den;
-            let sd_c = self.sigma_f(den);
-            let floor = 0.2 / self.b.t_rec;
-            hits = self
-                .harmonic_hits(pool, f_c)
+        self.refine_comb(f_c0, |f_c| {
+            self.harmonic_hits(pool, f_c)
                 .into_iter()
-                .filter_map(|(i, h)| {
-                    let sd_i = self.sigma_f(self.lines[i].snr);
-                    let sd = (sd_i * sd_i + (h as f64 * sd_c).powi(2)).sqrt();
-                    let w = (4.0 * sd).max(floor);
-                    ((self.lines[i].freq_hz - h as f64 * f_c).abs() <= w).then_some((i, h, w))
-                })
-                .collect();
-        }
-        hits
+                .map(|(i, h)| (i, h, self.lines[i].freq_hz, ()))
+                .collect()
+        })
+        .into_iter()
+        .map(|((i, h, _, ()), w)| (i, h, w))
+        .collect()
     }
 
     /// Lines at h f_c (1 ≤ h ≤ [`MAX_HARMONIC`], within the match tolerance): (line, h).

@@ -72,14 +72,21 @@ pub(crate) fn proposals(b: &Base, l: &Lines) -> Vec<Proposal> {
     // f_r puts a model line's residual just beside it), not another structure's
     let model_sigs: Vec<_> = b.model.signatures().into_iter().map(|s| s.1).collect();
     let model_lines = super::signature_freqs(&model_sigs, b.f_r, b.f_mesh, b.fmax);
+    // under a speed that sweeps (a run-up, a slow-down), a model line of order q sweeps
+    // q·[f_lo, f_hi]: its misfit lies anywhere in that skirt, and a run-up's smeared lines
+    // are no clock's harmonics (a fluctuation's lines stay discrete, at q f_r ± k f_v)
+    let (lo, hi) = super::candidates::speed_span(b)
+        .filter(|s| s.monotonic)
+        .map_or((1.0, 1.0), |s| (s.lo / b.f_r, s.hi / b.f_r));
     let free: Vec<usize> = (0..l.rlines.len())
         .filter(|&i| {
             let r = &l.rlines[i];
             !r.at_model_line
                 && (r.kind == "fractional" || r.kind == "shifted_mesh" || misnamed(b, r))
-                && !model_lines
-                    .iter()
-                    .any(|&f| (f - r.freq_hz).abs() <= 2.0 * l.tol)
+                && !model_lines.iter().any(|&f| {
+                    r.freq_hz >= f * lo.min(1.0) - 2.0 * l.tol
+                        && r.freq_hz <= f * hi.max(1.0) + 2.0 * l.tol
+                })
         })
         .collect();
     if free.is_empty() {
@@ -158,8 +165,13 @@ fn misnamed(b: &Base, r: &ResidualLine) -> bool {
         "rotational" => (f / b.f_r).round() * b.f_r,
         _ => return false,
     };
-    let sd = 1.0 / (PI * b.t_rec * (2.0 * r.snr.max(1.0)).sqrt());
-    (f - named).abs() > (4.0 * sd).max(0.25 / b.t_rec)
+    (f - named).abs() > (4.0 * line_sigma_f(b.t_rec, r.snr)).max(0.25 / b.t_rec)
+}
+
+/// Uncertainty (1 σ) of a line's frequency on a record of t_rec s from its power ratio p
+/// over the mean noise bin (Cramér–Rao for one sinusoid in white noise: 1 / (π T √(2p))).
+fn line_sigma_f(t_rec: f64, p: f64) -> f64 {
+    1.0 / (PI * t_rec * (2.0 * p.max(1.0)).sqrt())
 }
 
 /// What the searches read: the lines, the record, the model's prediction.
@@ -201,10 +213,47 @@ impl<'a> Ctx<'a> {
         hann_amplitudes(w, self.b.fs, &[f])[0]
     }
 
-    /// Uncertainty (1 σ) of a line's frequency from its power ratio p over the mean noise
-    /// bin (Cramér–Rao for one sinusoid in white noise: 1 / (π T √(2p))).
+    /// A comb k·s refined: `hits(s)` gives the lines near it as (line, k, d, tag), d the
+    /// line's offset from the comb's origin (Hz); the spacing is re-estimated from them by
+    /// least squares (weights k² p), then only the lines that agree with it within their own
+    /// uncertainty and k times the spacing's (4 σ, at least a fifth of a bin) stay, twice.
+    /// Each comes with its acceptance window (Hz); empty when no line carries weight.
+    fn refine_comb<T: Copy>(
+        &self,
+        s0: f64,
+        hits: impl Fn(f64) -> Vec<(usize, i64, f64, T)>,
+    ) -> Vec<((usize, i64, f64, T), f64)> {
+        let mut out: Vec<_> = hits(s0).into_iter().map(|h| (h, self.tol)).collect();
+        let floor = 0.2 / self.b.t_rec;
+        for _ in 0..2 {
+            let (mut num, mut den) = (0.0, 0.0);
+            for &((i, k, d, _), _) in &out {
+                let w = self.lines[i].snr;
+                num += w * k as f64 * d;
+                den += w * (k * k) as f64;
+            }
+            if den <= 0.0 {
+                return vec![];
+            }
+            let s = num / den;
+            let sd_s = self.sigma_f(den);
+            out = hits(s)
+                .into_iter()
+                .filter_map(|h| {
+                    let (i, k, d, _) = h;
+                    let sd_i = self.sigma_f(self.lines[i].snr);
+                    let sd = (sd_i * sd_i + (k as f64 * sd_s).powi(2)).sqrt();
+                    let w = (4.0 * sd).max(floor);
+                    ((d - k as f64 * s).abs() <= w).then_some((h, w))
+                })
+                .collect();
+        }
+        out
+    }
+
+    /// [`line_sigma_f`] on this record.
     fn sigma_f(&self, p: f64) -> f64 {
-        1.0 / (PI * self.b.t_rec * (2.0 * p.max(1.0)).sqrt())
+        line_sigma_f(self.b.t_rec, p)
     }
 }
 

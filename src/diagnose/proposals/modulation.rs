@@ -270,37 +270,16 @@ impl Ctx<'_> {
         near: &[(usize, i64, f64)],
         s0: f64,
     ) -> Vec<(usize, i64, i64, f64)> {
-        let mut hits: Vec<(usize, i64, i64, f64)> = self
-            .sideband_hits(near, s0)
-            .into_iter()
-            .map(|(i, m, k)| (i, m, k, self.tol))
-            .collect();
-        let floor = 0.2 / self.b.t_rec;
-        for _ in 0..2 {
-            let (mut num, mut den) = (0.0, 0.0);
-            for &(i, m, k, _) in &hits {
-                let w = self.lines[i].snr;
-                num += w * k as f64 * (self.lines[i].freq_hz - m as f64 * self.b.f_mesh);
-                den += w * (k * k) as f64;
-            }
-            if den <= 0.0 {
-                return vec![];
-            }
-            let s = num / den;
-            let sd_s = self.sigma_f(den);
-            hits = self
-                .sideband_hits(near, s)
+        let f_mesh = self.b.f_mesh;
+        self.refine_comb(s0, |s| {
+            self.sideband_hits(near, s)
                 .into_iter()
-                .filter_map(|(i, m, k)| {
-                    let sd_i = self.sigma_f(self.lines[i].snr);
-                    let sd = (sd_i * sd_i + (k as f64 * sd_s).powi(2)).sqrt();
-                    let w = (4.0 * sd).max(floor);
-                    let d = self.lines[i].freq_hz - m as f64 * self.b.f_mesh;
-                    ((d - k as f64 * s).abs() <= w).then_some((i, m, k, w))
-                })
-                .collect();
-        }
-        hits
+                .map(|(i, m, k)| (i, k, self.lines[i].freq_hz - m as f64 * f_mesh, m))
+                .collect()
+        })
+        .into_iter()
+        .map(|((i, k, _, m), w)| (i, m, k, w))
+        .collect()
     }
 
     /// Lines at m f_mesh + k s (1 ≤ |k| ≤ MAX_SIDEBAND_K): (line, m, k).
