@@ -20,6 +20,8 @@ pub struct BreakagePulse {
     i_s: usize,
     i_tb: usize,
     i_kb: usize,
+    /// Its batch kernels, generated from its description.
+    kernels: super::GeneratedKernels,
 }
 
 impl BreakagePulse {
@@ -33,6 +35,7 @@ impl BreakagePulse {
             i_s: 0,
             i_tb: 0,
             i_kb: 0,
+            kernels: Default::default(),
         }
     }
 }
@@ -104,6 +107,7 @@ impl Effect for BreakagePulse {
         self.i_s = p.idx("k_m");
         self.i_tb = p.idx("theta_b");
         self.i_kb = p.idx("kappa_b");
+        self.kernels.bind(p);
     }
     fn add_terms(&self, b: &Block, x: &[f64], st: &mut BlockState) {
         let (k_m, tb, kb) = (x[self.i_s] * x[self.i_s], x[self.i_tb], x[self.i_kb]);
@@ -180,35 +184,8 @@ impl Effect for BreakagePulse {
             set_if_free(x, fixed, Some(ik), (c * zeta.cos() - d * zeta.sin()) / k_m);
         }
     }
-    fn batch_part(&self, _cfg: &ModelConfig) -> Option<crate::model::kernel::part::BatchPart<'_>> {
-        use crate::model::kernel::part::*;
-        let mut p = BatchPart::new(
-            4 + self.idx.len(),
-            Box::new(|x, _c, w| {
-                let (k_m, tb, kb) = (x[self.i_s] * x[self.i_s], x[self.i_tb], x[self.i_kb]);
-                w[0] = f32w(kb);
-                w[1] = f32w(tb.cos());
-                w[2] = f32w(tb.sin());
-                w[3] = f32w(pulse_mean(kb).0);
-                for (o, &ik) in self.idx.iter().enumerate() {
-                    w[4 + o] = f32w(x[ik] * k_m);
-                }
-            }),
-        );
-        p.orders = Some((1, self.m));
-        p.wgsl_sample = Some(Box::new(|c| {
-            format!(
-                "let bp = exp({} * (cth * {} + sth * {} - 1.0)) - {};",
-                c.f(0),
-                c.f(1),
-                c.f(2),
-                c.f(3)
-            )
-        }));
-        p.wgsl_order = Some(Box::new(|c| format!("env += {} * bp;", c.f(4 + c.j))));
-        p.cpu_sample = Some(breakage_pulse_tile);
-        p.cpu_order = Some(breakage_pulse_order);
-        Some(p)
+    fn batch_part(&self, cfg: &ModelConfig) -> Option<crate::model::kernel::part::BatchPart<'_>> {
+        self.kernels.part(self.name(), self.description(cfg), cfg)
     }
     fn description(&self, cfg: &ModelConfig) -> Option<Description> {
         Some(Description::new(self.params(cfg)).term(
@@ -217,23 +194,4 @@ impl Effect for BreakagePulse {
             Self::ENVELOPE,
         ))
     }
-}
-
-crate::cpu_kernel! {
-fn breakage_pulse_tile(w: &[u32], t: &mut crate::model::kernel::tile::Tile) {
-    let f = |i: usize| f32::from_bits(w[i]);
-    let (kb, cb, sb, mean) = (f(0), f(1), f(2), f(3));
-    for i in 0..crate::model::kernel::tile::T {
-        t.pulse[i] = crate::model::kernel::tile::exp_neg(kb * (t.cth[i] * cb + t.sth[i] * sb - 1.0)) - mean;
-    }
-}
-}
-
-crate::cpu_kernel! {
-fn breakage_pulse_order(_m: usize, j: usize, w: &[u32], t: &crate::model::kernel::tile::Tile, acc: &mut crate::model::kernel::tile::OrderAcc) {
-    let a = f32::from_bits(w[4 + j]);
-    for i in 0..crate::model::kernel::tile::T {
-        acc.env[i] += a * t.pulse[i];
-    }
-}
 }

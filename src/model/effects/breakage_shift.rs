@@ -13,12 +13,14 @@ use crate::model::trig;
 #[derive(Default)]
 pub struct BreakageShift {
     i_s: usize,
+    /// Its batch kernels, generated from its description.
+    kernels: super::GeneratedKernels,
 }
 
 impl BreakageShift {
     /// Phase term of carrier m, 2π m √K_m t (Eq. 4); `k_m` is read in its internal
     /// representation s = √K_m. Linear in t: the generated batch kernel reduces it in 64-bit
-    /// fixed point (m s / fs cycles per sample), as the hand one.
+    /// fixed point (m s / fs cycles per sample).
     pub const PHASE: &'static str = "2 * pi * {m} * k_m * t";
 }
 
@@ -66,6 +68,7 @@ impl Effect for BreakageShift {
     }
     fn bind(&mut self, p: &ParamTable) {
         self.i_s = p.idx("k_m");
+        self.kernels.bind(p);
     }
     fn add_terms(&self, b: &Block, x: &[f64], st: &mut BlockState) {
         let s = x[self.i_s];
@@ -101,24 +104,7 @@ impl Effect for BreakageShift {
         )]
     }
     fn batch_part(&self, cfg: &ModelConfig) -> Option<crate::model::kernel::part::BatchPart<'_>> {
-        use crate::model::kernel::part::*;
-        let mut p = BatchPart::new(
-            2,
-            Box::new(|x, c, w| {
-                // m s k / fs in 64-bit fixed point (exact phase over long records)
-                let (hi, lo) = inc64(x[self.i_s] / c.fs);
-                w[0] = hi;
-                w[1] = lo;
-            }),
-        );
-        p.orders = Some((1, cfg.m_total()));
-        p.wgsl_sample = Some(Box::new(|c| {
-            format!("let bs_u = phase64({}, {}, k);", c.u(0), c.u(1))
-        }));
-        p.wgsl_order = Some(Box::new(|c| format!("phu += {}u * bs_u;", c.m)));
-        p.cpu_sample = Some(breakage_shift_tile);
-        p.cpu_order = Some(breakage_shift_order);
-        Some(p)
+        self.kernels.part(self.name(), self.description(cfg), cfg)
     }
     fn description(&self, cfg: &ModelConfig) -> Option<Description> {
         Some(Description::new(self.params(cfg)).term(
@@ -127,21 +113,4 @@ impl Effect for BreakageShift {
             Self::PHASE,
         ))
     }
-}
-
-crate::cpu_kernel! {
-fn breakage_shift_tile(w: &[u32], t: &mut crate::model::kernel::tile::Tile) {
-    for i in 0..crate::model::kernel::tile::T {
-        t.shift[i] = crate::model::kernel::part::phase64(w[0], w[1], t.k[i]);
-    }
-}
-}
-
-crate::cpu_kernel! {
-fn breakage_shift_order(m: usize, _j: usize, _w: &[u32], t: &crate::model::kernel::tile::Tile, acc: &mut crate::model::kernel::tile::OrderAcc) {
-    let m = m as u32;
-    for i in 0..crate::model::kernel::tile::T {
-        acc.phu[i] = acc.phu[i].wrapping_add(m.wrapping_mul(t.shift[i]));
-    }
-}
 }

@@ -9,13 +9,19 @@ use super::{
 pub struct MeshAm {
     m: usize,
     idx: Vec<usize>,
+    /// Its batch kernels, generated from its description.
+    kernels: super::GeneratedKernels,
 }
 
 impl MeshAm {
     /// Envelope term of carrier m, a_m cos θ (Eq. 12).
     pub const ENVELOPE: &'static str = "am{m} * cos(theta)";
     pub fn new(m: usize) -> Self {
-        MeshAm { m, idx: Vec::new() }
+        MeshAm {
+            m,
+            idx: Vec::new(),
+            kernels: Default::default(),
+        }
     }
 }
 
@@ -57,6 +63,7 @@ impl Effect for MeshAm {
     }
     fn bind(&mut self, p: &ParamTable) {
         self.idx = (1..=self.m).map(|m| p.idx(&format!("am{m}"))).collect();
+        self.kernels.bind(p);
     }
     fn add_terms(&self, b: &Block, x: &[f64], st: &mut BlockState) {
         for (o, &ia) in self.idx.iter().enumerate() {
@@ -98,20 +105,8 @@ impl Effect for MeshAm {
             }
         }
     }
-    fn batch_part(&self, _cfg: &ModelConfig) -> Option<crate::model::kernel::part::BatchPart<'_>> {
-        use crate::model::kernel::part::*;
-        let mut p = BatchPart::new(
-            self.idx.len(),
-            Box::new(|x, _c, w| {
-                for (j, &ia) in self.idx.iter().enumerate() {
-                    w[j] = f32w(x[ia]);
-                }
-            }),
-        );
-        p.orders = Some((1, self.m));
-        p.wgsl_order = Some(Box::new(|c| format!("env += {} * cth;", c.f(c.j))));
-        p.cpu_order = Some(mesh_am_order);
-        Some(p)
+    fn batch_part(&self, cfg: &ModelConfig) -> Option<crate::model::kernel::part::BatchPart<'_>> {
+        self.kernels.part(self.name(), self.description(cfg), cfg)
     }
     fn description(&self, cfg: &ModelConfig) -> Option<Description> {
         Some(Description::new(self.params(cfg)).term(
@@ -120,13 +115,4 @@ impl Effect for MeshAm {
             Self::ENVELOPE,
         ))
     }
-}
-
-crate::cpu_kernel! {
-fn mesh_am_order(_m: usize, j: usize, w: &[u32], t: &crate::model::kernel::tile::Tile, acc: &mut crate::model::kernel::tile::OrderAcc) {
-    let a = f32::from_bits(w[j]);
-    for i in 0..crate::model::kernel::tile::T {
-        acc.env[i] += a * t.cth[i];
-    }
-}
 }

@@ -20,9 +20,6 @@ pub struct Tile {
     pub cphi: f32,
     pub sphi: f32,
     pub gain: f32,
-    /// Scratch of `breakage_pulse` (the pulse b(θ − θ_b)) and `breakage_shift` (its phase).
-    pub pulse: [f32; T],
-    pub shift: [u32; T],
     /// Per-sample buffers a generated effect's sample stage leaves to its order stage,
     /// one entry per effect (`kernel::described`), found by a short linear scan.
     pub gen: Vec<GenBufs>,
@@ -57,8 +54,6 @@ impl Tile {
             cphi: 1.0,
             sphi: 0.0,
             gain: 1.0,
-            pulse: [0.0; T],
-            shift: [0; T],
             gen: Vec::new(),
         })
     }

@@ -441,6 +441,12 @@ fn order_tile(k: [f32; 2], sh: Option<(f32, &[f32; T])>, ph: [u32; 3], rate: Opt
         None => {}
     }
     match rate {
+        // (a t rate alone, breakage_shift's m·√K_m t: no θ_rot pass)
+        Some(r) if mult == 0 && c0 == 0 => {
+            for i in 0..T {
+                acc.phu[i] = acc.phu[i].wrapping_add(qm.wrapping_mul(r[i]));
+            }
+        }
         Some(r) => {
             for i in 0..T {
                 acc.phu[i] = acc.phu[i]
