@@ -19,7 +19,7 @@
 //! basins' coefficients are read back into model parameters (LM restores the rest of the
 //! model, [`super::driver`]).
 //!
-//! The stages, each over the kept basins ([`shaft::Kept`]: each stage's input and output):
+//! The stages, each over the kept basins (`shaft::Kept`: each stage's input and output):
 //!
 //! ```text
 //! Frame ─▶ shaft::grid0 ─▶ pulse::first_basin ─▶ shaft::refine_stages ─▶ pulse::every_basin

@@ -7,8 +7,6 @@
 
 use nalgebra::{DMatrix, DVector};
 
-use super::Linearization;
-
 /// What the Gauss–Newton step over the `active` columns lowers Σr² by on the linear model:
 /// ‖P_A Qᵀr‖², the part of Qᵀr in the span of R's active columns (by a Householder QR of
 /// `[R_A | Qᵀr]`; all of ‖Qᵀr‖² when every column is active and R has full rank).
@@ -38,15 +36,6 @@ pub(super) fn dsc(d: f64) -> f64 {
         d
     } else {
         1.0
-    }
-}
-
-pub(super) fn update_diag(lin: &Linearization, diag: &mut [f64]) {
-    for (j, d) in diag.iter_mut().enumerate() {
-        let cn = lin.r.column(j).norm();
-        if cn.is_finite() && cn > *d {
-            *d = cn;
-        }
     }
 }
 

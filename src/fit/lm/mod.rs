@@ -1,7 +1,7 @@
 //! Levenberg–Marquardt on the reduced linear system: one cohesive algorithm (MINPACK's
 //! lmder/lmpar with its QR and Cholesky-QR reductions and the covariance they give), split by
-//! concern: the loop ([`run`]), the reduced system ([`linearization`]), the step's linear
-//! algebra ([`linalg`]: QR, lmpar), the covariance ([`covariance()`]).
+//! concern: the loop (`run.rs`), the reduced system (`linearization.rs`), the step's linear
+//! algebra (`linalg.rs`: QR, lmpar), the covariance (`covariance.rs`).
 //!
 //! The solver never sees a Jacobian. A problem hands it, at a point `x`, the triangular factor
 //! `R` (P×P) and `Qᵀr` of its Jacobian `J = QR`, plus the cost `Σ r²` ([`Linearization`]). That

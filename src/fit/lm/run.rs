@@ -4,7 +4,7 @@
 use nalgebra::DVector;
 
 use super::covariance::covariance;
-use super::linalg::{dsc, gauss_newton_decrease, lmpar, update_diag};
+use super::linalg::{dsc, gauss_newton_decrease, lmpar};
 use super::{
     LeastSquaresProblem, Linearization, LmOptions, LmResult, LmWarm, COST_NOISE, FLAT_CHI2,
     FLAT_STEPS, TR_FACTOR,
@@ -455,5 +455,15 @@ impl<'a, P: LeastSquaresProblem> Run<'a, P> {
             ));
         }
         None
+    }
+}
+
+/// Marquardt's column scaling: each D_j the largest norm of R's column j so far.
+fn update_diag(lin: &Linearization, diag: &mut [f64]) {
+    for (j, d) in diag.iter_mut().enumerate() {
+        let cn = lin.r.column(j).norm();
+        if cn.is_finite() && cn > *d {
+            *d = cn;
+        }
     }
 }
