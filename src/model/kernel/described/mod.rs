@@ -19,9 +19,11 @@
 //!
 //! Files: `units` (each contribution split into its f32 part, exact θ_rot multiple and
 //! fixed-point t, t² coefficients; shared shapes; the record layout), `emit` (the batch
-//! part: packing, WGSL snippets and CPU tile programs per stage).
+//! part: packing, WGSL snippets and CPU tile programs per stage), `tiles` (the CPU tile
+//! kernels those programs call).
 
 mod emit;
+mod tiles;
 mod units;
 
 pub use units::{Generated, Site};

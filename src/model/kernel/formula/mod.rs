@@ -4,9 +4,12 @@
 //! interpreter of the same lowered expression (one loop over the tile per operation, f32
 //! like the GPU, phases in u32 fixed point, compiled for AVX2+FMA where present).
 
-use super::part::{phase64, quad_phase, BatchPart, PackCtx};
+use super::part::{BatchPart, PackCtx};
 use super::tile::{cos_u32, exp_neg, rad_to_u32, Tile, T};
 use crate::model::expr::{wgsl, Lowered, Ph, L, P, S};
+
+mod tiles;
+use tiles::{add_line, add_line1, add_pulse, add_pulse1, add_uniform, run_tile};
 
 /// A record value: a number, word i, the record's gain times word i.
 #[derive(Debug, Clone, Copy)]
@@ -432,166 +435,6 @@ impl TileProg {
             }
         }
     }
-}
-
-crate::cpu_kernel! {
-fn add_uniform(v: f32, out: &mut [f32; T]) {
-    for o in out.iter_mut() {
-        *o += v;
-    }
-}
-}
-
-crate::cpu_kernel! {
-fn add_line(c: f32, a: f32, q: u32, off: u32, tile: &Tile, out: &mut [f32; T]) {
-    for i in 0..T {
-        out[i] += a.mul_add(cos_u32(tile.rot[i].wrapping_mul(q).wrapping_add(off)), c);
-    }
-}
-}
-
-crate::cpu_kernel! {
-fn add_pulse(k: [f32; 4], q: u32, off: u32, tile: &Tile, out: &mut [f32; T]) {
-    let [c, a, c2, a2] = k;
-    for i in 0..T {
-        let x = a.mul_add(cos_u32(tile.rot[i].wrapping_mul(q).wrapping_add(off)), c);
-        out[i] += a2.mul_add(exp_neg(x), c2);
-    }
-}
-}
-
-crate::cpu_kernel! {
-fn add_line1(k: [f32; 4], tile: &Tile, out: &mut [f32; T]) {
-    let [c, a, ra, rb] = k;
-    for i in 0..T {
-        let x = tile.c1[i].mul_add(ra, tile.s1[i] * rb);
-        out[i] += a.mul_add(x, c);
-    }
-}
-}
-
-crate::cpu_kernel! {
-fn add_pulse1(k: [f32; 6], tile: &Tile, out: &mut [f32; T]) {
-    let [c, a, ra, rb, c2, a2] = k;
-    for i in 0..T {
-        let x = a.mul_add(tile.c1[i].mul_add(ra, tile.s1[i] * rb), c);
-        out[i] += a2.mul_add(exp_neg(x), c2);
-    }
-}
-}
-
-crate::cpu_kernel! {
-fn run_tile(ops: &[TOp], inv_fs: usize, w: &[u32], tile: &Tile, reg: &mut [f32], sum: &mut [f32; T]) {
-    let word = |i: usize| f32::from_bits(w[i]);
-    for (k, op) in ops.iter().enumerate() {
-        let (done, rest) = reg.split_at_mut(k * T);
-        let out = &mut rest[..T];
-        let r = |a: usize| &done[a * T..(a + 1) * T];
-        match *op {
-            TOp::Num(v) => out.iter_mut().for_each(|o| *o = v),
-            TOp::Gain => {
-                let g = tile.gain;
-                out.iter_mut().for_each(|o| *o = g)
-            }
-            TOp::Word(i) => {
-                let v = word(i);
-                out.iter_mut().for_each(|o| *o = v)
-            }
-            TOp::T => {
-                let s = word(inv_fs);
-                for i in 0..T {
-                    out[i] = tile.k[i] as f32 * s;
-                }
-            }
-            TOp::Neg(a) => {
-                let a = r(a);
-                for i in 0..T {
-                    out[i] = -a[i];
-                }
-            }
-            TOp::Add(a, b) => {
-                let (a, b) = (r(a), r(b));
-                for i in 0..T {
-                    out[i] = a[i] + b[i];
-                }
-            }
-            TOp::Sub(a, b) => {
-                let (a, b) = (r(a), r(b));
-                for i in 0..T {
-                    out[i] = a[i] - b[i];
-                }
-            }
-            TOp::Mul(a, b) => {
-                let (a, b) = (r(a), r(b));
-                for i in 0..T {
-                    out[i] = a[i] * b[i];
-                }
-            }
-            TOp::Div(a, b) => {
-                let (a, b) = (r(a), r(b));
-                for i in 0..T {
-                    out[i] = a[i] / b[i];
-                }
-            }
-            TOp::Powi(a, n) => {
-                let a = r(a);
-                for i in 0..T {
-                    out[i] = a[i].powi(n);
-                }
-            }
-            TOp::Exp(a) => {
-                let a = r(a);
-                for i in 0..T {
-                    out[i] = exp_neg(a[i]);
-                }
-            }
-            TOp::Sqrt(a) => {
-                let a = r(a);
-                for i in 0..T {
-                    out[i] = a[i].sqrt();
-                }
-            }
-            TOp::Rot1(a, b) => {
-                let (a, b) = (r(a), r(b));
-                for i in 0..T {
-                    out[i] = tile.c1[i].mul_add(a[i], tile.s1[i] * b[i]);
-                }
-            }
-            TOp::Cos(m, c, a) | TOp::Sin(m, c, a) => {
-                let a = r(a);
-                // sin x = cos(x − π/2); π/2 is 2^30 in 2^-32 cycles
-                let quarter = if matches!(*op, TOp::Sin(..)) { 0x4000_0000u32 } else { 0 };
-                match c {
-                    None => {
-                        for i in 0..T {
-                            let u = tile.rot[i].wrapping_mul(m).wrapping_add(rad_to_u32(a[i]));
-                            out[i] = cos_u32(u.wrapping_sub(quarter));
-                        }
-                    }
-                    Some(b) => {
-                        // a clock: its constant, t and t² cycles (exact, fixed.rs)
-                        let (c0, hi, lo) = (w[b], w[b + 1], w[b + 2]);
-                        let d = (w[b + 3], w[b + 4], w[b + 5]);
-                        for i in 0..T {
-                            let k = tile.k[i];
-                            let u = tile.rot[i]
-                                .wrapping_mul(m)
-                                .wrapping_add(c0)
-                                .wrapping_add(phase64(hi, lo, k))
-                                .wrapping_add(quad_phase(d, k))
-                                .wrapping_add(rad_to_u32(a[i]));
-                            out[i] = cos_u32(u.wrapping_sub(quarter));
-                        }
-                    }
-                }
-            }
-        }
-    }
-    let last = &reg[(ops.len() - 1) * T..ops.len() * T];
-    for i in 0..T {
-        sum[i] += last[i];
-    }
-}
 }
 
 thread_local! {
