@@ -266,7 +266,7 @@ pub(crate) fn section(c: &Ctx, dir: &Path, out: &mut Out) -> Result<String, Repo
     let mut h = format!(
         "<h2>Error budget</h2>\n<p class=note>Each band's share of J = Σ residual² (Parseval); line bands are ±{:.3} Hz around each order; “× noise” is the band's residual energy over the white-noise energy expected in its bins (≈ 1: nothing left to explain). “Would be explained by”: catalogue effects not in the model whose lines fall in the band (MODEL.md §3; `diagnose` refits such candidates).</p>\n<table id=budget-table><tr><th class=l>band</th><th class=l>lines</th><th>share of J [%]</th><th class=l>share (bar, linear)</th><th>J [{}²]</th><th>× noise [1]</th><th class=l>would be explained by</th></tr>\n",
         budget.line_half_width_hz,
-        super::summary::esc(unit)
+        super::html::esc(unit)
     );
     let smax = shown.iter().map(|b| b.share).fold(1e-12, f64::max);
     for (b, e) in shown.iter().zip(&expl) {
@@ -278,8 +278,8 @@ pub(crate) fn section(c: &Ctx, dir: &Path, out: &mut Out) -> Result<String, Repo
         };
         h.push_str(&format!(
             "<tr class=budget-bar><td class=\"l band\">{}</td><td class=l>{}</td><td>{}</td><td class=barcell><span class=\"{cls}\" style=\"width:{w:.0}px\"></span></td><td>{:.3e}</td><td>{:.2}</td><td class=l>{}</td></tr>\n",
-            super::summary::esc(&b.band),
-            super::summary::esc(&band_symbol(&b.band)),
+            super::html::esc(&b.band),
+            super::html::esc(&band_symbol(&b.band)),
             pct(b.share),
             b.j,
             b.over_noise,

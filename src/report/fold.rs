@@ -196,6 +196,6 @@ pub(crate) fn section(c: &Ctx, dir: &Path, out: &mut Out) -> Result<String, Repo
     out.files.push(f);
     Ok(format!(
         "<h2>Residual on shaft angle</h2>\n<p class=note>{}</p>\n<img src=\"fold.svg\" alt=\"folded residual\">\n",
-        super::summary::esc(&note)
+        super::html::esc(&note)
     ))
 }

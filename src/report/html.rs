@@ -1,8 +1,6 @@
 //! The page around the sections: style, the vendored uPlot (MIT; `assets/README.md`) and the
 //! report's script inlined so that `index.html` opens offline from the file.
 
-use super::summary::esc;
-
 const UPLOT_JS: &str = include_str!("assets/uPlot.iife.min.js");
 const UPLOT_CSS: &str = include_str!("assets/uPlot.min.css");
 const REPORT_JS: &str = include_str!("assets/report.js");
@@ -14,6 +12,13 @@ th{background:#eee}td.l,th.l{text-align:left}img{max-width:100%;border:1px solid
 .ctl{margin:0.3em 0}.swatch{display:inline-block;width:12px;height:12px;margin-right:3px;vertical-align:middle}\
 td.barcell{width:420px;text-align:left}.bar{display:inline-block;height:12px;background:#4670b4;vertical-align:middle}\
 .bar.noise{background:#999}#selftest{background:#f4f4f4;padding:0.5em}";
+
+/// Text escaped for HTML (&, <, >).
+pub(crate) fn esc(s: &str) -> String {
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+}
 
 /// The whole page: head (style, uPlot), title, the sections' HTML, the report script.
 pub(crate) fn page(record: &str, body: &str) -> String {

@@ -11,8 +11,8 @@ use serde::{Deserialize, Serialize};
 use plotters::prelude::*;
 
 use super::context::Ctx;
+use super::html::esc;
 use super::plot::{BLUE as PBLUE, RED as PRED};
-use super::summary::esc;
 use super::{Out, ReportError};
 use crate::diagnose::pct;
 use crate::fit::driver::FitResult;

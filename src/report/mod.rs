@@ -32,6 +32,7 @@ mod spectrum;
 mod summary;
 mod time;
 pub mod train_budget;
+mod train_section;
 pub mod turn;
 mod units;
 
@@ -117,7 +118,7 @@ pub(crate) const SECTIONS: &[(&str, Section)] = &[
     ("spectrum", spectrum::section),
     ("fold", fold::section),
     ("budget", budget::section),
-    ("train_budget", train_budget::section),
+    ("train_budget", train_section::section),
     ("ledger", ledger::section),
     ("params", params::section),
 ];

@@ -4,7 +4,7 @@
 use std::path::Path;
 
 use super::context::Ctx;
-use super::summary::esc;
+use super::html::esc;
 use super::units::{param_scale, sig};
 use super::{Out, ReportError};
 

@@ -14,8 +14,8 @@ use std::path::Path;
 use serde::Serialize;
 
 use super::context::Ctx;
+use super::html::esc;
 use super::plot::{decimate_max, draw_panels, Panel, Series, GREEN, GREY, RED};
-use super::summary::esc;
 use super::units::signal_scale;
 use super::{Out, ReportError};
 use crate::model::effects::SignatureKind;

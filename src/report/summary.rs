@@ -4,15 +4,10 @@
 use std::path::Path;
 
 use super::context::Ctx;
+use super::html::esc;
 use super::units::{sig, signal_scale};
 use super::{Out, ReportError};
 use crate::diagnose::pct;
-
-pub(crate) fn esc(s: &str) -> String {
-    s.replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
-}
 
 pub(crate) fn section(c: &Ctx, _dir: &Path, _out: &mut Out) -> Result<String, ReportError> {
     let inp = c.inp;
