@@ -22,6 +22,8 @@ use std::fmt::Write as _;
 
 use rustfft::num_complex::Complex64;
 
+use crate::model::expr::eval::eval_uniform;
+use crate::model::expr::S;
 use crate::spectrum::{hann_amplitudes, hann_weighted};
 use serde::{Deserialize, Serialize};
 
@@ -78,6 +80,28 @@ pub(crate) fn proposals(b: &Base, l: &Lines) -> Vec<Proposal> {
     let (lo, hi) = super::candidates::speed_span(b)
         .filter(|s| s.monotonic)
         .map_or((1.0, 1.0), |s| (s.lo / b.f_r, s.hi / b.f_r));
+    // a modulation the model has at s = ρ f_r times a missing catalog sideband at ± n f_r
+    // (mesh_am, mesh_fm) puts lines at m f_mesh ± n f_r ± k s: they are that product, which
+    // the catalog effect brings once added, not another structure (a belt's AM beside the
+    // shaft's FM was proposed again at (1 ± ρ) f_r)
+    let spacings: Vec<f64> = model_ratios(b).iter().map(|q| q * b.f_r).collect();
+    let product = |f: f64| {
+        let m = (f / b.f_mesh).round();
+        b.has_mesh
+            && m >= 1.0
+            && spacings.iter().any(|&s| {
+                (-PRODUCT_ORDERS..=PRODUCT_ORDERS)
+                    .filter(|&n| n != 0)
+                    .any(|n| {
+                        (-PRODUCT_ORDERS..=PRODUCT_ORDERS)
+                            .filter(|&k| k != 0)
+                            .any(|k| {
+                                let g = m * b.f_mesh + n as f64 * b.f_r + k as f64 * s;
+                                (f - g).abs() <= l.tol
+                            })
+                    })
+            })
+    };
     let free: Vec<usize> = (0..l.rlines.len())
         .filter(|&i| {
             let r = &l.rlines[i];
@@ -87,6 +111,7 @@ pub(crate) fn proposals(b: &Base, l: &Lines) -> Vec<Proposal> {
                     r.freq_hz >= f * lo.min(1.0) - 2.0 * l.tol
                         && r.freq_hz <= f * hi.max(1.0) + 2.0 * l.tol
                 })
+                && !product(r.freq_hz)
         })
         .collect();
     if free.is_empty() {
@@ -166,6 +191,52 @@ fn misnamed(b: &Base, r: &ResidualLine) -> bool {
         _ => return false,
     };
     (f - named).abs() > (4.0 * line_sigma_f(b.t_rec, r.snr)).max(0.25 / b.t_rec)
+}
+
+/// Largest |n| (the catalog's sidebands ± n f_r) and |k| (a modulation's ± k s) of the
+/// product lines m f_mesh ± n f_r ± k s that are not free for proposals.
+const PRODUCT_ORDERS: i64 = 2;
+
+/// The ratios ρ of the model's `order(ρ)` terms that are no whole order (a belt, a coupling,
+/// a modulation proposed and added before), at the fit's values.
+fn model_ratios(b: &Base) -> Vec<f64> {
+    let mut out = Vec::new();
+    for e in &b.model.effects {
+        let Some(d) = e.description(&b.model.config) else {
+            continue;
+        };
+        let Ok(exprs) = d.exprs(&b.model.config) else {
+            continue;
+        };
+        for (_, _, ex) in &exprs {
+            let local: Vec<f64> = ex
+                .params
+                .iter()
+                .map(|n| b.model.params.index(n).map_or(f64::NAN, |i| b.x[i]))
+                .collect();
+            ratios_in(&ex.body, &local, &mut out);
+        }
+    }
+    out.retain(|q| q.is_finite() && (q - q.round()).abs() > 1e-6);
+    out.sort_by(f64::total_cmp);
+    out.dedup_by(|a, b| (*a - *b).abs() < 1e-9);
+    out
+}
+
+/// The values of every `order(q)` ratio in `s` (local parameters `x`).
+fn ratios_in(s: &S, x: &[f64], out: &mut Vec<f64>) {
+    match s {
+        S::Ratio(q) => out.push(eval_uniform(q, x)),
+        S::Num(_) | S::Param(_) | S::T => {}
+        S::Cos(p) | S::Sin(p) => ratios_in(&p.off, x, out),
+        S::Neg(a) | S::Powi(a, _) | S::Exp(a) | S::Sqrt(a) | S::PulseMean(a) => {
+            ratios_in(a, x, out)
+        }
+        S::Add(a, c) | S::Sub(a, c) | S::Mul(a, c) | S::Div(a, c) => {
+            ratios_in(a, x, out);
+            ratios_in(c, x, out);
+        }
+    }
 }
 
 /// Uncertainty (1 σ) of a line's frequency on a record of t_rec s from its power ratio p

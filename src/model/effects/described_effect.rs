@@ -343,6 +343,11 @@ impl Effect for DescribedEffect {
     fn signature(&self, cfg: &ModelConfig) -> Vec<SignatureFamily> {
         self.desc.signature(cfg).unwrap_or_default()
     }
+    /// Its own description (what the model's formulas are read from: the clock axes, the
+    /// ratios of a modulation the model already has).
+    fn description(&self, _cfg: &ModelConfig) -> Option<Description> {
+        Some(self.desc.clone())
+    }
     /// Generated from the description ([`Generated`]); None (the batch evaluators then
     /// refuse the model, naming the effect) where a term cannot be evaluated in f32.
     fn batch_part(&self, _cfg: &ModelConfig) -> Option<crate::model::kernel::part::BatchPart<'_>> {
