@@ -17,14 +17,7 @@ use pulsefit::synth::{preset_params, synthesize, Preset, RIG_FS, RIG_NOISE_PA};
 fn main() {
     let fs = RIG_FS;
     let cfg = ModelConfig::default();
-    let effects = [
-        "rotation",
-        "mesh",
-        "mesh_am",
-        "mesh_fm",
-        "breakage_shift",
-        "breakage_pulse",
-    ];
+    let effects = Preset::Breakage.effects();
     let model = Model::new(&effects, cfg.clone()).unwrap();
     let mut x = model.defaults();
     model.params.set_from_public(

@@ -43,10 +43,12 @@ fn draw(seed: u64, secs: f64) -> Truth {
         nl: 6,
         m_high: m.max(10),
     };
-    let mut effects = vec!["rotation", "mesh", "mesh_am", "mesh_fm"];
-    if broken {
-        effects.extend(["breakage_shift", "breakage_pulse"]);
-    }
+    let preset = if broken {
+        Preset::Breakage
+    } else {
+        Preset::Healthy
+    };
+    let mut effects = preset.effects();
     // half the records drift (speed change within ±1 % over the record), drawn from a stream
     // of their own so that the other draws of a seed stay what they were
     let mut drift_rng = rand::rngs::StdRng::seed_from_u64(seed ^ 0xd21f7);
@@ -629,16 +631,8 @@ fn gpu_profile_matches_cpu() {
     let Some(mut g) = pulsefit::gpu::test_gpu() else {
         return;
     };
-    let effects = [
-        "rotation",
-        "mesh",
-        "mesh_am",
-        "mesh_fm",
-        "breakage_shift",
-        "breakage_pulse",
-        "speed_drift",
-        "rev_pulse",
-    ];
+    let mut effects = Preset::Breakage.effects();
+    effects.extend(["speed_drift", "rev_pulse"]);
     let cfg = ModelConfig::default();
     let model = Model::new(&effects, cfg.clone()).unwrap();
     let (pm, px) = preset_model(Preset::Breakage, 17.5, cfg).unwrap();

@@ -70,7 +70,18 @@ fn diagnosed(
     screen: &pulsefit::backend::SharedBatch,
     dir: &std::path::Path,
 ) -> Diagnosis {
-    let mut m0 = parse_spec(rig.base, &rig.cfg).unwrap();
+    diagnosed_as(rig, rig.base, y, screen, dir)
+}
+
+/// The fit of model `spec` (from the nameplate) and its diagnosis on one backend's screen.
+fn diagnosed_as(
+    rig: &Rig,
+    spec: &str,
+    y: &[f64],
+    screen: &pulsefit::backend::SharedBatch,
+    dir: &std::path::Path,
+) -> Diagnosis {
+    let mut m0 = parse_spec(spec, &rig.cfg).unwrap();
     let o = FitOptions {
         f_r_hint: rig.f_r,
         screen: Some(screen.clone()),
@@ -84,7 +95,7 @@ fn diagnosed(
     };
     opts.fit.f_r_hint = rig.f_r;
     opts.fit.screen = Some(screen.clone());
-    diagnose(y, FS, rig.base, &rig.cfg, &fit0, &opts).unwrap()
+    diagnose(y, FS, spec, &rig.cfg, &fit0, &opts).unwrap()
 }
 
 /// The best suggestion is a proposal of `kind`, refitted on the whole record to the floor,
@@ -390,6 +401,102 @@ fn a_missing_catalog_effect_keeps_its_name() {
     let s = d.suggestions.first().expect("a suggestion");
     assert_eq!(s.effect, "mesh_am", "{}", d.summary);
     assert!(s.proposal.is_none());
+}
+
+/// A run-up (+15 % over 3 s, cubic) fitted with `speed_profile` but without the preset's AM
+/// and FM: the residual lines in every order's swept skirt are the model's own misfit, not
+/// clocks; diagnose names the catalog's mesh_am or mesh_fm and proposes no clock.
+#[test]
+fn a_run_up_gets_no_clock_proposal() {
+    let rig = Rig {
+        cfg: ModelConfig {
+            teeth: 13,
+            ..ModelConfig::default()
+        },
+        f_r: 22.0,
+        base: NOMINAL,
+    };
+    let text = r#"
+[[effect]]
+name = "runup"
+terms = [ { target = "warp", formula = "c3 * t^3" } ]
+params = [ { name = "c3", unit = "rev", default = 0.0 } ]
+"#;
+    let (y, _) = record(&rig, text, &[("c3", 0.1222)], 3.0, 25);
+    let dir = tempfile::tempdir().unwrap();
+    let cpu = pulsefit::backend::SharedBatch::Cpu;
+    let d = diagnosed_as(&rig, "rotation,mesh,speed_profile", &y, &cpu, dir.path());
+    eprintln!("{}", d.summary);
+    for t in &d.tried {
+        eprintln!("  {} ΔBIC {:.1} ({})", t.effect, t.delta_bic, t.evidence);
+    }
+    // a proposal that does not pay (ΔBIC ≥ 0) is not named; the crossings of the missing
+    // sidebands' swept orders paid as clocks of 3–8 harmonics (ΔBIC −573, −230, −193)
+    let clocks: Vec<&String> = d
+        .suggestions
+        .iter()
+        .filter(|t| t.proposal.as_ref().is_some_and(|p| p.kind != "modulation"))
+        .map(|t| &t.effect)
+        .collect();
+    assert!(clocks.is_empty(), "clocks named on a run-up: {clocks:?}");
+    let s = d.suggestions.first().expect("a suggestion");
+    assert!(
+        ["mesh_am", "mesh_fm"].contains(&s.effect.as_str()) && s.proposal.is_none(),
+        "best {}: {}",
+        s.effect,
+        d.summary
+    );
+}
+
+/// A belt's AM at 0.58 f_r in the model, the preset's FM missing: the lines at
+/// m f_z ± f_r ± 0.58 f_r are products of the belt with the missing FM, not a new
+/// modulation at (1 ± 0.58) f_r; diagnose names mesh_fm.
+#[test]
+fn products_of_a_modelled_modulation_name_the_catalog_effect() {
+    let rig = Rig {
+        cfg: ModelConfig {
+            teeth: 12,
+            ..ModelConfig::default()
+        },
+        f_r: 1100.0 / 60.0,
+        base: NOMINAL,
+    };
+    let belt = r#"
+[[effect]]
+name = "beltam"
+terms = [ { target = "envelope", orders = [1, 6], formula = "mu_x * cos(order(r_x) + chi_x)" } ]
+params = [
+  { name = "mu_x", unit = "Pa", default = 0.0 },
+  { name = "r_x", unit = "1", default = 0.58 },
+  { name = "chi_x", unit = "rad", default = 0.0 },
+]
+"#;
+    let truth = [("mu_x", 1500.0), ("r_x", 0.58), ("chi_x", 1.0)];
+    let (y, _) = record(&rig, belt, &truth, 3.0, 26);
+    let dir = tempfile::tempdir().unwrap();
+    let f = dir.path().join("belt.toml");
+    std::fs::write(&f, belt).unwrap();
+    let spec = format!("rotation,mesh,{},mesh_am", f.display());
+    let cpu = pulsefit::backend::SharedBatch::Cpu;
+    let d = diagnosed_as(&rig, &spec, &y, &cpu, dir.path());
+    eprintln!("{}", d.summary);
+    for t in &d.tried {
+        eprintln!("  {} ΔBIC {:.1} ({})", t.effect, t.delta_bic, t.evidence);
+    }
+    let f_r = rig.f_r;
+    let products: Vec<f64> = d
+        .tried
+        .iter()
+        .filter_map(|t| t.proposal.as_ref())
+        .map(|p| p.spacing_hz / f_r)
+        .filter(|q| [0.42, 1.58].iter().any(|r| (q - r).abs() < 0.01))
+        .collect();
+    assert!(
+        products.is_empty(),
+        "modulations proposed at products (1 ± 0.58) f_r: {products:?} (× f_r)"
+    );
+    let s = d.suggestions.first().expect("a suggestion");
+    assert_eq!(s.effect, "mesh_fm", "{}", d.summary);
 }
 
 /// Two hidden effects the catalog lacks (a belt's PM at 0.62 f_r and mains hum at 49.97 Hz,

@@ -159,11 +159,16 @@ pub(crate) fn speed_span(b: &Base) -> Option<SpeedSpan> {
     let rev = b.model.revolutions(&b.x, &t)?;
     let dt = b.t_rec / CHUNKS as f64;
     let speeds: Vec<f64> = rev.windows(2).map(|w| (w[1] - w[0]) / dt).collect();
+    let lo = speeds.iter().copied().fold(f64::INFINITY, f64::min);
+    let hi = speeds.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    // one way within 1e-3 of the sweep: a fitted run-up that wiggles by a hair at a knot
+    // still sweeps (its skirts stay the model's); a fluctuation reverses by its whole swing
+    let slack = 1e-3 * (hi - lo);
     let steps = || speeds.windows(2).map(|w| w[1] - w[0]);
     Some(SpeedSpan {
-        lo: speeds.iter().copied().fold(f64::INFINITY, f64::min),
-        hi: speeds.iter().copied().fold(f64::NEG_INFINITY, f64::max),
-        monotonic: steps().all(|d| d >= 0.0) || steps().all(|d| d <= 0.0),
+        lo,
+        hi,
+        monotonic: steps().all(|d| d >= -slack) || steps().all(|d| d <= slack),
     })
 }
 

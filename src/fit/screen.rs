@@ -92,12 +92,27 @@ pub const FREQ_SE_MARGIN: f64 = 5.0;
 /// Candidates (C × n_params, internal values) around `x` for a window of `t_window`
 /// seconds. The first candidate is `x` itself.
 pub fn candidates(model: &Model, x: &[f64], t_window: f64, near: Near) -> Vec<Vec<f64>> {
+    let mut out = vec![x.to_vec()];
+    frequency_candidates(model, x, t_window, near, &mut out);
+    // the angles' basins do not narrow with the window: screened once, after the start
+    if near.angles {
+        angle_candidates(model, x, &mut out);
+    }
+    out
+}
+
+/// The line frequencies' grid of [`candidates`]: f_r, and f_z = z f_r + s (s = √K_m)
+/// where the mesh lines are shifted, each axis left out where the previous window pins it.
+fn frequency_candidates(
+    model: &Model,
+    x: &[f64],
+    t_window: f64,
+    near: Near,
+    out: &mut Vec<Vec<f64>>,
+) {
     let p = &model.params;
-    let free = |name: &str| p.index(name).filter(|&i| !p.specs[i].fixed);
     let k = top_order(model);
     let step = 1.0 / (2.0 * k * t_window);
-    let mut out = vec![x.to_vec()];
-    let clamp = |i: usize, v: f64| v.clamp(p.specs[i].lower, p.specs[i].upper);
     // Line frequencies: f_r, and f_z = z f_r + s (s = √K_m, the internal k_m) when shifted.
     let i_fr = Some(model.i_fr).filter(|&i| !p.specs[i].fixed);
     let i_s = mesh_shift_param(&model.effects).filter(|&i| !p.specs[i].fixed);
@@ -165,10 +180,15 @@ pub fn candidates(model: &Model, x: &[f64], t_window: f64, near: Near) -> Vec<Ve
         }
         (None, None) => {}
     }
-    // The modulation phase φ (Eq. 12's θ-modulation of the mesh envelopes), on a circle.
-    if !near.angles {
-        return out;
-    }
+}
+
+/// The angles of [`candidates`] the effects name ([`ScreenAxis`]): each circle (φ, Eq. 12's
+/// θ-modulation of the mesh envelopes) at [`PULSE_ANGLES`] points, and each pulse's angle ×
+/// width × the sign of its amplitudes.
+fn angle_candidates(model: &Model, x: &[f64], out: &mut Vec<Vec<f64>>) {
+    let p = &model.params;
+    let free = |name: &str| p.index(name).filter(|&i| !p.specs[i].fixed);
+    let clamp = |i: usize, v: f64| v.clamp(p.specs[i].lower, p.specs[i].upper);
     // The axes the effects name (Effect::screen_axes): the circles (φ) first, then the
     // pulses, each once.
     let mut circles: Vec<String> = Vec::new();
@@ -215,7 +235,6 @@ pub fn candidates(model: &Model, x: &[f64], t_window: f64, near: Near) -> Vec<Ve
             }
         }
     }
-    out
 }
 
 /// Screen the current point `x`, its neighbourhood ([`candidates`], when `near` is given)

@@ -8,7 +8,7 @@ use rayon::prelude::*;
 
 use crate::model::effects::{Sideband, SidebandStart};
 use crate::model::Model;
-use crate::spectrum::{estimate_speed, lines_at, SpeedEstimate};
+use crate::spectrum::{estimate_speed, lines_at, Line, SpeedEstimate};
 
 /// What the start was made from (reported in the fit output).
 #[derive(Debug, Clone)]
@@ -88,24 +88,7 @@ pub fn start_values_from(
             }
         }
     };
-    let (f_r, method) = if tach {
-        // The tachometer gives the mean speed; the spectrum refines it (the fit needs ~1e-4 Hz).
-        // accept the refinement only close to the measurement (tach speeds spread
-        // 0.01–0.1 Hz per revolution; a wrong spectral peak is further off)
-        if (est.f_r - f_r_hint).abs() < 1e-3 * f_r_hint {
-            (
-                est.f_r,
-                format!(
-                    "tachometer {f_r_hint:.5} Hz refined by spectrum: {}",
-                    est.method
-                ),
-            )
-        } else {
-            (f_r_hint, "tachometer".to_string())
-        }
-    } else {
-        (est.f_r, est.method.clone())
-    };
+    let (f_r, method) = chosen_speed(est, f_r_hint, tach);
     let f_r = if p.specs[model.i_fr].fixed {
         x[model.i_fr]
     } else {
@@ -148,17 +131,57 @@ pub fn start_values_from(
         set(x, &format!("psi{n}"), l.phase);
     }
     let gain = p.index("g_d").map(|i| x[i]).unwrap_or(1.0);
+    let (sb, mesh_amplitudes) =
+        carriers_and_sidebands(&orders, &lines[nl..], gain, &mut |k, v| set(x, k, v));
+    for e in &model.effects {
+        e.start_sidebands(&sb, &mut |k, v| set(x, k, v));
+    }
+    StartInfo {
+        f_r,
+        f_mesh: est.f_mesh,
+        method,
+        mesh_amplitudes,
+    }
+}
+
+/// The start's shaft speed and how it was found: the spectrum's estimate, or a
+/// tachometer's mean speed, refined by the spectrum only close to the measurement
+/// (tachometer speeds spread 0.01–0.1 Hz per revolution; a wrong spectral peak is further
+/// off; the fit needs ~1e-4 Hz).
+fn chosen_speed(est: &SpeedEstimate, f_r_hint: f64, tach: bool) -> (f64, String) {
+    if !tach {
+        return (est.f_r, est.method.clone());
+    }
+    if (est.f_r - f_r_hint).abs() < 1e-3 * f_r_hint {
+        (
+            est.f_r,
+            format!(
+                "tachometer {f_r_hint:.5} Hz refined by spectrum: {}",
+                est.method
+            ),
+        )
+    } else {
+        (f_r_hint, "tachometer".to_string())
+    }
+}
+
+/// Carriers a_h, ζ from the projected lines (carrier, upper, lower sideband per order of
+/// `orders`, in `lines`), set through `set`, and the sidebands the modulation effects read
+/// their indices from (Eq. 12: u_m = e^{iφ} (a_m − i A_m β_m)/2, l_m = e^{−iφ}(…), so
+/// φ = arg Σ u conj(l) / 2). Returns the sidebands and each order's carrier amplitude.
+fn carriers_and_sidebands(
+    orders: &[usize],
+    lines: &[Line],
+    gain: f64,
+    set: &mut dyn FnMut(&str, f64),
+) -> (SidebandStart, Vec<(usize, f64)>) {
     let mut us = Vec::new();
     let mut mesh_amplitudes = Vec::new();
     let mut acc = C { re: 0.0, im: 0.0 };
     for (j, &m) in orders.iter().enumerate() {
-        let (c, up, lo) = (
-            lines[nl + 3 * j],
-            lines[nl + 3 * j + 1],
-            lines[nl + 3 * j + 2],
-        );
-        set(x, &format!("a_h{m}"), c.amplitude / gain);
-        set(x, &format!("zeta{m}"), c.phase);
+        let (c, up, lo) = (lines[3 * j], lines[3 * j + 1], lines[3 * j + 2]);
+        set(&format!("a_h{m}"), c.amplitude / gain);
+        set(&format!("zeta{m}"), c.phase);
         let rot = C::polar(1.0, -c.phase);
         let u = C::polar(up.amplitude, up.phase).mul(rot);
         let l = C::polar(lo.amplitude, lo.phase).mul(rot);
@@ -169,8 +192,6 @@ pub fn start_values_from(
         us.push((m, c.amplitude, u));
         mesh_amplitudes.push((m, c.amplitude));
     }
-    // u_m = e^{iφ} (a_m − i A_m β_m)/2, l_m = e^{−iφ}(…): φ = arg Σ u conj(l) / 2.
-    // The modulation effects read their indices from these (Effect::start_sidebands).
     let phi = 0.5 * acc.arg();
     let sb = SidebandStart {
         phi,
@@ -187,15 +208,7 @@ pub fn start_values_from(
             })
             .collect(),
     };
-    for e in &model.effects {
-        e.start_sidebands(&sb, &mut |k, v| set(x, k, v));
-    }
-    StartInfo {
-        f_r,
-        f_mesh: est.f_mesh,
-        method,
-        mesh_amplitudes,
-    }
+    (sb, mesh_amplitudes)
 }
 
 /// A linear speed drift measured from the record before any fit: the shaft speed estimated
@@ -309,50 +322,15 @@ pub fn profile_start(
     let (i_span, i_k) = (p.index("sp_span")?, p.index("sp_knots")?);
     let t_rec = y.len() as f64 / fs;
     let span = if x[i_span] > 0.0 { x[i_span] } else { t_rec };
-    let cfg = model.config.clone();
-    let z = cfg.teeth as f64;
-    // the speed's track: (times, values, is_revolutions, what, shortest segment, order)
-    let tach = tach_revs.filter(|r| r.len() >= 6);
-    let (ts, vs, revs, what, min_h, q_best) = if let Some(r) = tach {
-        let v: Vec<f64> = (0..r.len()).map(|i| i as f64).collect();
-        let mean_rate = (r.len() - 1) as f64 / (r[r.len() - 1] - r[0]);
-        (
-            r.to_vec(),
-            v,
-            true,
-            format!("the tachometer's {} revolution times", r.len()),
-            1.0 / mean_rate,
-            1.0,
-        )
-    } else {
-        let mut orders: Vec<f64> = Vec::new();
-        if model.has("rotation") {
-            orders.extend((1..=cfg.nl).map(|n| n as f64));
-        }
-        let mesh = model.has("mesh");
-        if mesh {
-            orders.extend((1..=cfg.m_total()).map(|m| m as f64 * z));
-        }
-        orders.sort_by(|a, b| a.total_cmp(b));
-        orders.dedup();
-        let guide = if mesh { z } else { 1.0 };
-        let r = crate::spectrum::ridge::track_speed(
-            y,
-            fs,
-            0.7 * f_r_hint,
-            1.3 * f_r_hint,
-            guide,
-            &orders,
-        )?;
-        let what = format!(
-            "the ridge of order {} ({} frames of {:.3} s, scatter {:.1e} Hz)",
-            r.order,
-            r.t.len(),
-            r.frame_s,
-            r.scatter
-        );
-        (r.t, r.f_r, false, what, 1.5 * r.frame_s, r.order)
-    };
+    let z = model.config.teeth as f64;
+    let Track {
+        ts,
+        vs,
+        revs,
+        what,
+        min_h,
+        q_best,
+    } = speed_track(model, y, fs, f_r_hint, tach_revs)?;
     // the ridge (speeds) or the tachometer (revolutions) onto the basis
     let Some((mut kk, mut f_r, mut a)) = fit_track(&ts, &vs, revs, span, min_h, 1.0) else {
         return None;
@@ -394,14 +372,100 @@ pub fn profile_start(
             model.params.specs[i].fixed = true;
         }
     }
-    // the record at uniform revolutions of the start's profile (Catmull-Rom cubic between
-    // samples): each order q is then one line at q·f_r of the virtual time rev / f_r
+    // every line projected in the angle domain of the start's profile
     let h = span / kk as f64;
     let rev = profile_rev(f_r, &a, span, kk, y.len(), fs);
     if rev.windows(2).any(|w| !(w[1] > w[0])) {
         return None;
     }
-    let d_rev = f_r / fs;
+    let yr = at_uniform_revolutions(y, &rev, f_r / fs);
+    let est = SpeedEstimate {
+        f_r,
+        f_r_stderr: 0.0,
+        f_mesh: Some(z * f_r),
+        method: String::new(),
+    };
+    start_values_from(model, &yr, fs, &est, f_r, false, x);
+    Some(format!(
+        "speed profile started from {what}: {kk} segment(s) of {:.3} s by BIC, f_r(0) {f_r:.5} Hz, speed {:.5}–{:.5} Hz; lines projected at uniform revolutions",
+        h,
+        (0..=kk).map(|j| f_r + if j == 0 { 0.0 } else { a[j - 1] }).fold(f64::INFINITY, f64::min),
+        (0..=kk).map(|j| f_r + if j == 0 { 0.0 } else { a[j - 1] }).fold(f64::NEG_INFINITY, f64::max),
+    ))
+}
+
+/// A speed track: the ridge's speeds, or a tachometer's revolution times.
+struct Track {
+    /// Times, s.
+    ts: Vec<f64>,
+    /// Speeds (Hz) or revolutions (`revs`).
+    vs: Vec<f64>,
+    revs: bool,
+    /// Where it came from, for the fit's notes.
+    what: String,
+    /// Shortest segment the track resolves, s.
+    min_h: f64,
+    /// The order the ridge followed (1 for a tachometer).
+    q_best: f64,
+}
+
+/// The speed's track for [`profile_start`]: a tachometer's revolution times when there are
+/// at least six, else the ridge of the strongest order in a short-time spectrum within
+/// ±30 % of the hint (the mesh line guiding it where the model has one).
+fn speed_track(
+    model: &Model,
+    y: &[f64],
+    fs: f64,
+    f_r_hint: f64,
+    tach_revs: Option<&[f64]>,
+) -> Option<Track> {
+    let cfg = &model.config;
+    let z = cfg.teeth as f64;
+    if let Some(r) = tach_revs.filter(|r| r.len() >= 6) {
+        let mean_rate = (r.len() - 1) as f64 / (r[r.len() - 1] - r[0]);
+        return Some(Track {
+            ts: r.to_vec(),
+            vs: (0..r.len()).map(|i| i as f64).collect(),
+            revs: true,
+            what: format!("the tachometer's {} revolution times", r.len()),
+            min_h: 1.0 / mean_rate,
+            q_best: 1.0,
+        });
+    }
+    let mut orders: Vec<f64> = Vec::new();
+    if model.has("rotation") {
+        orders.extend((1..=cfg.nl).map(|n| n as f64));
+    }
+    let mesh = model.has("mesh");
+    if mesh {
+        orders.extend((1..=cfg.m_total()).map(|m| m as f64 * z));
+    }
+    orders.sort_by(|a, b| a.total_cmp(b));
+    orders.dedup();
+    let guide = if mesh { z } else { 1.0 };
+    let r =
+        crate::spectrum::ridge::track_speed(y, fs, 0.7 * f_r_hint, 1.3 * f_r_hint, guide, &orders)?;
+    let what = format!(
+        "the ridge of order {} ({} frames of {:.3} s, scatter {:.1e} Hz)",
+        r.order,
+        r.t.len(),
+        r.frame_s,
+        r.scatter
+    );
+    Some(Track {
+        min_h: 1.5 * r.frame_s,
+        q_best: r.order,
+        ts: r.t,
+        vs: r.f_r,
+        revs: false,
+        what,
+    })
+}
+
+/// The record `y` at uniform revolutions (steps of `d_rev`) of the revolutions `rev` at its
+/// samples (Catmull-Rom cubic between samples): each order q is then one line at q·f_r of
+/// the virtual time rev / f_r.
+fn at_uniform_revolutions(y: &[f64], rev: &[f64], d_rev: f64) -> Vec<f64> {
     let mut yr = Vec::with_capacity(y.len());
     let mut k = 0usize;
     let mut i = 0usize;
@@ -423,19 +487,7 @@ pub fn profile_start(
         yr.push(v);
         i += 1;
     }
-    let est = SpeedEstimate {
-        f_r,
-        f_r_stderr: 0.0,
-        f_mesh: Some(z * f_r),
-        method: String::new(),
-    };
-    start_values_from(model, &yr, fs, &est, f_r, false, x);
-    Some(format!(
-        "speed profile started from {what}: {kk} segment(s) of {:.3} s by BIC, f_r(0) {f_r:.5} Hz, speed {:.5}–{:.5} Hz; lines projected at uniform revolutions",
-        h,
-        (0..=kk).map(|j| f_r + if j == 0 { 0.0 } else { a[j - 1] }).fold(f64::INFINITY, f64::min),
-        (0..=kk).map(|j| f_r + if j == 0 { 0.0 } else { a[j - 1] }).fold(f64::NEG_INFINITY, f64::max),
-    ))
+    yr
 }
 
 /// Shaft revolutions of samples 0..n under a profile (f_r at t = 0, knot deviations `a`).

@@ -80,6 +80,7 @@ pub(crate) fn proposals(b: &Base, l: &Lines) -> Vec<Proposal> {
     let (lo, hi) = super::candidates::speed_span(b)
         .filter(|s| s.monotonic)
         .map_or((1.0, 1.0), |s| (s.lo / b.f_r, s.hi / b.f_r));
+    let sweeps = lo < 1.0 || hi > 1.0;
     // a modulation the model has at s = ρ f_r times a missing catalog sideband at ± n f_r
     // (mesh_am, mesh_fm) puts lines at m f_mesh ± n f_r ± k s: they are that product, which
     // the catalog effect brings once added, not another structure (a belt's AM beside the
@@ -114,6 +115,19 @@ pub(crate) fn proposals(b: &Base, l: &Lines) -> Vec<Proposal> {
                 && !product(r.freq_hz)
         })
         .collect();
+    // under a sweep, an order no model line holds yet (a missing sideband's) sweeps too:
+    // the spectrum shows its crossing of each frequency as a line that a clock's comb can
+    // claim; a clock's lines are steady, a crossing's lie in one stretch of the record
+    let free = if sweeps {
+        let freqs: Vec<f64> = free.iter().map(|&i| l.rlines[i].freq_hz).collect();
+        let passing = crossings(&b.res, b.fs, &freqs);
+        free.into_iter()
+            .zip(passing)
+            .filter_map(|(i, c)| (!c).then_some(i))
+            .collect()
+    } else {
+        free
+    };
     if free.is_empty() {
         return vec![];
     }
@@ -175,6 +189,43 @@ pub(crate) fn proposals(b: &Base, l: &Lines) -> Vec<Proposal> {
     out
 }
 
+/// Equal stretches of the record over which a line's steadiness is read ([`crossings`]).
+const STRETCHES: usize = 6;
+/// Share of a line's power in two adjacent stretches above which it is a passing chirp
+/// (a steady line holds about 2 / [`STRETCHES`] there, noise or not).
+const CROSSING_SHARE: f64 = 0.8;
+
+/// Which of the residual's lines at `freqs` are a swept order's crossing rather than a
+/// steady line: their power over [`STRETCHES`] equal stretches (Hann each) lies in two
+/// adjacent ones ([`CROSSING_SHARE`]). An order of a run-up sweeps through each frequency
+/// of its skirt in a fraction of the record; mains hum, a belt or a second machine
+/// stay.
+fn crossings(res: &[f64], fs: f64, freqs: &[f64]) -> Vec<bool> {
+    let len = res.len() / STRETCHES;
+    if freqs.is_empty() || len < 16 {
+        return vec![false; freqs.len()];
+    }
+    let power: Vec<Vec<f64>> = (0..STRETCHES)
+        .map(|k| {
+            let w = hann_weighted(&res[k * len..(k + 1) * len]);
+            hann_amplitudes(&w, fs, freqs)
+                .into_iter()
+                .map(|a| a.norm_sqr())
+                .collect()
+        })
+        .collect();
+    (0..freqs.len())
+        .map(|j| {
+            let total: f64 = power.iter().map(|p| p[j]).sum();
+            let pair = power
+                .windows(2)
+                .map(|w| w[0][j] + w[1][j])
+                .fold(0.0, f64::max);
+            total > 0.0 && pair > CROSSING_SHARE * total
+        })
+        .collect()
+}
+
 /// A line named an order of f_r or a mesh sideband m f_z ± k f_r (within the naming
 /// tolerance, two bins) that stands off that frequency by far more than its own frequency
 /// uncertainty (4 σ, Cramér–Rao, at least a quarter bin): another structure's line beside
@@ -225,18 +276,13 @@ fn model_ratios(b: &Base) -> Vec<f64> {
 
 /// The values of every `order(q)` ratio in `s` (local parameters `x`).
 fn ratios_in(s: &S, x: &[f64], out: &mut Vec<f64>) {
-    match s {
-        S::Ratio(q) => out.push(eval_uniform(q, x)),
-        S::Num(_) | S::Param(_) | S::T => {}
-        S::Cos(p) | S::Sin(p) => ratios_in(&p.off, x, out),
-        S::Neg(a) | S::Powi(a, _) | S::Exp(a) | S::Sqrt(a) | S::PulseMean(a) => {
-            ratios_in(a, x, out)
+    s.visit(&mut |s| match s {
+        S::Ratio(q) => {
+            out.push(eval_uniform(q, x));
+            false
         }
-        S::Add(a, c) | S::Sub(a, c) | S::Mul(a, c) | S::Div(a, c) => {
-            ratios_in(a, x, out);
-            ratios_in(c, x, out);
-        }
-    }
+        _ => true,
+    });
 }
 
 /// Uncertainty (1 σ) of a line's frequency on a record of t_rec s from its power ratio p

@@ -97,44 +97,22 @@ fn may_be_clock(model: &Model, exclude: &[usize]) -> bool {
 /// The local parameters `s` reads as a clock's rate: in a ratio of θ_rot, or in a factor
 /// (or divisor) of t outside any cos/sin (2π f t, t / T).
 fn clock_params(s: &S, out: &mut Vec<usize>) {
-    match s {
-        S::Num(_) | S::Param(_) | S::T => {}
-        S::Ratio(q) => all_params(q, out),
-        S::Cos(p) | S::Sin(p) => clock_params(&p.off, out),
-        S::Neg(a) | S::Powi(a, _) | S::Exp(a) | S::Sqrt(a) | S::PulseMean(a) => {
-            clock_params(a, out)
+    s.visit(&mut |s| match s {
+        S::Ratio(q) => {
+            q.params_read(out);
+            false
         }
         S::Mul(a, b) | S::Div(a, b) => {
             if b.timed() && !a.timed() {
-                all_params(a, out);
+                a.params_read(out);
             }
             if a.timed() && !b.timed() {
-                all_params(b, out);
+                b.params_read(out);
             }
-            clock_params(a, out);
-            clock_params(b, out);
+            true
         }
-        S::Add(a, b) | S::Sub(a, b) => {
-            clock_params(a, out);
-            clock_params(b, out);
-        }
-    }
-}
-
-/// Every local parameter `s` reads.
-fn all_params(s: &S, out: &mut Vec<usize>) {
-    match s {
-        S::Param(i) => out.push(*i),
-        S::Num(_) | S::T => {}
-        S::Cos(p) | S::Sin(p) => all_params(&p.off, out),
-        S::Neg(a) | S::Powi(a, _) | S::Exp(a) | S::Sqrt(a) | S::PulseMean(a) | S::Ratio(a) => {
-            all_params(a, out)
-        }
-        S::Add(a, b) | S::Sub(a, b) | S::Mul(a, b) | S::Div(a, b) => {
-            all_params(a, out);
-            all_params(b, out);
-        }
-    }
+        _ => true,
+    });
 }
 
 /// A fitted clock parameter gridded as an axis of the search: a ratio r to the shaft
@@ -546,19 +524,9 @@ mod tests {
         // integer orders and mesh phases are no clocks
         assert!(rates("a * cos(order(3) + c)", &["a", "c"]).is_empty());
         assert!(rates("a * cos(mesh_phase(2) + c)", &["a", "c"]).is_empty());
-        let m = Model::new(
-            &[
-                "rotation",
-                "mesh",
-                "mesh_am",
-                "mesh_fm",
-                "breakage_shift",
-                "breakage_pulse",
-                "speed_drift",
-            ],
-            ModelConfig::default(),
-        )
-        .unwrap();
+        let mut names = crate::model::nominal_effects();
+        names.extend(["breakage_shift", "breakage_pulse", "speed_drift"]);
+        let m = Model::new(&names, ModelConfig::default()).unwrap();
         let excl: Vec<usize> = [
             Some(m.i_fr),
             m.params.index("drift"),

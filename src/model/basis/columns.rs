@@ -339,16 +339,13 @@ mod tests {
     /// and an additive pulse.
     #[test]
     fn phasor_columns_equal_direct_ones() {
-        let names = [
-            "rotation",
-            "mesh",
-            "mesh_am",
-            "mesh_fm",
+        let mut names = crate::model::nominal_effects();
+        names.extend([
             "breakage_shift",
             "breakage_pulse",
             "speed_drift",
             "rev_pulse",
-        ];
+        ]);
         let cfg = ModelConfig {
             teeth: 13,
             ..Default::default()

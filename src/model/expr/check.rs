@@ -111,19 +111,38 @@ impl S {
             S::Ratio(a) => a.degree(set),
         }
     }
+    /// The direct sub-expressions (a cos/sin's phase offset included).
+    fn children(&self) -> [Option<&S>; 2] {
+        match self {
+            S::Num(_) | S::Param(_) | S::T => [None, None],
+            S::Cos(p) | S::Sin(p) => [Some(&p.off), None],
+            S::Neg(a) | S::Powi(a, _) | S::Exp(a) | S::Sqrt(a) | S::PulseMean(a) | S::Ratio(a) => {
+                [Some(a), None]
+            }
+            S::Add(a, b) | S::Sub(a, b) | S::Mul(a, b) | S::Div(a, b) => [Some(a), Some(b)],
+        }
+    }
+    /// Walks `self` and its sub-expressions in pre-order (phase offsets included); where
+    /// `f` returns false, that node's sub-expressions are skipped.
+    pub fn visit(&self, f: &mut dyn FnMut(&S) -> bool) {
+        if f(self) {
+            for c in self.children().into_iter().flatten() {
+                c.visit(f);
+            }
+        }
+    }
     /// Whether `f` holds for `self` or any sub-expression (phase offsets included).
     pub fn any(&self, f: &dyn Fn(&S) -> bool) -> bool {
-        if f(self) {
-            return true;
-        }
-        match self {
-            S::Num(_) | S::Param(_) | S::T => false,
-            S::Cos(p) | S::Sin(p) => p.off.any(f),
-            S::Neg(a) | S::Powi(a, _) | S::Exp(a) | S::Sqrt(a) | S::PulseMean(a) | S::Ratio(a) => {
-                a.any(f)
+        f(self) || self.children().into_iter().flatten().any(|c| c.any(f))
+    }
+    /// Every local parameter `self` reads, in order of appearance (repeats kept).
+    pub fn params_read(&self, out: &mut Vec<usize>) {
+        self.visit(&mut |s| {
+            if let S::Param(i) = s {
+                out.push(*i);
             }
-            S::Add(a, b) | S::Sub(a, b) | S::Mul(a, b) | S::Div(a, b) => a.any(f) || b.any(f),
-        }
+            true
+        });
     }
     /// Whether t or a ratio of θ_rot appears outside every cos/sin (what a phase's exact
     /// reduction takes over; inside cos/sin they are that phase's own).
