@@ -10,7 +10,6 @@ mod cli;
 
 fn main() -> ExitCode {
     // (the GPU probe keeps the drivers quiet itself: gpu::with_runtime_dir)
-    cli::trace::install();
     let args = match cli::Cli::try_parse() {
         Ok(c) => c,
         Err(e) => {

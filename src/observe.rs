@@ -14,6 +14,21 @@ pub trait Observer: Send + Sync {
     fn progress(&self, _done: u64) {}
     /// The current job is over (its bar goes away).
     fn end(&self) {}
+    /// Whether trace lines of `level` are wanted (their text is only built then).
+    fn tracing(&self, _level: Trace) -> bool {
+        false
+    }
+    /// One line of a job's trace: what a stage decided and why, for whoever debugs a fit.
+    fn trace(&self, _level: Trace, _line: &str) {}
+}
+
+/// How fine a trace line is ([`Observer::trace`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Trace {
+    /// A diagnosis: its candidates' refits and the evidence they were chosen on.
+    Diagnosis,
+    /// A fit's stages: the search's basins, each window's starts, screens and LM runs.
+    Fit,
 }
 
 /// The observer that drops everything.
@@ -41,6 +56,15 @@ impl Default for Obs {
 impl std::fmt::Debug for Obs {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str("Obs")
+    }
+}
+
+impl Obs {
+    /// Sends the line `line()` builds to [`Observer::trace`] when `level` is wanted.
+    pub fn trace_with(&self, level: Trace, line: impl FnOnce() -> String) {
+        if self.0.tracing(level) {
+            self.0.trace(level, &line());
+        }
     }
 }
 

@@ -6,7 +6,6 @@
 pub mod flags;
 pub mod out;
 pub mod progress;
-pub mod trace;
 
 mod compare;
 mod completions;

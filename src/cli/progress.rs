@@ -1,16 +1,20 @@
 //! The CLI's observer: indicatif bars on stderr for the library's long jobs, notes as
 //! `stderr` lines. Bars only when stderr is a terminal; nothing but warnings with `--quiet`.
+//! The library's trace on stderr under PULSEFIT_TRACE (the fit's stages and a diagnosis'
+//! refits) or PULSEFIT_DEBUG (a diagnosis' refits alone), `--quiet` or not.
 
 use std::io::IsTerminal;
 use std::sync::Mutex;
 
 use indicatif::{ProgressBar, ProgressStyle};
-use pulsefit::observe::{Obs, Observer};
+use pulsefit::observe::{Obs, Observer, Trace};
 
 pub struct Bars {
     quiet: bool,
     draw: bool,
     bar: Mutex<Option<ProgressBar>>,
+    /// The finest trace wanted (None: no trace).
+    trace: Option<Trace>,
 }
 
 impl Bars {
@@ -20,6 +24,13 @@ impl Bars {
             quiet,
             draw: !quiet && std::io::stderr().is_terminal(),
             bar: Mutex::new(None),
+            trace: if std::env::var_os("PULSEFIT_TRACE").is_some() {
+                Some(Trace::Fit)
+            } else if std::env::var_os("PULSEFIT_DEBUG").is_some() {
+                Some(Trace::Diagnosis)
+            } else {
+                None
+            },
         })
     }
 
@@ -76,6 +87,21 @@ impl Observer for Bars {
             if let Some(b) = b.take() {
                 b.finish_and_clear();
             }
+        });
+    }
+
+    fn tracing(&self, level: Trace) -> bool {
+        match self.trace {
+            Some(Trace::Fit) => true,
+            Some(Trace::Diagnosis) => level == Trace::Diagnosis,
+            None => false,
+        }
+    }
+
+    fn trace(&self, _level: Trace, line: &str) {
+        self.with(|b| match b {
+            Some(b) => b.suspend(|| eprintln!("{line}")),
+            None => eprintln!("{line}"),
         });
     }
 }

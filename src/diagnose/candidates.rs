@@ -116,10 +116,12 @@ pub(crate) fn candidates(b: &Base, l: &Lines) -> (Scored, Option<ShiftEvidence>)
                     .max(if try_all { cands.len() } else { 0 }),
             );
         }
-        dbg_log(&format!(
-            "diagnose: shift evidence s0 = {:.5} Hz (f_r {:.6} → {:.6}, ±{:.1e})",
-            sh.s0, f_r, sh.f_r, sh.sigma
-        ));
+        dbg_log(b, || {
+            format!(
+                "diagnose: shift evidence s0 = {:.5} Hz (f_r {:.6} → {:.6}, mesh line {:.5} Hz, ±{:.1e})",
+                sh.s0, f_r, sh.f_r, sh.f_mesh, sh.sigma
+            )
+        });
     }
 
     (scored, shift)
@@ -373,9 +375,11 @@ fn pulse_from_fold(f: &[f64]) -> Option<(f64, f64, f64)> {
     Some((TAU * (imax as f64 + 0.5) / nb as f64, vmax, kappa))
 }
 
-/// The diagnosis' trace (the CLI prints it under PULSEFIT_DEBUG or PULSEFIT_TRACE).
-pub(crate) fn dbg_log(s: &str) {
-    log::debug!("{s}");
+/// A line of the diagnosis' trace, to its options' observer.
+pub(crate) fn dbg_log(b: &Base, line: impl FnOnce() -> String) {
+    b.opts
+        .obs
+        .trace_with(crate::observe::Trace::Diagnosis, line);
 }
 
 /// Parameters the spectral start gives (restarted for `breakage_shift`).
@@ -470,10 +474,6 @@ pub fn shift_evidence(
     }
     let s0 = lm.freq - fm0;
     let sigma = (crb(lm.amplitude).powi(2) + (zf * s_fr).powi(2)).sqrt();
-    dbg_log(&format!(
-        "diagnose: rotational lines f_r {f_rot:.6} ± {s_fr:.1e} Hz, mesh line {:.5} Hz, offset {s0:.5} ± {sigma:.1e}",
-        lm.freq
-    ));
     (s0 > (0.5 / t).max(10.0 * sigma)).then_some(ShiftEvidence {
         f_r: f_rot,
         f_mesh: lm.freq,

@@ -122,14 +122,16 @@ pub(crate) fn rank(
                     o2.hold.insert("phi".into(), 0.0);
                 }
                 let out = fit_samples(&mut m2, yr, fs, &o2);
-                dbg_log(&format!(
-                    "diagnose: {e} on {:.1} s: rel {:.4e}, ΔBIC {:.1}, {} it, {:.1} s",
-                    n_rank as f64 / fs,
-                    out.result.rel_error,
-                    out.result.bic - base_rank_bic,
-                    out.result.iterations,
-                    out.result.seconds
-                ));
+                dbg_log(b, || {
+                    format!(
+                        "diagnose: {e} on {:.1} s: rel {:.4e}, ΔBIC {:.1}, {} it, {:.1} s",
+                        n_rank as f64 / fs,
+                        out.result.rel_error,
+                        out.result.bic - base_rank_bic,
+                        out.result.iterations,
+                        out.result.seconds
+                    )
+                });
                 let done = refits_done.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
                 opts.obs.progress(done + 1);
                 Ok((e.clone(), *cnt, out, m2, *prop))

@@ -12,6 +12,7 @@ use crate::fit::decimate::{self, Decimated};
 use crate::fit::lm::{LmOptions, LmResult};
 use crate::fit::problem::{lm_options, RecordProblem};
 use crate::model::Model;
+use crate::observe::{Obs, Trace};
 
 /// The solver options of a window of the record's first `t_window` seconds: `lm` with the
 /// parameters the effects cannot identify there held ([`crate::model::Effect::holds_on_window`]).
@@ -133,7 +134,7 @@ pub(super) fn run_paths(
             lm_w.max_iter = lm_w.max_iter.min(EARLY_ITER);
         }
         run_window(model, y, fs, &mut runs, &on, n, &lm_w, opts, &mut dec);
-        drop_same(model, &mut runs, &on);
+        drop_same(model, &mut runs, &on, &opts.obs);
     }
     opts.obs.end();
     runs.into_iter().map(PathRun::out).collect()
@@ -182,13 +183,13 @@ fn run_window(
                 !stopped && !decimate::fits(decimate::model_band(model, &r.x, fs, n), fs, d.factor)
             });
             if left {
-                if log::log_enabled!(log::Level::Trace) {
-                    log::trace!(
+                opts.obs.trace_with(Trace::Fit, || {
+                    format!(
                         "\n  window {:.1} s: a fit left the band of decimation by {}: again at the full rate",
                         n as f64 / fs,
                         d.factor
-                    );
-                }
+                    )
+                });
                 dec.dec = None;
                 dec.off = true;
                 continue;
@@ -196,7 +197,7 @@ fn run_window(
         }
         let factor = dec.dec.as_ref().map_or(1, |d| d.factor);
         for (&(i, _), res) in on.iter().zip(results) {
-            runs[i].finish(res, n, fs, secs, factor);
+            runs[i].finish(res, n, fs, secs, factor, &opts.obs);
             runs[i].factor = factor;
         }
         return;
@@ -205,7 +206,7 @@ fn run_window(
 
 /// A path that reached the point an earlier one reached on this window: one LM is enough
 /// from here (the earlier one goes on).
-fn drop_same(model: &Model, runs: &mut [PathRun], on: &[(usize, usize)]) {
+fn drop_same(model: &Model, runs: &mut [PathRun], on: &[(usize, usize)], obs: &Obs) {
     for a in 0..on.len() {
         let ia = on[a].0;
         let (ca, fa) = (
@@ -232,12 +233,12 @@ fn drop_same(model: &Model, runs: &mut [PathRun], on: &[(usize, usize)]) {
         });
         if same && !runs[ia].dropped {
             runs[ia].dropped = true;
-            if log::log_enabled!(log::Level::Trace) {
-                log::trace!(
+            obs.trace_with(Trace::Fit, || {
+                format!(
                     "  [{}] the same point as an earlier path: stops",
                     runs[ia].start.chars().take(40).collect::<String>()
-                );
-            }
+                )
+            });
         }
     }
 }

@@ -8,6 +8,7 @@ use crate::fit::lm::{LeastSquaresProblem, LmResult};
 use crate::fit::problem::RecordProblem;
 use crate::fit::screen::{frequency_errors, screen, Near, ScreenStats};
 use crate::model::Model;
+use crate::observe::{Obs, Trace};
 
 /// One LM path: a start, the windows (sample counts) it runs on, the θ_b multi-start on its
 /// first window, and the screen's alternative start.
@@ -132,8 +133,8 @@ impl PathRun {
             ) {
                 starts.push((xs, Some(k)));
             }
-            if log::log_enabled!(log::Level::Trace) {
-                log::trace!(
+            opts.obs.trace_with(Trace::Fit, || {
+                format!(
                     "\n  window {:.1} s screen: {} candidates so far ({:.2} s), {}",
                     n as f64 / fs,
                     self.stats.candidates,
@@ -143,8 +144,8 @@ impl PathRun {
                     } else {
                         "kept the current point"
                     }
-                );
-            }
+                )
+            });
         }
         // The path's own start again where it beats the point the shorter windows left: a
         // short window sets the parameters it barely determines by its noise, and LM from a
@@ -153,12 +154,12 @@ impl PathRun {
         if wi > 0 && self.path.x != self.x {
             let prob = RecordProblem::new(model, win.0, win.1);
             if prob.cost(&self.path.x) < prob.cost(&self.x) {
-                if log::log_enabled!(log::Level::Trace) {
-                    log::trace!(
+                opts.obs.trace_with(Trace::Fit, || {
+                    format!(
                         "\n  window {:.1} s: the path's start beats the shorter windows' point: LM from both",
                         n as f64 / fs
-                    );
-                }
+                    )
+                });
                 starts.push((self.path.x.clone(), None));
             }
         }
@@ -192,6 +193,7 @@ impl PathRun {
         fs: f64,
         seconds: f64,
         factor: usize,
+        obs: &Obs,
     ) {
         let count = results.len();
         let each: Vec<usize> = results.iter().map(|(r, _, _)| r.iterations).collect();
@@ -209,8 +211,8 @@ impl PathRun {
         }
         self.iterations += r.iterations;
         self.x = r.x.clone();
-        if log::log_enabled!(log::Level::Trace) {
-            log::trace!(
+        obs.trace_with(Trace::Fit, || {
+            format!(
                 "\n  [{}] window {:.1} s{}: {} start(s), best {} iterations (each: {:?}), {:.2} s, rel cost {:.4e} ({}){}{}",
                 self.start.chars().take(40).collect::<String>(),
                 n as f64 / fs,
@@ -223,8 +225,8 @@ impl PathRun {
                 r.reason,
                 if k.is_some() { ", from the screen's candidate" } else { "" },
                 if self.dropped { "; stopped: another path's basin is better here" } else { "" }
-            );
-        }
+            )
+        });
         self.last = Some(r);
     }
 }

@@ -190,6 +190,7 @@ fn run_search(
         f_r_lo: lo,
         f_r_hi: hi,
         backend: opts.screen.clone(),
+        obs: opts.obs.clone(),
         ..SearchOptions::around(opts.f_r_hint, HINT_RANGE)
     };
     if opts.from.is_some() {

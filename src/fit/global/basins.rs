@@ -9,6 +9,7 @@ use super::shaft::Kept;
 use super::Basin;
 use crate::batch::profile::profile_one;
 use crate::model::basis::Relaxed;
+use crate::observe::Trace;
 
 /// The next-best pulses LM also starts from: the last window's, and the first window's
 /// where they are not already taken (each grid misranks some records' angles; LM and the
@@ -79,27 +80,34 @@ pub(super) fn read_back(
 
 /// The search's start and basins, for the fit trace.
 fn trace(f: &Frame, basins: &[Basin], t: f64) {
-    if !log::log_enabled!(log::Level::Trace) {
+    let obs = &f.opts.obs;
+    if !obs.tracing(Trace::Fit) {
         return;
     }
     let (model, x0) = (f.model, f.x0);
     let get = |x: &[f64], k: &str| model.params.index(k).map_or(f64::NAN, |i| x[i]);
-    log::trace!(
-        "  search start: f_r {:.5} Hz, drift {:.4e} Hz/s, window {:.2} s",
-        x0[model.i_fr],
-        get(x0, "drift"),
-        t
+    obs.trace(
+        Trace::Fit,
+        &format!(
+            "  search start: f_r {:.5} Hz, drift {:.4e} Hz/s, window {:.2} s",
+            x0[model.i_fr],
+            get(x0, "drift"),
+            t
+        ),
     );
     for (i, b) in basins.iter().enumerate() {
-        log::trace!(
-            "  search basin {}: profiled J {:.4e}, f_r {:.5} Hz, drift {:.4e} Hz/s, phi {:.3}, theta_b {:.3}, kappa_b {:.2}",
-            i + 1,
-            b.j,
-            b.x[model.i_fr],
-            get(&b.x, "drift"),
-            get(&b.x, "phi"),
-            get(&b.x, "theta_b"),
-            get(&b.x, "kappa_b")
+        obs.trace(
+            Trace::Fit,
+            &format!(
+                "  search basin {}: profiled J {:.4e}, f_r {:.5} Hz, drift {:.4e} Hz/s, phi {:.3}, theta_b {:.3}, kappa_b {:.2}",
+                i + 1,
+                b.j,
+                b.x[model.i_fr],
+                get(&b.x, "drift"),
+                get(&b.x, "phi"),
+                get(&b.x, "theta_b"),
+                get(&b.x, "kappa_b")
+            ),
         );
     }
 }

@@ -59,6 +59,8 @@ pub struct SearchOptions {
     /// width decides alone). An even count puts a point on the range's centre, which a
     /// narrow range around a previous fit's f_r needs.
     pub min_steps: usize,
+    /// Where the search's trace goes (default: nowhere).
+    pub obs: crate::observe::Obs,
 }
 
 impl SearchOptions {
@@ -71,6 +73,7 @@ impl SearchOptions {
             t_max: 1.0,
             backend: None,
             min_steps: 0,
+            obs: Default::default(),
         }
     }
 }

@@ -6,6 +6,7 @@ use super::frame::Frame;
 use super::Point;
 use crate::batch::profile::Profiled;
 use crate::fit::start::measure_drift;
+use crate::observe::Trace;
 
 /// The kept basins between stages (each stage's input and output): each a grid point and
 /// its profiled J, the parameters it is made on, the window and the grid steps.
@@ -118,10 +119,12 @@ pub(super) fn drift_options(f: &Frame, kept: &[(Point, f64)]) -> (Option<usize>,
             };
             let mut v = vec![f.x0[id]];
             if let Some((d, se, _, _)) = measure_drift(f.model, f.y, f.fs, p.f_r) {
-                log::trace!(
-                    "  search: drift at f_r {:.5} Hz: {d:.4e} ± {se:.1e} Hz/s",
-                    p.f_r
-                );
+                f.opts.obs.trace_with(Trace::Fit, || {
+                    format!(
+                        "  search: drift at f_r {:.5} Hz: {d:.4e} ± {se:.1e} Hz/s",
+                        p.f_r
+                    )
+                });
                 if d.abs() > 4.0 * se && (d - f.x0[id]).abs() > 4.0 * se {
                     v.push(d);
                 }
