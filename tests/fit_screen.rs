@@ -290,3 +290,62 @@ fn pinned_frequency_axes_are_left_out() {
     let all = candidates(&m, &x, t, near(None, true)).len();
     assert_eq!(with_angles, all - (open - 1));
 }
+
+/// An observer that keeps the trace lines of the levels it asks for.
+struct Collect {
+    want: bool,
+    lines: Mutex<Vec<String>>,
+    asked: std::sync::atomic::AtomicUsize,
+}
+
+impl pulsefit::observe::Observer for Collect {
+    fn tracing(&self, level: pulsefit::observe::Trace) -> bool {
+        self.asked
+            .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        self.want && level == pulsefit::observe::Trace::Fit
+    }
+    fn trace(&self, _level: pulsefit::observe::Trace, line: &str) {
+        self.lines.lock().unwrap().push(line.to_string());
+    }
+}
+
+/// The fit's stages trace through its observer (the library prints nothing): the global
+/// search's basins and every window's LM run reach an observer that wants the fit's trace;
+/// one that does not is asked, and gets no line.
+#[test]
+fn the_fit_traces_through_its_observer() {
+    let (y, _) = record(Preset::Healthy, 1.0, 3);
+    for want in [true, false] {
+        let c = Arc::new(Collect {
+            want,
+            lines: Mutex::new(Vec::new()),
+            asked: Default::default(),
+        });
+        let mut m = Model::new(&Preset::Healthy.effects(), ModelConfig::default()).unwrap();
+        let opts = FitOptions {
+            f_r_hint: F_R,
+            screen: Some(SharedBatch::Cpu),
+            obs: pulsefit::observe::Obs(c.clone()),
+            ..Default::default()
+        };
+        let o = fit_samples(&mut m, &y, RIG_FS, &opts);
+        assert!(o.result.rel_error.is_finite());
+        let lines = c.lines.lock().unwrap();
+        let asked = c.asked.load(std::sync::atomic::Ordering::Relaxed);
+        assert!(asked > 0, "the stages ask whether a trace is wanted");
+        if want {
+            assert!(
+                lines
+                    .iter()
+                    .any(|l| l.contains("search basin 1: profiled J")),
+                "{lines:?}"
+            );
+            assert!(
+                lines.iter().any(|l| l.contains("start(s), best")),
+                "{lines:?}"
+            );
+        } else {
+            assert!(lines.is_empty(), "{lines:?}");
+        }
+    }
+}
