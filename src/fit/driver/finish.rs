@@ -10,7 +10,7 @@ use super::pick::Pick;
 use super::search::Search;
 use super::spectral::SpectralStart;
 use super::windows::Windows;
-use super::{hint_range, FitOptions};
+use super::{hint_range, FitOptions, Rec};
 use crate::fit::decimate;
 use crate::fit::lm::LeastSquaresProblem;
 use crate::fit::lm::{covariance, dependent_columns, LmResult};
@@ -27,24 +27,23 @@ struct Errors {
 }
 
 /// The finish's input: every stage's output before it.
-pub(super) struct Finish<'a> {
+pub(super) struct Finish {
     pub start: SpectralStart,
     pub search: Search,
     pub windows: Windows,
     pub pick: Pick,
     pub t0: Instant,
-    pub opts: &'a FitOptions,
 }
 
-impl Finish<'_> {
-    pub(super) fn run(self, model: &Model, y: &[f64], fs: f64) -> FitOutcome {
+impl Finish {
+    pub(super) fn run(self, model: &Model, rec: Rec) -> FitOutcome {
+        let Rec { y, fs, opts } = rec;
         let Finish {
             start,
             search,
             windows,
             mut pick,
             t0,
-            opts,
         } = self;
         let p = model.n_params();
         let factor = windows.outs[pick.best].factor;

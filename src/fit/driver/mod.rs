@@ -39,6 +39,14 @@ use search::Search;
 use spectral::SpectralStart;
 use windows::Windows;
 
+/// What every stage reads: the record's samples, its sampling rate and the fit's options.
+#[derive(Clone, Copy)]
+struct Rec<'a> {
+    y: &'a [f64],
+    fs: f64,
+    opts: &'a FitOptions,
+}
+
 /// Options of a fit.
 #[derive(Debug, Clone)]
 pub struct FitOptions {
@@ -96,20 +104,20 @@ pub use super::result::{bic, FitOutcome, FitResult, GlobalInfo, FIT_SCHEMA_VERSI
 /// Fit `model` to the samples `y` (f_s `fs`): the stages in order.
 pub fn fit_samples(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> FitOutcome {
     let t0 = Instant::now();
-    let start = SpectralStart::run(model, y, fs, opts);
+    let rec = Rec { y, fs, opts };
+    let start = SpectralStart::run(model, rec);
     let model = &*model;
-    let search = Search::run(model, y, fs, opts, &start);
-    let windows = Windows::run(model, y, fs, opts, &search);
-    let pick = Pick::run(model, y, fs, opts, &search, &windows);
+    let search = Search::run(model, rec, &start);
+    let windows = Windows::run(model, rec, &search);
+    let pick = Pick::run(model, rec, &search, &windows);
     Finish {
         start,
         search,
         windows,
         pick,
         t0,
-        opts,
     }
-    .run(model, y, fs)
+    .run(model, rec)
 }
 
 /// Relative half-width of the speed range searched around a hint.

@@ -5,7 +5,7 @@
 
 use super::search::Search;
 use super::windows::Windows;
-use super::{FitOptions, HINT_NOTE, TACH_AGREE, TACH_EXPLAINED};
+use super::{FitOptions, Rec, HINT_NOTE, TACH_AGREE, TACH_EXPLAINED};
 use crate::fit::lm::LeastSquaresProblem;
 use crate::fit::lm::LmResult;
 use crate::fit::problem::RecordProblem;
@@ -41,14 +41,8 @@ fn full_j(model: &Model, y: &[f64], fs: f64, o: &super::paths::PathOut) -> f64 {
 }
 
 impl Pick {
-    pub(super) fn run(
-        model: &Model,
-        y: &[f64],
-        fs: f64,
-        opts: &FitOptions,
-        search: &Search,
-        win: &Windows,
-    ) -> Pick {
+    pub(super) fn run(model: &Model, rec: Rec, search: &Search, win: &Windows) -> Pick {
+        let Rec { y, fs, opts } = rec;
         let outs = &win.outs;
         let var: f64 = {
             let mean = y.iter().sum::<f64>() / y.len() as f64;

@@ -8,7 +8,7 @@ use std::f64::consts::PI;
 
 use super::paths::Path;
 use super::spectral::SpectralStart;
-use super::{hint_range, FitOptions, FROM_RANGE, FROM_STEPS, HINT_RANGE, PRUNE};
+use super::{hint_range, FitOptions, Rec, FROM_RANGE, FROM_STEPS, HINT_RANGE, PRUNE};
 use crate::fit::global::{global_search, SearchOptions, SearchReport};
 use crate::model::Model;
 
@@ -31,13 +31,8 @@ pub(super) struct Search {
 }
 
 impl Search {
-    pub(super) fn run(
-        model: &Model,
-        y: &[f64],
-        fs: f64,
-        opts: &FitOptions,
-        start: &SpectralStart,
-    ) -> Search {
+    pub(super) fn run(model: &Model, rec: Rec, start: &SpectralStart) -> Search {
+        let Rec { y, fs, opts } = rec;
         let x = &start.x;
         let mut windows: Vec<usize> = opts
             .windows

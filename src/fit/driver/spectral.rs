@@ -5,7 +5,7 @@
 
 use std::collections::BTreeMap;
 
-use super::FitOptions;
+use super::{FitOptions, Rec};
 use crate::fit::start::{
     measure_drift, profile_start, speed_estimate, start_values, start_values_from, StartInfo,
 };
@@ -29,7 +29,8 @@ pub(super) struct SpectralStart {
 }
 
 impl SpectralStart {
-    pub(super) fn run(model: &mut Model, y: &[f64], fs: f64, opts: &FitOptions) -> SpectralStart {
+    pub(super) fn run(model: &mut Model, rec: Rec) -> SpectralStart {
+        let Rec { y, fs, opts } = rec;
         let mut x = model.defaults();
         let hold = hold(model, opts, &mut x);
         let (label, info, est_at_hint) = first_start(model, y, fs, opts, &hold, &mut x);

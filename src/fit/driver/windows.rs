@@ -9,7 +9,7 @@
 use super::lockstep::run_paths;
 use super::paths::{Path, PathOut};
 use super::search::Search;
-use super::{FitOptions, PRUNE_CHI2, TACH_AGREE};
+use super::{FitOptions, Rec, PRUNE_CHI2, TACH_AGREE};
 use crate::fit::lm::LmResult;
 use crate::fit::screen::frequency_errors;
 use crate::model::Model;
@@ -51,13 +51,8 @@ fn split(p: &Path, cut: usize, lo: bool) -> Path {
 }
 
 impl Windows {
-    pub(super) fn run(
-        model: &Model,
-        y: &[f64],
-        fs: f64,
-        opts: &FitOptions,
-        search: &Search,
-    ) -> Windows {
+    pub(super) fn run(model: &Model, rec: Rec, search: &Search) -> Windows {
+        let Rec { y, fs, opts } = rec;
         let mut paths = search.paths.clone();
         let cut = search
             .report
