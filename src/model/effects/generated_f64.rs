@@ -1,0 +1,265 @@
+//! [`GeneratedF64`]: a catalog effect's f64 value and Jacobian generated from its
+//! description (its only f64 code), compiled once into a [`Plan`] (linear forms over
+//! the block's sample quantities, `crate::model::expr::plan`) and evaluated a block at a
+//! time. The Jacobian is put through the framework's chain rule as the tape's
+//! ([`super::DescribedEffect`]): a carrier E_m cos Φ_m weighs an envelope term by cos Φ_m
+//! and a phase term by −E_m sin Φ_m; θ goes to [`JacBlock::dtheta`], θ_rot to
+//! [`JacBlock::drot`], the gain to [`JacBlock::dgain`]. Partials that several orders
+//! share (a pulse's angle and width, the θ of every order's cos θ) are summed over the
+//! orders' weights first and applied once.
+
+use std::collections::HashMap;
+
+use super::description::{Description, Target};
+use super::{Block, BlockState, ModelConfig, ParamTable};
+use std::f64::consts::TAU;
+
+use crate::model::expr::plan::{acc, Atom, AtomVals, BlockIn, Form, Node, Plan, UVals};
+use crate::model::trig;
+
+/// A coefficient of the Jacobian: f·value or f·∂value/∂slot of a uniform register.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Coef {
+    Val(usize, f64),
+    Der(usize, usize, f64),
+}
+
+/// A sample array of the Jacobian: 1, an atom, an array's value or its derivative.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+enum Arr {
+    One,
+    Atom(usize),
+    Val(usize),
+    Der(usize, usize),
+}
+
+struct Unit {
+    target: Target,
+    o: usize,
+    form: Form,
+}
+
+/// The Jacobian's passes: per (unit, slot) the terms that only that unit gives, and per
+/// slot the arrays weighted by a sum over units (built once per block).
+#[derive(Default)]
+struct JacPlan {
+    direct: Vec<(usize, usize, Vec<(Coef, Arr)>)>,
+    omegas: Vec<Vec<(usize, Coef)>>,
+    uses: Vec<(usize, Vec<(usize, Arr)>)>,
+}
+
+struct Gen {
+    plan: Plan,
+    units: Vec<Unit>,
+    gain: Option<Form>,
+    warp: Option<Form>,
+    carrier: bool,
+    jac: JacPlan,
+    /// The description's parameters (local slot `np` is the gain).
+    np: usize,
+    names: Vec<String>,
+}
+
+/// The f64 value and Jacobian of a catalog effect, generated from its description.
+#[derive(Default)]
+pub struct GeneratedF64 {
+    gen: Option<Gen>,
+    idx: Vec<usize>,
+}
+
+fn node_arr(n: Node) -> Arr {
+    match n {
+        Node::One => Arr::One,
+        Node::Atom(a) => Arr::Atom(a),
+        Node::Arr(r) => Arr::Val(r),
+    }
+}
+
+fn compile(desc: &Description, cfg: &ModelConfig) -> Result<Gen, String> {
+    let exprs = desc.exprs(cfg)?;
+    let np = desc.params.len();
+    let phi = desc.params.iter().position(|p| p.name == "phi");
+    let mut plan = Plan::new(np + 1, phi);
+    let (mut units, mut gain, mut warp) = (Vec::new(), None, None);
+    for (target, m, e) in &exprs {
+        let form = match target {
+            Target::Phase => plan.phase_form(e.mult, &e.body)?,
+            _ => plan.form(&e.body)?,
+        };
+        match target {
+            Target::Gain => gain = Some(form),
+            Target::Warp => warp = Some(form),
+            _ => units.push(Unit {
+                target: *target,
+                o: m.saturating_sub(1),
+                form,
+            }),
+        }
+    }
+    let jac = jac_plan(&mut plan, &units);
+    Ok(Gen {
+        plan,
+        units,
+        gain,
+        warp,
+        carrier: desc.carrier,
+        jac,
+        np,
+        names: desc.params.iter().map(|p| p.name.clone()).collect(),
+    })
+}
+
+/// Every (unit, slot, coefficient, array) of the Jacobian, grouped by (slot, array).
+fn jac_plan(plan: &mut Plan, units: &[Unit]) -> JacPlan {
+    let mut groups: Vec<((usize, Arr), Vec<(usize, Coef)>)> = Vec::new();
+    let mut add = |slot: usize, arr: Arr, ui: usize, c: Coef| match groups
+        .iter_mut()
+        .find(|g| g.0 == (slot, arr))
+    {
+        Some(g) => g.1.push((ui, c)),
+        None => groups.push(((slot, arr), vec![(ui, c)])),
+    };
+    for (ui, u) in units.iter().enumerate() {
+        for &(c, node) in &u.form {
+            for &j in plan.u.deps(c) {
+                add(j, node_arr(node), ui, Coef::Der(c, j, 1.0));
+            }
+            match node {
+                Node::One => {}
+                Node::Atom(a) => {
+                    if let Some((slot, f, p)) = plan.a.atoms[a].der(plan.sl) {
+                        let arr = p.map_or(Arr::One, |p| {
+                            Arr::Atom(plan.a.atoms.iter().position(|b| *b == p).expect("partner"))
+                        });
+                        add(slot, arr, ui, Coef::Val(c, f));
+                    }
+                }
+                Node::Arr(r) => {
+                    for &slot in plan.arr_deps(r) {
+                        add(slot, Arr::Der(r, slot), ui, Coef::Val(c, 1.0));
+                    }
+                }
+            }
+        }
+    }
+    let mut jp = JacPlan::default();
+    let mut direct: HashMap<(usize, usize), Vec<(Coef, Arr)>> = HashMap::new();
+    let mut order: Vec<(usize, usize)> = Vec::new();
+    for ((slot, arr), list) in groups {
+        if let [(ui, c)] = list[..] {
+            let e = direct.entry((ui, slot)).or_insert_with(|| {
+                order.push((ui, slot));
+                Vec::new()
+            });
+            e.push((c, arr));
+            continue;
+        }
+        let k = match jp.omegas.iter().position(|w| *w == list) {
+            Some(k) => k,
+            None => {
+                jp.omegas.push(list);
+                jp.omegas.len() - 1
+            }
+        };
+        match jp.uses.iter_mut().find(|u| u.0 == slot) {
+            Some(u) => u.1.push((k, arr)),
+            None => jp.uses.push((slot, vec![(k, arr)])),
+        }
+    }
+    jp.direct = order
+        .into_iter()
+        .map(|key| (key.0, key.1, direct.remove(&key).unwrap_or_default()))
+        .collect();
+    jp
+}
+
+impl GeneratedF64 {
+    /// Compile the description (None: the effect has none; the error: it cannot be).
+    pub fn new(desc: Option<Description>, cfg: &ModelConfig) -> Result<Self, String> {
+        let gen = match desc {
+            Some(d) => Some(compile(&d, cfg)?),
+            None => None,
+        };
+        Ok(GeneratedF64 {
+            gen,
+            idx: Vec::new(),
+        })
+    }
+    /// The catalog effect's f64 code from its description (a catalog description always
+    /// compiles: tests/formula_effect.rs builds every one).
+    pub fn of(desc: Option<Description>, cfg: &ModelConfig) -> Self {
+        Self::new(desc, cfg).expect("catalog description compiles")
+    }
+    /// Bind the description's parameters by name.
+    pub fn bind(&mut self, p: &ParamTable) {
+        if let Some(g) = &self.gen {
+            self.idx = g.names.iter().map(|n| p.idx(n)).collect();
+        }
+    }
+    fn local(&self, x: &[f64], gain: f64) -> Vec<f64> {
+        let mut v: Vec<f64> = self.idx.iter().map(|&i| x[i]).collect();
+        v.push(gain);
+        v
+    }
+    fn input(b: &Block) -> BlockIn<'_> {
+        BlockIn {
+            len: b.len,
+            t: &b.t,
+            rot_int: &b.rot_int,
+            rot_cyc: &b.rot_cyc,
+            cos_th: &b.cos_th,
+            sin_th: &b.sin_th,
+        }
+    }
+    /// Add the effect's terms to the block accumulators.
+    pub fn add_terms(&self, b: &Block, x: &[f64], st: &mut BlockState) {
+        let Some(g) = &self.gen else { return };
+        let mut u = UVals::default();
+        g.plan.u.eval(&self.local(x, st.gain), false, &mut u);
+        if let Some(f) = &g.gain {
+            st.gain = f.iter().map(|&(c, _)| u.v[c]).sum();
+        }
+        if g.units.is_empty() {
+            return;
+        }
+        let inp = Self::input(b);
+        let at = AtomVals::new(&g.plan.a.atoms, &inp);
+        let av = g.plan.eval_arrays(&at, &u, false);
+        let len = b.len;
+        for un in &g.units {
+            let out = match un.target {
+                Target::Additive => &mut st.y[..len],
+                _ if !g.carrier && !st.active[un.o] => continue,
+                t => {
+                    st.active[un.o] = true;
+                    if t == Target::Envelope {
+                        &mut st.env[un.o][..len]
+                    } else {
+                        &mut st.phase[un.o][..len]
+                    }
+                }
+            };
+            let mut c0 = 0.0;
+            let mut terms: Vec<(f64, &[f64])> = Vec::with_capacity(un.form.len());
+            for &(c, n) in &un.form {
+                match n {
+                    Node::One => c0 += u.v[c],
+                    Node::Atom(a) if un.target == Target::Phase && g.plan.a.atoms[a] == Atom::T => {
+                        // a phase c·t growing with t (Eq. 4's 2π m √K_m t): reduced in
+                        // cycles, c/2π per second
+                        let q = u.v[c] / TAU;
+                        for (o, &t) in out.iter_mut().zip(&b.t[..len]) {
+                            *o += TAU * trig::fract(q * t);
+                        }
+                    }
+                    Node::Atom(a) => terms.push((u.v[c], at.get(a))),
+                    Node::Arr(r) => terms.push((u.v[c], &av.v[r])),
+                }
+            }
+            acc(out, None, c0, &terms);
+        }
+    }
+}
+
+#[path = "generated_f64_jac.rs"]
+mod jac;

@@ -1,0 +1,188 @@
+//! The Jacobian and the warp of [`GeneratedF64`].
+
+use super::super::description::Target;
+use super::super::{Block, BlockState, JacBlock, Warp};
+use super::{Arr, Coef, GeneratedF64};
+use crate::model::expr::plan::{acc, acc_prod, AVals, AtomVals, BlockIn, Node, UVals};
+
+impl Coef {
+    #[inline]
+    fn get(&self, u: &UVals) -> f64 {
+        match *self {
+            Coef::Val(r, f) => f * u.v[r],
+            Coef::Der(r, j, f) => f * u.der(r, j),
+        }
+    }
+}
+
+/// An array of the Jacobian (None: the constant 1).
+fn arr<'a>(
+    a: Arr,
+    at: &'a AtomVals,
+    av: &'a AVals,
+    plan: &crate::model::expr::plan::Plan,
+) -> Option<&'a [f64]> {
+    match a {
+        Arr::One => None,
+        Arr::Atom(j) => Some(at.get(j)),
+        Arr::Val(r) => Some(&av.v[r]),
+        Arr::Der(r, s) => av.der(plan, r, s),
+    }
+}
+
+impl GeneratedF64 {
+    /// Add ∂p/∂x of its parameters (and its ∂p/∂θ, ∂p/∂θ_rot, ∂p/∂g parts).
+    pub fn add_jacobian(&self, b: &Block, x: &[f64], st: &BlockState, jac: &mut JacBlock) {
+        let Some(g) = &self.gen else { return };
+        let mut u = UVals::default();
+        g.plan.u.eval(&self.local(x, st.gain), true, &mut u);
+        if let Some(f) = &g.gain {
+            for &(c, _) in f {
+                for &j in g.plan.u.deps(c) {
+                    let d = u.der(c, j);
+                    if j < g.np && d != 0.0 {
+                        jac.gain_grads.push((self.idx[j], d));
+                    }
+                }
+            }
+        }
+        if g.units.is_empty() {
+            return;
+        }
+        let len = b.len;
+        let inp = Self::input(b);
+        let at = AtomVals::new(&g.plan.a.atoms, &inp);
+        let av = g.plan.eval_arrays(&at, &u, true);
+        let on: Vec<bool> = g
+            .units
+            .iter()
+            .map(|un| un.target == Target::Additive || g.carrier || st.active[un.o])
+            .collect();
+        // the phase weight −E_m sin Φ_m, once per order
+        let mut wph: Vec<Option<Vec<f64>>> = vec![None; st.env.len()];
+        for (un, &on) in g.units.iter().zip(&on) {
+            if on && un.target == Target::Phase && wph[un.o].is_none() {
+                let (e, s) = (&st.env[un.o][..len], &st.sin_ph[un.o][..len]);
+                wph[un.o] = Some((0..len).map(|i| -e[i] * s[i]).collect());
+            }
+        }
+        let weight = |ui: usize| -> Option<&[f64]> {
+            let un = &g.units[ui];
+            match un.target {
+                Target::Envelope => Some(&st.cos_ph[un.o][..len]),
+                Target::Phase => wph[un.o].as_deref(),
+                _ => None,
+            }
+        };
+        let (np, sl) = (g.np, g.plan.sl);
+        let dgain = jac.wants_dgain();
+        let idx = &self.idx;
+        let out = |jac: &mut JacBlock, slot: usize, f: &mut dyn FnMut(&mut [f64])| {
+            let o = if slot < np {
+                &mut jac.cols[idx[slot]][..len]
+            } else if slot == np {
+                if !dgain {
+                    return;
+                }
+                &mut jac.dgain[..len]
+            } else if slot == sl.theta() {
+                &mut jac.dtheta[..len]
+            } else {
+                &mut jac.drot[..len]
+            };
+            f(o)
+        };
+        for (ui, slot, terms) in &g.jac.direct {
+            if !on[*ui] {
+                continue;
+            }
+            let mut c0 = 0.0;
+            let mut ts: Vec<(f64, &[f64])> = Vec::with_capacity(terms.len());
+            for (c, a) in terms {
+                match arr(*a, &at, &av, &g.plan) {
+                    None => c0 += c.get(&u),
+                    Some(a) => ts.push((c.get(&u), a)),
+                }
+            }
+            let w = weight(*ui);
+            out(jac, *slot, &mut |o| acc(o, w, c0, &ts));
+        }
+        if g.jac.omegas.is_empty() {
+            return;
+        }
+        // Ω_k = Σ_u c_u w_u, a pass per unit over every Ω it enters
+        let mut om: Vec<Vec<f64>> = vec![vec![0.0; len]; g.jac.omegas.len()];
+        for (k, list) in g.jac.omegas.iter().enumerate() {
+            for (ui, c) in list {
+                if on[*ui] {
+                    let c = c.get(&u);
+                    match weight(*ui) {
+                        Some(w) => acc(&mut om[k], None, 0.0, &[(c, w)]),
+                        None => acc(&mut om[k], None, c, &[]),
+                    }
+                }
+            }
+        }
+        for (slot, pairs) in &g.jac.uses {
+            let ps: Vec<(&[f64], Option<&[f64]>)> = pairs
+                .iter()
+                .map(|(k, a)| (&om[*k][..], arr(*a, &at, &av, &g.plan)))
+                .collect();
+            out(jac, *slot, &mut |o| acc_prod(o, &ps));
+        }
+    }
+
+    /// Its warp: the extra revolutions w(t) and ∂w/∂parameter of each parameter it reads.
+    pub fn warp(&self, x: &[f64], t: &[f64]) -> Option<Warp> {
+        let g = self.gen.as_ref()?;
+        let f = g.warp.as_ref()?;
+        let mut u = UVals::default();
+        g.plan.u.eval(&self.local(x, 1.0), true, &mut u);
+        let zeros = vec![0.0; t.len()];
+        let inp = BlockIn {
+            len: t.len(),
+            t,
+            rot_int: &zeros,
+            rot_cyc: &zeros,
+            cos_th: &zeros,
+            sin_th: &zeros,
+        };
+        let at = AtomVals::new(&g.plan.a.atoms, &inp);
+        let av = g.plan.eval_arrays(&at, &u, true);
+        let node = |n: Node| match n {
+            Node::One => None,
+            Node::Atom(a) => Some(at.get(a)),
+            Node::Arr(r) => Some(&av.v[r][..]),
+        };
+        let sum = |terms: &[(f64, Option<&[f64]>)]| {
+            let mut v = vec![0.0; t.len()];
+            let c0: f64 = terms.iter().filter(|p| p.1.is_none()).map(|p| p.0).sum();
+            let ts: Vec<(f64, &[f64])> =
+                terms.iter().filter_map(|p| p.1.map(|a| (p.0, a))).collect();
+            acc(&mut v, None, c0, &ts);
+            v
+        };
+        let rev = sum(&f
+            .iter()
+            .map(|&(c, n)| (u.v[c], node(n)))
+            .collect::<Vec<_>>());
+        let mut grads = Vec::new();
+        for j in 0..g.np {
+            let mut terms: Vec<(f64, Option<&[f64]>)> = Vec::new();
+            for &(c, n) in f {
+                if g.plan.u.deps(c).contains(&j) {
+                    terms.push((u.der(c, j), node(n)));
+                }
+                if let Node::Arr(r) = n {
+                    if let Some(d) = av.der(&g.plan, r, j) {
+                        terms.push((u.v[c], Some(d)));
+                    }
+                }
+            }
+            if !terms.is_empty() {
+                grads.push((self.idx[j], sum(&terms)));
+            }
+        }
+        Some(Warp { rev, grads })
+    }
+}
