@@ -14,7 +14,7 @@ use super::description::{Description, Target};
 use super::{Block, BlockState, ModelConfig, ParamTable};
 use std::f64::consts::TAU;
 
-use crate::model::expr::plan::{acc, Atom, AtomVals, BlockIn, Form, Node, Plan, UVals};
+use crate::model::expr::plan::{acc, phase_of, Atom, AtomVals, BlockIn, Form, Node, Plan, UVals};
 use crate::model::trig;
 
 /// A coefficient of the Jacobian: f·value or f·∂value/∂slot of a uniform register.
@@ -45,6 +45,8 @@ struct Unit {
 struct JacPlan {
     direct: Vec<(usize, usize, Vec<(Coef, Arr)>)>,
     omegas: Vec<Vec<(usize, Coef)>>,
+    /// Runs of omegas over the same units (built in one pass per unit).
+    om_groups: Vec<(usize, usize)>,
     uses: Vec<(usize, Vec<(usize, Arr)>)>,
 }
 
@@ -58,6 +60,9 @@ struct Gen {
     /// The description's parameters (local slot `np` is the gain).
     np: usize,
     names: Vec<String>,
+    /// The atoms the value (less the phases added in place) and the Jacobian read.
+    need_val: Vec<bool>,
+    need_jac: Vec<bool>,
 }
 
 /// The f64 value and Jacobian of a catalog effect, generated from its description.
@@ -97,6 +102,32 @@ fn compile(desc: &Description, cfg: &ModelConfig) -> Result<Gen, String> {
         }
     }
     let jac = jac_plan(&mut plan, &units);
+    let mut need_val = plan.arr_atoms();
+    let mut need_jac = need_val.clone();
+    for un in &units {
+        for &(_, n) in &un.form {
+            if let Node::Atom(a) = n {
+                need_val[a] |= !matches!(plan.a.atoms[a], Atom::Phase(_) | Atom::T);
+            }
+        }
+    }
+    if let Some(f) = &warp {
+        for &(_, n) in f {
+            if let Node::Atom(a) = n {
+                need_val[a] = true;
+            }
+        }
+    }
+    let jac_arrs = jac
+        .direct
+        .iter()
+        .flat_map(|d| d.2.iter().map(|t| t.1))
+        .chain(jac.uses.iter().flat_map(|u| u.1.iter().map(|p| p.1)));
+    for a in jac_arrs {
+        if let Arr::Atom(j) = a {
+            need_jac[j] = true;
+        }
+    }
     Ok(Gen {
         plan,
         units,
@@ -106,6 +137,8 @@ fn compile(desc: &Description, cfg: &ModelConfig) -> Result<Gen, String> {
         jac,
         np,
         names: desc.params.iter().map(|p| p.name.clone()).collect(),
+        need_val,
+        need_jac,
     })
 }
 
@@ -166,6 +199,25 @@ fn jac_plan(plan: &mut Plan, units: &[Unit]) -> JacPlan {
             None => jp.uses.push((slot, vec![(k, arr)])),
         }
     }
+    // omegas over the same units next to each other, in runs
+    let key = |w: &Vec<(usize, Coef)>| w.iter().map(|p| p.0).collect::<Vec<usize>>();
+    let mut perm: Vec<usize> = (0..jp.omegas.len()).collect();
+    perm.sort_by_key(|&k| key(&jp.omegas[k]));
+    let mut new_of = vec![0; perm.len()];
+    for (n, &k) in perm.iter().enumerate() {
+        new_of[k] = n;
+    }
+    jp.omegas = perm.iter().map(|&k| jp.omegas[k].clone()).collect();
+    for u in &mut jp.uses {
+        u.1.iter_mut().for_each(|p| p.0 = new_of[p.0]);
+    }
+    let mut k0 = 0;
+    for k in 1..=jp.omegas.len() {
+        if k == jp.omegas.len() || key(&jp.omegas[k]) != key(&jp.omegas[k0]) {
+            jp.om_groups.push((k0, k));
+            k0 = k;
+        }
+    }
     jp.direct = order
         .into_iter()
         .map(|key| (key.0, key.1, direct.remove(&key).unwrap_or_default()))
@@ -223,7 +275,7 @@ impl GeneratedF64 {
             return;
         }
         let inp = Self::input(b);
-        let at = AtomVals::new(&g.plan.a.atoms, &inp);
+        let at = AtomVals::new(&g.plan.a.atoms, &g.need_val, &inp);
         let av = g.plan.eval_arrays(&at, &u, false);
         let len = b.len;
         for un in &g.units {
@@ -252,7 +304,17 @@ impl GeneratedF64 {
                             *o += TAU * trig::fract(q * t);
                         }
                     }
-                    Node::Atom(a) => terms.push((u.v[c], at.get(a))),
+                    Node::Atom(a) => {
+                        if let Atom::Phase(m) = g.plan.a.atoms[a] {
+                            // the carrier phase, reduced as it is added
+                            let cv = u.v[c];
+                            for (o, &r) in out.iter_mut().zip(&b.rot_cyc[..len]) {
+                                *o += cv * phase_of(m, r);
+                            }
+                        } else {
+                            terms.push((u.v[c], at.get(a)))
+                        }
+                    }
                     Node::Arr(r) => terms.push((u.v[c], &av.v[r])),
                 }
             }

@@ -51,7 +51,7 @@ impl GeneratedF64 {
         }
         let len = b.len;
         let inp = Self::input(b);
-        let at = AtomVals::new(&g.plan.a.atoms, &inp);
+        let at = AtomVals::new(&g.plan.a.atoms, &g.need_jac, &inp);
         let av = g.plan.eval_arrays(&at, &u, true);
         let on: Vec<bool> = g
             .units
@@ -110,23 +110,43 @@ impl GeneratedF64 {
         if g.jac.omegas.is_empty() {
             return;
         }
-        // Ω_k = Σ_u c_u w_u, a pass per unit over every Ω it enters
-        let mut om: Vec<Vec<f64>> = vec![vec![0.0; len]; g.jac.omegas.len()];
-        for (k, list) in g.jac.omegas.iter().enumerate() {
-            for (ui, c) in list {
-                if on[*ui] {
-                    let c = c.get(&u);
-                    match weight(*ui) {
-                        Some(w) => acc(&mut om[k], None, 0.0, &[(c, w)]),
-                        None => acc(&mut om[k], None, c, &[]),
-                    }
+        // Ω_k = Σ_u c_u w_u: per run of omegas over the same units, a pass per unit
+        let mut om: Vec<f64> = vec![0.0; len * g.jac.omegas.len()];
+        // (an Ω only ∂p/∂g reads is not built without a gain effect)
+        let wanted: Vec<bool> = (0..g.jac.omegas.len())
+            .map(|k| {
+                dgain
+                    || g.jac
+                        .uses
+                        .iter()
+                        .any(|(s, ps)| *s != np && ps.iter().any(|p| p.0 == k))
+            })
+            .collect();
+        for &(k0, k1) in &g.jac.om_groups {
+            let mut outs: Vec<&mut [f64]> = om[k0 * len..k1 * len]
+                .chunks_mut(len)
+                .zip(&wanted[k0..k1])
+                .filter_map(|(o, &w)| w.then_some(o))
+                .collect();
+            if outs.is_empty() {
+                continue;
+            }
+            for (p, &(ui, _)) in g.jac.omegas[k0].iter().enumerate() {
+                if !on[ui] {
+                    continue;
                 }
+                let cs: Vec<f64> = (k0..k1)
+                    .filter(|&k| wanted[k])
+                    .map(|k| g.jac.omegas[k][p].1.get(&u))
+                    .collect();
+                axpy_multi(&mut outs, &cs, weight(ui));
             }
         }
+        let om: Vec<&[f64]> = om.chunks(len.max(1)).collect();
         for (slot, pairs) in &g.jac.uses {
             let ps: Vec<(&[f64], Option<&[f64]>)> = pairs
                 .iter()
-                .map(|(k, a)| (&om[*k][..], arr(*a, &at, &av, &g.plan)))
+                .map(|(k, a)| (om[*k], arr(*a, &at, &av, &g.plan)))
                 .collect();
             out(jac, *slot, &mut |o| acc_prod(o, &ps));
         }
@@ -147,7 +167,7 @@ impl GeneratedF64 {
             cos_th: &zeros,
             sin_th: &zeros,
         };
-        let at = AtomVals::new(&g.plan.a.atoms, &inp);
+        let at = AtomVals::new(&g.plan.a.atoms, &g.need_val, &inp);
         let av = g.plan.eval_arrays(&at, &u, true);
         let node = |n: Node| match n {
             Node::One => None,
@@ -184,5 +204,52 @@ impl GeneratedF64 {
             }
         }
         Some(Warp { rev, grads })
+    }
+}
+
+/// outs_k[i] += c_k·w[i] (w = 1 when None), one pass for up to four outputs.
+fn axpy_multi(outs: &mut [&mut [f64]], cs: &[f64], w: Option<&[f64]>) {
+    let Some(w) = w else {
+        for (o, c) in outs.iter_mut().zip(cs) {
+            o.iter_mut().for_each(|v| *v += c);
+        }
+        return;
+    };
+    let n = w.len();
+    match (&mut outs[..], cs) {
+        ([a], [ca]) => {
+            let a = &mut a[..n];
+            for i in 0..n {
+                a[i] += ca * w[i];
+            }
+        }
+        ([a, b], [ca, cb]) => {
+            let (a, b) = (&mut a[..n], &mut b[..n]);
+            for i in 0..n {
+                a[i] += ca * w[i];
+                b[i] += cb * w[i];
+            }
+        }
+        ([a, b, c], [ca, cb, cc]) => {
+            let (a, b, c) = (&mut a[..n], &mut b[..n], &mut c[..n]);
+            for i in 0..n {
+                a[i] += ca * w[i];
+                b[i] += cb * w[i];
+                c[i] += cc * w[i];
+            }
+        }
+        ([a, b, c, d, rest @ ..], [ca, cb, cc, cd, cr @ ..]) => {
+            let (a, b, c, d) = (&mut a[..n], &mut b[..n], &mut c[..n], &mut d[..n]);
+            for i in 0..n {
+                a[i] += ca * w[i];
+                b[i] += cb * w[i];
+                c[i] += cc * w[i];
+                d[i] += cd * w[i];
+            }
+            if !rest.is_empty() {
+                axpy_multi(rest, cr, Some(w));
+            }
+        }
+        _ => {}
     }
 }

@@ -74,16 +74,16 @@ pub type NewEffect = fn(&ModelConfig) -> Box<dyn Effect>;
 /// one line here; everything else reads the effect through [`Effect`].
 const ENTRIES: &[(&str, NewEffect)] = &[
     ("rotation", |c| Box::new(Rotation::new(c.nl))),
-    ("mesh", |c| Box::new(Mesh::new("mesh", 1, c.m, c.teeth))),
-    ("mesh_am", |c| Box::new(MeshAm::new(c.m))),
-    ("mesh_fm", |c| Box::new(MeshFm::new(c.m))),
-    ("clearance_gain", |_| Box::new(ClearanceGain::default())),
-    ("breakage_shift", |_| Box::new(BreakageShift::default())),
+    ("mesh", |c| Box::new(Mesh::new("mesh", 1, c.m, c))),
+    ("mesh_am", |c| Box::new(MeshAm::new(c))),
+    ("mesh_fm", |c| Box::new(MeshFm::new(c))),
+    ("clearance_gain", |c| Box::new(ClearanceGain::new(c))),
+    ("breakage_shift", |c| Box::new(BreakageShift::new(c))),
     ("breakage_pulse", |c| Box::new(BreakagePulse::new(c.m))),
     ("mesh_high", |c| {
-        Box::new(Mesh::new("mesh_high", c.m + 1, c.m_high, c.teeth))
+        Box::new(Mesh::new("mesh_high", c.m + 1, c.m_high, c))
     }),
-    ("speed_drift", |_| Box::new(SpeedDrift::default())),
+    ("speed_drift", |c| Box::new(SpeedDrift::new(c))),
     ("rev_pulse", |c| Box::new(RevPulse::new(c))),
     ("speed_profile", |_| Box::new(SpeedProfile::default())),
 ];

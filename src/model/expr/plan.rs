@@ -214,11 +214,11 @@ impl UProg {
                     (r, Some(a), 0.5 / r, None, 0.0)
                 }
                 UOp::Cos(a) => {
-                    let (s, c) = v[a].sin_cos();
+                    let (s, c) = trig::sin_cos(v[a]);
                     (c, Some(a), -s, None, 0.0)
                 }
                 UOp::Sin(a) => {
-                    let (s, c) = v[a].sin_cos();
+                    let (s, c) = trig::sin_cos(v[a]);
                     (s, Some(a), c, None, 0.0)
                 }
                 UOp::PulseMean(a) => {
@@ -334,6 +334,18 @@ pub struct Plan {
     pub phi: Option<usize>,
 }
 
+/// Whether `s` reads the sample (t, a phase with a θ_rot multiple, a ratio of θ_rot); a
+/// cos/sin of parameters alone is uniform here (unlike [`S::depends_on_sample`]).
+pub fn sampled(s: &S) -> bool {
+    match s {
+        S::Num(_) | S::Param(_) => false,
+        S::T | S::Ratio(_) => true,
+        S::Cos(p) | S::Sin(p) => p.mult != 0 || sampled(&p.off),
+        S::Neg(a) | S::Powi(a, _) | S::Exp(a) | S::Sqrt(a) | S::PulseMean(a) => sampled(a),
+        S::Add(a, b) | S::Sub(a, b) | S::Mul(a, b) | S::Div(a, b) => sampled(a) || sampled(b),
+    }
+}
+
 /// `off` − φ when off is φ plus terms free of it at its top level (θ + o); None otherwise.
 fn drop_phi(off: &S, phi: usize) -> Option<S> {
     match off {
@@ -368,7 +380,7 @@ impl Plan {
     /// The (cos, sin) atoms and the uniform offset of cos/sin(mult θ_rot + off), off free
     /// of the sample: θ's when off = φ + o, else the shaft harmonic's.
     fn angle(&mut self, p: &P) -> Option<(usize, usize, S)> {
-        if p.mult <= 0 || p.off.depends_on_sample() {
+        if p.mult <= 0 || sampled(&p.off) {
             return None;
         }
         if let (1, Some(phi)) = (p.mult, self.phi) {
@@ -394,7 +406,7 @@ impl Plan {
     }
     /// The linear form of a scalar formula.
     pub fn form(&mut self, s: &S) -> Result<Form, String> {
-        if !s.depends_on_sample() {
+        if !sampled(s) {
             return Ok(vec![(self.u.of(s)?, Node::One)]);
         }
         let scale = |pl: &mut Plan, f: Form, c: usize| -> Form {
@@ -417,17 +429,17 @@ impl Plan {
                 f.extend(g.into_iter().map(|(k, n)| (self.u.neg(k), n)));
                 f
             }
-            S::Mul(a, b) if !a.depends_on_sample() => {
+            S::Mul(a, b) if !sampled(&a) => {
                 let c = self.u.of(a)?;
                 let f = self.form(b)?;
                 scale(self, f, c)
             }
-            S::Mul(a, b) if !b.depends_on_sample() => {
+            S::Mul(a, b) if !sampled(&b) => {
                 let c = self.u.of(b)?;
                 let f = self.form(a)?;
                 scale(self, f, c)
             }
-            S::Div(a, b) if !b.depends_on_sample() => {
+            S::Div(a, b) if !sampled(&b) => {
                 let one = self.u.num(1.0);
                 let bb = self.u.of(b)?;
                 let c = self.u.push(UOp::Div(one, bb));
@@ -490,7 +502,7 @@ impl Plan {
         self.a.ops.len() - 1
     }
     fn src(&mut self, s: &S) -> Result<Src, String> {
-        if s.depends_on_sample() {
+        if sampled(&s) {
             Ok(Src::A(self.arr(s)?))
         } else {
             Ok(Src::U(self.u.of(s)?))
@@ -544,6 +556,28 @@ impl Plan {
         };
         Ok(self.push_a(op))
     }
+    /// The atoms the array program reads (with their derivatives' partners).
+    pub fn arr_atoms(&self) -> Vec<bool> {
+        let mut need = vec![false; self.a.atoms.len()];
+        for op in &self.a.ops {
+            match *op {
+                AOp::Atom(j) => {
+                    need[j] = true;
+                    if let Some((_, _, Some(p))) = self.a.atoms[j].der(self.sl) {
+                        if let Some(q) = self.a.atoms.iter().position(|b| *b == p) {
+                            need[q] = true;
+                        }
+                    }
+                }
+                AOp::Rot { c, s, .. } => {
+                    need[c] = true;
+                    need[s] = true;
+                }
+                _ => {}
+            }
+        }
+        need
+    }
     pub fn arr_deps(&self, k: usize) -> &[usize] {
         &self.a.deps[k]
     }
@@ -566,39 +600,59 @@ pub struct AtomVals<'a> {
     kinds: &'a [Atom],
 }
 
+/// mult·θ_rot in rad reduced to [0, 2π) from the reduced shaft cycles u: an integer
+/// multiple of the whole revolutions is whole, so the cycles are those of mult·u (exact
+/// as the tape's order_cycles).
+#[inline(always)]
+pub fn phase_of(mult: i64, u: f64) -> f64 {
+    let c = trig::fract(mult as f64 * u);
+    TAU * if c < 0.0 { c + 1.0 } else { c }
+}
+
 /// Largest harmonic the angle-sum recurrence of [`trig::powers_across`] gives (the
 /// rounding grows ~n ε); above, each harmonic from its exactly reduced cycles.
 const MAX_RECURRENCE: u32 = 32;
 
 impl<'a> AtomVals<'a> {
-    pub fn new(kinds: &'a [Atom], inp: &'a BlockIn<'a>) -> Self {
+    /// The arrays of the atoms marked in `need` (the block's own are borrowed).
+    pub fn new(kinds: &'a [Atom], need: &[bool], inp: &'a BlockIn<'a>) -> Self {
         let len = inp.len;
+        let rc = &inp.rot_cyc[..len];
         let mut own: Vec<Vec<f64>> = vec![Vec::new(); kinds.len()];
         let rec: u32 = kinds
             .iter()
-            .filter_map(|a| match a {
-                Atom::CosRot(n) | Atom::SinRot(n) if *n <= MAX_RECURRENCE => Some(*n),
+            .zip(need)
+            .filter_map(|(a, &nd)| match a {
+                Atom::CosRot(n) | Atom::SinRot(n) if nd && *n <= MAX_RECURRENCE => Some(*n),
                 _ => None,
             })
             .max()
             .unwrap_or(0);
         if rec > 0 {
-            let (s1, c1): (Vec<f64>, Vec<f64>) = inp.rot_cyc[..len]
-                .iter()
-                .map(|&u| trig::sin_cos_turns(u))
-                .unzip();
-            trig::powers_across(&c1, &s1, rec as usize, |n, cn, sn| {
+            // z^n = z^{n−1} z per sample (trig::powers_across), each power kept
+            let (s1, c1): (Vec<f64>, Vec<f64>) = rc.iter().map(|&u| trig::sin_cos_turns(u)).unzip();
+            let (mut re, mut im) = (c1.clone(), s1.clone());
+            for n in 1..=rec {
+                if n > 1 {
+                    for i in 0..len {
+                        let c = re[i] * c1[i] - im[i] * s1[i];
+                        im[i] = im[i] * c1[i] + re[i] * s1[i];
+                        re[i] = c;
+                    }
+                }
                 for (j, a) in kinds.iter().enumerate() {
                     match a {
-                        Atom::CosRot(m) if *m as usize == n => own[j] = cn.to_vec(),
-                        Atom::SinRot(m) if *m as usize == n => own[j] = sn.to_vec(),
+                        Atom::CosRot(m) if *m == n && need[j] => own[j] = re.clone(),
+                        Atom::SinRot(m) if *m == n && need[j] => own[j] = im.clone(),
                         _ => {}
                     }
                 }
-            });
+            }
         }
         for (j, a) in kinds.iter().enumerate() {
-            let rc = &inp.rot_cyc[..len];
+            if !need[j] {
+                continue;
+            }
             match *a {
                 Atom::CosRot(n) | Atom::SinRot(n) if n > MAX_RECURRENCE => {
                     let cs = rc
@@ -610,19 +664,7 @@ impl<'a> AtomVals<'a> {
                         cs.map(|p| p.0).collect()
                     };
                 }
-                // an integer multiple of the whole revolutions is whole: the cycles are
-                // those of mult × the reduced ones (exact as the tape's order_cycles)
-                Atom::Phase(m) => {
-                    own[j] = rc
-                        .iter()
-                        .map(|&u| TAU * trig::fract(m as f64 * u))
-                        .collect();
-                    own[j].iter_mut().for_each(|v| {
-                        if *v < 0.0 {
-                            *v += TAU
-                        }
-                    });
-                }
+                Atom::Phase(m) => own[j] = rc.iter().map(|&u| phase_of(m, u)).collect(),
                 _ => {}
             }
         }

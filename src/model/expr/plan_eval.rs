@@ -293,6 +293,23 @@ pub fn acc(out: &mut [f64], w: Option<&[f64]>, c0: f64, terms: &[(f64, &[f64])])
 /// out[i] += Σ_j om_j[i]·a_j[i] (a_j = 1 when None), a pass per pair.
 pub fn acc_prod(out: &mut [f64], pairs: &[(&[f64], Option<&[f64]>)]) {
     let n = out.len();
+    if let [(o1, Some(a1)), (o2, a2)] = pairs {
+        let (o1, a1, o2) = (&o1[..n], &a1[..n], &o2[..n]);
+        match a2 {
+            Some(a2) => {
+                let a2 = &a2[..n];
+                for i in 0..n {
+                    out[i] += o1[i] * a1[i] + o2[i] * a2[i];
+                }
+            }
+            None => {
+                for i in 0..n {
+                    out[i] += o1[i] * a1[i] + o2[i];
+                }
+            }
+        }
+        return;
+    }
     for (om, a) in pairs {
         let om = &om[..n];
         match a {
