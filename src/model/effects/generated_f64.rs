@@ -218,6 +218,8 @@ fn jac_plan(plan: &mut Plan, units: &[Unit]) -> JacPlan {
             k0 = k;
         }
     }
+    // a unit's slots next to each other (one fused pass over them, `jac::fused`)
+    order.sort_by_key(|k| k.0);
     jp.direct = order
         .into_iter()
         .map(|key| (key.0, key.1, direct.remove(&key).unwrap_or_default()))

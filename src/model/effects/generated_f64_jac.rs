@@ -92,20 +92,44 @@ impl GeneratedF64 {
             };
             f(o)
         };
-        for (ui, slot, terms) in &g.jac.direct {
-            if !on[*ui] {
-                continue;
-            }
-            let mut c0 = 0.0;
-            let mut ts: Vec<(f64, &[f64])> = Vec::with_capacity(terms.len());
-            for (c, a) in terms {
-                match arr(*a, &at, &av, &g.plan) {
-                    None => c0 += c.get(&u),
-                    Some(a) => ts.push((c.get(&u), a)),
+        // per unit, its slots: one pass over up to three of them (two arrays each, as the
+        // hand code's loops), else a pass per slot
+        let mut r0 = 0;
+        let direct = &g.jac.direct;
+        while r0 < direct.len() {
+            let ui = direct[r0].0;
+            let r1 = r0 + direct[r0..].iter().take_while(|d| d.0 == ui).count();
+            if on[ui] {
+                let w = weight(ui);
+                let mut runs: Vec<(usize, f64, Vec<(f64, &[f64])>)> = Vec::new();
+                for (_, slot, terms) in &direct[r0..r1] {
+                    if *slot == np && !dgain {
+                        continue;
+                    }
+                    let mut c0 = 0.0;
+                    let mut ts: Vec<(f64, &[f64])> = Vec::with_capacity(terms.len());
+                    for (c, a) in terms {
+                        match arr(*a, &at, &av, &g.plan) {
+                            None => c0 += c.get(&u),
+                            Some(a) => ts.push((c.get(&u), a)),
+                        }
+                    }
+                    runs.push((*slot, c0, ts));
+                }
+                let slots: Vec<usize> = runs.iter().map(|r| r.0).collect();
+                let two = runs.iter().all(|r| (1..=2).contains(&r.2.len()));
+                let mut outs = outs_mut(jac, &slots, np, sl, idx, len);
+                match (&mut outs[..], two) {
+                    ([a, b, c], true) => fused([a, b, c], w, &runs),
+                    ([a, b], true) => fused([a, b], w, &runs),
+                    _ => {
+                        for (o, r) in outs.iter_mut().zip(&runs) {
+                            acc(o, w, r.1, &r.2);
+                        }
+                    }
                 }
             }
-            let w = weight(*ui);
-            out(jac, *slot, &mut |o| acc(o, w, c0, &ts));
+            r0 = r1;
         }
         if g.jac.omegas.is_empty() {
             return;
@@ -251,5 +275,74 @@ fn axpy_multi(outs: &mut [&mut [f64]], cs: &[f64], w: Option<&[f64]>) {
             }
         }
         _ => {}
+    }
+}
+
+/// The output arrays of `slots` (distinct), in that order.
+fn outs_mut<'a>(
+    jac: &'a mut JacBlock,
+    slots: &[usize],
+    np: usize,
+    sl: crate::model::expr::plan::Slots,
+    idx: &[usize],
+    len: usize,
+) -> Vec<&'a mut [f64]> {
+    let JacBlock {
+        cols,
+        dtheta,
+        drot,
+        dgain,
+        ..
+    } = jac;
+    let mut got: Vec<Option<&'a mut [f64]>> = (0..slots.len()).map(|_| None).collect();
+    let want_col = |c: usize| slots.iter().position(|&s| s < np && idx[s] == c);
+    for (c, col) in cols.iter_mut().enumerate() {
+        if let Some(k) = want_col(c) {
+            got[k] = Some(&mut col[..len]);
+        }
+    }
+    if let Some(k) = slots.iter().position(|&s| s == np) {
+        got[k] = Some(&mut dgain[..len]);
+    }
+    if let Some(k) = slots.iter().position(|&s| s == sl.theta()) {
+        got[k] = Some(&mut dtheta[..len]);
+    }
+    if let Some(k) = slots.iter().position(|&s| s == sl.rot()) {
+        got[k] = Some(&mut drot[..len]);
+    }
+    got.into_iter().map(|o| o.expect("slot output")).collect()
+}
+
+/// outs_k[i] += w[i]·(c0_k + a_k a_k[i] + b_k b_k[i]) in one pass (one or two arrays a
+/// slot; a missing second is zero).
+fn fused<const K: usize>(
+    outs: [&mut &mut [f64]; K],
+    w: Option<&[f64]>,
+    runs: &[(usize, f64, Vec<(f64, &[f64])>)],
+) {
+    let n = outs[0].len();
+    let c0: [f64; K] = std::array::from_fn(|k| runs[k].1);
+    let ca: [f64; K] = std::array::from_fn(|k| runs[k].2[0].0);
+    let aa: [&[f64]; K] = std::array::from_fn(|k| &runs[k].2[0].1[..n]);
+    let cb: [f64; K] = std::array::from_fn(|k| runs[k].2.get(1).map_or(0.0, |t| t.0));
+    let bb: [&[f64]; K] =
+        std::array::from_fn(|k| &runs[k].2.get(1).unwrap_or(&runs[k].2[0]).1[..n]);
+    let outs = outs.map(|o| &mut o[..n]);
+    match w {
+        Some(w) => {
+            let w = &w[..n];
+            for i in 0..n {
+                for k in 0..K {
+                    outs[k][i] += w[i] * (c0[k] + ca[k] * aa[k][i] + cb[k] * bb[k][i]);
+                }
+            }
+        }
+        None => {
+            for i in 0..n {
+                for k in 0..K {
+                    outs[k][i] += c0[k] + ca[k] * aa[k][i] + cb[k] * bb[k][i];
+                }
+            }
+        }
     }
 }

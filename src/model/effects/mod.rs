@@ -73,7 +73,7 @@ pub type NewEffect = fn(&ModelConfig) -> Box<dyn Effect>;
 /// name and its constructor. Adding an effect is its file (with its `mod` line above) and
 /// one line here; everything else reads the effect through [`Effect`].
 const ENTRIES: &[(&str, NewEffect)] = &[
-    ("rotation", |c| Box::new(Rotation::new(c.nl))),
+    ("rotation", |c| Box::new(Rotation::new(c))),
     ("mesh", |c| Box::new(Mesh::new("mesh", 1, c.m, c))),
     ("mesh_am", |c| Box::new(MeshAm::new(c))),
     ("mesh_fm", |c| Box::new(MeshFm::new(c))),

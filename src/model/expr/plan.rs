@@ -631,21 +631,24 @@ impl<'a> AtomVals<'a> {
         if rec > 0 {
             // z^n = z^{n−1} z per sample (trig::powers_across), each power kept
             let (s1, c1): (Vec<f64>, Vec<f64>) = rc.iter().map(|&u| trig::sin_cos_turns(u)).unzip();
-            let (mut re, mut im) = (c1.clone(), s1.clone());
-            for n in 1..=rec {
-                if n > 1 {
-                    for i in 0..len {
-                        let c = re[i] * c1[i] - im[i] * s1[i];
-                        im[i] = im[i] * c1[i] + re[i] * s1[i];
-                        re[i] = c;
+            let mut pw: Vec<(Vec<f64>, Vec<f64>)> = Vec::with_capacity(rec as usize);
+            pw.push((c1, s1));
+            for n in 1..rec as usize {
+                let ((re, im), (c1, s1)) = (&pw[n - 1], &pw[0]);
+                let (re, im, c1, s1) = (&re[..len], &im[..len], &c1[..len], &s1[..len]);
+                let next_re = (0..len).map(|i| re[i] * c1[i] - im[i] * s1[i]).collect();
+                let next_im = (0..len).map(|i| im[i] * c1[i] + re[i] * s1[i]).collect();
+                pw.push((next_re, next_im));
+            }
+            for (j, a) in kinds.iter().enumerate() {
+                match *a {
+                    Atom::CosRot(m) if m <= rec && need[j] => {
+                        own[j] = std::mem::take(&mut pw[m as usize - 1].0)
                     }
-                }
-                for (j, a) in kinds.iter().enumerate() {
-                    match a {
-                        Atom::CosRot(m) if *m == n && need[j] => own[j] = re.clone(),
-                        Atom::SinRot(m) if *m == n && need[j] => own[j] = im.clone(),
-                        _ => {}
+                    Atom::SinRot(m) if m <= rec && need[j] => {
+                        own[j] = std::mem::take(&mut pw[m as usize - 1].1)
                     }
+                    _ => {}
                 }
             }
         }
