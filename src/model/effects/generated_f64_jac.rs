@@ -77,21 +77,6 @@ impl GeneratedF64 {
         let (np, sl) = (g.np, g.plan.sl);
         let dgain = jac.wants_dgain();
         let idx = &self.idx;
-        let out = |jac: &mut JacBlock, slot: usize, f: &mut dyn FnMut(&mut [f64])| {
-            let o = if slot < np {
-                &mut jac.cols[idx[slot]][..len]
-            } else if slot == np {
-                if !dgain {
-                    return;
-                }
-                &mut jac.dgain[..len]
-            } else if slot == sl.theta() {
-                &mut jac.dtheta[..len]
-            } else {
-                &mut jac.drot[..len]
-            };
-            f(o)
-        };
         // per unit, its slots: one pass over up to three of them (two arrays each, as the
         // hand code's loops), else a pass per slot
         let mut r0 = 0;
@@ -134,45 +119,17 @@ impl GeneratedF64 {
         if g.jac.omegas.is_empty() {
             return;
         }
-        // Ω_k = Σ_u c_u w_u: per run of omegas over the same units, a pass per unit
-        let mut om: Vec<f64> = vec![0.0; len * g.jac.omegas.len()];
-        // (an Ω only ∂p/∂g reads is not built without a gain effect)
-        let wanted: Vec<bool> = (0..g.jac.omegas.len())
-            .map(|k| {
-                dgain
-                    || g.jac
-                        .uses
-                        .iter()
-                        .any(|(s, ps)| *s != np && ps.iter().any(|p| p.0 == k))
-            })
-            .collect();
-        for &(k0, k1) in &g.jac.om_groups {
-            let mut outs: Vec<&mut [f64]> = om[k0 * len..k1 * len]
-                .chunks_mut(len)
-                .zip(&wanted[k0..k1])
-                .filter_map(|(o, &w)| w.then_some(o))
-                .collect();
-            if outs.is_empty() {
-                continue;
-            }
-            for (p, &(ui, _)) in g.jac.omegas[k0].iter().enumerate() {
-                if !on[ui] {
-                    continue;
-                }
-                let cs: Vec<f64> = (k0..k1)
-                    .filter(|&k| wanted[k])
-                    .map(|k| g.jac.omegas[k][p].1.get(&u))
-                    .collect();
-                axpy_multi(&mut outs, &cs, weight(ui));
-            }
-        }
+        let om = build_omegas(g, &on, &weight, &u, dgain, len);
         let om: Vec<&[f64]> = om.chunks(len.max(1)).collect();
         for (slot, pairs) in &g.jac.uses {
             let ps: Vec<(&[f64], Option<&[f64]>)> = pairs
                 .iter()
                 .map(|(k, a)| (om[*k], arr(*a, &at, &av, &g.plan)))
                 .collect();
-            out(jac, *slot, &mut |o| acc_prod(o, &ps));
+            if *slot == np && !dgain {
+                continue;
+            }
+            acc_prod(outs_mut(jac, &[*slot], np, sl, idx, len)[0], &ps);
         }
     }
 
@@ -345,4 +302,50 @@ fn fused<const K: usize>(
             }
         }
     }
+}
+
+/// Ω_k = Σ_u c_u w_u of every Ω some output reads: per run of omegas over the same units,
+/// a pass per unit (an Ω only ∂p/∂g reads is not built without a gain effect).
+fn build_omegas<'a>(
+    g: &super::Gen,
+    on: &[bool],
+    weight: &dyn Fn(usize) -> Option<&'a [f64]>,
+    u: &UVals,
+    dgain: bool,
+    len: usize,
+) -> Vec<f64> {
+    let np = g.np;
+    // Ω_k = Σ_u c_u w_u: per run of omegas over the same units, a pass per unit
+    let mut om: Vec<f64> = vec![0.0; len * g.jac.omegas.len()];
+    // (an Ω only ∂p/∂g reads is not built without a gain effect)
+    let wanted: Vec<bool> = (0..g.jac.omegas.len())
+        .map(|k| {
+            dgain
+                || g.jac
+                    .uses
+                    .iter()
+                    .any(|(s, ps)| *s != np && ps.iter().any(|p| p.0 == k))
+        })
+        .collect();
+    for &(k0, k1) in &g.jac.om_groups {
+        let mut outs: Vec<&mut [f64]> = om[k0 * len..k1 * len]
+            .chunks_mut(len)
+            .zip(&wanted[k0..k1])
+            .filter_map(|(o, &w)| w.then_some(o))
+            .collect();
+        if outs.is_empty() {
+            continue;
+        }
+        for (p, &(ui, _)) in g.jac.omegas[k0].iter().enumerate() {
+            if !on[ui] {
+                continue;
+            }
+            let cs: Vec<f64> = (k0..k1)
+                .filter(|&k| wanted[k])
+                .map(|k| g.jac.omegas[k][p].1.get(&u))
+                .collect();
+            axpy_multi(&mut outs, &cs, weight(ui));
+        }
+    }
+    om
 }

@@ -6,6 +6,9 @@ use std::f64::consts::TAU;
 use super::{AOp, AtomVals, Plan, Src, UVals};
 use crate::model::shared::order_cycles;
 
+/// An array's values and its derivative arrays (aligned with its op's deps).
+type Arrays = (Vec<f64>, Vec<Vec<f64>>);
+
 /// Values (and derivative arrays, aligned with the op's deps) of an array program.
 pub struct AVals {
     pub v: Vec<Vec<f64>>,
@@ -37,15 +40,7 @@ impl Plan {
         out
     }
 
-    fn step(
-        &self,
-        k: usize,
-        at: &AtomVals,
-        u: &UVals,
-        wd: bool,
-        o: &AVals,
-        len: usize,
-    ) -> (Vec<f64>, Vec<Vec<f64>>) {
+    fn step(&self, k: usize, at: &AtomVals, u: &UVals, wd: bool, o: &AVals, len: usize) -> Arrays {
         let deps = &self.a.deps[k];
         // an operand's value, and its derivative in a slot (0 where it does not depend)
         let val = |s: Src| -> Opnd<'_> {
@@ -100,17 +95,7 @@ impl Plan {
             (v, d)
         };
         match self.a.ops[k] {
-            AOp::Atom(j) => {
-                let v = at.get(j).to_vec();
-                let d = match (wd, self.a.atoms[j].der(self.sl)) {
-                    (true, Some((_, f, p))) => vec![match p {
-                        Some(p) => at.by_kind(p).iter().map(|x| f * x).collect(),
-                        None => vec![f; len],
-                    }],
-                    _ => Vec::new(),
-                };
-                (v, d)
-            }
+            AOp::Atom(j) => self.atom_op(at, wd, j),
             AOp::Neg(a) => unary(a, &|x| (-x, -1.0)),
             AOp::Add(a, b) => binary(a, b, &|x, y| (x + y, 1.0, 1.0)),
             AOp::Sub(a, b) => binary(a, b, &|x, y| (x - y, 1.0, -1.0)),
@@ -128,30 +113,7 @@ impl Plan {
                 let r = x.sqrt();
                 (r, 0.5 / r)
             }),
-            AOp::Rot { c, s, cu, su } => {
-                let (ca, sa) = (at.get(c), at.get(s));
-                let (cv, sv) = (u.v[cu], u.v[su]);
-                let v = map(&|i| ca[i] * cv - sa[i] * sv);
-                let own = self.a.atoms[c].der(self.sl);
-                let d = if wd {
-                    deps.iter()
-                        .map(|&slot| match own {
-                            // d(c cu − s su)/dα = f_c s cu − f_s c su (atoms' derivatives)
-                            Some((os, fc, _)) if os == slot => {
-                                let fs = self.a.atoms[s].der(self.sl).map_or(0.0, |d| d.1);
-                                map(&|i| fc * sa[i] * cv - fs * ca[i] * sv)
-                            }
-                            _ => {
-                                let (dc, ds) = (u.der(cu, slot), u.der(su, slot));
-                                map(&|i| ca[i] * dc - sa[i] * ds)
-                            }
-                        })
-                        .collect()
-                } else {
-                    Vec::new()
-                };
-                (v, d)
-            }
+            AOp::Rot { c, s, cu, su } => self.rot(k, at, u, wd, [c, s, cu, su]),
             AOp::CosP(m, a) | AOp::SinP(m, a) => {
                 let is_cos = matches!(self.a.ops[k], AOp::CosP(..));
                 let inp = at.inp();
@@ -177,28 +139,78 @@ impl Plan {
                 };
                 (v, d)
             }
-            AOp::Ratio(q) => {
-                let inp = at.inp();
-                let qv = u.v[q];
-                let v = map(&|i| TAU * order_cycles(qv, inp.rot_int[i], inp.rot_cyc[i]));
-                let d = if wd {
-                    deps.iter()
-                        .map(|&slot| {
-                            if slot == self.sl.rot() {
-                                vec![qv; len]
-                            } else {
-                                // ∂(q θ_rot)/∂q = θ_rot (unwrapped)
-                                let dq = u.der(q, slot);
-                                map(&|i| TAU * (inp.rot_int[i] + inp.rot_cyc[i]) * dq)
-                            }
-                        })
-                        .collect()
-                } else {
-                    Vec::new()
-                };
-                (v, d)
-            }
+            AOp::Ratio(q) => self.ratio(k, at, u, wd, q),
         }
+    }
+}
+
+impl Plan {
+    /// cos/sin(α + o) from the atoms of α and cos o, sin o ([`AOp::Rot`]).
+    fn rot(&self, k: usize, at: &AtomVals, u: &UVals, wd: bool, r: [usize; 4]) -> Arrays {
+        let [c, s, cu, su] = r;
+        let (deps, len) = (&self.a.deps[k], at.inp().len);
+        let map = |f: &dyn Fn(usize) -> f64| -> Vec<f64> { (0..len).map(f).collect() };
+        let (ca, sa) = (at.get(c), at.get(s));
+        let (cv, sv) = (u.v[cu], u.v[su]);
+        let v = map(&|i| ca[i] * cv - sa[i] * sv);
+        let own = self.a.atoms[c].der(self.sl);
+        let d = if wd {
+            deps.iter()
+                .map(|&slot| match own {
+                    // d(c cu − s su)/dα = f_c s cu − f_s c su (atoms' derivatives)
+                    Some((os, fc, _)) if os == slot => {
+                        let fs = self.a.atoms[s].der(self.sl).map_or(0.0, |d| d.1);
+                        map(&|i| fc * sa[i] * cv - fs * ca[i] * sv)
+                    }
+                    _ => {
+                        let (dc, ds) = (u.der(cu, slot), u.der(su, slot));
+                        map(&|i| ca[i] * dc - sa[i] * ds)
+                    }
+                })
+                .collect()
+        } else {
+            Vec::new()
+        };
+        (v, d)
+    }
+
+    /// q·θ_rot for a real q, reduced exactly ([`AOp::Ratio`]).
+    fn ratio(&self, k: usize, at: &AtomVals, u: &UVals, wd: bool, q: usize) -> Arrays {
+        let (deps, len) = (&self.a.deps[k], at.inp().len);
+        let map = |f: &dyn Fn(usize) -> f64| -> Vec<f64> { (0..len).map(f).collect() };
+        let inp = at.inp();
+        let qv = u.v[q];
+        let v = map(&|i| TAU * order_cycles(qv, inp.rot_int[i], inp.rot_cyc[i]));
+        let d = if wd {
+            deps.iter()
+                .map(|&slot| {
+                    if slot == self.sl.rot() {
+                        vec![qv; len]
+                    } else {
+                        // ∂(q θ_rot)/∂q = θ_rot (unwrapped)
+                        let dq = u.der(q, slot);
+                        map(&|i| TAU * (inp.rot_int[i] + inp.rot_cyc[i]) * dq)
+                    }
+                })
+                .collect()
+        } else {
+            Vec::new()
+        };
+        (v, d)
+    }
+
+    /// An atom's array and its derivative ([`AOp::Atom`]).
+    fn atom_op(&self, at: &AtomVals, wd: bool, j: usize) -> Arrays {
+        let len = at.inp().len;
+        let v = at.get(j).to_vec();
+        let d = match (wd, self.a.atoms[j].der(self.sl)) {
+            (true, Some((_, f, p))) => vec![match p {
+                Some(p) => at.by_kind(p).iter().map(|x| f * x).collect(),
+                None => vec![f; len],
+            }],
+            _ => Vec::new(),
+        };
+        (v, d)
     }
 }
 
