@@ -33,6 +33,12 @@ enum Arr {
     Der(usize, usize),
 }
 
+/// The (coefficient, array) terms of one unit's slot.
+type SlotTerms = Vec<(Coef, Arr)>;
+
+/// The units (and their coefficients) of one (slot, array) of the Jacobian.
+type Group = ((usize, Arr), Vec<(usize, Coef)>);
+
 struct Unit {
     target: Target,
     o: usize,
@@ -43,7 +49,7 @@ struct Unit {
 /// slot the arrays weighted by a sum over units (built once per block).
 #[derive(Default)]
 struct JacPlan {
-    direct: Vec<(usize, usize, Vec<(Coef, Arr)>)>,
+    direct: Vec<(usize, usize, SlotTerms)>,
     omegas: Vec<Vec<(usize, Coef)>>,
     /// Runs of omegas over the same units (built in one pass per unit).
     om_groups: Vec<(usize, usize)>,
@@ -144,7 +150,7 @@ fn compile(desc: &Description, cfg: &ModelConfig) -> Result<Gen, String> {
 
 /// Every (unit, slot, coefficient, array) of the Jacobian, grouped by (slot, array).
 fn jac_plan(plan: &mut Plan, units: &[Unit]) -> JacPlan {
-    let mut groups: Vec<((usize, Arr), Vec<(usize, Coef)>)> = Vec::new();
+    let mut groups: Vec<Group> = Vec::new();
     let mut add = |slot: usize, arr: Arr, ui: usize, c: Coef| match groups
         .iter_mut()
         .find(|g| g.0 == (slot, arr))

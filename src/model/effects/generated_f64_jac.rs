@@ -5,6 +5,9 @@ use super::super::{Block, BlockState, JacBlock, Warp};
 use super::{Arr, Coef, GeneratedF64};
 use crate::model::expr::plan::{acc, acc_prod, AVals, AtomVals, BlockIn, Node, UVals};
 
+/// One slot of a unit: (slot, constant, c·array terms).
+type Run<'a> = (usize, f64, Vec<(f64, &'a [f64])>);
+
 impl Coef {
     #[inline]
     fn get(&self, u: &UVals) -> f64 {
@@ -86,7 +89,7 @@ impl GeneratedF64 {
             let r1 = r0 + direct[r0..].iter().take_while(|d| d.0 == ui).count();
             if on[ui] {
                 let w = weight(ui);
-                let mut runs: Vec<(usize, f64, Vec<(f64, &[f64])>)> = Vec::new();
+                let mut runs: Vec<Run> = Vec::new();
                 for (_, slot, terms) in &direct[r0..r1] {
                     if *slot == np && !dgain {
                         continue;
@@ -272,11 +275,7 @@ fn outs_mut<'a>(
 
 /// outs_k[i] += w[i]·(c0_k + a_k a_k[i] + b_k b_k[i]) in one pass (one or two arrays a
 /// slot; a missing second is zero).
-fn fused<const K: usize>(
-    outs: [&mut &mut [f64]; K],
-    w: Option<&[f64]>,
-    runs: &[(usize, f64, Vec<(f64, &[f64])>)],
-) {
+fn fused<const K: usize>(outs: [&mut &mut [f64]; K], w: Option<&[f64]>, runs: &[Run]) {
     let n = outs[0].len();
     let c0: [f64; K] = std::array::from_fn(|k| runs[k].1);
     let ca: [f64; K] = std::array::from_fn(|k| runs[k].2[0].0);
@@ -342,7 +341,7 @@ fn build_omegas<'a>(
             }
             let cs: Vec<f64> = (k0..k1)
                 .filter(|&k| wanted[k])
-                .map(|k| g.jac.omegas[k][p].1.get(&u))
+                .map(|k| g.jac.omegas[k][p].1.get(u))
                 .collect();
             axpy_multi(&mut outs, &cs, weight(ui));
         }

@@ -148,7 +148,10 @@ impl UProg {
         let op = match s {
             S::Num(v) => UOp::Num(*v),
             S::Param(i) => UOp::Param(*i),
-            S::Neg(a) => return Ok(self.of(a).map(|a| self.neg(a))?),
+            S::Neg(a) => {
+                let a = self.of(a)?;
+                return Ok(self.neg(a));
+            }
             S::Add(a, b) => UOp::Add(self.of(a)?, self.of(b)?),
             S::Sub(a, b) => UOp::Sub(self.of(a)?, self.of(b)?),
             S::Mul(a, b) => {
@@ -427,17 +430,17 @@ impl Plan {
                 f.extend(g.into_iter().map(|(k, n)| (self.u.neg(k), n)));
                 f
             }
-            S::Mul(a, b) if !sampled(&a) => {
+            S::Mul(a, b) if !sampled(a) => {
                 let c = self.u.of(a)?;
                 let f = self.form(b)?;
                 scale(self, f, c)
             }
-            S::Mul(a, b) if !sampled(&b) => {
+            S::Mul(a, b) if !sampled(b) => {
                 let c = self.u.of(b)?;
                 let f = self.form(a)?;
                 scale(self, f, c)
             }
-            S::Div(a, b) if !sampled(&b) => {
+            S::Div(a, b) if !sampled(b) => {
                 let one = self.u.num(1.0);
                 let bb = self.u.of(b)?;
                 let c = self.u.push(UOp::Div(one, bb));
@@ -500,7 +503,7 @@ impl Plan {
         self.a.ops.len() - 1
     }
     fn src(&mut self, s: &S) -> Result<Src, String> {
-        if sampled(&s) {
+        if sampled(s) {
             Ok(Src::A(self.arr(s)?))
         } else {
             Ok(Src::U(self.u.of(s)?))
