@@ -184,6 +184,38 @@ params = [
     proposal_closes(&rig, &y, noise_rel, "modulation", "rho_1", 0.4123);
 }
 
+/// The belt-AM rig: a 12-tooth pump at 1100 rpm with the preset's AM and FM.
+fn belt_am_rig() -> Rig {
+    Rig {
+        cfg: ModelConfig {
+            teeth: 12,
+            ..ModelConfig::default()
+        },
+        f_r: 1100.0 / 60.0,
+        base: NOMINAL,
+    }
+}
+
+/// A belt's AM of every carrier at a ratio r_x of the shaft, as a model file (r_x starting
+/// at `r_start`).
+fn belt_am(r_start: f64) -> String {
+    format!(
+        r#"
+[[effect]]
+name = "beltam"
+terms = [ {{ target = "envelope", orders = [1, 6], formula = "mu_x * cos(order(r_x) + chi_x)" }} ]
+params = [
+  {{ name = "mu_x", unit = "Pa", default = 0.0 }},
+  {{ name = "r_x", unit = "1", default = {r_start} }},
+  {{ name = "chi_x", unit = "rad", default = 0.0 }},
+]
+"#
+    )
+}
+
+/// The belt's AM drawn in the records: 1500 Pa at 0.58 f_r.
+const BELT_AM_TRUTH: [(&str, f64); 3] = [("mu_x", 1500.0), ("r_x", 0.58), ("chi_x", 1.0)];
+
 /// A belt amplitude-modulating every carrier at 0.58 f_r (the same 1.5 kPa on each) on a
 /// 12-tooth pump at 18.33 Hz with the preset's AM and FM, diagnosed from the nominal model:
 /// proposed as an AM at 0.58 f_r, not at a third of it (the carriers' ±0.42 f_r combination
@@ -191,26 +223,8 @@ params = [
 /// tolerance).
 #[test]
 fn belt_amplitude_modulation_is_proposed() {
-    let rig = Rig {
-        cfg: ModelConfig {
-            teeth: 12,
-            ..Default::default()
-        },
-        f_r: 1100.0 / 60.0,
-        base: NOMINAL,
-    };
-    let text = r#"
-[[effect]]
-name = "beltam"
-terms = [ { target = "envelope", orders = [1, 6], formula = "mu_x * cos(order(r_x) + chi_x)" } ]
-params = [
-  { name = "mu_x", unit = "Pa", default = 0.0 },
-  { name = "r_x", unit = "1", default = 0.5 },
-  { name = "chi_x", unit = "rad", default = 0.0 },
-]
-"#;
-    let truth = [("mu_x", 1500.0), ("r_x", 0.58), ("chi_x", 1.0)];
-    let (y, noise_rel) = record(&rig, text, &truth, 3.0, 26);
+    let rig = belt_am_rig();
+    let (y, noise_rel) = record(&rig, &belt_am(0.5), &BELT_AM_TRUTH, 3.0, 26);
     proposal_closes(&rig, &y, noise_rel, "modulation", "rho_1", 0.58);
 }
 
@@ -453,29 +467,12 @@ params = [ { name = "c3", unit = "rev", default = 0.0 } ]
 /// modulation at (1 ± 0.58) f_r; diagnose names mesh_fm.
 #[test]
 fn products_of_a_modelled_modulation_name_the_catalog_effect() {
-    let rig = Rig {
-        cfg: ModelConfig {
-            teeth: 12,
-            ..ModelConfig::default()
-        },
-        f_r: 1100.0 / 60.0,
-        base: NOMINAL,
-    };
-    let belt = r#"
-[[effect]]
-name = "beltam"
-terms = [ { target = "envelope", orders = [1, 6], formula = "mu_x * cos(order(r_x) + chi_x)" } ]
-params = [
-  { name = "mu_x", unit = "Pa", default = 0.0 },
-  { name = "r_x", unit = "1", default = 0.58 },
-  { name = "chi_x", unit = "rad", default = 0.0 },
-]
-"#;
-    let truth = [("mu_x", 1500.0), ("r_x", 0.58), ("chi_x", 1.0)];
-    let (y, _) = record(&rig, belt, &truth, 3.0, 26);
+    let rig = belt_am_rig();
+    let belt = belt_am(0.58);
+    let (y, _) = record(&rig, &belt, &BELT_AM_TRUTH, 3.0, 26);
     let dir = tempfile::tempdir().unwrap();
     let f = dir.path().join("belt.toml");
-    std::fs::write(&f, belt).unwrap();
+    std::fs::write(&f, &belt).unwrap();
     let spec = format!("rotation,mesh,{},mesh_am", f.display());
     let cpu = pulsefit::backend::SharedBatch::Cpu;
     let d = diagnosed_as(&rig, &spec, &y, &cpu, dir.path());

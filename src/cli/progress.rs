@@ -34,6 +34,14 @@ impl Bars {
         })
     }
 
+    /// One line on stderr, above the bar when there is one.
+    fn line(&self, text: &str) {
+        self.with(|b| match b {
+            Some(b) => b.suspend(|| eprintln!("{text}")),
+            None => eprintln!("{text}"),
+        });
+    }
+
     fn with<R>(&self, f: impl FnOnce(&mut Option<ProgressBar>) -> R) -> R {
         let mut g = self.bar.lock().unwrap_or_else(|p| p.into_inner());
         f(&mut g)
@@ -42,13 +50,9 @@ impl Bars {
 
 impl Observer for Bars {
     fn message(&self, text: &str) {
-        if self.quiet {
-            return;
+        if !self.quiet {
+            self.line(text);
         }
-        self.with(|b| match b {
-            Some(b) => b.suspend(|| eprintln!("{text}")),
-            None => eprintln!("{text}"),
-        });
     }
 
     fn begin(&self, job: &str, total: u64) {
@@ -99,9 +103,6 @@ impl Observer for Bars {
     }
 
     fn trace(&self, _level: Trace, line: &str) {
-        self.with(|b| match b {
-            Some(b) => b.suspend(|| eprintln!("{line}")),
-            None => eprintln!("{line}"),
-        });
+        self.line(line);
     }
 }
