@@ -362,7 +362,10 @@ impl<'a, P: LeastSquaresProblem> Run<'a, P> {
             let t2 = self.par * pnorm * pnorm / cost_old;
             (t1 + 2.0 * t2, -(t1 + t2))
         };
-        let ratio = if prered != 0.0 { actred / prered } else { 0.0 };
+        // A projected step can be uphill in the model (prered ≤ 0): it has no gain ratio
+        // (a rising cost over a rising prediction would read as a good one), so it counts
+        // as a failed step: refused, the region shrunk.
+        let ratio = if prered > 0.0 { actred / prered } else { 0.0 };
         self.update_region(ratio, actred, dirder, fnorm, fnorm1, pnorm);
 
         // A step whose predicted and actual reductions are both at the rounding level of
@@ -405,6 +408,9 @@ impl<'a, P: LeastSquaresProblem> Run<'a, P> {
             if 0.1 * fnorm1 >= fnorm || !(temp >= 0.1) {
                 temp = 0.1;
             }
+            // MINPACK's rule assumes a descent step (dirder < 0); a projected step that is
+            // not one would otherwise keep or grow the region it failed in
+            temp = temp.min(0.5);
             self.delta = temp * self.delta.min(pnorm / 0.1);
             self.par /= temp;
         } else if self.par == 0.0 || ratio >= 0.75 {
