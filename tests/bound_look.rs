@@ -53,6 +53,17 @@ fn a_small_shift_is_not_left_at_its_bound() {
         &xt,
         &pulsefit::fit::problem::lm_options(&model, 200),
     );
+    // LM never ends above its start: a projected step uphill in the model (s pushed
+    // below 0, clamped there, the pulse k_km,m s² gone) was once taken as a good one and
+    // LM from the truth ended 263 σ² above it
+    let j_truth: f64 = prob.residuals(&xt).iter().map(|v| v * v).sum();
+    assert!(
+        at_truth.cost <= j_truth,
+        "LM from the truth ended at J {:e}, above the truth's {:e} ({:.1} σ²)",
+        at_truth.cost,
+        j_truth,
+        (at_truth.cost - j_truth) / (j_truth / n as f64)
+    );
     let out = fit_samples(&mut model, &y, fs, &opts);
     let r = &out.result;
     let k = r.params["k_m"];
