@@ -314,6 +314,19 @@ impl Model {
         (vals, cols)
     }
 
+    /// Each effect's checked formulas, in the effects' order: None for an effect without a
+    /// description (or whose description does not check), whose terms no formula shows.
+    pub fn formulas(&self) -> Vec<Option<Vec<expr::Expr>>> {
+        self.effects
+            .iter()
+            .map(|e| {
+                let d = e.description(&self.config)?;
+                let exprs = d.exprs(&self.config).ok()?;
+                Some(exprs.into_iter().map(|(_, _, ex)| ex).collect())
+            })
+            .collect()
+    }
+
     /// All spectral signatures of the model's effects (for diagnosis).
     pub fn signatures(&self) -> Vec<(String, SignatureFamily)> {
         let mut v = Vec::new();

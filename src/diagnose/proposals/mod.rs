@@ -252,14 +252,8 @@ const PRODUCT_ORDERS: i64 = 2;
 /// a modulation proposed and added before), at the fit's values.
 fn model_ratios(b: &Base) -> Vec<f64> {
     let mut out = Vec::new();
-    for e in &b.model.effects {
-        let Some(d) = e.description(&b.model.config) else {
-            continue;
-        };
-        let Ok(exprs) = d.exprs(&b.model.config) else {
-            continue;
-        };
-        for (_, _, ex) in &exprs {
+    for exprs in b.model.formulas().into_iter().flatten() {
+        for ex in &exprs {
             let local: Vec<f64> = ex
                 .params
                 .iter()

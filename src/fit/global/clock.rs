@@ -78,14 +78,12 @@ fn may_be_clock(model: &Model, exclude: &[usize]) -> bool {
             .index(name)
             .is_some_and(|i| !fixed[i] && !exclude.contains(&i))
     };
-    model.effects.iter().any(|e| {
-        let Some(d) = e.description(&model.config) else {
+    // an effect without a formula may hide a clock
+    model.formulas().into_iter().any(|f| {
+        let Some(exprs) = f else {
             return true;
         };
-        let Ok(exprs) = d.exprs(&model.config) else {
-            return true;
-        };
-        exprs.iter().any(|(_, _, ex)| {
+        exprs.iter().any(|ex| {
             let mut ps = Vec::new();
             clock_params(&ex.body, &mut ps);
             ps.iter()
