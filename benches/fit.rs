@@ -237,14 +237,20 @@ fn descriptions(fs: f64, n: usize) {
     use pulsefit::model::effects::{effect_by_name, DescribedEffect};
     use pulsefit::model::Effect;
     let cfg = ModelConfig::default();
-    let build = |names: &[&str], described: &[&str]| -> Model {
+    // gen: the described effects' f64 from the compiled plan (GeneratedF64), else the tape
+    let build = |names: &[&str], described: &[&str], gen: bool| -> Model {
         let effects: Vec<Box<dyn Effect>> = names
             .iter()
             .map(|e| {
                 let hand = effect_by_name(e, &cfg).unwrap();
                 if described.contains(e) {
                     let d = hand.description(&cfg).unwrap();
-                    Box::new(DescribedEffect::new(e, d, &cfg).unwrap()) as Box<dyn Effect>
+                    let de = if gen {
+                        DescribedEffect::generated(e, d, &cfg)
+                    } else {
+                        DescribedEffect::new(e, d, &cfg)
+                    };
+                    Box::new(de.unwrap()) as Box<dyn Effect>
                 } else {
                     hand
                 }
@@ -261,12 +267,15 @@ fn descriptions(fs: f64, n: usize) {
     };
     println!("one value + Jacobian evaluation of the {n}-sample record, 1 thread (alternated, best of 5)");
     println!(
-        "{:<16} {:<34} {:>10} {:>14} {:>8}",
-        "effect", "model", "catalog [s]", "described [s]", "ratio"
+        "{:<16} {:<34} {:>10} {:>10} {:>8} {:>14} {:>8}",
+        "effect", "model", "catalog [s]", "tape [s]", "ratio", "generated [s]", "ratio"
     );
     let breakage = Preset::Breakage.effects();
     let mut rows: Vec<(String, Vec<&str>, Vec<&str>)> = Vec::new();
     for e in pulsefit::model::CATALOG {
+        if effect_by_name(e, &cfg).unwrap().description(&cfg).is_none() {
+            continue; // speed_profile: no description
+        }
         let names: Vec<&str> = if breakage.contains(e) {
             breakage.clone()
         } else {
@@ -277,14 +286,17 @@ fn descriptions(fs: f64, n: usize) {
     rows.push(("(all)".into(), breakage.clone(), breakage.clone()));
     for (label, names, described) in rows {
         let (truth, xt) = model_with_truth(&names, cfg.clone());
-        let hand = build(&names, &[]);
-        let desc = build(&names, &described);
-        // alternated, best of 5 each: the two see the same load
+        let hand = build(&names, &[], false);
+        let desc = build(&names, &described, false);
+        let gen = build(&names, &described, true);
+        // alternated, best of 5 each: the three see the same load
         let (xh, xd) = (map(&truth, &xt, &hand), map(&truth, &xt, &desc));
-        let (mut th, mut td) = (f64::INFINITY, f64::INFINITY);
+        let xg = map(&truth, &xt, &gen);
+        let (mut th, mut td, mut tg) = (f64::INFINITY, f64::INFINITY, f64::INFINITY);
         for _ in 0..5 {
             th = th.min(jac_seconds(&hand, &xh, fs, n, 1));
             td = td.min(jac_seconds(&desc, &xd, fs, n, 1));
+            tg = tg.min(jac_seconds(&gen, &xg, fs, n, 1));
         }
         let model = if names == breakage {
             format!("breakage ({} params)", hand.n_params())
@@ -292,8 +304,9 @@ fn descriptions(fs: f64, n: usize) {
             format!("rotation+mesh+{label} ({})", hand.n_params())
         };
         println!(
-            "{label:<16} {model:<34} {th:>10.3} {td:>14.3} {:>8.2}",
-            td / th
+            "{label:<16} {model:<34} {th:>10.3} {td:>10.3} {:>8.2} {tg:>14.3} {:>8.2}",
+            td / th,
+            tg / th
         );
     }
     println!();

@@ -2,22 +2,26 @@
 //! the carrier phase of Eq. 12 (Eq. 4): harmonic m moves to m (f_z + √K_m). Fitted as
 //! s = √K_m ≥ 0.
 
-use std::f64::consts::TAU;
-
 use super::{
     k_m_spec, Block, BlockState, Description, Effect, JacBlock, ModelConfig, ParamSpec, ParamTable,
     SignatureFamily, SignatureKind, Target,
 };
-use crate::model::trig;
 
 #[derive(Default)]
 pub struct BreakageShift {
     i_s: usize,
     /// Its batch kernels, generated from its description.
     kernels: super::GeneratedKernels,
+    /// Its f64 value and Jacobian, generated from its description.
+    f64: super::GeneratedF64,
 }
 
 impl BreakageShift {
+    pub fn new(cfg: &ModelConfig) -> Self {
+        let mut e = BreakageShift::default();
+        e.f64 = super::GeneratedF64::of(e.description(cfg), cfg);
+        e
+    }
     /// Phase term of carrier m, 2π m √K_m t (Eq. 4); `k_m` is read in its internal
     /// representation s = √K_m. Linear in t: the generated batch kernel reduces it in 64-bit
     /// fixed point (m s / fs cycles per sample).
@@ -69,32 +73,13 @@ impl Effect for BreakageShift {
     fn bind(&mut self, p: &ParamTable) {
         self.i_s = p.idx("k_m");
         self.kernels.bind(p);
+        self.f64.bind(p);
     }
     fn add_terms(&self, b: &Block, x: &[f64], st: &mut BlockState) {
-        let s = x[self.i_s];
-        for o in 0..st.env.len() {
-            if !st.active[o] {
-                continue;
-            }
-            let m = (o + 1) as f64;
-            let ms = m * s;
-            for i in 0..b.len {
-                // m s t reduced in cycles (exact phase over long records; t = k/fs of Block).
-                let c = trig::fract(ms * b.t[i]);
-                st.phase[o][i] += TAU * c;
-            }
-        }
+        self.f64.add_terms(b, x, st)
     }
-    fn add_jacobian(&self, b: &Block, _x: &[f64], st: &BlockState, jac: &mut JacBlock) {
-        for o in 0..st.env.len() {
-            if !st.active[o] {
-                continue;
-            }
-            let m = (o + 1) as f64;
-            for i in 0..b.len {
-                jac.cols[self.i_s][i] -= st.env[o][i] * st.sin_ph[o][i] * TAU * m * b.t[i];
-            }
-        }
+    fn add_jacobian(&self, b: &Block, x: &[f64], st: &BlockState, jac: &mut JacBlock) {
+        self.f64.add_jacobian(b, x, st, jac)
     }
     fn signature(&self, cfg: &ModelConfig) -> Vec<SignatureFamily> {
         vec![SignatureFamily::other(

@@ -14,9 +14,16 @@ pub struct ClearanceGain {
     a_h: Vec<(usize, usize)>,
     /// Its batch kernels, generated from its description.
     kernels: super::GeneratedKernels,
+    /// Its f64 value and Jacobian, generated from its description.
+    f64: super::GeneratedF64,
 }
 
 impl ClearanceGain {
+    pub fn new(cfg: &ModelConfig) -> Self {
+        let mut e = ClearanceGain::default();
+        e.f64 = super::GeneratedF64::of(e.description(cfg), cfg);
+        e
+    }
     /// The mesh gain g = g_d (Eq. 7).
     pub const GAIN: &'static str = "g_d";
 }
@@ -48,21 +55,17 @@ impl Effect for ClearanceGain {
     }
     fn bind(&mut self, p: &ParamTable) {
         self.kernels.bind(p);
+        self.f64.bind(p);
         self.i_g = p.idx("g_d");
         self.a_h = (1..=64)
             .filter_map(|m| p.index(&format!("a_h{m}")).map(|i| (m - 1, i)))
             .collect();
     }
-    fn add_terms(&self, _b: &Block, x: &[f64], st: &mut BlockState) {
-        st.gain = x[self.i_g];
+    fn add_terms(&self, b: &Block, x: &[f64], st: &mut BlockState) {
+        self.f64.add_terms(b, x, st)
     }
     fn add_jacobian(&self, b: &Block, x: &[f64], st: &BlockState, jac: &mut JacBlock) {
-        for &(o, ia) in &self.a_h {
-            let a = x[ia];
-            for i in 0..b.len {
-                jac.cols[self.i_g][i] += a * st.cos_ph[o][i];
-            }
-        }
+        self.f64.add_jacobian(b, x, st, jac)
     }
     fn signature(&self, cfg: &ModelConfig) -> Vec<SignatureFamily> {
         vec![SignatureFamily::other(

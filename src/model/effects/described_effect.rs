@@ -35,6 +35,9 @@ pub struct DescribedEffect {
     idx: Vec<usize>,
     /// The batch kernels generated from the description, or why they cannot be.
     kernels: Result<Generated, String>,
+    /// The compiled f64 plan ([`GeneratedF64`]) instead of the tape, when built by
+    /// [`DescribedEffect::generated`].
+    gen: Option<super::GeneratedF64>,
 }
 
 /// The batch kernels of a description's checked contributions.
@@ -177,7 +180,16 @@ impl DescribedEffect {
             idx: vec![0; desc.params.len()],
             desc,
             kernels,
+            gen: None,
         })
+    }
+    /// The same effect with its f64 value and Jacobian from the compiled plan of
+    /// [`super::GeneratedF64`] (what the catalog effects use) instead of the tape.
+    pub fn generated(name: &str, desc: Description, cfg: &ModelConfig) -> Result<Self, String> {
+        let gen = super::GeneratedF64::new(Some(desc.clone()), cfg)?;
+        let mut e = Self::new(name, desc, cfg)?;
+        e.gen = Some(gen);
+        Ok(e)
     }
     pub fn description(&self) -> &Description {
         &self.desc
@@ -235,8 +247,14 @@ impl Effect for DescribedEffect {
     }
     fn bind(&mut self, p: &ParamTable) {
         self.idx = self.specs.iter().map(|s| p.idx(&s.name)).collect();
+        if let Some(g) = &mut self.gen {
+            g.bind(p);
+        }
     }
     fn add_terms(&self, b: &Block, x: &[f64], st: &mut BlockState) {
+        if let Some(g) = &self.gen {
+            return g.add_terms(b, x, st);
+        }
         let xl = self.local(x, st.gain);
         let s = Self::samples(b, b.len);
         for u in &self.units {
@@ -266,6 +284,9 @@ impl Effect for DescribedEffect {
         }
     }
     fn add_jacobian(&self, b: &Block, x: &[f64], st: &BlockState, jac: &mut JacBlock) {
+        if let Some(g) = &self.gen {
+            return g.add_jacobian(b, x, st, jac);
+        }
         let xl = self.local(x, st.gain);
         let s = Self::samples(b, b.len);
         let np = self.idx.len();
@@ -311,6 +332,9 @@ impl Effect for DescribedEffect {
         }
     }
     fn warp(&self, x: &[f64], t: &[f64]) -> Option<super::Warp> {
+        if let Some(g) = &self.gen {
+            return g.warp(x, t);
+        }
         if self.warp_params.is_empty() {
             return None;
         }

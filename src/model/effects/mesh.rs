@@ -2,25 +2,25 @@
 //! g_d A_mH cos(2π m f_z t + ζ_m) of Eq. 11/12. This effect creates carrier m; the
 //! modulating effects (mesh_am, mesh_fm, breakage_*) add to its envelope and phase.
 
-use std::f64::consts::{PI, TAU};
+use std::f64::consts::PI;
 
 use super::{
     set_pair, Block, BlockState, Description, Effect, JacBlock, ModelConfig, ParamSpec, ParamTable,
     Relaxed, SignatureFamily, Target, Term,
 };
-use crate::model::trig;
 
 pub struct Mesh {
     name: &'static str,
     lo: usize,
     hi: usize,
-    teeth: f64,
     /// (order m, a_h index, zeta index)
     idx: Vec<(usize, usize, usize)>,
     /// Indices of the same order's am{m}, k_km{m} (flipped with A_mH's sign).
     partners: Vec<Vec<usize>>,
     /// Its batch kernels, generated from its description.
     kernels: super::GeneratedKernels,
+    /// Its f64 value and Jacobian, generated from its description.
+    f64: super::GeneratedF64,
 }
 
 impl Mesh {
@@ -28,16 +28,18 @@ impl Mesh {
     pub const ENVELOPE: &'static str = "gain * a_h{m}";
     /// Carrier m's phase m z θ_rot + ζ_m (Eq. 11), reduced exactly.
     pub const PHASE: &'static str = "mesh_phase({m}) + zeta{m}";
-    pub fn new(name: &'static str, lo: usize, hi: usize, teeth: u32) -> Self {
-        Mesh {
+    pub fn new(name: &'static str, lo: usize, hi: usize, cfg: &ModelConfig) -> Self {
+        let mut e = Mesh {
             name,
             lo,
             hi,
-            teeth: teeth as f64,
             idx: Vec::new(),
             partners: Vec::new(),
             kernels: Default::default(),
-        }
+            f64: Default::default(),
+        };
+        e.f64 = super::GeneratedF64::of(e.description(cfg), cfg);
+        e
     }
 }
 
@@ -77,6 +79,7 @@ impl Effect for Mesh {
     }
     fn bind(&mut self, p: &ParamTable) {
         self.kernels.bind(p);
+        self.f64.bind(p);
         self.idx = (self.lo..=self.hi)
             .map(|m| (m, p.idx(&format!("a_h{m}")), p.idx(&format!("zeta{m}"))))
             .collect();
@@ -90,39 +93,10 @@ impl Effect for Mesh {
             .collect();
     }
     fn add_terms(&self, b: &Block, x: &[f64], st: &mut BlockState) {
-        let z = self.teeth;
-        for &(m, ia, iz) in &self.idx {
-            let o = m - 1;
-            st.active[o] = true;
-            let amp = st.gain * x[ia];
-            let mz = (m as f64) * z;
-            for i in 0..b.len {
-                // Carrier cycles m z θ_rot/2π: integer multiple of the reduced shaft cycles.
-                let c = trig::fract(mz * b.rot_cyc[i]);
-                st.env[o][i] += amp;
-                st.phase[o][i] += TAU * c + x[iz];
-            }
-        }
+        self.f64.add_terms(b, x, st)
     }
     fn add_jacobian(&self, b: &Block, x: &[f64], st: &BlockState, jac: &mut JacBlock) {
-        let z = self.teeth;
-        let dgain = jac.wants_dgain();
-        for &(m, ia, iz) in &self.idx {
-            let o = m - 1;
-            let mz = m as f64 * z;
-            for i in 0..b.len {
-                let es = st.env[o][i] * st.sin_ph[o][i];
-                jac.cols[ia][i] += st.gain * st.cos_ph[o][i];
-                jac.cols[iz][i] -= es;
-                jac.drot[i] -= es * mz;
-            }
-            if dgain {
-                // ∂(g A_mH cos Φ_m)/∂g for a described gain (the hand clearance_gain does its own)
-                for i in 0..b.len {
-                    jac.dgain[i] += x[ia] * st.cos_ph[o][i];
-                }
-            }
-        }
+        self.f64.add_jacobian(b, x, st, jac)
     }
     fn signature(&self, _cfg: &ModelConfig) -> Vec<SignatureFamily> {
         vec![SignatureFamily::lines(

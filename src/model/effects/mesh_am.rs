@@ -11,17 +11,22 @@ pub struct MeshAm {
     idx: Vec<usize>,
     /// Its batch kernels, generated from its description.
     kernels: super::GeneratedKernels,
+    /// Its f64 value and Jacobian, generated from its description.
+    f64: super::GeneratedF64,
 }
 
 impl MeshAm {
     /// Envelope term of carrier m, a_m cos θ (Eq. 12).
     pub const ENVELOPE: &'static str = "am{m} * cos(theta)";
-    pub fn new(m: usize) -> Self {
-        MeshAm {
-            m,
+    pub fn new(cfg: &ModelConfig) -> Self {
+        let mut e = MeshAm {
+            m: cfg.m,
             idx: Vec::new(),
             kernels: Default::default(),
-        }
+            f64: Default::default(),
+        };
+        e.f64 = super::GeneratedF64::of(e.description(cfg), cfg);
+        e
     }
 }
 
@@ -64,24 +69,13 @@ impl Effect for MeshAm {
     fn bind(&mut self, p: &ParamTable) {
         self.idx = (1..=self.m).map(|m| p.idx(&format!("am{m}"))).collect();
         self.kernels.bind(p);
+        self.f64.bind(p);
     }
     fn add_terms(&self, b: &Block, x: &[f64], st: &mut BlockState) {
-        for (o, &ia) in self.idx.iter().enumerate() {
-            let a = x[ia];
-            for i in 0..b.len {
-                st.env[o][i] += a * b.cos_th[i];
-            }
-        }
+        self.f64.add_terms(b, x, st)
     }
     fn add_jacobian(&self, b: &Block, x: &[f64], st: &BlockState, jac: &mut JacBlock) {
-        for (o, &ia) in self.idx.iter().enumerate() {
-            let a = x[ia];
-            for i in 0..b.len {
-                let c = st.cos_ph[o][i];
-                jac.cols[ia][i] += b.cos_th[i] * c;
-                jac.dtheta[i] -= a * b.sin_th[i] * c;
-            }
-        }
+        self.f64.add_jacobian(b, x, st, jac)
     }
     fn signature(&self, _cfg: &ModelConfig) -> Vec<SignatureFamily> {
         vec![SignatureFamily::lines(

@@ -12,18 +12,23 @@ pub struct MeshFm {
     i_phi: usize,
     /// Its batch kernels, generated from its description.
     kernels: super::GeneratedKernels,
+    /// Its f64 value and Jacobian, generated from its description.
+    f64: super::GeneratedF64,
 }
 
 impl MeshFm {
     /// Phase term of carrier m, β_m (cos φ − cos θ) (Eq. 12).
     pub const PHASE: &'static str = "beta{m} * (cos(phi) - cos(theta))";
-    pub fn new(m: usize) -> Self {
-        MeshFm {
-            m,
+    pub fn new(cfg: &ModelConfig) -> Self {
+        let mut e = MeshFm {
+            m: cfg.m,
             idx: Vec::new(),
             i_phi: 0,
             kernels: Default::default(),
-        }
+            f64: Default::default(),
+        };
+        e.f64 = super::GeneratedF64::of(e.description(cfg), cfg);
+        e
     }
 }
 
@@ -68,30 +73,15 @@ impl Effect for MeshFm {
     }
     fn bind(&mut self, p: &ParamTable) {
         self.kernels.bind(p);
+        self.f64.bind(p);
         self.idx = (1..=self.m).map(|m| p.idx(&format!("beta{m}"))).collect();
         self.i_phi = p.idx("phi");
     }
     fn add_terms(&self, b: &Block, x: &[f64], st: &mut BlockState) {
-        let cphi = x[self.i_phi].cos();
-        for (o, &ib) in self.idx.iter().enumerate() {
-            let beta = x[ib];
-            for i in 0..b.len {
-                st.phase[o][i] += beta * (cphi - b.cos_th[i]);
-            }
-        }
+        self.f64.add_terms(b, x, st)
     }
     fn add_jacobian(&self, b: &Block, x: &[f64], st: &BlockState, jac: &mut JacBlock) {
-        let (sphi, cphi) = x[self.i_phi].sin_cos();
-        for (o, &ib) in self.idx.iter().enumerate() {
-            let beta = x[ib];
-            for i in 0..b.len {
-                let w = -st.env[o][i] * st.sin_ph[o][i];
-                jac.cols[ib][i] += w * (cphi - b.cos_th[i]);
-                // explicit φ in cos φ (the θ-dependence goes through dtheta)
-                jac.cols[self.i_phi][i] -= w * beta * sphi;
-                jac.dtheta[i] += w * beta * b.sin_th[i];
-            }
-        }
+        self.f64.add_jacobian(b, x, st, jac)
     }
     fn signature(&self, cfg: &ModelConfig) -> Vec<SignatureFamily> {
         let _ = cfg;

@@ -8,6 +8,7 @@ mod clearance_gain;
 mod described_effect;
 mod description;
 mod formula;
+mod generated_f64;
 pub mod hints;
 mod line_family;
 mod mesh;
@@ -27,6 +28,7 @@ pub use clearance_gain::ClearanceGain;
 pub use described_effect::{DescribedEffect, GeneratedKernels};
 pub use description::{Contribution, Description, Linearity, Target};
 pub use formula::FormulaEffect;
+pub use generated_f64::GeneratedF64;
 pub use line_family::{FamilyMember, LineFamily};
 pub use mesh::Mesh;
 pub use mesh_am::MeshAm;
@@ -71,17 +73,17 @@ pub type NewEffect = fn(&ModelConfig) -> Box<dyn Effect>;
 /// name and its constructor. Adding an effect is its file (with its `mod` line above) and
 /// one line here; everything else reads the effect through [`Effect`].
 const ENTRIES: &[(&str, NewEffect)] = &[
-    ("rotation", |c| Box::new(Rotation::new(c.nl))),
-    ("mesh", |c| Box::new(Mesh::new("mesh", 1, c.m, c.teeth))),
-    ("mesh_am", |c| Box::new(MeshAm::new(c.m))),
-    ("mesh_fm", |c| Box::new(MeshFm::new(c.m))),
-    ("clearance_gain", |_| Box::new(ClearanceGain::default())),
-    ("breakage_shift", |_| Box::new(BreakageShift::default())),
+    ("rotation", |c| Box::new(Rotation::new(c))),
+    ("mesh", |c| Box::new(Mesh::new("mesh", 1, c.m, c))),
+    ("mesh_am", |c| Box::new(MeshAm::new(c))),
+    ("mesh_fm", |c| Box::new(MeshFm::new(c))),
+    ("clearance_gain", |c| Box::new(ClearanceGain::new(c))),
+    ("breakage_shift", |c| Box::new(BreakageShift::new(c))),
     ("breakage_pulse", |c| Box::new(BreakagePulse::new(c.m))),
     ("mesh_high", |c| {
-        Box::new(Mesh::new("mesh_high", c.m + 1, c.m_high, c.teeth))
+        Box::new(Mesh::new("mesh_high", c.m + 1, c.m_high, c))
     }),
-    ("speed_drift", |_| Box::new(SpeedDrift::default())),
+    ("speed_drift", |c| Box::new(SpeedDrift::new(c))),
     ("rev_pulse", |c| Box::new(RevPulse::new(c))),
     ("speed_profile", |_| Box::new(SpeedProfile::default())),
 ];

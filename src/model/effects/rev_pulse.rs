@@ -4,8 +4,8 @@
 
 //!
 //! Written once as a description ([`RevPulse::TERM`], a [`FormulaEffect`]): its f64 value
-//! and derivatives and its linear parameter come from the formula, its batch kernels are
-//! generated from it.
+//! and derivatives ([`super::GeneratedF64`]) and its linear parameter come from the
+//! formula, its batch kernels are generated from it.
 
 use super::{
     pulse_mean, set_if_free, Block, BlockState, Description, Effect, FormulaEffect, JacBlock,
@@ -19,6 +19,8 @@ pub struct RevPulse {
     i_k: usize,
     /// Its batch kernels, generated from its description.
     kernels: super::GeneratedKernels,
+    /// Its f64 value and Jacobian, generated from its description.
+    f64: super::GeneratedF64,
 }
 
 impl RevPulse {
@@ -33,13 +35,16 @@ impl RevPulse {
         ];
         let f = FormulaEffect::new("rev_pulse", Self::TERM, params, &[], cfg)
             .expect("rev_pulse description");
-        RevPulse {
+        let mut e = RevPulse {
             f,
             i_a: 0,
             i_t: 0,
             i_k: 0,
             kernels: Default::default(),
-        }
+            f64: Default::default(),
+        };
+        e.f64 = super::GeneratedF64::of(Effect::description(&e, cfg), cfg);
+        e
     }
     /// The description as an effect of its own (tests, benches).
     pub fn description(&self) -> &FormulaEffect {
@@ -81,12 +86,13 @@ impl Effect for RevPulse {
         self.i_t = p.idx("theta_rp");
         self.i_k = p.idx("kappa_rp");
         self.kernels.bind(p);
+        self.f64.bind(p);
     }
     fn add_terms(&self, b: &Block, x: &[f64], st: &mut BlockState) {
-        self.f.add_terms(b, x, st)
+        self.f64.add_terms(b, x, st)
     }
     fn add_jacobian(&self, b: &Block, x: &[f64], st: &BlockState, jac: &mut JacBlock) {
-        self.f.add_jacobian(b, x, st, jac)
+        self.f64.add_jacobian(b, x, st, jac)
     }
     fn signature(&self, _cfg: &ModelConfig) -> Vec<SignatureFamily> {
         vec![SignatureFamily::lines(

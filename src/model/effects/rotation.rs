@@ -6,24 +6,28 @@ use super::{
     set_pair, Block, BlockState, Description, Effect, JacBlock, ModelConfig, ParamSpec, ParamTable,
     Relaxed, SignatureFamily, Target, Term,
 };
-use crate::model::trig;
 
 pub struct Rotation {
     nl: usize,
     idx: Vec<(usize, usize)>,
     /// Its batch kernels, generated from its description.
     kernels: super::GeneratedKernels,
+    /// Its f64 value and Jacobian, generated from its description.
+    f64: super::GeneratedF64,
 }
 
 impl Rotation {
     /// Eq. 9's harmonic n (written with the order index m = n), additive.
     pub const TERM: &'static str = "a_l{m} * cos(order({m}) + psi{m})";
-    pub fn new(nl: usize) -> Self {
-        Rotation {
-            nl,
+    pub fn new(cfg: &ModelConfig) -> Self {
+        let mut e = Rotation {
+            nl: cfg.nl,
             idx: Vec::new(),
             kernels: Default::default(),
-        }
+            f64: Default::default(),
+        };
+        e.f64 = super::GeneratedF64::of(e.description(cfg), cfg);
+        e
     }
 }
 
@@ -56,35 +60,13 @@ impl Effect for Rotation {
             .map(|n| (p.idx(&format!("a_l{n}")), p.idx(&format!("psi{n}"))))
             .collect();
         self.kernels.bind(p);
+        self.f64.bind(p);
     }
     fn add_terms(&self, b: &Block, x: &[f64], st: &mut BlockState) {
-        let len = b.len;
-        harmonics(b, self.idx.len(), |n, cn, sn| {
-            let (ia, ip) = self.idx[n];
-            // A cos(nθ + ψ) = (A cos ψ) cos nθ − (A sin ψ) sin nθ
-            let (sp, cp) = trig::sin_cos(x[ip]);
-            let (ac, as_) = (x[ia] * cp, x[ia] * sp);
-            for i in 0..len {
-                st.y[i] += ac * cn[i] - as_ * sn[i];
-            }
-        });
+        self.f64.add_terms(b, x, st)
     }
-    fn add_jacobian(&self, b: &Block, x: &[f64], _st: &BlockState, jac: &mut JacBlock) {
-        let len = b.len;
-        harmonics(b, self.idx.len(), |n, cn, sn| {
-            let (ia, ip) = self.idx[n];
-            let order = (n + 1) as f64;
-            let (sp, cp) = trig::sin_cos(x[ip]);
-            let a = x[ia];
-            for i in 0..len {
-                // cos(nθ + ψ) and sin(nθ + ψ) by the angle sum
-                let co = cp * cn[i] - sp * sn[i];
-                let s = sp * cn[i] + cp * sn[i];
-                jac.cols[ia][i] += co;
-                jac.cols[ip][i] -= a * s;
-                jac.drot[i] -= a * s * order;
-            }
-        });
+    fn add_jacobian(&self, b: &Block, x: &[f64], st: &BlockState, jac: &mut JacBlock) {
+        self.f64.add_jacobian(b, x, st, jac)
     }
     fn signature(&self, _cfg: &ModelConfig) -> Vec<SignatureFamily> {
         vec![SignatureFamily::lines(
@@ -126,15 +108,4 @@ impl Effect for Rotation {
             Self::TERM,
         ))
     }
-}
-
-/// Calls `f(n − 1, cos nθ, sin nθ)` for n = 1..=nl over the block's samples, θ the shaft angle
-/// without φ: one sin_cos per sample, the higher orders by the angle-sum recurrence
-/// ([`trig::powers_across`]).
-fn harmonics(b: &Block, nl: usize, mut f: impl FnMut(usize, &[f64], &[f64])) {
-    let (s1, c1): (Vec<f64>, Vec<f64>) = b.rot_cyc[..b.len]
-        .iter()
-        .map(|&u| trig::sin_cos_turns(u))
-        .unzip();
-    trig::powers_across(&c1, &s1, nl, |n, cn, sn| f(n - 1, cn, sn));
 }

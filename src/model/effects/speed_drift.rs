@@ -11,9 +11,16 @@ pub struct SpeedDrift {
     i_d: usize,
     /// Its batch kernels, generated from its description.
     kernels: super::GeneratedKernels,
+    /// Its warp, generated from its description.
+    f64: super::GeneratedF64,
 }
 
 impl SpeedDrift {
+    pub fn new(cfg: &ModelConfig) -> Self {
+        let mut e = SpeedDrift::default();
+        e.f64 = super::GeneratedF64::of(e.description(cfg), cfg);
+        e
+    }
     /// Extra shaft revolutions drift·t²/2.
     pub const WARP: &'static str = "drift * t^2 / 2";
 }
@@ -43,16 +50,11 @@ impl Effect for SpeedDrift {
     }
     fn bind(&mut self, p: &ParamTable) {
         self.kernels.bind(p);
+        self.f64.bind(p);
         self.i_d = p.idx("drift");
     }
     fn warp(&self, x: &[f64], t: &[f64]) -> Option<super::Warp> {
-        let d = x[self.i_d];
-        let g: Vec<f64> = t.iter().map(|t| 0.5 * t * t).collect();
-        Some(super::Warp::one(
-            self.i_d,
-            g.iter().map(|g| d * g).collect(),
-            g,
-        ))
+        self.f64.warp(x, t)
     }
     fn add_terms(&self, _b: &Block, _x: &[f64], _st: &mut BlockState) {}
     fn add_jacobian(&self, _b: &Block, _x: &[f64], _st: &BlockState, _jac: &mut JacBlock) {}

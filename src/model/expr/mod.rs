@@ -19,6 +19,7 @@
 pub mod check;
 pub mod eval;
 pub mod parse;
+pub mod plan;
 pub mod wgsl;
 
 pub use check::{split_phase, PhaseSplit, P, S};

@@ -1,0 +1,341 @@
+//! Evaluation of a plan's array program over one block (values and, per slot it depends
+//! on, derivative arrays) and the accumulation kernels the generated effects use.
+
+use std::f64::consts::TAU;
+
+use super::{AOp, AtomVals, Plan, Src, UVals};
+use crate::model::shared::order_cycles;
+
+/// An array's values and its derivative arrays (aligned with its op's deps).
+type Arrays = (Vec<f64>, Vec<Vec<f64>>);
+
+/// Values (and derivative arrays, aligned with the op's deps) of an array program.
+pub struct AVals {
+    pub v: Vec<Vec<f64>>,
+    pub d: Vec<Vec<Vec<f64>>>,
+}
+
+impl AVals {
+    /// ∂(array k)/∂slot, None where it cannot depend on it.
+    pub fn der<'a>(&'a self, plan: &Plan, k: usize, slot: usize) -> Option<&'a [f64]> {
+        let j = plan.a.deps[k].iter().position(|&s| s == slot)?;
+        Some(&self.d[k][j])
+    }
+}
+
+impl Plan {
+    /// Evaluate the array program on a block.
+    pub fn eval_arrays(&self, at: &AtomVals, u: &UVals, with_der: bool) -> AVals {
+        let len = at.inp().len;
+        let n = self.a.ops.len();
+        let mut out = AVals {
+            v: Vec::with_capacity(n),
+            d: Vec::with_capacity(n),
+        };
+        for k in 0..n {
+            let (v, d) = self.step(k, at, u, with_der, &out, len);
+            out.v.push(v);
+            out.d.push(d);
+        }
+        out
+    }
+
+    fn step(&self, k: usize, at: &AtomVals, u: &UVals, wd: bool, o: &AVals, len: usize) -> Arrays {
+        let deps = &self.a.deps[k];
+        // an operand's value, and its derivative in a slot (0 where it does not depend)
+        let val = |s: Src| -> Opnd<'_> {
+            match s {
+                Src::U(r) => Opnd::C(u.v[r]),
+                Src::A(r) => Opnd::S(&o.v[r]),
+            }
+        };
+        let der = |s: Src, slot: usize| -> Opnd<'_> {
+            match s {
+                Src::U(r) => Opnd::C(if slot < self.sl.nl {
+                    u.der(r, slot)
+                } else {
+                    0.0
+                }),
+                Src::A(r) => o.der(self, r, slot).map_or(Opnd::C(0.0), Opnd::S),
+            }
+        };
+        let map = |f: &dyn Fn(usize) -> f64| -> Vec<f64> { (0..len).map(f).collect() };
+        // value, then per dep slot: d = fa·da + fb·db with the factors per sample
+        let unary = |a: Src, f: &dyn Fn(f64) -> (f64, f64)| {
+            let va = val(a);
+            let (v, fa): (Vec<f64>, Vec<f64>) = (0..len).map(|i| f(va.at(i))).unzip();
+            let d = if wd {
+                deps.iter().map(|&s| der(a, s).scaled(&fa)).collect()
+            } else {
+                Vec::new()
+            };
+            (v, d)
+        };
+        let binary = |a: Src, b: Src, f: &dyn Fn(f64, f64) -> (f64, f64, f64)| {
+            let (va, vb) = (val(a), val(b));
+            let mut v = Vec::with_capacity(len);
+            let (mut fa, mut fb) = (Vec::with_capacity(len), Vec::with_capacity(len));
+            for i in 0..len {
+                let (x, p, q) = f(va.at(i), vb.at(i));
+                v.push(x);
+                fa.push(p);
+                fb.push(q);
+            }
+            let d = if wd {
+                deps.iter()
+                    .map(|&s| {
+                        let mut d = der(a, s).scaled(&fa);
+                        der(b, s).scaled_add(&fb, &mut d);
+                        d
+                    })
+                    .collect()
+            } else {
+                Vec::new()
+            };
+            (v, d)
+        };
+        match self.a.ops[k] {
+            AOp::Atom(j) => self.atom_op(at, wd, j),
+            AOp::Neg(a) => unary(a, &|x| (-x, -1.0)),
+            AOp::Add(a, b) => binary(a, b, &|x, y| (x + y, 1.0, 1.0)),
+            AOp::Sub(a, b) => binary(a, b, &|x, y| (x - y, 1.0, -1.0)),
+            AOp::Mul(a, b) => binary(a, b, &|x, y| (x * y, y, x)),
+            AOp::Div(a, b) => binary(a, b, &|x, y| {
+                let q = x / y;
+                (q, 1.0 / y, -q / y)
+            }),
+            AOp::Powi(a, p) => unary(a, &|x| (x.powi(p), p as f64 * x.powi(p - 1))),
+            AOp::Exp(a) => unary(a, &|x| {
+                let e = x.exp();
+                (e, e)
+            }),
+            AOp::Sqrt(a) => unary(a, &|x| {
+                let r = x.sqrt();
+                (r, 0.5 / r)
+            }),
+            AOp::Rot { c, s, cu, su } => self.rot(k, at, u, wd, [c, s, cu, su]),
+            AOp::CosP(m, a) | AOp::SinP(m, a) => {
+                let is_cos = matches!(self.a.ops[k], AOp::CosP(..));
+                let inp = at.inp();
+                let va = val(a);
+                let (mut v, mut fa) = (Vec::with_capacity(len), Vec::with_capacity(len));
+                for i in 0..len {
+                    let ang =
+                        TAU * order_cycles(m as f64, inp.rot_int[i], inp.rot_cyc[i]) + va.at(i);
+                    let (s, c) = ang.sin_cos();
+                    v.push(if is_cos { c } else { s });
+                    fa.push(if is_cos { -s } else { c });
+                }
+                let d = if wd {
+                    deps.iter()
+                        .map(|&slot| {
+                            let da = der(a, slot);
+                            let own = if slot == self.sl.rot() { m as f64 } else { 0.0 };
+                            map(&|i| fa[i] * (da.at(i) + own))
+                        })
+                        .collect()
+                } else {
+                    Vec::new()
+                };
+                (v, d)
+            }
+            AOp::Ratio(q) => self.ratio(k, at, u, wd, q),
+        }
+    }
+}
+
+impl Plan {
+    /// cos/sin(α + o) from the atoms of α and cos o, sin o ([`AOp::Rot`]).
+    fn rot(&self, k: usize, at: &AtomVals, u: &UVals, wd: bool, r: [usize; 4]) -> Arrays {
+        let [c, s, cu, su] = r;
+        let (deps, len) = (&self.a.deps[k], at.inp().len);
+        let map = |f: &dyn Fn(usize) -> f64| -> Vec<f64> { (0..len).map(f).collect() };
+        let (ca, sa) = (at.get(c), at.get(s));
+        let (cv, sv) = (u.v[cu], u.v[su]);
+        let v = map(&|i| ca[i] * cv - sa[i] * sv);
+        let own = self.a.atoms[c].der(self.sl);
+        let d = if wd {
+            deps.iter()
+                .map(|&slot| match own {
+                    // d(c cu − s su)/dα = f_c s cu − f_s c su (atoms' derivatives)
+                    Some((os, fc, _)) if os == slot => {
+                        let fs = self.a.atoms[s].der(self.sl).map_or(0.0, |d| d.1);
+                        map(&|i| fc * sa[i] * cv - fs * ca[i] * sv)
+                    }
+                    _ => {
+                        let (dc, ds) = (u.der(cu, slot), u.der(su, slot));
+                        map(&|i| ca[i] * dc - sa[i] * ds)
+                    }
+                })
+                .collect()
+        } else {
+            Vec::new()
+        };
+        (v, d)
+    }
+
+    /// q·θ_rot for a real q, reduced exactly ([`AOp::Ratio`]).
+    fn ratio(&self, k: usize, at: &AtomVals, u: &UVals, wd: bool, q: usize) -> Arrays {
+        let (deps, len) = (&self.a.deps[k], at.inp().len);
+        let map = |f: &dyn Fn(usize) -> f64| -> Vec<f64> { (0..len).map(f).collect() };
+        let inp = at.inp();
+        let qv = u.v[q];
+        let v = map(&|i| TAU * order_cycles(qv, inp.rot_int[i], inp.rot_cyc[i]));
+        let d = if wd {
+            deps.iter()
+                .map(|&slot| {
+                    if slot == self.sl.rot() {
+                        vec![qv; len]
+                    } else {
+                        // ∂(q θ_rot)/∂q = θ_rot (unwrapped)
+                        let dq = u.der(q, slot);
+                        map(&|i| TAU * (inp.rot_int[i] + inp.rot_cyc[i]) * dq)
+                    }
+                })
+                .collect()
+        } else {
+            Vec::new()
+        };
+        (v, d)
+    }
+
+    /// An atom's array and its derivative ([`AOp::Atom`]).
+    fn atom_op(&self, at: &AtomVals, wd: bool, j: usize) -> Arrays {
+        let len = at.inp().len;
+        let v = at.get(j).to_vec();
+        let d = match (wd, self.a.atoms[j].der(self.sl)) {
+            (true, Some((_, f, p))) => vec![match p {
+                Some(p) => at.by_kind(p).iter().map(|x| f * x).collect(),
+                None => vec![f; len],
+            }],
+            _ => Vec::new(),
+        };
+        (v, d)
+    }
+}
+
+/// An operand over the block: a constant or an array.
+#[derive(Clone, Copy)]
+enum Opnd<'a> {
+    C(f64),
+    S(&'a [f64]),
+}
+
+impl Opnd<'_> {
+    #[inline(always)]
+    fn at(&self, i: usize) -> f64 {
+        match self {
+            Opnd::C(c) => *c,
+            Opnd::S(a) => a[i],
+        }
+    }
+    /// f[i]·self[i].
+    fn scaled(&self, f: &[f64]) -> Vec<f64> {
+        match self {
+            Opnd::C(c) => f.iter().map(|x| x * c).collect(),
+            Opnd::S(a) => f.iter().zip(*a).map(|(x, y)| x * y).collect(),
+        }
+    }
+    /// d[i] += f[i]·self[i].
+    fn scaled_add(&self, f: &[f64], d: &mut [f64]) {
+        match self {
+            Opnd::C(c) => {
+                if *c != 0.0 {
+                    d.iter_mut().zip(f).for_each(|(d, x)| *d += x * c)
+                }
+            }
+            Opnd::S(a) => d
+                .iter_mut()
+                .zip(f.iter().zip(*a))
+                .for_each(|(d, (x, y))| *d += x * y),
+        }
+    }
+}
+
+/// out[i] += w[i]·(c0 + Σ_j c_j a_j[i]) (w = 1 when None): one pass, specialised for up
+/// to three array terms.
+pub fn acc(out: &mut [f64], w: Option<&[f64]>, c0: f64, terms: &[(f64, &[f64])]) {
+    let n = out.len();
+    #[inline(always)]
+    fn go(out: &mut [f64], w: Option<&[f64]>, f: impl Fn(usize) -> f64) {
+        match w {
+            Some(w) => {
+                let w = &w[..out.len()];
+                for (i, o) in out.iter_mut().enumerate() {
+                    *o += w[i] * f(i);
+                }
+            }
+            None => {
+                for (i, o) in out.iter_mut().enumerate() {
+                    *o += f(i);
+                }
+            }
+        }
+    }
+    match terms {
+        [] => go(out, w, |_| c0),
+        [(c1, a1)] => {
+            let a1 = &a1[..n];
+            if c0 == 0.0 {
+                go(out, w, |i| c1 * a1[i])
+            } else {
+                go(out, w, |i| c0 + c1 * a1[i])
+            }
+        }
+        [(c1, a1), (c2, a2)] => {
+            let (a1, a2) = (&a1[..n], &a2[..n]);
+            go(out, w, |i| c0 + c1 * a1[i] + c2 * a2[i])
+        }
+        [(c1, a1), (c2, a2), (c3, a3)] => {
+            let (a1, a2, a3) = (&a1[..n], &a2[..n], &a3[..n]);
+            go(out, w, |i| c0 + c1 * a1[i] + c2 * a2[i] + c3 * a3[i])
+        }
+        _ => {
+            let mut s = vec![c0; n];
+            for (c, a) in terms {
+                for (si, ai) in s.iter_mut().zip(&a[..n]) {
+                    *si += c * ai;
+                }
+            }
+            go(out, w, |i| s[i])
+        }
+    }
+}
+
+/// out[i] += Σ_j om_j[i]·a_j[i] (a_j = 1 when None), a pass per pair.
+pub fn acc_prod(out: &mut [f64], pairs: &[(&[f64], Option<&[f64]>)]) {
+    let n = out.len();
+    if let [(o1, Some(a1)), (o2, a2)] = pairs {
+        let (o1, a1, o2) = (&o1[..n], &a1[..n], &o2[..n]);
+        match a2 {
+            Some(a2) => {
+                let a2 = &a2[..n];
+                for i in 0..n {
+                    out[i] += o1[i] * a1[i] + o2[i] * a2[i];
+                }
+            }
+            None => {
+                for i in 0..n {
+                    out[i] += o1[i] * a1[i] + o2[i];
+                }
+            }
+        }
+        return;
+    }
+    for (om, a) in pairs {
+        let om = &om[..n];
+        match a {
+            Some(a) => {
+                let a = &a[..n];
+                for i in 0..n {
+                    out[i] += om[i] * a[i];
+                }
+            }
+            None => {
+                for i in 0..n {
+                    out[i] += om[i];
+                }
+            }
+        }
+    }
+}
