@@ -427,3 +427,134 @@ fn described_carrier_orders_equal_the_hand_ones() {
         }
     }
 }
+
+/// Model-file formulas of the shapes users write (a belt's PM and AM at a fitted ratio, a
+/// clock's harmonics, a wobble warp of the shaft, a pulse in t): the compiled plan
+/// (`DescribedEffect::generated`, what model files use) equals the tape
+/// (`DescribedEffect::new`) in value and every Jacobian column, at both ends of a 30-s record.
+#[test]
+fn user_formulas_compiled_equal_the_tape() {
+    use pulsefit::model::effects::{Description, Target};
+    use pulsefit::model::ParamSpec;
+    let p = |n: &str, unit: &'static str, v: f64| ParamSpec::new(n, unit, -1e12, 1e12, v);
+    let cases: Vec<(&str, Description)> = vec![
+        (
+            "belt_pm",
+            Description::new(vec![
+                p("beta_x", "rad", 0.15),
+                p("r_x", "1", 0.4123),
+                p("chi_x", "rad", 0.4),
+            ])
+            .term(
+                Target::Phase,
+                Some((1, 6)),
+                "{m} * beta_x * sin(order(r_x) + chi_x)",
+            ),
+        ),
+        (
+            "belt_am",
+            Description::new(vec![
+                p("mu_x", "Pa", 1500.0),
+                p("r_x", "1", 0.58),
+                p("chi_x", "rad", 1.0),
+            ])
+            .term(
+                Target::Envelope,
+                Some((1, 6)),
+                "mu_x * cos(order(r_x) + chi_x)",
+            ),
+        ),
+        (
+            "hum",
+            Description::new(vec![
+                p("f_h", "Hz", 50.02),
+                p("g1", "Pa", 600.0),
+                p("s1", "rad", 0.3),
+                p("g3", "Pa", 900.0),
+                p("s3", "rad", 1.0),
+            ])
+            .term(
+                Target::Additive,
+                None,
+                "g1 * cos(clock(f_h) + s1) + g3 * cos(3 * clock(f_h) + s3)",
+            ),
+        ),
+        (
+            "wobble",
+            Description::new(vec![
+                p("f_w", "Hz", 1.7),
+                p("wa", "rev", 0.005),
+                p("wb", "rev", -0.004),
+            ])
+            .term(
+                Target::Warp,
+                None,
+                "wa * cos(clock(f_w)) + wb * sin(clock(f_w))",
+            ),
+        ),
+        (
+            "burst",
+            Description::new(vec![
+                p("bk", "Pa", 800.0),
+                p("kb", "1", 12.0),
+                p("tb", "rad", 0.7),
+            ])
+            .term(
+                Target::Additive,
+                None,
+                "bk * pulse(theta_rot - tb, kb) * exp(-0.01 * t)",
+            ),
+        ),
+    ];
+    for cfg in configs() {
+        for (name, d) in &cases {
+            let build = |gen: bool| -> Model {
+                let mut effects: Vec<Box<dyn Effect>> = ["rotation", "mesh", "mesh_am"]
+                    .iter()
+                    .map(|n| effect_by_name(n, &cfg).unwrap())
+                    .collect();
+                let e = if gen {
+                    DescribedEffect::generated(name, d.clone(), &cfg)
+                } else {
+                    DescribedEffect::new(name, d.clone(), &cfg)
+                };
+                effects.push(Box::new(e.unwrap()));
+                Model::from_effects(effects, cfg.clone()).unwrap()
+            };
+            let (tape, plan) = (build(false), build(true));
+            let (truth, xt) = model_with_truth(&["rotation", "mesh", "mesh_am"], cfg.clone());
+            let mut x = tape.defaults();
+            for (i, s) in tape.params.specs.iter().enumerate() {
+                if let Some(j) = truth.params.index(&s.name) {
+                    x[i] = xt[j];
+                }
+            }
+            for (k0, len) in BLOCKS {
+                let (ya, ja) = block_jac(&tape, &x, k0, len);
+                let (yb, jb) = block_jac(&plan, &x, k0, len);
+                let c0 = x[tape.i_c0];
+                let scale = max_abs(&ya.iter().map(|v| v - c0).collect::<Vec<_>>());
+                let dy = max_diff(&ya, &yb) / scale;
+                assert!(
+                    dy < 1e-10,
+                    "{name} z={} k0={k0}: value rel {dy:e}",
+                    cfg.teeth
+                );
+                for (i, s) in tape.params.specs.iter().enumerate() {
+                    let (ca, cb) = (&ja.cols[i][..len], &jb.cols[i][..len]);
+                    let m = max_abs(ca).max(max_abs(cb));
+                    if m == 0.0 {
+                        continue;
+                    }
+                    let r = max_diff(ca, cb) / m;
+                    assert!(
+                        r < 1e-9,
+                        "{name} z={} k0={k0}: ∂p/∂{} rel {r:e} (scale {m:e})",
+                        cfg.teeth,
+                        s.name
+                    );
+                }
+            }
+        }
+    }
+}

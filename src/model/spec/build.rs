@@ -78,7 +78,10 @@ fn user_effect(d: &EffectDef, cfg: &ModelConfig) -> Result<(Box<dyn Effect>, u64
             }
             check_cost(&d.name, cost)?;
         }
-        let eff = DescribedEffect::new(&d.name, desc.clone(), cfg)?;
+        // its f64 value and Jacobian from the compiled plan, as the catalog's; the tape
+        // where a formula's shape has no plan
+        let eff = DescribedEffect::generated(&d.name, desc.clone(), cfg)
+            .or_else(|_| DescribedEffect::new(&d.name, desc.clone(), cfg))?;
         let exprs = desc
             .exprs(cfg)
             .map_err(|e| format!("effect '{}': {e}", d.name))?;
