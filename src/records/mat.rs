@@ -34,8 +34,18 @@ fn err(path: &Path, msg: impl Into<String>) -> RecordError {
     }
 }
 
-/// The file with every top-level element checked and compressed ones inflated.
-fn level5(path: &Path, bytes: &[u8], cap: u64) -> Result<Vec<u8>, RecordError> {
+/// A u32 of the file's byte order.
+fn read_u32(b: &[u8], big: bool) -> u32 {
+    let a: [u8; 4] = b.try_into().unwrap();
+    if big {
+        u32::from_be_bytes(a)
+    } else {
+        u32::from_le_bytes(a)
+    }
+}
+
+/// The level-5 header checked (v7.3 refused); whether the file is big-endian.
+fn check_header(path: &Path, bytes: &[u8]) -> Result<bool, RecordError> {
     if bytes.len() < HEADER {
         return Err(err(
             path,
@@ -68,14 +78,52 @@ fn level5(path: &Path, bytes: &[u8], cap: u64) -> Result<Vec<u8>, RecordError> {
             "MATLAB v7.3 (HDF5) files are not read: save with save(..., '-v7') or scipy.io.savemat",
         ));
     }
-    let rd = |b: &[u8]| -> u32 {
-        let a: [u8; 4] = b.try_into().unwrap();
-        if big {
-            u32::from_be_bytes(a)
-        } else {
-            u32::from_le_bytes(a)
+    Ok(big)
+}
+
+/// Compressed element k's `data` inflated under the `room` left of the cap; the inflated
+/// element must itself fit.
+fn inflate(
+    path: &Path,
+    data: &[u8],
+    k: usize,
+    (room, cap): (u64, u64),
+    big: bool,
+) -> Result<Vec<u8>, RecordError> {
+    let mut inflated = Vec::new();
+    flate2::read::ZlibDecoder::new(data)
+        .take(room.saturating_add(1))
+        .read_to_end(&mut inflated)
+        .map_err(|e| err(path, format!("element {k}: zlib: {e}")))?;
+    if inflated.len() as u64 > room {
+        return Err(RecordError::TooLarge {
+            path: path.to_path_buf(),
+            msg: format!(
+                "compressed variables expand beyond the input limit of {cap} bytes: raise it with --max-input-mib or {}",
+                super::format::MAX_INPUT_ENV
+            ),
+        });
+    }
+    // an inflated element is itself a tagged element that must fit
+    if inflated.len() >= 8 {
+        let m = read_u32(&inflated[4..8], big) as usize;
+        if m > inflated.len() - 8 {
+            return Err(err(
+                path,
+                format!(
+                    "truncated: compressed element {k} declares {m} bytes but inflates to {}",
+                    inflated.len() - 8
+                ),
+            ));
         }
-    };
+    }
+    Ok(inflated)
+}
+
+/// The file with every top-level element checked and compressed ones inflated.
+fn level5(path: &Path, bytes: &[u8], cap: u64) -> Result<Vec<u8>, RecordError> {
+    let big = check_header(path, bytes)?;
+    let rd = |b: &[u8]| -> u32 { read_u32(b, big) };
     let mut out = bytes[..HEADER].to_vec();
     let mut pos = HEADER;
     let mut k = 0;
@@ -103,30 +151,7 @@ fn level5(path: &Path, bytes: &[u8], cap: u64) -> Result<Vec<u8>, RecordError> {
         match ty {
             MI_COMPRESSED => {
                 let room = cap.saturating_sub(out.len() as u64);
-                let mut inflated = Vec::new();
-                flate2::read::ZlibDecoder::new(data)
-                    .take(room.saturating_add(1))
-                    .read_to_end(&mut inflated)
-                    .map_err(|e| err(path, format!("element {k}: zlib: {e}")))?;
-                if inflated.len() as u64 > room {
-                    return Err(RecordError::TooLarge {
-                        path: path.to_path_buf(),
-                        msg: format!(
-                            "compressed variables expand beyond the input limit of {cap} bytes: raise it with --max-input-mib or {}",
-                            super::format::MAX_INPUT_ENV
-                        ),
-                    });
-                }
-                // an inflated element is itself a tagged element that must fit
-                if inflated.len() >= 8 {
-                    let m = rd(&inflated[4..8]) as usize;
-                    if m > inflated.len() - 8 {
-                        return Err(err(
-                            path,
-                            format!("truncated: compressed element {k} declares {m} bytes but inflates to {}", inflated.len() - 8),
-                        ));
-                    }
-                }
+                let inflated = inflate(path, data, k, (room, cap), big)?;
                 out.extend_from_slice(&inflated);
                 while out.len() % 8 != 0 {
                     out.push(0);
@@ -179,6 +204,43 @@ fn numel(a: &matfile::Array) -> u64 {
         .iter()
         .try_fold(1u64, |t, &d| t.checked_mul(d as u64))
         .unwrap_or(u64::MAX)
+}
+
+/// A variable's values as a record's vector: refused when it is a matrix, too long or
+/// complex.
+fn vector_values(path: &Path, a: &matfile::Array) -> Result<Vec<f64>, RecordError> {
+    let dims = a.size();
+    let long = dims.iter().filter(|&&d| d > 1).count();
+    if long > 1 {
+        let d: Vec<String> = dims.iter().map(|d| d.to_string()).collect();
+        return Err(RecordError::Column {
+            path: path.to_path_buf(),
+            msg: format!(
+                "variable '{}' is a {} matrix: a record is a vector (save one column or row)",
+                clean(a.name()),
+                d.join("x")
+            ),
+        });
+    }
+    if numel(a) > MAX_SAMPLES as u64 {
+        return Err(err(
+            path,
+            format!(
+                "variable '{}': {} samples, above the limit of {MAX_SAMPLES} samples",
+                clean(a.name()),
+                numel(a)
+            ),
+        ));
+    }
+    values(a).ok_or_else(|| {
+        err(
+            path,
+            format!(
+                "variable '{}' is complex: a record is real",
+                clean(a.name())
+            ),
+        )
+    })
 }
 
 /// Parse a `.mat` file and take the signal (and tachometer) vector.
@@ -242,40 +304,7 @@ pub(crate) fn parse(
             }
         },
     };
-    let take = |a: &matfile::Array| -> Result<Vec<f64>, RecordError> {
-        let dims = a.size();
-        let long = dims.iter().filter(|&&d| d > 1).count();
-        if long > 1 {
-            let d: Vec<String> = dims.iter().map(|d| d.to_string()).collect();
-            return Err(RecordError::Column {
-                path: path.to_path_buf(),
-                msg: format!(
-                    "variable '{}' is a {} matrix: a record is a vector (save one column or row)",
-                    clean(a.name()),
-                    d.join("x")
-                ),
-            });
-        }
-        if numel(a) > MAX_SAMPLES as u64 {
-            return Err(err(
-                path,
-                format!(
-                    "variable '{}': {} samples, above the limit of {MAX_SAMPLES} samples",
-                    clean(a.name()),
-                    numel(a)
-                ),
-            ));
-        }
-        values(a).ok_or_else(|| {
-            err(
-                path,
-                format!(
-                    "variable '{}' is complex: a record is real",
-                    clean(a.name())
-                ),
-            )
-        })
-    };
+    let take = |a: &matfile::Array| vector_values(path, a);
     let signal_v = take(sig)?;
     let tach_v = tach.map(|p| find(p, "tach").and_then(&take)).transpose()?;
     let fs = arrays

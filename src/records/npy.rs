@@ -16,12 +16,8 @@ fn err(path: &Path, msg: impl Into<String>) -> RecordError {
     }
 }
 
-/// Decode an in-memory `.npy` into f64 samples. Extra bytes after the data give a warning.
-pub(crate) fn parse(
-    path: &Path,
-    bytes: &[u8],
-    warnings: &mut Vec<String>,
-) -> Result<Vec<f64>, RecordError> {
+/// The header text of an in-memory `.npy` and where its data starts.
+fn header_text<'a>(path: &Path, bytes: &'a [u8]) -> Result<(&'a str, usize), RecordError> {
     if bytes.len() < 10 || &bytes[..6] != MAGIC {
         return Err(err(path, "bad magic: not an .npy file"));
     }
@@ -54,6 +50,50 @@ pub(crate) fn parse(
     let header = std::str::from_utf8(&bytes[hstart..data_start])
         .map_err(|_| err(path, "header is not text"))?;
 
+    Ok((header, data_start))
+}
+
+/// The `need` data bytes at `data_start` as f64 (float32 or float64 of the byte order).
+fn decode_data(
+    bytes: &[u8],
+    data_start: usize,
+    need: usize,
+    size: usize,
+    little: bool,
+) -> Vec<f64> {
+    let data = &bytes[data_start..data_start + need];
+    if size == 4 {
+        data.chunks_exact(4)
+            .map(|c| {
+                let a = [c[0], c[1], c[2], c[3]];
+                (if little {
+                    f32::from_le_bytes(a)
+                } else {
+                    f32::from_be_bytes(a)
+                }) as f64
+            })
+            .collect()
+    } else {
+        data.chunks_exact(8)
+            .map(|c| {
+                let a = [c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]];
+                if little {
+                    f64::from_le_bytes(a)
+                } else {
+                    f64::from_be_bytes(a)
+                }
+            })
+            .collect()
+    }
+}
+
+/// Decode an in-memory `.npy` into f64 samples. Extra bytes after the data give a warning.
+pub(crate) fn parse(
+    path: &Path,
+    bytes: &[u8],
+    warnings: &mut Vec<String>,
+) -> Result<Vec<f64>, RecordError> {
+    let (header, data_start) = header_text(path, bytes)?;
     // the header as shown in a message: one line, not too long (it comes from the file)
     let shown = {
         let h = super::error::one_line(header.trim());
@@ -125,31 +165,7 @@ pub(crate) fn parse(
             have - need
         ));
     }
-    let data = &bytes[data_start..data_start + need];
-    let out: Vec<f64> = if size == 4 {
-        data.chunks_exact(4)
-            .map(|c| {
-                let a = [c[0], c[1], c[2], c[3]];
-                (if little {
-                    f32::from_le_bytes(a)
-                } else {
-                    f32::from_be_bytes(a)
-                }) as f64
-            })
-            .collect()
-    } else {
-        data.chunks_exact(8)
-            .map(|c| {
-                let a = [c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]];
-                if little {
-                    f64::from_le_bytes(a)
-                } else {
-                    f64::from_be_bytes(a)
-                }
-            })
-            .collect()
-    };
-    Ok(out)
+    Ok(decode_data(bytes, data_start, need, size, little))
 }
 
 /// Raw text after `'key':` in a Python dict literal.

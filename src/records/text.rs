@@ -93,6 +93,122 @@ fn is_skipped(line: &str) -> bool {
     line.is_empty() || line.starts_with('#') || line.starts_with('%')
 }
 
+/// The signal column: the one asked for, else the header's `pressure_pa`/`pressure`, the
+/// only column, or the one beside `time_s`.
+fn signal_column(
+    path: &Path,
+    spec: &TextSpec,
+    names: &Option<Vec<String>>,
+    ncols: usize,
+    time_idx: Option<usize>,
+) -> Result<usize, RecordError> {
+    let find = |name: &str| {
+        names
+            .as_ref()
+            .and_then(|n| n.iter().position(|x| x == name))
+    };
+    Ok(match spec.column {
+        Some(c) => c,
+        None => {
+            if let Some(i) = find("pressure_pa").or_else(|| find("pressure")) {
+                i
+            } else if ncols == 1 {
+                0
+            } else if ncols == 2 && time_idx.is_some() {
+                1 - time_idx.unwrap()
+            } else if let Some(n) = names {
+                return Err(col_err(
+                    path,
+                    format!(
+                        "no pressure_pa or pressure column (header: {}): pass --column N (0-based)",
+                        n.join(", ")
+                    ),
+                ));
+            } else {
+                return Err(col_err(
+                    path,
+                    format!("{ncols} columns and no header: pass --column N (0-based) to choose the signal"),
+                ));
+            }
+        }
+    })
+}
+
+/// The columns being read, row by row: every row's width checked against the first's.
+struct Columns<'p> {
+    path: &'p Path,
+    delim: Delim,
+    ncols: usize,
+    first_no: usize,
+    signal: usize,
+    tach_idx: Option<usize>,
+    time_idx: Option<usize>,
+    rows: usize,
+    quantum: f64,
+    sig: Vec<f64>,
+    tach: Option<Vec<f64>>,
+    time: Option<Vec<f64>>,
+}
+
+impl Columns<'_> {
+    /// Line `no`: its wanted cells parsed and kept (the time cells' last place noted).
+    fn row(&mut self, no: usize, line: &str) -> Result<(), RecordError> {
+        let path = self.path;
+        let (signal, tach_idx, time_idx) = (self.signal, self.tach_idx, self.time_idx);
+        let (sig, tach, time, quantum) = (
+            &mut self.sig,
+            &mut self.tach,
+            &mut self.time,
+            &mut self.quantum,
+        );
+        let n = for_each_field(line, self.delim, |i, c| {
+            let want_sig = i == signal;
+            let want_tach = Some(i) == tach_idx;
+            let want_time = Some(i) == time_idx;
+            if want_sig || want_tach || want_time {
+                let c = unquote(c);
+                let v: f64 = c.parse().map_err(|_| RecordError::NonNumeric {
+                    path: path.to_path_buf(),
+                    line: no,
+                    column: i,
+                    cell: c.chars().take(40).collect(),
+                })?;
+                if want_sig {
+                    sig.push(v);
+                }
+                if want_tach {
+                    tach.as_mut().unwrap().push(v);
+                }
+                if want_time {
+                    time.as_mut().unwrap().push(v);
+                    *quantum = quantum.max(last_place(c));
+                }
+            }
+            Ok(())
+        })?;
+        if n != self.ncols {
+            return Err(col_err(
+                path,
+                format!(
+                    "ragged rows: line {no} has {n} column(s), line {} has {}",
+                    self.first_no, self.ncols
+                ),
+            ));
+        }
+        self.rows += 1;
+        if self.rows > super::validate::MAX_SAMPLES {
+            return Err(RecordError::TooLarge {
+                path: path.to_path_buf(),
+                msg: format!(
+                    "more than {} rows (the limit of samples per record)",
+                    super::validate::MAX_SAMPLES
+                ),
+            });
+        }
+        Ok(())
+    }
+}
+
 /// Parse delimited text already in memory.
 pub(crate) fn parse(path: &Path, bytes: &[u8], spec: &TextSpec) -> Result<TextData, RecordError> {
     let text = std::str::from_utf8(bytes).map_err(|e| RecordError::Invalid {
@@ -144,37 +260,10 @@ pub(crate) fn parse(path: &Path, bytes: &[u8], spec: &TextSpec) -> Result<TextDa
             .collect()
     });
 
-    let find = |name: &str| {
-        names
-            .as_ref()
-            .and_then(|n| n.iter().position(|x| x == name))
-    };
-    let time_idx = find("time_s");
-    let signal = match spec.column {
-        Some(c) => c,
-        None => {
-            if let Some(i) = find("pressure_pa").or_else(|| find("pressure")) {
-                i
-            } else if ncols == 1 {
-                0
-            } else if ncols == 2 && time_idx.is_some() {
-                1 - time_idx.unwrap()
-            } else if let Some(n) = &names {
-                return Err(col_err(
-                    path,
-                    format!(
-                        "no pressure_pa or pressure column (header: {}): pass --column N (0-based)",
-                        n.join(", ")
-                    ),
-                ));
-            } else {
-                return Err(col_err(
-                    path,
-                    format!("{ncols} columns and no header: pass --column N (0-based) to choose the signal"),
-                ));
-            }
-        }
-    };
+    let time_idx = names
+        .as_ref()
+        .and_then(|n| n.iter().position(|x| x == "time_s"));
+    let signal = signal_column(path, spec, &names, ncols, time_idx)?;
     for (what, idx) in [("signal", Some(signal)), ("tach", spec.tach_column)] {
         if let Some(i) = idx {
             if i >= ncols {
@@ -190,71 +279,35 @@ pub(crate) fn parse(path: &Path, bytes: &[u8], spec: &TextSpec) -> Result<TextDa
 
     // a guess from the first line's length, capped: a file of short rows grows the vectors
     let est = (text.len() / first.len().max(1) + 1).min(1 << 20);
-    let mut rows = 0usize;
-    let mut quantum = 0.0f64;
-    let mut sig = Vec::with_capacity(est);
-    let mut tach = tach_idx.map(|_| Vec::with_capacity(est));
-    let mut time = time_idx.map(|_| Vec::with_capacity(est));
-
-    let mut row = |no: usize, line: &str| -> Result<(), RecordError> {
-        let n = for_each_field(line, delim, |i, c| {
-            let want_sig = i == signal;
-            let want_tach = Some(i) == tach_idx;
-            let want_time = Some(i) == time_idx;
-            if want_sig || want_tach || want_time {
-                let c = unquote(c);
-                let v: f64 = c.parse().map_err(|_| RecordError::NonNumeric {
-                    path: path.to_path_buf(),
-                    line: no,
-                    column: i,
-                    cell: c.chars().take(40).collect(),
-                })?;
-                if want_sig {
-                    sig.push(v);
-                }
-                if want_tach {
-                    tach.as_mut().unwrap().push(v);
-                }
-                if want_time {
-                    time.as_mut().unwrap().push(v);
-                    quantum = quantum.max(last_place(c));
-                }
-            }
-            Ok(())
-        })?;
-        if n != ncols {
-            return Err(col_err(
-                path,
-                format!("ragged rows: line {no} has {n} column(s), line {first_no} has {ncols}"),
-            ));
-        }
-        rows += 1;
-        if rows > super::validate::MAX_SAMPLES {
-            return Err(RecordError::TooLarge {
-                path: path.to_path_buf(),
-                msg: format!(
-                    "more than {} rows (the limit of samples per record)",
-                    super::validate::MAX_SAMPLES
-                ),
-            });
-        }
-        Ok(())
+    let mut cols = Columns {
+        path,
+        delim,
+        ncols,
+        first_no,
+        signal,
+        tach_idx,
+        time_idx,
+        rows: 0,
+        quantum: 0.0,
+        sig: Vec::with_capacity(est),
+        tach: tach_idx.map(|_| Vec::with_capacity(est)),
+        time: time_idx.map(|_| Vec::with_capacity(est)),
     };
     if !is_header {
-        row(first_no, first)?;
+        cols.row(first_no, first)?;
     }
     for (no, line) in lines {
         if is_skipped(line) {
             continue;
         }
-        row(no, line)?;
+        cols.row(no, line)?;
     }
     Ok(TextData {
-        signal: sig,
-        tach,
-        time,
+        signal: cols.sig,
+        tach: cols.tach,
+        time: cols.time,
         signal_name: names.map(|n| n[signal].clone()),
-        time_quantum: quantum,
+        time_quantum: cols.quantum,
     })
 }
 

@@ -40,6 +40,55 @@ pub(crate) fn parse(
     }
 }
 
+/// Every sample of `reader` to `push(index, sample)` until the data ends; the index at which
+/// the bytes ran out, if they did before the last sample.
+fn read_samples<S: hound::Sample>(
+    mut reader: hound::WavReader<Cursor<&[u8]>>,
+    path: &Path,
+    mut push: impl FnMut(usize, S),
+) -> Result<Option<usize>, RecordError> {
+    for (i, s) in reader.samples::<S>().enumerate() {
+        let s = match s {
+            Ok(s) => s,
+            // reading from memory, an I/O error can only be the end of the bytes
+            // (hound reports it as "Failed to read enough bytes.")
+            Err(hound::Error::IoError(_)) => {
+                return Ok(Some(i));
+            }
+            Err(e) => {
+                return Err(err(
+                    path,
+                    format!("sample {i} unreadable: {}", super::error::one_line(e)),
+                ))
+            }
+        };
+        push(i, s);
+    }
+    Ok(None)
+}
+
+/// The signal channel `ch` and the tachometer's among the wav's `nch`.
+fn check_channels(
+    path: &Path,
+    nch: usize,
+    ch: usize,
+    tach_column: Option<usize>,
+) -> Result<(), RecordError> {
+    for (what, c) in [("signal", Some(ch)), ("tach", tach_column)] {
+        if let Some(c) = c {
+            if c >= nch {
+                return Err(RecordError::Column {
+                    path: path.to_path_buf(),
+                    msg: format!(
+                        "{what} channel {c} requested but the wav has {nch} channel(s) (0-based)"
+                    ),
+                });
+            }
+        }
+    }
+    Ok(())
+}
+
 fn parse_inner(
     path: &Path,
     bytes: &[u8],
@@ -58,18 +107,7 @@ fn parse_inner(
         return Err(err(path, "has zero channels"));
     }
     let ch = column.unwrap_or(0);
-    for (what, c) in [("signal", Some(ch)), ("tach", tach_column)] {
-        if let Some(c) = c {
-            if c >= nch {
-                return Err(RecordError::Column {
-                    path: path.to_path_buf(),
-                    msg: format!(
-                        "{what} channel {c} requested but the wav has {nch} channel(s) (0-based)"
-                    ),
-                });
-            }
-        }
-    }
+    check_channels(path, nch, ch, tach_column)?;
     if spec.sample_rate == 0 {
         return Err(err(path, "header gives a sampling rate of 0"));
     }
@@ -89,7 +127,6 @@ fn parse_inner(
     }
     let mut signal = Vec::with_capacity(frames);
     let mut tach = tach_column.map(|_| Vec::with_capacity(frames));
-    let mut short_at: Option<usize> = None;
     let mut push = |i: usize, v: f64| {
         let c = i % nch;
         if c == ch {
@@ -99,7 +136,7 @@ fn parse_inner(
             tach.as_mut().unwrap().push(v);
         }
     };
-    let is_float = match spec.sample_format {
+    let (is_float, short_at) = match spec.sample_format {
         hound::SampleFormat::Float => {
             if spec.bits_per_sample != 32 {
                 return Err(err(
@@ -110,26 +147,8 @@ fn parse_inner(
                     ),
                 ));
             }
-            let mut reader = reader;
-            for (i, s) in reader.samples::<f32>().enumerate() {
-                let s = match s {
-                    Ok(s) => s,
-                    // reading from memory, an I/O error can only be the end of the bytes
-                    // (hound reports it as "Failed to read enough bytes.")
-                    Err(hound::Error::IoError(_)) => {
-                        short_at = Some(i);
-                        break;
-                    }
-                    Err(e) => {
-                        return Err(err(
-                            path,
-                            format!("sample {i} unreadable: {}", super::error::one_line(e)),
-                        ))
-                    }
-                };
-                push(i, s as f64);
-            }
-            true
+            let short_at = read_samples(reader, path, |i, s: f32| push(i, s as f64))?;
+            (true, short_at)
         }
         hound::SampleFormat::Int => {
             let bits = spec.bits_per_sample;
@@ -140,26 +159,8 @@ fn parse_inner(
                 ));
             }
             let full = 2f64.powi(bits as i32 - 1);
-            let mut reader = reader;
-            for (i, s) in reader.samples::<i32>().enumerate() {
-                let s = match s {
-                    Ok(s) => s,
-                    // reading from memory, an I/O error can only be the end of the bytes
-                    // (hound reports it as "Failed to read enough bytes.")
-                    Err(hound::Error::IoError(_)) => {
-                        short_at = Some(i);
-                        break;
-                    }
-                    Err(e) => {
-                        return Err(err(
-                            path,
-                            format!("sample {i} unreadable: {}", super::error::one_line(e)),
-                        ))
-                    }
-                };
-                push(i, s as f64 / full);
-            }
-            false
+            let short_at = read_samples(reader, path, |i, s: i32| push(i, s as f64 / full))?;
+            (false, short_at)
         }
     };
     let mut warnings = Vec::new();
