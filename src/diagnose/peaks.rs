@@ -23,6 +23,31 @@ pub(crate) struct Lines {
     pub rlines: Vec<ResidualLine>,
 }
 
+/// The catalog effects the model lacks that the diagnosis may try (their mesh and
+/// reference needs met).
+fn candidate_effects(b: &Base) -> Vec<String> {
+    let (cfg, opts, model, has_mesh) = (b.cfg, b.opts, &b.model, b.has_mesh);
+    CATALOG
+        .iter()
+        .filter(|e| !model.has(e))
+        .filter(|e| {
+            let Some(eff) = effect_by_name(e, cfg) else {
+                return false;
+            };
+            if eff.needs_mesh() && !has_mesh {
+                return false;
+            }
+            let has_reference = opts.fit.reference.is_some();
+            (eff.needs_reference().is_none() || has_reference)
+                && eff.diagnose_eligible(&DiagnoseContext {
+                    has_mesh,
+                    has_reference,
+                })
+        })
+        .map(|e| e.to_string())
+        .collect()
+}
+
 /// Stages 1 (residual lines) and 2 (names and signature matches).
 pub(crate) fn residual_lines(b: &Base) -> Lines {
     let fs = b.fs;
@@ -33,7 +58,6 @@ pub(crate) fn residual_lines(b: &Base) -> Lines {
     let n = b.n;
     let t_rec = b.t_rec;
     let f_r = b.f_r;
-    let has_mesh = b.has_mesh;
     let f_mesh = b.f_mesh;
     let z = b.z;
     let fmax = b.fmax;
@@ -55,25 +79,7 @@ pub(crate) fn residual_lines(b: &Base) -> Lines {
     let noise_rel = floor.variance * n as f64 / var_y;
 
     // 2. names and signature matches
-    let cands: Vec<String> = CATALOG
-        .iter()
-        .filter(|e| !model.has(e))
-        .filter(|e| {
-            let Some(eff) = effect_by_name(e, cfg) else {
-                return false;
-            };
-            if eff.needs_mesh() && !has_mesh {
-                return false;
-            }
-            let has_reference = opts.fit.reference.is_some();
-            (eff.needs_reference().is_none() || has_reference)
-                && eff.diagnose_eligible(&DiagnoseContext {
-                    has_mesh,
-                    has_reference,
-                })
-        })
-        .map(|e| e.to_string())
-        .collect();
+    let cands = candidate_effects(b);
     let cand_sigs: Vec<Vec<SignatureFamily>> = cands
         .iter()
         .map(|e| {

@@ -68,8 +68,9 @@ pub struct Proposal {
     pub start: BTreeMap<String, f64>,
 }
 
-/// Stage 2b: proposals from the residual lines (at most [`MAX_PROPOSALS`]).
-pub(crate) fn proposals(b: &Base, l: &Lines) -> Vec<Proposal> {
+/// The residual lines no model line, product of the model's modulations or (under a
+/// sweep) order crossing accounts for: the ones another structure may hold.
+fn free_lines(b: &Base, l: &Lines) -> Vec<usize> {
     // lines within two tolerances of one of the model's own lines are its misfit (a biased
     // f_r puts a model line's residual just beside it), not another structure's
     let model_sigs: Vec<_> = b.model.signatures().into_iter().map(|s| s.1).collect();
@@ -128,6 +129,12 @@ pub(crate) fn proposals(b: &Base, l: &Lines) -> Vec<Proposal> {
     } else {
         free
     };
+    free
+}
+
+/// Stage 2b: proposals from the residual lines (at most [`MAX_PROPOSALS`]).
+pub(crate) fn proposals(b: &Base, l: &Lines) -> Vec<Proposal> {
+    let free = free_lines(b, l);
     if free.is_empty() {
         return vec![];
     }

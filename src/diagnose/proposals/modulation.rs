@@ -8,6 +8,22 @@ use super::{
     cv, effect_file, param, param_m, pm_hz, small_fraction, Ctx, Proposal, MAX_SIDEBAND_K,
 };
 
+/// A line's place among the sidebands: (line, carrier order m, sideband k).
+type Hit = (usize, i64, i64);
+
+/// What the carriers' pairs say of a modulation at spacing s.
+struct Pairs {
+    /// AM, PM, or both (unequal sidebands).
+    am: bool,
+    pm: bool,
+    /// Per carrier m: the pair's amplitude over the carrier's (the index).
+    index: Vec<(i64, f64)>,
+    /// The lowest carrier's upper sideband phase against the carrier's (χ of a PM).
+    chi_low: Option<(i64, f64)>,
+    /// The carriers' orders.
+    carriers: std::collections::BTreeSet<i64>,
+}
+
 impl Ctx<'_> {
     /// The strongest modulation at a common non-order spacing around the carriers, and the
     /// lines it claims.
@@ -29,16 +45,142 @@ impl Ctx<'_> {
         if near.len() < 2 {
             return None;
         }
-        // candidate spacings |δ|/k, scored by the matched lines' power
-        let mut best: Option<(f64, f64, Vec<(usize, i64, i64)>)> = None;
-        for &(_, _, d) in &near {
+        let (s0, hits) = self.best_spacing(&near)?;
+        // least-squares spacing over the matched lines (weights: power ratios)
+        let (mut num, mut den) = (0.0, 0.0);
+        for &(i, m, k) in &hits {
+            let w = self.lines[i].snr;
+            let d = self.lines[i].freq_hz - m as f64 * f_mesh;
+            num += w * k as f64 * d;
+            den += w * (k * k) as f64;
+        }
+        let s = if den > 0.0 { num / den } else { s0 };
+        let rho = s / b.f_r;
+        let Pairs {
+            am,
+            pm,
+            index,
+            chi_low,
+            carriers,
+        } = self.pairs(&hits, s);
+        let m_lo = *carriers.iter().next()?;
+        let m_hi = *carriers.iter().next_back()?;
+        // index ∝ m when the per-order indices over m agree (coefficient of variation < 0.5)
+        let per_m: Vec<f64> = index.iter().map(|(m, v)| v / *m as f64).collect();
+        let prop_m = per_m.len() >= 2 && cv(&per_m) < 0.5;
+        // the same sidebands around the rotational lines: the shaft angle itself wobbles
+        // (SIGNATURES.md §4), a speed fluctuation rather than a modulation of the mesh
+        let rot_hits = self.rotational_sidebands(pool, s);
+        if pm && rot_hits.len() >= 2 {
+            let mut claimed: Vec<usize> = hits.iter().map(|h| h.0).collect();
+            claimed.extend(&rot_hits);
+            // the lowest carrier's index: the small-index reading holds best there
+            let (m1, beta1) = index.first().copied().unwrap_or((1, 0.0));
+            let chi = chi_low.map_or(0.0, |c| c.1);
+            return Some((
+                self.fluctuation(idx, s, beta1 / m1 as f64, chi, &claimed),
+                claimed,
+            ));
+        }
+        let name = format!("mod_{idx}");
+        let rp = format!("rho_{idx}");
+        let ratio_sd = self.sigma_f(hits.iter().map(|h| self.lines[h.0].snr).sum()) / b.f_r;
+        let mut params = vec![param(
+            &rp,
+            "1",
+            rho - (6.0 * ratio_sd).max(2e-3 * rho),
+            rho + (6.0 * ratio_sd).max(2e-3 * rho),
+            rho,
+        )];
+        let terms = self.modulation_terms(idx, (am, pm, prop_m), (m_lo, m_hi), &mut params);
+        let belief = self.modulation_belief(
+            (am, pm, prop_m),
+            (m_lo, m_hi),
+            s,
+            ratio_sd,
+            &per_m,
+            rot_hits.len(),
+        );
+        let text = effect_file(&name, &belief, None, &terms, &params);
+        let lines_hz = hits.iter().map(|h| self.lines[h.0].freq_hz).collect();
+        Some((
+            Proposal {
+                name,
+                kind: "modulation".into(),
+                belief,
+                text,
+                file: String::new(),
+                lines_hz,
+                spacing_hz: s,
+                start: BTreeMap::new(),
+            },
+            hits.iter().map(|h| h.0).collect(),
+        ))
+    }
+
+    /// The proposal's belief: AM, PM or both of carriers m_lo..m_hi at ρ f_r, the index
+    /// (∝ m or per order), what sits at that ratio (a member at p/q of the shaft, a belt;
+    /// or a speed fluctuation whose rotational sidebands are below the noise).
+    fn modulation_belief(
+        &self,
+        (am, pm, prop_m): (bool, bool, bool),
+        (m_lo, m_hi): (i64, i64),
+        s: f64,
+        ratio_sd: f64,
+        per_m: &[f64],
+        n_rot_hits: usize,
+    ) -> String {
+        let b = self.b;
+        let rho = s / b.f_r;
+        let kind_words = match (am, pm) {
+            (false, true) => "phase modulation",
+            (true, false) => "amplitude modulation",
+            _ => "amplitude and phase modulation (unequal sidebands)",
+        };
+        let index_words = if pm && prop_m {
+            let beta = per_m.iter().sum::<f64>() / per_m.len() as f64;
+            format!(" (index ∝ m: ≈ {beta:.3} rad × m)")
+        } else if pm {
+            format!(" (index per order, m = {m_lo}..{m_hi})")
+        } else {
+            String::new()
+        };
+        let member = match small_fraction(rho, ratio_sd) {
+            Some((p, q)) => format!(
+                "a member at {p}/{q} of the shaft (another shaft of a gear train, an idler)"
+            ),
+            None => "a belt or coupling at that ratio".to_string(),
+        };
+        // a phase modulation ∝ m is also what a speed fluctuation does to the mesh: its
+        // rotational lines' sidebands, z times weaker per order, may sit below the noise
+        let beta_bar = per_m.iter().sum::<f64>() / per_m.len().max(1) as f64;
+        let member = if pm && prop_m && n_rot_hits < 2 && !self.rot_sidebands_visible(s, beta_bar) {
+            format!(
+                "{member}; or the shaft speed fluctuating at {s:.3} Hz, if the rotational lines' sidebands (z = {} times weaker per order) are below the noise",
+                b.z
+            )
+        } else {
+            member
+        };
+        format!(
+            "{kind_words} of the mesh carriers {m_lo}..{m_hi} at {rho:.4} f_r ({}){index_words}: {member}",
+            pm_hz(s, ratio_sd * b.f_r)
+        )
+    }
+
+    /// The candidate spacing |δ|/k (k ≤ 3) of the lines `near` the carriers whose sideband
+    /// series scores highest by the matched lines' power, and its lines; None where no
+    /// spacing catches a pair.
+    fn best_spacing(&self, near: &[(usize, i64, f64)]) -> Option<(f64, Vec<Hit>)> {
+        let mut best: Option<(f64, f64, Vec<Hit>)> = None;
+        for &(_, _, d) in near {
             for k in 1..=3 {
                 let s = d.abs() / k as f64;
                 if s <= 2.0 * self.tol || self.is_whole_order(s) {
                     continue;
                 }
-                let series = self.sideband_series(&near, s);
-                let hits: Vec<(usize, i64, i64)> = series.iter().map(|h| (h.0, h.1, h.2)).collect();
+                let series = self.sideband_series(near, s);
+                let hits: Vec<Hit> = series.iter().map(|h| (h.0, h.1, h.2)).collect();
                 // each line's power less the chance that a comb of spacing s catches a line
                 // anyway (2 w / s): a third of the spacing took a belt's ±0.58 f_r pairs as
                 // its ±3rd sidebands and the weak ±0.42 f_r combination tones as its ±2nd
@@ -61,18 +203,13 @@ impl Ctx<'_> {
                 }
             }
         }
-        let (s0, _, hits) = best?;
-        // least-squares spacing over the matched lines (weights: power ratios)
-        let (mut num, mut den) = (0.0, 0.0);
-        for &(i, m, k) in &hits {
-            let w = self.lines[i].snr;
-            let d = self.lines[i].freq_hz - m as f64 * f_mesh;
-            num += w * k as f64 * d;
-            den += w * (k * k) as f64;
-        }
-        let s = if den > 0.0 { num / den } else { s0 };
-        let rho = s / b.f_r;
-        // AM or PM from the first pairs' mean phase against their carrier's
+        best.map(|(s, _, hits)| (s, hits))
+    }
+
+    /// AM or PM from the first pairs' mean phase against their carrier's, the index per
+    /// carrier, the lowest carrier's χ.
+    fn pairs(&self, hits: &[Hit], s: f64) -> Pairs {
+        let f_mesh = self.b.f_mesh;
         let (mut c2, mut wsum) = (0.0, 0.0);
         let mut index: Vec<(i64, f64)> = Vec::new();
         // the lowest carrier's upper sideband phase against the carrier's: χ of a phase
@@ -104,37 +241,27 @@ impl Ctx<'_> {
         } else {
             (true, true)
         };
-        let m_lo = *carriers.iter().next()?;
-        let m_hi = *carriers.iter().next_back()?;
-        // index ∝ m when the per-order indices over m agree (coefficient of variation < 0.5)
-        let per_m: Vec<f64> = index.iter().map(|(m, v)| v / *m as f64).collect();
-        let prop_m = per_m.len() >= 2 && cv(&per_m) < 0.5;
-        // the same sidebands around the rotational lines: the shaft angle itself wobbles
-        // (SIGNATURES.md §4), a speed fluctuation rather than a modulation of the mesh
-        let rot_hits = self.rotational_sidebands(pool, s);
-        if pm && rot_hits.len() >= 2 {
-            let mut claimed: Vec<usize> = hits.iter().map(|h| h.0).collect();
-            claimed.extend(&rot_hits);
-            // the lowest carrier's index: the small-index reading holds best there
-            let (m1, beta1) = index.first().copied().unwrap_or((1, 0.0));
-            let chi = chi_low.map_or(0.0, |c| c.1);
-            return Some((
-                self.fluctuation(idx, s, beta1 / m1 as f64, chi, &claimed),
-                claimed,
-            ));
+        Pairs {
+            am,
+            pm,
+            index,
+            chi_low,
+            carriers,
         }
-        let name = format!("mod_{idx}");
+    }
+
+    /// The model file's terms of modulation `idx` (phase: ∝ m or per order; envelope per
+    /// order), their parameters appended to `params`.
+    fn modulation_terms(
+        &self,
+        idx: usize,
+        (am, pm, prop_m): (bool, bool, bool),
+        (m_lo, m_hi): (i64, i64),
+        params: &mut Vec<String>,
+    ) -> Vec<String> {
         let rp = format!("rho_{idx}");
-        let ratio_sd = self.sigma_f(hits.iter().map(|h| self.lines[h.0].snr).sum()) / b.f_r;
         let mut terms = Vec::new();
-        let mut params = vec![param(
-            &rp,
-            "1",
-            rho - (6.0 * ratio_sd).max(2e-3 * rho),
-            rho + (6.0 * ratio_sd).max(2e-3 * rho),
-            rho,
-        )];
-        let all = format!("[1, {}]", b.cfg.m);
+        let all = format!("[1, {}]", self.b.cfg.m);
         if pm {
             if prop_m {
                 terms.push(format!(
@@ -168,7 +295,7 @@ impl Ctx<'_> {
             terms.push(format!(
                 "  {{ target = \"envelope\", orders = [{m_lo}, {m_hi}], formula = \"ac_{idx}_{{m}} * cos(order({rp})) + as_{idx}_{{m}} * sin(order({rp}))\" }},"
             ));
-            let u = &b.opts.unit;
+            let u = &self.b.opts.unit;
             params.push(param_m(
                 &format!("ac_{idx}_{{m}}"),
                 m_lo,
@@ -186,59 +313,7 @@ impl Ctx<'_> {
                 1e9,
             ));
         }
-        let kind_words = match (am, pm) {
-            (false, true) => "phase modulation",
-            (true, false) => "amplitude modulation",
-            _ => "amplitude and phase modulation (unequal sidebands)",
-        };
-        let index_words = if pm && prop_m {
-            let beta = per_m.iter().sum::<f64>() / per_m.len() as f64;
-            format!(" (index ∝ m: ≈ {beta:.3} rad × m)")
-        } else if pm {
-            format!(" (index per order, m = {m_lo}..{m_hi})")
-        } else {
-            String::new()
-        };
-        let member = match small_fraction(rho, ratio_sd) {
-            Some((p, q)) => format!(
-                "a member at {p}/{q} of the shaft (another shaft of a gear train, an idler)"
-            ),
-            None => "a belt or coupling at that ratio".to_string(),
-        };
-        // a phase modulation ∝ m is also what a speed fluctuation does to the mesh: its
-        // rotational lines' sidebands, z times weaker per order, may sit below the noise
-        let beta_bar = per_m.iter().sum::<f64>() / per_m.len().max(1) as f64;
-        let member = if pm
-            && prop_m
-            && rot_hits.len() < 2
-            && !self.rot_sidebands_visible(s, beta_bar)
-        {
-            format!(
-                "{member}; or the shaft speed fluctuating at {s:.3} Hz, if the rotational lines' sidebands (z = {} times weaker per order) are below the noise",
-                b.z
-            )
-        } else {
-            member
-        };
-        let belief = format!(
-            "{kind_words} of the mesh carriers {m_lo}..{m_hi} at {rho:.4} f_r ({}){index_words}: {member}",
-            pm_hz(s, ratio_sd * b.f_r)
-        );
-        let text = effect_file(&name, &belief, None, &terms, &params);
-        let lines_hz = hits.iter().map(|h| self.lines[h.0].freq_hz).collect();
-        Some((
-            Proposal {
-                name,
-                kind: "modulation".into(),
-                belief,
-                text,
-                file: String::new(),
-                lines_hz,
-                spacing_hz: s,
-                start: BTreeMap::new(),
-            },
-            hits.iter().map(|h| h.0).collect(),
-        ))
+        terms
     }
 
     /// Would a speed fluctuation at s with a mesh index `beta_bar` × m show sidebands
