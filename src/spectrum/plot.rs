@@ -51,42 +51,8 @@ where
     let nb = ((fmax / spec.df).floor() as usize + 1)
         .min(spec.amp.len())
         .max(1);
-    // per-pixel-column maxima
-    let cols = 2400usize.min(nb);
-    let per = nb.div_ceil(cols);
-    let mut pts: Vec<(f64, f64)> = Vec::with_capacity(cols);
-    let mut i = 0;
-    while i < nb {
-        let j = (i + per).min(nb);
-        let (mut bi, mut bv) = (i, f64::NEG_INFINITY);
-        for q in i..j {
-            let v = spec.amp.get(q).copied().unwrap_or(0.0);
-            if v > bv {
-                bv = v;
-                bi = q;
-            }
-        }
-        pts.push((spec.freq(bi), bv));
-        i = j;
-    }
-    let mut sorted: Vec<f64> = spec.amp[..nb.min(spec.amp.len())]
-        .iter()
-        .copied()
-        .filter(|v| *v > 0.0)
-        .collect();
-    sorted.sort_by(|a, b| a.total_cmp(b));
-    let peak = rows
-        .iter()
-        .filter(|r| r.freq <= fmax)
-        .map(|r| r.amplitude)
-        .chain(sorted.last().copied())
-        .fold(0.0, f64::max);
-    let ymax = if peak > 0.0 { peak * 3.0 } else { 1.0 };
-    let floor = sorted
-        .get(sorted.len() / 10)
-        .copied()
-        .unwrap_or(ymax * 1e-6);
-    let ymin = (floor / 3.0).max(ymax * 1e-9).min(ymax * 1e-2);
+    let pts = column_maxima(spec, nb);
+    let (ymin, ymax) = amplitude_range(spec, rows, nb, fmax);
     let clamp = |v: f64| v.max(ymin);
 
     root.fill(&WHITE).map_err(perr)?;
@@ -151,4 +117,52 @@ where
         .map_err(perr)?;
     root.present().map_err(perr)?;
     Ok(())
+}
+
+/// The first `nb` bins decimated to at most 2400 points, each a column's maximum (so that
+/// lines survive), at the maximum's frequency.
+fn column_maxima(spec: &Spectrum, nb: usize) -> Vec<(f64, f64)> {
+    // per-pixel-column maxima
+    let cols = 2400usize.min(nb);
+    let per = nb.div_ceil(cols);
+    let mut pts: Vec<(f64, f64)> = Vec::with_capacity(cols);
+    let mut i = 0;
+    while i < nb {
+        let j = (i + per).min(nb);
+        let (mut bi, mut bv) = (i, f64::NEG_INFINITY);
+        for q in i..j {
+            let v = spec.amp.get(q).copied().unwrap_or(0.0);
+            if v > bv {
+                bv = v;
+                bi = q;
+            }
+        }
+        pts.push((spec.freq(bi), bv));
+        i = j;
+    }
+    pts
+}
+
+/// The amplitude axis: 3 × the largest line or bin up to `fmax`, down to a third of the
+/// 10th-percentile bin (within 1e-9..1e-2 of the top).
+fn amplitude_range(spec: &Spectrum, rows: &[LineRow], nb: usize, fmax: f64) -> (f64, f64) {
+    let mut sorted: Vec<f64> = spec.amp[..nb.min(spec.amp.len())]
+        .iter()
+        .copied()
+        .filter(|v| *v > 0.0)
+        .collect();
+    sorted.sort_by(|a, b| a.total_cmp(b));
+    let peak = rows
+        .iter()
+        .filter(|r| r.freq <= fmax)
+        .map(|r| r.amplitude)
+        .chain(sorted.last().copied())
+        .fold(0.0, f64::max);
+    let ymax = if peak > 0.0 { peak * 3.0 } else { 1.0 };
+    let floor = sorted
+        .get(sorted.len() / 10)
+        .copied()
+        .unwrap_or(ymax * 1e-6);
+    let ymin = (floor / 3.0).max(ymax * 1e-9).min(ymax * 1e-2);
+    (ymin, ymax)
 }

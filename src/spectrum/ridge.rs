@@ -63,6 +63,76 @@ fn median(v: &[f64]) -> f64 {
     s[s.len() / 2]
 }
 
+/// The magnitude spectra of Hann frames of `n` samples at half overlap, zero-padded to
+/// `nfft`, each with its centre time.
+fn frame_spectra(y: &[f64], fs: f64, n: usize, nfft: usize) -> Vec<(f64, Vec<f64>)> {
+    let hop = n / 2;
+    let win = hann(n);
+    let fft = FftPlanner::<f64>::new().plan_fft_forward(nfft);
+    let mut frames: Vec<(f64, Vec<f64>)> = Vec::new();
+    let mut buf = vec![Complex64::new(0.0, 0.0); nfft];
+    let mut k0 = 0;
+    while k0 + n <= y.len() {
+        let seg = &y[k0..k0 + n];
+        let mean = seg.iter().sum::<f64>() / n as f64;
+        for (i, b) in buf.iter_mut().enumerate() {
+            *b = if i < n {
+                Complex64::new((seg[i] - mean) * win[i], 0.0)
+            } else {
+                Complex64::new(0.0, 0.0)
+            };
+        }
+        fft.process(&mut buf);
+        let mag: Vec<f64> = buf[..nfft / 2].iter().map(|c| c.norm()).collect();
+        frames.push(((k0 as f64 + 0.5 * n as f64) / fs, mag));
+        k0 += hop;
+    }
+    frames
+}
+
+/// The guide's speed per frame (the guide's peak in [f_lo, f_hi]·guide, over guide), an
+/// outlier against a running median of five replaced by the median; None where no frame
+/// finds it. `tol` is the guide's frame resolution in f_r.
+fn guide_track(
+    frames: &[(f64, Vec<f64>)],
+    df: f64,
+    (f_lo, f_hi): (f64, f64),
+    guide: f64,
+    tol: f64,
+) -> Option<Vec<f64>> {
+    let g: Vec<Option<f64>> = frames
+        .iter()
+        .map(|(_, m)| peak_in(m, df, guide * f_lo, guide * f_hi).map(|p| p.0 / guide))
+        .collect();
+    let vals: Vec<f64> = g.iter().map(|v| v.unwrap_or(f64::NAN)).collect();
+    let smooth: Vec<f64> = (0..vals.len())
+        .map(|i| {
+            let a = i.saturating_sub(2);
+            let b = (i + 3).min(vals.len());
+            let w: Vec<f64> = vals[a..b]
+                .iter()
+                .copied()
+                .filter(|v| v.is_finite())
+                .collect();
+            median(&w)
+        })
+        .collect();
+    if smooth.iter().all(|v| !v.is_finite()) {
+        return None;
+    }
+    Some(
+        (0..vals.len())
+            .map(|i| {
+                if vals[i].is_finite() && (vals[i] - smooth[i]).abs() <= 2.0 * tol {
+                    vals[i]
+                } else {
+                    smooth[i]
+                }
+            })
+            .collect(),
+    )
+}
+
 /// Track the shaft speed of `y` (f_s `fs`) inside [f_lo, f_hi] Hz. `guide` is the order
 /// found first in each frame (it must be the strongest line in its band: the mesh line z,
 /// or 1 for the rotation); `orders` the orders the record may carry (rotational n, mesh
@@ -86,64 +156,16 @@ pub fn track_speed(
     if n < 16 {
         return None;
     }
-    let hop = n / 2;
     let nfft = (4 * n).next_power_of_two();
     let df = fs / nfft as f64;
-    let win = hann(n);
-    let fft = FftPlanner::<f64>::new().plan_fft_forward(nfft);
-    let mut frames: Vec<(f64, Vec<f64>)> = Vec::new();
-    let mut buf = vec![Complex64::new(0.0, 0.0); nfft];
-    let mut k0 = 0;
-    while k0 + n <= y.len() {
-        let seg = &y[k0..k0 + n];
-        let mean = seg.iter().sum::<f64>() / n as f64;
-        for (i, b) in buf.iter_mut().enumerate() {
-            *b = if i < n {
-                Complex64::new((seg[i] - mean) * win[i], 0.0)
-            } else {
-                Complex64::new(0.0, 0.0)
-            };
-        }
-        fft.process(&mut buf);
-        let mag: Vec<f64> = buf[..nfft / 2].iter().map(|c| c.norm()).collect();
-        frames.push(((k0 as f64 + 0.5 * n as f64) / fs, mag));
-        k0 += hop;
-    }
+    let frames = frame_spectra(y, fs, n, nfft);
     if frames.len() < 4 {
-        return None;
-    }
-    // the guide in each frame, then outliers against a running median of five dropped
-    let g: Vec<Option<f64>> = frames
-        .iter()
-        .map(|(_, m)| peak_in(m, df, guide * f_lo, guide * f_hi).map(|p| p.0 / guide))
-        .collect();
-    let vals: Vec<f64> = g.iter().map(|v| v.unwrap_or(f64::NAN)).collect();
-    let smooth: Vec<f64> = (0..vals.len())
-        .map(|i| {
-            let a = i.saturating_sub(2);
-            let b = (i + 3).min(vals.len());
-            let w: Vec<f64> = vals[a..b]
-                .iter()
-                .copied()
-                .filter(|v| v.is_finite())
-                .collect();
-            median(&w)
-        })
-        .collect();
-    if smooth.iter().all(|v| !v.is_finite()) {
         return None;
     }
     // the guide's frame resolution in f_r: a quarter bin of the unpadded frame
     let tol = (1.0 / frame_s) / guide;
-    let guide_f: Vec<f64> = (0..vals.len())
-        .map(|i| {
-            if vals[i].is_finite() && (vals[i] - smooth[i]).abs() <= 2.0 * tol {
-                vals[i]
-            } else {
-                smooth[i]
-            }
-        })
-        .collect();
+    // the guide in each frame, then outliers against a running median of five dropped
+    let guide_f = guide_track(&frames, df, (f_lo, f_hi), guide, tol)?;
     // each order's strength: the median over frames of its peak against the frame's median
     let nyq = 0.45 * fs;
     let strength = |q: f64| -> f64 {

@@ -73,6 +73,26 @@ fn layout(f_r: f64, f_mesh: Option<f64>, nl: usize, fs: f64, t: f64) -> Layout {
     Layout { rot, mesh, side }
 }
 
+/// The Hann-weighted joint least squares over the exact DTFT of the line set (zoomed
+/// around the starting frequencies): unmodelled lines leak ∝ 1/D³ instead of 1/D into the
+/// fitted ones.
+struct Joint<'a> {
+    lay: Layout,
+    zoom: Zoom<'a>,
+    n: usize,
+    fs: f64,
+    sum_wx: f64,
+}
+
+impl Joint<'_> {
+    /// The energy E_w the line set explains at (f_r, f_mesh).
+    fn energy(&self, f_r: f64, f_mesh: f64) -> f64 {
+        let freqs = self.lay.freqs(f_r, f_mesh);
+        let xf = self.zoom.eval_many(&freqs);
+        ls_fit_from(self.n, self.fs, &freqs, &xf, self.sum_wx, Weight::Hann).1
+    }
+}
+
 /// Shaft speed from the data. `nominal_fr` is a hint (the search covers ±3 %), `teeth` the
 /// tooth count z (enables the mesh line and sideband information), `nl` the number of
 /// rotational harmonics used.
@@ -106,6 +126,90 @@ pub fn estimate_speed(
 
     // 1. Harmonic sum on the 2×-padded Hann power spectrum.
     let (pw, dfp) = padded_power(&xc, fs, 2);
+    let (f_r, comb, floor) = comb_search(&pw, dfp, fs, (lo, hi), nh, teeth);
+
+    // 2. Mesh line: refined separately near z·f_r (±2 Hz).
+    let f_mesh = teeth.filter(|&z| z > 0).and_then(|z| {
+        let c = z as f64 * f_r;
+        if c + MESH_SEARCH_HZ >= nyq {
+            return None;
+        }
+        Some(refine_centred(
+            &xc,
+            fs,
+            (c - MESH_SEARCH_HZ).max(0.0),
+            c + MESH_SEARCH_HZ,
+            Some((&pw, dfp)),
+            t,
+        ))
+    });
+    let lay = layout(f_r, f_mesh, nh, fs, t);
+    let fm0 = f_mesh.unwrap_or(0.0);
+
+    // 3. Joint Hann-weighted least squares over the exact DTFT (zoomed around the starting
+    // frequencies): unmodelled lines leak ∝ 1/D³ instead of 1/D into the fitted ones.
+    let xw = hann_weighted(&xc);
+    let sum_wx: f64 = xw.iter().sum();
+    let zoom = Zoom::new(&xw, fs, &lay.freqs(f_r, fm0));
+    let joint = Joint {
+        lay,
+        zoom,
+        n,
+        fs,
+        sum_wx,
+    };
+    let mesh_only = comb.starts_with("mesh");
+    let (f_r, f_mesh, method) = refine_joint(&joint, (f_r, f_mesh), comb, nh, t, teeth);
+
+    // 4. Standard error: Hessian of the weighted residual J_w = Σwx² − E_w at the optimum
+    // (2-D with f_mesh when present), white-noise σ² from the median noise floor, and the
+    // weighted-LS sandwich factor κ = Σw²d²/Σwd² (d = k − N/2).
+    let (_, s2) = window_sums(Window::Hann, n);
+    let sigma2 = floor / std::f64::consts::LN_2 / s2;
+    let kappa = {
+        let (mut a, mut b) = (0.0, 0.0);
+        for k in 0..n {
+            let w = window_value(Window::Hann, k, n);
+            let d = k as f64 - n as f64 / 2.0;
+            a += w * w * d * d;
+            b += w * d * d;
+        }
+        a / b
+    };
+    let mut f_r_stderr = joint_stderr(&joint, f_r, f_mesh, (sigma2, kappa), nh, t);
+    if let (true, Some(fm), Some(z)) = (mesh_only, f_mesh, teeth) {
+        // the mesh line's own curvature: f_r = f_mesh / z
+        let hm = 0.05 / t;
+        let e = |f: f64| -joint.energy(f_r, f);
+        let hmm = (e(fm + hm) - 2.0 * e(fm) + e(fm - hm)) / (hm * hm);
+        f_r_stderr = if hmm > 0.0 && sigma2.is_finite() {
+            (sigma2 * kappa * 2.0 / hmm).sqrt() / z as f64
+        } else {
+            f64::INFINITY
+        };
+    }
+
+    SpeedEstimate {
+        f_r,
+        f_r_stderr,
+        f_mesh,
+        method,
+    }
+}
+
+/// The comb's speed in [lo, hi] on the padded power spectrum `pw` (bin `dfp`): the
+/// rotational harmonic sum over `nh` orders, or, where no rotational line stands above
+/// the noise and z is known, the mesh comb m·z·f. Also the comb's name and the median
+/// noise power.
+fn comb_search(
+    pw: &[f64],
+    dfp: f64,
+    fs: f64,
+    (lo, hi): (f64, f64),
+    nh: usize,
+    teeth: Option<u32>,
+) -> (f64, &'static str, f64) {
+    let nyq = 0.999 * fs / 2.0;
     let interp = |f: f64| -> f64 {
         let u = f / dfp;
         let i = u.floor() as usize;
@@ -129,7 +233,7 @@ pub fn estimate_speed(
     // rotational comb finds only noise. Then the mesh comb m·z·f locates the speed.
     // A rotational line is "present" when one of the comb's bins stands 30× above the
     // spectrum's median power (noise); otherwise the comb's maximum is noise.
-    let floor = median_noise_power(&pw, dfp, fs);
+    let floor = median_noise_power(pw, dfp, fs);
     let strongest = (1..=nh).map(|h| interp(h as f64 * f_r)).fold(0.0, f64::max);
     let mut comb = "harmonic-sum";
     if let Some(z) = teeth.filter(|&z| z > 0 && !(strongest > 30.0 * floor)) {
@@ -150,37 +254,24 @@ pub fn estimate_speed(
             comb = "mesh-comb (rotational lines below the noise)";
         }
     }
+    (f_r, comb, floor)
+}
 
-    // 2. Mesh line: refined separately near z·f_r (±2 Hz).
-    let mut f_mesh = teeth.filter(|&z| z > 0).and_then(|z| {
-        let c = z as f64 * f_r;
-        if c + MESH_SEARCH_HZ >= nyq {
-            return None;
-        }
-        Some(refine_centred(
-            &xc,
-            fs,
-            (c - MESH_SEARCH_HZ).max(0.0),
-            c + MESH_SEARCH_HZ,
-            Some((&pw, dfp)),
-            t,
-        ))
-    });
-    let lay = layout(f_r, f_mesh, nh, fs, t);
-    let rot_n = lay.rot.len();
-    let mesh_n = lay.mesh.len();
+/// f_r (and f_mesh) maximizing the joint energy from the comb's (f_r, f_mesh): f_r =
+/// f_mesh / z where only the mesh comb found the speed, else f_r and f_mesh alternated (f_r
+/// alone without a mesh line). Also the method's description.
+fn refine_joint(
+    joint: &Joint,
+    (mut f_r, mut f_mesh): (f64, Option<f64>),
+    comb: &str,
+    nh: usize,
+    t: f64,
+    teeth: Option<u32>,
+) -> (f64, Option<f64>, String) {
+    let rot_n = joint.lay.rot.len();
+    let mesh_n = joint.lay.mesh.len();
     let fm0 = f_mesh.unwrap_or(0.0);
-
-    // 3. Joint Hann-weighted least squares over the exact DTFT (zoomed around the starting
-    // frequencies): unmodelled lines leak ∝ 1/D³ instead of 1/D into the fitted ones.
-    let xw = hann_weighted(&xc);
-    let sum_wx: f64 = xw.iter().sum();
-    let zoom = Zoom::new(&xw, fs, &lay.freqs(f_r, fm0));
-    let energy = |f_r: f64, f_mesh: f64| -> f64 {
-        let freqs = lay.freqs(f_r, f_mesh);
-        let xf = zoom.eval_many(&freqs);
-        ls_fit_from(n, fs, &freqs, &xf, sum_wx, Weight::Hann).1
-    };
+    let energy = |f_r: f64, f_mesh: f64| joint.energy(f_r, f_mesh);
     let tol_r = 1e-6 / (nh as f64 * t);
     let refine_fr = |f0: f64, f_mesh: f64, half: f64| -> f64 {
         let mut c = f0;
@@ -214,7 +305,7 @@ pub fn estimate_speed(
     } else if f_mesh.is_some() {
         method += &format!(
             ", {mesh_n} mesh, {} sideband lines; f_r and f_mesh alternated]",
-            lay.side.len()
+            joint.lay.side.len()
         );
         let mut fm = fm0;
         let mh = 0.3 / t;
@@ -230,24 +321,21 @@ pub fn estimate_speed(
         method += " lines]";
         f_r = refine_fr(f_r, 0.0, fr_half);
     }
+    (f_r, f_mesh, method)
+}
 
-    // 4. Standard error: Hessian of the weighted residual J_w = Σwx² − E_w at the optimum
-    // (2-D with f_mesh when present), white-noise σ² from the median noise floor, and the
-    // weighted-LS sandwich factor κ = Σw²d²/Σwd² (d = k − N/2).
-    let (_, s2) = window_sums(Window::Hann, n);
-    let sigma2 = floor / std::f64::consts::LN_2 / s2;
-    let kappa = {
-        let (mut a, mut b) = (0.0, 0.0);
-        for k in 0..n {
-            let w = window_value(Window::Hann, k, n);
-            let d = k as f64 - n as f64 / 2.0;
-            a += w * w * d * d;
-            b += w * d * d;
-        }
-        a / b
-    };
+/// f_r's standard error from the Hessian of J_w = Σwx² − E_w at (f_r, f_mesh) (2-D with
+/// f_mesh when present), white-noise σ² and the sandwich factor κ.
+fn joint_stderr(
+    joint: &Joint,
+    f_r: f64,
+    f_mesh: Option<f64>,
+    (sigma2, kappa): (f64, f64),
+    nh: usize,
+    t: f64,
+) -> f64 {
     let hr = 0.05 / (nh as f64 * t);
-    let jr = |a: f64, b: f64| -energy(a, b);
+    let jr = |a: f64, b: f64| -joint.energy(a, b);
     let j0 = jr(f_r, f_mesh.unwrap_or(0.0));
     let hrr = (jr(f_r + hr, f_mesh.unwrap_or(0.0)) - 2.0 * j0
         + jr(f_r - hr, f_mesh.unwrap_or(0.0)))
@@ -268,28 +356,10 @@ pub fn estimate_speed(
             }
         }
     };
-    let mut f_r_stderr = if var_r > 0.0 && sigma2.is_finite() {
+    if var_r > 0.0 && sigma2.is_finite() {
         (sigma2 * kappa * var_r).sqrt()
     } else {
         f64::INFINITY
-    };
-    if let (true, Some(fm), Some(z)) = (mesh_only, f_mesh, teeth) {
-        // the mesh line's own curvature: f_r = f_mesh / z
-        let hm = 0.05 / t;
-        let e = |f: f64| -energy(f_r, f);
-        let hmm = (e(fm + hm) - 2.0 * e(fm) + e(fm - hm)) / (hm * hm);
-        f_r_stderr = if hmm > 0.0 && sigma2.is_finite() {
-            (sigma2 * kappa * 2.0 / hmm).sqrt() / z as f64
-        } else {
-            f64::INFINITY
-        };
-    }
-
-    SpeedEstimate {
-        f_r,
-        f_r_stderr,
-        f_mesh,
-        method,
     }
 }
 
