@@ -40,6 +40,67 @@ pub struct ErrorBudget {
     pub bands: Vec<BudgetBand>,
 }
 
+/// Rotational orders listed one by one (the rest are "rotational > 12").
+const N_ROT_SHOW: i64 = 12;
+
+/// The line band of bin `i` at frequency f (None: broadband): mesh order m and its
+/// sidebands m f_mesh + k f_r (|k| ≤ z/2) within ±hw, else rotational order r within ±hw.
+#[allow(clippy::too_many_arguments)]
+fn band_of(
+    i: usize,
+    f: f64,
+    f_r: f64,
+    f_mesh: f64,
+    half: i64,
+    hw: f64,
+    m_show: usize,
+) -> Option<String> {
+    let m = (f / f_mesh).round() as i64;
+    let k = if m >= 1 {
+        ((f - m as f64 * f_mesh) / f_r).round() as i64
+    } else {
+        0
+    };
+    if i > 0 && m >= 1 && k.abs() <= half && (f - m as f64 * f_mesh - k as f64 * f_r).abs() <= hw {
+        Some(if m as usize > m_show {
+            format!("mesh > {m_show}")
+        } else if k == 0 {
+            format!("mesh {m}")
+        } else {
+            format!("mesh {m} sidebands")
+        })
+    } else {
+        let r = (f / f_r).round() as i64;
+        (i > 0 && r >= 1 && (f - r as f64 * f_r).abs() <= hw).then(|| {
+            if r <= N_ROT_SHOW {
+                format!("rotational {r}")
+            } else {
+                format!("rotational > {N_ROT_SHOW}")
+            }
+        })
+    }
+}
+
+/// A band's place in frequency order, broadband last.
+fn band_key(s: &str) -> (i64, i64, i64) {
+    let num = |s: &str| {
+        s.split_whitespace()
+            .find_map(|w| w.parse::<i64>().ok())
+            .unwrap_or(0)
+    };
+    if s.starts_with("rotational >") {
+        (1, 0, 0)
+    } else if s.starts_with("rotational") {
+        (0, num(s), 0)
+    } else if s.starts_with("mesh >") {
+        (3, 0, 0)
+    } else if s.starts_with("mesh") {
+        (2, num(s), s.contains("sidebands") as i64)
+    } else {
+        (4, 0, 0)
+    }
+}
+
 /// Split J of residual `res` into bands. f_mesh the mesh-line frequency, z teeth, orders
 /// m ≤ `m_show` listed one by one, `noise_var` the noise variance (unit²), `var_y` the
 /// record's Σ (y − ȳ)².
@@ -60,7 +121,6 @@ pub fn error_budget(
     let t = n as f64 / fs;
     let hw = (3.0 / t).max(df).min(0.25 * f_r);
     let half = (z as i64) / 2;
-    let n_rot_show = 12i64;
     let mut names: Vec<String> = Vec::new();
     let mut e: Vec<f64> = Vec::new();
     let mut bins: Vec<usize> = Vec::new();
@@ -86,37 +146,10 @@ pub fn error_budget(
         };
         let en = w * c.norm_sqr() / n as f64;
         let f = i as f64 * df;
-        let mut band = bb;
-        let m = (f / f_mesh).round() as i64;
-        let k = if m >= 1 {
-            ((f - m as f64 * f_mesh) / f_r).round() as i64
-        } else {
-            0
+        let band = match band_of(i, f, f_r, f_mesh, half, hw, m_show) {
+            Some(name) => idx(name, &mut names, &mut e, &mut bins),
+            None => bb,
         };
-        if i > 0
-            && m >= 1
-            && k.abs() <= half
-            && (f - m as f64 * f_mesh - k as f64 * f_r).abs() <= hw
-        {
-            let name = if m as usize > m_show {
-                format!("mesh > {m_show}")
-            } else if k == 0 {
-                format!("mesh {m}")
-            } else {
-                format!("mesh {m} sidebands")
-            };
-            band = idx(name, &mut names, &mut e, &mut bins);
-        } else {
-            let r = (f / f_r).round() as i64;
-            if i > 0 && r >= 1 && (f - r as f64 * f_r).abs() <= hw {
-                let name = if r <= n_rot_show {
-                    format!("rotational {r}")
-                } else {
-                    format!("rotational > {n_rot_show}")
-                };
-                band = idx(name, &mut names, &mut e, &mut bins);
-            }
-        }
         e[band] += en;
         bins[band] += 1;
     }
@@ -133,25 +166,7 @@ pub fn error_budget(
         })
         .collect();
     // lines in frequency order, broadband last
-    let key = |s: &str| -> (i64, i64, i64) {
-        let num = |s: &str| {
-            s.split_whitespace()
-                .find_map(|w| w.parse::<i64>().ok())
-                .unwrap_or(0)
-        };
-        if s.starts_with("rotational >") {
-            (1, 0, 0)
-        } else if s.starts_with("rotational") {
-            (0, num(s), 0)
-        } else if s.starts_with("mesh >") {
-            (3, 0, 0)
-        } else if s.starts_with("mesh") {
-            (2, num(s), s.contains("sidebands") as i64)
-        } else {
-            (4, 0, 0)
-        }
-    };
-    bands.sort_by_key(|b| key(&b.band));
+    bands.sort_by_key(|b| band_key(&b.band));
     ErrorBudget {
         j: jtot,
         rel_error: jtot / var_y,

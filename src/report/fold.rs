@@ -31,6 +31,77 @@ fn theta_b(c: &Ctx) -> Option<(f64, String)> {
     })
 }
 
+/// A fold's largest deviation from its mean: (its angle in deg, the energy of the
+/// deviations, its bin).
+fn fold_peak(v: &[f64]) -> Option<(f64, f64, usize)> {
+    let deg = |i: usize| (i as f64 + 0.5) * 360.0 / NB as f64;
+    let m = v.iter().filter(|x| x.is_finite()).sum::<f64>() / v.len().max(1) as f64;
+    let e: f64 = v
+        .iter()
+        .filter(|x| x.is_finite())
+        .map(|x| (x - m) * (x - m))
+        .sum();
+    v.iter()
+        .enumerate()
+        .filter(|p| p.1.is_finite())
+        .max_by(|a, b| (a.1 - m).abs().total_cmp(&(b.1 - m).abs()))
+        .map(|(i, _)| (deg(i), e, i))
+}
+
+/// The envelope folds: per mesh order m (at most `max` of them, below Nyquist) the
+/// residual's in-phase envelope folded on shaft angle; the model's own envelope of most
+/// energy (mean removed: the fitted pulse); the residual envelopes' largest bump.
+#[allow(clippy::type_complexity)]
+fn envelope_folds(
+    c: &Ctx,
+    sa: &angle::ShaftAngle,
+    max: usize,
+) -> (
+    Vec<(usize, Vec<f64>)>,
+    Option<(usize, Vec<f64>, f64)>,
+    Option<(f64, f64, usize)>,
+) {
+    let fs = c.inp.fs;
+    let (model, x) = (&c.model, &c.x);
+    let spec_r = angle::fft_real(&c.res);
+    let spec_m = angle::fft_real(&c.yhat);
+    let mut env_peak: Option<(f64, f64, usize)> = None;
+    let fz = model.f_z(x);
+    let mut folds: Vec<(usize, Vec<f64>)> = Vec::new();
+    let mut model_env: Option<(usize, Vec<f64>, f64)> = None;
+    for mo in 1..=model.config.m_total() {
+        let ph = &sa.carrier_phase[mo - 1];
+        if ph.is_empty() || mo as f64 * c.f_mesh + 0.5 * fz > 0.5 * fs || folds.len() >= max {
+            continue;
+        }
+        let (fc, bw) = (mo as f64 * c.f_mesh, 0.45 * fz.max(c.f_r));
+        let re: Vec<f64> = angle::demodulate(&spec_r, fs, fc, bw, ph)
+            .iter()
+            .map(|c| c.re)
+            .collect();
+        let fo = angle::fold(&re, &sa.rot_cyc, NB);
+        if let Some(p) = fold_peak(&fo) {
+            if env_peak.is_none_or(|b| p.1 > b.1) {
+                env_peak = Some(p);
+            }
+        }
+        folds.push((mo, fo));
+        // the model's own envelope on this carrier, mean removed: the fitted pulse
+        let rm: Vec<f64> = angle::demodulate(&spec_m, fs, fc, bw, ph)
+            .iter()
+            .map(|c| c.re)
+            .collect();
+        let mut fm = angle::fold(&rm, &sa.rot_cyc, NB);
+        let mean = fm.iter().filter(|v| v.is_finite()).sum::<f64>() / NB as f64;
+        fm.iter_mut().for_each(|v| *v -= mean);
+        let e: f64 = fm.iter().filter(|v| v.is_finite()).map(|v| v * v).sum();
+        if model_env.as_ref().is_none_or(|b| e > b.2) {
+            model_env = Some((mo, fm, e));
+        }
+    }
+    (folds, model_env, env_peak)
+}
+
 pub(crate) fn section(c: &Ctx, dir: &Path, out: &mut Out) -> Result<String, ReportError> {
     let inp = c.inp;
     let (fs, n) = (inp.fs, inp.y.len());
@@ -38,7 +109,6 @@ pub(crate) fn section(c: &Ctx, dir: &Path, out: &mut Out) -> Result<String, Repo
     let sa = angle::shaft_angle(model, x, fs, n);
     let fr_fold = angle::fold(&c.res, &sa.rot_cyc, NB);
     let ang = |i: usize| (i as f64 + 0.5) * TAU / NB as f64;
-    let deg = |i: usize| (i as f64 + 0.5) * 360.0 / NB as f64;
     let amax = fr_fold.iter().fold(0.0f64, |a, v| a.max(v.abs()));
     let sc = signal_scale(inp.unit, amax);
     let mut pf = Panel::new(
@@ -58,24 +128,7 @@ pub(crate) fn section(c: &Ctx, dir: &Path, out: &mut Out) -> Result<String, Repo
                 .collect(),
         )
     });
-    let spec_r = angle::fft_real(&c.res);
-    let spec_m = angle::fft_real(&c.yhat);
-    // (angle in deg of the largest deviation from the mean, energy of the deviations)
-    let peak = |v: &[f64]| -> Option<(f64, f64, usize)> {
-        let m = v.iter().filter(|x| x.is_finite()).sum::<f64>() / v.len().max(1) as f64;
-        let e: f64 = v
-            .iter()
-            .filter(|x| x.is_finite())
-            .map(|x| (x - m) * (x - m))
-            .sum();
-        v.iter()
-            .enumerate()
-            .filter(|p| p.1.is_finite())
-            .max_by(|a, b| (a.1 - m).abs().total_cmp(&(b.1 - m).abs()))
-            .map(|(i, _)| (deg(i), e, i))
-    };
-    out.residual_peak_deg = peak(&fr_fold).map(|p| p.0);
-    let mut env_peak: Option<(f64, f64, usize)> = None;
+    out.residual_peak_deg = fold_peak(&fr_fold).map(|p| p.0);
     let palette = [
         RED,
         BLUE,
@@ -84,42 +137,7 @@ pub(crate) fn section(c: &Ctx, dir: &Path, out: &mut Out) -> Result<String, Repo
         RGBColor(130, 0, 160),
         RGBColor(0, 140, 160),
     ];
-    let fz = model.f_z(x);
-    let mut folds: Vec<(usize, Vec<f64>)> = Vec::new();
-    let mut model_env: Option<(usize, Vec<f64>, f64)> = None;
-    for mo in 1..=model.config.m_total() {
-        let ph = &sa.carrier_phase[mo - 1];
-        if ph.is_empty()
-            || mo as f64 * c.f_mesh + 0.5 * fz > 0.5 * fs
-            || folds.len() >= palette.len()
-        {
-            continue;
-        }
-        let (fc, bw) = (mo as f64 * c.f_mesh, 0.45 * fz.max(c.f_r));
-        let re: Vec<f64> = angle::demodulate(&spec_r, fs, fc, bw, ph)
-            .iter()
-            .map(|c| c.re)
-            .collect();
-        let fo = angle::fold(&re, &sa.rot_cyc, NB);
-        if let Some(p) = peak(&fo) {
-            if env_peak.is_none_or(|b| p.1 > b.1) {
-                env_peak = Some(p);
-            }
-        }
-        folds.push((mo, fo));
-        // the model's own envelope on this carrier, mean removed: the fitted pulse
-        let rm: Vec<f64> = angle::demodulate(&spec_m, fs, fc, bw, ph)
-            .iter()
-            .map(|c| c.re)
-            .collect();
-        let mut fm = angle::fold(&rm, &sa.rot_cyc, NB);
-        let mean = fm.iter().filter(|v| v.is_finite()).sum::<f64>() / NB as f64;
-        fm.iter_mut().for_each(|v| *v -= mean);
-        let e: f64 = fm.iter().filter(|v| v.is_finite()).map(|v| v * v).sum();
-        if model_env.as_ref().is_none_or(|b| e > b.2) {
-            model_env = Some((mo, fm, e));
-        }
-    }
+    let (folds, model_env, env_peak) = envelope_folds(c, &sa, palette.len());
     out.envelope_peak_deg = env_peak.map(|p| p.0);
     let emax = folds
         .iter()
@@ -159,6 +177,30 @@ pub(crate) fn section(c: &Ctx, dir: &Path, out: &mut Out) -> Result<String, Repo
             )
         });
     }
+    let note = mark_theta_b(c, env_peak, &mut pf, &mut pe);
+    let f = dir.join("fold.svg");
+    let mut panels = vec![pf];
+    if !pe.series.is_empty() {
+        panels.push(pe);
+    }
+    draw_panels(&f, (1200, 800), &panels)?;
+    out.files.push(f);
+    Ok(format!(
+        "<h2>Residual on shaft angle</h2>\n<p class=note>{}</p>\n<img src=\"fold.svg\" alt=\"folded residual\">\n",
+        super::html::esc(&note)
+    ))
+}
+
+/// θ_b − φ marked on both panels (the fit's or a refit's θ_b, else the envelope's largest
+/// bump), and the section's note saying how the angles relate.
+fn mark_theta_b(
+    c: &Ctx,
+    env_peak: Option<(f64, f64, usize)>,
+    pf: &mut Panel,
+    pe: &mut Panel,
+) -> String {
+    let model = &c.model;
+    let ang = |i: usize| (i as f64 + 0.5) * TAU / NB as f64;
     let phi = c.param("phi").unwrap_or(0.0);
     let tb = theta_b(c);
     let mut note = format!(
@@ -187,15 +229,5 @@ pub(crate) fn section(c: &Ctx, dir: &Path, out: &mut Out) -> Result<String, Repo
     if model.has("breakage_shift") && !model.has("breakage_pulse") {
         note.push_str(" Only breakage_shift is fitted: the tooth is modelled as a shift of the mesh frequency; the residual's envelope bump (what the shift leaves) is read on θ_rot, so it sits near θ_b − φ, not at θ_b.");
     }
-    let f = dir.join("fold.svg");
-    let mut panels = vec![pf];
-    if !pe.series.is_empty() {
-        panels.push(pe);
-    }
-    draw_panels(&f, (1200, 800), &panels)?;
-    out.files.push(f);
-    Ok(format!(
-        "<h2>Residual on shaft angle</h2>\n<p class=note>{}</p>\n<img src=\"fold.svg\" alt=\"folded residual\">\n",
-        super::html::esc(&note)
-    ))
+    note
 }

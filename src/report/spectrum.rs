@@ -173,24 +173,57 @@ fn groups(c: &Ctx) -> Vec<Group> {
     out
 }
 
-pub(crate) fn section(c: &Ctx, dir: &Path, out: &mut Out) -> Result<String, ReportError> {
-    let inp = c.inp;
-    let fs = inp.fs;
-    let sp = |v: &[f64]| amplitude_spectrum(v, fs, Window::Hann);
-    let (sy, sm, sr) = (sp(inp.y), sp(&c.yhat), sp(&c.res));
-    let df = sy.df;
-    let nb = ((c.fmax / df) as usize).min(sy.amp.len());
-    let first = 1usize;
-    let mut lv: Vec<f64> = sr.amp[first..nb.max(first + 1)].to_vec();
-    lv.sort_by(f64::total_cmp);
-    let noise = lv.get(lv.len() / 2).copied().unwrap_or(1e-12).max(1e-300);
-    // −20 dB under the residual's median bin: the noise-free model's comb stops there
-    let floor = noise / 10.0;
-    let peak = sy.amp[first..nb.max(first + 1)]
-        .iter()
-        .fold(0.0f64, |a, v| a.max(*v));
+/// The three Hann spectra (measured, model, residual) up to bin `nb` from `first`, the
+/// residual's median bin (noise), the model's display floor 20 dB under it, and the
+/// measured spectrum's peak.
+struct Spectra {
+    sy: Spectrum,
+    sm: Spectrum,
+    sr: Spectrum,
+    df: f64,
+    nb: usize,
+    first: usize,
+    noise: f64,
+    floor: f64,
+    peak: f64,
+}
 
-    // static figure, in kPa (or the record's unit)
+impl Spectra {
+    fn new(c: &Ctx) -> Spectra {
+        let inp = c.inp;
+        let fs = inp.fs;
+        let sp = |v: &[f64]| amplitude_spectrum(v, fs, Window::Hann);
+        let (sy, sm, sr) = (sp(inp.y), sp(&c.yhat), sp(&c.res));
+        let df = sy.df;
+        let nb = ((c.fmax / df) as usize).min(sy.amp.len());
+        let first = 1usize;
+        let mut lv: Vec<f64> = sr.amp[first..nb.max(first + 1)].to_vec();
+        lv.sort_by(f64::total_cmp);
+        let noise = lv.get(lv.len() / 2).copied().unwrap_or(1e-12).max(1e-300);
+        // −20 dB under the residual's median bin: the noise-free model's comb stops there
+        let floor = noise / 10.0;
+        let peak = sy.amp[first..nb.max(first + 1)]
+            .iter()
+            .fold(0.0f64, |a, v| a.max(*v));
+        Spectra {
+            sy,
+            sm,
+            sr,
+            df,
+            nb,
+            first,
+            noise,
+            floor,
+            peak,
+        }
+    }
+}
+
+/// The static figure (`spectrum.svg`, for papers), in kPa (or the record's unit), with the
+/// mesh orders marked.
+fn static_figure(c: &Ctx, sp: &Spectra, dir: &Path, out: &mut Out) -> Result<(), ReportError> {
+    let inp = c.inp;
+    let (nb, first, floor, peak) = (sp.nb, sp.first, sp.floor, sp.peak);
     let sc = signal_scale(inp.unit, peak);
     let spts = |s: &Spectrum, cut: bool| -> Vec<(f64, f64)> {
         let v: Vec<(f64, f64)> = (first..nb)
@@ -209,13 +242,13 @@ pub(crate) fn section(c: &Ctx, dir: &Path, out: &mut Out) -> Result<String, Repo
     ps.log_y = true;
     ps.y_floor = Some(sc.show(floor));
     ps.series
-        .push(Series::line("residual", GREEN, spts(&sr, false)));
+        .push(Series::line("residual", GREEN, spts(&sp.sr, false)));
     ps.series
-        .push(Series::line("measured", GREY, spts(&sy, false)));
+        .push(Series::line("measured", GREY, spts(&sp.sy, false)));
     ps.series.push(Series::line(
         "model (cut at noise − 20 dB)",
         RED,
-        spts(&sm, true),
+        spts(&sp.sm, true),
     ));
     let n_mesh = (c.fmax / c.f_mesh) as usize;
     let every = n_mesh.div_ceil(16).max(1);
@@ -231,6 +264,14 @@ pub(crate) fn section(c: &Ctx, dir: &Path, out: &mut Out) -> Result<String, Repo
     draw_panels(&f, (1400, 700), &[ps])?;
     out.files.push(f);
 
+    Ok(())
+}
+
+/// The zoomable spectrum's data: every bin up to fmax of the three series (dB × 100 as
+/// base64 i16, the model below its floor as no data), the line groups.
+fn interactive_data(c: &Ctx, sp: &Spectra) -> Data {
+    let inp = c.inp;
+    let (nb, first, floor, peak, df) = (sp.nb, sp.first, sp.floor, sp.peak, sp.df);
     // interactive data: every bin up to fmax
     let q = |s: &Spectrum, cut: bool| -> String {
         let mut b = Vec::with_capacity(2 * (nb - first));
@@ -245,9 +286,9 @@ pub(crate) fn section(c: &Ctx, dir: &Path, out: &mut Out) -> Result<String, Repo
         }
         b64(&b)
     };
-    let noise_db = db(noise);
+    let noise_db = db(sp.noise);
     let fz = c.f_mesh;
-    let d = Data {
+    Data {
         title: format!("{}: spectra (Hann), df = {:.4} Hz", inp.record, df),
         xlabel: "frequency [Hz]".into(),
         ylabel: format!("amplitude [dB re 1 {}]", inp.unit),
@@ -264,21 +305,29 @@ pub(crate) fn section(c: &Ctx, dir: &Path, out: &mut Out) -> Result<String, Repo
             SeriesData {
                 label: "residual",
                 color: "#008c3c",
-                data: q(&sr, false),
+                data: q(&sp.sr, false),
             },
             SeriesData {
                 label: "measured",
                 color: "rgba(70,70,70,0.75)",
-                data: q(&sy, false),
+                data: q(&sp.sy, false),
             },
             SeriesData {
                 label: "model",
                 color: "#d22828",
-                data: q(&sm, true),
+                data: q(&sp.sm, true),
             },
         ],
         groups: groups(c),
-    };
+    }
+}
+
+pub(crate) fn section(c: &Ctx, dir: &Path, out: &mut Out) -> Result<String, ReportError> {
+    let inp = c.inp;
+    let sp = Spectra::new(c);
+    let (df, nb, first, floor) = (sp.df, sp.nb, sp.first, sp.floor);
+    static_figure(c, &sp, dir, out)?;
+    let d = interactive_data(c, &sp);
     let json = serde_json::to_string(&d)
         .unwrap_or_default()
         .replace("</", "<\\/");

@@ -16,7 +16,7 @@
 //! the first of carriers, sidebands (l ascending), orders. The rest is `residual_elsewhere`.
 
 use crate::fit::result::{EnergyPart, MeshBudget, ShaftBudget, TrainBudget};
-use crate::model::train::TermOwner;
+use crate::model::train::{TermOwner, Train};
 use crate::model::Model;
 use crate::spectrum::fft_real;
 
@@ -37,6 +37,25 @@ enum Line {
     Order(usize),
 }
 
+/// The model's parts by owner: per shaft its harmonics and its modulations, per mesh its
+/// carriers and the sidebands its shafts' modulations put there, and what no group owns.
+struct ModelParts {
+    harm: Vec<EnergyPart>,
+    modu: Vec<EnergyPart>,
+    carr: Vec<EnergyPart>,
+    side: Vec<EnergyPart>,
+    rest: Vec<f64>,
+}
+
+/// The residual's energy by line owner: per mesh its carriers and (per shaft) sidebands,
+/// per shaft its orders, and the rest.
+struct ResidualParts {
+    r_carr: Vec<f64>,
+    r_side: Vec<Vec<f64>>,
+    r_ord: Vec<f64>,
+    r_else: f64,
+}
+
 /// The budget of the model `model` at internal parameters `x` on the record `y` (rate
 /// `fs`) by shaft and by mesh; None without a gear train.
 pub fn train_budget(model: &Model, x: &[f64], y: &[f64], fs: f64) -> Option<TrainBudget> {
@@ -46,13 +65,9 @@ pub fn train_budget(model: &Model, x: &[f64], y: &[f64], fs: f64) -> Option<Trai
         return None;
     }
     let nf = n as f64;
-    let eval = |x: &[f64]| {
-        let mut v = vec![0.0; n];
-        model.eval_range(x, fs, 0, &mut v);
-        v
-    };
     let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(p, q)| p * q).sum::<f64>();
-    let yhat = eval(x);
+    let mut yhat = vec![0.0; n];
+    model.eval_range(x, fs, 0, &mut yhat);
     let c0 = x[model.i_c0];
     let base: Vec<f64> = yhat.iter().map(|v| v - c0).collect();
     let mean = y.iter().sum::<f64>() / nf;
@@ -65,122 +80,33 @@ pub fn train_budget(model: &Model, x: &[f64], y: &[f64], fs: f64) -> Option<Trai
         share: dot(p, &base) / e_y,
         ms: dot(p, p) / nf,
     };
-
-    // the model's parts
-    let (ns, nm) = (train.shafts.len(), train.meshes.len());
-    let mut harm = vec![EnergyPart::default(); ns];
-    let mut modu = vec![EnergyPart::default(); ns];
-    let mut carr = vec![EnergyPart::default(); nm];
-    let mut side = vec![EnergyPart::default(); nm];
-    let mut rest = base.clone();
-    let cfg = &model.config;
-    for g in train.term_groups(cfg.nl, cfg.m, cfg.m_total()) {
-        let idx: Vec<usize> = g
-            .params
-            .iter()
-            .filter_map(|p| model.params.index(p))
-            .collect();
-        if idx.is_empty() {
-            continue;
-        }
-        let mut x0 = x.to_vec();
-        idx.iter().for_each(|&i| x0[i] = 0.0);
-        let piece: Vec<f64> = yhat.iter().zip(eval(&x0)).map(|(a, b)| a - b).collect();
-        rest.iter_mut().zip(&piece).for_each(|(r, p)| *r -= p);
-        let e = part(&piece);
-        match g.owner {
-            TermOwner::Harmonics { shaft } => harm[shaft] = add(harm[shaft], e),
-            TermOwner::Carriers { mesh } => carr[mesh] = add(carr[mesh], e),
-            TermOwner::Modulation { shaft, mesh } => {
-                modu[shaft] = add(modu[shaft], e);
-                side[mesh] = add(side[mesh], e);
-            }
-        }
-    }
+    let nm = train.meshes.len();
+    let ModelParts {
+        harm,
+        modu,
+        carr,
+        side,
+        rest,
+    } = model_parts(model, train, x, fs, &yhat, &base, &part);
 
     // the residual's bins
     let res: Vec<f64> = y.iter().zip(&yhat).map(|(a, b)| a - b).collect();
     let jtot = dot(&res, &res);
-    let spec = fft_real(&res);
-    let df = fs / nf;
     let f_r = x[model.i_fr];
-    let f_s: Vec<f64> = train.shafts.iter().map(|s| s.ratio() * f_r).collect();
-    let f_m: Vec<f64> = (0..nm)
-        .map(|j| {
-            let (a, b) = train.mesh_order(j);
-            a as f64 / b as f64 * f_r
-        })
-        .collect();
+    let (f_s, f_m) = train_freqs(train, f_r);
     let slowest = f_s.iter().copied().fold(f64::INFINITY, f64::min);
-    let hw = (3.0 * fs / nf).max(df).min(0.25 * slowest);
-    let nyq = 0.5 * fs;
-    let mut lines: Vec<(f64, Line)> = Vec::new();
-    if f_r > 0.0 && hw > 0.0 {
-        for (j, &fm) in f_m.iter().enumerate() {
-            let mut k = 1.0;
-            while k * fm <= nyq {
-                lines.push((k * fm, Line::Carrier(j)));
-                k += 1.0;
-            }
-        }
-        for l in 1..=SIDEBANDS {
-            for (j, &fm) in f_m.iter().enumerate() {
-                for (s, _) in train.meshes[j].gears {
-                    let d = l as f64 * f_s[s];
-                    let mut k = 1.0;
-                    while k * fm - d <= nyq {
-                        for f in [k * fm - d, k * fm + d] {
-                            if f > 0.0 && f <= nyq {
-                                lines.push((f, Line::Sideband(j, s)));
-                            }
-                        }
-                        k += 1.0;
-                    }
-                }
-            }
-        }
-        let f_low = f_m.iter().copied().fold(f64::INFINITY, f64::min).min(nyq);
-        for (s, &f) in f_s.iter().enumerate() {
-            let mut k = 1.0;
-            while k * f < f_low - hw {
-                lines.push((k * f, Line::Order(s)));
-                k += 1.0;
-            }
-        }
-    }
-    let nb = n / 2 + 1;
-    let mut best = vec![f64::INFINITY; nb];
-    let mut owner: Vec<Option<Line>> = vec![None; nb];
-    for &(f, line) in &lines {
-        let lo = (((f - hw) / df).ceil().max(1.0)) as usize;
-        let hi = (((f + hw) / df).floor() as usize).min(nb - 1);
-        for i in lo..=hi {
-            let d = (i as f64 * df - f).abs();
-            // strictly nearer: on a tie the line listed first keeps the bin
-            if d <= hw * (1.0 + 1e-12) && d < best[i] {
-                best[i] = d;
-                owner[i] = Some(line);
-            }
-        }
-    }
-    let mut r_carr = vec![0.0; nm];
-    let mut r_side = vec![vec![0.0; ns]; nm];
-    let mut r_ord = vec![0.0; ns];
-    let mut r_else = 0.0;
-    for (i, c) in spec.iter().enumerate().take(nb) {
-        let w = if i == 0 || (n.is_multiple_of(2) && i == n / 2) {
-            1.0
-        } else {
-            2.0
-        };
-        let e = w * c.norm_sqr() / nf;
-        match owner[i] {
-            Some(Line::Carrier(j)) => r_carr[j] += e,
-            Some(Line::Sideband(j, s)) => r_side[j][s] += e,
-            Some(Line::Order(s)) => r_ord[s] += e,
-            None => r_else += e,
-        }
-    }
+    let hw = (3.0 * fs / nf).max(fs / nf).min(0.25 * slowest);
+    let lines = if f_r > 0.0 && hw > 0.0 {
+        train_lines(train, &f_s, &f_m, hw, 0.5 * fs)
+    } else {
+        Vec::new()
+    };
+    let ResidualParts {
+        r_carr,
+        r_side,
+        r_ord,
+        r_else,
+    } = residual_parts(&res, fs, &lines, hw, (train.shafts.len(), nm));
     let rpart = |e: f64| EnergyPart {
         share: e / e_y,
         ms: e / nf,
@@ -229,4 +155,166 @@ pub fn train_budget(model: &Model, x: &[f64], y: &[f64], fs: f64) -> Option<Trai
         shafts,
         meshes,
     })
+}
+
+/// Each shaft's speed and each mesh's frequency at shaft speed f_r.
+fn train_freqs(train: &Train, f_r: f64) -> (Vec<f64>, Vec<f64>) {
+    let f_s: Vec<f64> = train.shafts.iter().map(|s| s.ratio() * f_r).collect();
+    let f_m: Vec<f64> = (0..train.meshes.len())
+        .map(|j| {
+            let (a, b) = train.mesh_order(j);
+            a as f64 / b as f64 * f_r
+        })
+        .collect();
+    (f_s, f_m)
+}
+
+/// The model's parts: each of the train's term groups zeroed in turn, what goes is its part
+/// (Eq. 12 is linear and additive in them), scored by `part`.
+fn model_parts(
+    model: &Model,
+    train: &Train,
+    x: &[f64],
+    fs: f64,
+    yhat: &[f64],
+    base: &[f64],
+    part: &dyn Fn(&[f64]) -> EnergyPart,
+) -> ModelParts {
+    let n = yhat.len();
+    let eval = |x: &[f64]| {
+        let mut v = vec![0.0; n];
+        model.eval_range(x, fs, 0, &mut v);
+        v
+    };
+    let (ns, nm) = (train.shafts.len(), train.meshes.len());
+    let mut harm = vec![EnergyPart::default(); ns];
+    let mut modu = vec![EnergyPart::default(); ns];
+    let mut carr = vec![EnergyPart::default(); nm];
+    let mut side = vec![EnergyPart::default(); nm];
+    let mut rest = base.to_vec();
+    let cfg = &model.config;
+    for g in train.term_groups(cfg.nl, cfg.m, cfg.m_total()) {
+        let idx: Vec<usize> = g
+            .params
+            .iter()
+            .filter_map(|p| model.params.index(p))
+            .collect();
+        if idx.is_empty() {
+            continue;
+        }
+        let mut x0 = x.to_vec();
+        idx.iter().for_each(|&i| x0[i] = 0.0);
+        let piece: Vec<f64> = yhat.iter().zip(eval(&x0)).map(|(a, b)| a - b).collect();
+        rest.iter_mut().zip(&piece).for_each(|(r, p)| *r -= p);
+        let e = part(&piece);
+        match g.owner {
+            TermOwner::Harmonics { shaft } => harm[shaft] = add(harm[shaft], e),
+            TermOwner::Carriers { mesh } => carr[mesh] = add(carr[mesh], e),
+            TermOwner::Modulation { shaft, mesh } => {
+                modu[shaft] = add(modu[shaft], e);
+                side[mesh] = add(side[mesh], e);
+            }
+        }
+    }
+    ModelParts {
+        harm,
+        modu,
+        carr,
+        side,
+        rest,
+    }
+}
+
+/// The train's lines below `nyq` in the order a shared bin goes to the first: every mesh's
+/// carriers k f_mesh, their sidebands k f_mesh ± l f_s (l ascending), each shaft's orders
+/// n f_s below the lowest mesh line (less `hw`).
+fn train_lines(train: &Train, f_s: &[f64], f_m: &[f64], hw: f64, nyq: f64) -> Vec<(f64, Line)> {
+    let mut lines: Vec<(f64, Line)> = Vec::new();
+    for (j, &fm) in f_m.iter().enumerate() {
+        let mut k = 1.0;
+        while k * fm <= nyq {
+            lines.push((k * fm, Line::Carrier(j)));
+            k += 1.0;
+        }
+    }
+    for l in 1..=SIDEBANDS {
+        for (j, &fm) in f_m.iter().enumerate() {
+            for (s, _) in train.meshes[j].gears {
+                let d = l as f64 * f_s[s];
+                let mut k = 1.0;
+                while k * fm - d <= nyq {
+                    for f in [k * fm - d, k * fm + d] {
+                        if f > 0.0 && f <= nyq {
+                            lines.push((f, Line::Sideband(j, s)));
+                        }
+                    }
+                    k += 1.0;
+                }
+            }
+        }
+    }
+    let f_low = f_m.iter().copied().fold(f64::INFINITY, f64::min).min(nyq);
+    for (s, &f) in f_s.iter().enumerate() {
+        let mut k = 1.0;
+        while k * f < f_low - hw {
+            lines.push((k * f, Line::Order(s)));
+            k += 1.0;
+        }
+    }
+    lines
+}
+
+/// Each bin of the residual's unpadded periodogram (Parseval) given to the nearest of
+/// `lines` within ±hw (on a tie the line listed first), summed by owner; `(ns, nm)` the
+/// train's shafts and meshes.
+fn residual_parts(
+    res: &[f64],
+    fs: f64,
+    lines: &[(f64, Line)],
+    hw: f64,
+    (ns, nm): (usize, usize),
+) -> ResidualParts {
+    let n = res.len();
+    let nf = n as f64;
+    let spec = fft_real(res);
+    let df = fs / nf;
+    let nb = n / 2 + 1;
+    let mut best = vec![f64::INFINITY; nb];
+    let mut owner: Vec<Option<Line>> = vec![None; nb];
+    for &(f, line) in lines {
+        let lo = (((f - hw) / df).ceil().max(1.0)) as usize;
+        let hi = (((f + hw) / df).floor() as usize).min(nb - 1);
+        for i in lo..=hi {
+            let d = (i as f64 * df - f).abs();
+            // strictly nearer: on a tie the line listed first keeps the bin
+            if d <= hw * (1.0 + 1e-12) && d < best[i] {
+                best[i] = d;
+                owner[i] = Some(line);
+            }
+        }
+    }
+    let mut r_carr = vec![0.0; nm];
+    let mut r_side = vec![vec![0.0; ns]; nm];
+    let mut r_ord = vec![0.0; ns];
+    let mut r_else = 0.0;
+    for (i, c) in spec.iter().enumerate().take(nb) {
+        let w = if i == 0 || (n.is_multiple_of(2) && i == n / 2) {
+            1.0
+        } else {
+            2.0
+        };
+        let e = w * c.norm_sqr() / nf;
+        match owner[i] {
+            Some(Line::Carrier(j)) => r_carr[j] += e,
+            Some(Line::Sideband(j, s)) => r_side[j][s] += e,
+            Some(Line::Order(s)) => r_ord[s] += e,
+            None => r_else += e,
+        }
+    }
+    ResidualParts {
+        r_carr,
+        r_side,
+        r_ord,
+        r_else,
+    }
 }

@@ -10,7 +10,7 @@ use super::train_budget::SIDEBANDS;
 use super::units::{sig, signal_scale};
 use super::{Out, ReportError};
 use crate::diagnose::pct;
-use crate::fit::result::EnergyPart;
+use crate::fit::result::{EnergyPart, TrainBudget};
 
 pub(crate) fn section(c: &Ctx, dir: &Path, out: &mut Out) -> Result<String, ReportError> {
     let Some(b) = &c.train_budget else {
@@ -33,48 +33,7 @@ pub(crate) fn section(c: &Ctx, dir: &Path, out: &mut Out) -> Result<String, Repo
     // a percentage to 3 digits; a projection within rounding of 0 (|share| < 1e-9) is 0
     let pc = |v: f64| sig(if v.abs() < 1e-9 { 0.0 } else { 100.0 * v }, 3);
 
-    let mut bars: Vec<Bar> = Vec::new();
-    // as the band budget's figure: parts below 0.001 % of the record are left out
-    let mut bar = |label: String, p: &EnergyPart, what: &str| {
-        if p.share > 1e-5 {
-            bars.push(Bar {
-                label,
-                value: 100.0 * p.share,
-                note: format!("{} of the record{what}", pct(p.share)),
-            });
-        }
-    };
-    for s in &b.shafts {
-        bar(format!("{}: harmonics", s.name), &s.harmonics, " (model)");
-        bar(format!("{}: modulation", s.name), &s.modulation, " (model)");
-    }
-    for m in &b.meshes {
-        bar(format!("{}: carriers", m.name), &m.carriers, " (model)");
-    }
-    for s in &b.shafts {
-        bar(
-            format!("{}: orders (residual)", s.name),
-            &s.residual_orders,
-            " (residual)",
-        );
-        bar(
-            format!("{}: sidebands (residual)", s.name),
-            &s.residual_sidebands,
-            " (residual)",
-        );
-    }
-    for m in &b.meshes {
-        bar(
-            format!("{}: carriers (residual)", m.name),
-            &m.residual_carriers,
-            " (residual)",
-        );
-    }
-    bar(
-        "elsewhere (residual)".into(),
-        &b.residual_elsewhere,
-        " (residual)",
-    );
+    let bars = budget_bars(b);
     let f = dir.join("train_budget.svg");
     draw_bars(
         &f,
@@ -143,4 +102,52 @@ pub(crate) fn section(c: &Ctx, dir: &Path, out: &mut Out) -> Result<String, Repo
         bars.len()
     ));
     Ok(h)
+}
+
+/// The figure's bars: the model's parts by shaft and mesh, then the residual's; parts below
+/// 0.001 % of the record left out (as the band budget's figure).
+fn budget_bars(b: &TrainBudget) -> Vec<Bar> {
+    let mut bars: Vec<Bar> = Vec::new();
+    // as the band budget's figure: parts below 0.001 % of the record are left out
+    let mut bar = |label: String, p: &EnergyPart, what: &str| {
+        if p.share > 1e-5 {
+            bars.push(Bar {
+                label,
+                value: 100.0 * p.share,
+                note: format!("{} of the record{what}", pct(p.share)),
+            });
+        }
+    };
+    for s in &b.shafts {
+        bar(format!("{}: harmonics", s.name), &s.harmonics, " (model)");
+        bar(format!("{}: modulation", s.name), &s.modulation, " (model)");
+    }
+    for m in &b.meshes {
+        bar(format!("{}: carriers", m.name), &m.carriers, " (model)");
+    }
+    for s in &b.shafts {
+        bar(
+            format!("{}: orders (residual)", s.name),
+            &s.residual_orders,
+            " (residual)",
+        );
+        bar(
+            format!("{}: sidebands (residual)", s.name),
+            &s.residual_sidebands,
+            " (residual)",
+        );
+    }
+    for m in &b.meshes {
+        bar(
+            format!("{}: carriers (residual)", m.name),
+            &m.residual_carriers,
+            " (residual)",
+        );
+    }
+    bar(
+        "elsewhere (residual)".into(),
+        &b.residual_elsewhere,
+        " (residual)",
+    );
+    bars
 }
