@@ -161,9 +161,9 @@ fn bad(msg: String) -> PhysicsError {
     PhysicsError::BadOptions(msg)
 }
 
-/// Simulate the outlet pressure record.
-pub fn simulate(spec: &PumpSpec, opts: &SimOptions) -> Result<SimResult, PhysicsError> {
-    spec.validate()?;
+/// The options checked against the spec; the clearance the run uses (the option's or the
+/// spec's).
+fn check_options(spec: &PumpSpec, opts: &SimOptions) -> Result<f64, PhysicsError> {
     if !(opts.fs.is_finite() && opts.fs > 0.0) {
         return Err(bad(format!("fs = {} must be > 0", opts.fs)));
     }
@@ -201,40 +201,36 @@ pub fn simulate(spec: &PumpSpec, opts: &SimOptions) -> Result<SimResult, Physics
     if !(opts.warmup.is_finite() && opts.warmup >= 0.0) {
         return Err(bad(format!("warmup = {} must be >= 0", opts.warmup)));
     }
+    Ok(d_gap)
+}
 
-    let kin = Kinematics::new(spec, opts.breakage, opts.broken_tooth);
-    let leak = LeakageModel::new(spec, d_gap, opts.breakage, opts.broken_tooth);
-    let gain = spec.oil.bulk_modulus / spec.circuit.outlet_volume;
-    let rhs = Rhs {
-        kin: &kin,
-        leak: &leak,
-        gain,
-        p_in: spec.circuit.inlet_pressure,
-        p_t: spec.circuit.tank_pressure,
-        k: spec.orifice_k(),
-    };
-    let omega = spec.omega();
-    let n = (opts.duration * opts.fs).round() as usize;
-    if n == 0 {
-        return Err(bad("duration * fs rounds to 0 samples".into()));
-    }
-    let h = 1.0 / (opts.fs * opts.substeps as f64);
-    let n_warm_sub = (opts.warmup / h).round() as usize;
+/// What the integration gives: the recorded samples, the pressure at the record's start
+/// and end, the flows integrated over the record (kinematic, load, series and radial
+/// leakage), the largest |λ| h, and whether contact was lost.
+struct Run {
+    pressure: Vec<f64>,
+    p_start: f64,
+    p_end: f64,
+    ik: f64,
+    il: f64,
+    is: f64,
+    ir: f64,
+    max_lh: f64,
+    contact_loss: bool,
+}
 
-    // Initial state: quasi-static balance at the mean flow.
-    let q_mean = kinematics::mean_flow(spec);
-    let mut p = {
-        let mut p = spec.circuit.target_mean_pressure;
-        for _ in 0..60 {
-            let lc = leak.eval(0.0);
-            let r = q_mean - lc.total(p - rhs.p_in) - rhs.load(p);
-            let d = -(lc.a_series + lc.a_radial) - rhs.dload(p);
-            p -= r / d;
-        }
-        p
-    };
+/// RK4 on dp/dt from the quasi-static start `p`, `n_warm_sub` warm-up substeps then `n`
+/// samples of `substeps` each (step h), the flows integrated by Simpson's rule over the
+/// record.
+fn integrate(
+    rhs: &Rhs,
+    opts: &SimOptions,
+    omega: f64,
+    mut p: f64,
+    (n, n_warm_sub, h): (usize, usize, f64),
+) -> Result<Run, PhysicsError> {
+    let (kin, gain) = (rhs.kin, rhs.gain);
     let lam = |p: f64, lc: &LeakCoeffs| gain * (lc.a_series + lc.a_radial + rhs.dload(p));
-
     let t0 = -(n_warm_sub as f64) * h;
     let theta_at = |i: usize| opts.theta_start + omega * (t0 + i as f64 * h);
     let total_sub = n_warm_sub + n * opts.substeps;
@@ -281,11 +277,21 @@ pub fn simulate(spec: &PumpSpec, opts: &SimOptions) -> Result<SimResult, Physics
         }
         a0 = a1;
     }
-    let t_rec = n as f64 / opts.fs;
-    let storage = (p - p_start) / gain / t_rec;
+    Ok(Run {
+        pressure,
+        p_start,
+        p_end: p,
+        ik,
+        il,
+        is,
+        ir,
+        max_lh,
+        contact_loss,
+    })
+}
 
-    let pressure_clean = pressure.clone();
-    let mean_pressure = pressure_clean.iter().sum::<f64>() / n as f64;
+/// The recorded pressure with the options' white noise (seeded) and quantization.
+fn measured(mut pressure: Vec<f64>, opts: &SimOptions) -> Result<Vec<f64>, PhysicsError> {
     if opts.noise_pa > 0.0 {
         let mut rng = StdRng::seed_from_u64(opts.seed);
         let nd = Normal::new(0.0, opts.noise_pa).map_err(|e| bad(e.to_string()))?;
@@ -298,6 +304,54 @@ pub fn simulate(spec: &PumpSpec, opts: &SimOptions) -> Result<SimResult, Physics
             *x = (*x / q).round() * q;
         }
     }
+    Ok(pressure)
+}
+
+/// Simulate the outlet pressure record.
+pub fn simulate(spec: &PumpSpec, opts: &SimOptions) -> Result<SimResult, PhysicsError> {
+    spec.validate()?;
+    let d_gap = check_options(spec, opts)?;
+    let z = spec.gear.teeth;
+
+    let kin = Kinematics::new(spec, opts.breakage, opts.broken_tooth);
+    let leak = LeakageModel::new(spec, d_gap, opts.breakage, opts.broken_tooth);
+    let gain = spec.oil.bulk_modulus / spec.circuit.outlet_volume;
+    let rhs = Rhs {
+        kin: &kin,
+        leak: &leak,
+        gain,
+        p_in: spec.circuit.inlet_pressure,
+        p_t: spec.circuit.tank_pressure,
+        k: spec.orifice_k(),
+    };
+    let omega = spec.omega();
+    let n = (opts.duration * opts.fs).round() as usize;
+    if n == 0 {
+        return Err(bad("duration * fs rounds to 0 samples".into()));
+    }
+    let h = 1.0 / (opts.fs * opts.substeps as f64);
+    let n_warm_sub = (opts.warmup / h).round() as usize;
+
+    // Initial state: quasi-static balance at the mean flow.
+    let q_mean = kinematics::mean_flow(spec);
+    let p = {
+        let mut p = spec.circuit.target_mean_pressure;
+        for _ in 0..60 {
+            let lc = leak.eval(0.0);
+            let r = q_mean - lc.total(p - rhs.p_in) - rhs.load(p);
+            let d = -(lc.a_series + lc.a_radial) - rhs.dload(p);
+            p -= r / d;
+        }
+        p
+    };
+    let run = integrate(&rhs, opts, omega, p, (n, n_warm_sub, h))?;
+    let (ik, il, is, ir) = (run.ik, run.il, run.is, run.ir);
+    let t_rec = n as f64 / opts.fs;
+    let storage = (run.p_end - run.p_start) / gain / t_rec;
+
+    let pressure_clean = run.pressure.clone();
+    let mean_pressure = pressure_clean.iter().sum::<f64>() / n as f64;
+    let pressure = measured(run.pressure, opts)?;
     let pitch = 2.0 * PI / z as f64;
     let geo = spec.geometry();
     let half = if opts.breakage > 0.0 {
@@ -331,7 +385,7 @@ pub fn simulate(spec: &PumpSpec, opts: &SimOptions) -> Result<SimResult, Physics
         ideal_flow: q_mean,
         storage_flow: storage,
         orifice_k: rhs.k,
-        max_lambda_h: max_lh,
-        contact_loss,
+        max_lambda_h: run.max_lh,
+        contact_loss: run.contact_loss,
     })
 }

@@ -197,6 +197,13 @@ impl PumpSpec {
 
     /// Check every field and the derived geometry; the first problem is returned as one line.
     pub fn validate(&self) -> Result<(), PhysicsError> {
+        self.validate_gear()?;
+        self.validate_circuit()?;
+        self.validate_geometry()
+    }
+
+    /// The gear's fields: tooth count, module, angles, coefficients, centre distance.
+    fn validate_gear(&self) -> Result<(), PhysicsError> {
         let g = &self.gear;
         if !(6..=40).contains(&g.teeth) {
             return Err(err(format!(
@@ -228,6 +235,11 @@ impl PumpSpec {
                 g.centre_distance, a_std
             )));
         }
+        Ok(())
+    }
+
+    /// The clearances, the oil and the circuit.
+    fn validate_circuit(&self) -> Result<(), PhysicsError> {
         let c = &self.clearance;
         check_range("clearance.d_gap", c.d_gap, 0.1e-6, 1e-3, "m")?;
         check_range("clearance.tip", c.tip, 1e-6, 1e-3, "m")?;
@@ -275,6 +287,13 @@ impl PumpSpec {
                 k.target_mean_pressure
             )));
         }
+        Ok(())
+    }
+
+    /// The derived geometry (root clearance, contact ratio, involute contact, tip land) and
+    /// the casing's sealing arc against it.
+    fn validate_geometry(&self) -> Result<(), PhysicsError> {
+        let g = &self.gear;
         let geo = self.geometry_unchecked();
         if geo.r_a + geo.r_f >= g.centre_distance {
             // tip of one gear would touch the root of the other: need r_a + r_f < a
