@@ -96,10 +96,17 @@ pub fn sensitivity_record(
             crate::sensitivity::profile_likelihood(&model, &rec.samples, rec.fs, &x, &params)?;
         fit.obs.end();
     }
+    write_outputs(&s, likelihood, out)?;
+    Ok(s)
+}
+
+/// `sensitivity.json`, `profiles.csv`, `profiles.svg`, `correlation.svg` into `out`, and
+/// with `likelihood` `likelihood.csv` and `likelihood.svg`.
+fn write_outputs(s: &crate::sensitivity::Sensitivity, likelihood: bool, out: &Path) -> Result<()> {
     std::fs::create_dir_all(out).map_err(|e| fail!("{}: {e}", out.display()))?;
     write_file(
         &out.join("sensitivity.json"),
-        serde_json::to_string_pretty(&s)?.as_bytes(),
+        serde_json::to_string_pretty(s)?.as_bytes(),
     )?;
     let mut w = csv::Writer::from_writer(Vec::new());
     w.write_record(["param", "value", "rel_dJ", "mesh_amplitudes"])?;
@@ -116,7 +123,7 @@ pub fn sensitivity_record(
     }
     let bytes = w.into_inner().map_err(|e| fail!("profiles.csv: {e}"))?;
     write_file(&out.join("profiles.csv"), &bytes)?;
-    crate::sensitivity::plot(&s, &out.join("profiles.svg"), &out.join("correlation.svg"))?;
+    crate::sensitivity::plot(s, &out.join("profiles.svg"), &out.join("correlation.svg"))?;
     if likelihood {
         let mut w = csv::Writer::from_writer(Vec::new());
         w.write_record(["param", "value", "dj_sigma2"])?;
@@ -129,5 +136,5 @@ pub fn sensitivity_record(
         write_file(&out.join("likelihood.csv"), &bytes)?;
         crate::sensitivity::plot_likelihood(&s.likelihood, &out.join("likelihood.svg"))?;
     }
-    Ok(s)
+    Ok(())
 }

@@ -1,7 +1,7 @@
 //! `pulsefit diagnose`: which effect the model lacks, ranked by ΔBIC, and the residual
 //! lines nothing explains.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::Result;
 
@@ -10,6 +10,7 @@ use super::flags::{ModelFlags, RecordFlags};
 use super::open;
 use super::out::{fmt_amp, named, outln, write_json};
 use pulsefit::app;
+use pulsefit::diagnose::Diagnosis;
 use pulsefit::observe::Obs;
 
 /// Which effect is missing, ranked by how far adding it lowers the error (ΔBIC)
@@ -74,51 +75,7 @@ pub fn run(a: Args, obs: &Obs) -> Result<()> {
         100.0 * d.rel_error,
         100.0 * d.noise_floor_rel
     );
-    if !d.suggestions.is_empty() {
-        outln!(
-            "{:<16} {:>12} {:>14} {:>14}  evidence",
-            "effect",
-            "error after",
-            "ΔBIC",
-            "refit on"
-        );
-        let mut short = None;
-        for sg in &d.suggestions {
-            let on = if sg.full_refit {
-                "whole record".to_string()
-            } else {
-                let s = sg.rank_samples as f64 / r.fs;
-                short = Some(s);
-                format!("first {s:.1} s")
-            };
-            outln!(
-                "{:<16} {:>11.4}% {:>14.1} {:>14}  {}",
-                sg.effect,
-                100.0 * sg.rel_error_after,
-                sg.delta_bic,
-                on,
-                sg.evidence
-            );
-        }
-        if let Some(s) = short {
-            // the ranking stretch is why a lower ΔBIC can come with a higher "error after"
-            outln!(
-                "(rows refitted on the first {s:.1} s only: their ΔBIC is on that stretch, and \
-                 their error after is that short fit extrapolated over the whole record; the \
-                 rows refitted on the whole record rank first)"
-            );
-        }
-        outln!(
-            "next: pulsefit fit {} --model {} --add {}",
-            file.display(),
-            spec,
-            if d.suggestions[0].add.is_empty() {
-                &d.suggestions[0].effect
-            } else {
-                &d.suggestions[0].add
-            }
-        );
-    }
+    print_suggestions(&d, file, &spec, r.fs);
     // a proposal that does not pay for its parameters is not named
     for sg in d.suggestions.iter().filter(|t| t.proposal.is_some()) {
         let p = sg.proposal.as_ref().unwrap();
@@ -130,27 +87,7 @@ pub fn run(a: Args, obs: &Obs) -> Result<()> {
         );
         outln!("  model file: {}", p.file);
     }
-    if !d.unexplained.is_empty() {
-        let unit = r.unit.label();
-        outln!("unexplained lines ({}):", d.unexplained.len());
-        outln!(
-            "{:>11} {:>10} {:>10} {:>14}  name",
-            "freq Hz",
-            "order f_r",
-            "order f_z",
-            "amplitude"
-        );
-        for u in d.unexplained.iter().take(20) {
-            outln!(
-                "{:>11.4} {:>10.4} {:>10.4} {:>14}  {}",
-                u.freq_hz,
-                u.order_fr,
-                u.order_fz,
-                fmt_amp(u.amplitude_pa, unit),
-                u.name
-            );
-        }
-    }
+    print_unexplained(&d, r.unit.label());
     if let Some(j) = a.json {
         write_json(&j, &d)?;
     }
@@ -159,4 +96,80 @@ pub fn run(a: Args, obs: &Obs) -> Result<()> {
         outln!("report: {}", s.index.display());
     }
     Ok(())
+}
+
+/// The suggestions' table (the rows refitted on the ranking stretch only noted), and the
+/// command that adds the first.
+fn print_suggestions(d: &Diagnosis, file: &Path, spec: &str, fs: f64) {
+    if d.suggestions.is_empty() {
+        return;
+    }
+    outln!(
+        "{:<16} {:>12} {:>14} {:>14}  evidence",
+        "effect",
+        "error after",
+        "ΔBIC",
+        "refit on"
+    );
+    let mut short = None;
+    for sg in &d.suggestions {
+        let on = if sg.full_refit {
+            "whole record".to_string()
+        } else {
+            let s = sg.rank_samples as f64 / fs;
+            short = Some(s);
+            format!("first {s:.1} s")
+        };
+        outln!(
+            "{:<16} {:>11.4}% {:>14.1} {:>14}  {}",
+            sg.effect,
+            100.0 * sg.rel_error_after,
+            sg.delta_bic,
+            on,
+            sg.evidence
+        );
+    }
+    if let Some(s) = short {
+        // the ranking stretch is why a lower ΔBIC can come with a higher "error after"
+        outln!(
+            "(rows refitted on the first {s:.1} s only: their ΔBIC is on that stretch, and \
+             their error after is that short fit extrapolated over the whole record; the \
+             rows refitted on the whole record rank first)"
+        );
+    }
+    outln!(
+        "next: pulsefit fit {} --model {} --add {}",
+        file.display(),
+        spec,
+        if d.suggestions[0].add.is_empty() {
+            &d.suggestions[0].effect
+        } else {
+            &d.suggestions[0].add
+        }
+    );
+}
+
+/// The first 20 residual lines nothing explains.
+fn print_unexplained(d: &Diagnosis, unit: &str) {
+    if d.unexplained.is_empty() {
+        return;
+    }
+    outln!("unexplained lines ({}):", d.unexplained.len());
+    outln!(
+        "{:>11} {:>10} {:>10} {:>14}  name",
+        "freq Hz",
+        "order f_r",
+        "order f_z",
+        "amplitude"
+    );
+    for u in d.unexplained.iter().take(20) {
+        outln!(
+            "{:>11.4} {:>10.4} {:>10.4} {:>14}  {}",
+            u.freq_hz,
+            u.order_fr,
+            u.order_fz,
+            fmt_amp(u.amplitude_pa, unit),
+            u.name
+        );
+    }
 }

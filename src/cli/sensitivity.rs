@@ -10,6 +10,7 @@ use super::open;
 use super::out::{fmt_se, fmt_value, named, outln, unit_for};
 use pulsefit::app::{self, bad_input};
 use pulsefit::observe::Obs;
+use pulsefit::sensitivity::Sensitivity;
 
 /// How J and each mesh harmonic respond to each fault parameter around the fit; correlations
 #[derive(clap::Args)]
@@ -80,6 +81,16 @@ pub fn run(a: Args, obs: &Obs) -> Result<()> {
         &a.out,
     )?;
     let unit = r.unit.label();
+    print_profiles(&s, unit, a.span);
+    print_likelihood(&s, unit);
+    print_correlations(&s);
+    outln!("written: {}/{{{}}}", a.out.display(), names.join(", "));
+    Ok(())
+}
+
+/// The profiles' table: each parameter's value, standard error, and ΔJ/J and ΔA_1/A_1 at
+/// the ends of its span.
+fn print_profiles(s: &Sensitivity, unit: &str, span: f64) {
     outln!(
         "{:<10} {:>18} {:>16} {:>20} {:>22}",
         "param",
@@ -116,42 +127,51 @@ pub fn run(a: Args, obs: &Obs) -> Result<()> {
     }
     outln!(
         "(ΔJ/J and ΔA_1/A_1 are relative changes, dimensionless; span ±{} of the value)",
-        a.span
+        span
     );
-    if !s.likelihood.is_empty() {
-        outln!("profile likelihood (every other parameter re-fitted; ΔJ = σ̂²·χ²₁ quantile) beside the Jacobian's ±SE:");
+}
+
+/// The profile likelihood's intervals beside the Jacobian's ±1.96 SE (nothing without it).
+fn print_likelihood(s: &Sensitivity, unit: &str) {
+    if s.likelihood.is_empty() {
+        return;
+    }
+    outln!("profile likelihood (every other parameter re-fitted; ΔJ = σ̂²·χ²₁ quantile) beside the Jacobian's ±SE:");
+    outln!(
+        "{:<10} {:>38} {:>38} {:>38}  {}",
+        "param",
+        "LR 68 %",
+        "LR 95 %",
+        "±1.96 SE",
+        "agree?"
+    );
+    for p in &s.likelihood {
+        let u = unit_for(&p.name, unit);
+        let iv = |(a, b): (f64, f64), ends: (bool, bool)| {
+            format!(
+                "{}{} … {}{}",
+                if ends.0 { "[bound] " } else { "" },
+                fmt_value(&u, a),
+                fmt_value(&u, b),
+                if ends.1 { " [bound]" } else { "" }
+            )
+        };
         outln!(
             "{:<10} {:>38} {:>38} {:>38}  {}",
-            "param",
-            "LR 68 %",
-            "LR 95 %",
-            "±1.96 SE",
-            "agree?"
+            p.name,
+            iv(p.lr68, (false, false)),
+            iv(p.lr95, p.at_bound),
+            iv(p.se95, (false, false)),
+            match &p.disagree {
+                Some(w) => format!("DISAGREE ({w})"),
+                None => "yes".into(),
+            }
         );
-        for p in &s.likelihood {
-            let u = unit_for(&p.name, unit);
-            let iv = |(a, b): (f64, f64), ends: (bool, bool)| {
-                format!(
-                    "{}{} … {}{}",
-                    if ends.0 { "[bound] " } else { "" },
-                    fmt_value(&u, a),
-                    fmt_value(&u, b),
-                    if ends.1 { " [bound]" } else { "" }
-                )
-            };
-            outln!(
-                "{:<10} {:>38} {:>38} {:>38}  {}",
-                p.name,
-                iv(p.lr68, (false, false)),
-                iv(p.lr95, p.at_bound),
-                iv(p.se95, (false, false)),
-                match &p.disagree {
-                    Some(w) => format!("DISAGREE ({w})"),
-                    None => "yes".into(),
-                }
-            );
-        }
     }
+}
+
+/// The five strongest correlations.
+fn print_correlations(s: &Sensitivity) {
     let mut pairs = Vec::new();
     for i in 0..s.names.len() {
         for j in i + 1..s.names.len() {
@@ -168,6 +188,4 @@ pub fn run(a: Args, obs: &Obs) -> Result<()> {
             s.correlation[*i][*j]
         );
     }
-    outln!("written: {}/{{{}}}", a.out.display(), names.join(", "));
-    Ok(())
 }
