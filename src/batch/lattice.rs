@@ -206,26 +206,7 @@ impl Lattice {
             }
             right[(rw - 1) * n..rw * n].copy_from_slice(ys);
             // prod (lw × rw) += left right^T (left lw × n, right rw × n, row-major)
-            // SAFETY: the pointers and strides describe `left`, `right` (their first n
-            // columns per row) and `prod` exactly.
-            unsafe {
-                matrixmultiply::dgemm(
-                    lw,
-                    n,
-                    rw,
-                    1.0,
-                    left.as_ptr(),
-                    n as isize,
-                    1,
-                    right.as_ptr(),
-                    1,
-                    n as isize,
-                    1.0,
-                    prod.as_mut_ptr(),
-                    rw as isize,
-                    1,
-                );
-            }
+            add_product(&mut prod, &left, &right, (lw, rw, n));
             s0 += n;
         }
         prod
@@ -333,6 +314,33 @@ fn scaled_row(t: &mut [f64], src: usize, dst: usize, n: usize, w: &[f64]) {
     let (head, tail) = t.split_at_mut(dst);
     for ((d, &s), &wv) in tail[..n].iter_mut().zip(&head[src..src + n]).zip(&w[..n]) {
         *d = wv * s;
+    }
+}
+
+/// prod (lw × rw) += left right^T over the first n columns of each row of `left` (lw rows)
+/// and `right` (rw rows), all row-major.
+#[inline]
+fn add_product(prod: &mut [f64], left: &[f64], right: &[f64], (lw, rw, n): (usize, usize, usize)) {
+    assert!(prod.len() >= lw * rw && left.len() >= lw * n && right.len() >= rw * n);
+    // SAFETY: the pointers and strides describe `left`, `right` (their first n
+    // columns per row) and `prod` exactly.
+    unsafe {
+        matrixmultiply::dgemm(
+            lw,
+            n,
+            rw,
+            1.0,
+            left.as_ptr(),
+            n as isize,
+            1,
+            right.as_ptr(),
+            1,
+            n as isize,
+            1.0,
+            prod.as_mut_ptr(),
+            rw as isize,
+            1,
+        );
     }
 }
 

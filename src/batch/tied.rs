@@ -25,11 +25,18 @@ struct Level {
     zeta: f64,
 }
 
-/// Coefficients (relaxed layout, one per column of `basis`) of the least-squares solution of
-/// G c = b with `ties` (the basis's own) restored.
-pub fn solve(basis: &Basis, ties: &Ties, g: &[f64], b: &[f64]) -> Vec<f64> {
-    let p = basis.n_cols;
-    let c0 = Psd::new(g, p).solve(b);
+/// The unknowns of the tied system: the sideband levels, the relaxed columns of the tied
+/// sideband pairs ((c, d) of +n, then of −n, per level), the φ-free unknowns as (column,
+/// weight) lists.
+struct Unknowns {
+    levels: Vec<Level>,
+    rcol: Vec<usize>,
+    fcol: Vec<Vec<(usize, f64)>>,
+}
+
+/// The unknowns of `ties` on `p` columns, each carrier's ζ_m from the relaxed solution `c0`
+/// (a dropped carrier's lines stay free).
+fn unknowns(ties: &Ties, c0: &[f64], p: usize) -> Unknowns {
     let mut levels: Vec<Level> = Vec::new();
     // relaxed columns of the tied sideband pairs: (c, d) of +n, then of −n, per level
     let mut rcol: Vec<usize> = Vec::new();
@@ -61,8 +68,12 @@ pub fn solve(basis: &Basis, ties: &Ties, g: &[f64], b: &[f64]) -> Vec<f64> {
     for (k, _) in tied.iter().enumerate().filter(|(_, &t)| !t) {
         fcol.push(vec![(k, 1.0)]);
     }
-    let (f, r) = (fcol.len(), rcol.len());
-    // G_FF, b_F, G_RF (r × f), G_RR, b_R
+    Unknowns { levels, rcol, fcol }
+}
+
+/// G_FF (f × f) and b_F of the φ-free unknowns `fcol` from G (p × p) and b.
+fn gram_free(fcol: &[Vec<(usize, f64)>], g: &[f64], b: &[f64], p: usize) -> (Vec<f64>, Vec<f64>) {
+    let f = fcol.len();
     let mut gff = vec![0.0; f * f];
     let mut bf = vec![0.0; f];
     for i in 0..f {
@@ -77,39 +88,28 @@ pub fn solve(basis: &Basis, ties: &Ties, g: &[f64], b: &[f64]) -> Vec<f64> {
             gff[i * f + j] = gff[j * f + i];
         }
     }
-    let grf: Vec<f64> = rcol
-        .iter()
-        .flat_map(|&s| {
-            fcol.iter()
-                .map(move |cols| cols.iter().map(|&(c, wc)| wc * g[s * p + c]).sum::<f64>())
-        })
-        .collect();
-    let fac = Psd::new(&gff, f);
-    let xb = fac.solve(&bf);
-    let e_f: f64 = bf.iter().zip(&xb).map(|(u, v)| u * v).sum();
-    if r == 0 {
-        return expand(&fcol, &xb, &[], &[], p);
-    }
-    // X[s] = G_FF⁻¹ G_F,s; Schur complement S_R = G_RR − G_RF X, r_R = b_R − G_RF x_b
-    let xs: Vec<Vec<f64>> = (0..r)
-        .map(|s| fac.solve(&grf[s * f..(s + 1) * f]))
-        .collect();
-    let mut sr = vec![0.0; r * r];
-    let mut rr = vec![0.0; r];
-    for s in 0..r {
-        let gs = &grf[s * f..(s + 1) * f];
-        rr[s] = b[rcol[s]] - dot(gs, &xb);
-        for t in s..r {
-            let v = g[rcol[s] * p + rcol[t]] - dot(gs, &xs[t]);
-            sr[s * r + t] = v;
-            sr[t * r + s] = v;
-        }
-    }
-    let nw = 2 * levels.len();
-    // explained part of yᵀy at φ, with W's solution
-    let at = |phi: f64| -> (f64, Vec<f64>, Vec<[f64; 8]>) {
+    (gff, bf)
+}
+
+/// The sideband system after F's elimination: the Schur complement S_R (r × r), r_R, and
+/// the energy F explains alone.
+struct Sidebands<'a> {
+    levels: &'a [Level],
+    sr: Vec<f64>,
+    rr: Vec<f64>,
+    r: usize,
+    e_f: f64,
+}
+
+impl Sidebands<'_> {
+    /// The explained part of yᵀy at φ, with W's solution and per level the two columns of
+    /// T_W on its four relaxed columns.
+    fn at(&self, phi: f64) -> (f64, Vec<f64>, Vec<[f64; 8]>) {
+        let (sr, rr, r) = (&self.sr, &self.rr, self.r);
+        let nw = 2 * self.levels.len();
         // per level the two columns of T_W on its four relaxed columns
-        let tw: Vec<[f64; 8]> = levels
+        let tw: Vec<[f64; 8]> = self
+            .levels
             .iter()
             .map(|l| {
                 let (sp, cp) = (l.zeta + l.n * phi).sin_cos();
@@ -138,7 +138,53 @@ pub fn solve(basis: &Basis, ties: &Ties, g: &[f64], b: &[f64]) -> Vec<f64> {
             }
         }
         let v = Psd::new(&sw, nw).solve(&rw);
-        (e_f + dot(&rw, &v), v, tw)
+        (self.e_f + dot(&rw, &v), v, tw)
+    }
+}
+
+/// Coefficients (relaxed layout, one per column of `basis`) of the least-squares solution of
+/// G c = b with `ties` (the basis's own) restored.
+pub fn solve(basis: &Basis, ties: &Ties, g: &[f64], b: &[f64]) -> Vec<f64> {
+    let p = basis.n_cols;
+    let c0 = Psd::new(g, p).solve(b);
+    let Unknowns { levels, rcol, fcol } = unknowns(ties, &c0, p);
+    let (f, r) = (fcol.len(), rcol.len());
+    // G_FF, b_F, G_RF (r × f), G_RR, b_R
+    let (gff, bf) = gram_free(&fcol, g, b, p);
+    let grf: Vec<f64> = rcol
+        .iter()
+        .flat_map(|&s| {
+            fcol.iter()
+                .map(move |cols| cols.iter().map(|&(c, wc)| wc * g[s * p + c]).sum::<f64>())
+        })
+        .collect();
+    let fac = Psd::new(&gff, f);
+    let xb = fac.solve(&bf);
+    let e_f: f64 = bf.iter().zip(&xb).map(|(u, v)| u * v).sum();
+    if r == 0 {
+        return expand(&fcol, &xb, &[], &[], p);
+    }
+    // X[s] = G_FF⁻¹ G_F,s; Schur complement S_R = G_RR − G_RF X, r_R = b_R − G_RF x_b
+    let xs: Vec<Vec<f64>> = (0..r)
+        .map(|s| fac.solve(&grf[s * f..(s + 1) * f]))
+        .collect();
+    let mut sr = vec![0.0; r * r];
+    let mut rr = vec![0.0; r];
+    for s in 0..r {
+        let gs = &grf[s * f..(s + 1) * f];
+        rr[s] = b[rcol[s]] - dot(gs, &xb);
+        for t in s..r {
+            let v = g[rcol[s] * p + rcol[t]] - dot(gs, &xs[t]);
+            sr[s * r + t] = v;
+            sr[t * r + s] = v;
+        }
+    }
+    let side = Sidebands {
+        levels: &levels,
+        sr,
+        rr,
+        r,
+        e_f,
     };
     let best_phi = match ties.phi_held {
         Some(phi) => phi,
@@ -150,15 +196,15 @@ pub fn solve(basis: &Basis, ties: &Ties, g: &[f64], b: &[f64]) -> Vec<f64> {
             let (mut best, mut e_best) = (phi0, f64::NEG_INFINITY);
             for k in 0..PHI_STEPS {
                 let phi = phi0 + k as f64 * step;
-                let e = at(phi).0;
+                let e = side.at(phi).0;
                 if e > e_best {
                     (best, e_best) = (phi, e);
                 }
             }
-            golden(|phi| at(phi).0, best - step, best + step, PHI_ROUNDS)
+            golden(|phi| side.at(phi).0, best - step, best + step, PHI_ROUNDS)
         }
     };
-    let (_, v, tw) = at(best_phi);
+    let (_, v, tw) = side.at(best_phi);
     // the sideband pairs' relaxed coefficients y_W = T_W v, then u_F = x_b − Σ_s y_W[s] X[s]
     let mut yw = vec![0.0; r];
     for (lv, t) in tw.iter().enumerate() {

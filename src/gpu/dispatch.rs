@@ -155,6 +155,17 @@ impl GpuBatch {
         }
         enc.copy_buffer_to_buffer(&partial, 0, &staging, 0, size);
         self.queue.submit([enc.finish()]);
+        self.add_readback(&staging, n_tiles, j)
+    }
+
+    /// The staging buffer mapped once the queue is done, each candidate's `n_tiles` f32
+    /// partials added to its `j` in f64.
+    fn add_readback(
+        &self,
+        staging: &wgpu::Buffer,
+        n_tiles: usize,
+        j: &mut [f64],
+    ) -> Result<(), BatchError> {
         let slot = Arc::new(Mutex::new(None));
         let s2 = slot.clone();
         staging

@@ -249,16 +249,8 @@ impl GpuBatch {
         let dev = self.device.clone();
         let scope = dev.push_error_scope(wgpu::ErrorFilter::Validation);
         let samples: Vec<[u32; 2]> = ks.iter().map(|&k| [k as u32, f32w(y[k])]).collect();
-        let sbuf = dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-            label: Some("profile samples"),
-            contents: bytemuck::cast_slice(&samples),
-            usage: wgpu::BufferUsages::STORAGE,
-        });
-        let tbuf = dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-            label: Some("profile terms"),
-            contents: bytemuck::cast_slice(&pk.terms),
-            usage: wgpu::BufferUsages::STORAGE,
-        });
+        let sbuf = storage(&dev, "profile samples", bytemuck::cast_slice(&samples));
+        let tbuf = storage(&dev, "profile terms", bytemuck::cast_slice(&pk.terms));
         let n = ks.len();
         let groups = n.div_ceil(PER_GROUP);
         let p1 = p + 1;
@@ -274,11 +266,7 @@ impl GpuBatch {
                 let x = &candidates[(c0 + i) * n_params..(c0 + i + 1) * n_params];
                 pack(basis, &pk, x, fs, w);
             }
-            let cbuf = dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                label: Some("profile candidates"),
-                contents: bytemuck::cast_slice(&words),
-                usage: wgpu::BufferUsages::STORAGE,
-            });
+            let cbuf = storage(&dev, "profile candidates", bytemuck::cast_slice(&words));
             let prm = Params {
                 n_samples: n as u32,
                 per_group: PER_GROUP as u32,
@@ -304,39 +292,8 @@ impl GpuBatch {
             self.run_pass(&gram_pipe, &[&sbuf, &tbuf, &cbuf, &gbuf, &ubuf], groups, nc);
             let part = self.read_back(&gbuf, gsize)?;
             // f64 sums over groups, the solve on the host
-            let mut coefs = Vec::with_capacity(nc * p);
-            let mut sols = Vec::with_capacity(nc);
-            for c in 0..nc {
-                let mut tri = vec![0.0f64; entries];
-                for g in 0..groups {
-                    let o = (c * groups + g) * entries;
-                    for (t, &v) in tri.iter_mut().zip(&part[o..o + entries]) {
-                        *t += v as f64;
-                    }
-                }
-                let mut gm = vec![0.0; p * p];
-                let mut b = vec![0.0; p];
-                let mut e = 0;
-                for i in 0..p1 {
-                    for j in i..p1 {
-                        if j < p {
-                            gm[i * p + j] = tri[e];
-                            gm[j * p + i] = tri[e];
-                        } else if i < p {
-                            b[i] = tri[e];
-                        }
-                        e += 1;
-                    }
-                }
-                let coef = solve_basis(basis, &gm, &b);
-                coefs.extend(coef.iter().map(|&v| v as f32));
-                sols.push(coef);
-            }
-            let kbuf = dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                label: Some("profile coefficients"),
-                contents: bytemuck::cast_slice(&coefs),
-                usage: wgpu::BufferUsages::STORAGE,
-            });
+            let (coefs, sols) = solve_partials(basis, &part, nc, groups);
+            let kbuf = storage(&dev, "profile coefficients", bytemuck::cast_slice(&coefs));
             let rsize = (nc * groups * 4) as u64;
             let rbuf = dev.create_buffer(&wgpu::BufferDescriptor {
                 label: Some("residual partials"),
@@ -365,4 +322,56 @@ impl GpuBatch {
         }
         Ok(out)
     }
+}
+
+/// The Gram matrices of `nc` candidates from the GPU's f32 partials (`groups` per
+/// candidate, each the upper triangle of [Φ y]ᵀ[Φ y]) summed in f64 and solved on the
+/// host: the coefficients as f32 for the residual pass, and as f64.
+fn solve_partials(
+    basis: &Basis,
+    part: &[f32],
+    nc: usize,
+    groups: usize,
+) -> (Vec<f32>, Vec<Vec<f64>>) {
+    let p = basis.n_cols;
+    let p1 = p + 1;
+    let entries = p1 * (p1 + 1) / 2;
+    let mut coefs = Vec::with_capacity(nc * p);
+    let mut sols = Vec::with_capacity(nc);
+    for c in 0..nc {
+        let mut tri = vec![0.0f64; entries];
+        for g in 0..groups {
+            let o = (c * groups + g) * entries;
+            for (t, &v) in tri.iter_mut().zip(&part[o..o + entries]) {
+                *t += v as f64;
+            }
+        }
+        let mut gm = vec![0.0; p * p];
+        let mut b = vec![0.0; p];
+        let mut e = 0;
+        for i in 0..p1 {
+            for j in i..p1 {
+                if j < p {
+                    gm[i * p + j] = tri[e];
+                    gm[j * p + i] = tri[e];
+                } else if i < p {
+                    b[i] = tri[e];
+                }
+                e += 1;
+            }
+        }
+        let coef = solve_basis(basis, &gm, &b);
+        coefs.extend(coef.iter().map(|&v| v as f32));
+        sols.push(coef);
+    }
+    (coefs, sols)
+}
+
+/// A storage buffer holding `contents`.
+fn storage(dev: &wgpu::Device, label: &str, contents: &[u8]) -> wgpu::Buffer {
+    dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+        label: Some(label),
+        contents,
+        usage: wgpu::BufferUsages::STORAGE,
+    })
 }

@@ -321,6 +321,9 @@ struct Scores {
     warnings: Vec<String>,
 }
 
+/// Each cell's axis values, the cells of each group, each group's candidate.
+type Cells = (Vec<Vec<f64>>, Vec<Vec<usize>>, Vec<Vec<f64>>);
+
 /// Each cell's axis values, the cells grouped by their nonlinear axes' values, and each
 /// group's candidate (`base` with the group's nonlinear axes set, internal values).
 fn group_cells(
@@ -330,7 +333,7 @@ fn group_cells(
     total: usize,
     base: &[f64],
     lin: &[LinAxis],
-) -> (Vec<Vec<f64>>, Vec<Vec<usize>>, Vec<Vec<f64>>) {
+) -> Cells {
     let specs = &model.params.specs;
     let values: Vec<Vec<f64>> = (0..total).map(|c| grid_point(axes, c)).collect();
     let nl_axes: Vec<usize> = (0..axes.len())

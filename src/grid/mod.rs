@@ -314,6 +314,17 @@ fn grid_point(axes: &[Axis], c: usize) -> Vec<f64> {
     v
 }
 
+/// The cells (by index into `values`) grouped by their values on the axes `by`, in the
+/// order of those values' bits.
+fn group_by_axes(values: &[Vec<f64>], by: &[usize]) -> Vec<Vec<usize>> {
+    let mut groups: std::collections::BTreeMap<Vec<u64>, Vec<usize>> = Default::default();
+    for (c, v) in values.iter().enumerate() {
+        let key = by.iter().map(|&d| v[d].to_bits()).collect();
+        groups.entry(key).or_default().push(c);
+    }
+    groups.into_values().collect()
+}
+
 /// The profiled surface around `base` (internal values): per cell, J minimised over the
 /// model's jointly linear parameters ([`profile`]); the K best cells' starts carry their
 /// solved values (clamped into bounds). `progress(done, total)` counts cells.
@@ -339,13 +350,8 @@ pub fn profile_grid(
     let lin: Vec<usize> = (0..axes.len()).filter(|&d| set.linear_axes[d]).collect();
     let nonlin: Vec<usize> = (0..axes.len()).filter(|&d| !set.linear_axes[d]).collect();
     // cells grouped by their nonlinear axes' values: one Gram matrix per group
-    let mut groups: std::collections::BTreeMap<Vec<u64>, Vec<usize>> = Default::default();
     let values: Vec<Vec<f64>> = (0..total).map(|c| grid_point(axes, c)).collect();
-    for (c, v) in values.iter().enumerate() {
-        let key = nonlin.iter().map(|&d| v[d].to_bits()).collect();
-        groups.entry(key).or_default().push(c);
-    }
-    let groups: Vec<Vec<usize>> = groups.into_values().collect();
+    let groups = group_by_axes(&values, &nonlin);
     let done = std::sync::atomic::AtomicUsize::new(0);
     let lin_idx: Vec<usize> = lin.iter().map(|&d| idx[d]).collect();
     let solved: Vec<Vec<(usize, f64, Vec<f64>)>> = groups

@@ -92,6 +92,40 @@ fn q(num: u64, den: u64) -> Q {
     (num / g, den / g)
 }
 
+/// One `[shaft, teeth]` pair of a mesh: the shaft's index in `names` (added when new) and
+/// the teeth; `at` names the mesh in a message.
+fn parse_gear(
+    gear: &toml::Value,
+    at: &dyn Fn(&str) -> String,
+    names: &mut Vec<String>,
+) -> Result<(usize, u32), String> {
+    let bad = || at("'gears' must be two [shaft, teeth] pairs, e.g. [\"input\", 32]");
+    let gear = gear.as_array().filter(|a| a.len() == 2).ok_or_else(bad)?;
+    let name = gear[0].as_str().ok_or_else(bad)?;
+    let teeth = gear[1].as_integer().ok_or_else(bad)?;
+    if !(1..=10_000).contains(&teeth) {
+        return Err(at(&format!(
+            "gear on '{name}': teeth {teeth} outside 1..10000"
+        )));
+    }
+    let valid = name.chars().next().is_some_and(|c| c.is_ascii_alphabetic())
+        && name.len() <= 32
+        && name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_');
+    if !valid {
+        return Err(at(&format!(
+            "shaft name '{name}' must be letters, digits and '_' (≤ 32), starting with a letter"
+        )));
+    }
+    let s = match names.iter().position(|n| n == name) {
+        Some(s) => s,
+        None => {
+            names.push(name.to_string());
+            names.len() - 1
+        }
+    };
+    Ok((s, teeth as u32))
+}
+
 impl Train {
     /// Parse the `mesh` array of a model file.
     pub fn parse(v: &toml::Value) -> Result<Train, String> {
@@ -119,31 +153,7 @@ impl Train {
                 .ok_or_else(|| at("'gears' must be two [shaft, teeth] pairs"))?;
             let mut pair = [(0usize, 0u32); 2];
             for (j, gear) in g.iter().enumerate() {
-                let bad = || at("'gears' must be two [shaft, teeth] pairs, e.g. [\"input\", 32]");
-                let gear = gear.as_array().filter(|a| a.len() == 2).ok_or_else(bad)?;
-                let name = gear[0].as_str().ok_or_else(bad)?;
-                let teeth = gear[1].as_integer().ok_or_else(bad)?;
-                if !(1..=10_000).contains(&teeth) {
-                    return Err(at(&format!(
-                        "gear on '{name}': teeth {teeth} outside 1..10000"
-                    )));
-                }
-                let valid = name.chars().next().is_some_and(|c| c.is_ascii_alphabetic())
-                    && name.len() <= 32
-                    && name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_');
-                if !valid {
-                    return Err(at(&format!(
-                        "shaft name '{name}' must be letters, digits and '_' (≤ 32), starting with a letter"
-                    )));
-                }
-                let s = match names.iter().position(|n| n == name) {
-                    Some(s) => s,
-                    None => {
-                        names.push(name.to_string());
-                        names.len() - 1
-                    }
-                };
-                pair[j] = (s, teeth as u32);
+                pair[j] = parse_gear(gear, &at, &mut names)?;
             }
             if pair[0].0 == pair[1].0 {
                 return Err(at("both gears on one shaft"));
