@@ -170,11 +170,7 @@ pub fn walk_record(
             }
         }
     };
-    if let Some(last) = ledger.last_mut() {
-        last.stop = Some(stop.to_string());
-    }
-    crate::report::write_ledger(out, &mut ledger)?;
-    say(&format!("stop: {stop}"));
+    close_ledger(out, &mut ledger, &stop, say)?;
     let rep = report_fit(
         rec,
         &spec,
@@ -195,6 +191,21 @@ pub fn walk_record(
         noise_floor_rel: floor,
         report: rep.index,
     })
+}
+
+/// The stop reason on the last step, the ledger written again, the reason said.
+fn close_ledger(
+    out: &Path,
+    ledger: &mut [LedgerEntry],
+    stop: &WalkStop,
+    say: &dyn Fn(&str),
+) -> Result<()> {
+    if let Some(last) = ledger.last_mut() {
+        last.stop = Some(stop.to_string());
+    }
+    crate::report::write_ledger(out, ledger)?;
+    say(&format!("stop: {stop}"));
+    Ok(())
 }
 
 /// Step `step`'s fit written to `step-N.fit.json`, and its ledger entry (with what the
