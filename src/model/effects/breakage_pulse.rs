@@ -3,13 +3,10 @@
 //! b(x) = exp(κ_b (cos x − 1)) − e^{−κ_b} I₀(κ_b) of angular width ~1/√κ_b, mean removed
 //! (MODEL.md §2). d_gap/d_ref is degenerate with k_km,m and held at 1 here.
 
-use crate::model::shared::{pulse_mean, pulse_value};
-
 use super::{
     k_m_spec, phi_spec, set_if_free, Block, BlockState, Description, Effect, JacBlock, ModelConfig,
     ParamSpec, ParamTable, Relaxed, SignatureFamily, Target, Term,
 };
-use crate::model::trig;
 
 /// Smallest √K_m a relaxed read-back leaves, Hz.
 const S_FLOOR: f64 = 1e-3;
@@ -22,21 +19,26 @@ pub struct BreakagePulse {
     i_kb: usize,
     /// Its batch kernels, generated from its description.
     kernels: super::GeneratedKernels,
+    /// Its f64 value and Jacobian, generated from its description.
+    f64: super::GeneratedF64,
 }
 
 impl BreakagePulse {
     /// Envelope term of carrier m, k_km,m K_m b(θ − θ_b) (Eq. 8); `k_m` is read in its
     /// internal representation s = √K_m, so K_m = k_m^2.
     pub const ENVELOPE: &'static str = "k_km{m} * k_m^2 * pulse(theta - theta_b, kappa_b)";
-    pub fn new(m: usize) -> Self {
-        BreakagePulse {
-            m,
+    pub fn new(cfg: &ModelConfig) -> Self {
+        let mut e = BreakagePulse {
+            m: cfg.m,
             idx: Vec::new(),
             i_s: 0,
             i_tb: 0,
             i_kb: 0,
             kernels: Default::default(),
-        }
+            f64: Default::default(),
+        };
+        e.f64 = super::GeneratedF64::of(e.description(cfg), cfg);
+        e
     }
 }
 
@@ -108,38 +110,13 @@ impl Effect for BreakagePulse {
         self.i_tb = p.idx("theta_b");
         self.i_kb = p.idx("kappa_b");
         self.kernels.bind(p);
+        self.f64.bind(p);
     }
     fn add_terms(&self, b: &Block, x: &[f64], st: &mut BlockState) {
-        let (k_m, tb, kb) = (x[self.i_s] * x[self.i_s], x[self.i_tb], x[self.i_kb]);
-        let (mean, _) = pulse_mean(kb);
-        for i in 0..b.len {
-            let pulse = k_m * pulse_value(kb, mean, b.theta[i] - tb);
-            for (o, &ik) in self.idx.iter().enumerate() {
-                st.env[o][i] += x[ik] * pulse;
-            }
-        }
+        self.f64.add_terms(b, x, st)
     }
     fn add_jacobian(&self, b: &Block, x: &[f64], st: &BlockState, jac: &mut JacBlock) {
-        let s = x[self.i_s];
-        let (k_m, tb, kb) = (s * s, x[self.i_tb], x[self.i_kb]);
-        let (mean, dmean) = pulse_mean(kb);
-        for i in 0..b.len {
-            let (sx, cx) = trig::sin_cos(b.theta[i] - tb);
-            let e = (kb * (cx - 1.0)).exp();
-            let bval = e - mean;
-            // Σ_m k_km,m cos Φ_m: the pulse's weight in p
-            let mut w = 0.0;
-            for (o, &ik) in self.idx.iter().enumerate() {
-                let c = st.cos_ph[o][i];
-                jac.cols[ik][i] += k_m * bval * c;
-                w += x[ik] * c;
-            }
-            jac.cols[self.i_s][i] += w * 2.0 * s * bval;
-            let db_dx = -kb * sx * e;
-            jac.cols[self.i_tb][i] -= w * k_m * db_dx;
-            jac.cols[self.i_kb][i] += w * k_m * ((cx - 1.0) * e - dmean);
-            jac.dtheta[i] += w * k_m * db_dx;
-        }
+        self.f64.add_jacobian(b, x, st, jac)
     }
     fn signature(&self, _cfg: &ModelConfig) -> Vec<SignatureFamily> {
         vec![SignatureFamily::lines(

@@ -79,7 +79,7 @@ const ENTRIES: &[(&str, NewEffect)] = &[
     ("mesh_fm", |c| Box::new(MeshFm::new(c))),
     ("clearance_gain", |c| Box::new(ClearanceGain::new(c))),
     ("breakage_shift", |c| Box::new(BreakageShift::new(c))),
-    ("breakage_pulse", |c| Box::new(BreakagePulse::new(c.m))),
+    ("breakage_pulse", |c| Box::new(BreakagePulse::new(c))),
     ("mesh_high", |c| {
         Box::new(Mesh::new("mesh_high", c.m + 1, c.m_high, c))
     }),

@@ -304,6 +304,9 @@ enum AOp {
     SinP(i64, Src),
     /// q·θ_rot for a real q (a clock at a ratio), reduced exactly.
     Ratio(usize),
+    /// exp(κ (r − 1)) for an array r (cos x) and a κ, the von Mises pulse of Eq. 8 in one
+    /// pass (the generic Sub, Mul, Exp would write three arrays and their derivatives).
+    VonMises(Src, Src),
 }
 
 /// Sample expressions evaluated array-at-a-time with forward-mode derivative arrays.
@@ -345,6 +348,19 @@ pub fn sampled(s: &S) -> bool {
         S::Neg(a) | S::Powi(a, _) | S::Exp(a) | S::Sqrt(a) | S::PulseMean(a) => sampled(a),
         S::Add(a, b) | S::Sub(a, b) | S::Mul(a, b) | S::Div(a, b) => sampled(a) || sampled(b),
     }
+}
+
+/// (cos x, κ) when `a` is κ (cos x − 1) with κ free of the sample: the exponent of the
+/// pulse b(x; κ) as the formula checker writes it (Eq. 8).
+fn von_mises(a: &S) -> Option<(&S, &S)> {
+    let S::Mul(k, c) = a else { return None };
+    let S::Sub(r, one) = c.as_ref() else {
+        return None;
+    };
+    (matches!(one.as_ref(), S::Num(v) if *v == 1.0)
+        && matches!(r.as_ref(), S::Cos(_))
+        && !sampled(k))
+    .then_some((r.as_ref(), k.as_ref()))
 }
 
 /// `off` − φ when off is φ plus terms free of it at its top level (θ + o); None otherwise.
@@ -487,9 +503,11 @@ impl Plan {
                 .map(|(s, _, _)| vec![s])
                 .unwrap_or_default(),
             AOp::Neg(a) | AOp::Powi(a, _) | AOp::Exp(a) | AOp::Sqrt(a) => deps(self, a),
-            AOp::Add(a, b) | AOp::Sub(a, b) | AOp::Mul(a, b) | AOp::Div(a, b) => {
-                union(&deps(self, a), &deps(self, b))
-            }
+            AOp::Add(a, b)
+            | AOp::Sub(a, b)
+            | AOp::Mul(a, b)
+            | AOp::Div(a, b)
+            | AOp::VonMises(a, b) => union(&deps(self, a), &deps(self, b)),
             AOp::Rot { c, cu, su, .. } => {
                 let own = self.a.atoms[c].der(sl).map(|(s, _, _)| s);
                 let d = union(self.u.deps(cu), self.u.deps(su));
@@ -519,7 +537,10 @@ impl Plan {
             S::Mul(a, b) => AOp::Mul(self.src(a)?, self.src(b)?),
             S::Div(a, b) => AOp::Div(self.src(a)?, self.src(b)?),
             S::Powi(a, n) => AOp::Powi(self.src(a)?, *n),
-            S::Exp(a) => AOp::Exp(self.src(a)?),
+            S::Exp(a) => match von_mises(a) {
+                Some((r, k)) => AOp::VonMises(self.src(r)?, self.src(k)?),
+                None => AOp::Exp(self.src(a)?),
+            },
             S::Sqrt(a) => AOp::Sqrt(self.src(a)?),
             S::Cos(p) | S::Sin(p) => {
                 let is_cos = matches!(s, S::Cos(_));

@@ -109,6 +109,11 @@ impl Plan {
                 let e = x.exp();
                 (e, e)
             }),
+            AOp::VonMises(r, k) => binary(r, k, &|c, k| {
+                let d = c - 1.0;
+                let e = (k * d).exp();
+                (e, e * k, e * d)
+            }),
             AOp::Sqrt(a) => unary(a, &|x| {
                 let r = x.sqrt();
                 (r, 0.5 / r)
