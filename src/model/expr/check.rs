@@ -340,30 +340,7 @@ impl Ctx<'_> {
     fn value(&mut self, n: &Node) -> Result<V, ExprError> {
         Ok(match &n.ast {
             Ast::Num(v) => V::S(S::Num(*v)),
-            Ast::Name(name) => match name.as_str() {
-                "t" => V::S(S::T),
-                "pi" => V::S(S::Num(std::f64::consts::PI)),
-                "theta_rot" => V::P(P {
-                    mult: 1,
-                    off: S::Num(0.0),
-                }),
-                "theta" => {
-                    let i = self.phi.ok_or_else(|| self.err(n.pos, "internal: no phi"))?;
-                    V::P(P {
-                        mult: 1,
-                        off: S::Param(i),
-                    })
-                }
-                _ => match self.params.iter().position(|p| p == name) {
-                    Some(i) => V::S(S::Param(i)),
-                    None => {
-                        return Err(self.err(
-                            n.pos,
-                            format!("unknown name '{name}' (not a parameter of this effect nor t, theta_rot, theta, pi)"),
-                        ))
-                    }
-                },
-            },
+            Ast::Name(name) => self.name(name, n.pos)?,
             Ast::Neg(a) => match self.value(a)? {
                 V::S(s) => V::S(match s {
                     S::Num(v) => S::Num(-v),
@@ -374,141 +351,180 @@ impl Ctx<'_> {
                     off: S::Neg(b(p.off)),
                 }),
             },
-            Ast::Bin(op, l, r) => {
-                let (a, c) = (self.value(l)?, self.value(r)?);
-                match (op, a, c) {
-                    ('+', V::S(a), V::S(c)) => V::S(S::Add(b(a), b(c))),
-                    ('-', V::S(a), V::S(c)) => V::S(S::Sub(b(a), b(c))),
-                    ('*', V::S(a), V::S(c)) => V::S(S::Mul(b(a), b(c))),
-                    ('/', V::S(a), V::S(c)) => V::S(S::Div(b(a), b(c))),
-                    ('^', V::S(a), V::S(c)) => {
-                        let k = int_const(&c)
-                            .filter(|k| k.abs() <= 16)
-                            .ok_or_else(|| self.err(r.pos, "exponent must be an integer constant in −16..16"))?;
-                        V::S(S::Powi(b(a), k as i32))
-                    }
-                    ('+', V::P(p), V::S(s)) | ('+', V::S(s), V::P(p)) => {
-                        self.no_t(&s, n.pos)?;
-                        V::P(P {
-                            mult: p.mult,
-                            off: S::Add(b(p.off), b(s)),
-                        })
-                    }
-                    ('-', V::P(p), V::S(s)) => {
-                        self.no_t(&s, n.pos)?;
-                        V::P(P {
-                            mult: p.mult,
-                            off: S::Sub(b(p.off), b(s)),
-                        })
-                    }
-                    ('-', V::S(s), V::P(p)) => {
-                        self.no_t(&s, n.pos)?;
-                        V::P(P {
-                            mult: -p.mult,
-                            off: S::Sub(b(s), b(p.off)),
-                        })
-                    }
-                    ('+', V::P(p), V::P(q)) => V::P(P {
-                        mult: p.mult + q.mult,
-                        off: S::Add(b(p.off), b(q.off)),
-                    }),
-                    ('-', V::P(p), V::P(q)) => V::P(P {
-                        mult: p.mult - q.mult,
-                        off: S::Sub(b(p.off), b(q.off)),
-                    }),
-                    ('*', V::S(s), V::P(p)) | ('*', V::P(p), V::S(s)) => match int_const(&s) {
-                        Some(k) => V::P(P {
-                            mult: p.mult * k,
-                            off: S::Mul(b(S::Num(k as f64)), b(p.off)),
-                        }),
-                        // a real multiple: the integer part of θ_rot becomes a ratio
-                        None if !s.depends_on_sample() => {
-                            let off = S::Mul(b(s.clone()), b(p.off));
-                            V::P(P {
-                                mult: 0,
-                                off: if p.mult == 0 {
-                                    off
-                                } else {
-                                    S::Add(
-                                        b(S::Ratio(b(S::Mul(b(S::Num(p.mult as f64)), b(s))))),
-                                        b(off),
-                                    )
-                                },
-                            })
-                        }
-                        None => return Err(self.err(n.pos, format!("{PHASE_USE}; a multiple of a phase must be free of the sample"))),
-                    },
-                    _ => return Err(self.err(n.pos, PHASE_USE)),
+            Ast::Bin(op, l, r) => self.binary(*op, l, r, n.pos)?,
+            Ast::Call(f, args) => self.call(f, args, n.pos)?,
+        })
+    }
+    /// A name: t, π, a phase (θ_rot, θ) or one of the effect's parameters.
+    fn name(&self, name: &str, pos: usize) -> Result<V, ExprError> {
+        Ok(match name {
+            "t" => V::S(S::T),
+            "pi" => V::S(S::Num(std::f64::consts::PI)),
+            "theta_rot" => V::P(P {
+                mult: 1,
+                off: S::Num(0.0),
+            }),
+            "theta" => {
+                let i = self.phi.ok_or_else(|| self.err(pos, "internal: no phi"))?;
+                V::P(P {
+                    mult: 1,
+                    off: S::Param(i),
+                })
+            }
+            _ => match self.params.iter().position(|p| p == name) {
+                Some(i) => V::S(S::Param(i)),
+                None => {
+                    return Err(self.err(
+                        pos,
+                        format!("unknown name '{name}' (not a parameter of this effect nor t, theta_rot, theta, pi)"),
+                    ))
+                }
+            },
+        })
+    }
+    /// `l op r`: arithmetic on values, a phase moved by an offset or multiplied.
+    fn binary(&mut self, op: char, l: &Node, r: &Node, pos: usize) -> Result<V, ExprError> {
+        let (a, c) = (self.value(l)?, self.value(r)?);
+        Ok(match (op, a, c) {
+            ('+', V::S(a), V::S(c)) => V::S(S::Add(b(a), b(c))),
+            ('-', V::S(a), V::S(c)) => V::S(S::Sub(b(a), b(c))),
+            ('*', V::S(a), V::S(c)) => V::S(S::Mul(b(a), b(c))),
+            ('/', V::S(a), V::S(c)) => V::S(S::Div(b(a), b(c))),
+            ('^', V::S(a), V::S(c)) => {
+                let k = int_const(&c).filter(|k| k.abs() <= 16).ok_or_else(|| {
+                    self.err(r.pos, "exponent must be an integer constant in −16..16")
+                })?;
+                V::S(S::Powi(b(a), k as i32))
+            }
+            ('+', V::P(p), V::S(s)) | ('+', V::S(s), V::P(p)) => {
+                self.no_t(&s, pos)?;
+                V::P(P {
+                    mult: p.mult,
+                    off: S::Add(b(p.off), b(s)),
+                })
+            }
+            ('-', V::P(p), V::S(s)) => {
+                self.no_t(&s, pos)?;
+                V::P(P {
+                    mult: p.mult,
+                    off: S::Sub(b(p.off), b(s)),
+                })
+            }
+            ('-', V::S(s), V::P(p)) => {
+                self.no_t(&s, pos)?;
+                V::P(P {
+                    mult: -p.mult,
+                    off: S::Sub(b(s), b(p.off)),
+                })
+            }
+            ('+', V::P(p), V::P(q)) => V::P(P {
+                mult: p.mult + q.mult,
+                off: S::Add(b(p.off), b(q.off)),
+            }),
+            ('-', V::P(p), V::P(q)) => V::P(P {
+                mult: p.mult - q.mult,
+                off: S::Sub(b(p.off), b(q.off)),
+            }),
+            ('*', V::S(s), V::P(p)) | ('*', V::P(p), V::S(s)) => match int_const(&s) {
+                Some(k) => V::P(P {
+                    mult: p.mult * k,
+                    off: S::Mul(b(S::Num(k as f64)), b(p.off)),
+                }),
+                // a real multiple: the integer part of θ_rot becomes a ratio
+                None if !s.depends_on_sample() => {
+                    let off = S::Mul(b(s.clone()), b(p.off));
+                    V::P(P {
+                        mult: 0,
+                        off: if p.mult == 0 {
+                            off
+                        } else {
+                            S::Add(
+                                b(S::Ratio(b(S::Mul(b(S::Num(p.mult as f64)), b(s))))),
+                                b(off),
+                            )
+                        },
+                    })
+                }
+                None => {
+                    return Err(self.err(
+                        pos,
+                        format!("{PHASE_USE}; a multiple of a phase must be free of the sample"),
+                    ))
+                }
+            },
+            _ => return Err(self.err(pos, PHASE_USE)),
+        })
+    }
+    /// `f(args)`: the functions of the formula language.
+    fn call(&mut self, f: &str, args: &[Node], pos: usize) -> Result<V, ExprError> {
+        let want = |k: usize, me: &Self| -> Result<(), ExprError> {
+            if args.len() != k {
+                Err(me.err(
+                    pos,
+                    format!("{f}() takes {k} argument(s), got {}", args.len()),
+                ))
+            } else {
+                Ok(())
+            }
+        };
+        Ok(match f {
+            "cos" | "sin" => {
+                want(1, self)?;
+                let p = self.phase_of(&args[0])?;
+                V::S(if f == "cos" { S::Cos(Box::new(p)) } else { S::Sin(Box::new(p)) })
+            }
+            "exp" | "sqrt" => {
+                want(1, self)?;
+                let a = self.scalar(&args[0])?;
+                V::S(if f == "exp" { S::Exp(b(a)) } else { S::Sqrt(b(a)) })
+            }
+            "pulse" => {
+                // the mean-free von Mises pulse b(x; κ) = exp(κ(cos x − 1)) − mean (Eq. 8)
+                want(2, self)?;
+                let p = self.phase_of(&args[0])?;
+                let k = self.scalar(&args[1])?;
+                if k.depends_on_sample() {
+                    return Err(self.err(args[1].pos, "pulse width κ must not depend on the sample (t, phases)"));
+                }
+                V::S(S::Sub(
+                    b(S::Exp(b(S::Mul(
+                        b(k.clone()),
+                        b(S::Sub(b(S::Cos(Box::new(p))), b(S::Num(1.0)))),
+                    )))),
+                    b(S::PulseMean(b(k))),
+                ))
+            }
+            "order" => {
+                // an integer q is a shaft order (exact in u32); any other q free of
+                // the sample a clock at q times the shaft speed
+                want(1, self)?;
+                let q = self.uniform_arg(&args[0], "order(q): q")?;
+                match int_const(&q) {
+                    Some(q) => V::P(P { mult: q, off: S::Num(0.0) }),
+                    None => V::P(P { mult: 0, off: S::Ratio(b(q)) }),
                 }
             }
-            Ast::Call(f, args) => {
-                let want = |k: usize, me: &Self| -> Result<(), ExprError> {
-                    if args.len() != k {
-                        Err(me.err(n.pos, format!("{f}() takes {k} argument(s), got {}", args.len())))
-                    } else {
-                        Ok(())
-                    }
-                };
-                match f.as_str() {
-                    "cos" | "sin" => {
-                        want(1, self)?;
-                        let p = self.phase_of(&args[0])?;
-                        V::S(if f == "cos" { S::Cos(Box::new(p)) } else { S::Sin(Box::new(p)) })
-                    }
-                    "exp" | "sqrt" => {
-                        want(1, self)?;
-                        let a = self.scalar(&args[0])?;
-                        V::S(if f == "exp" { S::Exp(b(a)) } else { S::Sqrt(b(a)) })
-                    }
-                    "pulse" => {
-                        // the mean-free von Mises pulse b(x; κ) = exp(κ(cos x − 1)) − mean (Eq. 8)
-                        want(2, self)?;
-                        let p = self.phase_of(&args[0])?;
-                        let k = self.scalar(&args[1])?;
-                        if k.depends_on_sample() {
-                            return Err(self.err(args[1].pos, "pulse width κ must not depend on the sample (t, phases)"));
-                        }
-                        V::S(S::Sub(
-                            b(S::Exp(b(S::Mul(
-                                b(k.clone()),
-                                b(S::Sub(b(S::Cos(Box::new(p))), b(S::Num(1.0)))),
-                            )))),
-                            b(S::PulseMean(b(k))),
-                        ))
-                    }
-                    "order" => {
-                        // an integer q is a shaft order (exact in u32); any other q free of
-                        // the sample a clock at q times the shaft speed
-                        want(1, self)?;
-                        let q = self.uniform_arg(&args[0], "order(q): q")?;
-                        match int_const(&q) {
-                            Some(q) => V::P(P { mult: q, off: S::Num(0.0) }),
-                            None => V::P(P { mult: 0, off: S::Ratio(b(q)) }),
-                        }
-                    }
-                    "clock" => {
-                        // an independent clock at f Hz: the phase 2π f t, reduced exactly
-                        want(1, self)?;
-                        let f = self.uniform_arg(&args[0], "clock(f): f")?;
-                        V::P(P {
-                            mult: 0,
-                            off: S::Mul(b(S::Num(std::f64::consts::TAU)), b(S::Mul(b(f), b(S::T)))),
-                        })
-                    }
-                    "mesh_phase" => {
-                        want(1, self)?;
-                        let m = self.int_arg(&args[0], "mesh_phase(m): m")?;
-                        V::P(P { mult: m * self.teeth as i64, off: S::Num(0.0) })
-                    }
-                    "line" => {
-                        want(2, self)?;
-                        let m = self.int_arg(&args[0], "line(m, n): m")?;
-                        let k = self.int_arg(&args[1], "line(m, n): n")?;
-                        V::P(P { mult: m * self.teeth as i64 + k, off: S::Num(0.0) })
-                    }
-                    _ => return Err(self.err(n.pos, format!("unknown function '{f}' (known: cos, sin, exp, sqrt, pulse, order, clock, mesh_phase, line)"))),
-                }
+            "clock" => {
+                // an independent clock at f Hz: the phase 2π f t, reduced exactly
+                want(1, self)?;
+                let f = self.uniform_arg(&args[0], "clock(f): f")?;
+                V::P(P {
+                    mult: 0,
+                    off: S::Mul(b(S::Num(std::f64::consts::TAU)), b(S::Mul(b(f), b(S::T)))),
+                })
             }
+            "mesh_phase" => {
+                want(1, self)?;
+                let m = self.int_arg(&args[0], "mesh_phase(m): m")?;
+                V::P(P { mult: m * self.teeth as i64, off: S::Num(0.0) })
+            }
+            "line" => {
+                want(2, self)?;
+                let m = self.int_arg(&args[0], "line(m, n): m")?;
+                let k = self.int_arg(&args[1], "line(m, n): n")?;
+                V::P(P { mult: m * self.teeth as i64 + k, off: S::Num(0.0) })
+            }
+            _ => return Err(self.err(pos, format!("unknown function '{f}' (known: cos, sin, exp, sqrt, pulse, order, clock, mesh_phase, line)"))),
         })
     }
     fn no_t(&self, s: &S, pos: usize) -> Result<(), ExprError> {

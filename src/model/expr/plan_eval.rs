@@ -59,7 +59,6 @@ impl Plan {
                 Src::A(r) => o.der(self, r, slot).map_or(Opnd::C(0.0), Opnd::S),
             }
         };
-        let map = |f: &dyn Fn(usize) -> f64| -> Vec<f64> { (0..len).map(f).collect() };
         // value, then per dep slot: d = fa·da + fb·db with the factors per sample
         let unary = |a: Src, f: &dyn Fn(f64) -> (f64, f64)| {
             let va = val(a);
@@ -119,31 +118,8 @@ impl Plan {
                 (r, 0.5 / r)
             }),
             AOp::Rot { c, s, cu, su } => self.rot(k, at, u, wd, [c, s, cu, su]),
-            AOp::CosP(m, a) | AOp::SinP(m, a) => {
-                let is_cos = matches!(self.a.ops[k], AOp::CosP(..));
-                let inp = at.inp();
-                let va = val(a);
-                let (mut v, mut fa) = (Vec::with_capacity(len), Vec::with_capacity(len));
-                for i in 0..len {
-                    let ang =
-                        TAU * order_cycles(m as f64, inp.rot_int[i], inp.rot_cyc[i]) + va.at(i);
-                    let (s, c) = ang.sin_cos();
-                    v.push(if is_cos { c } else { s });
-                    fa.push(if is_cos { -s } else { c });
-                }
-                let d = if wd {
-                    deps.iter()
-                        .map(|&slot| {
-                            let da = der(a, slot);
-                            let own = if slot == self.sl.rot() { m as f64 } else { 0.0 };
-                            map(&|i| fa[i] * (da.at(i) + own))
-                        })
-                        .collect()
-                } else {
-                    Vec::new()
-                };
-                (v, d)
-            }
+            AOp::CosP(m, a) => self.cos_p(k, (at, u, o), wd, m, a, true),
+            AOp::SinP(m, a) => self.cos_p(k, (at, u, o), wd, m, a, false),
             AOp::Ratio(q) => self.ratio(k, at, u, wd, q),
         }
     }
@@ -170,6 +146,52 @@ impl Plan {
                     _ => {
                         let (dc, ds) = (u.der(cu, slot), u.der(su, slot));
                         map(&|i| ca[i] * dc - sa[i] * ds)
+                    }
+                })
+                .collect()
+        } else {
+            Vec::new()
+        };
+        (v, d)
+    }
+
+    /// cos/sin(m θ_rot (exact) + a) for an offset a the Rot form does not take
+    /// ([`AOp::CosP`], [`AOp::SinP`]).
+    fn cos_p(
+        &self,
+        k: usize,
+        (at, u, o): (&AtomVals, &UVals, &AVals),
+        wd: bool,
+        m: i64,
+        a: Src,
+        is_cos: bool,
+    ) -> Arrays {
+        let (deps, inp) = (&self.a.deps[k], at.inp());
+        let len = inp.len;
+        let off = |i: usize| match a {
+            Src::A(r) => o.v[r][i],
+            Src::U(r) => u.v[r],
+        };
+        let (mut v, mut fa) = (Vec::with_capacity(len), Vec::with_capacity(len));
+        for i in 0..len {
+            let ang = TAU * order_cycles(m as f64, inp.rot_int[i], inp.rot_cyc[i]) + off(i);
+            let (s, c) = ang.sin_cos();
+            v.push(if is_cos { c } else { s });
+            fa.push(if is_cos { -s } else { c });
+        }
+        let d = if wd {
+            deps.iter()
+                .map(|&slot| {
+                    let own = if slot == self.sl.rot() { m as f64 } else { 0.0 };
+                    // ∂a/∂slot: an array's derivative, a uniform's (parameters only), or 0
+                    let (arr, uni) = match a {
+                        Src::A(r) => (o.der(self, r, slot), 0.0),
+                        Src::U(r) if slot < self.sl.nl => (None, u.der(r, slot)),
+                        Src::U(_) => (None, 0.0),
+                    };
+                    match arr {
+                        Some(da) => (0..len).map(|i| fa[i] * (da[i] + own)).collect(),
+                        None => fa.iter().map(|f| f * (uni + own)).collect(),
                     }
                 })
                 .collect()
