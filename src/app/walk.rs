@@ -271,13 +271,10 @@ fn try_suggestions<'d>(
             s.delta_bic,
             s.evidence
         ));
-        // start from the diagnosis' own whole-record refit of model + effect (its f_r
-        // is the one that separates the speed from the effect), else the current fit
+        // from the diagnosis' whole-record refit of model + effect, else the current fit
         let start = d
-            .tried
-            .iter()
-            .position(|t| t.effect == s.effect && t.full_refit)
-            .and_then(|i| d.refits.get(i).cloned())
+            .full_refit(&s.effect)
+            .cloned()
             .unwrap_or_else(|| fit.result.clone());
         let req = FitRequest {
             spec: next.clone(),

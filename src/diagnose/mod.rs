@@ -226,6 +226,18 @@ pub struct Diagnosis {
     pub nameplate: Option<crate::spectrum::NameplateReport>,
 }
 
+impl Diagnosis {
+    /// The whole-record refit of model + `effect` that the ranking made, if any: the start
+    /// that adding the effect refits from (its f_r is the one that separates the speed from
+    /// the effect).
+    pub fn full_refit(&self, effect: &str) -> Option<&FitResult> {
+        self.tried
+            .iter()
+            .position(|t| t.effect == effect && t.full_refit)
+            .and_then(|i| self.refits.get(i))
+    }
+}
+
 /// Residual data − model of a fitted model (internal parameter vector x).
 pub fn residual(model: &Model, x: &[f64], y: &[f64], fs: f64) -> Vec<f64> {
     let mut r = RecordProblem::new(model, y, fs).residuals(x);

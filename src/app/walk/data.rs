@@ -169,13 +169,10 @@ fn walk_breakage(data: &Path, out: &Path, base: &FitRequest, say: &dyn Fn(&str))
             best.effect
         ));
         spec = crate::model::spec::add_effect(&spec, &best.effect);
-        // start from the diagnosis's own whole-record refit of model + effect (its f_r is
-        // the one that separates speed from the shift), else from the current fit
+        // from the diagnosis' whole-record refit of model + effect, else the current fit
         let start = d
-            .tried
-            .iter()
-            .position(|t| t.effect == best.effect && t.full_refit)
-            .and_then(|i| d.refits.get(i).cloned())
+            .full_refit(&best.effect)
+            .cloned()
             .unwrap_or_else(|| fit.result.clone());
         let (m2, f2) = fit_record(
             &brk,
