@@ -711,3 +711,117 @@ fn walk_runs_the_loop_on_a_record() {
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("--model apply to a record file"), "{err}");
 }
+
+/// A fit with a model file's effect, taken by `--from` alone from another directory: the
+/// fit JSON's `model_spec` (the file's path absolute) rebuilds the model, so grid and
+/// sensitivity need no `--model` (with the effect's name alone, "unknown effect").
+#[test]
+fn from_rebuilds_a_model_file_fit_elsewhere() {
+    let d = tmp();
+    let belt = "[[effect]]\nname = \"belt\"\nterms = [ { target = \"phase\", orders = [1, 6], \
+                formula = \"{m} * beta_x * sin(order(r_x) + chi_x)\" } ]\nparams = [\n  \
+                { name = \"beta_x\", unit = \"rad\", lower = -2.0, upper = 2.0, default = 0.0 },\n  \
+                { name = \"r_x\", unit = \"1\", lower = 0.1, upper = 0.9, default = 0.4 },\n  \
+                { name = \"chi_x\", unit = \"rad\", default = 0.0 },\n]\n";
+    std::fs::write(d.path().join("belt.toml"), belt).unwrap();
+    let sub = d.path().join("later");
+    std::fs::create_dir(&sub).unwrap();
+    let in_dir = |dir: &Path, args: &[&str]| {
+        let o = bin().current_dir(dir).args(args).output().unwrap();
+        (
+            o.status.code().unwrap_or(-1),
+            String::from_utf8_lossy(&o.stdout).into_owned(),
+            String::from_utf8_lossy(&o.stderr).into_owned(),
+        )
+    };
+    let (code, _, err) = in_dir(
+        d.path(),
+        &[
+            "synth",
+            "-q",
+            "--preset",
+            "healthy",
+            "--duration",
+            "2",
+            "--seed",
+            "5",
+            "--add",
+            "belt.toml",
+            "--set",
+            "beta_x=0.1",
+            "--set",
+            "r_x=0.37",
+            "--set",
+            "chi_x=0.5",
+            "--out",
+            "rec.npy",
+        ],
+    );
+    assert_eq!(code, 0, "{err}");
+    let model = "rotation,mesh,mesh_am,mesh_fm,belt.toml";
+    let (code, _, err) = in_dir(
+        d.path(),
+        &[
+            "-q", "fit", "rec.npy", "--model", model, "--json", "fit.json",
+        ],
+    );
+    assert_eq!(code, 0, "{err}");
+    let fit: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.path().join("fit.json")).unwrap()).unwrap();
+    let spec = fit["model_spec"].as_str().unwrap();
+    let file = std::fs::canonicalize(d.path().join("belt.toml")).unwrap();
+    assert_eq!(
+        spec,
+        format!("rotation,mesh,mesh_am,mesh_fm,{}", file.display())
+    );
+    let (r_x, se) = (
+        fit["params"]["r_x"].as_f64().unwrap(),
+        fit["stderr"]["r_x"].as_f64().unwrap(),
+    );
+    assert!((r_x - 0.37).abs() < 4.0 * se, "r_x {r_x} ± {se}");
+    // from another directory, no --model: a grid over the belt's ratio and index
+    let lo = format!("r_x={}:{}:7", r_x - 6.0 * se, r_x + 6.0 * se);
+    let (code, _, err) = in_dir(
+        &sub,
+        &[
+            "-q",
+            "grid",
+            "../rec.npy",
+            "--from",
+            "../fit.json",
+            "--vary",
+            &lo,
+            "--vary",
+            "beta_x=0.08:0.12:5",
+            "--refine",
+            "1",
+            "--json",
+            "grid.json",
+        ],
+    );
+    assert_eq!(code, 0, "{err}");
+    let g: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(sub.join("grid.json")).unwrap()).unwrap();
+    assert_eq!(g["model_spec"].as_str().unwrap(), spec, "{g}");
+    let (rr, rse) = (
+        g["refined"]["params"]["r_x"].as_f64().unwrap(),
+        g["refined"]["stderr"]["r_x"].as_f64().unwrap(),
+    );
+    assert!((rr - 0.37).abs() < 4.0 * rse, "refined r_x {rr} ± {rse}");
+    let (code, _, err) = in_dir(
+        &sub,
+        &[
+            "-q",
+            "sensitivity",
+            "../rec.npy",
+            "--from",
+            "../fit.json",
+            "--params",
+            "r_x",
+            "--out",
+            "sens",
+        ],
+    );
+    assert_eq!(code, 0, "{err}");
+    assert!(sub.join("sens/sensitivity.json").is_file());
+}

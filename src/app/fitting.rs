@@ -174,6 +174,7 @@ pub fn fit_record_samples(
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
     out.result.unit = rec.unit.label().to_string();
+    out.result.model_spec = Some(crate::model::spec::absolute_spec(&req.spec));
     if let Some(t) = &model.train {
         out.result.shafts = crate::report::shaft_indices(y, rec.fs, out.result.params["f_r"], t);
         out.result.train_budget = crate::report::train_budget(&model, &out.x, y, rec.fs);
@@ -334,7 +335,7 @@ pub fn fit_or_from(
         Some(prev) => {
             validate_record(rec, req.orders)?;
             let spec = if req.spec.is_empty() {
-                prev.model.join(",")
+                prev.spec()
             } else {
                 req.spec.clone()
             };

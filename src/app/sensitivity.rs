@@ -32,7 +32,7 @@ pub fn sensitivity_record(
     let (model, x) = match &fit.from {
         Some(prev) => {
             let spec = if fit.spec.is_empty() {
-                prev.model.join(",")
+                prev.spec()
             } else {
                 fit.spec.clone()
             };

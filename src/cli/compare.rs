@@ -83,12 +83,9 @@ pub fn fitted(
     bool,
     String,
 )> {
-    let req = flags.request(cmd, NOMINAL, obs)?;
+    // with --from and no --model, the fit's own model
+    let req = flags.request(cmd, if flags.from.is_some() { "" } else { NOMINAL }, obs)?;
     let (m, fit, fresh) = app::fit_or_from(r, &req)?;
-    let spec = if req.from.is_some() {
-        fit.result.model.join(",")
-    } else {
-        req.spec.clone()
-    };
+    let spec = req.spec.clone();
     Ok((req, m, fit, fresh, spec))
 }

@@ -21,8 +21,9 @@ pub use pulsefit::model::NOMINAL;
 /// `--model`'s help: the default and the catalog's names, read from the catalog.
 fn model_help() -> String {
     format!(
-        "Comma list of effects, or a model file (TOML) [default: {NOMINAL}; grid adds \
-         breakage_shift,breakage_pulse; sensitivity: the --from fit's model] [effects: {}]",
+        "Comma list of effects, or a model file (TOML) [default: with --from, that fit's own \
+         model (diagnose, compare, grid, sensitivity); else {NOMINAL}, and grid adds \
+         breakage_shift,breakage_pulse] [effects: {}]",
         pulsefit::model::CATALOG.join(", ")
     )
 }
@@ -180,11 +181,17 @@ impl ModelFlags {
     /// Prints which device runs the screen (a note: quiet with `--quiet`).
     pub fn request(&self, cmd: &str, default_model: &str, obs: &Obs) -> Result<FitRequest> {
         let model = self.model.as_deref().unwrap_or(default_model);
-        let (req, why) = FitRequest::new(model, &self.add, self.orders.orders())
+        let (mut req, why) = FitRequest::new(model, &self.add, self.orders.orders())
             .reference(self.reference.as_deref())?
             .start_from(self.from.as_deref())?
             .backend(Some(self.backend))
             .map_err(|e| anyhow::anyhow!("{cmd}: {e}"))?;
+        // an empty default: the --from fit's own model, with each --add
+        if model.is_empty() {
+            if let Some(prev) = &req.from {
+                req.spec = FitRequest::new(&prev.spec(), &self.add, self.orders.orders()).spec;
+            }
+        }
         if let Some(why) = why {
             obs.message(&format!(
                 "{cmd}: batch screen on {why}; Levenberg–Marquardt on the CPU in f64"

@@ -126,18 +126,21 @@ pub fn run(a: Args, obs: &Obs) -> Result<()> {
     }
     app::check_plot_path("--plot", &plot)?;
     let (r, ord) = open(file, &a.rec, &a.model)?;
-    let default_model = format!("{NOMINAL},breakage_shift,breakage_pulse");
-    let spec = pulsefit::app::FitRequest::new(
-        a.model.model.as_deref().unwrap_or(&default_model),
-        &a.model.add,
-        ord,
-    )
-    .spec;
+    // the model: --model, else the --from fit's own, else the nominal one and the breakage
+    let fit = a.model.request(
+        "grid",
+        &if a.model.from.is_some() {
+            String::new()
+        } else {
+            format!("{NOMINAL},breakage_shift,breakage_pulse")
+        },
+        obs,
+    )?;
+    let spec = fit.spec.clone();
     // the axes against the model before the start fit (unknown or held names)
     let m = app::build_model(&spec, app::config_for(&r, ord)?)?;
     app::check_axes(&axes, Some(&m))?;
     pulsefit::grid::check_units(&axes, &m).map_err(|e| bad_input(e.to_string()))?;
-    let fit = a.model.request("grid", &default_model, obs)?;
     let req = app::GridRequest {
         fit,
         axes,

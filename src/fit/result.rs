@@ -105,6 +105,11 @@ pub struct FitResult {
     pub schema_version: u32,
     pub record: String,
     pub model: Vec<String>,
+    /// The model as the fit was asked for it (`--model` with each `--add`), each model
+    /// file's path absolute: what a later `--from` rebuilds the model from (`model` names a
+    /// model file's effects, not the file). Absent in JSON of older fits.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub model_spec: Option<String>,
     /// What ran the batch screen: `cpu` or `gpu` (a GPU that failed and finished on the CPU
     /// counts as `cpu`); LM itself always runs on the CPU in f64.
     pub backend: String,
@@ -222,6 +227,14 @@ fn nan_map<'de, D: serde::Deserializer<'de>>(d: D) -> Result<BTreeMap<String, f6
 }
 
 impl FitResult {
+    /// The spec that rebuilds this fit's model: `model_spec` where the fit recorded it,
+    /// else the effects' names (which a model file's effects are not found by).
+    pub fn spec(&self) -> String {
+        self.model_spec
+            .clone()
+            .unwrap_or_else(|| self.model.join(","))
+    }
+
     /// The parts of a fit's result that follow from the model, the (canonical) internal
     /// parameters `x`, their standard errors `se` (internal) and the samples: parameters and
     /// errors in public units, J, rel error, BIC, held parameters. Run details (iterations,
@@ -240,6 +253,7 @@ impl FitResult {
         FitResult {
             record: String::new(),
             model: model.effect_names(),
+            model_spec: None,
             schema_version: FIT_SCHEMA_VERSION,
             backend: "cpu".into(),
             backend_detail: String::new(),

@@ -25,6 +25,25 @@ fn is_path(item: &str) -> bool {
     item.contains('.') || item.contains('/') || item.contains('\\') || Path::new(item).is_file()
 }
 
+/// `spec` with each model file's path made absolute (canonical where the file exists), so
+/// that a fit JSON's spec rebuilds the model from another directory.
+pub fn absolute_spec(spec: &str) -> String {
+    spec.split(',')
+        .map(|s| s.trim())
+        .filter(|s| !s.is_empty())
+        .map(|item| {
+            if is_path(item) {
+                std::fs::canonicalize(item)
+                    .map(|p| p.display().to_string())
+                    .unwrap_or_else(|_| item.to_string())
+            } else {
+                item.to_string()
+            }
+        })
+        .collect::<Vec<_>>()
+        .join(",")
+}
+
 /// Split a spec into its effects and families (reads model files).
 pub fn spec_parts(spec: &str) -> Result<SpecParts, ModelError> {
     let mut out = SpecParts::default();

@@ -59,7 +59,7 @@ mod limits;
 pub use super::defs::{EffectDef, FamilyDef};
 pub use super::family_formula::{parse_formula, Formula};
 pub use build::{build_family, build_model, build_user_effect, parse_spec};
-pub use file::{add_effect, parse_model_file, spec_parts, SpecParts};
+pub use file::{absolute_spec, add_effect, parse_model_file, spec_parts, SpecParts};
 pub use limits::{
     measure, Size, MAX_ADDITIVE_TERMS, MAX_CONTRIBUTIONS, MAX_EFFECT_PARAMS, MAX_FORMULA_CHARS,
     MAX_FORMULA_NODES, MAX_MODEL_COST, MAX_MODEL_FILE_BYTES, MAX_NAME_CHARS, MAX_PHASE_ORDER,
