@@ -21,9 +21,9 @@ pub use pulsefit::model::NOMINAL;
 /// `--model`'s help: the default and the catalog's names, read from the catalog.
 fn model_help() -> String {
     format!(
-        "Comma list of effects, or a model file (TOML) [default: with --from, that fit's own \
-         model (diagnose, compare, grid, sensitivity); else {NOMINAL}, and grid adds \
-         breakage_shift,breakage_pulse] [effects: {}]",
+        "Comma list of effects, or a model file (TOML) [default: {NOMINAL} (grid adds \
+         breakage_shift,breakage_pulse); with --from, diagnose, compare, grid and sensitivity take \
+         that fit's own model] [effects: {}]",
         pulsefit::model::CATALOG.join(", ")
     )
 }

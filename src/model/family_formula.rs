@@ -1,14 +1,13 @@
 //! The frequency formula of a model file's line family (`freq = "m*16*f_r + k*f_r/3"`):
 //! sums and differences of products of numbers, f_r, f_z and the family's index names, with
-//! division by numbers and parentheses; each term exactly one frequency (f_r or f_z) times a
+//! division by numbers, integer powers and parentheses (parsed by the formula language's own
+//! parser, [`crate::model::expr::parse`]); each term exactly one frequency (f_r or f_z) times a
 //! polynomial in the indices, so a family's lines are linear in f_r and f_z (MODEL.md §3).
 
 use std::collections::BTreeMap;
 
-// ---------------------------------------------------------------------------------------
-// Formula: sums/differences of products of numbers, f_r, f_z and index names, with
-// division by numbers and parentheses; every term must be exactly one frequency (f_r or
-// f_z) times a polynomial in the indices.
+use crate::model::expr::parse::{parse, Ast, Node};
+use crate::model::expr::ExprError;
 
 /// Monomial key: (power of f_r, power of f_z, index powers by index position).
 type Key = (u32, u32, Vec<u32>);
@@ -35,184 +34,91 @@ impl Formula {
     }
 }
 
-#[derive(Debug, Clone, PartialEq)]
-enum Tok {
-    Num(f64),
-    Id(String),
-    Op(char),
-}
-
-fn tokenize(s: &str) -> Result<Vec<(Tok, usize)>, String> {
-    let b: Vec<char> = s.chars().collect();
-    let mut i = 0;
-    let mut out = Vec::new();
-    while i < b.len() {
-        let c = b[i];
-        if c.is_whitespace() {
-            i += 1;
-        } else if c.is_ascii_digit() || c == '.' {
-            let st = i;
-            while i < b.len() && (b[i].is_ascii_digit() || b[i] == '.') {
-                i += 1;
-            }
-            if i < b.len() && (b[i] == 'e' || b[i] == 'E') {
-                let save = i;
-                i += 1;
-                if i < b.len() && (b[i] == '+' || b[i] == '-') {
-                    i += 1;
-                }
-                if i < b.len() && b[i].is_ascii_digit() {
-                    while i < b.len() && b[i].is_ascii_digit() {
-                        i += 1;
-                    }
-                } else {
-                    i = save;
-                }
-            }
-            let t: String = b[st..i].iter().collect();
-            let v: f64 = t
-                .parse()
-                .map_err(|_| format!("bad number '{t}' at column {}", st + 1))?;
-            out.push((Tok::Num(v), st));
-        } else if c.is_ascii_alphabetic() || c == '_' {
-            let st = i;
-            while i < b.len() && (b[i].is_ascii_alphanumeric() || b[i] == '_') {
-                i += 1;
-            }
-            out.push((Tok::Id(b[st..i].iter().collect()), st));
-        } else if "+-*/()".contains(c) {
-            out.push((Tok::Op(c), i));
-            i += 1;
-        } else {
-            return Err(format!("unexpected character '{c}' at column {}", i + 1));
-        }
-    }
-    Ok(out)
-}
-
 type Poly = BTreeMap<Key, f64>;
 
-struct Parser<'a> {
-    toks: Vec<(Tok, usize)>,
-    pos: usize,
-    names: &'a [String],
-    len: usize,
-}
-
-impl Parser<'_> {
-    fn peek(&self) -> Option<&Tok> {
-        self.toks.get(self.pos).map(|t| &t.0)
-    }
-    fn col(&self) -> usize {
-        self.toks
-            .get(self.pos)
-            .map(|t| t.1 + 1)
-            .unwrap_or(self.len + 1)
-    }
-    fn expr(&mut self) -> Result<Poly, String> {
-        let mut acc = self.term()?;
-        while let Some(Tok::Op(c)) = self.peek() {
-            let c = *c;
-            if c != '+' && c != '-' {
-                break;
-            }
-            self.pos += 1;
-            let t = self.term()?;
-            let s = if c == '+' { 1.0 } else { -1.0 };
-            for (k, v) in t {
-                *acc.entry(k).or_insert(0.0) += s * v;
-            }
-        }
-        Ok(acc)
-    }
-    fn term(&mut self) -> Result<Poly, String> {
-        let mut acc = self.unary()?;
-        while let Some(Tok::Op(c)) = self.peek() {
-            let c = *c;
-            if c != '*' && c != '/' {
-                break;
-            }
-            self.pos += 1;
-            let col = self.col();
-            let f = self.unary()?;
-            if c == '*' {
-                acc = mul(&acc, &f);
-            } else {
-                let d = constant(&f).ok_or(format!(
-                    "division by a non-number at column {col} (only '/ number' is allowed)"
-                ))?;
-                if d == 0.0 {
-                    return Err(format!("division by zero at column {col}"));
+/// The polynomial of a syntax node (the formula language's parser, [`crate::model::expr::parse`]):
+/// numbers, f_r, f_z and index names under `+ − *`, division by a number, and a
+/// non-negative integer power.
+fn poly(src: &str, n: &Node, names: &[String]) -> Result<Poly, ExprError> {
+    let at = |msg: String| ExprError::at(src, n.pos, msg);
+    let k = names.len();
+    Ok(match &n.ast {
+        Ast::Num(v) => BTreeMap::from([((0, 0, vec![0; k]), *v)]),
+        Ast::Name(id) => {
+            let key = match id.as_str() {
+                "f_r" => (1, 0, vec![0; k]),
+                "f_z" => (0, 1, vec![0; k]),
+                _ => {
+                    let i = names.iter().position(|x| x == id).ok_or_else(|| {
+                        at(format!(
+                            "unknown symbol '{id}' (use f_r, f_z{})",
+                            if k == 0 {
+                                ", or define an index range such as k = [-2, 2]".to_string()
+                            } else {
+                                format!(" or the indices {}", names.join(", "))
+                            }
+                        ))
+                    })?;
+                    let mut p = vec![0; k];
+                    p[i] = 1;
+                    (0, 0, p)
                 }
-                acc.values_mut().for_each(|v| *v /= d);
-            }
+            };
+            BTreeMap::from([(key, 1.0)])
         }
-        Ok(acc)
-    }
-    fn unary(&mut self) -> Result<Poly, String> {
-        match self.peek() {
-            Some(Tok::Op('-')) => {
-                self.pos += 1;
-                let mut p = self.unary()?;
-                p.values_mut().for_each(|v| *v = -*v);
-                Ok(p)
-            }
-            Some(Tok::Op('+')) => {
-                self.pos += 1;
-                self.unary()
-            }
-            _ => self.atom(),
+        Ast::Neg(a) => {
+            let mut p = poly(src, a, names)?;
+            p.values_mut().for_each(|v| *v = -*v);
+            p
         }
-    }
-    fn atom(&mut self) -> Result<Poly, String> {
-        let col = self.col();
-        let n = self.names.len();
-        let tok = self.peek().cloned();
-        match tok {
-            Some(Tok::Num(v)) => {
-                self.pos += 1;
-                Ok(BTreeMap::from([((0, 0, vec![0; n]), v)]))
-            }
-            Some(Tok::Id(id)) => {
-                self.pos += 1;
-                let key = match id.as_str() {
-                    "f_r" => (1, 0, vec![0; n]),
-                    "f_z" => (0, 1, vec![0; n]),
-                    _ => match self.names.iter().position(|x| *x == id) {
-                        Some(i) => {
-                            let mut p = vec![0; n];
-                            p[i] = 1;
-                            (0, 0, p)
-                        }
-                        None => {
-                            return Err(format!(
-                                "unknown symbol '{id}' at column {col} (use f_r, f_z{})",
-                                if n == 0 {
-                                    ", or define an index range such as k = [-2, 2]".to_string()
-                                } else {
-                                    format!(" or the indices {}", self.names.join(", "))
-                                }
-                            ))
-                        }
-                    },
-                };
-                Ok(BTreeMap::from([(key, 1.0)]))
-            }
-            Some(Tok::Op('(')) => {
-                self.pos += 1;
-                let p = self.expr()?;
-                match self.peek() {
-                    Some(Tok::Op(')')) => {
-                        self.pos += 1;
-                        Ok(p)
+        Ast::Bin(op, a, b) => {
+            let pa = poly(src, a, names)?;
+            let pb = poly(src, b, names)?;
+            match op {
+                '+' | '-' => {
+                    let s = if *op == '+' { 1.0 } else { -1.0 };
+                    let mut acc = pa;
+                    for (key, v) in pb {
+                        *acc.entry(key).or_insert(0.0) += s * v;
                     }
-                    _ => Err(format!("missing ')' at column {}", self.col())),
+                    acc
                 }
+                '*' => mul(&pa, &pb),
+                '/' => {
+                    let d = constant(&pb).ok_or_else(|| {
+                        ExprError::at(
+                            src,
+                            b.pos,
+                            "division by a non-number (only '/ number' is allowed)".into(),
+                        )
+                    })?;
+                    if d == 0.0 {
+                        return Err(ExprError::at(src, b.pos, "division by zero".into()));
+                    }
+                    pa.into_iter().map(|(key, v)| (key, v / d)).collect()
+                }
+                '^' => {
+                    let e = constant(&pb)
+                        .filter(|e| e.fract() == 0.0 && (0.0..=8.0).contains(e))
+                        .ok_or_else(|| {
+                            ExprError::at(
+                                src,
+                                b.pos,
+                                "an exponent must be an integer 0 to 8".into(),
+                            )
+                        })?;
+                    let one = BTreeMap::from([((0, 0, vec![0; k]), 1.0)]);
+                    (0..e as u32).fold(one, |acc, _| mul(&acc, &pa))
+                }
+                _ => return Err(at(format!("'{op}' is not allowed in a line's frequency"))),
             }
-            Some(Tok::Op(c)) => Err(format!("unexpected '{c}' at column {col}")),
-            None => Err(format!("formula ends early at column {col}")),
         }
-    }
+        Ast::Call(f, _) => {
+            return Err(at(format!(
+                "'{f}(…)': a line's frequency has no functions (numbers, f_r, f_z, indices)"
+            )))
+        }
+    })
 }
 
 fn constant(p: &Poly) -> Option<f64> {
@@ -251,24 +157,11 @@ pub fn parse_formula(s: &str, index_names: &[String]) -> Result<Formula, String>
             return Err(format!("'{n}' cannot be an index name"));
         }
     }
-    let toks = tokenize(s)?;
-    if toks.is_empty() {
+    if s.trim().is_empty() {
         return Err("empty formula".into());
     }
-    let mut p = Parser {
-        toks,
-        pos: 0,
-        names: index_names,
-        len: s.chars().count(),
-    };
-    let poly = p.expr()?;
-    if p.pos < p.toks.len() {
-        return Err(format!(
-            "unexpected '{}' at column {}",
-            tok_str(&p.toks[p.pos].0),
-            p.col()
-        ));
-    }
+    let node = parse(s).map_err(|e| e.to_string())?;
+    let poly = poly(s, &node, index_names).map_err(|e| e.to_string())?;
     let mut terms = BTreeMap::new();
     for (k, c) in poly {
         if c == 0.0 {
@@ -288,12 +181,4 @@ pub fn parse_formula(s: &str, index_names: &[String]) -> Result<Formula, String>
         return Err("formula is identically zero".into());
     }
     Ok(Formula { terms })
-}
-
-fn tok_str(t: &Tok) -> String {
-    match t {
-        Tok::Num(v) => v.to_string(),
-        Tok::Id(s) => s.clone(),
-        Tok::Op(c) => c.to_string(),
-    }
 }
