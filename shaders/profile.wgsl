@@ -2,7 +2,9 @@
 // src/gpu/profile.rs and src/model/basis.rs. Two entry points over the same columns:
 //  - `gram`: one workgroup per (sample group, candidate) accumulates the upper triangle of
 //    [Φ y]ᵀ[Φ y] over tiles of 32 samples (columns in workgroup memory), f32 partials per
-//    group summed by the host in f64;
+//    group;
+//  - `reduce`: the groups' partials of each candidate summed (Kahan) on the GPU, so one
+//    triangle per candidate is read back, not one per sample group;
 //  - `resid`: with the host's f64 solution (as f32), Σ (y − Φ c)² per group, Kahan, so the
 //    profiled J is not the cancellation-prone yᵀy − bᵀc in f32.
 // Phases are u32 fixed-point cycles (exact reduction): shaft revolutions from a 64-bit
@@ -27,6 +29,7 @@ struct Params {
 @group(0) @binding(3) var<storage, read_write> out: array<f32>;
 @group(0) @binding(4) var<uniform> prm: Params;
 @group(0) @binding(5) var<storage, read> coef: array<f32>;
+@group(0) @binding(6) var<storage, read_write> sums: array<f32>;
 
 const TILE: u32 = 32u;
 const MAXC: u32 = 127u;
@@ -93,6 +96,17 @@ fn gram(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid
     for (var e = lid.x; e < prm.n_entries; e = e + 64u) {
         out[obase + e] = 0.0;
     }
+    // invert e = i p1 − i(i−1)/2 + (j − i) once, for this thread's first entry e = lid.x
+    var i0 = 0u;
+    var r0 = lid.x;
+    loop {
+        if (i0 >= p1 || r0 < p1 - i0) {
+            break;
+        }
+        r0 = r0 - (p1 - i0);
+        i0 = i0 + 1u;
+    }
+    let j0 = i0 + r0;
     var s = s0;
     loop {
         if (s >= s1) {
@@ -108,29 +122,50 @@ fn gram(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid
             cols[lid.x * p1 + prm.n_cols] = bitcast<f32>(smp.y);
         }
         workgroupBarrier();
-        // entry e ↔ (i, j), i ≤ j, row-major over the upper triangle of p1 × p1
+        // entry e ↔ (i, j), i ≤ j, row-major over the upper triangle of p1 × p1: this
+        // thread's first entry (i0, j0), then each next one 64 entries on, stepped along
+        // the rows (no inversion of e per entry and tile)
+        var i = i0;
+        var rem = j0 - i0;
         for (var e = lid.x; e < prm.n_entries; e = e + 64u) {
-            // invert e = i p1 − i(i−1)/2 + (j − i)
-            var i = 0u;
-            var rem = e;
-            loop {
-                let row = p1 - i;
-                if (rem < row) {
-                    break;
-                }
-                rem = rem - row;
-                i = i + 1u;
-            }
             let j = i + rem;
             var acc = 0.0;
             for (var q = 0u; q < nt; q = q + 1u) {
                 acc = acc + cols[q * p1 + i] * cols[q * p1 + j];
             }
             out[obase + e] = out[obase + e] + acc;
+            rem = rem + 64u;
+            loop {
+                if (i >= p1 || rem < p1 - i) {
+                    break;
+                }
+                rem = rem - (p1 - i);
+                i = i + 1u;
+            }
         }
         workgroupBarrier();
         s = s + TILE;
     }
+}
+
+// One thread per (Gram entry, candidate): Σ over the sample groups of the `gram` partials,
+// compensated (Kahan), into `sums` (candidate-major, n_entries each).
+@compute @workgroup_size(64, 1, 1)
+fn reduce(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let e = gid.x;
+    let c = gid.y;
+    if (e >= prm.n_entries) {
+        return;
+    }
+    var sum = 0.0;
+    var comp = 0.0;
+    for (var g = 0u; g < prm.n_groups; g = g + 1u) {
+        let yk = out[(c * prm.n_groups + g) * prm.n_entries + e] - comp;
+        let tk = sum + yk;
+        comp = (tk - sum) - yk;
+        sum = tk;
+    }
+    sums[c * prm.n_entries + e] = sum;
 }
 
 var<workgroup> red: array<f32, 64>;

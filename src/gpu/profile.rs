@@ -1,8 +1,10 @@
 //! Profiled evaluation on the GPU (`shaders/profile.wgsl`): the Gram matrix of the relaxed
-//! basis per candidate in f32 partials over sample groups (summed in f64 here), the solve in
-//! f64 on the host ([`crate::batch::profile::solve_basis`]: relaxed or tied), then the
-//! residual Σ (y − Φc)² on the GPU with the solved coefficients. J is stationary in c at the solution, so the f32
-//! Gram's error enters J only to second order: GPU and CPU profiled J agree to ~1e-6.
+//! basis per candidate in f32 partials over sample groups, summed on the GPU (compensated),
+//! read back once per candidate; the solve in f64 on the host
+//! ([`crate::batch::profile::solve_basis`]: relaxed or tied), then the residual Σ (y − Φc)²
+//! on the GPU with the solved coefficients. Two submissions and two read-backs per
+//! sub-batch of candidates. J is stationary in c at the solution, so the f32 Gram's error
+//! enters J only to second order: GPU and CPU profiled J agree to ~1e-6.
 
 use std::sync::atomic::Ordering;
 use std::sync::{Arc, Mutex};
@@ -144,19 +146,19 @@ fn pack(basis: &Basis, pk: &Packing, x: &[f64], fs: f64, out: &mut [u32]) {
 }
 
 impl GpuBatch {
-    /// One dispatch of `pipe` over (groups, candidates) with `buffers` at bindings 0, 1, ….
-    fn run_pass(
+    /// Records a dispatch of `pipe` over `size` workgroups (x, y) into `enc`, with each
+    /// buffer at its binding.
+    fn record_pass(
         &self,
+        enc: &mut wgpu::CommandEncoder,
         pipe: &wgpu::ComputePipeline,
-        buffers: &[&wgpu::Buffer],
-        groups: usize,
-        nc: usize,
+        buffers: &[(u32, &wgpu::Buffer)],
+        size: (usize, usize),
     ) {
         let entries: Vec<wgpu::BindGroupEntry> = buffers
             .iter()
-            .enumerate()
-            .map(|(i, b)| wgpu::BindGroupEntry {
-                binding: i as u32,
+            .map(|&(i, b)| wgpu::BindGroupEntry {
+                binding: i,
                 resource: b.as_entire_binding(),
             })
             .collect();
@@ -165,31 +167,29 @@ impl GpuBatch {
             layout: &pipe.get_bind_group_layout(0),
             entries: &entries,
         });
-        let mut enc = self
-            .device
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
-        {
-            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                label: None,
-                timestamp_writes: None,
-            });
-            pass.set_pipeline(pipe);
-            pass.set_bind_group(0, &bg, &[]);
-            pass.dispatch_workgroups(groups as u32, nc as u32, 1);
-        }
-        self.queue.submit([enc.finish()]);
+        let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+            label: None,
+            timestamp_writes: None,
+        });
+        pass.set_pipeline(pipe);
+        pass.set_bind_group(0, &bg, &[]);
+        pass.dispatch_workgroups(size.0 as u32, size.1 as u32, 1);
     }
 
-    fn read_back(&self, buf: &wgpu::Buffer, size: u64) -> Result<Vec<f32>, BatchError> {
+    /// Submits `enc` (its passes) with a copy of `buf` to a staging buffer, one submission,
+    /// and reads the copy back.
+    fn submit_read(
+        &self,
+        mut enc: wgpu::CommandEncoder,
+        buf: &wgpu::Buffer,
+        size: u64,
+    ) -> Result<Vec<f32>, BatchError> {
         let staging = self.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("profile staging"),
             size,
             usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
-        let mut enc = self
-            .device
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
         enc.copy_buffer_to_buffer(buf, 0, &staging, 0, size);
         self.queue.submit([enc.finish()]);
         let slot = Arc::new(Mutex::new(None));
@@ -246,6 +246,7 @@ impl GpuBatch {
         let pk = packing(basis);
         let gram_pipe = self.pipeline_entry(PROFILE_WGSL, "gram")?;
         let resid_pipe = self.pipeline_entry(PROFILE_WGSL, "resid")?;
+        let reduce_pipe = self.pipeline_entry(PROFILE_WGSL, "reduce")?;
         let dev = self.device.clone();
         let scope = dev.push_error_scope(wgpu::ErrorFilter::Validation);
         let samples: Vec<[u32; 2]> = ks.iter().map(|&k| [k as u32, f32w(y[k])]).collect();
@@ -282,17 +283,38 @@ impl GpuBatch {
                 contents: bytemuck::bytes_of(&prm),
                 usage: wgpu::BufferUsages::UNIFORM,
             });
-            let gsize = (nc * groups * entries * 4) as u64;
+            // the Gram partials of every sample group, then their sums on the GPU: one
+            // triangle per candidate comes back
             let gbuf = dev.create_buffer(&wgpu::BufferDescriptor {
                 label: Some("gram partials"),
-                size: gsize,
+                size: (nc * groups * entries * 4) as u64,
+                usage: wgpu::BufferUsages::STORAGE,
+                mapped_at_creation: false,
+            });
+            let tsize = (nc * entries * 4) as u64;
+            let tri_buf = dev.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("gram sums"),
+                size: tsize,
                 usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
                 mapped_at_creation: false,
             });
-            self.run_pass(&gram_pipe, &[&sbuf, &tbuf, &cbuf, &gbuf, &ubuf], groups, nc);
-            let part = self.read_back(&gbuf, gsize)?;
-            // f64 sums over groups, the solve on the host
-            let (coefs, sols) = solve_partials(basis, &part, nc, groups);
+            let mut enc =
+                dev.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
+            self.record_pass(
+                &mut enc,
+                &gram_pipe,
+                &[(0, &sbuf), (1, &tbuf), (2, &cbuf), (3, &gbuf), (4, &ubuf)],
+                (groups, nc),
+            );
+            self.record_pass(
+                &mut enc,
+                &reduce_pipe,
+                &[(3, &gbuf), (4, &ubuf), (6, &tri_buf)],
+                (entries.div_ceil(64), nc),
+            );
+            let tri = self.submit_read(enc, &tri_buf, tsize)?;
+            // the solve on the host, in f64
+            let (coefs, sols) = solve_partials(basis, &tri, nc);
             let kbuf = storage(&dev, "profile coefficients", bytemuck::cast_slice(&coefs));
             let rsize = (nc * groups * 4) as u64;
             let rbuf = dev.create_buffer(&wgpu::BufferDescriptor {
@@ -301,13 +323,22 @@ impl GpuBatch {
                 usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
                 mapped_at_creation: false,
             });
-            self.run_pass(
+            let mut enc =
+                dev.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
+            self.record_pass(
+                &mut enc,
                 &resid_pipe,
-                &[&sbuf, &tbuf, &cbuf, &rbuf, &ubuf, &kbuf],
-                groups,
-                nc,
+                &[
+                    (0, &sbuf),
+                    (1, &tbuf),
+                    (2, &cbuf),
+                    (3, &rbuf),
+                    (4, &ubuf),
+                    (5, &kbuf),
+                ],
+                (groups, nc),
             );
-            let r = self.read_back(&rbuf, rsize)?;
+            let r = self.submit_read(enc, &rbuf, rsize)?;
             for (c, coef) in sols.into_iter().enumerate() {
                 let j: f64 = r[c * groups..(c + 1) * groups]
                     .iter()
@@ -324,38 +355,27 @@ impl GpuBatch {
     }
 }
 
-/// The Gram matrices of `nc` candidates from the GPU's f32 partials (`groups` per
-/// candidate, each the upper triangle of [Φ y]ᵀ[Φ y]) summed in f64 and solved on the
-/// host: the coefficients as f32 for the residual pass, and as f64.
-fn solve_partials(
-    basis: &Basis,
-    part: &[f32],
-    nc: usize,
-    groups: usize,
-) -> (Vec<f32>, Vec<Vec<f64>>) {
+/// The Gram matrices of `nc` candidates from the GPU's f32 sums (each the upper triangle
+/// of [Φ y]ᵀ[Φ y]) solved on the host in f64: the coefficients as f32 for the residual
+/// pass, and as f64.
+fn solve_partials(basis: &Basis, sums: &[f32], nc: usize) -> (Vec<f32>, Vec<Vec<f64>>) {
     let p = basis.n_cols;
     let p1 = p + 1;
     let entries = p1 * (p1 + 1) / 2;
     let mut coefs = Vec::with_capacity(nc * p);
     let mut sols = Vec::with_capacity(nc);
     for c in 0..nc {
-        let mut tri = vec![0.0f64; entries];
-        for g in 0..groups {
-            let o = (c * groups + g) * entries;
-            for (t, &v) in tri.iter_mut().zip(&part[o..o + entries]) {
-                *t += v as f64;
-            }
-        }
+        let tri = &sums[c * entries..(c + 1) * entries];
         let mut gm = vec![0.0; p * p];
         let mut b = vec![0.0; p];
         let mut e = 0;
         for i in 0..p1 {
             for j in i..p1 {
                 if j < p {
-                    gm[i * p + j] = tri[e];
-                    gm[j * p + i] = tri[e];
+                    gm[i * p + j] = tri[e] as f64;
+                    gm[j * p + i] = tri[e] as f64;
                 } else if i < p {
-                    b[i] = tri[e];
+                    b[i] = tri[e] as f64;
                 }
                 e += 1;
             }
