@@ -1,8 +1,8 @@
 // Profiled evaluation (variable projection) of the relaxed linear basis, see
 // src/gpu/profile.rs and src/model/basis.rs. Two entry points over the same columns:
 //  - `gram`: one workgroup per (sample group, candidate) accumulates the upper triangle of
-//    [Φ y]ᵀ[Φ y] over tiles of 32 samples (columns in workgroup memory), f32 partials per
-//    group;
+//    [Φ y]ᵀ[Φ y] over tiles of 32 samples (columns in workgroup memory), in 4 × 4 blocks per
+//    thread, f32 partials per group;
 //  - `reduce`: the groups' partials of each candidate summed (Kahan) on the GPU, so one
 //    triangle per candidate is read back, not one per sample group;
 //  - `resid`: with the host's f64 solution (as f32), Σ (y − Φ c)² per group, Kahan, so the
@@ -34,7 +34,7 @@ struct Params {
 const TILE: u32 = 32u;
 const MAXC: u32 = 127u;
 
-var<workgroup> cols: array<f32, 4096>; // TILE × (MAXC + 1)
+var<workgroup> cols: array<vec4<f32>, 1024>; // TILE × (MAXC + 1) / 4
 
 // mulhi, phase64, quad96, u2rad, U2RAD: shaders/phase.wgsl (prepended by src/gpu/profile.rs).
 
@@ -85,28 +85,42 @@ fn columns(c: u32, k: u32) {
     }
 }
 
+// The column value j of the sample held in `pv` (y at j = n_cols, 0 in the padding).
+fn col_or_pad(j: u32, y: f32) -> f32 {
+    if (j < prm.n_cols) {
+        return pv[j];
+    }
+    if (j == prm.n_cols) {
+        return y;
+    }
+    return 0.0;
+}
+
 @compute @workgroup_size(64, 1, 1)
 fn gram(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid: vec3<u32>) {
     let g = wid.x;
     let c = wid.y;
     let p1 = prm.n_cols + 1u; // augmented with y
+    // the Gram triangle in 4 × 4 blocks (bi ≤ bj) over p1 padded to nb · 4 columns: each
+    // thread's blocks take two vec4 loads of workgroup memory per 16 multiply-adds
+    let nb = (p1 + 3u) / 4u;
+    let n_blocks = nb * (nb + 1u) / 2u;
     let s0 = g * prm.per_group;
     let s1 = min(s0 + prm.per_group, prm.n_samples);
     let obase = (c * prm.n_groups + g) * prm.n_entries;
     for (var e = lid.x; e < prm.n_entries; e = e + 64u) {
         out[obase + e] = 0.0;
     }
-    // invert e = i p1 − i(i−1)/2 + (j − i) once, for this thread's first entry e = lid.x
-    var i0 = 0u;
+    // this thread's first block (bi0, bj0), block index lid.x, by rows of nb − bi
+    var bi0 = 0u;
     var r0 = lid.x;
     loop {
-        if (i0 >= p1 || r0 < p1 - i0) {
+        if (bi0 >= nb || r0 < nb - bi0) {
             break;
         }
-        r0 = r0 - (p1 - i0);
-        i0 = i0 + 1u;
+        r0 = r0 - (nb - bi0);
+        bi0 = bi0 + 1u;
     }
-    let j0 = i0 + r0;
     var s = s0;
     loop {
         if (s >= s1) {
@@ -116,31 +130,53 @@ fn gram(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid
         if (lid.x < nt) {
             let smp = samples[s + lid.x];
             columns(c, smp.x);
-            for (var j = 0u; j < prm.n_cols; j = j + 1u) {
-                cols[lid.x * p1 + j] = pv[j];
+            let y = bitcast<f32>(smp.y);
+            for (var jb = 0u; jb < nb; jb = jb + 1u) {
+                let j = 4u * jb;
+                cols[lid.x * nb + jb] = vec4<f32>(
+                    col_or_pad(j, y),
+                    col_or_pad(j + 1u, y),
+                    col_or_pad(j + 2u, y),
+                    col_or_pad(j + 3u, y),
+                );
             }
-            cols[lid.x * p1 + prm.n_cols] = bitcast<f32>(smp.y);
         }
         workgroupBarrier();
-        // entry e ↔ (i, j), i ≤ j, row-major over the upper triangle of p1 × p1: this
-        // thread's first entry (i0, j0), then each next one 64 entries on, stepped along
-        // the rows (no inversion of e per entry and tile)
-        var i = i0;
-        var rem = j0 - i0;
-        for (var e = lid.x; e < prm.n_entries; e = e + 64u) {
-            let j = i + rem;
-            var acc = 0.0;
+        var bi = bi0;
+        var rem = r0;
+        for (var blk = lid.x; blk < n_blocks; blk = blk + 64u) {
+            let bj = bi + rem;
+            var a0 = vec4<f32>(0.0);
+            var a1 = vec4<f32>(0.0);
+            var a2 = vec4<f32>(0.0);
+            var a3 = vec4<f32>(0.0);
             for (var q = 0u; q < nt; q = q + 1u) {
-                acc = acc + cols[q * p1 + i] * cols[q * p1 + j];
+                let u = cols[q * nb + bi];
+                let v = cols[q * nb + bj];
+                a0 = a0 + u.x * v;
+                a1 = a1 + u.y * v;
+                a2 = a2 + u.z * v;
+                a3 = a3 + u.w * v;
             }
-            out[obase + e] = out[obase + e] + acc;
+            var acc = array<vec4<f32>, 4>(a0, a1, a2, a3);
+            for (var r = 0u; r < 4u; r = r + 1u) {
+                let i = 4u * bi + r;
+                // row i of the triangle starts at entry i p1 − i (i − 1) / 2
+                let row = (i * (2u * p1 + 1u - i)) / 2u;
+                for (var k = 0u; k < 4u; k = k + 1u) {
+                    let j = 4u * bj + k;
+                    if (i <= j && j < p1) {
+                        out[obase + row + j - i] = out[obase + row + j - i] + acc[r][k];
+                    }
+                }
+            }
             rem = rem + 64u;
             loop {
-                if (i >= p1 || rem < p1 - i) {
+                if (bi >= nb || rem < nb - bi) {
                     break;
                 }
-                rem = rem - (p1 - i);
-                i = i + 1u;
+                rem = rem - (nb - bi);
+                bi = bi + 1u;
             }
         }
         workgroupBarrier();
