@@ -359,31 +359,33 @@ impl GpuBatch {
 /// of [Φ y]ᵀ[Φ y]) solved on the host in f64: the coefficients as f32 for the residual
 /// pass, and as f64.
 fn solve_partials(basis: &Basis, sums: &[f32], nc: usize) -> (Vec<f32>, Vec<Vec<f64>>) {
+    use rayon::prelude::*;
     let p = basis.n_cols;
     let p1 = p + 1;
     let entries = p1 * (p1 + 1) / 2;
-    let mut coefs = Vec::with_capacity(nc * p);
-    let mut sols = Vec::with_capacity(nc);
-    for c in 0..nc {
-        let tri = &sums[c * entries..(c + 1) * entries];
-        let mut gm = vec![0.0; p * p];
-        let mut b = vec![0.0; p];
-        let mut e = 0;
-        for i in 0..p1 {
-            for j in i..p1 {
-                if j < p {
-                    gm[i * p + j] = tri[e] as f64;
-                    gm[j * p + i] = tri[e] as f64;
-                } else if i < p {
-                    b[i] = tri[e] as f64;
+    // one solve per candidate, side by side (on a real GPU the host's solves, not the
+    // device, bound a search's stage)
+    let sols: Vec<Vec<f64>> = sums[..nc * entries]
+        .par_chunks(entries)
+        .map(|tri| {
+            let mut gm = vec![0.0; p * p];
+            let mut b = vec![0.0; p];
+            let mut e = 0;
+            for i in 0..p1 {
+                for j in i..p1 {
+                    if j < p {
+                        gm[i * p + j] = tri[e] as f64;
+                        gm[j * p + i] = tri[e] as f64;
+                    } else if i < p {
+                        b[i] = tri[e] as f64;
+                    }
+                    e += 1;
                 }
-                e += 1;
             }
-        }
-        let coef = solve_basis(basis, &gm, &b);
-        coefs.extend(coef.iter().map(|&v| v as f32));
-        sols.push(coef);
-    }
+            solve_basis(basis, &gm, &b)
+        })
+        .collect();
+    let coefs = sols.iter().flatten().map(|&v| v as f32).collect();
     (coefs, sols)
 }
 
