@@ -265,6 +265,36 @@ params = [
     proposal_closes(&rig, &y, noise_rel, "clock", "f_c1", 59.93);
 }
 
+/// Mains at 50.00 Hz with harmonics 1, 2 beside a 10-tooth pump at 1013 rpm (the preset's
+/// AM and FM): the fundamental lies 0.65 Hz (2 bins of the 3-s record) below 3 f_r and the
+/// second harmonic 1.3 Hz below 6 f_r. Both are the clock's, resolved from the shaft's
+/// lines; within four bins of a shaft order they were once taken for its misfit, and the
+/// walk added breakage_shift instead (1.59 × the floor).
+#[test]
+fn mains_beside_a_shaft_order_is_proposed() {
+    let rig = Rig {
+        cfg: ModelConfig {
+            teeth: 10,
+            ..Default::default()
+        },
+        f_r: 1013.0 / 60.0,
+        base: NOMINAL,
+    };
+    let text = r#"
+[[effect]]
+name = "hum"
+term = "g1 * cos(clock(f_h) + s1) + g2 * cos(2 * clock(f_h) + s2)"
+params = [
+  { name = "f_h", unit = "Hz", default = 50.0 },
+  { name = "g1", unit = "Pa", default = 0.0 }, { name = "s1", unit = "rad", default = 0.0 },
+  { name = "g2", unit = "Pa", default = 0.0 }, { name = "s2", unit = "rad", default = 0.0 },
+]
+"#;
+    let truth = [("f_h", 50.0), ("g1", 1300.0), ("g2", 900.0), ("s2", -0.5)];
+    let (y, noise_rel) = record(&rig, text, &truth, 3.0, 50);
+    proposal_closes(&rig, &y, noise_rel, "clock", "f_c1", 50.0);
+}
+
 /// Mains hum at 59.97 Hz with harmonics 1, 2, 3, 5 beside a 14.2-Hz, 11-tooth pump:
 /// proposed as an electrical clock.
 #[test]

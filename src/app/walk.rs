@@ -218,7 +218,10 @@ fn step_entry(
     added: Option<(String, String, f64)>,
 ) -> Result<(PathBuf, LedgerEntry)> {
     let json = walk_step_json(out, step);
-    write_file(&json, serde_json::to_string_pretty(&fit.result)?.as_bytes())?;
+    // the step's spec (its proposals' model files by absolute path): `--from` rebuilds it
+    let mut result = fit.result.clone();
+    result.model_spec = Some(crate::model::spec::absolute_spec(spec));
+    write_file(&json, serde_json::to_string_pretty(&result)?.as_bytes())?;
     let mut entry = LedgerEntry::from_fit(name, spec, &fit.result);
     entry.step = step;
     if let Some((e, ev, db)) = added {

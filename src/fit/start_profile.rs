@@ -30,7 +30,6 @@ pub fn profile_start(
     held: &[String],
     x: &mut [f64],
 ) -> Option<String> {
-    use crate::model::effects::KNOTS_MAX;
     model.effects.iter().find(|e| e.is_speed_profile())?;
     let p = &model.params;
     let (i_span, i_k) = (p.index("sp_span")?, p.index("sp_knots")?);
@@ -74,18 +73,14 @@ pub fn profile_start(
     let free = |name: &str| !held.iter().any(|h| h == name);
     x[i_span] = span;
     x[i_k] = kk as f64;
-    for j in 1..=KNOTS_MAX {
+    for j in 1..=kk {
         let i = model.params.idx(&format!("sp{j}"));
-        if j <= kk {
-            if free(&format!("sp{j}")) {
-                x[i] = a[j - 1];
-                model.params.specs[i].fixed = false;
-            }
-        } else {
-            x[i] = 0.0;
-            model.params.specs[i].fixed = true;
+        if free(&format!("sp{j}")) {
+            x[i] = a[j - 1];
+            model.params.specs[i].fixed = false;
         }
     }
+    hold_knots_past(model, x);
     // every line projected in the angle domain of the start's profile
     let h = span / kk as f64;
     let rev = profile_rev(f_r, &a, span, kk, y.len(), fs);
@@ -202,6 +197,23 @@ fn at_uniform_revolutions(y: &[f64], rev: &[f64], d_rev: f64) -> Vec<f64> {
         i += 1;
     }
     yr
+}
+
+/// Holds the knot parameters past the profile's K (`sp_knots` in `x`) at 0: they shape
+/// nothing (BIC would count them, and their columns are zero). For a profile placed here
+/// and for one a previous fit placed (whose JSON gives K, not which knots were held).
+pub fn hold_knots_past(model: &mut Model, x: &mut [f64]) {
+    use crate::model::effects::KNOTS_MAX;
+    let Some(i_k) = model.params.index("sp_knots") else {
+        return;
+    };
+    let kk = x[i_k].round().clamp(1.0, KNOTS_MAX as f64) as usize;
+    for j in kk + 1..=KNOTS_MAX {
+        if let Some(i) = model.params.index(&format!("sp{j}")) {
+            x[i] = 0.0;
+            model.params.specs[i].fixed = true;
+        }
+    }
 }
 
 /// Shaft revolutions of samples 0..n under a profile (f_r at t = 0, knot deviations `a`).

@@ -71,8 +71,7 @@ pub struct Proposal {
 /// The residual lines no model line, product of the model's modulations or (under a
 /// sweep) order crossing accounts for: the ones another structure may hold.
 fn free_lines(b: &Base, l: &Lines) -> Vec<usize> {
-    // lines within two tolerances of one of the model's own lines are its misfit (a biased
-    // f_r puts a model line's residual just beside it), not another structure's
+    // lines beside one of the model's own lines may be its misfit, not another structure's
     let model_sigs: Vec<_> = b.model.signatures().into_iter().map(|s| s.1).collect();
     let model_lines = super::signature_freqs(&model_sigs, b.f_r, b.f_mesh, b.fmax);
     // under a speed that sweeps (a run-up, a slow-down), a model line of order q sweeps
@@ -104,14 +103,23 @@ fn free_lines(b: &Base, l: &Lines) -> Vec<usize> {
                     })
             })
     };
+    // a steady model line's misfit peaks at that line, within a fraction of a bin: a line
+    // RESOLVED_BINS or more from every model line and off its order's name is another
+    // structure's (mains at 60.02 Hz, 2.5 bins from 2 f_r, was never proposed); under a
+    // sweep a model line's misfit spreads over its skirt and two tolerances beyond
+    let margin = if sweeps {
+        2.0 * l.tol
+    } else {
+        RESOLVED_BINS / b.t_rec
+    };
     let free: Vec<usize> = (0..l.rlines.len())
         .filter(|&i| {
             let r = &l.rlines[i];
-            !r.at_model_line
-                && (r.kind == "fractional" || r.kind == "shifted_mesh" || misnamed(b, r))
+            let named_off = misnamed(b, r);
+            (!r.at_model_line || (!sweeps && named_off))
+                && (r.kind == "fractional" || r.kind == "shifted_mesh" || named_off)
                 && !model_lines.iter().any(|&f| {
-                    r.freq_hz >= f * lo.min(1.0) - 2.0 * l.tol
-                        && r.freq_hz <= f * hi.max(1.0) + 2.0 * l.tol
+                    r.freq_hz >= f * lo.min(1.0) - margin && r.freq_hz <= f * hi.max(1.0) + margin
                 })
                 && !product(r.freq_hz)
         })
@@ -250,6 +258,11 @@ fn misnamed(b: &Base, r: &ResidualLine) -> bool {
     };
     (f - named).abs() > (4.0 * line_sigma_f(b.t_rec, r.snr)).max(0.25 / b.t_rec)
 }
+
+/// Bins (1/T) a residual line must stand from every model line to be another structure's
+/// rather than that line's misfit (Hann's main lobe is ±2 bins wide; a steady line's misfit
+/// peaks within a fraction of a bin of it).
+pub(super) const RESOLVED_BINS: f64 = 1.5;
 
 /// Largest |n| (the catalog's sidebands ± n f_r) and |k| (a modulation's ± k s) of the
 /// product lines m f_mesh ± n f_r ± k s that are not free for proposals.

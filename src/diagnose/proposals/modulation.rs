@@ -413,10 +413,12 @@ impl Ctx<'_> {
         })
     }
 
-    /// Is f within two tolerances of a whole order of f_r (a catalog effect's spacing, read
-    /// on a possibly biased f_r)?
+    /// Is f a whole order of f_r (a catalog effect's spacing or harmonic), to within what
+    /// the record resolves ([`super::RESOLVED_BINS`] bins)? The fit's
+    /// f_r is known to a small fraction of a bin; mains at 60.02 Hz, 2.5 bins from 2 f_r,
+    /// was refused as one within the former two tolerances (4 bins).
     pub(super) fn is_whole_order(&self, f: f64) -> bool {
         let n = (f / self.b.f_r).round();
-        n >= 1.0 && (f - n * self.b.f_r).abs() <= 2.0 * self.tol
+        n >= 1.0 && (f - n * self.b.f_r).abs() < super::RESOLVED_BINS / self.b.t_rec
     }
 }

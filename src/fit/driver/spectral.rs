@@ -131,6 +131,7 @@ fn profile(
             .is_some_and(|&s| hold.contains_key("sp_span") || (s - t_rec).abs() <= 1e-6 * t_rec)
     };
     if opts.from.as_ref().is_some_and(placed_here) {
+        crate::fit::start::hold_knots_past(model, x);
         return None;
     }
     if let Some(i) = model
