@@ -589,3 +589,61 @@ fn diagnose_names_a_slow_down() {
         seed: 22,
     });
 }
+
+/// A fit started from a previous profiled fit (`--from`, a walk's next step) holds the
+/// knots past that fit's K at 0, as the profile's own start does: K = 4 given, 20 knots
+/// fewer free than with 24. Before, sp_{K+1}…sp24 stayed free there: their columns are
+/// zero, BIC counted them and the Jacobian was singular.
+#[test]
+fn a_refit_from_a_profiled_fit_holds_the_knots_past_k() {
+    use pulsefit::model::effects::KNOTS_MAX;
+    let c = Case {
+        cfg: cfg(9, 4, 4),
+        fs: 8192.0,
+        secs: 2.0,
+        truth: Truth::Tanh {
+            f0: 35.0,
+            r: -0.15,
+            t_rec: 2.0,
+        },
+        nameplate: 35.0,
+        seed: 12,
+    };
+    let (y, _) = record(&c);
+    let names: Vec<&str> = PROFILED.split(',').collect();
+    let opts = FitOptions {
+        f_r_hint: c.nameplate,
+        ..FitOptions::default()
+    };
+    let mut m1 = Model::new(&names, c.cfg.clone()).unwrap();
+    let first = fit_samples(&mut m1, &y, c.fs, &opts);
+    let k1 = first.result.params["sp_knots"].round() as usize;
+    // the previous fit's profile cut to K = 4 (its knots past 4 left as they were)
+    let kk = 4;
+    assert!(k1 > kk, "K {k1}");
+    let mut from = first.result.params.clone();
+    from.insert("sp_knots".into(), kk as f64);
+    let mut m2 = Model::new(&names, c.cfg.clone()).unwrap();
+    let again = fit_samples(
+        &mut m2,
+        &y,
+        c.fs,
+        &FitOptions {
+            from: Some(from),
+            ..opts.clone()
+        },
+    );
+    eprintln!(
+        "K {k1}: {} free; K {kk} from it: {} free",
+        first.result.n_free_params, again.result.n_free_params
+    );
+    assert_eq!(
+        again.result.n_free_params + (k1 - kk),
+        first.result.n_free_params
+    );
+    for j in kk + 1..=KNOTS_MAX {
+        let name = format!("sp{j}");
+        assert_eq!(again.result.params[&name], 0.0, "{name}");
+        assert!(again.result.fixed.contains(&name), "{name} not held");
+    }
+}
