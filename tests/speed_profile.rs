@@ -272,9 +272,9 @@ fn run_up_of_20_percent_fits_to_the_floor() {
     });
 }
 
-#[test]
-fn slow_down_of_15_percent_fits_to_the_floor() {
-    check(&Case {
+/// A slow-down of 15 % over 2 s on a 9-tooth rig at 35 Hz.
+fn slow_down() -> Case {
+    Case {
         cfg: cfg(9, 4, 4),
         fs: 8192.0,
         secs: 2.0,
@@ -285,7 +285,12 @@ fn slow_down_of_15_percent_fits_to_the_floor() {
         },
         nameplate: 35.0,
         seed: 12,
-    });
+    }
+}
+
+#[test]
+fn slow_down_of_15_percent_fits_to_the_floor() {
+    check(&slow_down());
 }
 
 #[test]
@@ -597,18 +602,7 @@ fn diagnose_names_a_slow_down() {
 #[test]
 fn a_refit_from_a_profiled_fit_holds_the_knots_past_k() {
     use pulsefit::model::effects::KNOTS_MAX;
-    let c = Case {
-        cfg: cfg(9, 4, 4),
-        fs: 8192.0,
-        secs: 2.0,
-        truth: Truth::Tanh {
-            f0: 35.0,
-            r: -0.15,
-            t_rec: 2.0,
-        },
-        nameplate: 35.0,
-        seed: 12,
-    };
+    let c = slow_down();
     let (y, _) = record(&c);
     let names: Vec<&str> = PROFILED.split(',').collect();
     let opts = FitOptions {

@@ -90,6 +90,15 @@ impl FitRequest {
         }
     }
 
+    /// The spec the model is built from: the request's, or with none the `--from` fit's
+    /// own ([`FitResult::spec`]).
+    pub fn model_spec(&self) -> String {
+        match &self.from {
+            Some(prev) if self.spec.is_empty() => prev.spec(),
+            _ => self.spec.clone(),
+        }
+    }
+
     /// With `--reference FIT.json` (its mesh amplitudes held: identifies g_d).
     pub fn reference(mut self, path: Option<&Path>) -> Result<FitRequest> {
         self.reference = path.map(read_fit_json).transpose()?;
@@ -334,11 +343,7 @@ pub fn fit_or_from(
     match &req.from {
         Some(prev) => {
             validate_record(rec, req.orders)?;
-            let spec = if req.spec.is_empty() {
-                prev.spec()
-            } else {
-                req.spec.clone()
-            };
+            let spec = req.model_spec();
             let model = build_model(&spec, config_for_spec(rec, req.orders, &spec)?)?;
             let o = outcome_from_result(&model, prev);
             Ok((model, o, false))

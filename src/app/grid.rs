@@ -75,10 +75,7 @@ pub fn grid_record(rec: &Record, req: &GridRequest) -> Result<GridOutcome> {
         seconds: t0.elapsed().as_secs_f64(),
         start: format!("best {} grid cells", g.best_x.len()),
         warnings,
-        model_spec: Some(crate::model::spec::absolute_spec(&match &req.fit.from {
-            Some(prev) if req.fit.spec.is_empty() => prev.spec(),
-            _ => req.fit.spec.clone(),
-        })),
+        model_spec: Some(crate::model::spec::absolute_spec(&req.fit.model_spec())),
         ..FitResult::from_model(&model, &xr, &se, &rec.samples, rec.fs, jr)
     };
     let mut best_params = model.params.to_public_map(&g.best_x[0]);
@@ -115,13 +112,7 @@ pub fn grid_record(rec: &Record, req: &GridRequest) -> Result<GridOutcome> {
 fn grid_start(rec: &Record, req: &GridRequest, cfg: ModelConfig) -> Result<(Model, Vec<f64>)> {
     Ok(match &req.fit.from {
         Some(prev) => {
-            // no --model: the --from fit's own model
-            let spec = if req.fit.spec.is_empty() {
-                prev.spec()
-            } else {
-                req.fit.spec.clone()
-            };
-            let mut model = build_model(&spec, cfg)?;
+            let mut model = build_model(&req.fit.model_spec(), cfg)?;
             let mut x = model.defaults();
             let (hint, _) =
                 speed_hint(rec).unwrap_or((prev.params.get("f_r").copied().unwrap_or(17.5), true));

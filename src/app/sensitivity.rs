@@ -31,11 +31,7 @@ pub fn sensitivity_record(
     let cfg = config_for(rec, fit.orders)?;
     let (model, x) = match &fit.from {
         Some(prev) => {
-            let spec = if fit.spec.is_empty() {
-                prev.spec()
-            } else {
-                fit.spec.clone()
-            };
+            let spec = fit.model_spec();
             let mut model = build_model(&spec, cfg)?;
             let mut x = model.defaults();
             model.params.set_from_public(&mut x, &prev.params);
