@@ -27,6 +27,34 @@ fn p(d: &Path, name: &str) -> String {
     pb.to_string_lossy().into_owned()
 }
 
+/// `synth --out run.npy --add run.toml`: the record's sidecar would be the model file it
+/// reads. Refused (exit 2) before anything is written; the model file stays as it was.
+#[test]
+fn synth_refuses_a_sidecar_over_its_model_file() {
+    let d = tmp();
+    let model = p(d.path(), "run.toml");
+    let text = "[[effect]]\nname = \"runlin\"\nterms = [ { target = \"warp\", formula = \"c2 * t^2\" } ]\nparams = [ { name = \"c2\", unit = \"rev\", default = 0.0 } ]\n";
+    std::fs::write(&model, text).unwrap();
+    let out = p(d.path(), "run.npy");
+    let (code, _, err) = run(&[
+        "synth",
+        "--preset",
+        "healthy",
+        "--duration",
+        "0.5",
+        "--out",
+        &out,
+        "--add",
+        &model,
+        "--set",
+        "c2=0.4",
+    ]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("is also an input (--add"), "{err}");
+    assert_eq!(std::fs::read_to_string(&model).unwrap(), text);
+    assert!(!Path::new(&out).exists(), "the record was written");
+}
+
 #[test]
 fn usage_errors_exit_2() {
     for args in [

@@ -32,6 +32,8 @@ enum Truth {
     Tanh { f0: f64, r: f64, t_rec: f64 },
     /// f0 (1 + ε sin 2π f_v t).
     Sine { f0: f64, eps: f64, f_v: f64 },
+    /// f0 + a t: a linear run-up.
+    Linear { f0: f64, a: f64 },
 }
 
 impl Truth {
@@ -46,6 +48,7 @@ impl Truth {
             Truth::Sine { f0, eps, f_v } => {
                 f0 * t + f0 * eps * (1.0 - (TAU * f_v * t).cos()) / (TAU * f_v)
             }
+            Truth::Linear { f0, a } => f0 * t + 0.5 * a * t * t,
         }
     }
     fn speed(&self, t: f64) -> f64 {
@@ -54,6 +57,7 @@ impl Truth {
                 f0 * (1.0 + 0.5 * r * (1.0 + ((t - 0.5 * t_rec) / (t_rec / 6.0)).tanh()))
             }
             Truth::Sine { f0, eps, f_v } => f0 * (1.0 + eps * (TAU * f_v * t).sin()),
+            Truth::Linear { f0, a } => f0 + a * t,
         }
     }
 }
@@ -256,9 +260,9 @@ fn cfg(teeth: u32, nl: usize, m: usize) -> ModelConfig {
     }
 }
 
-#[test]
-fn run_up_of_20_percent_fits_to_the_floor() {
-    check(&Case {
+/// A run-up of 20 % over 3 s on a 12-tooth rig at 20 Hz.
+fn run_up() -> Case {
+    Case {
         cfg: cfg(12, 4, 4),
         fs: 8192.0,
         secs: 3.0,
@@ -269,7 +273,12 @@ fn run_up_of_20_percent_fits_to_the_floor() {
         },
         nameplate: 20.0,
         seed: 11,
-    });
+    }
+}
+
+#[test]
+fn run_up_of_20_percent_fits_to_the_floor() {
+    check(&run_up());
 }
 
 /// A slow-down of 15 % over 2 s on a 9-tooth rig at 35 Hz.
@@ -639,5 +648,79 @@ fn a_refit_from_a_profiled_fit_holds_the_knots_past_k() {
         let name = format!("sp{j}");
         assert_eq!(again.result.params[&name], 0.0, "{name}");
         assert!(again.result.fixed.contains(&name), "{name} not held");
+    }
+}
+
+/// The diagnosis of a profiled fit scores every candidate against that fit's own BIC: its
+/// free-parameter count is the fit's (the knots past K held), not a fresh model's with all
+/// 24 knots free. Before, the baseline's penalty was (24 − K)·ln n too high, so that effects
+/// whose refits removed nothing (speed_drift, mesh_high beside the profile) "paid" by about
+/// 240 and a walk added them.
+#[test]
+fn diagnose_of_a_profiled_fit_counts_its_held_knots() {
+    use pulsefit::diagnose::{diagnose, DiagnoseOptions};
+    // +12 % in 2 s on a 19-tooth rig at 15 Hz: a linear run-up, one or few segments
+    let c = Case {
+        cfg: cfg(19, 4, 4),
+        fs: 8192.0,
+        secs: 2.0,
+        truth: Truth::Linear { f0: 15.0, a: 0.9 },
+        nameplate: 15.0,
+        seed: 14,
+    };
+    let (y, _) = record(&c);
+    let names: Vec<&str> = PROFILED.split(',').collect();
+    let opts = FitOptions {
+        f_r_hint: c.nameplate,
+        ..FitOptions::default()
+    };
+    let mut m1 = Model::new(&names, c.cfg.clone()).unwrap();
+    let fit = fit_samples(&mut m1, &y, c.fs, &opts);
+    let k = fit.result.params["sp_knots"].round() as usize;
+    assert!(
+        k < pulsefit::model::effects::KNOTS_MAX,
+        "K {k}: no knot held"
+    );
+    let d = diagnose(
+        &y,
+        c.fs,
+        PROFILED,
+        &c.cfg,
+        &fit,
+        &DiagnoseOptions {
+            fit: opts,
+            proposal_dir: Some(std::env::temp_dir().join("pulsefit-sp-held")),
+            ..DiagnoseOptions::default()
+        },
+    )
+    .unwrap();
+    eprintln!("K {k}, {} free: {}", fit.result.n_free_params, d.summary);
+    let tol = 1e-9 * fit.result.bic.abs();
+    assert!(
+        (d.bic - fit.result.bic).abs() < tol,
+        "diagnosis' baseline BIC {} vs the fit's {}",
+        d.bic,
+        fit.result.bic
+    );
+    for (s, r) in d.tried.iter().zip(&d.refits) {
+        eprintln!(
+            "  tried {:<15} ΔBIC {:.1} (+{} parameters, full {})",
+            s.effect, s.delta_bic, s.params_added, s.full_refit
+        );
+        if s.full_refit {
+            assert!(
+                (s.delta_bic - (r.bic - fit.result.bic)).abs() < tol,
+                "{}: ΔBIC {} vs its refit's {}",
+                s.effect,
+                s.delta_bic,
+                r.bic - fit.result.bic
+            );
+            assert_eq!(
+                s.params_added,
+                r.n_free_params - fit.result.n_free_params,
+                "{}",
+                s.effect
+            );
+        }
     }
 }

@@ -33,7 +33,8 @@ pub use crate::diagnose::SECOND_LOOK_OVER_FLOOR;
 pub enum WalkStop {
     /// The last diagnosis has no suggestion with ΔBIC < 0.
     NothingPays,
-    /// Every suggestion that paid was refitted and none lowered the error (their names).
+    /// Every suggestion that paid was refitted and none lowered both the error and the
+    /// BIC (their names).
     NoRefitLowered(Vec<String>),
     /// The step cap: this many effects were added, the last fit was not diagnosed.
     StepCap(usize),
@@ -48,7 +49,7 @@ impl std::fmt::Display for WalkStop {
             ),
             WalkStop::NoRefitLowered(v) => write!(
                 f,
-                "no suggestion's refit lowered the error (not kept: {})",
+                "no suggestion's refit lowered the error and the BIC (not kept: {})",
                 v.join(", ")
             ),
             WalkStop::StepCap(n) => write!(
@@ -87,7 +88,8 @@ pub fn walk_step_json(out: &Path, step: usize) -> PathBuf {
 /// current fit), until no suggestion has ΔBIC < 0 or `max_steps` effects were added (when
 /// nothing the evidence names pays but lines stay unexplained above the floor, every
 /// catalog effect is refitted before it stops: [`SECOND_LOOK_OVER_FLOOR`]). A refit
-/// that does not lower the error is not kept (the next suggestion is tried). Under `out`:
+/// that does not lower the error and the BIC is not kept (the next suggestion is tried);
+/// the ledger's ΔBIC is the kept refit's own against the step before. Under `out`:
 /// `step-N.fit.json` per kept fit, `ledger.json`/`ledger.csv` (rewritten as each step is
 /// known; the last step holds the stop reason), copies of the model files the models name
 /// (the ledger's models name the copies) and the last step's report. Each line goes to `say`
@@ -158,7 +160,9 @@ pub fn walk_record(
         let kept = try_suggestions(rec, out, base, (&spec, &fit), &d, &pays, step, say)?;
         match kept {
             Ok((next, m2, f2, s)) => {
-                added = Some((s.effect.clone(), s.evidence.clone(), s.delta_bic));
+                // the ledger's ΔBIC is what the kept refit realised
+                let dbic = f2.result.bic - fit.result.bic;
+                added = Some((s.effect.clone(), s.evidence.clone(), dbic));
                 spec = next;
                 model = m2;
                 fit = f2;
@@ -285,15 +289,11 @@ fn try_suggestions<'d>(
             ..base.clone()
         };
         match fit_record(rec, &req) {
-            Ok((m2, f2)) if f2.result.rel_error < fit.result.rel_error => {
-                return Ok(Ok((next, m2, f2, s)));
-            }
-            Ok((_, f2)) => say(&format!(
-                "   refit with {}: rel error {:.3} %, not below {:.3} %: not kept",
-                s.effect,
-                100.0 * f2.result.rel_error,
-                100.0 * fit.result.rel_error
-            )),
+            Ok((m2, f2)) => match verdict(&s.effect, Score::of(&fit.result), Score::of(&f2.result))
+            {
+                Ok(()) => return Ok(Ok((next, m2, f2, s))),
+                Err(why) => say(&format!("   {why}")),
+            },
             Err(e) => say(&format!(
                 "   refit with {} failed ({}): not kept",
                 s.effect,
@@ -303,6 +303,49 @@ fn try_suggestions<'d>(
         not_kept.push(s.effect.clone());
     }
     Ok(Err(not_kept))
+}
+
+/// What decides whether a refit is kept: its rel error, BIC and free parameters on the
+/// whole record.
+#[derive(Debug, Clone, Copy)]
+struct Score {
+    rel_error: f64,
+    bic: f64,
+    n_free: usize,
+}
+
+impl Score {
+    fn of(r: &FitResult) -> Score {
+        Score {
+            rel_error: r.rel_error,
+            bic: r.bic,
+            n_free: r.n_free_params,
+        }
+    }
+}
+
+/// A refit with `effect` is kept when it lowers both the rel error and the BIC of the
+/// current fit: it pays for its parameters on the whole record (the diagnosis' ΔBIC is its
+/// estimate, the refit the fact). Else why not, for the walk's line.
+fn verdict(effect: &str, cur: Score, new: Score) -> std::result::Result<(), String> {
+    if new.rel_error >= cur.rel_error {
+        return Err(format!(
+            "refit with {effect}: rel error {:.3} %, not below {:.3} %: not kept",
+            100.0 * new.rel_error,
+            100.0 * cur.rel_error
+        ));
+    }
+    if new.bic >= cur.bic {
+        return Err(format!(
+            "refit with {effect}: rel error {:.3} % (from {:.3} %) but ΔBIC {:+.1} for {} more \
+             parameter(s): it does not pay, not kept",
+            100.0 * new.rel_error,
+            100.0 * cur.rel_error,
+            new.bic - cur.bic,
+            new.n_free.saturating_sub(cur.n_free)
+        ));
+    }
+    Ok(())
 }
 
 /// The diagnosis `d`, or where nothing the evidence names pays, lines stay unexplained and
@@ -446,4 +489,38 @@ pub fn flat(e: &Error) -> String {
         }
     }
     s.replace(['\n', '\r'], " ")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{verdict, Score};
+
+    #[test]
+    fn a_refit_is_kept_only_when_it_lowers_the_error_and_the_bic() {
+        let cur = Score {
+            rel_error: 0.003788,
+            bic: 566502.2,
+            n_free: 51,
+        };
+        // speed_drift beside a profile: the error falls by a hair, the BIC rises by 2.6
+        let drift = Score {
+            rel_error: 0.003787,
+            bic: 566504.8,
+            n_free: 52,
+        };
+        let e = verdict("speed_drift", cur, drift).unwrap_err();
+        assert!(e.contains("ΔBIC +2.6 for 1 more parameter"), "{e}");
+        let worse = Score {
+            rel_error: 0.0038,
+            bic: 566400.0,
+            n_free: 52,
+        };
+        assert!(verdict("x", cur, worse).unwrap_err().contains("not below"));
+        let pays = Score {
+            rel_error: 0.0037,
+            bic: 566400.0,
+            n_free: 52,
+        };
+        assert_eq!(verdict("mesh_fm", cur, pays), Ok(()));
+    }
 }

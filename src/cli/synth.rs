@@ -61,8 +61,16 @@ fn name_value(s: &str) -> std::result::Result<(String, f64), String> {
 }
 
 pub fn run(a: Args) -> Result<()> {
+    // the model files --add names are inputs: the sidecar must not overwrite one
+    let inputs: Vec<(String, std::path::PathBuf)> = a
+        .add
+        .iter()
+        .map(std::path::PathBuf::from)
+        .filter(|p| p.is_file())
+        .map(|p| (format!("--add {}", p.display()), p))
+        .collect();
     app::check_outputs(
-        &[],
+        &inputs,
         &[
             ("--out".into(), a.out.clone()),
             (

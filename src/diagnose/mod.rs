@@ -376,7 +376,12 @@ pub fn diagnose(
     let var_y: f64 = y.iter().map(|v| (v - mean) * (v - mean)).sum();
     let j0: f64 = res.iter().map(|v| v * v).sum();
     let rel0 = j0 / var_y;
-    let k0 = model.params.n_free();
+    // the fit's own count: a fresh model frees what the fit held (a speed profile's knots
+    // past its K, `--fix`), and BIC's penalty of the current model would be too high
+    let k0 = match fit.result.n_free_params {
+        0 => model.params.n_free(),
+        k => k,
+    };
     let bic0 = crate::fit::driver::bic(j0, n, k0);
 
     let b = Base {
