@@ -724,3 +724,54 @@ fn diagnose_of_a_profiled_fit_counts_its_held_knots() {
         }
     }
 }
+
+/// An effect added beside a profiled fit starts in the angle domain of that fit's profile:
+/// `mesh_fm` added to a linear run-up's `rotation,mesh,mesh_am,speed_profile` fit (the
+/// diagnosis' trial, a walk's next step) refits to the floor. Before, its β_m started from
+/// the record's own spectrum, where the run-up smears the sidebands, and LM ended far off
+/// (66.8 % from 0.49 % on such a record).
+#[test]
+fn mesh_fm_added_beside_a_profile_refits_to_the_floor() {
+    let c = Case {
+        cfg: cfg(19, 4, 4),
+        fs: 8192.0,
+        secs: 2.0,
+        truth: Truth::Linear { f0: 15.0, a: 0.9 },
+        nameplate: 15.0,
+        seed: 15,
+    };
+    let (y, noise_rel) = record(&c);
+    let opts = FitOptions {
+        f_r_hint: c.nameplate,
+        ..FitOptions::default()
+    };
+    let without: Vec<&str> = vec!["rotation", "mesh", "mesh_am", "speed_profile"];
+    let mut m0 = Model::new(&without, c.cfg.clone()).unwrap();
+    let first = fit_samples(&mut m0, &y, c.fs, &opts);
+    assert!(
+        first.result.rel_error > 1.05 * noise_rel,
+        "without mesh_fm {:.4e} vs floor {noise_rel:.4e}: FM hides nothing",
+        first.result.rel_error
+    );
+    let names: Vec<&str> = PROFILED.split(',').collect();
+    let mut m1 = Model::new(&names, c.cfg.clone()).unwrap();
+    let again = fit_samples(
+        &mut m1,
+        &y,
+        c.fs,
+        &FitOptions {
+            from: Some(first.result.params.clone()),
+            ..opts.clone()
+        },
+    );
+    eprintln!(
+        "without mesh_fm {:.4e}, with it from there {:.4e} (floor {noise_rel:.4e}), {} iterations",
+        first.result.rel_error, again.result.rel_error, again.result.iterations
+    );
+    assert!(
+        again.result.rel_error <= FLOOR_FACTOR * noise_rel,
+        "with mesh_fm {:.4e} vs bound {:.4e}",
+        again.result.rel_error,
+        FLOOR_FACTOR * noise_rel
+    );
+}

@@ -292,4 +292,4 @@ fn lstsq(cols: &[Vec<f64>], v: &[f64]) -> Option<(Vec<f64>, f64)> {
 
 #[path = "start_profile.rs"]
 mod start_profile;
-pub use start_profile::{hold_knots_past, profile_start};
+pub use start_profile::{hold_knots_past, new_params_at_uniform_revolutions, profile_start};

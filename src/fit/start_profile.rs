@@ -103,6 +103,43 @@ pub fn profile_start(
     ))
 }
 
+/// Start values of the parameters a previous profiled fit lacks (an effect just added
+/// beside its profile), from the record at uniform revolutions of that fit's profile (each
+/// order one line there): the spectrum of the record itself smears every line over the
+/// speed's change, and a new effect's indices read from it are noise. (Adding `mesh_fm` to a
+/// run-up's profiled fit at 0.49 % started β_m from the smeared sidebands and LM ended at
+/// 66.8 %.) Parameters the previous fit has, and held ones, stay as they are.
+pub fn new_params_at_uniform_revolutions(
+    model: &Model,
+    y: &[f64],
+    fs: f64,
+    prev: &std::collections::BTreeMap<String, f64>,
+    x: &mut [f64],
+) {
+    let t: Vec<f64> = (0..y.len()).map(|k| k as f64 / fs).collect();
+    let Some(rev) = model.revolutions(x, &t) else {
+        return;
+    };
+    let f_r = x[model.i_fr];
+    if !(f_r > 0.0) || rev.windows(2).any(|w| !(w[1] > w[0])) {
+        return;
+    }
+    let yr = at_uniform_revolutions(y, &rev, f_r / fs);
+    let est = SpeedEstimate {
+        f_r,
+        f_r_stderr: 0.0,
+        f_mesh: Some(model.config.teeth as f64 * f_r),
+        method: String::new(),
+    };
+    let mut xs = x.to_vec();
+    start_values_from(model, &yr, fs, &est, f_r, false, &mut xs);
+    for (i, s) in model.params.specs.iter().enumerate() {
+        if !s.fixed && !prev.contains_key(&s.name) && xs[i].is_finite() {
+            x[i] = xs[i];
+        }
+    }
+}
+
 /// A speed track: the ridge's speeds, or a tachometer's revolution times.
 struct Track {
     /// Times, s.

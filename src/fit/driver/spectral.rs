@@ -130,8 +130,9 @@ fn profile(
         p.get("sp_span")
             .is_some_and(|&s| hold.contains_key("sp_span") || (s - t_rec).abs() <= 1e-6 * t_rec)
     };
-    if opts.from.as_ref().is_some_and(placed_here) {
+    if let Some(prev) = opts.from.as_ref().filter(|p| placed_here(p)) {
         crate::fit::start::hold_knots_past(model, x);
+        crate::fit::start::new_params_at_uniform_revolutions(model, y, fs, prev, x);
         return None;
     }
     if let Some(i) = model
