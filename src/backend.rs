@@ -150,16 +150,3 @@ impl SharedBatch {
         }
     }
 }
-
-/// The backends a test runs on: the CPU, and the GPU where there is an adapter
-/// ([`crate::gpu::test_gpu`]: a missing one fails under `PULSEFIT_REQUIRE_GPU=1`).
-pub fn test_backends() -> Vec<(&'static str, SharedBatch)> {
-    let mut b = vec![("cpu", SharedBatch::Cpu)];
-    if let Some(g) = crate::gpu::test_gpu() {
-        b.push((
-            "gpu",
-            SharedBatch::Gpu(std::sync::Arc::new(std::sync::Mutex::new(g))),
-        ));
-    }
-    b
-}

@@ -5,9 +5,11 @@
 //! lengths, for random candidates near and far from the truth. Without a GPU adapter the
 //! GPU tests skip, unless PULSEFIT_REQUIRE_GPU=1.
 
+mod common;
+
 use pulsefit::batch::testkit::*;
 use pulsefit::batch::{reference_j, BatchEvaluator, CpuBatch, Layout};
-use pulsefit::gpu::test_gpu;
+use common::test_gpu;
 use pulsefit::model::spec::{build_model, parse_model_file};
 use pulsefit::model::{Model, ModelConfig};
 use pulsefit::synth::{preset_params, Preset, RIG_FS};

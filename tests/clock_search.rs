@@ -6,6 +6,8 @@
 //! Another rig than the shipped data's: 9 teeth at 23.4 Hz, four rotational and four mesh
 //! orders, 3-s records.
 
+mod common;
+
 use std::collections::BTreeMap;
 
 use pulsefit::backend::SharedBatch;
@@ -155,7 +157,7 @@ fn search_finds(c: &Case, clock: &str, q0: f64, truth_q: f64, hz_per_unit: f64, 
         );
     }
     let mut backends = vec![("cpu", SharedBatch::Cpu)];
-    if let Some(g) = pulsefit::gpu::test_gpu() {
+    if let Some(g) = common::test_gpu() {
         backends.push((
             "gpu",
             SharedBatch::Gpu(std::sync::Arc::new(std::sync::Mutex::new(g))),

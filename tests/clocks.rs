@@ -7,6 +7,8 @@
 //! errors of the truth, with the batch screen on the CPU and on the GPU, whose J at the fit
 //! equals the f64 reference (the clock's phases reduced exactly on both).
 
+mod common;
+
 use std::collections::BTreeMap;
 
 use pulsefit::batch::testkit::{max_rel, reference_j, TOL};
@@ -67,7 +69,7 @@ fn hidden(text: &str, name: &str, truth: &[(&str, f64)], secs: f64, seed: u64) -
     }
 }
 
-use pulsefit::backend::test_backends as backends;
+use common::test_backends as backends;
 
 /// The nominal fit stays above the floor; the file added and refitted from `starts`
 /// reaches it on each backend with `checked` within 4 SE, and the batch J at the fit equals
@@ -334,7 +336,7 @@ params = [
     let jc = CpuBatch::new().evaluate(&m, &y, FS, &cands).unwrap();
     eprintln!("cpu {:e}", max_rel(&jc, &jr));
     assert!(max_rel(&jc, &jr) < TOL, "CPU J {jc:?} vs f64 {jr:?}");
-    if let Some(mut g) = pulsefit::gpu::test_gpu() {
+    if let Some(mut g) = common::test_gpu() {
         let jg = g.evaluate(&m, &y, FS, &cands).unwrap();
         eprintln!("gpu {:e}", max_rel(&jg, &jr));
         assert!(max_rel(&jg, &jr) < TOL, "GPU J {jg:?} vs f64 {jr:?}");

@@ -12,9 +12,11 @@
 //! naming the term. Without an adapter the GPU test skips, unless PULSEFIT_REQUIRE_GPU=1
 //! (then it fails).
 
+mod common;
+
 use pulsefit::batch::testkit::{candidates, max_rel, model_with_truth, record, TOL};
 use pulsefit::batch::{reference_j, BatchError, BatchEvaluator, CpuBatch};
-use pulsefit::gpu::test_gpu;
+use common::test_gpu;
 use pulsefit::model::effects::{effect_by_name, DescribedEffect, Description, Target};
 use pulsefit::model::{Effect, Model, ModelConfig, CATALOG};
 use pulsefit::synth::RIG_FS;

@@ -2,12 +2,14 @@
 //! tachometer disagree on by J instead of a fixed rule, it gives the same fit on the GPU
 //! as on the CPU, and it does not worsen a fit whose start is already in the basin.
 
+mod common;
+
 use std::collections::BTreeMap;
 use std::sync::{Arc, Mutex};
 
 use pulsefit::backend::SharedBatch;
 use pulsefit::fit::driver::{fit_samples, FitOptions, FitOutcome};
-use pulsefit::gpu::test_gpu;
+use common::test_gpu;
 use pulsefit::model::{Model, ModelConfig};
 use pulsefit::synth::{preset_model, synthesize, Preset, RIG_FS, RIG_NOISE_PA};
 

@@ -3,6 +3,8 @@
 //! with positions; and a user effect from a model file that no catalog effect covers —
 //! hidden in a record, left unexplained by `diagnose`, then added and recovered.
 
+mod common;
+
 use std::collections::BTreeMap;
 
 use pulsefit::batch::testkit::{self, max_rel, reference_j, TOL};
@@ -359,7 +361,7 @@ fn rev_pulse_description_batch_agrees() {
         "description vs hand kernel: {:e}",
         max_rel(&jb, &ja)
     );
-    if let Some(mut g) = pulsefit::gpu::test_gpu() {
+    if let Some(mut g) = common::test_gpu() {
         let jg = g.evaluate(&mb, &y, FS, &cb).unwrap();
         assert!(
             max_rel(&jg, &jr) < TOL,
@@ -507,7 +509,7 @@ fn refit_on_each_backend(
 ) {
     let mut backends: Vec<(&str, Option<pulsefit::backend::SharedBatch>)> =
         vec![("cpu", Some(pulsefit::backend::SharedBatch::Cpu))];
-    if let Some(g) = pulsefit::gpu::test_gpu() {
+    if let Some(g) = common::test_gpu() {
         backends.push((
             "gpu",
             Some(pulsefit::backend::SharedBatch::Gpu(std::sync::Arc::new(

@@ -3,6 +3,8 @@
 //! (hint 4 % and 10 % off, a wrong tachometer, breakage seeds, κ_b = 15 on another rig), and
 //! profiled evaluation checked against a direct least-squares solve.
 
+mod common;
+
 use std::collections::BTreeMap;
 use std::f64::consts::PI;
 
@@ -628,7 +630,7 @@ fn profiled_j_equals_direct_least_squares() {
 #[test]
 fn gpu_profile_matches_cpu() {
     use pulsefit::batch::profile::{profile_cpu_at, subset};
-    let Some(mut g) = pulsefit::gpu::test_gpu() else {
+    let Some(mut g) = common::test_gpu() else {
         return;
     };
     let mut effects = Preset::Breakage.effects();

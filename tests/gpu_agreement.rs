@@ -2,9 +2,11 @@
 //! difference below 1e-5 for random candidates near and far from the truth. Without an
 //! adapter the tests skip, unless PULSEFIT_REQUIRE_GPU=1 (CI, lavapipe): then they fail.
 
+mod common;
+
 use pulsefit::batch::testkit::*;
 use pulsefit::batch::{reference_j, BatchEvaluator, CpuBatch};
-use pulsefit::gpu::test_gpu;
+use common::test_gpu;
 use pulsefit::gpu::GpuBatch;
 use pulsefit::model::ModelConfig;
 use pulsefit::synth::RIG_FS;

@@ -1,10 +1,12 @@
 //! A GPU failure mid-run finishes on the CPU with a warning, losing no candidate
 //! (injected after the first sub-batch), and the backend selection says what it took.
 
+mod common;
+
 use pulsefit::backend::select_backend;
 use pulsefit::batch::testkit::*;
 use pulsefit::batch::{reference_j, BackendKind, BatchEvaluator, CpuBatch};
-use pulsefit::gpu::test_gpu;
+use common::test_gpu;
 use pulsefit::model::ModelConfig;
 use pulsefit::synth::RIG_FS;
 

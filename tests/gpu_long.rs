@@ -1,9 +1,11 @@
 //! A 10-minute record (12,288,000 samples at 20.48 kHz): exact phases over the whole record
 //! on the GPU and the CPU path, against the f64 reference (a few candidates).
 
+mod common;
+
 use pulsefit::batch::testkit::*;
 use pulsefit::batch::{reference_j, BatchEvaluator, CpuBatch};
-use pulsefit::gpu::test_gpu;
+use common::test_gpu;
 use pulsefit::model::ModelConfig;
 use pulsefit::synth::RIG_FS;
 

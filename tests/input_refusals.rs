@@ -3,6 +3,8 @@
 //! 2 and one `error:` line naming the value and the limit for bad input, 1 for an internal
 //! failure, inputs left untouched. See docs/INPUT_LIMITS.md for the inventory.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 
@@ -602,7 +604,7 @@ fn walk_names_unused_files_and_goes_on_past_a_bad_record() {
 fn injected_gpu_failure_counts_across_calls() {
     use pulsefit::batch::testkit::*;
     use pulsefit::batch::{BatchEvaluator, CpuBatch};
-    use pulsefit::gpu::test_gpu;
+    use common::test_gpu;
     use pulsefit::model::ModelConfig;
     let Some(mut g) = test_gpu() else { return };
     let (model, x) = model_with_truth(FULL, ModelConfig::default());

@@ -8,6 +8,8 @@
 //! screen. A record with nothing missing gets no proposal; a record missing a catalog effect
 //! still gets the catalog's name.
 
+mod common;
+
 use pulsefit::diagnose::{diagnose, DiagnoseOptions, Diagnosis};
 use pulsefit::fit::driver::{fit_samples, FitOptions};
 use pulsefit::model::spec::parse_spec;
@@ -61,7 +63,7 @@ fn record(rig: &Rig, text: &str, truth: &[(&str, f64)], secs: f64, seed: u64) ->
     (y, NOISE * NOISE / var)
 }
 
-use pulsefit::backend::test_backends as backends;
+use common::test_backends as backends;
 
 /// The nominal fit (from the nameplate) and its diagnosis on one backend's screen.
 fn diagnosed(

@@ -9,6 +9,8 @@
 //! standard errors (the covariance σ̂² (JᵀJ)⁻¹ of the free parameters at the fit, propagated
 //! to those means). The batch J at the fit (CPU tiles, GPU) equals the f64 reference.
 
+mod common;
+
 use std::f64::consts::TAU;
 
 use pulsefit::batch::testkit::{max_rel, reference_j, TOL};
@@ -106,7 +108,7 @@ fn record(c: &Case) -> (Vec<f64>, f64) {
 /// (a missing adapter fails under PULSEFIT_REQUIRE_GPU=1).
 fn backends() -> Vec<(&'static str, pulsefit::backend::SharedBatch)> {
     let mut b = vec![("cpu", pulsefit::backend::SharedBatch::Cpu)];
-    if let Some(g) = pulsefit::gpu::test_gpu() {
+    if let Some(g) = common::test_gpu() {
         b.push((
             "gpu",
             pulsefit::backend::SharedBatch::Gpu(std::sync::Arc::new(std::sync::Mutex::new(g))),
@@ -406,7 +408,7 @@ fn batch_j_equals_the_f64_reference_on_a_long_profiled_record() {
     let dc = max_rel(&jc, &jr);
     eprintln!("cpu tiles vs f64: {dc:.2e}");
     assert!(dc < TOL, "CPU tiles vs f64 {dc:e}");
-    if let Some(mut g) = pulsefit::gpu::test_gpu() {
+    if let Some(mut g) = common::test_gpu() {
         let jg = g.evaluate(&model, &y, fs, &cands).unwrap();
         let dg = max_rel(&jg, &jr);
         eprintln!("gpu ({}) vs f64: {dg:.2e}", g.name());

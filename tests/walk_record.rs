@@ -4,6 +4,8 @@
 //! variance); walked from the nominal model it adds nothing. Each on the CPU backend and
 //! on the GPU one where an adapter is (PULSEFIT_REQUIRE_GPU=1: it must be).
 
+mod common;
+
 use std::path::Path;
 
 use pulsefit::app::{check_record, walk_record, walk_step_json, FitRequest, Orders, WalkStop};
@@ -48,7 +50,7 @@ fn record(dir: &Path, seed: u64) -> (Record, f64) {
     (rec, RIG_NOISE_PA * RIG_NOISE_PA / var)
 }
 
-use pulsefit::backend::test_backends as backends;
+use common::test_backends as backends;
 
 fn walk(rec: &Record, out: &Path, start: &str, screen: SharedBatch) -> pulsefit::app::RecordWalk {
     let req = FitRequest {

@@ -317,17 +317,3 @@ impl GpuBatch {
     }
 }
 
-/// The GPU backend for tests: None (skip) without an adapter, unless
-/// `PULSEFIT_REQUIRE_GPU=1`, which turns a missing adapter into a failure.
-pub fn test_gpu() -> Option<GpuBatch> {
-    match GpuBatch::new(true) {
-        Ok(g) => Some(g),
-        Err(e) => {
-            if std::env::var("PULSEFIT_REQUIRE_GPU").is_ok_and(|v| v == "1") {
-                panic!("PULSEFIT_REQUIRE_GPU=1 but no GPU adapter: {e}");
-            }
-            eprintln!("skipping GPU test: {e}");
-            None
-        }
-    }
-}

@@ -21,5 +21,5 @@ pub mod shader;
 mod tiling;
 
 pub use adapter::{find_adapters, is_software, verbose_probe, with_runtime_dir, AdapterChoice};
-pub use batch::{test_gpu, GpuBatch, DEFAULT_SUB_BATCH};
+pub use batch::{GpuBatch, DEFAULT_SUB_BATCH};
 pub use tiling::{tile_for, GPU_TILE, GPU_TILE_MAX};

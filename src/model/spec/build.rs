@@ -432,7 +432,6 @@ mod tests {
         ] {
             let e = orders(bad, &[("k", 1, 2)]);
             assert!(e.is_err(), "{bad} accepted");
-            eprintln!("{bad:>10}: {}", e.unwrap_err());
         }
     }
 }
