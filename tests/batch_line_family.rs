@@ -7,9 +7,9 @@
 
 mod common;
 
+use common::test_gpu;
 use pulsefit::batch::testkit::*;
 use pulsefit::batch::{reference_j, BatchEvaluator, CpuBatch, Layout};
-use common::test_gpu;
 use pulsefit::model::spec::{build_model, parse_model_file};
 use pulsefit::model::{Model, ModelConfig};
 use pulsefit::synth::{preset_params, Preset, RIG_FS};

@@ -14,9 +14,9 @@
 
 mod common;
 
+use common::test_gpu;
 use pulsefit::batch::testkit::{candidates, max_rel, model_with_truth, record, TOL};
 use pulsefit::batch::{reference_j, BatchError, BatchEvaluator, CpuBatch};
-use common::test_gpu;
 use pulsefit::model::effects::{effect_by_name, DescribedEffect, Description, Target};
 use pulsefit::model::{Effect, Model, ModelConfig, CATALOG};
 use pulsefit::synth::RIG_FS;

@@ -7,9 +7,9 @@ mod common;
 use std::collections::BTreeMap;
 use std::sync::{Arc, Mutex};
 
+use common::test_gpu;
 use pulsefit::backend::SharedBatch;
 use pulsefit::fit::driver::{fit_samples, FitOptions, FitOutcome};
-use common::test_gpu;
 use pulsefit::model::{Model, ModelConfig};
 use pulsefit::synth::{preset_model, synthesize, Preset, RIG_FS, RIG_NOISE_PA};
 

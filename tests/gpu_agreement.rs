@@ -4,9 +4,9 @@
 
 mod common;
 
+use common::test_gpu;
 use pulsefit::batch::testkit::*;
 use pulsefit::batch::{reference_j, BatchEvaluator, CpuBatch};
-use common::test_gpu;
 use pulsefit::gpu::GpuBatch;
 use pulsefit::model::ModelConfig;
 use pulsefit::synth::RIG_FS;

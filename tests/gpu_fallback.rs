@@ -3,10 +3,10 @@
 
 mod common;
 
+use common::test_gpu;
 use pulsefit::backend::select_backend;
 use pulsefit::batch::testkit::*;
 use pulsefit::batch::{reference_j, BackendKind, BatchEvaluator, CpuBatch};
-use common::test_gpu;
 use pulsefit::model::ModelConfig;
 use pulsefit::synth::RIG_FS;
 

@@ -602,9 +602,9 @@ fn walk_names_unused_files_and_goes_on_past_a_bad_record() {
 /// injected in the middle of a run of several batch calls (a grid), not only in its first.
 #[test]
 fn injected_gpu_failure_counts_across_calls() {
+    use common::test_gpu;
     use pulsefit::batch::testkit::*;
     use pulsefit::batch::{BatchEvaluator, CpuBatch};
-    use common::test_gpu;
     use pulsefit::model::ModelConfig;
     let Some(mut g) = test_gpu() else { return };
     let (model, x) = model_with_truth(FULL, ModelConfig::default());

@@ -36,6 +36,8 @@ enum Truth {
     Sine { f0: f64, eps: f64, f_v: f64 },
     /// f0 + a t: a linear run-up.
     Linear { f0: f64, a: f64 },
+    /// f0 + 3 c t²: a motor start's cubic revolutions f0 t + c t³.
+    Cubic { f0: f64, c: f64 },
 }
 
 impl Truth {
@@ -51,6 +53,7 @@ impl Truth {
                 f0 * t + f0 * eps * (1.0 - (TAU * f_v * t).cos()) / (TAU * f_v)
             }
             Truth::Linear { f0, a } => f0 * t + 0.5 * a * t * t,
+            Truth::Cubic { f0, c } => f0 * t + c * t * t * t,
         }
     }
     fn speed(&self, t: f64) -> f64 {
@@ -60,6 +63,7 @@ impl Truth {
             }
             Truth::Sine { f0, eps, f_v } => f0 * (1.0 + eps * (TAU * f_v * t).sin()),
             Truth::Linear { f0, a } => f0 + a * t,
+            Truth::Cubic { f0, c } => f0 + 3.0 * c * t * t,
         }
     }
 }
@@ -281,6 +285,23 @@ fn run_up() -> Case {
 #[test]
 fn run_up_of_20_percent_fits_to_the_floor() {
     check(&run_up());
+}
+
+/// A short cubic run-up, +12 % in 2 s (30 revolutions) on a 19-tooth rig at 15 Hz: BIC
+/// takes 24 segments of about 1.3 revolutions, and the phase readings stop a revolution
+/// from the end. The last knot is then extrapolated from its neighbours for the start
+/// (before, least squares put it at 0.2 Hz for a true 1.8 Hz, and LM ended at 15 × the
+/// floor).
+#[test]
+fn short_cubic_run_up_fits_to_the_floor() {
+    check(&Case {
+        cfg: cfg(19, 4, 4),
+        fs: 20480.0,
+        secs: 2.0,
+        truth: Truth::Cubic { f0: 15.0, c: 0.15 },
+        nameplate: 15.0,
+        seed: 62,
+    });
 }
 
 /// A slow-down of 15 % over 2 s on a 9-tooth rig at 35 Hz.

@@ -334,6 +334,54 @@ fn demodulated_rev(
     (tp.len() >= 8).then_some((tp, rp))
 }
 
+/// Weight of readings an end knot needs to be fitted (independent readings' worth, each
+/// weighed by the knot's hat at its time); below it the knot is extrapolated.
+const MIN_END_WEIGHT: f64 = 2.0;
+
+/// The track fit's coefficients as combinations of the free ones (row per coefficient of
+/// `cols` columns, `a_j` at `base + j − 1`): an end knot whose segment holds less than
+/// [`MIN_END_WEIGHT`] of readings is tied to the straight line through its two neighbours
+/// (knot 0 = 2 knot 1 − knot 2, knot K = 2 knot K−1 − knot K−2). The readings stop a
+/// revolution from each end (the demodulation's boxcar), so a segment of about a
+/// revolution holds one or none, and least squares put the last knot anywhere: a 2-s run-up
+/// of 15 → 16.8 Hz started its last knot at 0.18 Hz above f_r(0), and LM ended at 6.3 %.
+/// LM frees the knot again on the record, whose samples reach the end.
+fn end_ties(
+    ts: &[f64],
+    kk: usize,
+    h: f64,
+    span: f64,
+    n_eff: f64,
+    base: usize,
+    ncols: usize,
+) -> Vec<Vec<f64>> {
+    let weight =
+        |hat: &dyn Fn(f64) -> f64| n_eff * ts.iter().map(|&t| hat(t).clamp(0.0, 1.0)).sum::<f64>();
+    let tie_first = kk >= 3 && weight(&|t| 1.0 - t / h) < MIN_END_WEIGHT;
+    let tie_last = kk >= 3 && weight(&|t| (t - (span - h)) / h) < MIN_END_WEIGHT;
+    // rows over the full coefficients, in terms of the free ones (identity at first)
+    let mut rows: Vec<Vec<f64>> = (0..ncols)
+        .map(|i| (0..ncols).map(|j| f64::from(u8::from(i == j))).collect())
+        .collect();
+    let mut dropped = Vec::new();
+    let a = |j: usize| base + j - 1;
+    if tie_first {
+        // knot 0 (f_r, no a_0) on the line of knots 1, 2: a_2 = 2 a_1
+        rows[a(2)] = rows[a(1)].iter().map(|v| 2.0 * v).collect();
+        dropped.push(a(2));
+    }
+    if tie_last {
+        let (k1, k2) = (&rows[a(kk - 1)], &rows[a(kk - 2)]);
+        rows[a(kk)] = k1.iter().zip(k2).map(|(x, y)| 2.0 * x - y).collect();
+        dropped.push(a(kk));
+    }
+    // the free coefficients are the columns not dropped
+    let keep: Vec<usize> = (0..ncols).filter(|j| !dropped.contains(j)).collect();
+    rows.iter()
+        .map(|r| keep.iter().map(|&j| r[j]).collect())
+        .collect()
+}
+
 /// The profile fitted to a speed track (`revs` false: speeds f_r(t_i); true: revolutions
 /// r(t_i) up to a constant) with the segment count of [`PROFILE_KS`] of least BIC among
 /// those whose segments are at least `min_h` long; `n_eff` the share of the points that is
@@ -367,13 +415,25 @@ fn fit_track(
                 cols.push(ts.iter().map(|&t| hat(j, kk, h, t)).collect());
             }
         }
-        if (cols.len() as f64) >= ne {
+        let tie = end_ties(ts, kk, h, span, n_eff, if revs { 2 } else { 1 }, cols.len());
+        let red: Vec<Vec<f64>> = (0..tie[0].len())
+            .map(|r| {
+                (0..n)
+                    .map(|i| cols.iter().zip(&tie).map(|(c, t)| c[i] * t[r]).sum())
+                    .collect()
+            })
+            .collect();
+        if (red.len() as f64) >= ne {
             continue;
         }
-        let Some((c, rss)) = lstsq(&cols, vs) else {
+        let Some((cr, rss)) = lstsq(&red, vs) else {
             continue;
         };
-        let bic = ne * (rss.max(1e-300) / n as f64).ln() + cols.len() as f64 * ne.ln();
+        let c: Vec<f64> = tie
+            .iter()
+            .map(|t| t.iter().zip(&cr).map(|(a, b)| a * b).sum())
+            .collect();
+        let bic = ne * (rss.max(1e-300) / n as f64).ln() + red.len() as f64 * ne.ln();
         if best.as_ref().is_none_or(|b| bic < b.0) {
             best = Some((bic, kk, c));
         }

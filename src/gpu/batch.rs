@@ -316,4 +316,3 @@ impl GpuBatch {
         Ok((j, None))
     }
 }
-
