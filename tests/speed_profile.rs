@@ -674,6 +674,18 @@ fn a_refit_from_a_profiled_fit_holds_the_knots_past_k() {
     }
 }
 
+/// A linear run-up, +12 % in 2 s on a 19-tooth rig at 15 Hz (noise seed `seed`).
+fn linear_run_up(seed: u64) -> Case {
+    Case {
+        cfg: cfg(19, 4, 4),
+        fs: 8192.0,
+        secs: 2.0,
+        truth: Truth::Linear { f0: 15.0, a: 0.9 },
+        nameplate: 15.0,
+        seed,
+    }
+}
+
 /// The diagnosis of a profiled fit scores every candidate against that fit's own BIC: its
 /// free-parameter count is the fit's (the knots past K held), not a fresh model's with all
 /// 24 knots free. Before, the baseline's penalty was (24 − K)·ln n too high, so that effects
@@ -682,15 +694,7 @@ fn a_refit_from_a_profiled_fit_holds_the_knots_past_k() {
 #[test]
 fn diagnose_of_a_profiled_fit_counts_its_held_knots() {
     use pulsefit::diagnose::{diagnose, DiagnoseOptions};
-    // +12 % in 2 s on a 19-tooth rig at 15 Hz: a linear run-up, one or few segments
-    let c = Case {
-        cfg: cfg(19, 4, 4),
-        fs: 8192.0,
-        secs: 2.0,
-        truth: Truth::Linear { f0: 15.0, a: 0.9 },
-        nameplate: 15.0,
-        seed: 14,
-    };
+    let c = linear_run_up(14);
     let (y, _) = record(&c);
     let names: Vec<&str> = PROFILED.split(',').collect();
     let opts = FitOptions {
@@ -755,14 +759,7 @@ fn diagnose_of_a_profiled_fit_counts_its_held_knots() {
 /// (66.8 % from 0.49 % on such a record).
 #[test]
 fn mesh_fm_added_beside_a_profile_refits_to_the_floor() {
-    let c = Case {
-        cfg: cfg(19, 4, 4),
-        fs: 8192.0,
-        secs: 2.0,
-        truth: Truth::Linear { f0: 15.0, a: 0.9 },
-        nameplate: 15.0,
-        seed: 15,
-    };
+    let c = linear_run_up(15);
     let (y, noise_rel) = record(&c);
     let opts = FitOptions {
         f_r_hint: c.nameplate,
