@@ -121,7 +121,7 @@ pub fn new_params_at_uniform_revolutions(
         return;
     };
     let f_r = x[model.i_fr];
-    if !(f_r > 0.0) || rev.windows(2).any(|w| !(w[1] > w[0])) {
+    if f_r.is_nan() || f_r <= 0.0 || !rev.windows(2).all(|w| w[1] > w[0]) {
         return;
     }
     let yr = at_uniform_revolutions(y, &rev, f_r / fs);
