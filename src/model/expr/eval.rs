@@ -5,39 +5,40 @@
 use std::f64::consts::TAU;
 
 use super::check::{P, S};
+use super::ir::{Ins, Leaf, Prog};
 use crate::model::shared::{order_cycles, pulse_mean};
 
-#[derive(Debug, Clone, Copy)]
-enum Op {
-    Num(f64),
+/// What the tape reads per sample besides the shared operations.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Sample {
     Param(usize),
     T,
     /// mult·θ_rot reduced to [0, 2π).
     Phase(i64),
     /// q·θ_rot for the real q of register a, reduced to [0, 2π) (a clock at a ratio).
     Ratio(usize),
-    Neg(usize),
-    Add(usize, usize),
-    Sub(usize, usize),
-    Mul(usize, usize),
-    Div(usize, usize),
-    Powi(usize, i32),
-    Exp(usize),
-    Sqrt(usize),
-    Cos(usize),
-    Sin(usize),
-    PulseMean(usize),
 }
+
+impl Leaf<usize> for Sample {
+    fn operands(&self) -> [Option<usize>; 2] {
+        match *self {
+            Sample::Ratio(a) => [Some(a), None],
+            _ => [None, None],
+        }
+    }
+}
+
+type Op = Ins<Sample>;
 
 /// A formula flattened into operations (children first), with the ones that depend only
 /// on the parameters evaluated once per call.
 #[derive(Debug, Clone)]
 pub struct Tape {
-    ops: Vec<Op>,
+    /// The operations, each once, with per operation the derivative slots that can be
+    /// nonzero (sorted): the forward sweep only carries those (a term of a 50-parameter
+    /// effect reads a few).
+    prog: Prog<Sample>,
     uniform: Vec<bool>,
-    /// Per operation, the derivative slots that can be nonzero (sorted): the forward sweep
-    /// only carries those (a term of a 50-parameter effect reads a few).
-    deps: Vec<Vec<usize>>,
     /// Local parameters; derivative slot `np` is ∂/∂θ_rot.
     pub np: usize,
 }
@@ -53,9 +54,8 @@ pub struct Samples<'a> {
 impl Tape {
     pub fn new(body: &S, np: usize) -> Tape {
         let mut t = Tape {
-            ops: Vec::new(),
+            prog: Prog::default(),
             uniform: Vec::new(),
-            deps: Vec::new(),
             np,
         };
         t.push_s(body);
@@ -65,9 +65,8 @@ impl Tape {
     /// one ([`super::Expr::new_phase`]).
     pub fn of(e: &super::Expr) -> Tape {
         let mut t = Tape {
-            ops: Vec::new(),
+            prog: Prog::default(),
             uniform: Vec::new(),
-            deps: Vec::new(),
             np: e.params.len(),
         };
         t.push_p(&P {
@@ -78,39 +77,20 @@ impl Tape {
     }
     /// The derivative slots the final value can depend on (local parameters; `np` is θ_rot).
     pub fn out_deps(&self) -> &[usize] {
-        self.deps.last().map(|d| d.as_slice()).unwrap_or(&[])
+        self.prog.deps.last().map(|d| d.as_slice()).unwrap_or(&[])
     }
+    /// The register of `op` (the root is the last: a tree is never its own subtree).
     fn push(&mut self, op: Op, uniform: bool) -> usize {
-        let d = match op {
-            Op::Num(_) | Op::T => Vec::new(),
-            Op::Param(i) => vec![i],
-            Op::Phase(_) => vec![self.np],
-            Op::Ratio(a) => {
-                let mut d = self.deps[a].clone();
-                d.push(self.np);
-                d.sort_unstable();
-                d.dedup();
-                d
-            }
-            Op::Neg(a)
-            | Op::Powi(a, _)
-            | Op::Exp(a)
-            | Op::Sqrt(a)
-            | Op::Cos(a)
-            | Op::Sin(a)
-            | Op::PulseMean(a) => self.deps[a].clone(),
-            Op::Add(a, b) | Op::Sub(a, b) | Op::Mul(a, b) | Op::Div(a, b) => {
-                let mut d = self.deps[a].clone();
-                d.extend_from_slice(&self.deps[b]);
-                d.sort_unstable();
-                d.dedup();
-                d
-            }
+        let own = match op {
+            Ins::Leaf(Sample::Param(i)) => vec![i],
+            Ins::Leaf(Sample::Phase(_) | Sample::Ratio(_)) => vec![self.np],
+            _ => Vec::new(),
         };
-        self.deps.push(d);
-        self.ops.push(op);
-        self.uniform.push(uniform);
-        self.ops.len() - 1
+        let k = self.prog.push(op, &own);
+        if k == self.uniform.len() {
+            self.uniform.push(uniform);
+        }
+        k
     }
     fn un(&self, a: usize) -> bool {
         self.uniform[a]
@@ -120,14 +100,14 @@ impl Tape {
         if p.mult == 0 {
             return off;
         }
-        let ph = self.push(Op::Phase(p.mult), false);
+        let ph = self.push(Op::Leaf(Sample::Phase(p.mult)), false);
         self.push(Op::Add(ph, off), false)
     }
     fn push_s(&mut self, s: &S) -> usize {
         match s {
             S::Num(v) => self.push(Op::Num(*v), true),
-            S::Param(i) => self.push(Op::Param(*i), true),
-            S::T => self.push(Op::T, false),
+            S::Param(i) => self.push(Op::Leaf(Sample::Param(*i)), true),
+            S::T => self.push(Op::Leaf(Sample::T), false),
             S::Neg(a) => {
                 let a = self.push_s(a);
                 self.push(Op::Neg(a), self.un(a))
@@ -158,7 +138,7 @@ impl Tape {
             }
             S::Ratio(q) => {
                 let a = self.push_s(q);
-                self.push(Op::Ratio(a), false)
+                self.push(Op::Leaf(Sample::Ratio(a)), false)
             }
             S::Cos(p) | S::Sin(p) => {
                 let a = self.push_p(p);
@@ -182,7 +162,7 @@ impl Tape {
         mut sink: impl FnMut(usize, f64, &[f64]),
     ) {
         let nv = self.np + 1;
-        let n = self.ops.len();
+        let n = self.prog.len();
         let mut val = vec![0.0; n];
         let mut der = vec![0.0; if with_der { n * nv } else { 0 }];
         let mut cur = Cur {
@@ -216,32 +196,32 @@ impl Tape {
 
     #[inline]
     fn step(&self, k: usize, c: &Cur, val: &mut [f64], der: &mut [f64], nv: usize, wd: bool) {
-        // value and the factors of the chain rule: d_k = fa·d_a + fb·d_b
-        let (v, a, fa, b, fb) = match self.ops[k] {
-            Op::Num(v) => (v, None, 0.0, None, 0.0),
-            Op::Param(i) => {
+        let leaf = match self.prog.ins[k] {
+            Ins::Leaf(l) => l,
+            _ => return self.prog.step_f64(k, val, der, nv, wd, f64::sin_cos),
+        };
+        match leaf {
+            Sample::Param(i) => {
                 // the row's other slots are never written (zero from the start)
                 if wd {
                     der[k * nv + i] = 1.0;
                 }
                 val[k] = c.x[i];
-                return;
             }
-            Op::T => (c.t, None, 0.0, None, 0.0),
-            Op::Phase(m) => {
+            Sample::T => val[k] = c.t,
+            Sample::Phase(m) => {
                 if wd {
                     der[k * nv + self.np] = m as f64;
                 }
                 val[k] = TAU * order_cycles(m as f64, c.ri, c.rc);
-                return;
             }
-            Op::Ratio(a) => {
+            Sample::Ratio(a) => {
                 let q = val[a];
                 val[k] = TAU * order_cycles(q, c.ri, c.rc);
                 if wd {
                     // ∂(q θ_rot)/∂q = θ_rot (unwrapped), ∂/∂θ_rot = q
                     let th = TAU * (c.ri + c.rc);
-                    for &j in &self.deps[k] {
+                    for &j in &self.prog.deps[k] {
                         der[k * nv + j] = if j == self.np {
                             q
                         } else {
@@ -249,55 +229,6 @@ impl Tape {
                         };
                     }
                 }
-                return;
-            }
-            Op::Neg(a) => (-val[a], Some(a), -1.0, None, 0.0),
-            Op::Add(a, b) => (val[a] + val[b], Some(a), 1.0, Some(b), 1.0),
-            Op::Sub(a, b) => (val[a] - val[b], Some(a), 1.0, Some(b), -1.0),
-            Op::Mul(a, b) => (val[a] * val[b], Some(a), val[b], Some(b), val[a]),
-            Op::Div(a, b) => {
-                let q = val[a] / val[b];
-                (q, Some(a), 1.0 / val[b], Some(b), -q / val[b])
-            }
-            Op::Powi(a, n) => (
-                val[a].powi(n),
-                Some(a),
-                n as f64 * val[a].powi(n - 1),
-                None,
-                0.0,
-            ),
-            Op::Exp(a) => {
-                let e = val[a].exp();
-                (e, Some(a), e, None, 0.0)
-            }
-            Op::Sqrt(a) => {
-                let r = val[a].sqrt();
-                (r, Some(a), 0.5 / r, None, 0.0)
-            }
-            Op::Cos(a) => {
-                let (s, co) = val[a].sin_cos();
-                (co, Some(a), -s, None, 0.0)
-            }
-            Op::Sin(a) => {
-                let (s, co) = val[a].sin_cos();
-                (s, Some(a), co, None, 0.0)
-            }
-            Op::PulseMean(a) => {
-                let (m, dm) = pulse_mean(val[a]);
-                (m, Some(a), dm, None, 0.0)
-            }
-        };
-        val[k] = v;
-        if wd {
-            for &j in &self.deps[k] {
-                let mut d = 0.0;
-                if let Some(a) = a {
-                    d += fa * der[a * nv + j];
-                }
-                if let Some(b) = b {
-                    d += fb * der[b * nv + j];
-                }
-                der[k * nv + j] = d;
             }
         }
     }

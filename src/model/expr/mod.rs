@@ -18,6 +18,7 @@
 
 pub mod check;
 pub mod eval;
+pub mod ir;
 pub mod parse;
 pub mod plan;
 pub mod wgsl;

@@ -3,8 +3,10 @@
 
 use std::f64::consts::TAU;
 
-use super::{AOp, AtomVals, Plan, Src, UVals};
+use super::{ALeaf, AtomVals, Plan, Src, UVals};
+use crate::model::expr::ir::Ins;
 use crate::model::shared::order_cycles;
+use crate::model::trig;
 
 /// An array's values and its derivative arrays (aligned with its op's deps).
 type Arrays = (Vec<f64>, Vec<Vec<f64>>);
@@ -18,7 +20,7 @@ pub struct AVals {
 impl AVals {
     /// ∂(array k)/∂slot, None where it cannot depend on it.
     pub fn der<'a>(&'a self, plan: &Plan, k: usize, slot: usize) -> Option<&'a [f64]> {
-        let j = plan.a.deps[k].iter().position(|&s| s == slot)?;
+        let j = plan.a.prog.deps[k].iter().position(|&s| s == slot)?;
         Some(&self.d[k][j])
     }
 }
@@ -27,7 +29,7 @@ impl Plan {
     /// Evaluate the array program on a block.
     pub fn eval_arrays(&self, at: &AtomVals, u: &UVals, with_der: bool) -> AVals {
         let len = at.inp().len;
-        let n = self.a.ops.len();
+        let n = self.a.prog.len();
         let mut out = AVals {
             v: Vec::with_capacity(n),
             d: Vec::with_capacity(n),
@@ -41,12 +43,42 @@ impl Plan {
     }
 
     fn step(&self, k: usize, at: &AtomVals, u: &UVals, wd: bool, o: &AVals, len: usize) -> Arrays {
-        let deps = &self.a.deps[k];
+        let leaf = match self.a.prog.ins[k] {
+            Ins::Leaf(l) => l,
+            ins => return self.chain(k, (u, o), wd, len, |x, y| ins.fwd(x, y, trig::sin_cos)),
+        };
+        match leaf {
+            ALeaf::Atom(j) => self.atom_op(at, wd, j),
+            ALeaf::VonMises(..) => self.chain(k, (u, o), wd, len, |c, k| {
+                let d = c - 1.0;
+                let e = (k * d).exp();
+                (e, e * k, e * d)
+            }),
+            ALeaf::Rot { c, s, cu, su } => self.rot(k, at, u, wd, [c, s, cu, su]),
+            ALeaf::CosP(m, a) => self.cos_p(k, (at, u, o), wd, m, a, true),
+            ALeaf::SinP(m, a) => self.cos_p(k, (at, u, o), wd, m, a, false),
+            ALeaf::Ratio(q) => self.ratio(k, at, u, wd, q),
+        }
+    }
+
+    /// Operation k on its operands (x, y; a missing one reads 0) with the value and the
+    /// chain-rule factors per sample from `f`; per dep slot d = fa·da + fb·db.
+    fn chain(
+        &self,
+        k: usize,
+        (u, o): (&UVals, &AVals),
+        wd: bool,
+        len: usize,
+        f: impl Fn(f64, f64) -> (f64, f64, f64),
+    ) -> Arrays {
+        let deps = &self.a.prog.deps[k];
+        let [a, b] = self.a.prog.ins[k].operands();
         // an operand's value, and its derivative in a slot (0 where it does not depend)
-        let val = |s: Src| -> Opnd<'_> {
+        let val = |s: Option<Src>| -> Opnd<'_> {
             match s {
-                Src::U(r) => Opnd::C(u.v[r]),
-                Src::A(r) => Opnd::S(&o.v[r]),
+                None => Opnd::C(0.0),
+                Some(Src::U(r)) => Opnd::C(u.v[r]),
+                Some(Src::A(r)) => Opnd::S(&o.v[r]),
             }
         };
         let der = |s: Src, slot: usize| -> Opnd<'_> {
@@ -59,77 +91,46 @@ impl Plan {
                 Src::A(r) => o.der(self, r, slot).map_or(Opnd::C(0.0), Opnd::S),
             }
         };
-        // value, then per dep slot: d = fa·da + fb·db with the factors per sample
-        let unary = |a: Src, f: &dyn Fn(f64) -> (f64, f64)| {
-            let va = val(a);
-            let (v, fa): (Vec<f64>, Vec<f64>) = (0..len).map(|i| f(va.at(i))).unzip();
-            let d = if wd {
-                deps.iter().map(|&s| der(a, s).scaled(&fa)).collect()
-            } else {
-                Vec::new()
-            };
-            (v, d)
-        };
-        let binary = |a: Src, b: Src, f: &dyn Fn(f64, f64) -> (f64, f64, f64)| {
-            let (va, vb) = (val(a), val(b));
-            let mut v = Vec::with_capacity(len);
-            let (mut fa, mut fb) = (Vec::with_capacity(len), Vec::with_capacity(len));
+        let (va, vb) = (val(a), val(b));
+        let mut v = Vec::with_capacity(len);
+        let (mut fa, mut fb) = (Vec::with_capacity(len), Vec::new());
+        if b.is_some() {
+            fb.reserve(len);
             for i in 0..len {
                 let (x, p, q) = f(va.at(i), vb.at(i));
                 v.push(x);
                 fa.push(p);
                 fb.push(q);
             }
-            let d = if wd {
-                deps.iter()
-                    .map(|&s| {
-                        let mut d = der(a, s).scaled(&fa);
-                        der(b, s).scaled_add(&fb, &mut d);
-                        d
-                    })
-                    .collect()
-            } else {
-                Vec::new()
-            };
-            (v, d)
-        };
-        match self.a.ops[k] {
-            AOp::Atom(j) => self.atom_op(at, wd, j),
-            AOp::Neg(a) => unary(a, &|x| (-x, -1.0)),
-            AOp::Add(a, b) => binary(a, b, &|x, y| (x + y, 1.0, 1.0)),
-            AOp::Sub(a, b) => binary(a, b, &|x, y| (x - y, 1.0, -1.0)),
-            AOp::Mul(a, b) => binary(a, b, &|x, y| (x * y, y, x)),
-            AOp::Div(a, b) => binary(a, b, &|x, y| {
-                let q = x / y;
-                (q, 1.0 / y, -q / y)
-            }),
-            AOp::Powi(a, p) => unary(a, &|x| (x.powi(p), p as f64 * x.powi(p - 1))),
-            AOp::Exp(a) => unary(a, &|x| {
-                let e = x.exp();
-                (e, e)
-            }),
-            AOp::VonMises(r, k) => binary(r, k, &|c, k| {
-                let d = c - 1.0;
-                let e = (k * d).exp();
-                (e, e * k, e * d)
-            }),
-            AOp::Sqrt(a) => unary(a, &|x| {
-                let r = x.sqrt();
-                (r, 0.5 / r)
-            }),
-            AOp::Rot { c, s, cu, su } => self.rot(k, at, u, wd, [c, s, cu, su]),
-            AOp::CosP(m, a) => self.cos_p(k, (at, u, o), wd, m, a, true),
-            AOp::SinP(m, a) => self.cos_p(k, (at, u, o), wd, m, a, false),
-            AOp::Ratio(q) => self.ratio(k, at, u, wd, q),
+        } else {
+            for i in 0..len {
+                let (x, p, _) = f(va.at(i), 0.0);
+                v.push(x);
+                fa.push(p);
+            }
         }
+        let d = match (wd, a) {
+            (true, Some(a)) => deps
+                .iter()
+                .map(|&s| {
+                    let mut d = der(a, s).scaled(&fa);
+                    if let Some(b) = b {
+                        der(b, s).scaled_add(&fb, &mut d);
+                    }
+                    d
+                })
+                .collect(),
+            _ => Vec::new(),
+        };
+        (v, d)
     }
 }
 
 impl Plan {
-    /// cos/sin(α + o) from the atoms of α and cos o, sin o ([`AOp::Rot`]).
+    /// cos/sin(α + o) from the atoms of α and cos o, sin o ([`ALeaf::Rot`]).
     fn rot(&self, k: usize, at: &AtomVals, u: &UVals, wd: bool, r: [usize; 4]) -> Arrays {
         let [c, s, cu, su] = r;
-        let (deps, len) = (&self.a.deps[k], at.inp().len);
+        let (deps, len) = (&self.a.prog.deps[k], at.inp().len);
         let map = |f: &dyn Fn(usize) -> f64| -> Vec<f64> { (0..len).map(f).collect() };
         let (ca, sa) = (at.get(c), at.get(s));
         let (cv, sv) = (u.v[cu], u.v[su]);
@@ -156,7 +157,7 @@ impl Plan {
     }
 
     /// cos/sin(m θ_rot (exact) + a) for an offset a the Rot form does not take
-    /// ([`AOp::CosP`], [`AOp::SinP`]).
+    /// ([`ALeaf::CosP`], [`ALeaf::SinP`]).
     fn cos_p(
         &self,
         k: usize,
@@ -166,7 +167,7 @@ impl Plan {
         a: Src,
         is_cos: bool,
     ) -> Arrays {
-        let (deps, inp) = (&self.a.deps[k], at.inp());
+        let (deps, inp) = (&self.a.prog.deps[k], at.inp());
         let len = inp.len;
         let off = |i: usize| match a {
             Src::A(r) => o.v[r][i],
@@ -201,9 +202,9 @@ impl Plan {
         (v, d)
     }
 
-    /// q·θ_rot for a real q, reduced exactly ([`AOp::Ratio`]).
+    /// q·θ_rot for a real q, reduced exactly ([`ALeaf::Ratio`]).
     fn ratio(&self, k: usize, at: &AtomVals, u: &UVals, wd: bool, q: usize) -> Arrays {
-        let (deps, len) = (&self.a.deps[k], at.inp().len);
+        let (deps, len) = (&self.a.prog.deps[k], at.inp().len);
         let map = |f: &dyn Fn(usize) -> f64| -> Vec<f64> { (0..len).map(f).collect() };
         let inp = at.inp();
         let qv = u.v[q];
@@ -226,7 +227,7 @@ impl Plan {
         (v, d)
     }
 
-    /// An atom's array and its derivative ([`AOp::Atom`]).
+    /// An atom's array and its derivative ([`ALeaf::Atom`]).
     fn atom_op(&self, at: &AtomVals, wd: bool, j: usize) -> Arrays {
         let len = at.inp().len;
         let v = at.get(j).to_vec();

@@ -6,6 +6,7 @@
 
 use super::part::{BatchPart, PackCtx};
 use super::tile::{cos_u32, exp_neg, rad_to_u32, Tile, T};
+use crate::model::expr::ir::{Ins, Leaf, Prog};
 use crate::model::expr::{wgsl, Lowered, Ph, L, P, S};
 
 mod tiles;
@@ -39,32 +40,39 @@ impl UVal {
     }
 }
 
-/// One operation of the tile program; operands are earlier registers.
-#[derive(Debug, Clone, Copy)]
-pub enum TOp {
-    Num(f32),
+/// What the tile program reads besides the shared operations ([`Ins`]; its `Num` is an f32
+/// held in f64, `Exp` is exp_neg, `Cos`/`Sin` of a register in rad go through the u32
+/// phase, as on the GPU).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum TLeaf {
     Word(usize),
     T,
-    Neg(usize),
-    Add(usize, usize),
-    Sub(usize, usize),
-    Mul(usize, usize),
-    Div(usize, usize),
-    Powi(usize, i32),
-    Exp(usize),
-    Sqrt(usize),
+    Gain,
     /// cos/sin of shaft multiple, clock words (first word index) and register offset.
     Cos(u32, Option<usize>, usize),
     Sin(u32, Option<usize>, usize),
-    Gain,
     /// c1·a + s1·b ([`L::Rot1`]).
     Rot1(usize, usize),
 }
 
+impl Leaf<usize> for TLeaf {
+    fn operands(&self) -> [Option<usize>; 2] {
+        match *self {
+            TLeaf::Word(_) | TLeaf::T | TLeaf::Gain => [None, None],
+            TLeaf::Cos(_, _, a) | TLeaf::Sin(_, _, a) => [Some(a), None],
+            TLeaf::Rot1(a, b) => [Some(a), Some(b)],
+        }
+    }
+}
+
+/// One operation of the tile program; operands are earlier registers.
+pub type TOp = Ins<TLeaf>;
+
 /// A lowered formula as tile operations (register k = result of op k; the last is the term).
 #[derive(Debug, Clone)]
 pub struct TileProg {
-    pub ops: Vec<TOp>,
+    /// The operations, shared sub-expressions once (no derivative slots: f32 values only).
+    pub prog: Prog<TLeaf>,
     pub inv_fs: usize,
     fast: Fast,
 }
@@ -277,7 +285,7 @@ fn fast_of(l: &L) -> Fast {
 impl TileProg {
     pub fn new(l: &Lowered) -> TileProg {
         let mut p = TileProg {
-            ops: Vec::new(),
+            prog: Prog::default(),
             inv_fs: l.inv_fs_word(),
             fast: Fast::No,
         };
@@ -374,29 +382,33 @@ impl TileProg {
             Core::Rot1 { a: ra, b: rb } => (c, mul(&a, e(ra)?), mul(&a, e(rb)?)),
         })
     }
+    /// The register of `l` (the root is the last: a tree is never its own subtree).
     fn push(&mut self, l: &L, lw: &Lowered) -> usize {
         let clock = |ph: &Ph| ph.clock.map(|j| lw.clock_word(j));
         let op = match l {
-            L::Num(v) => TOp::Num(*v),
-            L::Word(i) => TOp::Word(*i),
-            L::T => TOp::T,
-            L::Neg(a) => TOp::Neg(self.push(a, lw)),
-            L::Add(a, b) => TOp::Add(self.push(a, lw), self.push(b, lw)),
-            L::Sub(a, b) => TOp::Sub(self.push(a, lw), self.push(b, lw)),
-            L::Mul(a, b) => TOp::Mul(self.push(a, lw), self.push(b, lw)),
-            L::Div(a, b) => TOp::Div(self.push(a, lw), self.push(b, lw)),
-            L::Powi(a, n) => TOp::Powi(self.push(a, lw), *n),
-            L::Exp(a) => TOp::Exp(self.push(a, lw)),
-            L::Sqrt(a) => TOp::Sqrt(self.push(a, lw)),
-            L::Cos(m, a) => TOp::Cos(m.mult, clock(m), self.push(a, lw)),
-            L::Sin(m, a) => TOp::Sin(m.mult, clock(m), self.push(a, lw)),
-            L::Gain => TOp::Gain,
-            L::Rot1(a, b) => TOp::Rot1(self.push(a, lw), self.push(b, lw)),
+            L::Num(v) => Ins::Num(*v as f64),
+            L::Word(i) => Ins::Leaf(TLeaf::Word(*i)),
+            L::T => Ins::Leaf(TLeaf::T),
+            L::Neg(a) => Ins::Neg(self.push(a, lw)),
+            L::Add(a, b) => Ins::Add(self.push(a, lw), self.push(b, lw)),
+            L::Sub(a, b) => Ins::Sub(self.push(a, lw), self.push(b, lw)),
+            L::Mul(a, b) => Ins::Mul(self.push(a, lw), self.push(b, lw)),
+            L::Div(a, b) => Ins::Div(self.push(a, lw), self.push(b, lw)),
+            L::Powi(a, n) => Ins::Powi(self.push(a, lw), *n),
+            L::Exp(a) => Ins::Exp(self.push(a, lw)),
+            L::Sqrt(a) => Ins::Sqrt(self.push(a, lw)),
+            // a record value's cos/sin: the shared operation (the phase without a shaft or
+            // clock part)
+            L::Cos(m, a) if m.is_zero() => Ins::Cos(self.push(a, lw)),
+            L::Sin(m, a) if m.is_zero() => Ins::Sin(self.push(a, lw)),
+            L::Cos(m, a) => Ins::Leaf(TLeaf::Cos(m.mult, clock(m), self.push(a, lw))),
+            L::Sin(m, a) => Ins::Leaf(TLeaf::Sin(m.mult, clock(m), self.push(a, lw))),
+            L::Gain => Ins::Leaf(TLeaf::Gain),
+            L::Rot1(a, b) => Ins::Leaf(TLeaf::Rot1(self.push(a, lw), self.push(b, lw))),
         };
-        self.ops.push(op);
-        self.ops.len() - 1
+        self.prog.push(op, &[])
     }
-    /// add += term over one tile (record words `w`, scratch of ops.len()·T floats).
+    /// add += term over one tile (record words `w`, scratch of prog.len()·T floats).
     pub fn run(&self, w: &[u32], tile: &mut Tile, scratch: &mut Vec<f32>) {
         let mut add = tile.add;
         self.run_into(w, tile, scratch, &mut add);
@@ -430,8 +442,8 @@ impl TileProg {
                 }
             }
             Fast::No => {
-                scratch.resize(self.ops.len() * T, 0.0);
-                run_tile(&self.ops, self.inv_fs, w, tile, scratch, out);
+                scratch.resize(self.prog.len() * T, 0.0);
+                run_tile(&self.prog.ins, self.inv_fs, w, tile, scratch, out);
             }
         }
     }

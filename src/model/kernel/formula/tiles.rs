@@ -5,7 +5,7 @@
 
 use super::super::part::{phase64, quad_phase};
 use super::super::tile::{cos_u32, exp_neg, rad_to_u32, Tile, T};
-use super::TOp;
+use super::{Ins, TLeaf, TOp};
 
 crate::cpu_kernel! {
 fn add_uniform(v: f32, out: &mut [f32; T]) {
@@ -61,79 +61,93 @@ fn run_tile(ops: &[TOp], inv_fs: usize, w: &[u32], tile: &Tile, reg: &mut [f32],
         let out = &mut rest[..T];
         let r = |a: usize| &done[a * T..(a + 1) * T];
         match *op {
-            TOp::Num(v) => out.iter_mut().for_each(|o| *o = v),
-            TOp::Gain => {
+            // an f32 constant held in f64 (exact both ways)
+            Ins::Num(v) => {
+                let v = v as f32;
+                out.iter_mut().for_each(|o| *o = v)
+            }
+            Ins::Leaf(TLeaf::Gain) => {
                 let g = tile.gain;
                 out.iter_mut().for_each(|o| *o = g)
             }
-            TOp::Word(i) => {
+            Ins::Leaf(TLeaf::Word(i)) => {
                 let v = word(i);
                 out.iter_mut().for_each(|o| *o = v)
             }
-            TOp::T => {
+            Ins::Leaf(TLeaf::T) => {
                 let s = word(inv_fs);
                 for i in 0..T {
                     out[i] = tile.k[i] as f32 * s;
                 }
             }
-            TOp::Neg(a) => {
+            Ins::Neg(a) => {
                 let a = r(a);
                 for i in 0..T {
                     out[i] = -a[i];
                 }
             }
-            TOp::Add(a, b) => {
+            Ins::Add(a, b) => {
                 let (a, b) = (r(a), r(b));
                 for i in 0..T {
                     out[i] = a[i] + b[i];
                 }
             }
-            TOp::Sub(a, b) => {
+            Ins::Sub(a, b) => {
                 let (a, b) = (r(a), r(b));
                 for i in 0..T {
                     out[i] = a[i] - b[i];
                 }
             }
-            TOp::Mul(a, b) => {
+            Ins::Mul(a, b) => {
                 let (a, b) = (r(a), r(b));
                 for i in 0..T {
                     out[i] = a[i] * b[i];
                 }
             }
-            TOp::Div(a, b) => {
+            Ins::Div(a, b) => {
                 let (a, b) = (r(a), r(b));
                 for i in 0..T {
                     out[i] = a[i] / b[i];
                 }
             }
-            TOp::Powi(a, n) => {
+            Ins::Powi(a, n) => {
                 let a = r(a);
                 for i in 0..T {
                     out[i] = a[i].powi(n);
                 }
             }
-            TOp::Exp(a) => {
+            Ins::Exp(a) => {
                 let a = r(a);
                 for i in 0..T {
                     out[i] = exp_neg(a[i]);
                 }
             }
-            TOp::Sqrt(a) => {
+            Ins::Sqrt(a) => {
                 let a = r(a);
                 for i in 0..T {
                     out[i] = a[i].sqrt();
                 }
             }
-            TOp::Rot1(a, b) => {
+            Ins::Leaf(TLeaf::Rot1(a, b)) => {
                 let (a, b) = (r(a), r(b));
                 for i in 0..T {
                     out[i] = tile.c1[i].mul_add(a[i], tile.s1[i] * b[i]);
                 }
             }
-            TOp::Cos(m, c, a) | TOp::Sin(m, c, a) => {
+            Ins::Cos(a) | Ins::Sin(a) => {
+                // a record value's cos/sin, in u32 cycles as the phase forms
+                let a = r(a);
+                let quarter = if matches!(*op, Ins::Sin(..)) { 0x4000_0000u32 } else { 0 };
+                for i in 0..T {
+                    out[i] = cos_u32(rad_to_u32(a[i]).wrapping_sub(quarter));
+                }
+            }
+            // hoisted into the record words (a lowered formula has none)
+            Ins::PulseMean(_) => out.iter_mut().for_each(|o| *o = f32::NAN),
+            Ins::Leaf(TLeaf::Cos(m, c, a) | TLeaf::Sin(m, c, a)) => {
                 let a = r(a);
                 // sin x = cos(x − π/2); π/2 is 2^30 in 2^-32 cycles
-                let quarter = if matches!(*op, TOp::Sin(..)) { 0x4000_0000u32 } else { 0 };
+                let quarter = if matches!(*op, Ins::Leaf(TLeaf::Sin(..))) { 0x4000_0000u32 } else { 0 };
                 match c {
                     None => {
                         for i in 0..T {
