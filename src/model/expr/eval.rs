@@ -5,8 +5,8 @@
 use std::f64::consts::TAU;
 
 use super::check::{P, S};
-use super::ir::{Ins, Leaf, Prog};
-use crate::model::shared::{order_cycles, pulse_mean};
+use super::ir::{shared_of, Ins, Leaf, Own, Prog};
+use crate::model::shared::order_cycles;
 
 /// What the tape reads per sample besides the shared operations.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -104,45 +104,24 @@ impl Tape {
         self.push(Op::Add(ph, off), false)
     }
     fn push_s(&mut self, s: &S) -> usize {
-        match s {
-            S::Num(v) => self.push(Op::Num(*v), true),
-            S::Param(i) => self.push(Op::Leaf(Sample::Param(*i)), true),
-            S::T => self.push(Op::Leaf(Sample::T), false),
-            S::Neg(a) => {
-                let a = self.push_s(a);
-                self.push(Op::Neg(a), self.un(a))
+        let own = match shared_of(s) {
+            Ok(ins) => {
+                let op: Op = ins.map(|c| self.push_s(c));
+                let u = op.operands().into_iter().flatten().all(|a| self.un(a));
+                return self.push(op, u);
             }
-            S::Add(a, b) | S::Sub(a, b) | S::Mul(a, b) | S::Div(a, b) => {
-                let (a, b2) = (self.push_s(a), self.push_s(b));
-                let u = self.un(a) && self.un(b2);
-                let op = match s {
-                    S::Add(..) => Op::Add(a, b2),
-                    S::Sub(..) => Op::Sub(a, b2),
-                    S::Mul(..) => Op::Mul(a, b2),
-                    _ => Op::Div(a, b2),
-                };
-                self.push(op, u)
-            }
-            S::Powi(a, n) => {
-                let a = self.push_s(a);
-                self.push(Op::Powi(a, *n), self.un(a))
-            }
-            S::Exp(a) | S::Sqrt(a) | S::PulseMean(a) => {
-                let a = self.push_s(a);
-                let op = match s {
-                    S::Exp(_) => Op::Exp(a),
-                    S::Sqrt(_) => Op::Sqrt(a),
-                    _ => Op::PulseMean(a),
-                };
-                self.push(op, self.un(a))
-            }
-            S::Ratio(q) => {
+            Err(own) => own,
+        };
+        match own {
+            Own::Param(i) => self.push(Op::Leaf(Sample::Param(i)), true),
+            Own::T => self.push(Op::Leaf(Sample::T), false),
+            Own::Ratio(q) => {
                 let a = self.push_s(q);
                 self.push(Op::Leaf(Sample::Ratio(a)), false)
             }
-            S::Cos(p) | S::Sin(p) => {
+            Own::Cos(p) | Own::Sin(p) => {
                 let a = self.push_p(p);
-                let op = if matches!(s, S::Cos(_)) {
+                let op = if matches!(own, Own::Cos(_)) {
                     Op::Cos(a)
                 } else {
                     Op::Sin(a)
@@ -243,22 +222,13 @@ struct Cur<'a> {
 
 /// Value of a parameter-only expression (hoisted record words).
 pub fn eval_uniform(s: &S, x: &[f64]) -> f64 {
-    let e = |a: &S| eval_uniform(a, x);
-    match s {
-        S::Num(v) => *v,
-        S::Param(i) => x[*i],
-        S::T | S::Ratio(_) => f64::NAN,
-        S::Neg(a) => -e(a),
-        S::Add(a, b) => e(a) + e(b),
-        S::Sub(a, b) => e(a) - e(b),
-        S::Mul(a, b) => e(a) * e(b),
-        S::Div(a, b) => e(a) / e(b),
-        S::Powi(a, n) => e(a).powi(*n),
-        S::Exp(a) => e(a).exp(),
-        S::Sqrt(a) => e(a).sqrt(),
-        S::PulseMean(a) => pulse_mean(e(a)).0,
-        S::Cos(p) if p.mult == 0 => e(&p.off).cos(),
-        S::Sin(p) if p.mult == 0 => e(&p.off).sin(),
-        S::Cos(_) | S::Sin(_) => f64::NAN,
+    match shared_of(s) {
+        Ok(ins) => {
+            let [a, b] = ins.operands();
+            let v = |c: Option<&S>| c.map_or(0.0, |c| eval_uniform(c, x));
+            ins.fwd(v(a), v(b), f64::sin_cos).0
+        }
+        Err(Own::Param(i)) => x[i],
+        Err(_) => f64::NAN,
     }
 }

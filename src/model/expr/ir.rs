@@ -4,14 +4,19 @@
 //! program's own (what it reads from the sample or the record: a parameter, t, an exact
 //! phase, an atom of the block, a record word, …).
 //!
-//! It owns what the programs would otherwise each write: the structural dedupe on push
-//! (a shared sub-expression is one register), the derivative slots of a register (its
-//! own and the union of its operands'), and the f64 forward-mode step of the shared
+//! It owns what the programs would otherwise each write: the reading of a checked node as
+//! a shared operation on its children ([`shared_of`]), the structural dedupe on push (a
+//! shared sub-expression is one register), the derivative slots of a register (its own
+//! and the union of its operands'), and the f64 forward-mode step of the shared
 //! operations (the value and the chain-rule factors), which the per-sample
 //! [`super::eval::Tape`], the uniform program [`super::plan::UProg`] and the array program
-//! of a plan use. The f32 tile interpreter (`crate::model::kernel::formula`) runs the same
+//! of a plan use (and, values only, the record words' [`super::eval::eval_uniform`]). The
+//! f32 tile interpreter (`crate::model::kernel::formula`) runs the same
 //! instructions with its own arithmetic (exp_neg, the u32 phases).
 
+use std::convert::Infallible;
+
+use super::check::{P, S};
 use crate::model::shared::pulse_mean;
 
 /// One instruction: a shared operation on registers `R`, or a leaf `Lf`.
@@ -104,6 +109,81 @@ impl<Lf, R> Ins<Lf, R> {
             }
         }
     }
+}
+
+impl<R> Leaf<R> for Infallible {
+    fn operands(&self) -> [Option<R>; 2] {
+        match *self {}
+    }
+}
+
+impl<R> Ins<Infallible, R> {
+    /// The same shared operation on operands `f` gives (in order: first, then second).
+    pub fn try_map<Lf, R2, E>(
+        self,
+        mut f: impl FnMut(R) -> Result<R2, E>,
+    ) -> Result<Ins<Lf, R2>, E> {
+        Ok(match self {
+            Ins::Leaf(n) => match n {},
+            Ins::Num(c) => Ins::Num(c),
+            Ins::Neg(a) => Ins::Neg(f(a)?),
+            Ins::Add(a, b) => Ins::Add(f(a)?, f(b)?),
+            Ins::Sub(a, b) => Ins::Sub(f(a)?, f(b)?),
+            Ins::Mul(a, b) => Ins::Mul(f(a)?, f(b)?),
+            Ins::Div(a, b) => Ins::Div(f(a)?, f(b)?),
+            Ins::Powi(a, n) => Ins::Powi(f(a)?, n),
+            Ins::Exp(a) => Ins::Exp(f(a)?),
+            Ins::Sqrt(a) => Ins::Sqrt(f(a)?),
+            Ins::Cos(a) => Ins::Cos(f(a)?),
+            Ins::Sin(a) => Ins::Sin(f(a)?),
+            Ins::PulseMean(a) => Ins::PulseMean(f(a)?),
+        })
+    }
+    /// [`Self::try_map`] with an `f` that cannot fail.
+    pub fn map<Lf, R2>(self, mut f: impl FnMut(R) -> R2) -> Ins<Lf, R2> {
+        let r: Result<_, Infallible> = self.try_map(|a| Ok(f(a)));
+        match r {
+            Ok(i) => i,
+            Err(e) => match e {},
+        }
+    }
+}
+
+/// A node of a checked formula that is no shared operation: what each program reads in
+/// its own way.
+#[derive(Debug, Clone, Copy)]
+pub enum Own<'a> {
+    Param(usize),
+    T,
+    Ratio(&'a S),
+    /// cos/sin of a phase with a θ_rot multiple (mult ≠ 0).
+    Cos(&'a P),
+    Sin(&'a P),
+}
+
+/// A checked node as a shared operation on its children (cos/sin of a phase without a
+/// θ_rot multiple: of its offset), else the program's own node: the one reading of the
+/// tree every flattening and evaluation starts from.
+pub fn shared_of(s: &S) -> Result<Ins<Infallible, &S>, Own<'_>> {
+    Ok(match s {
+        S::Num(v) => Ins::Num(*v),
+        S::Neg(a) => Ins::Neg(a),
+        S::Add(a, b) => Ins::Add(a, b),
+        S::Sub(a, b) => Ins::Sub(a, b),
+        S::Mul(a, b) => Ins::Mul(a, b),
+        S::Div(a, b) => Ins::Div(a, b),
+        S::Powi(a, n) => Ins::Powi(a, *n),
+        S::Exp(a) => Ins::Exp(a),
+        S::Sqrt(a) => Ins::Sqrt(a),
+        S::PulseMean(a) => Ins::PulseMean(a),
+        S::Cos(p) if p.mult == 0 => Ins::Cos(&p.off),
+        S::Sin(p) if p.mult == 0 => Ins::Sin(&p.off),
+        S::Param(i) => return Err(Own::Param(*i)),
+        S::T => return Err(Own::T),
+        S::Ratio(q) => return Err(Own::Ratio(q)),
+        S::Cos(p) => return Err(Own::Cos(p)),
+        S::Sin(p) => return Err(Own::Sin(p)),
+    })
 }
 
 /// The sorted union of two slot lists.

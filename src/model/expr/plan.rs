@@ -13,7 +13,7 @@
 //! [`Slots::theta`] (∂/∂θ, θ = θ_rot + φ) and [`Slots::rot`] (∂/∂θ_rot without φ).
 
 use super::check::{P, S};
-use super::ir::{Ins, Param, Prog};
+use super::ir::{shared_of, Ins, Own, Param, Prog};
 use crate::model::trig;
 
 /// The derivative slots of a plan with `nl` local values.
@@ -107,29 +107,22 @@ impl UProg {
     }
     /// Register of a parameter-only expression.
     pub fn of(&mut self, s: &S) -> Result<usize, String> {
-        let op = match s {
-            S::Num(v) => Ins::Num(*v),
-            S::Param(i) => Ins::Leaf(Param(*i)),
-            S::Neg(a) => {
+        match shared_of(s) {
+            Ok(Ins::Neg(a)) => {
                 let a = self.of(a)?;
-                return Ok(self.neg(a));
+                Ok(self.neg(a))
             }
-            S::Add(a, b) => Ins::Add(self.of(a)?, self.of(b)?),
-            S::Sub(a, b) => Ins::Sub(self.of(a)?, self.of(b)?),
-            S::Mul(a, b) => {
+            Ok(Ins::Mul(a, b)) => {
                 let (a, b) = (self.of(a)?, self.of(b)?);
-                return Ok(self.mul(a, b));
+                Ok(self.mul(a, b))
             }
-            S::Div(a, b) => Ins::Div(self.of(a)?, self.of(b)?),
-            S::Powi(a, n) => Ins::Powi(self.of(a)?, *n),
-            S::Exp(a) => Ins::Exp(self.of(a)?),
-            S::Sqrt(a) => Ins::Sqrt(self.of(a)?),
-            S::PulseMean(a) => Ins::PulseMean(self.of(a)?),
-            S::Cos(p) if p.mult == 0 => Ins::Cos(self.of(&p.off)?),
-            S::Sin(p) if p.mult == 0 => Ins::Sin(self.of(&p.off)?),
-            _ => return Err("internal: a sample quantity in a uniform".into()),
-        };
-        Ok(self.push(op))
+            Ok(ins) => {
+                let op = ins.try_map(|c| self.of(c))?;
+                Ok(self.push(op))
+            }
+            Err(Own::Param(i)) => Ok(self.push(Ins::Leaf(Param(i)))),
+            Err(_) => Err("internal: a sample quantity in a uniform".into()),
+        }
     }
     /// Evaluate every register at the local values `x` (gradients when `with_der`).
     pub fn eval(&self, x: &[f64], with_der: bool, out: &mut UVals) {

@@ -5,7 +5,7 @@
 
 use super::{sampled, Atom, Plan};
 use crate::model::expr::check::{P, S};
-use crate::model::expr::ir::{Ins, Leaf, Prog};
+use crate::model::expr::ir::{shared_of, Ins, Leaf, Prog};
 
 /// An operand of an array operation: a uniform register or an array register.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -100,24 +100,22 @@ impl Plan {
     }
     /// Array register of a sample-dependent scalar expression.
     pub(super) fn arr(&mut self, s: &S) -> Result<usize, String> {
-        let op = match s {
-            S::T => Ins::Leaf(ALeaf::Atom(self.atom(Atom::T))),
-            S::Neg(a) => Ins::Neg(self.src(a)?),
-            S::Add(a, b) => Ins::Add(self.src(a)?, self.src(b)?),
-            S::Sub(a, b) => Ins::Sub(self.src(a)?, self.src(b)?),
-            S::Mul(a, b) => Ins::Mul(self.src(a)?, self.src(b)?),
-            S::Div(a, b) => Ins::Div(self.src(a)?, self.src(b)?),
-            S::Powi(a, n) => Ins::Powi(self.src(a)?, *n),
-            S::Exp(a) => match von_mises(a) {
-                Some((r, k)) => Ins::Leaf(ALeaf::VonMises(self.src(r)?, self.src(k)?)),
-                None => Ins::Exp(self.src(a)?),
-            },
-            S::Sqrt(a) => Ins::Sqrt(self.src(a)?),
-            S::Cos(p) | S::Sin(p) => Ins::Leaf(self.trig(p, matches!(s, S::Cos(_)))?),
-            S::Ratio(q) => Ins::Leaf(ALeaf::Ratio(self.u.of(q)?)),
-            S::Num(_) | S::Param(_) | S::PulseMean(_) => {
+        let vm = match s {
+            S::Exp(a) => von_mises(a),
+            _ => None,
+        };
+        let op = match (s, vm) {
+            (_, Some((r, k))) => Ins::Leaf(ALeaf::VonMises(self.src(r)?, self.src(k)?)),
+            (S::T, _) => Ins::Leaf(ALeaf::Atom(self.atom(Atom::T))),
+            (S::Cos(p) | S::Sin(p), _) => Ins::Leaf(self.trig(p, matches!(s, S::Cos(_)))?),
+            (S::Ratio(q), _) => Ins::Leaf(ALeaf::Ratio(self.u.of(q)?)),
+            (S::Num(_) | S::Param(_) | S::PulseMean(_), _) => {
                 return Err("internal: a uniform in an array".into())
             }
+            _ => match shared_of(s) {
+                Ok(ins) => ins.try_map(|c| self.src(c))?,
+                Err(_) => return Err("internal: a sample node as an array operation".into()),
+            },
         };
         Ok(self.push_a(op))
     }

@@ -531,4 +531,37 @@ mod tests {
             assert!(s > 0.1 && d <= 2e-6 * s, "{src}: {d:e} of {s:e}");
         }
     }
+
+    /// A cos/sin of a record value (the gain, not hoisted) is the shared Cos/Sin of the
+    /// program, and the interpreter gives the per-record evaluation to the bit.
+    #[test]
+    fn record_cos_is_the_shared_operation() {
+        let names: Vec<String> = ["a", "g"].iter().map(|s| s.to_string()).collect();
+        let mut tile = Tile::boxed();
+        tile.gain = 0.7;
+        for (src, cos) in [("a * cos(g)", true), ("sin(g) / a", false)] {
+            let e = Expr::new(src, &names, 9).unwrap();
+            let l = e.lower_with_gain(Some(1));
+            let mut w = vec![0u32; l.n_words()];
+            l.pack(&[1.9, 0.0], 20480.0, &[0.0, 17.5, 0.0], &mut w);
+            let fast = TileProg::new(&l);
+            let shared = fast
+                .prog
+                .ins
+                .iter()
+                .filter(|o| matches!(o, Ins::Cos(_) | Ins::Sin(_)))
+                .count();
+            assert_eq!(shared, 1, "{src}: {:?}", fast.prog.ins);
+            let want = fast.uniform_value(&w, tile.gain).unwrap();
+            let trig = if cos { 0.7f32.cos() } else { 0.7f32.sin() };
+            assert!((want - if cos { 1.9 * trig } else { trig / 1.9 }).abs() < 1e-5);
+            let slow = TileProg {
+                fast: Fast::No,
+                ..fast.clone()
+            };
+            let mut out = [0f32; T];
+            slow.run_into(&w, &tile, &mut Vec::new(), &mut out);
+            assert!(out.iter().all(|v| v.to_bits() == want.to_bits()), "{src}");
+        }
+    }
 }
