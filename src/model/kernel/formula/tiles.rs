@@ -55,7 +55,6 @@ fn add_pulse1(k: [f32; 6], tile: &Tile, out: &mut [f32; T]) {
 
 crate::cpu_kernel! {
 fn run_tile(ops: &[TOp], inv_fs: usize, w: &[u32], tile: &Tile, reg: &mut [f32], sum: &mut [f32; T]) {
-    let word = |i: usize| f32::from_bits(w[i]);
     for (k, op) in ops.iter().enumerate() {
         let (done, rest) = reg.split_at_mut(k * T);
         let out = &mut rest[..T];
@@ -66,20 +65,7 @@ fn run_tile(ops: &[TOp], inv_fs: usize, w: &[u32], tile: &Tile, reg: &mut [f32],
                 let v = v as f32;
                 out.iter_mut().for_each(|o| *o = v)
             }
-            Ins::Leaf(TLeaf::Gain) => {
-                let g = tile.gain;
-                out.iter_mut().for_each(|o| *o = g)
-            }
-            Ins::Leaf(TLeaf::Word(i)) => {
-                let v = word(i);
-                out.iter_mut().for_each(|o| *o = v)
-            }
-            Ins::Leaf(TLeaf::T) => {
-                let s = word(inv_fs);
-                for i in 0..T {
-                    out[i] = tile.k[i] as f32 * s;
-                }
-            }
+            Ins::Leaf(l) => leaf_pass(l, inv_fs, w, tile, done, out),
             Ins::Neg(a) => {
                 let a = r(a);
                 for i in 0..T {
@@ -128,12 +114,6 @@ fn run_tile(ops: &[TOp], inv_fs: usize, w: &[u32], tile: &Tile, reg: &mut [f32],
                     out[i] = a[i].sqrt();
                 }
             }
-            Ins::Leaf(TLeaf::Rot1(a, b)) => {
-                let (a, b) = (r(a), r(b));
-                for i in 0..T {
-                    out[i] = tile.c1[i].mul_add(a[i], tile.s1[i] * b[i]);
-                }
-            }
             Ins::Cos(a) | Ins::Sin(a) => {
                 // a record value's cos/sin, in u32 cycles as the phase forms
                 let a = r(a);
@@ -144,34 +124,6 @@ fn run_tile(ops: &[TOp], inv_fs: usize, w: &[u32], tile: &Tile, reg: &mut [f32],
             }
             // hoisted into the record words (a lowered formula has none)
             Ins::PulseMean(_) => out.iter_mut().for_each(|o| *o = f32::NAN),
-            Ins::Leaf(TLeaf::Cos(m, c, a) | TLeaf::Sin(m, c, a)) => {
-                let a = r(a);
-                // sin x = cos(x − π/2); π/2 is 2^30 in 2^-32 cycles
-                let quarter = if matches!(*op, Ins::Leaf(TLeaf::Sin(..))) { 0x4000_0000u32 } else { 0 };
-                match c {
-                    None => {
-                        for i in 0..T {
-                            let u = tile.rot[i].wrapping_mul(m).wrapping_add(rad_to_u32(a[i]));
-                            out[i] = cos_u32(u.wrapping_sub(quarter));
-                        }
-                    }
-                    Some(b) => {
-                        // a clock: its constant, t and t² cycles (exact, fixed.rs)
-                        let (c0, hi, lo) = (w[b], w[b + 1], w[b + 2]);
-                        let d = (w[b + 3], w[b + 4], w[b + 5]);
-                        for i in 0..T {
-                            let k = tile.k[i];
-                            let u = tile.rot[i]
-                                .wrapping_mul(m)
-                                .wrapping_add(c0)
-                                .wrapping_add(phase64(hi, lo, k))
-                                .wrapping_add(quad_phase(d, k))
-                                .wrapping_add(rad_to_u32(a[i]));
-                            out[i] = cos_u32(u.wrapping_sub(quarter));
-                        }
-                    }
-                }
-            }
         }
     }
     let last = &reg[(ops.len() - 1) * T..ops.len() * T];
@@ -179,4 +131,66 @@ fn run_tile(ops: &[TOp], inv_fs: usize, w: &[u32], tile: &Tile, reg: &mut [f32],
         sum[i] += last[i];
     }
 }
+}
+
+/// One pass of a tile program's leaf into `out` (`done`: the earlier registers, T each);
+/// inlined into [`run_tile`]'s instruction-set versions.
+#[inline(always)]
+fn leaf_pass(l: TLeaf, inv_fs: usize, w: &[u32], tile: &Tile, done: &[f32], out: &mut [f32]) {
+    let word = |i: usize| f32::from_bits(w[i]);
+    let r = |a: usize| &done[a * T..(a + 1) * T];
+    match l {
+        TLeaf::Gain => {
+            let g = tile.gain;
+            out.iter_mut().for_each(|o| *o = g)
+        }
+        TLeaf::Word(i) => {
+            let v = word(i);
+            out.iter_mut().for_each(|o| *o = v)
+        }
+        TLeaf::T => {
+            let s = word(inv_fs);
+            for i in 0..T {
+                out[i] = tile.k[i] as f32 * s;
+            }
+        }
+        TLeaf::Rot1(a, b) => {
+            let (a, b) = (r(a), r(b));
+            for i in 0..T {
+                out[i] = tile.c1[i].mul_add(a[i], tile.s1[i] * b[i]);
+            }
+        }
+        TLeaf::Cos(m, c, a) | TLeaf::Sin(m, c, a) => {
+            let a = r(a);
+            // sin x = cos(x − π/2); π/2 is 2^30 in 2^-32 cycles
+            let quarter = if matches!(l, TLeaf::Sin(..)) {
+                0x4000_0000u32
+            } else {
+                0
+            };
+            match c {
+                None => {
+                    for i in 0..T {
+                        let u = tile.rot[i].wrapping_mul(m).wrapping_add(rad_to_u32(a[i]));
+                        out[i] = cos_u32(u.wrapping_sub(quarter));
+                    }
+                }
+                Some(b) => {
+                    // a clock: its constant, t and t² cycles (exact, fixed.rs)
+                    let (c0, hi, lo) = (w[b], w[b + 1], w[b + 2]);
+                    let d = (w[b + 3], w[b + 4], w[b + 5]);
+                    for i in 0..T {
+                        let k = tile.k[i];
+                        let u = tile.rot[i]
+                            .wrapping_mul(m)
+                            .wrapping_add(c0)
+                            .wrapping_add(phase64(hi, lo, k))
+                            .wrapping_add(quad_phase(d, k))
+                            .wrapping_add(rad_to_u32(a[i]));
+                        out[i] = cos_u32(u.wrapping_sub(quarter));
+                    }
+                }
+            }
+        }
+    }
 }
