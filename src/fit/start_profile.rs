@@ -116,6 +116,10 @@ pub fn new_params_at_uniform_revolutions(
     prev: &std::collections::BTreeMap<String, f64>,
     x: &mut [f64],
 ) {
+    let new = |s: &crate::model::ParamSpec| !s.fixed && !prev.contains_key(&s.name);
+    if !model.params.specs.iter().any(new) {
+        return; // a refit of the same model: nothing to start
+    }
     let t: Vec<f64> = (0..y.len()).map(|k| k as f64 / fs).collect();
     let Some(rev) = model.revolutions(x, &t) else {
         return;
@@ -134,7 +138,7 @@ pub fn new_params_at_uniform_revolutions(
     let mut xs = x.to_vec();
     start_values_from(model, &yr, fs, &est, f_r, false, &mut xs);
     for (i, s) in model.params.specs.iter().enumerate() {
-        if !s.fixed && !prev.contains_key(&s.name) && xs[i].is_finite() {
+        if new(s) && xs[i].is_finite() {
             x[i] = xs[i];
         }
     }
