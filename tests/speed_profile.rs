@@ -627,6 +627,20 @@ fn diagnose_names_a_slow_down() {
     });
 }
 
+/// The case's record, the profiled model's effect names, the options (the nameplate as the
+/// hint) and the profiled fit from them.
+fn profiled_fit(c: &Case) -> (Vec<f64>, Vec<&'static str>, FitOptions, FitOutcome) {
+    let (y, _) = record(c);
+    let names: Vec<&str> = PROFILED.split(',').collect();
+    let opts = FitOptions {
+        f_r_hint: c.nameplate,
+        ..FitOptions::default()
+    };
+    let mut m1 = Model::new(&names, c.cfg.clone()).unwrap();
+    let fit = fit_samples(&mut m1, &y, c.fs, &opts);
+    (y, names, opts, fit)
+}
+
 /// A fit started from a previous profiled fit (`--from`, a walk's next step) holds the
 /// knots past that fit's K at 0, as the profile's own start does: K = 4 given, 20 knots
 /// fewer free than with 24. Before, sp_{K+1}…sp24 stayed free there: their columns are
@@ -635,14 +649,7 @@ fn diagnose_names_a_slow_down() {
 fn a_refit_from_a_profiled_fit_holds_the_knots_past_k() {
     use pulsefit::model::effects::KNOTS_MAX;
     let c = slow_down();
-    let (y, _) = record(&c);
-    let names: Vec<&str> = PROFILED.split(',').collect();
-    let opts = FitOptions {
-        f_r_hint: c.nameplate,
-        ..FitOptions::default()
-    };
-    let mut m1 = Model::new(&names, c.cfg.clone()).unwrap();
-    let first = fit_samples(&mut m1, &y, c.fs, &opts);
+    let (y, names, opts, first) = profiled_fit(&c);
     let k1 = first.result.params["sp_knots"].round() as usize;
     // the previous fit's profile cut to K = 4 (its knots past 4 left as they were)
     let kk = 4;
@@ -695,14 +702,7 @@ fn linear_run_up(seed: u64) -> Case {
 fn diagnose_of_a_profiled_fit_counts_its_held_knots() {
     use pulsefit::diagnose::{diagnose, DiagnoseOptions};
     let c = linear_run_up(14);
-    let (y, _) = record(&c);
-    let names: Vec<&str> = PROFILED.split(',').collect();
-    let opts = FitOptions {
-        f_r_hint: c.nameplate,
-        ..FitOptions::default()
-    };
-    let mut m1 = Model::new(&names, c.cfg.clone()).unwrap();
-    let fit = fit_samples(&mut m1, &y, c.fs, &opts);
+    let (y, _, opts, fit) = profiled_fit(&c);
     let k = fit.result.params["sp_knots"].round() as usize;
     assert!(
         k < pulsefit::model::effects::KNOTS_MAX,

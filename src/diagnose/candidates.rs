@@ -266,7 +266,11 @@ impl TrialRecord for Trial<'_> {
         let (mean, _) = crate::model::effects::pulse_mean(kappa);
         let shape: Vec<f64> = (0..NB)
             .map(|i| {
-                (kappa * ((TAU * (i as f64 + 0.5) / NB as f64 - ang).cos() - 1.0)).exp() - mean
+                crate::model::shared::pulse_value(
+                    kappa,
+                    mean,
+                    TAU * (i as f64 + 0.5) / NB as f64 - ang,
+                )
             })
             .collect();
         let ss: f64 = shape.iter().map(|v| v * v).sum();
