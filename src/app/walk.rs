@@ -106,19 +106,7 @@ pub fn walk_record(
     clear_earlier_walk(out)?;
     let name = record_name(rec);
     let mut spec = keep_model_files(&base.spec, out)?;
-    let from = if base.from.is_some() {
-        " from the --from fit"
-    } else {
-        ""
-    };
-    say(&format!("1. fit {} with {spec}{from}", rec.path.display()));
-    let (mut model, mut fit) = fit_record(
-        rec,
-        &FitRequest {
-            spec: spec.clone(),
-            ..base.clone()
-        },
-    )?;
+    let (mut model, mut fit) = first_fit(rec, base, &spec, say)?;
     let mut ledger: Vec<LedgerEntry> = Vec::new();
     // what the current step added: (effect, evidence, ΔBIC)
     let mut added: Option<(String, String, f64)> = None;
@@ -195,6 +183,28 @@ pub fn walk_record(
         noise_floor_rel: floor,
         report: rep.index,
     })
+}
+
+/// The walk's first fit: `spec` on the record (from `base.from` when given), said.
+fn first_fit(
+    rec: &Record,
+    base: &FitRequest,
+    spec: &str,
+    say: &dyn Fn(&str),
+) -> Result<(crate::model::Model, crate::fit::driver::FitOutcome)> {
+    let from = if base.from.is_some() {
+        " from the --from fit"
+    } else {
+        ""
+    };
+    say(&format!("1. fit {} with {spec}{from}", rec.path.display()));
+    fit_record(
+        rec,
+        &FitRequest {
+            spec: spec.to_string(),
+            ..base.clone()
+        },
+    )
 }
 
 /// The stop reason on the last step, the ledger written again, the reason said.

@@ -59,16 +59,11 @@ fn parse_samples(s: &str) -> Result<pulsefit::grid::engine::Samples, String> {
         .ok_or_else(|| format!("'{s}': expected auto, all or a sample count"))
 }
 
-pub fn run(a: Args, obs: &Obs) -> Result<()> {
+/// The grid's CSV and plot paths. Outputs never overwrite an earlier grid's: a default name
+/// that exists is numbered (NAME.grid-2.csv with NAME.grid-2.svg, …), a path given that
+/// exists is refused, and an output that is an input is refused as such.
+fn outputs(a: &Args) -> Result<(PathBuf, PathBuf)> {
     let file = &a.file;
-    let axes = a
-        .vary
-        .iter()
-        .map(|v| pulsefit::grid::Axis::parse(v).map_err(|e| bad_input(e.to_string())))
-        .collect::<Result<Vec<_>, _>>()?;
-    app::check_axes(&axes, None)?;
-    // Outputs never overwrite an earlier grid's: a default name that exists is numbered
-    // (NAME.grid-2.csv with NAME.grid-2.svg, …), a path given that exists is refused.
     let dir = match &a.out {
         Some(d) => {
             std::fs::create_dir_all(d)
@@ -124,6 +119,18 @@ pub fn run(a: Args, obs: &Obs) -> Result<()> {
             }
         }
     }
+    Ok((csv, plot))
+}
+
+pub fn run(a: Args, obs: &Obs) -> Result<()> {
+    let file = &a.file;
+    let axes = a
+        .vary
+        .iter()
+        .map(|v| pulsefit::grid::Axis::parse(v).map_err(|e| bad_input(e.to_string())))
+        .collect::<Result<Vec<_>, _>>()?;
+    app::check_axes(&axes, None)?;
+    let (csv, plot) = outputs(&a)?;
     app::check_plot_path("--plot", &plot)?;
     let (r, ord) = open(file, &a.rec, &a.model)?;
     // the model: --model, else the --from fit's own, else the nominal one and the breakage

@@ -244,9 +244,11 @@ impl GpuBatch {
             ));
         }
         let pk = packing(basis);
-        let gram_pipe = self.pipeline_entry(PROFILE_WGSL, "gram")?;
-        let resid_pipe = self.pipeline_entry(PROFILE_WGSL, "resid")?;
-        let reduce_pipe = self.pipeline_entry(PROFILE_WGSL, "reduce")?;
+        let pipes = [
+            self.pipeline_entry(PROFILE_WGSL, "gram")?,
+            self.pipeline_entry(PROFILE_WGSL, "reduce")?,
+            self.pipeline_entry(PROFILE_WGSL, "resid")?,
+        ];
         let dev = self.device.clone();
         let scope = dev.push_error_scope(wgpu::ErrorFilter::Validation);
         let samples: Vec<[u32; 2]> = ks.iter().map(|&k| [k as u32, f32w(y[k])]).collect();
@@ -258,6 +260,22 @@ impl GpuBatch {
         let entries = p1 * (p1 + 1) / 2;
         let c_all = candidates.len() / n_params;
         let sub = (PARTIAL_BYTES / (groups * entries * 4)).clamp(1, 65535);
+        let run = SubBatchRun {
+            basis,
+            pipes,
+            sbuf,
+            tbuf,
+            prm: Params {
+                n_samples: n as u32,
+                per_group: PER_GROUP as u32,
+                n_terms: basis.terms.len() as u32,
+                n_cols: p as u32,
+                stride: pk.stride as u32,
+                n_entries: entries as u32,
+                n_groups: groups as u32,
+                pad: 0,
+            },
+        };
         let mut out = Vec::with_capacity(c_all);
         let mut c0 = 0;
         while c0 < c_all {
@@ -267,91 +285,108 @@ impl GpuBatch {
                 let x = &candidates[(c0 + i) * n_params..(c0 + i + 1) * n_params];
                 pack(basis, &pk, x, fs, w);
             }
-            let cbuf = storage(&dev, "profile candidates", bytemuck::cast_slice(&words));
-            let prm = Params {
-                n_samples: n as u32,
-                per_group: PER_GROUP as u32,
-                n_terms: basis.terms.len() as u32,
-                n_cols: p as u32,
-                stride: pk.stride as u32,
-                n_entries: entries as u32,
-                n_groups: groups as u32,
-                pad: 0,
-            };
-            let ubuf = dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                label: Some("profile params"),
-                contents: bytemuck::bytes_of(&prm),
-                usage: wgpu::BufferUsages::UNIFORM,
-            });
-            // the Gram partials of every sample group, then their sums on the GPU: one
-            // triangle per candidate comes back
-            let gbuf = dev.create_buffer(&wgpu::BufferDescriptor {
-                label: Some("gram partials"),
-                size: (nc * groups * entries * 4) as u64,
-                usage: wgpu::BufferUsages::STORAGE,
-                mapped_at_creation: false,
-            });
-            let tsize = (nc * entries * 4) as u64;
-            let tri_buf = dev.create_buffer(&wgpu::BufferDescriptor {
-                label: Some("gram sums"),
-                size: tsize,
-                usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
-                mapped_at_creation: false,
-            });
-            let mut enc =
-                dev.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
-            self.record_pass(
-                &mut enc,
-                &gram_pipe,
-                &[(0, &sbuf), (1, &tbuf), (2, &cbuf), (3, &gbuf), (4, &ubuf)],
-                (groups, nc),
-            );
-            self.record_pass(
-                &mut enc,
-                &reduce_pipe,
-                &[(3, &gbuf), (4, &ubuf), (6, &tri_buf)],
-                (entries.div_ceil(64), nc),
-            );
-            let tri = self.submit_read(enc, &tri_buf, tsize)?;
-            // the solve on the host, in f64
-            let (coefs, sols) = solve_partials(basis, &tri, nc);
-            let kbuf = storage(&dev, "profile coefficients", bytemuck::cast_slice(&coefs));
-            let rsize = (nc * groups * 4) as u64;
-            let rbuf = dev.create_buffer(&wgpu::BufferDescriptor {
-                label: Some("residual partials"),
-                size: rsize,
-                usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
-                mapped_at_creation: false,
-            });
-            let mut enc =
-                dev.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
-            self.record_pass(
-                &mut enc,
-                &resid_pipe,
-                &[
-                    (0, &sbuf),
-                    (1, &tbuf),
-                    (2, &cbuf),
-                    (3, &rbuf),
-                    (4, &ubuf),
-                    (5, &kbuf),
-                ],
-                (groups, nc),
-            );
-            let r = self.submit_read(enc, &rbuf, rsize)?;
-            for (c, coef) in sols.into_iter().enumerate() {
-                let j: f64 = r[c * groups..(c + 1) * groups]
-                    .iter()
-                    .map(|&v| v as f64)
-                    .sum();
-                out.push(Profiled { j, coef });
-            }
+            out.extend(self.profile_sub_batch(&run, &words, nc)?);
             c0 += nc;
         }
         if let Some(e) = pollster::block_on(scope.pop()) {
             return Err(BatchError::Gpu(e.to_string()));
         }
         Ok(out)
+    }
+}
+
+/// What every sub-batch of one [`GpuBatch::profile`] call shares: the basis, the gram,
+/// reduce and resid pipelines, the samples' and terms' buffers, the shader's parameters.
+struct SubBatchRun<'a> {
+    basis: &'a Basis,
+    pipes: [wgpu::ComputePipeline; 3],
+    sbuf: wgpu::Buffer,
+    tbuf: wgpu::Buffer,
+    prm: Params,
+}
+
+impl GpuBatch {
+    /// One sub-batch of `nc` packed candidates (`words`): the Gram partials of every sample
+    /// group, summed on the GPU (one triangle per candidate comes back), solved on the host
+    /// in f64, then the residual pass at those coefficients.
+    fn profile_sub_batch(
+        &mut self,
+        run: &SubBatchRun,
+        words: &[u32],
+        nc: usize,
+    ) -> Result<Vec<Profiled>, BatchError> {
+        let dev = self.device.clone();
+        let (groups, entries) = (run.prm.n_groups as usize, run.prm.n_entries as usize);
+        let [gram_pipe, reduce_pipe, resid_pipe] = &run.pipes;
+        let (sbuf, tbuf) = (&run.sbuf, &run.tbuf);
+        let cbuf = storage(&dev, "profile candidates", bytemuck::cast_slice(words));
+        let ubuf = dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("profile params"),
+            contents: bytemuck::bytes_of(&run.prm),
+            usage: wgpu::BufferUsages::UNIFORM,
+        });
+        let gbuf = dev.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("gram partials"),
+            size: (nc * groups * entries * 4) as u64,
+            usage: wgpu::BufferUsages::STORAGE,
+            mapped_at_creation: false,
+        });
+        let tsize = (nc * entries * 4) as u64;
+        let tri_buf = dev.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("gram sums"),
+            size: tsize,
+            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
+            mapped_at_creation: false,
+        });
+        let mut enc = dev.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
+        self.record_pass(
+            &mut enc,
+            gram_pipe,
+            &[(0, sbuf), (1, tbuf), (2, &cbuf), (3, &gbuf), (4, &ubuf)],
+            (groups, nc),
+        );
+        self.record_pass(
+            &mut enc,
+            reduce_pipe,
+            &[(3, &gbuf), (4, &ubuf), (6, &tri_buf)],
+            (entries.div_ceil(64), nc),
+        );
+        let tri = self.submit_read(enc, &tri_buf, tsize)?;
+        let (coefs, sols) = solve_partials(run.basis, &tri, nc);
+        let kbuf = storage(&dev, "profile coefficients", bytemuck::cast_slice(&coefs));
+        let rsize = (nc * groups * 4) as u64;
+        let rbuf = dev.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("residual partials"),
+            size: rsize,
+            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
+            mapped_at_creation: false,
+        });
+        let mut enc = dev.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
+        self.record_pass(
+            &mut enc,
+            resid_pipe,
+            &[
+                (0, sbuf),
+                (1, tbuf),
+                (2, &cbuf),
+                (3, &rbuf),
+                (4, &ubuf),
+                (5, &kbuf),
+            ],
+            (groups, nc),
+        );
+        let r = self.submit_read(enc, &rbuf, rsize)?;
+        Ok(sols
+            .into_iter()
+            .enumerate()
+            .map(|(c, coef)| Profiled {
+                j: r[c * groups..(c + 1) * groups]
+                    .iter()
+                    .map(|&v| v as f64)
+                    .sum(),
+                coef,
+            })
+            .collect())
     }
 }
 
