@@ -84,17 +84,9 @@ pub fn profile_start(
     // every line projected in the angle domain of the start's profile
     let h = span / kk as f64;
     let rev = profile_rev(f_r, &a, span, kk, y.len(), fs);
-    if rev.windows(2).any(|w| !(w[1] > w[0])) {
+    if !start_at_uniform_revolutions(model, y, fs, &rev, f_r, x) {
         return None;
     }
-    let yr = at_uniform_revolutions(y, &rev, f_r / fs);
-    let est = SpeedEstimate {
-        f_r,
-        f_r_stderr: 0.0,
-        f_mesh: Some(z * f_r),
-        method: String::new(),
-    };
-    start_values_from(model, &yr, fs, &est, f_r, false, x);
     Some(format!(
         "speed profile started from {what}: {kk} segment(s) of {:.3} s by BIC, f_r(0) {f_r:.5} Hz, speed {:.5}–{:.5} Hz; lines projected at uniform revolutions",
         h,
@@ -124,24 +116,40 @@ pub fn new_params_at_uniform_revolutions(
     let Some(rev) = model.revolutions(x, &t) else {
         return;
     };
-    let f_r = x[model.i_fr];
-    if f_r.is_nan() || f_r <= 0.0 || !rev.windows(2).all(|w| w[1] > w[0]) {
+    let mut xs = x.to_vec();
+    if !start_at_uniform_revolutions(model, y, fs, &rev, x[model.i_fr], &mut xs) {
         return;
     }
-    let yr = at_uniform_revolutions(y, &rev, f_r / fs);
+    for (i, s) in model.params.specs.iter().enumerate() {
+        if new(s) && xs[i].is_finite() {
+            x[i] = xs[i];
+        }
+    }
+}
+
+/// Every line's start ([`start_values_from`]) projected in the angle domain: `y` at uniform
+/// revolutions of `rev` (the revolutions at its samples, f_r at t = 0 `f_r`), where each
+/// order q is one line at q·f_r. False (x untouched) where `rev` does not rise throughout.
+fn start_at_uniform_revolutions(
+    model: &Model,
+    y: &[f64],
+    fs: f64,
+    rev: &[f64],
+    f_r: f64,
+    x: &mut [f64],
+) -> bool {
+    if f_r.is_nan() || f_r <= 0.0 || !rev.windows(2).all(|w| w[1] > w[0]) {
+        return false;
+    }
+    let yr = at_uniform_revolutions(y, rev, f_r / fs);
     let est = SpeedEstimate {
         f_r,
         f_r_stderr: 0.0,
         f_mesh: Some(model.config.teeth as f64 * f_r),
         method: String::new(),
     };
-    let mut xs = x.to_vec();
-    start_values_from(model, &yr, fs, &est, f_r, false, &mut xs);
-    for (i, s) in model.params.specs.iter().enumerate() {
-        if new(s) && xs[i].is_finite() {
-            x[i] = xs[i];
-        }
-    }
+    start_values_from(model, &yr, fs, &est, f_r, false, x);
+    true
 }
 
 /// A speed track: the ridge's speeds, or a tachometer's revolution times.

@@ -325,19 +325,14 @@ impl GpuBatch {
             contents: bytemuck::bytes_of(&run.prm),
             usage: wgpu::BufferUsages::UNIFORM,
         });
-        let gbuf = dev.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("gram partials"),
-            size: (nc * groups * entries * 4) as u64,
-            usage: wgpu::BufferUsages::STORAGE,
-            mapped_at_creation: false,
-        });
+        let gbuf = scratch(
+            &dev,
+            "gram partials",
+            (nc * groups * entries * 4) as u64,
+            false,
+        );
         let tsize = (nc * entries * 4) as u64;
-        let tri_buf = dev.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("gram sums"),
-            size: tsize,
-            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
-            mapped_at_creation: false,
-        });
+        let tri_buf = scratch(&dev, "gram sums", tsize, true);
         let mut enc = dev.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
         self.record_pass(
             &mut enc,
@@ -355,12 +350,7 @@ impl GpuBatch {
         let (coefs, sols) = solve_partials(run.basis, &tri, nc);
         let kbuf = storage(&dev, "profile coefficients", bytemuck::cast_slice(&coefs));
         let rsize = (nc * groups * 4) as u64;
-        let rbuf = dev.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("residual partials"),
-            size: rsize,
-            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
-            mapped_at_creation: false,
-        });
+        let rbuf = scratch(&dev, "residual partials", rsize, true);
         let mut enc = dev.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
         self.record_pass(
             &mut enc,
@@ -422,6 +412,20 @@ fn solve_partials(basis: &Basis, sums: &[f32], nc: usize) -> (Vec<f32>, Vec<Vec<
         .collect();
     let coefs = sols.iter().flatten().map(|&v| v as f32).collect();
     (coefs, sols)
+}
+
+/// A storage buffer of `size` bytes a pass writes; `read_back`: copied to the host after.
+fn scratch(dev: &wgpu::Device, label: &str, size: u64, read_back: bool) -> wgpu::Buffer {
+    let mut usage = wgpu::BufferUsages::STORAGE;
+    if read_back {
+        usage |= wgpu::BufferUsages::COPY_SRC;
+    }
+    dev.create_buffer(&wgpu::BufferDescriptor {
+        label: Some(label),
+        size,
+        usage,
+        mapped_at_creation: false,
+    })
 }
 
 /// A storage buffer holding `contents`.
