@@ -18,7 +18,7 @@ struct Params {
     stride: u32,
     n_entries: u32,
     n_groups: u32,
-    pad: u32,
+    pulse_stride: u32,
 };
 
 // per selected sample: (k, y as f32 bits)
@@ -36,7 +36,8 @@ const MAXC: u32 = 127u;
 
 var<workgroup> cols: array<vec4<f32>, 1024>; // TILE × (MAXC + 1) / 4
 
-// mulhi, phase64, quad96, u2rad, U2RAD: shaders/phase.wgsl (prepended by src/gpu/profile.rs).
+// mulhi, phase64, quad96, u2rad, U2RAD: shaders/phase.wgsl; pulse_at: generated from the
+// formula language's pulse() (both prepended by src/gpu/profile.rs).
 
 var<private> pv: array<f32, 128>;
 
@@ -67,10 +68,9 @@ fn columns(c: u32, k: u32) {
                 pv[col + 1u] = sin(a);
             }
             case 3u, 4u: {
-                let o = b + 8u + 3u * slot;
-                let x = u2rad(rot - cand[o]);
-                let kb = bitcast<f32>(cand[o + 1u]);
-                let pulse = exp(kb * (cos(x) - 1.0)) - bitcast<f32>(cand[o + 2u]);
+                let o = b + 8u + prm.pulse_stride * slot;
+                // the angle from θ_b subtracted exactly in u32 cycles
+                let pulse = pulse_at(rot - cand[o], o);
                 if (t.x == 4u) {
                     pv[col] = pulse;
                 } else {

@@ -16,12 +16,56 @@ use crate::batch::part::{f32w, inc64, quad96};
 use crate::batch::profile::{solve_basis, Profiled};
 use crate::batch::BatchError;
 use crate::model::basis::{Basis, Term};
-use crate::model::effects::pulse_mean;
+use crate::model::expr::{eval::eval_uniform, wgsl, Expr, Lowered};
 
-pub const PROFILE_WGSL: &str = concat!(
-    include_str!("../../shaders/phase.wgsl"),
-    include_str!("../../shaders/profile.wgsl")
-);
+/// The relaxed basis' pulse column, b(x; κ) of Eq. 8, as the formula language writes it
+/// (the `pulse()` that `breakage_pulse` and user effects use): lowered once, its record
+/// words packed per pulse after the exact angle, and its WGSL `pulse_at` generated
+/// ([`profile_wgsl`]), so the kernel holds no pulse of its own.
+const PULSE: &str = "pulse(theta_rot, kappa)";
+
+fn pulse_lowered() -> &'static Lowered {
+    static L: std::sync::OnceLock<Lowered> = std::sync::OnceLock::new();
+    L.get_or_init(|| {
+        let e = Expr::new(PULSE, &["kappa".to_string()], 1).expect("the pulse formula checks");
+        let l = e.lower();
+        assert!(
+            !l.uses_t && l.clocks.is_empty() && l.gain.is_none(),
+            "the pulse reads the shaft angle alone"
+        );
+        l
+    })
+}
+
+/// Words per pulse in the candidate record: the angle θ_b (u32 cycles), then the pulse
+/// formula's hoisted words (κ, its mean).
+fn pulse_stride() -> usize {
+    1 + pulse_lowered().n_words()
+}
+
+/// `shaders/phase.wgsl`, the generated `pulse_at(rot, o)` (the pulse at the exact angle
+/// `rot`, its words at `cand[o + 1 ..]`) and `shaders/profile.wgsl`.
+pub fn profile_wgsl() -> &'static str {
+    static S: std::sync::OnceLock<String> = std::sync::OnceLock::new();
+    S.get_or_init(|| {
+        let l = pulse_lowered();
+        let f = |i: usize| format!("bitcast<f32>(cand[o + {}u])", i + 1);
+        let u = |i: usize| format!("cand[o + {}u]", i + 1);
+        let body = wgsl::body(&wgsl::Words { f: &f, u: &u, l });
+        // the generator reads cos and sin θ_rot as c1, s1 (held per sample by the batch kernel)
+        let mut held = String::new();
+        for (name, fun) in [("c1", "cos"), ("s1", "sin")] {
+            if body.contains(name) {
+                held += &format!("    let {name} = {fun}(u2rad(rot));\n");
+            }
+        }
+        format!(
+            "{}\n// generated from `{PULSE}` (src/gpu/profile.rs)\nfn pulse_at(rot: u32, o: u32) -> f32 {{\n{held}    return {body};\n}}\n\n{}",
+            include_str!("../../shaders/phase.wgsl"),
+            include_str!("../../shaders/profile.wgsl")
+        )
+    })
+}
 
 /// Columns the shader holds per sample (workgroup memory: 32 samples × 128 f32).
 pub const MAX_COLS: usize = 127;
@@ -42,7 +86,7 @@ struct Params {
     stride: u32,
     n_entries: u32,
     n_groups: u32,
-    pad: u32,
+    pulse_stride: u32,
 }
 
 /// The term table and per-candidate packing of a basis.
@@ -63,7 +107,7 @@ fn packing(basis: &Basis) -> Packing {
         .iter()
         .filter(|t| matches!(t, Term::PulseLine { .. } | Term::Pulse { .. }))
         .count();
-    let order_base = 8 + 3 * n_pulse;
+    let order_base = 8 + pulse_stride() * n_pulse;
     for (j, t) in basis.terms.iter().enumerate() {
         let col = (basis.offset[j] as u32) << 16;
         let z = basis.teeth as i64;
@@ -128,12 +172,12 @@ fn pack(basis: &Basis, pk: &Packing, x: &[f64], fs: f64, out: &mut [u32]) {
             | Term::Pulse { i_theta, i_kappa } => (i_theta, i_kappa),
             _ => unreachable!(),
         };
-        let kb = x[ik];
         let cyc = ((x[it] - phi) / std::f64::consts::TAU).rem_euclid(1.0);
-        let o = 8 + 3 * slot;
+        let o = 8 + pulse_stride() * slot;
         out[o] = (cyc * 4294967296.0) as u64 as u32;
-        out[o + 1] = f32w(kb);
-        out[o + 2] = f32w(pulse_mean(kb).0);
+        for (i, w) in pulse_lowered().words.iter().enumerate() {
+            out[o + 1 + i] = f32w(eval_uniform(w, &[x[ik]]));
+        }
     }
     for &(j, off) in &pk.orders {
         let Term::Order { c } = basis.terms[j] else {
@@ -245,9 +289,9 @@ impl GpuBatch {
         }
         let pk = packing(basis);
         let pipes = [
-            self.pipeline_entry(PROFILE_WGSL, "gram")?,
-            self.pipeline_entry(PROFILE_WGSL, "reduce")?,
-            self.pipeline_entry(PROFILE_WGSL, "resid")?,
+            self.pipeline_entry(profile_wgsl(), "gram")?,
+            self.pipeline_entry(profile_wgsl(), "reduce")?,
+            self.pipeline_entry(profile_wgsl(), "resid")?,
         ];
         let dev = self.device.clone();
         let scope = dev.push_error_scope(wgpu::ErrorFilter::Validation);
@@ -273,7 +317,7 @@ impl GpuBatch {
                 stride: pk.stride as u32,
                 n_entries: entries as u32,
                 n_groups: groups as u32,
-                pad: 0,
+                pulse_stride: pulse_stride() as u32,
             },
         };
         let mut out = Vec::with_capacity(c_all);
@@ -435,4 +479,28 @@ fn storage(dev: &wgpu::Device, label: &str, contents: &[u8]) -> wgpu::Buffer {
         contents,
         usage: wgpu::BufferUsages::STORAGE,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The kernel's pulse is the formula language's (generated), not written in the shader.
+    #[test]
+    fn the_profile_kernel_takes_its_pulse_from_the_formula() {
+        let hand = include_str!("../../shaders/profile.wgsl");
+        assert!(
+            !hand.contains("exp("),
+            "shaders/profile.wgsl writes a pulse of its own"
+        );
+        let src = profile_wgsl();
+        let f = &src[src.find("fn pulse_at").expect("pulse_at generated")..];
+        let f = &f[..f.find("\n}").unwrap()];
+        assert!(
+            f.contains("exp(") && f.contains("let c1 = cos(u2rad(rot))"),
+            "{f}"
+        );
+        // θ_b, then κ and its mean (the words the lowering hoists)
+        assert_eq!(pulse_stride(), 3);
+    }
 }

@@ -313,7 +313,7 @@ impl Basis {
                     }
                     Term::PulseLine { m, .. } => {
                         let (kb, mean, tb) = pulses[j].unwrap();
-                        let b = (kb * ((theta - tb).cos() - 1.0)).exp() - mean;
+                        let b = shared::pulse_value(kb, mean, theta - tb);
                         let c = *m as f64 * self.teeth * rc + shift_c(*m);
                         let (sn, cs) = (TAU * c).sin_cos();
                         row[o] = b * cs;
@@ -321,7 +321,7 @@ impl Basis {
                     }
                     Term::Pulse { .. } => {
                         let (kb, mean, t0) = pulses[j].unwrap();
-                        row[o] = (kb * ((theta - t0).cos() - 1.0)).exp() - mean;
+                        row[o] = shared::pulse_value(kb, mean, theta - t0);
                     }
                 }
             }

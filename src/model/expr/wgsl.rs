@@ -49,6 +49,8 @@ pub fn expr(l: &L, w: &Words) -> String {
         L::Cos(m, off) => format!("cos({} + {})", phase(*m, w), e(off)),
         L::Sin(m, off) => format!("sin({} + {})", phase(*m, w), e(off)),
         L::Gain => "gain".into(),
+        // cos(θ_rot + 0) folds to c1 (a pulse at the angle itself)
+        L::Rot1(a, b) if **a == L::Num(1.0) && matches!(**b, L::Num(v) if v == 0.0) => "c1".into(),
         L::Rot1(a, b) => format!("(c1 * {} + s1 * {})", e(a), e(b)),
     }
 }

@@ -70,7 +70,7 @@ pub fn pulse_harmonics(kappa: f64) -> (f64, f64) {
     let (mut s0, mut s1) = (0.0, 0.0);
     for j in 0..N {
         let x = std::f64::consts::TAU * j as f64 / N as f64;
-        let e = (kappa * (x.cos() - 1.0)).exp();
+        let e = crate::model::shared::pulse_value(kappa, 0.0, x);
         s0 += e;
         s1 += e * x.cos();
     }
