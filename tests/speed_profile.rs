@@ -795,3 +795,82 @@ fn mesh_fm_added_beside_a_profile_refits_to_the_floor() {
         FLOOR_FACTOR * noise_rel
     );
 }
+
+/// The diagnosis of a profiled fit reads the residual's shaft-locked lines at uniform
+/// revolutions, where the run-up does not smear them, and a steady clock's in Hz: a linear
+/// run-up (AM and FM in the truth) fitted with `rotation,mesh,speed_profile`, plus mains hum
+/// at 59.93 Hz and its second harmonic. Every strong line listed is then either at a whole
+/// order (the missing sidebands m f_z ± f_r, read in the angle domain) or at the hum's Hz
+/// (read in time). Before, the lines were read in Hz only, and the sidebands' smear was
+/// listed as lines at fractional orders ("14.9053 f_r").
+#[test]
+fn diagnose_of_a_profiled_fit_reads_orders_at_uniform_revolutions() {
+    use pulsefit::diagnose::{diagnose, DiagnoseOptions, LineDomain};
+    let c = linear_run_up(16);
+    let (mut y, _) = record(&c);
+    let hum = [(59.93, 900.0), (2.0 * 59.93, 600.0)];
+    for (k, v) in y.iter_mut().enumerate() {
+        let t = k as f64 / c.fs;
+        *v += hum
+            .iter()
+            .map(|&(f, a)| a * (TAU * f * t).cos())
+            .sum::<f64>();
+    }
+    let spec = "rotation,mesh,speed_profile";
+    let opts = FitOptions {
+        f_r_hint: c.nameplate,
+        ..FitOptions::default()
+    };
+    let mut m = Model::new(&spec.split(',').collect::<Vec<_>>(), c.cfg.clone()).unwrap();
+    let fit = fit_samples(&mut m, &y, c.fs, &opts);
+    let d = diagnose(
+        &y,
+        c.fs,
+        spec,
+        &c.cfg,
+        &fit,
+        &DiagnoseOptions {
+            fit: opts,
+            proposal_dir: Some(std::env::temp_dir().join("pulsefit-sp-orders")),
+            ..DiagnoseOptions::default()
+        },
+    )
+    .unwrap();
+    eprintln!("{}", d.summary);
+    for l in &d.lines {
+        eprintln!(
+            "  {:>10.4} Hz {:>9.4} f_r {:?} snr {:.0} {}",
+            l.freq_hz, l.order_fr, l.domain, l.snr, l.name
+        );
+    }
+    let z = c.cfg.teeth as f64;
+    let strong: Vec<_> = d.lines.iter().filter(|l| l.snr > 100.0).collect();
+    for l in &strong {
+        let whole = (l.order_fr - l.order_fr.round()).abs() < 0.01;
+        let at_hum = hum.iter().any(|&(f, _)| (l.freq_hz - f).abs() < 0.05);
+        match l.domain {
+            LineDomain::Angle => assert!(whole, "angle line at {:.4} f_r", l.order_fr),
+            LineDomain::Time => assert!(at_hum, "time line at {:.4} Hz", l.freq_hz),
+        }
+    }
+    for &(f, _) in &hum {
+        assert!(
+            strong
+                .iter()
+                .any(|l| l.domain == LineDomain::Time && (l.freq_hz - f).abs() < 0.05),
+            "the hum at {f} Hz not listed in time"
+        );
+    }
+    // the missing sidebands m f_z ± f_r of every mesh order
+    for m in 1..=c.cfg.m {
+        for s in [-1.0, 1.0] {
+            let q = m as f64 * z + s;
+            assert!(
+                strong
+                    .iter()
+                    .any(|l| l.domain == LineDomain::Angle && (l.order_fr - q).abs() < 0.01),
+                "sideband {m} f_z {s:+} f_r not read at uniform revolutions"
+            );
+        }
+    }
+}

@@ -10,7 +10,7 @@ use super::flags::{ModelFlags, RecordFlags};
 use super::open;
 use super::out::{fmt_amp, named, outln, write_json};
 use pulsefit::app;
-use pulsefit::diagnose::Diagnosis;
+use pulsefit::diagnose::{Diagnosis, LineDomain};
 use pulsefit::observe::Obs;
 
 /// Which effect is missing, ranked by how far adding it lowers the error (ΔBIC)
@@ -163,13 +163,23 @@ fn print_unexplained(d: &Diagnosis, unit: &str) {
         "amplitude"
     );
     for u in d.unexplained.iter().take(20) {
+        let at = match u.domain {
+            LineDomain::Angle => "  (angle)",
+            LineDomain::Time => "",
+        };
         outln!(
-            "{:>11.4} {:>10.4} {:>10.4} {:>14}  {}",
+            "{:>11.4} {:>10.4} {:>10.4} {:>14}  {}{at}",
             u.freq_hz,
             u.order_fr,
             u.order_fz,
             fmt_amp(u.amplitude_pa, unit),
             u.name
+        );
+    }
+    if let Some(u) = d.unexplained.iter().find(|u| u.domain == LineDomain::Angle) {
+        outln!(
+            "(angle): read at uniform shaft revolutions, where the speed's sweep does not smear an order; its Hz is the order times f_r = {:.4} Hz",
+            u.freq_hz / u.order_fr
         );
     }
 }

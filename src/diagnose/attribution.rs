@@ -34,6 +34,7 @@ pub(crate) fn attribute(b: &Base, l: Lines, tried: Tried) -> Diagnosis {
             order_fz: l.order_fz,
             amplitude_pa: l.amplitude_pa,
             name: l.name.clone(),
+            domain: l.domain,
         })
         .collect();
     unexplained.sort_by(|a, b| b.amplitude_pa.total_cmp(&a.amplitude_pa));

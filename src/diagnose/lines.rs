@@ -37,6 +37,18 @@ pub fn find_peaks(
     max_lines: usize,
 ) -> (Spectrum, NoiseFloor, f64, Vec<Peak>) {
     let spec = amplitude_spectrum(res, fs, Window::Hann);
+    peaks_of(spec, threshold, exclude, excl_hw, fmax, max_lines)
+}
+
+/// [`find_peaks`] on a spectrum already taken (and, for a resampled record, flattened).
+pub fn peaks_of(
+    spec: Spectrum,
+    threshold: f64,
+    exclude: &[f64],
+    excl_hw: f64,
+    fmax: f64,
+    max_lines: usize,
+) -> (Spectrum, NoiseFloor, f64, Vec<Peak>) {
     let floor = noise_floor(&spec, exclude, excl_hw);
     let nb = spec.amp.len();
     let imax = ((fmax / spec.df) as usize).min(nb.saturating_sub(2));

@@ -162,6 +162,21 @@ pub struct Unexplained {
     pub amplitude_pa: f64,
     #[serde(default)]
     pub name: String,
+    /// Where the line was read ([`LineDomain`]).
+    #[serde(default)]
+    pub domain: LineDomain,
+}
+
+/// Where a residual line was read: the record's spectrum in Hz, or (a model whose speed
+/// varies) the residual at uniform shaft revolutions, where a line locked to the shaft is one
+/// line and its `freq_hz` is its order times the reference f_r. Each line is listed in the
+/// domain where it is sharper (a clock's in Hz, a shaft order's at uniform revolutions).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LineDomain {
+    #[default]
+    Time,
+    Angle,
 }
 
 /// A significant residual line with its name and attribution.
@@ -184,6 +199,9 @@ pub struct ResidualLine {
     pub matches: Vec<String>,
     /// Suggested effect whose refit removes it.
     pub explained_by: Option<String>,
+    /// Where it was read.
+    #[serde(default)]
+    pub domain: LineDomain,
 }
 
 /// The diagnosis (INTERFACE.md `diagnose` JSON, extended).
@@ -409,7 +427,8 @@ pub fn diagnose(
     let lines = peaks::residual_lines(&b);
     let (scored, shift) = candidates::candidates(&b, &lines);
     let mut props = if opts.propose {
-        proposals::proposals(&b, &lines)
+        // the proposals are written in Hz, from the record's own spectrum
+        proposals::proposals(&b, &lines.in_time())
     } else {
         vec![]
     };

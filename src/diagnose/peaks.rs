@@ -21,6 +21,68 @@ pub(crate) struct Lines {
     pub cands: Vec<String>,
     pub cand_sigs: Vec<Vec<SignatureFamily>>,
     pub rlines: Vec<ResidualLine>,
+    /// Where the speed varies: the residual at uniform revolutions, and its level.
+    pub angle: Option<AngleLines>,
+}
+
+/// The angle domain of [`Lines`]: the view and the significance level there.
+pub(crate) struct AngleLines {
+    pub view: super::angle::AngleView,
+    pub thr: f64,
+}
+
+impl Lines {
+    /// The lines read in the record's spectrum (what the proposals, written in Hz, read).
+    pub fn in_time(&self) -> Lines {
+        Lines {
+            floor: self.floor,
+            thr: self.thr,
+            noise_rel: self.noise_rel,
+            tol: self.tol,
+            cands: self.cands.clone(),
+            cand_sigs: self.cand_sigs.clone(),
+            rlines: self
+                .rlines
+                .iter()
+                .filter(|l| l.domain == LineDomain::Time)
+                .cloned()
+                .collect(),
+            angle: None,
+        }
+    }
+}
+
+/// Keep each component once, in the domain where it is sharper: a Hz peak inside the sweep
+/// of an angle peak it does not outweigh by 25 % is that order's smear (and is dropped), an
+/// angle peak inside the sweep of a Hz peak 25 % stronger is that clock's smear.
+fn merge_domains(
+    time: Vec<Peak>,
+    angle: Vec<Peak>,
+    view: &super::angle::AngleView,
+    f_r: f64,
+    tol: f64,
+) -> Vec<(Peak, LineDomain)> {
+    const SHARPER: f64 = 1.25;
+    let smear_of = |h: &Peak, a: &Peak| view.overlaps(a.freq / f_r, h.freq, tol);
+    let mut out: Vec<(Peak, LineDomain)> = Vec::new();
+    for a in &angle {
+        if !time
+            .iter()
+            .any(|h| smear_of(h, a) && h.amplitude > SHARPER * a.amplitude)
+        {
+            out.push((a.clone(), LineDomain::Angle));
+        }
+    }
+    for h in &time {
+        if !angle
+            .iter()
+            .any(|a| smear_of(h, a) && SHARPER * a.amplitude >= h.amplitude)
+        {
+            out.push((h.clone(), LineDomain::Time));
+        }
+    }
+    out.sort_by(|a, b| b.0.power_ratio.total_cmp(&a.0.power_ratio));
+    out
 }
 
 /// The catalog effects the model lacks that the diagnosis may try (their mesh and
@@ -77,6 +139,31 @@ pub(crate) fn residual_lines(b: &Base) -> Lines {
         opts.max_lines,
     );
     let noise_rel = floor.variance * n as f64 / var_y;
+    // 1b. a speed that sweeps the lines: the residual at uniform revolutions too
+    let q_top = model_lines.iter().fold(0.0f64, |a, &f| a.max(f)) / f_r;
+    let view = super::angle::angle_view(model, &b.x, fs, n, q_top);
+    let (peaks, angle, tol) = match view {
+        None => {
+            let p = peaks.into_iter().map(|p| (p, LineDomain::Time)).collect();
+            (p, None, tol)
+        }
+        Some(view) => {
+            let sp = view.spectrum(res, fs);
+            let t_v = sp.n as f64 / fs;
+            let (_s, _f, thr_a, peaks_a) = super::lines::peaks_of(
+                sp,
+                opts.threshold,
+                &model_lines,
+                (4.0 / t_v).min(0.25 * f_r),
+                fmax,
+                opts.max_lines,
+            );
+            let tol = tol.max((2.0 / t_v).max(1e-6 * f_r));
+            let mut p = merge_domains(peaks, peaks_a, &view, f_r, tol);
+            p.truncate(opts.max_lines);
+            (p, Some(AngleLines { view, thr: thr_a }), tol)
+        }
+    };
 
     // 2. names and signature matches
     let cands = candidate_effects(b);
@@ -89,7 +176,7 @@ pub(crate) fn residual_lines(b: &Base) -> Lines {
         })
         .collect();
     let mut rlines = Vec::new();
-    for p in &peaks {
+    for (p, domain) in &peaks {
         let nm = name_line(p.freq, f_r, f_mesh, z, tol);
         let at_model = model_lines.iter().any(|&f| (f - p.freq).abs() <= tol);
         let near_model = !at_model
@@ -118,6 +205,7 @@ pub(crate) fn residual_lines(b: &Base) -> Lines {
             at_model_line: at_model,
             matches,
             explained_by: None,
+            domain: *domain,
         });
     }
 
@@ -129,5 +217,6 @@ pub(crate) fn residual_lines(b: &Base) -> Lines {
         cands,
         cand_sigs,
         rlines,
+        angle,
     }
 }

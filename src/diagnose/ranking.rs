@@ -270,14 +270,20 @@ fn refit_whole(b: &Base, m2: &mut Model, out_r: FitOutcome) -> FitOutcome {
 }
 
 /// Per residual line, 1 where the refit's whole-record residual `r2` removes it (below the
-/// threshold, or a tenth of its power before), else 0.
+/// threshold, or a tenth of its power before), else 0; each line read in its own domain
+/// (an angle line in `r2` at the base fit's uniform revolutions).
 fn explained(l: &Lines, r2: &[f64], fs: f64, noise: f64) -> Vec<f64> {
     let sp2 = amplitude_spectrum(r2, fs, Window::Hann);
+    let sp2a = l.angle.as_ref().map(|a| (a.view.spectrum(r2, fs), a.thr));
     let mut expl = Vec::with_capacity(l.rlines.len());
     for rl in l.rlines.iter() {
         let before = (rl.amplitude_pa * rl.amplitude_pa).max(rl.snr * noise);
-        let after = sp2.amp_at(rl.freq_hz).powi(2);
-        expl.push(if after < l.thr || after <= 0.1 * before {
+        let (sp, thr) = match (rl.domain, &sp2a) {
+            (LineDomain::Angle, Some((sp, thr))) => (sp, *thr),
+            _ => (&sp2, l.thr),
+        };
+        let after = sp.amp_at(rl.freq_hz).powi(2);
+        expl.push(if after < thr || after <= 0.1 * before {
             1.0
         } else {
             0.0

@@ -141,7 +141,7 @@ fn start_at_uniform_revolutions(
     if f_r.is_nan() || f_r <= 0.0 || !rev.windows(2).all(|w| w[1] > w[0]) {
         return false;
     }
-    let yr = at_uniform_revolutions(y, rev, f_r / fs);
+    let yr = crate::spectrum::signal::at_uniform_revolutions(y, rev, f_r / fs);
     let est = SpeedEstimate {
         f_r,
         f_r_stderr: 0.0,
@@ -218,34 +218,6 @@ fn speed_track(
         revs: false,
         what,
     })
-}
-
-/// The record `y` at uniform revolutions (steps of `d_rev`) of the revolutions `rev` at its
-/// samples (Catmull-Rom cubic between samples): each order q is then one line at q·f_r of
-/// the virtual time rev / f_r.
-fn at_uniform_revolutions(y: &[f64], rev: &[f64], d_rev: f64) -> Vec<f64> {
-    let mut yr = Vec::with_capacity(y.len());
-    let mut k = 0usize;
-    let mut i = 0usize;
-    loop {
-        let target = i as f64 * d_rev;
-        while k + 1 < rev.len() && rev[k + 1] <= target {
-            k += 1;
-        }
-        if k + 2 >= rev.len() {
-            break;
-        }
-        let u = (target - rev[k]) / (rev[k + 1] - rev[k]);
-        let s = |j: isize| y[(k as isize + j).clamp(0, y.len() as isize - 1) as usize];
-        let (ym, y0, y1, y2) = (s(-1), s(0), s(1), s(2));
-        let v = y0
-            + u * (0.5 * (y1 - ym)
-                + u * ((ym - 2.5 * y0 + 2.0 * y1 - 0.5 * y2)
-                    + u * 0.5 * (3.0 * (y0 - y1) + y2 - ym)));
-        yr.push(v);
-        i += 1;
-    }
-    yr
 }
 
 /// Holds the knot parameters past the profile's K (`sp_knots` in `x`) at 0: they shape
