@@ -380,3 +380,97 @@ fn clock_formulas_checked() {
         assert!(e.to_string().contains(want), "{bad}: {e}");
     }
 }
+
+/// A formula's clock lines are columns of the relaxed basis (`basis::derive`): mains hum's
+/// four harmonics at h·f_e become four clock pairs, so the search's profiled J solves their
+/// amplitudes and phases per candidate. On a 2-s record of `rotation,mesh` plus the mains
+/// file: J at the true f_e is the noise's (the basis spans the truth), one basin off
+/// (f_e ± 1/T) the hum is unexplained, and the GPU's profiled J equals the CPU's (1e-5, the
+/// bound of `global_search::gpu_profile_matches_cpu`).
+#[test]
+fn clock_lines_in_the_relaxed_basis() {
+    use pulsefit::batch::profile::{profile_cpu_at, subset};
+    use pulsefit::model::basis::{Basis, Term};
+    let truth = [
+        ("f_e", 50.013),
+        ("h1", 1500.0),
+        ("p1", 0.3),
+        ("h2", 900.0),
+        ("p2", -1.2),
+        ("h3", 1100.0),
+        ("p3", 2.0),
+        ("h5", 600.0),
+        ("p5", -0.4),
+    ];
+    let secs = 2.0;
+    let h = hidden(MAINS_FILE, "mains", &truth, secs, 44);
+    let cfg = ModelConfig::default();
+    let model = parse_spec(&format!("rotation,mesh,{}", h.spec), &cfg).unwrap();
+    let basis = Basis::new(&model, FS, 18.0);
+    let i_f = model.params.idx("f_e");
+    let clocks: Vec<_> = basis
+        .terms
+        .iter()
+        .filter_map(|t| match t {
+            Term::Clock(c) => Some(c.rate.expect("a fitted frequency")),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(
+        clocks
+            .iter()
+            .map(|&(i, k)| (i, k.round() as i32))
+            .collect::<Vec<_>>(),
+        vec![(i_f, 1), (i_f, 2), (i_f, 3), (i_f, 5)],
+        "the hum's harmonics as clock pairs"
+    );
+    let mut v = preset_params(Preset::Healthy, 17.5, cfg.nl, cfg.m);
+    v.retain(|k, _| !k.starts_with("am") && !k.starts_with("beta"));
+    for &(k, x) in &truth {
+        v.insert(k.into(), x);
+    }
+    let mut x = model.defaults();
+    model.params.set_from_public(&mut x, &v);
+    let np = model.n_params();
+    let df = 1.0 / secs;
+    let mut cands = Vec::new();
+    for d in [0.0, df, -df, 0.3 * df] {
+        let mut c = x.clone();
+        c[i_f] += d;
+        cands.extend(c);
+    }
+    let mean = h.y.iter().sum::<f64>() / h.y.len() as f64;
+    let yc: Vec<f64> = h.y.iter().map(|v| v - mean).collect();
+    let ks = subset(
+        yc.len(),
+        8192,
+        (FS / (2.2 * basis.max_freq(18.0, 0.0))) as usize,
+    );
+    let cpu = profile_cpu_at(&basis, &cands, np, &yc, FS, &ks);
+    let noise_j = NOISE * NOISE * ks.len() as f64;
+    eprintln!(
+        "J: truth {:.4e}, ±1/T {:.4e} {:.4e}, +0.3/T {:.4e}; noise {noise_j:.4e}",
+        cpu[0].j, cpu[1].j, cpu[2].j, cpu[3].j
+    );
+    assert!(
+        (cpu[0].j / noise_j - 1.0).abs() < 0.05,
+        "J at the truth {:.4e} vs the noise's {noise_j:.4e}",
+        cpu[0].j
+    );
+    for p in &cpu[1..3] {
+        assert!(p.j > 1.5 * cpu[0].j, "one basin off: {:.4e}", p.j);
+    }
+    assert!(cpu[3].j > cpu[0].j, "0.3 of a basin off: {:.4e}", cpu[3].j);
+    let Some(mut g) = common::test_gpu() else {
+        return;
+    };
+    let gpu = g.profile(&basis, &cands, np, &yc, FS, &ks).unwrap();
+    for (i, (a, b)) in cpu.iter().zip(&gpu).enumerate() {
+        let rel = (a.j - b.j).abs() / a.j;
+        eprintln!(
+            "candidate {i}: J cpu {:.9e} gpu {:.9e} rel {rel:.2e}",
+            a.j, b.j
+        );
+        assert!(rel < 1e-5, "candidate {i}: {rel:e}");
+    }
+}

@@ -48,7 +48,8 @@ pub struct Lattice {
 type Cx = (f64, f64);
 
 impl Lattice {
-    /// The lattice of `basis`'s Gram moments (None with a line family's non-integer orders).
+    /// The lattice of `basis`'s Gram moments (None with a line family's non-integer orders or a
+    /// fitted clock's lines).
     pub fn new(basis: &Basis) -> Option<Lattice> {
         let (pulses, pulse_of) = basis.distinct_pulses();
         let col = |pulse, m, n, im| Col { pulse, m, n, im };
@@ -60,7 +61,7 @@ impl Lattice {
                 Term::Line { m, n } => (None, *m as i32, *n),
                 Term::PulseLine { m, .. } => (Some(pulse_of[j]), *m as i32, 0),
                 Term::Pulse { .. } => (Some(pulse_of[j]), 0, 0),
-                Term::Order { .. } => return None,
+                Term::Order { .. } | Term::Clock(_) => return None,
             };
             cols[o] = col(pulse, m, n, false);
             if t.width() == 2 {

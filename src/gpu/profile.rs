@@ -114,7 +114,7 @@ fn packing(basis: &Basis) -> Packing {
         let row = match t {
             Term::Const => [0, 0, 0, col],
             Term::Line { m, n } => [1, (*m as i64 * z + *n as i64) as i32 as u32, *m, col],
-            Term::Order { .. } => {
+            Term::Order { .. } | Term::Clock(_) => {
                 let off = order_base + 5 * orders.len();
                 orders.push((j, off));
                 [2, 0, 0, col | off as u32]
@@ -143,7 +143,7 @@ fn packing(basis: &Basis) -> Packing {
             + 5 * basis
                 .terms
                 .iter()
-                .filter(|t| matches!(t, Term::Order { .. }))
+                .filter(|t| matches!(t, Term::Order { .. } | Term::Clock(_)))
                 .count(),
     }
 }
@@ -180,10 +180,13 @@ fn pack(basis: &Basis, pk: &Packing, x: &[f64], fs: f64, out: &mut [u32]) {
         }
     }
     for &(j, off) in &pk.orders {
-        let Term::Order { c } = basis.terms[j] else {
-            unreachable!()
+        // a line family's order c, or a fitted clock's order and own frequency at x
+        let (c, hz) = match &basis.terms[j] {
+            Term::Order { c } => (*c, 0.0),
+            Term::Clock(cl) => cl.at(x),
+            _ => unreachable!(),
         };
-        let (h, l) = inc64(c * f_r / fs);
+        let (h, l) = inc64((c * f_r + hz) / fs);
         let (d2, d1, d0) = quad96(c * drift / (2.0 * fs * fs));
         out[off..off + 5].copy_from_slice(&[h, l, d2, d1, d0]);
     }

@@ -2,8 +2,10 @@
 //! `order(r)`, a frequency in `clock(f)`; read off the model's Jacobian, [`clock_axes`],
 //! after the model's formulas say a free parameter can be one at all, [`may_be_clock`]) is
 //! gridded at each kept basin over its stated bounds or ±2 % of its start, each candidate
-//! scored with the whole model's amplitudes and phases solved in f64 ([`clock_profile`]; the
-//! relaxed basis has no clock terms, so this stage runs on the CPU whatever the backend).
+//! scored with the whole model's amplitudes and phases solved: by the profiled evaluation on
+//! the search's backend (CPU or GPU) where the relaxed basis holds the clock's lines (an
+//! additive formula's, `basis::derive`), else by the model's Gauss–Newton step in f64 on the
+//! CPU ([`clock_profile`]: a clock that modulates the mesh, a formula that is no sum of lines).
 
 use std::f64::consts::PI;
 
@@ -13,6 +15,7 @@ use super::frame::Frame;
 use super::shaft::Kept;
 use super::SearchReport;
 use crate::batch::profile::{gram_into, solve_psd};
+use crate::model::basis::Term;
 use crate::model::expr::S;
 use crate::model::Model;
 
@@ -38,18 +41,39 @@ pub(super) fn stage(f: &Frame, k: &mut Kept, report: &mut SearchReport) {
     let t = k.t;
     let t_last = (4.0 * t).min(f.t_rec).max(t);
     let several = k.kept.len() > 1;
+    // where the relaxed basis holds every line the clocks move (an additive formula's
+    // lines, `basis::derive`), each candidate is scored by the profiled evaluation on the
+    // search's backend (CPU or GPU); else by the model's own Gauss–Newton step in f64
+    let in_basis = clocks.iter().all(|a| {
+        f.basis
+            .terms
+            .iter()
+            .any(|t| matches!(t, Term::Clock(c) if c.reads(a.i)))
+    });
+    let score = |xs: &[Vec<f64>], n: usize| -> Vec<f64> {
+        if in_basis {
+            let mut unused = 0;
+            f.eval(xs, n, &mut unused).iter().map(|p| p.j).collect()
+        } else {
+            clock_profile(model, xs, &f.y[..n], f.fs, &freq)
+        }
+    };
+    report.clock_notes.push(if in_basis {
+        "clock candidates scored on the relaxed basis (amplitudes and phases solved per candidate, on the search's backend)".into()
+    } else {
+        "clock candidates scored by the model's Gauss–Newton step on the CPU (a clock the relaxed basis does not hold: a modulation, or a formula that is not a sum of lines)".into()
+    });
     for bi in 0..k.kept.len() {
         let mut xb = f.make(&k.kept[bi].0, &k.bases[bi]);
         let lines = search_clocks(
-            model,
             &clocks,
             &mut xb,
-            f.y,
+            f.y.len(),
             f.fs,
-            &freq,
-            t,
-            t_last,
+            &score,
+            (t, t_last),
             &mut report.candidates,
+            &model.params.specs,
         );
         for a in &clocks {
             k.bases[bi][a.i] = xb[a.i];
@@ -394,15 +418,14 @@ fn clock_profile(model: &Model, xs: &[Vec<f64>], y: &[f64], fs: f64, freq: &[usi
 /// best of them kept; one axis after the other. Returns one trace line per axis.
 #[allow(clippy::too_many_arguments)]
 fn search_clocks(
-    model: &Model,
     axes: &[ClockAxis],
     x: &mut [f64],
-    y: &[f64],
+    n_rec: usize,
     fs: f64,
-    freq: &[usize],
-    t0: f64,
-    t_last: f64,
+    score: &dyn Fn(&[Vec<f64>], usize) -> Vec<f64>,
+    (t0, t_last): (f64, f64),
     count: &mut usize,
+    specs: &[crate::model::ParamSpec],
 ) -> Vec<String> {
     let mut lines = Vec::new();
     for a in axes {
@@ -412,7 +435,7 @@ fn search_clocks(
         let mut step = 1.0 / (3.0 * a.rate * t);
         let k = ((span / step).ceil() as usize).max(2);
         let grid: Vec<f64> = (0..=k).map(|j| a.lo + span * j as f64 / k as f64).collect();
-        let n = ((t * fs) as usize).min(y.len());
+        let n = ((t * fs) as usize).min(n_rec);
         let with = |v: f64| {
             let mut c = x.to_vec();
             c[a.i] = v;
@@ -420,7 +443,7 @@ fn search_clocks(
         };
         let xs: Vec<Vec<f64>> = grid.iter().map(|&v| with(v)).collect();
         *count += xs.len();
-        let js = clock_profile(model, &xs, &y[..n], fs, freq);
+        let js = score(&xs, n);
         // the CLOCK_KEEP best distinct minima (more than two steps apart), each refined
         let mut order: Vec<usize> = (0..js.len()).collect();
         order.sort_by(|&p, &q| js[p].total_cmp(&js[q]));
@@ -437,7 +460,7 @@ fn search_clocks(
         let mut stages = 1;
         while t < t_last * 0.999 {
             t = (2.0 * t).min(t_last);
-            let n = ((t * fs) as usize).min(y.len());
+            let n = ((t * fs) as usize).min(n_rec);
             let mut xs = Vec::new();
             let mut vs = Vec::new();
             for &(b, _) in &kept {
@@ -449,7 +472,7 @@ fn search_clocks(
             }
             step *= 0.5;
             *count += xs.len();
-            let js = clock_profile(model, &xs, &y[..n], fs, freq);
+            let js = score(&xs, n);
             kept = vs
                 .chunks(5)
                 .zip(js.chunks(5))
@@ -466,7 +489,7 @@ fn search_clocks(
             .min_by(|p, q| p.1.total_cmp(&q.1))
             .expect("a clock grid has points");
         x[a.i] = best;
-        let spec = &model.params.specs[a.i];
+        let spec = &specs[a.i];
         lines.push(format!(
             "global search: clock axis {} searched {:.6}–{:.6} {} ({}) from its start {:.6}: {} candidates on {:.2} s, then {} refinements of {} minima to {:.2} s; best {:.6} (profiled J {:.4e})",
             spec.name,

@@ -38,7 +38,9 @@ pub(crate) fn pulse_constants(pulses: &[(usize, usize)], x: &[f64]) -> Vec<(f64,
 struct ColumnPlan {
     consts: Vec<usize>,
     lines: Vec<(usize, usize, usize, bool)>,
-    orders: Vec<(usize, f64)>,
+    /// (offset, order of the revolutions, own cycles per sample): line families' orders
+    /// and fitted clocks' lines.
+    orders: Vec<(usize, f64, f64)>,
     pulse_lines: Vec<(usize, usize, usize)>,
     pulses: Vec<(usize, usize)>,
 }
@@ -217,7 +219,11 @@ impl Basis {
                     plan.lines
                         .push((o, *m as usize, n.unsigned_abs() as usize, *n < 0))
                 }
-                Term::Order { c } => plan.orders.push((o, *c)),
+                Term::Order { c } => plan.orders.push((o, *c, 0.0)),
+                Term::Clock(c) => {
+                    let (q, hz) = c.at(x);
+                    plan.orders.push((o, q, hz / fs))
+                }
                 Term::PulseLine { m, .. } => plan.pulse_lines.push((o, *m as usize, pulse_of[j])),
                 Term::Pulse { .. } => plan.pulses.push((o, pulse_of[j])),
             }
@@ -247,8 +253,8 @@ impl Basis {
                 row[o] = c.0 * r.0 - c.1 * rs;
                 row[o + 1] = c.0 * rs + c.1 * r.0;
             }
-            for &(o, c) in &plan.orders {
-                let cyc = shared::order_cycles(c, ri, rc);
+            for &(o, c, per_sample) in &plan.orders {
+                let cyc = shared::order_cycles(c, ri, rc) + (per_sample * k as f64).rem_euclid(1.0);
                 let (sn, cs) = trig::sin_cos_turns(cyc);
                 row[o] = cs;
                 row[o + 1] = sn;
@@ -307,6 +313,13 @@ impl Basis {
                     }
                     Term::Order { c } => {
                         let cyc = shared::order_cycles(*c, ri, rc);
+                        let (sn, cs) = (TAU * cyc).sin_cos();
+                        row[o] = cs;
+                        row[o + 1] = sn;
+                    }
+                    Term::Clock(cl) => {
+                        let (q, hz) = cl.at(x);
+                        let cyc = shared::order_cycles(q, ri, rc) + (hz * t).rem_euclid(1.0);
                         let (sn, cs) = (TAU * cyc).sin_cos();
                         row[o] = cs;
                         row[o + 1] = sn;

@@ -24,6 +24,36 @@ pub enum Term {
     },
     /// An additive pulse b(θ − θ_0; κ) (one column).
     Pulse { i_theta: usize, i_kappa: usize },
+    /// A line pair of a clock the model fits (a formula's `order(r)`, `clock(f)`; derived
+    /// from its description, `super::derive`): cycles (order + k_r·r)·rev + (hz + k_f·f)·t
+    /// with `ratio` = (index of r, k_r) and `rate` = (index of f, k_f).
+    Clock(ClockLine),
+}
+
+/// The phase of a [`Term::Clock`] pair and how far it reaches over its parameters' ranges.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ClockLine {
+    pub order: f64,
+    pub ratio: Option<(usize, f64)>,
+    pub hz: f64,
+    pub rate: Option<(usize, f64)>,
+    /// Highest |order| of the shaft and highest |Hz| of its own over the ranges (the
+    /// basis' Nyquist check and decimation).
+    pub reach: [f64; 2],
+}
+
+impl ClockLine {
+    /// (order of the shaft revolutions, own frequency in Hz) at the parameters `x`.
+    pub fn at(&self, x: &[f64]) -> (f64, f64) {
+        (
+            self.order + self.ratio.map_or(0.0, |(i, k)| k * x[i]),
+            self.hz + self.rate.map_or(0.0, |(i, k)| k * x[i]),
+        )
+    }
+    /// Whether parameter `i` moves it.
+    pub fn reads(&self, i: usize) -> bool {
+        self.ratio.is_some_and(|r| r.0 == i) || self.rate.is_some_and(|r| r.0 == i)
+    }
 }
 
 impl Term {
@@ -108,6 +138,7 @@ impl Basis {
                     }
                     Term::Order { c } => c.abs() * f_r_max,
                     Term::PulseLine { m, .. } => *m as f64 * (z * f_r_max + s_max),
+                    Term::Clock(c) => c.reach[0] * f_r_max + c.reach[1],
                 };
                 if f_hi < nyq {
                     terms.push(t);
@@ -200,6 +231,7 @@ impl Basis {
                 Term::Line { m, n } => (*m as f64 * self.teeth + *n as f64).abs(),
                 Term::PulseLine { m, .. } => *m as f64 * self.teeth + 1.0,
                 Term::Order { c } => c.abs(),
+                Term::Clock(c) => c.reach[0],
                 _ => 0.0,
             })
             .fold(1.0, f64::max)
@@ -216,6 +248,7 @@ impl Basis {
                 }
                 Term::PulseLine { m, .. } => *m as f64 * (self.teeth * f_r + s) + 8.0 * f_r,
                 Term::Order { c } => c.abs() * f_r,
+                Term::Clock(c) => c.reach[0] * f_r + c.reach[1],
                 Term::Pulse { .. } => 8.0 * f_r,
                 Term::Const => 0.0,
             })

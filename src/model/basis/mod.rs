@@ -19,10 +19,11 @@
 //! coefficients read back into the model's parameters).
 
 mod columns;
+pub mod derive;
 mod layout;
 mod relaxed;
 
 pub(crate) use columns::pulse_constants;
 pub use columns::PulseFactors;
-pub use layout::{Basis, Term, TiedOrder, Ties};
+pub use layout::{Basis, ClockLine, Term, TiedOrder, Ties};
 pub use relaxed::{Relaxed, SidebandOrder};

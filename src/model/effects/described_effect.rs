@@ -364,6 +364,31 @@ impl Effect for DescribedEffect {
                 .collect(),
         })
     }
+    /// The lines of its additive contributions, where they are sums of lines
+    /// ([`crate::model::basis::derive`]): a fitted clock's lines in the relaxed basis, so
+    /// that the search profiles its amplitudes and phases.
+    fn relaxed_terms(&self, cfg: &ModelConfig, p: &ParamTable) -> Vec<crate::model::basis::Term> {
+        let Ok(exprs) = self.desc.exprs(cfg) else {
+            return Vec::new();
+        };
+        let mut out = Vec::new();
+        for (_, _, e) in exprs.iter().filter(|(t, _, _)| *t == Target::Additive) {
+            // (`gain`, the formulas' pseudo-parameter, has no index: no clock reads it)
+            let idx: Vec<usize> = e
+                .params
+                .iter()
+                .map(|n| p.index(n).unwrap_or(usize::MAX))
+                .collect();
+            for t in crate::model::basis::derive::additive_terms(e, &self.specs, &idx)
+                .unwrap_or_default()
+            {
+                if !out.contains(&t) {
+                    out.push(t);
+                }
+            }
+        }
+        out
+    }
     fn signature(&self, cfg: &ModelConfig) -> Vec<SignatureFamily> {
         self.desc.signature(cfg).unwrap_or_default()
     }

@@ -132,6 +132,14 @@ impl Effect for FormulaEffect {
     fn signature(&self, cfg: &ModelConfig) -> Vec<SignatureFamily> {
         signature_of(&self.expr.body, cfg)
     }
+    /// Its lines, where the formula is a sum of lines ([`crate::model::basis::derive`]).
+    fn relaxed_terms(&self, _cfg: &ModelConfig, p: &ParamTable) -> Vec<crate::model::basis::Term> {
+        let idx: Option<Vec<usize>> = self.specs.iter().map(|s| p.index(&s.name)).collect();
+        idx.and_then(|idx| {
+            crate::model::basis::derive::additive_terms(&self.expr, &self.specs, &idx)
+        })
+        .unwrap_or_default()
+    }
     fn batch_part(&self, _cfg: &ModelConfig) -> Option<crate::model::kernel::part::BatchPart<'_>> {
         Some(crate::model::kernel::formula::part(
             &self.lowered,
