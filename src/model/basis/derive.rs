@@ -1,7 +1,9 @@
 //! Relaxed terms derived from a formula: an additive contribution that is a sum of
 //! sample-free coefficients times cos/sin of phases (mains hum `g1 * cos(clock(f_h))`, a
 //! second pump's lines `c7 * cos(7 * clock(f_o) + u7)`, a belt's line `a * cos(order(r))`)
-//! lies in the span of one (cos, sin) pair per phase, whatever its amplitudes and offsets.
+//! lies in the span of one (cos, sin) pair per phase, whatever its amplitudes and offsets;
+//! such a formula modulating a carrier (its envelope or phase) gives, to first order, one
+//! pair per sideband m z ± each line.
 //! A phase whose frequency a parameter moves (a fitted ratio r in `order(r)`, a fitted
 //! frequency f in `clock(f)`) becomes a [`Term::Clock`]; a constant non-integer order a
 //! [`Term::Order`]. Integer orders of the shaft are left to the effects that own those
@@ -15,15 +17,74 @@ use crate::model::expr::{split_phase, Expr, P, S};
 use crate::model::ParamSpec;
 
 /// The relaxed terms of the additive formula `e` (local parameters `specs`, model indices
-/// `idx`, `usize::MAX` for one the model lacks); None where its shape is not a sum of coefficients times cos/sin of phases whose
-/// frequencies are affine in at most one parameter each (then it adds no terms).
+/// `idx`, `usize::MAX` for one the model lacks); None where its shape is not a sum of
+/// coefficients times cos/sin of phases whose frequencies are affine in at most one
+/// parameter each (then it adds no terms).
 pub fn additive_terms(e: &Expr, specs: &[ParamSpec], idx: &[usize]) -> Option<Vec<Term>> {
+    let mut out: Vec<Term> = Vec::new();
+    for l in lines_of(e, specs, idx)? {
+        push_term(&mut out, l);
+    }
+    Some(out)
+}
+
+/// The relaxed terms of a modulation of carrier `m` (a formula added to its envelope E_m or
+/// its phase Φ_m, a belt's `beta * sin(order(r) + chi)`): to first order in it the carrier
+/// gains sidebands at m z ± each of the formula's lines, one pair each (the relaxation of
+/// `mesh_am` and `mesh_fm`, for any modulating clock).
+pub fn carrier_terms(
+    e: &Expr,
+    m: usize,
+    teeth: f64,
+    specs: &[ParamSpec],
+    idx: &[usize],
+) -> Option<Vec<Term>> {
+    let carrier = m as f64 * teeth;
+    let mut out: Vec<Term> = Vec::new();
+    for l in lines_of(e, specs, idx)? {
+        for sign in [1.0, -1.0] {
+            let flip = |v: Option<(usize, f64)>| v.map(|(i, k)| (i, sign * k));
+            push_term(
+                &mut out,
+                ClockLine {
+                    order: carrier + sign * l.order,
+                    ratio: flip(l.ratio),
+                    hz: sign * l.hz,
+                    rate: flip(l.rate),
+                    reach: [carrier + l.reach[0], l.reach[1]],
+                },
+            );
+        }
+    }
+    Some(out)
+}
+
+/// The line `l` as a term: a clock pair, a fractional order's pair, or nothing for an
+/// integer order of the shaft (the catalog's line; a second column there would make the
+/// Gram singular); each term once.
+fn push_term(out: &mut Vec<Term>, l: ClockLine) {
+    let term = if l.ratio.is_none() && l.rate.is_none() && l.hz == 0.0 {
+        if l.order.fract() == 0.0 {
+            return;
+        }
+        Term::Order { c: l.order.abs() }
+    } else {
+        Term::Clock(l)
+    };
+    if !out.contains(&term) {
+        out.push(term);
+    }
+}
+
+/// The lines of a formula that is a sum of coefficients times cos/sin of phases: per phase
+/// its cycles as a [`ClockLine`] (model indices), None for another shape.
+fn lines_of(e: &Expr, specs: &[ParamSpec], idx: &[usize]) -> Option<Vec<ClockLine>> {
     let mut phases = Vec::new();
     if !sum_of_lines(&e.body, &mut phases) {
         return None;
     }
     let n = e.params.len();
-    let mut out: Vec<Term> = Vec::new();
+    let mut out = Vec::new();
     for p in phases {
         let split = split_phase(&p.off)?;
         if split.c2.is_some() || split.rest.as_ref().is_some_and(|r| r.depends_on_sample()) {
@@ -49,28 +110,17 @@ pub fn additive_terms(e: &Expr, specs: &[ParamSpec], idx: &[usize]) -> Option<Ve
                 None => Some(None),
             }
         };
-        let (ratio, rate) = (global(q1)?, global(w1)?);
-        let term = if ratio.is_none() && rate.is_none() && hz == 0.0 {
-            if order.fract() == 0.0 {
-                continue; // an integer order: the catalog's line
-            }
-            Term::Order { c: order.abs() }
-        } else {
-            // over the parameter's range (local index i)
-            let top = |v: Option<(usize, f64)>, base: f64| {
-                base.abs() + v.map_or(0.0, |(i, k)| k.abs() * specs.get(i).map_or(0.0, reach_of))
-            };
-            Term::Clock(ClockLine {
-                order,
-                ratio,
-                hz,
-                rate,
-                reach: [top(q1, order), top(w1, hz)],
-            })
+        // over the parameter's range (local index i)
+        let top = |v: Option<(usize, f64)>, base: f64| {
+            base.abs() + v.map_or(0.0, |(i, k)| k.abs() * specs.get(i).map_or(0.0, reach_of))
         };
-        if !out.contains(&term) {
-            out.push(term);
-        }
+        out.push(ClockLine {
+            order,
+            ratio: global(q1)?,
+            hz,
+            rate: global(w1)?,
+            reach: [top(q1, order), top(w1, hz)],
+        });
     }
     Some(out)
 }
@@ -199,5 +249,32 @@ mod tests {
             vec![Term::Order { c: 2.5 }]
         );
         assert!(terms("a * cos(order(r)) * cos(clock(f))", &["a", "r", "f"]).is_none());
+    }
+
+    /// A belt's phase modulation of carrier 2 (z = 12): sidebands at 24 ± r, one pair each,
+    /// reaching 24 + 1.25 r_default (the stated bound 1 is past twice the default).
+    #[test]
+    fn a_modulation_gives_its_first_sidebands() {
+        let names: Vec<String> = ["beta", "r", "chi"].iter().map(|s| s.to_string()).collect();
+        let specs: Vec<ParamSpec> = names
+            .iter()
+            .map(|n| ParamSpec::new(n, "", 0.0, 1.0, 0.4))
+            .collect();
+        let e = Expr::new("beta * sin(order(r) + chi)", &names, 12).unwrap();
+        let t = carrier_terms(&e, 2, 12.0, &specs, &[20, 21, 22]).unwrap();
+        let got: Vec<_> = t
+            .iter()
+            .map(|t| match t {
+                Term::Clock(c) => (c.order, c.ratio, c.reach[0]),
+                _ => panic!("{t:?}"),
+            })
+            .collect();
+        assert_eq!(
+            got,
+            vec![
+                (24.0, Some((21, 1.0)), 24.5),
+                (24.0, Some((21, -1.0)), 24.5)
+            ]
+        );
     }
 }

@@ -364,24 +364,32 @@ impl Effect for DescribedEffect {
                 .collect(),
         })
     }
-    /// The lines of its additive contributions, where they are sums of lines
-    /// ([`crate::model::basis::derive`]): a fitted clock's lines in the relaxed basis, so
-    /// that the search profiles its amplitudes and phases.
+    /// The lines of its additive contributions and the first-order sidebands of its
+    /// modulations, where the formulas are sums of lines ([`crate::model::basis::derive`]):
+    /// a fitted clock's lines in the relaxed basis, so that the search profiles their
+    /// amplitudes and phases.
     fn relaxed_terms(&self, cfg: &ModelConfig, p: &ParamTable) -> Vec<crate::model::basis::Term> {
+        use crate::model::basis::derive::{additive_terms, carrier_terms};
         let Ok(exprs) = self.desc.exprs(cfg) else {
             return Vec::new();
         };
         let mut out = Vec::new();
-        for (_, _, e) in exprs.iter().filter(|(t, _, _)| *t == Target::Additive) {
+        for (target, m, e) in &exprs {
             // (`gain`, the formulas' pseudo-parameter, has no index: no clock reads it)
             let idx: Vec<usize> = e
                 .params
                 .iter()
                 .map(|n| p.index(n).unwrap_or(usize::MAX))
                 .collect();
-            for t in crate::model::basis::derive::additive_terms(e, &self.specs, &idx)
-                .unwrap_or_default()
-            {
+            let terms = match target {
+                Target::Additive => additive_terms(e, &self.specs, &idx),
+                // a modulation's sidebands (the carriers themselves are the mesh's)
+                Target::Envelope | Target::Phase if !self.carrier && e.mult == 0 => {
+                    carrier_terms(e, *m, cfg.teeth as f64, &self.specs, &idx)
+                }
+                _ => None,
+            };
+            for t in terms.unwrap_or_default() {
                 if !out.contains(&t) {
                     out.push(t);
                 }
