@@ -182,19 +182,22 @@ params = [
 ]
 "#;
 
+/// The hum of the mains tests: 50.013 Hz, harmonics 1, 2, 3, 5.
+const MAINS_TRUTH: [(&str, f64); 9] = [
+    ("f_e", 50.013),
+    ("h1", 1500.0),
+    ("p1", 0.3),
+    ("h2", 900.0),
+    ("p2", -1.2),
+    ("h3", 1100.0),
+    ("p3", 2.0),
+    ("h5", 600.0),
+    ("p5", -0.4),
+];
+
 #[test]
 fn mains_hum_at_a_fitted_frequency() {
-    let truth = [
-        ("f_e", 50.013),
-        ("h1", 1500.0),
-        ("p1", 0.3),
-        ("h2", 900.0),
-        ("p2", -1.2),
-        ("h3", 1100.0),
-        ("p3", 2.0),
-        ("h5", 600.0),
-        ("p5", -0.4),
-    ];
+    let truth = MAINS_TRUTH;
     let h = hidden(MAINS_FILE, "mains", &truth, 4.0, 43);
     loop_closes(
         &h,
@@ -391,17 +394,7 @@ fn clock_formulas_checked() {
 fn clock_lines_in_the_relaxed_basis() {
     use pulsefit::batch::profile::{profile_cpu_at, subset};
     use pulsefit::model::basis::{Basis, Term};
-    let truth = [
-        ("f_e", 50.013),
-        ("h1", 1500.0),
-        ("p1", 0.3),
-        ("h2", 900.0),
-        ("p2", -1.2),
-        ("h3", 1100.0),
-        ("p3", 2.0),
-        ("h5", 600.0),
-        ("p5", -0.4),
-    ];
+    let truth = MAINS_TRUTH;
     let secs = 2.0;
     let h = hidden(MAINS_FILE, "mains", &truth, secs, 44);
     let cfg = ModelConfig::default();
