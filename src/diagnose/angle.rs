@@ -94,7 +94,7 @@ impl AngleView {
 /// `n / fs`); None for a steady speed, or revolutions that do not rise throughout.
 pub fn angle_view(model: &Model, x: &[f64], fs: f64, n: usize, q_top: f64) -> Option<AngleView> {
     let f_r = x[model.i_fr];
-    if !(f_r > 0.0) || n < 16 {
+    if f_r.is_nan() || f_r <= 0.0 || n < 16 {
         return None;
     }
     let t: Vec<f64> = (0..n).map(|k| k as f64 / fs).collect();

@@ -70,7 +70,7 @@ fn merge_domains(
             .iter()
             .any(|h| smear_of(h, a) && h.amplitude > SHARPER * a.amplitude)
         {
-            out.push((a.clone(), LineDomain::Angle));
+            out.push((*a, LineDomain::Angle));
         }
     }
     for h in &time {
@@ -78,7 +78,7 @@ fn merge_domains(
             .iter()
             .any(|a| smear_of(h, a) && SHARPER * a.amplitude >= h.amplitude)
         {
-            out.push((h.clone(), LineDomain::Time));
+            out.push((*h, LineDomain::Time));
         }
     }
     out.sort_by(|a, b| b.0.power_ratio.total_cmp(&a.0.power_ratio));

@@ -152,6 +152,9 @@ struct ClockAxis {
     width: String,
 }
 
+/// The profiled J of clock candidates on a record's first n samples.
+type Score<'a> = dyn Fn(&[Vec<f64>], usize) -> Vec<f64> + 'a;
+
 /// Samples per block of the clock tests.
 const CLOCK_BLOCK: usize = crate::model::block::BLOCK;
 /// A clock's column over the record's last block is at least this many times its first
@@ -422,7 +425,7 @@ fn search_clocks(
     x: &mut [f64],
     n_rec: usize,
     fs: f64,
-    score: &dyn Fn(&[Vec<f64>], usize) -> Vec<f64>,
+    score: &Score,
     (t0, t_last): (f64, f64),
     count: &mut usize,
     specs: &[crate::model::ParamSpec],
