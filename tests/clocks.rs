@@ -467,3 +467,68 @@ fn clock_lines_in_the_relaxed_basis() {
         assert!(rel < 1e-5, "candidate {i}: {rel:e}");
     }
 }
+
+/// A grid over a formula's fitted clock frequency is a profile grid on the basis engine
+/// (the hum's amplitudes and phases re-solved per cell, on the CPU and the GPU): f_e over
+/// ±2 bins of a 2-s mains record, its best cell within one cell of the truth, the same J on
+/// both backends to 1e-5.
+#[test]
+fn a_grid_over_a_clock_frequency_re_solves_its_lines() {
+    use pulsefit::grid::engine::{basis_grid, Samples};
+    use pulsefit::grid::Axis;
+    let secs = 2.0;
+    let h = hidden(MAINS_FILE, "mains", &MAINS_TRUTH, secs, 45);
+    let cfg = ModelConfig::default();
+    let model = parse_spec(&format!("rotation,mesh,{}", h.spec), &cfg).unwrap();
+    let mut v = preset_params(Preset::Healthy, 17.5, cfg.nl, cfg.m);
+    v.retain(|k, _| !k.starts_with("am") && !k.starts_with("beta"));
+    for &(k, x) in &MAINS_TRUTH {
+        v.insert(k.into(), x);
+    }
+    let mut x = model.defaults();
+    model.params.set_from_public(&mut x, &v);
+    // the start's amplitudes far off: the cells re-solve them
+    for a in ["h1", "h2", "h3", "h5"] {
+        x[model.params.idx(a)] = 10.0;
+    }
+    let (lo, hi, count) = (50.013 - 1.0, 50.013 + 1.0, 41);
+    let axes = [Axis {
+        name: "f_e".into(),
+        lo,
+        hi,
+        count,
+        unit: None,
+    }];
+    let mut js = Vec::new();
+    for (name, be) in backends() {
+        let g = basis_grid(
+            &model,
+            &h.y,
+            FS,
+            &x,
+            &axes,
+            &be,
+            Samples::Auto,
+            1,
+            &|_, _| {},
+        )
+        .unwrap()
+        .expect("a clock frequency is a basis axis");
+        let best = g.values[g.best_index][0];
+        eprintln!(
+            "{name}: best f_e {best} (rel error {:.4e}, floor {:.4e}), engine {}",
+            g.rel_error[g.best_index], h.noise_rel, g.engine
+        );
+        assert!(
+            (best - 50.013).abs() <= (hi - lo) / (count - 1) as f64,
+            "{name}: {best}"
+        );
+        assert!(g.rel_error[g.best_index] < 1.10 * h.noise_rel, "{name}");
+        js.push(g.j);
+    }
+    for w in js.windows(2) {
+        for (a, b) in w[0].iter().zip(&w[1]) {
+            assert!((a - b).abs() <= 1e-5 * a, "CPU J {a} vs GPU J {b}");
+        }
+    }
+}

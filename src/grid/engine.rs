@@ -4,8 +4,8 @@
 //! by least squares per cell ([`crate::batch::profile`] on the CPU, `shaders/profile.wgsl`
 //! on the GPU, through [`SharedBatch::profile`]), J = min over the coefficients.
 //!
-//! Axes that the basis reads (f_r, k_m = √K_m, drift, φ, pulse angles and widths) set the
-//! cell's candidate. An axis that is one of the basis's linear coefficients (c0, a_l{n},
+//! Axes that the basis reads (f_r, k_m = √K_m, drift, φ, pulse angles and widths, a
+//! formula's fitted clock ratios and frequencies) set the cell's candidate. An axis that is one of the basis's linear coefficients (c0, a_l{n},
 //! a_h{m}, k_km{m}, a_rp) is held at its grid value by moving its column to the right-hand
 //! side: y − v·u with u its term's column(s) along the phase that the cell's free solve gives
 //! (the carrier's ζ_m for k_km{m}, which multiplies K_m; a line's own phase for a_l, a_h),
@@ -54,10 +54,11 @@ impl Samples {
     }
 }
 
-/// The parameters the basis reads (f_r, √K_m, drift, φ, the pulses' angles and widths).
+/// The parameters the basis reads (f_r, √K_m, drift, φ, the pulses' angles and widths, a
+/// formula's fitted clock ratios and frequencies).
 fn nonlinear_params(relaxed: &Basis) -> Vec<usize> {
     let (pulses, _) = relaxed.distinct_pulses();
-    [
+    let mut out: Vec<usize> = [
         Some(relaxed.i_fr),
         relaxed.i_s,
         relaxed.i_drift,
@@ -66,7 +67,17 @@ fn nonlinear_params(relaxed: &Basis) -> Vec<usize> {
     .into_iter()
     .flatten()
     .chain(pulses.iter().flat_map(|&(a, k)| [a, k]))
-    .collect()
+    .collect();
+    for t in &relaxed.terms {
+        if let crate::model::basis::Term::Clock(c) = t {
+            for (i, _) in [c.ratio, c.rate].into_iter().flatten() {
+                if !out.contains(&i) {
+                    out.push(i);
+                }
+            }
+        }
+    }
+    out
 }
 
 /// The samples a cell is scored on: the search's subset rule (stride below the alias
