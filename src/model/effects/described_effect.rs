@@ -389,6 +389,12 @@ impl Effect for DescribedEffect {
                 }
                 _ => None,
             };
+            // a clock read where its lines cannot be derived: none of the effect's clock
+            // pairs (the basis would miss part of what the clock moves, and the clock stage
+            // takes the Gauss–Newton step)
+            if terms.is_none() && e.body.has_clock() {
+                return Vec::new();
+            }
             for t in terms.unwrap_or_default() {
                 if !out.contains(&t) {
                     out.push(t);
