@@ -140,6 +140,11 @@ fn align(shown: &[String], got: &[String]) -> (usize, Vec<String>) {
             if i < n && j < m && !dots(i) && line_matches(&shown[i], &got[j]) {
                 c = c.min(cost[i + 1][j + 1]);
             }
+            // a changed line: one difference, and blessing takes the new one in its place
+            // (else a `...` after it could absorb the new line and blessing drop it)
+            if i < n && j < m && !dots(i) {
+                c = c.min(1 + cost[i + 1][j + 1]);
+            }
             if i < n {
                 c = c.min(1 + cost[i + 1][j]);
             }
@@ -160,6 +165,10 @@ fn align(shown: &[String], got: &[String]) -> (usize, Vec<String>) {
             && cost[i + 1][j + 1] == here
         {
             out.push(shown[i].clone());
+            i += 1;
+            j += 1;
+        } else if i < n && j < m && !dots(i) && 1 + cost[i + 1][j + 1] == here {
+            out.push(got[j].clone());
             i += 1;
             j += 1;
         } else if i < n && dots(i) && j < m && cost[i][j + 1] == here {
@@ -332,8 +341,14 @@ fn masks_match_only_what_they_stand_for() {
         &s(&["J = [..]", "value 1", "end"]),
         &s(&["J = 5", "value 2", "end"]),
     );
-    assert_eq!(cost, 2);
+    assert_eq!(cost, 1);
     assert_eq!(merged, s(&["J = [..]", "value 2", "end"]));
+    // a changed line before a `...` is replaced, not dropped into the `...`
+    let (cost, merged) = align(
+        &s(&["head", "J 12 iterations", "..."]),
+        &s(&["head", "J 11 iterations", "x"]),
+    );
+    assert_eq!((cost, merged), (1, s(&["head", "J 11 iterations", "..."])));
     // a `...` absorbs what is new next to it
     let (cost, merged) = align(&s(&["J = [..]", "..."]), &s(&["J = 5", "value 2", "z"]));
     assert_eq!((cost, merged), (0, s(&["J = [..]", "..."])));
