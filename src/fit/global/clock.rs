@@ -4,8 +4,9 @@
 //! gridded at each kept basin over its stated bounds or ±2 % of its start, each candidate
 //! scored with the whole model's amplitudes and phases solved: by the profiled evaluation on
 //! the search's backend (CPU or GPU) where the relaxed basis holds the clock's lines (an
-//! additive formula's, `basis::derive`), else by the model's Gauss–Newton step in f64 on the
-//! CPU ([`clock_profile`]: a clock that modulates the mesh, a formula that is no sum of lines).
+//! additive formula's lines, a modulation's first sidebands: `basis::derive`), else by the
+//! model's Gauss–Newton step in f64 on the CPU ([`clock_profile`]: a formula that is no sum
+//! of lines, a clock in a warp).
 
 use std::f64::consts::PI;
 
@@ -42,8 +43,9 @@ pub(super) fn stage(f: &Frame, k: &mut Kept, report: &mut SearchReport) {
     let t_last = (4.0 * t).min(f.t_rec).max(t);
     let several = k.kept.len() > 1;
     // where the relaxed basis holds every line the clocks move (an additive formula's
-    // lines, `basis::derive`), each candidate is scored by the profiled evaluation on the
-    // search's backend (CPU or GPU); else by the model's own Gauss–Newton step in f64
+    // lines, a modulation's first sidebands: `basis::derive`), each candidate is scored by
+    // the profiled evaluation on the search's backend (CPU or GPU); else by the model's own
+    // Gauss–Newton step in f64
     let in_basis = clocks.iter().all(|a| {
         f.basis
             .terms
@@ -61,7 +63,7 @@ pub(super) fn stage(f: &Frame, k: &mut Kept, report: &mut SearchReport) {
     report.clock_notes.push(if in_basis {
         "clock candidates scored on the relaxed basis (amplitudes and phases solved per candidate, on the search's backend)".into()
     } else {
-        "clock candidates scored by the model's Gauss–Newton step on the CPU (a clock the relaxed basis does not hold: a modulation, or a formula that is not a sum of lines)".into()
+        "clock candidates scored by the model's Gauss–Newton step on the CPU (a clock the relaxed basis does not hold: a formula that is not a sum of lines, a clock in a warp)".into()
     });
     for bi in 0..k.kept.len() {
         let mut xb = f.make(&k.kept[bi].0, &k.bases[bi]);
