@@ -182,6 +182,20 @@ params = [
 ]
 "#;
 
+/// The internal parameters of `model` at the healthy preset without AM/FM (as [`hidden`]
+/// builds its records) and `truth`.
+fn truth_of(model: &pulsefit::model::Model, truth: &[(&str, f64)]) -> Vec<f64> {
+    let cfg = &model.config;
+    let mut v = preset_params(Preset::Healthy, 17.5, cfg.nl, cfg.m);
+    v.retain(|k, _| !k.starts_with("am") && !k.starts_with("beta"));
+    for &(k, x) in truth {
+        v.insert(k.into(), x);
+    }
+    let mut x = model.defaults();
+    model.params.set_from_public(&mut x, &v);
+    x
+}
+
 /// The hum of the mains tests: 50.013 Hz, harmonics 1, 2, 3, 5.
 const MAINS_TRUTH: [(&str, f64); 9] = [
     ("f_e", 50.013),
@@ -417,13 +431,7 @@ fn clock_lines_in_the_relaxed_basis() {
         vec![(i_f, 1), (i_f, 2), (i_f, 3), (i_f, 5)],
         "the hum's harmonics as clock pairs"
     );
-    let mut v = preset_params(Preset::Healthy, 17.5, cfg.nl, cfg.m);
-    v.retain(|k, _| !k.starts_with("am") && !k.starts_with("beta"));
-    for &(k, x) in &truth {
-        v.insert(k.into(), x);
-    }
-    let mut x = model.defaults();
-    model.params.set_from_public(&mut x, &v);
+    let x = truth_of(&model, &truth);
     let np = model.n_params();
     let df = 1.0 / secs;
     let mut cands = Vec::new();
@@ -480,13 +488,7 @@ fn a_grid_over_a_clock_frequency_re_solves_its_lines() {
     let h = hidden(MAINS_FILE, "mains", &MAINS_TRUTH, secs, 45);
     let cfg = ModelConfig::default();
     let model = parse_spec(&format!("rotation,mesh,{}", h.spec), &cfg).unwrap();
-    let mut v = preset_params(Preset::Healthy, 17.5, cfg.nl, cfg.m);
-    v.retain(|k, _| !k.starts_with("am") && !k.starts_with("beta"));
-    for &(k, x) in &MAINS_TRUTH {
-        v.insert(k.into(), x);
-    }
-    let mut x = model.defaults();
-    model.params.set_from_public(&mut x, &v);
+    let mut x = truth_of(&model, &MAINS_TRUTH);
     // the start's amplitudes far off: the cells re-solve them
     for a in ["h1", "h2", "h3", "h5"] {
         x[model.params.idx(a)] = 10.0;
