@@ -1,7 +1,7 @@
 //! Residual lines: local peaks of the residual's Hann spectrum significantly above its
 //! robust noise floor, located to sub-bin accuracy, and named by their orders of f_r and f_z.
 
-use crate::spectrum::{amplitude_spectrum, noise_floor, NoiseFloor, Spectrum, Window};
+use crate::spectrum::{noise_floor, NoiseFloor, Spectrum};
 
 /// A significant peak of a residual spectrum.
 #[derive(Debug, Clone, Copy)]
@@ -25,23 +25,10 @@ pub fn effective_threshold(threshold: f64, n_bins: usize) -> f64 {
     threshold.max((n_bins.max(2) as f64 / 0.1).ln())
 }
 
-/// Hann spectrum, noise floor (excluding `exclude` ± `excl_hw` Hz) and the significant
-/// local peaks up to `fmax` (at most `max_lines`, strongest first).
+/// The noise floor of the Hann spectrum `spec` (excluding `exclude` ± `excl_hw` Hz) and its
+/// significant local peaks up to `fmax` (at most `max_lines`, strongest first); `spec` is
+/// the record's, or a resampled record's flattened by its resampler's response.
 pub fn find_peaks(
-    res: &[f64],
-    fs: f64,
-    threshold: f64,
-    exclude: &[f64],
-    excl_hw: f64,
-    fmax: f64,
-    max_lines: usize,
-) -> (Spectrum, NoiseFloor, f64, Vec<Peak>) {
-    let spec = amplitude_spectrum(res, fs, Window::Hann);
-    peaks_of(spec, threshold, exclude, excl_hw, fmax, max_lines)
-}
-
-/// [`find_peaks`] on a spectrum already taken (and, for a resampled record, flattened).
-pub fn peaks_of(
     spec: Spectrum,
     threshold: f64,
     exclude: &[f64],

@@ -5,7 +5,7 @@
 
 use crate::model::effects::{DiagnoseContext, SignatureKind};
 use crate::model::{effect_by_name, SignatureFamily, CATALOG};
-use crate::spectrum::NoiseFloor;
+use crate::spectrum::{amplitude_spectrum, NoiseFloor, Window};
 
 use super::*;
 
@@ -130,8 +130,7 @@ pub(crate) fn residual_lines(b: &Base) -> Lines {
     let tol = (2.0 / t_rec).max(1e-6 * f_r);
     let excl_hw = (4.0 / t_rec).min(0.25 * f_r);
     let (_spec, floor, thr, peaks) = find_peaks(
-        &res,
-        fs,
+        amplitude_spectrum(res, fs, Window::Hann),
         opts.threshold,
         &model_lines,
         excl_hw,
@@ -150,7 +149,7 @@ pub(crate) fn residual_lines(b: &Base) -> Lines {
         Some(view) => {
             let sp = view.spectrum(res, fs);
             let t_v = sp.n as f64 / fs;
-            let (_s, _f, thr_a, peaks_a) = super::lines::peaks_of(
+            let (_s, _f, thr_a, peaks_a) = find_peaks(
                 sp,
                 opts.threshold,
                 &model_lines,

@@ -395,11 +395,8 @@ impl Effect for DescribedEffect {
             if terms.is_none() && e.body.has_clock() {
                 return Vec::new();
             }
-            for t in terms.unwrap_or_default() {
-                if !out.contains(&t) {
-                    out.push(t);
-                }
-            }
+            // (a term two contributions share is one column: `Basis::new` keeps it once)
+            out.extend(terms.unwrap_or_default());
         }
         out
     }
