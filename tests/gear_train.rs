@@ -8,8 +8,8 @@
 //!    where one shaft alone modulates a mesh strongly and one mesh's carriers dominate, the
 //!    fit's shares match those of the true parameters and the parts add up.
 //! 3. The real PHM 2009 gearboxes (`shared/data/gear-vibration`, see its README): the
-//!    shafts' once-per-turn index (the fit JSON's `shafts`) puts spur 2's chipped input
-//!    pinion on the input shaft; the one-shaft model of spur 2 keeps the tachometer's speed
+//!    shafts' once-per-turn index and their synchronous averages' gear kurtosis (the fit
+//!    JSON's `shafts`) put spur 2's chipped input pinion on the input shaft; the one-shaft model of spur 2 keeps the tachometer's speed
 //!    instead of locking onto another shaft's lines; the train's fits of all seven records
 //!    (ignored: minutes each) stay at the tachometer's speed. Skipped (with a message) when
 //!    the data directory is missing.
@@ -354,6 +354,38 @@ fn train_budget_by_shaft_and_mesh() {
     assert_eq!(names, ["input", "idler", "output"]);
     let fit_js = serde_json::to_value(r).unwrap();
     assert_eq!(fit_js["train_budget"]["meshes"][1]["gears"][1][0], "output");
+    // each shaft's synchronous average over its whole turns of the 2-s record (the fit's
+    // angle: no tachometer), one kurtosis per gear; no tooth hits, so none is impulsive
+    assert_eq!(html.matches("<tr class=train-indicator>").count(), 3);
+    let turns: Vec<u64> = fit_js["shafts"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s["revolutions_averaged"].as_u64().unwrap())
+        .collect();
+    assert_eq!(
+        turns,
+        [59, 19, 11],
+        "2 s at {f_r} Hz: whole turns of each shaft"
+    );
+    for s in &r.shafts {
+        let teeth: Vec<u32> = s.gears.iter().map(|g| g.teeth).collect();
+        let want: &[u32] = match s.name.as_str() {
+            "input" => &[32],
+            "idler" => &[96, 48],
+            _ => &[80],
+        };
+        assert_eq!(teeth, want, "{}", s.name);
+        for g in &s.gears {
+            assert!(
+                g.kurtosis > 1.5 && g.kurtosis < 4.0,
+                "{} {}T: {}",
+                s.name,
+                g.teeth,
+                g.kurtosis
+            );
+        }
+    }
 }
 
 fn data_dir() -> Option<PathBuf> {
@@ -381,19 +413,46 @@ fn load(case: &str) -> Record {
     app::load_record(&p, &opts).unwrap_or_else(|e| panic!("{}: {e:#}", p.display()))
 }
 
-/// Each shaft's once-per-turn index of a record (what the fit JSON's `shafts` carry), at
-/// the tachometer's speed and the train's exact ratios.
-fn shaft_index(case: &str, train: &str) -> BTreeMap<String, f64> {
+/// Each shaft's indicators of a record (what the fit JSON's `shafts` carry), at the
+/// tachometer's speed and angle and the train's exact ratios.
+fn shafts_of(case: &str, train: &str) -> Vec<pulsefit::fit::result::ShaftFit> {
     let rec = load(case);
     let m = parse_spec(&example(train), &ModelConfig::default()).unwrap();
-    let f_r = rec.tach.as_ref().unwrap().f_r;
-    let idx: BTreeMap<String, f64> =
-        pulsefit::report::shaft_indices(&rec.samples, rec.fs, f_r, m.train.as_ref().unwrap())
-            .into_iter()
-            .map(|s| (s.name, s.once_per_turn_index))
-            .collect();
-    eprintln!("{case}: f_r {f_r:.5} Hz (tachometer), once-per-turn index by shaft {idx:.1?}");
+    let tach = rec.tach.as_ref().unwrap();
+    let rev = pulsefit::report::tsa::tach_revolutions(&tach.rev_times, rec.fs, rec.samples.len())
+        .expect("tachometer revolutions");
+    pulsefit::report::shaft_indices(
+        &rec.samples,
+        rec.fs,
+        tach.f_r,
+        &rev,
+        m.train.as_ref().unwrap(),
+    )
+}
+
+/// Each shaft's once-per-turn index of a record.
+fn shaft_index(case: &str, train: &str) -> BTreeMap<String, f64> {
+    let idx: BTreeMap<String, f64> = shafts_of(case, train)
+        .into_iter()
+        .map(|s| (s.name, s.once_per_turn_index))
+        .collect();
+    eprintln!("{case}: once-per-turn index by shaft {idx:.1?}");
     idx
+}
+
+/// Each shaft's highest gear kurtosis of its synchronous average.
+fn shaft_kurtosis(case: &str, train: &str) -> BTreeMap<String, f64> {
+    let sh = shafts_of(case, train);
+    let k: BTreeMap<String, f64> = sh
+        .iter()
+        .map(|s| {
+            let top = s.gears.iter().map(|g| g.kurtosis).fold(f64::NAN, f64::max);
+            (s.name.clone(), top)
+        })
+        .collect();
+    let turns: Vec<usize> = sh.iter().map(|s| s.revolutions_averaged).collect();
+    eprintln!("{case}: synchronous-average kurtosis by shaft {k:.2?} over {turns:?} turns");
+    k
 }
 
 /// Spur 2's chipped input pinion: against its control (spur 3: the 48T eccentric alone) and
@@ -419,6 +478,55 @@ fn phm_chipped_pinion_stands_out_on_the_input_shaft() {
         .max_by(|a, b| rise(a).total_cmp(&rise(b)))
         .unwrap();
     assert_eq!(top, "input", "spur 2 against spur 3: {s2:?} {s3:?}");
+}
+
+/// The synchronous averages (tachometer angle) of the PHM records: spur 2's chipped input
+/// pinion raises the input gear's excess kurtosis (over the 3 of noise) to over twice its
+/// healthy box's and its control's, and against its control (spur 3, the eccentric idler
+/// gear alone) the input shaft's excess rises most. What the other records show
+/// (BENCHMARKS.md): spur 4's broken output gear is not separated from its control; on both
+/// damaged helical boxes the output shaft's average stands out, not the idler's that the
+/// data set documents.
+#[test]
+fn phm_synchronous_averages_locate_the_chipped_pinion() {
+    if data_dir().is_none() {
+        eprintln!("skipped: gear-vibration data directory not found (../shared/data/gear-vibration or /work/shared/data/gear-vibration)");
+        return;
+    }
+    let s1 = shaft_kurtosis("spur1", SPUR);
+    let s2 = shaft_kurtosis("spur2", SPUR);
+    let s3 = shaft_kurtosis("spur3", SPUR);
+    let excess = |m: &BTreeMap<String, f64>, k: &str| m[k] - 3.0;
+    assert!(
+        excess(&s2, "input") > 2.0 * excess(&s1, "input").max(excess(&s3, "input")),
+        "input gear: spur 1 {s1:?}, spur 2 {s2:?}, spur 3 {s3:?}"
+    );
+    let rise = |k: &str| excess(&s2, k) / excess(&s3, k).max(0.05);
+    let top = ["input", "idler", "output"]
+        .into_iter()
+        .max_by(|a, b| rise(a).total_cmp(&rise(b)))
+        .unwrap();
+    assert_eq!(top, "input", "spur 2 against spur 3: {s2:?} {s3:?}");
+    // the healthy box's averages are near Gaussian
+    for (k, v) in &s1 {
+        assert!(*v < 4.5, "spur 1 {k}: {v}");
+    }
+}
+
+/// Every record's synchronous-average kurtosis by shaft, for BENCHMARKS.md.
+#[test]
+#[ignore]
+fn phm_synchronous_averages_table() {
+    if data_dir().is_none() {
+        eprintln!("skipped: gear-vibration data directory not found");
+        return;
+    }
+    for c in ["spur1", "spur2", "spur3", "spur4"] {
+        shaft_kurtosis(c, SPUR);
+    }
+    for c in ["helical1", "helical2", "helical5"] {
+        shaft_kurtosis(c, HELICAL);
+    }
 }
 
 /// The train's fit of every PHM record (minutes each on 2 cores: run by hand, figures in

@@ -185,7 +185,19 @@ pub fn fit_record_samples(
     out.result.unit = rec.unit.label().to_string();
     out.result.model_spec = Some(crate::model::spec::absolute_spec(&req.spec));
     if let Some(t) = &model.train {
-        out.result.shafts = crate::report::shaft_indices(y, rec.fs, out.result.params["f_r"], t);
+        let f_r = out.result.params["f_r"];
+        // the synchronous averages' angle: the tachometer's where there is one (a
+        // measurement), else the fit's (its warps included)
+        let rev = rec
+            .tach
+            .as_ref()
+            .and_then(|tc| crate::report::tsa::tach_revolutions(&tc.rev_times, rec.fs, y.len()))
+            .or_else(|| {
+                let t: Vec<f64> = (0..y.len()).map(|k| k as f64 / rec.fs).collect();
+                model.revolutions(&out.x, &t)
+            })
+            .unwrap_or_else(|| (0..y.len()).map(|k| f_r * k as f64 / rec.fs).collect());
+        out.result.shafts = crate::report::shaft_indices(y, rec.fs, f_r, &rev, t);
         out.result.train_budget = crate::report::train_budget(&model, &out.x, y, rec.fs);
     }
     out.result.warnings.extend(rec.warnings.iter().cloned());

@@ -23,6 +23,14 @@ pub struct ShaftFit {
     /// (as report.json's `once_per_turn` for the input shaft): a damaged tooth on this
     /// shaft's gears raises it.
     pub once_per_turn_index: f64,
+    /// Each of its gears' kurtosis of the mesh-band difference signal of this shaft's
+    /// synchronous average ([`crate::report::tsa`]): a tooth that hits once per turn of this
+    /// shaft raises its gear's above the 3 of noise.
+    #[serde(default)]
+    pub gears: Vec<crate::report::tsa::GearIndicator>,
+    /// Whole turns of this shaft the average is taken over.
+    #[serde(default)]
+    pub revolutions_averaged: usize,
 }
 
 /// A part of a record's energy: its share of the record's Σ (y − ȳ)² and its own mean

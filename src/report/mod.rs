@@ -33,6 +33,7 @@ mod summary;
 mod time;
 pub mod train_budget;
 mod train_section;
+pub mod tsa;
 pub mod turn;
 mod units;
 

@@ -97,11 +97,41 @@ pub(crate) fn section(c: &Ctx, dir: &Path, out: &mut Out) -> Result<String, Repo
             pc(m.residual_sidebands.share)
         ));
     }
+    h.push_str("</table>\n");
+    h.push_str(&indicators(&c.inp.fit.result.shafts));
     h.push_str(&format!(
-        "</table>\n<img src=\"train_budget.svg\" alt=\"error budget by shaft and mesh\" data-bars=\"{}\">\n",
+        "<img src=\"train_budget.svg\" alt=\"error budget by shaft and mesh\" data-bars=\"{}\">\n",
         bars.len()
     ));
     Ok(h)
+}
+
+/// The shafts' condition indicators: the once-per-turn index and each gear's kurtosis of
+/// the shaft's synchronous average (a tooth that hits once per turn raises it above 3).
+fn indicators(shafts: &[crate::fit::result::ShaftFit]) -> String {
+    if shafts.is_empty() {
+        return String::new();
+    }
+    let mut h = String::from(
+        "<p class=note>Condition indicators by shaft. Synchronous average: the record averaged over whole turns of the shaft (the tachometer's angle where the record has one, else the fit's); for each gear the kurtosis of its mesh bands (± half its tooth count in orders around each mesh harmonic, the harmonics and a faster shaft's orders left out): about 3 for noise, higher where a tooth hits once per turn. Once-per-turn index: the mesh envelope's line at the shaft's speed over its spectrum's median.</p>\n<table id=train-indicators><tr><th class=l>shaft</th><th>speed [Hz]</th><th>turns averaged</th><th class=l>gear kurtosis</th><th>once-per-turn index</th></tr>\n",
+    );
+    for s in shafts {
+        let gears: Vec<String> = s
+            .gears
+            .iter()
+            .map(|g| format!("{}T {}", g.teeth, sig(g.kurtosis, 3)))
+            .collect();
+        h.push_str(&format!(
+            "<tr class=train-indicator><td class=l>{}</td><td>{:.4}</td><td>{}</td><td class=l>{}</td><td>{}</td></tr>\n",
+            esc(&s.name),
+            s.f_hz,
+            s.revolutions_averaged,
+            gears.join(", "),
+            sig(s.once_per_turn_index, 3)
+        ));
+    }
+    h.push_str("</table>\n");
+    h
 }
 
 /// The figure's bars: the model's parts by shaft and mesh, then the residual's; parts below

@@ -126,13 +126,17 @@ pub fn once_per_turn(
 /// frequency around its harmonic; a harmonic that is another mesh's lower harmonic left out,
 /// and those above 0.45 f_s), summed, read at the shaft's speed ratio × `f_r` over the median floor as in
 /// [`envelope_line`]. A damaged tooth modulates its own mesh once per turn of its shaft; the
-/// other mesh's lines would hide it in a common band.
+/// other mesh's lines would hide it in a common band. With them, each gear's indicator of
+/// the shaft's synchronous average ([`super::tsa::gear_indicators`]) on the reference
+/// shaft's revolutions `rev` at the samples (the tachometer's or the fit's angle).
 pub fn shaft_indices(
     y: &[f64],
     fs: f64,
     f_r: f64,
+    rev: &[f64],
     train: &crate::model::train::Train,
 ) -> Vec<crate::fit::result::ShaftFit> {
+    let mut tsa = super::tsa::gear_indicators(y, fs, rev, train).into_iter();
     let spec = angle::fft_real(y);
     let n = y.len();
     let zero = vec![0.0; n];
@@ -173,6 +177,7 @@ pub fn shaft_indices(
         .iter()
         .enumerate()
         .map(|(si, s)| {
+            let (gears, revolutions_averaged) = tsa.next().unwrap_or_default();
             let f = s.ratio() * f_r;
             let mut env = vec![0.0; n];
             for (m, me) in train.meshes.iter().zip(&mesh_env) {
@@ -187,6 +192,8 @@ pub fn shaft_indices(
                 ratio: s.ratio(),
                 f_hz: f,
                 once_per_turn_index: envelope_line(&env, fs, f).index,
+                gears,
+                revolutions_averaged,
             }
         })
         .collect()
