@@ -4,9 +4,12 @@
 //! `batch/` (the evaluator trait and the CPU path) and `gpu/` (which implements that trait)
 //! do not import each other.
 
+use std::sync::{Arc, Condvar, LockResult, Mutex, MutexGuard};
+
 use crate::batch::cpu::{self, CpuBatch};
 use crate::batch::profile;
 use crate::batch::{BackendKind, BatchError, BatchEvaluator, PreparedRecord};
+use crate::gpu::ProfileJob;
 use crate::model::Model;
 
 /// The backend a [`BackendKind`] resolves to, and why.
@@ -49,13 +52,107 @@ pub fn select_backend(kind: BackendKind) -> Result<(Box<dyn BatchEvaluator>, Str
 
 /// A backend shared by fits running in parallel (cloning shares it). The CPU backend
 /// needs no lock (each call runs on the rayon pool); the GPU one is one device queue
-/// behind a mutex, held only for GPU work: a lost device's remaining candidates are
+/// ([`GpuShared`]), held only for GPU work: a lost device's remaining candidates are
 /// finished on the CPU after the lock is released (rayon work under a lock could steal a
 /// task that waits for the same lock).
 #[derive(Clone)]
 pub enum SharedBatch {
     Cpu,
-    Gpu(std::sync::Arc<std::sync::Mutex<crate::gpu::GpuBatch>>),
+    Gpu(std::sync::Arc<GpuShared>),
+}
+
+/// One GPU device shared by fits side by side, and the profiled evaluations waiting for it:
+/// a caller that finds the device busy leaves its request here, and whoever runs the
+/// device next takes every waiting request together ([`GpuBatch::profile_many`]: their
+/// sub-batches in shared submissions), so several records' searches share the device's
+/// round trips instead of queueing one record's call behind another's.
+pub struct GpuShared {
+    dev: Mutex<crate::gpu::GpuBatch>,
+    waiting: Mutex<Vec<(ProfileJob, Arc<Slot>)>>,
+}
+
+/// Where a waiting request's result is put.
+#[derive(Default)]
+struct Slot {
+    done: Mutex<Option<Result<Vec<profile::Profiled>, String>>>,
+    ready: Condvar,
+}
+
+impl GpuShared {
+    pub fn new(g: crate::gpu::GpuBatch) -> GpuShared {
+        GpuShared {
+            dev: Mutex::new(g),
+            waiting: Mutex::new(Vec::new()),
+        }
+    }
+
+    /// The device (for its name, warnings, tests' counters).
+    pub fn lock(&self) -> LockResult<MutexGuard<'_, crate::gpu::GpuBatch>> {
+        self.dev.lock()
+    }
+
+    /// Requests waiting for the device now.
+    pub fn waiting(&self) -> usize {
+        lock_any(&self.waiting).len()
+    }
+
+    /// `job`'s profiled J: left with the waiting requests, then run by this caller with
+    /// every other one waiting when the device is free, or by whoever holds it.
+    fn profile(&self, job: ProfileJob) -> Result<Vec<profile::Profiled>, String> {
+        let slot = Arc::new(Slot::default());
+        lock_any(&self.waiting).push((job, slot.clone()));
+        loop {
+            if let Some(r) = lock_any(&slot.done).take() {
+                return r;
+            }
+            match self.dev.try_lock() {
+                Ok(mut g) => {
+                    let batch = std::mem::take(&mut *lock_any(&self.waiting));
+                    if batch.is_empty() {
+                        continue; // taken by the holder before: its result is on the way
+                    }
+                    let (jobs, slots): (Vec<ProfileJob>, Vec<Arc<Slot>>) =
+                        batch.into_iter().unzip();
+                    // on a thread of its own: the host's solves inside run on the rayon pool,
+                    // and a rayon worker waiting there could steal a task (another record's
+                    // fit) that comes back here for the device this frame holds
+                    let dev: &mut crate::gpu::GpuBatch = &mut g;
+                    let r = std::thread::scope(|s| {
+                        s.spawn(|| dev.profile_many(&jobs))
+                            .join()
+                            .unwrap_or_else(|_| Err(BatchError::Gpu("GPU worker panicked".into())))
+                    })
+                    .map_err(|e| e.to_string());
+                    drop(g);
+                    for (i, s) in slots.iter().enumerate() {
+                        *lock_any(&s.done) = Some(match &r {
+                            Ok(v) => Ok(v[i].clone()),
+                            Err(e) => Err(e.clone()),
+                        });
+                        s.ready.notify_all();
+                    }
+                }
+                Err(std::sync::TryLockError::Poisoned(_)) => {
+                    return Err("GPU backend lock poisoned".into());
+                }
+                Err(std::sync::TryLockError::WouldBlock) => {
+                    // the holder may take this request with its next round, or release
+                    // the device first: look again within a millisecond
+                    let g = lock_any(&slot.done);
+                    if g.is_none() {
+                        let _ = slot
+                            .ready
+                            .wait_timeout(g, std::time::Duration::from_millis(1));
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// A lock whether or not a holder panicked (the data here is whole between statements).
+fn lock_any<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
 }
 
 impl std::fmt::Debug for SharedBatch {
@@ -71,10 +168,15 @@ impl SharedBatch {
         Ok((
             match c {
                 Chosen::Cpu => SharedBatch::Cpu,
-                Chosen::Gpu(g) => SharedBatch::Gpu(std::sync::Arc::new(std::sync::Mutex::new(g))),
+                Chosen::Gpu(g) => SharedBatch::gpu(g),
             },
             why,
         ))
+    }
+
+    /// A GPU device shared from here on.
+    pub fn gpu(g: crate::gpu::GpuBatch) -> SharedBatch {
+        SharedBatch::Gpu(Arc::new(GpuShared::new(g)))
     }
 
     pub fn name(&self) -> String {
@@ -121,7 +223,8 @@ impl SharedBatch {
 
 impl SharedBatch {
     /// Profiled J of each candidate over the samples `ks` of `y` ([`profile`]); a GPU error
-    /// finishes the call on the CPU and is returned as the second value (a warning).
+    /// finishes the call on the CPU and is returned as the second value (a warning). On the
+    /// GPU, calls from fits side by side are run together ([`GpuShared`]).
     pub fn profile(
         &self,
         basis: &crate::model::basis::Basis,
@@ -135,10 +238,9 @@ impl SharedBatch {
         match self {
             SharedBatch::Cpu => (cpu(), None),
             SharedBatch::Gpu(g) => {
-                let r = match g.lock() {
-                    Ok(mut g) => g.profile(basis, candidates, n_params, y, fs, ks),
-                    Err(_) => Err(BatchError::Gpu("GPU backend lock poisoned".into())),
-                };
+                let r = ProfileJob::new(basis, candidates, n_params, y, fs, ks)
+                    .map_err(|e| e.to_string())
+                    .and_then(|job| g.profile(job));
                 match r {
                     Ok(v) => (v, None),
                     Err(e) => (

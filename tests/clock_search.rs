@@ -158,10 +158,7 @@ fn search_finds(c: &Case, clock: &str, q0: f64, truth_q: f64, hz_per_unit: f64, 
     }
     let mut backends = vec![("cpu", SharedBatch::Cpu)];
     if let Some(g) = common::test_gpu() {
-        backends.push((
-            "gpu",
-            SharedBatch::Gpu(std::sync::Arc::new(std::sync::Mutex::new(g))),
-        ));
+        backends.push(("gpu", SharedBatch::gpu(g)));
     }
     for (name, screen) in backends {
         let (e, q, se, trace) = refit(c, clock, Some(screen), true);

@@ -137,7 +137,7 @@ fn screen_keeps_a_good_fit() {
 fn screen_on_gpu_matches_cpu() {
     let Some(g) = test_gpu() else { return };
     let (y, truth) = record(Preset::Breakage, 4.0, 3);
-    let gpu = SharedBatch::Gpu(Arc::new(Mutex::new(g)));
+    let gpu = SharedBatch::gpu(g);
     let c = fit(
         Preset::Breakage,
         &y,

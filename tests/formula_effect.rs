@@ -510,12 +510,7 @@ fn refit_on_each_backend(
     let mut backends: Vec<(&str, Option<pulsefit::backend::SharedBatch>)> =
         vec![("cpu", Some(pulsefit::backend::SharedBatch::Cpu))];
     if let Some(g) = common::test_gpu() {
-        backends.push((
-            "gpu",
-            Some(pulsefit::backend::SharedBatch::Gpu(std::sync::Arc::new(
-                std::sync::Mutex::new(g),
-            ))),
-        ));
+        backends.push(("gpu", Some(pulsefit::backend::SharedBatch::gpu(g))));
     }
     for (name, screen) in backends {
         let mut m1 = parse_spec(spec2, cfg).unwrap();

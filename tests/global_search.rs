@@ -706,6 +706,102 @@ fn gpu_profile_matches_cpu() {
     }
 }
 
+/// Profiled evaluations of several records run together on the GPU: each request's J and
+/// coefficients are the ones it gets alone, to the bit, in a third of the submissions; and
+/// requests from threads side by side that find the device busy are taken together by
+/// whoever runs it next (one round for four records).
+#[test]
+fn profiled_requests_of_several_records_share_the_gpu_submissions() {
+    use pulsefit::backend::SharedBatch;
+    use pulsefit::batch::profile::subset;
+    use pulsefit::gpu::ProfileJob;
+    let Some(mut g) = common::test_gpu() else {
+        return;
+    };
+    let cfg = ModelConfig::default();
+    let (model, x) = preset_model(Preset::Breakage, 17.5, cfg).unwrap();
+    let fs = 20480.0;
+    let basis = Basis::new(&model, fs, 18.0);
+    let tied = basis.with_ties(None);
+    let np = model.n_params();
+    // four records (seeds), each its own candidates, samples and basis
+    let jobs: Vec<(ProfileJob, Vec<f64>, Vec<f64>, Vec<usize>, Basis)> = (0..4u64)
+        .map(|r| {
+            let y = synthesize(&model, &x, fs, (1.0 * fs) as usize, 1000.0, 40 + r);
+            let mean = y.iter().sum::<f64>() / y.len() as f64;
+            let yc: Vec<f64> = y.iter().map(|v| v - mean).collect();
+            let mut rng = rand::rngs::StdRng::seed_from_u64(r);
+            let mut cands = Vec::new();
+            for _ in 0..(5 + 3 * r as usize) {
+                let mut c = x.clone();
+                c[model.i_fr] *= 1.0 + rng.gen_range(-1.0..1.0) * 1e-4;
+                c[model.params.idx("theta_b")] += rng.gen_range(-0.5..0.5);
+                cands.extend(c);
+            }
+            let ks = subset(yc.len(), 2048 + 1024 * r as usize, 2);
+            let b = if r % 2 == 1 {
+                tied.clone()
+            } else {
+                basis.clone()
+            };
+            let job = ProfileJob::new(&b, &cands, np, &yc, fs, &ks).unwrap();
+            (job, cands, yc, ks, b)
+        })
+        .collect();
+    let s0 = g.profile_submissions();
+    let alone: Vec<_> = jobs
+        .iter()
+        .map(|(_, c, yc, ks, b)| g.profile(b, c, np, yc, fs, ks).unwrap())
+        .collect();
+    let s_alone = g.profile_submissions() - s0;
+    let together = g
+        .profile_many(&jobs.iter().map(|j| j.0.clone()).collect::<Vec<_>>())
+        .unwrap();
+    let s_together = g.profile_submissions() - s0 - s_alone;
+    eprintln!("submissions: {s_alone} one record at a time, {s_together} together");
+    assert_eq!((s_alone, s_together), (8, 2));
+    let same = |a: &[pulsefit::batch::profile::Profiled],
+                b: &[pulsefit::batch::profile::Profiled]| {
+        a.len() == b.len()
+            && a.iter()
+                .zip(b)
+                .all(|(p, q)| p.j.to_bits() == q.j.to_bits() && p.coef == q.coef)
+    };
+    for (i, (a, t)) in alone.iter().zip(&together).enumerate() {
+        assert!(same(a, t), "record {i}: together differs from alone");
+    }
+
+    // four threads, the device held until all four wait: one round takes them all
+    let shared = SharedBatch::gpu(g);
+    let SharedBatch::Gpu(dev) = &shared else {
+        unreachable!()
+    };
+    let held = dev.lock().unwrap();
+    let before = held.profile_submissions();
+    let results = std::thread::scope(|s| {
+        let hs: Vec<_> = jobs
+            .iter()
+            .map(|(_, c, yc, ks, b)| {
+                let sh = shared.clone();
+                s.spawn(move || sh.profile(b, c, np, yc, fs, ks))
+            })
+            .collect();
+        while dev.waiting() < 4 {
+            std::thread::sleep(std::time::Duration::from_millis(1));
+        }
+        drop(held);
+        hs.into_iter()
+            .map(|h| h.join().unwrap())
+            .collect::<Vec<_>>()
+    });
+    let after = dev.lock().unwrap().profile_submissions();
+    for (i, ((r, warn), a)) in results.iter().zip(&alone).enumerate() {
+        assert!(warn.is_none(), "record {i}: {warn:?}");
+        assert!(same(r, a), "record {i}: side by side differs from alone");
+    }
+    assert_eq!(after - before, 2, "four waiting requests in one round");
+}
+
 /// A record whose speed rises 0.4 % over 8 s: the nominal fit says its lines are smeared
 /// (the drift measured from segment speeds), and a fit with `speed_drift` starts from that
 /// measurement and reaches the truth's J with the drift within 4 standard errors.

@@ -15,14 +15,13 @@ use pulsefit::synth::RIG_FS;
 #[test]
 fn shared_backend_loses_no_candidate_across_threads() {
     use pulsefit::backend::SharedBatch;
-    use std::sync::{Arc, Mutex};
     let Some(mut g) = test_gpu() else { return };
     let (model, x) = model_with_truth(FULL, ModelConfig::default());
     let y = record(&model, &x, 20_001, 5);
     let cands = candidates(&model, &x, 9, 6);
     g.set_sub_batch(4);
     g.inject_failure_after(Some(2));
-    let shared = SharedBatch::Gpu(Arc::new(Mutex::new(g)));
+    let shared = SharedBatch::gpu(g);
     let c = CpuBatch::new()
         .evaluate(&model, &y, RIG_FS, &cands)
         .unwrap();

@@ -113,10 +113,7 @@ fn record(c: &Case) -> (Vec<f64>, f64) {
 fn backends() -> Vec<(&'static str, pulsefit::backend::SharedBatch)> {
     let mut b = vec![("cpu", pulsefit::backend::SharedBatch::Cpu)];
     if let Some(g) = common::test_gpu() {
-        b.push((
-            "gpu",
-            pulsefit::backend::SharedBatch::Gpu(std::sync::Arc::new(std::sync::Mutex::new(g))),
-        ));
+        b.push(("gpu", pulsefit::backend::SharedBatch::gpu(g)));
     }
     b
 }

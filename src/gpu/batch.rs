@@ -36,6 +36,8 @@ pub struct GpuBatch {
     /// Set after a GPU failure: every later call runs on the CPU.
     pub(super) fallen_back: Option<String>,
     pub(super) warnings: Vec<String>,
+    /// Submissions of the profiled evaluations so far.
+    pub(super) profile_submissions: u64,
 }
 
 impl GpuBatch {
@@ -100,6 +102,7 @@ impl GpuBatch {
             sub_batches_done: 0,
             fallen_back: None,
             warnings: Vec::new(),
+            profile_submissions: 0,
         })
     }
 

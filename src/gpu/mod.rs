@@ -10,16 +10,19 @@
 //!
 //! Files: `adapter` (finding adapters, quietly), `batch` ([`GpuBatch`]: device, pipelines,
 //! the record on the device, sub-batches and the CPU fallback), `dispatch` (one sub-batch:
-//! its dispatches and read-back), `tiling` (tile length, record segments), `profile` (the profiled-J kernels), `shader` (WGSL
+//! its dispatches and read-back), `tiling` (tile length, record segments), `profile` (the profiled-J kernels and their packing), `profile_run` (running one or several
+//! callers' profiled evaluations, their sub-batches in shared submissions), `shader` (WGSL
 //! assembly).
 
 mod adapter;
 mod batch;
 mod dispatch;
 pub mod profile;
+mod profile_run;
 pub mod shader;
 mod tiling;
 
 pub use adapter::{find_adapters, is_software, verbose_probe, with_runtime_dir, AdapterChoice};
 pub use batch::{GpuBatch, DEFAULT_SUB_BATCH};
+pub use profile_run::ProfileJob;
 pub use tiling::{tile_for, GPU_TILE, GPU_TILE_MAX};

@@ -3,18 +3,13 @@
 //! read back once per candidate; the solve in f64 on the host
 //! ([`crate::batch::profile::solve_basis`]: relaxed or tied), then the residual Σ (y − Φc)²
 //! on the GPU with the solved coefficients. Two submissions and two read-backs per
-//! sub-batch of candidates. J is stationary in c at the solution, so the f32 Gram's error
+//! sub-batch of candidates, shared by every request run together ([`super::profile_run`]). J is stationary in c at the solution, so the f32 Gram's error
 //! enters J only to second order: GPU and CPU profiled J agree to ~1e-6.
-
-use std::sync::atomic::Ordering;
-use std::sync::{Arc, Mutex};
 
 use wgpu::util::DeviceExt;
 
-use super::batch::GpuBatch;
 use crate::batch::part::{f32w, inc64, quad96};
-use crate::batch::profile::{solve_basis, Profiled};
-use crate::batch::BatchError;
+use crate::batch::profile::solve_basis;
 use crate::model::basis::{Basis, Term};
 use crate::model::expr::{eval::eval_uniform, wgsl, Expr, Lowered};
 
@@ -39,7 +34,7 @@ fn pulse_lowered() -> &'static Lowered {
 
 /// Words per pulse in the candidate record: the angle θ_b (u32 cycles), then the pulse
 /// formula's hoisted words (κ, its mean).
-fn pulse_stride() -> usize {
+pub(super) fn pulse_stride() -> usize {
     1 + pulse_lowered().n_words()
 }
 
@@ -72,33 +67,33 @@ pub const MAX_COLS: usize = 127;
 /// Samples per workgroup (one f32 partial of each Gram entry). Small on purpose: on
 /// lavapipe a workgroup that looped over 2048 samples with ~50+ columns silently skipped
 /// tiles (measured: the constant column's Gram entry short by 20–60 %), 256 is exact.
-const PER_GROUP: usize = 256;
+pub(super) const PER_GROUP: usize = 256;
 /// Bytes of Gram partials per sub-batch.
-const PARTIAL_BYTES: usize = 64 << 20;
+pub(super) const PARTIAL_BYTES: usize = 64 << 20;
 
 #[repr(C)]
 #[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    n_samples: u32,
-    per_group: u32,
-    n_terms: u32,
-    n_cols: u32,
-    stride: u32,
-    n_entries: u32,
-    n_groups: u32,
-    pulse_stride: u32,
+pub(super) struct Params {
+    pub(super) n_samples: u32,
+    pub(super) per_group: u32,
+    pub(super) n_terms: u32,
+    pub(super) n_cols: u32,
+    pub(super) stride: u32,
+    pub(super) n_entries: u32,
+    pub(super) n_groups: u32,
+    pub(super) pulse_stride: u32,
 }
 
 /// The term table and per-candidate packing of a basis.
-struct Packing {
-    terms: Vec<[u32; 4]>,
+pub(super) struct Packing {
+    pub(super) terms: Vec<[u32; 4]>,
     /// (term index, pulse slot) and (term index, word offset) of pulses and orders
     pulses: Vec<usize>,
     orders: Vec<(usize, usize)>,
-    stride: usize,
+    pub(super) stride: usize,
 }
 
-fn packing(basis: &Basis) -> Packing {
+pub(super) fn packing(basis: &Basis) -> Packing {
     let mut terms = Vec::new();
     let mut pulses = Vec::new();
     let mut orders = Vec::new();
@@ -148,7 +143,7 @@ fn packing(basis: &Basis) -> Packing {
     }
 }
 
-fn pack(basis: &Basis, pk: &Packing, x: &[f64], fs: f64, out: &mut [u32]) {
+pub(super) fn pack(basis: &Basis, pk: &Packing, x: &[f64], fs: f64, out: &mut [u32]) {
     let f_r = x[basis.i_fr];
     let s = basis.i_s.map(|i| x[i]).unwrap_or(0.0);
     let drift = basis.i_drift.map(|i| x[i]).unwrap_or(0.0);
@@ -192,245 +187,10 @@ fn pack(basis: &Basis, pk: &Packing, x: &[f64], fs: f64, out: &mut [u32]) {
     }
 }
 
-impl GpuBatch {
-    /// Records a dispatch of `pipe` over `size` workgroups (x, y) into `enc`, with each
-    /// buffer at its binding.
-    fn record_pass(
-        &self,
-        enc: &mut wgpu::CommandEncoder,
-        pipe: &wgpu::ComputePipeline,
-        buffers: &[(u32, &wgpu::Buffer)],
-        size: (usize, usize),
-    ) {
-        let entries: Vec<wgpu::BindGroupEntry> = buffers
-            .iter()
-            .map(|&(i, b)| wgpu::BindGroupEntry {
-                binding: i,
-                resource: b.as_entire_binding(),
-            })
-            .collect();
-        let bg = self.device.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some("profile"),
-            layout: &pipe.get_bind_group_layout(0),
-            entries: &entries,
-        });
-        let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
-            label: None,
-            timestamp_writes: None,
-        });
-        pass.set_pipeline(pipe);
-        pass.set_bind_group(0, &bg, &[]);
-        pass.dispatch_workgroups(size.0 as u32, size.1 as u32, 1);
-    }
-
-    /// Submits `enc` (its passes) with a copy of `buf` to a staging buffer, one submission,
-    /// and reads the copy back.
-    fn submit_read(
-        &self,
-        mut enc: wgpu::CommandEncoder,
-        buf: &wgpu::Buffer,
-        size: u64,
-    ) -> Result<Vec<f32>, BatchError> {
-        let staging = self.device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("profile staging"),
-            size,
-            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
-        enc.copy_buffer_to_buffer(buf, 0, &staging, 0, size);
-        self.queue.submit([enc.finish()]);
-        let slot = Arc::new(Mutex::new(None));
-        let s2 = slot.clone();
-        staging
-            .slice(..)
-            .map_async(wgpu::MapMode::Read, move |r| *s2.lock().unwrap() = Some(r));
-        self.device
-            .poll(wgpu::PollType::wait_indefinitely())
-            .map_err(|e| BatchError::Gpu(format!("poll: {e}")))?;
-        match slot.lock().unwrap().take() {
-            Some(Ok(())) => {}
-            other => return Err(BatchError::Gpu(format!("readback failed: {other:?}"))),
-        }
-        let v = {
-            let view = staging
-                .slice(..)
-                .get_mapped_range()
-                .map_err(|e| BatchError::Gpu(format!("mapped range: {e:?}")))?;
-            bytemuck::cast_slice::<u8, f32>(&view).to_vec()
-        };
-        staging.unmap();
-        if self.lost.load(Ordering::SeqCst) {
-            return Err(BatchError::Gpu("device lost".into()));
-        }
-        if let Some(e) = self.uncaptured.lock().unwrap().take() {
-            return Err(BatchError::Gpu(e));
-        }
-        Ok(v)
-    }
-
-    /// Profiled J (and coefficients) of C candidates (row-major C × `n_params`) over the
-    /// samples `ks` of `y` (as [`crate::batch::profile::profile_cpu_at`]).
-    pub fn profile(
-        &mut self,
-        basis: &Basis,
-        candidates: &[f64],
-        n_params: usize,
-        y: &[f64],
-        fs: f64,
-        ks: &[usize],
-    ) -> Result<Vec<Profiled>, BatchError> {
-        let p = basis.n_cols;
-        if p > MAX_COLS {
-            return Err(BatchError::Unsupported(format!(
-                "profiled evaluation of {p} basis columns on the GPU (at most {MAX_COLS})"
-            )));
-        }
-        if ks.iter().any(|&k| k >= u32::MAX as usize) || ks.is_empty() {
-            return Err(BatchError::Input(
-                "sample index beyond 2^32 − 1 or no sample".into(),
-            ));
-        }
-        let pk = packing(basis);
-        let pipes = [
-            self.pipeline_entry(profile_wgsl(), "gram")?,
-            self.pipeline_entry(profile_wgsl(), "reduce")?,
-            self.pipeline_entry(profile_wgsl(), "resid")?,
-        ];
-        let dev = self.device.clone();
-        let scope = dev.push_error_scope(wgpu::ErrorFilter::Validation);
-        let samples: Vec<[u32; 2]> = ks.iter().map(|&k| [k as u32, f32w(y[k])]).collect();
-        let sbuf = storage(&dev, "profile samples", bytemuck::cast_slice(&samples));
-        let tbuf = storage(&dev, "profile terms", bytemuck::cast_slice(&pk.terms));
-        let n = ks.len();
-        let groups = n.div_ceil(PER_GROUP);
-        let p1 = p + 1;
-        let entries = p1 * (p1 + 1) / 2;
-        let c_all = candidates.len() / n_params;
-        let sub = (PARTIAL_BYTES / (groups * entries * 4)).clamp(1, 65535);
-        let run = SubBatchRun {
-            basis,
-            pipes,
-            sbuf,
-            tbuf,
-            prm: Params {
-                n_samples: n as u32,
-                per_group: PER_GROUP as u32,
-                n_terms: basis.terms.len() as u32,
-                n_cols: p as u32,
-                stride: pk.stride as u32,
-                n_entries: entries as u32,
-                n_groups: groups as u32,
-                pulse_stride: pulse_stride() as u32,
-            },
-        };
-        let mut out = Vec::with_capacity(c_all);
-        let mut c0 = 0;
-        while c0 < c_all {
-            let nc = (c_all - c0).min(sub);
-            let mut words = vec![0u32; nc * pk.stride];
-            for (i, w) in words.chunks_exact_mut(pk.stride).enumerate() {
-                let x = &candidates[(c0 + i) * n_params..(c0 + i + 1) * n_params];
-                pack(basis, &pk, x, fs, w);
-            }
-            out.extend(self.profile_sub_batch(&run, &words, nc)?);
-            c0 += nc;
-        }
-        if let Some(e) = pollster::block_on(scope.pop()) {
-            return Err(BatchError::Gpu(e.to_string()));
-        }
-        Ok(out)
-    }
-}
-
-/// What every sub-batch of one [`GpuBatch::profile`] call shares: the basis, the gram,
-/// reduce and resid pipelines, the samples' and terms' buffers, the shader's parameters.
-struct SubBatchRun<'a> {
-    basis: &'a Basis,
-    pipes: [wgpu::ComputePipeline; 3],
-    sbuf: wgpu::Buffer,
-    tbuf: wgpu::Buffer,
-    prm: Params,
-}
-
-impl GpuBatch {
-    /// One sub-batch of `nc` packed candidates (`words`): the Gram partials of every sample
-    /// group, summed on the GPU (one triangle per candidate comes back), solved on the host
-    /// in f64, then the residual pass at those coefficients.
-    fn profile_sub_batch(
-        &mut self,
-        run: &SubBatchRun,
-        words: &[u32],
-        nc: usize,
-    ) -> Result<Vec<Profiled>, BatchError> {
-        let dev = self.device.clone();
-        let (groups, entries) = (run.prm.n_groups as usize, run.prm.n_entries as usize);
-        let [gram_pipe, reduce_pipe, resid_pipe] = &run.pipes;
-        let (sbuf, tbuf) = (&run.sbuf, &run.tbuf);
-        let cbuf = storage(&dev, "profile candidates", bytemuck::cast_slice(words));
-        let ubuf = dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-            label: Some("profile params"),
-            contents: bytemuck::bytes_of(&run.prm),
-            usage: wgpu::BufferUsages::UNIFORM,
-        });
-        let gbuf = scratch(
-            &dev,
-            "gram partials",
-            (nc * groups * entries * 4) as u64,
-            false,
-        );
-        let tsize = (nc * entries * 4) as u64;
-        let tri_buf = scratch(&dev, "gram sums", tsize, true);
-        let mut enc = dev.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
-        self.record_pass(
-            &mut enc,
-            gram_pipe,
-            &[(0, sbuf), (1, tbuf), (2, &cbuf), (3, &gbuf), (4, &ubuf)],
-            (groups, nc),
-        );
-        self.record_pass(
-            &mut enc,
-            reduce_pipe,
-            &[(3, &gbuf), (4, &ubuf), (6, &tri_buf)],
-            (entries.div_ceil(64), nc),
-        );
-        let tri = self.submit_read(enc, &tri_buf, tsize)?;
-        let (coefs, sols) = solve_partials(run.basis, &tri, nc);
-        let kbuf = storage(&dev, "profile coefficients", bytemuck::cast_slice(&coefs));
-        let rsize = (nc * groups * 4) as u64;
-        let rbuf = scratch(&dev, "residual partials", rsize, true);
-        let mut enc = dev.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
-        self.record_pass(
-            &mut enc,
-            resid_pipe,
-            &[
-                (0, sbuf),
-                (1, tbuf),
-                (2, &cbuf),
-                (3, &rbuf),
-                (4, &ubuf),
-                (5, &kbuf),
-            ],
-            (groups, nc),
-        );
-        let r = self.submit_read(enc, &rbuf, rsize)?;
-        Ok(sols
-            .into_iter()
-            .enumerate()
-            .map(|(c, coef)| Profiled {
-                j: r[c * groups..(c + 1) * groups]
-                    .iter()
-                    .map(|&v| v as f64)
-                    .sum(),
-                coef,
-            })
-            .collect())
-    }
-}
-
 /// The Gram matrices of `nc` candidates from the GPU's f32 sums (each the upper triangle
 /// of [Φ y]ᵀ[Φ y]) solved on the host in f64: the coefficients as f32 for the residual
 /// pass, and as f64.
-fn solve_partials(basis: &Basis, sums: &[f32], nc: usize) -> (Vec<f32>, Vec<Vec<f64>>) {
+pub(super) fn solve_partials(basis: &Basis, sums: &[f32], nc: usize) -> (Vec<f32>, Vec<Vec<f64>>) {
     use rayon::prelude::*;
     let p = basis.n_cols;
     let p1 = p + 1;
@@ -462,7 +222,7 @@ fn solve_partials(basis: &Basis, sums: &[f32], nc: usize) -> (Vec<f32>, Vec<Vec<
 }
 
 /// A storage buffer of `size` bytes a pass writes; `read_back`: copied to the host after.
-fn scratch(dev: &wgpu::Device, label: &str, size: u64, read_back: bool) -> wgpu::Buffer {
+pub(super) fn scratch(dev: &wgpu::Device, label: &str, size: u64, read_back: bool) -> wgpu::Buffer {
     let mut usage = wgpu::BufferUsages::STORAGE;
     if read_back {
         usage |= wgpu::BufferUsages::COPY_SRC;
@@ -476,7 +236,7 @@ fn scratch(dev: &wgpu::Device, label: &str, size: u64, read_back: bool) -> wgpu:
 }
 
 /// A storage buffer holding `contents`.
-fn storage(dev: &wgpu::Device, label: &str, contents: &[u8]) -> wgpu::Buffer {
+pub(super) fn storage(dev: &wgpu::Device, label: &str, contents: &[u8]) -> wgpu::Buffer {
     dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
         label: Some(label),
         contents,

@@ -25,10 +25,7 @@ pub fn test_gpu() -> Option<GpuBatch> {
 pub fn test_backends() -> Vec<(&'static str, SharedBatch)> {
     let mut b = vec![("cpu", SharedBatch::Cpu)];
     if let Some(g) = test_gpu() {
-        b.push((
-            "gpu",
-            SharedBatch::Gpu(std::sync::Arc::new(std::sync::Mutex::new(g))),
-        ));
+        b.push(("gpu", SharedBatch::gpu(g)));
     }
     b
 }
