@@ -15,7 +15,7 @@ use crate::model::Model;
 /// The backend a [`BackendKind`] resolves to, and why.
 enum Chosen {
     Cpu,
-    Gpu(crate::gpu::GpuBatch),
+    Gpu(Box<crate::gpu::GpuBatch>),
 }
 
 fn choose(kind: BackendKind) -> Result<(Chosen, String), BatchError> {
@@ -25,7 +25,7 @@ fn choose(kind: BackendKind) -> Result<(Chosen, String), BatchError> {
         BackendKind::Gpu => {
             let g = crate::gpu::GpuBatch::new(true)?;
             let why = format!("backend {}: requested", g.name());
-            (Chosen::Gpu(g), why)
+            (Chosen::Gpu(Box::new(g)), why)
         }
         BackendKind::Auto => match crate::gpu::GpuBatch::new(false) {
             Ok(g) => {
@@ -33,7 +33,7 @@ fn choose(kind: BackendKind) -> Result<(Chosen, String), BatchError> {
                     "backend {}: auto, a hardware GPU adapter was found",
                     g.name()
                 );
-                (Chosen::Gpu(g), why)
+                (Chosen::Gpu(Box::new(g)), why)
             }
             Err(e) => (Chosen::Cpu, format!("backend {}: auto, {e}", cpu_name())),
         },
@@ -45,7 +45,7 @@ pub fn select_backend(kind: BackendKind) -> Result<(Box<dyn BatchEvaluator>, Str
     let (c, why) = choose(kind)?;
     let b: Box<dyn BatchEvaluator> = match c {
         Chosen::Cpu => Box::new(CpuBatch::new()),
-        Chosen::Gpu(g) => Box::new(g),
+        Chosen::Gpu(g) => g,
     };
     Ok((b, why))
 }
@@ -168,7 +168,7 @@ impl SharedBatch {
         Ok((
             match c {
                 Chosen::Cpu => SharedBatch::Cpu,
-                Chosen::Gpu(g) => SharedBatch::gpu(g),
+                Chosen::Gpu(g) => SharedBatch::gpu(*g),
             },
             why,
         ))

@@ -725,7 +725,9 @@ fn profiled_requests_of_several_records_share_the_gpu_submissions() {
     let tied = basis.with_ties(None);
     let np = model.n_params();
     // four records (seeds), each its own candidates, samples and basis
-    let jobs: Vec<(ProfileJob, Vec<f64>, Vec<f64>, Vec<usize>, Basis)> = (0..4u64)
+    // (job, candidates, centred record, samples, basis) of each record
+    type Request = (ProfileJob, Vec<f64>, Vec<f64>, Vec<usize>, Basis);
+    let jobs: Vec<Request> = (0..4u64)
         .map(|r| {
             let y = synthesize(&model, &x, fs, (1.0 * fs) as usize, 1000.0, 40 + r);
             let mean = y.iter().sum::<f64>() / y.len() as f64;

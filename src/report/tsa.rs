@@ -33,7 +33,11 @@ pub struct GearIndicator {
 /// tachometer's revolution start times `rev_times` (s): linear between them, the end
 /// segments' speed beyond. None with fewer than two.
 pub fn tach_revolutions(rev_times: &[f64], fs: f64, n: usize) -> Option<Vec<f64>> {
-    if rev_times.len() < 2 || rev_times.windows(2).any(|w| !(w[1] > w[0])) {
+    if rev_times.len() < 2
+        || rev_times
+            .windows(2)
+            .any(|w| w[1].partial_cmp(&w[0]) != Some(std::cmp::Ordering::Greater))
+    {
         return None;
     }
     let last = rev_times.len() - 1;
@@ -63,7 +67,7 @@ pub fn gear_indicators(
     train: &Train,
 ) -> Vec<(Vec<GearIndicator>, usize)> {
     let n = y.len().min(rev.len());
-    if n < 16 || !(rev[n - 1] > rev[0]) {
+    if n < 16 || rev[n - 1].partial_cmp(&rev[0]) != Some(std::cmp::Ordering::Greater) {
         return vec![(Vec::new(), 0); train.shafts.len()];
     }
     let turns = rev[n - 1] - rev[0];
