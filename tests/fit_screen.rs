@@ -351,3 +351,59 @@ fn the_fit_traces_through_its_observer() {
         }
     }
 }
+
+/// Several records fitted side by side (`app::fit_many`) on one GPU: their searches' profiled
+/// requests wait for the device together and run together, and each record's fit is the
+/// one it gets alone, to the bit. On a pool of two workers for any core count, so that both
+/// wait for the device at once (the holder's host solves then need a pool of their own).
+#[test]
+fn records_side_by_side_on_one_gpu_fit_as_alone() {
+    use pulsefit::app::{fit_many, FitRequest, Orders};
+    use pulsefit::records::LoadOptions;
+    let Some(g) = test_gpu() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let files: Vec<std::path::PathBuf> = (0..4u64)
+        .map(|s| {
+            let (y, _) = record(Preset::Healthy, 1.0, 70 + s);
+            let p = dir.path().join(format!("r{s}.npy"));
+            pulsefit::records::write_npy_f64(&p, &y).unwrap();
+            p
+        })
+        .collect();
+    let opts = LoadOptions {
+        fs: Some(RIG_FS),
+        rpm: Some(1050.0),
+        teeth: Some(12),
+        ..Default::default()
+    };
+    let mut req = FitRequest::new("rotation,mesh,mesh_am,mesh_fm", &[], Orders::default());
+    req.screen = Some(SharedBatch::gpu(g));
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .build()
+        .unwrap();
+    let together = pool.install(|| fit_many(&files, &opts, &req, &|_| {}));
+    let alone: Vec<_> = files
+        .iter()
+        .map(|f| fit_many(std::slice::from_ref(f), &opts, &req, &|_| {}).remove(0))
+        .collect();
+    for ((f, t), (_, a)) in together.iter().zip(&alone) {
+        let (t, a) = (t.as_ref().unwrap(), a.as_ref().unwrap());
+        eprintln!(
+            "{}: rel error {:.4e}, J {:.9e}",
+            f.display(),
+            t.rel_error,
+            t.j
+        );
+        assert_eq!(
+            t.j.to_bits(),
+            a.j.to_bits(),
+            "{}: side by side vs alone",
+            f.display()
+        );
+        assert_eq!(t.params, a.params, "{}", f.display());
+        assert!(t.rel_error < 0.01, "{}: {}", f.display(), t.rel_error);
+    }
+}

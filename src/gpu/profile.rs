@@ -196,29 +196,43 @@ pub(super) fn solve_partials(basis: &Basis, sums: &[f32], nc: usize) -> (Vec<f32
     let p1 = p + 1;
     let entries = p1 * (p1 + 1) / 2;
     // one solve per candidate, side by side (on a real GPU the host's solves, not the
-    // device, bound a search's stage)
-    let sols: Vec<Vec<f64>> = sums[..nc * entries]
-        .par_chunks(entries)
-        .map(|tri| {
-            let mut gm = vec![0.0; p * p];
-            let mut b = vec![0.0; p];
-            let mut e = 0;
-            for i in 0..p1 {
-                for j in i..p1 {
-                    if j < p {
-                        gm[i * p + j] = tri[e] as f64;
-                        gm[j * p + i] = tri[e] as f64;
-                    } else if i < p {
-                        b[i] = tri[e] as f64;
+    // device, bound a search's stage), on a pool of their own: the fits that wait for the
+    // device hold the global pool's workers, which would never run these
+    let sols: Vec<Vec<f64>> = solve_pool().install(|| {
+        sums[..nc * entries]
+            .par_chunks(entries)
+            .map(|tri| {
+                let mut gm = vec![0.0; p * p];
+                let mut b = vec![0.0; p];
+                let mut e = 0;
+                for i in 0..p1 {
+                    for j in i..p1 {
+                        if j < p {
+                            gm[i * p + j] = tri[e] as f64;
+                            gm[j * p + i] = tri[e] as f64;
+                        } else if i < p {
+                            b[i] = tri[e] as f64;
+                        }
+                        e += 1;
                     }
-                    e += 1;
                 }
-            }
-            solve_basis(basis, &gm, &b)
-        })
-        .collect();
+                solve_basis(basis, &gm, &b)
+            })
+            .collect()
+    });
     let coefs = sols.iter().flatten().map(|&v| v as f32).collect();
     (coefs, sols)
+}
+
+/// The host's solves' thread pool (one thread a core), apart from the global one.
+fn solve_pool() -> &'static rayon::ThreadPool {
+    static POOL: std::sync::OnceLock<rayon::ThreadPool> = std::sync::OnceLock::new();
+    POOL.get_or_init(|| {
+        rayon::ThreadPoolBuilder::new()
+            .thread_name(|i| format!("pulsefit-solve-{i}"))
+            .build()
+            .expect("the GPU host solves' thread pool")
+    })
 }
 
 /// A storage buffer of `size` bytes a pass writes; `read_back`: copied to the host after.
