@@ -24,13 +24,24 @@ pub struct ShaftFit {
     /// shaft's gears raises it.
     pub once_per_turn_index: f64,
     /// Each of its gears' kurtosis of the mesh-band difference signal of this shaft's
-    /// synchronous average ([`crate::report::tsa`]): a tooth that hits once per turn of this
+    /// synchronous average (`report::tsa`): a tooth that hits once per turn of this
     /// shaft raises its gear's above the 3 of noise.
     #[serde(default)]
-    pub gears: Vec<crate::report::tsa::GearIndicator>,
+    pub gears: Vec<GearIndicator>,
     /// Whole turns of this shaft the average is taken over.
     #[serde(default)]
     pub revolutions_averaged: usize,
+}
+
+/// One gear's indicator in its shaft's synchronous average (computed by
+/// `report::tsa::gear_indicators`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct GearIndicator {
+    /// Teeth of the gear (on this shaft).
+    pub teeth: u32,
+    /// Kurtosis of the mesh-band difference signal (3 for Gaussian noise; a tooth that hits
+    /// once per turn raises it).
+    pub kurtosis: f64,
 }
 
 /// A part of a record's energy: its share of the record's Σ (y − ȳ)² and its own mean

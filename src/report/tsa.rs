@@ -12,22 +12,11 @@
 //! multiple of this one's turn), where a slower shaft's lines pass a faster shaft's average only
 //! at their common orders.
 
-use rustfft::num_complex::Complex64;
-use rustfft::FftPlanner;
-use serde::{Deserialize, Serialize};
-
+pub use crate::fit::result::GearIndicator;
 use crate::model::train::Train;
 use crate::spectrum::signal::at_uniform_revolutions;
-
-/// One gear's indicator in a shaft's synchronous average.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct GearIndicator {
-    /// Teeth of the gear (on this shaft).
-    pub teeth: u32,
-    /// Kurtosis of the mesh-band difference signal (3 for Gaussian noise; a tooth that hits
-    /// once per turn raises it).
-    pub kurtosis: f64,
-}
+use rustfft::num_complex::Complex64;
+use rustfft::FftPlanner;
 
 /// The reference shaft's revolutions at each of `n` samples (rate `fs`) from the
 /// tachometer's revolution start times `rev_times` (s): linear between them, the end
