@@ -109,28 +109,31 @@ impl GpuShared {
                 Ok(mut g) => {
                     let batch = std::mem::take(&mut *lock_any(&self.waiting));
                     if batch.is_empty() {
-                        continue; // taken by the holder before: its result is on the way
+                        continue; // taken and run by the holder before: the result is in
                     }
                     let (jobs, slots): (Vec<ProfileJob>, Vec<Arc<Slot>>) =
                         batch.into_iter().unzip();
-                    // on a thread of its own: the host's solves inside run on the rayon pool,
-                    // and a rayon worker waiting there could steal a task (another record's
-                    // fit) that comes back here for the device this frame holds
+                    // on a thread of its own, not this (maybe rayon) thread: a worker that
+                    // waits inside rayon may steal a task (another record's fit) that comes
+                    // back here for the device this frame holds; the host's solves in it run
+                    // on their own pool, since every global worker may be waiting here
                     let dev: &mut crate::gpu::GpuBatch = &mut g;
-                    let r = std::thread::scope(|s| {
+                    let mut r = std::thread::scope(|s| {
                         s.spawn(|| dev.profile_many(&jobs))
                             .join()
                             .unwrap_or_else(|_| Err(BatchError::Gpu("GPU worker panicked".into())))
                     })
                     .map_err(|e| e.to_string());
-                    drop(g);
+                    // the results before the device: a caller that takes the device next
+                    // and finds nothing waiting then finds its result
                     for (i, s) in slots.iter().enumerate() {
-                        *lock_any(&s.done) = Some(match &r {
-                            Ok(v) => Ok(v[i].clone()),
+                        *lock_any(&s.done) = Some(match &mut r {
+                            Ok(v) => Ok(std::mem::take(&mut v[i])),
                             Err(e) => Err(e.clone()),
                         });
                         s.ready.notify_all();
                     }
+                    drop(g);
                 }
                 Err(std::sync::TryLockError::Poisoned(_)) => {
                     return Err("GPU backend lock poisoned".into());
