@@ -163,7 +163,8 @@ impl GpuBatch {
         Ok(run.into_iter().map(|r| r.out).collect())
     }
 
-    /// One round: the next sub-batch of every unfinished job.
+    /// One round: the next sub-batch of every unfinished job, their Gram passes in one
+    /// submission, then [`Self::residual_round`].
     fn profile_round(
         &mut self,
         pipes: &[wgpu::ComputePipeline; 3],
@@ -231,11 +232,24 @@ impl GpuBatch {
         let reads: Vec<(&wgpu::Buffer, u64)> = flight.iter().map(|f| (&f.tri.0, f.tri.1)).collect();
         let tris = self.submit_read(enc, &reads)?;
         drop(gbufs);
-        // the host's solves, then every job's residual pass in one submission
+        self.residual_round(resid_pipe, run, &flight, &tris)
+    }
+
+    /// The second half of a round: the host's solves of the Gram sums `tris` of the
+    /// sub-batches in `flight`, then every job's residual pass in one submission, and each
+    /// job's J.
+    fn residual_round(
+        &mut self,
+        resid_pipe: &wgpu::ComputePipeline,
+        run: &mut [Running],
+        flight: &[InFlight],
+        tris: &[Vec<f32>],
+    ) -> Result<(), BatchError> {
+        let dev = self.device.clone();
         let mut enc = dev.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
         let mut solved = Vec::with_capacity(flight.len());
         let mut rbufs = Vec::with_capacity(flight.len());
-        for (f, tri) in flight.iter().zip(&tris) {
+        for (f, tri) in flight.iter().zip(tris) {
             let r = &run[f.job];
             let (coefs, sols) = solve_partials(&r.job.basis, tri, f.nc);
             let kbuf = storage(&dev, "profile coefficients", bytemuck::cast_slice(&coefs));
