@@ -14,7 +14,7 @@
 
 pub use crate::fit::result::GearIndicator;
 use crate::model::train::Train;
-use crate::spectrum::signal::at_uniform_revolutions;
+use crate::spectrum::signal::{at_uniform_revolutions, fft_real};
 use rustfft::num_complex::Complex64;
 use rustfft::FftPlanner;
 
@@ -96,13 +96,15 @@ pub fn gear_indicators(
                     (v - v.round()).abs() < 1e-6
                 })
             };
+            // one spectrum of the average, masked per gear
+            let spec = fft_real(&avg);
             let gears = train
                 .meshes
                 .iter()
                 .flat_map(|m| m.gears.iter().filter(|g| g.0 == s).map(|g| g.1))
                 .map(|z| GearIndicator {
                     teeth: z,
-                    kurtosis: band_kurtosis(&avg, z as usize, o_max, &on_faster),
+                    kurtosis: band_kurtosis(&spec, z as usize, o_max, &on_faster),
                 })
                 .collect();
             (gears, revs)
@@ -110,13 +112,11 @@ pub fn gear_indicators(
         .collect()
 }
 
-/// Kurtosis of `avg` (one turn) kept at the orders within ±z/2 of a harmonic of z (the
-/// harmonics left out), up to `o_max`, where `drop` says no.
-fn band_kurtosis(avg: &[f64], z: usize, o_max: usize, drop: &dyn Fn(usize) -> bool) -> f64 {
-    let p = avg.len();
-    let mut buf: Vec<Complex64> = avg.iter().map(|&v| Complex64::new(v, 0.0)).collect();
-    let mut planner = FftPlanner::<f64>::new();
-    planner.plan_fft_forward(p).process(&mut buf);
+/// Kurtosis of one turn's average, from its FFT `spec`, kept at the orders within ±z/2 of a
+/// harmonic of z (the harmonics left out), up to `o_max`, where `drop` says no.
+fn band_kurtosis(spec: &[Complex64], z: usize, o_max: usize, drop: &dyn Fn(usize) -> bool) -> f64 {
+    let p = spec.len();
+    let mut buf = spec.to_vec();
     let keep = |o: usize| {
         if o == 0 || o > o_max || z == 0 || drop(o) {
             return false;
@@ -138,7 +138,9 @@ fn band_kurtosis(avg: &[f64], z: usize, o_max: usize, drop: &dyn Fn(usize) -> bo
     if kept == 0 {
         return f64::NAN;
     }
-    planner.plan_fft_inverse(p).process(&mut buf);
+    FftPlanner::<f64>::new()
+        .plan_fft_inverse(p)
+        .process(&mut buf);
     let d: Vec<f64> = buf.iter().map(|c| c.re).collect();
     let mean = d.iter().sum::<f64>() / p as f64;
     let (m2, m4) = d.iter().fold((0.0, 0.0), |(a, b), v| {
